@@ -1,0 +1,81 @@
+#!/usr/bin/env python3
+"""One entry point that sets itself up: ``python3 dev.py run`` and ``python3 dev.py test``.
+
+On first use it creates ``.venv`` next to this file, installs the pinned dependencies
+from ``requirements.lock`` and this package (editable). Later calls check a stamp (a hash
+of the lock file and ``setup.py``) and do nothing extra while it matches.
+
+    python3 dev.py run [bringup options]   the main job: the node graph on the paper's
+                                           three paths, recorded to bags/, scored
+    python3 dev.py test [pytest options]   the test suite
+    python3 dev.py loop [options]          the closed loop in one process (quick look)
+    python3 dev.py exec CMD [ARGS]         any command of the venv (bench scripts, ...)
+"""
+from __future__ import annotations
+
+import hashlib
+import os
+import subprocess
+import sys
+import venv
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parent
+VENV = Path(os.environ.get('CC_VENV', ROOT / '.venv'))
+STAMP = VENV / '.continuum_control-stamp'
+BIN = VENV / ('Scripts' if os.name == 'nt' else 'bin')
+PY = BIN / 'python'
+
+
+def _want_stamp() -> str:
+    h = hashlib.sha256()
+    for name in ('requirements.lock', 'setup.py', 'setup.cfg'):
+        h.update((ROOT / name).read_bytes())
+    return h.hexdigest()
+
+
+def ensure_env() -> None:
+    """Create the venv and install pinned dependencies unless the stamp says it is current."""
+    want = _want_stamp()
+    if STAMP.exists() and STAMP.read_text().strip() == want and PY.exists():
+        return
+    if sys.version_info < (3, 10):
+        sys.exit(f'continuum_control needs Python 3.10 or newer, this is {sys.version.split()[0]}')
+    if not PY.exists():
+        print(f'[dev] creating virtual environment {VENV}', flush=True)
+        venv.EnvBuilder(with_pip=True).create(VENV)
+    pip = [str(PY), '-m', 'pip', '--disable-pip-version-check', 'install', '-q']
+    print('[dev] installing pinned dependencies (requirements.lock); first time only', flush=True)
+    subprocess.run(pip + ['-r', str(ROOT / 'requirements.lock')], check=True)
+    subprocess.run(pip + ['--no-deps', '--no-build-isolation', '-e', str(ROOT)], check=True)
+    STAMP.write_text(want + '\n')
+    print('[dev] environment ready', flush=True)
+
+
+def _run(argv: list[str]) -> int:
+    env = dict(os.environ)
+    env['PATH'] = str(BIN) + os.pathsep + env.get('PATH', '')
+    env.setdefault('PYTHONUNBUFFERED', '1')
+    return subprocess.call(argv, cwd=ROOT, env=env)
+
+
+def main(argv: list[str]) -> int:
+    if not argv or argv[0] in ('-h', '--help', 'help'):
+        print(__doc__)
+        return 0
+    cmd, rest = argv[0], argv[1:]
+    ensure_env()
+    if cmd == 'run':
+        return _run([str(PY), '-m', 'continuum_control.bringup', *rest])
+    if cmd == 'test':
+        return _run([str(PY), '-m', 'pytest', *rest])
+    if cmd == 'loop':
+        return _run([str(PY), '-m', 'continuum_control.cli.loop', *rest])
+    if cmd == 'exec':
+        return _run(rest)
+    print(f'unknown command {cmd!r}; see python3 dev.py --help', file=sys.stderr)
+    return 2
+
+
+if __name__ == '__main__':
+    sys.exit(main(sys.argv[1:]))
