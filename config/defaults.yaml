@@ -1,0 +1,79 @@
+# Defaults of every node, generated from continuum_control/core/params.py (the table).
+# Form: node: ros__parameters: (pass with --ros-args --params-file). A test checks it.
+plant:
+  ros__parameters:
+    rate: 100.0
+    timing: lockstep
+    measurement_timeout: 0.5
+    backbone_length: 0.28
+    plant: surrogate
+    tau0: [1.65, 1.65, 1.65]
+    surrogate_kx: 20.0
+    surrogate_ky: 25.0
+    plant_stiffness: [90.0, 400.0, 400.0]
+    tendon_offset: 0.005
+    bending_stiffness: 0.002945
+    axial_stiffness: 47000.0
+    tendon_stiffness: 50000.0
+    stage_stiffness: 15.0
+    tip_noise: 0.0
+    tension_noise: 0.0
+    delay_steps: 0
+    backlash: 0.0
+    wall_enabled: false
+    wall_point: [0.06, 0.0]
+    wall_normal: [-1.0, 0.0]
+    gain_step_time: -1.0
+    gain_step_factor: 1.0
+    seed: 0
+trajectory:
+  ros__parameters:
+    rate: 100.0
+    timing: lockstep
+    max_steps: 0
+    backbone_length: 0.28
+    path: circle
+    path_size: 0.08
+    ref_spacing: 0.0005
+    laps: 1.0
+    jacobian_init: probe
+    probe_delta: [0.0005, 2.0e-05, 2.0e-05]
+    probe_samples: 5
+    probe_settle: 0
+controller:
+  ros__parameters:
+    rate: 100.0
+    timing: lockstep
+    measurement_timeout: 0.5
+    max_steps: 0
+    backbone_length: 0.28
+    tau0: [1.65, 1.65, 1.65]
+    surrogate_kx: 20.0
+    surrogate_ky: 25.0
+    path: circle
+    path_size: 0.08
+    ref_spacing: 0.0005
+    laps: 1.0
+    tau_min: 0.3
+    tau_max: 3.0
+    s_max: 0.001
+    lambda_x: 1.0
+    lambda_t: 0.01
+    lambda_y: 0.01
+    dy_max: [0.001, 0.001, 0.001]
+    dy_min: [-0.001, -0.001, -0.001]
+    travel_min: [-0.1, -0.02, -0.02]
+    travel_max: [0.1, 0.02, 0.02]
+    stiffness: [90.0, 400.0, 400.0]
+    estimate_stiffness: false
+    jacobian_init: probe
+    probe_delta: [0.0005, 2.0e-05, 2.0e-05]
+    probe_samples: 5
+    probe_settle: 0
+    qp_eps: 1.0e-07
+    qp_max_iter: 4000
+    jacobian_max_age: 1.0
+jacobian_estimator:
+  ros__parameters: {rate: 100.0, timing: lockstep, backbone_length: 0.28, estimate_stiffness: false,
+    alpha_j: 0.15, dj_max: 0.035, noise_floor: 1.0e-05, alpha_k: 0.15, dk_max: 0.035,
+    stiffness_noise_floor: 0.001}

@@ -1,0 +1,38 @@
+"""Status codes shared by the core, the nodes, the recorder and the analysis.
+
+Every controller step and every estimator step ends with one of these codes plus a
+human-readable reason (moveit_servo style). The integer values are recorded in bags:
+never renumber them.
+"""
+from __future__ import annotations
+
+from enum import IntEnum
+
+
+class StepCode(IntEnum):
+    """What the controller did with one measurement."""
+
+    SOLVED = 0            # QP solved, dy commanded
+    HELD_INFEASIBLE = 1   # QP infeasible (bounds cannot all hold): dy = 0
+    HELD_NOT_SOLVED = 2   # OSQP stopped without a solution (iteration limit, ...): dy = 0
+    HELD_BAD_INPUT = 3    # NaN / inf / wrong size in an input: dy = 0
+    HELD_STALE = 4        # no fresh measurement within the timeout: nothing commanded
+    HELD_NO_JACOBIAN = 5  # no Jacobian yet: dy = 0
+    PROBING = 6           # initial probe: dy is a probe move
+    PROBE_FAILED = 7      # a tension left [tau_min, tau_max] during the probe: dy = 0
+    DONE = 8              # path finished: dy = 0
+
+    @property
+    def held(self) -> bool:
+        return self not in (StepCode.SOLVED, StepCode.PROBING)
+
+
+class EstimatorCode(IntEnum):
+    """What the estimator did with one (increment, measured motion) pair."""
+
+    UPDATED = 0       # minimum-norm update applied
+    SKIPPED = 1       # ||W dy|| below the noise floor: no update
+    REJECTED = 2      # non-finite or wrong-sized data: no update
+    WAITING = 3       # no initial Jacobian yet
+    INITIALISED = 4   # initial Jacobian taken (probe or surrogate)
+    NO_PAIR = 5       # nothing to pair with this measurement (probe step, first sample)

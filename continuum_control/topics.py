@@ -1,0 +1,71 @@
+"""The topic table of the node graph: names, types, QoS and meaning (no rclpy import).
+
+Names are relative (they follow the node namespace and remap), except ``/clock``, which
+ROS time needs at the root. Every quantity is SI. This table is the source of truth for
+the nodes, the recorder, the live ``topic`` command, the analysis and the README.
+
+QoS kinds:
+- ``state``   reliable, volatile, keep last 100: per-step data and commands;
+- ``latched`` reliable, transient local, keep last 1: the path, the run's configuration,
+  the latest Jacobian/stiffness (late joiners get the last one);
+- ``clock``   reliable, volatile, keep last 10 (ROS time subscribers are best effort,
+  which matches).
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+STATE = 'state'
+LATCHED = 'latched'
+CLOCK = 'clock'
+
+
+@dataclass(frozen=True)
+class Topic:
+    name: str
+    type: str          # ROS 2 type name, pkg/msg/Type
+    qos: str           # STATE, LATCHED or CLOCK
+    publisher: str     # node that publishes it
+    description: str
+
+
+TOPICS: tuple[Topic, ...] = (
+    Topic('/clock', 'rosgraph_msgs/msg/Clock', CLOCK, 'plant',
+          'simulated time, one tick per plant step (t_k = k / rate)'),
+    Topic('joint_states', 'sensor_msgs/msg/JointState', STATE, 'plant',
+          'measured actuators: name [insertion, tendon_left, tendon_right], position y [m], '
+          'velocity = increment applied in the step that led here / dt [m/s], '
+          'effort = tension tau [N]; stamp t_k'),
+    Topic('tip', 'geometry_msgs/msg/PointStamped', STATE, 'plant',
+          'measured tip in frame "task" (origin at the home tip): x = x_lat, z = x_ax [m]; '
+          'stamp t_k (same as joint_states)'),
+    Topic('ground_truth/tip', 'geometry_msgs/msg/PointStamped', STATE, 'plant',
+          'simulator only: the true tip (no noise, no delay), as tip'),
+    Topic('backbone_load', 'std_msgs/msg/Float64', STATE, 'plant',
+          'measured backbone load T_bb = (tau_l + tau_r) / 2 [N]'),
+    Topic('backbone_shape', 'nav_msgs/msg/Path', STATE, 'plant',
+          'backbone centre line in frame "base" (x lateral, z along the straight backbone, '
+          'origin at the fixed base), 21 poses [m]'),
+    Topic('reference', 'geometry_msgs/msg/PointStamped', STATE, 'trajectory',
+          'reference tip x_d for the measurement with the same stamp, frame "task" [m]'),
+    Topic('reference_path', 'nav_msgs/msg/Path', LATCHED, 'trajectory',
+          'the whole reference path (one lap), frame "task" [m]'),
+    Topic('command', 'sensor_msgs/msg/JointState', STATE, 'controller',
+          'commanded increment dy: position = dy [m] per actuator; header.stamp = stamp of '
+          'the measurement it answers'),
+    Topic('controller/status', 'diagnostic_msgs/msg/DiagnosticArray', STATE, 'controller',
+          'one status per answered measurement (header.stamp = its stamp): code, reason, '
+          'phase, QP solve time, the J and K used; see nodes/protocol.py'),
+    Topic('jacobian', 'std_msgs/msg/Float64MultiArray', LATCHED, 'jacobian_estimator',
+          'latest J, 2x3 row-major, dims labelled rows "x_lat,x_ax", columns '
+          '"insertion,tendon_left,tendon_right" [m/m]'),
+    Topic('stiffness', 'std_msgs/msg/Float64MultiArray', LATCHED, 'jacobian_estimator',
+          'latest K (tension stiffness), 3x3 row-major, labelled [N/m]'),
+    Topic('jacobian_estimator/status', 'diagnostic_msgs/msg/DiagnosticArray', STATE,
+          'jacobian_estimator', 'one status per measurement (header.stamp = its stamp): '
+          'updated / skipped below the noise floor / rejected, revision, J and K exact'),
+    Topic('run_config', 'std_msgs/msg/String', LATCHED, 'recorder',
+          'the run\'s full validated configuration as YAML (recorded first)'),
+)
+
+BY_NAME: dict[str, Topic] = {t.name: t for t in TOPICS}

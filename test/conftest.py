@@ -1,0 +1,44 @@
+"""Shared test set-up.
+
+Every test process gets its own ROS domain and localhost-only discovery, so parallel
+runs (and a developer's live graph) never cross. ROS tests use their own ``Context``
+(fixture ``ros_context``) and wait on conditions with a deadline (``spin_until``).
+"""
+from __future__ import annotations
+
+import os
+import time
+
+import pytest
+
+os.environ['ROS_DOMAIN_ID'] = str(os.environ.get('CC_TEST_DOMAIN_ID') or (10 + os.getpid() % 90))
+os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
+os.environ.setdefault('RMW_IMPLEMENTATION', 'rmw_fastrtps_cpp')
+os.environ.setdefault('MPLBACKEND', 'Agg')
+
+
+@pytest.fixture
+def ros_context():
+    """A fresh, initialised rclpy Context, shut down after the test."""
+    rclpy = pytest.importorskip('rclpy')
+    ctx = rclpy.context.Context()
+    rclpy.init(context=ctx)
+    try:
+        yield ctx
+    finally:
+        rclpy.try_shutdown(context=ctx)
+
+
+def spin_until(executor, condition, timeout: float = 10.0, step: float = 0.02) -> bool:
+    """Spin ``executor`` until ``condition()`` is true or ``timeout`` [s] passes."""
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        if condition():
+            return True
+        executor.spin_once(timeout_sec=step)
+    return bool(condition())
+
+
+@pytest.fixture
+def spin():
+    return spin_until
