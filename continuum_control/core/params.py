@@ -171,7 +171,7 @@ TABLE: tuple[Param, ...] = (
           nodes=(CONTROLLER, TRAJECTORY)),
     Param('probe_settle', 0, 'steps', 'steps waited after each probe move before sampling '
           '(set to at least delay_steps)', 0, 1000, nodes=(CONTROLLER, TRAJECTORY)),
-    Param('qp_eps', 1e-7, '', 'OSQP absolute and relative tolerance', 1e-12, 1e-2,
+    Param('qp_eps', 1e-6, '', 'OSQP absolute and relative tolerance', 1e-12, 1e-2,
           nodes=(CONTROLLER,)),
     Param('qp_max_iter', 4000, '', 'OSQP iteration limit', 10, 1_000_000, nodes=(CONTROLLER,)),
     Param('jacobian_max_age', 1.0, 's', 'Jacobian older than this is reported stale in the '

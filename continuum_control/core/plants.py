@@ -1,0 +1,277 @@
+"""Simulated plants (spec section 5): the paper's surrogate and a mechanics model.
+
+Both take actuator increments ``dy`` [m] (insertion, left tendon, right tendon) and
+report a :class:`Measurement`: the tip ``x = [x_lat, x_ax]`` [m] relative to the home
+tip, the tensions ``tau`` [N] and the backbone load ``T_bb = (tau_l + tau_r) / 2`` [N].
+Disturbances (each off by default): tip and tension noise, measurement delay, tendon
+backlash, a wall in the task plane, a step change of the gains.
+"""
+from __future__ import annotations
+
+from collections import deque
+from dataclasses import dataclass
+from typing import Mapping
+
+import numpy as np
+
+from .params import Config, validate
+
+
+class PlantInputError(ValueError):
+    """An increment that is not a finite vector of the actuator count."""
+
+
+@dataclass(frozen=True)
+class Measurement:
+    """What the plant reports after step ``k`` (time ``t`` [s]).
+
+    x (2,) measured tip [m]; tau (n,) measured tensions [N]; y (n,) actuator positions [m];
+    t_bb measured backbone load [N]; x_true / tau_true without noise and delay;
+    dy_applied (n,) the increment applied in the step that led here [m].
+    """
+
+    k: int
+    t: float
+    x: np.ndarray
+    tau: np.ndarray
+    y: np.ndarray
+    t_bb: float
+    x_true: np.ndarray
+    tau_true: np.ndarray
+    dy_applied: np.ndarray
+
+
+def backbone_load(tau: np.ndarray) -> float:
+    """T_bb = (tau_l + tau_r) / 2 [N] (eq. 6)."""
+    return float(0.5 * (tau[1] + tau[2]))
+
+
+def arc_points(base_z: float, tip_lat: float, tip_z: float, n: int = 21) -> np.ndarray:
+    """Constant-curvature arc from the base (0, base_z), tangent to z, to the tip.
+
+    Returns (n, 3) points [x, y=0, z] in frame base [m].
+    """
+    a, b = tip_lat, tip_z - base_z
+    c2 = a * a + b * b
+    s = np.linspace(0.0, 1.0, n)
+    if abs(a) < 1e-12 or c2 < 1e-18:
+        return np.column_stack([np.zeros(n), np.zeros(n), base_z + s * b])
+    kappa = 2.0 * a / c2
+    theta = 2.0 * np.arctan2(a, b)
+    th = s * theta
+    return np.column_stack([(1.0 - np.cos(th)) / kappa, np.zeros(n), base_z + np.sin(th) / kappa])
+
+
+def _arc_tip(kappa: float, length: float) -> tuple[float, float]:
+    """Tip of an arc of curvature ``kappa`` [1/m] and ``length`` [m]: (lateral, axial)."""
+    u = kappa * length
+    if abs(u) < 1e-6:
+        return 0.5 * kappa * length * length, length * (1.0 - u * u / 6.0)
+    return (1.0 - np.cos(u)) / kappa, np.sin(u) / kappa
+
+
+class Plant:
+    """Common machinery: state, disturbances, delay, noise. Subclasses give ``_model``."""
+
+    n_act = 3
+    dim = 2
+
+    def __init__(self, cfg: Config | Mapping | None = None):
+        self.cfg = cfg if isinstance(cfg, Config) else validate(cfg or {})
+        c = self.cfg
+        self.L = float(c['backbone_length'])
+        self.tau0 = c.arr('tau0')
+        self.y0 = c.y0
+        self.dt = c.dt
+        self.rng = np.random.default_rng(int(c['seed']))
+        self.tip_noise = float(c['tip_noise'])
+        self.tension_noise = float(c['tension_noise'])
+        self.delay = int(c['delay_steps'])
+        self.backlash = float(c['backlash'])
+        self.wall = bool(c['wall_enabled'])
+        n = np.asarray(c['wall_normal'], dtype=float)
+        self.wall_normal = n / np.linalg.norm(n)
+        self.wall_point = np.asarray(c['wall_point'], dtype=float)
+        self.gain_step_time = float(c['gain_step_time'])
+        self.gain_step_factor = float(c['gain_step_factor'])
+        self.reset()
+
+    # ---------------------------------------------------------------- state
+    def reset(self) -> Measurement:
+        """Back to home; returns the measurement at step 0."""
+        self.k = 0
+        self.y = self.y0.copy()
+        self.y_eff = self.y0.copy()  # actuator positions after the backlash dead band
+        self._history: deque = deque(maxlen=self.delay + 1)
+        self._last = self._measure(np.zeros(self.n_act))
+        return self._last
+
+    @property
+    def t(self) -> float:
+        return self.k * self.dt
+
+    @property
+    def gain(self) -> float:
+        """Current gain factor (1 before the gain step)."""
+        if 0.0 <= self.gain_step_time <= self.t + 1e-12:
+            return self.gain_step_factor
+        return 1.0
+
+    def step(self, dy: np.ndarray) -> Measurement:
+        """Apply the increment ``dy`` (n,) [m], advance one step, return the measurement."""
+        dy = np.asarray(dy, dtype=float)
+        if dy.shape != (self.n_act,) or not np.all(np.isfinite(dy)):
+            raise PlantInputError(f'increment must be {self.n_act} finite values [m], got {dy!r}')
+        self.y = self.y + dy
+        if self.backlash > 0.0:
+            h = 0.5 * self.backlash
+            self.y_eff[0] = self.y[0]
+            self.y_eff[1:] = np.clip(self.y_eff[1:], self.y[1:] - h, self.y[1:] + h)
+        else:
+            self.y_eff = self.y.copy()
+        self.k += 1
+        self._last = self._measure(dy)
+        return self._last
+
+    @property
+    def last(self) -> Measurement:
+        return self._last
+
+    def _measure(self, dy: np.ndarray) -> Measurement:
+        x, tau = self._model(self.y_eff)
+        x = self._apply_wall(x)
+        self._history.append((x, tau))
+        xd, taud = self._history[0]  # the oldest kept: `delay` steps ago
+        xm = xd + (self.rng.normal(0.0, self.tip_noise, self.dim) if self.tip_noise > 0 else 0.0)
+        taum = taud + (self.rng.normal(0.0, self.tension_noise, self.n_act)
+                       if self.tension_noise > 0 else 0.0)
+        return Measurement(self.k, self.t, np.asarray(xm, float), np.asarray(taum, float),
+                           self.y.copy(), backbone_load(taum), x.copy(), tau.copy(),
+                           dy.copy())
+
+    def _apply_wall(self, x: np.ndarray) -> np.ndarray:
+        if not self.wall:
+            return x
+        s = float(self.wall_normal @ (x - self.wall_point))
+        return x - s * self.wall_normal if s < 0.0 else x
+
+    def _model(self, y: np.ndarray) -> tuple[np.ndarray, np.ndarray]:  # pragma: no cover
+        raise NotImplementedError
+
+    # ---------------------------------------------------------------- drawing
+    def backbone(self, n: int = 21) -> np.ndarray:
+        """Backbone centre line (n, 3) in frame base [m]: x lateral, z along the backbone."""
+        x = self._last.x_true
+        return arc_points(float(self.y[0]), float(x[0]), self.L + float(x[1]), n)
+
+
+class SurrogatePlant(Plant):
+    """The paper's plant (eq. 3): linear, so its Jacobian never changes.
+
+    x_lat = k_x (y_r - y_l); x_ax = -k_y ((y_l + y_r)/2 - L) + y_i; tau = tau0 + K (y - y0).
+    """
+
+    def __init__(self, cfg=None):
+        c = cfg if isinstance(cfg, Config) else validate(cfg or {})
+        self.kx = float(c['surrogate_kx'])
+        self.ky = float(c['surrogate_ky'])
+        self.K = np.diag(c.arr('plant_stiffness'))
+        super().__init__(c)
+
+    def _model(self, y):
+        g = self.gain
+        x = np.array([g * self.kx * (y[2] - y[1]),
+                      -g * self.ky * (0.5 * (y[1] + y[2]) - self.L) + y[0]])
+        tau = self.tau0 + self.K @ (y - self.y0)
+        return x, tau
+
+    def jacobian(self) -> np.ndarray:
+        """The analytic J (2, 3) [m/m] (at the current gain)."""
+        g = self.gain
+        return np.array([[0.0, -g * self.kx, g * self.kx],
+                         [1.0, -0.5 * g * self.ky, -0.5 * g * self.ky]])
+
+
+class MechanicsPlant(Plant):
+    """Planar tendon-driven rod on an insertion stage (spec section 5).
+
+    Two tendons at offset r, stiffness k_t, pre-tensioned to tau0; backbone EI, EA.
+    A tendon that would go below zero tension is slack (tension 0) and the other
+    tendon's equations are solved alone. Tip: constant-curvature arc of length
+    L (1 + eps), curvature kappa, carried by the stage.
+    """
+
+    def __init__(self, cfg=None):
+        c = cfg if isinstance(cfg, Config) else validate(cfg or {})
+        self.r = float(c['tendon_offset'])
+        self.EI = float(c['bending_stiffness'])
+        self.EA = float(c['axial_stiffness'])
+        self.kt = float(c['tendon_stiffness'])
+        self.ki = float(c['stage_stiffness'])
+        self.kappa = 0.0
+        self.slack = (False, False)
+        super().__init__(c)
+
+    def tendon_state(self, y: np.ndarray) -> tuple[np.ndarray, float, float, tuple[bool, bool]]:
+        """Solve the tendon equations: (tau_lr (2,), kappa [1/m], eps, slack flags)."""
+        L, r, kt, EA = self.L, self.r, self.kt, self.EA
+        EI = self.EI / self.gain  # a gain step makes the rod more (or less) compliant
+        t0 = self.tau0[1:3]
+        p = np.array([y[1] - L, y[2] - L])
+        side = np.array([1.0, -1.0])  # left tendon lengthens, right shortens, as kappa > 0
+        # tension_j = t0_j + kt (p_j + L eps + side_j r L kappa),
+        # eps = -(tau_l + tau_r - t0_l - t0_r) / EA, kappa = r (tau_r - tau_l - (t0_r - t0_l)) / EI
+        d_eps = -np.ones(2) / EA                       # d eps / d tau
+        d_kap = np.array([-r / EI, r / EI])            # d kappa / d tau
+        c_eps = (t0[0] + t0[1]) / EA
+        c_kap = -r * (t0[1] - t0[0]) / EI
+        best = None
+        for taut in ((True, True), (True, False), (False, True), (False, False)):
+            A = np.eye(2)
+            b = np.zeros(2)
+            for j in range(2):
+                if taut[j]:
+                    A[j] -= kt * (L * d_eps + side[j] * r * L * d_kap)
+                    b[j] = t0[j] + kt * (p[j] + L * c_eps + side[j] * r * L * c_kap)
+            tau = np.linalg.solve(A, b)
+            for j in range(2):
+                if not taut[j]:
+                    tau[j] = 0.0
+            eps = float(d_eps @ tau + c_eps)
+            kap = float(d_kap @ tau + c_kap)
+            would = t0 + kt * (p + L * eps + side * r * L * kap)
+            ok = all((tau[j] >= -1e-12) if taut[j] else (would[j] <= 1e-12) for j in range(2))
+            if ok:
+                best = (np.maximum(tau, 0.0), kap, eps, (not taut[0], not taut[1]))
+                break
+        if best is None:  # numerically borderline: no set is consistent; both slack
+            best = (np.zeros(2), c_kap, c_eps, (True, True))
+        return best
+
+    def _model(self, y):
+        tau_lr, kap, eps, slack = self.tendon_state(y)
+        self.kappa, self.slack = kap, slack
+        lat, ax = _arc_tip(kap, self.L * (1.0 + eps))
+        x = np.array([lat, y[0] + ax - self.L])
+        tau = np.array([self.tau0[0] + self.ki * y[0], tau_lr[0], tau_lr[1]])
+        return x, tau
+
+    def backbone(self, n: int = 21) -> np.ndarray:
+        if self.wall:
+            return super().backbone(n)
+        tau_lr, kap, eps, _ = self.tendon_state(self.y_eff)
+        length = self.L * (1.0 + eps)
+        s = np.linspace(0.0, length, n)
+        if abs(kap) < 1e-9:
+            lat = np.zeros(n)
+            ax = s
+        else:
+            lat = (1.0 - np.cos(kap * s)) / kap
+            ax = np.sin(kap * s) / kap
+        return np.column_stack([lat, np.zeros(n), float(self.y_eff[0]) + ax])
+
+
+def make_plant(cfg: Config | Mapping | None = None) -> Plant:
+    """The plant the config asks for (``plant``: surrogate | mechanics)."""
+    c = cfg if isinstance(cfg, Config) else validate(cfg or {})
+    return MechanicsPlant(c) if c['plant'] == 'mechanics' else SurrogatePlant(c)
