@@ -70,10 +70,24 @@ controller:
     probe_delta: [0.0005, 2.0e-05, 2.0e-05]
     probe_samples: 5
     probe_settle: 0
-    qp_eps: 1.0e-07
+    qp_eps: 1.0e-06
     qp_max_iter: 4000
     jacobian_max_age: 1.0
 jacobian_estimator:
-  ros__parameters: {rate: 100.0, timing: lockstep, backbone_length: 0.28, estimate_stiffness: false,
-    alpha_j: 0.15, dj_max: 0.035, noise_floor: 1.0e-05, alpha_k: 0.15, dk_max: 0.035,
-    stiffness_noise_floor: 0.001}
+  ros__parameters:
+    rate: 100.0
+    timing: lockstep
+    backbone_length: 0.28
+    tau0: [1.65, 1.65, 1.65]
+    surrogate_kx: 20.0
+    surrogate_ky: 25.0
+    stiffness: [90.0, 400.0, 400.0]
+    estimate_stiffness: false
+    jacobian_init: probe
+    probe_delta: [0.0005, 2.0e-05, 2.0e-05]
+    alpha_j: 0.15
+    dj_max: 0.035
+    noise_floor: 1.0e-05
+    alpha_k: 0.15
+    dk_max: 0.035
+    stiffness_noise_floor: 0.001

@@ -90,12 +90,12 @@ TABLE: tuple[Param, ...] = (
           'mechanics (planar tendon-driven rod on an insertion stage)',
           choices=('surrogate', 'mechanics'), nodes=(PLANT,)),
     Param('tau0', (1.65, 1.65, 1.65), 'N', 'tensions at home (pre-tension), '
-          '[insertion, left, right]', 0.0, 100.0, nodes=(PLANT, CONTROLLER)),
+          '[insertion, left, right]', 0.0, 100.0, nodes=(PLANT, CONTROLLER, ESTIMATOR)),
     Param('surrogate_kx', 20.0, 'm/m', 'surrogate lateral gain k_x (plant; and the nominal '
           'gain of the surrogate Jacobian initialisation)', 0.01, 1000.0,
-          nodes=(PLANT, CONTROLLER)),
+          nodes=(PLANT, CONTROLLER, ESTIMATOR)),
     Param('surrogate_ky', 25.0, 'm/m', 'surrogate axial gain k_y (plant; and nominal)',
-          0.01, 1000.0, nodes=(PLANT, CONTROLLER)),
+          0.01, 1000.0, nodes=(PLANT, CONTROLLER, ESTIMATOR)),
     Param('plant_stiffness', (90.0, 400.0, 400.0), 'N/m', 'surrogate plant tension '
           'stiffness diag(K): tau = tau0 + K (y - y0)', 0.0, 1e7, nodes=(PLANT,)),
     Param('tendon_offset', 0.005, 'm', 'mechanics: tendon offset r from the neutral axis',
@@ -159,14 +159,14 @@ TABLE: tuple[Param, ...] = (
           0.0, 10.0, read_only=False, nodes=(CONTROLLER,)),
     Param('stiffness', (90.0, 400.0, 400.0), 'N/m', 'controller tension stiffness diag(K) '
           '(the paper); replaced by the measured K when estimate_stiffness is on',
-          0.0, 1e7, nodes=(CONTROLLER,)),
+          0.0, 1e7, nodes=(CONTROLLER,ESTIMATOR,)),
     Param('estimate_stiffness', False, '', 'measure K by the probe and update it online',
           nodes=(CONTROLLER, ESTIMATOR)),
     Param('jacobian_init', 'probe', '', 'initial Jacobian: probe (model-less, measured) or '
           'surrogate (finite differences of the surrogate map)',
-          choices=('probe', 'surrogate'), nodes=(CONTROLLER, TRAJECTORY)),
+          choices=('probe', 'surrogate'), nodes=(CONTROLLER, TRAJECTORY, ESTIMATOR)),
     Param('probe_delta', (0.0005, 0.00002, 0.00002), 'm', 'probe perturbation per actuator',
-          1e-9, 0.01, nodes=(CONTROLLER, TRAJECTORY)),
+          1e-9, 0.01, nodes=(CONTROLLER, TRAJECTORY, ESTIMATOR)),
     Param('probe_samples', 5, '', 'measurements averaged on each side of the probe', 1, 100,
           nodes=(CONTROLLER, TRAJECTORY)),
     Param('probe_settle', 0, 'steps', 'steps waited after each probe move before sampling '
