@@ -1,0 +1,133 @@
+"""The actuation QP (eq. 10) against its constraints and against a fresh solve."""
+import numpy as np
+import pytest
+
+from continuum_control.core.controller import ControllerCore, clip_step
+from continuum_control.core.params import validate
+from continuum_control.core.qp import ActuationQP, QPBounds, QPWeights
+from continuum_control.core.status import StepCode
+
+TOL_N = 1e-4   # [N] tension bound tolerance (OSQP eps on tension / tau_max rows)
+
+
+def _bounds(n, rng=None, y0=None):
+    y0 = np.zeros(n) if y0 is None else y0
+    return QPBounds(0.3, 3.0, -np.full(n, 1e-3), np.full(n, 1e-3), y0 - 0.02, y0 + 0.02)
+
+
+def _check_bounds(res, b, tau, K, y):
+    dy = res.dy
+    assert np.all(dy >= b.dy_min - 1e-15) and np.all(dy <= b.dy_max + 1e-15)
+    assert np.all(y + dy >= b.y_min - 1e-15) and np.all(y + dy <= b.y_max + 1e-15)
+    t = tau + K @ dy
+    assert np.all(t >= b.tau_min - TOL_N) and np.all(t <= b.tau_max + TOL_N)
+    np.testing.assert_allclose(res.tau_pred, t)
+
+
+@pytest.mark.parametrize('n,m', [(3, 2), (4, 3), (6, 3)])
+def test_every_result_respects_every_bound(n, m):
+    rng = np.random.default_rng(n * 7 + m)
+    qp = ActuationQP(n, m, eps=1e-6)
+    w = QPWeights(1.0, 0.01, 0.01, 1e-3)
+    solved = 0
+    for trial in range(300):
+        J = rng.normal(size=(m, n)) * rng.choice([1.0, 20.0], size=n)
+        K = np.diag(rng.uniform(50, 500, n)) + rng.normal(size=(n, n)) * rng.choice([0, 30])
+        tau = rng.uniform(0.4, 2.9, n)
+        y = rng.uniform(-0.025, 0.025, n)   # sometimes near / at the travel limits
+        b = _bounds(n)
+        if np.any(np.maximum(b.dy_min, b.y_min - y) > np.minimum(b.dy_max, b.y_max - y)):
+            continue
+        dx = rng.normal(size=m) * 1e-3
+        res = qp.solve(J, K, dx, tau, y, rng.normal(size=n) * 1e-4, b, w)
+        if res.solved:
+            solved += 1
+            _check_bounds(res, b, tau, K, y)
+        else:
+            assert res.code in (StepCode.HELD_INFEASIBLE, StepCode.HELD_NOT_SOLVED)
+            np.testing.assert_array_equal(res.dy, 0.0)
+        assert res.solve_time >= 0 and res.wall_time > 0
+    assert solved > 50
+
+
+def test_matches_a_fresh_tight_solve_when_entries_cross_zero():
+    """In-place updates (fixed sparsity) give what a from-scratch solve gives, also when
+    an entry of J or K passes through zero."""
+    n, m = 3, 2
+    qp = ActuationQP(n, m, eps=1e-9, max_iter=200000)
+    b = _bounds(n, y0=np.array([0.0, 0.28, 0.28]))
+    w = QPWeights(1.0, 0.01, 0.01, 1e-3)
+    y = np.array([0.0, 0.28, 0.28])
+    tau = np.array([1.6, 0.5, 2.0])
+    for s in np.linspace(-1.0, 1.0, 9):  # includes exactly 0
+        J = np.array([[0.0, -20.0 * s, 20.0], [1.0, -12.5, -12.5 * s]])
+        K = np.diag([90.0, 400.0 * s, 400.0])
+        K[1, 2] = 50.0 * s
+        dx = np.array([8e-4, -3e-4])
+        res = qp.solve(J, K, dx, tau, y, np.zeros(n), b, w)
+        fresh = ActuationQP(n, m, eps=1e-9, max_iter=200000).solve(J, K, dx, tau, y,
+                                                                   np.zeros(n), b, w)
+        assert res.solved and fresh.solved
+        np.testing.assert_allclose(res.dy, fresh.dy, atol=1e-9)
+        _check_bounds(res, b, tau, K, y)
+
+
+def test_unconstrained_optimum_matches_closed_form():
+    """With no bound active the QP's solution is the normal-equation solution."""
+    n, m = 3, 2
+    J = np.array([[0.0, -20.0, 20.0], [1.0, -12.5, -12.5]])
+    K = np.diag([90.0, 400.0, 400.0])
+    tau = np.full(3, 1.65)
+    y = np.array([0.0, 0.28, 0.28])
+    dx = np.array([3e-4, 2e-4])
+    prev = np.array([1e-5, -2e-5, 3e-5])
+    b = _bounds(n, y0=y)
+    w = QPWeights(1.0, 0.01, 0.01, 1e-3)
+    res = ActuationQP(n, m, eps=1e-10, max_iter=100000).solve(J, K, dx, tau, y, prev, b, w)
+    D = np.diag(1 / b.dy_max)
+    H = J.T @ J / w.s_max ** 2 + w.l_t * K.T @ K / 9.0 + w.l_y * D @ D
+    g = J.T @ dx / w.s_max ** 2 - w.l_t * K.T @ tau / 9.0 + w.l_y * D @ D @ prev
+    np.testing.assert_allclose(res.dy, np.linalg.solve(H, g), rtol=1e-5, atol=1e-10)
+
+
+def test_infeasible_qp_holds_and_says_why():
+    n = 3
+    qp = ActuationQP(n, 2)
+    b = _bounds(n)
+    w = QPWeights(1.0, 0.01, 0.01, 1e-3)
+    # a tension far below tau_min that no increment within the step cap can lift
+    # (tendon stiffness 100 N/m: +1 mm lifts 0.1 N, 0.29 N are needed)
+    res = qp.solve(np.ones((2, 3)), np.diag([90.0, 100.0, 100.0]), np.array([1e-3, 0]),
+                   np.array([1.6, 0.01, 1.6]), np.zeros(3), np.zeros(3), b, w)
+    assert not res.solved and res.code == StepCode.HELD_INFEASIBLE
+    assert 'infeasible' in res.reason and 'tension' in res.reason
+    np.testing.assert_array_equal(res.dy, 0.0)
+    # an actuator outside its travel by more than one step
+    res = qp.solve(np.ones((2, 3)), np.eye(3), np.zeros(2), np.full(3, 1.6),
+                   np.array([0.0, 0.05, 0.0]), np.zeros(3), b, w)
+    assert res.code == StepCode.HELD_INFEASIBLE and 'travel' in res.reason
+    # the same problem object still solves a feasible step afterwards
+    res = qp.solve(np.ones((2, 3)), np.eye(3), np.array([1e-4, 0]), np.full(3, 1.6),
+                   np.zeros(3), np.zeros(3), b, w)
+    assert res.solved
+
+
+def test_controller_step_clips_and_holds_on_bad_input():
+    cfg = validate()
+    c = ControllerCore(cfg)
+    J = np.array([[0.0, -20.0, 20.0], [1.0, -12.5, -12.5]])
+    K = np.diag(cfg.arr('stiffness'))
+    x, tau, y = np.zeros(2), cfg.arr('tau0'), cfg.y0
+    np.testing.assert_allclose(clip_step(np.array([0.08, 0.0]), 1e-3), [1e-3, 0.0])
+    np.testing.assert_allclose(clip_step(np.array([1e-4, 0.0]), 1e-3), [1e-4, 0.0])
+    r = c.step(x, np.array([0.08, 0.0]), tau, y, J, K)
+    assert r.code == StepCode.SOLVED
+    np.testing.assert_allclose(r.dx_cmd, [1e-3, 0.0])
+    np.testing.assert_allclose(J @ r.dy, r.dx_cmd, atol=2e-6)
+    for bad in (dict(x=np.array([np.nan, 0.0])), dict(J=np.ones((3, 3))),
+                dict(tau=np.ones(2)), dict(K=np.full((3, 3), np.inf))):
+        args = dict(x=x, x_d=np.array([0.08, 0.0]), tau=tau, y=y, J=J, K=K) | bad
+        r = c.step(**args)
+        assert r.code == StepCode.HELD_BAD_INPUT and r.code.held
+        np.testing.assert_array_equal(r.dy, 0.0)
+    np.testing.assert_array_equal(c.dy_prev, 0.0)  # a hold resets the smoothness reference
