@@ -1,0 +1,91 @@
+"""``loop``: the closed loop in one process, on one path or all three; prints the scores.
+
+The quick way to see the method work (no ROS needed). The node graph (``bringup``) is
+the main job and runs the same sequence of steps over DDS.
+
+    loop                                  # surrogate plant, all three paths
+    loop --plant mechanics --estimate-stiffness --tip-noise 5e-5
+    loop --path square --set lambda_t=0.05 --set s_max=0.0005
+"""
+from __future__ import annotations
+
+import argparse
+import sys
+import time
+
+import yaml
+
+from ..core.loop import run_closed_loop
+from ..core.params import ConfigError, config_from_yaml, validate
+from ..core.paths import SHAPES
+from ..core.scoring import format_table, score_log
+
+
+def parse_set(items):
+    """NAME=VALUE pairs (values parsed as YAML: numbers, true/false, [lists])."""
+    out = {}
+    for item in items or []:
+        if '=' not in item:
+            raise ConfigError(f'--set {item!r}: expected NAME=VALUE')
+        k, v = item.split('=', 1)
+        out[k.strip()] = yaml.safe_load(v)
+    return out
+
+
+def build_parser(prog='loop'):
+    ap = argparse.ArgumentParser(prog=prog, description=__doc__.split('\n\n')[0],
+                                 formatter_class=argparse.RawDescriptionHelpFormatter,
+                                 epilog=__doc__.split('\n\n', 2)[-1])
+    ap.add_argument('--plant', choices=('surrogate', 'mechanics'), help='simulated plant')
+    ap.add_argument('--path', choices=SHAPES + ('all',), default='all')
+    ap.add_argument('--estimate-stiffness', action='store_true', help='measure K as well as J')
+    ap.add_argument('--tip-noise', type=float, help='tip noise sigma [m]')
+    ap.add_argument('--config', help='params file (node: ros__parameters:)')
+    ap.add_argument('--set', action='append', metavar='NAME=VALUE',
+                    help='any parameter of the table (repeatable)')
+    ap.add_argument('--quiet', action='store_true', help='no progress line')
+    return ap
+
+
+def main(argv=None) -> int:
+    a = build_parser().parse_args(argv)
+    over = {}
+    if a.plant:
+        over['plant'] = a.plant
+    if a.estimate_stiffness:
+        over['estimate_stiffness'] = True
+    if a.tip_noise is not None:
+        over['tip_noise'] = a.tip_noise
+    try:
+        over.update(parse_set(a.set))
+        base = config_from_yaml(a.config) if a.config else validate()
+        cfg = validate(over, base=base)
+    except (ConfigError, OSError) as e:
+        print(f'loop: {e}', file=sys.stderr)
+        return 2
+    paths = SHAPES if a.path == 'all' else (a.path,)
+    scores = {}
+    for name in paths:
+        c = cfg.with_(path=name)
+        t0 = time.perf_counter()
+
+        def progress(k, n, name=name, t0=t0):
+            if not a.quiet and (k % 100 == 0 or k == n):
+                rate = k / max(time.perf_counter() - t0, 1e-9)
+                print(f'\r{name}: step {k}/{n} ({rate:.0f} steps/s)', end='', file=sys.stderr,
+                      flush=True)
+        log = run_closed_loop(c, progress=progress)
+        dt = time.perf_counter() - t0
+        if not a.quiet:
+            print(file=sys.stderr)
+        if log.reason != 'path complete':
+            print(f'{name}: {log.reason}', file=sys.stderr)
+        scores[name] = score_log(log, rate=len(log) / dt)
+    print(f'plant {cfg["plant"]}, K {"measured" if cfg["estimate_stiffness"] else "fixed (paper)"}, '
+          f'tip noise {cfg["tip_noise"] * 1e3:g} mm')
+    print(format_table(scores))
+    return 0
+
+
+if __name__ == '__main__':
+    sys.exit(main())
