@@ -385,3 +385,22 @@ def to_yaml_sections(cfg: Mapping[str, Any]) -> dict[str, dict[str, Any]]:
             vals[p.name] = list(v) if isinstance(v, tuple) else v
         out[node] = {'ros__parameters': vals}
     return out
+
+
+def markdown_table() -> str:
+    """The parameter table as Markdown (the README embeds it; a test keeps it current)."""
+    lines = ['| name | default | unit | range | nodes | live | description |',
+             '|---|---|---|---|---|---|---|']
+    for p in TABLE:
+        d = p.default
+        default = ', '.join(f'{v:g}' for v in d) if isinstance(d, tuple) else (
+            str(d).lower() if isinstance(d, bool) else (f'{d:g}' if isinstance(d, float) else str(d)))
+        if p.choices:
+            rng = ' / '.join(p.choices)
+        elif p.low is not None:
+            rng = f'[{p.low:g}, {p.high:g}]'
+        else:
+            rng = ''
+        lines.append(f'| `{p.name}` | {default} | {p.unit} | {rng} | {", ".join(p.nodes)} | '
+                     f'{"" if p.read_only else "yes"} | {p.description} |')
+    return '\n'.join(lines)

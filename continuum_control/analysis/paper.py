@@ -1,0 +1,149 @@
+"""``paper_compare``: the paper's three paths with the paper's parameters, beside its claims.
+
+Runs circle, pentagon and square with the defaults of spec section 3 (the paper's
+table 1 plus the stated choices) and prints, per path, what the paper reports
+(spec section 7) and what this run measured: steady-state error, edge error on the
+polygons, tension bounds. By default the runs go through the node graph and are scored
+from their bags (``--bags`` scores bags already recorded; ``--in-process`` runs the
+closed loop in one process instead, no ROS needed).
+
+    paper_compare                       # graph, lockstep, recorded to bags/
+    paper_compare --in-process --plant mechanics --estimate-stiffness
+    paper_compare --bags bags/run_circle bags/run_pentagon bags/run_square
+"""
+from __future__ import annotations
+
+import argparse
+import math
+import sys
+from dataclasses import dataclass
+from typing import Mapping
+
+from ..core.paths import SHAPES
+from ..core.scoring import Score, format_table
+
+
+@dataclass(frozen=True)
+class Claim:
+    """One statement of the paper: path, what, and the range it gives [mm or N]."""
+
+    path: str
+    what: str
+    low: float
+    high: float
+    source: str
+
+
+# spec section 7 (paper section 4.1 / 4.2)
+CLAIMS: tuple[Claim, ...] = (
+    Claim('circle', 'steady-state deviation', 1.0, 3.0, '"steady-state deviations of approximately 1-3 mm"'),
+    Claim('pentagon', 'edge deviation', 1.0, 3.0, '"within 1-3 mm of the corresponding segment"'),
+    Claim('square', 'edge deviation', 0.3, 0.4, '"long straight edges ... approx. 0.3-0.4 mm error"'),
+)
+SUB_MM = '"sub-millimeter steady-state accuracy"'
+TAU_FLOOR = 0.3  # [N] "all tendons satisfy the non-slack constraint tau >= 0.3 N"
+
+
+def _ours(score: Score, what: str) -> tuple[float, float]:
+    """(mean, p95) [mm] of the quantity a claim is about."""
+    st = score.deviation if what == 'steady-state deviation' else (score.edge_deviation
+                                                                 or score.deviation)
+    return st.mean, st.p95
+
+
+def _verdict(value: float, low: float, high: float) -> str:
+    if not math.isfinite(value):
+        return 'not converged'
+    if value < low:
+        return 'better'
+    if value <= high:
+        return 'as the paper'
+    return 'worse'
+
+
+def comparison_rows(scores: Mapping[str, Score]) -> list[tuple[str, ...]]:
+    """(path, quantity, paper, ours, verdict) rows."""
+    rows = []
+    for c in CLAIMS:
+        s = scores.get(c.path)
+        if s is None:
+            continue
+        mean, p95 = _ours(s, c.what)
+        rows.append((c.path, f'{c.what} [mm]', f'{c.low:g}-{c.high:g}',
+                     f'mean {mean:.3f}, p95 {p95:.3f}', _verdict(mean, c.low, c.high)))
+    for path, s in scores.items():
+        rows.append((path, 'steady-state error e [mm]', 'sub-mm (' + SUB_MM + ')',
+                     f'mean {s.error.mean:.3f}, max {s.error.max:.3f}',
+                     'as the paper' if s.error.mean < 1.0 else 'worse'))
+        tmin = min(s.tension_min)
+        rows.append((path, 'lowest tendon tension [N]', f'>= {TAU_FLOOR:g}',
+                     f'{tmin:.3f} ({s.tension_violations} steps outside bounds)',
+                     'as the paper' if tmin >= TAU_FLOOR - 1e-4 else 'worse'))
+    return rows
+
+
+def format_comparison(scores: Mapping[str, Score]) -> str:
+    rows = [('path', 'quantity', 'paper', 'this run', 'verdict')] + comparison_rows(scores)
+    widths = [max(len(r[i]) for r in rows) for i in range(5)]
+    lines = ['  '.join(v.ljust(w) for v, w in zip(r, widths)).rstrip() for r in rows]
+    lines.insert(1, '  '.join('-' * w for w in widths))
+    return '\n'.join(lines)
+
+
+def _in_process(cfg_over: dict) -> dict[str, Score]:
+    import time
+
+    from ..core.loop import run_closed_loop
+    from ..core.params import validate
+    from ..core.scoring import score_log
+
+    scores = {}
+    for path in SHAPES:
+        t0 = time.perf_counter()
+        log = run_closed_loop(validate({**cfg_over, 'path': path}))
+        scores[path] = score_log(log, rate=len(log) / (time.perf_counter() - t0))
+    return scores
+
+
+def _from_bags(bags: list[str]) -> dict[str, Score]:
+    from .runs import load_run
+
+    scores = {}
+    for b in bags:
+        run = load_run(b)
+        scores[str(run.cfg['path'])] = run.score
+    return scores
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(prog='paper_compare', description=__doc__.split('\n\n')[0],
+                                 formatter_class=argparse.RawDescriptionHelpFormatter,
+                                 epilog=__doc__.split('\n\n', 2)[-1])
+    ap.add_argument('--in-process', action='store_true', help='closed loop in one process')
+    ap.add_argument('--bags', nargs='+', help='score these recorded runs instead of running')
+    ap.add_argument('--plant', choices=('surrogate', 'mechanics'), default='surrogate')
+    ap.add_argument('--estimate-stiffness', action='store_true')
+    ap.add_argument('--tip-noise', type=float, default=0.0, help='tip noise sigma [m]')
+    ap.add_argument('--out', default='bags', help='bag directory (graph runs)')
+    a = ap.parse_args(argv)
+    over = {'plant': a.plant, 'estimate_stiffness': a.estimate_stiffness,
+            'tip_noise': a.tip_noise}
+    try:
+        if a.bags:
+            scores = _from_bags(a.bags)
+        elif a.in_process:
+            scores = _in_process(over)
+        else:
+            from ..bringup import run_paths
+            scores = run_paths(list(SHAPES), over, out_dir=a.out)
+    except Exception as e:  # noqa: BLE001 - one clear line for the user
+        print(f'paper_compare: {e}', file=sys.stderr)
+        return 1
+    print(format_table(scores))
+    print()
+    print(format_comparison(scores))
+    return 0
+
+
+if __name__ == '__main__':
+    sys.exit(main())
