@@ -1,0 +1,24 @@
+"""The docs generated from the tables are current (run tools/update_docs.py to fix)."""
+import importlib.util
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def _tool():
+    spec = importlib.util.spec_from_file_location('update_docs', ROOT / 'tools' / 'update_docs.py')
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    return mod
+
+
+def test_readme_parameter_table_is_current():
+    text = (ROOT / 'README.md').read_text()
+    assert _tool().readme_text(text) == text, 'run: python3 dev.py exec python tools/update_docs.py'
+    assert '`tau_max` | 3 | N |' in text
+
+
+def test_readme_commands_are_the_ci_ones():
+    text = (ROOT / 'README.md').read_text()
+    assert 'python3 dev.py run' in text and 'python3 dev.py test' in text
+    assert 'python3 dev.py test' in (ROOT / '.ci' / 'run').read_text()
