@@ -56,6 +56,7 @@ class Score:
     t_bb_min: float
     t_bb_max: float
     tension_violations: int               # steps with a tendon outside [tau_min, tau_max]
+    slack_steps: int                      # steps with a slack tendon (tension <= 0)
     status_counts: dict = field(default_factory=dict)   # StepCode name -> steps
     qp_time_median_ms: float = float('nan')
     qp_time_p99_ms: float = float('nan')
@@ -106,7 +107,8 @@ def score_run(x: np.ndarray, x_d: np.ndarray, path: ReferencePath, tau: np.ndarr
         tension_max=tuple(float(v) for v in (tt.max(axis=0) if len(tt) else [np.nan])),
         t_bb_min=float(t_bb.min()) if len(tt) else np.nan,
         t_bb_max=float(t_bb.max()) if len(tt) else np.nan,
-        tension_violations=viol, status_counts=counts,
+        tension_violations=viol, slack_steps=int(np.sum(np.any(tt <= 1e-9, axis=1))),
+        status_counts=counts,
         qp_time_median_ms=float(np.median(qt) * 1e3) if len(qt) else np.nan,
         qp_time_p99_ms=float(np.percentile(qt, 99) * 1e3) if len(qt) else np.nan,
         step_rate_hz=float(rate) if rate else np.nan,
@@ -142,6 +144,7 @@ def score_rows(s: Score) -> list[tuple[str, str]]:
         ('tendon R min / max [N]', f'{_fmt(s.tension_min[-1])} / {_fmt(s.tension_max[-1])}'),
         ('T_bb min / max [N]', f'{_fmt(s.t_bb_min)} / {_fmt(s.t_bb_max)}'),
         ('steps outside tension bounds', str(s.tension_violations)),
+        ('steps with a slack tendon', str(s.slack_steps)),
         ('QP status', ', '.join(f'{k.lower()} {v}' for k, v in s.status_counts.items()) or '-'),
         ('QP solve median / p99 [ms]', f'{_fmt(s.qp_time_median_ms, 4)} / '
                                        f'{_fmt(s.qp_time_p99_ms, 4)}'),
