@@ -43,6 +43,10 @@ DONE, HOLD = 2, 3
 PHASES = {'probe': PROBE, 'track': TRACK, 'done': DONE, 'hold': HOLD}
 PHASE_NAMES = {v: k for k, v in PHASES.items()}
 _NS = 1_000_000_000
+RUN_FIELDS = {'backbone_shape': ['header.*', 'poses[].pose.position.*'],
+              'reference_path': ['header.*', 'poses[].pose.position.*']}
+"""Numeric fields a run needs of the Path topics (orientations and per-pose stamps are
+not decoded: they would double the memory of a long run)."""
 
 
 class RunError(Exception):
@@ -242,7 +246,7 @@ def load_run(path: str | Path, name: str | None = None, *, warn: bool = True) ->
     wanted = [t.name for t in topic_table.TOPICS]
     with warnings.catch_warnings():
         warnings.simplefilter('ignore', bagio.BagWarning)
-        bag = bagio.load(path, topics=wanted, warn=False)
+        bag = bagio.load(path, topics=wanted, fields=RUN_FIELDS, warn=False)
     run = run_from_bag(bag, name=name)
     if warn:
         for msg in run.notes:
@@ -357,8 +361,12 @@ def run_from_bag(bag: bagio.Bag, name: str | None = None) -> Run:
     tau_pred = vec(ctrl, 'tau_pred', n_act)
     tau_pred = np.full((N, n_act), np.nan) if tau_pred is None else tau_pred
     qp_code = _status_codes(ctrl, ic)
-    qp_time = (np.full(N, np.nan) if ctrl is None or ctrl.value_float('solve_time') is None
-               else _take(ctrl.value_float('solve_time'), ic))
+    def scalar(series, key):
+        v = None if series is None else series.value_float(key)
+        return np.full(N, np.nan) if v is None else _take(v, idx_of(series))
+
+    qp_time = scalar(ctrl, 'solve_time')
+    step_time = scalar(ctrl, 'wall_time')
     J = vec(ctrl, 'J', m * n_act)
     if J is None or not np.isfinite(J).any():
         J2 = vec(est, 'J', m * n_act)
@@ -450,7 +458,7 @@ def run_from_bag(bag: bagio.Bag, name: str | None = None) -> Run:
 
     log = RunLog(cfg=cfg, path=path, t=rows / 1e9, k=k, phase=phase, x=x, x_true=x_true,
                  x_d=x_d, y=y, tau=tau, t_bb=t_bb, dy=dy, dx_cmd=dx_cmd, qp_code=qp_code,
-                 qp_time=qp_time, step_time=np.full(N, np.nan), tau_pred=tau_pred, J=J, K=K,
+                 qp_time=qp_time, step_time=step_time, tau_pred=tau_pred, J=J, K=K,
                  est_code=est_code, backbone=backbone,
                  probe_steps=int(np.sum(phase == PROBE)), reason=reason, wall_time=wall,
                  meta={'source': str(bag.path), 'run': meta, 'notes': notes,

@@ -1,0 +1,423 @@
+"""Figures of one run (the paper's figures 2-5 and the loop's internals), PNG and SVG.
+
+Every function takes a :class:`~continuum_control.analysis.runs.Run` or a bare
+:class:`~continuum_control.core.loop.RunLog` (in-process or from a bag: the same
+fields) and returns a :class:`Plot`: the matplotlib ``Figure`` and ``lines``, label ->
+(x, y) arrays exactly as drawn, so a caller (or a test) can check what was plotted. Each
+drawn series is a ``Line2D`` with that label (``ax.get_lines()``). Figures are built with
+the object API (``matplotlib.figure.Figure``, no pyplot state) and rendered by Agg.
+
+Units for people: positions and errors in mm, increments in mm/step, tensions in N,
+times in s, QP solve times in ms. Data stay SI in the RunLog.
+
+- :func:`tip_path`           fig. 2: tracked tip vs the reference, in the task plane;
+- :func:`tensions`           fig. 3: tendon tensions and T_bb over time, tau_min/tau_max;
+- :func:`error_vs_distance`  fig. 4: tracking error e_k and path deviation d_k against
+  the distance travelled along the reference (log scale, 2 mm convergence line);
+- :func:`backbone_snapshots` fig. 5: 3-D backbone centre lines (``backbone_shape``) at
+  several moments. The paper draws the reference "projected at a height of 150 mm";
+  here it is drawn where the tip must follow it: in the bending plane (y = 0) around the
+  home tip, i.e. at height z = L + x_ax (x = x_lat), L = ``backbone_length``;
+- :func:`jacobian`           the entries of the J used by the controller over time;
+- :func:`solver`             QP solve time and the controller / estimator status codes;
+- :func:`commands`           the commanded increments dy with their bounds.
+
+:func:`save_all` writes them all; :data:`FIGURES` lists them by name.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Callable, Iterable
+
+import numpy as np
+from matplotlib.figure import Figure
+
+from ..core.params import ACTUATOR_NAMES
+from ..core.status import EstimatorCode, StepCode
+
+MM = 1e3
+_COLORS = {'insertion': 'tab:green', 'tendon_left': 'tab:blue', 'tendon_right': 'tab:red',
+           't_bb': 'black'}
+
+
+@dataclass
+class Plot:
+    """One figure: ``name`` (file stem suffix), the ``Figure`` and the plotted series
+    (label -> (x, y), in the plotted units)."""
+
+    name: str
+    fig: Figure
+    lines: dict[str, tuple[np.ndarray, np.ndarray]] = field(default_factory=dict)
+    caption: str = ''
+
+    def save(self, stem: Path | str, formats: Iterable[str] = ('png', 'svg'),
+             dpi: int = 110) -> list[Path]:
+        """Write ``<stem>.<fmt>`` for each format; returns the paths."""
+        out = []
+        for fmt in formats:
+            p = Path(f'{stem}.{fmt}')
+            p.parent.mkdir(parents=True, exist_ok=True)
+            self.fig.savefig(p, format=fmt, dpi=dpi)
+            out.append(p)
+        return out
+
+
+def _log(run):
+    return getattr(run, 'log', run)
+
+
+def _title(run, what: str) -> str:
+    name = getattr(run, 'name', None)
+    log = _log(run)
+    shape = getattr(log.path, 'shape', '')
+    return f'{what} - {name} ({shape})' if name else f'{what} ({shape})'
+
+
+def _line(ax, lines: dict, label: str, x: np.ndarray, y: np.ndarray, **kw):
+    x = np.asarray(x, dtype=float)
+    y = np.asarray(y, dtype=float)
+    ax.plot(x, y, label=label, **kw)
+    lines[label] = (x, y)
+
+
+def _tracking(log) -> np.ndarray:
+    return np.asarray(log.phase) == 1
+
+
+def _shade_probe(ax, log) -> None:
+    probe = np.asarray(log.phase) == 0
+    if probe.any():
+        t = np.asarray(log.t)
+        ax.axvspan(float(t[probe][0]), float(t[probe][-1]), color='0.9', zorder=0,
+                   label='_probe')
+
+
+# --------------------------------------------------------------------------------------
+# paper figures
+# --------------------------------------------------------------------------------------
+
+def tip_path(run) -> Plot:
+    """Fig. 2: tracked tip (every row, probe included) and the reference path [mm].
+
+    Lines: ``reference`` (the closed polyline), ``tracked tip`` (measured x),
+    ``true tip`` (ground truth, when recorded and different from the measurement).
+    """
+    log = _log(run)
+    fig = Figure(figsize=(6.0, 6.0), layout='constrained')
+    ax = fig.add_subplot()
+    lines: dict = {}
+    poly = np.asarray(log.path.polyline)
+    _line(ax, lines, 'reference', poly[:, 0] * MM, poly[:, 1] * MM, color='0.4', ls='--',
+          lw=1.2)
+    x = np.asarray(log.x, dtype=float)
+    _line(ax, lines, 'tracked tip', x[:, 0] * MM, x[:, 1] * MM, color='tab:blue', lw=0.9)
+    xt = np.asarray(log.x_true, dtype=float)
+    if np.isfinite(xt).any() and not np.array_equal(xt, x, equal_nan=True):
+        _line(ax, lines, 'true tip', xt[:, 0] * MM, xt[:, 1] * MM, color='tab:orange',
+              lw=0.6, alpha=0.8)
+    if len(log.path.vertices):
+        v = np.asarray(log.path.vertices) * MM
+        ax.plot(v[:, 0], v[:, 1], 'k^', ms=5, label='_vertices')
+    good = np.isfinite(x).all(axis=1)
+    if good.any():
+        s = x[good][0] * MM
+        ax.plot([s[0]], [s[1]], 'o', color='tab:green', ms=6, label='_start')
+    ax.set_aspect('equal', adjustable='datalim')
+    ax.set_xlabel('x_lat [mm]')
+    ax.set_ylabel('x_ax [mm]')
+    ax.grid(True, lw=0.3)
+    ax.legend(loc='upper right', fontsize=8)
+    ax.set_title(_title(run, 'Tip path'), fontsize=10)
+    return Plot('tip_path', fig, lines, 'tracked vs reference tip path (paper fig. 2)')
+
+
+def tensions(run) -> Plot:
+    """Fig. 3: tendon tensions tau_l, tau_r and the backbone load T_bb [N] against time
+    [s], with tau_min and tau_max (the probe is shaded).
+
+    Lines: ``tendon_left``, ``tendon_right``, ``T_bb``, ``tau_min``, ``tau_max``.
+    """
+    log = _log(run)
+    cfg = log.cfg
+    fig = Figure(figsize=(8.0, 4.0), layout='constrained')
+    ax = fig.add_subplot()
+    lines: dict = {}
+    t = np.asarray(log.t, dtype=float)
+    tau = np.asarray(log.tau, dtype=float)
+    for i, name in enumerate(ACTUATOR_NAMES):
+        if i == 0 or i >= tau.shape[1]:
+            continue
+        _line(ax, lines, name, t, tau[:, i], color=_COLORS[name], lw=0.9)
+    _line(ax, lines, 'T_bb', t, np.asarray(log.t_bb, dtype=float), color='black', lw=1.0,
+          ls='-.')
+    lo, hi = float(cfg['tau_min']), float(cfg['tau_max'])
+    t_ends = np.array([t[0], t[-1]]) if len(t) else np.zeros(2)
+    _line(ax, lines, 'tau_min', t_ends, np.array([lo, lo]), color='tab:purple', ls=':',
+          lw=1.2)
+    _line(ax, lines, 'tau_max', t_ends, np.array([hi, hi]), color='tab:purple', ls='--',
+          lw=1.2)
+    _shade_probe(ax, log)
+    ax.set_xlabel('time [s]')
+    ax.set_ylabel('tension [N]')
+    ax.grid(True, lw=0.3)
+    ax.legend(loc='upper right', fontsize=8, ncols=3)
+    ax.set_title(_title(run, 'Tendon tensions and backbone load'), fontsize=10)
+    return Plot('tensions', fig, lines, 'tendon tensions and T_bb over time (paper fig. 3)')
+
+
+def distance_travelled(log) -> np.ndarray:
+    """(T,) distance [m] travelled along the reference at each tracking row: cumulative
+    length of the recorded reference x_d (0 at the first tracking row)."""
+    xd = np.asarray(log.x_d, dtype=float)[_tracking(log)]
+    if len(xd) == 0:
+        return np.zeros(0)
+    step = np.linalg.norm(np.diff(xd, axis=0), axis=1)
+    return np.concatenate([[0.0], np.cumsum(np.nan_to_num(step))])
+
+
+def error_vs_distance(run) -> Plot:
+    """Fig. 4: tracking error e_k = ||x_k - x_d(k)|| and path deviation d_k [mm] against
+    the distance travelled along the reference [mm] (tracking rows, log scale).
+
+    Lines: ``tracking error``, ``path deviation``, ``2 mm``.
+    """
+    log = _log(run)
+    m = _tracking(log)
+    x = np.asarray(log.x, dtype=float)[m]
+    xd = np.asarray(log.x_d, dtype=float)[m]
+    s = distance_travelled(log) * MM
+    e = np.linalg.norm(x - xd, axis=1) * MM
+    d = np.asarray(log.path.deviation(x)) * MM if len(x) else np.zeros(0)
+    fig = Figure(figsize=(8.0, 4.0), layout='constrained')
+    ax = fig.add_subplot()
+    lines: dict = {}
+    _line(ax, lines, 'tracking error', s, e, color='tab:blue', lw=0.9)
+    _line(ax, lines, 'path deviation', s, d, color='tab:orange', lw=0.8, alpha=0.9)
+    if len(s):
+        _line(ax, lines, '2 mm', np.array([s[0], s[-1]]), np.array([2.0, 2.0]), color='0.3',
+              ls=':', lw=1.0)
+    lap = float(getattr(log.path, 'length', 0.0)) * MM
+    if lap > 0 and len(s) and s[-1] > lap:
+        for j in range(1, int(s[-1] // lap) + 1):
+            ax.axvline(j * lap, color='0.8', lw=0.6, zorder=0)
+    positive = np.concatenate([e[e > 0], d[d > 0]])
+    if len(positive):
+        ax.set_yscale('log')
+        ax.set_ylim(max(float(np.nanmin(positive)) * 0.5, 1e-4),
+                    float(np.nanmax(positive)) * 2.0)
+    ax.set_xlabel('distance along the reference [mm]')
+    ax.set_ylabel('error [mm]')
+    ax.grid(True, which='both', lw=0.3)
+    ax.legend(loc='upper right', fontsize=8)
+    ax.set_title(_title(run, 'Tracking error vs distance'), fontsize=10)
+    return Plot('error_vs_distance', fig, lines,
+                'tracking error and path deviation vs distance travelled (paper fig. 4)')
+
+
+def snapshot_rows(log, n: int = 6) -> np.ndarray:
+    """Row indices of ``n`` moments: the first probe row, then evenly over tracking."""
+    rows = np.flatnonzero(_tracking(log))
+    if len(rows) == 0:
+        rows = np.arange(len(log))
+    if len(rows) == 0:
+        return np.zeros(0, dtype=int)
+    pick = np.unique(np.rint(np.linspace(0, len(rows) - 1, max(n - 1, 1))).astype(int))
+    out = np.concatenate([[0], rows[pick]])
+    return np.unique(out)
+
+
+def backbone_snapshots(run, n: int = 6) -> Plot:
+    """Fig. 5: backbone centre lines [mm] at ``n`` moments, in 3-D (frame base: x lateral,
+    y out of the bending plane, z along the straight backbone), the base at the origin.
+
+    The reference is drawn in the bending plane where the tip must follow it: (x_lat, 0,
+    L + x_ax) (the paper projects it at 150 mm; here it sits at its true height about the
+    home tip z = L). Lines: ``backbone t=<t>s`` per snapshot, ``reference``, ``tip``.
+    """
+    from mpl_toolkits.mplot3d import Axes3D  # noqa: F401 - registers the 3-D projection
+
+    log = _log(run)
+    L = float(log.cfg['backbone_length'])
+    fig = Figure(figsize=(7.0, 6.5), layout='constrained')
+    ax = fig.add_subplot(projection='3d')
+    lines: dict = {}
+    bb = getattr(log, 'backbone', None)
+    poly = np.asarray(log.path.polyline)
+    ref = np.column_stack([poly[:, 0], np.zeros(len(poly)), L + poly[:, 1]]) * MM
+    ax.plot(ref[:, 0], ref[:, 1], ref[:, 2], color='0.4', ls='--', lw=1.0, label='reference')
+    lines['reference'] = (ref[:, 0], ref[:, 2])
+    x = np.asarray(log.x, dtype=float)
+    good = np.isfinite(x).all(axis=1)
+    tip = np.column_stack([x[good, 0], np.zeros(good.sum()), L + x[good, 1]]) * MM
+    ax.plot(tip[:, 0], tip[:, 1], tip[:, 2], color='tab:blue', lw=0.5, alpha=0.6,
+            label='tip')
+    lines['tip'] = (tip[:, 0], tip[:, 2])
+    if bb is None or not np.isfinite(bb).any():
+        ax.text2D(0.05, 0.92, 'no backbone_shape recorded', transform=ax.transAxes)
+    else:
+        rows = [r for r in snapshot_rows(log, n) if np.isfinite(bb[r]).all()]
+        cmap = __import__('matplotlib').colormaps['viridis']
+        t = np.asarray(log.t, dtype=float)
+        for j, r in enumerate(rows):
+            p = np.asarray(bb[r], dtype=float) * MM
+            label = f'backbone t={t[r]:.2f}s'
+            ax.plot(p[:, 0], p[:, 1], p[:, 2], color=cmap(j / max(len(rows) - 1, 1)),
+                    lw=2.0, label=label)
+            ax.plot([p[-1, 0]], [p[-1, 1]], [p[-1, 2]], 'o', ms=3,
+                    color=cmap(j / max(len(rows) - 1, 1)), label='_tip')
+            lines[label] = (p[:, 0], p[:, 2])
+    ax.plot([0.0], [0.0], [0.0], 'ks', ms=6, label='_base')
+    ax.set_xlabel('x (lateral) [mm]')
+    ax.set_ylabel('y [mm]')
+    ax.set_zlabel('z (axial) [mm]')
+    span = max(float(np.nanmax(np.abs(ref[:, 0]))) if len(ref) else 0.0, 50.0)
+    ax.set_ylim(-span, span)
+    ax.view_init(elev=18, azim=-60)
+    ax.legend(loc='upper left', fontsize=7)
+    ax.set_title(_title(run, 'Backbone snapshots') +
+                 f'\nreference in the bending plane at z = L + x_ax (L = {L * MM:.0f} mm)',
+                 fontsize=9)
+    return Plot('backbone', fig, lines, 'backbone snapshots in 3-D (paper fig. 5)')
+
+
+# --------------------------------------------------------------------------------------
+# internals
+# --------------------------------------------------------------------------------------
+
+def jacobian(run) -> Plot:
+    """Entries of the Jacobian the controller used [m/m] over time [s]: one panel per task
+    row (x_lat, x_ax), one line per actuator (label ``J[r,c] <actuator>``)."""
+    log = _log(run)
+    J = np.asarray(log.J, dtype=float)
+    t = np.asarray(log.t, dtype=float)
+    fig = Figure(figsize=(8.0, 5.0), layout='constrained')
+    axes = fig.subplots(J.shape[1] if J.ndim == 3 else 1, 1, sharex=True, squeeze=False)
+    lines: dict = {}
+    for r in range(J.shape[1]):
+        ax = axes[r, 0]
+        for c in range(J.shape[2]):
+            name = ACTUATOR_NAMES[c] if c < len(ACTUATOR_NAMES) else str(c)
+            _line(ax, lines, f'J[{r},{c}] {name}', t, J[:, r, c],
+                  color=_COLORS.get(name, None), lw=0.9)
+        _shade_probe(ax, log)
+        ax.set_ylabel(f'd {("x_lat", "x_ax")[r] if r < 2 else r} / dy [m/m]')
+        ax.grid(True, lw=0.3)
+        ax.legend(loc='upper right', fontsize=7, ncols=3)
+    axes[-1, 0].set_xlabel('time [s]')
+    axes[0, 0].set_title(_title(run, 'Jacobian used by the controller'), fontsize=10)
+    return Plot('jacobian', fig, lines, 'Jacobian entries over time')
+
+
+def _code_axis(ax, enum) -> None:
+    ticks = [int(c) for c in enum]
+    ax.set_yticks(ticks)
+    ax.set_yticklabels([c.name.lower() for c in enum], fontsize=6)
+
+
+def solver(run) -> Plot:
+    """QP solve time [ms] and the status codes over time [s]: controller StepCode and
+    estimator EstimatorCode. Lines: ``solve time``, ``step code``, ``estimator code``."""
+    log = _log(run)
+    t = np.asarray(log.t, dtype=float)
+    fig = Figure(figsize=(8.0, 6.5), layout='constrained')
+    a0, a1, a2 = fig.subplots(3, 1, sharex=True, height_ratios=(2, 1.3, 1.3))
+    lines: dict = {}
+    qt = np.asarray(log.qp_time, dtype=float) * MM
+    # one dot per step: rasterised inside the SVG (60 000 vector markers would weigh MBs)
+    _line(a0, lines, 'solve time', t, qt, color='tab:blue', lw=0.6, marker='.', ms=1.5,
+          ls='none', rasterized=True)
+    a0.set_ylabel('QP solve [ms]')
+    if np.isfinite(qt).any() and (qt[np.isfinite(qt)] > 0).any():
+        a0.set_yscale('log')
+    a0.grid(True, which='both', lw=0.3)
+    _line(a1, lines, 'step code', t, np.asarray(log.qp_code, dtype=float),
+          color='tab:red', lw=0.8, drawstyle='steps-post')
+    _code_axis(a1, StepCode)
+    a1.set_ylim(-0.5, max(StepCode) + 0.5)
+    a1.grid(True, lw=0.3)
+    _line(a2, lines, 'estimator code', t, np.asarray(log.est_code, dtype=float),
+          color='tab:green', lw=0.8, drawstyle='steps-post')
+    _code_axis(a2, EstimatorCode)
+    a2.set_ylim(-0.5, max(EstimatorCode) + 0.5)
+    a2.grid(True, lw=0.3)
+    a2.set_xlabel('time [s]')
+    a0.set_title(_title(run, 'QP solve time and status codes'), fontsize=10)
+    return Plot('solver', fig, lines, 'QP solve time and status codes')
+
+
+def commands(run) -> Plot:
+    """Commanded increments dy [mm/step] per actuator over time [s], with dy_min/dy_max
+    (per actuator, dotted). Lines: the actuator names, ``dy_max <name>``, ``dy_min <name>``."""
+    log = _log(run)
+    cfg = log.cfg
+    t = np.asarray(log.t, dtype=float)
+    dy = np.asarray(log.dy, dtype=float) * MM
+    n = dy.shape[1]
+    fig = Figure(figsize=(8.0, 6.0), layout='constrained')
+    axes = fig.subplots(n, 1, sharex=True, squeeze=False)
+    lines: dict = {}
+    t_ends = np.array([t[0], t[-1]]) if len(t) else np.zeros(2)
+    hi = np.asarray(cfg['dy_max'], dtype=float) * MM
+    lo = np.asarray(cfg['dy_min'], dtype=float) * MM
+    for i in range(n):
+        ax = axes[i, 0]
+        name = ACTUATOR_NAMES[i] if i < len(ACTUATOR_NAMES) else str(i)
+        _line(ax, lines, name, t, dy[:, i], color=_COLORS.get(name), lw=0.7)
+        _line(ax, lines, f'dy_max {name}', t_ends, np.array([hi[i], hi[i]]), color='0.4',
+              ls=':', lw=1.0)
+        _line(ax, lines, f'dy_min {name}', t_ends, np.array([lo[i], lo[i]]), color='0.4',
+              ls=':', lw=1.0)
+        _shade_probe(ax, log)
+        ax.set_ylabel(f'{name}\n[mm/step]', fontsize=8)
+        ax.grid(True, lw=0.3)
+    axes[-1, 0].set_xlabel('time [s]')
+    axes[0, 0].set_title(_title(run, 'Commanded increments dy'), fontsize=10)
+    return Plot('commands', fig, lines, 'commanded actuator increments')
+
+
+FIGURES: dict[str, Callable] = {
+    'tip_path': tip_path,
+    'tensions': tensions,
+    'error_vs_distance': error_vs_distance,
+    'backbone': backbone_snapshots,
+    'jacobian': jacobian,
+    'solver': solver,
+    'commands': commands,
+}
+"""Figure name -> function, in the order of the report."""
+
+
+def make_all(run, names: Iterable[str] | None = None) -> list[Plot]:
+    """Every figure (or the named ones) of a run."""
+    names = list(FIGURES) if names is None else list(names)
+    unknown = [n for n in names if n not in FIGURES]
+    if unknown:
+        raise ValueError(f'unknown figure(s) {", ".join(unknown)}: choose from '
+                         f'{", ".join(FIGURES)}')
+    return [FIGURES[n](run) for n in names]
+
+
+def save_all(run, out_dir: str | Path, formats: Iterable[str] = ('png', 'svg'),
+             names: Iterable[str] | None = None, dpi: int = 110,
+             prefix: str | None = None) -> list[Path]:
+    """Write every figure of a run as ``<out_dir>/<prefix>_<figure>.<fmt>``.
+
+    prefix defaults to the run's name. Each figure is released after it is written.
+    Returns the files written.
+    """
+    out_dir = Path(out_dir)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    prefix = prefix or getattr(run, 'name', None) or 'run'
+    written: list[Path] = []
+    names = list(FIGURES) if names is None else list(names)
+    for name in names:
+        plot = FIGURES[name](run)
+        written += plot.save(out_dir / f'{_safe(prefix)}_{plot.name}', formats, dpi)
+        plot.fig.clear()
+        del plot
+    return written
+
+
+def _safe(name: str) -> str:
+    return ''.join(c if c.isalnum() or c in '-_.' else '_' for c in str(name))
