@@ -1,0 +1,151 @@
+"""Command ``analyze``: score recorded runs from their bags (no ROS install needed).
+
+    analyze BAG... [--figures DIR] [--formats png,svg] [--json]
+    analyze info BAG...
+
+``analyze BAG...`` loads each bag (a rosbag2 directory, or a bare ``.mcap``), takes the
+run's parameters from its ``run_config``, scores the tracking phase with
+``core.scoring`` and prints one score table per bag (then all runs side by side when
+there are several), with what was missing or degraded. ``--figures DIR`` also writes
+every figure of each run into DIR (``<run>_<figure>.png`` / ``.svg``). ``--json`` prints
+one JSON document instead: a list of runs with their scores (NaN as null).
+
+``analyze info BAG...`` prints the topics, types and message counts of each bag and the
+topics of the topic table it lacks, without decoding the messages.
+
+Exit status: 0; 1 when a path is not a readable bag (the one-line reason goes to stderr);
+2 for a usage error.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import sys
+import warnings
+from pathlib import Path
+from typing import Any, Sequence
+
+from . import bagio
+
+
+def _jsonable(v: Any) -> Any:
+    if isinstance(v, float):
+        return v if math.isfinite(v) else None
+    if isinstance(v, dict):
+        return {str(k): _jsonable(x) for k, x in v.items()}
+    if isinstance(v, (list, tuple)):
+        return [_jsonable(x) for x in v]
+    if hasattr(v, 'item') and callable(v.item):  # numpy scalars
+        return _jsonable(v.item())
+    return v
+
+
+def run_summary(run) -> dict:
+    """One run as plain data: name, source, score (``Score.as_dict``), missing topics,
+    notes, truncated."""
+    info = getattr(run, 'info', None)
+    return _jsonable({
+        'name': run.name,
+        'source': str(run.source) if run.source is not None else None,
+        'path': run.log.path.shape,
+        'rows': len(run.log),
+        'score': run.score.as_dict(),
+        'missing': list(run.missing),
+        'notes': list(run.notes),
+        'truncated': bool(getattr(info, 'truncated', False)),
+        'run': run.meta.get('run', {}) if isinstance(run.meta.get('run'), dict) else {},
+    })
+
+
+def _parser() -> argparse.ArgumentParser:
+    ap = argparse.ArgumentParser(
+        prog='analyze', description='Score recorded runs (bags) and draw their figures. '
+        '"analyze info BAG..." lists what a bag holds.')
+    ap.add_argument('bags', nargs='+', metavar='BAG', help='rosbag2 directory or .mcap file')
+    ap.add_argument('--figures', type=Path, metavar='DIR',
+                    help='write every figure of each run into DIR')
+    ap.add_argument('--formats', default='png,svg',
+                    help='figure formats, comma-separated (default: png,svg)')
+    ap.add_argument('--json', action='store_true', help='print the scores as JSON')
+    return ap
+
+
+def _info_main(paths: Sequence[str]) -> int:
+    if not paths:
+        print('usage: analyze info BAG...', file=sys.stderr)
+        return 2
+    status = 0
+    for i, p in enumerate(paths):
+        try:
+            info = bagio.inspect(p)
+        except bagio.BagError as exc:
+            print(f'analyze: {exc}', file=sys.stderr)
+            status = 1
+            continue
+        if i:
+            print()
+        print(info.format())
+    return status
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Entry point of ``analyze``; returns the exit status (the console script exits with
+    it)."""
+    argv = list(sys.argv[1:] if argv is None else argv)
+    if argv and argv[0] == 'info' and not Path('info').exists():
+        return _info_main(argv[1:])
+    args = _parser().parse_args(argv)
+    formats = tuple(f.strip().lower() for f in args.formats.split(',') if f.strip())
+    bad = [f for f in formats if f not in ('png', 'svg', 'pdf')]
+    if bad:
+        print(f'analyze: --formats {",".join(bad)}: choose png, svg or pdf', file=sys.stderr)
+        return 2
+
+    from ..core.scoring import format_table
+    from . import runs
+
+    status = 0
+    loaded = []
+    for p in args.bags:
+        try:
+            with warnings.catch_warnings():
+                warnings.simplefilter('ignore', bagio.BagWarning)
+                run = runs.load_run(p, warn=False)
+        except (bagio.BagError, runs.RunError) as exc:
+            print(f'analyze: {exc}', file=sys.stderr)
+            status = 1
+            continue
+        loaded.append(run)
+        if args.figures is not None:
+            files = _figures(run, args.figures, formats)
+            if not args.json:
+                print(f'{run.name}: {len(files)} figure files in {args.figures}')
+        if not args.json:
+            print(f'== {run.name}  ({run.source})')
+            for note in run.notes:
+                print(f'note: {note}')
+            print(format_table({run.name: run.score}))
+            print()
+    if args.json:
+        print(json.dumps([run_summary(r) for r in loaded], indent=2))
+    elif len(loaded) > 1:
+        print('== all runs')
+        print(format_table({_unique(r.name, i, loaded): r.score
+                            for i, r in enumerate(loaded)}))
+    return status
+
+
+def _unique(name: str, i: int, runs_: list) -> str:
+    names = [r.name for r in runs_]
+    return name if names.count(name) == 1 else f'{name}#{i + 1}'
+
+
+def _figures(run, out: Path, formats: tuple[str, ...]) -> list[Path]:
+    from . import figures
+
+    return figures.save_all(run, out, formats=formats)
+
+
+if __name__ == '__main__':  # pragma: no cover
+    sys.exit(main())

@@ -1,0 +1,195 @@
+"""Command ``report``: one HTML page for one or more recorded runs.
+
+    report BAG... [-o report.html] [--assets] [--dpi 110] [--title TEXT]
+
+The page has the score table of every run side by side (``core.scoring.score_rows``),
+then one section per run: where it came from, its run metadata, what was missing or
+degraded, and every figure of :mod:`.figures`. By default the page is self-contained:
+the figures are PNG images embedded as data URIs. With ``--assets`` the figures are
+written as PNG and SVG files into ``<report stem>_files/`` next to the page, which
+links to them (the page shows the PNG, the SVG is one click away).
+
+Exit status: 0; 1 when a path is not a readable bag (the others are still reported);
+2 for a usage error.
+"""
+from __future__ import annotations
+
+import argparse
+import base64
+import html
+import io
+import sys
+import time
+import warnings
+from pathlib import Path
+from typing import Iterable, Sequence
+
+from . import bagio
+
+_CSS = """
+body { font-family: system-ui, sans-serif; margin: 1.5em; color: #222; max-width: 1400px; }
+h1 { font-size: 1.5em; } h2 { font-size: 1.2em; margin-top: 2em; border-bottom: 1px solid #ccc; }
+table.scores { border-collapse: collapse; font-size: 0.9em; }
+table.scores th, table.scores td { border: 1px solid #ccc; padding: 3px 8px; text-align: left; }
+table.scores th { background: #f0f0f0; }
+table.scores td.metric { color: #555; }
+.notes { font-size: 0.9em; color: #8a4b00; }
+.meta { font-size: 0.85em; color: #555; }
+figure { display: inline-block; margin: 0.5em; vertical-align: top; }
+figure img { max-width: 680px; border: 1px solid #ddd; }
+figcaption { font-size: 0.85em; color: #555; }
+"""
+
+
+def score_table_html(runs_: Sequence) -> str:
+    """The score table of the runs side by side, as an HTML ``<table class="scores">``
+    (one column per run, one row per metric of ``core.scoring.score_rows``)."""
+    from ..core.scoring import score_rows
+
+    names = _unique_names(runs_)
+    cols = [dict(score_rows(r.score)) for r in runs_]
+    labels: list[str] = []
+    for r in runs_:
+        for lab, _ in score_rows(r.score):
+            if lab not in labels:
+                labels.append(lab)
+    out = ['<table class="scores">', '<tr><th>metric</th>' +
+           ''.join(f'<th>{html.escape(n)}</th>' for n in names) + '</tr>']
+    for lab in labels:
+        out.append(f'<tr><td class="metric">{html.escape(lab)}</td>' +
+                   ''.join(f'<td>{html.escape(c.get(lab, "-"))}</td>' for c in cols) +
+                   '</tr>')
+    out.append('</table>')
+    return '\n'.join(out)
+
+
+def _unique_names(runs_: Sequence) -> list[str]:
+    names = [r.name for r in runs_]
+    return [n if names.count(n) == 1 else f'{n}#{i + 1}' for i, n in enumerate(names)]
+
+
+def _png_data_uri(plot, dpi: int) -> str:
+    buf = io.BytesIO()
+    plot.fig.savefig(buf, format='png', dpi=dpi)
+    return 'data:image/png;base64,' + base64.b64encode(buf.getvalue()).decode('ascii')
+
+
+def run_section_html(run, label: str, *, assets: Path | None = None,
+                     rel: str = '', dpi: int = 110) -> str:
+    """One run's section: source, metadata, notes, and its figures (embedded PNGs, or
+    PNG + SVG files in ``assets`` referenced as ``rel/<file>``)."""
+    from . import figures
+
+    parts = [f'<h2 id="{html.escape(_anchor(label))}">{html.escape(label)}</h2>']
+    src = getattr(run, 'source', None)
+    meta = run.meta.get('run', {}) if isinstance(run.meta.get('run'), dict) else {}
+    facts = [f'source: {src}' if src is not None else 'in-process run',
+             f'path: {run.log.path.shape}', f'rows: {len(run.log)}',
+             f'probe steps: {run.log.probe_steps}']
+    for key in ('name', 'start_time', 'package_version', 'ros_distro', 'host'):
+        if key in meta:
+            facts.append(f'{key}: {meta[key]}')
+    parts.append('<p class="meta">' + ' &middot; '.join(html.escape(str(f)) for f in facts)
+                 + '</p>')
+    if run.notes:
+        parts.append('<ul class="notes">' + ''.join(f'<li>{html.escape(n)}</li>'
+                                                    for n in run.notes) + '</ul>')
+    for name, fn in figures.FIGURES.items():
+        plot = fn(run)
+        caption = html.escape(plot.caption or name)
+        if assets is None:
+            img = f'<img alt="{caption}" src="{_png_data_uri(plot, dpi)}">'
+        else:
+            stem = assets / f'{figures._safe(label)}_{plot.name}'
+            plot.save(stem, ('png', 'svg'), dpi)
+            base = f'{rel}/{stem.name}'
+            img = (f'<a href="{html.escape(base)}.svg"><img alt="{caption}" '
+                   f'src="{html.escape(base)}.png"></a>')
+        parts.append(f'<figure>{img}<figcaption>{caption}</figcaption></figure>')
+        plot.fig.clear()
+    return '\n'.join(parts)
+
+
+def _anchor(label: str) -> str:
+    return 'run-' + ''.join(c if c.isalnum() else '-' for c in label)
+
+
+def render(runs_: Sequence, *, title: str = 'continuum_control runs',
+           assets: Path | None = None, rel: str = '', dpi: int = 110,
+           failures: Iterable[str] = ()) -> str:
+    """The whole HTML page for some :class:`~.runs.Run` objects (see the module doc)."""
+    labels = _unique_names(runs_)
+    body = [f'<h1>{html.escape(title)}</h1>',
+            f'<p class="meta">generated {time.strftime("%Y-%m-%d %H:%M:%S")} &middot; '
+            f'{len(runs_)} run(s). Scores: spec section 7 (tracking phase; distances in mm, '
+            'convergence = first step with e &lt; 2 mm).</p>']
+    fails = list(failures)
+    if fails:
+        body.append('<ul class="notes">' + ''.join(f'<li>not loaded: {html.escape(f)}</li>'
+                                                   for f in fails) + '</ul>')
+    if runs_:
+        body.append('<p>' + ' &middot; '.join(
+            f'<a href="#{html.escape(_anchor(lab))}">{html.escape(lab)}</a>' for lab in labels)
+            + '</p>')
+        body.append(score_table_html(runs_))
+    for run, lab in zip(runs_, labels):
+        body.append(run_section_html(run, lab, assets=assets, rel=rel, dpi=dpi))
+    return ('<!DOCTYPE html>\n<html lang="en"><head><meta charset="utf-8">'
+            f'<title>{html.escape(title)}</title><style>{_CSS}</style></head>\n<body>\n'
+            + '\n'.join(body) + '\n</body></html>\n')
+
+
+def write_report(bags: Sequence[str | Path], out: str | Path = 'report.html', *,
+                 assets: bool = False, dpi: int = 110, title: str | None = None
+                 ) -> tuple[Path, list[str]]:
+    """Load each bag, write the report; returns (page path, one-line failures)."""
+    from . import runs
+
+    out = Path(out)
+    loaded, failures = [], []
+    for b in bags:
+        try:
+            with warnings.catch_warnings():
+                warnings.simplefilter('ignore', bagio.BagWarning)
+                loaded.append(runs.load_run(b, warn=False))
+        except (bagio.BagError, runs.RunError) as exc:
+            failures.append(str(exc))
+    asset_dir = None
+    rel = ''
+    if assets:
+        asset_dir = out.parent / f'{out.stem}_files'
+        asset_dir.mkdir(parents=True, exist_ok=True)
+        rel = asset_dir.name
+    out.parent.mkdir(parents=True, exist_ok=True)
+    page = render(loaded, title=title or 'continuum_control runs', assets=asset_dir, rel=rel,
+                  dpi=dpi, failures=failures)
+    out.write_text(page, encoding='utf-8')
+    return out, failures
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Entry point of ``report``; returns the exit status."""
+    ap = argparse.ArgumentParser(prog='report', description='One HTML page with the scores '
+                                 'and figures of one or more recorded runs.')
+    ap.add_argument('bags', nargs='+', metavar='BAG', help='rosbag2 directory or .mcap file')
+    ap.add_argument('-o', '--output', type=Path, default=Path('report.html'),
+                    help='the HTML page to write (default: report.html)')
+    ap.add_argument('--assets', action='store_true',
+                    help='write PNG + SVG files next to the page instead of embedding PNGs')
+    ap.add_argument('--dpi', type=int, default=110, help='PNG resolution (default: 110)')
+    ap.add_argument('--title', default=None, help='page title')
+    args = ap.parse_args(list(sys.argv[1:] if argv is None else argv))
+    if not 20 <= args.dpi <= 600:
+        print('report: --dpi must be in [20, 600]', file=sys.stderr)
+        return 2
+    out, failures = write_report(args.bags, args.output, assets=args.assets, dpi=args.dpi,
+                                 title=args.title)
+    for f in failures:
+        print(f'report: {f}', file=sys.stderr)
+    n = len(args.bags) - len(failures)
+    print(f'{out}: {n} run(s)' + (f', {len(failures)} not loaded' if failures else ''))
+    return 1 if failures else 0
+
+
+if __name__ == '__main__':  # pragma: no cover
+    sys.exit(main())
