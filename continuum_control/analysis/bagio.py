@@ -1181,6 +1181,81 @@ def _scan_chunk_indexed(content: bytes, index: list[tuple[int, np.ndarray]],
     return True
 
 
+def _records(fpath: Path):
+    """Top-level events of one MCAP file, in file order, up to a cut.
+
+    Yields ('chunk', content, partial, index), ('message', body), ('schema', body),
+    ('channel', body), then exactly one of ('footer',) or ('cut', where). ``index`` lists
+    the chunk's MessageIndex records as (channel id, (k, 2) uint64 [log_time, offset]).
+    """
+    size = fpath.stat().st_size
+    with open(fpath, 'rb') as f:
+        if f.read(8) != MCAP_MAGIC:
+            raise BagError(f'{fpath}: not an MCAP file')
+        pending: list = []  # [content, partial, index] of the last chunk, until its indexes
+        while True:
+            head = f.read(9)
+            if len(head) < 9:
+                if pending:
+                    yield ('chunk', *pending)
+                yield ('cut', f'a record header at byte {f.tell() - len(head)}'
+                       if head else 'the end of the file')
+                return
+            op, ln = _HDR.unpack(head)
+            at = f.tell()
+            if op == 0x07 and pending:
+                body = f.read(ln)
+                if len(body) == ln and ln >= 6:
+                    (rl,) = struct.unpack_from('<I', body, 2)
+                    if 6 + rl <= ln and rl % 16 == 0:
+                        (cid,) = struct.unpack_from('<H', body, 0)
+                        pending[2].append((cid, np.frombuffer(body, dtype='<u8', count=rl // 8,
+                                                              offset=6).reshape(-1, 2)))
+                continue
+            if pending:
+                yield ('chunk', *pending)
+                pending = []
+            if op not in (0x02, 0x03, 0x04, 0x05, 0x06):
+                if at + ln > size:
+                    yield ('cut', f'a record at byte {at - 9}')
+                    return
+                f.seek(ln, 1)
+                continue
+            if ln > size:
+                yield ('cut', f'a record at byte {at - 9} (bad length)')
+                return
+            body = f.read(ln)
+            short = len(body) < ln
+            if op == 0x06:
+                try:
+                    (clen,) = struct.unpack_from('<I', body, 28)
+                    comp = body[32:32 + clen].decode('ascii', 'replace')
+                    (rlen,) = struct.unpack_from('<Q', body, 32 + clen)
+                except struct.error:
+                    yield ('cut', f'a chunk header at byte {at - 9}')
+                    return
+                data = body[40 + clen:40 + clen + rlen]
+                partial = short or len(data) < rlen
+                try:
+                    content = _decompress(comp, data, partial)
+                except Exception as exc:  # noqa: BLE001 - a broken chunk ends the file
+                    yield ('cut', f'a chunk at byte {at - 9} ({type(exc).__name__}: {exc})')
+                    return
+                if partial:
+                    yield ('chunk', content, True, [])
+                    yield ('cut', f'a chunk at byte {at - 9} (its complete records were read)')
+                    return
+                pending = [content, False, []]
+            elif short:
+                yield ('cut', f'a record at byte {at - 9}')
+                return
+            elif op == 0x02:
+                yield ('footer',)
+                return
+            else:
+                yield ({0x03: 'schema', 0x04: 'channel', 0x05: 'message'}[op], body)
+
+
 def _read_fast(src: _Source, col: _Collector) -> tuple[bool, list[str]]:
     """Every message of every file, in one pass per file; reads up to a cut."""
     truncated = False
@@ -1189,98 +1264,115 @@ def _read_fast(src: _Source, col: _Collector) -> tuple[bool, list[str]]:
         ch = _Channels(col)
         size = fpath.stat().st_size
         footer = False
-        cut: str | None = None
-        with open(fpath, 'rb') as f:
-            if f.read(8) != MCAP_MAGIC:
-                raise BagError(f'{fpath}: not an MCAP file')
-            pending: list = []  # [content, partial, index] of the last chunk
-
-            def settle() -> bool:
-                """Process the pending chunk; False if it was cut."""
-                if not pending:
-                    return True
-                content, partial, index = pending
-                pending.clear()
+        cut = None
+        for ev in _records(fpath):
+            kind = ev[0]
+            if kind == 'chunk':
+                _, content, partial, index = ev
                 if index and not partial and _scan_chunk_indexed(content, index, ch):
-                    return True
-                return _scan_chunk(content, ch) and not partial
-
-            while True:
-                head = f.read(9)
-                if len(head) < 9:
-                    if not settle():
-                        cut = 'the last chunk (its complete records were read)'
-                    elif len(head):
-                        cut = f'a record header at byte {f.tell() - len(head)}'
-                    break
-                op, ln = _HDR.unpack(head)
-                at = f.tell()
-                if op == 0x07 and pending:
-                    body = f.read(ln)
-                    if len(body) == ln and ln >= 6:
-                        (cid,) = struct.unpack_from('<H', body, 0)
-                        (rl,) = struct.unpack_from('<I', body, 2)
-                        if 6 + rl <= ln and rl % 16 == 0:
-                            pending[2].append((cid, np.frombuffer(body, dtype='<u8', count=rl // 8,
-                                                                  offset=6).reshape(-1, 2)))
                     continue
-                if not settle():
-                    cut = f'a chunk before byte {at - 9} (its complete records were read)'
-                    break
-                if op in (0x02, 0x03, 0x04, 0x05, 0x06):
-                    if ln > size:
-                        cut = f'a record at byte {at - 9} (bad length)'
-                        break
-                    body = f.read(ln)
-                    short = len(body) < ln
-                    if op == 0x06:
-                        try:
-                            (clen,) = struct.unpack_from('<I', body, 28)
-                            comp = body[32:32 + clen].decode('ascii', 'replace')
-                            (rlen,) = struct.unpack_from('<Q', body, 32 + clen)
-                        except struct.error:
-                            cut = f'a chunk header at byte {at - 9}'
-                            break
-                        data = body[40 + clen:40 + clen + rlen]
-                        partial = short or len(data) < rlen
-                        try:
-                            content = _decompress(comp, data, partial)
-                        except Exception as exc:  # noqa: BLE001 - a broken chunk ends it
-                            cut = f'a chunk at byte {at - 9} ({type(exc).__name__}: {exc})'
-                            break
-                        pending[:] = [content, partial, []]
-                        if partial:
-                            settle()
-                            cut = f'a chunk at byte {at - 9} (its complete records were read)'
-                            break
-                    elif short:
-                        cut = f'a record at byte {at - 9}'
-                        break
-                    elif op == 0x05:
-                        cid, _seq, lt = _MSG.unpack_from(body, 0)
-                        target = ch.map.get(cid)
-                        if target is not None:
-                            col.add_one(target[0], target[1], lt, body[22:])
-                    elif op == 0x03:
-                        ch.schema_record(body)
-                    elif op == 0x04:
-                        ch.channel_record(body)
-                    elif op == 0x02:
-                        footer = True
-                        break
-                else:
-                    if at + ln > size:
-                        cut = f'a record at byte {at - 9}'
-                        break
-                    f.seek(ln, 1)
+                if not _scan_chunk(content, ch) and not partial:
+                    cut = 'a chunk with an incomplete record'
+            elif kind == 'message':
+                cid, _seq, lt = _MSG.unpack_from(ev[1], 0)
+                target = ch.map.get(cid)
+                if target is not None:
+                    col.add_one(target[0], target[1], lt, ev[1][22:])
+            elif kind == 'schema':
+                ch.schema_record(ev[1])
+            elif kind == 'channel':
+                ch.channel_record(ev[1])
+            elif kind == 'footer':
+                footer = True
+            else:
+                cut = ev[1]
         if ch.other_encodings:
             notes.append('not CDR, not decoded: ' + ', '.join(sorted(ch.other_encodings)))
         if not footer:
             truncated = True
-            where = cut or 'the end of the file'
             notes.append(f'{fpath.name} is truncated (no footer; {size} bytes, cut in '
-                         f'{where}): loaded the messages before the cut')
+                         f'{cut or "the end of the file"}): loaded the messages before the cut')
     return truncated, notes
+
+
+@dataclass(frozen=True)
+class RawMessage:
+    """One recorded message as it is in the bag: topic (absolute name), msgtype,
+    log_time [ns], data (serialized CDR bytes), qos (offered QoS profiles, as recorded)."""
+
+    topic: str
+    msgtype: str
+    log_time: int
+    data: bytes
+    qos: str = ''
+
+
+def iter_raw(path: str | Path, topics: Iterable[str] | None = None):
+    """The recorded messages one by one, serialized, in file (recording) order, up to any
+    cut (the replay node's source). ``topics``: table or absolute names (default: all).
+    Raises :class:`BagError` for a path that is not a bag."""
+    src = _locate(path)
+    want = _wanted(topics)
+    for fpath in src.files:
+        schemas: dict[int, str] = {}
+        chans: dict[int, tuple[str, str, str] | None] = {}
+        pend: dict[int, tuple[str, int, str, str]] = {}
+
+        def schema(body) -> None:
+            (sid,) = struct.unpack_from('<H', body, 0)
+            rec = io.BytesIO(bytes(body[2:]))
+            schemas[sid] = _rd_str(rec)
+            for cid, (topic, s, enc, qos) in list(pend.items()):
+                if s == sid:
+                    del pend[cid]
+                    chans[cid] = (topic, schemas[sid], qos) if enc == 'cdr' and want(topic) \
+                        else None
+
+        def channel(body) -> None:
+            cid, sid = struct.unpack_from('<HH', body, 0)
+            rec = io.BytesIO(bytes(body[4:]))
+            topic = _rd_str(rec)
+            enc = _rd_str(rec)
+            qos = _rd_map(rec).get('offered_qos_profiles', '')
+            if sid not in schemas:
+                pend[cid] = (topic, sid, enc, qos)
+                return
+            chans[cid] = (topic, schemas[sid], qos) if enc == 'cdr' and want(topic) else None
+
+        def message(content, pos: int, end: int):
+            cid, _seq, lt = _MSG.unpack_from(content, pos)
+            ch = chans.get(cid)
+            if ch is not None:
+                return RawMessage(ch[0], ch[1], lt, bytes(content[pos + 22:end]), ch[2])
+            return None
+
+        for ev in _records(fpath):
+            kind = ev[0]
+            if kind == 'chunk':
+                content = ev[1]
+                pos, n = 0, len(content)
+                while pos + 9 <= n:
+                    op, ln = _HDR.unpack_from(content, pos)
+                    end = pos + 9 + ln
+                    if end > n:
+                        break
+                    if op == 0x05:
+                        m = message(content, pos + 9, end)
+                        if m is not None:
+                            yield m
+                    elif op == 0x03:
+                        schema(memoryview(content)[pos + 9:end])
+                    elif op == 0x04:
+                        channel(memoryview(content)[pos + 9:end])
+                    pos = end
+            elif kind == 'message':
+                m = message(ev[1], 0, len(ev[1]))
+                if m is not None:
+                    yield m
+            elif kind == 'schema':
+                schema(ev[1])
+            elif kind == 'channel':
+                channel(ev[1])
 
 
 # --------------------------------------------------------------------------------------
