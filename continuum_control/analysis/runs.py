@@ -510,8 +510,10 @@ def write_run_bag(path: str | Path, log: RunLog, *, meta: Mapping[str, Any] | No
     a backbone), ``reference`` (tracking rows), ``command``, ``controller/status``,
     ``jacobian_estimator/status``, ``jacobian`` / ``stiffness`` (when they change); once
     at the start: ``run_config`` and ``reference_path``. ``log_time_ns`` (N,) sets the
-    recording times (default: the stamps); ``topics`` restricts to some table names.
-    Returns the bag directory. Floats in status values are written with ``repr`` (exact).
+    recording times (default: the stamps); ``topics`` restricts to some table names;
+    ``namespace`` prefixes the relative names. Status values follow
+    ``nodes/protocol.py``: every key on every step, floats and arrays as ``repr`` (exact,
+    ``nan`` where the log has none). Returns the bag directory.
     """
     from rosbags.interfaces import Qos, QosDurability, QosHistory, QosLiveliness, \
         QosReliability, QosTime
@@ -594,6 +596,8 @@ def write_run_bag(path: str | Path, log: RunLog, *, meta: Mapping[str, Any] | No
     ec_all = np.asarray(log.est_code, dtype=np.int64)
     revision = np.cumsum(np.isin(ec_all, [EstimatorCode.UPDATED, EstimatorCode.INITIALISED]))
     tau_pred = getattr(log, 'tau_pred', None)
+    step_time = getattr(log, 'step_time', None)
+    step_time = np.full(N, np.nan) if step_time is None else np.asarray(step_time, float)
     m_bb = 0 if log.backbone is None else log.backbone.shape[1]
     templates = {
         '/clock': Clock(clock=zero_t),
@@ -687,11 +691,8 @@ def write_run_bag(path: str | Path, log: RunLog, *, meta: Mapping[str, Any] | No
                 # estimator (lockstep step 3), then controller (step 4)
                 ec = int(ec_all[i])
                 est_vals = [('code', str(ec)), ('reason', _code_name(EstimatorCode, ec)),
-                            ('revision', str(int(revision[i])))]
-                if j_ok[i]:
-                    est_vals.append(('J', _csv(Jf[i])))
-                if k_ok[i]:
-                    est_vals.append(('K', _csv(Kf[i])))
+                            ('revision', str(int(revision[i]))), ('J', _csv(Jf[i])),
+                            ('K', _csv(Kf[i])), ('step', str(int(log.k[i])))]
                 if 'jacobian_estimator/status' in conns:
                     put('jacobian_estimator/status', at, bagio.encode_diagnostics(ns, [(
                         0 if ec != EstimatorCode.REJECTED else 1, 'jacobian_estimator',
@@ -707,18 +708,12 @@ def write_run_bag(path: str | Path, log: RunLog, *, meta: Mapping[str, Any] | No
                 code = int(log.qp_code[i])
                 ph = PHASE_NAMES.get(int(log.phase[i]), 'track')
                 vals = [('code', str(code)), ('reason', _code_name(StepCode, code)),
-                        ('phase', ph), ('step', str(int(log.k[i])))]
-                if np.isfinite(log.qp_time[i]):
-                    vals.append(('solve_time', repr(float(log.qp_time[i]))))
-                vals.append(('dy', _csv(log.dy[i])))
-                if np.isfinite(log.dx_cmd[i]).all():
-                    vals.append(('dx_cmd', _csv(log.dx_cmd[i])))
-                if tau_pred is not None and np.isfinite(tau_pred[i]).all():
-                    vals.append(('tau_pred', _csv(tau_pred[i])))
-                if j_ok[i]:
-                    vals.append(('J', _csv(Jf[i])))
-                if k_ok[i]:
-                    vals.append(('K', _csv(Kf[i])))
+                        ('phase', ph), ('solve_time', repr(float(log.qp_time[i]))),
+                        ('wall_time', repr(float(step_time[i]))),
+                        ('dy', _csv(log.dy[i])), ('dx_cmd', _csv(log.dx_cmd[i])),
+                        ('tau_pred', _csv(tau_pred[i] if tau_pred is not None
+                                          else np.full(n_act, np.nan))),
+                        ('J', _csv(Jf[i])), ('K', _csv(Kf[i])), ('step', str(int(log.k[i])))]
                 put('controller/status', at, bagio.encode_diagnostics(ns, [(
                     _level(code), 'controller', _code_name(StepCode, code),
                     'continuum_control', vals)]))

@@ -1,0 +1,209 @@
+"""Bag -> RunLog + score: exact round trips of in-process runs, scores, degraded bags."""
+from __future__ import annotations
+
+import math
+import warnings
+
+import numpy as np
+import pytest
+import yaml
+
+from continuum_control.analysis import bagio, runs
+from continuum_control.analysis.bagio import BagWarning
+from continuum_control.core import params, scoring
+from continuum_control.core.loop import run_closed_loop
+from continuum_control.core.paths import path_for
+from continuum_control.core.probe import probe_step_count
+
+pytest.importorskip('rosbags')
+from rosbags.rosbag2 import Reader, StoragePlugin, Writer  # noqa: E402
+
+FIELDS = ('k', 'phase', 'x', 'x_true', 'x_d', 'y', 'tau', 't_bb', 'dy', 'dx_cmd', 'qp_code',
+          'qp_time', 'step_time', 'tau_pred', 'J', 'K', 'est_code', 'backbone')
+
+
+@pytest.fixture(scope='module', params=['circle', 'pentagon', 'square'])
+def recorded(request, tmp_path_factory):
+    log = run_closed_loop({'path': request.param, 'laps': 0.6}, record_backbone=True)
+    bag = runs.write_run_bag(tmp_path_factory.mktemp(request.param) / f'run_{request.param}', log)
+    return log, bag
+
+
+def _same(a, b) -> bool:
+    a, b = np.asarray(a), np.asarray(b)
+    return a.shape == b.shape and np.array_equal(a, b, equal_nan=a.dtype.kind == 'f')
+
+
+def _scores_equal(a: scoring.Score, b: scoring.Score) -> None:
+    da, db = a.as_dict(), b.as_dict()
+
+    def eq(x, y, where):
+        if isinstance(x, dict):
+            assert x.keys() == y.keys(), where
+            for k in x:
+                eq(x[k], y[k], f'{where}.{k}')
+        elif isinstance(x, (list, tuple)):
+            assert len(x) == len(y), where
+            for i, (u, v) in enumerate(zip(x, y)):
+                eq(u, v, f'{where}[{i}]')
+        elif isinstance(x, float) and math.isnan(x):
+            assert isinstance(y, float) and math.isnan(y), where
+        else:
+            assert x == y, (where, x, y)
+    eq(da, db, 'score')
+
+
+def test_bag_gives_back_the_runlog_exactly(recorded):
+    log, bag = recorded
+    run = runs.load_run(bag)
+    assert run.notes == [] and run.missing == []
+    for f in FIELDS:
+        assert _same(getattr(run.log, f), getattr(log, f)), f
+    np.testing.assert_allclose(run.log.t, log.t, rtol=0, atol=1e-12)
+    np.testing.assert_array_equal(run.stamps, np.rint(log.k * 1e9 / 100.0).astype(np.int64))
+    assert run.log.probe_steps == log.probe_steps == probe_step_count(log.cfg)
+    assert dict(run.cfg) == dict(log.cfg)
+    np.testing.assert_array_equal(run.path.points, log.path.points)
+    np.testing.assert_array_equal(run.recorded_path, log.path.polyline)
+
+
+def test_score_from_the_bag_is_core_scoring_of_the_same_arrays(recorded):
+    log, bag = recorded
+    run = runs.load_run(bag)
+    m = log.tracking
+    cfg = log.cfg
+    expected = scoring.score_run(log.x[m], log.x_d[m], path_for(cfg), log.tau[m],
+                                 cfg['tau_min'], cfg['tau_max'], log.qp_code[m], log.qp_time[m],
+                                 100.0)
+    _scores_equal(run.score, expected)
+    assert run.score.steps == int(m.sum()) > 0
+    # the in-process run scores the same (it has no recording clock: no step rate)
+    inproc = runs.run_from_log(log, rate=100.0)
+    _scores_equal(inproc.score, expected)
+
+
+def test_step_rate_comes_from_the_recording_clock(tmp_path):
+    log = run_closed_loop({'path': 'square', 'laps': 0.2})
+    stamps = np.rint(log.k * 1e9 / 100.0).astype(np.int64)
+    bag = runs.write_run_bag(tmp_path / 'slow', log, log_time_ns=5 * 10**9 + 2 * stamps)
+    run = runs.load_run(bag)
+    assert run.score.step_rate_hz == pytest.approx(50.0)
+    assert run.log.wall_time == pytest.approx(2 * (len(log) - 1) / 100.0)
+
+
+def _rewrite(src, dst, mutate):
+    """Copy a bag message by message through ``mutate(topic, t, raw) -> [(t, raw)...]``."""
+    store = bagio.typestore()
+    with Reader(src) as r, Writer(dst, version=9, storage_plugin=StoragePlugin.MCAP) as w:
+        conns = {c.topic: w.add_connection(c.topic, c.msgtype, typestore=store)
+                 for c in r.connections}
+        for c, t, raw in r.messages():
+            for t2, raw2 in mutate(c.topic, t, bytes(raw)):
+                w.write(conns[c.topic], t2, raw2)
+    return dst
+
+
+def test_republished_messages_count_once(tmp_path):
+    """The plant re-publishes a measurement and the controller answers it again from cache
+    (same stamp): one row, no shifted series."""
+    log = run_closed_loop({'path': 'pentagon', 'laps': 0.2})
+    src = runs.write_run_bag(tmp_path / 'src', log)
+    dup_every = 7
+
+    def twice(topic, t, raw):
+        k = round(t / 1e7)
+        if topic != '/run_config' and topic != '/reference_path' and k % dup_every == 3:
+            return [(t, raw), (t + 1, raw)]
+        return [(t, raw)]
+    dst = _rewrite(src, tmp_path / 'dup', twice)
+    assert bagio.inspect(dst).counts['/tip'] > len(log)
+    run = runs.load_run(dst)
+    assert len(run.log) == len(log)
+    for f in FIELDS[:-1]:
+        assert _same(getattr(run.log, f), getattr(log, f)), f
+
+
+def test_older_bag_with_missing_topics_degrades(tmp_path):
+    log = run_closed_loop({'path': 'square', 'laps': 0.4})
+    bag = runs.write_run_bag(tmp_path / 'old', log, topics=['tip', 'joint_states', 'reference',
+                                                            'run_config', '/clock'])
+    with pytest.warns(BagWarning, match='missing topics'):
+        run = runs.load_run(bag)
+    assert set(run.missing) == {'ground_truth/tip', 'backbone_load', 'backbone_shape',
+                                'reference_path', 'command', 'controller/status', 'jacobian',
+                                'stiffness', 'jacobian_estimator/status'}
+    assert any('no controller/status' in n for n in run.notes)
+    assert any('T_bb computed' in n for n in run.notes)
+    np.testing.assert_array_equal(run.log.phase, log.phase)  # probe = first P steps
+    assert (run.log.qp_code == -1).all() and (run.log.est_code == -1).all()
+    assert np.isnan(run.log.dy).all() and np.isnan(run.log.J).all()
+    np.testing.assert_array_equal(run.log.t_bb, 0.5 * (log.tau[:, 1] + log.tau[:, 2]))
+    m = log.tracking
+    ref = scoring.score_run(log.x[m], log.x_d[m], path_for(log.cfg), log.tau[m],
+                            log.cfg['tau_min'], log.cfg['tau_max'], None, None, 100.0)
+    assert run.score.error == ref.error and run.score.deviation == ref.deviation
+    assert run.score.edge_deviation == ref.edge_deviation
+    assert run.score.status_counts == {'-1': int(m.sum())}
+
+
+def test_no_run_config_uses_the_recorded_path(tmp_path):
+    log = run_closed_loop({'path': 'square', 'laps': 0.3, 'path_size': 0.05})
+    bag = runs.write_run_bag(tmp_path / 'nocfg', log,
+                             topics=[t.name for t in runs.topic_table.TOPICS
+                                     if t.name != 'run_config'])
+    with warnings.catch_warnings():
+        warnings.simplefilter('ignore', BagWarning)
+        run = runs.load_run(bag)
+    assert any('no run_config' in n for n in run.notes)
+    assert any('reference_path topic' in n for n in run.notes)
+    assert run.path.shape == 'recorded'
+    np.testing.assert_allclose(np.sort(run.path.vertices, axis=0),
+                               np.sort(log.path.vertices, axis=0), atol=1e-12)
+    x = log.x[log.tracking]
+    np.testing.assert_allclose(run.path.deviation(x), log.path.deviation(x), atol=1e-12)
+
+
+def test_nothing_to_analyse_is_a_run_error(tmp_path):
+    log = run_closed_loop({'path': 'square', 'laps': 0.1})
+    bag = runs.write_run_bag(tmp_path / 'clock_only', log, topics=['/clock', 'run_config'])
+    with pytest.raises(runs.RunError, match='nothing to analyse'):
+        runs.load_run(bag, warn=False)
+
+
+def test_parse_run_config_variants():
+    from continuum_control.nodes.recorder_node import make_run_config
+
+    cfg = params.validate({'path': 'pentagon', 'rate': 50.0, 'tau_min': 0.4})
+    text = make_run_config(cfg, 'run_x', start_ns=1_700_000_000_000_000_000)
+    got, meta, notes = runs.parse_run_config(text)
+    assert dict(got) == dict(cfg) and notes == []
+    assert meta['run']['name'] == 'run_x'
+    # the table of an older version: an unknown parameter, a missing one, a refused value
+    doc = {k: (list(v) if isinstance(v, tuple) else v) for k, v in cfg.items()}
+    doc['old_gain'] = 3.0
+    del doc['s_max']
+    doc['tau_max'] = -1.0
+    got, meta, notes = runs.parse_run_config(yaml.safe_dump({'config': doc, 'run': {}}))
+    assert got['path'] == 'pentagon' and got['rate'] == 50.0
+    assert got['s_max'] == params.PARAMS['s_max'].default
+    assert got['tau_max'] == params.PARAMS['tau_max'].default
+    assert meta['unknown_params'] == {'old_gain': 3.0}
+    text = ' | '.join(notes)
+    assert 'old_gain' in text and 's_max' in text and 'tau_max' in text
+    for bad in (None, '', ': not yaml: [', '- a list'):
+        got, _, notes = runs.parse_run_config(bad)
+        assert dict(got) == dict(params.validate({})) and notes
+
+
+def test_writer_status_follows_the_protocol(recorded):
+    """Every key on every step, floats exact (repr), NaN written as nan."""
+    log, bag = recorded
+    b = bagio.load(bag, topics=['controller/status', 'jacobian_estimator/status'])
+    st = b.get('controller/status')
+    for key in ('code', 'reason', 'phase', 'solve_time', 'wall_time', 'dy', 'dx_cmd',
+                'tau_pred', 'J', 'K', 'step'):
+        assert st.present[key].all(), key
+    np.testing.assert_array_equal(st.value_vector('J', 6).reshape(-1, 2, 3), log.J)
+    assert set(st.value_text('phase')) == {'probe', 'track'}
+    est = b.get('jacobian_estimator/status')
+    np.testing.assert_array_equal(est.value_float('code'), log.est_code)
