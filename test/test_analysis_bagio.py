@@ -480,3 +480,22 @@ def test_iter_raw_yields_the_recorded_bytes_in_order(tmp_path, store):
     assert [m.log_time for m in got] == sorted(m.log_time for m in got)
     assert {m.topic: m.msgtype for m in got} == {t: ty for t, ty, _, _ in ref}
     assert [m.topic for m in bagio.iter_raw(bag_dir, ['tip'])] == ['/tip'] * 15
+
+
+def test_the_analysis_needs_no_ros(tmp_path, store):
+    """bagio, runs, figures, report and cli load and score a bag with rclpy blocked."""
+    msgs, _ = build_messages(store, n=5)
+    bag_dir = write_bag(tmp_path / 'bag', store, msgs)
+    code = f'''
+import sys
+for name in ('rclpy', 'rosidl_runtime_py', 'builtin_interfaces', 'std_msgs'):
+    sys.modules[name] = None  # importing any of them now fails
+from continuum_control.analysis import bagio, runs, figures, report, cli
+b = bagio.load({str(bag_dir)!r}, warn=False)
+assert len(b.topics['/tip']) == 5
+assert cli.main(['info', {str(bag_dir)!r}]) == 0
+print('ok')
+'''
+    res = subprocess.run([sys.executable, '-c', code], capture_output=True, text=True, cwd=ROOT)
+    assert res.returncode == 0, res.stderr
+    assert res.stdout.strip().endswith('ok')

@@ -1,0 +1,116 @@
+"""The replay node: recorded bytes back on their topics, latched topics, step mode."""
+from __future__ import annotations
+
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+
+from continuum_control.analysis import bagio, runs
+from continuum_control.core.loop import run_closed_loop
+
+pytestmark = pytest.mark.ros
+rclpy = pytest.importorskip('rclpy')
+ROOT = Path(__file__).resolve().parents[1]
+
+
+@pytest.fixture(scope='module')
+def bag(tmp_path_factory):
+    log = run_closed_loop({'path': 'square', 'laps': 0.1})
+    return runs.write_run_bag(tmp_path_factory.mktemp('bags') / 'replay_me', log)
+
+
+def _subscriber(ctx, topics):
+    from rclpy.node import Node
+
+    from continuum_control.nodes.common import message_class, qos_for_topic
+
+    node = Node('replay_test_sub', context=ctx)
+    got = {t: [] for t in topics}
+    for topic, msgtype in topics.items():
+        node.create_subscription(message_class(msgtype), topic,
+                                 lambda m, t=topic: got[t].append(m), qos_for_topic(topic),
+                                 raw=True)
+    return node, got
+
+
+def test_replay_publishes_the_recorded_bytes(ros_context, spin, bag):
+    from rclpy.executors import SingleThreadedExecutor
+
+    from continuum_control.nodes.replay_node import ReplayNode
+
+    recorded = {}
+    for m in bagio.iter_raw(bag):
+        recorded.setdefault(m.topic, []).append(m.data)
+    sub, got = _subscriber(ros_context, {'/tip': 'geometry_msgs/msg/PointStamped',
+                                         '/controller/status':
+                                             'diagnostic_msgs/msg/DiagnosticArray'})
+    node = ReplayNode(bag, rate=5.0, delay=1.0, context=ros_context)
+    ex = SingleThreadedExecutor(context=ros_context)
+    ex.add_node(sub)
+    ex.add_node(node)
+    try:
+        n = len(recorded['/tip'])
+        assert spin(ex, lambda: node.finished and len(got['/tip']) >= n, timeout=30.0)
+        assert got['/tip'] == recorded['/tip']
+        assert spin(ex, lambda: len(got['/controller/status']) >= n, timeout=5.0)
+        assert got['/controller/status'] == recorded['/controller/status']
+        assert node.published['/clock'] == len(recorded['/clock'])
+        # latched: a subscriber that comes after the replay still gets the run config
+        late, got_late = _subscriber(ros_context, {'/run_config': 'std_msgs/msg/String',
+                                                   '/reference_path': 'nav_msgs/msg/Path'})
+        ex.add_node(late)
+        assert spin(ex, lambda: got_late['/run_config'] and got_late['/reference_path'],
+                    timeout=10.0)
+        assert got_late['/run_config'] == recorded['/run_config']
+        late.destroy_node()
+    finally:
+        node.destroy_node()
+        sub.destroy_node()
+
+
+def test_step_mode_publishes_one_step_per_service_call(ros_context, spin, bag):
+    from rclpy.executors import SingleThreadedExecutor
+    from rclpy.node import Node
+    from std_srvs.srv import Trigger
+
+    from continuum_control.nodes.replay_node import ReplayNode
+
+    sub, got = _subscriber(ros_context, {'/tip': 'geometry_msgs/msg/PointStamped',
+                                         '/clock': 'rosgraph_msgs/msg/Clock'})
+    node = ReplayNode(bag, step=True, delay=0.0, stdin=False, context=ros_context)
+    client_node = Node('replay_test_client', context=ros_context)
+    client = client_node.create_client(Trigger, '/replay/step')
+    ex = SingleThreadedExecutor(context=ros_context)
+    for n in (sub, node, client_node):
+        ex.add_node(n)
+    try:
+        assert client.wait_for_service(timeout_sec=10.0)
+        time.sleep(0.5)  # let the subscriptions match
+        spin(ex, lambda: False, timeout=0.5)
+        assert got['/tip'] == []  # nothing steps by itself
+        for k in range(3):
+            fut = client.call_async(Trigger.Request())
+            assert spin(ex, fut.done, timeout=10.0)
+            assert fut.result().success, fut.result().message
+            assert spin(ex, lambda: len(got['/tip']) == k + 1, timeout=5.0)
+        spin(ex, lambda: False, timeout=0.3)
+        assert len(got['/tip']) == 3 and len(got['/clock']) == 3
+        tips = [m.data for m in bagio.iter_raw(bag, ['tip'])]
+        assert got['/tip'] == tips[:3]
+        node.request_steps(2)  # the stdin path: the timer publishes them
+        assert spin(ex, lambda: len(got['/tip']) == 5, timeout=5.0)
+        assert got['/tip'] == tips[:5]
+    finally:
+        for n in (client_node, node, sub):
+            n.destroy_node()
+
+
+def test_replay_of_a_non_bag_exits_1_with_one_line(tmp_path):
+    res = subprocess.run([sys.executable, '-m', 'continuum_control.nodes.replay_node',
+                          str(tmp_path)], capture_output=True, text=True, cwd=ROOT, timeout=60)
+    assert res.returncode == 1
+    lines = [ln for ln in res.stderr.strip().splitlines() if ln]
+    assert lines == [f'replay: {tmp_path}: not a bag (no metadata.yaml and no .mcap file in it)']

@@ -1,0 +1,118 @@
+"""The report page and the analyze command."""
+from __future__ import annotations
+
+import html
+import json
+import math
+import re
+
+import pytest
+
+from continuum_control.analysis import cli, figures, report, runs
+from continuum_control.core.loop import run_closed_loop
+from continuum_control.core.scoring import format_table, score_rows
+
+pytest.importorskip('rosbags')
+
+
+@pytest.fixture(scope='module')
+def bags(tmp_path_factory):
+    root = tmp_path_factory.mktemp('bags')
+    out = []
+    for shape in ('circle', 'pentagon', 'square'):
+        log = run_closed_loop({'path': shape, 'laps': 0.3}, record_backbone=True)
+        out.append(runs.write_run_bag(root / f'run_{shape}', log))
+    return out
+
+
+def _cells(page: str) -> list[str]:
+    return [html.unescape(c) for c in re.findall(r'<td[^>]*>(.*?)</td>', page)]
+
+
+def test_report_has_every_table_and_figure(bags, tmp_path):
+    out = tmp_path / 'r.html'
+    assert report.main([str(b) for b in bags] + ['-o', str(out), '--dpi', '40']) == 0
+    page = out.read_text(encoding='utf-8')
+    assert page.startswith('<!DOCTYPE html>') and page.rstrip().endswith('</html>')
+    header = re.search(r'<table class="scores">\s*<tr>(.*?)</tr>', page, re.S).group(1)
+    assert re.findall(r'<th>(.*?)</th>', header) == ['metric'] + [b.name for b in bags]
+    cells = _cells(page)
+    for b in bags:
+        run = runs.load_run(b, warn=False)
+        for label, value in score_rows(run.score):
+            assert label in cells and value in cells, (label, value)
+        assert f'id="run-{b.name.replace("_", "-")}"' in page
+    assert page.count('src="data:image/png;base64,') == len(bags) * len(figures.FIGURES)
+
+
+def test_report_with_assets_links_png_and_svg(bags, tmp_path):
+    out = tmp_path / 'page.html'
+    page_path, failures = report.write_report(bags[:1], out, assets=True, dpi=40)
+    assert failures == []
+    page = page_path.read_text(encoding='utf-8')
+    assert 'data:image' not in page
+    files = sorted((tmp_path / 'page_files').iterdir())
+    assert len(files) == 2 * len(figures.FIGURES)
+    for f in files:
+        assert f'page_files/{f.name}' in page
+
+
+def test_report_lists_what_did_not_load(bags, tmp_path, capsys):
+    out = tmp_path / 'r.html'
+    assert report.main([str(bags[0]), str(tmp_path / 'nope'), '-o', str(out),
+                        '--dpi', '40']) == 1
+    err = capsys.readouterr().err
+    assert 'nope: no such file or directory' in err
+    page = out.read_text(encoding='utf-8')
+    assert 'not loaded' in page and 'nope' in page
+    assert page.count('data:image/png') == len(figures.FIGURES)
+
+
+def test_same_bag_twice_gets_two_labels(bags):
+    run = runs.load_run(bags[0], warn=False)
+    page = report.render([run, run], dpi=40)
+    assert f'<th>{run.name}#1</th>' in page and f'<th>{run.name}#2</th>' in page
+
+
+def test_analyze_prints_the_score_table(bags, capsys):
+    assert cli.main([str(bags[1])]) == 0
+    out = capsys.readouterr().out
+    run = runs.load_run(bags[1], warn=False)
+    assert format_table({run.name: run.score}) in out
+    assert cli.main([str(b) for b in bags]) == 0
+    out = capsys.readouterr().out
+    assert '== all runs' in out
+    loaded = {runs.load_run(b, warn=False).name: runs.load_run(b, warn=False).score
+              for b in bags}
+    assert format_table(loaded) in out
+
+
+def test_analyze_json_and_figures(bags, tmp_path, capsys):
+    assert cli.main([str(bags[2]), '--json', '--figures', str(tmp_path / 'figs'),
+                     '--formats', 'png']) == 0
+    doc = json.loads(capsys.readouterr().out)
+    run = runs.load_run(bags[2], warn=False)
+    assert len(doc) == 1 and doc[0]['name'] == run.name and doc[0]['rows'] == len(run.log)
+
+    def clean(v):
+        if isinstance(v, float) and math.isnan(v):
+            return None
+        if isinstance(v, dict):
+            return {k: clean(x) for k, x in v.items()}
+        if isinstance(v, (list, tuple)):
+            return [clean(x) for x in v]
+        return v
+    assert doc[0]['score'] == clean(run.score.as_dict())
+    assert len(list((tmp_path / 'figs').glob('*.png'))) == len(figures.FIGURES)
+
+
+def test_analyze_info_lists_topics_and_what_is_missing(bags, tmp_path, capsys):
+    small = runs.write_run_bag(tmp_path / 'small', run_closed_loop({'path': 'square',
+                                                                    'laps': 0.1}),
+                               topics=['tip', 'joint_states', '/clock'])
+    assert cli.main(['info', str(small)]) == 0
+    out = capsys.readouterr().out
+    assert re.search(r'/tip\s+geometry_msgs/msg/PointStamped\s+\d+', out)
+    missing = re.search(r'missing: (.*)', out).group(1).split(', ')
+    assert 'controller/status' in missing and 'tip' not in missing
+    assert cli.main(['--formats', 'gif', str(small)]) == 2
