@@ -62,7 +62,8 @@ class Run:
     missing: topic-table names the bag lacks; notes: what was degraded and why;
     meta: run metadata from ``run_config`` (everything that is not a parameter);
     stamps: (N,) int64 [ns] row stamps; recorded_path: (M, 2) reference polyline from the
-    ``reference_path`` topic [m] (None if not recorded).
+    ``reference_path`` topic [m] (None if not recorded); info: the :class:`bagio.Bag`
+    (types, counts, warnings, truncated; :func:`load_run` empties its ``topics``).
     """
 
     name: str
@@ -248,6 +249,7 @@ def load_run(path: str | Path, name: str | None = None, *, warn: bool = True) ->
         warnings.simplefilter('ignore', bagio.BagWarning)
         bag = bagio.load(path, topics=wanted, fields=RUN_FIELDS, warn=False)
     run = run_from_bag(bag, name=name)
+    bag.topics = {}  # the RunLog holds what a run needs: release the decoded topics
     if warn:
         for msg in run.notes:
             warnings.warn(f'{run.name}: {msg}', bagio.BagWarning, stacklevel=2)
