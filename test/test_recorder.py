@@ -375,3 +375,55 @@ def test_recorder_process_killed_loses_at_most_the_flush_period(ros_context, tmp
     lost_s = killed_at - sent_at[steps[-1]]
     # a flush every flush_period, plus the timer's granularity and a loaded 2-core machine
     assert lost_s <= flush_period + 0.35, f'lost {lost_s:.3f} s of data'
+
+
+@pytest.mark.parametrize('sig', [signal.SIGINT, signal.SIGTERM], ids=['SIGINT', 'SIGTERM'])
+def test_recorder_process_finalises_the_bag_on_sigint_and_sigterm(ros_context, tmp_path, sig):
+    from geometry_msgs.msg import PointStamped
+    from mcap.reader import make_reader
+    from rclpy.executors import SingleThreadedExecutor
+    from rclpy.node import Node
+
+    from conftest import spin_until
+    from continuum_control.nodes.common import stamp_from_step, table_publisher
+
+    proc = subprocess.Popen(
+        [sys.executable, '-m', 'continuum_control.nodes.recorder_node', '--ros-args',
+         '-p', f'output_dir:={tmp_path}', '-p', 'run_name:=s', '-p', 'topics:=[tip]',
+         '-p', 'flush_period:=0.1'],
+        cwd=ROOT, env=dict(os.environ), stderr=subprocess.PIPE, text=True)
+    node = Node('plant', context=ros_context)
+    tip = table_publisher(node, 'tip')
+    ex = SingleThreadedExecutor(context=ros_context)
+    ex.add_node(node)
+    bag = tmp_path / 's'
+    n = 30
+    try:
+        assert spin_until(ex, lambda: tip.get_subscription_count() > 0, timeout=30)
+        for k in range(n):
+            m = PointStamped()
+            m.header.stamp = stamp_from_step(k, 100.0)
+            tip.publish(m)
+
+        def recorded() -> int:
+            try:
+                return read_bag_stats(bag).get('/tip', 0)
+            except BagError:  # between the rename and the read: try again
+                return 0
+
+        assert spin_until(ex, lambda: recorded() == n, timeout=20)
+        proc.send_signal(sig)
+        rc = proc.wait(timeout=20)
+        err = proc.stderr.read()
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+        ex.shutdown(timeout_sec=1.0)
+        node.destroy_node()
+    assert rc == 0, err
+    assert 'Traceback' not in err
+    with open(bag / 's_0.mcap', 'rb') as f:
+        summary = make_reader(f).get_summary()
+    assert summary is not None and summary.chunk_indexes, 'closed with a full summary'
+    assert summary.statistics.message_count == n + 1  # and the run configuration
+    assert read_bag_stats(bag) == {'/run_config': 1, '/tip': n}

@@ -59,8 +59,8 @@ try:  # the node needs ROS; the bag writer and the helpers below do not
     from std_msgs.msg import String
 
     from continuum_control.nodes.common import (
-        NodeConfigError, declare_table_params, message_class, qos_for, run_node, table_topic,
-        UnknownTopicError,
+        NodeConfigError, UnknownTopicError, declare_table_params, deferred_signals,
+        message_class, qos_for, run_node, table_topic,
     )
     HAVE_RCLPY = True
 except ImportError:  # pragma: no cover - exercised only where rclpy is missing
@@ -755,6 +755,15 @@ class RecorderNode(Node):
         self.bag_path = bag
         self._error_times: dict[str, float] = {}
         self.dropped = 0
+        try:
+            self._start(log)
+        except BaseException:
+            # e.g. Ctrl-C / SIGTERM during start-up (the context is gone): keep a closed bag
+            self.close_bag()
+            raise
+
+    def _start(self, log: Any) -> None:
+        run_name, bag = self.run_name, self.bag_path
 
         # the run configuration: first message of the bag, latched on the graph
         start_ns = time.time_ns()
@@ -903,14 +912,15 @@ class RecorderNode(Node):
         sink = getattr(self, 'sink', None)
         if sink is not None and not sink.closed:
             try:
-                sink.close()
+                with deferred_signals():
+                    sink.close()
             except BagError as e:
                 self.get_logger().error(f'closing the bag failed: {e}')
                 return
-            try:
+            if self.context.ok():
                 self.get_logger().info(self.summary())
-            except Exception:  # the context may be gone at shutdown: the bag is what matters
-                print(self.summary(), file=sys.stderr)
+            else:  # after Ctrl-C the ROS logger can no longer reach /rosout
+                print(f'[recorder] {self.summary()}', file=sys.stderr, flush=True)
 
     def destroy_node(self) -> None:
         self.close_bag()
@@ -919,6 +929,15 @@ class RecorderNode(Node):
 
 def main(args: list[str] | None = None) -> None:
     """Executable ``recorder``."""
+    # Build the typestore (and the definitions of the table's types) before ROS starts:
+    # rosbags generates classes with exec(), and a Ctrl-C landing inside an exec() of a
+    # string makes CPython 3.11 exit with SIGINT (-2) even when the KeyboardInterrupt is
+    # caught (the bag is fine either way; the exit code is what this avoids).
+    for t in topic_table.TOPICS:
+        try:
+            message_definition(t.type)
+        except BagError:
+            pass
     run_node(RecorderNode, args)
 
 
