@@ -427,3 +427,27 @@ def test_recorder_process_finalises_the_bag_on_sigint_and_sigterm(ros_context, t
     assert summary is not None and summary.chunk_indexes, 'closed with a full summary'
     assert summary.statistics.message_count == n + 1  # and the run configuration
     assert read_bag_stats(bag) == {'/run_config': 1, '/tip': n}
+
+
+NO_ROS_SCRIPT = textwrap.dedent('''
+    import sys, importlib.abc
+    class Block(importlib.abc.MetaPathFinder):
+        def find_spec(self, name, path, target=None):
+            if name.split('.')[0] in ('rclpy', 'rcl_interfaces', 'std_msgs',
+                                      'builtin_interfaces'):
+                raise ImportError('blocked ' + name)
+    sys.meta_path.insert(0, Block())
+    from continuum_control.nodes import recorder_node as r
+    assert not r.HAVE_RCLPY
+    with r.BagSink(sys.argv[1]) as s:
+        s.add_topic('/a', 'std_msgs/msg/String', [r.qos_dict()])
+        s.write('/a', bytes([0, 1, 0, 0, 2, 0, 0, 0, 120, 0]), 5)
+    print(r.read_bag_stats(sys.argv[1]))
+''')
+
+
+def test_bagsink_works_without_rclpy(tmp_path):
+    proc = subprocess.run([sys.executable, '-c', NO_ROS_SCRIPT, str(tmp_path / 'b')], cwd=ROOT,
+                          capture_output=True, text=True, timeout=60)
+    assert proc.returncode == 0, proc.stderr
+    assert proc.stdout.strip() == "{'/a': 1}"

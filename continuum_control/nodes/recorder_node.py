@@ -41,21 +41,20 @@ import time
 import zlib
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, Callable, Iterable, Mapping, Sequence
+from typing import Any, Callable, Mapping, Sequence
 
 import yaml
 
 from continuum_control import topics as topic_table
 from continuum_control.core import params
-from continuum_control.core.params import Config, ConfigError
+from continuum_control.core.params import Config
 
 try:  # the node needs ROS; the bag writer and the helpers below do not
-    import rclpy
     from rclpy.clock import Clock, ClockType
     from rclpy.node import Node
     from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
     from rclpy.serialization import serialize_message
-    from rcl_interfaces.msg import FloatingPointRange, ParameterDescriptor, ParameterType
+    from rcl_interfaces.msg import FloatingPointRange, ParameterDescriptor
     from std_msgs.msg import String
 
     from continuum_control.nodes.common import (
