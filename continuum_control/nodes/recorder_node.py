@@ -52,9 +52,9 @@ from continuum_control.core.params import Config
 try:  # the node needs ROS; the bag writer and the helpers below do not
     from rclpy.clock import Clock, ClockType
     from rclpy.node import Node
-    from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
+    from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
     from rclpy.serialization import serialize_message
-    from rcl_interfaces.msg import FloatingPointRange, ParameterDescriptor
+    from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor
     from std_msgs.msg import String
 
     from continuum_control.nodes.common import (
@@ -700,8 +700,9 @@ class RecorderNode(Node):
 
     Parameters (read-only): ``output_dir`` (default ``bags``), ``run_name`` (default
     ``run_<local date>_<time>``), ``topics`` (default: every topic of the table),
-    ``flush_period`` [s] (0.5), ``fsync`` (true), ``compression`` (zstd), plus the whole
-    parameter table, validated and recorded as the run configuration.
+    ``flush_period`` [s] (0.5), ``fsync`` (true), ``compression`` (zstd), ``queue_depth``
+    (1000 messages per subscription), plus the whole parameter table, validated and recorded
+    as the run configuration.
     """
 
     def __init__(self, **kwargs: Any):
@@ -729,6 +730,12 @@ class RecorderNode(Node):
                                'safety; a process kill needs only the commit)'))
         self.declare_parameter('compression', 'zstd', ro('MCAP chunk compression',
                                additional_constraints='one of: zstd, lz4, none'))
+        self.declare_parameter('queue_depth', 1000, ro(
+            'history depth of every recording subscription [messages]: the table depth '
+            '(1 for the latched topics) would drop messages whenever the recorder falls '
+            'behind a burst; depth does not affect QoS matching',
+            integer_range=[IntegerRange(from_value=1, to_value=1_000_000, step=0)]))
+        self.queue_depth = int(self.get_parameter('queue_depth').value)
 
         out_dir = Path(self.get_parameter('output_dir').value or 'bags').expanduser()
         run_name = str(self.get_parameter('run_name').value or '')
@@ -818,6 +825,9 @@ class RecorderNode(Node):
 
     def _subscribe(self, resolved: str, msgtype: str, qos: 'QoSProfile') -> None:
         cls = message_class(msgtype)
+        qos = QoSProfile(history=HistoryPolicy.KEEP_LAST,
+                         depth=max(int(qos.depth), self.queue_depth),
+                         reliability=qos.reliability, durability=qos.durability)
         self._subs[resolved] = self.create_subscription(
             cls, resolved, lambda data, info, n=resolved, ty=msgtype: self._on_message(
                 n, ty, data, info), qos, raw=True)
