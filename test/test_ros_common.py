@@ -119,14 +119,20 @@ def test_bad_start_values_raise_a_clear_error(ros_context, overrides, parts):
         node.destroy_node()
 
 
-def test_relation_with_a_parameter_the_node_does_not_declare_says_so(ros_context):
-    node = _node(ros_context, 'plant', [Parameter('tau0', value=[1.65, 3.5, 1.65])])
+def test_a_node_checks_the_rules_over_what_it_declares(ros_context):
+    """tau0 within [tau_min, tau_max] is the controller's rule: the plant (which has no
+    tension bounds) accepts tau0 = 3.5 N, the controller refuses it against tau_max."""
+    given = [Parameter('tau0', value=[1.65, 3.5, 1.65])]
+    plant = _node(ros_context, 'plant', given)
+    ctrl = _node(ros_context, 'controller', given)
     try:
+        assert common.declare_table_params(plant, params.PLANT).tau0 == (1.65, 3.5, 1.65)
         with pytest.raises(common.NodeConfigError) as e:
-            common.declare_table_params(node, params.PLANT)
-        assert 'does not declare tau_min, tau_max' in str(e.value)
+            common.declare_table_params(ctrl, params.CONTROLLER)
+        assert 'tau0[1] = 3.5 N: rule tau_min <= tau0 <= tau_max' in str(e.value)
     finally:
-        node.destroy_node()
+        plant.destroy_node()
+        ctrl.destroy_node()
 
 
 def test_live_set_that_breaks_a_rule_is_refused(ros_context):

@@ -284,40 +284,49 @@ def _check_range(p: Param, value: Any) -> list[str]:
     return errs
 
 
-def _check_relations(c: Mapping[str, Any]) -> list[str]:
+def _check_relations(c: Mapping[str, Any], only: frozenset | None = None) -> list[str]:
+    """The rules between values. With ``only``, a rule is checked only when every value
+    it involves is in ``only`` (a node checks the rules over what it declares)."""
+
+    def has(*names: str) -> bool:
+        return only is None or all(nm in only for nm in names)
+
     errs: list[str] = []
     n = len(c['tau0'])
     for p in TABLE:
-        if p.kind == 'float_array':
+        if p.kind == 'float_array' and (p.length is not None or has(p.name, 'tau0')):
             want = p.length if p.length is not None else n
             if len(c[p.name]) != want:
                 errs.append(f'{p.name} has {len(c[p.name])} values: needs {want}'
                             + ('' if p.length else ' (one per actuator, as tau0)'))
     if errs:
         return errs
-    if not c['tau_min'] < c['tau_max']:
+    if has('tau_min', 'tau_max') and not c['tau_min'] < c['tau_max']:
         errs.append(f'tau_min = {c["tau_min"]:g} N, tau_max = {c["tau_max"]:g} N: '
                     'rule tau_min < tau_max')
     for i in range(n):
         lo, hi = c['travel_min'][i], c['travel_max'][i]
-        if not lo < hi:
+        if has('travel_min', 'travel_max') and not lo < hi:
             errs.append(f'travel_min[{i}] = {lo:g} m, travel_max[{i}] = {hi:g} m: '
                         'rule y_min < y_max')
         t0 = c['tau0'][i]
-        if i > 0 and not c['tau_min'] <= t0 <= c['tau_max']:
+        if i > 0 and has('tau0', 'tau_min', 'tau_max') and \
+                not c['tau_min'] <= t0 <= c['tau_max']:
             errs.append(f'tau0[{i}] = {t0:g} N: rule tau_min <= tau0 <= tau_max '
                         '(the tendons start taut and under their limit)')
-    if float(np.linalg.norm(c['wall_normal'])) < 1e-9:
+    if has('wall_normal') and float(np.linalg.norm(c['wall_normal'])) < 1e-9:
         errs.append('wall_normal = (0, 0): rule ||wall_normal|| > 0')
     return errs
 
 
-def validate(values: Mapping[str, Any] | None = None, *, base: Mapping[str, Any] | None = None
-             ) -> Config:
+def validate(values: Mapping[str, Any] | None = None, *, base: Mapping[str, Any] | None = None,
+             only: Iterable[str] | None = None) -> Config:
     """Merge ``values`` over ``base`` (default: the table's defaults) and check every rule.
 
     Unknown names, wrong types, values out of range and broken relations are all refused
-    with one :class:`ConfigError` listing each problem.
+    with one :class:`ConfigError` listing each problem. ``only``: check the relations
+    among these names only (a node's declared parameters; the rest are defaults it
+    does not use).
     """
     merged = dict(base if base is not None else defaults())
     errs: list[str] = []
@@ -333,7 +342,7 @@ def validate(values: Mapping[str, Any] | None = None, *, base: Mapping[str, Any]
     for p in TABLE:
         errs.extend(_check_range(p, merged[p.name]))
     if not errs:
-        errs.extend(_check_relations(merged))
+        errs.extend(_check_relations(merged, None if only is None else frozenset(only)))
     if errs:
         raise ConfigError('invalid configuration:\n  ' + '\n  '.join(errs))
     return Config(merged)

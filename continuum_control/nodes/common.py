@@ -29,12 +29,11 @@ from __future__ import annotations
 import contextlib
 import importlib
 import math
-import re
 import signal
 import sys
 import threading
 import time
-from typing import Any, Callable, Iterable, Mapping, Sequence
+from typing import Any, Callable, Mapping, Sequence
 
 import numpy as np
 
@@ -254,21 +253,6 @@ def _kind_hint(p: Param, value: Any) -> str:
             f'({p.description})')
 
 
-def _mentioned(text: str, names: Iterable[str]) -> list[str]:
-    return [n for n in names if re.search(rf'\b{re.escape(n)}\b', text)]
-
-
-def _foreign_note(err: str, declared: set[str]) -> str:
-    """Say which values a failing rule took from the table defaults (not declared here)."""
-    rules = [re.sub(r'\([^)]*\)', '', line) for line in err.splitlines() if ': rule ' in line]
-    foreign = [n for n in _mentioned('\n'.join(rules), params.PARAMS) if n not in declared]
-    if not foreign:
-        return ''
-    vals = ', '.join(f'{n} = {params.PARAMS[n].default!r}' for n in foreign)
-    return ('\n  (this node does not declare ' + ', '.join(foreign) +
-            '; the rule used the table default: ' + vals + ')')
-
-
 def _override_values(node: Node, table: Sequence[Param]) -> dict[str, Any]:
     """The values given to the node by --params-file / -p for the table's parameters."""
     overrides = getattr(node, '_parameter_overrides', None) or {}
@@ -319,9 +303,9 @@ def declare_table_params(node: Node, table_node: str | None, *,
     given = _override_values(node, table)
     if given:
         try:
-            params.validate(given)
+            params.validate(given, only=declared)
         except ConfigError as e:
-            raise fail(str(e) + _foreign_note(str(e), declared)) from None
+            raise fail(str(e)) from None
 
     # 2. declare, with the descriptors
     values: dict[str, Any] = {}
@@ -340,9 +324,9 @@ def declare_table_params(node: Node, table_node: str | None, *,
 
     # 3. the rules over the declared values
     try:
-        cfg = params.validate(values)
+        cfg = params.validate(values, only=declared)
     except ConfigError as e:
-        raise fail(str(e) + _foreign_note(str(e), declared)) from None
+        raise fail(str(e)) from None
 
     by_name = {p.name: p for p in table}
 
@@ -356,9 +340,9 @@ def declare_table_params(node: Node, table_node: str | None, *,
             return SetParametersResult(successful=True)
         current = {n: cfg[n] for n in declared}
         try:
-            params.validate({**current, **new})
+            params.validate({**current, **new}, only=declared)
         except ConfigError as e:
-            reason = str(e) + _foreign_note(str(e), declared)
+            reason = str(e)
             log.warning(f'refused parameter change {new}: {reason}')
             return SetParametersResult(successful=False, reason=reason)
         return SetParametersResult(successful=True)
@@ -369,7 +353,7 @@ def declare_table_params(node: Node, table_node: str | None, *,
             return
         current = {n: cfg[n] for n in declared}
         try:
-            updated = params.validate({**current, **new})
+            updated = params.validate({**current, **new}, only=declared)
         except ConfigError as e:  # cannot happen after on_set accepted; keep the old config
             log.error(f'parameter change {new} passed the check but not validate: {e}')
             return
