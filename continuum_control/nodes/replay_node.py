@@ -43,7 +43,6 @@ from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
-from continuum_control import topics as topic_table
 from continuum_control.analysis import bagio
 
 CLOCK_TOPIC = '/clock'
