@@ -54,7 +54,9 @@ def ensure_env() -> None:
 
 def _run(argv: list[str]) -> int:
     env = dict(os.environ)
-    env['PATH'] = str(BIN) + os.pathsep + env.get('PATH', '')
+    # the package's executables live where `ros2 run` looks: <prefix>/lib/continuum_control
+    libexec = VENV / 'lib' / 'continuum_control'
+    env['PATH'] = os.pathsep.join([str(libexec), str(BIN), env.get('PATH', '')])
     env.setdefault('PYTHONUNBUFFERED', '1')
     return subprocess.call(argv, cwd=ROOT, env=env)
 
