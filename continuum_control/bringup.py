@@ -1,0 +1,747 @@
+"""Run the node graph: every node its own process, recorded to a bag, scored from the bag.
+
+``python -m continuum_control.bringup`` (console script ``bringup``; ``python3 dev.py run``
+runs it on the paper's three paths). For each path:
+
+1. the configuration (``--config`` file, default the package's ``config/defaults.yaml``,
+   then the options, then ``--set NAME=VALUE``) is validated with ``params.validate``;
+   a broken rule prints one message and exits with code 2;
+2. the run's params file (``<out>/<run>.params.yaml``: one ``ros__parameters`` section per
+   node, the ``recorder`` section with ``output_dir`` and ``run_name``) is written next to
+   the bag ``<out>/<run>/``; each node's log goes to ``<out>/<run>.logs/<node>.log``;
+3. the nodes start one after the other, exactly as ``ros2 run`` starts them (through
+   ``ros2 run continuum_control NAME --ros-args --params-file F`` when ``ros2`` is on the
+   PATH, else the executable ``<sys.prefix>/lib/continuum_control/NAME``, else
+   ``python -m``): recorder, trajectory, jacobian_estimator, controller, plant, each once
+   the previous one's publishers and subscriptions are in the graph (a small rclpy node in
+   this process checks, with deadlines), so the recorder has everything from step 0;
+4. a progress line shows steps done / total and steps/s until the controller reports done
+   (or a failed probe, a process that died, no progress, or the time limit);
+5. every process is stopped (SIGINT to its process group, wait, then SIGTERM, SIGKILL):
+   the recorder finalises the bag on SIGINT; nothing is left running, also after an error;
+6. the bag is read back (``continuum_control.analysis.runs``) and scored with
+   ``core.scoring``; the table of every run is printed at the end.
+
+Ctrl-C at any moment stops the graph the same way and exits with code 130. Exit codes: 0
+every run completed, 1 a run failed, 2 bad configuration, 130 interrupted.
+"""
+from __future__ import annotations
+
+import argparse
+import math
+import os
+import shutil
+import signal
+import subprocess
+import sys
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Iterable, Mapping, Sequence
+
+import yaml
+
+from continuum_control import topics as topic_table
+from continuum_control.core import params
+from continuum_control.core.loop import total_steps
+from continuum_control.core.params import Config, ConfigError
+from continuum_control.core.paths import SHAPES, path_for
+from continuum_control.core.status import StepCode
+
+PACKAGE = 'continuum_control'
+
+#: executable name (``ros2 run continuum_control NAME``) -> module (``python -m``)
+MODULES = {
+    'recorder': 'continuum_control.nodes.recorder_node',
+    'trajectory': 'continuum_control.nodes.trajectory_node',
+    'jacobian_estimator': 'continuum_control.nodes.estimator_node',
+    'controller': 'continuum_control.nodes.controller_node',
+    'plant': 'continuum_control.nodes.plant_node',
+}
+START_ORDER = ('recorder', 'trajectory', 'jacobian_estimator', 'controller', 'plant')
+STOP_ORDER = ('plant', 'controller', 'jacobian_estimator', 'trajectory', 'recorder')
+
+#: (subscriptions, publications) each node must show in the graph before the next starts
+ENDPOINTS: dict[str, tuple[tuple[str, ...], tuple[str, ...]]] = {
+    'recorder': (tuple(t.name for t in topic_table.TOPICS if t.publisher != 'recorder'),
+                 ('run_config',)),
+    'trajectory': (('tip',), ('reference', 'reference_path')),
+    'jacobian_estimator': (('tip', 'joint_states', 'command', 'controller/status'),
+                           ('jacobian_estimator/status', 'jacobian', 'stiffness')),
+    'controller': (('tip', 'joint_states', 'reference', 'jacobian_estimator/status'),
+                   ('command', 'controller/status')),
+    'plant': (('command',), ('joint_states', 'tip', 'ground_truth/tip', 'backbone_load',
+                             'backbone_shape', '/clock')),
+}
+
+EXIT_OK, EXIT_FAILED, EXIT_CONFIG, EXIT_INTERRUPTED = 0, 1, 2, 130
+
+
+class BringupError(RuntimeError):
+    """A run that could not start or finish (the message says which node and why)."""
+
+
+class Interrupted(BaseException):
+    """Ctrl-C or SIGTERM: stop the graph, keep the bag, exit 130."""
+
+
+# --------------------------------------------------------------------------------------
+# configuration
+# --------------------------------------------------------------------------------------
+
+def default_config_file() -> Path:
+    """The package's ``config/defaults.yaml``: the installed share directory when there
+    is one, else the source tree next to this module."""
+    candidates = []
+    try:
+        from ament_index_python.packages import get_package_share_directory
+
+        candidates.append(Path(get_package_share_directory(PACKAGE)) / 'config'
+                          / 'defaults.yaml')
+    except Exception:  # not an ament install (pip / venv): fall through
+        pass
+    candidates.append(Path(__file__).resolve().parent.parent / 'config' / 'defaults.yaml')
+    candidates.append(Path(sys.prefix) / 'share' / PACKAGE / 'config' / 'defaults.yaml')
+    for c in candidates:
+        if c.is_file():
+            return c
+    raise ConfigError('config/defaults.yaml of the package not found (looked in '
+                      + ', '.join(str(c) for c in candidates) + '); pass --config FILE')
+
+
+def parse_set(items: Iterable[str]) -> dict[str, Any]:
+    """``NAME=VALUE`` pairs; VALUE is read as YAML (``2.5``, ``true``, ``[0.1, 0.2]``)."""
+    out: dict[str, Any] = {}
+    for item in items:
+        name, sep, text = item.partition('=')
+        name = name.strip()
+        if not sep or not name:
+            raise ConfigError(f'--set {item!r}: expected NAME=VALUE, e.g. --set tau_max=2.5')
+        try:
+            out[name] = yaml.safe_load(text)
+        except yaml.YAMLError:
+            raise ConfigError(f'--set {item!r}: VALUE is not valid YAML') from None
+    return out
+
+
+def file_values(path: str | Path) -> dict[str, Any]:
+    """Every section of a ``node: ros__parameters:`` file merged into one dict (the
+    recorder section's own keys and unknown names are refused by ``validate`` later,
+    except the recorder's ``output_dir`` / ``run_name`` which are dropped here)."""
+    sections = params.load_yaml(path)
+    merged: dict[str, Any] = {}
+    for node, values in sections.items():
+        for k, v in values.items():
+            if node == 'recorder' and k not in params.PARAMS:
+                continue
+            merged[k] = v
+    return merged
+
+
+def option_values(args: argparse.Namespace) -> tuple[dict[str, Any], list[str]]:
+    """The table values the command-line options ask for, and notes for the user."""
+    v: dict[str, Any] = {}
+    notes: list[str] = []
+    for opt, name in (('plant', 'plant'), ('timing', 'timing'), ('rate', 'rate'),
+                      ('tip_noise', 'tip_noise'), ('tension_noise', 'tension_noise'),
+                      ('backlash', 'backlash'), ('max_steps', 'max_steps')):
+        val = getattr(args, opt)
+        if val is not None:
+            v[name] = val
+    if args.delay is not None:
+        v['delay_steps'] = args.delay
+    if args.wall:
+        v['wall_enabled'] = True
+    if args.gain_step is not None:
+        v['gain_step_time'], v['gain_step_factor'] = args.gain_step
+    if args.estimate_stiffness:
+        v['estimate_stiffness'] = True
+    return v, notes
+
+
+def build_configs(args: argparse.Namespace) -> tuple[list[Config], list[str]]:
+    """One validated :class:`Config` per path, and notes. Raises :class:`ConfigError`."""
+    cfg_file = Path(args.config) if args.config else default_config_file()
+    if not cfg_file.is_file():
+        raise ConfigError(f'--config {cfg_file}: no such file')
+    merged = file_values(cfg_file)
+    opts, notes = option_values(args)
+    merged.update(opts)
+    merged.update(parse_set(args.set or []))
+    base = params.validate(merged)  # every rule, before anything starts
+    if args.duration is not None:
+        if args.max_steps is not None:
+            raise ConfigError('--duration and --max-steps: give one of them')
+        steps = max(1, int(math.ceil(args.duration * float(base['rate']) - 1e-9)))
+        base = base.with_(max_steps=steps)
+        notes.append(f'--duration {args.duration:g} s at {base["rate"]:g} Hz: '
+                     f'{steps} tracking steps')
+    if int(base['delay_steps']) > int(base['probe_settle']):
+        base = base.with_(probe_settle=int(base['delay_steps']))
+        notes.append(f'probe_settle raised to delay_steps = {base["delay_steps"]} (the probe '
+                     'samples the delayed measurement of its own move)')
+    paths = list(SHAPES) if args.path == 'all' else [args.path]
+    return [base.with_(path=p) for p in paths], notes
+
+
+def params_document(cfg: Mapping[str, Any], output_dir: str | Path, run_name: str,
+                    wait_for: Sequence[str] = ()) -> dict:
+    """The params file of one run: every node's section of the table, plus ``recorder``
+    (the whole table, ``output_dir``, ``run_name``); ``wait_for``: the plant's
+    ``wait_for_nodes`` (the nodes it waits for before measurement 0)."""
+    doc = params.to_yaml_sections(cfg)
+    rec = {p.name: (list(cfg[p.name]) if isinstance(cfg[p.name], tuple) else cfg[p.name])
+           for p in params.TABLE}
+    rec.update(output_dir=str(output_dir), run_name=run_name)
+    doc['recorder'] = {'ros__parameters': rec}
+    if wait_for:
+        doc[params.PLANT]['ros__parameters']['wait_for_nodes'] = list(wait_for)
+    return doc
+
+
+# --------------------------------------------------------------------------------------
+# processes
+# --------------------------------------------------------------------------------------
+
+def node_command(name: str, params_file: Path, launcher: str = 'auto') -> list[str]:
+    """The command that starts executable ``name`` as ``ros2 run`` would.
+
+    ``launcher``: auto (ros2 if on PATH, else the installed executable, else python -m),
+    ros2, exe or module.
+    """
+    ros_args = ['--ros-args', '--params-file', str(params_file)]
+    if launcher in ('auto', 'ros2'):
+        ros2 = shutil.which('ros2')
+        if ros2:
+            return [ros2, 'run', PACKAGE, name, *ros_args]
+        if launcher == 'ros2':
+            raise BringupError('--launcher ros2: no ros2 executable on PATH')
+    if launcher in ('auto', 'exe'):
+        exe = Path(sys.prefix) / 'lib' / PACKAGE / name
+        if exe.is_file() and os.access(exe, os.X_OK):
+            return [str(exe), *ros_args]
+        if launcher == 'exe':
+            raise BringupError(f'--launcher exe: {exe} does not exist')
+    return [sys.executable, '-m', MODULES[name], *ros_args]
+
+
+@dataclass
+class NodeProcess:
+    """One node's process (its own process group) and its log file."""
+
+    name: str
+    popen: subprocess.Popen
+    log_path: Path
+    log_file: Any = None
+
+    @property
+    def alive(self) -> bool:
+        return self.popen.poll() is None
+
+    def _signal(self, sig: int) -> None:
+        try:
+            os.killpg(self.popen.pid, sig)
+        except (ProcessLookupError, PermissionError):
+            pass
+
+    def stop(self, grace: float = 10.0, term_grace: float = 3.0) -> int | None:
+        """SIGINT, wait ``grace`` [s]; SIGTERM, wait ``term_grace``; SIGKILL. Returns the
+        exit code. The whole process group is signalled (``ros2 run`` and its child)."""
+        if self.alive:
+            self._signal(signal.SIGINT)
+            try:
+                self.popen.wait(grace)
+            except subprocess.TimeoutExpired:
+                self._signal(signal.SIGTERM)
+                try:
+                    self.popen.wait(term_grace)
+                except subprocess.TimeoutExpired:
+                    self._signal(signal.SIGKILL)
+                    self.popen.wait(5.0)
+        # whatever the leader did, nothing of its group may outlive it
+        self._signal(signal.SIGKILL)
+        if self.log_file is not None:
+            self.log_file.close()
+            self.log_file = None
+        return self.popen.returncode
+
+    def tail(self, lines: int = 15) -> str:
+        try:
+            text = self.log_path.read_text(errors='replace').splitlines()
+        except OSError:
+            return ''
+        return '\n'.join(text[-lines:])
+
+
+def start_process(name: str, params_file: Path, log_dir: Path, launcher: str,
+                  env: Mapping[str, str]) -> NodeProcess:
+    """Start one node in its own session (process group), output to its log file."""
+    log_dir.mkdir(parents=True, exist_ok=True)
+    log_path = log_dir / f'{name}.log'
+    log_file = open(log_path, 'w', encoding='utf-8')
+    cmd = node_command(name, params_file, launcher)
+    log_file.write('$ ' + ' '.join(cmd) + '\n')
+    log_file.flush()
+    popen = subprocess.Popen(cmd, stdin=subprocess.DEVNULL, stdout=log_file,
+                             stderr=subprocess.STDOUT, env=dict(env), start_new_session=True)
+    return NodeProcess(name, popen, log_path, log_file)
+
+
+# --------------------------------------------------------------------------------------
+# the observer: graph checks and the controller's status
+# --------------------------------------------------------------------------------------
+
+class Observer:
+    """A small rclpy node in this process (own context, no signal handlers): checks that
+    nodes are in the graph and follows ``controller/status`` (progress, done, failure)."""
+
+    def __init__(self):
+        import rclpy
+        from rclpy.executors import SingleThreadedExecutor
+        from rclpy.node import Node
+        from rclpy.signals import SignalHandlerOptions
+
+        from continuum_control.nodes import protocol
+
+        self._protocol = protocol
+        self.context = rclpy.context.Context()
+        rclpy.init(context=self.context, signal_handler_options=SignalHandlerOptions.NO)
+        self.node = Node('bringup', context=self.context)
+        self.executor = SingleThreadedExecutor(context=self.context)
+        self.executor.add_node(self.node)
+        self.sub = protocol.subscription(self.node, 'controller/status', self._on_status)
+        self.reset(0)
+
+    def reset(self, total: int) -> None:
+        """Forget the previous run; ``total`` = steps the controller will answer."""
+        self.total = total
+        self.step = -1
+        self.done = False
+        self.failed: str | None = None
+        self.last_status_time = time.monotonic()
+        self.late_cycles = 0
+        self.codes: dict[str, int] = {}
+        self.first_time: float | None = None
+        self.first_step = 0
+
+    def _on_status(self, msg) -> None:
+        try:
+            st = self._protocol.parse_controller_status(msg)
+        except Exception:  # a malformed status is the controller's problem, not ours
+            return
+        now = time.monotonic()
+        self.last_status_time = now
+        if self.first_time is None:
+            self.first_time, self.first_step = now, st.step
+        if st.phase in ('probe', 'track'):
+            self.step = max(self.step, st.step)
+        self.late_cycles = st.late_cycles
+        self.codes[st.code.name] = self.codes.get(st.code.name, 0) + 1
+        if st.phase == 'done' or st.code == StepCode.DONE:
+            self.done = True
+        elif st.code == StepCode.PROBE_FAILED:
+            self.failed = st.reason
+
+    def spin(self, seconds: float) -> None:
+        deadline = time.monotonic() + seconds
+        while True:
+            left = deadline - time.monotonic()
+            if left <= 0:
+                return
+            self.executor.spin_once(timeout_sec=min(left, 0.05))
+
+    def has_endpoints(self, node_name: str, subs: Sequence[str], pubs: Sequence[str]
+                      ) -> list[str]:
+        """The endpoints of ``node_name`` not in the graph yet (empty: all there)."""
+        missing = []
+        for kind, names, query in (('subscription', subs,
+                                    self.node.get_subscriptions_info_by_topic),
+                                   ('publisher', pubs, self.node.get_publishers_info_by_topic)):
+            for t in names:
+                full = t if t.startswith('/') else '/' + t
+                infos = query(full)
+                if not any(i.node_name == node_name for i in infos):
+                    missing.append(f'{kind} {t}')
+        return missing
+
+    @property
+    def rate(self) -> float:
+        """Steps per second since the first status [1/s]."""
+        if self.first_time is None or self.step <= self.first_step:
+            return 0.0
+        return (self.step - self.first_step) / max(1e-9, time.monotonic() - self.first_time)
+
+    def close(self) -> None:
+        import rclpy
+
+        self.executor.remove_node(self.node)
+        self.node.destroy_node()
+        self.executor.shutdown()
+        rclpy.try_shutdown(context=self.context)
+
+
+# --------------------------------------------------------------------------------------
+# one run
+# --------------------------------------------------------------------------------------
+
+@dataclass
+class RunResult:
+    """What happened to one run."""
+
+    name: str
+    path: str
+    bag: Path | None
+    ok: bool
+    reason: str
+    steps: int
+    total: int
+    wall: float
+    score: Any = None
+    notes: list[str] = field(default_factory=list)
+
+
+class Progress:
+    """One progress line: on a terminal rewritten in place, else a line every ``period``."""
+
+    def __init__(self, stream=sys.stdout, period: float = 5.0):
+        self.stream = stream
+        self.tty = hasattr(stream, 'isatty') and stream.isatty()
+        self.period = period if not self.tty else 0.2
+        self.last = 0.0
+        self.width = 0
+
+    def show(self, text: str, force: bool = False) -> None:
+        now = time.monotonic()
+        if not force and now - self.last < self.period:
+            return
+        self.last = now
+        if self.tty:
+            pad = max(0, self.width - len(text))
+            self.stream.write('\r' + text + ' ' * pad)
+            self.width = len(text)
+        else:
+            self.stream.write(text + '\n')
+        self.stream.flush()
+
+    def end(self) -> None:
+        if self.tty and self.width:
+            self.stream.write('\n')
+            self.stream.flush()
+        self.width = 0
+
+
+def _unique_run_name(out: Path, base: str) -> str:
+    name, i = base, 1
+    while (out / name).exists() or (out / f'{name}.params.yaml').exists():
+        name = f'{base}_{i}'
+        i += 1
+    return name
+
+
+def auto_timeout(cfg: Config, steps: int) -> float:
+    """Wall-clock limit of a run [s]: realtime the simulated time plus 60 s; lockstep at
+    least 20 steps/s plus 60 s."""
+    if cfg['timing'] == 'realtime':
+        return steps / float(cfg['rate']) + 60.0
+    return steps / 20.0 + 60.0
+
+
+def run_one(cfg: Config, observer: Observer, out: Path, run_name: str, *, record: bool,
+            launcher: str, timeout: float | None, start_timeout: float, stall: float,
+            progress: Progress, env: Mapping[str, str]) -> RunResult:
+    """Start the graph for one configuration, wait for the end, stop it, score the bag."""
+    path = cfg['path']
+    total = total_steps(cfg, path_for(cfg))
+    params_file = out / f'{run_name}.params.yaml'
+    log_dir = out / f'{run_name}.logs'
+    out.mkdir(parents=True, exist_ok=True)
+    with open(params_file, 'w', encoding='utf-8') as f:
+        f.write(f'# run {run_name}: written by continuum_control.bringup; start a node with\n'
+                f'#   ros2 run {PACKAGE} NAME --ros-args --params-file {params_file.name}\n')
+        others = [n for n in START_ORDER if n != 'plant' and (record or n != 'recorder')]
+        yaml.safe_dump(params_document(cfg, out, run_name, others), f, sort_keys=False)
+    bag = out / run_name if record else None
+    procs: dict[str, NodeProcess] = {}
+    observer.reset(total)
+    t0 = time.monotonic()
+    limit = timeout if timeout is not None else auto_timeout(cfg, total)
+    ok, reason = False, ''
+    try:
+        for name in START_ORDER:
+            if name == 'recorder' and not record:
+                continue
+            procs[name] = start_process(name, params_file, log_dir, launcher, env)
+            _wait_started(procs[name], observer, start_timeout, progress, path)
+        # our own status subscription must be matched too, or we would miss "done"
+        _wait_for(lambda: observer.sub.get_publisher_count() >= 1, observer, start_timeout,
+                  'the controller/status subscription of the bringup to match', procs)
+        progress.show(f'[{path}] graph up ({time.monotonic() - t0:.1f} s), running', True)
+        while True:
+            observer.spin(0.1)
+            now = time.monotonic()
+            progress.show(f'[{path}] step {max(observer.step + 1, 0)}/{total} '
+                          f'({100.0 * max(observer.step + 1, 0) / max(total, 1):.0f} %), '
+                          f'{observer.rate:.0f} steps/s')
+            if observer.done:
+                ok, reason = True, 'path complete'
+                break
+            if observer.failed:
+                reason = f'probe failed: {observer.failed}'
+                break
+            dead = [p for p in procs.values() if not p.alive]
+            if dead:
+                p = dead[0]
+                reason = (f'{p.name} exited with code {p.popen.returncode}; last lines of '
+                          f'{p.log_path}:\n{p.tail()}')
+                break
+            if now - observer.last_status_time > stall:
+                reason = (f'no controller status for {stall:g} s (graph stalled at step '
+                          f'{observer.step}); see the logs in {log_dir}')
+                break
+            if now - t0 > limit:
+                reason = f'time limit {limit:.0f} s reached at step {observer.step}'
+                break
+        progress.show(f'[{path}] step {max(observer.step + 1, 0)}/{total}, '
+                      f'{observer.rate:.0f} steps/s: {reason.splitlines()[0]}', True)
+        progress.end()
+    finally:
+        progress.end()
+        stop_all(procs)
+    res = RunResult(run_name, path, bag, ok, reason, observer.step + 1, total,
+                    time.monotonic() - t0)
+    if record:
+        _score(res)
+    return res
+
+
+def _wait_for(cond, observer: Observer, timeout: float, what: str,
+              procs: Mapping[str, NodeProcess]) -> None:
+    deadline = time.monotonic() + timeout
+    while not cond():
+        for p in procs.values():
+            if not p.alive:
+                raise BringupError(f'{p.name} exited with code {p.popen.returncode} while '
+                                   f'waiting for {what}; last lines of {p.log_path}:\n'
+                                   f'{p.tail()}')
+        if time.monotonic() > deadline:
+            raise BringupError(f'timed out after {timeout:g} s waiting for {what}')
+        observer.spin(0.05)
+
+
+def _wait_started(proc: NodeProcess, observer: Observer, timeout: float, progress: Progress,
+                  path: str) -> None:
+    """Wait until ``proc``'s node shows every endpoint of :data:`ENDPOINTS` in the graph."""
+    subs, pubs = ENDPOINTS[proc.name]
+    progress.show(f'[{path}] starting {proc.name}', True)
+    deadline = time.monotonic() + timeout
+    while True:
+        missing = observer.has_endpoints(proc.name, subs, pubs)
+        if not missing:
+            return
+        if not proc.alive:
+            raise BringupError(f'{proc.name} exited with code {proc.popen.returncode} during '
+                               f'start-up; last lines of {proc.log_path}:\n{proc.tail()}')
+        if time.monotonic() > deadline:
+            raise BringupError(f'{proc.name} did not show {", ".join(missing)} within '
+                               f'{timeout:g} s; see {proc.log_path}')
+        observer.spin(0.05)
+
+
+def stop_all(procs: Mapping[str, NodeProcess]) -> None:
+    """Stop every process, the plant first and the recorder last; never raises. Ctrl-C /
+    SIGTERM are held back meanwhile (a second Ctrl-C must not leave processes behind)."""
+    held = {}
+    for s in (signal.SIGINT, signal.SIGTERM):
+        try:
+            held[s] = signal.signal(s, signal.SIG_IGN)
+        except ValueError:  # not the main thread
+            pass
+    try:
+        for name in STOP_ORDER:
+            p = procs.get(name)
+            if p is None:
+                continue
+            try:
+                p.stop(grace=15.0 if name == 'recorder' else 8.0)
+            except Exception as e:  # keep stopping the others
+                print(f'[bringup] stopping {name}: {type(e).__name__}: {e}', file=sys.stderr)
+    finally:
+        for s, h in held.items():
+            signal.signal(s, h)
+
+
+def _score(res: RunResult) -> None:
+    """Score the run from its bag (analysis.runs.load_run); notes on failure."""
+    if res.bag is None or not res.bag.exists():
+        res.notes.append('no bag written')
+        return
+    try:
+        from continuum_control.analysis import runs
+    except ImportError as e:
+        res.notes.append(f'no scoring: continuum_control.analysis.runs unavailable ({e})')
+        return
+    try:
+        run = runs.load_run(res.bag, name=res.path, warn=False)
+    except Exception as e:  # a damaged bag must not hide the other runs' scores
+        res.notes.append(f'could not read the bag back: {type(e).__name__}: {e}')
+        return
+    res.score = run.score
+    res.notes.extend(run.notes)
+
+
+# --------------------------------------------------------------------------------------
+# command line
+# --------------------------------------------------------------------------------------
+
+EPILOG = """\
+examples:
+  python -m continuum_control.bringup                     the three paths, lockstep, surrogate
+  python -m continuum_control.bringup --path circle --plant mechanics --estimate-stiffness
+  python -m continuum_control.bringup --path square --max-steps 300 --tip-noise 0.0002
+  python -m continuum_control.bringup --timing realtime --rate 250 --path pentagon
+  python -m continuum_control.bringup --set tau_max=2.5 --set lambda_t=0.05
+
+what you get, per run, in --out (default bags/):
+  <run>/              the rosbag2 (MCAP) of every topic, readable with rosbags or ros2 bag
+  <run>.params.yaml   the parameters every node started with (ros2 run ... --params-file)
+  <run>.logs/         one log per node
+and, at the end, the score table of every run, computed from the bags.
+
+parameters: every tunable is in continuum_control/core/params.py (units SI: m, N, s; the
+per-step ones are per control step). Look at config/defaults.yaml for names and defaults.
+"""
+
+
+def make_parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(
+        prog='bringup',
+        description='Run the continuum robot control graph (plant, trajectory, Jacobian '
+                    'estimator, controller, recorder), each node its own process, on one or '
+                    'all reference paths; record each run to a bag and score it.',
+        epilog=EPILOG, formatter_class=argparse.RawDescriptionHelpFormatter)
+    g = p.add_argument_group('what to run')
+    g.add_argument('--plant', choices=('surrogate', 'mechanics'),
+                   help='simulated robot: surrogate (the paper\'s linear model) or mechanics '
+                        '(tendon-driven rod); default from the config (surrogate)')
+    g.add_argument('--path', choices=(*SHAPES, 'all'), default='all',
+                   help='reference path; all = circle, pentagon and square one after the other '
+                        '(default)')
+    g.add_argument('--timing', choices=('lockstep', 'realtime'),
+                   help='lockstep: one plant step per command, deterministic (default); '
+                        'realtime: the plant steps at --rate whatever the controller does')
+    g.add_argument('--rate', type=float, metavar='HZ', help='control step rate [Hz] (100)')
+    length = g.add_mutually_exclusive_group()
+    length.add_argument('--duration', type=float, metavar='S',
+                        help='tracking time [s of simulated time] (default: one lap)')
+    length.add_argument('--max-steps', type=int, metavar='N',
+                        help='tracking steps (default: one lap)')
+    g.add_argument('--estimate-stiffness', action='store_true',
+                   help='measure the tension stiffness K too (needed on the mechanics plant)')
+    d = p.add_argument_group('disturbances (all off by default)')
+    d.add_argument('--tip-noise', type=float, metavar='M', help='tip noise sigma [m]')
+    d.add_argument('--tension-noise', type=float, metavar='N', help='tension noise sigma [N]')
+    d.add_argument('--delay', type=int, metavar='STEPS', help='measurement delay [steps]')
+    d.add_argument('--backlash', type=float, metavar='M', help='tendon backlash [m]')
+    d.add_argument('--wall', action='store_true',
+                   help='a wall the tip cannot cross (where: --set wall_point=[x,z], '
+                        'wall_normal=[x,z])')
+    d.add_argument('--gain-step', nargs=2, type=float, metavar=('TIME', 'FACTOR'),
+                   help='at TIME [s] multiply the plant gains by FACTOR')
+    c = p.add_argument_group('configuration and output')
+    c.add_argument('--set', action='append', metavar='NAME=VALUE', default=[],
+                   help='any parameter of the table, e.g. --set tau_max=2.5 (repeatable; '
+                        'wins over everything else)')
+    c.add_argument('--config', metavar='FILE',
+                   help='params file (node: ros__parameters: ...); default the package\'s '
+                        'config/defaults.yaml')
+    c.add_argument('--out', default='bags', metavar='DIR',
+                   help='directory of the bags, params files and logs (default bags)')
+    c.add_argument('--no-record', action='store_true',
+                   help='do not start the recorder (no bag, so no score)')
+    c.add_argument('--timeout', type=float, metavar='S',
+                   help='wall-clock limit per run [s] (default: from the step count)')
+    c.add_argument('--start-timeout', type=float, default=60.0, metavar='S',
+                   help='wall-clock limit for each node to come up [s] (default 60)')
+    c.add_argument('--stall', type=float, default=30.0, metavar='S',
+                   help='stop a run when the controller says nothing for this long [s] '
+                        '(default 30)')
+    c.add_argument('--launcher', choices=('auto', 'ros2', 'exe', 'module'), default='auto',
+                   help='how to start nodes: auto = ros2 run if ros2 is on the PATH, else the '
+                        'installed executable, else python -m (default auto)')
+    return p
+
+
+def _on_signal(signum, frame):
+    raise Interrupted(signum)
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Entry point; returns the exit code (0 ok, 1 a run failed, 2 config, 130 Ctrl-C)."""
+    args = make_parser().parse_args(argv)
+    try:
+        configs, notes = build_configs(args)
+    except ConfigError as e:
+        print(f'bringup: {e}', file=sys.stderr)
+        return EXIT_CONFIG
+    out = Path(args.out)
+    for n in notes:
+        print(f'[bringup] {n}')
+    env = dict(os.environ)
+    env.setdefault('PYTHONUNBUFFERED', '1')
+    old = {s: signal.signal(s, _on_signal) for s in (signal.SIGINT, signal.SIGTERM)}
+    results: list[RunResult] = []
+    observer = None
+    code = EXIT_OK
+    try:
+        observer = Observer()
+        stamp = time.strftime('%Y%m%d-%H%M%S')
+        progress = Progress()
+        for cfg in configs:
+            name = _unique_run_name(
+                out, f'{stamp}_{cfg["plant"]}_{cfg["timing"]}_{cfg["path"]}')
+            print(f'[bringup] run {name}: {cfg["path"]} on the {cfg["plant"]} plant, '
+                  f'{cfg["timing"]} at {cfg["rate"]:g} Hz'
+                  + (f', bag {out / name}' if not args.no_record else ', not recorded'),
+                  flush=True)
+            try:
+                res = run_one(cfg, observer, out, name, record=not args.no_record,
+                              launcher=args.launcher, timeout=args.timeout,
+                              start_timeout=args.start_timeout, stall=args.stall,
+                              progress=progress, env=env)
+            except BringupError as e:
+                res = RunResult(name, cfg['path'], None, False, str(e), 0, 0, 0.0)
+            results.append(res)
+            state = 'done' if res.ok else 'FAILED'
+            print(f'[bringup] {res.path}: {state} ({res.reason.splitlines()[0]}) after '
+                  f'{res.steps}/{res.total} steps, {res.wall:.1f} s', flush=True)
+            if not res.ok:
+                print(res.reason, file=sys.stderr)
+                code = EXIT_FAILED
+            for n in res.notes:
+                print(f'[bringup] {res.path}: {n}')
+    except Interrupted:
+        print('\n[bringup] interrupted: graph stopped, bag finalised', file=sys.stderr)
+        code = EXIT_INTERRUPTED
+    finally:
+        if observer is not None:
+            try:
+                observer.close()
+            except Exception:
+                pass
+        for s, h in old.items():
+            signal.signal(s, h)
+    scored = {r.path if sum(x.path == r.path for x in results) == 1 else r.name: r.score
+              for r in results if r.score is not None}
+    if scored:
+        from continuum_control.core.scoring import format_table
+
+        print('\nscores (read back from the bags):')
+        print(format_table(scored))
+        for r in results:
+            if r.bag is not None:
+                print(f'  {r.path}: {r.bag}')
+    return code
+
+
+if __name__ == '__main__':
+    sys.exit(main())

@@ -1,0 +1,512 @@
+"""The controller as a node: the core ``Probe`` then ``ControllerCore`` behind the protocol.
+
+For every measurement k (``tip`` + ``joint_states``, stamp t_k) it publishes one
+``controller/status`` (stamp t_k; keys in ``nodes/protocol.py``) and, unless it stops
+commanding, one ``command`` (increment dy [m], stamp t_k), status first.
+
+- Probe (k < P = ``probe_step_count``): ``Probe.command(x, tau)``; the status of the step
+  the probe completes carries J0 and K0; a failed probe (a tension out of bounds) returns
+  home, says why (PROBE_FAILED) and stops commanding.
+- Tracking (lockstep): waits for ``reference`` k and ``jacobian_estimator/status`` k, then
+  ``ControllerCore.step(x, x_d, tau, y, J, K)`` with J (and, with ``estimate_stiffness``,
+  K; otherwise diag(stiffness)) parsed exactly from that status. Realtime: uses the latest
+  J it has and does not wait for the estimator.
+- Past the last tracking step (``core.loop.total_steps``): one status DONE (phase done),
+  no command.
+
+Safety:
+
+- a message with NaN / inf / a wrong size is dropped with a throttled warning naming its
+  topic; a measurement, reference or estimator status of the current step that was
+  dropped makes the controller hold that step (dy = 0, HELD_BAD_INPUT);
+- no measurement for ``measurement_timeout`` [s] (steady wall clock) while nothing is
+  pending: it stops commanding and publishes HELD_STALE (phase hold) once; it answers
+  again when measurements return;
+- no estimator status for the current step within ``measurement_timeout``: it proceeds
+  with the last J it has, reports its age (``jacobian_age_steps``, ``jacobian_age_s``,
+  WARN past ``jacobian_max_age``) and stops waiting for the estimator until its statuses
+  come back;
+- no reference within ``measurement_timeout``: it holds (dy = 0, HELD_STALE, reason says
+  so);
+- a measurement received twice re-sends the cached answer (status, command).
+
+Restarted mid-run (first measurement k > 0): k >= P: takes J/K from the estimator status
+(or the latched ``jacobian``/``stiffness`` topics), restores the previous increment from
+``joint_states`` velocity and carries on tracking (OSQP starts cold, so the answers are
+close to, not bit-identical with, an uninterrupted run). 0 < k < P: the probe cannot
+resume; it reports PROBE_FAILED and stops commanding. A measurement stamped 0 after a
+later one (a restarted plant) starts a new run.
+
+``late_cycles`` counts cycles in which the plant did not apply this controller's answer to
+the previous measurement (realtime: the answer missed the plant's tick), plus
+measurements never answered because a newer one came first.
+"""
+from __future__ import annotations
+
+import time
+
+import numpy as np
+
+from continuum_control.core import params
+from continuum_control.core.controller import ControllerCore, StepResult
+from continuum_control.core.loop import reference_at, total_steps
+from continuum_control.core.paths import path_for
+from continuum_control.core.probe import Probe, probe_step_count, surrogate_jacobian
+from continuum_control.core.status import StepCode
+from continuum_control.nodes import protocol
+from continuum_control.nodes.common import (
+    BadInput, BadInputGuard, declare_table_params, run_node, stamp_from_step, step_ns)
+
+from rclpy.clock import Clock, ClockType
+from rclpy.node import Node
+
+#: steps kept in the input buffers ahead of the current one
+MAX_AHEAD = 1000
+#: tolerance [m] when comparing the increment the plant applied with the one commanded
+APPLIED_ATOL = 1e-12
+
+
+class ControllerNode(Node):
+    """The controller node (see the module docstring)."""
+
+    def __init__(self, **kwargs):
+        super().__init__('controller', **kwargs)
+        self.cfg = declare_table_params(self, params.CONTROLLER, on_change=self._on_params)
+        self.guard = BadInputGuard(self.get_logger())
+        self.steady = Clock(clock_type=ClockType.STEADY_TIME)
+        self.rate = float(self.cfg['rate'])
+        self.realtime = self.cfg['timing'] == 'realtime'
+        self.n = self.cfg.n_act
+        self.m = len(params.TASK_NAMES)
+        self.timeout = float(self.cfg['measurement_timeout'])
+        self.max_age = float(self.cfg['jacobian_max_age'])
+        self.estimate_stiffness = bool(self.cfg['estimate_stiffness'])
+        self.K_fixed = np.diag(self.cfg.arr('stiffness'))
+        self.path = path_for(self.cfg)
+        self.P = probe_step_count(self.cfg)
+        self.N = total_steps(self.cfg, self.path)
+        self.pub_status = protocol.publisher(self, 'controller/status')
+        self.pub_cmd = protocol.publisher(self, 'command')
+        self._reset_run()
+        self.subs = [
+            protocol.subscription(self, 'tip', self._on_tip),
+            protocol.subscription(self, 'joint_states', self._on_joints),
+            protocol.subscription(self, 'reference', self._on_reference),
+            protocol.subscription(self, 'jacobian_estimator/status', self._on_est_status),
+        ]
+        # latched J / K: only for joining a run in progress; dropped at the first status
+        self.latched_subs = [
+            protocol.subscription(self, 'jacobian', self._on_latched_J),
+            protocol.subscription(self, 'stiffness', self._on_latched_K),
+        ]
+        self.timer = self.create_timer(min(0.05, self.timeout / 10.0), self._on_timer,
+                                       clock=self.steady)
+        self.get_logger().info(
+            f'controller {self.cfg["timing"]} at {self.rate:g} Hz: {self.P} probe steps, '
+            f'{self.N - self.P} tracking steps on the {self.path.shape}')
+
+    # ------------------------------------------------------------------ state
+    def _reset_run(self) -> None:
+        self.core = ControllerCore(self.cfg, self.m)
+        self.probe: Probe | None = None
+        self.tips: dict[int, np.ndarray] = {}
+        self.joints: dict[int, protocol.JointMeasurement] = {}
+        self.refs: dict[int, np.ndarray] = {}
+        self.ests: dict[int, protocol.ParsedEstimatorStatus] = {}
+        self.bad: dict[int, dict[str, str]] = {}
+        self.arrived: dict[int, float] = {}
+        self.last_k = -1              # last measurement answered
+        self.started = False
+        self.cache: tuple | None = None   # (status msg, command msg or None) of last_k
+        self.sent: dict[int, np.ndarray] = {}   # dy commanded per step (recent)
+        self.counted: set[int] = set()          # steps already checked for lateness
+        self.J: np.ndarray | None = None
+        self.K: np.ndarray | None = None
+        self.J_step = -1              # step of the estimator status J came from
+        self.J_time = 0.0             # monotonic time it arrived
+        self.est_alive = True
+        self.stale = False
+        self.finished = False         # done or probe failed: no more commands
+        self.fail_reason = ''
+        self.last_meas_time = time.monotonic()
+        self.late_cycles = 0
+        self.answered = 0
+        if self.cfg['jacobian_init'] == 'surrogate':
+            J0, K0 = surrogate_jacobian(self.cfg)
+            self._take_J(J0, K0, 0)
+
+    def _on_params(self, cfg) -> None:
+        self.core.configure(cfg)
+        self.timeout = float(cfg['measurement_timeout'])
+        self.max_age = float(cfg['jacobian_max_age'])
+
+    def _take_J(self, J: np.ndarray, K: np.ndarray | None, step: int) -> None:
+        self.J = J
+        if K is not None:
+            self.K = K
+        self.J_step = step
+        self.J_time = time.monotonic()
+
+    # ------------------------------------------------------------------ input
+    def _step_of(self, msg, topic: str) -> int | None:
+        ns = protocol.ns_of(msg)
+        k = int(round(ns * self.rate / 1e9))
+        if k < 0 or step_ns(k, self.rate) != ns:
+            self.guard.drop(topic, f'stamp {ns} ns is not a step of the {self.rate:g} Hz grid')
+            return None
+        if self.last_k >= 0 and k > self.last_k + MAX_AHEAD:
+            self.guard.drop(topic, f'step {k} is more than {MAX_AHEAD} ahead of {self.last_k}')
+            return None
+        return k
+
+    def _mark_bad(self, msg, topic: str, reason: str) -> None:
+        self.guard.drop(topic, reason)
+        try:
+            k = int(round(protocol.ns_of(msg) * self.rate / 1e9))
+        except (AttributeError, TypeError, ValueError):
+            return
+        if k > self.last_k:
+            self.bad.setdefault(k, {})[topic] = reason
+            self._try()
+
+    def _clear_bad(self, k: int, topic: str) -> None:
+        """A good message for step k replaces a dropped one of the same topic."""
+        b = self.bad.get(k)
+        if b is not None:
+            b.pop(topic, None)
+            if not b:
+                del self.bad[k]
+
+    def _on_tip(self, msg) -> None:
+        try:
+            x = protocol.parse_point(msg, 'tip')
+        except BadInput as e:
+            self._mark_bad(msg, 'tip', str(e))
+            return
+        k = self._step_of(msg, 'tip')
+        if k is None:
+            return
+        self.last_meas_time = time.monotonic()
+        if self.stale:
+            self.stale = False
+            self.get_logger().info(f'measurements are back (step {k}): resuming')
+        if k == 0 and (self.last_k > 0 or self.finished):
+            self.get_logger().warning(
+                f'measurement 0 after step {self.last_k}: the plant restarted; starting a '
+                'new run')
+            self._reset_run()
+        if k == self.last_k and self.cache is not None:
+            status, cmd = self.cache  # a re-published measurement: answer again
+            self.pub_status.publish(status)
+            if cmd is not None:
+                self.pub_cmd.publish(cmd)
+            return
+        if k > self.last_k:
+            self.tips[k] = x
+            self._clear_bad(k, 'tip')
+            self._try()
+
+    def _on_joints(self, msg) -> None:
+        try:
+            jm = protocol.parse_joint_states(msg, self.n)
+        except BadInput as e:
+            self._mark_bad(msg, 'joint_states', str(e))
+            return
+        k = self._step_of(msg, 'joint_states')
+        if k is not None and k > self.last_k:
+            self.last_meas_time = time.monotonic()
+            self.joints[k] = jm
+            self._clear_bad(k, 'joint_states')
+            self._try()
+
+    def _on_reference(self, msg) -> None:
+        try:
+            x_d = protocol.parse_point(msg, 'reference')
+        except BadInput as e:
+            self._mark_bad(msg, 'reference', str(e))
+            return
+        k = self._step_of(msg, 'reference')
+        if k is not None and k > self.last_k:
+            self.refs[k] = x_d
+            self._clear_bad(k, 'reference')
+            self._try()
+
+    def _on_est_status(self, msg) -> None:
+        try:
+            st = protocol.parse_estimator_status(msg, self.m, self.n)
+        except BadInput as e:
+            self._mark_bad(msg, 'jacobian_estimator/status', str(e))
+            return
+        k = self._step_of(msg, 'jacobian_estimator/status')
+        if k is None:
+            return
+        if not self.est_alive:
+            self.est_alive = True
+            self.get_logger().info(f'estimator status is back (step {k})')
+        if self.latched_subs:
+            for s in self.latched_subs:
+                self.destroy_subscription(s)
+            self.latched_subs = []
+        if self.realtime:
+            if st.J is not None and k >= self.J_step:
+                self._take_J(st.J, st.K, k)
+        elif k > self.last_k:
+            self.ests[k] = st
+            self._clear_bad(k, 'jacobian_estimator/status')
+        self._try()
+
+    def _on_latched_J(self, msg) -> None:
+        try:
+            J = protocol.parse_matrix(msg, (self.m, self.n), 'jacobian')
+        except BadInput as e:
+            self.guard.drop('jacobian', str(e))
+            return
+        if self.J is None or self.J_step < 0:
+            self._take_J(J, None, max(self.last_k, 0))
+
+    def _on_latched_K(self, msg) -> None:
+        try:
+            K = protocol.parse_matrix(msg, (self.n, self.n), 'stiffness')
+        except BadInput as e:
+            self.guard.drop('stiffness', str(e))
+            return
+        if self.K is None:
+            self.K = K
+
+    # ------------------------------------------------------------------ stepping
+    def _pending(self) -> list[int]:
+        """Measurements (both parts there, good or bad) not answered yet, oldest first."""
+        out = []
+        for k in set(self.tips) | set(self.joints) | set(self.bad):
+            if k <= self.last_k:
+                continue
+            b = self.bad.get(k, {})
+            if (k in self.tips or 'tip' in b) and (k in self.joints or 'joint_states' in b):
+                out.append(k)
+        return sorted(out)
+
+    def _try(self, timed_out: bool = False) -> None:
+        pending = self._pending()
+        if not pending:
+            return
+        if self.realtime:
+            k = pending[-1]
+            for s in pending[:-1]:  # skipped: a newer measurement came first
+                self.late_cycles += 1
+                for buf in (self.tips, self.joints, self.bad, self.arrived):
+                    buf.pop(s, None)
+        else:
+            k = pending[0]
+        now = time.monotonic()
+        since = self.arrived.setdefault(k, now)
+        self._decide(k, timed_out or now - since >= self.timeout)
+
+    def _decide(self, k: int, timed_out: bool) -> None:
+        bad = self.bad.get(k, {})
+        meas_bad = {t: r for t, r in bad.items() if t in ('tip', 'joint_states')}
+        first = not self.started
+        if first:
+            self.started = True
+            if k == 0 and self.P > 0:
+                self.probe = Probe(self.cfg)
+        if meas_bad:
+            self._hold_bad(k, meas_bad, self._phase_now(k))
+            return
+        x, jm = self.tips[k], self.joints[k]
+        if k not in self.counted:
+            self.counted.add(k)
+            self._count_late(k, jm)
+        if first and k > 0:
+            self.core.dy_prev = jm.velocity / self.rate  # the increment applied last
+        if k >= self.N:
+            self._answer(k, protocol.ControllerStatus(
+                k, StepCode.DONE, f'path complete after {self.N - self.P} tracking steps',
+                protocol.PHASE_DONE, np.zeros(self.n), late_cycles=self.late_cycles),
+                None, cache=False)
+            self.finished = True
+            self.get_logger().info(f'done at step {k}')
+            return
+        if self.finished:  # the probe failed: say so once per measurement, no command
+            self._answer(k, protocol.ControllerStatus(
+                k, StepCode.PROBE_FAILED, self.fail_reason, protocol.PHASE_HOLD,
+                np.zeros(self.n), late_cycles=self.late_cycles), None, cache=False)
+            return
+        if self.probe is not None and not self.probe.done:
+            self._probe_step(k, x, jm)
+            return
+        if k < self.P:
+            self._fail(k, f'controller started at step {k}, during the probe: the probe '
+                          'cannot resume; restart the run')
+            return
+        self._track_step(k, x, jm, bad, timed_out)
+
+    def _phase_now(self, k: int) -> str:
+        if self.probe is not None and not self.probe.done:
+            return protocol.PHASE_PROBE
+        return protocol.PHASE_PROBE if k < self.P else protocol.PHASE_TRACK
+
+    def _count_late(self, k: int, jm: protocol.JointMeasurement) -> None:
+        """One more late cycle when the plant reports applying something other than our
+        answer to measurement k-1 (called once per measurement, when answering it)."""
+        want = self.sent.pop(k - 1, None)
+        if want is not None:
+            applied = (jm.velocity / self.rate).tolist()
+            if max(abs(a - b) for a, b in zip(applied, want.tolist())) > APPLIED_ATOL:
+                self.late_cycles += 1
+
+    def _probe_step(self, k: int, x: np.ndarray, jm: protocol.JointMeasurement) -> None:
+        t0 = time.perf_counter()
+        probe = self.probe
+        dy = probe.command(x, jm.tau)
+        wall = time.perf_counter() - t0
+        if probe.failed:
+            self._fail(k, probe.reason, dy)
+            return
+        st = protocol.ControllerStatus(k, StepCode.PROBING, probe.reason, protocol.PHASE_PROBE,
+                                       dy, wall_time=wall, late_cycles=self.late_cycles)
+        if probe.done:
+            st.J0, st.K0 = probe.J, probe.K
+            self._take_J(probe.J, probe.K, k)
+            self.get_logger().info(f'probe complete at step {k}: J0 = {probe.J.tolist()}')
+        self._answer(k, st, dy)
+
+    def _fail(self, k: int, reason: str, dy: np.ndarray | None = None) -> None:
+        """PROBE_FAILED: send ``dy`` (the way home) if given, then stop commanding."""
+        self.get_logger().error(reason)
+        self.finished = True
+        self.fail_reason = reason
+        st = protocol.ControllerStatus(k, StepCode.PROBE_FAILED, reason,
+                                       protocol.PHASE_HOLD if dy is None else
+                                       protocol.PHASE_PROBE,
+                                       np.zeros(self.n) if dy is None else dy,
+                                       late_cycles=self.late_cycles)
+        self._answer(k, st, dy)
+
+    def _hold_bad(self, k: int, bad: dict[str, str], phase: str) -> None:
+        why = '; '.join(f'{t}: {r}' for t, r in bad.items())
+        if phase == protocol.PHASE_TRACK:
+            self.core.hold(StepCode.HELD_BAD_INPUT, why)
+        st = protocol.ControllerStatus(
+            k, StepCode.HELD_BAD_INPUT, f'bad input dropped, holding: {why}', phase,
+            np.zeros(self.n), J=self.J, K=self._K(), late_cycles=self.late_cycles,
+            **self._age(k))
+        self._answer(k, st, np.zeros(self.n))
+
+    def _K(self) -> np.ndarray:
+        if self.estimate_stiffness and self.K is not None:
+            return self.K
+        return self.K_fixed
+
+    def _age(self, k: int) -> dict:
+        if self.J is None:
+            return {'jacobian_age_steps': -1, 'jacobian_age_s': float('nan')}
+        age_s = time.monotonic() - self.J_time
+        return {'jacobian_age_steps': k - self.J_step, 'jacobian_age_s': age_s,
+                'jacobian_stale': age_s > self.max_age}
+
+    def _track_step(self, k: int, x: np.ndarray, jm: protocol.JointMeasurement,
+                    bad: dict[str, str], timed_out: bool) -> None:
+        other_bad = {t: r for t, r in bad.items()
+                     if t in ('reference', 'jacobian_estimator/status')}
+        if other_bad:
+            self._hold_bad(k, other_bad, protocol.PHASE_TRACK)
+            return
+        x_d = self.refs.get(k)
+        if not self.realtime:
+            est = self.ests.get(k)
+            if est is not None:
+                if est.J is not None:
+                    self._take_J(est.J, est.K, k)
+            elif self.est_alive:
+                if not timed_out:
+                    return  # wait for the estimator
+                self.est_alive = False
+                self.get_logger().warning(
+                    f'no estimator status for step {k} within {self.timeout:g} s: '
+                    f'proceeding with the Jacobian of step {self.J_step} and not waiting '
+                    'for the estimator until it is back')
+        if x_d is None:
+            if not timed_out:
+                return
+            ref_expected = reference_at(self.path, self.cfg, k)
+            self.core.hold(StepCode.HELD_STALE, 'no reference')
+            st = protocol.ControllerStatus(
+                k, StepCode.HELD_STALE,
+                f'no reference for step {k} within {self.timeout:g} s: holding'
+                + ('' if ref_expected is not None else ' (no reference expected)'),
+                protocol.PHASE_TRACK, np.zeros(self.n), J=self.J, K=self._K(),
+                late_cycles=self.late_cycles, **self._age(k))
+            self._answer(k, st, np.zeros(self.n))
+            return
+        age = self._age(k)
+        if self.J is None:
+            res = self.core.hold(StepCode.HELD_NO_JACOBIAN, 'no Jacobian yet: holding')
+            self._answer(k, protocol.ControllerStatus(
+                k, res.code, res.reason, protocol.PHASE_TRACK, res.dy, dx_cmd=res.dx_cmd,
+                K=self._K(), late_cycles=self.late_cycles, **age), res.dy)
+            return
+        K = self._K()
+        t0 = time.perf_counter()
+        res: StepResult = self.core.step(x, x_d, jm.tau, jm.y, self.J, K)
+        wall = time.perf_counter() - t0
+        reason = res.reason
+        if age['jacobian_age_steps'] > 0:
+            reason += (f' (Jacobian {age["jacobian_age_steps"]} steps, '
+                       f'{age["jacobian_age_s"]:.3f} s old)')
+        qp = res.qp
+        st = protocol.ControllerStatus(
+            k, res.code, reason, protocol.PHASE_TRACK, res.dy, dx_cmd=res.dx_cmd,
+            tau_pred=None if qp is None else qp.tau_pred, J=self.J, K=K,
+            solve_time=float('nan') if qp is None else qp.solve_time, wall_time=wall,
+            iterations=0 if qp is None else qp.iterations, late_cycles=self.late_cycles,
+            **age)
+        self._answer(k, st, res.dy)
+
+    def _answer(self, k: int, st: protocol.ControllerStatus, dy: np.ndarray | None,
+                cache: bool = True) -> None:
+        """Publish status (then command) for step k; forget the inputs up to k."""
+        stamp = stamp_from_step(k, self.rate)
+        status = st.to_msg(stamp)
+        self.pub_status.publish(status)
+        cmd = None
+        if dy is not None:
+            cmd = protocol.command_msg(stamp, dy)
+            self.pub_cmd.publish(cmd)
+            self.sent[k] = np.asarray(dy, dtype=float)
+        self.cache = (status, cmd) if cache else None
+        self.last_k = k
+        self.answered += 1
+        for buf in (self.tips, self.joints, self.refs, self.ests, self.bad, self.arrived,
+                    self.sent):
+            if len(buf) > (1 if buf is self.sent else 0):
+                for s in [s for s in buf if s < k or (s == k and buf is not self.sent)]:
+                    del buf[s]
+        self.counted = {s for s in self.counted if s > k}
+
+    # ------------------------------------------------------------------ timer
+    def _on_timer(self) -> None:
+        now = time.monotonic()
+        if self._pending():
+            self._try()
+            return
+        if (self.started and not self.finished and not self.stale
+                and now - self.last_meas_time > self.timeout):
+            self.stale = True
+            self.core.hold(StepCode.HELD_STALE, 'stale')
+            k = max(self.last_k, 0)
+            reason = (f'no measurement for {now - self.last_meas_time:.2f} s '
+                      f'(> measurement_timeout {self.timeout:g} s) after step {self.last_k}: '
+                      'not commanding until measurements return')
+            self.get_logger().warning(reason)
+            st = protocol.ControllerStatus(k, StepCode.HELD_STALE, reason, protocol.PHASE_HOLD,
+                                           np.zeros(self.n), J=self.J, K=self._K(),
+                                           late_cycles=self.late_cycles, **self._age(k))
+            self.pub_status.publish(st.to_msg(stamp_from_step(k, self.rate)))
+
+
+def main(args=None):
+    run_node(ControllerNode, args)
+
+
+if __name__ == '__main__':
+    main()

@@ -1,0 +1,277 @@
+"""The Jacobian estimator as a node: a core ``ModelEstimator`` fed by the graph.
+
+Initial J (and K):
+
+- ``jacobian_init = surrogate``: at start, ``core.probe.surrogate_jacobian(cfg)``;
+- ``jacobian_init = probe``: the ``J0``/``K0`` carried by the controller's status of the
+  step the probe completed.
+
+``timing = lockstep``: for measurement k (``tip`` and ``joint_states`` with stamp t_k) it
+needs, when k > 0, measurement k-1, ``command`` k-1 and ``controller/status`` k-1. Each is
+buffered by stamp and steps are processed in stamp order whatever the arrival order. If
+status k-1 carries J0 the model is initialised; if its phase is ``track`` the model is
+updated with (dy_{k-1}, x_k - x_{k-1}, tau_k - tau_{k-1}). Then ``jacobian_estimator/status``
+(stamp t_k, J and K exact) and the latched ``jacobian`` / ``stiffness`` are published. A
+measurement received twice re-publishes the cached status. If the graph moves on without
+some input of step k-1 (a newer complete measurement arrives), step k is published without
+an update.
+
+``timing = realtime``: each measurement is paired with the previous one and the increment
+the plant reports it applied (``joint_states`` velocity / rate); the latest controller
+status says whether the loop is tracking.
+
+Restarted mid-run (first measurement k > 0, no model): the model is initialised from the
+J and K the controller used at step k-1 (its status), then runs on. The column norms W
+are then those of that J, not of J0 (the one difference from an uninterrupted run).
+A measurement stamped 0 after a later one (a restarted plant) starts a new run.
+"""
+from __future__ import annotations
+
+import numpy as np
+
+from continuum_control.core import params
+from continuum_control.core.estimator import EstimatorResult, ModelEstimator
+from continuum_control.core.probe import surrogate_jacobian
+from continuum_control.core.status import EstimatorCode
+from continuum_control.nodes import protocol
+from continuum_control.nodes.common import (
+    BadInput, BadInputGuard, declare_table_params, run_node, stamp_from_step, step_ns)
+
+from rclpy.node import Node
+
+#: steps kept in the input buffers ahead of the one being processed
+MAX_AHEAD = 1000
+
+
+class EstimatorNode(Node):
+    """The jacobian_estimator node (see the module docstring)."""
+
+    def __init__(self, **kwargs):
+        super().__init__('jacobian_estimator', **kwargs)
+        self.cfg = declare_table_params(self, params.ESTIMATOR, on_change=self._on_params)
+        self.guard = BadInputGuard(self.get_logger())
+        self.rate = float(self.cfg['rate'])
+        self.realtime = self.cfg['timing'] == 'realtime'
+        self.n = self.cfg.n_act
+        self.m = len(params.TASK_NAMES)
+        self.pub_status = protocol.publisher(self, 'jacobian_estimator/status')
+        self.pub_J = protocol.publisher(self, 'jacobian')
+        self.pub_K = protocol.publisher(self, 'stiffness')
+        self._reset_state()
+        self.subs = [
+            protocol.subscription(self, 'tip', self._on_tip),
+            protocol.subscription(self, 'joint_states', self._on_joints),
+            protocol.subscription(self, 'command', self._on_command),
+            protocol.subscription(self, 'controller/status', self._on_ctrl_status),
+        ]
+        self.get_logger().info(
+            f'estimator ({self.cfg["jacobian_init"]} init, '
+            f'{"J and K" if self.model.estimate_stiffness else "J"}), {self.cfg["timing"]}')
+
+    # ------------------------------------------------------------------ state
+    def _reset_state(self) -> None:
+        self.model = ModelEstimator(self.cfg)
+        self.tips: dict[int, np.ndarray] = {}
+        self.joints: dict[int, protocol.JointMeasurement] = {}
+        self.cmds: dict[int, np.ndarray] = {}
+        self.cstat: dict[int, protocol.ParsedControllerStatus] = {}
+        self.last_k = -1
+        self.prev: tuple[int, np.ndarray, np.ndarray] | None = None  # (k, x, tau)
+        self.cached = None
+        self.latest_phase = ''
+        self.init_note: str | None = None
+        self.processed = 0
+        if self.cfg['jacobian_init'] == 'surrogate':
+            J0, K0 = surrogate_jacobian(self.cfg)
+            self.model.initialise(J0, K0)
+            self.init_note = 'initial Jacobian from the surrogate map'
+
+    def _on_params(self, cfg) -> None:
+        self.model.configure(cfg)
+
+    # ------------------------------------------------------------------ input
+    def _step_of(self, msg, topic: str) -> int | None:
+        ns = protocol.ns_of(msg)
+        k = int(round(ns * self.rate / 1e9))
+        if k < 0 or step_ns(k, self.rate) != ns:
+            self.guard.drop(topic, f'stamp {ns} ns is not a step of the {self.rate:g} Hz grid')
+            return None
+        if self.last_k >= 0 and k > self.last_k + MAX_AHEAD:
+            self.guard.drop(topic, f'step {k} is more than {MAX_AHEAD} ahead of {self.last_k}')
+            return None
+        return k
+
+    def _on_tip(self, msg) -> None:
+        try:
+            x = protocol.parse_point(msg, 'tip')
+        except BadInput as e:
+            self.guard.drop('tip', str(e))
+            return
+        k = self._step_of(msg, 'tip')
+        if k is None:
+            return
+        if k == self.last_k and self.cached is not None:
+            self.pub_status.publish(self.cached)  # a re-published measurement
+            return
+        self._restart_if_new_run(k)
+        if k > self.last_k:
+            self.tips[k] = x
+            self._process()
+
+    def _on_joints(self, msg) -> None:
+        try:
+            jm = protocol.parse_joint_states(msg, self.n)
+        except BadInput as e:
+            self.guard.drop('joint_states', str(e))
+            return
+        k = self._step_of(msg, 'joint_states')
+        if k is None:
+            return
+        self._restart_if_new_run(k)
+        if k > self.last_k:
+            self.joints[k] = jm
+            self._process()
+
+    def _on_command(self, msg) -> None:
+        try:
+            dy = protocol.parse_command(msg, self.n)
+        except BadInput as e:
+            self.guard.drop('command', str(e))
+            return
+        k = self._step_of(msg, 'command')
+        if k is not None and k >= self.last_k:
+            self.cmds[k] = dy
+            self._process()
+
+    def _on_ctrl_status(self, msg) -> None:
+        try:
+            st = protocol.parse_controller_status(msg, self.m, self.n)
+        except BadInput as e:
+            self.guard.drop('controller/status', str(e))
+            return
+        k = self._step_of(msg, 'controller/status')
+        if k is None:
+            return
+        self.latest_phase = st.phase
+        if self.realtime:
+            note = self._init_from_status(st)
+            if note:
+                self.init_note = note
+            return
+        if k >= self.last_k:
+            self.cstat[k] = st
+            self._process()
+
+    def _restart_if_new_run(self, k: int) -> None:
+        if k == 0 and self.last_k > 0:
+            self.get_logger().warning(
+                f'measurement 0 after step {self.last_k}: the plant restarted; starting '
+                'a new run')
+            self._reset_state()
+
+    # ------------------------------------------------------------------ steps
+    def _complete(self) -> list[int]:
+        return sorted(k for k in self.tips if k > self.last_k and k in self.joints)
+
+    def _process(self) -> None:
+        while True:
+            ready = self._complete()
+            if not ready:
+                return
+            k = ready[0]
+            if self.realtime:
+                self._step_realtime(k)
+                continue
+            has_inputs = k == 0 or (k - 1 in self.cmds and k - 1 in self.cstat)
+            if not has_inputs and len(ready) == 1:
+                return  # wait for command / controller status k-1
+            self._step_lockstep(k, has_inputs)
+
+    def _init_from_status(self, st: protocol.ParsedControllerStatus) -> str | None:
+        """Initialise from J0 (probe completed) or, when this node joins a run in progress
+        (no model yet, or nothing processed yet), from the J and K the controller used.
+        Returns a note, or None."""
+        if st.J0 is not None:
+            self.model.initialise(st.J0, st.K0)
+            return f'initial Jacobian from the probe (controller status step {st.step})'
+        joining = not self.model.ready or self.last_k < 0
+        if joining and st.phase == protocol.PHASE_TRACK and st.J is not None:
+            self.model.initialise(st.J, st.K)
+            return (f'joined mid-run: Jacobian from the controller status of step '
+                    f'{st.step}')
+        return None
+
+    def _step_lockstep(self, k: int, has_inputs: bool) -> None:
+        x, jm = self.tips[k], self.joints[k]
+        res: EstimatorResult | None = None
+        init_note, self.init_note = self.init_note, None
+        note = None
+        if k > 0 and has_inputs:
+            st = self.cstat[k - 1]
+            init_note = self._init_from_status(st) or init_note
+            prev_ok = self.prev is not None and self.prev[0] == k - 1
+            if st.phase == protocol.PHASE_TRACK and self.model.ready:
+                if prev_ok:
+                    res = self.model.update(self.cmds[k - 1], x - self.prev[1],
+                                            jm.tau - self.prev[2])
+                else:
+                    note = f'no measurement {k - 1} to pair with'
+        elif k > 0:
+            note = f'command or controller status of step {k - 1} missing: no update'
+        self._finish(k, x, jm, res, init_note, note)
+
+    def _step_realtime(self, k: int) -> None:
+        x, jm = self.tips[k], self.joints[k]
+        res = None
+        init_note, self.init_note = self.init_note, None
+        prev_ok = self.prev is not None and self.prev[0] == k - 1
+        if self.model.ready and prev_ok and self.latest_phase == protocol.PHASE_TRACK:
+            dy = jm.velocity / self.rate
+            res = self.model.update(dy, x - self.prev[1], jm.tau - self.prev[2])
+        self._finish(k, x, jm, res, init_note, None)
+
+    def _finish(self, k: int, x: np.ndarray, jm: protocol.JointMeasurement,
+                res: EstimatorResult | None, init_note: str | None, note: str | None
+                ) -> None:
+        """Publish status k (and J, K), remember measurement k, drop older buffers."""
+        if res is not None:
+            code, reason, norm_v = res.code, res.reason, res.norm_v
+            extra = '; '.join(t for t in (init_note, note) if t)
+            if extra:
+                reason = f'{extra}; {reason}'
+        elif init_note is not None:
+            code, reason, norm_v = EstimatorCode.INITIALISED, init_note, 0.0
+        elif self.model.ready:
+            code, norm_v = EstimatorCode.NO_PAIR, 0.0
+            reason = note or 'nothing to pair (probe step)'
+        else:
+            code, norm_v = EstimatorCode.WAITING, 0.0
+            reason = 'no initial Jacobian yet' + (f'; {note}' if note else '')
+        stamp = stamp_from_step(k, self.rate)
+        J = self.model.J
+        K = self.model.K
+        msg = protocol.estimator_status_msg(stamp, k, code, reason, self.model.revision, J, K,
+                                            norm_v, self.m, self.n)
+        self.pub_status.publish(msg)
+        if J is not None:
+            self.pub_J.publish(protocol.matrix_msg(J))
+            self.pub_K.publish(protocol.matrix_msg(
+                K, protocol.COL_LABEL, protocol.COL_LABEL))
+        self.cached = msg
+        self.prev = (k, x, jm.tau)
+        self.last_k = k
+        self.processed += 1
+        for buf in (self.tips, self.joints):
+            for s in [s for s in buf if s <= k]:
+                del buf[s]
+        for buf in (self.cmds, self.cstat):
+            for s in [s for s in buf if s < k]:
+                del buf[s]
+
+
+def main(args=None):
+    run_node(EstimatorNode, args)
+
+
+if __name__ == '__main__':
+    main()

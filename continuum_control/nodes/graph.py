@@ -1,0 +1,205 @@
+"""The four control nodes in one process, one executor: for tests and the graph benchmark.
+
+``InProcessGraph(cfg)`` builds plant, trajectory, jacobian_estimator and controller with
+the parameters of ``cfg`` (each node gets its table section as parameter overrides) plus a
+:class:`Monitor` node that records what a bag would hold for the comparison with
+``core.loop.run_closed_loop``: every tip, reference, command and controller status by
+step. The processes of a real run are started by ``continuum_control.bringup``.
+"""
+from __future__ import annotations
+
+import time
+from typing import Any, Callable, Iterable, Mapping
+
+import numpy as np
+
+from continuum_control.core import params
+from continuum_control.core.params import Config
+from continuum_control.nodes import protocol
+from continuum_control.nodes.common import (
+    BadInput, step_from_stamp, table_subscription)
+
+import rclpy
+from rclpy.executors import SingleThreadedExecutor
+from rclpy.node import Node
+from rclpy.parameter import Parameter
+
+#: table section -> node class path (module, class)
+NODE_CLASSES = {
+    params.PLANT: ('continuum_control.nodes.plant_node', 'PlantNode'),
+    params.TRAJECTORY: ('continuum_control.nodes.trajectory_node', 'TrajectoryNode'),
+    params.ESTIMATOR: ('continuum_control.nodes.estimator_node', 'EstimatorNode'),
+    params.CONTROLLER: ('continuum_control.nodes.controller_node', 'ControllerNode'),
+}
+
+
+def overrides(section: str, cfg: Mapping[str, Any]) -> list[Parameter]:
+    """The ROS parameter overrides of one table section (arrays as lists of float)."""
+    out = []
+    for p in params.node_params(section):
+        v = cfg[p.name]
+        if isinstance(v, tuple):
+            v = [float(e) for e in v]
+        out.append(Parameter(p.name, value=v))
+    return out
+
+
+def make_node(section: str, cfg: Mapping[str, Any], context=None, **kwargs) -> Node:
+    """One control node of the table ``section``, configured from ``cfg``."""
+    import importlib
+
+    mod, cls = NODE_CLASSES[section]
+    node_cls = getattr(importlib.import_module(mod), cls)
+    return node_cls(context=context, parameter_overrides=overrides(section, cfg), **kwargs)
+
+
+class Monitor(Node):
+    """Records tips, references, commands and controller statuses by step (in memory)."""
+
+    def __init__(self, rate: float, context=None, name: str = 'graph_monitor'):
+        super().__init__(name, context=context)
+        self.rate = float(rate)
+        self.tips: dict[int, np.ndarray] = {}
+        self.joints: dict[int, protocol.JointMeasurement] = {}
+        self.refs: dict[int, np.ndarray] = {}
+        self.cmds: dict[int, np.ndarray] = {}
+        self.status: dict[int, protocol.ParsedControllerStatus] = {}
+        self.status_log: list[protocol.ParsedControllerStatus] = []
+        self.est: dict[int, protocol.ParsedEstimatorStatus] = {}
+        self.tip_count = 0
+        self.done = False
+        self.failed = False
+        self.subs = [
+            table_subscription(self, 'tip', self._on_tip),
+            table_subscription(self, 'joint_states', self._on_joints),
+            table_subscription(self, 'reference', self._on_ref),
+            table_subscription(self, 'command', self._on_cmd),
+            table_subscription(self, 'controller/status', self._on_status),
+            table_subscription(self, 'jacobian_estimator/status', self._on_est),
+        ]
+
+    def _k(self, msg) -> int:
+        return step_from_stamp(msg.header.stamp, self.rate)
+
+    def _on_tip(self, msg):
+        self.tip_count += 1
+        try:
+            self.tips[self._k(msg)] = protocol.parse_point(msg, 'tip')
+        except BadInput:
+            pass
+
+    def _on_joints(self, msg):
+        try:
+            self.joints[self._k(msg)] = protocol.parse_joint_states(msg)
+        except BadInput:
+            pass
+
+    def _on_ref(self, msg):
+        try:
+            self.refs[self._k(msg)] = protocol.parse_point(msg, 'reference')
+        except BadInput:
+            pass
+
+    def _on_cmd(self, msg):
+        try:
+            self.cmds[self._k(msg)] = protocol.parse_command(msg)
+        except BadInput:
+            pass
+
+    def _on_status(self, msg):
+        try:
+            st = protocol.parse_controller_status(msg)
+        except BadInput:
+            return
+        self.status_log.append(st)
+        if st.phase != protocol.PHASE_HOLD:
+            self.status[st.step] = st
+        if st.phase == protocol.PHASE_DONE:
+            self.done = True
+        if st.code == 7:  # PROBE_FAILED
+            self.failed = True
+
+    def _on_est(self, msg):
+        try:
+            st = protocol.parse_estimator_status(msg)
+        except BadInput:
+            return
+        self.est[st.step] = st
+
+    @property
+    def last_step(self) -> int:
+        """Highest step the controller has answered (-1: none)."""
+        return max(self.status) if self.status else -1
+
+    def series(self, n: int) -> tuple[np.ndarray, np.ndarray]:
+        """Tips (n, 2) [m] and commands (n, 3) [m] of steps 0..n-1 (NaN where missing)."""
+        x = np.full((n, 2), np.nan)
+        dy = np.full((n, 3), np.nan)
+        for k in range(n):
+            if k in self.tips:
+                x[k] = self.tips[k]
+            if k in self.cmds:
+                dy[k] = self.cmds[k]
+        return x, dy
+
+
+class InProcessGraph:
+    """plant + trajectory + jacobian_estimator + controller + a monitor, one executor.
+
+    ``cfg``: a validated :class:`Config`. ``context``: an initialised rclpy Context (a
+    test's own); ``sections`` picks the nodes to start (default all four).
+    """
+
+    def __init__(self, cfg: Config, context=None, sections: Iterable[str] = params.NODES):
+        self.cfg = cfg
+        self.context = context
+        self.executor = SingleThreadedExecutor(context=context)
+        self.monitor = Monitor(cfg['rate'], context=context)
+        self.executor.add_node(self.monitor)
+        self.nodes: dict[str, Node] = {}
+        # the plant last: it starts stepping once the others are connected
+        for section in (params.TRAJECTORY, params.ESTIMATOR, params.CONTROLLER, params.PLANT):
+            if section in tuple(sections):
+                self.start(section)
+
+    def start(self, section: str, cfg: Config | None = None) -> Node:
+        """Create (or re-create, after :meth:`stop`) one node and add it to the executor."""
+        if section in self.nodes:
+            raise RuntimeError(f'{section} is already running')
+        node = make_node(section, cfg or self.cfg, context=self.context)
+        self.nodes[section] = node
+        self.executor.add_node(node)
+        return node
+
+    def stop(self, section: str) -> None:
+        """Remove one node and destroy it (as if its process died)."""
+        node = self.nodes.pop(section)
+        self.executor.remove_node(node)
+        node.destroy_node()
+
+    def spin_until(self, condition: Callable[[], bool], timeout: float) -> bool:
+        """Spin until ``condition()`` or ``timeout`` [s] (wall) passes; returns it."""
+        deadline = time.monotonic() + timeout
+        while time.monotonic() < deadline:
+            if condition():
+                return True
+            self.executor.spin_once(timeout_sec=0.01)
+        return bool(condition())
+
+    def run(self, timeout: float = 60.0) -> bool:
+        """Spin until the controller reports done (or a failed probe) or ``timeout``."""
+        m = self.monitor
+        return self.spin_until(lambda: m.done or m.failed, timeout)
+
+    def close(self) -> None:
+        for section in list(self.nodes):
+            self.stop(section)
+        self.executor.remove_node(self.monitor)
+        self.monitor.destroy_node()
+        self.executor.shutdown()
+
+    def __enter__(self) -> 'InProcessGraph':
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()

@@ -1,0 +1,239 @@
+"""The simulated robot as a node: ``core.plants`` behind the graph's lockstep/realtime protocol.
+
+Publishes, per step k (stamp t_k = round(k * 1e9 / rate) ns): ``joint_states`` (y [m],
+velocity = applied increment / dt [m/s], tension [N]), ``tip`` (measured, frame task),
+``ground_truth/tip``, ``backbone_load`` [N], ``backbone_shape`` (21 poses, frame base) and
+``/clock``. Subscribes to ``command`` (increment dy [m], stamped with the measurement it
+answers).
+
+``timing = lockstep`` (default): measurement 0 once the graph is connected; then each
+command whose stamp equals the last measurement's stamp is applied (``plant.step``) and
+measurement k+1 published. Older or duplicate stamps are ignored. When nothing answers the
+current measurement for ``measurement_timeout`` [s] (wall clock) it is published again,
+same stamp, so a lost message or a restarted node never stalls the graph.
+
+``timing = realtime``: a steady timer at ``rate`` applies the newest command received
+since the previous tick once (zero when none came) and publishes; ticks that start more
+than half a period late are counted (``late_ticks``) and reported in the log.
+
+Start. Measurement 0 goes out once the ``command`` subscription has a publisher, every
+publisher's matched subscriptions equal the subscriptions the graph shows, and every node
+named in ``wait_for_nodes`` (a start-up parameter outside the table, set by the bringup
+and the launch file) subscribes to one of the plant's topics; after ``start_timeout`` [s]
+it starts anyway and names the nodes still missing. DDS discovery between processes can
+take a few seconds (a lost announcement is repeated every 3 s), and a measurement
+published before a subscriber is matched never reaches it.
+
+A restarted plant starts again at home, step 0: the other nodes take a measurement
+stamped 0 after a later one as the start of a new run.
+"""
+from __future__ import annotations
+
+import time
+
+import numpy as np
+
+from continuum_control.core import params
+from continuum_control.core.plants import make_plant
+from continuum_control.nodes import protocol
+from continuum_control.nodes.common import (
+    BadInput, BadInputGuard, declare_table_params, run_node, stamp_from_step, stamp_to_ns)
+
+from rcl_interfaces.msg import ParameterDescriptor, ParameterType
+from rclpy.clock import Clock, ClockType
+from rclpy.node import Node
+from rclpy.parameter import Parameter
+from rosgraph_msgs.msg import Clock as ClockMsg
+from std_msgs.msg import Float64
+
+#: wall period [s] of the start check (are the graph's endpoints matched?)
+START_POLL = 0.02
+#: publishers that must be matched (and the command subscription) before step 0
+REQUIRED = ('joint_states', 'tip')
+BACKBONE_POINTS = 21
+
+
+class PlantNode(Node):
+    """The plant node (see the module docstring). ``kwargs`` go to ``rclpy.node.Node``."""
+
+    def __init__(self, **kwargs):
+        super().__init__('plant', **kwargs)
+        self.cfg = declare_table_params(self, params.PLANT, on_change=self._on_params)
+        self.declare_parameter('wait_for_nodes', Parameter.Type.STRING_ARRAY,
+                               ParameterDescriptor(
+                                   type=ParameterType.PARAMETER_STRING_ARRAY, read_only=True,
+                                   description='start-up only: nodes that must subscribe to '
+                                   'a plant topic before measurement 0 (names)'))
+        self.declare_parameter('start_timeout', 30.0, ParameterDescriptor(
+            type=ParameterType.PARAMETER_DOUBLE, read_only=True,
+            description='start-up only: publish measurement 0 after this long even if '
+            'wait_for_nodes are not all there [s]'))
+        self.wait_for = [n for n in (self.get_parameter('wait_for_nodes').value or []) if n]
+        self.start_timeout = float(self.get_parameter('start_timeout').value)
+        self.t_created = time.monotonic()
+        self.guard = BadInputGuard(self.get_logger())
+        self.steady = Clock(clock_type=ClockType.STEADY_TIME)
+        self.rate = float(self.cfg['rate'])
+        self.realtime = self.cfg['timing'] == 'realtime'
+        self.timeout = float(self.cfg['measurement_timeout'])
+        self.plant = make_plant(self.cfg)
+        self.n = self.plant.n_act
+        self.meas = self.plant.reset()
+        self.k = 0
+        self.stamp = stamp_from_step(0, self.rate)
+        self.ns = 0
+        self.started = False
+        self.last_publish = time.monotonic()
+        self.pending: tuple[int, np.ndarray] | None = None  # realtime: newest command
+        self.late_ticks = 0
+        self.ticks = 0
+        self.republished = 0
+        self._next_tick = 0.0
+
+        self.pubs = {name: protocol.publisher(self, name) for name in (
+            'joint_states', 'tip', 'ground_truth/tip', 'backbone_load', 'backbone_shape',
+            '/clock')}
+        self.sub_cmd = protocol.subscription(self, 'command', self._on_command)
+        self._js = protocol.joint_state_msg(self.stamp, np.zeros(self.n), np.zeros(self.n),
+                                            np.zeros(self.n))
+        self._shape = protocol.path_msg(self.stamp, np.zeros((BACKBONE_POINTS, 3)),
+                                        protocol.BASE_FRAME)
+        self._start_timer = self.create_timer(START_POLL, self._try_start, clock=self.steady)
+        self._watch = None
+        self._tick_timer = None
+        self.get_logger().info(
+            f'plant {self.cfg["plant"]}, {self.cfg["timing"]} at {self.rate:g} Hz; waiting '
+            'for the graph before publishing measurement 0')
+
+    # ------------------------------------------------------------------ start
+    def missing_nodes(self) -> list[str]:
+        """Nodes of ``wait_for_nodes`` that subscribe to none of the plant's topics yet."""
+        if not self.wait_for:
+            return []
+        seen = set()
+        for pub in self.pubs.values():
+            seen.update(i.node_name for i in self.get_subscriptions_info_by_topic(
+                pub.topic_name))
+        return [n for n in self.wait_for if n not in seen]
+
+    def _connected(self) -> bool:
+        """The controller side is there, the awaited nodes are in the graph and every
+        subscription the graph shows is matched."""
+        if self.sub_cmd.get_publisher_count() < 1:
+            return False
+        for name in REQUIRED:
+            if self.pubs[name].get_subscription_count() < 1:
+                return False
+        for name, pub in self.pubs.items():
+            if pub.get_subscription_count() < self.count_subscribers(pub.topic_name):
+                return False
+        return not self.missing_nodes()
+
+    def _try_start(self) -> None:
+        if self.started:
+            return
+        if not self._connected():
+            if time.monotonic() - self.t_created < self.start_timeout:
+                return
+            self.get_logger().warning(
+                f'starting after {self.start_timeout:g} s without '
+                + (', '.join(self.missing_nodes()) or 'every subscriber matched'))
+        self.started = True
+        self._start_timer.cancel()
+        self.destroy_timer(self._start_timer)
+        self.publish_measurement()
+        if self.realtime:
+            self._next_tick = time.monotonic() + 1.0 / self.rate
+            self._tick_timer = self.create_timer(1.0 / self.rate, self._on_tick,
+                                                 clock=self.steady)
+        else:
+            self._watch = self.create_timer(max(0.005, self.timeout / 5.0), self._on_watch,
+                                            clock=self.steady)
+
+    # ------------------------------------------------------------------ output
+    def publish_measurement(self) -> None:
+        """Publish the current measurement (step ``self.k``) on every plant topic."""
+        m = self.meas
+        stamp = self.stamp
+        js = self._js
+        js.header.stamp = stamp
+        js.position = m.y.tolist()
+        js.velocity = (m.dy_applied * self.rate).tolist()
+        js.effort = m.tau.tolist()
+        self.pubs['joint_states'].publish(js)
+        self.pubs['tip'].publish(protocol.point_msg(stamp, m.x))
+        self.pubs['/clock'].publish(ClockMsg(clock=stamp))
+        self.pubs['ground_truth/tip'].publish(protocol.point_msg(stamp, m.x_true))
+        self.pubs['backbone_load'].publish(Float64(data=float(m.t_bb)))
+        self.pubs['backbone_shape'].publish(
+            protocol.fill_path(self._shape, stamp, self.plant.backbone(BACKBONE_POINTS)))
+        self.last_publish = time.monotonic()
+
+    def _advance(self, dy: np.ndarray) -> None:
+        self.meas = self.plant.step(dy)
+        self.k += 1
+        self.stamp = stamp_from_step(self.k, self.rate)
+        self.ns = stamp_to_ns(self.stamp)
+        self.publish_measurement()
+
+    # ------------------------------------------------------------------ input
+    def _on_command(self, msg) -> None:
+        try:
+            dy = protocol.parse_command(msg, self.n)
+        except BadInput as e:
+            self.guard.drop('command', str(e))
+            return
+        ns = protocol.ns_of(msg)
+        if not self.started:
+            return
+        if self.realtime:
+            if self.pending is None or ns >= self.pending[0]:
+                self.pending = (ns, dy)
+            return
+        if ns != self.ns:
+            return  # older, duplicate or not ours: ignored
+        self._advance(dy)
+
+    def _on_watch(self) -> None:
+        """lockstep: re-publish the measurement nobody answered for measurement_timeout."""
+        if time.monotonic() - self.last_publish >= self.timeout:
+            self.republished += 1
+            if self.republished == 1 or self.republished % 20 == 0:
+                self.get_logger().warning(
+                    f'no command for step {self.k} within {self.timeout:g} s: publishing it '
+                    f'again ({self.republished} times so far)')
+            self.publish_measurement()
+
+    def _on_tick(self) -> None:
+        """realtime: apply the newest command once (zero if none) and publish."""
+        now = time.monotonic()
+        period = 1.0 / self.rate
+        self.ticks += 1
+        if now - self._next_tick > 0.5 * period:
+            self.late_ticks += 1
+            if self.late_ticks == 1 or self.late_ticks % 100 == 0:
+                self.get_logger().warning(
+                    f'{self.late_ticks} of {self.ticks} ticks late (> half a period '
+                    f'{0.5e3 * period:.2f} ms)')
+            # re-anchor so one stall counts once, not for every tick after it
+            self._next_tick = now
+        self._next_tick += period
+        dy = np.zeros(self.n) if self.pending is None else self.pending[1]
+        self.pending = None
+        self._advance(dy)
+
+    def _on_params(self, cfg) -> None:
+        self.timeout = float(cfg['measurement_timeout'])
+
+    def destroy_node(self):
+        if self.realtime and self.ticks:
+            self.get_logger().info(f'{self.late_ticks} of {self.ticks} ticks were late')
+        return super().destroy_node()
+
+
+def main(args=None):
+    run_node(PlantNode, args)
+
+
+if __name__ == '__main__':
+    main()
