@@ -42,7 +42,6 @@ from continuum_control.nodes.common import (
 from rcl_interfaces.msg import ParameterDescriptor, ParameterType
 from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
-from rclpy.parameter import Parameter
 from rosgraph_msgs.msg import Clock as ClockMsg
 from std_msgs.msg import Float64
 
@@ -59,7 +58,7 @@ class PlantNode(Node):
     def __init__(self, **kwargs):
         super().__init__('plant', **kwargs)
         self.cfg = declare_table_params(self, params.PLANT, on_change=self._on_params)
-        self.declare_parameter('wait_for_nodes', Parameter.Type.STRING_ARRAY,
+        self.declare_parameter('wait_for_nodes', [''],  # [''] = none (an empty list has no type)
                                ParameterDescriptor(
                                    type=ParameterType.PARAMETER_STRING_ARRAY, read_only=True,
                                    description='start-up only: nodes that must subscribe to '
