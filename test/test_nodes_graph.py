@@ -1,0 +1,123 @@
+"""The four nodes in one process (own Context, one SingleThreadedExecutor): the lockstep
+graph computes exactly what core.loop.run_closed_loop computes, and says so on every topic."""
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+pytest.importorskip('rclpy')
+
+from continuum_control.core import params  # noqa: E402
+from continuum_control.core.loop import TRACK, run_closed_loop, total_steps  # noqa: E402
+from continuum_control.core.paths import path_for  # noqa: E402
+from continuum_control.core.probe import probe_step_count  # noqa: E402
+from continuum_control.core.status import EstimatorCode, StepCode  # noqa: E402
+from continuum_control.nodes import protocol  # noqa: E402
+from continuum_control.nodes.common import step_ns  # noqa: E402
+from continuum_control.nodes.graph import InProcessGraph, Monitor  # noqa: E402
+
+
+def _run_graph(cfg, ctx, timeout=60.0) -> Monitor:
+    with InProcessGraph(cfg, ctx) as g:
+        assert g.run(timeout), f'graph did not finish: last step {g.monitor.last_step}'
+        return g.monitor
+
+
+@pytest.mark.parametrize('values', [
+    dict(path='square', max_steps=250),                                    # probe, surrogate
+    dict(path='circle', max_steps=250, plant='mechanics', estimate_stiffness=True),
+    dict(path='pentagon', max_steps=200, jacobian_init='surrogate', tip_noise=2e-5,
+         tension_noise=1e-3),
+], ids=['surrogate-probe', 'mechanics-estimate-K', 'surrogate-init-noise'])
+def test_lockstep_graph_equals_in_process_loop(ros_context, values):
+    cfg = params.validate(values)
+    log = run_closed_loop(cfg)
+    mon = _run_graph(cfg, ros_context)
+    N = len(log)
+    x, dy = mon.series(N)
+    assert not np.isnan(x).any() and not np.isnan(dy).any()
+    assert np.max(np.abs(x - log.x)) <= 1e-9            # same tip trajectory [m]
+    assert np.max(np.abs(dy - log.dy)) <= 1e-12         # same increments [m]
+    codes = np.array([int(mon.status[k].code) for k in range(N)])
+    assert np.array_equal(codes, log.qp_code)
+    for k in np.flatnonzero(log.phase == TRACK):       # the J / K each step used
+        assert np.array_equal(mon.status[k].J, log.J[k])
+        assert np.array_equal(mon.status[k].K, log.K[k])
+    # and it stopped where the loop stops: one DONE, no command past the last step
+    assert mon.status[N].code == StepCode.DONE and mon.status[N].phase == 'done'
+    assert max(mon.cmds) == N - 1
+    # the tracking is real (not two identical failures): the tip got onto the path
+    err = np.linalg.norm(log.x[-50:] - log.x_d[-50:], axis=1)
+    assert err.max() < 2e-3
+
+
+def test_lockstep_protocol_on_every_topic(ros_context):
+    cfg = params.validate(dict(path='square', max_steps=60))
+    P = probe_step_count(cfg)
+    N = total_steps(cfg, path_for(cfg))
+    with InProcessGraph(cfg, ros_context) as g:
+        assert g.run(30)
+        mon = g.monitor
+        # a node that joins late still gets the latched path (one lap, frame task)
+        late = Monitor(cfg['rate'], context=ros_context, name='late_joiner')
+        got = []
+        sub = protocol.subscription(late, 'reference_path', got.append)
+        g.executor.add_node(late)
+        assert g.spin_until(lambda: bool(got), 10.0)
+        lap = protocol.parse_path(got[0], 'reference_path')
+        assert got[0].header.frame_id == 'task'
+        assert np.allclose(lap[:, [0, 2]], path_for(cfg.with_(laps=1.0)).points)
+        late.destroy_subscription(sub)
+        g.executor.remove_node(late)
+        late.destroy_node()
+    # one measurement per step 0..N, stamped t_k = round(k * 1e9 / rate)
+    assert sorted(mon.tips) == list(range(N + 1))
+    assert sorted(mon.joints) == list(range(N + 1))
+    assert all(mon.joints[k].ns == step_ns(k, cfg['rate']) for k in mon.joints)
+    # no reference while probing, one per tracking step (and the one past the end)
+    assert sorted(mon.refs) == list(range(P, N + 1))
+    assert np.array_equal(mon.refs[P], path_for(cfg).points[0])
+    # J0 / K0 only on the step the probe completes; phases probe -> track -> done
+    with_j0 = [k for k, st in mon.status.items() if st.J0 is not None]
+    assert with_j0 == [P - 1]
+    assert [mon.status[k].phase for k in (0, P - 1, P, N - 1, N)] == [
+        'probe', 'probe', 'track', 'track', 'done']
+    keys = set(mon.status[P + 5].values)
+    assert {'code', 'reason', 'phase', 'solve_time', 'wall_time', 'iterations', 'dy', 'dx_cmd',
+            'tau_pred', 'J', 'K', 'jacobian_age_steps', 'jacobian_age_s', 'late_cycles',
+            'step'} <= keys
+    assert mon.status[P + 5].values['jacobian_age_steps'] == '0'
+    # estimator: waits through the probe, takes J0 at step P, then updates
+    est = mon.est
+    assert est[0].code == EstimatorCode.WAITING and est[P - 1].code == EstimatorCode.WAITING
+    assert est[P].code == EstimatorCode.INITIALISED
+    # J = (J0 / w) * w: the estimator's normalisation, equal to J0 up to rounding
+    assert np.allclose(est[P].J, mon.status[P - 1].J0, rtol=1e-14, atol=0.0)
+    assert {est[k].code for k in range(P + 1, N)} <= {EstimatorCode.UPDATED,
+                                                       EstimatorCode.SKIPPED}
+    assert est[N - 1].revision > 0
+
+
+def test_realtime_graph_runs_and_counts_late_cycles(ros_context):
+    cfg = params.validate(dict(path='circle', timing='realtime', rate=100.0, max_steps=120,
+                               jacobian_init='surrogate'))
+    N = total_steps(cfg, path_for(cfg))
+    with InProcessGraph(cfg, ros_context) as g:
+        assert g.run(30)
+        mon = g.monitor
+        plant = g.nodes['plant']
+        assert plant.ticks >= N
+    tracked = [st for st in mon.status.values() if st.phase == 'track']
+    assert len(tracked) >= 0.8 * (N - 1)          # at 100 Hz nearly every tick is answered
+    late = mon.status[max(mon.status)].late_cycles
+    assert 0 <= late <= 0.2 * N
+    # the plant applied what the controller sent most of the time: joint velocity * dt
+    hits = sum(1 for k in range(1, N) if k in mon.joints and (k - 1) in mon.cmds
+               and np.allclose(mon.joints[k].velocity / cfg['rate'], mon.cmds[k - 1],
+                               atol=1e-12))
+    assert hits >= 0.8 * (N - 1)
+    # and the tip moved toward the path (not a frozen graph)
+    last = max(k for k in mon.tips if k < N)
+    start_err = np.linalg.norm(mon.tips[0] - path_for(cfg).points[0])
+    assert np.linalg.norm(mon.tips[last] - mon.refs.get(last, path_for(cfg).points[-1])) < \
+        0.5 * start_err
