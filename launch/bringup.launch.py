@@ -1,0 +1,62 @@
+"""Launch the continuum_control graph: recorder, trajectory, jacobian_estimator, controller
+and plant, with one params file.
+
+    ros2 launch continuum_control bringup.launch.py path:=square plant:=mechanics
+    ros2 launch continuum_control bringup.launch.py params_file:=bags/<run>.params.yaml
+
+Arguments: ``params_file`` (``node: ros__parameters:`` file; default the package's
+``config/defaults.yaml``; a run's file written by ``bringup`` works too), ``plant``
+(surrogate | mechanics), ``path`` (circle | pentagon | square), ``timing`` (lockstep |
+realtime), ``output_dir`` (the recorder's bag directory, default ``bags``). The plant waits
+for the other four nodes to be in the graph before its first measurement (its
+``wait_for_nodes``), so the recorder has everything from step 0. Unlike
+``python -m continuum_control.bringup`` this does not stop by itself when the path is
+done (the controller then stops commanding; Ctrl-C ends it and the recorder closes the
+bag), and it does not score: ``ros2 run continuum_control analyze <bag>`` does.
+"""
+from launch import LaunchDescription
+from launch.actions import DeclareLaunchArgument
+from launch.substitutions import LaunchConfiguration, PathJoinSubstitution
+from launch_ros.actions import Node
+from launch_ros.substitutions import FindPackageShare
+
+PACKAGE = 'continuum_control'
+OTHERS = ['recorder', 'trajectory', 'jacobian_estimator', 'controller']
+
+
+def generate_launch_description():
+    params_file = LaunchConfiguration('params_file')
+    plant = LaunchConfiguration('plant')
+    path = LaunchConfiguration('path')
+    timing = LaunchConfiguration('timing')
+    output_dir = LaunchConfiguration('output_dir')
+    args = [
+        DeclareLaunchArgument('params_file', default_value=PathJoinSubstitution(
+            [FindPackageShare(PACKAGE), 'config', 'defaults.yaml']),
+            description='params file (node: ros__parameters:) for every node'),
+        DeclareLaunchArgument('plant', default_value='surrogate',
+                              choices=['surrogate', 'mechanics'],
+                              description='simulated plant'),
+        DeclareLaunchArgument('path', default_value='circle',
+                              choices=['circle', 'pentagon', 'square'],
+                              description='reference path'),
+        DeclareLaunchArgument('timing', default_value='lockstep',
+                              choices=['lockstep', 'realtime'],
+                              description='lockstep (deterministic) or realtime'),
+        DeclareLaunchArgument('output_dir', default_value='bags',
+                              description='directory of the recorder\'s bags'),
+    ]
+
+    def node(executable, overrides):
+        return Node(package=PACKAGE, executable=executable, name=executable, output='screen',
+                    emulate_tty=True, parameters=[params_file, overrides])
+
+    nodes = [
+        node('recorder', {'plant': plant, 'path': path, 'timing': timing,
+                          'output_dir': output_dir}),
+        node('trajectory', {'path': path, 'timing': timing}),
+        node('jacobian_estimator', {'timing': timing}),
+        node('controller', {'path': path, 'timing': timing}),
+        node('plant', {'plant': plant, 'timing': timing, 'wait_for_nodes': OTHERS}),
+    ]
+    return LaunchDescription(args + nodes)

@@ -1,0 +1,172 @@
+"""The bringup: real processes on the test's isolated domain, a bag read back and scored;
+a bad configuration; Ctrl-C; the launch file."""
+from __future__ import annotations
+
+import ast
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+import yaml
+
+from continuum_control import topics as topic_table
+from continuum_control.core import params
+from continuum_control.core.probe import probe_step_count
+
+ROOT = Path(__file__).resolve().parent.parent
+LAUNCH = ROOT / 'launch' / 'bringup.launch.py'
+
+
+def _processes_using(text: str) -> list[int]:
+    """PIDs whose command line mentions ``text`` (the run's params file)."""
+    out = []
+    for d in Path('/proc').iterdir():
+        if not d.name.isdigit():
+            continue
+        try:
+            cmd = (d / 'cmdline').read_bytes().replace(b'\0', b' ').decode(errors='replace')
+        except OSError:
+            continue
+        if text in cmd:
+            out.append(int(d.name))
+    return out
+
+
+def _bringup(args, **kw):
+    env = dict(os.environ, PYTHONUNBUFFERED='1')
+    return subprocess.Popen([sys.executable, '-m', 'continuum_control.bringup', *args],
+                            cwd=ROOT, env=env, stdout=subprocess.PIPE,
+                            stderr=subprocess.STDOUT, text=True, **kw)
+
+
+def test_bringup_runs_the_graph_as_processes_and_scores_the_bag(tmp_path):
+    pytest.importorskip('rclpy')
+    from continuum_control.analysis import runs
+
+    proc = _bringup(['--path', 'square', '--max-steps', '150', '--out', str(tmp_path)])
+    try:
+        out, _ = proc.communicate(timeout=150)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+    assert proc.returncode == 0, out
+    bags = [d for d in tmp_path.iterdir() if d.is_dir() and not d.name.endswith('.logs')]
+    assert len(bags) == 1, out
+    bag = bags[0]
+    assert not _processes_using(str(tmp_path)), 'processes left behind'
+    # the params file every node started with: all sections, the recorder's bag location
+    doc = yaml.safe_load((tmp_path / f'{bag.name}.params.yaml').read_text())
+    assert set(doc) == {*params.NODES, 'recorder'}
+    assert doc['recorder']['ros__parameters']['run_name'] == bag.name
+    assert doc['trajectory']['ros__parameters']['path'] == 'square'
+    assert doc['controller']['ros__parameters']['max_steps'] == 150
+    logs = {p.stem for p in (tmp_path / f'{bag.name}.logs').iterdir()}
+    assert logs == {'recorder', 'trajectory', 'jacobian_estimator', 'controller', 'plant'}
+    # the bag: every topic of the table, every step from 0, scored from the bag alone
+    run = runs.load_run(bag, warn=False)
+    assert run.missing == [], run.notes
+    cfg = run.cfg
+    P = probe_step_count(cfg)
+    assert cfg['path'] == 'square' and cfg['max_steps'] == 150
+    assert run.log.k[0] == 0 and len(run.log) == P + 150 + 1   # probe, tracking, done row
+    assert int(run.log.tracking.sum()) == 150
+    s = run.score
+    assert s.steps == 150 and s.converged and s.tension_violations == 0
+    assert s.status_counts.get('SOLVED') == 150
+    # the printed table is that score
+    assert 'scores (read back from the bags)' in out and 'converged at step' in out
+    assert f'{s.convergence_step}' in out
+
+
+def test_bringup_refuses_a_bad_configuration_with_one_message(tmp_path):
+    proc = subprocess.run([sys.executable, '-m', 'continuum_control.bringup', '--set',
+                           'tau_max=0.2', '--out', str(tmp_path)], cwd=ROOT,
+                          capture_output=True, text=True, timeout=60)
+    assert proc.returncode == 2
+    assert 'tau_min < tau_max' in proc.stderr and 'Traceback' not in proc.stderr
+    assert list(tmp_path.iterdir()) == []            # nothing started, nothing written
+    proc = subprocess.run([sys.executable, '-m', 'continuum_control.bringup', '--set',
+                           'no_such_thing=1'], cwd=ROOT, capture_output=True, text=True,
+                          timeout=60)
+    assert proc.returncode == 2 and 'no_such_thing: unknown parameter' in proc.stderr
+
+
+def test_bringup_help_names_every_option():
+    proc = subprocess.run([sys.executable, '-m', 'continuum_control.bringup', '--help'],
+                          cwd=ROOT, capture_output=True, text=True, timeout=60)
+    assert proc.returncode == 0
+    for opt in ('--plant', '--path', '--timing', '--rate', '--duration', '--max-steps',
+                '--tip-noise', '--tension-noise', '--delay', '--backlash', '--wall',
+                '--gain-step', '--estimate-stiffness', '--set', '--config', '--out',
+                '--no-record', 'examples:'):
+        assert opt in proc.stdout, opt
+
+
+def test_ctrl_c_stops_the_graph_keeps_the_bag_and_exits_130(tmp_path):
+    pytest.importorskip('rclpy')
+    from continuum_control.analysis import runs
+
+    proc = _bringup(['--path', 'circle', '--max-steps', '5000', '--out', str(tmp_path)])
+    lines = []
+    try:
+        deadline = time.monotonic() + 120
+        while time.monotonic() < deadline:
+            line = proc.stdout.readline()
+            if not line:
+                break
+            lines.append(line)
+            if 'running' in line:
+                break
+        assert any('running' in ln for ln in lines), ''.join(lines)
+        time.sleep(1.0)  # let it record some steps: this is the user's Ctrl-C moment
+        proc.send_signal(signal.SIGINT)
+        rest, _ = proc.communicate(timeout=60)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+    assert proc.returncode == 130, ''.join(lines) + rest
+    assert 'interrupted' in rest
+    assert not _processes_using(str(tmp_path)), 'processes left behind'
+    bag = next(d for d in tmp_path.iterdir() if d.is_dir() and not d.name.endswith('.logs'))
+    assert (bag / 'metadata.yaml').exists()
+    run = runs.load_run(bag, warn=False)
+    assert len(run.log) > 10 and run.log.k[0] == 0
+
+
+def test_launch_file_parses_and_names_the_five_nodes():
+    tree = ast.parse(LAUNCH.read_text(), str(LAUNCH))
+    names = {n.name for n in ast.walk(tree) if isinstance(n, ast.FunctionDef)}
+    assert 'generate_launch_description' in names
+    text = LAUNCH.read_text()
+    for exe in ('recorder', 'trajectory', 'jacobian_estimator', 'controller', 'plant'):
+        assert f"'{exe}'" in text
+    for arg in ('plant', 'path', 'timing', 'params_file'):
+        assert f"DeclareLaunchArgument('{arg}'" in text
+
+
+def test_launch_description_builds():
+    pytest.importorskip('launch_ros')
+    import importlib.util
+
+    spec = importlib.util.spec_from_file_location('bringup_launch', LAUNCH)
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    ld = mod.generate_launch_description()
+    from launch_ros.actions import Node
+
+    nodes = [e for e in ld.entities if isinstance(e, Node)]
+    assert len(nodes) == 5
+
+
+def test_endpoint_table_matches_the_topic_table():
+    from continuum_control import bringup
+
+    for node, (subs, pubs) in bringup.ENDPOINTS.items():
+        for t in (*subs, *pubs):
+            assert t in topic_table.BY_NAME, (node, t)
+        for t in pubs:
+            assert topic_table.BY_NAME[t].publisher == node, (node, t)
