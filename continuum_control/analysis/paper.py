@@ -105,6 +105,29 @@ def _in_process(cfg_over: dict) -> dict[str, Score]:
     return scores
 
 
+def _graph(a) -> dict[str, Score]:
+    """Run the three paths through the node graph (bringup) and score the new bags."""
+    from pathlib import Path
+
+    from .. import bringup
+
+    out = Path(a.out)
+    before = set(out.iterdir()) if out.is_dir() else set()
+    argv = ['--path', 'all', '--plant', a.plant, '--out', str(out)]
+    if a.estimate_stiffness:
+        argv.append('--estimate-stiffness')
+    if a.tip_noise:
+        argv += ['--tip-noise', repr(a.tip_noise)]
+    code = bringup.main(argv)
+    if code not in (0, 1):
+        raise RuntimeError(f'bringup stopped with exit code {code}')
+    new = sorted(p for p in set(out.iterdir()) - before if (p / 'metadata.yaml').exists())
+    if not new:
+        raise RuntimeError(f'bringup recorded no bag under {out}')
+    print()
+    return _from_bags([str(p) for p in new])
+
+
 def _from_bags(bags: list[str]) -> dict[str, Score]:
     from .runs import load_run
 
@@ -134,8 +157,7 @@ def main(argv=None) -> int:
         elif a.in_process:
             scores = _in_process(over)
         else:
-            from ..bringup import run_paths
-            scores = run_paths(list(SHAPES), over, out_dir=a.out)
+            scores = _graph(a)
     except Exception as e:  # noqa: BLE001 - one clear line for the user
         print(f'paper_compare: {e}', file=sys.stderr)
         return 1

@@ -1,0 +1,37 @@
+"""paper_compare: our figures beside the paper's claims (spec section 7)."""
+from continuum_control.analysis import paper
+from continuum_control.analysis.runs import write_run_bag
+from continuum_control.core.loop import run_closed_loop
+from continuum_control.core.params import validate
+from continuum_control.core.scoring import score_log
+
+
+def test_in_process_comparison_has_every_claim(capsys):
+    assert paper.main(['--in-process']) == 0
+    out = capsys.readouterr().out
+    for path in ('circle', 'pentagon', 'square'):
+        assert path in out
+    assert 'steady-state deviation [mm]' in out and 'edge deviation [mm]' in out
+    assert '0.3-0.4' in out and '1-3' in out and '>= 0.3' in out
+    assert 'worse' not in out          # defaults: as good as or better than the paper
+
+
+def test_verdicts_follow_the_claimed_ranges():
+    assert paper._verdict(0.05, 1.0, 3.0) == 'better'
+    assert paper._verdict(2.0, 1.0, 3.0) == 'as the paper'
+    assert paper._verdict(3.5, 1.0, 3.0) == 'worse'
+    assert paper._verdict(float('nan'), 1.0, 3.0) == 'not converged'
+
+
+def test_scores_recorded_bags(tmp_path, capsys):
+    bags, want = [], {}
+    for path in ('pentagon', 'square'):
+        log = run_closed_loop(validate({'path': path, 'max_steps': 250, 'tip_noise': 5e-5}))
+        bags.append(str(write_run_bag(tmp_path / path, log)))
+        want[path] = score_log(log)
+    assert paper.main(['--bags', *bags]) == 0
+    out = capsys.readouterr().out
+    rows = paper.comparison_rows(want)
+    for row in rows:
+        assert row[3] in out   # the bag-scored figures equal the in-process ones
+    assert paper.main(['--bags', str(tmp_path / 'nope')]) == 1
