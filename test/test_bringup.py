@@ -36,6 +36,22 @@ def _processes_using(text: str) -> list[int]:
     return out
 
 
+def _wait_for_messages(out: Path, topic: str, count: int, timeout: float) -> bool:
+    """Wait until a bag under ``out`` has ``count`` messages on ``topic`` on disk."""
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        for meta in out.glob('*/metadata.yaml'):
+            try:
+                info = yaml.safe_load(meta.read_text())['rosbag2_bagfile_information']
+            except (OSError, yaml.YAMLError, KeyError, TypeError):
+                continue
+            for t in info.get('topics_with_message_count') or []:
+                if t['topic_metadata']['name'] == '/' + topic and t['message_count'] >= count:
+                    return True
+        time.sleep(0.1)
+    return False
+
+
 def _bringup(args, **kw):
     env = dict(os.environ, PYTHONUNBUFFERED='1')
     return subprocess.Popen([sys.executable, '-m', 'continuum_control.bringup', *args],
@@ -122,7 +138,8 @@ def test_ctrl_c_stops_the_graph_keeps_the_bag_and_exits_130(tmp_path):
             if 'running' in line:
                 break
         assert any('running' in ln for ln in lines), ''.join(lines)
-        time.sleep(1.0)  # let it record some steps: this is the user's Ctrl-C moment
+        # Ctrl-C once the bag holds some steps (the recorder commits every 0.5 s)
+        assert _wait_for_messages(tmp_path, 'tip', 20, 60.0), ''.join(lines)
         proc.send_signal(signal.SIGINT)
         rest, _ = proc.communicate(timeout=60)
     finally:

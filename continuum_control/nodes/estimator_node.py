@@ -81,6 +81,8 @@ class EstimatorNode(Node):
         self.latest_phase = ''
         self.init_note: str | None = None
         self.processed = 0
+        self._sent_J: np.ndarray | None = None
+        self._sent_K: np.ndarray | None = None
         if self.cfg['jacobian_init'] == 'surrogate':
             J0, K0 = surrogate_jacobian(self.cfg)
             self.model.initialise(J0, K0)
@@ -253,10 +255,14 @@ class EstimatorNode(Node):
         msg = protocol.estimator_status_msg(stamp, k, code, reason, self.model.revision, J, K,
                                             norm_v, self.m, self.n)
         self.pub_status.publish(msg)
-        if J is not None:
-            self.pub_J.publish(protocol.matrix_msg(J))
-            self.pub_K.publish(protocol.matrix_msg(
-                K, protocol.COL_LABEL, protocol.COL_LABEL))
+        if J is not None:  # latched: only when they changed (late joiners get the latest)
+            if self._sent_J is None or not np.array_equal(J, self._sent_J):
+                self.pub_J.publish(protocol.matrix_msg(J))
+                self._sent_J = J
+            if self._sent_K is None or not np.array_equal(K, self._sent_K):
+                self.pub_K.publish(protocol.matrix_msg(
+                    K, protocol.COL_LABEL, protocol.COL_LABEL))
+                self._sent_K = K
         self.cached = msg
         self.prev = (k, x, jm.tau)
         self.last_k = k

@@ -159,13 +159,20 @@ class PlantNode(Node):
         js.position = m.y.tolist()
         js.velocity = (m.dy_applied * self.rate).tolist()
         js.effort = m.tau.tolist()
-        self.pubs['joint_states'].publish(js)
-        self.pubs['tip'].publish(protocol.point_msg(stamp, m.x))
-        self.pubs['/clock'].publish(ClockMsg(clock=stamp))
-        self.pubs['ground_truth/tip'].publish(protocol.point_msg(stamp, m.x_true))
-        self.pubs['backbone_load'].publish(Float64(data=float(m.t_bb)))
-        self.pubs['backbone_shape'].publish(
-            protocol.fill_path(self._shape, stamp, self.plant.backbone(BACKBONE_POINTS)))
+        tip = protocol.point_msg(stamp, m.x)
+        pubs = self.pubs
+        pubs['joint_states'].publish(js)
+        pubs['tip'].publish(tip)
+        # the rest is for recorders and viewers: not built when nobody listens
+        if pubs['/clock'].get_subscription_count():
+            pubs['/clock'].publish(ClockMsg(clock=stamp))
+        if pubs['ground_truth/tip'].get_subscription_count():
+            pubs['ground_truth/tip'].publish(protocol.point_msg(stamp, m.x_true))
+        if pubs['backbone_load'].get_subscription_count():
+            pubs['backbone_load'].publish(Float64(data=float(m.t_bb)))
+        if pubs['backbone_shape'].get_subscription_count():
+            pubs['backbone_shape'].publish(
+                protocol.fill_path(self._shape, stamp, self.plant.backbone(BACKBONE_POINTS)))
         self.last_publish = time.monotonic()
 
     def _advance(self, dy: np.ndarray) -> None:

@@ -1,0 +1,214 @@
+#!/usr/bin/env python3
+"""Benchmark of the node graph: lockstep steps per second, realtime late cycles.
+
+    .venv/bin/python benchmarks/bench_graph.py            (about 1.5 min on 2 cores)
+    .venv/bin/python benchmarks/bench_graph.py --steps 5000 --rates 100 250 500 1000
+
+Lockstep: the surrogate plant on the circle with the surrogate Jacobian (no probe), the
+nodes started as ``bringup`` starts them (one process each, exactly as ``ros2 run``), with
+and without the recorder, and the four nodes in one process (one executor). Steps/s is
+measured from the controller's statuses over the tracking steps (start-up excluded).
+
+Realtime: the same graph (with the recorder) at each ``--rates`` for ``--seconds`` of
+simulated time each. ``late`` is the controller's ``late_cycles`` (cycles in which the plant
+did not apply the answer to the previous measurement, plus measurements skipped) over the
+steps; ``plant late ticks`` are the plant's timer ticks that started more than half a
+period late (from its log).
+
+The domain is ``ROS_DOMAIN_ID`` if set, else 97; discovery is localhost only.
+"""
+from __future__ import annotations
+
+import argparse
+import os
+import re
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parent.parent
+sys.path.insert(0, str(ROOT))
+os.environ.setdefault('ROS_DOMAIN_ID', '97')
+os.environ.setdefault('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
+
+import yaml  # noqa: E402
+
+from continuum_control import bringup  # noqa: E402
+from continuum_control.core import params  # noqa: E402
+from continuum_control.core.loop import total_steps  # noqa: E402
+from continuum_control.core.paths import path_for  # noqa: E402
+
+
+RUNNER = Path(__file__).resolve().parent / 'events_executor_runner.py'
+
+
+def _start(name, pfile, logs, events: bool):
+    if not events:
+        return bringup.start_process(name, pfile, logs, 'auto', os.environ)
+    orig = bringup.node_command
+    bringup.node_command = lambda n, f, launcher='auto': [
+        sys.executable, str(RUNNER), n, '--ros-args', '--params-file', str(f)]
+    try:
+        return bringup.start_process(name, pfile, logs, 'auto', os.environ)
+    finally:
+        bringup.node_command = orig
+
+
+def _graph_processes(cfg, out: Path, record: bool, events: bool = False):
+    """Start the graph as the bringup does; returns (processes, observer, log dir)."""
+    obs = bringup.Observer()
+    obs.reset(total_steps(cfg, path_for(cfg)))
+    name = (f'bench_{cfg["timing"]}_{int(cfg["rate"])}_{"rec" if record else "norec"}'
+            f'{"_events" if events else ""}')
+    others = [n for n in bringup.START_ORDER if n != 'plant' and (record or n != 'recorder')]
+    pfile = out / f'{name}.params.yaml'
+    pfile.write_text(yaml.safe_dump(bringup.params_document(cfg, out, name, others)))
+    procs = {}
+    prog = bringup.Progress(stream=open(os.devnull, 'w'))
+    for n in bringup.START_ORDER:
+        if n == 'recorder' and not record:
+            continue
+        procs[n] = _start(n, pfile, out / f'{name}.logs', events)
+        bringup._wait_started(procs[n], obs, 60.0, prog, cfg['path'])
+    return procs, obs, out / f'{name}.logs'
+
+
+class StatusClock:
+    """Times controller statuses: steps/s between the first and the last tracking one."""
+
+    def __init__(self, obs):
+        self.obs = obs
+        self.t_first = self.t_last = None
+        self.k_first = self.k_last = None
+        orig = obs._on_status
+
+        def hook(msg):
+            orig(msg)
+            now = time.perf_counter()
+            if obs.step >= 0 and not obs.done:
+                if self.t_first is None:
+                    self.t_first, self.k_first = now, obs.step
+                self.t_last, self.k_last = now, obs.step
+        obs.sub.callback = hook
+
+    @property
+    def rate(self) -> float:
+        if self.t_first is None or self.t_last <= self.t_first:
+            return float('nan')
+        return (self.k_last - self.k_first) / (self.t_last - self.t_first)
+
+
+def lockstep_processes(steps: int, record: bool, out: Path, events: bool = False) -> float:
+    cfg = params.validate(dict(path='circle', jacobian_init='surrogate', max_steps=steps))
+    procs, obs, _ = _graph_processes(cfg, out, record, events)
+    clock = StatusClock(obs)
+    try:
+        deadline = time.monotonic() + 60 + steps / 20.0
+        while not obs.done and time.monotonic() < deadline:
+            obs.spin(0.1)
+        if not obs.done:
+            raise RuntimeError(f'lockstep run did not finish (step {obs.step})')
+        return clock.rate
+    finally:
+        bringup.stop_all(procs)
+        obs.close()
+
+
+def lockstep_in_process(steps: int) -> float:
+    import rclpy
+
+    from continuum_control.nodes.graph import InProcessGraph
+
+    cfg = params.validate(dict(path='circle', jacobian_init='surrogate', max_steps=steps))
+    ctx = rclpy.context.Context()
+    rclpy.init(context=ctx)
+    try:
+        with InProcessGraph(cfg, ctx) as g:
+            mon = g.monitor
+            assert g.spin_until(lambda: mon.last_step >= 1, 30.0)
+            t0, k0 = time.perf_counter(), mon.last_step
+            if not g.run(60 + steps / 20.0):
+                raise RuntimeError('in-process run did not finish')
+            return (mon.last_step - 1 - k0) / (time.perf_counter() - t0)
+    finally:
+        rclpy.try_shutdown(context=ctx)
+
+
+def realtime(rate: float, seconds: float, out: Path, events: bool = False
+             ) -> tuple[float, int, int, str]:
+    steps = max(10, int(round(rate * seconds)))
+    cfg = params.validate(dict(path='circle', jacobian_init='surrogate', timing='realtime',
+                               rate=float(rate), max_steps=steps))
+    procs, obs, logs = _graph_processes(cfg, out, True, events)
+    try:
+        deadline = time.monotonic() + seconds + 30.0
+        while not obs.done and time.monotonic() < deadline:
+            obs.spin(0.1)
+        answered = obs.step + 1
+        late = obs.late_cycles
+    finally:
+        bringup.stop_all(procs)
+        obs.close()
+    text = (logs / 'plant.log').read_text(errors='replace')
+    m = re.findall(r'(\d+) of (\d+) ticks were late', text)
+    plant = f'{m[-1][0]}/{m[-1][1]}' if m else '?'
+    return late / max(answered, 1), late, answered, plant
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split('\n\n')[0])
+    ap.add_argument('--steps', type=int, default=3000, help='lockstep tracking steps')
+    ap.add_argument('--rates', type=float, nargs='+', default=[100.0, 250.0, 500.0],
+                    help='realtime rates [Hz]')
+    ap.add_argument('--seconds', type=float, default=4.0,
+                    help='simulated seconds per realtime rate')
+    ap.add_argument('--skip-in-process', action='store_true')
+    ap.add_argument('--events-executor', action='store_true',
+                    help='also run every configuration with each node under rclpy\'s '
+                         'experimental EventsExecutor (events_executor_runner.py): what a '
+                         'C++ executor would give; the nodes themselves use run_node')
+    args = ap.parse_args(argv)
+    out = Path(tempfile.mkdtemp(prefix='bench_graph_'))
+    print(f'domain {os.environ["ROS_DOMAIN_ID"]}, {os.cpu_count()} cores, logs/bags in {out}',
+          flush=True)
+    rows = []
+    r = lockstep_processes(args.steps, True, out)
+    rows.append(('lockstep, 5 processes (bringup, with recorder)', f'{r:.0f} steps/s'))
+    print(rows[-1], flush=True)
+    r = lockstep_processes(args.steps, False, out)
+    rows.append(('lockstep, 4 processes (no recorder)', f'{r:.0f} steps/s'))
+    print(rows[-1], flush=True)
+    if not args.skip_in_process:
+        r = lockstep_in_process(args.steps)
+        rows.append(('lockstep, 4 nodes in one process / executor', f'{r:.0f} steps/s'))
+        print(rows[-1], flush=True)
+    for rate in args.rates:
+        frac, late, n, plant = realtime(rate, args.seconds, out)
+        rows.append((f'realtime {rate:g} Hz, 5 processes',
+                     f'late {100 * frac:.1f} % ({late}/{n} cycles), plant late ticks {plant}'))
+        print(rows[-1], flush=True)
+    if args.events_executor:
+        tag = ' [EventsExecutor]'
+        r = lockstep_processes(args.steps, True, out, events=True)
+        rows.append(('lockstep, 5 processes (with recorder)' + tag, f'{r:.0f} steps/s'))
+        print(rows[-1], flush=True)
+        r = lockstep_processes(args.steps, False, out, events=True)
+        rows.append(('lockstep, 4 processes (no recorder)' + tag, f'{r:.0f} steps/s'))
+        print(rows[-1], flush=True)
+        for rate in args.rates:
+            frac, late, n, plant = realtime(rate, args.seconds, out, events=True)
+            rows.append((f'realtime {rate:g} Hz, 5 processes' + tag,
+                         f'late {100 * frac:.1f} % ({late}/{n} cycles), plant late ticks '
+                         f'{plant}'))
+            print(rows[-1], flush=True)
+    w = max(len(a) for a, _ in rows)
+    print('\n' + 'configuration'.ljust(w) + '  result')
+    print('-' * w + '  ' + '-' * 40)
+    for a, b in rows:
+        print(a.ljust(w) + '  ' + b)
+    return 0
+
+
+if __name__ == '__main__':
+    sys.exit(main())
