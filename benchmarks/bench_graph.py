@@ -9,6 +9,10 @@ nodes started as ``bringup`` starts them (one process each, exactly as ``ros2 ru
 and without the recorder, and the four nodes in one process (one executor). Steps/s is
 measured from the controller's statuses over the tracking steps (start-up excluded).
 
+First, what one received message costs a subscriber process here (a trivial callback):
+every node pays it for every message it takes, and in lockstep the graph takes about two
+dozen messages per step (the recorder alone 13), which bounds steps/s on 2 cores.
+
 Realtime: the same graph (with the recorder) at each ``--rates`` for ``--seconds`` of
 simulated time each. ``late`` is the controller's ``late_cycles`` (cycles in which the plant
 did not apply the answer to the previous measurement, plus measurements skipped) over the
@@ -99,20 +103,100 @@ class StatusClock:
         return (self.k_last - self.k_first) / (self.t_last - self.t_first)
 
 
-def lockstep_processes(steps: int, record: bool, out: Path, events: bool = False) -> float:
+def _cpu_seconds(pid: int) -> float:
+    """User + system CPU time [s] of a process (and its finished children)."""
+    fields = Path(f'/proc/{pid}/stat').read_text().rsplit(')', 1)[1].split()
+    return sum(int(v) for v in fields[11:15]) / os.sysconf('SC_CLK_TCK')
+
+
+def lockstep_processes(steps: int, record: bool, out: Path, events: bool = False,
+                       cpu: dict | None = None) -> float:
+    """Steps/s of the multi-process lockstep graph; ``cpu`` gets CPU [us] per step and
+    process over the run (start-up excluded)."""
     cfg = params.validate(dict(path='circle', jacobian_init='surrogate', max_steps=steps))
     procs, obs, _ = _graph_processes(cfg, out, record, events)
     clock = StatusClock(obs)
     try:
+        c0 = {n: _cpu_seconds(p.popen.pid) for n, p in procs.items()}
+        t0 = os.times()
         deadline = time.monotonic() + 60 + steps / 20.0
         while not obs.done and time.monotonic() < deadline:
             obs.spin(0.1)
         if not obs.done:
             raise RuntimeError(f'lockstep run did not finish (step {obs.step})')
+        if cpu is not None:
+            for n, p in procs.items():
+                cpu[n] = (_cpu_seconds(p.popen.pid) - c0[n]) / steps * 1e6
+            t1 = os.times()
+            cpu['bringup (status observer)'] = ((t1.user + t1.system) -
+                                                (t0.user + t0.system)) / steps * 1e6
         return clock.rate
     finally:
         bringup.stop_all(procs)
         obs.close()
+
+
+_FLOOR_SUB = r'''
+import os, sys, rclpy
+from rclpy.node import Node
+from std_msgs.msg import Float64
+from continuum_control.nodes.common import qos_for
+rclpy.init()
+node = Node('bench_floor_sub')
+state = {'n': 0, 't0': None}
+def cb(msg):
+    if state['t0'] is None:
+        t = os.times(); state['t0'] = t.user + t.system
+        return
+    state['n'] += 1
+    if msg.data < 0:
+        t = os.times()
+        print('floor', (t.user + t.system - state['t0']) / state['n'] * 1e6, flush=True)
+        raise SystemExit
+node.create_subscription(Float64, 'bench_floor', cb, qos_for('state'))
+try:
+    rclpy.spin(node)
+except SystemExit:
+    pass
+'''
+
+
+def reception_floor(rate: float = 500.0, seconds: float = 3.0) -> float:
+    """CPU [us] a subscriber process spends per received message with a trivial callback
+    (rclpy.spin, the table's state QoS): what every message of the graph costs here."""
+    import subprocess
+
+    import rclpy
+    from rclpy.node import Node
+    from std_msgs.msg import Float64
+
+    from continuum_control.nodes.common import qos_for
+
+    child = subprocess.Popen([sys.executable, '-c', _FLOOR_SUB], stdout=subprocess.PIPE,
+                             text=True, cwd=ROOT)
+    ctx = rclpy.context.Context()
+    rclpy.init(context=ctx)
+    node = Node('bench_floor_pub', context=ctx)
+    pub = node.create_publisher(Float64, 'bench_floor', qos_for('state'))
+    try:
+        deadline = time.monotonic() + 30
+        while pub.get_subscription_count() < 1 and time.monotonic() < deadline:
+            time.sleep(0.05)
+        pub.publish(Float64(data=0.0))
+        n = int(rate * seconds)
+        t_next = time.monotonic()
+        for i in range(n):
+            t_next += 1.0 / rate
+            pub.publish(Float64(data=float(i)))
+            time.sleep(max(0.0, t_next - time.monotonic()))
+        pub.publish(Float64(data=-1.0))
+        out, _ = child.communicate(timeout=30)
+        return float(out.split()[1])
+    finally:
+        if child.poll() is None:
+            child.kill()
+        node.destroy_node()
+        rclpy.try_shutdown(context=ctx)
 
 
 def lockstep_in_process(steps: int) -> float:
@@ -173,9 +257,16 @@ def main(argv=None) -> int:
     print(f'domain {os.environ["ROS_DOMAIN_ID"]}, {os.cpu_count()} cores, logs/bags in {out}',
           flush=True)
     rows = []
-    r = lockstep_processes(args.steps, True, out)
+    floor = reception_floor()
+    rows.append(('one received message, trivial callback (rclpy.spin)',
+                 f'{floor:.0f} us CPU in the subscriber'))
+    print(rows[-1], flush=True)
+    cpu: dict = {}
+    r = lockstep_processes(args.steps, True, out, cpu=cpu)
     rows.append(('lockstep, 5 processes (bringup, with recorder)', f'{r:.0f} steps/s'))
     print(rows[-1], flush=True)
+    print('  CPU per lockstep step [us]: ' + ', '.join(f'{n} {v:.0f}' for n, v in cpu.items())
+          + f'; total {sum(cpu.values()):.0f} on {os.cpu_count()} cores', flush=True)
     r = lockstep_processes(args.steps, False, out)
     rows.append(('lockstep, 4 processes (no recorder)', f'{r:.0f} steps/s'))
     print(rows[-1], flush=True)

@@ -730,6 +730,8 @@ def main(argv: Sequence[str] | None = None) -> int:
                 pass
         for s, h in old.items():
             signal.signal(s, h)
+    if args.no_record and results:
+        print('[bringup] --no-record: no bags, so no scores')
     scored = {r.path if sum(x.path == r.path for x in results) == 1 else r.name: r.score
               for r in results if r.score is not None}
     if scored:

@@ -20,8 +20,8 @@ Safety:
   topic; a measurement, reference or estimator status of the current step that was
   dropped makes the controller hold that step (dy = 0, HELD_BAD_INPUT);
 - no measurement for ``measurement_timeout`` [s] (steady wall clock) while nothing is
-  pending: it stops commanding and publishes HELD_STALE (phase hold) once; it answers
-  again when measurements return;
+  pending: it stops commanding and publishes HELD_STALE (phase hold) once, stamped with
+  the step it waits for; it answers again when measurements return;
 - no estimator status for the current step within ``measurement_timeout``: it proceeds
   with the last J it has, reports its age (``jacobian_age_steps``, ``jacobian_age_s``,
   WARN past ``jacobian_max_age``) and stops waiting for the estimator until its statuses
@@ -493,7 +493,9 @@ class ControllerNode(Node):
                 and now - self.last_meas_time > self.timeout):
             self.stale = True
             self.core.hold(StepCode.HELD_STALE, 'stale')
-            k = max(self.last_k, 0)
+            # stamped with the step it waits for: the answer to step last_k stays the
+            # last word on t_last_k (a bag reader keeps the last status of a stamp)
+            k = self.last_k + 1
             reason = (f'no measurement for {now - self.last_meas_time:.2f} s '
                       f'(> measurement_timeout {self.timeout:g} s) after step {self.last_k}: '
                       'not commanding until measurements return')
