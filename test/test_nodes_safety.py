@@ -199,8 +199,11 @@ def test_estimator_drops_bad_inputs_and_pairs_the_good_ones(ros_context):
         broken.status[0].values.append(protocol.KeyValue(key='J0', value='1.0,2.0'))
         h.send('controller/status', broken)
         _measurement(h, 1, [math.nan, 0.0], y0, tau0)      # NaN tip for step 1
-        assert spin_until(ex, lambda: sum(est.guard.counts.values()) >= 3, 5.0)
-        assert set(est.guard.counts) == {'command', 'controller/status', 'tip'}
+        h.send('joint_states', protocol.joint_state_msg(      # effort of 2 values
+            stamp_from_step(1, RATE), y0, [0.0] * 3, tau0[:2]))
+        assert spin_until(ex, lambda: sum(est.guard.counts.values()) >= 4, 5.0)
+        assert set(est.guard.counts) == {'command', 'controller/status', 'tip',
+                                         'joint_states'}
         assert not any(s.step == 1 for s in out)           # nothing to publish for step 1
         dy = np.array([3e-4, -2e-4, 2e-4])
         h.send('command', protocol.command_msg(s0, dy))
@@ -217,6 +220,39 @@ def test_estimator_drops_bad_inputs_and_pairs_the_good_ones(ros_context):
         assert np.array_equal(got.J, model.J) and np.array_equal(got.K, model.K)
     finally:
         _close(ex, est, h)
+
+
+def test_restarted_controller_takes_the_latched_jacobian(ros_context):
+    """A controller that joins mid-run with no estimator status takes the latched J/K."""
+    cfg = params.validate(dict(path='circle', measurement_timeout=0.2,
+                               estimate_stiffness=True))
+    P = probe_step_count(cfg)
+    k = P + 5
+    h = Harness(ros_context, ('command', 'controller/status'),
+                ('tip', 'joint_states', 'reference', 'jacobian', 'stiffness'))
+    J = np.array([[0.01, -19.0, 21.0], [1.0, -12.0, -13.0]])
+    K = np.diag([80.0, 420.0, 380.0])
+    h.send('jacobian', protocol.matrix_msg(J))              # latched, published before
+    h.send('stiffness', protocol.matrix_msg(K, protocol.COL_LABEL, protocol.COL_LABEL))
+    ctrl = make_node(params.CONTROLLER, cfg, context=ros_context)
+    ex = SingleThreadedExecutor(context=ros_context)
+    ex.add_node(ctrl)
+    ex.add_node(h)
+    try:
+        assert spin_until(ex, lambda: ctrl.J is not None and ctrl.K is not None, 10.0)
+        assert spin_until(ex, lambda: all(p.get_subscription_count() >= 1 for n, p in
+                                          h.pubs.items() if n in ('tip', 'reference')), 10.0)
+        stamp = stamp_from_step(k, RATE)
+        h.send('reference', protocol.point_msg(stamp, reference_at(path_for(cfg), cfg, k)))
+        _measurement(h, k, [0.0, 0.0], cfg.y0, cfg.arr('tau0'))
+        status = h.got['controller/status']
+        assert spin_until(ex, lambda: any(st.step == k for st in status), 5.0)
+        st = next(st for st in status if st.step == k)
+        assert st.code == StepCode.SOLVED and st.phase == 'track'
+        assert np.array_equal(st.J, J) and np.array_equal(st.K, K)
+        assert st.values['jacobian_age_steps'] == '0'
+    finally:
+        _close(ex, ctrl, h)
 
 
 def test_trajectory_drops_bad_tips_and_answers_good_ones(ros_context):

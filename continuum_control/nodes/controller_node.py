@@ -140,7 +140,9 @@ class ControllerNode(Node):
         self.timeout = float(cfg['measurement_timeout'])
         self.max_age = float(cfg['jacobian_max_age'])
 
-    def _take_J(self, J: np.ndarray, K: np.ndarray | None, step: int) -> None:
+    def _take_J(self, J: np.ndarray, K: np.ndarray | None, step: int | None) -> None:
+        """Use J (and K) from now on; ``step``: the step of the status it came with (None:
+        unknown, a latched message)."""
         self.J = J
         if K is not None:
             self.K = K
@@ -248,7 +250,7 @@ class ControllerNode(Node):
                 self.destroy_subscription(s)
             self.latched_subs = []
         if self.realtime:
-            if st.J is not None and k >= self.J_step:
+            if st.J is not None and (self.J_step is None or k >= self.J_step):
                 self._take_J(st.J, st.K, k)
         elif k > self.last_k:
             self.ests[k] = st
@@ -261,8 +263,9 @@ class ControllerNode(Node):
         except BadInput as e:
             self.guard.drop('jacobian', str(e))
             return
-        if self.J is None or self.J_step < 0:
-            self._take_J(J, None, max(self.last_k, 0))
+        if self.J is None:
+            # a latched J has no stamp: its age counts from the next step answered
+            self._take_J(J, None, None)
 
     def _on_latched_K(self, msg) -> None:
         try:
@@ -401,6 +404,8 @@ class ControllerNode(Node):
         if self.J is None:
             return {'jacobian_age_steps': -1, 'jacobian_age_s': float('nan')}
         age_s = time.monotonic() - self.J_time
+        if self.J_step is None:
+            self.J_step = k
         return {'jacobian_age_steps': k - self.J_step, 'jacobian_age_s': age_s,
                 'jacobian_stale': age_s > self.max_age}
 
