@@ -210,7 +210,8 @@ def lockstep_in_process(steps: int) -> float:
     try:
         with InProcessGraph(cfg, ctx) as g:
             mon = g.monitor
-            assert g.spin_until(lambda: mon.last_step >= 1, 30.0)
+            if not g.spin_until(lambda: mon.last_step >= 1, 30.0):
+                raise RuntimeError('in-process graph did not start')
             t0, k0 = time.perf_counter(), mon.last_step
             if not g.run(60 + steps / 20.0):
                 raise RuntimeError('in-process run did not finish')

@@ -59,6 +59,7 @@ def _bringup(args, **kw):
                             stderr=subprocess.STDOUT, text=True, **kw)
 
 
+@pytest.mark.processes
 def test_bringup_runs_the_graph_as_processes_and_scores_the_bag(tmp_path):
     pytest.importorskip('rclpy')
     from continuum_control.analysis import runs
@@ -122,6 +123,7 @@ def test_bringup_help_names_every_option():
         assert opt in proc.stdout, opt
 
 
+@pytest.mark.processes
 def test_ctrl_c_stops_the_graph_keeps_the_bag_and_exits_130(tmp_path):
     pytest.importorskip('rclpy')
     from continuum_control.analysis import runs

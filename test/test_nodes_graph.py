@@ -6,6 +6,7 @@ import numpy as np
 import pytest
 
 pytest.importorskip('rclpy')
+pytestmark = pytest.mark.ros
 
 from continuum_control.core import params  # noqa: E402
 from continuum_control.core.loop import TRACK, run_closed_loop, total_steps  # noqa: E402

@@ -15,11 +15,11 @@ import numpy as np
 
 from continuum_control.core import params
 from continuum_control.core.params import Config
+from continuum_control.core.status import StepCode
 from continuum_control.nodes import protocol
 from continuum_control.nodes.common import (
     BadInput, step_from_stamp, table_subscription)
 
-import rclpy
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.parameter import Parameter
@@ -116,7 +116,7 @@ class Monitor(Node):
             self.status[st.step] = st
         if st.phase == protocol.PHASE_DONE:
             self.done = True
-        if st.code == 7:  # PROBE_FAILED
+        if st.code == StepCode.PROBE_FAILED:
             self.failed = True
 
     def _on_est(self, msg):
