@@ -124,15 +124,24 @@ def parse_set(items: Iterable[str]) -> dict[str, Any]:
     return out
 
 
+#: start-up parameters outside the table that a params file may hold (a run's own file
+#: does): not configuration of the method, so they are not merged
+NODE_EXTRAS = {'plant': {'wait_for_nodes', 'start_timeout'}}
+
+
 def file_values(path: str | Path) -> dict[str, Any]:
-    """Every section of a ``node: ros__parameters:`` file merged into one dict (the
-    recorder section's own keys and unknown names are refused by ``validate`` later,
-    except the recorder's ``output_dir`` / ``run_name`` which are dropped here)."""
+    """Every section of a ``node: ros__parameters:`` file merged into one dict.
+
+    The recorder's own parameters (``output_dir``, ``run_name``, ...) and the plant's
+    start-up ones (:data:`NODE_EXTRAS`) are left out; any other unknown name is refused by
+    ``params.validate`` later (a typo must not pass silently).
+    """
     sections = params.load_yaml(path)
     merged: dict[str, Any] = {}
     for node, values in sections.items():
         for k, v in values.items():
-            if node == 'recorder' and k not in params.PARAMS:
+            if k not in params.PARAMS and (node == 'recorder'
+                                           or k in NODE_EXTRAS.get(node, ())):
                 continue
             merged[k] = v
     return merged

@@ -112,6 +112,32 @@ def test_bringup_refuses_a_bad_configuration_with_one_message(tmp_path):
     assert proc.returncode == 2 and 'no_such_thing: unknown parameter' in proc.stderr
 
 
+def test_configuration_merges_file_options_and_set(tmp_path):
+    from continuum_control import bringup
+
+    base = params.validate(dict(path='circle', tau_max=2.8, laps=2.0))
+    run_file = tmp_path / 'old.params.yaml'      # a run's own params file as --config
+    run_file.write_text(yaml.safe_dump(bringup.params_document(
+        base, tmp_path, 'old', ['recorder', 'controller'])))
+    args = bringup.make_parser().parse_args([
+        '--config', str(run_file), '--plant', 'mechanics', '--estimate-stiffness',
+        '--duration', '2.5', '--delay', '3', '--gain-step', '1.5', '2.0',
+        '--set', 'tau_max=2.5', '--set', 'dy_max=[0.002, 0.001, 0.001]'])
+    cfgs, notes = bringup.build_configs(args)
+    assert [c['path'] for c in cfgs] == ['circle', 'pentagon', 'square']
+    c = cfgs[0]
+    assert c['plant'] == 'mechanics' and c['estimate_stiffness'] is True
+    assert c['tau_max'] == 2.5 and c['laps'] == 2.0            # --set over the file
+    assert c['dy_max'] == (0.002, 0.001, 0.001)
+    assert c['max_steps'] == 250                               # 2.5 s at 100 Hz
+    assert c['delay_steps'] == 3 and c['probe_settle'] == 3     # raised, and said so
+    assert (c['gain_step_time'], c['gain_step_factor']) == (1.5, 2.0)
+    assert any('probe_settle' in n for n in notes)
+    bad = bringup.make_parser().parse_args(['--config', str(run_file), '--set', 'tau0=[1.0]'])
+    with pytest.raises(params.ConfigError, match='tau0'):
+        bringup.build_configs(bad)
+
+
 def test_bringup_help_names_every_option():
     proc = subprocess.run([sys.executable, '-m', 'continuum_control.bringup', '--help'],
                           cwd=ROOT, capture_output=True, text=True, timeout=60)
