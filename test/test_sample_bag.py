@@ -1,0 +1,31 @@
+"""The recorded run shipped in bags/sample loads, scores and reproduces in process."""
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from continuum_control.analysis import bagio
+from continuum_control.analysis.runs import load_run
+from continuum_control.core.loop import run_closed_loop
+from continuum_control.core.params import validate
+from continuum_control.topics import TOPICS
+
+SAMPLE = Path(__file__).resolve().parents[1] / 'bags' / 'sample'
+
+
+def test_sample_bag_is_complete_and_scores():
+    if not SAMPLE.exists():
+        pytest.fail('bags/sample is missing: python3 dev.py exec python tools/make_sample_bag.py')
+    assert sum(f.stat().st_size for f in SAMPLE.iterdir()) < 2e6
+    bag = bagio.load(SAMPLE, warn=False)
+    assert bag.missing() == []
+    assert not bag.truncated
+    run = load_run(SAMPLE, warn=False)
+    s = run.score
+    assert run.cfg['plant'] == 'mechanics' and run.cfg['estimate_stiffness']
+    assert s.converged and s.deviation.mean < 0.1 and s.tension_violations == 0
+    # the same configuration in one process gives the same tip trajectory
+    cfg = validate({k: run.cfg[k] for k in run.cfg})
+    log = run_closed_loop(cfg)
+    np.testing.assert_allclose(run.log.x[run.log.tracking], log.x[log.tracking], atol=1e-12)
+    assert len(TOPICS) == len(bag.topics)
