@@ -11,18 +11,36 @@ from pathlib import Path
 
 import yaml
 
+from continuum_control import topics
 from continuum_control.core import params
 
 ROOT = Path(__file__).resolve().parents[1]
 START, END = '<!-- params-table:start -->', '<!-- params-table:end -->'
+T_START, T_END = '<!-- topics-table:start -->', '<!-- topics-table:end -->'
+QOS = {topics.STATE: 'reliable, volatile, keep last 100',
+       topics.LATCHED: 'reliable, transient local, keep last 1',
+       topics.CLOCK: 'reliable, volatile, keep last 10'}
+
+
+def topics_table() -> str:
+    lines = ['| topic | type | QoS | from | meaning |', '|---|---|---|---|---|']
+    for t in topics.TOPICS:
+        lines.append(f'| `{t.name}` | `{t.type}` | {QOS[t.qos]} | {t.publisher} | '
+                     f'{t.description} |')
+    return '\n'.join(lines)
 YAML_HEADER = ('# Defaults of every node, generated from continuum_control/core/params.py '
                '(the table).\n# Form: node: ros__parameters: (pass with --ros-args '
                '--params-file). A test checks it.\n')
 
 
+def _fill(text: str, start: str, end: str, body: str) -> str:
+    block = f'{start}\n{body}\n{end}'
+    return re.sub(re.escape(start) + '.*?' + re.escape(end), lambda _: block, text, flags=re.S)
+
+
 def readme_text(text: str) -> str:
-    block = f'{START}\n{params.markdown_table()}\n{END}'
-    return re.sub(re.escape(START) + '.*?' + re.escape(END), lambda _: block, text, flags=re.S)
+    text = _fill(text, START, END, params.markdown_table())
+    return _fill(text, T_START, T_END, topics_table())
 
 
 def defaults_yaml() -> str:
