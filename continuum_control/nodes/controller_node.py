@@ -55,13 +55,12 @@ from continuum_control.core.probe import Probe, probe_step_count, surrogate_jaco
 from continuum_control.core.status import StepCode
 from continuum_control.nodes import protocol
 from continuum_control.nodes.common import (
-    BadInput, BadInputGuard, declare_table_params, run_node, stamp_from_step, step_ns)
+    BadInput, BadInputGuard, declare_table_params, run_node, stamp_from_step)
 
 from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
 
 #: steps kept in the input buffers ahead of the current one
-MAX_AHEAD = 1000
 #: tolerance [m] when comparing the increment the plant applied with the one commanded
 APPLIED_ATOL = 1e-12
 
@@ -151,15 +150,11 @@ class ControllerNode(Node):
 
     # ------------------------------------------------------------------ input
     def _step_of(self, msg, topic: str) -> int | None:
-        ns = protocol.ns_of(msg)
-        k = int(round(ns * self.rate / 1e9))
-        if k < 0 or step_ns(k, self.rate) != ns:
-            self.guard.drop(topic, f'stamp {ns} ns is not a step of the {self.rate:g} Hz grid')
+        try:
+            return protocol.step_of(msg, self.rate, self.last_k)
+        except BadInput as e:
+            self.guard.drop(topic, str(e))
             return None
-        if self.last_k >= 0 and k > self.last_k + MAX_AHEAD:
-            self.guard.drop(topic, f'step {k} is more than {MAX_AHEAD} ahead of {self.last_k}')
-            return None
-        return k
 
     def _mark_bad(self, msg, topic: str, reason: str) -> None:
         self.guard.drop(topic, reason)

@@ -42,7 +42,7 @@ import numpy as np
 from continuum_control.core.params import ACTUATOR_NAMES, TASK_NAMES
 from continuum_control.core.status import EstimatorCode, StepCode
 from continuum_control.nodes.common import (
-    BadInput, finite_array, stamp_to_ns, table_publisher, table_subscription)
+    BadInput, finite_array, stamp_to_ns, step_ns, table_publisher, table_subscription)
 
 from builtin_interfaces.msg import Time
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
@@ -177,6 +177,25 @@ def copy_stamp(stamp: Any) -> Time:
 def ns_of(msg: Any) -> int:
     """The header stamp of a message, in integer nanoseconds."""
     return stamp_to_ns(msg.header.stamp)
+
+
+#: a stamp further ahead of the last step than this many steps is refused
+MAX_AHEAD = 1000
+
+
+def step_of(msg: Any, rate: float, last_k: int) -> int:
+    """The step index of a message's stamp at ``rate`` [Hz].
+
+    Raises :class:`BadInput` when the stamp is not on the step grid or lies more than
+    ``MAX_AHEAD`` steps ahead of ``last_k`` (the last step seen; -1 for none).
+    """
+    ns = ns_of(msg)
+    k = int(round(ns * rate / 1e9))
+    if k < 0 or step_ns(k, rate) != ns:
+        raise BadInput(f'stamp {ns} ns is not a step of the {rate:g} Hz grid')
+    if last_k >= 0 and k > last_k + MAX_AHEAD:
+        raise BadInput(f'step {k} is more than {MAX_AHEAD} ahead of {last_k}')
+    return k
 
 
 # --------------------------------------------------------------------------------------
