@@ -39,8 +39,10 @@ def ensure_env() -> None:
     want = _want_stamp()
     if STAMP.exists() and STAMP.read_text().strip() == want and PY.exists():
         return
-    if sys.version_info < (3, 10):
-        sys.exit(f'continuum_control needs Python 3.10 or newer, this is {sys.version.split()[0]}')
+    if not (3, 11) <= sys.version_info[:2] <= (3, 12):
+        sys.exit(f'continuum_control needs Python 3.11 or 3.12 (the versions the ros-jazzy '
+                 f'wheels of rclpy are built for, and numpy 2.4 needs 3.11+); this is '
+                 f'{sys.version.split()[0]}. Run dev.py with python3.11 or python3.12.')
     if not PY.exists():
         print(f'[dev] creating virtual environment {VENV}', flush=True)
         venv.EnvBuilder(with_pip=True).create(VENV)
