@@ -116,3 +116,18 @@ def test_analyze_info_lists_topics_and_what_is_missing(bags, tmp_path, capsys):
     missing = re.search(r'missing: (.*)', out).group(1).split(', ')
     assert 'controller/status' in missing and 'tip' not in missing
     assert cli.main(['--formats', 'gif', str(small)]) == 2
+
+
+def test_analyze_into_a_closed_pipe_ends_quietly():
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    sample = Path(__file__).resolve().parents[1] / 'bags' / 'sample'
+    p = subprocess.Popen([sys.executable, '-m', 'continuum_control.analysis.cli', str(sample)],
+                         stdout=subprocess.PIPE, stderr=subprocess.PIPE)
+    p.stdout.read(10)
+    p.stdout.close()          # like `| head -c 10`
+    err = p.stderr.read().decode()
+    p.wait(timeout=60)
+    assert 'Traceback' not in err and 'BrokenPipeError' not in err
