@@ -577,21 +577,22 @@ class BadInputGuard:
             self._last_warn[topic] = now
             self._since_warn[topic] = 0
 
-    def array(self, topic: str, values: Any, n: int | None, what: str) -> np.ndarray | None:
-        """:func:`finite_array`, or ``None`` after recording a drop on ``topic``."""
+    def parse(self, topic: str, parse: Callable[..., Any], *args: Any) -> Any | None:
+        """``parse(*args)``, or ``None`` after recording a drop on ``topic`` when it raises
+        :class:`BadInput`."""
         try:
-            return finite_array(values, n, what)
+            return parse(*args)
         except BadInput as e:
             self.drop(topic, str(e))
             return None
 
+    def array(self, topic: str, values: Any, n: int | None, what: str) -> np.ndarray | None:
+        """:func:`finite_array`, or ``None`` after recording a drop on ``topic``."""
+        return self.parse(topic, finite_array, values, n, what)
+
     def scalar(self, topic: str, value: Any, what: str) -> float | None:
         """:func:`finite_scalar`, or ``None`` after recording a drop on ``topic``."""
-        try:
-            return finite_scalar(value, what)
-        except BadInput as e:
-            self.drop(topic, str(e))
-            return None
+        return self.parse(topic, finite_scalar, value, what)
 
 
 def config_values(cfg: Mapping[str, Any]) -> dict[str, Any]:

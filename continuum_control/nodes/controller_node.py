@@ -150,11 +150,7 @@ class ControllerNode(Node):
 
     # ------------------------------------------------------------------ input
     def _step_of(self, msg, topic: str) -> int | None:
-        try:
-            return protocol.step_of(msg, self.rate, self.last_k)
-        except BadInput as e:
-            self.guard.drop(topic, str(e))
-            return None
+        return self.guard.parse(topic, protocol.step_of, msg, self.rate, self.last_k)
 
     def _mark_bad(self, msg, topic: str, reason: str) -> None:
         self.guard.drop(topic, reason)
@@ -253,20 +249,16 @@ class ControllerNode(Node):
         self._try()
 
     def _on_latched_J(self, msg) -> None:
-        try:
-            J = protocol.parse_matrix(msg, (self.m, self.n), 'jacobian')
-        except BadInput as e:
-            self.guard.drop('jacobian', str(e))
+        J = self.guard.parse('jacobian', protocol.parse_matrix, msg, (self.m, self.n), 'jacobian')
+        if J is None:
             return
         if self.J is None:
             # a latched J has no stamp: its age counts from the next step answered
             self._take_J(J, None, None)
 
     def _on_latched_K(self, msg) -> None:
-        try:
-            K = protocol.parse_matrix(msg, (self.n, self.n), 'stiffness')
-        except BadInput as e:
-            self.guard.drop('stiffness', str(e))
+        K = self.guard.parse('stiffness', protocol.parse_matrix, msg, (self.n, self.n), 'stiffness')
+        if K is None:
             return
         if self.K is None:
             self.K = K

@@ -35,7 +35,7 @@ from continuum_control.core.probe import surrogate_jacobian
 from continuum_control.core.status import EstimatorCode
 from continuum_control.nodes import protocol
 from continuum_control.nodes.common import (
-    BadInput, BadInputGuard, declare_table_params, run_node, stamp_from_step)
+    BadInputGuard, declare_table_params, run_node, stamp_from_step)
 
 from rclpy.node import Node
 
@@ -92,17 +92,11 @@ class EstimatorNode(Node):
 
     # ------------------------------------------------------------------ input
     def _step_of(self, msg, topic: str) -> int | None:
-        try:
-            return protocol.step_of(msg, self.rate, self.last_k)
-        except BadInput as e:
-            self.guard.drop(topic, str(e))
-            return None
+        return self.guard.parse(topic, protocol.step_of, msg, self.rate, self.last_k)
 
     def _on_tip(self, msg) -> None:
-        try:
-            x = protocol.parse_point(msg, 'tip')
-        except BadInput as e:
-            self.guard.drop('tip', str(e))
+        x = self.guard.parse('tip', protocol.parse_point, msg, 'tip')
+        if x is None:
             return
         k = self._step_of(msg, 'tip')
         if k is None:
@@ -116,10 +110,8 @@ class EstimatorNode(Node):
             self._process()
 
     def _on_joints(self, msg) -> None:
-        try:
-            jm = protocol.parse_joint_states(msg, self.n)
-        except BadInput as e:
-            self.guard.drop('joint_states', str(e))
+        jm = self.guard.parse('joint_states', protocol.parse_joint_states, msg, self.n)
+        if jm is None:
             return
         k = self._step_of(msg, 'joint_states')
         if k is None:
@@ -130,10 +122,8 @@ class EstimatorNode(Node):
             self._process()
 
     def _on_command(self, msg) -> None:
-        try:
-            dy = protocol.parse_command(msg, self.n)
-        except BadInput as e:
-            self.guard.drop('command', str(e))
+        dy = self.guard.parse('command', protocol.parse_command, msg, self.n)
+        if dy is None:
             return
         k = self._step_of(msg, 'command')
         if k is not None and k >= self.last_k:
@@ -141,10 +131,8 @@ class EstimatorNode(Node):
             self._process()
 
     def _on_ctrl_status(self, msg) -> None:
-        try:
-            st = protocol.parse_controller_status(msg, self.m, self.n)
-        except BadInput as e:
-            self.guard.drop('controller/status', str(e))
+        st = self.guard.parse('controller/status', protocol.parse_controller_status, msg, self.m, self.n)
+        if st is None:
             return
         k = self._step_of(msg, 'controller/status')
         if k is None:

@@ -37,7 +37,7 @@ from continuum_control.core import params
 from continuum_control.core.plants import make_plant
 from continuum_control.nodes import protocol
 from continuum_control.nodes.common import (
-    BadInput, BadInputGuard, declare_table_params, run_node, stamp_from_step, stamp_to_ns)
+    BadInputGuard, declare_table_params, run_node, stamp_from_step, stamp_to_ns)
 
 from rcl_interfaces.msg import ParameterDescriptor, ParameterType
 from rclpy.clock import Clock, ClockType
@@ -184,10 +184,8 @@ class PlantNode(Node):
 
     # ------------------------------------------------------------------ input
     def _on_command(self, msg) -> None:
-        try:
-            dy = protocol.parse_command(msg, self.n)
-        except BadInput as e:
-            self.guard.drop('command', str(e))
+        dy = self.guard.parse('command', protocol.parse_command, msg, self.n)
+        if dy is None:
             return
         ns = protocol.ns_of(msg)
         if not self.started:

@@ -14,7 +14,7 @@ from continuum_control.core.loop import reference_at
 from continuum_control.core.paths import make_path, path_for
 from continuum_control.nodes import protocol
 from continuum_control.nodes.common import (
-    BadInput, BadInputGuard, declare_table_params, run_node, stamp_from_step,
+    BadInputGuard, declare_table_params, run_node, stamp_from_step,
     step_from_stamp)
 
 from rclpy.node import Node
@@ -43,10 +43,7 @@ class TrajectoryNode(Node):
             f'{self.path.length * 1e3:.1f} mm per lap)')
 
     def _on_tip(self, msg) -> None:
-        try:
-            protocol.parse_point(msg, 'tip')
-        except BadInput as e:
-            self.guard.drop('tip', str(e))
+        if self.guard.parse('tip', protocol.parse_point, msg, 'tip') is None:
             return
         k = step_from_stamp(msg.header.stamp, self.rate)
         if k < 0:
