@@ -508,17 +508,23 @@ def _optional_matrix(vals: dict, key: str, shape: tuple[int, int], topic: str
     return arr.reshape(shape)
 
 
+def _required_code(vals: Mapping[str, str], keys: Sequence[str], enum: Any, topic: str) -> Any:
+    """Check that every key of ``keys`` is there and decode ``code`` into ``enum``."""
+    for key in keys:
+        if key not in vals:
+            raise ProtocolError(f'{topic}: key {key!r} missing')
+    code_i = decode_int(vals['code'])
+    if code_i not in enum._value2member_map_:
+        raise ProtocolError(f'{topic}: unknown code {code_i}')
+    return enum(code_i)
+
+
 def parse_controller_status(msg: Any, m: int = len(TASK_NAMES), n: int = len(ACTUATOR_NAMES),
                             topic: str = 'controller/status') -> ParsedControllerStatus:
     """Read a ``controller/status``; :class:`ProtocolError` naming ``topic`` when a key
     is missing or malformed (J0 must be finite when present)."""
     vals = status_values(msg, CONTROLLER_STATUS_NAME)
-    for key in ('code', 'phase', 'step'):
-        if key not in vals:
-            raise ProtocolError(f'{topic}: key {key!r} missing')
-    code_i = decode_int(vals['code'])
-    if code_i not in StepCode._value2member_map_:
-        raise ProtocolError(f'{topic}: unknown code {code_i}')
+    code = _required_code(vals, ('code', 'phase', 'step'), StepCode, topic)
     phase = vals['phase']
     if phase not in PHASES:
         raise ProtocolError(f'{topic}: unknown phase {phase!r}')
@@ -527,7 +533,7 @@ def parse_controller_status(msg: Any, m: int = len(TASK_NAMES), n: int = len(ACT
         J0 = matrix_from_text(vals['J0'], (m, n), f'{topic} J0')
         K0 = matrix_from_text(vals.get('K0'), (n, n), f'{topic} K0')
     return ParsedControllerStatus(
-        ns=ns_of(msg), step=decode_int(vals['step']), code=StepCode(code_i), phase=phase,
+        ns=ns_of(msg), step=decode_int(vals['step']), code=code, phase=phase,
         reason=vals.get('reason', ''), level=_level_int(msg.status[0].level),
         J=_optional_matrix(vals, 'J', (m, n), topic),
         K=_optional_matrix(vals, 'K', (n, n), topic),
@@ -575,15 +581,9 @@ def parse_estimator_status(msg: Any, m: int = len(TASK_NAMES), n: int = len(ACTU
     """Read a ``jacobian_estimator/status``; :class:`ProtocolError` naming ``topic`` when
     a key is missing, or J / K is of the wrong size or partly non-finite."""
     vals = status_values(msg, ESTIMATOR_STATUS_NAME)
-    for key in ('code', 'J', 'K'):
-        if key not in vals:
-            raise ProtocolError(f'{topic}: key {key!r} missing')
-    code_i = decode_int(vals['code'])
-    if code_i not in EstimatorCode._value2member_map_:
-        raise ProtocolError(f'{topic}: unknown code {code_i}')
+    code = _required_code(vals, ('code', 'J', 'K'), EstimatorCode, topic)
     J = _optional_matrix(vals, 'J', (m, n), topic)
     K = _optional_matrix(vals, 'K', (n, n), topic)
-    code = EstimatorCode(code_i)
     if J is None and code != EstimatorCode.WAITING:
         raise ProtocolError(f'{topic}: no J with code {code.name}')
     ns = ns_of(msg)
