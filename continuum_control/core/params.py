@@ -69,8 +69,6 @@ class Param:
         return 'float_array'
 
 
-_A3 = None  # marker: array with one value per actuator
-
 TABLE: tuple[Param, ...] = (
     # --- timing --------------------------------------------------------------------
     Param('rate', 100.0, 'Hz', 'control step rate; the simulated time step is 1/rate',
