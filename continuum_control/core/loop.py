@@ -32,7 +32,8 @@ class RunLog:
     while probing); y, tau (N, n) [m], [N]; t_bb (N,) [N]; dy (N, n) [m]; dx_cmd (N, m) [m];
     qp_code (N,) StepCode; qp_time (N,) OSQP solve time [s]; step_time (N,) whole controller
     step [s]; tau_pred (N, n) [N]; J (N, m, n); K (N, n, n); est_code (N,) EstimatorCode;
-    backbone (N, 21, 3) [m] (only when requested).
+    backbone (N, 21, 3) [m] (only when requested); tau_true (N, n) [N] the true tensions
+    (simulated plants; None when the run does not have them).
     """
 
     cfg: Config
@@ -56,6 +57,7 @@ class RunLog:
     K: np.ndarray
     est_code: np.ndarray
     backbone: np.ndarray | None = None
+    tau_true: np.ndarray | None = None
     probe_steps: int = 0
     reason: str = 'path complete'
     wall_time: float = 0.0
@@ -98,7 +100,7 @@ def run_closed_loop(cfg: Config | Mapping | None = None, *, plant: Plant | None 
     log = {name: np.full((N,) + shape, nan) for name, shape in (
         ('t', ()), ('x', (m,)), ('x_true', (m,)), ('x_d', (m,)), ('y', (n,)), ('tau', (n,)),
         ('t_bb', ()), ('dy', (n,)), ('dx_cmd', (m,)), ('qp_time', ()), ('step_time', ()),
-        ('tau_pred', (n,)), ('J', (m, n)), ('K', (n, n)))}
+        ('tau_pred', (n,)), ('J', (m, n)), ('K', (n, n)), ('tau_true', (n,)))}
     k_arr = np.arange(N)
     phase = np.zeros(N, dtype=np.int8)
     qp_code = np.zeros(N, dtype=np.int16)
@@ -154,6 +156,7 @@ def run_closed_loop(cfg: Config | Mapping | None = None, *, plant: Plant | None 
         log['x_true'][k] = meas.x_true
         log['y'][k] = meas.y
         log['tau'][k] = meas.tau
+        log['tau_true'][k] = meas.tau_true
         log['t_bb'][k] = meas.t_bb
         log['dy'][k] = dy
         if backbone is not None:

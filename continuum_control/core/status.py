@@ -21,10 +21,12 @@ class StepCode(IntEnum):
     PROBING = 6           # initial probe: dy is a probe move
     PROBE_FAILED = 7      # a tension left [tau_min, tau_max] during the probe: dy = 0
     DONE = 8              # path finished: dy = 0
+    RECOVERING = 9        # limits could not all hold: dy steps back toward the admissible set
 
     @property
     def held(self) -> bool:
-        return self not in (StepCode.SOLVED, StepCode.PROBING)
+        """The step commanded no motion (dy = 0) for a reason other than the probe."""
+        return self not in (StepCode.SOLVED, StepCode.PROBING, StepCode.RECOVERING)
 
 
 class EstimatorCode(IntEnum):
