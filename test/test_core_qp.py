@@ -29,7 +29,7 @@ def test_every_result_respects_every_bound(n, m):
     rng = np.random.default_rng(n * 7 + m)
     qp = ActuationQP(n, m, eps=1e-6)
     w = QPWeights(1.0, 0.01, 0.01, 1e-3)
-    solved = 0
+    solved = recovering = 0
     for trial in range(300):
         J = rng.normal(size=(m, n)) * rng.choice([1.0, 20.0], size=n)
         K = np.diag(rng.uniform(50, 500, n)) + rng.normal(size=(n, n)) * rng.choice([0, 30])
@@ -40,11 +40,20 @@ def test_every_result_respects_every_bound(n, m):
             continue
         dx = rng.normal(size=m) * 1e-3
         res = qp.solve(J, K, dx, tau, y, rng.normal(size=n) * 1e-4, b, w)
-        if res.solved:
+        if res.code == StepCode.SOLVED:
             solved += 1
             _check_bounds(res, b, tau, K, y)
+        elif res.code == StepCode.RECOVERING:
+            # only where dy = 0 is not admissible (here: y below its travel by < 1 step)
+            assert np.any(y < b.y_min) or np.any(y > b.y_max)
+            recovering += 1
+            dy = res.dy
+            assert np.all(dy >= b.dy_min - 1e-15) and np.all(dy <= b.dy_max + 1e-15)
+            t = tau + K @ dy
+            assert res.violation == pytest.approx(
+                max(0.0, np.max(np.maximum(b.tau_min - t, t - b.tau_max))), abs=1e-12)
         else:
-            assert res.code in (StepCode.HELD_INFEASIBLE, StepCode.HELD_NOT_SOLVED)
+            assert res.code == StepCode.HELD_NOT_SOLVED
             np.testing.assert_array_equal(res.dy, 0.0)
         assert res.solve_time >= 0 and res.wall_time > 0
     assert solved > 50
@@ -90,22 +99,40 @@ def test_unconstrained_optimum_matches_closed_form():
     np.testing.assert_allclose(res.dy, np.linalg.solve(H, g), rtol=1e-5, atol=1e-10)
 
 
-def test_infeasible_qp_holds_and_says_why():
+def test_infeasible_bounds_recover_at_the_step_limit_and_say_why():
+    """Where tension, step and travel limits cannot all hold, the step is the one that
+    brings the tensions back fastest (no deadlock), reported RECOVERING with the size."""
     n = 3
     qp = ActuationQP(n, 2)
     b = _bounds(n)
     w = QPWeights(1.0, 0.01, 0.01, 1e-3)
     # a tension far below tau_min that no increment within the step cap can lift
     # (tendon stiffness 100 N/m: +1 mm lifts 0.1 N, 0.29 N are needed)
-    res = qp.solve(np.ones((2, 3)), np.diag([90.0, 100.0, 100.0]), np.array([1e-3, 0]),
-                   np.array([1.6, 0.01, 1.6]), np.zeros(3), np.zeros(3), b, w)
-    assert not res.solved and res.code == StepCode.HELD_INFEASIBLE
-    assert 'infeasible' in res.reason and 'tension' in res.reason
-    np.testing.assert_array_equal(res.dy, 0.0)
-    # an actuator outside its travel by more than one step
+    tau = np.array([1.6, 0.01, 1.6])
+    K = np.diag([90.0, 100.0, 100.0])
+    res = qp.solve(np.ones((2, 3)), K, np.array([1e-3, 0]), tau, np.zeros(3), np.zeros(3), b, w)
+    assert res.solved and res.code == StepCode.RECOVERING and not res.code.held
+    assert res.dy[1] == pytest.approx(1e-3)            # the slack tendon pulled at its cap
+    assert res.violation == pytest.approx(0.3 - 0.11, abs=1e-6)
+    assert 'recovering' in res.reason and 'tension 1' in res.reason
+    # repeated, the tension is inside after two more steps: no deadlock
+    codes = []
+    for _ in range(4):
+        res = qp.solve(np.ones((2, 3)), K, np.zeros(2), tau, np.zeros(3), np.zeros(3), b, w)
+        tau = tau + K @ res.dy
+        codes.append(res.code)
+    assert tau[1] >= b.tau_min - 1e-4
+    assert codes[-1] == StepCode.SOLVED and StepCode.RECOVERING in codes
+    # a tension above a (lowered) tau_max comes down at the step limit
+    b2 = QPBounds(0.3, 1.0, b.dy_min, b.dy_max, b.y_min, b.y_max)
+    res = qp.solve(np.ones((2, 3)), K, np.zeros(2), np.array([0.5, 1.5, 0.5]), np.zeros(3),
+                   np.zeros(3), b2, w)
+    assert res.code == StepCode.RECOVERING and res.dy[1] == pytest.approx(-1e-3)
+    # an actuator outside its travel by more than one step steps back at its limit
     res = qp.solve(np.ones((2, 3)), np.eye(3), np.zeros(2), np.full(3, 1.6),
                    np.array([0.0, 0.05, 0.0]), np.zeros(3), b, w)
-    assert res.code == StepCode.HELD_INFEASIBLE and 'travel' in res.reason
+    assert res.code == StepCode.RECOVERING and 'travel' in res.reason
+    assert res.dy[1] == pytest.approx(-1e-3)
     # the same problem object still solves a feasible step afterwards
     res = qp.solve(np.ones((2, 3)), np.eye(3), np.array([1e-4, 0]), np.full(3, 1.6),
                    np.zeros(3), np.zeros(3), b, w)

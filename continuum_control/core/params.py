@@ -168,7 +168,22 @@ TABLE: tuple[Param, ...] = (
     Param('probe_samples', 5, '', 'measurements averaged on each side of the probe', 1, 100,
           nodes=(CONTROLLER, TRAJECTORY)),
     Param('probe_settle', 0, 'steps', 'steps waited after each probe move before sampling '
-          '(set to at least delay_steps)', 0, 1000, nodes=(CONTROLLER, TRAJECTORY)),
+          '(the probe waits at least the measured delay)', 0, 1000,
+          nodes=(CONTROLLER, TRAJECTORY)),
+    Param('probe_noise_samples', 10, '', 'measurements at rest from which the probe takes '
+          'the tip and tension noise', 2, 1000, nodes=(CONTROLLER,)),
+    Param('probe_max_delay', 10, 'steps', 'longest measurement delay the probe looks for',
+          0, 1000, nodes=(CONTROLLER,)),
+    Param('probe_growth', 2.0, '', 'factor by which the probe grows a push that gave no '
+          'clear answer (dead band, weak answer)', 1.1, 10.0, nodes=(CONTROLLER,)),
+    Param('probe_delta_max', (0.004, 0.0004, 0.0004), 'm', 'largest cumulative probe push '
+          'per actuator while growing it', 1e-9, 0.1, nodes=(CONTROLLER,)),
+    Param('measurement_delay', -1, 'steps', 'delay of the measurements behind the commands: '
+          '-1 = measured by the probe; the controller predicts across it and the estimator '
+          'pairs across it', -1, 1000, nodes=(CONTROLLER, ESTIMATOR)),
+    Param('tension_margin', 3.0, 'sigma', 'the tension bounds are tightened by this many '
+          'standard deviations of the measured tension noise', 0.0, 20.0, read_only=False,
+          nodes=(CONTROLLER,)),
     Param('qp_eps', 1e-6, '', 'OSQP absolute and relative tolerance', 1e-12, 1e-2,
           nodes=(CONTROLLER,)),
     Param('qp_max_iter', 4000, '', 'OSQP iteration limit', 10, 1_000_000, nodes=(CONTROLLER,)),

@@ -1,26 +1,71 @@
 """The initial Jacobian (eq. 4, 5): a measured probe, or the surrogate map.
 
-``probe``: each actuator alone is moved +delta, sampled, moved to -delta, sampled, and
-returned home; each side is the mean of ``probe_samples`` measurements (after
-``probe_settle`` steps), and J[:, i] = (x+ - x-) / (2 delta_i), K[:, i] likewise from the
-tensions. The probe stops, returns home and says so when a measured tension leaves
-[tau_min, tau_max].
+``probe`` measures, in this order, with the robot at home unless it says otherwise:
+
+1. **Noise.** ``probe_noise_samples`` measurements at rest: the standard deviation of each
+   tip axis ``sigma_x`` (m,) [m] and each tension ``sigma_tau`` (n,) [N] (floors
+   ``SIGMA_X_FLOOR``, ``SIGMA_TAU_FLOOR`` for noise-free sensors).
+2. **Delay** (unless ``measurement_delay`` >= 0 gives it). The first actuator is moved
+   by ``probe_delta[0]`` and held for ``probe_max_delay + probe_samples + 1``
+   measurements; the delay ``d`` [steps] is the change point of that window (the split
+   into "before" and "after" with the least squared residual, in units of the measured
+   noise). A jump that does not rise clearly above the noise (``CLEAR_Z`` sigma) grows the
+   move, as in 3.
+3. **Each actuator i**, every sample being the mean of ``probe_samples`` measurements taken
+   ``settle = max(probe_settle, d)`` steps after a move:
+
+   - take-up (+): push +delta_i until the answer (tip or tensions, against the last
+     sample) rises clearly above the noise; each further push is ``probe_growth`` times
+     the last. This crosses a dead band (backlash) and a weak answer;
+   - measure (+): push +delta_i (grown the same way until clear) and take the change;
+   - take-up (-) and measure (-): the same in the other direction (crossing the dead
+     band again after the reversal);
+   - ``J[:, i]`` is the mean of the two measured changes over their pushes (the dead band,
+     taken up beforehand, is in neither), ``K[:, i]`` likewise from the tensions; the dead
+     band ``deadband[i]`` [m] is the reverse take-up push minus the motion it produced.
+
+   A push is never grown past ``probe_delta_max[i]`` (cumulative) nor when the tensions
+   it would give (predicted from the answers so far, at least the configured stiffness)
+   leave [tau_min, tau_max]: then the probe stops and names the actuator. No column
+   without a clear answer is ever accepted.
+4. **Home**: the robot returns to home in steps within ``dy_min``/``dy_max``.
+
+The probe stops, returns home and says so whenever a measured tension leaves
+[tau_min, tau_max]. Its length depends on what it measures; ``Probe.steps_taken`` is the
+count, and the first tracking step is the step after the one that brings it home.
 """
 from __future__ import annotations
 
-from typing import Mapping
+from dataclasses import dataclass
+from typing import Generator, Mapping
 
 import numpy as np
 
-from .params import Config, validate
+from .params import ACTUATOR_NAMES, Config, validate
+
+#: an answer is clear when it exceeds this many standard deviations of its noise
+CLEAR_Z = 4.0
+#: noise floors (a noise-free simulated sensor still has rounding) [m], [N]
+SIGMA_X_FLOOR = 1e-7
+SIGMA_TAU_FLOOR = 1e-5
+#: a dead band below this fraction of the probe push is reported as none
+DEADBAND_FRACTION = 0.1
 
 
 def probe_step_count(cfg: Mapping) -> int:
-    """Steps the probe takes (0 when the Jacobian comes from the surrogate)."""
-    if cfg['jacobian_init'] != 'probe':
+    """Steps the probe takes on a plant that answers at once, without noise, delay or
+    dead band and with the delay given or measured 0 (0 when the Jacobian comes from the
+    surrogate). A real probe may take more: its end is announced, not computed."""
+    c = cfg if isinstance(cfg, Config) else validate(cfg)
+    if c['jacobian_init'] != 'probe':
         return 0
-    n = len(cfg['probe_delta'])
-    return n * (2 * (int(cfg['probe_settle']) + int(cfg['probe_samples'])) + 1)
+    n = len(c['probe_delta'])
+    S, settle = int(c['probe_samples']), int(c['probe_settle'])
+    per_move = settle + S
+    steps = int(c['probe_noise_samples']) - 1 + 4 * n * per_move
+    if int(c['measurement_delay']) < 0:  # the delay window replaces actuator 0's take-up
+        steps += int(c['probe_max_delay']) + S + 1 - per_move
+    return steps + 1  # the last answer brings the robot home (no move needed: 0)
 
 
 def surrogate_jacobian(cfg: Mapping) -> tuple[np.ndarray, np.ndarray]:
@@ -42,82 +87,281 @@ def surrogate_jacobian(cfg: Mapping) -> tuple[np.ndarray, np.ndarray]:
     return J, np.diag(c.arr('stiffness'))
 
 
+class ProbeFailed(Exception):
+    """The probe cannot go on; the message says why (and names the actuator)."""
+
+
+@dataclass(frozen=True)
+class ProbeReport:
+    """What the probe measured.
+
+    J (m, n) [m/m]; K (n, n) [N/m]; delay [steps]; delay_measured (False: given by
+    ``measurement_delay``); sigma_x (m,) [m] and sigma_tau (n,) [N] per-sample noise;
+    deadband (n,) [m]; delta (n,) the measuring pushes used [m]; steps taken.
+    """
+
+    J: np.ndarray
+    K: np.ndarray
+    delay: int
+    delay_measured: bool
+    sigma_x: np.ndarray
+    sigma_tau: np.ndarray
+    deadband: np.ndarray
+    delta: np.ndarray
+    steps: int
+
+
 class Probe:
     """Probe state machine: feed each measurement, get the next increment.
 
     ``command(x, tau)`` is called with the measurement of every step (the first one at
-    home) and returns the increment to apply (n,) [m]. After the call that consumes the
-    last sample, ``done`` is True and ``J`` (m, n), ``K`` (n, n) hold the result (the
-    increment returned by that call brings the robot home). ``failed``/``reason`` say
-    why it stopped early.
+    home) and returns the increment to apply (n,) [m]. After the call that returns the
+    last move home, ``done`` is True and ``J`` (m, n), ``K`` (n, n) and ``report`` hold
+    the result. ``failed``/``reason`` say why it stopped early (the increments returned
+    after that bring the robot home, then zeros).
     """
 
     def __init__(self, cfg: Mapping):
         c = cfg if isinstance(cfg, Config) else validate(cfg)
+        self.cfg = c
         self.delta = c.arr('probe_delta')
+        self.delta_max = np.maximum(c.arr('probe_delta_max'), self.delta)
         self.n = len(self.delta)
         self.samples = int(c['probe_samples'])
-        self.settle = int(c['probe_settle'])
+        self.settle0 = int(c['probe_settle'])
+        self.noise_samples = int(c['probe_noise_samples'])
+        self.max_delay = int(c['probe_max_delay'])
+        self.given_delay = int(c['measurement_delay'])
+        self.growth = float(c['probe_growth'])
         self.tau_min = float(c['tau_min'])
         self.tau_max = float(c['tau_max'])
-        self.plan: list[tuple[np.ndarray, tuple[int, int] | None]] = []
-        for i in range(self.n):
-            e = np.zeros(self.n)
-            e[i] = self.delta[i]
-            for move, sign in ((e, +1), (-2.0 * e, -1)):
-                for j in range(self.settle + self.samples):
-                    dy = move if j == 0 else np.zeros(self.n)
-                    self.plan.append((dy, (i, sign) if j >= self.settle else None))
-            self.plan.append((e.copy(), None))
-        self.step = 0
+        self.dy_min = c.arr('dy_min')
+        self.dy_max = c.arr('dy_max')
+        self.K_prior = np.diag(c.arr('stiffness'))
+        self.names = ACTUATOR_NAMES if self.n == len(ACTUATOR_NAMES) else tuple(
+            f'actuator {i}' for i in range(self.n))
         self.offset = np.zeros(self.n)
-        self._x: dict[tuple[int, int], list[np.ndarray]] = {}
-        self._tau: dict[tuple[int, int], list[np.ndarray]] = {}
         self.done = False
         self.failed = False
         self.reason = 'probing'
         self.J: np.ndarray | None = None
         self.K: np.ndarray | None = None
+        self.report: ProbeReport | None = None
+        self.steps_taken = 0
+        self.delay = 0
+        self._tau_now = None
+        self._gen = self._run()
+        next(self._gen)
 
-    @property
-    def steps(self) -> int:
-        return len(self.plan)
-
+    # ------------------------------------------------------------------ driving
     def command(self, x: np.ndarray, tau: np.ndarray) -> np.ndarray:
         """Record the measurement answering the previous move; return the next move [m]."""
-        if self.done or self.failed:
+        if self.done:
             return np.zeros(self.n)
+        x = np.asarray(x, dtype=float)
         tau = np.asarray(tau, dtype=float)
-        if self.step > 0:
-            tag = self.plan[self.step - 1][1]
-            if tag is not None:
-                self._x.setdefault(tag, []).append(np.asarray(x, dtype=float))
-                self._tau.setdefault(tag, []).append(tau)
+        self.steps_taken += 1
+        if self.failed:
+            return self._home_step()
         bad = np.flatnonzero((tau < self.tau_min) | (tau > self.tau_max))
         if len(bad):
-            self.failed = True
             i = int(bad[0])
-            self.reason = (f'probe stopped: tension {i} = {tau[i]:.3f} N left '
-                           f'[{self.tau_min:g}, {self.tau_max:g}] N; returned home')
-            back = -self.offset
-            self.offset = np.zeros(self.n)
-            return back
-        dy = self.plan[self.step][0].copy()
-        self.step += 1
+            return self._fail(f'probe stopped: tension {i} = {tau[i]:.3f} N left '
+                              f'[{self.tau_min:g}, {self.tau_max:g}] N; returned home')
+        self._tau_now = tau
+        try:
+            dy = self._gen.send((x, tau))
+        except ProbeFailed as e:
+            return self._fail(f'{e}; returned home')
+        except StopIteration:  # pragma: no cover - the generator ends by setting done
+            dy = np.zeros(self.n)
         self.offset = self.offset + dy
-        if self.step == len(self.plan):
-            self._finish()
         return dy
 
-    def _finish(self) -> None:
-        m = len(next(iter(self._x.values()))[0])
-        J = np.zeros((m, self.n))
-        K = np.zeros((self.n, self.n))
-        for i in range(self.n):
-            xp, xm = np.mean(self._x[(i, 1)], axis=0), np.mean(self._x[(i, -1)], axis=0)
-            tp, tm = np.mean(self._tau[(i, 1)], axis=0), np.mean(self._tau[(i, -1)], axis=0)
-            J[:, i] = (xp - xm) / (2.0 * self.delta[i])
-            K[:, i] = (tp - tm) / (2.0 * self.delta[i])
+    def _fail(self, reason: str) -> np.ndarray:
+        self.failed = True
+        self.reason = reason
+        return self._home_step()
+
+    def _home_step(self) -> np.ndarray:
+        """The next step toward home within the step limits (zeros once there)."""
+        dy = np.clip(-self.offset, self.dy_min, self.dy_max)
+        self.offset = self.offset + dy
+        if np.all(np.abs(self.offset) < 1e-15):
+            self.offset = np.zeros(self.n)
+        return dy
+
+    # ------------------------------------------------------------------ the plan
+    def _run(self) -> Generator[np.ndarray, tuple, None]:
+        n, zero = self.n, np.zeros(self.n)
+        x, tau = yield zero  # primed; the first send is measurement 0
+        rest = [(x, tau)]
+        for _ in range(self.noise_samples - 1):
+            x, tau = yield zero
+            rest.append((x, tau))
+        X = np.array([r[0] for r in rest])
+        T = np.array([r[1] for r in rest])
+        self.sigma_x = np.maximum(X.std(axis=0, ddof=1), SIGMA_X_FLOOR)
+        self.sigma_tau = np.maximum(T.std(axis=0, ddof=1), SIGMA_TAU_FLOOR)
+        last = (X.mean(axis=0), T.mean(axis=0), len(rest))
+        J = np.zeros((len(x), n))
+        K = np.zeros((n, n))
+        band = np.zeros(n)
+        used = self.delta.copy()
+        first = 0
+        if self.given_delay >= 0:
+            self.delay = self.given_delay
+            delay_measured = False
+        else:
+            self.delay, last = yield from self._measure_delay(last)
+            delay_measured = True
+            first = 1  # actuator 0 is already taken up in + by the delay move
+        settle = max(self.settle0, self.delay)
+        for i in range(n):
+            e = np.zeros(n)
+            e[i] = 1.0
+            if i >= first:
+                last, _ = yield from self._take_up(i, +1, last, settle)
+            start = last
+            last, push_p = yield from self._measure(i, +1, last, settle)
+            col_p = ((last[0] - start[0]) / push_p, (last[1] - start[1]) / push_p)
+            rev_from = last
+            last, rev = yield from self._take_up(i, -1, last, settle)
+            start = last
+            last, push_m = yield from self._measure(i, -1, last, settle)
+            col_m = ((start[0] - last[0]) / push_m, (start[1] - last[1]) / push_m)
+            J[:, i] = 0.5 * (col_p[0] + col_m[0])
+            K[:, i] = 0.5 * (col_p[1] + col_m[1])
+            used[i] = 0.5 * (push_p + push_m)
+            # dead band: the reverse push minus the motion it produced (along J[:, i])
+            jn = float(J[:, i] @ J[:, i])
+            moved = float(-(start[0] - rev_from[0]) @ J[:, i] / jn) if jn > 0 else 0.0
+            b = max(0.0, rev - moved)
+            band[i] = b if b > DEADBAND_FRACTION * self.delta[i] else 0.0
+        # home
+        while np.any(np.abs(self.offset) > 1e-15):
+            dy = np.clip(-self.offset, self.dy_min, self.dy_max)
+            if np.all(np.abs(self.offset + dy) < 1e-15):
+                self._finish(J, K, band, used, delay_measured)
+                x, tau = yield dy
+                return
+            x, tau = yield dy
+        self._finish(J, K, band, used, delay_measured)
+        yield zero
+
+    def _finish(self, J, K, band, used, delay_measured) -> None:
         self.J, self.K = J, K
         self.done = True
-        self.reason = 'probe complete'
+        self.report = ProbeReport(J, K, int(self.delay), delay_measured, self.sigma_x,
+                                  self.sigma_tau, band, used, self.steps_taken)
+        parts = [f'probe complete: delay {self.delay} steps'
+                 + (' (measured)' if delay_measured else ' (given)')]
+        if np.any(band > 0):
+            parts.append('dead band ' + ', '.join(
+                f'{self.names[i]} {band[i] * 1e3:.3f} mm' for i in np.flatnonzero(band)))
+        self.reason = '; '.join(parts)
+
+    def _z(self, a, b) -> tuple[float, float]:
+        """Tip and tension change between two samples in units of their noise."""
+        (xa, ta, na), (xb, tb, nb) = a, b
+        f = np.sqrt(1.0 / na + 1.0 / nb)
+        zx = float(np.max(np.abs(xb - xa) / (self.sigma_x * f)))
+        zt = float(np.max(np.abs(tb - ta) / (self.sigma_tau * f)))
+        return zx, zt
+
+    def _sample(self, dy: np.ndarray, settle: int):
+        """Send ``dy``, wait ``settle`` measurements, return the mean of the next samples."""
+        xs, ts = [], []
+        for j in range(settle + self.samples):
+            x, tau = yield dy
+            dy = np.zeros(self.n)
+            if j >= settle:
+                xs.append(x)
+                ts.append(tau)
+        return np.mean(xs, axis=0), np.mean(ts, axis=0), len(xs)
+
+    def _check_growth(self, i: int, sign: int, cum: float, push: float, last) -> None:
+        """Refuse a push that would pass probe_delta_max or take a tension out of bounds."""
+        if cum + push > self.delta_max[i] * (1 + 1e-9):
+            raise ProbeFailed(
+                f'probe stopped: {self.names[i]} gave no answer above the noise after '
+                f'{cum * 1e3:.4f} mm (probe_delta_max {self.delta_max[i] * 1e3:.4f} mm; a '
+                f'dead band or a stiff joint larger than the probe may move)')
+        tau = self._tau_now if self._tau_now is not None else last[1]
+        pred = tau + sign * push * self.K_prior[:, i]
+        if np.any(pred < self.tau_min) or np.any(pred > self.tau_max):
+            j = int(np.argmax(np.maximum(self.tau_min - pred, pred - self.tau_max)))
+            raise ProbeFailed(
+                f'probe stopped: {self.names[i]} gave no answer above the noise after '
+                f'{cum * 1e3:.4f} mm, and a push of {push * 1e3:.4f} mm more would take '
+                f'tension {j} to about {pred[j]:.2f} N, outside [{self.tau_min:g}, '
+                f'{self.tau_max:g}] N')
+
+    def _take_up(self, i: int, sign: int, last, settle: int):
+        """Push actuator i in ``sign`` until the answer is clear; returns (sample, cum push)."""
+        push, cum = float(self.delta[i]), 0.0
+        while True:
+            self._check_growth(i, sign, cum, push, last)
+            dy = np.zeros(self.n)
+            dy[i] = sign * push
+            cum += push
+            s = yield from self._sample(dy, settle)
+            if max(self._z(last, s)) > CLEAR_Z:
+                self._slope_seen(i, s, last, push)
+                return s, cum
+            push *= self.growth
+
+    def _measure(self, i: int, sign: int, last, settle: int):
+        """Push actuator i in ``sign`` (dead band already taken up) until the change is
+        clear; returns (sample, total push of this measurement)."""
+        push, cum = float(self.delta[i]), 0.0
+        start = last
+        while True:
+            self._check_growth(i, sign, cum, push, start)
+            dy = np.zeros(self.n)
+            dy[i] = sign * push
+            cum += push
+            s = yield from self._sample(dy, settle)
+            if max(self._z(start, s)) > CLEAR_Z:
+                return s, cum
+            push = cum * (self.growth - 1.0)
+
+    def _slope_seen(self, i, s, last, push) -> None:
+        """Raise the tension prior of actuator i to what was seen (safer growth)."""
+        dt = (s[1] - last[1]) / max(push, 1e-12)
+        big = np.abs(dt) > np.abs(self.K_prior[:, i])
+        self.K_prior[big, i] = dt[big]
+
+    def _measure_delay(self, base):
+        """Move actuator 0 and find the change point of the answer: (delay, sample)."""
+        i, push, cum = 0, float(self.delta[0]), 0.0
+        W = self.max_delay + self.samples + 1
+        while True:
+            self._check_growth(i, +1, cum, push, base)
+            dy = np.zeros(self.n)
+            dy[i] = push
+            cum += push
+            X, T = [], []
+            for j in range(W):
+                x, tau = yield dy
+                dy = np.zeros(self.n)
+                X.append(x)
+                T.append(tau)
+            Z = np.hstack([(np.array(X) - base[0]) / self.sigma_x,
+                           (np.array(T) - base[1]) / self.sigma_tau])
+            # before the change the answer is the base (0 in these units)
+            best, d_best = np.inf, 0
+            for d in range(self.max_delay + 1):
+                pre, post = Z[:d], Z[d:]
+                sse = float(np.sum(pre ** 2) + np.sum((post - post.mean(axis=0)) ** 2))
+                if sse < best:
+                    best, d_best = sse, d
+            post = Z[d_best:]
+            jump = np.abs(post.mean(axis=0)) * np.sqrt(len(post) / (1.0 + len(post) / base[2]))
+            if float(np.max(jump)) > CLEAR_Z and d_best < W - self.samples:
+                after = np.array(X[d_best:]), np.array(T[d_best:])
+                tail = (after[0][-self.samples:].mean(axis=0), after[1][-self.samples:].mean(axis=0),
+                        self.samples)
+                self._slope_seen(i, tail, base, cum)
+                return d_best, tail
+            push *= self.growth

@@ -2,13 +2,40 @@
 
     minimise   l_x ||(J dy - dx) / s_max||^2 + l_t ||(tau + K dy) / tau_max||^2
              + l_y ||(dy - dy_prev) / dy_max||^2
-    subject to tau_min <= tau + K dy <= tau_max
+    subject to tau_lo <= tau + K dy <= tau_hi
                dy_min <= dy <= dy_max,   y_min <= y + dy <= y_max
+
+``[tau_lo, tau_hi]`` is ``[tau_min, tau_max]`` tightened by a margin (``QPBounds.margin``,
+a multiple of the measured tension noise).
+
+Recovery stage. While the tensions are inside their bounds and every actuator inside its
+travel, ``dy = 0`` is feasible, so the QP above is feasible and is solved as written.
+Otherwise (a tension outside its bounds: a live ``tau_max`` below a present tension, a
+model error, a disturbance) the hard QP may be infeasible, and holding ``dy = 0`` would
+pose the same QP next step: a deadlock. Then a second problem with soft tension bounds is
+solved instead:
+
+    minimise   (the same three terms) + w_s (||s||^2 + sum(s))
+    subject to tau_lo - s tau_max <= tau + K dy <= tau_hi + s tau_max,   s >= 0
+               (the same step and travel box)
+
+with one slack ``s_i >= 0`` per tension (in units of ``tau_max``) weighted far above
+every other term: the step that brings the predicted tensions back toward
+``[tau_lo, tau_hi]`` as far as the step limits allow, tracking only with what is left.
+It is reported as code ``RECOVERING`` with ``violation``, the predicted violation after
+the step [N]. An actuator outside its travel by more than one step is stepped back
+toward it at its step limit (also ``RECOVERING``).
 
 The decision variable is scaled, ``u = dy / dy_max`` (dimensionless, about [-1, 1]), and
 the tension rows are divided by ``tau_max``, so OSQP's tolerances mean the same in any
-unit. The sparsity pattern of P (upper triangle, dense) and A (``[K; I]``, dense K) is
-fixed at set-up, so an entry of J or K passing through zero never changes it.
+unit. The sparsity pattern of P and A is fixed at set-up, so an entry of J or K passing
+through zero never changes it.
+
+OSQP on merit: a result that is ``solved inaccurate`` or stopped at the iteration or time
+limit is used when its iterate is finite and its primal and dual residuals are within
+``ACCEPT_PRIM`` / ``ACCEPT_DUAL`` (it is then clipped to the step and travel box);
+otherwise the step holds. A hard QP that OSQP still reports infeasible goes to the
+recovery stage.
 """
 from __future__ import annotations
 
@@ -21,14 +48,36 @@ import scipy.sparse as sp
 
 from .status import StepCode
 
+#: slack weight of the recovery stage (quadratic and linear, per unit of tau_max)
+SLACK_WEIGHT = 1e4
+#: iteration limit of the recovery stage (polished; it runs only while out of bounds)
+RECOVERY_MAX_ITER = 20000
+#: predicted violation [N] below which a step is not called recovering (solver tolerance)
+VIOLATION_TOL = 1e-4
+#: residuals (scaled problem units) below which a not-fully-converged OSQP iterate is used
+ACCEPT_PRIM = 1e-3
+ACCEPT_DUAL = 1e-1
+
+_S = osqp.SolverStatus
+_USABLE_IF_SMALL = (_S.OSQP_SOLVED_INACCURATE, _S.OSQP_MAX_ITER_REACHED,
+                    _S.OSQP_TIME_LIMIT_REACHED)
+
+
+class QPSetupError(RuntimeError):
+    """OSQP refused the problem structure (a bug, not bad data)."""
+
 
 @dataclass(frozen=True)
 class QPResult:
     """One solve.
 
-    solved: a solution was found and is returned in ``dy`` (n,) [m]; otherwise ``dy`` is
-    zero (hold) and ``reason`` says why. ``solve_time`` [s] is OSQP's own time,
-    ``wall_time`` [s] the whole call (update + solve). ``tau_pred`` (n,) [N] = tau + K dy.
+    solved: an increment was found and is returned in ``dy`` (n,) [m] (code SOLVED, or
+    RECOVERING when the tension bounds could not hold this step); otherwise ``dy`` is zero
+    (hold) and ``reason`` says why. ``solve_time`` [s] is OSQP's own time, ``wall_time``
+    [s] the whole call (update + solve). ``tau_pred`` (n,) [N] = tau + K dy.
+    ``violation`` [N]: largest predicted distance of a tension outside [tau_lo, tau_hi]
+    after the step (0 when the bounds hold). ``accepted`` names the OSQP status of an
+    inaccurate iterate that was used on its residuals ('' otherwise).
     """
 
     solved: bool
@@ -40,11 +89,17 @@ class QPResult:
     wall_time: float
     iterations: int
     tau_pred: np.ndarray = field(default_factory=lambda: np.zeros(0))
+    violation: float = 0.0
+    accepted: str = ''
 
 
 @dataclass(frozen=True)
 class QPBounds:
-    """Constraint data: tensions [N], per-step increments [m], absolute travel [m]."""
+    """Constraint data: tensions [N], per-step increments [m], absolute travel [m].
+
+    ``margin`` [N] tightens the tension bounds to [tau_min + margin, tau_max - margin]
+    (a multiple of the measured tension noise; see ``controller``); scalar or (n,).
+    """
 
     tau_min: float
     tau_max: float
@@ -52,6 +107,16 @@ class QPBounds:
     dy_max: np.ndarray
     y_min: np.ndarray
     y_max: np.ndarray
+    margin: float | np.ndarray = 0.0
+
+    def tension_limits(self) -> tuple[np.ndarray, np.ndarray]:
+        """(tau_lo, tau_hi) (n,) [N] after the margin; never crossed (lo <= hi)."""
+        n = len(self.dy_max)
+        m = np.broadcast_to(np.asarray(self.margin, float), (n,))
+        mid = 0.5 * (self.tau_min + self.tau_max)
+        lo = np.minimum(self.tau_min + m, mid)
+        hi = np.maximum(self.tau_max - m, mid)
+        return lo, hi
 
 
 @dataclass(frozen=True)
@@ -64,33 +129,97 @@ class QPWeights:
     s_max: float
 
 
-class ActuationQP:
-    """OSQP problem for ``n`` actuators and an ``m``-dimensional task.
+def step_box(y: np.ndarray, bounds: QPBounds) -> tuple[np.ndarray, np.ndarray, list[int]]:
+    """Per-actuator increment box [lo, hi] (n,) [m] from the step and travel limits.
 
-    ``solve`` updates q, l, u, P and A in place and warm-starts from the last solution.
+    An actuator outside its travel by more than one step gets a box of one point: the
+    largest step back toward its travel. Returns (lo, hi, indices of those actuators).
+    """
+    lo = np.maximum(bounds.dy_min, bounds.y_min - y)
+    hi = np.minimum(bounds.dy_max, bounds.y_max - y)
+    out = [int(i) for i in np.flatnonzero(lo > hi)]
+    for i in out:
+        if y[i] < bounds.y_min[i]:
+            lo[i] = hi[i] = bounds.dy_max[i]
+        else:
+            lo[i] = hi[i] = bounds.dy_min[i]
+    return lo, hi, out
+
+
+def _csc_order(M: sp.csc_matrix, rows: np.ndarray, cols: np.ndarray) -> np.ndarray:
+    """Positions in CSC data order of the entries given as (rows, cols)."""
+    M = M.tocsc()
+    M.sort_indices()
+    key = {}
+    for j in range(M.shape[1]):
+        for p in range(M.indptr[j], M.indptr[j + 1]):
+            key[(int(M.indices[p]), j)] = p
+    return np.array([key[(int(r), int(c))] for r, c in zip(rows, cols)], dtype=int)
+
+
+class _Problem:
+    """One OSQP problem of fixed sparsity: values given per (row, col) entry lists."""
+
+    def __init__(self, p_rc, a_rc, a_init, n_var, n_con, eps, max_iter, polish):
+        self.p_rows, self.p_cols = (np.array(v, dtype=int) for v in zip(*p_rc))
+        self.a_rows, self.a_cols = (np.array(v, dtype=int) for v in zip(*a_rc))
+        P0 = sp.csc_matrix((np.ones(len(self.p_rows)), (self.p_rows, self.p_cols)),
+                           shape=(n_var, n_var))
+        A0 = sp.csc_matrix((np.asarray(a_init, float), (self.a_rows, self.a_cols)),
+                           shape=(n_con, n_var))
+        self.p_order = _csc_order(P0, self.p_rows, self.p_cols)
+        self.a_order = _csc_order(A0, self.a_rows, self.a_cols)
+        self.n_var, self.n_con = n_var, n_con
+        self.osqp = osqp.OSQP()
+        try:
+            self.osqp.setup(P0, np.zeros(n_var), A0, -np.ones(n_con), np.ones(n_con),
+                            verbose=False, eps_abs=eps, eps_rel=eps, max_iter=max_iter,
+                            polishing=polish, warm_starting=True)
+        except Exception as e:  # pragma: no cover - the structure is fixed
+            raise QPSetupError(f'OSQP set-up failed: {e}') from e
+
+    def solve(self, q, l, u, Pv, Av):
+        Px = np.empty(len(Pv))
+        Px[self.p_order] = Pv
+        Ax = np.empty(len(Av))
+        Ax[self.a_order] = Av
+        self.osqp.update(q=q, l=l, u=u, Px=Px, Ax=Ax)
+        return self.osqp.solve(raise_error=False)
+
+    def cold(self) -> None:
+        """Start the next solve cold (a bad iterate must not persist)."""
+        try:
+            self.osqp.warm_start(x=np.zeros(self.n_var), y=np.zeros(self.n_con))
+        except Exception:  # pragma: no cover
+            pass
+
+
+class ActuationQP:
+    """OSQP problems for ``n`` actuators and an ``m``-dimensional task.
+
+    The tracking problem has variables ``u`` (n,) and rows ``[K u; u]`` (tensions, box);
+    the recovery problem ``z = [u, s]`` and rows ``[K u + s; K u - s; u; s]``. ``solve``
+    updates q, l, u, P and A in place and warm-starts from the last solution.
     """
 
     def __init__(self, n: int, m: int, *, eps: float = 1e-7, max_iter: int = 4000,
                  polish: bool = False):
         self.n, self.m = n, m
-        # CSC upper triangle, column-major: column j holds rows 0..j
-        cols = [(i, j) for j in range(n) for i in range(j + 1)]
-        self._p_rows = np.array([i for i, _ in cols])
-        self._p_cols = np.array([j for _, j in cols])
-        p_indptr = np.concatenate([[0], np.cumsum(np.arange(1, n + 1))])
-        P0 = sp.csc_matrix((np.ones(len(cols)), self._p_rows, p_indptr), shape=(n, n))
-        # A = [K / tau_max; I]: column j holds rows 0..n-1 (K) and n + j (I)
-        a_rows = np.concatenate([np.r_[np.arange(n), n + j] for j in range(n)])
-        a_indptr = np.arange(0, (n + 1) * (n + 1), n + 1)
-        A0 = sp.csc_matrix((np.ones(len(a_rows)), a_rows, a_indptr), shape=(2 * n, n))
-        self._prob = osqp.OSQP()
-        self._prob.setup(P0, np.zeros(n), A0, -np.ones(2 * n), np.ones(2 * n),
-                         verbose=False, eps_abs=eps, eps_rel=eps, max_iter=max_iter,
-                         polishing=polish, warm_starting=True)
-        self._Ax = np.ones(len(a_rows))
-        self._ident = np.arange(n) * (n + 1) + n  # positions of the identity entries in Ax
-        self._Ax[self._ident] = 1.0
-        self._kpos = np.array([j * (n + 1) + i for j in range(n) for i in range(n)])
+        upper = [(i, j) for j in range(n) for i in range(j + 1)]
+        # tracking: A = [K; I]
+        a_rc = [(i, j) for j in range(n) for i in range(n)] + [(n + j, j) for j in range(n)]
+        self._hard = _Problem(upper, a_rc, np.ones(len(a_rc)), n, 2 * n, eps, max_iter, polish)
+        self._kidx = np.array([i * n + j for j in range(n) for i in range(n)])  # K.ravel() order
+        # recovery: A = [[K, I]; [K, -I]; [I, 0]; [0, I]]
+        a_rc = ([(i, j) for j in range(n) for i in range(n)]
+                + [(n + i, j) for j in range(n) for i in range(n)]
+                + [(2 * n + j, j) for j in range(n)]
+                + [(i, n + i) for i in range(n)] + [(n + i, n + i) for i in range(n)]
+                + [(3 * n + i, n + i) for i in range(n)])
+        a_init = np.concatenate([np.ones(2 * n * n + n), np.ones(n), -np.ones(n), np.ones(n)])
+        self._a_soft = a_init
+        self._soft = _Problem(upper + [(n + i, n + i) for i in range(n)], a_rc, a_init,
+                              2 * n, 4 * n, eps, max(max_iter, RECOVERY_MAX_ITER), True)
         self.solves = 0
 
     @staticmethod
@@ -105,49 +234,99 @@ class ActuationQP:
               weights: QPWeights) -> QPResult:
         """Solve for the increment.
 
-        J (m, n) [m/m]; K (n, n) [N/m]; dx (m,) commanded tip motion [m]; tau (n,) measured
-        tensions [N]; y (n,) actuator positions [m]; dy_prev (n,) last increment [m].
+        J (m, n) [m/m]; K (n, n) [N/m]; dx (m,) commanded tip motion [m]; tau (n,) tensions
+        [N] (measured, or predicted for the present); y (n,) actuator positions [m];
+        dy_prev (n,) last increment [m].
         """
         t0 = time.perf_counter()
         n = self.n
         S = np.asarray(bounds.dy_max, dtype=float)
+        tm = float(bounds.tau_max)
         Ju = J * S                       # (m, n): tip per unit u
-        Ku = (K * S) / bounds.tau_max    # (n, n): normalised tension per unit u
-        tau_n = tau / bounds.tau_max
+        Ku = (K * S) / tm                # (n, n): normalised tension per unit u
+        tau_n = tau / tm
         a = weights.l_x / weights.s_max ** 2
-        Pfull = a * (Ju.T @ Ju) + weights.l_t * (Ku.T @ Ku) + weights.l_y * np.eye(n)
-        q = -a * (Ju.T @ dx) + weights.l_t * (Ku.T @ tau_n) - weights.l_y * (dy_prev / S)
-        lo_dy = np.maximum(bounds.dy_min, bounds.y_min - y)
-        hi_dy = np.minimum(bounds.dy_max, bounds.y_max - y)
-        bad = np.flatnonzero(lo_dy > hi_dy)
-        if len(bad):
-            i = int(bad[0])
-            return self._hold(n, StepCode.HELD_INFEASIBLE, 'infeasible',
-                              f'actuator {i} at {y[i]:.6g} m is outside its travel '
-                              f'[{bounds.y_min[i]:.6g}, {bounds.y_max[i]:.6g}] m by more than '
-                              f'one step', t0, tau=tau)
-        l = np.concatenate([(bounds.tau_min - tau) / bounds.tau_max, lo_dy / S])
-        u = np.concatenate([(bounds.tau_max - tau) / bounds.tau_max, hi_dy / S])
-        self._Ax[self._kpos] = Ku.T.reshape(-1)  # column-major K entries
-        Px = Pfull[self._p_rows, self._p_cols]
-        self._prob.update(q=q, l=l, u=u, Px=Px, Ax=self._Ax)
-        res = self._prob.solve(raise_error=False)
+        Puu = a * (Ju.T @ Ju) + weights.l_t * (Ku.T @ Ku) + weights.l_y * np.eye(n)
+        qu = -a * (Ju.T @ dx) + weights.l_t * (Ku.T @ tau_n) - weights.l_y * (dy_prev / S)
+        Pv = Puu[self._hard.p_rows, self._hard.p_cols]
+        Kv = Ku.reshape(-1)[self._kidx]
+        lo_dy, hi_dy, outside = step_box(y, bounds)
+        t_lo, t_hi = bounds.tension_limits()
+        inside = bool(np.all(tau >= t_lo) and np.all(tau <= t_hi) and np.all(lo_dy <= 0.0)
+                      and np.all(hi_dy >= 0.0)) and not outside
+        res = None
+        if inside:  # dy = 0 is feasible: the QP as written
+            try:
+                res = self._hard.solve(qu, np.concatenate([(t_lo - tau) / tm, lo_dy / S]),
+                                       np.concatenate([(t_hi - tau) / tm, hi_dy / S]),
+                                       Pv, np.concatenate([Kv, np.ones(n)]))
+            except Exception as e:  # OSQP refused the data
+                return self._hold(n, StepCode.HELD_NOT_SOLVED, 'error',
+                                  f'not solved: OSQP refused the data ({e})', t0, tau=tau)
+            if res.info.status_val in (_S.OSQP_PRIMAL_INFEASIBLE,
+                                       _S.OSQP_PRIMAL_INFEASIBLE_INACCURATE):
+                self._hard.cold()
+                res = None  # numerically infeasible at the boundary: recover
+        prob = self._hard if res is not None else self._soft
+        if res is None:
+            big = 1e20
+            Av = self._a_soft.copy()
+            Av[:2 * n * n] = np.concatenate([Kv, Kv])
+            Pv_s = np.concatenate([Pv, np.full(n, 2.0 * SLACK_WEIGHT)])
+            q = np.concatenate([qu, np.full(n, SLACK_WEIGHT)])
+            l = np.concatenate([(t_lo - tau) / tm, np.full(n, -big), lo_dy / S, np.zeros(n)])
+            u = np.concatenate([np.full(n, big), (t_hi - tau) / tm, hi_dy / S, np.full(n, big)])
+            try:
+                res = self._soft.solve(q, l, u, Pv_s, Av)
+            except Exception as e:
+                return self._hold(n, StepCode.HELD_NOT_SOLVED, 'error',
+                                  f'not solved: OSQP refused the data ({e})', t0, tau=tau)
         self.solves += 1
         info = res.info
         st = info.status_val
         solve_time = float(info.solve_time) + float(getattr(info, 'update_time', 0.0) or 0.0)
-        if st in (osqp.SolverStatus.OSQP_SOLVED, osqp.SolverStatus.OSQP_SOLVED_INACCURATE) \
-                and res.x is not None and np.all(np.isfinite(res.x)):
-            dy = np.clip(res.x * S, lo_dy, hi_dy)
-            tau_pred = tau + K @ dy
-            return QPResult(True, dy, StepCode.SOLVED, str(info.status), 'solved',
-                            solve_time, time.perf_counter() - t0, int(info.iter), tau_pred)
-        if st in (osqp.SolverStatus.OSQP_PRIMAL_INFEASIBLE,
-                  osqp.SolverStatus.OSQP_PRIMAL_INFEASIBLE_INACCURATE):
-            return self._hold(n, StepCode.HELD_INFEASIBLE, str(info.status),
-                              'infeasible: the tension bounds [{:g}, {:g}] N cannot hold within '
-                              'the step and travel limits'.format(bounds.tau_min, bounds.tau_max),
+        x = res.x
+        finite = x is not None and np.all(np.isfinite(x))
+        accepted = ''
+        if finite and st in _USABLE_IF_SMALL:
+            prim, dual = float(info.prim_res), float(info.dual_res)
+            if np.isfinite(prim) and np.isfinite(dual) and prim <= ACCEPT_PRIM \
+                    and dual <= ACCEPT_DUAL:
+                accepted = str(info.status)
+            else:
+                prob.cold()
+                return self._hold(n, StepCode.HELD_NOT_SOLVED, str(info.status),
+                                  f'not solved: OSQP {info.status} after {info.iter} '
+                                  f'iterations (residuals primal {prim:.2g}, dual {dual:.2g})',
+                                  t0, solve_time, int(info.iter), tau)
+        elif not (finite and st == _S.OSQP_SOLVED):
+            prob.cold()
+            return self._hold(n, StepCode.HELD_NOT_SOLVED, str(info.status),
+                              f'not solved: OSQP {info.status} after {info.iter} iterations',
                               t0, solve_time, int(info.iter), tau)
-        return self._hold(n, StepCode.HELD_NOT_SOLVED, str(info.status),
-                          f'not solved: OSQP {info.status} after {info.iter} iterations',
-                          t0, solve_time, int(info.iter), tau)
+        dy = np.clip(x[:n] * S, lo_dy, hi_dy)
+        tau_pred = tau + K @ dy
+        over = np.maximum(t_lo - tau_pred, tau_pred - t_hi)
+        viol = float(max(0.0, over.max()))
+        if prob is self._soft or outside:
+            parts = []
+            if not np.all((tau >= t_lo) & (tau <= t_hi)):
+                i = int(np.argmax(np.maximum(t_lo - tau, tau - t_hi)))
+                now = float(max(t_lo[i] - tau[i], tau[i] - t_hi[i]))
+                parts.append(f'tension {i} = {tau[i]:.3f} N is {now:.3f} N outside '
+                             f'[{t_lo[i]:.3f}, {t_hi[i]:.3f}] N, predicted '
+                             f'{tau_pred[i]:.3f} N after this step')
+            for i in outside:
+                parts.append(f'actuator {i} at {y[i]:.6g} m is outside its travel '
+                             f'[{bounds.y_min[i]:.6g}, {bounds.y_max[i]:.6g}] m')
+            if not parts:
+                parts.append('the tension bounds cannot hold within the step and travel '
+                             'limits')
+            reason = ('recovering: ' + '; '.join(parts)
+                      + f' (violation after the step {viol:.3f} N)')
+            code = StepCode.RECOVERING
+        else:
+            reason = 'solved' if not accepted else f'solved ({accepted}, residuals usable)'
+            code = StepCode.SOLVED
+        return QPResult(True, dy, code, str(info.status), reason, solve_time,
+                        time.perf_counter() - t0, int(info.iter), tau_pred, viol, accepted)
