@@ -1,8 +1,27 @@
 """Scoring of a run, exactly as spec section 7 defines it.
 
+What is scored. A simulated run has the truth: the true tip ``x_true`` (no noise, no
+delay; ``ground_truth/tip`` in bags) and the true tensions ``tau_true``
+(``ground_truth/joint_states``). Where a row has the truth it is scored; the same
+statistics of the measured tip and tensions are reported beside (``measured_*``). A run
+without truth (a real robot, an older bag) scores the measured series, and
+``tip_source`` / ``tension_source`` say so (``'true'``, ``'measured'``, or ``'mixed'``
+when only some rows have the truth: those rows score the truth, the others the
+measurement).
+
 Inputs are the tracking rows only (the probe is not scored): measured tip x (N, m) and
-reference x_d (N, m) [m], tensions tau (N, n) [N], the controller's step codes and QP
-solve times [s]. Distances are reported in mm, times in ms.
+reference x_d (N, m) [m], tensions tau (N, n) [N], the controller's step codes, its
+increments dy (N, n) [m] and QP solve times [s]. Distances are reported in mm, times in
+ms.
+
+Convergence: the first tracking step with path deviation d_k < 2 mm that stays below it
+for the next 20 steps (all 21 steps inside the run); steady state is every step after
+it. Counts: held steps (``StepCode.held``), recovering steps (``RECOVERING``), and the
+longest frozen stretch: the longest run of consecutive tracking steps that commanded no
+motion, i.e. every |dy| <= ``FROZEN_DY`` (a row without a recorded dy counts as frozen
+when its code is a held one). A run fails (``Score.failed``, reasons in
+``Score.fail_reasons``) when it never converges, is held for more than 5 % of its
+tracking steps, or its probe failed.
 """
 from __future__ import annotations
 
@@ -15,9 +34,17 @@ import numpy as np
 from .paths import ReferencePath
 from .status import StepCode
 
-CONVERGED_BELOW = 0.002   # [m] convergence: first step with e_k < 2 mm
+CONVERGED_BELOW = 0.002   # [m] convergence: d_k < 2 mm ...
+CONVERGED_FOR = 20        # [steps] ... at step k and the next 20 steps
+HELD_FAIL_FRACTION = 0.05  # a run held for more than this fraction of its tracking steps fails
+FROZEN_DY = 1e-12         # [m] a step with every |dy| at or below this commanded no motion
 VERTEX_EXCLUSION = 0.005  # [m] edge error leaves out points within 5 mm of a vertex
 TENSION_TOL = 1e-4        # [N] a tension counts as outside its bounds past this (solver tolerance)
+TRUE, MEASURED, MIXED = 'true', 'measured', 'mixed'
+
+
+class ScoringError(ValueError):
+    """Arrays that cannot be scored together (mismatched lengths or widths)."""
 
 
 @dataclass(frozen=True)
@@ -42,7 +69,13 @@ class Stats:
 
 @dataclass(frozen=True)
 class Score:
-    """The score of one run (tracking phase)."""
+    """The score of one run (tracking phase).
+
+    ``error``, ``deviation``, ``edge_deviation`` and the tension fields are of the scored
+    series: the truth where the run has it (``tip_source`` / ``tension_source``), the
+    measurement otherwise; ``measured_*`` are the same statistics of the measurement (the
+    same as the scored ones when the source is ``'measured'``).
+    """
 
     path: str
     steps: int
@@ -61,50 +94,186 @@ class Score:
     qp_time_median_ms: float = float('nan')
     qp_time_p99_ms: float = float('nan')
     step_rate_hz: float = float('nan')
+    tip_source: str = MEASURED            # 'true', 'measured' or 'mixed' (see the module)
+    tension_source: str = MEASURED
+    measured_error: Stats | None = None   # the same statistics of the measured tip [mm]
+    measured_deviation: Stats | None = None
+    measured_edge_deviation: Stats | None = None
+    measured_tension_min: tuple[float, ...] = ()   # per tendon, measured [N]
+    measured_tension_max: tuple[float, ...] = ()
+    measured_tension_violations: int = 0
+    held_steps: int = 0                   # tracking steps with a held code (StepCode.held)
+    recovering_steps: int = 0             # tracking steps with RECOVERING
+    longest_frozen: int = 0               # longest run of tracking steps without motion [steps]
+    probe_failed: bool = False
+    failed: bool = False
+    fail_reasons: list[str] = field(default_factory=list)   # human sentences
 
     def as_dict(self) -> dict:
         return asdict(self)
 
 
+def _rows(a, N: int, name: str, width: int | None = None) -> np.ndarray | None:
+    """``a`` as a float (N, ...) array, None when absent; ScoringError on a wrong length."""
+    if a is None:
+        return None
+    a = np.asarray(a, dtype=float)
+    if a.ndim == 0 or len(a) != N:
+        raise ScoringError(f'{name}: {0 if a.ndim == 0 else len(a)} rows, expected {N}')
+    if width is not None:
+        a = a.reshape(N, width) if N == 0 else a.reshape(N, -1)
+        if a.shape[1] != width:
+            raise ScoringError(f'{name}: {a.shape[1]} columns, expected {width}')
+    return a
+
+
+def _with_truth(meas: np.ndarray, truth: np.ndarray | None) -> tuple[np.ndarray, str]:
+    """The scored series: the truth in rows that have it (all finite), the measurement
+    elsewhere; and its source."""
+    if truth is None or len(meas) == 0:
+        return meas, MEASURED if truth is None else TRUE
+    has = np.isfinite(truth.reshape(len(truth), -1)).all(axis=1)
+    if not has.any():
+        return meas, MEASURED
+    out = np.where(has.reshape((-1,) + (1,) * (meas.ndim - 1)), truth, meas)
+    return out, TRUE if has.all() else MIXED
+
+
+def convergence_step(d: np.ndarray, below: float = CONVERGED_BELOW,
+                     hold: int = CONVERGED_FOR) -> int:
+    """First index k with d[k .. k + hold] all < ``below`` [m] (-1: never)."""
+    ok = np.asarray(d, dtype=float) < below   # NaN counts as not below
+    w = hold + 1
+    if len(ok) < w:
+        return -1
+    c = np.concatenate([[0], np.cumsum(ok)])
+    full = np.flatnonzero(c[w:] - c[:-w] == w)
+    return int(full[0]) if len(full) else -1
+
+
+def longest_true_run(mask: np.ndarray) -> int:
+    """Length of the longest run of consecutive True values."""
+    m = np.concatenate([[False], np.asarray(mask, dtype=bool), [False]])
+    edges = np.flatnonzero(m[1:] != m[:-1])
+    return int((edges[1::2] - edges[::2]).max()) if len(edges) else 0
+
+
+def _is_held(codes: np.ndarray) -> np.ndarray:
+    held = {int(c) for c in StepCode if c.held}
+    return np.isin(codes, list(held))
+
+
+def _tension_stats(tendons: np.ndarray, tau_min: float, tau_max: float):
+    finite = np.isfinite(tendons).all(axis=1)
+    tt = tendons[finite]
+    viol = int(np.sum(np.any((tt < tau_min - TENSION_TOL) | (tt > tau_max + TENSION_TOL),
+                             axis=1)))
+    lo = tuple(float(v) for v in (tt.min(axis=0) if len(tt) else [np.nan]))
+    hi = tuple(float(v) for v in (tt.max(axis=0) if len(tt) else [np.nan]))
+    return tt, viol, lo, hi
+
+
+def _tendons(tau: np.ndarray, N: int) -> np.ndarray:
+    if tau.ndim == 2:
+        return tau[:, 1:] if tau.shape[1] > 1 else tau
+    return tau.reshape(N, -1) if N else tau.reshape(0, 1)
+
+
 def score_run(x: np.ndarray, x_d: np.ndarray, path: ReferencePath, tau: np.ndarray,
               tau_min: float, tau_max: float, qp_code: np.ndarray | None = None,
-              qp_time: np.ndarray | None = None, rate: float | None = None) -> Score:
-    """Score the tracking rows of a run (spec section 7).
+              qp_time: np.ndarray | None = None, rate: float | None = None, *,
+              x_true: np.ndarray | None = None, tau_true: np.ndarray | None = None,
+              dy: np.ndarray | None = None, probe_failed: bool = False,
+              probe_reason: str = '') -> Score:
+    """Score the tracking rows of a run (spec section 7; see the module docstring).
 
-    x, x_d (N, m) [m]; tau (N, n) [N] with the tendons in columns 1..; qp_code (N,)
-    StepCode values; qp_time (N,) [s]; rate: achieved step rate [Hz] (reported as is).
+    x, x_d (N, m) [m]: measured tip and reference; tau (N, n) [N] measured tensions with
+    the tendons in columns 1..; qp_code (N,) StepCode values; qp_time (N,) [s]; rate:
+    achieved step rate [Hz] (reported as is); x_true (N, m) [m] and tau_true (N, n) [N]:
+    the truth (None or NaN rows where the run lacks it); dy (N, n) [m] commanded
+    increments (for the frozen stretch); probe_failed / probe_reason: the run's probe
+    failed (before these rows), and why. Raises :class:`ScoringError` on mismatched rows.
     """
     x = np.asarray(x, dtype=float)
-    x_d = np.asarray(x_d, dtype=float)
-    tau = np.asarray(tau, dtype=float)
     N = len(x)
-    e = np.linalg.norm(x - x_d, axis=1) if N else np.zeros(0)
-    below = np.flatnonzero(e < CONVERGED_BELOW)
-    conv = int(below[0]) if len(below) else -1
+    x_d = _rows(x_d, N, 'x_d')
+    tau = _rows(tau, N, 'tau')
+    x_true = _rows(x_true, N, 'x_true', x.shape[1] if x.ndim == 2 else None)
+    tau_true = _rows(tau_true, N, 'tau_true', tau.shape[1] if tau.ndim == 2 else None)
+    dy = _rows(dy, N, 'dy')
+    codes = None if qp_code is None else np.asarray(qp_code).astype(np.int64).reshape(N)
+
+    xs, tip_source = _with_truth(x, x_true)
+    ts, tension_source = _with_truth(tau, None if tau_true is None
+                                     else tau_true.reshape(tau.shape))
+
+    def tip_series(p):
+        e = np.linalg.norm(p - x_d, axis=1) if N else np.zeros(0)
+        d = path.deviation(p) if N else np.zeros(0)
+        return e, d
+
+    e, d = tip_series(xs)
+    conv = convergence_step(d)
     steady = np.zeros(N, dtype=bool)
     if conv >= 0:
         steady[conv + 1:] = True
-    d = path.deviation(x) if N else np.zeros(0)
-    edge = None
-    if len(path.vertices):
-        away = path.vertex_distance(x) > VERTEX_EXCLUSION if N else np.zeros(0, bool)
-        edge = Stats.of(d[steady & away])
-    tendons = tau[:, 1:] if tau.ndim == 2 and tau.shape[1] > 1 else tau.reshape(N, -1)
-    finite = np.isfinite(tendons).all(axis=1)
-    tt = tendons[finite]
-    viol = int(np.sum(np.any((tt < tau_min - TENSION_TOL) | (tt > tau_max + TENSION_TOL), axis=1)))
+
+    def edge_of(p, dev):
+        if not len(path.vertices):
+            return None
+        away = path.vertex_distance(p) > VERTEX_EXCLUSION if N else np.zeros(0, bool)
+        return Stats.of(dev[steady & away])
+
+    edge = edge_of(xs, d)
+    if tip_source == MEASURED:
+        em, dm, edge_m = e, d, edge
+    else:
+        em, dm = tip_series(x)
+        edge_m = edge_of(x, dm)
+
+    tt, viol, t_lo, t_hi = _tension_stats(_tendons(ts, N), tau_min, tau_max)
+    _, viol_m, m_lo, m_hi = _tension_stats(_tendons(tau, N), tau_min, tau_max)
     t_bb = tt.mean(axis=1) if tt.shape[1] == 2 else tt[:, :2].mean(axis=1)
+
     counts: dict = {}
-    if qp_code is not None:
-        for c, k in sorted(Counter(int(v) for v in np.asarray(qp_code)).items()):
+    held = recovering = 0
+    frozen = np.zeros(N, dtype=bool)
+    if codes is not None:
+        for c, k in sorted(Counter(int(v) for v in codes).items()):
             counts[StepCode(c).name if c in StepCode._value2member_map_ else str(c)] = k
+        is_held = _is_held(codes)
+        held = int(is_held.sum())
+        recovering = int(np.sum(codes == StepCode.RECOVERING))
+        frozen |= is_held
+    if dy is not None and N:
+        dyf = dy.reshape(N, -1)
+        known = np.isfinite(dyf).all(axis=1)
+        still = known & (np.abs(np.nan_to_num(dyf)) <= FROZEN_DY).all(axis=1)
+        frozen = np.where(known, still, frozen)
+    longest = longest_true_run(frozen)
+
+    reasons: list[str] = []
+    if probe_failed:
+        reasons.append('the probe failed' + (f': {probe_reason}' if probe_reason else ''))
+    if N == 0:
+        if not probe_failed:
+            reasons.append('no tracking step: the run never reached the path')
+    elif conv < 0:
+        best = float(np.nanmin(d)) * 1e3 if np.isfinite(d).any() else float('nan')
+        reasons.append(f'never converged: the {tip_source} path deviation never stayed below '
+                       f'{CONVERGED_BELOW * 1e3:g} mm for {CONVERGED_FOR + 1} consecutive '
+                       f'steps (smallest {best:.3f} mm, {N} tracking steps)')
+    if N and held > HELD_FAIL_FRACTION * N:
+        reasons.append(f'held for {held} of {N} tracking steps ({100.0 * held / N:.1f} %, more '
+                       f'than {100 * HELD_FAIL_FRACTION:g} %); longest frozen stretch '
+                       f'{longest} steps')
+
     qt = np.asarray(qp_time, dtype=float) if qp_time is not None else np.zeros(0)
     qt = qt[np.isfinite(qt)]
     return Score(
         path=path.shape, steps=N, converged=conv >= 0, convergence_step=conv,
         error=Stats.of(e[steady]), deviation=Stats.of(d[steady]), edge_deviation=edge,
-        tension_min=tuple(float(v) for v in (tt.min(axis=0) if len(tt) else [np.nan])),
-        tension_max=tuple(float(v) for v in (tt.max(axis=0) if len(tt) else [np.nan])),
+        tension_min=t_lo, tension_max=t_hi,
         t_bb_min=float(t_bb.min()) if len(tt) else np.nan,
         t_bb_max=float(t_bb.max()) if len(tt) else np.nan,
         tension_violations=viol, slack_steps=int(np.sum(np.any(tt <= 1e-9, axis=1))),
@@ -112,23 +281,62 @@ def score_run(x: np.ndarray, x_d: np.ndarray, path: ReferencePath, tau: np.ndarr
         qp_time_median_ms=float(np.median(qt) * 1e3) if len(qt) else np.nan,
         qp_time_p99_ms=float(np.percentile(qt, 99) * 1e3) if len(qt) else np.nan,
         step_rate_hz=float(rate) if rate else np.nan,
+        tip_source=tip_source, tension_source=tension_source,
+        measured_error=Stats.of(em[steady]), measured_deviation=Stats.of(dm[steady]),
+        measured_edge_deviation=edge_m, measured_tension_min=m_lo, measured_tension_max=m_hi,
+        measured_tension_violations=viol_m, held_steps=held, recovering_steps=recovering,
+        longest_frozen=longest, probe_failed=bool(probe_failed), failed=bool(reasons),
+        fail_reasons=reasons,
     )
 
 
+def probe_failure(log) -> tuple[bool, str]:
+    """(failed, reason) of a RunLog's probe: any PROBE_FAILED code in the log."""
+    codes = np.asarray(log.qp_code)
+    failed = bool(np.any(codes == StepCode.PROBE_FAILED))
+    reason = str(getattr(log, 'reason', '') or '')
+    return failed, (reason if failed and reason not in ('path complete', 'probe_failed')
+                    else '')
+
+
 def score_log(log, rate: float | None = None) -> Score:
-    """Score a :class:`~continuum_control.core.loop.RunLog` (its tracking rows)."""
+    """Score a :class:`~continuum_control.core.loop.RunLog` (its tracking rows): the true
+    tip and tensions where the log has them (``x_true``, ``tau_true``), the measured ones
+    otherwise, with the measured statistics beside."""
     m = log.tracking
+    tau_true = getattr(log, 'tau_true', None)
+    failed, why = probe_failure(log)
     return score_run(log.x[m], log.x_d[m], log.path, log.tau[m], float(log.cfg['tau_min']),
-                     float(log.cfg['tau_max']), log.qp_code[m], log.qp_time[m], rate)
+                     float(log.cfg['tau_max']), log.qp_code[m], log.qp_time[m], rate,
+                     x_true=None if log.x_true is None else log.x_true[m],
+                     tau_true=None if tau_true is None else np.asarray(tau_true)[m],
+                     dy=None if log.dy is None else log.dy[m],
+                     probe_failed=failed, probe_reason=why)
 
 
 def _fmt(v: float, nd: int = 3) -> str:
     return '-' if v is None or not np.isfinite(v) else f'{v:.{nd}f}'
 
 
+def _source_text(s: Score) -> str:
+    def one(src):
+        return {TRUE: 'true', MIXED: 'true where recorded, else measured'}.get(
+            src, 'measured (no ground truth)')
+    if s.tip_source == s.tension_source:
+        return one(s.tip_source)
+    return f'tip {one(s.tip_source)}, tensions {one(s.tension_source)}'
+
+
+def _mean_rms(st: Stats | None) -> str:
+    return '-' if st is None else f'{_fmt(st.mean)} / {_fmt(st.rms)}'
+
+
 def score_rows(s: Score) -> list[tuple[str, str]]:
-    """(label, value) rows of one score, for tables."""
+    """(label, value) rows of one score, for tables. The unprefixed rows are the scored
+    series (``scored tip / tensions`` says which); ``measured ...`` rows the measurement."""
     rows = [
+        ('result', 'FAILED' if s.failed else 'ok'),
+        ('scored tip / tensions', _source_text(s)),
         ('steps (tracking)', str(s.steps)),
         ('converged at step', str(s.convergence_step) if s.converged else 'never'),
         ('error mean / rms [mm]', f'{_fmt(s.error.mean)} / {_fmt(s.error.rms)}'),
@@ -140,17 +348,41 @@ def score_rows(s: Score) -> list[tuple[str, str]]:
         e = s.edge_deviation
         rows.append(('edge dev mean / max [mm]', f'{_fmt(e.mean)} / {_fmt(e.max)}'))
     rows += [
+        ('measured error mean / rms [mm]', _mean_rms(s.measured_error)),
+        ('measured deviation mean / rms [mm]', _mean_rms(s.measured_deviation)),
+    ]
+    if s.measured_deviation is not None:
+        md = s.measured_deviation
+        rows.append(('measured deviation p95 / max [mm]', f'{_fmt(md.p95)} / {_fmt(md.max)}'))
+    if s.measured_edge_deviation is not None:
+        e = s.measured_edge_deviation
+        rows.append(('measured edge dev mean / max [mm]', f'{_fmt(e.mean)} / {_fmt(e.max)}'))
+    rows += [
         ('tendon L min / max [N]', f'{_fmt(s.tension_min[0])} / {_fmt(s.tension_max[0])}'),
         ('tendon R min / max [N]', f'{_fmt(s.tension_min[-1])} / {_fmt(s.tension_max[-1])}'),
         ('T_bb min / max [N]', f'{_fmt(s.t_bb_min)} / {_fmt(s.t_bb_max)}'),
         ('steps outside tension bounds', str(s.tension_violations)),
         ('steps with a slack tendon', str(s.slack_steps)),
+    ]
+    if s.measured_tension_min:
+        lo, hi = min(s.measured_tension_min), max(s.measured_tension_max)
+        rows.append(('measured tendons min / max [N]', f'{_fmt(lo)} / {_fmt(hi)}'))
+    rows += [
+        ('measured steps outside bounds', str(s.measured_tension_violations)),
         ('QP status', ', '.join(f'{k.lower()} {v}' for k, v in s.status_counts.items()) or '-'),
+        ('held / recovering steps', f'{s.held_steps} / {s.recovering_steps}'),
+        ('longest frozen stretch [steps]', str(s.longest_frozen)),
         ('QP solve median / p99 [ms]', f'{_fmt(s.qp_time_median_ms, 4)} / '
                                        f'{_fmt(s.qp_time_p99_ms, 4)}'),
         ('step rate [Hz]', _fmt(s.step_rate_hz, 0)),
     ]
     return rows
+
+
+def failure_lines(scores: Mapping[str, Score]) -> list[str]:
+    """One ``FAILED: <run>: <reason>`` line per failed run (reasons joined by '; ')."""
+    return [f'FAILED: {name}: ' + '; '.join(s.fail_reasons or ['failed'])
+            for name, s in scores.items() if s.failed]
 
 
 def format_table(scores: Mapping[str, Score]) -> str:
