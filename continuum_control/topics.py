@@ -41,6 +41,9 @@ TOPICS: tuple[Topic, ...] = (
           'stamp t_k (same as joint_states)'),
     Topic('ground_truth/tip', 'geometry_msgs/msg/PointStamped', STATE, 'plant',
           'simulator only: the true tip (no noise, no delay), as tip'),
+    Topic('ground_truth/joint_states', 'sensor_msgs/msg/JointState', STATE, 'plant',
+          'simulator only: the true tensions, as joint_states (same names, position y [m], '
+          'velocity) but effort = true tension tau [N] (no noise, no delay); stamp t_k'),
     Topic('backbone_load', 'std_msgs/msg/Float64', STATE, 'plant',
           'measured backbone load T_bb = (tau_l + tau_r) / 2 [N]'),
     Topic('backbone_shape', 'nav_msgs/msg/Path', STATE, 'plant',

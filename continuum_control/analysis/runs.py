@@ -323,6 +323,10 @@ def run_from_bag(bag: bagio.Bag, name: str | None = None) -> Run:
     else:
         y = np.full((N, n_act), np.nan)
         tau = np.full((N, n_act), np.nan)
+    gjs = bag.get('ground_truth/joint_states')
+    tau_true = None     # no ground_truth/joint_states (a real robot, an older bag): None
+    if gjs is not None and len(gjs):
+        tau_true = _take(_fit(gjs.column('effort'), n_act), idx_of(gjs))
     bl = bag.get('backbone_load')
     if bl is not None and len(bl) and bl.stamp is None:
         # Float64 has no header: the plant publishes it with the measurement, so pair it
@@ -461,7 +465,7 @@ def run_from_bag(bag: bagio.Bag, name: str | None = None) -> Run:
     log = RunLog(cfg=cfg, path=path, t=rows / 1e9, k=k, phase=phase, x=x, x_true=x_true,
                  x_d=x_d, y=y, tau=tau, t_bb=t_bb, dy=dy, dx_cmd=dx_cmd, qp_code=qp_code,
                  qp_time=qp_time, step_time=step_time, tau_pred=tau_pred, J=J, K=K,
-                 est_code=est_code, backbone=backbone,
+                 est_code=est_code, backbone=backbone, tau_true=tau_true,
                  probe_steps=int(np.sum(phase == PROBE)), reason=reason, wall_time=wall,
                  meta={'source': str(bag.path), 'run': meta, 'notes': notes,
                        'step_rate_hz': step_rate})
@@ -508,8 +512,8 @@ def write_run_bag(path: str | Path, log: RunLog, *, meta: Mapping[str, Any] | No
     """Write a RunLog as a rosbag2 MCAP directory with the recorder's topics and types.
 
     Per row k (stamp ``round(k * 1e9 / rate)`` ns): ``/clock``, ``joint_states``,
-    ``tip``, ``ground_truth/tip``, ``backbone_load``, ``backbone_shape`` (when the log has
-    a backbone), ``reference`` (tracking rows), ``command``, ``controller/status``,
+    ``tip``, ``ground_truth/tip``, ``ground_truth/joint_states`` (when the log has
+    ``tau_true``), ``backbone_load``, ``backbone_shape`` (when the log has a backbone), ``reference`` (tracking rows), ``command``, ``controller/status``,
     ``jacobian_estimator/status``, ``jacobian`` / ``stiffness`` (when they change); once
     at the start: ``run_config`` and ``reference_path``. ``log_time_ns`` (N,) sets the
     recording times (default: the stamps); ``topics`` restricts to some table names;
@@ -597,6 +601,7 @@ def write_run_bag(path: str | Path, log: RunLog, *, meta: Mapping[str, Any] | No
         new[1:] |= ok[1:] & ~ok[:-1]
     ec_all = np.asarray(log.est_code, dtype=np.int64)
     revision = np.cumsum(np.isin(ec_all, [EstimatorCode.UPDATED, EstimatorCode.INITIALISED]))
+    tau_true = getattr(log, 'tau_true', None)
     tau_pred = getattr(log, 'tau_pred', None)
     step_time = getattr(log, 'step_time', None)
     step_time = np.full(N, np.nan) if step_time is None else np.asarray(step_time, float)
@@ -605,6 +610,9 @@ def write_run_bag(path: str | Path, log: RunLog, *, meta: Mapping[str, Any] | No
         '/clock': Clock(clock=zero_t),
         'joint_states': JointState(header=hdr(0, ''), name=names, position=zeros,
                                    velocity=zeros, effort=zeros),
+        'ground_truth/joint_states': JointState(header=hdr(0, ''), name=names,
+                                                position=zeros, velocity=zeros,
+                                                effort=zeros),
         'tip': pt(0, (0.0, 0.0)), 'ground_truth/tip': pt(0, (0.0, 0.0)),
         'reference': pt(0, (0.0, 0.0)),
         'backbone_load': Float64(data=0.0),
@@ -623,6 +631,8 @@ def write_run_bag(path: str | Path, log: RunLog, *, meta: Mapping[str, Any] | No
             if t.name not in want:
                 continue
             if t.name == 'backbone_shape' and log.backbone is None:
+                continue
+            if t.name == 'ground_truth/joint_states' and tau_true is None:
                 continue
             full = t.name if t.name.startswith('/') else f'{namespace}/{t.name}'
             conns[t.name] = w.add_connection(full, t.type, typestore=store,
@@ -662,6 +672,10 @@ def write_run_bag(path: str | Path, log: RunLog, *, meta: Mapping[str, Any] | No
                 'joint_states': enc('joint_states', {
                     **st, 'position': log.y[s0:s1], 'velocity': np.nan_to_num(vel),
                     'effort': log.tau[s0:s1]}, n),
+                'ground_truth/joint_states': None if tau_true is None else enc(
+                    'ground_truth/joint_states', {
+                        **st, 'position': log.y[s0:s1], 'velocity': np.nan_to_num(vel),
+                        'effort': np.asarray(tau_true[s0:s1], float)}, n),
                 'tip': enc('tip', {**st, 'point.x': x[:, 0], 'point.z': x[:, 1]}, n),
                 'ground_truth/tip': enc('ground_truth/tip', {
                     **st, 'point.x': xt[:, 0], 'point.z': xt[:, 1]}, n),
@@ -683,8 +697,8 @@ def write_run_bag(path: str | Path, log: RunLog, *, meta: Mapping[str, Any] | No
             for j in range(n):
                 i = s0 + j
                 ns, at = int(stamps[i]), int(lt[i])
-                for name in ('/clock', 'joint_states', 'tip', 'ground_truth/tip',
-                             'backbone_load', 'backbone_shape'):
+                for name in ('/clock', 'joint_states', 'ground_truth/joint_states', 'tip',
+                             'ground_truth/tip', 'backbone_load', 'backbone_shape'):
                     b = batch.get(name)
                     if b is not None:
                         put(name, at, b[j])

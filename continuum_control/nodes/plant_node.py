@@ -2,7 +2,8 @@
 
 Publishes, per step k (stamp t_k = round(k * 1e9 / rate) ns): ``joint_states`` (y [m],
 velocity = applied increment / dt [m/s], tension [N]), ``tip`` (measured, frame task),
-``ground_truth/tip``, ``backbone_load`` [N], ``backbone_shape`` (21 poses, frame base) and
+``ground_truth/tip``, ``ground_truth/joint_states`` (as ``joint_states``, effort = the
+true tension [N]), ``backbone_load`` [N], ``backbone_shape`` (21 poses, frame base) and
 ``/clock``. Subscribes to ``command`` (increment dy [m], stamped with the measurement it
 answers).
 
@@ -90,8 +91,8 @@ class PlantNode(Node):
         self._next_tick = 0.0
 
         self.pubs = {name: protocol.publisher(self, name) for name in (
-            'joint_states', 'tip', 'ground_truth/tip', 'backbone_load', 'backbone_shape',
-            '/clock')}
+            'joint_states', 'tip', 'ground_truth/tip', 'ground_truth/joint_states',
+            'backbone_load', 'backbone_shape', '/clock')}
         self.sub_cmd = protocol.subscription(self, 'command', self._on_command)
         self._js = protocol.joint_state_msg(self.stamp, np.zeros(self.n), np.zeros(self.n),
                                             np.zeros(self.n))
@@ -168,6 +169,9 @@ class PlantNode(Node):
             pubs['/clock'].publish(ClockMsg(clock=stamp))
         if pubs['ground_truth/tip'].get_subscription_count():
             pubs['ground_truth/tip'].publish(protocol.point_msg(stamp, m.x_true))
+        if pubs['ground_truth/joint_states'].get_subscription_count():
+            pubs['ground_truth/joint_states'].publish(protocol.joint_state_msg(
+                stamp, m.y, m.dy_applied * self.rate, m.tau_true))
         if pubs['backbone_load'].get_subscription_count():
             pubs['backbone_load'].publish(Float64(data=float(m.t_bb)))
         if pubs['backbone_shape'].get_subscription_count():
