@@ -23,7 +23,9 @@ runs it on the paper's three paths). For each path:
    ``core.scoring``; the table of every run is printed at the end.
 
 Ctrl-C at any moment stops the graph the same way and exits with code 130. Exit codes: 0
-every run completed, 1 a run failed, 2 bad configuration, 130 interrupted.
+every run completed and passed, 1 a run failed (stopped early, or its score from the bag
+failed: never converged, held for more than 5 % of its tracking steps, or its probe failed;
+one ``FAILED: <run>: <reason>`` line each on stderr), 2 bad configuration, 130 interrupted.
 """
 from __future__ import annotations
 
@@ -745,13 +747,19 @@ def main(argv: Sequence[str] | None = None) -> int:
     scored = {r.path if sum(x.path == r.path for x in results) == 1 else r.name: r.score
               for r in results if r.score is not None}
     if scored:
-        from continuum_control.core.scoring import format_table
+        from continuum_control.core.scoring import failure_lines, format_table
 
         print('\nscores (read back from the bags):')
         print(format_table(scored))
         for r in results:
             if r.bag is not None:
                 print(f'  {r.path}: {r.bag}')
+        failed = failure_lines(scored)
+        sys.stdout.flush()
+        for line in failed:
+            print(line, file=sys.stderr, flush=True)
+        if failed and code == EXIT_OK:
+            code = EXIT_FAILED
     return code
 
 

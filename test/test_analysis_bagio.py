@@ -416,8 +416,9 @@ def test_topic_filter_and_missing_topics(tmp_path, store):
     assert set(bag.topics) == {'/tip', '/joint_states'}
     assert bag.counts['/clock'] == 10  # counted, not decoded
     missing = bagio.load(bag_dir).missing()
-    assert set(missing) == {'ground_truth/tip', 'reference', 'reference_path', 'command',
-                            'stiffness', 'jacobian_estimator/status'}
+    assert set(missing) == {'ground_truth/tip', 'ground_truth/joint_states', 'reference',
+                            'reference_path', 'command', 'stiffness',
+                            'jacobian_estimator/status'}
     info = bagio.inspect(bag_dir)
     assert set(info.missing) == set(missing)
     assert info.counts['/tip'] == 10 and info.types['/tip'] == 'geometry_msgs/msg/PointStamped'

@@ -74,7 +74,9 @@ def test_score_from_the_bag_is_core_scoring_of_the_same_arrays(recorded):
     cfg = log.cfg
     expected = scoring.score_run(log.x[m], log.x_d[m], path_for(cfg), log.tau[m],
                                  cfg['tau_min'], cfg['tau_max'], log.qp_code[m], log.qp_time[m],
-                                 100.0)
+                                 100.0, x_true=log.x_true[m], tau_true=log.tau_true[m],
+                                 dy=log.dy[m])
+    assert expected.tip_source == expected.tension_source == 'true'
     _scores_equal(run.score, expected)
     assert run.score.steps == int(m.sum()) > 0
     # the in-process run scores the same (it has no recording clock: no step rate)
@@ -129,7 +131,8 @@ def test_older_bag_with_missing_topics_degrades(tmp_path):
                                                             'run_config', '/clock'])
     with pytest.warns(BagWarning, match='missing topics'):
         run = runs.load_run(bag)
-    assert set(run.missing) == {'ground_truth/tip', 'backbone_load', 'backbone_shape',
+    assert set(run.missing) == {'ground_truth/tip', 'ground_truth/joint_states',
+                                'backbone_load', 'backbone_shape',
                                 'reference_path', 'command', 'controller/status', 'jacobian',
                                 'stiffness', 'jacobian_estimator/status'}
     assert any('no controller/status' in n for n in run.notes)

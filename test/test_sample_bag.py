@@ -18,14 +18,22 @@ def test_sample_bag_is_complete_and_scores():
         pytest.fail('bags/sample is missing: python3 dev.py exec python tools/make_sample_bag.py')
     assert sum(f.stat().st_size for f in SAMPLE.iterdir()) < 2e6
     bag = bagio.load(SAMPLE, warn=False)
-    assert bag.missing() == []
+    # recorded before the plant published the true tensions: that topic may be absent
+    older = bag.missing() == ['ground_truth/joint_states']
+    assert older or bag.missing() == []
     assert not bag.truncated
     run = load_run(SAMPLE, warn=False)
     s = run.score
     assert run.cfg['plant'] == 'mechanics' and run.cfg['estimate_stiffness']
     assert s.converged and s.deviation.mean < 0.1 and s.tension_violations == 0
+    assert not s.failed and s.tip_source == 'true'
+    if older:   # no true tensions: the measured ones are scored, and the score says so
+        assert run.log.tau_true is None and s.tension_source == 'measured'
+        assert s.measured_tension_violations == s.tension_violations
+    else:
+        assert s.tension_source == 'true'
     # the same configuration in one process gives the same tip trajectory
     cfg = validate({k: run.cfg[k] for k in run.cfg})
     log = run_closed_loop(cfg)
     np.testing.assert_allclose(run.log.x[run.log.tracking], log.x[log.tracking], atol=1e-12)
-    assert len(TOPICS) == len(bag.topics)
+    assert len(TOPICS) == len(bag.topics) + older

@@ -13,8 +13,14 @@ one JSON document instead: a list of runs with their scores (NaN as null).
 ``analyze info BAG...`` prints the topics, types and message counts of each bag and the
 topics of the topic table it lacks, without decoding the messages.
 
-Exit status: 0; 1 when a path is not a readable bag (the one-line reason goes to stderr);
-2 for a usage error.
+A run that fails the scoring rule (spec section 7: never converged, held for more than
+5 % of its tracking steps, or its probe failed) says so: ``result FAILED`` in its table
+and a ``FAILED: <run>: <reason>`` line under it; in ``--json``, ``score.failed`` and
+``score.fail_reasons``. That is a result of the analysis, not an error of it: the exit
+status stays 0.
+
+Exit status: 0 (also for a run that failed its score); 1 when a path is not a readable bag
+(the one-line reason goes to stderr); 2 for a usage error.
 """
 from __future__ import annotations
 
@@ -113,7 +119,7 @@ def _main(argv: Sequence[str] | None = None) -> int:
         print(f'analyze: --formats {",".join(bad)}: choose png, svg or pdf', file=sys.stderr)
         return 2
 
-    from ..core.scoring import format_table
+    from ..core.scoring import failure_lines, format_table
     from . import runs
 
     status = 0
@@ -137,6 +143,8 @@ def _main(argv: Sequence[str] | None = None) -> int:
             for note in run.notes:
                 print(f'note: {note}')
             print(format_table({run.name: run.score}))
+            for line in failure_lines({run.name: run.score}):
+                print(line)
             print()
     if args.json:
         print(json.dumps([run_summary(r) for r in loaded], indent=2))

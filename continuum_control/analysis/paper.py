@@ -10,6 +10,11 @@ closed loop in one process instead, no ROS needed).
     paper_compare                       # graph, lockstep, recorded to bags/
     paper_compare --in-process --plant mechanics --estimate-stiffness
     paper_compare --bags bags/run_circle bags/run_pentagon bags/run_square
+
+A run that fails the scoring rule (spec section 7: never converged, held for more than
+5 % of its tracking steps, or its probe failed) has the verdict FAILED on every row
+whatever its deviation, a ``FAILED: <run>: <reason>`` line on stderr, and the command
+exits 1 (also 1 when a run cannot be made or read).
 """
 from __future__ import annotations
 
@@ -20,7 +25,7 @@ from dataclasses import dataclass
 from typing import Mapping
 
 from ..core.paths import SHAPES
-from ..core.scoring import Score, format_table
+from ..core.scoring import Score, failure_lines, format_table
 
 
 @dataclass(frozen=True)
@@ -61,8 +66,17 @@ def _verdict(value: float, low: float, high: float) -> str:
     return 'worse'
 
 
+FAILED = 'FAILED'
+
+
+def _judged(s: Score, verdict: str) -> str:
+    """The verdict of a row, or FAILED when the run fails the scoring rule."""
+    return FAILED if s.failed else verdict
+
+
 def comparison_rows(scores: Mapping[str, Score]) -> list[tuple[str, ...]]:
-    """(path, quantity, paper, ours, verdict) rows."""
+    """(path, quantity, paper, ours, verdict) rows; every row of a failed run
+    (``Score.failed``) has the verdict FAILED."""
     rows = []
     for c in CLAIMS:
         s = scores.get(c.path)
@@ -70,15 +84,16 @@ def comparison_rows(scores: Mapping[str, Score]) -> list[tuple[str, ...]]:
             continue
         mean, p95 = _ours(s, c.what)
         rows.append((c.path, f'{c.what} [mm]', f'{c.low:g}-{c.high:g}',
-                     f'mean {mean:.3f}, p95 {p95:.3f}', _verdict(mean, c.low, c.high)))
+                     f'mean {mean:.3f}, p95 {p95:.3f}',
+                     _judged(s, _verdict(mean, c.low, c.high))))
     for path, s in scores.items():
         rows.append((path, 'steady-state error e [mm]', 'sub-mm (' + SUB_MM + ')',
                      f'mean {s.error.mean:.3f}, max {s.error.max:.3f}',
-                     'as the paper' if s.error.mean < 1.0 else 'worse'))
+                     _judged(s, 'as the paper' if s.error.mean < 1.0 else 'worse')))
         tmin = min(s.tension_min)
         rows.append((path, 'lowest tendon tension [N]', f'>= {TAU_FLOOR:g}',
                      f'{tmin:.3f} ({s.tension_violations} steps outside bounds)',
-                     'as the paper' if tmin >= TAU_FLOOR - 1e-4 else 'worse'))
+                     _judged(s, 'as the paper' if tmin >= TAU_FLOOR - 1e-4 else 'worse')))
     return rows
 
 
@@ -164,7 +179,11 @@ def main(argv=None) -> int:
     print(format_table(scores))
     print()
     print(format_comparison(scores))
-    return 0
+    failed = failure_lines(scores)
+    sys.stdout.flush()
+    for line in failed:
+        print(line, file=sys.stderr)
+    return 1 if failed else 0
 
 
 if __name__ == '__main__':

@@ -6,6 +6,10 @@ the main job and runs the same sequence of steps over DDS.
     loop                                  # surrogate plant, all three paths
     loop --plant mechanics --estimate-stiffness --tip-noise 5e-5
     loop --path square --set lambda_t=0.05 --set s_max=0.0005
+
+Exit status: 0; 1 when a run failed (never converged, held for more than 5 % of its
+tracking steps, or its probe failed: one ``FAILED: <run>: <reason>`` line each, on
+stderr); 2 for a bad configuration.
 """
 from __future__ import annotations
 
@@ -18,7 +22,7 @@ import yaml
 from ..core.loop import run_closed_loop
 from ..core.params import ConfigError, config_from_yaml, validate
 from ..core.paths import SHAPES
-from ..core.scoring import format_table, score_log
+from ..core.scoring import failure_lines, format_table, score_log
 
 
 def parse_set(items):
@@ -84,7 +88,10 @@ def main(argv=None) -> int:
     print(f'plant {cfg["plant"]}, K {"measured" if cfg["estimate_stiffness"] else "fixed (paper)"}, '
           f'tip noise {cfg["tip_noise"] * 1e3:g} mm')
     print(format_table(scores))
-    return 0
+    failed = failure_lines(scores)
+    for line in failed:
+        print(line, file=sys.stderr)
+    return 1 if failed else 0
 
 
 if __name__ == '__main__':
