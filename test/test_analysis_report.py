@@ -131,3 +131,18 @@ def test_analyze_into_a_closed_pipe_ends_quietly():
     err = p.stderr.read().decode()
     p.wait(timeout=60)
     assert 'Traceback' not in err and 'BrokenPipeError' not in err
+
+
+def test_analyze_shows_a_failed_run_and_still_exits_0(tmp_path, capsys):
+    """A run that fails its score is a result of the analysis, not an error of it."""
+    log = run_closed_loop({'path': 'square', 'max_steps': 15})
+    bag = runs.write_run_bag(tmp_path / 'short', log)
+    assert cli.main([str(bag)]) == 0
+    out = capsys.readouterr().out
+    assert re.search(r'result\s+FAILED', out)
+    assert 'FAILED: short: never converged' in out
+    assert cli.main([str(bag), '--json']) == 0
+    doc = json.loads(capsys.readouterr().out)
+    assert doc[0]['score']['failed'] is True
+    assert doc[0]['score']['fail_reasons'][0].startswith('never converged')
+    assert doc[0]['score']['tip_source'] == 'true'

@@ -1,6 +1,7 @@
 """Bag -> RunLog + score: exact round trips of in-process runs, scores, degraded bags."""
 from __future__ import annotations
 
+import dataclasses
 import math
 import warnings
 
@@ -19,7 +20,7 @@ pytest.importorskip('rosbags')
 from rosbags.rosbag2 import Reader, StoragePlugin, Writer  # noqa: E402
 
 FIELDS = ('k', 'phase', 'x', 'x_true', 'x_d', 'y', 'tau', 't_bb', 'dy', 'dx_cmd', 'qp_code',
-          'qp_time', 'step_time', 'tau_pred', 'J', 'K', 'est_code', 'backbone')
+          'qp_time', 'step_time', 'tau_pred', 'J', 'K', 'est_code', 'tau_true', 'backbone')
 
 
 @pytest.fixture(scope='module', params=['circle', 'pentagon', 'square'])
@@ -210,3 +211,20 @@ def test_writer_status_follows_the_protocol(recorded):
     assert set(st.value_text('phase')) == {'probe', 'track'}
     est = b.get('jacobian_estimator/status')
     np.testing.assert_array_equal(est.value_float('code'), log.est_code)
+
+
+def test_true_tensions_round_trip_and_a_bag_without_them_scores_the_measured(tmp_path):
+    log = run_closed_loop({'path': 'square', 'laps': 0.3, 'tension_noise': 0.05, 'seed': 4})
+    run = runs.load_run(runs.write_run_bag(tmp_path / 'truth', log), warn=False)
+    assert _same(run.log.tau_true, log.tau_true) and not _same(run.log.tau, run.log.tau_true)
+    assert run.score.tension_source == 'true' and run.missing == ['backbone_shape']
+    # an older bag (or a real robot): no ground_truth/joint_states
+    older = dataclasses.replace(log, tau_true=None)
+    bag = runs.write_run_bag(tmp_path / 'older', older)
+    assert '/ground_truth/joint_states' not in bagio.inspect(bag).counts
+    run = runs.load_run(bag, warn=False)
+    assert run.log.tau_true is None and 'ground_truth/joint_states' in run.missing
+    s = run.score
+    assert s.tension_source == 'measured' and s.tip_source == 'true'
+    assert s.tension_min == s.measured_tension_min
+    assert 'tensions measured (no ground truth)' in scoring.format_table({'older': s})

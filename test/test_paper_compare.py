@@ -1,9 +1,12 @@
 """paper_compare: our figures beside the paper's claims (spec section 7)."""
+import dataclasses
+
 from continuum_control.analysis import paper
 from continuum_control.analysis.runs import write_run_bag
 from continuum_control.core.loop import run_closed_loop
 from continuum_control.core.params import validate
 from continuum_control.core.scoring import score_log
+from continuum_control.core.status import StepCode
 
 
 def test_in_process_comparison_has_every_claim(capsys):
@@ -35,3 +38,18 @@ def test_scores_recorded_bags(tmp_path, capsys):
     for row in rows:
         assert row[3] in out   # the bag-scored figures equal the in-process ones
     assert paper.main(['--bags', str(tmp_path / 'nope')]) == 1
+
+
+def test_a_failed_run_is_judged_failed_not_on_its_deviation(tmp_path, capsys):
+    log = run_closed_loop(validate({'path': 'square', 'max_steps': 300}))
+    codes = log.qp_code.copy()
+    codes[log.tracking.nonzero()[0][100:200]] = StepCode.HELD_INFEASIBLE   # held 33 %
+    held = dataclasses.replace(log, qp_code=codes)
+    s = score_log(held)
+    assert s.failed and s.edge_deviation.mean < 0.4      # its deviation alone would pass
+    rows = paper.comparison_rows({'square': s})
+    assert rows and all(r[4] == 'FAILED' for r in rows)
+    bag = write_run_bag(tmp_path / 'square', held)
+    assert paper.main(['--bags', str(bag)]) == 1
+    cap = capsys.readouterr()
+    assert 'FAILED: square: held for 100 of 300 tracking steps' in cap.err

@@ -62,8 +62,13 @@ def test_recorded_graph_run_scores_like_the_in_process_run(ros_context, tmp_path
     # same rows, same numbers
     m = log.tracking
     np.testing.assert_allclose(run.log.x[run.log.tracking], log.x[m], atol=1e-12)
+    # the plant published the true tensions (ground_truth/joint_states): scored as such
+    np.testing.assert_allclose(run.log.tau_true[run.log.tracking], log.tau_true[m], atol=1e-12)
+    assert s_bag.tip_source == s_bag.tension_source == 'true'
     for field in ('steps', 'converged', 'convergence_step', 'tension_violations',
-                  'slack_steps', 'status_counts', 'path'):
+                  'slack_steps', 'status_counts', 'path', 'tip_source', 'tension_source',
+                  'measured_tension_violations', 'held_steps', 'recovering_steps',
+                  'longest_frozen', 'failed', 'fail_reasons'):
         assert getattr(s_bag, field) == getattr(s_mem, field), field
     for field in ('error', 'deviation', 'edge_deviation'):
         a, b = getattr(s_bag, field), getattr(s_mem, field)
