@@ -99,6 +99,23 @@ def test_bringup_runs_the_graph_as_processes_and_scores_the_bag(tmp_path):
     assert f'{s.convergence_step}' in out
 
 
+@pytest.mark.processes
+def test_bringup_exits_1_when_the_score_from_the_bag_fails(tmp_path):
+    """15 tracking steps cannot converge (21 steps below 2 mm): the run completes, the
+    bag scores FAILED, one FAILED line names the run and the reason, exit code 1."""
+    pytest.importorskip('rclpy')
+    proc = _bringup(['--path', 'square', '--max-steps', '15', '--out', str(tmp_path)])
+    try:
+        out, _ = proc.communicate(timeout=150)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+    assert proc.returncode == 1, out
+    assert 'scores (read back from the bags)' in out
+    assert 'FAILED: square: never converged' in out
+    assert not _processes_using(str(tmp_path)), 'processes left behind'
+
+
 def test_bringup_refuses_a_bad_configuration_with_one_message(tmp_path):
     proc = subprocess.run([sys.executable, '-m', 'continuum_control.bringup', '--set',
                            'tau_max=0.2', '--out', str(tmp_path)], cwd=ROOT,
