@@ -3,10 +3,26 @@
 ``ControllerCore.step`` turns a measurement, a reference and the current J and K into
 an increment: clip the tip error to ``s_max`` (eq. 9), solve the QP, predict the
 tensions. On any bad input or an unsolved QP it holds (``dy = 0``) and says why.
+
+Robustness (docs/METHOD.md, "Robust control"):
+
+- **Delay.** With a measurement delay of ``d`` steps (measured by the probe or given),
+  the measurement answers the actuators as they were ``d`` steps ago. The step predicts
+  the present tip and tensions, ``x + J s`` and ``tau + K s`` with ``s`` the sum of the
+  last ``d`` increments (not yet seen), and solves the QP from there.
+- **Noisy tensions.** The tension bounds are tightened by ``tension_margin`` times the
+  tension noise the probe measured (``QPBounds.margin``), so that the true tensions stay
+  inside when the measured ones sit on a bound.
+- **Tension mismatch.** Each step compares the measured tension change with the one K
+  predicted for the increment that caused it; when the tensions answer ``c > 1`` times
+  more strongly than K says, the QP's tension rows use ``c K`` (a trust factor, raised at
+  once, relaxed slowly) and the status names the mismatch.
+- **Recovery.** See ``qp``: out-of-bounds tensions or travel give a RECOVERING step.
 """
 from __future__ import annotations
 
-from dataclasses import dataclass
+from collections import deque
+from dataclasses import dataclass, replace
 from typing import Mapping
 
 import numpy as np
@@ -26,13 +42,7 @@ class StepResult:
     dy: np.ndarray
     dx_cmd: np.ndarray
     qp: QPResult | None = None
-
-    @property
-    def t_bb_pred(self) -> float:
-        """Predicted backbone load (tau_l+ + tau_r+) / 2 [N] (eq. 7)."""
-        if self.qp is None or len(self.qp.tau_pred) < 3:
-            return float('nan')
-        return float(0.5 * (self.qp.tau_pred[1] + self.qp.tau_pred[2]))
+    stiffness_factor: float = 1.0
 
 
 def clip_step(dx_d: np.ndarray, s_max: float) -> np.ndarray:
@@ -41,8 +51,22 @@ def clip_step(dx_d: np.ndarray, s_max: float) -> np.ndarray:
     return dx_d if nrm <= s_max else dx_d * (s_max / nrm)
 
 
+#: the tension trust factor rises at once toward a measured mismatch and relaxes slowly
+TRUST_UP, TRUST_DOWN, TRUST_MAX = 0.5, 0.02, 1000.0
+#: a tension change is measurable above this many noise sigmas (of a difference)
+TRUST_Z = 4.0
+#: the status names the mismatch above this factor
+TRUST_REPORT = 1.5
+
+
 class ControllerCore:
-    """The controller without ROS: holds the QP and the previous increment."""
+    """The controller without ROS: holds the QP, the previous increment, the increments
+    not yet seen (delay) and the tension trust factor.
+
+    ``set_probe(delay, sigma_tau)`` takes what the probe measured (or the configured
+    delay); every increment sent to the robot, also a probe move, goes through
+    ``record(dy)`` (``step`` records its own).
+    """
 
     def __init__(self, cfg: Config | Mapping, m: int = 2):
         self.cfg = cfg if isinstance(cfg, Config) else validate(cfg)
@@ -51,21 +75,49 @@ class ControllerCore:
         self.qp = ActuationQP(self.n, m, eps=float(self.cfg['qp_eps']),
                               max_iter=int(self.cfg['qp_max_iter']))
         self.dy_prev = np.zeros(self.n)
+        self.delay = max(0, int(self.cfg['measurement_delay']))
+        self.sigma_tau = np.zeros(self.n)
+        self.trust = 1.0
+        self._sent: deque = deque(maxlen=self.delay + 1)
+        self._prev_tau: np.ndarray | None = None
         self.configure(self.cfg)
+
+    def set_probe(self, delay: int, sigma_tau: np.ndarray | None = None) -> None:
+        """Measurement delay [steps] and tension noise (n,) [N] (per-sample sigma)."""
+        self.delay = max(0, int(delay))
+        old = list(self._sent)
+        self._sent = deque(old[-(self.delay + 1):], maxlen=self.delay + 1)
+        if sigma_tau is not None:
+            self.sigma_tau = np.asarray(sigma_tau, dtype=float).copy()
+        self.configure(self.cfg)
+
+    def record(self, dy: np.ndarray) -> None:
+        """An increment sent to the robot (n,) [m] (probe moves and holds too)."""
+        self._sent.append(np.asarray(dy, dtype=float).copy())
+
+    def in_flight(self) -> np.ndarray:
+        """Sum of the last ``delay`` increments, not yet seen in the measurement (n,) [m]."""
+        if self.delay == 0 or not self._sent:
+            return np.zeros(self.n)
+        return np.sum(list(self._sent)[-self.delay:], axis=0)
 
     def configure(self, cfg: Config) -> None:
         """Take new (validated) live parameters: bounds and weights."""
         self.cfg = cfg
         y0 = cfg.y0
+        margin = float(cfg['tension_margin']) * self.sigma_tau
         self.bounds = QPBounds(float(cfg['tau_min']), float(cfg['tau_max']),
                                cfg.arr('dy_min'), cfg.arr('dy_max'),
-                               y0 + cfg.arr('travel_min'), y0 + cfg.arr('travel_max'))
+                               y0 + cfg.arr('travel_min'), y0 + cfg.arr('travel_max'),
+                               margin)
         self.weights = QPWeights(float(cfg['lambda_x']), float(cfg['lambda_t']),
                                  float(cfg['lambda_y']), float(cfg['s_max']))
 
     def hold(self, code: StepCode, reason: str) -> StepResult:
         self.dy_prev = np.zeros(self.n)
-        return StepResult(code, reason, np.zeros(self.n), np.zeros(self.m))
+        self.record(np.zeros(self.n))
+        return StepResult(code, reason, np.zeros(self.n), np.zeros(self.m),
+                          stiffness_factor=self.trust)
 
     def check_inputs(self, **arrays: tuple[np.ndarray, tuple[int, ...]]) -> str | None:
         """None when every array has its shape and is finite, else the reason."""
@@ -77,12 +129,28 @@ class ControllerCore:
                 return f'{name} is not finite'
         return None
 
+    def _update_trust(self, tau: np.ndarray, K: np.ndarray) -> None:
+        """Compare the measured tension change with K times the increment that caused it."""
+        prev, self._prev_tau = self._prev_tau, tau.copy()
+        if prev is None or len(self._sent) < self.delay + 1:
+            return
+        cause = self._sent[-(self.delay + 1)]
+        pred = K @ cause
+        meas = tau - prev
+        floor = TRUST_Z * np.sqrt(2.0) * float(np.max(self.sigma_tau)) + 1e-6
+        nm = float(np.linalg.norm(meas))
+        if nm <= floor:
+            return
+        ratio = nm / max(float(np.linalg.norm(pred)), floor)
+        beta = TRUST_UP if ratio > self.trust else TRUST_DOWN
+        self.trust = float(np.clip((1.0 - beta) * self.trust + beta * ratio, 1.0, TRUST_MAX))
+
     def step(self, x: np.ndarray, x_d: np.ndarray, tau: np.ndarray, y: np.ndarray,
              J: np.ndarray, K: np.ndarray) -> StepResult:
         """One control step.
 
         x, x_d (m,) measured and reference tip [m]; tau (n,) measured tensions [N];
-        y (n,) actuator positions [m]; J (m, n) [m/m]; K (n, n) [N/m].
+        y (n,) actuator positions [m] (the present ones); J (m, n) [m/m]; K (n, n) [N/m].
         """
         n, m = self.n, self.m
         why = self.check_inputs(x=(x, (m,)), x_d=(x_d, (m,)), tau=(tau, (n,)), y=(y, (n,)),
@@ -90,9 +158,19 @@ class ControllerCore:
         if why is not None:
             return self.hold(StepCode.HELD_BAD_INPUT, 'bad input: ' + why)
         x, x_d = np.asarray(x, float), np.asarray(x_d, float)
-        dx = clip_step(x_d - x, self.weights.s_max)
-        res = self.qp.solve(np.asarray(J, float), np.asarray(K, float), dx,
-                            np.asarray(tau, float), np.asarray(y, float), self.dy_prev,
+        tau, J, K = np.asarray(tau, float), np.asarray(J, float), np.asarray(K, float)
+        self._update_trust(tau, K)
+        K_eff = K * self.trust
+        s = self.in_flight()
+        x_now = x + J @ s
+        tau_now = tau + K_eff @ s
+        dx = clip_step(x_d - x_now, self.weights.s_max)
+        res = self.qp.solve(J, K_eff, dx, tau_now, np.asarray(y, float), self.dy_prev,
                             self.bounds, self.weights)
+        if self.trust > TRUST_REPORT:
+            res = replace(res, reason=res.reason + (
+                f'; tension mismatch: measured tension changes are {self.trust:.1f}x what '
+                'K predicts, the tension bounds use the larger stiffness'))
         self.dy_prev = res.dy.copy()
-        return StepResult(res.code, res.reason, res.dy, dx, res)
+        self.record(res.dy)
+        return StepResult(res.code, res.reason, res.dy, dx, res, self.trust)

@@ -109,12 +109,29 @@ class SecantEstimator:
         return EstimatorResult(EstimatorCode.UPDATED, 'updated', dJ, nv)
 
 
+#: the K update is skipped below this many sigmas of the measured tension noise
+K_NOISE_Z = 3.0
+
+
 class ModelEstimator:
     """J (and, with ``estimate_stiffness``, K) estimated online, as the estimator node runs it.
 
-    ``initialise(J0, K0)`` takes the probe's (or the surrogate's) matrices; ``update(dy,
-    dx, dtau)`` pairs one increment with the tip motion dx [m] and tension change dtau [N]
-    it caused. Without ``estimate_stiffness``, ``K`` is the configured diag(stiffness).
+    ``initialise(J0, K0)`` takes the probe's (or the surrogate's) matrices;
+    ``set_probe(delay, sigma_tau, deadband)`` what the probe measured. ``update(dy, dx,
+    dtau)`` is called once per step with the increment ``dy`` sent in the previous step and
+    the tip motion dx [m] and tension change dtau [N] between the last two measurements;
+    it pairs that motion with the increment that caused it, ``delay`` steps earlier.
+
+    - Delay: the increments of the last ``delay`` steps are kept; the first ``delay``
+      updates after initialisation have nothing to pair (NO_PAIR).
+    - Dead band: after an actuator with a measured dead band reverses, its increments go
+      into the band until it has moved ``deadband`` again; those steps skip the update
+      (SKIPPED, the reason names the actuator) so J is not shrunk by motion that never
+      reached the tip.
+    - Noisy tensions: the K update is skipped while ``||W_K dy||`` is below
+      ``K_NOISE_Z * sqrt(2) * max(sigma_tau)`` (besides its configured noise floor).
+
+    Without ``estimate_stiffness``, ``K`` is the configured diag(stiffness).
     """
 
     def __init__(self, cfg):
@@ -123,15 +140,35 @@ class ModelEstimator:
         self.K_fixed = np.diag(np.asarray(cfg['stiffness'], dtype=float))
         self.j_est: SecantEstimator | None = None
         self.k_est: SecantEstimator | None = None
+        self.delay = max(0, int(cfg.get('measurement_delay', 0)))
+        self.sigma_tau = 0.0
+        self.deadband = np.zeros(len(cfg['tau0']))
+        self._hist: list[np.ndarray] = []
+        self._dir = np.zeros(len(cfg['tau0']))
+        self._since = np.full(len(cfg['tau0']), np.inf)
+
+    def set_probe(self, delay: int, sigma_tau=None, deadband=None) -> None:
+        """What the probe measured: delay [steps], tension noise [N], dead band (n,) [m]."""
+        self.delay = max(0, int(delay))
+        if sigma_tau is not None:
+            self.sigma_tau = float(np.max(np.asarray(sigma_tau, dtype=float)))
+        if deadband is not None:
+            self.deadband = np.asarray(deadband, dtype=float).copy()
+        self.configure(self.cfg)
+
+    def _k_floor(self, cfg) -> float:
+        return max(float(cfg['stiffness_noise_floor']),
+                   K_NOISE_Z * np.sqrt(2.0) * self.sigma_tau)
 
     def configure(self, cfg) -> None:
         """Take new live gains (alpha, clip, noise floor)."""
         self.cfg = cfg
-        for est, a, d, f in ((self.j_est, 'alpha_j', 'dj_max', 'noise_floor'),
-                             (self.k_est, 'alpha_k', 'dk_max', 'stiffness_noise_floor')):
-            if est is not None:
-                est.alpha, est.d_max, est.noise_floor = (float(cfg[a]), float(cfg[d]),
-                                                         float(cfg[f]))
+        if self.j_est is not None:
+            self.j_est.alpha, self.j_est.d_max, self.j_est.noise_floor = (
+                float(cfg['alpha_j']), float(cfg['dj_max']), float(cfg['noise_floor']))
+        if self.k_est is not None:
+            self.k_est.alpha, self.k_est.d_max = float(cfg['alpha_k']), float(cfg['dk_max'])
+            self.k_est.noise_floor = self._k_floor(cfg)
 
     @property
     def ready(self) -> bool:
@@ -156,12 +193,47 @@ class ModelEstimator:
         if self.estimate_stiffness:
             self.k_est = SecantEstimator(self.K_fixed if K0 is None else K0,
                                          float(c['alpha_k']), float(c['dk_max']),
-                                         float(c['stiffness_noise_floor']))
+                                         self._k_floor(c))
+        self._hist = []
+        self._dir = np.zeros(len(self.deadband))
+        self._since = np.full(len(self.deadband), np.inf)
         return EstimatorResult(EstimatorCode.INITIALISED, 'initial Jacobian taken')
+
+    def _in_band(self, dy: np.ndarray) -> int | None:
+        """Track reversals of the paired increments; the actuator whose increment went
+        (partly) into its dead band, or None."""
+        hit = None
+        for i in np.flatnonzero(self.deadband > 0):
+            v = float(dy[i])
+            if v == 0.0:
+                continue
+            sgn = 1.0 if v > 0 else -1.0
+            if sgn != self._dir[i]:
+                before = 0.0 if self._dir[i] != 0 else np.inf  # the first move: unknown
+                self._dir[i] = sgn
+                self._since[i] = before
+            if self._since[i] < self.deadband[i] and hit is None:
+                hit = int(i)
+            self._since[i] += abs(v)
+        return hit
 
     def update(self, dy: np.ndarray, dx: np.ndarray, dtau: np.ndarray) -> EstimatorResult:
         if self.j_est is None:
             return EstimatorResult(EstimatorCode.WAITING, 'no initial Jacobian yet')
+        dy = np.asarray(dy, dtype=float)
+        if self.delay > 0:
+            self._hist.append(dy.copy())
+            if len(self._hist) <= self.delay:
+                return EstimatorResult(EstimatorCode.NO_PAIR,
+                                       f'increment in flight (delay {self.delay} steps)')
+            dy = self._hist.pop(0)
+        if dy.shape == (len(self.deadband),) and np.all(np.isfinite(dy)):
+            i = self._in_band(dy)
+            if i is not None:
+                return EstimatorResult(
+                    EstimatorCode.SKIPPED,
+                    f'actuator {i} reversed {self._since[i] * 1e3:.3f} mm ago, inside its '
+                    f'dead band of {self.deadband[i] * 1e3:.3f} mm: no update')
         res = self.j_est.update(dy, dx)
         if self.k_est is not None and res.code != EstimatorCode.REJECTED:
             kres = self.k_est.update(dy, dtau)

@@ -72,15 +72,24 @@ class RunLog:
         return len(self.t)
 
 
-def total_steps(cfg: Mapping, path: ReferencePath) -> int:
-    """Probe steps plus tracking steps (one per reference point, or ``max_steps``)."""
-    n_track = len(path.points) if int(cfg['max_steps']) <= 0 else int(cfg['max_steps'])
-    return probe_step_count(cfg) + n_track
+def tracking_steps(cfg: Mapping, path: ReferencePath) -> int:
+    """Tracking steps: one per reference point, or ``max_steps``."""
+    return len(path.points) if int(cfg['max_steps']) <= 0 else int(cfg['max_steps'])
 
 
-def reference_at(path: ReferencePath, cfg: Mapping, k: int) -> np.ndarray | None:
-    """The reference for step k, or None while probing (past the end: the last point)."""
-    j = k - probe_step_count(cfg)
+def total_steps(cfg: Mapping, path: ReferencePath, track_start: int | None = None) -> int:
+    """Probe steps plus tracking steps. ``track_start``: the first tracking step (the
+    probe's length, known when it is done); None: the nominal probe length."""
+    start = probe_step_count(cfg) if track_start is None else int(track_start)
+    return start + tracking_steps(cfg, path)
+
+
+def reference_at(path: ReferencePath, track_start: int | None, k: int) -> np.ndarray | None:
+    """The reference for step k, or None while probing (``track_start`` None: not known
+    yet); past the end: the last point."""
+    if track_start is None:
+        return None
+    j = k - int(track_start)
     if j < 0:
         return None
     return path.points[min(j, len(path.points) - 1)]
@@ -89,56 +98,79 @@ def reference_at(path: ReferencePath, cfg: Mapping, k: int) -> np.ndarray | None
 def run_closed_loop(cfg: Config | Mapping | None = None, *, plant: Plant | None = None,
                     progress: Callable[[int, int], None] | None = None,
                     record_backbone: bool = False) -> RunLog:
-    """Run probe + tracking in one process and return the time series."""
+    """Run probe + tracking in one process and return the time series.
+
+    The probe's length depends on what it measures (delay, dead band); tracking starts at
+    the step after the one that brought the robot home, and lasts ``tracking_steps``.
+    """
     cfg = cfg if isinstance(cfg, Config) else validate(cfg or {})
     path = path_for(cfg)
     plant = plant or make_plant(cfg)
     n, m = cfg.n_act, plant.dim
-    P = probe_step_count(cfg)
-    N = total_steps(cfg, path)
+    n_track = tracking_steps(cfg, path)
     nan = np.nan
-    log = {name: np.full((N,) + shape, nan) for name, shape in (
-        ('t', ()), ('x', (m,)), ('x_true', (m,)), ('x_d', (m,)), ('y', (n,)), ('tau', (n,)),
-        ('t_bb', ()), ('dy', (n,)), ('dx_cmd', (m,)), ('qp_time', ()), ('step_time', ()),
-        ('tau_pred', (n,)), ('J', (m, n)), ('K', (n, n)), ('tau_true', (n,)))}
-    k_arr = np.arange(N)
-    phase = np.zeros(N, dtype=np.int8)
-    qp_code = np.zeros(N, dtype=np.int16)
-    est_code = np.zeros(N, dtype=np.int16)
-    backbone = np.full((N, 21, 3), nan) if record_backbone else None
+    fields = (('t', ()), ('x', (m,)), ('x_true', (m,)), ('x_d', (m,)), ('y', (n,)),
+              ('tau', (n,)), ('t_bb', ()), ('dy', (n,)), ('dx_cmd', (m,)), ('qp_time', ()),
+              ('step_time', ()), ('tau_pred', (n,)), ('J', (m, n)), ('K', (n, n)),
+              ('tau_true', (n,)))
+    cap = [max(16, probe_step_count(cfg) + n_track)]
+    log = {name: np.full((cap[0],) + shape, nan) for name, shape in fields}
+    ints = {'phase': np.zeros(cap[0], dtype=np.int8), 'qp_code': np.zeros(cap[0], np.int16),
+            'est_code': np.zeros(cap[0], np.int16)}
+    backbone = [] if record_backbone else None
+
+    def grow(k: int) -> None:
+        if k < cap[0]:
+            return
+        new = 2 * cap[0]
+        for d in (log, ints):
+            for name, a in d.items():
+                b = np.full((new,) + a.shape[1:], nan) if a.dtype.kind == 'f' else \
+                    np.zeros((new,) + a.shape[1:], a.dtype)
+                b[:cap[0]] = a
+                d[name] = b
+        cap[0] = new
 
     ctrl = ControllerCore(cfg, m)
     model = ModelEstimator(cfg)
-    probe = Probe(cfg) if P > 0 else None
+    probe = Probe(cfg) if cfg['jacobian_init'] == 'probe' else None
+    start: int | None = None if probe is not None else 0
     reason = 'path complete'
     J_init = K_init = None
+    report = None
     meas = plant.reset()
     prev = None
     prev_dy = None
     prev_tracking = False
     t_start = time.perf_counter()
-    rows = N
-    for k in range(N):
+    k = 0
+    while start is None or k < start + n_track:
+        grow(k)
         # --- estimator: pair the increment of step k-1 with the motion it caused
         if prev_tracking:
             est = model.update(prev_dy, meas.x - prev.x, meas.tau - prev.tau)
-            est_code[k] = est.code
+            ints['est_code'][k] = est.code
         elif k == 0 and probe is None:
             J_init, K_init = surrogate_jacobian(cfg)
-            est_code[k] = model.initialise(J_init, K_init).code
+            ints['est_code'][k] = model.initialise(J_init, K_init).code
         else:
-            est_code[k] = EstimatorCode.NO_PAIR if model.ready else EstimatorCode.WAITING
+            ints['est_code'][k] = EstimatorCode.NO_PAIR if model.ready else EstimatorCode.WAITING
         # --- controller
         t0 = time.perf_counter()
-        if k < P:
+        if start is None:
             dy = probe.command(meas.x, meas.tau)
+            ctrl.record(dy)
             code = StepCode.PROBE_FAILED if probe.failed else StepCode.PROBING
             if probe.done:
                 J_init, K_init = probe.J, probe.K
+                report = probe.report
+                model.set_probe(report.delay, report.sigma_tau, report.deadband)
                 model.initialise(J_init, K_init)
+                ctrl.set_probe(report.delay, report.sigma_tau)
+                start = k + 1
             tracking = False
         else:
-            x_d = reference_at(path, cfg, k)
+            x_d = reference_at(path, start, k)
             res = ctrl.step(meas.x, x_d, meas.tau, meas.y, model.J, model.K)
             dy, code, tracking = res.dy, res.code, True
             log['x_d'][k] = x_d
@@ -149,8 +181,8 @@ def run_closed_loop(cfg: Config | Mapping | None = None, *, plant: Plant | None 
                 log['qp_time'][k] = res.qp.solve_time
                 log['tau_pred'][k] = res.qp.tau_pred
         log['step_time'][k] = time.perf_counter() - t0
-        phase[k] = TRACK if tracking else PROBE
-        qp_code[k] = code
+        ints['phase'][k] = TRACK if tracking else PROBE
+        ints['qp_code'][k] = code
         log['t'][k] = meas.t
         log['x'][k] = meas.x
         log['x_true'][k] = meas.x_true
@@ -160,18 +192,26 @@ def run_closed_loop(cfg: Config | Mapping | None = None, *, plant: Plant | None 
         log['t_bb'][k] = meas.t_bb
         log['dy'][k] = dy
         if backbone is not None:
-            backbone[k] = plant.backbone(21)
+            backbone.append(plant.backbone(21))
         if progress is not None:
-            progress(k + 1, N)
+            progress(k + 1, (start if start is not None else probe_step_count(cfg)) + n_track)
         if code == StepCode.PROBE_FAILED:
             reason = probe.reason
-            rows = k + 1
+            k += 1
             break
         prev, prev_dy, prev_tracking = meas, dy, tracking
         meas = plant.step(dy)
+        k += 1
+    rows = k
     sl = slice(0, rows)
-    return RunLog(cfg=cfg, path=path, k=k_arr[sl], phase=phase[sl], qp_code=qp_code[sl],
-                  est_code=est_code[sl], backbone=None if backbone is None else backbone[sl],
-                  probe_steps=P, reason=reason, wall_time=time.perf_counter() - t_start,
-                  meta={'J0': J_init, 'K0': K_init, 'plant': cfg['plant']},
+    meta = {'J0': J_init, 'K0': K_init, 'plant': cfg['plant']}
+    if report is not None:
+        meta.update(delay=report.delay, delay_measured=report.delay_measured,
+                    sigma_x=report.sigma_x, sigma_tau=report.sigma_tau,
+                    deadband=report.deadband)
+    return RunLog(cfg=cfg, path=path, k=np.arange(rows), backbone=None if backbone is None
+                  else np.array(backbone).reshape(-1, 21, 3), probe_steps=(
+                      start if start is not None else rows),
+                  reason=reason, wall_time=time.perf_counter() - t_start, meta=meta,
+                  **{name: a[sl] for name, a in ints.items()},
                   **{name: a[sl] for name, a in log.items()})

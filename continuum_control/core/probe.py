@@ -50,6 +50,8 @@ SIGMA_X_FLOOR = 1e-7
 SIGMA_TAU_FLOOR = 1e-5
 #: a dead band below this fraction of the probe push is reported as none
 DEADBAND_FRACTION = 0.1
+#: a push is kept to this fraction of the tension room left (the answer may be stiffer)
+GROWTH_SAFETY = 0.5
 
 
 def probe_step_count(cfg: Mapping) -> int:
@@ -62,7 +64,7 @@ def probe_step_count(cfg: Mapping) -> int:
     n = len(c['probe_delta'])
     S, settle = int(c['probe_samples']), int(c['probe_settle'])
     per_move = settle + S
-    steps = int(c['probe_noise_samples']) - 1 + 4 * n * per_move
+    steps = int(c['probe_noise_samples']) - 1 + 4 * n * per_move  # no return move needed
     if int(c['measurement_delay']) < 0:  # the delay window replaces actuator 0's take-up
         steps += int(c['probe_max_delay']) + S + 1 - per_move
     return steps + 1  # the last answer brings the robot home (no move needed: 0)
@@ -150,6 +152,7 @@ class Probe:
         self.steps_taken = 0
         self.delay = 0
         self._tau_now = None
+        self._stiffest = 0.0
         self._gen = self._run()
         next(self._gen)
 
@@ -233,11 +236,24 @@ class Probe:
             J[:, i] = 0.5 * (col_p[0] + col_m[0])
             K[:, i] = 0.5 * (col_p[1] + col_m[1])
             used[i] = 0.5 * (push_p + push_m)
-            # dead band: the reverse push minus the motion it produced (along J[:, i])
-            jn = float(J[:, i] @ J[:, i])
-            moved = float(-(start[0] - rev_from[0]) @ J[:, i] / jn) if jn > 0 else 0.0
+            # dead band: the reverse push minus the motion it produced (along J[:, i]),
+            # reported only where it exceeds its own noise
+            jn = float(np.linalg.norm(J[:, i]))
+            moved = float(-(start[0] - rev_from[0]) @ J[:, i] / jn ** 2) if jn > 0 else 0.0
+            noise = CLEAR_Z * float(np.max(self.sigma_x)) * np.sqrt(2.0 / self.samples) / max(
+                jn, 1e-300)
             b = max(0.0, rev - moved)
-            band[i] = b if b > DEADBAND_FRACTION * self.delta[i] else 0.0
+            band[i] = b if b > max(DEADBAND_FRACTION * self.delta[i], noise) else 0.0
+            # back to where this actuator started, and a fresh sample there
+            back = np.zeros(n)
+            back[i] = -self.offset[i]
+            while abs(back[i]) > 1e-15:
+                step = np.clip(back, self.dy_min, self.dy_max)
+                back = back - step
+                if abs(back[i]) > 1e-15:
+                    x, tau = yield step
+                else:
+                    last = yield from self._sample(step, settle)
         # home
         while np.any(np.abs(self.offset) > 1e-15):
             dy = np.clip(-self.offset, self.dy_min, self.dy_max)
@@ -280,48 +296,64 @@ class Probe:
                 ts.append(tau)
         return np.mean(xs, axis=0), np.mean(ts, axis=0), len(xs)
 
-    def _check_growth(self, i: int, sign: int, cum: float, push: float, last) -> None:
-        """Refuse a push that would pass probe_delta_max or take a tension out of bounds."""
+    def _allowed(self, i: int, sign: int, cum: float, push: float, last) -> float:
+        """The push actually made: at most ``push``, within ``probe_delta_max`` and small
+        enough that the tensions stay inside [tau_min, tau_max] even if all of it takes
+        effect (predicted with the largest tension answer seen, at least the configured
+        stiffness, and a safety factor). Raises :class:`ProbeFailed` when nothing is left."""
         if cum + push > self.delta_max[i] * (1 + 1e-9):
-            raise ProbeFailed(
-                f'probe stopped: {self.names[i]} gave no answer above the noise after '
-                f'{cum * 1e3:.4f} mm (probe_delta_max {self.delta_max[i] * 1e3:.4f} mm; a '
-                f'dead band or a stiff joint larger than the probe may move)')
+            push = self.delta_max[i] - cum
+            if push <= 0.05 * self.delta[i]:
+                raise ProbeFailed(
+                    f'probe stopped: {self.names[i]} gave no answer above the noise after '
+                    f'{cum * 1e3:.4f} mm (probe_delta_max {self.delta_max[i] * 1e3:.4f} mm; a '
+                    f'dead band or a stiff joint larger than the probe may move)')
         tau = self._tau_now if self._tau_now is not None else last[1]
-        pred = tau + sign * push * self.K_prior[:, i]
-        if np.any(pred < self.tau_min) or np.any(pred > self.tau_max):
-            j = int(np.argmax(np.maximum(self.tau_min - pred, pred - self.tau_max)))
-            raise ProbeFailed(
-                f'probe stopped: {self.names[i]} gave no answer above the noise after '
-                f'{cum * 1e3:.4f} mm, and a push of {push * 1e3:.4f} mm more would take '
-                f'tension {j} to about {pred[j]:.2f} N, outside [{self.tau_min:g}, '
-                f'{self.tau_max:g}] N')
+        # tension change per metre pushed: this column's prior, and for every tension at
+        # least the stiffest answer seen so far (a coupling not measured yet), either sign
+        col = sign * self.K_prior[:, i]
+        known = np.abs(col) >= 0.5 * self._stiffest     # measured (or stiffer than seen)
+        rate = np.where(known, np.abs(col), self._stiffest)
+        room = np.where(known, np.where(col > 0, self.tau_max - tau, tau - self.tau_min),
+                        np.minimum(self.tau_max - tau, tau - self.tau_min))
+        with np.errstate(divide='ignore'):
+            lim = np.where(rate > 0, GROWTH_SAFETY * np.maximum(room, 0.0) / rate, np.inf)
+        j = int(np.argmin(lim))
+        if lim[j] < push:
+            if lim[j] <= 0.05 * self.delta[i]:
+                raise ProbeFailed(
+                    f'probe stopped: {self.names[i]} gave no answer above the noise after '
+                    f'{cum * 1e3:.4f} mm, and a further push would take tension {j} '
+                    f'(now {tau[j]:.2f} N) outside [{self.tau_min:g}, {self.tau_max:g}] N')
+            push = float(lim[j])
+        return push
 
     def _take_up(self, i: int, sign: int, last, settle: int):
         """Push actuator i in ``sign`` until the answer is clear; returns (sample, cum push)."""
         push, cum = float(self.delta[i]), 0.0
         while True:
-            self._check_growth(i, sign, cum, push, last)
+            push = self._allowed(i, sign, cum, push, last)
             dy = np.zeros(self.n)
             dy[i] = sign * push
             cum += push
             s = yield from self._sample(dy, settle)
             if max(self._z(last, s)) > CLEAR_Z:
-                self._slope_seen(i, s, last, push)
                 return s, cum
             push *= self.growth
 
     def _measure(self, i: int, sign: int, last, settle: int):
         """Push actuator i in ``sign`` (dead band already taken up) until the change is
-        clear; returns (sample, total push of this measurement)."""
+        clear (tip or tensions: the actuator moved; a noisy tip column is refined online);
+        returns (sample, total push of this measurement)."""
         push, cum = float(self.delta[i]), 0.0
         start = last
         while True:
-            self._check_growth(i, sign, cum, push, start)
+            push = self._allowed(i, sign, cum, push, start)
             dy = np.zeros(self.n)
             dy[i] = sign * push
             cum += push
             s = yield from self._sample(dy, settle)
+            self._slope_seen(i, s, start, cum)
             if max(self._z(start, s)) > CLEAR_Z:
                 return s, cum
             push = cum * (self.growth - 1.0)
@@ -329,6 +361,8 @@ class Probe:
     def _slope_seen(self, i, s, last, push) -> None:
         """Raise the tension prior of actuator i to what was seen (safer growth)."""
         dt = (s[1] - last[1]) / max(push, 1e-12)
+        dt = np.where(np.abs(s[1] - last[1]) > CLEAR_Z * self.sigma_tau, dt, 0.0)
+        self._stiffest = max(self._stiffest, float(np.max(np.abs(dt))))
         big = np.abs(dt) > np.abs(self.K_prior[:, i])
         self.K_prior[big, i] = dt[big]
 
@@ -337,7 +371,7 @@ class Probe:
         i, push, cum = 0, float(self.delta[0]), 0.0
         W = self.max_delay + self.samples + 1
         while True:
-            self._check_growth(i, +1, cum, push, base)
+            push = self._allowed(i, +1, cum, push, base)
             dy = np.zeros(self.n)
             dy[i] = push
             cum += push
