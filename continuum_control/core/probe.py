@@ -89,6 +89,19 @@ def surrogate_jacobian(cfg: Mapping) -> tuple[np.ndarray, np.ndarray]:
     return J, np.diag(c.arr('stiffness'))
 
 
+def _line_slope(pts) -> tuple[np.ndarray, np.ndarray]:
+    """Least-squares slope of sample means against push position, weighted by sample
+    counts: (tip slope (m,), tension slope (n,)). ``pts``: [(position [m], (x, tau, count))]."""
+    p = np.array([q for q, _ in pts])
+    w = np.array([s[2] for _, s in pts], dtype=float)
+    X = np.array([s[0] for _, s in pts])
+    T = np.array([s[1] for _, s in pts])
+    pm = float(w @ p / w.sum())
+    d = p - pm
+    sxx = float(w @ (d * d))
+    return (w * d) @ X / sxx, (w * d) @ T / sxx
+
+
 class ProbeFailed(Exception):
     """The probe cannot go on; the message says why (and names the actuator)."""
 
@@ -205,8 +218,14 @@ class Probe:
         X = np.array([r[0] for r in rest])
         T = np.array([r[1] for r in rest])
         self.sigma_x = np.maximum(X.std(axis=0, ddof=1), SIGMA_X_FLOOR)
-        self.sigma_tau = np.maximum(T.std(axis=0, ddof=1), SIGMA_TAU_FLOOR)
+        # the tendon sensors are alike: their noise is pooled (a short sample of one
+        # sensor alone under-estimates it too often); the stage's sensor stands alone
+        st = T.std(axis=0, ddof=1)
+        if len(st) > 2:
+            st[1:] = np.sqrt(np.mean(st[1:] ** 2))
+        self.sigma_tau = np.maximum(st, SIGMA_TAU_FLOOR)
         last = (X.mean(axis=0), T.mean(axis=0), len(rest))
+        home = last
         J = np.zeros((len(x), n))
         K = np.zeros((n, n))
         band = np.zeros(n)
@@ -223,15 +242,22 @@ class Probe:
         for i in range(n):
             e = np.zeros(n)
             e[i] = 1.0
+            pts = [] if i < first else [(float(self.offset[i]), last)]
             if i >= first:
                 last, _ = yield from self._take_up(i, +1, last, settle)
+            else:
+                pts.append((0.0, home))
+            pts.append((float(self.offset[i]), last))
             start = last
             last, push_p = yield from self._measure(i, +1, last, settle)
+            pts.append((float(self.offset[i]), last))
             col_p = ((last[0] - start[0]) / push_p, (last[1] - start[1]) / push_p)
             rev_from = last
             last, rev = yield from self._take_up(i, -1, last, settle)
+            pts.append((float(self.offset[i]), last))
             start = last
             last, push_m = yield from self._measure(i, -1, last, settle)
+            pts.append((float(self.offset[i]), last))
             col_m = ((start[0] - last[0]) / push_m, (start[1] - last[1]) / push_m)
             J[:, i] = 0.5 * (col_p[0] + col_m[0])
             K[:, i] = 0.5 * (col_p[1] + col_m[1])
@@ -244,6 +270,8 @@ class Probe:
                 jn, 1e-300)
             b = max(0.0, rev - moved)
             band[i] = b if b > max(DEADBAND_FRACTION * self.delta[i], noise) else 0.0
+            if band[i] == 0.0:  # no dead band: every sample lies on one line; fit it
+                J[:, i], K[:, i] = _line_slope(pts)
             # back to where this actuator started, and a fresh sample there
             back = np.zeros(n)
             back[i] = -self.offset[i]
@@ -266,6 +294,9 @@ class Probe:
         yield zero
 
     def _finish(self, J, K, band, used, delay_measured) -> None:
+        # a stiffness matrix is symmetric (reciprocity of an elastic structure): its
+        # symmetric part is the estimate, the antisymmetric part is measurement noise
+        K = 0.5 * (K + K.T)
         self.J, self.K = J, K
         self.done = True
         self.report = ProbeReport(J, K, int(self.delay), delay_measured, self.sigma_x,

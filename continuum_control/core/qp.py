@@ -252,13 +252,16 @@ class ActuationQP:
         Kv = Ku.reshape(-1)[self._kidx]
         lo_dy, hi_dy, outside = step_box(y, bounds)
         t_lo, t_hi = bounds.tension_limits()
-        inside = bool(np.all(tau >= t_lo) and np.all(tau <= t_hi) and np.all(lo_dy <= 0.0)
-                      and np.all(hi_dy >= 0.0)) and not outside
+        tol = VIOLATION_TOL
+        inside = bool(np.all(tau >= t_lo - tol) and np.all(tau <= t_hi + tol)
+                      and np.all(lo_dy <= 0.0) and np.all(hi_dy >= 0.0)) and not outside
         res = None
-        if inside:  # dy = 0 is feasible: the QP as written
+        if inside:  # dy = 0 is feasible (a tension within tol of its bound counts as on it)
             try:
-                res = self._hard.solve(qu, np.concatenate([(t_lo - tau) / tm, lo_dy / S]),
-                                       np.concatenate([(t_hi - tau) / tm, hi_dy / S]),
+                res = self._hard.solve(qu, np.concatenate([np.minimum(t_lo - tau, 0.0) / tm,
+                                                           lo_dy / S]),
+                                       np.concatenate([np.maximum(t_hi - tau, 0.0) / tm,
+                                                       hi_dy / S]),
                                        Pv, np.concatenate([Kv, np.ones(n)]))
             except Exception as e:  # OSQP refused the data
                 return self._hold(n, StepCode.HELD_NOT_SOLVED, 'error',
