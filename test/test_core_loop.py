@@ -45,9 +45,9 @@ def test_mechanics_with_paper_fixed_K_is_beaten_by_measured_K():
         assert np.all(np.isfinite(log.x)) and np.all(np.isfinite(log.tau))
     sf, sm = score_log(fixed), score_log(measured)
     # the paper's K (0.4 N/mm) is ~80x too soft in common mode: the tensions leave their
-    # bounds within a few steps and the QP then has no feasible step
+    # bounds; the controller does not deadlock (no held step) but recovers, again and again
     assert sf.tension_violations > 100
-    assert sf.status_counts.get('HELD_INFEASIBLE', 0) > 0
+    assert sf.held_steps == 0 and sf.recovering_steps > 0
     assert sm.tension_violations == 0
     assert sm.converged and (not sf.converged or sm.deviation.mean < sf.deviation.mean)
 
@@ -105,7 +105,8 @@ def test_other_dimensions_four_actuators_three_d_task():
                     'stiffness': [90.0] + [400.0] * (n - 1), 'dy_max': [1e-3] * n,
                     'dy_min': [-1e-3] * n, 'travel_min': [-0.1] + [-0.02] * (n - 1),
                     'travel_max': [0.1] + [0.02] * (n - 1),
-                    'probe_delta': [5e-4] + [2e-5] * (n - 1)})
+                    'probe_delta': [5e-4] + [2e-5] * (n - 1),
+                    'probe_delta_max': [4e-3] + [4e-4] * (n - 1)})
     rng = np.random.default_rng(0)
     J_true = np.array([[0.0, -20.0, 20.0, 0.0], [0.0, 0.0, -20.0, 20.0],
                        [1.0, -8.0, -8.0, -8.0]])

@@ -37,7 +37,10 @@ def test_noisy_tip_measured_deviation_is_larger_than_the_true_one():
 
 
 def test_tension_noise_measured_violations_exceed_the_true_ones():
-    log = run_closed_loop(validate({'path': 'circle', 'tension_noise': 0.1, 'seed': 2}))
+    # bounds on the measured tensions as they are (no noise margin): the measured ones sit
+    # on the bounds, noise puts them outside more often than the true ones
+    log = run_closed_loop(validate({'path': 'circle', 'tension_noise': 0.1, 'seed': 2,
+                                    'tension_margin': 0.0}))
     s = score_log(log)
     assert s.tension_source == 'true'
     assert s.measured_tension_violations > s.tension_violations
