@@ -1,0 +1,148 @@
+"""Robust control mechanisms (issue 7), each pinned on its own: the delay the probe
+measures, the dead-band probe, the tightened bounds, the controller's prediction across
+the delay, the estimator's pairing across it and its dead-band skip, the trust factor."""
+import numpy as np
+import pytest
+
+from continuum_control.core.controller import ControllerCore
+from continuum_control.core.estimator import ModelEstimator
+from continuum_control.core.loop import run_closed_loop
+from continuum_control.core.params import validate
+from continuum_control.core.plants import make_plant
+from continuum_control.core.probe import Probe
+from continuum_control.core.qp import QPBounds
+from continuum_control.core.status import EstimatorCode, StepCode
+
+
+def run_probe(cfg):
+    plant = make_plant(cfg)
+    probe = Probe(cfg)
+    meas = plant.reset()
+    for _ in range(5000):
+        if probe.done or (probe.failed and not np.any(probe.offset)):
+            break
+        meas = plant.step(probe.command(meas.x, meas.tau))
+    return probe, plant
+
+
+@pytest.mark.parametrize('plant', ['surrogate', 'mechanics'])
+@pytest.mark.parametrize('delay', [0, 1, 3, 7])
+def test_probe_measures_the_delay(plant, delay):
+    probe, _ = run_probe(validate({'plant': plant, 'delay_steps': delay}))
+    assert probe.done and probe.report.delay == delay and probe.report.delay_measured
+
+
+def test_probe_takes_a_given_delay_and_measures_the_delay_under_tip_noise():
+    probe, _ = run_probe(validate({'delay_steps': 2, 'measurement_delay': 2}))
+    assert probe.report.delay == 2 and not probe.report.delay_measured
+    probe, _ = run_probe(validate({'delay_steps': 2, 'tip_noise': 2e-4, 'seed': 3}))
+    assert probe.report.delay == 2
+
+
+@pytest.mark.parametrize('plant', ['surrogate', 'mechanics'])
+def test_dead_band_probe_grows_through_it_and_measures_the_true_columns(plant):
+    cfg = validate({'plant': plant, 'backlash': 2e-4})
+    probe, p = run_probe(cfg)
+    ref, _ = run_probe(validate({'plant': plant}))
+    assert probe.done, probe.reason
+    np.testing.assert_allclose(probe.J, ref.J, rtol=0.05, atol=0.02)
+    np.testing.assert_allclose(probe.report.deadband[1:], 2e-4, rtol=0.1)
+    assert probe.report.deadband[0] == 0.0
+    assert np.all(np.linalg.norm(probe.J, axis=0) > 0.5)       # no zero column
+    assert 'dead band' in probe.reason
+
+
+def test_dead_band_beyond_the_limit_stops_the_probe_naming_the_actuator():
+    probe, _ = run_probe(validate({'backlash': 2e-3}))
+    assert probe.failed and not probe.done
+    assert 'tendon_left' in probe.reason and 'no answer above the noise' in probe.reason
+    assert not np.any(probe.offset)                                 # back home
+
+
+def test_probe_measures_tension_noise_and_the_bounds_are_tightened_by_it():
+    cfg = validate({'tension_noise': 0.05, 'seed': 1})
+    probe, _ = run_probe(cfg)
+    s = probe.report.sigma_tau
+    assert s[1:] == pytest.approx([0.05, 0.05], rel=0.35)
+    ctrl = ControllerCore(cfg)
+    ctrl.set_probe(0, s)
+    lo, hi = ctrl.bounds.tension_limits()
+    np.testing.assert_allclose(lo, 0.3 + 3.0 * s)
+    np.testing.assert_allclose(hi, 3.0 - 3.0 * s)
+    # a margin wider than the band leaves the midpoint, never a crossed interval
+    b = QPBounds(1.0, 1.2, -np.ones(3), np.ones(3), -np.ones(3), np.ones(3), 0.5)
+    lo, hi = b.tension_limits()
+    np.testing.assert_allclose(lo, 1.1) and np.testing.assert_allclose(hi, 1.1)
+
+
+def test_controller_predicts_the_present_across_the_delay():
+    """With d increments in flight the step answers x + J s, not the stale x."""
+    cfg = validate()
+    J = np.array([[0.0, -20.0, 20.0], [1.0, -12.5, -12.5]])
+    K = np.diag(cfg.arr('stiffness'))
+    a, b = ControllerCore(cfg), ControllerCore(cfg)
+    a.set_probe(2)
+    s = np.array([0.0, -1e-5, 1e-5])
+    for c in (a, b):
+        c.record(s / 2)
+        c.record(s / 2)
+    x = np.zeros(2)
+    x_d = np.array([4e-4, 0.0])
+    ra = a.step(x, x_d, cfg.arr('tau0'), cfg.y0, J, K)
+    rb = b.step(x + J @ s, x_d, cfg.arr('tau0') + K @ s, cfg.y0, J, K)
+    np.testing.assert_allclose(ra.dx_cmd, rb.dx_cmd, atol=1e-12)
+    np.testing.assert_allclose(ra.dy, rb.dy, atol=1e-9)
+
+
+def test_estimator_pairs_each_increment_with_the_motion_it_caused_d_steps_later():
+    J = np.array([[0.0, -20.0, 20.0], [1.0, -12.5, -12.5]])
+    cfg = validate({'measurement_delay': 3})
+    rng = np.random.default_rng(0)
+    est = ModelEstimator(cfg)
+    est.set_probe(3)
+    est.initialise(J * 0.8)
+    dys = [rng.normal(size=3) * 1e-4 for _ in range(1500)]
+    codes = []
+    for k, dy in enumerate(dys):
+        caused = dys[k - 3] if k >= 3 else np.zeros(3)   # the motion seen now
+        codes.append(est.update(dy, J @ caused, np.zeros(3)).code)
+    assert codes[:3] == [EstimatorCode.NO_PAIR] * 3
+    np.testing.assert_allclose(est.J, J, rtol=0.02, atol=0.05)
+    # the same data paired without the delay does not converge to J
+    wrong = ModelEstimator(validate())
+    wrong.initialise(J * 0.8)
+    for k, dy in enumerate(dys):
+        wrong.update(dy, J @ (dys[k - 3] if k >= 3 else np.zeros(3)), np.zeros(3))
+    assert np.abs(wrong.J - J).max() > 1.0
+
+
+def test_estimator_skips_inside_the_dead_band_after_a_reversal():
+    J = np.array([[0.0, -20.0, 20.0], [1.0, -12.5, -12.5]])
+    est = ModelEstimator(validate())
+    est.set_probe(0, deadband=np.array([0.0, 2e-4, 2e-4]))
+    est.initialise(J)
+    up = np.array([0.0, 1e-4, 0.0])
+    for _ in range(5):
+        assert est.update(up, J @ up, np.zeros(3)).code == EstimatorCode.UPDATED
+    # reversal: the first 2e-4 of travel move nothing; those steps must not shrink J
+    for _ in range(2):
+        r = est.update(-up, np.zeros(2), np.zeros(3))
+        assert r.code == EstimatorCode.SKIPPED and 'dead band' in r.reason
+    assert est.update(-up, J @ -up, np.zeros(3)).code == EstimatorCode.UPDATED
+    np.testing.assert_allclose(est.J, J, atol=1e-9)
+
+
+def test_trust_factor_names_a_tension_mismatch_and_recovers_without_deadlock():
+    """The paper's K on the mechanics plant: the tensions answer ~40x what K says."""
+    log = run_closed_loop(validate({'plant': 'mechanics', 'path': 'square', 'max_steps': 300}))
+    codes = log.qp_code[log.tracking]
+    assert not np.any([StepCode(int(c)).held for c in codes])
+    assert np.any(codes == StepCode.RECOVERING)
+    c = ControllerCore(validate({'plant': 'mechanics'}))
+    K = np.diag([90.0, 400.0, 400.0])
+    J = np.array([[0.0, -14.0, 14.0], [1.0, -0.2, -0.2]])
+    tau = np.full(3, 1.65)
+    r = c.step(np.zeros(2), np.array([0.0, -1e-3]), tau, validate().y0, J, K)
+    # the plant answered 16 N/mm per tendon where K said 0.4
+    r = c.step(np.zeros(2), np.array([0.0, -1e-3]), tau + 16000.0 * r.dy, validate().y0, J, K)
+    assert c.trust > 10 and 'tension mismatch' in r.reason
