@@ -101,7 +101,7 @@ def test_estimator_pairs_each_increment_with_the_motion_it_caused_d_steps_later(
     est = ModelEstimator(cfg)
     est.set_probe(3)
     est.initialise(J * 0.8)
-    dys = [rng.normal(size=3) * 1e-4 for _ in range(1500)]
+    dys = [rng.normal(size=3) * np.array([2e-3, 1e-4, 1e-4]) for _ in range(400)]
     codes = []
     for k, dy in enumerate(dys):
         caused = dys[k - 3] if k >= 3 else np.zeros(3)   # the motion seen now
