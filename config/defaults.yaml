@@ -70,6 +70,7 @@ controller:
     probe_delta: [0.0005, 2.0e-05, 2.0e-05]
     probe_samples: 5
     probe_settle: 0
+    probe_samples_noisy: 40
     probe_noise_samples: 20
     probe_max_delay: 10
     probe_growth: 2.0

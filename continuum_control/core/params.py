@@ -170,6 +170,9 @@ TABLE: tuple[Param, ...] = (
     Param('probe_settle', 0, 'steps', 'steps waited after each probe move before sampling '
           '(the probe waits at least the measured delay)', 0, 1000,
           nodes=(CONTROLLER, TRAJECTORY)),
+    Param('probe_samples_noisy', 40, '', 'measurements averaged on each probe sample when '
+          'the probe finds the tip or tension sensors noisy (above 1 um or 0.1 mN)', 1, 10000,
+          nodes=(CONTROLLER,)),
     Param('probe_noise_samples', 20, '', 'measurements at rest from which the probe takes '
           'the tip and tension noise', 2, 1000, nodes=(CONTROLLER,)),
     Param('probe_max_delay', 10, 'steps', 'longest measurement delay the probe looks for',

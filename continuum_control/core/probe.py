@@ -48,6 +48,9 @@ CLEAR_Z = 4.0
 #: noise floors (a noise-free simulated sensor still has rounding) [m], [N]
 SIGMA_X_FLOOR = 1e-7
 SIGMA_TAU_FLOOR = 1e-5
+#: sensors noisier than this (per sample) make the probe average ``probe_samples_noisy``
+NOISY_X = 1e-6     # [m]
+NOISY_TAU = 1e-4   # [N]
 #: a dead band below this fraction of the probe push is reported as none
 DEADBAND_FRACTION = 0.1
 #: a push is kept to this fraction of the tension room left (the answer may be stiffer)
@@ -143,6 +146,7 @@ class Probe:
         self.delta_max = np.maximum(c.arr('probe_delta_max'), self.delta)
         self.n = len(self.delta)
         self.samples = int(c['probe_samples'])
+        self.samples_noisy = max(self.samples, int(c['probe_samples_noisy']))
         self.settle0 = int(c['probe_settle'])
         self.noise_samples = int(c['probe_noise_samples'])
         self.max_delay = int(c['probe_max_delay'])
@@ -226,6 +230,12 @@ class Probe:
         self.sigma_tau = np.maximum(st, SIGMA_TAU_FLOOR)
         last = (X.mean(axis=0), T.mean(axis=0), len(rest))
         home = last
+        self.noisy = bool(np.any(self.sigma_x > NOISY_X) or np.any(self.sigma_tau > NOISY_TAU))
+        if self.noisy:
+            # a column's error falls as 1/sqrt(samples); against noise it must be small
+            # next to the noise margin (the differential stiffness is a small difference
+            # of large, noisy entries): average more
+            self.samples = self.samples_noisy
         J = np.zeros((len(x), n))
         K = np.zeros((n, n))
         band = np.zeros(n)
@@ -400,7 +410,7 @@ class Probe:
     def _measure_delay(self, base):
         """Move actuator 0 and find the change point of the answer: (delay, sample)."""
         i, push, cum = 0, float(self.delta[0]), 0.0
-        W = self.max_delay + self.samples + 1
+        W = self.max_delay + self.samples + 1  # (probe_samples_noisy when noisy)
         while True:
             push = self._allowed(i, +1, cum, push, base)
             dy = np.zeros(self.n)
