@@ -44,10 +44,15 @@ def test_mechanics_with_paper_fixed_K_is_beaten_by_measured_K():
     for log in (fixed, measured):
         assert np.all(np.isfinite(log.x)) and np.all(np.isfinite(log.tau))
     sf, sm = score_log(fixed), score_log(measured)
-    # the paper's K (0.4 N/mm) is ~80x too soft in common mode: the tensions leave their
-    # bounds; the controller does not deadlock (no held step) but recovers, again and again
-    assert sf.tension_violations > 100
+    # the paper's K (0.4 N/mm) is ~80x too soft in common mode: the probe measures the
+    # mismatch and the trust factor scales K up; what is left of the violations is
+    # recovered from at once (no held step, never more than 5 steps in a row outside)
+    assert 0 < sf.tension_violations < 0.05 * sf.steps
     assert sf.held_steps == 0 and sf.recovering_steps > 0
+    tt = fixed.tau_true[fixed.tracking][:, 1:]
+    out = np.any((tt < 0.3 - 1e-4) | (tt > 3.0 + 1e-4), axis=1).astype(int)
+    runs = np.diff(np.flatnonzero(np.diff(np.r_[0, out, 0])))[::2]
+    assert runs.max() <= 5
     assert sm.tension_violations == 0
     assert sm.converged and (not sf.converged or sm.deviation.mean < sf.deviation.mean)
 

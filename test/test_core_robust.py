@@ -138,11 +138,24 @@ def test_trust_factor_names_a_tension_mismatch_and_recovers_without_deadlock():
     codes = log.qp_code[log.tracking]
     assert not np.any([StepCode(int(c)).held for c in codes])
     assert np.any(codes == StepCode.RECOVERING)
-    c = ControllerCore(validate({'plant': 'mechanics'}))
     K = np.diag([90.0, 400.0, 400.0])
     J = np.array([[0.0, -14.0, 14.0], [1.0, -0.2, -0.2]])
+    y0 = validate().y0
+    # online: the plant answers 16 N/mm per tendon where K says 0.4
+    c = ControllerCore(validate({'plant': 'mechanics'}))
     tau = np.full(3, 1.65)
-    r = c.step(np.zeros(2), np.array([0.0, -1e-3]), tau, validate().y0, J, K)
-    # the plant answered 16 N/mm per tendon where K said 0.4
-    r = c.step(np.zeros(2), np.array([0.0, -1e-3]), tau + 16000.0 * r.dy, validate().y0, J, K)
+    for k in range(4):
+        r = c.step(np.zeros(2), np.array([0.0, -1e-3 if k % 2 else 1e-3]), tau, y0, J, K)
+        tau = tau + np.diag([15.0, 16000.0, 16000.0]) @ r.dy
     assert c.trust > 10 and 'tension mismatch' in r.reason
+    # one disturbance (a tension jump with nothing commanded to cause it) does not move it
+    d = ControllerCore(validate())
+    tau = np.full(3, 1.65)
+    for k in range(6):
+        r = d.step(np.zeros(2), np.array([1e-4, 0.0]), tau, y0, J, K)
+        tau = tau + K @ r.dy + (np.array([0.0, 0.5, 0.0]) if k == 3 else 0.0)
+    assert d.trust == pytest.approx(1.0)
+    # from the probe: a measured K far stiffer than the one used starts the factor there
+    e = ControllerCore(validate())
+    e.set_probe(0, None, np.diag([15.0, 16000.0, 16000.0]), K)
+    assert e.trust == pytest.approx(40.0)

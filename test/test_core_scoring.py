@@ -59,7 +59,8 @@ def test_a_run_without_truth_scores_the_measurement_and_says_so():
     assert 'measured (no ground truth)' in format_table({'square': s})
     # some rows with truth, some without: those score the truth, and it says 'mixed'
     part = log.x_true.copy()
-    part[: len(part) // 2] = np.nan
+    rows = np.flatnonzero(log.tracking)
+    part[rows[: len(rows) // 2]] = np.nan
     assert score_log(dataclasses.replace(log, x_true=part)).tip_source == 'mixed'
 
 

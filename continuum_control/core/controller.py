@@ -10,9 +10,11 @@ Robustness (docs/METHOD.md, "Robust control"):
   the measurement answers the actuators as they were ``d`` steps ago. The step predicts
   the present tip and tensions, ``x + J s`` and ``tau + K s`` with ``s`` the sum of the
   last ``d`` increments (not yet seen), and solves the QP from there.
-- **Noisy tensions.** The tension bounds are tightened by ``tension_margin`` times the
-  tension noise the probe measured (``QPBounds.margin``), so that the true tensions stay
-  inside when the measured ones sit on a bound.
+- **Noisy tensions, model error.** The tension bounds are tightened by
+  ``tension_margin`` times the uncertainty of a predicted tension: the tension noise the
+  probe measured and the model error seen online (the running mean square of the
+  tension prediction error beyond the noise), so that the true tensions stay inside
+  when the measured ones sit on a bound.
 - **Tension mismatch.** Each step compares the measured tension change with the one K
   predicted for the increment that caused it; when the tensions answer ``c > 1`` times
   more strongly than K says, the QP's tension rows use ``c K`` (a trust factor, raised at
@@ -52,7 +54,11 @@ def clip_step(dx_d: np.ndarray, s_max: float) -> np.ndarray:
 
 
 #: the tension trust factor rises at once toward a measured mismatch and relaxes slowly
-TRUST_UP, TRUST_DOWN, TRUST_MAX = 0.5, 0.02, 1000.0
+TRUST_UP, TRUST_DOWN, TRUST_MAX = 1.0, 0.02, 1000.0
+#: ratios of measured to predicted tension change whose median the factor follows
+TRUST_WINDOW = 3
+#: smoothing gain of the tension model-error variance (per step)
+MODEL_ERR_GAIN = 0.05
 #: a tension change is measurable above this many noise sigmas (of a difference)
 TRUST_Z = 4.0
 #: the status names the mismatch above this factor
@@ -77,14 +83,27 @@ class ControllerCore:
         self.dy_prev = np.zeros(self.n)
         self.delay = max(0, int(self.cfg['measurement_delay']))
         self.sigma_tau = np.zeros(self.n)
+        self.model_var = np.zeros(self.n)
         self.trust = 1.0
         self._sent: deque = deque(maxlen=self.delay + 1)
         self._prev_tau: np.ndarray | None = None
+        self._ratios: deque = deque(maxlen=TRUST_WINDOW)
         self.configure(self.cfg)
 
-    def set_probe(self, delay: int, sigma_tau: np.ndarray | None = None) -> None:
-        """Measurement delay [steps] and tension noise (n,) [N] (per-sample sigma)."""
+    def set_probe(self, delay: int, sigma_tau: np.ndarray | None = None,
+                  K_probe: np.ndarray | None = None, K_used: np.ndarray | None = None) -> None:
+        """Measurement delay [steps] and tension noise (n,) [N] (per-sample sigma).
+
+        ``K_probe`` (n, n) [N/m], the stiffness the probe measured, beside ``K_used``, the
+        one the QP will be given (the configured diag(stiffness) when K is not estimated):
+        a measured stiffness larger than the one used starts the trust factor at their
+        ratio (spectral norms), so the first tracking steps already respect it."""
         self.delay = max(0, int(delay))
+        if K_probe is not None and K_used is not None:
+            kp = float(np.linalg.norm(np.asarray(K_probe, float), 2))
+            ku = float(np.linalg.norm(np.asarray(K_used, float), 2))
+            if ku > 0 and np.isfinite(kp) and kp / ku > TRUST_REPORT:
+                self.trust = float(min(kp / ku, TRUST_MAX))
         old = list(self._sent)
         self._sent = deque(old[-(self.delay + 1):], maxlen=self.delay + 1)
         if sigma_tau is not None:
@@ -101,15 +120,22 @@ class ControllerCore:
             return np.zeros(self.n)
         return np.sum(list(self._sent)[-self.delay:], axis=0)
 
+    def tension_sigma(self) -> np.ndarray:
+        """Uncertainty of a predicted tension (n,) [N]: sensor noise and model error."""
+        return np.sqrt(self.sigma_tau ** 2 + self.model_var)
+
+    def _set_margin(self) -> None:
+        self.bounds = replace(self.bounds,
+                              margin=float(self.cfg['tension_margin']) * self.tension_sigma())
+
     def configure(self, cfg: Config) -> None:
         """Take new (validated) live parameters: bounds and weights."""
         self.cfg = cfg
         y0 = cfg.y0
-        margin = float(cfg['tension_margin']) * self.sigma_tau
         self.bounds = QPBounds(float(cfg['tau_min']), float(cfg['tau_max']),
                                cfg.arr('dy_min'), cfg.arr('dy_max'),
-                               y0 + cfg.arr('travel_min'), y0 + cfg.arr('travel_max'),
-                               margin)
+                               y0 + cfg.arr('travel_min'), y0 + cfg.arr('travel_max'))
+        self._set_margin()
         self.weights = QPWeights(float(cfg['lambda_x']), float(cfg['lambda_t']),
                                  float(cfg['lambda_y']), float(cfg['s_max']))
 
@@ -130,7 +156,12 @@ class ControllerCore:
         return None
 
     def _update_trust(self, tau: np.ndarray, K: np.ndarray) -> None:
-        """Compare the measured tension change with K times the increment that caused it."""
+        """Compare the measured tension change with K times the increment that caused it.
+
+        Only steps whose predicted change is itself above the noise count; the factor
+        follows the median of the last ``TRUST_WINDOW`` such ratios, so one disturbance
+        (a tension jump with nothing commanded) does not move it, a consistent mismatch
+        does."""
         prev, self._prev_tau = self._prev_tau, tau.copy()
         if prev is None or len(self._sent) < self.delay + 1:
             return
@@ -138,12 +169,21 @@ class ControllerCore:
         pred = K @ cause
         meas = tau - prev
         floor = TRUST_Z * np.sqrt(2.0) * float(np.max(self.sigma_tau)) + 1e-6
-        nm = float(np.linalg.norm(meas))
-        if nm <= floor:
+        # prediction error of the tensions (noise of a difference is 2 sigma^2): its
+        # excess over the noise is the model error the margin must also cover
+        err2 = (meas - pred * self.trust) ** 2 - 2.0 * self.sigma_tau ** 2
+        self.model_var = (1.0 - MODEL_ERR_GAIN) * self.model_var + MODEL_ERR_GAIN * np.maximum(
+            err2, 0.0)
+        self._set_margin()
+        npred = float(np.linalg.norm(pred))
+        if npred <= floor:
             return
-        ratio = nm / max(float(np.linalg.norm(pred)), floor)
-        beta = TRUST_UP if ratio > self.trust else TRUST_DOWN
-        self.trust = float(np.clip((1.0 - beta) * self.trust + beta * ratio, 1.0, TRUST_MAX))
+        self._ratios.append(float(np.linalg.norm(meas)) / npred)
+        if len(self._ratios) < 2:
+            return
+        target = float(np.median(self._ratios))
+        beta = TRUST_UP if target > self.trust else TRUST_DOWN
+        self.trust = float(np.clip((1.0 - beta) * self.trust + beta * target, 1.0, TRUST_MAX))
 
     def step(self, x: np.ndarray, x_d: np.ndarray, tau: np.ndarray, y: np.ndarray,
              J: np.ndarray, K: np.ndarray) -> StepResult:

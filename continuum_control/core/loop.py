@@ -166,7 +166,7 @@ def run_closed_loop(cfg: Config | Mapping | None = None, *, plant: Plant | None 
                 report = probe.report
                 model.set_probe(report.delay, report.sigma_tau, report.deadband)
                 model.initialise(J_init, K_init)
-                ctrl.set_probe(report.delay, report.sigma_tau)
+                ctrl.set_probe(report.delay, report.sigma_tau, report.K, model.K)
                 start = k + 1
             tracking = False
         else:

@@ -277,8 +277,13 @@ class ActuationQP:
             Av[:2 * n * n] = np.concatenate([Kv, Kv])
             Pv_s = np.concatenate([Pv, np.full(n, 2.0 * SLACK_WEIGHT)])
             q = np.concatenate([qu, np.full(n, SLACK_WEIGHT)])
-            l = np.concatenate([(t_lo - tau) / tm, np.full(n, -big), lo_dy / S, np.zeros(n)])
-            u = np.concatenate([np.full(n, big), (t_hi - tau) / tm, hi_dy / S, np.full(n, big)])
+            # aim as far inside as the tension is outside now: a step that delivers only
+            # part of what K predicts (a stiffness that changed) still ends inside
+            mid = 0.5 * (t_lo + t_hi)
+            r_lo = np.minimum(t_lo + np.maximum(t_lo - tau, 0.0), mid)
+            r_hi = np.maximum(t_hi - np.maximum(tau - t_hi, 0.0), mid)
+            l = np.concatenate([(r_lo - tau) / tm, np.full(n, -big), lo_dy / S, np.zeros(n)])
+            u = np.concatenate([np.full(n, big), (r_hi - tau) / tm, hi_dy / S, np.full(n, big)])
             try:
                 res = self._soft.solve(q, l, u, Pv_s, Av)
             except Exception as e:
