@@ -70,6 +70,12 @@ controller:
     probe_delta: [0.0005, 2.0e-05, 2.0e-05]
     probe_samples: 5
     probe_settle: 0
+    probe_noise_samples: 10
+    probe_max_delay: 10
+    probe_growth: 2.0
+    probe_delta_max: [0.004, 0.0004, 0.0004]
+    measurement_delay: -1
+    tension_margin: 3.0
     qp_eps: 1.0e-06
     qp_max_iter: 4000
     jacobian_max_age: 1.0
@@ -85,6 +91,7 @@ jacobian_estimator:
     estimate_stiffness: false
     jacobian_init: probe
     probe_delta: [0.0005, 2.0e-05, 2.0e-05]
+    measurement_delay: -1
     alpha_j: 0.15
     dj_max: 0.035
     noise_floor: 1.0e-05
