@@ -40,7 +40,7 @@ import yaml  # noqa: E402
 
 from continuum_control import bringup  # noqa: E402
 from continuum_control.core import params  # noqa: E402
-from continuum_control.core.loop import total_steps  # noqa: E402
+from continuum_control.core.loop import total_steps, tracking_steps  # noqa: E402
 from continuum_control.core.paths import path_for  # noqa: E402
 
 
@@ -62,7 +62,7 @@ def _start(name, pfile, logs, events: bool):
 def _graph_processes(cfg, out: Path, record: bool, events: bool = False):
     """Start the graph as the bringup does; returns (processes, observer, log dir)."""
     obs = bringup.Observer()
-    obs.reset(total_steps(cfg, path_for(cfg)))
+    obs.reset(total_steps(cfg, path_for(cfg)), tracking_steps(cfg, path_for(cfg)))
     name = (f'bench_{cfg["timing"]}_{int(cfg["rate"])}_{"rec" if record else "norec"}'
             f'{"_events" if events else ""}')
     others = [n for n in bringup.START_ORDER if n != 'plant' and (record or n != 'recorder')]

@@ -45,7 +45,7 @@ import yaml
 
 from continuum_control import topics as topic_table
 from continuum_control.core import params
-from continuum_control.core.loop import total_steps
+from continuum_control.core.loop import total_steps, tracking_steps
 from continuum_control.core.params import Config, ConfigError
 from continuum_control.core.paths import SHAPES, path_for
 from continuum_control.core.status import StepCode
@@ -324,9 +324,14 @@ class Observer:
         self.sub = protocol.subscription(self.node, 'controller/status', self._on_status)
         self.reset(0)
 
-    def reset(self, total: int) -> None:
-        """Forget the previous run; ``total`` = steps the controller will answer."""
+    def reset(self, total: int, n_track: int | None = None) -> None:
+        """Forget the previous run; ``total`` = steps the controller will answer (the
+        nominal count); ``n_track``: tracking steps, with which ``total`` becomes
+        ``track_start + n_track`` once the controller announces ``track_start`` (the
+        probe's length depends on what it measures)."""
         self.total = total
+        self.n_track = n_track
+        self.track_start: int | None = None
         self.step = -1
         self.done = False
         self.failed: str | None = None
@@ -348,6 +353,10 @@ class Observer:
         if st.phase in ('probe', 'track'):
             self.step = max(self.step, st.step)
         self.late_cycles = st.late_cycles
+        if st.track_start is not None:
+            self.track_start = st.track_start
+            if self.n_track is not None:
+                self.total = st.track_start + self.n_track
         self.codes[st.code.name] = self.codes.get(st.code.name, 0) + 1
         if st.phase == 'done' or st.code == StepCode.DONE:
             self.done = True
@@ -463,7 +472,7 @@ def run_one(cfg: Config, observer: Observer, out: Path, run_name: str, *, record
             progress: Progress, env: Mapping[str, str]) -> RunResult:
     """Start the graph for one configuration, wait for the end, stop it, score the bag."""
     path = cfg['path']
-    total = total_steps(cfg, path_for(cfg))
+    total = total_steps(cfg, path_for(cfg))   # nominal: the probe announces its end
     params_file = out / f'{run_name}.params.yaml'
     log_dir = out / f'{run_name}.logs'
     out.mkdir(parents=True, exist_ok=True)
@@ -474,7 +483,7 @@ def run_one(cfg: Config, observer: Observer, out: Path, run_name: str, *, record
         yaml.safe_dump(params_document(cfg, out, run_name, others), f, sort_keys=False)
     bag = out / run_name if record else None
     procs: dict[str, NodeProcess] = {}
-    observer.reset(total)
+    observer.reset(total, tracking_steps(cfg, path_for(cfg)))
     t0 = time.monotonic()
     limit = timeout if timeout is not None else auto_timeout(cfg, total)
     ok, reason = False, ''
@@ -491,6 +500,7 @@ def run_one(cfg: Config, observer: Observer, out: Path, run_name: str, *, record
         while True:
             observer.spin(0.1)
             now = time.monotonic()
+            total = observer.total
             progress.show(f'[{path}] step {max(observer.step + 1, 0)}/{total} '
                           f'({100.0 * max(observer.step + 1, 0) / max(total, 1):.0f} %), '
                           f'{observer.rate:.0f} steps/s')
@@ -513,13 +523,14 @@ def run_one(cfg: Config, observer: Observer, out: Path, run_name: str, *, record
             if now - t0 > limit:
                 reason = f'time limit {limit:.0f} s reached at step {observer.step}'
                 break
+        total = observer.total
         progress.show(f'[{path}] step {max(observer.step + 1, 0)}/{total}, '
                       f'{observer.rate:.0f} steps/s: {reason.splitlines()[0]}', True)
         progress.end()
     finally:
         progress.end()
         stop_all(procs)
-    res = RunResult(run_name, path, bag, ok, reason, observer.step + 1, total,
+    res = RunResult(run_name, path, bag, ok, reason, observer.step + 1, observer.total,
                     time.monotonic() - t0)
     if record:
         _score(res)

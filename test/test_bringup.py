@@ -93,7 +93,7 @@ def test_bringup_runs_the_graph_as_processes_and_scores_the_bag(tmp_path):
     assert int(run.log.tracking.sum()) == 150
     s = run.score
     assert s.steps == 150 and s.converged and s.tension_violations == 0
-    assert s.status_counts.get('SOLVED') == 150
+    assert s.status_counts.get('SOLVED', 0) + s.status_counts.get('RECOVERING', 0) == 150
     # the printed table is that score
     assert 'scores (read back from the bags)' in out and 'converged at step' in out
     assert f'{s.convergence_step}' in out

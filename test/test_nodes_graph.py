@@ -34,6 +34,10 @@ def test_lockstep_graph_equals_in_process_loop(ros_context, values):
     cfg = params.validate(values)
     log = run_closed_loop(cfg)
     mon = _run_graph(cfg, ros_context)
+    _assert_same_run(log, mon)
+
+
+def _assert_same_run(log, mon):
     N = len(log)
     x, dy = mon.series(N)
     assert not np.isnan(x).any() and not np.isnan(dy).any()
@@ -50,6 +54,39 @@ def test_lockstep_graph_equals_in_process_loop(ros_context, values):
     # the tracking is real (not two identical failures): the tip got onto the path
     err = np.linalg.norm(log.x[-50:] - log.x_d[-50:], axis=1)
     assert err.max() < 2e-3
+    # every status once the start is known says where tracking started
+    start = log.probe_steps
+    assert all(mon.status[k].track_start == start for k in range(max(start - 1, 0), N + 1))
+    assert sorted(mon.refs) == list(range(start, N + 1))
+
+
+@pytest.mark.parametrize('values', [
+    dict(path='square', max_steps=250, delay_steps=2),
+    dict(path='circle', max_steps=250, plant='mechanics', estimate_stiffness=True,
+         backlash=1e-4),
+], ids=['delay-2', 'backlash'])
+def test_lockstep_graph_with_delay_or_dead_band_equals_in_process_loop(ros_context, values):
+    """The probe's length depends on what it measures (the delay, the dead band): the
+    graph learns the tracking start from the controller's status and still computes what
+    the loop computes."""
+    cfg = params.validate(values)
+    log = run_closed_loop(cfg)
+    assert log.probe_steps > probe_step_count(cfg)       # longer than the nominal probe
+    mon = _run_graph(cfg, ros_context)
+    _assert_same_run(log, mon)
+    # the probe-complete status carries J0 / K0 and the probe report, exactly
+    with_j0 = [k for k, st in mon.status.items() if st.J0 is not None]
+    assert with_j0 == [log.probe_steps - 1]
+    st = mon.status[with_j0[0]]
+    assert st.delay == log.meta['delay'] == int(cfg['delay_steps'])
+    for key in ('sigma_x', 'sigma_tau', 'deadband'):
+        assert np.array_equal(getattr(st, key), log.meta[key]), key
+    assert np.array_equal(st.J0, log.meta['J0'])
+    if cfg['backlash'] > 0:
+        assert np.all(st.deadband[1:] > 0.5 * cfg['backlash'])
+    # the estimator echoes the start and the delay it pairs across
+    est = mon.est[len(log) - 1]
+    assert est.track_start == log.probe_steps and est.delay == log.meta['delay']
 
 
 def test_lockstep_protocol_on_every_topic(ros_context):
@@ -97,6 +134,14 @@ def test_lockstep_protocol_on_every_topic(ros_context):
     assert {est[k].code for k in range(P + 1, N)} <= {EstimatorCode.UPDATED,
                                                        EstimatorCode.SKIPPED}
     assert est[N - 1].revision > 0
+    # the tracking start and the probe report are on the wire
+    assert all(mon.status[k].track_start is None for k in range(P - 1))
+    assert all(mon.status[k].track_start == P for k in range(P - 1, N + 1))
+    st = mon.status[P - 1]
+    assert st.delay == 0 and st.sigma_x.shape == (2,) and st.sigma_tau.shape == (3,)
+    assert np.array_equal(st.deadband, np.zeros(3))
+    assert mon.status[P].delay is None
+    assert est[P].track_start == P and est[0].track_start is None
 
 
 def test_realtime_graph_runs_and_counts_late_cycles(ros_context):
@@ -122,3 +167,32 @@ def test_realtime_graph_runs_and_counts_late_cycles(ros_context):
     start_err = np.linalg.norm(mon.tips[0] - path_for(cfg).points[0])
     assert np.linalg.norm(mon.tips[last] - mon.refs.get(last, path_for(cfg).points[-1])) < \
         0.5 * start_err
+
+
+def test_realtime_graph_with_a_delay_probes_it_and_tracks(ros_context):
+    """Realtime, measurements one step late: the probe measures the delay (at least 1: a
+    late answer adds to it), announces the start, and the loop tracks the path to the end."""
+    cfg = params.validate(dict(path='circle', timing='realtime', rate=100.0, max_steps=200,
+                               delay_steps=1))
+    with InProcessGraph(cfg, ros_context) as g:
+        assert g.run(60), f'graph did not finish: last step {g.monitor.last_step}'
+        mon = g.monitor
+    assert not mon.failed
+    with_j0 = [st for st in mon.status.values() if st.J0 is not None]
+    assert len(with_j0) == 1
+    st0 = with_j0[0]
+    start = st0.step + 1
+    assert st0.delay >= 1 and st0.track_start == start
+    done = [st for st in mon.status.values() if st.phase == 'done']
+    assert done and done[0].track_start == start
+    assert done[0].step >= start + 200 - 1
+    # references only from the announced start
+    assert min(mon.refs) >= start
+    tracked = [st for st in mon.status.values() if st.phase == 'track']
+    assert len(tracked) >= 0.8 * 200
+    # it tracks: over the last 50 tracking steps the tip stays near its reference (a
+    # loaded machine may skip a few ticks, so most steps, not all)
+    ks = sorted(k for k in mon.refs if k in mon.tips and start + 150 <= k < start + 200)
+    assert len(ks) >= 30
+    err = np.array([np.linalg.norm(mon.tips[k] - mon.refs[k]) for k in ks])
+    assert np.median(err) < 1.5e-3 and np.mean(err < 2.5e-3) >= 0.8

@@ -147,7 +147,7 @@ def test_controller_holds_on_each_bad_input_and_recovers(ros_context, capfd):
 
     def send_step(k, tip=None, joints=None, ref=None, est=None):
         stamp = stamp_from_step(k, RATE)
-        h.send('reference', ref or protocol.point_msg(stamp, reference_at(path, cfg, k)))
+        h.send('reference', ref or protocol.point_msg(stamp, reference_at(path, 0, k)))
         h.send('jacobian_estimator/status', est or _est_status(k, J, K))
         h.send('joint_states', joints or protocol.joint_state_msg(stamp, y, [0.0] * 3, tau))
         h.send('tip', tip or protocol.point_msg(stamp, x))
@@ -244,7 +244,7 @@ def test_restarted_controller_takes_the_latched_jacobian(ros_context):
         assert spin_until(ex, lambda: all(p.get_subscription_count() >= 1 for n, p in
                                           h.pubs.items() if n in ('tip', 'reference')), 10.0)
         stamp = stamp_from_step(k, RATE)
-        h.send('reference', protocol.point_msg(stamp, reference_at(path_for(cfg), cfg, k)))
+        h.send('reference', protocol.point_msg(stamp, reference_at(path_for(cfg), P, k)))
         _measurement(h, k, [0.0, 0.0], cfg.y0, cfg.arr('tau0'))
         status = h.got['controller/status']
         assert spin_until(ex, lambda: any(st.step == k for st in status), 5.0)
@@ -257,20 +257,32 @@ def test_restarted_controller_takes_the_latched_jacobian(ros_context):
 
 
 def test_trajectory_drops_bad_tips_and_answers_good_ones(ros_context):
+    """It answers nothing until the controller announces the tracking start, then the
+    buffered tips from that start on (not the probe's, not the bad one), then each tip."""
     cfg = params.validate(dict(path='pentagon'))
-    traj, h, ex = _rig(ros_context, params.TRAJECTORY, cfg, ('reference',), ('tip',))
-    P = probe_step_count(cfg)
+    traj, h, ex = _rig(ros_context, params.TRAJECTORY, cfg, ('reference',),
+                       ('tip', 'controller/status'))
+    P = 37   # announced, whatever the nominal probe length
     refs = h.got['reference']
     try:
         h.send('tip', protocol.point_msg(stamp_from_step(P + 3, RATE), [math.nan, 0.0]))
         h.send('tip', protocol.point_msg(stamp_from_step(2, RATE), [0.0, 0.0]))   # probing
         h.send('tip', protocol.point_msg(stamp_from_step(P + 4, RATE), [0.0, 0.0]))
+        assert spin_until(ex, lambda: traj.guard.counts == {'tip': 1} and len(traj.pending)
+                          == 2, 5.0)
+        assert not spin_until(ex, lambda: len(refs) >= 1, 0.3)    # start not known yet
+        st = protocol.ControllerStatus(P - 1, StepCode.PROBING, 'probe done', 'probe',
+                                       np.zeros(3), track_start=P)
+        h.send('controller/status', st.to_msg(stamp_from_step(P - 1, RATE)))
         assert spin_until(ex, lambda: len(refs) >= 1, 5.0)
         assert traj.guard.counts == {'tip': 1}
         assert refs[0][0] == stamp_from_step(P + 4, RATE).nanosec + 10**9 * stamp_from_step(
             P + 4, RATE).sec
-        assert np.array_equal(refs[0][1], reference_at(path_for(cfg), cfg, P + 4))
-        assert len(refs) == 1
+        assert np.array_equal(refs[0][1], reference_at(path_for(cfg), P, P + 4))
+        assert len(refs) == 1 and traj.track_start == P
+        h.send('tip', protocol.point_msg(stamp_from_step(P + 5, RATE), [0.0, 0.0]))
+        assert spin_until(ex, lambda: len(refs) >= 2, 5.0)
+        assert np.array_equal(refs[1][1], path_for(cfg).points[5])
     finally:
         _close(ex, traj, h)
 
@@ -344,7 +356,7 @@ def test_estimator_gone_then_restarted_rejoins(ros_context):
         old = [s for s in mon.status.values() if s.step > k_gone + 1]
         assert old and all(int(s.values['jacobian_age_steps']) >= 1 for s in old)
         assert any(float(s.values['jacobian_age_s']) > 0.3 for s in old)
-        assert all(s.code == StepCode.SOLVED for s in old)
+        assert all(s.code in (StepCode.SOLVED, StepCode.RECOVERING) for s in old)
         # and it stops waiting for the estimator: steps go on at graph speed, not one per
         # measurement_timeout
         k_now = mon.last_step
@@ -382,7 +394,9 @@ def test_controller_restarted_mid_run_carries_on(ros_context):
     assert max(mon.cmds) == N - 1
     assert mon.status[N].code == StepCode.DONE
     resumed = [s for s in mon.status_log if s.step > k_stop]
-    assert resumed and all(s.code == StepCode.SOLVED for s in resumed if s.step < N)
+    assert resumed and all(s.code in (StepCode.SOLVED, StepCode.RECOVERING)
+                           for s in resumed if s.step < N)
+    assert all(s.track_start == P for s in resumed)     # learned from the estimator
     # up to the restart the run is the in-process loop exactly; after it, close to it
     x, _ = mon.series(N)
     assert np.max(np.abs(x[:k_stop] - log.x[:k_stop])) <= 1e-9

@@ -407,11 +407,16 @@ def run_from_bag(bag: bagio.Bag, name: str | None = None) -> Run:
         by_code = np.where(np.isin(qp_code, [StepCode.PROBING, StepCode.PROBE_FAILED]), PROBE,
                            np.where(qp_code == StepCode.DONE, DONE,
                                     np.where(has_ref, TRACK, HOLD)))
-        if ctrl is None:  # no codes at all: the probe is the first probe_step_count steps
+        if ctrl is None:  # no statuses at all: the probe is the nominal probe_step_count
             by_code = np.where(k < probe_step_count(cfg), PROBE,
                                np.where(has_ref, TRACK, HOLD))
         phase[unset] = by_code[unset]
     tracking = phase == TRACK
+    # the first tracking step, as the controller announced it (older bags: not there)
+    track_start = None
+    ts = None if ctrl is None else ctrl.value_float('track_start')
+    if ts is not None and np.isfinite(ts).any():
+        track_start = int(np.nanmax(ts))
 
     # --- the reference path
     recorded = _recorded_path(bag)
@@ -466,7 +471,8 @@ def run_from_bag(bag: bagio.Bag, name: str | None = None) -> Run:
                  x_d=x_d, y=y, tau=tau, t_bb=t_bb, dy=dy, dx_cmd=dx_cmd, qp_code=qp_code,
                  qp_time=qp_time, step_time=step_time, tau_pred=tau_pred, J=J, K=K,
                  est_code=est_code, backbone=backbone, tau_true=tau_true,
-                 probe_steps=int(np.sum(phase == PROBE)), reason=reason, wall_time=wall,
+                 probe_steps=(int(np.sum(phase == PROBE)) if track_start is None
+                              else track_start), reason=reason, wall_time=wall,
                  meta={'source': str(bag.path), 'run': meta, 'notes': notes,
                        'step_rate_hz': step_rate})
     score = score_log(log, step_rate)

@@ -4,15 +4,21 @@ For every measurement k (``tip`` + ``joint_states``, stamp t_k) it publishes one
 ``controller/status`` (stamp t_k; keys in ``nodes/protocol.py``) and, unless it stops
 commanding, one ``command`` (increment dy [m], stamp t_k), status first.
 
-- Probe (k < P = ``probe_step_count``): ``Probe.command(x, tau)``; the status of the step
-  the probe completes carries J0 and K0; a failed probe (a tension out of bounds) returns
-  home, says why (PROBE_FAILED) and stops commanding.
+- Probe (``jacobian_init = probe``, from measurement 0 until the probe says it is done):
+  ``Probe.command(x, tau)``, every move recorded in the core (``ControllerCore.record``).
+  The probe's length depends on what it measures (noise, delay, dead band), so the first
+  tracking step is announced, not computed: the status of the step k the probe completes
+  carries J0, K0 and the probe report (``delay``, ``sigma_x``, ``sigma_tau``,
+  ``deadband``), the core takes ``set_probe(delay, sigma_tau)``, and ``track_start`` =
+  k + 1 is on that status and every later one. ``jacobian_init = surrogate``:
+  ``track_start`` = 0. A failed probe (a tension out of bounds) returns home, says why
+  (PROBE_FAILED) and stops commanding.
 - Tracking (lockstep): waits for ``reference`` k and ``jacobian_estimator/status`` k, then
   ``ControllerCore.step(x, x_d, tau, y, J, K)`` with J (and, with ``estimate_stiffness``,
   K; otherwise diag(stiffness)) parsed exactly from that status. Realtime: uses the latest
   J it has and does not wait for the estimator.
-- Past the last tracking step (``core.loop.total_steps``): one status DONE (phase done),
-  no command.
+- Past the last tracking step (``track_start + core.loop.tracking_steps``): one status
+  DONE (phase done), no command.
 
 Safety:
 
@@ -30,11 +36,18 @@ Safety:
   so);
 - a measurement received twice re-sends the cached answer (status, command).
 
-Restarted mid-run (first measurement k > 0): k >= P: takes J/K from the estimator status
+Restarted mid-run (first measurement k > 0, ``jacobian_init = probe``): it cannot see its
+own earlier statuses, so it takes ``track_start`` (and the delay) from the estimator's
+status, which echoes them. A reference for step k also says that k is a tracking step
+(the trajectory publishes none during the probe); with a reference but no estimator status
+the end of the run is taken from the nominal probe length (``probe_step_count``) until an
+estimator status gives ``track_start``. Tracking: it takes J/K from the estimator status
 (or the latched ``jacobian``/``stiffness`` topics), restores the previous increment from
-``joint_states`` velocity and carries on tracking (OSQP starts cold, so the answers are
-close to, not bit-identical with, an uninterrupted run). 0 < k < P: the probe cannot
-resume; it reports PROBE_FAILED and stops commanding. A measurement stamped 0 after a
+``joint_states`` velocity and carries on (OSQP starts cold and the increments in flight
+are not known, so the answers are close to, not bit-identical with, an uninterrupted
+run). Neither (an estimator status without ``track_start``, or nothing within
+``measurement_timeout``): it joined during the probe, which cannot resume; it reports
+PROBE_FAILED and stops commanding. A measurement stamped 0 after a
 later one (a restarted plant) starts a new run.
 
 ``late_cycles`` counts cycles in which the plant did not apply this controller's answer to
@@ -49,7 +62,7 @@ import numpy as np
 
 from continuum_control.core import params
 from continuum_control.core.controller import ControllerCore, StepResult
-from continuum_control.core.loop import reference_at, total_steps
+from continuum_control.core.loop import reference_at, tracking_steps
 from continuum_control.core.paths import path_for
 from continuum_control.core.probe import Probe, probe_step_count, surrogate_jacobian
 from continuum_control.core.status import StepCode
@@ -82,8 +95,7 @@ class ControllerNode(Node):
         self.estimate_stiffness = bool(self.cfg['estimate_stiffness'])
         self.K_fixed = np.diag(self.cfg.arr('stiffness'))
         self.path = path_for(self.cfg)
-        self.P = probe_step_count(self.cfg)
-        self.N = total_steps(self.cfg, self.path)
+        self.n_track = tracking_steps(self.cfg, self.path)
         self.pub_status = protocol.publisher(self, 'controller/status')
         self.pub_cmd = protocol.publisher(self, 'command')
         self._reset_run()
@@ -101,8 +113,9 @@ class ControllerNode(Node):
         self.timer = self.create_timer(min(0.05, self.timeout / 10.0), self._on_timer,
                                        clock=self.steady)
         self.get_logger().info(
-            f'controller {self.cfg["timing"]} at {self.rate:g} Hz: {self.P} probe steps, '
-            f'{self.N - self.P} tracking steps on the {self.path.shape}')
+            f'controller {self.cfg["timing"]} at {self.rate:g} Hz: '
+            f'{"probe" if self.cfg["jacobian_init"] == "probe" else "surrogate Jacobian"}, '
+            f'then {self.n_track} tracking steps on the {self.path.shape}')
 
     # ------------------------------------------------------------------ state
     def _reset_run(self) -> None:
@@ -130,9 +143,24 @@ class ControllerNode(Node):
         self.last_meas_time = time.monotonic()
         self.late_cycles = 0
         self.answered = 0
+        # first tracking step: 0 with the surrogate, announced by the probe otherwise
+        self.track_start: int | None = None
+        self.joined_tracking = False   # joined mid-run on a reference, track_start unknown
+        self.est_track_start: int | None = None   # echoed by the estimator (for a restart)
+        self.est_delay: int | None = None
         if self.cfg['jacobian_init'] == 'surrogate':
+            self.track_start = 0
             J0, K0 = surrogate_jacobian(self.cfg)
             self._take_J(J0, K0, 0)
+
+    @property
+    def N(self) -> int | None:
+        """Steps of the whole run (probe + tracking); None while not known."""
+        if self.track_start is not None:
+            return self.track_start + self.n_track
+        if self.joined_tracking:
+            return probe_step_count(self.cfg) + self.n_track
+        return None
 
     def _on_params(self, cfg) -> None:
         self.core.configure(cfg)
@@ -236,6 +264,10 @@ class ControllerNode(Node):
         if not self.est_alive:
             self.est_alive = True
             self.get_logger().info(f'estimator status is back (step {k})')
+        if st.track_start is not None:
+            self.est_track_start = st.track_start
+            if st.delay is not None:
+                self.est_delay = st.delay
         if self.latched_subs:
             for s in self.latched_subs:
                 self.destroy_subscription(s)
@@ -297,7 +329,7 @@ class ControllerNode(Node):
         first = not self.started
         if first:
             self.started = True
-            if k == 0 and self.P > 0:
+            if k == 0 and self.cfg['jacobian_init'] == 'probe':
                 self.probe = Probe(self.cfg)
         if meas_bad:
             self._hold_bad(k, meas_bad, self._phase_now(k))
@@ -308,9 +340,13 @@ class ControllerNode(Node):
             self._count_late(k, jm)
         if first and k > 0:
             self.core.dy_prev = jm.velocity / self.rate  # the increment applied last
-        if k >= self.N:
+        if self.track_start is None and self.probe is None and not self.finished:
+            if not self._learn_track_start(k, timed_out):
+                return
+        N = self.N
+        if N is not None and k >= N:
             self._answer(k, protocol.ControllerStatus(
-                k, StepCode.DONE, f'path complete after {self.N - self.P} tracking steps',
+                k, StepCode.DONE, f'path complete after {self.n_track} tracking steps',
                 protocol.PHASE_DONE, np.zeros(self.n), late_cycles=self.late_cycles),
                 None, cache=False)
             self.finished = True
@@ -324,16 +360,42 @@ class ControllerNode(Node):
         if self.probe is not None and not self.probe.done:
             self._probe_step(k, x, jm)
             return
-        if k < self.P:
+        self._track_step(k, x, jm, bad, timed_out)
+
+    def _learn_track_start(self, k: int, timed_out: bool) -> bool:
+        """Joined mid-run without its probe: find out whether step k is a tracking step.
+        True: go on (``track_start`` or ``joined_tracking`` set, or the step answered
+        PROBE_FAILED); False: wait for more input."""
+        if self.est_track_start is not None:
+            self.track_start = self.est_track_start
+            self.joined_tracking = False
+            delay = self.est_delay if self.est_delay is not None else max(
+                0, int(self.cfg['measurement_delay']))
+            self.core.set_probe(delay)
+            self.get_logger().info(
+                f'joined mid-run at step {k}: tracking started at step {self.track_start} '
+                f'(from the estimator), delay {delay} steps')
+            return True
+        if k in self.refs:
+            if not self.joined_tracking:
+                self.joined_tracking = True
+                self.get_logger().warning(
+                    f'joined mid-run at step {k}: a reference says it is a tracking step; '
+                    'the first tracking step is not known yet (no estimator status): the end '
+                    'of the run is the nominal one until the estimator says')
+            return True
+        if k in self.ests or timed_out:
             self._fail(k, f'controller started at step {k}, during the probe: the probe '
                           'cannot resume; restart the run')
-            return
-        self._track_step(k, x, jm, bad, timed_out)
+            return True
+        return False
 
     def _phase_now(self, k: int) -> str:
         if self.probe is not None and not self.probe.done:
             return protocol.PHASE_PROBE
-        return protocol.PHASE_PROBE if k < self.P else protocol.PHASE_TRACK
+        if self.track_start is None:
+            return protocol.PHASE_TRACK if self.joined_tracking else protocol.PHASE_PROBE
+        return protocol.PHASE_PROBE if k < self.track_start else protocol.PHASE_TRACK
 
     def _count_late(self, k: int, jm: protocol.JointMeasurement) -> None:
         """One more late cycle when the plant reports applying something other than our
@@ -348,6 +410,7 @@ class ControllerNode(Node):
         t0 = time.perf_counter()
         probe = self.probe
         dy = probe.command(x, jm.tau)
+        self.core.record(dy)
         wall = time.perf_counter() - t0
         if probe.failed:
             self._fail(k, probe.reason, dy)
@@ -355,9 +418,17 @@ class ControllerNode(Node):
         st = protocol.ControllerStatus(k, StepCode.PROBING, probe.reason, protocol.PHASE_PROBE,
                                        dy, wall_time=wall, late_cycles=self.late_cycles)
         if probe.done:
+            rep = probe.report
             st.J0, st.K0 = probe.J, probe.K
+            st.delay, st.sigma_x, st.sigma_tau, st.deadband = (
+                rep.delay, rep.sigma_x, rep.sigma_tau, rep.deadband)
+            self.core.set_probe(rep.delay, rep.sigma_tau)
+            self.track_start = k + 1
             self._take_J(probe.J, probe.K, k)
-            self.get_logger().info(f'probe complete at step {k}: J0 = {probe.J.tolist()}')
+            self.get_logger().info(
+                f'probe complete at step {k} ({probe.steps_taken} steps, delay {rep.delay}, '
+                f'dead band {rep.deadband.tolist()}): tracking from step {self.track_start}; '
+                f'J0 = {probe.J.tolist()}')
         self._answer(k, st, dy)
 
     def _fail(self, k: int, reason: str, dy: np.ndarray | None = None) -> None:
@@ -376,6 +447,8 @@ class ControllerNode(Node):
         why = '; '.join(f'{t}: {r}' for t, r in bad.items())
         if phase == protocol.PHASE_TRACK:
             self.core.hold(StepCode.HELD_BAD_INPUT, why)
+        else:
+            self.core.record(np.zeros(self.n))
         st = protocol.ControllerStatus(
             k, StepCode.HELD_BAD_INPUT, f'bad input dropped, holding: {why}', phase,
             np.zeros(self.n), J=self.J, K=self._K(), late_cycles=self.late_cycles,
@@ -420,7 +493,8 @@ class ControllerNode(Node):
         if x_d is None:
             if not timed_out:
                 return
-            ref_expected = reference_at(self.path, self.cfg, k)
+            ref_expected = (reference_at(self.path, self.track_start, k)
+                            if self.track_start is not None else self.path.points[0])
             self.core.hold(StepCode.HELD_STALE, 'no reference')
             st = protocol.ControllerStatus(
                 k, StepCode.HELD_STALE,
@@ -458,6 +532,8 @@ class ControllerNode(Node):
                 cache: bool = True) -> None:
         """Publish status (then command) for step k; forget the inputs up to k."""
         stamp = stamp_from_step(k, self.rate)
+        if st.track_start is None:
+            st.track_start = self.track_start
         status = st.to_msg(stamp)
         self.pub_status.publish(status)
         cmd = None
@@ -494,7 +570,8 @@ class ControllerNode(Node):
             self.get_logger().warning(reason)
             st = protocol.ControllerStatus(k, StepCode.HELD_STALE, reason, protocol.PHASE_HOLD,
                                            np.zeros(self.n), J=self.J, K=self._K(),
-                                           late_cycles=self.late_cycles, **self._age(k))
+                                           late_cycles=self.late_cycles,
+                                           track_start=self.track_start, **self._age(k))
             self.pub_status.publish(st.to_msg(stamp_from_step(k, self.rate)))
 
 

@@ -4,7 +4,13 @@ Initial J (and K):
 
 - ``jacobian_init = surrogate``: at start, ``core.probe.surrogate_jacobian(cfg)``;
 - ``jacobian_init = probe``: the ``J0``/``K0`` carried by the controller's status of the
-  step the probe completed.
+  step the probe completed, with the probe report: ``model.set_probe(delay, sigma_tau,
+  deadband)`` first, then ``model.initialise(J0, K0)``. With the surrogate the delay is
+  ``max(0, measurement_delay)``.
+
+``track_start`` (the first tracking step, from the controller's statuses; 0 with the
+surrogate) and the delay in use are echoed on every status once known, so that a
+restarted controller can learn them.
 
 ``timing = lockstep``: for measurement k (``tip`` and ``joint_states`` with stamp t_k) it
 needs, when k > 0, measurement k-1, ``command`` k-1 and ``controller/status`` k-1. Each is
@@ -82,9 +88,12 @@ class EstimatorNode(Node):
         self.processed = 0
         self._sent_J: np.ndarray | None = None
         self._sent_K: np.ndarray | None = None
+        self.track_start: int | None = None
         if self.cfg['jacobian_init'] == 'surrogate':
             J0, K0 = surrogate_jacobian(self.cfg)
+            self.model.set_probe(max(0, int(self.cfg['measurement_delay'])))
             self.model.initialise(J0, K0)
+            self.track_start = 0
             self.init_note = 'initial Jacobian from the surrogate map'
 
     def _on_params(self, cfg) -> None:
@@ -138,6 +147,8 @@ class EstimatorNode(Node):
         if k is None:
             return
         self.latest_phase = st.phase
+        if st.track_start is not None:
+            self.track_start = st.track_start
         if self.realtime:
             note = self._init_from_status(st)
             if note:
@@ -177,6 +188,9 @@ class EstimatorNode(Node):
         (no model yet, or nothing processed yet), from the J and K the controller used.
         Returns a note, or None."""
         if st.J0 is not None:
+            delay = st.delay if st.delay is not None else max(
+                0, int(self.cfg['measurement_delay']))
+            self.model.set_probe(delay, st.sigma_tau, st.deadband)
             self.model.initialise(st.J0, st.K0)
             return f'initial Jacobian from the probe (controller status step {st.step})'
         joining = not self.model.ready or self.last_k < 0
@@ -235,8 +249,10 @@ class EstimatorNode(Node):
         stamp = stamp_from_step(k, self.rate)
         J = self.model.J
         K = self.model.K
-        msg = protocol.estimator_status_msg(stamp, k, code, reason, self.model.revision, J, K,
-                                            norm_v, self.m, self.n)
+        msg = protocol.estimator_status_msg(
+            stamp, k, code, reason, self.model.revision, J, K, norm_v, self.m, self.n,
+            track_start=self.track_start,
+            delay=self.model.delay if self.track_start is not None else None)
         self.pub_status.publish(msg)
         if J is not None:  # latched: only when they changed (late joiners get the latest)
             if self._sent_J is None or not np.array_equal(J, self._sent_J):

@@ -21,12 +21,16 @@ Keys of ``controller/status`` (the analysis reads them; do not rename):
 ``code`` (StepCode int), ``reason``, ``phase`` (probe | track | done | hold),
 ``solve_time`` [s] (OSQP), ``wall_time`` [s] (the whole controller step), ``iterations``,
 ``dy`` (n) [m], ``dx_cmd`` (m) [m], ``tau_pred`` (n) [N], ``J`` (m x n) [m/m] and ``K``
-(n x n) [N/m] used, ``J0``/``K0`` (only on the step the probe completes),
+(n x n) [N/m] used, ``J0``/``K0`` (only on the step the probe completes, with the probe
+report: ``delay`` [steps], ``sigma_x`` (m) [m], ``sigma_tau`` (n) [N], ``deadband`` (n)
+[m]), ``track_start`` (the first tracking step; on every status once known),
 ``jacobian_age_steps`` (-1: no Jacobian), ``jacobian_age_s`` [s] (wall time since that J
 arrived), ``late_cycles``, ``step``.
 
 Keys of ``jacobian_estimator/status``: ``code`` (EstimatorCode int), ``reason``,
-``revision``, ``J``, ``K``, ``norm_v`` (||W dy||), ``step``.
+``revision``, ``J``, ``K``, ``norm_v`` (||W dy||), ``step``, ``track_start`` and ``delay``
+[steps] (once known, learned from the controller's status; a restarted controller takes
+them from here).
 
 Parsers accept rclpy messages and anything shaped like them (rosbags' deserialised
 messages), so the analysis can use them too.
@@ -422,8 +426,11 @@ class ControllerStatus:
     """What the controller did with measurement ``step`` (the ``controller/status`` keys).
 
     Arrays: dy (n,) [m], dx_cmd (m,) [m], tau_pred (n,) [N], J (m, n) [m/m], K (n, n)
-    [N/m]; J0/K0 only on the step the probe completes. Times in [s]. ``jacobian_age_steps``
-    -1 means no Jacobian in use; ``jacobian_stale`` raises the level to WARN.
+    [N/m]; J0/K0 only on the step the probe completes, with the probe report ``delay``
+    [steps], ``sigma_x`` (m,) [m], ``sigma_tau`` (n,) [N], ``deadband`` (n,) [m].
+    ``track_start``: the first tracking step (None: not known yet). Times in [s].
+    ``jacobian_age_steps`` -1 means no Jacobian in use; ``jacobian_stale`` raises the level
+    to WARN.
     """
 
     step: int
@@ -437,6 +444,11 @@ class ControllerStatus:
     K: np.ndarray | None = None
     J0: np.ndarray | None = None
     K0: np.ndarray | None = None
+    delay: int | None = None
+    sigma_x: np.ndarray | None = None
+    sigma_tau: np.ndarray | None = None
+    deadband: np.ndarray | None = None
+    track_start: int | None = None
     solve_time: float = float('nan')
     wall_time: float = float('nan')
     iterations: int = 0
@@ -462,6 +474,16 @@ class ControllerStatus:
         if self.J0 is not None:
             out['J0'] = self.J0
             out['K0'] = arr(self.K0, (n, n))
+            if self.delay is not None:
+                out['delay'] = int(self.delay)
+            if self.sigma_x is not None:
+                out['sigma_x'] = np.asarray(self.sigma_x, dtype=float)
+            if self.sigma_tau is not None:
+                out['sigma_tau'] = np.asarray(self.sigma_tau, dtype=float)
+            if self.deadband is not None:
+                out['deadband'] = np.asarray(self.deadband, dtype=float)
+        if self.track_start is not None:
+            out['track_start'] = int(self.track_start)
         out.update({'jacobian_age_steps': int(self.jacobian_age_steps),
                     'jacobian_age_s': float(self.jacobian_age_s),
                     'late_cycles': int(self.late_cycles), 'step': int(self.step)})
@@ -476,8 +498,10 @@ class ControllerStatus:
 class ParsedControllerStatus:
     """``controller/status`` read back: what the estimator and the bringup need.
 
-    ``J0``/``K0`` are present only on the step the probe completed; ``J``/``K`` are None
-    when not finite (probe steps)."""
+    ``J0``/``K0`` (and the probe report ``delay``, ``sigma_x``, ``sigma_tau``,
+    ``deadband``; each None when absent) are present only on the step the probe
+    completed; ``J``/``K`` are None when not finite (probe steps); ``track_start`` None
+    until the controller knows it."""
 
     ns: int
     step: int
@@ -491,6 +515,11 @@ class ParsedControllerStatus:
     K0: np.ndarray | None
     late_cycles: int
     values: dict
+    track_start: int | None = None
+    delay: int | None = None
+    sigma_x: np.ndarray | None = None
+    sigma_tau: np.ndarray | None = None
+    deadband: np.ndarray | None = None
 
 
 def _optional_matrix(vals: dict, key: str, shape: tuple[int, int], topic: str
@@ -506,6 +535,30 @@ def _optional_matrix(vals: dict, key: str, shape: tuple[int, int], topic: str
     if not np.all(np.isfinite(arr)):
         raise ProtocolError(f'{topic} {key}: non-finite value')
     return arr.reshape(shape)
+
+
+def _optional_vector(vals: dict, key: str, size: int, topic: str) -> np.ndarray | None:
+    """A finite vector of ``size`` under ``key``, or None when the key is absent/empty."""
+    text = vals.get(key)
+    if text is None or text == '':
+        return None
+    arr = decode_floats(text)
+    if arr.size != size:
+        raise ProtocolError(f'{topic} {key}: {arr.size} values, needs {size}')
+    if not np.all(np.isfinite(arr)):
+        raise ProtocolError(f'{topic} {key}: non-finite value')
+    return arr
+
+
+def _optional_step(vals: dict, key: str, topic: str) -> int | None:
+    """A non-negative step under ``key``, or None when absent/empty."""
+    text = vals.get(key)
+    if text is None or text == '':
+        return None
+    v = decode_int(text)
+    if v < 0:
+        raise ProtocolError(f'{topic} {key}: negative step {v}')
+    return v
 
 
 def _required_code(vals: Mapping[str, str], keys: Sequence[str], enum: Any, topic: str) -> Any:
@@ -532,12 +585,25 @@ def parse_controller_status(msg: Any, m: int = len(TASK_NAMES), n: int = len(ACT
     if 'J0' in vals:
         J0 = matrix_from_text(vals['J0'], (m, n), f'{topic} J0')
         K0 = matrix_from_text(vals.get('K0'), (n, n), f'{topic} K0')
+    report = {'delay': None if vals.get('delay', '') == '' else decode_int(vals['delay']),
+              'sigma_x': _optional_vector(vals, 'sigma_x', m, topic),
+              'sigma_tau': _optional_vector(vals, 'sigma_tau', n, topic),
+              'deadband': _optional_vector(vals, 'deadband', n, topic)}
+    if report['delay'] is not None and report['delay'] < 0:
+        raise ProtocolError(f"{topic}: negative delay {report['delay']}")
     return ParsedControllerStatus(
         ns=ns_of(msg), step=decode_int(vals['step']), code=code, phase=phase,
         reason=vals.get('reason', ''), level=_level_int(msg.status[0].level),
         J=_optional_matrix(vals, 'J', (m, n), topic),
         K=_optional_matrix(vals, 'K', (n, n), topic),
-        J0=J0, K0=K0, late_cycles=decode_int(vals.get('late_cycles', '0')), values=vals)
+        J0=J0, K0=K0, late_cycles=decode_int(vals.get('late_cycles', '0')), values=vals,
+        track_start=_optional_step(vals, 'track_start', topic), **report)
+
+
+def track_start_of(msg: Any, topic: str = 'status') -> int | None:
+    """The ``track_start`` key of a ``controller/status`` or ``jacobian_estimator/status``
+    (None when absent: not known yet); :class:`ProtocolError` when malformed."""
+    return _optional_step(status_values(msg), 'track_start', topic)
 
 
 def estimator_level(code: EstimatorCode) -> bytes:
@@ -550,7 +616,8 @@ def estimator_level(code: EstimatorCode) -> bytes:
 def estimator_status_msg(stamp: Time, step: int, code: EstimatorCode, reason: str,
                          revision: int, J: np.ndarray | None, K: np.ndarray | None,
                          norm_v: float, m: int = len(TASK_NAMES),
-                         n: int = len(ACTUATOR_NAMES)) -> DiagnosticArray:
+                         n: int = len(ACTUATOR_NAMES), track_start: int | None = None,
+                         delay: int | None = None) -> DiagnosticArray:
     """The ``jacobian_estimator/status`` of one step: J (m, n) and K (n, n) exact (NaN
     when there is no J yet), ``norm_v`` = ||W dy|| of the pair used (0 when none)."""
     nan = float('nan')
@@ -558,6 +625,10 @@ def estimator_status_msg(stamp: Time, step: int, code: EstimatorCode, reason: st
             'J': np.full((m, n), nan) if J is None else J,
             'K': np.full((n, n), nan) if K is None else K,
             'norm_v': float(norm_v), 'step': int(step)}
+    if track_start is not None:
+        vals['track_start'] = int(track_start)
+    if delay is not None:
+        vals['delay'] = int(delay)
     return diagnostic_msg(stamp, ESTIMATOR_STATUS_NAME, estimator_level(code), reason, vals)
 
 
@@ -574,6 +645,8 @@ class ParsedEstimatorStatus:
     J: np.ndarray | None
     K: np.ndarray | None
     norm_v: float
+    track_start: int | None = None
+    delay: int | None = None
 
 
 def parse_estimator_status(msg: Any, m: int = len(TASK_NAMES), n: int = len(ACTUATOR_NAMES),
@@ -590,7 +663,9 @@ def parse_estimator_status(msg: Any, m: int = len(TASK_NAMES), n: int = len(ACTU
     return ParsedEstimatorStatus(ns=ns, step=decode_int(vals.get('step', '-1')), code=code,
                                  reason=vals.get('reason', ''),
                                  revision=decode_int(vals.get('revision', '0')), J=J, K=K,
-                                 norm_v=decode_float(vals.get('norm_v', 'nan')))
+                                 norm_v=decode_float(vals.get('norm_v', 'nan')),
+                                 track_start=_optional_step(vals, 'track_start', topic),
+                                 delay=_optional_step(vals, 'delay', topic))
 
 
 def names_of(values: Iterable[str]) -> str:

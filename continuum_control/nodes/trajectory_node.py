@@ -2,22 +2,40 @@
 
 At start it publishes ``reference_path`` (latched, one lap, frame task). For each ``tip``
 with stamp t_k it publishes ``reference`` stamped t_k with
-``core.loop.reference_at(path, cfg, k)``: nothing while the probe runs (k < P), the path
-point k - P while tracking, the last point past the end. A tip received twice is answered
-twice (the reference is a pure function of k), so a re-published measurement finds its
-reference again.
+``core.loop.reference_at(path, track_start, k)``: nothing while the probe runs
+(k < track_start), the path point k - track_start while tracking, the last point past
+the end.
+
+The probe's length depends on what it measures, so ``track_start`` (the first tracking
+step) is not computed here: with ``jacobian_init = surrogate`` it is 0; with the probe it
+is learned from the ``track_start`` key of ``controller/status`` (or of
+``jacobian_estimator/status``, which echoes it). The stamps of the latest tips are kept
+(``TIP_BUFFER``), so a tip that arrived before the status announcing ``track_start`` is
+answered when the status comes.
+
+A trajectory restarted mid-run learns ``track_start`` from the next status it receives;
+until then it answers nothing, so one step may be held by the controller (``HELD_STALE``,
+'no reference') before the references resume. A tip received twice is answered twice
+(the reference is a pure function of k), so a re-published measurement finds its
+reference again. A tip stamped 0 after a later one (a restarted plant) starts a new run:
+``track_start`` is forgotten until announced again.
 """
 from __future__ import annotations
+
+from collections import OrderedDict
 
 from continuum_control.core import params
 from continuum_control.core.loop import reference_at
 from continuum_control.core.paths import make_path, path_for
 from continuum_control.nodes import protocol
 from continuum_control.nodes.common import (
-    BadInputGuard, declare_table_params, run_node, stamp_from_step,
+    BadInput, BadInputGuard, declare_table_params, run_node, stamp_from_step,
     step_from_stamp)
 
 from rclpy.node import Node
+
+#: tips (step -> stamp) kept while ``track_start`` is not known
+TIP_BUFFER = 100
 
 
 class TrajectoryNode(Node):
@@ -30,9 +48,16 @@ class TrajectoryNode(Node):
         self.rate = float(self.cfg['rate'])
         self.path = path_for(self.cfg)
         self.published = 0
+        self.last_tip = -1
+        self.pending: OrderedDict[int, object] = OrderedDict()   # step -> stamp, unanswered
+        self._reset_run()
         self.pub_ref = protocol.publisher(self, 'reference')
         self.pub_path = protocol.publisher(self, 'reference_path')
         self.sub_tip = protocol.subscription(self, 'tip', self._on_tip)
+        self.sub_status = [
+            protocol.subscription(self, 'controller/status', self._on_status),
+            protocol.subscription(self, 'jacobian_estimator/status', self._on_status),
+        ]
         lap = make_path(self.cfg['path'], float(self.cfg['path_size']),
                         float(self.cfg['ref_spacing']), 1.0)
         self.pub_path.publish(protocol.path_msg(
@@ -42,6 +67,28 @@ class TrajectoryNode(Node):
             f'path {self.path.shape} ({len(self.path.points)} references, '
             f'{self.path.length * 1e3:.1f} mm per lap)')
 
+    def _reset_run(self) -> None:
+        self.track_start: int | None = 0 if self.cfg['jacobian_init'] == 'surrogate' else None
+        self.pending.clear()
+
+    def _on_status(self, msg) -> None:
+        try:
+            ts = protocol.track_start_of(msg)
+        except BadInput as e:
+            self.guard.drop('status', str(e))
+            return
+        if ts is None or ts == self.track_start:
+            return
+        if self.track_start is not None:
+            self.get_logger().warning(
+                f'track_start changes from {self.track_start} to {ts} (a new run?)')
+        else:
+            self.get_logger().info(f'tracking starts at step {ts}')
+        self.track_start = ts
+        pending, self.pending = self.pending, OrderedDict()
+        for k, stamp in pending.items():
+            self._answer(k, stamp)
+
     def _on_tip(self, msg) -> None:
         if self.guard.parse('tip', protocol.parse_point, msg, 'tip') is None:
             return
@@ -49,10 +96,22 @@ class TrajectoryNode(Node):
         if k < 0:
             self.guard.drop('tip', f'negative stamp {msg.header.stamp}')
             return
-        x_d = reference_at(self.path, self.cfg, k)
+        if k == 0 and self.last_tip > 0:
+            self._reset_run()   # the plant restarted: a new run, a new probe
+        self.last_tip = k
+        stamp = protocol.copy_stamp(msg.header.stamp)
+        if self.track_start is None:
+            self.pending[k] = stamp
+            while len(self.pending) > TIP_BUFFER:
+                self.pending.popitem(last=False)
+            return
+        self._answer(k, stamp)
+
+    def _answer(self, k: int, stamp) -> None:
+        x_d = reference_at(self.path, self.track_start, k)
         if x_d is None:
             return  # probing: no reference
-        self.pub_ref.publish(protocol.point_msg(protocol.copy_stamp(msg.header.stamp), x_d))
+        self.pub_ref.publish(protocol.point_msg(stamp, x_d))
         self.published += 1
 
 
