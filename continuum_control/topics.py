@@ -50,7 +50,8 @@ TOPICS: tuple[Topic, ...] = (
           'backbone centre line in frame "base" (x lateral, z along the straight backbone, '
           'origin at the fixed base), 21 poses [m]'),
     Topic('reference', 'geometry_msgs/msg/PointStamped', STATE, 'trajectory',
-          'reference tip x_d for the measurement with the same stamp, frame "task" [m]'),
+          'reference tip x_d for the measurement with the same stamp, frame "task" [m]; '
+          'none before the announced tracking start (track_start)'),
     Topic('reference_path', 'nav_msgs/msg/Path', LATCHED, 'trajectory',
           'the whole reference path (one lap), frame "task" [m]'),
     Topic('command', 'sensor_msgs/msg/JointState', STATE, 'controller',
@@ -58,7 +59,9 @@ TOPICS: tuple[Topic, ...] = (
           'the measurement it answers'),
     Topic('controller/status', 'diagnostic_msgs/msg/DiagnosticArray', STATE, 'controller',
           'one status per answered measurement (header.stamp = its stamp): code, reason, '
-          'phase, QP solve time, the J and K used; see nodes/protocol.py'),
+          'phase, QP solve time, the J and K used, track_start (the first tracking step, '
+          'once known); the probe-complete status also J0, K0 and the probe report '
+          '(delay, noise, dead band); see nodes/protocol.py'),
     Topic('jacobian', 'std_msgs/msg/Float64MultiArray', LATCHED, 'jacobian_estimator',
           'latest J, 2x3 row-major, dims labelled rows "x_lat,x_ax", columns '
           '"insertion,tendon_left,tendon_right" [m/m]'),

@@ -109,6 +109,51 @@ def test_controller_status_round_trip_and_keys():
     assert P.controller_level(StepCode.HELD_STALE) == P.LEVEL_WARN
 
 
+def test_tracking_start_and_probe_report_round_trip():
+    """The probe-complete status carries the probe report and track_start exactly; later
+    statuses track_start only; the estimator echoes track_start and the delay."""
+    J = np.random.default_rng(2).normal(size=(2, 3))
+    K = np.diag([90.0, 400.0, 400.0])
+    sx, stau, band = np.array([1e-7, 2.5e-6]), np.array([1e-5, 3e-3, 2e-3]), np.array(
+        [0.0, 1.0001e-4, 9.9e-5])
+    st = P.ControllerStatus(102, StepCode.PROBING, 'probe complete', P.PHASE_PROBE,
+                            np.zeros(3), J0=J, K0=K, delay=2, sigma_x=sx, sigma_tau=stau,
+                            deadband=band, track_start=103)
+    msg = st.to_msg(STAMP)
+    keys = [kv.key for kv in msg.status[0].values]
+    assert {'J0', 'K0', 'delay', 'sigma_x', 'sigma_tau', 'deadband', 'track_start'} <= set(keys)
+    back = P.parse_controller_status(msg)
+    assert back.track_start == 103 and back.delay == 2
+    assert np.array_equal(back.sigma_x, sx) and np.array_equal(back.sigma_tau, stau)
+    assert np.array_equal(back.deadband, band) and np.array_equal(back.J0, J)
+    assert P.track_start_of(msg) == 103
+    later = P.parse_controller_status(P.ControllerStatus(
+        104, StepCode.SOLVED, 'solved', P.PHASE_TRACK, np.zeros(3), track_start=103
+    ).to_msg(STAMP))
+    assert later.track_start == 103 and later.delay is None and later.deadband is None
+    early = P.ControllerStatus(3, StepCode.PROBING, 'probing', P.PHASE_PROBE, np.zeros(3))
+    assert 'track_start' not in [kv.key for kv in early.to_msg(STAMP).status[0].values]
+    assert P.parse_controller_status(early.to_msg(STAMP)).track_start is None
+    assert P.track_start_of(early.to_msg(STAMP)) is None
+    est = P.estimator_status_msg(STAMP, 104, EstimatorCode.NO_PAIR, 'in flight', 0, J, K, 0.0,
+                                 track_start=103, delay=2)
+    eb = P.parse_estimator_status(est)
+    assert eb.track_start == 103 and eb.delay == 2 and P.track_start_of(est) == 103
+    # malformed: a negative start, a report vector of the wrong size
+    bad = st.to_msg(STAMP)
+    for kv in bad.status[0].values:
+        if kv.key == 'track_start':
+            kv.value = '-4'
+    with pytest.raises(BadInput, match='negative'):
+        P.parse_controller_status(bad)
+    bad = st.to_msg(STAMP)
+    for kv in bad.status[0].values:
+        if kv.key == 'deadband':
+            kv.value = '0.0,1.0'
+    with pytest.raises(BadInput, match='deadband'):
+        P.parse_controller_status(bad)
+
+
 def test_status_parsers_refuse_malformed_values():
     st = P.estimator_status_msg(STAMP, 7, EstimatorCode.UPDATED, 'updated', 3,
                                 np.ones((2, 3)), np.eye(3), 0.5)
