@@ -403,6 +403,35 @@ def test_controller_restarted_mid_run_carries_on(ros_context):
     assert np.max(np.linalg.norm(x - log.x, axis=1)) < 5e-4
 
 
+def test_controller_restarted_after_a_measured_delay_learns_start_and_delay(ros_context):
+    """With a delay the probe is longer than nominal: a restarted controller takes the
+    tracking start and the delay from the estimator's echo, not from the nominal length."""
+    cfg = params.validate(dict(path='square', max_steps=200, measurement_timeout=0.25,
+                               delay_steps=2))
+    log = run_closed_loop(cfg)
+    start = log.probe_steps
+    assert start > probe_step_count(cfg)
+    N = len(log)
+    with InProcessGraph(cfg, ros_context) as g:
+        mon = g.monitor
+        _tracking_from(g, start + 40)
+        g.stop(params.CONTROLLER)
+        k_stop = mon.last_step
+        g.start(params.CONTROLLER)
+        ctrl = g.nodes[params.CONTROLLER]
+        assert g.run(60)
+        assert ctrl.track_start == start and ctrl.core.delay == 2
+    assert not mon.failed
+    assert sorted(k for k in mon.status if k < N) == list(range(N))
+    assert mon.status[N].code == StepCode.DONE and max(mon.cmds) == N - 1
+    resumed = [s for s in mon.status_log if k_stop < s.step < N]
+    assert resumed and all(s.track_start == start for s in resumed)
+    assert all(s.code in (StepCode.SOLVED, StepCode.RECOVERING) for s in resumed)
+    x, _ = mon.series(N)
+    assert np.max(np.abs(x[:k_stop] - log.x[:k_stop])) <= 1e-9
+    assert np.max(np.linalg.norm(x - log.x, axis=1)) < 1e-3
+
+
 def test_controller_restarted_during_the_probe_says_it_cannot_resume(ros_context):
     cfg = params.validate(dict(path='square', max_steps=50, measurement_timeout=0.25))
     P = probe_step_count(cfg)
