@@ -67,7 +67,8 @@ STOP_ORDER = ('plant', 'controller', 'jacobian_estimator', 'trajectory', 'record
 ENDPOINTS: dict[str, tuple[tuple[str, ...], tuple[str, ...]]] = {
     'recorder': (tuple(t.name for t in topic_table.TOPICS if t.publisher != 'recorder'),
                  ('run_config',)),
-    'trajectory': (('tip',), ('reference', 'reference_path')),
+    'trajectory': (('tip', 'controller/status', 'jacobian_estimator/status'),
+                   ('reference', 'reference_path')),
     'jacobian_estimator': (('tip', 'joint_states', 'command', 'controller/status'),
                            ('jacobian_estimator/status', 'jacobian', 'stiffness')),
     'controller': (('tip', 'joint_states', 'reference', 'jacobian_estimator/status'),
