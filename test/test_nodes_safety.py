@@ -432,6 +432,30 @@ def test_controller_restarted_after_a_measured_delay_learns_start_and_delay(ros_
     assert np.max(np.linalg.norm(x - log.x, axis=1)) < 1e-3
 
 
+def test_trajectory_restarted_mid_run_learns_the_start_from_the_statuses(ros_context):
+    """A restarted trajectory does not know where tracking started: it learns it from the
+    next status (at most one step held for want of a reference) and the run goes on."""
+    cfg = params.validate(dict(path='square', max_steps=200, measurement_timeout=0.25,
+                               delay_steps=1))
+    log = run_closed_loop(cfg)
+    start, N = log.probe_steps, len(log)
+    with InProcessGraph(cfg, ros_context) as g:
+        mon = g.monitor
+        _tracking_from(g, start + 30)
+        g.stop(params.TRAJECTORY)
+        k_stop = mon.last_step
+        traj = g.start(params.TRAJECTORY)
+        assert traj.track_start is None
+        assert g.run(60)
+        assert traj.track_start == start
+    assert not mon.failed and mon.status[N].code == StepCode.DONE
+    assert sorted(k for k in mon.status if k < N) == list(range(N))
+    held = [s for s in mon.status_log if s.step > k_stop and s.code == StepCode.HELD_STALE]
+    assert len(held) <= 1 and all('no reference' in s.reason for s in held)
+    assert all(np.array_equal(mon.refs[k], log.x_d[k]) for k in range(start, N) if k in mon.refs)
+    assert {k for k in range(k_stop + 3, N)} <= set(mon.refs)
+
+
 def test_controller_restarted_during_the_probe_says_it_cannot_resume(ros_context):
     cfg = params.validate(dict(path='square', max_steps=50, measurement_timeout=0.25))
     P = probe_step_count(cfg)
