@@ -209,6 +209,9 @@ def test_writer_status_follows_the_protocol(recorded):
         assert st.present[key].all(), key
     np.testing.assert_array_equal(st.value_vector('J', 6).reshape(-1, 2, 3), log.J)
     assert set(st.value_text('phase')) == {'probe', 'track'}
+    ts = st.value_float('track_start')
+    assert np.all(np.isnan(ts[:log.probe_steps - 1]))
+    assert np.all(ts[log.probe_steps - 1:] == log.probe_steps)
     est = b.get('jacobian_estimator/status')
     np.testing.assert_array_equal(est.value_float('code'), log.est_code)
 

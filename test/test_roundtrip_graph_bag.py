@@ -22,6 +22,7 @@ from continuum_control.nodes.recorder_node import RecorderNode  # noqa: E402
 @pytest.mark.parametrize('values', [
     dict(path='square', max_steps=220, tip_noise=5e-5, seed=3),
     dict(path='pentagon', max_steps=200, plant='mechanics', estimate_stiffness=True),
+    dict(path='square', max_steps=200, delay_steps=2, backlash=5e-5),
 ])
 def test_recorded_graph_run_scores_like_the_in_process_run(ros_context, tmp_path, values):
     cfg = params.validate(values)
@@ -59,6 +60,7 @@ def test_recorded_graph_run_scores_like_the_in_process_run(ros_context, tmp_path
     log = run_closed_loop(cfg)
     s_bag, s_mem = run.score, score_log(log)
     assert run.cfg['path'] == cfg['path'] and run.cfg['plant'] == cfg['plant']
+    assert run.log.probe_steps == log.probe_steps      # the announced track_start
     # same rows, same numbers
     m = log.tracking
     np.testing.assert_allclose(run.log.x[run.log.tracking], log.x[m], atol=1e-12)

@@ -525,12 +525,14 @@ def write_run_bag(path: str | Path, log: RunLog, *, meta: Mapping[str, Any] | No
     recording times (default: the stamps); ``topics`` restricts to some table names;
     ``namespace`` prefixes the relative names. Status values follow
     ``nodes/protocol.py``: every key on every step, floats and arrays as ``repr`` (exact,
-    ``nan`` where the log has none). Returns the bag directory.
+    ``nan`` where the log has none); ``track_start`` (``log.probe_steps``) from the
+    step the probe completed on, when the run tracked. Returns the bag directory.
     """
     from rosbags.interfaces import Qos, QosDurability, QosHistory, QosLiveliness, \
         QosReliability, QosTime
     from rosbags.rosbag2 import StoragePlugin, Writer
 
+    track_start = int(log.probe_steps) if bool(np.any(log.phase == TRACK)) else None
     store = bagio.typestore()
     T = store.types
     Time, Header = T['builtin_interfaces/msg/Time'], T['std_msgs/msg/Header']
@@ -736,6 +738,8 @@ def write_run_bag(path: str | Path, log: RunLog, *, meta: Mapping[str, Any] | No
                         ('tau_pred', _csv(tau_pred[i] if tau_pred is not None
                                           else np.full(n_act, np.nan))),
                         ('J', _csv(Jf[i])), ('K', _csv(Kf[i])), ('step', str(int(log.k[i])))]
+                if track_start is not None and int(log.k[i]) >= track_start - 1:
+                    vals.append(('track_start', str(track_start)))
                 put('controller/status', at, bagio.encode_diagnostics(ns, [(
                     _level(code), 'controller', _code_name(StepCode, code),
                     'continuum_control', vals)]))
