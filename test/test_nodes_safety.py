@@ -147,7 +147,7 @@ def test_controller_holds_on_each_bad_input_and_recovers(ros_context, capfd):
 
     def send_step(k, tip=None, joints=None, ref=None, est=None):
         stamp = stamp_from_step(k, RATE)
-        h.send('reference', ref or protocol.point_msg(stamp, reference_at(path, cfg, k)))
+        h.send('reference', ref or protocol.point_msg(stamp, reference_at(path, 0, k)))
         h.send('jacobian_estimator/status', est or _est_status(k, J, K))
         h.send('joint_states', joints or protocol.joint_state_msg(stamp, y, [0.0] * 3, tau))
         h.send('tip', tip or protocol.point_msg(stamp, x))
@@ -244,7 +244,7 @@ def test_restarted_controller_takes_the_latched_jacobian(ros_context):
         assert spin_until(ex, lambda: all(p.get_subscription_count() >= 1 for n, p in
                                           h.pubs.items() if n in ('tip', 'reference')), 10.0)
         stamp = stamp_from_step(k, RATE)
-        h.send('reference', protocol.point_msg(stamp, reference_at(path_for(cfg), cfg, k)))
+        h.send('reference', protocol.point_msg(stamp, reference_at(path_for(cfg), P, k)))
         _measurement(h, k, [0.0, 0.0], cfg.y0, cfg.arr('tau0'))
         status = h.got['controller/status']
         assert spin_until(ex, lambda: any(st.step == k for st in status), 5.0)
@@ -257,20 +257,32 @@ def test_restarted_controller_takes_the_latched_jacobian(ros_context):
 
 
 def test_trajectory_drops_bad_tips_and_answers_good_ones(ros_context):
+    """It answers nothing until the controller announces the tracking start, then the
+    buffered tips from that start on (not the probe's, not the bad one), then each tip."""
     cfg = params.validate(dict(path='pentagon'))
-    traj, h, ex = _rig(ros_context, params.TRAJECTORY, cfg, ('reference',), ('tip',))
-    P = probe_step_count(cfg)
+    traj, h, ex = _rig(ros_context, params.TRAJECTORY, cfg, ('reference',),
+                       ('tip', 'controller/status'))
+    P = 37   # announced, whatever the nominal probe length
     refs = h.got['reference']
     try:
         h.send('tip', protocol.point_msg(stamp_from_step(P + 3, RATE), [math.nan, 0.0]))
         h.send('tip', protocol.point_msg(stamp_from_step(2, RATE), [0.0, 0.0]))   # probing
         h.send('tip', protocol.point_msg(stamp_from_step(P + 4, RATE), [0.0, 0.0]))
+        assert spin_until(ex, lambda: traj.guard.counts == {'tip': 1} and len(traj.pending)
+                          == 2, 5.0)
+        assert not spin_until(ex, lambda: len(refs) >= 1, 0.3)    # start not known yet
+        st = protocol.ControllerStatus(P - 1, StepCode.PROBING, 'probe done', 'probe',
+                                       np.zeros(3), track_start=P)
+        h.send('controller/status', st.to_msg(stamp_from_step(P - 1, RATE)))
         assert spin_until(ex, lambda: len(refs) >= 1, 5.0)
         assert traj.guard.counts == {'tip': 1}
         assert refs[0][0] == stamp_from_step(P + 4, RATE).nanosec + 10**9 * stamp_from_step(
             P + 4, RATE).sec
-        assert np.array_equal(refs[0][1], reference_at(path_for(cfg), cfg, P + 4))
-        assert len(refs) == 1
+        assert np.array_equal(refs[0][1], reference_at(path_for(cfg), P, P + 4))
+        assert len(refs) == 1 and traj.track_start == P
+        h.send('tip', protocol.point_msg(stamp_from_step(P + 5, RATE), [0.0, 0.0]))
+        assert spin_until(ex, lambda: len(refs) >= 2, 5.0)
+        assert np.array_equal(refs[1][1], path_for(cfg).points[5])
     finally:
         _close(ex, traj, h)
 
@@ -344,7 +356,7 @@ def test_estimator_gone_then_restarted_rejoins(ros_context):
         old = [s for s in mon.status.values() if s.step > k_gone + 1]
         assert old and all(int(s.values['jacobian_age_steps']) >= 1 for s in old)
         assert any(float(s.values['jacobian_age_s']) > 0.3 for s in old)
-        assert all(s.code == StepCode.SOLVED for s in old)
+        assert all(s.code in (StepCode.SOLVED, StepCode.RECOVERING) for s in old)
         # and it stops waiting for the estimator: steps go on at graph speed, not one per
         # measurement_timeout
         k_now = mon.last_step
@@ -382,11 +394,66 @@ def test_controller_restarted_mid_run_carries_on(ros_context):
     assert max(mon.cmds) == N - 1
     assert mon.status[N].code == StepCode.DONE
     resumed = [s for s in mon.status_log if s.step > k_stop]
-    assert resumed and all(s.code == StepCode.SOLVED for s in resumed if s.step < N)
+    assert resumed and all(s.code in (StepCode.SOLVED, StepCode.RECOVERING)
+                           for s in resumed if s.step < N)
+    assert all(s.track_start == P for s in resumed)     # learned from the estimator
     # up to the restart the run is the in-process loop exactly; after it, close to it
     x, _ = mon.series(N)
     assert np.max(np.abs(x[:k_stop] - log.x[:k_stop])) <= 1e-9
     assert np.max(np.linalg.norm(x - log.x, axis=1)) < 5e-4
+
+
+def test_controller_restarted_after_a_measured_delay_learns_start_and_delay(ros_context):
+    """With a delay the probe is longer than nominal: a restarted controller takes the
+    tracking start and the delay from the estimator's echo, not from the nominal length."""
+    cfg = params.validate(dict(path='square', max_steps=200, measurement_timeout=0.25,
+                               delay_steps=2))
+    log = run_closed_loop(cfg)
+    start = log.probe_steps
+    assert start > probe_step_count(cfg)
+    N = len(log)
+    with InProcessGraph(cfg, ros_context) as g:
+        mon = g.monitor
+        _tracking_from(g, start + 40)
+        g.stop(params.CONTROLLER)
+        k_stop = mon.last_step
+        g.start(params.CONTROLLER)
+        ctrl = g.nodes[params.CONTROLLER]
+        assert g.run(60)
+        assert ctrl.track_start == start and ctrl.core.delay == 2
+    assert not mon.failed
+    assert sorted(k for k in mon.status if k < N) == list(range(N))
+    assert mon.status[N].code == StepCode.DONE and max(mon.cmds) == N - 1
+    resumed = [s for s in mon.status_log if k_stop < s.step < N]
+    assert resumed and all(s.track_start == start for s in resumed)
+    assert all(s.code in (StepCode.SOLVED, StepCode.RECOVERING) for s in resumed)
+    x, _ = mon.series(N)
+    assert np.max(np.abs(x[:k_stop] - log.x[:k_stop])) <= 1e-9
+    assert np.max(np.linalg.norm(x - log.x, axis=1)) < 1e-3
+
+
+def test_trajectory_restarted_mid_run_learns_the_start_from_the_statuses(ros_context):
+    """A restarted trajectory does not know where tracking started: it learns it from the
+    next status (at most one step held for want of a reference) and the run goes on."""
+    cfg = params.validate(dict(path='square', max_steps=200, measurement_timeout=0.25,
+                               delay_steps=1))
+    log = run_closed_loop(cfg)
+    start, N = log.probe_steps, len(log)
+    with InProcessGraph(cfg, ros_context) as g:
+        mon = g.monitor
+        _tracking_from(g, start + 30)
+        g.stop(params.TRAJECTORY)
+        k_stop = mon.last_step
+        traj = g.start(params.TRAJECTORY)
+        assert traj.track_start is None
+        assert g.run(60)
+        assert traj.track_start == start
+    assert not mon.failed and mon.status[N].code == StepCode.DONE
+    assert sorted(k for k in mon.status if k < N) == list(range(N))
+    held = [s for s in mon.status_log if s.step > k_stop and s.code == StepCode.HELD_STALE]
+    assert len(held) <= 1 and all('no reference' in s.reason for s in held)
+    assert all(np.array_equal(mon.refs[k], log.x_d[k]) for k in range(start, N) if k in mon.refs)
+    assert {k for k in range(k_stop + 3, N)} <= set(mon.refs)
 
 
 def test_controller_restarted_during_the_probe_says_it_cannot_resume(ros_context):
