@@ -9,7 +9,7 @@ commanding, one ``command`` (increment dy [m], stamp t_k), status first.
   The probe's length depends on what it measures (noise, delay, dead band), so the first
   tracking step is announced, not computed: the status of the step k the probe completes
   carries J0, K0 and the probe report (``delay``, ``sigma_x``, ``sigma_tau``,
-  ``deadband``), the core takes ``set_probe(delay, sigma_tau)``, and ``track_start`` =
+  ``deadband``), the core takes ``set_probe(delay, sigma_tau, K_probe, K_used)``, and ``track_start`` =
   k + 1 is on that status and every later one. ``jacobian_init = surrogate``:
   ``track_start`` = 0. A failed probe (a tension out of bounds) returns home, says why
   (PROBE_FAILED) and stops commanding.
@@ -422,7 +422,10 @@ class ControllerNode(Node):
             st.J0, st.K0 = probe.J, probe.K
             st.delay, st.sigma_x, st.sigma_tau, st.deadband = (
                 rep.delay, rep.sigma_x, rep.sigma_tau, rep.deadband)
-            self.core.set_probe(rep.delay, rep.sigma_tau)
+            # the stiffness the QP will use: the probe's when K is estimated, else the
+            # configured one (a large mismatch starts the trust factor, as in the loop)
+            K_used = probe.K if self.estimate_stiffness else self.K_fixed
+            self.core.set_probe(rep.delay, rep.sigma_tau, probe.K, K_used)
             self.track_start = k + 1
             self._take_J(probe.J, probe.K, k)
             self.get_logger().info(
