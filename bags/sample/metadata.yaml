@@ -2,10 +2,10 @@ rosbag2_bagfile_information:
   version: 9
   storage_identifier: mcap
   duration:
-    nanoseconds: 12719793826
+    nanoseconds: 14196658641
   starting_time:
-    nanoseconds_since_epoch: 1797204551354836522
-  message_count: 7990
+    nanoseconds_since_epoch: 1797400181774001548
+  message_count: 13444
   topics_with_message_count:
   - topic_metadata:
       name: /run_config
@@ -52,28 +52,6 @@ rosbag2_bagfile_information:
       type_description_hash: RIHS01_1957a5bb3cee5da65c4e52e52b65a93df227efce4c20f8458b36e73066ca334b
     message_count: 1
   - topic_metadata:
-      name: /clock
-      type: rosgraph_msgs/msg/Clock
-      serialization_format: cdr
-      offered_qos_profiles:
-      - history: unknown
-        depth: 0
-        reliability: reliable
-        durability: volatile
-        deadline:
-          sec: 9223372036
-          nsec: 854775807
-        lifespan:
-          sec: 9223372036
-          nsec: 854775807
-        liveliness: automatic
-        liveliness_lease_duration:
-          sec: 9223372036
-          nsec: 854775807
-        avoid_ros_namespace_conventions: false
-      type_description_hash: RIHS01_692f7a66e93a3c83e71765d033b60349ba68023a8c689a79e48078bcb5c58564
-    message_count: 674
-  - topic_metadata:
       name: /joint_states
       type: sensor_msgs/msg/JointState
       serialization_format: cdr
@@ -94,7 +72,29 @@ rosbag2_bagfile_information:
           nsec: 854775807
         avoid_ros_namespace_conventions: false
       type_description_hash: RIHS01_a13ee3a330e346c9d87b5aa18d24e11690752bd33a0350f11c5882bc9179260e
-    message_count: 674
+    message_count: 1152
+  - topic_metadata:
+      name: /clock
+      type: rosgraph_msgs/msg/Clock
+      serialization_format: cdr
+      offered_qos_profiles:
+      - history: unknown
+        depth: 0
+        reliability: reliable
+        durability: volatile
+        deadline:
+          sec: 9223372036
+          nsec: 854775807
+        lifespan:
+          sec: 9223372036
+          nsec: 854775807
+        liveliness: automatic
+        liveliness_lease_duration:
+          sec: 9223372036
+          nsec: 854775807
+        avoid_ros_namespace_conventions: false
+      type_description_hash: RIHS01_692f7a66e93a3c83e71765d033b60349ba68023a8c689a79e48078bcb5c58564
+    message_count: 1152
   - topic_metadata:
       name: /tip
       type: geometry_msgs/msg/PointStamped
@@ -116,7 +116,7 @@ rosbag2_bagfile_information:
           nsec: 854775807
         avoid_ros_namespace_conventions: false
       type_description_hash: RIHS01_4c0296af86e01e562e9e0405d138a01537247580076c58ea38d7923ac1045897
-    message_count: 674
+    message_count: 1152
   - topic_metadata:
       name: /ground_truth/tip
       type: geometry_msgs/msg/PointStamped
@@ -138,7 +138,29 @@ rosbag2_bagfile_information:
           nsec: 854775807
         avoid_ros_namespace_conventions: false
       type_description_hash: RIHS01_4c0296af86e01e562e9e0405d138a01537247580076c58ea38d7923ac1045897
-    message_count: 674
+    message_count: 1152
+  - topic_metadata:
+      name: /ground_truth/joint_states
+      type: sensor_msgs/msg/JointState
+      serialization_format: cdr
+      offered_qos_profiles:
+      - history: unknown
+        depth: 0
+        reliability: reliable
+        durability: volatile
+        deadline:
+          sec: 9223372036
+          nsec: 854775807
+        lifespan:
+          sec: 9223372036
+          nsec: 854775807
+        liveliness: automatic
+        liveliness_lease_duration:
+          sec: 9223372036
+          nsec: 854775807
+        avoid_ros_namespace_conventions: false
+      type_description_hash: RIHS01_a13ee3a330e346c9d87b5aa18d24e11690752bd33a0350f11c5882bc9179260e
+    message_count: 1152
   - topic_metadata:
       name: /backbone_load
       type: std_msgs/msg/Float64
@@ -160,29 +182,7 @@ rosbag2_bagfile_information:
           nsec: 854775807
         avoid_ros_namespace_conventions: false
       type_description_hash: RIHS01_705ba9c3d1a09df43737eb67095534de36fd426c0587779bda2bc51fe790182a
-    message_count: 674
-  - topic_metadata:
-      name: /jacobian_estimator/status
-      type: diagnostic_msgs/msg/DiagnosticArray
-      serialization_format: cdr
-      offered_qos_profiles:
-      - history: unknown
-        depth: 0
-        reliability: reliable
-        durability: volatile
-        deadline:
-          sec: 9223372036
-          nsec: 854775807
-        lifespan:
-          sec: 9223372036
-          nsec: 854775807
-        liveliness: automatic
-        liveliness_lease_duration:
-          sec: 9223372036
-          nsec: 854775807
-        avoid_ros_namespace_conventions: false
-      type_description_hash: RIHS01_5a8a36efb05fb25070fa0fb3810290c0e6cd4862b54a8fb975a1ee8dc55a333e
-    message_count: 674
+    message_count: 1152
   - topic_metadata:
       name: /backbone_shape
       type: nav_msgs/msg/Path
@@ -204,7 +204,29 @@ rosbag2_bagfile_information:
           nsec: 854775807
         avoid_ros_namespace_conventions: false
       type_description_hash: RIHS01_1957a5bb3cee5da65c4e52e52b65a93df227efce4c20f8458b36e73066ca334b
-    message_count: 674
+    message_count: 1152
+  - topic_metadata:
+      name: /jacobian_estimator/status
+      type: diagnostic_msgs/msg/DiagnosticArray
+      serialization_format: cdr
+      offered_qos_profiles:
+      - history: unknown
+        depth: 0
+        reliability: reliable
+        durability: volatile
+        deadline:
+          sec: 9223372036
+          nsec: 854775807
+        lifespan:
+          sec: 9223372036
+          nsec: 854775807
+        liveliness: automatic
+        liveliness_lease_duration:
+          sec: 9223372036
+          nsec: 854775807
+        avoid_ros_namespace_conventions: false
+      type_description_hash: RIHS01_5a8a36efb05fb25070fa0fb3810290c0e6cd4862b54a8fb975a1ee8dc55a333e
+    message_count: 1152
   - topic_metadata:
       name: /command
       type: sensor_msgs/msg/JointState
@@ -226,7 +248,7 @@ rosbag2_bagfile_information:
           nsec: 854775807
         avoid_ros_namespace_conventions: false
       type_description_hash: RIHS01_a13ee3a330e346c9d87b5aa18d24e11690752bd33a0350f11c5882bc9179260e
-    message_count: 673
+    message_count: 1151
   - topic_metadata:
       name: /controller/status
       type: diagnostic_msgs/msg/DiagnosticArray
@@ -248,7 +270,7 @@ rosbag2_bagfile_information:
           nsec: 854775807
         avoid_ros_namespace_conventions: false
       type_description_hash: RIHS01_5a8a36efb05fb25070fa0fb3810290c0e6cd4862b54a8fb975a1ee8dc55a333e
-    message_count: 674
+    message_count: 1152
   - topic_metadata:
       name: /reference
       type: geometry_msgs/msg/PointStamped
@@ -318,19 +340,19 @@ rosbag2_bagfile_information:
   compression_format: ''
   compression_mode: ''
   relative_file_paths:
-  - 20261213-232910_mechanics_lockstep_square_0.mcap
+  - 20261216-054941_mechanics_lockstep_square_0.mcap
   files:
-  - path: 20261213-232910_mechanics_lockstep_square_0.mcap
+  - path: 20261216-054941_mechanics_lockstep_square_0.mcap
     starting_time:
-      nanoseconds_since_epoch: 1797204551354836522
+      nanoseconds_since_epoch: 1797400181774001548
     duration:
-      nanoseconds: 12719793826
-    message_count: 7990
+      nanoseconds: 14196658641
+    message_count: 13444
   custom_data:
-    run_config: "# continuum_control run configuration (recorder)\nrun:\n  name: 20261213-232910_mechanics_lockstep_square\n
-      \ start_time: '2026-12-13T23:29:11.354Z'\n  start_time_ns: 1797204551354836522\n
+    run_config: "# continuum_control run configuration (recorder)\nrun:\n  name: 20261216-054941_mechanics_lockstep_square\n
+      \ start_time: '2026-12-16T05:49:41.774Z'\n  start_time_ns: 1797400181774001548\n
       \ package_version: 0.1.0\n  ros_distro: jazzy\n  host: vm\n  ros_domain_id:
-      78\nconfig:\n  rate: 100.0\n  timing: lockstep\n  measurement_timeout: 0.5\n
+      0\nconfig:\n  rate: 100.0\n  timing: lockstep\n  measurement_timeout: 0.5\n
       \ max_steps: 0\n  backbone_length: 0.28\n  plant: mechanics\n  tau0:\n  - 1.65\n
       \ - 1.65\n  - 1.65\n  surrogate_kx: 20.0\n  surrogate_ky: 25.0\n  plant_stiffness:\n
       \ - 90.0\n  - 400.0\n  - 400.0\n  tendon_offset: 0.005\n  bending_stiffness:
@@ -344,9 +366,11 @@ rosbag2_bagfile_information:
       -0.001\n  - -0.001\n  travel_min:\n  - -0.1\n  - -0.02\n  - -0.02\n  travel_max:\n
       \ - 0.1\n  - 0.02\n  - 0.02\n  stiffness:\n  - 90.0\n  - 400.0\n  - 400.0\n
       \ estimate_stiffness: true\n  jacobian_init: probe\n  probe_delta:\n  - 0.0005\n
-      \ - 2.0e-05\n  - 2.0e-05\n  probe_samples: 5\n  probe_settle: 0\n  qp_eps: 1.0e-06\n
-      \ qp_max_iter: 4000\n  jacobian_max_age: 1.0\n  alpha_j: 0.15\n  dj_max: 0.035\n
-      \ noise_floor: 1.0e-05\n  alpha_k: 0.15\n  dk_max: 0.035\n  stiffness_noise_floor:
-      0.001\n"
-    run_name: 20261213-232910_mechanics_lockstep_square
+      \ - 2.0e-05\n  - 2.0e-05\n  probe_samples: 5\n  probe_settle: 0\n  probe_samples_noisy:
+      40\n  probe_noise_samples: 20\n  probe_max_delay: 10\n  probe_growth: 2.0\n
+      \ probe_delta_max:\n  - 0.004\n  - 0.0004\n  - 0.0004\n  measurement_delay:
+      -1\n  tension_margin: 3.0\n  qp_eps: 1.0e-06\n  qp_max_iter: 4000\n  jacobian_max_age:
+      1.0\n  alpha_j: 0.15\n  dj_max: 0.035\n  noise_floor: 1.0e-05\n  alpha_k: 0.15\n
+      \ dk_max: 0.035\n  stiffness_noise_floor: 0.001\n"
+    run_name: 20261216-054941_mechanics_lockstep_square
   ros_distro: jazzy
