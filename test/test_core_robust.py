@@ -159,3 +159,30 @@ def test_trust_factor_names_a_tension_mismatch_and_recovers_without_deadlock():
     e = ControllerCore(validate())
     e.set_probe(0, None, np.diag([15.0, 16000.0, 16000.0]), K)
     assert e.trust == pytest.approx(40.0)
+
+
+def test_a_live_tau_max_below_a_present_tension_is_brought_down_at_the_step_limit():
+    cfg = validate()
+    plant = make_plant(cfg)
+    ctrl = ControllerCore(cfg)
+    J, K = plant.jacobian(), np.diag(cfg.arr('plant_stiffness'))
+    meas = plant.reset()
+    x_d = np.array([0.075, 0.0])  # far right: the right tendon ends above 2.1 N
+    for _ in range(300):
+        meas = plant.step(ctrl.step(meas.x, x_d, meas.tau, meas.y, J, K).dy)
+    before = float(meas.tau[2])
+    assert before > 2.1
+    ctrl.configure(cfg.with_(tau_max=1.8))
+    codes, reasons = [], []
+    for _ in range(8):
+        r = ctrl.step(meas.x, x_d, meas.tau, meas.y, J, K)
+        codes.append(r.code)
+        reasons.append(r.reason)
+        meas = plant.step(r.dy)
+    assert codes[0] == StepCode.RECOVERING and 'tension 2' in reasons[0]
+    assert not any(c.held for c in codes)
+    # 400 N/m at 1 mm per step: at most 0.4 N down per step, and nothing slower
+    need = int(np.ceil((before - 1.8) / 0.4))
+    assert all(c == StepCode.RECOVERING for c in codes[:need])
+    assert codes[-1] == StepCode.SOLVED
+    assert meas.tau_true[2] <= 1.8 + 1e-4

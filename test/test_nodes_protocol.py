@@ -107,6 +107,18 @@ def test_controller_status_round_trip_and_keys():
     assert back2.J is None and back2.level == 1
     assert P.controller_level(StepCode.PROBE_FAILED) == P.LEVEL_ERROR
     assert P.controller_level(StepCode.HELD_STALE) == P.LEVEL_WARN
+    # a recovering step says how far outside, the trust factor and the margin, at WARN
+    st3 = P.ControllerStatus(40, StepCode.RECOVERING, 'recovering: ...', P.PHASE_TRACK,
+                             np.array([0.0, 1e-3, 0.0]), violation=0.19, stiffness_factor=39.5,
+                             tension_margin=np.array([0.0, 0.15, 0.15]))
+    msg3 = st3.to_msg(STAMP)
+    assert msg3.status[0].level == P.LEVEL_WARN
+    back3 = P.parse_controller_status(msg3)
+    assert back3.code == StepCode.RECOVERING and not back3.code.held
+    assert float(back3.values['violation']) == 0.19
+    assert float(back3.values['stiffness_factor']) == 39.5
+    np.testing.assert_array_equal(P.decode_floats(back3.values['tension_margin']),
+                                  [0.0, 0.15, 0.15])
 
 
 def test_tracking_start_and_probe_report_round_trip():

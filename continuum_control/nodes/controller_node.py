@@ -528,7 +528,9 @@ class ControllerNode(Node):
             tau_pred=None if qp is None else qp.tau_pred, J=self.J, K=K,
             solve_time=float('nan') if qp is None else qp.solve_time, wall_time=wall,
             iterations=0 if qp is None else qp.iterations, late_cycles=self.late_cycles,
-            **age)
+            violation=float('nan') if qp is None else qp.violation,
+            stiffness_factor=res.stiffness_factor,
+            tension_margin=self.core.bounds.margin, **age)
         self._answer(k, st, res.dy)
 
     def _answer(self, k: int, st: protocol.ControllerStatus, dy: np.ndarray | None,

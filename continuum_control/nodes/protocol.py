@@ -428,7 +428,10 @@ class ControllerStatus:
     Arrays: dy (n,) [m], dx_cmd (m,) [m], tau_pred (n,) [N], J (m, n) [m/m], K (n, n)
     [N/m]; J0/K0 only on the step the probe completes, with the probe report ``delay``
     [steps], ``sigma_x`` (m,) [m], ``sigma_tau`` (n,) [N], ``deadband`` (n,) [m].
-    ``track_start``: the first tracking step (None: not known yet). Times in [s].
+    ``track_start``: the first tracking step (None: not known yet). Tracking steps also
+    carry ``violation`` [N] (how far the predicted tensions end outside their bounds: > 0
+    on RECOVERING steps), ``stiffness_factor`` (the tension trust factor c: the QP used
+    c K) and ``tension_margin`` (n,) [N] (how far the bounds were tightened). Times in [s].
     ``jacobian_age_steps`` -1 means no Jacobian in use; ``jacobian_stale`` raises the level
     to WARN.
     """
@@ -449,6 +452,9 @@ class ControllerStatus:
     sigma_tau: np.ndarray | None = None
     deadband: np.ndarray | None = None
     track_start: int | None = None
+    violation: float = float('nan')
+    stiffness_factor: float = float('nan')
+    tension_margin: np.ndarray | None = None
     solve_time: float = float('nan')
     wall_time: float = float('nan')
     iterations: int = 0
@@ -484,6 +490,13 @@ class ControllerStatus:
                 out['deadband'] = np.asarray(self.deadband, dtype=float)
         if self.track_start is not None:
             out['track_start'] = int(self.track_start)
+        if np.isfinite(self.violation):
+            out['violation'] = float(self.violation)
+        if np.isfinite(self.stiffness_factor):
+            out['stiffness_factor'] = float(self.stiffness_factor)
+        if self.tension_margin is not None:
+            out['tension_margin'] = np.broadcast_to(
+                np.asarray(self.tension_margin, dtype=float), (n,)).copy()
         out.update({'jacobian_age_steps': int(self.jacobian_age_steps),
                     'jacobian_age_s': float(self.jacobian_age_s),
                     'late_cycles': int(self.late_cycles), 'step': int(self.step)})
