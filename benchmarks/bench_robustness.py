@@ -3,6 +3,7 @@
     python benchmarks/bench_robustness.py              # the whole grid (a few minutes)
     python benchmarks/bench_robustness.py --only delay --plant mechanics --path circle
     python benchmarks/bench_robustness.py --json out.json
+    python benchmarks/bench_robustness.py --seed 3      # another noise realisation
 
 Each case is the in-process closed loop (``core.loop.run_closed_loop``) with the spec
 defaults plus the case's disturbance; the mechanics plant runs with
@@ -24,7 +25,7 @@ import numpy as np
 
 from continuum_control.core.loop import run_closed_loop
 from continuum_control.core.params import validate
-from continuum_control.core.status import StepCode
+from continuum_control.core.scoring import TENSION_TOL, longest_true_run, score_log
 
 PATHS = ('circle', 'pentagon', 'square')
 PLANTS = ('surrogate', 'mechanics')
@@ -62,53 +63,30 @@ def _case_cfg(plant: str, path: str, over: dict) -> dict:
     return cfg
 
 
-def _converged_at(d: np.ndarray, below: float = 0.002, hold: int = 20) -> int:
-    """First step with d < 2 mm that stays below for the next 20 steps (spec 7), or -1."""
-    ok = d < below
-    for k in np.flatnonzero(ok):
-        if ok[k:k + hold + 1].all() and k + hold < len(d):
-            return int(k)
-    return -1
-
-
-def _longest_run(mask: np.ndarray) -> int:
-    best = cur = 0
-    for v in mask:
-        cur = cur + 1 if v else 0
-        best = max(best, cur)
-    return best
-
-
 def measure(plant: str, path: str, over: dict) -> dict:
+    """One case: the in-process run scored by ``core.scoring.score_log`` (true tip and
+    tensions), plus the longest stretch of steps in a row outside the tension bounds."""
     cfg = validate(_case_cfg(plant, path, over))
     t0 = time.perf_counter()
     log = run_closed_loop(cfg)
     wall = time.perf_counter() - t0
+    s = score_log(log)
     m = log.tracking
     n_track = int(m.sum())
     tau = log.tau_true[m] if log.tau_true is not None else log.tau[m]
-    tendons = tau[:, 1:]
     lo, hi = float(cfg['tau_min']), float(cfg['tau_max'])
-    out = np.any((tendons < lo - 1e-4) | (tendons > hi + 1e-4), axis=1)
-    codes = log.qp_code[m]
-    held = np.array([StepCode(int(c)).held for c in codes], bool) if n_track else np.zeros(0, bool)
-    recovering = codes == StepCode.RECOVERING
-    not_solved = int(np.sum(codes == StepCode.HELD_NOT_SOLVED))
-    probe_failed = bool(np.any(log.qp_code == StepCode.PROBE_FAILED))
-    d = log.path.deviation(log.x_true[m]) if n_track else np.zeros(0)
-    conv = _converged_at(d)
-    steady = d[conv + 1:] * 1e3 if conv >= 0 else np.zeros(0)
+    out = np.any((tau[:, 1:] < lo - TENSION_TOL) | (tau[:, 1:] > hi + TENSION_TOL), axis=1)
     return {
         'plant': plant, 'path': path, 'steps': n_track,
-        'dev_mean': float(steady.mean()) if len(steady) else float('nan'),
-        'dev_max': float(steady.max()) if len(steady) else float('nan'),
-        'oob': int(out.sum()), 'oob_pct': 100.0 * out.sum() / max(n_track, 1),
-        'max_viol_run': _longest_run(out),
-        'held': int(held.sum()), 'held_pct': 100.0 * held.sum() / max(n_track, 1),
-        'recovering': int(recovering.sum()), 'not_solved': not_solved,
-        'frozen': _longest_run(held),
-        'converged': conv >= 0 and not probe_failed,
-        'probe_failed': probe_failed, 'reason': log.reason, 'wall_s': wall,
+        'dev_mean': s.deviation.mean, 'dev_max': s.deviation.max,
+        'oob': s.tension_violations, 'oob_pct': 100.0 * s.tension_violations / max(n_track, 1),
+        'max_viol_run': longest_true_run(out),
+        'held': s.held_steps, 'held_pct': 100.0 * s.held_steps / max(n_track, 1),
+        'recovering': s.recovering_steps,
+        'not_solved': int(s.status_counts.get('HELD_NOT_SOLVED', 0)),
+        'frozen': s.longest_frozen, 'converged': bool(s.converged) and not s.probe_failed,
+        'probe_failed': bool(s.probe_failed), 'reason': log.reason, 'wall_s': wall,
+        'probe_steps': int(log.probe_steps), 'delay': log.meta.get('delay'),
     }
 
 
@@ -140,6 +118,7 @@ def main(argv=None) -> int:
     ap.add_argument('--plant', choices=PLANTS)
     ap.add_argument('--path', choices=PATHS)
     ap.add_argument('--json', help='also write the rows to this file')
+    ap.add_argument('--seed', type=int, default=0, help='noise seed of every case')
     a = ap.parse_args(argv)
     rows = []
     head = (f'{"case":<22} {"plant":<10} {"path":<9} {"dev mean":>8} {"dev max":>8} '
@@ -158,7 +137,7 @@ def main(argv=None) -> int:
             for path in PATHS:
                 if a.path and path != a.path:
                     continue
-                r = measure(plant, path, over)
+                r = measure(plant, path, {**over, 'seed': a.seed})
                 r['case'] = name
                 r['target'] = meets(r, targets)
                 rows.append(r)
