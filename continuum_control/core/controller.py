@@ -15,6 +15,9 @@ Robustness (docs/METHOD.md, "Robust control"):
   probe measured and the model error seen online (the running mean square of the
   tension prediction error beyond the noise), so that the true tensions stay inside
   when the measured ones sit on a bound.
+- **Noisy tip.** With a noisy tip sensor (the probe's ``sigma_x``), the tip is
+  estimated: the last estimate plus J times the increment that arrived, corrected by the
+  steady-state gain of the innovation (``_filter_tip``).
 - **Tension mismatch.** Each step compares the measured tension change with the one K
   predicted for the increment that caused it; when the tensions answer ``c > 1`` times
   more strongly than K says, the QP's tension rows use ``c K`` (a trust factor, raised at
@@ -59,6 +62,10 @@ TRUST_UP, TRUST_DOWN, TRUST_MAX = 1.0, 0.02, 1000.0
 TRUST_WINDOW = 3
 #: smoothing gain of the tension model-error variance (per step)
 MODEL_ERR_GAIN = 0.05
+#: the tip is filtered when its noise (per sample, the probe's) is above this [m]
+NOISY_TIP = 1e-6
+#: smoothing of the tip innovation variance, and the smallest correction gain
+TIP_VAR_GAIN, TIP_GAIN_MIN = 0.05, 0.2
 #: a tension change is measurable above this many noise sigmas (of a difference)
 TRUST_Z = 4.0
 #: the status names the mismatch above this factor
@@ -84,11 +91,41 @@ class ControllerCore:
         self.delay = max(0, int(self.cfg['measurement_delay']))
         self.sigma_tau = np.zeros(self.n)
         self.model_var = np.zeros(self.n)
+        self._err2 = np.zeros(self.n)
+        self.sigma_x: np.ndarray | None = None
+        self._x_hat: np.ndarray | None = None
+        self._nu2: np.ndarray | None = None
         self.trust = 1.0
         self._sent: deque = deque(maxlen=self.delay + 1)
         self._prev_tau: np.ndarray | None = None
         self._ratios: deque = deque(maxlen=TRUST_WINDOW)
         self.configure(self.cfg)
+
+    def set_tip_noise(self, sigma_x: np.ndarray | None) -> None:
+        """Per-axis tip noise (m,) [m] (the probe's): above ``NOISY_TIP`` the tip is
+        filtered (see :meth:`_filter_tip`); below, it is used as measured."""
+        self.sigma_x = None if sigma_x is None else np.asarray(sigma_x, dtype=float).copy()
+
+    def _filter_tip(self, x: np.ndarray, J: np.ndarray) -> np.ndarray:
+        """A tip estimate from the noisy measurement: the last estimate moved by J times
+        the increment that arrived, corrected by a gain ``g = 1 - r / E[nu^2]`` per axis
+        (the steady-state Kalman gain of a random walk, with the innovation variance
+        ``E[nu^2]`` measured online and ``r = sigma_x^2``; at least ``TIP_GAIN_MIN``): the
+        noisier the sensor next to the model error, the more the prediction is trusted."""
+        if self.sigma_x is None or not np.any(self.sigma_x > NOISY_TIP):
+            return x
+        r = self.sigma_x ** 2
+        if self._x_hat is None:
+            self._x_hat, self._nu2 = x.copy(), r.copy()
+            return x
+        cause = (self._sent[-(self.delay + 1)] if len(self._sent) >= self.delay + 1
+                 else np.zeros(self.n))
+        pred = self._x_hat + J @ cause
+        nu = x - pred
+        self._nu2 = (1.0 - TIP_VAR_GAIN) * self._nu2 + TIP_VAR_GAIN * nu * nu
+        g = np.clip(1.0 - r / np.maximum(self._nu2, 1e-300), TIP_GAIN_MIN, 1.0)
+        self._x_hat = pred + g * nu
+        return self._x_hat
 
     def set_probe(self, delay: int, sigma_tau: np.ndarray | None = None,
                   K_probe: np.ndarray | None = None, K_used: np.ndarray | None = None) -> None:
@@ -171,9 +208,10 @@ class ControllerCore:
         floor = TRUST_Z * np.sqrt(2.0) * float(np.max(self.sigma_tau)) + 1e-6
         # prediction error of the tensions (noise of a difference is 2 sigma^2): its
         # excess over the noise is the model error the margin must also cover
+        # (averaged before clipping at 0: clipping each sample would bias it upward)
         err2 = (meas - pred * self.trust) ** 2 - 2.0 * self.sigma_tau ** 2
-        self.model_var = (1.0 - MODEL_ERR_GAIN) * self.model_var + MODEL_ERR_GAIN * np.maximum(
-            err2, 0.0)
+        self._err2 = (1.0 - MODEL_ERR_GAIN) * self._err2 + MODEL_ERR_GAIN * err2
+        self.model_var = np.maximum(self._err2, 0.0)
         self._set_margin()
         npred = float(np.linalg.norm(pred))
         if npred <= floor:
@@ -202,7 +240,7 @@ class ControllerCore:
         self._update_trust(tau, K)
         K_eff = K * self.trust
         s = self.in_flight()
-        x_now = x + J @ s
+        x_now = self._filter_tip(x, J) + J @ s
         tau_now = tau + K_eff @ s
         dx = clip_step(x_d - x_now, self.weights.s_max)
         res = self.qp.solve(J, K_eff, dx, tau_now, np.asarray(y, float), self.dy_prev,

@@ -426,6 +426,7 @@ class ControllerNode(Node):
             # configured one (a large mismatch starts the trust factor, as in the loop)
             K_used = probe.K if self.estimate_stiffness else self.K_fixed
             self.core.set_probe(rep.delay, rep.sigma_tau, probe.K, K_used)
+            self.core.set_tip_noise(rep.sigma_x)
             self.track_start = k + 1
             self._take_J(probe.J, probe.K, k)
             self.get_logger().info(
