@@ -74,7 +74,7 @@ controller:
     probe_noise_samples: 20
     probe_max_delay: 10
     probe_growth: 2.0
-    probe_delta_max: [0.004, 0.0004, 0.0004]
+    probe_delta_max: [0.01, 0.002, 0.002]
     measurement_delay: -1
     tension_margin: 3.0
     qp_eps: 1.0e-06

@@ -52,8 +52,16 @@ def test_dead_band_probe_grows_through_it_and_measures_the_true_columns(plant):
     assert 'dead band' in probe.reason
 
 
+def test_delay_beyond_the_probe_window_stops_it_and_says_how_late():
+    probe, _ = run_probe(validate({'delay_steps': 12}))
+    assert probe.failed and '12 steps late' in probe.reason
+    assert 'probe_max_delay' in probe.reason and not np.any(probe.offset)
+    probe, _ = run_probe(validate({'delay_steps': 12, 'probe_max_delay': 15}))
+    assert probe.done and probe.report.delay == 12
+
+
 def test_dead_band_beyond_the_limit_stops_the_probe_naming_the_actuator():
-    probe, _ = run_probe(validate({'backlash': 2e-3}))
+    probe, _ = run_probe(validate({'backlash': 5e-3}))
     assert probe.failed and not probe.done
     assert 'tendon_left' in probe.reason and 'no answer above the noise' in probe.reason
     assert not np.any(probe.offset)                                 # back home

@@ -179,8 +179,9 @@ TABLE: tuple[Param, ...] = (
           0, 1000, nodes=(CONTROLLER,)),
     Param('probe_growth', 2.0, '', 'factor by which the probe grows a push that gave no '
           'clear answer (dead band, weak answer)', 1.1, 10.0, nodes=(CONTROLLER,)),
-    Param('probe_delta_max', (0.004, 0.0004, 0.0004), 'm', 'largest cumulative probe push '
-          'per actuator while growing it', 1e-9, 0.1, nodes=(CONTROLLER,)),
+    Param('probe_delta_max', (0.01, 0.002, 0.002), 'm', 'largest cumulative probe push '
+          'per actuator while growing it (the tension bounds limit it too)', 1e-9, 0.1,
+          nodes=(CONTROLLER,)),
     Param('measurement_delay', -1, 'steps', 'delay of the measurements behind the commands: '
           '-1 = measured by the probe; the controller predicts across it and the estimator '
           'pairs across it', -1, 1000, nodes=(CONTROLLER, ESTIMATOR)),

@@ -412,7 +412,11 @@ class Probe:
         i, push, cum = 0, float(self.delta[0]), 0.0
         W = self.max_delay + self.samples + 1  # (probe_samples_noisy when noisy)
         while True:
-            push = self._allowed(i, +1, cum, push, base)
+            try:
+                push = self._allowed(i, +1, cum, push, base)
+            except ProbeFailed as e:
+                raise ProbeFailed(f'{e} (or the measurement delay is longer than '
+                                  f'probe_max_delay = {self.max_delay} steps)') from None
             dy = np.zeros(self.n)
             dy[i] = push
             cum += push
@@ -426,14 +430,19 @@ class Probe:
                            (np.array(T) - base[1]) / self.sigma_tau])
             # before the change the answer is the base (0 in these units)
             best, d_best = np.inf, 0
-            for d in range(self.max_delay + 1):
+            for d in range(W - 1):  # every split with an answer left after it
                 pre, post = Z[:d], Z[d:]
                 sse = float(np.sum(pre ** 2) + np.sum((post - post.mean(axis=0)) ** 2))
                 if sse < best:
                     best, d_best = sse, d
             post = Z[d_best:]
             jump = np.abs(post.mean(axis=0)) * np.sqrt(len(post) / (1.0 + len(post) / base[2]))
-            if float(np.max(jump)) > CLEAR_Z and d_best < W - self.samples:
+            if float(np.max(jump)) > CLEAR_Z and d_best > self.max_delay:
+                raise ProbeFailed(
+                    f'probe stopped: the answer to the first move came {d_best} steps late, '
+                    f'more than probe_max_delay = {self.max_delay} steps: raise '
+                    'probe_max_delay or give measurement_delay')
+            if float(np.max(jump)) > CLEAR_Z:
                 after = np.array(X[d_best:]), np.array(T[d_best:])
                 tail = (after[0][-self.samples:].mean(axis=0), after[1][-self.samples:].mean(axis=0),
                         self.samples)
