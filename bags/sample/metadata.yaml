@@ -2,10 +2,10 @@ rosbag2_bagfile_information:
   version: 9
   storage_identifier: mcap
   duration:
-    nanoseconds: 18532256735
+    nanoseconds: 13288507307
   starting_time:
-    nanoseconds_since_epoch: 1797400841634443115
-  message_count: 13444
+    nanoseconds_since_epoch: 1797400980867947828
+  message_count: 13435
   topics_with_message_count:
   - topic_metadata:
       name: /run_config
@@ -52,28 +52,6 @@ rosbag2_bagfile_information:
       type_description_hash: RIHS01_1957a5bb3cee5da65c4e52e52b65a93df227efce4c20f8458b36e73066ca334b
     message_count: 1
   - topic_metadata:
-      name: /clock
-      type: rosgraph_msgs/msg/Clock
-      serialization_format: cdr
-      offered_qos_profiles:
-      - history: unknown
-        depth: 0
-        reliability: reliable
-        durability: volatile
-        deadline:
-          sec: 9223372036
-          nsec: 854775807
-        lifespan:
-          sec: 9223372036
-          nsec: 854775807
-        liveliness: automatic
-        liveliness_lease_duration:
-          sec: 9223372036
-          nsec: 854775807
-        avoid_ros_namespace_conventions: false
-      type_description_hash: RIHS01_692f7a66e93a3c83e71765d033b60349ba68023a8c689a79e48078bcb5c58564
-    message_count: 1152
-  - topic_metadata:
       name: /joint_states
       type: sensor_msgs/msg/JointState
       serialization_format: cdr
@@ -94,6 +72,28 @@ rosbag2_bagfile_information:
           nsec: 854775807
         avoid_ros_namespace_conventions: false
       type_description_hash: RIHS01_a13ee3a330e346c9d87b5aa18d24e11690752bd33a0350f11c5882bc9179260e
+    message_count: 1152
+  - topic_metadata:
+      name: /clock
+      type: rosgraph_msgs/msg/Clock
+      serialization_format: cdr
+      offered_qos_profiles:
+      - history: unknown
+        depth: 0
+        reliability: reliable
+        durability: volatile
+        deadline:
+          sec: 9223372036
+          nsec: 854775807
+        lifespan:
+          sec: 9223372036
+          nsec: 854775807
+        liveliness: automatic
+        liveliness_lease_duration:
+          sec: 9223372036
+          nsec: 854775807
+        avoid_ros_namespace_conventions: false
+      type_description_hash: RIHS01_692f7a66e93a3c83e71765d033b60349ba68023a8c689a79e48078bcb5c58564
     message_count: 1152
   - topic_metadata:
       name: /tip
@@ -206,28 +206,6 @@ rosbag2_bagfile_information:
       type_description_hash: RIHS01_1957a5bb3cee5da65c4e52e52b65a93df227efce4c20f8458b36e73066ca334b
     message_count: 1152
   - topic_metadata:
-      name: /jacobian_estimator/status
-      type: diagnostic_msgs/msg/DiagnosticArray
-      serialization_format: cdr
-      offered_qos_profiles:
-      - history: unknown
-        depth: 0
-        reliability: reliable
-        durability: volatile
-        deadline:
-          sec: 9223372036
-          nsec: 854775807
-        lifespan:
-          sec: 9223372036
-          nsec: 854775807
-        liveliness: automatic
-        liveliness_lease_duration:
-          sec: 9223372036
-          nsec: 854775807
-        avoid_ros_namespace_conventions: false
-      type_description_hash: RIHS01_5a8a36efb05fb25070fa0fb3810290c0e6cd4862b54a8fb975a1ee8dc55a333e
-    message_count: 1152
-  - topic_metadata:
       name: /command
       type: sensor_msgs/msg/JointState
       serialization_format: cdr
@@ -271,6 +249,28 @@ rosbag2_bagfile_information:
         avoid_ros_namespace_conventions: false
       type_description_hash: RIHS01_5a8a36efb05fb25070fa0fb3810290c0e6cd4862b54a8fb975a1ee8dc55a333e
     message_count: 1152
+  - topic_metadata:
+      name: /jacobian_estimator/status
+      type: diagnostic_msgs/msg/DiagnosticArray
+      serialization_format: cdr
+      offered_qos_profiles:
+      - history: unknown
+        depth: 0
+        reliability: reliable
+        durability: volatile
+        deadline:
+          sec: 9223372036
+          nsec: 854775807
+        lifespan:
+          sec: 9223372036
+          nsec: 854775807
+        liveliness: automatic
+        liveliness_lease_duration:
+          sec: 9223372036
+          nsec: 854775807
+        avoid_ros_namespace_conventions: false
+      type_description_hash: RIHS01_5a8a36efb05fb25070fa0fb3810290c0e6cd4862b54a8fb975a1ee8dc55a333e
+    message_count: 1143
   - topic_metadata:
       name: /reference
       type: geometry_msgs/msg/PointStamped
@@ -340,17 +340,17 @@ rosbag2_bagfile_information:
   compression_format: ''
   compression_mode: ''
   relative_file_paths:
-  - 20261216-060041_mechanics_lockstep_square_0.mcap
+  - 20261216-060300_mechanics_lockstep_square_0.mcap
   files:
-  - path: 20261216-060041_mechanics_lockstep_square_0.mcap
+  - path: 20261216-060300_mechanics_lockstep_square_0.mcap
     starting_time:
-      nanoseconds_since_epoch: 1797400841634443115
+      nanoseconds_since_epoch: 1797400980867947828
     duration:
-      nanoseconds: 18532256735
-    message_count: 13444
+      nanoseconds: 13288507307
+    message_count: 13435
   custom_data:
-    run_config: "# continuum_control run configuration (recorder)\nrun:\n  name: 20261216-060041_mechanics_lockstep_square\n
-      \ start_time: '2026-12-16T06:00:41.634Z'\n  start_time_ns: 1797400841634443115\n
+    run_config: "# continuum_control run configuration (recorder)\nrun:\n  name: 20261216-060300_mechanics_lockstep_square\n
+      \ start_time: '2026-12-16T06:03:00.867Z'\n  start_time_ns: 1797400980867947828\n
       \ package_version: 0.1.0\n  ros_distro: jazzy\n  host: vm\n  ros_domain_id:
       0\nconfig:\n  rate: 100.0\n  timing: lockstep\n  measurement_timeout: 0.5\n
       \ max_steps: 0\n  backbone_length: 0.28\n  plant: mechanics\n  tau0:\n  - 1.65\n
@@ -368,9 +368,9 @@ rosbag2_bagfile_information:
       \ estimate_stiffness: true\n  jacobian_init: probe\n  probe_delta:\n  - 0.0005\n
       \ - 2.0e-05\n  - 2.0e-05\n  probe_samples: 5\n  probe_settle: 0\n  probe_samples_noisy:
       40\n  probe_noise_samples: 20\n  probe_max_delay: 10\n  probe_growth: 2.0\n
-      \ probe_delta_max:\n  - 0.004\n  - 0.0004\n  - 0.0004\n  measurement_delay:
-      -1\n  tension_margin: 3.0\n  qp_eps: 1.0e-06\n  qp_max_iter: 4000\n  jacobian_max_age:
+      \ probe_delta_max:\n  - 0.01\n  - 0.002\n  - 0.002\n  measurement_delay: -1\n
+      \ tension_margin: 3.0\n  qp_eps: 1.0e-06\n  qp_max_iter: 4000\n  jacobian_max_age:
       1.0\n  alpha_j: 0.15\n  dj_max: 0.035\n  noise_floor: 1.0e-05\n  alpha_k: 0.15\n
       \ dk_max: 0.035\n  stiffness_noise_floor: 0.001\n"
-    run_name: 20261216-060041_mechanics_lockstep_square
+    run_name: 20261216-060300_mechanics_lockstep_square
   ros_distro: jazzy
