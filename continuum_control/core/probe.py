@@ -369,8 +369,11 @@ class Probe:
             push = float(lim[j])
         return push
 
-    def _take_up(self, i: int, sign: int, last, settle: int):
-        """Push actuator i in ``sign`` until the answer is clear; returns (sample, cum push)."""
+    def _push_until_clear(self, i: int, sign: int, last, settle: int, grow_total: bool):
+        """Push actuator i in ``sign`` until the answer (tip or tensions, against ``last``)
+        is clear; returns (sample, total push). Each further push grows: the push itself
+        by ``probe_growth`` (a take-up, crossing a dead band) or the total
+        (``grow_total``: a measurement, the band already taken up)."""
         push, cum = float(self.delta[i]), 0.0
         while True:
             push = self._allowed(i, sign, cum, push, last)
@@ -378,26 +381,19 @@ class Probe:
             dy[i] = sign * push
             cum += push
             s = yield from self._sample(dy, settle)
+            self._slope_seen(i, s, last, cum)
             if max(self._z(last, s)) > CLEAR_Z:
                 return s, cum
-            push *= self.growth
+            push = cum * (self.growth - 1.0) if grow_total else push * self.growth
+
+    def _take_up(self, i: int, sign: int, last, settle: int):
+        """Cross a dead band (and a weak answer) in ``sign``: (sample, total push)."""
+        return (yield from self._push_until_clear(i, sign, last, settle, False))
 
     def _measure(self, i: int, sign: int, last, settle: int):
-        """Push actuator i in ``sign`` (dead band already taken up) until the change is
-        clear (tip or tensions: the actuator moved; a noisy tip column is refined online);
-        returns (sample, total push of this measurement)."""
-        push, cum = float(self.delta[i]), 0.0
-        start = last
-        while True:
-            push = self._allowed(i, sign, cum, push, start)
-            dy = np.zeros(self.n)
-            dy[i] = sign * push
-            cum += push
-            s = yield from self._sample(dy, settle)
-            self._slope_seen(i, s, start, cum)
-            if max(self._z(start, s)) > CLEAR_Z:
-                return s, cum
-            push = cum * (self.growth - 1.0)
+        """A measuring push (the band taken up): (sample, total push). A clear tension
+        answer counts (the actuator moved; a noisy tip column is refined online)."""
+        return (yield from self._push_until_clear(i, sign, last, settle, True))
 
     def _slope_seen(self, i, s, last, push) -> None:
         """Raise the tension prior of actuator i to what was seen (safer growth)."""
