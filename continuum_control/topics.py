@@ -75,3 +75,26 @@ TOPICS: tuple[Topic, ...] = (
 )
 
 BY_NAME: dict[str, Topic] = {t.name: t for t in TOPICS}
+
+#: history depth of each QoS kind (messages kept per topic)
+QOS_DEPTH: dict[str, int] = {STATE: 100, LATCHED: 1, CLOCK: 10}
+#: durability of each QoS kind ('volatile' or 'transient_local'); every kind is reliable
+QOS_DURABILITY: dict[str, str] = {STATE: 'volatile', LATCHED: 'transient_local',
+                                  CLOCK: 'volatile'}
+
+
+def entry(name: str) -> Topic | None:
+    """The table entry a topic name stands for: a table name (``tip``), or a resolved or
+    recorded one (``/tip``, ``/ns/ground_truth/tip``: the longest table name it ends
+    with, so ``/ground_truth/tip`` is ``ground_truth/tip``, not ``tip``). None when it
+    stands for none."""
+    t = BY_NAME.get(name)
+    if t is not None:
+        return t
+    best = None
+    for cand in TOPICS:
+        tail = cand.name.lstrip('/')
+        if (name == tail or name == '/' + tail or name.endswith('/' + tail)) and (
+                best is None or len(tail) > len(best.name.lstrip('/'))):
+            best = cand
+    return best

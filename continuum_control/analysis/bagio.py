@@ -1456,15 +1456,9 @@ _READ = {'fast': _read_fast, 'rosbags': _read_rosbags, 'mcap': _read_mcap_stream
 # --------------------------------------------------------------------------------------
 
 def _table_name(rec: str) -> str | None:
-    """The topic-table name a recorded name stands for (the longest table name it ends
-    with: ``/ground_truth/tip`` is ``ground_truth/tip``, not ``tip``)."""
-    best = None
-    for t in topic_table.TOPICS:
-        name = t.name.lstrip('/')
-        if (rec == '/' + name or rec.endswith('/' + name)) and \
-                (best is None or len(name) > len(best)):
-            best = name
-    return best
+    """The topic-table name a recorded name stands for (``topics.entry``)."""
+    t = topic_table.entry(rec)
+    return None if t is None else t.name.lstrip('/')
 
 
 def _matches(rec: str, spec: str) -> bool:

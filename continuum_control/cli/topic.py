@@ -177,16 +177,8 @@ class _Session:
 
 
 def _table_entry(name: str) -> topic_table.Topic | None:
-    """The table topic a resolved graph name stands for (longest suffix match)."""
-    if name in topic_table.BY_NAME:
-        return topic_table.BY_NAME[name]
-    best = None
-    for t in topic_table.TOPICS:
-        tail = t.name.lstrip('/')
-        if (name == '/' + tail or name.endswith('/' + tail)) and (
-                best is None or len(tail) > len(best.name.lstrip('/'))):
-            best = t
-    return best
+    """The table topic a resolved graph name stands for (``topics.entry``)."""
+    return topic_table.entry(name)
 
 
 def _resolve(name: str) -> str:

@@ -70,8 +70,8 @@ NS_PER_S = 1_000_000_000
 # QoS
 # --------------------------------------------------------------------------------------
 
-#: depth of each QoS kind (messages kept per topic)
-QOS_DEPTH = {topic_table.STATE: 100, topic_table.LATCHED: 1, topic_table.CLOCK: 10}
+#: depth of each QoS kind (messages kept per topic): the topic table's
+QOS_DEPTH = topic_table.QOS_DEPTH
 
 
 class UnknownTopicError(KeyError):
@@ -103,24 +103,13 @@ def qos_for(kind: str) -> QoSProfile:
 
 def table_topic(name: str) -> topic_table.Topic:
     """The table entry of a topic, by its table name (``tip``) or a resolved name (``/tip``,
-    ``/ns/tip``: the longest table name that is a suffix of it)."""
-    t = topic_table.BY_NAME.get(name)
-    if t is not None:
-        return t
-    stripped = name.lstrip('/')
-    t = topic_table.BY_NAME.get(stripped)
-    if t is not None:
-        return t
-    best = None
-    for cand in topic_table.TOPICS:
-        tail = cand.name.lstrip('/')
-        if name.endswith('/' + tail) and (best is None or len(tail) > len(best.name.lstrip('/'))):
-            best = cand
-    if best is None:
+    ``/ns/tip``: the longest table name that is a suffix of it); see ``topics.entry``."""
+    t = topic_table.entry(name)
+    if t is None:
         raise UnknownTopicError(f'topic {name!r} is not in the topic table '
                                 f'(continuum_control/topics.py): known are '
                                 f'{", ".join(t.name for t in topic_table.TOPICS)}')
-    return best
+    return t
 
 
 def qos_for_topic(name: str) -> QoSProfile:
