@@ -189,10 +189,6 @@ def build_configs(args: argparse.Namespace) -> tuple[list[Config], list[str]]:
         base = base.with_(max_steps=steps)
         notes.append(f'--duration {args.duration:g} s at {base["rate"]:g} Hz: '
                      f'{steps} tracking steps')
-    if int(base['delay_steps']) > int(base['probe_settle']):
-        base = base.with_(probe_settle=int(base['delay_steps']))
-        notes.append(f'probe_settle raised to delay_steps = {base["delay_steps"]} (the probe '
-                     'samples the delayed measurement of its own move)')
     paths = list(SHAPES) if args.path == 'all' else [args.path]
     return [base.with_(path=p) for p in paths], notes
 

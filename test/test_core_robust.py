@@ -91,13 +91,15 @@ def test_controller_predicts_the_present_across_the_delay():
     a, b = ControllerCore(cfg), ControllerCore(cfg)
     a.set_probe(2)
     s = np.array([0.0, -1e-5, 1e-5])
-    for c in (a, b):
-        c.record(s / 2)
-        c.record(s / 2)
+    y0 = cfg.y0
+    for c in (a, b):     # the actuators moved s over the last two steps
+        c.observe(y0)
+        c.observe(y0 + s / 2)
     x = np.zeros(2)
     x_d = np.array([4e-4, 0.0])
-    ra = a.step(x, x_d, cfg.arr('tau0'), cfg.y0, J, K)
-    rb = b.step(x + J @ s, x_d, cfg.arr('tau0') + K @ s, cfg.y0, J, K)
+    ra = a.step(x, x_d, cfg.arr('tau0'), y0 + s, J, K)
+    np.testing.assert_allclose(a.in_flight(), s, atol=1e-18)
+    rb = b.step(x + J @ s, x_d, cfg.arr('tau0') + K @ s, y0 + s, J, K)
     np.testing.assert_allclose(ra.dx_cmd, rb.dx_cmd, atol=1e-12)
     np.testing.assert_allclose(ra.dy, rb.dy, atol=1e-9)
 
@@ -151,17 +153,19 @@ def test_trust_factor_names_a_tension_mismatch_and_recovers_without_deadlock():
     y0 = validate().y0
     # online: the plant answers 16 N/mm per tendon where K says 0.4
     c = ControllerCore(validate({'plant': 'mechanics'}))
-    tau = np.full(3, 1.65)
+    tau, y = np.full(3, 1.65), y0.copy()
     for k in range(4):
-        r = c.step(np.zeros(2), np.array([0.0, -1e-3 if k % 2 else 1e-3]), tau, y0, J, K)
+        r = c.step(np.zeros(2), np.array([0.0, -1e-3 if k % 2 else 1e-3]), tau, y, J, K)
         tau = tau + np.diag([15.0, 16000.0, 16000.0]) @ r.dy
+        y = y + r.dy
     assert c.trust > 10 and 'tension mismatch' in r.reason
     # one disturbance (a tension jump with nothing commanded to cause it) does not move it
     d = ControllerCore(validate())
-    tau = np.full(3, 1.65)
+    tau, y = np.full(3, 1.65), y0.copy()
     for k in range(6):
-        r = d.step(np.zeros(2), np.array([1e-4, 0.0]), tau, y0, J, K)
+        r = d.step(np.zeros(2), np.array([1e-4, 0.0]), tau, y, J, K)
         tau = tau + K @ r.dy + (np.array([0.0, 0.5, 0.0]) if k == 3 else 0.0)
+        y = y + r.dy
     assert d.trust == pytest.approx(1.0)
     # from the probe: a measured K far stiffer than the one used starts the factor there
     e = ControllerCore(validate())

@@ -77,8 +77,11 @@ class ControllerCore:
     not yet seen (delay) and the tension trust factor.
 
     ``set_probe(delay, sigma_tau)`` takes what the probe measured (or the configured
-    delay); every increment sent to the robot, also a probe move, goes through
-    ``record(dy)`` (``step`` records its own).
+    delay). The actuator positions of every measurement go through ``observe(y)`` (``step``
+    observes its own; the probe's measurements and holds must be observed too): the
+    increments not yet seen in a delayed tip are ``y_k - y_{k-d}``, what the actuators
+    really did, whatever the commands were (a command that missed a realtime tick is not
+    counted as applied).
     """
 
     def __init__(self, cfg: Config | Mapping, m: int = 2):
@@ -96,7 +99,7 @@ class ControllerCore:
         self._x_hat: np.ndarray | None = None
         self._nu2: np.ndarray | None = None
         self.trust = 1.0
-        self._sent: deque = deque(maxlen=self.delay + 1)
+        self._y: deque = deque(maxlen=self.delay + 2)
         self._prev_tau: np.ndarray | None = None
         self._ratios: deque = deque(maxlen=TRUST_WINDOW)
         self.configure(self.cfg)
@@ -118,9 +121,7 @@ class ControllerCore:
         if self._x_hat is None:
             self._x_hat, self._nu2 = x.copy(), r.copy()
             return x
-        cause = (self._sent[-(self.delay + 1)] if len(self._sent) >= self.delay + 1
-                 else np.zeros(self.n))
-        pred = self._x_hat + J @ cause
+        pred = self._x_hat + J @ self.cause()
         nu = x - pred
         self._nu2 = (1.0 - TIP_VAR_GAIN) * self._nu2 + TIP_VAR_GAIN * nu * nu
         g = np.clip(1.0 - r / np.maximum(self._nu2, 1e-300), TIP_GAIN_MIN, 1.0)
@@ -141,21 +142,30 @@ class ControllerCore:
             ku = float(np.linalg.norm(np.asarray(K_used, float), 2))
             if ku > 0 and np.isfinite(kp) and kp / ku > TRUST_REPORT:
                 self.trust = float(min(kp / ku, TRUST_MAX))
-        old = list(self._sent)
-        self._sent = deque(old[-(self.delay + 1):], maxlen=self.delay + 1)
+        self._y = deque(list(self._y)[-(self.delay + 2):], maxlen=self.delay + 2)
         if sigma_tau is not None:
             self.sigma_tau = np.asarray(sigma_tau, dtype=float).copy()
         self.configure(self.cfg)
 
-    def record(self, dy: np.ndarray) -> None:
-        """An increment sent to the robot (n,) [m] (probe moves and holds too)."""
-        self._sent.append(np.asarray(dy, dtype=float).copy())
+    def observe(self, y: np.ndarray) -> None:
+        """The actuator positions (n,) [m] of a measurement (every step, probe included)."""
+        self._y.append(np.asarray(y, dtype=float).copy())
 
     def in_flight(self) -> np.ndarray:
-        """Sum of the last ``delay`` increments, not yet seen in the measurement (n,) [m]."""
-        if self.delay == 0 or not self._sent:
+        """What the actuators moved since the positions the delayed tip and tensions
+        answer: ``y_k - y_{k-d}`` (n,) [m]."""
+        if self.delay == 0 or not self._y:
             return np.zeros(self.n)
-        return np.sum(list(self._sent)[-self.delay:], axis=0)
+        ref = self._y[-(self.delay + 1)] if len(self._y) > self.delay else self._y[0]
+        return self._y[-1] - ref
+
+    def cause(self) -> np.ndarray:
+        """The increment whose effect the newest measurement shows for the first time:
+        ``y_{k-d} - y_{k-d-1}`` (n,) [m] (zeros until known)."""
+        d = self.delay
+        if len(self._y) < d + 2:
+            return np.zeros(self.n)
+        return self._y[-(d + 1)] - self._y[-(d + 2)]
 
     def tension_sigma(self) -> np.ndarray:
         """Uncertainty of a predicted tension (n,) [N]: sensor noise and model error."""
@@ -176,9 +186,12 @@ class ControllerCore:
         self.weights = QPWeights(float(cfg['lambda_x']), float(cfg['lambda_t']),
                                  float(cfg['lambda_y']), float(cfg['s_max']))
 
-    def hold(self, code: StepCode, reason: str) -> StepResult:
+    def hold(self, code: StepCode, reason: str, y: np.ndarray | None = None) -> StepResult:
+        """Command nothing this step; ``y`` (n,) [m]: the step's actuator positions, when
+        the measurement had them."""
         self.dy_prev = np.zeros(self.n)
-        self.record(np.zeros(self.n))
+        if y is not None:
+            self.observe(y)
         return StepResult(code, reason, np.zeros(self.n), np.zeros(self.m),
                           stiffness_factor=self.trust)
 
@@ -200,10 +213,9 @@ class ControllerCore:
         (a tension jump with nothing commanded) does not move it, a consistent mismatch
         does."""
         prev, self._prev_tau = self._prev_tau, tau.copy()
-        if prev is None or len(self._sent) < self.delay + 1:
+        if prev is None or len(self._y) < self.delay + 2:
             return
-        cause = self._sent[-(self.delay + 1)]
-        pred = K @ cause
+        pred = K @ self.cause()
         meas = tau - prev
         floor = TRUST_Z * np.sqrt(2.0) * float(np.max(self.sigma_tau)) + 1e-6
         # prediction error of the tensions (noise of a difference is 2 sigma^2): its
@@ -237,6 +249,7 @@ class ControllerCore:
             return self.hold(StepCode.HELD_BAD_INPUT, 'bad input: ' + why)
         x, x_d = np.asarray(x, float), np.asarray(x_d, float)
         tau, J, K = np.asarray(tau, float), np.asarray(J, float), np.asarray(K, float)
+        self.observe(y)
         self._update_trust(tau, K)
         K_eff = K * self.trust
         s = self.in_flight()
@@ -250,5 +263,4 @@ class ControllerCore:
                 f'; tension mismatch: measured tension changes are {self.trust:.1f}x what '
                 'K predicts, the tension bounds use the larger stiffness'))
         self.dy_prev = res.dy.copy()
-        self.record(res.dy)
         return StepResult(res.code, res.reason, res.dy, dx, res, self.trust)

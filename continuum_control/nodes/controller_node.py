@@ -410,7 +410,7 @@ class ControllerNode(Node):
         t0 = time.perf_counter()
         probe = self.probe
         dy = probe.command(x, jm.tau)
-        self.core.record(dy)
+        self.core.observe(jm.y)
         wall = time.perf_counter() - t0
         if probe.failed:
             self._fail(k, probe.reason, dy)
@@ -451,8 +451,6 @@ class ControllerNode(Node):
         why = '; '.join(f'{t}: {r}' for t, r in bad.items())
         if phase == protocol.PHASE_TRACK:
             self.core.hold(StepCode.HELD_BAD_INPUT, why)
-        else:
-            self.core.record(np.zeros(self.n))
         st = protocol.ControllerStatus(
             k, StepCode.HELD_BAD_INPUT, f'bad input dropped, holding: {why}', phase,
             np.zeros(self.n), J=self.J, K=self._K(), late_cycles=self.late_cycles,
@@ -499,7 +497,7 @@ class ControllerNode(Node):
                 return
             ref_expected = (reference_at(self.path, self.track_start, k)
                             if self.track_start is not None else self.path.points[0])
-            self.core.hold(StepCode.HELD_STALE, 'no reference')
+            self.core.hold(StepCode.HELD_STALE, 'no reference', jm.y)
             st = protocol.ControllerStatus(
                 k, StepCode.HELD_STALE,
                 f'no reference for step {k} within {self.timeout:g} s: holding'
@@ -510,7 +508,7 @@ class ControllerNode(Node):
             return
         age = self._age(k)
         if self.J is None:
-            res = self.core.hold(StepCode.HELD_NO_JACOBIAN, 'no Jacobian yet: holding')
+            res = self.core.hold(StepCode.HELD_NO_JACOBIAN, 'no Jacobian yet: holding', jm.y)
             self._answer(k, protocol.ControllerStatus(
                 k, res.code, res.reason, protocol.PHASE_TRACK, res.dy, dx_cmd=res.dx_cmd,
                 K=self._K(), late_cycles=self.late_cycles, **age), res.dy)
