@@ -3,7 +3,7 @@
 
 On first use it creates ``.venv`` next to this file, installs the pinned dependencies
 from ``requirements.lock`` and this package (editable). Later calls check a stamp (a hash
-of the lock file and ``setup.py``) and do nothing extra while it matches.
+of the lock file, ``setup.py`` and the executables table) and do nothing extra while it matches.
 
     python3 dev.py run [bringup options]   the main job: the node graph on the paper's
                                            three paths, recorded to bags/, scored
@@ -29,7 +29,8 @@ PY = BIN / 'python'
 
 def _want_stamp() -> str:
     h = hashlib.sha256()
-    for name in ('requirements.lock', 'setup.py', 'setup.cfg'):
+    for name in ('requirements.lock', 'setup.py', 'setup.cfg',
+                 'continuum_control/executables.py'):
         h.update((ROOT / name).read_bytes())
     return h.hexdigest()
 

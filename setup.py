@@ -1,27 +1,17 @@
 """ament_python package: builds with colcon on a ROS 2 Jazzy install and with pip in a venv."""
+import os
+import runpy
 from glob import glob
 
 from setuptools import find_packages, setup
 
 package_name = 'continuum_control'
+HERE = os.path.dirname(os.path.abspath(__file__))
 
-# Every executable `ros2 run continuum_control NAME` starts (console script NAME).
-EXECUTABLES = {
-    # the node graph
-    'plant': 'continuum_control.nodes.plant_node:main',
-    'trajectory': 'continuum_control.nodes.trajectory_node:main',
-    'controller': 'continuum_control.nodes.controller_node:main',
-    'jacobian_estimator': 'continuum_control.nodes.estimator_node:main',
-    'recorder': 'continuum_control.nodes.recorder_node:main',
-    'replay': 'continuum_control.nodes.replay_node:main',
-    # commands
-    'bringup': 'continuum_control.bringup:main',
-    'loop': 'continuum_control.cli.loop:main',
-    'topic': 'continuum_control.cli.topic:main',
-    'analyze': 'continuum_control.analysis.cli:main',
-    'report': 'continuum_control.analysis.report:main',
-    'paper_compare': 'continuum_control.analysis.paper:main',
-}
+# Every executable `ros2 run continuum_control NAME` starts (console script NAME): the
+# package's table, read on its own (importing the package would import its dependencies,
+# which a colcon or pip build may not have yet).
+executables = runpy.run_path(os.path.join(HERE, package_name, 'executables.py'))
 
 setup(
     name=package_name,
@@ -41,6 +31,6 @@ setup(
     license='Apache-2.0',
     tests_require=['pytest'],
     entry_points={
-        'console_scripts': [f'{name} = {target}' for name, target in EXECUTABLES.items()],
+        'console_scripts': executables['console_scripts'](),
     },
 )

@@ -25,10 +25,9 @@ import numpy as np
 
 from continuum_control.core.loop import run_closed_loop
 from continuum_control.core.params import validate
+from continuum_control.core.paths import SHAPES as PATHS
+from continuum_control.core.plants import PLANTS
 from continuum_control.core.scoring import TENSION_TOL, longest_true_run, score_log
-
-PATHS = ('circle', 'pentagon', 'square')
-PLANTS = ('surrogate', 'mechanics')
 
 #: (name, overrides, targets) -- targets: dev_mean [mm], oob_pct, held_pct, converged,
 #: max_viol_run (steps in a row outside the bounds)

@@ -39,27 +39,24 @@ import sys
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Iterable, Mapping, Sequence
+from typing import Any, Mapping, Sequence
 
 import yaml
 
 from continuum_control import topics as topic_table
+from continuum_control.executables import EXECUTABLES
+from continuum_control.cli import config as cli_config
 from continuum_control.core import params
 from continuum_control.core.loop import total_steps, tracking_steps
 from continuum_control.core.params import Config, ConfigError
 from continuum_control.core.paths import SHAPES, path_for
+from continuum_control.core.plants import PLANTS
 from continuum_control.core.status import StepCode
 
 PACKAGE = 'continuum_control'
 
 #: executable name (``ros2 run continuum_control NAME``) -> module (``python -m``)
-MODULES = {
-    'recorder': 'continuum_control.nodes.recorder_node',
-    'trajectory': 'continuum_control.nodes.trajectory_node',
-    'jacobian_estimator': 'continuum_control.nodes.estimator_node',
-    'controller': 'continuum_control.nodes.controller_node',
-    'plant': 'continuum_control.nodes.plant_node',
-}
+MODULES = {name: e.module for name, e in EXECUTABLES.items()}
 START_ORDER = ('recorder', 'trajectory', 'jacobian_estimator', 'controller', 'plant')
 STOP_ORDER = ('plant', 'controller', 'jacobian_estimator', 'trajectory', 'recorder')
 
@@ -113,44 +110,6 @@ def default_config_file() -> Path:
                       + ', '.join(str(c) for c in candidates) + '); pass --config FILE')
 
 
-def parse_set(items: Iterable[str]) -> dict[str, Any]:
-    """``NAME=VALUE`` pairs; VALUE is read as YAML (``2.5``, ``true``, ``[0.1, 0.2]``)."""
-    out: dict[str, Any] = {}
-    for item in items:
-        name, sep, text = item.partition('=')
-        name = name.strip()
-        if not sep or not name:
-            raise ConfigError(f'--set {item!r}: expected NAME=VALUE, e.g. --set tau_max=2.5')
-        try:
-            out[name] = yaml.safe_load(text)
-        except yaml.YAMLError:
-            raise ConfigError(f'--set {item!r}: VALUE is not valid YAML') from None
-    return out
-
-
-#: start-up parameters outside the table that a params file may hold (a run's own file
-#: does): not configuration of the method, so they are not merged
-NODE_EXTRAS = {'plant': {'wait_for_nodes', 'start_timeout'}}
-
-
-def file_values(path: str | Path) -> dict[str, Any]:
-    """Every section of a ``node: ros__parameters:`` file merged into one dict.
-
-    The recorder's own parameters (``output_dir``, ``run_name``, ...) and the plant's
-    start-up ones (:data:`NODE_EXTRAS`) are left out; any other unknown name is refused by
-    ``params.validate`` later (a typo must not pass silently).
-    """
-    sections = params.load_yaml(path)
-    merged: dict[str, Any] = {}
-    for node, values in sections.items():
-        for k, v in values.items():
-            if k not in params.PARAMS and (node == 'recorder'
-                                           or k in NODE_EXTRAS.get(node, ())):
-                continue
-            merged[k] = v
-    return merged
-
-
 def option_values(args: argparse.Namespace) -> tuple[dict[str, Any], list[str]]:
     """The table values the command-line options ask for, and notes for the user."""
     v: dict[str, Any] = {}
@@ -174,14 +133,9 @@ def option_values(args: argparse.Namespace) -> tuple[dict[str, Any], list[str]]:
 
 def build_configs(args: argparse.Namespace) -> tuple[list[Config], list[str]]:
     """One validated :class:`Config` per path, and notes. Raises :class:`ConfigError`."""
-    cfg_file = Path(args.config) if args.config else default_config_file()
-    if not cfg_file.is_file():
-        raise ConfigError(f'--config {cfg_file}: no such file')
-    merged = file_values(cfg_file)
     opts, notes = option_values(args)
-    merged.update(opts)
-    merged.update(parse_set(args.set or []))
-    base = params.validate(merged)  # every rule, before anything starts
+    # the file, the options, --set; every rule, before anything starts
+    base = cli_config.build_config(args, opts, default_file=default_config_file)
     if args.duration is not None:
         if args.max_steps is not None:
             raise ConfigError('--duration and --max-steps: give one of them')
@@ -644,7 +598,7 @@ def make_parser() -> argparse.ArgumentParser:
                     'all reference paths; record each run to a bag and score it.',
         epilog=EPILOG, formatter_class=argparse.RawDescriptionHelpFormatter)
     g = p.add_argument_group('what to run')
-    g.add_argument('--plant', choices=('surrogate', 'mechanics'),
+    g.add_argument('--plant', choices=tuple(PLANTS),
                    help='simulated robot: surrogate (the paper\'s linear model) or mechanics '
                         '(tendon-driven rod); default from the config (surrogate)')
     g.add_argument('--path', choices=(*SHAPES, 'all'), default='all',
@@ -672,12 +626,8 @@ def make_parser() -> argparse.ArgumentParser:
     d.add_argument('--gain-step', nargs=2, type=float, metavar=('TIME', 'FACTOR'),
                    help='at TIME [s] multiply the plant gains by FACTOR')
     c = p.add_argument_group('configuration and output')
-    c.add_argument('--set', action='append', metavar='NAME=VALUE', default=[],
-                   help='any parameter of the table, e.g. --set tau_max=2.5 (repeatable; '
-                        'wins over everything else)')
-    c.add_argument('--config', metavar='FILE',
-                   help='params file (node: ros__parameters: ...); default the package\'s '
-                        'config/defaults.yaml')
+    cli_config.add_arguments(c, config_help='params file (node: ros__parameters: ...); '
+                                            'default the package\'s config/defaults.yaml')
     c.add_argument('--out', default='bags', metavar='DIR',
                    help='directory of the bags, params files and logs (default bags)')
     c.add_argument('--no-record', action='store_true',

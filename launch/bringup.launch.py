@@ -7,7 +7,7 @@ and plant, with one params file.
 Arguments: ``params_file`` (``node: ros__parameters:`` file; default the package's
 ``config/defaults.yaml``; a run's file written by ``bringup`` works too), ``plant``
 (surrogate | mechanics), ``path`` (circle | pentagon | square), ``timing`` (lockstep |
-realtime), ``output_dir`` (the recorder's bag directory, default ``bags``). The plant waits
+realtime; the choices are the parameter table's), ``output_dir`` (the recorder's bag directory, default ``bags``). The plant waits
 for the other four nodes to be in the graph before its first measurement (its
 ``wait_for_nodes``), so the recorder has everything from step 0. Unlike
 ``python -m continuum_control.bringup`` this does not stop by itself when the path is
@@ -19,6 +19,8 @@ from launch.actions import DeclareLaunchArgument
 from launch.substitutions import LaunchConfiguration, PathJoinSubstitution
 from launch_ros.actions import Node
 from launch_ros.substitutions import FindPackageShare
+
+from continuum_control.core.params import PARAMS
 
 PACKAGE = 'continuum_control'
 OTHERS = ['recorder', 'trajectory', 'jacobian_estimator', 'controller']
@@ -35,13 +37,13 @@ def generate_launch_description():
             [FindPackageShare(PACKAGE), 'config', 'defaults.yaml']),
             description='params file (node: ros__parameters:) for every node'),
         DeclareLaunchArgument('plant', default_value='surrogate',
-                              choices=['surrogate', 'mechanics'],
+                              choices=list(PARAMS['plant'].choices),
                               description='simulated plant'),
         DeclareLaunchArgument('path', default_value='circle',
-                              choices=['circle', 'pentagon', 'square'],
+                              choices=list(PARAMS['path'].choices),
                               description='reference path'),
         DeclareLaunchArgument('timing', default_value='lockstep',
-                              choices=['lockstep', 'realtime'],
+                              choices=list(PARAMS['timing'].choices),
                               description='lockstep (deterministic) or realtime'),
         DeclareLaunchArgument('output_dir', default_value='bags',
                               description='directory of the recorder\'s bags'),

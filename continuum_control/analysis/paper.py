@@ -10,11 +10,12 @@ closed loop in one process instead, no ROS needed).
     paper_compare                       # graph, lockstep, recorded to bags/
     paper_compare --in-process --plant mechanics --estimate-stiffness
     paper_compare --bags bags/run_circle bags/run_pentagon bags/run_square
+    paper_compare --in-process --set tau_max=2.5     # any parameter, as bringup and loop
 
 A run that fails the scoring rule (spec section 7: never converged, held for more than
 5 % of its tracking steps, or its probe failed) has the verdict FAILED on every row
 whatever its deviation, a ``FAILED: <run>: <reason>`` line on stderr, and the command
-exits 1 (also 1 when a run cannot be made or read).
+exits 1 (also 1 when a run cannot be made or read; 2 for a bad configuration).
 """
 from __future__ import annotations
 
@@ -24,7 +25,10 @@ import sys
 from dataclasses import dataclass
 from typing import Mapping
 
+from ..cli import config as cli_config
+from ..core.params import Config, ConfigError
 from ..core.paths import SHAPES
+from ..core.plants import PLANTS
 from ..core.scoring import Score, failure_lines, format_table
 
 
@@ -105,17 +109,16 @@ def format_comparison(scores: Mapping[str, Score]) -> str:
     return '\n'.join(lines)
 
 
-def _in_process(cfg_over: dict) -> dict[str, Score]:
+def _in_process(cfg: Config) -> dict[str, Score]:
     import time
 
     from ..core.loop import run_closed_loop
-    from ..core.params import validate
     from ..core.scoring import score_log
 
     scores = {}
     for path in SHAPES:
         t0 = time.perf_counter()
-        log = run_closed_loop(validate({**cfg_over, 'path': path}))
+        log = run_closed_loop(cfg.with_(path=path))
         scores[path] = score_log(log, rate=len(log) / (time.perf_counter() - t0))
     return scores
 
@@ -128,11 +131,17 @@ def _graph(a) -> dict[str, Score]:
 
     out = Path(a.out)
     before = set(out.iterdir()) if out.is_dir() else set()
-    argv = ['--path', 'all', '--plant', a.plant, '--out', str(out)]
+    argv = ['--path', 'all', '--out', str(out)]
+    if a.plant:
+        argv += ['--plant', a.plant]
     if a.estimate_stiffness:
         argv.append('--estimate-stiffness')
     if a.tip_noise:
         argv += ['--tip-noise', repr(a.tip_noise)]
+    if a.config:
+        argv += ['--config', a.config]
+    for item in a.set:
+        argv += ['--set', item]
     code = bringup.main(argv)
     if code not in (0, 1):
         raise RuntimeError(f'bringup stopped with exit code {code}')
@@ -159,18 +168,29 @@ def main(argv=None) -> int:
                                  epilog=__doc__.split('\n\n', 2)[-1])
     ap.add_argument('--in-process', action='store_true', help='closed loop in one process')
     ap.add_argument('--bags', nargs='+', help='score these recorded runs instead of running')
-    ap.add_argument('--plant', choices=('surrogate', 'mechanics'), default='surrogate')
+    ap.add_argument('--plant', choices=tuple(PLANTS), help='simulated plant (surrogate)')
     ap.add_argument('--estimate-stiffness', action='store_true')
-    ap.add_argument('--tip-noise', type=float, default=0.0, help='tip noise sigma [m]')
+    ap.add_argument('--tip-noise', type=float, help='tip noise sigma [m]')
     ap.add_argument('--out', default='bags', help='bag directory (graph runs)')
+    cli_config.add_arguments(ap)
     a = ap.parse_args(argv)
-    over = {'plant': a.plant, 'estimate_stiffness': a.estimate_stiffness,
-            'tip_noise': a.tip_noise}
+    over = {}
+    if a.plant:
+        over['plant'] = a.plant
+    if a.estimate_stiffness:
+        over['estimate_stiffness'] = True
+    if a.tip_noise:
+        over['tip_noise'] = a.tip_noise
+    try:
+        cfg = cli_config.build_config(a, over)  # checked before anything runs
+    except ConfigError as e:
+        print(f'paper_compare: {e}', file=sys.stderr)
+        return 2
     try:
         if a.bags:
             scores = _from_bags(a.bags)
         elif a.in_process:
-            scores = _in_process(over)
+            scores = _in_process(cfg)
         else:
             scores = _graph(a)
     except Exception as e:  # noqa: BLE001 - one clear line for the user

@@ -17,36 +17,23 @@ import argparse
 import sys
 import time
 
-import yaml
-
 from ..core.loop import run_closed_loop
-from ..core.params import ConfigError, config_from_yaml, validate
+from ..core.params import ConfigError
 from ..core.paths import SHAPES
+from ..core.plants import PLANTS
 from ..core.scoring import failure_lines, format_table, score_log
-
-
-def parse_set(items):
-    """NAME=VALUE pairs (values parsed as YAML: numbers, true/false, [lists])."""
-    out = {}
-    for item in items or []:
-        if '=' not in item:
-            raise ConfigError(f'--set {item!r}: expected NAME=VALUE')
-        k, v = item.split('=', 1)
-        out[k.strip()] = yaml.safe_load(v)
-    return out
+from . import config as cli_config
 
 
 def build_parser(prog='loop'):
     ap = argparse.ArgumentParser(prog=prog, description=__doc__.split('\n\n')[0],
                                  formatter_class=argparse.RawDescriptionHelpFormatter,
                                  epilog=__doc__.split('\n\n', 2)[-1])
-    ap.add_argument('--plant', choices=('surrogate', 'mechanics'), help='simulated plant')
+    ap.add_argument('--plant', choices=tuple(PLANTS), help='simulated plant')
     ap.add_argument('--path', choices=SHAPES + ('all',), default='all')
     ap.add_argument('--estimate-stiffness', action='store_true', help='measure K as well as J')
     ap.add_argument('--tip-noise', type=float, help='tip noise sigma [m]')
-    ap.add_argument('--config', help='params file (node: ros__parameters:)')
-    ap.add_argument('--set', action='append', metavar='NAME=VALUE',
-                    help='any parameter of the table (repeatable)')
+    cli_config.add_arguments(ap)
     ap.add_argument('--quiet', action='store_true', help='no progress line')
     return ap
 
@@ -61,9 +48,7 @@ def main(argv=None) -> int:
     if a.tip_noise is not None:
         over['tip_noise'] = a.tip_noise
     try:
-        over.update(parse_set(a.set))
-        base = config_from_yaml(a.config) if a.config else validate()
-        cfg = validate(over, base=base)
+        cfg = cli_config.build_config(a, over)
     except (ConfigError, OSError) as e:
         print(f'loop: {e}', file=sys.stderr)
         return 2

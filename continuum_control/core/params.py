@@ -20,6 +20,9 @@ from typing import Any, Iterable, Mapping
 
 import numpy as np
 
+from .paths import PATHS
+from .plants import PLANTS
+
 ACTUATOR_NAMES = ('insertion', 'tendon_left', 'tendon_right')
 TASK_NAMES = ('x_lat', 'x_ax')
 
@@ -86,7 +89,7 @@ TABLE: tuple[Param, ...] = (
           0.01, 5.0),
     Param('plant', 'surrogate', '', 'simulated plant: surrogate (the paper, linear) or '
           'mechanics (planar tendon-driven rod on an insertion stage)',
-          choices=('surrogate', 'mechanics'), nodes=(PLANT,)),
+          choices=tuple(PLANTS), nodes=(PLANT,)),
     Param('tau0', (1.65, 1.65, 1.65), 'N', 'tensions at home (pre-tension), '
           '[insertion, left, right]', 0.0, 100.0, nodes=(PLANT, CONTROLLER, ESTIMATOR)),
     Param('surrogate_kx', 20.0, 'm/m', 'surrogate lateral gain k_x (plant; and the nominal '
@@ -127,7 +130,7 @@ TABLE: tuple[Param, ...] = (
     Param('seed', 0, '', 'random seed of the noise', 0, 2**31 - 1, nodes=(PLANT,)),
     # --- reference path --------------------------------------------------------------
     Param('path', 'circle', '', 'reference path (paper table 2)',
-          choices=('circle', 'pentagon', 'square'), nodes=(TRAJECTORY, CONTROLLER)),
+          choices=tuple(PATHS), nodes=(TRAJECTORY, CONTROLLER)),
     Param('path_size', 0.080, 'm', 'circle radius, pentagon circumradius, square side',
           0.001, 1.0, nodes=(TRAJECTORY, CONTROLLER)),
     Param('ref_spacing', 0.0005, 'm/step', 'reference spacing along the path per step',

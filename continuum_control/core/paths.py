@@ -7,11 +7,10 @@ tracking step. The closed polyline is what the path deviation is measured agains
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Mapping
+from functools import partial
+from typing import Callable, Mapping
 
 import numpy as np
-
-SHAPES = ('circle', 'pentagon', 'square')
 
 
 class PathError(ValueError):
@@ -99,31 +98,53 @@ def _resample_closed(outline: np.ndarray, spacing: float, length: float) -> np.n
     return outline[i] + t[:, None] * (outline[i + 1] - outline[i])
 
 
-def make_path(shape: str, size: float, spacing: float, laps: float = 1.0) -> ReferencePath:
-    """Build a reference path.
+def circle_path(size: float, spacing: float, laps: float) -> ReferencePath:
+    """A circle of radius ``size`` [m] from (size, 0), counter-clockwise."""
+    lap = 2.0 * np.pi * size
+    n = max(1, int(round(laps * lap / spacing)))
+    ang = np.arange(n) * spacing / size
+    points = size * np.column_stack([np.cos(ang), np.sin(ang)])
+    m = 2048
+    a = np.linspace(0.0, 2.0 * np.pi, m + 1)
+    polyline = size * np.column_stack([np.cos(a), np.sin(a)])
+    polyline[-1] = polyline[0]
+    return ReferencePath('circle', size, spacing, points, polyline, np.zeros((0, 2)))
 
-    shape: circle | pentagon | square; size: radius, circumradius or side [m];
-    spacing: distance between consecutive references [m]; laps: passes (may be fractional).
-    """
-    if shape not in SHAPES:
-        raise PathError(f'unknown path {shape!r}: choose one of {", ".join(SHAPES)}')
-    if not (size > 0 and spacing > 0 and laps > 0):
-        raise PathError(f'path needs size, spacing and laps > 0 (got {size}, {spacing}, {laps})')
-    if shape == 'circle':
-        lap = 2.0 * np.pi * size
-        n = max(1, int(round(laps * lap / spacing)))
-        ang = np.arange(n) * spacing / size
-        points = size * np.column_stack([np.cos(ang), np.sin(ang)])
-        m = 2048
-        a = np.linspace(0.0, 2.0 * np.pi, m + 1)
-        polyline = size * np.column_stack([np.cos(a), np.sin(a)])
-        polyline[-1] = polyline[0]
-        return ReferencePath(shape, size, spacing, points, polyline, np.zeros((0, 2)))
+
+def polygon_path(shape: str, size: float, spacing: float, laps: float) -> ReferencePath:
+    """A polygon of :func:`polygon_vertices`, resampled along its edges."""
     vertices = polygon_vertices(shape, size)
     polyline = np.vstack([vertices, vertices[:1]])
     lap = float(np.sum(np.linalg.norm(np.diff(polyline, axis=0), axis=1)))
     points = _resample_closed(polyline, spacing, laps * lap)
     return ReferencePath(shape, size, spacing, points, polyline, vertices)
+
+
+#: every reference path, by its ``path`` parameter value: builder(size, spacing, laps).
+#: The parameter table's choices, the command lines' ``--path`` and :func:`make_path`
+#: read this; a new path is a builder and one entry here.
+PATHS: dict[str, Callable[[float, float, float], ReferencePath]] = {
+    'circle': circle_path,
+    'pentagon': partial(polygon_path, 'pentagon'),
+    'square': partial(polygon_path, 'square'),
+}
+
+#: the path names, in the order ``--path all`` runs them
+SHAPES: tuple[str, ...] = tuple(PATHS)
+
+
+def make_path(shape: str, size: float, spacing: float, laps: float = 1.0) -> ReferencePath:
+    """Build a reference path.
+
+    shape: a name of :data:`PATHS` (circle | pentagon | square); size: radius, circumradius
+    or side [m]; spacing: distance between consecutive references [m]; laps: passes (may be
+    fractional).
+    """
+    if shape not in PATHS:
+        raise PathError(f'unknown path {shape!r}: choose one of {", ".join(PATHS)}')
+    if not (size > 0 and spacing > 0 and laps > 0):
+        raise PathError(f'path needs size, spacing and laps > 0 (got {size}, {spacing}, {laps})')
+    return PATHS[shape](size, spacing, laps)
 
 
 def path_for(cfg: Mapping) -> ReferencePath:

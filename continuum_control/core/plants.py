@@ -10,11 +10,20 @@ from __future__ import annotations
 
 from collections import deque
 from dataclasses import dataclass
-from typing import Mapping
+from typing import TYPE_CHECKING, Mapping
 
 import numpy as np
 
-from .params import Config, validate
+if TYPE_CHECKING:
+    from .params import Config
+
+
+def _config(cfg: 'Config | Mapping | None') -> 'Config':
+    """``cfg`` validated (a :class:`Config` is taken as it is). The parameter table imports
+    this module for its ``plant`` choices (:data:`PLANTS`), so it is imported here, late."""
+    from .params import Config, validate
+
+    return cfg if isinstance(cfg, Config) else validate(cfg or {})
 
 
 class PlantInputError(ValueError):
@@ -77,7 +86,7 @@ class Plant:
     dim = 2
 
     def __init__(self, cfg: Config | Mapping | None = None):
-        self.cfg = cfg if isinstance(cfg, Config) else validate(cfg or {})
+        self.cfg = _config(cfg)
         c = self.cfg
         self.L = float(c['backbone_length'])
         self.tau0 = c.arr('tau0')
@@ -172,7 +181,7 @@ class SurrogatePlant(Plant):
     """
 
     def __init__(self, cfg=None):
-        c = cfg if isinstance(cfg, Config) else validate(cfg or {})
+        c = _config(cfg)
         self.kx = float(c['surrogate_kx'])
         self.ky = float(c['surrogate_ky'])
         self.K = np.diag(c.arr('plant_stiffness'))
@@ -202,7 +211,7 @@ class MechanicsPlant(Plant):
     """
 
     def __init__(self, cfg=None):
-        c = cfg if isinstance(cfg, Config) else validate(cfg or {})
+        c = _config(cfg)
         self.r = float(c['tendon_offset'])
         self.EI = float(c['bending_stiffness'])
         self.EA = float(c['axial_stiffness'])
@@ -271,7 +280,16 @@ class MechanicsPlant(Plant):
         return np.column_stack([lat, np.zeros(n), float(self.y_eff[0]) + ax])
 
 
+#: every simulated plant, by its ``plant`` parameter value: the parameter table's choices,
+#: the command lines' ``--plant`` and :func:`make_plant` read this. A new plant is a
+#: :class:`Plant` subclass, its parameter rows (``core/params.py``) and one entry here.
+PLANTS: dict[str, type[Plant]] = {
+    'surrogate': SurrogatePlant,
+    'mechanics': MechanicsPlant,
+}
+
+
 def make_plant(cfg: Config | Mapping | None = None) -> Plant:
-    """The plant the config asks for (``plant``: surrogate | mechanics)."""
-    c = cfg if isinstance(cfg, Config) else validate(cfg or {})
-    return MechanicsPlant(c) if c['plant'] == 'mechanics' else SurrogatePlant(c)
+    """The plant the config asks for (``plant``: a name of :data:`PLANTS`)."""
+    c = _config(cfg)
+    return PLANTS[c['plant']](c)

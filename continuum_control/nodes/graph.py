@@ -16,6 +16,7 @@ import numpy as np
 from continuum_control.core import params
 from continuum_control.core.params import Config
 from continuum_control.core.status import StepCode
+from continuum_control.executables import EXECUTABLES
 from continuum_control.nodes import protocol
 from continuum_control.nodes.common import (
     BadInput, step_from_stamp, table_subscription)
@@ -24,13 +25,10 @@ from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 
-#: table section -> node class path (module, class)
-NODE_CLASSES = {
-    params.PLANT: ('continuum_control.nodes.plant_node', 'PlantNode'),
-    params.TRAJECTORY: ('continuum_control.nodes.trajectory_node', 'TrajectoryNode'),
-    params.ESTIMATOR: ('continuum_control.nodes.estimator_node', 'EstimatorNode'),
-    params.CONTROLLER: ('continuum_control.nodes.controller_node', 'ControllerNode'),
-}
+#: table section -> node class path (module, class), from the executables table (each
+#: control node's executable is named after its section)
+NODE_CLASSES = {section: (EXECUTABLES[section].module, EXECUTABLES[section].node_class)
+                for section in params.NODES}
 
 
 def overrides(section: str, cfg: Mapping[str, Any]) -> list[Parameter]:

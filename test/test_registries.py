@@ -1,0 +1,110 @@
+"""One registry each for plants, paths and executables; every list derives from it."""
+from __future__ import annotations
+
+import argparse
+import importlib
+import runpy
+from pathlib import Path
+
+import pytest
+import setuptools
+
+from continuum_control import executables
+from continuum_control.core import params, paths, plants
+
+ROOT = Path(__file__).resolve().parent.parent
+
+
+def _choices(parser, dest):
+    return next(a.choices for a in parser._actions if a.dest == dest)
+
+
+def _setup_kwargs(monkeypatch) -> dict:
+    """What setup.py hands to ``setuptools.setup`` (run as colcon and pip run it)."""
+    got = {}
+    monkeypatch.setattr(setuptools, 'setup', lambda **kw: got.update(kw))
+    monkeypatch.chdir(ROOT)
+    runpy.run_path(str(ROOT / 'setup.py'), run_name='__main__')
+    return got
+
+
+def test_setup_py_console_scripts_are_the_executables_table(monkeypatch):
+    scripts = _setup_kwargs(monkeypatch)['entry_points']['console_scripts']
+    assert scripts == executables.console_scripts()
+    by_name = dict(s.split(' = ') for s in scripts)
+    assert set(by_name) == set(executables.EXECUTABLES)
+    for name, e in executables.EXECUTABLES.items():
+        assert by_name[name] == e.target
+        assert callable(getattr(importlib.import_module(e.module), e.function)), name
+
+
+def test_bringup_modules_and_graph_node_classes_follow_the_table():
+    from rclpy.node import Node
+
+    from continuum_control import bringup
+    from continuum_control.nodes import graph
+
+    for name in (*bringup.START_ORDER, *bringup.STOP_ORDER, *bringup.ENDPOINTS):
+        assert name in executables.NODES, name
+        assert bringup.MODULES[name] == executables.EXECUTABLES[name].module
+    assert set(graph.NODE_CLASSES) == set(params.NODES)
+    for section, (module, cls) in graph.NODE_CLASSES.items():
+        e = executables.EXECUTABLES[section]
+        assert (module, cls) == (e.module, e.node_class)
+    for name, e in executables.NODES.items():
+        node_cls = getattr(importlib.import_module(e.module), e.node_class)
+        assert issubclass(node_cls, Node), name
+
+
+def test_plant_registry_feeds_the_table_make_plant_and_every_command_line():
+    from continuum_control import bringup
+    from continuum_control.analysis import paper
+    from continuum_control.cli import loop
+
+    names = tuple(plants.PLANTS)
+    assert params.PARAMS['plant'].choices == names
+    for name, cls in plants.PLANTS.items():
+        assert issubclass(cls, plants.Plant)
+        assert type(plants.make_plant({'plant': name})) is cls
+    assert tuple(_choices(bringup.make_parser(), 'plant')) == names
+    assert tuple(_choices(loop.build_parser(), 'plant')) == names
+    with pytest.raises(SystemExit):
+        paper.main(['--plant', 'no_such_plant'])
+
+
+def test_path_registry_feeds_the_table_make_path_and_every_command_line():
+    from continuum_control import bringup
+    from continuum_control.cli import loop
+
+    names = tuple(paths.PATHS)
+    assert paths.SHAPES == names
+    assert params.PARAMS['path'].choices == names
+    for name in names:
+        p = paths.make_path(name, 0.05, 0.001)
+        assert p.shape == name and len(p.points) > 10
+    with pytest.raises(paths.PathError, match='circle, pentagon, square'):
+        paths.make_path('hexagon', 0.05, 0.001)
+    assert tuple(_choices(bringup.make_parser(), 'path')) == (*names, 'all')
+    assert tuple(_choices(loop.build_parser(), 'path')) == (*names, 'all')
+
+
+def test_one_command_line_config_helper(tmp_path):
+    """--config FILE, the options, --set: merged in that order, validated once."""
+    from continuum_control.cli import config as cli_config
+
+    f = tmp_path / 'run.params.yaml'
+    f.write_text('plant:\n  ros__parameters:\n    plant: mechanics\n    tau_max: 2.9\n'
+                 '    wait_for_nodes: [controller]\n'
+                 'recorder:\n  ros__parameters:\n    output_dir: bags\n    tau_max: 2.9\n')
+    ap = argparse.ArgumentParser()
+    cli_config.add_arguments(ap)
+    args = ap.parse_args(['--config', str(f), '--set', 'tau_max=2.8', '--set', 'laps=2.0'])
+    cfg = cli_config.build_config(args, {'plant': 'surrogate', 'tau_max': 2.7})
+    assert cfg['plant'] == 'surrogate' and cfg['tau_max'] == 2.8 and cfg['laps'] == 2.0
+    assert cli_config.build_config(ap.parse_args([]))['plant'] == params.defaults()['plant']
+    with pytest.raises(params.ConfigError, match='expected NAME=VALUE'):
+        cli_config.parse_set(['tau_max'])
+    with pytest.raises(params.ConfigError, match='no such file'):
+        cli_config.build_config(ap.parse_args(['--config', str(tmp_path / 'nope.yaml')]))
+    with pytest.raises(params.ConfigError, match='tau_min < tau_max'):
+        cli_config.build_config(ap.parse_args(['--set', 'tau_min=5']))
