@@ -78,10 +78,6 @@ class SecantEstimator:
         return self.Jh.shape
 
     @property
-    def W(self) -> np.ndarray:
-        return np.diag(self.w)
-
-    @property
     def J(self) -> np.ndarray:
         """Current estimate (m, n) = Jh W."""
         return self.Jh * self.w

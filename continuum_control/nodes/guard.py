@@ -1,0 +1,102 @@
+"""Checks on incoming data: a message with NaN / inf / a wrong size is dropped, counted
+and warned about at most once per period per topic (no rclpy needed)."""
+from __future__ import annotations
+
+import math
+import time
+from typing import Any, Callable
+
+import numpy as np
+
+
+class BadInput(ValueError):
+    """An incoming value is unusable (NaN / inf / wrong size / wrong type); the message says
+    what and why."""
+
+
+def finite_array(values: Any, n: int | None, what: str) -> np.ndarray:
+    """``values`` as a float array of ``n`` finite elements (``n=None``: any length).
+
+    Raises :class:`BadInput` naming ``what`` (e.g. ``'command.position [m]'``) otherwise.
+    """
+    try:
+        arr = np.asarray(values, dtype=float).reshape(-1)
+    except (TypeError, ValueError):
+        raise BadInput(f'{what}: not a list of numbers ({type(values).__name__})') from None
+    if n is not None and arr.size != n:
+        raise BadInput(f'{what}: {arr.size} values, expected {n}')
+    bad = ~np.isfinite(arr)
+    if bad.any():
+        idx = np.flatnonzero(bad)
+        shown = ', '.join(f'[{i}] = {arr[i]}' for i in idx[:4])
+        raise BadInput(f'{what}: non-finite value {shown}')
+    return arr
+
+
+def finite_scalar(value: Any, what: str) -> float:
+    """``value`` as a finite float, or :class:`BadInput` naming ``what``."""
+    try:
+        v = float(value)
+    except (TypeError, ValueError):
+        raise BadInput(f'{what}: not a number ({value!r})') from None
+    if not math.isfinite(v):
+        raise BadInput(f'{what}: non-finite value {v}')
+    return v
+
+
+class BadInputGuard:
+    """Counts dropped messages per topic and warns at most once per ``period`` [s] per topic.
+
+    The warning names the topic, the problem and how many were dropped since the last one.
+    ``logger`` is an rclpy logger (or anything with ``.warning(str)``); ``clock`` returns
+    seconds (monotonic by default).
+    """
+
+    def __init__(self, logger: Any, period: float = 5.0,
+                 clock: Callable[[], float] = time.monotonic):
+        if not period >= 0:
+            raise ValueError(f'period = {period!r} s: must be >= 0')
+        self.logger = logger
+        self.period = float(period)
+        self.clock = clock
+        self.counts: dict[str, int] = {}
+        self.last_reason: dict[str, str] = {}
+        self._last_warn: dict[str, float] = {}
+        self._since_warn: dict[str, int] = {}
+
+    @property
+    def total(self) -> int:
+        """Messages dropped on every topic so far."""
+        return sum(self.counts.values())
+
+    def drop(self, topic: str, reason: str) -> None:
+        """Record one dropped message on ``topic`` because of ``reason`` (throttled warning)."""
+        self.counts[topic] = self.counts.get(topic, 0) + 1
+        self._since_warn[topic] = self._since_warn.get(topic, 0) + 1
+        self.last_reason[topic] = reason
+        now = self.clock()
+        last = self._last_warn.get(topic)
+        if last is None or now - last >= self.period:
+            n = self._since_warn[topic]
+            more = f' ({n} dropped on this topic since the last warning)' if n > 1 else ''
+            self.logger.warning(f'dropped a message on {topic}: {reason}{more}; '
+                                f'{self.counts[topic]} dropped in total')
+            self._last_warn[topic] = now
+            self._since_warn[topic] = 0
+
+    def parse(self, topic: str, parse: Callable[..., Any], *args: Any) -> Any | None:
+        """``parse(*args)``, or ``None`` after recording a drop on ``topic`` when it raises
+        :class:`BadInput`."""
+        try:
+            return parse(*args)
+        except BadInput as e:
+            self.drop(topic, str(e))
+            return None
+
+    def array(self, topic: str, values: Any, n: int | None, what: str) -> np.ndarray | None:
+        """:func:`finite_array`, or ``None`` after recording a drop on ``topic``."""
+        return self.parse(topic, finite_array, values, n, what)
+
+    def scalar(self, topic: str, value: Any, what: str) -> float | None:
+        """:func:`finite_scalar`, or ``None`` after recording a drop on ``topic``."""
+        return self.parse(topic, finite_scalar, value, what)

@@ -1,0 +1,87 @@
+"""QoS profiles, publishers and subscriptions of the topic table
+(:mod:`continuum_control.topics`: names, message types, QoS kinds)."""
+from __future__ import annotations
+
+import importlib
+from typing import Any, Callable
+
+from continuum_control import topics as topic_table
+
+from rclpy.node import Node
+from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+
+#: depth of each QoS kind (messages kept per topic): the topic table's
+QOS_DEPTH = topic_table.QOS_DEPTH
+
+
+class UnknownTopicError(KeyError):
+    """A topic name that is not in :data:`continuum_control.topics.TOPICS`."""
+
+    def __str__(self) -> str:  # KeyError quotes its argument; keep the message readable
+        return str(self.args[0]) if self.args else 'unknown topic'
+
+
+def qos_for(kind: str) -> QoSProfile:
+    """The QoS profile of a topic-table QoS kind.
+
+    - ``state``: reliable, volatile, keep last 100 (per-step data and commands);
+    - ``latched``: reliable, transient local, keep last 1 (late joiners get the last one);
+    - ``clock``: reliable, volatile, keep last 10.
+    """
+    if kind == topic_table.STATE:
+        durability = DurabilityPolicy.VOLATILE
+    elif kind == topic_table.LATCHED:
+        durability = DurabilityPolicy.TRANSIENT_LOCAL
+    elif kind == topic_table.CLOCK:
+        durability = DurabilityPolicy.VOLATILE
+    else:
+        raise ValueError(f'unknown QoS kind {kind!r}: expected one of '
+                         f'{topic_table.STATE}, {topic_table.LATCHED}, {topic_table.CLOCK}')
+    return QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=QOS_DEPTH[kind],
+                      reliability=ReliabilityPolicy.RELIABLE, durability=durability)
+
+
+def table_topic(name: str) -> topic_table.Topic:
+    """The table entry of a topic, by its table name (``tip``) or a resolved name (``/tip``,
+    ``/ns/tip``: the longest table name that is a suffix of it); see ``topics.entry``."""
+    t = topic_table.entry(name)
+    if t is None:
+        raise UnknownTopicError(f'topic {name!r} is not in the topic table '
+                                f'(continuum_control/topics.py): known are '
+                                f'{", ".join(t.name for t in topic_table.TOPICS)}')
+    return t
+
+
+def qos_for_topic(name: str) -> QoSProfile:
+    """The QoS profile of a topic of the table (see :func:`table_topic` for the name)."""
+    return qos_for(table_topic(name).qos)
+
+
+def message_class(type_name: str) -> type:
+    """The Python message class of a ROS type name ``pkg/msg/Type`` (or ``pkg/Type``)."""
+    parts = type_name.split('/')
+    if len(parts) == 2:
+        parts = [parts[0], 'msg', parts[1]]
+    if len(parts) != 3 or not all(parts):
+        raise ValueError(f'message type {type_name!r}: expected pkg/msg/Type')
+    pkg, sub, cls = parts
+    try:
+        module = importlib.import_module(f'{pkg}.{sub}')
+        return getattr(module, cls)
+    except (ImportError, AttributeError):
+        raise ValueError(f'message type {type_name!r} is not installed '
+                         f'(no Python module {pkg}.{sub} with class {cls})') from None
+
+
+def table_publisher(node: Node, name: str, **kwargs: Any):
+    """A publisher on a table topic, with the table's type and QoS."""
+    t = table_topic(name)
+    return node.create_publisher(message_class(t.type), name, qos_for(t.qos), **kwargs)
+
+
+def table_subscription(node: Node, name: str, callback: Callable, **kwargs: Any):
+    """A subscription to a table topic, with the table's type and QoS (``raw=True`` passes
+    serialized CDR bytes to ``callback``)."""
+    t = table_topic(name)
+    return node.create_subscription(message_class(t.type), name, callback, qos_for(t.qos),
+                                    **kwargs)
