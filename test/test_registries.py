@@ -108,3 +108,16 @@ def test_one_command_line_config_helper(tmp_path):
         cli_config.build_config(ap.parse_args(['--config', str(tmp_path / 'nope.yaml')]))
     with pytest.raises(params.ConfigError, match='tau_min < tau_max'):
         cli_config.build_config(ap.parse_args(['--set', 'tau_min=5']))
+
+
+def test_nodes_common_re_exports_each_concern_module():
+    """nodes/common.py is split by concern; every name it had still imports from it."""
+    from continuum_control.nodes import common, guard, parameters, qos, run, stamps
+
+    homes = {}
+    for mod in (guard, parameters, qos, run, stamps):
+        homes.update({n: mod for n in dir(mod) if not n.startswith('_')})
+    for name in common.__all__:
+        assert getattr(common, name) is getattr(homes[name], name), name
+    assert not hasattr(common, 'config_values')          # dead, removed
+    assert 'rclpy' not in guard.__dict__                  # the input checks need no ROS
