@@ -147,9 +147,10 @@ def test_configuration_merges_file_options_and_set(tmp_path):
     assert c['tau_max'] == 2.5 and c['laps'] == 2.0            # --set over the file
     assert c['dy_max'] == (0.002, 0.001, 0.001)
     assert c['max_steps'] == 250                               # 2.5 s at 100 Hz
-    assert c['delay_steps'] == 3 and c['probe_settle'] == 3     # raised, and said so
+    # the plant's delay is not handed to the controller: the probe measures it
+    assert c['delay_steps'] == 3 and c['probe_settle'] == 0 and c['measurement_delay'] == -1
     assert (c['gain_step_time'], c['gain_step_factor']) == (1.5, 2.0)
-    assert any('probe_settle' in n for n in notes)
+    assert not any('probe_settle' in n for n in notes)
     bad = bringup.make_parser().parse_args(['--config', str(run_file), '--set', 'tau0=[1.0]'])
     with pytest.raises(params.ConfigError, match='tau0'):
         bringup.build_configs(bad)
