@@ -44,6 +44,7 @@ from typing import Any, Iterable, Mapping, Sequence
 import yaml
 
 from continuum_control import topics as topic_table
+from continuum_control import wire
 from continuum_control.core import params
 from continuum_control.core.loop import total_steps, tracking_steps
 from continuum_control.core.params import Config, ConfigError
@@ -351,7 +352,7 @@ class Observer:
         self.last_status_time = now
         if self.first_time is None:
             self.first_time, self.first_step = now, st.step
-        if st.phase in ('probe', 'track'):
+        if st.phase in (wire.PHASE_PROBE, wire.PHASE_TRACK):
             self.step = max(self.step, st.step)
         self.late_cycles = st.late_cycles
         if st.track_start is not None:
@@ -359,7 +360,7 @@ class Observer:
             if self.n_track is not None:
                 self.total = st.track_start + self.n_track
         self.codes[st.code.name] = self.codes.get(st.code.name, 0) + 1
-        if st.phase == 'done' or st.code == StepCode.DONE:
+        if st.phase == wire.PHASE_DONE or st.code == StepCode.DONE:
             self.done = True
         elif st.code == StepCode.PROBE_FAILED:
             self.failed = st.reason

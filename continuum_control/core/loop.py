@@ -19,9 +19,10 @@ from .params import Config, validate
 from .paths import ReferencePath, path_for
 from .plants import Plant, make_plant
 from .probe import Probe, probe_step_count, surrogate_jacobian
-from .status import EstimatorCode, StepCode
+from .status import EstimatorCode, Phase, StepCode
 
-PROBE, TRACK = 0, 1
+#: ``RunLog.phase`` codes (aliases of :class:`.status.Phase`, the one definition)
+PROBE, TRACK = int(Phase.PROBE), int(Phase.TRACK)
 
 
 @dataclass

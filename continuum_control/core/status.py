@@ -38,3 +38,26 @@ class EstimatorCode(IntEnum):
     WAITING = 3       # no initial Jacobian yet
     INITIALISED = 4   # initial Jacobian taken (probe or surrogate)
     NO_PAIR = 5       # nothing to pair with this measurement (probe step, first sample)
+
+
+class Phase(IntEnum):
+    """Where a step lies in the run: the integer in ``RunLog.phase`` and, as ``text``, the
+    ``phase`` key of ``controller/status`` (recorded: never renumber, never rename)."""
+
+    PROBE = 0   # the initial probe
+    TRACK = 1   # tracking the path
+    DONE = 2    # path finished: the controller holds
+    HOLD = 3    # held outside tracking (no reference yet, probe failed, stale)
+
+    @property
+    def text(self) -> str:
+        """The wire name: ``probe``, ``track``, ``done``, ``hold``."""
+        return self.name.lower()
+
+    @classmethod
+    def of_text(cls, text: str) -> 'Phase':
+        """The phase of a wire name; ValueError for any other text."""
+        try:
+            return cls[str(text).upper()]
+        except KeyError:
+            raise ValueError(f'unknown phase {text!r}') from None

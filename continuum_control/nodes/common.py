@@ -40,6 +40,7 @@ import numpy as np
 from continuum_control import topics as topic_table
 from continuum_control.core import params
 from continuum_control.core.params import Config, ConfigError, Param
+from continuum_control.wire import NS_PER_S, BadInput, step_ns  # the stamp rule, the error
 
 import rclpy
 from builtin_interfaces.msg import Time
@@ -64,7 +65,6 @@ __all__ = [
     'table_topic', 'config_values',
 ]
 
-NS_PER_S = 1_000_000_000
 
 # --------------------------------------------------------------------------------------
 # QoS
@@ -460,13 +460,6 @@ def run_node(node_factory: Callable[[], Node], args: list[str] | None = None) ->
 # stamps
 # --------------------------------------------------------------------------------------
 
-def step_ns(k: int, rate: float) -> int:
-    """Integer nanoseconds of step ``k`` at ``rate`` [Hz]: ``round(k * 1e9 / rate)``."""
-    if not (isinstance(rate, (int, float)) and math.isfinite(rate) and rate > 0):
-        raise ValueError(f'rate = {rate!r} Hz: must be a positive finite number')
-    return int(round(int(k) * 1e9 / float(rate)))
-
-
 def stamp_from_step(k: int, rate: float) -> Time:
     """The stamp of step ``k`` (simulated time ``t_k = k / rate`` [s], ``rate`` in Hz)."""
     ns = step_ns(k, rate)
@@ -490,11 +483,6 @@ def step_from_stamp(stamp: Any, rate: float) -> int:
 # --------------------------------------------------------------------------------------
 # checks on incoming data
 # --------------------------------------------------------------------------------------
-
-class BadInput(ValueError):
-    """An incoming value is unusable (NaN / inf / wrong size / wrong type); the message says
-    what and why."""
-
 
 def finite_array(values: Any, n: int | None, what: str) -> np.ndarray:
     """``values`` as a float array of ``n`` finite elements (``n=None``: any length).

@@ -13,6 +13,7 @@ from typing import Any, Callable, Iterable, Mapping
 
 import numpy as np
 
+from continuum_control import wire
 from continuum_control.core import params
 from continuum_control.core.params import Config
 from continuum_control.core.status import StepCode
@@ -112,9 +113,9 @@ class Monitor(Node):
         except BadInput:
             return
         self.status_log.append(st)
-        if st.phase != protocol.PHASE_HOLD:
+        if st.phase != wire.PHASE_HOLD:
             self.status[st.step] = st
-        if st.phase == protocol.PHASE_DONE:
+        if st.phase == wire.PHASE_DONE:
             self.done = True
         if st.code == StepCode.PROBE_FAILED:
             self.failed = True

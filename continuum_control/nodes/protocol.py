@@ -1,7 +1,10 @@
-"""Messages <-> numpy arrays for the node graph, and the status key/value encoding.
+"""Messages <-> numpy arrays for the node graph: the rclpy side of :mod:`continuum_control.wire`.
 
-Every per-step message carries the stamp of its step (``common.stamp_from_step``); the
-converters here never invent stamps, they take the one they are given.
+The wire protocol itself (status keys and their text encoding, codes, levels, phases, the
+stamp rule, QoS kinds) is :mod:`continuum_control.wire`, which imports no ROS; this
+module builds and parses the rclpy messages on top of it. Every per-step message carries
+the stamp of its step (``common.stamp_from_step``); the converters here never invent
+stamps, they take the one they are given.
 
 Conventions (see ``continuum_control/topics.py`` for the topics themselves):
 
@@ -13,24 +16,9 @@ Conventions (see ``continuum_control/topics.py`` for the topics themselves):
 - a matrix is a ``Float64MultiArray``, row-major, two labelled dimensions whose labels
   are the comma-joined row and column names;
 - a status is a ``DiagnosticArray`` holding one ``DiagnosticStatus`` whose ``values`` are
-  ``KeyValue`` pairs. Floats are written exactly, as ``repr(float)`` (``'0.1'``,
-  ``'nan'``), arrays as the comma-separated ``repr`` of their row-major elements, ints as
-  decimal. ``repr`` round-trips, so a J read back from a status is bit-identical.
-
-Keys of ``controller/status`` (the analysis reads them; do not rename):
-``code`` (StepCode int), ``reason``, ``phase`` (probe | track | done | hold),
-``solve_time`` [s] (OSQP), ``wall_time`` [s] (the whole controller step), ``iterations``,
-``dy`` (n) [m], ``dx_cmd`` (m) [m], ``tau_pred`` (n) [N], ``J`` (m x n) [m/m] and ``K``
-(n x n) [N/m] used, ``J0``/``K0`` (only on the step the probe completes, with the probe
-report: ``delay`` [steps], ``sigma_x`` (m) [m], ``sigma_tau`` (n) [N], ``deadband`` (n)
-[m]), ``track_start`` (the first tracking step; on every status once known),
-``jacobian_age_steps`` (-1: no Jacobian), ``jacobian_age_s`` [s] (wall time since that J
-arrived), ``late_cycles``, ``step``.
-
-Keys of ``jacobian_estimator/status``: ``code`` (EstimatorCode int), ``reason``,
-``revision``, ``J``, ``K``, ``norm_v`` (||W dy||), ``step``, ``track_start`` and ``delay``
-[steps] (once known, learned from the controller's status; a restarted controller takes
-them from here).
+  ``KeyValue`` pairs: the keys and texts of :class:`wire.ControllerStatus` /
+  :class:`wire.EstimatorStatus`, the level of :func:`wire.controller_level` /
+  :func:`wire.estimator_level`.
 
 Parsers accept rclpy messages and anything shaped like them (rosbags' deserialised
 messages), so the analysis can use them too.
@@ -38,15 +26,21 @@ messages), so the analysis can use them too.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
-from typing import Any, Iterable, Mapping, Sequence
+from dataclasses import dataclass
+from typing import Any, Mapping, Sequence
 
 import numpy as np
 
+from continuum_control import wire
 from continuum_control.core.params import ACTUATOR_NAMES, TASK_NAMES
 from continuum_control.core.status import EstimatorCode, StepCode
 from continuum_control.nodes.common import (
-    BadInput, finite_array, stamp_to_ns, step_ns, table_publisher, table_subscription)
+    BadInput, finite_array, stamp_to_ns, table_publisher, table_subscription)
+from continuum_control.wire import (  # noqa: F401  (the protocol's names, re-exported)
+    CONTROLLER_STATUS_NAME, ESTIMATOR_STATUS_NAME, HARDWARE_ID, MAX_AHEAD, PHASE_DONE,
+    PHASE_HOLD, PHASE_PROBE, PHASE_TRACK, PHASES, ParsedControllerStatus,
+    ParsedEstimatorStatus, ProtocolError, decode_float, decode_floats, decode_int,
+    encode_value, matrix_from_text)
 
 from builtin_interfaces.msg import Time
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
@@ -58,23 +52,13 @@ from std_msgs.msg import Float64MultiArray, MultiArrayDimension
 
 TASK_FRAME = 'task'
 BASE_FRAME = 'base'
-HARDWARE_ID = 'continuum_control'
-CONTROLLER_STATUS_NAME = 'controller'
-ESTIMATOR_STATUS_NAME = 'jacobian_estimator'
-
-PHASE_PROBE, PHASE_TRACK, PHASE_DONE, PHASE_HOLD = 'probe', 'track', 'done', 'hold'
-PHASES = (PHASE_PROBE, PHASE_TRACK, PHASE_DONE, PHASE_HOLD)
-
+#: the levels as the rclpy message field takes them (one byte); wire.LEVEL_* as ints
 LEVEL_OK = DiagnosticStatus.OK
 LEVEL_WARN = DiagnosticStatus.WARN
 LEVEL_ERROR = DiagnosticStatus.ERROR
 
 ROW_LABEL = ','.join(TASK_NAMES)
 COL_LABEL = ','.join(ACTUATOR_NAMES)
-
-
-class ProtocolError(BadInput):
-    """A message that does not follow the graph's protocol (the text says what is wrong)."""
 
 
 # --------------------------------------------------------------------------------------
@@ -98,55 +82,8 @@ def subscription(node: Any, name: str, callback):
 
 
 # --------------------------------------------------------------------------------------
-# key/value encoding
+# status key/values
 # --------------------------------------------------------------------------------------
-
-def encode_value(value: Any) -> str:
-    """One status value as text: str as is, bool ``true``/``false``, int decimal, float
-    ``repr`` (exact), array the comma-separated ``repr`` of its row-major elements,
-    ``None`` the empty string."""
-    if value is None:
-        return ''
-    if isinstance(value, str):
-        return value
-    if isinstance(value, (bool, np.bool_)):
-        return 'true' if value else 'false'
-    if isinstance(value, (int, np.integer)):
-        return str(int(value))
-    if isinstance(value, (float, np.floating)):
-        return repr(float(value))
-    return ','.join(map(repr, np.asarray(value, dtype=float).ravel().tolist()))
-
-
-def decode_floats(text: str) -> np.ndarray:
-    """Comma-separated floats (the inverse of :func:`encode_value` for arrays) -> (N,).
-
-    Raises :class:`ProtocolError` when a part is not a number.
-    """
-    text = text.strip()
-    if not text:
-        return np.zeros(0)
-    try:
-        return np.array([float(p) for p in text.split(',')], dtype=float)
-    except ValueError:
-        raise ProtocolError(f'not a comma-separated list of numbers: {text[:60]!r}') from None
-
-
-def decode_float(text: str) -> float:
-    """One float from its text (``'nan'`` allowed); :class:`ProtocolError` otherwise."""
-    try:
-        return float(text)
-    except (TypeError, ValueError):
-        raise ProtocolError(f'not a number: {str(text)[:60]!r}') from None
-
-
-def decode_int(text: str) -> int:
-    """One int from its text; :class:`ProtocolError` otherwise."""
-    try:
-        return int(text)
-    except (TypeError, ValueError):
-        raise ProtocolError(f'not an integer: {str(text)[:60]!r}') from None
-
 
 def status_values(msg: Any, name: str | None = None) -> dict[str, str]:
     """The key/values of the first status of a ``DiagnosticArray`` (or the one called
@@ -163,12 +100,6 @@ def status_values(msg: Any, name: str | None = None) -> dict[str, str]:
     return {kv.key: kv.value for kv in st.values}
 
 
-def _level_int(level: Any) -> int:
-    if isinstance(level, (bytes, bytearray)):
-        return level[0] if level else 0
-    return int(level)
-
-
 # --------------------------------------------------------------------------------------
 # stamps
 # --------------------------------------------------------------------------------------
@@ -183,23 +114,10 @@ def ns_of(msg: Any) -> int:
     return stamp_to_ns(msg.header.stamp)
 
 
-#: a stamp further ahead of the last step than this many steps is refused
-MAX_AHEAD = 1000
-
-
 def step_of(msg: Any, rate: float, last_k: int) -> int:
-    """The step index of a message's stamp at ``rate`` [Hz].
-
-    Raises :class:`BadInput` when the stamp is not on the step grid or lies more than
-    ``MAX_AHEAD`` steps ahead of ``last_k`` (the last step seen; -1 for none).
-    """
-    ns = ns_of(msg)
-    k = int(round(ns * rate / 1e9))
-    if k < 0 or step_ns(k, rate) != ns:
-        raise BadInput(f'stamp {ns} ns is not a step of the {rate:g} Hz grid')
-    if last_k >= 0 and k > last_k + MAX_AHEAD:
-        raise BadInput(f'step {k} is more than {MAX_AHEAD} ahead of {last_k}')
-    return k
+    """The step index of a message's stamp at ``rate`` [Hz] (:func:`wire.step_of`: off the
+    grid or more than ``MAX_AHEAD`` steps ahead of ``last_k`` is :class:`BadInput`)."""
+    return wire.step_of(ns_of(msg), rate, last_k)
 
 
 # --------------------------------------------------------------------------------------
@@ -377,30 +295,15 @@ def parse_matrix(msg: Any, shape: tuple[int, int], topic: str) -> np.ndarray:
     return arr.reshape(shape)
 
 
-def matrix_from_text(text: str | None, shape: tuple[int, int], what: str) -> np.ndarray:
-    """A matrix from its status text (row-major, comma-separated, finite).
-
-    :class:`ProtocolError` naming ``what`` when absent, of another size or not finite.
-    """
-    if text is None:
-        raise ProtocolError(f'{what}: missing')
-    arr = decode_floats(text)
-    if arr.size != shape[0] * shape[1]:
-        raise ProtocolError(f'{what}: {arr.size} values, needs {shape[0]}x{shape[1]}')
-    if not np.all(np.isfinite(arr)):
-        raise ProtocolError(f'{what}: non-finite value')
-    return arr.reshape(shape)
-
-
 # --------------------------------------------------------------------------------------
 # statuses
 # --------------------------------------------------------------------------------------
 
-def diagnostic_msg(stamp: Time, name: str, level: bytes, message: str,
+def diagnostic_msg(stamp: Time, name: str, level: bytes | int, message: str,
                    values: Mapping[str, Any]) -> DiagnosticArray:
     """A ``DiagnosticArray`` with one status ``name`` and the encoded key/values."""
     st = DiagnosticStatus()
-    st.level = level
+    st.level = bytes([level]) if isinstance(level, int) else level
     st.name = name
     st.message = message
     st.hardware_id = HARDWARE_ID
@@ -412,218 +315,37 @@ def diagnostic_msg(stamp: Time, name: str, level: bytes, message: str,
 
 
 def controller_level(code: StepCode, jacobian_stale: bool = False) -> bytes:
-    """OK for solved / probing / done, ERROR for a failed probe, WARN for any other hold
-    or for a solved step that used a Jacobian older than ``jacobian_max_age``."""
-    if code == StepCode.PROBE_FAILED:
-        return LEVEL_ERROR
-    if code in (StepCode.SOLVED, StepCode.PROBING, StepCode.DONE):
-        return LEVEL_WARN if jacobian_stale else LEVEL_OK
-    return LEVEL_WARN
+    """:func:`wire.controller_level` as the message field takes it (one byte)."""
+    return bytes([wire.controller_level(code, jacobian_stale)])
 
 
-@dataclass
-class ControllerStatus:
-    """What the controller did with measurement ``step`` (the ``controller/status`` keys).
+def estimator_level(code: EstimatorCode) -> bytes:
+    """:func:`wire.estimator_level` as the message field takes it (one byte)."""
+    return bytes([wire.estimator_level(code)])
 
-    Arrays: dy (n,) [m], dx_cmd (m,) [m], tau_pred (n,) [N], J (m, n) [m/m], K (n, n)
-    [N/m]; J0/K0 only on the step the probe completes, with the probe report ``delay``
-    [steps], ``sigma_x`` (m,) [m], ``sigma_tau`` (n,) [N], ``deadband`` (n,) [m].
-    ``track_start``: the first tracking step (None: not known yet). Tracking steps also
-    carry ``violation`` [N] (how far the predicted tensions end outside their bounds: > 0
-    on RECOVERING steps), ``stiffness_factor`` (the tension trust factor c: the QP used
-    c K) and ``tension_margin`` (n,) [N] (how far the bounds were tightened). Times in [s].
-    ``jacobian_age_steps`` -1 means no Jacobian in use; ``jacobian_stale`` raises the level
-    to WARN.
-    """
 
-    step: int
-    code: StepCode
-    reason: str
-    phase: str
-    dy: np.ndarray
-    dx_cmd: np.ndarray | None = None
-    tau_pred: np.ndarray | None = None
-    J: np.ndarray | None = None
-    K: np.ndarray | None = None
-    J0: np.ndarray | None = None
-    K0: np.ndarray | None = None
-    delay: int | None = None
-    sigma_x: np.ndarray | None = None
-    sigma_tau: np.ndarray | None = None
-    deadband: np.ndarray | None = None
-    track_start: int | None = None
-    violation: float = float('nan')
-    stiffness_factor: float = float('nan')
-    tension_margin: np.ndarray | None = None
-    solve_time: float = float('nan')
-    wall_time: float = float('nan')
-    iterations: int = 0
-    jacobian_age_steps: int = -1
-    jacobian_age_s: float = float('nan')
-    late_cycles: int = 0
-    jacobian_stale: bool = False
-    level: int = field(default=-1)
-
-    def values(self, m: int = len(TASK_NAMES), n: int = len(ACTUATOR_NAMES)) -> dict:
-        nan = float('nan')
-
-        def arr(a, shape):
-            return np.full(shape, nan) if a is None else a
-
-        out = {
-            'code': int(self.code), 'reason': self.reason, 'phase': self.phase,
-            'solve_time': float(self.solve_time), 'wall_time': float(self.wall_time),
-            'iterations': int(self.iterations), 'dy': arr(self.dy, n),
-            'dx_cmd': arr(self.dx_cmd, m), 'tau_pred': arr(self.tau_pred, n),
-            'J': arr(self.J, (m, n)), 'K': arr(self.K, (n, n)),
-        }
-        if self.J0 is not None:
-            out['J0'] = self.J0
-            out['K0'] = arr(self.K0, (n, n))
-            if self.delay is not None:
-                out['delay'] = int(self.delay)
-            if self.sigma_x is not None:
-                out['sigma_x'] = np.asarray(self.sigma_x, dtype=float)
-            if self.sigma_tau is not None:
-                out['sigma_tau'] = np.asarray(self.sigma_tau, dtype=float)
-            if self.deadband is not None:
-                out['deadband'] = np.asarray(self.deadband, dtype=float)
-        if self.track_start is not None:
-            out['track_start'] = int(self.track_start)
-        if np.isfinite(self.violation):
-            out['violation'] = float(self.violation)
-        if np.isfinite(self.stiffness_factor):
-            out['stiffness_factor'] = float(self.stiffness_factor)
-        if self.tension_margin is not None:
-            out['tension_margin'] = np.broadcast_to(
-                np.asarray(self.tension_margin, dtype=float), (n,)).copy()
-        out.update({'jacobian_age_steps': int(self.jacobian_age_steps),
-                    'jacobian_age_s': float(self.jacobian_age_s),
-                    'late_cycles': int(self.late_cycles), 'step': int(self.step)})
-        return out
+class ControllerStatus(wire.ControllerStatus):
+    """:class:`wire.ControllerStatus` with :meth:`to_msg` (the live ``controller/status``)."""
 
     def to_msg(self, stamp: Time) -> DiagnosticArray:
-        level = controller_level(self.code, self.jacobian_stale)
-        return diagnostic_msg(stamp, CONTROLLER_STATUS_NAME, level, self.reason, self.values())
-
-
-@dataclass(frozen=True)
-class ParsedControllerStatus:
-    """``controller/status`` read back: what the estimator and the bringup need.
-
-    ``J0``/``K0`` (and the probe report ``delay``, ``sigma_x``, ``sigma_tau``,
-    ``deadband``; each None when absent) are present only on the step the probe
-    completed; ``J``/``K`` are None when not finite (probe steps); ``track_start`` None
-    until the controller knows it."""
-
-    ns: int
-    step: int
-    code: StepCode
-    phase: str
-    reason: str
-    level: int
-    J: np.ndarray | None
-    K: np.ndarray | None
-    J0: np.ndarray | None
-    K0: np.ndarray | None
-    late_cycles: int
-    values: dict
-    track_start: int | None = None
-    delay: int | None = None
-    sigma_x: np.ndarray | None = None
-    sigma_tau: np.ndarray | None = None
-    deadband: np.ndarray | None = None
-
-
-def _optional_matrix(vals: dict, key: str, shape: tuple[int, int], topic: str
-                     ) -> np.ndarray | None:
-    text = vals.get(key)
-    if text is None or text == '':
-        return None
-    arr = decode_floats(text)
-    if arr.size != shape[0] * shape[1]:
-        raise ProtocolError(f'{topic} {key}: {arr.size} values, needs {shape[0]}x{shape[1]}')
-    if np.all(np.isnan(arr)):
-        return None
-    if not np.all(np.isfinite(arr)):
-        raise ProtocolError(f'{topic} {key}: non-finite value')
-    return arr.reshape(shape)
-
-
-def _optional_vector(vals: dict, key: str, size: int, topic: str) -> np.ndarray | None:
-    """A finite vector of ``size`` under ``key``, or None when the key is absent/empty."""
-    text = vals.get(key)
-    if text is None or text == '':
-        return None
-    arr = decode_floats(text)
-    if arr.size != size:
-        raise ProtocolError(f'{topic} {key}: {arr.size} values, needs {size}')
-    if not np.all(np.isfinite(arr)):
-        raise ProtocolError(f'{topic} {key}: non-finite value')
-    return arr
-
-
-def _optional_step(vals: dict, key: str, topic: str) -> int | None:
-    """A non-negative step under ``key``, or None when absent/empty."""
-    text = vals.get(key)
-    if text is None or text == '':
-        return None
-    v = decode_int(text)
-    if v < 0:
-        raise ProtocolError(f'{topic} {key}: negative step {v}')
-    return v
-
-
-def _required_code(vals: Mapping[str, str], keys: Sequence[str], enum: Any, topic: str) -> Any:
-    """Check that every key of ``keys`` is there and decode ``code`` into ``enum``."""
-    for key in keys:
-        if key not in vals:
-            raise ProtocolError(f'{topic}: key {key!r} missing')
-    code_i = decode_int(vals['code'])
-    if code_i not in enum._value2member_map_:
-        raise ProtocolError(f'{topic}: unknown code {code_i}')
-    return enum(code_i)
+        return diagnostic_msg(stamp, CONTROLLER_STATUS_NAME, self.wire_level, self.reason,
+                              self.values())
 
 
 def parse_controller_status(msg: Any, m: int = len(TASK_NAMES), n: int = len(ACTUATOR_NAMES),
                             topic: str = 'controller/status') -> ParsedControllerStatus:
-    """Read a ``controller/status``; :class:`ProtocolError` naming ``topic`` when a key
-    is missing or malformed (J0 must be finite when present)."""
+    """Read a ``controller/status`` (:func:`wire.parse_controller_values`);
+    :class:`ProtocolError` naming ``topic`` when a key is missing or malformed."""
     vals = status_values(msg, CONTROLLER_STATUS_NAME)
-    code = _required_code(vals, ('code', 'phase', 'step'), StepCode, topic)
-    phase = vals['phase']
-    if phase not in PHASES:
-        raise ProtocolError(f'{topic}: unknown phase {phase!r}')
-    J0 = K0 = None
-    if 'J0' in vals:
-        J0 = matrix_from_text(vals['J0'], (m, n), f'{topic} J0')
-        K0 = matrix_from_text(vals.get('K0'), (n, n), f'{topic} K0')
-    report = {'delay': None if vals.get('delay', '') == '' else decode_int(vals['delay']),
-              'sigma_x': _optional_vector(vals, 'sigma_x', m, topic),
-              'sigma_tau': _optional_vector(vals, 'sigma_tau', n, topic),
-              'deadband': _optional_vector(vals, 'deadband', n, topic)}
-    if report['delay'] is not None and report['delay'] < 0:
-        raise ProtocolError(f"{topic}: negative delay {report['delay']}")
-    return ParsedControllerStatus(
-        ns=ns_of(msg), step=decode_int(vals['step']), code=code, phase=phase,
-        reason=vals.get('reason', ''), level=_level_int(msg.status[0].level),
-        J=_optional_matrix(vals, 'J', (m, n), topic),
-        K=_optional_matrix(vals, 'K', (n, n), topic),
-        J0=J0, K0=K0, late_cycles=decode_int(vals.get('late_cycles', '0')), values=vals,
-        track_start=_optional_step(vals, 'track_start', topic), **report)
+    return wire.parse_controller_values(vals, ns=ns_of(msg),
+                                        level=wire.level_int(msg.status[0].level),
+                                        m=m, n=n, topic=topic)
 
 
 def track_start_of(msg: Any, topic: str = 'status') -> int | None:
     """The ``track_start`` key of a ``controller/status`` or ``jacobian_estimator/status``
     (None when absent: not known yet); :class:`ProtocolError` when malformed."""
-    return _optional_step(status_values(msg), 'track_start', topic)
-
-
-def estimator_level(code: EstimatorCode) -> bytes:
-    """WARN while waiting for the initial J or after a rejected pair, else OK."""
-    if code in (EstimatorCode.WAITING, EstimatorCode.REJECTED):
-        return LEVEL_WARN
-    return LEVEL_OK
+    return wire.optional_step(status_values(msg), 'track_start', topic)
 
 
 def estimator_status_msg(stamp: Time, step: int, code: EstimatorCode, reason: str,
@@ -631,56 +353,17 @@ def estimator_status_msg(stamp: Time, step: int, code: EstimatorCode, reason: st
                          norm_v: float, m: int = len(TASK_NAMES),
                          n: int = len(ACTUATOR_NAMES), track_start: int | None = None,
                          delay: int | None = None) -> DiagnosticArray:
-    """The ``jacobian_estimator/status`` of one step: J (m, n) and K (n, n) exact (NaN
-    when there is no J yet), ``norm_v`` = ||W dy|| of the pair used (0 when none)."""
-    nan = float('nan')
-    vals = {'code': int(code), 'reason': reason, 'revision': int(revision),
-            'J': np.full((m, n), nan) if J is None else J,
-            'K': np.full((n, n), nan) if K is None else K,
-            'norm_v': float(norm_v), 'step': int(step)}
-    if track_start is not None:
-        vals['track_start'] = int(track_start)
-    if delay is not None:
-        vals['delay'] = int(delay)
-    return diagnostic_msg(stamp, ESTIMATOR_STATUS_NAME, estimator_level(code), reason, vals)
-
-
-@dataclass(frozen=True)
-class ParsedEstimatorStatus:
-    """``jacobian_estimator/status`` read back. ``J`` is None while the estimator waits
-    for its initial Jacobian; ``K`` likewise."""
-
-    ns: int
-    step: int
-    code: EstimatorCode
-    reason: str
-    revision: int
-    J: np.ndarray | None
-    K: np.ndarray | None
-    norm_v: float
-    track_start: int | None = None
-    delay: int | None = None
+    """The ``jacobian_estimator/status`` of one step (:class:`wire.EstimatorStatus`): J
+    (m, n) and K (n, n) exact (NaN when there is no J yet), ``norm_v`` = ||W dy|| of the
+    pair used (0 when none)."""
+    st = wire.EstimatorStatus(step, code, reason, revision, J, K, norm_v,
+                              track_start=track_start, delay=delay)
+    return diagnostic_msg(stamp, ESTIMATOR_STATUS_NAME, st.wire_level, reason,
+                          st.values(m, n))
 
 
 def parse_estimator_status(msg: Any, m: int = len(TASK_NAMES), n: int = len(ACTUATOR_NAMES),
                            topic: str = 'jacobian_estimator/status') -> ParsedEstimatorStatus:
-    """Read a ``jacobian_estimator/status``; :class:`ProtocolError` naming ``topic`` when
-    a key is missing, or J / K is of the wrong size or partly non-finite."""
+    """Read a ``jacobian_estimator/status`` (:func:`wire.parse_estimator_values`)."""
     vals = status_values(msg, ESTIMATOR_STATUS_NAME)
-    code = _required_code(vals, ('code', 'J', 'K'), EstimatorCode, topic)
-    J = _optional_matrix(vals, 'J', (m, n), topic)
-    K = _optional_matrix(vals, 'K', (n, n), topic)
-    if J is None and code != EstimatorCode.WAITING:
-        raise ProtocolError(f'{topic}: no J with code {code.name}')
-    ns = ns_of(msg)
-    return ParsedEstimatorStatus(ns=ns, step=decode_int(vals.get('step', '-1')), code=code,
-                                 reason=vals.get('reason', ''),
-                                 revision=decode_int(vals.get('revision', '0')), J=J, K=K,
-                                 norm_v=decode_float(vals.get('norm_v', 'nan')),
-                                 track_start=_optional_step(vals, 'track_start', topic),
-                                 delay=_optional_step(vals, 'delay', topic))
-
-
-def names_of(values: Iterable[str]) -> str:
-    """``'a, b, c'`` (for messages)."""
-    return ', '.join(values)
+    return wire.parse_estimator_values(vals, ns=ns_of(msg), m=m, n=n, topic=topic)

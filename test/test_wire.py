@@ -1,0 +1,92 @@
+"""continuum_control.wire: the ROS-free protocol (stamps, phases, levels, status texts)."""
+from __future__ import annotations
+
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+from continuum_control import wire
+from continuum_control.core import loop
+from continuum_control.core.status import EstimatorCode, Phase, StepCode
+
+
+def test_wire_imports_no_ros():
+    code = (
+        "import sys\n"
+        "class Block:\n"
+        "    def find_spec(self, name, path=None, target=None):\n"
+        "        root = name.split('.')[0]\n"
+        "        if root in ('rclpy', 'diagnostic_msgs', 'std_msgs', 'builtin_interfaces',\n"
+        "                    'geometry_msgs', 'sensor_msgs', 'nav_msgs', 'rosidl_runtime_py'):\n"
+        "            raise ImportError('ROS is blocked in this test: ' + name)\n"
+        "sys.meta_path.insert(0, Block())\n"
+        "import continuum_control.wire as w\n"
+        "w.ControllerStatus(0, w.StepCode.SOLVED, 'x', w.PHASE_TRACK, [0, 0, 0]).texts()\n"
+        "print('ok')\n")
+    out = subprocess.run([sys.executable, '-c', code], capture_output=True, text=True, timeout=60)
+    assert out.returncode == 0, out.stderr
+    assert out.stdout.strip() == 'ok'
+
+
+def test_stamp_rule_and_step_of():
+    assert wire.step_ns(3, 100.0) == 30_000_000
+    assert wire.step_ns(1, 3.0) == 333_333_333
+    for rate in (3.0, 7.0, 100.0, 1000.0):
+        for k in (0, 1, 2, 999, 12345):
+            assert wire.step_of(wire.step_ns(k, rate), rate) == k
+    with pytest.raises(wire.BadInput, match='grid'):
+        wire.step_of(12_345, 100.0)
+    with pytest.raises(wire.BadInput, match='ahead'):
+        wire.step_of(wire.step_ns(5000, 100.0), 100.0, last_k=10)
+    assert issubclass(wire.ProtocolError, wire.BadInput)
+
+
+def test_phases_have_one_definition():
+    assert [p.text for p in Phase] == list(wire.PHASES) == ['probe', 'track', 'done', 'hold']
+    assert (loop.PROBE, loop.TRACK) == (Phase.PROBE, Phase.TRACK) == (0, 1)
+    assert all(Phase.of_text(p.text) is p for p in Phase)
+    with pytest.raises(ValueError):
+        Phase.of_text('dancing')
+
+
+def test_levels_of_every_code():
+    want = {StepCode.PROBE_FAILED: wire.LEVEL_ERROR, StepCode.SOLVED: wire.LEVEL_OK,
+            StepCode.PROBING: wire.LEVEL_OK, StepCode.DONE: wire.LEVEL_OK}
+    for code in StepCode:
+        assert wire.controller_level(code) == want.get(code, wire.LEVEL_WARN), code
+    assert wire.controller_level(StepCode.SOLVED, jacobian_stale=True) == wire.LEVEL_WARN
+    for code in EstimatorCode:
+        warn = code in (EstimatorCode.WAITING, EstimatorCode.REJECTED)
+        assert wire.estimator_level(code) == (wire.LEVEL_WARN if warn else wire.LEVEL_OK)
+
+
+def test_qos_kind_from_the_topic_table():
+    assert wire.qos_kind('tip') == (wire.STATE, 100, 'volatile')
+    assert wire.qos_kind('/ns/jacobian') == (wire.LATCHED, 1, 'transient_local')
+    assert wire.qos_kind('/clock') == (wire.CLOCK, 10, 'volatile')
+    with pytest.raises(KeyError):
+        wire.qos_kind('nothing')
+
+
+def test_status_texts_parse_back_exactly():
+    rng = np.random.default_rng(5)
+    J, K = rng.normal(size=(2, 3)), np.diag([90.0, 400.0, 400.0])
+    st = wire.ControllerStatus(9, StepCode.PROBING, 'probe complete', wire.PHASE_PROBE,
+                               np.zeros(3), J0=J, K0=K, delay=1, sigma_x=np.array([1e-7, 2e-7]),
+                               sigma_tau=np.array([1e-3] * 3), deadband=np.zeros(3),
+                               track_start=10)
+    texts = st.texts()
+    assert [k for k, _ in texts] == [k for k in wire.CONTROLLER_KEYS if k in dict(texts)]
+    back = wire.parse_controller_values(dict(texts), level=st.wire_level)
+    assert back.step == 9 and back.code == StepCode.PROBING and back.track_start == 10
+    assert np.array_equal(back.J0, J) and np.array_equal(back.K0, K) and back.delay == 1
+    est = wire.EstimatorStatus(10, EstimatorCode.UPDATED, 'updated', 2, J, K, 0.25,
+                               track_start=10, delay=1)
+    keys = [k for k, _ in est.texts()]
+    assert keys == list(wire.ESTIMATOR_KEYS)
+    eb = wire.parse_estimator_values(dict(est.texts()))
+    assert np.array_equal(eb.J, J) and eb.norm_v == 0.25 and eb.revision == 2
+    with pytest.raises(wire.ProtocolError, match='phase'):
+        wire.parse_controller_values({**dict(texts), 'phase': 'dancing'})
