@@ -12,36 +12,41 @@ stamp answered twice counts once, the last answer wins); without controller stat
 measurement stamps (``joint_states`` / ``tip``). Every other series is looked up by
 stamp; a row a topic has no message for is NaN (codes: -1).
 
-Phase codes in ``RunLog.phase``: 0 probe, 1 track (``RunLog.tracking``), 2 done (path
-finished, the controller holds), 3 held before tracking (no reference yet). The status
-``phase`` text decides; without it, the StepCode does.
+Phase codes in ``RunLog.phase`` are ``core.status.Phase``: 0 probe, 1 track
+(``RunLog.tracking``), 2 done (path finished, the controller holds), 3 held before
+tracking (no reference yet). The status ``phase`` text decides; without it, the StepCode
+does. Status keys, codes and phases are those of :mod:`continuum_control.wire`.
+
+:func:`run_from_bag` is a sequence of per-signal extractors (``_points``, ``_joints``,
+``_backbone_load``, ``_matrices``, ``_phases``, ...), each taking its topic(s) and the
+row stamps.
 
 :func:`write_run_bag` does the reverse: it writes a RunLog into a bag with the recorder's
 topics and types (used by the benchmark, the tests and anyone exporting an in-process
-run for replay).
+run for replay); its statuses are :func:`run_statuses`, encoded with the live node's
+keys, texts and levels (:mod:`continuum_control.wire`).
 """
 from __future__ import annotations
 
 import warnings
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Iterable, Mapping
+from typing import Any, Iterable, Iterator, Mapping
 
 import numpy as np
 
 from .. import topics as topic_table
+from .. import wire
 from ..core import params as params_mod
-from ..core.loop import PROBE, TRACK, RunLog
+from ..core.loop import RunLog
 from ..core.params import ACTUATOR_NAMES, Config, ConfigError
 from ..core.paths import PathError, ReferencePath, path_for
 from ..core.probe import probe_step_count
 from ..core.scoring import Score, score_log
-from ..core.status import EstimatorCode, StepCode
+from ..core.status import EstimatorCode, Phase, StepCode
 from . import bagio
 
-DONE, HOLD = 2, 3
-PHASES = {'probe': PROBE, 'track': TRACK, 'done': DONE, 'hold': HOLD}
-PHASE_NAMES = {v: k for k, v in PHASES.items()}
+PROBE, TRACK, DONE, HOLD = (int(p) for p in Phase)   # RunLog.phase codes (core.status)
 _NS = 1_000_000_000
 RUN_FIELDS = {'backbone_shape': ['header.*', 'poses[].pose.position.*'],
               'reference_path': ['header.*', 'poses[].pose.position.*']}
@@ -256,176 +261,196 @@ def load_run(path: str | Path, name: str | None = None, *, warn: bool = True) ->
     return run
 
 
-def _status_codes(series: bagio.TopicSeries | None, idx: np.ndarray, key: str = 'code'
-                  ) -> np.ndarray:
-    if series is None:
-        return np.full(len(idx), -1, dtype=np.int16)
-    v = series.value_float(key)
-    if v is None:
-        return np.full(len(idx), -1, dtype=np.int16)
-    v = np.where(np.isfinite(v), v, -1)
-    return _take(v.astype(np.int16), idx, fill=-1).astype(np.int16)
+class _Rows:
+    """The row stamps of a run (N,) [ns] and the look-up of any series on them."""
+
+    def __init__(self, stamps: np.ndarray):
+        self.stamps = stamps
+        self.n = len(stamps)
+
+    def idx(self, s: bagio.TopicSeries | None) -> np.ndarray:
+        """For each row, the index of the last message of ``s`` with its stamp (-1: none)."""
+        return _index_by_stamp(None if s is None else s.stamp, self.stamps)
+
+    def take(self, s: bagio.TopicSeries, values: np.ndarray, fill=np.nan) -> np.ndarray:
+        """``values`` (one per message of ``s``) on the rows, ``fill`` where none."""
+        return _take(values, self.idx(s), fill=fill)
+
+    def nan(self, *shape: int) -> np.ndarray:
+        return np.full((self.n,) + shape, np.nan)
 
 
-def run_from_bag(bag: bagio.Bag, name: str | None = None) -> Run:
-    """Build a :class:`Run` from a loaded :class:`bagio.Bag` (see :func:`load_run`)."""
-    notes = list(bag.warnings)
-    name = name or (bag.path.name if bag.path.is_dir() else bag.path.stem)
-    missing = bag.missing()
-    if missing:
-        notes.append('missing topics: ' + ', '.join(missing))
+def _has(s: bagio.TopicSeries | None) -> bool:
+    return s is not None and len(s) > 0
 
-    rc = bag.get('run_config')
-    text = rc.text('data', 0) if rc is not None and len(rc) else None
-    cfg, meta, cfg_notes = parse_run_config(text)
-    notes.extend(cfg_notes)
-    rate = float(cfg['rate'])
-    n_act, m = cfg.n_act, 2
 
+def _rows_of(bag: bagio.Bag, notes: list[str]) -> _Rows:
+    """The answered stamps (``controller/status``), else the measurement stamps."""
     ctrl = bag.get('controller/status')
-    est = bag.get('jacobian_estimator/status')
-    js = bag.get('joint_states')
-    tip = bag.get('tip')
+    if _has(ctrl):
+        return _Rows(np.unique(ctrl.stamp))
+    cands = [s.stamp for s in (bag.get('joint_states'), bag.get('tip')) if _has(s)]
+    if not cands:
+        raise RunError(f'{bag.path}: no controller/status, joint_states or tip message: '
+                       'nothing to analyse')
+    notes.append('no controller/status: rows are the measurement stamps, codes unknown')
+    return _Rows(np.unique(np.concatenate(cands)))
 
-    # --- rows: the answered stamps
-    if ctrl is not None and len(ctrl):
-        rows = np.unique(ctrl.stamp)
-    else:
-        cands = [s.stamp for s in (js, tip) if s is not None and len(s)]
-        if not cands:
-            raise RunError(f'{bag.path}: no controller/status, joint_states or tip message: '
-                           'nothing to analyse')
-        rows = np.unique(np.concatenate(cands))
-        notes.append('no controller/status: rows are the measurement stamps, codes unknown')
-    N = len(rows)
 
-    def idx_of(s: bagio.TopicSeries | None) -> np.ndarray:
-        return _index_by_stamp(None if s is None else s.stamp, rows)
+def _points(s: bagio.TopicSeries | None, rows: _Rows, m: int = 2) -> np.ndarray:
+    """A task-space point topic (``tip``, ``reference``, ...) on the rows: (N, m) [m]."""
+    if not _has(s):
+        return rows.nan(m)
+    return rows.take(s, s.vec('point', ('x', 'z')))
 
-    def point(s: bagio.TopicSeries | None) -> np.ndarray:
-        if s is None or len(s) == 0:
-            return np.full((N, m), np.nan)
-        return _take(s.vec('point', ('x', 'z')), idx_of(s))
 
-    x = point(tip)
-    x_true = point(bag.get('ground_truth/tip'))
-    ref = bag.get('reference')
-    x_d = point(ref)
+def _joints(js: bagio.TopicSeries | None, rows: _Rows, n_act: int, notes: list[str]
+            ) -> tuple[np.ndarray, np.ndarray]:
+    """y (N, n) [m] and tau (N, n) [N] from ``joint_states``."""
+    if not _has(js):
+        return rows.nan(n_act), rows.nan(n_act)
+    if 'name' in js.strings:
+        names = js.text('name', 0)
+        if names and tuple(names) != tuple(ACTUATOR_NAMES)[:len(names)]:
+            notes.append(f'joint_states names {names} differ from {ACTUATOR_NAMES}')
+    return (rows.take(js, _fit(js.column('position'), n_act)),
+            rows.take(js, _fit(js.column('effort'), n_act)))
 
-    if js is not None and len(js):
-        ij = idx_of(js)
-        y = _take(_fit(js.column('position'), n_act), ij)
-        tau = _take(_fit(js.column('effort'), n_act), ij)
-        if 'name' in js.strings:
-            names = js.text('name', 0)
-            if names and tuple(names) != tuple(ACTUATOR_NAMES)[:len(names)]:
-                notes.append(f'joint_states names {names} differ from {ACTUATOR_NAMES}')
-    else:
-        y = np.full((N, n_act), np.nan)
-        tau = np.full((N, n_act), np.nan)
-    gjs = bag.get('ground_truth/joint_states')
-    tau_true = None     # no ground_truth/joint_states (a real robot, an older bag): None
-    if gjs is not None and len(gjs):
-        tau_true = _take(_fit(gjs.column('effort'), n_act), idx_of(gjs))
-    bl = bag.get('backbone_load')
-    if bl is not None and len(bl) and bl.stamp is None:
-        # Float64 has no header: the plant publishes it with the measurement, so pair it
-        # with the joint_states of the same step by recording order.
-        t_bb = np.full(N, np.nan)
-        if js is not None and len(js) == len(bl):
-            t_bb = _take(np.asarray(bl.column('data'), float), idx_of(js))
-        else:
-            lt = js.log_time if js is not None and len(js) else None
-            if lt is not None:
-                j = np.searchsorted(bl.log_time, lt[np.clip(idx_of(js), 0, None)], 'left')
-                ok = (idx_of(js) >= 0) & (j < len(bl))
-                t_bb[ok] = np.asarray(bl.column('data'), float)[j[ok]]
-            notes.append('backbone_load count differs from joint_states: paired by '
-                         'recording time')
-    else:
-        t_bb = 0.5 * (tau[:, 1] + tau[:, 2]) if n_act >= 3 else np.full(N, np.nan)
-        if bl is None or len(bl) == 0:
+
+def _true_tensions(gjs: bagio.TopicSeries | None, rows: _Rows, n_act: int
+                   ) -> np.ndarray | None:
+    """tau_true (N, n) [N] from ``ground_truth/joint_states``; None without it (a real
+    robot, an older bag)."""
+    if not _has(gjs):
+        return None
+    return rows.take(gjs, _fit(gjs.column('effort'), n_act))
+
+
+def _backbone_load(bl: bagio.TopicSeries | None, js: bagio.TopicSeries | None, rows: _Rows,
+                   tau: np.ndarray, notes: list[str]) -> np.ndarray:
+    """T_bb (N,) [N]. ``Float64`` has no header: the plant publishes it with the
+    measurement, so it pairs with the ``joint_states`` of the same step by recording order
+    (by recording time when the counts differ). Without it: (tau_l + tau_r) / 2."""
+    if not _has(bl) or bl.stamp is not None:
+        if not _has(bl):
             notes.append('no backbone_load: T_bb computed as (tau_l + tau_r) / 2')
+        return 0.5 * (tau[:, 1] + tau[:, 2]) if tau.shape[1] >= 3 else rows.nan()
+    data = np.asarray(bl.column('data'), float)
+    if _has(js) and len(js) == len(bl):
+        return rows.take(js, data)
+    t_bb = rows.nan()
+    if _has(js):
+        ij = rows.idx(js)
+        j = np.searchsorted(bl.log_time, js.log_time[np.clip(ij, 0, None)], 'left')
+        ok = (ij >= 0) & (j < len(bl))
+        t_bb[ok] = data[j[ok]]
+    notes.append('backbone_load count differs from joint_states: paired by recording time')
+    return t_bb
 
-    ic = idx_of(ctrl)
-    cmd = bag.get('command')
-    if cmd is not None and len(cmd):
-        dy = _take(_fit(cmd.column('position'), n_act), idx_of(cmd))
-    elif ctrl is not None and ctrl.value_text('dy') is not None:
-        dy = _take(ctrl.value_vector('dy', n_act), ic)
-    else:
-        dy = np.full((N, n_act), np.nan)
 
-    def vec(series, key, width):
-        if series is None:
-            return None
-        v = series.value_vector(key, width)
-        return None if v is None else _take(v, idx_of(series))
+def _commands(cmd: bagio.TopicSeries | None, ctrl: bagio.TopicSeries | None, rows: _Rows,
+              n_act: int) -> np.ndarray:
+    """dy (N, n) [m]: the ``command`` topic, else the ``dy`` key of the status."""
+    if _has(cmd):
+        return rows.take(cmd, _fit(cmd.column('position'), n_act))
+    v = None if ctrl is None else ctrl.value_vector('dy', n_act)
+    return rows.nan(n_act) if v is None else rows.take(ctrl, v)
 
-    dx_cmd = vec(ctrl, 'dx_cmd', m)
-    dx_cmd = np.full((N, m), np.nan) if dx_cmd is None else dx_cmd
-    tau_pred = vec(ctrl, 'tau_pred', n_act)
-    tau_pred = np.full((N, n_act), np.nan) if tau_pred is None else tau_pred
-    qp_code = _status_codes(ctrl, ic)
-    def scalar(series, key):
-        v = None if series is None else series.value_float(key)
-        return np.full(N, np.nan) if v is None else _take(v, idx_of(series))
 
-    qp_time = scalar(ctrl, 'solve_time')
-    step_time = scalar(ctrl, 'wall_time')
-    J = vec(ctrl, 'J', m * n_act)
+def _status_vector(s: bagio.TopicSeries | None, key: str, width: int, rows: _Rows
+                   ) -> np.ndarray | None:
+    """A vector key of a status topic on the rows (N, width); None if no message has it."""
+    v = None if s is None else s.value_vector(key, width)
+    return None if v is None else rows.take(s, v)
+
+
+def _status_scalar(s: bagio.TopicSeries | None, key: str, rows: _Rows) -> np.ndarray:
+    """A numeric key of a status topic on the rows (N,), NaN where absent."""
+    v = None if s is None else s.value_float(key)
+    return rows.nan() if v is None else rows.take(s, v)
+
+
+def _status_codes(s: bagio.TopicSeries | None, rows: _Rows) -> np.ndarray:
+    """The ``code`` key of a status topic on the rows (N,) int16, -1 where absent."""
+    v = None if s is None else s.value_float('code')
+    if v is None:
+        return np.full(rows.n, -1, dtype=np.int16)
+    v = np.where(np.isfinite(v), v, -1)
+    return rows.take(s, v.astype(np.int16), fill=-1).astype(np.int16)
+
+
+def _matrices(ctrl: bagio.TopicSeries | None, est: bagio.TopicSeries | None, rows: _Rows,
+              m: int, n_act: int, notes: list[str]) -> tuple[np.ndarray, np.ndarray]:
+    """J (N, m, n) and K (N, n, n) the controller used (its status), else the estimator's."""
+    J = _status_vector(ctrl, 'J', m * n_act, rows)
     if J is None or not np.isfinite(J).any():
-        J2 = vec(est, 'J', m * n_act)
+        J2 = _status_vector(est, 'J', m * n_act, rows)
         if J2 is not None:
             J = J2
             notes.append('J from jacobian_estimator/status (controller/status has none)')
-    J = np.full((N, m, n_act), np.nan) if J is None else J.reshape(N, m, n_act)
-    K = vec(ctrl, 'K', n_act * n_act)
+    K = _status_vector(ctrl, 'K', n_act * n_act, rows)
     if K is None or not np.isfinite(K).any():
-        K2 = vec(est, 'K', n_act * n_act)
+        K2 = _status_vector(est, 'K', n_act * n_act, rows)
         K = K2 if K2 is not None else K
-    K = np.full((N, n_act, n_act), np.nan) if K is None else K.reshape(N, n_act, n_act)
-    est_code = _status_codes(est, idx_of(est))
+    J = rows.nan(m, n_act) if J is None else J.reshape(rows.n, m, n_act)
+    K = rows.nan(n_act, n_act) if K is None else K.reshape(rows.n, n_act, n_act)
+    return J, K
 
-    # --- steps and phases
-    if ctrl is not None and ctrl.value_float('step') is not None:
-        kf = _take(ctrl.value_float('step'), ic)
-        fallback = np.rint(rows * rate / 1e9)
-        k = np.where(np.isfinite(kf), kf, fallback).astype(np.int64)
-    else:
-        k = np.rint(rows * rate / 1e9).astype(np.int64)
-    has_ref = np.isfinite(x_d).all(axis=1)
-    phase = np.full(N, -1, dtype=np.int8)
+
+def _steps(ctrl: bagio.TopicSeries | None, rows: _Rows, rate: float) -> np.ndarray:
+    """k (N,): the ``step`` key, else the stamp rule inverted."""
+    fallback = wire.steps_of(rows.stamps, rate)
+    kf = None if ctrl is None else ctrl.value_float('step')
+    if kf is None:
+        return fallback
+    kf = rows.take(ctrl, kf)
+    return np.where(np.isfinite(kf), kf, fallback).astype(np.int64)
+
+
+def _phases(ctrl: bagio.TopicSeries | None, rows: _Rows, qp_code: np.ndarray, k: np.ndarray,
+            has_ref: np.ndarray, cfg: Config) -> np.ndarray:
+    """``RunLog.phase`` (N,) int8: the status ``phase`` text decides; a ``hold`` row with a
+    reference is tracking; without the text, the StepCode (without any status, the
+    nominal probe length)."""
+    phase = np.full(rows.n, -1, dtype=np.int8)
     ptxt = None if ctrl is None else ctrl.value_text('phase')
     if ptxt is not None:
-        ptxt = _take(ptxt, ic, fill=None)
-        for txt, code in PHASES.items():
-            phase[ptxt == txt] = code
+        ptxt = rows.take(ctrl, ptxt, fill=None)
+        for p in Phase:
+            phase[ptxt == p.text] = p
         phase[(phase == HOLD) & has_ref] = TRACK
     unset = phase < 0
     if unset.any():
-        by_code = np.where(np.isin(qp_code, [StepCode.PROBING, StepCode.PROBE_FAILED]), PROBE,
-                           np.where(qp_code == StepCode.DONE, DONE,
-                                    np.where(has_ref, TRACK, HOLD)))
-        if ctrl is None:  # no statuses at all: the probe is the nominal probe_step_count
+        if ctrl is None:
             by_code = np.where(k < probe_step_count(cfg), PROBE,
                                np.where(has_ref, TRACK, HOLD))
+        else:
+            by_code = np.where(np.isin(qp_code, [StepCode.PROBING, StepCode.PROBE_FAILED]),
+                               PROBE, np.where(qp_code == StepCode.DONE, DONE,
+                                               np.where(has_ref, TRACK, HOLD)))
         phase[unset] = by_code[unset]
-    tracking = phase == TRACK
-    # the first tracking step, as the controller announced it (older bags: not there)
-    track_start = None
+    return phase
+
+
+def _track_start(ctrl: bagio.TopicSeries | None) -> int | None:
+    """The first tracking step as the controller announced it (older bags: None)."""
     ts = None if ctrl is None else ctrl.value_float('track_start')
     if ts is not None and np.isfinite(ts).any():
-        track_start = int(np.nanmax(ts))
+        return int(np.nanmax(ts))
+    return None
 
-    # --- the reference path
+
+def _reference_path(bag: bagio.Bag, cfg: Config, has_config: bool, notes: list[str]
+                    ) -> tuple[ReferencePath, np.ndarray | None]:
+    """The path to score against (run_config's; the recorded outline without one) and the
+    recorded ``reference_path`` polyline (None if not recorded)."""
     recorded = _recorded_path(bag)
     try:
         path = path_for(cfg)
     except PathError as exc:
         path = None
         notes.append(f'reference path from run_config failed ({exc})')
-    if (rc is None or not len(rc) or path is None) and recorded is not None:
+    if (not has_config or path is None) and recorded is not None:
         path = _path_from_polyline(recorded, float(cfg['ref_spacing']))
         notes.append('reference path taken from the recorded reference_path topic')
     elif recorded is not None and path is not None:
@@ -435,49 +460,99 @@ def run_from_bag(bag: bagio.Bag, name: str | None = None) -> Run:
                          'run_config describes (scored against run_config)')
     if path is None:
         path = path_for(params_mod.validate({}))
-    if not np.isfinite(x_d[tracking]).all():
-        bad = int(np.sum(~np.isfinite(x_d[tracking]).all(axis=1)))
-        notes.append(f'{bad} tracking rows have no reference: not scored')
-        tracking_rows = tracking & has_ref
+    return path, recorded
+
+
+def _unscorable_to_hold(phase: np.ndarray, x: np.ndarray, x_d: np.ndarray,
+                        notes: list[str]) -> None:
+    """Tracking rows without a reference or a tip are not scored: phase HOLD (in place)."""
+    tracking = phase == TRACK
+    has_ref = np.isfinite(x_d).all(axis=1)
+    if not has_ref[tracking].all():
+        notes.append(f'{int(np.sum(~has_ref[tracking]))} tracking rows have no reference: '
+                     'not scored')
         phase[tracking & ~has_ref] = HOLD
-        tracking = tracking_rows
-    if not np.isfinite(x[tracking]).all():
-        bad = int(np.sum(~np.isfinite(x[tracking]).all(axis=1)))
-        notes.append(f'{bad} tracking rows have no tip measurement: not scored')
-        phase[tracking & ~np.isfinite(x).all(axis=1)] = HOLD
+        tracking = tracking & has_ref
+    has_x = np.isfinite(x).all(axis=1)
+    if not has_x[tracking].all():
+        notes.append(f'{int(np.sum(~has_x[tracking]))} tracking rows have no tip measurement: '
+                     'not scored')
+        phase[tracking & ~has_x] = HOLD
 
-    # --- backbone
-    backbone = None
-    bb = bag.get('backbone_shape')
-    if bb is not None and len(bb) and 'poses[].pose.position.x' in bb.fields:
-        backbone = _take(bb.vec('poses[].pose.position'), idx_of(bb))
 
-    # --- timing: achieved step rate from the recording clock
-    wall = 0.0
-    step_rate = None
-    src = ctrl if ctrl is not None and len(ctrl) else (js if js is not None else tip)
-    if src is not None and len(src) > 1:
-        wall = float(src.log_time[-1] - src.log_time[0]) / _NS
-        uniq = len(np.unique(src.stamp)) if src.stamp is not None else len(src)
-        step_rate = (uniq - 1) / wall if wall > 0 else None
+def _backbone(bb: bagio.TopicSeries | None, rows: _Rows) -> np.ndarray | None:
+    """The backbone shape (N, P, 3) [m], None if not recorded."""
+    if _has(bb) and 'poses[].pose.position.x' in bb.fields:
+        return rows.take(bb, bb.vec('poses[].pose.position'))
+    return None
 
-    reason = ''
-    if ctrl is not None and ctrl.value_text('reason') is not None:
-        r = ctrl.value_text('reason')
-        r = r[[i for i in range(len(r)) if r[i] is not None]] if len(r) else r
-        reason = str(r[-1]) if len(r) else ''
 
-    log = RunLog(cfg=cfg, path=path, t=rows / 1e9, k=k, phase=phase, x=x, x_true=x_true,
-                 x_d=x_d, y=y, tau=tau, t_bb=t_bb, dy=dy, dx_cmd=dx_cmd, qp_code=qp_code,
-                 qp_time=qp_time, step_time=step_time, tau_pred=tau_pred, J=J, K=K,
-                 est_code=est_code, backbone=backbone, tau_true=tau_true,
+def _timing(bag: bagio.Bag) -> tuple[float, float | None]:
+    """(wall [s], achieved step rate [Hz] or None) from the recording clock."""
+    ctrl, js = bag.get('controller/status'), bag.get('joint_states')
+    src = ctrl if _has(ctrl) else (js if js is not None else bag.get('tip'))
+    if src is None or len(src) <= 1:
+        return 0.0, None
+    wall = float(src.log_time[-1] - src.log_time[0]) / _NS
+    uniq = len(np.unique(src.stamp)) if src.stamp is not None else len(src)
+    return wall, ((uniq - 1) / wall if wall > 0 else None)
+
+
+def _last_reason(ctrl: bagio.TopicSeries | None) -> str:
+    r = None if ctrl is None else ctrl.value_text('reason')
+    if r is None:
+        return ''
+    r = [v for v in r if v is not None]
+    return str(r[-1]) if r else ''
+
+
+def run_from_bag(bag: bagio.Bag, name: str | None = None) -> Run:
+    """Build a :class:`Run` from a loaded :class:`bagio.Bag` (see :func:`load_run`)."""
+    notes = list(bag.warnings)
+    name = name or (bag.path.name if bag.path.is_dir() else bag.path.stem)
+    missing = bag.missing()
+    if missing:
+        notes.append('missing topics: ' + ', '.join(missing))
+    rc = bag.get('run_config')
+    cfg, meta, cfg_notes = parse_run_config(rc.text('data', 0) if _has(rc) else None)
+    notes.extend(cfg_notes)
+    rate, n_act, m = float(cfg['rate']), cfg.n_act, 2
+    ctrl, est = bag.get('controller/status'), bag.get('jacobian_estimator/status')
+    js = bag.get('joint_states')
+
+    rows = _rows_of(bag, notes)          # (the notes keep the order of these lines)
+    x = _points(bag.get('tip'), rows)
+    x_d = _points(bag.get('reference'), rows)
+    y, tau = _joints(js, rows, n_act, notes)
+    t_bb = _backbone_load(bag.get('backbone_load'), js, rows, tau, notes)
+    J, K = _matrices(ctrl, est, rows, m, n_act, notes)
+    qp_code = _status_codes(ctrl, rows)
+    k = _steps(ctrl, rows, rate)
+    phase = _phases(ctrl, rows, qp_code, k, np.isfinite(x_d).all(axis=1), cfg)
+    track_start = _track_start(ctrl)
+    path, recorded = _reference_path(bag, cfg, _has(rc), notes)
+    _unscorable_to_hold(phase, x, x_d, notes)
+    dx_cmd, tau_pred = (_status_vector(ctrl, key, w, rows) for key, w in
+                        (('dx_cmd', m), ('tau_pred', n_act)))
+    wall, step_rate = _timing(bag)
+
+    log = RunLog(cfg=cfg, path=path, t=rows.stamps / 1e9, k=k, phase=phase, x=x,
+                 x_true=_points(bag.get('ground_truth/tip'), rows), x_d=x_d, y=y, tau=tau,
+                 t_bb=t_bb, dy=_commands(bag.get('command'), ctrl, rows, n_act),
+                 dx_cmd=rows.nan(m) if dx_cmd is None else dx_cmd, qp_code=qp_code,
+                 qp_time=_status_scalar(ctrl, 'solve_time', rows),
+                 step_time=_status_scalar(ctrl, 'wall_time', rows),
+                 tau_pred=rows.nan(n_act) if tau_pred is None else tau_pred, J=J, K=K,
+                 est_code=_status_codes(est, rows),
+                 backbone=_backbone(bag.get('backbone_shape'), rows),
+                 tau_true=_true_tensions(bag.get('ground_truth/joint_states'), rows, n_act),
                  probe_steps=(int(np.sum(phase == PROBE)) if track_start is None
-                              else track_start), reason=reason, wall_time=wall,
+                              else track_start), reason=_last_reason(ctrl), wall_time=wall,
                  meta={'source': str(bag.path), 'run': meta, 'notes': notes,
                        'step_rate_hz': step_rate})
     score = score_log(log, step_rate)
     return Run(name=name, log=log, score=score, source=bag.path, missing=missing,
-               notes=notes, meta=meta, stamps=rows, recorded_path=recorded, info=bag)
+               notes=notes, meta=meta, stamps=rows.stamps, recorded_path=recorded, info=bag)
 
 
 def run_from_log(log: RunLog, name: str = 'in-process', rate: float | None = None) -> Run:
@@ -485,7 +560,7 @@ def run_from_log(log: RunLog, name: str = 'in-process', rate: float | None = Non
     steps / wall time when the log has one)."""
     if rate is None and getattr(log, 'wall_time', 0) and len(log) > 1:
         rate = len(log) / float(log.wall_time)
-    stamps = np.rint(np.asarray(log.k) * 1e9 / float(log.cfg['rate'])).astype(np.int64)
+    stamps = wire.steps_ns(log.k, float(log.cfg['rate']))
     return Run(name=name, log=log, score=score_log(log, rate), stamps=stamps)
 
 
@@ -493,23 +568,72 @@ def run_from_log(log: RunLog, name: str = 'in-process', rate: float | None = Non
 # RunLog -> bag (the recorder's topics)
 # --------------------------------------------------------------------------------------
 
-def _level(code: int) -> int:
-    if code in (StepCode.SOLVED, StepCode.PROBING, StepCode.DONE):
-        return 0
-    if code in (StepCode.PROBE_FAILED, StepCode.HELD_BAD_INPUT):
-        return 2
-    return 1
-
-
-def _csv(v: Iterable[float]) -> str:
-    return ','.join(repr(float(a)) for a in np.ravel(v))
-
-
 def _code_name(enum, code: int) -> str:
     try:
         return enum(int(code)).name.lower()
     except ValueError:
         return str(int(code))
+
+
+def run_statuses(log: RunLog) -> Iterator[tuple[wire.EstimatorStatus, wire.ControllerStatus]]:
+    """The statuses a RunLog stands for, row by row, as the live nodes would say them
+    (:mod:`continuum_control.wire`): the estimator's (code, revision, the J and K of the
+    row, ``track_start`` and the delay echoed from the first tracking step) and the
+    controller's (code, phase, times, dy, dx_cmd, tau_pred, J, K; J0, K0 and the probe
+    report on the step the probe completed; ``track_start`` from that step). What the log
+    does not hold is written as the live node writes "none": ``norm_v`` and the times NaN,
+    ``iterations`` and ``late_cycles`` 0, ``jacobian_age_steps`` 0 where a J was used,
+    else -1. The reason is the code's name."""
+    cfg, N = log.cfg, len(log)
+    n_act, m = cfg.n_act, 2
+    tracked = bool(np.any(log.phase == TRACK))
+    track_start = int(log.probe_steps) if tracked else None
+    meta = log.meta or {}
+    probed = cfg['jacobian_init'] == 'probe' and meta.get('J0') is not None
+    delay = meta.get('delay')
+    if delay is None:
+        delay = max(0, int(cfg['measurement_delay']))
+    Jf = np.asarray(log.J, float).reshape(N, m, n_act)
+    Kf = np.asarray(log.K, float).reshape(N, n_act, n_act)
+    j_ok = np.isfinite(Jf.reshape(N, -1)).all(axis=1)
+    ec_all = np.asarray(log.est_code, dtype=np.int64)
+    revision = np.cumsum(np.isin(ec_all, [EstimatorCode.UPDATED, EstimatorCode.INITIALISED]))
+    tau_pred = getattr(log, 'tau_pred', None)
+    step_time = getattr(log, 'step_time', None)
+    nan = float('nan')
+    for i in range(N):
+        k, ec, code = int(log.k[i]), int(ec_all[i]), int(log.qp_code[i])
+        known = track_start is not None and k >= track_start
+        est = wire.EstimatorStatus(k, ec, _code_name(EstimatorCode, ec), int(revision[i]),
+                                   Jf[i], Kf[i], nan,
+                                   track_start=track_start if known else None,
+                                   delay=int(delay) if known else None)
+        p = int(log.phase[i])
+        st = wire.ControllerStatus(
+            k, code, _code_name(StepCode, code),
+            Phase(p).text if p in Phase._value2member_map_ else wire.PHASE_TRACK,
+            log.dy[i], dx_cmd=log.dx_cmd[i],
+            tau_pred=None if tau_pred is None else tau_pred[i], J=Jf[i], K=Kf[i],
+            solve_time=float(log.qp_time[i]),
+            wall_time=nan if step_time is None else float(step_time[i]),
+            jacobian_age_steps=0 if j_ok[i] else -1,
+            track_start=track_start if track_start is not None and k >= track_start - 1
+            else None)
+        if probed and track_start is not None and k == track_start - 1:
+            st.J0, st.K0 = meta['J0'], meta.get('K0')
+            st.delay = int(delay)
+            st.sigma_x, st.sigma_tau, st.deadband = (
+                meta.get(key) for key in ('sigma_x', 'sigma_tau', 'deadband'))
+        yield est, st
+
+
+def encode_status(stamp_ns: int, st: wire.ControllerStatus | wire.EstimatorStatus) -> bytes:
+    """CDR bytes of the ``DiagnosticArray`` of one status (stamp [ns]): the same name,
+    level, message, keys and texts as the live node's message."""
+    name = (wire.CONTROLLER_STATUS_NAME if isinstance(st, wire.ControllerStatus)
+            else wire.ESTIMATOR_STATUS_NAME)
+    return bagio.encode_diagnostics(stamp_ns, [(st.wire_level, name, st.reason,
+                                                wire.HARDWARE_ID, st.texts())])
 
 
 def write_run_bag(path: str | Path, log: RunLog, *, meta: Mapping[str, Any] | None = None,
@@ -523,16 +647,15 @@ def write_run_bag(path: str | Path, log: RunLog, *, meta: Mapping[str, Any] | No
     ``jacobian_estimator/status``, ``jacobian`` / ``stiffness`` (when they change); once
     at the start: ``run_config`` and ``reference_path``. ``log_time_ns`` (N,) sets the
     recording times (default: the stamps); ``topics`` restricts to some table names;
-    ``namespace`` prefixes the relative names. Status values follow
-    ``nodes/protocol.py``: every key on every step, floats and arrays as ``repr`` (exact,
-    ``nan`` where the log has none); ``track_start`` (``log.probe_steps``) from the
-    step the probe completed on, when the run tracked. Returns the bag directory.
+    ``namespace`` prefixes the relative names. The statuses are :func:`run_statuses`
+    encoded as the live nodes encode them (:mod:`continuum_control.wire`: the same keys,
+    texts and levels; floats and arrays exact, ``nan`` where the log has none). Returns
+    the bag directory.
     """
     from rosbags.interfaces import Qos, QosDurability, QosHistory, QosLiveliness, \
         QosReliability, QosTime
     from rosbags.rosbag2 import StoragePlugin, Writer
 
-    track_start = int(log.probe_steps) if bool(np.any(log.phase == TRACK)) else None
     store = bagio.typestore()
     T = store.types
     Time, Header = T['builtin_interfaces/msg/Time'], T['std_msgs/msg/Header']
@@ -543,24 +666,21 @@ def write_run_bag(path: str | Path, log: RunLog, *, meta: Mapping[str, Any] | No
     Float64, String = T['std_msgs/msg/Float64'], T['std_msgs/msg/String']
     F64MA = T['std_msgs/msg/Float64MultiArray']
     Layout, Dim = T['std_msgs/msg/MultiArrayLayout'], T['std_msgs/msg/MultiArrayDimension']
-    KV = T['diagnostic_msgs/msg/KeyValue']
-    DStatus, DArray = T['diagnostic_msgs/msg/DiagnosticStatus'], T['diagnostic_msgs/msg/DiagnosticArray']
     Clock = T['rosgraph_msgs/msg/Clock']
 
     cfg = log.cfg
     rate = float(cfg['rate'])
     dt = 1.0 / rate
     N = len(log)
-    stamps = np.rint(np.asarray(log.k, dtype=np.int64) * 1e9 / rate).astype(np.int64)
+    stamps = wire.steps_ns(log.k, rate)
     lt = stamps if log_time_ns is None else np.asarray(log_time_ns, dtype=np.int64)
     want = set(t.name for t in topic_table.TOPICS) if topics is None else set(topics)
     zero_t = Time(sec=0, nanosec=0)
 
     def qos(kind: str) -> list:
-        dur = QosDurability.TRANSIENT_LOCAL if kind == topic_table.LATCHED \
-            else QosDurability.VOLATILE
-        depth = {topic_table.STATE: 100, topic_table.LATCHED: 1, topic_table.CLOCK: 10}[kind]
-        return [Qos(QosHistory.KEEP_LAST, depth, QosReliability.RELIABLE, dur, QosTime(0, 0),
+        latched = wire.QOS_DURABILITY[kind] == 'transient_local'
+        dur = QosDurability.TRANSIENT_LOCAL if latched else QosDurability.VOLATILE
+        return [Qos(QosHistory.KEEP_LAST, wire.QOS_DEPTH[kind], QosReliability.RELIABLE, dur, QosTime(0, 0),
                     QosTime(0, 0), QosLiveliness.AUTOMATIC, QosTime(0, 0), False)]
 
     def tm(ns: int):
@@ -588,11 +708,6 @@ def write_run_bag(path: str | Path, log: RunLog, *, meta: Mapping[str, Any] | No
                                    data_offset=0),
                      data=np.ascontiguousarray(a, dtype=np.float64).ravel())
 
-    def status(ns: int, name: str, level: int, message: str, values: list[tuple[str, str]]):
-        return DArray(header=hdr(ns, ''), status=[DStatus(
-            level=level, name=name, message=message, hardware_id='continuum_control',
-            values=[KV(key=k, value=v) for k, v in values])])
-
     out = Path(path)
     n_act = cfg.n_act
     names = list(ACTUATOR_NAMES)[:n_act]
@@ -607,12 +722,8 @@ def write_run_bag(path: str | Path, log: RunLog, *, meta: Mapping[str, Any] | No
     # republish a J/K that comes back after NaN rows
     for ok, new in ((j_ok, j_new), (k_ok, k_new)):
         new[1:] |= ok[1:] & ~ok[:-1]
-    ec_all = np.asarray(log.est_code, dtype=np.int64)
-    revision = np.cumsum(np.isin(ec_all, [EstimatorCode.UPDATED, EstimatorCode.INITIALISED]))
     tau_true = getattr(log, 'tau_true', None)
-    tau_pred = getattr(log, 'tau_pred', None)
-    step_time = getattr(log, 'step_time', None)
-    step_time = np.full(N, np.nan) if step_time is None else np.asarray(step_time, float)
+    statuses = run_statuses(log)
     m_bb = 0 if log.backbone is None else log.backbone.shape[1]
     templates = {
         '/clock': Clock(clock=zero_t),
@@ -713,34 +824,15 @@ def write_run_bag(path: str | Path, log: RunLog, *, meta: Mapping[str, Any] | No
                 if batch['reference'] is not None and np.isfinite(xd[j]).all():
                     put('reference', at, batch['reference'][j])
                 # estimator (lockstep step 3), then controller (step 4)
-                ec = int(ec_all[i])
-                est_vals = [('code', str(ec)), ('reason', _code_name(EstimatorCode, ec)),
-                            ('revision', str(int(revision[i]))), ('J', _csv(Jf[i])),
-                            ('K', _csv(Kf[i])), ('step', str(int(log.k[i])))]
+                est_st, ctrl_st = next(statuses)
                 if 'jacobian_estimator/status' in conns:
-                    put('jacobian_estimator/status', at, bagio.encode_diagnostics(ns, [(
-                        0 if ec != EstimatorCode.REJECTED else 1, 'jacobian_estimator',
-                        _code_name(EstimatorCode, ec), 'continuum_control', est_vals)]))
+                    put('jacobian_estimator/status', at, encode_status(ns, est_st))
                 if j_new[i] and batch['jacobian'] is not None:
                     put('jacobian', at, batch['jacobian'][j])
                 if k_new[i] and batch['stiffness'] is not None:
                     put('stiffness', at, batch['stiffness'][j])
                 if batch['command'] is not None:
                     put('command', at, batch['command'][j])
-                if 'controller/status' not in conns:
-                    continue
-                code = int(log.qp_code[i])
-                ph = PHASE_NAMES.get(int(log.phase[i]), 'track')
-                vals = [('code', str(code)), ('reason', _code_name(StepCode, code)),
-                        ('phase', ph), ('solve_time', repr(float(log.qp_time[i]))),
-                        ('wall_time', repr(float(step_time[i]))),
-                        ('dy', _csv(log.dy[i])), ('dx_cmd', _csv(log.dx_cmd[i])),
-                        ('tau_pred', _csv(tau_pred[i] if tau_pred is not None
-                                          else np.full(n_act, np.nan))),
-                        ('J', _csv(Jf[i])), ('K', _csv(Kf[i])), ('step', str(int(log.k[i])))]
-                if track_start is not None and int(log.k[i]) >= track_start - 1:
-                    vals.append(('track_start', str(track_start)))
-                put('controller/status', at, bagio.encode_diagnostics(ns, [(
-                    _level(code), 'controller', _code_name(StepCode, code),
-                    'continuum_control', vals)]))
+                if 'controller/status' in conns:
+                    put('controller/status', at, encode_status(ns, ctrl_st))
     return out
