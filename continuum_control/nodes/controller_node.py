@@ -62,6 +62,7 @@ import numpy as np
 
 from continuum_control.core import params
 from continuum_control.core.controller import ControllerCore, StepResult
+from continuum_control.core.join import StepJoin
 from continuum_control.core.loop import reference_at, tracking_steps
 from continuum_control.core.paths import path_for
 from continuum_control.core.probe import Probe, probe_step_count, surrogate_jacobian
@@ -73,7 +74,9 @@ from continuum_control.nodes.common import (
 from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
 
-#: steps kept in the input buffers ahead of the current one
+#: the inputs of a step: measurement parts (required), reference and estimator status
+INPUTS = {'tip': 0, 'joint_states': 0, 'reference': 0, 'jacobian_estimator/status': 0}
+MEASUREMENT = ('tip', 'joint_states')
 #: tolerance [m] when comparing the increment the plant applied with the one commanded
 APPLIED_ATOL = 1e-12
 
@@ -121,13 +124,8 @@ class ControllerNode(Node):
     def _reset_run(self) -> None:
         self.core = ControllerCore(self.cfg, self.m)
         self.probe: Probe | None = None
-        self.tips: dict[int, np.ndarray] = {}
-        self.joints: dict[int, protocol.JointMeasurement] = {}
-        self.refs: dict[int, np.ndarray] = {}
-        self.ests: dict[int, protocol.ParsedEstimatorStatus] = {}
-        self.bad: dict[int, dict[str, str]] = {}
-        self.arrived: dict[int, float] = {}
-        self.last_k = -1              # last measurement answered
+        # inputs by step until answered (tip, joint_states, reference, estimator status)
+        self.join = StepJoin(INPUTS, required=MEASUREMENT)
         self.started = False
         self.cache: tuple | None = None   # (status msg, command msg or None) of last_k
         self.sent: dict[int, np.ndarray] = {}   # dy commanded per step (recent)
@@ -152,6 +150,11 @@ class ControllerNode(Node):
             self.track_start = 0
             J0, K0 = surrogate_jacobian(self.cfg)
             self._take_J(J0, K0, 0)
+
+    @property
+    def last_k(self) -> int:
+        """The last measurement answered (-1: none)."""
+        return self.join.last
 
     @property
     def N(self) -> int | None:
@@ -186,17 +189,8 @@ class ControllerNode(Node):
             k = int(round(protocol.ns_of(msg) * self.rate / 1e9))
         except (AttributeError, TypeError, ValueError):
             return
-        if k > self.last_k:
-            self.bad.setdefault(k, {})[topic] = reason
+        if self.join.mark_bad(topic, k, reason):
             self._try()
-
-    def _clear_bad(self, k: int, topic: str) -> None:
-        """A good message for step k replaces a dropped one of the same topic."""
-        b = self.bad.get(k)
-        if b is not None:
-            b.pop(topic, None)
-            if not b:
-                del self.bad[k]
 
     def _on_tip(self, msg) -> None:
         try:
@@ -222,9 +216,7 @@ class ControllerNode(Node):
             if cmd is not None:
                 self.pub_cmd.publish(cmd)
             return
-        if k > self.last_k:
-            self.tips[k] = x
-            self._clear_bad(k, 'tip')
+        if self.join.put('tip', k, x):   # (a good value replaces a dropped one)
             self._try()
 
     def _on_joints(self, msg) -> None:
@@ -234,10 +226,9 @@ class ControllerNode(Node):
             self._mark_bad(msg, 'joint_states', str(e))
             return
         k = self._step_of(msg, 'joint_states')
-        if k is not None and k > self.last_k:
+        if k is not None and self.join.accepts('joint_states', k):
             self.last_meas_time = time.monotonic()
-            self.joints[k] = jm
-            self._clear_bad(k, 'joint_states')
+            self.join.put('joint_states', k, jm)
             self._try()
 
     def _on_reference(self, msg) -> None:
@@ -247,9 +238,7 @@ class ControllerNode(Node):
             self._mark_bad(msg, 'reference', str(e))
             return
         k = self._step_of(msg, 'reference')
-        if k is not None and k > self.last_k:
-            self.refs[k] = x_d
-            self._clear_bad(k, 'reference')
+        if k is not None and self.join.put('reference', k, x_d):
             self._try()
 
     def _on_est_status(self, msg) -> None:
@@ -275,9 +264,8 @@ class ControllerNode(Node):
         if self.realtime:
             if st.J is not None and (self.J_step is None or k >= self.J_step):
                 self._take_J(st.J, st.K, k)
-        elif k > self.last_k:
-            self.ests[k] = st
-            self._clear_bad(k, 'jacobian_estimator/status')
+        else:
+            self.join.put('jacobian_estimator/status', k, st)
         self._try()
 
     def _on_latched_J(self, msg) -> None:
@@ -298,14 +286,7 @@ class ControllerNode(Node):
     # ------------------------------------------------------------------ stepping
     def _pending(self) -> list[int]:
         """Measurements (both parts there, good or bad) not answered yet, oldest first."""
-        out = []
-        for k in set(self.tips) | set(self.joints) | set(self.bad):
-            if k <= self.last_k:
-                continue
-            b = self.bad.get(k, {})
-            if (k in self.tips or 'tip' in b) and (k in self.joints or 'joint_states' in b):
-                out.append(k)
-        return sorted(out)
+        return self.join.complete()
 
     def _try(self, timed_out: bool = False) -> None:
         pending = self._pending()
@@ -315,17 +296,16 @@ class ControllerNode(Node):
             k = pending[-1]
             for s in pending[:-1]:  # skipped: a newer measurement came first
                 self.late_cycles += 1
-                for buf in (self.tips, self.joints, self.bad, self.arrived):
-                    buf.pop(s, None)
+                self.join.drop(s)
         else:
             k = pending[0]
         now = time.monotonic()
-        since = self.arrived.setdefault(k, now)
+        since = self.join.first_seen(k, now)
         self._decide(k, timed_out or now - since >= self.timeout)
 
     def _decide(self, k: int, timed_out: bool) -> None:
-        bad = self.bad.get(k, {})
-        meas_bad = {t: r for t, r in bad.items() if t in ('tip', 'joint_states')}
+        bad = self.join.bad_at(k)
+        meas_bad = self.join.bad_at(k, MEASUREMENT)
         first = not self.started
         if first:
             self.started = True
@@ -334,7 +314,7 @@ class ControllerNode(Node):
         if meas_bad:
             self._hold_bad(k, meas_bad, self._phase_now(k))
             return
-        x, jm = self.tips[k], self.joints[k]
+        x, jm = self.join.get('tip', k), self.join.get('joint_states', k)
         if k not in self.counted:
             self.counted.add(k)
             self._count_late(k, jm)
@@ -376,7 +356,7 @@ class ControllerNode(Node):
                 f'joined mid-run at step {k}: tracking started at step {self.track_start} '
                 f'(from the estimator), delay {delay} steps')
             return True
-        if k in self.refs:
+        if self.join.has('reference', k):
             if not self.joined_tracking:
                 self.joined_tracking = True
                 self.get_logger().warning(
@@ -384,7 +364,7 @@ class ControllerNode(Node):
                     'the first tracking step is not known yet (no estimator status): the end '
                     'of the run is the nominal one until the estimator says')
             return True
-        if k in self.ests or timed_out:
+        if self.join.has('jacobian_estimator/status', k) or timed_out:
             self._fail(k, f'controller started at step {k}, during the probe: the probe '
                           'cannot resume; restart the run')
             return True
@@ -480,9 +460,9 @@ class ControllerNode(Node):
         if other_bad:
             self._hold_bad(k, other_bad, protocol.PHASE_TRACK)
             return
-        x_d = self.refs.get(k)
+        x_d = self.join.get('reference', k)
         if not self.realtime:
-            est = self.ests.get(k)
+            est = self.join.get('jacobian_estimator/status', k)
             if est is not None:
                 if est.J is not None:
                     self._take_J(est.J, est.K, k)
@@ -548,13 +528,11 @@ class ControllerNode(Node):
             self.pub_cmd.publish(cmd)
             self.sent[k] = np.asarray(dy, dtype=float)
         self.cache = (status, cmd) if cache else None
-        self.last_k = k
+        self.join.done(k)
         self.answered += 1
-        for buf in (self.tips, self.joints, self.refs, self.ests, self.bad, self.arrived,
-                    self.sent):
-            if len(buf) > (1 if buf is self.sent else 0):
-                for s in [s for s in buf if s < k or (s == k and buf is not self.sent)]:
-                    del buf[s]
+        if len(self.sent) > 1:
+            for s in [s for s in self.sent if s < k]:
+                del self.sent[s]
         self.counted = {s for s in self.counted if s > k}
 
     # ------------------------------------------------------------------ timer

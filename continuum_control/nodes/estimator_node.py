@@ -37,6 +37,7 @@ import numpy as np
 
 from continuum_control.core import params
 from continuum_control.core.estimator import EstimatorResult, ModelEstimator
+from continuum_control.core.join import StepJoin
 from continuum_control.core.probe import surrogate_jacobian
 from continuum_control.core.status import EstimatorCode
 from continuum_control.nodes import protocol
@@ -45,7 +46,10 @@ from continuum_control.nodes.common import (
 
 from rclpy.node import Node
 
-#: steps kept in the input buffers ahead of the one being processed
+#: the inputs of step k: measurement k (required), command and controller status k-1
+INPUTS = {'tip': 0, 'joint_states': 0, 'command': 1, 'controller/status': 1}
+MEASUREMENT = ('tip', 'joint_states')
+PAIR = ('command', 'controller/status')
 
 
 class EstimatorNode(Node):
@@ -76,11 +80,8 @@ class EstimatorNode(Node):
     # ------------------------------------------------------------------ state
     def _reset_state(self) -> None:
         self.model = ModelEstimator(self.cfg)
-        self.tips: dict[int, np.ndarray] = {}
-        self.joints: dict[int, protocol.JointMeasurement] = {}
-        self.cmds: dict[int, np.ndarray] = {}
-        self.cstat: dict[int, protocol.ParsedControllerStatus] = {}
-        self.last_k = -1
+        # inputs by step until step k (k-1 for command / controller status) is published
+        self.join = StepJoin(INPUTS, required=MEASUREMENT)
         self.prev: tuple[int, np.ndarray, np.ndarray] | None = None  # (k, x, tau)
         self.cached = None
         self.latest_phase = ''
@@ -95,6 +96,11 @@ class EstimatorNode(Node):
             self.model.initialise(J0, K0)
             self.track_start = 0
             self.init_note = 'initial Jacobian from the surrogate map'
+
+    @property
+    def last_k(self) -> int:
+        """The last measurement processed (-1: none)."""
+        return self.join.last
 
     def _on_params(self, cfg) -> None:
         self.model.configure(cfg)
@@ -114,8 +120,7 @@ class EstimatorNode(Node):
             self.pub_status.publish(self.cached)  # a re-published measurement
             return
         self._restart_if_new_run(k)
-        if k > self.last_k:
-            self.tips[k] = x
+        if self.join.put('tip', k, x):
             self._process()
 
     def _on_joints(self, msg) -> None:
@@ -126,8 +131,7 @@ class EstimatorNode(Node):
         if k is None:
             return
         self._restart_if_new_run(k)
-        if k > self.last_k:
-            self.joints[k] = jm
+        if self.join.put('joint_states', k, jm):
             self._process()
 
     def _on_command(self, msg) -> None:
@@ -135,8 +139,7 @@ class EstimatorNode(Node):
         if dy is None:
             return
         k = self._step_of(msg, 'command')
-        if k is not None and k >= self.last_k:
-            self.cmds[k] = dy
+        if k is not None and self.join.put('command', k, dy):
             self._process()
 
     def _on_ctrl_status(self, msg) -> None:
@@ -154,8 +157,7 @@ class EstimatorNode(Node):
             if note:
                 self.init_note = note
             return
-        if k >= self.last_k:
-            self.cstat[k] = st
+        if self.join.put('controller/status', k, st):
             self._process()
 
     def _restart_if_new_run(self, k: int) -> None:
@@ -166,19 +168,16 @@ class EstimatorNode(Node):
             self._reset_state()
 
     # ------------------------------------------------------------------ steps
-    def _complete(self) -> list[int]:
-        return sorted(k for k in self.tips if k > self.last_k and k in self.joints)
-
     def _process(self) -> None:
         while True:
-            ready = self._complete()
+            ready = self.join.complete()
             if not ready:
                 return
             k = ready[0]
             if self.realtime:
                 self._step_realtime(k)
                 continue
-            has_inputs = k == 0 or (k - 1 in self.cmds and k - 1 in self.cstat)
+            has_inputs = k == 0 or not self.join.missing(k - 1, PAIR)
             if not has_inputs and len(ready) == 1:
                 return  # wait for command / controller status k-1
             self._step_lockstep(k, has_inputs)
@@ -201,17 +200,17 @@ class EstimatorNode(Node):
         return None
 
     def _step_lockstep(self, k: int, has_inputs: bool) -> None:
-        x, jm = self.tips[k], self.joints[k]
+        x, jm = self.join.get('tip', k), self.join.get('joint_states', k)
         res: EstimatorResult | None = None
         init_note, self.init_note = self.init_note, None
         note = None
         if k > 0 and has_inputs:
-            st = self.cstat[k - 1]
+            st = self.join.get('controller/status', k - 1)
             init_note = self._init_from_status(st) or init_note
             prev_ok = self.prev is not None and self.prev[0] == k - 1
             if st.phase == protocol.PHASE_TRACK and self.model.ready:
                 if prev_ok:
-                    res = self.model.update(self.cmds[k - 1], x - self.prev[1],
+                    res = self.model.update(self.join.get('command', k - 1), x - self.prev[1],
                                             jm.tau - self.prev[2])
                 else:
                     note = f'no measurement {k - 1} to pair with'
@@ -220,7 +219,7 @@ class EstimatorNode(Node):
         self._finish(k, x, jm, res, init_note, note)
 
     def _step_realtime(self, k: int) -> None:
-        x, jm = self.tips[k], self.joints[k]
+        x, jm = self.join.get('tip', k), self.join.get('joint_states', k)
         res = None
         init_note, self.init_note = self.init_note, None
         prev_ok = self.prev is not None and self.prev[0] == k - 1
@@ -264,14 +263,8 @@ class EstimatorNode(Node):
                 self._sent_K = K
         self.cached = msg
         self.prev = (k, x, jm.tau)
-        self.last_k = k
+        self.join.done(k)
         self.processed += 1
-        for buf in (self.tips, self.joints):
-            for s in [s for s in buf if s <= k]:
-                del buf[s]
-        for buf in (self.cmds, self.cstat):
-            for s in [s for s in buf if s < k]:
-                del buf[s]
 
 
 def main(args=None):
