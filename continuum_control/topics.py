@@ -61,7 +61,7 @@ TOPICS: tuple[Topic, ...] = (
           'one status per answered measurement (header.stamp = its stamp): code, reason, '
           'phase, QP solve time, the J and K used, track_start (the first tracking step, '
           'once known); the probe-complete status also J0, K0 and the probe report '
-          '(delay, noise, dead band); see nodes/protocol.py'),
+          '(delay, noise, dead band); keys in continuum_control/wire.py'),
     Topic('jacobian', 'std_msgs/msg/Float64MultiArray', LATCHED, 'jacobian_estimator',
           'latest J, 2x3 row-major, dims labelled rows "x_lat,x_ax", columns '
           '"insertion,tendon_left,tendon_right" [m/m]'),

@@ -107,3 +107,21 @@ def test_exported_statuses_parse_back_to_what_was_written(tmp_path):
         if want.J0 is not None:
             assert np.array_equal(back.J0, want.J0) and back.delay == want.delay
     assert runs.load_run(tmp_path / 'exported', warn=False).log.probe_steps == log.probe_steps
+
+
+def test_the_bag_reader_reads_only_wire_keys(tmp_path, monkeypatch):
+    """Every status key run_from_bag looks up is a key of the wire protocol."""
+    log = run_closed_loop({'path': 'square', 'laps': 0.1})
+    bag = runs.write_run_bag(tmp_path / 'exported', log)
+    asked: set[tuple[str, str]] = set()
+    for meth in ('value_text', 'value_float', 'value_vector'):
+        orig = getattr(bagio.TopicSeries, meth)
+
+        def spy(self, key, *args, _orig=orig, **kw):
+            asked.add((self.name.lstrip('/'), key))
+            return _orig(self, key, *args, **kw)
+        monkeypatch.setattr(bagio.TopicSeries, meth, spy)
+    runs.load_run(bag, warn=False)
+    keys = {'controller/status': wire.CONTROLLER_KEYS,
+            'jacobian_estimator/status': wire.ESTIMATOR_KEYS}
+    assert asked and all(key in keys[topic] for topic, key in asked), asked
