@@ -636,6 +636,137 @@ def encode_status(stamp_ns: int, st: wire.ControllerStatus | wire.EstimatorStatu
                                                 wire.HARDWARE_ID, st.texts())])
 
 
+def _new_rows(flat: np.ndarray) -> np.ndarray:
+    """(N,) bool: rows whose matrix (N, r*c) is finite and differs from the row before, or
+    comes back after NaN rows (the latched ``jacobian`` / ``stiffness`` are published
+    then)."""
+    ok = np.isfinite(flat).all(axis=1)
+    if not len(flat):
+        return ok
+    new = ok & np.concatenate([[True], np.any(flat[1:] != flat[:-1], axis=1)])
+    new[1:] |= ok[1:] & ~ok[:-1]
+    return new
+
+
+def _columns(log: RunLog, s0: int, s1: int, sec: np.ndarray, nsec: np.ndarray
+             ) -> dict[str, dict[str, np.ndarray]]:
+    """The per-step topics of rows s0..s1-1 as ``bagio.encode_fixed`` columns."""
+    N, n_act = len(log), log.cfg.n_act
+    st = {'header.stamp.sec': sec[s0:s1], 'header.stamp.nanosec': nsec[s0:s1]}
+    prev_dy = np.asarray(log.dy[max(s0 - 1, 0):s1 - 1], float)
+    dt = 1.0 / float(log.cfg['rate'])
+    vel = np.nan_to_num(np.vstack([np.zeros((1, n_act))] * (s0 == 0) + [prev_dy]) / dt)
+    x, xt, xd = (np.asarray(a[s0:s1], float) for a in (log.x, log.x_true, log.x_d))
+    cols = {
+        '/clock': {'clock.sec': sec[s0:s1], 'clock.nanosec': nsec[s0:s1]},
+        'joint_states': {**st, 'position': log.y[s0:s1], 'velocity': vel,
+                         'effort': log.tau[s0:s1]},
+        'tip': {**st, 'point.x': x[:, 0], 'point.z': x[:, 1]},
+        'ground_truth/tip': {**st, 'point.x': xt[:, 0], 'point.z': xt[:, 1]},
+        'backbone_load': {'data': log.t_bb[s0:s1]},
+        'reference': {**st, 'point.x': xd[:, 0], 'point.z': xd[:, 1]},
+        'command': {**st, 'position': log.dy[s0:s1]},
+        'jacobian': {'data': np.nan_to_num(np.asarray(log.J, float).reshape(N, -1)[s0:s1])},
+        'stiffness': {'data': np.nan_to_num(np.asarray(log.K, float).reshape(N, -1)[s0:s1])},
+    }
+    tau_true = getattr(log, 'tau_true', None)
+    if tau_true is not None:
+        cols['ground_truth/joint_states'] = {**st, 'position': log.y[s0:s1], 'velocity': vel,
+                                             'effort': np.asarray(tau_true[s0:s1], float)}
+    if log.backbone is not None:
+        bb = np.asarray(log.backbone[s0:s1], float)
+        cols['backbone_shape'] = {
+            **st, 'poses[].header.stamp.sec': sec[s0:s1],
+            'poses[].header.stamp.nanosec': nsec[s0:s1], 'poses[].pose.position.x': bb[:, :, 0],
+            'poses[].pose.position.y': bb[:, :, 1], 'poses[].pose.position.z': bb[:, :, 2]}
+    return cols
+
+
+#: the measurement topics of a row, in the order the plant publishes them
+_MEASURED = ('/clock', 'joint_states', 'ground_truth/joint_states', 'tip', 'ground_truth/tip',
+             'backbone_load', 'backbone_shape')
+
+
+class _Messages:
+    """rosbags messages of the recorder's types (the exporter's templates and one-offs)."""
+
+    def __init__(self, store):
+        self.T = store.types
+
+    def qos(self, kind: str) -> list:
+        """The offered QoS of a topic of QoS ``kind`` (``wire.QOS_DEPTH`` / durability)."""
+        from rosbags.interfaces import Qos, QosDurability, QosHistory, QosLiveliness, \
+            QosReliability, QosTime
+        latched = wire.QOS_DURABILITY[kind] == 'transient_local'
+        dur = QosDurability.TRANSIENT_LOCAL if latched else QosDurability.VOLATILE
+        return [Qos(QosHistory.KEEP_LAST, wire.QOS_DEPTH[kind], QosReliability.RELIABLE, dur,
+                    QosTime(0, 0), QosTime(0, 0), QosLiveliness.AUTOMATIC, QosTime(0, 0),
+                    False)]
+
+    def header(self, ns: int, frame: str):
+        T = self.T
+        return T['std_msgs/msg/Header'](stamp=T['builtin_interfaces/msg/Time'](
+            sec=int(ns // _NS), nanosec=int(ns % _NS)), frame_id=frame)
+
+    def point(self, ns: int, v, frame: str = 'task'):
+        T = self.T
+        return T['geometry_msgs/msg/PointStamped'](
+            header=self.header(ns, frame),
+            point=T['geometry_msgs/msg/Point'](x=float(v[0]), y=0.0, z=float(v[1])))
+
+    def path(self, ns: int, xyz: np.ndarray, frame: str):
+        T = self.T
+        Point, Pose = T['geometry_msgs/msg/Point'], T['geometry_msgs/msg/Pose']
+        Quat, PoseStamped = T['geometry_msgs/msg/Quaternion'], T['geometry_msgs/msg/PoseStamped']
+        h = self.header(ns, frame)
+        return T['nav_msgs/msg/Path'](header=h, poses=[
+            PoseStamped(header=h, pose=Pose(position=Point(x=float(p[0]), y=float(p[1]),
+                                                           z=float(p[2])),
+                                            orientation=Quat(x=0.0, y=0.0, z=0.0, w=1.0)))
+            for p in xyz])
+
+    def matrix(self, a: np.ndarray, rows_label: str, cols_label: str):
+        T = self.T
+        Dim = T['std_msgs/msg/MultiArrayDimension']
+        r, c = a.shape
+        return T['std_msgs/msg/Float64MultiArray'](
+            layout=T['std_msgs/msg/MultiArrayLayout'](
+                dim=[Dim(label=rows_label, size=r, stride=r * c),
+                     Dim(label=cols_label, size=c, stride=c)], data_offset=0),
+            data=np.ascontiguousarray(a, dtype=np.float64).ravel())
+
+    def templates(self, n_act: int, m_bb: int) -> dict:
+        """One message per per-step topic, the shape ``bagio.encode_fixed`` fills in."""
+        T = self.T
+        JointState = T['sensor_msgs/msg/JointState']
+        names, zeros = list(ACTUATOR_NAMES)[:n_act], np.zeros(n_act)
+        acts = 'insertion,tendon_left,tendon_right'
+
+        def joints(vel_eff: np.ndarray):
+            return JointState(header=self.header(0, ''), name=names, position=zeros,
+                              velocity=vel_eff, effort=vel_eff)
+        return {
+            '/clock': T['rosgraph_msgs/msg/Clock'](
+                clock=T['builtin_interfaces/msg/Time'](sec=0, nanosec=0)),
+            'joint_states': joints(zeros), 'ground_truth/joint_states': joints(zeros),
+            'tip': self.point(0, (0.0, 0.0)), 'ground_truth/tip': self.point(0, (0.0, 0.0)),
+            'reference': self.point(0, (0.0, 0.0)),
+            'backbone_load': T['std_msgs/msg/Float64'](data=0.0),
+            'backbone_shape': self.path(0, np.zeros((m_bb, 3)), 'base'),
+            'command': joints(np.zeros(0)),
+            'jacobian': self.matrix(np.zeros((2, n_act)), 'x_lat,x_ax', acts),
+            'stiffness': self.matrix(np.zeros((n_act, n_act)), acts, acts),
+        }
+
+
+def _topics_of(log: RunLog, topics: Iterable[str] | None) -> list:
+    """The table topics to write: ``topics`` (default all) less those the log lacks."""
+    want = set(t.name for t in topic_table.TOPICS) if topics is None else set(topics)
+    lacks = {'backbone_shape': log.backbone is None,
+             'ground_truth/joint_states': getattr(log, 'tau_true', None) is None}
+    return [t for t in topic_table.TOPICS if t.name in want and not lacks.get(t.name)]
+
+
 def write_run_bag(path: str | Path, log: RunLog, *, meta: Mapping[str, Any] | None = None,
                   log_time_ns: np.ndarray | None = None, topics: Iterable[str] | None = None,
                   namespace: str = '') -> Path:
@@ -643,7 +774,8 @@ def write_run_bag(path: str | Path, log: RunLog, *, meta: Mapping[str, Any] | No
 
     Per row k (stamp ``round(k * 1e9 / rate)`` ns): ``/clock``, ``joint_states``,
     ``tip``, ``ground_truth/tip``, ``ground_truth/joint_states`` (when the log has
-    ``tau_true``), ``backbone_load``, ``backbone_shape`` (when the log has a backbone), ``reference`` (tracking rows), ``command``, ``controller/status``,
+    ``tau_true``), ``backbone_load``, ``backbone_shape`` (when the log has a backbone),
+    ``reference`` (tracking rows), ``command``, ``controller/status``,
     ``jacobian_estimator/status``, ``jacobian`` / ``stiffness`` (when they change); once
     at the start: ``run_config`` and ``reference_path``. ``log_time_ns`` (N,) sets the
     recording times (default: the stamps); ``topics`` restricts to some table names;
@@ -652,110 +784,27 @@ def write_run_bag(path: str | Path, log: RunLog, *, meta: Mapping[str, Any] | No
     texts and levels; floats and arrays exact, ``nan`` where the log has none). Returns
     the bag directory.
     """
-    from rosbags.interfaces import Qos, QosDurability, QosHistory, QosLiveliness, \
-        QosReliability, QosTime
     from rosbags.rosbag2 import StoragePlugin, Writer
 
     store = bagio.typestore()
-    T = store.types
-    Time, Header = T['builtin_interfaces/msg/Time'], T['std_msgs/msg/Header']
-    Point, PointStamped = T['geometry_msgs/msg/Point'], T['geometry_msgs/msg/PointStamped']
-    Pose, PoseStamped = T['geometry_msgs/msg/Pose'], T['geometry_msgs/msg/PoseStamped']
-    Quat = T['geometry_msgs/msg/Quaternion']
-    PathMsg, JointState = T['nav_msgs/msg/Path'], T['sensor_msgs/msg/JointState']
-    Float64, String = T['std_msgs/msg/Float64'], T['std_msgs/msg/String']
-    F64MA = T['std_msgs/msg/Float64MultiArray']
-    Layout, Dim = T['std_msgs/msg/MultiArrayLayout'], T['std_msgs/msg/MultiArrayDimension']
-    Clock = T['rosgraph_msgs/msg/Clock']
-
+    msgs = _Messages(store)
     cfg = log.cfg
-    rate = float(cfg['rate'])
-    dt = 1.0 / rate
     N = len(log)
-    stamps = wire.steps_ns(log.k, rate)
+    stamps = wire.steps_ns(log.k, float(cfg['rate']))
     lt = stamps if log_time_ns is None else np.asarray(log_time_ns, dtype=np.int64)
-    want = set(t.name for t in topic_table.TOPICS) if topics is None else set(topics)
-    zero_t = Time(sec=0, nanosec=0)
-
-    def qos(kind: str) -> list:
-        latched = wire.QOS_DURABILITY[kind] == 'transient_local'
-        dur = QosDurability.TRANSIENT_LOCAL if latched else QosDurability.VOLATILE
-        return [Qos(QosHistory.KEEP_LAST, wire.QOS_DEPTH[kind], QosReliability.RELIABLE, dur, QosTime(0, 0),
-                    QosTime(0, 0), QosLiveliness.AUTOMATIC, QosTime(0, 0), False)]
-
-    def tm(ns: int):
-        return Time(sec=int(ns // _NS), nanosec=int(ns % _NS))
-
-    def hdr(ns: int, frame: str):
-        return Header(stamp=tm(ns), frame_id=frame)
-
-    def pt(ns: int, v: np.ndarray, frame: str = 'task'):
-        return PointStamped(header=hdr(ns, frame),
-                            point=Point(x=float(v[0]), y=0.0, z=float(v[1])))
-
-    def path_msg(ns: int, xyz: np.ndarray, frame: str):
-        h = hdr(ns, frame)
-        return PathMsg(header=h, poses=[
-            PoseStamped(header=h, pose=Pose(position=Point(x=float(p[0]), y=float(p[1]),
-                                                           z=float(p[2])),
-                                            orientation=Quat(x=0.0, y=0.0, z=0.0, w=1.0)))
-            for p in xyz])
-
-    def matrix(a: np.ndarray, rows_label: str, cols_label: str):
-        r, c = a.shape
-        return F64MA(layout=Layout(dim=[Dim(label=rows_label, size=r, stride=r * c),
-                                        Dim(label=cols_label, size=c, stride=c)],
-                                   data_offset=0),
-                     data=np.ascontiguousarray(a, dtype=np.float64).ravel())
-
     out = Path(path)
-    n_act = cfg.n_act
-    names = list(ACTUATOR_NAMES)[:n_act]
     sec, nsec = stamps // _NS, stamps % _NS
-    zeros = np.zeros(n_act)
-    j_ok = np.isfinite(np.asarray(log.J, float).reshape(N, -1)).all(axis=1)
-    k_ok = np.isfinite(np.asarray(log.K, float).reshape(N, -1)).all(axis=1)
-    Jf = np.asarray(log.J, float).reshape(N, -1)
-    Kf = np.asarray(log.K, float).reshape(N, -1)
-    j_new = j_ok & np.concatenate([[True], np.any(Jf[1:] != Jf[:-1], axis=1)]) if N else j_ok
-    k_new = k_ok & np.concatenate([[True], np.any(Kf[1:] != Kf[:-1], axis=1)]) if N else k_ok
-    # republish a J/K that comes back after NaN rows
-    for ok, new in ((j_ok, j_new), (k_ok, k_new)):
-        new[1:] |= ok[1:] & ~ok[:-1]
-    tau_true = getattr(log, 'tau_true', None)
+    j_new = _new_rows(np.asarray(log.J, float).reshape(N, -1))
+    k_new = _new_rows(np.asarray(log.K, float).reshape(N, -1))
     statuses = run_statuses(log)
-    m_bb = 0 if log.backbone is None else log.backbone.shape[1]
-    templates = {
-        '/clock': Clock(clock=zero_t),
-        'joint_states': JointState(header=hdr(0, ''), name=names, position=zeros,
-                                   velocity=zeros, effort=zeros),
-        'ground_truth/joint_states': JointState(header=hdr(0, ''), name=names,
-                                                position=zeros, velocity=zeros,
-                                                effort=zeros),
-        'tip': pt(0, (0.0, 0.0)), 'ground_truth/tip': pt(0, (0.0, 0.0)),
-        'reference': pt(0, (0.0, 0.0)),
-        'backbone_load': Float64(data=0.0),
-        'backbone_shape': path_msg(0, np.zeros((m_bb, 3)), 'base'),
-        'command': JointState(header=hdr(0, ''), name=names, position=zeros,
-                              velocity=np.zeros(0), effort=np.zeros(0)),
-        'jacobian': matrix(np.zeros((2, n_act)), 'x_lat,x_ax',
-                           'insertion,tendon_left,tendon_right'),
-        'stiffness': matrix(np.zeros((n_act, n_act)), 'insertion,tendon_left,tendon_right',
-                            'insertion,tendon_left,tendon_right'),
-    }
+    templates = msgs.templates(cfg.n_act, 0 if log.backbone is None else log.backbone.shape[1])
 
     with Writer(out, version=9, storage_plugin=StoragePlugin.MCAP) as w:
         conns = {}
-        for t in topic_table.TOPICS:
-            if t.name not in want:
-                continue
-            if t.name == 'backbone_shape' and log.backbone is None:
-                continue
-            if t.name == 'ground_truth/joint_states' and tau_true is None:
-                continue
+        for t in _topics_of(log, topics):
             full = t.name if t.name.startswith('/') else f'{namespace}/{t.name}'
             conns[t.name] = w.add_connection(full, t.type, typestore=store,
-                                             offered_qos_profiles=qos(t.qos))
+                                             offered_qos_profiles=msgs.qos(t.qos))
 
         def put(name: str, ns: int, data) -> None:
             c = conns.get(name)
@@ -767,9 +816,9 @@ def write_run_bag(path: str | Path, log: RunLog, *, meta: Mapping[str, Any] | No
         t0 = int(lt[0]) if N else 0
         run_meta = {'name': out.name, 'source': 'write_run_bag', 'rows': N,
                     'reason': getattr(log, 'reason', ''), **dict(meta or {})}
-        put('run_config', t0, String(data=config_yaml(cfg, run_meta)))
+        put('run_config', t0, msgs.T['std_msgs/msg/String'](data=config_yaml(cfg, run_meta)))
         poly = log.path.polyline
-        put('reference_path', t0, path_msg(0, np.column_stack(
+        put('reference_path', t0, msgs.path(0, np.column_stack(
             [poly[:, 0], np.zeros(len(poly)), poly[:, 1]]), 'task'))
 
         def enc(name: str, cols: dict, n: int) -> list | None:
@@ -780,59 +829,29 @@ def write_run_bag(path: str | Path, log: RunLog, *, meta: Mapping[str, Any] | No
         CH = 2048
         for s0 in range(0, N, CH):
             s1 = min(N, s0 + CH)
-            n = s1 - s0
-            st = {'header.stamp.sec': sec[s0:s1], 'header.stamp.nanosec': nsec[s0:s1]}
-            prev_dy = np.asarray(log.dy[max(s0 - 1, 0):s1 - 1], float)
-            vel = np.vstack([zeros[None, :]] * (s0 == 0) + [prev_dy]) / dt
-            x, xt, xd = (np.asarray(a[s0:s1], float) for a in (log.x, log.x_true, log.x_d))
-            batch = {
-                '/clock': enc('/clock', {'clock.sec': sec[s0:s1],
-                                         'clock.nanosec': nsec[s0:s1]}, n),
-                'joint_states': enc('joint_states', {
-                    **st, 'position': log.y[s0:s1], 'velocity': np.nan_to_num(vel),
-                    'effort': log.tau[s0:s1]}, n),
-                'ground_truth/joint_states': None if tau_true is None else enc(
-                    'ground_truth/joint_states', {
-                        **st, 'position': log.y[s0:s1], 'velocity': np.nan_to_num(vel),
-                        'effort': np.asarray(tau_true[s0:s1], float)}, n),
-                'tip': enc('tip', {**st, 'point.x': x[:, 0], 'point.z': x[:, 1]}, n),
-                'ground_truth/tip': enc('ground_truth/tip', {
-                    **st, 'point.x': xt[:, 0], 'point.z': xt[:, 1]}, n),
-                'backbone_load': enc('backbone_load', {'data': log.t_bb[s0:s1]}, n),
-                'reference': enc('reference', {**st, 'point.x': xd[:, 0],
-                                               'point.z': xd[:, 1]}, n),
-                'command': enc('command', {**st, 'position': log.dy[s0:s1]}, n),
-                'jacobian': enc('jacobian', {'data': np.nan_to_num(Jf[s0:s1])}, n),
-                'stiffness': enc('stiffness', {'data': np.nan_to_num(Kf[s0:s1])}, n),
-            }
-            if log.backbone is not None and 'backbone_shape' in conns:
-                bb = np.asarray(log.backbone[s0:s1], float)
-                batch['backbone_shape'] = enc('backbone_shape', {
-                    **st, 'poses[].header.stamp.sec': sec[s0:s1],
-                    'poses[].header.stamp.nanosec': nsec[s0:s1],
-                    'poses[].pose.position.x': bb[:, :, 0],
-                    'poses[].pose.position.y': bb[:, :, 1],
-                    'poses[].pose.position.z': bb[:, :, 2]}, n)
-            for j in range(n):
-                i = s0 + j
-                ns, at = int(stamps[i]), int(lt[i])
-                for name in ('/clock', 'joint_states', 'ground_truth/joint_states', 'tip',
-                             'ground_truth/tip', 'backbone_load', 'backbone_shape'):
-                    b = batch.get(name)
-                    if b is not None:
-                        put(name, at, b[j])
-                if batch['reference'] is not None and np.isfinite(xd[j]).all():
-                    put('reference', at, batch['reference'][j])
+            batch = {name: enc(name, c, s1 - s0)
+                     for name, c in _columns(log, s0, s1, sec, nsec).items()}
+
+            def put_row(name: str, j: int, at: int) -> None:
+                b = batch.get(name)
+                if b is not None:
+                    put(name, at, b[j])
+
+            for i in range(s0, s1):
+                j, ns, at = i - s0, int(stamps[i]), int(lt[i])
+                for name in _MEASURED:
+                    put_row(name, j, at)
+                if np.isfinite(np.asarray(log.x_d[i], float)).all():
+                    put_row('reference', j, at)
                 # estimator (lockstep step 3), then controller (step 4)
                 est_st, ctrl_st = next(statuses)
                 if 'jacobian_estimator/status' in conns:
                     put('jacobian_estimator/status', at, encode_status(ns, est_st))
-                if j_new[i] and batch['jacobian'] is not None:
-                    put('jacobian', at, batch['jacobian'][j])
-                if k_new[i] and batch['stiffness'] is not None:
-                    put('stiffness', at, batch['stiffness'][j])
-                if batch['command'] is not None:
-                    put('command', at, batch['command'][j])
+                if j_new[i]:
+                    put_row('jacobian', j, at)
+                if k_new[i]:
+                    put_row('stiffness', j, at)
+                put_row('command', j, at)
                 if 'controller/status' in conns:
                     put('controller/status', at, encode_status(ns, ctrl_st))
     return out
