@@ -8,10 +8,7 @@ from typing import Any, Callable
 
 import numpy as np
 
-
-class BadInput(ValueError):
-    """An incoming value is unusable (NaN / inf / wrong size / wrong type); the message says
-    what and why."""
+from continuum_control.wire import BadInput  # the one definition (wire.ProtocolError is one)
 
 
 def finite_array(values: Any, n: int | None, what: str) -> np.ndarray:

@@ -9,14 +9,9 @@ import numpy as np
 
 from builtin_interfaces.msg import Time
 
-NS_PER_S = 1_000_000_000
+from continuum_control.wire import NS_PER_S, step_ns  # the stamp rule, one definition
 
-
-def step_ns(k: int, rate: float) -> int:
-    """Integer nanoseconds of step ``k`` at ``rate`` [Hz]: ``round(k * 1e9 / rate)``."""
-    if not (isinstance(rate, (int, float)) and math.isfinite(rate) and rate > 0):
-        raise ValueError(f'rate = {rate!r} Hz: must be a positive finite number')
-    return int(round(int(k) * 1e9 / float(rate)))
+__all__ = ['NS_PER_S', 'step_ns', 'stamp_from_step', 'stamp_to_ns', 'step_from_stamp']
 
 
 def stamp_from_step(k: int, rate: float) -> Time:
