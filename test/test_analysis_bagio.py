@@ -288,7 +288,7 @@ def test_cut_in_the_file_header_or_an_empty_mcap(tmp_path, store):
 
 
 def _recorder_copy(src: Path, dst: Path, compression: str, close: bool = True):
-    from continuum_control.nodes.recorder_node import BagSink
+    from continuum_control.bag import BagSink
 
     sink = BagSink(dst, compression=compression, fsync=False, chunk_size=64 * 1024)
     with Reader(src) as r:
@@ -343,7 +343,7 @@ def test_rclpy_serialized_messages_decode(tmp_path):
     from nav_msgs.msg import Path as PathMsg
     from sensor_msgs.msg import JointState
 
-    from continuum_control.nodes.recorder_node import BagSink
+    from continuum_control.bag import BagSink
 
     sink = BagSink(tmp_path / 'r', fsync=False)
     sink.add_topic('/tip', 'geometry_msgs/msg/PointStamped')

@@ -175,7 +175,7 @@ def test_nothing_to_analyse_is_a_run_error(tmp_path):
 
 
 def test_parse_run_config_variants():
-    from continuum_control.nodes.recorder_node import make_run_config
+    from continuum_control.bag import make_run_config
 
     cfg = params.validate({'path': 'pentagon', 'rate': 50.0, 'tau_min': 0.4})
     text = make_run_config(cfg, 'run_x', start_ns=1_700_000_000_000_000_000)

@@ -14,9 +14,16 @@ import pytest
 import yaml
 
 from continuum_control.core import params
-from continuum_control.nodes.recorder_node import (
-    BagError, BagSink, make_run_config, parse_run_config, qos_dict, read_bag_stats, repair_bag,
+from continuum_control.bag import (
+    BagError, BagSink, make_run_config, qos_dict, read_bag_stats, repair_bag,
 )
+from continuum_control.bag import runconfig
+
+
+def parse_run_config(text):
+    """(run metadata, Config) of a complete run_config; BagError otherwise."""
+    cfg, meta, _ = runconfig.parse_run_config(text, strict=True)
+    return meta['run'], cfg
 
 rosbags = pytest.importorskip('rosbags')
 from rosbags.highlevel import AnyReader  # noqa: E402
@@ -189,7 +196,7 @@ def test_a_sink_dropped_without_close_keeps_what_was_flushed(tmp_path):
 
 CRASH_SCRIPT = textwrap.dedent('''
     import sys, time
-    from continuum_control.nodes.recorder_node import BagSink, qos_dict
+    from continuum_control.bag import BagSink, qos_dict
     sink = BagSink(sys.argv[1], clock=lambda: 0.0)
     sink.add_topic('/a', 'std_msgs/msg/String', [qos_dict()])
     data = bytes([0, 1, 0, 0, 2, 0, 0, 0, 120, 0])
@@ -437,8 +444,9 @@ NO_ROS_SCRIPT = textwrap.dedent('''
                                       'builtin_interfaces'):
                 raise ImportError('blocked ' + name)
     sys.meta_path.insert(0, Block())
-    from continuum_control.nodes import recorder_node as r
-    assert not r.HAVE_RCLPY
+    from continuum_control.nodes import recorder_node
+    assert not recorder_node.HAVE_RCLPY
+    import continuum_control.bag as r
     with r.BagSink(sys.argv[1]) as s:
         s.add_topic('/a', 'std_msgs/msg/String', [r.qos_dict()])
         s.write('/a', bytes([0, 1, 0, 0, 2, 0, 0, 0, 120, 0]), 5)

@@ -32,12 +32,13 @@ import numpy as np
 from .. import topics as topic_table
 from ..core import params as params_mod
 from ..core.loop import PROBE, TRACK, RunLog
-from ..core.params import ACTUATOR_NAMES, Config, ConfigError
+from ..core.params import ACTUATOR_NAMES, Config
 from ..core.paths import PathError, ReferencePath, path_for
 from ..core.probe import probe_step_count
 from ..core.scoring import Score, score_log
 from ..core.status import EstimatorCode, StepCode
 from . import bagio
+from ..bag.runconfig import config_yaml, parse_run_config  # noqa: F401 - re-exported
 
 DONE, HOLD = 2, 3
 PHASES = {'probe': PROBE, 'track': TRACK, 'done': DONE, 'hold': HOLD}
@@ -84,87 +85,6 @@ class Run:
     @property
     def path(self) -> ReferencePath:
         return self.log.path
-
-
-# --------------------------------------------------------------------------------------
-# run_config
-# --------------------------------------------------------------------------------------
-
-_CONFIG_KEYS = ('config', 'params', 'parameters')
-
-
-def parse_run_config(text: str | None) -> tuple[Config, dict, list[str]]:
-    """The validated parameters and the metadata in a ``run_config`` YAML text.
-
-    Parameters are the keys of the parameter table, at the top level or under
-    ``config``/``params``/``parameters``; everything else is metadata. An older run's
-    unknown keys are dropped, values the current table refuses fall back to the default;
-    each such change is a note. Returns (config, metadata, notes).
-    """
-    import yaml
-
-    notes: list[str] = []
-    if not text:
-        notes.append('no run_config: parameters are the defaults of the current table')
-        return params_mod.validate({}), {}, notes
-    try:
-        doc = yaml.safe_load(text)
-    except yaml.YAMLError as exc:
-        first = str(exc).splitlines()[0]
-        notes.append(f'run_config is not valid YAML ({first}): parameters are the defaults')
-        return params_mod.validate({}), {}, notes
-    if not isinstance(doc, dict):
-        notes.append('run_config is not a mapping: parameters are the defaults')
-        return params_mod.validate({}), {'run_config': doc}, notes
-    values: dict[str, Any] = {}
-    meta: dict[str, Any] = {}
-    for key, val in doc.items():
-        if key in _CONFIG_KEYS and isinstance(val, dict):
-            values.update(val)
-        elif key in params_mod.PARAMS:
-            values[key] = val
-        else:
-            meta[key] = val
-    unknown = [k for k in values if k not in params_mod.PARAMS]
-    for k in unknown:
-        meta.setdefault('unknown_params', {})[k] = values.pop(k)
-    if unknown:
-        notes.append('run_config has parameters the current table does not know (ignored): '
-                     + ', '.join(sorted(unknown)))
-    absent = [p.name for p in params_mod.TABLE if p.name not in values]
-    if absent:
-        notes.append('run_config lacks ' + ', '.join(absent) + ' (defaults used)')
-    try:
-        return params_mod.validate(values), meta, notes
-    except ConfigError:
-        pass
-    bad = []
-    for k in list(values):
-        try:
-            params_mod.validate({k: values[k]})
-        except ConfigError:
-            bad.append(k)
-            values.pop(k)
-    try:
-        cfg = params_mod.validate(values)
-    except ConfigError as exc:
-        notes.append(f'run_config breaks the rules of the current table ({exc}); '
-                     'parameters are the defaults')
-        return params_mod.validate({}), meta, notes
-    notes.append('run_config values refused by the current table (defaults used): '
-                 + ', '.join(bad))
-    return cfg, meta, notes
-
-
-def config_yaml(cfg: Mapping[str, Any], meta: Mapping[str, Any] | None = None) -> str:
-    """The ``run_config`` text for a config: parameter keys at the top level, arrays as
-    lists, plus a ``run`` mapping of metadata."""
-    import yaml
-
-    doc = {k: (list(v) if isinstance(v, tuple) else v) for k, v in cfg.items()}
-    if meta:
-        doc['run'] = dict(meta)
-    return yaml.safe_dump(doc, sort_keys=False)
 
 
 # --------------------------------------------------------------------------------------

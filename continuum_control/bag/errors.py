@@ -1,0 +1,11 @@
+"""The one error and the one warning of the bag package."""
+from __future__ import annotations
+
+
+class BagError(RuntimeError):
+    """A bag that cannot be created, written or read as asked (a path that is not a
+    readable bag, a closed sink, a type without a definition). ``str()`` is one line."""
+
+
+class BagWarning(UserWarning):
+    """A bag that loads only in part: truncated, missing metadata, undecodable topics."""

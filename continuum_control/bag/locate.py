@@ -1,0 +1,81 @@
+"""Where a bag's files are: a rosbag2 directory, a directory of .mcap files, one .mcap.
+
+Only the files ``metadata.yaml`` lists (or, without it, the ``*.mcap`` files) are read:
+whatever else lies in the directory (the run's ``params.yaml``, its ``logs/``) is ignored.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+
+from .errors import BagError
+
+MCAP_MAGIC = b'\x89MCAP0\r\n'
+
+
+@dataclass
+class Source:
+    path: Path
+    files: list[Path]
+    metadata: dict | None
+    notes: list[str]
+
+
+def is_mcap(p: Path) -> bool:
+    try:
+        with open(p, 'rb') as f:
+            return f.read(8) == MCAP_MAGIC
+    except OSError:
+        return False
+
+
+def locate(path: str | Path) -> Source:
+    p = Path(path)
+    if not p.exists():
+        raise BagError(f'{p}: no such file or directory')
+    notes: list[str] = []
+    if p.is_file():
+        if p.name == 'metadata.yaml':
+            return locate(p.parent)
+        if not is_mcap(p):
+            raise BagError(f'{p}: not an MCAP file (expected a rosbag2 directory or a .mcap)')
+        return Source(p, [p], None, notes)
+    meta_path = p / 'metadata.yaml'
+    metadata = None
+    files: list[Path] = []
+    if meta_path.exists():
+        import yaml
+
+        try:
+            doc = yaml.safe_load(meta_path.read_text(encoding='utf-8')) or {}
+            metadata = doc.get('rosbag2_bagfile_information', doc)
+            if not isinstance(metadata, dict):
+                raise ValueError('not a mapping')
+        except Exception as exc:  # noqa: BLE001 - fall back to the files themselves
+            first = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
+            notes.append(f'metadata.yaml is unreadable ({first}); reading the .mcap files')
+            metadata = None
+        if metadata is not None:
+            storage = metadata.get('storage_identifier', 'mcap')
+            if storage not in ('mcap', '', None):
+                raise BagError(f'{p}: storage {storage!r} is not supported (MCAP only)')
+            for rel in metadata.get('relative_file_paths') or []:
+                fp = p / rel
+                if fp.exists():
+                    files.append(fp)
+                else:
+                    notes.append(f'{rel} is listed in metadata.yaml but missing')
+    if not files:
+        files = sorted(f for f in p.glob('*.mcap') if f.is_file())
+        if not files:
+            raise BagError(f'{p}: not a bag (no metadata.yaml and no .mcap file in it)')
+        if not meta_path.exists():
+            notes.append('no metadata.yaml (the recording did not finish?): '
+                         'reading the .mcap files directly')
+    bad = [f for f in files if not is_mcap(f)]
+    if bad and len(bad) == len(files):
+        raise BagError(f'{p}: not a bag ({bad[0].name} is not an MCAP file)')
+    for f in bad:
+        notes.append(f'{f.name} is not an MCAP file: skipped')
+    return Source(p, [f for f in files if f not in bad], metadata, notes)
+

@@ -1,0 +1,98 @@
+"""Read a recorded run (rosbag2 MCAP) into numpy arrays, with no ROS install.
+
+``load(path)`` takes a rosbag2 directory (``metadata.yaml`` + ``*.mcap``), a directory
+holding ``*.mcap`` files without ``metadata.yaml`` (a recorder that crashed) or a bare
+``.mcap`` file, and returns a :class:`.series.Bag`: one :class:`.series.TopicSeries` per
+recorded topic, each a set of numpy columns, one row per message in recording order.
+Other files in the directory (the run's ``params.yaml``, ``logs/``) are ignored.
+
+The pieces: :mod:`.locate` (which files), :mod:`.mcapread` (the MCAP records, the readers
+``'fast'``, ``'rosbags'``, ``'mcap'``), :mod:`.collect` (batches per topic),
+:mod:`.decode` and :mod:`.layout` (CDR to columns), :mod:`.series` (the results).
+"""
+from __future__ import annotations
+
+import warnings
+from pathlib import Path
+from typing import Iterable, Mapping, Sequence
+
+from .. import topics as topic_table
+from .collect import BATCH, Collector
+from .errors import BagError, BagWarning
+from .locate import Source, locate
+from .mcapread import READ, iter_raw  # noqa: F401 - re-exported
+from .names import namespace, resolve, wanted
+from .series import Bag, BagInfo
+from .types import typestore
+
+READERS = ('auto', 'fast', 'rosbags', 'mcap')
+
+
+def _read(path: str | Path, topics: Iterable[str] | None, decode: bool, batch: int,
+          reader: str, fields: Mapping[str, Sequence[str]] | None = None
+          ) -> tuple[Source, Collector, str, bool, list[str]]:
+    if reader not in READERS:
+        raise ValueError(f'reader = {reader!r}: choose one of {", ".join(READERS)}')
+    src = locate(path)
+    col = Collector(typestore(), wanted(topics), decode=decode, batch=batch,
+                     fields=fields)
+    notes = list(src.notes)
+    order = ['fast', 'rosbags', 'mcap'] if reader == 'auto' else [reader]
+    failures: list[str] = []
+    for name in order:
+        try:
+            truncated, more = READ[name](src, col)
+        except BagError:
+            raise
+        except Exception as exc:  # noqa: BLE001 - try the next reader
+            first = str(exc).splitlines()[0] if str(exc) else ''
+            failures.append(f'reader {name!r} failed ({type(exc).__name__}: {first})')
+            col.reset()
+            continue
+        notes.extend(f + '; read with the next one' for f in failures)
+        notes.extend(more)
+        return src, col, name, truncated, notes
+    raise BagError(f'{src.path}: unreadable: ' + '; '.join(failures))
+
+
+def load(path: str | Path, topics: Iterable[str] | None = None, *, batch: int = BATCH,
+         reader: str = 'auto', fields: Mapping[str, Sequence[str]] | None = None,
+         warn: bool = True) -> Bag:
+    """Load a bag into numpy columns (see the module docstring).
+
+    path: a rosbag2 directory, a directory of .mcap files, or one .mcap file.
+    topics: topic-table names (``'tip'``) or absolute names to decode (default: all); the
+    others are still counted. reader: ``'auto'``, ``'fast'``, ``'rosbags'`` or ``'mcap'``.
+    fields: topic -> glob patterns of the numeric field paths to keep (e.g.
+    ``{'backbone_shape': ['header.*', 'poses[].pose.position.*']}``); default: all.
+    warn: also issue each note as a :class:`BagWarning`.
+    Raises :class:`BagError` (one line) for a path that is not a readable bag.
+    """
+    src, col, used, truncated, notes = _read(path, topics, True, batch, reader, fields)
+    series, more = col.finish()
+    notes.extend(more)
+    if not col.counts or not any(col.counts.values()):
+        notes.append('the bag holds no messages')
+    bag = Bag(path=src.path, files=src.files, reader=used, topics=series,
+              types=dict(col.types), counts=dict(col.counts), metadata=src.metadata,
+              truncated=truncated, warnings=notes)
+    if warn:
+        for msg in notes:
+            warnings.warn(f'{src.path.name}: {msg}', BagWarning, stacklevel=2)
+    return bag
+
+
+def inspect(path: str | Path, *, warn: bool = False) -> BagInfo:
+    """Topics, types and message counts of a bag, and the table topics it lacks (the
+    messages are scanned, not decoded). Raises :class:`BagError` for a non-bag."""
+    src, col, used, truncated, notes = _read(path, None, False, BATCH, 'auto')
+    types, counts = dict(col.types), dict(col.counts)
+    ns = namespace(types)
+    missing = [t.name for t in topic_table.TOPICS
+               if (rec := resolve(t.name, types, ns)) is None or counts.get(rec, 0) == 0]
+    if warn:
+        for msg in notes:
+            warnings.warn(f'{src.path.name}: {msg}', BagWarning, stacklevel=2)
+    return BagInfo(src.path, src.files, used, types, counts, col.first, col.last,
+                   src.metadata, truncated, notes, missing, ns)
+
