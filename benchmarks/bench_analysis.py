@@ -12,6 +12,11 @@
    every figure (PNG + SVG), and reports that process's peak memory (max RSS from
    getrusage; tracemalloc is not used: it slows allocation-heavy code several times).
 
+4. The MCAP record layer, compared (load only, same batched decoder, each in a fresh
+   process): ``reader='fast'`` (the mcap library's StreamReader for the file's records,
+   chunks split into messages with numpy: what ``load`` uses), ``reader='mcap'`` (the
+   library's StreamReader message by message) and ``reader='rosbags'`` (rosbags' Reader).
+
 Target: load + score + figures under 10 s and under 500 MB.
 
     .venv/bin/python benchmarks/bench_analysis.py [--steps 60000] [--keep DIR] [--no-svg]
@@ -124,17 +129,40 @@ def analyse(bag_dir: Path, fig_dir: Path, formats: tuple[str, ...]) -> dict:
             'table': format_table({run.name: run.score})}
 
 
+def load_only(bag_dir: Path, reader: str) -> dict:
+    """One ``bag.load`` with one reader, timed; peak RSS of this process [MB]."""
+    from continuum_control import bag as bagpkg
+    from continuum_control.analysis import runs
+
+    a = time.perf_counter()
+    b = bagpkg.load(bag_dir, topics=[t.name for t in runs.topic_table.TOPICS],
+                    fields=runs.RUN_FIELDS, reader=reader)
+    s = time.perf_counter() - a
+    return {'reader': reader, 'load_s': s, 'messages': sum(len(x) for x in b.topics.values()),
+            'max_rss_mb': resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0}
+
+
+READERS = (('fast', 'mcap StreamReader records + numpy chunk split (load default)'),
+           ('mcap', 'mcap StreamReader message by message'),
+           ('rosbags', 'rosbags Reader message by message'))
+
+
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument('--steps', type=int, default=60_000)
     ap.add_argument('--keep', type=Path, help='keep the bag and figures in this directory')
     ap.add_argument('--no-svg', action='store_true', help='PNG only')
+    ap.add_argument('--no-compare', action='store_true', help='skip the reader comparison')
     ap.add_argument('--analyse', type=Path, help=argparse.SUPPRESS)  # child process
+    ap.add_argument('--load-only', help=argparse.SUPPRESS)  # child process: one reader
     args = ap.parse_args(argv)
     formats = ('png',) if args.no_svg else ('png', 'svg')
     if args.analyse is not None:  # the measured part, in a fresh process
         import json
 
+        if args.load_only:
+            print(json.dumps(load_only(args.analyse, args.load_only)))
+            return 0
         print(json.dumps(analyse(args.analyse, args.analyse.parent / 'figures', formats)))
         return 0
 
@@ -178,6 +206,17 @@ def main(argv: list[str] | None = None) -> int:
         print(f'peak memory   {r["max_rss_mb"]:6.0f} MB max RSS of the analysing process '
               '(target < 500 MB)')
         print(r['table'])
+        if not args.no_compare:
+            print('MCAP record layer, load only (same batched decoder, fresh process each):')
+            for reader, what in READERS:
+                res = subprocess.run([sys.executable, __file__, '--analyse', str(bag_dir),
+                                      '--load-only', reader], capture_output=True, text=True)
+                if res.returncode != 0:
+                    print(f'  {reader:<8} failed: {res.stderr.strip().splitlines()[-1:]}')
+                    continue
+                q = json.loads(res.stdout.strip().splitlines()[-1])
+                print(f'  {reader:<8} {q["load_s"]:6.2f} s  {q["max_rss_mb"]:5.0f} MB  '
+                      f'{q["messages"]} msgs  {what}')
         ok = r['total_s'] < 10.0 and r['max_rss_mb'] < 500.0
         print('PASS' if ok else 'OVER TARGET')
         return 0 if ok else 1
