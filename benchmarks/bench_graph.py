@@ -66,16 +66,18 @@ def _graph_processes(cfg, out: Path, record: bool, events: bool = False):
     name = (f'bench_{cfg["timing"]}_{int(cfg["rate"])}_{"rec" if record else "norec"}'
             f'{"_events" if events else ""}')
     others = [n for n in bringup.START_ORDER if n != 'plant' and (record or n != 'recorder')]
-    pfile = out / f'{name}.params.yaml'
+    run_dir = out / name  # a run is one directory, as the bringup makes it
+    run_dir.mkdir(parents=True, exist_ok=True)
+    pfile = run_dir / 'params.yaml'
     pfile.write_text(yaml.safe_dump(bringup.params_document(cfg, out, name, others)))
     procs = {}
     prog = bringup.Progress(stream=open(os.devnull, 'w'))
     for n in bringup.START_ORDER:
         if n == 'recorder' and not record:
             continue
-        procs[n] = _start(n, pfile, out / f'{name}.logs', events)
+        procs[n] = _start(n, pfile, run_dir / 'logs', events)
         bringup._wait_started(procs[n], obs, 60.0, prog, cfg['path'])
-    return procs, obs, out / f'{name}.logs'
+    return procs, obs, run_dir / 'logs'
 
 
 class StatusClock:

@@ -6,9 +6,11 @@ runs it on the paper's three paths). For each path:
 1. the configuration (``--config`` file, default the package's ``config/defaults.yaml``,
    then the options, then ``--set NAME=VALUE``) is validated with ``params.validate``;
    a broken rule prints one message and exits with code 2;
-2. the run's params file (``<out>/<run>.params.yaml``: one ``ros__parameters`` section per
-   node, the ``recorder`` section with ``output_dir`` and ``run_name``) is written next to
-   the bag ``<out>/<run>/``; each node's log goes to ``<out>/<run>.logs/<node>.log``;
+2. a run is one directory, ``<out>/<run>/``: the run's params file (``params.yaml``: one
+   ``ros__parameters`` section per node, the ``recorder`` section with ``output_dir`` and
+   ``run_name``), each node's log (``logs/<node>.log``) and the bag's files (the recorder
+   writes ``metadata.yaml`` and ``<run>_0.mcap`` into it; rosbag2 tools and our reader
+   ignore the other files);
 3. the nodes start one after the other, exactly as ``ros2 run`` starts them (through
    ``ros2 run continuum_control NAME --ros-args --params-file F`` when ``ros2`` is on the
    PATH, else the executable ``<sys.prefix>/lib/continuum_control/NAME``, else
@@ -44,6 +46,7 @@ from typing import Any, Iterable, Mapping, Sequence
 import yaml
 
 from continuum_control import topics as topic_table
+from continuum_control.bag.locate import RUN_LOGS, RUN_PARAMS
 from continuum_control.core import params
 from continuum_control.core.loop import total_steps, tracking_steps
 from continuum_control.core.params import Config, ConfigError
@@ -454,7 +457,7 @@ class Progress:
 
 def _unique_run_name(out: Path, base: str) -> str:
     name, i = base, 1
-    while (out / name).exists() or (out / f'{name}.params.yaml').exists():
+    while (out / name).exists() or (out / f'{name}.params.yaml').exists():  # older layout
         name = f'{base}_{i}'
         i += 1
     return name
@@ -474,9 +477,10 @@ def run_one(cfg: Config, observer: Observer, out: Path, run_name: str, *, record
     """Start the graph for one configuration, wait for the end, stop it, score the bag."""
     path = cfg['path']
     total = total_steps(cfg, path_for(cfg))   # nominal: the probe announces its end
-    params_file = out / f'{run_name}.params.yaml'
-    log_dir = out / f'{run_name}.logs'
-    out.mkdir(parents=True, exist_ok=True)
+    run_dir = out / run_name          # one directory: params, logs and the bag's files
+    params_file = run_dir / RUN_PARAMS
+    log_dir = run_dir / RUN_LOGS
+    run_dir.mkdir(parents=True, exist_ok=True)
     with open(params_file, 'w', encoding='utf-8') as f:
         f.write(f'# run {run_name}: written by continuum_control.bringup; start a node with\n'
                 f'#   ros2 run {PACKAGE} NAME --ros-args --params-file {params_file.name}\n')
@@ -626,9 +630,11 @@ examples:
   python -m continuum_control.bringup --set tau_max=2.5 --set lambda_t=0.05
 
 what you get, per run, in --out (default bags/):
-  <run>/              the rosbag2 (MCAP) of every topic, readable with rosbags or ros2 bag
-  <run>.params.yaml   the parameters every node started with (ros2 run ... --params-file)
-  <run>.logs/         one log per node
+  <run>/                  one directory per run:
+  <run>/metadata.yaml, <run>/<run>_0.mcap
+                          the rosbag2 (MCAP) of every topic, readable with rosbags or ros2 bag
+  <run>/params.yaml       the parameters every node started with (ros2 run ... --params-file)
+  <run>/logs/             one log per node
 and, at the end, the score table of every run, computed from the bags.
 
 parameters: every tunable is in continuum_control/core/params.py (units SI: m, N, s; the

@@ -76,12 +76,12 @@ def test_bringup_runs_the_graph_as_processes_and_scores_the_bag(tmp_path):
     bag = bags[0]
     assert not _processes_using(str(tmp_path)), 'processes left behind'
     # the params file every node started with: all sections, the recorder's bag location
-    doc = yaml.safe_load((tmp_path / f'{bag.name}.params.yaml').read_text())
+    doc = yaml.safe_load((bag / 'params.yaml').read_text())  # a run is one directory
     assert set(doc) == {*params.NODES, 'recorder'}
     assert doc['recorder']['ros__parameters']['run_name'] == bag.name
     assert doc['trajectory']['ros__parameters']['path'] == 'square'
     assert doc['controller']['ros__parameters']['max_steps'] == 150
-    logs = {p.stem for p in (tmp_path / f'{bag.name}.logs').iterdir()}
+    logs = {p.stem for p in (bag / 'logs').iterdir()}
     assert logs == {'recorder', 'trajectory', 'jacobian_estimator', 'controller', 'plant'}
     # the bag: every topic of the table, every step from 0, scored from the bag alone
     run = runs.load_run(bag, warn=False)

@@ -82,6 +82,9 @@ def _info_main(paths: Sequence[str]) -> int:
         print('usage: analyze info BAG...', file=sys.stderr)
         return 2
     status = 0
+    from ..bag.locate import beside_a_bag
+
+    paths = [p for p in paths if not beside_a_bag(p)]
     for i, p in enumerate(paths):
         try:
             info = bagio.inspect(p)
@@ -122,9 +125,13 @@ def _main(argv: Sequence[str] | None = None) -> int:
     from ..core.scoring import failure_lines, format_table
     from . import runs
 
+    from ..bag.locate import beside_a_bag
+
     status = 0
     loaded = []
     for p in args.bags:
+        if beside_a_bag(p):  # an older run's params file or logs (``analyze bags/*``)
+            continue
         try:
             with warnings.catch_warnings():
                 warnings.simplefilter('ignore', bagio.BagWarning)

@@ -145,9 +145,13 @@ def write_report(bags: Sequence[str | Path], out: str | Path = 'report.html', *,
     """Load each bag, write the report; returns (page path, one-line failures)."""
     from . import runs
 
+    from ..bag.locate import beside_a_bag
+
     out = Path(out)
     loaded, failures = [], []
     for b in bags:
+        if beside_a_bag(b):  # an older run's params file or logs (``report bags/*``)
+            continue
         try:
             with warnings.catch_warnings():
                 warnings.simplefilter('ignore', bagio.BagWarning)

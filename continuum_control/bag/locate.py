@@ -11,6 +11,23 @@ from pathlib import Path
 from .errors import BagError
 
 MCAP_MAGIC = b'\x89MCAP0\r\n'
+RUN_PARAMS = 'params.yaml'
+"""The run's params file, inside the run (bag) directory."""
+RUN_LOGS = 'logs'
+"""The directory of the nodes' logs, inside the run (bag) directory."""
+_BESIDE = ('.params.yaml', '.logs')  # older runs: <run>.params.yaml, <run>.logs/ beside <run>/
+
+
+def beside_a_bag(path: str | Path) -> bool:
+    """Is ``path`` an older run's params file or log directory (``<run>.params.yaml``,
+    ``<run>.logs/``) lying beside its bag ``<run>/``? (``analyze bags/*`` skips them.)"""
+    p = Path(path)
+    for suffix in _BESIDE:
+        if p.name.endswith(suffix) and len(p.name) > len(suffix):
+            bag = p.with_name(p.name[:-len(suffix)])
+            return bag.is_dir() and ((bag / 'metadata.yaml').exists()
+                                     or any(bag.glob('*.mcap')))
+    return False
 
 
 @dataclass

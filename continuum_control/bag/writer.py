@@ -43,6 +43,12 @@ ROSBAG2_VERSION = 9
 ROS_DISTRO = os.environ.get('ROS_DISTRO') or 'jazzy'
 
 
+def _holds_a_bag(path: Path) -> bool:
+    """A directory with a bag's files in it (other files, e.g. the run's ``params.yaml``
+    and ``logs/`` that the bringup puts there first, are allowed)."""
+    return (path / 'metadata.yaml').exists() or any(path.glob('*.mcap'))
+
+
 class _CommitStream:
     """The output stream the mcap ``Writer`` sees: it keeps what the writer produces in
     memory until :meth:`commit` writes it (plus a provisional end of file) at the right file
@@ -140,9 +146,9 @@ class BagSink:
         if not 0.0 < float(flush_period) <= 1.0:
             raise BagError(f'flush_period = {flush_period!r} s: must be in (0, 1]')
         self.path = Path(path)
-        if self.path.exists() and (not self.path.is_dir() or any(self.path.iterdir())):
-            raise BagError(f'{self.path} exists already and is not an empty directory: '
-                           'not overwriting a bag (choose another run name)')
+        if self.path.exists() and (not self.path.is_dir() or _holds_a_bag(self.path)):
+            raise BagError(f'{self.path} exists already and holds a bag (or is not a '
+                           'directory): not overwriting a bag (choose another run name)')
         self.path.mkdir(parents=True, exist_ok=True)
         self.mcap_path = self.path / f'{self.path.name}_0.mcap'
         self.metadata_path = self.path / 'metadata.yaml'
