@@ -25,6 +25,7 @@ def parse_run_config(text):
     cfg, meta, _ = runconfig.parse_run_config(text, strict=True)
     return meta['run'], cfg
 
+
 rosbags = pytest.importorskip('rosbags')
 from rosbags.highlevel import AnyReader  # noqa: E402
 

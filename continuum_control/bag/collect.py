@@ -21,6 +21,7 @@ from .types import ensure_type
 BATCH = 8192
 """Messages per topic decoded together (bounds the raw bytes held in memory)."""
 
+
 class TopicAccumulator:
     """Messages of one recorded topic, gathered in segments and decoded batch by batch."""
 
@@ -163,7 +164,8 @@ class Collector:
         except BagError as exc:
             self.notes.append(f'{exc}; its topic is counted, not decoded')
             return None, key
-        acc = self.topics[key] = TopicAccumulator(key, msgtype, qos, True, field_filter(self.fields, name))
+        acc = self.topics[key] = TopicAccumulator(key, msgtype, qos, True,
+                                                  field_filter(self.fields, name))
         return acc, key
 
     def _times(self, lo: int, hi: int) -> None:
@@ -203,5 +205,3 @@ class Collector:
             acc.parts = []  # the batches are in the series now: release them
         self.topics = {}
         return out, notes
-
-

@@ -21,6 +21,7 @@ import numpy as np
 
 from .layout import Layout, Unsupported, walk
 
+
 class _Pieces:
     """Values of one batch, piece by piece: (rows, idx, values) per key (``keep``: which
     numeric field paths to keep; None: all)."""
@@ -300,4 +301,3 @@ def decode_diagnostics(store, msgtype, buf, offsets, lengths, problems, keep=Non
 DECODERS: dict[str, Callable] = {
     'diagnostic_msgs/msg/DiagnosticArray': decode_diagnostics,
 }
-

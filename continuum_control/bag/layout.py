@@ -135,5 +135,3 @@ def _walk_msg(store, msgtype: str, raw: bytes, pos: int, prefix: str, idx: int |
         if pos > len(raw):
             raise struct.error(f'{key}: past the end of the message')
     return pos
-
-

@@ -95,4 +95,3 @@ def locate(path: str | Path) -> Source:
     for f in bad:
         notes.append(f'{f.name} is not an MCAP file: skipped')
     return Source(p, [f for f in files if f not in bad], metadata, notes)
-

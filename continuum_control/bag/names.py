@@ -31,8 +31,6 @@ def resolve(name: str, recorded: Iterable[str], ns: str) -> str | None:
     return None
 
 
-
-
 def table_name(rec: str) -> str | None:
     """The topic-table name a recorded name stands for (``topics.entry``)."""
     t = topic_table.entry(rec)
@@ -57,7 +55,7 @@ def wanted(topics: Iterable[str] | None) -> Callable[[str], bool]:
 
 
 def field_filter(fields: Mapping[str, Sequence[str]] | None, rec: str
-                  ) -> Callable[[str], bool] | None:
+                 ) -> Callable[[str], bool] | None:
     if not fields:
         return None
     from fnmatch import fnmatchcase

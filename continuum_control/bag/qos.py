@@ -62,4 +62,3 @@ def table_qos_dict(kind: str) -> dict[str, Any]:
     if kind == topic_table.STATE:
         return qos_dict(depth=100)
     raise ValueError(f'unknown QoS kind {kind!r}')
-

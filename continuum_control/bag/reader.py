@@ -20,12 +20,13 @@ from .. import topics as topic_table
 from .collect import BATCH, Collector
 from .errors import BagError, BagWarning
 from .locate import Source, locate
-from .mcapread import READ, iter_raw  # noqa: F401 - re-exported
+from .mcapread import READ, iter_raw
 from .names import namespace, resolve, wanted
 from .series import Bag, BagInfo
 from .types import typestore
 
 READERS = ('auto', 'fast', 'rosbags', 'mcap')
+__all__ = ['READERS', 'inspect', 'iter_raw', 'load']
 
 
 def _read(path: str | Path, topics: Iterable[str] | None, decode: bool, batch: int,
@@ -34,8 +35,7 @@ def _read(path: str | Path, topics: Iterable[str] | None, decode: bool, batch: i
     if reader not in READERS:
         raise ValueError(f'reader = {reader!r}: choose one of {", ".join(READERS)}')
     src = locate(path)
-    col = Collector(typestore(), wanted(topics), decode=decode, batch=batch,
-                     fields=fields)
+    col = Collector(typestore(), wanted(topics), decode=decode, batch=batch, fields=fields)
     notes = list(src.notes)
     order = ['fast', 'rosbags', 'mcap'] if reader == 'auto' else [reader]
     failures: list[str] = []
@@ -95,4 +95,3 @@ def inspect(path: str | Path, *, warn: bool = False) -> BagInfo:
             warnings.warn(f'{src.path.name}: {msg}', BagWarning, stacklevel=2)
     return BagInfo(src.path, src.files, used, types, counts, col.first, col.last,
                    src.metadata, truncated, notes, missing, ns)
-

@@ -76,7 +76,8 @@ def repair_bag(path: str | os.PathLike) -> int:
         tmpdir.rmdir()
     meta_old = {}
     try:
-        meta_old = yaml.safe_load((path / 'metadata.yaml').read_text())['rosbag2_bagfile_information']
+        doc = yaml.safe_load((path / 'metadata.yaml').read_text())
+        meta_old = doc['rosbag2_bagfile_information']
     except Exception:
         pass
     sink = BagSink(tmpdir, flush_period=1.0,
@@ -109,4 +110,3 @@ def repair_bag(path: str | os.PathLike) -> int:
     tmpdir.rmdir()
     broken.unlink()
     return kept
-

@@ -24,7 +24,6 @@ from .names import namespace as _namespace, resolve as _resolve
 _NS = 1_000_000_000
 
 
-
 @dataclass
 class TopicSeries:
     """Every message of one topic, decoded into columns (row i = i-th message in time).
@@ -225,7 +224,6 @@ class BagInfo:
         return '\n'.join(lines)
 
 
-
 @dataclass(frozen=True)
 class RawMessage:
     """One recorded message as it is in the bag: topic (absolute name), msgtype,
@@ -312,4 +310,3 @@ def _parse_csv(col: np.ndarray) -> np.ndarray:
             return np.fromstring(flat[:-1].tobytes(), dtype=float, sep=',')
         except DeprecationWarning as exc:
             raise ValueError(str(exc)) from None
-

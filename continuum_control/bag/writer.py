@@ -372,4 +372,3 @@ class BagSink:
             self._metadata_written = meta
         except OSError as e:
             raise BagError(f'writing {self.metadata_path} failed: {e}') from e
-
