@@ -153,6 +153,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument('--keep', type=Path, help='keep the bag and figures in this directory')
     ap.add_argument('--no-svg', action='store_true', help='PNG only')
     ap.add_argument('--no-compare', action='store_true', help='skip the reader comparison')
+    ap.add_argument('--repeat', type=int, default=3,
+                    help='runs per reader in the comparison (the best is shown)')
     ap.add_argument('--analyse', type=Path, help=argparse.SUPPRESS)  # child process
     ap.add_argument('--load-only', help=argparse.SUPPRESS)  # child process: one reader
     args = ap.parse_args(argv)
@@ -207,16 +209,22 @@ def main(argv: list[str] | None = None) -> int:
               '(target < 500 MB)')
         print(r['table'])
         if not args.no_compare:
-            print('MCAP record layer, load only (same batched decoder, fresh process each):')
+            print(f'MCAP record layer, load only (same batched decoder; best of '
+                  f'{args.repeat} fresh processes each):')
             for reader, what in READERS:
-                res = subprocess.run([sys.executable, __file__, '--analyse', str(bag_dir),
-                                      '--load-only', reader], capture_output=True, text=True)
-                if res.returncode != 0:
-                    print(f'  {reader:<8} failed: {res.stderr.strip().splitlines()[-1:]}')
-                    continue
-                q = json.loads(res.stdout.strip().splitlines()[-1])
-                print(f'  {reader:<8} {q["load_s"]:6.2f} s  {q["max_rss_mb"]:5.0f} MB  '
-                      f'{q["messages"]} msgs  {what}')
+                best = None
+                for _ in range(args.repeat):
+                    res = subprocess.run([sys.executable, __file__, '--analyse', str(bag_dir),
+                                          '--load-only', reader], capture_output=True,
+                                         text=True)
+                    if res.returncode != 0:
+                        print(f'  {reader:<8} failed: {res.stderr.strip().splitlines()[-1:]}')
+                        break
+                    q = json.loads(res.stdout.strip().splitlines()[-1])
+                    best = q if best is None or q['load_s'] < best['load_s'] else best
+                if best is not None:
+                    print(f'  {reader:<8} {best["load_s"]:6.2f} s  {best["max_rss_mb"]:5.0f} MB'
+                          f'  {best["messages"]} msgs  {what}')
         ok = r['total_s'] < 10.0 and r['max_rss_mb'] < 500.0
         print('PASS' if ok else 'OVER TARGET')
         return 0 if ok else 1

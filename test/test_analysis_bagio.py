@@ -500,3 +500,15 @@ print('ok')
     res = subprocess.run([sys.executable, '-c', code], capture_output=True, text=True, cwd=ROOT)
     assert res.returncode == 0, res.stderr
     assert res.stdout.strip().endswith('ok')
+
+
+def test_iter_raw_reads_up_to_a_cut(tmp_path, store):
+    """iter_raw (the replay's source) on a file cut mid-chunk: a prefix of the messages,
+    the complete records of the cut chunk included."""
+    full_dir, _ = _big_bag(tmp_path, store, n=1500)
+    full = [(m.topic, m.log_time, m.data) for m in bagio.iter_raw(full_dir)]
+    cut = _cut(full_dir, tmp_path / 'cut', 0.6, keep_metadata=False)
+    part = [(m.topic, m.log_time, m.data) for m in bagio.iter_raw(cut)]
+    assert 0.55 * len(full) <= len(part) < len(full)
+    assert part == full[:len(part)]
+    assert len(part) == sum(bagio.inspect(cut).counts.values())
