@@ -32,6 +32,7 @@
   <exec_depend>ros2launch</exec_depend>
 
   <test_depend>python3-pytest</test_depend>
+  <test_depend>python3-flake8</test_depend>
   <test_depend>ament_copyright</test_depend>
 
   <export>

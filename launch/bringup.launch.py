@@ -7,7 +7,8 @@ and plant, with one params file.
 Arguments: ``params_file`` (``node: ros__parameters:`` file; default the package's
 ``config/defaults.yaml``; a run's file written by ``bringup`` works too), ``plant``
 (surrogate | mechanics), ``path`` (circle | pentagon | square), ``timing`` (lockstep |
-realtime; the choices are the parameter table's), ``output_dir`` (the recorder's bag directory, default ``bags``). The plant waits
+realtime; the choices are the parameter table's), ``output_dir`` (the recorder's bag
+directory, default ``bags``). The plant waits
 for the other four nodes to be in the graph before its first measurement (its
 ``wait_for_nodes``), so the recorder has everything from step 0. Unlike
 ``python -m continuum_control.bringup`` this does not stop by itself when the path is

@@ -126,7 +126,8 @@ def check_expected(bag, exp):
     jac = bag.topics['/jacobian']
     np.testing.assert_array_equal(jac.column('data'), exp['J'])
     np.testing.assert_array_equal(jac.column('layout.dim[].size'), np.tile([2, 3], (n, 1)))
-    assert jac.text('layout.dim[].label', 0) == ('x_lat,x_ax', 'insertion,tendon_left,tendon_right')
+    labels = ('x_lat,x_ax', 'insertion,tendon_left,tendon_right')
+    assert jac.text('layout.dim[].label', 0) == labels
     clock = bag.topics['/clock']
     np.testing.assert_array_equal(clock.stamp, exp['stamps'])
     st = bag.topics['/controller/status']
@@ -166,16 +167,16 @@ def test_mixed_layouts_in_one_topic_match_rosbags(tmp_path, store):
     for k in range(30):
         n = 2 + k % 3
         names = [f'j{i}' * (1 + k % 2) for i in range(n)]
-        msgs.append(('/joint_states', 'sensor_msgs/msg/JointState', k, T['sensor_msgs/msg/JointState'](
+        js = T['sensor_msgs/msg/JointState'](
             header=_header(store, k, 'f' * (k % 5)), name=names,
-            position=np.arange(n, dtype=float) + k, velocity=np.zeros(0), effort=np.ones(n))))
+            position=np.arange(n, dtype=float) + k, velocity=np.zeros(0), effort=np.ones(n))
+        msgs.append(('/joint_states', 'sensor_msgs/msg/JointState', k, js))
         KV = T['diagnostic_msgs/msg/KeyValue']
         sts = [T['diagnostic_msgs/msg/DiagnosticStatus'](
             level=s, name=f's{s}', message='m' * k, hardware_id='',
             values=[KV(f'k{j}', 'v' * (k + j)) for j in range(k % 4)]) for s in range(1 + k % 2)]
-        msgs.append(('/controller/status', 'diagnostic_msgs/msg/DiagnosticArray', k,
-                     T['diagnostic_msgs/msg/DiagnosticArray'](header=_header(store, k, ''),
-                                                               status=sts)))
+        da = T['diagnostic_msgs/msg/DiagnosticArray'](header=_header(store, k, ''), status=sts)
+        msgs.append(('/controller/status', 'diagnostic_msgs/msg/DiagnosticArray', k, da))
     bag = bagio.load(write_bag(tmp_path / 'bag', store, msgs), batch=64)
     js = bag.topics['/joint_states']
     pos = js.column('position')
@@ -204,9 +205,8 @@ def test_encoders_are_byte_identical_to_rosbags(store):
             level=2, name='controller', message='held: qp infeasible', hardware_id='h',
             values=[T['diagnostic_msgs/msg/KeyValue']('J', '0.1,-2.5e-07'),
                     T['diagnostic_msgs/msg/KeyValue']('empty', '')])])
-    mine = bagio.encode_diagnostics(12_345_678_901, [(2, 'controller', 'held: qp infeasible',
-                                                      'h', [('J', '0.1,-2.5e-07'), ('empty', '')])],
-                                    frame_id='x')
+    row = (2, 'controller', 'held: qp infeasible', 'h', [('J', '0.1,-2.5e-07'), ('empty', '')])
+    mine = bagio.encode_diagnostics(12_345_678_901, [row], frame_id='x')
     assert mine == bagio.serialize(store, da)
     tmpl = T['geometry_msgs/msg/PointStamped'](header=_header(store, 0, 'task'),
                                                point=T['geometry_msgs/msg/Point'](0., 0., 0.))

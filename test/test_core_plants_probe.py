@@ -134,9 +134,10 @@ def test_disturbances_delay_backlash_noise_wall_gain():
     assert c == pytest.approx(2 * a)
 
 
-@pytest.mark.parametrize('shape,size,length', [('circle', 0.08, 2 * np.pi * 0.08),
-                                               ('pentagon', 0.08, 5 * 2 * 0.08 * np.sin(np.pi / 5)),
-                                               ('square', 0.08, 0.32)])
+@pytest.mark.parametrize('shape,size,length', [
+    ('circle', 0.08, 2 * np.pi * 0.08),
+    ('pentagon', 0.08, 5 * 2 * 0.08 * np.sin(np.pi / 5)),
+    ('square', 0.08, 0.32)])
 def test_paths_geometry(shape, size, length):
     p = make_path(shape, size, 0.0005)
     assert p.length == pytest.approx(length, rel=1e-4)

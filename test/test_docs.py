@@ -14,7 +14,8 @@ def _tool():
 
 def test_readme_parameter_table_is_current():
     text = (ROOT / 'README.md').read_text()
-    assert _tool().readme_text(text) == text, 'run: python3 dev.py exec python tools/update_docs.py'
+    hint = 'run: python3 dev.py exec python tools/update_docs.py'
+    assert _tool().readme_text(text) == text, hint
     assert '`tau_max` | 3 | N |' in text
 
 

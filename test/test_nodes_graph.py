@@ -131,8 +131,8 @@ def test_lockstep_protocol_on_every_topic(ros_context):
     assert est[P].code == EstimatorCode.INITIALISED
     # J = (J0 / w) * w: the estimator's normalisation, equal to J0 up to rounding
     assert np.allclose(est[P].J, mon.status[P - 1].J0, rtol=1e-14, atol=0.0)
-    assert {est[k].code for k in range(P + 1, N)} <= {EstimatorCode.UPDATED,
-                                                       EstimatorCode.SKIPPED}
+    codes = {est[k].code for k in range(P + 1, N)}
+    assert codes <= {EstimatorCode.UPDATED, EstimatorCode.SKIPPED}
     assert est[N - 1].revision > 0
     # the tracking start and the probe report are on the wire
     assert all(mon.status[k].track_start is None for k in range(P - 1))

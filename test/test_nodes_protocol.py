@@ -85,7 +85,8 @@ def test_point_path_and_matrix_conversions():
 def test_controller_status_round_trip_and_keys():
     J = np.random.default_rng(1).normal(size=(2, 3))
     K = np.diag([90.0, 400.0, 400.0]) + 1e-9
-    st = P.ControllerStatus(7, StepCode.SOLVED, 'solved', P.PHASE_TRACK, np.array([1e-4, 0, -1e-4]),
+    st = P.ControllerStatus(7, StepCode.SOLVED, 'solved', P.PHASE_TRACK,
+                            np.array([1e-4, 0, -1e-4]),
                             dx_cmd=np.array([1e-3, 0.0]), tau_pred=np.array([1.6, 1.7, 1.8]),
                             J=J, K=K, solve_time=1.5e-5, wall_time=2e-4, iterations=25,
                             jacobian_age_steps=0, jacobian_age_s=1e-4, late_cycles=2)

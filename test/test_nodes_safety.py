@@ -158,7 +158,7 @@ def test_controller_holds_on_each_bad_input_and_recovers(ros_context, capfd):
             ('joint_states', dict(joints=protocol.joint_state_msg(
                 stamp_from_step(1, RATE), y[:2], [0.0] * 2, tau[:2]))),
             ('reference', dict(ref=protocol.point_msg(stamp_from_step(2, RATE),
-                                                       [math.inf, 0.0]))),
+                                                      [math.inf, 0.0]))),
             ('jacobian_estimator/status', dict(est=_est_status(3, np.ones((1, 5)), K))),
         ]
         for k, (topic, bad) in enumerate(cases):

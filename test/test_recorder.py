@@ -114,8 +114,8 @@ def test_bagsink_round_trip(tmp_path):
     assert conns['/run_config'].digest == STRING_RIHS01
     assert conns['/reference_path'].ext.offered_qos_profiles[0].durability.name == \
         'TRANSIENT_LOCAL'
-    assert [round(m.point.x, 6) for m in decoded['/tip']] == [round(1e-3 * k, 6)
-                                                               for k in range(20)]
+    want = [round(1e-3 * k, 6) for k in range(20)]
+    assert [round(m.point.x, 6) for m in decoded['/tip']] == want
     assert decoded['/tip'][3].header.stamp.nanosec == 30_000_000
 
     meta = yaml.safe_load((bag / 'metadata.yaml').read_text())['rosbag2_bagfile_information']

@@ -32,8 +32,8 @@ def test_recorded_graph_run_scores_like_the_in_process_run(ros_context, tmp_path
         overrides.append(Parameter(name, value=[float(e) for e in v] if isinstance(v, tuple)
                                    else v))
     # everything but the plant first, then the recorder, then the plant: step 0 is recorded
-    g = InProcessGraph(cfg, ros_context, sections=(params.TRAJECTORY, params.ESTIMATOR,
-                                                    params.CONTROLLER))
+    sections = (params.TRAJECTORY, params.ESTIMATOR, params.CONTROLLER)
+    g = InProcessGraph(cfg, ros_context, sections=sections)
     rec = RecorderNode(context=ros_context, parameter_overrides=overrides)
     g.executor.add_node(rec)
     try:

@@ -38,7 +38,8 @@ def main() -> int:
         shutil.copytree(bags[0], DEST)
         # the bag's files keep the run name; metadata.yaml refers to them by that name
     size = sum(f.stat().st_size for f in DEST.iterdir())
-    print(f'bags/sample: {size / 1e6:.2f} MB ({", ".join(sorted(f.name for f in DEST.iterdir()))})')
+    names = ', '.join(sorted(f.name for f in DEST.iterdir()))
+    print(f'bags/sample: {size / 1e6:.2f} MB ({names})')
     return 0
 
 

@@ -28,6 +28,8 @@ def topics_table() -> str:
         lines.append(f'| `{t.name}` | `{t.type}` | {QOS[t.qos]} | {t.publisher} | '
                      f'{t.description} |')
     return '\n'.join(lines)
+
+
 YAML_HEADER = ('# Defaults of every node, generated from continuum_control/core/params.py '
                '(the table).\n# Form: node: ros__parameters: (pass with --ros-args '
                '--params-file). A test checks it.\n')

@@ -45,9 +45,11 @@ class Claim:
 
 # spec section 7 (paper section 4.1 / 4.2)
 CLAIMS: tuple[Claim, ...] = (
-    Claim('circle', 'steady-state deviation', 1.0, 3.0, '"steady-state deviations of approximately 1-3 mm"'),
+    Claim('circle', 'steady-state deviation', 1.0, 3.0,
+          '"steady-state deviations of approximately 1-3 mm"'),
     Claim('pentagon', 'edge deviation', 1.0, 3.0, '"within 1-3 mm of the corresponding segment"'),
-    Claim('square', 'edge deviation', 0.3, 0.4, '"long straight edges ... approx. 0.3-0.4 mm error"'),
+    Claim('square', 'edge deviation', 0.3, 0.4,
+          '"long straight edges ... approx. 0.3-0.4 mm error"'),
 )
 SUB_MM = '"sub-millimeter steady-state accuracy"'
 TAU_FLOOR = 0.3  # [N] "all tendons satisfy the non-slack constraint tau >= 0.3 N"
@@ -55,8 +57,8 @@ TAU_FLOOR = 0.3  # [N] "all tendons satisfy the non-slack constraint tau >= 0.3 
 
 def _ours(score: Score, what: str) -> tuple[float, float]:
     """(mean, p95) [mm] of the quantity a claim is about."""
-    st = score.deviation if what == 'steady-state deviation' else (score.edge_deviation
-                                                                 or score.deviation)
+    edge = score.edge_deviation or score.deviation
+    st = score.deviation if what == 'steady-state deviation' else edge
     return st.mean, st.p95
 
 

@@ -236,8 +236,8 @@ def decode_diagnostics(store, msgtype, buf, offsets, lengths, problems, keep=Non
     frame = c.string(every)
     nstat = c.u32(every)
     level = np.full(n, -1, dtype=np.int16)
-    strs = {k: np.zeros(n, dtype='S1') for k in ('status.name', 'status.message',
-                                                  'status.hardware_id')}
+    strs = {k: np.zeros(n, dtype='S1')
+            for k in ('status.name', 'status.message', 'status.hardware_id')}
     vals: dict[str, list[tuple[np.ndarray, np.ndarray]]] = {}
     for s in range(int(nstat[c.ok].max()) if c.ok.any() else 0):
         rows = every[c.ok & (nstat > s)]

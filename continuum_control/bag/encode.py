@@ -56,8 +56,10 @@ def _cdr_string(out: bytearray, text: str) -> None:
     out.append(0)
 
 
-def encode_diagnostics(stamp_ns: int, statuses: Sequence[tuple[int, str, str, str,
-                                                                Sequence[tuple[str, str]]]],
+StatusRow = tuple[int, str, str, str, Sequence[tuple[str, str]]]
+
+
+def encode_diagnostics(stamp_ns: int, statuses: Sequence[StatusRow],
                        frame_id: str = '') -> bytes:
     """CDR bytes of a ``diagnostic_msgs/msg/DiagnosticArray``.
 

@@ -92,9 +92,6 @@ class TopicSeries:
         return col[row]
 
     # --- DiagnosticArray key/values ---------------------------------------------------
-    def has_value(self, key: str) -> bool:
-        return self.present is not None and key in self.present and bool(self.present[key].any())
-
     def value_text(self, key: str) -> np.ndarray | None:
         """(N,) object array of the value strings of ``key`` (None where a message lacks
         it), or None when no message has the key."""

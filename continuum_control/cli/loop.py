@@ -70,7 +70,8 @@ def main(argv=None) -> int:
         if log.reason != 'path complete':
             print(f'{name}: {log.reason}', file=sys.stderr)
         scores[name] = score_log(log, rate=len(log) / dt)
-    print(f'plant {cfg["plant"]}, K {"measured" if cfg["estimate_stiffness"] else "fixed (paper)"}, '
+    kind = 'measured' if cfg['estimate_stiffness'] else 'fixed (paper)'
+    print(f'plant {cfg["plant"]}, K {kind}, '
           f'tip noise {cfg["tip_noise"] * 1e3:g} mm')
     print(format_table(scores))
     failed = failure_lines(scores)

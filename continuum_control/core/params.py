@@ -160,7 +160,7 @@ TABLE: tuple[Param, ...] = (
           0.0, 10.0, read_only=False, nodes=(CONTROLLER,)),
     Param('stiffness', (90.0, 400.0, 400.0), 'N/m', 'controller tension stiffness diag(K) '
           '(the paper); replaced by the measured K when estimate_stiffness is on',
-          0.0, 1e7, nodes=(CONTROLLER,ESTIMATOR,)),
+          0.0, 1e7, nodes=(CONTROLLER, ESTIMATOR)),
     Param('estimate_stiffness', False, '', 'measure K by the probe and update it online',
           nodes=(CONTROLLER, ESTIMATOR)),
     Param('jacobian_init', 'probe', '', 'initial Jacobian: probe (model-less, measured) or '
@@ -422,8 +422,12 @@ def markdown_table() -> str:
              '|---|---|---|---|---|---|---|']
     for p in TABLE:
         d = p.default
-        default = ', '.join(f'{v:g}' for v in d) if isinstance(d, tuple) else (
-            str(d).lower() if isinstance(d, bool) else (f'{d:g}' if isinstance(d, float) else str(d)))
+        if isinstance(d, tuple):
+            default = ', '.join(f'{v:g}' for v in d)
+        elif isinstance(d, bool):
+            default = str(d).lower()
+        else:
+            default = f'{d:g}' if isinstance(d, float) else str(d)
         if p.choices:
             rng = ' / '.join(p.choices)
         elif p.low is not None:

@@ -440,8 +440,8 @@ class Probe:
                     'probe_max_delay or give measurement_delay')
             if float(np.max(jump)) > CLEAR_Z:
                 after = np.array(X[d_best:]), np.array(T[d_best:])
-                tail = (after[0][-self.samples:].mean(axis=0), after[1][-self.samples:].mean(axis=0),
-                        self.samples)
+                S = self.samples
+                tail = (after[0][-S:].mean(axis=0), after[1][-S:].mean(axis=0), S)
                 self._slope_seen(i, tail, base, cum)
                 return d_best, tail
             push *= self.growth

@@ -178,12 +178,12 @@ class _Problem:
         except Exception as e:  # pragma: no cover - the structure is fixed
             raise QPSetupError(f'OSQP set-up failed: {e}') from e
 
-    def solve(self, q, l, u, Pv, Av):
+    def solve(self, q, lo, hi, Pv, Av):
         Px = np.empty(len(Pv))
         Px[self.p_order] = Pv
         Ax = np.empty(len(Av))
         Ax[self.a_order] = Av
-        self.osqp.update(q=q, l=l, u=u, Px=Px, Ax=Ax)
+        self.osqp.update(q=q, l=lo, u=hi, Px=Px, Ax=Ax)
         return self.osqp.solve(raise_error=False)
 
     def cold(self) -> None:
@@ -282,10 +282,11 @@ class ActuationQP:
             mid = 0.5 * (t_lo + t_hi)
             r_lo = np.minimum(t_lo + np.maximum(t_lo - tau, 0.0), mid)
             r_hi = np.maximum(t_hi - np.maximum(tau - t_hi, 0.0), mid)
-            l = np.concatenate([(r_lo - tau) / tm, np.full(n, -big), lo_dy / S, np.zeros(n)])
-            u = np.concatenate([np.full(n, big), (r_hi - tau) / tm, hi_dy / S, np.full(n, big)])
+            lo_s = np.concatenate([(r_lo - tau) / tm, np.full(n, -big), lo_dy / S, np.zeros(n)])
+            hi_s = np.concatenate([np.full(n, big), (r_hi - tau) / tm, hi_dy / S,
+                                   np.full(n, big)])
             try:
-                res = self._soft.solve(q, l, u, Pv_s, Av)
+                res = self._soft.solve(q, lo_s, hi_s, Pv_s, Av)
             except Exception as e:
                 return self._hold(n, StepCode.HELD_NOT_SOLVED, 'error',
                                   f'not solved: OSQP refused the data ({e})', t0, tau=tau)

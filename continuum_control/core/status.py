@@ -13,8 +13,8 @@ class StepCode(IntEnum):
     """What the controller did with one measurement."""
 
     SOLVED = 0            # QP solved, dy commanded
-    HELD_INFEASIBLE = 1   # QP infeasible: dy = 0 (no longer produced: RECOVERING instead;
-                          # kept for older bags)
+    # QP infeasible: dy = 0 (no longer produced, RECOVERING instead; kept for older bags)
+    HELD_INFEASIBLE = 1
     HELD_NOT_SOLVED = 2   # OSQP stopped without a solution (iteration limit, ...): dy = 0
     HELD_BAD_INPUT = 3    # NaN / inf / wrong size in an input: dy = 0
     HELD_STALE = 4        # no fresh measurement within the timeout: nothing commanded

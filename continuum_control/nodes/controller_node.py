@@ -9,8 +9,8 @@ commanding, one ``command`` (increment dy [m], stamp t_k), status first.
   The probe's length depends on what it measures (noise, delay, dead band), so the first
   tracking step is announced, not computed: the status of the step k the probe completes
   carries J0, K0 and the probe report (``delay``, ``sigma_x``, ``sigma_tau``,
-  ``deadband``), the core takes ``set_probe(delay, sigma_tau, K_probe, K_used)``, and ``track_start`` =
-  k + 1 is on that status and every later one. ``jacobian_init = surrogate``:
+  ``deadband``), the core takes ``set_probe(delay, sigma_tau, K_probe, K_used)``, and
+  ``track_start`` = k + 1 is on that status and every later one. ``jacobian_init = surrogate``:
   ``track_start`` = 0. A failed probe (a tension out of bounds) returns home, says why
   (PROBE_FAILED) and stops commanding.
 - Tracking (lockstep): waits for ``reference`` k and ``jacobian_estimator/status`` k, then
@@ -277,7 +277,8 @@ class ControllerNode(Node):
             self._take_J(J, None, None)
 
     def _on_latched_K(self, msg) -> None:
-        K = self.guard.parse('stiffness', protocol.parse_matrix, msg, (self.n, self.n), 'stiffness')
+        K = self.guard.parse('stiffness', protocol.parse_matrix, msg, (self.n, self.n),
+                             'stiffness')
         if K is None:
             return
         if self.K is None:

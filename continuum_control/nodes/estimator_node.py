@@ -143,7 +143,8 @@ class EstimatorNode(Node):
             self._process()
 
     def _on_ctrl_status(self, msg) -> None:
-        st = self.guard.parse('controller/status', protocol.parse_controller_status, msg, self.m, self.n)
+        st = self.guard.parse('controller/status', protocol.parse_controller_status, msg,
+                              self.m, self.n)
         if st is None:
             return
         k = self._step_of(msg, 'controller/status')

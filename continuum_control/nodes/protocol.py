@@ -35,7 +35,7 @@ from continuum_control import wire
 from continuum_control.core.params import ACTUATOR_NAMES, TASK_NAMES
 from continuum_control.core.status import EstimatorCode, StepCode
 from continuum_control.nodes.common import (
-    BadInput, finite_array, stamp_to_ns, table_publisher, table_subscription)
+    finite_array, stamp_to_ns, table_publisher, table_subscription)
 from continuum_control.wire import (  # noqa: F401  (the protocol's names, re-exported)
     CONTROLLER_STATUS_NAME, ESTIMATOR_STATUS_NAME, HARDWARE_ID, MAX_AHEAD, PHASE_DONE,
     PHASE_HOLD, PHASE_PROBE, PHASE_TRACK, PHASES, ParsedControllerStatus,

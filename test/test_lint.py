@@ -1,0 +1,16 @@
+"""The tree passes flake8 (as the ROS 2 Python package templates lint with ament_flake8)."""
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parents[1]
+PATHS = ['continuum_control', 'test', 'benchmarks', 'tools', 'launch', 'setup.py', 'dev.py']
+
+
+def test_flake8_is_clean():
+    pytest.importorskip('flake8')
+    out = subprocess.run([sys.executable, '-m', 'flake8', '--config', str(ROOT / '.flake8'),
+                          *PATHS], cwd=ROOT, capture_output=True, text=True)
+    assert out.returncode == 0, f'flake8 found:\n{out.stdout}{out.stderr}'
