@@ -2,7 +2,7 @@
 and plant, with one params file.
 
     ros2 launch continuum_control bringup.launch.py path:=square plant:=mechanics
-    ros2 launch continuum_control bringup.launch.py params_file:=bags/<run>.params.yaml
+    ros2 launch continuum_control bringup.launch.py params_file:=bags/<run>/params.yaml
 
 Arguments: ``params_file`` (``node: ros__parameters:`` file; default the package's
 ``config/defaults.yaml``; a run's file written by ``bringup`` works too), ``plant``

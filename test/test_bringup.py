@@ -211,18 +211,68 @@ def test_launch_file_parses_and_names_the_five_nodes():
         assert f"DeclareLaunchArgument('{arg}'" in text
 
 
-def test_launch_description_builds():
-    pytest.importorskip('launch_ros')
+def _stub_launch(monkeypatch):
+    """Minimal stand-ins of launch / launch_ros (absent from the pip world): each action
+    records what it was built with."""
+    import types
+
+    class Rec:
+        def __init__(self, *args, **kwargs):
+            self.args, self.kwargs = args, kwargs
+
+    class LaunchDescription(Rec):
+        @property
+        def entities(self):
+            return self.args[0]
+
+    mods = {
+        'launch': {'LaunchDescription': LaunchDescription},
+        'launch.actions': {'DeclareLaunchArgument': type('DeclareLaunchArgument', (Rec,), {})},
+        'launch.substitutions': {'LaunchConfiguration': type('LaunchConfiguration', (Rec,), {}),
+                                 'PathJoinSubstitution': type('PathJoinSubstitution', (Rec,),
+                                                              {})},
+        'launch_ros': {}, 'launch_ros.actions': {'Node': type('Node', (Rec,), {})},
+        'launch_ros.substitutions': {'FindPackageShare': type('FindPackageShare', (Rec,), {})},
+    }
+    for name, attrs in mods.items():
+        m = types.ModuleType(name)
+        for k, v in attrs.items():
+            setattr(m, k, v)
+        monkeypatch.setitem(sys.modules, name, m)
+
+
+def test_launch_description_builds(monkeypatch):
+    """The launch description, built (with launch_ros if installed, else with stubs): the
+    five executables of the registry, each once, and the arguments' choices the table's."""
     import importlib.util
+
+    from continuum_control.core.params import PARAMS
+    from continuum_control.executables import EXECUTABLES
+
+    try:
+        import launch_ros  # noqa: F401
+    except ImportError:
+        _stub_launch(monkeypatch)
+    from launch.actions import DeclareLaunchArgument
+    from launch_ros.actions import Node
 
     spec = importlib.util.spec_from_file_location('bringup_launch', LAUNCH)
     mod = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(mod)
     ld = mod.generate_launch_description()
-    from launch_ros.actions import Node
-
     nodes = [e for e in ld.entities if isinstance(e, Node)]
-    assert len(nodes) == 5
+    exes = sorted(n.kwargs['executable'] if hasattr(n, 'kwargs') else n.node_executable
+                  for n in nodes)
+    assert exes == sorted(['recorder', 'trajectory', 'jacobian_estimator', 'controller',
+                           'plant'])
+    assert set(exes) <= set(EXECUTABLES)
+    if hasattr(nodes[0], 'kwargs'):   # the stubs show what each node was given
+        args = {a.args[0]: a.kwargs for a in ld.entities if isinstance(a, DeclareLaunchArgument)}
+        for name in ('plant', 'path', 'timing'):
+            assert args[name]['choices'] == list(PARAMS[name].choices)
+        plant = next(n for n in nodes if n.kwargs['executable'] == 'plant')
+        assert sorted(plant.kwargs['parameters'][1]['wait_for_nodes']) == sorted(
+            e for e in exes if e != 'plant')
 
 
 def test_endpoint_table_matches_the_topic_table():

@@ -55,10 +55,7 @@ def qos_dict_from_profile(profile: Any) -> dict[str, Any]:
 
 def table_qos_dict(kind: str) -> dict[str, Any]:
     """:func:`qos_dict` of a topic-table QoS kind (what our publishers offer)."""
-    if kind == topic_table.LATCHED:
-        return qos_dict(durability='transient_local', depth=1)
-    if kind == topic_table.CLOCK:
-        return qos_dict(depth=10)
-    if kind == topic_table.STATE:
-        return qos_dict(depth=100)
-    raise ValueError(f'unknown QoS kind {kind!r}')
+    if kind not in topic_table.QOS_DEPTH:
+        raise ValueError(f'unknown QoS kind {kind!r}')
+    return qos_dict(durability=topic_table.QOS_DURABILITY[kind],
+                    depth=topic_table.QOS_DEPTH[kind])
