@@ -25,10 +25,9 @@
   <exec_depend>python3-scipy</exec_depend>
   <exec_depend>python3-yaml</exec_depend>
   <exec_depend>python3-matplotlib</exec_depend>
-  <!-- Not in rosdep's base keys: install with pip (see README, "On a ROS 2 install"). -->
-  <exec_depend>python3-osqp-pip</exec_depend>
   <exec_depend>python3-rosbags-pip</exec_depend>
-  <exec_depend>python3-mcap-pip</exec_depend>
+  <!-- pip-only (no rosdep rule in rosdistro): osqp mcap.
+       Install them with: pip install osqp mcap (see README, "On a ROS 2 Jazzy install"). -->
   <exec_depend>ros2launch</exec_depend>
 
   <test_depend>python3-pytest</test_depend>

@@ -1,0 +1,55 @@
+"""package.xml's rosdep keys resolve (against a vendored excerpt of rosdistro's rules), and
+what has no key is installed by the README's install section."""
+import re
+import xml.etree.ElementTree as ET
+from pathlib import Path
+
+import yaml
+
+ROOT = Path(__file__).resolve().parent.parent
+KEYS = yaml.safe_load((ROOT / 'test' / 'data' / 'rosdep_keys.yaml').read_text())
+DEPENDS = ('depend', 'build_depend', 'exec_depend', 'test_depend', 'buildtool_depend',
+           'build_export_depend', 'doc_depend')
+
+
+def _keys() -> list[str]:
+    root = ET.parse(ROOT / 'package.xml').getroot()
+    return [e.text.strip() for tag in DEPENDS for e in root.iter(tag)]
+
+
+def _install_section() -> str:
+    text = (ROOT / 'README.md').read_text()
+    return text.split('## On a ROS 2 Jazzy install', 1)[1].split('\n## ', 1)[0]
+
+
+def test_every_package_xml_key_has_a_rosdistro_rule():
+    keys = _keys()
+    assert 'rclpy' in keys and 'python3-numpy' in keys
+    known = set(KEYS['ros_packages']) | set(KEYS['rules'])
+    assert [k for k in keys if k not in known] == []
+    for gone in ('python3-osqp-pip', 'python3-mcap-pip'):   # no such rule in rosdistro
+        assert gone not in keys
+
+
+def test_pip_only_dependencies_are_installed_by_the_readme():
+    section = _install_section()
+    pip = [line for line in section.splitlines() if line.startswith('pip install')]
+    assert len(pip) == 1, pip
+    names = pip[0].split('#')[0].split()[2:]
+    for dep in KEYS['pip_only']:
+        assert dep in names, dep
+    # and package.xml says so too
+    xml = (ROOT / 'package.xml').read_text()
+    comment = re.search(r'pip-only[^>]*-->', xml, re.S).group(0)
+    for dep in KEYS['pip_only']:
+        assert dep in comment, dep
+    # pip-world requirements name them (the same distributions)
+    reqs = (ROOT / 'requirements.txt').read_text().split()
+    for dep in KEYS['pip_only']:
+        assert dep in reqs, dep
+
+
+def test_the_install_section_runs_rosdep_from_the_workspace():
+    section = _install_section()
+    assert 'rosdep install --from-paths src -y --ignore-src' in section
+    assert section.index('pip install') < section.index('rosdep install')
