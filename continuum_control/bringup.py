@@ -74,9 +74,9 @@ ENDPOINTS: dict[str, tuple[tuple[str, ...], tuple[str, ...]]] = {
                            ('jacobian_estimator/status', 'jacobian', 'stiffness')),
     'controller': (('tip', 'joint_states', 'reference', 'jacobian_estimator/status'),
                    ('command', 'controller/status')),
-    'plant': (('command',), ('joint_states', 'tip', 'ground_truth/tip',
-                             'ground_truth/joint_states', 'backbone_load', 'backbone_shape',
-                             '/clock')),
+    'plant': (('command', 'controller/status'),
+              ('joint_states', 'tip', 'ground_truth/tip', 'ground_truth/joint_states',
+               'backbone_load', 'backbone_shape', '/clock')),
 }
 
 EXIT_OK, EXIT_FAILED, EXIT_CONFIG, EXIT_INTERRUPTED = 0, 1, 2, 130

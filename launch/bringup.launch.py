@@ -10,13 +10,17 @@ Arguments: ``params_file`` (``node: ros__parameters:`` file; default the package
 realtime; the choices are the parameter table's), ``output_dir`` (the recorder's bag
 directory, default ``bags``). The plant waits
 for the other four nodes to be in the graph before its first measurement (its
-``wait_for_nodes``), so the recorder has everything from step 0. Unlike
-``python -m continuum_control.bringup`` this does not stop by itself when the path is
-done (the controller then stops commanding; Ctrl-C ends it and the recorder closes the
-bag), and it does not score: ``ros2 run continuum_control analyze <bag>`` does.
+``wait_for_nodes``), so the recorder has everything from step 0. When the path is done
+the controller exits (``exit_when_done``, set here), and an event handler on that exit
+prints how to score the run and shuts the launch down: the other nodes get SIGINT and the
+recorder closes the bag (Ctrl-C before that ends it the same way). It does not score
+itself: ``ros2 run continuum_control analyze <bag>`` does (``ros2 run continuum_control
+bringup`` runs, records and scores in one command).
 """
 from launch import LaunchDescription
-from launch.actions import DeclareLaunchArgument
+from launch.actions import DeclareLaunchArgument, EmitEvent, LogInfo, RegisterEventHandler
+from launch.event_handlers import OnProcessExit
+from launch.events import Shutdown
 from launch.substitutions import LaunchConfiguration, PathJoinSubstitution
 from launch_ros.actions import Node
 from launch_ros.substitutions import FindPackageShare
@@ -24,6 +28,9 @@ from launch_ros.substitutions import FindPackageShare
 from continuum_control.core.params import PARAMS
 
 PACKAGE = 'continuum_control'
+#: printed when the run ends (the controller exited)
+DONE_MESSAGE = ('run done: score it with ros2 run continuum_control analyze <bag> '
+                '(the newest directory under output_dir)')
 OTHERS = ['recorder', 'trajectory', 'jacobian_estimator', 'controller']
 
 
@@ -59,7 +66,11 @@ def generate_launch_description():
                           'output_dir': output_dir}),
         node('trajectory', {'path': path, 'timing': timing}),
         node('jacobian_estimator', {'timing': timing}),
-        node('controller', {'path': path, 'timing': timing}),
+        node('controller', {'path': path, 'timing': timing, 'exit_when_done': True}),
         node('plant', {'plant': plant, 'timing': timing, 'wait_for_nodes': OTHERS}),
     ]
-    return LaunchDescription(args + nodes)
+    controller = nodes[3]
+    end = RegisterEventHandler(OnProcessExit(
+        target_action=controller,
+        on_exit=[LogInfo(msg=DONE_MESSAGE), EmitEvent(event=Shutdown(reason='run done'))]))
+    return LaunchDescription(args + nodes + [end])

@@ -227,7 +227,10 @@ def _stub_launch(monkeypatch):
 
     mods = {
         'launch': {'LaunchDescription': LaunchDescription},
-        'launch.actions': {'DeclareLaunchArgument': type('DeclareLaunchArgument', (Rec,), {})},
+        'launch.actions': {name: type(name, (Rec,), {}) for name in (
+            'DeclareLaunchArgument', 'RegisterEventHandler', 'EmitEvent', 'LogInfo')},
+        'launch.event_handlers': {'OnProcessExit': type('OnProcessExit', (Rec,), {})},
+        'launch.events': {'Shutdown': type('Shutdown', (Rec,), {})},
         'launch.substitutions': {'LaunchConfiguration': type('LaunchConfiguration', (Rec,), {}),
                                  'PathJoinSubstitution': type('PathJoinSubstitution', (Rec,),
                                                               {})},
@@ -273,6 +276,41 @@ def test_launch_description_builds(monkeypatch):
         plant = next(n for n in nodes if n.kwargs['executable'] == 'plant')
         assert sorted(plant.kwargs['parameters'][1]['wait_for_nodes']) == sorted(
             e for e in exes if e != 'plant')
+
+
+def test_launch_ends_when_the_controller_exits_after_the_path(monkeypatch):
+    """The controller is started with exit_when_done, and its exit (the path done) logs the
+    scoring command and shuts the launch down."""
+    import importlib.util
+
+    try:
+        import launch_ros  # noqa: F401
+    except ImportError:
+        _stub_launch(monkeypatch)
+    from launch.actions import EmitEvent, LogInfo, RegisterEventHandler
+    from launch.events import Shutdown
+    from launch_ros.actions import Node
+
+    spec = importlib.util.spec_from_file_location('bringup_launch', LAUNCH)
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    ld = mod.generate_launch_description()
+    handlers = [e for e in ld.entities if isinstance(e, RegisterEventHandler)]
+    assert len(handlers) == 1
+    assert 'analyze <bag>' in mod.DONE_MESSAGE
+    controller = next(e for e in ld.entities if isinstance(e, Node)
+                      and (e.kwargs['executable'] if hasattr(e, 'kwargs')
+                           else e.node_executable) == 'controller')
+    if not hasattr(controller, 'kwargs'):   # real launch: the handler object is opaque
+        return
+    assert controller.kwargs['parameters'][1]['exit_when_done'] is True
+    on_exit = handlers[0].args[0]
+    assert type(on_exit).__name__ == 'OnProcessExit'
+    assert on_exit.kwargs['target_action'] is controller
+    actions = on_exit.kwargs['on_exit']
+    assert isinstance(actions[0], LogInfo) and actions[0].kwargs['msg'] == mod.DONE_MESSAGE
+    assert isinstance(actions[1], EmitEvent)
+    assert isinstance(actions[1].kwargs['event'], Shutdown)
 
 
 def test_endpoint_table_matches_the_topic_table():

@@ -18,7 +18,11 @@ commanding, one ``command`` (increment dy [m], stamp t_k), status first.
   K; otherwise diag(stiffness)) parsed exactly from that status. Realtime: uses the latest
   J it has and does not wait for the estimator.
 - Past the last tracking step (``track_start + core.loop.tracking_steps``): one status
-  DONE (phase done), no command.
+  DONE (phase done) per measurement, no command, and one log line ``done at step N``.
+  With ``exit_when_done`` (a start-up parameter outside the table, false by default; the
+  launch file sets it) the node then ends: :data:`EXIT_GRACE` seconds after the first
+  DONE (so the status reaches the recorder) it shuts its context down and its spin
+  returns (exit code 0; the launch file's handler on that exit ends the launch).
 
 Safety:
 
@@ -71,6 +75,7 @@ from continuum_control.nodes import protocol
 from continuum_control.nodes.common import (
     BadInput, BadInputGuard, declare_table_params, run_node, stamp_from_step)
 
+from rcl_interfaces.msg import ParameterDescriptor, ParameterType
 from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
 
@@ -79,6 +84,8 @@ INPUTS = {'tip': 0, 'joint_states': 0, 'reference': 0, 'jacobian_estimator/statu
 MEASUREMENT = ('tip', 'joint_states')
 #: tolerance [m] when comparing the increment the plant applied with the one commanded
 APPLIED_ATOL = 1e-12
+#: wall time [s] between the first DONE status and the exit (``exit_when_done``)
+EXIT_GRACE = 1.0
 
 
 class ControllerNode(Node):
@@ -87,6 +94,12 @@ class ControllerNode(Node):
     def __init__(self, **kwargs):
         super().__init__('controller', **kwargs)
         self.cfg = declare_table_params(self, params.CONTROLLER, on_change=self._on_params)
+        self.declare_parameter('exit_when_done', False, ParameterDescriptor(
+            type=ParameterType.PARAMETER_BOOL, read_only=True,
+            description='start-up only: end the node (exit code 0) once the path is done'))
+        self.exit_when_done = bool(self.get_parameter('exit_when_done').value)
+        self._exit_timer = None
+        self.exit_requested = False
         self.guard = BadInputGuard(self.get_logger())
         self.steady = Clock(clock_type=ClockType.STEADY_TIME)
         self.rate = float(self.cfg['rate'])
@@ -137,6 +150,7 @@ class ControllerNode(Node):
         self.est_alive = True
         self.stale = False
         self.finished = False         # done or probe failed: no more commands
+        self.done_logged = False      # 'done at step N' said (once a run)
         self.fail_reason = ''
         self.last_meas_time = time.monotonic()
         self.late_cycles = 0
@@ -331,7 +345,14 @@ class ControllerNode(Node):
                 protocol.PHASE_DONE, np.zeros(self.n), late_cycles=self.late_cycles),
                 None, cache=False)
             self.finished = True
-            self.get_logger().info(f'done at step {k}')
+            if not self.done_logged:
+                self.done_logged = True
+                self.get_logger().info(f'done at step {k}'
+                                       + (f': exiting in {EXIT_GRACE:g} s'
+                                          if self.exit_when_done else ''))
+                if self.exit_when_done and self._exit_timer is None:
+                    self._exit_timer = self.create_timer(EXIT_GRACE, self._exit,
+                                                         clock=self.steady)
             return
         if self.finished:  # the probe failed: say so once per measurement, no command
             self._answer(k, protocol.ControllerStatus(
@@ -533,6 +554,15 @@ class ControllerNode(Node):
             for s in [s for s in self.sent if s < k]:
                 del self.sent[s]
         self.counted = {s for s in self.counted if s > k}
+
+    def _exit(self) -> None:
+        """``exit_when_done``: end the spin (the context's shutdown), once."""
+        if self.exit_requested:
+            return
+        self.exit_requested = True
+        self._exit_timer.cancel()
+        self.get_logger().info('path done: exiting (exit_when_done)')
+        self.context.try_shutdown()
 
     # ------------------------------------------------------------------ timer
     def _on_timer(self) -> None:

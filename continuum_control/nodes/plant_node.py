@@ -5,13 +5,16 @@ velocity = applied increment / dt [m/s], tension [N]), ``tip`` (measured, frame 
 ``ground_truth/tip``, ``ground_truth/joint_states`` (as ``joint_states``, effort = the
 true tension [N]), ``backbone_load`` [N], ``backbone_shape`` (21 poses, frame base) and
 ``/clock``. Subscribes to ``command`` (increment dy [m], stamped with the measurement it
-answers).
+answers) and ``controller/status`` (only to learn that the run is done).
 
 ``timing = lockstep`` (default): measurement 0 once the graph is connected; then each
 command whose stamp equals the last measurement's stamp is applied (``plant.step``) and
 measurement k+1 published. Older or duplicate stamps are ignored. When nothing answers the
 current measurement for ``measurement_timeout`` [s] (wall clock) it is published again,
-same stamp, so a lost message or a restarted node never stalls the graph.
+same stamp, so a lost message or a restarted node never stalls the graph. Once the
+controller's status for the current step says DONE, the run is over: the plant says so
+once and stops re-publishing (a measurement stamped 0 from a restarted plant is a new
+run; a later command still steps it).
 
 ``timing = realtime``: a steady timer at ``rate`` applies the newest command received
 since the previous tick once (zero when none came) and publishes; ticks that start more
@@ -36,6 +39,7 @@ import numpy as np
 
 from continuum_control.core import params
 from continuum_control.core.plants import make_plant
+from continuum_control.core.status import StepCode
 from continuum_control.nodes import protocol
 from continuum_control.nodes.common import (
     BadInputGuard, declare_table_params, run_node, stamp_from_step, stamp_to_ns)
@@ -88,12 +92,14 @@ class PlantNode(Node):
         self.late_ticks = 0
         self.ticks = 0
         self.republished = 0
+        self.run_done = False     # the controller's status said DONE for the current step
         self._next_tick = 0.0
 
         self.pubs = {name: protocol.publisher(self, name) for name in (
             'joint_states', 'tip', 'ground_truth/tip', 'ground_truth/joint_states',
             'backbone_load', 'backbone_shape', '/clock')}
         self.sub_cmd = protocol.subscription(self, 'command', self._on_command)
+        self.sub_status = protocol.subscription(self, 'controller/status', self._on_status)
         self._js = protocol.joint_state_msg(self.stamp, np.zeros(self.n), np.zeros(self.n),
                                             np.zeros(self.n))
         self._shape = protocol.path_msg(self.stamp, np.zeros((BACKBONE_POINTS, 3)),
@@ -202,8 +208,29 @@ class PlantNode(Node):
             return  # older, duplicate or not ours: ignored
         self._advance(dy)
 
+    def _on_status(self, msg) -> None:
+        """The controller says the path is done (for this step or a later one): stop
+        re-publishing. Only the code is read; anything unreadable is ignored."""
+        if self.run_done or not self.started:
+            return
+        try:
+            vals = protocol.status_values(msg)
+            done = (vals.get('phase') == protocol.PHASE_DONE
+                    or vals.get('code') == str(int(StepCode.DONE)))
+            ns = protocol.ns_of(msg)
+        except Exception:
+            return
+        if done and ns >= self.ns:
+            self.run_done = True
+            self.get_logger().info(
+                f'the controller says the path is done at step {self.k}: not publishing '
+                'it again')
+
     def _on_watch(self) -> None:
-        """lockstep: re-publish the measurement nobody answered for measurement_timeout."""
+        """lockstep: re-publish the measurement nobody answered for measurement_timeout
+        (not once the run is done)."""
+        if self.run_done:
+            return
         if time.monotonic() - self.last_publish >= self.timeout:
             self.republished += 1
             if self.republished == 1 or self.republished % 20 == 0:
