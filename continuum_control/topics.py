@@ -74,6 +74,14 @@ TOPICS: tuple[Topic, ...] = (
           'the run\'s full validated configuration as YAML (recorded first)'),
 )
 
+#: topics the recorder records that no node of ours publishes (rclpy does, in every node);
+#: not in TOPICS (the graph's own topics: the start gate, the exporter, ``missing``)
+RECORDED: tuple[Topic, ...] = (
+    Topic('/parameter_events', 'rcl_interfaces/msg/ParameterEvent', STATE,
+          'every node (rclpy)', 'declared, changed and deleted parameters of every node '
+          '(a live `ros2 param set` among them); recorded, and listed by `analyze`'),
+)
+
 BY_NAME: dict[str, Topic] = {t.name: t for t in TOPICS}
 
 #: history depth of each QoS kind (messages kept per topic)
@@ -91,6 +99,9 @@ def entry(name: str) -> Topic | None:
     t = BY_NAME.get(name)
     if t is not None:
         return t
+    for r in RECORDED:   # root names, like /clock
+        if name == r.name:
+            return r
     best = None
     for cand in TOPICS:
         tail = cand.name.lstrip('/')

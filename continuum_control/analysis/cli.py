@@ -6,7 +6,10 @@
 ``analyze BAG...`` loads each bag (a rosbag2 directory, or a bare ``.mcap``), takes the
 run's parameters from its ``run_config``, scores the tracking phase with
 ``core.scoring`` and prints one score table per bag (then all runs side by side when
-there are several), with what was missing or degraded. ``--figures DIR`` also writes
+there are several), with what was missing or degraded and the live parameter changes
+recorded on ``/parameter_events`` (step it took effect, node, name, old -> new; a live
+change of the controller's ``tau_min`` / ``tau_max`` makes the tension violations count
+against the bounds in force at each step). ``--figures DIR`` also writes
 every figure of each run into DIR (``<run>_<figure>.png`` / ``.svg``). ``--json`` prints
 one JSON document instead: a list of runs with their scores (NaN as null).
 
@@ -61,6 +64,9 @@ def run_summary(run) -> dict:
         'notes': list(run.notes),
         'truncated': bool(getattr(info, 'truncated', False)),
         'run': run.meta.get('run', {}) if isinstance(run.meta.get('run'), dict) else {},
+        'param_changes': [dict(log_time=c.log_time, step=c.step, node=c.node, name=c.name,
+                               old=c.old, new=c.new)
+                          for c in getattr(run, 'param_changes', None) or []],
     })
 
 
@@ -152,6 +158,10 @@ def _main(argv: Sequence[str] | None = None) -> int:
             print(format_table({run.name: run.score}))
             for line in failure_lines({run.name: run.score}):
                 print(line)
+            if run.param_changes:
+                print(f'live parameter changes ({len(run.param_changes)}):')
+                for c in run.param_changes:
+                    print(f'  {c.format(run.cfg["rate"])}')
             print()
     if args.json:
         print(json.dumps([run_summary(r) for r in loaded], indent=2))

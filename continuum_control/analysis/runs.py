@@ -69,7 +69,10 @@ class Run:
     meta: run metadata from ``run_config`` (everything that is not a parameter);
     stamps: (N,) int64 [ns] row stamps; recorded_path: (M, 2) reference polyline from the
     ``reference_path`` topic [m] (None if not recorded); info: the :class:`bagio.Bag`
-    (types, counts, warnings, truncated; :func:`load_run` empties its ``topics``).
+    (types, counts, warnings, truncated; :func:`load_run` empties its ``topics``);
+    param_changes: the live parameter changes recorded on ``/parameter_events``
+    (:class:`.paramevents.ParamChange`, each with the step it took effect); tension_bounds:
+    ``(tau_min, tau_max)`` per row [N] when a change moved them (the score uses them).
     """
 
     name: str
@@ -82,6 +85,8 @@ class Run:
     stamps: np.ndarray | None = None
     recorded_path: np.ndarray | None = None
     info: bagio.Bag | None = None
+    param_changes: list = field(default_factory=list)
+    tension_bounds: tuple[np.ndarray, np.ndarray] | None = None
 
     @property
     def cfg(self) -> Config:
@@ -169,11 +174,12 @@ def load_run(path: str | Path, name: str | None = None, *, warn: bool = True) ->
 
     Raises :class:`bagio.BagError` (not a bag) or :class:`RunError` (no measurement).
     """
-    wanted = [t.name for t in topic_table.TOPICS]
+    wanted = [t.name for t in (*topic_table.TOPICS, *topic_table.RECORDED)]
     with warnings.catch_warnings():
         warnings.simplefilter('ignore', bagio.BagWarning)
         bag = bagio.load(path, topics=wanted, fields=RUN_FIELDS, warn=False)
     run = run_from_bag(bag, name=name)
+    _live_changes(run, bag, path)
     bag.topics = {}  # the RunLog holds what a run needs: release the decoded topics
     if warn:
         for msg in run.notes:
@@ -473,6 +479,36 @@ def run_from_bag(bag: bagio.Bag, name: str | None = None) -> Run:
     score = score_log(log, step_rate)
     return Run(name=name, log=log, score=score, source=bag.path, missing=missing,
                notes=notes, meta=meta, stamps=rows.stamps, recorded_path=recorded, info=bag)
+
+
+def _live_changes(run: Run, bag: bagio.Bag, path: str | Path) -> None:
+    """The run's live parameter changes (``/parameter_events``), the steps they took
+    effect and, when the controller's tension bounds changed, the score against the
+    bounds in force at each step (a note says so)."""
+    from . import paramevents as pe
+
+    ev = bag.topics.get(pe.PARAMETER_EVENTS)
+    names = None if ev is None else ev.strings.get('changed_parameters[].name')
+    if names is None or not any(n for n in names):
+        return   # no live change: spare the exact (second) read
+    changes = pe.changes_from_events(pe.read_events(path), run.cfg)
+    if not changes:
+        return
+    # the recording time of the controller's (last) answer of each row
+    row_times = np.full(len(run.log), np.nan)
+    ctrl = bag.get('controller/status')
+    if _has(ctrl) and run.stamps is not None:
+        last = {int(s): int(t) for s, t in zip(ctrl.stamp, ctrl.log_time)}
+        row_times = np.array([last.get(int(s), np.nan) for s in run.stamps], dtype=float)
+    changes = pe.step_of_changes(changes, run.log.k, row_times)
+    run.param_changes = changes
+    lo, hi = pe.tension_bounds(changes, run.log.k, float(run.cfg['tau_min']),
+                               float(run.cfg['tau_max']))
+    if np.any(lo != float(run.cfg['tau_min'])) or np.any(hi != float(run.cfg['tau_max'])):
+        run.tension_bounds = (lo, hi)
+        run.score = score_log(run.log, run.log.meta.get('step_rate_hz'), bounds=(lo, hi))
+        run.notes.append('tension bounds changed live: violations are counted against the '
+                         'bounds in force at each step')
 
 
 def run_from_log(log: RunLog, name: str = 'in-process', rate: float | None = None) -> Run:

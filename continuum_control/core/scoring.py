@@ -163,10 +163,22 @@ def _is_held(codes: np.ndarray) -> np.ndarray:
     return np.isin(codes, list(held))
 
 
-def _tension_stats(tendons: np.ndarray, tau_min: float, tau_max: float):
+def _per_row(bound, n: int) -> np.ndarray:
+    """A tension bound as one value per row: a number (the same for every row) or (n,)."""
+    b = np.asarray(bound, dtype=float)
+    if b.ndim == 0:
+        return np.full(n, float(b))
+    if b.shape != (n,):
+        raise ValueError(f'per-step tension bounds: {b.shape} for {n} rows')
+    return b
+
+
+def _tension_stats(tendons: np.ndarray, tau_min, tau_max):
     finite = np.isfinite(tendons).all(axis=1)
     tt = tendons[finite]
-    viol = int(np.sum(np.any((tt < tau_min - TENSION_TOL) | (tt > tau_max + TENSION_TOL),
+    b_lo = _per_row(tau_min, len(tendons))[finite][:, None]
+    b_hi = _per_row(tau_max, len(tendons))[finite][:, None]
+    viol = int(np.sum(np.any((tt < b_lo - TENSION_TOL) | (tt > b_hi + TENSION_TOL),
                              axis=1)))
     lo = tuple(float(v) for v in (tt.min(axis=0) if len(tt) else [np.nan]))
     hi = tuple(float(v) for v in (tt.max(axis=0) if len(tt) else [np.nan]))
@@ -180,7 +192,8 @@ def _tendons(tau: np.ndarray, N: int) -> np.ndarray:
 
 
 def score_run(x: np.ndarray, x_d: np.ndarray, path: ReferencePath, tau: np.ndarray,
-              tau_min: float, tau_max: float, qp_code: np.ndarray | None = None,
+              tau_min: float | np.ndarray, tau_max: float | np.ndarray,
+              qp_code: np.ndarray | None = None,
               qp_time: np.ndarray | None = None, rate: float | None = None, *,
               x_true: np.ndarray | None = None, tau_true: np.ndarray | None = None,
               dy: np.ndarray | None = None, probe_failed: bool = False,
@@ -188,7 +201,8 @@ def score_run(x: np.ndarray, x_d: np.ndarray, path: ReferencePath, tau: np.ndarr
     """Score the tracking rows of a run (spec section 7; see the module docstring).
 
     x, x_d (N, m) [m]: measured tip and reference; tau (N, n) [N] measured tensions with
-    the tendons in columns 1..; qp_code (N,) StepCode values; qp_time (N,) [s]; rate:
+    the tendons in columns 1..; tau_min, tau_max [N]: the tension bounds, numbers or (N,)
+    (the bounds in force at each row); qp_code (N,) StepCode values; qp_time (N,) [s]; rate:
     achieved step rate [Hz] (reported as is); x_true (N, m) [m] and tau_true (N, n) [N]:
     the truth (None or NaN rows where the run lacks it); dy (N, n) [m] commanded
     increments (for the frozen stretch); probe_failed / probe_reason: the run's probe
@@ -299,15 +313,21 @@ def probe_failure(log) -> tuple[bool, str]:
                     else '')
 
 
-def score_log(log, rate: float | None = None) -> Score:
+def score_log(log, rate: float | None = None, bounds: tuple | None = None) -> Score:
     """Score a :class:`~continuum_control.core.loop.RunLog` (its tracking rows): the true
     tip and tensions where the log has them (``x_true``, ``tau_true``), the measured ones
-    otherwise, with the measured statistics beside."""
+    otherwise, with the measured statistics beside. ``bounds``: ``(tau_min, tau_max)``,
+    each (len(log),) [N], the tension bounds in force at each row (a run whose bounds
+    changed live); default the configured ``tau_min`` / ``tau_max``."""
     m = log.tracking
     tau_true = getattr(log, 'tau_true', None)
     failed, why = probe_failure(log)
-    return score_run(log.x[m], log.x_d[m], log.path, log.tau[m], float(log.cfg['tau_min']),
-                     float(log.cfg['tau_max']), log.qp_code[m], log.qp_time[m], rate,
+    if bounds is None:
+        lo, hi = float(log.cfg['tau_min']), float(log.cfg['tau_max'])
+    else:
+        lo, hi = (np.asarray(b, dtype=float)[m] for b in bounds)
+    return score_run(log.x[m], log.x_d[m], log.path, log.tau[m], lo, hi,
+                     log.qp_code[m], log.qp_time[m], rate,
                      x_true=None if log.x_true is None else log.x_true[m],
                      tau_true=None if tau_true is None else np.asarray(tau_true)[m],
                      dy=None if log.dy is None else log.dy[m],

@@ -2,7 +2,8 @@
 :class:`continuum_control.bag.BagSink` (rosbag2, MCAP storage; the writer, its durability
 and the bag layout are in :mod:`continuum_control.bag.writer`).
 
-It subscribes (``raw=True``) to every topic of the topic table (or the ``topics``
+It subscribes (``raw=True``) to every topic of the topic table and to
+``topics.RECORDED`` (``/parameter_events``: live parameter changes) (or the ``topics``
 parameter), with the table's QoS (transient local for the latched ones, so a late recorder
 still gets the path and the run configuration), and hands each message to the sink with
 log time = receive time [ns since the epoch].
@@ -75,7 +76,8 @@ class RecorderNode(Node):
                                'sub-directory per run)'))
         self.declare_parameter('run_name', '', ro('bag directory name under output_dir '
                                '(empty: run_<date>_<time>)'))
-        default_topics = [t.name for t in topic_table.TOPICS if t.name != RUN_CONFIG_TOPIC]
+        default_topics = [t.name for t in (*topic_table.TOPICS, *topic_table.RECORDED)
+                          if t.name != RUN_CONFIG_TOPIC]
         self.declare_parameter('topics', default_topics, ro(
             'topics to record (relative names follow the namespace); names not in the topic '
             'table are recorded once a publisher shows their type'))
@@ -298,7 +300,7 @@ def main(args: list[str] | None = None) -> None:
     # rosbags generates classes with exec(), and a Ctrl-C landing inside an exec() of a
     # string makes CPython 3.11 exit with SIGINT (-2) even when the KeyboardInterrupt is
     # caught (the bag is fine either way; the exit code is what this avoids).
-    for t in topic_table.TOPICS:
+    for t in (*topic_table.TOPICS, *topic_table.RECORDED):
         try:
             message_definition(t.type)
         except BagError:
