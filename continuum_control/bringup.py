@@ -66,17 +66,14 @@ STOP_ORDER = ('plant', 'controller', 'jacobian_estimator', 'trajectory', 'record
 
 #: (subscriptions, publications) each node must show in the graph before the next starts
 ENDPOINTS: dict[str, tuple[tuple[str, ...], tuple[str, ...]]] = {
-    'recorder': (tuple(t.name for t in topic_table.TOPICS if t.publisher != 'recorder'),
-                 ('run_config',)),
-    'trajectory': (('tip', 'controller/status', 'jacobian_estimator/status'),
-                   ('reference', 'reference_path')),
-    'jacobian_estimator': (('tip', 'joint_states', 'command', 'controller/status'),
+    'recorder': (topic_table.SUBSCRIPTIONS['recorder'], ('run_config',)),
+    'trajectory': (topic_table.SUBSCRIPTIONS['trajectory'], ('reference', 'reference_path')),
+    'jacobian_estimator': (topic_table.SUBSCRIPTIONS['jacobian_estimator'],
                            ('jacobian_estimator/status', 'jacobian', 'stiffness')),
-    'controller': (('tip', 'joint_states', 'reference', 'jacobian_estimator/status'),
-                   ('command', 'controller/status')),
-    'plant': (('command',), ('joint_states', 'tip', 'ground_truth/tip',
-                             'ground_truth/joint_states', 'backbone_load', 'backbone_shape',
-                             '/clock')),
+    'controller': (topic_table.SUBSCRIPTIONS['controller'], ('command', 'controller/status')),
+    'plant': (topic_table.SUBSCRIPTIONS['plant'], ('joint_states', 'tip', 'ground_truth/tip',
+                                                   'ground_truth/joint_states', 'backbone_load',
+                                                   'backbone_shape', '/clock')),
 }
 
 EXIT_OK, EXIT_FAILED, EXIT_CONFIG, EXIT_INTERRUPTED = 0, 1, 2, 130

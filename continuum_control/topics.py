@@ -71,10 +71,50 @@ TOPICS: tuple[Topic, ...] = (
           'jacobian_estimator', 'one status per measurement (header.stamp = its stamp): '
           'updated / skipped below the noise floor / rejected, revision, J and K exact'),
     Topic('run_config', 'std_msgs/msg/String', LATCHED, 'recorder',
-          'the run\'s full validated configuration as YAML (recorded first)'),
+          'the run\'s full validated configuration as YAML (recorded first, then again '
+          'as assembled from the nodes\' <node>/config reports: the last one is what ran)'),
 )
 
-BY_NAME: dict[str, Topic] = {t.name: t for t in TOPICS}
+#: the nodes that report the parameters they run with on ``<node>/config`` (the table's
+#: sections; the recorder reports through ``run_config``)
+CONFIG_NODES: tuple[str, ...] = ('plant', 'trajectory', 'jacobian_estimator', 'controller')
+CONFIG_SUFFIX = 'config'
+
+#: each node's own report (latched, republished on every live change): YAML with ``node``,
+#: ``params`` (its declared table parameters as validated) and ``matched`` (per table topic
+#: it publishes: the subscriptions matched so far; the plant's start gate reads it)
+NODE_CONFIGS: tuple[Topic, ...] = tuple(
+    Topic(f'{n}/{CONFIG_SUFFIX}', 'std_msgs/msg/String', LATCHED, n,
+          f'the parameters {n} runs with (YAML: node, params as validated, matched '
+          'subscriptions per published topic); republished on a live change')
+    for n in CONFIG_NODES)
+
+#: every topic a node of the package publishes: the table plus the nodes' reports
+ALL_TOPICS: tuple[Topic, ...] = TOPICS + NODE_CONFIGS
+
+#: table topics each node subscribes to (the recorder: every table topic but its own);
+#: the start gate holds step 0 until every (publisher, topic, subscriber) is matched
+SUBSCRIPTIONS: dict[str, tuple[str, ...]] = {
+    'recorder': tuple(t.name for t in TOPICS if t.publisher != 'recorder'),
+    'trajectory': ('tip', 'controller/status', 'jacobian_estimator/status'),
+    'jacobian_estimator': ('tip', 'joint_states', 'command', 'controller/status'),
+    'controller': ('tip', 'joint_states', 'reference', 'jacobian_estimator/status'),
+    'plant': ('command',),
+}
+
+
+def config_topic(node: str) -> str:
+    """The name of ``node``'s parameter report (``controller/config``)."""
+    return f'{node}/{CONFIG_SUFFIX}'
+
+
+def matched_pairs() -> list[tuple[str, str, str]]:
+    """Every (publisher node, table topic, subscriber node) of :data:`SUBSCRIPTIONS`."""
+    return [(BY_NAME[t].publisher, t, sub) for sub, names in SUBSCRIPTIONS.items()
+            for t in names]
+
+
+BY_NAME: dict[str, Topic] = {t.name: t for t in ALL_TOPICS}
 
 #: history depth of each QoS kind (messages kept per topic)
 QOS_DEPTH: dict[str, int] = {STATE: 100, LATCHED: 1, CLOCK: 10}
@@ -92,7 +132,7 @@ def entry(name: str) -> Topic | None:
     if t is not None:
         return t
     best = None
-    for cand in TOPICS:
+    for cand in ALL_TOPICS:
         tail = cand.name.lstrip('/')
         if (name == tail or name == '/' + tail or name.endswith('/' + tail)) and (
                 best is None or len(tail) > len(best.name.lstrip('/'))):

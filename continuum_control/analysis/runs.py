@@ -426,6 +426,55 @@ def _last_reason(ctrl: bagio.TopicSeries | None) -> str:
     return str(r[-1]) if r else ''
 
 
+def _ranges(steps: np.ndarray) -> str:
+    """``0-502, 610, 700-702`` of sorted distinct steps."""
+    out = []
+    start = prev = int(steps[0])
+    for k in (int(v) for v in steps[1:]):
+        if k != prev + 1:
+            out.append(f'{start}' if start == prev else f'{start}-{prev}')
+            start = k
+        prev = k
+    out.append(f'{start}' if start == prev else f'{start}-{prev}')
+    return ', '.join(out)
+
+
+def coverage_gaps(bag: bagio.Bag, rate: float, track_start: int | None
+                  ) -> dict[str, np.ndarray]:
+    """Per-step topic of the table (stamped, state or clock kind) -> the steps missing from
+    its first expected step (0; ``reference``: ``track_start``) to the last one it
+    recorded: a recording that starts late or has gaps. Topics with none left out."""
+    out: dict[str, np.ndarray] = {}
+    for t in topic_table.TOPICS:
+        if t.qos not in (topic_table.STATE, topic_table.CLOCK):
+            continue
+        s = bag.get(t.name)
+        if not _has(s) or s.stamp is None:
+            continue
+        first = 0
+        if t.name == 'reference':
+            if track_start is None:
+                continue
+            first = int(track_start)
+        steps = np.unique(np.rint(s.stamp.astype(np.float64) * rate / 1e9).astype(np.int64))
+        steps = steps[steps >= first]
+        if not len(steps):
+            continue
+        want = np.arange(first, int(steps[-1]) + 1, dtype=np.int64)
+        miss = np.setdiff1d(want, steps, assume_unique=True)
+        if len(miss):
+            out[t.name] = miss
+    return out
+
+
+def coverage_note(gaps: Mapping[str, np.ndarray]) -> str | None:
+    """One note line for :func:`coverage_gaps` (None when there is none)."""
+    if not gaps:
+        return None
+    return ('recorded data starts late or has gaps (missing steps): '
+            + '; '.join(f'{name} {_ranges(miss)}' for name, miss in gaps.items()))
+
+
 def run_from_bag(bag: bagio.Bag, name: str | None = None) -> Run:
     """Build a :class:`Run` from a loaded :class:`bagio.Bag` (see :func:`load_run`)."""
     notes = list(bag.warnings)
@@ -434,7 +483,8 @@ def run_from_bag(bag: bagio.Bag, name: str | None = None) -> Run:
     if missing:
         notes.append('missing topics: ' + ', '.join(missing))
     rc = bag.get('run_config')
-    cfg, meta, cfg_notes = parse_run_config(rc.text('data', 0) if _has(rc) else None)
+    # the last one: the recorder records it again once the nodes report what they run
+    cfg, meta, cfg_notes = parse_run_config(rc.text('data', -1) if _has(rc) else None)
     notes.extend(cfg_notes)
     rate, n_act, m = float(cfg['rate']), cfg.n_act, 2
     ctrl, est = bag.get('controller/status'), bag.get('jacobian_estimator/status')
@@ -450,6 +500,10 @@ def run_from_bag(bag: bagio.Bag, name: str | None = None) -> Run:
     k = _steps(ctrl, rows, rate)
     phase = _phases(ctrl, rows, qp_code, k, np.isfinite(x_d).all(axis=1), cfg)
     track_start = _track_start(ctrl)
+    gaps = coverage_gaps(bag, rate, track_start)
+    note = coverage_note(gaps)
+    if note:
+        notes.append(note)
     path, recorded = _reference_path(bag, cfg, _has(rc), notes)
     _unscorable_to_hold(phase, x, x_d, notes)
     dx_cmd, tau_pred = (_status_vector(ctrl, key, w, rows) for key, w in
@@ -469,7 +523,8 @@ def run_from_bag(bag: bagio.Bag, name: str | None = None) -> Run:
                  probe_steps=(int(np.sum(phase == PROBE)) if track_start is None
                               else track_start), reason=_last_reason(ctrl), wall_time=wall,
                  meta={'source': str(bag.path), 'run': meta, 'notes': notes,
-                       'step_rate_hz': step_rate})
+                       'step_rate_hz': step_rate,
+                       'missing_steps': {k: v.tolist() for k, v in gaps.items()}})
     score = score_log(log, step_rate)
     return Run(name=name, log=log, score=score, source=bag.path, missing=missing,
                notes=notes, meta=meta, stamps=rows.stamps, recorded_path=recorded, info=bag)

@@ -75,6 +75,43 @@ def make_run_config(cfg: Mapping[str, Any], run_name: str, start_ns: int | None 
     return dump_run_config(cfg, run_metadata(run_name, start_ns, extra))
 
 
+def assemble_config(reports: Mapping[str, Mapping[str, Any]], fallback: Mapping[str, Any]
+                    ) -> tuple[Config, dict[str, Any]]:
+    """The run's configuration from the nodes' reports (``{node: {name: value}}``, the
+    ``params`` of each ``<node>/config``): each parameter from the nodes that declare it
+    (the first of the table's ``nodes`` that reported it; nodes that disagree are listed),
+    ``fallback`` (the recorder's own values: the table defaults unless it was given
+    parameters) only for names no node reported. Returns (config, provenance) with
+    provenance ``{'config_sources': {node: [names]}, 'not_reported': [names],
+    'config_conflicts': {name: {node: value}}}`` (empty entries left out). Raises
+    :class:`ConfigError` when the merged values break a rule."""
+    values: dict[str, Any] = {}
+    sources: dict[str, list[str]] = {}
+    absent: list[str] = []
+    conflicts: dict[str, dict[str, Any]] = {}
+    for p in params_mod.TABLE:
+        given = {n: r[p.name] for n, r in reports.items() if p.name in r}
+        if not given:
+            values[p.name] = fallback[p.name]
+            absent.append(p.name)
+            continue
+        order = [n for n in p.nodes if n in given] + sorted(n for n in given
+                                                            if n not in p.nodes)
+        node = order[0]
+        values[p.name] = given[node]
+        sources.setdefault(node, []).append(p.name)
+        norm = {n: (list(v) if isinstance(v, (tuple, list)) else v) for n, v in given.items()}
+        if any(v != norm[node] for v in norm.values()):
+            conflicts[p.name] = norm
+    cfg = params_mod.validate(values)
+    prov: dict[str, Any] = {'config_sources': sources}
+    if absent:
+        prov['not_reported'] = absent
+    if conflicts:
+        prov['config_conflicts'] = conflicts
+    return cfg, prov
+
+
 def config_yaml(cfg: Mapping[str, Any], meta: Mapping[str, Any] | None = None) -> str:
     """The exporter's ``run_config`` (``meta``: the ``run:`` mapping)."""
     return dump_run_config(cfg, meta)

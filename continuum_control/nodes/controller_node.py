@@ -68,6 +68,7 @@ from continuum_control.core.paths import path_for
 from continuum_control.core.probe import Probe, probe_step_count, surrogate_jacobian
 from continuum_control.core.status import StepCode
 from continuum_control.nodes import protocol
+from continuum_control.nodes.config import ConfigReporter
 from continuum_control.nodes.common import (
     BadInput, BadInputGuard, declare_table_params, run_node, stamp_from_step)
 
@@ -101,6 +102,7 @@ class ControllerNode(Node):
         self.n_track = tracking_steps(self.cfg, self.path)
         self.pub_status = protocol.publisher(self, 'controller/status')
         self.pub_cmd = protocol.publisher(self, 'command')
+        self.reporter = ConfigReporter(self, params.CONTROLLER, self.cfg)
         self._reset_run()
         self.subs = [
             protocol.subscription(self, 'tip', self._on_tip),

@@ -41,6 +41,7 @@ from continuum_control.core.join import StepJoin
 from continuum_control.core.probe import surrogate_jacobian
 from continuum_control.core.status import EstimatorCode
 from continuum_control.nodes import protocol
+from continuum_control.nodes.config import ConfigReporter
 from continuum_control.nodes.common import (
     BadInputGuard, declare_table_params, run_node, stamp_from_step)
 
@@ -66,6 +67,7 @@ class EstimatorNode(Node):
         self.pub_status = protocol.publisher(self, 'jacobian_estimator/status')
         self.pub_J = protocol.publisher(self, 'jacobian')
         self.pub_K = protocol.publisher(self, 'stiffness')
+        self.reporter = ConfigReporter(self, params.ESTIMATOR, self.cfg)
         self._reset_state()
         self.subs = [
             protocol.subscription(self, 'tip', self._on_tip),

@@ -43,13 +43,20 @@ def overrides(section: str, cfg: Mapping[str, Any]) -> list[Parameter]:
     return out
 
 
-def make_node(section: str, cfg: Mapping[str, Any], context=None, **kwargs) -> Node:
-    """One control node of the table ``section``, configured from ``cfg``."""
+def make_node(section: str, cfg: Mapping[str, Any], context=None,
+              extra: Iterable[Parameter] = (), **kwargs) -> Node:
+    """One control node of the table ``section``, configured from ``cfg`` (``extra``:
+    more parameter overrides). The plant waits for no other node unless ``extra`` names
+    them in ``wait_for_nodes``."""
     import importlib
 
     mod, cls = NODE_CLASSES[section]
     node_cls = getattr(importlib.import_module(mod), cls)
-    return node_cls(context=context, parameter_overrides=overrides(section, cfg), **kwargs)
+    more = list(extra)
+    if section == params.PLANT and not any(p.name == 'wait_for_nodes' for p in more):
+        more.append(Parameter('wait_for_nodes', value=['']))
+    return node_cls(context=context, parameter_overrides=overrides(section, cfg) + more,
+                    **kwargs)
 
 
 class Monitor(Node):
@@ -161,11 +168,17 @@ class InProcessGraph:
             if section in tuple(sections):
                 self.start(section)
 
-    def start(self, section: str, cfg: Config | None = None) -> Node:
-        """Create (or re-create, after :meth:`stop`) one node and add it to the executor."""
+    def start(self, section: str, cfg: Config | None = None,
+              extra: Iterable[Parameter] = ()) -> Node:
+        """Create (or re-create, after :meth:`stop`) one node and add it to the executor.
+        The plant's start gate waits for the nodes already running (unless ``extra`` sets
+        ``wait_for_nodes``)."""
         if section in self.nodes:
             raise RuntimeError(f'{section} is already running')
-        node = make_node(section, cfg or self.cfg, context=self.context)
+        more = list(extra)
+        if section == params.PLANT and not any(p.name == 'wait_for_nodes' for p in more):
+            more.append(Parameter('wait_for_nodes', value=[n for n in self.nodes] or ['']))
+        node = make_node(section, cfg or self.cfg, context=self.context, extra=more)
         self.nodes[section] = node
         self.executor.add_node(node)
         return node

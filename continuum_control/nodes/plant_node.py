@@ -17,13 +17,16 @@ same stamp, so a lost message or a restarted node never stalls the graph.
 since the previous tick once (zero when none came) and publishes; ticks that start more
 than half a period late are counted (``late_ticks``) and reported in the log.
 
-Start. Measurement 0 goes out once the ``command`` subscription has a publisher, every
-publisher's matched subscriptions equal the subscriptions the graph shows, and every node
-named in ``wait_for_nodes`` (a start-up parameter outside the table, set by the bringup
-and the launch file) subscribes to one of the plant's topics; after ``start_timeout`` [s]
-it starts anyway and names the nodes still missing. DDS discovery between processes can
-take a few seconds (a lost announcement is repeated every 3 s), and a measurement
-published before a subscriber is matched never reaches it.
+Start (the start gate). Measurement 0 goes out once every (publisher node, topic,
+subscriber node) of ``topics.SUBSCRIPTIONS`` among the plant and the nodes named in
+``wait_for_nodes`` (a start-up parameter outside the table; default: every node of the
+graph, recorder included; the bringup and the launch file name the nodes they start) is
+matched: the graph shows the subscriber node's subscription and the publisher has matched
+it (the plant's own publishers directly, the others' from the ``matched`` counts of their
+latched ``<node>/config`` report, see ``nodes/config.py``), and ``command`` has a
+publisher. After ``start_timeout`` [s] it starts anyway and names what is still missing.
+DDS discovery between processes can take a few seconds (a lost announcement is repeated
+every 3 s), and a measurement published before a subscriber is matched never reaches it.
 
 A restarted plant starts again at home, step 0: the other nodes take a measurement
 stamped 0 after a later one as the start of a new run.
@@ -34,22 +37,27 @@ import time
 
 import numpy as np
 
+from continuum_control import topics as topic_table
 from continuum_control.core import params
 from continuum_control.core.plants import make_plant
 from continuum_control.nodes import protocol
 from continuum_control.nodes.common import (
-    BadInputGuard, declare_table_params, run_node, stamp_from_step, stamp_to_ns)
+    BadInputGuard, declare_table_params, qos_for_topic, run_node, stamp_from_step,
+    stamp_to_ns)
+from continuum_control.nodes.config import ConfigReporter, parse_report
 
 from rcl_interfaces.msg import ParameterDescriptor, ParameterType
 from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
 from rosgraph_msgs.msg import Clock as ClockMsg
-from std_msgs.msg import Float64
+from std_msgs.msg import Float64, String
 
 #: wall period [s] of the start check (are the graph's endpoints matched?)
 START_POLL = 0.02
 #: publishers that must be matched (and the command subscription) before step 0
 REQUIRED = ('joint_states', 'tip')
+#: the nodes of the graph the start gate waits for by default (``wait_for_nodes``)
+GRAPH_NODES = tuple(n for n in topic_table.SUBSCRIPTIONS if n != 'plant')
 BACKBONE_POINTS = 21
 
 
@@ -59,11 +67,12 @@ class PlantNode(Node):
     def __init__(self, **kwargs):
         super().__init__('plant', **kwargs)
         self.cfg = declare_table_params(self, params.PLANT, on_change=self._on_params)
-        self.declare_parameter('wait_for_nodes', [''],  # [''] = none (an empty list has no type)
+        self.declare_parameter('wait_for_nodes', list(GRAPH_NODES),  # [''] = none
                                ParameterDescriptor(
                                    type=ParameterType.PARAMETER_STRING_ARRAY, read_only=True,
-                                   description='start-up only: nodes that must subscribe to '
-                                   'a plant topic before measurement 0 (names)'))
+                                   description='start-up only: nodes whose table '
+                                   'subscriptions (and publications to the others) must be '
+                                   'matched before measurement 0 (names; [""]: none)'))
         self.declare_parameter('start_timeout', 30.0, ParameterDescriptor(
             type=ParameterType.PARAMETER_DOUBLE, read_only=True,
             description='start-up only: publish measurement 0 after this long even if '
@@ -94,6 +103,15 @@ class PlantNode(Node):
             'joint_states', 'tip', 'ground_truth/tip', 'ground_truth/joint_states',
             'backbone_load', 'backbone_shape', '/clock')}
         self.sub_cmd = protocol.subscription(self, 'command', self._on_command)
+        # the other nodes' reports: what their publishers have matched (the start gate)
+        self.reports: dict[str, dict] = {}
+        self._report_subs = [
+            self.create_subscription(
+                String, topic_table.config_topic(n),
+                lambda msg, n=n: self._on_report(n, msg),
+                qos_for_topic(topic_table.config_topic(n)))
+            for n in self.wait_for if n in topic_table.CONFIG_NODES and n != 'plant']
+        self.reporter = ConfigReporter(self, params.PLANT, self.cfg)
         self._js = protocol.joint_state_msg(self.stamp, np.zeros(self.n), np.zeros(self.n),
                                             np.zeros(self.n))
         self._shape = protocol.path_msg(self.stamp, np.zeros((BACKBONE_POINTS, 3)),
@@ -106,19 +124,53 @@ class PlantNode(Node):
             'for the graph before publishing measurement 0')
 
     # ------------------------------------------------------------------ start
+    def _on_report(self, node: str, msg) -> None:
+        doc = parse_report(msg.data)
+        if doc is not None:
+            self.reports[node] = doc
+
     def missing_nodes(self) -> list[str]:
-        """Nodes of ``wait_for_nodes`` that subscribe to none of the plant's topics yet."""
-        if not self.wait_for:
-            return []
-        seen = set()
-        for pub in self.pubs.values():
-            seen.update(i.node_name for i in self.get_subscriptions_info_by_topic(
-                pub.topic_name))
-        return [n for n in self.wait_for if n not in seen]
+        """Nodes of ``wait_for_nodes`` that show none of their table subscriptions yet."""
+        return sorted({sub for _, _, sub in self.missing() if self._absent(sub)})
+
+    def _absent(self, node: str) -> bool:
+        names = topic_table.SUBSCRIPTIONS.get(node, ())
+        return not any(node in self._subscriber_nodes(t) for t in names)
+
+    def _subscriber_nodes(self, topic: str) -> list[str]:
+        return [i.node_name for i in self.get_subscriptions_info_by_topic(
+            self.resolve_topic_name(topic))]
+
+    def missing(self) -> list[tuple[str, str, str]]:
+        """The (publisher, topic, subscriber) pairs of the start gate not matched yet."""
+        nodes = {'plant', *self.wait_for}
+        ours = set(topic_table.SUBSCRIPTIONS)
+        out = []
+        subs_cache: dict[str, list[str]] = {}
+        for pub_node, topic, sub in topic_table.matched_pairs():
+            if pub_node not in nodes or sub not in nodes:
+                continue
+            if topic not in subs_cache:
+                subs_cache[topic] = self._subscriber_nodes(topic)
+            shown = subs_cache[topic]
+            if sub not in shown:
+                out.append((pub_node, topic, sub))
+                continue
+            # every subscription of a node of the graph must be matched by the publisher
+            need = sum(1 for n in shown if n in ours)
+            if pub_node == 'plant':
+                pub = self.pubs.get(topic)
+                have = pub.get_subscription_count() if pub is not None else need
+            elif pub_node == 'recorder':
+                continue  # run_config: latched, nobody waits for it
+            else:
+                have = self.reports.get(pub_node, {}).get('matched', {}).get(topic, -1)
+            if have < need:
+                out.append((pub_node, topic, sub))
+        return out
 
     def _connected(self) -> bool:
-        """The controller side is there, the awaited nodes are in the graph and every
-        subscription the graph shows is matched."""
+        """The controller side is there and every pair of the start gate is matched."""
         if self.sub_cmd.get_publisher_count() < 1:
             return False
         for name in REQUIRED:
@@ -127,7 +179,14 @@ class PlantNode(Node):
         for name, pub in self.pubs.items():
             if pub.get_subscription_count() < self.count_subscribers(pub.topic_name):
                 return False
-        return not self.missing_nodes()
+        return not self.missing()
+
+    def _missing_text(self) -> str:
+        pairs = self.missing()
+        absent = sorted({s for _, _, s in pairs if self._absent(s)})
+        parts = [f'{n} (not in the graph)' for n in absent]
+        parts += [f'{topic} {pub} -> {sub}' for pub, topic, sub in pairs if sub not in absent]
+        return ', '.join(parts) or 'every subscriber matched'
 
     def _try_start(self) -> None:
         if self.started:
@@ -137,7 +196,7 @@ class PlantNode(Node):
                 return
             self.get_logger().warning(
                 f'starting after {self.start_timeout:g} s without '
-                + (', '.join(self.missing_nodes()) or 'every subscriber matched'))
+                + self._missing_text())
         self.started = True
         self._start_timer.cancel()
         self.destroy_timer(self._start_timer)

@@ -10,7 +10,13 @@ log time = receive time [ns since the epoch].
 The run configuration: at start the recorder validates the full parameter table (declared
 read-only), publishes it latched on ``run_config`` (``std_msgs/String``, YAML, see
 :mod:`continuum_control.bag.runconfig`) and writes that message first into the bag; the
-same YAML is in ``metadata.yaml`` ``custom_data['run_config']``.
+same YAML is in ``metadata.yaml`` ``custom_data['run_config']``. Then, from each node's
+latched report (``<node>/config``, :mod:`continuum_control.nodes.config`) it assembles the
+configuration the nodes actually run with (:func:`continuum_control.bag.runconfig.
+assemble_config`: each parameter from a node that declares it, its own values only for
+names no node reports; ``run: config_sources`` says which node gave what) and, whenever
+that changes, publishes and records it again on ``run_config`` (the analysis reads the
+last one) and updates ``custom_data``.
 """
 from __future__ import annotations
 
@@ -25,13 +31,14 @@ from continuum_control.bag import (
     BagError, BagSink, make_run_config, message_definition, qos_dict_from_profile,
     table_qos_dict,
 )
-from continuum_control.bag.runconfig import RUN_CONFIG_TOPIC
+from continuum_control.bag.runconfig import RUN_CONFIG_TOPIC, assemble_config
+from continuum_control.core.params import ConfigError
 
 try:  # the node needs ROS
     from rclpy.clock import Clock, ClockType
     from rclpy.node import Node
     from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
-    from rclpy.serialization import serialize_message
+    from rclpy.serialization import deserialize_message, serialize_message
     from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor
     from std_msgs.msg import String
 
@@ -75,7 +82,7 @@ class RecorderNode(Node):
                                'sub-directory per run)'))
         self.declare_parameter('run_name', '', ro('bag directory name under output_dir '
                                '(empty: run_<date>_<time>)'))
-        default_topics = [t.name for t in topic_table.TOPICS if t.name != RUN_CONFIG_TOPIC]
+        default_topics = [t.name for t in topic_table.ALL_TOPICS if t.name != RUN_CONFIG_TOPIC]
         self.declare_parameter('topics', default_topics, ro(
             'topics to record (relative names follow the namespace); names not in the topic '
             'table are recorded once a publisher shows their type'))
@@ -129,7 +136,13 @@ class RecorderNode(Node):
 
         # the run configuration: first message of the bag, latched on the graph
         start_ns = time.time_ns()
-        self.run_config_yaml = make_run_config(self.cfg, run_name, start_ns)
+        self.start_ns = start_ns
+        self._config_topics = {self.resolve_topic_name(t.name): t.publisher
+                               for t in topic_table.NODE_CONFIGS}
+        self.reports: dict[str, dict] = {}
+        self._assembled: str | None = None
+        self.run_config_yaml = make_run_config(self.cfg, run_name, start_ns,
+                                               {'config_sources': {}})
         self._pub_config = self.create_publisher(String, RUN_CONFIG_TOPIC,
                                                  qos_for(topic_table.LATCHED))
         own = self._pub_config.topic_name
@@ -215,9 +228,45 @@ class RecorderNode(Node):
                 pub_t = int(info.get('source_timestamp') or now)
                 seq = int(info.get('publication_sequence_number') or 0)
             self.sink.write(topic, data, now, pub_t, seq)
+            node = self._config_topics.get(topic)
+            if node is not None:
+                self._on_report(node, data)
         except BagError as e:
             self.dropped += 1
             self._warn(topic, f'not recorded on {topic}: {e} ({self.dropped} dropped)')
+
+    def _on_report(self, node: str, data: bytes) -> None:
+        """A node's ``<node>/config``: assemble the run configuration again; record and
+        publish it when it changed."""
+        from continuum_control.nodes.config import parse_report
+
+        try:
+            doc = parse_report(deserialize_message(data, String).data)
+        except Exception as e:  # a foreign message must not stop the recording
+            doc = None
+            self._warn('report:' + node, f'{node}/config: {type(e).__name__}: {e}')
+        if doc is None:
+            self._warn('report:' + node, f'{node}/config is not a report; ignored')
+            return
+        self.reports[node] = dict(doc['params'])
+        try:
+            cfg, prov = assemble_config(self.reports, self.cfg)
+        except ConfigError as e:
+            self._warn('assemble', f'the reported parameters break a rule ({e}); '
+                       'run_config kept')
+            return
+        key = repr((dict(cfg), prov))
+        if key == self._assembled:
+            return
+        self._assembled = key
+        text = make_run_config(cfg, self.run_name, self.start_ns, prov)
+        self.run_config_yaml = text
+        own = self._pub_config.topic_name
+        msg = String(data=text)
+        now = time.time_ns()
+        self.sink.set_custom_data('run_config', text)
+        self.sink.write(own, serialize_message(msg), now, now)
+        self._pub_config.publish(msg)
 
     def _on_flush(self) -> None:
         try:

@@ -28,6 +28,7 @@ from continuum_control.core import params
 from continuum_control.core.loop import reference_at
 from continuum_control.core.paths import make_path, path_for
 from continuum_control.nodes import protocol
+from continuum_control.nodes.config import ConfigReporter
 from continuum_control.nodes.common import (
     BadInput, BadInputGuard, declare_table_params, run_node, stamp_from_step,
     step_from_stamp)
@@ -53,6 +54,7 @@ class TrajectoryNode(Node):
         self._reset_run()
         self.pub_ref = protocol.publisher(self, 'reference')
         self.pub_path = protocol.publisher(self, 'reference_path')
+        self.reporter = ConfigReporter(self, params.TRAJECTORY, self.cfg)
         self.sub_tip = protocol.subscription(self, 'tip', self._on_tip)
         self.sub_status = [
             protocol.subscription(self, 'controller/status', self._on_status),

@@ -1,0 +1,110 @@
+"""Each node's report of the parameters it runs with, on its latched ``<node>/config``.
+
+The message (``std_msgs/String``) is YAML::
+
+    node: controller          # the node's name
+    section: controller       # its section of the parameter table
+    params: {name: value}     # its declared table parameters, as validated (live values)
+    matched: {topic: count}   # per table topic it publishes: matched subscriptions
+
+It is published once the node is set up and again whenever a parameter changes (live
+``ros2 param set``) or a publisher's matched count changes, so the recorder assembles the
+run's configuration from what ran (whatever started the nodes), and the plant's start
+gate knows which subscriptions the other nodes' publishers have matched.
+"""
+from __future__ import annotations
+
+from typing import Any, Mapping
+
+import yaml
+
+from continuum_control import topics as topic_table
+from continuum_control.core.params import node_params
+from continuum_control.nodes import protocol
+
+from rclpy.clock import Clock, ClockType
+from std_msgs.msg import String
+
+#: wall period [s] of the check for a changed parameter or matched count
+POLL = 0.1
+
+
+def _plain(v: Any) -> Any:
+    return [float(e) for e in v] if isinstance(v, tuple) else v
+
+
+def report_text(node: str, section: str, values: Mapping[str, Any],
+                matched: Mapping[str, int]) -> str:
+    """The YAML of one report (see the module docstring)."""
+    return yaml.safe_dump({'node': node, 'section': section,
+                           'params': {k: _plain(v) for k, v in values.items()},
+                           'matched': {k: int(v) for k, v in matched.items()}},
+                          sort_keys=False, default_flow_style=False)
+
+
+def parse_report(text: str) -> dict[str, Any] | None:
+    """The mapping of a report (None when the text is not one)."""
+    try:
+        doc = yaml.safe_load(text)
+    except yaml.YAMLError:
+        return None
+    if not isinstance(doc, dict) or not isinstance(doc.get('params', {}), dict):
+        return None
+    doc.setdefault('params', {})
+    if not isinstance(doc.get('matched'), dict):
+        doc['matched'] = {}
+    return doc
+
+
+class ConfigReporter:
+    """Publishes ``node``'s report on ``<section>/config`` and keeps it current.
+
+    ``cfg``: the node's :class:`Config` (updated in place on a live change, see
+    ``declare_table_params``). Create it after the node's table publishers.
+    """
+
+    def __init__(self, node: Any, section: str, cfg: Mapping[str, Any]):
+        self.node = node
+        self.section = section
+        self.cfg = cfg
+        self.names = [p.name for p in node_params(section)]
+        self.pub = protocol.publisher(node, topic_table.config_topic(section))
+        self._own = self.pub.topic_name
+        self._last: tuple | None = None
+        self.published = 0
+        self.publish_if_changed()
+        self._timer = node.create_timer(POLL, self.publish_if_changed,
+                                        clock=Clock(clock_type=ClockType.STEADY_TIME))
+
+    def matched(self) -> dict[str, int]:
+        """Matched subscriptions per table topic this node publishes (table names)."""
+        out: dict[str, int] = {}
+        for pub in list(self.node.publishers):
+            name = pub.topic_name
+            if name == self._own:
+                continue
+            t = topic_table.entry(name)
+            if t is None or t.publisher != self.section or t in topic_table.NODE_CONFIGS:
+                continue
+            try:
+                out[t.name] = int(pub.get_subscription_count())
+            except Exception:  # destroyed meanwhile
+                continue
+        return out
+
+    def text(self) -> str:
+        return report_text(self.node.get_name(), self.section,
+                           {n: self.cfg[n] for n in self.names}, self.matched())
+
+    def publish_if_changed(self) -> None:
+        """Publish the report when a parameter or a matched count changed (cheap when
+        nothing did: no YAML is written)."""
+        matched = self.matched()
+        key = (tuple(self.cfg[n] for n in self.names), tuple(sorted(matched.items())))
+        if key == self._last:
+            return
+        self._last = key
+        text = report_text(self.node.get_name(), self.section,
+                           {n: self.cfg[n] for n in self.names}, matched)
+        self.pub.publish(String(data=text))
+        self.published += 1

@@ -1,0 +1,123 @@
+"""Issue 12: the recorded configuration is what the nodes report they run with, and the
+plant's start gate holds step 0 until every subscription of the table is matched."""
+import numpy as np
+import pytest
+import yaml
+
+pytest.importorskip('rclpy')
+
+from rclpy.parameter import Parameter  # noqa: E402
+
+from continuum_control import topics as topic_table  # noqa: E402
+from continuum_control.analysis.runs import load_run  # noqa: E402
+from continuum_control.bag import load  # noqa: E402
+from continuum_control.core import params  # noqa: E402
+from continuum_control.core.loop import run_closed_loop  # noqa: E402
+from continuum_control.core.scoring import score_log  # noqa: E402
+from continuum_control.nodes.config import parse_report  # noqa: E402
+from continuum_control.nodes.graph import InProcessGraph  # noqa: E402
+from continuum_control.nodes.recorder_node import RecorderNode  # noqa: E402
+
+
+def test_matched_pairs_cover_the_table():
+    pairs = topic_table.matched_pairs()
+    assert ('controller', 'command', 'recorder') in pairs
+    assert ('plant', 'tip', 'jacobian_estimator') in pairs
+    for pub, topic, sub in pairs:
+        assert topic_table.BY_NAME[topic].publisher == pub
+    # every table topic is recorded; the nodes' reports are not part of the gate
+    assert set(topic_table.SUBSCRIPTIONS['recorder']) == {
+        t.name for t in topic_table.TOPICS if t.publisher != 'recorder'}
+    assert {t.name for t in topic_table.NODE_CONFIGS} == {
+        f'{n}/config' for n in params.NODES}
+
+
+def test_recorded_config_is_what_the_nodes_run_with(ros_context, tmp_path):
+    """path_size 0.05 and tau_max 2.5 go to the nodes only (the recorder gets none of the
+    table); the plant is started with the recorder in its gate and nothing else waits:
+    the bag has step 0 on every per-step topic, run_config says 0.05 / 2.5 and names the
+    nodes that gave them, and the run is scored against them."""
+    cfg = params.validate(dict(path='circle', path_size=0.05, tau_max=2.5, max_steps=120))
+    g = InProcessGraph(cfg, ros_context,
+                       sections=(params.TRAJECTORY, params.ESTIMATOR, params.CONTROLLER))
+    rec = RecorderNode(context=ros_context, parameter_overrides=[
+        Parameter('output_dir', value=str(tmp_path)), Parameter('run_name', value='pf'),
+        Parameter('flush_period', value=0.2)])
+    g.executor.add_node(rec)
+    try:
+        plant = g.start(params.PLANT, extra=[
+            Parameter('wait_for_nodes', value=['recorder', 'trajectory', 'controller',
+                                               'jacobian_estimator']),
+            Parameter('start_timeout', value=30.0)])
+        assert g.run(90), f'graph did not finish: last step {g.monitor.last_step}'
+        assert not plant.missing()
+        n_steps = g.monitor.last_step + 1
+        assert g.spin_until(lambda: rec.stats.get('/tip', 0) >= n_steps, timeout=10)
+    finally:
+        g.executor.remove_node(rec)
+        rec.destroy_node()
+        g.close()
+
+    bag = load(tmp_path / 'pf')
+    for name in ('controller/config', 'trajectory/config', 'jacobian_estimator/config',
+                 'plant/config'):
+        rep = parse_report(bag.get(name).text('data', -1))
+        assert rep['node'] == name.split('/')[0]
+    ctrl = parse_report(bag.get('controller/config').text('data', -1))
+    assert ctrl['params']['tau_max'] == 2.5 and ctrl['params']['path_size'] == 0.05
+    assert ctrl['matched']['command'] >= 3  # plant, estimator, recorder (and the monitor)
+
+    run = load_run(tmp_path / 'pf', warn=False)
+    assert run.cfg['path_size'] == 0.05 and run.cfg['tau_max'] == 2.5
+    sources = run.meta['run']['config_sources']
+    assert 'path_size' in sources['trajectory'] and 'tau_max' in sources['controller']
+    assert 'plant_stiffness' in sources['plant']
+    assert not run.meta['run'].get('not_reported')
+    # scored against 0.05 m / 2.5 N: the reference path is the 0.05 m circle
+    assert not [n for n in run.notes if 'off' in n and 'run_config' in n], run.notes
+    radius = np.linalg.norm(run.path.polyline - run.path.polyline.mean(axis=0), axis=1)
+    np.testing.assert_allclose(radius, 0.05, rtol=1e-3)
+    # the same numbers as the in-process loop with that configuration
+    mem = score_log(run_closed_loop(cfg))
+    np.testing.assert_allclose(run.score.deviation.mean, mem.deviation.mean, rtol=1e-9)
+    assert run.score.tension_violations == mem.tension_violations
+    assert run.score.path == 'circle' and run.log.cfg['tau_max'] == 2.5
+    # the gate: every per-step topic starts at step 0, no gaps noted
+    assert not [n for n in run.notes if 'late' in n or 'missing steps' in n], run.notes
+    first = yaml.safe_load(bag.get('run_config').text('data', 0))
+    assert first['run']['config_sources'] == {}  # the recorder's hint, before the reports
+
+
+class _Series:
+    def __init__(self, steps, rate=100.0):
+        self.stamp = np.rint(np.asarray(steps, dtype=np.float64) * 1e9 / rate).astype(np.int64)
+
+    def __len__(self):
+        return len(self.stamp)
+
+
+class _Bag:
+    def __init__(self, series):
+        self.series = series
+
+    def get(self, name):
+        return self.series.get(name)
+
+
+def test_analysis_notes_late_starts_and_gaps():
+    from continuum_control.analysis import runs
+
+    full = list(range(0, 600))
+    bag = _Bag({'tip': _Series(full), 'joint_states': _Series(full + [5, 6]),  # repeats
+                'command': _Series(list(range(503, 600))),                      # late start
+                'controller/status': _Series(list(range(1, 600))),              # step 0 lost
+                'jacobian_estimator/status': _Series([k for k in full if not 33 <= k <= 470]),
+                'reference': _Series(list(range(91, 600)))})                    # from track_start
+    gaps = runs.coverage_gaps(bag, 100.0, track_start=91)
+    assert set(gaps) == {'command', 'controller/status', 'jacobian_estimator/status'}
+    note = runs.coverage_note(gaps)
+    assert note == ('recorded data starts late or has gaps (missing steps): command 0-502; '
+                    'controller/status 0; jacobian_estimator/status 33-470')
+    assert runs.coverage_note(runs.coverage_gaps(bag, 100.0, track_start=95)) == note
+    assert 'reference' in runs.coverage_gaps(bag, 100.0, track_start=80)
+    assert runs.coverage_note({}) is None
