@@ -121,3 +121,61 @@ def test_analysis_notes_late_starts_and_gaps():
     assert runs.coverage_note(runs.coverage_gaps(bag, 100.0, track_start=95)) == note
     assert 'reference' in runs.coverage_gaps(bag, 100.0, track_start=80)
     assert runs.coverage_note({}) is None
+
+
+def test_start_gate_waits_for_the_recorder_then_records_step_0(ros_context, tmp_path):
+    """The plant holds measurement 0 while the recorder (in wait_for_nodes) is absent,
+    names it, and starts once the recorder's subscriptions are matched; a live parameter
+    change reaches run_config."""
+    cfg = params.validate(dict(path='square', max_steps=30))
+    g = InProcessGraph(cfg, ros_context,
+                       sections=(params.TRAJECTORY, params.ESTIMATOR, params.CONTROLLER))
+    rec = None
+    try:
+        plant = g.start(params.PLANT, extra=[Parameter('wait_for_nodes', value=[
+            'recorder', 'trajectory', 'controller', 'jacobian_estimator'])])
+        g.spin_until(lambda: False, timeout=1.5)
+        assert not plant.started
+        missing = plant.missing()
+        assert ('controller', 'command', 'recorder') in missing
+        assert all(sub == 'recorder' for _, _, sub in missing), missing
+        assert plant.missing_nodes() == ['recorder']
+        assert 'recorder (not in the graph)' in plant._missing_text()
+        rec = RecorderNode(context=ros_context, parameter_overrides=[
+            Parameter('output_dir', value=str(tmp_path)), Parameter('run_name', value='gate'),
+            Parameter('flush_period', value=0.2)])
+        g.executor.add_node(rec)
+        assert g.spin_until(lambda: plant.started, timeout=20), plant._missing_text()
+        # a live change on one of the two nodes that declare it: a conflict, noted
+        g.nodes[params.CONTROLLER].set_parameters([Parameter('measurement_timeout', value=0.7)])
+        assert g.spin_until(lambda: 'config_conflicts' in rec.run_config_yaml, timeout=10)
+        assert yaml.safe_load(rec.run_config_yaml)['run']['config_conflicts'] == {
+            'measurement_timeout': {'plant': 0.5, 'controller': 0.7}}
+        plant.set_parameters([Parameter('measurement_timeout', value=0.7)])
+        assert g.run(60)
+        n_steps = g.monitor.last_step + 1
+        assert g.spin_until(lambda: rec.stats.get('/tip', 0) >= n_steps
+                            and 'measurement_timeout: 0.7' in rec.run_config_yaml
+                            and 'config_conflicts' not in rec.run_config_yaml, timeout=10)
+    finally:
+        if rec is not None:
+            g.executor.remove_node(rec)
+            rec.destroy_node()
+        g.close()
+    run = load_run(tmp_path / 'gate', warn=False)
+    assert run.log.k[0] == 0 and run.log.meta['missing_steps'] == {}
+    assert not [n for n in run.notes if 'missing steps' in n], run.notes
+    assert run.cfg['measurement_timeout'] == 0.7
+    assert 'measurement_timeout' in run.meta['run']['config_sources']['plant']
+
+
+def test_start_gate_starts_after_start_timeout_without_the_recorder(ros_context):
+    cfg = params.validate(dict(path='square', max_steps=10))
+    with InProcessGraph(cfg, ros_context, sections=(params.TRAJECTORY, params.ESTIMATOR,
+                                                    params.CONTROLLER)) as g:
+        plant = g.start(params.PLANT, extra=[
+            Parameter('wait_for_nodes', value=['recorder', 'controller']),
+            Parameter('start_timeout', value=0.5)])
+        assert g.spin_until(lambda: plant.started, timeout=10)
+        assert plant.missing_nodes() == ['recorder']
+        assert g.run(60)
