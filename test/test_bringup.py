@@ -89,6 +89,9 @@ def test_bringup_runs_the_graph_as_processes_and_scores_the_bag(tmp_path):
     cfg = run.cfg
     P = probe_step_count(cfg)
     assert cfg['path'] == 'square' and cfg['max_steps'] == 150
+    # issue 12: the run configuration is what the four nodes reported, every step recorded
+    assert set(run.meta['run']['config_sources']) == set(params.NODES), run.meta['run']
+    assert not [n for n in run.notes if 'missing steps' in n], run.notes
     assert run.log.k[0] == 0 and len(run.log) == P + 150 + 1   # probe, tracking, done row
     assert int(run.log.tracking.sum()) == 150
     s = run.score
