@@ -165,8 +165,13 @@ def test_start_gate_waits_for_the_recorder_then_records_step_0(ros_context, tmp_
     run = load_run(tmp_path / 'gate', warn=False)
     assert run.log.k[0] == 0 and run.log.meta['missing_steps'] == {}
     assert not [n for n in run.notes if 'missing steps' in n], run.notes
-    assert run.cfg['measurement_timeout'] == 0.7
-    assert 'measurement_timeout' in run.meta['run']['config_sources']['plant']
+    # the run's configuration is the one it started with; the live change is in
+    # /parameter_events, at the step it took effect
+    assert run.cfg['measurement_timeout'] == 0.5, run.meta['run']
+    assert 'measurement_timeout' in run.meta['run']['config_sources']['plant'], run.meta['run']
+    live = {(c.node, c.name, c.new) for c in run.param_changes}
+    assert {('controller', 'measurement_timeout', 0.7),
+            ('plant', 'measurement_timeout', 0.7)} <= live
 
 
 def test_start_gate_starts_after_start_timeout_without_the_recorder(ros_context):

@@ -34,6 +34,7 @@ from pathlib import Path
 from typing import Any, Iterable, Iterator, Mapping
 
 import numpy as np
+import yaml
 
 from .. import topics as topic_table
 from .. import wire
@@ -481,6 +482,41 @@ def coverage_note(gaps: Mapping[str, np.ndarray]) -> str | None:
             + '; '.join(f'{name} {_ranges(miss)}' for name, miss in gaps.items()))
 
 
+def _start_config_index(rc: bagio.TopicSeries, js: bagio.TopicSeries | None) -> int:
+    """Which ``run_config`` message is the configuration the run started with.
+
+    The recorder writes one at its start (the bringup's hint) and again whenever the
+    nodes' reports change the assembly: first while the reports come in, later after a
+    live change. The start configuration is the first one that names every node any
+    message names as a source (the assembly complete), if it was recorded before the
+    first measurement; otherwise the last one before the first measurement (and the last
+    of all for a bag without measurements)."""
+    n = len(rc.log_time)
+    if n <= 1:
+        return -1
+    t0 = int(js.log_time.min()) if _has(js) else None
+    sources = []
+    for i in range(n):
+        try:
+            doc = yaml.safe_load(rc.text('data', i) or '') or {}
+            src = (doc.get('run') or {}).get('config_sources') or {}
+            sources.append(set(src) if isinstance(src, dict) else set())
+        except yaml.YAMLError:
+            sources.append(set())
+    everyone = set().union(*sources)
+    before = [i for i in range(n) if t0 is None or int(rc.log_time[i]) <= t0]
+    if everyone:
+        complete = [i for i in range(n) if sources[i] >= everyone]
+        if complete and (t0 is None or int(rc.log_time[complete[0]]) <= t0 + START_SLACK_NS):
+            return complete[0]
+    return before[-1] if before else (-1 if t0 is None else 0)
+
+
+#: a start configuration may be recorded this long after the first measurement [ns]
+#: (the nodes' reports and the first measurement are sent at about the same time)
+START_SLACK_NS = 2_000_000_000
+
+
 def run_from_bag(bag: bagio.Bag, name: str | None = None) -> Run:
     """Build a :class:`Run` from a loaded :class:`bagio.Bag` (see :func:`load_run`)."""
     notes = list(bag.warnings)
@@ -489,12 +525,15 @@ def run_from_bag(bag: bagio.Bag, name: str | None = None) -> Run:
     if missing:
         notes.append('missing topics: ' + ', '.join(missing))
     rc = bag.get('run_config')
-    # the last one: the recorder records it again once the nodes report what they run
-    cfg, meta, cfg_notes = parse_run_config(rc.text('data', -1) if _has(rc) else None)
+    js = bag.get('joint_states')
+    # the configuration the run started with: the last run_config recorded before the
+    # first measurement (the recorder writes it again once the nodes report what they run;
+    # a later one follows a live change, which /parameter_events places in time)
+    idx = _start_config_index(rc, js) if _has(rc) else -1
+    cfg, meta, cfg_notes = parse_run_config(rc.text('data', idx) if _has(rc) else None)
     notes.extend(cfg_notes)
     rate, n_act, m = float(cfg['rate']), cfg.n_act, 2
     ctrl, est = bag.get('controller/status'), bag.get('jacobian_estimator/status')
-    js = bag.get('joint_states')
 
     rows = _rows_of(bag, notes)          # (the notes keep the order of these lines)
     x = _points(bag.get('tip'), rows)
