@@ -70,6 +70,7 @@ from continuum_control.core.status import StepCode
 from continuum_control.nodes import protocol
 from continuum_control.nodes.common import (
     BadInput, BadInputGuard, declare_table_params, run_node, stamp_from_step)
+from continuum_control.nodes.run import FAST_EXIT
 
 from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
@@ -559,7 +560,7 @@ class ControllerNode(Node):
 
 
 def main(args=None):
-    run_node(ControllerNode, args)
+    run_node(ControllerNode, args, exit_within=FAST_EXIT)
 
 
 if __name__ == '__main__':

@@ -43,6 +43,7 @@ from continuum_control.core.status import EstimatorCode
 from continuum_control.nodes import protocol
 from continuum_control.nodes.common import (
     BadInputGuard, declare_table_params, run_node, stamp_from_step)
+from continuum_control.nodes.run import FAST_EXIT
 
 from rclpy.node import Node
 
@@ -269,7 +270,7 @@ class EstimatorNode(Node):
 
 
 def main(args=None):
-    run_node(EstimatorNode, args)
+    run_node(EstimatorNode, args, exit_within=FAST_EXIT)
 
 
 if __name__ == '__main__':

@@ -39,6 +39,7 @@ from continuum_control.core.plants import make_plant
 from continuum_control.nodes import protocol
 from continuum_control.nodes.common import (
     BadInputGuard, declare_table_params, run_node, stamp_from_step, stamp_to_ns)
+from continuum_control.nodes.run import FAST_EXIT
 
 from rcl_interfaces.msg import ParameterDescriptor, ParameterType
 from rclpy.clock import Clock, ClockType
@@ -240,7 +241,7 @@ class PlantNode(Node):
 
 
 def main(args=None):
-    run_node(PlantNode, args)
+    run_node(PlantNode, args, exit_within=FAST_EXIT)
 
 
 if __name__ == '__main__':

@@ -3,9 +3,11 @@ exit code 2 for a bad configuration."""
 from __future__ import annotations
 
 import contextlib
+import os
 import signal
 import sys
 import threading
+import time
 from typing import Any, Callable, Sequence
 
 from continuum_control.core.params import ConfigError
@@ -53,6 +55,77 @@ def _hold_signals_for_exit() -> None:
         signal.signal(sig, handler)
 
 
+#: a node with nothing to finalise (plant, trajectory, controller, estimator) is gone this
+#: long [s] after the first SIGINT/SIGTERM, whatever it is doing (``run_node(exit_within=)``)
+FAST_EXIT = 0.8
+
+
+def _raise_interrupt(signum: int, _frame: Any) -> None:
+    """SIGINT and SIGTERM alike: the Python side of a stop request (a SIGTERM would
+    otherwise only wake rclpy, or kill the process outright before ``rclpy.init``)."""
+    raise KeyboardInterrupt(f'signal {signum}')
+
+
+class ExitGuard:
+    """Honour SIGINT/SIGTERM within ``exit_within`` [s], whatever the main thread does.
+
+    ``install()`` (main thread, before ``rclpy.init``: rclpy chains to these handlers)
+    makes both signals raise KeyboardInterrupt in the main thread, and routes every
+    signal's number to a pipe (``signal.set_wakeup_fd``: written by the C-level handler at
+    once, even while the main thread is blocked in C). A watchdog thread waiting on that
+    pipe starts the clock on the first SIGINT/SIGTERM: when the process is still there
+    ``exit_within`` later (a callback that does not return, a wait set nobody wakes, a
+    clean-up that hangs) it says so on stderr and exits with ``os._exit(0)``. Should even
+    the watchdog not get to run (the main thread holding the GIL in C), SIGALRM with its
+    default action, armed 0.5 s later, ends the process. ``exit_within=None``: only the
+    handlers (a node that must finalise files, the recorder, gets the time it needs).
+    """
+
+    def __init__(self, exit_within: float | None = None) -> None:
+        self.exit_within = exit_within
+        self.signalled: float | None = None  # monotonic time of the first stop signal
+        self._fds: tuple[int, int] | None = None
+
+    def install(self) -> None:
+        if threading.current_thread() is not threading.main_thread():
+            return
+        for sig in (signal.SIGINT, signal.SIGTERM):
+            signal.signal(sig, _raise_interrupt)
+        if self.exit_within is None:
+            return
+        r, w = os.pipe()
+        os.set_blocking(w, False)
+        try:
+            signal.set_wakeup_fd(w, warn_on_full_buffer=False)
+        except ValueError:  # pragma: no cover - main thread checked above
+            os.close(r)
+            os.close(w)
+            return
+        self._fds = (r, w)
+        threading.Thread(target=self._watch, name='exit-guard', daemon=True).start()
+
+    def _watch(self) -> None:
+        r = self._fds[0]
+        while True:
+            try:
+                data = os.read(r, 64)
+            except OSError:
+                return
+            if not data:
+                return
+            if any(b in (signal.SIGINT, signal.SIGTERM) for b in data):
+                break
+        self.signalled = time.monotonic()
+        limit = float(self.exit_within)
+        with contextlib.suppress(Exception):
+            signal.setitimer(signal.ITIMER_REAL, limit + 0.5)  # SIGALRM: default action
+        time.sleep(limit)
+        with contextlib.suppress(Exception):
+            os.write(2, f'[{os.getpid()}] still running {limit:g} s after the stop signal: '
+                        'exiting now\n'.encode())
+        os._exit(0)
+
+
 class _Stopper:
     """Destroys the node and shuts rclpy down, once, whatever interrupts it."""
 
@@ -71,7 +144,8 @@ class _Stopper:
         self.done = True
 
 
-def run_node(node_factory: Callable[[], Node], args: list[str] | None = None) -> None:
+def run_node(node_factory: Callable[[], Node], args: list[str] | None = None,
+             exit_within: float | None = None) -> None:
     """Jazzy-style main: init, create the node, spin until Ctrl-C / SIGTERM / shutdown.
 
     ``node_factory()`` builds the node (a Node subclass is fine). ``destroy_node()`` runs on
@@ -82,12 +156,18 @@ def run_node(node_factory: Callable[[], Node], args: list[str] | None = None) ->
     should release them when its constructor raises). A :class:`ConfigError` from the
     factory prints its message to stderr (unless the node logged it already) and exits
     with code 2, without a traceback.
+
+    SIGTERM stops the node as SIGINT does, also before ``rclpy.init`` and during it.
+    ``exit_within`` [s]: the process is gone that long after the first SIGINT/SIGTERM,
+    whatever it is doing (see :class:`ExitGuard`; :data:`FAST_EXIT` for the nodes that have
+    nothing to finalise).
     """
-    rclpy.init(args=args)
+    ExitGuard(exit_within).install()
     stopper = _Stopper()
     code = 0
     try:
         try:
+            rclpy.init(args=args)
             stopper.node = node_factory()
             rclpy.spin(stopper.node)
         except (KeyboardInterrupt, ExternalShutdownException):

@@ -31,6 +31,7 @@ from continuum_control.nodes import protocol
 from continuum_control.nodes.common import (
     BadInput, BadInputGuard, declare_table_params, run_node, stamp_from_step,
     step_from_stamp)
+from continuum_control.nodes.run import FAST_EXIT
 
 from rclpy.node import Node
 
@@ -116,7 +117,7 @@ class TrajectoryNode(Node):
 
 
 def main(args=None):
-    run_node(TrajectoryNode, args)
+    run_node(TrajectoryNode, args, exit_within=FAST_EXIT)
 
 
 if __name__ == '__main__':
