@@ -28,6 +28,9 @@ Ctrl-C at any moment stops the graph the same way and exits with code 130. Exit 
 every run completed and passed, 1 a run failed (stopped early, or its score from the bag
 failed: never converged, held for more than 5 % of its tracking steps, or its probe failed;
 one ``FAILED: <run>: <reason>`` line each on stderr), 2 bad configuration, 130 interrupted.
+An exception inside the observer (its ``spin_once`` or a callback) ends the run the same
+way: ``FAILED: <run>: observer error: ...``, the nodes stopped, the bag finalised and the
+score of what was recorded printed, exit code 1 (the next run gets a new observer).
 """
 from __future__ import annotations
 
@@ -374,6 +377,13 @@ class RunResult:
     wall: float
     score: Any = None
     notes: list[str] = field(default_factory=list)
+    #: the bringup's observer raised (the run was stopped and scored from its bag)
+    observer_failed: bool = False
+
+
+def observer_error(e: BaseException) -> str:
+    """The reason of a run the observer's exception ended."""
+    return f'observer error: {type(e).__name__}: {e}'
 
 
 class Progress:
@@ -483,11 +493,18 @@ def run_one(cfg: Config, observer: Observer, out: Path, run_name: str, *, record
         progress.show(f'[{path}] step {max(observer.step + 1, 0)}/{total}, '
                       f'{observer.rate:.0f} steps/s: {reason.splitlines()[0]}', True)
         progress.end()
+    except BringupError:
+        raise
+    except Exception as e:  # the observer's spin_once or a callback: end the run, score it
+        ok, reason = False, observer_error(e)
+        observer_failed = True
+    else:
+        observer_failed = False
     finally:
         progress.end()
         stop_all(procs)
     res = RunResult(run_name, path, bag, ok, reason, observer.step + 1, observer.total,
-                    time.monotonic() - t0)
+                    time.monotonic() - t0, observer_failed=observer_failed)
     if record:
         _score(res)
     return res
@@ -574,11 +591,13 @@ def _score(res: RunResult) -> None:
 
 EPILOG = """\
 examples:
-  python -m continuum_control.bringup                     the three paths, lockstep, surrogate
-  python -m continuum_control.bringup --path circle --plant mechanics --estimate-stiffness
-  python -m continuum_control.bringup --path square --max-steps 300 --tip-noise 0.0002
-  python -m continuum_control.bringup --timing realtime --rate 250 --path pentagon
-  python -m continuum_control.bringup --set tau_max=2.5 --set lambda_t=0.05
+  ros2 run continuum_control bringup                   the three paths, lockstep, surrogate
+  ros2 run continuum_control bringup --path circle --plant mechanics --estimate-stiffness
+  ros2 run continuum_control bringup --path square --max-steps 300 --tip-noise 0.0002
+  ros2 run continuum_control bringup --timing realtime --rate 250 --path pentagon
+  ros2 run continuum_control bringup --set tau_max=2.5 --set lambda_t=0.05
+  (pip / venv checkout: python3 dev.py run runs the three paths; any of the above
+   works as python -m continuum_control.bringup OPTIONS)
 
 what you get, per run, in --out (default bags/):
   <run>/                  one directory per run:
@@ -674,6 +693,8 @@ def main(argv: Sequence[str] | None = None) -> int:
         stamp = time.strftime('%Y%m%d-%H%M%S')
         progress = Progress()
         for cfg in configs:
+            if observer is None:
+                observer = Observer()
             name = _unique_run_name(
                 out, f'{stamp}_{cfg["plant"]}_{cfg["timing"]}_{cfg["path"]}')
             print(f'[bringup] run {name}: {cfg["path"]} on the {cfg["plant"]} plant, '
@@ -694,11 +715,23 @@ def main(argv: Sequence[str] | None = None) -> int:
             if not res.ok:
                 print(res.reason, file=sys.stderr)
                 code = EXIT_FAILED
+            if res.observer_failed:
+                print(f'FAILED: {res.path}: {res.reason.splitlines()[0]}', file=sys.stderr,
+                      flush=True)
+                # its context may be unusable: the next run gets a new one
+                try:
+                    observer.close()
+                except Exception:
+                    pass
+                observer = None
             for n in res.notes:
                 print(f'[bringup] {res.path}: {n}')
     except Interrupted:
         print('\n[bringup] interrupted: graph stopped, bag finalised', file=sys.stderr)
         code = EXIT_INTERRUPTED
+    except Exception as e:  # the observer outside a run (its start): no run to stop
+        print(f'FAILED: bringup: {observer_error(e)}', file=sys.stderr, flush=True)
+        code = EXIT_FAILED
     finally:
         if observer is not None:
             try:
