@@ -128,9 +128,12 @@ HUNG = textwrap.dedent('''
             self.create_timer(0.05, self.stuck)
 
         def stuck(self):
-            print('stuck in a callback', flush=True)
+            said = False
             while True:  # a callback that never returns and swallows Ctrl-C
                 try:
+                    if not said:  # inside the try: no signal can get past it
+                        said = True
+                        print('stuck in a callback', flush=True)
                     time.sleep(0.1)
                 except KeyboardInterrupt:
                     pass
@@ -155,6 +158,6 @@ def test_a_node_stuck_in_a_callback_is_gone_within_a_second(tmp_path, sig):
     assert proc.returncode == 0, rest
     from continuum_control.nodes.run import FAST_EXIT
     assert dt < min(DEADLINE, FAST_EXIT + 0.7)
-    if sig == signal.SIGINT:  # the interrupt was swallowed: the guard ended the process
-        assert 'exiting now' in rest
-        assert dt >= FAST_EXIT - 0.05
+    # the interrupt was swallowed: the guard ended the process
+    assert 'exiting now' in rest
+    assert dt >= FAST_EXIT - 0.05
