@@ -75,6 +75,7 @@ from continuum_control.nodes import protocol
 from continuum_control.nodes.config import ConfigReporter
 from continuum_control.nodes.common import (
     BadInput, BadInputGuard, declare_table_params, run_node, stamp_from_step)
+from continuum_control.nodes.run import FAST_EXIT
 
 from rcl_interfaces.msg import ParameterDescriptor, ParameterType
 from rclpy.clock import Clock, ClockType
@@ -591,7 +592,7 @@ class ControllerNode(Node):
 
 
 def main(args=None):
-    run_node(ControllerNode, args)
+    run_node(ControllerNode, args, exit_within=FAST_EXIT)
 
 
 if __name__ == '__main__':

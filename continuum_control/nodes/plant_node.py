@@ -49,6 +49,7 @@ from continuum_control.nodes.common import (
     BadInputGuard, declare_table_params, qos_for_topic, run_node, stamp_from_step,
     stamp_to_ns)
 from continuum_control.nodes.config import ConfigReporter, parse_report
+from continuum_control.nodes.run import FAST_EXIT
 
 from rcl_interfaces.msg import ParameterDescriptor, ParameterType
 from rclpy.clock import Clock, ClockType
@@ -326,7 +327,7 @@ class PlantNode(Node):
 
 
 def main(args=None):
-    run_node(PlantNode, args)
+    run_node(PlantNode, args, exit_within=FAST_EXIT)
 
 
 if __name__ == '__main__':
