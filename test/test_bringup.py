@@ -247,6 +247,21 @@ def _stub_launch(monkeypatch):
         monkeypatch.setitem(sys.modules, name, m)
 
 
+def _launch_description(monkeypatch):
+    """The launch file as a module and its description, built with launch_ros, or with
+    the stubs where the pip world has none."""
+    import importlib.util
+
+    try:
+        import launch_ros  # noqa: F401
+    except ImportError:
+        _stub_launch(monkeypatch)
+    spec = importlib.util.spec_from_file_location('bringup_launch', LAUNCH)
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    return mod, mod.generate_launch_description()
+
+
 def test_launch_description_builds(monkeypatch):
     """The launch description, built (with launch_ros if installed, else with stubs): the
     five executables of the registry, each once, and the arguments' choices the table's."""
@@ -255,17 +270,10 @@ def test_launch_description_builds(monkeypatch):
     from continuum_control.core.params import PARAMS
     from continuum_control.executables import EXECUTABLES
 
-    try:
-        import launch_ros  # noqa: F401
-    except ImportError:
-        _stub_launch(monkeypatch)
+    _, ld = _launch_description(monkeypatch)
     from launch.actions import DeclareLaunchArgument
     from launch_ros.actions import Node
 
-    spec = importlib.util.spec_from_file_location('bringup_launch', LAUNCH)
-    mod = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(mod)
-    ld = mod.generate_launch_description()
     nodes = [e for e in ld.entities if isinstance(e, Node)]
     exes = sorted(n.kwargs['executable'] if hasattr(n, 'kwargs') else n.node_executable
                   for n in nodes)
@@ -284,20 +292,12 @@ def test_launch_description_builds(monkeypatch):
 def test_launch_ends_when_the_controller_exits_after_the_path(monkeypatch):
     """The controller is started with exit_when_done, and its exit (the path done) logs the
     scoring command and shuts the launch down."""
-    import importlib.util
 
-    try:
-        import launch_ros  # noqa: F401
-    except ImportError:
-        _stub_launch(monkeypatch)
+    mod, ld = _launch_description(monkeypatch)
     from launch.actions import EmitEvent, LogInfo, RegisterEventHandler
     from launch.events import Shutdown
     from launch_ros.actions import Node
 
-    spec = importlib.util.spec_from_file_location('bringup_launch', LAUNCH)
-    mod = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(mod)
-    ld = mod.generate_launch_description()
     handlers = [e for e in ld.entities if isinstance(e, RegisterEventHandler)]
     assert len(handlers) == 1
     assert 'analyze <bag>' in mod.DONE_MESSAGE
