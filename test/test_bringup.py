@@ -265,8 +265,6 @@ def _launch_description(monkeypatch):
 def test_launch_description_builds(monkeypatch):
     """The launch description, built (with launch_ros if installed, else with stubs): the
     five executables of the registry, each once, and the arguments' choices the table's."""
-    import importlib.util
-
     from continuum_control.core.params import PARAMS
     from continuum_control.executables import EXECUTABLES
 
