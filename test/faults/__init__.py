@@ -1,0 +1,72 @@
+"""The fault suite: hostile-but-realistic probes of the package, each with the safe
+outcome it must have (issue #9).
+
+A probe is a function registered with :func:`probe`. It gets a fresh temporary
+directory and returns an :class:`Outcome`: whether the safe outcome was observed, and a
+short line saying what was observed. ``test/test_faults.py`` runs every probe as a test
+(a failed probe fails the test with its observation); ``tools/fault_table.py`` runs them
+all and prints the table (probe, expected, observed).
+
+Probes live in the modules of this package, one per area (``gates``, ``identity``,
+``processes``, ``bags``, ``cli``); :func:`load_all` imports them. A probe that starts
+real processes is registered with ``processes=True`` (it then runs under the pytest
+marker of the same name, and ``fault_table.py --fast`` skips it).
+"""
+from __future__ import annotations
+
+import importlib
+import pkgutil
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Callable
+
+
+@dataclass(frozen=True)
+class Outcome:
+    """What a probe saw: ``ok`` is True when the safe outcome was observed;
+    ``observed`` says what happened in one short line (shown in the table)."""
+    ok: bool
+    observed: str
+
+
+@dataclass(frozen=True)
+class Probe:
+    area: str                    # gates, identity, processes, bags, cli
+    name: str                    # short, unique within the area
+    expected: str                # the safe outcome, one line
+    run: Callable[[Path], Outcome]
+    processes: bool = False      # starts real processes (slow)
+    ros: bool = False            # starts rclpy nodes in this process
+
+    @property
+    def id(self) -> str:
+        return f'{self.area}/{self.name}'
+
+
+PROBES: list[Probe] = []
+
+
+def probe(area: str, name: str, expected: str, *, processes: bool = False,
+          ros: bool = False):
+    """Register the decorated ``fn(tmp_path) -> Outcome`` as a probe."""
+    def deco(fn: Callable[[Path], Outcome]):
+        p = Probe(area, name, expected, fn, processes=processes, ros=ros)
+        if any(q.id == p.id for q in PROBES):
+            raise ValueError(f'probe {p.id} registered twice')
+        PROBES.append(p)
+        return fn
+    return deco
+
+
+def check(ok: bool, observed: str) -> Outcome:
+    """``Outcome(bool(ok), observed)``, the observation cut to one line of 200 chars."""
+    line = ' '.join(str(observed).split())
+    return Outcome(bool(ok), line if len(line) <= 200 else line[:197] + '...')
+
+
+def load_all() -> list[Probe]:
+    """Import every probe module of this package; the registered probes, in order."""
+    for info in sorted(pkgutil.iter_modules([str(Path(__file__).parent)]),
+                       key=lambda i: i.name):
+        importlib.import_module(f'{__name__}.{info.name}')
+    return list(PROBES)

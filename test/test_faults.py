@@ -1,0 +1,28 @@
+"""Every probe of the fault suite (``test/faults/``) must observe its safe outcome."""
+from __future__ import annotations
+
+import pytest
+
+from faults import load_all
+
+PROBES = load_all()
+
+
+def _marks(p):
+    marks = []
+    if p.processes:
+        marks.append(pytest.mark.processes)
+    if p.ros or p.processes:
+        marks.append(pytest.mark.ros)
+    return marks
+
+
+@pytest.mark.parametrize('probe', [pytest.param(p, id=p.id, marks=_marks(p)) for p in PROBES])
+def test_fault_probe(probe, tmp_path):
+    outcome = probe.run(tmp_path)
+    assert outcome.ok, f'{probe.id}: expected {probe.expected}; observed {outcome.observed}'
+
+
+def test_the_suite_covers_every_area():
+    areas = {p.area for p in PROBES}
+    assert {'gates', 'identity', 'processes', 'bags', 'cli'} <= areas, areas
