@@ -26,6 +26,9 @@ plant:
     gain_step_time: -1.0
     gain_step_factor: 1.0
     seed: 0
+    actuator_step_max: [0.01, 0.002, 0.002]
+    travel_min: [-0.1, -0.02, -0.02]
+    travel_max: [0.1, 0.02, 0.02]
 trajectory:
   ros__parameters:
     rate: 100.0
@@ -80,6 +83,14 @@ controller:
     qp_eps: 1.0e-06
     qp_max_iter: 4000
     jacobian_max_age: 1.0
+    workspace_factor: 4.0
+    tip_jump_max: 0.25
+    tension_sensor_min: -0.5
+    tension_sensor_max: 100.0
+    jacobian_gain_max: 1000.0
+    jacobian_cond_max: 1000000.0
+    stiffness_gain_max: 100000000.0
+    model_scale_factor: 10.0
 jacobian_estimator:
   ros__parameters:
     rate: 100.0
@@ -93,6 +104,14 @@ jacobian_estimator:
     jacobian_init: probe
     probe_delta: [0.0005, 2.0e-05, 2.0e-05]
     measurement_delay: -1
+    workspace_factor: 4.0
+    tip_jump_max: 0.25
+    tension_sensor_min: -0.5
+    tension_sensor_max: 100.0
+    jacobian_gain_max: 1000.0
+    jacobian_cond_max: 1000000.0
+    stiffness_gain_max: 100000000.0
+    model_scale_factor: 10.0
     alpha_j: 0.15
     dj_max: 0.035
     noise_floor: 1.0e-05

@@ -28,12 +28,20 @@ Keys of ``controller/status`` (the analysis reads them; do not rename), in wire 
 first tracking step; on every status once known), ``violation`` [N],
 ``stiffness_factor``, ``tension_margin`` (n) [N] (tracking steps that have them),
 ``jacobian_age_steps`` (-1: no Jacobian), ``jacobian_age_s`` [s] (wall time since that J
-arrived), ``late_cycles``, ``step``.
+arrived), ``late_cycles``, ``rejected`` / ``rejected_last`` / ``qp_resets`` (below),
+``step``.
+
+Rejections (issue #9; present only once there is one): ``rejected`` the messages
+dropped by a plausibility gate so far, ``gate=count`` per gate, comma-separated and
+sorted (:func:`rejected_counts` reads it; gate names in ``core/gates.py``),
+``rejected_last`` the last one (``topic: gate: reason``); on ``controller/status`` also
+``qp_resets``, how often OSQP was set up again from scratch after failing.
 
 Keys of ``jacobian_estimator/status``: ``code`` (EstimatorCode int), ``reason``,
 ``revision``, ``J``, ``K``, ``norm_v`` (||W dy||), ``step``, ``track_start`` and ``delay``
 [steps] (once known, learned from the controller's status; a restarted controller takes
-them from here).
+them from here), ``rejected`` and ``rejected_last`` (as on ``controller/status``: its
+inputs dropped by a gate and its own updates refused by one).
 """
 from __future__ import annotations
 
@@ -43,6 +51,7 @@ from typing import Any, Mapping, Sequence
 
 import numpy as np
 
+from .core.gates import decode_counts
 from .core.params import ACTUATOR_NAMES, TASK_NAMES
 from .core.status import EstimatorCode, Phase, StepCode
 from .topics import CLOCK, LATCHED, QOS_DEPTH, QOS_DURABILITY, STATE, entry
@@ -58,7 +67,7 @@ __all__ = [
     'ESTIMATOR_STATUS_NAME', 'CONTROLLER_KEYS', 'ESTIMATOR_KEYS', 'ControllerStatus',
     'EstimatorStatus', 'ParsedControllerStatus', 'ParsedEstimatorStatus',
     'parse_controller_values', 'parse_estimator_values', 'matrix_from_text',
-    'optional_step',
+    'optional_step', 'rejected_counts',
 ]
 
 
@@ -217,10 +226,10 @@ CONTROLLER_KEYS = ('code', 'reason', 'phase', 'solve_time', 'wall_time', 'iterat
                    'dx_cmd', 'tau_pred', 'J', 'K', 'J0', 'K0', 'delay', 'sigma_x',
                    'sigma_tau', 'deadband', 'track_start', 'violation', 'stiffness_factor',
                    'tension_margin', 'jacobian_age_steps', 'jacobian_age_s', 'late_cycles',
-                   'step')
+                   'rejected', 'rejected_last', 'qp_resets', 'step')
 """Every key of ``controller/status``, in wire order (some only on some steps)."""
 ESTIMATOR_KEYS = ('code', 'reason', 'revision', 'J', 'K', 'norm_v', 'step', 'track_start',
-                  'delay')
+                  'delay', 'rejected', 'rejected_last')
 """Every key of ``jacobian_estimator/status``, in wire order."""
 
 _M, _N = len(TASK_NAMES), len(ACTUATOR_NAMES)
@@ -272,6 +281,9 @@ class ControllerStatus:
     late_cycles: int = 0
     jacobian_stale: bool = False
     level: int = field(default=-1)
+    rejected: str = ''
+    rejected_last: str = ''
+    qp_resets: int = 0
 
     @property
     def wire_level(self) -> int:
@@ -312,7 +324,13 @@ class ControllerStatus:
                 np.asarray(self.tension_margin, dtype=float), (n,)).copy()
         out.update({'jacobian_age_steps': int(self.jacobian_age_steps),
                     'jacobian_age_s': float(self.jacobian_age_s),
-                    'late_cycles': int(self.late_cycles), 'step': int(self.step)})
+                    'late_cycles': int(self.late_cycles)})
+        if self.rejected:
+            out['rejected'] = self.rejected
+            out['rejected_last'] = self.rejected_last
+        if self.qp_resets:
+            out['qp_resets'] = int(self.qp_resets)
+        out['step'] = int(self.step)
         return out
 
     def texts(self, m: int = _M, n: int = _N) -> list[tuple[str, str]]:
@@ -336,6 +354,8 @@ class EstimatorStatus:
     norm_v: float
     track_start: int | None = None
     delay: int | None = None
+    rejected: str = ''
+    rejected_last: str = ''
 
     @property
     def wire_level(self) -> int:
@@ -353,6 +373,9 @@ class EstimatorStatus:
             out['track_start'] = int(self.track_start)
         if self.delay is not None:
             out['delay'] = int(self.delay)
+        if self.rejected:
+            out['rejected'] = self.rejected
+            out['rejected_last'] = self.rejected_last
         return out
 
     def texts(self, m: int = _M, n: int = _N) -> list[tuple[str, str]]:
@@ -363,6 +386,15 @@ class EstimatorStatus:
 # --------------------------------------------------------------------------------------
 # statuses read back
 # --------------------------------------------------------------------------------------
+
+def rejected_counts(values: Mapping[str, str]) -> dict[str, int]:
+    """``{gate: count}`` from a status's ``{key: text}`` (``rejected``; {} when absent).
+    :class:`ProtocolError` when the text is malformed."""
+    try:
+        return decode_counts(values.get('rejected', ''))
+    except ValueError as e:
+        raise ProtocolError(f'rejected: {e}') from None
+
 
 def matrix_from_text(text: str | None, shape: tuple[int, int], what: str) -> np.ndarray:
     """A matrix from its status text (row-major, comma-separated, finite).

@@ -92,14 +92,15 @@ def test_model_estimator_fixed_and_measured_stiffness():
     me = ModelEstimator(cfg)
     assert not me.ready and me.update(np.zeros(3), np.zeros(2), np.zeros(3)).code == \
         EstimatorCode.WAITING
-    me.initialise(np.ones((2, 3)), np.eye(3) * 7)
+    J = np.array([[1.0, 2.0, 1.0], [1.0, 1.0, 2.0]])   # full rank (a gate refuses less)
+    me.initialise(J, np.eye(3) * 7)
     np.testing.assert_array_equal(me.K, np.diag(cfg.arr('stiffness')))  # fixed K
     me2 = ModelEstimator(cfg.with_(estimate_stiffness=True))
-    me2.initialise(np.ones((2, 3)), np.eye(3) * 7 + 1)
+    me2.initialise(J, np.eye(3) * 7 + 1)
     np.testing.assert_allclose(me2.K, np.eye(3) * 7 + 1)
     K_true = np.eye(3) * 9 + 2
     rng = np.random.default_rng(1)
     for _ in range(3000):
         dy = rng.normal(size=3) * 1e-3
-        me2.update(dy, np.ones((2, 3)) @ dy, K_true @ dy)
+        me2.update(dy, J @ dy, K_true @ dy)
     assert np.linalg.norm(me2.K - K_true) < 0.05 * np.linalg.norm(K_true)

@@ -111,7 +111,8 @@ def test_other_dimensions_four_actuators_three_d_task():
                     'dy_min': [-1e-3] * n, 'travel_min': [-0.1] + [-0.02] * (n - 1),
                     'travel_max': [0.1] + [0.02] * (n - 1),
                     'probe_delta': [5e-4] + [2e-5] * (n - 1),
-                    'probe_delta_max': [1e-2] + [2e-3] * (n - 1)})
+                    'probe_delta_max': [1e-2] + [2e-3] * (n - 1),
+                    'actuator_step_max': [1e-2] + [2e-3] * (n - 1)})
     rng = np.random.default_rng(0)
     J_true = np.array([[0.0, -20.0, 20.0, 0.0], [0.0, 0.0, -20.0, 20.0],
                        [1.0, -8.0, -8.0, -8.0]])

@@ -83,9 +83,11 @@ def test_status_texts_parse_back_exactly():
     assert back.step == 9 and back.code == StepCode.PROBING and back.track_start == 10
     assert np.array_equal(back.J0, J) and np.array_equal(back.K0, K) and back.delay == 1
     est = wire.EstimatorStatus(10, EstimatorCode.UPDATED, 'updated', 2, J, K, 0.25,
-                               track_start=10, delay=1)
+                               track_start=10, delay=1, rejected='tip_jump=2,tip_workspace=1',
+                               rejected_last='tip: tip_jump: far')
     keys = [k for k, _ in est.texts()]
     assert keys == list(wire.ESTIMATOR_KEYS)
+    assert wire.rejected_counts(dict(est.texts())) == {'tip_jump': 2, 'tip_workspace': 1}
     eb = wire.parse_estimator_values(dict(est.texts()))
     assert np.array_equal(eb.J, J) and eb.norm_v == 0.25 and eb.revision == 2
     with pytest.raises(wire.ProtocolError, match='phase'):

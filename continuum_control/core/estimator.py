@@ -11,6 +11,13 @@ caused ``d_meas`` (m,) (tip [m] for J, tensions [N] for K):
 
 The update is skipped when ``||v||`` is below the noise floor. Any number of actuators
 (columns) and task dimensions (rows).
+
+Plausibility (``core/gates.py``): ``ModelEstimator`` refuses (REJECTED, the reason names
+the gate, counted in ``rejections``) an update whose result would leave the bounds of
+``gates.check_jacobian`` / ``gates.check_stiffness`` (gain, condition number, positive
+stiffness diagonal, within ``model_scale_factor`` of the J0 / K0 it was initialised
+with), keeping the last good matrix; ``initialise`` refuses an implausible J0 / K0 with
+:class:`gates.Implausible`.
 """
 from __future__ import annotations
 
@@ -18,6 +25,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from . import gates
 from .status import EstimatorCode
 
 
@@ -82,8 +90,12 @@ class SecantEstimator:
         """Current estimate (m, n) = Jh W."""
         return self.Jh * self.w
 
-    def update(self, dy: np.ndarray, d_meas: np.ndarray) -> EstimatorResult:
-        """One update from an increment ``dy`` (n,) and the change it caused (m,)."""
+    def update(self, dy: np.ndarray, d_meas: np.ndarray, accept=None) -> EstimatorResult:
+        """One update from an increment ``dy`` (n,) and the change it caused (m,).
+
+        ``accept(M)``, when given, sees the updated matrix (m, n) before it is taken and
+        may raise :class:`gates.Implausible`: the update is then refused (REJECTED, the
+        reason names the gate) and the matrix stays as it was."""
         m, n = self.Jh.shape
         dy = np.asarray(dy, dtype=float)
         d_meas = np.asarray(d_meas, dtype=float)
@@ -100,7 +112,14 @@ class SecantEstimator:
                                    f'||W dy|| = {nv:.3g} below the noise floor '
                                    f'{self.noise_floor:.3g}', None, nv)
         dJ = clip_update(min_norm_update(self.Jh, v, d_meas), self.d_max)
-        self.Jh = self.Jh + self.alpha * dJ
+        Jh = self.Jh + self.alpha * dJ
+        if accept is not None:
+            try:
+                accept(Jh * self.w)
+            except gates.Implausible as e:
+                return EstimatorResult(EstimatorCode.REJECTED,
+                                       f'update refused by the gate {e}', None, nv)
+        self.Jh = Jh
         self.revision += 1
         return EstimatorResult(EstimatorCode.UPDATED, 'updated', dJ, nv)
 
@@ -142,6 +161,10 @@ class ModelEstimator:
         self._hist: list[np.ndarray] = []
         self._dir = np.zeros(len(cfg['tau0']))
         self._since = np.full(len(cfg['tau0']), np.inf)
+        self.gate_bounds = gates.Bounds.from_cfg(cfg)
+        self.J0: np.ndarray | None = None
+        self.K0: np.ndarray | None = None
+        self.rejections = gates.Rejections()
 
     def set_probe(self, delay: int, sigma_tau=None, deadband=None) -> None:
         """What the probe measured: delay [steps], tension noise [N], dead band (n,) [m]."""
@@ -159,6 +182,7 @@ class ModelEstimator:
     def configure(self, cfg) -> None:
         """Take new live gains (alpha, clip, noise floor)."""
         self.cfg = cfg
+        self.gate_bounds = gates.Bounds.from_cfg(cfg)
         if self.j_est is not None:
             self.j_est.alpha, self.j_est.d_max, self.j_est.noise_floor = (
                 float(cfg['alpha_j']), float(cfg['dj_max']), float(cfg['noise_floor']))
@@ -182,8 +206,30 @@ class ModelEstimator:
     def K(self) -> np.ndarray:
         return self.k_est.J if self.k_est is not None else self.K_fixed
 
+    def check_initial(self, J0: np.ndarray, K0: np.ndarray | None = None) -> None:
+        """Raise :class:`gates.Implausible` for a J0 (and, with ``estimate_stiffness``, a
+        K0) outside the gates; once initialised, also one outside ``model_scale_factor``
+        of the J0 / K0 in use (a stray mid-run J0 does not re-initialise the model)."""
+        b = self.gate_bounds
+        gates.check_jacobian(J0, b, self.J0, 'J0')
+        if self.estimate_stiffness and K0 is not None:
+            gates.check_stiffness(K0, b, self.K0, 'K0')
+
+    def _check_J(self, J: np.ndarray) -> None:
+        gates.check_jacobian(J, self.gate_bounds, self.J0, 'updated J')
+
+    def _check_K(self, K: np.ndarray) -> None:
+        gates.check_stiffness(K, self.gate_bounds, self.K0, 'updated K')
+
     def initialise(self, J0: np.ndarray, K0: np.ndarray | None = None) -> EstimatorResult:
+        """Take the initial J0 (and K0); :class:`gates.Implausible` when it fails
+        :meth:`check_initial` against the gates alone (not a previous J0: a new run)."""
         c = self.cfg
+        self.J0 = self.K0 = None
+        self.check_initial(J0, K0)
+        self.J0 = np.asarray(J0, dtype=float).copy()
+        K_init = self.K_fixed if K0 is None else np.asarray(K0, dtype=float)
+        self.K0 = K_init.copy() if self.estimate_stiffness else None
         self.j_est = SecantEstimator(J0, float(c['alpha_j']), float(c['dj_max']),
                                      float(c['noise_floor']))
         if self.estimate_stiffness:
@@ -230,9 +276,16 @@ class ModelEstimator:
                     EstimatorCode.SKIPPED,
                     f'actuator {i} reversed {self._since[i] * 1e3:.3f} mm ago, inside its '
                     f'dead band of {self.deadband[i] * 1e3:.3f} mm: no update')
-        res = self.j_est.update(dy, dx)
+        res = self.j_est.update(dy, dx, self._check_J)
+        self._count(res)
         if self.k_est is not None and res.code != EstimatorCode.REJECTED:
-            kres = self.k_est.update(dy, dtau)
+            kres = self.k_est.update(dy, dtau, self._check_K)
+            self._count(kres)
             if kres.code == EstimatorCode.REJECTED:
                 return kres
         return res
+
+    def _count(self, res: EstimatorResult) -> None:
+        if res.code == EstimatorCode.REJECTED and res.reason.startswith('update refused'):
+            gate = res.reason.split('gate ', 1)[1].split(':', 1)[0]
+            self.rejections.add(gate, res.reason)

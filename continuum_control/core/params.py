@@ -128,6 +128,10 @@ TABLE: tuple[Param, ...] = (
     Param('gain_step_factor', 1.0, '', 'factor applied to the plant tip gains at '
           'gain_step_time (mechanics: bending compliance)', 0.1, 10.0, nodes=(PLANT,)),
     Param('seed', 0, '', 'random seed of the noise', 0, 2**31 - 1, nodes=(PLANT,)),
+    Param('actuator_step_max', (0.01, 0.002, 0.002), 'm/step', 'plant: largest |increment| '
+          'an actuator takes in one step; a command beyond it (or one that leaves the travel) '
+          'is refused and the plant holds (at least dy_max and the probe\'s largest push)',
+          1e-9, 1.0, nodes=(PLANT,)),
     # --- reference path --------------------------------------------------------------
     Param('path', 'circle', '', 'reference path (paper table 2)',
           choices=tuple(PATHS), nodes=(TRAJECTORY, CONTROLLER)),
@@ -155,9 +159,9 @@ TABLE: tuple[Param, ...] = (
     Param('dy_min', (-0.001, -0.001, -0.001), 'm/step', 'most negative actuator increment',
           -0.1, -1e-9, read_only=False, nodes=(CONTROLLER,)),
     Param('travel_min', (-0.100, -0.020, -0.020), 'm', 'actuator travel below home, y - y0',
-          -10.0, 0.0, read_only=False, nodes=(CONTROLLER,)),
+          -10.0, 0.0, read_only=False, nodes=(CONTROLLER, PLANT)),
     Param('travel_max', (0.100, 0.020, 0.020), 'm', 'actuator travel above home, y - y0',
-          0.0, 10.0, read_only=False, nodes=(CONTROLLER,)),
+          0.0, 10.0, read_only=False, nodes=(CONTROLLER, PLANT)),
     Param('stiffness', (90.0, 400.0, 400.0), 'N/m', 'controller tension stiffness diag(K) '
           '(the paper); replaced by the measured K when estimate_stiffness is on',
           0.0, 1e7, nodes=(CONTROLLER, ESTIMATOR)),
@@ -197,6 +201,28 @@ TABLE: tuple[Param, ...] = (
     Param('jacobian_max_age', 1.0, 's', 'Jacobian older than this is reported stale in the '
           'status (the controller keeps using it)', 0.01, 3600.0, read_only=False,
           nodes=(CONTROLLER,)),
+    # plausibility gates on the inputs (issue #9; METHOD.md section 8)
+    Param('workspace_factor', 4.0, 'L', 'tip, reference and actuator positions must lie '
+          'within this many backbone lengths of home (a rod on a stage reaches about 2 L '
+          'plus the insertion travel; the linear surrogate about 3.6 L)', 1.0, 1000.0,
+          nodes=(CONTROLLER, ESTIMATOR)),
+    Param('tip_jump_max', 0.25, 'm/step', 'a measured tip that moved more than this per step '
+          'since the last accepted one is dropped', 1e-6, 100.0,
+          nodes=(CONTROLLER, ESTIMATOR)),
+    Param('tension_sensor_min', -0.5, 'N', 'lowest plausible tension reading (a tendon '
+          'cannot push; the margin is for sensor noise)', -1000.0, 0.0,
+          nodes=(CONTROLLER, ESTIMATOR)),
+    Param('tension_sensor_max', 100.0, 'N', 'highest plausible tension reading (the sensor '
+          'range, far above tau_max)', 0.001, 1e6, nodes=(CONTROLLER, ESTIMATOR)),
+    Param('jacobian_gain_max', 1000.0, 'm/m', 'largest plausible spectral norm of J',
+          1e-3, 1e9, nodes=(CONTROLLER, ESTIMATOR)),
+    Param('jacobian_cond_max', 1e6, '', 'largest accepted condition number of J', 1.0, 1e12,
+          nodes=(CONTROLLER, ESTIMATOR)),
+    Param('stiffness_gain_max', 1e8, 'N/m', 'largest plausible spectral norm of K', 1e-3,
+          1e12, nodes=(CONTROLLER, ESTIMATOR)),
+    Param('model_scale_factor', 10.0, '', 'J and K are accepted only within this factor '
+          '(spectral norms) of the probed J0 and K0', 1.0, 1e6,
+          nodes=(CONTROLLER, ESTIMATOR)),
     # --- estimator (eq. 11-13 and section 6) ------------------------------------------
     Param('alpha_j', 0.15, '', 'Jacobian smoothing gain alpha_J', 0.0, 1.0, read_only=False,
           nodes=(ESTIMATOR,)),
@@ -334,6 +360,12 @@ def _check_relations(c: Mapping[str, Any], only: frozenset | None = None) -> lis
                 not c['tau_min'] <= t0 <= c['tau_max']:
             errs.append(f'tau0[{i}] = {t0:g} N: rule tau_min <= tau0 <= tau_max '
                         '(the tendons start taut and under their limit)')
+    for name in ('dy_max', 'dy_min', 'probe_delta_max'):
+        if has(name, 'actuator_step_max'):
+            for i, (v, lim) in enumerate(zip(c[name], c['actuator_step_max'])):
+                if abs(v) > lim:
+                    errs.append(f'{name}[{i}] = {v:g} m, actuator_step_max[{i}] = {lim:g} m: '
+                                f'rule |{name}| <= actuator_step_max (the plant refuses more)')
     if has('wall_normal') and float(np.linalg.norm(c['wall_normal'])) < 1e-9:
         errs.append('wall_normal = (0, 0): rule ||wall_normal|| > 0')
     return errs

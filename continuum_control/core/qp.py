@@ -31,6 +31,16 @@ the tension rows are divided by ``tau_max``, so OSQP's tolerances mean the same 
 unit. The sparsity pattern of P and A is fixed at set-up, so an entry of J or K passing
 through zero never changes it.
 
+Data gate and reset (issue #9): OSQP is never given data that can break it. Before every
+update the scaled data are checked (:func:`check_data`): every entry finite, P, q and A
+below :data:`DATA_MAX` in magnitude, and P positive definite with a margin (its smallest
+eigenvalue at least :data:`PD_MARGIN` times its largest; a P below that, e.g. with
+``l_y = 0``, gets the difference added to its diagonal). Data that fail hold the step
+(HELD_NOT_SOLVED, reason ``QP data rejected: ...``) without touching OSQP. Should OSQP
+still raise, report a non-convex problem, or leave :data:`RESET_AFTER` steps in a row
+unsolved, both problems are set up again from scratch (``resets`` counts it,
+``last_reset`` says why; the controller's status carries ``qp_resets``).
+
 OSQP on merit: a result that is ``solved inaccurate`` or stopped at the iteration or time
 limit is used when its iterate is finite and its primal and dual residuals are within
 ``ACCEPT_PRIM`` / ``ACCEPT_DUAL`` (it is then clipped to the step and travel box);
@@ -57,6 +67,15 @@ VIOLATION_TOL = 1e-4
 #: residuals (scaled problem units) below which a not-fully-converged OSQP iterate is used
 ACCEPT_PRIM = 1e-3
 ACCEPT_DUAL = 1e-1
+
+#: largest magnitude of a scaled QP entry (q, A) handed to OSQP
+DATA_MAX = 1e12
+#: an objective whose P has a larger eigenvalue is divided down to this (same argmin)
+P_NORM = 1e8
+#: P must have its smallest eigenvalue at least this times its largest
+PD_MARGIN = 1e-10
+#: consecutive unsolved steps after which the solver is set up again from scratch
+RESET_AFTER = 3
 
 _S = osqp.SolverStatus
 _USABLE_IF_SMALL = (_S.OSQP_SOLVED_INACCURATE, _S.OSQP_MAX_ITER_REACHED,
@@ -146,6 +165,43 @@ def step_box(y: np.ndarray, bounds: QPBounds) -> tuple[np.ndarray, np.ndarray, l
     return lo, hi, out
 
 
+class QPDataError(ValueError):
+    """QP data that OSQP must not be given (not finite, out of range)."""
+
+
+def check_data(P: np.ndarray, q: np.ndarray, A_vals: np.ndarray, lo: np.ndarray,
+               hi: np.ndarray) -> tuple[np.ndarray, np.ndarray, float]:
+    """Check the scaled QP data before OSQP sees them; returns (P, q, factor).
+
+    P (n, n) symmetric, q (n,), A_vals (the constraint matrix entries), lo/hi the
+    constraint bounds. Raises :class:`QPDataError` naming the offending part when an entry
+    is not finite, A or q (after the objective's scaling) above :data:`DATA_MAX` in
+    magnitude, or the bounds crossed. An objective whose largest eigenvalue is above
+    :data:`P_NORM` is divided by ``1 / factor`` (P and q alike: the same minimiser); P
+    with its smallest eigenvalue below :data:`PD_MARGIN` times its largest gets the
+    difference added to its diagonal (positive definite with a margin)."""
+    for name, a in (('P', P), ('q', q), ('A', A_vals)):
+        if not np.all(np.isfinite(a)):
+            raise QPDataError(f'{name} has a non-finite entry')
+    if not (np.all(np.isfinite(lo)) and np.all(np.isfinite(hi)) and np.all(lo <= hi)):
+        raise QPDataError('constraint bounds not finite or crossed')
+    lam = np.linalg.eigvalsh(0.5 * (P + P.T))
+    if not np.all(np.isfinite(lam)):  # pragma: no cover - finite P has finite eigenvalues
+        raise QPDataError('P has non-finite eigenvalues')
+    factor = 1.0
+    if lam[-1] > P_NORM:
+        factor = P_NORM / float(lam[-1])
+        P, q, lam = P * factor, q * factor, lam * factor
+    for name, a in (('q', q), ('A', A_vals)):
+        big = float(np.max(np.abs(a))) if a.size else 0.0
+        if big > DATA_MAX:
+            raise QPDataError(f'{name} has an entry of {big:.3g}, above {DATA_MAX:g}')
+    floor = PD_MARGIN * max(float(lam[-1]), 1e-300)
+    if lam[0] < floor:
+        P = P + (floor - float(lam[0])) * np.eye(len(P))
+    return P, q, factor
+
+
 def _csc_order(M: sp.csc_matrix, rows: np.ndarray, cols: np.ndarray) -> np.ndarray:
     """Positions in CSC data order of the entries given as (rows, cols)."""
     M = M.tocsc()
@@ -205,6 +261,17 @@ class ActuationQP:
     def __init__(self, n: int, m: int, *, eps: float = 1e-7, max_iter: int = 4000,
                  polish: bool = False):
         self.n, self.m = n, m
+        self._opts = (eps, max_iter, polish)
+        self.resets = 0
+        self.last_reset = ''
+        self._unsolved = 0
+        self._build()
+        self.solves = 0
+
+    def _build(self) -> None:
+        """Set up both OSQP problems from scratch."""
+        n = self.n
+        eps, max_iter, polish = self._opts
         upper = [(i, j) for j in range(n) for i in range(j + 1)]
         # tracking: A = [K; I]
         a_rc = [(i, j) for j in range(n) for i in range(n)] + [(n + j, j) for j in range(n)]
@@ -220,7 +287,23 @@ class ActuationQP:
         self._a_soft = a_init
         self._soft = _Problem(upper + [(n + i, n + i) for i in range(n)], a_rc, a_init,
                               2 * n, 4 * n, eps, max(max_iter, RECOVERY_MAX_ITER), True)
-        self.solves = 0
+
+    def reset(self, why: str) -> None:
+        """Set the solver up again from scratch (counted in ``resets``; ``why`` kept in
+        ``last_reset``)."""
+        self._build()
+        self.resets += 1
+        self.last_reset = why
+        self._unsolved = 0
+
+    def _failed(self, why: str, now: bool = False) -> str:
+        """One more unsolved step; set up again when ``now`` or after RESET_AFTER in a
+        row. Returns the text to add to the reason."""
+        self._unsolved += 1
+        if now or self._unsolved >= RESET_AFTER:
+            self.reset(why)
+            return f'; OSQP set up again from scratch (reset {self.resets})'
+        return ''
 
     @staticmethod
     def _hold(n: int, code: StepCode, status: str, reason: str, t0: float,
@@ -242,16 +325,25 @@ class ActuationQP:
         n = self.n
         S = np.asarray(bounds.dy_max, dtype=float)
         tm = float(bounds.tau_max)
-        Ju = J * S                       # (m, n): tip per unit u
-        Ku = (K * S) / tm                # (n, n): normalised tension per unit u
-        tau_n = tau / tm
-        a = weights.l_x / weights.s_max ** 2
-        Puu = a * (Ju.T @ Ju) + weights.l_t * (Ku.T @ Ku) + weights.l_y * np.eye(n)
-        qu = -a * (Ju.T @ dx) + weights.l_t * (Ku.T @ tau_n) - weights.l_y * (dy_prev / S)
-        Pv = Puu[self._hard.p_rows, self._hard.p_cols]
-        Kv = Ku.reshape(-1)[self._kidx]
+        with np.errstate(all='ignore'):  # overflow is caught by check_data below
+            Ju = J * S                       # (m, n): tip per unit u
+            Ku = (K * S) / tm                # (n, n): normalised tension per unit u
+            tau_n = tau / tm
+            a = weights.l_x / weights.s_max ** 2
+            Puu = a * (Ju.T @ Ju) + weights.l_t * (Ku.T @ Ku) + weights.l_y * np.eye(n)
+            qu = (-a * (Ju.T @ dx) + weights.l_t * (Ku.T @ tau_n)
+                  - weights.l_y * (dy_prev / S))
         lo_dy, hi_dy, outside = step_box(y, bounds)
         t_lo, t_hi = bounds.tension_limits()
+        try:
+            Puu, qu, f_obj = check_data(Puu, qu, Ku, np.concatenate([lo_dy, t_lo - tau]),
+                                        np.concatenate([hi_dy, t_hi - tau]))
+        except QPDataError as e:
+            return self._hold(n, StepCode.HELD_NOT_SOLVED, 'rejected',
+                              f'not solved: QP data rejected ({e}); OSQP not called', t0,
+                              tau=tau)
+        Pv = Puu[self._hard.p_rows, self._hard.p_cols]
+        Kv = Ku.reshape(-1)[self._kidx]
         tol = VIOLATION_TOL
         inside = bool(np.all(tau >= t_lo - tol) and np.all(tau <= t_hi + tol)
                       and np.all(lo_dy <= 0.0) and np.all(hi_dy >= 0.0)) and not outside
@@ -264,8 +356,10 @@ class ActuationQP:
                                                        hi_dy / S]),
                                        Pv, np.concatenate([Kv, np.ones(n)]))
             except Exception as e:  # OSQP refused the data
+                more = self._failed(f'OSQP raised: {e}', now=True)
                 return self._hold(n, StepCode.HELD_NOT_SOLVED, 'error',
-                                  f'not solved: OSQP refused the data ({e})', t0, tau=tau)
+                                  f'not solved: OSQP refused the data ({e}){more}', t0,
+                                  tau=tau)
             if res.info.status_val in (_S.OSQP_PRIMAL_INFEASIBLE,
                                        _S.OSQP_PRIMAL_INFEASIBLE_INACCURATE):
                 self._hard.cold()
@@ -275,8 +369,8 @@ class ActuationQP:
             big = 1e20
             Av = self._a_soft.copy()
             Av[:2 * n * n] = np.concatenate([Kv, Kv])
-            Pv_s = np.concatenate([Pv, np.full(n, 2.0 * SLACK_WEIGHT)])
-            q = np.concatenate([qu, np.full(n, SLACK_WEIGHT)])
+            Pv_s = np.concatenate([Pv, np.full(n, 2.0 * SLACK_WEIGHT * f_obj)])
+            q = np.concatenate([qu, np.full(n, SLACK_WEIGHT * f_obj)])
             # aim as far inside as the tension is outside now: a step that delivers only
             # part of what K predicts (a stiffness that changed) still ends inside
             mid = 0.5 * (t_lo + t_hi)
@@ -288,8 +382,10 @@ class ActuationQP:
             try:
                 res = self._soft.solve(q, lo_s, hi_s, Pv_s, Av)
             except Exception as e:
+                more = self._failed(f'OSQP raised: {e}', now=True)
                 return self._hold(n, StepCode.HELD_NOT_SOLVED, 'error',
-                                  f'not solved: OSQP refused the data ({e})', t0, tau=tau)
+                                  f'not solved: OSQP refused the data ({e}){more}', t0,
+                                  tau=tau)
         self.solves += 1
         info = res.info
         st = info.status_val
@@ -304,15 +400,20 @@ class ActuationQP:
                 accepted = str(info.status)
             else:
                 prob.cold()
+                more = self._failed(f'OSQP {info.status} {self._unsolved + 1} steps in a row')
                 return self._hold(n, StepCode.HELD_NOT_SOLVED, str(info.status),
                                   f'not solved: OSQP {info.status} after {info.iter} '
-                                  f'iterations (residuals primal {prim:.2g}, dual {dual:.2g})',
-                                  t0, solve_time, int(info.iter), tau)
+                                  f'iterations (residuals primal {prim:.2g}, dual {dual:.2g})'
+                                  + more, t0, solve_time, int(info.iter), tau)
         elif not (finite and st == _S.OSQP_SOLVED):
             prob.cold()
+            more = self._failed(f'OSQP {info.status}' + (
+                '' if st == _S.OSQP_NON_CVX else f' {self._unsolved + 1} steps in a row'),
+                now=st == _S.OSQP_NON_CVX)
             return self._hold(n, StepCode.HELD_NOT_SOLVED, str(info.status),
-                              f'not solved: OSQP {info.status} after {info.iter} iterations',
-                              t0, solve_time, int(info.iter), tau)
+                              f'not solved: OSQP {info.status} after {info.iter} iterations'
+                              + more, t0, solve_time, int(info.iter), tau)
+        self._unsolved = 0
         dy = np.clip(x[:n] * S, lo_dy, hi_dy)
         tau_pred = tau + K @ dy
         over = np.maximum(t_lo - tau_pred, tau_pred - t_hi)

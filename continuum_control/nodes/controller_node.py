@@ -29,6 +29,15 @@ Safety:
 - a message with NaN / inf / a wrong size is dropped with a throttled warning naming its
   topic; a measurement, reference or estimator status of the current step that was
   dropped makes the controller hold that step (dy = 0, HELD_BAD_INPUT);
+- plausibility gates (``core/gates.py``): a tip outside the workspace or further from the
+  last accepted one than ``tip_jump_max`` per step, tensions outside the sensor range,
+  positions beyond the workspace bound and a reference outside the workspace are dropped
+  like NaN (unless a good value of the same step is already there, which stands); an
+  estimator status whose J (or K, with ``estimate_stiffness``) fails its gates (gain,
+  condition number, positive stiffness diagonal, within ``model_scale_factor`` of the
+  probed J0 / K0) is used without its J / K: the step goes on with the last good one.
+  Each rejection is counted per gate on every later status (``rejected``,
+  ``rejected_last``), as are OSQP's resets (``qp_resets``);
 - no measurement for ``measurement_timeout`` [s] (steady wall clock) while nothing is
   pending: it stops commanding and publishes HELD_STALE (phase hold) once, stamped with
   the step it waits for; it answers again when measurements return;
@@ -64,7 +73,9 @@ import time
 
 import numpy as np
 
-from continuum_control.core import params
+from dataclasses import replace
+
+from continuum_control.core import gates, params
 from continuum_control.core.controller import ControllerCore, StepResult
 from continuum_control.core.join import StepJoin
 from continuum_control.core.loop import reference_at, tracking_steps
@@ -114,6 +125,7 @@ class ControllerNode(Node):
         self.K_fixed = np.diag(self.cfg.arr('stiffness'))
         self.path = path_for(self.cfg)
         self.n_track = tracking_steps(self.cfg, self.path)
+        self.bounds = gates.Bounds.from_cfg(self.cfg)
         self.pub_status = protocol.publisher(self, 'controller/status')
         self.pub_cmd = protocol.publisher(self, 'command')
         self.reporter = ConfigReporter(self, params.CONTROLLER, self.cfg)
@@ -163,6 +175,9 @@ class ControllerNode(Node):
         self.joined_tracking = False   # joined mid-run on a reference, track_start unknown
         self.est_track_start: int | None = None   # echoed by the estimator (for a restart)
         self.est_delay: int | None = None
+        self.tip_gate = gates.TipJumpGate(self.bounds.tip_jump)
+        self.J0: np.ndarray | None = None   # the gates' reference: probed (or first) J, K
+        self.K0: np.ndarray | None = None
         if self.cfg['jacobian_init'] == 'surrogate':
             self.track_start = 0
             J0, K0 = surrogate_jacobian(self.cfg)
@@ -183,6 +198,8 @@ class ControllerNode(Node):
         return None
 
     def _on_params(self, cfg) -> None:
+        self.bounds = gates.Bounds.from_cfg(cfg)
+        self.tip_gate.jump = self.bounds.tip_jump
         self.core.configure(cfg)
         self.timeout = float(cfg['measurement_timeout'])
         self.max_age = float(cfg['jacobian_max_age'])
@@ -193,6 +210,10 @@ class ControllerNode(Node):
         self.J = J
         if K is not None:
             self.K = K
+        if self.J0 is None:
+            self.J0 = np.asarray(J, dtype=float).copy()
+        if self.K0 is None and K is not None:
+            self.K0 = np.asarray(K, dtype=float).copy()
         self.J_step = step
         self.J_time = time.monotonic()
 
@@ -208,6 +229,35 @@ class ControllerNode(Node):
             return
         if self.join.mark_bad(topic, k, reason):
             self._try()
+
+    def _gate(self, msg, topic: str, k: int, check) -> bool:
+        """Run ``check()`` (a gate of ``core/gates.py``); on :class:`gates.Implausible` the
+        message is dropped (counted per gate, throttled warning) and, unless a good value
+        of step ``k`` is there already, step ``k``'s input marked bad. True when passed."""
+        try:
+            check()
+            return True
+        except gates.Implausible as e:
+            self.guard.reject(topic, e)
+            if not self.join.has(topic, k) and self.join.mark_bad(
+                    topic, k, f'implausible {e}'):
+                self._try()
+            return False
+
+    def _gate_model(self, st):
+        """The estimator status ``st`` with its J (and K) removed when they fail the gates
+        (counted): the step then goes on with the last good J / K."""
+        topic = 'jacobian_estimator/status'
+        if st.J is None:
+            return st
+        try:
+            gates.check_jacobian(st.J, self.bounds, self.J0)
+            if self.estimate_stiffness and st.K is not None:
+                gates.check_stiffness(st.K, self.bounds, self.K0)
+        except gates.Implausible as e:
+            self.guard.reject(topic, e)
+            return replace(st, J=None, K=None)
+        return st
 
     def _on_tip(self, msg) -> None:
         try:
@@ -233,7 +283,12 @@ class ControllerNode(Node):
             if cmd is not None:
                 self.pub_cmd.publish(cmd)
             return
+        b = self.bounds
+        if not self._gate(msg, 'tip', k,
+                          lambda: (gates.check_tip(x, b), self.tip_gate.check(k, x))):
+            return
         if self.join.put('tip', k, x):   # (a good value replaces a dropped one)
+            self.tip_gate.accept(k, x)
             self._try()
 
     def _on_joints(self, msg) -> None:
@@ -244,6 +299,10 @@ class ControllerNode(Node):
             return
         k = self._step_of(msg, 'joint_states')
         if k is not None and self.join.accepts('joint_states', k):
+            if not self._gate(msg, 'joint_states', k, lambda: (
+                    gates.check_tensions(jm.tau, self.bounds),
+                    gates.check_positions(jm.y, self.cfg.y0, self.bounds))):
+                return
             self.last_meas_time = time.monotonic()
             self.join.put('joint_states', k, jm)
             self._try()
@@ -255,7 +314,10 @@ class ControllerNode(Node):
             self._mark_bad(msg, 'reference', str(e))
             return
         k = self._step_of(msg, 'reference')
-        if k is not None and self.join.put('reference', k, x_d):
+        if k is None or not self._gate(msg, 'reference', k,
+                                       lambda: gates.check_reference(x_d, self.bounds)):
+            return
+        if self.join.put('reference', k, x_d):
             self._try()
 
     def _on_est_status(self, msg) -> None:
@@ -278,6 +340,11 @@ class ControllerNode(Node):
             for s in self.latched_subs:
                 self.destroy_subscription(s)
             self.latched_subs = []
+        gated = self._gate_model(st)
+        if gated is not st:
+            if self.join.has('jacobian_estimator/status', k):
+                return   # a good status of this step stands
+            st = gated
         if self.realtime:
             if st.J is not None and (self.J_step is None or k >= self.J_step):
                 self._take_J(st.J, st.K, k)
@@ -286,7 +353,8 @@ class ControllerNode(Node):
         self._try()
 
     def _on_latched_J(self, msg) -> None:
-        J = self.guard.parse('jacobian', protocol.parse_matrix, msg, (self.m, self.n), 'jacobian')
+        J = self.guard.parse('jacobian', lambda: gates.check_jacobian(
+            protocol.parse_matrix(msg, (self.m, self.n), 'jacobian'), self.bounds))
         if J is None:
             return
         if self.J is None:
@@ -294,8 +362,8 @@ class ControllerNode(Node):
             self._take_J(J, None, None)
 
     def _on_latched_K(self, msg) -> None:
-        K = self.guard.parse('stiffness', protocol.parse_matrix, msg, (self.n, self.n),
-                             'stiffness')
+        K = self.guard.parse('stiffness', lambda: gates.check_stiffness(
+            protocol.parse_matrix(msg, (self.n, self.n), 'stiffness'), self.bounds))
         if K is None:
             return
         if self.K is None:
@@ -543,6 +611,10 @@ class ControllerNode(Node):
         stamp = stamp_from_step(k, self.rate)
         if st.track_start is None:
             st.track_start = self.track_start
+        rej = self.guard.rejections
+        if rej.total:
+            st.rejected, st.rejected_last = rej.text(), rej.last
+        st.qp_resets = self.core.qp.resets
         status = st.to_msg(stamp)
         self.pub_status.publish(status)
         cmd = None

@@ -30,12 +30,22 @@ Restarted mid-run (first measurement k > 0, no model): the model is initialised 
 J and K the controller used at step k-1 (its status), then runs on. The column norms W
 are then those of that J, not of J0 (the one difference from an uninterrupted run).
 A measurement stamped 0 after a later one (a restarted plant) starts a new run.
+
+Plausibility gates (``core/gates.py``, the same bounds as the controller's): a tip outside
+the workspace or further from the last accepted one than ``tip_jump_max`` per step, and
+tensions outside the sensor range, are dropped like NaN; a controller status whose J0 / K0
+(or, when joining, J / K) fails its gates, or once initialised lies outside
+``model_scale_factor`` of the J0 / K0 in use, is taken without them (no re-initialisation);
+the model refuses its own implausible updates (``ModelEstimator``). Every status carries
+the counts per gate (``rejected``, ``rejected_last``).
 """
 from __future__ import annotations
 
+from dataclasses import replace
+
 import numpy as np
 
-from continuum_control.core import params
+from continuum_control.core import gates, params
 from continuum_control.core.estimator import EstimatorResult, ModelEstimator
 from continuum_control.core.join import StepJoin
 from continuum_control.core.probe import surrogate_jacobian
@@ -61,6 +71,7 @@ class EstimatorNode(Node):
         super().__init__('jacobian_estimator', **kwargs)
         self.cfg = declare_table_params(self, params.ESTIMATOR, on_change=self._on_params)
         self.guard = BadInputGuard(self.get_logger())
+        self.bounds = gates.Bounds.from_cfg(self.cfg)
         self.rate = float(self.cfg['rate'])
         self.realtime = self.cfg['timing'] == 'realtime'
         self.n = self.cfg.n_act
@@ -83,6 +94,7 @@ class EstimatorNode(Node):
     # ------------------------------------------------------------------ state
     def _reset_state(self) -> None:
         self.model = ModelEstimator(self.cfg)
+        self.model.rejections = self.guard.rejections
         # inputs by step until step k (k-1 for command / controller status) is published
         self.join = StepJoin(INPUTS, required=MEASUREMENT)
         self.prev: tuple[int, np.ndarray, np.ndarray] | None = None  # (k, x, tau)
@@ -93,6 +105,7 @@ class EstimatorNode(Node):
         self._sent_J: np.ndarray | None = None
         self._sent_K: np.ndarray | None = None
         self.track_start: int | None = None
+        self.tip_gate = gates.TipJumpGate(self.bounds.tip_jump)
         if self.cfg['jacobian_init'] == 'surrogate':
             J0, K0 = surrogate_jacobian(self.cfg)
             self.model.set_probe(max(0, int(self.cfg['measurement_delay'])))
@@ -106,6 +119,8 @@ class EstimatorNode(Node):
         return self.join.last
 
     def _on_params(self, cfg) -> None:
+        self.bounds = gates.Bounds.from_cfg(cfg)
+        self.tip_gate.jump = self.bounds.tip_jump
         self.model.configure(cfg)
 
     # ------------------------------------------------------------------ input
@@ -123,7 +138,11 @@ class EstimatorNode(Node):
             self.pub_status.publish(self.cached)  # a re-published measurement
             return
         self._restart_if_new_run(k)
+        if self.guard.parse('tip', lambda: (gates.check_tip(x, self.bounds),
+                                            self.tip_gate.check(k, x))) is None:
+            return   # implausible (counted)
         if self.join.put('tip', k, x):
+            self.tip_gate.accept(k, x)
             self._process()
 
     def _on_joints(self, msg) -> None:
@@ -134,6 +153,10 @@ class EstimatorNode(Node):
         if k is None:
             return
         self._restart_if_new_run(k)
+        if self.guard.parse('joint_states', lambda: (
+                gates.check_tensions(jm.tau, self.bounds),
+                gates.check_positions(jm.y, self.cfg.y0, self.bounds))) is None:
+            return
         if self.join.put('joint_states', k, jm):
             self._process()
 
@@ -153,6 +176,9 @@ class EstimatorNode(Node):
         k = self._step_of(msg, 'controller/status')
         if k is None:
             return
+        st = self._gate_model(st)
+        if st is None:
+            return
         self.latest_phase = st.phase
         if st.track_start is not None:
             self.track_start = st.track_start
@@ -163,6 +189,23 @@ class EstimatorNode(Node):
             return
         if self.join.put('controller/status', k, st):
             self._process()
+
+    def _gate_model(self, st):
+        """``st`` without its J0 / K0 (and J / K) when they fail the gates (counted); None
+        when a good status of this step is there already (it stands)."""
+        topic = 'controller/status'
+        try:
+            if st.J0 is not None:
+                self.model.check_initial(st.J0, st.K0)
+            if st.J is not None and not self.model.ready:
+                self.model.check_initial(st.J, st.K)
+            return st
+        except gates.Implausible as e:
+            self.guard.reject(topic, e)
+        k = st.step
+        if self.join.has(topic, k):
+            return None
+        return replace(st, J0=None, K0=None, J=None, K=None)
 
     def _restart_if_new_run(self, k: int) -> None:
         if k == 0 and self.last_k > 0:
@@ -255,7 +298,8 @@ class EstimatorNode(Node):
         msg = protocol.estimator_status_msg(
             stamp, k, code, reason, self.model.revision, J, K, norm_v, self.m, self.n,
             track_start=self.track_start,
-            delay=self.model.delay if self.track_start is not None else None)
+            delay=self.model.delay if self.track_start is not None else None,
+            **self._rejected())
         self.pub_status.publish(msg)
         if J is not None:  # latched: only when they changed (late joiners get the latest)
             if self._sent_J is None or not np.array_equal(J, self._sent_J):
@@ -269,6 +313,14 @@ class EstimatorNode(Node):
         self.prev = (k, x, jm.tau)
         self.join.done(k)
         self.processed += 1
+
+    def _rejected(self) -> dict:
+        """``rejected`` / ``rejected_last`` of the status: the inputs the gates dropped and
+        the model's own refused updates."""
+        rej = self.guard.rejections   # the model counts into the same (_reset_state)
+        if not rej.total:
+            return {}
+        return {'rejected': rej.text(), 'rejected_last': rej.last}
 
 
 def main(args=None):

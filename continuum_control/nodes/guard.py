@@ -1,5 +1,6 @@
-"""Checks on incoming data: a message with NaN / inf / a wrong size is dropped, counted
-and warned about at most once per period per topic (no rclpy needed)."""
+"""Checks on incoming data: a message with NaN / inf / a wrong size, or one that fails a
+plausibility gate (``core/gates.py``), is dropped, counted (per topic, and per gate) and
+warned about at most once per period per topic (no rclpy needed)."""
 from __future__ import annotations
 
 import math
@@ -8,6 +9,7 @@ from typing import Any, Callable
 
 import numpy as np
 
+from continuum_control.core.gates import Implausible, Rejections
 from continuum_control.wire import BadInput  # the one definition (wire.ProtocolError is one)
 
 
@@ -60,6 +62,8 @@ class BadInputGuard:
         self.last_reason: dict[str, str] = {}
         self._last_warn: dict[str, float] = {}
         self._since_warn: dict[str, int] = {}
+        #: messages dropped by a plausibility gate, per gate name, and the last one
+        self.rejections = Rejections()
 
     @property
     def total(self) -> int:
@@ -81,11 +85,20 @@ class BadInputGuard:
             self._last_warn[topic] = now
             self._since_warn[topic] = 0
 
+    def reject(self, topic: str, e: Implausible) -> None:
+        """Record one message on ``topic`` dropped by the gate of ``e`` (counted per gate in
+        :attr:`rejections`, and as a drop on ``topic``)."""
+        self.rejections.add(e.gate, str(e), topic)
+        self.drop(topic, f'implausible {e}')
+
     def parse(self, topic: str, parse: Callable[..., Any], *args: Any) -> Any | None:
         """``parse(*args)``, or ``None`` after recording a drop on ``topic`` when it raises
-        :class:`BadInput`."""
+        :class:`BadInput` (or :class:`Implausible`: a gate)."""
         try:
             return parse(*args)
+        except Implausible as e:
+            self.reject(topic, e)
+            return None
         except BadInput as e:
             self.drop(topic, str(e))
             return None

@@ -33,6 +33,12 @@ every 3 s), and a measurement published before a subscriber is matched never rea
 
 A restarted plant starts again at home, step 0: the other nodes take a measurement
 stamped 0 after a later one as the start of a new run.
+
+Command gate (``core/gates.check_command``): a command for the current step with an
+increment beyond ``actuator_step_max`` or one that would take an actuator outside its
+travel (``travel_min``/``travel_max`` around home; further outside, when it is outside
+already) is refused, not applied: the plant holds (applies zero, so the lockstep goes
+on), counts it (``refused``, per gate in ``guard.rejections``) and warns (throttled).
 """
 from __future__ import annotations
 
@@ -41,7 +47,7 @@ import time
 import numpy as np
 
 from continuum_control import topics as topic_table
-from continuum_control.core import params
+from continuum_control.core import gates, params
 from continuum_control.core.plants import make_plant
 from continuum_control.core.status import StepCode
 from continuum_control.nodes import protocol
@@ -100,6 +106,8 @@ class PlantNode(Node):
         self.last_publish = time.monotonic()
         self.pending: tuple[int, np.ndarray] | None = None  # realtime: newest command
         self.late_ticks = 0
+        self.refused = 0          # commands refused by the command gate (held instead)
+        self._limits(self.cfg)
         self.ticks = 0
         self.republished = 0
         self.run_done = False     # the controller's status said DONE for the current step
@@ -262,11 +270,27 @@ class PlantNode(Node):
             return
         if self.realtime:
             if self.pending is None or ns >= self.pending[0]:
-                self.pending = (ns, dy)
+                self.pending = (ns, self._checked(dy))
             return
         if ns != self.ns:
             return  # older, duplicate or not ours: ignored
-        self._advance(dy)
+        self._advance(self._checked(dy))
+
+    def _limits(self, cfg) -> None:
+        y0 = cfg.y0
+        self.step_max = cfg.arr('actuator_step_max')
+        self.y_min = y0 + cfg.arr('travel_min')
+        self.y_max = y0 + cfg.arr('travel_max')
+
+    def _checked(self, dy: np.ndarray) -> np.ndarray:
+        """``dy`` when the command gate passes it, else zero (refused: counted, warned)."""
+        try:
+            return gates.check_command(dy, self.plant.y, self.step_max, self.y_min,
+                                       self.y_max)
+        except gates.Implausible as e:
+            self.refused += 1
+            self.guard.reject('command', e)
+            return np.zeros(self.n)
 
     def _on_status(self, msg) -> None:
         """The controller says the path is done (for this step or a later one): stop
@@ -319,6 +343,7 @@ class PlantNode(Node):
 
     def _on_params(self, cfg) -> None:
         self.timeout = float(cfg['measurement_timeout'])
+        self._limits(cfg)
 
     def destroy_node(self):
         if self.realtime and self.ticks:

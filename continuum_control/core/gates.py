@@ -1,0 +1,272 @@
+"""Plausibility gates on every input (issue #9): physical bounds beside the finiteness and
+shape checks. No ROS; plain functions on numpy arrays.
+
+A value that is finite but cannot be physical (a tip a kilometre away, a tendon that
+pushes, a Jacobian 1e300 times the probed one, a command beyond the actuator's step) is
+refused with :class:`Implausible`, which names the gate (a short machine-readable name,
+:data:`GATES`) and says why in SI units. The nodes drop such a message like a NaN one
+(counted per gate, a throttled warning naming topic and reason) and carry on with the
+last good data; the estimator refuses its own update that would leave the bounds; the
+plant refuses a command outside its step and travel limits and holds.
+
+Bounds (parameters in ``core/params.py``; docs/METHOD.md section 8, "Plausibility gates"):
+
+- tip and reference within ``workspace_factor * backbone_length`` [m] of the home tip
+  (:func:`workspace_radius`); actuator positions within the same distance of home;
+- a tip that moved more than ``tip_jump_max`` [m] per step since the last accepted one
+  (:class:`TipJumpGate`);
+- tensions within ``[tension_sensor_min, tension_sensor_max]`` [N] (the sensor range);
+- J: spectral norm at most ``jacobian_gain_max`` [m/m], condition number at most
+  ``jacobian_cond_max``, and within ``model_scale_factor`` of the probed J0 (spectral
+  norms); K: positive diagonal, spectral norm at most ``stiffness_gain_max`` [N/m] and
+  within ``model_scale_factor`` of K0;
+- a command: ``|dy_i| <= actuator_step_max_i`` [m] and, where it ends outside the travel
+  ``[y_min, y_max]`` (by more than :data:`TRAVEL_TOL`), not further outside than before.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Mapping
+
+import numpy as np
+
+#: every gate name (the keys of the ``rejected`` counts in the statuses)
+GATES = ('tip_workspace', 'tip_jump', 'reference_workspace', 'position_range',
+         'tension_range', 'jacobian_gain', 'jacobian_condition', 'jacobian_scale',
+         'stiffness_gain', 'stiffness_diagonal', 'stiffness_scale', 'command_step',
+         'command_travel')
+#: a command may end this far [m] outside the travel (rounding of y + (y_max - y))
+TRAVEL_TOL = 1e-9
+
+
+class Implausible(ValueError):
+    """A finite value outside its physical bounds. ``gate`` is its name (:data:`GATES`),
+    ``reason`` the human text (``str(e)`` is ``'<gate>: <reason>'``)."""
+
+    def __init__(self, gate: str, reason: str):
+        super().__init__(f'{gate}: {reason}')
+        self.gate = gate
+        self.reason = reason
+
+
+@dataclass(frozen=True)
+class Bounds:
+    """The input bounds of one node (from its configuration, :meth:`from_cfg`).
+
+    workspace [m]: radius around the home tip (and home positions); tip_jump [m/step];
+    tau_lo, tau_hi [N]: tension sensor range; j_gain [m/m], j_cond, k_gain [N/m], scale
+    (a factor >= 1)."""
+
+    workspace: float
+    tip_jump: float
+    tau_lo: float
+    tau_hi: float
+    j_gain: float
+    j_cond: float
+    k_gain: float
+    scale: float
+
+    @classmethod
+    def from_cfg(cls, cfg: Mapping) -> 'Bounds':
+        return cls(workspace_radius(cfg), float(cfg['tip_jump_max']),
+                   float(cfg['tension_sensor_min']), float(cfg['tension_sensor_max']),
+                   float(cfg['jacobian_gain_max']), float(cfg['jacobian_cond_max']),
+                   float(cfg['stiffness_gain_max']), float(cfg['model_scale_factor']))
+
+
+def workspace_radius(cfg: Mapping) -> float:
+    """The workspace bound [m]: ``workspace_factor * backbone_length``. A rod of length L
+    on a stage reaches about 2 L plus the insertion travel from its home tip; the linear
+    surrogate of the paper farther (its tendon travel of +-20 mm moves the tip 0.8 m)."""
+    return float(cfg['workspace_factor']) * float(cfg['backbone_length'])
+
+
+def _arr(a) -> np.ndarray:
+    return np.asarray(a, dtype=float)
+
+
+def check_point(x, radius: float, gate: str, what: str) -> np.ndarray:
+    """``x`` (m,) [m] (a tip or a reference, relative to the home tip) within ``radius``."""
+    x = _arr(x)
+    with np.errstate(over='ignore'):
+        r = float(np.linalg.norm(x))
+    if not r <= radius:
+        raise Implausible(gate, f'{what} {np.array2string(x, precision=4)} m is {r:.4g} m '
+                          f'from home, outside the workspace bound {radius:.4g} m')
+    return x
+
+
+def check_tip(x, b: Bounds) -> np.ndarray:
+    """A measured tip (m,) [m] within the workspace."""
+    return check_point(x, b.workspace, 'tip_workspace', 'tip')
+
+
+def check_reference(x_d, b: Bounds) -> np.ndarray:
+    """A reference (m,) [m] within the workspace (the controller cannot reach past it)."""
+    return check_point(x_d, b.workspace, 'reference_workspace', 'reference')
+
+
+def check_positions(y, y0, b: Bounds) -> np.ndarray:
+    """Actuator positions (n,) [m] within the workspace bound of home ``y0``."""
+    y = _arr(y)
+    d = np.abs(y - _arr(y0))
+    if not np.all(d <= b.workspace):
+        i = int(np.argmax(d))
+        raise Implausible('position_range', f'actuator {i} at {y[i]:.4g} m is {d[i]:.4g} m '
+                          f'from home, beyond {b.workspace:.4g} m')
+    return y
+
+
+def check_tensions(tau, b: Bounds) -> np.ndarray:
+    """Measured tensions (n,) [N] within the sensor range ``[tau_lo, tau_hi]``: a tendon
+    cannot push (below 0 by more than the sensor's noise), nor carry far above
+    ``tau_max`` without breaking."""
+    tau = _arr(tau)
+    bad = np.flatnonzero(~((tau >= b.tau_lo) & (tau <= b.tau_hi)))
+    if len(bad):
+        i = int(bad[0])
+        raise Implausible('tension_range', f'tension {i} = {tau[i]:.4g} N outside the sensor '
+                          f'range [{b.tau_lo:g}, {b.tau_hi:g}] N')
+    return tau
+
+
+class TipJumpGate:
+    """Refuses a tip that moved more than ``jump * (k - k_last)`` [m] from the last accepted
+    tip (step ``k_last``): a single outlier is dropped, and a real jump is accepted once
+    enough steps have passed for the bound to cover it (no permanent lock-out)."""
+
+    def __init__(self, jump: float):
+        self.jump = float(jump)
+        self.last: tuple[int, np.ndarray] | None = None
+
+    def check(self, k: int, x) -> np.ndarray:
+        x = _arr(x)
+        if self.last is not None and k > self.last[0]:
+            k0, x0 = self.last
+            with np.errstate(over='ignore'):
+                d = float(np.linalg.norm(x - x0))
+            allowed = self.jump * (k - k0)
+            if not d <= allowed:
+                raise Implausible('tip_jump', f'tip moved {d:.4g} m in {k - k0} step(s) '
+                                  f'since step {k0}, more than {allowed:.4g} m '
+                                  f'(tip_jump_max {self.jump:g} m/step)')
+        return x
+
+    def accept(self, k: int, x) -> None:
+        """Remember ``x`` as the tip of step ``k`` (call for tips that passed every gate)."""
+        if self.last is None or k >= self.last[0]:
+            self.last = (int(k), _arr(x).copy())
+
+
+def singular_values(M) -> np.ndarray:
+    """Singular values of ``M``, largest first."""
+    return np.linalg.svd(_arr(M), compute_uv=False)
+
+
+def check_jacobian(J, b: Bounds, J0=None, what: str = 'J') -> np.ndarray:
+    """J (m, n) [m/m]: spectral norm <= ``j_gain``, condition number <= ``j_cond`` (QP data
+    OSQP can always take), and, with the probed ``J0``, spectral norm within a factor
+    ``scale`` of J0's."""
+    J = _arr(J)
+    s = singular_values(J)
+    smax = float(s[0]) if s.size else 0.0
+    if not smax <= b.j_gain:
+        raise Implausible('jacobian_gain', f'{what} has spectral norm {smax:.4g} m/m, above '
+                          f'jacobian_gain_max {b.j_gain:g}')
+    smin = float(s[-1]) if s.size else 0.0
+    if not smin * b.j_cond >= smax or smax == 0.0:
+        cond = smax / smin if smin > 0 else float('inf')
+        raise Implausible('jacobian_condition', f'{what} has condition number {cond:.4g} '
+                          f'(singular values {smax:.4g}, {smin:.4g}), above '
+                          f'jacobian_cond_max {b.j_cond:g}')
+    if J0 is not None:
+        _check_scale(smax, float(singular_values(J0)[0]), b.scale, 'jacobian_scale', what,
+                     'J0', 'm/m')
+    return J
+
+
+def check_stiffness(K, b: Bounds, K0=None, what: str = 'K') -> np.ndarray:
+    """K (n, n) [N/m]: positive diagonal (pulling a tendon raises its tension), spectral
+    norm <= ``k_gain``, and within a factor ``scale`` of the probed ``K0``."""
+    K = _arr(K)
+    d = np.diag(K)
+    if not np.all(d > 0):
+        i = int(np.argmin(d))
+        raise Implausible('stiffness_diagonal', f'{what}[{i},{i}] = {d[i]:.4g} N/m: a '
+                          'stiffness diagonal must be positive')
+    smax = float(singular_values(K)[0])
+    if not smax <= b.k_gain:
+        raise Implausible('stiffness_gain', f'{what} has spectral norm {smax:.4g} N/m, above '
+                          f'stiffness_gain_max {b.k_gain:g} N/m')
+    if K0 is not None:
+        _check_scale(smax, float(singular_values(K0)[0]), b.scale, 'stiffness_scale', what,
+                     'K0', 'N/m')
+    return K
+
+
+def _check_scale(s: float, s0: float, f: float, gate: str, what: str, ref: str,
+                 unit: str) -> None:
+    if s0 > 0 and not (s0 / f <= s <= s0 * f):
+        raise Implausible(gate, f'{what} has spectral norm {s:.4g} {unit}, {s / s0:.3g} x '
+                          f'that of {ref} ({s0:.4g}): outside model_scale_factor {f:g}')
+
+
+def check_command(dy, y, step_max, y_min, y_max) -> np.ndarray:
+    """A commanded increment ``dy`` (n,) [m] at positions ``y`` (n,) [m]: each
+    ``|dy_i| <= step_max_i`` [m] exactly, and ``y + dy`` inside ``[y_min, y_max]`` (within
+    :data:`TRAVEL_TOL`) or, for an actuator already outside, no further outside than now
+    (a step back toward the travel is allowed)."""
+    dy, y = _arr(dy), _arr(y)
+    step_max, y_min, y_max = _arr(step_max), _arr(y_min), _arr(y_max)
+    over = np.flatnonzero(~(np.abs(dy) <= step_max))
+    if len(over):
+        i = int(over[0])
+        raise Implausible('command_step', f'dy[{i}] = {dy[i]!r} m beyond the step limit '
+                          f'{step_max[i]!r} m')
+    out_now = np.maximum(np.maximum(y_min - y, y - y_max), 0.0)
+    y1 = y + dy
+    out_new = np.maximum(y_min - y1, y1 - y_max)
+    bad = np.flatnonzero((out_new > TRAVEL_TOL) & (out_new > out_now))
+    if len(bad):
+        i = int(bad[0])
+        raise Implausible('command_travel', f'actuator {i} would move to {y1[i]:.6g} m, '
+                          f'outside its travel [{y_min[i]:.6g}, {y_max[i]:.6g}] m')
+    return dy
+
+
+class Rejections:
+    """Rejections counted per gate name, and the last one (``topic: gate: reason``)."""
+
+    def __init__(self):
+        self.counts: dict[str, int] = {}
+        self.last = ''
+
+    def add(self, gate: str, reason: str, topic: str = '') -> None:
+        self.counts[gate] = self.counts.get(gate, 0) + 1
+        self.last = f'{topic}: {reason}' if topic else reason
+
+    @property
+    def total(self) -> int:
+        return sum(self.counts.values())
+
+    def text(self) -> str:
+        """``gate=count,...`` sorted by gate (the ``rejected`` status value; '' for none)."""
+        return encode_counts(self.counts)
+
+
+def encode_counts(counts: Mapping[str, int]) -> str:
+    """``{'tip_jump': 2, 'qp_data': 1}`` -> ``'qp_data=1,tip_jump=2'``."""
+    return ','.join(f'{k}={int(v)}' for k, v in sorted(counts.items()))
+
+
+def decode_counts(text: str) -> dict[str, int]:
+    """The inverse of :func:`encode_counts` (ValueError on a malformed part)."""
+    out: dict[str, int] = {}
+    for part in (text or '').split(','):
+        if not part.strip():
+            continue
+        k, sep, v = part.partition('=')
+        if not sep or not k.strip():
+            raise ValueError(f'not gate=count: {part!r}')
+        out[k.strip()] = int(v)
+    return out

@@ -1,0 +1,234 @@
+"""The plausibility gates (core/gates.py), the QP's data gate and reset, and the
+estimator's refusal of its own implausible updates."""
+from types import SimpleNamespace
+
+import numpy as np
+import pytest
+
+from continuum_control.core import gates, qp as qp_mod
+from continuum_control.core.estimator import ModelEstimator
+from continuum_control.core.params import ConfigError, validate
+from continuum_control.core.probe import surrogate_jacobian
+from continuum_control.core.qp import ActuationQP, QPBounds, QPDataError, QPWeights, check_data
+from continuum_control.core.status import EstimatorCode, StepCode
+
+CFG = validate()
+B = gates.Bounds.from_cfg(CFG)
+J0, K0 = surrogate_jacobian(CFG)
+
+
+def test_bounds_come_from_the_table_with_their_meaning():
+    assert gates.workspace_radius(CFG) == pytest.approx(4.0 * 0.280)
+    assert B.workspace == pytest.approx(1.12) and B.tip_jump == 0.25
+    assert (B.tau_lo, B.tau_hi) == (-0.5, 100.0)
+    assert gates.workspace_radius(CFG.with_(backbone_length=0.5)) == pytest.approx(2.0)
+
+
+def test_tip_reference_and_positions_in_the_workspace():
+    gates.check_tip([0.08, -0.05], B)
+    gates.check_reference([0.0, 1.1], B)
+    for bad, fn, gate in (([1e300, 0.0], gates.check_tip, 'tip_workspace'),
+                          ([0.0, -1.2], gates.check_tip, 'tip_workspace'),
+                          ([1e300, 0.0], gates.check_reference, 'reference_workspace')):
+        with pytest.raises(gates.Implausible) as e:
+            fn(bad, B)
+        assert e.value.gate == gate and 'workspace bound 1.12 m' in str(e.value)
+    gates.check_positions(CFG.y0 + 0.1, CFG.y0, B)
+    with pytest.raises(gates.Implausible, match='position_range: actuator 2'):
+        gates.check_positions(CFG.y0 + [0.0, 0.0, 2.0], CFG.y0, B)
+
+
+def test_tensions_within_the_sensor_range():
+    gates.check_tensions([0.0, -0.4, 99.0], B)      # slack tendon with noise; a big load
+    for tau, i in (([1.65, -5.0, 1.65], 1), ([1.65, 1.65, 1e300], 2), ([-0.6, 1, 1], 0)):
+        with pytest.raises(gates.Implausible, match=f'tension_range: tension {i} ='):
+            gates.check_tensions(tau, B)
+
+
+def test_tip_jump_drops_an_outlier_and_accepts_a_real_jump_later():
+    g = gates.TipJumpGate(0.25)
+    g.check(0, [0.0, 0.0])
+    g.accept(0, [0.0, 0.0])
+    g.check(1, [0.2, 0.0])                            # within one step's bound
+    with pytest.raises(gates.Implausible, match='tip_jump: tip moved 1 m in 1 step'):
+        g.check(1, [1.0, 0.0])
+    g.check(2, [0.01, 0.0])                           # the next good tip passes
+    g.accept(2, [0.01, 0.0])
+    with pytest.raises(gates.Implausible):
+        g.check(3, [1.0, 0.0])
+    g.check(6, [1.0, 0.0])                            # 4 steps: 1 m is within 4 x 0.25 m
+    g.accept(1, [5.0, 5.0])                           # an older step does not replace
+    assert g.last[0] == 2
+
+
+def test_jacobian_gates_gain_condition_and_scale():
+    gates.check_jacobian(J0, B, J0)
+    gates.check_jacobian(J0 * 2.0, B, J0)             # a gain step of 2: accepted
+    cases = [(J0 * 1e300, 'jacobian_gain'), (J0 * 20.0, 'jacobian_scale'),
+             (J0 * 0.05, 'jacobian_scale'),
+             (np.array([[1.0, 2.0, 3.0], [2.0, 4.0, 6.0]]), 'jacobian_condition'),
+             (np.zeros((2, 3)), 'jacobian_condition')]
+    for J, gate in cases:
+        with pytest.raises(gates.Implausible) as e:
+            gates.check_jacobian(J, B, J0)
+        assert e.value.gate == gate, str(e.value)
+    gates.check_jacobian(J0 * 20.0, B)                # without J0 only the absolute bounds
+
+
+def test_stiffness_gates_diagonal_gain_and_scale():
+    gates.check_stiffness(K0, B, K0)
+    for K, gate in ((np.diag([90.0, -400.0, 400.0]), 'stiffness_diagonal'),
+                    (np.diag([90.0, 0.0, 400.0]), 'stiffness_diagonal'),
+                    (K0 * 1e300, 'stiffness_gain'), (K0 * 11.0, 'stiffness_scale')):
+        with pytest.raises(gates.Implausible) as e:
+            gates.check_stiffness(K, B, K0)
+        assert e.value.gate == gate
+
+
+def test_command_step_limit_is_exact_and_travel_allows_a_way_back():
+    lim = CFG.arr('actuator_step_max')
+    y0 = CFG.y0
+    lo, hi = y0 + CFG.arr('travel_min'), y0 + CFG.arr('travel_max')
+    gates.check_command(lim, y0, lim, lo, hi)           # exactly at the limit: applied
+    gates.check_command(-lim, y0, lim, lo, hi)
+    over = lim.copy()
+    over[1] = np.nextafter(lim[1], np.inf)              # one ulp above
+    with pytest.raises(gates.Implausible, match=r'command_step: dy\[1\]'):
+        gates.check_command(over, y0, lim, lo, hi)
+    with pytest.raises(gates.Implausible, match='command_step'):
+        gates.check_command([1e300, 0.0, 0.0], y0, lim, lo, hi)
+    at = hi.copy()
+    gates.check_command(np.zeros(3), at, lim, lo, hi)
+    with pytest.raises(gates.Implausible, match='command_travel: actuator 0'):
+        gates.check_command([1e-6, 0.0, 0.0], at, lim, lo, hi)
+    outside = hi + np.array([0.0, 0.005, 0.0])          # after a live travel change
+    gates.check_command([0.0, -0.001, 0.0], outside, lim, lo, hi)   # back toward it: ok
+    with pytest.raises(gates.Implausible, match='command_travel: actuator 1'):
+        gates.check_command([0.0, 1e-6, 0.0], outside, lim, lo, hi)
+
+
+def test_rejection_counts_round_trip():
+    r = gates.Rejections()
+    assert r.text() == '' and r.total == 0
+    r.add('tip_jump', 'tip_jump: far', 'tip')
+    r.add('tip_jump', 'tip_jump: far', 'tip')
+    r.add('command_step', 'command_step: big', 'command')
+    assert r.text() == 'command_step=1,tip_jump=2' and r.total == 3
+    assert r.last == 'command: command_step: big'
+    assert gates.decode_counts(r.text()) == r.counts
+    with pytest.raises(ValueError):
+        gates.decode_counts('tip_jump')
+
+
+def test_the_plant_step_limit_covers_the_controller_and_the_probe():
+    with pytest.raises(ConfigError, match='rule .dy_max. <= actuator_step_max'):
+        validate({'dy_max': [0.02, 0.001, 0.001]})
+    with pytest.raises(ConfigError, match='probe_delta_max'):
+        validate({'actuator_step_max': [0.005, 0.002, 0.002]})
+
+
+# ------------------------------------------------------------------ the QP's data gate
+
+def _qp_case():
+    b = QPBounds(0.3, 3.0, -np.full(3, 1e-3), np.full(3, 1e-3), CFG.y0 - 0.02, CFG.y0 + 0.02)
+    w = QPWeights(1.0, 0.01, 0.01, 1e-3)
+    return b, w, np.full(3, 1.65), CFG.y0.copy()
+
+
+def test_check_data_refuses_what_breaks_osqp_and_keeps_p_definite():
+    P = np.diag([1.0, 2.0, 3.0])
+    q = np.ones(3)
+    with pytest.raises(QPDataError, match='P has a non-finite'):
+        check_data(P + np.diag([np.inf, 0.0, 0.0]), q, np.ones(3), -np.ones(3), np.ones(3))
+    with pytest.raises(QPDataError, match='A has an entry'):
+        check_data(P, q, np.full(3, 1e300), -np.ones(3), np.ones(3))
+    with pytest.raises(QPDataError, match='crossed'):
+        check_data(P, q, np.ones(3), np.ones(3), -np.ones(3))
+    P2, q2, f = check_data(P, q, np.ones(3), -np.ones(3), np.ones(3))
+    assert f == 1.0 and np.array_equal(P2, P) and np.array_equal(q2, q)   # untouched
+    singular = np.diag([1.0, 1.0, 0.0])
+    P3, _, _ = check_data(singular, q, np.ones(3), -np.ones(3), np.ones(3))
+    lam = np.linalg.eigvalsh(P3)
+    assert lam[0] >= qp_mod.PD_MARGIN * lam[-1] * (1 - 1e-9)
+    huge = np.diag([1e20, 1.0, 1.0])
+    P4, q4, f4 = check_data(huge, q, np.ones(3), -np.ones(3), np.ones(3))
+    assert f4 == pytest.approx(1e-12) and np.max(P4) == pytest.approx(qp_mod.P_NORM)
+
+
+def test_qp_never_hands_1e300_to_osqp_and_solves_the_next_step():
+    b, w, tau, y = _qp_case()
+    qp = ActuationQP(3, 2, eps=1e-6)
+    dx = np.array([1e-3, 0.0])
+    good = qp.solve(J0, K0, dx, tau, y, np.zeros(3), b, w)
+    assert good.code == StepCode.SOLVED
+    for J, K in ((J0 * 1e300, K0), (J0, K0 * 1e300)):
+        res = qp.solve(J, K, dx, tau, y, np.zeros(3), b, w)
+        assert res.code == StepCode.HELD_NOT_SOLVED and 'QP data rejected' in res.reason
+        assert np.array_equal(res.dy, np.zeros(3))
+    # finite but huge: the objective is scaled down (same minimiser), OSQP still solves it
+    res = qp.solve(J0 * 1e150, K0, dx, tau, y, np.zeros(3), b, w)
+    assert res.code == StepCode.SOLVED and np.linalg.norm(res.dy) < 1e-6
+    again = qp.solve(J0, K0, dx, tau, y, np.zeros(3), b, w)
+    assert again.code == StepCode.SOLVED and np.allclose(again.dy, good.dy, atol=1e-9)
+    assert qp.resets == 0
+
+
+def test_qp_sets_osqp_up_again_after_an_error_and_after_repeated_failures(monkeypatch):
+    b, w, tau, y = _qp_case()
+    qp = ActuationQP(3, 2, eps=1e-6)
+    dx = np.array([1e-3, 0.0])
+    ref = qp.solve(J0, K0, dx, tau, y, np.zeros(3), b, w)
+    broken = qp._hard
+
+    def boom(*a, **k):
+        raise ValueError('KKT matrix not quasidefinite')
+
+    monkeypatch.setattr(broken, 'solve', boom)
+    res = qp.solve(J0, K0, dx, tau, y, np.zeros(3), b, w)
+    assert res.code == StepCode.HELD_NOT_SOLVED and 'set up again from scratch' in res.reason
+    assert qp.resets == 1 and 'KKT' in qp.last_reset and qp._hard is not broken
+    res = qp.solve(J0, K0, dx, tau, y, np.zeros(3), b, w)
+    assert res.code == StepCode.SOLVED and np.allclose(res.dy, ref.dy, atol=1e-9)
+    # an unsolved status RESET_AFTER steps in a row: set up again, then solved
+    S = qp_mod.osqp.SolverStatus
+    unsolved = SimpleNamespace(x=None, info=SimpleNamespace(
+        status_val=S.OSQP_UNSOLVED, status='unsolved', iter=7, solve_time=0.0,
+        update_time=0.0, prim_res=np.nan, dual_res=np.nan))
+    monkeypatch.setattr(qp._hard, 'solve', lambda *a, **k: unsolved)
+    codes = [qp.solve(J0, K0, dx, tau, y, np.zeros(3), b, w).code
+             for _ in range(qp_mod.RESET_AFTER)]
+    assert codes == [StepCode.HELD_NOT_SOLVED] * qp_mod.RESET_AFTER
+    assert qp.resets == 2 and 'unsolved 3 steps in a row' in qp.last_reset
+    res = qp.solve(J0, K0, dx, tau, y, np.zeros(3), b, w)
+    assert res.code == StepCode.SOLVED
+
+
+# ------------------------------------------------------------------ the estimator
+
+def test_estimator_refuses_an_implausible_initial_matrix():
+    me = ModelEstimator(CFG.with_(estimate_stiffness=True))
+    for J, K in ((J0 * 1e300, K0), (J0, np.diag([90.0, -400.0, 400.0])),
+                 (np.array([[1.0, 2.0, 3.0], [2.0, 4.0, 6.0]]), K0)):
+        with pytest.raises(gates.Implausible):
+            me.initialise(J, K)
+    me.initialise(J0, K0)
+    with pytest.raises(gates.Implausible, match='jacobian_scale'):
+        me.check_initial(J0 * 15.0, K0)               # mid-run: outside the factor of J0
+    me.check_initial(J0 * 1.5, K0)
+
+
+def test_estimator_refuses_its_own_update_that_would_leave_the_bounds():
+    cfg = CFG.with_(estimate_stiffness=True, alpha_j=1.0, dj_max=10.0, alpha_k=1.0,
+                    dk_max=10.0)
+    me = ModelEstimator(cfg)
+    me.initialise(J0, K0)
+    dy = np.array([0.0, 0.0, 1e-3])
+    res = me.update(dy, J0 @ dy * 1e4, K0 @ dy)        # the tip said 10^4 x what J says
+    assert res.code == EstimatorCode.REJECTED and 'jacobian_scale' in res.reason
+    assert np.array_equal(me.J, J0) and me.revision == 0
+    res = me.update(dy, J0 @ dy, -K0 @ dy * 3.0)       # a tension that fell: K_rr < 0
+    assert res.code == EstimatorCode.REJECTED and 'stiffness_diagonal' in res.reason
+    np.testing.assert_allclose(me.K, K0)
+    assert me.rejections.counts == {'jacobian_scale': 1, 'stiffness_diagonal': 1}
+    res = me.update(dy, J0 @ dy * 1.1, K0 @ dy)        # a plausible one still updates
+    assert res.code == EstimatorCode.UPDATED
