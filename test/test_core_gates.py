@@ -232,3 +232,19 @@ def test_estimator_refuses_its_own_update_that_would_leave_the_bounds():
     assert me.rejections.counts == {'jacobian_scale': 1, 'stiffness_diagonal': 1}
     res = me.update(dy, J0 @ dy * 1.1, K0 @ dy)        # a plausible one still updates
     assert res.code == EstimatorCode.UPDATED
+
+
+def test_estimator_refuses_an_increment_beyond_the_workspace_and_never_goes_non_finite():
+    me = ModelEstimator(CFG.with_(estimate_stiffness=True))
+    me.initialise(J0, K0)
+    res = me.update(np.array([1e300, 0.0, 0.0]), np.array([1e-3, 0.0]), np.zeros(3))
+    assert res.code == EstimatorCode.REJECTED and 'command_step' in res.reason
+    assert me.rejections.counts == {'command_step': 1}
+    with np.errstate(all='raise'):   # nothing overflows on the way
+        gates.check_increment([1.0, 0.0, 0.0], B.workspace)
+    res = me.update(np.array([1e-3, 0.0, 0.0]), np.array([1e-3, 1e300]), np.full(3, 1e300))
+    assert np.all(np.isfinite(me.J)) and np.all(np.isfinite(me.K))
+    with pytest.raises(gates.Implausible, match='jacobian_gain: J has a non-finite'):
+        gates.check_jacobian(np.full((2, 3), np.nan), B)
+    with pytest.raises(gates.Implausible, match='stiffness_gain: K has a non-finite'):
+        gates.check_stiffness(np.full((3, 3), np.inf), B)

@@ -111,8 +111,12 @@ class SecantEstimator:
             return EstimatorResult(EstimatorCode.SKIPPED,
                                    f'||W dy|| = {nv:.3g} below the noise floor '
                                    f'{self.noise_floor:.3g}', None, nv)
-        dJ = clip_update(min_norm_update(self.Jh, v, d_meas), self.d_max)
-        Jh = self.Jh + self.alpha * dJ
+        with np.errstate(all='ignore'):
+            dJ = clip_update(min_norm_update(self.Jh, v, d_meas), self.d_max)
+            Jh = self.Jh + self.alpha * dJ
+        if not np.all(np.isfinite(Jh)):
+            return EstimatorResult(EstimatorCode.REJECTED, 'update not finite (increment or '
+                                   'change out of range)', None, nv)
         if accept is not None:
             try:
                 accept(Jh * self.w)
@@ -270,6 +274,12 @@ class ModelEstimator:
                                        f'increment in flight (delay {self.delay} steps)')
             dy = self._hist.pop(0)
         if dy.shape == (len(self.deadband),) and np.all(np.isfinite(dy)):
+            try:
+                gates.check_increment(dy, self.gate_bounds.workspace)
+            except gates.Implausible as e:
+                self.rejections.add(e.gate, str(e))
+                return EstimatorResult(EstimatorCode.REJECTED,
+                                       f'update refused by the gate {e}')
             i = self._in_band(dy)
             if i is not None:
                 return EstimatorResult(

@@ -168,6 +168,8 @@ def check_jacobian(J, b: Bounds, J0=None, what: str = 'J') -> np.ndarray:
     OSQP can always take), and, with the probed ``J0``, spectral norm within a factor
     ``scale`` of J0's."""
     J = _arr(J)
+    if not np.all(np.isfinite(J)):
+        raise Implausible('jacobian_gain', f'{what} has a non-finite entry')
     s = singular_values(J)
     smax = float(s[0]) if s.size else 0.0
     if not smax <= b.j_gain:
@@ -189,6 +191,8 @@ def check_stiffness(K, b: Bounds, K0=None, what: str = 'K') -> np.ndarray:
     """K (n, n) [N/m]: positive diagonal (pulling a tendon raises its tension), spectral
     norm <= ``k_gain``, and within a factor ``scale`` of the probed ``K0``."""
     K = _arr(K)
+    if not np.all(np.isfinite(K)):
+        raise Implausible('stiffness_gain', f'{what} has a non-finite entry')
     d = np.diag(K)
     if not np.all(d > 0):
         i = int(np.argmin(d))
@@ -209,6 +213,18 @@ def _check_scale(s: float, s0: float, f: float, gate: str, what: str, ref: str,
     if s0 > 0 and not (s0 / f <= s <= s0 * f):
         raise Implausible(gate, f'{what} has spectral norm {s:.4g} {unit}, {s / s0:.3g} x '
                           f'that of {ref} ({s0:.4g}): outside model_scale_factor {f:g}')
+
+
+def check_increment(dy, limit: float) -> np.ndarray:
+    """An increment ``dy`` (n,) [m] that an estimator pairs with a motion: no element
+    beyond ``limit`` [m] (the workspace bound: no actuator moves that far in one step)."""
+    dy = _arr(dy)
+    over = np.flatnonzero(~(np.abs(dy) <= limit))
+    if len(over):
+        i = int(over[0])
+        raise Implausible('command_step', f'increment dy[{i}] = {dy[i]:.4g} m beyond '
+                          f'{limit:.4g} m')
+    return dy
 
 
 def check_command(dy, y, step_max, y_min, y_max) -> np.ndarray:
