@@ -491,6 +491,14 @@ class ControllerNode(Node):
         st = protocol.ControllerStatus(k, StepCode.PROBING, probe.reason, protocol.PHASE_PROBE,
                                        dy, wall_time=wall, late_cycles=self.late_cycles)
         if probe.done:
+            try:   # what the probe measured must pass the gates it will be held to
+                gates.check_jacobian(probe.J, self.bounds, what='the probed J0')
+                if self.estimate_stiffness:
+                    gates.check_stiffness(probe.K, self.bounds, what='the probed K0')
+            except gates.Implausible as e:
+                self.guard.rejections.add(e.gate, str(e), 'probe')
+                self._fail(k, f'probe failed: it measured an implausible model ({e})', dy)
+                return
             rep = probe.report
             st.J0, st.K0 = probe.J, probe.K
             st.delay, st.sigma_x, st.sigma_tau, st.deadband = (

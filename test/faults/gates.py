@@ -375,3 +375,36 @@ def _est_update(tmp_path):
     ok = np.array_equal(J_after, J0) and kd > 0
     return check(ok, f'tip 10^4 x: {r1.code.name} ({r1.reason[:50]}); falling tension: '
                  f'{r2.code.name}; max |J| {np.abs(me.J).max():.3g}, min diag K {kd:.3g} N/m')
+
+
+@probe(AREA, 'probe-J0-implausible', 'a probed J0 outside the gates (here: jacobian_cond_max '
+       '= 1, so none passes) fails the probe, named, with the robot home; no tracking on it',
+       ros=True)
+def _probe_j0(tmp_path):
+    import rclpy
+
+    from continuum_control.core import params
+    from continuum_control.core.status import StepCode
+    from continuum_control.nodes.graph import InProcessGraph
+
+    try:
+        cfg = params.validate(dict(path='circle', max_steps=50, jacobian_cond_max=1.0))
+    except params.ConfigError as e:
+        return check(False, f'no such gate: {e}'[:200])
+    ctx = rclpy.context.Context()
+    rclpy.init(context=ctx)
+    try:
+        with InProcessGraph(cfg, ctx) as g:
+            g.run(60.0)
+            m = g.monitor
+            failed = [s for s in m.status_log if s.code == StepCode.PROBE_FAILED]
+            tracked = sum(1 for s in m.status.values() if s.phase == 'track')
+            last_y = m.joints[max(m.joints)].y if m.joints else None
+            home = last_y is not None and bool(np.allclose(last_y, cfg.y0, atol=1e-12))
+            reason = failed[0].reason if failed else ''
+            return check(bool(failed) and 'jacobian_condition' in reason and home
+                         and tracked == 0,
+                         f'{"PROBE_FAILED: " + reason[:110] if failed else "no failure"}; '
+                         f'home {home}; {tracked} tracking steps')
+    finally:
+        rclpy.try_shutdown(context=ctx)
