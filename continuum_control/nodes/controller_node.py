@@ -70,10 +70,9 @@ measurements never answered because a newer one came first.
 from __future__ import annotations
 
 import time
+from dataclasses import replace
 
 import numpy as np
-
-from dataclasses import replace
 
 from continuum_control.core import gates, params
 from continuum_control.core.controller import ControllerCore, StepResult
