@@ -610,7 +610,8 @@ per-step ones are per control step). Look at config/defaults.yaml for names and 
 
 
 def make_parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(
+    num = cli_config.number
+    p = cli_config.Parser(
         prog='bringup',
         description='Run the continuum robot control graph (plant, trajectory, Jacobian '
                     'estimator, controller, recorder), each node its own process, on one or '
@@ -626,23 +627,26 @@ def make_parser() -> argparse.ArgumentParser:
     g.add_argument('--timing', choices=('lockstep', 'realtime'),
                    help='lockstep: one plant step per command, deterministic (default); '
                         'realtime: the plant steps at --rate whatever the controller does')
-    g.add_argument('--rate', type=float, metavar='HZ', help='control step rate [Hz] (100)')
+    g.add_argument('--rate', type=num(0.0, low_open=True), metavar='HZ',
+                   help='control step rate [Hz] (100)')
     length = g.add_mutually_exclusive_group()
-    length.add_argument('--duration', type=float, metavar='S',
+    length.add_argument('--duration', type=num(0.0, 1e6, low_open=True),
+                        metavar='S',
                         help='tracking time [s of simulated time] (default: one lap)')
-    length.add_argument('--max-steps', type=int, metavar='N',
+    length.add_argument('--max-steps', type=num(0, integer=True), metavar='N',
                         help='tracking steps (default: one lap)')
     g.add_argument('--estimate-stiffness', action='store_true',
                    help='measure the tension stiffness K too (needed on the mechanics plant)')
     d = p.add_argument_group('disturbances (all off by default)')
-    d.add_argument('--tip-noise', type=float, metavar='M', help='tip noise sigma [m]')
-    d.add_argument('--tension-noise', type=float, metavar='N', help='tension noise sigma [N]')
-    d.add_argument('--delay', type=int, metavar='STEPS', help='measurement delay [steps]')
-    d.add_argument('--backlash', type=float, metavar='M', help='tendon backlash [m]')
+    d.add_argument('--tip-noise', type=num(0.0), metavar='M', help='tip noise sigma [m]')
+    d.add_argument('--tension-noise', type=num(0.0), metavar='N', help='tension noise sigma [N]')
+    d.add_argument('--delay', type=num(0, integer=True), metavar='STEPS',
+                   help='measurement delay [steps]')
+    d.add_argument('--backlash', type=num(0.0), metavar='M', help='tendon backlash [m]')
     d.add_argument('--wall', action='store_true',
                    help='a wall the tip cannot cross (where: --set wall_point=[x,z], '
                         'wall_normal=[x,z])')
-    d.add_argument('--gain-step', nargs=2, type=float, metavar=('TIME', 'FACTOR'),
+    d.add_argument('--gain-step', nargs=2, type=num(), metavar=('TIME', 'FACTOR'),
                    help='at TIME [s] multiply the plant gains by FACTOR')
     c = p.add_argument_group('configuration and output')
     cli_config.add_arguments(c, config_help='params file (node: ros__parameters: ...); '
@@ -651,11 +655,13 @@ def make_parser() -> argparse.ArgumentParser:
                    help='directory of the bags, params files and logs (default bags)')
     c.add_argument('--no-record', action='store_true',
                    help='do not start the recorder (no bag, so no score)')
-    c.add_argument('--timeout', type=float, metavar='S',
+    c.add_argument('--timeout', type=num(0.0, 1e6, low_open=True),
+                   metavar='S',
                    help='wall-clock limit per run [s] (default: from the step count)')
-    c.add_argument('--start-timeout', type=float, default=60.0, metavar='S',
+    c.add_argument('--start-timeout', type=num(0.0, 3600.0, low_open=True),
+                   default=60.0, metavar='S',
                    help='wall-clock limit for each node to come up [s] (default 60)')
-    c.add_argument('--stall', type=float, default=30.0, metavar='S',
+    c.add_argument('--stall', type=num(0.0, 3600.0, low_open=True), default=30.0, metavar='S',
                    help='stop a run when the controller says nothing for this long [s] '
                         '(default 30)')
     c.add_argument('--launcher', choices=('auto', 'ros2', 'exe', 'module'), default='auto',
@@ -673,10 +679,10 @@ def main(argv: Sequence[str] | None = None) -> int:
     args = make_parser().parse_args(argv)
     try:
         configs, notes = build_configs(args)
+        out = cli_config.check_out_dir(args.out)
     except ConfigError as e:
-        print(f'bringup: {e}', file=sys.stderr)
+        print(cli_config.error_line('bringup', e), file=sys.stderr)
         return EXIT_CONFIG
-    out = Path(args.out)
     for n in notes:
         print(f'[bringup] {n}')
     env = dict(os.environ)

@@ -71,7 +71,9 @@ def run_summary(run) -> dict:
 
 
 def _parser() -> argparse.ArgumentParser:
-    ap = argparse.ArgumentParser(
+    from ..cli.config import Parser
+
+    ap = Parser(
         prog='analyze', description='Score recorded runs (bags) and draw their figures. '
         '"analyze info BAG..." lists what a bag holds.')
     ap.add_argument('bags', nargs='+', metavar='BAG', help='rosbag2 directory or .mcap file')
@@ -127,6 +129,14 @@ def _main(argv: Sequence[str] | None = None) -> int:
     if bad:
         print(f'analyze: --formats {",".join(bad)}: choose png, svg or pdf', file=sys.stderr)
         return 2
+    if args.figures is not None:
+        from ..cli import config as cli_config
+
+        try:
+            cli_config.check_out_dir(args.figures, '--figures')
+        except cli_config.ConfigError as e:
+            print(cli_config.error_line('analyze', e), file=sys.stderr)
+            return 2
 
     from ..core.scoring import failure_lines, format_table
     from . import runs

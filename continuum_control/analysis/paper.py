@@ -165,14 +165,14 @@ def _from_bags(bags: list[str]) -> dict[str, Score]:
 
 
 def main(argv=None) -> int:
-    ap = argparse.ArgumentParser(prog='paper_compare', description=__doc__.split('\n\n')[0],
-                                 formatter_class=argparse.RawDescriptionHelpFormatter,
-                                 epilog=__doc__.split('\n\n', 2)[-1])
+    ap = cli_config.Parser(prog='paper_compare', description=__doc__.split('\n\n')[0],
+                           formatter_class=argparse.RawDescriptionHelpFormatter,
+                           epilog=__doc__.split('\n\n', 2)[-1])
     ap.add_argument('--in-process', action='store_true', help='closed loop in one process')
     ap.add_argument('--bags', nargs='+', help='score these recorded runs instead of running')
     ap.add_argument('--plant', choices=tuple(PLANTS), help='simulated plant (surrogate)')
     ap.add_argument('--estimate-stiffness', action='store_true')
-    ap.add_argument('--tip-noise', type=float, help='tip noise sigma [m]')
+    ap.add_argument('--tip-noise', type=cli_config.number(0.0), help='tip noise sigma [m]')
     ap.add_argument('--out', default='bags', help='bag directory (graph runs)')
     cli_config.add_arguments(ap)
     a = ap.parse_args(argv)
@@ -185,8 +185,10 @@ def main(argv=None) -> int:
         over['tip_noise'] = a.tip_noise
     try:
         cfg = cli_config.build_config(a, over)  # checked before anything runs
+        if not a.bags and not a.in_process:
+            cli_config.check_out_dir(a.out)
     except ConfigError as e:
-        print(f'paper_compare: {e}', file=sys.stderr)
+        print(cli_config.error_line('paper_compare', e), file=sys.stderr)
         return 2
     try:
         if a.bags:

@@ -14,7 +14,6 @@ Exit status: 0; 1 when a path is not a readable bag (the others are still report
 """
 from __future__ import annotations
 
-import argparse
 import base64
 import html
 import io
@@ -173,18 +172,23 @@ def write_report(bags: Sequence[str | Path], out: str | Path = 'report.html', *,
 
 def main(argv: Sequence[str] | None = None) -> int:
     """Entry point of ``report``; returns the exit status."""
-    ap = argparse.ArgumentParser(prog='report', description='One HTML page with the scores '
-                                 'and figures of one or more recorded runs.')
+    from ..cli import config as cli_config
+
+    ap = cli_config.Parser(prog='report', description='One HTML page with the scores '
+                           'and figures of one or more recorded runs.')
     ap.add_argument('bags', nargs='+', metavar='BAG', help='rosbag2 directory or .mcap file')
     ap.add_argument('-o', '--output', type=Path, default=Path('report.html'),
                     help='the HTML page to write (default: report.html)')
     ap.add_argument('--assets', action='store_true',
                     help='write PNG + SVG files next to the page instead of embedding PNGs')
-    ap.add_argument('--dpi', type=int, default=110, help='PNG resolution (default: 110)')
+    ap.add_argument('--dpi', type=cli_config.number(20, 600, integer=True), default=110,
+                    help='PNG resolution (default: 110)')
     ap.add_argument('--title', default=None, help='page title')
     args = ap.parse_args(list(sys.argv[1:] if argv is None else argv))
-    if not 20 <= args.dpi <= 600:
-        print('report: --dpi must be in [20, 600]', file=sys.stderr)
+    try:
+        cli_config.check_out_file(args.output)
+    except cli_config.ConfigError as e:
+        print(cli_config.error_line('report', e), file=sys.stderr)
         return 2
     out, failures = write_report(args.bags, args.output, assets=args.assets, dpi=args.dpi,
                                  title=args.title)

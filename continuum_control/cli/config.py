@@ -1,60 +1,162 @@
 """The configuration of every command that takes parameters (``bringup``, ``loop``,
-``paper_compare``): ``--config FILE``, the command's own options, ``--set NAME=VALUE``.
+``paper_compare``): ``--config FILE``, the command's own options, ``--set NAME=VALUE``;
+and what every command line shares: a parser whose errors are one line (exit code 2),
+the numeric option type (finite, in range), the check of an output directory.
 
 They merge in that order (a later one wins) over the parameter table's defaults and are
 checked once with :func:`params.validate`, so a broken rule is one :class:`ConfigError`
-naming the value and the rule, before anything runs. ROS-free.
+naming the value and the rule, before anything runs. A params file is read with limits
+and its sections apply as rcl applies them (``params.read_sections`` /
+``params.file_values``: ``/**``, ``/**/node``, ``/ns/node``; two sections giving one
+parameter different values are refused). ROS-free.
 """
 from __future__ import annotations
 
 import argparse
+import math
+import os
+import sys
+import tempfile
 from pathlib import Path
-from typing import Any, Callable, Iterable, Mapping
-
-import yaml
+from typing import Any, Callable, Iterable, Mapping, NoReturn, Sequence
 
 from continuum_control.core import params
-from continuum_control.core.params import Config, ConfigError
+from continuum_control.core.params import Config, ConfigError, cut, short
 
 #: start-up parameters outside the table that a params file may hold (a run's own file
 #: does): not configuration of the method, so they are not merged
 NODE_EXTRAS = {'plant': {'wait_for_nodes', 'start_timeout'}}
 
+#: longest ``--set`` value [characters]
+MAX_SET_CHARS = 10_000
+
+EXIT_USAGE = 2
+
+
+# --------------------------------------------------------------------------------------
+# one-line errors
+# --------------------------------------------------------------------------------------
+
+def one_line(message: Any, limit: int = 300) -> str:
+    """``message`` as one line: the lines of a multi-problem :class:`ConfigError` joined
+    with ``; `` (``invalid configuration: a; b``), cut to ``limit`` characters."""
+    lines = [ln.strip() for ln in str(message).splitlines() if ln.strip()]
+    if len(lines) > 1 and lines[0].endswith(':'):
+        text = lines[0] + ' ' + '; '.join(lines[1:])
+    else:
+        text = '; '.join(lines)
+    return cut(text, limit)
+
+
+def error_line(prog: str, e: BaseException | str) -> str:
+    """The one line a command prints for a bad configuration or option."""
+    return f'{prog}: {one_line(e)}'
+
+
+class Parser(argparse.ArgumentParser):
+    """An ``ArgumentParser`` whose usage errors are one line on stderr (``prog: error:
+    ...; see prog --help``) and exit code 2; subcommand parsers are of this class too."""
+
+    def error(self, message: str) -> NoReturn:
+        self.exit(EXIT_USAGE, f'{self.prog}: error: {one_line(message, 240)} '
+                              f'(see {self.prog} --help)\n')
+
+
+def number(low: float | None = None, high: float | None = None, *, integer: bool = False,
+           low_open: bool = False, what: str = '') -> Callable[[str], float | int]:
+    """The argparse ``type`` of a numeric option: a finite number (an integer with
+    ``integer``) in ``[low, high]`` (``low_open``: ``(low, high]``). NaN, inf, a number
+    out of range or not a number is refused with the rule; the value is cut to 80 chars."""
+    lo = '(-inf' if low is None else ('(' if low_open else '[') + f'{low:g}'
+    hi = 'inf)' if high is None else f'{high:g}]'
+    rng = f'{lo}, {hi}'
+    kind = 'an integer' if integer else 'a finite number'
+
+    def parse(text: str) -> float | int:
+        shown = short(text)
+        try:
+            value = float(text) if not integer else int(text, 10)
+        except (TypeError, ValueError):
+            raise argparse.ArgumentTypeError(f'{shown}: expected {kind} in {rng}') from None
+        if not math.isfinite(value):
+            raise argparse.ArgumentTypeError(f'{shown}: must be finite (a number in {rng})')
+        if (low is not None and (value < low or (low_open and value == low))) or \
+                (high is not None and value > high):
+            raise argparse.ArgumentTypeError(f'{shown}: must be in {rng}'
+                                             + (f' ({what})' if what else ''))
+        return value
+
+    parse.__name__ = 'integer' if integer else 'number'  # argparse names it on errors
+    return parse
+
+
+def check_out_dir(path: str | Path, what: str = '--out') -> Path:
+    """Refuse (:class:`ConfigError`) an output directory that is a regular file, under a
+    regular file, or cannot be written (tried: a temporary file is made and removed in
+    it, or in its nearest existing parent when it does not exist yet). Creates nothing."""
+    p = Path(path)
+    shown = cut(str(path))
+    if p.exists() and not p.is_dir():
+        raise ConfigError(f'{what} {shown}: exists and is not a directory')
+    probe = p
+    while not probe.exists():
+        if probe.parent == probe:
+            break
+        probe = probe.parent
+    if not probe.is_dir():
+        raise ConfigError(f'{what} {shown}: {cut(str(probe))} is not a directory')
+    try:
+        fd, name = tempfile.mkstemp(prefix='.write-check-', dir=probe)
+    except OSError as e:
+        raise ConfigError(f'{what} {shown}: cannot write in {cut(str(probe))} '
+                          f'({e.strerror or type(e).__name__})') from None
+    os.close(fd)
+    os.unlink(name)
+    return p
+
+
+def check_out_file(path: str | Path, what: str = '--output') -> Path:
+    """Refuse an output file that is a directory or whose directory cannot be written."""
+    p = Path(path)
+    if p.is_dir():
+        raise ConfigError(f'{what} {cut(str(path))}: is a directory, expected a file name')
+    check_out_dir(p.parent if str(p.parent) else Path('.'), what=f'{what} {cut(str(path))}:'
+                  ' its directory')
+    return p
+
+
+# --------------------------------------------------------------------------------------
+# --config and --set
+# --------------------------------------------------------------------------------------
 
 def parse_set(items: Iterable[str] | None) -> dict[str, Any]:
-    """``NAME=VALUE`` pairs; VALUE is read as YAML (``2.5``, ``true``, ``[0.1, 0.2]``)."""
+    """``NAME=VALUE`` pairs; VALUE is read as YAML (``2.5``, ``true``, ``[0.1, 0.2]``),
+    bounded as a params file is (depth, alias expansion, size)."""
     out: dict[str, Any] = {}
     for item in items or ():
         name, sep, text = item.partition('=')
         name = name.strip()
+        shown = short(item)
         if not sep or not name:
-            raise ConfigError(f'--set {item!r}: expected NAME=VALUE, e.g. --set tau_max=2.5')
-        try:
-            out[name] = yaml.safe_load(text)
-        except yaml.YAMLError:
-            raise ConfigError(f'--set {item!r}: VALUE is not valid YAML') from None
+            raise ConfigError(f'--set {shown}: expected NAME=VALUE, e.g. --set tau_max=2.5')
+        if len(text) > MAX_SET_CHARS:
+            raise ConfigError(f'--set {cut(name, 40)}=...: the value has {len(text)} '
+                              f'characters, more than {MAX_SET_CHARS}')
+        out[name] = params.parse_yaml(text, f'--set {cut(name, 40)}') if text.strip() \
+            else None
     return out
 
 
-def file_values(path: str | Path) -> dict[str, Any]:
-    """Every section of a ``node: ros__parameters:`` file merged into one dict.
+def file_values(path: str | Path, namespace: str | None = None) -> dict[str, Any]:
+    """The values of a ``node: ros__parameters:`` file as one configuration
+    (``params.file_values``: every section applied as rcl applies it to the graph's
+    nodes in ``namespace``, conflicts refused).
 
     The recorder's own parameters (``output_dir``, ``run_name``, ...) and the plant's
     start-up ones (:data:`NODE_EXTRAS`) are left out; any other unknown name is refused by
     ``params.validate`` later (a typo must not pass silently).
     """
-    path = Path(path)
-    if not path.is_file():
-        raise ConfigError(f'--config {path}: no such file')
-    sections = params.load_yaml(path)
-    merged: dict[str, Any] = {}
-    for node, values in sections.items():
-        for k, v in values.items():
-            if k not in params.PARAMS and (node == 'recorder'
-                                           or k in NODE_EXTRAS.get(node, ())):
-                continue
-            merged[k] = v
-    return merged
+    return params.file_values(path, namespace, what='--config', skip=NODE_EXTRAS)
 
 
 def add_arguments(parser: argparse.ArgumentParser | argparse._ArgumentGroup, *,
@@ -74,12 +176,49 @@ def build_config(args: argparse.Namespace, options: Mapping[str, Any] | None = N
 
     ``args.config`` (else ``default_file``, a path or a function returning one; else the
     table's defaults), then ``options`` (the values the command's own options ask for),
-    then ``args.set``; one :func:`params.validate` over the result.
+    then ``args.set``; one :func:`params.validate` over the result. The file's sections
+    apply to the nodes in ``args.namespace`` (when the command has that option).
     """
     source = args.config if getattr(args, 'config', None) else default_file
     if callable(source):
         source = source()
-    merged = file_values(source) if source is not None else {}
+    namespace = getattr(args, 'namespace', None)
+    merged = file_values(source, namespace) if source is not None else {}
     merged.update(options or {})
     merged.update(parse_set(getattr(args, 'set', None)))
     return params.validate(merged)
+
+
+# --------------------------------------------------------------------------------------
+# a node's --ros-args --params-file
+# --------------------------------------------------------------------------------------
+
+def params_files(args: Sequence[str] | None) -> list[str]:
+    """The ``--params-file FILE`` arguments inside ``--ros-args`` of a command line."""
+    argv = list(sys.argv if args is None else args)
+    out, in_ros = [], False
+    i = 0
+    while i < len(argv):
+        a = argv[i]
+        if a == '--ros-args':
+            in_ros = True
+        elif a == '--':
+            in_ros = False
+        elif in_ros and a == '--params-file' and i + 1 < len(argv):
+            out.append(argv[i + 1])
+            i += 1
+        i += 1
+    return out
+
+
+def check_params_files(args: Sequence[str] | None, node: str | None = None,
+                       namespace: str | None = None) -> None:
+    """Check every ``--params-file`` of a node's command line before rcl reads it: the
+    file's limits and shape (``params.read_sections``), and, for ``node`` (its name; in
+    ``namespace``), sections that give one parameter different values. Raises
+    :class:`ConfigError` (the node exits 2 with the one line)."""
+    for f in params_files(args):
+        sections = params.read_sections(f, '--params-file')
+        if node is not None:
+            params.node_values(sections, params.fqn(node, namespace),
+                               f'--params-file {cut(f)}')

@@ -26,13 +26,13 @@ from . import config as cli_config
 
 
 def build_parser(prog='loop'):
-    ap = argparse.ArgumentParser(prog=prog, description=__doc__.split('\n\n')[0],
-                                 formatter_class=argparse.RawDescriptionHelpFormatter,
-                                 epilog=__doc__.split('\n\n', 2)[-1])
+    ap = cli_config.Parser(prog=prog, description=__doc__.split('\n\n')[0],
+                           formatter_class=argparse.RawDescriptionHelpFormatter,
+                           epilog=__doc__.split('\n\n', 2)[-1])
     ap.add_argument('--plant', choices=tuple(PLANTS), help='simulated plant')
     ap.add_argument('--path', choices=SHAPES + ('all',), default='all')
     ap.add_argument('--estimate-stiffness', action='store_true', help='measure K as well as J')
-    ap.add_argument('--tip-noise', type=float, help='tip noise sigma [m]')
+    ap.add_argument('--tip-noise', type=cli_config.number(0.0), help='tip noise sigma [m]')
     cli_config.add_arguments(ap)
     ap.add_argument('--quiet', action='store_true', help='no progress line')
     return ap
@@ -50,7 +50,7 @@ def main(argv=None) -> int:
     try:
         cfg = cli_config.build_config(a, over)
     except (ConfigError, OSError) as e:
-        print(f'loop: {e}', file=sys.stderr)
+        print(cli_config.error_line('loop', e), file=sys.stderr)
         return 2
     paths = SHAPES if a.path == 'all' else (a.path,)
     scores = {}

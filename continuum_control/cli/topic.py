@@ -387,31 +387,34 @@ def cmd_hz(ns: argparse.Namespace, out=None, err=None) -> int:
 
 
 def build_parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(prog='topic', description=__doc__.split('\n\n')[0],
-                                formatter_class=argparse.RawDescriptionHelpFormatter)
+    from continuum_control.cli.config import Parser, number
+
+    p = Parser(prog='topic', description=__doc__.split('\n\n')[0],
+               formatter_class=argparse.RawDescriptionHelpFormatter)
     sub = p.add_subparsers(dest='command', required=True)
 
     pl = sub.add_parser('list', help='topics of the live graph with their types')
     pl.add_argument('--all', action='store_true',
                     help='also list the topics of the table that are not on the graph')
     pl.add_argument('-n', '--names-only', action='store_true', help='names only')
-    pl.add_argument('--spin-time', type=float, default=2.0,
+    pl.add_argument('--spin-time', type=number(0.0, 3600.0), default=2.0,
                     help='longest wait for discovery [s] (default 2)')
 
     def common(sp: argparse.ArgumentParser) -> None:
         sp.add_argument('name', help='topic name (relative names are taken from the root)')
         sp.add_argument('--type', help='message type pkg/msg/Type (default: the table, '
                         'else the graph)')
-        sp.add_argument('--timeout', type=float, default=-1.0,
+        sp.add_argument('--timeout', type=number(None, 1e6), default=-1.0,
                         help='give up (exit 1) when nothing arrives within this many seconds '
                         '(default: wait forever)')
 
     pe = sub.add_parser('echo', help='print messages as YAML')
     common(pe)
     pe.add_argument('--once', action='store_true', help='print one message and exit')
-    pe.add_argument('--count', type=int, default=0, help='exit after N messages')
+    pe.add_argument('--count', type=number(0, integer=True), default=0,
+                    help='exit after N messages')
     pe.add_argument('--field', help='print only this field (e.g. point.x)')
-    pe.add_argument('--truncate-length', type=int, default=128,
+    pe.add_argument('--truncate-length', type=number(0, integer=True), default=128,
                     help='cut arrays and strings longer than this (default 128)')
     pe.add_argument('--full-length', action='store_true', help='do not cut anything')
     pe.add_argument('--no-arr', action='store_true', help='print array sizes, not contents')
@@ -420,8 +423,10 @@ def build_parser() -> argparse.ArgumentParser:
 
     ph = sub.add_parser('hz', help='print the receive rate')
     common(ph)
-    ph.add_argument('--window', type=int, default=100, help='messages in the window')
-    ph.add_argument('--count', type=int, default=0, help='exit after N reports')
+    ph.add_argument('--window', type=number(2, 1_000_000, integer=True), default=100,
+                    help='messages in the window')
+    ph.add_argument('--count', type=number(0, integer=True), default=0,
+                    help='exit after N reports')
     return p
 
 

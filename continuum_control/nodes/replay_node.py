@@ -250,16 +250,18 @@ class ReplayNode(Node):
 
 
 def _parse(argv: Sequence[str]) -> argparse.Namespace:
-    ap = argparse.ArgumentParser(prog='replay', description='Publish a recorded bag back '
-                                 'onto its topics (recorded serialized messages).')
+    from continuum_control.cli.config import Parser, number
+
+    ap = Parser(prog='replay', description='Publish a recorded bag back '
+                'onto its topics (recorded serialized messages).')
     ap.add_argument('bag', type=Path, help='rosbag2 directory or .mcap file')
-    ap.add_argument('--rate', type=float, default=1.0,
+    ap.add_argument('--rate', type=number(0.0, 1e6), default=1.0,
                     help='speed factor (default 1: recorded speed; 0: as fast as possible)')
     ap.add_argument('--step', action='store_true',
                     help='one recorded step per Enter on stdin or per ~/step service call')
     ap.add_argument('--topics', nargs='+', default=None, metavar='TOPIC',
                     help='replay only these topics (table names or absolute)')
-    ap.add_argument('--delay', type=float, default=0.5,
+    ap.add_argument('--delay', type=number(0.0, 3600.0), default=0.5,
                     help='seconds to wait before the first message (default 0.5)')
     ap.add_argument('--loop', action='store_true', help='start again at the end')
     ap.add_argument('--hold', action='store_true',
