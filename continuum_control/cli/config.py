@@ -21,7 +21,7 @@ from pathlib import Path
 from typing import Any, Callable, Iterable, Mapping, NoReturn, Sequence
 
 from continuum_control.core import params
-from continuum_control.core.params import Config, ConfigError, cut, short
+from continuum_control.core.params import Config, ConfigError, cut, cut_path, short
 
 #: start-up parameters outside the table that a params file may hold (a run's own file
 #: does): not configuration of the method, so they are not merged
@@ -95,7 +95,7 @@ def check_out_dir(path: str | Path, what: str = '--out') -> Path:
     regular file, or cannot be written (tried: a temporary file is made and removed in
     it, or in its nearest existing parent when it does not exist yet). Creates nothing."""
     p = Path(path)
-    shown = cut(str(path))
+    shown = cut_path(path)
     if p.exists() and not p.is_dir():
         raise ConfigError(f'{what} {shown}: exists and is not a directory')
     probe = p
@@ -104,11 +104,11 @@ def check_out_dir(path: str | Path, what: str = '--out') -> Path:
             break
         probe = probe.parent
     if not probe.is_dir():
-        raise ConfigError(f'{what} {shown}: {cut(str(probe))} is not a directory')
+        raise ConfigError(f'{what} {shown}: {cut_path(probe)} is not a directory')
     try:
         fd, name = tempfile.mkstemp(prefix='.write-check-', dir=probe)
     except OSError as e:
-        raise ConfigError(f'{what} {shown}: cannot write in {cut(str(probe))} '
+        raise ConfigError(f'{what} {shown}: cannot write in {cut_path(probe)} '
                           f'({e.strerror or type(e).__name__})') from None
     os.close(fd)
     os.unlink(name)
@@ -119,8 +119,8 @@ def check_out_file(path: str | Path, what: str = '--output') -> Path:
     """Refuse an output file that is a directory or whose directory cannot be written."""
     p = Path(path)
     if p.is_dir():
-        raise ConfigError(f'{what} {cut(str(path))}: is a directory, expected a file name')
-    check_out_dir(p.parent if str(p.parent) else Path('.'), what=f'{what} {cut(str(path))}:'
+        raise ConfigError(f'{what} {cut_path(path)}: is a directory, expected a file name')
+    check_out_dir(p.parent if str(p.parent) else Path('.'), what=f'{what} {cut_path(path)}:'
                   ' its directory')
     return p
 
@@ -183,18 +183,28 @@ def build_config(args: argparse.Namespace, options: Mapping[str, Any] | None = N
     if callable(source):
         source = source()
     namespace = getattr(args, 'namespace', None)
-    merged = file_values(source, namespace) if source is not None else {}
-    merged.update(options or {})
-    merged.update(parse_set(getattr(args, 'set', None)))
-    return params.validate(merged)
+    from_file = file_values(source, namespace) if source is not None else {}
+    sets = parse_set(getattr(args, 'set', None))
+    merged = {**from_file, **(options or {}), **sets}
+    try:
+        return params.validate(merged)
+    except ConfigError as e:
+        # the file's own values break a rule (not what the options changed): name the file
+        own = {k: v for k, v in from_file.items() if k not in merged or merged[k] is v}
+        try:
+            params.validate(own)
+        except ConfigError:
+            raise ConfigError(f'--config {cut_path(source)}: {e}') from None
+        raise
 
 
 # --------------------------------------------------------------------------------------
 # a node's --ros-args --params-file
 # --------------------------------------------------------------------------------------
 
-def params_files(args: Sequence[str] | None) -> list[str]:
-    """The ``--params-file FILE`` arguments inside ``--ros-args`` of a command line."""
+def _ros_args(args: Sequence[str] | None) -> list[tuple[str, str]]:
+    """``(option, value)`` pairs inside ``--ros-args`` (``--params-file F``,
+    ``-r/--remap A:=B``) of a command line (``None``: ``sys.argv``)."""
     argv = list(sys.argv if args is None else args)
     out, in_ros = [], False
     i = 0
@@ -204,21 +214,40 @@ def params_files(args: Sequence[str] | None) -> list[str]:
             in_ros = True
         elif a == '--':
             in_ros = False
-        elif in_ros and a == '--params-file' and i + 1 < len(argv):
-            out.append(argv[i + 1])
+        elif in_ros and a in ('--params-file', '-r', '--remap') and i + 1 < len(argv):
+            out.append(('--remap' if a == '-r' else a, argv[i + 1]))
             i += 1
         i += 1
     return out
 
 
-def check_params_files(args: Sequence[str] | None, node: str | None = None,
-                       namespace: str | None = None) -> None:
+def params_files(args: Sequence[str] | None) -> list[str]:
+    """The ``--params-file FILE`` arguments inside ``--ros-args`` of a command line."""
+    return [v for o, v in _ros_args(args) if o == '--params-file']
+
+
+def node_of(factory: Any) -> str | None:
+    """The node name of a node class of the executable table (the nodes are named as
+    their executable), else None."""
+    from continuum_control.executables import EXECUTABLES
+
+    name = getattr(factory, '__name__', None)
+    return next((e.name for e in EXECUTABLES.values()
+                 if e.node_class is not None and e.node_class == name), None)
+
+
+def check_params_files(args: Sequence[str] | None, node: str | None = None) -> None:
     """Check every ``--params-file`` of a node's command line before rcl reads it: the
-    file's limits and shape (``params.read_sections``), and, for ``node`` (its name; in
-    ``namespace``), sections that give one parameter different values. Raises
-    :class:`ConfigError` (the node exits 2 with the one line)."""
-    for f in params_files(args):
+    file's limits and shape (``params.read_sections``), and, for the node ``node`` (its
+    default name; ``__node:=`` / ``__ns:=`` remaps applied), sections that give one
+    parameter different values. Raises :class:`ConfigError` (exit 2, one line)."""
+    pairs = _ros_args(args)
+    remaps = dict(v.split(':=', 1) for o, v in pairs if o == '--remap' and ':=' in v)
+    name = remaps.get('__node', remaps.get('__name', node))
+    for o, f in pairs:
+        if o != '--params-file':
+            continue
         sections = params.read_sections(f, '--params-file')
-        if node is not None:
-            params.node_values(sections, params.fqn(node, namespace),
-                               f'--params-file {cut(f)}')
+        if name is not None:
+            params.node_values(sections, params.fqn(name, remaps.get('__ns')),
+                               f'--params-file {cut_path(f)}')

@@ -411,6 +411,12 @@ def cut(text: str, limit: int = MAX_SHOWN) -> str:
     return text if len(text) <= limit else text[:limit - 3] + '...'
 
 
+def cut_path(path: Any, limit: int = MAX_SHOWN) -> str:
+    """A path cut to ``limit`` characters at its start (the file name stays)."""
+    text = str(path)
+    return text if len(text) <= limit else '...' + text[-(limit - 3):]
+
+
 def reprlib_repr(value: Any) -> str:
     import reprlib
 
@@ -493,7 +499,7 @@ def read_text(path: str | Path, what: str = '--config') -> str:
     not a regular file, larger than :data:`MAX_FILE_BYTES`, empty, binary or not UTF-8."""
     import stat
 
-    where = f'{what} {cut(str(path))}'
+    where = f'{what} {cut_path(path)}'
     try:
         st = Path(path).stat()
     except FileNotFoundError:
@@ -612,7 +618,7 @@ def read_sections(path: str | Path, what: str = '--config') -> list[Section]:
     node names, each a mapping holding ``ros__parameters`` or nested namespaces, each
     ``ros__parameters`` a mapping); a problem is one :class:`ConfigError` with the path of
     the key."""
-    where = f'{what} {cut(str(path))}'
+    where = f'{what} {cut_path(path)}'
     data = parse_yaml(read_text(path, what), where)
     out: list[Section] = []
     _sections(data, [], where, out)
@@ -659,7 +665,7 @@ def fqn(node: str, namespace: str | None = None) -> str:
 
 def _node_table(path: str | Path, namespace: str | None, nodes: Iterable[str], what: str
                 ) -> tuple[str, dict[str, tuple[dict[str, Any], dict[str, str]]]]:
-    where = f'{what} {cut(str(path))}'
+    where = f'{what} {cut_path(path)}'
     sections = read_sections(path, what)
     names = {n: fqn(n, namespace) for n in nodes}
     for s in sections:

@@ -10,6 +10,7 @@ import threading
 import time
 from typing import Any, Callable, Sequence
 
+from continuum_control.cli import config as cli_config
 from continuum_control.core.params import ConfigError
 
 import rclpy
@@ -167,7 +168,12 @@ def run_node(node_factory: Callable[[], Node], args: list[str] | None = None,
     code = 0
     try:
         try:
-            rclpy.init(args=args)
+            # limits, shape and conflicts of --params-file, before rcl reads them
+            cli_config.check_params_files(args, cli_config.node_of(node_factory))
+            try:
+                rclpy.init(args=args)
+            except Exception as e:  # rcl refused the command line (--ros-args ...)
+                raise ConfigError(cli_config.one_line(e)) from None
             stopper.node = node_factory()
             rclpy.spin(stopper.node)
         except (KeyboardInterrupt, ExternalShutdownException):
