@@ -82,6 +82,12 @@ def test_a_huge_value_gives_a_short_message():
     assert len(err) < 300 and 'characters' in err
 
 
+def test_a_parameter_set_twice_with_different_values_is_refused():
+    assert_refused('loop', ['--set', 'tau_max=2', '--set', 'tau_max=2.5', '--quiet'],
+                   '--set tau_max', 'given twice')
+    assert cli_config.parse_set(['tau_max=2', 'tau_max=2.0']) == {'tau_max': 2.0}
+
+
 def test_an_unknown_parameter_is_refused_with_a_suggestion(tmp_path):
     f = tmp_path / 'p.yaml'
     f.write_text(section('controller', tau_mx=2.0))

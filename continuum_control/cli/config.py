@@ -142,8 +142,11 @@ def parse_set(items: Iterable[str] | None) -> dict[str, Any]:
         if len(text) > MAX_SET_CHARS:
             raise ConfigError(f'--set {cut(name, 40)}=...: the value has {len(text)} '
                               f'characters, more than {MAX_SET_CHARS}')
-        out[name] = params.parse_yaml(text, f'--set {cut(name, 40)}') if text.strip() \
-            else None
+        value = params.parse_yaml(text, f'--set {cut(name, 40)}') if text.strip() else None
+        if name in out and not params._same_value(out[name], value):
+            raise ConfigError(f'--set {cut(name, 40)} given twice ({short(out[name], 30)} and '
+                              f'{short(value, 30)}): give it once')
+        out[name] = value
     return out
 
 

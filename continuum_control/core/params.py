@@ -468,6 +468,18 @@ def _loader_class():
             self._sizes[id(node)] = self._count - before
             return node
 
+        def construct_mapping(self, node, deep=False):
+            # a key given twice would silently keep the later value
+            seen: dict = {}
+            for key, _ in node.value:
+                if isinstance(key, yaml.ScalarNode) and key.tag != 'tag:yaml.org,2002:merge':
+                    if (key.tag, key.value) in seen:
+                        raise ConfigError(
+                            f'key {short(key.value, 40)} given twice (lines '
+                            f'{seen[key.tag, key.value]} and {key.start_mark.line + 1})')
+                    seen[key.tag, key.value] = key.start_mark.line + 1
+            return super().construct_mapping(node, deep=deep)
+
     return BoundedLoader
 
 

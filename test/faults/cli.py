@@ -127,6 +127,8 @@ _file('typo-section', 'a section that names no node (contoller)')(
     lambda p: section('contoller', tau_max=2.0))
 _file('unknown-key', 'a key that is not a parameter (tau_mx)')(
     lambda p: section('controller', tau_mx=2.0))
+_file('duplicate-key', 'tau_max given twice in one section (YAML keeps the later)')(
+    lambda p: section('controller', tau_max=2.0) + '    tau_max: 3.5\n')
 _file('long-value', 'a 400 kB list as a value')(
     lambda p: section('controller', tau_max='[' + ', '.join(['0.5'] * 80_000) + ']'))
 
@@ -139,7 +141,7 @@ def _directory(p: Path) -> None:
 #: what each refusal must name besides the file
 MENTION = {'typo-section': ('contoller',), 'directory': ('is a directory',),
            'unknown-key': ('tau_mx',), 'params-list': ('ros__parameters',),
-           'long-value': ('tau_max',)}
+           'long-value': ('tau_max',), 'duplicate-key': ('tau_max', 'given twice')}
 
 
 def _bringup():
