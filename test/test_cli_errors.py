@@ -173,6 +173,17 @@ def test_out_that_cannot_be_a_directory_is_refused_before_anything_starts(tmp_pa
     assert f.read_text() == 'x'
 
 
+def test_a_fifo_as_config_is_refused_without_blocking(tmp_path):
+    import os
+
+    fifo = tmp_path / 'fifo.yaml'
+    os.mkfifo(fifo)
+    assert_refused('loop', ['--config', str(fifo), '--quiet'], 'fifo.yaml',
+                   'not a regular file')
+    assert_refused('replay', ['bag', '--ros-args', '--params-file', str(fifo)],
+                   'fifo.yaml', 'not a regular file')
+
+
 def test_out_check_accepts_a_new_directory_and_creates_nothing(tmp_path):
     assert cli_config.check_out_dir(tmp_path / 'a' / 'b') == tmp_path / 'a' / 'b'
     assert list(tmp_path.iterdir()) == []

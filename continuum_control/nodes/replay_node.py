@@ -277,6 +277,13 @@ def main(args: list[str] | None = None) -> None:
     """Entry point of ``replay`` (Jazzy style: Ctrl-C and external shutdown are clean)."""
     from rclpy.utilities import remove_ros_args
 
+    from continuum_control.cli import config as cli_config
+
+    try:  # before rcl reads them (remove_ros_args parses the params files too)
+        cli_config.check_params_files(sys.argv if args is None else ['replay', *args])
+    except cli_config.ConfigError as e:
+        print(cli_config.error_line('replay', e), file=sys.stderr, flush=True)
+        sys.exit(2)
     argv = remove_ros_args(args=sys.argv if args is None else ['replay', *args])[1:]
     opts = _parse(argv)
     rclpy.init(args=args)
