@@ -143,6 +143,7 @@ class Collector:
         self.first: int | None = None
         self.last: int | None = None
         self.notes: list[str] = []
+        self.partial = False   # a file of the bag was not read whole (a reader says)
 
     def reset(self) -> None:
         self.__init__(self.store, self.wanted, self.decode, self.batch,  # type: ignore[misc]

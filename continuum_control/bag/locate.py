@@ -36,6 +36,7 @@ class Source:
     files: list[Path]
     metadata: dict | None
     notes: list[str]
+    partial: bool = False   # a file metadata.yaml lists is missing
 
 
 def is_mcap(p: Path) -> bool:

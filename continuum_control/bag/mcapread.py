@@ -30,6 +30,7 @@ import numpy as np
 
 from .collect import Collector, TopicAccumulator
 from .locate import Source, locate
+from .mcapscan import FileScan
 from .names import wanted
 from .series import RawMessage
 
@@ -37,84 +38,13 @@ _HDR = struct.Struct('<BQ')   # record opcode, length
 _MSG = struct.Struct('<HIQ')  # message: channel id, sequence, log time (publish time next)
 
 
-def _decompress(compression: str, data: bytes, partial: bool) -> bytes:
-    """A chunk's records; ``partial``: the data is cut short, return what decompresses."""
-    if compression in ('', 'none'):
-        return data
-    if compression == 'zstd':
-        try:
-            from compression import zstd  # type: ignore[import-not-found]
-        except ImportError:
-            from backports import zstd  # type: ignore[import-not-found,no-redef]
-        if partial:
-            return zstd.ZstdDecompressor().decompress(data)
-        return zstd.decompress(data)
-    if compression == 'lz4':
-        import lz4.frame
-
-        if partial:
-            return lz4.frame.LZ4FrameDecompressor().decompress(data)
-        return lz4.frame.decompress(data)
-    raise ValueError(f'unsupported chunk compression {compression!r}')
-
-
-# --------------------------------------------------------------------------------------
-# the records of one file (mcap StreamReader), up to a cut
-# --------------------------------------------------------------------------------------
-
-def _events(fpath: Path) -> Iterator[tuple]:
-    """Top-level events of one MCAP file, in file order: ('chunk', content, partial),
-    ('schema', Schema), ('channel', Channel), ('message', Message), then exactly one of
-    ('footer',) or ('cut', where)."""
-    from mcap import records as R
-    from mcap.stream_reader import StreamReader
-
-    size = fpath.stat().st_size
-    with open(fpath, 'rb') as f:
-        pos = 8  # where the record being read starts
-        try:
-            for rec in StreamReader(f, emit_chunks=True, record_size_limit=None).records:
-                if isinstance(rec, R.Footer):
-                    yield ('footer',)
-                    return
-                if f.tell() >= size:  # an intact file ends with its footer: this is cut
-                    break
-                if isinstance(rec, R.Chunk):
-                    yield ('chunk', _decompress(rec.compression, rec.data, False), False)
-                elif isinstance(rec, R.Schema):
-                    yield ('schema', rec)
-                elif isinstance(rec, R.Channel):
-                    yield ('channel', rec)
-                elif isinstance(rec, R.Message):
-                    yield ('message', rec)
-                pos = f.tell()
-        except Exception:  # noqa: BLE001 - a record the library cannot read: the cut
-            pass
-        yield from _salvage(f, pos)
-
-
-def _salvage(f, pos: int) -> Iterator[tuple]:
-    """The end of a cut file from byte ``pos``: the decompressible part of a cut chunk."""
-    f.seek(pos)
-    head = f.read(9)
-    if len(head) < 9:
-        yield ('cut', f'a record header at byte {pos}' if head else 'the end of the file')
-        return
-    op, ln = _HDR.unpack(head)
-    if op != 0x06:
-        yield ('cut', f'a record at byte {pos}')
-        return
-    body = f.read(min(ln, 1 << 34))
-    try:  # chunk: start, end, uncompressed size, crc (u64 u64 u64 u32), compression, records
-        (clen,) = struct.unpack_from('<I', body, 28)
-        comp = body[32:32 + clen].decode('ascii', 'replace')
-        (rlen,) = struct.unpack_from('<Q', body, 32 + clen)
-        content = _decompress(comp, body[40 + clen:40 + clen + rlen], True)
-    except Exception as exc:  # noqa: BLE001 - nothing to salvage
-        yield ('cut', f'a chunk at byte {pos} ({type(exc).__name__}: {exc})')
-        return
-    yield ('chunk', content, True)
-    yield ('cut', f'a chunk at byte {pos} (its complete records were read)')
+def _events(fpath: Path, scan: FileScan | None = None) -> Iterator[tuple]:
+    """Top-level events of one MCAP file, in file order, checked (:class:`.mcapscan.
+    FileScan`): ('chunk', content, partial), ('schema', Schema), ('channel', Channel),
+    ('message', Message), then exactly one of ('footer',) or ('cut', where)."""
+    scan = FileScan(fpath) if scan is None else scan
+    yield from scan.events()
+    yield ('cut', scan.cut) if scan.truncated else ('footer',)
 
 
 def _chunk_records(content: bytes) -> Iterator:
@@ -141,8 +71,11 @@ class _Channels:
         self.map: dict[int, tuple[TopicAccumulator | None, str]] = {}
         self.pending: dict[int, tuple[str, int, str, str]] = {}
         self.other_encodings: set[str] = set()
+        self.unknown: dict[int, int] = {}   # channel id without a channel -> messages
 
     def schema(self, rec) -> None:
+        if rec.id in self.schemas:   # the first (the summary's, when intact) holds
+            return
         data = bytes(rec.data).decode('utf-8', 'replace')
         self.schemas[rec.id] = (rec.name, 'idl' if rec.encoding == 'ros2idl' else 'msg', data)
         for cid, (topic, s, enc, qos) in list(self.pending.items()):
@@ -222,6 +155,7 @@ def _emit(buf: np.ndarray, cid_a: np.ndarray, st_a: np.ndarray, end_a: np.ndarra
     for cid in np.unique(cid_a):
         target = ch.map.get(int(cid))
         if target is None:
+            ch.unknown[int(cid)] = ch.unknown.get(int(cid), 0) + int(np.sum(cid_a == cid))
             continue
         sel = np.flatnonzero(cid_a == cid)
         lens = ln_a[sel]
@@ -234,14 +168,28 @@ def _emit(buf: np.ndarray, cid_a: np.ndarray, st_a: np.ndarray, end_a: np.ndarra
         ch.col.add_block(acc, key, buf[idx].tobytes(), lens, t_a[sel])
 
 
-def _file_notes(fpath: Path, ch: _Channels, footer: bool, cut: str | None) -> list[str]:
+def _file_notes(fpath: Path, ch: _Channels, footer: bool, cut: str | None,
+                scan: FileScan | None = None) -> list[str]:
     notes = []
     if ch.other_encodings:
         notes.append('not CDR, not decoded: ' + ', '.join(sorted(ch.other_encodings)))
     if not footer:
         notes.append(f'{fpath.name} is truncated (no footer; {fpath.stat().st_size} bytes, '
                      f'cut in {cut or "the end of the file"}): loaded the messages before '
-                     'the cut')
+                     'the cut (partial)')
+    if scan is not None:
+        notes.extend(scan.notes)
+        if scan.lost_by_channel:
+            per = {}
+            for cid, n in scan.lost_by_channel.items():
+                topic = ch.map.get(cid, (None, f'channel {cid}'))[1]
+                per[topic] = per.get(topic, 0) + n
+            notes.append(f'{fpath.name}: messages lost per topic: ' + ', '.join(
+                f'{t} {n}' for t, n in sorted(per.items(), key=lambda kv: -kv[1])[:6]))
+    if ch.unknown:
+        notes.append(f'{fpath.name}: {sum(ch.unknown.values())} message(s) on channel id(s) '
+                     f'{", ".join(map(str, sorted(ch.unknown)[:5]))} without a channel '
+                     'record: not read (partial)')
     return notes
 
 
@@ -250,14 +198,16 @@ def _file_notes(fpath: Path, ch: _Channels, footer: bool, cut: str | None) -> li
 # --------------------------------------------------------------------------------------
 
 def _read_fast(src: Source, col: Collector) -> tuple[bool, list[str]]:
-    """Every message of every file, in one pass per file; reads up to a cut."""
+    """Every message of every file, in one pass per file; reads up to a cut, skips a
+    damaged chunk (:class:`.mcapscan.FileScan`)."""
     truncated = False
     notes: list[str] = []
     for fpath in src.files:
         ch = _Channels(col)
         footer = False
         cut = None
-        for ev in _events(fpath):
+        scan = FileScan(fpath)
+        for ev in _events(fpath, scan):
             kind = ev[0]
             if kind == 'chunk':
                 if not _scan_chunk(ev[1], ch) and not ev[2]:
@@ -266,6 +216,8 @@ def _read_fast(src: Source, col: Collector) -> tuple[bool, list[str]]:
                 target = ch.map.get(ev[1].channel_id)
                 if target is not None:
                     col.add_one(target[0], target[1], ev[1].log_time, ev[1].data)
+                else:
+                    ch.unknown[ev[1].channel_id] = ch.unknown.get(ev[1].channel_id, 0) + 1
             elif kind == 'schema':
                 ch.schema(ev[1])
             elif kind == 'channel':
@@ -275,7 +227,8 @@ def _read_fast(src: Source, col: Collector) -> tuple[bool, list[str]]:
             else:
                 cut = ev[1]
         truncated |= not footer
-        notes.extend(_file_notes(fpath, ch, footer, cut))
+        col.partial |= scan.partial
+        notes.extend(_file_notes(fpath, ch, footer, cut, scan))
     return truncated, notes
 
 

@@ -75,7 +75,8 @@ def load(path: str | Path, topics: Iterable[str] | None = None, *, batch: int = 
         notes.append('the bag holds no messages')
     bag = Bag(path=src.path, files=src.files, reader=used, topics=series,
               types=dict(col.types), counts=dict(col.counts), metadata=src.metadata,
-              truncated=truncated, warnings=notes)
+              truncated=truncated, warnings=notes,
+              partial=truncated or col.partial or src.partial)
     if warn:
         for msg in notes:
             warnings.warn(f'{src.path.name}: {msg}', BagWarning, stacklevel=2)

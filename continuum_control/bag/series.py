@@ -130,7 +130,9 @@ class Bag:
     (``'fast'``, ``'rosbags'`` or ``'mcap'``); topics: recorded name -> :class:`TopicSeries`;
     types: recorded name -> msgtype (also for topics not decoded); counts: recorded name ->
     messages read; metadata: ``metadata.yaml`` as a dict (None if absent); truncated: a
-    file ended before its footer; warnings: what did not load and why.
+    file ended before its footer; warnings: what did not load and why; partial: the bag
+    was not read whole (a file cut, damaged or without a summary, a listed file missing:
+    the warnings say which).
     """
 
     path: Path
@@ -142,6 +144,7 @@ class Bag:
     metadata: dict | None
     truncated: bool = False
     warnings: list[str] = field(default_factory=list)
+    partial: bool = False
 
     @property
     def namespace(self) -> str:
