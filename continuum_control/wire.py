@@ -22,7 +22,9 @@ messages), the bag exporter and reader (``analysis/runs.py``), the graph monitor
 Keys of ``controller/status`` (the analysis reads them; do not rename), in wire order:
 ``code`` (StepCode int), ``reason``, ``phase``, ``solve_time`` [s] (OSQP), ``wall_time``
 [s] (the whole controller step), ``iterations``, ``dy`` (n) [m], ``dx_cmd`` (m) [m],
-``tau_pred`` (n) [N], ``J`` (m x n) [m/m] and ``K`` (n x n) [N/m] used, ``J0``/``K0``
+``tau_pred`` (n) [N], ``J`` (m x n) [m/m] and ``K`` (n x n) [N/m] used, ``x_used`` (m)
+[m] and ``tau_used`` (n) [N] (the measurement the step used, exact: the analysis scores
+that one when a stamp has several messages; steps that used one), ``J0``/``K0``
 (only on the step the probe completes, with the probe report: ``delay`` [steps],
 ``sigma_x`` (m) [m], ``sigma_tau`` (n) [N], ``deadband`` (n) [m]), ``track_start`` (the
 first tracking step; on every status once known), ``violation`` [N],
@@ -214,7 +216,8 @@ def estimator_level(code: EstimatorCode) -> int:
 # --------------------------------------------------------------------------------------
 
 CONTROLLER_KEYS = ('code', 'reason', 'phase', 'solve_time', 'wall_time', 'iterations', 'dy',
-                   'dx_cmd', 'tau_pred', 'J', 'K', 'J0', 'K0', 'delay', 'sigma_x',
+                   'dx_cmd', 'tau_pred', 'J', 'K', 'x_used', 'tau_used', 'J0', 'K0',
+                   'delay', 'sigma_x',
                    'sigma_tau', 'deadband', 'track_start', 'violation', 'stiffness_factor',
                    'tension_margin', 'jacobian_age_steps', 'jacobian_age_s', 'late_cycles',
                    'step')
@@ -260,6 +263,8 @@ class ControllerStatus:
     sigma_x: np.ndarray | None = None
     sigma_tau: np.ndarray | None = None
     deadband: np.ndarray | None = None
+    x_used: np.ndarray | None = None     # the measurement the step used (tip, tensions)
+    tau_used: np.ndarray | None = None
     track_start: int | None = None
     violation: float = float('nan')
     stiffness_factor: float = float('nan')
@@ -292,6 +297,9 @@ class ControllerStatus:
             'dx_cmd': arr(self.dx_cmd, m), 'tau_pred': arr(self.tau_pred, n),
             'J': arr(self.J, (m, n)), 'K': arr(self.K, (n, n)),
         }
+        if self.x_used is not None and self.tau_used is not None:
+            out['x_used'] = np.asarray(self.x_used, dtype=float).reshape(m)
+            out['tau_used'] = np.asarray(self.tau_used, dtype=float).reshape(n)
         if self.J0 is not None:
             out['J0'] = self.J0
             out['K0'] = arr(self.K0, (n, n))

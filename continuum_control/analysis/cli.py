@@ -23,7 +23,9 @@ and a ``FAILED: <run>: <reason>`` line under it; in ``--json``, ``score.failed``
 status stays 0.
 
 Exit status: 0 (also for a run that failed its score); 1 when a path is not a readable bag
-(the one-line reason goes to stderr); 2 for a usage error.
+(the one-line reason goes to stderr); 2 for a usage error, or a path that is not a file a
+bag can be read from (a FIFO, a device, a directory named ``.mcap``, an empty or a huge
+file: refused before it is opened).
 """
 from __future__ import annotations
 
@@ -96,7 +98,7 @@ def _info_main(paths: Sequence[str]) -> int:
             info = bagio.inspect(p)
         except bagio.BagError as exc:
             print(f'analyze: {exc}', file=sys.stderr)
-            status = 1
+            status = max(status, getattr(exc, 'exit_status', 1))
             continue
         if i:
             print()
@@ -144,7 +146,7 @@ def _main(argv: Sequence[str] | None = None) -> int:
                 run = runs.load_run(p, warn=False)
         except (bagio.BagError, runs.RunError) as exc:
             print(f'analyze: {exc}', file=sys.stderr)
-            status = 1
+            status = max(status, getattr(exc, 'exit_status', 1))
             continue
         loaded.append(run)
         if args.figures is not None:

@@ -45,7 +45,7 @@ from ..core.paths import PathError, ReferencePath, path_for
 from ..core.probe import probe_step_count
 from ..core.scoring import Score, score_log
 from ..core.status import EstimatorCode, Phase, StepCode
-from . import bagio
+from . import bagio, rowcheck
 from ..bag.runconfig import config_yaml, parse_run_config  # noqa: F401 - re-exported
 
 PROBE, TRACK, DONE, HOLD = (int(p) for p in Phase)   # RunLog.phase codes (core.status)
@@ -102,13 +102,17 @@ class Run:
 # alignment
 # --------------------------------------------------------------------------------------
 
-def _index_by_stamp(stamps: np.ndarray | None, rows: np.ndarray) -> np.ndarray:
-    """For each row stamp, the index of the last message with that stamp (-1: none)."""
+def _index_by_stamp(stamps: np.ndarray | None, rows: np.ndarray, last: bool = True
+                    ) -> np.ndarray:
+    """For each row stamp, the index of the last (``last``; else the first) message with
+    that stamp in recording order (-1: none)."""
     if stamps is None or len(stamps) == 0:
         return np.full(len(rows), -1, dtype=np.int64)
     order = np.argsort(stamps, kind='stable')
     s = stamps[order]
-    i = np.searchsorted(s, rows, side='right') - 1
+    i = (np.searchsorted(s, rows, side='right') - 1 if last
+         else np.searchsorted(s, rows, side='left'))
+    i = np.clip(i, -1, len(s) - 1)
     ok = (i >= 0) & (s[np.clip(i, 0, None)] == rows)
     out = np.full(len(rows), -1, dtype=np.int64)
     out[ok] = order[i[ok]]
@@ -188,16 +192,29 @@ def load_run(path: str | Path, name: str | None = None, *, warn: bool = True) ->
     return run
 
 
-class _Rows:
-    """The row stamps of a run (N,) [ns] and the look-up of any series on them."""
+#: topics whose last message of a stamp is the sender's last word on that step (the nodes'
+#: own statuses: a stale placeholder is followed by the real answer)
+LAST_WINS = ('controller/status', 'jacobian_estimator/status')
 
-    def __init__(self, stamps: np.ndarray):
+
+class _Rows:
+    """The row stamps of a run (N,) [ns] and the look-up of any series on them: of several
+    messages with one stamp, the one the nodes used (:attr:`pick`, set from the
+    controller's ``x_used`` / ``tau_used``), else the first received (the last for the
+    statuses, :data:`LAST_WINS`)."""
+
+    def __init__(self, stamps: np.ndarray, last: Iterable[str] = ()):
         self.stamps = stamps
         self.n = len(stamps)
+        self.last = set(last)                 # recorded names: last message wins
+        self.pick: dict[str, np.ndarray] = {}  # recorded name -> index per row
 
     def idx(self, s: bagio.TopicSeries | None) -> np.ndarray:
-        """For each row, the index of the last message of ``s`` with its stamp (-1: none)."""
-        return _index_by_stamp(None if s is None else s.stamp, self.stamps)
+        """For each row, the index of the message of ``s`` it uses (-1: none)."""
+        if s is not None and s.name in self.pick:
+            return self.pick[s.name]
+        return _index_by_stamp(None if s is None else s.stamp, self.stamps,
+                               last=s is not None and s.name in self.last)
 
     def take(self, s: bagio.TopicSeries, values: np.ndarray, fill=np.nan) -> np.ndarray:
         """``values`` (one per message of ``s``) on the rows, ``fill`` where none."""
@@ -214,14 +231,15 @@ def _has(s: bagio.TopicSeries | None) -> bool:
 def _rows_of(bag: bagio.Bag, notes: list[str]) -> _Rows:
     """The answered stamps (``controller/status``), else the measurement stamps."""
     ctrl = bag.get('controller/status')
+    last = [n for n in (bag.resolve(t) for t in LAST_WINS) if n is not None]
     if _has(ctrl):
-        return _Rows(np.unique(ctrl.stamp))
+        return _Rows(np.unique(ctrl.stamp), last)
     cands = [s.stamp for s in (bag.get('joint_states'), bag.get('tip')) if _has(s)]
     if not cands:
         raise RunError(f'{bag.path}: no controller/status, joint_states or tip message: '
                        'nothing to analyse')
     notes.append('no controller/status: rows are the measurement stamps, codes unknown')
-    return _Rows(np.unique(np.concatenate(cands)))
+    return _Rows(np.unique(np.concatenate(cands)), last)
 
 
 def _points(s: bagio.TopicSeries | None, rows: _Rows, m: int = 2) -> np.ndarray:
@@ -536,6 +554,7 @@ def run_from_bag(bag: bagio.Bag, name: str | None = None) -> Run:
     ctrl, est = bag.get('controller/status'), bag.get('jacobian_estimator/status')
 
     rows = _rows_of(bag, notes)          # (the notes keep the order of these lines)
+    _pick_used(bag, ctrl, rows, m, n_act, rate, notes)
     x = _points(bag.get('tip'), rows)
     x_d = _points(bag.get('reference'), rows)
     y, tau = _joints(js, rows, n_act, notes)
@@ -550,13 +569,17 @@ def run_from_bag(bag: bagio.Bag, name: str | None = None) -> Run:
     if note:
         notes.append(note)
     path, recorded = _reference_path(bag, cfg, _has(rc), notes)
+    x_true = _points(bag.get('ground_truth/tip'), rows)
+    tau_true = _true_tensions(bag.get('ground_truth/joint_states'), rows, n_act)
+    x, x_d, x_true, tau, tau_true = _drop_unscorable(
+        bag, rows, rate, notes, x=x, x_d=x_d, x_true=x_true, tau=tau, tau_true=tau_true)
     _unscorable_to_hold(phase, x, x_d, notes)
     dx_cmd, tau_pred = (_status_vector(ctrl, key, w, rows) for key, w in
                         (('dx_cmd', m), ('tau_pred', n_act)))
     wall, step_rate = _timing(bag)
 
     log = RunLog(cfg=cfg, path=path, t=rows.stamps / 1e9, k=k, phase=phase, x=x,
-                 x_true=_points(bag.get('ground_truth/tip'), rows), x_d=x_d, y=y, tau=tau,
+                 x_true=x_true, x_d=x_d, y=y, tau=tau,
                  t_bb=t_bb, dy=_commands(bag.get('command'), ctrl, rows, n_act),
                  dx_cmd=rows.nan(m) if dx_cmd is None else dx_cmd, qp_code=qp_code,
                  qp_time=_status_scalar(ctrl, 'solve_time', rows),
@@ -564,15 +587,68 @@ def run_from_bag(bag: bagio.Bag, name: str | None = None) -> Run:
                  tau_pred=rows.nan(n_act) if tau_pred is None else tau_pred, J=J, K=K,
                  est_code=_status_codes(est, rows),
                  backbone=_backbone(bag.get('backbone_shape'), rows),
-                 tau_true=_true_tensions(bag.get('ground_truth/joint_states'), rows, n_act),
+                 tau_true=tau_true,
                  probe_steps=(int(np.sum(phase == PROBE)) if track_start is None
                               else track_start), reason=_last_reason(ctrl), wall_time=wall,
                  meta={'source': str(bag.path), 'run': meta, 'notes': notes,
                        'step_rate_hz': step_rate,
                        'missing_steps': {k: v.tolist() for k, v in gaps.items()}})
+    for extra in (rowcheck.file_gap_note(bag, ctrl, rate),
+                  rowcheck.partial_note(bag, rows.stamps, rate)):
+        if extra:
+            notes.append(extra)
     score = score_log(log, step_rate)
     return Run(name=name, log=log, score=score, source=bag.path, missing=missing,
                notes=notes, meta=meta, stamps=rows.stamps, recorded_path=recorded, info=bag)
+
+
+#: per-step topics whose duplicates are reported (table names)
+_DUP_TOPICS = ('tip', 'joint_states', 'ground_truth/tip', 'ground_truth/joint_states',
+               'reference', 'command')
+
+
+def _pick_used(bag: bagio.Bag, ctrl: bagio.TopicSeries | None, rows: _Rows, m: int,
+               n_act: int, rate: float, notes: list[str]) -> bool:
+    """Of several ``tip`` / ``joint_states`` messages with one stamp, the one the
+    controller used (``x_used`` / ``tau_used``); the duplicates in a note. True when the
+    status says which measurement it used."""
+    xu = _status_vector(ctrl, 'x_used', m, rows)
+    tu = _status_vector(ctrl, 'tau_used', n_act, rows)
+    absent = rowcheck.pick_used(rows, bag.get('tip'), xu, ('point.x', 'point.z'))
+    js = bag.get('joint_states')
+    if js is not None and 'effort' in js.fields:
+        width = np.asarray(js.fields['effort']).reshape(len(js), -1).shape[1]
+        absent += rowcheck.pick_used(rows, js, None if tu is None or width != n_act else tu,
+                                     ('effort',))
+    note = rowcheck.duplicate_note(bag, _DUP_TOPICS, rate, used=[1] if xu is not None else [])
+    if note:
+        notes.append(note)
+    if absent:
+        notes.append(f'{absent} row(s): the measurement the controller used is not in the '
+                     'bag (scored the first received)')
+    return xu is not None
+
+
+def _drop_unscorable(bag: bagio.Bag, rows: _Rows, rate: float, notes: list[str],
+                     **series: np.ndarray | None) -> list:
+    """The tip / tension series with the rows that cannot be scored set NaN (counted in
+    a note per series: not finite, or beyond any physical range)."""
+    limits = {'x': (rowcheck.TIP_RANGE_M, 'tip'), 'x_d': (rowcheck.TIP_RANGE_M, 'reference'),
+              'x_true': (rowcheck.TIP_RANGE_M, 'ground_truth/tip'),
+              'tau': (rowcheck.TENSION_RANGE_N, 'joint_states'),
+              'tau_true': (rowcheck.TENSION_RANGE_N, 'ground_truth/joint_states')}
+    out = []
+    for key, a in series.items():
+        if a is None:
+            out.append(None)
+            continue
+        limit, topic = limits[key]
+        present = rows.idx(bag.get(topic)) >= 0
+        a, note = rowcheck.unscorable(a, limit, topic, rows.stamps, rate, present)
+        if note:
+            notes.append(note)
+        out.append(a)
+    return out
 
 
 def _live_changes(run: Run, bag: bagio.Bag, path: str | Path) -> None:

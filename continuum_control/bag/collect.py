@@ -144,6 +144,7 @@ class Collector:
         self.last: int | None = None
         self.notes: list[str] = []
         self.partial = False   # a file of the bag was not read whole (a reader says)
+        self.spans: list[list] = []   # per file read: [name, first, last, messages]
 
     def reset(self) -> None:
         self.__init__(self.store, self.wanted, self.decode, self.batch,  # type: ignore[misc]
@@ -169,7 +170,16 @@ class Collector:
                                                   field_filter(self.fields, name))
         return acc, key
 
-    def _times(self, lo: int, hi: int) -> None:
+    def begin_file(self, name: str) -> None:
+        """The messages from now on are of the file ``name`` (:attr:`spans`)."""
+        self.spans.append([name, None, None, 0])
+
+    def _times(self, lo: int, hi: int, n: int = 1) -> None:
+        if self.spans:
+            sp = self.spans[-1]
+            sp[1] = lo if sp[1] is None else min(sp[1], lo)
+            sp[2] = hi if sp[2] is None else max(sp[2], hi)
+            sp[3] += n
         if self.first is None or lo < self.first:
             self.first = lo
         if self.last is None or hi > self.last:
@@ -188,7 +198,7 @@ class Collector:
         if not len(lengths):
             return
         self.counts[key] = self.counts.get(key, 0) + len(lengths)
-        self._times(int(times.min()), int(times.max()))
+        self._times(int(times.min()), int(times.max()), len(lengths))
         if acc is not None:
             acc.add_block(data, lengths, times)
             if acc.pending >= self.batch:

@@ -9,3 +9,10 @@ class BagError(RuntimeError):
 
 class BagWarning(UserWarning):
     """A bag that loads only in part: truncated, missing metadata, undecodable topics."""
+
+
+class BagFileError(BagError):
+    """A path that is not a file a bag can be read from (a FIFO, a device, a directory
+    named ``.mcap``, an empty or huge file): refused before opening it (exit status 2)."""
+
+    exit_status = 2

@@ -8,7 +8,10 @@ from __future__ import annotations
 from dataclasses import dataclass
 from pathlib import Path
 
-from .errors import BagError
+import os
+import stat
+
+from .errors import BagError, BagFileError
 
 MCAP_MAGIC = b'\x89MCAP0\r\n'
 RUN_PARAMS = 'params.yaml'
@@ -39,7 +42,36 @@ class Source:
     partial: bool = False   # a file metadata.yaml lists is missing
 
 
+MAX_FILE_BYTES = int(os.environ.get('CONTINUUM_BAG_MAX_BYTES', 16 << 30))
+"""The largest .mcap file the reader opens [bytes] (default 16 GiB; more is refused)."""
+
+_KINDS = ((stat.S_ISFIFO, 'a FIFO'), (stat.S_ISCHR, 'a character device'),
+          (stat.S_ISBLK, 'a block device'), (stat.S_ISSOCK, 'a socket'),
+          (stat.S_ISDIR, 'a directory'))
+
+
+def file_problem(p: Path) -> str | None:
+    """Why ``p`` is not a file a bag can be read from (checked before opening it: a FIFO
+    or a device would block or never end), None if it is a regular, non-empty file
+    within :data:`MAX_FILE_BYTES`."""
+    try:
+        st = os.stat(p)
+    except OSError as exc:
+        return f'cannot be read ({exc.strerror or exc})'
+    if not stat.S_ISREG(st.st_mode):
+        kind = next((k for test, k in _KINDS if test(st.st_mode)), 'not a regular file')
+        return f'{kind}, not an MCAP file'
+    if st.st_size == 0:
+        return 'an empty file, not an MCAP file'
+    if st.st_size > MAX_FILE_BYTES:
+        return (f'{st.st_size / (1 << 30):.1f} GiB: larger than the reader\'s limit of '
+                f'{MAX_FILE_BYTES / (1 << 30):.0f} GiB (CONTINUUM_BAG_MAX_BYTES)')
+    return None
+
+
 def is_mcap(p: Path) -> bool:
+    if file_problem(p) is not None:
+        return False
     try:
         with open(p, 'rb') as f:
             return f.read(8) == MCAP_MAGIC
@@ -52,14 +84,19 @@ def locate(path: str | Path) -> Source:
     if not p.exists():
         raise BagError(f'{p}: no such file or directory')
     notes: list[str] = []
-    if p.is_file():
-        if p.name == 'metadata.yaml':
+    if not p.is_dir() or p.suffix == '.mcap':
+        if p.name == 'metadata.yaml' and p.is_file():
             return locate(p.parent)
+        why = file_problem(p)
+        if why is not None and not (p.is_dir() and _holds_bag_files(p)):
+            raise BagFileError(f'{p}: {why}')
+    if p.is_file():
         if not is_mcap(p):
             raise BagError(f'{p}: not an MCAP file (expected a rosbag2 directory or a .mcap)')
         return Source(p, [p], None, notes)
     meta_path = p / 'metadata.yaml'
     metadata = None
+    partial = False
     files: list[Path] = []
     if meta_path.exists():
         import yaml
@@ -78,13 +115,19 @@ def locate(path: str | Path) -> Source:
             if storage not in ('mcap', '', None):
                 raise BagError(f'{p}: storage {storage!r} is not supported (MCAP only)')
             for rel in metadata.get('relative_file_paths') or []:
-                fp = p / rel
-                if fp.exists():
+                fp = p / str(rel)
+                why = file_problem(fp) if fp.exists() else 'missing'
+                if why is None:
                     files.append(fp)
                 else:
-                    notes.append(f'{rel} is listed in metadata.yaml but missing')
+                    notes.append(f'{rel} is listed in metadata.yaml but {why}: not read '
+                                 '(partial)')
+                    partial = True
     if not files:
-        files = sorted(f for f in p.glob('*.mcap') if f.is_file())
+        files = sorted((f for f in p.glob('*.mcap') if file_problem(f) is None),
+                       key=_split_order)
+        if not files and partial:
+            raise BagFileError(f'{p}: nothing to read: {notes[-1]}')
         if not files:
             raise BagError(f'{p}: not a bag (no metadata.yaml and no .mcap file in it)')
         if not meta_path.exists():
@@ -95,4 +138,15 @@ def locate(path: str | Path) -> Source:
         raise BagError(f'{p}: not a bag ({bad[0].name} is not an MCAP file)')
     for f in bad:
         notes.append(f'{f.name} is not an MCAP file: skipped')
-    return Source(p, [f for f in files if f not in bad], metadata, notes)
+    return Source(p, [f for f in files if f not in bad], metadata, notes,
+                  partial or bool(bad))
+
+
+def _split_order(f: Path) -> tuple:
+    """``<run>_2.mcap`` before ``<run>_10.mcap`` (rosbag2's split files)."""
+    stem, _, idx = f.stem.rpartition('_')
+    return (stem, int(idx), f.name) if idx.isdigit() else (f.stem, -1, f.name)
+
+
+def _holds_bag_files(p: Path) -> bool:
+    return (p / 'metadata.yaml').is_file() or any(p.glob('*.mcap'))

@@ -207,6 +207,7 @@ def _read_fast(src: Source, col: Collector) -> tuple[bool, list[str]]:
         footer = False
         cut = None
         scan = FileScan(fpath)
+        col.begin_file(fpath.name)
         for ev in _events(fpath, scan):
             kind = ev[0]
             if kind == 'chunk':

@@ -55,6 +55,19 @@ def _read(path: str | Path, topics: Iterable[str] | None, decode: bool, batch: i
     raise BagError(f'{src.path}: unreadable: ' + '; '.join(failures))
 
 
+def file_gaps(spans) -> list[str]:
+    """One note per pair of consecutive files of a bag: the recording time between them
+    (a recorder restarted into a next file)."""
+    out = []
+    for a, b in zip(spans, spans[1:]):
+        if a[2] is None or b[1] is None:
+            continue
+        gap = (int(b[1]) - int(a[2])) / 1e9
+        out.append(f'{a[0]} ({a[3]} messages) continues in {b[0]} ({b[3]} messages) after '
+                   f'a gap of {gap:.3f} s of recording time')
+    return out
+
+
 def load(path: str | Path, topics: Iterable[str] | None = None, *, batch: int = BATCH,
          reader: str = 'auto', fields: Mapping[str, Sequence[str]] | None = None,
          warn: bool = True) -> Bag:
@@ -73,10 +86,12 @@ def load(path: str | Path, topics: Iterable[str] | None = None, *, batch: int = 
     notes.extend(more)
     if not col.counts or not any(col.counts.values()):
         notes.append('the bag holds no messages')
+    notes.extend(file_gaps(col.spans))
     bag = Bag(path=src.path, files=src.files, reader=used, topics=series,
               types=dict(col.types), counts=dict(col.counts), metadata=src.metadata,
               truncated=truncated, warnings=notes,
-              partial=truncated or col.partial or src.partial)
+              partial=truncated or col.partial or src.partial,
+              spans=[tuple(s) for s in col.spans])
     if warn:
         for msg in notes:
             warnings.warn(f'{src.path.name}: {msg}', BagWarning, stacklevel=2)
@@ -95,4 +110,5 @@ def inspect(path: str | Path, *, warn: bool = False) -> BagInfo:
         for msg in notes:
             warnings.warn(f'{src.path.name}: {msg}', BagWarning, stacklevel=2)
     return BagInfo(src.path, src.files, used, types, counts, col.first, col.last,
-                   src.metadata, truncated, notes, missing, ns)
+                   src.metadata, truncated, notes, missing, ns,
+                   truncated or col.partial or src.partial)

@@ -145,6 +145,7 @@ class Bag:
     truncated: bool = False
     warnings: list[str] = field(default_factory=list)
     partial: bool = False
+    spans: list = field(default_factory=list)   # per file: (name, first, last [ns], count)
 
     @property
     def namespace(self) -> str:
@@ -202,6 +203,7 @@ class BagInfo:
     warnings: list[str]
     missing: list[str]
     namespace: str
+    partial: bool = False   # not read whole (see :attr:`Bag.partial`)
 
     def format(self) -> str:
         """A table for people: topic, type, count, then what is missing."""
@@ -219,6 +221,8 @@ class BagInfo:
         lines.append('missing: ' + (', '.join(self.missing) if self.missing else 'none'))
         if self.truncated:
             lines.append('truncated: yes (read up to the cut)')
+        elif self.partial:
+            lines.append('partial: yes (see the warnings)')
         for msg in self.warnings:
             lines.append(f'warning: {msg}')
         return '\n'.join(lines)

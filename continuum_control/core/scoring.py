@@ -335,7 +335,15 @@ def score_log(log, rate: float | None = None, bounds: tuple | None = None) -> Sc
 
 
 def _fmt(v: float, nd: int = 3) -> str:
-    return '-' if v is None or not np.isfinite(v) else f'{v:.{nd}f}'
+    """A table value: ``-`` for none (NaN), ``inf`` / ``-inf`` as such, a huge or tiny
+    magnitude in ``g`` form (no 300-digit floats), else ``nd`` decimals."""
+    if v is None or np.isnan(v):
+        return '-'
+    if not np.isfinite(v):
+        return 'inf' if v > 0 else '-inf'
+    if abs(v) >= 1e6:
+        return f'{v:.{nd + 1}g}'
+    return f'{v:.{nd}f}'
 
 
 def _source_text(s: Score) -> str:

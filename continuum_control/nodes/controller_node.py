@@ -543,6 +543,9 @@ class ControllerNode(Node):
         stamp = stamp_from_step(k, self.rate)
         if st.track_start is None:
             st.track_start = self.track_start
+        x_used, jm_used = self.join.get('tip', k), self.join.get('joint_states', k)
+        if st.x_used is None and x_used is not None and jm_used is not None:
+            st.x_used, st.tau_used = x_used, jm_used.tau   # what this step used (analysis)
         status = st.to_msg(stamp)
         self.pub_status.publish(status)
         cmd = None

@@ -105,6 +105,12 @@ class ReplayNode(Node):
         self._t0_wall: float | None = None
         self._restart()
         log = self.get_logger()
+        self.notes = list(self.info.warnings)   # what of the bag did not load, and why
+        if self.info.partial:
+            log.warning(f'{self.bag} is partial: replaying what was recovered '
+                        f'({sum(self.info.counts.values())} messages)')
+        for note in self.notes:
+            log.warning(note)
         if not self.has_clock:
             from rosgraph_msgs.msg import Clock
 
@@ -291,7 +297,7 @@ def main(args: list[str] | None = None) -> None:
         pass
     except bagio.BagError as e:
         print(f'replay: {e}', file=sys.stderr, flush=True)
-        code = 1
+        code = getattr(e, 'exit_status', 1)
     finally:
         if node is not None:
             node.destroy_node()
