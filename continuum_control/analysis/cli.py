@@ -153,6 +153,11 @@ def _main(argv: Sequence[str] | None = None) -> int:
             files = _figures(run, args.figures, formats)
             if not args.json:
                 print(f'{run.name}: {len(files)} figure files in {args.figures}')
+            from .figures import not_drawn
+            left = not_drawn(run)
+            if left:
+                run.notes.append(f'figures: drawn from the finite data ({left} values not '
+                                 'finite or beyond any physical range left out)')
         if not args.json:
             print(f'== {run.name}  ({run.source})')
             for note in run.notes:

@@ -63,8 +63,52 @@ class Plot:
         return out
 
 
+#: a plotted value beyond this magnitude (SI units) is no physical value: not drawn (the
+#: unit conversions of the figures would overflow it to inf)
+DRAW_LIMIT = 1e12
+
+
+def finite_log(log):
+    """``log`` with every value that is not finite or beyond :data:`DRAW_LIMIT` set NaN
+    (matplotlib leaves NaN out; inf or an overflow breaks the axis limits), and how many
+    values that was. The log itself is not changed."""
+    import dataclasses
+
+    if not dataclasses.is_dataclass(log):
+        return log, 0
+    changes, n = {}, 0
+    for f in dataclasses.fields(log):
+        v = getattr(log, f.name)
+        if isinstance(v, np.ndarray) and v.dtype.kind == 'f' and v.size:
+            with np.errstate(invalid='ignore'):
+                bad = np.isinf(v) | (np.abs(v) > DRAW_LIMIT)
+            if bad.any():
+                changes[f.name] = np.where(bad, np.nan, v)
+                n += int(bad.sum())
+    if not changes:
+        return log, 0
+    new = dataclasses.replace(log, **changes) if all(
+        f.init for f in dataclasses.fields(log) if f.name in changes) else log
+    return new, n
+
+
+_FINITE: dict[int, tuple] = {}
+
+
 def _log(run):
-    return getattr(run, 'log', run)
+    log = getattr(run, 'log', run)
+    hit = _FINITE.get(id(log))
+    if hit is None or hit[0] is not log:
+        _FINITE.clear()
+        hit = _FINITE[id(log)] = (log, *finite_log(log))
+    return hit[1]
+
+
+def not_drawn(run) -> int:
+    """How many values of a run the figures leave out (not finite, or beyond
+    :data:`DRAW_LIMIT`)."""
+    _log(run)
+    return _FINITE[id(getattr(run, 'log', run))][2]
 
 
 def _title(run, what: str) -> str:

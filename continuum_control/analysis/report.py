@@ -91,9 +91,14 @@ def run_section_html(run, label: str, *, assets: Path | None = None,
             facts.append(f'{key}: {meta[key]}')
     parts.append('<p class="meta">' + ' &middot; '.join(html.escape(str(f)) for f in facts)
                  + '</p>')
-    if run.notes:
+    notes = list(run.notes)
+    left = figures.not_drawn(run)
+    if left:
+        notes.append(f'figures: drawn from the finite data ({left} values not finite or '
+                     'beyond any physical range left out)')
+    if notes:
         parts.append('<ul class="notes">' + ''.join(f'<li>{html.escape(n)}</li>'
-                                                    for n in run.notes) + '</ul>')
+                                                    for n in notes) + '</ul>')
     for name, fn in figures.FIGURES.items():
         plot = fn(run)
         caption = html.escape(plot.caption or name)

@@ -705,7 +705,8 @@ def run_statuses(log: RunLog) -> Iterator[tuple[wire.EstimatorStatus, wire.Contr
     """The statuses a RunLog stands for, row by row, as the live nodes would say them
     (:mod:`continuum_control.wire`): the estimator's (code, revision, the J and K of the
     row, ``track_start`` and the delay echoed from the first tracking step) and the
-    controller's (code, phase, times, dy, dx_cmd, tau_pred, J, K; J0, K0 and the probe
+    controller's (code, phase, times, dy, dx_cmd, tau_pred, J, K, the measurement of the
+    row as ``x_used`` / ``tau_used``; J0, K0 and the probe
     report on the step the probe completed; ``track_start`` from that step). What the log
     does not hold is written as the live node writes "none": ``norm_v`` and the times NaN,
     ``iterations`` and ``late_cycles`` 0, ``jacobian_age_steps`` 0 where a J was used,
@@ -726,6 +727,8 @@ def run_statuses(log: RunLog) -> Iterator[tuple[wire.EstimatorStatus, wire.Contr
     revision = np.cumsum(np.isin(ec_all, [EstimatorCode.UPDATED, EstimatorCode.INITIALISED]))
     tau_pred = getattr(log, 'tau_pred', None)
     step_time = getattr(log, 'step_time', None)
+    x_all = np.asarray(log.x, float).reshape(N, m)
+    tau_all = np.asarray(log.tau, float).reshape(N, n_act)
     nan = float('nan')
     for i in range(N):
         k, ec, code = int(log.k[i]), int(ec_all[i]), int(log.qp_code[i])
@@ -745,6 +748,8 @@ def run_statuses(log: RunLog) -> Iterator[tuple[wire.EstimatorStatus, wire.Contr
             jacobian_age_steps=0 if j_ok[i] else -1,
             track_start=track_start if track_start is not None and k >= track_start - 1
             else None)
+        if np.isfinite(x_all[i]).all() and np.isfinite(tau_all[i]).all():
+            st.x_used, st.tau_used = x_all[i], tau_all[i]   # the measurement of the row
         if probed and track_start is not None and k == track_start - 1:
             st.J0, st.K0 = meta['J0'], meta.get('K0')
             st.delay = int(delay)
