@@ -106,9 +106,12 @@ class ReplayNode(Node):
         self._restart()
         log = self.get_logger()
         self.notes = list(self.info.warnings)   # what of the bag did not load, and why
+        self.partial_note = None
         if self.info.partial:
-            log.warning(f'{self.bag} is partial: replaying what was recovered '
-                        f'({sum(self.info.counts.values())} messages)')
+            self.partial_note = (
+                f'partial bag: {", ".join(f.name for f in self.info.files)} not read whole; '
+                f'replaying what was recovered ({sum(self.info.counts.values())} messages)')
+            log.warning(self.partial_note)
         for note in self.notes:
             log.warning(note)
         if not self.has_clock:
