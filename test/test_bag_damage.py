@@ -1,0 +1,101 @@
+"""Damaged copies of the sample bag (a property test with a fixed seed): bit flips and
+truncations. Every copy either loads with the damage reported (chunks / messages lost,
+partial) or is refused with one clear line; never a traceback, never data that differ
+from the recording without a note, never "nothing to analyse" while intact chunks with
+measurements remain."""
+from __future__ import annotations
+
+import random
+import warnings
+from pathlib import Path
+
+import pytest
+
+from continuum_control.analysis import bagio, runs
+from continuum_control.bag.mcapscan import FileScan
+
+ROOT = Path(__file__).resolve().parents[1]
+SAMPLE_MCAP = next((ROOT / 'bags' / 'sample').glob('*.mcap'))
+COPIES = 200
+SEED = 20261216
+MEASURED = ('/tip', '/joint_states', '/controller/status')
+
+
+def _chunks(path: Path) -> tuple[list[tuple[bytes, bool]], FileScan]:
+    scan = FileScan(path)
+    out = [(ev[1], ev[2]) for ev in scan.events() if ev[0] == 'chunk']
+    return out, scan
+
+
+@pytest.fixture(scope='module')
+def pristine():
+    chunks, scan = _chunks(SAMPLE_MCAP)
+    assert not scan.notes and not scan.partial and len(chunks) == 14
+    return [c for c, _ in chunks]
+
+
+def _copies(data: bytes):
+    rng = random.Random(SEED)
+    for i in range(COPIES):
+        d = bytearray(data)
+        if i % 4 == 3:
+            cut = rng.randrange(1, len(d))
+            yield f'cut at {cut}', bytes(d[:cut])
+            continue
+        flips = []
+        for _ in range(rng.choice((1, 1, 2, 3))):
+            k = rng.randrange(len(d))
+            d[k] ^= 1 << rng.randrange(8)
+            flips.append(k)
+        yield f'bits flipped at {flips}', bytes(d)
+
+
+def test_damaged_copies_are_reported_or_refused(tmp_path, pristine):
+    data = SAMPLE_MCAP.read_bytes()
+    whole = set(pristine)
+    f = tmp_path / 'copy.mcap'
+    seen = {'refused': 0, 'intact': 0, 'partial': 0}
+    for i, (what, blob) in enumerate(_copies(data)):
+        f.write_bytes(blob)
+        # the record layer: nothing handed out differs from the recording
+        try:
+            chunks, scan = _chunks(f)
+        except Exception as exc:  # noqa: BLE001 - a refusal must be a one-line BagError
+            pytest.fail(f'{what}: the scan raised {type(exc).__name__}: {exc}')
+        for content, partial in chunks:
+            if partial:   # the decompressible part of a chunk cut by the end of the file
+                assert any(p.startswith(content) for p in pristine), what
+            else:
+                assert content in whole, f'{what}: a chunk that is not in the recording'
+        lost = len(pristine) - sum(1 for c, p in chunks if not p)
+        if lost:
+            assert scan.partial and (scan.notes or scan.truncated), \
+                f'{what}: {lost} chunk(s) lost, no note'
+        # the bag layer: loads with the damage reported, or one clear line
+        try:
+            with warnings.catch_warnings():
+                warnings.simplefilter('ignore')
+                bag = bagio.load(f, topics=('tip', 'controller/status'), warn=False)
+        except bagio.BagError as exc:
+            assert '\n' not in str(exc), what
+            seen['refused'] += 1
+            continue
+        if lost:
+            assert bag.partial and bag.warnings, f'{what}: loaded in part without a note'
+            seen['partial'] += 1
+        else:
+            seen['intact' if not bag.partial else 'partial'] += 1
+        # the run layer, on every 8th copy: a score, or "nothing to analyse" only when no
+        # measurement was recovered
+        if i % 8 == 0:
+            try:
+                with warnings.catch_warnings():
+                    warnings.simplefilter('ignore')
+                    run = runs.load_run(f, warn=False)
+            except runs.RunError as exc:
+                assert not any(bag.counts.get(t, 0) for t in MEASURED), \
+                    f'{what}: {exc} with {bag.counts} recovered'
+            else:
+                if lost:
+                    assert any('partial' in n for n in run.notes), what
+    assert seen['partial'] > COPIES // 4, seen   # the damage really hit chunks
