@@ -54,7 +54,7 @@ def _jsonable(v: Any) -> Any:
 
 def run_summary(run) -> dict:
     """One run as plain data: name, source, score (``Score.as_dict``), missing topics,
-    notes, truncated."""
+    notes, truncated, partial (the bag was not read whole: the notes say why)."""
     info = getattr(run, 'info', None)
     return _jsonable({
         'name': run.name,
@@ -65,6 +65,7 @@ def run_summary(run) -> dict:
         'missing': list(run.missing),
         'notes': list(run.notes),
         'truncated': bool(getattr(info, 'truncated', False)),
+        'partial': bool(getattr(info, 'partial', False)),
         'run': run.meta.get('run', {}) if isinstance(run.meta.get('run'), dict) else {},
         'param_changes': [dict(log_time=c.log_time, step=c.step, node=c.node, name=c.name,
                                old=c.old, new=c.new)

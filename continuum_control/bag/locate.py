@@ -1,7 +1,10 @@
 """Where a bag's files are: a rosbag2 directory, a directory of .mcap files, one .mcap.
 
-Only the files ``metadata.yaml`` lists (or, without it, the ``*.mcap`` files) are read:
-whatever else lies in the directory (the run's ``params.yaml``, its ``logs/``) is ignored.
+The files ``metadata.yaml`` lists are read in its order, then any other ``*.mcap`` file of
+the directory (a next file a killed recorder had not listed yet, with a note); without
+it, the ``*.mcap`` files in split order (``_2`` before ``_10``). Whatever else lies in the
+directory (the run's ``params.yaml``, its ``logs/``) is ignored. Only regular files are
+opened (:func:`file_problem`: a FIFO or a device would block or never end).
 """
 from __future__ import annotations
 
@@ -123,6 +126,13 @@ def locate(path: str | Path) -> Source:
                     notes.append(f'{rel} is listed in metadata.yaml but {why}: not read '
                                  '(partial)')
                     partial = True
+    if files:   # a next file the metadata does not list yet (a recorder killed early)
+        extra = sorted((f for f in p.glob('*.mcap') if f not in files
+                        and file_problem(f) is None and is_mcap(f)), key=_split_order)
+        if extra:
+            notes.append(', '.join(f.name for f in extra) + ' not listed in metadata.yaml: '
+                         'read after the listed files')
+            files += extra
     if not files:
         files = sorted((f for f in p.glob('*.mcap') if file_problem(f) is None),
                        key=_split_order)
