@@ -1,0 +1,81 @@
+"""The reader's checks, piece by piece: file types refused before opening, the summary's
+CRC, numbers for people, rows that cannot be scored."""
+from __future__ import annotations
+
+import os
+import struct
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from continuum_control.analysis import bagio, rowcheck
+from continuum_control.bag import locate
+from continuum_control.bag.errors import BagFileError
+from continuum_control.bag.mcapscan import FileScan
+from continuum_control.core.scoring import _fmt
+
+ROOT = Path(__file__).resolve().parents[1]
+SAMPLE_MCAP = next((ROOT / 'bags' / 'sample').glob('*.mcap'))
+
+
+def test_file_problem_names_what_a_path_is(tmp_path):
+    fifo = tmp_path / 'f.mcap'
+    os.mkfifo(fifo)
+    (tmp_path / 'd.mcap').mkdir()
+    (tmp_path / 'e.mcap').write_bytes(b'')
+    assert 'FIFO' in locate.file_problem(fifo)
+    assert 'directory' in locate.file_problem(tmp_path / 'd.mcap')
+    assert 'empty' in locate.file_problem(tmp_path / 'e.mcap')
+    assert 'character device' in locate.file_problem(Path('/dev/null'))
+    assert locate.file_problem(SAMPLE_MCAP) is None
+    for p in (fifo, tmp_path / 'd.mcap', tmp_path / 'e.mcap'):
+        with pytest.raises(BagFileError) as e:
+            bagio.load(p, warn=False)
+        assert e.value.exit_status == 2 and '\n' not in str(e.value)
+
+
+def test_split_files_are_ordered_by_index(tmp_path):
+    names = ['run_10.mcap', 'run_2.mcap', 'run_0.mcap', 'run_1.mcap']
+    assert [f.name for f in sorted(map(Path, names), key=locate._split_order)] == [
+        'run_0.mcap', 'run_1.mcap', 'run_2.mcap', 'run_10.mcap']
+
+
+def test_a_damaged_summary_is_read_around(tmp_path):
+    data = bytearray(SAMPLE_MCAP.read_bytes())
+    sstart = struct.unpack_from('<Q', data, len(data) - 37 + 9)[0]
+    data[sstart + 20] ^= 0x01
+    f = tmp_path / 's.mcap'
+    f.write_bytes(bytes(data))
+    scan = FileScan(f)
+    chunks = [ev for ev in scan.events() if ev[0] == 'chunk']
+    assert len(chunks) == 14 and scan.partial
+    assert 'summary (CRC mismatch)' in scan.notes[0] and '0 message(s) lost' in scan.notes[0]
+    whole = bagio.load(SAMPLE_MCAP, warn=False)
+    bag = bagio.load(f, warn=False)
+    assert bag.counts == whole.counts and bag.partial
+
+
+def test_the_sample_reads_clean():
+    scan = FileScan(SAMPLE_MCAP)
+    assert sum(1 for ev in scan.events() if ev[0] == 'chunk') == 14
+    assert scan.summary and not scan.partial and not scan.notes and scan.lost == 0
+
+
+def test_numbers_for_people():
+    assert _fmt(float('nan')) == '-'
+    assert _fmt(float('inf')) == 'inf' and _fmt(-float('inf')) == '-inf'
+    assert _fmt(1e300) == '1e+300' and _fmt(0.5084) == '0.508'
+    assert rowcheck.fmt_value(float('nan')) == 'nan' and rowcheck.fmt_value(2e-9) == '2e-09'
+
+
+def test_unscorable_rows_are_counted_not_dropped():
+    a = np.array([[0.01, 0.02], [1e300, 0.0], [np.inf, 0.0], [np.nan, np.nan], [0.0, 0.0]])
+    present = np.array([True, True, True, False, True])
+    out, note = rowcheck.unscorable(a, 10.0, 'tip', np.arange(5) * 10_000_000, 100.0,
+                                    present)
+    assert np.isnan(out[1:4]).all() and np.isfinite(out[[0, 4]]).all()
+    assert note.startswith('2 row(s) of tip not scored: 1 not finite, 1 beyond 10')
+    assert 'step(s) 1, 2' in note and '1e+300' in note
+    same, none = rowcheck.unscorable(a[[0, 4]], 10.0, 'tip', np.arange(2), 100.0)
+    assert none is None and np.array_equal(same, a[[0, 4]])
