@@ -553,3 +553,101 @@ def inf_figures(tmp_path: Path) -> Outcome:
     why = (err + rerr).strip().splitlines()[-1:] if not ok else []
     return check(ok, f'analyze exit {status}, {figs} figures, report exit {rstatus}; '
                  f'{note or "no note"} {" ".join(why)}')
+
+
+@probe('bags', 'stray-tip-live',
+       'a stray node publishing a second tip on some stamps of a live graph run (after the '
+       'controller answered): every row scores the tip the controller used (x_used), not '
+       'the last one, and the duplicates are reported',
+       ros=True)
+def stray_tip_live(tmp_path: Path) -> Outcome:
+    import rclpy
+    from geometry_msgs.msg import PointStamped
+    from rclpy.node import Node
+    from sensor_msgs.msg import JointState
+    from rclpy.parameter import Parameter
+
+    from continuum_control.analysis import runs
+    from continuum_control.core import params
+    from continuum_control.nodes import protocol
+    from continuum_control.nodes.graph import InProcessGraph
+    from continuum_control.nodes.recorder_node import RecorderNode
+
+    cfg = params.validate(dict(path='square', max_steps=160, jacobian_init='surrogate'))
+    overrides = [Parameter('output_dir', value=str(tmp_path)),
+                 Parameter('run_name', value='stray'), Parameter('flush_period', value=0.2)]
+    for name, v in cfg.items():
+        overrides.append(Parameter(name, value=[float(e) for e in v] if isinstance(v, tuple)
+                                   else v))
+    ctx = rclpy.Context()
+    rclpy.init(context=ctx)
+    strays = []
+    try:
+        g = InProcessGraph(cfg, ctx, sections=(params.TRAJECTORY, params.ESTIMATOR,
+                                               params.CONTROLLER))
+        rec = RecorderNode(context=ctx, parameter_overrides=overrides)
+        stray = Node('stray', context=ctx)
+        pub = protocol.publisher(stray, 'tip')
+
+        seen = {}
+
+        def stamp_step(h) -> int:
+            return round((h.stamp.sec * 10**9 + h.stamp.nanosec) / 1e7)
+
+        def keep(msg):
+            seen[stamp_step(msg.header)] = msg
+
+        def after_answer(msg):   # the controller answered step k: a second tip for k
+            k = stamp_step(msg.header)
+            if k % 10 == 5 and k > 30 and k not in strays and k in seen:
+                strays.append(k)
+                out = PointStamped()
+                out.header = seen[k].header
+                out.point.x, out.point.z = seen[k].point.x + 0.03, seen[k].point.z
+                pub.publish(out)
+        stray.create_subscription(PointStamped, '/tip', keep, 100)
+        stray.create_subscription(JointState, '/command', after_answer, 100)
+        for node in (rec, stray):
+            g.executor.add_node(node)
+
+        def spin_until(cond, timeout):
+            import time
+
+            end = time.monotonic() + timeout
+            while time.monotonic() < end and not cond():
+                g.executor.spin_once(timeout_sec=0.02)
+            return cond()
+        try:
+            spin_until(lambda: all(rec.count_publishers(rec.resolve_topic_name(t)) > 0
+                                   for t in ('command', 'controller/status')), 20)
+            g.start(params.PLANT)
+            spin_until(lambda: g.nodes[params.PLANT].count_subscribers(
+                g.nodes[params.PLANT].resolve_topic_name('tip')) >= 3, 20)
+            finished = g.run(60)
+            n = g.monitor.last_step + 1
+            spin_until(lambda: rec.stats.get('/tip', 0) >= n + len(strays), 10)
+        finally:
+            for node in (rec, stray):
+                g.executor.remove_node(node)
+                node.destroy_node()
+            g.close()
+    finally:
+        rclpy.try_shutdown(context=ctx)
+    run = _load(tmp_path / 'stray')
+    from continuum_control.analysis import bagio
+
+    bag = bagio.load(tmp_path / 'stray', topics=['controller/status', 'tip'], warn=False)
+    ctrl, tip = bag.get('controller/status'), bag.get('tip')
+    last = runs._take(tip.vec('point', ('x', 'z')),
+                      runs._index_by_stamp(tip.stamp, run.stamps))
+    used = runs._take(ctrl.value_vector('x_used', 2),
+                      runs._index_by_stamp(ctrl.stamp, run.stamps))
+    has = np.isfinite(used).all(axis=1)
+    agree = int(np.sum(np.all(run.log.x[has] == used[has], axis=1)))
+    note = next((x for x in run.notes if 'duplicate stamps' in x), '')
+    ok = finished and strays and has.sum() > 100 and agree == has.sum() and \
+        f'tip {len(strays)} stamp(s)' in note
+    not_last = int(np.sum(np.any(last[has] != used[has], axis=1)))
+    return check(ok, f'{len(strays)} stray tips ({not_last} rows where the controller used '
+                 f'not the last one received); rows scoring the tip the controller used: '
+                 f'{agree} of {int(has.sum())} with x_used; note: {note[:100] or "none"}')
