@@ -10,7 +10,12 @@ that RunLog: computed from the bag alone.
 Row alignment. Rows are the stamps the controller answered (``controller/status``; a
 stamp answered twice counts once, the last answer wins); without controller status, the
 measurement stamps (``joint_states`` / ``tip``). Every other series is looked up by
-stamp; a row a topic has no message for is NaN (codes: -1).
+stamp; a row a topic has no message for is NaN (codes: -1). Of several messages with one
+stamp, a row takes the one the nodes used: the ``tip`` / ``joint_states`` the controller
+says it used (``x_used`` / ``tau_used``), else the first received (the statuses: the
+last, the sender's last word); the duplicates are reported in the notes. Values that
+cannot be scored (not finite, beyond a physical range) are set NaN and counted in a note
+(:mod:`.rowcheck`); a bag not read whole says so (``partial bag: ...``).
 
 Phase codes in ``RunLog.phase`` are ``core.status.Phase``: 0 probe, 1 track
 (``RunLog.tracking``), 2 done (path finished, the controller holds), 3 held before
