@@ -79,3 +79,12 @@ def test_unscorable_rows_are_counted_not_dropped():
     assert 'step(s) 1, 2' in note and '1e+300' in note
     same, none = rowcheck.unscorable(a[[0, 4]], 10.0, 'tip', np.arange(2), 100.0)
     assert none is None and np.array_equal(same, a[[0, 4]])
+
+
+def test_a_large_file_is_memory_mapped_and_reads_the_same(monkeypatch):
+    from continuum_control.bag import mcapscan
+
+    read = [ev[1] for ev in FileScan(SAMPLE_MCAP).events() if ev[0] == 'chunk']
+    monkeypatch.setattr(mcapscan, 'MMAP_ABOVE', 0)
+    mapped = [ev[1] for ev in FileScan(SAMPLE_MCAP).events() if ev[0] == 'chunk']
+    assert mapped == read and len(read) == 14

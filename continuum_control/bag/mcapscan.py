@@ -37,6 +37,8 @@ COMPRESSIONS = ('', 'none', 'zstd', 'lz4')
 OP_HEADER, OP_FOOTER, OP_SCHEMA, OP_CHANNEL, OP_MESSAGE, OP_CHUNK = 1, 2, 3, 4, 5, 6
 OP_MESSAGE_INDEX, OP_CHUNK_INDEX, OP_STATISTICS, OP_DATA_END = 7, 8, 0x0B, 0x0F
 _KNOWN = set(range(1, 0x10))
+MMAP_ABOVE = 256 << 20
+"""Files larger than this [bytes] are memory-mapped, smaller ones read whole."""
 
 
 class _Bad(Exception):
@@ -231,13 +233,19 @@ class FileScan:
             self._end_notes()
             return
         with open(self.path, 'rb') as f:
-            mm = mmap.mmap(f.fileno(), 0, access=mmap.ACCESS_READ)
-            b = memoryview(mm)
+            if size <= MMAP_ABOVE:   # read whole: a writer cutting the file back cannot
+                b = memoryview(f.read(size))   # pull pages from under the reader
+                size = len(b)
+                mm = None
+            else:
+                mm = mmap.mmap(f.fileno(), 0, access=mmap.ACCESS_READ)
+                b = memoryview(mm)
             try:
                 yield from self._scan(b, size, R)
             finally:
                 b.release()
-                mm.close()
+                if mm is not None:
+                    mm.close()
         self._end_notes()
 
     def _scan(self, b, size: int, R) -> Iterator[tuple]:
@@ -377,7 +385,7 @@ class FileScan:
                 return k
         if known:
             return None
-        raw = b.obj if hasattr(b, 'obj') else bytes(b)
+        raw = b.obj
         pos = start
         while True:
             pos = raw.find(b'\x06', pos, end)
