@@ -598,8 +598,10 @@ def run_from_bag(bag: bagio.Bag, name: str | None = None) -> Run:
                  meta={'source': str(bag.path), 'run': meta, 'notes': notes,
                        'step_rate_hz': step_rate,
                        'missing_steps': {k: v.tolist() for k, v in gaps.items()}})
-    for extra in (rowcheck.file_gap_note(bag, ctrl, rate),
-                  rowcheck.partial_note(bag, rows.stamps, rate)):
+    gap = rowcheck.file_gap_note(bag, ctrl, rate)
+    if gap:   # (says more than the reader's note on the files: steps too)
+        notes[:] = [n for n in notes if ' continues in ' not in n]
+    for extra in (gap, rowcheck.partial_note(bag, rows.stamps, rate)):
         if extra:
             notes.append(extra)
     score = score_log(log, step_rate)

@@ -102,6 +102,7 @@ def inspect(path: str | Path, *, warn: bool = False) -> BagInfo:
     """Topics, types and message counts of a bag, and the table topics it lacks (the
     messages are scanned, not decoded). Raises :class:`BagError` for a non-bag."""
     src, col, used, truncated, notes = _read(path, None, False, BATCH, 'auto')
+    notes.extend(file_gaps(col.spans))
     types, counts = dict(col.types), dict(col.counts)
     ns = namespace(types)
     missing = [t.name for t in topic_table.TOPICS
