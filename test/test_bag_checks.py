@@ -88,3 +88,21 @@ def test_a_large_file_is_memory_mapped_and_reads_the_same(monkeypatch):
     monkeypatch.setattr(mcapscan, 'MMAP_ABOVE', 0)
     mapped = [ev[1] for ev in FileScan(SAMPLE_MCAP).events() if ev[0] == 'chunk']
     assert mapped == read and len(read) == 14
+
+
+def test_metadata_counting_more_than_was_read_is_noted(tmp_path):
+    import shutil
+
+    import yaml
+
+    bag = tmp_path / 'b'
+    shutil.copytree(SAMPLE_MCAP.parent, bag)
+    meta = yaml.safe_load((bag / 'metadata.yaml').read_text())
+    for t in meta['rosbag2_bagfile_information']['topics_with_message_count']:
+        if t['topic_metadata']['name'] == '/tip':
+            t['message_count'] += 5
+    (bag / 'metadata.yaml').write_text(yaml.safe_dump(meta))
+    assert not bagio.load(SAMPLE_MCAP.parent, warn=False).partial
+    b = bagio.load(bag, warn=False)
+    assert b.partial and any('5 message(s) more than were read (/tip 5)' in w
+                             for w in b.warnings)

@@ -55,6 +55,24 @@ def _read(path: str | Path, topics: Iterable[str] | None, decode: bool, batch: i
     raise BagError(f'{src.path}: unreadable: ' + '; '.join(failures))
 
 
+def count_deficit(metadata: dict | None, counts: Mapping[str, int]) -> str | None:
+    """A note when ``metadata.yaml`` counts more messages of some topic than were read
+    (None when it counts none more)."""
+    try:
+        listed = {t['topic_metadata']['name']: int(t['message_count'])
+                  for t in (metadata or {}).get('topics_with_message_count') or []}
+    except (KeyError, TypeError, ValueError):
+        return None
+    short = {name: n - counts.get(name, 0) for name, n in listed.items()
+             if n > counts.get(name, 0)}
+    if not short:
+        return None
+    top = sorted(short.items(), key=lambda kv: -kv[1])
+    return (f'metadata.yaml counts {sum(short.values())} message(s) more than were read '
+            '(' + ', '.join(f'{t} {n}' for t, n in top[:5]) +
+            (', ...' if len(top) > 5 else '') + '): partial')
+
+
 def file_gaps(spans) -> list[str]:
     """One note per pair of consecutive files of a bag: the recording time between them
     (a recorder restarted into a next file)."""
@@ -87,10 +105,13 @@ def load(path: str | Path, topics: Iterable[str] | None = None, *, batch: int = 
     if not col.counts or not any(col.counts.values()):
         notes.append('the bag holds no messages')
     notes.extend(file_gaps(col.spans))
+    deficit = count_deficit(src.metadata, col.counts)
+    if deficit:
+        notes.append(deficit)
     bag = Bag(path=src.path, files=src.files, reader=used, topics=series,
               types=dict(col.types), counts=dict(col.counts), metadata=src.metadata,
               truncated=truncated, warnings=notes,
-              partial=truncated or col.partial or src.partial,
+              partial=truncated or col.partial or src.partial or deficit is not None,
               spans=[tuple(s) for s in col.spans])
     if warn:
         for msg in notes:
