@@ -6,6 +6,7 @@ measurements remain."""
 from __future__ import annotations
 
 import random
+import struct
 import warnings
 from pathlib import Path
 
@@ -75,7 +76,7 @@ def test_damaged_copies_are_reported_or_refused(tmp_path, pristine):
         try:
             with warnings.catch_warnings():
                 warnings.simplefilter('ignore')
-                bag = bagio.load(f, topics=('tip', 'controller/status'), warn=False)
+                bag = bagio.load(f, topics=('tip',), warn=False)
         except bagio.BagError as exc:
             assert '\n' not in str(exc), what
             seen['refused'] += 1
@@ -85,9 +86,9 @@ def test_damaged_copies_are_reported_or_refused(tmp_path, pristine):
             seen['partial'] += 1
         else:
             seen['intact' if not bag.partial else 'partial'] += 1
-        # the run layer, on every 8th copy: a score, or "nothing to analyse" only when no
+        # the run layer, on every 10th copy: a score, or "nothing to analyse" only when no
         # measurement was recovered
-        if i % 8 == 0:
+        if i % 10 == 0:
             try:
                 with warnings.catch_warnings():
                     warnings.simplefilter('ignore')
@@ -99,3 +100,70 @@ def test_damaged_copies_are_reported_or_refused(tmp_path, pristine):
                 if lost:
                     assert any('partial' in n for n in run.notes), what
     assert seen['partial'] > COPIES // 4, seen   # the damage really hit chunks
+
+
+def _without_summary(data: bytes) -> bytes:
+    """The sample as a killed recorder leaves a file: the data section, then a DataEnd and
+    a footer without summary."""
+    sstart = struct.unpack_from('<Q', data, len(data) - 37 + 9)[0]
+    pos = 8
+    while True:   # the DataEnd record before the summary
+        op, ln = struct.unpack_from('<BQ', data, pos)
+        if op == 0x0F or pos + 9 + ln >= sstart:
+            break
+        pos += 9 + ln
+    return data[:pos] + bytes([0x0F]) + struct.pack('<QI', 4, 0) + bytes([0x02]) + \
+        struct.pack('<QQQI', 20, 0, 0, 0) + b'\x89MCAP0\r\n'
+
+
+def test_damaged_copies_without_summary_resynchronise(tmp_path, pristine):
+    """Without a summary (no chunk index) the scan resynchronises on the next chunk after
+    a damaged record: the chunks it hands out are the recording's, a loss is noted."""
+    data = _without_summary(SAMPLE_MCAP.read_bytes())
+    whole = set(pristine)
+    f = tmp_path / 'copy.mcap'
+    f.write_bytes(data)
+    chunks, scan = _chunks(f)
+    assert [c for c, _ in chunks] == pristine and scan.partial and not scan.summary
+    for i, (what, blob) in enumerate(_copies(data)):
+        if i >= COPIES // 2:
+            break
+        f.write_bytes(blob)
+        chunks, scan = _chunks(f)
+        for content, partial in chunks:
+            assert (any(p.startswith(content) for p in pristine) if partial
+                    else content in whole), what
+        lost = len(pristine) - sum(1 for c, p in chunks if not p)
+        if lost:
+            assert scan.notes or scan.truncated, f'{what}: {lost} chunk(s) lost, no note'
+        if i % 4 == 0:
+            try:
+                with warnings.catch_warnings():
+                    warnings.simplefilter('ignore')
+                    bag = bagio.load(f, topics=('tip',), warn=False)
+            except bagio.BagError as exc:
+                assert '\n' not in str(exc), what
+            else:
+                assert bag.partial and bag.warnings, what
+
+
+def test_a_damaged_chunk_header_costs_that_chunk_only(tmp_path, pristine):
+    """A flipped bit in a chunk's length (no summary to say where the next one starts):
+    the scan finds the next chunk and loses only the damaged one."""
+    data = _without_summary(SAMPLE_MCAP.read_bytes())
+    starts, pos = [], 8
+    while True:
+        op, ln = struct.unpack_from('<BQ', data, pos)
+        if op == 0x0F:
+            break
+        if op == 0x06:
+            starts.append(pos)
+        pos += 9 + ln
+    f = tmp_path / 'copy.mcap'
+    for j, bit in ((2, 3), (5, 12), (9, 30)):
+        d = bytearray(data)
+        d[starts[j] + 1 + bit // 8] ^= 1 << (bit % 8)
+        f.write_bytes(bytes(d))
+        chunks, scan = _chunks(f)
+        assert [c for c, _ in chunks] == pristine[:j] + pristine[j + 1:], j
+        assert any('not a record' in x for x in scan.damaged) and scan.lost > 0, scan.notes

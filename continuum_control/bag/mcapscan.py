@@ -259,6 +259,7 @@ class FileScan:
         nxt = 0          # the next chunk index entry not passed yet
         pos = 8
         lost_chunk = False   # the last chunk was lost: count its message indexes
+        last_ok = 0          # the last record read whole
         data_end = None
         while pos < end:
             while nxt < len(starts) and starts[nxt] < pos:
@@ -299,8 +300,12 @@ class FileScan:
                 self._damage(f'bytes {pos}-{new if new is not None else end} (not a record)')
                 if new is None:
                     break
+                if not index and last_ok != OP_CHUNK:   # the damaged record: a chunk?
+                    lost_chunk = True   # (its message indexes, if found, count it)
+                    self.lost_unknown += 1
                 pos = new
                 continue
+            last_ok = op
             if op == OP_CHUNK:
                 content = self._chunk(b, pos, s, e)
                 lost_chunk = content is None and ci is None
@@ -314,7 +319,9 @@ class FileScan:
             elif op == OP_MESSAGE_INDEX and lost_chunk:
                 cid, n = _index_entries(b, pos, size) or (0, 0)
                 self._count_lost(cid, n)
-                self.lost_unknown = max(0, self.lost_unknown - 1) if n else self.lost_unknown
+                if n and lost_chunk != 'counted':   # its indexes count it: no longer unknown
+                    self.lost_unknown = max(0, self.lost_unknown - 1)
+                    lost_chunk = 'counted'
             elif op in (OP_SCHEMA, OP_CHANNEL, OP_MESSAGE):
                 try:
                     rec = _read_rec({OP_SCHEMA: R.Schema, OP_CHANNEL: R.Channel,
@@ -386,16 +393,29 @@ class FileScan:
         if known:
             return None
         raw = b.obj
+        chunk = self._find(raw, b, start, end, OP_CHUNK)
+        index = self._find(raw, b, start, end if chunk is None else chunk, OP_MESSAGE_INDEX)
+        return chunk if index is None else index
+
+    @staticmethod
+    def _find(raw, b, start: int, end: int, op: int) -> int | None:
+        """The first position from ``start`` holding a well-formed record ``op`` (a message
+        index must also be followed by a record header or the end)."""
         pos = start
+        tag = bytes([op])
         while True:
-            pos = raw.find(b'\x06', pos, end)
+            pos = raw.find(tag, pos, end)
             if pos < 0 or pos + 9 > end:
                 return None
             ln = _U64.unpack_from(b, pos + 1)[0]
-            if pos + 9 + ln <= end:
+            e = pos + 9 + ln
+            if e <= end:
                 try:
-                    _chunk_fields(b, pos + 9, pos + 9 + ln)
-                    return pos
+                    _check(op, b, pos + 9, e)
+                    if op != OP_MESSAGE_INDEX or e == end or (
+                            e + 9 <= end and b[e] in _KNOWN
+                            and e + 9 + _U64.unpack_from(b, e + 1)[0] <= end):
+                        return pos
                 except (_Bad, struct.error):
                     pass
             pos += 1
