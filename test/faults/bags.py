@@ -645,9 +645,15 @@ def stray_tip_live(tmp_path: Path) -> Outcome:
     has = np.isfinite(used).all(axis=1)
     agree = int(np.sum(np.all(run.log.x[has] == used[has], axis=1)))
     note = next((x for x in run.notes if 'duplicate stamps' in x), '')
+    import re
+
+    # (a measurement the plant re-published under load is a duplicate too, an identical one)
+    m = re.search(r'(?<![/\w])tip (\d+) stamp\(s\) \((\d+) with differing', note)
+    differing = int(m.group(2)) if m else 0
     ok = finished and strays and has.sum() > 100 and agree == has.sum() and \
-        f'tip {len(strays)} stamp(s)' in note
+        differing == len(strays)
     not_last = int(np.sum(np.any(last[has] != used[has], axis=1)))
-    return check(ok, f'{len(strays)} stray tips ({not_last} rows where the controller used '
+    return check(ok, f'run {"finished" if finished else "did not finish"}; {len(strays)} '
+                 f'stray tips, {differing} reported ({not_last} rows where the controller used '
                  f'not the last one received); rows scoring the tip the controller used: '
                  f'{agree} of {int(has.sum())} with x_used; note: {note[:100] or "none"}')
