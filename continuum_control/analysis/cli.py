@@ -23,7 +23,9 @@ and a ``FAILED: <run>: <reason>`` line under it; in ``--json``, ``score.failed``
 status stays 0.
 
 Exit status: 0 (also for a run that failed its score); 1 when a path is not a readable bag
-(the one-line reason goes to stderr); 2 for a usage error.
+(the one-line reason goes to stderr); 2 for a usage error, or a path that is not a file a
+bag can be read from (a FIFO, a device, a directory named ``.mcap``, an empty or a huge
+file: refused before it is opened).
 """
 from __future__ import annotations
 
@@ -52,7 +54,7 @@ def _jsonable(v: Any) -> Any:
 
 def run_summary(run) -> dict:
     """One run as plain data: name, source, score (``Score.as_dict``), missing topics,
-    notes, truncated."""
+    notes, truncated, partial (the bag was not read whole: the notes say why)."""
     info = getattr(run, 'info', None)
     return _jsonable({
         'name': run.name,
@@ -63,6 +65,7 @@ def run_summary(run) -> dict:
         'missing': list(run.missing),
         'notes': list(run.notes),
         'truncated': bool(getattr(info, 'truncated', False)),
+        'partial': bool(getattr(info, 'partial', False)),
         'run': run.meta.get('run', {}) if isinstance(run.meta.get('run'), dict) else {},
         'param_changes': [dict(log_time=c.log_time, step=c.step, node=c.node, name=c.name,
                                old=c.old, new=c.new)
@@ -98,7 +101,7 @@ def _info_main(paths: Sequence[str]) -> int:
             info = bagio.inspect(p)
         except bagio.BagError as exc:
             print(f'analyze: {exc}', file=sys.stderr)
-            status = 1
+            status = max(status, getattr(exc, 'exit_status', 1))
             continue
         if i:
             print()
@@ -154,13 +157,18 @@ def _main(argv: Sequence[str] | None = None) -> int:
                 run = runs.load_run(p, warn=False)
         except (bagio.BagError, runs.RunError) as exc:
             print(f'analyze: {exc}', file=sys.stderr)
-            status = 1
+            status = max(status, getattr(exc, 'exit_status', 1))
             continue
         loaded.append(run)
         if args.figures is not None:
             files = _figures(run, args.figures, formats)
             if not args.json:
                 print(f'{run.name}: {len(files)} figure files in {args.figures}')
+            from .figures import not_drawn
+            left = not_drawn(run)
+            if left:
+                run.notes.append(f'figures: drawn from the finite data ({left} values not '
+                                 'finite or beyond any physical range left out)')
         if not args.json:
             print(f'== {run.name}  ({run.source})')
             for note in run.notes:

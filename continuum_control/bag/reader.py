@@ -55,6 +55,37 @@ def _read(path: str | Path, topics: Iterable[str] | None, decode: bool, batch: i
     raise BagError(f'{src.path}: unreadable: ' + '; '.join(failures))
 
 
+def count_deficit(metadata: dict | None, counts: Mapping[str, int]) -> str | None:
+    """A note when ``metadata.yaml`` counts more messages of some topic than were read
+    (None when it counts none more)."""
+    try:
+        listed = {t['topic_metadata']['name']: int(t['message_count'])
+                  for t in (metadata or {}).get('topics_with_message_count') or []}
+    except (KeyError, TypeError, ValueError):
+        return None
+    short = {name: n - counts.get(name, 0) for name, n in listed.items()
+             if n > counts.get(name, 0)}
+    if not short:
+        return None
+    top = sorted(short.items(), key=lambda kv: -kv[1])
+    return (f'metadata.yaml counts {sum(short.values())} message(s) more than were read '
+            '(' + ', '.join(f'{t} {n}' for t, n in top[:5]) +
+            (', ...' if len(top) > 5 else '') + '): partial')
+
+
+def file_gaps(spans) -> list[str]:
+    """One note per pair of consecutive files of a bag: the recording time between them
+    (a recorder restarted into a next file)."""
+    out = []
+    for a, b in zip(spans, spans[1:]):
+        if a[2] is None or b[1] is None:
+            continue
+        gap = (int(b[1]) - int(a[2])) / 1e9
+        out.append(f'{a[0]} ({a[3]} messages) continues in {b[0]} ({b[3]} messages) after '
+                   f'a gap of {gap:.3f} s of recording time')
+    return out
+
+
 def load(path: str | Path, topics: Iterable[str] | None = None, *, batch: int = BATCH,
          reader: str = 'auto', fields: Mapping[str, Sequence[str]] | None = None,
          warn: bool = True) -> Bag:
@@ -73,9 +104,15 @@ def load(path: str | Path, topics: Iterable[str] | None = None, *, batch: int = 
     notes.extend(more)
     if not col.counts or not any(col.counts.values()):
         notes.append('the bag holds no messages')
+    notes.extend(file_gaps(col.spans))
+    deficit = count_deficit(src.metadata, col.counts)
+    if deficit:
+        notes.append(deficit)
     bag = Bag(path=src.path, files=src.files, reader=used, topics=series,
               types=dict(col.types), counts=dict(col.counts), metadata=src.metadata,
-              truncated=truncated, warnings=notes)
+              truncated=truncated, warnings=notes,
+              partial=truncated or col.partial or src.partial or deficit is not None,
+              spans=[tuple(s) for s in col.spans])
     if warn:
         for msg in notes:
             warnings.warn(f'{src.path.name}: {msg}', BagWarning, stacklevel=2)
@@ -86,6 +123,7 @@ def inspect(path: str | Path, *, warn: bool = False) -> BagInfo:
     """Topics, types and message counts of a bag, and the table topics it lacks (the
     messages are scanned, not decoded). Raises :class:`BagError` for a non-bag."""
     src, col, used, truncated, notes = _read(path, None, False, BATCH, 'auto')
+    notes.extend(file_gaps(col.spans))
     types, counts = dict(col.types), dict(col.counts)
     ns = namespace(types)
     missing = [t.name for t in topic_table.TOPICS
@@ -94,4 +132,5 @@ def inspect(path: str | Path, *, warn: bool = False) -> BagInfo:
         for msg in notes:
             warnings.warn(f'{src.path.name}: {msg}', BagWarning, stacklevel=2)
     return BagInfo(src.path, src.files, used, types, counts, col.first, col.last,
-                   src.metadata, truncated, notes, missing, ns)
+                   src.metadata, truncated, notes, missing, ns,
+                   truncated or col.partial or src.partial)

@@ -130,7 +130,9 @@ class Bag:
     (``'fast'``, ``'rosbags'`` or ``'mcap'``); topics: recorded name -> :class:`TopicSeries`;
     types: recorded name -> msgtype (also for topics not decoded); counts: recorded name ->
     messages read; metadata: ``metadata.yaml`` as a dict (None if absent); truncated: a
-    file ended before its footer; warnings: what did not load and why.
+    file ended before its footer; warnings: what did not load and why; partial: the bag
+    was not read whole (a file cut, damaged or without a summary, a listed file missing:
+    the warnings say which).
     """
 
     path: Path
@@ -142,6 +144,8 @@ class Bag:
     metadata: dict | None
     truncated: bool = False
     warnings: list[str] = field(default_factory=list)
+    partial: bool = False
+    spans: list = field(default_factory=list)   # per file: (name, first, last [ns], count)
 
     @property
     def namespace(self) -> str:
@@ -199,6 +203,7 @@ class BagInfo:
     warnings: list[str]
     missing: list[str]
     namespace: str
+    partial: bool = False   # not read whole (see :attr:`Bag.partial`)
 
     def format(self) -> str:
         """A table for people: topic, type, count, then what is missing."""
@@ -216,6 +221,8 @@ class BagInfo:
         lines.append('missing: ' + (', '.join(self.missing) if self.missing else 'none'))
         if self.truncated:
             lines.append('truncated: yes (read up to the cut)')
+        elif self.partial:
+            lines.append('partial: yes (see the warnings)')
         for msg in self.warnings:
             lines.append(f'warning: {msg}')
         return '\n'.join(lines)

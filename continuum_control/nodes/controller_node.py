@@ -622,6 +622,9 @@ class ControllerNode(Node):
         if rej.total:
             st.rejected, st.rejected_last = rej.text(), rej.last
         st.qp_resets = self.core.qp.resets
+        x_used, jm_used = self.join.get('tip', k), self.join.get('joint_states', k)
+        if st.x_used is None and x_used is not None and jm_used is not None:
+            st.x_used, st.tau_used = x_used, jm_used.tau   # what this step used (analysis)
         status = st.to_msg(stamp)
         self.pub_status.publish(status)
         cmd = None

@@ -105,6 +105,15 @@ class ReplayNode(Node):
         self._t0_wall: float | None = None
         self._restart()
         log = self.get_logger()
+        self.notes = list(self.info.warnings)   # what of the bag did not load, and why
+        self.partial_note = None
+        if self.info.partial:
+            self.partial_note = (
+                f'partial bag: {", ".join(f.name for f in self.info.files)} not read whole; '
+                f'replaying what was recovered ({sum(self.info.counts.values())} messages)')
+            log.warning(self.partial_note)
+        for note in self.notes:
+            log.warning(note)
         if not self.has_clock:
             from rosgraph_msgs.msg import Clock
 
@@ -300,7 +309,7 @@ def main(args: list[str] | None = None) -> None:
         pass
     except bagio.BagError as e:
         print(f'replay: {e}', file=sys.stderr, flush=True)
-        code = 1
+        code = getattr(e, 'exit_status', 1)
     finally:
         if node is not None:
             node.destroy_node()
