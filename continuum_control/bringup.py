@@ -240,17 +240,55 @@ class NodeProcess:
         return '\n'.join(text[-lines:])
 
 
+#: ``prctl`` option: the signal the kernel sends a process when its parent dies
+PR_SET_PDEATHSIG = 1
+
+
+def _die_with_parent(parent: int):
+    """A ``preexec_fn``: the child gets SIGTERM when this (the parent) process dies, even
+    by SIGKILL (Linux ``PR_SET_PDEATHSIG``; elsewhere nothing: the node's own supervisor
+    watch still stops it). A parent already gone before the call ends the child."""
+    try:
+        import ctypes
+
+        libc = ctypes.CDLL(None, use_errno=True)
+    except (OSError, AttributeError):  # pragma: no cover - not Linux
+        libc = None
+
+    def preexec() -> None:
+        if libc is not None and sys.platform.startswith('linux'):
+            libc.prctl(PR_SET_PDEATHSIG, int(signal.SIGTERM), 0, 0, 0)
+        if os.getppid() != parent:
+            os._exit(1)
+    return preexec
+
+
 def start_process(name: str, params_file: Path, log_dir: Path, launcher: str,
-                  env: Mapping[str, str]) -> NodeProcess:
-    """Start one node in its own session (process group), output to its log file."""
+                  env: Mapping[str, str], extra_args: Sequence[str] = (),
+                  restart: int = 0) -> NodeProcess:
+    """Start one node in its own session (process group), output to its log file.
+
+    The node does not outlive this process: the kernel signals it when we die
+    (``PR_SET_PDEATHSIG``), and the node itself watches us (``SUPERVISOR_ENV`` in its
+    environment, see :class:`continuum_control.nodes.run.SupervisorWatch`), which also
+    covers a node under a wrapper (``ros2 run``). ``extra_args``: more ``--ros-args``
+    (e.g. ``-p name:=value``); ``restart`` > 0: a restart, appended to the same log."""
+    from continuum_control.nodes.run import SUPERVISOR_ENV, supervisor_token
+
     log_dir.mkdir(parents=True, exist_ok=True)
     log_path = log_dir / f'{name}.log'
-    log_file = open(log_path, 'w', encoding='utf-8')
-    cmd = node_command(name, params_file, launcher)
+    log_file = open(log_path, 'a' if restart else 'w', encoding='utf-8')
+    cmd = node_command(name, params_file, launcher) + list(extra_args)
+    if restart:
+        log_file.write(f'\n[bringup] restart {restart} of {name} at '
+                       f'{time.strftime("%H:%M:%S")}\n')
     log_file.write('$ ' + ' '.join(cmd) + '\n')
     log_file.flush()
+    child_env = dict(env)
+    child_env[SUPERVISOR_ENV] = supervisor_token()
     popen = subprocess.Popen(cmd, stdin=subprocess.DEVNULL, stdout=log_file,
-                             stderr=subprocess.STDOUT, env=dict(env), start_new_session=True)
+                             stderr=subprocess.STDOUT, env=child_env, start_new_session=True,
+                             preexec_fn=_die_with_parent(os.getpid()))
     return NodeProcess(name, popen, log_path, log_file)
 
 

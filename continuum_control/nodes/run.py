@@ -1,5 +1,12 @@
 """A node's main: init, build, spin until Ctrl-C / SIGTERM / shutdown, clean up once,
-exit code 2 for a bad configuration."""
+exit code 2 for a bad configuration, :class:`FatalNodeError`'s code for a fatal error.
+
+A node started by a supervisor (the bringup) does not outlive it: the supervisor names
+itself in the environment (:data:`SUPERVISOR_ENV` = its PID, ``PID:START`` with its start
+time from ``/proc``, so a reused PID is not taken for it), and :class:`SupervisorWatch`
+stops the node (SIGTERM to itself, the normal clean-up) once that process is gone, also
+when the node runs under a wrapper (``ros2 run``) that the supervisor's death left
+behind. A node started alone (``ros2 run``, no variable) behaves as before."""
 from __future__ import annotations
 
 import contextlib
@@ -126,6 +133,108 @@ class ExitGuard:
         os._exit(0)
 
 
+#: environment variable naming the supervising process: ``PID`` or ``PID:START``
+SUPERVISOR_ENV = 'CONTINUUM_SUPERVISOR'
+#: wall period [s] of the supervisor check
+SUPERVISOR_POLL = 0.2
+#: a node still there this long [s] after its supervisor died and it was told to stop is
+#: ended with ``os._exit`` (a hung clean-up must not keep it alive)
+ORPHAN_EXIT = 15.0
+
+
+def process_start_time(pid: int) -> str | None:
+    """The start time of process ``pid`` (clock ticks since boot, field 22 of
+    ``/proc/PID/stat``), None when there is no such process (or no ``/proc``)."""
+    try:
+        with open(f'/proc/{int(pid)}/stat', 'rb') as f:
+            data = f.read()
+    except (OSError, ValueError):
+        return None
+    # the command name (field 2) is in parentheses and may hold spaces: split after it
+    rest = data[data.rfind(b')') + 2:].split()
+    if len(rest) < 20 or rest[0] == b'Z':  # a zombie is gone, only not reaped
+        return None
+    return rest[19].decode()
+
+
+def supervisor_token(pid: int | None = None) -> str:
+    """The value of :data:`SUPERVISOR_ENV` naming process ``pid`` (default: this one)."""
+    pid = os.getpid() if pid is None else int(pid)
+    start = process_start_time(pid)
+    return f'{pid}:{start}' if start else str(pid)
+
+
+def supervisor_alive(token: str) -> bool:
+    """True while the process ``token`` names (see :func:`supervisor_token`) runs."""
+    pid_text, _, start = token.partition(':')
+    try:
+        pid = int(pid_text)
+    except ValueError:
+        return True  # not ours to judge: never stop on a malformed value
+    if pid <= 1:
+        return True
+    now = process_start_time(pid)
+    if now is None:
+        if os.path.isdir('/proc/self'):
+            return False  # /proc works and has no such (live) process
+        try:
+            os.kill(pid, 0)
+        except ProcessLookupError:
+            return False
+        except PermissionError:
+            pass
+        return True
+    return not start or now == start
+
+
+class SupervisorWatch:
+    """Stops this process when its supervisor (:data:`SUPERVISOR_ENV`) is gone.
+
+    A daemon thread checks every :data:`SUPERVISOR_POLL` s; when the supervisor is gone it
+    says so on stderr and sends SIGTERM to this process (the node's normal stop: the
+    recorder finalises its bag), and ends it with ``os._exit(1)`` should it still be
+    there :data:`ORPHAN_EXIT` s later. ``start()`` does nothing without the variable.
+    """
+
+    def __init__(self, token: str | None = None, poll: float = SUPERVISOR_POLL,
+                 grace: float = ORPHAN_EXIT) -> None:
+        self.token = os.environ.get(SUPERVISOR_ENV, '') if token is None else token
+        self.poll = float(poll)
+        self.grace = float(grace)
+        self.thread: threading.Thread | None = None
+
+    def start(self) -> 'SupervisorWatch':
+        if self.token and self.thread is None:
+            self.thread = threading.Thread(target=self._watch, name='supervisor-watch',
+                                           daemon=True)
+            self.thread.start()
+        return self
+
+    def _watch(self) -> None:
+        while supervisor_alive(self.token):
+            time.sleep(self.poll)
+        with contextlib.suppress(Exception):
+            os.write(2, f'[{os.getpid()}] supervisor {self.token} is gone: '
+                        'stopping\n'.encode())
+        with contextlib.suppress(Exception):
+            os.kill(os.getpid(), signal.SIGTERM)
+        time.sleep(self.grace)
+        with contextlib.suppress(Exception):
+            os.write(2, f'[{os.getpid()}] still running {self.grace:g} s after the '
+                        'supervisor died: exiting now\n'.encode())
+        os._exit(1)
+
+
+class FatalNodeError(Exception):
+    """Raised from a callback when the node cannot go on (e.g. its bag cannot be
+    written): :func:`run_node` prints ``message`` on stderr, cleans up and exits with
+    ``code`` (default 3)."""
+
+    def __init__(self, message: str, code: int = 3) -> None:
+        super().__init__(message)
+        self.code = int(code)
+
+
 class _Stopper:
     """Destroys the node and shuts rclpy down, once, whatever interrupts it."""
 
@@ -160,9 +269,13 @@ def run_node(node_factory: Callable[[], Node], args: list[str] | None = None,
     SIGTERM stops the node as SIGINT does, also before ``rclpy.init`` and during it.
     ``exit_within`` [s]: the process is gone that long after the first SIGINT/SIGTERM,
     whatever it is doing (see :class:`ExitGuard`; :data:`FAST_EXIT` for the nodes that have
-    nothing to finalise).
+    nothing to finalise). A :class:`FatalNodeError` from the factory or a callback prints
+    ``fatal: <reason>`` and exits with its code, after the clean-up. With
+    :data:`SUPERVISOR_ENV` set the node stops when its supervisor is gone
+    (:class:`SupervisorWatch`).
     """
     ExitGuard(exit_within).install()
+    SupervisorWatch().start()
     stopper = _Stopper()
     code = 0
     try:
@@ -176,6 +289,9 @@ def run_node(node_factory: Callable[[], Node], args: list[str] | None = None,
             if not getattr(e, 'logged', False):
                 print(str(e), file=sys.stderr, flush=True)
             code = 2
+        except FatalNodeError as e:
+            print(f'fatal: {e}', file=sys.stderr, flush=True)
+            code = e.code
         except Exception:
             # Ctrl-C / SIGTERM while the node was being built shuts the context down and
             # the next rclpy call fails: that is a shutdown, not a crash
