@@ -80,6 +80,12 @@ ENDPOINTS: dict[str, tuple[tuple[str, ...], tuple[str, ...]]] = {
 }
 
 EXIT_OK, EXIT_FAILED, EXIT_CONFIG, EXIT_INTERRUPTED = 0, 1, 2, 130
+#: the recorder's exit code when its bag cannot be written (nodes/recorder_node.py)
+EXIT_WRITE_ERROR = 3
+#: restarts of one node in one run before the run fails (``--max-restarts``)
+DEFAULT_MAX_RESTARTS = 3
+#: the plant's state file in the run directory (removed when the run ends)
+PLANT_STATE = 'plant.state'
 
 
 class BringupError(RuntimeError):
@@ -469,8 +475,15 @@ def auto_timeout(cfg: Config, steps: int) -> float:
 
 def run_one(cfg: Config, observer: Observer, out: Path, run_name: str, *, record: bool,
             launcher: str, timeout: float | None, start_timeout: float, stall: float,
-            progress: Progress, env: Mapping[str, str]) -> RunResult:
-    """Start the graph for one configuration, wait for the end, stop it, score the bag."""
+            progress: Progress, env: Mapping[str, str],
+            max_restarts: int = DEFAULT_MAX_RESTARTS) -> RunResult:
+    """Start the graph for one configuration, wait for the end, stop it, score the bag.
+
+    A node that dies mid-run is started again (at most ``max_restarts`` times per node):
+    the plant resumes from its state file, the recorder continues the bag in its next
+    file; each restart is printed, written into the node's log and noted in the result.
+    A node that exits for a bad configuration (2), a recorder that cannot write its bag
+    (3), or one past its restarts ends the run with the reason."""
     path = cfg['path']
     total = total_steps(cfg, path_for(cfg))   # nominal: the probe announces its end
     run_dir = out / run_name          # one directory: params, logs and the bag's files
@@ -484,6 +497,10 @@ def run_one(cfg: Config, observer: Observer, out: Path, run_name: str, *, record
         yaml.safe_dump(params_document(cfg, out, run_name, others), f, sort_keys=False)
     bag = out / run_name if record else None
     procs: dict[str, NodeProcess] = {}
+    state_file = run_dir / PLANT_STATE
+    extra = {'plant': ['-p', f'state_file:={state_file}']}
+    restarts: dict[str, int] = {}
+    notes: list[str] = []
     observer.reset(total, tracking_steps(cfg, path_for(cfg)))
     t0 = time.monotonic()
     limit = timeout if timeout is not None else auto_timeout(cfg, total)
@@ -492,7 +509,8 @@ def run_one(cfg: Config, observer: Observer, out: Path, run_name: str, *, record
         for name in START_ORDER:
             if name == 'recorder' and not record:
                 continue
-            procs[name] = start_process(name, params_file, log_dir, launcher, env)
+            procs[name] = start_process(name, params_file, log_dir, launcher, env,
+                                        extra.get(name, ()))
             _wait_started(procs[name], observer, start_timeout, progress, path)
         # our own status subscription must be matched too, or we would miss "done"
         _wait_for(lambda: observer.sub.get_publisher_count() >= 1, observer, start_timeout,
@@ -514,9 +532,36 @@ def run_one(cfg: Config, observer: Observer, out: Path, run_name: str, *, record
             dead = [p for p in procs.values() if not p.alive]
             if dead:
                 p = dead[0]
-                reason = (f'{p.name} exited with code {p.popen.returncode}; last lines of '
-                          f'{p.log_path}:\n{p.tail()}')
-                break
+                refused = _no_restart(p, restarts.get(p.name, 0), max_restarts)
+                if refused:
+                    reason = (f'{p.name} exited with code {p.popen.returncode}{refused}; '
+                              f'last lines of {p.log_path}:\n{p.tail()}')
+                    break
+                n = restarts[p.name] = restarts.get(p.name, 0) + 1
+                note = (f'{p.name} exited with code {p.popen.returncode} at step '
+                        f'{observer.step}: restarted ({n} of at most {max_restarts})')
+                notes.append(note)
+                progress.show(f'[{path}] {note}', True)
+                p.stop()
+                more = list(extra.get(p.name, ()))
+                # lockstep: hold the plant (SIGSTOP) while the recorder is away, so the bag
+                # misses only what the dead recorder had not committed
+                plant = procs.get('plant')
+                hold = (p.name == 'recorder' and cfg['timing'] == 'lockstep'
+                        and plant is not None and plant.alive)
+                if p.name == 'recorder':
+                    more += ['-p', 'append:=true']   # the same bag, its next file
+                if hold:
+                    plant._signal(signal.SIGSTOP)
+                try:
+                    procs[p.name] = start_process(p.name, params_file, log_dir, launcher,
+                                                  env, more, restart=n)
+                    _wait_started(procs[p.name], observer, start_timeout, progress, path)
+                finally:
+                    if hold:
+                        plant._signal(signal.SIGCONT)
+                observer.last_status_time = time.monotonic()
+                continue
             if now - observer.last_status_time > stall:
                 reason = (f'no controller status for {stall:g} s (graph stalled at step '
                           f'{observer.step}); see the logs in {log_dir}')
@@ -538,11 +583,28 @@ def run_one(cfg: Config, observer: Observer, out: Path, run_name: str, *, record
     finally:
         progress.end()
         stop_all(procs)
+        try:
+            state_file.unlink()
+        except OSError:
+            pass
     res = RunResult(run_name, path, bag, ok, reason, observer.step + 1, observer.total,
                     time.monotonic() - t0, observer_failed=observer_failed)
+    res.notes.extend(notes)
     if record:
         _score(res)
     return res
+
+
+def _no_restart(p: NodeProcess, done: int, limit: int) -> str:
+    """Why the dead node ``p`` is not started again ('' = restart it)."""
+    code = p.popen.returncode
+    if code == 2:
+        return ' (a bad configuration: not restarted)'
+    if p.name == 'recorder' and code == EXIT_WRITE_ERROR:
+        return ' (the bag cannot be written: not restarted)'
+    if done >= limit:
+        return f' after {done} restarts (--max-restarts {limit}): not restarted'
+    return ''
 
 
 def _wait_for(cond, observer: Observer, timeout: float, what: str,
@@ -696,6 +758,9 @@ def make_parser() -> argparse.ArgumentParser:
     c.add_argument('--stall', type=float, default=30.0, metavar='S',
                    help='stop a run when the controller says nothing for this long [s] '
                         '(default 30)')
+    c.add_argument('--max-restarts', type=int, default=DEFAULT_MAX_RESTARTS, metavar='N',
+                   help='start a node that dies mid-run again, at most N times per node and '
+                        f'run (0: never; the run then fails) (default {DEFAULT_MAX_RESTARTS})')
     c.add_argument('--launcher', choices=('auto', 'ros2', 'exe', 'module'), default='auto',
                    help='how to start nodes: auto = ros2 run if ros2 is on the PATH, else the '
                         'installed executable, else python -m (default auto)')
@@ -740,7 +805,8 @@ def main(argv: Sequence[str] | None = None) -> int:
                 res = run_one(cfg, observer, out, name, record=not args.no_record,
                               launcher=args.launcher, timeout=args.timeout,
                               start_timeout=args.start_timeout, stall=args.stall,
-                              progress=progress, env=env)
+                              progress=progress, env=env,
+                              max_restarts=max(0, args.max_restarts))
             except BringupError as e:
                 res = RunResult(name, cfg['path'], None, False, str(e), 0, 0, 0.0)
             results.append(res)

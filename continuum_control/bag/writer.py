@@ -17,10 +17,24 @@ the bag opens as it is (readers scan it, as it has no index yet). ``close()`` wr
 full summary (chunk indexes, statistics) and the final ``metadata.yaml``. If a kill hits
 the few microseconds of a flush write itself, :func:`.repair.repair_bag` rebuilds the file
 from every complete record.
+
+Continuing a bag (``append=True``, a restarted recorder): the sink opens the next file of
+the same bag directory, ``<bag name>_<i>.mcap`` (as rosbag2 splits a bag), and
+``metadata.yaml`` lists every file (``relative_file_paths``, ``files`` with each file's
+start, duration and count), the topics of all of them and the message counts summed; the
+earlier files are counted from their own records (what a kill left on disk).
+
+Write errors. A failed write (``ENOSPC``, ``EIO``, a read-only file system, ...) raises
+:class:`BagWriteError` and leaves the bag as it was at the last good commit (the file is
+cut back to it and its provisional end written again); the sink is then ``failed``: every
+further write raises the same error and :meth:`close` only closes the file.
 """
 from __future__ import annotations
 
+import contextlib
+import errno
 import os
+import re
 import threading
 import time
 from dataclasses import dataclass
@@ -43,6 +57,11 @@ ROSBAG2_VERSION = 9
 ROS_DISTRO = os.environ.get('ROS_DISTRO') or 'jazzy'
 
 
+class BagWriteError(BagError):
+    """Writing the bag's files failed (a full disk, an I/O error, a read-only file
+    system): the recording cannot go on; what was committed before stays readable."""
+
+
 def _holds_a_bag(path: Path) -> bool:
     """A directory with a bag's files in it (other files, e.g. the run's ``params.yaml``
     and ``logs/`` that the bringup puts there first, are allowed)."""
@@ -59,6 +78,7 @@ class _CommitStream:
         self.pending = bytearray()
         self.pos = 0          # bytes produced so far (file offset after pending)
         self.committed = 0    # file offset where pending starts
+        self.good_tail = b''  # what ends the file after the last good commit
 
     def write(self, data: bytes) -> int:
         self.pending += data
@@ -73,17 +93,33 @@ class _CommitStream:
 
     def commit(self, tail: bytes, sync: bool) -> None:
         buf = bytes(self.pending) + tail
+        try:
+            self._pwrite_all(buf, self.committed)
+            os.ftruncate(self.fd, self.committed + len(buf))
+            if sync:
+                os.fsync(self.fd)
+        except OSError:
+            self.restore()
+            raise
+        self.committed += len(self.pending)
+        self.good_tail = tail
+        self.pending.clear()
+
+    def _pwrite_all(self, buf: bytes, off: int) -> None:
         view = memoryview(buf)
-        off = self.committed
         while view:
             n = os.pwrite(self.fd, view, off)
+            if n <= 0:
+                raise OSError(errno.EIO, 'pwrite wrote nothing')
             view = view[n:]
             off += n
-        os.ftruncate(self.fd, self.committed + len(buf))
-        self.committed += len(self.pending)
-        self.pending.clear()
-        if sync:
-            os.fsync(self.fd)
+
+    def restore(self) -> None:
+        """After a failed commit: the file as the last good commit left it (cut back, its
+        provisional end written again: it fits where it was). Best effort."""
+        with contextlib.suppress(OSError):
+            os.ftruncate(self.fd, self.committed)
+            self._pwrite_all(self.good_tail, self.committed)
 
 
 def _provisional_end() -> bytes:
@@ -131,12 +167,14 @@ class BagSink:
 
     ``stats`` maps topic -> messages accepted, ``stats_on_disk`` topic -> messages committed.
     ``compression``: ``zstd`` (default), ``lz4`` or ``none`` (per chunk; rosbag2 reads all).
+    ``append``: a directory that holds a bag already is continued with its next file
+    (``<name>_<i>.mcap``, see the module docstring) instead of refused.
     """
 
     def __init__(self, path: str | os.PathLike, *, compression: str = 'zstd',
                  flush_period: float = 0.5, fsync: bool = True, chunk_size: int = 1 << 20,
                  custom_data: Mapping[str, str] | None = None, ros_distro: str = ROS_DISTRO,
-                 clock: Callable[[], float] = time.monotonic):
+                 clock: Callable[[], float] = time.monotonic, append: bool = False):
         from mcap.writer import CompressionType, Writer
 
         comp = {'zstd': CompressionType.ZSTD, 'lz4': CompressionType.LZ4,
@@ -146,16 +184,25 @@ class BagSink:
         if not 0.0 < float(flush_period) <= 1.0:
             raise BagError(f'flush_period = {flush_period!r} s: must be in (0, 1]')
         self.path = Path(path)
-        if self.path.exists() and (not self.path.is_dir() or _holds_a_bag(self.path)):
-            raise BagError(f'{self.path} exists already and holds a bag (or is not a '
-                           'directory): not overwriting a bag (choose another run name)')
+        if self.path.exists() and not self.path.is_dir():
+            raise BagError(f'{self.path} exists and is not a directory: not a bag directory')
+        #: the earlier files of a continued bag: [{path, topics: {name: (type, qos, hash,
+        #: count)}, first, last, count}], and their custom_data
+        self.previous: list[dict[str, Any]] = []
+        prior_custom: dict[str, str] = {}
+        if self.path.exists() and _holds_a_bag(self.path):
+            if not append:
+                raise BagError(f'{self.path} exists already and holds a bag (or is not a '
+                               'directory): not overwriting a bag (choose another run name)')
+            self.previous, prior_custom = _previous_files(self.path)
         self.path.mkdir(parents=True, exist_ok=True)
-        self.mcap_path = self.path / f'{self.path.name}_0.mcap'
+        index = _next_index(self.path)
+        self.mcap_path = self.path / f'{self.path.name}_{index}.mcap'
         self.metadata_path = self.path / 'metadata.yaml'
         self.flush_period = float(flush_period)
         self.fsync = bool(fsync)
         self.ros_distro = ros_distro
-        self.custom_data: dict[str, str] = dict(custom_data or {})
+        self.custom_data: dict[str, str] = {**prior_custom, **dict(custom_data or {})}
         self.clock = clock
         self._lock = threading.RLock()
         self._topics: dict[str, _Topic] = {}
@@ -163,10 +210,14 @@ class BagSink:
         self._times = _Times()
         self._times_on_disk = _Times()
         self._closed = False
+        self.failed: BagWriteError | None = None
         self._metadata_written: dict[str, Any] | None = None
         self.flushes = 0
 
-        self._fd = os.open(self.mcap_path, os.O_RDWR | os.O_CREAT | os.O_EXCL, 0o644)
+        try:
+            self._fd = os.open(self.mcap_path, os.O_RDWR | os.O_CREAT | os.O_EXCL, 0o644)
+        except OSError as e:
+            raise BagWriteError(f'creating {self.mcap_path} failed: {e}') from e
         self._stream = _CommitStream(self._fd)
         self._tail = _provisional_end()
         self._writer = Writer(self._stream, chunk_size=int(chunk_size), compression=comp,
@@ -267,10 +318,13 @@ class BagSink:
             self._commit()
 
     def _commit(self, final: bool = False) -> None:
+        if self.failed is not None:
+            raise self.failed
         try:
             self._stream.commit(b'' if final else self._tail, self.fsync)
         except OSError as e:
-            raise BagError(f'writing {self.mcap_path} failed: {e}') from e
+            self.failed = BagWriteError(f'writing {self.mcap_path} failed: {e}')
+            raise self.failed from e
         for t in self._topics.values():
             t.on_disk = t.count
         self._times_on_disk = _Times(self._times.first, self._times.last)
@@ -282,6 +336,10 @@ class BagSink:
         """Write the summary (indexes, statistics) and the final ``metadata.yaml``."""
         with self._lock:
             if self._closed:
+                return
+            if self.failed is not None:  # keep the file as the last good commit left it
+                self._closed = True
+                os.close(self._fd)
                 return
             try:
                 self._writer.flush()
@@ -304,6 +362,8 @@ class BagSink:
         self.close()
 
     def _check_open(self) -> None:
+        if self.failed is not None:
+            raise self.failed
         if self._closed:
             raise BagError(f'bag {self.path} is closed')
 
@@ -330,25 +390,44 @@ class BagSink:
         start = times.first if (times.first is not None and total) else 0
         duration = (times.last - times.first) if (times.first is not None and total) else 0
         rel = self.mcap_path.name
+        files = [{'path': f['path'], 'starting_time': {'nanoseconds_since_epoch': f['first']},
+                  'duration': {'nanoseconds': f['last'] - f['first']},
+                  'message_count': f['count']} for f in self.previous]
+        files.append({'path': rel, 'starting_time': {'nanoseconds_since_epoch': int(start)},
+                      'duration': {'nanoseconds': int(duration)},
+                      'message_count': int(total)})
+        # every topic of every file, counts summed (this file's topics first, as before)
+        topics: dict[str, dict[str, Any]] = {
+            t.name: {'name': t.name, 'type': t.msgtype, 'serialization_format': 'cdr',
+                     'offered_qos_profiles': t.qos, 'type_description_hash': t.rihs01}
+            for t in self._topics.values()}
+        summed = dict(counts)
+        for f in self.previous:
+            for name, (ty, qos, rihs, n) in f['topics'].items():
+                topics.setdefault(name, {'name': name, 'type': ty,
+                                         'serialization_format': 'cdr',
+                                         'offered_qos_profiles': qos,
+                                         'type_description_hash': rihs})
+                summed[name] = summed.get(name, 0) + n
+        spans = [(f['first'], f['last']) for f in self.previous if f['count']]
+        if total:
+            spans.append((int(start), int(start + duration)))
+        all_start = min(a for a, _ in spans) if spans else 0
+        all_duration = (max(b for _, b in spans) - all_start) if spans else 0
         return {
             'version': ROSBAG2_VERSION,
             'storage_identifier': 'mcap',
-            'duration': {'nanoseconds': int(duration)},
-            'starting_time': {'nanoseconds_since_epoch': int(start)},
-            'message_count': int(total),
+            'duration': {'nanoseconds': int(all_duration)},
+            'starting_time': {'nanoseconds_since_epoch': int(all_start)},
+            'message_count': int(sum(summed.values())),
             'topics_with_message_count': [
-                {'topic_metadata': {'name': t.name, 'type': t.msgtype,
-                                    'serialization_format': 'cdr',
-                                    'offered_qos_profiles': t.qos,
-                                    'type_description_hash': t.rihs01},
-                 'message_count': counts[t.name]}
-                for t in self._topics.values()
+                {'topic_metadata': meta, 'message_count': int(summed.get(name, 0))}
+                for name, meta in topics.items()
             ],
             'compression_format': '',
             'compression_mode': '',
-            'relative_file_paths': [rel],
-            'files': [{'path': rel, 'starting_time': {'nanoseconds_since_epoch': int(start)},
-                       'duration': {'nanoseconds': int(duration)}, 'message_count': int(total)}],
+            'relative_file_paths': [f['path'] for f in files],
+            'files': files,
             'custom_data': dict(self.custom_data) or None,
             'ros_distro': self.ros_distro,
         }
@@ -371,4 +450,81 @@ class BagSink:
             os.replace(tmp, self.metadata_path)
             self._metadata_written = meta
         except OSError as e:
-            raise BagError(f'writing {self.metadata_path} failed: {e}') from e
+            with contextlib.suppress(OSError):
+                tmp.unlink()
+            self.failed = BagWriteError(f'writing {self.metadata_path} failed: {e}')
+            raise self.failed from e
+
+
+_FILE_INDEX = re.compile(r'_(\d+)\.mcap$')
+
+
+def _next_index(path: Path) -> int:
+    """The index of the next file of the bag in ``path`` (0 for a new bag)."""
+    used = [int(m.group(1)) for f in path.glob(f'{path.name}_*.mcap')
+            if (m := _FILE_INDEX.search(f.name)) and f.name == f'{path.name}_{m.group(1)}.mcap']
+    return max(used) + 1 if used else 0
+
+
+def _previous_files(path: Path) -> tuple[list[dict[str, Any]], dict[str, str]]:
+    """The files of the bag in ``path`` (listed in its ``metadata.yaml``, then any other
+    ``<name>_<i>.mcap``), each counted from its own records up to any cut, and the
+    bag's ``custom_data``."""
+    custom: dict[str, str] = {}
+    listed: list[str] = []
+    try:
+        doc = yaml.safe_load((path / 'metadata.yaml').read_text(encoding='utf-8')) or {}
+        info = doc.get('rosbag2_bagfile_information') or {}
+        custom = {str(k): str(v) for k, v in (info.get('custom_data') or {}).items()}
+        listed = [str(r) for r in info.get('relative_file_paths') or []]
+    except (OSError, yaml.YAMLError, AttributeError, TypeError):
+        pass
+    others = sorted((f.name for f in path.glob('*.mcap') if f.name not in listed),
+                    key=lambda n: (int(m.group(1)) if (m := _FILE_INDEX.search(n)) else -1, n))
+    out = []
+    for rel in [*listed, *others]:
+        if (path / rel).is_file():
+            out.append(_count_file(path / rel))
+    return out, custom
+
+
+def _count_file(fpath: Path) -> dict[str, Any]:
+    """Topics (type, offered QoS, hash, count), first and last log time and count of one
+    MCAP file, from its records up to any cut."""
+    import struct
+    import zlib
+
+    from mcap.exceptions import McapError
+    from mcap.records import Channel, Message, Schema
+    from mcap.stream_reader import StreamReader
+
+    schemas: dict[int, str] = {}
+    channels: dict[int, Channel] = {}
+    counts: dict[int, int] = {}
+    first, last = None, 0
+    with open(fpath, 'rb') as f:
+        try:
+            for rec in StreamReader(f, skip_magic=False).records:
+                if isinstance(rec, Schema):
+                    schemas[rec.id] = rec.name
+                elif isinstance(rec, Channel):
+                    channels[rec.id] = rec
+                elif isinstance(rec, Message):
+                    counts[rec.channel_id] = counts.get(rec.channel_id, 0) + 1
+                    first = rec.log_time if first is None else min(first, rec.log_time)
+                    last = max(last, rec.log_time)
+        except (McapError, EOFError, ValueError, struct.error, zlib.error, RuntimeError):
+            pass  # a cut: what came before it
+    topics: dict[str, tuple[str, list, str, int]] = {}
+    for cid, ch in channels.items():
+        text = (ch.metadata or {}).get('offered_qos_profiles', '')
+        try:
+            qos = list(yaml.safe_load(text) or []) if text else []
+        except yaml.YAMLError:
+            qos = []
+        ty, q, h, n = topics.get(ch.topic, (schemas.get(ch.schema_id, ''), qos,
+                                            (ch.metadata or {}).get('topic_type_hash', ''), 0))
+        topics[ch.topic] = (ty, q, h, n + counts.get(cid, 0))
+    total = sum(counts.values())
+    return {'path': fpath.name, 'topics': topics, 'first': int(first or 0),
+            'last': int(last if first is not None else 0), 'count': int(total)}

@@ -381,7 +381,9 @@ class ControllerNode(Node):
                 f'joined mid-run at step {k}: tracking started at step {self.track_start} '
                 f'(from the estimator), delay {delay} steps')
             return True
-        if self.join.has('reference', k):
+        if self.joined_tracking or self.join.has('reference', k):
+            # joined on a reference: every later step tracks too (its reference may come
+            # after the estimator's status of the step)
             if not self.joined_tracking:
                 self.joined_tracking = True
                 self.get_logger().warning(
@@ -389,7 +391,11 @@ class ControllerNode(Node):
                     'the first tracking step is not known yet (no estimator status): the end '
                     'of the run is the nominal one until the estimator says')
             return True
-        if self.join.has('jacobian_estimator/status', k) or timed_out:
+        # a restarted controller's subscriptions may match a few seconds late: wait
+        # that long for a reference or the estimator's track_start before giving up
+        now = time.monotonic()
+        waited = now - self.join.first_seen(k, now)
+        if self.join.has('jacobian_estimator/status', k) or (timed_out and waited >= 5.0):
             self._fail(k, f'controller started at step {k}, during the probe: the probe '
                           'cannot resume; restart the run')
             return True

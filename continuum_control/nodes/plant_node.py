@@ -32,7 +32,12 @@ DDS discovery between processes can take a few seconds (a lost announcement is r
 every 3 s), and a measurement published before a subscriber is matched never reaches it.
 
 A restarted plant starts again at home, step 0: the other nodes take a measurement
-stamped 0 after a later one as the start of a new run.
+stamped 0 after a later one as the start of a new run. Unless it resumes: with
+``state_file`` (a start-up parameter outside the table, '' = off; the bringup sets it) the
+plant saves its state after every step (:class:`continuum_control.core.resume.StateFile`)
+and a plant started with a state of the same configuration in that file continues the
+run from it: its first measurement is step k of the saved state (``start_step`` = k in its
+``plant/config`` report), which the controller answers (again, from cache, if it had).
 """
 from __future__ import annotations
 
@@ -43,6 +48,7 @@ import numpy as np
 from continuum_control import topics as topic_table
 from continuum_control.core import params
 from continuum_control.core.plants import make_plant
+from continuum_control.core.resume import StateFile
 from continuum_control.core.status import StepCode
 from continuum_control.nodes import protocol
 from continuum_control.nodes.common import (
@@ -94,8 +100,9 @@ class PlantNode(Node):
         self.n = self.plant.n_act
         self.meas = self.plant.reset()
         self.k = 0
-        self.stamp = stamp_from_step(0, self.rate)
-        self.ns = 0
+        self._resume()
+        self.stamp = stamp_from_step(self.k, self.rate)
+        self.ns = stamp_to_ns(self.stamp)
         self.started = False
         self.last_publish = time.monotonic()
         self.pending: tuple[int, np.ndarray] | None = None  # realtime: newest command
@@ -131,6 +138,41 @@ class PlantNode(Node):
             'for the graph before publishing measurement 0')
 
     # ------------------------------------------------------------------ start
+    def _resume(self) -> None:
+        """``state_file``: continue from the saved state when there is one (sets
+        ``self.k``, ``self.plant``, ``self.meas`` and ``self.start_step``)."""
+        self.declare_parameter('state_file', '', ParameterDescriptor(
+            type=ParameterType.PARAMETER_STRING, read_only=True,
+            description='start-up only: save the state after every step to this file and '
+                        'resume from it when it holds a state of this configuration '
+                        "(a restarted plant continues the run); '' = off"))
+        path = str(self.get_parameter('state_file').value or '')
+        self.state: StateFile | None = None
+        #: the step of the first measurement this process publishes (0: from home)
+        self.start_step = 0
+        self.state_errors = 0
+        if not path:
+            return
+        self.state = StateFile(path, self.cfg)
+        got, why = self.state.load(lambda: make_plant(self.cfg))
+        if got is None:
+            self.get_logger().info(f'state_file: starting from home ({why})')
+            return
+        self.k, self.plant, self.meas = got
+        self.start_step = self.k
+        self.get_logger().warning(f'resuming the run at step {self.k} from {path}')
+
+    def _save_state(self) -> None:
+        if self.state is None:
+            return
+        try:
+            self.state.save(self.k, self.plant, self.meas)
+        except OSError as e:  # the run goes on; only a restart could not resume
+            self.state_errors += 1
+            if self.state_errors == 1 or self.state_errors % 1000 == 0:
+                self.get_logger().error(f'state_file: saving failed ({e}); '
+                                        f'{self.state_errors} times so far')
+
     def _on_report(self, node: str, msg) -> None:
         doc = parse_report(msg.data)
         if doc is not None:
@@ -207,6 +249,7 @@ class PlantNode(Node):
         self.started = True
         self._start_timer.cancel()
         self.destroy_timer(self._start_timer)
+        self._save_state()
         self.publish_measurement()
         if self.realtime:
             self._next_tick = time.monotonic() + 1.0 / self.rate
@@ -250,6 +293,7 @@ class PlantNode(Node):
         self.k += 1
         self.stamp = stamp_from_step(self.k, self.rate)
         self.ns = stamp_to_ns(self.stamp)
+        self._save_state()
         self.publish_measurement()
 
     # ------------------------------------------------------------------ input
@@ -321,6 +365,8 @@ class PlantNode(Node):
         self.timeout = float(cfg['measurement_timeout'])
 
     def destroy_node(self):
+        if self.state is not None:
+            self.state.close()
         if self.realtime and self.ticks:
             self.get_logger().info(f'{self.late_ticks} of {self.ticks} ticks were late')
         return super().destroy_node()

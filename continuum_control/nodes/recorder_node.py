@@ -18,6 +18,22 @@ assemble_config`: each parameter from a node that declares it, its own values on
 names no node reports; ``run: config_sources`` says which node gave what) and, whenever
 that changes, publishes and records it again on ``run_config`` (the analysis reads the
 last one) and updates ``custom_data``.
+
+Floods and losses. Every recording subscription keeps all it receives (``keep_all``,
+default: KEEP_ALL history, reliable as the table says), so a flood on one topic neither
+evicts another publisher's messages on that topic nor costs any other topic a message:
+DDS flow control slows the flooder down instead. Whatever DDS still reports lost
+(the ``message_lost`` event of each subscription) is counted per topic and written into
+``metadata.yaml`` ``custom_data['recorder_lost']`` (YAML ``{topic: count}``; absent when
+nothing was lost), at the next commit, so the analysis can say exactly what is missing.
+
+Continuing a bag: with ``append`` (the bringup sets it when it restarts the recorder) an
+existing ``<output_dir>/<run_name>`` is continued in its next file (``<run>_1.mcap``, ...;
+see :class:`continuum_control.bag.BagSink`) and ``metadata.yaml`` lists every file.
+
+Write errors: a bag that cannot be written (full disk, I/O error, read-only file system)
+ends the recorder with exit code :data:`EXIT_WRITE_ERROR` and ``fatal: <reason>`` on
+stderr; what was committed before stays readable.
 """
 from __future__ import annotations
 
@@ -27,16 +43,20 @@ import time
 from pathlib import Path
 from typing import Any
 
+import yaml
+
 from continuum_control import topics as topic_table
 from continuum_control.bag import (
     BagError, BagSink, make_run_config, message_definition, qos_dict_from_profile,
     table_qos_dict,
 )
 from continuum_control.bag.runconfig import RUN_CONFIG_TOPIC, assemble_config
+from continuum_control.bag.writer import BagWriteError
 from continuum_control.core.params import ConfigError
 
 try:  # the node needs ROS
     from rclpy.clock import Clock, ClockType
+    from rclpy.event_handler import SubscriptionEventCallbacks
     from rclpy.node import Node
     from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
     from rclpy.serialization import deserialize_message, serialize_message
@@ -47,12 +67,20 @@ try:  # the node needs ROS
         NodeConfigError, UnknownTopicError, declare_table_params, deferred_signals,
         message_class, qos_for, run_node, table_topic,
     )
+    from continuum_control.nodes.run import FatalNodeError
     HAVE_RCLPY = True
 except ImportError:  # pragma: no cover - exercised only where rclpy is missing
     Node = object  # type: ignore[assignment,misc]
     HAVE_RCLPY = False
 
-__all__ = ['RecorderNode', 'main']
+__all__ = ['EXIT_WRITE_ERROR', 'LOST_KEY', 'RecorderNode', 'main']
+
+#: exit code of a recorder whose bag could not be written (the bringup does not restart it)
+EXIT_WRITE_ERROR = 3
+#: ``custom_data`` key of the per-topic counts of messages DDS reported lost
+LOST_KEY = 'recorder_lost'
+#: a write error met while closing the bag (main exits with EXIT_WRITE_ERROR)
+_WRITE_FAILED: list[str] = []
 
 
 def _default_run_name() -> str:
@@ -64,9 +92,10 @@ class RecorderNode(Node):
 
     Parameters (read-only): ``output_dir`` (default ``bags``), ``run_name`` (default
     ``run_<local date>_<time>``), ``topics`` (default: every topic of the table),
-    ``flush_period`` [s] (0.5), ``fsync`` (true), ``compression`` (zstd), ``queue_depth``
-    (1000 messages per subscription), plus the whole parameter table, validated and recorded
-    as the run configuration.
+    ``flush_period`` [s] (0.5), ``fsync`` (true), ``compression`` (zstd), ``keep_all``
+    (true), ``queue_depth`` (1000 messages per subscription when not ``keep_all``),
+    ``append`` (false: continue an existing bag), plus the whole parameter table,
+    validated and recorded as the run configuration.
     """
 
     def __init__(self, **kwargs: Any):
@@ -101,6 +130,17 @@ class RecorderNode(Node):
             'behind a burst; depth does not affect QoS matching',
             integer_range=[IntegerRange(from_value=1, to_value=1_000_000, step=0)]))
         self.queue_depth = int(self.get_parameter('queue_depth').value)
+        self.declare_parameter('keep_all', True, ro(
+            'KEEP_ALL history on every recording subscription: a flood on one topic cannot '
+            'evict other messages (flow control slows the flooder); false: KEEP_LAST '
+            'queue_depth'))
+        self.keep_all = bool(self.get_parameter('keep_all').value)
+        self.declare_parameter('append', False, ro(
+            'continue an existing bag <output_dir>/<run_name> in its next file (a restarted '
+            'recorder); false: refuse an existing bag'))
+        append = bool(self.get_parameter('append').value)
+        #: messages DDS reported lost, per topic
+        self.lost: dict[str, int] = {}
 
         out_dir = Path(self.get_parameter('output_dir').value or 'bags').expanduser()
         run_name = str(self.get_parameter('run_name').value or '')
@@ -120,14 +160,30 @@ class RecorderNode(Node):
         try:
             self.sink = BagSink(bag, compression=str(self.get_parameter('compression').value),
                                 flush_period=float(self.get_parameter('flush_period').value),
-                                fsync=bool(self.get_parameter('fsync').value))
+                                fsync=bool(self.get_parameter('fsync').value),
+                                append=append and explicit)
+        except BagWriteError as e:
+            log.error(f'cannot write the bag: {e}')
+            raise FatalNodeError(str(e), EXIT_WRITE_ERROR) from None
         except BagError as e:
             raise self._config_error(str(e)) from None
+        if self.sink.previous:
+            log.warning(f'continuing the bag {bag} in {self.sink.mcap_path.name} (after '
+                        + ', '.join(f'{f["path"]}: {f["count"]} messages'
+                                    for f in self.sink.previous) + ')')
+            prior = self.sink.custom_data.get(LOST_KEY)
+            try:
+                self.lost = {str(k): int(v) for k, v in (yaml.safe_load(prior) or {}).items()}
+            except (yaml.YAMLError, AttributeError, TypeError, ValueError):
+                self.lost = {}
         self.bag_path = bag
         self._error_times: dict[str, float] = {}
         self.dropped = 0
         try:
             self._start(log)
+        except BagWriteError as e:
+            self.close_bag()
+            raise FatalNodeError(str(e), EXIT_WRITE_ERROR) from None
         except BaseException:
             # e.g. Ctrl-C / SIGTERM during start-up (the context is gone): keep a closed bag
             self.close_bag()
@@ -196,12 +252,29 @@ class RecorderNode(Node):
 
     def _subscribe(self, resolved: str, msgtype: str, qos: 'QoSProfile') -> None:
         cls = message_class(msgtype)
-        qos = QoSProfile(history=HistoryPolicy.KEEP_LAST,
-                         depth=max(int(qos.depth), self.queue_depth),
-                         reliability=qos.reliability, durability=qos.durability)
+        if self.keep_all:
+            qos = QoSProfile(history=HistoryPolicy.KEEP_ALL, depth=1,
+                             reliability=qos.reliability, durability=qos.durability)
+        else:
+            qos = QoSProfile(history=HistoryPolicy.KEEP_LAST,
+                             depth=max(int(qos.depth), self.queue_depth),
+                             reliability=qos.reliability, durability=qos.durability)
+        events = SubscriptionEventCallbacks(
+            message_lost=lambda info, n=resolved: self._on_lost(n, info))
         self._subs[resolved] = self.create_subscription(
             cls, resolved, lambda data, info, n=resolved, ty=msgtype: self._on_message(
-                n, ty, data, info), qos, raw=True)
+                n, ty, data, info), qos, raw=True, event_callbacks=events)
+
+    def _on_lost(self, topic: str, info: Any) -> None:
+        """DDS says messages on ``topic`` were lost before we took them: count them, into
+        ``custom_data[LOST_KEY]`` (written at the next commit)."""
+        n = int(getattr(info, 'total_count_change', 0) or 0)
+        if n <= 0:
+            return
+        self.lost[topic] = self.lost.get(topic, 0) + n
+        self.sink.set_custom_data(LOST_KEY, yaml.safe_dump(dict(sorted(self.lost.items())),
+                                                           default_flow_style=True).strip())
+        self._warn('lost:' + topic, f'{topic}: DDS lost {self.lost[topic]} messages so far')
 
     def _offered_qos(self, resolved: str, fallback: str | None) -> list[dict[str, Any]]:
         try:
@@ -233,6 +306,8 @@ class RecorderNode(Node):
             node = self._config_topics.get(topic)
             if node is not None:
                 self._on_report(node, data)
+        except BagWriteError as e:
+            self._fatal(e)
         except BagError as e:
             self.dropped += 1
             self._warn(topic, f'not recorded on {topic}: {e} ({self.dropped} dropped)')
@@ -267,14 +342,21 @@ class RecorderNode(Node):
         msg = String(data=text)
         now = time.time_ns()
         self.sink.set_custom_data('run_config', text)
-        self.sink.write(own, serialize_message(msg), now, now)
+        self.sink.write(own, serialize_message(msg), now, now)  # a BagWriteError: fatal
         self._pub_config.publish(msg)
 
     def _on_flush(self) -> None:
         try:
             self.sink.flush_if_due()
+        except BagWriteError as e:
+            self._fatal(e)
         except BagError as e:
             self._warn('flush', str(e))
+
+    def _fatal(self, e: BagWriteError) -> None:
+        """The bag cannot be written: stop recording, exit with EXIT_WRITE_ERROR."""
+        self.get_logger().error(f'cannot write the bag, stopping: {e}')
+        raise FatalNodeError(f'the bag cannot be written: {e}', EXIT_WRITE_ERROR) from None
 
     def _discover(self) -> None:
         if not self._pending:
@@ -320,18 +402,26 @@ class RecorderNode(Node):
     def summary(self) -> str:
         """One line per topic: ``name: count``, and the bag path."""
         lines = [f'bag {self.bag_path}: {self.sink.message_count} messages']
-        lines += [f'  {name}: {n}' for name, n in sorted(self.stats.items())]
+        lines += [f'  {name}: {n}' + (f' ({self.lost[name]} lost)' if self.lost.get(name)
+                                      else '') for name, n in sorted(self.stats.items())]
         return '\n'.join(lines)
 
     def close_bag(self) -> None:
         """Finalise the bag (idempotent); called by :meth:`destroy_node`."""
         sink = getattr(self, 'sink', None)
         if sink is not None and not sink.closed:
+            if sink.failed is not None:
+                sink.close()  # only the file: the bag stays as its last good commit
+                print(f'[recorder] bag {self.bag_path}: not finalised ({sink.failed}); '
+                      'readable up to the last commit', file=sys.stderr, flush=True)
+                return
             try:
                 with deferred_signals():
                     sink.close()
             except BagError as e:
-                self.get_logger().error(f'closing the bag failed: {e}')
+                if isinstance(e, BagWriteError):
+                    _WRITE_FAILED.append(str(e))
+                print(f'[recorder] closing the bag failed: {e}', file=sys.stderr, flush=True)
                 return
             if self.context.ok():
                 self.get_logger().info(self.summary())
@@ -354,7 +444,12 @@ def main(args: list[str] | None = None) -> None:
             message_definition(t.type)
         except BagError:
             pass
+    _WRITE_FAILED.clear()
     run_node(RecorderNode, args)
+    if _WRITE_FAILED:  # the bag could not be finalised (it is readable as last committed)
+        print(f'fatal: the bag cannot be written: {_WRITE_FAILED[0]}', file=sys.stderr,
+              flush=True)
+        sys.exit(EXIT_WRITE_ERROR)
 
 
 if __name__ == '__main__':

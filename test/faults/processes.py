@@ -149,6 +149,74 @@ def _run_dir(out: Path) -> Path | None:
     return dirs[0] if dirs else None
 
 
+def _last_step(out: Path, rate: float = 100.0) -> int:
+    """The highest step the controller commanded, as far as the run's bag has it (-1:
+    none); a stalled graph re-publishes measurements, so counts alone do not show
+    progress."""
+    import struct
+
+    from continuum_control.bag import BagError, iter_raw
+
+    d = _run_dir(out)
+    if d is None:
+        return -1
+    last = -1
+    try:
+        for m in iter_raw(d, ['command']):
+            sec, nsec = struct.unpack_from('<iI', m.data, 4)
+            last = max(last, round((sec * 1_000_000_000 + nsec) * rate / 1e9))
+    except (BagError, OSError, struct.error, ValueError):
+        pass
+    return last
+
+
+#: per node: the topic of its per-step output and the message type (rejoin evidence)
+OUTPUT = {'trajectory': 'reference', 'jacobian_estimator': 'jacobian_estimator/status',
+          'controller': 'command', 'plant': 'tip', 'recorder': 'command'}
+
+
+def _rejoined(out: Path, name: str, after: int, more: int = 40) -> bool:
+    """``name``, restarted at step ``after``, does its work again: its per-step output
+    reaches step ``after + more`` (the estimator's status with a Jacobian update, not
+    'waiting'; the recorder's new file holds the commands)."""
+    import struct
+
+    from continuum_control.bag import BagError, iter_raw
+
+    d = _run_dir(out)
+    if d is None:
+        return False
+    target = after + more
+    try:
+        if name == 'recorder':
+            files = sorted(d.glob('*_1.mcap'))
+            if not files:
+                return False
+            msgs = iter_raw(files[0], ['command'])
+        else:
+            msgs = iter_raw(d, [OUTPUT[name]])
+        for m in msgs:
+            sec, nsec = struct.unpack_from('<iI', m.data, 4)
+            k = round((sec * 1_000_000_000 + nsec) * 100.0 / 1e9)
+            if k < target:
+                continue
+            if name != 'jacobian_estimator':
+                return True
+            from diagnostic_msgs.msg import DiagnosticArray
+            from rclpy.serialization import deserialize_message
+            st = deserialize_message(m.data, DiagnosticArray).status[0]
+            code = {v.key: v.value for v in st.values}.get('code')
+            if code in ('0', '1'):   # UPDATED / SKIPPED: it estimates again
+                return True
+    except (BagError, OSError, struct.error, ValueError, IndexError):
+        return False
+    return False
+
+
+def _wait_step(out: Path, step: int, timeout: float) -> bool:
+    return _wait(lambda: _last_step(out) >= step, timeout, 0.3)
+
+
 def _wait_tip(out: Path, count: int, timeout: float) -> bool:
     def enough() -> bool:
         d = _run_dir(out)
@@ -212,3 +280,149 @@ def sigkill_bringup(tmp_path: Path) -> Outcome:
                 os.kill(p, signal.SIGKILL)
             except OSError:
                 pass
+
+
+# --------------------------------------------------------------------------------------
+# a node killed under the bringup: restarted, and the run completes (one run, shared)
+# --------------------------------------------------------------------------------------
+
+#: the order the nodes are killed in (one after the other, in one run)
+KILL_ORDER = ('controller', 'trajectory', 'plant', 'jacobian_estimator', 'recorder')
+_SHARED: dict[str, object] = {}
+
+
+def _kill_each_node_run(tmp_path: Path) -> dict:
+    """One bringup run (circle, lockstep) in which each node in turn is SIGKILLed once
+    tracking is under way, after the previous one rejoined (the run made 40 steps more).
+    Returns what happened; computed once per test session and shared by the probes."""
+    if 'kill-each' in _SHARED:
+        return _SHARED['kill-each']
+    out = tmp_path / 'out'
+    b = Bringup(out, ['--path', 'circle', '--max-steps', '2000'])
+    res: dict = {'killed': {}, 'error': None}
+    try:
+        if not b.wait_for('running', 120):
+            res['error'] = 'the graph did not come up: ' + b.text[-300:]
+            return res
+        from continuum_control.core import params
+        from continuum_control.core.probe import probe_step_count
+        probe = probe_step_count(params.validate({'path': 'circle', 'max_steps': 2000}))
+        mark = probe + 20
+        for name in KILL_ORDER:
+            if not _wait_step(out, mark, 90):
+                res['error'] = (f'no progress to step {mark} before killing {name}: '
+                                + b.text[-400:])
+                return res
+            pids = b.node_pids()
+            if name not in pids:
+                res['error'] = f'{name} not found running'
+                return res
+            os.kill(pids[name], signal.SIGKILL)
+            res['killed'][name] = pids[name]
+            restarted = _wait(lambda: f'{name} exited with code' in b.text
+                              and b.node_pids().get(name, pids[name]) != pids[name], 90)
+            if not restarted:
+                res['error'] = f'{name} was not restarted: ' + b.text[-300:]
+                return res
+            at = _last_step(out)
+            if not _wait(lambda: _rejoined(out, name, at), 120, 0.3):
+                res['error'] = f'{name} did not rejoin after its restart at step {at}'
+                return res
+            mark = _last_step(out) + 20
+        res['code'] = b.finish(300)
+        res['text'] = b.text
+        bag = _run_dir(out)
+        res['logs'] = {n: (bag / 'logs' / f'{n}.log').read_text(errors='replace')
+                       for n in NODES if bag and (bag / 'logs' / f'{n}.log').exists()}
+        res['bagcheck'] = _check_continued_bag(bag) if bag else 'no bag'
+        return res
+    finally:
+        b.kill()
+        _SHARED['kill-each'] = res
+
+
+def _restart_outcome(tmp_path: Path, name: str) -> Outcome:
+    res = _kill_each_node_run(tmp_path)
+    if res['error']:
+        return check(False, res['error'])
+    text = res.get('text', '')
+    line = next((ln for ln in text.splitlines() if f'{name} exited with code' in ln), '')
+    code = res.get('code')
+    done = 'circle: done' in text
+    logged = f'[bringup] restart 1 of {name}' in res.get('logs', {}).get(name, '')
+    noted = any(ln.startswith(f'[bringup] circle: {name} exited with code')
+                for ln in text.splitlines())
+    scored = 'scores (read back from the bags):' in text
+    resumed = ''
+    if name == 'plant':  # from its saved state, not from home
+        log = res.get('logs', {}).get('plant', '')
+        resumed = 'resumed at its step' if 'resuming the run at step' in log else 'from home'
+        logged = logged and resumed != 'from home'
+    ok = bool(line) and 'restarted (1 of' in line and code == 0 and done and logged \
+        and noted and scored
+    return check(ok, f'killed {name}: "{line.strip()[:90]}"; {resumed + ", " if resumed else ""}'
+                 f'in its log: {logged}, in the '
+                 f'notes: {noted}; run ended with code {code}, '
+                 + ('done' if done else 'not done') + (', scored' if scored else ''))
+
+
+def _restart_probe(name: str):
+    def run(tmp_path: Path) -> Outcome:
+        return _restart_outcome(tmp_path, name)
+    run.__name__ = f'restart_{name}'
+    return run
+
+
+for _name in KILL_ORDER:
+    probe('processes', f'sigkill-{_name}-restarted',
+          f'{_name} SIGKILLed mid-run under the bringup is restarted (printed, in its log '
+          'and the notes) and the run completes with exit code 0', processes=True)(
+              _restart_probe(_name))
+
+
+def _check_continued_bag(bag: Path) -> str:
+    """'' when the bag of a run whose recorder was restarted once is one bag of two valid
+    MCAP files that its metadata lists with their counts; else what is wrong."""
+    from mcap.reader import make_reader
+
+    from continuum_control.bag import reader
+
+    files = sorted(f.name for f in bag.glob('*.mcap'))
+    want = [f'{bag.name}_0.mcap', f'{bag.name}_1.mcap']
+    if files != want:
+        return f'files {files}, expected {want}'
+    counts = []
+    for name in files:
+        with open(bag / name, 'rb') as f:
+            data = f.read()
+        if data[:8] != b'\x89MCAP0\r\n' or data[-8:] != b'\x89MCAP0\r\n':
+            return f'{name} is not a complete MCAP file'
+        with open(bag / name, 'rb') as f:
+            counts.append(sum(1 for _ in make_reader(f).iter_messages()))
+    info = yaml.safe_load((bag / 'metadata.yaml').read_text())['rosbag2_bagfile_information']
+    listed = [f['path'] for f in info['files']]
+    if info['relative_file_paths'] != want or listed != want:
+        return f'metadata lists {info["relative_file_paths"]} / {listed}'
+    per_file = [f['message_count'] for f in info['files']]
+    if per_file != counts or info['message_count'] != sum(counts):
+        return f'metadata counts {per_file} (total {info["message_count"]}), files hold {counts}'
+    summed = sum(t['message_count'] for t in info['topics_with_message_count'])
+    if summed != sum(counts):
+        return f'topic counts sum to {summed}, files hold {sum(counts)}'
+    loaded = reader.load(bag, warn=False)
+    if sum(loaded.counts.values()) != sum(counts):
+        return f'the reader loads {sum(loaded.counts.values())} of {sum(counts)} messages'
+    return ''
+
+
+@probe('processes', 'recorder-restart-continues-the-bag',
+       'a recorder restarted mid-run writes <run>_1.mcap beside <run>_0.mcap: both valid '
+       'MCAP, metadata.yaml lists both with counts summed, read back as one bag',
+       processes=True)
+def recorder_restart_bag(tmp_path: Path) -> Outcome:
+    res = _kill_each_node_run(tmp_path)
+    if res['error']:
+        return check(False, res['error'])
+    problem = res.get('bagcheck', 'no bag')
+    return check(not problem, problem or 'two files, one bag: metadata lists both, counts '
+                 'summed, the reader loads every message')
