@@ -5,6 +5,7 @@ topic costs the bag no other message (or the recorder counts what it lost); a ba
 cannot be written fails the run, and what was written stays readable."""
 from __future__ import annotations
 
+import errno
 import os
 import signal
 import stat
@@ -426,3 +427,131 @@ def recorder_restart_bag(tmp_path: Path) -> Outcome:
     problem = res.get('bagcheck', 'no bag')
     return check(not problem, problem or 'two files, one bag: metadata lists both, counts '
                  'summed, the reader loads every message')
+
+
+# --------------------------------------------------------------------------------------
+# a bag that cannot be written: a full disk (simulated: no small file system here)
+# --------------------------------------------------------------------------------------
+
+class FakeDisk:
+    """``os.pwrite`` of a disk with ``capacity`` bytes per file: a write past it writes
+    what fits and raises ENOSPC (as a full file system does). Patch it in with
+    :meth:`install`; :meth:`remove` puts the real one back."""
+
+    def __init__(self, capacity: int):
+        self.capacity = int(capacity)
+        self.real = os.pwrite
+        self.failures = 0
+
+    def pwrite(self, fd, data, offset):
+        room = self.capacity - offset
+        if len(data) > room:
+            if room > 0:
+                self.real(fd, bytes(data[:room]), offset)
+            self.failures += 1
+            raise OSError(errno.ENOSPC, os.strerror(errno.ENOSPC))
+        return self.real(fd, data, offset)
+
+    def install(self) -> 'FakeDisk':
+        os.pwrite = self.pwrite
+        return self
+
+    def remove(self) -> None:
+        os.pwrite = self.real
+
+
+def _string_messages(n: int):
+    from rclpy.serialization import serialize_message
+    from std_msgs.msg import String
+
+    return [serialize_message(String(data=f'message {i} ' + 'x' * 200)) for i in range(n)]
+
+
+@probe('processes', 'enospc-fails-the-sink-keeps-the-bag',
+       'the bag writer on a disk that fills up (ENOSPC mid-write) raises a write error '
+       'naming the file and the errno, refuses further writes, and the bag reads back '
+       'every message committed before')
+def enospc_sink(tmp_path: Path) -> Outcome:
+    from continuum_control.bag import BagError, BagSink, reader
+    from continuum_control.bag.writer import BagWriteError
+
+    disk = FakeDisk(40_000)
+    msgs = _string_messages(2000)
+    sink = BagSink(tmp_path / 'bag', compression='none', flush_period=1.0, fsync=False)
+    sink.add_topic('/a', 'std_msgs/msg/String', [])
+    committed, error = 0, None
+    disk.install()
+    try:
+        for i, m in enumerate(msgs):
+            try:
+                sink.write('/a', m, 1_000 + i)
+                if i % 20 == 19:
+                    sink.flush()
+                    committed = i + 1
+            except BagError as e:
+                error = e
+                break
+        try:
+            sink.write('/a', msgs[0], 10**6)
+            refused = False
+        except BagWriteError:
+            refused = True
+        sink.close()
+    finally:
+        disk.remove()
+    if error is None:
+        return check(False, 'the writer never reported the full disk')
+    bag = reader.load(tmp_path / 'bag', warn=False)
+    got = bag.counts.get('/a', 0)
+    ok = (isinstance(error, BagWriteError) and 'No space left' in str(error)
+          and refused and got == committed and committed > 0)
+    return check(ok, f'{type(error).__name__}: {str(error)[-60:]}; later writes refused: '
+                 f'{refused}; bag reads {got} messages, {committed} were committed')
+
+
+SITECUSTOMIZE = '''
+import os, sys
+cap = int(os.environ.get('CC_FAKE_DISK_BYTES') or 0)
+if cap and os.path.basename(sys.argv[0] or '') == 'recorder':
+    import errno
+    real = os.pwrite
+    def pwrite(fd, data, offset, _real=real):
+        room = cap - offset
+        if len(data) > room:
+            if room > 0:
+                _real(fd, bytes(data[:room]), offset)
+            raise OSError(errno.ENOSPC, os.strerror(errno.ENOSPC))
+        return _real(fd, data, offset)
+    os.pwrite = pwrite
+'''
+
+
+@probe('processes', 'enospc-fails-the-run',
+       'the recorder\'s disk fills up mid-run: the recorder exits 3 with the reason, the '
+       'bringup stops the run, prints it and exits 1; the bag reads back up to the '
+       'failure', processes=True)
+def enospc_run(tmp_path: Path) -> Outcome:
+    from continuum_control.bag import reader
+
+    inject = tmp_path / 'inject'
+    inject.mkdir()
+    (inject / 'sitecustomize.py').write_text(SITECUSTOMIZE)
+    env = _env(CC_FAKE_DISK_BYTES='150000')
+    env['PYTHONPATH'] = f'{inject}{os.pathsep}{env["PYTHONPATH"]}'
+    out = tmp_path / 'out'
+    b = Bringup(out, ['--path', 'circle', '--max-steps', '5000'], env)
+    try:
+        code = b.finish(180)
+    finally:
+        b.kill()
+    text = b.text
+    why = next((ln for ln in text.splitlines() if 'recorder exited with code' in ln), '')
+    bag = _run_dir(out)
+    try:
+        got = sum(reader.load(bag, warn=False).counts.values()) if bag else 0
+    except Exception as e:  # noqa: BLE001 - an unreadable bag is what this probe looks for
+        got, why = 0, why + f' (bag unreadable: {e})'
+    ok = (code == 1 and 'recorder exited with code 3' in why and 'No space left' in text
+          and got > 0 and 'FAILED' not in why and 'circle: done' not in text)
+    return check(ok, f'bringup exit {code}; "{why.strip()[:110]}"; '
+                 f'"No space left" printed: {"No space left" in text}; bag reads {got} msgs')
