@@ -555,3 +555,123 @@ def enospc_run(tmp_path: Path) -> Outcome:
           and got > 0 and 'FAILED' not in why and 'circle: done' not in text)
     return check(ok, f'bringup exit {code}; "{why.strip()[:110]}"; '
                  f'"No space left" printed: {"No space left" in text}; bag reads {got} msgs')
+
+
+# --------------------------------------------------------------------------------------
+# a flood on one topic from another process
+# --------------------------------------------------------------------------------------
+
+FLOODER = '''
+import sys, time
+import rclpy
+from geometry_msgs.msg import PointStamped
+from continuum_control.nodes.common import table_publisher
+rate, seconds = float(sys.argv[1]), float(sys.argv[2])
+rclpy.init()
+node = rclpy.create_node('flooder')
+pub = table_publisher(node, 'tip')
+deadline = time.monotonic() + 30
+while pub.get_subscription_count() < 1 and time.monotonic() < deadline:
+    time.sleep(0.01)
+print('matched', flush=True)
+msg = PointStamped()
+msg.header.frame_id = 'flood'
+sent, t0 = 0, time.monotonic()
+while time.monotonic() - t0 < seconds:
+    due = int((time.monotonic() - t0) * rate)
+    while sent < due:
+        msg.point.x = float(sent)
+        pub.publish(msg)
+        sent += 1
+    time.sleep(0.0005)
+time.sleep(0.5)
+print('sent', sent, flush=True)
+'''
+
+
+@probe('processes', 'flood-on-tip-loses-no-other-message',
+       'another process floods tip at 5000 msgs/s while tip and joint_states carry real '
+       'messages: the bag has every real message of both, or the recorder counts exactly '
+       'what it lost (metadata custom_data recorder_lost)', processes=True, ros=True)
+def flood_tip(tmp_path: Path) -> Outcome:
+    import rclpy
+    from geometry_msgs.msg import PointStamped
+    from rclpy.executors import SingleThreadedExecutor
+    from rclpy.node import Node
+    from rclpy.parameter import Parameter
+    from rclpy.serialization import deserialize_message
+
+    from continuum_control.bag import iter_raw
+    from continuum_control.nodes.common import stamp_from_step, table_publisher
+    from continuum_control.nodes.protocol import joint_state_msg
+    from continuum_control.nodes.recorder_node import RecorderNode
+
+    LOST_KEY = 'recorder_lost'  # noqa: N806 - the key of nodes/recorder_node.py
+
+    ctx = rclpy.context.Context()
+    rclpy.init(context=ctx)
+    flood = None
+    n_real = 600
+    try:
+        pub_node = Node('plant', context=ctx)
+        tip = table_publisher(pub_node, 'tip')
+        js = table_publisher(pub_node, 'joint_states')
+        rec = RecorderNode(context=ctx, parameter_overrides=[
+            Parameter('output_dir', value=str(tmp_path)), Parameter('run_name', value='fl'),
+            Parameter('flush_period', value=0.2), Parameter('fsync', value=False),
+            Parameter('topics', value=['tip', 'joint_states'])])
+        ex = SingleThreadedExecutor(context=ctx)
+        ex.add_node(pub_node)
+        ex.add_node(rec)
+
+        def spin_until(cond, timeout):
+            deadline = time.monotonic() + timeout
+            while time.monotonic() < deadline and not cond():
+                ex.spin_once(timeout_sec=0.01)
+            return cond()
+
+        flood = subprocess.Popen([sys.executable, '-c', FLOODER, '5000', '4'], cwd=ROOT,
+                                 env=_env(), stdout=subprocess.PIPE, text=True)
+        if not spin_until(lambda: tip.get_subscription_count() >= 1
+                          and js.get_subscription_count() >= 1, 20):
+            return check(False, 'the recorder did not match the publishers')
+        if flood.stdout.readline().strip() != 'matched':
+            return check(False, 'the flooder did not start')
+        # the real messages, at about 150 steps/s, while the flood runs
+        t0 = time.monotonic()
+        for k in range(n_real):
+            st = stamp_from_step(k, 100.0)
+            m = PointStamped()
+            m.header.stamp, m.header.frame_id = st, 'task'
+            tip.publish(m)
+            js.publish(joint_state_msg(st, [0.0] * 3, [0.0] * 3, [1.0] * 3))
+            spin_until(lambda: time.monotonic() - t0 >= (k + 1) / 150.0, 1.0)
+        flood_out, _ = flood.communicate(timeout=60)
+        n_flood = int(flood_out.split()[-1])
+        spin_until(lambda: rec.stats.get('/tip', 0) >= n_real + n_flood, 10.0)
+        lost = dict(getattr(rec, 'lost', {}))
+        ex.shutdown(timeout_sec=1.0)
+        rec.destroy_node()
+        pub_node.destroy_node()
+    finally:
+        if flood is not None and flood.poll() is None:
+            flood.kill()
+        rclpy.try_shutdown(context=ctx)
+    real = flooded = n_js = 0
+    for m in iter_raw(tmp_path / 'fl', ['tip', 'joint_states']):
+        if m.topic == '/joint_states':
+            n_js += 1
+        elif deserialize_message(m.data, PointStamped).header.frame_id == 'task':
+            real += 1
+        else:
+            flooded += 1
+    info = yaml.safe_load((tmp_path / 'fl' / 'metadata.yaml').read_text())[
+        'rosbag2_bagfile_information']
+    noted = yaml.safe_load((info.get('custom_data') or {}).get(LOST_KEY) or '{}') or {}
+    missing_tip = n_real + n_flood - real - flooded
+    exact = missing_tip == int(noted.get('/tip', 0)) == int(lost.get('/tip', 0))
+    ok = n_js == n_real and (real == n_real or exact) and \
+        n_real - real + n_flood - flooded == missing_tip and exact
+    return check(ok, f'{n_flood} flood + {n_real} real on tip: bag has {real} real, '
+                 f'{flooded} flood, {n_js}/{n_real} joint_states; recorder counts '
+                 f'{noted.get("/tip", 0)} lost on tip (missing {missing_tip})')
