@@ -19,8 +19,13 @@ runs it on the paper's three paths). For each path:
    this process checks, with deadlines), so the recorder has everything from step 0;
 4. a progress line shows steps done / total and steps/s until the controller reports done
    (or a failed probe, a process that died, no progress, or the time limit);
+   a node that dies meanwhile is started again (``--max-restarts`` per node, default 3;
+   the plant resumes from its state file, the recorder continues the bag in its next
+   file), the restart printed, in the node's log and in the run's notes;
 5. every process is stopped (SIGINT to its process group, wait, then SIGTERM, SIGKILL):
-   the recorder finalises the bag on SIGINT; nothing is left running, also after an error;
+   the recorder finalises the bag on SIGINT; nothing is left running, also after an error,
+   and also when the bringup itself is killed (each node gets SIGTERM from the kernel,
+   ``PR_SET_PDEATHSIG``, and watches the bringup's PID, see ``start_process``);
 6. the bag is read back (``continuum_control.analysis.runs``) and scored with
    ``core.scoring``; the table of every run is printed at the end.
 
@@ -222,6 +227,7 @@ class NodeProcess:
         exit code. The whole process group is signalled (``ros2 run`` and its child)."""
         if self.alive:
             self._signal(signal.SIGINT)
+            self._signal(signal.SIGCONT)  # a stopped (SIGSTOP) node must see it too
             try:
                 self.popen.wait(grace)
             except subprocess.TimeoutExpired:
@@ -544,22 +550,13 @@ def run_one(cfg: Config, observer: Observer, out: Path, run_name: str, *, record
                 progress.show(f'[{path}] {note}', True)
                 p.stop()
                 more = list(extra.get(p.name, ()))
-                # lockstep: hold the plant (SIGSTOP) while the recorder is away, so the bag
-                # misses only what the dead recorder had not committed
-                plant = procs.get('plant')
-                hold = (p.name == 'recorder' and cfg['timing'] == 'lockstep'
-                        and plant is not None and plant.alive)
                 if p.name == 'recorder':
                     more += ['-p', 'append:=true']   # the same bag, its next file
-                if hold:
-                    plant._signal(signal.SIGSTOP)
-                try:
-                    procs[p.name] = start_process(p.name, params_file, log_dir, launcher,
-                                                  env, more, restart=n)
-                    _wait_started(procs[p.name], observer, start_timeout, progress, path)
-                finally:
-                    if hold:
-                        plant._signal(signal.SIGCONT)
+                # (the graph is not paused meanwhile: a SIGSTOPped process can leave its
+                # DDS shared-memory ports unusable; the bag has a gap the reader reports)
+                procs[p.name] = start_process(p.name, params_file, log_dir, launcher, env,
+                                              more, restart=n)
+                _wait_started(procs[p.name], observer, start_timeout, progress, path)
                 observer.last_status_time = time.monotonic()
                 continue
             if now - observer.last_status_time > stall:

@@ -25,7 +25,9 @@ evicts another publisher's messages on that topic nor costs any other topic a me
 DDS flow control slows the flooder down instead. Whatever DDS still reports lost
 (the ``message_lost`` event of each subscription) is counted per topic and written into
 ``metadata.yaml`` ``custom_data['recorder_lost']`` (YAML ``{topic: count}``; absent when
-nothing was lost), at the next commit, so the analysis can say exactly what is missing.
+nothing was lost), at the next commit, so the analysis can say exactly what is missing;
+messages received but refused by the bag (a second type on a topic) are counted the same
+way in ``custom_data['recorder_dropped']``.
 
 Continuing a bag: with ``append`` (the bringup sets it when it restarts the recorder) an
 existing ``<output_dir>/<run_name>`` is continued in its next file (``<run>_1.mcap``, ...;
@@ -79,6 +81,10 @@ __all__ = ['EXIT_WRITE_ERROR', 'LOST_KEY', 'RecorderNode', 'main']
 EXIT_WRITE_ERROR = 3
 #: ``custom_data`` key of the per-topic counts of messages DDS reported lost
 LOST_KEY = 'recorder_lost'
+#: messages taken from one subscription in one callback (:meth:`RecorderNode._on_batch`)
+DRAIN_MAX = 500
+#: ``custom_data`` key of the per-topic counts of messages received but not recorded
+DROPPED_KEY = 'recorder_dropped'
 #: a write error met while closing the bag (main exits with EXIT_WRITE_ERROR)
 _WRITE_FAILED: list[str] = []
 
@@ -179,6 +185,8 @@ class RecorderNode(Node):
         self.bag_path = bag
         self._error_times: dict[str, float] = {}
         self.dropped = 0
+        #: messages received but refused by the bag (e.g. a second type), per topic
+        self.dropped_by_topic: dict[str, int] = {}
         try:
             self._start(log)
         except BagWriteError as e:
@@ -262,8 +270,28 @@ class RecorderNode(Node):
         events = SubscriptionEventCallbacks(
             message_lost=lambda info, n=resolved: self._on_lost(n, info))
         self._subs[resolved] = self.create_subscription(
-            cls, resolved, lambda data, info, n=resolved, ty=msgtype: self._on_message(
-                n, ty, data, info), qos, raw=True, event_callbacks=events)
+            cls, resolved, lambda data, info, n=resolved, ty=msgtype, c=cls: self._on_batch(
+                n, ty, c, data, info), qos, raw=True, event_callbacks=events)
+
+    def _on_batch(self, topic: str, msgtype: str, cls: type, data: bytes, info: Any) -> None:
+        """One message from the executor, then every one already waiting on the same
+        subscription (up to :data:`DRAIN_MAX`): one executor round per burst, not per
+        message, so the recorder keeps up with a flood."""
+        self._on_message(topic, msgtype, data, info)
+        sub = self._subs.get(topic)
+        if sub is None:
+            return
+        try:
+            with sub.handle:
+                for _ in range(DRAIN_MAX):
+                    got = sub.handle.take_message(cls, True)
+                    if got is None:
+                        return
+                    self._on_message(topic, msgtype, got[0], got[1])
+        except Exception as e:  # destroyed meanwhile: the executor takes the rest
+            if isinstance(e, FatalNodeError):
+                raise
+            return
 
     def _on_lost(self, topic: str, info: Any) -> None:
         """DDS says messages on ``topic`` were lost before we took them: count them, into
@@ -274,7 +302,11 @@ class RecorderNode(Node):
         self.lost[topic] = self.lost.get(topic, 0) + n
         self.sink.set_custom_data(LOST_KEY, yaml.safe_dump(dict(sorted(self.lost.items())),
                                                            default_flow_style=True).strip())
-        self._warn('lost:' + topic, f'{topic}: DDS lost {self.lost[topic]} messages so far')
+        now = time.monotonic()
+        if now - self._error_times.get('lost:' + topic, -1e9) >= 5.0:
+            self._error_times['lost:' + topic] = now
+            self.get_logger().warning(f'{topic}: DDS lost {self.lost[topic]} messages so far '
+                                      f'(counted in metadata.yaml custom_data {LOST_KEY})')
 
     def _offered_qos(self, resolved: str, fallback: str | None) -> list[dict[str, Any]]:
         try:
@@ -310,6 +342,9 @@ class RecorderNode(Node):
             self._fatal(e)
         except BagError as e:
             self.dropped += 1
+            self.dropped_by_topic[topic] = self.dropped_by_topic.get(topic, 0) + 1
+            self.sink.set_custom_data(DROPPED_KEY, yaml.safe_dump(
+                dict(sorted(self.dropped_by_topic.items())), default_flow_style=True).strip())
             self._warn(topic, f'not recorded on {topic}: {e} ({self.dropped} dropped)')
 
     def _on_report(self, node: str, data: bytes) -> None:
