@@ -309,7 +309,9 @@ def _kill_each_node_run(tmp_path: Path) -> dict:
         from continuum_control.core.probe import probe_step_count
         probe = probe_step_count(params.validate({'path': 'circle', 'max_steps': 2000}))
         mark = probe + 20
-        for name in KILL_ORDER:
+        #: then the trajectory once more, asked to stop (SIGINT): a node that exits 0 early
+        for name, sig in [*((n, signal.SIGKILL) for n in KILL_ORDER),
+                          ('trajectory', signal.SIGINT)]:
             if not _wait_step(out, mark, 90):
                 res['error'] = (f'no progress to step {mark} before killing {name}: '
                                 + b.text[-400:])
@@ -318,9 +320,10 @@ def _kill_each_node_run(tmp_path: Path) -> dict:
             if name not in pids:
                 res['error'] = f'{name} not found running'
                 return res
-            os.kill(pids[name], signal.SIGKILL)
+            seen = b.text.count(f'{name} exited with code')
+            os.kill(pids[name], sig)
             res['killed'][name] = pids[name]
-            restarted = _wait(lambda: f'{name} exited with code' in b.text
+            restarted = _wait(lambda: b.text.count(f'{name} exited with code') > seen
                               and b.node_pids().get(name, pids[name]) != pids[name], 90)
             if not restarted:
                 res['error'] = f'{name} was not restarted: ' + b.text[-300:]
@@ -340,6 +343,24 @@ def _kill_each_node_run(tmp_path: Path) -> dict:
     finally:
         b.kill()
         _SHARED['kill-each'] = res
+
+
+@probe('processes', 'node-exiting-0-early-restarted',
+       'a node that exits with code 0 mid-run (the trajectory, stopped by SIGINT after a '
+       'first restart) is restarted too (its 2nd restart) and the run completes with 0',
+       processes=True)
+def exit_0_early(tmp_path: Path) -> Outcome:
+    res = _kill_each_node_run(tmp_path)
+    if res['error']:
+        return check(False, res['error'])
+    text = res.get('text', '')
+    line = next((ln for ln in text.splitlines()
+                 if 'trajectory exited with code 0' in ln and 'restarted (2 of' in ln), '')
+    code = res.get('code')
+    logged = '[bringup] restart 2 of trajectory' in res.get('logs', {}).get('trajectory', '')
+    ok = bool(line) and logged and code == 0 and 'circle: done' in text
+    return check(ok, f'"{line.strip()[:100] or "no restart after exit 0"}"; in its log: '
+                 f'{logged}; run ended with code {code}')
 
 
 def _restart_outcome(tmp_path: Path, name: str) -> Outcome:
