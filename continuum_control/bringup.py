@@ -19,8 +19,13 @@ runs it on the paper's three paths). For each path:
    this process checks, with deadlines), so the recorder has everything from step 0;
 4. a progress line shows steps done / total and steps/s until the controller reports done
    (or a failed probe, a process that died, no progress, or the time limit);
+   a node that dies meanwhile is started again (``--max-restarts`` per node, default 3;
+   the plant resumes from its state file, the recorder continues the bag in its next
+   file), the restart printed, in the node's log and in the run's notes;
 5. every process is stopped (SIGINT to its process group, wait, then SIGTERM, SIGKILL):
-   the recorder finalises the bag on SIGINT; nothing is left running, also after an error;
+   the recorder finalises the bag on SIGINT; nothing is left running, also after an error,
+   and also when the bringup itself is killed (each node gets SIGTERM from the kernel,
+   ``PR_SET_PDEATHSIG``, and watches the bringup's PID, see ``start_process``);
 6. the bag is read back (``continuum_control.analysis.runs``) and scored with
    ``core.scoring``; the table of every run is printed at the end.
 
@@ -80,6 +85,12 @@ ENDPOINTS: dict[str, tuple[tuple[str, ...], tuple[str, ...]]] = {
 }
 
 EXIT_OK, EXIT_FAILED, EXIT_CONFIG, EXIT_INTERRUPTED = 0, 1, 2, 130
+#: the recorder's exit code when its bag cannot be written (nodes/recorder_node.py)
+EXIT_WRITE_ERROR = 3
+#: restarts of one node in one run before the run fails (``--max-restarts``)
+DEFAULT_MAX_RESTARTS = 3
+#: the plant's state file in the run directory (removed when the run ends)
+PLANT_STATE = 'plant.state'
 
 
 class BringupError(RuntimeError):
@@ -216,6 +227,7 @@ class NodeProcess:
         exit code. The whole process group is signalled (``ros2 run`` and its child)."""
         if self.alive:
             self._signal(signal.SIGINT)
+            self._signal(signal.SIGCONT)  # a stopped (SIGSTOP) node must see it too
             try:
                 self.popen.wait(grace)
             except subprocess.TimeoutExpired:
@@ -240,17 +252,55 @@ class NodeProcess:
         return '\n'.join(text[-lines:])
 
 
+#: ``prctl`` option: the signal the kernel sends a process when its parent dies
+PR_SET_PDEATHSIG = 1
+
+
+def _die_with_parent(parent: int):
+    """A ``preexec_fn``: the child gets SIGTERM when this (the parent) process dies, even
+    by SIGKILL (Linux ``PR_SET_PDEATHSIG``; elsewhere nothing: the node's own supervisor
+    watch still stops it). A parent already gone before the call ends the child."""
+    try:
+        import ctypes
+
+        libc = ctypes.CDLL(None, use_errno=True)
+    except (OSError, AttributeError):  # pragma: no cover - not Linux
+        libc = None
+
+    def preexec() -> None:
+        if libc is not None and sys.platform.startswith('linux'):
+            libc.prctl(PR_SET_PDEATHSIG, int(signal.SIGTERM), 0, 0, 0)
+        if os.getppid() != parent:
+            os._exit(1)
+    return preexec
+
+
 def start_process(name: str, params_file: Path, log_dir: Path, launcher: str,
-                  env: Mapping[str, str]) -> NodeProcess:
-    """Start one node in its own session (process group), output to its log file."""
+                  env: Mapping[str, str], extra_args: Sequence[str] = (),
+                  restart: int = 0) -> NodeProcess:
+    """Start one node in its own session (process group), output to its log file.
+
+    The node does not outlive this process: the kernel signals it when we die
+    (``PR_SET_PDEATHSIG``), and the node itself watches us (``SUPERVISOR_ENV`` in its
+    environment, see :class:`continuum_control.nodes.run.SupervisorWatch`), which also
+    covers a node under a wrapper (``ros2 run``). ``extra_args``: more ``--ros-args``
+    (e.g. ``-p name:=value``); ``restart`` > 0: a restart, appended to the same log."""
+    from continuum_control.nodes.run import SUPERVISOR_ENV, supervisor_token
+
     log_dir.mkdir(parents=True, exist_ok=True)
     log_path = log_dir / f'{name}.log'
-    log_file = open(log_path, 'w', encoding='utf-8')
-    cmd = node_command(name, params_file, launcher)
+    log_file = open(log_path, 'a' if restart else 'w', encoding='utf-8')
+    cmd = node_command(name, params_file, launcher) + list(extra_args)
+    if restart:
+        log_file.write(f'\n[bringup] restart {restart} of {name} at '
+                       f'{time.strftime("%H:%M:%S")}\n')
     log_file.write('$ ' + ' '.join(cmd) + '\n')
     log_file.flush()
+    child_env = dict(env)
+    child_env[SUPERVISOR_ENV] = supervisor_token()
     popen = subprocess.Popen(cmd, stdin=subprocess.DEVNULL, stdout=log_file,
-                             stderr=subprocess.STDOUT, env=dict(env), start_new_session=True)
+                             stderr=subprocess.STDOUT, env=child_env, start_new_session=True,
+                             preexec_fn=_die_with_parent(os.getpid()))
     return NodeProcess(name, popen, log_path, log_file)
 
 
@@ -431,8 +481,15 @@ def auto_timeout(cfg: Config, steps: int) -> float:
 
 def run_one(cfg: Config, observer: Observer, out: Path, run_name: str, *, record: bool,
             launcher: str, timeout: float | None, start_timeout: float, stall: float,
-            progress: Progress, env: Mapping[str, str]) -> RunResult:
-    """Start the graph for one configuration, wait for the end, stop it, score the bag."""
+            progress: Progress, env: Mapping[str, str],
+            max_restarts: int = DEFAULT_MAX_RESTARTS) -> RunResult:
+    """Start the graph for one configuration, wait for the end, stop it, score the bag.
+
+    A node that dies mid-run is started again (at most ``max_restarts`` times per node):
+    the plant resumes from its state file, the recorder continues the bag in its next
+    file; each restart is printed, written into the node's log and noted in the result.
+    A node that exits for a bad configuration (2), a recorder that cannot write its bag
+    (3), or one past its restarts ends the run with the reason."""
     path = cfg['path']
     total = total_steps(cfg, path_for(cfg))   # nominal: the probe announces its end
     run_dir = out / run_name          # one directory: params, logs and the bag's files
@@ -446,6 +503,10 @@ def run_one(cfg: Config, observer: Observer, out: Path, run_name: str, *, record
         yaml.safe_dump(params_document(cfg, out, run_name, others), f, sort_keys=False)
     bag = out / run_name if record else None
     procs: dict[str, NodeProcess] = {}
+    state_file = run_dir / PLANT_STATE
+    extra = {'plant': ['-p', f'state_file:={state_file}']}
+    restarts: dict[str, int] = {}
+    notes: list[str] = []
     observer.reset(total, tracking_steps(cfg, path_for(cfg)))
     t0 = time.monotonic()
     limit = timeout if timeout is not None else auto_timeout(cfg, total)
@@ -454,7 +515,8 @@ def run_one(cfg: Config, observer: Observer, out: Path, run_name: str, *, record
         for name in START_ORDER:
             if name == 'recorder' and not record:
                 continue
-            procs[name] = start_process(name, params_file, log_dir, launcher, env)
+            procs[name] = start_process(name, params_file, log_dir, launcher, env,
+                                        extra.get(name, ()))
             _wait_started(procs[name], observer, start_timeout, progress, path)
         # our own status subscription must be matched too, or we would miss "done"
         _wait_for(lambda: observer.sub.get_publisher_count() >= 1, observer, start_timeout,
@@ -476,9 +538,27 @@ def run_one(cfg: Config, observer: Observer, out: Path, run_name: str, *, record
             dead = [p for p in procs.values() if not p.alive]
             if dead:
                 p = dead[0]
-                reason = (f'{p.name} exited with code {p.popen.returncode}; last lines of '
-                          f'{p.log_path}:\n{p.tail()}')
-                break
+                refused = _no_restart(p, restarts.get(p.name, 0), max_restarts)
+                if refused:
+                    reason = (f'{p.name} exited with code {p.popen.returncode}{refused}; '
+                              f'last lines of {p.log_path}:\n{p.tail()}')
+                    break
+                n = restarts[p.name] = restarts.get(p.name, 0) + 1
+                note = (f'{p.name} exited with code {p.popen.returncode} at step '
+                        f'{observer.step}: restarted ({n} of at most {max_restarts})')
+                notes.append(note)
+                progress.show(f'[{path}] {note}', True)
+                p.stop()
+                more = list(extra.get(p.name, ()))
+                if p.name == 'recorder':
+                    more += ['-p', 'append:=true']   # the same bag, its next file
+                # (the graph is not paused meanwhile: a SIGSTOPped process can leave its
+                # DDS shared-memory ports unusable; the bag has a gap the reader reports)
+                procs[p.name] = start_process(p.name, params_file, log_dir, launcher, env,
+                                              more, restart=n)
+                _wait_started(procs[p.name], observer, start_timeout, progress, path)
+                observer.last_status_time = time.monotonic()
+                continue
             if now - observer.last_status_time > stall:
                 reason = (f'no controller status for {stall:g} s (graph stalled at step '
                           f'{observer.step}); see the logs in {log_dir}')
@@ -500,11 +580,28 @@ def run_one(cfg: Config, observer: Observer, out: Path, run_name: str, *, record
     finally:
         progress.end()
         stop_all(procs)
+        try:
+            state_file.unlink()
+        except OSError:
+            pass
     res = RunResult(run_name, path, bag, ok, reason, observer.step + 1, observer.total,
                     time.monotonic() - t0, observer_failed=observer_failed)
+    res.notes.extend(notes)
     if record:
         _score(res)
     return res
+
+
+def _no_restart(p: NodeProcess, done: int, limit: int) -> str:
+    """Why the dead node ``p`` is not started again ('' = restart it)."""
+    code = p.popen.returncode
+    if code == 2:
+        return ' (a bad configuration: not restarted)'
+    if p.name == 'recorder' and code == EXIT_WRITE_ERROR:
+        return ' (the bag cannot be written: not restarted)'
+    if done >= limit:
+        return f' after {done} restarts (--max-restarts {limit}): not restarted'
+    return ''
 
 
 def _wait_for(cond, observer: Observer, timeout: float, what: str,
@@ -664,6 +761,9 @@ def make_parser() -> argparse.ArgumentParser:
     c.add_argument('--stall', type=num(0.0, 3600.0, low_open=True), default=30.0, metavar='S',
                    help='stop a run when the controller says nothing for this long [s] '
                         '(default 30)')
+    c.add_argument('--max-restarts', type=int, default=DEFAULT_MAX_RESTARTS, metavar='N',
+                   help='start a node that dies mid-run again, at most N times per node and '
+                        f'run (0: never; the run then fails) (default {DEFAULT_MAX_RESTARTS})')
     c.add_argument('--launcher', choices=('auto', 'ros2', 'exe', 'module'), default='auto',
                    help='how to start nodes: auto = ros2 run if ros2 is on the PATH, else the '
                         'installed executable, else python -m (default auto)')
@@ -708,7 +808,8 @@ def main(argv: Sequence[str] | None = None) -> int:
                 res = run_one(cfg, observer, out, name, record=not args.no_record,
                               launcher=args.launcher, timeout=args.timeout,
                               start_timeout=args.start_timeout, stall=args.stall,
-                              progress=progress, env=env)
+                              progress=progress, env=env,
+                              max_restarts=max(0, args.max_restarts))
             except BringupError as e:
                 res = RunResult(name, cfg['path'], None, False, str(e), 0, 0, 0.0)
             results.append(res)
