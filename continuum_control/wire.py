@@ -28,12 +28,16 @@ Keys of ``controller/status`` (the analysis reads them; do not rename), in wire 
 first tracking step; on every status once known), ``violation`` [N],
 ``stiffness_factor``, ``tension_margin`` (n) [N] (tracking steps that have them),
 ``jacobian_age_steps`` (-1: no Jacobian), ``jacobian_age_s`` [s] (wall time since that J
-arrived), ``late_cycles``, ``step``.
+arrived), ``late_cycles``, ``step``, then the identity keys (:data:`IDENTITY_KEYS`, when
+the sender has them): ``run_id`` (the run, the parameter of that name), ``instance`` (the
+sender's token, new each time its process starts, announced in its latched
+``<node>/config`` report) and ``intruders`` (other publishers seen on the sender's input
+topics: ``node@topic`` comma-joined; only when there are some).
 
 Keys of ``jacobian_estimator/status``: ``code`` (EstimatorCode int), ``reason``,
 ``revision``, ``J``, ``K``, ``norm_v`` (||W dy||), ``step``, ``track_start`` and ``delay``
 [steps] (once known, learned from the controller's status; a restarted controller takes
-them from here).
+them from here), and the identity keys as on ``controller/status``.
 """
 from __future__ import annotations
 
@@ -58,7 +62,7 @@ __all__ = [
     'ESTIMATOR_STATUS_NAME', 'CONTROLLER_KEYS', 'ESTIMATOR_KEYS', 'ControllerStatus',
     'EstimatorStatus', 'ParsedControllerStatus', 'ParsedEstimatorStatus',
     'parse_controller_values', 'parse_estimator_values', 'matrix_from_text',
-    'optional_step',
+    'optional_step', 'IDENTITY_KEYS',
 ]
 
 
@@ -217,17 +221,29 @@ CONTROLLER_KEYS = ('code', 'reason', 'phase', 'solve_time', 'wall_time', 'iterat
                    'dx_cmd', 'tau_pred', 'J', 'K', 'J0', 'K0', 'delay', 'sigma_x',
                    'sigma_tau', 'deadband', 'track_start', 'violation', 'stiffness_factor',
                    'tension_margin', 'jacobian_age_steps', 'jacobian_age_s', 'late_cycles',
-                   'step')
+                   'step', 'run_id', 'instance', 'intruders')
 """Every key of ``controller/status``, in wire order (some only on some steps)."""
 ESTIMATOR_KEYS = ('code', 'reason', 'revision', 'J', 'K', 'norm_v', 'step', 'track_start',
-                  'delay')
+                  'delay', 'run_id', 'instance', 'intruders')
 """Every key of ``jacobian_estimator/status``, in wire order."""
+IDENTITY_KEYS = ('run_id', 'instance', 'intruders')
+"""The identity keys of both statuses (the last ones; each only when not empty)."""
 
 _M, _N = len(TASK_NAMES), len(ACTUATOR_NAMES)
 
 
 def _texts(values: Mapping[str, Any]) -> list[tuple[str, str]]:
     return [(k, encode_value(v)) for k, v in values.items()]
+
+
+def _identity(out: dict, obj: Any) -> dict:
+    """Add the identity keys of ``obj`` (``run_id``, ``instance``, ``intruders``) that are
+    not empty to ``out``; returns it."""
+    for key in IDENTITY_KEYS:
+        v = getattr(obj, key)
+        if v:
+            out[key] = v
+    return out
 
 
 @dataclass
@@ -272,6 +288,9 @@ class ControllerStatus:
     late_cycles: int = 0
     jacobian_stale: bool = False
     level: int = field(default=-1)
+    run_id: str = ''
+    instance: str = ''
+    intruders: str = ''
 
     @property
     def wire_level(self) -> int:
@@ -313,7 +332,7 @@ class ControllerStatus:
         out.update({'jacobian_age_steps': int(self.jacobian_age_steps),
                     'jacobian_age_s': float(self.jacobian_age_s),
                     'late_cycles': int(self.late_cycles), 'step': int(self.step)})
-        return out
+        return _identity(out, self)
 
     def texts(self, m: int = _M, n: int = _N) -> list[tuple[str, str]]:
         """``[(key, text)]``: :meth:`values` encoded (:func:`encode_value`)."""
@@ -336,6 +355,9 @@ class EstimatorStatus:
     norm_v: float
     track_start: int | None = None
     delay: int | None = None
+    run_id: str = ''
+    instance: str = ''
+    intruders: str = ''
 
     @property
     def wire_level(self) -> int:
@@ -353,7 +375,7 @@ class EstimatorStatus:
             out['track_start'] = int(self.track_start)
         if self.delay is not None:
             out['delay'] = int(self.delay)
-        return out
+        return _identity(out, self)
 
     def texts(self, m: int = _M, n: int = _N) -> list[tuple[str, str]]:
         """``[(key, text)]``: :meth:`values` encoded (:func:`encode_value`)."""
@@ -457,6 +479,8 @@ class ParsedControllerStatus:
     sigma_x: np.ndarray | None = None
     sigma_tau: np.ndarray | None = None
     deadband: np.ndarray | None = None
+    run_id: str = ''
+    instance: str = ''
 
 
 def parse_controller_values(vals: Mapping[str, str], *, ns: int = -1, level: int = -1,
@@ -484,7 +508,8 @@ def parse_controller_values(vals: Mapping[str, str], *, ns: int = -1, level: int
         J=_optional_matrix(vals, 'J', (m, n), topic),
         K=_optional_matrix(vals, 'K', (n, n), topic),
         J0=J0, K0=K0, late_cycles=decode_int(vals.get('late_cycles', '0')), values=dict(vals),
-        track_start=optional_step(vals, 'track_start', topic), **report)
+        track_start=optional_step(vals, 'track_start', topic),
+        run_id=vals.get('run_id', ''), instance=vals.get('instance', ''), **report)
 
 
 @dataclass(frozen=True)
@@ -502,6 +527,8 @@ class ParsedEstimatorStatus:
     norm_v: float
     track_start: int | None = None
     delay: int | None = None
+    run_id: str = ''
+    instance: str = ''
 
 
 def parse_estimator_values(vals: Mapping[str, str], *, ns: int = -1, m: int = _M,
@@ -520,4 +547,6 @@ def parse_estimator_values(vals: Mapping[str, str], *, ns: int = -1, m: int = _M
                                  revision=decode_int(vals.get('revision', '0')), J=J, K=K,
                                  norm_v=decode_float(vals.get('norm_v', 'nan')),
                                  track_start=optional_step(vals, 'track_start', topic),
-                                 delay=optional_step(vals, 'delay', topic))
+                                 delay=optional_step(vals, 'delay', topic),
+                                 run_id=vals.get('run_id', ''),
+                                 instance=vals.get('instance', ''))

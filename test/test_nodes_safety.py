@@ -199,7 +199,7 @@ def test_estimator_drops_bad_inputs_and_pairs_the_good_ones(ros_context):
                                            np.zeros(3)).to_msg(s0)
         broken.status[0].values.append(protocol.KeyValue(key='J0', value='1.0,2.0'))
         h.send('controller/status', broken)
-        _measurement(h, 1, [math.nan, 0.0], y0, tau0)      # NaN tip for step 1
+        h.send('tip', protocol.point_msg(stamp_from_step(1, RATE), [math.nan, 0.0]))  # NaN
         h.send('joint_states', protocol.joint_state_msg(      # effort of 2 values
             stamp_from_step(1, RATE), y0, [0.0] * 3, tau0[:2]))
         assert spin_until(ex, lambda: sum(est.guard.counts.values()) >= 4, 5.0)

@@ -85,7 +85,7 @@ def test_status_texts_parse_back_exactly():
     est = wire.EstimatorStatus(10, EstimatorCode.UPDATED, 'updated', 2, J, K, 0.25,
                                track_start=10, delay=1)
     keys = [k for k, _ in est.texts()]
-    assert keys == list(wire.ESTIMATOR_KEYS)
+    assert keys == [k for k in wire.ESTIMATOR_KEYS if k not in wire.IDENTITY_KEYS]
     eb = wire.parse_estimator_values(dict(est.texts()))
     assert np.array_equal(eb.J, J) and eb.norm_v == 0.25 and eb.revision == 2
     with pytest.raises(wire.ProtocolError, match='phase'):

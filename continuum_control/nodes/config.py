@@ -6,15 +6,21 @@ The message (``std_msgs/String``) is YAML::
     section: controller       # its section of the parameter table
     params: {name: value}     # its declared table parameters, as validated (live values)
     matched: {topic: count}   # per table topic it publishes: matched subscriptions
+    instance: 3f2a...         # the node process's token (new each time it starts)
+    run_id: 9c1e...           # the run it belongs to
+    start_step: 0             # plant only: the step of its first measurement (0: from
+                              # home; k > 0: it resumed the run at step k)
 
 It is published once the node is set up and again whenever a parameter changes (live
 ``ros2 param set``) or a publisher's matched count changes, so the recorder assembles the
 run's configuration from what ran (whatever started the nodes), and the plant's start
-gate knows which subscriptions the other nodes' publishers have matched.
+gate knows which subscriptions the other nodes' publishers have matched. The identity
+keys (``core/identity.py``) say which process owns the node's statuses and announce a
+restarted plant.
 """
 from __future__ import annotations
 
-from typing import Any, Mapping
+from typing import Any, Callable, Mapping
 
 import yaml
 
@@ -34,12 +40,13 @@ def _plain(v: Any) -> Any:
 
 
 def report_text(node: str, section: str, values: Mapping[str, Any],
-                matched: Mapping[str, int]) -> str:
-    """The YAML of one report (see the module docstring)."""
-    return yaml.safe_dump({'node': node, 'section': section,
-                           'params': {k: _plain(v) for k, v in values.items()},
-                           'matched': {k: int(v) for k, v in matched.items()}},
-                          sort_keys=False, default_flow_style=False)
+                matched: Mapping[str, int], extra: Mapping[str, Any] | None = None) -> str:
+    """The YAML of one report (see the module docstring); ``extra``: the identity keys."""
+    doc = {'node': node, 'section': section,
+           'params': {k: _plain(v) for k, v in values.items()},
+           'matched': {k: int(v) for k, v in matched.items()}}
+    doc.update(extra or {})
+    return yaml.safe_dump(doc, sort_keys=False, default_flow_style=False)
 
 
 def parse_report(text: str) -> dict[str, Any] | None:
@@ -60,13 +67,17 @@ class ConfigReporter:
     """Publishes ``node``'s report on ``<section>/config`` and keeps it current.
 
     ``cfg``: the node's :class:`Config` (updated in place on a live change, see
-    ``declare_table_params``). Create it after the node's table publishers.
+    ``declare_table_params``). Create it after the node's table publishers. ``extra``:
+    returns the identity keys of the report (``RunIdentity.report_keys``; a change of
+    them is published too).
     """
 
-    def __init__(self, node: Any, section: str, cfg: Mapping[str, Any]):
+    def __init__(self, node: Any, section: str, cfg: Mapping[str, Any],
+                 extra: Callable[[], Mapping[str, Any]] | None = None):
         self.node = node
         self.section = section
         self.cfg = cfg
+        self.extra = extra or dict
         self.names = [p.name for p in node_params(section)]
         self.pub = protocol.publisher(node, topic_table.config_topic(section))
         self._own = self.pub.topic_name
@@ -94,17 +105,20 @@ class ConfigReporter:
 
     def text(self) -> str:
         return report_text(self.node.get_name(), self.section,
-                           {n: self.cfg[n] for n in self.names}, self.matched())
+                           {n: self.cfg[n] for n in self.names}, self.matched(),
+                           self.extra())
 
     def publish_if_changed(self) -> None:
         """Publish the report when a parameter or a matched count changed (cheap when
         nothing did: no YAML is written)."""
         matched = self.matched()
-        key = (tuple(self.cfg[n] for n in self.names), tuple(sorted(matched.items())))
+        extra = dict(self.extra())
+        key = (tuple(self.cfg[n] for n in self.names), tuple(sorted(matched.items())),
+               tuple(sorted(extra.items())))
         if key == self._last:
             return
         self._last = key
         text = report_text(self.node.get_name(), self.section,
-                           {n: self.cfg[n] for n in self.names}, matched)
+                           {n: self.cfg[n] for n in self.names}, matched, extra)
         self.pub.publish(String(data=text))
         self.published += 1

@@ -51,8 +51,13 @@ estimator status gives ``track_start``. Tracking: it takes J/K from the estimato
 are not known, so the answers are close to, not bit-identical with, an uninterrupted
 run). Neither (an estimator status without ``track_start``, or nothing within
 ``measurement_timeout``): it joined during the probe, which cannot resume; it reports
-PROBE_FAILED and stops commanding. A measurement stamped 0 after a
-later one (a restarted plant) starts a new run.
+PROBE_FAILED and stops commanding. A restarted plant is announced (a new instance in its
+``plant/config`` report, ``nodes/identity.py``): with start_step 0 it starts a new run,
+with start_step k > 0 the run carries on; a measurement stamped 0 after a later one is
+only an implausible stamp (dropped). Statuses of the estimator are taken only from the
+estimator of this run (``run_id``, its announced ``instance``), measurements only in
+stamp order (``core/identity.py``); other publishers on the inputs are named
+(``intruders``).
 
 ``late_cycles`` counts cycles in which the plant did not apply this controller's answer to
 the previous measurement (realtime: the answer missed the plant's tick), plus
@@ -72,7 +77,10 @@ from continuum_control.core.paths import path_for
 from continuum_control.core.probe import Probe, probe_step_count, surrogate_jacobian
 from continuum_control.core.status import StepCode
 from continuum_control.nodes import protocol
+from continuum_control import topics as topic_table
+from continuum_control.core.identity import NEW_RUN
 from continuum_control.nodes.config import ConfigReporter
+from continuum_control.nodes.identity import NodeIdentity
 from continuum_control.nodes.common import (
     BadInput, BadInputGuard, declare_table_params, run_node, stamp_from_step)
 from continuum_control.nodes.run import FAST_EXIT
@@ -116,7 +124,11 @@ class ControllerNode(Node):
         self.n_track = tracking_steps(self.cfg, self.path)
         self.pub_status = protocol.publisher(self, 'controller/status')
         self.pub_cmd = protocol.publisher(self, 'command')
-        self.reporter = ConfigReporter(self, params.CONTROLLER, self.cfg)
+        self.ident = NodeIdentity(self, params.CONTROLLER, None, self.guard,
+                                  topic_table.SUBSCRIPTIONS['controller'],
+                                  lockstep=not self.realtime, on_plant=self._on_plant)
+        self.reporter = ConfigReporter(self, params.CONTROLLER, self.cfg,
+                                       self.ident.ids.report_keys)
         self._reset_run()
         self.subs = [
             protocol.subscription(self, 'tip', self._on_tip),
@@ -182,6 +194,12 @@ class ControllerNode(Node):
             return probe_step_count(self.cfg) + self.n_track
         return None
 
+    def _on_plant(self, event: str, start: int) -> None:
+        if event == NEW_RUN:
+            self.get_logger().warning(f'the plant restarted from home after step '
+                                      f'{self.last_k}: starting a new run')
+            self._reset_run()
+
     def _on_params(self, cfg) -> None:
         self.core.configure(cfg)
         self.timeout = float(cfg['measurement_timeout'])
@@ -216,17 +234,12 @@ class ControllerNode(Node):
             self._mark_bad(msg, 'tip', str(e))
             return
         k = self._step_of(msg, 'tip')
-        if k is None:
+        if k is None or not self.ident.measurement_ok('tip', k, x):
             return
         self.last_meas_time = time.monotonic()
         if self.stale:
             self.stale = False
             self.get_logger().info(f'measurements are back (step {k}): resuming')
-        if k == 0 and (self.last_k > 0 or self.finished):
-            self.get_logger().warning(
-                f'measurement 0 after step {self.last_k}: the plant restarted; starting a '
-                'new run')
-            self._reset_run()
         if k == self.last_k and self.cache is not None:
             status, cmd = self.cache  # a re-published measurement: answer again
             self.pub_status.publish(status)
@@ -243,7 +256,9 @@ class ControllerNode(Node):
             self._mark_bad(msg, 'joint_states', str(e))
             return
         k = self._step_of(msg, 'joint_states')
-        if k is not None and self.join.accepts('joint_states', k):
+        if k is None or not self.ident.measurement_ok('joint_states', k, jm):
+            return
+        if self.join.accepts('joint_states', k):
             self.last_meas_time = time.monotonic()
             self.join.put('joint_states', k, jm)
             self._try()
@@ -255,7 +270,9 @@ class ControllerNode(Node):
             self._mark_bad(msg, 'reference', str(e))
             return
         k = self._step_of(msg, 'reference')
-        if k is not None and self.join.put('reference', k, x_d):
+        if k is None or not self.ident.per_step_ok('reference', k, x_d):
+            return
+        if self.join.put('reference', k, x_d):
             self._try()
 
     def _on_est_status(self, msg) -> None:
@@ -265,7 +282,8 @@ class ControllerNode(Node):
             self._mark_bad(msg, 'jacobian_estimator/status', str(e))
             return
         k = self._step_of(msg, 'jacobian_estimator/status')
-        if k is None:
+        if k is None or not self.ident.status_ok('jacobian_estimator/status',
+                                                 params.ESTIMATOR, st, self.last_k):
             return
         if not self.est_alive:
             self.est_alive = True
@@ -543,6 +561,7 @@ class ControllerNode(Node):
         stamp = stamp_from_step(k, self.rate)
         if st.track_start is None:
             st.track_start = self.track_start
+        self._sign(st)
         status = st.to_msg(stamp)
         self.pub_status.publish(status)
         cmd = None
@@ -557,6 +576,11 @@ class ControllerNode(Node):
             for s in [s for s in self.sent if s < k]:
                 del self.sent[s]
         self.counted = {s for s in self.counted if s > k}
+
+    def _sign(self, st: protocol.ControllerStatus) -> None:
+        """The identity keys of a status: this run, this process, the intruders seen."""
+        st.run_id, st.instance = self.ident.run_id, self.ident.instance
+        st.intruders = self.ident.intruder_text
 
     def _exit(self) -> None:
         """``exit_when_done``: end the spin (the context's shutdown), once."""
@@ -588,6 +612,7 @@ class ControllerNode(Node):
                                            np.zeros(self.n), J=self.J, K=self._K(),
                                            late_cycles=self.late_cycles,
                                            track_start=self.track_start, **self._age(k))
+            self._sign(st)
             self.pub_status.publish(st.to_msg(stamp_from_step(k, self.rate)))
 
 

@@ -29,7 +29,12 @@ status says whether the loop is tracking.
 Restarted mid-run (first measurement k > 0, no model): the model is initialised from the
 J and K the controller used at step k-1 (its status), then runs on. The column norms W
 are then those of that J, not of J0 (the one difference from an uninterrupted run).
-A measurement stamped 0 after a later one (a restarted plant) starts a new run.
+A restarted plant is announced (a new instance in its ``plant/config`` report,
+``nodes/identity.py``): start_step 0 starts a new run, start_step k > 0 carries on; a
+measurement stamped 0 after a later one is only an implausible stamp (dropped). Controller
+statuses are taken only from the controller of this run (``run_id``, its announced
+``instance``), and a J0 only once a run (a J0 after the model has its initial J, or with
+the surrogate, is dropped); measurements only in stamp order (``core/identity.py``).
 """
 from __future__ import annotations
 
@@ -41,7 +46,10 @@ from continuum_control.core.join import StepJoin
 from continuum_control.core.probe import surrogate_jacobian
 from continuum_control.core.status import EstimatorCode
 from continuum_control.nodes import protocol
+from continuum_control import topics as topic_table
+from continuum_control.core.identity import NEW_RUN
 from continuum_control.nodes.config import ConfigReporter
+from continuum_control.nodes.identity import NodeIdentity
 from continuum_control.nodes.common import (
     BadInputGuard, declare_table_params, run_node, stamp_from_step)
 from continuum_control.nodes.run import FAST_EXIT
@@ -68,7 +76,11 @@ class EstimatorNode(Node):
         self.pub_status = protocol.publisher(self, 'jacobian_estimator/status')
         self.pub_J = protocol.publisher(self, 'jacobian')
         self.pub_K = protocol.publisher(self, 'stiffness')
-        self.reporter = ConfigReporter(self, params.ESTIMATOR, self.cfg)
+        self.ident = NodeIdentity(self, params.ESTIMATOR, None, self.guard,
+                                  topic_table.SUBSCRIPTIONS['jacobian_estimator'],
+                                  lockstep=not self.realtime, on_plant=self._on_plant)
+        self.reporter = ConfigReporter(self, params.ESTIMATOR, self.cfg,
+                                       self.ident.ids.report_keys)
         self._reset_state()
         self.subs = [
             protocol.subscription(self, 'tip', self._on_tip),
@@ -93,6 +105,7 @@ class EstimatorNode(Node):
         self._sent_J: np.ndarray | None = None
         self._sent_K: np.ndarray | None = None
         self.track_start: int | None = None
+        self.j0_step: int | None = None   # the controller status step J0 came with
         if self.cfg['jacobian_init'] == 'surrogate':
             J0, K0 = surrogate_jacobian(self.cfg)
             self.model.set_probe(max(0, int(self.cfg['measurement_delay'])))
@@ -117,12 +130,11 @@ class EstimatorNode(Node):
         if x is None:
             return
         k = self._step_of(msg, 'tip')
-        if k is None:
+        if k is None or not self.ident.measurement_ok('tip', k, x):
             return
         if k == self.last_k and self.cached is not None:
             self.pub_status.publish(self.cached)  # a re-published measurement
             return
-        self._restart_if_new_run(k)
         if self.join.put('tip', k, x):
             self._process()
 
@@ -131,9 +143,8 @@ class EstimatorNode(Node):
         if jm is None:
             return
         k = self._step_of(msg, 'joint_states')
-        if k is None:
+        if k is None or not self.ident.measurement_ok('joint_states', k, jm):
             return
-        self._restart_if_new_run(k)
         if self.join.put('joint_states', k, jm):
             self._process()
 
@@ -142,7 +153,9 @@ class EstimatorNode(Node):
         if dy is None:
             return
         k = self._step_of(msg, 'command')
-        if k is not None and self.join.put('command', k, dy):
+        if k is None or not self.ident.per_step_ok('command', k, dy):
+            return
+        if self.join.put('command', k, dy):
             self._process()
 
     def _on_ctrl_status(self, msg) -> None:
@@ -151,7 +164,8 @@ class EstimatorNode(Node):
         if st is None:
             return
         k = self._step_of(msg, 'controller/status')
-        if k is None:
+        if k is None or not self.ident.status_ok('controller/status', params.CONTROLLER, st,
+                                                 self.last_k, self._j0_problem(st)):
             return
         self.latest_phase = st.phase
         if st.track_start is not None:
@@ -164,12 +178,25 @@ class EstimatorNode(Node):
         if self.join.put('controller/status', k, st):
             self._process()
 
-    def _restart_if_new_run(self, k: int) -> None:
-        if k == 0 and self.last_k > 0:
-            self.get_logger().warning(
-                f'measurement 0 after step {self.last_k}: the plant restarted; starting '
-                'a new run')
+    def _on_plant(self, event: str, start: int) -> None:
+        if event == NEW_RUN:
+            self.get_logger().warning(f'the plant restarted from home after step '
+                                      f'{self.last_k}: starting a new run')
             self._reset_state()
+
+    def _j0_problem(self, st: protocol.ParsedControllerStatus) -> str | None:
+        """Why a J0 on a controller status is not taken: the surrogate needs none, and a
+        run has one probe (a second J0 is not of this run's probe)."""
+        if st.J0 is None:
+            return None
+        if self.cfg['jacobian_init'] == 'surrogate':
+            return f'with J0 at step {st.step}: this run starts from the surrogate'
+        if self.j0_step is not None and st.step != self.j0_step:
+            return (f'with J0 at step {st.step}: the probe of this run completed at step '
+                    f'{self.j0_step}')
+        if self.track_start is not None and st.step >= self.track_start:
+            return f'with J0 at step {st.step}, after tracking started ({self.track_start})'
+        return None
 
     # ------------------------------------------------------------------ steps
     def _process(self) -> None:
@@ -195,6 +222,7 @@ class EstimatorNode(Node):
                 0, int(self.cfg['measurement_delay']))
             self.model.set_probe(delay, st.sigma_tau, st.deadband)
             self.model.initialise(st.J0, st.K0)
+            self.j0_step = st.step
             return f'initial Jacobian from the probe (controller status step {st.step})'
         joining = not self.model.ready or self.last_k < 0
         if joining and st.phase == protocol.PHASE_TRACK and st.J is not None:
@@ -255,7 +283,8 @@ class EstimatorNode(Node):
         msg = protocol.estimator_status_msg(
             stamp, k, code, reason, self.model.revision, J, K, norm_v, self.m, self.n,
             track_start=self.track_start,
-            delay=self.model.delay if self.track_start is not None else None)
+            delay=self.model.delay if self.track_start is not None else None,
+            **self.ident.stamp_values())
         self.pub_status.publish(msg)
         if J is not None:  # latched: only when they changed (late joiners get the latest)
             if self._sent_J is None or not np.array_equal(J, self._sent_J):

@@ -31,8 +31,13 @@ publisher. After ``start_timeout`` [s] it starts anyway and names what is still 
 DDS discovery between processes can take a few seconds (a lost announcement is repeated
 every 3 s), and a measurement published before a subscriber is matched never reaches it.
 
-A restarted plant starts again at home, step 0: the other nodes take a measurement
-stamped 0 after a later one as the start of a new run.
+Identity (``core/identity.py``): the plant's latched ``plant/config`` report carries its
+``instance`` (new each time the process starts), the ``run_id`` (the parameter; made up
+when empty, and the other nodes take it) and ``start_step`` (the step of its first
+measurement: 0 from home). A restarted plant starts again at home, step 0, and the new
+instance in its report tells the other nodes that a new run starts. Only a DONE of the
+controller of this run (its run id and announced instance) for a tracking step ends the
+re-publishing; other publishers on ``command`` / ``controller/status`` are named in the log.
 """
 from __future__ import annotations
 
@@ -48,7 +53,9 @@ from continuum_control.nodes import protocol
 from continuum_control.nodes.common import (
     BadInputGuard, declare_table_params, qos_for_topic, run_node, stamp_from_step,
     stamp_to_ns)
+from continuum_control.core.identity import done_problem
 from continuum_control.nodes.config import ConfigReporter, parse_report
+from continuum_control.nodes.identity import NodeIdentity
 from continuum_control.nodes.run import FAST_EXIT
 
 from rcl_interfaces.msg import ParameterDescriptor, ParameterType
@@ -118,7 +125,15 @@ class PlantNode(Node):
                 lambda msg, n=n: self._on_report(n, msg),
                 qos_for_topic(topic_table.config_topic(n)))
             for n in self.wait_for if n in topic_table.CONFIG_NODES and n != 'plant']
-        self.reporter = ConfigReporter(self, params.PLANT, self.cfg)
+        #: the step of the first measurement (0: from home); announced in the report
+        self.start_step = 0
+        self.ident = NodeIdentity(self, params.PLANT, None, self.guard,
+                                  topic_table.SUBSCRIPTIONS['plant'],
+                                  lockstep=not self.realtime,
+                                  reports=[n for n in ('controller',) if n not in self.wait_for])
+        self.reporter = ConfigReporter(
+            self, params.PLANT, self.cfg,
+            lambda: self.ident.ids.report_keys(start_step=self.start_step))
         self._js = protocol.joint_state_msg(self.stamp, np.zeros(self.n), np.zeros(self.n),
                                             np.zeros(self.n))
         self._shape = protocol.path_msg(self.stamp, np.zeros((BACKBONE_POINTS, 3)),
@@ -135,6 +150,7 @@ class PlantNode(Node):
         doc = parse_report(msg.data)
         if doc is not None:
             self.reports[node] = doc
+            self.ident.on_report(node, doc)
 
     def missing_nodes(self) -> list[str]:
         """Nodes of ``wait_for_nodes`` that show none of their table subscriptions yet."""
@@ -257,6 +273,7 @@ class PlantNode(Node):
         dy = self.guard.parse('command', protocol.parse_command, msg, self.n)
         if dy is None:
             return
+        self.ident.tick()
         ns = protocol.ns_of(msg)
         if not self.started:
             return
@@ -280,7 +297,17 @@ class PlantNode(Node):
             ns = protocol.ns_of(msg)
         except Exception:
             return
-        if done and ns >= self.ns:
+        if not done:
+            return
+        try:
+            st = protocol.parse_controller_status(msg)
+        except Exception as e:
+            self.ident.drop('controller/status', f'unreadable DONE: {e}')
+            return
+        if not self.ident.status_ok('controller/status', params.CONTROLLER, st, self.k,
+                                    done_problem(st.step, st.track_start, None)):
+            return
+        if ns >= self.ns:
             self.run_done = True
             self.get_logger().info(
                 f'the controller says the path is done at step {self.k}: not publishing '

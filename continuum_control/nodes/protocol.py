@@ -352,12 +352,14 @@ def estimator_status_msg(stamp: Time, step: int, code: EstimatorCode, reason: st
                          revision: int, J: np.ndarray | None, K: np.ndarray | None,
                          norm_v: float, m: int = len(TASK_NAMES),
                          n: int = len(ACTUATOR_NAMES), track_start: int | None = None,
-                         delay: int | None = None) -> DiagnosticArray:
+                         delay: int | None = None, run_id: str = '', instance: str = '',
+                         intruders: str = '') -> DiagnosticArray:
     """The ``jacobian_estimator/status`` of one step (:class:`wire.EstimatorStatus`): J
     (m, n) and K (n, n) exact (NaN when there is no J yet), ``norm_v`` = ||W dy|| of the
     pair used (0 when none)."""
     st = wire.EstimatorStatus(step, code, reason, revision, J, K, norm_v,
-                              track_start=track_start, delay=delay)
+                              track_start=track_start, delay=delay, run_id=run_id,
+                              instance=instance, intruders=intruders)
     return diagnostic_msg(stamp, ESTIMATOR_STATUS_NAME, st.wire_level, reason,
                           st.values(m, n))
 

@@ -17,8 +17,10 @@ A trajectory restarted mid-run learns ``track_start`` from the next status it re
 until then it answers nothing, so one step may be held by the controller (``HELD_STALE``,
 'no reference') before the references resume. A tip received twice is answered twice
 (the reference is a pure function of k), so a re-published measurement finds its
-reference again. A tip stamped 0 after a later one (a restarted plant) starts a new run:
-``track_start`` is forgotten until announced again.
+reference again. A restarted plant is announced (``plant/config``, ``nodes/identity.py``):
+from home (start_step 0) it starts a new run (``track_start`` is forgotten until announced
+again); a tip stamped 0 after a later one is only an implausible stamp (dropped). Statuses
+are read only from their owners of this run (``run_id``, announced ``instance``).
 """
 from __future__ import annotations
 
@@ -28,7 +30,10 @@ from continuum_control.core import params
 from continuum_control.core.loop import reference_at
 from continuum_control.core.paths import make_path, path_for
 from continuum_control.nodes import protocol
+from continuum_control import topics as topic_table
+from continuum_control.core.identity import NEW_RUN
 from continuum_control.nodes.config import ConfigReporter
+from continuum_control.nodes.identity import NodeIdentity
 from continuum_control.nodes.common import (
     BadInput, BadInputGuard, declare_table_params, run_node, stamp_from_step,
     step_from_stamp)
@@ -38,6 +43,13 @@ from rclpy.node import Node
 
 #: tips (step -> stamp) kept while ``track_start`` is not known
 TIP_BUFFER = 100
+
+
+class _Sender:
+    """What the identity check reads of a status (step, run id, instance)."""
+
+    def __init__(self, step: int, run_id: str, instance: str):
+        self.step, self.run_id, self.instance = step, run_id, instance
 
 
 class TrajectoryNode(Node):
@@ -55,11 +67,18 @@ class TrajectoryNode(Node):
         self._reset_run()
         self.pub_ref = protocol.publisher(self, 'reference')
         self.pub_path = protocol.publisher(self, 'reference_path')
-        self.reporter = ConfigReporter(self, params.TRAJECTORY, self.cfg)
+        self.ident = NodeIdentity(self, params.TRAJECTORY, None, self.guard,
+                                  topic_table.SUBSCRIPTIONS['trajectory'],
+                                  lockstep=False,   # a stray future tip: the controller
+                                  on_plant=self._on_plant)
+        self.reporter = ConfigReporter(self, params.TRAJECTORY, self.cfg,
+                                       self.ident.ids.report_keys)
         self.sub_tip = protocol.subscription(self, 'tip', self._on_tip)
         self.sub_status = [
-            protocol.subscription(self, 'controller/status', self._on_status),
-            protocol.subscription(self, 'jacobian_estimator/status', self._on_status),
+            protocol.subscription(self, 'controller/status',
+                                  lambda m: self._on_status(m, params.CONTROLLER)),
+            protocol.subscription(self, 'jacobian_estimator/status',
+                                  lambda m: self._on_status(m, params.ESTIMATOR)),
         ]
         lap = make_path(self.cfg['path'], float(self.cfg['path_size']),
                         float(self.cfg['ref_spacing']), 1.0)
@@ -74,11 +93,22 @@ class TrajectoryNode(Node):
         self.track_start: int | None = 0 if self.cfg['jacobian_init'] == 'surrogate' else None
         self.pending.clear()
 
-    def _on_status(self, msg) -> None:
+    def _on_plant(self, event: str, start: int) -> None:
+        if event == NEW_RUN:
+            self._reset_run()   # the plant restarted from home: a new run, a new probe
+            self.last_tip = -1
+
+    def _on_status(self, msg, owner: str = params.CONTROLLER) -> None:
+        topic = f'{owner}/status'
         try:
+            vals = protocol.status_values(msg)
             ts = protocol.track_start_of(msg)
+            k = protocol.step_of(msg, self.rate, -1)
         except BadInput as e:
-            self.guard.drop('status', str(e))
+            self.guard.drop(topic, str(e))
+            return
+        who = _Sender(k, vals.get('run_id', ''), vals.get('instance', ''))
+        if not self.ident.status_ok(topic, owner, who, self.last_tip):
             return
         if ts is None or ts == self.track_start:
             return
@@ -99,8 +129,8 @@ class TrajectoryNode(Node):
         if k < 0:
             self.guard.drop('tip', f'negative stamp {msg.header.stamp}')
             return
-        if k == 0 and self.last_tip > 0:
-            self._reset_run()   # the plant restarted: a new run, a new probe
+        if not self.ident.measurement_ok('tip', k, protocol.parse_point(msg, 'tip')):
+            return
         self.last_tip = k
         stamp = protocol.copy_stamp(msg.header.stamp)
         if self.track_start is None:

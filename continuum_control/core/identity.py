@@ -1,0 +1,221 @@
+"""One run, one graph: the identity checks every node makes on what it receives (no ROS).
+
+Who is who:
+
+- every node process has an ``instance`` token (:func:`new_token`, new each time the
+  process starts), announced in its latched ``<node>/config`` report together with the
+  ``run_id`` it runs with (the start-up parameter ``run_id``; empty: the plant makes one
+  up, the other nodes take the one the plant announces, also a restarted plant's new
+  one); the plant's report also carries ``start_step``, the step of its first
+  measurement (0: a fresh run from home; k > 0: it resumed the run);
+- every status (``controller/status``, ``jacobian_estimator/status``) carries the
+  sender's ``run_id`` and ``instance`` (``wire.IDENTITY_KEYS``).
+
+What a node trusts (:class:`RunIdentity`):
+
+- a report of another run (its ``run_id`` is not ours) is ignored; a report of the
+  owner of a status topic names the owner's instance; a new plant instance is a restart,
+  announced, never guessed from a stamp: :meth:`RunIdentity.on_report` says
+  ``NEW_RUN`` (start_step 0: reset) or ``RESUMED`` (start_step k > 0: carry on);
+- a status of another run, or not from the announced owner's instance, is dropped
+  (:meth:`RunIdentity.status_problem`); while no owner is announced a status without a
+  run id or of this run is taken (a harness, an older node);
+- a status for a step far from what was measured (:func:`status_step_problem`) is
+  dropped.
+
+Measurements (:class:`StampOrder`): per topic the newest step and its value; a stamp older
+than the newest (out of order), the newest again with other values, or, in lockstep, more
+than one step ahead (the plant moves one step per command) is dropped. A plant announced
+as new clears it.
+
+Every drop is counted and named by the node (its ``BadInputGuard``: one warning per topic
+and period, the count in total).
+"""
+from __future__ import annotations
+
+import secrets
+from dataclasses import dataclass, field
+from typing import Any, Callable, Mapping
+
+#: the identity keys of a node's ``<node>/config`` report
+REPORT_INSTANCE, REPORT_RUN_ID, REPORT_START_STEP = 'instance', 'run_id', 'start_step'
+#: what :meth:`RunIdentity.on_report` says about a new plant instance
+NEW_RUN, RESUMED = 'new_run', 'resumed'
+#: a status more than this many steps ahead of the newest measurement, or behind the last
+#: step answered, is implausible (the estimator may lag the controller during the probe)
+STATUS_SLACK = 200
+#: realtime: a measurement more than this many steps ahead of the newest is implausible
+REALTIME_AHEAD = 1000
+
+
+def new_token() -> str:
+    """A fresh random token (16 hex digits): a process instance or a run id."""
+    return secrets.token_hex(8)
+
+
+def short(token: str) -> str:
+    return token[:8] if token else '(none)'
+
+
+@dataclass
+class RunIdentity:
+    """The identity state of one node (see the module docstring).
+
+    ``node``: this node's name (table section); ``run_id``: the configured run id ('' =
+    take the plant's; the plant makes one up).
+    """
+
+    node: str
+    run_id: str = ''
+    instance: str = field(default_factory=new_token)
+    #: node -> instance token of its latest report (of this run)
+    owners: dict[str, str] = field(default_factory=dict)
+    #: the plant's instance and start_step as announced
+    plant_instance: str | None = None
+    plant_start_step: int = 0
+
+    def __post_init__(self):
+        self.run_id = str(self.run_id or '')
+        #: the run id was given (else it follows the plant's announcements)
+        self.configured = bool(self.run_id)
+        if self.node == 'plant' and not self.run_id:
+            self.run_id = new_token()
+
+    # ------------------------------------------------------------------ reports
+    def report_keys(self, start_step: int | None = None) -> dict[str, Any]:
+        """The identity keys of this node's own report."""
+        out: dict[str, Any] = {REPORT_INSTANCE: self.instance, REPORT_RUN_ID: self.run_id}
+        if start_step is not None:
+            out[REPORT_START_STEP] = int(start_step)
+        return out
+
+    def on_report(self, node: str, doc: Mapping[str, Any]) -> str | None:
+        """Take ``node``'s report. Returns :data:`NEW_RUN` / :data:`RESUMED` when it
+        announces a new plant instance after an earlier one (start_step 0 / k > 0), else
+        None. A report without an instance (an older node) or of another run is ignored."""
+        inst = doc.get(REPORT_INSTANCE)
+        rid = doc.get(REPORT_RUN_ID) or ''
+        if not isinstance(inst, str) or not inst:
+            return None
+        if self.run_id and rid and rid != self.run_id and (
+                node != 'plant' or self.configured):
+            return None
+        if node == 'plant' and not self.configured and rid:
+            self.run_id = str(rid)   # not configured: the plant's run id is the run's
+        prev = self.owners.get(node)
+        self.owners[node] = inst
+        if node != 'plant':
+            return None
+        try:
+            start = max(0, int(doc.get(REPORT_START_STEP, 0) or 0))
+        except (TypeError, ValueError):
+            start = 0
+        self.plant_instance, self.plant_start_step = inst, start
+        if prev is None or prev == inst:
+            return None
+        return NEW_RUN if start == 0 else RESUMED
+
+    # ------------------------------------------------------------------ statuses
+    def status_problem(self, owner: str, run_id: str, instance: str) -> str | None:
+        """Why a status that ``owner`` publishes is not to be trusted (None: trusted)."""
+        if self.run_id and run_id and run_id != self.run_id:
+            return f'of run {short(run_id)}, not this run ({short(self.run_id)})'
+        known = self.owners.get(owner)
+        if known is not None and instance != known:
+            return (f'not from the {owner} of this run (instance {short(instance)}; the '
+                    f'{owner} announced {short(known)})')
+        if known is None and self.run_id and not run_id and instance:
+            return f'without a run id (instance {short(instance)})'
+        return None
+
+
+def status_step_problem(step: int, newest: int, last: int, slack: int = STATUS_SLACK
+                        ) -> str | None:
+    """Why a status for ``step`` makes no sense to a node whose newest measurement is
+    ``newest`` and whose last answered step is ``last`` (-1: none yet)."""
+    if newest >= 0 and step > newest + slack:
+        return f'for step {step}, far ahead of the newest measurement ({newest})'
+    if last >= 0 and step < last - slack:
+        return f'for step {step}, far behind the last step answered ({last})'
+    return None
+
+
+def done_problem(step: int, track_start: int | None, n_track: int | None) -> str | None:
+    """Why a DONE for ``step`` cannot be true: the path cannot be complete before
+    ``track_start + n_track`` (None: unknown: DONE needs a track_start)."""
+    if track_start is None:
+        return f'DONE for step {step} without a tracking start'
+    if n_track is not None and step < track_start + n_track:
+        return (f'DONE for step {step}, before the path can be complete (step '
+                f'{track_start + n_track})')
+    if step < track_start:
+        return f'DONE for step {step}, before tracking started ({track_start})'
+    return None
+
+
+class StampOrder:
+    """The newest step (and its value) seen per measurement topic (module docstring).
+
+    ``lockstep``: the next measurement is at most one step ahead of the newest.
+    """
+
+    def __init__(self, lockstep: bool, ahead: int | None = None):
+        self.lockstep = bool(lockstep)
+        self.ahead = (1 if lockstep else REALTIME_AHEAD) if ahead is None else int(ahead)
+        self.newest: dict[str, tuple[int, Any]] = {}
+        #: after a restart is announced: the step the next measurement must have
+        self.expected: int | None = None
+
+    def clear(self, start: int | None = None) -> None:
+        """Forget every topic; ``start``: a new plant instance announced its first step
+        (what the old instance still had in flight is dropped until that step comes)."""
+        self.newest.clear()
+        self.expected = start
+
+    @property
+    def step(self) -> int:
+        """The newest step measured on any topic (-1: none)."""
+        return max((k for k, _ in self.newest.values()), default=-1)
+
+    def problem(self, topic: str, k: int, value: Any,
+                same: Callable[[Any, Any], bool]) -> str | None:
+        """Why measurement ``k`` (``value``) on ``topic`` is dropped, or None (then it is
+        the newest). ``same(a, b)``: whether two values are the same measurement."""
+        if self.expected is not None:
+            if k != self.expected:
+                return (f'stamp of step {k}: the restarted plant announced its first step '
+                        f'{self.expected}')
+            self.expected = None
+        prev = self.newest.get(topic)
+        if prev is not None:
+            pk, pv = prev
+            if k < pk:
+                return f'stamp of step {k} after step {pk} (out of order)'
+            if k == pk:
+                if not same(pv, value):
+                    return f'step {k} again with other values (a second publisher?)'
+                return None
+        newest = self.step   # over every topic (a dropped bad message leaves a gap)
+        if newest >= 0 and k > newest + self.ahead:
+            return (f'stamp of step {k}, {k - newest} steps ahead of step {newest}'
+                    + (' (lockstep: one step at a time)' if self.lockstep else ''))
+        self.newest[topic] = (k, value)
+        return None
+
+
+def intruders(topic: str, publishers: list[tuple[str, str]], owner: str, namespace: str
+              ) -> list[str]:
+    """The publishers of ``topic`` (``(node name, node namespace)`` each) that are not
+    its owner: another node, the owner's name in another namespace, or a second node of
+    the owner's name. Named ``ns/name@topic``."""
+    ns = namespace.rstrip('/') or ''
+    out = []
+    owned = 0
+    for name, pns in publishers:
+        pns = (pns or '/').rstrip('/') or ''
+        if name == owner and pns == ns:
+            owned += 1
+            if owned == 1:
+                continue
+        out.append(f'{pns}/{name}@{topic}')
+    return out

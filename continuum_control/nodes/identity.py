@@ -1,0 +1,213 @@
+"""The rclpy side of :mod:`continuum_control.core.identity`: one helper per node.
+
+:class:`NodeIdentity` follows the other nodes' latched ``<node>/config`` reports (their
+instance tokens, the run id, the plant's announced restarts), checks the statuses and
+measurements the node receives (the node calls it at the top of its callbacks; every
+drop goes through the node's ``BadInputGuard``: counted and named per topic) and watches
+the publishers of the node's input topics: a publisher that is not the topic's owner (the
+table's publisher, in this node's namespace) is logged once as a warning and named in the
+node's status (``intruders``).
+"""
+from __future__ import annotations
+
+import time
+from typing import Any, Callable, Iterable
+
+import numpy as np
+
+from continuum_control import topics as topic_table
+from continuum_control.core import identity as core
+from continuum_control.nodes.common import qos_for_topic
+from continuum_control.nodes.config import parse_report
+
+from rcl_interfaces.msg import ParameterDescriptor, ParameterType
+from std_msgs.msg import String
+
+#: the start-up parameter naming the run (outside the table: a free string)
+RUN_ID = 'run_id'
+
+#: wall period [s] of the check of the input topics' publishers
+WATCH_PERIOD = 0.5
+
+
+def declare_run_id(node: Any) -> str:
+    """Declare the read-only ``run_id`` parameter of ``node`` and return its value."""
+    node.declare_parameter(RUN_ID, '', ParameterDescriptor(
+        type=ParameterType.PARAMETER_STRING, read_only=True,
+        description='start-up only: the identity of the run (the bringup and the launch file '
+        'set it); statuses of another run are dropped; empty: the plant makes one up and '
+        'the other nodes take the one the plant announces'))
+    return str(node.get_parameter(RUN_ID).value or '')
+
+
+def same_values(a: Any, b: Any) -> bool:
+    """Whether two parsed measurements (arrays, or objects of arrays) are identical."""
+    if isinstance(a, np.ndarray) or isinstance(b, np.ndarray):
+        return np.array_equal(np.asarray(a), np.asarray(b))
+    fa, fb = getattr(a, '__dict__', None), getattr(b, '__dict__', None)
+    if fa is None or fb is None:
+        return a == b
+    return all(same_values(fa[k], fb.get(k)) for k in fa if k != 'ns')
+
+
+class NodeIdentity:
+    """Identity checks of one node (see the module docstring).
+
+    ``node``: the rclpy node; ``section``: its table section; ``run_id``: its configured
+    run id (None: declare the ``run_id`` parameter and take it); ``guard``: its
+    ``BadInputGuard``; ``inputs``: the table topics it subscribes to (watched for
+    intruders); ``on_plant``: called with ``core.NEW_RUN`` /
+    ``core.RESUMED`` when the plant announces a new instance; ``reports``: the nodes
+    whose reports it follows (default: the plant and the owners of its input topics; a
+    node that reads some reports already passes them on with :meth:`on_report`).
+
+    No timer of its own (every entity costs the executor on every wake-up): the
+    publishers are looked at from the checks, at most every :data:`WATCH_PERIOD`.
+    """
+
+    def __init__(self, node: Any, section: str, run_id: str | None, guard: Any,
+                 inputs: Iterable[str] = (), lockstep: bool = True,
+                 on_plant: Callable[[str, int], None] | None = None,
+                 reports: Iterable[str] | None = None):
+        self.node = node
+        self.section = section
+        self.guard = guard
+        self.ids = core.RunIdentity(section, declare_run_id(node) if run_id is None
+                                    else run_id)
+        self.lockstep = bool(lockstep)
+        self.order = core.StampOrder(lockstep)
+        self.loose = core.StampOrder(False)   # references, commands: any step ahead
+        self.on_plant = on_plant
+        self.inputs = tuple(inputs)
+        self.seen_intruders: set[str] = set()
+        self.current_intruders: list[str] = []
+        self.drops = 0
+        self._last_watch = -WATCH_PERIOD
+        if reports is None:
+            owners = {topic_table.entry(t).publisher for t in self.inputs}
+            reports = [n for n in topic_table.CONFIG_NODES
+                       if n != section and (n == 'plant' or n in owners)]
+        self._subs = [
+            node.create_subscription(String, topic_table.config_topic(n),
+                                     lambda msg, n=n: self._on_report(n, msg),
+                                     qos_for_topic(topic_table.config_topic(n)))
+            for n in reports]
+
+    @property
+    def run_id(self) -> str:
+        return self.ids.run_id
+
+    @property
+    def instance(self) -> str:
+        return self.ids.instance
+
+    @property
+    def intruder_text(self) -> str:
+        return ','.join(self.current_intruders)
+
+    def stamp_values(self) -> dict[str, str]:
+        """The identity keys of this node's statuses."""
+        return {'run_id': self.run_id, 'instance': self.instance,
+                'intruders': self.intruder_text}
+
+    # ------------------------------------------------------------------ reports
+    def _on_report(self, node: str, msg) -> None:
+        doc = parse_report(msg.data)
+        if doc is not None:
+            self.on_report(node, doc)
+
+    def on_report(self, node: str, doc: dict) -> None:
+        """Take ``node``'s parsed report (the plant's restart announcement among them)."""
+        event = self.ids.on_report(node, doc)
+        if event is None:
+            return
+        start = self.ids.plant_start_step
+        self.order.clear(start)
+        self.loose.clear()
+        if event == core.NEW_RUN:
+            self.node.get_logger().warning(
+                f'the plant announces a new instance ({core.short(self.ids.plant_instance)}) '
+                'starting from home: a new run')
+        else:
+            self.node.get_logger().warning(
+                f'the plant announces a new instance ({core.short(self.ids.plant_instance)}) '
+                f'resuming the run at step {start}: carrying on')
+        if self.on_plant is not None:
+            self.on_plant(event, start)
+
+    # ------------------------------------------------------------------ checks
+    def tick(self) -> None:
+        """Look at the input topics' publishers if the last look is old enough."""
+        now = time.monotonic()
+        if now - self._last_watch >= WATCH_PERIOD:
+            self._last_watch = now
+            self.watch()
+
+    def drop(self, topic: str, reason: str) -> None:
+        self.drops += 1
+        self.guard.drop(topic, reason)
+
+    def measurement_ok(self, topic: str, k: int, value: Any) -> bool:
+        """Whether measurement ``k`` on ``topic`` is plausible (else dropped, counted)."""
+        self.tick()
+        why = self.order.problem(topic, k, value, same_values)
+        if why is None:
+            return True
+        self.drop(topic, why)
+        return False
+
+    def per_step_ok(self, topic: str, k: int, value: Any) -> bool:
+        """Whether ``value`` for step ``k`` on a per-step topic that is not a measurement
+        (reference, command) is plausible: not out of order, not the same step with other
+        values, and (lockstep) not for a step after the next one measured."""
+        newest = self.order.step
+        if self.order.expected is not None:
+            self.drop(topic, f'stamp of step {k}: no measurement of the restarted plant yet')
+            return False
+        if self.lockstep and newest >= 0 and k > newest + 1:
+            self.drop(topic, f'stamp of step {k}: not measured yet (newest {newest})')
+            return False
+        why = self.loose.problem(topic, k, value, same_values)
+        if why is None:
+            return True
+        self.drop(topic, why)
+        return False
+
+    def status_ok(self, topic: str, owner: str, st: Any, last: int,
+                  extra: str | None = None) -> bool:
+        """Whether the parsed status ``st`` (``run_id``, ``instance``, ``step``) of
+        ``owner`` on ``topic`` is trusted: this run, the owner's instance, a step near
+        what was measured; ``extra``: a further reason of the caller. Else dropped."""
+        self.tick()
+        why = (self.ids.status_problem(owner, st.run_id, st.instance)
+               or core.status_step_problem(st.step, self.order.step, last) or extra)
+        if why is None:
+            return True
+        self.drop(topic, f'status {why}')
+        return False
+
+    # ------------------------------------------------------------------ publishers
+    def watch(self) -> None:
+        """Name the publishers of the input topics that are not their owners (a warning
+        once per new one; ``intruders`` is the current list)."""
+        node = self.node
+        found: list[str] = []
+        ns = node.get_namespace()
+        for name in self.inputs:
+            t = topic_table.entry(name)
+            if t is None:
+                continue
+            try:
+                infos = node.get_publishers_info_by_topic(node.resolve_topic_name(name))
+            except Exception:  # the node is going away
+                return
+            found += core.intruders(name, [(i.node_name, i.node_namespace) for i in infos],
+                                    t.publisher, ns)
+        for who in found:
+            if who not in self.seen_intruders:
+                self.seen_intruders.add(who)
+                node.get_logger().warning(
+                    f'another publisher on an input topic: {who} is not the owner of '
+                    f'{who.split("@", 1)[1]} in this graph; its messages are checked like '
+                    'any other, but it should not be there')
+        self.current_intruders = sorted(set(found))
