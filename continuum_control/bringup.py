@@ -53,7 +53,7 @@ from continuum_control import wire
 from continuum_control.executables import EXECUTABLES
 from continuum_control.cli import config as cli_config
 from continuum_control.bag.locate import RUN_LOGS, RUN_PARAMS
-from continuum_control.core import params
+from continuum_control.core import identity, params
 from continuum_control.core.loop import total_steps, tracking_steps
 from continuum_control.core.params import Config, ConfigError
 from continuum_control.core.paths import SHAPES, path_for
@@ -80,6 +80,25 @@ ENDPOINTS: dict[str, tuple[tuple[str, ...], tuple[str, ...]]] = {
 }
 
 EXIT_OK, EXIT_FAILED, EXIT_CONFIG, EXIT_INTERRUPTED = 0, 1, 2, 130
+
+
+def normalise_namespace(ns: str | None) -> str:
+    """``''`` (the root) or ``/a/b`` (leading slash, no trailing one). ValueError when
+    it is not a valid ROS namespace."""
+    ns = (ns or '').strip()
+    if ns in ('', '/'):
+        return ''
+    ns = '/' + ns.strip('/')
+    for part in ns[1:].split('/'):
+        if not part or not (part[0].isalpha() or part[0] == '_') or not all(
+                c.isalnum() or c == '_' for c in part):
+            raise ValueError(f'namespace {ns!r}: each part must be letters, digits and _, '
+                             'not starting with a digit')
+    return ns
+
+
+#: wall time [s] the bringup looks for another graph in its namespace before starting
+IN_USE_WAIT = 2.0
 
 
 class BringupError(RuntimeError):
@@ -152,10 +171,12 @@ def build_configs(args: argparse.Namespace) -> tuple[list[Config], list[str]]:
 
 
 def params_document(cfg: Mapping[str, Any], output_dir: str | Path, run_name: str,
-                    wait_for: Sequence[str] = ()) -> dict:
+                    wait_for: Sequence[str] = (), run_id: str = '') -> dict:
     """The params file of one run: every node's section of the table, plus ``recorder``
     (the whole table, ``output_dir``, ``run_name``); ``wait_for``: the plant's
-    ``wait_for_nodes`` (the nodes it waits for before measurement 0)."""
+    ``wait_for_nodes`` (the nodes it waits for before measurement 0); ``run_id``: the
+    run's identity, on every control node. Each section is keyed ``/**/<node>`` (the node
+    in any namespace: the file applies under ``-r __ns:=/NS`` too; rcl's wildcard)."""
     doc = params.to_yaml_sections(cfg)
     rec = {p.name: (list(cfg[p.name]) if isinstance(cfg[p.name], tuple) else cfg[p.name])
            for p in params.TABLE}
@@ -163,20 +184,26 @@ def params_document(cfg: Mapping[str, Any], output_dir: str | Path, run_name: st
     doc['recorder'] = {'ros__parameters': rec}
     if wait_for:
         doc[params.PLANT]['ros__parameters']['wait_for_nodes'] = list(wait_for)
-    return doc
+    if run_id:
+        for node in params.NODES:
+            doc[node]['ros__parameters']['run_id'] = run_id
+    return {f'/**/{node}': section for node, section in doc.items()}
 
 
 # --------------------------------------------------------------------------------------
 # processes
 # --------------------------------------------------------------------------------------
 
-def node_command(name: str, params_file: Path, launcher: str = 'auto') -> list[str]:
+def node_command(name: str, params_file: Path, launcher: str = 'auto', namespace: str = ''
+                 ) -> list[str]:
     """The command that starts executable ``name`` as ``ros2 run`` would.
 
     ``launcher``: auto (ros2 if on PATH, else the installed executable, else python -m),
-    ros2, exe or module.
+    ros2, exe or module; ``namespace``: the node's namespace (``-r __ns:=NS``).
     """
     ros_args = ['--ros-args', '--params-file', str(params_file)]
+    if namespace:
+        ros_args += ['-r', f'__ns:={namespace}']
     if launcher in ('auto', 'ros2'):
         ros2 = shutil.which('ros2')
         if ros2:
@@ -241,12 +268,12 @@ class NodeProcess:
 
 
 def start_process(name: str, params_file: Path, log_dir: Path, launcher: str,
-                  env: Mapping[str, str]) -> NodeProcess:
+                  env: Mapping[str, str], namespace: str = '') -> NodeProcess:
     """Start one node in its own session (process group), output to its log file."""
     log_dir.mkdir(parents=True, exist_ok=True)
     log_path = log_dir / f'{name}.log'
     log_file = open(log_path, 'w', encoding='utf-8')
-    cmd = node_command(name, params_file, launcher)
+    cmd = node_command(name, params_file, launcher, namespace)
     log_file.write('$ ' + ' '.join(cmd) + '\n')
     log_file.flush()
     popen = subprocess.Popen(cmd, stdin=subprocess.DEVNULL, stdout=log_file,
@@ -260,26 +287,46 @@ def start_process(name: str, params_file: Path, log_dir: Path, launcher: str,
 
 class Observer:
     """A small rclpy node in this process (own context, no signal handlers): checks that
-    nodes are in the graph and follows ``controller/status`` (progress, done, failure)."""
+    nodes are in the graph and follows ``controller/status`` (progress, done, failure).
 
-    def __init__(self):
+    ``namespace``: the graph's namespace (its node is ``<namespace>/bringup``). A status
+    counts only when it is of this run (``run_id`` of :meth:`reset`) and from the
+    controller's announced instance (its latched ``controller/config``); a DONE only once
+    the path can be complete (``track_start + n_track``), a PROBE_FAILED only before
+    tracking started (``core/identity.py``); the others are counted in ``dropped``.
+    """
+
+    def __init__(self, namespace: str = ''):
         import rclpy
         from rclpy.executors import SingleThreadedExecutor
         from rclpy.node import Node
         from rclpy.signals import SignalHandlerOptions
 
         from continuum_control.nodes import protocol
+        from continuum_control.nodes.common import qos_for_topic
+        from continuum_control.nodes.config import parse_report
+        from std_msgs.msg import String
 
         self._protocol = protocol
+        self._parse_report = parse_report
         self.context = rclpy.context.Context()
         rclpy.init(context=self.context, signal_handler_options=SignalHandlerOptions.NO)
-        self.node = Node('bringup', context=self.context)
+        self.namespace = normalise_namespace(namespace)
+        self.node = Node('bringup', namespace=self.namespace or None, context=self.context)
         self.executor = SingleThreadedExecutor(context=self.context)
         self.executor.add_node(self.node)
         self.sub = protocol.subscription(self.node, 'controller/status', self._on_status)
+        self.sub_config = self.node.create_subscription(
+            String, topic_table.config_topic(params.CONTROLLER), self._on_config,
+            qos_for_topic(topic_table.config_topic(params.CONTROLLER)))
         self.reset(0)
 
-    def reset(self, total: int, n_track: int | None = None) -> None:
+    def _on_config(self, msg) -> None:
+        doc = self._parse_report(msg.data)
+        if doc is not None:
+            self.ids.on_report(params.CONTROLLER, doc)
+
+    def reset(self, total: int, n_track: int | None = None, run_id: str = '') -> None:
         """Forget the previous run; ``total`` = steps the controller will answer (the
         nominal count); ``n_track``: tracking steps, with which ``total`` becomes
         ``track_start + n_track`` once the controller announces ``track_start`` (the
@@ -295,11 +342,29 @@ class Observer:
         self.codes: dict[str, int] = {}
         self.first_time: float | None = None
         self.first_step = 0
+        self.ids = identity.RunIdentity('bringup', run_id)   # this run's controller: its
+        # report comes when it starts (latched)
+        self.dropped: dict[str, int] = {}
+
+    def trust(self, st) -> str | None:
+        """Why the parsed status ``st`` is not trusted (None: it is)."""
+        why = self.ids.status_problem(params.CONTROLLER, st.run_id, st.instance)
+        if why:
+            return why
+        return identity.controller_status_problem(st, self.track_start, self.n_track)
 
     def _on_status(self, msg) -> None:
         try:
             st = self._protocol.parse_controller_status(msg)
         except Exception:  # a malformed status is the controller's problem, not ours
+            return
+        why = self.trust(st)
+        if why is not None:
+            n = self.dropped.get(why, 0)
+            self.dropped[why] = n + 1
+            if n == 0:
+                print(f'[bringup] dropped a controller/status: {why}', file=sys.stderr,
+                      flush=True)
             return
         now = time.monotonic()
         self.last_status_time = now
@@ -330,15 +395,53 @@ class Observer:
                       ) -> list[str]:
         """The endpoints of ``node_name`` not in the graph yet (empty: all there)."""
         missing = []
+        ns = self.namespace or '/'
         for kind, names, query in (('subscription', subs,
                                     self.node.get_subscriptions_info_by_topic),
                                    ('publisher', pubs, self.node.get_publishers_info_by_topic)):
             for t in names:
-                full = t if t.startswith('/') else '/' + t
-                infos = query(full)
-                if not any(i.node_name == node_name for i in infos):
+                infos = query(self.node.resolve_topic_name(t))
+                if not any(i.node_name == node_name and i.node_namespace == ns
+                           for i in infos):
                     missing.append(f'{kind} {t}')
         return missing
+
+    def graph_in_use(self, wait: float) -> str | None:
+        """What of another graph already uses this namespace on this domain (one line:
+        our nodes, or table topics with publishers), looking for ``wait`` [s] (discovery
+        takes a moment); None when nothing does."""
+        deadline = time.monotonic() + wait
+        while True:
+            found = self._in_use()
+            if found or time.monotonic() >= deadline:
+                return found
+            self.spin(0.1)
+
+    def _in_use(self) -> str | None:
+        ns = self.namespace or '/'
+        ours = set(START_ORDER) | {'bringup'}
+        names = [n for n, nns in self.node.get_node_names_and_namespaces()
+                 if nns == ns and n in ours]
+        names.remove(self.node.get_name())   # this observer (another bringup's stays)
+        nodes = sorted(set(names))
+        topics = []
+        for t in topic_table.ALL_TOPICS:
+            if t.name.startswith('/'):
+                continue   # /clock: one for every namespace
+            name = self.node.resolve_topic_name(t.name)
+            if self.node.count_publishers(name):
+                topics.append(name)
+        if not nodes and not topics:
+            return None
+        parts = []
+        if nodes:
+            parts.append('nodes ' + ', '.join(f'{ns.rstrip("/")}/{n}' for n in nodes))
+        if topics:
+            parts.append('topics with publishers ' + ', '.join(topics[:6])
+                         + (f' (+{len(topics) - 6} more)' if len(topics) > 6 else ''))
+        return ('another graph already runs in namespace ' + ns + ' on ROS_DOMAIN_ID '
+                + os.environ.get('ROS_DOMAIN_ID', '0') + ': ' + '; '.join(parts)
+                + ' (stop it, or give this run another --namespace)')
 
     @property
     def rate(self) -> float:
@@ -431,8 +534,10 @@ def auto_timeout(cfg: Config, steps: int) -> float:
 
 def run_one(cfg: Config, observer: Observer, out: Path, run_name: str, *, record: bool,
             launcher: str, timeout: float | None, start_timeout: float, stall: float,
-            progress: Progress, env: Mapping[str, str]) -> RunResult:
-    """Start the graph for one configuration, wait for the end, stop it, score the bag."""
+            progress: Progress, env: Mapping[str, str], namespace: str = '') -> RunResult:
+    """Start the graph for one configuration, wait for the end, stop it, score the bag.
+    ``namespace``: every node's (and the observer's); the run gets a new ``run_id``."""
+    run_id = f'{run_name}-{identity.new_token()[:8]}'
     path = cfg['path']
     total = total_steps(cfg, path_for(cfg))   # nominal: the probe announces its end
     run_dir = out / run_name          # one directory: params, logs and the bag's files
@@ -443,10 +548,11 @@ def run_one(cfg: Config, observer: Observer, out: Path, run_name: str, *, record
         f.write(f'# run {run_name}: written by continuum_control.bringup; start a node with\n'
                 f'#   ros2 run {PACKAGE} NAME --ros-args --params-file {params_file.name}\n')
         others = [n for n in START_ORDER if n != 'plant' and (record or n != 'recorder')]
-        yaml.safe_dump(params_document(cfg, out, run_name, others), f, sort_keys=False)
+        yaml.safe_dump(params_document(cfg, out, run_name, others, run_id), f,
+                       sort_keys=False)
     bag = out / run_name if record else None
     procs: dict[str, NodeProcess] = {}
-    observer.reset(total, tracking_steps(cfg, path_for(cfg)))
+    observer.reset(total, tracking_steps(cfg, path_for(cfg)), run_id)
     t0 = time.monotonic()
     limit = timeout if timeout is not None else auto_timeout(cfg, total)
     ok, reason = False, ''
@@ -454,7 +560,7 @@ def run_one(cfg: Config, observer: Observer, out: Path, run_name: str, *, record
         for name in START_ORDER:
             if name == 'recorder' and not record:
                 continue
-            procs[name] = start_process(name, params_file, log_dir, launcher, env)
+            procs[name] = start_process(name, params_file, log_dir, launcher, env, namespace)
             _wait_started(procs[name], observer, start_timeout, progress, path)
         # our own status subscription must be matched too, or we would miss "done"
         _wait_for(lambda: observer.sub.get_publisher_count() >= 1, observer, start_timeout,
@@ -658,6 +764,10 @@ def make_parser() -> argparse.ArgumentParser:
     c.add_argument('--stall', type=float, default=30.0, metavar='S',
                    help='stop a run when the controller says nothing for this long [s] '
                         '(default 30)')
+    c.add_argument('--namespace', default='', metavar='NS',
+                   help='run the graph in this ROS namespace (two runs at once on one domain '
+                        'need two namespaces; the bringup refuses to start where another '
+                        'graph already uses the names; default the root)')
     c.add_argument('--launcher', choices=('auto', 'ros2', 'exe', 'module'), default='auto',
                    help='how to start nodes: auto = ros2 run if ros2 is on the PATH, else the '
                         'installed executable, else python -m (default auto)')
@@ -676,6 +786,11 @@ def main(argv: Sequence[str] | None = None) -> int:
     except ConfigError as e:
         print(f'bringup: {e}', file=sys.stderr)
         return EXIT_CONFIG
+    try:
+        namespace = normalise_namespace(args.namespace)
+    except ValueError as e:
+        print(f'bringup: --namespace: {e}', file=sys.stderr)
+        return EXIT_CONFIG
     out = Path(args.out)
     for n in notes:
         print(f'[bringup] {n}')
@@ -686,12 +801,16 @@ def main(argv: Sequence[str] | None = None) -> int:
     observer = None
     code = EXIT_OK
     try:
-        observer = Observer()
+        observer = Observer(namespace)
+        busy = observer.graph_in_use(IN_USE_WAIT)
+        if busy:
+            print(f'bringup: {busy}', file=sys.stderr, flush=True)
+            return EXIT_CONFIG
         stamp = time.strftime('%Y%m%d-%H%M%S')
         progress = Progress()
         for cfg in configs:
             if observer is None:
-                observer = Observer()
+                observer = Observer(namespace)
             name = _unique_run_name(
                 out, f'{stamp}_{cfg["plant"]}_{cfg["timing"]}_{cfg["path"]}')
             print(f'[bringup] run {name}: {cfg["path"]} on the {cfg["plant"]} plant, '
@@ -702,7 +821,7 @@ def main(argv: Sequence[str] | None = None) -> int:
                 res = run_one(cfg, observer, out, name, record=not args.no_record,
                               launcher=args.launcher, timeout=args.timeout,
                               start_timeout=args.start_timeout, stall=args.stall,
-                              progress=progress, env=env)
+                              progress=progress, env=env, namespace=namespace)
             except BringupError as e:
                 res = RunResult(name, cfg['path'], None, False, str(e), 0, 0, 0.0)
             results.append(res)

@@ -50,7 +50,7 @@ def file_values(path: str | Path) -> dict[str, Any]:
     merged: dict[str, Any] = {}
     for node, values in sections.items():
         for k, v in values.items():
-            if k not in params.PARAMS and (node == 'recorder'
+            if k not in params.PARAMS and (node == 'recorder' or k == 'run_id'
                                            or k in NODE_EXTRAS.get(node, ())):
                 continue
             merged[k] = v

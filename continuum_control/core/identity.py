@@ -73,6 +73,8 @@ class RunIdentity:
     #: the plant's instance and start_step as announced
     plant_instance: str | None = None
     plant_start_step: int = 0
+    #: tracking steps of the run, from the controller's report (None: not known)
+    n_track: int | None = None
 
     def __post_init__(self):
         self.run_id = str(self.run_id or '')
@@ -104,6 +106,8 @@ class RunIdentity:
             self.run_id = str(rid)   # not configured: the plant's run id is the run's
         prev = self.owners.get(node)
         self.owners[node] = inst
+        if node == 'controller':
+            self.n_track = tracking_steps_of(doc.get('params') or {})
         if node != 'plant':
             return None
         try:
@@ -129,6 +133,37 @@ class RunIdentity:
         return None
 
 
+def tracking_steps_of(values: Mapping[str, Any]) -> int | None:
+    """The tracking steps of a run from the controller's reported parameters (path,
+    path_size, ref_spacing, laps, max_steps); None when they are not all there."""
+    from .loop import tracking_steps
+    from .paths import path_for
+
+    try:
+        return int(tracking_steps(values, path_for(values)))
+    except Exception:  # an older or partial report: not known
+        return None
+
+
+def controller_status_problem(st: Any, track_start: int | None, n_track: int | None
+                              ) -> str | None:
+    """Why a parsed ``controller/status`` (owner and run already checked) makes no
+    sense: a DONE before the path can be complete, a J0 whose ``track_start`` is not the
+    next step, a PROBE_FAILED after tracking started (``track_start``: what this node
+    knows)."""
+    from .status import StepCode
+
+    start = st.track_start if st.track_start is not None else track_start
+    if st.code == StepCode.DONE or st.phase == 'done':
+        return done_problem(st.step, start, n_track)
+    if getattr(st, 'J0', None) is not None and st.track_start != st.step + 1:
+        return f'with J0 at step {st.step} but track_start {st.track_start}'
+    if st.code == StepCode.PROBE_FAILED and track_start is not None \
+            and st.step >= track_start:
+        return f'PROBE_FAILED for step {st.step}, after tracking started ({track_start})'
+    return None
+
+
 def status_step_problem(step: int, newest: int, last: int, slack: int = STATUS_SLACK
                         ) -> str | None:
     """Why a status for ``step`` makes no sense to a node whose newest measurement is
@@ -151,6 +186,15 @@ def done_problem(step: int, track_start: int | None, n_track: int | None) -> str
     if step < track_start:
         return f'DONE for step {step}, before tracking started ({track_start})'
     return None
+
+
+def track_start_problem(known: int | None, said: int | None) -> str | None:
+    """Why a status saying ``track_start = said`` is not of this run, which started
+    tracking at ``known`` (None: not known yet): a run has one tracking start (a new run
+    is announced by the plant, not by a status)."""
+    if known is None or said is None or said == known:
+        return None
+    return f'with track_start {said}: this run tracks from step {known}'
 
 
 class StampOrder:

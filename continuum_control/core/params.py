@@ -376,7 +376,8 @@ def node_params(node: str) -> tuple[Param, ...]:
 def load_yaml(path: str | Path) -> dict[str, dict[str, Any]]:
     """Read a ``node: ros__parameters:`` file into ``{node: {name: value}}``.
 
-    ``/**`` (every node) is merged under each node's own section.
+    ``/**`` (every node) is merged under each node's own section; ``/**/node`` (the node
+    in any namespace, as the bringup writes them) is the section ``node``.
     """
     import yaml
 
@@ -391,7 +392,8 @@ def load_yaml(path: str | Path) -> dict[str, dict[str, Any]]:
             continue
         if not isinstance(section, dict) or 'ros__parameters' not in section:
             raise ConfigError(f'{path}: section {node!r} has no ros__parameters')
-        out[node.lstrip('/')] = {**common, **(section['ros__parameters'] or {})}
+        name = node[len('/**/'):] if node.startswith('/**/') else node.lstrip('/')
+        out[name] = {**common, **(section['ros__parameters'] or {})}
     return out
 
 

@@ -47,7 +47,7 @@ from continuum_control.core.probe import surrogate_jacobian
 from continuum_control.core.status import EstimatorCode
 from continuum_control.nodes import protocol
 from continuum_control import topics as topic_table
-from continuum_control.core.identity import NEW_RUN
+from continuum_control.core.identity import NEW_RUN, track_start_problem
 from continuum_control.nodes.config import ConfigReporter
 from continuum_control.nodes.identity import NodeIdentity
 from continuum_control.nodes.common import (
@@ -165,7 +165,10 @@ class EstimatorNode(Node):
             return
         k = self._step_of(msg, 'controller/status')
         if k is None or not self.ident.status_ok('controller/status', params.CONTROLLER, st,
-                                                 self.last_k, self._j0_problem(st)):
+                                                 self.last_k, self._j0_problem(st)
+                                                 or track_start_problem(self.track_start,
+                                                                        st.track_start),
+                                                 self.track_start):
             return
         self.latest_phase = st.phase
         if st.track_start is not None:

@@ -174,13 +174,17 @@ class NodeIdentity:
         return False
 
     def status_ok(self, topic: str, owner: str, st: Any, last: int,
-                  extra: str | None = None) -> bool:
+                  extra: str | None = None, track_start: int | None = None) -> bool:
         """Whether the parsed status ``st`` (``run_id``, ``instance``, ``step``) of
         ``owner`` on ``topic`` is trusted: this run, the owner's instance, a step near
-        what was measured; ``extra``: a further reason of the caller. Else dropped."""
+        what was measured; ``extra``: a further reason of the caller; a
+        ``controller/status`` also :func:`core.controller_status_problem` (``track_start``:
+        the node's). Else dropped."""
         self.tick()
         why = (self.ids.status_problem(owner, st.run_id, st.instance)
                or core.status_step_problem(st.step, self.order.step, last) or extra)
+        if why is None and topic == 'controller/status' and hasattr(st, 'code'):
+            why = core.controller_status_problem(st, track_start, self.ids.n_track)
         if why is None:
             return True
         self.drop(topic, f'status {why}')

@@ -53,7 +53,6 @@ from continuum_control.nodes import protocol
 from continuum_control.nodes.common import (
     BadInputGuard, declare_table_params, qos_for_topic, run_node, stamp_from_step,
     stamp_to_ns)
-from continuum_control.core.identity import done_problem
 from continuum_control.nodes.config import ConfigReporter, parse_report
 from continuum_control.nodes.identity import NodeIdentity
 from continuum_control.nodes.run import FAST_EXIT
@@ -304,8 +303,7 @@ class PlantNode(Node):
         except Exception as e:
             self.ident.drop('controller/status', f'unreadable DONE: {e}')
             return
-        if not self.ident.status_ok('controller/status', params.CONTROLLER, st, self.k,
-                                    done_problem(st.step, st.track_start, None)):
+        if not self.ident.status_ok('controller/status', params.CONTROLLER, st, self.k):
             return
         if ns >= self.ns:
             self.run_done = True

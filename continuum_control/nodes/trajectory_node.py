@@ -31,7 +31,7 @@ from continuum_control.core.loop import reference_at
 from continuum_control.core.paths import make_path, path_for
 from continuum_control.nodes import protocol
 from continuum_control import topics as topic_table
-from continuum_control.core.identity import NEW_RUN
+from continuum_control.core.identity import NEW_RUN, track_start_problem
 from continuum_control.nodes.config import ConfigReporter
 from continuum_control.nodes.identity import NodeIdentity
 from continuum_control.nodes.common import (
@@ -108,7 +108,8 @@ class TrajectoryNode(Node):
             self.guard.drop(topic, str(e))
             return
         who = _Sender(k, vals.get('run_id', ''), vals.get('instance', ''))
-        if not self.ident.status_ok(topic, owner, who, self.last_tip):
+        if not self.ident.status_ok(topic, owner, who, self.last_tip,
+                                    track_start_problem(self.track_start, ts)):
             return
         if ts is None or ts == self.track_start:
             return
