@@ -1,6 +1,7 @@
 # Defaults of every node, generated from continuum_control/core/params.py (the table).
-# Form: node: ros__parameters: (pass with --ros-args --params-file). A test checks it.
-plant:
+# Form: /**/node: ros__parameters: (the node in any namespace),
+# pass with --ros-args --params-file. A test checks it.
+/**/plant:
   ros__parameters:
     rate: 100.0
     timing: lockstep
@@ -26,7 +27,7 @@ plant:
     gain_step_time: -1.0
     gain_step_factor: 1.0
     seed: 0
-trajectory:
+/**/trajectory:
   ros__parameters:
     rate: 100.0
     timing: lockstep
@@ -40,7 +41,7 @@ trajectory:
     probe_delta: [0.0005, 2.0e-05, 2.0e-05]
     probe_samples: 5
     probe_settle: 0
-controller:
+/**/controller:
   ros__parameters:
     rate: 100.0
     timing: lockstep
@@ -80,7 +81,7 @@ controller:
     qp_eps: 1.0e-06
     qp_max_iter: 4000
     jacobian_max_age: 1.0
-jacobian_estimator:
+/**/jacobian_estimator:
   ros__parameters:
     rate: 100.0
     timing: lockstep

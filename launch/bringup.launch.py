@@ -8,7 +8,10 @@ Arguments: ``params_file`` (``node: ros__parameters:`` file; default the package
 ``config/defaults.yaml``; a run's file written by ``bringup`` works too), ``plant``
 (surrogate | mechanics), ``path`` (circle | pentagon | square), ``timing`` (lockstep |
 realtime; the choices are the parameter table's), ``output_dir`` (the recorder's bag
-directory, default ``bags``). The plant waits
+directory, default ``bags``), ``namespace`` (every node's; two runs at once on one domain
+need two; the params files key their sections ``/**/node``, so they apply in any
+namespace) and ``run_id`` (the run's identity on every status; default made up here, one
+per launch). The plant waits
 for the other four nodes to be in the graph before its first measurement (its
 ``wait_for_nodes``), so the recorder has everything from step 0. When the path is done
 the controller exits (``exit_when_done``, set here), and an event handler on that exit
@@ -25,6 +28,7 @@ from launch.substitutions import LaunchConfiguration, PathJoinSubstitution
 from launch_ros.actions import Node
 from launch_ros.substitutions import FindPackageShare
 
+from continuum_control.core.identity import new_token
 from continuum_control.core.params import PARAMS
 
 PACKAGE = 'continuum_control'
@@ -40,6 +44,8 @@ def generate_launch_description():
     path = LaunchConfiguration('path')
     timing = LaunchConfiguration('timing')
     output_dir = LaunchConfiguration('output_dir')
+    namespace = LaunchConfiguration('namespace')
+    run_id = LaunchConfiguration('run_id')
     args = [
         DeclareLaunchArgument('params_file', default_value=PathJoinSubstitution(
             [FindPackageShare(PACKAGE), 'config', 'defaults.yaml']),
@@ -55,11 +61,18 @@ def generate_launch_description():
                               description='lockstep (deterministic) or realtime'),
         DeclareLaunchArgument('output_dir', default_value='bags',
                               description='directory of the recorder\'s bags'),
+        DeclareLaunchArgument('namespace', default_value='',
+                              description='namespace of every node (default the root)'),
+        DeclareLaunchArgument('run_id', default_value=f'launch-{new_token()[:12]}',
+                              description='identity of the run (statuses of another run '
+                              'are dropped)'),
     ]
 
     def node(executable, overrides):
+        if executable != 'recorder':
+            overrides = dict(overrides, run_id=run_id)
         return Node(package=PACKAGE, executable=executable, name=executable, output='screen',
-                    emulate_tty=True, parameters=[params_file, overrides])
+                    emulate_tty=True, namespace=namespace, parameters=[params_file, overrides])
 
     nodes = [
         node('recorder', {'plant': plant, 'path': path, 'timing': timing,

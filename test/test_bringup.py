@@ -77,7 +77,11 @@ def test_bringup_runs_the_graph_as_processes_and_scores_the_bag(tmp_path):
     assert not _processes_using(str(tmp_path)), 'processes left behind'
     # the params file every node started with: all sections, the recorder's bag location
     doc = yaml.safe_load((bag / 'params.yaml').read_text())  # a run is one directory
+    # keyed /**/<node>: the file applies in any namespace
+    doc = {k[len('/**/'):] if k.startswith('/**/') else k: v for k, v in doc.items()}
     assert set(doc) == {*params.NODES, 'recorder'}
+    run_ids = {doc[n]['ros__parameters']['run_id'] for n in params.NODES}
+    assert len(run_ids) == 1 and bag.name in run_ids.pop()
     assert doc['recorder']['ros__parameters']['run_name'] == bag.name
     assert doc['trajectory']['ros__parameters']['path'] == 'square'
     assert doc['controller']['ros__parameters']['max_steps'] == 150

@@ -31,8 +31,8 @@ def topics_table() -> str:
 
 
 YAML_HEADER = ('# Defaults of every node, generated from continuum_control/core/params.py '
-               '(the table).\n# Form: node: ros__parameters: (pass with --ros-args '
-               '--params-file). A test checks it.\n')
+               '(the table).\n# Form: /**/node: ros__parameters: (the node in any namespace),\n'
+               '# pass with --ros-args --params-file. A test checks it.\n')
 
 
 def _fill(text: str, start: str, end: str, body: str) -> str:
@@ -46,7 +46,8 @@ def readme_text(text: str) -> str:
 
 
 def defaults_yaml() -> str:
-    return YAML_HEADER + yaml.safe_dump(params.to_yaml_sections(params.validate()),
+    sections = params.to_yaml_sections(params.validate())
+    return YAML_HEADER + yaml.safe_dump({f'/**/{n}': s for n, s in sections.items()},
                                         sort_keys=False, default_flow_style=None)
 
 

@@ -181,8 +181,22 @@ def _table_entry(name: str) -> topic_table.Topic | None:
     return topic_table.entry(name)
 
 
-def _resolve(name: str) -> str:
-    return name if name.startswith('/') else '/' + name
+def _resolve(name: str, namespace: str = '') -> str:
+    """An absolute name as is; a relative one under ``namespace`` (default the root)."""
+    if name.startswith('/'):
+        return name
+    ns = '/' + namespace.strip('/') if namespace.strip('/') else ''
+    return f'{ns}/{name}'
+
+
+def _in_namespace(name: str, namespace: str) -> bool:
+    """Whether a graph name belongs to a run in ``namespace`` (its names, or a root
+    name of the table such as ``/clock``)."""
+    ns = namespace.strip('/')
+    if not ns:
+        return True
+    t = _table_entry(name)
+    return name.startswith(f'/{ns}/') or (t is not None and t.name.startswith('/'))
 
 
 def _discover(session: _Session, spin_time: float) -> dict[str, list[str]]:
@@ -213,6 +227,8 @@ def cmd_list(ns: argparse.Namespace, out=None, err=None) -> int:
     rows: list[tuple[str, str, str]] = []
     shown_table = set()
     for name in sorted(graph):
+        if not _in_namespace(name, ns.namespace):
+            continue
         types = graph[name]
         t = _table_entry(name)
         note = ''
@@ -225,7 +241,7 @@ def cmd_list(ns: argparse.Namespace, out=None, err=None) -> int:
     if ns.all:
         for t in topic_table.TOPICS:
             if t.name not in shown_table:
-                rows.append((_resolve(t.name), t.type,
+                rows.append((_resolve(t.name, ns.namespace), t.type,
                              f'  ({t.qos}, from {t.publisher}; not on the graph)'))
     for name, types, note in rows:
         if ns.names_only:
@@ -289,7 +305,7 @@ def cmd_echo(ns: argparse.Namespace, out=None, err=None) -> int:
     err = sys.stderr if err is None else err
     from continuum_control.nodes.common import message_class
 
-    name = _resolve(ns.name)
+    name = _resolve(ns.name, ns.namespace)
     count = 1 if ns.once else ns.count
     session = _Session()
     got = [0]
@@ -345,7 +361,7 @@ def cmd_hz(ns: argparse.Namespace, out=None, err=None) -> int:
     err = sys.stderr if err is None else err
     from continuum_control.nodes.common import message_class
 
-    name = _resolve(ns.name)
+    name = _resolve(ns.name, ns.namespace)
     session = _Session()
     stamps: deque[float] = deque(maxlen=max(2, ns.window))
     try:
@@ -395,11 +411,17 @@ def build_parser() -> argparse.ArgumentParser:
     pl.add_argument('--all', action='store_true',
                     help='also list the topics of the table that are not on the graph')
     pl.add_argument('-n', '--names-only', action='store_true', help='names only')
+    pl.add_argument('--namespace', default='', metavar='NS',
+                    help='only the topics of the run in this namespace (bringup --namespace)')
     pl.add_argument('--spin-time', type=float, default=2.0,
                     help='longest wait for discovery [s] (default 2)')
 
     def common(sp: argparse.ArgumentParser) -> None:
-        sp.add_argument('name', help='topic name (relative names are taken from the root)')
+        sp.add_argument('name', help='topic name (relative names are taken from the root, or '
+                        'from --namespace)')
+        sp.add_argument('--namespace', default='', metavar='NS',
+                        help='the namespace of the run (bringup --namespace): relative names '
+                        'resolve under it')
         sp.add_argument('--type', help='message type pkg/msg/Type (default: the table, '
                         'else the graph)')
         sp.add_argument('--timeout', type=float, default=-1.0,

@@ -1,0 +1,202 @@
+"""One run, one graph: the identity checks (core/identity.py, no ROS), the announced plant
+restart (new run from home / resumed run), and params files that apply in a namespace."""
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import yaml
+
+from continuum_control.core import identity as ident
+from continuum_control.core import params
+from continuum_control.core.status import StepCode
+from continuum_control.wire import ControllerStatus, parse_controller_values
+
+
+def _same(a, b):
+    return np.array_equal(a, b)
+
+
+def test_stamp_order_drops_out_of_order_changed_duplicates_and_jumps():
+    order = ident.StampOrder(lockstep=True)
+    assert order.problem('tip', 0, np.zeros(2), _same) is None
+    assert order.problem('tip', 1, np.ones(2), _same) is None
+    assert order.problem('tip', 1, np.ones(2), _same) is None          # re-published
+    assert 'other values' in order.problem('tip', 1, np.zeros(2), _same)
+    assert 'out of order' in order.problem('tip', 0, np.zeros(2), _same)
+    assert 'ahead' in order.problem('tip', 5, np.zeros(2), _same)
+    # the newest over every topic counts (a dropped bad message leaves a gap)
+    assert order.problem('joint_states', 2, np.zeros(3), _same) is None
+    assert order.problem('tip', 2, np.zeros(2), _same) is None
+    # a restart announced at step 0: what the old plant had in flight is dropped
+    order.clear(0)
+    assert 'announced its first step 0' in order.problem('tip', 3, np.zeros(2), _same)
+    assert order.problem('tip', 0, np.zeros(2), _same) is None
+    realtime = ident.StampOrder(lockstep=False)
+    assert realtime.problem('tip', 0, 0, lambda a, b: a == b) is None
+    assert realtime.problem('tip', 7, 0, lambda a, b: a == b) is None   # ticks skipped
+
+
+def test_plant_announcements_new_run_resume_and_other_runs():
+    ids = ident.RunIdentity('controller', '')
+    assert ids.on_report('plant', {'instance': 'p1', 'run_id': 'r1', 'start_step': 0}) is None
+    assert ids.run_id == 'r1'                       # not configured: the plant's
+    assert ids.on_report('plant', {'instance': 'p1', 'run_id': 'r1'}) is None  # again
+    assert ids.on_report('plant', {'instance': 'p2', 'run_id': 'r1',
+                                   'start_step': 40}) == ident.RESUMED
+    assert ids.plant_start_step == 40
+    assert ids.on_report('plant', {'instance': 'p3', 'run_id': 'r2',
+                                   'start_step': 0}) == ident.NEW_RUN
+    assert ids.run_id == 'r2'
+    fixed = ident.RunIdentity('controller', 'mine')
+    assert fixed.on_report('plant', {'instance': 'p1', 'run_id': 'mine'}) is None
+    # a plant of another run is not ours: no restart, its instance is not taken
+    assert fixed.on_report('plant', {'instance': 'x', 'run_id': 'theirs'}) is None
+    assert fixed.owners['plant'] == 'p1'
+    assert ident.RunIdentity('plant', '').run_id   # the plant makes one up
+
+
+def test_statuses_trusted_only_from_the_owner_of_this_run():
+    ids = ident.RunIdentity('jacobian_estimator', 'r1')
+    assert ids.status_problem('controller', '', '') is None      # nobody announced yet
+    assert 'run' in ids.status_problem('controller', 'r2', 'c1')
+    ids.on_report('controller', {'instance': 'c1', 'run_id': 'r1',
+                                 'params': {'path': 'circle', 'path_size': 0.08,
+                                            'ref_spacing': 0.0005, 'laps': 1.0,
+                                            'max_steps': 120}})
+    assert ids.n_track == 120
+    assert ids.status_problem('controller', 'r1', 'c1') is None
+    assert 'not from the controller' in ids.status_problem('controller', 'r1', 'c9')
+    assert 'not from the controller' in ids.status_problem('controller', '', '')
+    assert ident.status_step_problem(900, newest=100, last=99) is not None
+    assert ident.status_step_problem(10, newest=500, last=499) is not None
+    assert ident.status_step_problem(101, newest=100, last=99) is None
+
+
+def test_done_probe_failed_and_j0_must_make_sense():
+    def st(code, phase, step, **kw):
+        vals = dict(ControllerStatus(step, code, 'x', phase, np.zeros(3), **kw).texts())
+        return parse_controller_values(vals)
+
+    done = st(StepCode.DONE, 'done', 50, track_start=30)
+    assert 'before the path' in ident.controller_status_problem(done, 30, 100)
+    assert ident.controller_status_problem(st(StepCode.DONE, 'done', 130, track_start=30),
+                                           30, 100) is None
+    assert 'tracking start' in ident.controller_status_problem(
+        st(StepCode.DONE, 'done', 130), None, 100)
+    assert 'after tracking' in ident.controller_status_problem(
+        st(StepCode.PROBE_FAILED, 'hold', 60), 30, 100)
+    j0 = st(StepCode.PROBING, 'probe', 29, J0=np.ones((2, 3)), K0=np.eye(3), track_start=0)
+    assert 'J0' in ident.controller_status_problem(j0, None, None)
+    good = st(StepCode.PROBING, 'probe', 29, J0=np.ones((2, 3)), K0=np.eye(3),
+              track_start=30)
+    assert ident.controller_status_problem(good, None, None) is None
+    assert ident.track_start_problem(30, 0) is not None
+    assert ident.track_start_problem(None, 0) is None
+
+
+def test_intruders_are_the_publishers_that_do_not_own_the_topic():
+    pubs = [('plant', '/a'), ('stray', '/a'), ('plant', '/b'), ('plant', '/a')]
+    got = ident.intruders('tip', pubs, 'plant', '/a')
+    assert got == ['/a/stray@tip', '/b/plant@tip', '/a/plant@tip']
+    assert ident.intruders('tip', [('plant', '/')], 'plant', '/') == []
+
+
+def test_topic_cli_resolves_relative_names_in_a_namespace():
+    from continuum_control.cli import topic
+
+    assert topic._resolve('tip') == '/tip'
+    assert topic._resolve('tip', 'a') == '/a/tip'
+    assert topic._resolve('/clock', '/a') == '/clock'
+    assert topic._in_namespace('/a/tip', 'a') and not topic._in_namespace('/b/tip', 'a')
+    assert topic._in_namespace('/clock', 'a')
+
+
+@pytest.mark.ros
+def test_the_bringup_params_file_applies_under_a_namespace(tmp_path):
+    """``-r __ns:=/a --params-file F``: the node gets F's values and the run id (the
+    sections are keyed ``/**/node``); the same file read back as ``--config`` works."""
+    rclpy = pytest.importorskip('rclpy')
+    from continuum_control import bringup
+    from continuum_control.cli import config as cli_config
+    from continuum_control.nodes.controller_node import ControllerNode
+
+    cfg = params.validate(dict(path='pentagon', max_steps=77, tau_max=2.7))
+    f = tmp_path / 'params.yaml'
+    f.write_text(yaml.safe_dump(bringup.params_document(cfg, tmp_path, 'r', ['recorder'],
+                                                        run_id='run-42')))
+    ctx = rclpy.context.Context()
+    rclpy.init(context=ctx, args=['x', '--ros-args', '-r', '__ns:=/a', '--params-file',
+                                  str(f)])
+    try:
+        node = ControllerNode(context=ctx)
+        try:
+            assert node.get_fully_qualified_name() == '/a/controller'
+            assert node.cfg['max_steps'] == 77 and node.cfg['tau_max'] == 2.7
+            assert node.cfg['path'] == 'pentagon' and node.ident.run_id == 'run-42'
+        finally:
+            node.destroy_node()
+    finally:
+        rclpy.try_shutdown(context=ctx)
+    merged = cli_config.file_values(f)     # the run's file as --config
+    assert merged['max_steps'] == 77 and merged['tau_max'] == 2.7 and 'run_id' not in merged
+
+
+@pytest.mark.ros
+def test_a_plant_that_resumes_is_the_same_run_one_from_home_a_new_one(ros_context):
+    """The contract with the plant's supervisor: a new plant instance with start_step k > 0
+    carries the run on (no reset), with start_step 0 starts a new run (reset)."""
+    from rclpy.executors import SingleThreadedExecutor
+    from rclpy.node import Node
+    from std_msgs.msg import String
+
+    from continuum_control import topics as topic_table
+    from continuum_control.nodes.common import qos_for_topic
+    from continuum_control.nodes.config import report_text
+    from continuum_control.nodes.graph import make_node
+
+    from conftest import spin_until
+
+    cfg = params.validate(dict(jacobian_init='surrogate'))
+    ctrl = make_node(params.CONTROLLER, cfg, context=ros_context)
+    est = make_node(params.ESTIMATOR, cfg, context=ros_context)
+    fake = Node('plant', context=ros_context)
+    pub = fake.create_publisher(String, topic_table.config_topic('plant'),
+                                qos_for_topic(topic_table.config_topic('plant')))
+    ex = SingleThreadedExecutor(context=ros_context)
+    for n in (ctrl, est, fake):
+        ex.add_node(n)
+    resets = {'controller': 0, 'jacobian_estimator': 0}
+    orig = {n.get_name(): (n, n._reset_run if hasattr(n, '_reset_run') else n._reset_state)
+            for n in (ctrl, est)}
+
+    def counting(name, fn):
+        def wrapped():
+            resets[name] += 1
+            fn()
+        return wrapped
+    ctrl._reset_run = counting('controller', orig['controller'][1])
+    est._reset_state = counting('jacobian_estimator', orig['jacobian_estimator'][1])
+
+    def announce(instance, start):
+        pub.publish(String(data=report_text('plant', 'plant', {}, {}, {
+            'instance': instance, 'run_id': 'r', 'start_step': start})))
+
+    try:
+        assert spin_until(ex, lambda: pub.get_subscription_count() >= 2, 10.0)
+        announce('p1', 0)
+        assert spin_until(ex, lambda: ctrl.ident.ids.plant_instance == 'p1'
+                          and est.ident.ids.plant_instance == 'p1', 5.0)
+        announce('p2', 57)                                  # resumed: the same run
+        assert spin_until(ex, lambda: ctrl.ident.ids.plant_instance == 'p2'
+                          and est.ident.ids.plant_instance == 'p2', 5.0)
+        assert resets == {'controller': 0, 'jacobian_estimator': 0}
+        assert ctrl.ident.order.expected == 57
+        announce('p3', 0)                                   # from home: a new run
+        assert spin_until(ex, lambda: resets == {'controller': 1, 'jacobian_estimator': 1},
+                          5.0), resets
+        assert ctrl.ident.run_id == 'r'
+    finally:
+        for n in (ctrl, est, fake):
+            ex.remove_node(n)
+            n.destroy_node()
+        ex.shutdown()
