@@ -10,6 +10,7 @@ The message (``std_msgs/String``) is YAML::
     run_id: 9c1e...           # the run it belongs to
     start_step: 0             # plant only: the step of its first measurement (0: from
                               # home; k > 0: it resumed the run at step k)
+    intruders: /x/stray@tip   # only when there are: other publishers on its inputs
 
 It is published once the node is set up and again whenever a parameter changes (live
 ``ros2 param set``) or a publisher's matched count changes, so the recorder assembles the

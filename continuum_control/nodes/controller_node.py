@@ -128,7 +128,7 @@ class ControllerNode(Node):
                                   topic_table.SUBSCRIPTIONS['controller'],
                                   lockstep=not self.realtime, on_plant=self._on_plant)
         self.reporter = ConfigReporter(self, params.CONTROLLER, self.cfg,
-                                       self.ident.ids.report_keys)
+                                       self.ident.report_keys)
         self._reset_run()
         self.subs = [
             protocol.subscription(self, 'tip', self._on_tip),

@@ -80,7 +80,7 @@ class EstimatorNode(Node):
                                   topic_table.SUBSCRIPTIONS['jacobian_estimator'],
                                   lockstep=not self.realtime, on_plant=self._on_plant)
         self.reporter = ConfigReporter(self, params.ESTIMATOR, self.cfg,
-                                       self.ident.ids.report_keys)
+                                       self.ident.report_keys)
         self._reset_state()
         self.subs = [
             protocol.subscription(self, 'tip', self._on_tip),

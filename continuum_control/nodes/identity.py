@@ -105,6 +105,14 @@ class NodeIdentity:
     def intruder_text(self) -> str:
         return ','.join(self.current_intruders)
 
+    def report_keys(self, start_step: int | None = None) -> dict[str, Any]:
+        """The identity keys of this node's ``<node>/config`` report (with the intruders
+        seen, when there are any: the report is published again when they change)."""
+        out = self.ids.report_keys(start_step)
+        if self.current_intruders:
+            out['intruders'] = ','.join(self.current_intruders)
+        return out
+
     def stamp_values(self) -> dict[str, str]:
         """The identity keys of this node's statuses."""
         return {'run_id': self.run_id, 'instance': self.instance,

@@ -132,7 +132,7 @@ class PlantNode(Node):
                                   reports=[n for n in ('controller',) if n not in self.wait_for])
         self.reporter = ConfigReporter(
             self, params.PLANT, self.cfg,
-            lambda: self.ident.ids.report_keys(start_step=self.start_step))
+            lambda: self.ident.report_keys(start_step=self.start_step))
         self._js = protocol.joint_state_msg(self.stamp, np.zeros(self.n), np.zeros(self.n),
                                             np.zeros(self.n))
         self._shape = protocol.path_msg(self.stamp, np.zeros((BACKBONE_POINTS, 3)),

@@ -72,7 +72,7 @@ class TrajectoryNode(Node):
                                   lockstep=False,   # a stray future tip: the controller
                                   on_plant=self._on_plant)
         self.reporter = ConfigReporter(self, params.TRAJECTORY, self.cfg,
-                                       self.ident.ids.report_keys)
+                                       self.ident.report_keys)
         self.sub_tip = protocol.subscription(self, 'tip', self._on_tip)
         self.sub_status = [
             protocol.subscription(self, 'controller/status',
