@@ -290,29 +290,41 @@ def stray_probe_failed(tmp_path):
                      f'{list(obs["dropped"])[:1]}; {how}')
 
 
-@probe(AREA, 'stray-j0', 'a controller/status carrying J0 mid-run (a stray, then one with '
-       'the controller\'s copied identity) does not re-initialise the estimator', ros=True)
+@probe(AREA, 'stray-j0', 'a controller/status carrying J0 mid-run (a stray echo of the '
+       'real status with J0 added, then one with the controller\'s copied identity) does '
+       'not re-initialise the estimator', ros=True)
 def stray_j0(tmp_path):
     from diagnostic_msgs.msg import KeyValue
 
-    from continuum_control.core.status import StepCode
+    from continuum_control.nodes import protocol
+
+    state = {'sent': False}
 
     def act(s, g, o):
-        k = g.monitor.last_step
-        for copy in (False, True):
-            msg = _ctrl_status_msg(k, StepCode.PROBING, 'track', J0=np.ones((2, 3)),
-                                   K0=np.eye(3), delay=0, track_start=0)
-            if copy:
-                msg.status[0].values += [KeyValue(key=key, value=v) for key, v in
-                                         _copy_identity(g, {}).items()]
-            s.send('controller/status', msg)
+        def echo(msg):   # right after the real status of a step, before it is used
+            if state['sent'] or msg.status[0].message == 'stray':
+                return
+            state['sent'] = True
+            for copy in (False, True):
+                fake = protocol.DiagnosticArray()
+                fake.header.stamp = msg.header.stamp
+                st = msg.status[0]
+                vals = [kv for kv in st.values if copy or kv.key not in ('run_id', 'instance')]
+                vals += [KeyValue(key='J0', value=','.join(['1.0'] * 6)),
+                         KeyValue(key='K0', value='1.0,0.0,0.0,0.0,1.0,0.0,0.0,0.0,1.0')]
+                fake.status = [protocol.DiagnosticStatus(level=st.level, name=st.name,
+                                                         message='stray',
+                                                         hardware_id=st.hardware_id,
+                                                         values=vals)]
+                s.send('controller/status', fake)
+        state['sub'] = protocol.subscription(s.node, 'controller/status', echo)
 
     cfg = _cfg()
     facts, mon, log = _stray_run(cfg, ['controller/status'], 100, act)
     same, how = _same_as_loop(mon, log)
     e = facts['nodes']['jacobian_estimator']
     n = e['counts'].get('controller/status', 0)
-    return check(facts['finished'] and same and n >= 2,
+    return check(facts['finished'] and same and n >= 2 and state['sent'],
                  f'estimator dropped {n}: {e["reasons"].get("controller/status", "")}; '
                  f'{how}')
 
