@@ -1,6 +1,7 @@
 # Defaults of every node, generated from continuum_control/core/params.py (the table).
-# Form: node: ros__parameters: (pass with --ros-args --params-file). A test checks it.
-plant:
+# Form: /**/node: ros__parameters: (the node in any namespace),
+# pass with --ros-args --params-file. A test checks it.
+/**/plant:
   ros__parameters:
     rate: 100.0
     timing: lockstep
@@ -29,7 +30,7 @@ plant:
     actuator_step_max: [0.01, 0.002, 0.002]
     travel_min: [-0.1, -0.02, -0.02]
     travel_max: [0.1, 0.02, 0.02]
-trajectory:
+/**/trajectory:
   ros__parameters:
     rate: 100.0
     timing: lockstep
@@ -43,7 +44,7 @@ trajectory:
     probe_delta: [0.0005, 2.0e-05, 2.0e-05]
     probe_samples: 5
     probe_settle: 0
-controller:
+/**/controller:
   ros__parameters:
     rate: 100.0
     timing: lockstep
@@ -91,7 +92,7 @@ controller:
     jacobian_cond_max: 1000000.0
     stiffness_gain_max: 100000000.0
     model_scale_factor: 10.0
-jacobian_estimator:
+/**/jacobian_estimator:
   ros__parameters:
     rate: 100.0
     timing: lockstep

@@ -31,7 +31,11 @@ first tracking step; on every status once known), ``violation`` [N],
 ``stiffness_factor``, ``tension_margin`` (n) [N] (tracking steps that have them),
 ``jacobian_age_steps`` (-1: no Jacobian), ``jacobian_age_s`` [s] (wall time since that J
 arrived), ``late_cycles``, ``rejected`` / ``rejected_last`` / ``qp_resets`` (below),
-``step``.
+``step``, then the identity keys (:data:`IDENTITY_KEYS`, when
+the sender has them): ``run_id`` (the run, the parameter of that name), ``instance`` (the
+sender's token, new each time its process starts, announced in its latched
+``<node>/config`` report) and ``intruders`` (other publishers seen on the sender's input
+topics: ``node@topic`` comma-joined; only when there are some).
 
 Rejections (issue #9; present only once there is one): ``rejected`` the messages
 dropped by a plausibility gate so far, ``gate=count`` per gate, comma-separated and
@@ -43,7 +47,8 @@ Keys of ``jacobian_estimator/status``: ``code`` (EstimatorCode int), ``reason``,
 ``revision``, ``J``, ``K``, ``norm_v`` (||W dy||), ``step``, ``track_start`` and ``delay``
 [steps] (once known, learned from the controller's status; a restarted controller takes
 them from here), ``rejected`` and ``rejected_last`` (as on ``controller/status``: its
-inputs dropped by a gate and its own updates refused by one).
+inputs dropped by a gate and its own updates refused by one), and the identity keys as on
+``controller/status``.
 """
 from __future__ import annotations
 
@@ -69,7 +74,7 @@ __all__ = [
     'ESTIMATOR_STATUS_NAME', 'CONTROLLER_KEYS', 'ESTIMATOR_KEYS', 'ControllerStatus',
     'EstimatorStatus', 'ParsedControllerStatus', 'ParsedEstimatorStatus',
     'parse_controller_values', 'parse_estimator_values', 'matrix_from_text',
-    'optional_step', 'rejected_counts',
+    'optional_step', 'rejected_counts', 'IDENTITY_KEYS',
 ]
 
 
@@ -229,17 +234,30 @@ CONTROLLER_KEYS = ('code', 'reason', 'phase', 'solve_time', 'wall_time', 'iterat
                    'delay', 'sigma_x',
                    'sigma_tau', 'deadband', 'track_start', 'violation', 'stiffness_factor',
                    'tension_margin', 'jacobian_age_steps', 'jacobian_age_s', 'late_cycles',
-                   'rejected', 'rejected_last', 'qp_resets', 'step')
+                   'rejected', 'rejected_last', 'qp_resets', 'step', 'run_id', 'instance',
+                   'intruders')
 """Every key of ``controller/status``, in wire order (some only on some steps)."""
 ESTIMATOR_KEYS = ('code', 'reason', 'revision', 'J', 'K', 'norm_v', 'step', 'track_start',
-                  'delay', 'rejected', 'rejected_last')
+                  'delay', 'rejected', 'rejected_last', 'run_id', 'instance', 'intruders')
 """Every key of ``jacobian_estimator/status``, in wire order."""
+IDENTITY_KEYS = ('run_id', 'instance', 'intruders')
+"""The identity keys of both statuses (the last ones; each only when not empty)."""
 
 _M, _N = len(TASK_NAMES), len(ACTUATOR_NAMES)
 
 
 def _texts(values: Mapping[str, Any]) -> list[tuple[str, str]]:
     return [(k, encode_value(v)) for k, v in values.items()]
+
+
+def _identity(out: dict, obj: Any) -> dict:
+    """Add the identity keys of ``obj`` (``run_id``, ``instance``, ``intruders``) that are
+    not empty to ``out``; returns it."""
+    for key in IDENTITY_KEYS:
+        v = getattr(obj, key)
+        if v:
+            out[key] = v
+    return out
 
 
 @dataclass
@@ -289,6 +307,9 @@ class ControllerStatus:
     rejected: str = ''
     rejected_last: str = ''
     qp_resets: int = 0
+    run_id: str = ''
+    instance: str = ''
+    intruders: str = ''
 
     @property
     def wire_level(self) -> int:
@@ -339,7 +360,7 @@ class ControllerStatus:
         if self.qp_resets:
             out['qp_resets'] = int(self.qp_resets)
         out['step'] = int(self.step)
-        return out
+        return _identity(out, self)
 
     def texts(self, m: int = _M, n: int = _N) -> list[tuple[str, str]]:
         """``[(key, text)]``: :meth:`values` encoded (:func:`encode_value`)."""
@@ -364,6 +385,9 @@ class EstimatorStatus:
     delay: int | None = None
     rejected: str = ''
     rejected_last: str = ''
+    run_id: str = ''
+    instance: str = ''
+    intruders: str = ''
 
     @property
     def wire_level(self) -> int:
@@ -384,7 +408,7 @@ class EstimatorStatus:
         if self.rejected:
             out['rejected'] = self.rejected
             out['rejected_last'] = self.rejected_last
-        return out
+        return _identity(out, self)
 
     def texts(self, m: int = _M, n: int = _N) -> list[tuple[str, str]]:
         """``[(key, text)]``: :meth:`values` encoded (:func:`encode_value`)."""
@@ -497,6 +521,8 @@ class ParsedControllerStatus:
     sigma_x: np.ndarray | None = None
     sigma_tau: np.ndarray | None = None
     deadband: np.ndarray | None = None
+    run_id: str = ''
+    instance: str = ''
 
 
 def parse_controller_values(vals: Mapping[str, str], *, ns: int = -1, level: int = -1,
@@ -524,7 +550,8 @@ def parse_controller_values(vals: Mapping[str, str], *, ns: int = -1, level: int
         J=_optional_matrix(vals, 'J', (m, n), topic),
         K=_optional_matrix(vals, 'K', (n, n), topic),
         J0=J0, K0=K0, late_cycles=decode_int(vals.get('late_cycles', '0')), values=dict(vals),
-        track_start=optional_step(vals, 'track_start', topic), **report)
+        track_start=optional_step(vals, 'track_start', topic),
+        run_id=vals.get('run_id', ''), instance=vals.get('instance', ''), **report)
 
 
 @dataclass(frozen=True)
@@ -542,6 +569,8 @@ class ParsedEstimatorStatus:
     norm_v: float
     track_start: int | None = None
     delay: int | None = None
+    run_id: str = ''
+    instance: str = ''
 
 
 def parse_estimator_values(vals: Mapping[str, str], *, ns: int = -1, m: int = _M,
@@ -560,4 +589,6 @@ def parse_estimator_values(vals: Mapping[str, str], *, ns: int = -1, m: int = _M
                                  revision=decode_int(vals.get('revision', '0')), J=J, K=K,
                                  norm_v=decode_float(vals.get('norm_v', 'nan')),
                                  track_start=optional_step(vals, 'track_start', topic),
-                                 delay=optional_step(vals, 'delay', topic))
+                                 delay=optional_step(vals, 'delay', topic),
+                                 run_id=vals.get('run_id', ''),
+                                 instance=vals.get('instance', ''))

@@ -86,7 +86,7 @@ def test_status_texts_parse_back_exactly():
                                track_start=10, delay=1, rejected='tip_jump=2,tip_workspace=1',
                                rejected_last='tip: tip_jump: far')
     keys = [k for k, _ in est.texts()]
-    assert keys == list(wire.ESTIMATOR_KEYS)
+    assert keys == [k for k in wire.ESTIMATOR_KEYS if k not in wire.IDENTITY_KEYS]
     assert wire.rejected_counts(dict(est.texts())) == {'tip_jump': 2, 'tip_workspace': 1}
     eb = wire.parse_estimator_values(dict(est.texts()))
     assert np.array_equal(eb.J, J) and eb.norm_v == 0.25 and eb.revision == 2

@@ -25,7 +25,9 @@ from continuum_control.core.params import Config, ConfigError, cut, cut_path, sh
 
 #: start-up parameters outside the table that a params file may hold (a run's own file
 #: does): not configuration of the method, so they are not merged
-NODE_EXTRAS = {'plant': {'wait_for_nodes', 'start_timeout'}}
+NODE_EXTRAS = {'plant': {'wait_for_nodes', 'start_timeout', 'run_id'},
+               'trajectory': {'run_id'}, 'jacobian_estimator': {'run_id'},
+               'controller': {'run_id'}}
 
 #: longest ``--set`` value [characters]
 MAX_SET_CHARS = 10_000

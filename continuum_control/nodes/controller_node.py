@@ -60,8 +60,13 @@ estimator status gives ``track_start``. Tracking: it takes J/K from the estimato
 are not known, so the answers are close to, not bit-identical with, an uninterrupted
 run). Neither (an estimator status without ``track_start``, or nothing within
 ``measurement_timeout``): it joined during the probe, which cannot resume; it reports
-PROBE_FAILED and stops commanding. A measurement stamped 0 after a
-later one (a restarted plant) starts a new run.
+PROBE_FAILED and stops commanding. A restarted plant is announced (a new instance in its
+``plant/config`` report, ``nodes/identity.py``): with start_step 0 it starts a new run,
+with start_step k > 0 the run carries on; a measurement stamped 0 after a later one is
+only an implausible stamp (dropped). Statuses of the estimator are taken only from the
+estimator of this run (``run_id``, its announced ``instance``), measurements only in
+stamp order (``core/identity.py``); other publishers on the inputs are named
+(``intruders``).
 
 ``late_cycles`` counts cycles in which the plant did not apply this controller's answer to
 the previous measurement (realtime: the answer missed the plant's tick), plus
@@ -82,7 +87,10 @@ from continuum_control.core.paths import path_for
 from continuum_control.core.probe import Probe, probe_step_count, surrogate_jacobian
 from continuum_control.core.status import StepCode
 from continuum_control.nodes import protocol
+from continuum_control import topics as topic_table
+from continuum_control.core.identity import NEW_RUN
 from continuum_control.nodes.config import ConfigReporter
+from continuum_control.nodes.identity import NodeIdentity
 from continuum_control.nodes.common import (
     BadInput, BadInputGuard, declare_table_params, run_node, stamp_from_step)
 from continuum_control.nodes.run import FAST_EXIT
@@ -127,7 +135,11 @@ class ControllerNode(Node):
         self.bounds = gates.Bounds.from_cfg(self.cfg)
         self.pub_status = protocol.publisher(self, 'controller/status')
         self.pub_cmd = protocol.publisher(self, 'command')
-        self.reporter = ConfigReporter(self, params.CONTROLLER, self.cfg)
+        self.ident = NodeIdentity(self, params.CONTROLLER, None, self.guard,
+                                  topic_table.SUBSCRIPTIONS['controller'],
+                                  lockstep=not self.realtime, on_plant=self._on_plant)
+        self.reporter = ConfigReporter(self, params.CONTROLLER, self.cfg,
+                                       self.ident.report_keys)
         self._reset_run()
         self.subs = [
             protocol.subscription(self, 'tip', self._on_tip),
@@ -195,6 +207,12 @@ class ControllerNode(Node):
         if self.joined_tracking:
             return probe_step_count(self.cfg) + self.n_track
         return None
+
+    def _on_plant(self, event: str, start: int) -> None:
+        if event == NEW_RUN:
+            self.get_logger().warning(f'the plant restarted from home after step '
+                                      f'{self.last_k}: starting a new run')
+            self._reset_run()
 
     def _on_params(self, cfg) -> None:
         self.bounds = gates.Bounds.from_cfg(cfg)
@@ -267,24 +285,21 @@ class ControllerNode(Node):
         k = self._step_of(msg, 'tip')
         if k is None:
             return
+        b = self.bounds
+        if not self._gate(msg, 'tip', k,
+                          lambda: (gates.check_tip(x, b), self.tip_gate.check(k, x))):
+            return
+        if not self.ident.measurement_ok('tip', k, x):
+            return
         self.last_meas_time = time.monotonic()
         if self.stale:
             self.stale = False
             self.get_logger().info(f'measurements are back (step {k}): resuming')
-        if k == 0 and (self.last_k > 0 or self.finished):
-            self.get_logger().warning(
-                f'measurement 0 after step {self.last_k}: the plant restarted; starting a '
-                'new run')
-            self._reset_run()
         if k == self.last_k and self.cache is not None:
             status, cmd = self.cache  # a re-published measurement: answer again
             self.pub_status.publish(status)
             if cmd is not None:
                 self.pub_cmd.publish(cmd)
-            return
-        b = self.bounds
-        if not self._gate(msg, 'tip', k,
-                          lambda: (gates.check_tip(x, b), self.tip_gate.check(k, x))):
             return
         if self.join.put('tip', k, x):   # (a good value replaces a dropped one)
             self.tip_gate.accept(k, x)
@@ -297,10 +312,14 @@ class ControllerNode(Node):
             self._mark_bad(msg, 'joint_states', str(e))
             return
         k = self._step_of(msg, 'joint_states')
-        if k is not None and self.join.accepts('joint_states', k):
+        if k is None:
+            return
+        if self.join.accepts('joint_states', k):
             if not self._gate(msg, 'joint_states', k, lambda: (
                     gates.check_tensions(jm.tau, self.bounds),
                     gates.check_positions(jm.y, self.cfg.y0, self.bounds))):
+                return
+            if not self.ident.measurement_ok('joint_states', k, jm):
                 return
             self.last_meas_time = time.monotonic()
             self.join.put('joint_states', k, jm)
@@ -316,6 +335,8 @@ class ControllerNode(Node):
         if k is None or not self._gate(msg, 'reference', k,
                                        lambda: gates.check_reference(x_d, self.bounds)):
             return
+        if not self.ident.per_step_ok('reference', k, x_d):
+            return
         if self.join.put('reference', k, x_d):
             self._try()
 
@@ -326,7 +347,8 @@ class ControllerNode(Node):
             self._mark_bad(msg, 'jacobian_estimator/status', str(e))
             return
         k = self._step_of(msg, 'jacobian_estimator/status')
-        if k is None:
+        if k is None or not self.ident.status_ok('jacobian_estimator/status',
+                                                 params.ESTIMATOR, st, self.last_k):
             return
         if not self.est_alive:
             self.est_alive = True
@@ -631,6 +653,7 @@ class ControllerNode(Node):
         x_used, jm_used = self.join.get('tip', k), self.join.get('joint_states', k)
         if st.x_used is None and x_used is not None and jm_used is not None:
             st.x_used, st.tau_used = x_used, jm_used.tau   # what this step used (analysis)
+        self._sign(st)
         status = st.to_msg(stamp)
         self.pub_status.publish(status)
         cmd = None
@@ -645,6 +668,11 @@ class ControllerNode(Node):
             for s in [s for s in self.sent if s < k]:
                 del self.sent[s]
         self.counted = {s for s in self.counted if s > k}
+
+    def _sign(self, st: protocol.ControllerStatus) -> None:
+        """The identity keys of a status: this run, this process, the intruders seen."""
+        st.run_id, st.instance = self.ident.run_id, self.ident.instance
+        st.intruders = self.ident.intruder_text
 
     def _exit(self) -> None:
         """``exit_when_done``: end the spin (the context's shutdown), once."""
@@ -676,6 +704,7 @@ class ControllerNode(Node):
                                            np.zeros(self.n), J=self.J, K=self._K(),
                                            late_cycles=self.late_cycles,
                                            track_start=self.track_start, **self._age(k))
+            self._sign(st)
             self.pub_status.publish(st.to_msg(stamp_from_step(k, self.rate)))
 
 
