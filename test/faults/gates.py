@@ -74,6 +74,7 @@ def _shared_run():
             self.y = cfg.y0.copy()
             self.sent: dict[str, int] = {}
             self.est_values: dict = {}
+            self.est_ident: dict = {}
             self.snap = lambda: {}          # the nodes' rejection counts (set below)
             self.snaps: dict[str, dict] = {}   # case -> counts when it was first sent
             self.subs = [protocol.subscription(self, 'tip', self._on_tip),
@@ -137,7 +138,8 @@ def _shared_run():
             for case, (J, K) in bad.items():
                 if self._at(k, case, 1):
                     self.pubs['jacobian_estimator/status'].publish(
-                        protocol.estimator_status_msg(ahead, k + 1, 0, 'stray', 1, J, K, 0.0))
+                        protocol.estimator_status_msg(ahead, k + 1, 0, 'stray', 1, J, K, 0.0,
+                                                      **self.est_ident))
 
         def _on_ctrl(self, msg):
             try:
@@ -152,13 +154,16 @@ def _shared_run():
                 self.pubs['controller/status'].publish(protocol.ControllerStatus(
                     st.step, StepCode.SOLVED, 'stray', 'track', np.zeros(3), J=self.J,
                     K=self.K, J0=self.J * 1e300, K0=self.K,
-                    track_start=self.track_start).to_msg(msg.header.stamp))
+                    track_start=self.track_start, run_id=st.run_id,
+                    instance=st.instance).to_msg(msg.header.stamp))
 
         def _on_est(self, msg):
             vals = protocol.status_values(msg)
             if vals.get('reason') == 'stray':
                 return
             self.est_values = vals
+            # the owner's identity copied (it is announced): the gates are what stops it
+            self.est_ident = {k: vals.get(k, '') for k in ('run_id', 'instance')}
             try:
                 st = protocol.parse_estimator_status(msg)
             except Exception:
@@ -175,7 +180,9 @@ def _shared_run():
 
             def counts(node):
                 rej = getattr(getattr(node, 'guard', None), 'rejections', None)
-                return dict(getattr(rej, 'counts', {}))
+                out = dict(getattr(rej, 'counts', {}))
+                out['identity'] = int(getattr(getattr(node, 'ident', None), 'drops', 0))
+                return out
 
             stray.snap = lambda: {w: counts(g.nodes[s]) for w, s in (
                 ('ctrl', params.CONTROLLER), ('est', params.ESTIMATOR), ('plant', params.PLANT))}
@@ -254,8 +261,10 @@ def _graph_probe(case: str, where: str, gate: str):
     sent = case in r['sent']
     # counted by the node for this case, and (controller, estimator) named in its status
     mine = r['delta'].get(case, {}).get(where, {})
+    gates_ = gate.split('|')   # any of these: a gate, or 'identity' (dropped before it)
+    gate = next((g_ for g_ in gates_ if mine.get(g_, 0)), gates_[0])
     n = mine.get(gate, 0)
-    if where != 'plant':
+    if where != 'plant' and gate != 'identity':
         ok = ok and r[where].get(gate, 0) >= n
     others = {k: v for k, v in mine.items() if k != gate}
     extra = f' (also {others})' if others else ''
@@ -277,7 +286,8 @@ _register('estimator-status-J-1e300', 'est-J', 'the controller drops J = 1e300 a
           'carries on with the last J; run completes, no OSQP failure', 'ctrl',
           'jacobian_gain')
 _register('controller-status-J0-1e300', 'ctrl-J0', 'the estimator drops a mid-run J0 = '
-          '1e300, is not re-initialised; run completes', 'est', 'jacobian_gain')
+          '1e300 (a second J0 of the run, or by its gate), is not re-initialised; run '
+          'completes', 'est', 'jacobian_gain|identity')
 _register('tip-1e300', 'tip', 'controller and estimator drop a tip of 1e300 (held one '
           'step); run completes, deviation small', 'ctrl', 'tip_workspace')
 _register('tip-jump-1m', 'tip-jump', 'a tip 1 m from the last one is dropped (tip_jump); '
