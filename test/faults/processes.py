@@ -299,7 +299,9 @@ def _kill_each_node_run(tmp_path: Path) -> dict:
     if 'kill-each' in _SHARED:
         return _SHARED['kill-each']
     out = tmp_path / 'out'
-    b = Bringup(out, ['--path', 'circle', '--max-steps', '2000'])
+    # the graph does not wait for a restarting recorder: the run goes on meanwhile, so the
+    # recorder is killed last and the run is long enough for its restart on a busy machine
+    b = Bringup(out, ['--path', 'circle', '--max-steps', '3000'])
     res: dict = {'killed': {}, 'error': None}
     try:
         if not b.wait_for('running', 120):
@@ -307,11 +309,12 @@ def _kill_each_node_run(tmp_path: Path) -> dict:
             return res
         from continuum_control.core import params
         from continuum_control.core.probe import probe_step_count
-        probe = probe_step_count(params.validate({'path': 'circle', 'max_steps': 2000}))
+        probe = probe_step_count(params.validate({'path': 'circle', 'max_steps': 3000}))
         mark = probe + 20
         #: then the trajectory once more, asked to stop (SIGINT): a node that exits 0 early
-        for name, sig in [*((n, signal.SIGKILL) for n in KILL_ORDER),
-                          ('trajectory', signal.SIGINT)]:
+        order = [*((n, signal.SIGKILL) for n in KILL_ORDER if n != 'recorder'),
+                 ('trajectory', signal.SIGINT), ('recorder', signal.SIGKILL)]
+        for name, sig in order:
             if not _wait_step(out, mark, 90):
                 res['error'] = (f'no progress to step {mark} before killing {name}: '
                                 + b.text[-400:])
