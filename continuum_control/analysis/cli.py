@@ -13,6 +13,13 @@ against the bounds in force at each step). ``--figures DIR`` also writes
 every figure of each run into DIR (``<run>_<figure>.png`` / ``.svg``). ``--json`` prints
 one JSON document instead: a list of runs with their scores (NaN as null).
 
+What the nodes dropped (issue #9) is in the notes, one line per node that dropped
+something, from the last statuses and ``<node>/config`` reports recorded: the gate counts
+(``controller rejected 3 input(s): tip_jump=2, ...``, ``plant refused 1 command(s):
+command_step=1``), every drop (plant, trajectory), OSQP's resets and the intruders seen on
+the inputs; in ``--json`` under ``rejections`` (per node: ``rejected``, ``rejected_last``,
+``dropped``, ``qp_resets``, ``intruders``). A clean run has none.
+
 ``analyze info BAG...`` prints the topics, types and message counts of each bag and the
 topics of the topic table it lacks, without decoding the messages.
 
@@ -54,7 +61,8 @@ def _jsonable(v: Any) -> Any:
 
 def run_summary(run) -> dict:
     """One run as plain data: name, source, score (``Score.as_dict``), missing topics,
-    notes, truncated, partial (the bag was not read whole: the notes say why)."""
+    notes, truncated, partial (the bag was not read whole: the notes say why), rejections
+    (per node: what it dropped, :func:`.rejections.node_rejections`)."""
     info = getattr(run, 'info', None)
     return _jsonable({
         'name': run.name,
@@ -67,6 +75,7 @@ def run_summary(run) -> dict:
         'truncated': bool(getattr(info, 'truncated', False)),
         'partial': bool(getattr(info, 'partial', False)),
         'run': run.meta.get('run', {}) if isinstance(run.meta.get('run'), dict) else {},
+        'rejections': dict(getattr(run, 'rejections', None) or {}),
         'param_changes': [dict(log_time=c.log_time, step=c.step, node=c.node, name=c.name,
                                old=c.old, new=c.new)
                           for c in getattr(run, 'param_changes', None) or []],

@@ -50,7 +50,7 @@ from ..core.paths import PathError, ReferencePath, path_for
 from ..core.probe import probe_step_count
 from ..core.scoring import Score, score_log
 from ..core.status import EstimatorCode, Phase, StepCode
-from . import bagio, rowcheck
+from . import bagio, rejections, rowcheck
 from ..bag.runconfig import config_yaml, parse_run_config  # noqa: F401 - re-exported
 
 PROBE, TRACK, DONE, HOLD = (int(p) for p in Phase)   # RunLog.phase codes (core.status)
@@ -78,7 +78,9 @@ class Run:
     (types, counts, warnings, truncated; :func:`load_run` empties its ``topics``);
     param_changes: the live parameter changes recorded on ``/parameter_events``
     (:class:`.paramevents.ParamChange`, each with the step it took effect); tension_bounds:
-    ``(tau_min, tau_max)`` per row [N] when a change moved them (the score uses them).
+    ``(tau_min, tau_max)`` per row [N] when a change moved them (the score uses them);
+    rejections: per node, what it dropped (:func:`.rejections.node_rejections`: gate
+    counts, drops, OSQP resets, intruders; only nodes with something; a note each).
     """
 
     name: str
@@ -93,6 +95,7 @@ class Run:
     info: bagio.Bag | None = None
     param_changes: list = field(default_factory=list)
     tension_bounds: tuple[np.ndarray, np.ndarray] | None = None
+    rejections: dict = field(default_factory=dict)
 
     @property
     def cfg(self) -> Config:
@@ -184,7 +187,8 @@ def load_run(path: str | Path, name: str | None = None, *, warn: bool = True) ->
 
     Raises :class:`bagio.BagError` (not a bag) or :class:`RunError` (no measurement).
     """
-    wanted = [t.name for t in (*topic_table.TOPICS, *topic_table.RECORDED)]
+    wanted = [t.name for t in (*topic_table.TOPICS, *topic_table.RECORDED,
+                               *topic_table.NODE_CONFIGS)]
     with warnings.catch_warnings():
         warnings.simplefilter('ignore', bagio.BagWarning)
         bag = bagio.load(path, topics=wanted, fields=RUN_FIELDS, warn=False)
@@ -604,9 +608,12 @@ def run_from_bag(bag: bagio.Bag, name: str | None = None) -> Run:
     for extra in (gap, rowcheck.partial_note(bag, rows.stamps, rate)):
         if extra:
             notes.append(extra)
+    dropped = rejections.node_rejections(bag)   # what the nodes dropped (issue #9)
+    notes.extend(rejections.rejection_notes(dropped))
     score = score_log(log, step_rate)
     return Run(name=name, log=log, score=score, source=bag.path, missing=missing,
-               notes=notes, meta=meta, stamps=rows.stamps, recorded_path=recorded, info=bag)
+               notes=notes, meta=meta, stamps=rows.stamps, recorded_path=recorded, info=bag,
+               rejections=dropped)
 
 
 #: per-step topics whose duplicates are reported (table names)

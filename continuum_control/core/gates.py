@@ -237,8 +237,8 @@ def check_command(dy, y, step_max, y_min, y_max) -> np.ndarray:
     over = np.flatnonzero(~(np.abs(dy) <= step_max))
     if len(over):
         i = int(over[0])
-        raise Implausible('command_step', f'dy[{i}] = {dy[i]!r} m beyond the step limit '
-                          f'{step_max[i]!r} m')
+        raise Implausible('command_step', f'dy[{i}] = {float(dy[i])!r} m beyond the step '
+                          f'limit {float(step_max[i])!r} m')   # exact (one ulp shows)
     out_now = np.maximum(np.maximum(y_min - y, y - y_max), 0.0)
     y1 = y + dy
     out_new = np.maximum(y_min - y1, y1 - y_max)

@@ -11,6 +11,16 @@ The message (``std_msgs/String``) is YAML::
     start_step: 0             # plant only: the step of its first measurement (0: from
                               # home; k > 0: it resumed the run at step k)
     intruders: /x/stray@tip   # only when there are: other publishers on its inputs
+    rejected: command_step=1  # plant, trajectory (they have no status topic), only when
+                              # there are: messages dropped by a plausibility gate, per
+                              # gate (``gate=count``, sorted; as on the statuses, wire.py)
+    rejected_last: 'command: command_step: ...'   # with it: the last one (topic: reason)
+    dropped: command=2,tip=1  # plant, trajectory, only when there are: every message
+                              # dropped (NaN, wrong size, gate, identity), per topic
+
+The drop keys come from ``BadInputGuard.report_keys`` (``nodes/guard.py``); a change of
+them is published within ``POLL`` like any other, so the recorder records the counts
+(``analyze`` names them in the run's notes).
 
 It is published once the node is set up and again whenever a parameter changes (live
 ``ros2 param set``) or a publisher's matched count changes, so the recorder assembles the
@@ -42,7 +52,8 @@ def _plain(v: Any) -> Any:
 
 def report_text(node: str, section: str, values: Mapping[str, Any],
                 matched: Mapping[str, int], extra: Mapping[str, Any] | None = None) -> str:
-    """The YAML of one report (see the module docstring); ``extra``: the identity keys."""
+    """The YAML of one report (see the module docstring); ``extra``: the identity keys
+    (and the plant's and the trajectory's drop keys)."""
     doc = {'node': node, 'section': section,
            'params': {k: _plain(v) for k, v in values.items()},
            'matched': {k: int(v) for k, v in matched.items()}}
@@ -69,8 +80,9 @@ class ConfigReporter:
 
     ``cfg``: the node's :class:`Config` (updated in place on a live change, see
     ``declare_table_params``). Create it after the node's table publishers. ``extra``:
-    returns the identity keys of the report (``RunIdentity.report_keys``; a change of
-    them is published too).
+    returns the identity keys of the report (``RunIdentity.report_keys``), with the drop
+    keys of the nodes without a status (``BadInputGuard.report_keys``); a change of them
+    is published too.
     """
 
     def __init__(self, node: Any, section: str, cfg: Mapping[str, Any],

@@ -9,7 +9,7 @@ from typing import Any, Callable
 
 import numpy as np
 
-from continuum_control.core.gates import Implausible, Rejections
+from continuum_control.core.gates import Implausible, Rejections, encode_counts
 from continuum_control.wire import BadInput  # the one definition (wire.ProtocolError is one)
 
 
@@ -69,6 +69,19 @@ class BadInputGuard:
     def total(self) -> int:
         """Messages dropped on every topic so far."""
         return sum(self.counts.values())
+
+    def report_keys(self) -> dict[str, str]:
+        """The drop keys of this node's ``<node>/config`` report (``nodes/config.py``):
+        ``rejected`` / ``rejected_last`` (as on the statuses) and ``dropped`` (every message
+        dropped, ``topic=count`` per topic, comma-joined and sorted), each only when there
+        is one (an empty dict for a clean node)."""
+        out: dict[str, str] = {}
+        if self.rejections.total:
+            out['rejected'] = self.rejections.text()
+            out['rejected_last'] = self.rejections.last
+        if self.total:
+            out['dropped'] = encode_counts(self.counts)
+        return out
 
     def drop(self, topic: str, reason: str) -> None:
         """Record one dropped message on ``topic`` because of ``reason`` (throttled warning)."""

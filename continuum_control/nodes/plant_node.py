@@ -49,7 +49,9 @@ Command gate (``core/gates.check_command``): a command for the current step with
 increment beyond ``actuator_step_max`` or one that would take an actuator outside its
 travel (``travel_min``/``travel_max`` around home; further outside, when it is outside
 already) is refused, not applied: the plant holds (applies zero, so the lockstep goes
-on), counts it (``refused``, per gate in ``guard.rejections``) and warns (throttled).
+on), counts it (``refused``, per gate in ``guard.rejections``) and warns (throttled). The
+plant has no status topic: its ``plant/config`` report carries the counts (``rejected``,
+``rejected_last``, ``dropped``: ``BadInputGuard.report_keys``), so the bag records them.
 """
 from __future__ import annotations
 
@@ -148,7 +150,8 @@ class PlantNode(Node):
                                   reports=[n for n in ('controller',) if n not in self.wait_for])
         self.reporter = ConfigReporter(
             self, params.PLANT, self.cfg,
-            lambda: self.ident.report_keys(start_step=self.start_step))
+            lambda: {**self.ident.report_keys(start_step=self.start_step),
+                     **self.guard.report_keys()})
         self._js = protocol.joint_state_msg(self.stamp, np.zeros(self.n), np.zeros(self.n),
                                             np.zeros(self.n))
         self._shape = protocol.path_msg(self.stamp, np.zeros((BACKBONE_POINTS, 3)),

@@ -20,7 +20,9 @@ until then it answers nothing, so one step may be held by the controller (``HELD
 reference again. A restarted plant is announced (``plant/config``, ``nodes/identity.py``):
 from home (start_step 0) it starts a new run (``track_start`` is forgotten until announced
 again); a tip stamped 0 after a later one is only an implausible stamp (dropped). Statuses
-are read only from their owners of this run (``run_id``, announced ``instance``).
+are read only from their owners of this run (``run_id``, announced ``instance``). The
+trajectory has no status topic: what it dropped is counted in its ``trajectory/config``
+report (``rejected``, ``rejected_last``, ``dropped``; see ``nodes/config.py``).
 """
 from __future__ import annotations
 
@@ -71,8 +73,9 @@ class TrajectoryNode(Node):
                                   topic_table.SUBSCRIPTIONS['trajectory'],
                                   lockstep=False,   # a stray future tip: the controller
                                   on_plant=self._on_plant)
-        self.reporter = ConfigReporter(self, params.TRAJECTORY, self.cfg,
-                                       self.ident.report_keys)
+        self.reporter = ConfigReporter(
+            self, params.TRAJECTORY, self.cfg,
+            lambda: {**self.ident.report_keys(), **self.guard.report_keys()})
         self.sub_tip = protocol.subscription(self, 'tip', self._on_tip)
         self.sub_status = [
             protocol.subscription(self, 'controller/status',
