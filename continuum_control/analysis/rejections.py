@@ -22,12 +22,19 @@ from typing import Any
 import yaml
 
 from .. import topics as topic_table
+from .. import wire
 from ..core.gates import decode_counts
 
 #: the nodes, in the order of the notes; which of them has a status topic
 NODES = ('controller', 'jacobian_estimator', 'plant', 'trajectory')
 STATUS_TOPICS = {'controller': 'controller/status',
                  'jacobian_estimator': 'jacobian_estimator/status'}
+#: the keys read of each status (those of the wire protocol: no qp_resets on the
+#: estimator's)
+STATUS_KEYS = {t: tuple(k for k in ('rejected', 'rejected_last', 'qp_resets', 'intruders')
+                        if k in keys)
+               for t, keys in (('controller/status', wire.CONTROLLER_KEYS),
+                               ('jacobian_estimator/status', wire.ESTIMATOR_KEYS))}
 #: a recorded text is cut to this many characters in a note (a stray may send anything)
 TEXT_MAX = 200
 
@@ -75,7 +82,7 @@ def last_status(bag: Any, topic: str, instance: str = '') -> dict[str, str] | No
             return None
         row = rows[-1]
     out = {}
-    for key in ('rejected', 'rejected_last', 'qp_resets', 'intruders'):
+    for key in STATUS_KEYS[topic]:
         col = s.value_text(key)
         if col is not None and col[row] is not None:
             out[key] = col[row]

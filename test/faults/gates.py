@@ -8,6 +8,8 @@ of -5 N, a command of 1e300, a command one ulp above the plant's step limit, a K
 negative diagonal, a rank-deficient J). Each probe reads its own case from that run: the
 run completed, no step was left unsolved by OSQP, the deviation stayed small, the plant
 stayed inside its travel, and the rejection is counted under its gate in the status.
+A further probe reads the plant's last ``plant/config`` report of that run: the refused
+commands are counted in it, and ``analyze`` names them from a bag recording that report.
 The rest are fast core probes (the QP's data gate and reset, the estimator's own update).
 """
 from __future__ import annotations
@@ -53,8 +55,9 @@ def _shared_run():
     from continuum_control.core.paths import path_for
     from continuum_control.core.status import StepCode
     from continuum_control.nodes import protocol
-    from continuum_control.nodes.common import stamp_from_step, step_from_stamp
+    from continuum_control.nodes.common import qos_for_topic, stamp_from_step, step_from_stamp
     from continuum_control.nodes.graph import InProcessGraph
+    from std_msgs.msg import String
 
     cfg = params.validate(dict(path='circle', max_steps=STEPS, estimate_stiffness=True,
                                measurement_timeout=2.0))
@@ -77,6 +80,10 @@ def _shared_run():
             self.est_ident: dict = {}
             self.snap = lambda: {}          # the nodes' rejection counts (set below)
             self.snaps: dict[str, dict] = {}   # case -> counts when it was first sent
+            self.plant_report = ''          # the plant's last plant/config report
+            self.report_sub = self.create_subscription(
+                String, 'plant/config', lambda m: setattr(self, 'plant_report', m.data),
+                qos_for_topic('plant/config'))
             self.subs = [protocol.subscription(self, 'tip', self._on_tip),
                          protocol.subscription(self, 'joint_states', self._on_js),
                          protocol.subscription(self, 'controller/status', self._on_ctrl),
@@ -191,6 +198,8 @@ def _shared_run():
             g.spin_until(lambda: all(p.get_subscription_count() >= 1
                                      for p in stray.pubs.values()), 10.0)
             done = g.run(120.0)
+            # the plant's report follows its counts within its poll period (0.1 s)
+            g.spin_until(lambda: 'command_step' in stray.plant_report, 2.0)
             m = g.monitor
             plant = g.nodes['plant']
             last = m.status[max(m.status)] if m.status else None
@@ -221,6 +230,7 @@ def _shared_run():
                 plant_refused=int(getattr(plant, 'refused', 0)),
                 est_inits=sum(1 for s in m.est.values() if s.code == 4),
                 est_J_max=max(float(np.abs(s.J).max()) for s in est_J) if est_J else 0.0,
+                plant_report=stray.plant_report,
                 sent=dict(stray.sent), wall=time.monotonic() - t0)
             # what each case added: counts from its injection to the next case's
             order = sorted(stray.snaps, key=lambda c: CASES[c])
@@ -304,6 +314,41 @@ _register('stiffness-negative-diagonal', 'K-negative', 'the controller drops a K
           'negative diagonal; run completes', 'ctrl', 'stiffness_diagonal')
 _register('jacobian-rank-deficient', 'J-rank', 'the controller drops a rank-deficient J '
           '(condition number); run completes', 'ctrl', 'jacobian_condition')
+
+
+@probe(AREA, 'command-refused-in-plant-config', 'a command refused by the plant is counted in '
+       'its plant/config report (rejected, dropped) and named by analyze from a bag that '
+       'records that report', ros=True)
+def _refused_in_report(tmp_path):
+    import yaml
+
+    from continuum_control.analysis import bagio, runs
+    from faults.bags import _bag, _rewrite
+
+    r = _shared_run()
+    if 'error' in r:
+        return check(False, 'run raised ' + r['error'])
+    doc = yaml.safe_load(r['plant_report'] or '{}') or {}
+    counts = _counts({'rejected': str(doc.get('rejected', ''))})
+    refused = r['plant_refused']
+    counted = refused >= 1 and sum(counts.values()) == refused and 'command_step' in counts
+    dropped = str(doc.get('dropped', ''))
+    # a bag whose plant/config is the report the plant published
+    store = bagio.typestore()
+    String = store.types['std_msgs/msg/String']
+    report = store.serialize_cdr(String(data=r['plant_report']), 'std_msgs/msg/String')
+
+    def add(topic, t, raw):
+        return [(t, raw)] + ([(t, report, '/plant/config')] if topic == '/run_config' else [])
+    add.topics = {'/plant/config': 'std_msgs/msg/String'}
+    bag = _rewrite(_bag(tmp_path), tmp_path / 'refused', add)
+    run = runs.load_run(bag, warn=False)
+    note = next((n for n in run.notes if n.startswith('plant ')), '')
+    named = f'plant refused {refused} command(s): ' in note and 'command_step=' in note
+    return check(counted and 'command=' in dropped and named,
+                 f'plant refused {refused}; plant/config rejected '
+                 f"{doc.get('rejected', '(none)')!r}, dropped {dropped or '(none)'!r}; "
+                 f"analyze: {note[:90] or 'no plant note'}")
 
 
 # ------------------------------------------------------------------ core probes (fast)
