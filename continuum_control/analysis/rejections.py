@@ -93,7 +93,7 @@ def _counts(text: Any, what: str, bad: list[str]) -> dict[str, int]:
     if not text:
         return {}
     try:
-        return {k: n for k, n in decode_counts(str(text)).items() if n}
+        return {k: n for k, n in decode_counts(str(text)).items() if n > 0}
     except ValueError:
         bad.append(f'{what} unreadable ({_cut(text)!r})')
         return {}
