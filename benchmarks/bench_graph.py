@@ -44,19 +44,11 @@ from continuum_control.core.loop import total_steps, tracking_steps  # noqa: E40
 from continuum_control.core.paths import path_for  # noqa: E402
 
 
-RUNNER = Path(__file__).resolve().parent / 'events_executor_runner.py'
-
-
 def _start(name, pfile, logs, events: bool):
-    if not events:
-        return bringup.start_process(name, pfile, logs, 'auto', os.environ)
-    orig = bringup.node_command
-    bringup.node_command = lambda n, f, launcher='auto': [
-        sys.executable, str(RUNNER), n, '--ros-args', '--params-file', str(f)]
-    try:
-        return bringup.start_process(name, pfile, logs, 'auto', os.environ)
-    finally:
-        bringup.node_command = orig
+    """One node as the bringup starts it, under the executor ``events`` chooses
+    (``CONTINUUM_EXECUTOR``, read by the nodes' common main ``run_node``)."""
+    env = dict(os.environ, CONTINUUM_EXECUTOR='events' if events else 'single')
+    return bringup.start_process(name, pfile, logs, 'auto', env)
 
 
 def _graph_processes(cfg, out: Path, record: bool, events: bool = False):

@@ -69,7 +69,7 @@ try:  # the node needs ROS
         NodeConfigError, UnknownTopicError, declare_table_params, deferred_signals,
         message_class, qos_for, run_node, table_topic,
     )
-    from continuum_control.nodes.run import FatalNodeError
+    from continuum_control.nodes.run import FatalNodeError, executor_kind
     HAVE_RCLPY = True
 except ImportError:  # pragma: no cover - exercised only where rclpy is missing
     Node = object  # type: ignore[assignment,misc]
@@ -141,6 +141,13 @@ class RecorderNode(Node):
             'evict other messages (flow control slows the flooder); false: KEEP_LAST '
             'queue_depth'))
         self.keep_all = bool(self.get_parameter('keep_all').value)
+        #: run under EventsExecutor (CONTINUUM_EXECUTOR=events): message-only callbacks
+        #: (the first message of a burst is recorded without its MessageInfo: publish time
+        #: = receive time, sequence 0; the drained ones keep theirs)
+        try:
+            self.events_executor = executor_kind() == 'events'
+        except ConfigError:
+            self.events_executor = False
         self.declare_parameter('append', False, ro(
             'continue an existing bag <output_dir>/<run_name> in its next file (a restarted '
             'recorder); false: refuse an existing bag'))
@@ -269,9 +276,17 @@ class RecorderNode(Node):
                              reliability=qos.reliability, durability=qos.durability)
         events = SubscriptionEventCallbacks(
             message_lost=lambda info, n=resolved: self._on_lost(n, info))
+        if self.events_executor:
+            # EventsExecutor (this rclpy build) fails with "SystemError: null argument to
+            # internal routine" on any subscription whose callback takes a MessageInfo:
+            # a message-only callback here, the drain still takes the rest with theirs
+            def callback(data, n=resolved, ty=msgtype, c=cls):
+                self._on_batch(n, ty, c, data, None)
+        else:
+            def callback(data, info, n=resolved, ty=msgtype, c=cls):
+                self._on_batch(n, ty, c, data, info)
         self._subs[resolved] = self.create_subscription(
-            cls, resolved, lambda data, info, n=resolved, ty=msgtype, c=cls: self._on_batch(
-                n, ty, c, data, info), qos, raw=True, event_callbacks=events)
+            cls, resolved, callback, qos, raw=True, event_callbacks=events)
 
     def _on_batch(self, topic: str, msgtype: str, cls: type, data: bytes, info: Any) -> None:
         """One message from the executor, then every one already waiting on the same

@@ -226,6 +226,43 @@ class SupervisorWatch:
         os._exit(1)
 
 
+#: environment variable choosing the executor of :func:`run_node`: ``single`` (default,
+#: ``rclpy.spin``: the SingleThreadedExecutor) or ``events`` (``rclpy.experimental.
+#: EventsExecutor``: the C++ events queue, about a third of the CPU per received message)
+EXECUTOR_ENV = 'CONTINUUM_EXECUTOR'
+EXECUTORS = ('single', 'events')
+
+
+def executor_kind(env: dict | None = None) -> str:
+    """The executor :data:`EXECUTOR_ENV` names (``single`` when unset or empty); a
+    ConfigError for anything else."""
+    kind = (os.environ if env is None else env).get(EXECUTOR_ENV, '').strip().lower()
+    if not kind:
+        return 'single'
+    if kind not in EXECUTORS:
+        raise ConfigError(f'{EXECUTOR_ENV}={kind!r}: expected one of {", ".join(EXECUTORS)}')
+    return kind
+
+
+def spin_node(node: Node, kind: str = 'single') -> None:
+    """Spin ``node`` until shutdown. ``events``: ``EventsExecutor.spin_once`` in a loop, as
+    its ``spin()`` in this rclpy build busy-loops without running callbacks, and does not
+    return after shutdown (nor on SIGTERM)."""
+    if kind != 'events':
+        rclpy.spin(node)
+        return
+    from rclpy.experimental import EventsExecutor
+
+    ex = EventsExecutor(context=node.context)
+    ex.add_node(node)
+    try:
+        while node.context.ok():
+            ex.spin_once(timeout_sec=0.1)
+    finally:
+        with contextlib.suppress(Exception):
+            ex.remove_node(node)
+
+
 class FatalNodeError(Exception):
     """Raised from a callback when the node cannot go on (e.g. its bag cannot be
     written): :func:`run_node` prints ``message`` on stderr, cleans up and exits with
@@ -273,7 +310,8 @@ def run_node(node_factory: Callable[[], Node], args: list[str] | None = None,
     nothing to finalise). A :class:`FatalNodeError` from the factory or a callback prints
     ``fatal: <reason>`` and exits with its code, after the clean-up. With
     :data:`SUPERVISOR_ENV` set the node stops when its supervisor is gone
-    (:class:`SupervisorWatch`).
+    (:class:`SupervisorWatch`). The executor is :data:`EXECUTOR_ENV` (``single`` or
+    ``events``, see :func:`spin_node`).
     """
     ExitGuard(exit_within).install()
     SupervisorWatch().start()
@@ -281,6 +319,7 @@ def run_node(node_factory: Callable[[], Node], args: list[str] | None = None,
     code = 0
     try:
         try:
+            kind = executor_kind()
             # limits, shape and conflicts of --params-file, before rcl reads them
             cli_config.check_params_files(args, cli_config.node_of(node_factory))
             try:
@@ -288,7 +327,7 @@ def run_node(node_factory: Callable[[], Node], args: list[str] | None = None,
             except Exception as e:  # rcl refused the command line (--ros-args ...)
                 raise ConfigError(cli_config.one_line(e)) from None
             stopper.node = node_factory()
-            rclpy.spin(stopper.node)
+            spin_node(stopper.node, kind)
         except (KeyboardInterrupt, ExternalShutdownException):
             pass
         except ConfigError as e:
