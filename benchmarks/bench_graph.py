@@ -3,6 +3,16 @@
 
     .venv/bin/python benchmarks/bench_graph.py            (about 1.5 min on 2 cores)
     .venv/bin/python benchmarks/bench_graph.py --steps 5000 --rates 100 250 500 1000
+    .venv/bin/python benchmarks/bench_graph.py --quick    (the ceiling table only, < 1 min)
+
+The figure of merit, first: under each ``--executors`` (SingleThreadedExecutor,
+rclpy.experimental.EventsExecutor; the nodes take it from ``CONTINUUM_EXECUTOR``), the
+minimal ring (``ring.py``: plant -> estimator -> controller -> plant, one
+``sensor_msgs/JointState`` per hop, three processes) alone and with a fourth process
+subscribing raw to its three topics, and the real graph in lockstep with and without the
+recorder, all in the same run; the table prints steps/s and the ratio to the ceiling, the
+ring with the raw recorder under the same executor. Absolute rates drift with the machine
+and its load; the ratio is what to compare.
 
 Lockstep: the surrogate plant on the circle with the surrogate Jacobian (no probe), the
 nodes started as ``bringup`` starts them (one process each, exactly as ``ros2 run``), with
@@ -49,6 +59,38 @@ def _start(name, pfile, logs, events: bool):
     (``CONTINUUM_EXECUTOR``, read by the nodes' common main ``run_node``)."""
     env = dict(os.environ, CONTINUUM_EXECUTOR='events' if events else 'single')
     return bringup.start_process(name, pfile, logs, 'auto', env)
+
+
+RING = Path(__file__).resolve().parent / 'ring.py'
+
+
+def ring(steps: int, record: bool, events: bool) -> tuple[float, float]:
+    """The ceiling: ``ring.py`` (plant -> estimator -> controller -> plant, one JointState
+    per hop; ``record``: a fourth process subscribing raw to all three topics), each role
+    under the executor ``events`` chooses. Returns (steps/s, plant CPU [us] per step)."""
+    import subprocess
+
+    kind = 'events' if events else 'single'
+    prefix = f'ring_{os.getpid()}_{int(record)}_{kind}'
+    roles = ['estimator', 'controller'] + (['recorder'] if record else [])
+    base = [sys.executable, str(RING)]
+    opts = ['--executor', kind, '--prefix', prefix]
+    others = [subprocess.Popen(base + [r] + opts, cwd=ROOT) for r in roles]
+    try:
+        out = subprocess.run(base + ['plant'] + opts + ['--steps', str(steps)]
+                             + (['--record'] if record else []), cwd=ROOT, text=True,
+                             stdout=subprocess.PIPE, timeout=120 + steps / 50).stdout
+        fields = out.split()
+        if len(fields) < 3 or fields[0] != 'ring':
+            raise RuntimeError(f'ring did not finish: {out!r}')
+        return float(fields[1]), float(fields[2])
+    finally:
+        for p in others:
+            try:
+                p.wait(timeout=5)
+            except subprocess.TimeoutExpired:
+                p.kill()
+                p.wait()
 
 
 def _graph_processes(cfg, out: Path, record: bool, events: bool = False):
@@ -235,64 +277,90 @@ def realtime(rate: float, seconds: float, out: Path, events: bool = False
     return late / max(answered, 1), late, answered, plant
 
 
+def figure_of_merit(steps: int, ring_steps: int, executors: list[str], out: Path,
+                    rows: list) -> list[tuple]:
+    """Ring and real lockstep graph under each executor, in the same run; returns the
+    table rows (executor, configuration, steps/s, ratio to the ceiling)."""
+    table = []
+    for kind in executors:
+        events = kind == 'events'
+        name = 'EventsExecutor' if events else 'SingleThreadedExecutor'
+        alone, _ = ring(ring_steps, False, events)
+        ceiling, _ = ring(ring_steps, True, events)
+        print(f'  ring [{name}]: alone {alone:.0f}, with raw recorder {ceiling:.0f} steps/s',
+              flush=True)
+        g_rec = lockstep_processes(steps, True, out, events=events)
+        g_norec = lockstep_processes(steps, False, out, events=events)
+        for conf, r in (('ring alone', alone), ('ring + raw recorder (ceiling)', ceiling),
+                        ('graph lockstep, no recorder', g_norec),
+                        ('graph lockstep, with recorder', g_rec)):
+            table.append((name, conf, r, r / ceiling))
+            print(f'  {name:22s} {conf:32s} {r:7.0f} steps/s  {r / ceiling:5.2f} of ceiling',
+                  flush=True)
+    return table
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split('\n\n')[0])
     ap.add_argument('--steps', type=int, default=3000, help='lockstep tracking steps')
+    ap.add_argument('--ring-steps', type=int, default=3000, help='steps of each ring run')
     ap.add_argument('--rates', type=float, nargs='+', default=[100.0, 250.0, 500.0],
                     help='realtime rates [Hz]')
     ap.add_argument('--seconds', type=float, default=4.0,
                     help='simulated seconds per realtime rate')
+    ap.add_argument('--executors', nargs='+', choices=['single', 'events'],
+                    default=['single', 'events'],
+                    help='executors of the ceiling table (CONTINUUM_EXECUTOR of the nodes)')
+    ap.add_argument('--quick', action='store_true',
+                    help='only the ceiling table, short runs (under about a minute)')
     ap.add_argument('--skip-in-process', action='store_true')
     ap.add_argument('--events-executor', action='store_true',
-                    help='also run every configuration with each node under rclpy\'s '
-                         'experimental EventsExecutor (events_executor_runner.py): what a '
-                         'C++ executor would give; the nodes themselves use run_node')
+                    help='also run the realtime rates with the nodes under rclpy\'s '
+                         'experimental EventsExecutor (CONTINUUM_EXECUTOR=events)')
     args = ap.parse_args(argv)
+    if args.quick:
+        args.steps, args.ring_steps = min(args.steps, 300), min(args.ring_steps, 600)
     out = Path(tempfile.mkdtemp(prefix='bench_graph_'))
     print(f'domain {os.environ["ROS_DOMAIN_ID"]}, {os.cpu_count()} cores, logs/bags in {out}',
           flush=True)
     rows = []
-    floor = reception_floor()
-    rows.append(('one received message, trivial callback (rclpy.spin)',
-                 f'{floor:.0f} us CPU in the subscriber'))
-    print(rows[-1], flush=True)
-    cpu: dict = {}
-    r = lockstep_processes(args.steps, True, out, cpu=cpu)
-    rows.append(('lockstep, 5 processes (bringup, with recorder)', f'{r:.0f} steps/s'))
-    print(rows[-1], flush=True)
-    print('  CPU per lockstep step [us]: ' + ', '.join(f'{n} {v:.0f}' for n, v in cpu.items())
-          + f'; total {sum(cpu.values()):.0f} on {os.cpu_count()} cores', flush=True)
-    r = lockstep_processes(args.steps, False, out)
-    rows.append(('lockstep, 4 processes (no recorder)', f'{r:.0f} steps/s'))
-    print(rows[-1], flush=True)
-    if not args.skip_in_process:
-        r = lockstep_in_process(args.steps)
-        rows.append(('lockstep, 4 nodes in one process / executor', f'{r:.0f} steps/s'))
+    table = figure_of_merit(args.steps, args.ring_steps, args.executors, out, rows)
+    if not args.quick:
+        floor = reception_floor()
+        rows.append(('one received message, trivial callback (rclpy.spin)',
+                     f'{floor:.0f} us CPU in the subscriber'))
         print(rows[-1], flush=True)
-    for rate in args.rates:
-        frac, late, n, plant = realtime(rate, args.seconds, out)
-        rows.append((f'realtime {rate:g} Hz, 5 processes',
-                     f'late {100 * frac:.1f} % ({late}/{n} cycles), plant late ticks {plant}'))
+        cpu: dict = {}
+        r = lockstep_processes(args.steps, True, out, cpu=cpu)
+        rows.append(('lockstep, 5 processes (bringup, with recorder)', f'{r:.0f} steps/s'))
         print(rows[-1], flush=True)
-    if args.events_executor:
-        tag = ' [EventsExecutor]'
-        r = lockstep_processes(args.steps, True, out, events=True)
-        rows.append(('lockstep, 5 processes (with recorder)' + tag, f'{r:.0f} steps/s'))
-        print(rows[-1], flush=True)
-        r = lockstep_processes(args.steps, False, out, events=True)
-        rows.append(('lockstep, 4 processes (no recorder)' + tag, f'{r:.0f} steps/s'))
-        print(rows[-1], flush=True)
-        for rate in args.rates:
-            frac, late, n, plant = realtime(rate, args.seconds, out, events=True)
-            rows.append((f'realtime {rate:g} Hz, 5 processes' + tag,
-                         f'late {100 * frac:.1f} % ({late}/{n} cycles), plant late ticks '
-                         f'{plant}'))
+        print('  CPU per lockstep step [us]: '
+              + ', '.join(f'{n} {v:.0f}' for n, v in cpu.items())
+              + f'; total {sum(cpu.values()):.0f} on {os.cpu_count()} cores', flush=True)
+        if not args.skip_in_process:
+            r = lockstep_in_process(args.steps)
+            rows.append(('lockstep, 4 nodes in one process / executor', f'{r:.0f} steps/s'))
             print(rows[-1], flush=True)
-    w = max(len(a) for a, _ in rows)
-    print('\n' + 'configuration'.ljust(w) + '  result')
-    print('-' * w + '  ' + '-' * 40)
-    for a, b in rows:
-        print(a.ljust(w) + '  ' + b)
+        for events in ([False, True] if args.events_executor else [False]):
+            tag = ' [EventsExecutor]' if events else ''
+            for rate in args.rates:
+                frac, late, n, plant = realtime(rate, args.seconds, out, events=events)
+                rows.append((f'realtime {rate:g} Hz, 5 processes' + tag,
+                             f'late {100 * frac:.1f} % ({late}/{n} cycles), plant late ticks '
+                             f'{plant}'))
+                print(rows[-1], flush=True)
+    print('\nfigure of merit: graph / ceiling (ceiling = ring + raw recorder, same executor, '
+          'same run)')
+    print(f'{"executor":22s}  {"configuration":32s}  {"steps/s":>8s}  {"/ ceiling":>9s}')
+    print('-' * 22 + '  ' + '-' * 32 + '  ' + '-' * 8 + '  ' + '-' * 9)
+    for name, conf, r, ratio in table:
+        print(f'{name:22s}  {conf:32s}  {r:8.0f}  {ratio:9.2f}')
+    if rows:
+        w = max(len(a) for a, _ in rows)
+        print('\n' + 'configuration'.ljust(w) + '  result')
+        print('-' * w + '  ' + '-' * 40)
+        for a, b in rows:
+            print(a.ljust(w) + '  ' + b)
     return 0
 
 
