@@ -277,3 +277,46 @@ def test_bad_input_guard_throttles_per_topic_and_counts():
     assert len(log.lines) == 3
     assert '10 dropped on this topic since the last warning' in log.lines[2]
     assert 'wrong size' in log.lines[2]
+
+
+def test_executor_choice_from_the_environment():
+    from continuum_control.core.params import ConfigError
+    from continuum_control.nodes.run import EXECUTOR_ENV, executor_kind
+
+    assert executor_kind({}) == 'single'
+    assert executor_kind({EXECUTOR_ENV: ''}) == 'single'
+    assert executor_kind({EXECUTOR_ENV: 'Events'}) == 'events'
+    assert executor_kind({EXECUTOR_ENV: 'single'}) == 'single'
+    with pytest.raises(ConfigError, match=EXECUTOR_ENV):
+        executor_kind({EXECUTOR_ENV: 'multi'})
+
+
+@pytest.mark.parametrize('kind', ['single', 'events'])
+def test_run_node_under_either_executor_runs_callbacks_and_stops(tmp_path, kind):
+    """A node under run_node with CONTINUUM_EXECUTOR=kind runs its timer and stops on
+    SIGTERM (the EventsExecutor's own spin() would neither run it nor return)."""
+    import signal
+    import time
+
+    script = tmp_path / 'node.py'
+    script.write_text(
+        'import sys, rclpy\n'
+        'from rclpy.node import Node\n'
+        'from continuum_control.nodes.run import run_node\n'
+        'def make():\n'
+        '    n = Node("exec_choice")\n'
+        '    n.create_timer(0.05, lambda: print("tick", flush=True))\n'
+        '    return n\n'
+        'run_node(make, sys.argv)\n')
+    env = dict(os.environ, CONTINUUM_EXECUTOR=kind, PYTHONPATH=str(ROOT))
+    p = subprocess.Popen([sys.executable, str(script)], stdout=subprocess.PIPE, text=True,
+                         env=env)
+    try:
+        assert p.stdout.readline().strip() == 'tick'
+        time.sleep(0.2)
+        p.send_signal(signal.SIGTERM)
+        assert p.wait(timeout=10) == 0
+    finally:
+        if p.poll() is None:
+            p.kill()
+            p.wait()
