@@ -13,7 +13,9 @@ raw (``raw=True``, a trivial callback that only counts the bytes) to all three t
 The plant waits until the ring (and, with ``--record``, the recorder on all three topics)
 is connected, runs ``--steps`` steps after a short warm-up and prints one line
 ``ring STEPS_PER_S CPU_US_PER_STEP`` (its own CPU); then it publishes an empty ``P/stop``
-on which every other role exits. Executors: ``single`` is ``rclpy.spin`` (the standard
+on which every other role exits. A step without an answer within 1 s is sent again
+(its first message can be lost while the estimator and the controller still match
+each other); the answer to both counts once. Executors: ``single`` is ``rclpy.spin`` (the standard
 ``SingleThreadedExecutor``), ``events`` is ``rclpy.experimental.EventsExecutor`` (as in
 ``continuum_control.nodes.run``).
 """
@@ -89,9 +91,15 @@ def main(argv=None) -> int:
         pub_stop = node.create_publisher(Empty, p + '/stop', QOS)
         n_sub = 2 if args.record else 1
         total = WARMUP + args.steps
-        ring = {'k': 0, 't0': None, 'c0': None}
+        ring = {'k': 0, 't0': None, 'c0': None, 'sent': 0.0}
+
+        def send():
+            ring['sent'] = time.monotonic()
+            pub_y.publish(_msg(ring['k']))
 
         def on_u(msg):
+            if int(msg.position[0]) != ring['k']:
+                return  # the answer to a re-sent step: already counted
             k = ring['k'] = ring['k'] + 1
             if k == WARMUP:
                 ring['t0'] = time.perf_counter()
@@ -104,7 +112,7 @@ def main(argv=None) -> int:
                 print(f'ring {args.steps / dt:.1f} {cpu:.1f}', flush=True)
                 state['done'] = True
                 return
-            pub_y.publish(_msg(k))
+            send()
         node.create_subscription(JointState, p + '/u', on_u, QOS)
     ex = _executor(args.executor)
     ex.add_node(node)
@@ -120,10 +128,11 @@ def main(argv=None) -> int:
                     print('ring: not connected', file=sys.stderr, flush=True)
                     return 1
                 ex.spin_once(timeout_sec=0.05)
-            time.sleep(0.3)  # discovery completes in both directions
-            pub_y.publish(_msg(0))
+            send()
         while not state['done'] and rclpy.ok():
             ex.spin_once(timeout_sec=0.1)
+            if args.role == 'plant' and time.monotonic() - ring['sent'] > 1.0:
+                send()  # lost while discovery was still matching the others: again
         if args.role == 'plant':
             pub_stop.publish(Empty())
             time.sleep(0.3)
