@@ -11,12 +11,14 @@ runs it on the paper's three paths). For each path:
    ``run_name``), each node's log (``logs/<node>.log``) and the bag's files (the recorder
    writes ``metadata.yaml`` and ``<run>_0.mcap`` into it; rosbag2 tools and our reader
    ignore the other files);
-3. the nodes start one after the other, exactly as ``ros2 run`` starts them (through
+3. the nodes start all at once, exactly as ``ros2 run`` starts them (through
    ``ros2 run continuum_control NAME --ros-args --params-file F`` when ``ros2`` is on the
    PATH, else the executable ``<sys.prefix>/lib/continuum_control/NAME``, else
-   ``python -m``): recorder, trajectory, jacobian_estimator, controller, plant, each once
-   the previous one's publishers and subscriptions are in the graph (a small rclpy node in
-   this process checks, with deadlines), so the recorder has everything from step 0;
+   ``python -m``): recorder, trajectory, jacobian_estimator, controller, plant; the graph
+   is up once every node's publishers and subscriptions are in it (a small rclpy node in
+   this process checks, within ``--start-timeout``, and names a node that does not come
+   up). The recorder still has everything from step 0: the plant's start gate holds
+   measurement 0 until every (publisher, topic, subscriber) pair of the graph is matched;
 4. a progress line shows steps done / total and steps/s until the controller reports done
    (or a failed probe, a process that died, no progress, or the time limit);
    a node that dies meanwhile is started again (``--max-restarts`` per node, default 3;
@@ -619,15 +621,18 @@ def run_one(cfg: Config, observer: Observer, out: Path, run_name: str, *, record
     limit = timeout if timeout is not None else auto_timeout(cfg, total)
     ok, reason = False, ''
     try:
+        # every process at once: the plant's start gate holds measurement 0 until every
+        # (publisher, topic, subscriber) pair is matched, so the recorder has step 0
+        progress.show(f'[{path}] starting ' + ', '.join(
+            n for n in START_ORDER if record or n != 'recorder'), True)
         for name in START_ORDER:
             if name == 'recorder' and not record:
                 continue
             procs[name] = start_process(name, params_file, log_dir, launcher, env,
                                         extra.get(name, ()), namespace=namespace)
-            _wait_started(procs[name], observer, start_timeout, progress, path)
-        # our own status subscription must be matched too, or we would miss "done"
-        _wait_for(lambda: observer.sub.get_publisher_count() >= 1, observer, start_timeout,
-                  'the controller/status subscription of the bringup to match', procs)
+        # every node's endpoints, and our own status subscription matched (or we would
+        # miss "done"), within --start-timeout
+        _wait_graph(procs, observer, start_timeout)
         progress.show(f'[{path}] graph up ({time.monotonic() - t0:.1f} s), running', True)
         while True:
             observer.spin(0.1)
@@ -711,17 +716,34 @@ def _no_restart(p: NodeProcess, done: int, limit: int) -> str:
     return ''
 
 
-def _wait_for(cond, observer: Observer, timeout: float, what: str,
-              procs: Mapping[str, NodeProcess]) -> None:
+def _wait_graph(procs: Mapping[str, NodeProcess], observer: Observer, timeout: float
+                ) -> None:
+    """Wait until every node of ``procs`` (started together) shows every endpoint of
+    :data:`ENDPOINTS` in the graph and the observer's ``controller/status`` subscription
+    is matched. :class:`BringupError` naming the node when one exits meanwhile, or, after
+    ``timeout`` [s], naming each node (and what of it) that is not there yet."""
     deadline = time.monotonic() + timeout
-    while not cond():
-        for p in procs.values():
-            if not p.alive:
-                raise BringupError(f'{p.name} exited with code {p.popen.returncode} while '
-                                   f'waiting for {what}; last lines of {p.log_path}:\n'
-                                   f'{p.tail()}')
+    waiting = dict(procs)
+    status_matched = False
+    while True:
+        for name, proc in list(waiting.items()):
+            if not proc.alive:
+                raise BringupError(f'{name} exited with code {proc.popen.returncode} during '
+                                   f'start-up; last lines of {proc.log_path}:\n{proc.tail()}')
+            subs, pubs = ENDPOINTS[name]
+            if not observer.has_endpoints(name, subs, pubs):
+                del waiting[name]
+        status_matched = status_matched or observer.sub.get_publisher_count() >= 1
+        if not waiting and status_matched:
+            return
         if time.monotonic() > deadline:
-            raise BringupError(f'timed out after {timeout:g} s waiting for {what}')
+            parts = [f'{name} did not show '
+                     f'{", ".join(observer.has_endpoints(name, *ENDPOINTS[name]))} within '
+                     f'{timeout:g} s; see {proc.log_path}' for name, proc in waiting.items()]
+            if not status_matched:
+                parts.append(f'timed out after {timeout:g} s waiting for the '
+                             'controller/status subscription of the bringup to match')
+            raise BringupError('\n'.join(parts))
         observer.spin(0.05)
 
 
