@@ -607,7 +607,10 @@ def run_one(cfg: Config, observer: Observer, out: Path, run_name: str, *, record
     with open(params_file, 'w', encoding='utf-8') as f:
         f.write(f'# run {run_name}: written by continuum_control.bringup; start a node with\n'
                 f'#   ros2 run {PACKAGE} NAME --ros-args --params-file {params_file.name}\n')
+        # the nodes started together, and this process's observer (topics.OBSERVERS): the
+        # plant holds measurement 0 until all of them are matched
         others = [n for n in START_ORDER if n != 'plant' and (record or n != 'recorder')]
+        others.append('bringup')
         yaml.safe_dump(params_document(cfg, out, run_name, others, run_id), f,
                        sort_keys=False)
     bag = out / run_name if record else None

@@ -111,6 +111,14 @@ SUBSCRIPTIONS: dict[str, tuple[str, ...]] = {
 }
 
 
+#: subscribers outside the graph that a supervisor may name in the plant's
+#: ``wait_for_nodes``: the bringup's observer (it must not miss the controller's "done";
+#: the bringup starts every node at once, so the plant's gate waits for it too)
+OBSERVERS: dict[str, tuple[str, ...]] = {
+    'bringup': ('controller/status',),
+}
+
+
 def config_topic(node: str) -> str:
     """The name of ``node``'s parameter report (``controller/config``)."""
     return f'{node}/{CONFIG_SUFFIX}'
@@ -119,6 +127,12 @@ def config_topic(node: str) -> str:
 def matched_pairs() -> list[tuple[str, str, str]]:
     """Every (publisher node, table topic, subscriber node) of :data:`SUBSCRIPTIONS`."""
     return [(BY_NAME[t].publisher, t, sub) for sub, names in SUBSCRIPTIONS.items()
+            for t in names]
+
+
+def observer_pairs() -> list[tuple[str, str, str]]:
+    """Every (publisher node, table topic, observer) of :data:`OBSERVERS`."""
+    return [(BY_NAME[t].publisher, t, sub) for sub, names in OBSERVERS.items()
             for t in names]
 
 

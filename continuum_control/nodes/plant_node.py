@@ -23,7 +23,8 @@ than half a period late are counted (``late_ticks``) and reported in the log.
 Start (the start gate). Measurement 0 goes out once every (publisher node, topic,
 subscriber node) of ``topics.SUBSCRIPTIONS`` among the plant and the nodes named in
 ``wait_for_nodes`` (a start-up parameter outside the table; default: every node of the
-graph, recorder included; the bringup and the launch file name the nodes they start) is
+graph, recorder included; the bringup and the launch file name the nodes they start; the
+bringup names its observer too, ``topics.OBSERVERS``: it must not miss "done") is
 matched: the graph shows the subscriber node's subscription and the publisher has matched
 it (the plant's own publishers directly, the others' from the ``matched`` counts of their
 latched ``<node>/config`` report, see ``nodes/config.py``), and ``command`` has a
@@ -207,7 +208,7 @@ class PlantNode(Node):
         return sorted({sub for _, _, sub in self.missing() if self._absent(sub)})
 
     def _absent(self, node: str) -> bool:
-        names = topic_table.SUBSCRIPTIONS.get(node, ())
+        names = topic_table.SUBSCRIPTIONS.get(node) or topic_table.OBSERVERS.get(node, ())
         return not any(node in self._subscriber_nodes(t) for t in names)
 
     def _subscriber_nodes(self, topic: str) -> list[str]:
@@ -217,10 +218,11 @@ class PlantNode(Node):
     def missing(self) -> list[tuple[str, str, str]]:
         """The (publisher, topic, subscriber) pairs of the start gate not matched yet."""
         nodes = {'plant', *self.wait_for}
-        ours = set(topic_table.SUBSCRIPTIONS)
+        # an observer (the bringup's) counts when it is waited for
+        ours = set(topic_table.SUBSCRIPTIONS) | (set(topic_table.OBSERVERS) & nodes)
         out = []
         subs_cache: dict[str, list[str]] = {}
-        for pub_node, topic, sub in topic_table.matched_pairs():
+        for pub_node, topic, sub in topic_table.matched_pairs() + topic_table.observer_pairs():
             if pub_node not in nodes or sub not in nodes:
                 continue
             if topic not in subs_cache:
