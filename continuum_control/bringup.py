@@ -240,10 +240,32 @@ class NodeProcess:
     popen: subprocess.Popen
     log_path: Path
     log_file: Any = None
+    #: started held (``nodes.run.HOLD_ENV``): it waits for :meth:`release`
+    held: bool = False
+    #: monotonic time of the stop signal (:meth:`interrupt`), None before
+    interrupted: float | None = None
 
     @property
     def alive(self) -> bool:
         return self.popen.poll() is None
+
+    def release(self) -> None:
+        """A held node goes on (``go`` on its stdin): ``rclpy.init``, its node."""
+        if not self.held:
+            return
+        self.held = False
+        try:
+            self.popen.stdin.write(b'go\n')
+            self.popen.stdin.close()
+        except (OSError, ValueError, AttributeError):
+            pass   # it died meanwhile: the supervision sees it
+
+    def interrupt(self) -> None:
+        """Send the stop signal (SIGINT, and SIGCONT for a stopped node) without waiting."""
+        if self.interrupted is None and self.alive:
+            self.interrupted = time.monotonic()
+            self._signal(signal.SIGINT)
+            self._signal(signal.SIGCONT)  # a stopped (SIGSTOP) node must see it too
 
     def _signal(self, sig: int) -> None:
         try:
@@ -255,8 +277,9 @@ class NodeProcess:
         """SIGINT, wait ``grace`` [s]; SIGTERM, wait ``term_grace``; SIGKILL. Returns the
         exit code. The whole process group is signalled (``ros2 run`` and its child)."""
         if self.alive:
-            self._signal(signal.SIGINT)
-            self._signal(signal.SIGCONT)  # a stopped (SIGSTOP) node must see it too
+            self.interrupt()
+            grace = max(0.0, grace - (time.monotonic() - (self.interrupted or 0.0))) \
+                if self.interrupted is not None else grace
             try:
                 self.popen.wait(grace)
             except subprocess.TimeoutExpired:
@@ -268,6 +291,11 @@ class NodeProcess:
                     self.popen.wait(5.0)
         # whatever the leader did, nothing of its group may outlive it
         self._signal(signal.SIGKILL)
+        if self.popen.stdin is not None:
+            try:
+                self.popen.stdin.close()
+            except OSError:
+                pass
         if self.log_file is not None:
             self.log_file.close()
             self.log_file = None
@@ -306,7 +334,8 @@ def _die_with_parent(parent: int):
 
 def start_process(name: str, params_file: Path, log_dir: Path, launcher: str,
                   env: Mapping[str, str], extra_args: Sequence[str] = (),
-                  restart: int = 0, namespace: str = '') -> NodeProcess:
+                  restart: int = 0, namespace: str = '', hold: bool = False
+                  ) -> NodeProcess:
     """Start one node in its own session (process group), output to its log file.
 
     The node does not outlive this process: the kernel signals it when we die
@@ -314,8 +343,10 @@ def start_process(name: str, params_file: Path, log_dir: Path, launcher: str,
     environment, see :class:`continuum_control.nodes.run.SupervisorWatch`), which also
     covers a node under a wrapper (``ros2 run``). ``extra_args``: more ``--ros-args``
     (e.g. ``-p name:=value``); ``restart`` > 0: a restart, appended to the same log;
-    ``namespace``: the node's ROS namespace ('' = the root)."""
-    from continuum_control.nodes.run import SUPERVISOR_ENV, supervisor_token
+    ``namespace``: the node's ROS namespace ('' = the root); ``hold``: the process
+    imports its modules, then waits for :meth:`NodeProcess.release` before it joins the
+    graph (``nodes.run.HOLD_ENV``)."""
+    from continuum_control.nodes.run import HOLD_ENV, SUPERVISOR_ENV, supervisor_token
 
     log_dir.mkdir(parents=True, exist_ok=True)
     log_path = log_dir / f'{name}.log'
@@ -328,10 +359,14 @@ def start_process(name: str, params_file: Path, log_dir: Path, launcher: str,
     log_file.flush()
     child_env = dict(env)
     child_env[SUPERVISOR_ENV] = supervisor_token()
-    popen = subprocess.Popen(cmd, stdin=subprocess.DEVNULL, stdout=log_file,
-                             stderr=subprocess.STDOUT, env=child_env, start_new_session=True,
+    child_env.pop(HOLD_ENV, None)
+    if hold:
+        child_env[HOLD_ENV] = '1'
+    popen = subprocess.Popen(cmd, stdin=subprocess.PIPE if hold else subprocess.DEVNULL,
+                             stdout=log_file, stderr=subprocess.STDOUT, env=child_env,
+                             start_new_session=True,
                              preexec_fn=_die_with_parent(os.getpid()))
-    return NodeProcess(name, popen, log_path, log_file)
+    return NodeProcess(name, popen, log_path, log_file, held=hold)
 
 
 # --------------------------------------------------------------------------------------
@@ -585,21 +620,36 @@ def auto_timeout(cfg: Config, steps: int) -> float:
     return steps / 20.0 + 60.0
 
 
-def run_one(cfg: Config, observer: Observer, out: Path, run_name: str, *, record: bool,
-            launcher: str, timeout: float | None, start_timeout: float, stall: float,
-            progress: Progress, env: Mapping[str, str],
-            max_restarts: int = DEFAULT_MAX_RESTARTS, namespace: str = '') -> RunResult:
-    """Start the graph for one configuration, wait for the end, stop it, score the bag.
+@dataclass
+class PreparedRun:
+    """A run's directory, params file and processes, started (held or not) but not yet
+    in the graph (:func:`prepare_run`)."""
 
-    A node that dies mid-run is started again (at most ``max_restarts`` times per node):
-    the plant resumes from its state file, the recorder continues the bag in its next
-    file; each restart is printed, written into the node's log and noted in the result.
-    A node that exits for a bad configuration (2), a recorder that cannot write its bag
-    (3), or one past its restarts ends the run with the reason. ``namespace``: every
-    node's (and the observer's); the run gets a new ``run_id``."""
+    name: str
+    run_id: str
+    run_dir: Path
+    params_file: Path
+    log_dir: Path
+    state_file: Path
+    extra: dict[str, list[str]]
+    procs: dict[str, NodeProcess]
+
+    def release(self) -> None:
+        for p in self.procs.values():
+            p.release()
+
+    def discard(self) -> None:
+        """Stop its processes (a run that is not going to run)."""
+        stop_all(self.procs)
+
+
+def prepare_run(cfg: Config, out: Path, run_name: str, *, record: bool, launcher: str,
+                env: Mapping[str, str], namespace: str = '', hold: bool = False
+                ) -> PreparedRun:
+    """Write the run's params file and start every process of the run at once;
+    ``hold``: each imports its modules, then waits for :meth:`PreparedRun.release`
+    (the bringup starts the next run this way while the previous one ends)."""
     run_id = f'{run_name}-{identity.new_token()[:8]}'
-    path = cfg['path']
-    total = total_steps(cfg, path_for(cfg))   # nominal: the probe announces its end
     run_dir = out / run_name          # one directory: params, logs and the bag's files
     params_file = run_dir / RUN_PARAMS
     log_dir = run_dir / RUN_LOGS
@@ -613,26 +663,59 @@ def run_one(cfg: Config, observer: Observer, out: Path, run_name: str, *, record
         others.append('bringup')
         yaml.safe_dump(params_document(cfg, out, run_name, others, run_id), f,
                        sort_keys=False)
-    bag = out / run_name if record else None
-    procs: dict[str, NodeProcess] = {}
     state_file = run_dir / PLANT_STATE
     extra = {'plant': ['-p', f'state_file:={state_file}']}
-    restarts: dict[str, int] = {}
-    notes: list[str] = []
-    observer.reset(total, tracking_steps(cfg, path_for(cfg)), run_id)
-    t0 = time.monotonic()
-    limit = timeout if timeout is not None else auto_timeout(cfg, total)
-    ok, reason = False, ''
+    prep = PreparedRun(run_name, run_id, run_dir, params_file, log_dir, state_file, extra, {})
     try:
         # every process at once: the plant's start gate holds measurement 0 until every
         # (publisher, topic, subscriber) pair is matched, so the recorder has step 0
-        progress.show(f'[{path}] starting ' + ', '.join(
-            n for n in START_ORDER if record or n != 'recorder'), True)
         for name in START_ORDER:
             if name == 'recorder' and not record:
                 continue
-            procs[name] = start_process(name, params_file, log_dir, launcher, env,
-                                        extra.get(name, ()), namespace=namespace)
+            prep.procs[name] = start_process(name, params_file, log_dir, launcher, env,
+                                             extra.get(name, ()), namespace=namespace,
+                                             hold=hold)
+    except BaseException:
+        prep.discard()
+        raise
+    return prep
+
+
+def run_one(cfg: Config, observer: Observer, out: Path, run_name: str, *, record: bool,
+            launcher: str, timeout: float | None, start_timeout: float, stall: float,
+            progress: Progress, env: Mapping[str, str],
+            max_restarts: int = DEFAULT_MAX_RESTARTS, namespace: str = '',
+            prepared: PreparedRun | None = None, before_stop=None) -> RunResult:
+    """Start the graph for one configuration, wait for the end, stop it, score the bag.
+
+    A node that dies mid-run is started again (at most ``max_restarts`` times per node):
+    the plant resumes from its state file, the recorder continues the bag in its next
+    file; each restart is printed, written into the node's log and noted in the result.
+    A node that exits for a bad configuration (2), a recorder that cannot write its bag
+    (3), or one past its restarts ends the run with the reason. ``namespace``: every
+    node's (and the observer's); the run gets a new ``run_id``. ``prepared``: the run's
+    processes, started (held) by :func:`prepare_run` with the same arguments (released
+    here); ``before_stop()``: called once the run is over, before its nodes stop (the
+    bringup prepares the next run there)."""
+    path = cfg['path']
+    total = total_steps(cfg, path_for(cfg))   # nominal: the probe announces its end
+    t0 = time.monotonic()
+    progress.show(f'[{path}] starting ' + ', '.join(
+        n for n in START_ORDER if record or n != 'recorder'), True)
+    if prepared is None:
+        prepared = prepare_run(cfg, out, run_name, record=record, launcher=launcher,
+                               env=env, namespace=namespace)
+    run_id, log_dir = prepared.run_id, prepared.log_dir
+    params_file, state_file, extra = prepared.params_file, prepared.state_file, prepared.extra
+    bag = out / run_name if record else None
+    procs = prepared.procs
+    restarts: dict[str, int] = {}
+    notes: list[str] = []
+    observer.reset(total, tracking_steps(cfg, path_for(cfg)), run_id)
+    limit = timeout if timeout is not None else auto_timeout(cfg, total)
+    ok, reason = False, ''
+    try:
+        prepared.release()
         # every node's endpoints, and our own status subscription matched (or we would
         # miss "done"), within --start-timeout
         _wait_graph(procs, observer, start_timeout)
@@ -681,6 +764,12 @@ def run_one(cfg: Config, observer: Observer, out: Path, run_name: str, *, record
             if now - t0 > limit:
                 reason = f'time limit {limit:.0f} s reached at step {observer.step}'
                 break
+        if before_stop is not None:
+            try:
+                before_stop()
+            except Exception as e:  # the next run fails to start; this one stops as usual
+                print(f'[bringup] starting the next run: {type(e).__name__}: {e}',
+                      file=sys.stderr, flush=True)
         total = observer.total
         progress.show(f'[{path}] step {max(observer.step + 1, 0)}/{total}, '
                       f'{observer.rate:.0f} steps/s: {reason.splitlines()[0]}', True)
@@ -770,7 +859,8 @@ def _wait_started(proc: NodeProcess, observer: Observer, timeout: float, progres
 
 
 def stop_all(procs: Mapping[str, NodeProcess]) -> None:
-    """Stop every process, the plant first and the recorder last; never raises. Ctrl-C /
+    """Stop every process, the plant first (the others with it), the recorder last; never
+    raises. Ctrl-C /
     SIGTERM are held back meanwhile (a second Ctrl-C must not leave processes behind)."""
     held = {}
     for s in (signal.SIGINT, signal.SIGTERM):
@@ -779,12 +869,17 @@ def stop_all(procs: Mapping[str, NodeProcess]) -> None:
         except ValueError:  # not the main thread
             pass
     try:
-        for name in STOP_ORDER:
-            p = procs.get(name)
-            if p is None:
-                continue
+        # the nodes but the recorder at once (in STOP_ORDER), then the recorder (it records
+        # to the end and finalises the bag); a held (not released) node the same way
+        first = [n for n in STOP_ORDER if n != 'recorder' and n in procs]
+        for name in first:
             try:
-                p.stop(grace=15.0 if name == 'recorder' else 8.0)
+                procs[name].interrupt()
+            except Exception:  # stop() below tries again
+                pass
+        for name in [*first, *(n for n in STOP_ORDER if n == 'recorder' and n in procs)]:
+            try:
+                procs[name].stop(grace=15.0 if name == 'recorder' else 8.0)
             except Exception as e:  # keep stopping the others
                 print(f'[bringup] stopping {name}: {type(e).__name__}: {e}', file=sys.stderr)
     finally:
@@ -932,19 +1027,39 @@ def main(argv: Sequence[str] | None = None) -> int:
     results: list[RunResult] = []
     observer = None
     code = EXIT_OK
+    stamp = time.strftime('%Y%m%d-%H%M%S')
+    pending: list[PreparedRun] = []   # the next run's processes, held (at most one)
+
+    def prepare(cfg: Config) -> PreparedRun:
+        """The run of ``cfg``: its processes started held (they import meanwhile)."""
+        name = _unique_run_name(out, f'{stamp}_{cfg["plant"]}_{cfg["timing"]}_{cfg["path"]}')
+        return prepare_run(cfg, out, name, record=not args.no_record, launcher=args.launcher,
+                           env=env, namespace=namespace, hold=True)
+
     try:
+        # the first run's processes start (held: not in the graph) while we look for
+        # another graph in the namespace: their imports overlap the look
+        pending.append(prepare(configs[0]))
         observer = Observer(namespace)
         busy = observer.graph_in_use(IN_USE_WAIT)
         if busy:
             print(f'bringup: {busy}', file=sys.stderr, flush=True)
+            first = pending.pop()
+            first.discard()
+            shutil.rmtree(first.run_dir, ignore_errors=True)   # ours, never used
             return EXIT_CONFIG
-        stamp = time.strftime('%Y%m%d-%H%M%S')
         progress = Progress()
-        for cfg in configs:
+        for i, cfg in enumerate(configs):
             if observer is None:
                 observer = Observer(namespace)
-            name = _unique_run_name(
-                out, f'{stamp}_{cfg["plant"]}_{cfg["timing"]}_{cfg["path"]}')
+            prep = pending.pop() if pending else prepare(cfg)
+            name = prep.name
+
+            def before_stop(i: int = i) -> None:
+                # the run is over: the next one's processes start (held) while this one
+                # stops and is scored
+                if i + 1 < len(configs) and not pending:
+                    pending.append(prepare(configs[i + 1]))
             print(f'[bringup] run {name}: {cfg["path"]} on the {cfg["plant"]} plant, '
                   f'{cfg["timing"]} at {cfg["rate"]:g} Hz'
                   + (f', bag {out / name}' if not args.no_record else ', not recorded'),
@@ -954,7 +1069,8 @@ def main(argv: Sequence[str] | None = None) -> int:
                               launcher=args.launcher, timeout=args.timeout,
                               start_timeout=args.start_timeout, stall=args.stall,
                               progress=progress, env=env,
-                              max_restarts=max(0, args.max_restarts), namespace=namespace)
+                              max_restarts=max(0, args.max_restarts), namespace=namespace,
+                              prepared=prep, before_stop=before_stop)
             except BringupError as e:
                 res = RunResult(name, cfg['path'], None, False, str(e), 0, 0, 0.0)
             results.append(res)
@@ -982,6 +1098,9 @@ def main(argv: Sequence[str] | None = None) -> int:
         print(f'FAILED: bringup: {observer_error(e)}', file=sys.stderr, flush=True)
         code = EXIT_FAILED
     finally:
+        for prep in pending:   # a next run that will not run (interrupted, an error)
+            prep.discard()
+            shutil.rmtree(prep.run_dir, ignore_errors=True)   # ours, never used
         if observer is not None:
             try:
                 observer.close()

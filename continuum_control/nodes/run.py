@@ -226,6 +226,24 @@ class SupervisorWatch:
         os._exit(1)
 
 
+#: environment variable: ``1`` = the node waits (its modules imported) for a line ``go``
+#: on its stdin before ``rclpy.init`` (the bringup starts the next run's processes while
+#: the previous one ends); anything else on stdin (EOF) ends it quietly
+HOLD_ENV = 'CONTINUUM_HOLD'
+
+
+def wait_for_go() -> bool:
+    """With :data:`HOLD_ENV` set: block until stdin says ``go`` (True) or closes (False).
+    Without it: True at once."""
+    if os.environ.get(HOLD_ENV) != '1':
+        return True
+    try:
+        line = sys.stdin.buffer.readline()
+    except (OSError, ValueError, AttributeError):
+        return False
+    return line.strip() == b'go'
+
+
 class FatalNodeError(Exception):
     """Raised from a callback when the node cannot go on (e.g. its bag cannot be
     written): :func:`run_node` prints ``message`` on stderr, cleans up and exits with
@@ -281,6 +299,8 @@ def run_node(node_factory: Callable[[], Node], args: list[str] | None = None,
     code = 0
     try:
         try:
+            if not wait_for_go():   # held by the bringup, then not wanted
+                raise KeyboardInterrupt('not started')
             # limits, shape and conflicts of --params-file, before rcl reads them
             cli_config.check_params_files(args, cli_config.node_of(node_factory))
             try:
