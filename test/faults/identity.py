@@ -407,10 +407,13 @@ def two_namespaces_and_refusal(tmp_path):
     b = _bringup([*common, '--namespace', '/b', '--out', str(tmp_path / 'b')], env)
     third = None
     try:
-        # the third one once /a's plant is up (its joint_states has a publisher)
+        # the third one once /a's plant is up (its joint_states has a publisher): its
+        # node has logged (the bringup starts its processes held, so the log file alone
+        # says nothing yet)
         deadline = time.monotonic() + 90
-        while time.monotonic() < deadline and not list(
-                (tmp_path / 'a').glob('*/logs/plant.log')):
+        while time.monotonic() < deadline and not any(
+                '[plant]:' in f.read_text(errors='replace')
+                for f in (tmp_path / 'a').glob('*/logs/plant.log')):
             time.sleep(0.2)
         time.sleep(1.0)
         third = subprocess.run([sys.executable, '-m', 'continuum_control.bringup', *common,
