@@ -275,7 +275,14 @@ class NodeProcess:
 
     def stop(self, grace: float = 10.0, term_grace: float = 3.0) -> int | None:
         """SIGINT, wait ``grace`` [s]; SIGTERM, wait ``term_grace``; SIGKILL. Returns the
-        exit code. The whole process group is signalled (``ros2 run`` and its child)."""
+        exit code. The whole process group is signalled (``ros2 run`` and its child). A
+        node still held (never released: not in the graph, nothing to finalise) is killed."""
+        if self.held and self.alive:
+            self._signal(signal.SIGKILL)
+            try:
+                self.popen.wait(5.0)
+            except subprocess.TimeoutExpired:
+                pass
         if self.alive:
             self.interrupt()
             grace = max(0.0, grace - (time.monotonic() - (self.interrupted or 0.0))) \

@@ -402,20 +402,23 @@ def _bringup(args, env):
        processes=True)
 def two_namespaces_and_refusal(tmp_path):
     env = dict(os.environ, PYTHONUNBUFFERED='1')
-    common = ['--path', 'square', '--max-steps', '150']
+    # long enough that /a still runs while the third looks (/a's graph is up about a
+    # second after its plant's first log line, and 150 steps take about one more)
+    steps = 1000
+    common = ['--path', 'square', '--max-steps', str(steps)]
     a = _bringup([*common, '--namespace', 'a', '--out', str(tmp_path / 'a')], env)
     b = _bringup([*common, '--namespace', '/b', '--out', str(tmp_path / 'b')], env)
     third = None
     try:
         # the third one once /a's plant is up (its joint_states has a publisher): its
-        # node has logged (the bringup starts its processes held, so the log file alone
-        # says nothing yet)
+        # node has logged ([a.plant]: the bringup starts its processes held, so the log
+        # file alone says nothing yet)
         deadline = time.monotonic() + 90
         while time.monotonic() < deadline and not any(
-                '[plant]:' in f.read_text(errors='replace')
+                '[a.plant]:' in f.read_text(errors='replace')
                 for f in (tmp_path / 'a').glob('*/logs/plant.log')):
             time.sleep(0.2)
-        time.sleep(1.0)
+        time.sleep(0.5)
         third = subprocess.run([sys.executable, '-m', 'continuum_control.bringup', *common,
                                 '--namespace', 'a', '--out', str(tmp_path / 'c')], cwd=ROOT,
                                env=env, capture_output=True, text=True, timeout=60)
@@ -436,7 +439,7 @@ def two_namespaces_and_refusal(tmp_path):
                             s.convergence_step)
     err_lines = [ln for ln in third.stderr.splitlines() if ln.strip()]
     ok = (a.returncode == 0 and b.returncode == 0 and len(scores) == 2
-          and scores['a'] == scores['b'] and scores['a'][:3] == (150, True, 0)
+          and scores['a'] == scores['b'] and scores['a'][:3] == (steps, True, 0)
           and third.returncode == 2 and len(err_lines) == 1
           and 'another graph' in err_lines[0])
     return check(ok, f'/a exit {a.returncode}, /b exit {b.returncode}, scores {scores}; '
