@@ -18,16 +18,20 @@ runs it on the paper's three paths). For each path:
    is up once every node's publishers and subscriptions are in it (a small rclpy node in
    this process checks, within ``--start-timeout``, and names a node that does not come
    up). The recorder still has everything from step 0: the plant's start gate holds
-   measurement 0 until every (publisher, topic, subscriber) pair of the graph is matched;
+   measurement 0 until every (publisher, topic, subscriber) pair of the graph, and this
+   process's ``controller/status`` subscription, is matched. The processes start held
+   (``nodes/run.py`` ``HOLD_ENV``: their modules imported, not yet in the graph): the next
+   run's while the previous one stops and is scored; a run releases them when it starts;
 4. a progress line shows steps done / total and steps/s until the controller reports done
    (or a failed probe, a process that died, no progress, or the time limit);
    a node that dies meanwhile is started again (``--max-restarts`` per node, default 3;
    the plant resumes from its state file, the recorder continues the bag in its next
    file), the restart printed, in the node's log and in the run's notes;
-5. every process is stopped (SIGINT to its process group, wait, then SIGTERM, SIGKILL):
-   the recorder finalises the bag on SIGINT; nothing is left running, also after an error,
-   and also when the bringup itself is killed (each node gets SIGTERM from the kernel,
-   ``PR_SET_PDEATHSIG``, and watches the bringup's PID, see ``start_process``);
+5. every process is stopped (SIGINT to its process group, wait, then SIGTERM, SIGKILL;
+   the nodes but the recorder at once, then the recorder): the recorder finalises the bag
+   on SIGINT; nothing is left running, also after an error, and also when the bringup
+   itself is killed (each node gets SIGTERM from the kernel, ``PR_SET_PDEATHSIG``, and
+   watches the bringup's PID, see ``start_process``);
 6. the bag is read back (``continuum_control.analysis.runs``) and scored with
    ``core.scoring``; the table of every run is printed at the end.
 
@@ -1044,16 +1048,12 @@ def main(argv: Sequence[str] | None = None) -> int:
                            env=env, namespace=namespace, hold=True)
 
     try:
-        # the first run's processes start (held: not in the graph) while we look for
-        # another graph in the namespace: their imports overlap the look
-        pending.append(prepare(configs[0]))
+        # (the first run's processes start after the look: started during it, their
+        # imports would load the machine of the graph that may be running there)
         observer = Observer(namespace)
         busy = observer.graph_in_use(IN_USE_WAIT)
         if busy:
             print(f'bringup: {busy}', file=sys.stderr, flush=True)
-            first = pending.pop()
-            first.discard()
-            shutil.rmtree(first.run_dir, ignore_errors=True)   # ours, never used
             return EXIT_CONFIG
         progress = Progress()
         for i, cfg in enumerate(configs):
