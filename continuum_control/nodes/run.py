@@ -261,6 +261,8 @@ def spin_node(node: Node, kind: str = 'single') -> None:
     finally:
         with contextlib.suppress(Exception):
             ex.remove_node(node)
+
+
 #: environment variable: ``1`` = the node waits (its modules imported) for a line ``go``
 #: on its stdin before ``rclpy.init`` (the bringup starts the next run's processes while
 #: the previous one ends); anything else on stdin (EOF) ends it quietly
