@@ -278,8 +278,20 @@ def stray_probe_failed(tmp_path):
     from continuum_control.core.status import StepCode
 
     def act(s, g, o):
-        k = g.monitor.last_step
-        s.send('controller/status', _ctrl_status_msg(k + 1, StepCode.PROBE_FAILED, 'hold'))
+        # sent again (at most 20 times, every 50 ms) until the observer has seen one: its
+        # subscription may not be matched by the stray's publisher yet on a busy machine
+        sent = {'n': 0}
+
+        def again():
+            if getattr(o, 'dropped', None) or sent['n'] >= 20:
+                timer.cancel()
+                return
+            sent['n'] += 1
+            k = g.monitor.last_step
+            s.send('controller/status', _ctrl_status_msg(k + 1, StepCode.PROBE_FAILED,
+                                                         'hold'))
+        timer = s.node.create_timer(0.05, again)
+        again()
 
     facts, mon, log = _stray_run(_cfg(), ['controller/status'], 5, act, observer=True)
     same, how = _same_as_loop(mon, log)
