@@ -28,6 +28,7 @@
     gain_step_factor: 1.0
     seed: 0
     actuator_step_max: [0.01, 0.002, 0.002]
+    shape_period: 10
     travel_min: [-0.1, -0.02, -0.02]
     travel_max: [0.1, 0.02, 0.02]
 /**/trajectory:
@@ -119,3 +120,4 @@
     alpha_k: 0.15
     dk_max: 0.035
     stiffness_noise_floor: 0.001
+    matrix_period: 1.0

@@ -48,7 +48,8 @@ TOPICS: tuple[Topic, ...] = (
           'measured backbone load T_bb = (tau_l + tau_r) / 2 [N]'),
     Topic('backbone_shape', 'nav_msgs/msg/Path', STATE, 'plant',
           'backbone centre line in frame "base" (x lateral, z along the straight backbone, '
-          'origin at the fixed base), 21 poses [m]'),
+          'origin at the fixed base), 21 poses [m]; on the steps that are a multiple of '
+          'shape_period and the first step the plant publishes'),
     Topic('reference', 'geometry_msgs/msg/PointStamped', STATE, 'trajectory',
           'reference tip x_d for the measurement with the same stamp, frame "task" [m]; '
           'none before the announced tracking start (track_start)'),
@@ -64,9 +65,10 @@ TOPICS: tuple[Topic, ...] = (
           '(delay, noise, dead band); keys in continuum_control/wire.py'),
     Topic('jacobian', 'std_msgs/msg/Float64MultiArray', LATCHED, 'jacobian_estimator',
           'latest J, 2x3 row-major, dims labelled rows "x_lat,x_ax", columns '
-          '"insertion,tendon_left,tendon_right" [m/m]'),
+          '"insertion,tendon_left,tendon_right" [m/m]; when it changed, at most once per '
+          'matrix_period of simulated time (every revision: jacobian_estimator/status)'),
     Topic('stiffness', 'std_msgs/msg/Float64MultiArray', LATCHED, 'jacobian_estimator',
-          'latest K (tension stiffness), 3x3 row-major, labelled [N/m]'),
+          'latest K (tension stiffness), 3x3 row-major, labelled [N/m]; as jacobian'),
     Topic('jacobian_estimator/status', 'diagnostic_msgs/msg/DiagnosticArray', STATE,
           'jacobian_estimator', 'one status per measurement (header.stamp = its stamp): '
           'updated / skipped below the noise floor / rejected, revision, J and K exact'),

@@ -271,13 +271,34 @@ def snapshot_rows(log, n: int = 6) -> np.ndarray:
     return np.unique(out)
 
 
+def shape_rows(bb: np.ndarray, want: np.ndarray) -> list[int]:
+    """For each row of ``want``, the nearest row with a recorded shape in ``bb`` (N, P, 3)
+    (the earlier one on a tie), in order, each once. The plant publishes the shape every
+    ``shape_period`` steps only: a recording with a shape on every row draws exactly the
+    rows of ``want``."""
+    have = np.flatnonzero(np.isfinite(np.asarray(bb, dtype=float)).reshape(len(bb), -1)
+                          .all(axis=1))
+    if not len(have):
+        return []
+    out: list[int] = []
+    for r in np.asarray(want, dtype=int):
+        i = int(np.searchsorted(have, r))
+        cands = have[max(i - 1, 0):i + 1]
+        best = int(cands[np.argmin(np.abs(cands - r))])
+        if best not in out:
+            out.append(best)
+    return out
+
+
 def backbone_snapshots(run, n: int = 6) -> Plot:
     """Fig. 5: backbone centre lines [mm] at ``n`` moments, in 3-D (frame base: x lateral,
     y out of the bending plane, z along the straight backbone), the base at the origin.
 
     The reference is drawn in the bending plane where the tip must follow it: (x_lat, 0,
     L + x_ax) (the paper projects it at 150 mm; here it sits at its true height about the
-    home tip z = L). Lines: ``backbone t=<t>s`` per snapshot, ``reference``, ``tip``.
+    home tip z = L). Each moment of :func:`snapshot_rows` draws the recorded shape nearest
+    it (:func:`shape_rows`; the plant publishes one every ``shape_period`` steps).
+    Lines: ``backbone t=<t>s`` per snapshot, ``reference``, ``tip``.
     """
     from mpl_toolkits.mplot3d import Axes3D  # noqa: F401 - registers the 3-D projection
 
@@ -300,7 +321,7 @@ def backbone_snapshots(run, n: int = 6) -> Plot:
     if bb is None or not np.isfinite(bb).any():
         ax.text2D(0.05, 0.92, 'no backbone_shape recorded', transform=ax.transAxes)
     else:
-        rows = [r for r in snapshot_rows(log, n) if np.isfinite(bb[r]).all()]
+        rows = shape_rows(bb, snapshot_rows(log, n))
         cmap = __import__('matplotlib').colormaps['viridis']
         t = np.asarray(log.t, dtype=float)
         for j, r in enumerate(rows):

@@ -919,7 +919,8 @@ def write_run_bag(path: str | Path, log: RunLog, *, meta: Mapping[str, Any] | No
 
     Per row k (stamp ``round(k * 1e9 / rate)`` ns): ``/clock``, ``joint_states``,
     ``tip``, ``ground_truth/tip``, ``ground_truth/joint_states`` (when the log has
-    ``tau_true``), ``backbone_load``, ``backbone_shape`` (when the log has a backbone),
+    ``tau_true``), ``backbone_load``, ``backbone_shape`` (when the log has a backbone: on
+    the rows where it is finite, as the plant publishes it every ``shape_period`` steps),
     ``reference`` (tracking rows), ``command``, ``controller/status``,
     ``jacobian_estimator/status``, ``jacobian`` / ``stiffness`` (when they change); once
     at the start: ``run_config`` and ``reference_path``. ``log_time_ns`` (N,) sets the
@@ -942,6 +943,9 @@ def write_run_bag(path: str | Path, log: RunLog, *, meta: Mapping[str, Any] | No
     j_new = _new_rows(np.asarray(log.J, float).reshape(N, -1))
     k_new = _new_rows(np.asarray(log.K, float).reshape(N, -1))
     statuses = run_statuses(log)
+    # a shape only on the rows that have one (the plant publishes it every shape_period)
+    bb_ok = (np.ones(N, dtype=bool) if log.backbone is None else
+             np.isfinite(np.asarray(log.backbone, float).reshape(N, -1)).all(axis=1))
     templates = msgs.templates(cfg.n_act, 0 if log.backbone is None else log.backbone.shape[1])
 
     with Writer(out, version=9, storage_plugin=StoragePlugin.MCAP) as w:
@@ -985,7 +989,8 @@ def write_run_bag(path: str | Path, log: RunLog, *, meta: Mapping[str, Any] | No
             for i in range(s0, s1):
                 j, ns, at = i - s0, int(stamps[i]), int(lt[i])
                 for name in _MEASURED:
-                    put_row(name, j, at)
+                    if name != 'backbone_shape' or bb_ok[i]:
+                        put_row(name, j, at)
                 if np.isfinite(np.asarray(log.x_d[i], float)).all():
                     put_row('reference', j, at)
                 # estimator (lockstep step 3), then controller (step 4)

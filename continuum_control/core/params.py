@@ -134,6 +134,10 @@ TABLE: tuple[Param, ...] = (
           'an actuator takes in one step; a command beyond it (or one that leaves the travel) '
           'is refused and the plant holds (at least dy_max and the probe\'s largest push)',
           1e-9, 1.0, nodes=(PLANT,)),
+    Param('shape_period', 10, 'steps', 'publish backbone_shape on every step k with k a '
+          'multiple of this (and on the first step the plant publishes); 1: every step. '
+          'The backbone figure draws the recorded shape nearest each moment',
+          1, 1_000_000, read_only=False, nodes=(PLANT,)),
     # --- reference path --------------------------------------------------------------
     Param('path', 'circle', '', 'reference path (paper table 2)',
           choices=tuple(PATHS), nodes=(TRAJECTORY, CONTROLLER)),
@@ -238,6 +242,10 @@ TABLE: tuple[Param, ...] = (
           read_only=False, nodes=(ESTIMATOR,)),
     Param('stiffness_noise_floor', 1e-3, 'N', 'skip the K update when ||W_K dy|| is below this',
           0.0, 100.0, read_only=False, nodes=(ESTIMATOR,)),
+    Param('matrix_period', 1.0, 's', 'latched jacobian / stiffness: a changed J (K) is '
+          'published at most once per this much simulated time (the first one at once; '
+          'every revision is exact in jacobian_estimator/status); 0: on every change',
+          0.0, 1e6, read_only=False, nodes=(ESTIMATOR,)),
 )
 
 PARAMS: dict[str, Param] = {p.name: p for p in TABLE}

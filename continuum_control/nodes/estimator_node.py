@@ -17,7 +17,10 @@ needs, when k > 0, measurement k-1, ``command`` k-1 and ``controller/status`` k-
 buffered by stamp and steps are processed in stamp order whatever the arrival order. If
 status k-1 carries J0 the model is initialised; if its phase is ``track`` the model is
 updated with (dy_{k-1}, x_k - x_{k-1}, tau_k - tau_{k-1}). Then ``jacobian_estimator/status``
-(stamp t_k, J and K exact) and the latched ``jacobian`` / ``stiffness`` are published. A
+(stamp t_k, J and K exact) is published, and the latched ``jacobian`` / ``stiffness`` when
+they changed, at most once per ``matrix_period`` of simulated time (the first at once; a
+changed one is published once the period is over, so the latched one is at most that
+stale; every revision is on the status, which the controller and the analysis use). A
 measurement received twice re-publishes the cached status. If the graph moves on without
 some input of step k-1 (a newer complete measurement arrives), step k is published without
 an update.
@@ -86,6 +89,7 @@ class EstimatorNode(Node):
         self.realtime = self.cfg['timing'] == 'realtime'
         self.n = self.cfg.n_act
         self.m = len(params.TASK_NAMES)
+        self._set_matrix_period(self.cfg)
         self.pub_status = protocol.publisher(self, 'jacobian_estimator/status')
         self.pub_J = protocol.publisher(self, 'jacobian')
         self.pub_K = protocol.publisher(self, 'stiffness')
@@ -116,8 +120,8 @@ class EstimatorNode(Node):
         self.latest_phase = ''
         self.init_note: str | None = None
         self.processed = 0
-        self._sent_J: np.ndarray | None = None
-        self._sent_K: np.ndarray | None = None
+        self._sent_J: tuple[int, np.ndarray] | None = None   # (step, J) last published
+        self._sent_K: tuple[int, np.ndarray] | None = None
         self.track_start: int | None = None
         self.tip_gate = gates.TipJumpGate(self.bounds.tip_jump)
         self.j0_step: int | None = None   # the controller status step J0 came with
@@ -133,7 +137,12 @@ class EstimatorNode(Node):
         """The last measurement processed (-1: none)."""
         return self.join.last
 
+    def _set_matrix_period(self, cfg) -> None:
+        # matrix_period [s] of simulated time in steps (a small tolerance for the product)
+        self.matrix_steps = float(cfg['matrix_period']) * self.rate - 1e-9
+
     def _on_params(self, cfg) -> None:
+        self._set_matrix_period(cfg)
         self.bounds = gates.Bounds.from_cfg(cfg)
         self.tip_gate.jump = self.bounds.tip_jump
         self.model.configure(cfg)
@@ -338,18 +347,31 @@ class EstimatorNode(Node):
             delay=self.model.delay if self.track_start is not None else None,
             **self._rejected(), **self.ident.stamp_values())
         self.pub_status.publish(msg)
-        if J is not None:  # latched: only when they changed (late joiners get the latest)
-            if self._sent_J is None or not np.array_equal(J, self._sent_J):
+        if J is not None:  # latched: when they changed, at most once per matrix_period
+            if self._matrix_due(self._sent_J, J, k):
                 self.pub_J.publish(protocol.matrix_msg(J))
-                self._sent_J = J
-            if self._sent_K is None or not np.array_equal(K, self._sent_K):
+                self._sent_J = (k, J)
+            if self._matrix_due(self._sent_K, K, k):
                 self.pub_K.publish(protocol.matrix_msg(
                     K, protocol.COL_LABEL, protocol.COL_LABEL))
-                self._sent_K = K
+                self._sent_K = (k, K)
         self.cached = msg
         self.prev = (k, x, jm.tau)
         self.join.done(k)
         self.processed += 1
+
+    def _matrix_due(self, sent: tuple[int, np.ndarray] | None, M: np.ndarray, k: int
+                    ) -> bool:
+        """Publish ``M`` on its latched topic at step ``k``? When it differs from the one
+        ``sent`` (step, matrix) last and that was at least ``matrix_period`` of simulated
+        time ago (or at a later step: a new run). So the latched topic is at most that
+        stale, and a J that stops changing is published once the period is over."""
+        if sent is None:
+            return True
+        age = k - sent[0]
+        if 0 <= age < self.matrix_steps:
+            return False
+        return not np.array_equal(M, sent[1])
 
     def _rejected(self) -> dict:
         """``rejected`` / ``rejected_last`` of the status: the inputs the gates dropped and

@@ -3,9 +3,11 @@
 Publishes, per step k (stamp t_k = round(k * 1e9 / rate) ns): ``joint_states`` (y [m],
 velocity = applied increment / dt [m/s], tension [N]), ``tip`` (measured, frame task),
 ``ground_truth/tip``, ``ground_truth/joint_states`` (as ``joint_states``, effort = the
-true tension [N]), ``backbone_load`` [N], ``backbone_shape`` (21 poses, frame base) and
-``/clock``. Subscribes to ``command`` (increment dy [m], stamped with the measurement it
-answers) and ``controller/status`` (only to learn that the run is done).
+true tension [N]), ``backbone_load`` [N] and ``/clock``; ``backbone_shape`` (21 poses,
+frame base) on the steps k that are a multiple of ``shape_period`` and on the first step
+this process publishes (it is by far the costliest message to build). Subscribes to
+``command`` (increment dy [m], stamped with the measurement it answers) and
+``controller/status`` (only to learn that the run is done).
 
 ``timing = lockstep`` (default): measurement 0 once the graph is connected; then each
 command whose stamp equals the last measurement's stamp is applied (``plant.step``) and
@@ -312,7 +314,10 @@ class PlantNode(Node):
                 stamp, m.y, m.dy_applied * self.rate, m.tau_true))
         if pubs['backbone_load'].get_subscription_count():
             pubs['backbone_load'].publish(Float64(data=float(m.t_bb)))
-        if pubs['backbone_shape'].get_subscription_count():
+        # the shape (the costliest message to build) every shape_period steps, and on the
+        # first step this process publishes
+        if (self.k % self.shape_period == 0 or self.k == self.start_step) and \
+                pubs['backbone_shape'].get_subscription_count():
             pubs['backbone_shape'].publish(
                 protocol.fill_path(self._shape, stamp, self.plant.backbone(BACKBONE_POINTS)))
         self.last_publish = time.monotonic()
@@ -347,6 +352,7 @@ class PlantNode(Node):
         self.step_max = cfg.arr('actuator_step_max')
         self.y_min = y0 + cfg.arr('travel_min')
         self.y_max = y0 + cfg.arr('travel_max')
+        self.shape_period = int(cfg['shape_period'])
 
     def _checked(self, dy: np.ndarray) -> np.ndarray:
         """``dy`` when the command gate passes it, else zero (refused: counted, warned)."""
