@@ -90,3 +90,24 @@ def test_shape_rows():
     assert figures.shape_rows(np.full((3, 2, 3), np.nan), np.array([0, 1])) == []
     full = np.ones((5, 2, 3))
     assert figures.shape_rows(full, np.array([0, 2, 4])) == [0, 2, 4]
+
+
+def test_the_shape_period_is_no_gap(bags):
+    """The analysis expects the shape on the multiples of shape_period only: no note for
+    the sparse bag; a shape lost on one of them is a gap."""
+    from continuum_control.analysis import bagio
+
+    _, full, sparse = bags
+    # (a live bag has the first J and K at least: this one has none, on purpose)
+    assert sparse.notes == ['missing topics: jacobian, stiffness'] + full.notes
+    assert not [n for n in sparse.notes if 'gaps' in n]
+    bag = bagio.load(sparse.source)
+    every = {'backbone_shape': PERIOD}
+    assert 'backbone_shape' not in runs.coverage_gaps(bag, 100.0, 0, every=every)
+    assert 'backbone_shape' in runs.coverage_gaps(bag, 100.0, 0)
+    lost = sparse.log
+    lost.backbone[2 * PERIOD] = np.nan
+    d = sparse.source.parent / 'lost'
+    bag = bagio.load(runs.write_run_bag(d, lost))
+    np.testing.assert_array_equal(
+        runs.coverage_gaps(bag, 100.0, 0, every=every)['backbone_shape'], [2 * PERIOD])

@@ -473,11 +473,13 @@ def _ranges(steps: np.ndarray) -> str:
     return ', '.join(out)
 
 
-def coverage_gaps(bag: bagio.Bag, rate: float, track_start: int | None
-                  ) -> dict[str, np.ndarray]:
+def coverage_gaps(bag: bagio.Bag, rate: float, track_start: int | None,
+                  every: Mapping[str, int] | None = None) -> dict[str, np.ndarray]:
     """Per-step topic of the table (stamped, state or clock kind) -> the steps missing from
     its first expected step (0; ``reference``: ``track_start``) to the last one it
-    recorded: a recording that starts late or has gaps. Topics with none left out."""
+    recorded: a recording that starts late or has gaps. Topics with none left out.
+    ``every``: topic -> period [steps] of a topic published only on the multiples of it
+    (``backbone_shape``: ``shape_period``); only those are expected."""
     out: dict[str, np.ndarray] = {}
     for t in topic_table.TOPICS:
         if t.qos not in (topic_table.STATE, topic_table.CLOCK):
@@ -495,6 +497,9 @@ def coverage_gaps(bag: bagio.Bag, rate: float, track_start: int | None
         if not len(steps):
             continue
         want = np.arange(first, int(steps[-1]) + 1, dtype=np.int64)
+        period = int((every or {}).get(t.name, 1))
+        if period > 1:
+            want = want[want % period == 0]
         miss = np.setdiff1d(want, steps, assume_unique=True)
         if len(miss):
             out[t.name] = miss
@@ -573,7 +578,8 @@ def run_from_bag(bag: bagio.Bag, name: str | None = None) -> Run:
     k = _steps(ctrl, rows, rate)
     phase = _phases(ctrl, rows, qp_code, k, np.isfinite(x_d).all(axis=1), cfg)
     track_start = _track_start(ctrl)
-    gaps = coverage_gaps(bag, rate, track_start)
+    gaps = coverage_gaps(bag, rate, track_start,
+                         every={'backbone_shape': int(cfg['shape_period'])})
     note = coverage_note(gaps)
     if note:
         notes.append(note)

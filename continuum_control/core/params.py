@@ -137,7 +137,7 @@ TABLE: tuple[Param, ...] = (
     Param('shape_period', 10, 'steps', 'publish backbone_shape on every step k with k a '
           'multiple of this (and on the first step the plant publishes); 1: every step. '
           'The backbone figure draws the recorded shape nearest each moment',
-          1, 1_000_000, read_only=False, nodes=(PLANT,)),
+          1, 1_000_000, nodes=(PLANT,)),
     # --- reference path --------------------------------------------------------------
     Param('path', 'circle', '', 'reference path (paper table 2)',
           choices=tuple(PATHS), nodes=(TRAJECTORY, CONTROLLER)),
