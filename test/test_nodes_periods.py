@@ -14,6 +14,7 @@ pytestmark = pytest.mark.ros
 from continuum_control.core import params  # noqa: E402
 from continuum_control.core.loop import run_closed_loop  # noqa: E402
 from continuum_control.nodes import protocol  # noqa: E402
+from continuum_control.nodes.common import stamp_from_step  # noqa: E402
 from continuum_control.nodes.graph import InProcessGraph  # noqa: E402
 
 
@@ -102,3 +103,37 @@ def test_shape_and_matrices_at_their_periods(ros_context, shape_period, matrix_p
         else:
             assert len(got) < changes                     # fewer messages than revisions
             assert len(got) <= 1 + (last + 1) / period
+
+
+def test_plant_sends_the_shape_on_its_first_step_and_the_multiples(ros_context, spin):
+    """A plant that starts at step k (resumed) sends the shape of k, then on the
+    multiples of shape_period only (a re-published step as its step)."""
+    from rclpy.executors import SingleThreadedExecutor
+    from rclpy.node import Node
+    from rclpy.parameter import Parameter
+
+    from continuum_control.nodes.plant_node import PlantNode
+
+    plant = PlantNode(context=ros_context, parameter_overrides=[
+        Parameter('shape_period', value=4), Parameter('wait_for_nodes', value=[''])])
+    node = Node('shape_listener', context=ros_context)
+    got: list[int] = []
+    sub = protocol.subscription(node, 'backbone_shape', lambda m: got.append(  # noqa: F841
+        int(round(protocol.ns_of(m) * plant.rate / 1e9))))
+    ex = SingleThreadedExecutor(context=ros_context)
+    ex.add_node(plant)
+    ex.add_node(node)
+    try:
+        assert spin(ex, lambda: plant.pubs['backbone_shape'].get_subscription_count() > 0)
+        plant.start_step = 5
+        for k in (5, 6, 7, 8, 8, 9, 12):
+            plant.k = k
+            plant.stamp = stamp_from_step(k, plant.rate)
+            plant.publish_measurement()
+        assert spin(ex, lambda: len(got) >= 4)
+        spin(ex, lambda: False, 0.2)
+        assert got == [5, 8, 8, 12]
+    finally:
+        ex.shutdown()
+        plant.destroy_node()
+        node.destroy_node()
