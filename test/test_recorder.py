@@ -460,3 +460,217 @@ def test_bagsink_works_without_rclpy(tmp_path):
                           capture_output=True, text=True, timeout=60)
     assert proc.returncode == 0, proc.stderr
     assert proc.stdout.strip() == "{'/a': 1}"
+
+
+# --- how the recorder takes its messages: a drain timer, no callback per message -------
+
+def _wait(cond, timeout=20.0):
+    """Poll ``cond`` without spinning any executor (DDS matches and delivers by itself)."""
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline and not cond():
+        time.sleep(0.01)
+    return cond()
+
+
+def _file_order(bag):
+    """(topic, log_time, publish_time, sequence, data) of every message, in file order."""
+    from mcap.reader import make_reader
+
+    out = []
+    for f in sorted(Path(bag).glob('*.mcap')):
+        with open(f, 'rb') as fh:
+            for _, ch, m in make_reader(fh).iter_messages(log_time_order=False):
+                out.append((ch.topic, m.log_time, m.publish_time, m.sequence, bytes(m.data)))
+    return out
+
+
+def _recorder(ctx, tmp_path, name, topics, **kw):
+    from rclpy.parameter import Parameter
+
+    from continuum_control.nodes.recorder_node import RecorderNode
+
+    over = [Parameter('output_dir', value=str(tmp_path)), Parameter('run_name', value=name),
+            Parameter('fsync', value=False), Parameter('topics', value=topics)]
+    over += [Parameter(k, value=v) for k, v in kw.items()]
+    return RecorderNode(context=ctx, parameter_overrides=over)
+
+
+def test_recorder_has_no_per_message_callback_and_the_graph_shows_its_subscriptions(
+        ros_context, tmp_path):
+    from rclpy.node import Node
+
+    from continuum_control.nodes.common import table_publisher
+
+    pub_node = Node('plant', context=ros_context)
+    tip = table_publisher(pub_node, 'tip')
+    rec = _recorder(ros_context, tmp_path, 'g', ['tip', 'joint_states'])
+    try:
+        # no rclpy Subscription (nothing for an executor to wait on, message by message)
+        assert list(rec.subscriptions) == []
+        assert _wait(lambda: tip.get_subscription_count() >= 1)
+        # what the plant's start gate reads: node recorder subscribes to tip, matched
+        infos = pub_node.get_subscriptions_info_by_topic('/tip')
+        assert [(i.node_name, i.node_namespace) for i in infos] == [('recorder', '/')]
+    finally:
+        rec.destroy_node()
+        pub_node.destroy_node()
+
+
+def test_a_burst_across_topics_lands_in_received_order_with_monotonic_log_times(
+        ros_context, tmp_path):
+    from rclpy.duration import Duration
+    from rclpy.executors import SingleThreadedExecutor
+    from rclpy.node import Node
+    from std_msgs.msg import Float64
+
+    from conftest import spin_until
+    from continuum_control.nodes.common import stamp_from_step, table_publisher
+    from continuum_control.nodes.protocol import joint_state_msg
+
+    from geometry_msgs.msg import PointStamped
+
+    pub_node = Node('plant', context=ros_context)
+    tip = table_publisher(pub_node, 'tip')
+    js = table_publisher(pub_node, 'joint_states')
+    extra = pub_node.create_publisher(Float64, '/extra_topic', 10)
+    # a long drain period: the whole burst waits for one tick
+    rec = _recorder(ros_context, tmp_path, 'burst', ['tip', 'joint_states', '/extra_topic'],
+                    drain_period=0.1)
+    ex = SingleThreadedExecutor(context=ros_context)
+    ex.add_node(pub_node)
+    ex.add_node(rec)
+    n = 200
+    try:
+        assert spin_until(ex, lambda: tip.get_subscription_count() > 0
+                          and js.get_subscription_count() > 0
+                          and extra.get_subscription_count() > 0, timeout=20)
+        for k in range(n):
+            st = stamp_from_step(k, 100.0)
+            m = PointStamped()
+            m.header.stamp, m.header.frame_id = st, 'task'
+            m.point.x = float(k)
+            tip.publish(m)
+            js.publish(joint_state_msg(st, [float(k)] * 3, [0.0] * 3, [1.0] * 3))
+            extra.publish(Float64(data=float(k)))
+        for p in (tip, js, extra):  # every message is in the recorder's reader now
+            assert p.wait_for_all_acked(Duration(seconds=10))
+        taken_after = time.time_ns()
+        assert spin_until(ex, lambda: all(rec.stats.get(t, 0) == n for t in
+                                          ('/tip', '/joint_states', '/extra_topic')),
+                          timeout=20), rec.stats
+    finally:
+        ex.shutdown(timeout_sec=1.0)
+        rec.destroy_node()
+        pub_node.destroy_node()
+
+    from rclpy.serialization import deserialize_message
+    from sensor_msgs.msg import JointState
+
+    rows = [r for r in _file_order(tmp_path / 'burst') if r[0] != '/run_config']
+    log = [r[1] for r in rows]
+    assert log == sorted(log), 'log times monotonic in file order'
+    # per topic: the order sent (= received), each with its own publication sequence
+    decode = {'/tip': lambda d: deserialize_message(d, PointStamped).point.x,
+              '/joint_states': lambda d: deserialize_message(d, JointState).position[0],
+              '/extra_topic': lambda d: deserialize_message(d, Float64).data}
+    for topic, f in decode.items():
+        mine = [r for r in rows if r[0] == topic]
+        assert [f(r[4]) for r in mine] == [float(k) for k in range(n)], topic
+        assert [r[3] for r in mine] == list(range(1, n + 1)), topic
+    # log time = receive time (before the drain that wrote it), after the publish time
+    assert all(r[2] <= r[1] < taken_after for r in rows)
+    # the topics interleave as received, not one topic's burst after the other's
+    first = {t: next(i for i, r in enumerate(rows) if r[0] == t) for t in decode}
+    assert max(first.values()) < n
+
+
+def test_the_final_drain_keeps_the_last_messages(ros_context, tmp_path):
+    """Messages waiting in the subscriptions when the recorder stops are in the bag: no
+    executor ever spins here, so only the final drain can have written them."""
+    from rclpy.duration import Duration
+    from geometry_msgs.msg import PointStamped
+    from rclpy.node import Node
+
+    from continuum_control.nodes.common import stamp_from_step, table_publisher
+
+    pub_node = Node('plant', context=ros_context)
+    tip = table_publisher(pub_node, 'tip')
+    cmd = table_publisher(pub_node, 'command')
+    rec = _recorder(ros_context, tmp_path, 'last', ['tip', 'command'], drain_period=0.1)
+    n = 40
+    try:
+        assert _wait(lambda: tip.get_subscription_count() > 0
+                     and cmd.get_subscription_count() > 0)
+        for k in range(n):
+            m = PointStamped()
+            m.header.stamp = stamp_from_step(k, 100.0)
+            tip.publish(m)
+            cmd.publish(cmd.msg_type())
+        assert tip.wait_for_all_acked(Duration(seconds=10))
+        assert cmd.wait_for_all_acked(Duration(seconds=10))
+        assert rec.stats.get('/tip', 0) == 0  # nothing taken yet
+    finally:
+        rec.destroy_node()
+        pub_node.destroy_node()
+    assert read_bag_stats(tmp_path / 'last') == {'/run_config': 1, '/tip': n, '/command': n}
+
+
+def test_drain_period_is_a_read_only_parameter_with_unit_and_range(ros_context, tmp_path):
+    from rclpy.exceptions import InvalidParameterValueException
+
+    from continuum_control.nodes import recorder_node
+
+    rec = _recorder(ros_context, tmp_path, 'p', ['tip'])
+    try:
+        d = rec.describe_parameter('drain_period')
+        assert d.read_only and '[s]' in d.description
+        (r,) = d.floating_point_range
+        assert (r.from_value, r.to_value) == (0.001, 0.1)
+        assert rec.get_parameter('drain_period').value == recorder_node.DRAIN_PERIOD
+        assert r.from_value <= recorder_node.DRAIN_PERIOD <= r.to_value
+    finally:
+        rec.destroy_node()
+    with pytest.raises(InvalidParameterValueException):
+        _recorder(ros_context, tmp_path, 'p2', ['tip'], drain_period=0.5)
+    assert not (tmp_path / 'p2').exists()
+
+
+@pytest.mark.parametrize('executor', ['single', 'events'])
+def test_recorder_process_keeps_the_last_messages_on_sigterm(ros_context, tmp_path, executor):
+    """Under both executors: every message, each with its publication sequence (the
+    message info; the events executor once lost it), also those sent just before the
+    stop."""
+    from rclpy.duration import Duration
+    from geometry_msgs.msg import PointStamped
+    from rclpy.node import Node
+
+    from continuum_control.nodes.common import stamp_from_step, table_publisher
+
+    env = dict(os.environ, CONTINUUM_EXECUTOR=executor)
+    proc = subprocess.Popen(
+        [sys.executable, '-m', 'continuum_control.nodes.recorder_node', '--ros-args',
+         '-p', f'output_dir:={tmp_path}', '-p', 'run_name:=e', '-p', 'topics:=[tip]',
+         '-p', 'drain_period:=0.1', '-p', 'fsync:=false'],
+        cwd=ROOT, env=env, stderr=subprocess.PIPE, text=True)
+    node = Node('plant', context=ros_context)
+    tip = table_publisher(node, 'tip')
+    n = 30
+    try:
+        assert _wait(lambda: tip.get_subscription_count() > 0, timeout=30)
+        for k in range(n):
+            m = PointStamped()
+            m.header.stamp = stamp_from_step(k, 100.0)
+            tip.publish(m)
+        assert tip.wait_for_all_acked(Duration(seconds=10))
+        proc.send_signal(signal.SIGTERM)
+        rc = proc.wait(timeout=30)
+        err = proc.stderr.read()
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+        node.destroy_node()
+    assert rc == 0, err
+    assert 'Traceback' not in err and 'SystemError' not in err, err
+    rows = [r for r in _file_order(tmp_path / 'e') if r[0] == '/tip']
+    assert [r[3] for r in rows] == list(range(1, n + 1))
+    assert read_bag_stats(tmp_path / 'e') == {'/run_config': 1, '/tip': n}
