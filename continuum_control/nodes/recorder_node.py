@@ -2,11 +2,34 @@
 :class:`continuum_control.bag.BagSink` (rosbag2, MCAP storage; the writer, its durability
 and the bag layout are in :mod:`continuum_control.bag.writer`).
 
-It subscribes (``raw=True``) to every topic of the topic table and to
-``topics.RECORDED`` (``/parameter_events``: live parameter changes) (or the ``topics``
-parameter), with the table's QoS (transient local for the latched ones, so a late recorder
-still gets the path and the run configuration), and hands each message to the sink with
-log time = receive time [ns since the epoch].
+It subscribes to every topic of the topic table and to ``topics.RECORDED``
+(``/parameter_events``: live parameter changes) (or the ``topics`` parameter), with the
+table's QoS (transient local for the latched ones, so a late recorder still gets the path
+and the run configuration), and hands each message, serialized, to the sink with log time =
+receive time [ns since the epoch], publish time = the source timestamp and sequence = the
+publication sequence number.
+
+How it takes its messages: in batches, with no executor callback per message (issue #10:
+rclpy costs ~400 us of CPU per received message under the SingleThreadedExecutor, most of
+it the wait-set rebuild of every wake-up, and the recorder receives 13 messages a step).
+Each recording subscription is an rcl subscription created on the node's handle
+(``rclpy_implementation.Subscription``): the graph shows it under node ``recorder``,
+matched like any other (the plant's start gate sees it), but it is in no executor's wait
+set. A steady timer every ``drain_period`` [s] (default :data:`DRAIN_PERIOD`, measured:
+the recorder's CPU per lockstep step drops 3-4x under both executors; a shorter period
+only adds idle wake-ups, a longer one only delays the writes) takes every waiting message
+from every subscription (``take_message(raw=True)``: the bytes and the message info), at
+most :data:`DRAIN_MAX` per subscription and tick so that a flood cannot starve the other
+callbacks (parameter services, reports, commits), and writes them merged by receive time
+(``received_timestamp`` of the message info): each topic's messages in the order received,
+the batch in receive-time order across topics, so log times never decrease in the file
+(the sink also holds them monotonic). The subscriptions' events (message lost,
+incompatible QoS or type offered) are polled at each commit timer tick, not waited on. On
+stop (SIGINT/SIGTERM, ``destroy_node``) a final drain writes what is still waiting (at
+most :data:`FINAL_DRAIN_MAX` s of it) before the bag is closed. Being no executor
+callbacks, the takes work the same under ``CONTINUUM_EXECUTOR=events`` (whose
+subscription callbacks with message info fail in this rclpy build): every message keeps
+its info.
 
 The run configuration: at start the recorder validates the full parameter table (declared
 read-only), publishes it latched on ``run_config`` (``std_msgs/String``, YAML, see
@@ -22,8 +45,9 @@ last one) and updates ``custom_data``.
 Floods and losses. Every recording subscription keeps all it receives (``keep_all``,
 default: KEEP_ALL history, reliable as the table says), so a flood on one topic neither
 evicts another publisher's messages on that topic nor costs any other topic a message:
-DDS flow control slows the flooder down instead. Whatever DDS still reports lost
-(the ``message_lost`` event of each subscription) is counted per topic and written into
+DDS flow control slows the flooder down instead (also when it outruns the drain's
+:data:`DRAIN_MAX` per tick). Whatever DDS still reports lost (the ``message_lost``
+event of each subscription) is counted per topic and written into
 ``metadata.yaml`` ``custom_data['recorder_lost']`` (YAML ``{topic: count}``; absent when
 nothing was lost), at the next commit, so the analysis can say exactly what is missing;
 messages received but refused by the bag (a second type on a topic) are counted the same
@@ -129,6 +153,8 @@ class RecorderNode(Node):
     ``run_<local date>_<time>``), ``topics`` (default: every topic of the table),
     ``flush_period`` [s] (0.5), ``fsync`` (true), ``compression`` (zstd), ``keep_all``
     (true), ``queue_depth`` (1000 messages per subscription when not ``keep_all``),
+    ``drain_period`` [s] (:data:`DRAIN_PERIOD`, in [0.001, 0.1]: how often the waiting
+    messages are taken),
     ``append`` (false: continue an existing bag), plus the whole parameter table,
     validated and recorded as the run configuration.
     """
