@@ -15,9 +15,12 @@ it the wait-set rebuild of every wake-up, and the recorder receives 13 messages 
 Each recording subscription is an rcl subscription created on the node's handle
 (``rclpy_implementation.Subscription``): the graph shows it under node ``recorder``,
 matched like any other (the plant's start gate sees it), but it is in no executor's wait
-set. A steady timer every ``drain_period`` [s] (default :data:`DRAIN_PERIOD`, measured:
-the recorder's CPU per lockstep step drops 3-4x under both executors; a shorter period
-only adds idle wake-ups, a longer one only delays the writes) takes every waiting message
+set. A steady timer every ``drain_period`` [s] (default :data:`DRAIN_PERIOD`; measured
+in the lockstep graph, ~100-190 steps/s: the recorder's CPU per step drops from 1.3-2.2 ms
+to 0.7-0.9 ms under the SingleThreadedExecutor and from 0.7-0.9 to 0.5-0.6 ms under the
+EventsExecutor with 0.01 or 0.02 s alike, 0.005 s costs 30-40 % more; each tick costs
+~0.3 ms of CPU under the single executor, ~0.1 ms under events, even idle, so a shorter
+period only adds wake-ups, a longer one only delays the writes) takes every waiting message
 from every subscription (``take_message(raw=True)``: the bytes and the message info), at
 most :data:`DRAIN_MAX` per subscription and tick so that a flood cannot starve the other
 callbacks (parameter services, reports, commits), and writes them merged by receive time
@@ -114,7 +117,7 @@ LOST_KEY = 'recorder_lost'
 #: services, reports, commits); a flood beyond DRAIN_MAX / drain_period is slowed by DDS
 DRAIN_MAX = 500
 #: default ``drain_period`` [s] (measured: see the module doc)
-DRAIN_PERIOD = 0.01
+DRAIN_PERIOD = 0.02
 #: longest final drain at shutdown [s] (a flood still running must not hold the stop)
 FINAL_DRAIN_MAX = 2.0
 #: ``custom_data`` key of the per-topic counts of messages received but not recorded
