@@ -674,3 +674,25 @@ def test_recorder_process_keeps_the_last_messages_on_sigterm(ros_context, tmp_pa
     rows = [r for r in _file_order(tmp_path / 'e') if r[0] == '/tip']
     assert [r[3] for r in rows] == list(range(1, n + 1))
     assert read_bag_stats(tmp_path / 'e') == {'/run_config': 1, '/tip': n}
+
+
+def test_the_polled_events_still_report_an_incompatible_publisher(ros_context, tmp_path):
+    """The subscriptions' events are polled (no event handler in the executor): a
+    best-effort publisher on a reliable recorded topic is still reported."""
+    from geometry_msgs.msg import PointStamped
+    from rclpy.node import Node
+    from rclpy.qos import QoSProfile, ReliabilityPolicy
+
+    pub_node = Node('plant', context=ros_context)
+    pub_node.create_publisher(PointStamped, '/tip',
+                              QoSProfile(depth=10, reliability=ReliabilityPolicy.BEST_EFFORT))
+    rec = _recorder(ros_context, tmp_path, 'q', ['tip'])
+    try:
+        def reported():
+            rec._on_flush()
+            return 'qos:/tip' in rec._error_times
+
+        assert _wait(reported)
+    finally:
+        rec.destroy_node()
+        pub_node.destroy_node()
