@@ -559,10 +559,10 @@ class RecorderNode(Node):
         if sink is None or sink.closed or sink.failed is not None or not hasattr(self, '_subs'):
             return
         try:
-            self._poll_events()
             deadline = time.monotonic() + FINAL_DRAIN_MAX
             while self.drain(DRAIN_MAX) and time.monotonic() < deadline:
                 pass
+            self._poll_events()
         except FatalNodeError as e:  # the bag failed meanwhile: main exits 3
             _WRITE_FAILED.append(str(e))
 
