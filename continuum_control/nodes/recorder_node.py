@@ -19,7 +19,7 @@ set. A steady timer every ``drain_period`` [s] (default :data:`DRAIN_PERIOD`; me
 in the lockstep graph, ~100-190 steps/s: the recorder's CPU per step drops from 1.3-2.2 ms
 to 0.7-0.9 ms under the SingleThreadedExecutor and from 0.7-0.9 to 0.5-0.6 ms under the
 EventsExecutor with 0.01 or 0.02 s alike, 0.005 s costs 30-40 % more; each tick costs
-~0.3 ms of CPU under the single executor, ~0.1 ms under events, even idle, so a shorter
+0.15-0.3 ms of CPU under the single executor, ~0.1 ms under events, even idle, so a shorter
 period only adds wake-ups, a longer one only delays the writes) takes every waiting message
 from every subscription (``take_message(raw=True)``: the bytes and the message info), at
 most :data:`DRAIN_MAX` per subscription and tick so that a flood cannot starve the other
