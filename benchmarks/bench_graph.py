@@ -17,7 +17,9 @@ and its load; the ratio is what to compare.
 Lockstep: the surrogate plant on the circle with the surrogate Jacobian (no probe), the
 nodes started as ``bringup`` starts them (one process each, exactly as ``ros2 run``), with
 and without the recorder, and the four nodes in one process (one executor). Steps/s is
-measured from the controller's statuses over the tracking steps (start-up excluded).
+measured from the controller's run state (``controller/phase``, what the bringup follows:
+its first answer, about once a second, DONE): the steps those messages carry over their
+receive times, from step 0 answered to the DONE (start-up excluded).
 
 First, what one received message costs a subscriber process here (a trivial callback):
 every node pays it for every message it takes, and in lockstep the graph takes about two
@@ -115,21 +117,31 @@ def _graph_processes(cfg, out: Path, record: bool, events: bool = False):
 
 
 class StatusClock:
-    """Times controller statuses: steps/s between the first and the last tracking one."""
+    """Times the controller's run state (the observer's ``controller/phase``): steps/s
+    between the first trusted message and the first DONE, from the steps they carry (the
+    step each answers) and their receive times."""
 
     def __init__(self, obs):
+        from continuum_control.nodes import protocol
+
         self.obs = obs
         self.t_first = self.t_last = None
         self.k_first = self.k_last = None
         orig = obs._on_status
 
         def hook(msg):
+            was_done = obs.done
             orig(msg)
             now = time.perf_counter()
-            if obs.step >= 0 and not obs.done:
-                if self.t_first is None:
-                    self.t_first, self.k_first = now, obs.step
-                self.t_last, self.k_last = now, obs.step
+            try:
+                st = protocol.parse_controller_status(msg)
+            except Exception:
+                return
+            if was_done or st.phase == 'hold' or obs.trust(st) is not None:
+                return
+            if self.t_first is None:
+                self.t_first, self.k_first = now, st.step
+            self.t_last, self.k_last = now, st.step
         obs.sub.callback = hook
 
     @property

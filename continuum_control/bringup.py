@@ -19,7 +19,7 @@ runs it on the paper's three paths). For each path:
    this process checks, within ``--start-timeout``, and names a node that does not come
    up). The recorder still has everything from step 0: the plant's start gate holds
    measurement 0 until every (publisher, topic, subscriber) pair of the graph, and this
-   process's ``controller/status`` subscription, is matched. The processes start held
+   process's ``controller/phase`` subscription, is matched. The processes start held
    (``nodes/run.py`` ``HOLD_ENV``: their modules imported, not yet in the graph): the next
    run's while the previous one stops and is scored; a run releases them when it starts;
 4. a progress line shows steps done / total and steps/s until the controller reports done
@@ -84,7 +84,8 @@ ENDPOINTS: dict[str, tuple[tuple[str, ...], tuple[str, ...]]] = {
     'trajectory': (topic_table.SUBSCRIPTIONS['trajectory'], ('reference', 'reference_path')),
     'jacobian_estimator': (topic_table.SUBSCRIPTIONS['jacobian_estimator'],
                            ('jacobian_estimator/status', 'jacobian', 'stiffness')),
-    'controller': (topic_table.SUBSCRIPTIONS['controller'], ('command', 'controller/status')),
+    'controller': (topic_table.SUBSCRIPTIONS['controller'], ('command', 'controller/status',
+                                                             'controller/phase')),
     'plant': (topic_table.SUBSCRIPTIONS['plant'], ('joint_states', 'tip', 'ground_truth/tip',
                                                    'ground_truth/joint_states', 'backbone_load',
                                                    'backbone_shape', '/clock')),
@@ -95,6 +96,9 @@ EXIT_OK, EXIT_FAILED, EXIT_CONFIG, EXIT_INTERRUPTED = 0, 1, 2, 130
 EXIT_WRITE_ERROR = 3
 #: restarts of one node in one run before the run fails (``--max-restarts``)
 DEFAULT_MAX_RESTARTS = 3
+#: the shortest stall [s] the bringup acts on: the controller's run state
+#: (``controller/phase``) comes at most once a second (``PHASE_PERIOD``) while it steps
+MIN_STALL = 2.5
 #: the plant's state file in the run directory (removed when the run ends)
 PLANT_STATE = 'plant.state'
 
@@ -386,13 +390,20 @@ def start_process(name: str, params_file: Path, log_dir: Path, launcher: str,
 
 class Observer:
     """A small rclpy node in this process (own context, no signal handlers): checks that
-    nodes are in the graph and follows ``controller/status`` (progress, done, failure).
+    nodes are in the graph and follows the controller's run state ``controller/phase``
+    (latched, published when it changes and about once a second while steps are
+    answered: progress, done, failure, late cycles; not ``controller/status``, which
+    would cost a reception every step).
 
-    ``namespace``: the graph's namespace (its node is ``<namespace>/bringup``). A status
-    counts only when it is of this run (``run_id`` of :meth:`reset`) and from the
+    ``namespace``: the graph's namespace (its node is ``<namespace>/bringup``). A run
+    state counts only when it is of this run (``run_id`` of :meth:`reset`) and from the
     controller's announced instance (its latched ``controller/config``); a DONE only once
     the path can be complete (``track_start + n_track``), a PROBE_FAILED only before
     tracking started (``core/identity.py``); the others are counted in ``dropped``.
+    ``step`` is the newest step answered that a run state said (once done: the last
+    tracking step, ``total - 1``); ``last_status_time`` when the last one came (the
+    bringup's stall check: it comes at least every ``PHASE_PERIOD`` while the graph
+    steps).
     """
 
     def __init__(self, namespace: str = ''):
@@ -414,7 +425,7 @@ class Observer:
         self.node = Node('bringup', namespace=self.namespace or None, context=self.context)
         self.executor = SingleThreadedExecutor(context=self.context)
         self.executor.add_node(self.node)
-        self.sub = protocol.subscription(self.node, 'controller/status', self._on_status)
+        self.sub = protocol.subscription(self.node, 'controller/phase', self._on_status)
         self.sub_config = self.node.create_subscription(
             String, topic_table.config_topic(params.CONTROLLER), self._on_config,
             qos_for_topic(topic_table.config_topic(params.CONTROLLER)))
@@ -462,7 +473,7 @@ class Observer:
             n = self.dropped.get(why, 0)
             self.dropped[why] = n + 1
             if n == 0:
-                print(f'[bringup] dropped a controller/status: {why}', file=sys.stderr,
+                print(f'[bringup] dropped a controller/phase: {why}', file=sys.stderr,
                       flush=True)
             return
         now = time.monotonic()
@@ -479,6 +490,8 @@ class Observer:
         self.codes[st.code.name] = self.codes.get(st.code.name, 0) + 1
         if st.phase == wire.PHASE_DONE or st.code == StepCode.DONE:
             self.done = True
+            # every tracking step answered (a DONE is trusted only then)
+            self.step = max(self.step, self.total - 1)
         elif st.code == StepCode.PROBE_FAILED:
             self.failed = st.reason
 
@@ -727,7 +740,7 @@ def run_one(cfg: Config, observer: Observer, out: Path, run_name: str, *, record
     ok, reason = False, ''
     try:
         prepared.release()
-        # every node's endpoints, and our own status subscription matched (or we would
+        # every node's endpoints, and our own run-state subscription matched (or we would
         # miss "done"), within --start-timeout
         _wait_graph(procs, observer, start_timeout)
         progress.show(f'[{path}] graph up ({time.monotonic() - t0:.1f} s), running', True)
@@ -768,9 +781,9 @@ def run_one(cfg: Config, observer: Observer, out: Path, run_name: str, *, record
                 _wait_started(procs[p.name], observer, start_timeout, progress, path)
                 observer.last_status_time = time.monotonic()
                 continue
-            if now - observer.last_status_time > stall:
-                reason = (f'no controller status for {stall:g} s (graph stalled at step '
-                          f'{observer.step}); see the logs in {log_dir}')
+            if now - observer.last_status_time > max(stall, MIN_STALL):
+                reason = (f'no controller run state for {max(stall, MIN_STALL):g} s (graph '
+                          f'stalled at step {observer.step}); see the logs in {log_dir}')
                 break
             if now - t0 > limit:
                 reason = f'time limit {limit:.0f} s reached at step {observer.step}'
@@ -822,7 +835,7 @@ def _no_restart(p: NodeProcess, done: int, limit: int) -> str:
 def _wait_graph(procs: Mapping[str, NodeProcess], observer: Observer, timeout: float
                 ) -> None:
     """Wait until every node of ``procs`` (started together) shows every endpoint of
-    :data:`ENDPOINTS` in the graph and the observer's ``controller/status`` subscription
+    :data:`ENDPOINTS` in the graph and the observer's ``controller/phase`` subscription
     is matched. :class:`BringupError` naming the node when one exits meanwhile, or, after
     ``timeout`` [s], naming each node (and what of it) that is not there yet."""
     deadline = time.monotonic() + timeout
@@ -845,7 +858,7 @@ def _wait_graph(procs: Mapping[str, NodeProcess], observer: Observer, timeout: f
                      f'{timeout:g} s; see {proc.log_path}' for name, proc in waiting.items()]
             if not status_matched:
                 parts.append(f'timed out after {timeout:g} s waiting for the '
-                             'controller/status subscription of the bringup to match')
+                             'controller/phase subscription of the bringup to match')
             raise BringupError('\n'.join(parts))
         observer.spin(0.05)
 
@@ -998,7 +1011,8 @@ def make_parser() -> argparse.ArgumentParser:
                    help='wall-clock limit for each node to come up [s] (default 60)')
     c.add_argument('--stall', type=num(0.0, 3600.0, low_open=True), default=30.0, metavar='S',
                    help='stop a run when the controller says nothing for this long [s] '
-                        '(default 30)')
+                        f'(default 30; at least {MIN_STALL:g}: its run state comes about once '
+                        'a second while the graph steps)')
     c.add_argument('--max-restarts', type=int, default=DEFAULT_MAX_RESTARTS, metavar='N',
                    help='start a node that dies mid-run again, at most N times per node and '
                         f'run (0: never; the run then fails) (default {DEFAULT_MAX_RESTARTS})')

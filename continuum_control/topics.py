@@ -7,7 +7,8 @@ the nodes, the recorder, the live ``topic`` command, the analysis and the README
 QoS kinds:
 - ``state``   reliable, volatile, keep last 100: per-step data and commands;
 - ``latched`` reliable, transient local, keep last 1: the path, the run's configuration,
-  the latest Jacobian/stiffness (late joiners get the last one);
+  the latest Jacobian/stiffness, the controller's run state (late joiners get the last
+  one);
 - ``clock``   reliable, volatile, keep last 10 (ROS time subscribers are best effort,
   which matches).
 """
@@ -61,7 +62,8 @@ TOPICS: tuple[Topic, ...] = (
           'one status per answered measurement (header.stamp = its stamp): code, reason, '
           'phase, QP solve time, the J and K used, track_start (the first tracking step, '
           'once known); the probe-complete status also J0, K0 and the probe report '
-          '(delay, noise, dead band); keys in continuum_control/wire.py'),
+          '(delay, noise, dead band); keys in continuum_control/wire.py; the status of '
+          'a change of the run state is also on controller/phase'),
     Topic('jacobian', 'std_msgs/msg/Float64MultiArray', LATCHED, 'jacobian_estimator',
           'latest J, 2x3 row-major, dims labelled rows "x_lat,x_ax", columns '
           '"insertion,tendon_left,tendon_right" [m/m]'),
@@ -73,6 +75,20 @@ TOPICS: tuple[Topic, ...] = (
     Topic('run_config', 'std_msgs/msg/String', LATCHED, 'recorder',
           'the run\'s full validated configuration as YAML (recorded first, then again '
           'as assembled from the nodes\' <node>/config reports: the last one is what ran)'),
+)
+
+#: the controller's run state (latched): published only when it changes, plus a heartbeat;
+#: for the nodes and supervisors that need the run's rare events (tracking start, done, a
+#: failed probe), not every step. Recorded; not part of :data:`TOPICS` (the per-run data a
+#: bag holds and the analysis reads: bags recorded before it lack it and are complete)
+RUN_STATE: tuple[Topic, ...] = (
+    Topic('controller/phase', 'diagnostic_msgs/msg/DiagnosticArray', LATCHED, 'controller',
+          'the run state, published only when it changes (the first answer of a run, the '
+          'probe complete with track_start, a failed probe, done) and at most once a '
+          'second of wall time while steps are answered (progress, late_cycles): a copy '
+          'of the controller/status of that step (same keys, stamp, run_id and instance), '
+          'so the last one holds everything known: phase, code, reason, step, '
+          'track_start, late_cycles'),
 )
 
 #: topics the recorder records that no node of ours publishes (rclpy does, in every node);
@@ -97,25 +113,27 @@ NODE_CONFIGS: tuple[Topic, ...] = tuple(
           'subscriptions per published topic); republished on a live change')
     for n in CONFIG_NODES)
 
-#: every topic a node of the package publishes: the table plus the nodes' reports
-ALL_TOPICS: tuple[Topic, ...] = TOPICS + NODE_CONFIGS
+#: every topic a node of the package publishes: the table, the run state and the nodes'
+#: reports
+ALL_TOPICS: tuple[Topic, ...] = TOPICS + RUN_STATE + NODE_CONFIGS
 
 #: table topics each node subscribes to (the recorder: every table topic but its own);
 #: the start gate holds step 0 until every (publisher, topic, subscriber) is matched
+#: (the plant and the trajectory need only the run's rare events: ``controller/phase``)
 SUBSCRIPTIONS: dict[str, tuple[str, ...]] = {
-    'recorder': tuple(t.name for t in TOPICS if t.publisher != 'recorder'),
-    'trajectory': ('tip', 'controller/status', 'jacobian_estimator/status'),
+    'recorder': tuple(t.name for t in TOPICS + RUN_STATE if t.publisher != 'recorder'),
+    'trajectory': ('tip', 'controller/phase'),
     'jacobian_estimator': ('tip', 'joint_states', 'command', 'controller/status'),
     'controller': ('tip', 'joint_states', 'reference', 'jacobian_estimator/status'),
-    'plant': ('command', 'controller/status'),
+    'plant': ('command', 'controller/phase'),
 }
 
 
 #: subscribers outside the graph that a supervisor may name in the plant's
-#: ``wait_for_nodes``: the bringup's observer (it must not miss the controller's "done";
-#: the bringup starts every node at once, so the plant's gate waits for it too)
+#: ``wait_for_nodes``: the bringup's observer (it follows the run state: progress, done,
+#: failure; the bringup starts every node at once, so the plant's gate waits for it too)
 OBSERVERS: dict[str, tuple[str, ...]] = {
-    'bringup': ('controller/status',),
+    'bringup': ('controller/phase',),
 }
 
 

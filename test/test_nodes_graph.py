@@ -144,6 +144,62 @@ def test_lockstep_protocol_on_every_topic(ros_context):
     assert est[P].track_start == P and est[0].track_start is None
 
 
+def test_run_state_on_its_own_latched_topic_when_it_changes(ros_context):
+    """controller/phase: the status of each change of the run state (the first answer,
+    the probe complete, tracking, done) and at most one more per PHASE_PERIOD of wall
+    time; every one equals the controller/status of its step; a node that joins after the
+    run gets the last one, with the whole state. Only the estimator (and the monitor)
+    follow controller/status; the plant and the trajectory take the run state."""
+    import time
+
+    from continuum_control.nodes.controller_node import PHASE_PERIOD
+
+    cfg = params.validate(dict(path='square', max_steps=60))
+    P = probe_step_count(cfg)
+    N = total_steps(cfg, path_for(cfg))
+    with InProcessGraph(cfg, ros_context) as g:
+        ctrl = g.nodes['controller']
+        t0 = time.monotonic()
+        assert g.run(30)
+        wall = time.monotonic() - t0
+        mon = g.monitor
+        assert g.spin_until(lambda: mon.phase_log and mon.phase_log[-1].phase == 'done', 5.0)
+        subs = {t: sorted(i.node_name for i in ctrl.get_subscriptions_info_by_topic(
+            ctrl.resolve_topic_name(t))) for t in ('controller/status', 'controller/phase',
+                                                   'jacobian_estimator/status')}
+        late = Monitor(cfg['rate'], context=ros_context, name='late_joiner')
+        got = []
+        sub = protocol.subscription(late, 'controller/phase', got.append)
+        g.executor.add_node(late)
+        assert g.spin_until(lambda: bool(got), 10.0)
+        g.spin_until(lambda: False, 0.2)
+        late.destroy_subscription(sub)
+        g.executor.remove_node(late)
+        late.destroy_node()
+    assert subs == {'controller/status': ['graph_monitor', 'jacobian_estimator'],
+                    'controller/phase': ['graph_monitor', 'plant', 'trajectory'],
+                    'jacobian_estimator/status': ['controller', 'graph_monitor']}
+    phases = mon.phase_log
+
+    def key(st):
+        return (st.code.name if st.code in (StepCode.DONE, StepCode.PROBE_FAILED)
+                else st.phase, st.track_start)
+
+    changes = [st for i, st in enumerate(phases) if i == 0 or key(st) != key(phases[i - 1])]
+    assert [(st.step, key(st)) for st in changes] == [
+        (0, ('probe', None)), (P - 1, ('probe', P)), (P, ('track', P)), (N, ('DONE', P))]
+    assert changes[1].J0 is not None
+    assert len(phases) - len(changes) <= wall / PHASE_PERIOD + 1
+    for st in phases:   # a copy of the status of its step, identity keys included
+        assert any(s.values == st.values for s in mon.status_log if s.step == st.step)
+        assert (st.run_id, st.instance) == (ctrl.ident.run_id, ctrl.ident.instance)
+    # the late joiner: the last run state only, everything in it
+    assert len(got) == 1
+    last = protocol.parse_controller_status(got[0])
+    assert (last.phase, last.code, last.step, last.track_start) == ('done', StepCode.DONE, N, P)
+    assert last.values == phases[-1].values
+
+
 def test_realtime_graph_runs_and_counts_late_cycles(ros_context):
     cfg = params.validate(dict(path='circle', timing='realtime', rate=100.0, max_steps=120,
                                jacobian_init='surrogate'))

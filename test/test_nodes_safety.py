@@ -257,11 +257,12 @@ def test_restarted_controller_takes_the_latched_jacobian(ros_context):
 
 
 def test_trajectory_drops_bad_tips_and_answers_good_ones(ros_context):
-    """It answers nothing until the controller announces the tracking start, then the
-    buffered tips from that start on (not the probe's, not the bad one), then each tip."""
+    """It answers nothing until the controller's run state announces the tracking start,
+    then the buffered tips from that start on (not the probe's, not the bad one), then each
+    tip."""
     cfg = params.validate(dict(path='pentagon'))
     traj, h, ex = _rig(ros_context, params.TRAJECTORY, cfg, ('reference',),
-                       ('tip', 'controller/status'))
+                       ('tip', 'controller/phase'))
     P = 37   # announced, whatever the nominal probe length
     refs = h.got['reference']
     try:
@@ -273,7 +274,7 @@ def test_trajectory_drops_bad_tips_and_answers_good_ones(ros_context):
         assert not spin_until(ex, lambda: len(refs) >= 1, 0.3)    # start not known yet
         st = protocol.ControllerStatus(P - 1, StepCode.PROBING, 'probe done', 'probe',
                                        np.zeros(3), track_start=P)
-        h.send('controller/status', st.to_msg(stamp_from_step(P - 1, RATE)))
+        h.send('controller/phase', st.to_msg(stamp_from_step(P - 1, RATE)))
         assert spin_until(ex, lambda: len(refs) >= 1, 5.0)
         assert traj.guard.counts == {'tip': 1}
         assert refs[0][0] == stamp_from_step(P + 4, RATE).nanosec + 10**9 * stamp_from_step(
@@ -434,7 +435,8 @@ def test_controller_restarted_after_a_measured_delay_learns_start_and_delay(ros_
 
 def test_trajectory_restarted_mid_run_learns_the_start_from_the_statuses(ros_context):
     """A restarted trajectory does not know where tracking started: it learns it from the
-    next status (at most one step held for want of a reference) and the run goes on."""
+    controller's latched run state (controller/phase) as it subscribes (at most one step
+    held for want of a reference) and the run goes on."""
     cfg = params.validate(dict(path='square', max_steps=200, measurement_timeout=0.25,
                                delay_steps=1))
     log = run_closed_loop(cfg)

@@ -25,9 +25,10 @@ def test_matched_pairs_cover_the_table():
     assert ('plant', 'tip', 'jacobian_estimator') in pairs
     for pub, topic, sub in pairs:
         assert topic_table.BY_NAME[topic].publisher == pub
-    # every table topic is recorded; the nodes' reports are not part of the gate
+    # every table topic and the run state are recorded; the nodes' reports are not part of
+    # the gate
     assert set(topic_table.SUBSCRIPTIONS['recorder']) == {
-        t.name for t in topic_table.TOPICS if t.publisher != 'recorder'}
+        t.name for t in topic_table.TOPICS + topic_table.RUN_STATE if t.publisher != 'recorder'}
     assert {t.name for t in topic_table.NODE_CONFIGS} == {
         f'{n}/config' for n in params.NODES}
 

@@ -24,7 +24,7 @@ QOS = {topics.STATE: 'reliable, volatile, keep last 100',
 
 def topics_table() -> str:
     lines = ['| topic | type | QoS | from | meaning |', '|---|---|---|---|---|']
-    for t in (*topics.TOPICS, *topics.RECORDED):
+    for t in (*topics.TOPICS, *topics.RUN_STATE, *topics.RECORDED):
         lines.append(f'| `{t.name}` | `{t.type}` | {QOS[t.qos]} | {t.publisher} | '
                      f'{t.description} |')
     return '\n'.join(lines)

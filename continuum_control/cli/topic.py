@@ -239,7 +239,7 @@ def cmd_list(ns: argparse.Namespace, out=None, err=None) -> int:
                 note += f'  [table type is {t.type}]'
         rows.append((name, ', '.join(types), note))
     if ns.all:
-        for t in topic_table.TOPICS:
+        for t in (*topic_table.TOPICS, *topic_table.RUN_STATE):
             if t.name not in shown_table:
                 rows.append((_resolve(t.name, ns.namespace), t.type,
                              f'  ({t.qos}, from {t.publisher}; not on the graph)'))

@@ -4,6 +4,18 @@ For every measurement k (``tip`` + ``joint_states``, stamp t_k) it publishes one
 ``controller/status`` (stamp t_k; keys in ``nodes/protocol.py``) and, unless it stops
 commanding, one ``command`` (increment dy [m], stamp t_k), status first.
 
+Run state (``controller/phase``, latched): the same status message again, but only when
+the run state changes, that is (phase, or the code DONE / PROBE_FAILED, and
+``track_start``): the first answer of a run (phase probe, or track with the surrogate),
+the probe complete (the status with J0 and ``track_start``), tracking (or the start
+learned by a restarted controller), done (the first DONE), a failed probe; and, while
+steps are answered, at most once per :data:`PHASE_PERIOD` of wall time (the current step
+and ``late_cycles``: progress, and a stall shows as silence). The plant (done), the
+trajectory (``track_start``) and the bringup's observer read only this topic: a rare
+event no longer costs them a reception every step, and a late joiner (latched, depth 1)
+gets the whole state known from the last one. A stalled graph answers nothing, so nothing
+is published (the per-step ``HELD_STALE`` of the timer is on ``controller/status`` only).
+
 - Probe (``jacobian_init = probe``, from measurement 0 until the probe says it is done):
   ``Probe.command(x, tau)``, every move recorded in the core (``ControllerCore.record``).
   The probe's length depends on what it measures (noise, delay, dead band), so the first
@@ -106,6 +118,9 @@ MEASUREMENT = ('tip', 'joint_states')
 APPLIED_ATOL = 1e-12
 #: wall time [s] between the first DONE status and the exit (``exit_when_done``)
 EXIT_GRACE = 1.0
+#: wall time [s] between two ``controller/phase`` messages of an unchanged run state (at
+#: most; only when a step is answered)
+PHASE_PERIOD = 1.0
 
 
 class ControllerNode(Node):
@@ -134,6 +149,7 @@ class ControllerNode(Node):
         self.n_track = tracking_steps(self.cfg, self.path)
         self.bounds = gates.Bounds.from_cfg(self.cfg)
         self.pub_status = protocol.publisher(self, 'controller/status')
+        self.pub_phase = protocol.publisher(self, 'controller/phase')
         self.pub_cmd = protocol.publisher(self, 'command')
         self.ident = NodeIdentity(self, params.CONTROLLER, None, self.guard,
                                   topic_table.SUBSCRIPTIONS['controller'],
@@ -181,6 +197,8 @@ class ControllerNode(Node):
         self.last_meas_time = time.monotonic()
         self.late_cycles = 0
         self.answered = 0
+        self.phase_key: tuple | None = None   # the run state last on controller/phase
+        self.phase_time = -PHASE_PERIOD       # (monotonic) when
         # first tracking step: 0 with the surrogate, announced by the probe otherwise
         self.track_start: int | None = None
         self.joined_tracking = False   # joined mid-run on a reference, track_start unknown
@@ -656,6 +674,7 @@ class ControllerNode(Node):
         self._sign(st)
         status = st.to_msg(stamp)
         self.pub_status.publish(status)
+        self._phase(st, status)
         cmd = None
         if dy is not None:
             cmd = protocol.command_msg(stamp, dy)
@@ -668,6 +687,16 @@ class ControllerNode(Node):
             for s in [s for s in self.sent if s < k]:
                 del self.sent[s]
         self.counted = {s for s in self.counted if s > k}
+
+    def _phase(self, st: protocol.ControllerStatus, status) -> None:
+        """Publish the status message ``status`` (of ``st``) on ``controller/phase`` when
+        the run state changed, or :data:`PHASE_PERIOD` after the last one."""
+        key = (st.code if st.code in (StepCode.DONE, StepCode.PROBE_FAILED) else st.phase,
+               st.track_start)
+        now = time.monotonic()
+        if key != self.phase_key or now - self.phase_time >= PHASE_PERIOD:
+            self.phase_key, self.phase_time = key, now
+            self.pub_phase.publish(status)
 
     def _sign(self, st: protocol.ControllerStatus) -> None:
         """The identity keys of a status: this run, this process, the intruders seen."""

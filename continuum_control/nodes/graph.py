@@ -4,7 +4,8 @@
 the parameters of ``cfg`` (each node gets its table section as parameter overrides) plus a
 :class:`Monitor` node that records what a bag would hold for the comparison with
 ``core.loop.run_closed_loop``: every tip, reference, command and controller status by
-step. The processes of a real run are started by ``continuum_control.bringup``.
+step, and the controller's run state (``controller/phase``) as it came. The processes of
+a real run are started by ``continuum_control.bringup``.
 """
 from __future__ import annotations
 
@@ -60,7 +61,8 @@ def make_node(section: str, cfg: Mapping[str, Any], context=None,
 
 
 class Monitor(Node):
-    """Records tips, references, commands and controller statuses by step (in memory)."""
+    """Records tips, references, commands and controller statuses by step (in memory), and
+    every run state (``phase_log``)."""
 
     def __init__(self, rate: float, context=None, name: str = 'graph_monitor'):
         super().__init__(name, context=context)
@@ -71,6 +73,7 @@ class Monitor(Node):
         self.cmds: dict[int, np.ndarray] = {}
         self.status: dict[int, protocol.ParsedControllerStatus] = {}
         self.status_log: list[protocol.ParsedControllerStatus] = []
+        self.phase_log: list[protocol.ParsedControllerStatus] = []
         self.est: dict[int, protocol.ParsedEstimatorStatus] = {}
         self.tip_count = 0
         self.done = False
@@ -81,6 +84,7 @@ class Monitor(Node):
             table_subscription(self, 'reference', self._on_ref),
             table_subscription(self, 'command', self._on_cmd),
             table_subscription(self, 'controller/status', self._on_status),
+            table_subscription(self, 'controller/phase', self._on_phase),
             table_subscription(self, 'jacobian_estimator/status', self._on_est),
         ]
 
@@ -124,6 +128,12 @@ class Monitor(Node):
             self.done = True
         if st.code == StepCode.PROBE_FAILED:
             self.failed = True
+
+    def _on_phase(self, msg):
+        try:
+            self.phase_log.append(protocol.parse_controller_status(msg))
+        except BadInput:
+            pass
 
     def _on_est(self, msg):
         try:

@@ -29,6 +29,9 @@ RUN_ID = 'run_id'
 #: wall period [s] of the check of the input topics' publishers
 WATCH_PERIOD = 0.5
 
+#: the controller's status topics (every step, and the run state)
+CONTROLLER_TOPICS = ('controller/status', 'controller/phase')
+
 
 def declare_run_id(node: Any) -> str:
     """Declare the read-only ``run_id`` parameter of ``node`` and return its value."""
@@ -185,13 +188,14 @@ class NodeIdentity:
                   extra: str | None = None, track_start: int | None = None) -> bool:
         """Whether the parsed status ``st`` (``run_id``, ``instance``, ``step``) of
         ``owner`` on ``topic`` is trusted: this run, the owner's instance, a step near
-        what was measured; ``extra``: a further reason of the caller; a
-        ``controller/status`` also :func:`core.controller_status_problem` (``track_start``:
-        the node's). Else dropped."""
+        what was measured (``last`` -1: not behind anything); ``extra``: a further reason
+        of the caller; a ``controller/status`` or ``controller/phase`` also
+        :func:`core.controller_status_problem` (``track_start``: the node's). Else
+        dropped."""
         self.tick()
         why = (self.ids.status_problem(owner, st.run_id, st.instance)
                or core.status_step_problem(st.step, self.order.step, last) or extra)
-        if why is None and topic == 'controller/status' and hasattr(st, 'code'):
+        if why is None and topic in CONTROLLER_TOPICS and hasattr(st, 'code'):
             why = core.controller_status_problem(st, track_start, self.ids.n_track)
         if why is None:
             return True

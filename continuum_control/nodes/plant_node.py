@@ -5,14 +5,15 @@ velocity = applied increment / dt [m/s], tension [N]), ``tip`` (measured, frame 
 ``ground_truth/tip``, ``ground_truth/joint_states`` (as ``joint_states``, effort = the
 true tension [N]), ``backbone_load`` [N], ``backbone_shape`` (21 poses, frame base) and
 ``/clock``. Subscribes to ``command`` (increment dy [m], stamped with the measurement it
-answers) and ``controller/status`` (only to learn that the run is done).
+answers) and ``controller/phase`` (the controller's run state, latched, published when
+it changes: only to learn that the run is done; not ``controller/status``, every step).
 
 ``timing = lockstep`` (default): measurement 0 once the graph is connected; then each
 command whose stamp equals the last measurement's stamp is applied (``plant.step``) and
 measurement k+1 published. Older or duplicate stamps are ignored. When nothing answers the
 current measurement for ``measurement_timeout`` [s] (wall clock) it is published again,
 same stamp, so a lost message or a restarted node never stalls the graph. Once the
-controller's status for the current step says DONE, the run is over: the plant says so
+controller's run state for the current step says DONE, the run is over: the plant says so
 once and stops re-publishing (a measurement stamped 0 from a restarted plant is a new
 run; a later command still steps it).
 
@@ -44,7 +45,7 @@ run from it: its first measurement is step k of the saved state (``start_step`` 
 ``plant/config`` report: the others carry on), which the controller answers (again, from
 cache, if it had). Only a DONE of the controller of this run (its run id and announced
 instance) for a tracking step ends the re-publishing; other publishers on ``command`` /
-``controller/status`` are named in the log.
+``controller/phase`` are named in the log.
 
 Command gate (``core/gates.check_command``): a command for the current step with an
 increment beyond ``actuator_step_max`` or one that would take an actuator outside its
@@ -134,7 +135,7 @@ class PlantNode(Node):
             'joint_states', 'tip', 'ground_truth/tip', 'ground_truth/joint_states',
             'backbone_load', 'backbone_shape', '/clock')}
         self.sub_cmd = protocol.subscription(self, 'command', self._on_command)
-        self.sub_status = protocol.subscription(self, 'controller/status', self._on_status)
+        self.sub_status = protocol.subscription(self, 'controller/phase', self._on_status)
         # the other nodes' reports: what their publishers have matched (the start gate)
         self.reports: dict[str, dict] = {}
         self._report_subs = [
@@ -359,8 +360,9 @@ class PlantNode(Node):
             return np.zeros(self.n)
 
     def _on_status(self, msg) -> None:
-        """The controller says the path is done (for this step or a later one): stop
-        re-publishing. Only the code is read; anything unreadable is ignored."""
+        """The controller's run state (``controller/phase``) says the path is done (for
+        this step or a later one): stop re-publishing. Only the code is read; anything
+        unreadable is ignored."""
         if self.run_done or not self.started:
             return
         try:
@@ -375,9 +377,9 @@ class PlantNode(Node):
         try:
             st = protocol.parse_controller_status(msg)
         except Exception as e:
-            self.ident.drop('controller/status', f'unreadable DONE: {e}')
+            self.ident.drop('controller/phase', f'unreadable DONE: {e}')
             return
-        if not self.ident.status_ok('controller/status', params.CONTROLLER, st, self.k):
+        if not self.ident.status_ok('controller/phase', params.CONTROLLER, st, self.k):
             return
         if ns >= self.ns:
             self.run_done = True

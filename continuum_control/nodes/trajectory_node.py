@@ -8,19 +8,24 @@ the end.
 
 The probe's length depends on what it measures, so ``track_start`` (the first tracking
 step) is not computed here: with ``jacobian_init = surrogate`` it is 0; with the probe it
-is learned from the ``track_start`` key of ``controller/status`` (or of
-``jacobian_estimator/status``, which echoes it). The stamps of the latest tips are kept
-(``TIP_BUFFER``), so a tip that arrived before the status announcing ``track_start`` is
-answered when the status comes.
+is learned from the ``track_start`` key of ``controller/phase``: the controller's run
+state, latched, published when it changes (the probe complete carries ``track_start``,
+every later one too), not every step as ``controller/status``. The stamps of the latest
+tips are kept (``TIP_BUFFER``), so a tip that arrived before the run state announcing
+``track_start`` is answered when it comes.
 
-A trajectory restarted mid-run learns ``track_start`` from the next status it receives;
-until then it answers nothing, so one step may be held by the controller (``HELD_STALE``,
-'no reference') before the references resume. A tip received twice is answered twice
+A trajectory restarted mid-run gets the controller's last run state as it subscribes
+(latched; it used to follow ``controller/status`` and the estimator's echo of
+``track_start`` for that) and answers the buffered tips from then on. A restarted
+controller announces its run state with its first answer. The run state is checked
+like a status (owner, run, ``track_start``) but not for being far behind the last tip
+(``status_step_problem``): it is said once, and the last one may be older than any tip
+(what it says holds for the whole run). A tip received twice is answered twice
 (the reference is a pure function of k), so a re-published measurement finds its
 reference again. A restarted plant is announced (``plant/config``, ``nodes/identity.py``):
 from home (start_step 0) it starts a new run (``track_start`` is forgotten until announced
 again); a tip stamped 0 after a later one is only an implausible stamp (dropped). Statuses
-are read only from their owners of this run (``run_id``, announced ``instance``). The
+are read only from their owner of this run (``run_id``, announced ``instance``). The
 trajectory has no status topic: what it dropped is counted in its ``trajectory/config``
 report (``rejected``, ``rejected_last``, ``dropped``; see ``nodes/config.py``).
 """
@@ -77,12 +82,7 @@ class TrajectoryNode(Node):
             self, params.TRAJECTORY, self.cfg,
             lambda: {**self.ident.report_keys(), **self.guard.report_keys()})
         self.sub_tip = protocol.subscription(self, 'tip', self._on_tip)
-        self.sub_status = [
-            protocol.subscription(self, 'controller/status',
-                                  lambda m: self._on_status(m, params.CONTROLLER)),
-            protocol.subscription(self, 'jacobian_estimator/status',
-                                  lambda m: self._on_status(m, params.ESTIMATOR)),
-        ]
+        self.sub_status = protocol.subscription(self, 'controller/phase', self._on_status)
         lap = make_path(self.cfg['path'], float(self.cfg['path_size']),
                         float(self.cfg['ref_spacing']), 1.0)
         self.pub_path.publish(protocol.path_msg(
@@ -101,8 +101,9 @@ class TrajectoryNode(Node):
             self._reset_run()   # the plant restarted from home: a new run, a new probe
             self.last_tip = -1
 
-    def _on_status(self, msg, owner: str = params.CONTROLLER) -> None:
-        topic = f'{owner}/status'
+    def _on_status(self, msg) -> None:
+        """The controller's run state (``controller/phase``): ``track_start``."""
+        topic, owner = 'controller/phase', params.CONTROLLER
         try:
             vals = protocol.status_values(msg)
             ts = protocol.track_start_of(msg)
@@ -111,7 +112,7 @@ class TrajectoryNode(Node):
             self.guard.drop(topic, str(e))
             return
         who = _Sender(k, vals.get('run_id', ''), vals.get('instance', ''))
-        if not self.ident.status_ok(topic, owner, who, self.last_tip,
+        if not self.ident.status_ok(topic, owner, who, -1,
                                     track_start_problem(self.track_start, ts)):
             return
         if ts is None or ts == self.track_start:

@@ -227,17 +227,17 @@ def tip_future_stamp(tmp_path):
 # statuses from a node that does not own them
 # --------------------------------------------------------------------------------------
 
-@probe(AREA, 'stray-done', 'a DONE on controller/status from a stray node mid-run is '
+@probe(AREA, 'stray-done', 'a DONE on controller/phase from a stray node mid-run is '
        'dropped by the plant and the observer: the run ends where the path ends', ros=True)
 def stray_done(tmp_path):
     from continuum_control.core.status import StepCode
 
     def act(s, g, o):
         k = g.monitor.last_step
-        s.send('controller/status', _ctrl_status_msg(k + 1, StepCode.DONE, 'done',
-                                                     track_start=0))
+        s.send('controller/phase', _ctrl_status_msg(k + 1, StepCode.DONE, 'done',
+                                                    track_start=0))
 
-    facts, mon, log = _stray_run(_cfg(), ['controller/status'], 40, act, observer=True)
+    facts, mon, log = _stray_run(_cfg(), ['controller/phase'], 40, act, observer=True)
     same, how = _same_as_loop(mon, log)
     obs = facts['obs']
     ok = (facts['finished'] and same and obs['done'] and obs['dropped']
@@ -259,9 +259,9 @@ def done_before_complete(tmp_path):
         vals = _copy_identity(g, {})
         from diagnostic_msgs.msg import KeyValue
         msg.status[0].values += [KeyValue(key=key, value=v) for key, v in vals.items()]
-        s.send('controller/status', msg)
+        s.send('controller/phase', msg)
 
-    facts, mon, log = _stray_run(_cfg(jacobian_init='surrogate'), ['controller/status'],
+    facts, mon, log = _stray_run(_cfg(jacobian_init='surrogate'), ['controller/phase'],
                                  20, act, observer=True)
     same, how = _same_as_loop(mon, log)
     obs = facts['obs']
@@ -288,12 +288,12 @@ def stray_probe_failed(tmp_path):
                 return
             sent['n'] += 1
             k = g.monitor.last_step
-            s.send('controller/status', _ctrl_status_msg(k + 1, StepCode.PROBE_FAILED,
-                                                         'hold'))
+            s.send('controller/phase', _ctrl_status_msg(k + 1, StepCode.PROBE_FAILED,
+                                                        'hold'))
         timer = s.node.create_timer(0.05, again)
         again()
 
-    facts, mon, log = _stray_run(_cfg(), ['controller/status'], 5, act, observer=True)
+    facts, mon, log = _stray_run(_cfg(), ['controller/phase'], 5, act, observer=True)
     same, how = _same_as_loop(mon, log)
     obs = facts['obs']
     ok = facts['finished'] and same and obs['failed'] is None and obs['done'] and \
