@@ -288,6 +288,32 @@ def test_trajectory_drops_bad_tips_and_answers_good_ones(ros_context):
         _close(ex, traj, h)
 
 
+def test_trajectory_realtime_sends_each_reference_one_step_ahead(ros_context):
+    """Realtime: tip k brings the reference of step k+1 (and k's only when it was not sent
+    ahead): each step's reference once, in step order, each the path's point for its step."""
+    cfg = params.validate(dict(path='square', timing='realtime', jacobian_init='surrogate'))
+    traj, h, ex = _rig(ros_context, params.TRAJECTORY, cfg, ('reference',),
+                       ('tip', 'controller/phase'))
+    refs = h.got['reference']
+    path = path_for(cfg)
+
+    def ns(k):
+        t = stamp_from_step(k, RATE)
+        return t.sec * 10**9 + t.nanosec
+    try:
+        h.send('tip', protocol.point_msg(stamp_from_step(0, RATE), [0.0, 0.0]))
+        assert spin_until(ex, lambda: len(refs) >= 2, 5.0)
+        for k in (1, 2, 5):   # 3 and 4 never measured: a gap
+            h.send('tip', protocol.point_msg(stamp_from_step(k, RATE), [0.0, 0.0]))
+        assert spin_until(ex, lambda: len(refs) >= 6, 5.0)
+        assert not spin_until(ex, lambda: len(refs) > 6, 0.3)
+        assert [r[0] for r in refs] == [ns(k) for k in (0, 1, 2, 3, 5, 6)]
+        for (_, x_d), k in zip(refs, (0, 1, 2, 3, 5, 6)):
+            assert np.array_equal(x_d, reference_at(path, 0, k))
+    finally:
+        _close(ex, traj, h)
+
+
 def test_live_parameter_changes_reach_the_core(ros_context):
     cfg = params.validate(dict(jacobian_init='surrogate'))
     ctrl = make_node(params.CONTROLLER, cfg, context=ros_context)

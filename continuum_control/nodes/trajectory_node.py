@@ -6,6 +6,12 @@ with stamp t_k it publishes ``reference`` stamped t_k with
 (k < track_start), the path point k - track_start while tracking, the last point past
 the end.
 
+``timing = realtime``: with the reference for t_k it also publishes the one for t_{k+1}
+(each step's reference once), so the controller has it when measurement k+1 arrives and
+the trajectory is not a hop on the way from the plant to the command (in lockstep the
+controller waits for the estimator's status of the step anyway, which takes longer than
+the reference: there each tip is answered with its own step's reference only).
+
 The probe's length depends on what it measures, so ``track_start`` (the first tracking
 step) is not computed here: with ``jacobian_init = surrogate`` it is 0; with the probe it
 is learned from the ``track_start`` key of ``controller/phase``: the controller's run
@@ -67,6 +73,8 @@ class TrajectoryNode(Node):
         self.cfg = declare_table_params(self, params.TRAJECTORY)
         self.guard = BadInputGuard(self.get_logger())
         self.rate = float(self.cfg['rate'])
+        self.realtime = self.cfg['timing'] == 'realtime'
+        self.ahead = -1   # realtime: the newest step whose reference went out ahead
         self.path = path_for(self.cfg)
         self.published = 0
         self.last_tip = -1
@@ -100,6 +108,7 @@ class TrajectoryNode(Node):
         if event == NEW_RUN:
             self._reset_run()   # the plant restarted from home: a new run, a new probe
             self.last_tip = -1
+            self.ahead = -1
 
     def _on_status(self, msg) -> None:
         """The controller's run state (``controller/phase``): ``track_start``."""
@@ -143,7 +152,14 @@ class TrajectoryNode(Node):
             while len(self.pending) > TIP_BUFFER:
                 self.pending.popitem(last=False)
             return
-        self._answer(k, stamp)
+        if not self.realtime:
+            self._answer(k, stamp)
+            return
+        if k > self.ahead:   # not sent ahead with the previous step's (a gap, the start)
+            self._answer(k, stamp)
+        if k + 1 > self.ahead:
+            self.ahead = k + 1
+            self._answer(k + 1, stamp_from_step(k + 1, self.rate))
 
     def _answer(self, k: int, stamp) -> None:
         x_d = reference_at(self.path, self.track_start, k)
