@@ -402,9 +402,7 @@ class Observer:
         from rclpy.signals import SignalHandlerOptions
 
         from continuum_control.nodes import protocol
-        from continuum_control.nodes.common import qos_for_topic
         from continuum_control.nodes.config import parse_report
-        from std_msgs.msg import String
 
         self._protocol = protocol
         self._parse_report = parse_report
@@ -415,9 +413,8 @@ class Observer:
         self.executor = SingleThreadedExecutor(context=self.context)
         self.executor.add_node(self.node)
         self.sub = protocol.subscription(self.node, 'controller/status', self._on_status)
-        self.sub_config = self.node.create_subscription(
-            String, topic_table.config_topic(params.CONTROLLER), self._on_config,
-            qos_for_topic(topic_table.config_topic(params.CONTROLLER)))
+        self.sub_config = protocol.subscription(
+            self.node, topic_table.config_topic(params.CONTROLLER), self._on_config)
         self.reset(0)
 
     def _on_config(self, msg) -> None:

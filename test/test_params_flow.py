@@ -184,3 +184,52 @@ def test_start_gate_starts_after_start_timeout_without_the_recorder(ros_context)
         assert g.spin_until(lambda: plant.started, timeout=10)
         assert plant.missing_nodes() == ['recorder']
         assert g.run(60)
+
+
+def test_start_gate_names_a_subscription_with_incompatible_qos(ros_context):
+    """No endpoint of ours installs rclpy's default QoS event handlers (they would log an
+    incompatible QoS), so the start gate is what says it: a subscriber of ``tip`` asking
+    for transient local (the plant's ``tip`` is volatile) is in the graph but not
+    matched, and the gate names that pair; its compatible ``joint_states`` is matched."""
+    from rclpy.executors import SingleThreadedExecutor
+    from rclpy.node import Node
+    from rclpy.qos import DurabilityPolicy
+
+    from continuum_control.nodes.common import qos_for_topic
+    from continuum_control.nodes.graph import make_node
+    from continuum_control.nodes.protocol import JointState, PointStamped
+
+    from conftest import spin_until
+
+    cfg = params.validate(dict(path='square', max_steps=10))
+    ex = SingleThreadedExecutor(context=ros_context)
+    other = Node('controller', context=ros_context)
+    bad = qos_for_topic('tip')
+    bad.durability = DurabilityPolicy.TRANSIENT_LOCAL
+    other.create_subscription(PointStamped, 'tip', lambda m: None, bad)
+    other.create_subscription(JointState, 'joint_states', lambda m: None,
+                              qos_for_topic('joint_states'))
+    plant = make_node(params.PLANT, cfg, ros_context,
+                      extra=[Parameter('wait_for_nodes', value=['controller'])])
+    for node in (other, plant):
+        ex.add_node(node)
+    try:
+        def seen():
+            subs = plant.get_subscriptions_info_by_topic(plant.resolve_topic_name('tip'))
+            return plant.pubs['joint_states'].get_subscription_count() == 1 and any(
+                i.node_name == 'controller' for i in subs)
+
+        assert spin_until(ex, seen, timeout=10), plant.missing()
+        spin_until(ex, lambda: False, timeout=0.3)
+        missing = plant.missing()
+        assert ('plant', 'tip', 'controller') in missing
+        assert ('plant', 'joint_states', 'controller') not in missing
+        assert plant.pubs['tip'].get_subscription_count() == 0
+        assert 'tip plant -> controller' in plant._missing_text()
+        assert 'controller (not in the graph)' not in plant._missing_text()
+        assert not plant.started
+    finally:
+        for node in (other, plant):
+            ex.remove_node(node)
+            node.destroy_node()
+        ex.shutdown()

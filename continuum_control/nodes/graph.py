@@ -19,8 +19,7 @@ from continuum_control.core.params import Config
 from continuum_control.core.status import StepCode
 from continuum_control.executables import EXECUTABLES
 from continuum_control.nodes import protocol
-from continuum_control.nodes.common import (
-    BadInput, step_from_stamp, table_subscription)
+from continuum_control.nodes.common import BadInput, step_from_stamp
 
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
@@ -76,12 +75,12 @@ class Monitor(Node):
         self.done = False
         self.failed = False
         self.subs = [
-            table_subscription(self, 'tip', self._on_tip),
-            table_subscription(self, 'joint_states', self._on_joints),
-            table_subscription(self, 'reference', self._on_ref),
-            table_subscription(self, 'command', self._on_cmd),
-            table_subscription(self, 'controller/status', self._on_status),
-            table_subscription(self, 'jacobian_estimator/status', self._on_est),
+            protocol.subscription(self, 'tip', self._on_tip),
+            protocol.subscription(self, 'joint_states', self._on_joints),
+            protocol.subscription(self, 'reference', self._on_ref),
+            protocol.subscription(self, 'command', self._on_cmd),
+            protocol.subscription(self, 'controller/status', self._on_status),
+            protocol.subscription(self, 'jacobian_estimator/status', self._on_est),
         ]
 
     def _k(self, msg) -> int:

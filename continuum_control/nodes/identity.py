@@ -17,11 +17,10 @@ import numpy as np
 
 from continuum_control import topics as topic_table
 from continuum_control.core import identity as core
-from continuum_control.nodes.common import qos_for_topic
+from continuum_control.nodes import protocol
 from continuum_control.nodes.config import parse_report
 
 from rcl_interfaces.msg import ParameterDescriptor, ParameterType
-from std_msgs.msg import String
 
 #: the start-up parameter naming the run (outside the table: a free string)
 RUN_ID = 'run_id'
@@ -88,9 +87,8 @@ class NodeIdentity:
             reports = [n for n in topic_table.CONFIG_NODES
                        if n != section and (n == 'plant' or n in owners)]
         self._subs = [
-            node.create_subscription(String, topic_table.config_topic(n),
-                                     lambda msg, n=n: self._on_report(n, msg),
-                                     qos_for_topic(topic_table.config_topic(n)))
+            protocol.subscription(node, topic_table.config_topic(n),
+                                  lambda msg, n=n: self._on_report(n, msg))
             for n in reports]
 
     @property

@@ -67,8 +67,7 @@ from continuum_control.core.resume import StateFile
 from continuum_control.core.status import StepCode
 from continuum_control.nodes import protocol
 from continuum_control.nodes.common import (
-    BadInputGuard, declare_table_params, qos_for_topic, run_node, stamp_from_step,
-    stamp_to_ns)
+    BadInputGuard, declare_table_params, run_node, stamp_from_step, stamp_to_ns)
 from continuum_control.nodes.config import ConfigReporter, parse_report
 from continuum_control.nodes.identity import NodeIdentity
 from continuum_control.nodes.run import FAST_EXIT
@@ -77,7 +76,7 @@ from rcl_interfaces.msg import ParameterDescriptor, ParameterType
 from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
 from rosgraph_msgs.msg import Clock as ClockMsg
-from std_msgs.msg import Float64, String
+from std_msgs.msg import Float64
 
 #: wall period [s] of the start check (are the graph's endpoints matched?)
 START_POLL = 0.02
@@ -138,10 +137,8 @@ class PlantNode(Node):
         # the other nodes' reports: what their publishers have matched (the start gate)
         self.reports: dict[str, dict] = {}
         self._report_subs = [
-            self.create_subscription(
-                String, topic_table.config_topic(n),
-                lambda msg, n=n: self._on_report(n, msg),
-                qos_for_topic(topic_table.config_topic(n)))
+            protocol.subscription(self, topic_table.config_topic(n),
+                                  lambda msg, n=n: self._on_report(n, msg))
             for n in self.wait_for if n in topic_table.CONFIG_NODES and n != 'plant']
         # self.start_step (set by _resume): the step of the first measurement (0: from
         # home); announced in the report
