@@ -95,6 +95,13 @@ def encode_value(value: Any) -> str:
     """One status value as text: str as is, bool ``true``/``false``, int decimal, float
     ``repr`` (exact), array the comma-separated ``repr`` of its row-major elements,
     ``None`` the empty string."""
+    t = type(value)   # the common types first (same text as the general cases below)
+    if t is float:
+        return repr(value)
+    if t is np.ndarray and value.dtype == np.float64:
+        return ','.join(map(repr, value.ravel().tolist()))
+    if t is str:
+        return value
     if value is None:
         return ''
     if isinstance(value, str):
@@ -113,11 +120,16 @@ def decode_floats(text: str) -> np.ndarray:
 
     Raises :class:`ProtocolError` when a part is not a number.
     """
+    return np.array(_float_list(text), dtype=float)
+
+
+def _float_list(text: str) -> list[float]:
+    """:func:`decode_floats` as a list of Python floats."""
     text = text.strip()
     if not text:
-        return np.zeros(0)
+        return []
     try:
-        return np.array([float(p) for p in text.split(',')], dtype=float)
+        return [float(p) for p in text.split(',')]
     except ValueError:
         raise ProtocolError(f'not a comma-separated list of numbers: {text[:60]!r}') from None
 
@@ -435,12 +447,12 @@ def matrix_from_text(text: str | None, shape: tuple[int, int], what: str) -> np.
     """
     if text is None:
         raise ProtocolError(f'{what}: missing')
-    arr = decode_floats(text)
-    if arr.size != shape[0] * shape[1]:
-        raise ProtocolError(f'{what}: {arr.size} values, needs {shape[0]}x{shape[1]}')
-    if not np.all(np.isfinite(arr)):
+    vals = _float_list(text)   # checked as Python floats: cheaper than numpy at this size
+    if len(vals) != shape[0] * shape[1]:
+        raise ProtocolError(f'{what}: {len(vals)} values, needs {shape[0]}x{shape[1]}')
+    if not all(map(math.isfinite, vals)):
         raise ProtocolError(f'{what}: non-finite value')
-    return arr.reshape(shape)
+    return np.array(vals, dtype=float).reshape(shape)
 
 
 def _optional_matrix(vals: Mapping[str, str], key: str, shape: tuple[int, int], topic: str
@@ -449,14 +461,14 @@ def _optional_matrix(vals: Mapping[str, str], key: str, shape: tuple[int, int], 
     text = vals.get(key)
     if text is None or text == '':
         return None
-    arr = decode_floats(text)
-    if arr.size != shape[0] * shape[1]:
-        raise ProtocolError(f'{topic} {key}: {arr.size} values, needs {shape[0]}x{shape[1]}')
-    if np.all(np.isnan(arr)):
+    arr = _float_list(text)   # checked as Python floats (as in matrix_from_text)
+    if len(arr) != shape[0] * shape[1]:
+        raise ProtocolError(f'{topic} {key}: {len(arr)} values, needs {shape[0]}x{shape[1]}')
+    if all(map(math.isnan, arr)):
         return None
-    if not np.all(np.isfinite(arr)):
+    if not all(map(math.isfinite, arr)):
         raise ProtocolError(f'{topic} {key}: non-finite value')
-    return arr.reshape(shape)
+    return np.array(arr, dtype=float).reshape(shape)
 
 
 def _optional_vector(vals: Mapping[str, str], key: str, size: int, topic: str
@@ -465,12 +477,12 @@ def _optional_vector(vals: Mapping[str, str], key: str, size: int, topic: str
     text = vals.get(key)
     if text is None or text == '':
         return None
-    arr = decode_floats(text)
-    if arr.size != size:
-        raise ProtocolError(f'{topic} {key}: {arr.size} values, needs {size}')
-    if not np.all(np.isfinite(arr)):
+    arr = _float_list(text)
+    if len(arr) != size:
+        raise ProtocolError(f'{topic} {key}: {len(arr)} values, needs {size}')
+    if not all(map(math.isfinite, arr)):
         raise ProtocolError(f'{topic} {key}: non-finite value')
-    return arr
+    return np.array(arr, dtype=float)
 
 
 def optional_step(vals: Mapping[str, str], key: str, topic: str) -> int | None:

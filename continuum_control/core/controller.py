@@ -26,6 +26,7 @@ Robustness (docs/METHOD.md, "Robust control"):
 """
 from __future__ import annotations
 
+import math
 from collections import deque
 from dataclasses import dataclass, replace
 from typing import Mapping
@@ -50,9 +51,25 @@ class StepResult:
     stiffness_factor: float = 1.0
 
 
+def _norm(x: np.ndarray) -> float:
+    """``float(np.linalg.norm(x))`` of a 1-D float array (the same computation, the square
+    root of ``x.dot(x)``, without numpy's dispatch)."""
+    return math.sqrt(x.dot(x))
+
+
+def _median(values) -> float:
+    """``float(np.median(values))`` of a few floats, in Python: the middle one, or the mean
+    of the two middle ones (``(a + b) / 2``, as numpy computes it); NaN if one is NaN."""
+    v = sorted(values)
+    if any(e != e for e in v):
+        return float('nan')
+    h = len(v) // 2
+    return v[h] if len(v) % 2 else (v[h - 1] + v[h]) / 2.0
+
+
 def clip_step(dx_d: np.ndarray, s_max: float) -> np.ndarray:
     """eq. 9: dx = min(1, s_max / ||dx_d||) dx_d."""
-    nrm = float(np.linalg.norm(dx_d))
+    nrm = _norm(dx_d)
     return dx_d if nrm <= s_max else dx_d * (s_max / nrm)
 
 
@@ -70,6 +87,7 @@ TIP_VAR_GAIN, TIP_GAIN_MIN = 0.05, 0.2
 TRUST_Z = 4.0
 #: the status names the mismatch above this factor
 TRUST_REPORT = 1.5
+_SQRT2 = float(np.sqrt(2.0))
 
 
 class ControllerCore:
@@ -201,7 +219,7 @@ class ControllerCore:
             a = np.asarray(a, dtype=float)
             if a.shape != shape:
                 return f'{name} has shape {a.shape}, needs {shape}'
-            if not np.all(np.isfinite(a)):
+            if not np.isfinite(a).all():
                 return f'{name} is not finite'
         return None
 
@@ -217,7 +235,7 @@ class ControllerCore:
             return
         pred = K @ self.cause()
         meas = tau - prev
-        floor = TRUST_Z * np.sqrt(2.0) * float(np.max(self.sigma_tau)) + 1e-6
+        floor = TRUST_Z * _SQRT2 * float(self.sigma_tau.max()) + 1e-6
         # prediction error of the tensions (noise of a difference is 2 sigma^2): its
         # excess over the noise is the model error the margin must also cover
         # (averaged before clipping at 0: clipping each sample would bias it upward)
@@ -225,15 +243,15 @@ class ControllerCore:
         self._err2 = (1.0 - MODEL_ERR_GAIN) * self._err2 + MODEL_ERR_GAIN * err2
         self.model_var = np.maximum(self._err2, 0.0)
         self._set_margin()
-        npred = float(np.linalg.norm(pred))
+        npred = _norm(pred)
         if npred <= floor:
             return
-        self._ratios.append(float(np.linalg.norm(meas)) / npred)
+        self._ratios.append(_norm(meas) / npred)
         if len(self._ratios) < 2:
             return
-        target = float(np.median(self._ratios))
+        target = _median(self._ratios)
         beta = TRUST_UP if target > self.trust else TRUST_DOWN
-        self.trust = float(np.clip((1.0 - beta) * self.trust + beta * target, 1.0, TRUST_MAX))
+        self.trust = float(min(max((1.0 - beta) * self.trust + beta * target, 1.0), TRUST_MAX))
 
     def step(self, x: np.ndarray, x_d: np.ndarray, tau: np.ndarray, y: np.ndarray,
              J: np.ndarray, K: np.ndarray) -> StepResult:

@@ -72,7 +72,7 @@ class SecantEstimator:
 
     def __init__(self, J0: np.ndarray, alpha: float, d_max: float, noise_floor: float):
         J0 = np.asarray(J0, dtype=float)
-        if J0.ndim != 2 or not np.all(np.isfinite(J0)):
+        if J0.ndim != 2 or not np.isfinite(J0).all():
             raise EstimatorError(f'initial matrix must be a finite 2-D array, got {J0!r}')
         self.w = column_norms(J0)
         self.Jh = J0 / self.w
@@ -103,7 +103,7 @@ class SecantEstimator:
             return EstimatorResult(EstimatorCode.REJECTED,
                                    f'wrong size: dy {dy.shape}, change {d_meas.shape}; '
                                    f'need ({n},), ({m},)')
-        if not (np.all(np.isfinite(dy)) and np.all(np.isfinite(d_meas))):
+        if not (np.isfinite(dy).all() and np.isfinite(d_meas).all()):
             return EstimatorResult(EstimatorCode.REJECTED, 'non-finite increment or change')
         v = self.w * dy
         nv = float(np.linalg.norm(v))
@@ -114,7 +114,7 @@ class SecantEstimator:
         with np.errstate(all='ignore'):
             dJ = clip_update(min_norm_update(self.Jh, v, d_meas), self.d_max)
             Jh = self.Jh + self.alpha * dJ
-        if not np.all(np.isfinite(Jh)):
+        if not np.isfinite(Jh).all():
             return EstimatorResult(EstimatorCode.REJECTED, 'update not finite (increment or '
                                    'change out of range)', None, nv)
         if accept is not None:
@@ -273,7 +273,7 @@ class ModelEstimator:
                 return EstimatorResult(EstimatorCode.NO_PAIR,
                                        f'increment in flight (delay {self.delay} steps)')
             dy = self._hist.pop(0)
-        if dy.shape == (len(self.deadband),) and np.all(np.isfinite(dy)):
+        if dy.shape == (len(self.deadband),) and np.isfinite(dy).all():
             try:
                 gates.check_increment(dy, self.gate_bounds.workspace)
             except gates.Implausible as e:

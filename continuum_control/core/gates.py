@@ -25,6 +25,7 @@ Bounds (parameters in ``core/params.py``; docs/METHOD.md section 8, "Plausibilit
 """
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 from typing import Mapping
 
@@ -89,7 +90,7 @@ def check_point(x, radius: float, gate: str, what: str) -> np.ndarray:
     """``x`` (m,) [m] (a tip or a reference, relative to the home tip) within ``radius``."""
     x = _arr(x)
     with np.errstate(over='ignore'):
-        r = float(np.linalg.norm(x))
+        r = _norm(x)
     if not r <= radius:
         raise Implausible(gate, f'{what} {np.array2string(x, precision=4)} m is {r:.4g} m '
                           f'from home, outside the workspace bound {radius:.4g} m')
@@ -144,7 +145,7 @@ class TipJumpGate:
         if self.last is not None and k > self.last[0]:
             k0, x0 = self.last
             with np.errstate(over='ignore'):
-                d = float(np.linalg.norm(x - x0))
+                d = _norm(x - x0)
             allowed = self.jump * (k - k0)
             if not d <= allowed:
                 raise Implausible('tip_jump', f'tip moved {d:.4g} m in {k - k0} step(s) '
@@ -163,12 +164,37 @@ def singular_values(M) -> np.ndarray:
     return np.linalg.svd(_arr(M), compute_uv=False)
 
 
+#: spectral norms of the reference matrices (J0, K0) by value: they rarely change, and
+#: every check of a J against J0 needed J0's SVD again
+_REF_NORMS: dict[tuple, float] = {}
+
+
+def _ref_norm(M) -> float:
+    """``float(singular_values(M)[0])``, remembered by the exact value of ``M``."""
+    M = _arr(M)
+    key = (M.shape, M.tobytes())
+    s = _REF_NORMS.get(key)
+    if s is None:
+        s = float(singular_values(M)[0])
+        if len(_REF_NORMS) >= 32:
+            _REF_NORMS.clear()
+        _REF_NORMS[key] = s
+    return s
+
+
+def _norm(x: np.ndarray) -> float:
+    """``float(np.linalg.norm(x))`` of a float array, without its dispatch (the same
+    computation: the square root of ``x.dot(x)`` over the flattened elements)."""
+    v = x.ravel()
+    return math.sqrt(v.dot(v))
+
+
 def check_jacobian(J, b: Bounds, J0=None, what: str = 'J') -> np.ndarray:
     """J (m, n) [m/m]: spectral norm <= ``j_gain``, condition number <= ``j_cond`` (QP data
     OSQP can always take), and, with the probed ``J0``, spectral norm within a factor
     ``scale`` of J0's."""
     J = _arr(J)
-    if not np.all(np.isfinite(J)):
+    if not np.isfinite(J).all():
         raise Implausible('jacobian_gain', f'{what} has a non-finite entry')
     s = singular_values(J)
     smax = float(s[0]) if s.size else 0.0
@@ -182,8 +208,7 @@ def check_jacobian(J, b: Bounds, J0=None, what: str = 'J') -> np.ndarray:
                           f'(singular values {smax:.4g}, {smin:.4g}), above '
                           f'jacobian_cond_max {b.j_cond:g}')
     if J0 is not None:
-        _check_scale(smax, float(singular_values(J0)[0]), b.scale, 'jacobian_scale', what,
-                     'J0', 'm/m')
+        _check_scale(smax, _ref_norm(J0), b.scale, 'jacobian_scale', what, 'J0', 'm/m')
     return J
 
 
@@ -191,7 +216,7 @@ def check_stiffness(K, b: Bounds, K0=None, what: str = 'K') -> np.ndarray:
     """K (n, n) [N/m]: positive diagonal (pulling a tendon raises its tension), spectral
     norm <= ``k_gain``, and within a factor ``scale`` of the probed ``K0``."""
     K = _arr(K)
-    if not np.all(np.isfinite(K)):
+    if not np.isfinite(K).all():
         raise Implausible('stiffness_gain', f'{what} has a non-finite entry')
     d = np.diag(K)
     if not np.all(d > 0):
@@ -203,8 +228,7 @@ def check_stiffness(K, b: Bounds, K0=None, what: str = 'K') -> np.ndarray:
         raise Implausible('stiffness_gain', f'{what} has spectral norm {smax:.4g} N/m, above '
                           f'stiffness_gain_max {b.k_gain:g} N/m')
     if K0 is not None:
-        _check_scale(smax, float(singular_values(K0)[0]), b.scale, 'stiffness_scale', what,
-                     'K0', 'N/m')
+        _check_scale(smax, _ref_norm(K0), b.scale, 'stiffness_scale', what, 'K0', 'N/m')
     return K
 
 

@@ -51,6 +51,7 @@ from __future__ import annotations
 
 import time
 from dataclasses import dataclass, field
+from types import SimpleNamespace
 
 import numpy as np
 import osqp
@@ -78,6 +79,9 @@ PD_MARGIN = 1e-10
 RESET_AFTER = 3
 
 _S = osqp.SolverStatus
+#: the fields of OSQP's info that ActuationQP.solve reads
+_INFO_KEYS = ('status_val', 'status', 'iter', 'solve_time', 'update_time', 'prim_res',
+              'dual_res')
 _USABLE_IF_SMALL = (_S.OSQP_SOLVED_INACCURATE, _S.OSQP_MAX_ITER_REACHED,
                     _S.OSQP_TIME_LIMIT_REACHED)
 
@@ -181,19 +185,19 @@ def check_data(P: np.ndarray, q: np.ndarray, A_vals: np.ndarray, lo: np.ndarray,
     with its smallest eigenvalue below :data:`PD_MARGIN` times its largest gets the
     difference added to its diagonal (positive definite with a margin)."""
     for name, a in (('P', P), ('q', q), ('A', A_vals)):
-        if not np.all(np.isfinite(a)):
+        if not np.isfinite(a).all():
             raise QPDataError(f'{name} has a non-finite entry')
-    if not (np.all(np.isfinite(lo)) and np.all(np.isfinite(hi)) and np.all(lo <= hi)):
+    if not (np.isfinite(lo).all() and np.isfinite(hi).all() and (lo <= hi).all()):
         raise QPDataError('constraint bounds not finite or crossed')
     lam = np.linalg.eigvalsh(0.5 * (P + P.T))
-    if not np.all(np.isfinite(lam)):  # pragma: no cover - finite P has finite eigenvalues
+    if not np.isfinite(lam).all():  # pragma: no cover - finite P has finite eigenvalues
         raise QPDataError('P has non-finite eigenvalues')
     factor = 1.0
     if lam[-1] > P_NORM:
         factor = P_NORM / float(lam[-1])
         P, q, lam = P * factor, q * factor, lam * factor
     for name, a in (('q', q), ('A', A_vals)):
-        big = float(np.max(np.abs(a))) if a.size else 0.0
+        big = float(np.abs(a).max()) if a.size else 0.0
         if big > DATA_MAX:
             raise QPDataError(f'{name} has an entry of {big:.3g}, above {DATA_MAX:g}')
     floor = PD_MARGIN * max(float(lam[-1]), 1e-300)
@@ -233,14 +237,29 @@ class _Problem:
                             polishing=polish, warm_starting=True)
         except Exception as e:  # pragma: no cover - the structure is fixed
             raise QPSetupError(f'OSQP set-up failed: {e}') from e
+        # osqp 1.x: its solver object, called directly (see solve); None: the public API
+        self._solver = getattr(self.osqp, '_solver', None) if str(
+            getattr(osqp, '__version__', '')).startswith('1.') else None
+        self._inf = float(self.osqp.constant('OSQP_INFTY'))
 
     def solve(self, q, lo, hi, Pv, Av):
         Px = np.empty(len(Pv))
         Px[self.p_order] = Pv
         Ax = np.empty(len(Av))
         Ax[self.a_order] = Av
-        self.osqp.update(q=q, l=lo, u=hi, Px=Px, Ax=Ax)
-        return self.osqp.solve(raise_error=False)
+        solver = self._solver
+        if solver is None:
+            self.osqp.update(q=q, l=lo, u=hi, Px=Px, Ax=Ax)
+            return self.osqp.solve(raise_error=False)
+        # what osqp.OSQP.update and .solve do, without their bookkeeping for derivatives
+        # (the same calls into OSQP). A is updated even when unchanged (K and the trust
+        # factor rarely change): leaving it out changes OSQP's iterates (not bit-identical)
+        solver.update_data_vec(q=q, l=np.maximum(lo, -self._inf), u=np.minimum(hi, self._inf))
+        solver.update_data_mat(P_x=Px, P_i=None, A_x=Ax, A_i=None)
+        solver.solve()
+        info = solver.info
+        return SimpleNamespace(x=solver.solution.x, info=SimpleNamespace(
+            **{k: getattr(info, k) for k in _INFO_KEYS}))
 
     def cold(self) -> None:
         """Start the next solve cold (a bad iterate must not persist)."""
@@ -262,6 +281,7 @@ class ActuationQP:
                  polish: bool = False):
         self.n, self.m = n, m
         self._opts = (eps, max_iter, polish)
+        self._eye = np.eye(n)
         self.resets = 0
         self.last_reset = ''
         self._unsolved = 0
@@ -330,7 +350,7 @@ class ActuationQP:
             Ku = (K * S) / tm                # (n, n): normalised tension per unit u
             tau_n = tau / tm
             a = weights.l_x / weights.s_max ** 2
-            Puu = a * (Ju.T @ Ju) + weights.l_t * (Ku.T @ Ku) + weights.l_y * np.eye(n)
+            Puu = a * (Ju.T @ Ju) + weights.l_t * (Ku.T @ Ku) + weights.l_y * self._eye
             qu = (-a * (Ju.T @ dx) + weights.l_t * (Ku.T @ tau_n)
                   - weights.l_y * (dy_prev / S))
         lo_dy, hi_dy, outside = step_box(y, bounds)
@@ -345,8 +365,8 @@ class ActuationQP:
         Pv = Puu[self._hard.p_rows, self._hard.p_cols]
         Kv = Ku.reshape(-1)[self._kidx]
         tol = VIOLATION_TOL
-        inside = bool(np.all(tau >= t_lo - tol) and np.all(tau <= t_hi + tol)
-                      and np.all(lo_dy <= 0.0) and np.all(hi_dy >= 0.0)) and not outside
+        inside = bool((tau >= t_lo - tol).all() and (tau <= t_hi + tol).all()
+                      and (lo_dy <= 0.0).all() and (hi_dy >= 0.0).all()) and not outside
         res = None
         if inside:  # dy = 0 is feasible (a tension within tol of its bound counts as on it)
             try:
@@ -391,7 +411,7 @@ class ActuationQP:
         st = info.status_val
         solve_time = float(info.solve_time) + float(getattr(info, 'update_time', 0.0) or 0.0)
         x = res.x
-        finite = x is not None and np.all(np.isfinite(x))
+        finite = x is not None and np.isfinite(x).all()
         accepted = ''
         if finite and st in _USABLE_IF_SMALL:
             prim, dual = float(info.prim_res), float(info.dual_res)
@@ -420,7 +440,7 @@ class ActuationQP:
         viol = float(max(0.0, over.max()))
         if prob is self._soft or outside:
             parts = []
-            if not np.all((tau >= t_lo) & (tau <= t_hi)):
+            if not ((tau >= t_lo) & (tau <= t_hi)).all():
                 i = int(np.argmax(np.maximum(t_lo - tau, tau - t_hi)))
                 now = float(max(t_lo[i] - tau[i], tau[i] - t_hi[i]))
                 parts.append(f'tension {i} = {tau[i]:.3f} N is {now:.3f} N outside '

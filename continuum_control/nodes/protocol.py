@@ -97,7 +97,10 @@ def status_values(msg: Any, name: str | None = None) -> dict[str, str]:
             if s.name == name:
                 st = s
                 break
-    return {kv.key: kv.value for kv in st.values}
+    try:   # rclpy's KeyValue: its slots (the properties return them, at a cost)
+        return {kv._key: kv._value for kv in st.values}
+    except AttributeError:   # anything shaped like it (a bag reader's messages)
+        return {kv.key: kv.value for kv in st.values}
 
 
 # --------------------------------------------------------------------------------------
@@ -299,6 +302,20 @@ def parse_matrix(msg: Any, shape: tuple[int, int], topic: str) -> np.ndarray:
 # statuses
 # --------------------------------------------------------------------------------------
 
+_new_key_value = KeyValue.__new__
+_KEY_VALUE_CHECK = KeyValue()._check_fields   # ROS_PYTHON_CHECK_FIELDS, as the class has it
+
+
+def _key_value(key: str, text: str) -> KeyValue:
+    """``KeyValue(key=key, value=text)`` without the generated constructor's keyword and
+    setter work (a tenth of its time; a status has some 30 of them): the same message."""
+    kv = _new_key_value(KeyValue)
+    kv._check_fields = _KEY_VALUE_CHECK
+    kv._key = key
+    kv._value = text
+    return kv
+
+
 def diagnostic_msg(stamp: Time, name: str, level: bytes | int, message: str,
                    values: Mapping[str, Any]) -> DiagnosticArray:
     """A ``DiagnosticArray`` with one status ``name`` and the encoded key/values."""
@@ -307,7 +324,7 @@ def diagnostic_msg(stamp: Time, name: str, level: bytes | int, message: str,
     st.name = name
     st.message = message
     st.hardware_id = HARDWARE_ID
-    st.values = [KeyValue(key=k, value=encode_value(v)) for k, v in values.items()]
+    st.values = [_key_value(k, encode_value(v)) for k, v in values.items()]
     msg = DiagnosticArray()
     msg.header.stamp = stamp
     msg.status = [st]
