@@ -94,6 +94,8 @@ class ConfigReporter:
         self.names = [p.name for p in node_params(section)]
         self.pub = protocol.publisher(node, topic_table.config_topic(section))
         self._own = self.pub.topic_name
+        #: topic name -> its table name when it is a table topic this node publishes
+        self._entries: dict[str, str | None] = {}
         self._last: tuple | None = None
         self.published = 0
         self.publish_if_changed()
@@ -107,11 +109,16 @@ class ConfigReporter:
             name = pub.topic_name
             if name == self._own:
                 continue
-            t = topic_table.entry(name)
-            if t is None or t.publisher != self.section or t in topic_table.NODE_CONFIGS:
+            table_name = self._entries.get(name, False)
+            if table_name is False:   # what a name is does not change: looked up once
+                t = topic_table.entry(name)
+                table_name = self._entries[name] = (
+                    None if t is None or t.publisher != self.section
+                    or t in topic_table.NODE_CONFIGS else t.name)
+            if table_name is None:
                 continue
             try:
-                out[t.name] = int(pub.get_subscription_count())
+                out[table_name] = int(pub.get_subscription_count())
             except Exception:  # destroyed meanwhile
                 continue
         return out

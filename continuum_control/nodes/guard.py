@@ -24,9 +24,8 @@ def finite_array(values: Any, n: int | None, what: str) -> np.ndarray:
         raise BadInput(f'{what}: not a list of numbers ({type(values).__name__})') from None
     if n is not None and arr.size != n:
         raise BadInput(f'{what}: {arr.size} values, expected {n}')
-    bad = ~np.isfinite(arr)
-    if bad.any():
-        idx = np.flatnonzero(bad)
+    if not np.isfinite(arr).all():
+        idx = np.flatnonzero(~np.isfinite(arr))
         shown = ', '.join(f'[{i}] = {arr[i]}' for i in idx[:4])
         raise BadInput(f'{what}: non-finite value {shown}')
     return arr

@@ -151,11 +151,16 @@ def _order(names: Sequence[str], want: Sequence[str], what: str) -> list[int] | 
     names = list(names)
     if not names:
         return None
+    if names == list(want):   # the usual order: the same indices, without the search
+        return _IN_ORDER.setdefault(len(names), list(range(len(names))))
     missing = [n for n in want if n not in names]
     if missing or len(names) != len(want) or len(set(names)) != len(names):
         raise ProtocolError(f'{what}.name = {names}: needs exactly {list(want)} (any order) '
                             'or no names (positional)')
     return [names.index(n) for n in want]
+
+
+_IN_ORDER: dict[int, list[int]] = {}
 
 
 def _field(values: Any, order: list[int] | None, n: int, what: str) -> np.ndarray:
