@@ -403,6 +403,7 @@ class Observer:
 
         from continuum_control.nodes import protocol
         from continuum_control.nodes.config import parse_report
+        from continuum_control.nodes.qos import drop_default_event_handlers
 
         self._protocol = protocol
         self._parse_report = parse_report
@@ -410,6 +411,8 @@ class Observer:
         rclpy.init(context=self.context, signal_handler_options=SignalHandlerOptions.NO)
         self.namespace = normalise_namespace(namespace)
         self.node = Node('bringup', namespace=self.namespace or None, context=self.context)
+        drop_default_event_handlers(
+            self.node, getattr(self.node, '_parameter_event_publisher', None))
         self.executor = SingleThreadedExecutor(context=self.context)
         self.executor.add_node(self.node)
         self.sub = protocol.subscription(self.node, 'controller/status', self._on_status)

@@ -7,6 +7,7 @@ from typing import Any, Callable, Sequence
 
 from continuum_control.core import params
 from continuum_control.core.params import Config, ConfigError, Param
+from continuum_control.nodes.qos import drop_default_event_handlers
 
 from rcl_interfaces.msg import (
     FloatingPointRange,
@@ -163,6 +164,8 @@ def declare_table_params(node: Node, table_node: str | None, *,
     declared = {p.name for p in table}
     log = node.get_logger()
     where = f'node {node.get_name()!r}'
+    # the node's /parameter_events publisher, created by rclpy.Node with them
+    drop_default_event_handlers(node, getattr(node, '_parameter_event_publisher', None))
 
     def fail(message: str) -> NodeConfigError:
         text = f'{where}: {message}'

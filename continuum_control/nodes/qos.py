@@ -85,3 +85,16 @@ def table_subscription(node: Node, name: str, callback: Callable, **kwargs: Any)
     t = table_topic(name)
     return node.create_subscription(message_class(t.type), name, callback, qos_for(t.qos),
                                     **kwargs)
+
+
+def drop_default_event_handlers(node: Node, publisher: Any) -> None:
+    """Remove the default QoS event handlers rclpy gave a publisher it created itself (the
+    node's ``/parameter_events``): like the table endpoints (``protocol.publisher``), no
+    endpoint of the nodes has them, each being one more waitable the executor walks on
+    every wake-up."""
+    handlers = list(getattr(publisher, 'event_handlers', None) or [])
+    for h in handlers:
+        node.remove_waitable(h)
+        h.destroy()
+    if handlers:
+        publisher.event_handlers = []
