@@ -107,6 +107,36 @@ def test_command_step_limit_is_exact_and_travel_allows_a_way_back():
         gates.check_command([0.0, 1e-6, 0.0], outside, lim, lo, hi)
 
 
+def test_command_gate_fast_path_decides_as_the_numpy_check(monkeypatch):
+    """The Python-float pass of check_command (the plant's every step) says "passes" only
+    where the numpy check passes: commands around the step and travel limits, one ulp
+    either side, actuators outside their travel, non-finite values."""
+    rng = np.random.default_rng(3)
+    lim = CFG.arr('actuator_step_max')
+    lo, hi = CFG.y0 + CFG.arr('travel_min'), CFG.y0 + CFG.arr('travel_max')
+    edges = [lo, hi, lo - 0.004, hi + 0.004, CFG.y0]
+    passes = fails = 0
+    fast_path = gates._command_passes
+    monkeypatch.setattr(gates, '_command_passes', lambda *a: False)
+    for trial in range(3000):
+        y = edges[trial % len(edges)] + rng.normal(0, 1e-9, 3) * (trial % 3)
+        dy = rng.choice([-1.0, 1.0], 3) * lim * rng.choice([0.0, 0.5, 1.0, 1.0 + 1e-16], 3)
+        dy = np.where(rng.random(3) < 0.2, np.nextafter(dy, rng.choice([-1, 1]) * np.inf), dy)
+        if trial % 97 == 0:
+            dy[trial % 3] = rng.choice([np.nan, np.inf, -np.inf])
+        fast = fast_path(dy, y, lim, lo, hi)
+        try:
+            gates.check_command(dy, y, lim, lo, hi)   # numpy alone (fast path off)
+            numpy_ok = True
+        except gates.Implausible:
+            numpy_ok = False
+        assert not fast or numpy_ok, (dy, y)
+        assert fast == numpy_ok or not np.all(np.isfinite(dy)), (dy, y)
+        passes += numpy_ok
+        fails += not numpy_ok
+    assert passes > 300 and fails > 300
+
+
 def test_rejection_counts_round_trip():
     r = gates.Rejections()
     assert r.text() == '' and r.total == 0

@@ -111,7 +111,7 @@ def check_positions(y, y0, b: Bounds) -> np.ndarray:
     """Actuator positions (n,) [m] within the workspace bound of home ``y0``."""
     y = _arr(y)
     d = np.abs(y - _arr(y0))
-    if not np.all(d <= b.workspace):
+    if not (d <= b.workspace).all():
         i = int(np.argmax(d))
         raise Implausible('position_range', f'actuator {i} at {y[i]:.4g} m is {d[i]:.4g} m '
                           f'from home, beyond {b.workspace:.4g} m')
@@ -123,8 +123,9 @@ def check_tensions(tau, b: Bounds) -> np.ndarray:
     cannot push (below 0 by more than the sensor's noise), nor carry far above
     ``tau_max`` without breaking."""
     tau = _arr(tau)
-    bad = np.flatnonzero(~((tau >= b.tau_lo) & (tau <= b.tau_hi)))
-    if len(bad):
+    ok = (tau >= b.tau_lo) & (tau <= b.tau_hi)
+    if not ok.all():
+        bad = np.flatnonzero(~ok)
         i = int(bad[0])
         raise Implausible('tension_range', f'tension {i} = {tau[i]:.4g} N outside the sensor '
                           f'range [{b.tau_lo:g}, {b.tau_hi:g}] N')
@@ -258,6 +259,8 @@ def check_command(dy, y, step_max, y_min, y_max) -> np.ndarray:
     (a step back toward the travel is allowed)."""
     dy, y = _arr(dy), _arr(y)
     step_max, y_min, y_max = _arr(step_max), _arr(y_min), _arr(y_max)
+    if _command_passes(dy, y, step_max, y_min, y_max):
+        return dy
     over = np.flatnonzero(~(np.abs(dy) <= step_max))
     if len(over):
         i = int(over[0])
@@ -272,6 +275,26 @@ def check_command(dy, y, step_max, y_min, y_max) -> np.ndarray:
         raise Implausible('command_travel', f'actuator {i} would move to {y1[i]:.6g} m, '
                           f'outside its travel [{y_min[i]:.6g}, {y_max[i]:.6g}] m')
     return dy
+
+
+def _command_passes(dy, y, step_max, y_min, y_max) -> bool:
+    """True when :func:`check_command` passes ``dy``, decided with the same float operations
+    on Python floats (cheaper than numpy for a few actuators); False: not decided here
+    (not all finite 1-D arrays of one length, or a limit broken), the numpy check decides
+    and says why."""
+    arrays = (dy, y, step_max, y_min, y_max)
+    if any(a.ndim != 1 for a in arrays) or any(len(a) != len(dy) for a in arrays):
+        return False
+    for d, yi, s, lo, hi in zip(*(a.tolist() for a in arrays)):
+        if not (math.isfinite(d) and math.isfinite(yi) and math.isfinite(s)
+                and math.isfinite(lo) and math.isfinite(hi)) or not abs(d) <= s:
+            return False
+        out_now = max(max(lo - yi, yi - hi), 0.0)
+        y1 = yi + d
+        out_new = max(lo - y1, y1 - hi)
+        if out_new > TRAVEL_TOL and out_new > out_now:
+            return False
+    return True
 
 
 class Rejections:
