@@ -2,37 +2,11 @@
 :class:`continuum_control.bag.BagSink` (rosbag2, MCAP storage; the writer, its durability
 and the bag layout are in :mod:`continuum_control.bag.writer`).
 
-It subscribes to every topic of the topic table and to ``topics.RECORDED``
-(``/parameter_events``: live parameter changes) (or the ``topics`` parameter), with the
-table's QoS (transient local for the latched ones, so a late recorder still gets the path
-and the run configuration), and hands each message, serialized, to the sink with log time =
-receive time [ns since the epoch], publish time = the source timestamp and sequence = the
-publication sequence number.
-
-How it takes its messages: in batches, with no executor callback per message (issue #10:
-rclpy costs ~400 us of CPU per received message under the SingleThreadedExecutor, most of
-it the wait-set rebuild of every wake-up, and the recorder receives 13 messages a step).
-Each recording subscription is an rcl subscription created on the node's handle
-(``rclpy_implementation.Subscription``): the graph shows it under node ``recorder``,
-matched like any other (the plant's start gate sees it), but it is in no executor's wait
-set. A steady timer every ``drain_period`` [s] (default :data:`DRAIN_PERIOD`; measured
-in the lockstep graph, ~100-190 steps/s: the recorder's CPU per step drops from 1.3-2.2 ms
-to 0.7-0.9 ms under the SingleThreadedExecutor and from 0.7-0.9 to 0.5-0.6 ms under the
-EventsExecutor with 0.01 or 0.02 s alike, 0.005 s costs 30-40 % more; each tick costs
-0.15-0.3 ms of CPU under the single executor, ~0.1 ms under events, even idle, so a shorter
-period only adds wake-ups, a longer one only delays the writes) takes every waiting message
-from every subscription (``take_message(raw=True)``: the bytes and the message info), at
-most :data:`DRAIN_MAX` per subscription and tick so that a flood cannot starve the other
-callbacks (parameter services, reports, commits), and writes them merged by receive time
-(``received_timestamp`` of the message info): each topic's messages in the order received,
-the batch in receive-time order across topics, so log times never decrease in the file
-(the sink also holds them monotonic). The subscriptions' events (message lost,
-incompatible QoS or type offered) are polled at each commit timer tick, not waited on. On
-stop (SIGINT/SIGTERM, ``destroy_node``) a final drain writes what is still waiting (at
-most :data:`FINAL_DRAIN_MAX` s of it) before the bag is closed. Being no executor
-callbacks, the takes work the same under ``CONTINUUM_EXECUTOR=events`` (whose
-subscription callbacks with message info fail in this rclpy build): every message keeps
-its info.
+It subscribes (``raw=True``) to every topic of the topic table and to
+``topics.RECORDED`` (``/parameter_events``: live parameter changes) (or the ``topics``
+parameter), with the table's QoS (transient local for the latched ones, so a late recorder
+still gets the path and the run configuration), and hands each message to the sink with
+log time = receive time [ns since the epoch].
 
 The run configuration: at start the recorder validates the full parameter table (declared
 read-only), publishes it latched on ``run_config`` (``std_msgs/String``, YAML, see
@@ -48,9 +22,8 @@ last one) and updates ``custom_data``.
 Floods and losses. Every recording subscription keeps all it receives (``keep_all``,
 default: KEEP_ALL history, reliable as the table says), so a flood on one topic neither
 evicts another publisher's messages on that topic nor costs any other topic a message:
-DDS flow control slows the flooder down instead (also when it outruns the drain's
-:data:`DRAIN_MAX` per tick). Whatever DDS still reports lost (the ``message_lost``
-event of each subscription) is counted per topic and written into
+DDS flow control slows the flooder down instead. Whatever DDS still reports lost
+(the ``message_lost`` event of each subscription) is counted per topic and written into
 ``metadata.yaml`` ``custom_data['recorder_lost']`` (YAML ``{topic: count}``; absent when
 nothing was lost), at the next commit, so the analysis can say exactly what is missing;
 messages received but refused by the bag (a second type on a topic) are counted the same
@@ -66,11 +39,9 @@ stderr; what was committed before stays readable.
 """
 from __future__ import annotations
 
-import heapq
 import os
 import sys
 import time
-from operator import itemgetter
 from pathlib import Path
 from typing import Any
 
@@ -87,12 +58,10 @@ from continuum_control.core.params import ConfigError
 
 try:  # the node needs ROS
     from rclpy.clock import Clock, ClockType
-    from rclpy.event_handler import QoSSubscriptionEventType, UnsupportedEventTypeError
-    from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
+    from rclpy.event_handler import SubscriptionEventCallbacks
     from rclpy.node import Node
     from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
     from rclpy.serialization import deserialize_message, serialize_message
-    from rclpy.type_support import check_is_valid_msg_type
     from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor
     from std_msgs.msg import String
 
@@ -100,7 +69,7 @@ try:  # the node needs ROS
         NodeConfigError, UnknownTopicError, declare_table_params, deferred_signals,
         message_class, qos_for, run_node, table_topic,
     )
-    from continuum_control.nodes.run import FatalNodeError
+    from continuum_control.nodes.run import FatalNodeError, executor_kind
     HAVE_RCLPY = True
 except ImportError:  # pragma: no cover - exercised only where rclpy is missing
     Node = object  # type: ignore[assignment,misc]
@@ -112,37 +81,12 @@ __all__ = ['EXIT_WRITE_ERROR', 'LOST_KEY', 'RecorderNode', 'main']
 EXIT_WRITE_ERROR = 3
 #: ``custom_data`` key of the per-topic counts of messages DDS reported lost
 LOST_KEY = 'recorder_lost'
-#: messages taken from one subscription in one drain tick (:meth:`RecorderNode.drain`): the
-#: bound on a tick's work, so a flood cannot starve the other callbacks (parameter
-#: services, reports, commits); a flood beyond DRAIN_MAX / drain_period is slowed by DDS
+#: messages taken from one subscription in one callback (:meth:`RecorderNode._on_batch`)
 DRAIN_MAX = 500
-#: default ``drain_period`` [s] (measured: see the module doc)
-DRAIN_PERIOD = 0.02
-#: longest final drain at shutdown [s] (a flood still running must not hold the stop)
-FINAL_DRAIN_MAX = 2.0
 #: ``custom_data`` key of the per-topic counts of messages received but not recorded
 DROPPED_KEY = 'recorder_dropped'
 #: a write error met while closing the bag (main exits with EXIT_WRITE_ERROR)
 _WRITE_FAILED: list[str] = []
-
-
-if HAVE_RCLPY:
-    _LOST = QoSSubscriptionEventType.RCL_SUBSCRIPTION_MESSAGE_LOST
-    _INCOMPATIBLE_QOS = QoSSubscriptionEventType.RCL_SUBSCRIPTION_REQUESTED_INCOMPATIBLE_QOS
-    #: the events of a recording subscription, polled (:meth:`RecorderNode._poll_events`)
-    _EVENTS = (_LOST, _INCOMPATIBLE_QOS,
-               QoSSubscriptionEventType.RCL_SUBSCRIPTION_INCOMPATIBLE_TYPE)
-
-
-class _Recording:
-    """One recording subscription (see :meth:`RecorderNode._subscribe`)."""
-
-    __slots__ = ('topic', 'msgtype', 'cls', 'handle', 'events')
-
-    def __init__(self, topic: str, msgtype: str, cls: type, handle: Any,
-                 events: list) -> None:
-        self.topic, self.msgtype, self.cls = topic, msgtype, cls
-        self.handle, self.events = handle, events
 
 
 def _default_run_name() -> str:
@@ -156,8 +100,6 @@ class RecorderNode(Node):
     ``run_<local date>_<time>``), ``topics`` (default: every topic of the table),
     ``flush_period`` [s] (0.5), ``fsync`` (true), ``compression`` (zstd), ``keep_all``
     (true), ``queue_depth`` (1000 messages per subscription when not ``keep_all``),
-    ``drain_period`` [s] (:data:`DRAIN_PERIOD`, in [0.001, 0.1]: how often the waiting
-    messages are taken),
     ``append`` (false: continue an existing bag), plus the whole parameter table,
     validated and recorded as the run configuration.
     """
@@ -199,13 +141,13 @@ class RecorderNode(Node):
             'evict other messages (flow control slows the flooder); false: KEEP_LAST '
             'queue_depth'))
         self.keep_all = bool(self.get_parameter('keep_all').value)
-        self.declare_parameter('drain_period', DRAIN_PERIOD, ro(
-            'period of the drain that takes every waiting message from the recording '
-            f'subscriptions and writes it [s] (at most {DRAIN_MAX} per topic and tick; no '
-            'executor callback per message)',
-            floating_point_range=[FloatingPointRange(from_value=0.001, to_value=0.1,
-                                                     step=0.0)]))
-        self.drain_period = float(self.get_parameter('drain_period').value)
+        #: run under EventsExecutor (CONTINUUM_EXECUTOR=events): message-only callbacks
+        #: (the first message of a burst is recorded without its MessageInfo: publish time
+        #: = receive time, sequence 0; the drained ones keep theirs)
+        try:
+            self.events_executor = executor_kind() == 'events'
+        except ConfigError:
+            self.events_executor = False
         self.declare_parameter('append', False, ro(
             'continue an existing bag <output_dir>/<run_name> in its next file (a restarted '
             'recorder); false: refuse an existing bag'))
@@ -286,7 +228,7 @@ class RecorderNode(Node):
         self._pub_config.publish(msg)
 
         # subscriptions
-        self._subs: dict[str, _Recording] = {}
+        self._subs: dict[str, Any] = {}
         self._pending: dict[str, str] = {}  # resolved name -> as given (type not known yet)
         for name in self.get_parameter('topics').value or []:
             resolved = self.resolve_topic_name(name)
@@ -301,7 +243,6 @@ class RecorderNode(Node):
                 continue
             self._subscribe(resolved, t.type, qos_for(t.qos))
         steady = Clock(clock_type=ClockType.STEADY_TIME)
-        self._drain_timer = self.create_timer(self.drain_period, self._on_drain, clock=steady)
         self._flush_timer = self.create_timer(min(self.sink.flush_period, 0.25), self._on_flush,
                                               clock=steady)
         self._discover_timer = None
@@ -325,9 +266,6 @@ class RecorderNode(Node):
             self.get_logger().error(text)
 
     def _subscribe(self, resolved: str, msgtype: str, qos: 'QoSProfile') -> None:
-        """A recording subscription: an rcl subscription on the node's handle (the graph
-        shows it under this node, matched as any other) that no executor waits on; the
-        drain timer takes its messages, the flush timer polls its events."""
         cls = message_class(msgtype)
         if self.keep_all:
             qos = QoSProfile(history=HistoryPolicy.KEEP_ALL, depth=1,
@@ -336,71 +274,39 @@ class RecorderNode(Node):
             qos = QoSProfile(history=HistoryPolicy.KEEP_LAST,
                              depth=max(int(qos.depth), self.queue_depth),
                              reliability=qos.reliability, durability=qos.durability)
-        check_is_valid_msg_type(cls)  # imports the type support
-        with self.handle:
-            impl = _rclpy.Subscription(self.handle, cls, resolved, qos.get_c_qos_profile())
-        events = []
-        with impl:
-            for kind in _EVENTS:
-                try:
-                    events.append((kind, _rclpy.EventHandle(impl, kind)))
-                except UnsupportedEventTypeError:
-                    pass
-        self._subs[resolved] = _Recording(resolved, msgtype, cls, impl, events)
+        events = SubscriptionEventCallbacks(
+            message_lost=lambda info, n=resolved: self._on_lost(n, info))
+        if self.events_executor:
+            # EventsExecutor (this rclpy build) fails with "SystemError: null argument to
+            # internal routine" on any subscription whose callback takes a MessageInfo:
+            # a message-only callback here, the drain still takes the rest with theirs
+            def callback(data, n=resolved, ty=msgtype, c=cls):
+                self._on_batch(n, ty, c, data, None)
+        else:
+            def callback(data, info, n=resolved, ty=msgtype, c=cls):
+                self._on_batch(n, ty, c, data, info)
+        self._subs[resolved] = self.create_subscription(
+            cls, resolved, callback, qos, raw=True, event_callbacks=events)
 
-    def _on_drain(self) -> None:
-        self.drain(DRAIN_MAX)
-
-    def drain(self, limit: int = DRAIN_MAX) -> int:
-        """Take up to ``limit`` waiting messages from every recording subscription and
-        write them, merged by receive time (each topic's messages in the order received),
-        with log time = receive time; the number taken."""
-        now = time.time_ns()
-        runs = []
-        for rec in list(self._subs.values()):
-            got = []
-            try:
-                with rec.handle:
-                    take = rec.handle.take_message
-                    for _ in range(limit):
-                        m = take(rec.cls, True)
-                        if m is None:
-                            break
-                        got.append(m)
-            except Exception:  # noqa: BLE001 - destroyed meanwhile: nothing more to take
-                pass
-            if got:
-                runs.append([(info.get('received_timestamp') or now, rec, data, info)
-                             for data, info in got])
-        if not runs:
-            return 0
-        n = 0
-        for t, rec, data, info in (runs[0] if len(runs) == 1
-                                   else heapq.merge(*runs, key=itemgetter(0))):
-            self._on_message(rec.topic, rec.msgtype, data, info, t)
-            n += 1
-        return n
-
-    def _poll_events(self) -> None:
-        """The subscriptions' events (polled, not waited on): messages lost (counted),
-        incompatible QoS or type offered (warned)."""
-        for rec in list(self._subs.values()):
-            for kind, ev in rec.events:
-                try:
-                    with ev:
-                        st = ev.take_event()
-                except Exception:  # noqa: BLE001 - destroyed meanwhile
-                    continue
-                if int(getattr(st, 'total_count_change', 0) or 0) <= 0:
-                    continue
-                if kind == _LOST:
-                    self._on_lost(rec.topic, st)
-                elif kind == _INCOMPATIBLE_QOS:
-                    self._warn('qos:' + rec.topic, f'a publisher on {rec.topic} offers an '
-                               'incompatible QoS: its messages are not recorded', 60.0)
-                else:
-                    self._warn('type:' + rec.topic, f'a publisher on {rec.topic} has an '
-                               'incompatible type: its messages are not recorded', 60.0)
+    def _on_batch(self, topic: str, msgtype: str, cls: type, data: bytes, info: Any) -> None:
+        """One message from the executor, then every one already waiting on the same
+        subscription (up to :data:`DRAIN_MAX`): one executor round per burst, not per
+        message, so the recorder keeps up with a flood."""
+        self._on_message(topic, msgtype, data, info)
+        sub = self._subs.get(topic)
+        if sub is None:
+            return
+        try:
+            with sub.handle:
+                for _ in range(DRAIN_MAX):
+                    got = sub.handle.take_message(cls, True)
+                    if got is None:
+                        return
+                    self._on_message(topic, msgtype, got[0], got[1])
+        except Exception as e:  # destroyed meanwhile: the executor takes the rest
+            if isinstance(e, FatalNodeError):
+                raise
+            return
 
     def _on_lost(self, topic: str, info: Any) -> None:
         """DDS says messages on ``topic`` were lost before we took them: count them, into
@@ -429,9 +335,8 @@ class RecorderNode(Node):
 
     # -- callbacks -------------------------------------------------------------------------
 
-    def _on_message(self, topic: str, msgtype: str, data: bytes, info: Any,
-                    log_time: int | None = None) -> None:
-        now = time.time_ns() if log_time is None else int(log_time)
+    def _on_message(self, topic: str, msgtype: str, data: bytes, info: Any) -> None:
+        now = time.time_ns()
         try:
             if not self.sink.has_topic(topic):
                 try:
@@ -447,7 +352,7 @@ class RecorderNode(Node):
             self.sink.write(topic, data, now, pub_t, seq)
             node = self._config_topics.get(topic)
             if node is not None:
-                self._on_report(node, data, now)
+                self._on_report(node, data)
         except BagWriteError as e:
             self._fatal(e)
         except BagError as e:
@@ -457,9 +362,9 @@ class RecorderNode(Node):
                 dict(sorted(self.dropped_by_topic.items())), default_flow_style=True).strip())
             self._warn(topic, f'not recorded on {topic}: {e} ({self.dropped} dropped)')
 
-    def _on_report(self, node: str, data: bytes, log_time: int | None = None) -> None:
+    def _on_report(self, node: str, data: bytes) -> None:
         """A node's ``<node>/config``: assemble the run configuration again; record and
-        publish it when it changed (log time: the report's)."""
+        publish it when it changed."""
         from continuum_control.nodes.config import parse_report
 
         try:
@@ -485,13 +390,12 @@ class RecorderNode(Node):
         self.run_config_yaml = text
         own = self._pub_config.topic_name
         msg = String(data=text)
-        now = time.time_ns() if log_time is None else int(log_time)
+        now = time.time_ns()
         self.sink.set_custom_data('run_config', text)
         self.sink.write(own, serialize_message(msg), now, now)  # a BagWriteError: fatal
         self._pub_config.publish(msg)
 
     def _on_flush(self) -> None:
-        self._poll_events()
         try:
             self.sink.flush_if_due()
         except BagWriteError as e:
@@ -552,31 +456,8 @@ class RecorderNode(Node):
                                       else '') for name, n in sorted(self.stats.items())]
         return '\n'.join(lines)
 
-    def final_drain(self) -> None:
-        """Everything still waiting on the subscriptions into the bag (at most
-        :data:`FINAL_DRAIN_MAX` s of it: a flood may still be running), and the events."""
-        sink = getattr(self, 'sink', None)
-        if sink is None or sink.closed or sink.failed is not None or not hasattr(self, '_subs'):
-            return
-        try:
-            deadline = time.monotonic() + FINAL_DRAIN_MAX
-            while self.drain(DRAIN_MAX) and time.monotonic() < deadline:
-                pass
-            self._poll_events()
-        except FatalNodeError as e:  # the bag failed meanwhile: main exits 3
-            _WRITE_FAILED.append(str(e))
-
-    def _destroy_subscriptions(self) -> None:
-        for rec in list(getattr(self, '_subs', {}).values()):
-            for _, ev in rec.events:
-                ev.destroy_when_not_in_use()
-            rec.handle.destroy_when_not_in_use()
-        getattr(self, '_subs', {}).clear()
-
     def close_bag(self) -> None:
-        """Finalise the bag (idempotent) after a final drain; called by
-        :meth:`destroy_node`."""
-        self.final_drain()
+        """Finalise the bag (idempotent); called by :meth:`destroy_node`."""
         sink = getattr(self, 'sink', None)
         if sink is not None and not sink.closed:
             if sink.failed is not None:
@@ -599,7 +480,6 @@ class RecorderNode(Node):
 
     def destroy_node(self) -> None:
         self.close_bag()
-        self._destroy_subscriptions()
         super().destroy_node()
 
 
