@@ -309,20 +309,6 @@ class _Stopper:
         self.done = True
 
 
-def _quiet_cut_future(unraisable: Any) -> None:
-    """``sys.unraisablehook`` of the nodes: rclpy's ``Future.__del__`` reads attributes its
-    ``__init__`` sets, so a Ctrl-C that cuts a ``Task.__init__`` short (the executor builds
-    one per callback) makes the garbage collector print "Exception ignored ...
-    AttributeError: 'Task' object has no attribute '_exception'" at exit. That one is
-    dropped (the node is stopping, nothing is lost); anything else goes to the default
-    hook."""
-    obj, exc = getattr(unraisable, 'object', None), getattr(unraisable, 'exc_value', None)
-    if (isinstance(exc, AttributeError) and getattr(obj, '__qualname__', '') == 'Future.__del__'
-            and getattr(obj, '__module__', '') == 'rclpy.task'):
-        return
-    sys.__unraisablehook__(unraisable)
-
-
 def run_node(node_factory: Callable[[], Node], args: list[str] | None = None,
              exit_within: float | None = None) -> None:
     """Jazzy-style main: init, create the node, spin until Ctrl-C / SIGTERM / shutdown.
@@ -345,7 +331,6 @@ def run_node(node_factory: Callable[[], Node], args: list[str] | None = None,
     (:class:`SupervisorWatch`). The executor is :data:`EXECUTOR_ENV` (``single`` or
     ``events``, see :func:`spin_node`).
     """
-    sys.unraisablehook = _quiet_cut_future
     ExitGuard(exit_within).install()
     SupervisorWatch().start()
     stopper = _Stopper()
