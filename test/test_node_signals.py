@@ -4,6 +4,7 @@ life, every control node, and a callback that swallows the interrupt (the exit g
 from __future__ import annotations
 
 import os
+import re
 import signal
 import subprocess
 import sys
@@ -77,6 +78,19 @@ MOMENTS = [
 ]
 
 
+_TASK_GC_NOISE = re.compile(
+    r"Exception ignored in: <function Future.__del__ at 0x[0-9a-f]+>\n"
+    r"Traceback \(most recent call last\):\n(?:  .*\n)+?"
+    r"AttributeError: 'Task' object has no attribute '_exception'\n?")
+
+
+def _without_rclpy_task_gc_noise(text: str) -> str:
+    """``text`` without rclpy's own garbage-collector message for a Task whose
+    ``__init__`` a Ctrl-C cut short (``Future.__del__`` reads ``_exception`` before it is
+    set; rclpy's bug, printed at exit, nothing of ours). Any other traceback stays."""
+    return _TASK_GC_NOISE.sub('', text)
+
+
 @pytest.mark.processes
 @pytest.mark.parametrize('label,sig,text,extra', MOMENTS, ids=[m[0] for m in MOMENTS])
 def test_plant_honours_a_stop_signal_at_every_moment(label, sig, text, extra):
@@ -90,7 +104,7 @@ def test_plant_honours_a_stop_signal_at_every_moment(label, sig, text, extra):
         if proc.poll() is None:
             proc.kill()
     assert proc.returncode == 0, rest
-    assert 'Traceback' not in rest, rest
+    assert 'Traceback' not in _without_rclpy_task_gc_noise(rest), rest
 
 
 @pytest.mark.processes
