@@ -7,6 +7,8 @@
     timing: lockstep
     measurement_timeout: 0.5
     backbone_length: 0.28
+    task_space: planar
+    tendon_angles: [180.0, 0.0]
     plant: surrogate
     tau0: [1.65, 1.65, 1.65]
     surrogate_kx: 20.0
@@ -37,8 +39,13 @@
     timing: lockstep
     max_steps: 0
     backbone_length: 0.28
+    task_space: planar
     path: circle
     path_size: 0.08
+    path_center: [0.0, 0.0]
+    path_rotation: [0.0, 0.0, 0.0]
+    path_tilt: 30.0
+    helix_pitch: 0.02
     ref_spacing: 0.0005
     laps: 1.0
     jacobian_init: probe
@@ -52,11 +59,17 @@
     measurement_timeout: 0.5
     max_steps: 0
     backbone_length: 0.28
+    task_space: planar
+    tendon_angles: [180.0, 0.0]
     tau0: [1.65, 1.65, 1.65]
     surrogate_kx: 20.0
     surrogate_ky: 25.0
     path: circle
     path_size: 0.08
+    path_center: [0.0, 0.0]
+    path_rotation: [0.0, 0.0, 0.0]
+    path_tilt: 30.0
+    helix_pitch: 0.02
     ref_spacing: 0.0005
     laps: 1.0
     tau_min: 0.3
@@ -98,6 +111,8 @@
     rate: 100.0
     timing: lockstep
     backbone_length: 0.28
+    task_space: planar
+    tendon_angles: [180.0, 0.0]
     tau0: [1.65, 1.65, 1.65]
     surrogate_kx: 20.0
     surrogate_ky: 25.0

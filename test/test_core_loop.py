@@ -106,7 +106,8 @@ def test_surrogate_initialisation_skips_the_probe():
 def test_other_dimensions_four_actuators_three_d_task():
     """Estimator + QP are written for any n and m: a linear 4-actuator, 3-D task plant."""
     n, m = 4, 3
-    cfg = validate({'tau0': [1.65] * n, 'plant_stiffness': [90.0] + [400.0] * (n - 1),
+    cfg = validate({'task_space': 'spatial', 'tendon_angles': [0.0, 120.0, 240.0],
+                    'tau0': [1.65] * n, 'plant_stiffness': [90.0] + [400.0] * (n - 1),
                     'stiffness': [90.0] + [400.0] * (n - 1), 'dy_max': [1e-3] * n,
                     'dy_min': [-1e-3] * n, 'travel_min': [-0.1] + [-0.02] * (n - 1),
                     'travel_max': [0.1] + [0.02] * (n - 1),

@@ -102,10 +102,10 @@ class ControllerCore:
     counted as applied).
     """
 
-    def __init__(self, cfg: Config | Mapping, m: int = 2):
+    def __init__(self, cfg: Config | Mapping, m: int | None = None):
         self.cfg = cfg if isinstance(cfg, Config) else validate(cfg)
         self.n = self.cfg.n_act
-        self.m = m
+        self.m = self.cfg.m if m is None else int(m)
         self.qp = ActuationQP(self.n, m, eps=float(self.cfg['qp_eps']),
                               max_iter=int(self.cfg['qp_max_iter']))
         self.dy_prev = np.zeros(self.n)

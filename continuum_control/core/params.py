@@ -22,11 +22,14 @@ from typing import Any, Iterable, Mapping
 
 import numpy as np
 
-from .paths import PATHS
+from . import robot
+from .paths import PATHS, SPATIAL_PATHS
 from .plants import PLANTS
 
-ACTUATOR_NAMES = ('insertion', 'tendon_left', 'tendon_right')
-TASK_NAMES = ('x_lat', 'x_ax')
+#: the planar robot's names (the default configuration); a configuration's own are
+#: ``Config.actuator_names`` / ``Config.task_names``
+ACTUATOR_NAMES = robot.PLANAR_ACTUATOR_NAMES
+TASK_NAMES = robot.PLANAR_TASK_NAMES
 
 PLANT = 'plant'
 TRAJECTORY = 'trajectory'
@@ -44,9 +47,10 @@ class ConfigError(ValueError):
 class Param:
     """One tunable.
 
-    ``default`` is a float, int, bool, str or a tuple of floats (an array, one value per
-    actuator unless ``length`` says otherwise). ``low``/``high`` bound every element
-    (inclusive). ``read_only`` params cannot change while a node runs.
+    ``default`` is a float, int, bool, str or a tuple of floats (an array: ``length``
+    values, or one per ``per``: ``actuator`` (as ``tau0``), ``tendon`` (as
+    ``tendon_angles``) or ``task`` coordinate (m, from ``task_space``)). ``low``/``high``
+    bound every element (inclusive). ``read_only`` params cannot change while a node runs.
     """
 
     name: str
@@ -58,7 +62,8 @@ class Param:
     choices: tuple[str, ...] | None = None
     read_only: bool = True
     nodes: tuple[str, ...] = ALL
-    length: int | None = None  # fixed array length; None with a tuple default = n_act
+    length: int | None = None  # fixed array length; None with a tuple default: see per
+    per: str = 'actuator'      # actuator | tendon | task: what the array has one value of
 
     @property
     def kind(self) -> str:
@@ -89,8 +94,15 @@ TABLE: tuple[Param, ...] = (
     # --- robot geometry and plant ---------------------------------------------------
     Param('backbone_length', 0.280, 'm', 'backbone length L (home tendon coordinate)',
           0.01, 5.0),
+    Param('task_space', robot.PLANAR, '', 'planar: the tip [x_lat, x_ax] in the bending '
+          'plane (the paper); spatial: the tip [x, y, z] in 3-D (needs 3 or more tendons '
+          'around the backbone)', choices=robot.TASK_SPACES),
+    Param('tendon_angles', robot.PLANAR_PAIR, 'deg', 'direction phi_j of each tendon in the '
+          'cross-section (0: +x, 90: +y); one per tendon, tau0 has one more value (the '
+          'insertion stage)', -360.0, 360.0, nodes=(PLANT, CONTROLLER, ESTIMATOR),
+          per='tendon'),
     Param('plant', 'surrogate', '', 'simulated plant: surrogate (the paper, linear) or '
-          'mechanics (planar tendon-driven rod on an insertion stage)',
+          'mechanics (tendon-driven rod on an insertion stage)',
           choices=tuple(PLANTS), nodes=(PLANT,)),
     Param('tau0', (1.65, 1.65, 1.65), 'N', 'tensions at home (pre-tension), '
           '[insertion, left, right]', 0.0, 100.0, nodes=(PLANT, CONTROLLER, ESTIMATOR)),
@@ -119,12 +131,12 @@ TABLE: tuple[Param, ...] = (
           nodes=(PLANT,)),
     Param('backlash', 0.0, 'm', 'tendon dead band taken up after each reversal', 0.0, 0.01,
           nodes=(PLANT,)),
-    Param('wall_enabled', False, '', 'a wall (a line in the task plane) the tip cannot cross',
-          nodes=(PLANT,)),
-    Param('wall_point', (0.06, 0.0), 'm', 'a point on the wall [x_lat, x_ax]', -1.0, 1.0,
-          nodes=(PLANT,), length=2),
-    Param('wall_normal', (-1.0, 0.0), '', 'wall normal, pointing into the free side',
-          -1.0, 1.0, nodes=(PLANT,), length=2),
+    Param('wall_enabled', False, '', 'a wall (a line in the task plane; a plane in 3-D) the '
+          'tip cannot cross', nodes=(PLANT,)),
+    Param('wall_point', (0.06, 0.0), 'm', 'a point on the wall, one value per task '
+          'coordinate ([x_lat, x_ax] or [x, y, z])', -1.0, 1.0, nodes=(PLANT,), per='task'),
+    Param('wall_normal', (-1.0, 0.0), '', 'wall normal, pointing into the free side (one '
+          'value per task coordinate)', -1.0, 1.0, nodes=(PLANT,), per='task'),
     Param('gain_step_time', -1.0, 's', 'time of a step change of the plant gains '
           '(negative: never)', -1.0, 1e6, nodes=(PLANT,)),
     Param('gain_step_factor', 1.0, '', 'factor applied to the plant tip gains at '
@@ -139,10 +151,23 @@ TABLE: tuple[Param, ...] = (
           'The backbone figure draws the recorded shape nearest each moment',
           1, 1_000_000, nodes=(PLANT,)),
     # --- reference path --------------------------------------------------------------
-    Param('path', 'circle', '', 'reference path (paper table 2)',
+    Param('path', 'circle', '', 'reference path (circle, pentagon, square: paper table 2; '
+          'figure_eight; helix and tilted_circle: spatial only)',
           choices=tuple(PATHS), nodes=(TRAJECTORY, CONTROLLER)),
-    Param('path_size', 0.080, 'm', 'circle radius, pentagon circumradius, square side',
-          0.001, 1.0, nodes=(TRAJECTORY, CONTROLLER)),
+    Param('path_size', 0.080, 'm', 'circle / helix radius, pentagon circumradius, square '
+          'side, figure-eight half width', 0.001, 1.0, nodes=(TRAJECTORY, CONTROLLER)),
+    Param('path_center', (0.0, 0.0), 'm', 'centre of the path relative to the home tip, one '
+          'value per task coordinate (spatial: [0, 0, -0.02] is the path 20 mm below the home '
+          'tip, at a height of L - 0.02 above the base)', -1.0, 1.0,
+          nodes=(TRAJECTORY, CONTROLLER), per='task'),
+    Param('path_rotation', (0.0, 0.0, 0.0), 'deg', 'spatial: the path plane turned by roll, '
+          'pitch, yaw (about x, then y, then z) from the cross-section plane x-y; '
+          '[90, 0, 0] is the bending plane x-z of the planar robot. planar: must be 0',
+          -360.0, 360.0, nodes=(TRAJECTORY, CONTROLLER), length=3),
+    Param('path_tilt', 30.0, 'deg', 'tilted_circle: the circle turned about its plane\'s '
+          'first axis by this much', -89.0, 89.0, nodes=(TRAJECTORY, CONTROLLER)),
+    Param('helix_pitch', 0.02, 'm', 'helix: rise per turn along the path plane\'s normal '
+          '(negative: descends)', -0.5, 0.5, nodes=(TRAJECTORY, CONTROLLER)),
     Param('ref_spacing', 0.0005, 'm/step', 'reference spacing along the path per step',
           1e-6, 0.01, nodes=(TRAJECTORY, CONTROLLER)),
     Param('laps', 1.0, '', 'passes around the path', 0.05, 1000.0,
@@ -268,7 +293,34 @@ class Config(dict):
 
     @property
     def n_act(self) -> int:
+        """n: actuators (the insertion stage and the tendons)."""
         return len(self['tau0'])
+
+    @property
+    def n_tendons(self) -> int:
+        return self.n_act - 1
+
+    @property
+    def m(self) -> int:
+        """Task coordinates: 2 (planar) or 3 (spatial)."""
+        return robot.task_dim(self['task_space'])
+
+    @property
+    def spatial(self) -> bool:
+        return self['task_space'] == robot.SPATIAL
+
+    @property
+    def task_names(self) -> tuple[str, ...]:
+        return robot.task_names(self['task_space'])
+
+    @property
+    def actuator_names(self) -> tuple[str, ...]:
+        return robot.actuator_names(self.n_act)
+
+    @property
+    def tendon_dirs(self) -> np.ndarray:
+        """(nt, 2) unit direction of each tendon in the cross-section."""
+        return robot.tendon_directions(self['tendon_angles'])
 
     @property
     def dt(self) -> float:
@@ -349,14 +401,38 @@ def _check_relations(c: Mapping[str, Any], only: frozenset | None = None) -> lis
 
     errs: list[str] = []
     n = len(c['tau0'])
+    m = robot.task_dim(c['task_space'])
+    sizes = {'actuator': ('tau0', n, ' (one per actuator, as tau0)'),
+             'tendon': ('tau0', n - 1, ' (one per tendon: tau0 has one more, the insertion '
+                        'stage)'),
+             'task': ('task_space', m, f' (one per task coordinate: task_space = '
+                      f'{c["task_space"]})')}
     for p in TABLE:
-        if p.kind == 'float_array' and (p.length is not None or has(p.name, 'tau0')):
-            want = p.length if p.length is not None else n
-            if len(c[p.name]) != want:
-                errs.append(f'{p.name} has {len(c[p.name])} values: needs {want}'
-                            + ('' if p.length else ' (one per actuator, as tau0)'))
+        if p.kind != 'float_array':
+            continue
+        if p.length is not None:
+            if len(c[p.name]) != p.length:
+                errs.append(f'{p.name} has {len(c[p.name])} values: needs {p.length}')
+            continue
+        other, want, why = sizes[p.per]
+        if has(p.name, other) and len(c[p.name]) != want:
+            errs.append(f'{p.name} has {len(c[p.name])} values: needs {want}{why}')
+    if has('tau0') and n < 3:
+        errs.append(f'tau0 has {n} values: needs 3 or more (the insertion stage and two or '
+                    'more tendons)')
     if errs:
         return errs
+    if has('tendon_angles', 'task_space'):
+        errs.extend(robot.layout_problems(c['tendon_angles'], c['task_space']))
+    if has('path', 'task_space') and c['path'] in SPATIAL_PATHS and \
+            c['task_space'] != robot.SPATIAL:
+        errs.append(f'path = {c["path"]}: a 3-D path, needs task_space = spatial')
+    if has('path_rotation', 'task_space') and c['task_space'] != robot.SPATIAL and \
+            any(v != 0.0 for v in c['path_rotation']):
+        errs.append(f'path_rotation = {c["path_rotation"]}: the planar path lies in the '
+                    'bending plane; rule path_rotation = (0, 0, 0) unless task_space = spatial')
+    if has('helix_pitch') and c['path'] == 'helix' and c['helix_pitch'] == 0.0:
+        errs.append('helix_pitch = 0: a helix needs a rise per turn (use circle for none)')
     if has('tau_min', 'tau_max') and not c['tau_min'] < c['tau_max']:
         errs.append(f'tau_min = {c["tau_min"]:g} N, tau_max = {c["tau_max"]:g} N: '
                     'rule tau_min < tau_max')
@@ -377,8 +453,23 @@ def _check_relations(c: Mapping[str, Any], only: frozenset | None = None) -> lis
                     errs.append(f'{name}[{i}] = {v:g} m, actuator_step_max[{i}] = {lim:g} m: '
                                 f'rule |{name}| <= actuator_step_max (the plant refuses more)')
     if has('wall_normal') and float(np.linalg.norm(c['wall_normal'])) < 1e-9:
-        errs.append('wall_normal = (0, 0): rule ||wall_normal|| > 0')
+        errs.append(f'wall_normal = {c["wall_normal"]}: rule ||wall_normal|| > 0')
     return errs
+
+
+#: the per-task-coordinate arrays (``per='task'``): their table defaults are planar
+TASK_ARRAYS = tuple(p.name for p in TABLE if p.kind == 'float_array' and p.length is None
+                    and p.per == 'task')
+
+
+def _lift_task_defaults(merged: dict) -> None:
+    """In a spatial configuration, a per-task array still at its (planar, 2-value) table
+    default becomes the same point of the task frame, ``(x_lat, x_ax) -> (x, 0, z)``: a
+    spatial file need not repeat the wall and the path centre it does not use."""
+    for name in TASK_ARRAYS:
+        v = merged[name]
+        if isinstance(v, tuple) and v == PARAMS[name].default:
+            merged[name] = tuple(float(a) for a in robot.to_xyz(np.array(v), robot.PLANAR))
 
 
 def validate(values: Mapping[str, Any] | None = None, *, base: Mapping[str, Any] | None = None,
@@ -403,6 +494,8 @@ def validate(values: Mapping[str, Any] | None = None, *, base: Mapping[str, Any]
             merged[name] = _coerce(p, value)
         except ConfigError as e:
             errs.append(str(e))
+    if merged.get('task_space') == robot.SPATIAL:
+        _lift_task_defaults(merged)
     for p in TABLE:
         errs.extend(_check_range(p, merged[p.name]))
     if not errs:

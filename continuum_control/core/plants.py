@@ -1,10 +1,13 @@
-"""Simulated plants (spec section 5): the paper's surrogate and a mechanics model.
+"""Simulated plants (spec section 5, and 9 for n tendons in 3-D): the paper's surrogate
+and a mechanics model.
 
-Both take actuator increments ``dy`` [m] (insertion, left tendon, right tendon) and
-report a :class:`Measurement`: the tip ``x = [x_lat, x_ax]`` [m] relative to the home
-tip, the tensions ``tau`` [N] and the backbone load ``T_bb = (tau_l + tau_r) / 2`` [N].
-Disturbances (each off by default): tip and tension noise, measurement delay, tendon
-backlash, a wall in the task plane, a step change of the gains.
+Both take actuator increments ``dy`` (n,) [m] (the insertion stage, then the tendons in
+the order of ``tendon_angles``) and report a :class:`Measurement`: the tip ``x`` (m,) [m]
+relative to the home tip (``[x_lat, x_ax]`` planar, ``[x, y, z]`` spatial), the tensions
+``tau`` (n,) [N] and the backbone load ``T_bb``, the mean tendon tension [N] (the planar
+``(tau_l + tau_r) / 2``). Disturbances (each off by default): tip and tension noise per
+coordinate, measurement delay, backlash per tendon, a wall (a line in the task plane, a
+plane in 3-D), a step change of the gains.
 """
 from __future__ import annotations
 
@@ -34,7 +37,7 @@ class PlantInputError(ValueError):
 class Measurement:
     """What the plant reports after step ``k`` (time ``t`` [s]).
 
-    x (2,) measured tip [m]; tau (n,) measured tensions [N]; y (n,) actuator positions [m];
+    x (m,) measured tip [m]; tau (n,) measured tensions [N]; y (n,) actuator positions [m];
     t_bb measured backbone load [N]; x_true / tau_true without noise and delay;
     dy_applied (n,) the increment applied in the step that led here [m].
     """
@@ -51,15 +54,25 @@ class Measurement:
 
 
 def backbone_load(tau: np.ndarray) -> float:
-    """T_bb = (tau_l + tau_r) / 2 [N] (eq. 6)."""
-    return float(0.5 * (tau[1] + tau[2]))
+    """T_bb [N]: the mean tendon tension, ``tau[1:]`` (eq. 6: (tau_l + tau_r) / 2)."""
+    if len(tau) == 3:
+        return float(0.5 * (tau[1] + tau[2]))
+    return float(np.sum(tau[1:]) / (len(tau) - 1))
 
 
-def arc_points(base_z: float, tip_lat: float, tip_z: float, n: int = 21) -> np.ndarray:
-    """Constant-curvature arc from the base (0, base_z), tangent to z, to the tip.
+def arc_points(base_z: float, tip_lat: float, tip_z: float, n: int = 21,
+               tip_y: float = 0.0) -> np.ndarray:
+    """Constant-curvature arc from the base (0, 0, base_z), tangent to z, to the tip
+    (tip_lat, tip_y, tip_z) [m] (the arc lies in the plane of z and the tip's lateral
+    direction).
 
-    Returns (n, 3) points [x, y=0, z] in frame base [m].
+    Returns (n, 3) points [x, y, z] in frame base [m].
     """
+    if tip_y != 0.0:
+        lat = float(np.hypot(tip_lat, tip_y))
+        pts = arc_points(base_z, lat, tip_z, n)
+        c, s_ = (tip_lat / lat, tip_y / lat) if lat > 0 else (1.0, 0.0)
+        return np.column_stack([pts[:, 0] * c, pts[:, 0] * s_, pts[:, 2]])
     a, b = tip_lat, tip_z - base_z
     c2 = a * a + b * b
     s = np.linspace(0.0, 1.0, n)
@@ -71,6 +84,39 @@ def arc_points(base_z: float, tip_lat: float, tip_z: float, n: int = 21) -> np.n
     return np.column_stack([(1.0 - np.cos(th)) / kappa, np.zeros(n), base_z + np.sin(th) / kappa])
 
 
+def surrogate_map(y: np.ndarray, kx: float, ky: float, L: float, dirs: np.ndarray,
+                  spatial: bool, gain: float = 1.0) -> np.ndarray:
+    """The surrogate tip (eq. 3, for n tendons) [m]: lateral
+    ``k_x (2/nt) sum_j (y_j - L) d_j``, axial ``-k_y (mean_j y_j - L) + y_i``.
+
+    y (n,) actuators [m]; dirs (nt, 2) tendon directions; returns (3,) ``[x, y, z]``
+    (spatial) or (2,) ``[x_lat, x_ax]``. With the planar pair it is eq. 3 to the bit.
+    """
+    nt = len(dirs)
+    if nt == 2 and not spatial and dirs[0, 0] == -1.0 and dirs[1, 0] == 1.0:
+        # the planar pair: eq. 3 as the paper writes it (and as every planar result has it)
+        return np.array([gain * kx * (y[2] - y[1]),
+                         -gain * ky * (0.5 * (y[1] + y[2]) - L) + y[0]])
+    yt = np.asarray(y[1:], dtype=float)
+    lat = (2.0 / nt) * (yt @ dirs - L * dirs.sum(axis=0))
+    ax = -gain * ky * (float(np.sum(yt)) / nt - L) + y[0]
+    if spatial:
+        return np.array([gain * kx * lat[0], gain * kx * lat[1], ax])
+    return np.array([gain * kx * lat[0], ax])
+
+
+def surrogate_jacobian_of(kx: float, ky: float, dirs: np.ndarray, spatial: bool,
+                          gain: float = 1.0) -> np.ndarray:
+    """The surrogate's analytic J (m, n) [m/m]."""
+    nt = len(dirs)
+    lat = (2.0 * gain * kx / nt) * dirs          # (nt, 2)
+    rows = [np.concatenate([[0.0], lat[:, 0]])]
+    if spatial:
+        rows.append(np.concatenate([[0.0], lat[:, 1]]))
+    rows.append(np.concatenate([[1.0], np.full(nt, -gain * ky / nt)]))
+    return np.array(rows)
+
+
 def _arc_tip(kappa: float, length: float) -> tuple[float, float]:
     """Tip of an arc of curvature ``kappa`` [1/m] and ``length`` [m]: (lateral, axial)."""
     u = kappa * length
@@ -80,14 +126,18 @@ def _arc_tip(kappa: float, length: float) -> tuple[float, float]:
 
 
 class Plant:
-    """Common machinery: state, disturbances, delay, noise. Subclasses give ``_model``."""
+    """Common machinery: state, disturbances, delay, noise. Subclasses give ``_model``.
 
-    n_act = 3
-    dim = 2
+    ``n_act`` actuators and ``dim`` task coordinates, both from the configuration.
+    """
 
     def __init__(self, cfg: Config | Mapping | None = None):
         self.cfg = _config(cfg)
         c = self.cfg
+        self.n_act = c.n_act
+        self.dim = c.m
+        self.spatial = c.spatial
+        self.dirs = c.tendon_dirs
         self.L = float(c['backbone_length'])
         self.tau0 = c.arr('tau0')
         self.y0 = c.y0
@@ -169,8 +219,12 @@ class Plant:
 
     # ---------------------------------------------------------------- drawing
     def backbone(self, n: int = 21) -> np.ndarray:
-        """Backbone centre line (n, 3) in frame base [m]: x lateral, z along the backbone."""
+        """Backbone centre line (n, 3) in frame base [m]: x (and y) lateral, z along the
+        backbone."""
         x = self._last.x_true
+        if self.spatial:
+            return arc_points(float(self.y[0]), float(x[0]), self.L + float(x[2]), n,
+                              tip_y=float(x[1]))
         return arc_points(float(self.y[0]), float(x[0]), self.L + float(x[1]), n)
 
 
@@ -178,6 +232,7 @@ class SurrogatePlant(Plant):
     """The paper's plant (eq. 3): linear, so its Jacobian never changes.
 
     x_lat = k_x (y_r - y_l); x_ax = -k_y ((y_l + y_r)/2 - L) + y_i; tau = tau0 + K (y - y0).
+    For n tendons (:func:`surrogate_map`): lateral ``k_x (2/nt) sum_j (y_j - L) d_j``.
     """
 
     def __init__(self, cfg=None):
@@ -188,17 +243,13 @@ class SurrogatePlant(Plant):
         super().__init__(c)
 
     def _model(self, y):
-        g = self.gain
-        x = np.array([g * self.kx * (y[2] - y[1]),
-                      -g * self.ky * (0.5 * (y[1] + y[2]) - self.L) + y[0]])
+        x = surrogate_map(y, self.kx, self.ky, self.L, self.dirs, self.spatial, self.gain)
         tau = self.tau0 + self.K @ (y - self.y0)
         return x, tau
 
     def jacobian(self) -> np.ndarray:
-        """The analytic J (2, 3) [m/m] (at the current gain)."""
-        g = self.gain
-        return np.array([[0.0, -g * self.kx, g * self.kx],
-                         [1.0, -0.5 * g * self.ky, -0.5 * g * self.ky]])
+        """The analytic J (m, n) [m/m] (at the current gain)."""
+        return surrogate_jacobian_of(self.kx, self.ky, self.dirs, self.spatial, self.gain)
 
 
 class MechanicsPlant(Plant):

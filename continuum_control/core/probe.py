@@ -41,7 +41,7 @@ from typing import Generator, Mapping
 
 import numpy as np
 
-from .params import ACTUATOR_NAMES, Config, validate
+from .params import Config, validate
 
 #: an answer is clear when it exceeds this many standard deviations of its noise
 CLEAR_Z = 4.0
@@ -74,17 +74,20 @@ def probe_step_count(cfg: Mapping) -> int:
 
 
 def surrogate_jacobian(cfg: Mapping) -> tuple[np.ndarray, np.ndarray]:
-    """J (2, 3) by central differences of the surrogate map (eq. 3) with its nominal gains,
-    and K = diag(stiffness) [N/m]."""
+    """J (m, n) by central differences of the surrogate map (eq. 3, for n tendons:
+    :func:`plants.surrogate_map`) with its nominal gains, and K = diag(stiffness) [N/m]."""
+    from .plants import surrogate_map
+
     c = cfg if isinstance(cfg, Config) else validate(cfg)
     kx, ky, L = float(c['surrogate_kx']), float(c['surrogate_ky']), float(c['backbone_length'])
+    dirs, spatial = c.tendon_dirs, c.spatial
 
     def f(y):
-        return np.array([kx * (y[2] - y[1]), -ky * (0.5 * (y[1] + y[2]) - L) + y[0]])
+        return surrogate_map(y, kx, ky, L, dirs, spatial)
 
     y0 = c.y0
     delta = c.arr('probe_delta')
-    J = np.zeros((2, len(y0)))
+    J = np.zeros((c.m, len(y0)))
     for i, d in enumerate(delta):
         e = np.zeros(len(y0))
         e[i] = d
@@ -157,8 +160,7 @@ class Probe:
         self.dy_min = c.arr('dy_min')
         self.dy_max = c.arr('dy_max')
         self.K_prior = np.diag(c.arr('stiffness'))
-        self.names = ACTUATOR_NAMES if self.n == len(ACTUATOR_NAMES) else tuple(
-            f'actuator {i}' for i in range(self.n))
+        self.names = c.actuator_names
         self.offset = np.zeros(self.n)
         self.done = False
         self.failed = False

@@ -247,7 +247,7 @@ def score_run(x: np.ndarray, x_d: np.ndarray, path: ReferencePath, tau: np.ndarr
 
     tt, viol, t_lo, t_hi = _tension_stats(_tendons(ts, N), tau_min, tau_max)
     _, viol_m, m_lo, m_hi = _tension_stats(_tendons(tau, N), tau_min, tau_max)
-    t_bb = tt.mean(axis=1) if tt.shape[1] == 2 else tt[:, :2].mean(axis=1)
+    t_bb = tt.mean(axis=1)   # the mean tendon tension (eq. 6 for two)
 
     counts: dict = {}
     held = recovering = 0
@@ -386,8 +386,16 @@ def score_rows(s: Score) -> list[tuple[str, str]]:
         e = s.measured_edge_deviation
         rows.append(('measured edge dev mean / max [mm]', f'{_fmt(e.mean)} / {_fmt(e.max)}'))
     rows += [
-        ('tendon L min / max [N]', f'{_fmt(s.tension_min[0])} / {_fmt(s.tension_max[0])}'),
-        ('tendon R min / max [N]', f'{_fmt(s.tension_min[-1])} / {_fmt(s.tension_max[-1])}'),
+    ]
+    if len(s.tension_min) == 2:
+        rows += [
+            ('tendon L min / max [N]', f'{_fmt(s.tension_min[0])} / {_fmt(s.tension_max[0])}'),
+            ('tendon R min / max [N]',
+             f'{_fmt(s.tension_min[-1])} / {_fmt(s.tension_max[-1])}')]
+    else:
+        rows += [(f'tendon {j + 1} min / max [N]', f'{_fmt(lo)} / {_fmt(hi)}')
+                 for j, (lo, hi) in enumerate(zip(s.tension_min, s.tension_max))]
+    rows += [
         ('T_bb min / max [N]', f'{_fmt(s.t_bb_min)} / {_fmt(s.t_bb_max)}'),
         ('steps outside tension bounds', str(s.tension_violations)),
         ('steps with a slack tendon', str(s.slack_steps)),
