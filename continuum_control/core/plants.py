@@ -11,6 +11,7 @@ plane in 3-D), a step change of the gains.
 """
 from __future__ import annotations
 
+import itertools
 from collections import deque
 from dataclasses import dataclass
 from typing import TYPE_CHECKING, Mapping
@@ -252,13 +253,83 @@ class SurrogatePlant(Plant):
         return surrogate_jacobian_of(self.kx, self.ky, self.dirs, self.spatial, self.gain)
 
 
-class MechanicsPlant(Plant):
-    """Planar tendon-driven rod on an insertion stage (spec section 5).
+def _taut_sets(nt: int) -> tuple[tuple[bool, ...], ...]:
+    """The active sets of the tendon equations, in the order the plant tries them: fewest
+    slack tendons first, then ``itertools.product`` order (True: taut). For two tendons:
+    (T, T), (T, F), (F, T), (F, F), the planar plant's order."""
+    sets = list(itertools.product((True, False), repeat=nt))
+    return tuple(sorted(sets, key=lambda s: s.count(False)))
 
-    Two tendons at offset r, stiffness k_t, pre-tensioned to tau0; backbone EI, EA.
-    A tendon that would go below zero tension is slack (tension 0) and the other
-    tendon's equations are solved alone. Tip: constant-curvature arc of length
-    L (1 + eps), curvature kappa, carried by the stage.
+
+def tendon_solve(p: np.ndarray, tau0: np.ndarray, dirs: np.ndarray, kt: float, L: float,
+                 r: float, EI: float, EA: float
+                 ) -> tuple[np.ndarray, np.ndarray, float, tuple[bool, ...]]:
+    """The tendon equations of the mechanics plant for ``nt`` tendons (METHOD.md section 9).
+
+    p (nt,) tendon pulls ``y_j - L`` [m]; tau0 (nt,) pre-tensions [N]; dirs (nt, 2) the
+    tendons' directions ``d_j`` in the cross-section; kt [N/m], L [m], r [m], EI [N m^2],
+    EA [N]. With ``S`` the taut set::
+
+        (I + (kt L / EA) 1 1^T + (kt L r^2 / EI) D D^T)_SS tau_S
+            = tau0_S + kt (p_S + L c_eps - r L D_S c_kappa)
+
+    tried in the order of :func:`_taut_sets`; the first set whose taut tensions are all
+    ``>= 0`` and whose slack tendons would be ``<= 0`` is taken. Returns the tensions
+    (nt,) [N], the curvature vector kappa (2,) [1/m] (``EI kappa = r sum_j (tau_j - tau0_j)
+    d_j``), the axial strain eps (``EA eps = -sum_j (tau_j - tau0_j)``) and the slack flags
+    (nt,).
+    """
+    p = np.asarray(p, dtype=float)
+    tau0 = np.asarray(tau0, dtype=float)
+    D = np.asarray(dirs, dtype=float)
+    nt = len(p)
+    c_eps = float(np.sum(tau0)) / EA
+    c_kap = -(r / EI) * (tau0 @ D)
+    A_all = (np.eye(nt) + (kt * L / EA) * np.ones((nt, nt))
+             + (kt * L * r * r / EI) * (D @ D.T))
+    b_all = tau0 + kt * (p + L * c_eps - r * L * (D @ c_kap))
+    for taut in _taut_sets(nt):
+        S = np.flatnonzero(taut)
+        tau = np.zeros(nt)
+        if len(S):
+            tau[S] = np.linalg.solve(A_all[np.ix_(S, S)], b_all[S])
+        eps = c_eps - float(np.sum(tau)) / EA
+        kap = c_kap + (r / EI) * (tau @ D)
+        would = tau0 + kt * (p + L * eps - r * L * (D @ kap))
+        if all((tau[j] >= -1e-12) if taut[j] else (would[j] <= 1e-12) for j in range(nt)):
+            return np.maximum(tau, 0.0), kap, eps, tuple(not t for t in taut)
+    # numerically borderline: no set is consistent; all slack
+    return np.zeros(nt), c_kap, c_eps, (True,) * nt
+
+
+def arc_tip_3d(kappa: np.ndarray, length: float) -> np.ndarray:
+    """Tip (3,) [m] of a constant-curvature arc from the origin, tangent to z, of curvature
+    vector ``kappa`` (2,) [1/m] (bending toward ``kappa / |kappa|``, the plane at azimuth
+    ``psi``) and ``length`` [m]: ``(rho cos psi, rho sin psi, a)`` with
+    ``rho = (1 - cos(|kappa| l)) / |kappa|``, ``a = sin(|kappa| l) / |kappa|``
+    (``kappa -> 0``: ``(0, 0, l)``)."""
+    kx, ky = float(kappa[0]), float(kappa[1])
+    kn = float(np.hypot(kx, ky))
+    rho, a = _arc_tip(kn, length)
+    if kn == 0.0:
+        return np.array([0.0, 0.0, a])
+    return np.array([rho * kx / kn, rho * ky / kn, a])
+
+
+class MechanicsPlant(Plant):
+    """Tendon-driven rod on an insertion stage (spec section 5; section 9 for n tendons).
+
+    Tendons at offset r in the directions of ``tendon_angles``, stiffness k_t,
+    pre-tensioned to tau0; backbone EI, EA. The tensions' moment gives a curvature vector,
+    their sum compresses the backbone; a tendon that would go below zero tension is slack
+    (tension 0) and the others are solved without it (:func:`tendon_solve`). Tip: the end
+    of a constant-curvature arc of length L (1 + eps) in the bending plane, carried by the
+    stage. The planar pair in the planar task is computed by section 5's equations
+    (:meth:`tendon_state`), exactly as before; any other layout by the general form.
+
+    After each step: ``slack`` (nt,) flags; ``kappa`` the signed planar curvature [1/m]
+    (planar pair) or ``|kappa|`` (general); ``kappa_vec`` (2,) the curvature vector;
+    ``eps`` the axial strain.
     """
 
     def __init__(self, cfg=None):
@@ -268,12 +339,23 @@ class MechanicsPlant(Plant):
         self.EA = float(c['axial_stiffness'])
         self.kt = float(c['tendon_stiffness'])
         self.ki = float(c['stage_stiffness'])
+        d = c.tendon_dirs
+        #: the planar pair in the planar task: section 5's code path, bit for bit
+        self.planar_pair = (not c.spatial and len(d) == 2 and d[0, 0] == -1.0
+                            and d[1, 0] == 1.0)
         self.kappa = 0.0
-        self.slack = (False, False)
+        self.kappa_vec = np.zeros(2)
+        self.eps = 0.0
+        self.slack = (False,) * len(d)
         super().__init__(c)
 
     def tendon_state(self, y: np.ndarray) -> tuple[np.ndarray, float, float, tuple[bool, bool]]:
-        """Solve the tendon equations: (tau_lr (2,), kappa [1/m], eps, slack flags)."""
+        """Solve the planar pair's tendon equations: (tau_lr (2,), kappa [1/m], eps, slack
+        flags). Planar pair only (see :func:`tendon_solve` for any layout)."""
+        if not self.planar_pair:
+            raise ValueError('tendon_state is the planar pair\'s; this plant has '
+                             f'{len(self.dirs)} tendons in the {self.cfg["task_space"]} task '
+                             '(use tendon_solve)')
         L, r, kt, EA = self.L, self.r, self.kt, self.EA
         EI = self.EI / self.gain  # a gain step makes the rod more (or less) compliant
         t0 = self.tau0[1:3]
@@ -308,27 +390,49 @@ class MechanicsPlant(Plant):
             best = (np.zeros(2), c_kap, c_eps, (True, True))
         return best
 
+    def solve(self, y: np.ndarray) -> tuple[np.ndarray, np.ndarray, float, tuple[bool, ...]]:
+        """The general tendon equations at actuators ``y`` (n,) [m] (any layout, the gain
+        step applied): (tendon tensions (nt,) [N], kappa (2,) [1/m], eps, slack (nt,))."""
+        return tendon_solve(np.asarray(y[1:], dtype=float) - self.L, self.tau0[1:],
+                            self.dirs, self.kt, self.L, self.r, self.EI / self.gain, self.EA)
+
     def _model(self, y):
-        tau_lr, kap, eps, slack = self.tendon_state(y)
-        self.kappa, self.slack = kap, slack
-        lat, ax = _arc_tip(kap, self.L * (1.0 + eps))
-        x = np.array([lat, y[0] + ax - self.L])
-        tau = np.array([self.tau0[0] + self.ki * y[0], tau_lr[0], tau_lr[1]])
+        if self.planar_pair:
+            tau_lr, kap, eps, slack = self.tendon_state(y)
+            self.kappa, self.slack = kap, slack
+            self.kappa_vec, self.eps = np.array([kap, 0.0]), eps
+            lat, ax = _arc_tip(kap, self.L * (1.0 + eps))
+            x = np.array([lat, y[0] + ax - self.L])
+            tau = np.array([self.tau0[0] + self.ki * y[0], tau_lr[0], tau_lr[1]])
+            return x, tau
+        tau_t, kap, eps, slack = self.solve(y)
+        self.kappa_vec, self.eps, self.slack = kap, eps, slack
+        self.kappa = float(np.hypot(kap[0], kap[1]))
+        tip = arc_tip_3d(kap, self.L * (1.0 + eps))
+        tip[2] += y[0] - self.L
+        x = tip if self.spatial else tip[[0, 2]]
+        tau = np.concatenate([[self.tau0[0] + self.ki * y[0]], tau_t])
         return x, tau
 
     def backbone(self, n: int = 21) -> np.ndarray:
         if self.wall:
             return super().backbone(n)
-        tau_lr, kap, eps, _ = self.tendon_state(self.y_eff)
+        if self.planar_pair:
+            tau_lr, kap, eps, _ = self.tendon_state(self.y_eff)
+            length = self.L * (1.0 + eps)
+            s = np.linspace(0.0, length, n)
+            if abs(kap) < 1e-9:
+                lat = np.zeros(n)
+                ax = s
+            else:
+                lat = (1.0 - np.cos(kap * s)) / kap
+                ax = np.sin(kap * s) / kap
+            return np.column_stack([lat, np.zeros(n), float(self.y_eff[0]) + ax])
+        _, kap, eps, _ = self.solve(self.y_eff)
         length = self.L * (1.0 + eps)
-        s = np.linspace(0.0, length, n)
-        if abs(kap) < 1e-9:
-            lat = np.zeros(n)
-            ax = s
-        else:
-            lat = (1.0 - np.cos(kap * s)) / kap
-            ax = np.sin(kap * s) / kap
-        return np.column_stack([lat, np.zeros(n), float(self.y_eff[0]) + ax])
+        pts = np.array([arc_tip_3d(kap, s) for s in np.linspace(0.0, length, n)])
+        pts[:, 2] += float(self.y_eff[0])
+        return pts
 
 
 #: every simulated plant, by its ``plant`` parameter value: the parameter table's choices,
