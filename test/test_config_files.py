@@ -1,0 +1,80 @@
+"""Every params file in config/: it validates, each node's section holds exactly the table's
+parameters of that node, the sections agree on the parameters they share; the spatial
+robots' files are current (tools/update_docs.py) and run the mechanics plant in 3-D."""
+from __future__ import annotations
+
+import importlib.util
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from continuum_control.core import params
+from continuum_control.core.loop import run_closed_loop
+from continuum_control.core.scoring import TENSION_TOL, score_log
+
+ROOT = Path(__file__).resolve().parents[1]
+CONFIGS = sorted((ROOT / 'config').glob('*.yaml'))
+SPATIAL = {'spatial_3tendon.yaml': 3, 'spatial_4tendon.yaml': 4}
+
+
+def _tool():
+    spec = importlib.util.spec_from_file_location('update_docs', ROOT / 'tools' / 'update_docs.py')
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    return mod
+
+
+def test_the_config_directory_has_the_spatial_files():
+    names = {p.name for p in CONFIGS}
+    assert {'defaults.yaml', *SPATIAL} <= names
+
+
+@pytest.mark.parametrize('path', CONFIGS, ids=lambda p: p.name)
+def test_each_config_file_validates_with_only_table_params_per_node(path):
+    cfg = params.config_from_yaml(path)          # validates
+    sections = params.load_yaml(path)
+    assert set(sections) == set(params.NODES), 'one section per node of the table'
+    for node, got in sections.items():
+        want = {p.name for p in params.node_params(node)}
+        extra = sorted(set(got) - want)
+        missing = sorted(want - set(got))
+        assert not extra and not missing, f'{node}: not its params {extra}, missing {missing}'
+        # each node's values, validated as that node would, are the file's configuration
+        node_cfg = params.validate(got, only=got)
+        for name in got:
+            assert node_cfg[name] == cfg[name], f'{node}: {name}'
+    # the sections give one value to every parameter they share
+    for a in params.NODES:
+        for b in params.NODES:
+            for name in set(sections[a]) & set(sections[b]):
+                assert params._same_value(sections[a][name], sections[b][name]), (
+                    f'{name}: {a} {sections[a][name]!r} vs {b} {sections[b][name]!r}')
+
+
+@pytest.mark.parametrize('name', sorted(SPATIAL))
+def test_the_spatial_config_files_are_current_and_spatial(name):
+    path = ROOT / 'config' / name
+    assert path.read_text() == _tool().spatial_yaml(name), (
+        'run: python3 dev.py exec python tools/update_docs.py')
+    cfg = params.config_from_yaml(path)
+    assert cfg.spatial and cfg.n_tendons == SPATIAL[name] and cfg.m == 3
+    assert cfg['plant'] == 'mechanics' and cfg['estimate_stiffness'] is True
+    assert cfg['path_center'][2] < 0.0      # the square at a height below home
+
+
+@pytest.mark.parametrize('name', sorted(SPATIAL))
+def test_a_short_spatial_mechanics_run_converges_inside_the_tension_bounds(name):
+    """One spatial mechanics case per tendon count, short (200 tracking steps of the
+    square, 0.05 mm tip noise): converged, every tendon taut and under tau_max."""
+    cfg = params.config_from_yaml(ROOT / 'config' / name,
+                                  {'tip_noise': 5e-5, 'max_steps': 200})
+    log = run_closed_loop(cfg)
+    s = score_log(log)
+    assert log.reason == 'path complete' and s.steps == 200
+    assert s.converged and s.convergence_step < 100, s
+    assert s.tension_violations == 0 and s.slack_steps == 0 and s.held_steps == 0
+    assert s.deviation.mean < 0.2
+    tt = log.tau_true[:, 1:]                  # every step, the probe's included
+    assert tt.min() >= cfg['tau_min'] - TENSION_TOL and tt.max() <= cfg['tau_max'] + TENSION_TOL
+    assert log.x.shape[1] == 3 and np.all(np.isfinite(log.x))
