@@ -5,6 +5,7 @@ at a height.
     python benchmarks/bench_spatial.py                 # the 2 x 3 cases and the planar one
     python benchmarks/bench_spatial.py --seed 3        # another noise realisation
     python benchmarks/bench_spatial.py --only helix --json out.json
+    python benchmarks/bench_spatial.py --set backlash=1e-4   # the same cases, a disturbance
 
 Each case is ``config/spatial_<n>tendon.yaml`` (read by ``params.config_from_yaml``) with
 the path's overrides of :data:`PATHS` and ``tip_noise``, run by
@@ -23,6 +24,7 @@ import time
 from pathlib import Path
 
 import numpy as np
+import yaml
 
 from continuum_control.core.loop import run_closed_loop
 from continuum_control.core.params import config_from_yaml, validate
@@ -76,20 +78,29 @@ def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split('\n\n')[0])
     ap.add_argument('--only', help='cases whose robot or path name contains this text')
     ap.add_argument('--seed', type=int, default=0, help='noise seed of every case')
+    ap.add_argument('--set', action='append', default=[], metavar='NAME=VALUE',
+                    help='a parameter for every case (also the planar one), e.g. '
+                    'backlash=1e-4; the targets stay the same')
     ap.add_argument('--no-planar', action='store_true', help='leave out the planar case')
     ap.add_argument('--json', help='also write the rows to this file')
     a = ap.parse_args(argv)
-    cases = [(robot, path, config_from_yaml(f, {**over, 'tip_noise': TIP_NOISE,
-                                                'seed': a.seed}))
+    extra = {}
+    for item in a.set:
+        name, sep, value = item.partition('=')
+        if not sep:
+            ap.error(f'--set {item}: expected NAME=VALUE')
+        extra[name.strip()] = yaml.safe_load(value)
+    common = {'tip_noise': TIP_NOISE, 'seed': a.seed, **extra}
+    cases = [(robot, path, config_from_yaml(f, {**over, **common}))
              for robot, f in ROBOTS.items() for path, over in PATHS.items()]
     if not a.no_planar:
-        cases.append(('planar (ref)', 'circle',
-                      validate({**planar_reference(), 'tip_noise': TIP_NOISE, 'seed': a.seed})))
+        cases.append(('planar (ref)', 'circle', validate({**planar_reference(), **common})))
     head = (f'{"robot":<13} {"path":<14} {"dev mean":>8} {"p95":>6} {"max":>6} {"viol":>5} '
             f'{"slack":>5} {"held":>5} {"tau min":>7} {"tau max":>7} {"conv@":>6} '
             f'{"wall s":>6} {"target":>6}')
-    print(f'tip noise {TIP_NOISE * 1e3:g} mm, seed {a.seed}; deviation in mm (true tip, '
-          'steady state), tensions in N (true)')
+    print(f'tip noise {TIP_NOISE * 1e3:g} mm, seed {a.seed}'
+          + ''.join(f', {k} = {v}' for k, v in extra.items())
+          + '; deviation in mm (true tip, steady state), tensions in N (true)')
     print(head)
     print('-' * len(head))
     rows, missed = [], 0

@@ -11,6 +11,7 @@ plane in 3-D), a step change of the gains.
 """
 from __future__ import annotations
 
+import functools
 import itertools
 from collections import deque
 from dataclasses import dataclass
@@ -253,6 +254,7 @@ class SurrogatePlant(Plant):
         return surrogate_jacobian_of(self.kx, self.ky, self.dirs, self.spatial, self.gain)
 
 
+@functools.lru_cache(maxsize=None)
 def _taut_sets(nt: int) -> tuple[tuple[bool, ...], ...]:
     """The active sets of the tendon equations, in the order the plant tries them: fewest
     slack tendons first, then ``itertools.product`` order (True: taut). For two tendons:
