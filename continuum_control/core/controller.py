@@ -23,6 +23,17 @@ Robustness (docs/METHOD.md, "Robust control"):
   more strongly than K says, the QP's tension rows use ``c K`` (a trust factor, raised at
   once, relaxed slowly) and the status names the mismatch.
 - **Recovery.** See ``qp``: out-of-bounds tensions or travel give a RECOVERING step.
+- **Dead band (backlash inverse).** With a dead band ``b_i`` per actuator (the probe's,
+  ``set_probe(..., deadband=b)``), the core keeps a model of where each actuator's output
+  is: the play operator ``e_i <- clip(e_i, y_i - b_i/2, y_i + b_i/2)`` run on every
+  observed position (replayed over the probe's moves when the band becomes known). The
+  QP chooses the *effective* increment ``u`` (what reaches the robot: tip ``J u``,
+  tensions ``tau + K u``); the command is ``u`` plus the take-up the band needs in that
+  direction, ``b/2 - g`` moving up and ``b/2 + g`` moving down (``g = y - e`` the present
+  gap), and the step box of ``u`` is shrunk by those take-ups, so the command stays in
+  ``[dy_min, dy_max]`` and the travel. The increments not yet seen (delay) and the one
+  that caused the newest measurement are the model's effective ones. A band of 0 (the
+  default: the probe reports none without backlash) changes nothing, bit for bit.
 """
 from __future__ import annotations
 
@@ -87,6 +98,11 @@ TIP_VAR_GAIN, TIP_GAIN_MIN = 0.05, 0.2
 TRUST_Z = 4.0
 #: the status names the mismatch above this factor
 TRUST_REPORT = 1.5
+#: positions kept (distinct ones) to replay the dead-band model when the band is set
+PLAY_HISTORY = 20000
+#: a dead band is compensated only up to this fraction of the smaller step limit (a
+#: larger band could not be taken up within one step, leaving the reversal impossible)
+BAND_STEP_FRACTION = 0.5
 _SQRT2 = float(np.sqrt(2.0))
 
 
@@ -120,6 +136,13 @@ class ControllerCore:
         self._y: deque = deque(maxlen=self.delay + 2)
         self._prev_tau: np.ndarray | None = None
         self._ratios: deque = deque(maxlen=TRUST_WINDOW)
+        # dead band: half bands (n,) [m] (0: none), the modelled output positions, their
+        # history (parallel to _y) and the positions seen before the band was known
+        self._half = np.zeros(self.n)
+        self._band = False
+        self._e: np.ndarray | None = None
+        self._ye: deque = deque(maxlen=self.delay + 2)
+        self._seen: deque = deque(maxlen=PLAY_HISTORY)
         self.configure(self.cfg)
 
     def set_tip_noise(self, sigma_x: np.ndarray | None) -> None:
@@ -147,8 +170,12 @@ class ControllerCore:
         return self._x_hat
 
     def set_probe(self, delay: int, sigma_tau: np.ndarray | None = None,
-                  K_probe: np.ndarray | None = None, K_used: np.ndarray | None = None) -> None:
+                  K_probe: np.ndarray | None = None, K_used: np.ndarray | None = None,
+                  deadband: np.ndarray | None = None) -> None:
         """Measurement delay [steps] and tension noise (n,) [N] (per-sample sigma).
+
+        ``deadband`` (n,) [m], the dead band the probe measured per actuator: see
+        :meth:`set_deadband` (None: keep the present one).
 
         ``K_probe`` (n, n) [N/m], the stiffness the probe measured, beside ``K_used``, the
         one the QP will be given (the configured diag(stiffness) when K is not estimated):
@@ -161,29 +188,71 @@ class ControllerCore:
             if ku > 0 and np.isfinite(kp) and kp / ku > TRUST_REPORT:
                 self.trust = float(min(kp / ku, TRUST_MAX))
         self._y = deque(list(self._y)[-(self.delay + 2):], maxlen=self.delay + 2)
+        self._ye = deque(list(self._ye)[-(self.delay + 2):], maxlen=self.delay + 2)
         if sigma_tau is not None:
             self.sigma_tau = np.asarray(sigma_tau, dtype=float).copy()
+        if deadband is not None:
+            self.set_deadband(deadband)
         self.configure(self.cfg)
+
+    def set_deadband(self, deadband: np.ndarray) -> None:
+        """The dead band (n,) [m] of each actuator (0: none). The model of the output
+        positions is rebuilt by replaying every position observed so far (the probe
+        crosses each band both ways, so its end state is known). A band above
+        ``BAND_STEP_FRACTION`` of the actuator's smaller step limit is not compensated."""
+        b = np.asarray(deadband, dtype=float)
+        if b.shape != (self.n,) or not np.isfinite(b).all():
+            raise ValueError(f'deadband must be {self.n} finite values [m], got {b!r}')
+        lim = BAND_STEP_FRACTION * np.minimum(self.cfg.arr('dy_max'), -self.cfg.arr('dy_min'))
+        self._half = np.where((b > 0.0) & (b <= lim), 0.5 * b, 0.0)
+        self._band = bool(np.any(self._half > 0.0))
+        self._e = None
+        self._ye = deque(maxlen=self.delay + 2)
+        if self._band:
+            for y in self._seen:
+                self._play(y)
+            for _ in range(min(len(self._y), self.delay + 2)):
+                self._ye.append(self._e.copy())  # the recent past: as the model ends
+
+    def _play(self, y: np.ndarray) -> np.ndarray:
+        """One observed position (n,) [m] through the dead-band model; the output."""
+        if self._e is None:
+            self._e = y.copy()
+        else:
+            self._e = np.clip(self._e, y - self._half, y + self._half)
+        return self._e
 
     def observe(self, y: np.ndarray) -> None:
         """The actuator positions (n,) [m] of a measurement (every step, probe included)."""
-        self._y.append(np.asarray(y, dtype=float).copy())
+        y = np.asarray(y, dtype=float).copy()
+        self._y.append(y)
+        if self._band:
+            self._ye.append(self._play(y).copy())
+        elif not self._seen or not np.array_equal(self._seen[-1], y):
+            self._seen.append(y)
+
+    def _hist(self) -> deque:
+        """The positions the delay bookkeeping uses: the modelled outputs with a dead
+        band, the observed positions without."""
+        return self._ye if self._band else self._y
 
     def in_flight(self) -> np.ndarray:
         """What the actuators moved since the positions the delayed tip and tensions
         answer: ``y_k - y_{k-d}`` (n,) [m]."""
-        if self.delay == 0 or not self._y:
+        h = self._hist()
+        if self.delay == 0 or not h:
             return np.zeros(self.n)
-        ref = self._y[-(self.delay + 1)] if len(self._y) > self.delay else self._y[0]
-        return self._y[-1] - ref
+        ref = h[-(self.delay + 1)] if len(h) > self.delay else h[0]
+        return h[-1] - ref
 
     def cause(self) -> np.ndarray:
         """The increment whose effect the newest measurement shows for the first time:
         ``y_{k-d} - y_{k-d-1}`` (n,) [m] (zeros until known)."""
         d = self.delay
-        if len(self._y) < d + 2:
+        h = self._hist()
+        if len(h) < d + 2:
             return np.zeros(self.n)
-        return self._y[-(d + 1)] - self._y[-(d + 2)]
+        return h[-(d + 1)] - h[-(d + 2)]
 
     def tension_sigma(self) -> np.ndarray:
         """Uncertainty of a predicted tension (n,) [N]: sensor noise and model error."""
@@ -231,7 +300,7 @@ class ControllerCore:
         (a tension jump with nothing commanded) does not move it, a consistent mismatch
         does."""
         prev, self._prev_tau = self._prev_tau, tau.copy()
-        if prev is None or len(self._y) < self.delay + 2:
+        if prev is None or len(self._hist()) < self.delay + 2:
             return
         pred = K @ self.cause()
         meas = tau - prev
@@ -274,11 +343,42 @@ class ControllerCore:
         x_now = self._filter_tip(x, J) + J @ s
         tau_now = tau + K_eff @ s
         dx = clip_step(x_d - x_now, self.weights.s_max)
+        if self._band:
+            return self._step_band(J, K_eff, dx, tau_now, np.asarray(y, float))
         res = self.qp.solve(J, K_eff, dx, tau_now, np.asarray(y, float), self.dy_prev,
                             self.bounds, self.weights)
+        res = self._mismatch(res)
+        self.dy_prev = res.dy.copy()
+        return StepResult(res.code, res.reason, res.dy, dx, res, self.trust)
+
+    def _mismatch(self, res: QPResult) -> QPResult:
         if self.trust > TRUST_REPORT:
             res = replace(res, reason=res.reason + (
                 f'; tension mismatch: measured tension changes are {self.trust:.1f}x what '
                 'K predicts, the tension bounds use the larger stiffness'))
-        self.dy_prev = res.dy.copy()
-        return StepResult(res.code, res.reason, res.dy, dx, res, self.trust)
+        return res
+
+    def _step_band(self, J: np.ndarray, K: np.ndarray, dx: np.ndarray, tau: np.ndarray,
+                   y: np.ndarray) -> StepResult:
+        """The QP in effective increments ``u`` (n,) [m] and the backlash inverse: the
+        command adds the take-up of the band in the direction of ``u``.
+
+        The present gap ``g = y - e`` (n,) [m] of the modelled output ``e``: moving up
+        first takes up ``t_up = h - g``, moving down ``t_dn = h + g`` (``h`` the half
+        band). The QP runs at ``e`` with the box ``[dy_min + t_dn, dy_max - t_up]`` and
+        the travel of the output ``[y_min + h, y_max - h]``, both given as its travel
+        bounds (its step limits stay the scale of its variables)."""
+        h, e = self._half, self._e
+        g = y - e
+        t_up, t_dn = h - g, h + g
+        b = self.bounds
+        bounds = replace(b, y_min=np.maximum(b.y_min + h, e + b.dy_min + t_dn),
+                         y_max=np.minimum(b.y_max - h, e + b.dy_max - t_up))
+        res = self.qp.solve(J, K, dx, tau, e, self.dy_prev, bounds, self.weights)
+        res = self._mismatch(res)
+        u = res.dy
+        cmd = u + np.where(u > 0.0, t_up, np.where(u < 0.0, -t_dn, 0.0))
+        cmd = np.clip(cmd, b.dy_min, b.dy_max)
+        self.dy_prev = u.copy()
+        res = replace(res, dy=cmd)
+        return StepResult(res.code, res.reason, cmd, dx, res, self.trust)

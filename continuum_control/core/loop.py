@@ -167,7 +167,8 @@ def run_closed_loop(cfg: Config | Mapping | None = None, *, plant: Plant | None 
                 report = probe.report
                 model.set_probe(report.delay, report.sigma_tau, report.deadband)
                 model.initialise(J_init, K_init)
-                ctrl.set_probe(report.delay, report.sigma_tau, report.K, model.K)
+                ctrl.set_probe(report.delay, report.sigma_tau, report.K, model.K,
+                               deadband=report.deadband)
                 ctrl.set_tip_noise(report.sigma_x)
                 start = k + 1
             tracking = False
