@@ -103,6 +103,15 @@ PLAY_HISTORY = 20000
 #: a dead band is compensated only up to this fraction of the smaller step limit (a
 #: larger band could not be taken up within one step, leaving the reversal impossible)
 BAND_STEP_FRACTION = 0.5
+#: a take-up of at least this fraction of the band counts as a whole one (it measures
+#: the band); the learned band stays within this fraction of the probe's
+BAND_FULL, BAND_LEARN_RANGE = 0.99, 0.25
+#: a reversal that needs a take-up (above BAND_TOL of the half band) is not made for a
+#: move below REVERSE_MIN of the band
+REVERSE_MIN, BAND_TOL = 0.05, 1e-3
+#: the band's uncertainty (a fraction of the probe's band) before a reversal measures it,
+#: and the smoothing gain of its variance (per measured reversal)
+BAND_SIGMA0, BAND_VAR_GAIN = 0.02, 0.3
 _SQRT2 = float(np.sqrt(2.0))
 
 
@@ -140,6 +149,7 @@ class ControllerCore:
         # history (parallel to _y) and the positions seen before the band was known
         self._half = np.zeros(self.n)
         self._band = False
+        self._band_var = np.zeros(self.n)
         self._e: np.ndarray | None = None
         self._ye: deque = deque(maxlen=self.delay + 2)
         self._seen: deque = deque(maxlen=PLAY_HISTORY)
@@ -205,6 +215,8 @@ class ControllerCore:
             raise ValueError(f'deadband must be {self.n} finite values [m], got {b!r}')
         lim = BAND_STEP_FRACTION * np.minimum(self.cfg.arr('dy_max'), -self.cfg.arr('dy_min'))
         self._half = np.where((b > 0.0) & (b <= lim), 0.5 * b, 0.0)
+        self._half0 = self._half.copy()
+        self._sig_b2 = (BAND_SIGMA0 * 2.0 * self._half) ** 2
         self._band = bool(np.any(self._half > 0.0))
         self._e = None
         self._ye = deque(maxlen=self.delay + 2)
@@ -213,6 +225,55 @@ class ControllerCore:
                 self._play(y)
             for _ in range(min(len(self._y), self.delay + 2)):
                 self._ye.append(self._e.copy())  # the recent past: as the model ends
+
+    def _correct_band(self, meas: np.ndarray, K: np.ndarray) -> bool:
+        """Correct the dead-band model from the tensions: ``meas`` (n,) [N] the measured
+        tension change of the newest measurement, ``K`` (n, n) [N/m] the stiffness used.
+
+        In the increment that caused it, the actuators whose band the model took up
+        (``R``, the observed minus the modelled motion non-zero) moved their outputs by
+        ``d`` (|R|,) [m] more than modelled, ``d`` the least-squares answer of
+        ``K[:, R] d = meas - K du`` (``du`` the modelled output increment): every output
+        from that step on is moved by ``d``. Where the model took up the whole band
+        (``2 h``, from one side to the other), the band was ``2 h - s d`` (``s`` the
+        direction): the half band becomes that (within ``BAND_LEARN_RANGE`` of the
+        probe's), and the output is put where the new band drags it, ``y - s h``.
+        True when the model took up any band in that increment (whole or in part)."""
+        d = self.delay
+        ye, yy = self._ye, self._y
+        du = ye[-(d + 1)] - ye[-(d + 2)]
+        absorbed = (yy[-(d + 1)] - yy[-(d + 2)]) - du
+        took_up = bool(np.any(np.abs(absorbed[self._half > 0.0]) > 1e-12))
+        R = np.flatnonzero((self._half > 0.0)
+                           & (np.abs(absorbed) >= BAND_FULL * 2.0 * self._half))
+        if not len(R):
+            return took_up
+        cols = K[:, R]
+        if not np.isfinite(cols).all() or np.linalg.norm(cols, axis=0).min() <= 0.0:
+            return took_up
+        delta = np.linalg.lstsq(cols, meas - K @ du, rcond=None)[0]
+        if not np.isfinite(delta).all():
+            return took_up
+        # a large move's tension error is mostly K's (not the band's), and a band error
+        # beyond BAND_LEARN_RANGE is not one: leave both to the model-error margin
+        if _norm(du) > 2.0 * float(self._half.max()) or np.any(
+                np.abs(delta) > 2.0 * BAND_LEARN_RANGE * self._half0[R]):
+            return took_up
+        self._sig_b2[R] = (1.0 - BAND_VAR_GAIN) * self._sig_b2[R] + BAND_VAR_GAIN * delta ** 2
+        y_now = yy[-1]
+        for j, dj in zip(R, delta):
+            for i in range(1, d + 2):
+                ye[-i][j] += dj
+            self._e[j] += dj
+            sgn = 1.0 if absorbed[j] > 0 else -1.0
+            h0 = self._half0[j]
+            h = float(np.clip(self._half[j] - 0.5 * sgn * dj, (1.0 - BAND_LEARN_RANGE) * h0,
+                              (1.0 + BAND_LEARN_RANGE) * h0))
+            self._half[j] = h
+            self._e[j] = min(max(self._e[j], y_now[j] - h), y_now[j] + h)
+            if d == 0:
+                ye[-1][j] = self._e[j]
+        return took_up
 
     def _play(self, y: np.ndarray) -> np.ndarray:
         """One observed position (n,) [m] through the dead-band model; the output."""
@@ -256,6 +317,8 @@ class ControllerCore:
 
     def tension_sigma(self) -> np.ndarray:
         """Uncertainty of a predicted tension (n,) [N]: sensor noise and model error."""
+        if self._band:
+            return np.sqrt(self.sigma_tau ** 2 + self.model_var + self._band_var)
         return np.sqrt(self.sigma_tau ** 2 + self.model_var)
 
     def _set_margin(self) -> None:
@@ -300,11 +363,21 @@ class ControllerCore:
         (a tension jump with nothing commanded) does not move it, a consistent mismatch
         does."""
         prev, self._prev_tau = self._prev_tau, tau.copy()
-        if prev is None or len(self._hist()) < self.delay + 2:
+        ready = prev is not None and len(self._hist()) >= self.delay + 2
+        if self._band:
+            Kt = K * self.trust
+            took_up = ready and self._correct_band(tau - prev, Kt)
+            self._band_var = (Kt * Kt) @ self._sig_b2
+            if took_up or not ready:  # its error is the band's (band_var), not K's
+                self._set_margin()
+                return
+        if not ready:
             return
-        pred = K @ self.cause()
         meas = tau - prev
+        pred = K @ self.cause()
         floor = TRUST_Z * _SQRT2 * float(self.sigma_tau.max()) + 1e-6
+        if self._band:  # the band's uncertainty is not a stiffness mismatch either
+            floor += TRUST_Z * math.sqrt(float(self._band_var.max()))
         # prediction error of the tensions (noise of a difference is 2 sigma^2): its
         # excess over the noise is the model error the margin must also cover
         # (averaged before clipping at 0: clipping each sample would bias it upward)
@@ -375,8 +448,18 @@ class ControllerCore:
         bounds = replace(b, y_min=np.maximum(b.y_min + h, e + b.dy_min + t_dn),
                          y_max=np.minimum(b.y_max - h, e + b.dy_max - t_up))
         res = self.qp.solve(J, K, dx, tau, e, self.dy_prev, bounds, self.weights)
-        res = self._mismatch(res)
         u = res.dy
+        # a reversal costs the band's uncertainty in every tension: not for a small move
+        # (the QP again, that side closed)
+        small = REVERSE_MIN * 2.0 * h
+        up = (u > 0.0) & (t_up > BAND_TOL * h) & (u < small)
+        dn = (u < 0.0) & (t_dn > BAND_TOL * h) & (-u < small)
+        if up.any() or dn.any():
+            bounds = replace(bounds, y_min=np.where(dn, e, bounds.y_min),
+                             y_max=np.where(up, e, bounds.y_max))
+            res = self.qp.solve(J, K, dx, tau, e, self.dy_prev, bounds, self.weights)
+            u = res.dy
+        res = self._mismatch(res)
         cmd = u + np.where(u > 0.0, t_up, np.where(u < 0.0, -t_dn, 0.0))
         cmd = np.clip(cmd, b.dy_min, b.dy_max)
         self.dy_prev = u.copy()
