@@ -49,6 +49,10 @@ from .qp import ActuationQP, QPBounds, QPResult, QPWeights
 from .status import StepCode
 
 
+class DeadbandError(ValueError):
+    """A dead band that cannot be used (wrong size, not finite, negative)."""
+
+
 @dataclass(frozen=True)
 class StepResult:
     """What one step decided: code, reason, increment dy (n,) [m], the clipped tip motion
@@ -211,8 +215,8 @@ class ControllerCore:
         crosses each band both ways, so its end state is known). A band above
         ``BAND_STEP_FRACTION`` of the actuator's smaller step limit is not compensated."""
         b = np.asarray(deadband, dtype=float)
-        if b.shape != (self.n,) or not np.isfinite(b).all():
-            raise ValueError(f'deadband must be {self.n} finite values [m], got {b!r}')
+        if b.shape != (self.n,) or not np.isfinite(b).all() or (b < 0.0).any():
+            raise DeadbandError(f'deadband must be {self.n} finite values >= 0 [m], got {b!r}')
         lim = BAND_STEP_FRACTION * np.minimum(self.cfg.arr('dy_max'), -self.cfg.arr('dy_min'))
         self._half = np.where((b > 0.0) & (b <= lim), 0.5 * b, 0.0)
         self._half0 = self._half.copy()
@@ -274,6 +278,18 @@ class ControllerCore:
             if d == 0:
                 ye[-1][j] = self._e[j]
         return took_up
+
+    @property
+    def deadband(self) -> np.ndarray:
+        """The dead band compensated per actuator (n,) [m]: the probe's, as learned at
+        the reversals since (0 where none, or too large to compensate)."""
+        return 2.0 * self._half
+
+    @property
+    def outputs(self) -> np.ndarray | None:
+        """The modelled output positions (n,) [m] behind the dead bands (None without a
+        dead band, or before a position was observed)."""
+        return None if not self._band or self._e is None else self._e.copy()
 
     def _play(self, y: np.ndarray) -> np.ndarray:
         """One observed position (n,) [m] through the dead-band model; the output."""
