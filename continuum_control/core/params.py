@@ -437,10 +437,12 @@ def _check_relations(c: Mapping[str, Any], only: frozenset | None = None) -> lis
         errs.append(f'tau_min = {c["tau_min"]:g} N, tau_max = {c["tau_max"]:g} N: '
                     'rule tau_min < tau_max')
     for i in range(n):
-        lo, hi = c['travel_min'][i], c['travel_max'][i]
-        if has('travel_min', 'travel_max') and not lo < hi:
-            errs.append(f'travel_min[{i}] = {lo:g} m, travel_max[{i}] = {hi:g} m: '
-                        'rule y_min < y_max')
+        # (a node that declares neither has their 3-value defaults: not indexed)
+        if has('travel_min', 'travel_max'):
+            lo, hi = c['travel_min'][i], c['travel_max'][i]
+            if not lo < hi:
+                errs.append(f'travel_min[{i}] = {lo:g} m, travel_max[{i}] = {hi:g} m: '
+                            'rule y_min < y_max')
         t0 = c['tau0'][i]
         if i > 0 and has('tau0', 'tau_min', 'tau_max') and \
                 not c['tau_min'] <= t0 <= c['tau_max']:

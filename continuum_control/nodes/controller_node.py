@@ -140,7 +140,8 @@ class ControllerNode(Node):
         self.rate = float(self.cfg['rate'])
         self.realtime = self.cfg['timing'] == 'realtime'
         self.n = self.cfg.n_act
-        self.m = len(params.TASK_NAMES)
+        self.m = self.cfg.m
+        self.names = self.cfg.actuator_names
         self.timeout = float(self.cfg['measurement_timeout'])
         self.max_age = float(self.cfg['jacobian_max_age'])
         self.estimate_stiffness = bool(self.cfg['estimate_stiffness'])
@@ -296,7 +297,7 @@ class ControllerNode(Node):
 
     def _on_tip(self, msg) -> None:
         try:
-            x = protocol.parse_point(msg, 'tip')
+            x = protocol.parse_point(msg, 'tip', self.m)
         except BadInput as e:
             self._mark_bad(msg, 'tip', str(e))
             return
@@ -345,7 +346,7 @@ class ControllerNode(Node):
 
     def _on_reference(self, msg) -> None:
         try:
-            x_d = protocol.parse_point(msg, 'reference')
+            x_d = protocol.parse_point(msg, 'reference', self.m)
         except BadInput as e:
             self._mark_bad(msg, 'reference', str(e))
             return
@@ -672,12 +673,12 @@ class ControllerNode(Node):
         if st.x_used is None and x_used is not None and jm_used is not None:
             st.x_used, st.tau_used = x_used, jm_used.tau   # what this step used (analysis)
         self._sign(st)
-        status = st.to_msg(stamp)
+        status = st.to_msg(stamp, self.m, self.n)
         self.pub_status.publish(status)
         self._phase(st, status)
         cmd = None
         if dy is not None:
-            cmd = protocol.command_msg(stamp, dy)
+            cmd = protocol.command_msg(stamp, dy, self.names)
             self.pub_cmd.publish(cmd)
             self.sent[k] = np.asarray(dy, dtype=float)
         self.cache = (status, cmd) if cache else None
@@ -734,7 +735,7 @@ class ControllerNode(Node):
                                            late_cycles=self.late_cycles,
                                            track_start=self.track_start, **self._age(k))
             self._sign(st)
-            self.pub_status.publish(st.to_msg(stamp_from_step(k, self.rate)))
+            self.pub_status.publish(st.to_msg(stamp_from_step(k, self.rate), self.m, self.n))
 
 
 def main(args=None):

@@ -88,7 +88,10 @@ class EstimatorNode(Node):
         self.rate = float(self.cfg['rate'])
         self.realtime = self.cfg['timing'] == 'realtime'
         self.n = self.cfg.n_act
-        self.m = len(params.TASK_NAMES)
+        self.m = self.cfg.m
+        #: the labels of J's rows and of J's and K's columns
+        self.row_label = protocol.label(self.cfg.task_names)
+        self.col_label = protocol.label(self.cfg.actuator_names)
         self._set_matrix_period(self.cfg)
         self.pub_status = protocol.publisher(self, 'jacobian_estimator/status')
         self.pub_J = protocol.publisher(self, 'jacobian')
@@ -152,7 +155,7 @@ class EstimatorNode(Node):
         return self.guard.parse(topic, protocol.step_of, msg, self.rate, self.last_k)
 
     def _on_tip(self, msg) -> None:
-        x = self.guard.parse('tip', protocol.parse_point, msg, 'tip')
+        x = self.guard.parse('tip', protocol.parse_point, msg, 'tip', self.m)
         if x is None:
             return
         k = self._step_of(msg, 'tip')
@@ -349,11 +352,10 @@ class EstimatorNode(Node):
         self.pub_status.publish(msg)
         if J is not None:  # latched: when they changed, at most once per matrix_period
             if self._matrix_due(self._sent_J, J, k):
-                self.pub_J.publish(protocol.matrix_msg(J))
+                self.pub_J.publish(protocol.matrix_msg(J, self.row_label, self.col_label))
                 self._sent_J = (k, J)
             if self._matrix_due(self._sent_K, K, k):
-                self.pub_K.publish(protocol.matrix_msg(
-                    K, protocol.COL_LABEL, protocol.COL_LABEL))
+                self.pub_K.publish(protocol.matrix_msg(K, self.col_label, self.col_label))
                 self._sent_K = (k, K)
         self.cached = msg
         self.prev = (k, x, jm.tau)

@@ -61,11 +61,14 @@ def make_node(section: str, cfg: Mapping[str, Any], context=None,
 
 class Monitor(Node):
     """Records tips, references, commands and controller statuses by step (in memory), and
-    every run state (``phase_log``)."""
+    every run state (``phase_log``). ``m``, ``n``: task coordinates and actuators of the
+    robot (default the planar robot's 2 and 3; ``cfg.m``, ``cfg.n_act``)."""
 
-    def __init__(self, rate: float, context=None, name: str = 'graph_monitor'):
+    def __init__(self, rate: float, context=None, name: str = 'graph_monitor', *,
+                 m: int = 2, n: int = 3):
         super().__init__(name, context=context)
         self.rate = float(rate)
+        self.m, self.n = int(m), int(n)
         self.tips: dict[int, np.ndarray] = {}
         self.joints: dict[int, protocol.JointMeasurement] = {}
         self.refs: dict[int, np.ndarray] = {}
@@ -93,31 +96,31 @@ class Monitor(Node):
     def _on_tip(self, msg):
         self.tip_count += 1
         try:
-            self.tips[self._k(msg)] = protocol.parse_point(msg, 'tip')
+            self.tips[self._k(msg)] = protocol.parse_point(msg, 'tip', self.m)
         except BadInput:
             pass
 
     def _on_joints(self, msg):
         try:
-            self.joints[self._k(msg)] = protocol.parse_joint_states(msg)
+            self.joints[self._k(msg)] = protocol.parse_joint_states(msg, self.n)
         except BadInput:
             pass
 
     def _on_ref(self, msg):
         try:
-            self.refs[self._k(msg)] = protocol.parse_point(msg, 'reference')
+            self.refs[self._k(msg)] = protocol.parse_point(msg, 'reference', self.m)
         except BadInput:
             pass
 
     def _on_cmd(self, msg):
         try:
-            self.cmds[self._k(msg)] = protocol.parse_command(msg)
+            self.cmds[self._k(msg)] = protocol.parse_command(msg, self.n)
         except BadInput:
             pass
 
     def _on_status(self, msg):
         try:
-            st = protocol.parse_controller_status(msg)
+            st = protocol.parse_controller_status(msg, self.m, self.n)
         except BadInput:
             return
         self.status_log.append(st)
@@ -130,13 +133,13 @@ class Monitor(Node):
 
     def _on_phase(self, msg):
         try:
-            self.phase_log.append(protocol.parse_controller_status(msg))
+            self.phase_log.append(protocol.parse_controller_status(msg, self.m, self.n))
         except BadInput:
             pass
 
     def _on_est(self, msg):
         try:
-            st = protocol.parse_estimator_status(msg)
+            st = protocol.parse_estimator_status(msg, self.m, self.n)
         except BadInput:
             return
         self.est[st.step] = st
@@ -147,9 +150,10 @@ class Monitor(Node):
         return max(self.status) if self.status else -1
 
     def series(self, n: int) -> tuple[np.ndarray, np.ndarray]:
-        """Tips (n, 2) [m] and commands (n, 3) [m] of steps 0..n-1 (NaN where missing)."""
-        x = np.full((n, 2), np.nan)
-        dy = np.full((n, 3), np.nan)
+        """Tips (n, m) [m] and commands (n, n_act) [m] of steps 0..n-1 (NaN where
+        missing)."""
+        x = np.full((n, self.m), np.nan)
+        dy = np.full((n, self.n), np.nan)
         for k in range(n):
             if k in self.tips:
                 x[k] = self.tips[k]
@@ -169,7 +173,7 @@ class InProcessGraph:
         self.cfg = cfg
         self.context = context
         self.executor = SingleThreadedExecutor(context=context)
-        self.monitor = Monitor(cfg['rate'], context=context)
+        self.monitor = Monitor(cfg['rate'], context=context, m=cfg.m, n=cfg.n_act)
         self.executor.add_node(self.monitor)
         self.nodes: dict[str, Node] = {}
         # the plant last: it starts stepping once the others are connected

@@ -153,8 +153,9 @@ class PlantNode(Node):
             self, params.PLANT, self.cfg,
             lambda: {**self.ident.report_keys(start_step=self.start_step),
                      **self.guard.report_keys()})
+        self.names = self.cfg.actuator_names
         self._js = protocol.joint_state_msg(self.stamp, np.zeros(self.n), np.zeros(self.n),
-                                            np.zeros(self.n))
+                                            np.zeros(self.n), self.names)
         self._shape = protocol.path_msg(self.stamp, np.zeros((BACKBONE_POINTS, 3)),
                                         protocol.BASE_FRAME)
         self._start_timer = self.create_timer(START_POLL, self._try_start, clock=self.steady)
@@ -309,7 +310,7 @@ class PlantNode(Node):
             pubs['ground_truth/tip'].publish(protocol.point_msg(stamp, m.x_true))
         if pubs['ground_truth/joint_states'].get_subscription_count():
             pubs['ground_truth/joint_states'].publish(protocol.joint_state_msg(
-                stamp, m.y, m.dy_applied * self.rate, m.tau_true))
+                stamp, m.y, m.dy_applied * self.rate, m.tau_true, self.names))
         if pubs['backbone_load'].get_subscription_count():
             pubs['backbone_load'].publish(Float64(data=float(m.t_bb)))
         # the shape (the costliest message to build) every shape_period steps, and on the
@@ -378,7 +379,7 @@ class PlantNode(Node):
         if not done:
             return
         try:
-            st = protocol.parse_controller_status(msg)
+            st = protocol.parse_controller_status(msg, self.cfg.m, self.n)
         except Exception as e:
             self.ident.drop('controller/phase', f'unreadable DONE: {e}')
             return

@@ -8,13 +8,18 @@ stamps, they take the one they are given.
 
 Conventions (see ``continuum_control/topics.py`` for the topics themselves):
 
-- actuators ``insertion, tendon_left, tendon_right`` in that order; ``JointState``
+- actuators: the configuration's ``Config.actuator_names`` in that order (the planar
+  robot: ``insertion, tendon_left, tendon_right``; n tendons: ``insertion, tendon_1 ..
+  tendon_n``, :func:`continuum_control.core.robot.actuator_names`); ``JointState``
   ``position`` y [m], ``velocity`` dy_applied / dt [m/s], ``effort`` tau [N]; a command
   is a ``JointState`` whose ``position`` is the increment dy [m];
-- a tip (and a reference) is a ``PointStamped`` in frame ``task``: ``x = x_lat``,
-  ``z = x_ax`` [m], ``y = 0``;
+- a tip (and a reference) is a ``PointStamped`` in frame ``task``: planar (m = 2)
+  ``x = x_lat``, ``z = x_ax`` [m], ``y = 0`` (a planar reader checks y finite and drops it,
+  whatever it is: the planar robot never leaves its bending plane); spatial (m = 3) the
+  tip ``(x, y, z)`` [m] (``core.robot.to_xyz`` / ``from_xyz``);
 - a matrix is a ``Float64MultiArray``, row-major, two labelled dimensions whose labels
-  are the comma-joined row and column names;
+  are the comma-joined row and column names (rows ``Config.task_names``, columns
+  ``Config.actuator_names``: :func:`label`);
 - a status is a ``DiagnosticArray`` holding one ``DiagnosticStatus`` whose ``values`` are
   ``KeyValue`` pairs: the keys and texts of :class:`wire.ControllerStatus` /
   :class:`wire.EstimatorStatus`, the level of :func:`wire.controller_level` /
@@ -32,6 +37,7 @@ from typing import Any, Mapping, Sequence
 import numpy as np
 
 from continuum_control import wire
+from continuum_control.core import robot
 from continuum_control.core.params import ACTUATOR_NAMES, TASK_NAMES
 from continuum_control.core.status import EstimatorCode, StepCode
 from continuum_control.nodes.common import (
@@ -57,8 +63,15 @@ LEVEL_OK = DiagnosticStatus.OK
 LEVEL_WARN = DiagnosticStatus.WARN
 LEVEL_ERROR = DiagnosticStatus.ERROR
 
+#: the planar robot's matrix labels (a configuration's own: :func:`label`)
 ROW_LABEL = ','.join(TASK_NAMES)
 COL_LABEL = ','.join(ACTUATOR_NAMES)
+
+
+def label(names: Sequence[str]) -> str:
+    """A matrix dimension's label: the comma-joined names (``cfg.task_names`` for the rows
+    of J, ``cfg.actuator_names`` for its columns and for K)."""
+    return ','.join(names)
 
 
 # --------------------------------------------------------------------------------------
@@ -128,22 +141,25 @@ def step_of(msg: Any, rate: float, last_k: int) -> int:
 # --------------------------------------------------------------------------------------
 
 def joint_state_msg(stamp: Time, position: Sequence[float], velocity: Sequence[float] = (),
-                    effort: Sequence[float] = (), names: Sequence[str] = ACTUATOR_NAMES
+                    effort: Sequence[float] = (), names: Sequence[str] | None = None
                     ) -> JointState:
-    """A ``JointState``: position [m], velocity [m/s], effort [N], one per actuator."""
+    """A ``JointState``: position [m], velocity [m/s], effort [N], one per actuator;
+    ``names`` default: :func:`robot.actuator_names` of as many as ``position`` has (the
+    planar robot's three for three)."""
     msg = JointState()
     msg.header.stamp = stamp
-    msg.name = list(names)
+    msg.name = list(robot.actuator_names(len(position)) if names is None else names)
     msg.position = np.asarray(position, dtype=float).tolist()
     msg.velocity = np.asarray(velocity, dtype=float).tolist()
     msg.effort = np.asarray(effort, dtype=float).tolist()
     return msg
 
 
-def command_msg(stamp: Time, dy: Sequence[float]) -> JointState:
-    """The controller's command: increment dy (n,) [m] in ``position``, stamped with the
-    measurement it answers."""
-    return joint_state_msg(stamp, dy)
+def command_msg(stamp: Time, dy: Sequence[float], names: Sequence[str] | None = None
+                ) -> JointState:
+    """The controller's command: increment dy (n,) [m] in ``position`` (named as
+    :func:`joint_state_msg`), stamped with the measurement it answers."""
+    return joint_state_msg(stamp, dy, names=names)
 
 
 def _order(names: Sequence[str], want: Sequence[str], what: str) -> list[int] | None:
@@ -168,13 +184,25 @@ def _field(values: Any, order: list[int] | None, n: int, what: str) -> np.ndarra
     return arr if order is None else arr[order]
 
 
+def _names(n: int) -> tuple[str, ...]:
+    """The n actuators' names (:func:`robot.actuator_names`, cached)."""
+    names = _NAMES.get(n)
+    if names is None:
+        names = _NAMES[n] = robot.actuator_names(n)
+    return names
+
+
+_NAMES: dict[int, tuple[str, ...]] = {}
+
+
 def parse_command(msg: Any, n: int = len(ACTUATOR_NAMES), topic: str = 'command'
                   ) -> np.ndarray:
-    """dy (n,) [m] from a command ``JointState`` (3 names in any order, or positional).
+    """dy (n,) [m] from a command ``JointState`` (the n actuators' names,
+    :func:`robot.actuator_names`, in any order, or none: positional).
 
     Raises :class:`BadInput` (NaN / inf / wrong size / wrong names) naming ``topic``.
     """
-    order = _order(msg.name, ACTUATOR_NAMES[:n], topic)
+    order = _order(msg.name, _names(n), topic)
     return _field(msg.position, order, n, f'{topic}.position [m]')
 
 
@@ -192,8 +220,9 @@ class JointMeasurement:
 def parse_joint_states(msg: Any, n: int = len(ACTUATOR_NAMES), topic: str = 'joint_states'
                        ) -> JointMeasurement:
     """The actuator measurement from a plant ``JointState`` (position, velocity, effort all
-    n finite values). Raises :class:`BadInput` naming ``topic``."""
-    order = _order(msg.name, ACTUATOR_NAMES[:n], topic)
+    n finite values; names as :func:`parse_command`). Raises :class:`BadInput` naming
+    ``topic``."""
+    order = _order(msg.name, _names(n), topic)
     return JointMeasurement(
         ns_of(msg),
         _field(msg.position, order, n, f'{topic}.position [m]'),
@@ -206,21 +235,27 @@ def parse_joint_states(msg: Any, n: int = len(ACTUATOR_NAMES), topic: str = 'joi
 # --------------------------------------------------------------------------------------
 
 def point_msg(stamp: Time, x: Sequence[float], frame: str = TASK_FRAME) -> PointStamped:
-    """A task-space point [x_lat, x_ax] [m] as ``PointStamped`` (x = x_lat, z = x_ax)."""
+    """A task-space point as ``PointStamped``: planar ``[x_lat, x_ax]`` (2,) [m] as
+    (x_lat, 0, x_ax); spatial ``[x, y, z]`` (3,) [m] as it is."""
     msg = PointStamped()
     msg.header.stamp = stamp
     msg.header.frame_id = frame
     msg.point.x = float(x[0])
-    msg.point.z = float(x[1])
+    if len(x) == 3:
+        msg.point.y = float(x[1])
+        msg.point.z = float(x[2])
+    else:
+        msg.point.z = float(x[1])
     return msg
 
 
-def parse_point(msg: Any, topic: str) -> np.ndarray:
-    """[x_lat, x_ax] (2,) [m] from a task ``PointStamped``; :class:`BadInput` naming
-    ``topic`` when not finite."""
+def parse_point(msg: Any, topic: str, m: int = 2) -> np.ndarray:
+    """The task coordinates of a task ``PointStamped``: m = 2 (planar) ``[x_lat, x_ax]``
+    = (x, z) [m], its y checked finite and dropped (as ``robot.from_xyz``); m = 3
+    (spatial) ``[x, y, z]`` [m]. :class:`BadInput` naming ``topic`` when not finite."""
     p = msg.point
-    vals = np.array([p.x, p.z], dtype=float)
-    if not (math.isfinite(vals[0]) and math.isfinite(vals[1]) and math.isfinite(p.y)):
+    vals = np.array([p.x, p.y, p.z] if m == 3 else [p.x, p.z], dtype=float)
+    if not (math.isfinite(p.x) and math.isfinite(p.y) and math.isfinite(p.z)):
         raise ProtocolError(f'{topic}.point = ({p.x}, {p.y}, {p.z}): non-finite value')
     return vals
 
@@ -259,8 +294,11 @@ def fill_path(msg: Path, stamp: Time, points: np.ndarray) -> Path:
     return msg
 
 
-def task_points_3d(points: np.ndarray) -> np.ndarray:
-    """Task-plane points (N, 2) [x_lat, x_ax] -> (N, 3) [x, 0, z] as the topics draw them."""
+def task_points_3d(points: np.ndarray, task_space: str = robot.PLANAR) -> np.ndarray:
+    """Task points (N, m) -> (N, 3) as the topics draw them: planar [x_lat, x_ax] ->
+    [x, 0, z]; spatial (N, 3) as they are."""
+    if task_space == robot.SPATIAL:
+        return np.asarray(points, dtype=float).reshape(-1, 3).copy()
     p = np.asarray(points, dtype=float).reshape(-1, 2)
     return np.column_stack([p[:, 0], np.zeros(len(p)), p[:, 1]])
 
@@ -349,9 +387,12 @@ def estimator_level(code: EstimatorCode) -> bytes:
 class ControllerStatus(wire.ControllerStatus):
     """:class:`wire.ControllerStatus` with :meth:`to_msg` (the live ``controller/status``)."""
 
-    def to_msg(self, stamp: Time) -> DiagnosticArray:
+    def to_msg(self, stamp: Time, m: int = len(TASK_NAMES), n: int = len(ACTUATOR_NAMES)
+               ) -> DiagnosticArray:
+        """The status message (m task coordinates, n actuators: the sizes of its
+        placeholders)."""
         return diagnostic_msg(stamp, CONTROLLER_STATUS_NAME, self.wire_level, self.reason,
-                              self.values())
+                              self.values(m, n))
 
 
 def parse_controller_status(msg: Any, m: int = len(TASK_NAMES), n: int = len(ACTUATOR_NAMES),

@@ -41,7 +41,7 @@ from collections import OrderedDict
 
 from continuum_control.core import params
 from continuum_control.core.loop import reference_at
-from continuum_control.core.paths import make_path, path_for
+from continuum_control.core.paths import path_for
 from continuum_control.nodes import protocol
 from continuum_control import topics as topic_table
 from continuum_control.core.identity import NEW_RUN, track_start_problem
@@ -91,11 +91,10 @@ class TrajectoryNode(Node):
             lambda: {**self.ident.report_keys(), **self.guard.report_keys()})
         self.sub_tip = protocol.subscription(self, 'tip', self._on_tip)
         self.sub_status = protocol.subscription(self, 'controller/phase', self._on_status)
-        lap = make_path(self.cfg['path'], float(self.cfg['path_size']),
-                        float(self.cfg['ref_spacing']), 1.0)
+        lap = path_for({**self.cfg, 'laps': 1.0})   # one lap, where the path is
         self.pub_path.publish(protocol.path_msg(
-            stamp_from_step(0, self.rate), protocol.task_points_3d(lap.points),
-            protocol.TASK_FRAME))
+            stamp_from_step(0, self.rate),
+            protocol.task_points_3d(lap.points, self.cfg['task_space']), protocol.TASK_FRAME))
         self.get_logger().info(
             f'path {self.path.shape} ({len(self.path.points)} references, '
             f'{self.path.length * 1e3:.1f} mm per lap)')
@@ -137,13 +136,14 @@ class TrajectoryNode(Node):
             self._answer(k, stamp)
 
     def _on_tip(self, msg) -> None:
-        if self.guard.parse('tip', protocol.parse_point, msg, 'tip') is None:
+        x = self.guard.parse('tip', protocol.parse_point, msg, 'tip', self.cfg.m)
+        if x is None:
             return
         k = step_from_stamp(msg.header.stamp, self.rate)
         if k < 0:
             self.guard.drop('tip', f'negative stamp {msg.header.stamp}')
             return
-        if not self.ident.measurement_ok('tip', k, protocol.parse_point(msg, 'tip')):
+        if not self.ident.measurement_ok('tip', k, x):
             return
         self.last_tip = k
         stamp = protocol.copy_stamp(msg.header.stamp)
