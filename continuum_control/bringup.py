@@ -67,7 +67,7 @@ from continuum_control.bag.locate import RUN_LOGS, RUN_PARAMS
 from continuum_control.core import identity, params
 from continuum_control.core.loop import total_steps, tracking_steps
 from continuum_control.core.params import Config, ConfigError
-from continuum_control.core.paths import SHAPES, path_for
+from continuum_control.core.paths import PATHS, SHAPES, path_for
 from continuum_control.core.plants import PLANTS
 from continuum_control.core.status import StepCode
 
@@ -436,12 +436,15 @@ class Observer:
         if doc is not None:
             self.ids.on_report(params.CONTROLLER, doc)
 
-    def reset(self, total: int, n_track: int | None = None, run_id: str = '') -> None:
+    def reset(self, total: int, n_track: int | None = None, run_id: str = '', *,
+              m: int = 2, n: int = 3) -> None:
         """Forget the previous run; ``total`` = steps the controller will answer (the
         nominal count); ``n_track``: tracking steps, with which ``total`` becomes
         ``track_start + n_track`` once the controller announces ``track_start`` (the
-        probe's length depends on what it measures)."""
+        probe's length depends on what it measures); ``m``, ``n``: the run's task
+        coordinates and actuators (``cfg.m``, ``cfg.n_act``: the sizes of its statuses)."""
         self.total = total
+        self.m, self.n = int(m), int(n)
         self.n_track = n_track
         self.track_start: int | None = None
         self.step = -1
@@ -465,7 +468,7 @@ class Observer:
 
     def _on_status(self, msg) -> None:
         try:
-            st = self._protocol.parse_controller_status(msg)
+            st = self._protocol.parse_controller_status(msg, self.m, self.n)
         except Exception:  # a malformed status is the controller's problem, not ours
             return
         why = self.trust(st)
@@ -735,7 +738,7 @@ def run_one(cfg: Config, observer: Observer, out: Path, run_name: str, *, record
     procs = prepared.procs
     restarts: dict[str, int] = {}
     notes: list[str] = []
-    observer.reset(total, tracking_steps(cfg, path_for(cfg)), run_id)
+    observer.reset(total, tracking_steps(cfg, path_for(cfg)), run_id, m=cfg.m, n=cfg.n_act)
     limit = timeout if timeout is not None else auto_timeout(cfg, total)
     ok, reason = False, ''
     try:
@@ -969,8 +972,9 @@ def make_parser() -> argparse.ArgumentParser:
     g.add_argument('--plant', choices=tuple(PLANTS),
                    help='simulated robot: surrogate (the paper\'s linear model) or mechanics '
                         '(tendon-driven rod); default from the config (surrogate)')
-    g.add_argument('--path', choices=(*SHAPES, 'all'), default='all',
-                   help='reference path; all = circle, pentagon and square one after the other '
+    g.add_argument('--path', choices=(*PATHS, 'all'), default='all',
+                   help='reference path (helix and tilted_circle need a spatial --config); '
+                        'all = the paper\'s circle, pentagon and square one after the other '
                         '(default)')
     g.add_argument('--timing', choices=('lockstep', 'realtime'),
                    help='lockstep: one plant step per command, deterministic (default); '

@@ -34,21 +34,23 @@ TOPICS: tuple[Topic, ...] = (
     Topic('/clock', 'rosgraph_msgs/msg/Clock', CLOCK, 'plant',
           'simulated time, one tick per plant step (t_k = k / rate)'),
     Topic('joint_states', 'sensor_msgs/msg/JointState', STATE, 'plant',
-          'measured actuators: name [insertion, tendon_left, tendon_right], position y [m], '
+          'measured actuators: name [insertion, tendon_left, tendon_right] (n tendons: '
+          '[insertion, tendon_1 .. tendon_n]), position y [m], '
           'velocity = increment applied in the step that led here / dt [m/s], '
           'effort = tension tau [N]; stamp t_k'),
     Topic('tip', 'geometry_msgs/msg/PointStamped', STATE, 'plant',
-          'measured tip in frame "task" (origin at the home tip): x = x_lat, z = x_ax [m]; '
-          'stamp t_k (same as joint_states)'),
+          'measured tip in frame "task" (origin at the home tip): x = x_lat, z = x_ax, y = 0 '
+          '[m] (spatial: the tip x, y, z); stamp t_k (same as joint_states)'),
     Topic('ground_truth/tip', 'geometry_msgs/msg/PointStamped', STATE, 'plant',
           'simulator only: the true tip (no noise, no delay), as tip'),
     Topic('ground_truth/joint_states', 'sensor_msgs/msg/JointState', STATE, 'plant',
           'simulator only: the true tensions, as joint_states (same names, position y [m], '
           'velocity) but effort = true tension tau [N] (no noise, no delay); stamp t_k'),
     Topic('backbone_load', 'std_msgs/msg/Float64', STATE, 'plant',
-          'measured backbone load T_bb = (tau_l + tau_r) / 2 [N]'),
+          'measured backbone load T_bb = (tau_l + tau_r) / 2 [N] (n tendons: their mean '
+          'tension)'),
     Topic('backbone_shape', 'nav_msgs/msg/Path', STATE, 'plant',
-          'backbone centre line in frame "base" (x lateral, z along the straight backbone, '
+          'backbone centre line in frame "base" (x, y lateral, z along the straight backbone, '
           'origin at the fixed base), 21 poses [m]; on the steps that are a multiple of '
           'shape_period and the first step the plant publishes'),
     Topic('reference', 'geometry_msgs/msg/PointStamped', STATE, 'trajectory',
@@ -66,11 +68,13 @@ TOPICS: tuple[Topic, ...] = (
           '(delay, noise, dead band); keys in continuum_control/wire.py; the status of '
           'a change of the run state is also on controller/phase'),
     Topic('jacobian', 'std_msgs/msg/Float64MultiArray', LATCHED, 'jacobian_estimator',
-          'latest J, 2x3 row-major, dims labelled rows "x_lat,x_ax", columns '
-          '"insertion,tendon_left,tendon_right" [m/m]; when it changed, at most once per '
+          'latest J, m x n row-major (planar 2x3), dims labelled rows "x_lat,x_ax" '
+          '(spatial "x,y,z"), columns "insertion,tendon_left,tendon_right" (the actuators '
+          'of joint_states) [m/m]; when it changed, at most once per '
           'matrix_period of simulated time (every revision: jacobian_estimator/status)'),
     Topic('stiffness', 'std_msgs/msg/Float64MultiArray', LATCHED, 'jacobian_estimator',
-          'latest K (tension stiffness), 3x3 row-major, labelled [N/m]; as jacobian'),
+          'latest K (tension stiffness), n x n (planar 3x3) row-major, labelled [N/m]; as '
+          'jacobian'),
     Topic('jacobian_estimator/status', 'diagnostic_msgs/msg/DiagnosticArray', STATE,
           'jacobian_estimator', 'one status per measurement (header.stamp = its stamp): '
           'updated / skipped below the noise floor / rejected, revision, J and K exact'),

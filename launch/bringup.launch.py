@@ -6,7 +6,8 @@ and plant, with one params file.
 
 Arguments: ``params_file`` (``node: ros__parameters:`` file; default the package's
 ``config/defaults.yaml``; a run's file written by ``bringup`` works too), ``plant``
-(surrogate | mechanics), ``path`` (circle | pentagon | square), ``timing`` (lockstep |
+(surrogate | mechanics), ``path`` (any path of the table; default circle, it overrides the
+params file's: helix and tilted_circle need a spatial params file), ``timing`` (lockstep |
 realtime; the choices are the parameter table's), ``output_dir`` (the recorder's bag
 directory, default ``bags``), ``namespace`` (every node's; two runs at once on one domain
 need two; the params files key their sections ``/**/node``, so they apply in any

@@ -19,7 +19,7 @@ import time
 
 from ..core.loop import run_closed_loop
 from ..core.params import ConfigError
-from ..core.paths import SHAPES
+from ..core.paths import PATHS, SHAPES
 from ..core.plants import PLANTS
 from ..core.scoring import failure_lines, format_table, score_log
 from . import config as cli_config
@@ -30,7 +30,9 @@ def build_parser(prog='loop'):
                            formatter_class=argparse.RawDescriptionHelpFormatter,
                            epilog=__doc__.split('\n\n', 2)[-1])
     ap.add_argument('--plant', choices=tuple(PLANTS), help='simulated plant')
-    ap.add_argument('--path', choices=SHAPES + ('all',), default='all')
+    ap.add_argument('--path', choices=PATHS + ('all',), default='all',
+                    help='reference path (helix and tilted_circle need a spatial --config); '
+                         'all = the paper\'s circle, pentagon and square (default)')
     ap.add_argument('--estimate-stiffness', action='store_true', help='measure K as well as J')
     ap.add_argument('--tip-noise', type=cli_config.number(0.0), help='tip noise sigma [m]')
     cli_config.add_arguments(ap)

@@ -154,7 +154,8 @@ class ControllerNode(Node):
         self.pub_cmd = protocol.publisher(self, 'command')
         self.ident = NodeIdentity(self, params.CONTROLLER, None, self.guard,
                                   topic_table.SUBSCRIPTIONS['controller'],
-                                  lockstep=not self.realtime, on_plant=self._on_plant)
+                                  lockstep=not self.realtime, on_plant=self._on_plant,
+                                  layout=self.cfg)
         self.reporter = ConfigReporter(self, params.CONTROLLER, self.cfg,
                                        self.ident.report_keys)
         self._reset_run()

@@ -98,7 +98,8 @@ class EstimatorNode(Node):
         self.pub_K = protocol.publisher(self, 'stiffness')
         self.ident = NodeIdentity(self, params.ESTIMATOR, None, self.guard,
                                   topic_table.SUBSCRIPTIONS['jacobian_estimator'],
-                                  lockstep=not self.realtime, on_plant=self._on_plant)
+                                  lockstep=not self.realtime, on_plant=self._on_plant,
+                                  layout=self.cfg)
         self.reporter = ConfigReporter(self, params.ESTIMATOR, self.cfg,
                                        self.ident.report_keys)
         self._reset_state()

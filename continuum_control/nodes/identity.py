@@ -7,16 +7,23 @@ drop goes through the node's ``BadInputGuard``: counted and named per topic) and
 the publishers of the node's input topics: a publisher that is not the topic's owner (the
 table's publisher, in this node's namespace) is logged once as a warning and named in the
 node's status (``intruders``).
+
+It also compares the robot's layout in each report it follows with the node's own
+(:func:`layout_problem`: ``task_space``, the number of actuators, ``tendon_angles``): a
+peer of another layout (a planar controller for a spatial plant) is named once in an
+error (``mismatched``); its messages would be dropped anyway (wrong joint names or sizes),
+and the plant's start gate does not start while one is known (``plant_node.py``).
 """
 from __future__ import annotations
 
 import time
-from typing import Any, Callable, Iterable
+from typing import Any, Callable, Iterable, Mapping
 
 import numpy as np
 
 from continuum_control import topics as topic_table
 from continuum_control.core import identity as core
+from continuum_control.core.params import NODES, node_params
 from continuum_control.nodes import protocol
 from continuum_control.nodes.config import parse_report
 
@@ -40,6 +47,47 @@ def declare_run_id(node: Any) -> str:
         'set it); statuses of another run are dropped; empty: the plant makes one up and '
         'the other nodes take the one the plant announces'))
     return str(node.get_parameter(RUN_ID).value or '')
+
+
+#: the parameters that make the robot's layout (the sizes of every message)
+LAYOUT_PARAMS = ('task_space', 'tendon_angles', 'tau0')
+
+
+def layout_text(values: Mapping[str, Any]) -> str:
+    """The layout of a report's (or a config's) values, for a message: ``task_space =
+    spatial, 5 actuators, tendon_angles (0, 90, 180, 270)`` (what it has of them)."""
+    parts = []
+    if 'task_space' in values:
+        parts.append(f'task_space = {values["task_space"]}')
+    if values.get('tau0') is not None:
+        parts.append(f'{len(values["tau0"])} actuators')
+    if values.get('tendon_angles') is not None:
+        parts.append('tendon_angles (' + ', '.join(
+            f'{float(a):g}' for a in values['tendon_angles']) + ')')
+    return ', '.join(parts)
+
+
+def layout_problem(ours: Mapping[str, Any], theirs: Mapping[str, Any]) -> str | None:
+    """Why a peer's reported values ``theirs`` describe another robot than ``ours``
+    (None: the same, as far as both have the layout parameters): another ``task_space``,
+    another number of actuators (``tau0``'s length) or other ``tendon_angles``."""
+    def get(values, name):
+        v = values.get(name)
+        if v is None:
+            return None
+        if name == 'task_space':
+            return str(v)
+        try:
+            vals = tuple(float(e) for e in v)
+        except (TypeError, ValueError):
+            return ('unreadable', repr(v))
+        return len(vals) if name == 'tau0' else vals
+
+    for name in LAYOUT_PARAMS:
+        a, b = get(ours, name), get(theirs, name)
+        if a is not None and b is not None and a != b:
+            return name
+    return None
 
 
 def same_values(a: Any, b: Any) -> bool:
@@ -70,8 +118,16 @@ class NodeIdentity:
     def __init__(self, node: Any, section: str, run_id: str | None, guard: Any,
                  inputs: Iterable[str] = (), lockstep: bool = True,
                  on_plant: Callable[[str, int], None] | None = None,
-                 reports: Iterable[str] | None = None):
+                 reports: Iterable[str] | None = None,
+                 layout: Mapping[str, Any] | None = None):
         self.node = node
+        #: this node's values of the layout parameters it declares (from its config;
+        #: the others are table defaults it does not use); None: not compared
+        declared = {p.name for p in node_params(section)} if section in NODES else set()
+        self.layout = None if layout is None else {
+            k: layout[k] for k in LAYOUT_PARAMS if k in declared and k in layout}
+        #: peer node -> what differs of its layout (named once, in an error)
+        self.mismatched: dict[str, str] = {}
         self.section = section
         self.guard = guard
         self.ids = core.RunIdentity(section, declare_run_id(node) if run_id is None
@@ -127,6 +183,7 @@ class NodeIdentity:
 
     def on_report(self, node: str, doc: dict) -> None:
         """Take ``node``'s parsed report (the plant's restart announcement among them)."""
+        self._check_layout(node, doc)
         event = self.ids.on_report(node, doc)
         if event is None:
             return
@@ -143,6 +200,24 @@ class NodeIdentity:
                 f'resuming the run at step {start}: carrying on')
         if self.on_plant is not None:
             self.on_plant(event, start)
+
+    def _check_layout(self, node: str, doc: Mapping[str, Any]) -> None:
+        """Name a peer that runs another robot layout (an error, once per layout it
+        reports); forget it when its report agrees again."""
+        if self.layout is None:
+            return
+        theirs = doc.get('params') or {}
+        what = layout_problem(self.layout, theirs)
+        if what is None:
+            self.mismatched.pop(node, None)
+            return
+        text = (f'{node} runs another robot: {layout_text(theirs)}; this {self.section}: '
+                f'{layout_text(self.layout)} ({what} differs)')
+        if self.mismatched.get(node) != text:
+            self.mismatched[node] = text
+            self.node.get_logger().error(
+                f'{text}: its messages do not fit this node (dropped); start every node '
+                'of the graph with the same configuration')
 
     # ------------------------------------------------------------------ checks
     def tick(self) -> None:

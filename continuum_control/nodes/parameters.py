@@ -5,7 +5,7 @@ from __future__ import annotations
 
 from typing import Any, Callable, Sequence
 
-from continuum_control.core import params
+from continuum_control.core import params, robot
 from continuum_control.core.params import Config, ConfigError, Param
 from continuum_control.nodes.qos import drop_default_event_handlers
 
@@ -70,14 +70,29 @@ def descriptor_for(p: Param, read_only: bool | None = None) -> ParameterDescript
         d.integer_range = [IntegerRange(from_value=int(p.low), to_value=int(p.high), step=0)]
         d.additional_constraints = f'integer in [{int(p.low)}, {int(p.high)}]{unit}'
     elif p.kind == 'float_array':
-        count = (f'{p.length} values' if p.length is not None
-                 else 'one value per actuator (as many as tau0)')
+        count = (f'{p.length} values' if p.length is not None else _PER_TEXT[p.per])
         rng = (f', each in [{p.low:g}, {p.high:g}]{unit}'
                if p.low is not None and p.high is not None else '')
         d.additional_constraints = count + rng
     elif p.kind == 'str' and p.choices:
         d.additional_constraints = 'one of: ' + ', '.join(p.choices)
     return d
+
+
+_PER_TEXT = {'actuator': 'one value per actuator (as many as tau0)',
+             'tendon': 'one value per tendon (one fewer than tau0)',
+             'task': 'one value per task coordinate (2: planar, 3: spatial)'}
+
+
+def start_default(p: Param, given: dict[str, Any]) -> Any:
+    """The default ``p`` is declared with, given the start values ``given``: the table's,
+    except for a per-task array (``params.TASK_ARRAYS``) of a spatial start (``task_space
+    = spatial`` given), which is declared with its lifted 3-D default (``(x_lat, x_ax) ->
+    (x, 0, z)``, what ``params.validate`` makes of it), so that ``ros2 param get`` shows
+    the value the node uses."""
+    if p.name in params.TASK_ARRAYS and given.get('task_space') == robot.SPATIAL:
+        return tuple(float(v) for v in robot.to_xyz(p.default, robot.PLANAR))
+    return p.default
 
 
 def _to_ros(p: Param, value: Any) -> Any:
@@ -140,8 +155,9 @@ def declare_table_params(node: Node, table_node: str | None, *,
                          read_only: bool | None = None) -> Config:
     """Declare the parameters of ``table_node`` (``None``: the whole table) on ``node``.
 
-    Each parameter gets the table default and a descriptor (:func:`descriptor_for`); the
-    values given at start (``--params-file``, ``-p``) win. The result goes through
+    Each parameter gets the table default (a per-task array of a spatial start: its 3-D
+    lift, :func:`start_default`) and a descriptor (:func:`descriptor_for`); the values
+    given at start (``--params-file``, ``-p``) win. The result goes through
     :func:`params.validate`: a broken rule is logged and raised as
     :class:`NodeConfigError` naming the value and the rule (``run_node`` turns it into
     exit code 2). Parameters that this node does not declare take the table default.
@@ -185,7 +201,7 @@ def declare_table_params(node: Node, table_node: str | None, *,
     errors: list[str] = []
     for p in table:
         try:
-            par = node.declare_parameter(p.name, _to_ros(p, p.default),
+            par = node.declare_parameter(p.name, _to_ros(p, start_default(p, given)),
                                          descriptor_for(p, read_only))
             values[p.name] = _from_ros(p, par.value)
         except InvalidParameterTypeException:

@@ -148,7 +148,8 @@ class PlantNode(Node):
         self.ident = NodeIdentity(self, params.PLANT, None, self.guard,
                                   topic_table.SUBSCRIPTIONS['plant'],
                                   lockstep=not self.realtime,
-                                  reports=[n for n in ('controller',) if n not in self.wait_for])
+                                  reports=[n for n in ('controller',) if n not in self.wait_for],
+                                  layout=self.cfg)
         self.reporter = ConfigReporter(
             self, params.PLANT, self.cfg,
             lambda: {**self.ident.report_keys(start_step=self.start_step),
@@ -258,13 +259,14 @@ class PlantNode(Node):
         for name, pub in self.pubs.items():
             if pub.get_subscription_count() < self.count_subscribers(pub.topic_name):
                 return False
-        return not self.missing()
+        return not self.ident.mismatched and not self.missing()
 
     def _missing_text(self) -> str:
         pairs = self.missing()
         absent = sorted({s for _, _, s in pairs if self._absent(s)})
         parts = [f'{n} (not in the graph)' for n in absent]
         parts += [f'{topic} {pub} -> {sub}' for pub, topic, sub in pairs if sub not in absent]
+        parts += [text for _, text in sorted(self.ident.mismatched.items())]
         return ', '.join(parts) or 'every subscriber matched'
 
     def _try_start(self) -> None:

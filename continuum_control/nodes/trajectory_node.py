@@ -85,7 +85,8 @@ class TrajectoryNode(Node):
         self.ident = NodeIdentity(self, params.TRAJECTORY, None, self.guard,
                                   topic_table.SUBSCRIPTIONS['trajectory'],
                                   lockstep=False,   # a stray future tip: the controller
-                                  on_plant=self._on_plant)
+                                  on_plant=self._on_plant,
+                                  layout=self.cfg)
         self.reporter = ConfigReporter(
             self, params.TRAJECTORY, self.cfg,
             lambda: {**self.ident.report_keys(), **self.guard.report_keys()})
