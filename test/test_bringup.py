@@ -174,6 +174,24 @@ def test_bringup_help_names_every_option():
         assert opt in proc.stdout, opt
 
 
+def test_bringup_path_takes_every_path_and_refuses_a_3d_path_on_a_planar_config(tmp_path):
+    from continuum_control import bringup
+    from continuum_control.core.paths import PATHS
+
+    for name in (*PATHS, 'all'):
+        assert bringup.make_parser().parse_args(['--path', name]).path == name
+    args = bringup.make_parser().parse_args(['--path', 'tilted_circle'])
+    with pytest.raises(params.ConfigError, match='path = tilted_circle: a 3-D path, needs '
+                       'task_space = spatial'):
+        bringup.build_configs(args)
+    proc = subprocess.run([sys.executable, '-m', 'continuum_control.bringup', '--path',
+                           'helix', '--out', str(tmp_path)], cwd=ROOT, capture_output=True,
+                          text=True, timeout=60)
+    assert proc.returncode == 2 and 'Traceback' not in proc.stderr
+    assert 'path = helix: a 3-D path, needs task_space = spatial' in proc.stderr
+    assert list(tmp_path.iterdir()) == []
+
+
 @pytest.mark.processes
 def test_ctrl_c_stops_the_graph_keeps_the_bag_and_exits_130(tmp_path):
     pytest.importorskip('rclpy')

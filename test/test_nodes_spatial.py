@@ -304,3 +304,42 @@ def test_spatial_graph_recorded_equals_the_in_process_loop(ros_context, tmp_path
     shape = bag.get('backbone_shape')
     ys = shape.column('poses[].pose.position.y')
     assert np.max(np.abs(np.asarray(ys, dtype=float))) > 1e-4   # bent out of the x-z plane
+
+
+@pytest.mark.processes
+def test_bringup_runs_a_spatial_config_file_as_processes(tmp_path):
+    """``bringup --config <spatial params file> --path square``: five processes, one bag
+    with the 5 joint names and the 3-D tips of the in-process loop (to 1e-9 m)."""
+    import os
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    import yaml
+
+    cfg = params.validate(spatial(max_steps=80))
+    config = tmp_path / 'spatial_4tendon.yaml'
+    config.write_text(yaml.safe_dump(params.to_yaml_sections(cfg), sort_keys=False))
+    out = tmp_path / 'out'
+    root = Path(__file__).resolve().parent.parent
+    proc = subprocess.run(
+        [sys.executable, '-m', 'continuum_control.bringup', '--config', str(config),
+         '--path', 'square', '--out', str(out)], cwd=root, capture_output=True, text=True,
+        timeout=150, env=dict(os.environ, PYTHONUNBUFFERED='1'))
+    text = proc.stdout + proc.stderr
+    assert proc.returncode == 0, text
+    assert 'square: done (path complete)' in text, text
+    (bag_dir,) = [d for d in out.iterdir() if d.is_dir()]
+    sent = yaml.safe_load((bag_dir / 'params.yaml').read_text())
+    assert sent['/**/controller']['ros__parameters']['tendon_angles'] == [0.0, 90.0, 180.0,
+                                                                         270.0]
+    log = run_closed_loop(cfg)
+    N = len(log)
+    bag = load(bag_dir)
+    js = bag.get('joint_states')
+    assert set(js.strings['name'].tolist()) == {cfg.actuator_names}
+    tip = bag.get('tip')
+    tips = _last_by_stamp(tip, tip.vec('point'))
+    assert sorted(tips) == list(range(N + 1))
+    np.testing.assert_allclose(np.array([tips[k] for k in range(N)]), log.x, rtol=0,
+                               atol=1e-9)

@@ -49,15 +49,17 @@ def main(argv=None) -> int:
         over['estimate_stiffness'] = True
     if a.tip_noise is not None:
         over['tip_noise'] = a.tip_noise
+    paths = SHAPES if a.path == 'all' else (a.path,)
     try:
         cfg = cli_config.build_config(a, over)
+        # every path's configuration checked before the first runs (a 3-D path needs a
+        # spatial configuration)
+        configs = {name: cfg.with_(path=name) for name in paths}
     except (ConfigError, OSError) as e:
         print(cli_config.error_line('loop', e), file=sys.stderr)
         return 2
-    paths = SHAPES if a.path == 'all' else (a.path,)
     scores = {}
-    for name in paths:
-        c = cfg.with_(path=name)
+    for name, c in configs.items():
         t0 = time.perf_counter()
 
         def progress(k, n, name=name, t0=t0):
