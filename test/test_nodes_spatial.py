@@ -331,8 +331,8 @@ def test_bringup_runs_a_spatial_config_file_as_processes(tmp_path):
     assert 'square: done (path complete)' in text, text
     (bag_dir,) = [d for d in out.iterdir() if d.is_dir()]
     sent = yaml.safe_load((bag_dir / 'params.yaml').read_text())
-    assert sent['/**/controller']['ros__parameters']['tendon_angles'] == [0.0, 90.0, 180.0,
-                                                                         270.0]
+    angles = sent['/**/controller']['ros__parameters']['tendon_angles']
+    assert angles == [0.0, 90.0, 180.0, 270.0]
     log = run_closed_loop(cfg)
     N = len(log)
     bag = load(bag_dir)
