@@ -77,10 +77,12 @@ def test_path_registry_feeds_the_table_make_path_and_every_command_line():
     from continuum_control.cli import loop
 
     names = tuple(paths.PATHS)
-    assert paths.SHAPES == names
+    # SHAPES: the paper's three (what --path all runs), every one a path of the registry
+    assert paths.SHAPES == ('circle', 'pentagon', 'square') and set(paths.SHAPES) <= set(names)
     assert params.PARAMS['path'].choices == names
     for name in names:
-        p = paths.make_path(name, 0.05, 0.001)
+        space = 'spatial' if name in paths.SPATIAL_PATHS else 'planar'
+        p = paths.make_path(name, 0.05, 0.001, task_space=space)
         assert p.shape == name and len(p.points) > 10
     with pytest.raises(paths.PathError, match='circle, pentagon, square'):
         paths.make_path('hexagon', 0.05, 0.001)
