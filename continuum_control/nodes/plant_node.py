@@ -8,7 +8,10 @@ frame base) on the steps k that are a multiple of ``shape_period`` and on the fi
 this process publishes (it is by far the costliest message to build). Subscribes to
 ``command`` (increment dy [m], stamped with the measurement it answers) and
 ``controller/phase`` (the controller's run state, latched, published when it changes: only
-to learn that the run is done; not ``controller/status``, every step).
+to learn that the run is done; not ``controller/status``, every step). The robot's layout
+comes from the configuration (``nodes/protocol.py``): one joint per actuator named
+``Config.actuator_names``, the tip of ``Config.m`` task coordinates (spatial: x, y, z), the
+backbone in 3-D; a peer of another layout is named and holds the start (below).
 
 ``timing = lockstep`` (default): measurement 0 once the graph is connected; then each
 command whose stamp equals the last measurement's stamp is applied (``plant.step``) and
@@ -31,7 +34,9 @@ bringup names its observer too, ``topics.OBSERVERS``: it must not miss "done") i
 matched: the graph shows the subscriber node's subscription and the publisher has matched
 it (the plant's own publishers directly, the others' from the ``matched`` counts of their
 latched ``<node>/config`` report, see ``nodes/config.py``), and ``command`` has a
-publisher. After ``start_timeout`` [s] it starts anyway and names what is still missing.
+publisher, and no node of the graph has reported another robot layout
+(``NodeIdentity.mismatched``: ``task_space``, the number of actuators, ``tendon_angles``).
+After ``start_timeout`` [s] it starts anyway and names what is still missing.
 DDS discovery between processes can take a few seconds (a lost announcement is repeated
 every 3 s), and a measurement published before a subscriber is matched never reaches it.
 
