@@ -8,7 +8,10 @@ frame base) on the steps k that are a multiple of ``shape_period`` and on the fi
 this process publishes (it is by far the costliest message to build). Subscribes to
 ``command`` (increment dy [m], stamped with the measurement it answers) and
 ``controller/phase`` (the controller's run state, latched, published when it changes: only
-to learn that the run is done; not ``controller/status``, every step).
+to learn that the run is done; not ``controller/status``, every step). The robot's layout
+comes from the configuration (``nodes/protocol.py``): one joint per actuator named
+``Config.actuator_names``, the tip of ``Config.m`` task coordinates (spatial: x, y, z), the
+backbone in 3-D; a peer of another layout is named and holds the start (below).
 
 ``timing = lockstep`` (default): measurement 0 once the graph is connected; then each
 command whose stamp equals the last measurement's stamp is applied (``plant.step``) and
@@ -31,7 +34,9 @@ bringup names its observer too, ``topics.OBSERVERS``: it must not miss "done") i
 matched: the graph shows the subscriber node's subscription and the publisher has matched
 it (the plant's own publishers directly, the others' from the ``matched`` counts of their
 latched ``<node>/config`` report, see ``nodes/config.py``), and ``command`` has a
-publisher. After ``start_timeout`` [s] it starts anyway and names what is still missing.
+publisher, and no node of the graph has reported another robot layout
+(``NodeIdentity.mismatched``: ``task_space``, the number of actuators, ``tendon_angles``).
+After ``start_timeout`` [s] it starts anyway and names what is still missing.
 DDS discovery between processes can take a few seconds (a lost announcement is repeated
 every 3 s), and a measurement published before a subscriber is matched never reaches it.
 
@@ -148,13 +153,15 @@ class PlantNode(Node):
         self.ident = NodeIdentity(self, params.PLANT, None, self.guard,
                                   topic_table.SUBSCRIPTIONS['plant'],
                                   lockstep=not self.realtime,
-                                  reports=[n for n in ('controller',) if n not in self.wait_for])
+                                  reports=[n for n in ('controller',) if n not in self.wait_for],
+                                  layout=self.cfg)
         self.reporter = ConfigReporter(
             self, params.PLANT, self.cfg,
             lambda: {**self.ident.report_keys(start_step=self.start_step),
                      **self.guard.report_keys()})
+        self.names = self.cfg.actuator_names
         self._js = protocol.joint_state_msg(self.stamp, np.zeros(self.n), np.zeros(self.n),
-                                            np.zeros(self.n))
+                                            np.zeros(self.n), self.names)
         self._shape = protocol.path_msg(self.stamp, np.zeros((BACKBONE_POINTS, 3)),
                                         protocol.BASE_FRAME)
         self._start_timer = self.create_timer(START_POLL, self._try_start, clock=self.steady)
@@ -257,13 +264,14 @@ class PlantNode(Node):
         for name, pub in self.pubs.items():
             if pub.get_subscription_count() < self.count_subscribers(pub.topic_name):
                 return False
-        return not self.missing()
+        return not self.ident.mismatched and not self.missing()
 
     def _missing_text(self) -> str:
         pairs = self.missing()
         absent = sorted({s for _, _, s in pairs if self._absent(s)})
         parts = [f'{n} (not in the graph)' for n in absent]
         parts += [f'{topic} {pub} -> {sub}' for pub, topic, sub in pairs if sub not in absent]
+        parts += [text for _, text in sorted(self.ident.mismatched.items())]
         return ', '.join(parts) or 'every subscriber matched'
 
     def _try_start(self) -> None:
@@ -309,7 +317,7 @@ class PlantNode(Node):
             pubs['ground_truth/tip'].publish(protocol.point_msg(stamp, m.x_true))
         if pubs['ground_truth/joint_states'].get_subscription_count():
             pubs['ground_truth/joint_states'].publish(protocol.joint_state_msg(
-                stamp, m.y, m.dy_applied * self.rate, m.tau_true))
+                stamp, m.y, m.dy_applied * self.rate, m.tau_true, self.names))
         if pubs['backbone_load'].get_subscription_count():
             pubs['backbone_load'].publish(Float64(data=float(m.t_bb)))
         # the shape (the costliest message to build) every shape_period steps, and on the
@@ -378,7 +386,7 @@ class PlantNode(Node):
         if not done:
             return
         try:
-            st = protocol.parse_controller_status(msg)
+            st = protocol.parse_controller_status(msg, self.cfg.m, self.n)
         except Exception as e:
             self.ident.drop('controller/phase', f'unreadable DONE: {e}')
             return
