@@ -45,7 +45,8 @@ from .. import topics as topic_table
 from .. import wire
 from ..core import params as params_mod
 from ..core.loop import RunLog
-from ..core.params import ACTUATOR_NAMES, Config
+from ..core import robot
+from ..core.params import Config
 from ..core.paths import PathError, ReferencePath, path_for
 from ..core.probe import probe_step_count
 from ..core.scoring import Score, score_log
@@ -73,7 +74,7 @@ class Run:
     score: ``core.scoring`` of its tracking rows; source: the bag path (None in-process);
     missing: topic-table names the bag lacks; notes: what was degraded and why;
     meta: run metadata from ``run_config`` (everything that is not a parameter);
-    stamps: (N,) int64 [ns] row stamps; recorded_path: (M, 2) reference polyline from the
+    stamps: (N,) int64 [ns] row stamps; recorded_path: (M, m) reference polyline from the
     ``reference_path`` topic [m] (None if not recorded); info: the :class:`bagio.Bag`
     (types, counts, warnings, truncated; :func:`load_run` empties its ``topics``);
     param_changes: the live parameter changes recorded on ``/parameter_events``
@@ -157,12 +158,20 @@ def _fit(a: np.ndarray, width: int) -> np.ndarray:
 # bag -> RunLog
 # --------------------------------------------------------------------------------------
 
-def _recorded_path(bag: bagio.Bag) -> np.ndarray | None:
+def point_keys(cfg: Config) -> tuple[str, ...]:
+    """The ``geometry_msgs/Point`` fields that hold a task point of ``cfg``: planar
+    ``(x, z)`` (the tip is published as ``(x_lat, 0, x_ax)``), spatial ``(x, y, z)``
+    (docs/METHOD.md section 9)."""
+    return ('x', 'y', 'z') if cfg.spatial else ('x', 'z')
+
+
+def _recorded_path(bag: bagio.Bag, cfg: Config) -> np.ndarray | None:
+    """The last recorded ``reference_path`` as task points (M, m) [m]; None without it."""
     s = bag.get('reference_path')
     if s is None or len(s) == 0 or 'poses[].pose.position.x' not in s.fields:
         return None
     xyz = s.vec('poses[].pose.position')[-1]
-    pts = xyz[:, [0, 2]]
+    pts = robot.from_xyz(xyz, cfg['task_space'])
     pts = pts[np.isfinite(pts).all(axis=1)]
     return pts if len(pts) else None
 
@@ -175,9 +184,14 @@ def _path_from_polyline(poly: np.ndarray, spacing: float) -> ReferencePath:
     seg = np.linalg.norm(d, axis=1)
     d = d[seg > 0]
     closed = np.vstack([closed[:1], closed[1:][seg > 0]])
-    h = np.arctan2(d[:, 1], d[:, 0])
-    turn = np.abs(np.angle(np.exp(1j * (h - np.roll(h, 1)))))
-    vertices = closed[:-1][turn > np.deg2rad(10.0)] if len(d) < 64 else np.zeros((0, 2))
+    if d.shape[1] == 2:
+        h = np.arctan2(d[:, 1], d[:, 0])
+        turn = np.abs(np.angle(np.exp(1j * (h - np.roll(h, 1)))))
+    else:   # 3-D: the angle between consecutive directions
+        u = d / np.linalg.norm(d, axis=1)[:, None]
+        turn = np.arccos(np.clip(np.sum(u * np.roll(u, 1, axis=0), axis=1), -1.0, 1.0))
+    vertices = closed[:-1][turn > np.deg2rad(10.0)] if len(d) < 64 \
+        else np.zeros((0, closed.shape[1]))
     size = float(np.max(np.linalg.norm(closed, axis=1)))
     return ReferencePath('recorded', size, spacing, closed[:-1].copy(), closed, vertices)
 
@@ -251,22 +265,26 @@ def _rows_of(bag: bagio.Bag, notes: list[str]) -> _Rows:
     return _Rows(np.unique(np.concatenate(cands)), last)
 
 
-def _points(s: bagio.TopicSeries | None, rows: _Rows, m: int = 2) -> np.ndarray:
-    """A task-space point topic (``tip``, ``reference``, ...) on the rows: (N, m) [m]."""
+def _points(s: bagio.TopicSeries | None, rows: _Rows, keys: tuple[str, ...] = ('x', 'z')
+            ) -> np.ndarray:
+    """A task-space point topic (``tip``, ``reference``, ...) on the rows: (N, m) [m], m =
+    len(keys) (:func:`point_keys`)."""
     if not _has(s):
-        return rows.nan(m)
-    return rows.take(s, s.vec('point', ('x', 'z')))
+        return rows.nan(len(keys))
+    return rows.take(s, s.vec('point', keys))
 
 
-def _joints(js: bagio.TopicSeries | None, rows: _Rows, n_act: int, notes: list[str]
+def _joints(js: bagio.TopicSeries | None, rows: _Rows, n_act: int, notes: list[str],
+            expected: tuple[str, ...] = robot.PLANAR_ACTUATOR_NAMES
             ) -> tuple[np.ndarray, np.ndarray]:
-    """y (N, n) [m] and tau (N, n) [N] from ``joint_states``."""
+    """y (N, n) [m] and tau (N, n) [N] from ``joint_states``; ``expected``: the joint
+    names of the configuration (``Config.actuator_names``; others are noted)."""
     if not _has(js):
         return rows.nan(n_act), rows.nan(n_act)
     if 'name' in js.strings:
         names = js.text('name', 0)
-        if names and tuple(names) != tuple(ACTUATOR_NAMES)[:len(names)]:
-            notes.append(f'joint_states names {names} differ from {ACTUATOR_NAMES}')
+        if names and tuple(names) != tuple(expected)[:len(names)]:
+            notes.append(f'joint_states names {names} differ from {tuple(expected)}')
     return (rows.take(js, _fit(js.column('position'), n_act)),
             rows.take(js, _fit(js.column('effort'), n_act)))
 
@@ -284,11 +302,16 @@ def _backbone_load(bl: bagio.TopicSeries | None, js: bagio.TopicSeries | None, r
                    tau: np.ndarray, notes: list[str]) -> np.ndarray:
     """T_bb (N,) [N]. ``Float64`` has no header: the plant publishes it with the
     measurement, so it pairs with the ``joint_states`` of the same step by recording order
-    (by recording time when the counts differ). Without it: (tau_l + tau_r) / 2."""
+    (by recording time when the counts differ). Without it: the mean tendon tension,
+    (tau_l + tau_r) / 2 for the planar pair."""
     if not _has(bl) or bl.stamp is not None:
         if not _has(bl):
-            notes.append('no backbone_load: T_bb computed as (tau_l + tau_r) / 2')
-        return 0.5 * (tau[:, 1] + tau[:, 2]) if tau.shape[1] >= 3 else rows.nan()
+            notes.append('no backbone_load: T_bb computed as the mean tendon tension'
+                         if tau.shape[1] > 3 else
+                         'no backbone_load: T_bb computed as (tau_l + tau_r) / 2')
+        if tau.shape[1] == 3:
+            return 0.5 * (tau[:, 1] + tau[:, 2])
+        return tau[:, 1:].mean(axis=1) if tau.shape[1] > 3 else rows.nan()
     data = np.asarray(bl.column('data'), float)
     if _has(js) and len(js) == len(bl):
         return rows.take(js, data)
@@ -398,7 +421,7 @@ def _reference_path(bag: bagio.Bag, cfg: Config, has_config: bool, notes: list[s
                     ) -> tuple[ReferencePath, np.ndarray | None]:
     """The path to score against (run_config's; the recorded outline without one) and the
     recorded ``reference_path`` polyline (None if not recorded)."""
-    recorded = _recorded_path(bag)
+    recorded = _recorded_path(bag, cfg)
     try:
         path = path_for(cfg)
     except PathError as exc:
@@ -564,14 +587,15 @@ def run_from_bag(bag: bagio.Bag, name: str | None = None) -> Run:
     idx = _start_config_index(rc, js) if _has(rc) else -1
     cfg, meta, cfg_notes = parse_run_config(rc.text('data', idx) if _has(rc) else None)
     notes.extend(cfg_notes)
-    rate, n_act, m = float(cfg['rate']), cfg.n_act, 2
+    rate, n_act, m = float(cfg['rate']), cfg.n_act, cfg.m
+    keys = point_keys(cfg)
     ctrl, est = bag.get('controller/status'), bag.get('jacobian_estimator/status')
 
     rows = _rows_of(bag, notes)          # (the notes keep the order of these lines)
-    _pick_used(bag, ctrl, rows, m, n_act, rate, notes)
-    x = _points(bag.get('tip'), rows)
-    x_d = _points(bag.get('reference'), rows)
-    y, tau = _joints(js, rows, n_act, notes)
+    _pick_used(bag, ctrl, rows, m, n_act, rate, notes, keys)
+    x = _points(bag.get('tip'), rows, keys)
+    x_d = _points(bag.get('reference'), rows, keys)
+    y, tau = _joints(js, rows, n_act, notes, cfg.actuator_names)
     t_bb = _backbone_load(bag.get('backbone_load'), js, rows, tau, notes)
     J, K = _matrices(ctrl, est, rows, m, n_act, notes)
     qp_code = _status_codes(ctrl, rows)
@@ -584,7 +608,7 @@ def run_from_bag(bag: bagio.Bag, name: str | None = None) -> Run:
     if note:
         notes.append(note)
     path, recorded = _reference_path(bag, cfg, _has(rc), notes)
-    x_true = _points(bag.get('ground_truth/tip'), rows)
+    x_true = _points(bag.get('ground_truth/tip'), rows, keys)
     tau_true = _true_tensions(bag.get('ground_truth/joint_states'), rows, n_act)
     x, x_d, x_true, tau, tau_true = _drop_unscorable(
         bag, rows, rate, notes, x=x, x_d=x_d, x_true=x_true, tau=tau, tau_true=tau_true)
@@ -628,13 +652,15 @@ _DUP_TOPICS = ('tip', 'joint_states', 'ground_truth/tip', 'ground_truth/joint_st
 
 
 def _pick_used(bag: bagio.Bag, ctrl: bagio.TopicSeries | None, rows: _Rows, m: int,
-               n_act: int, rate: float, notes: list[str]) -> bool:
+               n_act: int, rate: float, notes: list[str],
+               keys: tuple[str, ...] = ('x', 'z')) -> bool:
     """Of several ``tip`` / ``joint_states`` messages with one stamp, the one the
     controller used (``x_used`` / ``tau_used``); the duplicates in a note. True when the
-    status says which measurement it used."""
+    status says which measurement it used. ``keys``: the point fields of a task point
+    (:func:`point_keys`)."""
     xu = _status_vector(ctrl, 'x_used', m, rows)
     tu = _status_vector(ctrl, 'tau_used', n_act, rows)
-    absent = rowcheck.pick_used(rows, bag.get('tip'), xu, ('point.x', 'point.z'))
+    absent = rowcheck.pick_used(rows, bag.get('tip'), xu, tuple(f'point.{k}' for k in keys))
     js = bag.get('joint_states')
     if js is not None and 'effort' in js.fields:
         width = np.asarray(js.fields['effort']).reshape(len(js), -1).shape[1]
@@ -732,7 +758,7 @@ def run_statuses(log: RunLog) -> Iterator[tuple[wire.EstimatorStatus, wire.Contr
     ``iterations`` and ``late_cycles`` 0, ``jacobian_age_steps`` 0 where a J was used,
     else -1. The reason is the code's name."""
     cfg, N = log.cfg, len(log)
-    n_act, m = cfg.n_act, 2
+    n_act, m = cfg.n_act, cfg.m
     tracked = bool(np.any(log.phase == TRACK))
     track_start = int(log.probe_steps) if tracked else None
     meta = log.meta or {}
@@ -778,13 +804,18 @@ def run_statuses(log: RunLog) -> Iterator[tuple[wire.EstimatorStatus, wire.Contr
         yield est, st
 
 
-def encode_status(stamp_ns: int, st: wire.ControllerStatus | wire.EstimatorStatus) -> bytes:
+def encode_status(stamp_ns: int, st: wire.ControllerStatus | wire.EstimatorStatus,
+                  m: int | None = None, n: int | None = None) -> bytes:
     """CDR bytes of the ``DiagnosticArray`` of one status (stamp [ns]): the same name,
-    level, message, keys and texts as the live node's message."""
+    level, message, keys and texts as the live node's message. ``m`` x ``n``: the task
+    and actuator dimensions (default: the planar robot's 2 x 3)."""
     name = (wire.CONTROLLER_STATUS_NAME if isinstance(st, wire.ControllerStatus)
             else wire.ESTIMATOR_STATUS_NAME)
+    dims = {} if m is None and n is None else {
+        'm': len(robot.PLANAR_TASK_NAMES) if m is None else int(m),
+        'n': len(robot.PLANAR_ACTUATOR_NAMES) if n is None else int(n)}
     return bagio.encode_diagnostics(stamp_ns, [(st.wire_level, name, st.reason,
-                                                wire.HARDWARE_ID, st.texts())])
+                                                wire.HARDWARE_ID, st.texts(**dims))])
 
 
 def _new_rows(flat: np.ndarray) -> np.ndarray:
@@ -808,14 +839,18 @@ def _columns(log: RunLog, s0: int, s1: int, sec: np.ndarray, nsec: np.ndarray
     dt = 1.0 / float(log.cfg['rate'])
     vel = np.nan_to_num(np.vstack([np.zeros((1, n_act))] * (s0 == 0) + [prev_dy]) / dt)
     x, xt, xd = (np.asarray(a[s0:s1], float) for a in (log.x, log.x_true, log.x_d))
+    keys = point_keys(log.cfg)
+
+    def point(a: np.ndarray) -> dict:
+        return {**st, **{f'point.{c}': a[:, i] for i, c in enumerate(keys)}}
     cols = {
         '/clock': {'clock.sec': sec[s0:s1], 'clock.nanosec': nsec[s0:s1]},
         'joint_states': {**st, 'position': log.y[s0:s1], 'velocity': vel,
                          'effort': log.tau[s0:s1]},
-        'tip': {**st, 'point.x': x[:, 0], 'point.z': x[:, 1]},
-        'ground_truth/tip': {**st, 'point.x': xt[:, 0], 'point.z': xt[:, 1]},
+        'tip': point(x),
+        'ground_truth/tip': point(xt),
         'backbone_load': {'data': log.t_bb[s0:s1]},
-        'reference': {**st, 'point.x': xd[:, 0], 'point.z': xd[:, 1]},
+        'reference': point(xd),
         'command': {**st, 'position': log.dy[s0:s1]},
         'jacobian': {'data': np.nan_to_num(np.asarray(log.J, float).reshape(N, -1)[s0:s1])},
         'stiffness': {'data': np.nan_to_num(np.asarray(log.K, float).reshape(N, -1)[s0:s1])},
@@ -860,10 +895,12 @@ class _Messages:
             sec=int(ns // _NS), nanosec=int(ns % _NS)), frame_id=frame)
 
     def point(self, ns: int, v, frame: str = 'task'):
+        """A task point: 2 values (planar: ``(x_lat, 0, x_ax)``) or 3 (spatial)."""
         T = self.T
+        p = (float(v[0]), 0.0, float(v[1])) if len(v) == 2 else tuple(float(c) for c in v)
         return T['geometry_msgs/msg/PointStamped'](
             header=self.header(ns, frame),
-            point=T['geometry_msgs/msg/Point'](x=float(v[0]), y=0.0, z=float(v[1])))
+            point=T['geometry_msgs/msg/Point'](x=p[0], y=p[1], z=p[2]))
 
     def path(self, ns: int, xyz: np.ndarray, frame: str):
         T = self.T
@@ -886,12 +923,16 @@ class _Messages:
                      Dim(label=cols_label, size=c, stride=c)], data_offset=0),
             data=np.ascontiguousarray(a, dtype=np.float64).ravel())
 
-    def templates(self, n_act: int, m_bb: int) -> dict:
-        """One message per per-step topic, the shape ``bagio.encode_fixed`` fills in."""
+    def templates(self, n_act: int, m_bb: int, task: tuple[str, ...] = robot.PLANAR_TASK_NAMES
+                  ) -> dict:
+        """One message per per-step topic, the shape ``bagio.encode_fixed`` fills in
+        (``n_act`` joints named as ``robot.actuator_names``, ``task`` the task coordinates'
+        names, ``m_bb`` backbone points)."""
         T = self.T
         JointState = T['sensor_msgs/msg/JointState']
-        names, zeros = list(ACTUATOR_NAMES)[:n_act], np.zeros(n_act)
-        acts = 'insertion,tendon_left,tendon_right'
+        names, zeros = list(robot.actuator_names(n_act)), np.zeros(n_act)
+        acts = ','.join(names)
+        m, origin = len(task), (0.0,) * len(task)
 
         def joints(vel_eff: np.ndarray):
             return JointState(header=self.header(0, ''), name=names, position=zeros,
@@ -900,12 +941,12 @@ class _Messages:
             '/clock': T['rosgraph_msgs/msg/Clock'](
                 clock=T['builtin_interfaces/msg/Time'](sec=0, nanosec=0)),
             'joint_states': joints(zeros), 'ground_truth/joint_states': joints(zeros),
-            'tip': self.point(0, (0.0, 0.0)), 'ground_truth/tip': self.point(0, (0.0, 0.0)),
-            'reference': self.point(0, (0.0, 0.0)),
+            'tip': self.point(0, origin), 'ground_truth/tip': self.point(0, origin),
+            'reference': self.point(0, origin),
             'backbone_load': T['std_msgs/msg/Float64'](data=0.0),
             'backbone_shape': self.path(0, np.zeros((m_bb, 3)), 'base'),
             'command': joints(np.zeros(0)),
-            'jacobian': self.matrix(np.zeros((2, n_act)), 'x_lat,x_ax', acts),
+            'jacobian': self.matrix(np.zeros((m, n_act)), ','.join(task), acts),
             'stiffness': self.matrix(np.zeros((n_act, n_act)), acts, acts),
         }
 
@@ -941,7 +982,7 @@ def write_run_bag(path: str | Path, log: RunLog, *, meta: Mapping[str, Any] | No
     store = bagio.typestore()
     msgs = _Messages(store)
     cfg = log.cfg
-    N = len(log)
+    N, m, n_act = len(log), cfg.m, cfg.n_act
     stamps = wire.steps_ns(log.k, float(cfg['rate']))
     lt = stamps if log_time_ns is None else np.asarray(log_time_ns, dtype=np.int64)
     out = Path(path)
@@ -952,7 +993,8 @@ def write_run_bag(path: str | Path, log: RunLog, *, meta: Mapping[str, Any] | No
     # a shape only on the rows that have one (the plant publishes it every shape_period)
     bb_ok = (np.ones(N, dtype=bool) if log.backbone is None else
              np.isfinite(np.asarray(log.backbone, float).reshape(N, -1)).all(axis=1))
-    templates = msgs.templates(cfg.n_act, 0 if log.backbone is None else log.backbone.shape[1])
+    templates = msgs.templates(cfg.n_act, 0 if log.backbone is None else log.backbone.shape[1],
+                               cfg.task_names)
 
     with Writer(out, version=9, storage_plugin=StoragePlugin.MCAP) as w:
         conns = {}
@@ -973,8 +1015,7 @@ def write_run_bag(path: str | Path, log: RunLog, *, meta: Mapping[str, Any] | No
                     'reason': getattr(log, 'reason', ''), **dict(meta or {})}
         put('run_config', t0, msgs.T['std_msgs/msg/String'](data=config_yaml(cfg, run_meta)))
         poly = log.path.polyline
-        put('reference_path', t0, msgs.path(0, np.column_stack(
-            [poly[:, 0], np.zeros(len(poly)), poly[:, 1]]), 'task'))
+        put('reference_path', t0, msgs.path(0, robot.to_xyz(poly, cfg['task_space']), 'task'))
 
         def enc(name: str, cols: dict, n: int) -> list | None:
             if name not in conns:
@@ -1002,12 +1043,12 @@ def write_run_bag(path: str | Path, log: RunLog, *, meta: Mapping[str, Any] | No
                 # estimator (lockstep step 3), then controller (step 4)
                 est_st, ctrl_st = next(statuses)
                 if 'jacobian_estimator/status' in conns:
-                    put('jacobian_estimator/status', at, encode_status(ns, est_st))
+                    put('jacobian_estimator/status', at, encode_status(ns, est_st, m, n_act))
                 if j_new[i]:
                     put_row('jacobian', j, at)
                 if k_new[i]:
                     put_row('stiffness', j, at)
                 put_row('command', j, at)
                 if 'controller/status' in conns:
-                    put('controller/status', at, encode_status(ns, ctrl_st))
+                    put('controller/status', at, encode_status(ns, ctrl_st, m, n_act))
     return out
