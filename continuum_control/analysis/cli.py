@@ -60,14 +60,20 @@ def _jsonable(v: Any) -> Any:
 
 
 def run_summary(run) -> dict:
-    """One run as plain data: name, source, score (``Score.as_dict``), missing topics,
-    notes, truncated, partial (the bag was not read whole: the notes say why), rejections
-    (per node: what it dropped, :func:`.rejections.node_rejections`)."""
+    """One run as plain data: name, source, path, task_space, task_names and
+    actuator_names (the columns of the tip and of the tensions, from the run's
+    configuration), rows, score (``Score.as_dict``), missing topics, notes, truncated,
+    partial (the bag was not read whole: the notes say why), rejections (per node: what it
+    dropped, :func:`.rejections.node_rejections`)."""
     info = getattr(run, 'info', None)
+    cfg = run.cfg
     return _jsonable({
         'name': run.name,
         'source': str(run.source) if run.source is not None else None,
         'path': run.log.path.shape,
+        'task_space': str(cfg['task_space']),
+        'task_names': list(cfg.task_names),
+        'actuator_names': list(cfg.actuator_names),
         'rows': len(run.log),
         'score': run.score.as_dict(),
         'missing': list(run.missing),
@@ -180,6 +186,9 @@ def _main(argv: Sequence[str] | None = None) -> int:
                                  'finite or beyond any physical range left out)')
         if not args.json:
             print(f'== {run.name}  ({run.source})')
+            from .report import spatial_facts
+            for fact in spatial_facts(run.cfg):
+                print(fact)
             for note in run.notes:
                 print(f'note: {note}')
             print(format_table({run.name: run.score}))

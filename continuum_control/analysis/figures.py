@@ -10,19 +10,27 @@ the object API (``matplotlib.figure.Figure``, no pyplot state) and rendered by A
 Units for people: positions and errors in mm, increments in mm/step, tensions in N,
 times in s, QP solve times in ms. Data stay SI in the RunLog.
 
-- :func:`tip_path`           fig. 2: tracked tip vs the reference, in the task plane;
-- :func:`tensions`           fig. 3: tendon tensions and T_bb over time, tau_min/tau_max;
+- :func:`tip_path`           fig. 2: tracked tip vs the reference, in the task plane (a
+  spatial run: in 3-D, with the path deviation over time below);
+- :func:`tensions`           fig. 3: tendon tensions and T_bb over time, tau_min/tau_max
+  (one line per tendon, named as the configuration's actuators);
 - :func:`error_vs_distance`  fig. 4: tracking error e_k and path deviation d_k against
   the distance travelled along the reference (log scale, 2 mm convergence line);
 - :func:`backbone_snapshots` fig. 5: 3-D backbone centre lines (``backbone_shape``) at
   several moments. The paper draws the reference "projected at a height of 150 mm";
   here it is drawn where the tip must follow it: in the bending plane (y = 0) around the
-  home tip, i.e. at height z = L + x_ax (x = x_lat), L = ``backbone_length``;
+  home tip, i.e. at height z = L + x_ax (x = x_lat), L = ``backbone_length`` (a spatial
+  run: the 3-D reference at its place, (x, y, L + z));
 - :func:`jacobian`           the entries of the J used by the controller over time;
 - :func:`solver`             QP solve time and the controller / estimator status codes;
 - :func:`commands`           the commanded increments dy with their bounds.
 
 :func:`save_all` writes them all; :data:`FIGURES` lists them by name.
+
+n and m come from the run's configuration (``cfg.actuator_names``, ``cfg.task_names``):
+a planar run draws exactly the planar figures; a spatial run (``task_space = spatial``,
+tips (x, y, z)) draws its tip path and backbone in 3-D. In ``Plot.lines`` a line of a
+3-D axes is ``(x, y, z)``; a line of a 2-D axes ``(x, y)``.
 """
 from __future__ import annotations
 
@@ -33,12 +41,32 @@ from typing import Callable, Iterable
 import numpy as np
 from matplotlib.figure import Figure
 
-from ..core.params import ACTUATOR_NAMES
 from ..core.status import EstimatorCode, StepCode
 
 MM = 1e3
 _COLORS = {'insertion': 'tab:green', 'tendon_left': 'tab:blue', 'tendon_right': 'tab:red',
            't_bb': 'black'}
+#: the colours of ``tendon_1`` .. (cycled): none the insertion, T_bb or the bounds use
+_TENDON_COLORS = ('tab:blue', 'tab:red', 'tab:orange', 'tab:cyan', 'tab:brown', 'tab:pink',
+                  'tab:olive', 'tab:gray')
+
+
+def _color(name: str, i: int) -> str | None:
+    """The colour of actuator ``i`` named ``name`` (the planar names keep theirs)."""
+    if name in _COLORS:
+        return _COLORS[name]
+    return _TENDON_COLORS[(i - 1) % len(_TENDON_COLORS)] if i >= 1 else None
+
+
+def _names(log, n: int) -> list[str]:
+    """The actuators' names of the run (``cfg.actuator_names``) for ``n`` columns (a
+    column beyond them: its index)."""
+    names = tuple(log.cfg.actuator_names)
+    return [names[i] if i < len(names) else str(i) for i in range(n)]
+
+
+def _spatial(log) -> bool:
+    return bool(getattr(log.cfg, 'spatial', False))
 
 
 @dataclass
@@ -145,9 +173,12 @@ def tip_path(run) -> Plot:
     """Fig. 2: tracked tip (every row, probe included) and the reference path [mm].
 
     Lines: ``reference`` (the closed polyline), ``tracked tip`` (measured x),
-    ``true tip`` (ground truth, when recorded and different from the measurement).
+    ``true tip`` (ground truth, when recorded and different from the measurement). A
+    spatial run: :func:`tip_path_3d`.
     """
     log = _log(run)
+    if _spatial(log):
+        return tip_path_3d(run)
     fig = Figure(figsize=(6.0, 6.0), layout='constrained')
     ax = fig.add_subplot()
     lines: dict = {}
@@ -176,11 +207,91 @@ def tip_path(run) -> Plot:
     return Plot('tip_path', fig, lines, 'tracked vs reference tip path (paper fig. 2)')
 
 
+def _line3(ax, lines: dict, label: str, p: np.ndarray, **kw) -> None:
+    """A 3-D line of the points ``p`` (N, 3), recorded in ``lines`` as (x, y, z)."""
+    p = np.asarray(p, dtype=float).reshape(-1, 3)
+    ax.plot(p[:, 0], p[:, 1], p[:, 2], label=label, **kw)
+    lines[label] = (p[:, 0], p[:, 1], p[:, 2])
+
+
+def _equal_3d(ax, pts: np.ndarray, floor: float = 1.0) -> None:
+    """Equal scales on the three axes around the finite points ``pts`` (K, 3) [mm] (at
+    least ``floor`` mm wide)."""
+    pts = np.asarray(pts, dtype=float).reshape(-1, 3)
+    pts = pts[np.isfinite(pts).all(axis=1)]
+    if not len(pts):
+        return
+    lo, hi = pts.min(axis=0), pts.max(axis=0)
+    mid, half = 0.5 * (lo + hi), max(0.5 * float(np.max(hi - lo)), 0.5 * floor)
+    ax.set_xlim(mid[0] - half, mid[0] + half)
+    ax.set_ylim(mid[1] - half, mid[1] + half)
+    ax.set_zlim(mid[2] - half, mid[2] + half)
+    ax.set_box_aspect((1.0, 1.0, 1.0))
+
+
+def tip_path_3d(run) -> Plot:
+    """Fig. 2 of a spatial run: the tracked tip (every row) and the reference in 3-D [mm]
+    (task frame: the home tip at the origin, z along the straight backbone), and below it
+    the path deviation d_k [mm] (the distance to the 3-D reference) over time [s].
+
+    Lines: ``reference``, ``tracked tip``, ``true tip`` (when recorded and different from
+    the measurement): (x, y, z) [mm]; ``path deviation``, ``true path deviation`` (when
+    the truth differs): (t [s], d [mm]) of the rows with a tip (the probe's too: the
+    tracking rows are not shaded).
+    """
+    from mpl_toolkits.mplot3d import Axes3D  # noqa: F401 - registers the 3-D projection
+
+    log = _log(run)
+    fig = Figure(figsize=(7.0, 8.0), layout='constrained')
+    gs = fig.add_gridspec(2, 1, height_ratios=(3.0, 1.0))
+    ax = fig.add_subplot(gs[0], projection='3d')
+    ax_d = fig.add_subplot(gs[1])
+    lines: dict = {}
+    poly = np.asarray(log.path.polyline, dtype=float)
+    _line3(ax, lines, 'reference', poly * MM, color='0.4', ls='--', lw=1.2)
+    x = np.asarray(log.x, dtype=float)
+    _line3(ax, lines, 'tracked tip', x * MM, color='tab:blue', lw=0.9)
+    xt = np.asarray(log.x_true, dtype=float)
+    truth = np.isfinite(xt).any() and not np.array_equal(xt, x, equal_nan=True)
+    if truth:
+        _line3(ax, lines, 'true tip', xt * MM, color='tab:orange', lw=0.6, alpha=0.8)
+    if len(log.path.vertices):
+        v = np.asarray(log.path.vertices) * MM
+        ax.plot(v[:, 0], v[:, 1], v[:, 2], 'k^', ms=5, label='_vertices')
+    good = np.isfinite(x).all(axis=1)
+    if good.any():
+        s = x[good][0] * MM
+        ax.plot([s[0]], [s[1]], [s[2]], 'o', color='tab:green', ms=6, label='_start')
+    _equal_3d(ax, np.vstack([poly, x[good]]) * MM)
+    ax.set_xlabel('x [mm]')
+    ax.set_ylabel('y [mm]')
+    ax.set_zlabel('z [mm]')
+    ax.view_init(elev=25, azim=-60)
+    ax.legend(loc='upper left', fontsize=8)
+    ax.set_title(_title(run, 'Tip path (3-D)'), fontsize=10)
+    t = np.asarray(log.t, dtype=float)
+    for label, p, kw in (('path deviation', x, dict(color='tab:blue', lw=0.8)),
+                         ('true path deviation', xt, dict(color='tab:orange', lw=0.6))):
+        if label.startswith('true') and not truth:
+            continue
+        ok = np.isfinite(p).all(axis=1)
+        d = np.asarray(log.path.deviation(p[ok])) * MM if ok.any() else np.zeros(0)
+        _line(ax_d, lines, label, t[ok], d, **kw)
+    _shade_probe(ax_d, log)
+    ax_d.set_xlabel('time [s]')
+    ax_d.set_ylabel('deviation [mm]')
+    ax_d.grid(True, lw=0.3)
+    ax_d.legend(loc='upper right', fontsize=8)
+    return Plot('tip_path', fig, lines,
+                'tracked vs reference tip path in 3-D, and the path deviation over time')
+
+
 def tensions(run) -> Plot:
     """Fig. 3: tendon tensions tau_l, tau_r and the backbone load T_bb [N] against time
     [s], with tau_min and tau_max (the probe is shaded).
 
-    Lines: ``tendon_left``, ``tendon_right``, ``T_bb``, ``tau_min``, ``tau_max``.
+    Lines: ``tendon_left``, ``tendon_right`` (n tendons: ``tendon_1`` .., the
+    configuration's names), ``T_bb``, ``tau_min``, ``tau_max``.
     """
     log = _log(run)
     cfg = log.cfg
@@ -189,10 +300,10 @@ def tensions(run) -> Plot:
     lines: dict = {}
     t = np.asarray(log.t, dtype=float)
     tau = np.asarray(log.tau, dtype=float)
-    for i, name in enumerate(ACTUATOR_NAMES):
-        if i == 0 or i >= tau.shape[1]:
+    for i, name in enumerate(_names(log, tau.shape[1])):
+        if i == 0:
             continue
-        _line(ax, lines, name, t, tau[:, i], color=_COLORS[name], lw=0.9)
+        _line(ax, lines, name, t, tau[:, i], color=_color(name, i), lw=0.9)
     _line(ax, lines, 'T_bb', t, np.asarray(log.t_bb, dtype=float), color='black', lw=1.0,
           ls='-.')
     lo, hi = float(cfg['tau_min']), float(cfg['tau_max'])
@@ -298,11 +409,14 @@ def backbone_snapshots(run, n: int = 6) -> Plot:
     L + x_ax) (the paper projects it at 150 mm; here it sits at its true height about the
     home tip z = L). Each moment of :func:`snapshot_rows` draws the recorded shape nearest
     it (:func:`shape_rows`; the plant publishes one every ``shape_period`` steps).
-    Lines: ``backbone t=<t>s`` per snapshot, ``reference``, ``tip``.
+    Lines: ``backbone t=<t>s`` per snapshot, ``reference``, ``tip`` (x, z) [mm]. A
+    spatial run: :func:`backbone_snapshots_3d`.
     """
     from mpl_toolkits.mplot3d import Axes3D  # noqa: F401 - registers the 3-D projection
 
     log = _log(run)
+    if _spatial(log):
+        return backbone_snapshots_3d(run, n)
     L = float(log.cfg['backbone_length'])
     fig = Figure(figsize=(7.0, 6.5), layout='constrained')
     ax = fig.add_subplot(projection='3d')
@@ -346,27 +460,78 @@ def backbone_snapshots(run, n: int = 6) -> Plot:
     return Plot('backbone', fig, lines, 'backbone snapshots in 3-D (paper fig. 5)')
 
 
+def backbone_snapshots_3d(run, n: int = 6) -> Plot:
+    """Fig. 5 of a spatial run: the recorded backbone centre lines [mm] (frame base, the
+    base at the origin) at ``n`` moments (:func:`snapshot_rows`, :func:`shape_rows`), the
+    3-D reference and the tip where they are in frame base: the task point (x, y, z) at
+    (x, y, L + z), L = ``backbone_length``.
+
+    Lines (x, y, z) [mm]: ``backbone t=<t>s`` per snapshot, ``reference``, ``tip``.
+    """
+    from mpl_toolkits.mplot3d import Axes3D  # noqa: F401 - registers the 3-D projection
+
+    log = _log(run)
+    L = float(log.cfg['backbone_length'])
+    lift = np.array([0.0, 0.0, L])
+    fig = Figure(figsize=(7.0, 6.5), layout='constrained')
+    ax = fig.add_subplot(projection='3d')
+    lines: dict = {}
+    bb = getattr(log, 'backbone', None)
+    ref = (np.asarray(log.path.polyline, dtype=float) + lift) * MM
+    _line3(ax, lines, 'reference', ref, color='0.4', ls='--', lw=1.0)
+    x = np.asarray(log.x, dtype=float)
+    good = np.isfinite(x).all(axis=1)
+    tip = (x[good] + lift) * MM
+    _line3(ax, lines, 'tip', tip, color='tab:blue', lw=0.5, alpha=0.6)
+    drawn = [ref, tip, np.zeros((1, 3))]
+    if bb is None or not np.isfinite(bb).any():
+        ax.text2D(0.05, 0.92, 'no backbone_shape recorded', transform=ax.transAxes)
+    else:
+        rows = shape_rows(bb, snapshot_rows(log, n))
+        cmap = __import__('matplotlib').colormaps['viridis']
+        t = np.asarray(log.t, dtype=float)
+        for j, r in enumerate(rows):
+            p = np.asarray(bb[r], dtype=float) * MM
+            c = cmap(j / max(len(rows) - 1, 1))
+            _line3(ax, lines, f'backbone t={t[r]:.2f}s', p, color=c, lw=2.0)
+            ax.plot([p[-1, 0]], [p[-1, 1]], [p[-1, 2]], 'o', ms=3, color=c, label='_tip')
+            drawn.append(p)
+    ax.plot([0.0], [0.0], [0.0], 'ks', ms=6, label='_base')
+    _equal_3d(ax, np.vstack(drawn), floor=50.0)
+    ax.set_xlabel('x [mm]')
+    ax.set_ylabel('y [mm]')
+    ax.set_zlabel('z (axial) [mm]')
+    ax.view_init(elev=18, azim=-60)
+    ax.legend(loc='upper left', fontsize=7)
+    ax.set_title(_title(run, 'Backbone snapshots') +
+                 f'\nreference at (x, y, L + z) (L = {L * MM:.0f} mm), '
+                 f'{log.cfg.n_tendons} tendons', fontsize=9)
+    return Plot('backbone', fig, lines, 'backbone snapshots in 3-D (paper fig. 5)')
+
+
 # --------------------------------------------------------------------------------------
 # internals
 # --------------------------------------------------------------------------------------
 
 def jacobian(run) -> Plot:
     """Entries of the Jacobian the controller used [m/m] over time [s]: one panel per task
-    row (x_lat, x_ax), one line per actuator (label ``J[r,c] <actuator>``)."""
+    row (x_lat, x_ax; spatial x, y, z), one line per actuator (label ``J[r,c] <actuator>``)."""
     log = _log(run)
     J = np.asarray(log.J, dtype=float)
     t = np.asarray(log.t, dtype=float)
     fig = Figure(figsize=(8.0, 5.0), layout='constrained')
     axes = fig.subplots(J.shape[1] if J.ndim == 3 else 1, 1, sharex=True, squeeze=False)
     lines: dict = {}
+    names = _names(log, J.shape[2] if J.ndim == 3 else 0)
+    task = tuple(log.cfg.task_names)
     for r in range(J.shape[1]):
         ax = axes[r, 0]
         for c in range(J.shape[2]):
-            name = ACTUATOR_NAMES[c] if c < len(ACTUATOR_NAMES) else str(c)
+            name = names[c]
             _line(ax, lines, f'J[{r},{c}] {name}', t, J[:, r, c],
-                  color=_COLORS.get(name, None), lw=0.9)
+                  color=_color(name, c), lw=0.9)
         _shade_probe(ax, log)
-        ax.set_ylabel(f'd {("x_lat", "x_ax")[r] if r < 2 else r} / dy [m/m]')
+        ax.set_ylabel(f'd {task[r] if r < len(task) else r} / dy [m/m]')
         ax.grid(True, lw=0.3)
         ax.legend(loc='upper right', fontsize=7, ncols=3)
     axes[-1, 0].set_xlabel('time [s]')
@@ -419,16 +584,18 @@ def commands(run) -> Plot:
     t = np.asarray(log.t, dtype=float)
     dy = np.asarray(log.dy, dtype=float) * MM
     n = dy.shape[1]
-    fig = Figure(figsize=(8.0, 6.0), layout='constrained')
+    fig = Figure(figsize=(8.0, 6.0 if n <= 3 else 1.8 * n), layout='constrained')
     axes = fig.subplots(n, 1, sharex=True, squeeze=False)
     lines: dict = {}
     t_ends = np.array([t[0], t[-1]]) if len(t) else np.zeros(2)
     hi = np.asarray(cfg['dy_max'], dtype=float) * MM
     lo = np.asarray(cfg['dy_min'], dtype=float) * MM
+    names = _names(log, n)
     for i in range(n):
         ax = axes[i, 0]
-        name = ACTUATOR_NAMES[i] if i < len(ACTUATOR_NAMES) else str(i)
-        _line(ax, lines, name, t, dy[:, i], color=_COLORS.get(name), lw=0.7)
+        name = names[i]
+        _line(ax, lines, name, t, dy[:, i],
+              color=_color(name, i), lw=0.7)
         _line(ax, lines, f'dy_max {name}', t_ends, np.array([hi[i], hi[i]]), color='0.4',
               ls=':', lw=1.0)
         _line(ax, lines, f'dy_min {name}', t_ends, np.array([lo[i], lo[i]]), color='0.4',

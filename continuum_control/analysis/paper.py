@@ -12,6 +12,11 @@ closed loop in one process instead, no ROS needed).
     paper_compare --bags bags/run_circle bags/run_pentagon bags/run_square
     paper_compare --in-process --set tau_max=2.5     # any parameter, as bringup and loop
 
+The paper's figures are of the planar robot (a 2-D tip in the bending plane). A spatial
+run (``task_space = spatial``: a bag recorded so, or ``--set task_space=spatial``) is
+scored and listed as ``<path> (spatial)``, but its rows say the paper's figures are planar
+and compare nothing (verdict ``not compared``).
+
 A run that fails the scoring rule (spec section 7: never converged, held for more than
 5 % of its tracking steps, or its probe failed) has the verdict FAILED on every row
 whatever its deviation, a ``FAILED: <run>: <reason>`` line on stderr, and the command
@@ -23,7 +28,7 @@ import argparse
 import math
 import sys
 from dataclasses import dataclass
-from typing import Mapping
+from typing import Collection, Mapping
 
 from ..cli import config as cli_config
 from ..core.params import Config, ConfigError
@@ -73,6 +78,9 @@ def _verdict(value: float, low: float, high: float) -> str:
 
 
 FAILED = 'FAILED'
+NOT_COMPARED = 'not compared'
+PLANAR_ONLY = ("the paper's figures are planar (2-D tip in the bending plane): "
+               'no comparison for a spatial (3-D) run')
 
 
 def _judged(s: Score, verdict: str) -> str:
@@ -80,19 +88,32 @@ def _judged(s: Score, verdict: str) -> str:
     return FAILED if s.failed else verdict
 
 
-def comparison_rows(scores: Mapping[str, Score]) -> list[tuple[str, ...]]:
+def spatial_name(path: str) -> str:
+    """The label of a spatial run of ``path`` (kept apart from a planar run of it)."""
+    return f'{path} (spatial)'
+
+
+def comparison_rows(scores: Mapping[str, Score], spatial: Collection[str] = ()
+                    ) -> list[tuple[str, ...]]:
     """(path, quantity, paper, ours, verdict) rows; every row of a failed run
-    (``Score.failed``) has the verdict FAILED."""
+    (``Score.failed``) has the verdict FAILED. ``spatial``: the names of spatial runs
+    in ``scores``: one row each saying the paper's figures are planar (verdict
+    :data:`NOT_COMPARED`, FAILED for a failed run), no comparison."""
+    spatial = set(spatial)
     rows = []
     for c in CLAIMS:
         s = scores.get(c.path)
-        if s is None:
+        if s is None or c.path in spatial:
             continue
         mean, p95 = _ours(s, c.what)
         rows.append((c.path, f'{c.what} [mm]', f'{c.low:g}-{c.high:g}',
                      f'mean {mean:.3f}, p95 {p95:.3f}',
                      _judged(s, _verdict(mean, c.low, c.high))))
     for path, s in scores.items():
+        if path in spatial:
+            rows.append((path, "the paper's figures", 'planar (x_lat, x_ax)',
+                         'spatial run (x, y, z)', _judged(s, NOT_COMPARED)))
+            continue
         rows.append((path, 'steady-state error e [mm]', 'sub-mm (' + SUB_MM + ')',
                      f'mean {s.error.mean:.3f}, max {s.error.max:.3f}',
                      _judged(s, 'as the paper' if s.error.mean < 1.0 else 'worse')))
@@ -103,29 +124,38 @@ def comparison_rows(scores: Mapping[str, Score]) -> list[tuple[str, ...]]:
     return rows
 
 
-def format_comparison(scores: Mapping[str, Score]) -> str:
-    rows = [('path', 'quantity', 'paper', 'this run', 'verdict')] + comparison_rows(scores)
+def format_comparison(scores: Mapping[str, Score], spatial: Collection[str] = ()) -> str:
+    """The comparison table (:func:`comparison_rows`); with spatial runs, a last line
+    saying why they are not compared."""
+    rows = [('path', 'quantity', 'paper', 'this run', 'verdict')] + comparison_rows(
+        scores, spatial)
     widths = [max(len(r[i]) for r in rows) for i in range(5)]
     lines = ['  '.join(v.ljust(w) for v, w in zip(r, widths)).rstrip() for r in rows]
     lines.insert(1, '  '.join('-' * w for w in widths))
+    names = [n for n in scores if n in set(spatial)]
+    if names:
+        lines.append(f'{", ".join(names)}: {PLANAR_ONLY}')
     return '\n'.join(lines)
 
 
-def _in_process(cfg: Config) -> dict[str, Score]:
+def _in_process(cfg: Config) -> tuple[dict[str, Score], set[str]]:
     import time
 
     from ..core.loop import run_closed_loop
     from ..core.scoring import score_log
 
-    scores = {}
+    scores, spatial = {}, set()
     for path in SHAPES:
         t0 = time.perf_counter()
         log = run_closed_loop(cfg.with_(path=path))
-        scores[path] = score_log(log, rate=len(log) / (time.perf_counter() - t0))
-    return scores
+        name = spatial_name(path) if cfg.spatial else path
+        if cfg.spatial:
+            spatial.add(name)
+        scores[name] = score_log(log, rate=len(log) / (time.perf_counter() - t0))
+    return scores, spatial
 
 
-def _graph(a) -> dict[str, Score]:
+def _graph(a) -> tuple[dict[str, Score], set[str]]:
     """Run the three paths through the node graph (bringup) and score the new bags."""
     from pathlib import Path
 
@@ -154,14 +184,20 @@ def _graph(a) -> dict[str, Score]:
     return _from_bags([str(p) for p in new])
 
 
-def _from_bags(bags: list[str]) -> dict[str, Score]:
+def _from_bags(bags: list[str]) -> tuple[dict[str, Score], set[str]]:
+    """The score of each bag by its path (a spatial run: :func:`spatial_name`), and the
+    names of the spatial runs."""
     from .runs import load_run
 
-    scores = {}
+    scores, spatial = {}, set()
     for b in bags:
         run = load_run(b)
-        scores[str(run.cfg['path'])] = run.score
-    return scores
+        name = str(run.cfg['path'])
+        if run.cfg.spatial:
+            name = spatial_name(name)
+            spatial.add(name)
+        scores[name] = run.score
+    return scores, spatial
 
 
 def main(argv=None) -> int:
@@ -192,17 +228,17 @@ def main(argv=None) -> int:
         return 2
     try:
         if a.bags:
-            scores = _from_bags(a.bags)
+            scores, spatial = _from_bags(a.bags)
         elif a.in_process:
-            scores = _in_process(cfg)
+            scores, spatial = _in_process(cfg)
         else:
-            scores = _graph(a)
+            scores, spatial = _graph(a)
     except Exception as e:  # noqa: BLE001 - one clear line for the user
         print(f'paper_compare: {e}', file=sys.stderr)
         return 1
     print(format_table(scores))
     print()
-    print(format_comparison(scores))
+    print(format_comparison(scores, spatial))
     failed = failure_lines(scores)
     sys.stdout.flush()
     for line in failed:

@@ -4,7 +4,9 @@
 
 The page has the score table of every run side by side (``core.scoring.score_rows``),
 then one section per run: where it came from, its run metadata, what was missing or
-degraded, and every figure of :mod:`.figures`. By default the page is self-contained:
+degraded, and every figure of :mod:`.figures`. A spatial run's section also names its
+task space and tendons (:func:`spatial_facts`); its score table has one tension row per
+tendon and 3-D errors and deviations. By default the page is self-contained:
 the figures are PNG images embedded as data URIs. With ``--assets`` the figures are
 written as PNG and SVG files into ``<report stem>_files/`` next to the page, which
 links to them (the page shows the PNG, the SVG is one click away).
@@ -85,6 +87,7 @@ def run_section_html(run, label: str, *, assets: Path | None = None,
     facts = [f'source: {src}' if src is not None else 'in-process run',
              f'path: {run.log.path.shape}', f'rows: {len(run.log)}',
              f'probe steps: {run.log.probe_steps}']
+    facts += spatial_facts(run.cfg)
     for key in ('name', 'start_time', 'package_version', 'ros_distro', 'host'):
         if key in meta:
             facts.append(f'{key}: {meta[key]}')
@@ -112,6 +115,18 @@ def run_section_html(run, label: str, *, assets: Path | None = None,
         parts.append(f'<figure>{img}<figcaption>{caption}</figcaption></figure>')
         plot.fig.clear()
     return '\n'.join(parts)
+
+
+def spatial_facts(cfg) -> list[str]:
+    """What a reader of a spatial run's section must know (none for a planar run): the
+    task space, that the errors are 3-D distances, the tendons and their angles."""
+    if not getattr(cfg, 'spatial', False):
+        return []
+    tendons = ', '.join(f'{name} at {float(a):g} deg' for name, a in
+                        zip(cfg.actuator_names[1:], cfg['tendon_angles']))
+    return [f'task space: spatial, tip ({", ".join(cfg.task_names)}): errors and '
+            'deviations are 3-D distances [mm]',
+            f'{cfg.n_tendons} tendons: {tendons} (score rows "tendon j" = tendon_j)']
 
 
 def _anchor(label: str) -> str:

@@ -177,21 +177,16 @@ def _recorded_path(bag: bagio.Bag, cfg: Config) -> np.ndarray | None:
 
 
 def _path_from_polyline(poly: np.ndarray, spacing: float) -> ReferencePath:
-    """A ReferencePath for a recorded outline (no run_config): corners where the heading
-    turns by more than 10 degrees."""
+    """A ReferencePath for a recorded outline (no run_config: the planar default, so
+    ``poly`` is (M, 2)): corners where the heading turns by more than 10 degrees."""
     closed = poly if np.allclose(poly[0], poly[-1]) else np.vstack([poly, poly[:1]])
     d = np.diff(closed, axis=0)
     seg = np.linalg.norm(d, axis=1)
     d = d[seg > 0]
     closed = np.vstack([closed[:1], closed[1:][seg > 0]])
-    if d.shape[1] == 2:
-        h = np.arctan2(d[:, 1], d[:, 0])
-        turn = np.abs(np.angle(np.exp(1j * (h - np.roll(h, 1)))))
-    else:   # 3-D: the angle between consecutive directions
-        u = d / np.linalg.norm(d, axis=1)[:, None]
-        turn = np.arccos(np.clip(np.sum(u * np.roll(u, 1, axis=0), axis=1), -1.0, 1.0))
-    vertices = closed[:-1][turn > np.deg2rad(10.0)] if len(d) < 64 \
-        else np.zeros((0, closed.shape[1]))
+    h = np.arctan2(d[:, 1], d[:, 0])
+    turn = np.abs(np.angle(np.exp(1j * (h - np.roll(h, 1)))))
+    vertices = closed[:-1][turn > np.deg2rad(10.0)] if len(d) < 64 else np.zeros((0, 2))
     size = float(np.max(np.linalg.norm(closed, axis=1)))
     return ReferencePath('recorded', size, spacing, closed[:-1].copy(), closed, vertices)
 
