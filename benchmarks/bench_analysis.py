@@ -17,9 +17,15 @@
    chunks split into messages with numpy: what ``load`` uses), ``reader='mcap'`` (the
    library's StreamReader message by message) and ``reader='rosbags'`` (rosbags' Reader).
 
+``--spatial``: instead of the synthetic planar log, an in-process closed-loop run of the
+4-tendon spatial surrogate (tip (x, y, z), 5 actuators, J 3 x 5) on the square 20 mm
+below the home tip, ``--steps`` rows (the loop itself is setup, not timed): the analysis
+of a spatial bag, 3-D figures included.
+
 Target: load + score + figures under 10 s and under 500 MB.
 
     .venv/bin/python benchmarks/bench_analysis.py [--steps 60000] [--keep DIR] [--no-svg]
+        [--spatial]
 """
 from __future__ import annotations
 
@@ -109,6 +115,27 @@ def synthetic_log(steps: int = 60_000, shape: str = 'circle', seed: int = 1) -> 
                   reason='path complete', wall_time=N / 100.0)
 
 
+def spatial_log(steps: int = 60_000, n: int = 4) -> RunLog:
+    """An in-process closed-loop run of the ``n``-tendon spatial surrogate with ``steps``
+    rows (probe included), a backbone per step."""
+    from continuum_control.core.loop import run_closed_loop
+
+    na = n + 1
+    cfg = validate({
+        'task_space': 'spatial', 'tendon_angles': [360.0 * j / n for j in range(n)],
+        'tau0': [1.65] * na, 'plant_stiffness': [90.0] + [400.0] * n,
+        'stiffness': [90.0] + [400.0] * n, 'dy_max': [1e-3] * na, 'dy_min': [-1e-3] * na,
+        'travel_min': [-0.1] + [-0.02] * n, 'travel_max': [0.1] + [0.02] * n,
+        'probe_delta': [5e-4] + [2e-5] * n, 'probe_delta_max': [1e-2] + [2e-3] * n,
+        'actuator_step_max': [1e-2] + [2e-3] * n, 'path': 'square',
+        'path_center': [0.0, 0.0, -0.02], 'tip_noise': 5e-5, 'timing': 'realtime'})
+    P = probe_step_count(cfg)
+    lap = make_path('square', cfg['path_size'], cfg['ref_spacing']).length
+    laps = max(steps - P, 1) * float(cfg['ref_spacing']) / lap + 1.0
+    return run_closed_loop(cfg.with_(laps=laps, max_steps=max(steps - P, 1)),
+                           record_backbone=True)
+
+
 def analyse(bag_dir: Path, fig_dir: Path, formats: tuple[str, ...]) -> dict:
     """Load + RunLog/score + figures of one bag, timed; peak RSS of this process [MB]."""
     from continuum_control.analysis import bagio, figures, runs
@@ -152,6 +179,9 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument('--steps', type=int, default=60_000)
     ap.add_argument('--keep', type=Path, help='keep the bag and figures in this directory')
     ap.add_argument('--no-svg', action='store_true', help='PNG only')
+    ap.add_argument('--spatial', action='store_true',
+                    help='a closed-loop run of the 4-tendon spatial surrogate instead of the '
+                    'synthetic planar log')
     ap.add_argument('--no-compare', action='store_true', help='skip the reader comparison')
     ap.add_argument('--repeat', type=int, default=3,
                     help='runs per reader in the comparison (the best is shown)')
@@ -177,7 +207,7 @@ def main(argv: list[str] | None = None) -> int:
         shutil.rmtree(bag_dir)
     try:
         t0 = time.perf_counter()
-        log = synthetic_log(args.steps)
+        log = spatial_log(args.steps) if args.spatial else synthetic_log(args.steps)
         t1 = time.perf_counter()
         rng = np.random.default_rng(2)
         stamps = np.rint(log.k * 1e9 / float(log.cfg['rate'])).astype(np.int64)
@@ -185,7 +215,8 @@ def main(argv: list[str] | None = None) -> int:
         runs.write_run_bag(bag_dir, log, log_time_ns=log_time)
         t2 = time.perf_counter()
         size = sum(f.stat().st_size for f in bag_dir.iterdir())
-        print(f'setup: synthetic log {len(log)} rows in {t1 - t0:.2f} s, bag written in '
+        what = 'spatial closed-loop log' if args.spatial else 'synthetic log'
+        print(f'setup: {what} {len(log)} rows in {t1 - t0:.2f} s, bag written in '
               f'{t2 - t1:.2f} s ({size / 1e6:.1f} MB)')
         del log
         import json
