@@ -17,6 +17,11 @@ last, the sender's last word); the duplicates are reported in the notes. Values 
 cannot be scored (not finite, beyond a physical range) are set NaN and counted in a note
 (:mod:`.rowcheck`); a bag not read whole says so (``partial bag: ...``).
 
+Dimensions. n and m are the recorded configuration's (``cfg.n_act``, ``cfg.m``; joint
+names ``cfg.actuator_names``): a planar run's task points are the (x, z) of the
+``PointStamped`` (published as ``(x_lat, 0, x_ax)``), a spatial run's its (x, y, z)
+(:func:`point_keys`; docs/METHOD.md section 9); J is (m, n), K (n, n).
+
 Phase codes in ``RunLog.phase`` are ``core.status.Phase``: 0 probe, 1 track
 (``RunLog.tracking``), 2 done (path finished, the controller holds), 3 held before
 tracking (no reference yet). The status ``phase`` text decides; without it, the StepCode
