@@ -229,3 +229,24 @@ def test_paper_compare_says_the_papers_figures_are_planar(spatial, tmp_path, cap
 
 def planar_score(bag):
     return runs.load_run(bag, warn=False).score
+
+
+def test_without_backbone_load_t_bb_is_the_mean_tendon_tension(spatial, tmp_path):
+    log, _, _ = spatial
+    keep = ('/clock', 'joint_states', 'tip', 'ground_truth/tip', 'reference', 'command',
+            'controller/status', 'jacobian_estimator/status', 'run_config', 'reference_path')
+    run = runs.load_run(runs.write_run_bag(tmp_path / 'no_bl', log, topics=keep), warn=False)
+    assert 'no backbone_load: T_bb computed as the mean tendon tension' in run.notes
+    np.testing.assert_allclose(run.log.t_bb, log.tau[:, 1:].mean(axis=1), rtol=0, atol=1e-15)
+    np.testing.assert_allclose(run.log.t_bb, log.t_bb, rtol=0, atol=1e-12)
+
+
+def test_a_planar_and_a_spatial_run_in_one_report(spatial, tmp_path):
+    log, bag, run = spatial
+    planar = run_closed_loop({'path': 'square', 'laps': 0.2}, record_backbone=True)
+    pbag = runs.write_run_bag(tmp_path / 'planar', planar)
+    out, failures = report.write_report([pbag, bag], tmp_path / 'both.html', dpi=30)
+    page = out.read_text(encoding='utf-8')
+    assert failures == [] and page.count('data:image/png') == 2 * len(figures.FIGURES)
+    assert 'tendon L min / max [N]' in page and 'tendon 1 min / max [N]' in page
+    assert page.count('task space: spatial') == 1    # the planar section has no such line
