@@ -232,7 +232,8 @@ def _equal_3d(ax, pts: np.ndarray, floor: float = 1.0) -> None:
 def tip_path_3d(run) -> Plot:
     """Fig. 2 of a spatial run: the tracked tip (every row) and the reference in 3-D [mm]
     (task frame: the home tip at the origin, z along the straight backbone), and below it
-    the path deviation d_k [mm] (the distance to the 3-D reference) over time [s].
+    the path deviation d_k [mm] (the distance to the 3-D reference) over time [s], on a
+    log scale.
 
     Lines: ``reference``, ``tracked tip``, ``true tip`` (when recorded and different from
     the measurement): (x, y, z) [mm]; ``path deviation``, ``true path deviation`` (when
@@ -278,9 +279,15 @@ def tip_path_3d(run) -> Plot:
         d = np.asarray(log.path.deviation(p[ok])) * MM if ok.any() else np.zeros(0)
         _line(ax_d, lines, label, t[ok], d, **kw)
     _shade_probe(ax_d, log)
+    devs = [v[1] for k, v in lines.items() if k.endswith('path deviation')]
+    positive = np.concatenate(devs) if devs else np.zeros(0)
+    positive = positive[np.isfinite(positive) & (positive > 0)]
+    if len(positive):   # log scale: the probe's offset and the sub-mm tracking both show
+        ax_d.set_yscale('log')
+        ax_d.set_ylim(max(float(positive.min()) * 0.5, 1e-4), float(positive.max()) * 2.0)
     ax_d.set_xlabel('time [s]')
     ax_d.set_ylabel('deviation [mm]')
-    ax_d.grid(True, lw=0.3)
+    ax_d.grid(True, which='both', lw=0.3)
     ax_d.legend(loc='upper right', fontsize=8)
     return Plot('tip_path', fig, lines,
                 'tracked vs reference tip path in 3-D, and the path deviation over time')
