@@ -3,16 +3,19 @@ and plant, with one params file.
 
     ros2 launch continuum_control bringup.launch.py path:=square plant:=mechanics
     ros2 launch continuum_control bringup.launch.py params_file:=bags/<run>/params.yaml
+    ros2 launch continuum_control bringup.launch.py plant:=mechanics path:=helix \
+        params_file:=$(ros2 pkg prefix --share continuum_control)/config/spatial_4tendon.yaml
 
 Arguments: ``params_file`` (``node: ros__parameters:`` file; default the package's
 ``config/defaults.yaml``; a run's file written by ``bringup`` works too), ``plant``
-(surrogate | mechanics), ``path`` (any path of the table; default circle, it overrides the
-params file's: helix and tilted_circle need a spatial params file), ``timing`` (lockstep |
-realtime; the choices are the parameter table's), ``output_dir`` (the recorder's bag
-directory, default ``bags``), ``namespace`` (every node's; two runs at once on one domain
-need two; the params files key their sections ``/**/node``, so they apply in any
-namespace) and ``run_id`` (the run's identity on every status; default made up here, one
-per launch). The plant waits
+(surrogate | mechanics; it overrides the params file's: a spatial file's robot is the
+mechanics plant, give ``plant:=mechanics`` with it), ``path`` (any path of the table;
+default circle, it overrides the params file's: helix and tilted_circle need a spatial
+params file), ``timing`` (lockstep | realtime; the choices are the parameter table's),
+``output_dir`` (the recorder's bag directory, default ``bags``), ``namespace`` (every
+node's; two runs at once on one domain need two; the params files key their sections
+``/**/node``, so they apply in any namespace) and ``run_id`` (the run's identity on every
+status; default made up here, one per launch). The plant waits
 for the other four nodes to be in the graph before its first measurement (its
 ``wait_for_nodes``), so the recorder has everything from step 0. When the path is done
 the controller exits (``exit_when_done``, set here), and an event handler on that exit
