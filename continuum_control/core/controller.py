@@ -102,7 +102,7 @@ TIP_VAR_GAIN, TIP_GAIN_MIN = 0.05, 0.2
 TRUST_Z = 4.0
 #: the status names the mismatch above this factor
 TRUST_REPORT = 1.5
-#: positions kept (distinct ones) to replay the dead-band model when the band is set
+#: positions kept to replay the dead-band model when the band is set (the probe's)
 PLAY_HISTORY = 20000
 #: a dead band is compensated only up to this fraction of the smaller step limit (a
 #: larger band could not be taken up within one step, leaving the reversal impossible)
@@ -305,7 +305,7 @@ class ControllerCore:
         self._y.append(y)
         if self._band:
             self._ye.append(self._play(y).copy())
-        elif not self._seen or not np.array_equal(self._seen[-1], y):
+        else:
             self._seen.append(y)
 
     def _hist(self) -> deque:
