@@ -32,8 +32,12 @@ Robustness (docs/METHOD.md, "Robust control"):
   direction, ``b/2 - g`` moving up and ``b/2 + g`` moving down (``g = y - e`` the present
   gap), and the step box of ``u`` is shrunk by those take-ups, so the command stays in
   ``[dy_min, dy_max]`` and the travel. The increments not yet seen (delay) and the one
-  that caused the newest measurement are the model's effective ones. A band of 0 (the
-  default: the probe reports none without backlash) changes nothing, bit for bit.
+  that caused the newest measurement are the model's effective ones. At each reversal
+  the tension change the model did not predict corrects the band (``_correct_band``);
+  the band's remaining uncertainty widens the tension margin and is kept out of the
+  model error and the trust factor; a reversal for a move under ``REVERSE_MIN`` of the
+  band is not made. A band of 0 (the default: the probe reports none without backlash)
+  changes nothing, bit for bit. docs/METHOD.md section 8, "Dead band during tracking".
 """
 from __future__ import annotations
 
