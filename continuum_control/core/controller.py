@@ -267,6 +267,16 @@ class ControllerCore:
         if _norm(du) > 2.0 * float(self._half.max()) or np.any(
                 np.abs(delta) > 2.0 * BAND_LEARN_RANGE * self._half0[R]):
             return took_up
+        # its noise (tension noise and model error through the columns' conditioning:
+        # two opposite tendons reversing together are nearly one column): only the
+        # actuators whose correction is known to BAND_SIGMA0 of their band take it
+        var = 2.0 * float(self.sigma_tau.max()) ** 2 + float(self.model_var.max())
+        with np.errstate(all='ignore'):
+            sd = np.sqrt(var * np.diag(np.linalg.pinv(cols.T @ cols)))
+        keep = np.isfinite(sd) & (sd <= BAND_SIGMA0 * 2.0 * self._half0[R])
+        R, delta = R[keep], delta[keep]
+        if not len(R):
+            return took_up
         self._sig_b2[R] = (1.0 - BAND_VAR_GAIN) * self._sig_b2[R] + BAND_VAR_GAIN * delta ** 2
         y_now = yy[-1]
         for j, dj in zip(R, delta):
