@@ -553,7 +553,8 @@ class ControllerNode(Node):
             # the stiffness the QP will use: the probe's when K is estimated, else the
             # configured one (a large mismatch starts the trust factor, as in the loop)
             K_used = probe.K if self.estimate_stiffness else self.K_fixed
-            self.core.set_probe(rep.delay, rep.sigma_tau, probe.K, K_used)
+            self.core.set_probe(rep.delay, rep.sigma_tau, probe.K, K_used,
+                                deadband=rep.deadband)
             self.core.set_tip_noise(rep.sigma_x)
             self.track_start = k + 1
             self._take_J(probe.J, probe.K, k)
