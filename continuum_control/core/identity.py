@@ -26,7 +26,10 @@ What a node trusts (:class:`RunIdentity`):
 Measurements (:class:`StampOrder`): per topic the newest step and its value; a stamp older
 than the newest (out of order), the newest again with other values, or, in lockstep, more
 than one step ahead (the plant moves one step per command) is dropped. A plant announced
-as new clears it.
+as new clears it. The last of these problems is an :class:`AheadStamp`: a node that lost
+every input of some steps (they never came) may hold such measurements and, once one
+step is complete, :meth:`StampOrder.resync` to it (the estimator does; nothing else
+moves the order on across a gap).
 
 Every drop is counted and named by the node (its ``BadInputGuard``: one warning per topic
 and period, the count in total).
@@ -197,6 +200,19 @@ def track_start_problem(known: int | None, said: int | None) -> str | None:
     return f'with track_start {said}: this run tracks from step {known}'
 
 
+class AheadStamp(str):
+    """The problem text of a measurement more than ``StampOrder.ahead`` steps ahead of the
+    newest one (a ``str``; ``gap``: how many steps ahead)."""
+
+    gap: int = 0
+
+
+def ahead_stamp(text: str, gap: int) -> AheadStamp:
+    out = AheadStamp(text)
+    out.gap = int(gap)
+    return out
+
+
 class StampOrder:
     """The newest step (and its value) seen per measurement topic (module docstring).
 
@@ -241,10 +257,24 @@ class StampOrder:
                 return None
         newest = self.step   # over every topic (a dropped bad message leaves a gap)
         if newest >= 0 and k > newest + self.ahead:
-            return (f'stamp of step {k}, {k - newest} steps ahead of step {newest}'
-                    + (' (lockstep: one step at a time)' if self.lockstep else ''))
+            return ahead_stamp(f'stamp of step {k}, {k - newest} steps ahead of step {newest}'
+                               + (' (lockstep: one step at a time)' if self.lockstep else ''),
+                               k - newest)
         self.newest[topic] = (k, value)
         return None
+
+    def resync(self, k: int, values: Mapping[str, Any]) -> None:
+        """Take step ``k`` as the newest of each topic of ``values`` (topic -> value): the
+        steps between the newest and ``k`` are lost (their inputs never came), the node
+        goes on from ``k``. ``k`` must not be older than the newest step."""
+        if k < self.step:
+            raise ValueError(f'resync to step {k}: older than the newest step {self.step}')
+        if self.expected is not None and k != self.expected:
+            raise ValueError(f'resync to step {k}: the restarted plant announced its first '
+                             f'step {self.expected}')
+        self.expected = None
+        for topic, value in values.items():
+            self.newest[topic] = (int(k), value)
 
 
 def intruders(topic: str, publishers: list[tuple[str, str]], owner: str, namespace: str

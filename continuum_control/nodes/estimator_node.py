@@ -25,6 +25,20 @@ measurement received twice re-publishes the cached status. If the graph moves on
 some input of step k-1 (a newer complete measurement arrives), step k is published without
 an update.
 
+Lost steps (lockstep): when no complete measurement of some steps ever comes (every input
+of them lost: a DDS reader queue, ``state`` depth 100, that overflowed while the estimator
+lagged the free-running probe; both measurements of a step dropped by the gates), the next
+measurements are more than one step ahead of the stamp order. They (and the commands
+ahead of them) are held, the newest :data:`HOLD_STEPS` steps; held inputs become usable
+when the order reaches them (a late measurement of the step between), and once a held
+step has both measurements the estimator re-synchronises on it: the steps still waiting
+are published as the graph moved on, the held inputs older than it are dropped (counted,
+named), step s is published without an update (``NO_PAIR``, or ``INITIALISED`` by the
+controller status s-1) with the reason ``resynchronised at step s after step k ...``
+(logged once per resync, counted in ``resyncs`` and in the node's report), and updates go
+on from the pair (s, s+1). Per-topic delivery is in order, so once step s is complete the
+steps before it cannot come any more; an uninterrupted run never resyncs.
+
 ``timing = realtime``: each measurement is paired with the previous one and the increment
 the plant reports it applied (``joint_states`` velocity / rate); the latest controller
 status says whether the loop is tracking.
@@ -75,6 +89,8 @@ from rclpy.node import Node
 INPUTS = {'tip': 0, 'joint_states': 0, 'command': 1, 'controller/status': 1}
 MEASUREMENT = ('tip', 'joint_states')
 PAIR = ('command', 'controller/status')
+#: lockstep: the newest steps of inputs held while too far ahead of the stamp order
+HOLD_STEPS = 4
 
 
 class EstimatorNode(Node):
@@ -100,8 +116,9 @@ class EstimatorNode(Node):
                                   topic_table.SUBSCRIPTIONS['jacobian_estimator'],
                                   lockstep=not self.realtime, on_plant=self._on_plant,
                                   layout=self.cfg)
-        self.reporter = ConfigReporter(self, params.ESTIMATOR, self.cfg,
-                                       self.ident.report_keys)
+        #: re-synchronisations after lost steps (lockstep), in the node's life
+        self.resyncs = 0
+        self.reporter = ConfigReporter(self, params.ESTIMATOR, self.cfg, self._report_keys)
         self._reset_state()
         self.subs = [
             protocol.subscription(self, 'tip', self._on_tip),
@@ -129,6 +146,8 @@ class EstimatorNode(Node):
         self.track_start: int | None = None
         self.tip_gate = gates.TipJumpGate(self.bounds.tip_jump)
         self.j0_step: int | None = None   # the controller status step J0 came with
+        #: lockstep: inputs too far ahead, step -> topic -> (value, why), until a resync
+        self.held: dict[int, dict[str, tuple]] = {}
         if self.cfg['jacobian_init'] == 'surrogate':
             J0, K0 = surrogate_jacobian(self.cfg)
             self.model.set_probe(max(0, int(self.cfg['measurement_delay'])))
@@ -140,6 +159,12 @@ class EstimatorNode(Node):
     def last_k(self) -> int:
         """The last measurement processed (-1: none)."""
         return self.join.last
+
+    def _report_keys(self) -> dict:
+        out = dict(self.ident.report_keys())
+        if self.resyncs:
+            out['resyncs'] = self.resyncs
+        return out
 
     def _set_matrix_period(self, cfg) -> None:
         # matrix_period [s] of simulated time in steps (a small tolerance for the product)
@@ -165,7 +190,12 @@ class EstimatorNode(Node):
         if self.guard.parse('tip', lambda: (gates.check_tip(x, self.bounds),
                                             self.tip_gate.check(k, x))) is None:
             return   # implausible (counted)
-        if not self.ident.measurement_ok('tip', k, x):
+        self._tip_in(k, x)
+        self._catch_up()
+
+    def _tip_in(self, k: int, x: np.ndarray) -> None:
+        """A tip that passed the value gates: in stamp order (or held), joined."""
+        if not self.ident.measurement_ok('tip', k, x, self._hold):
             return
         if k == self.last_k and self.cached is not None:
             self.pub_status.publish(self.cached)  # a re-published measurement
@@ -185,7 +215,11 @@ class EstimatorNode(Node):
                 gates.check_tensions(jm.tau, self.bounds),
                 gates.check_positions(jm.y, self.cfg.y0, self.bounds))) is None:
             return
-        if not self.ident.measurement_ok('joint_states', k, jm):
+        self._joints_in(k, jm)
+        self._catch_up()
+
+    def _joints_in(self, k: int, jm: protocol.JointMeasurement) -> None:
+        if not self.ident.measurement_ok('joint_states', k, jm, self._hold):
             return
         if self.join.put('joint_states', k, jm):
             self._process()
@@ -195,10 +229,22 @@ class EstimatorNode(Node):
         if dy is None:
             return
         k = self._step_of(msg, 'command')
-        if k is None or not self.ident.per_step_ok('command', k, dy):
+        if k is not None:
+            self._command_in(k, dy)
+            self._catch_up()
+
+    def _command_in(self, k: int, dy: np.ndarray) -> None:
+        if not self.ident.per_step_ok('command', k, dy, self._hold):
             return
         if self.join.put('command', k, dy):
             self._process()
+        else:
+            self._too_late('command', k)
+
+    def _too_late(self, topic: str, k: int) -> None:
+        """Input ``k`` of the pair (k, k+1) came after step k+1 was answered (dropped)."""
+        self.guard.drop(topic, f'stamp of step {k}: step {k + 1} is answered already '
+                        f'(last {self.last_k})')
 
     def _on_ctrl_status(self, msg) -> None:
         st = self.guard.parse('controller/status', protocol.parse_controller_status, msg,
@@ -225,6 +271,8 @@ class EstimatorNode(Node):
             return
         if self.join.put('controller/status', k, st):
             self._process()
+        else:
+            self._too_late('controller/status', k)
 
     def _gate_model(self, st):
         """``st`` without its J0 / K0 (and J / K) when they fail the gates (counted); None
@@ -244,6 +292,7 @@ class EstimatorNode(Node):
         return replace(st, J0=None, K0=None, J=None, K=None)
 
     def _on_plant(self, event: str, start: int) -> None:
+        self._drop_held(lambda k: True, 'the plant restarted')
         if event == NEW_RUN:
             self.get_logger().warning(f'the plant restarted from home after step '
                                       f'{self.last_k}: starting a new run')
@@ -262,6 +311,79 @@ class EstimatorNode(Node):
         if self.track_start is not None and st.step >= self.track_start:
             return f'with J0 at step {st.step}, after tracking started ({self.track_start})'
         return None
+
+    # ------------------------------------------------------------------ lost steps
+    def _hold(self, topic: str, k: int, value, why: str) -> bool:
+        """Lockstep: keep input ``k`` that is too far ahead of the stamp order (``why``)
+        for :meth:`_catch_up`, the newest :data:`HOLD_STEPS` steps (older ones are dropped,
+        counted). A second one of a held step and topic (a re-published measurement) is
+        the same message: the first stands."""
+        if self.realtime:
+            return False
+        got = self.held.setdefault(k, {})
+        if topic not in got:
+            got[topic] = (value, why)
+        top = max(self.held)
+        self._drop_held(lambda s: s <= top - HOLD_STEPS,
+                        f'held, then {HOLD_STEPS} newer steps came without a complete one')
+        return True
+
+    def _drop_held(self, which, why: str) -> None:
+        """Drop the held inputs of the steps ``which(step)`` is true for (counted)."""
+        for s in sorted(k for k in self.held if which(k)):
+            for topic, (_, first) in self.held.pop(s).items():
+                self.guard.drop(topic, f'{first}; {why}')
+
+    def _catch_up(self) -> None:
+        """Lockstep: feed the held inputs the stamp order takes now (the oldest step first),
+        then resynchronise on the newest held step with both measurements, if any."""
+        order = ('tip', 'joint_states', 'command')
+        feed = {'tip': self._tip_in, 'joint_states': self._joints_in,
+                'command': self._command_in}
+        while self.held:
+            newest = self.ident.order.step
+            s = min(self.held)
+            if s <= newest + 1:
+                got = self.held.pop(s)
+                for topic in order:
+                    if topic in got:
+                        feed[topic](s, got[topic][0])
+                continue
+            full = [k for k, got in self.held.items() if all(t in got for t in MEASUREMENT)]
+            if not full:
+                return
+            self._resync(max(full))
+
+    def _resync(self, s: int) -> None:
+        """Go on from held step ``s`` (both measurements held): the steps waiting before
+        it are published as the graph moved on, held inputs older than it are dropped, and
+        step ``s`` is published without an update (module docstring)."""
+        for k in self.join.complete():
+            if k >= s:
+                break
+            self._step_lockstep(k, k == 0 or not self.join.missing(k - 1, PAIR))
+        after = self.last_k
+        got = self.held.pop(s)
+        self._drop_held(lambda k: k < s, f'step {s} came complete first (resynchronised on it)')
+        x, jm = got['tip'][0], got['joint_states'][0]
+        self.ident.resync(s, {'tip': x, 'joint_states': jm})
+        self.tip_gate.accept(s, x)
+        self.join.done(s - 1)
+        self.join.put('tip', s, x)
+        self.join.put('joint_states', s, jm)
+        self.resyncs += 1
+        lost = f'step {after + 1}' if s == after + 2 else f'steps {after + 1}..{s - 1}'
+        note = (f'resynchronised at step {s} after step {after}: no complete measurement of '
+                f'{lost} came, no update across the gap (resync {self.resyncs})')
+        self.get_logger().warning(f'{note}; updating again from the pair ({s}, {s + 1})')
+        init_note, self.init_note = self.init_note, None
+        st = self.join.get('controller/status', s - 1)
+        if st is not None:
+            init_note = self._init_from_status(st) or init_note
+        self._finish(s, x, jm, None, init_note, note)
+        self.reporter.publish_if_changed()
+        if 'command' in got:
+            self._command_in(s, got['command'][0])
 
     # ------------------------------------------------------------------ steps
     def _process(self) -> None:
@@ -335,7 +457,8 @@ class EstimatorNode(Node):
             if extra:
                 reason = f'{extra}; {reason}'
         elif init_note is not None:
-            code, reason, norm_v = EstimatorCode.INITIALISED, init_note, 0.0
+            code, norm_v = EstimatorCode.INITIALISED, 0.0
+            reason = f'{init_note}; {note}' if note else init_note
         elif self.model.ready:
             code, norm_v = EstimatorCode.NO_PAIR, 0.0
             reason = note or 'nothing to pair (probe step)'

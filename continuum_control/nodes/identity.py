@@ -231,25 +231,41 @@ class NodeIdentity:
         self.drops += 1
         self.guard.drop(topic, reason)
 
-    def measurement_ok(self, topic: str, k: int, value: Any) -> bool:
-        """Whether measurement ``k`` on ``topic`` is plausible (else dropped, counted)."""
+    def measurement_ok(self, topic: str, k: int, value: Any,
+                       hold: Callable[[str, int, Any, str], bool] | None = None) -> bool:
+        """Whether measurement ``k`` on ``topic`` is plausible (else dropped, counted).
+        ``hold(topic, k, value, why)``: offered a measurement that is only too far ahead
+        (:class:`core.AheadStamp`); True when it keeps it (then not a drop: it drops or
+        uses it later, see :meth:`resync`)."""
         self.tick()
         why = self.order.problem(topic, k, value, same_values)
         if why is None:
             return True
+        if hold is not None and isinstance(why, core.AheadStamp) and hold(topic, k, value,
+                                                                           why):
+            return False
         self.drop(topic, why)
         return False
 
-    def per_step_ok(self, topic: str, k: int, value: Any) -> bool:
+    def resync(self, k: int, values: Mapping[str, Any]) -> None:
+        """Lockstep: go on from measurement ``k`` (``values``: topic -> its value), the
+        steps before it since the newest being lost (``core.StampOrder.resync``)."""
+        self.order.resync(k, values)
+
+    def per_step_ok(self, topic: str, k: int, value: Any,
+                    hold: Callable[[str, int, Any, str], bool] | None = None) -> bool:
         """Whether ``value`` for step ``k`` on a per-step topic that is not a measurement
         (reference, command) is plausible: not out of order, not the same step with other
-        values, and (lockstep) not for a step after the next one measured."""
+        values, and (lockstep) not for a step after the next one measured (``hold``: as
+        for :meth:`measurement_ok`, offered such a one)."""
         newest = self.order.step
         if self.order.expected is not None:
             self.drop(topic, f'stamp of step {k}: no measurement of the restarted plant yet')
             return False
         if self.lockstep and newest >= 0 and k > newest + 1:
-            self.drop(topic, f'stamp of step {k}: not measured yet (newest {newest})')
+            why = f'stamp of step {k}: not measured yet (newest {newest})'
+            if hold is None or not hold(topic, k, value, why):
+                self.drop(topic, why)
             return False
         why = self.loose.problem(topic, k, value, same_values)
         if why is None:

@@ -1,0 +1,96 @@
+"""A lockstep estimator that lost the inputs of some steps re-synchronises.
+
+In lockstep the estimator takes measurements one step at a time (``core/identity.py``
+``StampOrder``). When every input of a step never reaches it (a DDS reader queue that
+overflowed while the estimator lagged the probe, gates that dropped both measurements of
+a step), the next measurement is more than one step ahead: it used to be dropped, and so
+was every later one (the run went on with J0). Now it re-synchronises on the newest
+complete measurement: no update across the gap, counted (``resyncs``) and named once in
+its status reason and log, then updates from the next consecutive pair.
+"""
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+pytest.importorskip('rclpy')
+pytestmark = pytest.mark.ros
+
+from continuum_control.core import params  # noqa: E402
+from continuum_control.core.estimator import ModelEstimator  # noqa: E402
+from continuum_control.core.probe import surrogate_jacobian  # noqa: E402
+from continuum_control.core.status import EstimatorCode, StepCode  # noqa: E402
+from continuum_control.nodes import protocol  # noqa: E402
+from continuum_control.nodes.common import stamp_from_step  # noqa: E402
+
+from conftest import spin_until  # noqa: E402
+from test_nodes_safety import RATE, _close, _measurement, _rig  # noqa: E402
+
+EST_INPUTS = ('tip', 'joint_states', 'command', 'controller/status')
+
+
+def _script(cfg, steps, seed=3):
+    """Tips (steps+1, m), positions, tensions and commands (steps, n) of a made-up run."""
+    rng = np.random.default_rng(seed)
+    n = cfg.n_act
+    dy = rng.uniform(-3e-4, 3e-4, (steps, n))
+    y = cfg.y0 + np.vstack([np.zeros(n), np.cumsum(dy, axis=0)])
+    J, K = surrogate_jacobian(cfg)
+    x = (J @ (y - cfg.y0).T).T + rng.normal(0.0, 2e-5, (steps + 1, cfg.m))
+    tau = cfg.arr('tau0') + (y - cfg.y0) * 50.0 + rng.normal(0.0, 1e-3, (steps + 1, n))
+    return x, y, tau, dy
+
+
+def _pair(h, k, dy):
+    s = stamp_from_step(k, RATE)
+    h.send('command', protocol.command_msg(s, dy))
+    h.send('controller/status', protocol.ControllerStatus(
+        k, StepCode.SOLVED, 'solved', 'track', dy).to_msg(s))
+
+
+def test_estimator_resyncs_after_losing_every_input_of_a_step(ros_context, capfd):
+    cfg = params.validate(dict(jacobian_init='surrogate', estimate_stiffness=True))
+    est, h, ex = _rig(ros_context, params.ESTIMATOR, cfg, ('jacobian_estimator/status',),
+                      EST_INPUTS)
+    out = h.got['jacobian_estimator/status']
+    steps, gap = 14, (6, 7)            # every input of steps 6 and 7 never arrives
+    x, y, tau, dy = _script(cfg, steps)
+    try:
+        for k in range(steps + 1):
+            if k > 0 and k - 1 not in (gap[0] - 1, gap[1] - 1):
+                _pair(h, k - 1, dy[k - 1])
+            if k not in gap:
+                _measurement(h, k, x[k], y[k], tau[k], np.zeros(cfg.n_act))
+            # one step at a time, like the plant: wait for the answer when there is one
+            if k not in gap:
+                assert spin_until(ex, lambda: any(s.step == k for s in out), 5.0), \
+                    f'no estimator status for step {k} (last {est.last_k})'
+    finally:
+        _close(ex, est, h)
+    got = {s.step: s for s in out}
+    assert sorted(got) == [k for k in range(steps + 1) if k not in gap]
+    # the same updates as a model fed the consecutive pairs only (none across the gap)
+    model = ModelEstimator(cfg)
+    model.initialise(*surrogate_jacobian(cfg))
+    for k in range(1, steps + 1):
+        if k in gap or k == gap[1] + 1:
+            continue
+        res = model.update(dy[k - 1], x[k] - x[k - 1], tau[k] - tau[k - 1])
+        assert got[k].code == res.code
+        assert np.array_equal(got[k].J, model.J) and np.array_equal(got[k].K, model.K)
+    k = gap[1] + 1
+    assert got[k].code == EstimatorCode.NO_PAIR
+    assert 'resync' in got[k].reason and f'{gap[0] - 1}' in got[k].reason
+    assert '(resync 1)' in got[k].reason
+    assert all('resync' not in got[j].reason for j in got if j != k)
+    assert est.resyncs == 1 and est._report_keys()['resyncs'] == 1
+    # the pair of step 7 came without measurement 7: the command, ahead of every
+    # measurement, is held and dropped at the resync, or (and the status) comes after it
+    # and is dropped as too late; counted and named either way, nothing else dropped
+    counts = est.guard.counts
+    assert counts['command'] == 1 and counts.get('controller/status', 0) <= 1
+    assert set(counts) <= {'command', 'controller/status'}
+    assert any(t in est.guard.last_reason['command'] for t in (
+        'resynchronised on it', 'step 8 is answered already'))
+    err = capfd.readouterr().err
+    assert err.count('resynchronised at step 8 after step 5') == 1
