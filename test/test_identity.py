@@ -36,6 +36,29 @@ def test_stamp_order_drops_out_of_order_changed_duplicates_and_jumps():
     assert realtime.problem('tip', 7, 0, lambda a, b: a == b) is None   # ticks skipped
 
 
+def test_stamp_order_ahead_is_marked_and_a_resync_moves_the_order_on():
+    order = ident.StampOrder(lockstep=True)
+    for k in range(3):
+        assert order.problem('tip', k, k, _same) is None
+        assert order.problem('joint_states', k, k, _same) is None
+    why = order.problem('tip', 6, 6, _same)
+    assert isinstance(why, ident.AheadStamp) and why.gap == 4 and '4 steps ahead' in why
+    assert not isinstance(order.problem('tip', 1, 1, _same), ident.AheadStamp)
+    assert order.step == 2                                # nothing taken
+    order.resync(6, {'tip': 6, 'joint_states': 6})
+    assert order.step == 6
+    assert order.problem('tip', 6, 6, _same) is None      # the same again
+    assert 'out of order' in order.problem('tip', 5, 5, _same)
+    assert order.problem('tip', 7, 7, _same) is None      # one step at a time again
+    with pytest.raises(ValueError, match='older than the newest'):
+        order.resync(5, {'tip': 5})
+    order.clear(40)                                       # a resumed plant: its step only
+    with pytest.raises(ValueError, match='announced its first step 40'):
+        order.resync(45, {'tip': 45})
+    order.resync(40, {'tip': 40})
+    assert order.step == 40 and order.expected is None
+
+
 def test_plant_announcements_new_run_resume_and_other_runs():
     ids = ident.RunIdentity('controller', '')
     assert ids.on_report('plant', {'instance': 'p1', 'run_id': 'r1', 'start_step': 0}) is None

@@ -94,3 +94,41 @@ def test_estimator_resyncs_after_losing_every_input_of_a_step(ros_context, capfd
         'resynchronised on it', 'step 8 is answered already'))
     err = capfd.readouterr().err
     assert err.count('resynchronised at step 8 after step 5') == 1
+
+
+def test_estimator_that_lost_its_queue_resyncs_and_the_controller_follows_it_again(
+        ros_context, capfd):
+    # the estimator stops reading (not destroyed: its DDS queues, ``state`` depth 100,
+    # overflow while the controller goes on without it), then reads again: what it gets
+    # first is many steps ahead of the last step it answered
+    from continuum_control.core.loop import total_steps
+    from continuum_control.core.paths import path_for
+    from continuum_control.core.probe import probe_step_count
+    from continuum_control.nodes.graph import InProcessGraph
+    from continuum_control.topics import QOS_DEPTH, STATE
+
+    cfg = params.validate(dict(path='circle', max_steps=700, measurement_timeout=0.25))
+    P = probe_step_count(cfg)
+    N = total_steps(cfg, path_for(cfg))
+    with InProcessGraph(cfg, ros_context) as g:
+        mon = g.monitor
+        assert g.spin_until(lambda: mon.last_step >= P + 20, 30.0)
+        est = g.nodes[params.ESTIMATOR]
+        g.executor.remove_node(est)
+        k_gone = est.last_k
+        assert g.spin_until(lambda: mon.last_step >= k_gone + QOS_DEPTH[STATE] + 40, 30.0)
+        assert mon.last_step < N - 100, 'run ended before the estimator came back'
+        g.executor.add_node(est)
+        k_back = mon.last_step
+        assert g.run(60)
+    assert est.resyncs >= 1
+    resynced = sorted(k for k, e in mon.est.items() if 'resynchronised at step' in e.reason)
+    assert resynced and k_gone < resynced[0] <= k_back
+    assert 'resynchronised at step' in capfd.readouterr().err
+    # the estimator updates again, and the controller takes its J at every step again
+    later = range(k_back + 10, N)
+    assert all(mon.est[k].code in (EstimatorCode.UPDATED, EstimatorCode.SKIPPED)
+               for k in later)
+    assert all(mon.status[k].values['jacobian_age_steps'] == '0' for k in later)
+    assert all(np.array_equal(mon.status[k].J, mon.est[k].J) for k in later)
+    assert sorted(k for k in mon.status if k < N) == list(range(N))

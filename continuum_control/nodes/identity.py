@@ -241,8 +241,8 @@ class NodeIdentity:
         why = self.order.problem(topic, k, value, same_values)
         if why is None:
             return True
-        if hold is not None and isinstance(why, core.AheadStamp) and hold(topic, k, value,
-                                                                           why):
+        ahead = isinstance(why, core.AheadStamp)
+        if ahead and hold is not None and hold(topic, k, value, why):
             return False
         self.drop(topic, why)
         return False
