@@ -121,14 +121,15 @@ def test_estimator_that_lost_its_queue_resyncs_and_the_controller_follows_it_aga
         g.executor.add_node(est)
         k_back = mon.last_step
         assert g.run(60)
-    assert est.resyncs >= 1
-    resynced = sorted(k for k, e in mon.est.items() if 'resynchronised at step' in e.reason)
-    assert resynced and k_gone < resynced[0] <= k_back
-    assert 'resynchronised at step' in capfd.readouterr().err
     # the estimator updates again, and the controller takes its J at every step again
     later = range(k_back + 10, N)
-    assert all(mon.est[k].code in (EstimatorCode.UPDATED, EstimatorCode.SKIPPED)
-               for k in later)
+    assert all(k in mon.est and mon.est[k].code in (EstimatorCode.UPDATED,
+                                                    EstimatorCode.SKIPPED) for k in later)
     assert all(mon.status[k].values['jacobian_age_steps'] == '0' for k in later)
     assert all(np.array_equal(mon.status[k].J, mon.est[k].J) for k in later)
     assert sorted(k for k in mon.status if k < N) == list(range(N))
+    # after saying so: once per resync, in the status and the log
+    resynced = sorted(k for k, e in mon.est.items() if 'resynchronised at step' in e.reason)
+    assert resynced and k_gone < resynced[0] <= k_back
+    assert len(resynced) == est.resyncs
+    assert capfd.readouterr().err.count('resynchronised at step') == est.resyncs
