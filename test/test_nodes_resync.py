@@ -96,11 +96,14 @@ def test_estimator_resyncs_after_losing_every_input_of_a_step(ros_context, capfd
     assert err.count('resynchronised at step 8 after step 5') == 1
 
 
+@pytest.mark.parametrize('during', ['track', 'probe'])
 def test_estimator_that_lost_its_queue_resyncs_and_the_controller_follows_it_again(
-        ros_context, capfd):
+        ros_context, capfd, during):
     # the estimator stops reading (not destroyed: its DDS queues, ``state`` depth 100,
     # overflow while the controller goes on without it), then reads again: what it gets
-    # first is many steps ahead of the last step it answered
+    # first is many steps ahead of the last step it answered. During the probe (the
+    # controller does not wait for the estimator then) it also loses the J0 of the probe:
+    # it joins from the J the controller tracks with.
     from continuum_control.core.loop import total_steps
     from continuum_control.core.paths import path_for
     from continuum_control.core.probe import probe_step_count
@@ -112,11 +115,13 @@ def test_estimator_that_lost_its_queue_resyncs_and_the_controller_follows_it_aga
     N = total_steps(cfg, path_for(cfg))
     with InProcessGraph(cfg, ros_context) as g:
         mon = g.monitor
-        assert g.spin_until(lambda: mon.last_step >= P + 20, 30.0)
+        assert g.spin_until(lambda: mon.last_step >= (P + 20 if during == 'track' else 10),
+                            30.0)
         est = g.nodes[params.ESTIMATOR]
         g.executor.remove_node(est)
         k_gone = est.last_k
-        assert g.spin_until(lambda: mon.last_step >= k_gone + QOS_DEPTH[STATE] + 40, 30.0)
+        assert g.spin_until(lambda: mon.last_step >= max(k_gone + QOS_DEPTH[STATE], P) + 40,
+                            30.0)
         assert mon.last_step < N - 100, 'run ended before the estimator came back'
         g.executor.add_node(est)
         k_back = mon.last_step
@@ -133,3 +138,9 @@ def test_estimator_that_lost_its_queue_resyncs_and_the_controller_follows_it_aga
     assert resynced and k_gone < resynced[0] <= k_back
     assert len(resynced) == est.resyncs
     assert capfd.readouterr().err.count('resynchronised at step') == est.resyncs
+    if during == 'probe':   # initialised after the resync: from the probe's J0 if its
+        # controller status was still queued, else from the J the controller tracks with
+        inits = [e.reason for k, e in mon.est.items() if k >= resynced[0]
+                 and ('initial Jacobian from the probe' in e.reason
+                      or 'joined mid-run' in e.reason)]
+        assert len(inits) == 1
