@@ -78,7 +78,7 @@ from continuum_control.nodes import protocol
 from continuum_control import topics as topic_table
 from continuum_control.core.identity import NEW_RUN, track_start_problem
 from continuum_control.nodes.config import ConfigReporter
-from continuum_control.nodes.identity import NodeIdentity
+from continuum_control.nodes.identity import NodeIdentity, same_values
 from continuum_control.nodes.common import (
     BadInputGuard, declare_table_params, run_node, stamp_from_step)
 from continuum_control.nodes.run import FAST_EXIT
@@ -316,13 +316,15 @@ class EstimatorNode(Node):
     def _hold(self, topic: str, k: int, value, why: str) -> bool:
         """Lockstep: keep input ``k`` that is too far ahead of the stamp order (``why``)
         for :meth:`_catch_up`, the newest :data:`HOLD_STEPS` steps (older ones are dropped,
-        counted). A second one of a held step and topic (a re-published measurement) is
-        the same message: the first stands."""
+        counted). A second one of a held step and topic is a re-published measurement (the
+        first stands) or, with other values, dropped like any such one."""
         if self.realtime:
             return False
         got = self.held.setdefault(k, {})
         if topic not in got:
             got[topic] = (value, why)
+        elif not same_values(got[topic][0], value):
+            self.guard.drop(topic, f'step {k} again with other values (a second publisher?)')
         top = max(self.held)
         self._drop_held(lambda s: s <= top - HOLD_STEPS,
                         f'held, then {HOLD_STEPS} newer steps came without a complete one')
