@@ -91,7 +91,7 @@ def test_estimator_resyncs_after_losing_every_input_of_a_step(ros_context, capfd
     assert counts['command'] == 1 and counts.get('controller/status', 0) <= 1
     assert set(counts) <= {'command', 'controller/status'}
     assert any(t in est.guard.last_reason['command'] for t in (
-        'resynchronised on it', 'step 8 is answered already'))
+        'resynchronised on it', 'step 8 was answered without it'))
     err = capfd.readouterr().err
     assert err.count('resynchronised at step 8 after step 5') == 1
 
@@ -144,3 +144,45 @@ def test_estimator_that_lost_its_queue_resyncs_and_the_controller_follows_it_aga
                  and ('initial Jacobian from the probe' in e.reason
                       or 'joined mid-run' in e.reason)]
         assert len(inits) == 1
+
+
+def test_a_measurement_ahead_is_held_until_the_late_one_before_it_comes(ros_context):
+    # tip 6 is lost, joint_states 6 comes late (after tip 7): tip 7 is held, not dropped,
+    # and taken once joint_states 6 moved the order on; no resync (step 7 is not ahead
+    # any more), step 7 has no pair (no tip 6), step 8 updates again
+    cfg = params.validate(dict(jacobian_init='surrogate', estimate_stiffness=True))
+    est, h, ex = _rig(ros_context, params.ESTIMATOR, cfg, ('jacobian_estimator/status',),
+                      EST_INPUTS)
+    out = h.got['jacobian_estimator/status']
+    x, y, tau, dy = _script(cfg, 9)
+    zero = np.zeros(cfg.n_act)
+
+    def tip(k):
+        h.send('tip', protocol.point_msg(stamp_from_step(k, RATE), x[k]))
+
+    def joints(k):
+        h.send('joint_states', protocol.joint_state_msg(stamp_from_step(k, RATE), y[k], zero,
+                                                        tau[k]))
+    try:
+        for k in range(6):
+            if k > 0:
+                _pair(h, k - 1, dy[k - 1])
+            _measurement(h, k, x[k], y[k], tau[k], zero)
+            assert spin_until(ex, lambda: any(s.step == k for s in out), 5.0)
+        _pair(h, 5, dy[5])
+        _pair(h, 6, dy[6])
+        tip(7)
+        assert spin_until(ex, lambda: 7 in est.held, 5.0)
+        joints(6)
+        joints(7)
+        assert spin_until(ex, lambda: any(s.step == 7 for s in out), 5.0)
+        _pair(h, 7, dy[7])
+        _measurement(h, 8, x[8], y[8], tau[8], zero)
+        assert spin_until(ex, lambda: any(s.step == 8 for s in out), 5.0)
+    finally:
+        _close(ex, est, h)
+    got = {s.step: s for s in out}
+    assert sorted(got) == [0, 1, 2, 3, 4, 5, 7, 8]
+    assert got[7].code == EstimatorCode.NO_PAIR and 'no measurement 6' in got[7].reason
+    assert got[8].code == EstimatorCode.UPDATED
+    assert est.resyncs == 0 and not est.held and est.guard.total == 0

@@ -242,8 +242,9 @@ class EstimatorNode(Node):
             self._too_late('command', k)
 
     def _too_late(self, topic: str, k: int) -> None:
-        """Input ``k`` of the pair (k, k+1) came after step k+1 was answered (dropped)."""
-        self.guard.drop(topic, f'stamp of step {k}: step {k + 1} is answered already '
+        """Input ``k`` of the pair (k, k+1) came after step k+1 was answered without it (a
+        newer measurement came first, or a resync): dropped."""
+        self.guard.drop(topic, f'stamp of step {k}: step {k + 1} was answered without it '
                         f'(last {self.last_k})')
 
     def _on_ctrl_status(self, msg) -> None:
@@ -374,9 +375,13 @@ class EstimatorNode(Node):
         self.join.put('tip', s, x)
         self.join.put('joint_states', s, jm)
         self.resyncs += 1
-        lost = f'step {after + 1}' if s == after + 2 else f'steps {after + 1}..{s - 1}'
-        note = (f'resynchronised at step {s} after step {after}: no complete measurement of '
-                f'{lost} came, no update across the gap (resync {self.resyncs})')
+        if after < 0:   # joined mid-run: nothing answered yet
+            note = f'resynchronised at step {s}: no complete measurement before it came'
+        else:
+            lost = f'step {after + 1}' if s == after + 2 else f'steps {after + 1}..{s - 1}'
+            note = (f'resynchronised at step {s} after step {after}: no complete measurement '
+                    f'of {lost} came')
+        note += f', no update across the gap (resync {self.resyncs})'
         self.get_logger().warning(f'{note}; updating again from the pair ({s}, {s + 1})')
         init_note, self.init_note = self.init_note, None
         st = self.join.get('controller/status', s - 1)
