@@ -5,6 +5,8 @@ the configuration's joint names and 3-D tips. The planar messages are unchanged;
 another layout is named."""
 from __future__ import annotations
 
+from pathlib import Path
+
 import numpy as np
 import pytest
 
@@ -23,6 +25,8 @@ from continuum_control.nodes import common, protocol  # noqa: E402
 from continuum_control.nodes.graph import InProcessGraph  # noqa: E402
 from continuum_control.nodes.identity import layout_problem  # noqa: E402
 from continuum_control.nodes.recorder_node import RecorderNode  # noqa: E402
+
+ROOT = Path(__file__).resolve().parents[1]
 
 
 def spatial(angles=(0.0, 90.0, 180.0, 270.0), **values) -> dict:
@@ -234,9 +238,15 @@ def _last_by_stamp(series, values):
     spatial(max_steps=80),
     spatial((90.0, 210.0, 330.0), path='helix', path_size=0.04, path_center=[0.0, 0.0, 0.0],
             max_steps=80),
-], ids=['4-tendons-square', '3-tendons-helix'])
+    'config/spatial_4tendon.yaml', 'config/spatial_3tendon.yaml',
+], ids=['4-tendons-square', '3-tendons-helix', 'file-4-tendons-mechanics',
+        'file-3-tendons-mechanics'])
 def test_spatial_graph_recorded_equals_the_in_process_loop(ros_context, tmp_path, values):
-    cfg = params.validate(values)
+    if isinstance(values, str):   # the shipped robot: mechanics plant, measured K
+        cfg = params.config_from_yaml(ROOT / values, {'max_steps': 80})
+        assert cfg.plant == 'mechanics' and cfg.estimate_stiffness
+    else:
+        cfg = params.validate(values)
     log = run_closed_loop(cfg)
     N = len(log)
     overrides = [Parameter('output_dir', value=str(tmp_path)),
