@@ -450,6 +450,7 @@ class Observer:
         self.step = -1
         self.done = False
         self.failed: str | None = None
+        self.fault: str | None = None   # FAULT_REFUSED: the controller holds for good
         self.last_status_time = time.monotonic()
         self.late_cycles = 0
         self.codes: dict[str, int] = {}
@@ -497,6 +498,8 @@ class Observer:
             self.step = max(self.step, self.total - 1)
         elif st.code == StepCode.PROBE_FAILED:
             self.failed = st.reason
+        elif st.code == StepCode.FAULT_REFUSED:
+            self.fault = st.reason
 
     def spin(self, seconds: float) -> None:
         deadline = time.monotonic() + seconds
@@ -759,6 +762,9 @@ def run_one(cfg: Config, observer: Observer, out: Path, run_name: str, *, record
                 break
             if observer.failed:
                 reason = f'probe failed: {observer.failed}'
+                break
+            if observer.fault:
+                reason = f'controller fault at step {observer.step + 1}: {observer.fault}'
                 break
             dead = [p for p in procs.values() if not p.alive]
             if dead:

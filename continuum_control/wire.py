@@ -221,9 +221,10 @@ ESTIMATOR_STATUS_NAME = 'jacobian_estimator'
 
 
 def controller_level(code: StepCode, jacobian_stale: bool = False) -> int:
-    """OK for solved / probing / done, ERROR for a failed probe, WARN for any other hold
-    or for a solved step that used a Jacobian older than ``jacobian_max_age``."""
-    if code == StepCode.PROBE_FAILED:
+    """OK for solved / probing / done, ERROR for a failed probe or a refusal fault, WARN
+    for any other hold or for a solved step that used a Jacobian older than
+    ``jacobian_max_age``."""
+    if code in (StepCode.PROBE_FAILED, StepCode.FAULT_REFUSED):
         return LEVEL_ERROR
     if code in (StepCode.SOLVED, StepCode.PROBING, StepCode.DONE):
         return LEVEL_WARN if jacobian_stale else LEVEL_OK

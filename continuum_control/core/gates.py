@@ -333,3 +333,56 @@ def decode_counts(text: str) -> dict[str, int]:
             raise ValueError(f'not gate=count: {part!r}')
         out[k.strip()] = int(v)
     return out
+
+
+def lockout_steps(cfg: Mapping) -> int:
+    """Consecutive refused measurements [steps] that make a lock-out: those of
+    ``measurement_timeout`` [s] at ``rate`` [Hz] (at least 1). Counted in steps, not wall
+    time, so a lockstep run trips at the same step every time."""
+    return max(1, math.ceil(float(cfg['measurement_timeout']) * float(cfg['rate']) - 1e-9))
+
+
+class RefusalStreak:
+    """Consecutive measurements refused (by a plausibility gate, or as NaN / wrong size):
+    a gate that refuses every measurement because the plant itself is out of its range (a
+    tendon the surrogate drove to -2 N) would otherwise hold the loop for ever, silently.
+
+    :meth:`refused` for each measurement step answered without a usable measurement,
+    :meth:`accepted` for each one used; :attr:`tripped` once the refused steps span
+    ``limit`` steps (:func:`lockout_steps`) with no accepted one between. ``first``,
+    ``last``: the steps of the streak; ``why``: the last refusal (``topic: gate: reason``)."""
+
+    def __init__(self, limit: int):
+        self.limit = max(1, int(limit))
+        self.first: int | None = None
+        self.last: int | None = None
+        self.count = 0
+        self.why = ''
+
+    def accepted(self) -> None:
+        self.first, self.last, self.count, self.why = None, None, 0, ''
+
+    def refused(self, k: int, why: str) -> bool:
+        """Step ``k`` had no usable measurement (``why``); True when the streak trips."""
+        if self.first is None:
+            self.first = int(k)
+        self.last = max(int(k), self.last if self.last is not None else int(k))
+        self.count += 1
+        self.why = why
+        return self.tripped
+
+    @property
+    def span(self) -> int:
+        """Steps from the first refused measurement to the last, both included."""
+        return 0 if self.first is None else self.last - self.first + 1
+
+    @property
+    def tripped(self) -> bool:
+        return self.span >= self.limit
+
+    def reason(self) -> str:
+        """The fault sentence: which measurement, which gate and value, since when."""
+        return (f'every measurement refused for {self.span} steps (steps {self.first}..'
+                f'{self.last}, {self.count} answered; limit {self.limit} = '
+                f'measurement_timeout x rate): {self.why}; the plant is outside what the '
+                'gates accept: holding, run failed')

@@ -23,6 +23,9 @@ class StepCode(IntEnum):
     PROBE_FAILED = 7      # a tension left [tau_min, tau_max] during the probe: dy = 0
     DONE = 8              # path finished: dy = 0
     RECOVERING = 9        # limits could not all hold: dy steps back toward the admissible set
+    # every measurement refused (a plausibility gate, NaN) for measurement_timeout x rate
+    # steps: the controller holds for good (nothing commanded) and the run fails
+    FAULT_REFUSED = 10
 
     @property
     def held(self) -> bool:

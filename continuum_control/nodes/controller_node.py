@@ -196,6 +196,9 @@ class ControllerNode(Node):
         self.finished = False         # done or probe failed: no more commands
         self.done_logged = False      # 'done at step N' said (once a run)
         self.fail_reason = ''
+        # consecutive steps without a usable measurement: a lock-out ends the run
+        self.streak = gates.RefusalStreak(gates.lockout_steps(self.cfg))
+        self.faulted = False          # FAULT_REFUSED: holding for good
         self.last_meas_time = time.monotonic()
         self.late_cycles = 0
         self.answered = 0
@@ -239,6 +242,7 @@ class ControllerNode(Node):
         self.tip_gate.jump = self.bounds.tip_jump
         self.core.configure(cfg)
         self.timeout = float(cfg['measurement_timeout'])
+        self.streak.limit = gates.lockout_steps(cfg)
         self.max_age = float(cfg['jacobian_max_age'])
 
     def _take_J(self, J: np.ndarray, K: np.ndarray | None, step: int | None) -> None:
@@ -438,9 +442,19 @@ class ControllerNode(Node):
             self.started = True
             if k == 0 and self.cfg['jacobian_init'] == 'probe':
                 self.probe = Probe(self.cfg)
-        if meas_bad:
-            self._hold_bad(k, meas_bad, self._phase_now(k))
+        if self.faulted:   # say so once per measurement, no command
+            self._answer(k, protocol.ControllerStatus(
+                k, StepCode.FAULT_REFUSED, self.fail_reason, protocol.PHASE_HOLD,
+                np.zeros(self.n), late_cycles=self.late_cycles), None, cache=False)
             return
+        if meas_bad:
+            if not self.finished and self.streak.refused(
+                    k, '; '.join(f'{t}: {r}' for t, r in meas_bad.items())):
+                self._fault(k)
+            else:
+                self._hold_bad(k, meas_bad, self._phase_now(k))
+            return
+        self.streak.accepted()
         x, jm = self.join.get('tip', k), self.join.get('joint_states', k)
         if k not in self.counted:
             self.counted.add(k)
@@ -576,6 +590,20 @@ class ControllerNode(Node):
                                        late_cycles=self.late_cycles)
         self._answer(k, st, dy)
 
+    def _fault(self, k: int) -> None:
+        """FAULT_REFUSED: no usable measurement for ``streak.limit`` steps (a gate refuses
+        what the plant reads, the plant holds where it is): hold for good (nothing more
+        commanded: moving blind on refused readings is not safe) and fail the run."""
+        reason = self.streak.reason()
+        self.get_logger().error(f'step {k}: {reason}')
+        self.core.hold(StepCode.FAULT_REFUSED, reason)
+        self.finished = self.faulted = True
+        self.fail_reason = reason
+        self._answer(k, protocol.ControllerStatus(
+            k, StepCode.FAULT_REFUSED, reason, protocol.PHASE_HOLD, np.zeros(self.n),
+            J=self.J, K=self._K(), late_cycles=self.late_cycles, **self._age(k)), None,
+            cache=False)
+
     def _hold_bad(self, k: int, bad: dict[str, str], phase: str) -> None:
         why = '; '.join(f'{t}: {r}' for t, r in bad.items())
         if phase == protocol.PHASE_TRACK:
@@ -694,7 +722,8 @@ class ControllerNode(Node):
     def _phase(self, st: protocol.ControllerStatus, status) -> None:
         """Publish the status message ``status`` (of ``st``) on ``controller/phase`` when
         the run state changed, or :data:`PHASE_PERIOD` after the last one."""
-        key = (st.code if st.code in (StepCode.DONE, StepCode.PROBE_FAILED) else st.phase,
+        key = (st.code if st.code in (StepCode.DONE, StepCode.PROBE_FAILED,
+                                      StepCode.FAULT_REFUSED) else st.phase,
                st.track_start)
         now = time.monotonic()
         if key != self.phase_key or now - self.phase_time >= PHASE_PERIOD:
