@@ -36,8 +36,9 @@ runs it on the paper's three paths). For each path:
    ``core.scoring``; the table of every run is printed at the end.
 
 Ctrl-C at any moment stops the graph the same way and exits with code 130. Exit codes: 0
-every run completed and passed, 1 a run failed (stopped early, or its score from the bag
-failed: never converged, held for more than 5 % of its tracking steps, or its probe failed;
+every run completed and passed, 1 a run failed (stopped early, a controller fault such as
+FAULT_REFUSED, or its score from the bag failed: never converged, held for more than 5 %
+of its tracking steps, or its probe failed;
 one ``FAILED: <run>: <reason>`` line each on stderr), 2 bad configuration, 130 interrupted.
 An exception inside the observer (its ``spin_once`` or a callback) ends the run the same
 way: ``FAILED: <run>: observer error: ...``, the nodes stopped, the bag finalised and the
@@ -499,7 +500,8 @@ class Observer:
         elif st.code == StepCode.PROBE_FAILED:
             self.failed = st.reason
         elif st.code == StepCode.FAULT_REFUSED:
-            self.fault = st.reason
+            self.step = max(self.step, st.step)   # the step it faulted at (answered)
+            self.fault = f'at step {st.step}: {st.reason}'
 
     def spin(self, seconds: float) -> None:
         deadline = time.monotonic() + seconds
@@ -764,7 +766,7 @@ def run_one(cfg: Config, observer: Observer, out: Path, run_name: str, *, record
                 reason = f'probe failed: {observer.failed}'
                 break
             if observer.fault:
-                reason = f'controller fault at step {observer.step + 1}: {observer.fault}'
+                reason = f'controller fault {observer.fault}'
                 break
             dead = [p for p in procs.values() if not p.alive]
             if dead:

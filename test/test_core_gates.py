@@ -278,3 +278,67 @@ def test_estimator_refuses_an_increment_beyond_the_workspace_and_never_goes_non_
         gates.check_jacobian(np.full((2, 3), np.nan), B)
     with pytest.raises(gates.Implausible, match='stiffness_gain: K has a non-finite'):
         gates.check_stiffness(np.full((3, 3), np.inf), B)
+
+
+# ------------------------------------------------------------------ lock-out (refused for good)
+
+def test_lockout_steps_are_measurement_timeout_times_rate():
+    assert gates.lockout_steps(CFG) == 50                        # 0.5 s at 100 Hz
+    assert gates.lockout_steps(CFG.with_(rate=500.0)) == 250
+    assert gates.lockout_steps({"measurement_timeout": 0.01, "rate": 1.0}) == 1
+
+
+def test_refusal_streak_trips_only_on_consecutive_refusals_and_names_the_gate():
+    s = gates.RefusalStreak(5)
+    for k in range(10, 14):
+        assert not s.refused(k, 'joint_states: implausible tension_range: tension 1 = -2 N')
+    s.accepted()                         # one usable measurement: the streak starts again
+    assert s.span == 0 and not s.tripped
+    assert not any(s.refused(k, 'x') for k in range(20, 24))
+    assert s.refused(24, 'joint_states: implausible tension_range: tension 1 = -2 N')
+    assert (s.first, s.last, s.count) == (20, 24, 5)
+    assert 'steps 20..24' in s.reason() and 'tension_range: tension 1 = -2 N' in s.reason()
+    # realtime skips measurements: the span of steps counts, not the answers
+    r = gates.RefusalStreak(5)
+    assert not r.refused(0, 'a') and r.refused(4, 'b') and r.count == 2
+
+
+def test_a_plant_driven_below_the_sensor_range_is_refused_for_good_while_held():
+    """The lock-out in process: the surrogate's tension is linear (it can go negative);
+    a tendon released past its pre-tension reads below tension_sensor_min, and holding
+    (dy = 0, what the controller does with a refused measurement) leaves it there: every
+    later measurement is refused, and the streak trips after exactly lockout_steps."""
+    from continuum_control.core.plants import SurrogatePlant
+
+    cfg = CFG.with_(tau0=(1.65, 0.4, 1.65), tau_min=0.0)
+    b = gates.Bounds.from_cfg(cfg)
+    plant = SurrogatePlant(cfg)
+    meas = plant.reset()
+    release = np.array([0.0, -1e-3, 0.0])    # 1 mm per step: 400 N/m -> -0.4 N per step
+    steps = 0
+    while meas.tau[1] >= b.tau_lo:
+        gates.check_tensions(meas.tau, b)
+        meas = plant.step(release)
+        steps += 1
+    assert steps == 3 and meas.tau[1] == pytest.approx(-0.8)
+    limit = gates.lockout_steps(cfg)
+    streak = gates.RefusalStreak(limit)
+    k0 = steps
+    tripped = None
+    for k in range(k0, k0 + 2 * limit):
+        try:
+            gates.check_tensions(meas.tau, b)
+            streak.accepted()
+        except gates.Implausible as e:
+            if streak.refused(k, f'joint_states: implausible {e}') and tripped is None:
+                tripped = k
+        meas = plant.step(np.zeros(3))        # held: the plant stays where it is
+    assert meas.tau[1] == pytest.approx(-0.8)
+    assert tripped == k0 + limit - 1
+    assert 'tension_range: tension 1 = -0.8 N' in streak.reason()
+
+
+def test_the_refusal_fault_is_a_held_error_code():
+    from continuum_control import wire
+    assert StepCode.FAULT_REFUSED == 10 and StepCode.FAULT_REFUSED.held
+    assert wire.controller_level(StepCode.FAULT_REFUSED) == wire.LEVEL_ERROR

@@ -50,6 +50,11 @@ Safety:
   probed J0 / K0) is used without its J / K: the step goes on with the last good one.
   Each rejection is counted per gate on every later status (``rejected``,
   ``rejected_last``), as are OSQP's resets (``qp_resets``);
+- no usable measurement (refused by a gate, or NaN) for ``measurement_timeout x rate``
+  consecutive steps (``gates.RefusalStreak``: a plant out of the gates' range, which a
+  hold leaves there): FAULT_REFUSED (phase hold, on ``controller/phase`` at once; the
+  reason names topic, gate, value and steps), one error line, and no command from then
+  on (hold for good: the run failed);
 - no measurement for ``measurement_timeout`` [s] (steady wall clock) while nothing is
   pending: it stops commanding and publishes HELD_STALE (phase hold) once, stamped with
   the step it waits for; it answers again when measurements return;

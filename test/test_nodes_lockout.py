@@ -1,0 +1,50 @@
+"""A gate that refuses every measurement because the plant itself is out of range must
+not lock the loop out for ever (issue #10 notes): the surrogate, whose measurements lag
+10 steps behind (``delay_steps``) while the controller assumes none, overshoots and
+drives tendon 1 to about -1.9 N, below ``tension_sensor_min``. Before, the controller
+answered HELD_BAD_INPUT for every later step, past the end of the path, the plant held
+where it was and no node ever ended the run. Now, ``measurement_timeout x rate`` steps of
+refused measurements later, the controller reports FAULT_REFUSED (naming the gate and the
+value), commands nothing more, and says so on ``controller/phase``."""
+from __future__ import annotations
+
+import pytest
+
+pytest.importorskip('rclpy')
+pytestmark = pytest.mark.ros
+
+from continuum_control.core import gates, params  # noqa: E402
+from continuum_control.core.status import StepCode  # noqa: E402
+from continuum_control.nodes.graph import InProcessGraph  # noqa: E402
+
+LOCKED = dict(jacobian_init='surrogate', path='circle', max_steps=600, delay_steps=10)
+
+
+def _faulted(m):
+    return any(s.code == StepCode.FAULT_REFUSED for s in m.phase_log)
+
+
+@pytest.mark.parametrize('timing', ['lockstep', 'realtime'])
+def test_a_plant_out_of_the_gates_range_ends_the_run_with_a_fault(ros_context, timing):
+    cfg = params.validate(dict(LOCKED, timing=timing))
+    limit = gates.lockout_steps(cfg)
+    with InProcessGraph(cfg, context=ros_context) as g:
+        m = g.monitor
+        assert g.spin_until(lambda: _faulted(m), 60.0), 'no FAULT_REFUSED: locked out'
+        fault = next(s for s in m.phase_log if s.code == StepCode.FAULT_REFUSED)
+        # a little longer: nothing more is commanded, no step is solved any more
+        g.spin_until(lambda: False, 0.5)
+        held = [s for s in m.status_log if s.code == StepCode.HELD_BAD_INPUT]
+    assert fault.phase == 'hold'
+    assert 'tension_range: tension 1 =' in fault.reason and 'sensor range [-0.5' in fault.reason
+    assert f'limit {limit}' in fault.reason
+    # the refusals before it: consecutive, from the first one, spanning `limit` steps
+    first = min(s.step for s in held)
+    assert fault.step == first + limit - 1 if timing == 'lockstep' else \
+        fault.step >= first + limit - 1
+    assert all('tension_range' in s.reason for s in held)
+    assert max(m.cmds) < fault.step            # no command for the fault step or later
+    later = [s for s in m.status_log if s.step > fault.step]
+    assert all(s.code == StepCode.FAULT_REFUSED for s in later)
+    if timing == 'lockstep':                    # the same step every time
+        assert fault.step == 213 and not later
