@@ -52,7 +52,8 @@ def test_phases_have_one_definition():
 
 
 def test_levels_of_every_code():
-    want = {StepCode.PROBE_FAILED: wire.LEVEL_ERROR, StepCode.SOLVED: wire.LEVEL_OK,
+    want = {StepCode.PROBE_FAILED: wire.LEVEL_ERROR, StepCode.FAULT_REFUSED: wire.LEVEL_ERROR,
+            StepCode.SOLVED: wire.LEVEL_OK,
             StepCode.PROBING: wire.LEVEL_OK, StepCode.DONE: wire.LEVEL_OK}
     for code in StepCode:
         assert wire.controller_level(code) == want.get(code, wire.LEVEL_WARN), code
