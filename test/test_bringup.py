@@ -344,3 +344,25 @@ def test_endpoint_table_matches_the_topic_table():
             assert t in topic_table.BY_NAME, (node, t)
         for t in pubs:
             assert topic_table.BY_NAME[t].publisher == node, (node, t)
+
+
+@pytest.mark.processes
+def test_bringup_fails_a_run_locked_out_by_a_gate_instead_of_waiting(tmp_path):
+    """The surrogate driven below tension_sensor_min (measurements 10 steps late, the
+    controller assumes none): before, every later measurement was refused, the graph held
+    and the bringup waited for its time limit (90 s, step 27868 of 600). Now the
+    controller's FAULT_REFUSED ends the run at step 213: exit 1, the reason names the gate."""
+    pytest.importorskip('rclpy')
+    proc = _bringup(['--path', 'circle', '--max-steps', '600', '--set', 'delay_steps=10',
+                     '--set', 'jacobian_init=surrogate', '--timeout', '80',
+                     '--out', str(tmp_path)])
+    try:
+        out, _ = proc.communicate(timeout=150)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+    assert proc.returncode == 1, out
+    assert 'circle: FAILED (controller fault at step 213: every measurement refused' in out
+    assert 'tension_range: tension 1 = -1.93 N outside the sensor range' in out
+    assert 'time limit' not in out
+    assert not _processes_using(str(tmp_path)), 'processes left behind'
