@@ -65,7 +65,7 @@ from .topics import CLOCK, LATCHED, QOS_DEPTH, QOS_DURABILITY, STATE, entry
 
 __all__ = [
     'BadInput', 'ProtocolError', 'encode_value', 'decode_floats', 'decode_float',
-    'decode_int', 'level_int', 'NS_PER_S', 'MAX_AHEAD', 'step_ns', 'steps_ns', 'steps_of',
+    'decode_int', 'level_int', 'NS_PER_S', 'MAX_AHEAD', 'StampAhead', 'step_ns', 'steps_ns', 'steps_of',
     'step_of',
     'STATE', 'LATCHED', 'CLOCK', 'QOS_DEPTH', 'QOS_DURABILITY', 'qos_kind',
     'Phase', 'PHASE_PROBE', 'PHASE_TRACK', 'PHASE_DONE', 'PHASE_HOLD', 'PHASES',
@@ -187,14 +187,24 @@ def step_of(ns: int, rate: float, last_k: int = -1) -> int:
     """The step index of a stamp ``ns`` [ns] at ``rate`` [Hz].
 
     Raises :class:`BadInput` when the stamp is not on the step grid or lies more than
-    ``MAX_AHEAD`` steps ahead of ``last_k`` (the last step seen; -1 for none).
+    ``MAX_AHEAD`` steps ahead of ``last_k`` (the last step seen; -1 for none): then
+    :class:`StampAhead` (a ``BadInput``) with the step.
     """
     k = int(round(ns * rate / 1e9))
     if k < 0 or step_ns(k, rate) != ns:
         raise BadInput(f'stamp {ns} ns is not a step of the {rate:g} Hz grid')
     if last_k >= 0 and k > last_k + MAX_AHEAD:
-        raise BadInput(f'step {k} is more than {MAX_AHEAD} ahead of {last_k}')
+        raise StampAhead(k, last_k)
     return k
+
+
+class StampAhead(BadInput):
+    """A stamp on the grid but more than ``MAX_AHEAD`` steps ahead: ``step`` (its step)
+    and ``last`` (the last step it was compared with)."""
+
+    def __init__(self, step: int, last: int):
+        super().__init__(f'step {step} is more than {MAX_AHEAD} ahead of {last}')
+        self.step, self.last = int(step), int(last)
 
 
 def qos_kind(topic: str) -> tuple[str, int, str]:

@@ -31,6 +31,10 @@ every input of some steps (they never came) may hold such measurements and, once
 step is complete, :meth:`StampOrder.resync` to it (the estimator does; nothing else
 moves the order on across a gap).
 
+Stamps far ahead (``wire.MAX_AHEAD``, checked before all this) are refused, unless both
+parts of the plant's pair came with the same far step (:class:`FarAhead`): a node that
+stalled for longer than that rejoins there.
+
 Every drop is counted and named by the node (its ``BadInputGuard``: one warning per topic
 and period, the count in total).
 """
@@ -275,6 +279,56 @@ class StampOrder:
         self.expected = None
         for topic, value in values.items():
             self.newest[topic] = (int(k), value)
+
+
+class FarAhead:
+    """Rejoining after a long stall: stamps more than ``wire.MAX_AHEAD`` steps ahead of a
+    node's last step are refused one by one (a stray or hostile far-future stamp), but a
+    step that both parts of the plant's pair (``tip`` and ``joint_states``) came stamped
+    with is the plant's own: the node takes it as its new base (:meth:`floor`), and every
+    later stamp is checked against that base. A single far stamp, or far stamps of other
+    topics, never move it.
+
+    ``keep``: how many refused far steps are remembered per pair topic (more than a
+    reader queue holds, ``topics.QOS_DEPTH``, so the pair matches whatever the order the
+    queues are read in).
+    """
+
+    PAIR = ('tip', 'joint_states')
+
+    def __init__(self, keep: int = 256):
+        self.keep = int(keep)
+        self.seen: dict[str, list[int]] = {t: [] for t in self.PAIR}
+        self.base = -1   # the step the node rejoined at (-1: never)
+        self.rejoins = 0
+
+    def clear(self) -> None:
+        """Forget everything (a new run)."""
+        for v in self.seen.values():
+            v.clear()
+        self.base = -1
+
+    def floor(self, last: int) -> int:
+        """The step a stamp is compared with: the node's ``last`` step, or the step it
+        rejoined at when that is newer."""
+        return max(int(last), self.base)
+
+    def offer(self, topic: str, k: int) -> bool:
+        """A stamp of step ``k`` on ``topic`` was refused as too far ahead. True: the other
+        topic of the plant's pair came with step ``k`` too, ``k`` is the new base (the
+        caller takes the stamp); False: refused, remembered (pair topics only)."""
+        if topic not in self.seen:
+            return False
+        other = self.seen[self.PAIR[1 - self.PAIR.index(topic)]]
+        if k in other:
+            self.clear()
+            self.base = int(k)
+            self.rejoins += 1
+            return True
+        mine = self.seen[topic]
+        mine.append(int(k))
+        del mine[:-self.keep]
+        return False
 
 
 def intruders(topic: str, publishers: list[tuple[str, str]], owner: str, namespace: str

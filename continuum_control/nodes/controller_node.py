@@ -256,7 +256,7 @@ class ControllerNode(Node):
 
     # ------------------------------------------------------------------ input
     def _step_of(self, msg, topic: str) -> int | None:
-        return self.guard.parse(topic, protocol.step_of, msg, self.rate, self.last_k)
+        return self.ident.step_of(topic, msg, self.rate, self.last_k)
 
     def _mark_bad(self, msg, topic: str, reason: str) -> None:
         self.guard.drop(topic, reason)

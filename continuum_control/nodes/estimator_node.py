@@ -178,7 +178,7 @@ class EstimatorNode(Node):
 
     # ------------------------------------------------------------------ input
     def _step_of(self, msg, topic: str) -> int | None:
-        return self.guard.parse(topic, protocol.step_of, msg, self.rate, self.last_k)
+        return self.ident.step_of(topic, msg, self.rate, self.last_k)
 
     def _on_tip(self, msg) -> None:
         x = self.guard.parse('tip', protocol.parse_point, msg, 'tip', self.m)

@@ -26,6 +26,7 @@ from continuum_control.core import identity as core
 from continuum_control.core.params import NODES, node_params
 from continuum_control.nodes import protocol
 from continuum_control.nodes.config import parse_report
+from continuum_control.wire import BadInput, StampAhead
 
 from rcl_interfaces.msg import ParameterDescriptor, ParameterType
 
@@ -135,6 +136,7 @@ class NodeIdentity:
         self.lockstep = bool(lockstep)
         self.order = core.StampOrder(lockstep)
         self.loose = core.StampOrder(False)   # references, commands: any step ahead
+        self.far = core.FarAhead()   # stamps too far ahead: rejoin on the plant's pair
         self.on_plant = on_plant
         self.inputs = tuple(inputs)
         self.seen_intruders: set[str] = set()
@@ -190,6 +192,7 @@ class NodeIdentity:
         start = self.ids.plant_start_step
         self.order.clear(start)
         self.loose.clear()
+        self.far.clear()
         if event == core.NEW_RUN:
             self.node.get_logger().warning(
                 f'the plant announces a new instance ({core.short(self.ids.plant_instance)}) '
@@ -226,6 +229,32 @@ class NodeIdentity:
         if now - self._last_watch >= WATCH_PERIOD:
             self._last_watch = now
             self.watch()
+
+    def step_of(self, topic: str, msg: Any, rate: float, last: int) -> int | None:
+        """The step of ``msg``'s stamp at ``rate`` [Hz] (``protocol.step_of``), checked
+        against ``last`` (the node's last step) or the step it rejoined at; None after a
+        drop on ``topic`` (named, counted) when it is off the grid or too far ahead. A far
+        step that both parts of the plant's pair came with is taken (:class:`core.FarAhead`):
+        the node rejoins there, logged; the order of the per-step topics (and, realtime,
+        of the measurements) starts again from it (lockstep: the measurements resync on
+        it, ``StampOrder.resync``)."""
+        try:
+            return protocol.step_of(msg, rate, self.far.floor(last))
+        except StampAhead as e:
+            if not self.far.offer(topic, e.step):
+                self.guard.drop(topic, f'{e}: refused (a node that stalled rejoins when '
+                                'tip and joint_states both come with a far step)')
+                return None
+            self.node.get_logger().warning(
+                f'{topic} and the other of the plant\'s pair both at step {e.step}, '
+                f'{e.step - e.last} steps after step {e.last}: rejoining the run there')
+            self.loose.clear()   # commands, references: ahead of what it saw before
+            if not self.lockstep:
+                self.order.clear()
+            return e.step
+        except BadInput as e:
+            self.guard.drop(topic, str(e))
+            return None
 
     def drop(self, topic: str, reason: str) -> None:
         self.drops += 1

@@ -1,0 +1,98 @@
+"""A node that stalled for longer than ``wire.MAX_AHEAD`` steps rejoins the run.
+
+A stamp more than ``MAX_AHEAD`` steps ahead of a node's last step is refused (a stray or
+hostile far-future stamp). A node that stalled (or was withheld) for longer used to be
+locked out for good: every later stamp was that far ahead. Now a far step that both parts
+of the plant's pair (``tip`` and ``joint_states``) come with is taken as the node's new
+base (``core/identity.py`` ``FarAhead``); a single far stamp is still dropped and named.
+"""
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from continuum_control import wire
+from continuum_control.core.identity import FarAhead
+
+
+def test_a_far_step_is_taken_only_when_both_parts_of_the_plants_pair_come_with_it():
+    far = FarAhead()
+    assert far.floor(7) == 7
+    assert not far.offer('tip', 5007)                 # a single stray: refused
+    assert not far.offer('command', 2000)             # not of the pair: never taken
+    assert not far.offer('controller/status', 2000)
+    assert far.floor(7) == 7
+    assert not far.offer('joint_states', 2001)        # another step: refused
+    assert not far.offer('tip', 2000)
+    assert far.offer('joint_states', 2000)            # the pair agrees: the new base
+    assert far.floor(7) == 2000 and far.floor(2500) == 2500 and far.rejoins == 1
+    assert not far.offer('joint_states', 5007)        # what was refused before is gone
+    far.clear()
+    assert far.floor(7) == 7
+
+
+def test_a_far_stamp_says_its_step():
+    rate = 20.0
+    assert wire.step_of(wire.step_ns(1007, rate), rate, 7) == 1007
+    with pytest.raises(wire.StampAhead) as e:
+        wire.step_of(wire.step_ns(1008, rate), rate, 7)
+    assert (e.value.step, e.value.last) == (1008, 7)
+    assert isinstance(e.value, wire.BadInput) and 'more than 1000 ahead of 7' in str(e.value)
+
+
+@pytest.mark.ros
+def test_estimator_rejoins_far_ahead_on_the_plants_pair_and_drops_a_single_stray(
+        ros_context, capfd):
+    pytest.importorskip('rclpy')
+    from continuum_control.core import params
+    from continuum_control.core.estimator import ModelEstimator
+    from continuum_control.core.probe import surrogate_jacobian
+    from continuum_control.core.status import EstimatorCode
+    from continuum_control.nodes import protocol
+    from continuum_control.nodes.common import stamp_from_step
+
+    from conftest import spin_until
+    from test_nodes_resync import EST_INPUTS, _pair, _script
+    from test_nodes_safety import RATE, _close, _measurement, _rig
+
+    cfg = params.validate(dict(jacobian_init='surrogate', estimate_stiffness=True))
+    est, h, ex = _rig(ros_context, params.ESTIMATOR, cfg, ('jacobian_estimator/status',),
+                      EST_INPUTS)
+    out = h.got['jacobian_estimator/status']
+    jump = 1500                      # the estimator "stalled" after step 4
+    steps = 12
+    x, y, tau, dy = _script(cfg, steps)
+    ks = list(range(5)) + [jump + j for j in range(steps - 4)]   # step of each row
+    stray = 4 + 5000
+
+    def answered(k):
+        return spin_until(ex, lambda: any(s.step == k for s in out), 5.0)
+
+    try:
+        for i, k in enumerate(ks):
+            if i > 0:
+                _pair(h, ks[i - 1], dy[i - 1])
+            if i == 5:   # a single stray tip far in the future first: dropped
+                h.send('tip', protocol.point_msg(stamp_from_step(stray, RATE), x[4] + 1e-3))
+                assert spin_until(ex, lambda: est.guard.counts.get('tip', 0) >= 1, 5.0)
+                assert est.last_k == 4
+            _measurement(h, k, x[i], y[i], tau[i], np.zeros(cfg.n_act))
+            if i != 5:   # the first far tip is refused (only its joint_states confirm it)
+                assert answered(k), f"no estimator status for step {k} (last {est.last_k})"
+    finally:
+        _close(ex, est, h)
+    got = {s.step: s for s in out}
+    assert sorted(got) == [k for i, k in enumerate(ks) if i != 5]
+    assert f'step {stray} is more than 1000 ahead of 4' in capfd.readouterr().err
+    # updates after the gap as a model fed the consecutive pairs only
+    model = ModelEstimator(cfg)
+    model.initialise(*surrogate_jacobian(cfg))
+    for i in range(1, len(ks)):
+        if i in (5, 6):
+            continue
+        res = model.update(dy[i - 1], x[i] - x[i - 1], tau[i] - tau[i - 1])
+        k = ks[i]
+        assert got[k].code == res.code
+        assert np.array_equal(got[k].J, model.J) and np.array_equal(got[k].K, model.K)
+    assert got[jump + 1].code == EstimatorCode.NO_PAIR and 'resync' in got[jump + 1].reason
+    assert est.resyncs == 1 and est.ident.far.rejoins == 1
