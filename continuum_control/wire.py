@@ -65,8 +65,8 @@ from .topics import CLOCK, LATCHED, QOS_DEPTH, QOS_DURABILITY, STATE, entry
 
 __all__ = [
     'BadInput', 'ProtocolError', 'encode_value', 'decode_floats', 'decode_float',
-    'decode_int', 'level_int', 'NS_PER_S', 'MAX_AHEAD', 'StampAhead', 'step_ns', 'steps_ns', 'steps_of',
-    'step_of',
+    'decode_int', 'level_int', 'NS_PER_S', 'MAX_AHEAD', 'StampAhead', 'step_ns', 'steps_ns',
+    'steps_of', 'step_of',
     'STATE', 'LATCHED', 'CLOCK', 'QOS_DEPTH', 'QOS_DURABILITY', 'qos_kind',
     'Phase', 'PHASE_PROBE', 'PHASE_TRACK', 'PHASE_DONE', 'PHASE_HOLD', 'PHASES',
     'StepCode', 'EstimatorCode', 'LEVEL_OK', 'LEVEL_WARN', 'LEVEL_ERROR',
