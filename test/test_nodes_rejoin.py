@@ -96,3 +96,44 @@ def test_estimator_rejoins_far_ahead_on_the_plants_pair_and_drops_a_single_stray
         assert np.array_equal(got[k].J, model.J) and np.array_equal(got[k].K, model.K)
     assert got[jump + 1].code == EstimatorCode.NO_PAIR and 'resync' in got[jump + 1].reason
     assert est.resyncs == 1 and est.ident.far.rejoins == 1
+
+
+@pytest.mark.ros
+def test_estimator_withheld_for_more_than_max_ahead_steps_rejoins_the_graph(
+        ros_context, capfd):
+    # the estimator stops reading for longer than MAX_AHEAD steps (removed from the
+    # executor, its queues overflow while the controller goes on without it), then reads
+    # again: everything it gets is far ahead of its last step. It rejoins on the plant's
+    # pair, resyncs, and the controller takes its J at every step again.
+    pytest.importorskip('rclpy')
+    from continuum_control.core import params
+    from continuum_control.core.loop import total_steps
+    from continuum_control.core.paths import path_for
+    from continuum_control.core.probe import probe_step_count
+    from continuum_control.core.status import EstimatorCode
+    from continuum_control.nodes.graph import InProcessGraph
+
+    cfg = params.validate(dict(path='circle', max_steps=1400, measurement_timeout=0.25))
+    P = probe_step_count(cfg)
+    N = total_steps(cfg, path_for(cfg))
+    with InProcessGraph(cfg, ros_context) as g:
+        mon = g.monitor
+        assert g.spin_until(lambda: mon.last_step >= P + 20, 30.0)
+        est = g.nodes[params.ESTIMATOR]
+        g.executor.remove_node(est)
+        k_gone = est.last_k
+        assert g.spin_until(lambda: mon.last_step >= k_gone + wire.MAX_AHEAD + 100, 60.0)
+        assert mon.last_step < N - 150, 'run ended before the estimator came back'
+        g.executor.add_node(est)
+        k_back = mon.last_step
+        assert g.run(90)
+    assert est.ident.far.rejoins == 1 and est.resyncs >= 1
+    later = range(k_back + 20, N)
+    assert all(k in mon.est and mon.est[k].code in (EstimatorCode.UPDATED,
+                                                    EstimatorCode.SKIPPED) for k in later)
+    assert all(mon.status[k].values['jacobian_age_steps'] == '0' for k in later)
+    assert all(np.array_equal(mon.status[k].J, mon.est[k].J) for k in later)
+    assert sorted(k for k in mon.status if k < N) == list(range(N))
+    err = capfd.readouterr().err
+    assert err.count('rejoining the run there') == 1
+    assert err.count('resynchronised at step') == est.resyncs
