@@ -71,7 +71,8 @@ __all__ = [
     'Phase', 'PHASE_PROBE', 'PHASE_TRACK', 'PHASE_DONE', 'PHASE_HOLD', 'PHASES',
     'StepCode', 'EstimatorCode', 'LEVEL_OK', 'LEVEL_WARN', 'LEVEL_ERROR',
     'controller_level', 'estimator_level', 'HARDWARE_ID', 'CONTROLLER_STATUS_NAME',
-    'ESTIMATOR_STATUS_NAME', 'CONTROLLER_KEYS', 'ESTIMATOR_KEYS', 'ControllerStatus',
+    'ESTIMATOR_STATUS_NAME', 'CONTROLLER_KEYS', 'ESTIMATOR_KEYS', 'PROBE_REPORT_KEYS',
+    'probe_report_values', 'parse_probe_report', 'ControllerStatus',
     'EstimatorStatus', 'ParsedControllerStatus', 'ParsedEstimatorStatus',
     'parse_controller_values', 'parse_estimator_values', 'matrix_from_text',
     'optional_step', 'rejected_counts', 'IDENTITY_KEYS',
@@ -614,3 +615,41 @@ def parse_estimator_values(vals: Mapping[str, str], *, ns: int = -1, m: int = _M
                                  delay=optional_step(vals, 'delay', topic),
                                  run_id=vals.get('run_id', ''),
                                  instance=vals.get('instance', ''))
+
+
+# --------------------------------------------------------------------------------------
+# the probe report in the estimator's latched ``<node>/config`` report
+# --------------------------------------------------------------------------------------
+
+#: the keys of the probe report the estimator adds to its ``jacobian_estimator/config``
+#: report once it took J0 (each only when known): a controller that joins the run later
+#: takes them (its statuses, and every bag's, stay as they were)
+PROBE_REPORT_KEYS = ('probe_sigma_tau', 'probe_deadband')
+
+
+def probe_report_values(sigma_tau: Any, deadband: Any) -> dict[str, str]:
+    """``{key: text}`` of the probe's tension noise (n,) [N] and dead band (n,) [m]
+    (:data:`PROBE_REPORT_KEYS`, exact text as on a status; a None one is left out)."""
+    out = {}
+    for key, v in zip(PROBE_REPORT_KEYS, (sigma_tau, deadband)):
+        if v is not None:
+            out[key] = encode_value(np.asarray(v, dtype=np.float64))
+    return out
+
+
+def parse_probe_report(doc: Mapping[str, Any], n: int, topic: str = 'jacobian_estimator/config'
+                       ) -> tuple[np.ndarray | None, np.ndarray | None]:
+    """(sigma_tau (n,) [N], deadband (n,) [m]) of a report (None: not in it);
+    :class:`ProtocolError` naming ``topic`` when one is not n finite values >= 0."""
+    out = []
+    for key in PROBE_REPORT_KEYS:
+        text = doc.get(key)
+        if text is None:
+            out.append(None)
+            continue
+        v = decode_floats(str(text))
+        if v.shape != (n,) or not np.isfinite(v).all() or (v < 0.0).any():
+            raise ProtocolError(f'{topic}: {key} must be {n} finite values >= 0, got '
+                                f'{str(text)[:80]!r}')
+        out.append(v)
+    return out[0], out[1]

@@ -137,3 +137,45 @@ def test_estimator_withheld_for_more_than_max_ahead_steps_rejoins_the_graph(
     err = capfd.readouterr().err
     assert err.count('rejoining the run there') == 1
     assert err.count('resynchronised at step') == est.resyncs
+
+
+@pytest.mark.ros
+def test_controller_restarted_mid_run_takes_the_probes_dead_band_and_noise(
+        ros_context, capfd):
+    # the probe's report (tension noise, dead band) was on the controller status of the
+    # step the probe completed only: a controller restarted later gets it from the
+    # estimator's latched report, so it tracks with the same dead band model
+    pytest.importorskip('rclpy')
+    from continuum_control.core import params
+    from continuum_control.core.status import StepCode
+    from continuum_control.nodes.graph import InProcessGraph
+
+    from test_nodes_safety import _tracking_from
+
+    cfg = params.validate(dict(path='square', max_steps=250, measurement_timeout=0.25,
+                               backlash=1e-4))
+    with InProcessGraph(cfg, ros_context) as g:
+        mon = g.monitor
+        first = g.nodes[params.CONTROLLER]
+        assert g.spin_until(lambda: first.track_start is not None, 30.0)
+        start = first.track_start
+        _tracking_from(g, start + 40)
+        half0, sigma_tau = first.core._half0.copy(), first.core.sigma_tau.copy()
+        g.stop(params.CONTROLLER)
+        k_stop = mon.last_step
+        g.start(params.CONTROLLER)
+        ctrl = g.nodes[params.CONTROLLER]
+        assert ctrl is not first
+        assert g.run(60)
+        assert ctrl.track_start == start
+        assert np.all(half0[1:] > 0.0)       # the probe measured the band: it is modelled
+        assert np.array_equal(ctrl.core._half0, half0)
+        assert np.array_equal(ctrl.core.sigma_tau, sigma_tau) and np.any(sigma_tau > 0)
+        est = g.nodes[params.ESTIMATOR]
+        assert np.array_equal(est.model.deadband, 2.0 * half0)
+    assert not mon.failed
+    N = max(mon.status)
+    assert mon.status[N].code == StepCode.DONE
+    resumed = [s for s in mon.status_log if k_stop < s.step < N]
+    assert resumed and all(s.code in (StepCode.SOLVED, StepCode.RECOVERING) for s in resumed)
+    assert 'dead band [' in capfd.readouterr().err

@@ -99,7 +99,7 @@ from continuum_control.core.paths import path_for
 from continuum_control.core.probe import Probe, probe_step_count, surrogate_jacobian
 from continuum_control.core.status import StepCode
 from continuum_control.nodes import protocol
-from continuum_control import topics as topic_table
+from continuum_control import topics as topic_table, wire
 from continuum_control.core.identity import NEW_RUN
 from continuum_control.nodes.config import ConfigReporter
 from continuum_control.nodes.identity import NodeIdentity
@@ -118,6 +118,8 @@ MEASUREMENT = ('tip', 'joint_states')
 APPLIED_ATOL = 1e-12
 #: wall time [s] between the first DONE status and the exit (``exit_when_done``)
 EXIT_GRACE = 1.0
+#: joining mid-run: wait this long [s] for the estimator's latched report (probe report)
+REPORT_WAIT = 2.0
 #: wall time [s] between two ``controller/phase`` messages of an unchanged run state (at
 #: most; only when a step is answered)
 PHASE_PERIOD = 1.0
@@ -480,15 +482,26 @@ class ControllerNode(Node):
         """Joined mid-run without its probe: find out whether step k is a tracking step.
         True: go on (``track_start`` or ``joined_tracking`` set, or the step answered
         PROBE_FAILED); False: wait for more input."""
+        now = time.monotonic()
+        waited = now - self.join.first_seen(k, now)
         if self.est_track_start is not None:
+            # the probe's noise and dead band are in the estimator's latched report
+            report = self.ident.reports.get(params.ESTIMATOR)
+            if report is None and waited < REPORT_WAIT:
+                return False
+            sigma_tau, deadband = self._probe_report(report)
             self.track_start = self.est_track_start
             self.joined_tracking = False
             delay = self.est_delay if self.est_delay is not None else max(
                 0, int(self.cfg['measurement_delay']))
-            self.core.set_probe(delay)
+            self.core.set_probe(delay, sigma_tau, deadband=deadband)
             self.get_logger().info(
                 f'joined mid-run at step {k}: tracking started at step {self.track_start} '
-                f'(from the estimator), delay {delay} steps')
+                f'(from the estimator), delay {delay} steps'
+                + ('' if deadband is None else f', dead band {deadband.tolist()} m')
+                + ('' if sigma_tau is None else f', tension noise {sigma_tau.tolist()} N')
+                + (' (no estimator report: without the probe\'s noise and dead band)'
+                   if report is None else ''))
             return True
         if self.joined_tracking or self.join.has('reference', k):
             # joined on a reference: every later step tracks too (its reference may come
@@ -502,13 +515,22 @@ class ControllerNode(Node):
             return True
         # a restarted controller's subscriptions may match a few seconds late: wait
         # that long for a reference or the estimator's track_start before giving up
-        now = time.monotonic()
-        waited = now - self.join.first_seen(k, now)
         if self.join.has('jacobian_estimator/status', k) or (timed_out and waited >= 5.0):
             self._fail(k, f'controller started at step {k}, during the probe: the probe '
                           'cannot resume; restart the run')
             return True
         return False
+
+    def _probe_report(self, report) -> tuple:
+        """(sigma_tau (n,) [N], deadband (n,) [m]) of the estimator's report (None each
+        when not there; a malformed one is dropped, named)."""
+        if report is None:
+            return None, None
+        try:
+            return wire.parse_probe_report(report, self.n)
+        except BadInput as e:
+            self.guard.drop('jacobian_estimator/config', str(e))
+            return None, None
 
     def _phase_now(self, k: int) -> str:
         if self.probe is not None and not self.probe.done:

@@ -75,7 +75,7 @@ from continuum_control.core.join import StepJoin
 from continuum_control.core.probe import surrogate_jacobian
 from continuum_control.core.status import EstimatorCode
 from continuum_control.nodes import protocol
-from continuum_control import topics as topic_table
+from continuum_control import topics as topic_table, wire
 from continuum_control.core.identity import NEW_RUN, track_start_problem
 from continuum_control.nodes.config import ConfigReporter
 from continuum_control.nodes.identity import NodeIdentity, same_values
@@ -118,6 +118,7 @@ class EstimatorNode(Node):
                                   layout=self.cfg)
         #: re-synchronisations after lost steps (lockstep), in the node's life
         self.resyncs = 0
+        self.probe_keys: dict[str, str] = {}   # the probe report (wire.PROBE_REPORT_KEYS)
         self.reporter = ConfigReporter(self, params.ESTIMATOR, self.cfg, self._report_keys)
         self._reset_state()
         self.subs = [
@@ -164,7 +165,17 @@ class EstimatorNode(Node):
         out = dict(self.ident.report_keys())
         if self.resyncs:
             out['resyncs'] = self.resyncs
+        out.update(self.probe_keys)
         return out
+
+    def _report_probe(self, sigma_tau, deadband) -> None:
+        """Put the probe's tension noise (n,) [N] and dead band (n,) [m] (those known) in
+        this node's latched report (``wire.PROBE_REPORT_KEYS``): a controller that
+        joins the run later takes them from it (its statuses stay as they were)."""
+        keys = wire.probe_report_values(sigma_tau, deadband)
+        if keys != self.probe_keys:
+            self.probe_keys = keys
+            self.reporter.publish_if_changed()
 
     def _set_matrix_period(self, cfg) -> None:
         # matrix_period [s] of simulated time in steps (a small tolerance for the product)
@@ -298,6 +309,7 @@ class EstimatorNode(Node):
             self.get_logger().warning(f'the plant restarted from home after step '
                                       f'{self.last_k}: starting a new run')
             self._reset_state()
+            self._report_probe(None, None)
 
     def _j0_problem(self, st: protocol.ParsedControllerStatus) -> str | None:
         """Why a J0 on a controller status is not taken: the surrogate needs none, and a
@@ -417,6 +429,7 @@ class EstimatorNode(Node):
             self.model.set_probe(delay, st.sigma_tau, st.deadband)
             self.model.initialise(st.J0, st.K0)
             self.j0_step = st.step
+            self._report_probe(st.sigma_tau, st.deadband)
             return f'initial Jacobian from the probe (controller status step {st.step})'
         joining = not self.model.ready or self.last_k < 0
         if joining and st.phase == protocol.PHASE_TRACK and st.J is not None:

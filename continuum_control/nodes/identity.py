@@ -137,6 +137,8 @@ class NodeIdentity:
         self.order = core.StampOrder(lockstep)
         self.loose = core.StampOrder(False)   # references, commands: any step ahead
         self.far = core.FarAhead()   # stamps too far ahead: rejoin on the plant's pair
+        #: node -> its latest report taken (of this run's instance of that node)
+        self.reports: dict[str, dict] = {}
         self.on_plant = on_plant
         self.inputs = tuple(inputs)
         self.seen_intruders: set[str] = set()
@@ -187,6 +189,9 @@ class NodeIdentity:
         """Take ``node``'s parsed report (the plant's restart announcement among them)."""
         self._check_layout(node, doc)
         event = self.ids.on_report(node, doc)
+        if doc.get(core.REPORT_INSTANCE) and self.ids.owners.get(node) == doc.get(
+                core.REPORT_INSTANCE):
+            self.reports[node] = doc   # taken: of this run (or of no run id)
         if event is None:
             return
         start = self.ids.plant_start_step
