@@ -284,7 +284,8 @@ def test_tip_noise_per_axis(kind):
     ((0.0, 45.0, 90.0), 'spatial', 'gap of 270 degrees'),
     ((0.0, 90.0, 180.0), 'spatial', 'gap of 180 degrees'),
     ((0.0, 30.0), 'planar', 'a tendon on each side'),
-], ids=['two_spatial', 'one_side', 'half_plane', 'planar_one_side'])
+    ((180.0, 0.0, 90.0), 'planar', r'tendon\(s\) \[3\] would bend the rod out'),
+], ids=['two_spatial', 'one_side', 'half_plane', 'planar_one_side', 'planar_out_of_plane'])
 def test_a_layout_that_cannot_steer_is_refused(angles, task, part):
     n = len(angles) + 1
     with pytest.raises(ConfigError, match=part):

@@ -92,9 +92,9 @@ def layout_problems(angles_deg: Sequence[float], task_space: str) -> list[str]:
 
     A tendon only pulls, so the bending directions the tendons reach are the cone of
     their ``d_j``: planar needs a tendon on each side of x (some ``d_x > 0`` and some
-    ``d_x < 0``); spatial needs three or more tendons whose directions leave no gap of
-    180 degrees or more around the backbone (else a half-plane of bending is out of
-    reach)."""
+    ``d_x < 0``), every one in the bending plane (``d_y = 0``); spatial needs three or
+    more tendons whose directions leave no gap of 180 degrees or more around the backbone
+    (else a half-plane of bending is out of reach)."""
     d = tendon_directions(angles_deg)
     if task_space == SPATIAL:
         if len(d) < 3:
@@ -111,4 +111,10 @@ def layout_problems(angles_deg: Sequence[float], task_space: str) -> list[str]:
         return [f'tendon_angles = {tuple(float(a) for a in angles_deg)}: task_space = planar '
                 'needs a tendon on each side of the bending plane\'s x axis (cos phi > 0 and '
                 'cos phi < 0)']
+    off = [j + 1 for j in range(len(d)) if abs(d[j, 1]) > 1e-9]
+    if off:
+        return [f'tendon_angles = {tuple(float(a) for a in angles_deg)}: task_space = planar '
+                f'tracks the bending plane x-z only, and tendon(s) {off} would bend the rod out '
+                'of it, where nothing is measured (phi must be 0 or 180 degrees; use '
+                'task_space = spatial)']
     return []
