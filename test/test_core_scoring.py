@@ -161,3 +161,20 @@ def test_loop_exits_1_on_a_failed_run(capsys):
     assert loop_main(['--path', 'square', '--plant', 'mechanics', '--set',
                       'probe_delta=[5e-4, 5e-4, 5e-4]', '--quiet']) == 1
     assert 'FAILED: square: the probe failed' in capsys.readouterr().err
+
+
+def test_a_controller_fault_fails_the_run_and_names_itself():
+    """FAULT_REFUSED on a tracking row (the controller held for good on refused
+    measurements) fails the run with that reason, even when the tip had converged and the
+    fault came too late to make the held share large."""
+    log = run_closed_loop(validate({'path': 'square', 'max_steps': 400}))
+    assert not score_log(log).failed
+    codes, dy = log.qp_code.copy(), log.dy.copy()
+    tr = np.flatnonzero(log.tracking)
+    codes[tr[390:]] = StepCode.FAULT_REFUSED
+    dy[tr[390:]] = 0.0
+    s = score_log(dataclasses.replace(log, qp_code=codes, dy=dy))
+    assert s.failed and s.converged
+    assert any('controller fault from tracking step 390' in r for r in s.fail_reasons), \
+        s.fail_reasons
+    assert s.status_counts['FAULT_REFUSED'] == 10

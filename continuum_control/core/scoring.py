@@ -277,6 +277,11 @@ def score_run(x: np.ndarray, x_d: np.ndarray, path: ReferencePath, tau: np.ndarr
         reasons.append(f'never converged: the {tip_source} path deviation never stayed below '
                        f'{CONVERGED_BELOW * 1e3:g} mm for {CONVERGED_FOR + 1} consecutive '
                        f'steps (smallest {best:.3f} mm, {N} tracking steps)')
+    if codes is not None and N and np.any(codes == StepCode.FAULT_REFUSED):
+        first = int(np.flatnonzero(codes == StepCode.FAULT_REFUSED)[0])
+        reasons.append(f'controller fault from tracking step {first}: every measurement was '
+                       'refused (FAULT_REFUSED: a plausibility gate or bad input for '
+                       'measurement_timeout); it held for good')
     if N and held > HELD_FAIL_FRACTION * N:
         reasons.append(f'held for {held} of {N} tracking steps ({100.0 * held / N:.1f} %, more '
                        f'than {100 * HELD_FAIL_FRACTION:g} %); longest frozen stretch '
