@@ -214,6 +214,28 @@ def _line3(ax, lines: dict, label: str, p: np.ndarray, **kw) -> None:
     lines[label] = (p[:, 0], p[:, 1], p[:, 2])
 
 
+def _draw_snapshots(ax, log, bb, n: int) -> list[tuple[str, np.ndarray]]:
+    """Draw the recorded backbone centre lines ``bb`` (N, P, 3) [m] of ``n`` moments
+    (:func:`snapshot_rows`, :func:`shape_rows`) on the 3-D axes, coloured by time, each
+    with its tip; or a note when none was recorded. Returns ``[(label, points (P, 3)
+    [mm])]`` as drawn (label ``backbone t=<t>s``)."""
+    if bb is None or not np.isfinite(bb).any():
+        ax.text2D(0.05, 0.92, 'no backbone_shape recorded', transform=ax.transAxes)
+        return []
+    rows = shape_rows(bb, snapshot_rows(log, n))
+    cmap = __import__('matplotlib').colormaps['viridis']
+    t = np.asarray(log.t, dtype=float)
+    out = []
+    for j, r in enumerate(rows):
+        p = np.asarray(bb[r], dtype=float) * MM
+        c = cmap(j / max(len(rows) - 1, 1))
+        label = f'backbone t={t[r]:.2f}s'
+        ax.plot(p[:, 0], p[:, 1], p[:, 2], color=c, lw=2.0, label=label)
+        ax.plot([p[-1, 0]], [p[-1, 1]], [p[-1, 2]], 'o', ms=3, color=c, label='_tip')
+        out.append((label, p))
+    return out
+
+
 def _equal_3d(ax, pts: np.ndarray, floor: float = 1.0) -> None:
     """Equal scales on the three axes around the finite points ``pts`` (K, 3) [mm] (at
     least ``floor`` mm wide)."""
@@ -439,20 +461,8 @@ def backbone_snapshots(run, n: int = 6) -> Plot:
     ax.plot(tip[:, 0], tip[:, 1], tip[:, 2], color='tab:blue', lw=0.5, alpha=0.6,
             label='tip')
     lines['tip'] = (tip[:, 0], tip[:, 2])
-    if bb is None or not np.isfinite(bb).any():
-        ax.text2D(0.05, 0.92, 'no backbone_shape recorded', transform=ax.transAxes)
-    else:
-        rows = shape_rows(bb, snapshot_rows(log, n))
-        cmap = __import__('matplotlib').colormaps['viridis']
-        t = np.asarray(log.t, dtype=float)
-        for j, r in enumerate(rows):
-            p = np.asarray(bb[r], dtype=float) * MM
-            label = f'backbone t={t[r]:.2f}s'
-            ax.plot(p[:, 0], p[:, 1], p[:, 2], color=cmap(j / max(len(rows) - 1, 1)),
-                    lw=2.0, label=label)
-            ax.plot([p[-1, 0]], [p[-1, 1]], [p[-1, 2]], 'o', ms=3,
-                    color=cmap(j / max(len(rows) - 1, 1)), label='_tip')
-            lines[label] = (p[:, 0], p[:, 2])
+    for label, p in _draw_snapshots(ax, log, bb, n):
+        lines[label] = (p[:, 0], p[:, 2])
     ax.plot([0.0], [0.0], [0.0], 'ks', ms=6, label='_base')
     ax.set_xlabel('x (lateral) [mm]')
     ax.set_ylabel('y [mm]')
@@ -491,18 +501,9 @@ def backbone_snapshots_3d(run, n: int = 6) -> Plot:
     tip = (x[good] + lift) * MM
     _line3(ax, lines, 'tip', tip, color='tab:blue', lw=0.5, alpha=0.6)
     drawn = [ref, tip, np.zeros((1, 3))]
-    if bb is None or not np.isfinite(bb).any():
-        ax.text2D(0.05, 0.92, 'no backbone_shape recorded', transform=ax.transAxes)
-    else:
-        rows = shape_rows(bb, snapshot_rows(log, n))
-        cmap = __import__('matplotlib').colormaps['viridis']
-        t = np.asarray(log.t, dtype=float)
-        for j, r in enumerate(rows):
-            p = np.asarray(bb[r], dtype=float) * MM
-            c = cmap(j / max(len(rows) - 1, 1))
-            _line3(ax, lines, f'backbone t={t[r]:.2f}s', p, color=c, lw=2.0)
-            ax.plot([p[-1, 0]], [p[-1, 1]], [p[-1, 2]], 'o', ms=3, color=c, label='_tip')
-            drawn.append(p)
+    for label, p in _draw_snapshots(ax, log, bb, n):
+        lines[label] = (p[:, 0], p[:, 1], p[:, 2])
+        drawn.append(p)
     ax.plot([0.0], [0.0], [0.0], 'ks', ms=6, label='_base')
     _equal_3d(ax, np.vstack(drawn), floor=50.0)
     ax.set_xlabel('x [mm]')
