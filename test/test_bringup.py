@@ -59,18 +59,24 @@ def _bringup(args, **kw):
                             stderr=subprocess.STDOUT, text=True, **kw)
 
 
+def _bringup_run(args, timeout: float = 150) -> tuple[int, str]:
+    """Run bringup to its end: (exit code, output); killed if it outlives ``timeout`` [s]."""
+    proc = _bringup(args)
+    try:
+        out, _ = proc.communicate(timeout=timeout)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+    return proc.returncode, out
+
+
 @pytest.mark.processes
 def test_bringup_runs_the_graph_as_processes_and_scores_the_bag(tmp_path):
     pytest.importorskip('rclpy')
     from continuum_control.analysis import runs
 
-    proc = _bringup(['--path', 'square', '--max-steps', '150', '--out', str(tmp_path)])
-    try:
-        out, _ = proc.communicate(timeout=150)
-    finally:
-        if proc.poll() is None:
-            proc.kill()
-    assert proc.returncode == 0, out
+    code, out = _bringup_run(['--path', 'square', '--max-steps', '150', '--out', str(tmp_path)])
+    assert code == 0, out
     bags = [d for d in tmp_path.iterdir() if d.is_dir() and not d.name.endswith('.logs')]
     assert len(bags) == 1, out
     bag = bags[0]
@@ -111,13 +117,8 @@ def test_bringup_exits_1_when_the_score_from_the_bag_fails(tmp_path):
     """15 tracking steps cannot converge (21 steps below 2 mm): the run completes, the
     bag scores FAILED, one FAILED line names the run and the reason, exit code 1."""
     pytest.importorskip('rclpy')
-    proc = _bringup(['--path', 'square', '--max-steps', '15', '--out', str(tmp_path)])
-    try:
-        out, _ = proc.communicate(timeout=150)
-    finally:
-        if proc.poll() is None:
-            proc.kill()
-    assert proc.returncode == 1, out
+    code, out = _bringup_run(['--path', 'square', '--max-steps', '15', '--out', str(tmp_path)])
+    assert code == 1, out
     assert 'scores (read back from the bags)' in out
     assert 'FAILED: square: never converged' in out
     assert not _processes_using(str(tmp_path)), 'processes left behind'
@@ -353,15 +354,10 @@ def test_bringup_fails_a_run_locked_out_by_a_gate_instead_of_waiting(tmp_path):
     and the bringup waited for its time limit (90 s, step 27868 of 600). Now the
     controller's FAULT_REFUSED ends the run at step 213: exit 1, the reason names the gate."""
     pytest.importorskip('rclpy')
-    proc = _bringup(['--path', 'circle', '--max-steps', '600', '--set', 'delay_steps=10',
-                     '--set', 'jacobian_init=surrogate', '--timeout', '80',
-                     '--out', str(tmp_path)])
-    try:
-        out, _ = proc.communicate(timeout=150)
-    finally:
-        if proc.poll() is None:
-            proc.kill()
-    assert proc.returncode == 1, out
+    code, out = _bringup_run(['--path', 'circle', '--max-steps', '600',
+                              '--set', 'delay_steps=10', '--set', 'jacobian_init=surrogate',
+                              '--timeout', '80', '--out', str(tmp_path)])
+    assert code == 1, out
     assert 'circle: FAILED (controller fault at step 213: every measurement refused' in out
     assert 'tension_range: tension 1 = -1.93 N outside the sensor range' in out
     assert 'time limit' not in out
