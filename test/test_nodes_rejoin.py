@@ -110,8 +110,8 @@ def test_estimator_withheld_for_more_than_max_ahead_steps_rejoins_the_graph(
     from continuum_control.core.loop import total_steps
     from continuum_control.core.paths import path_for
     from continuum_control.core.probe import probe_step_count
-    from continuum_control.core.status import EstimatorCode
     from continuum_control.nodes.graph import InProcessGraph
+    from test_nodes_resync import assert_estimator_followed
 
     cfg = params.validate(dict(path='circle', max_steps=1400, measurement_timeout=0.25))
     P = probe_step_count(cfg)
@@ -128,12 +128,7 @@ def test_estimator_withheld_for_more_than_max_ahead_steps_rejoins_the_graph(
         k_back = mon.last_step
         assert g.run(90)
     assert est.ident.far.rejoins == 1 and est.resyncs >= 1
-    later = range(k_back + 20, N)
-    assert all(k in mon.est and mon.est[k].code in (EstimatorCode.UPDATED,
-                                                    EstimatorCode.SKIPPED) for k in later)
-    assert all(mon.status[k].values['jacobian_age_steps'] == '0' for k in later)
-    assert all(np.array_equal(mon.status[k].J, mon.est[k].J) for k in later)
-    assert sorted(k for k in mon.status if k < N) == list(range(N))
+    assert_estimator_followed(mon, range(k_back + 20, N), N)
     err = capfd.readouterr().err
     assert err.count('rejoining the run there') == 1
     assert err.count('resynchronised at step') == est.resyncs

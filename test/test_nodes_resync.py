@@ -48,6 +48,17 @@ def _pair(h, k, dy):
         k, StepCode.SOLVED, 'solved', 'track', dy).to_msg(s))
 
 
+def assert_estimator_followed(mon, later, N: int) -> None:
+    """After its return the estimator updates again on every step of ``later``, the
+    controller takes its J at every one of them (age 0, the same J), and every step of the
+    N-step run was answered."""
+    assert all(k in mon.est and mon.est[k].code in (EstimatorCode.UPDATED,
+                                                    EstimatorCode.SKIPPED) for k in later)
+    assert all(mon.status[k].values['jacobian_age_steps'] == '0' for k in later)
+    assert all(np.array_equal(mon.status[k].J, mon.est[k].J) for k in later)
+    assert sorted(k for k in mon.status if k < N) == list(range(N))
+
+
 def test_estimator_resyncs_after_losing_every_input_of_a_step(ros_context, capfd):
     cfg = params.validate(dict(jacobian_init='surrogate', estimate_stiffness=True))
     est, h, ex = _rig(ros_context, params.ESTIMATOR, cfg, ('jacobian_estimator/status',),
@@ -126,13 +137,7 @@ def test_estimator_that_lost_its_queue_resyncs_and_the_controller_follows_it_aga
         g.executor.add_node(est)
         k_back = mon.last_step
         assert g.run(60)
-    # the estimator updates again, and the controller takes its J at every step again
-    later = range(k_back + 10, N)
-    assert all(k in mon.est and mon.est[k].code in (EstimatorCode.UPDATED,
-                                                    EstimatorCode.SKIPPED) for k in later)
-    assert all(mon.status[k].values['jacobian_age_steps'] == '0' for k in later)
-    assert all(np.array_equal(mon.status[k].J, mon.est[k].J) for k in later)
-    assert sorted(k for k in mon.status if k < N) == list(range(N))
+    assert_estimator_followed(mon, range(k_back + 10, N), N)
     # after saying so: once per resync, in the status and the log
     resynced = sorted(k for k, e in mon.est.items() if 'resynchronised at step' in e.reason)
     assert resynced and k_gone < resynced[0] <= k_back
