@@ -6,8 +6,10 @@ runs (and a developer's live graph) never cross. ROS tests use their own ``Conte
 """
 from __future__ import annotations
 
+import importlib.util
 import os
 import time
+from pathlib import Path
 
 import pytest
 
@@ -42,3 +44,12 @@ def spin_until(executor, condition, timeout: float = 10.0, step: float = 0.02) -
 @pytest.fixture
 def spin():
     return spin_until
+
+
+def update_docs_tool():
+    """``tools/update_docs.py`` as a module (the generated docs and config files)."""
+    path = Path(__file__).resolve().parents[1] / 'tools' / 'update_docs.py'
+    spec = importlib.util.spec_from_file_location('update_docs', path)
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    return mod

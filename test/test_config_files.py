@@ -3,12 +3,12 @@ parameters of that node, the sections agree on the parameters they share; the sp
 robots' files are current (tools/update_docs.py) and run the mechanics plant in 3-D."""
 from __future__ import annotations
 
-import importlib.util
 from pathlib import Path
 
 import numpy as np
 import pytest
 
+from conftest import update_docs_tool
 from continuum_control.core import params
 from continuum_control.core.loop import run_closed_loop
 from continuum_control.core.scoring import TENSION_TOL, score_log
@@ -16,13 +16,6 @@ from continuum_control.core.scoring import TENSION_TOL, score_log
 ROOT = Path(__file__).resolve().parents[1]
 CONFIGS = sorted((ROOT / 'config').glob('*.yaml'))
 SPATIAL = {'spatial_3tendon.yaml': 3, 'spatial_4tendon.yaml': 4}
-
-
-def _tool():
-    spec = importlib.util.spec_from_file_location('update_docs', ROOT / 'tools' / 'update_docs.py')
-    mod = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(mod)
-    return mod
 
 
 def test_the_config_directory_has_the_spatial_files():
@@ -55,7 +48,7 @@ def test_each_config_file_validates_with_only_table_params_per_node(path):
 @pytest.mark.parametrize('name', sorted(SPATIAL))
 def test_the_spatial_config_files_are_current_and_spatial(name):
     path = ROOT / 'config' / name
-    assert path.read_text() == _tool().spatial_yaml(name), (
+    assert path.read_text() == update_docs_tool().spatial_yaml(name), (
         'run: python3 dev.py exec python tools/update_docs.py')
     cfg = params.config_from_yaml(path)
     assert cfg.spatial and cfg.n_tendons == SPATIAL[name] and cfg.m == 3

@@ -1,21 +1,15 @@
 """The docs generated from the tables are current (run tools/update_docs.py to fix)."""
-import importlib.util
 from pathlib import Path
 
+from conftest import update_docs_tool
+
 ROOT = Path(__file__).resolve().parents[1]
-
-
-def _tool():
-    spec = importlib.util.spec_from_file_location('update_docs', ROOT / 'tools' / 'update_docs.py')
-    mod = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(mod)
-    return mod
 
 
 def test_readme_parameter_table_is_current():
     text = (ROOT / 'README.md').read_text()
     hint = 'run: python3 dev.py exec python tools/update_docs.py'
-    assert _tool().readme_text(text) == text, hint
+    assert update_docs_tool().readme_text(text) == text, hint
     assert '`tau_max` | 3 | N |' in text
 
 
