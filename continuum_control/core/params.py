@@ -471,7 +471,14 @@ def _lift_task_defaults(merged: dict) -> None:
     for name in TASK_ARRAYS:
         v = merged[name]
         if isinstance(v, tuple) and v == PARAMS[name].default:
-            merged[name] = tuple(float(a) for a in robot.to_xyz(np.array(v), robot.PLANAR))
+            merged[name] = spatial_default(name)
+
+
+def spatial_default(name: str) -> tuple[float, ...]:
+    """The 3-D value of the per-task array ``name`` (:data:`TASK_ARRAYS`) left at its
+    planar table default: ``(x_lat, x_ax) -> (x, 0, z)``."""
+    return tuple(float(a) for a in robot.to_xyz(np.array(PARAMS[name].default),
+                                                robot.PLANAR))
 
 
 def validate(values: Mapping[str, Any] | None = None, *, base: Mapping[str, Any] | None = None,

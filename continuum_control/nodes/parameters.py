@@ -91,7 +91,7 @@ def start_default(p: Param, given: dict[str, Any]) -> Any:
     (x, 0, z)``, what ``params.validate`` makes of it), so that ``ros2 param get`` shows
     the value the node uses."""
     if p.name in params.TASK_ARRAYS and given.get('task_space') == robot.SPATIAL:
-        return tuple(float(v) for v in robot.to_xyz(p.default, robot.PLANAR))
+        return params.spatial_default(p.name)
     return p.default
 
 
