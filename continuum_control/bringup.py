@@ -199,11 +199,8 @@ def params_document(cfg: Mapping[str, Any], output_dir: str | Path, run_name: st
     ``wait_for_nodes`` (the nodes it waits for before measurement 0); ``run_id``: the
     run's identity, on every control node. Each section is keyed ``/**/<node>`` (the node
     in any namespace: the file applies under ``-r __ns:=/NS`` too; rcl's wildcard)."""
-    doc = params.to_yaml_sections(cfg)
-    rec = {p.name: (list(cfg[p.name]) if isinstance(cfg[p.name], tuple) else cfg[p.name])
-           for p in params.TABLE}
-    rec.update(output_dir=str(output_dir), run_name=run_name)
-    doc['recorder'] = {'ros__parameters': rec}
+    doc = params.to_yaml_sections(cfg, recorder=True)
+    doc['recorder']['ros__parameters'].update(output_dir=str(output_dir), run_name=run_name)
     if wait_for:
         doc[params.PLANT]['ros__parameters']['wait_for_nodes'] = list(wait_for)
     if run_id:

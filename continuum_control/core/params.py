@@ -622,6 +622,12 @@ def _loader_class():
                     seen[key.tag, key.value] = key.start_mark.line + 1
             return super().construct_mapping(node, deep=deep)
 
+    # launch_ros writes a node's dict parameters to its own params file with ``yaml.dump``
+    # of the evaluated values, where every list is a tuple: ``!!python/tuple [a, b]``.
+    # rcl's parser ignores the tag and reads a sequence; so does this loader (and nothing
+    # else of the python/ tags, which would build objects)
+    BoundedLoader.add_constructor('tag:yaml.org,2002:python/tuple',
+                                  BoundedLoader.construct_sequence)
     return BoundedLoader
 
 
@@ -874,15 +880,19 @@ def config_from_yaml(path: str | Path, overrides: Mapping[str, Any] | None = Non
     return validate(merged)
 
 
-def to_yaml_sections(cfg: Mapping[str, Any]) -> dict[str, dict[str, Any]]:
-    """``{node: {'ros__parameters': {...}}}`` for writing a params file from a config."""
-    out = {}
-    for node in NODES:
-        vals = {}
-        for p in node_params(node):
-            v = cfg[p.name]
-            vals[p.name] = list(v) if isinstance(v, tuple) else v
-        out[node] = {'ros__parameters': vals}
+def to_yaml_sections(cfg: Mapping[str, Any], recorder: bool = False
+                     ) -> dict[str, dict[str, Any]]:
+    """``{node: {'ros__parameters': {...}}}`` for writing a params file from a config:
+    each node of the table with the parameters it declares; ``recorder``: also the
+    recorder's section, the whole table (the recorder validates and records the run's
+    configuration; without its section it would check the table's defaults)."""
+    def plain(v: Any) -> Any:
+        return list(v) if isinstance(v, tuple) else v
+
+    out = {node: {'ros__parameters': {p.name: plain(cfg[p.name]) for p in node_params(node)}}
+           for node in NODES}
+    if recorder:
+        out['recorder'] = {'ros__parameters': {p.name: plain(cfg[p.name]) for p in TABLE}}
     return out
 
 

@@ -34,7 +34,10 @@ is published (the per-step ``HELD_STALE`` of the timer is on ``controller/status
   With ``exit_when_done`` (a start-up parameter outside the table, false by default; the
   launch file sets it) the node then ends: :data:`EXIT_GRACE` seconds after the first
   DONE (so the status reaches the recorder) it shuts its context down and its spin
-  returns (exit code 0; the launch file's handler on that exit ends the launch).
+  returns (exit code 0; the launch file's handler on that exit ends the launch). A run
+  that failed (PROBE_FAILED, FAULT_REFUSED: the controller holds for good) ends the node
+  the same way but with exit code :data:`EXIT_RUN_FAILED` and ``fatal: <reason>`` on
+  stderr, so the launch ends with that reason instead of waiting for ever.
 
 Safety:
 
@@ -110,7 +113,7 @@ from continuum_control.nodes.config import ConfigReporter
 from continuum_control.nodes.identity import NodeIdentity
 from continuum_control.nodes.common import (
     BadInput, BadInputGuard, declare_table_params, run_node, stamp_from_step)
-from continuum_control.nodes.run import FAST_EXIT
+from continuum_control.nodes.run import FAST_EXIT, FatalNodeError
 
 from rcl_interfaces.msg import ParameterDescriptor, ParameterType
 from rclpy.clock import Clock, ClockType
@@ -123,6 +126,8 @@ MEASUREMENT = ('tip', 'joint_states')
 APPLIED_ATOL = 1e-12
 #: wall time [s] between the first DONE status and the exit (``exit_when_done``)
 EXIT_GRACE = 1.0
+#: the exit code of a run that failed (``exit_when_done``: PROBE_FAILED, FAULT_REFUSED)
+EXIT_RUN_FAILED = 1
 #: joining mid-run: wait this long [s] for the estimator's latched report (probe report)
 REPORT_WAIT = 2.0
 #: wall time [s] between two ``controller/phase`` messages of an unchanged run state (at
@@ -142,6 +147,7 @@ class ControllerNode(Node):
         self.exit_when_done = bool(self.get_parameter('exit_when_done').value)
         self._exit_timer = None
         self.exit_requested = False
+        self._exit_failure: str | None = None   # the reason a failed run ends the node
         self.guard = BadInputGuard(self.get_logger())
         self.steady = Clock(clock_type=ClockType.STEADY_TIME)
         self.rate = float(self.cfg['rate'])
@@ -483,9 +489,7 @@ class ControllerNode(Node):
                 self.get_logger().info(f'done at step {k}'
                                        + (f': exiting in {EXIT_GRACE:g} s'
                                           if self.exit_when_done else ''))
-                if self.exit_when_done and self._exit_timer is None:
-                    self._exit_timer = self.create_timer(EXIT_GRACE, self._exit,
-                                                         clock=self.steady)
+                self._schedule_exit()
             return
         if self.finished:  # the probe failed: say so once per measurement, no command
             self._answer(k, protocol.ControllerStatus(
@@ -610,6 +614,7 @@ class ControllerNode(Node):
         self.get_logger().error(reason)
         self.finished = True
         self.fail_reason = reason
+        self._schedule_exit(reason)
         st = protocol.ControllerStatus(k, StepCode.PROBE_FAILED, reason,
                                        protocol.PHASE_HOLD if dy is None else
                                        protocol.PHASE_PROBE,
@@ -626,6 +631,7 @@ class ControllerNode(Node):
         self.core.hold(StepCode.FAULT_REFUSED, reason)
         self.finished = self.faulted = True
         self.fail_reason = reason
+        self._schedule_exit(reason)
         self._answer(k, protocol.ControllerStatus(
             k, StepCode.FAULT_REFUSED, reason, protocol.PHASE_HOLD, np.zeros(self.n),
             J=self.J, K=self._K(), late_cycles=self.late_cycles, **self._age(k)), None,
@@ -762,12 +768,23 @@ class ControllerNode(Node):
         st.run_id, st.instance = self.ident.run_id, self.ident.instance
         st.intruders = self.ident.intruder_text
 
+    def _schedule_exit(self, failure: str | None = None) -> None:
+        """``exit_when_done``: end the node :data:`EXIT_GRACE` s from now (the last status
+        reaches the recorder first); ``failure``: the run failed for this reason."""
+        if not self.exit_when_done or self._exit_timer is not None:
+            return
+        self._exit_failure = failure
+        self._exit_timer = self.create_timer(EXIT_GRACE, self._exit, clock=self.steady)
+
     def _exit(self) -> None:
-        """``exit_when_done``: end the spin (the context's shutdown), once."""
+        """``exit_when_done``: end the spin (the context's shutdown), once; a failed run
+        ends with :data:`EXIT_RUN_FAILED` and its reason (``FatalNodeError``)."""
         if self.exit_requested:
             return
         self.exit_requested = True
         self._exit_timer.cancel()
+        if self._exit_failure is not None:
+            raise FatalNodeError(f'the run failed: {self._exit_failure}', EXIT_RUN_FAILED)
         self.get_logger().info('path done: exiting (exit_when_done)')
         self.context.try_shutdown()
 
