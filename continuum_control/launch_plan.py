@@ -113,4 +113,3 @@ def exit_ends_run_ok(node: str, returncode: int | None) -> bool:
 class LaunchFailed(RuntimeError):
     """Raised from the launch file's exit handler: ``launch`` logs it, shuts every node
     down and ``ros2 launch`` exits 1."""
-

@@ -2,7 +2,6 @@
 a bad configuration; Ctrl-C; the launch file."""
 from __future__ import annotations
 
-import ast
 import os
 import signal
 import subprocess
@@ -18,7 +17,6 @@ from continuum_control.core import params
 from continuum_control.core.probe import probe_step_count
 
 ROOT = Path(__file__).resolve().parent.parent
-LAUNCH = ROOT / 'launch' / 'bringup.launch.py'
 
 
 def _processes_using(text: str) -> list[int]:
@@ -224,117 +222,6 @@ def test_ctrl_c_stops_the_graph_keeps_the_bag_and_exits_130(tmp_path):
     assert (bag / 'metadata.yaml').exists()
     run = runs.load_run(bag, warn=False)
     assert len(run.log) > 10 and run.log.k[0] == 0
-
-
-def test_launch_file_parses_and_names_the_five_nodes():
-    tree = ast.parse(LAUNCH.read_text(), str(LAUNCH))
-    names = {n.name for n in ast.walk(tree) if isinstance(n, ast.FunctionDef)}
-    assert 'generate_launch_description' in names
-    text = LAUNCH.read_text()
-    for exe in ('recorder', 'trajectory', 'jacobian_estimator', 'controller', 'plant'):
-        assert f"'{exe}'" in text
-    for arg in ('plant', 'path', 'timing', 'params_file'):
-        assert f"DeclareLaunchArgument('{arg}'" in text
-
-
-def _stub_launch(monkeypatch):
-    """Minimal stand-ins of launch / launch_ros (absent from the pip world): each action
-    records what it was built with."""
-    import types
-
-    class Rec:
-        def __init__(self, *args, **kwargs):
-            self.args, self.kwargs = args, kwargs
-
-    class LaunchDescription(Rec):
-        @property
-        def entities(self):
-            return self.args[0]
-
-    mods = {
-        'launch': {'LaunchDescription': LaunchDescription},
-        'launch.actions': {name: type(name, (Rec,), {}) for name in (
-            'DeclareLaunchArgument', 'RegisterEventHandler', 'EmitEvent', 'LogInfo')},
-        'launch.event_handlers': {'OnProcessExit': type('OnProcessExit', (Rec,), {})},
-        'launch.events': {'Shutdown': type('Shutdown', (Rec,), {})},
-        'launch.substitutions': {'LaunchConfiguration': type('LaunchConfiguration', (Rec,), {}),
-                                 'PathJoinSubstitution': type('PathJoinSubstitution', (Rec,),
-                                                              {})},
-        'launch_ros': {}, 'launch_ros.actions': {'Node': type('Node', (Rec,), {})},
-        'launch_ros.substitutions': {'FindPackageShare': type('FindPackageShare', (Rec,), {})},
-    }
-    for name, attrs in mods.items():
-        m = types.ModuleType(name)
-        for k, v in attrs.items():
-            setattr(m, k, v)
-        monkeypatch.setitem(sys.modules, name, m)
-
-
-def _launch_description(monkeypatch):
-    """The launch file as a module and its description, built with launch_ros, or with
-    the stubs where the pip world has none."""
-    import importlib.util
-
-    try:
-        import launch_ros  # noqa: F401
-    except ImportError:
-        _stub_launch(monkeypatch)
-    spec = importlib.util.spec_from_file_location('bringup_launch', LAUNCH)
-    mod = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(mod)
-    return mod, mod.generate_launch_description()
-
-
-def test_launch_description_builds(monkeypatch):
-    """The launch description, built (with launch_ros if installed, else with stubs): the
-    five executables of the registry, each once, and the arguments' choices the table's."""
-    from continuum_control.core.params import PARAMS
-    from continuum_control.executables import EXECUTABLES
-
-    _, ld = _launch_description(monkeypatch)
-    from launch.actions import DeclareLaunchArgument
-    from launch_ros.actions import Node
-
-    nodes = [e for e in ld.entities if isinstance(e, Node)]
-    exes = sorted(n.kwargs['executable'] if hasattr(n, 'kwargs') else n.node_executable
-                  for n in nodes)
-    assert exes == sorted(['recorder', 'trajectory', 'jacobian_estimator', 'controller',
-                           'plant'])
-    assert set(exes) <= set(EXECUTABLES)
-    if hasattr(nodes[0], 'kwargs'):   # the stubs show what each node was given
-        args = {a.args[0]: a.kwargs for a in ld.entities if isinstance(a, DeclareLaunchArgument)}
-        for name in ('plant', 'path', 'timing'):
-            assert args[name]['choices'] == list(PARAMS[name].choices)
-        plant = next(n for n in nodes if n.kwargs['executable'] == 'plant')
-        assert sorted(plant.kwargs['parameters'][1]['wait_for_nodes']) == sorted(
-            e for e in exes if e != 'plant')
-
-
-def test_launch_ends_when_the_controller_exits_after_the_path(monkeypatch):
-    """The controller is started with exit_when_done, and its exit (the path done) logs the
-    scoring command and shuts the launch down."""
-
-    mod, ld = _launch_description(monkeypatch)
-    from launch.actions import EmitEvent, LogInfo, RegisterEventHandler
-    from launch.events import Shutdown
-    from launch_ros.actions import Node
-
-    handlers = [e for e in ld.entities if isinstance(e, RegisterEventHandler)]
-    assert len(handlers) == 1
-    assert 'analyze <bag>' in mod.DONE_MESSAGE
-    controller = next(e for e in ld.entities if isinstance(e, Node)
-                      and (e.kwargs['executable'] if hasattr(e, 'kwargs')
-                           else e.node_executable) == 'controller')
-    if not hasattr(controller, 'kwargs'):   # real launch: the handler object is opaque
-        return
-    assert controller.kwargs['parameters'][1]['exit_when_done'] is True
-    on_exit = handlers[0].args[0]
-    assert type(on_exit).__name__ == 'OnProcessExit'
-    assert on_exit.kwargs['target_action'] is controller
-    actions = on_exit.kwargs['on_exit']
-    assert isinstance(actions[0], LogInfo) and actions[0].kwargs['msg'] == mod.DONE_MESSAGE
-    assert isinstance(actions[1], EmitEvent)
-    assert isinstance(actions[1].kwargs['event'], Shutdown)
 
 
 def test_endpoint_table_matches_the_topic_table():

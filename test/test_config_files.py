@@ -1,6 +1,7 @@
-"""Every params file in config/: it validates, each node's section holds exactly the table's
-parameters of that node, the sections agree on the parameters they share; the spatial
-robots' files are current (tools/update_docs.py) and run the mechanics plant in 3-D."""
+"""Every params file in config/: it validates, each node's section holds exactly the
+table's parameters of that node (the recorder's: the whole table), the sections agree on
+the parameters they share; the spatial robots' files are current (tools/update_docs.py)
+and run the mechanics plant in 3-D."""
 from __future__ import annotations
 
 from pathlib import Path
@@ -27,9 +28,13 @@ def test_the_config_directory_has_the_spatial_files():
 def test_each_config_file_validates_with_only_table_params_per_node(path):
     cfg = params.config_from_yaml(path)          # validates
     sections = params.load_yaml(path)
-    assert set(sections) == set(params.NODES), 'one section per node of the table'
+    # one section per node of the graph: the table's four and the recorder (which
+    # validates and records the whole table: without its section it checked the table's
+    # defaults and refused a spatial file's path)
+    assert set(sections) == {*params.NODES, 'recorder'}, 'one section per node of the graph'
     for node, got in sections.items():
-        want = {p.name for p in params.node_params(node)}
+        want = {p.name for p in (params.TABLE if node == 'recorder'
+                                 else params.node_params(node))}
         extra = sorted(set(got) - want)
         missing = sorted(want - set(got))
         assert not extra and not missing, f'{node}: not its params {extra}, missing {missing}'
@@ -38,8 +43,8 @@ def test_each_config_file_validates_with_only_table_params_per_node(path):
         for name in got:
             assert node_cfg[name] == cfg[name], f'{node}: {name}'
     # the sections give one value to every parameter they share
-    for a in params.NODES:
-        for b in params.NODES:
+    for a in sections:
+        for b in sections:
             for name in set(sections[a]) & set(sections[b]):
                 assert params._same_value(sections[a][name], sections[b][name]), (
                     f'{name}: {a} {sections[a][name]!r} vs {b} {sections[b][name]!r}')

@@ -1,0 +1,231 @@
+"""``launch/bringup.launch.py`` through the real launch stack, end to end.
+
+On a ROS 2 install ``launch`` and ``launch_ros`` are there; in the pip venv they come from
+``../shared/launchkit`` (ROS 2 Jazzy's own launch, launch_ros, built for these wheels;
+``CC_LAUNCHKIT`` names another copy). Each launch runs in its own process the way
+``ros2 launch`` runs it (``LaunchService.run``), against a package prefix made in the
+test's directory (ament index entry, ``share/continuum_control/{launch,config}``, and
+``lib/continuum_control/<executable>`` scripts that start this checkout's modules with this
+Python), so the test does not depend on how the package was installed (pip venv, colcon).
+launch_ros hands each node its overrides through its own temporary params file, so the
+nodes see exactly what they see under ``ros2 launch``.
+
+The plan (which node gets which override, the checks before start, the exit rules) is
+tested in milliseconds in ``test_launch_plan.py``.
+"""
+from __future__ import annotations
+
+import os
+import signal
+import subprocess
+import sys
+import textwrap
+import time
+from pathlib import Path
+
+import pytest
+import yaml
+
+from continuum_control import launch_plan
+from continuum_control.core import params
+from continuum_control.executables import NODES
+
+ROOT = Path(__file__).resolve().parents[1]
+LAUNCH = ROOT / 'launch' / 'bringup.launch.py'
+#: a launch that has not ended by then is a hang (a slow machine is far faster)
+HANG = 600.0
+
+RUNNER = textwrap.dedent('''
+    import sys
+    import rclpy  # noqa: F401  (the message libraries of launch_ros find rclpy's)
+    from launch import LaunchService
+    from launch.actions import IncludeLaunchDescription
+    from launch.launch_description_sources import PythonLaunchDescriptionSource
+    args = [tuple(a.split(':=', 1)) for a in sys.argv[2:]]
+    ls = LaunchService()
+    ls.include_launch_description(IncludeLaunchDescription(
+        PythonLaunchDescriptionSource(sys.argv[1]), launch_arguments=args))
+    sys.exit(ls.run())
+''')
+
+
+def _kit() -> Path | None:
+    """The launchkit, or None where launch_ros is installed (a ROS 2 install)."""
+    try:
+        import launch_ros  # noqa: F401
+        return None
+    except ImportError:
+        pass
+    kit = Path(os.environ.get('CC_LAUNCHKIT') or ROOT.parent / 'shared' / 'launchkit')
+    if not (kit / 'python' / 'launch_ros').is_dir():
+        if os.environ.get('CI'):
+            pytest.fail(f'no launch_ros and no launchkit at {kit}: CI must test the launch '
+                        'file with the real launch stack')
+        pytest.skip(f'no launch_ros installed and no launchkit at {kit}')
+    return kit
+
+
+@pytest.fixture(scope='module')
+def launch_env(tmp_path_factory):
+    """The environment of a launch: the prefix (ament index, share/, lib/) and the paths
+    of the launch stack."""
+    pytest.importorskip('rclpy')
+    kit = _kit()
+    prefix = tmp_path_factory.mktemp('prefix')
+    index = prefix / 'share' / 'ament_index' / 'resource_index' / 'packages'
+    index.mkdir(parents=True)
+    (index / 'continuum_control').write_text('')
+    share = prefix / 'share' / 'continuum_control'
+    share.mkdir()
+    (share / 'launch').symlink_to(ROOT / 'launch')
+    (share / 'config').symlink_to(ROOT / 'config')
+    lib = prefix / 'lib' / 'continuum_control'
+    lib.mkdir(parents=True)
+    for name, exe in NODES.items():
+        script = lib / name
+        script.write_text(f'#!{sys.executable}\nimport sys\nfrom {exe.module} import '
+                          f'{exe.function}\nsys.exit({exe.function}())\n')
+        script.chmod(0o755)
+    env = dict(os.environ)
+    paths = [str(ROOT)] + ([str(kit / 'python')] if kit else [])
+    env['PYTHONPATH'] = os.pathsep.join([*paths, *filter(None, [env.get('PYTHONPATH')])])
+    if kit:
+        env['LD_LIBRARY_PATH'] = os.pathsep.join(
+            [str(kit / 'lib'), *filter(None, [env.get('LD_LIBRARY_PATH')])])
+    env['AMENT_PREFIX_PATH'] = os.pathsep.join(
+        [str(prefix), sys.prefix, *filter(None, [env.get('AMENT_PREFIX_PATH')])])
+    env['ROS_LOG_DIR'] = str(tmp_path_factory.mktemp('roslog'))
+    env['PYTHONUNBUFFERED'] = '1'
+    return env
+
+
+def _start(env, out: Path, *args: str) -> subprocess.Popen:
+    out.mkdir(parents=True, exist_ok=True)
+    return subprocess.Popen(
+        [sys.executable, '-c', RUNNER, str(LAUNCH), *args], cwd=out, env=env,
+        stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, start_new_session=True)
+
+
+def _finish(proc: subprocess.Popen, timeout: float = HANG) -> tuple[int, str]:
+    try:
+        text, _ = proc.communicate(timeout=timeout)
+    except subprocess.TimeoutExpired:
+        os.killpg(proc.pid, signal.SIGKILL)
+        text, _ = proc.communicate()
+        pytest.fail(f'the launch hung for {timeout:.0f} s:\n{text[-4000:]}')
+    return proc.returncode, text
+
+
+def _launch(env, out: Path, *args: str) -> tuple[int, str]:
+    return _finish(_start(env, out, f'output_dir:={out / "bags"}', *args))
+
+
+def _bag(out: Path) -> Path:
+    bags = [d for d in (out / 'bags').iterdir() if d.is_dir()]
+    assert len(bags) == 1, bags
+    return bags[0]
+
+
+def _clean_end(code: int, text: str) -> None:
+    """Exit 0, the run done, every node ended cleanly."""
+    assert code == 0, text[-4000:]
+    assert launch_plan.DONE_MESSAGE in text, text[-4000:]
+    assert 'process has died' not in text, text[-4000:]
+    assert 'Traceback' not in text, text[-4000:]
+    assert text.count('process has finished cleanly') == len(launch_plan.NODES), text[-3000:]
+
+
+def _score(bag: Path):
+    from continuum_control.analysis import runs
+
+    run = runs.load_run(bag, warn=False)
+    assert run.missing == [], run.notes
+    return run
+
+
+@pytest.mark.processes
+def test_launch_defaults_runs_records_and_scores_the_circle(launch_env, tmp_path):
+    """The launch with no argument: the package's defaults.yaml, the surrogate on the
+    circle, the README's scores (deviation mean 0.004 mm), every node's end clean."""
+    code, text = _launch(launch_env, tmp_path)
+    _clean_end(code, text)
+    run = _score(_bag(tmp_path))
+    cfg = run.cfg
+    assert (cfg['plant'], cfg['path'], cfg['timing']) == ('surrogate', 'circle', 'lockstep')
+    s = run.score
+    assert s.converged and s.tension_violations == 0
+    assert f'{s.deviation.mean:.3f}' == '0.004', s.deviation
+    # the plant waited for the four others (its wait_for_nodes survived launch_ros's file)
+    assert 'waiting for the graph before publishing measurement 0' in text
+
+
+@pytest.mark.processes
+def test_launch_path_argument_overrides_the_file(launch_env, tmp_path):
+    code, text = _launch(launch_env, tmp_path, 'path:=pentagon')
+    _clean_end(code, text)
+    run = _score(_bag(tmp_path))
+    assert run.cfg['path'] == 'pentagon' and run.score.converged
+
+
+@pytest.mark.processes
+def test_launch_custom_params_file_holds_where_no_argument_is_given(launch_env, tmp_path):
+    """A user's file (mechanics plant with measured K, square, a lower tau_max, 200 steps) with no
+    plant/path argument: the file's values run, on every node, in a namespace."""
+    cfg = params.validate({'plant': 'mechanics', 'estimate_stiffness': True,
+                           'path': 'square', 'tau_max': 2.8, 'max_steps': 200})
+    f = tmp_path / 'mine.yaml'
+    f.write_text(yaml.safe_dump({f'/**/{n}': s for n, s in
+                                 params.to_yaml_sections(cfg).items()}))
+    code, text = _launch(launch_env, tmp_path, f'params_file:={f}', 'namespace:=labA')
+    _clean_end(code, text)
+    bag = _bag(tmp_path)
+    run = _score(bag)
+    assert (run.cfg['plant'], run.cfg['path'], run.cfg['tau_max']) == ('mechanics', 'square',
+                                                                       2.8)
+    assert run.score.steps == 200 and run.score.converged
+    info = yaml.safe_load((bag / 'metadata.yaml').read_text())['rosbag2_bagfile_information']
+    names = {t['topic_metadata']['name'] for t in info['topics_with_message_count']}
+    assert {'/labA/tip', '/labA/command'} <= names and '/tip' not in names, names
+
+
+@pytest.mark.processes
+@pytest.mark.parametrize('config, args, path', [
+    ('spatial_4tendon.yaml', ('path:=helix',), 'helix'),
+    ('spatial_3tendon.yaml', (), 'square'),
+])
+def test_launch_spatial_files_record_the_spatial_run(launch_env, tmp_path, config, args, path):
+    """Both shipped spatial files: the file's robot (4 or 3 tendons, mechanics plant)
+    without plant:=, the recorder configured (it records the spatial run)."""
+    f = ROOT / 'config' / config
+    code, text = _launch(launch_env, tmp_path, f'params_file:={f}', *args)
+    _clean_end(code, text)
+    run = _score(_bag(tmp_path))
+    cfg = run.cfg
+    assert cfg.spatial and cfg['plant'] == 'mechanics' and cfg['path'] == path
+    assert cfg.n_tendons == (4 if '4' in config else 3)
+    s = run.score
+    assert s.converged and s.tension_violations == 0 and s.deviation.mean < 0.2, s.deviation
+
+
+@pytest.mark.processes
+def test_launch_refuses_a_bad_argument_before_any_node_starts(launch_env, tmp_path):
+    code, text = _launch(launch_env, tmp_path, 'path:=helix')
+    assert code == 1, text
+    assert 'path = helix: a 3-D path, needs task_space = spatial' in text
+    assert 'process started' not in text
+    code, text = _launch(launch_env, tmp_path, 'plant:=spring')
+    assert code == 1 and 'launch argument plant:=spring: not one of' in text, text
+
+
+@pytest.mark.processes
+def test_a_node_that_ends_early_ends_the_launch_with_its_reason(launch_env, tmp_path):
+    """The recorder cannot write its bag (output_dir is a file): it exits, the launch ends
+    at once with exit 1 and the recorder's reason, and no node is left."""
+    blocker = tmp_path / 'not_a_dir'
+    blocker.write_text('')
+    t0 = time.monotonic()
+    code, text = _finish(_start(launch_env, tmp_path, f'output_dir:={blocker}'))
+    assert code == 1, text[-3000:]
+    assert 'recorder ended (exit code' in text and 'before the run was done' in text, text
+    assert launch_plan.DONE_MESSAGE not in text
+    assert time.monotonic() - t0 < HANG
