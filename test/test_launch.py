@@ -229,3 +229,20 @@ def test_a_node_that_ends_early_ends_the_launch_with_its_reason(launch_env, tmp_
     assert 'recorder ended (exit code' in text and 'before the run was done' in text, text
     assert launch_plan.DONE_MESSAGE not in text
     assert time.monotonic() - t0 < HANG
+
+
+@pytest.mark.processes
+def test_a_controller_fault_ends_the_launch_with_exit_1_and_the_reason(launch_env, tmp_path):
+    """The surrogate read below tension_sensor_min (measurements 10 steps late, the
+    controller assumes none): the controller's FAULT_REFUSED at step 213 held the launch
+    for ever; now the controller ends (exit_when_done: exit 1) and the launch with it."""
+    cfg = params.validate({'delay_steps': 10, 'jacobian_init': 'surrogate', 'max_steps': 600})
+    f = tmp_path / 'late.yaml'
+    f.write_text(yaml.safe_dump({f'/**/{n}': s for n, s in
+                                 params.to_yaml_sections(cfg).items()}))
+    code, text = _launch(launch_env, tmp_path, f'params_file:={f}')
+    assert code == 1, text[-3000:]
+    assert 'controller ended (exit code 1) before the run was done: fatal: the run failed: ' \
+        in text, text[-3000:]
+    assert 'tension_range' in text and launch_plan.DONE_MESSAGE not in text
+    assert (_bag(tmp_path) / 'metadata.yaml').exists()   # the bag closed
