@@ -38,6 +38,8 @@ def test_pip_only_dependencies_are_installed_by_the_readme():
     names = pip[0].split('#')[0].split()[2:]
     for dep in KEYS['pip_only']:
         assert dep in names, dep
+    # the figures and their tests import matplotlib: collection must not depend on rosdep
+    assert 'matplotlib' in names, names
     # and package.xml says so too
     xml = (ROOT / 'package.xml').read_text()
     comment = re.search(r'pip-only[^>]*-->', xml, re.S).group(0)

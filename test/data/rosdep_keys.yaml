@@ -18,7 +18,8 @@ ros_packages:
   sensor_msgs: common_interfaces
   std_msgs: common_interfaces
   visualization_msgs: common_interfaces
-# rules: keys of rosdep/base.yaml and rosdep/python.yaml (the Ubuntu entry shown)
+# rules: keys of rosdep/base.yaml or rosdep/python.yaml (the file named beside each key;
+# the Ubuntu entry shown)
 rules:
   python3-flake8:      # rosdep/python.yaml
     ubuntu: [python3-flake8]
@@ -34,7 +35,7 @@ rules:
         packages: [rosbags]
   python3-scipy:       # rosdep/python.yaml
     ubuntu: [python3-scipy]
-  python3-yaml:        # rosdep/base.yaml
+  python3-yaml:        # rosdep/python.yaml
     ubuntu: [python3-yaml]
 # no rule in rosdistro (python3-osqp-pip and python3-mcap-pip do not exist): not in
 # package.xml as keys; installed with pip, as the README's install section says
