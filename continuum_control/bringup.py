@@ -13,7 +13,8 @@ runs it on the paper's three paths). For each path:
    ignore the other files);
 3. the nodes start all at once, exactly as ``ros2 run`` starts them (through
    ``ros2 run continuum_control NAME --ros-args --params-file F`` when ``ros2`` is on the
-   PATH, else the executable ``<sys.prefix>/lib/continuum_control/NAME``, else
+   PATH, else the executable ``<prefix>/lib/continuum_control/NAME`` (the colcon install
+   of ``AMENT_PREFIX_PATH``, else the venv's ``sys.prefix``), else
    ``python -m``): recorder, trajectory, jacobian_estimator, controller, plant; the graph
    is up once every node's publishers and subscriptions are in it (a small rclpy node in
    this process checks, within ``--start-timeout``, and names a node that does not come
@@ -62,7 +63,7 @@ import yaml
 
 from continuum_control import topics as topic_table
 from continuum_control import wire
-from continuum_control.executables import EXECUTABLES
+from continuum_control.executables import EXECUTABLES, find_executable, package_prefix
 from continuum_control.cli import config as cli_config
 from continuum_control.bag.locate import RUN_LOGS, RUN_PARAMS
 from continuum_control.core import identity, params
@@ -233,11 +234,13 @@ def node_command(name: str, params_file: Path, launcher: str = 'auto', namespace
         if launcher == 'ros2':
             raise BringupError('--launcher ros2: no ros2 executable on PATH')
     if launcher in ('auto', 'exe'):
-        exe = Path(sys.prefix) / 'lib' / PACKAGE / name
-        if exe.is_file() and os.access(exe, os.X_OK):
-            return [str(exe), *ros_args]
+        exe = find_executable(name)
+        if exe:
+            return [exe, *ros_args]
         if launcher == 'exe':
-            raise BringupError(f'--launcher exe: {exe} does not exist')
+            where = [p for p in (package_prefix(), sys.prefix) if p]
+            raise BringupError(f'--launcher exe: no executable {name} in '
+                               + ' or '.join(str(Path(p) / 'lib' / PACKAGE) for p in where))
     return [sys.executable, '-m', MODULES[name], *ros_args]
 
 

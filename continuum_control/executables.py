@@ -8,7 +8,12 @@ nothing but the standard library and nothing of the package.
 """
 from __future__ import annotations
 
+import os
+import sys
 from typing import NamedTuple
+
+#: the package's name (``ros2 run PACKAGE NAME``)
+PACKAGE = 'continuum_control'
 
 
 class Executable(NamedTuple):
@@ -50,3 +55,44 @@ NODES: dict[str, Executable] = {n: e for n, e in EXECUTABLES.items() if e.node_c
 def console_scripts() -> list[str]:
     """``setup.py``'s ``entry_points['console_scripts']``: ``NAME = module:function``."""
     return [f'{e.name} = {e.target}' for e in EXECUTABLES.values()]
+
+
+def package_prefix(env: dict | None = None) -> str | None:
+    """The install prefix ``ros2 run`` takes the package from (ament_index's
+    ``get_package_prefix``): the first entry of ``AMENT_PREFIX_PATH`` that holds the
+    package's marker ``share/ament_index/resource_index/packages/continuum_control``
+    (a colcon install, a sourced workspace); None when no entry does (a pip venv)."""
+    env = os.environ if env is None else env
+    for prefix in (env.get('AMENT_PREFIX_PATH') or '').split(os.pathsep):
+        if prefix and os.path.isfile(os.path.join(
+                prefix, 'share', 'ament_index', 'resource_index', 'packages', PACKAGE)):
+            return prefix
+    return None
+
+
+def find_executable(name: str, env: dict | None = None) -> str | None:
+    """The file ``ros2 run continuum_control NAME`` runs, whatever the install layout:
+    ``<prefix>/lib/continuum_control/NAME`` of :func:`package_prefix` (colcon, where
+    ``setup.cfg`` puts the scripts), else of the running interpreter's prefix (a pip venv:
+    ``sys.prefix``, the same ``setup.cfg`` rule); None when neither has an executable
+    file of that name (then ``python -m`` of :attr:`Executable.module` starts it)."""
+    prefixes = [package_prefix(env), sys.prefix]
+    for prefix in prefixes:
+        if not prefix:
+            continue
+        exe = os.path.join(prefix, 'lib', PACKAGE, name)
+        if os.path.isfile(exe) and os.access(exe, os.X_OK):
+            return exe
+    return None
+
+
+def command(name: str, args: list[str] | tuple[str, ...] = (), env: dict | None = None,
+            python: str | None = None) -> list[str]:
+    """The command line that starts executable ``name`` with ``args`` as ``ros2 run``
+    would: the installed file (:func:`find_executable`), else ``PYTHON -m MODULE`` of the
+    table (``python``: default the running interpreter). KeyError for an unknown name."""
+    entry = EXECUTABLES[name]
+    exe = find_executable(name, env)
+    if exe:
+        return [exe, *args]
+    return [python or sys.executable, '-m', entry.module, *args]

@@ -123,3 +123,57 @@ def test_nodes_common_re_exports_each_concern_module():
         assert getattr(common, name) is getattr(homes[name], name), name
     assert not hasattr(common, 'config_values')          # dead, removed
     assert 'rclpy' not in guard.__dict__                  # the input checks need no ROS
+
+
+def _install(prefix: Path, names, marker: bool = True) -> Path:
+    """A fake install prefix: ``lib/continuum_control/NAME`` scripts, and the ament index
+    marker (a colcon install) when ``marker``."""
+    lib = prefix / 'lib' / executables.PACKAGE
+    lib.mkdir(parents=True)
+    for n in names:
+        (lib / n).write_text('#!/bin/sh\n')
+        (lib / n).chmod(0o755)
+    if marker:
+        idx = prefix / 'share' / 'ament_index' / 'resource_index' / 'packages'
+        idx.mkdir(parents=True)
+        (idx / executables.PACKAGE).write_text('')
+    return lib
+
+
+def test_executables_are_found_as_ros2_run_finds_them_in_any_layout(tmp_path, monkeypatch):
+    """colcon install (AMENT_PREFIX_PATH, the prefix with the package's marker), pip venv
+    (sys.prefix/lib/continuum_control), neither (python -m of the table's module)."""
+    colcon = _install(tmp_path / 'ws' / 'install' / 'continuum_control', ['plant'])
+    venv = _install(tmp_path / 'venv', ['plant', 'recorder'], marker=False)
+    other = tmp_path / 'opt' / 'ros'        # a prefix without the package
+    other.mkdir(parents=True)
+    monkeypatch.setattr(executables.sys, 'prefix', str(tmp_path / 'venv'))
+    env = {'AMENT_PREFIX_PATH': f'{other}:{colcon.parent.parent}'}
+    assert executables.package_prefix(env) == str(colcon.parent.parent)
+    assert executables.find_executable('plant', env) == str(colcon / 'plant')
+    # not in the colcon prefix: the venv's
+    assert executables.find_executable('recorder', env) == str(venv / 'recorder')
+    assert executables.package_prefix({}) is None
+    assert executables.find_executable('plant', {}) == str(venv / 'plant')
+    # nowhere: python -m of the table's module (the estimator's module is estimator_node)
+    monkeypatch.setattr(executables.sys, 'prefix', str(other))
+    assert executables.find_executable('jacobian_estimator', env) is None
+    assert executables.command('jacobian_estimator', ['--ros-args'], env, python='py') == [
+        'py', '-m', 'continuum_control.nodes.estimator_node', '--ros-args']
+    assert executables.command('plant', ['-x'], env) == [str(colcon / 'plant'), '-x']
+    with pytest.raises(KeyError):
+        executables.command('jacobian_estimator_node', [], env)
+
+
+def test_bringup_exe_launcher_uses_the_same_lookup(tmp_path, monkeypatch):
+    from continuum_control import bringup
+
+    colcon = _install(tmp_path / 'install', ['plant'])
+    monkeypatch.setenv('AMENT_PREFIX_PATH', str(tmp_path / 'install'))
+    monkeypatch.setattr(executables.sys, 'prefix', str(tmp_path / 'nothing'))
+    f = tmp_path / 'params.yaml'
+    assert bringup.node_command('plant', f, 'exe')[0] == str(colcon / 'plant')
+    with pytest.raises(bringup.BringupError, match='no executable trajectory'):
+        bringup.node_command('trajectory', f, 'exe')
+    assert bringup.node_command('trajectory', f, 'module')[:3] == [
+        bringup.sys.executable, '-m', 'continuum_control.nodes.trajectory_node']

@@ -17,6 +17,7 @@ from pathlib import Path
 
 import yaml
 
+from continuum_control.executables import EXECUTABLES
 from faults import Outcome, check, probe
 
 ROOT = Path(__file__).resolve().parent.parent.parent
@@ -129,8 +130,9 @@ class Bringup:
                 continue
             words = [a.decode(errors='replace') for a in argv if a]
             for n in NODES:
-                if any(w.endswith('/' + n) or w == n or w.endswith(f'.{n}_node')
-                       or w.endswith('.recorder_node') and n == 'recorder' for w in words):
+                # the installed executable (any prefix), ``ros2 run ... n`` or python -m
+                if any(w.endswith('/' + n) or w == n or w == EXECUTABLES[n].module
+                       for w in words):
                     if n not in out or pid > out[n]:
                         out[n] = pid
         return out
@@ -232,14 +234,16 @@ def _wait_tip(out: Path, count: int, timeout: float) -> bool:
 #: a stand-in for ``ros2 run`` (a wrapper process between the bringup and the node):
 #: runs the installed executable as its child and dies of any signal without passing it
 #: on, the worst wrapper there is. ``exec`` for the plant and the recorder, so one run
-#: covers nodes that are the bringup's children and nodes under a wrapper.
+#: covers nodes that are the bringup's children and nodes under a wrapper. It finds the
+#: executable as ``ros2 run`` does, whatever the install (``executables.command``: the
+#: package's prefix on AMENT_PREFIX_PATH, a colcon install; the venv's
+#: lib/continuum_control; else ``python -m`` of the executables table).
 FAKE_ROS2 = '''#!{python}
 import os, subprocess, sys
+from continuum_control.executables import command
 pkg, name, args = sys.argv[2], sys.argv[3], sys.argv[4:]
-exe = os.path.join(sys.prefix, 'lib', pkg, name)
-cmd = [exe, *args] if os.access(exe, os.X_OK) else [sys.executable, '-m',
-       'continuum_control.nodes.' + (name if name.endswith('_node') else name + '_node'),
-       *args]
+assert pkg == 'continuum_control', pkg
+cmd = command(name, args)
 if name in ('plant', 'recorder'):
     os.execv(cmd[0], cmd)
 sys.exit(subprocess.call(cmd))
