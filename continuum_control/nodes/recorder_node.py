@@ -488,7 +488,8 @@ def main(args: list[str] | None = None) -> None:
     # Build the typestore (and the definitions of the table's types) before ROS starts:
     # rosbags generates classes with exec(), and a Ctrl-C landing inside an exec() of a
     # string makes CPython 3.11 exit with SIGINT (-2) even when the KeyboardInterrupt is
-    # caught (the bag is fine either way; the exit code is what this avoids).
+    # caught (the bag is fine either way; the exit code is what this avoids; run_node also
+    # clears that note after its clean-up).
     for t in (*topic_table.TOPICS, *topic_table.RECORDED):
         try:
             message_definition(t.type)

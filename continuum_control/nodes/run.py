@@ -64,8 +64,29 @@ def _hold_signals_for_exit() -> None:
 
 
 #: a node with nothing to finalise (plant, trajectory, controller, estimator) is gone this
-#: long [s] after the first SIGINT/SIGTERM, whatever it is doing (``run_node(exit_within=)``)
+#: long [s] after the first SIGINT/SIGTERM when it has not begun its clean-up by then (a
+#: callback that swallows the interrupt or does not return): ``run_node(exit_within=)``.
+#: Counted load-aware: time the main thread spends waiting for a CPU does not count
 FAST_EXIT = 0.8
+#: once its clean-up has begun, a node gets this long [s, counted the same way] from the
+#: stop signal to finish it before the guard ends the process: a slow clean-up is a
+#: normal shutdown, only one that hangs this long is cut (with exit code 0)
+CLEANUP_BUDGET = 10.0
+#: the last resort [s of wall time after the stop signal]: SIGALRM with its default
+#: action, for a main thread that holds the GIL so that not even the guard's thread runs;
+#: cancelled as soon as the clean-up is done (the interpreter's own exit is never cut)
+ALARM_AFTER = 60.0
+
+
+def runqueue_wait(tid: int | None = None) -> float | None:
+    """Seconds thread ``tid`` (default the main thread) has spent runnable but waiting for
+    a CPU (``/proc/self/task/TID/schedstat``, field 2), None where there is no such file."""
+    tid = threading.main_thread().native_id if tid is None else tid
+    try:
+        with open(f'/proc/self/task/{tid}/schedstat', 'rb') as f:
+            return int(f.read().split()[1]) / 1e9
+    except (OSError, ValueError, IndexError):
+        return None
 
 
 def _raise_interrupt(signum: int, _frame: Any) -> None:
@@ -75,24 +96,47 @@ def _raise_interrupt(signum: int, _frame: Any) -> None:
 
 
 class ExitGuard:
-    """Honour SIGINT/SIGTERM within ``exit_within`` [s], whatever the main thread does.
+    """Honour SIGINT/SIGTERM, whatever the main thread does, without ever cutting a
+    normal shutdown, whatever the load.
 
     ``install()`` (main thread, before ``rclpy.init``: rclpy chains to these handlers)
-    makes both signals raise KeyboardInterrupt in the main thread, and routes every
-    signal's number to a pipe (``signal.set_wakeup_fd``: written by the C-level handler at
-    once, even while the main thread is blocked in C). A watchdog thread waiting on that
-    pipe starts the clock on the first SIGINT/SIGTERM: when the process is still there
-    ``exit_within`` later (a callback that does not return, a wait set nobody wakes, a
-    clean-up that hangs) it says so on stderr and exits with ``os._exit(0)``. Should even
-    the watchdog not get to run (the main thread holding the GIL in C), SIGALRM with its
-    default action, armed 0.5 s later, ends the process. ``exit_within=None``: only the
-    handlers (a node that must finalise files, the recorder, gets the time it needs).
+    makes both signals raise KeyboardInterrupt in the main thread. With ``exit_within``
+    [s] it also routes every signal's number to a pipe (``signal.set_wakeup_fd``: written
+    by the C-level handler at once, even while the main thread is blocked in C), and a
+    watchdog thread waiting on that pipe starts the clock on the first SIGINT/SIGTERM:
+
+    * the main thread has not begun its clean-up (:meth:`cleaning`) ``exit_within`` later
+      (a callback that swallows the interrupt or does not return, a wait set nobody
+      wakes): it is stuck, not slow (a running main thread takes the interrupt in
+      microseconds); the guard says so on stderr and ends it with ``os._exit(0)``;
+    * the clean-up has begun: it gets ``cleanup_budget`` s (:data:`CLEANUP_BUDGET`) from
+      the signal, then the same exit;
+    * both counted load-aware: the time the main thread waits for a CPU (``runqueue_wait``,
+      the kernel's schedstat) is left out, so a loaded machine makes the node slow, never
+      "stuck";
+    * :meth:`finished` (the clean-up is done) disarms everything, so the interpreter's own
+      exit (finalisation, the DDS teardown), however slow, is never cut.
+
+    SIGALRM with its default action, ``alarm_after`` s of wall time after the signal
+    (:data:`ALARM_AFTER`), ends a process whose guard thread cannot run at all (the main
+    thread holding the GIL); :meth:`finished` cancels it too. ``exit_within=None``: only
+    the handlers (a node that must finalise files, the recorder, gets the time it needs).
     """
 
-    def __init__(self, exit_within: float | None = None) -> None:
+    def __init__(self, exit_within: float | None = None,
+                 cleanup_budget: float = CLEANUP_BUDGET, alarm_after: float = ALARM_AFTER,
+                 runqueue_wait: Callable[[], float | None] = runqueue_wait,
+                 poll: float = 0.05) -> None:
         self.exit_within = exit_within
+        self.cleanup_budget = max(float(cleanup_budget), float(exit_within or 0.0))
+        self.alarm_after = max(float(alarm_after), self.cleanup_budget + 1.0)
+        self.runqueue_wait = runqueue_wait
+        self.poll = float(poll)
         self.signalled: float | None = None  # monotonic time of the first stop signal
         self._fds: tuple[int, int] | None = None
+        self._cleaning = threading.Event()
+        self._finished = threading.Event()
+        self._armed = False
 
     def install(self) -> None:
         if threading.current_thread() is not threading.main_thread():
@@ -112,9 +156,43 @@ class ExitGuard:
         self._fds = (r, w)
         threading.Thread(target=self._watch, name='exit-guard', daemon=True).start()
 
+    def cleaning(self) -> None:
+        """The main thread begins its clean-up (it is not stuck)."""
+        self._cleaning.set()
+
+    def finished(self) -> None:
+        """The clean-up is done: no exit timer from now on (main thread)."""
+        self._cleaning.set()
+        self._finished.set()
+        if self._armed:
+            with contextlib.suppress(Exception):
+                signal.setitimer(signal.ITIMER_REAL, 0)
+        if self._fds is not None and threading.current_thread() is threading.main_thread():
+            with contextlib.suppress(Exception):
+                signal.set_wakeup_fd(-1)
+
+    def _exit_now(self, what: str) -> None:
+        if self._finished.is_set():
+            return
+        with contextlib.suppress(Exception):
+            os.write(2, f'[{os.getpid()}] {what}: exiting now\n'.encode())
+        os._exit(0)
+
+    def wait_effective(self, event: threading.Event, limit: float, start: float,
+                       wait0: float | None) -> bool:
+        """Wait until ``event`` is set (True) or ``limit`` s have passed since ``start``
+        (monotonic) not counting the main thread's wait for a CPU since then (False)."""
+        while not event.wait(self.poll):
+            elapsed = time.monotonic() - start
+            w = self.runqueue_wait()
+            starved = w - wait0 if w is not None and wait0 is not None else 0.0
+            if elapsed - max(starved, 0.0) >= limit:
+                return event.is_set()
+        return True
+
     def _watch(self) -> None:
         r = self._fds[0]
-        while True:
+        while not self._finished.is_set():
             try:
                 data = os.read(r, 64)
             except OSError:
@@ -123,15 +201,23 @@ class ExitGuard:
                 return
             if any(b in (signal.SIGINT, signal.SIGTERM) for b in data):
                 break
-        self.signalled = time.monotonic()
+        if self._finished.is_set():
+            return
+        self.signalled = t0 = time.monotonic()
+        wait0 = self.runqueue_wait()
+        with contextlib.suppress(Exception):
+            signal.setitimer(signal.ITIMER_REAL, self.alarm_after)  # default action
+            self._armed = True
+        if self._finished.is_set():   # finished() ran meanwhile: undo
+            with contextlib.suppress(Exception):
+                signal.setitimer(signal.ITIMER_REAL, 0)
+            return
         limit = float(self.exit_within)
-        with contextlib.suppress(Exception):
-            signal.setitimer(signal.ITIMER_REAL, limit + 0.5)  # SIGALRM: default action
-        time.sleep(limit)
-        with contextlib.suppress(Exception):
-            os.write(2, f'[{os.getpid()}] still running {limit:g} s after the stop signal: '
-                        'exiting now\n'.encode())
-        os._exit(0)
+        if not self.wait_effective(self._cleaning, limit, t0, wait0):
+            self._exit_now(f'still running {limit:g} s after the stop signal')
+        if not self.wait_effective(self._finished, self.cleanup_budget, t0, wait0):
+            self._exit_now(f'clean-up still running {self.cleanup_budget:g} s after the '
+                           'stop signal')
 
 
 #: environment variable naming the supervising process: ``PID`` or ``PID:START``
@@ -244,23 +330,66 @@ def executor_kind(env: dict | None = None) -> str:
     return kind
 
 
-def spin_node(node: Node, kind: str = 'single') -> None:
-    """Spin ``node`` until shutdown. ``events``: ``EventsExecutor.spin_once`` in a loop, as
-    its ``spin()`` in this rclpy build busy-loops without running callbacks, and does not
-    return after shutdown (nor on SIGTERM)."""
-    if kind != 'events':
-        rclpy.spin(node)
-        return
-    from rclpy.experimental import EventsExecutor
+def make_executor(context, kind: str = 'single'):
+    """The executor :func:`run_node` spins: ``single`` (a SingleThreadedExecutor, what
+    ``rclpy.spin`` uses) or ``events`` (``rclpy.experimental.EventsExecutor``), of a
+    subclass whose ``__del__`` is quiet: a Ctrl-C inside rclpy's ``Executor.__init__``
+    (or a context that a signal shut down meanwhile) leaves an object without
+    ``_sigint_gc``, and rclpy's ``__del__`` would print ``Exception ignored in ...
+    no attribute '_sigint_gc'`` at exit. (No signal handler is touched here: after
+    ``rclpy.init`` that would unhook rclpy's own, which wakes the wait set.)"""
+    if kind == 'events':
+        from rclpy.experimental import EventsExecutor as base
+    else:
+        from rclpy.executors import SingleThreadedExecutor as base
+    cls = _SAFE_EXECUTORS.get(base)
+    if cls is None:
+        cls = _SAFE_EXECUTORS[base] = type(f'Safe{base.__name__}', (base,), {
+            # rclpy's __del__ reads it, also when __init__ did not get to set it
+            '_sigint_gc': None,
+            '__del__': _quiet_del,
+        })
+    return cls(context=context)
 
-    ex = EventsExecutor(context=node.context)
-    ex.add_node(node)
+
+_SAFE_EXECUTORS: dict = {}
+
+
+def _quiet_del(self) -> None:
+    with contextlib.suppress(Exception):
+        sigint_gc = getattr(self, '_sigint_gc', None)
+        if sigint_gc is not None:
+            sigint_gc.destroy()
+
+
+def _shutdown_executor(ex) -> None:
+    """Stop ``ex`` and release what it holds (its guard conditions), quietly: after this
+    the garbage collector has nothing left to do with it at exit."""
+    with contextlib.suppress(Exception):
+        ex.shutdown(timeout_sec=0)
+    with contextlib.suppress(Exception):
+        sigint_gc = getattr(ex, '_sigint_gc', None)
+        if sigint_gc is not None:
+            ex._sigint_gc = None
+            sigint_gc.destroy()
+
+
+def spin_node(node: Node, kind: str = 'single', executor=None) -> None:
+    """Spin ``node`` until shutdown, on ``executor`` (default one of :func:`make_executor`,
+    shut down on return). ``events``: ``spin_once`` in a loop, as the EventsExecutor's
+    ``spin()`` in this rclpy build busy-loops without running callbacks, and does not
+    return after shutdown (nor on SIGTERM)."""
+    own = executor is None
+    ex = make_executor(node.context, kind) if own else executor
     try:
+        ex.add_node(node)
         while node.context.ok():
-            ex.spin_once(timeout_sec=0.1)
+            ex.spin_once(timeout_sec=0.1 if kind == 'events' else None)
     finally:
         with contextlib.suppress(Exception):
             ex.remove_node(node)
+        if own:
+            _shutdown_executor(ex)
 
 
 #: environment variable: ``1`` = the node waits (its modules imported) for a line ``go``
@@ -291,31 +420,69 @@ class FatalNodeError(Exception):
         self.code = int(code)
 
 
-class _Stopper:
-    """Destroys the node and shuts rclpy down, once, whatever interrupts it."""
+def _forget_caught_interrupt() -> None:
+    """CPython (3.11, 3.12) notes a KeyboardInterrupt that leaves any ``exec()`` of a
+    string (dataclasses, namedtuples, rosbags' generated classes, ...) even when it is
+    caught further up, and at exit then kills its own process with SIGINT (exit -2,
+    launch's "process has died") after a clean shutdown. Every ``exec()`` of a string
+    resets that note first: one of an empty string clears it."""
+    exec('')  # noqa: S102 - a constant, see the docstring
 
-    def __init__(self) -> None:
+
+def _ignore_stop_signals() -> None:
+    """The work is done and the interpreter exits: further SIGINT/SIGTERM (the second
+    of a terminal Ctrl-C and launch's own SIGINT) are ignored. A Python handler would not
+    do: the interpreter resets it to the default action late in its exit, and a signal
+    then would kill the process (exit -2, "process has died") after a clean shutdown."""
+    if threading.current_thread() is not threading.main_thread():
+        return
+    for sig in (signal.SIGINT, signal.SIGTERM):
+        with contextlib.suppress(Exception):
+            signal.signal(sig, signal.SIG_IGN)
+
+
+class _Stopper:
+    """The clean-up, once, in Jazzy's order, whatever interrupts it: the executor shut
+    down (its guard conditions released), the node destroyed (the recorder closes its bag
+    there), ``rclpy.try_shutdown()``; then the exit guard is disarmed and later stop
+    signals are ignored."""
+
+    def __init__(self, guard: ExitGuard | None = None) -> None:
+        self.guard = guard or ExitGuard()
         self.node: Node | None = None
+        self.executor = None
         self.done = False
 
     def stop(self) -> None:
         if self.done:
             return
         _hold_signals_for_exit()
-        node, self.node = self.node, None
-        if node is not None:
-            node.destroy_node()
-        rclpy.try_shutdown()
-        self.done = True
+        self.guard.cleaning()
+        try:
+            ex, self.executor = self.executor, None
+            if ex is not None:
+                _shutdown_executor(ex)
+            node, self.node = self.node, None
+            if node is not None:
+                node.destroy_node()
+        finally:
+            rclpy.try_shutdown()
+            self.done = True
+            self.guard.finished()
+            _ignore_stop_signals()
+            _forget_caught_interrupt()
 
 
 def run_node(node_factory: Callable[[], Node], args: list[str] | None = None,
              exit_within: float | None = None) -> None:
     """Jazzy-style main: init, create the node, spin until Ctrl-C / SIGTERM / shutdown.
 
-    ``node_factory()`` builds the node (a Node subclass is fine). ``destroy_node()`` runs on
-    every exit path (the recorder finalises its bag there), with SIGINT/SIGTERM held back
-    from then on (a third one exits at once), then ``rclpy.try_shutdown()``. A signal that
+    ``node_factory()`` builds the node (a Node subclass is fine); it spins on its own
+    executor (:func:`make_executor`). On every exit path the executor is shut down, then
+    ``destroy_node()`` runs (the recorder finalises its bag there), with SIGINT/SIGTERM
+    held back from then on (a third one exits at once), then ``rclpy.try_shutdown()``;
+    after that, stop signals are ignored (a late second Ctrl-C cannot kill the exiting
+    interpreter). A signal that
     arrives while the node is still being built ends the program quietly too (the
     factory's rclpy calls fail on the shut-down context; a factory that holds resources
     should release them when its constructor raises). A :class:`ConfigError` from the
@@ -323,17 +490,19 @@ def run_node(node_factory: Callable[[], Node], args: list[str] | None = None,
     with code 2, without a traceback.
 
     SIGTERM stops the node as SIGINT does, also before ``rclpy.init`` and during it.
-    ``exit_within`` [s]: the process is gone that long after the first SIGINT/SIGTERM,
-    whatever it is doing (see :class:`ExitGuard`; :data:`FAST_EXIT` for the nodes that have
-    nothing to finalise). A :class:`FatalNodeError` from the factory or a callback prints
+    ``exit_within`` [s]: a node that has not begun its clean-up that long after the first
+    SIGINT/SIGTERM (stuck in a callback) is ended; one that has gets
+    :data:`CLEANUP_BUDGET` (see :class:`ExitGuard`; :data:`FAST_EXIT` for the nodes that
+    have nothing to finalise). A :class:`FatalNodeError` from the factory or a callback prints
     ``fatal: <reason>`` and exits with its code, after the clean-up. With
     :data:`SUPERVISOR_ENV` set the node stops when its supervisor is gone
     (:class:`SupervisorWatch`). The executor is :data:`EXECUTOR_ENV` (``single`` or
     ``events``, see :func:`spin_node`).
     """
-    ExitGuard(exit_within).install()
+    guard = ExitGuard(exit_within)
+    guard.install()
     SupervisorWatch().start()
-    stopper = _Stopper()
+    stopper = _Stopper(guard)
     code = 0
     try:
         try:
@@ -346,8 +515,9 @@ def run_node(node_factory: Callable[[], Node], args: list[str] | None = None,
                 rclpy.init(args=args)
             except Exception as e:  # rcl refused the command line (--ros-args ...)
                 raise ConfigError(cli_config.one_line(e)) from None
+            stopper.executor = make_executor(rclpy.get_default_context(), kind)
             stopper.node = node_factory()
-            spin_node(stopper.node, kind)
+            spin_node(stopper.node, kind, stopper.executor)
         except (KeyboardInterrupt, ExternalShutdownException):
             pass
         except ConfigError as e:
