@@ -124,6 +124,43 @@ def test_intruders_are_the_publishers_that_do_not_own_the_topic():
     assert ident.intruders('tip', [('plant', '/')], 'plant', '/') == []
 
 
+def test_a_publisher_whose_node_is_not_discovered_yet_is_no_intruder():
+    unknown = (ident.UNKNOWN_NODE_NAME, ident.UNKNOWN_NODE_NAMESPACE)
+    assert ident.intruders('tip', [unknown, ('plant', '/')], 'plant', '/') == []
+    assert ident.intruders('tip', [('plant', '/'), unknown], 'plant', '/') == []
+    assert ident.intruders('tip', [(ident.UNKNOWN_NODE_NAME, '/')], 'plant', '/') == []
+    # once known it is named (and a known stray beside an unknown one is named at once)
+    assert ident.intruders('tip', [unknown, ('stray', '/')], 'plant', '/') == ['/stray@tip']
+
+
+def test_the_watch_names_an_undiscovered_publisher_only_once_its_node_is_known(caplog):
+    """nodes/identity.py's watch: no warning and no ``intruders`` entry for a publisher
+    of ``_NODE_NAMESPACE_UNKNOWN_/_NODE_NAME_UNKNOWN_`` (discovery not done); the same
+    publisher, once its node is known as a stray, is warned about once and listed."""
+    from types import SimpleNamespace
+
+    from continuum_control.nodes.identity import NodeIdentity
+
+    warnings = []
+    infos = [SimpleNamespace(node_name='plant', node_namespace='/'),
+             SimpleNamespace(node_name=ident.UNKNOWN_NODE_NAME,
+                             node_namespace=ident.UNKNOWN_NODE_NAMESPACE)]
+    node = SimpleNamespace(
+        get_namespace=lambda: '/', resolve_topic_name=lambda n: '/' + n,
+        get_publishers_info_by_topic=lambda topic: list(infos),
+        get_logger=lambda: SimpleNamespace(warning=warnings.append))
+    watch = NodeIdentity.__new__(NodeIdentity)
+    watch.node, watch.inputs = node, ('tip',)
+    watch.seen_intruders, watch.current_intruders = set(), []
+    watch.watch()
+    assert warnings == [] and watch.current_intruders == [] and watch.intruder_text == ''
+    infos[1] = SimpleNamespace(node_name='stray', node_namespace='/')
+    watch.watch()
+    watch.watch()
+    assert len(warnings) == 1 and '/stray@tip' in warnings[0]
+    assert watch.current_intruders == ['/stray@tip']
+
+
 def test_topic_cli_resolves_relative_names_in_a_namespace():
     from continuum_control.cli import topic
 

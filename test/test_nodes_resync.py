@@ -191,3 +191,53 @@ def test_a_measurement_ahead_is_held_until_the_late_one_before_it_comes(ros_cont
     assert got[7].code == EstimatorCode.NO_PAIR and 'no measurement 6' in got[7].reason
     assert got[8].code == EstimatorCode.UPDATED
     assert est.resyncs == 0 and not est.held and est.guard.total == 0
+
+
+@pytest.mark.ros
+@pytest.mark.parametrize('phase', ['probe', 'track'])
+def test_a_pair_that_comes_after_its_step_was_answered(ros_context, capfd, phase):
+    """Measurements 3 and 4 come before the pairs of steps 2 and 3 (different DDS writers:
+    any order): step 3 is answered without its pair, which is dropped when it comes. While tracking
+    that is a lost update: counted and warned. In the probe (no model yet) it loses
+    nothing: neither counted nor warned (the "dropped a message on command ... answered
+    without it" of good runs)."""
+    track = phase == 'track'
+    cfg = params.validate(dict(jacobian_init='surrogate' if track else 'probe',
+                               estimate_stiffness=True))
+    est, h, ex = _rig(ros_context, params.ESTIMATOR, cfg, ('jacobian_estimator/status',),
+                      EST_INPUTS)
+    out = h.got['jacobian_estimator/status']
+    x, y, tau, dy = _script(cfg, 8)
+
+    def pair(k):
+        s = stamp_from_step(k, RATE)
+        h.send('command', protocol.command_msg(s, dy[k]))
+        h.send('controller/status', protocol.ControllerStatus(
+            k, StepCode.SOLVED, 'solved', phase, dy[k]).to_msg(s))
+
+    def measurement(k, wait=True):
+        _measurement(h, k, x[k], y[k], tau[k], np.zeros(cfg.n_act))
+        if wait:
+            assert spin_until(ex, lambda: any(s.step == k for s in out), 5.0), k
+
+    try:
+        for k in range(3):
+            if k:
+                pair(k - 1)
+            measurement(k)
+        measurement(3, wait=False)       # the pairs of steps 2 and 3 are late ...
+        measurement(4, wait=False)       # ... step 3 is answered without its pair
+        assert spin_until(ex, lambda: any(s.step == 3 for s in out), 5.0)
+        pair(2)                          # ... which comes now (too late), then pair 3
+        pair(3)
+        assert spin_until(ex, lambda: any(s.step == 4 for s in out), 5.0)
+    finally:
+        _close(ex, est, h)
+    err = capfd.readouterr().err
+    if track:
+        assert est.guard.counts.get('command') == 1, est.guard.counts
+        assert 'step 3 was answered without it' in err and est.late_in_probe == 0
+    else:
+        assert est.guard.counts == {}, (est.guard.counts, est.guard.last_reason)
+        assert 'answered without it' not in err and 'dropped a message' not in err
+        assert est.late_in_probe == 2     # its command and its controller status

@@ -331,15 +331,31 @@ class FarAhead:
         return False
 
 
+#: what rmw reports as a publisher's node name and namespace while the publisher is
+#: discovered but its node is not yet (``get_publishers_info_by_topic``): not known yet,
+#: so neither owner nor intruder (the next look names it)
+UNKNOWN_NODE_NAME = '_NODE_NAME_UNKNOWN_'
+UNKNOWN_NODE_NAMESPACE = '_NODE_NAMESPACE_UNKNOWN_'
+
+
+def node_known(name: str, namespace: str) -> bool:
+    """False for a publisher whose node discovery has not reported yet."""
+    return name != UNKNOWN_NODE_NAME and \
+        (namespace or '').strip('/') != UNKNOWN_NODE_NAMESPACE
+
+
 def intruders(topic: str, publishers: list[tuple[str, str]], owner: str, namespace: str
               ) -> list[str]:
     """The publishers of ``topic`` (``(node name, node namespace)`` each) that are not
     its owner: another node, the owner's name in another namespace, or a second node of
-    the owner's name. Named ``ns/name@topic``."""
+    the owner's name. Named ``ns/name@topic``. A publisher whose node is not discovered
+    yet (:func:`node_known`) is left out until it is."""
     ns = namespace.rstrip('/') or ''
     out = []
     owned = 0
     for name, pns in publishers:
+        if not node_known(name, pns):
+            continue
         pns = (pns or '/').rstrip('/') or ''
         if name == owner and pns == ns:
             owned += 1

@@ -39,6 +39,14 @@ controller status s-1) with the reason ``resynchronised at step s after step k .
 on from the pair (s, s+1). Per-topic delivery is in order, so once step s is complete the
 steps before it cannot come any more; an uninterrupted run never resyncs.
 
+Late inputs. Measurements (the plant's writers) and the command and controller status of
+the step before (the controller's) reach the estimator over different DDS writers, in
+either order; a step answered without its pair (a newer measurement came complete first)
+makes the pair's late arrival a drop (counted, warned). During the probe (no model yet, or
+not tracking) such a step makes no update either way: the late input changes nothing, so
+it is neither counted nor warned about (one debug line), and a late controller status with
+the probe's J0 still initialises the model.
+
 ``timing = realtime``: each measurement is paired with the previous one and the increment
 the plant reports it applied (``joint_states`` velocity / rate); the latest controller
 status says whether the loop is tracking.
@@ -118,6 +126,8 @@ class EstimatorNode(Node):
                                   layout=self.cfg)
         #: re-synchronisations after lost steps (lockstep), in the node's life
         self.resyncs = 0
+        #: inputs of the probe that came after their step was answered (harmless: no update)
+        self.late_in_probe = 0
         self.probe_keys: dict[str, str] = {}   # the probe report (wire.PROBE_REPORT_KEYS)
         self.reporter = ConfigReporter(self, params.ESTIMATOR, self.cfg, self._report_keys)
         self._reset_state()
@@ -254,9 +264,15 @@ class EstimatorNode(Node):
 
     def _too_late(self, topic: str, k: int) -> None:
         """Input ``k`` of the pair (k, k+1) came after step k+1 was answered without it (a
-        newer measurement came first, or a resync): dropped."""
-        self.guard.drop(topic, f'stamp of step {k}: step {k + 1} was answered without it '
-                        f'(last {self.last_k})')
+        newer measurement came first, or a resync): dropped. In the probe (no model, or
+        not tracking: step k+1 would have made no update with it) it is harmless: one
+        debug line, not counted (module docstring, "Late inputs")."""
+        why = f'stamp of step {k}: step {k + 1} was answered without it (last {self.last_k})'
+        if not self.model.ready or self.latest_phase != protocol.PHASE_TRACK:
+            self.late_in_probe += 1
+            self.get_logger().debug(f'{topic}: {why}; in the probe: no update lost')
+            return
+        self.guard.drop(topic, why)
 
     def _on_ctrl_status(self, msg) -> None:
         st = self.guard.parse('controller/status', protocol.parse_controller_status, msg,
@@ -284,6 +300,8 @@ class EstimatorNode(Node):
         if self.join.put('controller/status', k, st):
             self._process()
         else:
+            if st.J0 is not None:   # the probe's result counts, late or not
+                self.init_note = self._init_from_status(st) or self.init_note
             self._too_late('controller/status', k)
 
     def _gate_model(self, st):
