@@ -460,3 +460,35 @@ def test_bagsink_works_without_rclpy(tmp_path):
                           capture_output=True, text=True, timeout=60)
     assert proc.returncode == 0, proc.stderr
     assert proc.stdout.strip() == "{'/a': 1}"
+
+
+def test_dds_lost_on_a_latched_topic_is_a_superseded_sample_not_a_loss():
+    """DDS's message_lost on a latched (transient local, keep last 1) subscription is a
+    sample its publisher replaced before it came (a late join, two reports in quick
+    succession): logged once as harmless, not counted in recorder_lost; on any other
+    topic a loss is counted and warned about as before."""
+    pytest.importorskip('rclpy')
+    from types import SimpleNamespace
+
+    from rclpy.qos import DurabilityPolicy, QoSProfile
+
+    from continuum_control.nodes.recorder_node import LOST_KEY, RecorderNode
+
+    infos, warnings, custom = [], [], {}
+    rec = RecorderNode.__new__(RecorderNode)
+    rec.lost, rec.superseded, rec._error_times = {}, {}, {}
+    rec.sink = SimpleNamespace(set_custom_data=custom.__setitem__)
+    rec._subs = {
+        '/plant/config': SimpleNamespace(qos_profile=QoSProfile(
+            depth=1, durability=DurabilityPolicy.TRANSIENT_LOCAL)),
+        '/tip': SimpleNamespace(qos_profile=QoSProfile(
+            depth=100, durability=DurabilityPolicy.VOLATILE))}
+    logger = SimpleNamespace(info=infos.append, warning=warnings.append)
+    rec.get_logger = lambda: logger
+    for _ in range(3):
+        rec._on_lost('/plant/config', SimpleNamespace(total_count_change=1))
+    assert rec.superseded == {'/plant/config': 3} and rec.lost == {} and custom == {}
+    assert warnings == [] and len(infos) == 1 and 'harmless' in infos[0]
+    rec._on_lost('/tip', SimpleNamespace(total_count_change=2))
+    assert rec.lost == {'/tip': 2} and yaml.safe_load(custom[LOST_KEY]) == {'/tip': 2}
+    assert len(warnings) == 1 and 'DDS lost 2 messages' in warnings[0]

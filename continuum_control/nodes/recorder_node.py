@@ -25,7 +25,9 @@ evicts another publisher's messages on that topic nor costs any other topic a me
 DDS flow control slows the flooder down instead. Whatever DDS still reports lost
 (the ``message_lost`` event of each subscription) is counted per topic and written into
 ``metadata.yaml`` ``custom_data['recorder_lost']`` (YAML ``{topic: count}``; absent when
-nothing was lost), at the next commit, so the analysis can say exactly what is missing;
+nothing was lost), at the next commit, so the analysis can say exactly what is missing
+(on a latched topic DDS also says "lost" for a sample its keep-last-1 publisher replaced
+before it arrived, a late join: not a loss, the newest is recorded; logged once, not counted);
 messages received but refused by the bag (a second type on a topic) are counted the same
 way in ``custom_data['recorder_dropped']``.
 
@@ -154,6 +156,9 @@ class RecorderNode(Node):
         append = bool(self.get_parameter('append').value)
         #: messages DDS reported lost, per topic
         self.lost: dict[str, int] = {}
+        #: samples of a latched topic its publisher replaced before they reached the
+        #: recorder (per topic): not lost data, see :meth:`_on_lost`
+        self.superseded: dict[str, int] = {}
 
         out_dir = Path(self.get_parameter('output_dir').value or 'bags').expanduser()
         run_name = str(self.get_parameter('run_name').value or '')
@@ -313,6 +318,21 @@ class RecorderNode(Node):
         ``custom_data[LOST_KEY]`` (written at the next commit)."""
         n = int(getattr(info, 'total_count_change', 0) or 0)
         if n <= 0:
+            return
+        sub = self._subs.get(topic)
+        qos = getattr(sub, 'qos_profile', None)
+        if getattr(qos, 'durability', None) == DurabilityPolicy.TRANSIENT_LOCAL:
+            # latched (reliable, transient local, keep last 1 at the publisher): DDS says
+            # "lost" for a sample the publisher replaced by a newer one before it reached
+            # us (a late join, two reports in quick succession); the newest is recorded,
+            # which is all a latched topic holds: not lost data, said once, not counted
+            first = topic not in self.superseded
+            self.superseded[topic] = self.superseded.get(topic, 0) + n
+            if first:
+                self.get_logger().info(
+                    f'{topic}: {n} superseded sample(s) of this latched topic were not '
+                    'delivered (its publisher keeps only the latest, which is recorded): '
+                    'harmless')
             return
         self.lost[topic] = self.lost.get(topic, 0) + n
         self.sink.set_custom_data(LOST_KEY, yaml.safe_dump(dict(sorted(self.lost.items())),
