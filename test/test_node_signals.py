@@ -175,3 +175,240 @@ def test_a_node_stuck_in_a_callback_is_gone_within_a_second(tmp_path, sig):
     # the interrupt was swallowed: the guard ended the process
     assert 'exiting now' in rest
     assert dt >= FAST_EXIT - 0.05
+
+
+# --------------------------------------------------------------------------------------
+# every node, one or two SIGINTs (a terminal's Ctrl-C to the process group, then launch's
+# own), at every phase: during its imports, alone waiting for its peers, in the probe,
+# tracking. Exit code 0 and no traceback is the promise; the shutdown times are measured
+# and printed, never asserted (a slow machine is slow, not wrong); DEADLINE only catches
+# a hang
+# --------------------------------------------------------------------------------------
+
+GRAPH = ('recorder', 'trajectory', 'jacobian_estimator', 'controller', 'plant')
+#: launch's SIGINT follows the terminal's by about this much [s]
+SECOND_AFTER = 0.1
+_SIGINT_GC = "no attribute '_sigint_gc'"
+
+
+class _Node:
+    """A node's process (as ``ros2 run`` starts it: the installed executable, else
+    ``python -m``) with its output collected by a thread."""
+
+    def __init__(self, name: str, tmp_path: Path):
+        import threading
+
+        from continuum_control.executables import command
+
+        args = ['--ros-args']
+        if name == 'recorder':
+            args += ['-p', f'output_dir:={tmp_path}', '-p', f'run_name:=r{time.time_ns()}']
+        self.name = name
+        self.proc = _start(command(name, args))
+        self.lines: list[str] = []
+        self.sent: float | None = None
+        self.ended: float | None = None
+        self.early = False
+        self._t = threading.Thread(target=self._read, daemon=True)
+        self._t.start()
+
+    def _read(self) -> None:
+        for line in self.proc.stdout:
+            self.lines.append(line)
+        self.ended = time.monotonic()   # its output closed: the process is gone
+
+    @property
+    def text(self) -> str:
+        return ''.join(self.lines)
+
+    def wait_for(self, what: str, timeout: float = 60.0) -> bool:
+        deadline = time.monotonic() + timeout
+        while time.monotonic() < deadline:
+            if what in self.text:
+                return True
+            if self.proc.poll() is not None:
+                break
+            time.sleep(0.02)
+        return what in self.text
+
+    def sigint(self) -> None:
+        if self.proc.poll() is None:
+            if self.sent is None:
+                self.sent = time.monotonic()
+            self.proc.send_signal(signal.SIGINT)
+
+    def finish(self) -> tuple[int | None, str]:
+        try:
+            self.proc.wait(DEADLINE)
+        except subprocess.TimeoutExpired:
+            self.proc.kill()
+            self.proc.wait(10)
+            self._t.join(5)
+            return None, self.text
+        self._t.join(5)
+        return self.proc.returncode, self.text
+
+
+def _wait_mapped(pid: int, what: str, timeout: float = 60.0) -> bool:
+    """Wait until process ``pid`` has a shared object whose path holds ``what`` mapped."""
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        try:
+            if what in Path(f'/proc/{pid}/maps').read_text():
+                return True
+        except OSError:
+            return False
+        time.sleep(0.005)
+    return False
+
+
+def _interrupt(nodes, twice: bool) -> None:
+    """SIGINT to every node at once (a terminal's Ctrl-C), and with ``twice`` once more
+    ``SECOND_AFTER`` later (launch's)."""
+    for n in nodes:
+        n.sigint()
+    if twice:
+        time.sleep(SECOND_AFTER)
+        for n in nodes:
+            n.sigint()
+
+
+def _check_stopped(nodes, label: str, guard_may_fire: bool = True) -> None:
+    bad = []
+    for n in nodes:
+        code, text = n.finish()
+        dt = (n.ended or time.monotonic()) - n.sent if n.sent is not None else float('nan')
+        TIMES[f'{n.name}, {label}'] = dt
+        print(f'{n.name}, {label}: exit {code}, gone {dt:.3f} s after the first SIGINT')
+        clean = _without_rclpy_task_gc_noise(text)
+        if code != 0 or 'Traceback' in clean or _SIGINT_GC in text or \
+                (not guard_may_fire and 'exiting now' in text):
+            bad.append(f'--- {n.name}, {label}: exit {code}\n{text[-3000:]}')
+    assert not bad, '\n'.join(bad)
+
+
+@pytest.mark.processes
+@pytest.mark.parametrize('twice', [False, True], ids=['SIGINT', 'SIGINT twice'])
+@pytest.mark.parametrize('phase', ['importing', 'waiting for peers'])
+def test_every_node_exits_0_on_ctrl_c_while_starting(tmp_path, phase, twice):
+    """Each node alone: SIGINT during its imports (0-0.5 s after the package's code began
+    to import numpy; an earlier signal lands in the interpreter's own start-up, the
+    ``site`` module, before any code of the package runs), or once it is built and waits
+    for the rest of the graph."""
+    pytest.importorskip('rclpy')
+    nodes = []
+    try:
+        if phase == 'importing':
+            # once the interpreter runs the package's code (numpy is mapped: the package
+            # imports it, after nodes/__init__), at a spread of moments in the imports
+            for name, extra in zip(GRAPH, (0.0, 0.05, 0.15, 0.3, 0.5)):
+                n = _Node(name, tmp_path)
+                nodes.append(n)
+                assert _wait_mapped(n.proc.pid, '/numpy/'), n.text
+                time.sleep(extra)
+                n.early = not n.lines   # nothing printed yet: still importing
+                _interrupt([n], twice)
+            print('interrupted before their first line:',
+                  [n.name for n in nodes if n.early])
+        else:
+            nodes = [_Node(name, tmp_path) for name in GRAPH]
+            for n in nodes:
+                assert n.wait_for(f'[{n.name}]'), n.text
+            time.sleep(0.3)
+            _interrupt(nodes, twice)
+        _check_stopped(nodes, f'{phase}, {"SIGINT twice" if twice else "SIGINT"}')
+    finally:
+        for n in nodes:
+            if n.proc.poll() is None:
+                n.proc.kill()
+
+
+@pytest.mark.processes
+@pytest.mark.ros
+@pytest.mark.parametrize('twice', [False, True], ids=['SIGINT', 'SIGINT twice'])
+@pytest.mark.parametrize('phase', ['probe', 'tracking'])
+def test_the_graph_exits_0_on_ctrl_c_in_the_probe_and_tracking(
+        tmp_path, ros_context, phase, twice):
+    """The five nodes started by hand (a graph of its own on the test's domain), Ctrl-C
+    to all of them in the probe (the first measurements came) or while tracking (the
+    controller said the probe is complete): every one exits 0 without a traceback, the
+    exit guard does not fire, and the recorder's bag is complete (closed)."""
+    pytest.importorskip('rclpy')
+    from rclpy.executors import SingleThreadedExecutor
+    from rclpy.node import Node as RosNode
+
+    from continuum_control.nodes.common import table_subscription
+
+    from conftest import spin_until
+
+    watcher = RosNode('signals_watch', context=ros_context)
+    tips = []
+    table_subscription(watcher, 'tip', lambda msg: tips.append(msg))
+    ex = SingleThreadedExecutor(context=ros_context)
+    ex.add_node(watcher)
+    nodes = []
+    try:
+        nodes = [_Node(name, tmp_path) for name in GRAPH]
+        ctrl = nodes[GRAPH.index('controller')]
+        if phase == 'probe':
+            assert spin_until(ex, lambda: len(tips) >= 3, 120.0), \
+                '\n'.join(n.text[-500:] for n in nodes)
+        else:
+            assert spin_until(ex, lambda: 'probe complete' in ctrl.text, 120.0), ctrl.text
+            n0 = len(tips)
+            spin_until(ex, lambda: len(tips) >= n0 + 30, 10.0)
+        hit = 'tracking' if 'probe complete' in ctrl.text else 'probe'
+        _interrupt(nodes, twice)
+        _check_stopped(nodes, f'{phase} (hit: {hit}), {"SIGINT twice" if twice else "SIGINT"}',
+                       guard_may_fire=False)
+    finally:
+        for n in nodes:
+            if n.proc.poll() is None:
+                n.proc.kill()
+        ex.shutdown(timeout_sec=1.0)
+        watcher.destroy_node()
+    bags = [d for d in tmp_path.iterdir() if d.is_dir()]
+    assert len(bags) == 1 and (bags[0] / 'metadata.yaml').is_file(), list(tmp_path.iterdir())
+    from continuum_control.bag import reader
+    assert reader.load(bags[0], warn=False).counts.get('/tip', 0) >= 3
+
+
+def test_the_exit_guard_does_not_count_time_spent_waiting_for_a_cpu():
+    """``ExitGuard.wait_effective``: a main thread that waits for a CPU (a loaded machine)
+    is slow, not stuck; only the time it could have run counts toward the limit."""
+    import threading
+
+    from continuum_control.nodes.run import ExitGuard, runqueue_wait
+
+    clock = {'wait': 0.0}
+    guard = ExitGuard(0.2, runqueue_wait=lambda: clock['wait'], poll=0.01)
+    never = threading.Event()
+    t0 = time.monotonic()
+    assert not guard.wait_effective(never, 0.2, t0, 0.0)   # not starved: 0.2 s
+    assert 0.2 <= time.monotonic() - t0 < 5.0
+
+    def starve():   # the main thread waited for a CPU all along
+        while not never.is_set():
+            clock['wait'] = time.monotonic() - t1
+            time.sleep(0.005)
+
+    t1 = time.monotonic()
+    clock['wait'] = 0.0
+    threading.Thread(target=starve, daemon=True).start()
+    done = threading.Event()
+    threading.Timer(0.6, done.set).start()
+    assert guard.wait_effective(done, 0.2, t1, 0.0)   # 0.6 s passed, none of it counted
+    never.set()
+    wait = runqueue_wait()
+    assert wait is None or wait >= 0.0
+
+
+def test_only_a_node_executable_quiets_start_up_signals():
+    from continuum_control.nodes import started_as_node
+
+    assert started_as_node('/ws/install/continuum_control/lib/continuum_control/plant', [])
+    assert started_as_node('-m', ['python', '-m', 'continuum_control.nodes.estimator_node'])
+    assert not started_as_node('/usr/bin/plant', [])
+    assert not started_as_node('/x/lib/continuum_control/bringup', [])
+    assert not started_as_node('/x/bin/pytest', ['python', '-m', 'pytest'])
+    assert not started_as_node('-m', ['python', '-m', 'continuum_control.bringup'])

@@ -234,6 +234,8 @@ class RecorderNode(Node):
 
         # subscriptions
         self._subs: dict[str, Any] = {}
+        #: per recorded topic: its type name and message class (the drain at close)
+        self._sub_types: dict[str, tuple[str, type]] = {}
         self._pending: dict[str, str] = {}  # resolved name -> as given (type not known yet)
         for name in self.get_parameter('topics').value or []:
             resolved = self.resolve_topic_name(name)
@@ -290,6 +292,7 @@ class RecorderNode(Node):
         else:
             def callback(data, info, n=resolved, ty=msgtype, c=cls):
                 self._on_batch(n, ty, c, data, info)
+        self._sub_types[resolved] = (msgtype, cls)
         self._subs[resolved] = self.create_subscription(
             cls, resolved, callback, qos, raw=True, event_callbacks=events)
 
@@ -476,6 +479,23 @@ class RecorderNode(Node):
                                       else '') for name, n in sorted(self.stats.items())]
         return '\n'.join(lines)
 
+    def _drain(self) -> None:
+        """Before the bag closes: what DDS delivered but the executor did not hand over
+        yet (a Ctrl-C mid-run stops the spin with messages waiting), into the bag."""
+        for topic, sub in list(self._subs.items()):
+            msgtype, cls = self._sub_types.get(topic, (None, None))
+            if cls is None:
+                continue
+            try:
+                with sub.handle:
+                    for _ in range(DRAIN_MAX):
+                        got = sub.handle.take_message(cls, True)
+                        if got is None:
+                            break
+                        self._on_message(topic, msgtype, got[0], got[1])
+            except Exception:  # noqa: BLE001 - closing anyway: keep what was taken
+                continue
+
     def close_bag(self) -> None:
         """Finalise the bag (idempotent); called by :meth:`destroy_node`."""
         sink = getattr(self, 'sink', None)
@@ -487,6 +507,7 @@ class RecorderNode(Node):
                 return
             try:
                 with deferred_signals():
+                    self._drain()
                     sink.close()
             except BagError as e:
                 if isinstance(e, BagWriteError):
