@@ -338,10 +338,10 @@ def make_executor(context, kind: str = 'single'):
     ``_sigint_gc``, and rclpy's ``__del__`` would print ``Exception ignored in ...
     no attribute '_sigint_gc'`` at exit. (No signal handler is touched here: after
     ``rclpy.init`` that would unhook rclpy's own, which wakes the wait set.)"""
-    if kind == 'events':
-        from rclpy.experimental import EventsExecutor as base
-    else:
-        from rclpy.executors import SingleThreadedExecutor as base
+    if kind == 'events':   # a C++ class (no Python __del__ of rclpy's, no subclass)
+        from rclpy.experimental import EventsExecutor
+        return EventsExecutor(context=context)
+    from rclpy.executors import SingleThreadedExecutor as base
     cls = _SAFE_EXECUTORS.get(base)
     if cls is None:
         cls = _SAFE_EXECUTORS[base] = type(f'Safe{base.__name__}', (base,), {
