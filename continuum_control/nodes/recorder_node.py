@@ -25,7 +25,9 @@ evicts another publisher's messages on that topic nor costs any other topic a me
 DDS flow control slows the flooder down instead. Whatever DDS still reports lost
 (the ``message_lost`` event of each subscription) is counted per topic and written into
 ``metadata.yaml`` ``custom_data['recorder_lost']`` (YAML ``{topic: count}``; absent when
-nothing was lost), at the next commit, so the analysis can say exactly what is missing;
+nothing was lost), at the next commit, so the analysis can say exactly what is missing
+(on a latched topic DDS also says "lost" for a sample its keep-last-1 publisher replaced
+before it arrived, a late join: not a loss, the newest is recorded; logged once, not counted);
 messages received but refused by the bag (a second type on a topic) are counted the same
 way in ``custom_data['recorder_dropped']``.
 
@@ -154,6 +156,9 @@ class RecorderNode(Node):
         append = bool(self.get_parameter('append').value)
         #: messages DDS reported lost, per topic
         self.lost: dict[str, int] = {}
+        #: samples of a latched topic its publisher replaced before they reached the
+        #: recorder (per topic): not lost data, see :meth:`_on_lost`
+        self.superseded: dict[str, int] = {}
 
         out_dir = Path(self.get_parameter('output_dir').value or 'bags').expanduser()
         run_name = str(self.get_parameter('run_name').value or '')
@@ -229,6 +234,8 @@ class RecorderNode(Node):
 
         # subscriptions
         self._subs: dict[str, Any] = {}
+        #: per recorded topic: its type name and message class (the drain at close)
+        self._sub_types: dict[str, tuple[str, type]] = {}
         self._pending: dict[str, str] = {}  # resolved name -> as given (type not known yet)
         for name in self.get_parameter('topics').value or []:
             resolved = self.resolve_topic_name(name)
@@ -285,6 +292,7 @@ class RecorderNode(Node):
         else:
             def callback(data, info, n=resolved, ty=msgtype, c=cls):
                 self._on_batch(n, ty, c, data, info)
+        self._sub_types[resolved] = (msgtype, cls)
         self._subs[resolved] = self.create_subscription(
             cls, resolved, callback, qos, raw=True, event_callbacks=events)
 
@@ -313,6 +321,21 @@ class RecorderNode(Node):
         ``custom_data[LOST_KEY]`` (written at the next commit)."""
         n = int(getattr(info, 'total_count_change', 0) or 0)
         if n <= 0:
+            return
+        sub = self._subs.get(topic)
+        qos = getattr(sub, 'qos_profile', None)
+        if getattr(qos, 'durability', None) == DurabilityPolicy.TRANSIENT_LOCAL:
+            # latched (reliable, transient local, keep last 1 at the publisher): DDS says
+            # "lost" for a sample the publisher replaced by a newer one before it reached
+            # us (a late join, two reports in quick succession); the newest is recorded,
+            # which is all a latched topic holds: not lost data, said once, not counted
+            first = topic not in self.superseded
+            self.superseded[topic] = self.superseded.get(topic, 0) + n
+            if first:
+                self.get_logger().info(
+                    f'{topic}: {n} superseded sample(s) of this latched topic were not '
+                    'delivered (its publisher keeps only the latest, which is recorded): '
+                    'harmless')
             return
         self.lost[topic] = self.lost.get(topic, 0) + n
         self.sink.set_custom_data(LOST_KEY, yaml.safe_dump(dict(sorted(self.lost.items())),
@@ -456,6 +479,23 @@ class RecorderNode(Node):
                                       else '') for name, n in sorted(self.stats.items())]
         return '\n'.join(lines)
 
+    def _drain(self) -> None:
+        """Before the bag closes: what DDS delivered but the executor did not hand over
+        yet (a Ctrl-C mid-run stops the spin with messages waiting), into the bag."""
+        for topic, sub in list(self._subs.items()):
+            msgtype, cls = self._sub_types.get(topic, (None, None))
+            if cls is None:
+                continue
+            try:
+                with sub.handle:
+                    for _ in range(DRAIN_MAX):
+                        got = sub.handle.take_message(cls, True)
+                        if got is None:
+                            break
+                        self._on_message(topic, msgtype, got[0], got[1])
+            except Exception:  # noqa: BLE001 - closing anyway: keep what was taken
+                continue
+
     def close_bag(self) -> None:
         """Finalise the bag (idempotent); called by :meth:`destroy_node`."""
         sink = getattr(self, 'sink', None)
@@ -467,6 +507,7 @@ class RecorderNode(Node):
                 return
             try:
                 with deferred_signals():
+                    self._drain()
                     sink.close()
             except BagError as e:
                 if isinstance(e, BagWriteError):
@@ -488,7 +529,8 @@ def main(args: list[str] | None = None) -> None:
     # Build the typestore (and the definitions of the table's types) before ROS starts:
     # rosbags generates classes with exec(), and a Ctrl-C landing inside an exec() of a
     # string makes CPython 3.11 exit with SIGINT (-2) even when the KeyboardInterrupt is
-    # caught (the bag is fine either way; the exit code is what this avoids).
+    # caught (the bag is fine either way; the exit code is what this avoids; run_node also
+    # clears that note after its clean-up).
     for t in (*topic_table.TOPICS, *topic_table.RECORDED):
         try:
             message_definition(t.type)
