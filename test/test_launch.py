@@ -246,3 +246,60 @@ def test_a_controller_fault_ends_the_launch_with_exit_1_and_the_reason(launch_en
         in text, text[-3000:]
     assert 'tension_range' in text and launch_plan.DONE_MESSAGE not in text
     assert (_bag(tmp_path) / 'metadata.yaml').exists()   # the bag closed
+
+
+def _wait_for(proc: subprocess.Popen, lines: list[str], needle: str, timeout: float) -> bool:
+    """Read the launch's output into ``lines`` until ``needle`` shows (True) or the
+    launch ends or ``timeout`` passes (False)."""
+    import selectors
+
+    sel = selectors.DefaultSelector()
+    sel.register(proc.stdout, selectors.EVENT_READ)
+    end = time.monotonic() + timeout
+    while time.monotonic() < end:
+        if not sel.select(timeout=1.0):
+            continue
+        line = proc.stdout.readline()
+        if not line:
+            return False
+        lines.append(line)
+        if needle in line:
+            return True
+    return False
+
+
+@pytest.mark.processes
+@pytest.mark.parametrize('phase, needle, sigints', [
+    ('start-up', '[plant-5]: process started with pid', 1),
+    ('probe', 'waiting for the graph before publishing measurement 0', 2),
+    ('tracking', 'probe complete at step', 1),
+    ('tracking', 'probe complete at step', 2),
+])
+def test_ctrl_c_at_any_phase_ends_every_node_cleanly(launch_env, tmp_path, phase, needle,
+                                                     sigints):
+    """A terminal's Ctrl-C: SIGINT to the whole process group (launch and every node), once
+    or twice; every node exits 0 (no 'process has died'), no traceback, the bag closed."""
+    proc = _start(launch_env, tmp_path, f'output_dir:={tmp_path / "bags"}')
+    lines: list[str] = []
+    try:
+        assert _wait_for(proc, lines, needle, HANG), ''.join(lines)[-3000:]
+        if phase == 'start-up':   # the nodes' imports (the interpreter's own first 0.1 s
+            _wait_for(proc, lines, 'never shows', 0.4)   # is before any code of ours)
+        if phase == 'tracking':   # well inside tracking
+            _wait_for(proc, lines, 'never shows', 1.0)
+        for i in range(sigints):
+            os.killpg(proc.pid, signal.SIGINT)
+            time.sleep(0.3)
+        code, rest = _finish(proc)
+    finally:
+        if proc.poll() is None:
+            os.killpg(proc.pid, signal.SIGKILL)
+    text = ''.join(lines) + rest
+    assert 'process has died' not in text, text[-4000:]
+    assert 'Traceback' not in text and 'KeyboardInterrupt' not in text, text[-4000:]
+    started = text.count('process started with pid')
+    assert text.count('process has finished cleanly') == started, text[-4000:]
+    bags = list((tmp_path / 'bags').glob('*/metadata.yaml')) if (tmp_path / 'bags').exists() \
+        else []
+    if phase == 'tracking':
+        assert bags, text[-3000:]

@@ -412,3 +412,32 @@ def test_only_a_node_executable_quiets_start_up_signals():
     assert not started_as_node('/x/lib/continuum_control/bringup', [])
     assert not started_as_node('/x/bin/pytest', ['python', '-m', 'pytest'])
     assert not started_as_node('-m', ['python', '-m', 'continuum_control.bringup'])
+
+
+def test_a_task_half_built_by_a_ctrl_c_is_collected_quietly(monkeypatch):
+    """A KeyboardInterrupt inside rclpy's Task.__init__ leaves a task whose __del__ fails
+    (seen at a launch's Ctrl-C: 'Exception ignored in Future.__del__ ... AttributeError');
+    run_node's hook drops exactly that message and passes any other on."""
+    import gc
+
+    pytest.importorskip('rclpy')
+    from rclpy.task import Task
+
+    from continuum_control.nodes import run
+
+    seen = []
+    monkeypatch.setattr(sys, 'unraisablehook', seen.append)
+    run._quiet_interrupted_tasks()
+    half = Task.__new__(Task)   # as an interrupted __init__ leaves it
+    del half
+    gc.collect()
+    assert seen == []
+
+    class Other:
+        def __del__(self):
+            raise AttributeError('a real bug')
+
+    other = Other()
+    del other
+    gc.collect()
+    assert len(seen) == 1 and 'a real bug' in str(seen[0].exc_value)

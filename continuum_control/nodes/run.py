@@ -362,6 +362,27 @@ def _quiet_del(self) -> None:
             sigint_gc.destroy()
 
 
+def _quiet_interrupted_tasks() -> None:
+    """A Ctrl-C's KeyboardInterrupt that lands inside rclpy's ``Task.__init__`` (the
+    executor building a task for a callback) leaves a task without ``_exception``; when the
+    collector takes it, ``Future.__del__`` fails and Python prints "Exception ignored in
+    ... AttributeError: 'Task' object has no attribute '_exception'" with a traceback.
+    That half-built task is debris of the interrupted call, nothing was lost: this drops
+    exactly that message (an AttributeError out of ``rclpy.task.Future.__del__``) and
+    passes every other unraisable exception on to the previous hook."""
+    from rclpy.task import Future
+
+    previous = sys.unraisablehook
+
+    def hook(unraisable) -> None:
+        if unraisable.object is Future.__del__ and isinstance(unraisable.exc_value,
+                                                              AttributeError):
+            return
+        previous(unraisable)
+
+    sys.unraisablehook = hook
+
+
 def _shutdown_executor(ex) -> None:
     """Stop ``ex`` and release what it holds (its guard conditions), quietly: after this
     the garbage collector has nothing left to do with it at exit."""
@@ -501,6 +522,7 @@ def run_node(node_factory: Callable[[], Node], args: list[str] | None = None,
     """
     guard = ExitGuard(exit_within)
     guard.install()
+    _quiet_interrupted_tasks()
     SupervisorWatch().start()
     stopper = _Stopper(guard)
     code = 0
