@@ -60,6 +60,10 @@ def _run(argv: list[str]) -> int:
     # the package's executables live where `ros2 run` looks: <prefix>/lib/continuum_control
     libexec = VENV / 'lib' / 'continuum_control'
     env['PATH'] = os.pathsep.join([str(libexec), str(BIN), env.get('PATH', '')])
+    # this checkout's package first, whatever checkout the venv's editable install names
+    # (several clones or worktrees may share one venv through CC_VENV): every process
+    # started from here, the nodes included, imports the code beside this file
+    env['PYTHONPATH'] = os.pathsep.join([str(ROOT), *filter(None, [env.get('PYTHONPATH')])])
     env.setdefault('PYTHONUNBUFFERED', '1')
     return subprocess.call(argv, cwd=ROOT, env=env)
 

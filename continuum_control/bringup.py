@@ -38,8 +38,11 @@ runs it on the paper's three paths). For each path:
 Ctrl-C at any moment stops the graph the same way and exits with code 130. Exit codes: 0
 every run completed and passed, 1 a run failed (stopped early, a controller fault such as
 FAULT_REFUSED, or its score from the bag failed: never converged, held for more than 5 %
-of its tracking steps, or its probe failed;
+of its tracking steps, its probe failed, a tendon slack or a tension far beyond a bound,
+a verdict limit exceeded ten times over;
 one ``FAILED: <run>: <reason>`` line each on stderr), 2 bad configuration, 130 interrupted.
+A degraded run (converged, but past a verdict limit: docs/METHOD.md section 7) prints
+``DEGRADED: <run>: <reason>`` on stderr and counts as passed, unless ``--strict``.
 An exception inside the observer (its ``spin_once`` or a callback) ends the run the same
 way: ``FAILED: <run>: observer error: ...``, the nodes stopped, the bag finalised and the
 score of what was recorded printed, exit code 1 (the next run gets a new observer).
@@ -1015,6 +1018,9 @@ def make_parser() -> argparse.ArgumentParser:
                    help='directory of the bags, params files and logs (default bags)')
     c.add_argument('--no-record', action='store_true',
                    help='do not start the recorder (no bag, so no score)')
+    c.add_argument('--strict', action='store_true',
+                   help='exit 1 on a degraded run too (converged, but past a verdict limit; '
+                        'it always prints DEGRADED: <run>: <reason>)')
     c.add_argument('--timeout', type=num(0.0, 1e6, low_open=True),
                    metavar='S',
                    help='wall-clock limit per run [s] (default: from the step count)')
@@ -1146,7 +1152,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     scored = {r.path if sum(x.path == r.path for x in results) == 1 else r.name: r.score
               for r in results if r.score is not None}
     if scored:
-        from continuum_control.core.scoring import failure_lines, format_table
+        from continuum_control.core.scoring import degraded_lines, failure_lines, format_table
 
         print('\nscores (read back from the bags):')
         print(format_table(scored))
@@ -1154,10 +1160,11 @@ def main(argv: Sequence[str] | None = None) -> int:
             if r.bag is not None:
                 print(f'  {r.path}: {r.bag}')
         failed = failure_lines(scored)
+        degraded = degraded_lines(scored)
         sys.stdout.flush()
-        for line in failed:
+        for line in failed + degraded:
             print(line, file=sys.stderr, flush=True)
-        if failed and code == EXIT_OK:
+        if (failed or (degraded and args.strict)) and code == EXIT_OK:
             code = EXIT_FAILED
     return code
 

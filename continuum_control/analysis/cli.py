@@ -156,7 +156,7 @@ def _main(argv: Sequence[str] | None = None) -> int:
             print(cli_config.error_line('analyze', e), file=sys.stderr)
             return 2
 
-    from ..core.scoring import failure_lines, format_table
+    from ..core.scoring import degraded_lines, failure_lines, format_table
     from . import runs
 
     from ..bag.locate import beside_a_bag
@@ -192,7 +192,8 @@ def _main(argv: Sequence[str] | None = None) -> int:
             for note in run.notes:
                 print(f'note: {note}')
             print(format_table({run.name: run.score}))
-            for line in failure_lines({run.name: run.score}):
+            for line in (failure_lines({run.name: run.score})
+                         + degraded_lines({run.name: run.score})):
                 print(line)
             if run.param_changes:
                 print(f'live parameter changes ({len(run.param_changes)}):')

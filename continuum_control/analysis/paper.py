@@ -20,7 +20,9 @@ and compare nothing (verdict ``not compared``).
 A run that fails the scoring rule (spec section 7: never converged, held for more than
 5 % of its tracking steps, or its probe failed) has the verdict FAILED on every row
 whatever its deviation, a ``FAILED: <run>: <reason>`` line on stderr, and the command
-exits 1 (also 1 when a run cannot be made or read; 2 for a bad configuration).
+exits 1 (also 1 when a run cannot be made or read; 2 for a bad configuration). A degraded
+run (converged, but past a verdict limit, docs/METHOD.md section 7) prints
+``DEGRADED: <run>: <reason>`` and exits 0, or 1 with ``--strict``.
 """
 from __future__ import annotations
 
@@ -34,7 +36,7 @@ from ..cli import config as cli_config
 from ..core.params import Config, ConfigError
 from ..core.paths import SHAPES
 from ..core.plants import PLANTS
-from ..core.scoring import Score, failure_lines, format_table
+from ..core.scoring import Score, degraded_lines, failure_lines, format_table, verdict_exit
 
 
 @dataclass(frozen=True)
@@ -210,6 +212,8 @@ def main(argv=None) -> int:
     ap.add_argument('--estimate-stiffness', action='store_true')
     ap.add_argument('--tip-noise', type=cli_config.number(0.0), help='tip noise sigma [m]')
     ap.add_argument('--out', default='bags', help='bag directory (graph runs)')
+    ap.add_argument('--strict', action='store_true',
+                    help='exit 1 on a degraded run too (not only on a failed one)')
     cli_config.add_arguments(ap)
     a = ap.parse_args(argv)
     over = {}
@@ -239,11 +243,10 @@ def main(argv=None) -> int:
     print(format_table(scores))
     print()
     print(format_comparison(scores, spatial))
-    failed = failure_lines(scores)
     sys.stdout.flush()
-    for line in failed:
+    for line in failure_lines(scores) + degraded_lines(scores):
         print(line, file=sys.stderr)
-    return 1 if failed else 0
+    return verdict_exit(scores, a.strict)
 
 
 if __name__ == '__main__':

@@ -8,8 +8,11 @@ the main job and runs the same sequence of steps over DDS.
     loop --path square --set lambda_t=0.05 --set s_max=0.0005
 
 Exit status: 0; 1 when a run failed (never converged, held for more than 5 % of its
-tracking steps, or its probe failed: one ``FAILED: <run>: <reason>`` line each, on
-stderr); 2 for a bad configuration.
+tracking steps, its probe failed, a tendon slack or a tension far beyond a bound, a
+verdict limit exceeded ten times over: one ``FAILED: <run>: <reason>`` line each, on
+stderr); a degraded run (converged, but its steady-state deviation or its tension
+violations pass a limit, docs/METHOD.md section 7) prints ``DEGRADED: <run>: <reason>``
+and exits 0, or 1 with ``--strict``; 2 for a bad configuration.
 """
 from __future__ import annotations
 
@@ -21,7 +24,7 @@ from ..core.loop import run_closed_loop
 from ..core.params import ConfigError
 from ..core.paths import PATHS, SHAPES
 from ..core.plants import PLANTS
-from ..core.scoring import failure_lines, format_table, score_log
+from ..core.scoring import degraded_lines, failure_lines, format_table, score_log, verdict_exit
 from . import config as cli_config
 
 
@@ -37,6 +40,8 @@ def build_parser(prog='loop'):
     ap.add_argument('--tip-noise', type=cli_config.number(0.0), help='tip noise sigma [m]')
     cli_config.add_arguments(ap)
     ap.add_argument('--quiet', action='store_true', help='no progress line')
+    ap.add_argument('--strict', action='store_true',
+                    help='exit 1 on a degraded run too (not only on a failed one)')
     return ap
 
 
@@ -78,10 +83,9 @@ def main(argv=None) -> int:
     print(f'plant {cfg["plant"]}, K {kind}, '
           f'tip noise {cfg["tip_noise"] * 1e3:g} mm')
     print(format_table(scores))
-    failed = failure_lines(scores)
-    for line in failed:
+    for line in failure_lines(scores) + degraded_lines(scores):
         print(line, file=sys.stderr)
-    return 1 if failed else 0
+    return verdict_exit(scores, a.strict)
 
 
 if __name__ == '__main__':

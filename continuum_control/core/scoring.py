@@ -19,14 +19,29 @@ for the next 20 steps (all 21 steps inside the run); steady state is every step 
 it. Counts: held steps (``StepCode.held``), recovering steps (``RECOVERING``), and the
 longest frozen stretch: the longest run of consecutive tracking steps that commanded no
 motion, i.e. every |dy| <= ``FROZEN_DY`` (a row without a recorded dy counts as frozen
-when its code is a held one). A run fails (``Score.failed``, reasons in
-``Score.fail_reasons``) when it never converges, is held for more than 5 % of its
-tracking steps, or its probe failed.
+when its code is a held one).
+
+The verdict (``Score.verdict``, docs/METHOD.md section 7) has three levels, judged on the
+scored series (the truth where the run has it), against :class:`Limits`:
+
+- ``failed`` (``Score.failed``, reasons in ``Score.fail_reasons``): the run never
+  converged, was held for more than 5 % of its tracking steps, its probe failed, the
+  controller faulted, a tendon went slack or a tension went beyond a bound by more than
+  ``Limits.tension_excess`` of ``tau_max``, or a limit below was exceeded
+  ``Limits.fail_factor`` times over;
+- ``degraded`` (``Score.degraded``, reasons in ``Score.degraded_reasons``): converged, but
+  the steady-state deviation mean or its 95th percentile, or the share of steps outside
+  the tension bounds, passes its limit;
+- ``ok`` otherwise.
+
+A run off its path names the physical limit where the run shows one
+(``Score.physical_limit``): a tension bound (the predicted tensions at ``tau_min`` or
+``tau_max``) or an actuator's travel, on most of the steps off the path.
 """
 from __future__ import annotations
 
 from collections import Counter
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass, field, replace
 from typing import Mapping
 
 import numpy as np
@@ -41,6 +56,46 @@ FROZEN_DY = 1e-12         # [m] a step with every |dy| at or below this commande
 VERTEX_EXCLUSION = 0.005  # [m] edge error leaves out points within 5 mm of a vertex
 TENSION_TOL = 1e-4        # [N] a tension counts as outside its bounds past this (solver tolerance)
 TRUE, MEASURED, MIXED = 'true', 'measured', 'mixed'
+OK, DEGRADED, FAILED = 'ok', 'degraded', 'failed'
+#: a tension within this share of the bound span of a bound is "at the bound" (diagnosis)
+BOUND_NEAR = 0.05
+#: ... and an actuator within this share of its travel span of a travel limit
+TRAVEL_NEAR = 0.01
+#: a limit is named the cause when it is active on at least this share of the off-path steps
+LIMIT_SHARE = 0.5
+
+
+@dataclass(frozen=True)
+class Limits:
+    """The verdict's limits (docs/METHOD.md section 7).
+
+    deviation_mean, deviation_p95 [mm]: steady-state path deviation, its mean and 95th
+    percentile; violation_pct [% of tracking steps]: steps with a tendon outside
+    [tau_min, tau_max]. Past one of these a converged run is ``degraded``; past
+    ``fail_factor`` times one it is ``failed``. tension_excess [fraction of tau_max]: a
+    tension beyond a bound by more than this fails the run (a broken or slack tendon).
+    """
+
+    deviation_mean: float = 0.5
+    deviation_p95: float = 2.0
+    violation_pct: float = 0.5
+    fail_factor: float = 10.0
+    tension_excess: float = 0.1
+
+    def __post_init__(self):
+        for name in ('deviation_mean', 'deviation_p95', 'violation_pct', 'tension_excess'):
+            v = getattr(self, name)
+            if not (isinstance(v, (int, float)) and np.isfinite(v) and v >= 0):
+                raise ScoringError(f'limit {name} must be a finite number >= 0, got {v!r}')
+        if not (np.isfinite(self.fail_factor) and self.fail_factor >= 1.0):
+            raise ScoringError(f'limit fail_factor must be >= 1, got {self.fail_factor!r}')
+
+    def text(self) -> str:
+        """One line for the score table."""
+        return f'{self.deviation_mean:g} / {self.deviation_p95:g}, {self.violation_pct:g} %'
+
+
+DEFAULT_LIMITS = Limits()
 
 
 class ScoringError(ValueError):
@@ -108,9 +163,22 @@ class Score:
     probe_failed: bool = False
     failed: bool = False
     fail_reasons: list[str] = field(default_factory=list)   # human sentences
+    degraded: bool = False                # converged, but a limit of ``limits`` is passed
+    degraded_reasons: list[str] = field(default_factory=list)
+    violation_pct: float = 0.0            # tension_violations, % of tracking steps
+    tension_excess: float = 0.0           # largest distance of a tension beyond a bound [N]
+    physical_limit: str = ''              # the limit that held the run off its path, or ''
+    limits: Limits = DEFAULT_LIMITS
+
+    @property
+    def verdict(self) -> str:
+        """'failed', 'degraded' or 'ok' (see the module docstring)."""
+        return FAILED if self.failed else DEGRADED if self.degraded else OK
 
     def as_dict(self) -> dict:
-        return asdict(self)
+        d = asdict(self)
+        d['verdict'] = self.verdict
+        return d
 
 
 def _rows(a, N: int, name: str, width: int | None = None) -> np.ndarray | None:
@@ -191,13 +259,106 @@ def _tendons(tau: np.ndarray, N: int) -> np.ndarray:
     return tau.reshape(N, -1) if N else tau.reshape(0, 1)
 
 
+def _limit_diagnosis(off: np.ndarray, tendons: np.ndarray, tau_pred: np.ndarray | None,
+                     tau_min, tau_max, y: np.ndarray | None, y_min, y_max,
+                     names: tuple[str, ...] | None) -> str:
+    """The physical limit active on most steps off the path (``off`` (N,) mask), or ''.
+
+    tendons (N, nt) the scored tendon tensions [N]; tau_pred (N, n) the QP's predicted
+    tensions (tendons in 1..) or None; y (N, n) actuator positions [m] with their travel
+    ``y_min``, ``y_max`` (n,) [m] (None: unknown); names (n,) actuator names."""
+    n_off = int(off.sum())
+    if n_off == 0:
+        return ''
+    N = len(off)
+    lo = _per_row(tau_min, N)[:, None]
+    hi = _per_row(tau_max, N)[:, None]
+    near = BOUND_NEAR * (hi - lo)
+    t = tendons
+    if tau_pred is not None:
+        tp = _tendons(np.asarray(tau_pred, dtype=float), N)
+        if tp.shape == t.shape:
+            t = np.where(np.isfinite(tp), tp, t)
+    with np.errstate(invalid='ignore'):
+        at_hi = (t >= hi - near)[off]
+        at_lo = (t <= lo + near)[off]
+    nm = (lambda j: names[j + 1]) if names and len(names) == t.shape[1] + 1 else (
+        lambda j: f'tendon {j + 1}')
+    parts = []
+    share = float(np.mean(at_hi.any(axis=1) | at_lo.any(axis=1)))
+    if share >= LIMIT_SHARE:
+        which = []
+        for lab, a in (('tau_max', at_hi), ('tau_min', at_lo)):
+            cnt = a.sum(axis=0)
+            if cnt.max() > 0:
+                j = int(np.argmax(cnt))
+                which.append(f'{nm(j)} at {lab} on {100.0 * cnt[j] / n_off:.0f} %')
+        parts.append(f'tension bound ({", ".join(which)} of the {n_off} steps off the path: '
+                     'the reference lies outside the workspace these bounds allow)')
+    if y is not None and y_min is not None and y_max is not None:
+        yy = np.asarray(y, dtype=float).reshape(N, -1)
+        ymin, ymax = np.asarray(y_min, float), np.asarray(y_max, float)
+        if yy.shape[1] == len(ymin):
+            span = TRAVEL_NEAR * (ymax - ymin)
+            with np.errstate(invalid='ignore'):
+                at = ((yy <= ymin + span) | (yy >= ymax - span))[off]
+            if float(np.mean(at.any(axis=1))) >= LIMIT_SHARE:
+                j = int(np.argmax(at.sum(axis=0)))
+                act = names[j] if names and len(names) == yy.shape[1] else f'actuator {j}'
+                parts.append(f'travel ({act} at its travel limit on '
+                             f'{100.0 * at[:, j].mean():.0f} % of the steps off the path)')
+    return '; '.join(parts)
+
+
+def judge(s: Score, tau_max: float, limits: Limits = DEFAULT_LIMITS
+          ) -> tuple[list[str], list[str]]:
+    """The verdict's reasons from a score's statistics: (failed, degraded) sentences from
+    the slack steps, the tension excess beyond a bound (``tau_max`` [N], the largest upper
+    bound in force, scales ``limits.tension_excess``), the steady-state deviation and the
+    share of steps outside the tension bounds, against ``limits``; with the physical
+    limit named where there is one. (Never converging, held, probe failure and a fault
+    are :func:`score_run`'s own reasons.)"""
+    fail, deg = [], []
+    L, f = limits, limits.fail_factor
+    src = s.tip_source
+    if s.slack_steps:
+        fail.append(f'a tendon went slack on {s.slack_steps} steps')
+    tmax = (max(s.tension_max) if s.tension_max else float('nan'))
+    if s.steps and np.isfinite(s.tension_excess) and not s.slack_steps \
+            and s.tension_excess > L.tension_excess * tau_max:
+        fail.append(f'a tension went {s.tension_excess:.3f} N beyond its bound (more than '
+                    f'{100 * L.tension_excess:g} % of tau_max; largest tension {tmax:.3f} N)')
+    if not s.converged:
+        return fail, deg
+    checks = (
+        (s.deviation.mean, L.deviation_mean, f'steady {src} deviation mean', 'mm'),
+        (s.deviation.p95, L.deviation_p95, f'steady {src} deviation p95', 'mm'),
+        (s.violation_pct, L.violation_pct, 'steps outside the tension bounds', '%'),
+    )
+    for v, lim, what, unit in checks:
+        if not np.isfinite(v):
+            continue
+        sp = '' if unit == '%' else ' '
+        if v > f * lim:
+            fail.append(f'{what} {v:.3f}{sp}{unit}, more than {f:g} x its limit '
+                        f'{lim:g}{sp}{unit}')
+        elif v > lim:
+            deg.append(f'{what} {v:.3f}{sp}{unit} above its limit {lim:g}{sp}{unit}')
+    if (fail or deg) and s.physical_limit:
+        (fail if fail else deg).append('physical limit: ' + s.physical_limit)
+    return fail, deg
+
+
 def score_run(x: np.ndarray, x_d: np.ndarray, path: ReferencePath, tau: np.ndarray,
               tau_min: float | np.ndarray, tau_max: float | np.ndarray,
               qp_code: np.ndarray | None = None,
               qp_time: np.ndarray | None = None, rate: float | None = None, *,
               x_true: np.ndarray | None = None, tau_true: np.ndarray | None = None,
               dy: np.ndarray | None = None, probe_failed: bool = False,
-              probe_reason: str = '') -> Score:
+              probe_reason: str = '', limits: Limits = DEFAULT_LIMITS,
+              tau_pred: np.ndarray | None = None, y: np.ndarray | None = None,
+              y_min: np.ndarray | None = None, y_max: np.ndarray | None = None,
+              names: tuple[str, ...] | None = None) -> Score:
     """Score the tracking rows of a run (spec section 7; see the module docstring).
 
     x, x_d (N, m) [m]: measured tip and reference; tau (N, n) [N] measured tensions with
@@ -287,9 +448,22 @@ def score_run(x: np.ndarray, x_d: np.ndarray, path: ReferencePath, tau: np.ndarr
                        f'than {100 * HELD_FAIL_FRACTION:g} %); longest frozen stretch '
                        f'{longest} steps')
 
+    # the largest distance of a scored tension beyond a bound [N], and the off-path steps'
+    # physical limit
+    excess = 0.0
+    if len(tt):
+        fin = np.isfinite(_tendons(ts, N)).all(axis=1)
+        b_lo = _per_row(tau_min, N)[fin][:, None]
+        b_hi = _per_row(tau_max, N)[fin][:, None]
+        excess = float(max(0.0, np.max(np.maximum(b_lo - tt, tt - b_hi))))
+    dev_lim = limits.deviation_mean * 1e-3
+    with np.errstate(invalid='ignore'):
+        off = steady & (d > dev_lim)
+    physical = _limit_diagnosis(off, _tendons(ts, N), tau_pred, tau_min, tau_max, y, y_min,
+                                y_max, names) if N else ''
     qt = np.asarray(qp_time, dtype=float) if qp_time is not None else np.zeros(0)
     qt = qt[np.isfinite(qt)]
-    return Score(
+    score = Score(
         path=path.shape, steps=N, converged=conv >= 0, convergence_step=conv,
         error=Stats.of(e[steady]), deviation=Stats.of(d[steady]), edge_deviation=edge,
         tension_min=t_lo, tension_max=t_hi,
@@ -304,9 +478,17 @@ def score_run(x: np.ndarray, x_d: np.ndarray, path: ReferencePath, tau: np.ndarr
         measured_error=Stats.of(em[steady]), measured_deviation=Stats.of(dm[steady]),
         measured_edge_deviation=edge_m, measured_tension_min=m_lo, measured_tension_max=m_hi,
         measured_tension_violations=viol_m, held_steps=held, recovering_steps=recovering,
-        longest_frozen=longest, probe_failed=bool(probe_failed), failed=bool(reasons),
-        fail_reasons=reasons,
+        longest_frozen=longest, probe_failed=bool(probe_failed),
+        violation_pct=100.0 * viol / N if N else 0.0, tension_excess=excess,
+        physical_limit=physical, limits=limits,
     )
+    hi_max = float(np.nanmax(_per_row(tau_max, max(N, 1)))) if N else float(
+        np.max(np.asarray(tau_max, dtype=float)))
+    more_fail, degraded = judge(score, hi_max, limits)
+    reasons = reasons + more_fail
+    return replace(score, failed=bool(reasons), fail_reasons=reasons,
+                   degraded=bool(degraded) and not reasons,
+                   degraded_reasons=[] if reasons else degraded)
 
 
 def probe_failure(log) -> tuple[bool, str]:
@@ -318,12 +500,15 @@ def probe_failure(log) -> tuple[bool, str]:
                     else '')
 
 
-def score_log(log, rate: float | None = None, bounds: tuple | None = None) -> Score:
+def score_log(log, rate: float | None = None, bounds: tuple | None = None,
+              limits: Limits = DEFAULT_LIMITS) -> Score:
     """Score a :class:`~continuum_control.core.loop.RunLog` (its tracking rows): the true
     tip and tensions where the log has them (``x_true``, ``tau_true``), the measured ones
     otherwise, with the measured statistics beside. ``bounds``: ``(tau_min, tau_max)``,
     each (len(log),) [N], the tension bounds in force at each row (a run whose bounds
-    changed live); default the configured ``tau_min`` / ``tau_max``."""
+    changed live); default the configured ``tau_min`` / ``tau_max``. ``limits``: the
+    verdict's (:class:`Limits`). The physical-limit diagnosis reads the log's predicted
+    tensions ``tau_pred``, positions ``y`` and the configured travel."""
     m = log.tracking
     tau_true = getattr(log, 'tau_true', None)
     failed, why = probe_failure(log)
@@ -336,7 +521,29 @@ def score_log(log, rate: float | None = None, bounds: tuple | None = None) -> Sc
                      x_true=None if log.x_true is None else log.x_true[m],
                      tau_true=None if tau_true is None else np.asarray(tau_true)[m],
                      dy=None if log.dy is None else log.dy[m],
-                     probe_failed=failed, probe_reason=why)
+                     probe_failed=failed, probe_reason=why, limits=limits,
+                     **_travel_of(log, m))
+
+
+def _travel_of(log, m: np.ndarray) -> dict:
+    """The diagnosis inputs of a log (what it has of them): tau_pred, y, travel, names."""
+    out: dict = {}
+    tp = getattr(log, 'tau_pred', None)
+    if tp is not None:
+        out['tau_pred'] = np.asarray(tp, dtype=float)[m]
+    y = getattr(log, 'y', None)
+    cfg = getattr(log, 'cfg', None)
+    try:
+        y0 = cfg.y0
+        out['y_min'] = y0 + cfg.arr('travel_min')
+        out['y_max'] = y0 + cfg.arr('travel_max')
+        out['names'] = tuple(cfg.actuator_names)
+        if y is not None:
+            out['y'] = np.asarray(y, dtype=float)[m]
+    except (AttributeError, KeyError, TypeError, ValueError):
+        out.pop('y_min', None)
+        out.pop('y_max', None)
+    return out
 
 
 def _fmt(v: float, nd: int = 3) -> str:
@@ -368,7 +575,8 @@ def score_rows(s: Score) -> list[tuple[str, str]]:
     """(label, value) rows of one score, for tables. The unprefixed rows are the scored
     series (``scored tip / tensions`` says which); ``measured ...`` rows the measurement."""
     rows = [
-        ('result', 'FAILED' if s.failed else 'ok'),
+        ('result', {FAILED: 'FAILED', DEGRADED: 'DEGRADED'}.get(s.verdict, 'ok')),
+        ('limits dev mean / p95 [mm], oob', s.limits.text()),
         ('scored tip / tensions', _source_text(s)),
         ('steps (tracking)', str(s.steps)),
         ('converged at step', str(s.convergence_step) if s.converged else 'never'),
@@ -402,9 +610,14 @@ def score_rows(s: Score) -> list[tuple[str, str]]:
                  for j, (lo, hi) in enumerate(zip(s.tension_min, s.tension_max))]
     rows += [
         ('T_bb min / max [N]', f'{_fmt(s.t_bb_min)} / {_fmt(s.t_bb_max)}'),
-        ('steps outside tension bounds', str(s.tension_violations)),
+        ('steps outside tension bounds', str(s.tension_violations)
+         + (f' ({s.violation_pct:.2f} %, up to {s.tension_excess:.3f} N beyond)'
+            if s.tension_violations else '')),
         ('steps with a slack tendon', str(s.slack_steps)),
     ]
+    if s.physical_limit and (s.failed or s.degraded):
+        rows.append(('physical limit', '; '.join(p.split(' (')[0]
+                                                 for p in s.physical_limit.split('; '))))
     if s.measured_tension_min:
         lo, hi = min(s.measured_tension_min), max(s.measured_tension_max)
         rows.append(('measured tendons min / max [N]', f'{_fmt(lo)} / {_fmt(hi)}'))
@@ -424,6 +637,19 @@ def failure_lines(scores: Mapping[str, Score]) -> list[str]:
     """One ``FAILED: <run>: <reason>`` line per failed run (reasons joined by '; ')."""
     return [f'FAILED: {name}: ' + '; '.join(s.fail_reasons or ['failed'])
             for name, s in scores.items() if s.failed]
+
+
+def degraded_lines(scores: Mapping[str, Score]) -> list[str]:
+    """One ``DEGRADED: <run>: <reason>`` line per degraded run (reasons joined by '; ')."""
+    return [f'DEGRADED: {name}: ' + '; '.join(s.degraded_reasons or ['degraded'])
+            for name, s in scores.items() if s.degraded and not s.failed]
+
+
+def verdict_exit(scores: Mapping[str, Score], strict: bool = False) -> int:
+    """The exit status of a set of scored runs: 1 when one failed (or, ``strict``, one is
+    degraded), else 0."""
+    bad = any(s.failed or (strict and s.degraded) for s in scores.values())
+    return 1 if bad else 0
 
 
 def format_table(scores: Mapping[str, Score]) -> str:
