@@ -15,6 +15,13 @@ Robustness (docs/METHOD.md, "Robust control"):
   probe measured and the model error seen online (the running mean square of the
   tension prediction error beyond the noise), so that the true tensions stay inside
   when the measured ones sit on a bound.
+- **Noisy load cells.** When the probe measured a tension noise above
+  ``tension.NOISY_TAU`` (per sample), the tensions are estimated (``tension.TensionFilter``:
+  an affine model of the tensions in the effective positions, fitted over the probe's
+  measurements and corrected by every reading): the QP starts from the estimate of the
+  present tensions, with the stiffness the filter measured, and its tension margin is
+  ``tension_margin`` times the estimate's standard deviation (not the sensor's). Below
+  that noise nothing changes, bit for bit.
 - **Noisy tip.** With a noisy tip sensor (the probe's ``sigma_x``), the tip is
   estimated: the last estimate plus J times the increment that arrived, corrected by the
   steady-state gain of the innovation (``_filter_tip``).
@@ -51,6 +58,7 @@ import numpy as np
 from .params import Config, validate
 from .qp import ActuationQP, QPBounds, QPResult, QPWeights
 from .status import StepCode
+from .tension import NOISY_TAU, TensionFilter
 
 
 class DeadbandError(ValueError):
@@ -121,6 +129,16 @@ REVERSE_MIN, BAND_TOL = 0.05, 1e-3
 #: and the smoothing gain of its variance (per measured reversal)
 BAND_SIGMA0, BAND_VAR_GAIN = 0.02, 0.3
 _SQRT2 = float(np.sqrt(2.0))
+#: sigmas added to ``tension_margin`` for the tension filter's estimate: its error is
+#: correlated over many steps (a slowly varying bias, not white noise), and a tendon that
+#: sits on a bound for hundreds of steps meets its 3-sigma tail
+FILTER_MARGIN_EXTRA = 1.5
+#: an estimated tension within this many of its sigmas outside a bound counts as on it
+#: (the QP holds it there rather than recovering: the estimate's own jitter)
+FILTER_INSIDE_TOL = 0.25
+#: the step is solved again when its own stiffness uncertainty raises a tension's variance
+#: by more than this fraction over the one the margin assumed
+RESOLVE_VAR = 0.1
 
 
 class ControllerCore:
@@ -161,6 +179,10 @@ class ControllerCore:
         self._e: np.ndarray | None = None
         self._ye: deque = deque(maxlen=self.delay + 2)
         self._seen: deque = deque(maxlen=PLAY_HISTORY)
+        # tension filter (noisy load cells): the probe's measurements, kept until it is known
+        self.tfilter: TensionFilter | None = None
+        self._probe_meas: deque = deque(maxlen=PLAY_HISTORY)
+        self._tf_var = np.zeros(self.n)
         self.configure(self.cfg)
 
     def set_tip_noise(self, sigma_x: np.ndarray | None) -> None:
@@ -211,7 +233,38 @@ class ControllerCore:
             self.sigma_tau = np.asarray(sigma_tau, dtype=float).copy()
         if deadband is not None:
             self.set_deadband(deadband)
+        self._start_filter(K_probe if K_probe is not None else K_used)
         self.configure(self.cfg)
+
+    def _start_filter(self, K0: np.ndarray | None) -> None:
+        """Start the tension filter when the tension noise is significant: its prior the
+        stiffness ``K0`` (n, n) [N/m] (None: the one of the first step), its first data
+        the probe's measurements observed so far (replayed through the dead-band model,
+        each reading paired with the positions ``delay`` steps before it)."""
+        self.tfilter = None
+        if not np.any(self.sigma_tau > NOISY_TAU):
+            return
+        self._tf_K0 = None if K0 is None else np.asarray(K0, dtype=float).copy()
+        if self._tf_K0 is None or not np.isfinite(self._tf_K0).all():
+            self._tf_K0 = None
+            return  # started by the first step
+        self._new_filter(self._tf_K0)
+
+    def _new_filter(self, K0: np.ndarray) -> None:
+        y0 = self.cfg.y0
+        scale = np.maximum(np.minimum(self.cfg.arr('dy_max'), -self.cfg.arr('dy_min')), 1e-9)
+        f = TensionFilter(np.maximum(self.sigma_tau, NOISY_TAU), scale, y0, K0)
+        meas = list(self._probe_meas)
+        e = None
+        es = []
+        for y, _ in meas:
+            e = y.copy() if e is None else np.clip(e, y - self._half, y + self._half)
+            es.append(e.copy())
+        d = self.delay
+        for k in range(d, len(meas)):
+            f.update(es[k - d], meas[k][1])
+        self.tfilter = f
+        self._probe_meas.clear()
 
     def set_deadband(self, deadband: np.ndarray) -> None:
         """The dead band (n,) [m] of each actuator (0: none). The model of the output
@@ -313,9 +366,15 @@ class ControllerCore:
             self._e = np.clip(self._e, y - self._half, y + self._half)
         return self._e
 
-    def observe(self, y: np.ndarray) -> None:
-        """The actuator positions (n,) [m] of a measurement (every step, probe included)."""
+    def observe(self, y: np.ndarray, tau: np.ndarray | None = None) -> None:
+        """The actuator positions (n,) [m] of a measurement (every step, probe included);
+        ``tau`` (n,) [N], the measured tensions of a probe step (the tension filter's
+        first data; ``step`` passes its own to the filter)."""
         y = np.asarray(y, dtype=float).copy()
+        if tau is not None and self.tfilter is None:
+            tau = np.asarray(tau, dtype=float)
+            if tau.shape == (self.n,) and y.shape == (self.n,):
+                self._probe_meas.append((y.copy(), tau.copy()))
         self._y.append(y)
         if self._band:
             self._ye.append(self._play(y).copy())
@@ -346,14 +405,22 @@ class ControllerCore:
         return h[-(d + 1)] - h[-(d + 2)]
 
     def tension_sigma(self) -> np.ndarray:
-        """Uncertainty of a predicted tension (n,) [N]: sensor noise and model error."""
+        """Uncertainty of a predicted tension (n,) [N]: sensor noise and model error; with
+        the tension filter, the estimate's own (and the stiffness's for the last step)."""
+        if self.tfilter is not None:
+            return np.sqrt(self._tf_var + (self._band_var if self._band else 0.0))
         if self._band:
             return np.sqrt(self.sigma_tau ** 2 + self.model_var + self._band_var)
         return np.sqrt(self.sigma_tau ** 2 + self.model_var)
 
     def _set_margin(self) -> None:
-        self.bounds = replace(self.bounds,
-                              margin=float(self.cfg['tension_margin']) * self.tension_sigma())
+        z = float(self.cfg['tension_margin'])
+        if self.tfilter is None:
+            self.bounds = replace(self.bounds, margin=z * self.tension_sigma())
+            return
+        sd = self.tension_sigma()
+        self.bounds = replace(self.bounds, margin=(z + FILTER_MARGIN_EXTRA) * sd,
+                              inside_tol=FILTER_INSIDE_TOL * sd)
 
     def configure(self, cfg: Config) -> None:
         """Take new (validated) live parameters: bounds and weights."""
@@ -440,19 +507,61 @@ class ControllerCore:
         x, x_d = np.asarray(x, float), np.asarray(x_d, float)
         tau, J, K = np.asarray(tau, float), np.asarray(J, float), np.asarray(K, float)
         self.observe(y)
+        if self.tfilter is None and getattr(self, '_tf_K0', 1) is None:
+            self._new_filter(K)   # a noisy start without the probe's K: from this K
+        if self.tfilter is not None:
+            K = self._filter_tensions(tau)
         self._update_trust(tau, K)
+        if self.tfilter is not None:
+            self._set_margin()
         K_eff = K * self.trust
         s = self.in_flight()
         x_now = self._filter_tip(x, J) + J @ s
-        tau_now = tau + K_eff @ s
+        if self.tfilter is not None:
+            tau_now = self._tau_hat + self.tfilter.K @ s * (self.trust - 1.0)
+        else:
+            tau_now = tau + K_eff @ s
         dx = clip_step(x_d - x_now, self.weights.s_max)
+        if self.tfilter is None:
+            return self._solve(J, K_eff, dx, tau_now, np.asarray(y, float))
+        # the stiffness's uncertainty for the step taken: when the step solved for is
+        # less certain than the last one (a larger move in a less known direction), solve
+        # again with the margin it needs
+        dy_prev = self.dy_prev.copy()
+        res = self._solve(J, K_eff, dx, tau_now, np.asarray(y, float))
+        u = self.dy_prev
+        var = self._tf_var - self.tfilter.step_variance(dy_prev) \
+            + self.tfilter.step_variance(u)
+        if np.any(var > self._tf_var * (1.0 + RESOLVE_VAR) + 1e-12):
+            self._tf_var = var
+            self._set_margin()
+            self.dy_prev = dy_prev
+            res = self._solve(J, K_eff, dx, tau_now, np.asarray(y, float))
+        return res
+
+    def _solve(self, J: np.ndarray, K: np.ndarray, dx: np.ndarray, tau: np.ndarray,
+               y: np.ndarray) -> StepResult:
+        """The QP of this step (with the dead-band inverse when there is a band)."""
         if self._band:
-            return self._step_band(J, K_eff, dx, tau_now, np.asarray(y, float))
-        res = self.qp.solve(J, K_eff, dx, tau_now, np.asarray(y, float), self.dy_prev,
-                            self.bounds, self.weights)
+            return self._step_band(J, K, dx, tau, y)
+        res = self.qp.solve(J, K, dx, tau, y, self.dy_prev, self.bounds, self.weights)
         res = self._mismatch(res)
         self.dy_prev = res.dy.copy()
         return StepResult(res.code, res.reason, res.dy, dx, res, self.trust)
+
+    def _filter_tensions(self, tau: np.ndarray) -> np.ndarray:
+        """Correct the tension filter with the reading ``tau`` (n,) [N] (it answers the
+        positions ``delay`` steps back) and estimate the present tensions at the present
+        positions (``_tau_hat`` (n,) [N], variance ``_tf_var``, the last step's stiffness
+        uncertainty included); returns the filter's stiffness (n, n) [N/m]."""
+        h = self._hist()
+        d = self.delay
+        e_meas = h[-(d + 1)] if len(h) > d else h[0]
+        f = self.tfilter
+        f.update(e_meas, tau)
+        self._tau_hat, var = f.predict(h[-1])
+        self._tf_var = var + f.step_variance(self.dy_prev)
+        return f.K
 
     def _mismatch(self, res: QPResult) -> QPResult:
         if self.trust > TRUST_REPORT:

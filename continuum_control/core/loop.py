@@ -160,7 +160,7 @@ def run_closed_loop(cfg: Config | Mapping | None = None, *, plant: Plant | None 
         t0 = time.perf_counter()
         if start is None:
             dy = probe.command(meas.x, meas.tau)
-            ctrl.observe(meas.y)
+            ctrl.observe(meas.y, meas.tau)
             code = StepCode.PROBE_FAILED if probe.failed else StepCode.PROBING
             if probe.done:
                 J_init, K_init = probe.J, probe.K

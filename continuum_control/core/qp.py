@@ -131,6 +131,10 @@ class QPBounds:
     y_min: np.ndarray
     y_max: np.ndarray
     margin: float | np.ndarray = 0.0
+    #: a tension within this [N] of its (tightened) bound counts as on it: the tracking QP
+    #: then holds it there (scalar or (n,); the controller widens it for an estimated
+    #: tension whose estimate jitters by a part of its margin)
+    inside_tol: float | np.ndarray = 1e-4
 
     def tension_limits(self) -> tuple[np.ndarray, np.ndarray]:
         """(tau_lo, tau_hi) (n,) [N] after the margin; never crossed (lo <= hi)."""
@@ -364,7 +368,7 @@ class ActuationQP:
                               tau=tau)
         Pv = Puu[self._hard.p_rows, self._hard.p_cols]
         Kv = Ku.reshape(-1)[self._kidx]
-        tol = VIOLATION_TOL
+        tol = np.maximum(VIOLATION_TOL, np.asarray(bounds.inside_tol, dtype=float))
         inside = bool((tau >= t_lo - tol).all() and (tau <= t_hi + tol).all()
                       and (lo_dy <= 0.0).all() and (hi_dy >= 0.0).all()) and not outside
         res = None

@@ -571,7 +571,7 @@ class ControllerNode(Node):
         t0 = time.perf_counter()
         probe = self.probe
         dy = probe.command(x, jm.tau)
-        self.core.observe(jm.y)
+        self.core.observe(jm.y, jm.tau)
         wall = time.perf_counter() - t0
         if probe.failed:
             self._fail(k, probe.reason, dy)
