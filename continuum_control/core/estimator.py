@@ -90,12 +90,15 @@ class SecantEstimator:
         """Current estimate (m, n) = Jh W."""
         return self.Jh * self.w
 
-    def update(self, dy: np.ndarray, d_meas: np.ndarray, accept=None) -> EstimatorResult:
+    def update(self, dy: np.ndarray, d_meas: np.ndarray, accept=None,
+               detector: 'ChangeDetector | None' = None) -> EstimatorResult:
         """One update from an increment ``dy`` (n,) and the change it caused (m,).
 
         ``accept(M)``, when given, sees the updated matrix (m, n) before it is taken and
         may raise :class:`gates.Implausible`: the update is then refused (REJECTED, the
-        reason names the gate) and the matrix stays as it was."""
+        reason names the gate) and the matrix stays as it was. ``detector``: checks the
+        residual for a change of the robot; while it re-learns, the update is the full
+        secant step (``RELEARN_ALPHA``, clip ``RELEARN_CLIP``)."""
         m, n = self.Jh.shape
         dy = np.asarray(dy, dtype=float)
         d_meas = np.asarray(d_meas, dtype=float)
@@ -111,9 +114,16 @@ class SecantEstimator:
             return EstimatorResult(EstimatorCode.SKIPPED,
                                    f'||W dy|| = {nv:.3g} below the noise floor '
                                    f'{self.noise_floor:.3g}', None, nv)
+        alpha, d_max, note = self.alpha, self.d_max, ''
+        if detector is not None:
+            pred = self.Jh @ v
+            if detector.check(d_meas - pred, pred):
+                note = '; change detected: re-learning'
+            if detector.relearn > 0:
+                alpha, d_max = max(self.alpha, RELEARN_ALPHA), max(self.d_max, RELEARN_CLIP)
         with np.errstate(all='ignore'):
-            dJ = clip_update(min_norm_update(self.Jh, v, d_meas), self.d_max)
-            Jh = self.Jh + self.alpha * dJ
+            dJ = clip_update(min_norm_update(self.Jh, v, d_meas), d_max)
+            Jh = self.Jh + alpha * dJ
         if not np.isfinite(Jh).all():
             return EstimatorResult(EstimatorCode.REJECTED, 'update not finite (increment or '
                                    'change out of range)', None, nv)
@@ -125,11 +135,51 @@ class SecantEstimator:
                                        f'update refused by the gate {e}', None, nv)
         self.Jh = Jh
         self.revision += 1
-        return EstimatorResult(EstimatorCode.UPDATED, 'updated', dJ, nv)
+        return EstimatorResult(EstimatorCode.UPDATED, 'updated' + note, dJ, nv)
 
 
 #: the K update is skipped below this many sigmas of the measured tension noise
 K_NOISE_Z = 3.0
+#: change detection (a gain or stiffness step): the residual of the secant model,
+#: ``||d_meas - M dy||^2`` over its expected size (the noise of a difference, ``2 m
+#: sigma^2``, plus ``CHANGE_REL`` of the predicted change squared), smoothed with gain
+#: ``CHANGE_GAIN``; above ``CHANGE_ALARM`` the change is reported (the update's reason,
+#: ``ModelEstimator.changes``) and the matrix may be re-learnt: ``RELEARN_STEPS`` updates
+#: with a larger secant step (``RELEARN_ALPHA``, clip ``RELEARN_CLIP``). Off (0 steps):
+#: measured on the gain steps of bench_robustness it settled later (surrogate x2 circle
+#: 91 steps with alpha 0.5 / clip 0.1, 74 with 0.3 / 0.05, 60 without), because the
+#: first residual after a step change carries the jump itself
+CHANGE_REL, CHANGE_GAIN, CHANGE_ALARM = 0.25, 0.3, 4.0
+RELEARN_STEPS, RELEARN_ALPHA, RELEARN_CLIP = 0, 0.5, 0.1
+
+
+class ChangeDetector:
+    """A persistent secant residual well above its expected size: the robot changed.
+
+    ``sigma`` [units of the measurement] per-coordinate noise (per sample).
+    ``check(resid, pred)`` with the residual (m,) and the predicted change (m,) of one
+    update returns True when the smoothed ratio crosses ``CHANGE_ALARM`` (then it is reset,
+    so one change sounds once); ``relearn`` counts the re-learning updates left."""
+
+    def __init__(self, sigma: float = 0.0):
+        self.sigma = float(sigma)
+        self.level = 0.0
+        self.relearn = 0
+        self.changes = 0
+
+    def check(self, resid: np.ndarray, pred: np.ndarray) -> bool:
+        m = len(resid)
+        expected = 2.0 * m * self.sigma ** 2 + CHANGE_REL ** 2 * float(pred @ pred) + 1e-30
+        ratio = float(resid @ resid) / expected
+        self.level = (1.0 - CHANGE_GAIN) * self.level + CHANGE_GAIN * min(ratio, 1e6)
+        if self.relearn > 0:
+            self.relearn -= 1
+        if self.level > CHANGE_ALARM and self.relearn == 0:
+            self.level = 0.0
+            self.relearn = RELEARN_STEPS
+            self.changes += 1
+            return True
+        return False
 
 
 class ModelEstimator:
@@ -169,12 +219,23 @@ class ModelEstimator:
         self.J0: np.ndarray | None = None
         self.K0: np.ndarray | None = None
         self.rejections = gates.Rejections()
+        self.j_change = ChangeDetector()
+        self.k_change = ChangeDetector()
 
-    def set_probe(self, delay: int, sigma_tau=None, deadband=None) -> None:
-        """What the probe measured: delay [steps], tension noise [N], dead band (n,) [m]."""
+    @property
+    def changes(self) -> int:
+        """Changes of the robot detected so far (J's and K's residuals)."""
+        return self.j_change.changes + self.k_change.changes
+
+    def set_probe(self, delay: int, sigma_tau=None, deadband=None, sigma_x=None) -> None:
+        """What the probe measured: delay [steps], tension noise [N], dead band (n,) [m],
+        tip noise (m,) [m] (the change detection's noise floor)."""
         self.delay = max(0, int(delay))
+        if sigma_x is not None:
+            self.j_change.sigma = float(np.max(np.asarray(sigma_x, dtype=float)))
         if sigma_tau is not None:
             self.sigma_tau = float(np.max(np.asarray(sigma_tau, dtype=float)))
+            self.k_change.sigma = self.sigma_tau
         if deadband is not None:
             self.deadband = np.asarray(deadband, dtype=float).copy()
         self.configure(self.cfg)
@@ -286,7 +347,7 @@ class ModelEstimator:
                     EstimatorCode.SKIPPED,
                     f'actuator {i} reversed {self._since[i] * 1e3:.3f} mm ago, inside its '
                     f'dead band of {self.deadband[i] * 1e3:.3f} mm: no update')
-        res = self.j_est.update(dy, dx, self._check_J)
+        res = self.j_est.update(dy, dx, self._check_J, self.j_change)
         self._count(res)
         if self.k_est is not None and res.code != EstimatorCode.REJECTED:
             kres = self.k_est.update(dy, dtau, self._check_K)

@@ -165,7 +165,7 @@ def run_closed_loop(cfg: Config | Mapping | None = None, *, plant: Plant | None 
             if probe.done:
                 J_init, K_init = probe.J, probe.K
                 report = probe.report
-                model.set_probe(report.delay, report.sigma_tau, report.deadband)
+                model.set_probe(report.delay, report.sigma_tau, report.deadband, report.sigma_x)
                 model.initialise(J_init, K_init)
                 ctrl.set_probe(report.delay, report.sigma_tau, report.K, model.K,
                                deadband=report.deadband)

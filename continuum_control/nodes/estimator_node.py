@@ -426,7 +426,8 @@ class EstimatorNode(Node):
         if st.J0 is not None:
             delay = st.delay if st.delay is not None else max(
                 0, int(self.cfg['measurement_delay']))
-            self.model.set_probe(delay, st.sigma_tau, st.deadband)
+            self.model.set_probe(delay, st.sigma_tau, st.deadband,
+                                 getattr(st, 'sigma_x', None))
             self.model.initialise(st.J0, st.K0)
             self.j0_step = st.step
             self._report_probe(st.sigma_tau, st.deadband)
