@@ -55,6 +55,8 @@ NOISY_TAU = 1e-4   # [N]
 DEADBAND_FRACTION = 0.1
 #: a push is kept to this fraction of the tension room left (the answer may be stiffer)
 GROWTH_SAFETY = 0.5
+#: the delay's change point is taken once the jump exceeds this many sigmas of one sample
+DELAY_SHARP_Z = 4.0
 
 
 def probe_step_count(cfg: Mapping) -> int:
@@ -440,7 +442,12 @@ class Probe:
                     f'probe stopped: the answer to the first move came {d_best} steps late, '
                     f'more than probe_max_delay = {self.max_delay} steps: raise '
                     'probe_max_delay or give measurement_delay')
-            if float(np.max(jump)) > CLEAR_Z:
+            # the change point is only located when the jump is clear sample by sample
+            # (noise of one sample, not of the mean): grow the push until it is, while it
+            # can grow (a noisy tip put the change point 5 steps late at 1 sigma a sample)
+            sharp = float(np.max(np.abs(post.mean(axis=0)))) >= DELAY_SHARP_Z
+            can_grow = cum + push * self.growth <= self.delta_max[i] * (1 + 1e-9)
+            if float(np.max(jump)) > CLEAR_Z and (sharp or not can_grow):
                 after = np.array(X[d_best:]), np.array(T[d_best:])
                 S = self.samples
                 tail = (after[0][-S:].mean(axis=0), after[1][-S:].mean(axis=0), S)
