@@ -85,10 +85,10 @@ CASES21: list[tuple[str, dict, dict]] = [
     ('+ tn 0.05 N, tip 0.5 mm', {'tension_noise': 0.05, 'tip_noise': 5e-4},
      {**STRICT, 'dev_mean': 0.3}),
     ('+ tn 0.05 N, backlash 0.1', {'tension_noise': 0.05, 'backlash': 1e-4}, STRICT),
-    ('+ tn 0.02 N, d2, tip 0.2', {'tension_noise': 0.02, 'delay_steps': 2,
-                                   'tip_noise': 2e-4}, STRICT),
-    ('+ tn 0.1 N, d3, tip 0.5', {'tension_noise': 0.1, 'delay_steps': 3,
-                                  'tip_noise': 5e-4}, LOOSE),
+    ('+ tn 0.02 N, d2, tip 0.2',
+     {'tension_noise': 0.02, 'delay_steps': 2, 'tip_noise': 2e-4}, STRICT),
+    ('+ tn 0.1 N, d3, tip 0.5',
+     {'tension_noise': 0.1, 'delay_steps': 3, 'tip_noise': 5e-4}, LOOSE),
 ]
 #: issue 21's spatial cases: the spatial robots (mechanics plant, measured K) with
 #: backlash and tension noise, on the square and the tilted circle of bench_spatial
