@@ -186,12 +186,11 @@ def meets(row: dict, targets: dict) -> str:
 
 
 def meets21(row: dict, targets: dict | None) -> str:
-    """Issue 21's targets: 'yes', 'NO', 'limit' (the verdict names a physical limit: the
-    path is out of reach of this robot; the target does not apply), '-' (none)."""
+    """Issue 21's targets: 'yes', 'NO', 'limit' (missed, and the verdict names a physical
+    limit: the path is out of reach of this robot, the target does not apply), '-'
+    (none)."""
     if not targets:
         return '-'
-    if row['physical_limit'] and row['verdict'] != 'ok':
-        return 'limit'
     ok = row['converged'] and not row['probe_failed']
     for key, lim in targets.items():
         v = row.get(key)
@@ -202,6 +201,8 @@ def meets21(row: dict, targets: dict | None) -> str:
                 np.isfinite(v) and v <= lim
         else:
             ok = ok and v is not None and np.isfinite(v) and v <= lim
+    if not ok and row['physical_limit'] and row['verdict'] != 'ok':
+        return 'limit'
     return 'yes' if ok else 'NO'
 
 
