@@ -56,7 +56,7 @@ DEADBAND_FRACTION = 0.1
 #: a push is kept to this fraction of the tension room left (the answer may be stiffer)
 GROWTH_SAFETY = 0.5
 #: the delay's change point is taken once the jump exceeds this many sigmas of one sample
-DELAY_SHARP_Z = 4.0
+DELAY_SHARP_Z = 6.0
 
 
 def probe_step_count(cfg: Mapping) -> int:
@@ -411,6 +411,7 @@ class Probe:
         """Move actuator 0 and find the change point of the answer: (delay, sample)."""
         i, push, cum = 0, float(self.delta[0]), 0.0
         W = self.max_delay + self.samples + 1  # (probe_samples_noisy when noisy)
+        base0 = base
         while True:
             try:
                 push = self._allowed(i, +1, cum, push, base)
@@ -447,10 +448,14 @@ class Probe:
             # can grow (a noisy tip put the change point 5 steps late at 1 sigma a sample)
             sharp = float(np.max(np.abs(post.mean(axis=0)))) >= DELAY_SHARP_Z
             can_grow = cum + push * self.growth <= self.delta_max[i] * (1 + 1e-9)
+            S = self.samples
             if float(np.max(jump)) > CLEAR_Z and (sharp or not can_grow):
                 after = np.array(X[d_best:]), np.array(T[d_best:])
-                S = self.samples
                 tail = (after[0][-S:].mean(axis=0), after[1][-S:].mean(axis=0), S)
-                self._slope_seen(i, tail, base, cum)
+                self._slope_seen(i, tail, base0, cum)
                 return d_best, tail
+            if float(np.max(jump)) > CLEAR_Z:
+                # clear but not sharp: the next window starts from where this one ended (its
+                # change is the next push alone)
+                base = (np.mean(X[-S:], axis=0), np.mean(T[-S:], axis=0), S)
             push *= self.growth
