@@ -133,6 +133,11 @@ _SQRT2 = float(np.sqrt(2.0))
 #: correlated over many steps (a slowly varying bias, not white noise), and a tendon that
 #: sits on a bound for hundreds of steps meets its 3-sigma tail
 FILTER_MARGIN_EXTRA = 1.5
+#: with a compensated dead band the filter runs only above this tension noise [N]: the
+#: band's errors enter its fit (measured, 4-tendon square, 0.2 mm backlash, 0.01 N, seed
+#: 0: 148 steps out of bounds with the filter, 3 without; at 0.02 N with 0.1 mm it is
+#: the other way: 0.55 mm mean with it, 4.6 mm without)
+FILTER_BAND_MIN = 0.015
 #: an estimated tension within this many of its sigmas outside a bound counts as on it
 #: (the QP holds it there rather than recovering: the estimate's own jitter)
 FILTER_INSIDE_TOL = 0.25
@@ -244,6 +249,8 @@ class ControllerCore:
         self.tfilter = None
         if not np.any(self.sigma_tau > NOISY_TAU):
             return
+        if self._band and not np.any(self.sigma_tau > FILTER_BAND_MIN):
+            return  # a compensated dead band and quiet load cells: the band's own margin
         self._tf_K0 = None if K0 is None else np.asarray(K0, dtype=float).copy()
         if self._tf_K0 is None or not np.isfinite(self._tf_K0).all():
             self._tf_K0 = None

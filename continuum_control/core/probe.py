@@ -311,12 +311,20 @@ class Probe:
         # a stiffness matrix is symmetric (reciprocity of an elastic structure): its
         # symmetric part is the estimate, the antisymmetric part is measurement noise
         K = 0.5 * (K + K.T)
+        # a stiffness diagonal the noise hid (not positive: a tension that falls when its
+        # own actuator pulls is not a measurement): the configured one, said below
+        hidden = [i for i in range(len(K)) if not K[i, i] > 0.0]
+        for i in hidden:
+            K[i, i] = float(self.cfg.arr('stiffness')[i])
         self.J, self.K = J, K
         self.done = True
         self.report = ProbeReport(J, K, int(self.delay), delay_measured, self.sigma_x,
                                   self.sigma_tau, band, used, self.steps_taken)
         parts = [f'probe complete: delay {self.delay} steps'
                  + (' (measured)' if delay_measured else ' (given)')]
+        if hidden:
+            parts.append('stiffness of ' + ', '.join(self.names[i] for i in hidden)
+                         + ' not measurable above the tension noise: the configured one')
         if np.any(band > 0):
             parts.append('dead band ' + ', '.join(
                 f'{self.names[i]} {band[i] * 1e3:.3f} mm' for i in np.flatnonzero(band)))
