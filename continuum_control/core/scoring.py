@@ -167,7 +167,8 @@ class Score:
     degraded_reasons: list[str] = field(default_factory=list)
     violation_pct: float = 0.0            # tension_violations, % of tracking steps
     tension_excess: float = 0.0           # largest distance of a tension beyond a bound [N]
-    physical_limit: str = ''              # the limit that held the run off its path, or ''
+    physical_limit: str = ''              # the limit that held the run off its path ('': none,
+    #                                       or the run on its path: deviation within limits)
     limits: Limits = DEFAULT_LIMITS
 
     @property
@@ -459,8 +460,10 @@ def score_run(x: np.ndarray, x_d: np.ndarray, path: ReferencePath, tau: np.ndarr
     dev_lim = limits.deviation_mean * 1e-3
     with np.errstate(invalid='ignore'):
         off = steady & (d > dev_lim)
+    dev_st = Stats.of(d[steady])
+    off_path = N and (dev_st.mean > limits.deviation_mean or dev_st.p95 > limits.deviation_p95)
     physical = _limit_diagnosis(off, _tendons(ts, N), tau_pred, tau_min, tau_max, y, y_min,
-                                y_max, names) if N else ''
+                                y_max, names) if off_path else ''
     qt = np.asarray(qp_time, dtype=float) if qp_time is not None else np.zeros(0)
     qt = qt[np.isfinite(qt)]
     score = Score(
