@@ -160,12 +160,12 @@ def run_closed_loop(cfg: Config | Mapping | None = None, *, plant: Plant | None 
         t0 = time.perf_counter()
         if start is None:
             dy = probe.command(meas.x, meas.tau)
-            ctrl.observe(meas.y)
+            ctrl.observe(meas.y, meas.tau)
             code = StepCode.PROBE_FAILED if probe.failed else StepCode.PROBING
             if probe.done:
                 J_init, K_init = probe.J, probe.K
                 report = probe.report
-                model.set_probe(report.delay, report.sigma_tau, report.deadband)
+                model.set_probe(report.delay, report.sigma_tau, report.deadband, report.sigma_x)
                 model.initialise(J_init, K_init)
                 ctrl.set_probe(report.delay, report.sigma_tau, report.K, model.K,
                                deadband=report.deadband)

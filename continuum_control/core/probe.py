@@ -55,6 +55,8 @@ NOISY_TAU = 1e-4   # [N]
 DEADBAND_FRACTION = 0.1
 #: a push is kept to this fraction of the tension room left (the answer may be stiffer)
 GROWTH_SAFETY = 0.5
+#: the delay's change point is taken once the jump exceeds this many sigmas of one sample
+DELAY_SHARP_Z = 6.0
 
 
 def probe_step_count(cfg: Mapping) -> int:
@@ -309,12 +311,20 @@ class Probe:
         # a stiffness matrix is symmetric (reciprocity of an elastic structure): its
         # symmetric part is the estimate, the antisymmetric part is measurement noise
         K = 0.5 * (K + K.T)
+        # a stiffness diagonal the noise hid (not positive: a tension that falls when its
+        # own actuator pulls is not a measurement): the configured one, said below
+        hidden = [i for i in range(len(K)) if not K[i, i] > 0.0]
+        for i in hidden:
+            K[i, i] = float(self.cfg.arr('stiffness')[i])
         self.J, self.K = J, K
         self.done = True
         self.report = ProbeReport(J, K, int(self.delay), delay_measured, self.sigma_x,
                                   self.sigma_tau, band, used, self.steps_taken)
         parts = [f'probe complete: delay {self.delay} steps'
                  + (' (measured)' if delay_measured else ' (given)')]
+        if hidden:
+            parts.append('stiffness of ' + ', '.join(self.names[i] for i in hidden)
+                         + ' not measurable above the tension noise: the configured one')
         if np.any(band > 0):
             parts.append('dead band ' + ', '.join(
                 f'{self.names[i]} {band[i] * 1e3:.3f} mm' for i in np.flatnonzero(band)))
@@ -409,6 +419,7 @@ class Probe:
         """Move actuator 0 and find the change point of the answer: (delay, sample)."""
         i, push, cum = 0, float(self.delta[0]), 0.0
         W = self.max_delay + self.samples + 1  # (probe_samples_noisy when noisy)
+        base0 = base
         while True:
             try:
                 push = self._allowed(i, +1, cum, push, base)
@@ -440,10 +451,19 @@ class Probe:
                     f'probe stopped: the answer to the first move came {d_best} steps late, '
                     f'more than probe_max_delay = {self.max_delay} steps: raise '
                     'probe_max_delay or give measurement_delay')
-            if float(np.max(jump)) > CLEAR_Z:
+            # the change point is only located when the jump is clear sample by sample
+            # (noise of one sample, not of the mean): grow the push until it is, while it
+            # can grow (a noisy tip put the change point 5 steps late at 1 sigma a sample)
+            sharp = float(np.max(np.abs(post.mean(axis=0)))) >= DELAY_SHARP_Z
+            can_grow = cum + push * self.growth <= self.delta_max[i] * (1 + 1e-9)
+            S = self.samples
+            if float(np.max(jump)) > CLEAR_Z and (sharp or not can_grow):
                 after = np.array(X[d_best:]), np.array(T[d_best:])
-                S = self.samples
                 tail = (after[0][-S:].mean(axis=0), after[1][-S:].mean(axis=0), S)
-                self._slope_seen(i, tail, base, cum)
+                self._slope_seen(i, tail, base0, cum)
                 return d_best, tail
+            if float(np.max(jump)) > CLEAR_Z:
+                # clear but not sharp: the next window starts from where this one ended (its
+                # change is the next push alone)
+                base = (np.mean(X[-S:], axis=0), np.mean(T[-S:], axis=0), S)
             push *= self.growth
