@@ -26,8 +26,8 @@
   <exec_depend>python3-yaml</exec_depend>
   <exec_depend>python3-matplotlib</exec_depend>
   <exec_depend>python3-rosbags-pip</exec_depend>
-  <!-- pip-only (no rosdep rule in rosdistro): osqp mcap.
-       Install them with: pip install osqp mcap (see README, "On a ROS 2 Jazzy install"). -->
+  <!-- pip-only (no rosdep rule in rosdistro): osqp mcap mujoco (mujoco: only the mujoco plant).
+       Install them with: pip install osqp mcap mujoco (see README, "On a ROS 2 Jazzy install"). -->
   <exec_depend>ros2launch</exec_depend>
 
   <test_depend>python3-pytest</test_depend>

@@ -20,6 +20,18 @@
     axial_stiffness: 47000.0
     tendon_stiffness: 50000.0
     stage_stiffness: 15.0
+    disks: 20
+    disk_mass: 0.001
+    disk_radius: 0.008
+    torsional_stiffness: 0.0022
+    bending_damping: 0.0004
+    servo_stiffness: 50000.0
+    servo_damping: 0.0
+    servo_time_constant: 0.002
+    stage_mass: 0.05
+    gravity: false
+    gravity_direction: [0.0, 0.0, -1.0]
+    sim_timestep: 0.001
     tip_noise: 0.0
     tension_noise: 0.0
     delay_steps: 0

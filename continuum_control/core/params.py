@@ -101,8 +101,9 @@ TABLE: tuple[Param, ...] = (
           'cross-section (0: +x, 90: +y); one per tendon, tau0 has one more value (the '
           'insertion stage)', -360.0, 360.0, nodes=(PLANT, CONTROLLER, ESTIMATOR),
           per='tendon'),
-    Param('plant', 'surrogate', '', 'simulated plant: surrogate (the paper, linear) or '
-          'mechanics (tendon-driven rod on an insertion stage)',
+    Param('plant', 'surrogate', '', 'simulated plant: surrogate (the paper, linear), '
+          'mechanics (tendon-driven rod on an insertion stage) or mujoco (a rod of disks '
+          'with inertia, slack tendons and contact, simulated by MuJoCo)',
           choices=tuple(PLANTS), nodes=(PLANT,)),
     Param('tau0', (1.65, 1.65, 1.65), 'N', 'tensions at home (pre-tension), '
           '[insertion, left, right]', 0.0, 100.0, nodes=(PLANT, CONTROLLER, ESTIMATOR)),
@@ -120,8 +121,38 @@ TABLE: tuple[Param, ...] = (
     Param('axial_stiffness', 4.7e4, 'N', 'mechanics: backbone EA', 1.0, 1e9, nodes=(PLANT,)),
     Param('tendon_stiffness', 5.0e4, 'N/m', 'mechanics: tendon stiffness k_t', 1.0, 1e9,
           nodes=(PLANT,)),
-    Param('stage_stiffness', 15.0, 'N/m', 'mechanics: insertion stage preload spring k_i',
-          0.0, 1e7, nodes=(PLANT,)),
+    Param('stage_stiffness', 15.0, 'N/m', 'mechanics, mujoco: insertion stage preload '
+          'spring k_i', 0.0, 1e7, nodes=(PLANT,)),
+    # the MuJoCo robot (core/mujoco_plant.py; METHOD.md section 10); the backbone's
+    # length, EI, the tendon offset and the stage spring are the rows above
+    Param('disks', 20, '', 'mujoco: spacer disks (bodies) along the backbone, each joined '
+          'to the one below by hinges of stiffness EI / (L / disks)', 2, 200, nodes=(PLANT,)),
+    Param('disk_mass', 0.001, 'kg', 'mujoco: mass of each disk (a thin disk of disk_radius)',
+          1e-6, 10.0, nodes=(PLANT,)),
+    Param('disk_radius', 0.008, 'm', 'mujoco: disk radius (inertia; the wall contact); '
+          'larger than tendon_offset', 1e-4, 0.5, nodes=(PLANT,)),
+    Param('torsional_stiffness', 2.2e-3, 'N m^2', 'mujoco: backbone GJ (spatial: a hinge '
+          'about the axis per disk, GJ / ds)', 1e-7, 1e3, nodes=(PLANT,)),
+    Param('bending_damping', 4e-4, 'N m^2 s', 'mujoco: Kelvin-Voigt damping of the '
+          'backbone, moment per curvature rate (each hinge: this / ds; torsion: times '
+          'GJ / EI)', 0.0, 100.0, nodes=(PLANT,)),
+    Param('servo_stiffness', 5.0e4, 'N/m', 'mujoco: stiffness of each tendon\'s position '
+          'servo on the tendon length (the tendon\'s elasticity with it)', 1.0, 1e8,
+          nodes=(PLANT,)),
+    Param('servo_damping', 0.0, 'N s/m', 'mujoco: damping of each tendon servo on the '
+          'tendon\'s speed', 0.0, 1e6, nodes=(PLANT,)),
+    Param('servo_time_constant', 0.002, 's', 'mujoco: first-order lag of every servo '
+          '(stage and tendons) behind its commanded position', 1e-5, 1.0, nodes=(PLANT,)),
+    Param('stage_mass', 0.05, 'kg', 'mujoco: moving mass of the insertion stage', 1e-4,
+          100.0, nodes=(PLANT,)),
+    Param('gravity', False, '', 'mujoco: gravity on (9.81 m/s^2 along gravity_direction); '
+          'off: the paper\'s robot is for space', nodes=(PLANT,)),
+    Param('gravity_direction', (0.0, 0.0, -1.0), '', 'mujoco: direction of gravity in frame '
+          'base (z along the straight backbone; normalised)', -1.0, 1.0, nodes=(PLANT,),
+          length=3),
+    Param('sim_timestep', 0.001, 's', 'mujoco: integrator time step (implicitfast); 1 / '
+          'rate must be a whole number of them, small enough for the robot (refused when '
+          'not)', 1e-6, 0.1, nodes=(PLANT,)),
     # --- disturbances (all off by default) -----------------------------------------
     Param('tip_noise', 0.0, 'm', 'tip measurement noise, Gaussian sigma', 0.0, 0.01,
           nodes=(PLANT,)),
@@ -456,7 +487,18 @@ def _check_relations(c: Mapping[str, Any], only: frozenset | None = None) -> lis
                                 f'rule |{name}| <= actuator_step_max (the plant refuses more)')
     if has('wall_normal') and float(np.linalg.norm(c['wall_normal'])) < 1e-9:
         errs.append(f'wall_normal = {c["wall_normal"]}: rule ||wall_normal|| > 0')
+    if has('plant', *MUJOCO_RULE_NAMES) and c['plant'] == 'mujoco':
+        from .mujoco_plant import config_problems
+
+        errs.extend(config_problems(Config(c)))
     return errs
+
+
+#: the values the MuJoCo plant's rules read (``mujoco_plant.config_problems``)
+MUJOCO_RULE_NAMES = ('rate', 'sim_timestep', 'disks', 'backbone_length', 'disk_mass',
+                     'disk_radius', 'tendon_offset', 'tendon_angles', 'servo_stiffness',
+                     'bending_stiffness', 'torsional_stiffness', 'gravity',
+                     'gravity_direction')
 
 
 #: the per-task-coordinate arrays (``per='task'``): their table defaults are planar

@@ -35,6 +35,11 @@ class PlantInputError(ValueError):
     """An increment that is not a finite vector of the actuator count."""
 
 
+class PlantFailure(RuntimeError):
+    """The plant cannot go on (a simulation that became unstable): the run stops, with
+    this message as its reason; no measurement of it is reported."""
+
+
 @dataclass(frozen=True)
 class Measurement:
     """What the plant reports after step ``k`` (time ``t`` [s]).
@@ -197,6 +202,21 @@ class Plant:
     @property
     def last(self) -> Measurement:
         return self._last
+
+    def save_state(self) -> dict:
+        """Everything a restarted plant needs to continue (``core.resume``), but its
+        configuration: its attributes."""
+        return {n: v for n, v in vars(self).items() if n != 'cfg'}
+
+    def load_state(self, state: dict) -> None:
+        """Continue from :meth:`save_state`'s ``state`` (a plant built from the same
+        configuration)."""
+        self.__dict__.update(state)
+
+    @staticmethod
+    def run_files(cfg) -> dict[str, str]:
+        """Files a run directory keeps of this plant, {file name: text} (none here)."""
+        return {}
 
     def _measure(self, dy: np.ndarray) -> Measurement:
         x, tau = self._model(self.y_eff)
@@ -440,9 +460,12 @@ class MechanicsPlant(Plant):
 #: every simulated plant, by its ``plant`` parameter value: the parameter table's choices,
 #: the command lines' ``--plant`` and :func:`make_plant` read this. A new plant is a
 #: :class:`Plant` subclass, its parameter rows (``core/params.py``) and one entry here.
+from .mujoco_plant import MujocoPlant  # noqa: E402  (it builds on Plant, above)
+
 PLANTS: dict[str, type[Plant]] = {
     'surrogate': SurrogatePlant,
     'mechanics': MechanicsPlant,
+    'mujoco': MujocoPlant,
 }
 
 

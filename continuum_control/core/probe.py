@@ -55,6 +55,11 @@ NOISY_TAU = 1e-4   # [N]
 DEADBAND_FRACTION = 0.1
 #: a push is kept to this fraction of the tension room left (the answer may be stiffer)
 GROWTH_SAFETY = 0.5
+#: a sample whose first and last measurement differ by more than this many sigma of the
+#: noise is still settling (far above any noise: a quasi-static robot never trips it)
+SETTLE_Z = 10.0
+#: longest settling the probe waits for after a move [steps]
+MAX_SETTLE = 200
 
 
 def probe_step_count(cfg: Mapping) -> int:
@@ -118,7 +123,8 @@ class ProbeReport:
 
     J (m, n) [m/m]; K (n, n) [N/m]; delay [steps]; delay_measured (False: given by
     ``measurement_delay``); sigma_x (m,) [m] and sigma_tau (n,) [N] per-sample noise;
-    deadband (n,) [m]; delta (n,) the measuring pushes used [m]; steps taken.
+    deadband (n,) [m]; delta (n,) the measuring pushes used [m]; steps taken; settle
+    [steps] the settling time it measured (0: the robot answers at once).
     """
 
     J: np.ndarray
@@ -130,6 +136,7 @@ class ProbeReport:
     deadband: np.ndarray
     delta: np.ndarray
     steps: int
+    settle: int = 0
 
 
 class Probe:
@@ -170,6 +177,8 @@ class Probe:
         self.report: ProbeReport | None = None
         self.steps_taken = 0
         self.delay = 0
+        #: the settling time measured so far [steps] (0: the robot answers at once)
+        self.settle_seen = 0
         self._tau_now = None
         self._stiffest = 0.0
         self._gen = self._run()
@@ -312,9 +321,12 @@ class Probe:
         self.J, self.K = J, K
         self.done = True
         self.report = ProbeReport(J, K, int(self.delay), delay_measured, self.sigma_x,
-                                  self.sigma_tau, band, used, self.steps_taken)
+                                  self.sigma_tau, band, used, self.steps_taken,
+                                  int(self.settle_seen))
         parts = [f'probe complete: delay {self.delay} steps'
                  + (' (measured)' if delay_measured else ' (given)')]
+        if self.settle_seen:
+            parts.append(f'settling {self.settle_seen} steps')
         if np.any(band > 0):
             parts.append('dead band ' + ', '.join(
                 f'{self.names[i]} {band[i] * 1e3:.3f} mm' for i in np.flatnonzero(band)))
@@ -329,7 +341,13 @@ class Probe:
         return zx, zt
 
     def _sample(self, dy: np.ndarray, settle: int):
-        """Send ``dy``, wait ``settle`` measurements, return the mean of the next samples."""
+        """Send ``dy``, wait ``settle`` measurements (at least the settling time measured
+        so far), return the mean of the next samples. A robot still moving then (its
+        answer drifting across the sample by more than ``SETTLE_Z`` sigma of the noise:
+        inertia, a slow mode) is waited for, one sample at a time, up to ``MAX_SETTLE``
+        steps; the wait it took becomes the settling time of every later sample
+        (``settle`` in the report). A quasi-static robot never drifts: nothing changes."""
+        settle = max(settle, self.settle_seen)
         xs, ts = [], []
         for j in range(settle + self.samples):
             x, tau = yield dy
@@ -337,7 +355,25 @@ class Probe:
             if j >= settle:
                 xs.append(x)
                 ts.append(tau)
+        waited = settle
+        while self._drifting(xs, ts) and waited < MAX_SETTLE:
+            x, tau = yield dy
+            xs = xs[1:] + [x]
+            ts = ts[1:] + [tau]
+            waited += 1
+        if waited > self.settle_seen and waited > settle:
+            self.settle_seen = waited
         return np.mean(xs, axis=0), np.mean(ts, axis=0), len(xs)
+
+    def _drifting(self, xs, ts) -> bool:
+        """The first and the last measurement of a sample differ by more than
+        ``SETTLE_Z`` sigma (tip or tensions): the robot has not come to rest."""
+        if len(xs) < 2:
+            return False
+        f = np.sqrt(2.0)
+        zx = np.max(np.abs(xs[-1] - xs[0]) / (self.sigma_x * f))
+        zt = np.max(np.abs(ts[-1] - ts[0]) / (self.sigma_tau * f))
+        return bool(max(zx, zt) > SETTLE_Z)
 
     def _allowed(self, i: int, sign: int, cum: float, push: float, last) -> float:
         """The push actually made: at most ``push``, within ``probe_delta_max`` and small

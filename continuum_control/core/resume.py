@@ -51,7 +51,7 @@ class StateFile:
 
     def save(self, k: int, plant: Any, meas: Any) -> None:
         """Save the state after step ``k`` (``meas`` is measurement k). Raises OSError."""
-        state = {n: v for n, v in vars(plant).items() if n != 'cfg'}
+        state = plant.save_state()
         data = pickle.dumps((self.key, int(k), state, meas), protocol=pickle.HIGHEST_PROTOCOL)
         need = _HEAD.size + len(data)
         if need > self.slot:  # grow both slots: start the file again with the bigger size
@@ -109,7 +109,7 @@ class StateFile:
         if key != self.key:
             return None, f'{self.path} was saved with another configuration'
         plant = make()
-        plant.__dict__.update(state)
+        plant.load_state(state)
         self.count = count
         return (int(k), plant, meas), ''
 

@@ -38,4 +38,4 @@ rules:
     ubuntu: [python3-yaml]
 # no rule in rosdistro (python3-osqp-pip and python3-mcap-pip do not exist): not in
 # package.xml as keys; installed with pip, as the README's install section says
-pip_only: [osqp, mcap]
+pip_only: [osqp, mcap, mujoco]
