@@ -48,6 +48,7 @@ from typing import Mapping
 
 import numpy as np
 
+from . import plants
 from .plants import Plant, PlantFailure, _config
 
 #: the generated model's file name in a run directory
@@ -445,3 +446,6 @@ class MujocoPlant(Plant):
         self._set_gain(self._gain_now if self._gain_now != 1.0 else 1.0)
         self._mj.mj_forward(self.model, d)
         self._warn0 = self._warnings()
+
+
+plants.PLANTS['mujoco'] = MujocoPlant

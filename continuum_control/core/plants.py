@@ -460,13 +460,14 @@ class MechanicsPlant(Plant):
 #: every simulated plant, by its ``plant`` parameter value: the parameter table's choices,
 #: the command lines' ``--plant`` and :func:`make_plant` read this. A new plant is a
 #: :class:`Plant` subclass, its parameter rows (``core/params.py``) and one entry here.
-from .mujoco_plant import MujocoPlant  # noqa: E402  (it builds on Plant, above)
-
 PLANTS: dict[str, type[Plant]] = {
     'surrogate': SurrogatePlant,
     'mechanics': MechanicsPlant,
-    'mujoco': MujocoPlant,
 }
+
+# the MuJoCo robot builds on Plant (above) and enters itself as 'mujoco' (whichever of
+# the two modules is imported first; mujoco itself is imported only when one is built)
+from . import mujoco_plant  # noqa: E402,F401
 
 
 def make_plant(cfg: Config | Mapping | None = None) -> Plant:
