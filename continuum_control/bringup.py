@@ -100,6 +100,8 @@ DEFAULT_MAX_RESTARTS = 3
 #: the shortest stall [s] the bringup acts on: the controller's run state
 #: (``controller/phase``) comes at most once a second (``PHASE_PERIOD``) while it steps
 MIN_STALL = 2.5
+#: the plant's exit code when it cannot go on (nodes/plant_node.py: an unstable simulation)
+EXIT_PLANT_FAILED = 4
 #: the plant's state file in the run directory (removed when the run ends)
 PLANT_STATE = 'plant.state'
 
@@ -695,6 +697,10 @@ def prepare_run(cfg: Config, out: Path, run_name: str, *, record: bool, launcher
         others.append('bringup')
         yaml.safe_dump(params_document(cfg, out, run_name, others, run_id), f,
                        sort_keys=False)
+    # what the plant keeps of itself (the MuJoCo plant: its generated model, to open in
+    # MuJoCo's viewer)
+    for fname, text in PLANTS[cfg['plant']].run_files(cfg).items():
+        (run_dir / fname).write_text(text, encoding='utf-8')
     state_file = run_dir / PLANT_STATE
     extra = {'plant': ['-p', f'state_file:={state_file}']}
     prep = PreparedRun(run_name, run_id, run_dir, params_file, log_dir, state_file, extra, {})
@@ -838,6 +844,8 @@ def _no_restart(p: NodeProcess, done: int, limit: int) -> str:
         return ' (a bad configuration: not restarted)'
     if p.name == 'recorder' and code == EXIT_WRITE_ERROR:
         return ' (the bag cannot be written: not restarted)'
+    if p.name == 'plant' and code == EXIT_PLANT_FAILED:
+        return ' (the plant failed: not restarted)'
     if done >= limit:
         return f' after {done} restarts (--max-restarts {limit}): not restarted'
     return ''

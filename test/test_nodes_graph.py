@@ -2,6 +2,8 @@
 graph computes exactly what core.loop.run_closed_loop computes, and says so on every topic."""
 from __future__ import annotations
 
+import importlib.util
+
 import numpy as np
 import pytest
 
@@ -29,7 +31,10 @@ def _run_graph(cfg, ctx, timeout=60.0) -> Monitor:
     dict(path='circle', max_steps=250, plant='mechanics', estimate_stiffness=True),
     dict(path='pentagon', max_steps=200, jacobian_init='surrogate', tip_noise=2e-5,
          tension_noise=1e-3),
-], ids=['surrogate-probe', 'mechanics-estimate-K', 'surrogate-init-noise'])
+    pytest.param(dict(path='circle', max_steps=160, plant='mujoco', estimate_stiffness=True),
+                 marks=pytest.mark.skipif(importlib.util.find_spec('mujoco') is None,
+                                          reason='mujoco not installed')),
+], ids=['surrogate-probe', 'mechanics-estimate-K', 'surrogate-init-noise', 'mujoco'])
 def test_lockstep_graph_equals_in_process_loop(ros_context, values):
     cfg = params.validate(values)
     log = run_closed_loop(cfg)

@@ -17,7 +17,7 @@ from .controller import ControllerCore
 from .estimator import ModelEstimator
 from .params import Config, validate
 from .paths import ReferencePath, path_for
-from .plants import Plant, make_plant
+from .plants import Plant, PlantFailure, make_plant
 from .probe import Probe, probe_step_count, surrogate_jacobian
 from .status import EstimatorCode, Phase, StepCode
 
@@ -203,8 +203,12 @@ def run_closed_loop(cfg: Config | Mapping | None = None, *, plant: Plant | None 
             k += 1
             break
         prev, prev_dy, prev_tracking = meas, dy, tracking
-        meas = plant.step(dy)
         k += 1
+        try:
+            meas = plant.step(dy)
+        except PlantFailure as e:   # the plant cannot go on: the run ends here, failed
+            reason = f'plant failed: {e}'
+            break
     rows = k
     sl = slice(0, rows)
     meta = {'J0': J_init, 'K0': K_init, 'plant': cfg['plant']}

@@ -70,7 +70,7 @@ import numpy as np
 
 from continuum_control import topics as topic_table
 from continuum_control.core import gates, params
-from continuum_control.core.plants import make_plant
+from continuum_control.core.plants import PlantFailure, make_plant
 from continuum_control.core.resume import StateFile
 from continuum_control.core.status import StepCode
 from continuum_control.nodes import protocol
@@ -78,7 +78,7 @@ from continuum_control.nodes.common import (
     BadInputGuard, declare_table_params, run_node, stamp_from_step, stamp_to_ns)
 from continuum_control.nodes.config import ConfigReporter, parse_report
 from continuum_control.nodes.identity import NodeIdentity
-from continuum_control.nodes.run import FAST_EXIT
+from continuum_control.nodes.run import FAST_EXIT, FatalNodeError
 
 from rcl_interfaces.msg import ParameterDescriptor, ParameterType
 from rclpy.clock import Clock, ClockType
@@ -86,6 +86,9 @@ from rclpy.node import Node
 from rosgraph_msgs.msg import Clock as ClockMsg
 from std_msgs.msg import Float64
 
+#: exit code of a plant that cannot go on (``PlantFailure``: a simulation that became
+#: unstable); the bringup does not restart it (it would fail the same way)
+EXIT_PLANT_FAILED = 4
 #: wall period [s] of the start check (are the graph's endpoints matched?)
 START_POLL = 0.02
 #: publishers that must be matched (and the command subscription) before step 0
@@ -119,7 +122,10 @@ class PlantNode(Node):
         self.rate = float(self.cfg['rate'])
         self.realtime = self.cfg['timing'] == 'realtime'
         self.timeout = float(self.cfg['measurement_timeout'])
-        self.plant = make_plant(self.cfg)
+        try:
+            self.plant = make_plant(self.cfg)
+        except PlantFailure as e:
+            raise FatalNodeError(f'plant failed: {e}', EXIT_PLANT_FAILED) from None
         self.n = self.plant.n_act
         self.meas = self.plant.reset()
         self.k = 0
@@ -329,7 +335,12 @@ class PlantNode(Node):
         self.last_publish = time.monotonic()
 
     def _advance(self, dy: np.ndarray) -> None:
-        self.meas = self.plant.step(dy)
+        try:
+            self.meas = self.plant.step(dy)
+        except PlantFailure as e:
+            # nothing of that step is published (never a NaN on the wire): the run fails
+            self.get_logger().error(f'plant failed at step {self.k + 1}: {e}')
+            raise FatalNodeError(f'plant failed: {e}', EXIT_PLANT_FAILED) from None
         self.k += 1
         self.stamp = stamp_from_step(self.k, self.rate)
         self.ns = stamp_to_ns(self.stamp)
