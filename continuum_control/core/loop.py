@@ -215,7 +215,7 @@ def run_closed_loop(cfg: Config | Mapping | None = None, *, plant: Plant | None 
     if report is not None:
         meta.update(delay=report.delay, delay_measured=report.delay_measured,
                     sigma_x=report.sigma_x, sigma_tau=report.sigma_tau,
-                    deadband=report.deadband)
+                    deadband=report.deadband, settle=report.settle)
     return RunLog(cfg=cfg, path=path, k=np.arange(rows), backbone=None if backbone is None
                   else np.array(backbone).reshape(-1, 21, 3), probe_steps=(
                       start if start is not None else rows),
