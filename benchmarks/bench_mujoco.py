@@ -16,7 +16,10 @@ and the settling it measured, and the in-process rate [steps/s] (plant, probe,
 controller, estimator: the whole loop).
 
 Sets (:data:`SETS`): ``nominal`` (targets: mean <= 0.3 mm, p95 <= 1 mm, no step out of
-the tension bounds; >= 250 steps/s for the 4-tendon robot), then ``gravity`` (along -x),
+the tension bounds; >= 250 steps/s for the 4-tendon robot), then ``gravity`` (along -z,
+the robot standing on its base; sideways, along -x, its 20 g hold a moment of 0.027 N m
+at the base, 5.5 N of tension difference at 5 mm: outside [tau_min, tau_max] at home, the
+probe stops),
 ``delay`` (2 steps), ``tension_noise`` (0.01 N), ``wall`` (the default wall, 60 mm to +x:
 part of every 80 mm path lies behind it): each with the target mean <= 0.5 mm. A case
 without randomness (no noise) is the same at every seed: it runs at the first seed only.
@@ -48,7 +51,7 @@ ROBOTS = {
 #: set -> (overrides, mean deviation target [mm], p95 target [mm] or None)
 SETS = {
     'nominal': ({}, 0.3, 1.0),
-    'gravity': ({'gravity': True, 'gravity_direction': [-1.0, 0.0, 0.0]}, 0.5, None),
+    'gravity': ({'gravity': True}, 0.5, None),
     'delay': ({'delay_steps': 2}, 0.5, None),
     'tension_noise': ({'tension_noise': 0.01}, 0.5, None),
     'wall': ({'wall_enabled': True}, 0.5, None),
