@@ -17,7 +17,7 @@ from .controller import ControllerCore
 from .estimator import ModelEstimator
 from .params import Config, validate
 from .paths import ReferencePath, path_for
-from .plants import Plant, make_plant
+from .plants import Plant, PlantFailure, make_plant
 from .probe import Probe, probe_step_count, surrogate_jacobian
 from .status import EstimatorCode, Phase, StepCode
 
@@ -203,15 +203,19 @@ def run_closed_loop(cfg: Config | Mapping | None = None, *, plant: Plant | None 
             k += 1
             break
         prev, prev_dy, prev_tracking = meas, dy, tracking
-        meas = plant.step(dy)
         k += 1
+        try:
+            meas = plant.step(dy)
+        except PlantFailure as e:   # the plant cannot go on: the run ends here, failed
+            reason = f'plant failed: {e}'
+            break
     rows = k
     sl = slice(0, rows)
     meta = {'J0': J_init, 'K0': K_init, 'plant': cfg['plant']}
     if report is not None:
         meta.update(delay=report.delay, delay_measured=report.delay_measured,
                     sigma_x=report.sigma_x, sigma_tau=report.sigma_tau,
-                    deadband=report.deadband)
+                    deadband=report.deadband, settle=report.settle)
     return RunLog(cfg=cfg, path=path, k=np.arange(rows), backbone=None if backbone is None
                   else np.array(backbone).reshape(-1, 21, 3), probe_steps=(
                       start if start is not None else rows),
