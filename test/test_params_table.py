@@ -24,9 +24,11 @@ def _same(a, b) -> bool:
 
 def test_defaults_yaml_has_exactly_the_table_per_node():
     sections = params.load_yaml(DEFAULTS_YAML)
-    assert set(sections) == set(params.NODES), 'one section per node of the table'
-    for node in params.NODES:
-        want = {p.name: p.default for p in params.node_params(node)}
+    # one section per node of the graph: the recorder's holds the whole table
+    assert set(sections) == {*params.NODES, 'recorder'}, 'one section per node of the graph'
+    for node in sections:
+        want = {p.name: p.default for p in (params.TABLE if node == 'recorder'
+                                            else params.node_params(node))}
         got = sections[node]
         missing = sorted(set(want) - set(got))
         extra = sorted(set(got) - set(want))
