@@ -53,14 +53,14 @@ inputs dropped by a gate and its own updates refused by one), and the identity k
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from typing import Any, Mapping, Sequence
 
 import numpy as np
 
 from .core.gates import decode_counts
 from .core.params import ACTUATOR_NAMES, TASK_NAMES
-from .core.status import EstimatorCode, Phase, StepCode
+from .core.status import EstimatorCode, Phase, StepCode, StepStatus
 from .topics import CLOCK, LATCHED, QOS_DEPTH, QOS_DURABILITY, STATE, entry
 
 __all__ = [
@@ -284,56 +284,10 @@ def _identity(out: dict, obj: Any) -> dict:
     return out
 
 
-@dataclass
-class ControllerStatus:
-    """What the controller did with measurement ``step`` (the ``controller/status`` keys).
-
-    Arrays: dy (n,) [m], dx_cmd (m,) [m], tau_pred (n,) [N], J (m, n) [m/m], K (n, n)
-    [N/m]; J0/K0 only on the step the probe completes, with the probe report ``delay``
-    [steps], ``sigma_x`` (m,) [m], ``sigma_tau`` (n,) [N], ``deadband`` (n,) [m].
-    ``track_start``: the first tracking step (None: not known yet). Tracking steps also
-    carry ``violation`` [N] (how far the predicted tensions end outside their bounds: > 0
-    on RECOVERING steps), ``stiffness_factor`` (the tension trust factor c: the QP used
-    c K) and ``tension_margin`` (n,) [N] (how far the bounds were tightened). Times in [s].
-    ``jacobian_age_steps`` -1 means no Jacobian in use; ``jacobian_stale`` raises the level
-    to WARN.
-    """
-
-    step: int
-    code: StepCode
-    reason: str
-    phase: str
-    dy: np.ndarray
-    dx_cmd: np.ndarray | None = None
-    tau_pred: np.ndarray | None = None
-    J: np.ndarray | None = None
-    K: np.ndarray | None = None
-    J0: np.ndarray | None = None
-    K0: np.ndarray | None = None
-    delay: int | None = None
-    sigma_x: np.ndarray | None = None
-    sigma_tau: np.ndarray | None = None
-    deadband: np.ndarray | None = None
-    x_used: np.ndarray | None = None     # the measurement the step used (tip, tensions)
-    tau_used: np.ndarray | None = None
-    track_start: int | None = None
-    violation: float = float('nan')
-    stiffness_factor: float = float('nan')
-    tension_margin: np.ndarray | None = None
-    solve_time: float = float('nan')
-    wall_time: float = float('nan')
-    iterations: int = 0
-    jacobian_age_steps: int = -1
-    jacobian_age_s: float = float('nan')
-    late_cycles: int = 0
-    jacobian_stale: bool = False
-    level: int = field(default=-1)
-    rejected: str = ''
-    rejected_last: str = ''
-    qp_resets: int = 0
-    run_id: str = ''
-    instance: str = ''
-    intruders: str = ''
+class ControllerStatus(StepStatus):
+    """What the controller did with measurement ``step`` (the ``controller/status`` keys):
+    the fields of :class:`core.status.StepStatus` (the one definition, what the controller
+    session decides), with their wire level and texts."""
 
     @property
     def wire_level(self) -> int:

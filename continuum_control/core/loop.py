@@ -2,7 +2,11 @@
 
 It runs the same sequence of steps that the node graph runs in lockstep (see
 docs/DESIGN.md): at measurement k the estimator pairs the increment of step k-1 with the
-motion it caused, then the controller answers measurement k. The result is a
+motion it caused, then the controller answers measurement k. The controller half is the
+node's own: a :class:`.session.ControllerSession` takes the joined measurement (tip,
+tensions, the reference the trajectory node would send, the estimator's J and K, gated
+as the node gates them) and decides; the estimator half does with the probe's status
+what the estimator node does with it. The result is a
 :class:`RunLog`: one row per answered measurement, every quantity the paper plots.
 """
 from __future__ import annotations
@@ -13,13 +17,14 @@ from typing import Callable, Mapping
 
 import numpy as np
 
-from .controller import ControllerCore
 from .estimator import ModelEstimator
 from .params import Config, validate
 from .paths import ReferencePath, path_for
 from .plants import Plant, make_plant
-from .probe import Probe, probe_step_count, surrogate_jacobian
-from .status import EstimatorCode, Phase, StepCode
+from .probe import probe_step_count, surrogate_jacobian
+from .session import (  # noqa: F401  (tracking_steps, total_steps: re-exported)
+    ControllerSession, Estimate, Inputs, Joints, reference_at, total_steps, tracking_steps)
+from .status import EstimatorCode, Phase
 
 #: ``RunLog.phase`` codes (aliases of :class:`.status.Phase`, the one definition)
 PROBE, TRACK = int(Phase.PROBE), int(Phase.TRACK)
@@ -73,29 +78,6 @@ class RunLog:
         return len(self.t)
 
 
-def tracking_steps(cfg: Mapping, path: ReferencePath) -> int:
-    """Tracking steps: one per reference point, or ``max_steps``."""
-    return len(path.points) if int(cfg['max_steps']) <= 0 else int(cfg['max_steps'])
-
-
-def total_steps(cfg: Mapping, path: ReferencePath, track_start: int | None = None) -> int:
-    """Probe steps plus tracking steps. ``track_start``: the first tracking step (the
-    probe's length, known when it is done); None: the nominal probe length."""
-    start = probe_step_count(cfg) if track_start is None else int(track_start)
-    return start + tracking_steps(cfg, path)
-
-
-def reference_at(path: ReferencePath, track_start: int | None, k: int) -> np.ndarray | None:
-    """The reference for step k, or None while probing (``track_start`` None: not known
-    yet); past the end: the last point."""
-    if track_start is None:
-        return None
-    j = k - int(track_start)
-    if j < 0:
-        return None
-    return path.points[min(j, len(path.points) - 1)]
-
-
 def run_closed_loop(cfg: Config | Mapping | None = None, *, plant: Plant | None = None,
                     progress: Callable[[int, int], None] | None = None,
                     record_backbone: bool = False) -> RunLog:
@@ -132,10 +114,9 @@ def run_closed_loop(cfg: Config | Mapping | None = None, *, plant: Plant | None 
                 d[name] = b
         cap[0] = new
 
-    ctrl = ControllerCore(cfg, m)
+    session = ControllerSession(cfg, m)
     model = ModelEstimator(cfg)
-    probe = Probe(cfg) if cfg['jacobian_init'] == 'probe' else None
-    start: int | None = None if probe is not None else 0
+    probe_init = cfg['jacobian_init'] == 'probe'
     reason = 'path complete'
     J_init = K_init = None
     report = None
@@ -145,47 +126,41 @@ def run_closed_loop(cfg: Config | Mapping | None = None, *, plant: Plant | None 
     prev_tracking = False
     t_start = time.perf_counter()
     k = 0
-    while start is None or k < start + n_track:
+    while session.track_start is None or k < session.track_start + n_track:
         grow(k)
         # --- estimator: pair the increment of step k-1 with the motion it caused
         if prev_tracking:
-            est = model.update(prev_dy, meas.x - prev.x, meas.tau - prev.tau)
-            ints['est_code'][k] = est.code
-        elif k == 0 and probe is None:
+            res = model.update(prev_dy, meas.x - prev.x, meas.tau - prev.tau)
+            ints['est_code'][k] = res.code
+        elif k == 0 and not probe_init:
             J_init, K_init = surrogate_jacobian(cfg)
             ints['est_code'][k] = model.initialise(J_init, K_init).code
         else:
             ints['est_code'][k] = EstimatorCode.NO_PAIR if model.ready else EstimatorCode.WAITING
-        # --- controller
+        # --- controller: the joined measurement of step k, decided by the session
         t0 = time.perf_counter()
-        if start is None:
-            dy = probe.command(meas.x, meas.tau)
-            ctrl.observe(meas.y)
-            code = StepCode.PROBE_FAILED if probe.failed else StepCode.PROBING
-            if probe.done:
-                J_init, K_init = probe.J, probe.K
-                report = probe.report
-                model.set_probe(report.delay, report.sigma_tau, report.deadband)
-                model.initialise(J_init, K_init)
-                ctrl.set_probe(report.delay, report.sigma_tau, report.K, model.K,
-                               deadband=report.deadband)
-                ctrl.set_tip_noise(report.sigma_x)
-                start = k + 1
-            tracking = False
-        else:
-            x_d = reference_at(path, start, k)
-            res = ctrl.step(meas.x, x_d, meas.tau, meas.y, model.J, model.K)
-            dy, code, tracking = res.dy, res.code, True
+        x_d = reference_at(path, session.track_start, k)
+        est, _, _ = session.gate_estimate(k, Estimate(model.J, model.K))
+        d = session.decide(Inputs(k, meas.x, Joints(meas.y, meas.tau), x_d, est, now=t0))
+        st = d.status
+        if st is None:
+            raise RuntimeError(f'step {k}: the controller waits for an input the loop gave')
+        tracking = st.phase == Phase.TRACK.text
+        if st.J0 is not None:   # the probe completed: what the estimator node does with it
+            J_init, K_init = st.J0, st.K0
+            report = session.probe.report
+            model.set_probe(st.delay, st.sigma_tau, st.deadband)
+            model.initialise(J_init, K_init)
+        if tracking:
             log['x_d'][k] = x_d
-            log['dx_cmd'][k] = res.dx_cmd
-            log['J'][k] = model.J
-            log['K'][k] = model.K
-            if res.qp is not None:
-                log['qp_time'][k] = res.qp.solve_time
-                log['tau_pred'][k] = res.qp.tau_pred
+            for name, v in (('dx_cmd', st.dx_cmd), ('J', st.J), ('K', st.K),
+                            ('qp_time', st.solve_time), ('tau_pred', st.tau_pred)):
+                if v is not None:
+                    log[name][k] = v
+        dy = np.zeros(n) if d.dy is None else d.dy
         log['step_time'][k] = time.perf_counter() - t0
         ints['phase'][k] = TRACK if tracking else PROBE
-        ints['qp_code'][k] = code
+        ints['qp_code'][k] = st.code
         log['t'][k] = meas.t
         log['x'][k] = meas.x
         log['x_true'][k] = meas.x_true
@@ -197,9 +172,10 @@ def run_closed_loop(cfg: Config | Mapping | None = None, *, plant: Plant | None 
         if backbone is not None:
             backbone.append(plant.backbone(21))
         if progress is not None:
+            start = session.track_start
             progress(k + 1, (start if start is not None else probe_step_count(cfg)) + n_track)
-        if code == StepCode.PROBE_FAILED:
-            reason = probe.reason
+        if d.end is not None:   # the probe failed (the loop never passes its end)
+            reason = d.end.reason
             k += 1
             break
         prev, prev_dy, prev_tracking = meas, dy, tracking
@@ -214,7 +190,7 @@ def run_closed_loop(cfg: Config | Mapping | None = None, *, plant: Plant | None 
                     deadband=report.deadband)
     return RunLog(cfg=cfg, path=path, k=np.arange(rows), backbone=None if backbone is None
                   else np.array(backbone).reshape(-1, 21, 3), probe_steps=(
-                      start if start is not None else rows),
+                      session.track_start if session.track_start is not None else rows),
                   reason=reason, wall_time=time.perf_counter() - t_start, meta=meta,
                   **{name: a[sl] for name, a in ints.items()},
                   **{name: a[sl] for name, a in log.items()})

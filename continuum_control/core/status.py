@@ -6,7 +6,10 @@ never renumber them.
 """
 from __future__ import annotations
 
+from dataclasses import dataclass, field
 from enum import IntEnum
+
+import numpy as np
 
 
 class StepCode(IntEnum):
@@ -65,3 +68,56 @@ class Phase(IntEnum):
             return cls[str(text).upper()]
         except KeyError:
             raise ValueError(f'unknown phase {text!r}') from None
+
+
+@dataclass
+class StepStatus:
+    """What the controller did with measurement ``step``: the decision of a step
+    (``core/session.py``) and the keys of ``controller/status`` (``wire.ControllerStatus``).
+
+    Arrays: dy (n,) [m], dx_cmd (m,) [m], tau_pred (n,) [N], J (m, n) [m/m], K (n, n)
+    [N/m]; J0/K0 only on the step the probe completes, with the probe report ``delay``
+    [steps], ``sigma_x`` (m,) [m], ``sigma_tau`` (n,) [N], ``deadband`` (n,) [m].
+    ``track_start``: the first tracking step (None: not known yet). Tracking steps also
+    carry ``violation`` [N] (how far the predicted tensions end outside their bounds: > 0
+    on RECOVERING steps), ``stiffness_factor`` (the tension trust factor c: the QP used
+    c K) and ``tension_margin`` (n,) [N] (how far the bounds were tightened). Times in [s].
+    ``jacobian_age_steps`` -1 means no Jacobian in use; ``jacobian_stale`` raises the level
+    to WARN.
+    """
+
+    step: int
+    code: StepCode
+    reason: str
+    phase: str
+    dy: np.ndarray
+    dx_cmd: np.ndarray | None = None
+    tau_pred: np.ndarray | None = None
+    J: np.ndarray | None = None
+    K: np.ndarray | None = None
+    J0: np.ndarray | None = None
+    K0: np.ndarray | None = None
+    delay: int | None = None
+    sigma_x: np.ndarray | None = None
+    sigma_tau: np.ndarray | None = None
+    deadband: np.ndarray | None = None
+    x_used: np.ndarray | None = None     # the measurement the step used (tip, tensions)
+    tau_used: np.ndarray | None = None
+    track_start: int | None = None
+    violation: float = float('nan')
+    stiffness_factor: float = float('nan')
+    tension_margin: np.ndarray | None = None
+    solve_time: float = float('nan')
+    wall_time: float = float('nan')
+    iterations: int = 0
+    jacobian_age_steps: int = -1
+    jacobian_age_s: float = float('nan')
+    late_cycles: int = 0
+    jacobian_stale: bool = False
+    level: int = field(default=-1)
+    rejected: str = ''
+    rejected_last: str = ''
+    qp_resets: int = 0
+    run_id: str = ''
+    instance: str = ''
+    intruders: str = ''

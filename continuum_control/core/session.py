@@ -1,0 +1,602 @@
+"""The controller's decisions, one joined measurement at a time: the session of a run.
+
+:class:`ControllerSession` is the controller without ROS and without its inputs' plumbing.
+The node (``nodes/controller_node.py``) parses, gates and joins the inputs of step k and
+hands them over as one :class:`Inputs`; the in-process loop (``core/loop.py``) builds the
+same from its plant and estimator. :meth:`ControllerSession.decide` returns a
+:class:`Decision`: the status of step k (:class:`~.status.StepStatus`, the keys of
+``controller/status``) and the increment dy to command (None: no command), or "wait for
+more input" (no status); plus the lines to log and whether the run ended with this step
+(:class:`RunEnd`: done, or failed with the reason). One method per state:
+
+- **refused** (:meth:`_refused`): a measurement part of step k dropped (NaN, a gate): hold
+  (dy = 0, HELD_BAD_INPUT); when no usable measurement came for ``measurement_timeout x
+  rate`` steps (``gates.RefusalStreak``) the run fails: FAULT_REFUSED, nothing commanded
+  from then on (:meth:`_faulted` answers every later step);
+- **joining** (:meth:`_join`): the first measurement is k > 0 with ``jacobian_init =
+  probe`` (a restarted controller): ``track_start`` and the delay come from the
+  estimator's status, the probe's noise and dead band from its latched report
+  (:attr:`wants_report`, waited for up to :data:`REPORT_WAIT`); a reference of step k says
+  it is a tracking step (the end of the run is then the nominal one until the estimator
+  says); neither within 5 s: it joined during the probe, which cannot resume
+  (PROBE_FAILED);
+- **done** (:meth:`_done`): past ``track_start + tracking_steps``: DONE, no command;
+- **failed** (:meth:`_failed`): after PROBE_FAILED: that status again, no command;
+- **probe** (:meth:`_probe_step`): ``Probe.command(x, tau)``; on the step it completes, J0 /
+  K0 (which must pass the gates the estimates will be held to) and the probe report on
+  the status, ``ControllerCore.set_probe`` / ``set_tip_noise``, ``track_start = k + 1``;
+- **track** (:meth:`_track_step`): a dropped reference or estimator status holds the step;
+  lockstep waits for the estimator status of step k (after ``measurement_timeout`` it goes
+  on with the last J and stops waiting until statuses come back) and for the reference
+  (none within the timeout: HELD_STALE); no J yet: HELD_NO_JACOBIAN; else
+  ``ControllerCore.step(x, x_d, tau, y, J, K)`` with K the estimator's (with
+  ``estimate_stiffness``) or diag(stiffness).
+
+Outside :meth:`decide`: :meth:`gate_estimate` (an estimator status whose J / K fails its
+gates, against the probed J0 / K0, is used without them), :meth:`take_estimate`
+(realtime: the newest J as it comes), :meth:`take_latched` (the latched J / K of a
+restarted controller), :meth:`stale` (the timer's HELD_STALE), :meth:`skipped` (realtime:
+a measurement never answered counts as a late cycle).
+
+The session keeps no clock: the caller gives the time (``Inputs.now``, monotonic [s]) and
+how long step k has waited (``Inputs.waited`` [s]).
+"""
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field, replace
+from typing import Any, Mapping
+
+import numpy as np
+
+from . import gates
+from .controller import ControllerCore
+from .params import Config
+from .paths import ReferencePath, path_for
+from .probe import Probe, probe_step_count, surrogate_jacobian
+from .status import Phase, StepCode, StepStatus
+
+#: the measurement parts of a step (the other inputs: ``reference``, ``estimate``)
+MEASUREMENT = ('tip', 'joint_states')
+#: the inputs of a step besides the measurement, as ``Inputs.bad`` names them
+REFERENCE, ESTIMATE = 'reference', 'jacobian_estimator/status'
+#: tolerance [m] when comparing the increment the plant applied with the one commanded
+APPLIED_ATOL = 1e-12
+#: joining mid-run: wait this long [s] for the estimator's latched report (probe report)
+REPORT_WAIT = 2.0
+#: joining mid-run: give up on learning the tracking start after this long [s]
+JOIN_WAIT = 5.0
+PROBE, TRACK, DONE, HOLD = (p.text for p in (Phase.PROBE, Phase.TRACK, Phase.DONE, Phase.HOLD))
+
+
+def tracking_steps(cfg: Mapping, path: ReferencePath) -> int:
+    """Tracking steps: one per reference point, or ``max_steps``."""
+    return len(path.points) if int(cfg['max_steps']) <= 0 else int(cfg['max_steps'])
+
+
+def total_steps(cfg: Mapping, path: ReferencePath, track_start: int | None = None) -> int:
+    """Probe steps plus tracking steps. ``track_start``: the first tracking step (the
+    probe's length, known when it is done); None: the nominal probe length."""
+    start = probe_step_count(cfg) if track_start is None else int(track_start)
+    return start + tracking_steps(cfg, path)
+
+
+def reference_at(path: ReferencePath, track_start: int | None, k: int) -> np.ndarray | None:
+    """The reference for step k, or None while probing (``track_start`` None: not known
+    yet); past the end: the last point."""
+    if track_start is None:
+        return None
+    j = k - int(track_start)
+    if j < 0:
+        return None
+    return path.points[min(j, len(path.points) - 1)]
+
+
+@dataclass(frozen=True)
+class Estimate:
+    """The estimator's output for a step (what ``jacobian_estimator/status`` carries):
+    J (m, n) and K (n, n) (None: none yet); ``track_start`` and ``delay`` echoed once
+    known. The node passes the parsed status itself (the same attributes)."""
+
+    J: np.ndarray | None
+    K: np.ndarray | None = None
+    track_start: int | None = None
+    delay: int | None = None
+
+
+@dataclass(frozen=True)
+class Joints:
+    """The actuator part of a measurement: y (n,) [m], tau (n,) [N], velocity (n,) [m/s]
+    (the increment applied in the step that led here / dt; None: not known). The node
+    passes its parsed ``JointMeasurement`` (the same attributes)."""
+
+    y: np.ndarray
+    tau: np.ndarray
+    velocity: np.ndarray | None = None
+
+
+@dataclass(frozen=True)
+class Inputs:
+    """One joined measurement: step ``k``, the tip x (m,) [m] and ``joints`` (either None
+    when dropped), the ``reference`` x_d (m,) [m] and the ``estimate`` of step k (None:
+    not there), ``bad`` {input: why} of the inputs of step k dropped (``MEASUREMENT``,
+    ``REFERENCE``, ``ESTIMATE``), ``waited`` [s] since step k was first looked at, ``now``
+    the time [s] (monotonic), ``report`` the estimator's probe report (sigma_tau (n,),
+    deadband (n,), either None) or None when there is none (read only when
+    :attr:`ControllerSession.wants_report`)."""
+
+    k: int
+    x: np.ndarray | None
+    joints: Any
+    reference: np.ndarray | None = None
+    estimate: Any = None
+    bad: Mapping[str, str] = field(default_factory=dict)
+    waited: float = 0.0
+    now: float = 0.0
+    report: tuple | None = None
+
+
+@dataclass(frozen=True)
+class RunEnd:
+    """The run ended at this step: done (``failed`` False) or failed, with the reason."""
+
+    failed: bool
+    reason: str
+
+
+@dataclass
+class Decision:
+    """What the session decided for one step.
+
+    ``status`` None: wait for more input (nothing else is set). Otherwise the step is
+    answered: publish ``status``, then ``dy`` (n,) [m] unless None (no command);
+    ``resend``: a re-published measurement of the step gets the same answer again;
+    ``log`` [(level, text)] with level ``info`` / ``warning`` / ``error``; ``end``: the run
+    ended with this step (once a run)."""
+
+    status: StepStatus | None = None
+    dy: np.ndarray | None = None
+    resend: bool = True
+    log: list = field(default_factory=list)
+    end: RunEnd | None = None
+
+    @property
+    def waiting(self) -> bool:
+        return self.status is None
+
+
+class ControllerSession:
+    """The decisions of one controller run (see the module docstring).
+
+    ``cfg`` the controller's (validated) configuration, ``m`` the task dimension,
+    ``rejections`` where the gates' refusals are counted (the node's guard's, so the
+    statuses carry the input gates' counts too), ``status`` the status class to build (a
+    subclass of :class:`StepStatus`: the node's carries ``to_msg``).
+    """
+
+    def __init__(self, cfg: Config, m: int | None = None,
+                 rejections: gates.Rejections | None = None,
+                 status: type = StepStatus):
+        self.cfg = cfg
+        self.m = cfg.m if m is None else int(m)
+        self.n = cfg.n_act
+        self.rate = float(cfg['rate'])
+        self.realtime = cfg['timing'] == 'realtime'
+        self.estimate_stiffness = bool(cfg['estimate_stiffness'])
+        self.K_fixed = np.diag(cfg.arr('stiffness'))
+        self.path = path_for(cfg)
+        self.n_track = tracking_steps(cfg, self.path)
+        self.rejections = gates.Rejections() if rejections is None else rejections
+        self.Status = status
+        self.core = ControllerCore(cfg, self.m)
+        self.probe: Probe | None = None
+        self.streak = gates.RefusalStreak(gates.lockout_steps(cfg))
+        self.configure(cfg)
+        self.started = False
+        self.sent: dict[int, np.ndarray] = {}   # dy commanded per step (recent)
+        self.counted: set[int] = set()          # steps already checked for lateness
+        self.late_cycles = 0
+        self.J: np.ndarray | None = None
+        self.K: np.ndarray | None = None
+        self.J_step: int | None = -1   # step of the estimator status J came from
+        self.J_time = 0.0              # when it came (the caller's clock)
+        self.J0: np.ndarray | None = None   # the gates' reference: probed (or first) J, K
+        self.K0: np.ndarray | None = None
+        self.est_alive = True
+        self.finished = False          # done or failed: no more commands
+        self.faulted = False           # FAULT_REFUSED: holding for good
+        self.ended = False             # the run's end said (RunEnd, once)
+        self.fail_reason = ''
+        # first tracking step: 0 with the surrogate, announced by the probe otherwise
+        self.track_start: int | None = None
+        self.joined_tracking = False   # joined mid-run on a reference, track_start unknown
+        self.est_track_start: int | None = None   # echoed by the estimator (for a restart)
+        self.est_delay: int | None = None
+        self._log: list = []           # (level, text) said while deciding
+        if cfg['jacobian_init'] == 'surrogate':
+            self.track_start = 0
+            self._take_J(*surrogate_jacobian(cfg), 0, 0.0)
+
+    def configure(self, cfg: Config) -> None:
+        """Take new (validated) live parameters."""
+        self.cfg = cfg
+        self.bounds = gates.Bounds.from_cfg(cfg)
+        self.core.configure(cfg)
+        self.timeout = float(cfg['measurement_timeout'])
+        self.streak.limit = gates.lockout_steps(cfg)
+        self.max_age = float(cfg['jacobian_max_age'])
+
+    @property
+    def N(self) -> int | None:
+        """Steps of the whole run (probe + tracking); None while not known."""
+        if self.track_start is not None:
+            return self.track_start + self.n_track
+        if self.joined_tracking:
+            return probe_step_count(self.cfg) + self.n_track
+        return None
+
+    @property
+    def wants_report(self) -> bool:
+        """Joining mid-run: the next :meth:`decide` reads ``Inputs.report``."""
+        return (self.track_start is None and self.probe is None and not self.finished
+                and self.est_track_start is not None)
+
+    # ------------------------------------------------------------------ J and K
+    def _take_J(self, J: np.ndarray, K: np.ndarray | None, step: int | None,
+                now: float) -> None:
+        """Use J (and K) from now on; ``step``: the step of the status it came with (None:
+        unknown, a latched message: its age counts from the next step answered)."""
+        self.J = J
+        if K is not None:
+            self.K = K
+        if self.J0 is None:
+            self.J0 = np.asarray(J, dtype=float).copy()
+        if self.K0 is None and K is not None:
+            self.K0 = np.asarray(K, dtype=float).copy()
+        self.J_step = step
+        self.J_time = now
+
+    def _K(self) -> np.ndarray:
+        if self.estimate_stiffness and self.K is not None:
+            return self.K
+        return self.K_fixed
+
+    def gate_estimate(self, k: int, est: Any) -> tuple[Any, gates.Implausible | None, list]:
+        """An estimator status of step ``k`` as it comes: (the status, without its J and K
+        when they fail the gates; the refusal or None; lines to log). It also learns the
+        ``track_start`` and delay it echoes (a restarted controller needs them)."""
+        log = []
+        if not self.est_alive:
+            self.est_alive = True
+            log.append(('info', f'estimator status is back (step {k})'))
+        if est.track_start is not None:
+            self.est_track_start = est.track_start
+            if est.delay is not None:
+                self.est_delay = est.delay
+        if est.J is None:
+            return est, None, log
+        try:
+            gates.check_jacobian(est.J, self.bounds, self.J0)
+            if self.estimate_stiffness and est.K is not None:
+                gates.check_stiffness(est.K, self.bounds, self.K0)
+        except gates.Implausible as e:
+            return replace(est, J=None, K=None), e, log
+        return est, None, log
+
+    def take_estimate(self, k: int, est: Any, now: float) -> None:
+        """Realtime: use the J (and K) of the (gated) estimator status of step ``k`` unless
+        a newer one is in use."""
+        if est.J is not None and (self.J_step is None or k >= self.J_step):
+            self._take_J(est.J, est.K, k, now)
+
+    def take_latched(self, J: np.ndarray | None, K: np.ndarray | None, now: float) -> None:
+        """A restarted controller: the latched J / K (gated), used while it has none."""
+        if J is not None and self.J is None:
+            self._take_J(J, None, None, now)
+        if K is not None and self.K is None:
+            self.K = K
+
+    def _age(self, k: int, now: float) -> dict:
+        if self.J is None:
+            return {'jacobian_age_steps': -1, 'jacobian_age_s': float('nan')}
+        age_s = now - self.J_time
+        if self.J_step is None:
+            self.J_step = k
+        return {'jacobian_age_steps': k - self.J_step, 'jacobian_age_s': age_s,
+                'jacobian_stale': age_s > self.max_age}
+
+    # ------------------------------------------------------------------ steps
+    def decide(self, inp: Inputs) -> Decision:
+        """The answer to step ``inp.k`` (see the module docstring), or wait; with the
+        lines said on the way (``Decision.log``, a waiting one's too)."""
+        d = self._decide(inp)
+        d.log, self._log = self._log, []
+        return d
+
+    def _say(self, level: str, text: str) -> None:
+        self._log.append((level, text))
+
+    def _decide(self, inp: Inputs) -> Decision:
+        k = inp.k
+        first = not self.started
+        if first:
+            self.started = True
+            if k == 0 and self.cfg['jacobian_init'] == 'probe':
+                self.probe = Probe(self.cfg)
+        if self.faulted:
+            return self._faulted(k)
+        meas_bad = {t: r for t, r in inp.bad.items() if t in MEASUREMENT}
+        if meas_bad:
+            return self._refused(inp, meas_bad)
+        self.streak.accepted()
+        self._measured(inp, first)
+        if self.track_start is None and self.probe is None and not self.finished:
+            d = self._join(inp)
+            if d is not None:
+                return d
+        N = self.N
+        if N is not None and k >= N:
+            return self._done(k)
+        if self.finished:
+            return self._failed(k)
+        if self.probe is not None and not self.probe.done:
+            return self._probe_step(inp)
+        return self._track_step(inp)
+
+    def _measured(self, inp: Inputs, first: bool) -> None:
+        """A usable measurement: one more late cycle when the plant reports applying
+        something other than the answer to step k-1 (once per step); a controller joining
+        mid-run takes the increment applied last as its previous one."""
+        k, jm = inp.k, inp.joints
+        if jm.velocity is None:
+            return
+        applied = jm.velocity / self.rate
+        if k not in self.counted:
+            self.counted.add(k)
+            want = self.sent.pop(k - 1, None)
+            if want is not None and max(abs(a - b) for a, b in zip(
+                    applied.tolist(), want.tolist())) > APPLIED_ATOL:
+                self.late_cycles += 1
+        if first and k > 0:
+            self.core.dy_prev = applied
+
+    def skipped(self) -> None:
+        """Realtime: a measurement never answered (a newer one came first)."""
+        self.late_cycles += 1
+
+    def _answer(self, st: StepStatus, dy: np.ndarray | None, inp: Inputs | None = None,
+                resend: bool = True, end: RunEnd | None = None) -> Decision:
+        """The decision answering step ``st.step``: the status completed with what every
+        status carries (``track_start``, the gates' counts, OSQP's resets, the measurement
+        used), the command remembered (lateness)."""
+        k = st.step
+        if st.track_start is None:
+            st.track_start = self.track_start
+        if self.rejections.total:
+            st.rejected, st.rejected_last = self.rejections.text(), self.rejections.last
+        st.qp_resets = self.core.qp.resets
+        if (st.x_used is None and inp is not None and inp.x is not None
+                and inp.joints is not None):
+            st.x_used, st.tau_used = inp.x, inp.joints.tau   # what this step used
+        if dy is not None:
+            self.sent[k] = np.asarray(dy, dtype=float)
+        if len(self.sent) > 1:
+            for s in [s for s in self.sent if s < k]:
+                del self.sent[s]
+        self.counted = {s for s in self.counted if s > k}
+        return Decision(st, dy, resend, end=end)
+
+    def _status(self, k: int, code: StepCode, reason: str, phase: str, **kw) -> StepStatus:
+        dy = kw.pop('dy', None)
+        return self.Status(k, code, reason, phase, np.zeros(self.n) if dy is None else dy,
+                           late_cycles=self.late_cycles, **kw)
+
+    def _end(self, failed: bool, reason: str) -> RunEnd | None:
+        if self.ended:
+            return None
+        self.ended = True
+        return RunEnd(failed, reason)
+
+    def _faulted(self, k: int) -> Decision:
+        """After FAULT_REFUSED: say so once per measurement, no command."""
+        return self._answer(self._status(k, StepCode.FAULT_REFUSED, self.fail_reason, HOLD),
+                            None, resend=False)
+
+    def _refused(self, inp: Inputs, meas_bad: dict[str, str]) -> Decision:
+        """A measurement part dropped: hold, or, the streak tripped, FAULT_REFUSED: hold
+        for good (moving blind on refused readings is not safe) and fail the run."""
+        k = inp.k
+        if self.finished or not self.streak.refused(
+                k, '; '.join(f'{t}: {r}' for t, r in meas_bad.items())):
+            return self._hold_bad(inp, meas_bad, self._phase_now(k))
+        reason = self.streak.reason()
+        self.core.hold(StepCode.FAULT_REFUSED, reason)
+        self.finished = self.faulted = True
+        self.fail_reason = reason
+        st = self._status(k, StepCode.FAULT_REFUSED, reason, HOLD, J=self.J, K=self._K(),
+                          **self._age(k, inp.now))
+        self._say('error', f'step {k}: {reason}')
+        return self._answer(st, None, inp, resend=False, end=self._end(True, reason))
+
+    def _hold_bad(self, inp: Inputs, bad: dict[str, str], phase: str) -> Decision:
+        k = inp.k
+        why = '; '.join(f'{t}: {r}' for t, r in bad.items())
+        if phase == TRACK:
+            self.core.hold(StepCode.HELD_BAD_INPUT, why)
+        st = self._status(k, StepCode.HELD_BAD_INPUT, f'bad input dropped, holding: {why}',
+                          phase, J=self.J, K=self._K(), **self._age(k, inp.now))
+        return self._answer(st, np.zeros(self.n), inp)
+
+    def _phase_now(self, k: int) -> str:
+        if self.probe is not None and not self.probe.done:
+            return PROBE
+        if self.track_start is None:
+            return TRACK if self.joined_tracking else PROBE
+        return PROBE if k < self.track_start else TRACK
+
+    def _done(self, k: int) -> Decision:
+        """Past the last tracking step: DONE, no command; the run ends (once)."""
+        reason = f'path complete after {self.n_track} tracking steps'
+        self.finished = True
+        return self._answer(self._status(k, StepCode.DONE, reason, DONE), None,
+                            resend=False, end=self._end(False, reason))
+
+    def _failed(self, k: int) -> Decision:
+        """After PROBE_FAILED: say so once per measurement, no command."""
+        return self._answer(self._status(k, StepCode.PROBE_FAILED, self.fail_reason, HOLD),
+                            None, resend=False)
+
+    def _fail(self, inp: Inputs, reason: str, dy: np.ndarray | None = None,
+              resend: bool = True) -> Decision:
+        """PROBE_FAILED: send ``dy`` (the way home) if given, then stop commanding."""
+        self.finished = True
+        self.fail_reason = reason
+        st = self._status(inp.k, StepCode.PROBE_FAILED, reason,
+                          HOLD if dy is None else PROBE, dy=dy)
+        self._say('error', reason)
+        return self._answer(st, dy, inp, resend=resend, end=self._end(True, reason))
+
+    def _join(self, inp: Inputs) -> Decision | None:
+        """Joined mid-run without its probe: find out whether step k is a tracking step.
+        None: go on (``track_start`` or ``joined_tracking`` set); else the decision (wait,
+        or PROBE_FAILED: it joined during the probe)."""
+        k = inp.k
+        if self.est_track_start is not None:
+            # the probe's noise and dead band are in the estimator's latched report
+            if inp.report is None and inp.waited < REPORT_WAIT:
+                return Decision()
+            sigma_tau, deadband = inp.report or (None, None)
+            self.track_start = self.est_track_start
+            self.joined_tracking = False
+            delay = self.est_delay if self.est_delay is not None else max(
+                0, int(self.cfg['measurement_delay']))
+            self.core.set_probe(delay, sigma_tau, deadband=deadband)
+            self._say('info', (
+                f'joined mid-run at step {k}: tracking started at step {self.track_start} '
+                f'(from the estimator), delay {delay} steps'
+                + ('' if deadband is None else f', dead band {deadband.tolist()} m')
+                + ('' if sigma_tau is None else f', tension noise {sigma_tau.tolist()} N')
+                + (' (no estimator report: without the probe\'s noise and dead band)'
+                   if inp.report is None else '')))
+            return None
+        if self.joined_tracking or inp.reference is not None:
+            # joined on a reference: every later step tracks too (its reference may come
+            # after the estimator's status of the step)
+            if not self.joined_tracking:
+                self.joined_tracking = True
+                self._say('warning', (
+                    f'joined mid-run at step {k}: a reference says it is a tracking step; '
+                    'the first tracking step is not known yet (no estimator status): the '
+                    'end of the run is the nominal one until the estimator says'))
+            return None
+        # a restarted controller's subscriptions may match a few seconds late: wait
+        # that long for a reference or the estimator's track_start before giving up
+        if inp.estimate is not None or (self.timed_out(inp) and inp.waited >= JOIN_WAIT):
+            return self._fail(inp, f'controller started at step {k}, during the probe: the '
+                                   'probe cannot resume; restart the run', resend=False)
+        return Decision()
+
+    def timed_out(self, inp: Inputs) -> bool:
+        """Step ``inp.k`` has waited ``measurement_timeout`` or longer."""
+        return inp.waited >= self.timeout
+
+    def _probe_step(self, inp: Inputs) -> Decision:
+        k, x, jm = inp.k, inp.x, inp.joints
+        t0 = time.perf_counter()
+        probe = self.probe
+        dy = probe.command(x, jm.tau)
+        self.core.observe(jm.y)
+        wall = time.perf_counter() - t0
+        if probe.failed:
+            return self._fail(inp, probe.reason, dy)
+        st = self._status(k, StepCode.PROBING, probe.reason, PROBE, dy=dy, wall_time=wall)
+        if not probe.done:
+            return self._answer(st, dy, inp)
+        try:   # what the probe measured must pass the gates it will be held to
+            gates.check_jacobian(probe.J, self.bounds, what='the probed J0')
+            if self.estimate_stiffness:
+                gates.check_stiffness(probe.K, self.bounds, what='the probed K0')
+        except gates.Implausible as e:
+            self.rejections.add(e.gate, str(e), 'probe')
+            return self._fail(inp, f'probe failed: it measured an implausible model ({e})', dy)
+        rep = probe.report
+        st.J0, st.K0 = probe.J, probe.K
+        st.delay, st.sigma_x, st.sigma_tau, st.deadband = (
+            rep.delay, rep.sigma_x, rep.sigma_tau, rep.deadband)
+        # the stiffness the QP will use: the probe's when K is estimated, else the
+        # configured one (a large mismatch starts the trust factor)
+        K_used = probe.K if self.estimate_stiffness else self.K_fixed
+        self.core.set_probe(rep.delay, rep.sigma_tau, probe.K, K_used, deadband=rep.deadband)
+        self.core.set_tip_noise(rep.sigma_x)
+        self.track_start = k + 1
+        self._take_J(probe.J, probe.K, k, inp.now)
+        self._say('info', f'probe complete at step {k} ({probe.steps_taken} steps, delay '
+                          f'{rep.delay}, dead band {rep.deadband.tolist()}): tracking from '
+                          f'step {self.track_start}; J0 = {probe.J.tolist()}')
+        return self._answer(st, dy, inp)
+
+    def _track_step(self, inp: Inputs) -> Decision:
+        k, jm = inp.k, inp.joints
+        other_bad = {t: r for t, r in inp.bad.items() if t in (REFERENCE, ESTIMATE)}
+        if other_bad:
+            return self._hold_bad(inp, other_bad, TRACK)
+        if not self.realtime:
+            est = inp.estimate
+            if est is not None:
+                if est.J is not None:
+                    self._take_J(est.J, est.K, k, inp.now)
+            elif self.est_alive:
+                if not self.timed_out(inp):
+                    return Decision()   # wait for the estimator
+                self.est_alive = False
+                self._say('warning', (
+                    f'no estimator status for step {k} within {self.timeout:g} s: '
+                    f'proceeding with the Jacobian of step {self.J_step} and not waiting '
+                    'for the estimator until it is back'))
+        if inp.reference is None:
+            if not self.timed_out(inp):
+                return Decision()
+            return self._no_reference(inp)
+        age = self._age(k, inp.now)
+        if self.J is None:
+            res = self.core.hold(StepCode.HELD_NO_JACOBIAN, 'no Jacobian yet: holding', jm.y)
+            st = self._status(k, res.code, res.reason, TRACK, dy=res.dy, dx_cmd=res.dx_cmd,
+                              K=self._K(), **age)
+            return self._answer(st, res.dy, inp)
+        K = self._K()
+        t0 = time.perf_counter()
+        res = self.core.step(inp.x, inp.reference, jm.tau, jm.y, self.J, K)
+        wall = time.perf_counter() - t0
+        reason = res.reason
+        if age['jacobian_age_steps'] > 0:
+            reason += (f' (Jacobian {age["jacobian_age_steps"]} steps, '
+                       f'{age["jacobian_age_s"]:.3f} s old)')
+        qp = res.qp
+        st = self._status(
+            k, res.code, reason, TRACK, dy=res.dy, dx_cmd=res.dx_cmd,
+            tau_pred=None if qp is None else qp.tau_pred, J=self.J, K=K,
+            solve_time=float('nan') if qp is None else qp.solve_time, wall_time=wall,
+            iterations=0 if qp is None else qp.iterations,
+            violation=float('nan') if qp is None else qp.violation,
+            stiffness_factor=res.stiffness_factor, tension_margin=self.core.bounds.margin,
+            **age)
+        return self._answer(st, res.dy, inp)
+
+    def _no_reference(self, inp: Inputs) -> Decision:
+        """No reference within the timeout: hold (HELD_STALE)."""
+        k = inp.k
+        ref_expected = (reference_at(self.path, self.track_start, k)
+                        if self.track_start is not None else self.path.points[0])
+        self.core.hold(StepCode.HELD_STALE, 'no reference', inp.joints.y)
+        st = self._status(
+            k, StepCode.HELD_STALE, f'no reference for step {k} within {self.timeout:g} s: '
+            'holding' + ('' if ref_expected is not None else ' (no reference expected)'),
+            TRACK, J=self.J, K=self._K(), **self._age(k, inp.now))
+        return self._answer(st, np.zeros(self.n), inp)
+
+    def stale(self, k: int, reason: str, now: float) -> StepStatus:
+        """No measurement for ``measurement_timeout``: stop commanding (HELD_STALE, phase
+        hold), the status stamped with step ``k``, the one waited for."""
+        self.core.hold(StepCode.HELD_STALE, 'stale')
+        return self._status(k, StepCode.HELD_STALE, reason, HOLD, J=self.J, K=self._K(),
+                            track_start=self.track_start, **self._age(k, now))
