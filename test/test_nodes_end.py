@@ -36,7 +36,7 @@ def test_controller_with_exit_when_done_ends_its_spin_after_done_and_logs_once(
         while ros_context.ok() and time.monotonic() < deadline:
             g.executor.spin_once(timeout_sec=0.01)
         assert not ros_context.ok(), 'the controller did not end the spin'
-        assert ctrl.exit_requested and ctrl.finished
+        assert ctrl.exit_requested and ctrl.session.finished
         assert g.monitor.done
         # realtime: the plant kept ticking for EXIT_GRACE, so several DONE statuses ...
         assert sum(1 for s in g.monitor.status_log if s.code == StepCode.DONE) > 1

@@ -152,20 +152,20 @@ def test_controller_restarted_mid_run_takes_the_probes_dead_band_and_noise(
     with InProcessGraph(cfg, ros_context) as g:
         mon = g.monitor
         first = g.nodes[params.CONTROLLER]
-        assert g.spin_until(lambda: first.track_start is not None, 30.0)
-        start = first.track_start
+        assert g.spin_until(lambda: first.session.track_start is not None, 30.0)
+        start = first.session.track_start
         _tracking_from(g, start + 40)
-        half0, sigma_tau = first.core._half0.copy(), first.core.sigma_tau.copy()
+        half0, sigma_tau = first.session.core._half0.copy(), first.session.core.sigma_tau.copy()
         g.stop(params.CONTROLLER)
         k_stop = mon.last_step
         g.start(params.CONTROLLER)
         ctrl = g.nodes[params.CONTROLLER]
         assert ctrl is not first
         assert g.run(60)
-        assert ctrl.track_start == start
+        assert ctrl.session.track_start == start
         assert np.all(half0[1:] > 0.0)       # the probe measured the band: it is modelled
-        assert np.array_equal(ctrl.core._half0, half0)
-        assert np.array_equal(ctrl.core.sigma_tau, sigma_tau) and np.any(sigma_tau > 0)
+        assert np.array_equal(ctrl.session.core._half0, half0)
+        assert np.array_equal(ctrl.session.core.sigma_tau, sigma_tau) and np.any(sigma_tau > 0)
         est = g.nodes[params.ESTIMATOR]
         assert np.array_equal(est.model.deadband, 2.0 * half0)
     assert not mon.failed

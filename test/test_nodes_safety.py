@@ -240,7 +240,7 @@ def test_restarted_controller_takes_the_latched_jacobian(ros_context):
     ex.add_node(ctrl)
     ex.add_node(h)
     try:
-        assert spin_until(ex, lambda: ctrl.J is not None and ctrl.K is not None, 10.0)
+        assert spin_until(ex, lambda: ctrl.session.J is not None and ctrl.session.K is not None, 10.0)
         assert spin_until(ex, lambda: all(p.get_subscription_count() >= 1 for n, p in
                                           h.pubs.items() if n in ('tip', 'reference')), 10.0)
         stamp = stamp_from_step(k, RATE)
@@ -322,12 +322,12 @@ def test_live_parameter_changes_reach_the_core(ros_context):
         r = ctrl.set_parameters([Parameter('tau_max', value=2.5),
                                  Parameter('lambda_t', value=0.05)])
         assert all(x.successful for x in r)
-        assert ctrl.core.bounds.tau_max == 2.5 and ctrl.core.weights.l_t == 0.05
+        assert ctrl.session.core.bounds.tau_max == 2.5 and ctrl.session.core.weights.l_t == 0.05
         r = ctrl.set_parameters([Parameter('tau_max', value=0.2)])   # below tau_min 0.3
         assert not r[0].successful and 'tau_min < tau_max' in r[0].reason
-        assert ctrl.core.bounds.tau_max == 2.5
+        assert ctrl.session.core.bounds.tau_max == 2.5
         r = ctrl.set_parameters([Parameter('measurement_timeout', value=0.8)])
-        assert r[0].successful and ctrl.timeout == 0.8
+        assert r[0].successful and ctrl.session.timeout == 0.8
         r = est.set_parameters([Parameter('alpha_j', value=0.3)])
         assert r[0].successful and est.model.j_est.alpha == 0.3
         r = est.set_parameters([Parameter('alpha_j', value=1.5)])
@@ -447,7 +447,7 @@ def test_controller_restarted_after_a_measured_delay_learns_start_and_delay(ros_
         g.start(params.CONTROLLER)
         ctrl = g.nodes[params.CONTROLLER]
         assert g.run(60)
-        assert ctrl.track_start == start and ctrl.core.delay == 2
+        assert ctrl.session.track_start == start and ctrl.session.core.delay == 2
     assert not mon.failed
     assert sorted(k for k in mon.status if k < N) == list(range(N))
     assert mon.status[N].code == StepCode.DONE and max(mon.cmds) == N - 1
