@@ -240,7 +240,8 @@ def test_restarted_controller_takes_the_latched_jacobian(ros_context):
     ex.add_node(ctrl)
     ex.add_node(h)
     try:
-        assert spin_until(ex, lambda: ctrl.session.J is not None and ctrl.session.K is not None, 10.0)
+        s = ctrl.session
+        assert spin_until(ex, lambda: s.J is not None and s.K is not None, 10.0)
         assert spin_until(ex, lambda: all(p.get_subscription_count() >= 1 for n, p in
                                           h.pubs.items() if n in ('tip', 'reference')), 10.0)
         stamp = stamp_from_step(k, RATE)

@@ -316,15 +316,19 @@ class ControllerSession:
     def _say(self, level: str, text: str) -> None:
         self._log.append((level, text))
 
+    def _start(self, k: int) -> bool:
+        """True for the first step answered: a run probes only from its step 0."""
+        if self.started:
+            return False
+        self.started = True
+        if k == 0 and self.cfg['jacobian_init'] == 'probe':
+            self.probe = Probe(self.cfg)
+        return True
+
     def _decide(self, inp: Inputs) -> Decision:
-        k = inp.k
-        first = not self.started
-        if first:
-            self.started = True
-            if k == 0 and self.cfg['jacobian_init'] == 'probe':
-                self.probe = Probe(self.cfg)
+        first = self._start(inp.k)
         if self.faulted:
-            return self._faulted(k)
+            return self._faulted(inp.k)
         meas_bad = {t: r for t, r in inp.bad.items() if t in MEASUREMENT}
         if meas_bad:
             return self._refused(inp, meas_bad)
@@ -334,11 +338,15 @@ class ControllerSession:
             d = self._join(inp)
             if d is not None:
                 return d
+        return self._measured_step(inp)
+
+    def _measured_step(self, inp: Inputs) -> Decision:
+        """A step with a usable measurement, its place in the run known."""
         N = self.N
-        if N is not None and k >= N:
-            return self._done(k)
+        if N is not None and inp.k >= N:
+            return self._done(inp.k)
         if self.finished:
-            return self._failed(k)
+            return self._failed(inp.k)
         if self.probe is not None and not self.probe.done:
             return self._probe_step(inp)
         return self._track_step(inp)
@@ -370,14 +378,7 @@ class ControllerSession:
         status carries (``track_start``, the gates' counts, OSQP's resets, the measurement
         used), the command remembered (lateness)."""
         k = st.step
-        if st.track_start is None:
-            st.track_start = self.track_start
-        if self.rejections.total:
-            st.rejected, st.rejected_last = self.rejections.text(), self.rejections.last
-        st.qp_resets = self.core.qp.resets
-        if (st.x_used is None and inp is not None and inp.x is not None
-                and inp.joints is not None):
-            st.x_used, st.tau_used = inp.x, inp.joints.tau   # what this step used
+        self._complete(st, inp)
         if dy is not None:
             self.sent[k] = np.asarray(dy, dtype=float)
         if len(self.sent) > 1:
@@ -385,6 +386,15 @@ class ControllerSession:
                 del self.sent[s]
         self.counted = {s for s in self.counted if s > k}
         return Decision(st, dy, resend, end=end)
+
+    def _complete(self, st: StepStatus, inp: Inputs | None) -> None:
+        if st.track_start is None:
+            st.track_start = self.track_start
+        if self.rejections.total:
+            st.rejected, st.rejected_last = self.rejections.text(), self.rejections.last
+        st.qp_resets = self.core.qp.resets
+        if inp is not None and inp.x is not None and inp.joints is not None:
+            st.x_used, st.tau_used = inp.x, inp.joints.tau   # what this step used
 
     def _status(self, k: int, code: StepCode, reason: str, phase: str, **kw) -> StepStatus:
         dy = kw.pop('dy', None)
@@ -462,23 +472,7 @@ class ControllerSession:
         or PROBE_FAILED: it joined during the probe)."""
         k = inp.k
         if self.est_track_start is not None:
-            # the probe's noise and dead band are in the estimator's latched report
-            if inp.report is None and inp.waited < REPORT_WAIT:
-                return Decision()
-            sigma_tau, deadband = inp.report or (None, None)
-            self.track_start = self.est_track_start
-            self.joined_tracking = False
-            delay = self.est_delay if self.est_delay is not None else max(
-                0, int(self.cfg['measurement_delay']))
-            self.core.set_probe(delay, sigma_tau, deadband=deadband)
-            self._say('info', (
-                f'joined mid-run at step {k}: tracking started at step {self.track_start} '
-                f'(from the estimator), delay {delay} steps'
-                + ('' if deadband is None else f', dead band {deadband.tolist()} m')
-                + ('' if sigma_tau is None else f', tension noise {sigma_tau.tolist()} N')
-                + (' (no estimator report: without the probe\'s noise and dead band)'
-                   if inp.report is None else '')))
-            return None
+            return self._join_estimator(inp)
         if self.joined_tracking or inp.reference is not None:
             # joined on a reference: every later step tracks too (its reference may come
             # after the estimator's status of the step)
@@ -495,6 +489,26 @@ class ControllerSession:
             return self._fail(inp, f'controller started at step {k}, during the probe: the '
                                    'probe cannot resume; restart the run', resend=False)
         return Decision()
+
+    def _join_estimator(self, inp: Inputs) -> Decision | None:
+        """Joining: the tracking start and the delay the estimator echoes, the probe's
+        noise and dead band from its latched report (waited for up to REPORT_WAIT)."""
+        if inp.report is None and inp.waited < REPORT_WAIT:
+            return Decision()
+        sigma_tau, deadband = inp.report or (None, None)
+        self.track_start = self.est_track_start
+        self.joined_tracking = False
+        delay = self.est_delay if self.est_delay is not None else max(
+            0, int(self.cfg['measurement_delay']))
+        self.core.set_probe(delay, sigma_tau, deadband=deadband)
+        self._say('info', (
+            f'joined mid-run at step {inp.k}: tracking started at step {self.track_start} '
+            f'(from the estimator), delay {delay} steps'
+            + ('' if deadband is None else f', dead band {deadband.tolist()} m')
+            + ('' if sigma_tau is None else f', tension noise {sigma_tau.tolist()} N')
+            + (' (no estimator report: without the probe\'s noise and dead band)'
+               if inp.report is None else '')))
+        return None
 
     def timed_out(self, inp: Inputs) -> bool:
         """Step ``inp.k`` has waited ``measurement_timeout`` or longer."""
@@ -536,33 +550,45 @@ class ControllerSession:
         return self._answer(st, dy, inp)
 
     def _track_step(self, inp: Inputs) -> Decision:
-        k, jm = inp.k, inp.joints
         other_bad = {t: r for t, r in inp.bad.items() if t in (REFERENCE, ESTIMATE)}
         if other_bad:
             return self._hold_bad(inp, other_bad, TRACK)
-        if not self.realtime:
-            est = inp.estimate
-            if est is not None:
-                if est.J is not None:
-                    self._take_J(est.J, est.K, k, inp.now)
-            elif self.est_alive:
-                if not self.timed_out(inp):
-                    return Decision()   # wait for the estimator
-                self.est_alive = False
-                self._say('warning', (
-                    f'no estimator status for step {k} within {self.timeout:g} s: '
-                    f'proceeding with the Jacobian of step {self.J_step} and not waiting '
-                    'for the estimator until it is back'))
+        if not self.realtime and self._wait_estimate(inp):
+            return Decision()
         if inp.reference is None:
-            if not self.timed_out(inp):
-                return Decision()
-            return self._no_reference(inp)
-        age = self._age(k, inp.now)
+            return self._no_reference(inp) if self.timed_out(inp) else Decision()
+        age = self._age(inp.k, inp.now)
         if self.J is None:
-            res = self.core.hold(StepCode.HELD_NO_JACOBIAN, 'no Jacobian yet: holding', jm.y)
-            st = self._status(k, res.code, res.reason, TRACK, dy=res.dy, dx_cmd=res.dx_cmd,
-                              K=self._K(), **age)
+            res = self.core.hold(StepCode.HELD_NO_JACOBIAN, 'no Jacobian yet: holding',
+                                 inp.joints.y)
+            st = self._status(inp.k, res.code, res.reason, TRACK, dy=res.dy,
+                              dx_cmd=res.dx_cmd, K=self._K(), **age)
             return self._answer(st, res.dy, inp)
+        return self._solve(inp, age)
+
+    def _wait_estimate(self, inp: Inputs) -> bool:
+        """Lockstep: take the J (and K) of the estimator status of step k; True: wait for
+        it. Past the timeout it goes on with the last J and waits no more until the
+        estimator's statuses are back."""
+        est = inp.estimate
+        if est is not None:
+            if est.J is not None:
+                self._take_J(est.J, est.K, inp.k, inp.now)
+            return False
+        if not self.est_alive:
+            return False
+        if not self.timed_out(inp):
+            return True
+        self.est_alive = False
+        self._say('warning', (
+            f'no estimator status for step {inp.k} within {self.timeout:g} s: proceeding '
+            f'with the Jacobian of step {self.J_step} and not waiting for the estimator '
+            'until it is back'))
+        return False
+
+    def _solve(self, inp: Inputs, age: dict) -> Decision:
+        """The tracking step proper: ``ControllerCore.step`` with the J and K in use."""
+        k, jm = inp.k, inp.joints
         K = self._K()
         t0 = time.perf_counter()
         res = self.core.step(inp.x, inp.reference, jm.tau, jm.y, self.J, K)
@@ -594,9 +620,14 @@ class ControllerSession:
             TRACK, J=self.J, K=self._K(), **self._age(k, inp.now))
         return self._answer(st, np.zeros(self.n), inp)
 
-    def stale(self, k: int, reason: str, now: float) -> StepStatus:
-        """No measurement for ``measurement_timeout``: stop commanding (HELD_STALE, phase
-        hold), the status stamped with step ``k``, the one waited for."""
+    def stale(self, k: int, silent: float, now: float) -> StepStatus:
+        """No measurement for ``silent`` [s] > ``measurement_timeout``: stop commanding
+        (HELD_STALE, phase hold). The status is of step ``k``, the one waited for: the
+        answer to step k-1 stays the last word on its stamp (a bag reader keeps the last
+        status of a stamp)."""
+        reason = (f'no measurement for {silent:.2f} s (> measurement_timeout '
+                  f'{self.timeout:g} s) after step {k - 1}: not commanding until '
+                  'measurements return')
         self.core.hold(StepCode.HELD_STALE, 'stale')
         return self._status(k, StepCode.HELD_STALE, reason, HOLD, J=self.J, K=self._K(),
                             track_start=self.track_start, **self._age(k, now))

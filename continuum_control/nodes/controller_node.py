@@ -1,47 +1,24 @@
-"""The controller as a node: the inputs of each step joined, the core's session decides.
+"""The controller as a node: inputs joined by step, decided by the core's session.
 
-Every decision of a step (probe, tracking start, tracking, holds, the lock-out, the end,
-a mid-run join) is :class:`core.session.ControllerSession`'s; this node subscribes,
-parses and gates the inputs, joins them by step (``core.join.StepJoin``), hands each
-complete step to :meth:`ControllerSession.decide` and publishes the answer: for every
-measurement k (``tip`` + ``joint_states``, stamp t_k) one ``controller/status`` (stamp t_k;
-keys in ``wire.py``) and, unless the session commands nothing, one ``command`` (increment
-dy [m], stamp t_k), status first. Lockstep: the step also waits for ``reference`` k and
-``jacobian_estimator/status`` k (the session says how long); realtime: the newest J is
-taken as it comes and the newest complete measurement is answered (the ones skipped
-count as late cycles).
-
-Run state (``controller/phase``, latched): the same status message again, but only when
-the run state changes, that is (phase, or the code DONE / PROBE_FAILED / FAULT_REFUSED,
-and ``track_start``), and, while steps are answered, at most once per
-:data:`PHASE_PERIOD` of wall time (progress; a stall shows as silence). The plant (done),
-the trajectory (``track_start``) and the bringup's observer read only this topic; a late
-joiner (latched, depth 1) gets the whole state known from the last one.
-
-Inputs: a message with NaN / inf / a wrong size, or one a plausibility gate refuses
-(``core/gates.py``: workspace, ``tip_jump_max``, sensor ranges, positions), is dropped with
-a throttled warning naming its topic (counted per gate on every later status) and, unless
-a good value of the same step is there, its step's input is marked bad (the session holds
-that step); an estimator status whose J / K fails its gates is used without them
-(:meth:`ControllerSession.gate_estimate`). Statuses of the estimator are taken only from
-the estimator of this run, measurements only in stamp order (``nodes/identity.py``); a
-restarted plant with start_step 0 starts a new run (a new session). A measurement
-received twice re-sends the cached answer. No measurement for ``measurement_timeout`` [s]
-(steady wall clock) while nothing is pending: HELD_STALE (phase hold) once, on
-``controller/status`` only, stamped with the step it waits for; it answers again when
-measurements return. Joining a run in progress, it takes the latched ``jacobian`` /
-``stiffness`` until the first estimator status, and the probe's noise and dead band from
-the estimator's latched ``jacobian_estimator/config`` report.
-
-``late_cycles`` counts cycles in which the plant did not apply this controller's answer to
-the previous measurement (realtime: the answer missed the plant's tick), plus
-measurements never answered because a newer one came first.
-
-With ``exit_when_done`` (a start-up parameter outside the table, false by default; the
-launch file sets it) the node ends :data:`EXIT_GRACE` seconds after the run ends (so the
-last status reaches the recorder): exit code 0 after DONE (``done at step N`` logged once),
-:data:`EXIT_RUN_FAILED` and ``fatal: <reason>`` on stderr after PROBE_FAILED or
-FAULT_REFUSED.
+Every decision of a step (probe, tracking start, tracking, holds, lock-out, end, mid-run
+join) is :class:`core.session.ControllerSession`'s (docs/DESIGN.md, "One controller
+step"). This node parses and gates the inputs (a message with NaN / inf / a wrong size or
+refused by a gate of ``core/gates.py`` is dropped with a throttled warning and marks its
+step's input bad, unless a good value is there), takes them only from this run in stamp
+order (``nodes/identity.py``), joins them by step (``core.join.StepJoin``: lockstep the
+oldest complete step, realtime the newest), hands each to
+:meth:`ControllerSession.decide` and publishes the answer: per measurement k one
+``controller/status`` and, unless nothing is commanded, one ``command`` (dy [m]), both
+stamped t_k, status first; ``controller/phase`` (latched) repeats it when the run state
+(phase, or DONE / PROBE_FAILED / FAULT_REFUSED, and ``track_start``) changes, and at most
+once per :data:`PHASE_PERIOD` while steps are answered. A measurement received twice gets
+the cached answer again; no measurement for ``measurement_timeout`` [s] (steady clock):
+HELD_STALE once, stamped with the step waited for. A restarted plant at step 0 starts a
+new session. Joining mid-run it takes the latched ``jacobian`` / ``stiffness`` until the
+first estimator status and the probe's noise and dead band from the estimator's latched
+report. ``exit_when_done`` (start-up only; the launch file sets it): the node ends
+:data:`EXIT_GRACE` s after the run's end, exit 0 after DONE, :data:`EXIT_RUN_FAILED` and
+``fatal: <reason>`` after PROBE_FAILED / FAULT_REFUSED.
 """
 from __future__ import annotations
 
@@ -70,8 +47,7 @@ INPUTS = {'tip': 0, 'joint_states': 0, 'reference': 0, ESTIMATE: 0}
 EXIT_GRACE = 1.0
 #: the exit code of a run that failed (``exit_when_done``: PROBE_FAILED, FAULT_REFUSED)
 EXIT_RUN_FAILED = 1
-#: wall time [s] between two ``controller/phase`` messages of an unchanged run state (at
-#: most; only when a step is answered)
+#: wall time [s] at most between two ``controller/phase`` of one run state (steps answered)
 PHASE_PERIOD = 1.0
 #: the codes that are a run state of their own on ``controller/phase``
 _RUN_CODES = (StepCode.DONE, StepCode.PROBE_FAILED, StepCode.FAULT_REFUSED)
@@ -87,8 +63,7 @@ class ControllerNode(Node):
             type=ParameterType.PARAMETER_BOOL, read_only=True,
             description='start-up only: end the node (exit code 0) once the path is done'))
         self.exit_when_done = bool(self.get_parameter('exit_when_done').value)
-        self._exit_timer = None
-        self.exit_requested = False
+        self._exit_timer, self.exit_requested = None, False
         self._exit_failure: str | None = None   # the reason a failed run ends the node
         self.guard = BadInputGuard(self.get_logger())
         self.steady = Clock(clock_type=ClockType.STEADY_TIME)
@@ -105,17 +80,12 @@ class ControllerNode(Node):
         self.reporter = ConfigReporter(self, params.CONTROLLER, self.cfg,
                                        self.ident.report_keys)
         self._reset_run()
-        self.subs = [
-            protocol.subscription(self, 'tip', self._on_tip),
-            protocol.subscription(self, 'joint_states', self._on_joints),
-            protocol.subscription(self, 'reference', self._on_reference),
-            protocol.subscription(self, ESTIMATE, self._on_est_status),
-        ]
+        self.subs = [protocol.subscription(self, t, cb) for t, cb in (
+            ('tip', self._on_tip), ('joint_states', self._on_joints),
+            ('reference', self._on_reference), (ESTIMATE, self._on_est_status))]
         # latched J / K: only for joining a run in progress; dropped at the first status
-        self.latched_subs = [
-            protocol.subscription(self, 'jacobian', self._on_latched_J),
-            protocol.subscription(self, 'stiffness', self._on_latched_K),
-        ]
+        self.latched_subs = [protocol.subscription(self, t, lambda msg, t=t: self._on_latched(
+            msg, t)) for t in ('jacobian', 'stiffness')]
         self.timer = self.create_timer(min(0.05, self.session.timeout / 10.0),
                                        self._on_timer, clock=self.steady)
         s = self.session
@@ -133,7 +103,6 @@ class ControllerNode(Node):
         self.cache: tuple | None = None   # (status msg, command msg or None) of last_k
         self.stale = False
         self.last_meas_time = time.monotonic()
-        self.answered = 0
         self.phase_key: tuple | None = None   # the run state last on controller/phase
         self.phase_time = -PHASE_PERIOD       # (monotonic) when
         self.tip_gate = gates.TipJumpGate(self.session.bounds.tip_jump)
@@ -164,9 +133,6 @@ class ControllerNode(Node):
                 log.info(text)
 
     # ------------------------------------------------------------------ input
-    def _step_of(self, msg, topic: str) -> int | None:
-        return self.ident.step_of(topic, msg, self.rate, self.last_k)
-
     def _mark_bad(self, msg, topic: str, reason: str) -> None:
         self.guard.drop(topic, reason)
         try:
@@ -177,9 +143,8 @@ class ControllerNode(Node):
             self._try()
 
     def _gate(self, topic: str, k: int, check) -> bool:
-        """Run ``check()`` (a gate of ``core/gates.py``); on :class:`gates.Implausible` the
-        message is dropped (counted per gate, throttled warning) and, unless a good value
-        of step ``k`` is there already, step ``k``'s input marked bad. True when passed."""
+        """``check()`` (a gate); True when passed, else the message is dropped (counted per
+        gate) and step ``k``'s input marked bad unless a good value is there already."""
         try:
             check()
             return True
@@ -198,25 +163,21 @@ class ControllerNode(Node):
         except BadInput as e:
             self._mark_bad(msg, topic, str(e))
             return None
-        k = self._step_of(msg, topic)
+        k = self.ident.step_of(topic, msg, self.rate, self.last_k)
         return None if k is None else (k, value)
-
-    def _measured(self, k: int) -> None:
-        self.last_meas_time = time.monotonic()
-        if self.stale:
-            self.stale = False
-            self.get_logger().info(f'measurements are back (step {k}): resuming')
 
     def _on_tip(self, msg) -> None:
         got = self._parsed(msg, 'tip', protocol.parse_point, 'tip', self.m)
         if got is None:
             return
         (k, x), b = got, self.session.bounds
-        if not self._gate('tip', k, lambda: (gates.check_tip(x, b), self.tip_gate.check(k, x))):
+        if not (self._gate('tip', k, lambda: (gates.check_tip(x, b), self.tip_gate.check(k, x)))
+                and self.ident.measurement_ok('tip', k, x)):
             return
-        if not self.ident.measurement_ok('tip', k, x):
-            return
-        self._measured(k)
+        self.last_meas_time = time.monotonic()
+        if self.stale:
+            self.stale = False
+            self.get_logger().info(f'measurements are back (step {k}): resuming')
         if k == self.last_k and self.cache is not None:
             status, cmd = self.cache  # a re-published measurement: answer again
             self.pub_status.publish(status)
@@ -245,10 +206,9 @@ class ControllerNode(Node):
         if got is None:
             return
         k, x_d = got
-        if not self._gate('reference', k,
-                          lambda: gates.check_reference(x_d, self.session.bounds)):
-            return
-        if self.ident.per_step_ok('reference', k, x_d) and self.join.put('reference', k, x_d):
+        if (self._gate('reference', k, lambda: gates.check_reference(x_d, self.session.bounds))
+                and self.ident.per_step_ok('reference', k, x_d)
+                and self.join.put('reference', k, x_d)):
             self._try()
 
     def _on_est_status(self, msg) -> None:
@@ -272,24 +232,20 @@ class ControllerNode(Node):
             self.join.put(ESTIMATE, k, gated)
         self._try()
 
-    def _on_latched_J(self, msg) -> None:
-        J = self.guard.parse('jacobian', lambda: gates.check_jacobian(
-            protocol.parse_matrix(msg, (self.m, self.n), 'jacobian'), self.session.bounds))
-        self.session.take_latched(J, None, time.monotonic())
-
-    def _on_latched_K(self, msg) -> None:
-        K = self.guard.parse('stiffness', lambda: gates.check_stiffness(
-            protocol.parse_matrix(msg, (self.n, self.n), 'stiffness'), self.session.bounds))
-        self.session.take_latched(None, K, time.monotonic())
+    def _on_latched(self, msg, topic: str) -> None:
+        """A latched J (``jacobian``) or K (``stiffness``), gated, for the session."""
+        is_J = topic == 'jacobian'
+        check = gates.check_jacobian if is_J else gates.check_stiffness
+        M = self.guard.parse(topic, lambda: check(protocol.parse_matrix(
+            msg, (self.m if is_J else self.n, self.n), topic), self.session.bounds))
+        self.session.take_latched(*((M, None) if is_J else (None, M)), time.monotonic())
 
     def _probe_report(self) -> tuple | None:
         """(sigma_tau, deadband) of the estimator's latched report (None: no report; None
         each when not in it, or malformed: dropped, named)."""
         report = self.ident.reports.get(params.ESTIMATOR)
-        if report is None:
-            return None
         try:
-            return wire.parse_probe_report(report, self.n)
+            return None if report is None else wire.parse_probe_report(report, self.n)
         except BadInput as e:
             self.guard.drop('jacobian_estimator/config', str(e))
             return None, None
@@ -311,8 +267,12 @@ class ControllerNode(Node):
             j.get(ESTIMATE, k), j.bad_at(k), now - j.first_seen(k, now), now,
             self._probe_report() if self.session.wants_report else None))
         self._say(d.log)
-        if d.waiting:
-            return
+        if not d.waiting:
+            self._answer(k, d)
+
+    def _answer(self, k: int, d) -> None:
+        """Publish the session's answer to step k: status (also on ``controller/phase``
+        when due), then the command if any; forget the inputs up to k."""
         st = d.status
         stamp = stamp_from_step(k, self.rate)
         self._sign(st)
@@ -325,7 +285,6 @@ class ControllerNode(Node):
             self.pub_cmd.publish(cmd)
         self.cache = (status, cmd) if d.resend else None
         self.join.done(k)
-        self.answered += 1
         if d.end is not None:
             if not d.end.failed:
                 self.get_logger().info(f'done at step {k}' + (
@@ -366,7 +325,6 @@ class ControllerNode(Node):
         self.get_logger().info('path done: exiting (exit_when_done)')
         self.context.try_shutdown()
 
-    # ------------------------------------------------------------------ timer
     def _on_timer(self) -> None:
         if self.join.complete():
             self._try()
@@ -375,14 +333,9 @@ class ControllerNode(Node):
         if (s.started and not s.finished and not self.stale
                 and now - self.last_meas_time > s.timeout):
             self.stale = True
-            # stamped with the step it waits for: the answer to step last_k stays the
-            # last word on t_last_k (a bag reader keeps the last status of a stamp)
-            k = self.last_k + 1
-            reason = (f'no measurement for {now - self.last_meas_time:.2f} s '
-                      f'(> measurement_timeout {s.timeout:g} s) after step {self.last_k}: '
-                      'not commanding until measurements return')
-            self.get_logger().warning(reason)
-            st = s.stale(k, reason, now)
+            k = self.last_k + 1   # stamped with the step it waits for
+            st = s.stale(k, now - self.last_meas_time, now)
+            self.get_logger().warning(st.reason)
             self._sign(st)
             self.pub_status.publish(st.to_msg(stamp_from_step(k, self.rate), self.m, self.n))
 
