@@ -1,5 +1,9 @@
 """Bad input, stale data, a missing estimator, restarted nodes and live parameters.
 
+The controller's decisions themselves are tested without ROS in test_core_session.py
+(a controller joining during the probe, the lock-out, every hold and wait); these tests
+keep the nodes' part: parsing, gates, the join, publishing, timers, restarts end to end.
+
 Single nodes are driven by a scripted harness node that plays the rest of the graph; the
 graph-level cases run the four nodes in one process (own Context, one executor) and take
 nodes away / bring them back as a killed and restarted process would.
@@ -483,19 +487,6 @@ def test_trajectory_restarted_mid_run_learns_the_start_from_the_statuses(ros_con
     assert len(held) <= 1 and all('no reference' in s.reason for s in held)
     assert all(np.array_equal(mon.refs[k], log.x_d[k]) for k in range(start, N) if k in mon.refs)
     assert {k for k in range(k_stop + 3, N)} <= set(mon.refs)
-
-
-def test_controller_restarted_during_the_probe_says_it_cannot_resume(ros_context):
-    cfg = params.validate(dict(path='square', max_steps=50, measurement_timeout=0.25))
-    P = probe_step_count(cfg)
-    with InProcessGraph(cfg, ros_context) as g:
-        mon = g.monitor
-        _tracking_from(g, P // 2)
-        g.stop(params.CONTROLLER)
-        g.start(params.CONTROLLER)
-        assert g.run(20)
-    failed = [s for s in mon.status_log if s.code == StepCode.PROBE_FAILED]
-    assert failed and 'during the probe' in failed[0].reason and failed[0].level == 2
 
 
 def test_plant_restart_starts_a_new_run_from_home(ros_context):
