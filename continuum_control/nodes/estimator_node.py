@@ -1,5 +1,10 @@
 """The Jacobian estimator as a node: a core ``ModelEstimator`` fed by the graph.
 
+The decisions below (the initial J, the statuses taken, each step's update and the status
+it says) are :class:`core.estimator_session.EstimatorSession`'s; this node gates the
+measurements, joins the inputs by step, holds and resynchronises across lost steps, and
+publishes.
+
 Initial J (and K):
 
 - ``jacobian_init = surrogate``: at start, ``core.probe.surrogate_jacobian(cfg)``;
@@ -65,18 +70,15 @@ stamp order.
 """
 from __future__ import annotations
 
-from dataclasses import replace
 
 import numpy as np
 
 from continuum_control.core import gates, params
-from continuum_control.core.estimator import EstimatorResult, ModelEstimator
+from continuum_control.core.estimator_session import EstimatorAnswer, EstimatorSession
 from continuum_control.core.join import StepJoin
-from continuum_control.core.probe import surrogate_jacobian
-from continuum_control.core.status import EstimatorCode
 from continuum_control.nodes import protocol
 from continuum_control import topics as topic_table, wire
-from continuum_control.core.identity import NEW_RUN, track_start_problem
+from continuum_control.core.identity import NEW_RUN
 from continuum_control.nodes.config import ConfigReporter
 from continuum_control.nodes.identity import NodeIdentity, same_values
 from continuum_control.nodes.common import (
@@ -129,32 +131,30 @@ class EstimatorNode(Node):
         ]
         self.get_logger().info(
             f'estimator ({self.cfg["jacobian_init"]} init, '
-            f'{"J and K" if self.model.estimate_stiffness else "J"}), {self.cfg["timing"]}')
+            f'{"J and K" if self.cfg["estimate_stiffness"] else "J"}), {self.cfg["timing"]}')
 
     # ------------------------------------------------------------------ state
     def _reset_state(self) -> None:
-        self.model = ModelEstimator(self.cfg)
-        self.model.rejections = self.guard.rejections
+        #: the decisions of the run (initial J, statuses taken, updates, the status said)
+        self.session = EstimatorSession(self.cfg, self.guard.rejections)
         # inputs by step until step k (k-1 for command / controller status) is published
         self.join = StepJoin(INPUTS, required=MEASUREMENT)
-        self.prev: tuple[int, np.ndarray, np.ndarray] | None = None  # (k, x, tau)
         self.cached = None
-        self.latest_phase = ''
-        self.init_note: str | None = None
         self.processed = 0
         self._sent_J: tuple[int, np.ndarray] | None = None   # (step, J) last published
         self._sent_K: tuple[int, np.ndarray] | None = None
-        self.track_start: int | None = None
         self.tip_gate = gates.TipJumpGate(self.bounds.tip_jump)
-        self.j0_step: int | None = None   # the controller status step J0 came with
         #: lockstep: inputs too far ahead, step -> topic -> (value, why), until a resync
         self.held: dict[int, dict[str, tuple]] = {}
-        if self.cfg['jacobian_init'] == 'surrogate':
-            J0, K0 = surrogate_jacobian(self.cfg)
-            self.model.set_probe(max(0, int(self.cfg['measurement_delay'])))
-            self.model.initialise(J0, K0)
-            self.track_start = 0
-            self.init_note = 'initial Jacobian from the surrogate map'
+
+    @property
+    def model(self):
+        """The run's ``ModelEstimator`` (the session's)."""
+        return self.session.model
+
+    @property
+    def track_start(self) -> int | None:
+        return self.session.track_start
 
     @property
     def last_k(self) -> int:
@@ -185,7 +185,7 @@ class EstimatorNode(Node):
         self._set_matrix_period(cfg)
         self.bounds = gates.Bounds.from_cfg(cfg)
         self.tip_gate.jump = self.bounds.tip_jump
-        self.model.configure(cfg)
+        self.session.configure(cfg)
 
     # ------------------------------------------------------------------ input
     def _step_of(self, msg, topic: str) -> int | None:
@@ -265,21 +265,15 @@ class EstimatorNode(Node):
             return
         k = self._step_of(msg, 'controller/status')
         if k is None or not self.ident.status_ok('controller/status', params.CONTROLLER, st,
-                                                 self.last_k, self._j0_problem(st)
-                                                 or track_start_problem(self.track_start,
-                                                                        st.track_start),
+                                                 self.last_k, self.session.status_problem(st),
                                                  self.track_start):
             return
         st = self._gate_model(st)
         if st is None:
             return
-        self.latest_phase = st.phase
-        if st.track_start is not None:
-            self.track_start = st.track_start
+        self.session.take_status(st)
+        self._report_probe(*self.session.probe_report)
         if self.realtime:
-            note = self._init_from_status(st)
-            if note:
-                self.init_note = note
             return
         if self.join.put('controller/status', k, st):
             self._process()
@@ -290,18 +284,11 @@ class EstimatorNode(Node):
         """``st`` without its J0 / K0 (and J / K) when they fail the gates (counted); None
         when a good status of this step is there already (it stands)."""
         topic = 'controller/status'
-        try:
-            if st.J0 is not None:
-                self.model.check_initial(st.J0, st.K0)
-            if st.J is not None and not self.model.ready:
-                self.model.check_initial(st.J, st.K)
+        gated, refused = self.session.gate_status(st)
+        if refused is None:
             return st
-        except gates.Implausible as e:
-            self.guard.reject(topic, e)
-        k = st.step
-        if self.join.has(topic, k):
-            return None
-        return replace(st, J0=None, K0=None, J=None, K=None)
+        self.guard.reject(topic, refused)
+        return None if self.join.has(topic, st.step) else gated
 
     def _on_plant(self, event: str, start: int) -> None:
         self._drop_held(lambda k: True, 'the plant restarted')
@@ -310,20 +297,6 @@ class EstimatorNode(Node):
                                       f'{self.last_k}: starting a new run')
             self._reset_state()
             self._report_probe(None, None)
-
-    def _j0_problem(self, st: protocol.ParsedControllerStatus) -> str | None:
-        """Why a J0 on a controller status is not taken: the surrogate needs none, and a
-        run has one probe (a second J0 is not of this run's probe)."""
-        if st.J0 is None:
-            return None
-        if self.cfg['jacobian_init'] == 'surrogate':
-            return f'with J0 at step {st.step}: this run starts from the surrogate'
-        if self.j0_step is not None and st.step != self.j0_step:
-            return (f'with J0 at step {st.step}: the probe of this run completed at step '
-                    f'{self.j0_step}')
-        if self.track_start is not None and st.step >= self.track_start:
-            return f'with J0 at step {st.step}, after tracking started ({self.track_start})'
-        return None
 
     # ------------------------------------------------------------------ lost steps
     def _hold(self, topic: str, k: int, value, why: str) -> bool:
@@ -395,11 +368,8 @@ class EstimatorNode(Node):
                     f'of {lost} came')
         note += f', no update across the gap (resync {self.resyncs})'
         self.get_logger().warning(f'{note}; updating again from the pair ({s}, {s + 1})')
-        init_note, self.init_note = self.init_note, None
-        st = self.join.get('controller/status', s - 1)
-        if st is not None:
-            init_note = self._init_from_status(st) or init_note
-        self._finish(s, x, jm, None, init_note, note)
+        self._finish(self.session.resync(s, x, jm, self.join.get('controller/status', s - 1),
+                                         note))
         self.reporter.publish_if_changed()
         if 'command' in got:
             self._command_in(s, got['command'][0])
@@ -419,79 +389,25 @@ class EstimatorNode(Node):
                 return  # wait for command / controller status k-1
             self._step_lockstep(k, has_inputs)
 
-    def _init_from_status(self, st: protocol.ParsedControllerStatus) -> str | None:
-        """Initialise from J0 (probe completed) or, when this node joins a run in progress
-        (no model yet, or nothing processed yet), from the J and K the controller used.
-        Returns a note, or None."""
-        if st.J0 is not None:
-            delay = st.delay if st.delay is not None else max(
-                0, int(self.cfg['measurement_delay']))
-            self.model.set_probe(delay, st.sigma_tau, st.deadband)
-            self.model.initialise(st.J0, st.K0)
-            self.j0_step = st.step
-            self._report_probe(st.sigma_tau, st.deadband)
-            return f'initial Jacobian from the probe (controller status step {st.step})'
-        joining = not self.model.ready or self.last_k < 0
-        if joining and st.phase == protocol.PHASE_TRACK and st.J is not None:
-            self.model.initialise(st.J, st.K)
-            return (f'joined mid-run: Jacobian from the controller status of step '
-                    f'{st.step}')
-        return None
-
     def _step_lockstep(self, k: int, has_inputs: bool) -> None:
-        x, jm = self.join.get('tip', k), self.join.get('joint_states', k)
-        res: EstimatorResult | None = None
-        init_note, self.init_note = self.init_note, None
-        note = None
-        if k > 0 and has_inputs:
-            st = self.join.get('controller/status', k - 1)
-            init_note = self._init_from_status(st) or init_note
-            prev_ok = self.prev is not None and self.prev[0] == k - 1
-            if st.phase == protocol.PHASE_TRACK and self.model.ready:
-                if prev_ok:
-                    res = self.model.update(self.join.get('command', k - 1), x - self.prev[1],
-                                            jm.tau - self.prev[2])
-                else:
-                    note = f'no measurement {k - 1} to pair with'
-        elif k > 0:
-            note = f'command or controller status of step {k - 1} missing: no update'
-        self._finish(k, x, jm, res, init_note, note)
+        j = self.join
+        self._finish(self.session.step(k, j.get('tip', k), j.get('joint_states', k),
+                                       j.get('controller/status', k - 1),
+                                       j.get('command', k - 1), has_inputs))
 
     def _step_realtime(self, k: int) -> None:
-        x, jm = self.join.get('tip', k), self.join.get('joint_states', k)
-        res = None
-        init_note, self.init_note = self.init_note, None
-        prev_ok = self.prev is not None and self.prev[0] == k - 1
-        if self.model.ready and prev_ok and self.latest_phase == protocol.PHASE_TRACK:
-            dy = jm.velocity / self.rate
-            res = self.model.update(dy, x - self.prev[1], jm.tau - self.prev[2])
-        self._finish(k, x, jm, res, init_note, None)
+        self._finish(self.session.step(k, self.join.get('tip', k),
+                                       self.join.get('joint_states', k)))
 
-    def _finish(self, k: int, x: np.ndarray, jm: protocol.JointMeasurement,
-                res: EstimatorResult | None, init_note: str | None, note: str | None
-                ) -> None:
-        """Publish status k (and J, K), remember measurement k, drop older buffers."""
-        if res is not None:
-            code, reason, norm_v = res.code, res.reason, res.norm_v
-            extra = '; '.join(t for t in (init_note, note) if t)
-            if extra:
-                reason = f'{extra}; {reason}'
-        elif init_note is not None:
-            code, norm_v = EstimatorCode.INITIALISED, 0.0
-            reason = f'{init_note}; {note}' if note else init_note
-        elif self.model.ready:
-            code, norm_v = EstimatorCode.NO_PAIR, 0.0
-            reason = note or 'nothing to pair (probe step)'
-        else:
-            code, norm_v = EstimatorCode.WAITING, 0.0
-            reason = 'no initial Jacobian yet' + (f'; {note}' if note else '')
+    def _finish(self, a: EstimatorAnswer) -> None:
+        """Publish the session's status of step k (and J, K when due); drop older inputs."""
+        k = a.k
+        self._report_probe(*self.session.probe_report)
         stamp = stamp_from_step(k, self.rate)
-        J = self.model.J
-        K = self.model.K
+        J, K = a.J, a.K
         msg = protocol.estimator_status_msg(
-            stamp, k, code, reason, self.model.revision, J, K, norm_v, self.m, self.n,
-            track_start=self.track_start,
-            delay=self.model.delay if self.track_start is not None else None,
+            stamp, k, a.code, a.reason, a.revision, J, K, a.norm_v, self.m, self.n,
+            track_start=a.track_start, delay=a.delay,
             **self._rejected(), **self.ident.stamp_values())
         self.pub_status.publish(msg)
         if J is not None:  # latched: when they changed, at most once per matrix_period
@@ -502,7 +418,6 @@ class EstimatorNode(Node):
                 self.pub_K.publish(protocol.matrix_msg(K, self.col_label, self.col_label))
                 self._sent_K = (k, K)
         self.cached = msg
-        self.prev = (k, x, jm.tau)
         self.join.done(k)
         self.processed += 1
 
