@@ -171,12 +171,13 @@ class ControllerSession:
     ``cfg`` the controller's (validated) configuration, ``m`` the task dimension,
     ``rejections`` where the gates' refusals are counted (the node's guard's, so the
     statuses carry the input gates' counts too), ``status`` the status class to build (a
-    subclass of :class:`StepStatus`: the node's carries ``to_msg``).
+    subclass of :class:`StepStatus`: the node's carries ``to_msg``), ``now`` the time the
+    run starts (the surrogate's J ages from it).
     """
 
     def __init__(self, cfg: Config, m: int | None = None,
                  rejections: gates.Rejections | None = None,
-                 status: type = StepStatus):
+                 status: type = StepStatus, now: float = 0.0):
         self.cfg = cfg
         self.m = cfg.m if m is None else int(m)
         self.n = cfg.n_act
@@ -215,7 +216,7 @@ class ControllerSession:
         self._log: list = []           # (level, text) said while deciding
         if cfg['jacobian_init'] == 'surrogate':
             self.track_start = 0
-            self._take_J(*surrogate_jacobian(cfg), 0, 0.0)
+            self._take_J(*surrogate_jacobian(cfg), 0, now)
 
     def configure(self, cfg: Config) -> None:
         """Take new (validated) live parameters."""

@@ -97,7 +97,7 @@ class ControllerNode(Node):
     # ------------------------------------------------------------------ state
     def _reset_run(self) -> None:
         self.session = ControllerSession(self.cfg, self.m, self.guard.rejections,
-                                         protocol.ControllerStatus)
+                                         protocol.ControllerStatus, time.monotonic())
         # inputs by step until answered (tip, joint_states, reference, estimator status)
         self.join = StepJoin(INPUTS, required=MEASUREMENT)
         self.cache: tuple | None = None   # (status msg, command msg or None) of last_k
