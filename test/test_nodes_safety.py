@@ -1,5 +1,9 @@
 """Bad input, stale data, a missing estimator, restarted nodes and live parameters.
 
+The controller's decisions themselves are tested without ROS in test_core_session.py
+(a controller joining during the probe, the lock-out, every hold and wait); these tests
+keep the nodes' part: parsing, gates, the join, publishing, timers, restarts end to end.
+
 Single nodes are driven by a scripted harness node that plays the rest of the graph; the
 graph-level cases run the four nodes in one process (own Context, one executor) and take
 nodes away / bring them back as a killed and restarted process would.
@@ -240,7 +244,8 @@ def test_restarted_controller_takes_the_latched_jacobian(ros_context):
     ex.add_node(ctrl)
     ex.add_node(h)
     try:
-        assert spin_until(ex, lambda: ctrl.J is not None and ctrl.K is not None, 10.0)
+        s = ctrl.session
+        assert spin_until(ex, lambda: s.J is not None and s.K is not None, 10.0)
         assert spin_until(ex, lambda: all(p.get_subscription_count() >= 1 for n, p in
                                           h.pubs.items() if n in ('tip', 'reference')), 10.0)
         stamp = stamp_from_step(k, RATE)
@@ -322,12 +327,12 @@ def test_live_parameter_changes_reach_the_core(ros_context):
         r = ctrl.set_parameters([Parameter('tau_max', value=2.5),
                                  Parameter('lambda_t', value=0.05)])
         assert all(x.successful for x in r)
-        assert ctrl.core.bounds.tau_max == 2.5 and ctrl.core.weights.l_t == 0.05
+        assert ctrl.session.core.bounds.tau_max == 2.5 and ctrl.session.core.weights.l_t == 0.05
         r = ctrl.set_parameters([Parameter('tau_max', value=0.2)])   # below tau_min 0.3
         assert not r[0].successful and 'tau_min < tau_max' in r[0].reason
-        assert ctrl.core.bounds.tau_max == 2.5
+        assert ctrl.session.core.bounds.tau_max == 2.5
         r = ctrl.set_parameters([Parameter('measurement_timeout', value=0.8)])
-        assert r[0].successful and ctrl.timeout == 0.8
+        assert r[0].successful and ctrl.session.timeout == 0.8
         r = est.set_parameters([Parameter('alpha_j', value=0.3)])
         assert r[0].successful and est.model.j_est.alpha == 0.3
         r = est.set_parameters([Parameter('alpha_j', value=1.5)])
@@ -447,7 +452,7 @@ def test_controller_restarted_after_a_measured_delay_learns_start_and_delay(ros_
         g.start(params.CONTROLLER)
         ctrl = g.nodes[params.CONTROLLER]
         assert g.run(60)
-        assert ctrl.track_start == start and ctrl.core.delay == 2
+        assert ctrl.session.track_start == start and ctrl.session.core.delay == 2
     assert not mon.failed
     assert sorted(k for k in mon.status if k < N) == list(range(N))
     assert mon.status[N].code == StepCode.DONE and max(mon.cmds) == N - 1
@@ -482,19 +487,6 @@ def test_trajectory_restarted_mid_run_learns_the_start_from_the_statuses(ros_con
     assert len(held) <= 1 and all('no reference' in s.reason for s in held)
     assert all(np.array_equal(mon.refs[k], log.x_d[k]) for k in range(start, N) if k in mon.refs)
     assert {k for k in range(k_stop + 3, N)} <= set(mon.refs)
-
-
-def test_controller_restarted_during_the_probe_says_it_cannot_resume(ros_context):
-    cfg = params.validate(dict(path='square', max_steps=50, measurement_timeout=0.25))
-    P = probe_step_count(cfg)
-    with InProcessGraph(cfg, ros_context) as g:
-        mon = g.monitor
-        _tracking_from(g, P // 2)
-        g.stop(params.CONTROLLER)
-        g.start(params.CONTROLLER)
-        assert g.run(20)
-    failed = [s for s in mon.status_log if s.code == StepCode.PROBE_FAILED]
-    assert failed and 'during the probe' in failed[0].reason and failed[0].level == 2
 
 
 def test_plant_restart_starts_a_new_run_from_home(ros_context):
