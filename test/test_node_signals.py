@@ -441,3 +441,38 @@ def test_a_task_half_built_by_a_ctrl_c_is_collected_quietly(monkeypatch):
     del other
     gc.collect()
     assert len(seen) == 1 and 'a real bug' in str(seen[0].exc_value)
+
+
+@pytest.mark.ros
+def test_a_ctrl_c_inside_an_rclpy_call_is_a_shutdown_not_a_crash(tmp_path):
+    """A SIGINT whose KeyboardInterrupt lands inside a pybind11 call of rclpy (the executor's
+    take_message converting its arguments) comes out as RuntimeError('Unable to convert
+    call argument ...'): seen at a graph's Ctrl-C (exit 1, a traceback). run_node takes it
+    as the shutdown it is: exit 0, no traceback."""
+    pytest.importorskip('rclpy')
+    script = tmp_path / 'node.py'
+    script.write_text(textwrap.dedent('''
+        import os, signal, time
+        from rclpy.node import Node
+        from continuum_control.nodes.run import run_node
+
+        class Busy(Node):
+            def __init__(self):
+                super().__init__('busy')
+                self.create_timer(0.05, self.tick)
+
+            def tick(self):
+                try:
+                    os.kill(os.getpid(), signal.SIGINT)
+                    time.sleep(0.5)
+                except KeyboardInterrupt:   # as pybind11 reports it
+                    raise RuntimeError("Unable to convert call argument '0' to Python object")
+
+        run_node(Busy, [])
+    '''))
+    env = dict(os.environ, PYTHONPATH=os.pathsep.join(
+        [str(Path(__file__).resolve().parents[1]), os.environ.get('PYTHONPATH', '')]))
+    proc = subprocess.run([sys.executable, str(script)], capture_output=True, text=True,
+                          timeout=120, env=env)
+    assert proc.returncode == 0, proc.stderr
+    assert 'Traceback' not in proc.stderr and 'RuntimeError' not in proc.stderr, proc.stderr

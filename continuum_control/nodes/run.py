@@ -89,9 +89,17 @@ def runqueue_wait(tid: int | None = None) -> float | None:
         return None
 
 
+#: the stop signals this process received (SIGINT, SIGTERM), in order
+STOP_SIGNALS: list[int] = []
+
+
 def _raise_interrupt(signum: int, _frame: Any) -> None:
     """SIGINT and SIGTERM alike: the Python side of a stop request (a SIGTERM would
-    otherwise only wake rclpy, or kill the process outright before ``rclpy.init``)."""
+    otherwise only wake rclpy, or kill the process outright before ``rclpy.init``).
+    Noted in :data:`STOP_SIGNALS`: raised inside a pybind11 call (rclpy's ``take_message``
+    converting its arguments), the KeyboardInterrupt reaches us as a RuntimeError
+    ("Unable to convert call argument"), which is then a shutdown, not a crash."""
+    STOP_SIGNALS.append(signum)
     raise KeyboardInterrupt(f'signal {signum}')
 
 
@@ -551,8 +559,9 @@ def run_node(node_factory: Callable[[], Node], args: list[str] | None = None,
             code = e.code
         except Exception:
             # Ctrl-C / SIGTERM while the node was being built shuts the context down and
-            # the next rclpy call fails: that is a shutdown, not a crash
-            if rclpy.ok():
+            # the next rclpy call fails; one that lands inside an rclpy C++ call comes out
+            # as that call's error (a RuntimeError of pybind11): a shutdown, not a crash
+            if rclpy.ok() and not STOP_SIGNALS:
                 raise
         finally:
             stopper.stop()
