@@ -37,11 +37,13 @@ from pathlib import Path
 from continuum_control.core.loop import run_closed_loop
 from continuum_control.core.params import config_from_yaml, validate
 from continuum_control.core.paths import SHAPES as PATHS
-from continuum_control.core.plants import PLANTS
 from continuum_control.core.scoring import (
     TENSION_TOL, convergence_step, longest_true_run, score_log)
 
 ROOT = Path(__file__).resolve().parents[1]
+#: the quasi-static plants of this grid (the MuJoCo robot has its own benchmark,
+#: bench_mujoco.py: its probe settles and its defaults differ)
+PLANTS = ('surrogate', 'mechanics')
 
 #: (name, overrides, targets) -- targets: dev_mean [mm], oob_pct, held_pct, converged,
 #: max_viol_run (steps in a row outside the bounds)
