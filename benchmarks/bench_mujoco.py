@@ -36,7 +36,8 @@ from pathlib import Path
 import numpy as np
 
 from continuum_control.core.loop import run_closed_loop
-from continuum_control.core.params import config_from_yaml, validate
+from continuum_control.core.params import validate
+from continuum_control.core.paramsfile import config_from_yaml
 from continuum_control.core.scoring import score_log
 
 ROOT = Path(__file__).resolve().parents[1]

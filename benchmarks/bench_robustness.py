@@ -35,7 +35,8 @@ import numpy as np
 from pathlib import Path
 
 from continuum_control.core.loop import run_closed_loop
-from continuum_control.core.params import config_from_yaml, validate
+from continuum_control.core.params import validate
+from continuum_control.core.paramsfile import config_from_yaml
 from continuum_control.core.paths import SHAPES as PATHS
 from continuum_control.core.scoring import (
     TENSION_TOL, convergence_step, longest_true_run, score_log)

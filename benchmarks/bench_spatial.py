@@ -7,7 +7,7 @@ at a height.
     python benchmarks/bench_spatial.py --only helix --json out.json
     python benchmarks/bench_spatial.py --set backlash=1e-4   # the same cases, a disturbance
 
-Each case is ``config/spatial_<n>tendon.yaml`` (read by ``params.config_from_yaml``) with
+Each case is ``config/spatial_<n>tendon.yaml`` (read by ``paramsfile.config_from_yaml``) with
 the path's overrides of :data:`PATHS` and ``tip_noise``, run by
 ``core.loop.run_closed_loop`` and scored by ``core.scoring.score_log`` (the true tip and
 tensions). Targets: steady-state mean deviation <= 0.1 mm, no step with a tendon outside
@@ -27,7 +27,8 @@ import numpy as np
 import yaml
 
 from continuum_control.core.loop import run_closed_loop
-from continuum_control.core.params import config_from_yaml, validate
+from continuum_control.core.params import validate
+from continuum_control.core.paramsfile import config_from_yaml
 from continuum_control.core.scoring import score_log
 
 ROOT = Path(__file__).resolve().parents[1]

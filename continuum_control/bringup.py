@@ -69,7 +69,7 @@ from continuum_control import wire
 from continuum_control.executables import EXECUTABLES, find_executable, package_prefix
 from continuum_control.cli import config as cli_config
 from continuum_control.bag.locate import RUN_LOGS, RUN_PARAMS
-from continuum_control.core import identity, params
+from continuum_control.core import identity, params, paramsfile
 from continuum_control.core.loop import total_steps, tracking_steps
 from continuum_control.core.params import Config, ConfigError
 from continuum_control.core.paths import PATHS, SHAPES, path_for
@@ -205,7 +205,7 @@ def params_document(cfg: Mapping[str, Any], output_dir: str | Path, run_name: st
     ``wait_for_nodes`` (the nodes it waits for before measurement 0); ``run_id``: the
     run's identity, on every control node. Each section is keyed ``/**/<node>`` (the node
     in any namespace: the file applies under ``-r __ns:=/NS`` too; rcl's wildcard)."""
-    doc = params.to_yaml_sections(cfg, recorder=True)
+    doc = paramsfile.to_yaml_sections(cfg, recorder=True)
     doc['recorder']['ros__parameters'].update(output_dir=str(output_dir), run_name=run_name)
     if wait_for:
         doc[params.PLANT]['ros__parameters']['wait_for_nodes'] = list(wait_for)

@@ -27,7 +27,7 @@ from __future__ import annotations
 import re
 from typing import Any
 
-from continuum_control.core import params
+from continuum_control.core import params, paramsfile
 from continuum_control.core.params import PARAMS, ConfigError
 
 #: the nodes of the graph, in the order the launch starts them (the plant last: it waits)
@@ -68,7 +68,7 @@ def plan(params_file: str, *, namespace: str = '', run_id: str = '',
         if choices and value not in choices:
             raise ConfigError(f'launch argument {name}:={value}: not one of '
                               f'{", ".join(choices)}')
-    merged = params.file_values(params_file, namespace or None, what='params_file')
+    merged = paramsfile.file_values(params_file, namespace or None, what='params_file')
     merged.update(given)
     try:
         cfg = params.validate(merged)

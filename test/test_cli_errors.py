@@ -16,7 +16,7 @@ import pytest
 from faults.cli import FILES, MENTION, bomb_text, refusal, run_main, section
 
 from continuum_control.cli import config as cli_config
-from continuum_control.core import params
+from continuum_control.core import params, paramsfile
 from continuum_control.core.params import ConfigError
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -215,7 +215,7 @@ def test_star_and_wildcard_sections_apply(tmp_path):
     f = _write(tmp_path, section('/**', laps=2.0) + section('/**/controller', tau_max=2.9)
                + section('/*', tau_min=0.4) + section('plant', seed=7))
     assert cli_config.file_values(f) == {'laps': 2.0, 'tau_max': 2.9, 'tau_min': 0.4, 'seed': 7}
-    per_node = params.load_yaml(f)
+    per_node = paramsfile.load_yaml(f)
     assert per_node['plant'] == {'laps': 2.0, 'tau_min': 0.4, 'seed': 7}
     assert per_node['controller'] == {'laps': 2.0, 'tau_max': 2.9, 'tau_min': 0.4}
 
@@ -272,7 +272,7 @@ def test_sections_apply_as_rclpy_applies_them(tmp_path, ros_context):
     ctx = rclpy.context.Context()
     rclpy.init(args=['x', '--ros-args', '--params-file', str(f)], context=ctx)
     try:
-        sections = params.read_sections(f)
+        sections = paramsfile.read_sections(f)
         for ns in ('/', '/ns'):
             for name in ('controller', 'plant'):
                 node = Node(name, namespace=ns, context=ctx)
@@ -280,7 +280,7 @@ def test_sections_apply_as_rclpy_applies_them(tmp_path, ros_context):
                     theirs = {k: p.value for k, p in node._parameter_overrides.items()}
                 finally:
                     node.destroy_node()
-                ours, _ = params.node_values(sections, params.fqn(name, ns))
+                ours, _ = paramsfile.node_values(sections, paramsfile.fqn(name, ns))
                 assert ours == theirs, (ns, name)
     finally:
         rclpy.try_shutdown(context=ctx)

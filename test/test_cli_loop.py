@@ -18,7 +18,7 @@ def test_loop_refuses_a_broken_rule(capsys):
 def _spatial_file(tmp_path):
     import yaml
 
-    from continuum_control.core import params
+    from continuum_control.core import params, paramsfile
 
     n, na = 4, 5
     cfg = params.validate({
@@ -29,7 +29,7 @@ def _spatial_file(tmp_path):
         'probe_delta': [5e-4] + [2e-5] * n, 'probe_delta_max': [1e-2] + [2e-3] * n,
         'actuator_step_max': [1e-2] + [2e-3] * n, 'path_size': 0.04})
     f = tmp_path / 'spatial.yaml'
-    f.write_text(yaml.safe_dump(params.to_yaml_sections(cfg)))
+    f.write_text(yaml.safe_dump(paramsfile.to_yaml_sections(cfg)))
     return f
 
 

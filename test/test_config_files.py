@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 
 from conftest import update_docs_tool
-from continuum_control.core import params
+from continuum_control.core import params, paramsfile
 from continuum_control.core.loop import run_closed_loop
 from continuum_control.core.scoring import TENSION_TOL, score_log
 
@@ -26,8 +26,8 @@ def test_the_config_directory_has_the_spatial_files():
 
 @pytest.mark.parametrize('path', CONFIGS, ids=lambda p: p.name)
 def test_each_config_file_validates_with_only_table_params_per_node(path):
-    cfg = params.config_from_yaml(path)          # validates
-    sections = params.load_yaml(path)
+    cfg = paramsfile.config_from_yaml(path)          # validates
+    sections = paramsfile.load_yaml(path)
     # one section per node of the graph: the table's four and the recorder (which
     # validates and records the whole table: without its section it checked the table's
     # defaults and refused a spatial file's path)
@@ -46,7 +46,7 @@ def test_each_config_file_validates_with_only_table_params_per_node(path):
     for a in sections:
         for b in sections:
             for name in set(sections[a]) & set(sections[b]):
-                assert params._same_value(sections[a][name], sections[b][name]), (
+                assert paramsfile.same_value(sections[a][name], sections[b][name]), (
                     f'{name}: {a} {sections[a][name]!r} vs {b} {sections[b][name]!r}')
 
 
@@ -55,7 +55,7 @@ def test_the_spatial_config_files_are_current_and_spatial(name):
     path = ROOT / 'config' / name
     assert path.read_text() == update_docs_tool().spatial_yaml(name), (
         'run: python3 dev.py exec python tools/update_docs.py')
-    cfg = params.config_from_yaml(path)
+    cfg = paramsfile.config_from_yaml(path)
     assert cfg.spatial and cfg.n_tendons == SPATIAL[name] and cfg.m == 3
     assert cfg['plant'] == 'mechanics' and cfg['estimate_stiffness'] is True
     assert cfg['path_center'][2] < 0.0      # the square at a height below home
@@ -65,8 +65,8 @@ def test_the_spatial_config_files_are_current_and_spatial(name):
 def test_a_short_spatial_mechanics_run_converges_inside_the_tension_bounds(name):
     """One spatial mechanics case per tendon count, short (200 tracking steps of the
     square, 0.05 mm tip noise): converged, every tendon taut and under tau_max."""
-    cfg = params.config_from_yaml(ROOT / 'config' / name,
-                                  {'tip_noise': 5e-5, 'max_steps': 200})
+    cfg = paramsfile.config_from_yaml(ROOT / 'config' / name,
+                                      {'tip_noise': 5e-5, 'max_steps': 200})
     log = run_closed_loop(cfg)
     s = score_log(log)
     assert log.reason == 'path complete' and s.steps == 200

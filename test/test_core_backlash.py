@@ -11,7 +11,8 @@ import pytest
 
 from continuum_control.core.controller import ControllerCore, DeadbandError
 from continuum_control.core.loop import run_closed_loop
-from continuum_control.core.params import config_from_yaml, validate
+from continuum_control.core.params import validate
+from continuum_control.core.paramsfile import config_from_yaml
 from continuum_control.core.plants import SurrogatePlant
 from continuum_control.core.probe import surrogate_jacobian
 from continuum_control.core.scoring import score_log

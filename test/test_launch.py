@@ -27,7 +27,7 @@ import pytest
 import yaml
 
 from continuum_control import launch_plan
-from continuum_control.core import params
+from continuum_control.core import params, paramsfile
 from continuum_control.executables import NODES
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -175,7 +175,7 @@ def test_launch_custom_params_file_holds_where_no_argument_is_given(launch_env, 
                            'path': 'square', 'tau_max': 2.8, 'max_steps': 200})
     f = tmp_path / 'mine.yaml'
     f.write_text(yaml.safe_dump({f'/**/{n}': s for n, s in
-                                 params.to_yaml_sections(cfg).items()}))
+                                 paramsfile.to_yaml_sections(cfg).items()}))
     code, text = _launch(launch_env, tmp_path, f'params_file:={f}', 'namespace:=labA')
     _clean_end(code, text)
     bag = _bag(tmp_path)
@@ -239,7 +239,7 @@ def test_a_controller_fault_ends_the_launch_with_exit_1_and_the_reason(launch_en
     cfg = params.validate({'delay_steps': 10, 'jacobian_init': 'surrogate', 'max_steps': 600})
     f = tmp_path / 'late.yaml'
     f.write_text(yaml.safe_dump({f'/**/{n}': s for n, s in
-                                 params.to_yaml_sections(cfg).items()}))
+                                 paramsfile.to_yaml_sections(cfg).items()}))
     code, text = _launch(launch_env, tmp_path, f'params_file:={f}')
     assert code == 1, text[-3000:]
     assert 'controller ended (exit code 1) before the run was done: fatal: the run failed: ' \

@@ -18,7 +18,7 @@ from rclpy.parameter import Parameter  # noqa: E402
 
 from conftest import spin_until  # noqa: E402
 from continuum_control.bag import load  # noqa: E402
-from continuum_control.core import params  # noqa: E402
+from continuum_control.core import params, paramsfile  # noqa: E402
 from continuum_control.core.loop import run_closed_loop  # noqa: E402
 from continuum_control.core.status import StepCode  # noqa: E402
 from continuum_control.nodes import common, protocol  # noqa: E402
@@ -243,7 +243,7 @@ def _last_by_stamp(series, values):
         'file-3-tendons-mechanics'])
 def test_spatial_graph_recorded_equals_the_in_process_loop(ros_context, tmp_path, values):
     if isinstance(values, str):   # the shipped robot: mechanics plant, measured K
-        cfg = params.config_from_yaml(ROOT / values, {'max_steps': 80})
+        cfg = paramsfile.config_from_yaml(ROOT / values, {'max_steps': 80})
         assert cfg.plant == 'mechanics' and cfg.estimate_stiffness
     else:
         cfg = params.validate(values)
@@ -329,7 +329,7 @@ def test_bringup_runs_a_spatial_config_file_as_processes(tmp_path):
 
     cfg = params.validate(spatial(max_steps=80))
     config = tmp_path / 'spatial_4tendon.yaml'
-    config.write_text(yaml.safe_dump(params.to_yaml_sections(cfg), sort_keys=False))
+    config.write_text(yaml.safe_dump(paramsfile.to_yaml_sections(cfg), sort_keys=False))
     out = tmp_path / 'out'
     root = Path(__file__).resolve().parent.parent
     proc = subprocess.run(

@@ -5,7 +5,7 @@ from pathlib import Path
 
 import pytest
 
-from continuum_control.core import params
+from continuum_control.core import params, paramsfile
 from continuum_control.core.params import ConfigError
 
 DEFAULTS_YAML = Path(__file__).resolve().parents[1] / 'config' / 'defaults.yaml'
@@ -23,7 +23,7 @@ def _same(a, b) -> bool:
 
 
 def test_defaults_yaml_has_exactly_the_table_per_node():
-    sections = params.load_yaml(DEFAULTS_YAML)
+    sections = paramsfile.load_yaml(DEFAULTS_YAML)
     # one section per node of the graph: the recorder's holds the whole table
     assert set(sections) == {*params.NODES, 'recorder'}, 'one section per node of the graph'
     for node in sections:
@@ -38,7 +38,7 @@ def test_defaults_yaml_has_exactly_the_table_per_node():
 
 
 def test_defaults_yaml_validates_and_equals_the_defaults():
-    cfg = params.config_from_yaml(DEFAULTS_YAML)
+    cfg = paramsfile.config_from_yaml(DEFAULTS_YAML)
     assert cfg == params.defaults()
     assert params.validate() == params.defaults()
 

@@ -6,8 +6,8 @@ the numeric option type (finite, in range), the check of an output directory.
 They merge in that order (a later one wins) over the parameter table's defaults and are
 checked once with :func:`params.validate`, so a broken rule is one :class:`ConfigError`
 naming the value and the rule, before anything runs. A params file is read with limits
-and its sections apply as rcl applies them (``params.read_sections`` /
-``params.file_values``: ``/**``, ``/**/node``, ``/ns/node``; two sections giving one
+and its sections apply as rcl applies them (``paramsfile.read_sections`` /
+``paramsfile.file_values``: ``/**``, ``/**/node``, ``/ns/node``; two sections giving one
 parameter different values are refused). ROS-free.
 """
 from __future__ import annotations
@@ -20,7 +20,7 @@ import tempfile
 from pathlib import Path
 from typing import Any, Callable, Iterable, Mapping, NoReturn, Sequence
 
-from continuum_control.core import params
+from continuum_control.core import params, paramsfile
 from continuum_control.core.params import Config, ConfigError, cut, cut_path, short
 
 #: start-up parameters outside the table that a params file may hold (a run's own file
@@ -144,8 +144,8 @@ def parse_set(items: Iterable[str] | None) -> dict[str, Any]:
         if len(text) > MAX_SET_CHARS:
             raise ConfigError(f'--set {cut(name, 40)}=...: the value has {len(text)} '
                               f'characters, more than {MAX_SET_CHARS}')
-        value = params.parse_yaml(text, f'--set {cut(name, 40)}') if text.strip() else None
-        if name in out and not params._same_value(out[name], value):
+        value = paramsfile.parse_yaml(text, f'--set {cut(name, 40)}') if text.strip() else None
+        if name in out and not paramsfile.same_value(out[name], value):
             raise ConfigError(f'--set {cut(name, 40)} given twice ({short(out[name], 30)} and '
                               f'{short(value, 30)}): give it once')
         out[name] = value
@@ -154,14 +154,14 @@ def parse_set(items: Iterable[str] | None) -> dict[str, Any]:
 
 def file_values(path: str | Path, namespace: str | None = None) -> dict[str, Any]:
     """The values of a ``node: ros__parameters:`` file as one configuration
-    (``params.file_values``: every section applied as rcl applies it to the graph's
+    (``paramsfile.file_values``: every section applied as rcl applies it to the graph's
     nodes in ``namespace``, conflicts refused).
 
     The recorder's own parameters (``output_dir``, ``run_name``, ...) and the plant's
     start-up ones (:data:`NODE_EXTRAS`) are left out; any other unknown name is refused by
     ``params.validate`` later (a typo must not pass silently).
     """
-    return params.file_values(path, namespace, what='--config', skip=NODE_EXTRAS)
+    return paramsfile.file_values(path, namespace, what='--config', skip=NODE_EXTRAS)
 
 
 def add_arguments(parser: argparse.ArgumentParser | argparse._ArgumentGroup, *,
@@ -243,7 +243,7 @@ def node_of(factory: Any) -> str | None:
 
 def check_params_files(args: Sequence[str] | None, node: str | None = None) -> None:
     """Check every ``--params-file`` of a node's command line before rcl reads it: the
-    file's limits and shape (``params.read_sections``), and, for the node ``node`` (its
+    file's limits and shape (``paramsfile.read_sections``), and, for the node ``node`` (its
     default name; ``__node:=`` / ``__ns:=`` remaps applied), sections that give one
     parameter different values. Raises :class:`ConfigError` (exit 2, one line)."""
     pairs = _ros_args(args)
@@ -252,7 +252,7 @@ def check_params_files(args: Sequence[str] | None, node: str | None = None) -> N
     for o, f in pairs:
         if o != '--params-file':
             continue
-        sections = params.read_sections(f, '--params-file')
+        sections = paramsfile.read_sections(f, '--params-file')
         if name is not None:
-            params.node_values(sections, params.fqn(name, remaps.get('__ns')),
-                               f'--params-file {cut_path(f)}')
+            paramsfile.node_values(sections, paramsfile.fqn(name, remaps.get('__ns')),
+                                   f'--params-file {cut_path(f)}')
