@@ -8,6 +8,8 @@
   :mod:`.locate` (which files), :mod:`.mcapread` (MCAP records), :mod:`.collect`
   (batches per topic), :mod:`.decode` / :mod:`.layout` (CDR to numpy), :mod:`.series`
   (the results) and :mod:`.names` (topic names);
+- :mod:`.export`: :func:`~.export.write_run_bag`, a RunLog written through
+  :class:`BagSink` as the recorder writes a run;
 - :mod:`.encode`: writer-side CDR encoders; :mod:`.types`: the typestore;
   :mod:`.errors`: :class:`BagError`, :class:`BagWarning`.
 """

@@ -1,0 +1,38 @@
+"""The RunLog exporter (bag.export) writes through the recorder's BagSink and encoder: a
+RunLog exported and read back by ``analysis.runs.load_run`` gives the same arrays, exactly,
+and the same score."""
+import dataclasses
+
+import numpy as np
+import pytest
+import yaml
+
+from continuum_control.analysis import runs
+from continuum_control.bag import export
+from continuum_control.core.loop import run_closed_loop
+from continuum_control.core.scoring import score_log
+
+ARRAYS = ('k', 'y', 'dy', 'x', 'x_true', 'x_d', 'tau', 't_bb', 'qp_code', 'est_code', 'J',
+          'K', 'phase')
+
+
+@pytest.mark.parametrize('path', ['square', 'circle'])
+def test_round_trip_gives_the_same_arrays_and_score(tmp_path, path):
+    log = run_closed_loop({'path': path, 'max_steps': 150})
+    bag = export.write_run_bag(tmp_path / path, log)
+    run = runs.load_run(bag, warn=False)
+    for name in ARRAYS:
+        want, got = np.asarray(getattr(log, name)), np.asarray(getattr(run.log, name))
+        assert got.shape == want.shape, name
+        assert np.array_equal(got, want, equal_nan=True), name
+    assert (dataclasses.asdict(run.score) == dataclasses.asdict(score_log(log, run.score
+                                                                          .step_rate_hz)))
+
+
+def test_written_by_the_recorders_sink(tmp_path):
+    log = run_closed_loop({'path': 'square', 'max_steps': 20})
+    bag = export.write_run_bag(tmp_path / 'r', log)
+    assert [f.name for f in bag.glob('*.mcap')] == ['r_0.mcap']      # BagSink's file name
+    info = yaml.safe_load((bag / 'metadata.yaml').read_text())['rosbag2_bagfile_information']
+    assert info['version'] == 9 and info['storage_identifier'] == 'mcap'
+    assert runs.write_run_bag is export.write_run_bag                   # the old name
