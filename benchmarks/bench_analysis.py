@@ -6,7 +6,7 @@
    Jacobian, QP times and status codes, a 21-point backbone per step; recording times
    jitter by up to 2 ms around the stamps as a realtime recorder would.
 2. Writes it into a temporary rosbag2 MCAP with the recorder's topics and types
-   (``runs.write_run_bag``, rosbags Writer) -- setup, not timed in the target.
+   (``bag.export.write_run_bag``, the recorder's BagSink) -- setup, not timed in the target.
 3. In a fresh child process (so the setup does not count): times loading the bag
    (``bagio.load``), building the RunLog and score (``runs.run_from_bag``) and writing
    every figure (PNG + SVG), and reports that process's peak memory (max RSS from
