@@ -44,6 +44,10 @@ import secrets
 from dataclasses import dataclass, field
 from typing import Any, Callable, Mapping
 
+from .loop import tracking_steps
+from .paths import path_for
+from .status import StepCode
+
 #: the identity keys of a node's ``<node>/config`` report
 REPORT_INSTANCE, REPORT_RUN_ID, REPORT_START_STEP = 'instance', 'run_id', 'start_step'
 #: what :meth:`RunIdentity.on_report` says about a new plant instance
@@ -143,9 +147,6 @@ class RunIdentity:
 def tracking_steps_of(values: Mapping[str, Any]) -> int | None:
     """The tracking steps of a run from the controller's reported parameters (path,
     path_size, ref_spacing, laps, max_steps); None when they are not all there."""
-    from .loop import tracking_steps
-    from .paths import path_for
-
     try:
         return int(tracking_steps(values, path_for(values)))
     except Exception:  # an older or partial report: not known
@@ -158,8 +159,6 @@ def controller_status_problem(st: Any, track_start: int | None, n_track: int | N
     sense: a DONE before the path can be complete, a J0 whose ``track_start`` is not the
     next step, a PROBE_FAILED after tracking started (``track_start``: what this node
     knows)."""
-    from .status import StepCode
-
     start = st.track_start if st.track_start is not None else track_start
     if st.code == StepCode.DONE or st.phase == 'done':
         return done_problem(st.step, start, n_track)

@@ -24,7 +24,7 @@ import numpy as np
 
 from . import robot
 from .paths import PATHS, SPATIAL_PATHS
-from .plants import PLANTS
+from .plant_rules import PLANT_NAMES, config_problems
 
 #: the planar robot's names (the default configuration); a configuration's own are
 #: ``Config.actuator_names`` / ``Config.task_names``
@@ -104,7 +104,7 @@ TABLE: tuple[Param, ...] = (
     Param('plant', 'surrogate', '', 'simulated plant: surrogate (the paper, linear), '
           'mechanics (tendon-driven rod on an insertion stage) or mujoco (a rod of disks '
           'with inertia, slack tendons and contact, simulated by MuJoCo)',
-          choices=tuple(PLANTS), nodes=(PLANT,)),
+          choices=PLANT_NAMES, nodes=(PLANT,)),
     Param('tau0', (1.65, 1.65, 1.65), 'N', 'tensions at home (pre-tension), '
           '[insertion, left, right]', 0.0, 100.0, nodes=(PLANT, CONTROLLER, ESTIMATOR)),
     Param('surrogate_kx', 20.0, 'm/m', 'surrogate lateral gain k_x (plant; and the nominal '
@@ -488,13 +488,11 @@ def _check_relations(c: Mapping[str, Any], only: frozenset | None = None) -> lis
     if has('wall_normal') and float(np.linalg.norm(c['wall_normal'])) < 1e-9:
         errs.append(f'wall_normal = {c["wall_normal"]}: rule ||wall_normal|| > 0')
     if has('plant', *MUJOCO_RULE_NAMES) and c['plant'] == 'mujoco':
-        from .mujoco_plant import config_problems
-
         errs.extend(config_problems(Config(c)))
     return errs
 
 
-#: the values the MuJoCo plant's rules read (``mujoco_plant.config_problems``)
+#: the values the MuJoCo plant's rules read (``plant_rules.config_problems``)
 MUJOCO_RULE_NAMES = ('rate', 'sim_timestep', 'disks', 'backbone_length', 'disk_mass',
                      'disk_radius', 'tendon_offset', 'tendon_angles', 'servo_stiffness',
                      'bending_stiffness', 'torsional_stiffness', 'gravity',

@@ -42,6 +42,7 @@ from typing import Generator, Mapping
 import numpy as np
 
 from .params import Config, validate
+from .quasistatic import surrogate_map
 
 #: an answer is clear when it exceeds this many standard deviations of its noise
 CLEAR_Z = 4.0
@@ -82,9 +83,7 @@ def probe_step_count(cfg: Mapping) -> int:
 
 def surrogate_jacobian(cfg: Mapping) -> tuple[np.ndarray, np.ndarray]:
     """J (m, n) by central differences of the surrogate map (eq. 3, for n tendons:
-    :func:`plants.surrogate_map`) with its nominal gains, and K = diag(stiffness) [N/m]."""
-    from .plants import surrogate_map
-
+    :func:`quasistatic.surrogate_map`) with its nominal gains, and K = diag(stiffness) [N/m]."""
     c = cfg if isinstance(cfg, Config) else validate(cfg)
     kx, ky, L = float(c['surrogate_kx']), float(c['surrogate_ky']), float(c['backbone_length'])
     dirs, spatial = c.tendon_dirs, c.spatial

@@ -1,0 +1,79 @@
+"""What the parameter table knows of the plants, below them: the plants' names (the
+``plant`` parameter's choices; :data:`.plants.PLANTS` maps each to its class) and the
+rules of a MuJoCo configuration that the parameter ranges cannot say (the MuJoCo robot,
+:mod:`.mujoco_plant`, reads the same stability margins). Pure Python and numpy: no
+``mujoco`` here.
+"""
+from __future__ import annotations
+
+from typing import Mapping
+
+import numpy as np
+
+#: every simulated plant's name, in the order of :data:`.plants.PLANTS`
+PLANT_NAMES = ('surrogate', 'mechanics', 'mujoco')
+
+#: the stage servo: stiffness [N/m] (the stage is far stiffer than the tendons)
+STAGE_SERVO_STIFFNESS = 1.0e5
+
+
+def stability_margins(cfg: Mapping) -> dict[str, float]:
+    """For each stiff element, ``h^2 k / I`` over its limit ``4 + 2 h c / I`` (stable below
+    1): the semi-implicit Euler of MuJoCo with the damping implicit (implicitfast) and the
+    springs explicit is stable for a mode of stiffness k, damping c and inertia I while
+    ``h^2 k / I < 4 + 2 h c / I``. The elements, each its stiffest mode (neighbouring
+    joints in opposition: 4 times one joint's spring) and smallest inertia: a tip disk
+    bending about its joint (``m (ds^2 + R^2) / 4``) with every tendon servo's ``k_s r^2``;
+    a disk twisting (``m R^2 / 2``, spatial); the stage on its servo (the whole robot's
+    mass)."""
+    n = int(cfg['disks'])
+    L = float(cfg['backbone_length'])
+    ds = L / n
+    m = float(cfg['disk_mass'])
+    R = float(cfg['disk_radius'])
+    r = float(cfg['tendon_offset'])
+    nt = len(cfg['tendon_angles'])
+    h = float(cfg['sim_timestep'])
+    EI = float(cfg['bending_stiffness'])
+    GJ = float(cfg['torsional_stiffness'])
+    eta = float(cfg['bending_damping'])
+    ks, kv = float(cfg['servo_stiffness']), float(cfg['servo_damping'])
+    m_all = float(cfg['stage_mass']) + n * m
+    els = {'bending': (4.0 * EI / ds + nt * ks * r * r, 4.0 * eta / ds + nt * kv * r * r,
+                       0.25 * m * (ds * ds + R * R)),
+           'torsion': (4.0 * GJ / ds, 4.0 * eta * GJ / EI / ds, 0.5 * m * R * R),
+           'stage': (STAGE_SERVO_STIFFNESS, 2.0 * np.sqrt(STAGE_SERVO_STIFFNESS * m_all),
+                     m_all)}
+    return {name: h * h * k / I / (4.0 + 2.0 * h * c / I) for name, (k, c, I) in els.items()}
+
+
+#: largest stability ratio accepted (:func:`stability_margins`; a factor 2 of margin for
+#: the rough inertia and stiffness estimates)
+STABLE_RATIO = 0.5
+
+
+def config_problems(c: Mapping) -> list[str]:
+    """The rules of a MuJoCo configuration that the parameter ranges cannot say (one line
+    each; :func:`~.params.validate` adds them)."""
+    errs = []
+    dt = 1.0 / float(c['rate'])
+    h = float(c['sim_timestep'])
+    n = dt / h
+    if h > dt * (1.0 + 1e-9):
+        errs.append(f'sim_timestep = {h:g} s, rate = {c["rate"]:g} Hz: rule sim_timestep <= '
+                    '1 / rate')
+    elif abs(n - round(n)) > 1e-6 * n:
+        errs.append(f'sim_timestep = {h:g} s: rule 1 / rate = {dt:g} s is a whole number of '
+                    'time steps')
+    worst = max(stability_margins(c).items(), key=lambda kv: kv[1])
+    if worst[1] > STABLE_RATIO:
+        errs.append(f'sim_timestep = {h:g} s: unstable for this robot (its {worst[0]} mode '
+                    f'needs sim_timestep <= {h * np.sqrt(STABLE_RATIO / worst[1]):.2g} s)')
+    if not float(c['disk_radius']) > float(c['tendon_offset']):
+        errs.append(f'disk_radius = {c["disk_radius"]:g} m, tendon_offset = '
+                    f'{c["tendon_offset"]:g} m: rule disk_radius > tendon_offset (the '
+                    'tendons run through the disks)')
+    if c['gravity'] and float(np.linalg.norm(c['gravity_direction'])) < 1e-9:
+        errs.append(f'gravity_direction = {c["gravity_direction"]}: rule '
+                    '||gravity_direction|| > 0')
+    return errs
