@@ -28,15 +28,21 @@ from __future__ import annotations
 
 import argparse
 import math
+import subprocess
 import sys
+import time
 from dataclasses import dataclass
+from pathlib import Path
 from typing import Collection, Mapping
 
 from ..cli import config as cli_config
+from ..core.loop import run_closed_loop
 from ..core.params import Config, ConfigError
 from ..core.paths import SHAPES
 from ..core.plants import PLANTS
-from ..core.scoring import Score, degraded_lines, failure_lines, format_table, verdict_exit
+from ..core.scoring import (Score, degraded_lines, failure_lines, format_table, score_log,
+                            verdict_exit)
+from .runs import load_run
 
 
 @dataclass(frozen=True)
@@ -141,11 +147,6 @@ def format_comparison(scores: Mapping[str, Score], spatial: Collection[str] = ()
 
 
 def _in_process(cfg: Config) -> tuple[dict[str, Score], set[str]]:
-    import time
-
-    from ..core.loop import run_closed_loop
-    from ..core.scoring import score_log
-
     scores, spatial = {}, set()
     for path in SHAPES:
         t0 = time.perf_counter()
@@ -157,12 +158,21 @@ def _in_process(cfg: Config) -> tuple[dict[str, Score], set[str]]:
     return scores, spatial
 
 
+def _run_bringup(argv: list[str]) -> int:
+    """``bringup.main(argv)`` in a process of its own (the same interpreter and
+    environment, this process's terminal): the bringup is the top of the package, which
+    nothing imports but its command line. A Ctrl-C reaches the bringup too, which stops
+    its graph and exits 130; this waits for it."""
+    proc = subprocess.Popen([sys.executable, '-m', 'continuum_control.bringup', *argv])
+    while True:
+        try:
+            return proc.wait()
+        except KeyboardInterrupt:
+            continue
+
+
 def _graph(a) -> tuple[dict[str, Score], set[str]]:
     """Run the three paths through the node graph (bringup) and score the new bags."""
-    from pathlib import Path
-
-    from .. import bringup
-
     out = Path(a.out)
     before = set(out.iterdir()) if out.is_dir() else set()
     argv = ['--path', 'all', '--out', str(out)]
@@ -176,7 +186,7 @@ def _graph(a) -> tuple[dict[str, Score], set[str]]:
         argv += ['--config', a.config]
     for item in a.set:
         argv += ['--set', item]
-    code = bringup.main(argv)
+    code = _run_bringup(argv)
     if code not in (0, 1):
         raise RuntimeError(f'bringup stopped with exit code {code}')
     new = sorted(p for p in set(out.iterdir()) - before if (p / 'metadata.yaml').exists())
@@ -189,8 +199,6 @@ def _graph(a) -> tuple[dict[str, Score], set[str]]:
 def _from_bags(bags: list[str]) -> tuple[dict[str, Score], set[str]]:
     """The score of each bag by its path (a spatial run: :func:`spatial_name`), and the
     names of the spatial runs."""
-    from .runs import load_run
-
     scores, spatial = {}, set()
     for b in bags:
         run = load_run(b)

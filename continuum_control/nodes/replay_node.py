@@ -43,7 +43,7 @@ from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
-from continuum_control.analysis import bagio
+from continuum_control import bag as bagio
 
 CLOCK_TOPIC = '/clock'
 _NS = 1_000_000_000
