@@ -44,7 +44,6 @@ import secrets
 from dataclasses import dataclass, field
 from typing import Any, Callable, Mapping
 
-from .loop import tracking_steps
 from .paths import path_for
 from .status import StepCode
 
@@ -147,6 +146,9 @@ class RunIdentity:
 def tracking_steps_of(values: Mapping[str, Any]) -> int | None:
     """The tracking steps of a run from the controller's reported parameters (path,
     path_size, ref_spacing, laps, max_steps); None when they are not all there."""
+    # start-up cost: core.loop brings the controller, estimator and QP solver into every node
+    from .loop import tracking_steps
+
     try:
         return int(tracking_steps(values, path_for(values)))
     except Exception:  # an older or partial report: not known
