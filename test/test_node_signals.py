@@ -476,3 +476,34 @@ def test_a_ctrl_c_inside_an_rclpy_call_is_a_shutdown_not_a_crash(tmp_path):
                           timeout=120, env=env)
     assert proc.returncode == 0, proc.stderr
     assert 'Traceback' not in proc.stderr and 'RuntimeError' not in proc.stderr, proc.stderr
+
+
+def test_a_hung_clean_up_writes_where_each_thread_is(tmp_path):
+    """A clean-up still running HANG_DUMP_AFTER after the stop signal has every thread's
+    stack written to stderr once (faulthandler: it needs no GIL), so a hang says where it
+    is; a clean-up that ends in time writes nothing."""
+    script = tmp_path / 'guard.py'
+    script.write_text(textwrap.dedent('''
+        import os, signal, sys, time
+        from continuum_control.nodes.run import ExitGuard
+        hang = float(sys.argv[1])
+        guard = ExitGuard(exit_within=5.0, hang_dump_after=0.5)
+        guard.install()
+        try:
+            os.kill(os.getpid(), signal.SIGINT)
+            time.sleep(5)
+        except KeyboardInterrupt:
+            guard.cleaning()
+            time.sleep(hang)        # the clean-up
+            guard.finished()
+        time.sleep(1.0)
+    '''))
+    env = dict(os.environ, PYTHONPATH=os.pathsep.join(
+        [str(Path(__file__).resolve().parents[1]), os.environ.get('PYTHONPATH', '')]))
+    slow = subprocess.run([sys.executable, str(script), '2.0'], capture_output=True,
+                          text=True, timeout=120, env=env)
+    assert slow.returncode == 0, slow.stderr
+    assert 'most recent call first' in slow.stderr and 'guard.py' in slow.stderr, slow.stderr
+    quick = subprocess.run([sys.executable, str(script), '0.0'], capture_output=True,
+                           text=True, timeout=120, env=env)
+    assert quick.returncode == 0 and quick.stderr == '', quick.stderr

@@ -10,6 +10,7 @@ behind. A node started alone (``ros2 run``, no variable) behaves as before."""
 from __future__ import annotations
 
 import contextlib
+import faulthandler
 import os
 import signal
 import sys
@@ -76,6 +77,10 @@ CLEANUP_BUDGET = 10.0
 #: action, for a main thread that holds the GIL so that not even the guard's thread runs;
 #: cancelled as soon as the clean-up is done (the interpreter's own exit is never cut)
 ALARM_AFTER = 60.0
+#: a clean-up still running this long [s of wall time] after the stop signal has every
+#: thread's stack written to stderr (``faulthandler``: a C thread, it needs no GIL), once,
+#: so that a hang says where it is; nothing else changes
+HANG_DUMP_AFTER = 25.0
 
 
 def runqueue_wait(tid: int | None = None) -> float | None:
@@ -129,17 +134,20 @@ class ExitGuard:
     (:data:`ALARM_AFTER`), ends a process whose guard thread cannot run at all (the main
     thread holding the GIL); :meth:`finished` cancels it too. ``exit_within=None``: only
     the handlers (a node that must finalise files, the recorder, gets the time it needs).
+    A clean-up still running ``hang_dump_after`` s after the signal (:data:`HANG_DUMP_AFTER`)
+    has every thread's stack written to stderr by ``faulthandler`` (no GIL needed), once.
     """
 
     def __init__(self, exit_within: float | None = None,
                  cleanup_budget: float = CLEANUP_BUDGET, alarm_after: float = ALARM_AFTER,
                  runqueue_wait: Callable[[], float | None] = runqueue_wait,
-                 poll: float = 0.05) -> None:
+                 poll: float = 0.05, hang_dump_after: float = HANG_DUMP_AFTER) -> None:
         self.exit_within = exit_within
         self.cleanup_budget = max(float(cleanup_budget), float(exit_within or 0.0))
         self.alarm_after = max(float(alarm_after), self.cleanup_budget + 1.0)
         self.runqueue_wait = runqueue_wait
         self.poll = float(poll)
+        self.hang_dump_after = float(hang_dump_after)
         self.signalled: float | None = None  # monotonic time of the first stop signal
         self._fds: tuple[int, int] | None = None
         self._cleaning = threading.Event()
@@ -175,6 +183,8 @@ class ExitGuard:
         if self._armed:
             with contextlib.suppress(Exception):
                 signal.setitimer(signal.ITIMER_REAL, 0)
+            with contextlib.suppress(Exception):
+                faulthandler.cancel_dump_traceback_later()
         if self._fds is not None and threading.current_thread() is threading.main_thread():
             with contextlib.suppress(Exception):
                 signal.set_wakeup_fd(-1)
@@ -216,9 +226,14 @@ class ExitGuard:
         with contextlib.suppress(Exception):
             signal.setitimer(signal.ITIMER_REAL, self.alarm_after)  # default action
             self._armed = True
+        with contextlib.suppress(Exception):
+            faulthandler.dump_traceback_later(self.hang_dump_after, repeat=False,
+                                              file=sys.__stderr__, exit=False)
         if self._finished.is_set():   # finished() ran meanwhile: undo
             with contextlib.suppress(Exception):
                 signal.setitimer(signal.ITIMER_REAL, 0)
+            with contextlib.suppress(Exception):
+                faulthandler.cancel_dump_traceback_later()
             return
         limit = float(self.exit_within)
         if not self.wait_effective(self._cleaning, limit, t0, wait0):
