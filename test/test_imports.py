@@ -244,9 +244,6 @@ def unit(name: str) -> str:
     return '.'.join(name.split('.')[:2])
 
 
-@pytest.mark.xfail(strict=True, reason='open: cli.topic -> nodes.common while nodes.run and '
-                   'nodes.replay_node -> cli.config (move cli.topic above nodes or cli.config '
-                   'below them)')
 def test_no_cycle_between_layers(imports):
     found, _ = imports
     graph: dict[str, set[str]] = {}

@@ -260,7 +260,7 @@ def _qos_for_echo(session: _Session, name: str, t: topic_table.Topic | None):
     from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 
     if t is not None:
-        from continuum_control.nodes.common import qos_for
+        from continuum_control.rosmsg import qos_for
         return qos_for(t.qos)
     infos = session.node.get_publishers_info_by_topic(name)
     reliable = bool(infos) and all(
@@ -303,7 +303,7 @@ def _find_type(session: _Session, name: str, given: str | None, timeout: float,
 def cmd_echo(ns: argparse.Namespace, out=None, err=None) -> int:
     out = sys.stdout if out is None else out
     err = sys.stderr if err is None else err
-    from continuum_control.nodes.common import message_class
+    from continuum_control.rosmsg import message_class
 
     name = _resolve(ns.name, ns.namespace)
     count = 1 if ns.once else ns.count
@@ -359,7 +359,7 @@ def cmd_echo(ns: argparse.Namespace, out=None, err=None) -> int:
 def cmd_hz(ns: argparse.Namespace, out=None, err=None) -> int:
     out = sys.stdout if out is None else out
     err = sys.stderr if err is None else err
-    from continuum_control.nodes.common import message_class
+    from continuum_control.rosmsg import message_class
 
     name = _resolve(ns.name, ns.namespace)
     session = _Session()

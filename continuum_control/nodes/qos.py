@@ -1,17 +1,24 @@
 """QoS profiles, publishers and subscriptions of the topic table
-(:mod:`continuum_control.topics`: names, message types, QoS kinds)."""
+(:mod:`continuum_control.topics`: names, message types, QoS kinds); ``qos_for`` and
+``message_class`` live in :mod:`continuum_control.rosmsg` (re-exported here)."""
 from __future__ import annotations
 
-import importlib
 from typing import Any, Callable
 
 from continuum_control import topics as topic_table
+from continuum_control.rosmsg import message_class, qos_for
 
 from rclpy.node import Node
-from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+from rclpy.qos import QoSProfile
 
 #: depth of each QoS kind (messages kept per topic): the topic table's
 QOS_DEPTH = topic_table.QOS_DEPTH
+
+
+__all__ = [
+    'QOS_DEPTH', 'UnknownTopicError', 'drop_default_event_handlers', 'message_class', 'qos_for',
+    'qos_for_topic', 'table_publisher', 'table_subscription', 'table_topic',
+]
 
 
 class UnknownTopicError(KeyError):
@@ -19,26 +26,6 @@ class UnknownTopicError(KeyError):
 
     def __str__(self) -> str:  # KeyError quotes its argument; keep the message readable
         return str(self.args[0]) if self.args else 'unknown topic'
-
-
-def qos_for(kind: str) -> QoSProfile:
-    """The QoS profile of a topic-table QoS kind.
-
-    - ``state``: reliable, volatile, keep last 100 (per-step data and commands);
-    - ``latched``: reliable, transient local, keep last 1 (late joiners get the last one);
-    - ``clock``: reliable, volatile, keep last 10.
-    """
-    if kind == topic_table.STATE:
-        durability = DurabilityPolicy.VOLATILE
-    elif kind == topic_table.LATCHED:
-        durability = DurabilityPolicy.TRANSIENT_LOCAL
-    elif kind == topic_table.CLOCK:
-        durability = DurabilityPolicy.VOLATILE
-    else:
-        raise ValueError(f'unknown QoS kind {kind!r}: expected one of '
-                         f'{topic_table.STATE}, {topic_table.LATCHED}, {topic_table.CLOCK}')
-    return QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=QOS_DEPTH[kind],
-                      reliability=ReliabilityPolicy.RELIABLE, durability=durability)
 
 
 def table_topic(name: str) -> topic_table.Topic:
@@ -55,22 +42,6 @@ def table_topic(name: str) -> topic_table.Topic:
 def qos_for_topic(name: str) -> QoSProfile:
     """The QoS profile of a topic of the table (see :func:`table_topic` for the name)."""
     return qos_for(table_topic(name).qos)
-
-
-def message_class(type_name: str) -> type:
-    """The Python message class of a ROS type name ``pkg/msg/Type`` (or ``pkg/Type``)."""
-    parts = type_name.split('/')
-    if len(parts) == 2:
-        parts = [parts[0], 'msg', parts[1]]
-    if len(parts) != 3 or not all(parts):
-        raise ValueError(f'message type {type_name!r}: expected pkg/msg/Type')
-    pkg, sub, cls = parts
-    try:
-        module = importlib.import_module(f'{pkg}.{sub}')
-        return getattr(module, cls)
-    except (ImportError, AttributeError):
-        raise ValueError(f'message type {type_name!r} is not installed '
-                         f'(no Python module {pkg}.{sub} with class {cls})') from None
 
 
 def table_publisher(node: Node, name: str, **kwargs: Any):

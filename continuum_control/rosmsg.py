@@ -1,0 +1,47 @@
+"""The rclpy side of the topic table that both the nodes and the ``topic`` command need:
+the QoS profile of a QoS kind and the Python class of a message type. It sits below
+``nodes`` and ``cli`` (it imports only ``topics`` of the package), so ``cli.topic`` uses it
+without importing the nodes; :mod:`continuum_control.nodes.qos` re-exports both."""
+from __future__ import annotations
+
+import importlib
+
+from continuum_control import topics as topic_table
+
+from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+
+
+def qos_for(kind: str) -> QoSProfile:
+    """The QoS profile of a topic-table QoS kind.
+
+    - ``state``: reliable, volatile, keep last 100 (per-step data and commands);
+    - ``latched``: reliable, transient local, keep last 1 (late joiners get the last one);
+    - ``clock``: reliable, volatile, keep last 10.
+    """
+    if kind == topic_table.STATE:
+        durability = DurabilityPolicy.VOLATILE
+    elif kind == topic_table.LATCHED:
+        durability = DurabilityPolicy.TRANSIENT_LOCAL
+    elif kind == topic_table.CLOCK:
+        durability = DurabilityPolicy.VOLATILE
+    else:
+        raise ValueError(f'unknown QoS kind {kind!r}: expected one of '
+                         f'{topic_table.STATE}, {topic_table.LATCHED}, {topic_table.CLOCK}')
+    return QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=topic_table.QOS_DEPTH[kind],
+                      reliability=ReliabilityPolicy.RELIABLE, durability=durability)
+
+
+def message_class(type_name: str) -> type:
+    """The Python message class of a ROS type name ``pkg/msg/Type`` (or ``pkg/Type``)."""
+    parts = type_name.split('/')
+    if len(parts) == 2:
+        parts = [parts[0], 'msg', parts[1]]
+    if len(parts) != 3 or not all(parts):
+        raise ValueError(f'message type {type_name!r}: expected pkg/msg/Type')
+    pkg, sub, cls = parts
+    try:
+        module = importlib.import_module(f'{pkg}.{sub}')
+        return getattr(module, cls)
+    except (ImportError, AttributeError):
+        raise ValueError(f'message type {type_name!r} is not installed '
+                         f'(no Python module {pkg}.{sub} with class {cls})') from None
