@@ -45,6 +45,8 @@ from pathlib import Path
 from typing import Any, Sequence
 
 from . import bagio
+from ..bag.locate import beside_a_bag
+from ..cli import config as cli_config
 
 
 def _jsonable(v: Any) -> Any:
@@ -89,9 +91,7 @@ def run_summary(run) -> dict:
 
 
 def _parser() -> argparse.ArgumentParser:
-    from ..cli.config import Parser
-
-    ap = Parser(
+    ap = cli_config.Parser(
         prog='analyze', description='Score recorded runs (bags) and draw their figures. '
         '"analyze info BAG..." lists what a bag holds.')
     ap.add_argument('bags', nargs='+', metavar='BAG', help='rosbag2 directory or .mcap file')
@@ -108,8 +108,6 @@ def _info_main(paths: Sequence[str]) -> int:
         print('usage: analyze info BAG...', file=sys.stderr)
         return 2
     status = 0
-    from ..bag.locate import beside_a_bag
-
     paths = [p for p in paths if not beside_a_bag(p)]
     for i, p in enumerate(paths):
         try:
@@ -148,8 +146,6 @@ def _main(argv: Sequence[str] | None = None) -> int:
         print(f'analyze: --formats {",".join(bad)}: choose png, svg or pdf', file=sys.stderr)
         return 2
     if args.figures is not None:
-        from ..cli import config as cli_config
-
         try:
             cli_config.check_out_dir(args.figures, '--figures')
         except cli_config.ConfigError as e:
@@ -158,8 +154,6 @@ def _main(argv: Sequence[str] | None = None) -> int:
 
     from ..core.scoring import degraded_lines, failure_lines, format_table
     from . import runs
-
-    from ..bag.locate import beside_a_bag
 
     status = 0
     loaded = []

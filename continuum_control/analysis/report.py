@@ -26,6 +26,8 @@ from pathlib import Path
 from typing import Iterable, Sequence
 
 from . import bagio
+from ..bag.locate import beside_a_bag
+from ..cli import config as cli_config
 
 _CSS = """
 body { font-family: system-ui, sans-serif; margin: 1.5em; color: #222; max-width: 1400px; }
@@ -164,8 +166,6 @@ def write_report(bags: Sequence[str | Path], out: str | Path = 'report.html', *,
     """Load each bag, write the report; returns (page path, one-line failures)."""
     from . import runs
 
-    from ..bag.locate import beside_a_bag
-
     out = Path(out)
     loaded, failures = [], []
     for b in bags:
@@ -192,8 +192,6 @@ def write_report(bags: Sequence[str | Path], out: str | Path = 'report.html', *,
 
 def main(argv: Sequence[str] | None = None) -> int:
     """Entry point of ``report``; returns the exit status."""
-    from ..cli import config as cli_config
-
     ap = cli_config.Parser(prog='report', description='One HTML page with the scores '
                            'and figures of one or more recorded runs.')
     ap.add_argument('bags', nargs='+', metavar='BAG', help='rosbag2 directory or .mcap file')

@@ -56,6 +56,7 @@ from ..core.probe import probe_step_count
 from ..core.scoring import Score, score_log
 from ..core.status import Phase, StepCode
 from . import bagio, rejections, rowcheck
+from . import paramevents as pe
 from ..bag.export import point_keys
 # the exporter moved to bag.export; its names stay importable here for existing callers
 from ..bag.export import encode_status, run_statuses, write_run_bag  # noqa: F401
@@ -696,8 +697,6 @@ def _live_changes(run: Run, bag: bagio.Bag, path: str | Path) -> None:
     """The run's live parameter changes (``/parameter_events``), the steps they took
     effect and, when the controller's tension bounds changed, the score against the
     bounds in force at each step (a note says so)."""
-    from . import paramevents as pe
-
     ev = bag.topics.get(pe.PARAMETER_EVENTS)
     names = None if ev is None else ev.strings.get('changed_parameters[].name')
     if names is None or not any(n for n in names):

@@ -14,6 +14,8 @@ from pathlib import Path
 import os
 import stat
 
+import yaml
+
 from .errors import BagError, BagFileError
 
 MCAP_MAGIC = b'\x89MCAP0\r\n'
@@ -102,8 +104,6 @@ def locate(path: str | Path) -> Source:
     partial = False
     files: list[Path] = []
     if meta_path.exists():
-        import yaml
-
         try:
             doc = yaml.safe_load(meta_path.read_text(encoding='utf-8')) or {}
             metadata = doc.get('rosbag2_bagfile_information', doc)

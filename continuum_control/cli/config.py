@@ -22,6 +22,7 @@ from typing import Any, Callable, Iterable, Mapping, NoReturn, Sequence
 
 from continuum_control.core import params, paramsfile
 from continuum_control.core.params import Config, ConfigError, cut, cut_path, short
+from continuum_control.executables import EXECUTABLES
 
 #: start-up parameters outside the table that a params file may hold (a run's own file
 #: does): not configuration of the method, so they are not merged
@@ -234,8 +235,6 @@ def params_files(args: Sequence[str] | None) -> list[str]:
 def node_of(factory: Any) -> str | None:
     """The node name of a node class of the executable table (the nodes are named as
     their executable), else None."""
-    from continuum_control.executables import EXECUTABLES
-
     name = getattr(factory, '__name__', None)
     return next((e.name for e in EXECUTABLES.values()
                  if e.node_class is not None and e.node_class == name), None)

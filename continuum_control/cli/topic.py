@@ -30,6 +30,7 @@ from typing import Any, Callable, Sequence
 import yaml
 
 from continuum_control import topics as topic_table
+from continuum_control.cli.config import Parser, number
 
 NODE_NAME = 'topic_cli'
 
@@ -403,8 +404,6 @@ def cmd_hz(ns: argparse.Namespace, out=None, err=None) -> int:
 
 
 def build_parser() -> argparse.ArgumentParser:
-    from continuum_control.cli.config import Parser, number
-
     p = Parser(prog='topic', description=__doc__.split('\n\n')[0],
                formatter_class=argparse.RawDescriptionHelpFormatter)
     sub = p.add_subparsers(dest='command', required=True)

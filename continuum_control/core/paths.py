@@ -19,6 +19,8 @@ from typing import Callable, Mapping
 
 import numpy as np
 
+from .robot import _cos_sin
+
 
 class PathError(ValueError):
     """A path that cannot be built (unknown shape, bad size or spacing)."""
@@ -186,8 +188,6 @@ def _flat(path: ReferencePath) -> ReferencePath:
 
 def rotation_rpy(roll: float, pitch: float, yaw: float) -> np.ndarray:
     """(3, 3) ``Rz(yaw) Ry(pitch) Rx(roll)``, angles in degrees (exact at multiples of 90)."""
-    from .robot import _cos_sin
-
     cr, sr = _cos_sin(roll)
     cp, sp = _cos_sin(pitch)
     cy, sy = _cos_sin(yaw)

@@ -16,6 +16,8 @@ import signal
 import sys
 import threading
 
+from continuum_control.executables import NODES, PACKAGE
+
 
 def _stop_quietly(signum, _frame):
     raise SystemExit(0)
@@ -26,8 +28,6 @@ def started_as_node(argv0: str | None = None, orig_argv: list[str] | None = None
     ``sys.argv[0]``) is ``.../continuum_control/NAME`` of a node (the installed script, as
     ``ros2 run`` starts it), or the command line (default ``sys.orig_argv``) is
     ``python ... -m MODULE`` of a node's module."""
-    from continuum_control.executables import NODES, PACKAGE
-
     argv0 = sys.argv[0] if argv0 is None else argv0
     orig = list(getattr(sys, 'orig_argv', []) if orig_argv is None else orig_argv)
     if argv0:

@@ -42,8 +42,11 @@ import rclpy
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+from rclpy.utilities import remove_ros_args
 
 from continuum_control import bag as bagio
+from continuum_control.cli import config as cli_config
+from continuum_control.nodes.qos import UnknownTopicError, message_class, qos_for, table_topic
 
 CLOCK_TOPIC = '/clock'
 _NS = 1_000_000_000
@@ -51,8 +54,6 @@ _NS = 1_000_000_000
 
 def _qos_for_recorded(name: str, recorded_qos: str) -> QoSProfile:
     """Table QoS for a table topic; otherwise from the recorded offered QoS text."""
-    from continuum_control.nodes.common import UnknownTopicError, qos_for, table_topic
-
     try:
         return qos_for(table_topic(name).qos)
     except UnknownTopicError:
@@ -147,8 +148,6 @@ class ReplayNode(Node):
     def _publisher(self, msg: bagio.RawMessage):
         pub = self._pubs.get(msg.topic)
         if pub is None:
-            from continuum_control.nodes.common import message_class
-
             pub = self.create_publisher(message_class(msg.msgtype), msg.topic,
                                         _qos_for_recorded(msg.topic, msg.qos))
             self._pubs[msg.topic] = pub
@@ -259,18 +258,16 @@ class ReplayNode(Node):
 
 
 def _parse(argv: Sequence[str]) -> argparse.Namespace:
-    from continuum_control.cli.config import Parser, number
-
-    ap = Parser(prog='replay', description='Publish a recorded bag back '
-                'onto its topics (recorded serialized messages).')
+    ap = cli_config.Parser(prog='replay', description='Publish a recorded bag back '
+                           'onto its topics (recorded serialized messages).')
     ap.add_argument('bag', type=Path, help='rosbag2 directory or .mcap file')
-    ap.add_argument('--rate', type=number(0.0, 1e6), default=1.0,
+    ap.add_argument('--rate', type=cli_config.number(0.0, 1e6), default=1.0,
                     help='speed factor (default 1: recorded speed; 0: as fast as possible)')
     ap.add_argument('--step', action='store_true',
                     help='one recorded step per Enter on stdin or per ~/step service call')
     ap.add_argument('--topics', nargs='+', default=None, metavar='TOPIC',
                     help='replay only these topics (table names or absolute)')
-    ap.add_argument('--delay', type=number(0.0, 3600.0), default=0.5,
+    ap.add_argument('--delay', type=cli_config.number(0.0, 3600.0), default=0.5,
                     help='seconds to wait before the first message (default 0.5)')
     ap.add_argument('--loop', action='store_true', help='start again at the end')
     ap.add_argument('--hold', action='store_true',
@@ -284,10 +281,6 @@ def _parse(argv: Sequence[str]) -> argparse.Namespace:
 
 def main(args: list[str] | None = None) -> None:
     """Entry point of ``replay`` (Jazzy style: Ctrl-C and external shutdown are clean)."""
-    from rclpy.utilities import remove_ros_args
-
-    from continuum_control.cli import config as cli_config
-
     try:  # before rcl reads them (remove_ros_args parses the params files too)
         cli_config.check_params_files(sys.argv if args is None else ['replay', *args])
     except cli_config.ConfigError as e:

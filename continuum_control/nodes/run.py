@@ -21,8 +21,9 @@ from continuum_control.cli import config as cli_config
 from continuum_control.core.params import ConfigError
 
 import rclpy
-from rclpy.executors import ExternalShutdownException
+from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
+from rclpy.task import Future
 
 
 @contextlib.contextmanager
@@ -347,9 +348,10 @@ def make_executor(context, kind: str = 'single'):
     no attribute '_sigint_gc'`` at exit. (No signal handler is touched here: after
     ``rclpy.init`` that would unhook rclpy's own, which wakes the wait set.)"""
     if kind == 'events':   # a C++ class (no Python __del__ of rclpy's, no subclass)
+        # optional: rclpy.experimental (the events executor) only when it is chosen
         from rclpy.experimental import EventsExecutor
         return EventsExecutor(context=context)
-    from rclpy.executors import SingleThreadedExecutor as base
+    base = SingleThreadedExecutor
     cls = _SAFE_EXECUTORS.get(base)
     if cls is None:
         cls = _SAFE_EXECUTORS[base] = type(f'Safe{base.__name__}', (base,), {
@@ -378,8 +380,6 @@ def _quiet_interrupted_tasks() -> None:
     That half-built task is debris of the interrupted call, nothing was lost: this drops
     exactly that message (an AttributeError out of ``rclpy.task.Future.__del__``) and
     passes every other unraisable exception on to the previous hook."""
-    from rclpy.task import Future
-
     previous = sys.unraisablehook
 
     def hook(unraisable) -> None:
