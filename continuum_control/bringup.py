@@ -146,6 +146,7 @@ def default_config_file() -> Path:
     is one, else the source tree next to this module."""
     candidates = []
     try:
+        # optional: ament_index_python, only when installed
         from ament_index_python.packages import get_package_share_directory
 
         candidates.append(Path(get_package_share_directory(PACKAGE)) / 'config'
@@ -367,6 +368,7 @@ def start_process(name: str, params_file: Path, log_dir: Path, launcher: str,
     ``namespace``: the node's ROS namespace ('' = the root); ``hold``: the process
     imports its modules, then waits for :meth:`NodeProcess.release` before it joins the
     graph (``nodes.run.HOLD_ENV``)."""
+    # start-up cost: rclpy (nodes.run) only when nodes start
     from continuum_control.nodes.run import HOLD_ENV, SUPERVISOR_ENV, supervisor_token
 
     log_dir.mkdir(parents=True, exist_ok=True)
@@ -413,13 +415,17 @@ class Observer:
     """
 
     def __init__(self, namespace: str = ''):
-        import rclpy
+        import rclpy  # start-up cost: rclpy only for the observer
+        # start-up cost: rclpy only for the observer
         from rclpy.executors import SingleThreadedExecutor
-        from rclpy.node import Node
+        from rclpy.node import Node  # start-up cost: rclpy only for the observer
+        # start-up cost: rclpy only for the observer
         from rclpy.signals import SignalHandlerOptions
 
-        from continuum_control.nodes import protocol
+        from continuum_control.nodes import protocol  # start-up cost: rclpy only for the observer
+        # start-up cost: rclpy only for the observer
         from continuum_control.nodes.config import parse_report
+        # start-up cost: rclpy only for the observer
         from continuum_control.nodes.qos import drop_default_event_handlers
 
         self._protocol = protocol
@@ -576,7 +582,7 @@ class Observer:
         return (self.step - self.first_step) / max(1e-9, time.monotonic() - self.first_time)
 
     def close(self) -> None:
-        import rclpy
+        import rclpy  # start-up cost: rclpy only for the observer
 
         self.executor.remove_node(self.node)
         self.node.destroy_node()
@@ -939,6 +945,7 @@ def _score(res: RunResult) -> None:
         res.notes.append('no bag written')
         return
     try:
+        # start-up cost: the bag analysis only when a run is read
         from continuum_control.analysis import runs
     except ImportError as e:
         res.notes.append(f'no scoring: continuum_control.analysis.runs unavailable ({e})')
@@ -1160,6 +1167,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     scored = {r.path if sum(x.path == r.path for x in results) == 1 else r.name: r.score
               for r in results if r.score is not None}
     if scored:
+        # start-up cost: only when a run is scored
         from continuum_control.core.scoring import degraded_lines, failure_lines, format_table
 
         print('\nscores (read back from the bags):')

@@ -283,8 +283,6 @@ def test_layer_rules(imports):
     assert not broken, 'layer rules broken:\n' + '\n'.join(broken)
 
 
-@pytest.mark.xfail(strict=True, reason='open: about 90 function-level imports still to '
-                   'hoist or to comment')
 def test_function_level_imports_say_why(imports):
     found, modules = imports
     stdlib = sys.stdlib_module_names

@@ -152,8 +152,9 @@ def _main(argv: Sequence[str] | None = None) -> int:
             print(cli_config.error_line('analyze', e), file=sys.stderr)
             return 2
 
+    # start-up cost: only when a run is scored
     from ..core.scoring import degraded_lines, failure_lines, format_table
-    from . import runs
+    from . import runs  # start-up cost: the bag analysis only when a run is read
 
     status = 0
     loaded = []
@@ -173,14 +174,14 @@ def _main(argv: Sequence[str] | None = None) -> int:
             files = _figures(run, args.figures, formats)
             if not args.json:
                 print(f'{run.name}: {len(files)} figure files in {args.figures}')
-            from .figures import not_drawn
+            from .figures import not_drawn  # start-up cost: matplotlib only when figures are drawn
             left = not_drawn(run)
             if left:
                 run.notes.append(f'figures: drawn from the finite data ({left} values not '
                                  'finite or beyond any physical range left out)')
         if not args.json:
             print(f'== {run.name}  ({run.source})')
-            from .report import spatial_facts
+            from .report import spatial_facts  # start-up cost: only for a spatial run
             for fact in spatial_facts(run.cfg):
                 print(fact)
             for note in run.notes:
@@ -209,7 +210,7 @@ def _unique(name: str, i: int, runs_: list) -> str:
 
 
 def _figures(run, out: Path, formats: tuple[str, ...]) -> list[Path]:
-    from . import figures
+    from . import figures  # start-up cost: matplotlib only when figures are drawn
 
     return figures.save_all(run, out, formats=formats)
 

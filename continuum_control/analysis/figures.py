@@ -262,6 +262,7 @@ def tip_path_3d(run) -> Plot:
     the truth differs): (t [s], d [mm]) of the rows with a tip (the probe's too: the
     tracking rows are not shaded).
     """
+    # start-up cost: mplot3d only for a 3-D figure
     from mpl_toolkits.mplot3d import Axes3D  # noqa: F401 - registers the 3-D projection
 
     log = _log(run)
@@ -441,6 +442,7 @@ def backbone_snapshots(run, n: int = 6) -> Plot:
     Lines: ``backbone t=<t>s`` per snapshot, ``reference``, ``tip`` (x, z) [mm]. A
     spatial run: :func:`backbone_snapshots_3d`.
     """
+    # start-up cost: mplot3d only for a 3-D figure
     from mpl_toolkits.mplot3d import Axes3D  # noqa: F401 - registers the 3-D projection
 
     log = _log(run)
@@ -485,6 +487,7 @@ def backbone_snapshots_3d(run, n: int = 6) -> Plot:
 
     Lines (x, y, z) [mm]: ``backbone t=<t>s`` per snapshot, ``reference``, ``tip``.
     """
+    # start-up cost: mplot3d only for a 3-D figure
     from mpl_toolkits.mplot3d import Axes3D  # noqa: F401 - registers the 3-D projection
 
     log = _log(run)

@@ -47,7 +47,7 @@ figcaption { font-size: 0.85em; color: #555; }
 def score_table_html(runs_: Sequence) -> str:
     """The score table of the runs side by side, as an HTML ``<table class="scores">``
     (one column per run, one row per metric of ``core.scoring.score_rows``)."""
-    from ..core.scoring import score_rows
+    from ..core.scoring import score_rows  # start-up cost: only when a run is scored
 
     names = _unique_names(runs_)
     cols = [dict(score_rows(r.score)) for r in runs_]
@@ -81,7 +81,7 @@ def run_section_html(run, label: str, *, assets: Path | None = None,
                      rel: str = '', dpi: int = 110) -> str:
     """One run's section: source, metadata, notes, and its figures (embedded PNGs, or
     PNG + SVG files in ``assets`` referenced as ``rel/<file>``)."""
-    from . import figures
+    from . import figures  # start-up cost: matplotlib only when figures are drawn
 
     parts = [f'<h2 id="{html.escape(_anchor(label))}">{html.escape(label)}</h2>']
     src = getattr(run, 'source', None)
@@ -164,7 +164,7 @@ def write_report(bags: Sequence[str | Path], out: str | Path = 'report.html', *,
                  assets: bool = False, dpi: int = 110, title: str | None = None
                  ) -> tuple[Path, list[str]]:
     """Load each bag, write the report; returns (page path, one-line failures)."""
-    from . import runs
+    from . import runs  # start-up cost: the bag analysis only when a run is read
 
     out = Path(out)
     loaded, failures = [], []

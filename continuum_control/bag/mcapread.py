@@ -49,6 +49,7 @@ def _events(fpath: Path, scan: FileScan | None = None) -> Iterator[tuple]:
 
 def _chunk_records(content: bytes) -> Iterator:
     """The records of a chunk's content (mcap library), up to an incomplete one."""
+    # start-up cost: mcap only when a bag is read or written
     from mcap.stream_reader import StreamReader
 
     try:
@@ -103,7 +104,9 @@ class _Channels:
 
     def record(self, body: memoryview, op: int) -> None:
         """A schema or channel record inside a chunk (parsed by the mcap library)."""
+        # start-up cost: mcap only when a bag is read or written
         from mcap.data_stream import ReadDataStream
+        # start-up cost: mcap only when a bag is read or written
         from mcap.records import Channel, Schema
 
         stream = ReadDataStream(io.BytesIO(bytes(body)))
@@ -235,7 +238,7 @@ def _read_fast(src: Source, col: Collector) -> tuple[bool, list[str]]:
 
 def _read_rosbags(src: Source, col: Collector) -> tuple[bool, list[str]]:
     """Every message through rosbags (intact bags); raises if rosbags refuses."""
-    from rosbags.rosbag2 import Reader
+    from rosbags.rosbag2 import Reader  # start-up cost: rosbags only when a bag is read
 
     targets = [src.path] if (src.metadata is not None and src.path.is_dir()) else src.files
     for target in targets:
@@ -258,7 +261,8 @@ def _read_rosbags(src: Source, col: Collector) -> tuple[bool, list[str]]:
 def _read_mcap_stream(src: Source, col: Collector) -> tuple[bool, list[str]]:
     """Every message record by record with the ``mcap`` library's ``StreamReader``, up to
     the last record it reads whole."""
-    from mcap import records as R
+    from mcap import records as R  # start-up cost: mcap only when a bag is read or written
+    # start-up cost: mcap only when a bag is read or written
     from mcap.stream_reader import StreamReader
 
     truncated = False
@@ -294,7 +298,7 @@ def iter_raw(path: str | Path, topics: Iterable[str] | None = None) -> Iterator[
     """The recorded messages one by one, serialized, in file (recording) order, up to any
     cut (the replay node's source). ``topics``: table or absolute names (default: all).
     Raises :class:`.errors.BagError` for a path that is not a bag."""
-    from mcap import records as R
+    from mcap import records as R  # start-up cost: mcap only when a bag is read or written
 
     src = locate(path)
     want = wanted(topics)

@@ -112,14 +112,16 @@ def decompress(compression: str, data: bytes, partial: bool) -> bytes:
         return bytes(data)
     if compression == 'zstd':
         try:
+            # optional: zstd of Python 3.14, else its backport
             from compression import zstd  # type: ignore[import-not-found]
         except ImportError:
+            # optional: the zstd backport
             from backports import zstd  # type: ignore[import-not-found,no-redef]
         if partial:
             return zstd.ZstdDecompressor().decompress(data)
         return zstd.decompress(data)
     if compression == 'lz4':
-        import lz4.frame
+        import lz4.frame  # optional: lz4, only for lz4 chunks
 
         if partial:
             return lz4.frame.LZ4FrameDecompressor().decompress(data)
@@ -128,6 +130,7 @@ def decompress(compression: str, data: bytes, partial: bool) -> bytes:
 
 
 def _read_rec(cls, b, s: int, e: int):
+    # start-up cost: mcap only when a bag is read or written
     from mcap.data_stream import ReadDataStream
 
     return cls.read(ReadDataStream(io.BytesIO(bytes(b[s:e]))))
@@ -170,7 +173,7 @@ class FileScan:
     # -- the end of the file -------------------------------------------------------------
     def _footer(self, b, size: int) -> tuple[int, list]:
         """Where the data section ends, and the summary's chunk indexes (sorted)."""
-        from mcap import records as R
+        from mcap import records as R  # start-up cost: mcap only when a bag is read or written
 
         fpos = size - 37
         if size < 8 + 37 or bytes(b[size - 8:]) != MAGIC or b[fpos] != OP_FOOTER \
@@ -224,7 +227,7 @@ class FileScan:
 
     # -- the events ----------------------------------------------------------------------
     def events(self) -> Iterator[tuple]:
-        from mcap import records as R
+        from mcap import records as R  # start-up cost: mcap only when a bag is read or written
 
         size = self.path.stat().st_size
         if size < 8:

@@ -32,8 +32,10 @@ def repair_bag(path: str | os.PathLike) -> int:
     is kept; the MCAP file is rewritten with a summary and ``metadata.yaml`` regenerated.
     A bag that is already readable is left alone.
     """
-    from mcap.exceptions import McapError
+    from mcap.exceptions import McapError  # start-up cost: mcap only when a bag is read or written
+    # start-up cost: mcap only when a bag is read or written
     from mcap.records import Channel, Message, Schema
+    # start-up cost: mcap only when a bag is read or written
     from mcap.stream_reader import StreamReader
 
     path = Path(path)
@@ -42,7 +44,7 @@ def repair_bag(path: str | os.PathLike) -> int:
         raise BagError(f'{path}: expected one .mcap file, found {len(files)}')
     src = files[0]
     try:
-        from rosbags.highlevel import AnyReader
+        from rosbags.highlevel import AnyReader  # start-up cost: rosbags only when a bag is read
         with AnyReader([path]) as reader:
             return sum(1 for _ in reader.messages())
     except Exception:

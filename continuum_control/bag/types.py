@@ -22,6 +22,7 @@ _LOCK = threading.Lock()
 
 def typestore():
     """A new rosbags typestore of ROS 2 Jazzy."""
+    # start-up cost: rosbags only when a bag is read
     from rosbags.typesys import Stores, get_typestore
 
     return get_typestore(Stores.ROS2_JAZZY)
@@ -58,6 +59,7 @@ def ensure_type(store, msgtype: str, msgdef: str | None = None, fmt: str = 'msg'
     (and, recursively, what it uses). Raises :class:`BagError` (one line) if it cannot."""
     if msgtype in store.fielddefs:
         return
+    # start-up cost: rosbags only when a bag is read
     from rosbags.typesys import get_types_from_idl, get_types_from_msg
 
     if msgdef:

@@ -124,9 +124,9 @@ class _CommitStream:
 
 def _provisional_end() -> bytes:
     """DataEnd + Footer (no summary) + magic: what makes the data so far a valid MCAP."""
-    from mcap.data_stream import RecordBuilder
-    from mcap.records import DataEnd, Footer
-    from mcap.writer import MCAP0_MAGIC
+    from mcap.data_stream import RecordBuilder  # start-up cost: mcap only when a bag is written
+    from mcap.records import DataEnd, Footer  # start-up cost: mcap only when a bag is written
+    from mcap.writer import MCAP0_MAGIC  # start-up cost: mcap only when a bag is written
     b = RecordBuilder()
     DataEnd(data_section_crc=0).write(b)
     Footer(summary_start=0, summary_offset_start=0, summary_crc=0).write(b)
@@ -175,6 +175,7 @@ class BagSink:
                  flush_period: float = 0.5, fsync: bool = True, chunk_size: int = 1 << 20,
                  custom_data: Mapping[str, str] | None = None, ros_distro: str = ROS_DISTRO,
                  clock: Callable[[], float] = time.monotonic, append: bool = False):
+        # start-up cost: mcap only when a bag is written
         from mcap.writer import CompressionType, Writer
 
         comp = {'zstd': CompressionType.ZSTD, 'lz4': CompressionType.LZ4,
@@ -494,9 +495,10 @@ def _count_file(fpath: Path) -> dict[str, Any]:
     import struct
     import zlib
 
-    from mcap.exceptions import McapError
+    from mcap.exceptions import McapError  # start-up cost: mcap only when a bag is written
+    # start-up cost: mcap only when a bag is written
     from mcap.records import Channel, Message, Schema
-    from mcap.stream_reader import StreamReader
+    from mcap.stream_reader import StreamReader  # start-up cost: mcap only when a bag is written
 
     schemas: dict[int, str] = {}
     channels: dict[int, Channel] = {}

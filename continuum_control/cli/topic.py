@@ -56,7 +56,7 @@ def _convert(value: Any, truncate: int | None, no_arr: bool, no_str: bool) -> An
             return value[:truncate] + '...'
         return value
     try:
-        import numpy as np
+        import numpy as np  # start-up cost: numpy only for array fields
         if isinstance(value, np.ndarray):
             value = value.tolist()
         elif isinstance(value, np.generic):
@@ -143,9 +143,10 @@ class _Session:
     """A node in its own context (no signal handlers: Ctrl-C is a KeyboardInterrupt)."""
 
     def __init__(self) -> None:
-        import rclpy
+        import rclpy  # start-up cost: rclpy only when the graph is used
+        # start-up cost: rclpy only when the graph is used
         from rclpy.executors import SingleThreadedExecutor
-        from rclpy.node import Node
+        from rclpy.node import Node  # start-up cost: rclpy only when the graph is used
 
         self.rclpy = rclpy
         self.context = rclpy.context.Context()
@@ -258,9 +259,11 @@ def cmd_list(ns: argparse.Namespace, out=None, err=None) -> int:
 
 
 def _qos_for_echo(session: _Session, name: str, t: topic_table.Topic | None):
+    # start-up cost: rclpy only when the graph is used
     from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 
     if t is not None:
+        # start-up cost: rclpy only when the graph is used
         from continuum_control.rosmsg import qos_for
         return qos_for(t.qos)
     infos = session.node.get_publishers_info_by_topic(name)
@@ -304,6 +307,7 @@ def _find_type(session: _Session, name: str, given: str | None, timeout: float,
 def cmd_echo(ns: argparse.Namespace, out=None, err=None) -> int:
     out = sys.stdout if out is None else out
     err = sys.stderr if err is None else err
+    # start-up cost: rclpy only when the graph is used
     from continuum_control.rosmsg import message_class
 
     name = _resolve(ns.name, ns.namespace)
@@ -360,6 +364,7 @@ def cmd_echo(ns: argparse.Namespace, out=None, err=None) -> int:
 def cmd_hz(ns: argparse.Namespace, out=None, err=None) -> int:
     out = sys.stdout if out is None else out
     err = sys.stderr if err is None else err
+    # start-up cost: rclpy only when the graph is used
     from continuum_control.rosmsg import message_class
 
     name = _resolve(ns.name, ns.namespace)

@@ -68,7 +68,7 @@ def load_mujoco():
     """The ``mujoco`` module; a :class:`~.params.ConfigError` naming the fix when it is
     not installed."""
     try:
-        import mujoco
+        import mujoco  # optional: mujoco, only for the MuJoCo plant
     except ImportError as e:
         raise ConfigError(f'plant = mujoco needs the mujoco package ({e}): pip install '
                           'mujoco (requirements.lock pins the version)') from None

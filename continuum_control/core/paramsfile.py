@@ -33,7 +33,7 @@ _TOKEN = re.compile(r'[A-Za-z_][A-Za-z0-9_]*$')
 
 
 def _loader_class():
-    import yaml
+    import yaml  # start-up cost: yaml only when a params file is read
 
     class BoundedLoader(yaml.SafeLoader):
         """The safe loader with a depth limit and a bound on the expanded node count."""
@@ -97,7 +97,7 @@ def _loader_class():
 def parse_yaml(text: str, where: str) -> Any:
     """``text`` as YAML with the safe loader, bounded (:data:`MAX_DEPTH`,
     :data:`MAX_NODES`); any problem is one short :class:`ConfigError` naming ``where``."""
-    import yaml
+    import yaml  # start-up cost: yaml only when a params file is read
 
     loader = _loader_class()(text)
     try:

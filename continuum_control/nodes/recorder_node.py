@@ -388,6 +388,7 @@ class RecorderNode(Node):
     def _on_report(self, node: str, data: bytes) -> None:
         """A node's ``<node>/config``: assemble the run configuration again; record and
         publish it when it changed."""
+        # start-up cost: node messages only when a report comes
         from continuum_control.nodes.config import parse_report
 
         try:

@@ -116,14 +116,14 @@ class ReplayNode(Node):
         for note in self.notes:
             log.warning(note)
         if not self.has_clock:
-            from rosgraph_msgs.msg import Clock
+            from rosgraph_msgs.msg import Clock  # start-up cost: only when the bag has no /clock
 
             self._clock_pub = self.create_publisher(Clock, CLOCK_TOPIC,
                                                     _qos_for_recorded(CLOCK_TOPIC, ''))
             log.warning('the bag has no /clock: publishing the recording time since the '
                         'first message instead')
         if self.step_mode:
-            from std_srvs.srv import Trigger
+            from std_srvs.srv import Trigger  # start-up cost: only in step mode
 
             self._srv = self.create_service(Trigger, '~/step', self._on_step_service)
             use_stdin = sys.stdin is not None and sys.stdin.isatty() if stdin is None \
@@ -155,8 +155,9 @@ class ReplayNode(Node):
 
     def _publish(self, msg: bagio.RawMessage) -> None:
         if self._clock_pub is not None and msg.log_time != self._last_clock_ns:
+            # start-up cost: only when the bag has no /clock
             from builtin_interfaces.msg import Time
-            from rosgraph_msgs.msg import Clock
+            from rosgraph_msgs.msg import Clock  # start-up cost: only when the bag has no /clock
 
             rel = msg.log_time - (self._t0_bag or 0)
             self._clock_pub.publish(Clock(clock=Time(sec=rel // _NS, nanosec=rel % _NS)))
