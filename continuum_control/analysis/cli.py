@@ -45,6 +45,8 @@ from pathlib import Path
 from typing import Any, Sequence
 
 from . import bagio
+from ..bag.locate import beside_a_bag
+from ..cli import config as cli_config
 
 
 def _jsonable(v: Any) -> Any:
@@ -89,9 +91,7 @@ def run_summary(run) -> dict:
 
 
 def _parser() -> argparse.ArgumentParser:
-    from ..cli.config import Parser
-
-    ap = Parser(
+    ap = cli_config.Parser(
         prog='analyze', description='Score recorded runs (bags) and draw their figures. '
         '"analyze info BAG..." lists what a bag holds.')
     ap.add_argument('bags', nargs='+', metavar='BAG', help='rosbag2 directory or .mcap file')
@@ -108,8 +108,6 @@ def _info_main(paths: Sequence[str]) -> int:
         print('usage: analyze info BAG...', file=sys.stderr)
         return 2
     status = 0
-    from ..bag.locate import beside_a_bag
-
     paths = [p for p in paths if not beside_a_bag(p)]
     for i, p in enumerate(paths):
         try:
@@ -148,18 +146,15 @@ def _main(argv: Sequence[str] | None = None) -> int:
         print(f'analyze: --formats {",".join(bad)}: choose png, svg or pdf', file=sys.stderr)
         return 2
     if args.figures is not None:
-        from ..cli import config as cli_config
-
         try:
             cli_config.check_out_dir(args.figures, '--figures')
         except cli_config.ConfigError as e:
             print(cli_config.error_line('analyze', e), file=sys.stderr)
             return 2
 
+    # start-up cost: only when a run is scored
     from ..core.scoring import degraded_lines, failure_lines, format_table
-    from . import runs
-
-    from ..bag.locate import beside_a_bag
+    from . import runs  # start-up cost: the bag analysis only when a run is read
 
     status = 0
     loaded = []
@@ -179,14 +174,14 @@ def _main(argv: Sequence[str] | None = None) -> int:
             files = _figures(run, args.figures, formats)
             if not args.json:
                 print(f'{run.name}: {len(files)} figure files in {args.figures}')
-            from .figures import not_drawn
+            from .figures import not_drawn  # start-up cost: matplotlib only when figures are drawn
             left = not_drawn(run)
             if left:
                 run.notes.append(f'figures: drawn from the finite data ({left} values not '
                                  'finite or beyond any physical range left out)')
         if not args.json:
             print(f'== {run.name}  ({run.source})')
-            from .report import spatial_facts
+            from .report import spatial_facts  # start-up cost: only for a spatial run
             for fact in spatial_facts(run.cfg):
                 print(fact)
             for note in run.notes:
@@ -215,7 +210,7 @@ def _unique(name: str, i: int, runs_: list) -> str:
 
 
 def _figures(run, out: Path, formats: tuple[str, ...]) -> list[Path]:
-    from . import figures
+    from . import figures  # start-up cost: matplotlib only when figures are drawn
 
     return figures.save_all(run, out, formats=formats)
 

@@ -30,6 +30,7 @@ from typing import Any, Callable, Sequence
 import yaml
 
 from continuum_control import topics as topic_table
+from continuum_control.cli.config import Parser, number
 
 NODE_NAME = 'topic_cli'
 
@@ -55,7 +56,7 @@ def _convert(value: Any, truncate: int | None, no_arr: bool, no_str: bool) -> An
             return value[:truncate] + '...'
         return value
     try:
-        import numpy as np
+        import numpy as np  # start-up cost: numpy only for array fields
         if isinstance(value, np.ndarray):
             value = value.tolist()
         elif isinstance(value, np.generic):
@@ -142,9 +143,10 @@ class _Session:
     """A node in its own context (no signal handlers: Ctrl-C is a KeyboardInterrupt)."""
 
     def __init__(self) -> None:
-        import rclpy
+        import rclpy  # start-up cost: rclpy only when the graph is used
+        # start-up cost: rclpy only when the graph is used
         from rclpy.executors import SingleThreadedExecutor
-        from rclpy.node import Node
+        from rclpy.node import Node  # start-up cost: rclpy only when the graph is used
 
         self.rclpy = rclpy
         self.context = rclpy.context.Context()
@@ -257,10 +259,12 @@ def cmd_list(ns: argparse.Namespace, out=None, err=None) -> int:
 
 
 def _qos_for_echo(session: _Session, name: str, t: topic_table.Topic | None):
+    # start-up cost: rclpy only when the graph is used
     from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 
     if t is not None:
-        from continuum_control.nodes.common import qos_for
+        # start-up cost: rclpy only when the graph is used
+        from continuum_control.rosmsg import qos_for
         return qos_for(t.qos)
     infos = session.node.get_publishers_info_by_topic(name)
     reliable = bool(infos) and all(
@@ -303,7 +307,8 @@ def _find_type(session: _Session, name: str, given: str | None, timeout: float,
 def cmd_echo(ns: argparse.Namespace, out=None, err=None) -> int:
     out = sys.stdout if out is None else out
     err = sys.stderr if err is None else err
-    from continuum_control.nodes.common import message_class
+    # start-up cost: rclpy only when the graph is used
+    from continuum_control.rosmsg import message_class
 
     name = _resolve(ns.name, ns.namespace)
     count = 1 if ns.once else ns.count
@@ -359,7 +364,8 @@ def cmd_echo(ns: argparse.Namespace, out=None, err=None) -> int:
 def cmd_hz(ns: argparse.Namespace, out=None, err=None) -> int:
     out = sys.stdout if out is None else out
     err = sys.stderr if err is None else err
-    from continuum_control.nodes.common import message_class
+    # start-up cost: rclpy only when the graph is used
+    from continuum_control.rosmsg import message_class
 
     name = _resolve(ns.name, ns.namespace)
     session = _Session()
@@ -403,8 +409,6 @@ def cmd_hz(ns: argparse.Namespace, out=None, err=None) -> int:
 
 
 def build_parser() -> argparse.ArgumentParser:
-    from continuum_control.cli.config import Parser, number
-
     p = Parser(prog='topic', description=__doc__.split('\n\n')[0],
                formatter_class=argparse.RawDescriptionHelpFormatter)
     sub = p.add_subparsers(dest='command', required=True)
