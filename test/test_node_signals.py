@@ -507,29 +507,3 @@ def test_a_hung_clean_up_writes_where_each_thread_is(tmp_path):
     quick = subprocess.run([sys.executable, str(script), '0.0'], capture_output=True,
                            text=True, timeout=120, env=env)
     assert quick.returncode == 0 and quick.stderr == '', quick.stderr
-
-
-def test_the_clean_up_waits_for_rclpys_own_signal_shutdown(monkeypatch):
-    """After a stop signal rclpy's signal thread shuts the context down on its own (about
-    1 ms later); the clean-up starts only once it has (a recorder racing it crashed once,
-    SIGSEGV), and never waits without a stop signal or beyond its limit."""
-    pytest.importorskip('rclpy')
-    from continuum_control.nodes import run
-
-    calls = []
-
-    def ok():
-        calls.append(1)
-        return len(calls) < 4
-
-    monkeypatch.setattr(run.rclpy, 'ok', ok)
-    monkeypatch.setattr(run, 'STOP_SIGNALS', [])
-    run._await_rclpy_signal_shutdown()
-    assert calls == []                       # no signal: no wait
-    monkeypatch.setattr(run, 'STOP_SIGNALS', [signal.SIGINT])
-    run._await_rclpy_signal_shutdown()
-    assert len(calls) == 4                   # polled until rclpy said it is down
-    monkeypatch.setattr(run.rclpy, 'ok', lambda: True)
-    t0 = time.monotonic()
-    run._await_rclpy_signal_shutdown(limit=0.05)
-    assert time.monotonic() - t0 < 5.0       # bounded (a generous bound: a slow machine)

@@ -485,25 +485,6 @@ def _ignore_stop_signals() -> None:
             signal.signal(sig, signal.SIG_IGN)
 
 
-#: longest wait [s] for rclpy's own signal thread to shut the context down (it does so
-#: about 1 ms after a SIGINT/SIGTERM) before the clean-up starts
-RCLPY_SIGNAL_WAIT = 1.0
-
-
-def _await_rclpy_signal_shutdown(limit: float = RCLPY_SIGNAL_WAIT) -> None:
-    """After a stop signal, let rclpy's signal thread finish shutting the default context
-    down before the clean-up touches it: that thread runs ``rcl_shutdown`` on its own,
-    about 1 ms after the signal, and a clean-up racing it (the recorder taking the last
-    messages, destroying subscriptions) crashed once with SIGSEGV (-11). Without a stop
-    signal (the path done, a fatal error) nothing waits."""
-    if not STOP_SIGNALS:
-        return
-    end = time.monotonic() + limit
-    with contextlib.suppress(Exception):
-        while rclpy.ok() and time.monotonic() < end:
-            time.sleep(0.001)
-
-
 class _Stopper:
     """The clean-up, once, in Jazzy's order, whatever interrupts it: the executor shut
     down (its guard conditions released), the node destroyed (the recorder closes its bag
@@ -521,7 +502,6 @@ class _Stopper:
             return
         _hold_signals_for_exit()
         self.guard.cleaning()
-        _await_rclpy_signal_shutdown()
         try:
             ex, self.executor = self.executor, None
             if ex is not None:
