@@ -11,6 +11,7 @@ bringup, the analysis) changes no signal handler.
 """
 from __future__ import annotations
 
+import contextlib
 import os
 import signal
 import sys
@@ -20,7 +21,13 @@ from continuum_control.executables import NODES, PACKAGE
 
 
 def _stop_quietly(signum, _frame):
-    raise SystemExit(0)
+    # nothing has started yet, nothing to clean up: end the process here and now. Not
+    # SystemExit: raised inside a C extension's initialisation (rclpy's pybind11 module
+    # while it imports) it comes out as "ImportError: initialization failed", exit 1
+    with contextlib.suppress(Exception):
+        sys.stdout.flush()
+        sys.stderr.flush()
+    os._exit(0)
 
 
 def started_as_node(argv0: str | None = None, orig_argv: list[str] | None = None) -> bool:
@@ -40,8 +47,9 @@ def started_as_node(argv0: str | None = None, orig_argv: list[str] | None = None
 
 def quiet_start_up() -> bool:
     """In a node executable's main thread, whose SIGINT/SIGTERM are still Python's
-    defaults: a stop signal now raises ``SystemExit(0)`` (``run_node`` replaces this with
-    its own handlers before ``rclpy.init``). Returns whether it did so."""
+    defaults: a stop signal now ends the process with exit code 0 (``os._exit``;
+    ``run_node`` replaces this with its own handlers before ``rclpy.init``). Returns
+    whether it did so."""
     if threading.current_thread() is not threading.main_thread() or not started_as_node():
         return False
     if signal.getsignal(signal.SIGINT) is not signal.default_int_handler or \
