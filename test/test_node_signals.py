@@ -357,6 +357,10 @@ def test_the_graph_exits_0_on_ctrl_c_in_the_probe_and_tracking(
             assert spin_until(ex, lambda: 'probe complete' in ctrl.text, 120.0), ctrl.text
             n0 = len(tips)
             spin_until(ex, lambda: len(tips) >= n0 + 30, 10.0)
+        # what the watcher had 1 s before the Ctrl-C: by then delivered to the recorder
+        # too (DDS hands one sample to its subscribers one after the other, not at once)
+        seen = len(tips)
+        spin_until(ex, lambda: False, 1.0)
         hit = 'tracking' if 'probe complete' in ctrl.text else 'probe'
         _interrupt(nodes, twice)
         _check_stopped(nodes, f'{phase} (hit: {hit}), {"SIGINT twice" if twice else "SIGINT"}',
@@ -370,7 +374,9 @@ def test_the_graph_exits_0_on_ctrl_c_in_the_probe_and_tracking(
     bags = [d for d in tmp_path.iterdir() if d.is_dir()]
     assert len(bags) == 1 and (bags[0] / 'metadata.yaml').is_file(), list(tmp_path.iterdir())
     from continuum_control.bag import reader
-    assert reader.load(bags[0], warn=False).counts.get('/tip', 0) >= 3
+    bag = reader.load(bags[0], warn=False)
+    assert not bag.partial and not bag.warnings, bag.warnings
+    assert bag.counts.get('/tip', 0) >= max(seen, 3)
 
 
 def test_the_exit_guard_does_not_count_time_spent_waiting_for_a_cpu():
@@ -507,3 +513,39 @@ def test_a_hung_clean_up_writes_where_each_thread_is(tmp_path):
     quick = subprocess.run([sys.executable, str(script), '0.0'], capture_output=True,
                            text=True, timeout=120, env=env)
     assert quick.returncode == 0 and quick.stderr == '', quick.stderr
+
+
+_TEARDOWN_SCRIPT = '''
+import sys, time
+from continuum_control.nodes.run import TeardownExit
+t = TeardownExit(float(sys.argv[1]), '[test] teardown hung')
+print('armed', t.armed, flush=True)
+if sys.argv[2] == 'cancel':
+    t.cancel()
+    time.sleep(1.5)
+    sys.exit(3)
+import ctypes
+ctypes.PyDLL(None).sleep(60)   # C, GIL held all along (PyDLL): as Fast DDS' hang
+sys.exit(4)
+'''
+
+
+@pytest.mark.processes
+@pytest.mark.parametrize('how', ['expires', 'cancel'])
+def test_the_teardown_exit_ends_a_gil_holding_hang_with_0_and_a_line(how):
+    """``TeardownExit``: a C-library timer ends the process with exit code 0, after a
+    line on stderr, while the main thread never lets go of the GIL; cancelled, it does
+    nothing (the program's own exit code stands)."""
+    pytest.importorskip('rclpy')
+    t0 = time.monotonic()
+    proc = subprocess.run([sys.executable, '-c', _TEARDOWN_SCRIPT, '1.2', how],
+                          capture_output=True, text=True, timeout=120,
+                          env={**os.environ, 'PYTHONPATH': str(ROOT)})
+    assert 'armed True' in proc.stdout, proc.stderr
+    if how == 'cancel':
+        assert proc.returncode == 3, proc.stderr
+        assert 'teardown hung' not in proc.stderr
+    else:
+        assert proc.returncode == 0, proc.stderr
+        assert '[test] teardown hung: Success' in proc.stderr, proc.stderr
+        assert time.monotonic() - t0 >= 1.2

@@ -195,6 +195,68 @@ def test_a_sink_dropped_without_close_keeps_what_was_flushed(tmp_path):
     assert sum(read_bag_stats(bag).values()) == 40
 
 
+def test_a_write_cut_in_the_middle_of_a_record_keeps_the_last_commit(tmp_path, monkeypatch):
+    """A KeyboardInterrupt inside the MCAP writer's record (a Ctrl-C landing there) leaves
+    the chunk in progress inconsistent: the sink says so, refuses more, and its close
+    keeps the file as the last commit left it (readable, every committed message)."""
+    msgs = _messages()
+    bag = tmp_path / 'cut'
+    sink = BagSink(bag, clock=lambda: 0.0)
+    raw = _write_all(sink, msgs[:40])
+    sink.flush()
+    _write_all(sink, msgs[40:45], t0=1_800_000_000_000_000_000)
+    from mcap.records import Message, Opcode
+
+    def half(self, stream):   # the record begun, then the Ctrl-C
+        stream.start_record(Opcode.MESSAGE)
+        stream.write2(self.channel_id)
+        raise KeyboardInterrupt('signal 2')
+
+    with monkeypatch.context() as m:
+        m.setattr(Message, 'write', half)
+        with pytest.raises(KeyboardInterrupt):
+            sink.write('/tip', raw[0][2], 1_900_000_000_000_000_000)
+    assert sink.failed is not None and 'interrupted' in str(sink.failed)
+    with pytest.raises(BagError):
+        sink.write('/tip', raw[0][2], 1_900_000_000_000_000_001)
+    sink.close()
+    _, rows, _ = _read(bag)
+    assert rows == raw
+    assert sum(read_bag_stats(bag).values()) == 40
+
+
+def test_a_stop_signal_inside_an_uninterrupted_block_is_raised_after_it():
+    """``run.uninterrupted``: the KeyboardInterrupt of a SIGINT that arrives inside the
+    block (one message into the bag) comes when the block ends, not in its middle."""
+    pytest.importorskip('rclpy')
+    from continuum_control.nodes import run
+
+    old = signal.signal(signal.SIGINT, run._raise_interrupt)
+    done = []
+    try:
+        with pytest.raises(KeyboardInterrupt):
+            with run.uninterrupted():
+                with run.uninterrupted():   # nested: raised after the outermost
+                    os.kill(os.getpid(), signal.SIGINT)
+                    for _ in range(1000):   # bytecodes: the handler has run meanwhile
+                        pass
+                    done.append('inner')
+                done.append('outer')
+        assert done == ['inner', 'outer']
+        with run.uninterrupted():   # nothing pending afterwards
+            done.append('again')
+        assert done[-1] == 'again'
+        with pytest.raises(KeyboardInterrupt):   # outside a block: at once
+            os.kill(os.getpid(), signal.SIGINT)
+            for _ in range(1000):
+                pass
+            done.append('never')
+        assert 'never' not in done
+    finally:
+        signal.signal(signal.SIGINT, old)
+        run.STOP_SIGNALS.clear()
+
+
 CRASH_SCRIPT = textwrap.dedent('''
     import sys, time
     from continuum_control.bag import BagSink, qos_dict

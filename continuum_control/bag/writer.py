@@ -283,8 +283,17 @@ class BagSink:
             lt = time.time_ns() if log_time is None else int(log_time)
             lt = max(lt, self._times.last)
             pt = lt if publish_time is None else int(publish_time)
-            self._writer.add_message(t.channel_id, log_time=lt, data=bytes(data),
-                                     publish_time=pt, sequence=int(sequence) & 0xFFFFFFFF)
+            payload = bytes(data)
+            try:
+                self._writer.add_message(t.channel_id, log_time=lt, data=payload,
+                                         publish_time=pt, sequence=int(sequence) & 0xFFFFFFFF)
+            except BaseException as e:
+                # cut in the middle of a record (a KeyboardInterrupt, MemoryError): the
+                # chunk in progress is inconsistent; the file stays as its last commit
+                self.failed = BagWriteError(
+                    f'writing {self.mcap_path} was interrupted in the middle of a record '
+                    f'({type(e).__name__}): the bag keeps what its last commit holds')
+                raise
             t.count += 1
             if self._times.first is None:
                 self._times.first = lt

@@ -444,11 +444,18 @@ class PlantNode(Node):
         self.timeout = float(cfg['measurement_timeout'])
         self._limits(cfg)
 
-    def destroy_node(self):
+    def finalise(self) -> None:
+        """The node's own work made final before the DDS teardown (``run_node``); once."""
+        if getattr(self, '_finalised', False):
+            return
+        self._finalised = True
         if self.state is not None:
             self.state.close()
         if self.realtime and self.ticks:
             self.get_logger().info(f'{self.late_ticks} of {self.ticks} ticks were late')
+
+    def destroy_node(self):
+        self.finalise()
         return super().destroy_node()
 
 

@@ -71,7 +71,7 @@ try:  # the node needs ROS
         NodeConfigError, UnknownTopicError, declare_table_params, deferred_signals,
         message_class, qos_for, run_node, table_topic,
     )
-    from continuum_control.nodes.run import FatalNodeError, executor_kind
+    from continuum_control.nodes.run import FatalNodeError, executor_kind, uninterrupted
     HAVE_RCLPY = True
 except ImportError:  # pragma: no cover - exercised only where rclpy is missing
     Node = object  # type: ignore[assignment,misc]
@@ -359,6 +359,12 @@ class RecorderNode(Node):
     # -- callbacks -------------------------------------------------------------------------
 
     def _on_message(self, topic: str, msgtype: str, data: bytes, info: Any) -> None:
+        """One message into the bag; a Ctrl-C meanwhile is raised once it is in
+        (:func:`uninterrupted`: an MCAP record cut in the middle would corrupt the chunk)."""
+        with uninterrupted():
+            self._record(topic, msgtype, data, info)
+
+    def _record(self, topic: str, msgtype: str, data: bytes, info: Any) -> None:
         now = time.time_ns()
         try:
             if not self.sink.has_topic(topic):
@@ -421,7 +427,8 @@ class RecorderNode(Node):
 
     def _on_flush(self) -> None:
         try:
-            self.sink.flush_if_due()
+            with uninterrupted():   # a commit cut in the middle: see _on_message
+                self.sink.flush_if_due()
         except BagWriteError as e:
             self._fatal(e)
         except BagError as e:
@@ -519,6 +526,10 @@ class RecorderNode(Node):
                 self.get_logger().info(self.summary())
             else:  # after Ctrl-C the ROS logger can no longer reach /rosout
                 print(f'[recorder] {self.summary()}', file=sys.stderr, flush=True)
+
+    def finalise(self) -> None:
+        """The node's own work made final before the DDS teardown (``run_node``)."""
+        self.close_bag()
 
     def destroy_node(self) -> None:
         self.close_bag()

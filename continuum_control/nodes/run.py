@@ -10,6 +10,7 @@ behind. A node started alone (``ros2 run``, no variable) behaves as before."""
 from __future__ import annotations
 
 import contextlib
+import ctypes
 import faulthandler
 import os
 import signal
@@ -99,13 +100,44 @@ def runqueue_wait(tid: int | None = None) -> float | None:
 STOP_SIGNALS: list[int] = []
 
 
+class _Uninterrupted:
+    """State of :func:`uninterrupted` (main thread only): nesting depth, and the stop
+    signal that arrived inside (raised when the outermost block ends)."""
+    depth = 0
+    pending: int | None = None
+
+
+@contextlib.contextmanager
+def uninterrupted():
+    """A block that a stop signal must not cut in the middle (one message into the bag:
+    an interrupted MCAP record leaves a chunk whose record lengths no longer match its
+    bytes): the KeyboardInterrupt of a SIGINT/SIGTERM that arrives inside is raised when
+    the block ends. No system call: a counter the handler reads (cheap per message).
+    Outside the main thread it only runs the block (signals are handled there)."""
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    _Uninterrupted.depth += 1
+    try:
+        yield
+    finally:
+        _Uninterrupted.depth -= 1
+    if _Uninterrupted.depth == 0 and _Uninterrupted.pending is not None:
+        signum, _Uninterrupted.pending = _Uninterrupted.pending, None
+        raise KeyboardInterrupt(f'signal {signum}')
+
+
 def _raise_interrupt(signum: int, _frame: Any) -> None:
     """SIGINT and SIGTERM alike: the Python side of a stop request (a SIGTERM would
     otherwise only wake rclpy, or kill the process outright before ``rclpy.init``).
     Noted in :data:`STOP_SIGNALS`: raised inside a pybind11 call (rclpy's ``take_message``
     converting its arguments), the KeyboardInterrupt reaches us as a RuntimeError
-    ("Unable to convert call argument"), which is then a shutdown, not a crash."""
+    ("Unable to convert call argument"), which is then a shutdown, not a crash. Inside an
+    :func:`uninterrupted` block it is raised when the block ends."""
     STOP_SIGNALS.append(signum)
+    if _Uninterrupted.depth:
+        _Uninterrupted.pending = signum
+        return
     raise KeyboardInterrupt(f'signal {signum}')
 
 
@@ -242,6 +274,83 @@ class ExitGuard:
         if not self.wait_effective(self._finished, self.cleanup_budget, t0, wait0):
             self._exit_now(f'clean-up still running {self.cleanup_budget:g} s after the '
                            'stop signal')
+
+
+#: the DDS teardown (``destroy_node``, ``rclpy.try_shutdown``), begun once the node's own
+#: work is final, still running this long [s of wall time] ends the process with exit code
+#: 0 (:class:`TeardownExit`): Fast DDS 2.14 can livelock destroying its participant while a
+#: peer's participant leaves at the same moment (every node of a graph stopped at once),
+#: holding the GIL, so that no Python thread can act any more
+TEARDOWN_EXIT = 15.0
+
+
+class _SigEvent(ctypes.Structure):
+    """glibc's ``struct sigevent`` (64 bytes) for ``SIGEV_THREAD``."""
+    _fields_ = [('sigev_value', ctypes.c_void_p), ('sigev_signo', ctypes.c_int),
+                ('sigev_notify', ctypes.c_int), ('sigev_notify_function', ctypes.c_void_p),
+                ('sigev_notify_attributes', ctypes.c_void_p),
+                ('_pad', ctypes.c_int * 8)]
+
+
+class _TimeSpec(ctypes.Structure):
+    _fields_ = [('tv_sec', ctypes.c_long), ('tv_nsec', ctypes.c_long)]
+
+
+class _ITimerSpec(ctypes.Structure):
+    _fields_ = [('it_interval', _TimeSpec), ('it_value', _TimeSpec)]
+
+
+class TeardownExit:
+    """A wall-clock timer whose expiry ends the process with exit code 0 from a thread of
+    the C library, without the GIL (POSIX ``timer_create`` with ``SIGEV_THREAD`` calling
+    ``_exit(0)``; one second before, ``perror`` writes ``message`` to stderr the same way):
+    for a clean-up stuck in a C call that holds the GIL, where neither the exit guard's
+    thread nor a Python signal handler can run. :meth:`cancel` disarms it. Where the C
+    library has no such timers it does nothing (:attr:`armed` stays False)."""
+
+    SIGEV_THREAD = 2
+    CLOCK_MONOTONIC = 1
+
+    def __init__(self, after: float, message: str) -> None:
+        self.armed = False
+        self._timers: list[ctypes.c_void_p] = []
+        # perror appends ": <strerror(errno)>"; kept alive as long as the timer
+        self._message = ctypes.create_string_buffer(message.encode(errors='replace'))
+        try:
+            libc = ctypes.CDLL(None, use_errno=True)
+            self._create, self._settime = libc.timer_create, libc.timer_settime
+            self._delete = libc.timer_delete
+            exit_fn = ctypes.cast(libc._exit, ctypes.c_void_p).value
+            say_fn = ctypes.cast(libc.perror, ctypes.c_void_p).value
+        except (OSError, AttributeError):
+            return
+        ok = self._arm(max(after - 1.0, 0.01), say_fn, ctypes.addressof(self._message))
+        ok = ok and self._arm(max(after, 0.02), exit_fn, None)   # _exit(0)
+        if not ok:
+            self.cancel()
+            return
+        self.armed = True
+
+    def _arm(self, after: float, fn: int, arg: int | None) -> bool:
+        ev = _SigEvent()
+        ev.sigev_value = arg
+        ev.sigev_notify = self.SIGEV_THREAD
+        ev.sigev_notify_function = fn
+        tid = ctypes.c_void_p()
+        if self._create(self.CLOCK_MONOTONIC, ctypes.byref(ev), ctypes.byref(tid)) != 0:
+            return False
+        self._timers.append(tid)
+        spec = _ITimerSpec()
+        spec.it_value.tv_sec = int(after)
+        spec.it_value.tv_nsec = int((after - int(after)) * 1e9)
+        return self._settime(tid, 0, ctypes.byref(spec), None) == 0
+
+    def cancel(self) -> None:
+        for tid in self._timers:
+            with contextlib.suppress(Exception):
+                self._delete(tid)
+        self._timers.clear()
+        self.armed = False
 
 
 #: environment variable naming the supervising process: ``PID`` or ``PID:START``
@@ -502,19 +611,41 @@ class _Stopper:
             return
         _hold_signals_for_exit()
         self.guard.cleaning()
+        teardown = None
         try:
             ex, self.executor = self.executor, None
             if ex is not None:
                 _shutdown_executor(ex)
             node, self.node = self.node, None
             if node is not None:
+                finalise = getattr(node, 'finalise', None)
+                if finalise is not None:
+                    finalise()   # the node's own work (the recorder's bag) is final
+                teardown = self._teardown_exit(node)
                 node.destroy_node()
         finally:
-            rclpy.try_shutdown()
-            self.done = True
-            self.guard.finished()
-            _ignore_stop_signals()
-            _forget_caught_interrupt()
+            if teardown is None:
+                teardown = self._teardown_exit(None)
+            try:
+                rclpy.try_shutdown()
+            finally:
+                teardown.cancel()
+                self.done = True
+                self.guard.finished()
+                _ignore_stop_signals()
+                _forget_caught_interrupt()
+
+    @staticmethod
+    def _teardown_exit(node: Node | None) -> TeardownExit:
+        name = 'node'
+        with contextlib.suppress(Exception):
+            name = node.get_name() if node is not None else name
+        sys.stdout.flush()
+        sys.stderr.flush()
+        return TeardownExit(TEARDOWN_EXIT, (
+            f'[{name}] the DDS teardown is still running {TEARDOWN_EXIT - 1:g} s after it '
+            'began (a middleware shutdown hang; the node\'s own work was finished): it ends '
+            'with exit code 0 in 1 s. Last C error'))
 
 
 def run_node(node_factory: Callable[[], Node], args: list[str] | None = None,
