@@ -126,21 +126,19 @@ def test_every_file_the_layout_names_exists_and_every_module_is_in_it():
     # the layout's sections: a directory line (``  core/ ...``) holds what is indented
     # below it; the package root holds the rest
     sections: dict[Path, list[str]] = {PKG: []}
-    current, indent = PKG, None
+    current = PKG
     for line in lines[2:]:
         if not line.strip():
             continue
         ind = len(line) - len(line.lstrip())
         first = line.split()[0]
         if ind == 2:
-            current, indent = PKG, ind
+            current = PKG
             if first.endswith('/'):
                 current = PKG / first.rstrip('/')
                 if not current.is_dir():
                     missing.append(first)
         sections.setdefault(current, []).append(line)
-        del indent
-        indent = ind
     for directory, body in sections.items():
         text = '\n'.join(body)
         for name in re.findall(r'(?<![\w./])([\w/][\w/.]*\.py)\b', text):

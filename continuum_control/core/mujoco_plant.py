@@ -49,8 +49,8 @@ from typing import Mapping
 import numpy as np
 
 from .params import ConfigError
-from .plant_rules import (STABLE_RATIO, STAGE_SERVO_STIFFNESS, config_problems,  # noqa: F401
-                          stability_margins)
+from .plant_rules import (STABLE_RATIO, STAGE_SERVO_STIFFNESS, Rod,  # noqa: F401
+                          config_problems, stability_margins)
 from .quasistatic import Plant, PlantFailure, _config
 from .robot import SPATIAL, to_xyz
 
@@ -113,18 +113,9 @@ def mjcf(cfg: Mapping) -> str:
     """The MJCF model of the configuration ``cfg`` (a validated config): see the module
     docstring. Pure Python (no ``mujoco`` needed)."""
     c = cfg
-    n = int(c['disks'])
-    L = float(c['backbone_length'])
-    ds = L / n
-    m = float(c['disk_mass'])
-    R = float(c['disk_radius'])
-    r = float(c['tendon_offset'])
-    EI = float(c['bending_stiffness'])
-    GJ = float(c['torsional_stiffness'])
-    eta = float(c['bending_damping'])
-    ks = float(c['servo_stiffness'])
-    kv = float(c['servo_damping'])
-    tc = float(c['servo_time_constant'])
+    rod = Rod.from_cfg(c)
+    n, ds, m, R, r = rod.disks, rod.ds, rod.m, rod.R, rod.r
+    EI, GJ, eta, ks, kv, tc = rod.EI, rod.GJ, rod.eta, rod.ks, rod.kv, rod.tc
     dirs = np.asarray(c.tendon_dirs)
     planar = bending_planar(c)
     wall = bool(c['wall_enabled'])
@@ -132,8 +123,7 @@ def mjcf(cfg: Mapping) -> str:
     if c['gravity']:
         gd = np.asarray(c['gravity_direction'], float)
         g = G * gd / np.linalg.norm(gd)
-    m_stage = float(c['stage_mass'])
-    m_all = m_stage + n * m
+    m_stage, m_all = rod.m_stage, rod.m_all
     kv_stage = 2.0 * np.sqrt(STAGE_SERVO_STIFFNESS * m_all)   # critically damped
     names = c.actuator_names
     col = 'contype="1" conaffinity="0"' if wall else 'contype="0" conaffinity="0"'

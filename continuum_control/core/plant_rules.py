@@ -6,6 +6,7 @@ rules of a MuJoCo configuration that the parameter ranges cannot say (the MuJoCo
 """
 from __future__ import annotations
 
+from dataclasses import dataclass
 from typing import Mapping
 
 import numpy as np
@@ -17,6 +18,50 @@ PLANT_NAMES = ('surrogate', 'mechanics', 'mujoco')
 STAGE_SERVO_STIFFNESS = 1.0e5
 
 
+@dataclass(frozen=True)
+class Rod:
+    """The MuJoCo robot's rod, read once from a configuration (:meth:`from_cfg`): ``disks``
+    bodies of ``m`` [kg] and radius ``R`` [m] spaced ``ds`` = ``L`` / ``disks`` [m], tendons
+    at ``r`` [m] (``tendons`` of them), bending and torsional stiffness ``EI``, ``GJ``
+    [N m^2], damping ``eta`` [N m^2 s], tendon servos ``ks`` [N/m], ``kv`` [N s/m] and time
+    constant ``tc`` [s], the stage's mass ``m_stage`` [kg], the time step ``h`` [s]."""
+
+    disks: int
+    L: float
+    m: float
+    R: float
+    r: float
+    tendons: int
+    EI: float
+    GJ: float
+    eta: float
+    ks: float
+    kv: float
+    tc: float
+    m_stage: float
+    h: float
+
+    @classmethod
+    def from_cfg(cls, c: Mapping) -> 'Rod':
+        return cls(int(c['disks']), float(c['backbone_length']), float(c['disk_mass']),
+                   float(c['disk_radius']), float(c['tendon_offset']),
+                   len(c['tendon_angles']), float(c['bending_stiffness']),
+                   float(c['torsional_stiffness']), float(c['bending_damping']),
+                   float(c['servo_stiffness']), float(c['servo_damping']),
+                   float(c['servo_time_constant']), float(c['stage_mass']),
+                   float(c['sim_timestep']))
+
+    @property
+    def ds(self) -> float:
+        """Disk spacing [m]."""
+        return self.L / self.disks
+
+    @property
+    def m_all(self) -> float:
+        """The moving mass of the stage and the rod [kg]."""
+        return self.m_stage + self.disks * self.m
+
+
 def stability_margins(cfg: Mapping) -> dict[str, float]:
     """For each stiff element, ``h^2 k / I`` over its limit ``4 + 2 h c / I`` (stable below
     1): the semi-implicit Euler of MuJoCo with the damping implicit (implicitfast) and the
@@ -26,19 +71,10 @@ def stability_margins(cfg: Mapping) -> dict[str, float]:
     bending about its joint (``m (ds^2 + R^2) / 4``) with every tendon servo's ``k_s r^2``;
     a disk twisting (``m R^2 / 2``, spatial); the stage on its servo (the whole robot's
     mass)."""
-    n = int(cfg['disks'])
-    L = float(cfg['backbone_length'])
-    ds = L / n
-    m = float(cfg['disk_mass'])
-    R = float(cfg['disk_radius'])
-    r = float(cfg['tendon_offset'])
-    nt = len(cfg['tendon_angles'])
-    h = float(cfg['sim_timestep'])
-    EI = float(cfg['bending_stiffness'])
-    GJ = float(cfg['torsional_stiffness'])
-    eta = float(cfg['bending_damping'])
-    ks, kv = float(cfg['servo_stiffness']), float(cfg['servo_damping'])
-    m_all = float(cfg['stage_mass']) + n * m
+    rod = Rod.from_cfg(cfg)
+    ds, m, R, r, nt = rod.ds, rod.m, rod.R, rod.r, rod.tendons
+    EI, GJ, eta, ks, kv, m_all = rod.EI, rod.GJ, rod.eta, rod.ks, rod.kv, rod.m_all
+    h = rod.h
     els = {'bending': (4.0 * EI / ds + nt * ks * r * r, 4.0 * eta / ds + nt * kv * r * r,
                        0.25 * m * (ds * ds + R * R)),
            'torsion': (4.0 * GJ / ds, 4.0 * eta * GJ / EI / ds, 0.5 * m * R * R),
