@@ -231,3 +231,50 @@ def test_true_tensions_round_trip_and_a_bag_without_them_scores_the_measured(tmp
     assert s.tension_source == 'measured' and s.tip_source == 'true'
     assert s.tension_min == s.measured_tension_min
     assert 'tensions measured (no ground truth)' in scoring.format_table({'older': s})
+
+
+def _with_strays(src, dst, strays):
+    """``src`` copied message for message into a new bag ``dst``, with ``strays`` (topic,
+    msgtype, serialized) written after the 100th message."""
+    from continuum_control.bag import BagSink, iter_raw, qos_dict
+
+    sink = BagSink(dst)
+    for i, m in enumerate(iter_raw(src)):
+        if not sink.has_topic(m.topic):
+            sink.add_topic(m.topic, m.msgtype, [qos_dict()])
+        sink.write(m.topic, m.data, m.log_time)
+        if i == 100:
+            for topic, msgtype, data in strays:
+                if not sink.has_topic(topic):
+                    sink.add_topic(topic, msgtype, [qos_dict()])
+                sink.write(topic, data, m.log_time)
+    sink.close()
+    return dst
+
+
+def test_stray_stamps_beyond_the_run_are_ignored_and_named(tmp_path):
+    """Issue 22: one tip stamped at the end of time (sec 2^31 - 1) and a foreign /clock
+    jumping to 2e9 s and 1e6 s: the run reads back as it was recorded (the same score,
+    bounded memory: no step grid up to the stray stamp), with a note naming them."""
+    pytest.importorskip('rclpy')
+    from geometry_msgs.msg import PointStamped
+    from rclpy.serialization import serialize_message
+    from rosgraph_msgs.msg import Clock
+
+    log = run_closed_loop({'path': 'square', 'laps': 0.3})
+    clean = runs.write_run_bag(tmp_path / 'clean', log)
+    tip = PointStamped()
+    tip.header.stamp.sec, tip.header.frame_id = 2**31 - 1, 'task'
+    strays = [('/tip', 'geometry_msgs/msg/PointStamped', serialize_message(tip))]
+    for sec in (2_000_000_000, 0, 1_000_000, 2_000_000_000):
+        c = Clock()
+        c.clock.sec = sec
+        strays.append(('/clock', 'rosgraph_msgs/msg/Clock', serialize_message(c)))
+    dirty = _with_strays(clean, tmp_path / 'dirty', strays)
+    a = runs.load_run(clean, warn=False)
+    b = runs.load_run(dirty, warn=False)
+    _scores_equal(a.score, b.score)
+    note = [n for n in b.notes if 'outside the run' in n]
+    assert note and '/tip 1' in note[0] and '/clock 3' in note[0], b.notes
+    assert not [n for n in a.notes if 'outside the run' in n]
+    assert runs.run_horizon(a.log.cfg) >= len(log)

@@ -53,6 +53,7 @@ from ..core import robot
 from ..core.params import Config
 from ..core.paths import PathError, ReferencePath, path_for
 from ..core.probe import probe_step_count
+from ..core.session import tracking_steps
 from ..core.scoring import Score, score_log
 from ..core.status import Phase, StepCode
 from . import bagio, rejections, rowcheck
@@ -568,6 +569,45 @@ def _start_config_index(rc: bagio.TopicSeries, js: bagio.TopicSeries | None) -> 
 START_SLACK_NS = 2_000_000_000
 
 
+#: the steps a run can have: this many times its nominal length (probe and tracking),
+#: plus :data:`HORIZON_EXTRA`: a stamp beyond it is not one of the run's (a stray message,
+#: another graph's, a foreign ``/clock``), however long the adaptive probe took
+HORIZON_FACTOR = 10
+HORIZON_EXTRA = 10 * wire.MAX_AHEAD
+
+
+def run_horizon(cfg: Config) -> int:
+    """The last step a run of ``cfg`` can have (see :data:`HORIZON_FACTOR`)."""
+    try:
+        nominal = probe_step_count(cfg) + tracking_steps(cfg, path_for(cfg))
+    except (PathError, ValueError, KeyError):
+        nominal = probe_step_count(cfg)
+    return HORIZON_FACTOR * int(nominal) + HORIZON_EXTRA
+
+
+def drop_stray_stamps(bag: bagio.Bag, rate: float, horizon: int) -> str | None:
+    """Drop, from every stamped topic of ``bag`` (in place), the messages stamped before
+    step 0 or after step ``horizon`` of the run at ``rate`` [Hz]: one stray message (the
+    end of time, another process's ``/clock``) must not make a run unreadable (a step
+    grid to its stamp) or falsify it. Returns the note naming what was dropped, or None."""
+    last_ns = wire.step_ns(int(horizon), rate)
+    dropped = {}
+    for name, s in list(bag.topics.items()):
+        st = s.stamp
+        if st is None or not len(st):
+            continue
+        keep = (st >= 0) & (st <= last_ns)
+        if keep.all():
+            continue
+        dropped[name] = (int((~keep).sum()), int(st[~keep][0]))
+        bag.topics[name] = s.select(keep)
+    if not dropped:
+        return None
+    return (f'messages stamped outside the run\'s steps 0-{horizon} ignored (not this '
+            'run\'s: a stray or foreign sender, e.g. another /clock): ' + '; '.join(
+                f'{name} {n} (first stamp {ns} ns)' for name, (n, ns) in dropped.items()))
+
+
 def run_from_bag(bag: bagio.Bag, name: str | None = None) -> Run:
     """Build a :class:`Run` from a loaded :class:`bagio.Bag` (see :func:`load_run`)."""
     notes = list(bag.warnings)
@@ -584,6 +624,9 @@ def run_from_bag(bag: bagio.Bag, name: str | None = None) -> Run:
     cfg, meta, cfg_notes = parse_run_config(rc.text('data', idx) if _has(rc) else None)
     notes.extend(cfg_notes)
     rate, n_act, m = float(cfg['rate']), cfg.n_act, cfg.m
+    stray = drop_stray_stamps(bag, rate, run_horizon(cfg))
+    if stray:
+        notes.append(stray)
     keys = point_keys(cfg)
     ctrl, est = bag.get('controller/status'), bag.get('jacobian_estimator/status')
 

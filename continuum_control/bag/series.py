@@ -49,6 +49,16 @@ class TopicSeries:
     def __len__(self) -> int:
         return int(len(self.log_time))
 
+    def select(self, keep: np.ndarray) -> 'TopicSeries':
+        """The messages where ``keep`` (N,) bool is true, every column alike."""
+        keep = np.asarray(keep, dtype=bool)
+
+        def cut(d):
+            return None if d is None else {k: v[keep] for k, v in d.items()}
+
+        return TopicSeries(self.name, self.msgtype, self.log_time[keep], cut(self.fields),
+                           cut(self.strings), cut(self.values), cut(self.present), self.qos)
+
     @property
     def count(self) -> int:
         return len(self)
