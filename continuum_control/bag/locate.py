@@ -84,6 +84,22 @@ def is_mcap(p: Path) -> bool:
         return False
 
 
+#: the most files a bag's metadata.yaml may list (rosbag2 splits at sizes or durations:
+#: thousands at most); more is refused in one line
+MAX_LISTED_FILES = 10000
+#: the most notes about listed files that are not read; the rest are counted
+NOTES_MAX = 5
+
+
+def _inside(fp: Path, root: Path) -> bool:
+    """``fp`` (links followed) lies inside the directory ``root`` (resolved)."""
+    try:
+        fp.resolve().relative_to(root)
+        return True
+    except (ValueError, OSError, RuntimeError):
+        return False
+
+
 def locate(path: str | Path) -> Source:
     p = Path(path)
     if not p.exists():
@@ -117,15 +133,30 @@ def locate(path: str | Path) -> Source:
             storage = metadata.get('storage_identifier', 'mcap')
             if storage not in ('mcap', '', None):
                 raise BagError(f'{p}: storage {storage!r} is not supported (MCAP only)')
-            for rel in metadata.get('relative_file_paths') or []:
+            listed = metadata.get('relative_file_paths') or []
+            if not isinstance(listed, list) or len(listed) > MAX_LISTED_FILES:
+                raise BagError(f'{p}: metadata.yaml lists '
+                               f'{len(listed) if isinstance(listed, list) else "no list of"} '
+                               f'files (at most {MAX_LISTED_FILES}): not a bag this reader '
+                               'opens')
+            inside = p.resolve()
+            skipped: list[str] = []
+            for rel in listed:
                 fp = p / str(rel)
-                why = file_problem(fp) if fp.exists() else 'missing'
-                if why is None:
-                    files.append(fp)
+                if not _inside(fp, inside):
+                    why = 'outside the bag directory'
                 else:
-                    notes.append(f'{rel} is listed in metadata.yaml but {why}: not read '
-                                 '(partial)')
+                    why = file_problem(fp) if fp.exists() else 'missing'
+                if why is None and fp not in files:
+                    files.append(fp)
+                elif why is not None:
+                    skipped.append(f'{rel} is listed in metadata.yaml but {why}: not read '
+                                   '(partial)')
                     partial = True
+            notes.extend(skipped[:NOTES_MAX])
+            if len(skipped) > NOTES_MAX:
+                notes.append(f'... and {len(skipped) - NOTES_MAX} more listed file(s) not '
+                             'read')
     if files:   # a next file the metadata does not list yet (a recorder killed early)
         extra = sorted((f for f in p.glob('*.mcap') if f not in files
                         and file_problem(f) is None and is_mcap(f)), key=_split_order)

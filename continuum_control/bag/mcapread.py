@@ -29,6 +29,7 @@ from typing import Iterable, Iterator
 import numpy as np
 
 from .collect import Collector, TopicAccumulator
+from .errors import BagError
 from .locate import Source, locate
 from .mcapscan import FileScan
 from .names import wanted
@@ -63,6 +64,32 @@ def _chunk_records(content: bytes) -> Iterator:
 # channels -> collector topics
 # --------------------------------------------------------------------------------------
 
+class DefinitionCheck:
+    """A schema or channel id defined twice with other contents (a crafted or merged file:
+    the messages of one topic would be read as another's, measured as true data) is
+    refused: :class:`.errors.BagError`. The same record repeated (in the chunks and the
+    summary, as every writer does) is fine."""
+
+    def __init__(self) -> None:
+        self._schemas: dict[int, tuple] = {}
+        self._channels: dict[int, tuple] = {}
+
+    def schema(self, rec) -> None:
+        key = (rec.name, rec.encoding, bytes(rec.data))
+        old = self._schemas.setdefault(rec.id, key)
+        if old != key:
+            raise BagError(f'schema id {rec.id} is defined twice ({old[0]} and {key[0]}, '
+                           'or two definitions of one type): refused, its messages '
+                           'could not be told apart')
+
+    def channel(self, rec) -> None:
+        key = (rec.topic, rec.schema_id, rec.message_encoding)
+        old = self._channels.setdefault(rec.id, key)
+        if old != key:
+            raise BagError(f'channel id {rec.id} is defined twice ({old[0]} and {key[0]}): '
+                           'refused, its messages could not be told apart')
+
+
 class _Channels:
     """Schemas and channels of one MCAP file, mapped to the collector's topics."""
 
@@ -73,8 +100,10 @@ class _Channels:
         self.pending: dict[int, tuple[str, int, str, str]] = {}
         self.other_encodings: set[str] = set()
         self.unknown: dict[int, int] = {}   # channel id without a channel -> messages
+        self.seen = DefinitionCheck()
 
     def schema(self, rec) -> None:
+        self.seen.schema(rec)
         if rec.id in self.schemas:   # the first (the summary's, when intact) holds
             return
         data = bytes(rec.data).decode('utf-8', 'replace')
@@ -85,6 +114,7 @@ class _Channels:
                 self._channel(cid, topic, s, enc, qos)
 
     def channel(self, rec) -> None:
+        self.seen.channel(rec)
         self._channel(rec.id, rec.topic, rec.schema_id, rec.message_encoding,
                       (rec.metadata or {}).get('offered_qos_profiles', ''))
 
@@ -306,8 +336,10 @@ def iter_raw(path: str | Path, topics: Iterable[str] | None = None) -> Iterator[
         schemas: dict[int, str] = {}
         chans: dict[int, tuple[str, str, str] | None] = {}
         pend: dict[int, object] = {}
+        seen = DefinitionCheck()
 
         def channel(rec) -> None:
+            seen.channel(rec)
             if rec.schema_id not in schemas:
                 pend[rec.id] = rec
                 return
@@ -328,6 +360,7 @@ def iter_raw(path: str | Path, topics: Iterable[str] | None = None) -> Iterator[
                 if ch is not None:
                     yield RawMessage(ch[0], ch[1], rec.log_time, bytes(rec.data), ch[2])
             elif isinstance(rec, R.Schema):
+                seen.schema(rec)
                 schemas[rec.id] = rec.name
                 for cid, c in list(pend.items()):
                     if c.schema_id == rec.id:

@@ -106,9 +106,25 @@ def _chunk_fields(b, s: int, e: int) -> tuple[int, int, str, int, int]:
     return usize, crc, comp, p + 8, e
 
 
-def decompress(compression: str, data: bytes, partial: bool) -> bytes:
-    """A chunk's records; ``partial``: the data is cut short, return what decompresses."""
+#: the largest chunk [bytes, uncompressed] a bag may hold: a chunk that claims more, or
+#: whose compressed data decompress to more, is not read (a decompression bomb: a few MB
+#: of zstd claiming gigabytes); the recorder writes chunks of 1 MiB, rosbag2 of 4 MiB
+CHUNK_LIMIT = 256 * 1024 * 1024
+
+
+class ChunkTooLarge(ValueError):
+    """A chunk beyond :data:`CHUNK_LIMIT` (claimed or decompressed)."""
+
+
+def decompress(compression: str, data: bytes, partial: bool,
+               limit: int | None = None) -> bytes:
+    """A chunk's records; ``partial``: the data is cut short, return what decompresses.
+    Never more than ``limit`` bytes (default :data:`CHUNK_LIMIT`) are produced: more is
+    :class:`ChunkTooLarge`, raised before the memory is taken."""
+    limit = CHUNK_LIMIT if limit is None else int(limit)
     if compression in ('', 'none'):
+        if len(data) > limit:
+            raise ChunkTooLarge(f'{len(data)} bytes, above the limit of {limit}')
         return bytes(data)
     if compression == 'zstd':
         try:
@@ -117,15 +133,23 @@ def decompress(compression: str, data: bytes, partial: bool) -> bytes:
         except ImportError:
             # optional: the zstd backport
             from backports import zstd  # type: ignore[import-not-found,no-redef]
-        if partial:
-            return zstd.ZstdDecompressor().decompress(data)
-        return zstd.decompress(data)
+        d = zstd.ZstdDecompressor()
+        out = d.decompress(data, max_length=limit + 1)
+        if len(out) > limit:
+            raise ChunkTooLarge(f'decompresses to more than the limit of {limit} bytes')
+        if not partial and not d.eof:
+            raise ValueError('zstd data end early (a cut or damaged chunk)')
+        return out
     if compression == 'lz4':
         import lz4.frame  # optional: lz4, only for lz4 chunks
 
-        if partial:
-            return lz4.frame.LZ4FrameDecompressor().decompress(data)
-        return lz4.frame.decompress(data)
+        d = lz4.frame.LZ4FrameDecompressor()
+        out = d.decompress(data, max_length=limit + 1)
+        if len(out) > limit:
+            raise ChunkTooLarge(f'decompresses to more than the limit of {limit} bytes')
+        if not partial and not d.eof:
+            raise ValueError('lz4 data end early (a cut or damaged chunk)')
+        return out
     raise ValueError(f'unsupported chunk compression {compression!r}')
 
 
@@ -353,8 +377,16 @@ class FileScan:
     def _chunk(self, b, pos: int, s: int, e: int) -> bytes | None:
         """The content of the chunk record at ``pos``, None if damaged (noted)."""
         usize, crc, comp, rs, re_ = _chunk_fields(b, s, e)
+        if usize > CHUNK_LIMIT:
+            self._damage(f'a chunk at byte {pos} (claims {usize} bytes uncompressed, above '
+                         f'the limit of {CHUNK_LIMIT}: not read)')
+            return None
         try:
-            content = decompress(comp, bytes(b[rs:re_]), False)
+            content = decompress(comp, bytes(b[rs:re_]), False, limit=usize)
+        except ChunkTooLarge:
+            self._damage(f'a chunk at byte {pos} (decompresses to more than the {usize} '
+                         'bytes it claims: not read)')
+            return None
         except Exception as exc:  # noqa: BLE001 - damaged compressed data
             self._damage(f'a chunk at byte {pos} ({type(exc).__name__})')
             return None

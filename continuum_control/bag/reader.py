@@ -42,8 +42,10 @@ def _read(path: str | Path, topics: Iterable[str] | None, decode: bool, batch: i
     for name in order:
         try:
             truncated, more = READ[name](src, col)
-        except BagError:
-            raise
+        except BagError as e:
+            if str(src.path) in str(e):
+                raise
+            raise BagError(f'{src.path}: {e}') from None
         except Exception as exc:  # noqa: BLE001 - try the next reader
             first = str(exc).splitlines()[0] if str(exc) else ''
             failures.append(f'reader {name!r} failed ({type(exc).__name__}: {first})')
