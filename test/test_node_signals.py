@@ -549,3 +549,28 @@ def test_the_teardown_exit_ends_a_gil_holding_hang_with_0_and_a_line(how):
         assert proc.returncode == 0, proc.stderr
         assert '[test] teardown hung: Success' in proc.stderr, proc.stderr
         assert time.monotonic() - t0 >= 1.2
+
+
+@pytest.mark.processes
+def test_a_node_started_with_sigint_ignored_still_stops_on_ctrl_c_in_its_imports():
+    """A background job of a non-interactive shell (``cmd &`` in a script, a CI runner)
+    inherits SIGINT ignored; the node's main takes it over anyway, so a Ctrl-C in the
+    imports must not be the one that is lost (the node ran its whole run: seen in CI)."""
+    from continuum_control.executables import command
+
+    env = dict(os.environ, PYTHONUNBUFFERED='1',
+               PYTHONPATH=os.pathsep.join(filter(None, (str(ROOT),
+                                                        os.environ.get('PYTHONPATH')))))
+    proc = subprocess.Popen(command('trajectory', ['--ros-args']), cwd=ROOT, env=env,
+                            stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
+                            preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_IGN))
+    try:
+        assert _wait_mapped(proc.pid, '/numpy/')
+        time.sleep(0.05)
+        proc.send_signal(signal.SIGINT)
+        out, _ = proc.communicate(timeout=DEADLINE)
+        assert proc.returncode == 0, out
+        assert 'Traceback' not in out and 'tracking starts' not in out, out
+    finally:
+        if proc.poll() is None:
+            proc.kill()

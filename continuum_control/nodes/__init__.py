@@ -52,8 +52,11 @@ def quiet_start_up() -> bool:
     whether it did so."""
     if threading.current_thread() is not threading.main_thread() or not started_as_node():
         return False
-    if signal.getsignal(signal.SIGINT) is not signal.default_int_handler or \
-            signal.getsignal(signal.SIGTERM) not in (signal.SIG_DFL, None):
+    # Python's defaults, or ignored from the start (a background job of a non-interactive
+    # shell inherits SIGINT ignored; run_node's handlers take it later anyway, so a Ctrl-C
+    # in the imports must not be the one signal that is lost)
+    if signal.getsignal(signal.SIGINT) not in (signal.default_int_handler, signal.SIG_IGN) \
+            or signal.getsignal(signal.SIGTERM) not in (signal.SIG_DFL, signal.SIG_IGN, None):
         return False   # someone (a test, an embedding program) set its own: leave them
     for sig in (signal.SIGINT, signal.SIGTERM):
         signal.signal(sig, _stop_quietly)
