@@ -233,16 +233,18 @@ def test_true_tensions_round_trip_and_a_bag_without_them_scores_the_measured(tmp
     assert 'tensions measured (no ground truth)' in scoring.format_table({'older': s})
 
 
-def _with_strays(src, dst, strays):
+def _with_strays(src, dst, strays, transform=None):
     """``src`` copied message for message into a new bag ``dst``, with ``strays`` (topic,
-    msgtype, serialized) written after the 100th message."""
+    msgtype, serialized) written after the 100th message; ``transform(topic, data)``:
+    the bytes written instead of ``data``."""
     from continuum_control.bag import BagSink, iter_raw, qos_dict
 
     sink = BagSink(dst)
     for i, m in enumerate(iter_raw(src)):
         if not sink.has_topic(m.topic):
             sink.add_topic(m.topic, m.msgtype, [qos_dict()])
-        sink.write(m.topic, m.data, m.log_time)
+        data = m.data if transform is None else transform(m.topic, m.data)
+        sink.write(m.topic, data, m.log_time)
         if i == 100:
             for topic, msgtype, data in strays:
                 if not sink.has_topic(topic):
@@ -278,3 +280,31 @@ def test_stray_stamps_beyond_the_run_are_ignored_and_named(tmp_path):
     assert note and '/tip 1' in note[0] and '/clock 3' in note[0], b.notes
     assert not [n for n in a.notes if 'outside the run' in n]
     assert runs.run_horizon(a.log.cfg) >= len(log)
+
+
+def test_joint_states_are_read_by_name_in_any_order(tmp_path):
+    """Issue 22: a driver that lists its joints in another order (here reversed, on the
+    measured and the true joint states) is scored as the live nodes read it: by name."""
+    pytest.importorskip('rclpy')
+    from rclpy.serialization import deserialize_message, serialize_message
+    from sensor_msgs.msg import JointState
+
+    def reverse(topic, data):
+        if not topic.endswith('joint_states'):
+            return data
+        js = deserialize_message(data, JointState)
+        for f in ('name', 'position', 'velocity', 'effort'):
+            setattr(js, f, list(getattr(js, f))[::-1])
+        return serialize_message(js)
+
+    log = run_closed_loop({'path': 'pentagon', 'laps': 0.3})
+    clean = runs.write_run_bag(tmp_path / 'clean', log)
+    shuffled = _with_strays(clean, tmp_path / 'reversed', [], transform=reverse)
+    a = runs.load_run(clean, warn=False)
+    b = runs.load_run(shuffled, warn=False)
+    _scores_equal(a.score, b.score)
+    assert np.array_equal(a.log.tau, b.log.tau, equal_nan=True)
+    assert np.array_equal(a.log.y, b.log.y, equal_nan=True)
+    assert np.array_equal(a.log.tau_true, b.log.tau_true, equal_nan=True)
+    assert any('mapped by name' in n for n in b.notes), b.notes
+    assert not any('mapped by name' in n for n in a.notes)

@@ -150,6 +150,43 @@ def _take(values: np.ndarray, idx: np.ndarray, fill=np.nan) -> np.ndarray:
     return out
 
 
+def _named(s: bagio.TopicSeries, key: str, expected: tuple[str, ...], n_act: int,
+           notes: list[str] | None = None) -> np.ndarray:
+    """(N, n_act) float: a ``JointState`` column (``position``, ``effort``) with its
+    columns in the order of ``expected`` (the configuration's actuator names), mapped by
+    each message's ``name`` (a driver may list its joints in any order, as the live nodes
+    read them); a message without names, or one that lacks an expected name, by position
+    (noted once)."""
+    a = np.asarray(s.column(key), dtype=float)
+    if a.ndim == 1:
+        a = a[:, None]
+    names = s.strings.get('name')
+    want = tuple(expected)[:n_act]
+    if names is None or not len(names):
+        return _fit(a, n_act)
+    out = _fit(a, n_act)
+    groups: dict[tuple, list[int]] = {}
+    for i, t in enumerate(names):
+        groups.setdefault(tuple(t) if isinstance(t, (tuple, list)) else (), []).append(i)
+    for t, idx in groups.items():
+        if not t or t[:len(want)] == want:
+            continue   # no names, or already in order: by position
+        if not set(want) <= set(t):
+            if notes is not None and key == 'position':
+                notes.append(f'{s.name}: names {t} lack some of {want}: read by position')
+            continue
+        rows = np.asarray(idx)
+        cols = [t.index(name) for name in want]
+        block = np.full((len(rows), n_act), np.nan)
+        for j, c in enumerate(cols):
+            if c < a.shape[1]:
+                block[:, j] = a[rows, c]
+        out[rows] = block
+        if notes is not None and key == 'position':
+            notes.append(f'{s.name}: joints listed as {t}: mapped by name to {want}')
+    return out
+
+
 def _fit(a: np.ndarray, width: int) -> np.ndarray:
     """(N, width) float: a (N, w) array cut or NaN-padded to ``width`` columns."""
     a = np.asarray(a, dtype=float)
@@ -278,21 +315,18 @@ def _joints(js: bagio.TopicSeries | None, rows: _Rows, n_act: int, notes: list[s
     names of the configuration (``Config.actuator_names``; others are noted)."""
     if not _has(js):
         return rows.nan(n_act), rows.nan(n_act)
-    if 'name' in js.strings:
-        names = js.text('name', 0)
-        if names and tuple(names) != tuple(expected)[:len(names)]:
-            notes.append(f'joint_states names {names} differ from {tuple(expected)}')
-    return (rows.take(js, _fit(js.column('position'), n_act)),
-            rows.take(js, _fit(js.column('effort'), n_act)))
+    return (rows.take(js, _named(js, 'position', expected, n_act, notes)),
+            rows.take(js, _named(js, 'effort', expected, n_act)))
 
 
-def _true_tensions(gjs: bagio.TopicSeries | None, rows: _Rows, n_act: int
+def _true_tensions(gjs: bagio.TopicSeries | None, rows: _Rows, n_act: int,
+                   expected: tuple[str, ...] = robot.PLANAR_ACTUATOR_NAMES
                    ) -> np.ndarray | None:
-    """tau_true (N, n) [N] from ``ground_truth/joint_states``; None without it (a real
-    robot, an older bag)."""
+    """tau_true (N, n) [N] from ``ground_truth/joint_states`` (by joint name); None
+    without it (a real robot, an older bag)."""
     if not _has(gjs):
         return None
-    return rows.take(gjs, _fit(gjs.column('effort'), n_act))
+    return rows.take(gjs, _named(gjs, 'effort', expected, n_act))
 
 
 def _backbone_load(bl: bagio.TopicSeries | None, js: bagio.TopicSeries | None, rows: _Rows,
@@ -648,7 +682,8 @@ def run_from_bag(bag: bagio.Bag, name: str | None = None) -> Run:
         notes.append(note)
     path, recorded = _reference_path(bag, cfg, _has(rc), notes)
     x_true = _points(bag.get('ground_truth/tip'), rows, keys)
-    tau_true = _true_tensions(bag.get('ground_truth/joint_states'), rows, n_act)
+    tau_true = _true_tensions(bag.get('ground_truth/joint_states'), rows, n_act,
+                              cfg.actuator_names)
     x, x_d, x_true, tau, tau_true = _drop_unscorable(
         bag, rows, rate, notes, x=x, x_d=x_d, x_true=x_true, tau=tau, tau_true=tau_true)
     _unscorable_to_hold(phase, x, x_d, notes)
