@@ -286,3 +286,20 @@ def test_metadata_yaml_cannot_point_outside_the_bag_or_list_without_bound(tmp_pa
     (bag / 'metadata.yaml').write_text(yaml.safe_dump(meta))
     with pytest.raises(bagio.BagError, match='at most'):
         loc.locate(bag)
+
+
+def test_an_oversized_metadata_yaml_is_not_parsed(tmp_path, monkeypatch):
+    """Issue 22: a metadata.yaml beyond METADATA_MAX_BYTES is not parsed (minutes of YAML):
+    the .mcap files are read directly, with a note."""
+    import shutil
+
+    from continuum_control.bag import locate as loc
+
+    bag = tmp_path / 'bag'
+    shutil.copytree(SAMPLE_MCAP.parent, bag)
+    monkeypatch.setattr(loc, 'METADATA_MAX_BYTES', 1000)
+    src = loc.locate(bag)
+    assert src.metadata is None and [f.name for f in src.files] == [SAMPLE_MCAP.name]
+    assert any('metadata.yaml is unreadable' in n and 'above the 1000' in n
+               for n in src.notes), src.notes
+    assert bagio.load(bag, warn=False).counts['/tip'] > 0

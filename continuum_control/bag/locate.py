@@ -87,6 +87,10 @@ def is_mcap(p: Path) -> bool:
 #: the most files a bag's metadata.yaml may list (rosbag2 splits at sizes or durations:
 #: thousands at most); more is refused in one line
 MAX_LISTED_FILES = 10000
+#: the largest metadata.yaml read [bytes] (the recorder's: about 20 kB; rosbag2's with
+#: thousands of files: a few MB); a larger one is not parsed (a 100 MB YAML takes
+#: minutes): the .mcap files are read directly, noted
+METADATA_MAX_BYTES = 16 * 1024 * 1024
 #: the most notes about listed files that are not read; the rest are counted
 NOTES_MAX = 5
 
@@ -121,6 +125,10 @@ def locate(path: str | Path) -> Source:
     files: list[Path] = []
     if meta_path.exists():
         try:
+            size = meta_path.stat().st_size
+            if size > METADATA_MAX_BYTES:
+                raise ValueError(f'{size} bytes, above the {METADATA_MAX_BYTES} a '
+                                 'metadata.yaml is read up to')
             doc = yaml.safe_load(meta_path.read_text(encoding='utf-8')) or {}
             metadata = doc.get('rosbag2_bagfile_information', doc)
             if not isinstance(metadata, dict):
