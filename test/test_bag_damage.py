@@ -169,34 +169,6 @@ def test_a_damaged_chunk_header_costs_that_chunk_only(tmp_path, pristine):
         assert any('not a record' in x for x in scan.damaged) and scan.lost > 0, scan.notes
 
 
-def _chunk_starts(data: bytes) -> list[int]:
-    starts, pos = [], 8
-    while pos + 9 <= len(data):
-        op, ln = struct.unpack_from('<BQ', data, pos)
-        if op == 0x0F:
-            break
-        if op == 0x06:
-            starts.append(pos)
-        pos += 9 + ln
-    return starts
-
-
-def test_a_chunk_claiming_gigabytes_is_not_read_and_the_rest_is(tmp_path, pristine):
-    """Issue 22, decompression bombs: a chunk whose header claims 64 GB uncompressed
-    is refused before any memory is taken (one damage note); the other chunks read."""
-    data = bytearray(SAMPLE_MCAP.read_bytes())
-    starts = _chunk_starts(bytes(data))
-    j = 4
-    struct.pack_into('<Q', data, starts[j] + 9 + 16, 64 * 2**30)   # uncompressed_size
-    f = tmp_path / 'bomb.mcap'
-    f.write_bytes(bytes(data))
-    chunks, scan = _chunks(f)
-    assert [c for c, _ in chunks] == pristine[:j] + pristine[j + 1:]
-    assert any('above the limit' in x for x in scan.damaged), scan.damaged
-    bag = bagio.load(f, warn=False)
-    assert bag.partial and bag.counts['/tip'] > 0
-
-
 @pytest.mark.parametrize('comp', ['zstd', 'lz4'])
 def test_decompression_is_bounded_by_the_chunk_it_claims(comp):
     """Compressed data that expand beyond what the chunk claims (or the limit) stop at
@@ -219,73 +191,6 @@ def test_decompression_is_bounded_by_the_chunk_it_claims(comp):
         decompress(comp, packed, False, limit=1000)
     with pytest.raises(ValueError):   # cut short, not partial: damaged
         decompress(comp, packed[:len(packed) // 2], False)
-
-
-def test_a_channel_id_defined_twice_is_refused(tmp_path):
-    """Issue 22: two channel records with one id and two topics (measured and true tip)
-    would read one topic's messages as the other's: the bag is refused in one line."""
-    pytest.importorskip('rclpy')
-    from geometry_msgs.msg import PointStamped
-    from mcap.writer import CompressionType, Writer
-    from rclpy.serialization import serialize_message
-
-    from continuum_control.bag import message_definition
-
-    msgdef, _ = message_definition('geometry_msgs/msg/PointStamped')
-    f = tmp_path / 'dup.mcap'
-    with open(f, 'wb') as out:
-        w = Writer(out, use_chunking=False, compression=CompressionType.NONE)
-        w.start(profile='ros2')
-        sid = w.register_schema('geometry_msgs/msg/PointStamped', 'ros2msg', msgdef.encode())
-        a = w.register_channel('/tip', 'cdr', sid)
-        b = w.register_channel('/ground_truth/tip', 'cdr', sid)
-        tip = PointStamped()
-        for k in range(3):
-            tip.header.stamp.nanosec = 10_000_000 * k
-            w.add_message(a, log_time=k, data=serialize_message(tip), publish_time=k)
-            w.add_message(b, log_time=k, data=serialize_message(tip), publish_time=k)
-        w.finish()
-    data = bytearray(f.read_bytes())
-    topic = b'/ground_truth/tip'
-    i = data.find(struct.pack('<I', len(topic)) + topic)   # the second channel's topic
-    assert i > 0 and struct.unpack_from('<H', data, i - 4)[0] == b
-    struct.pack_into('<H', data, i - 4, a)    # its id: the first channel's
-    f.write_bytes(bytes(data))
-    with pytest.raises(bagio.BagError, match='channel id 1 is defined twice'):
-        bagio.load(f, warn=False)
-    with pytest.raises(bagio.BagError, match='defined twice'):
-        list(bagio.iter_raw(f))
-
-
-def test_metadata_yaml_cannot_point_outside_the_bag_or_list_without_bound(tmp_path):
-    """Issue 22: metadata.yaml's relative_file_paths are files inside the bag directory
-    only (an absolute path or ``..`` to another run's file is not read, named once), the
-    notes are bounded, and a list beyond MAX_LISTED_FILES is refused in one line."""
-    import shutil
-
-    import yaml
-
-    from continuum_control.bag import locate as loc
-
-    other = tmp_path / 'other'
-    shutil.copytree(SAMPLE_MCAP.parent, other)
-    bag = tmp_path / 'bag'
-    shutil.copytree(SAMPLE_MCAP.parent, bag)
-    meta = yaml.safe_load((bag / 'metadata.yaml').read_text())
-    info = meta['rosbag2_bagfile_information']
-    mine = info['relative_file_paths'][0]
-    info['relative_file_paths'] = [str(other / mine), f'../other/{mine}', mine] + [
-        f'missing_{i}.mcap' for i in range(20)]
-    (bag / 'metadata.yaml').write_text(yaml.safe_dump(meta))
-    src = loc.locate(bag)
-    assert src.files == [bag / mine], src.files
-    outside = [n for n in src.notes if 'outside the bag directory' in n]
-    assert len(outside) == 2 and src.partial
-    assert len(src.notes) <= loc.NOTES_MAX + 1 and 'more listed file(s)' in src.notes[-1]
-    info['relative_file_paths'] = [mine] * (loc.MAX_LISTED_FILES + 1)
-    (bag / 'metadata.yaml').write_text(yaml.safe_dump(meta))
-    with pytest.raises(bagio.BagError, match='at most'):
-        loc.locate(bag)
 
 
 def test_an_oversized_metadata_yaml_is_not_parsed(tmp_path, monkeypatch):

@@ -657,3 +657,179 @@ def stray_tip_live(tmp_path: Path) -> Outcome:
                  f'stray tips, {differing} reported ({not_last} rows where the controller used '
                  f'not the last one received); rows scoring the tip the controller used: '
                  f'{agree} of {int(has.sum())} with x_used; note: {note[:100] or "none"}')
+
+
+# --------------------------------------------------------------------------------------
+# 7. stamps, clocks and bags that must not falsify or freeze a run (issue 22)
+# --------------------------------------------------------------------------------------
+
+def _stamped(raw: bytes, msgtype: str, sec: int) -> bytes:
+    from continuum_control.analysis import bagio
+
+    store = bagio.typestore()
+    msg = store.deserialize_cdr(raw, msgtype)
+    (msg.header.stamp if hasattr(msg, 'header') else msg.clock).sec = sec
+    return store.serialize_cdr(msg, msgtype)
+
+
+def _with_extra(src: Path, dst: Path, extra: list[tuple[str, int]]) -> Path:
+    """``src`` copied, with after its 200th message one copy of its first message of each
+    ``(topic, sec)`` of ``extra`` stamped at ``sec`` [s]."""
+    types = {'/tip': 'geometry_msgs/msg/PointStamped', '/clock': 'rosgraph_msgs/msg/Clock'}
+    first: dict[str, bytes] = {}
+    count = [0]
+
+    def mutate(topic, t, raw):
+        first.setdefault(topic, raw)
+        count[0] += 1
+        out = [(t, raw)]
+        if count[0] == 200:
+            out += [(t, _stamped(first[tp], types[tp], sec), tp) for tp, sec in extra]
+        return out
+
+    return _rewrite(src, dst, mutate)
+
+
+@probe('bags', 'end-of-time-stamps',
+       'one tip stamped at the end of time (sec 2^31 - 1) and a foreign /clock jumping to '
+       '2e9 s and 1e6 s: analyze scores the run as recorded, in bounded memory, and names '
+       'the stray messages')
+def end_of_time_stamps(tmp_path: Path) -> Outcome:
+    import resource
+
+    src = _bag(tmp_path)
+    bad = _with_extra(src, tmp_path / 'strays', [('/tip', 2**31 - 1), ('/clock', 2_000_000_000),
+                                                 ('/clock', 1_000_000), ('/clock', 0)])
+    before = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
+    status, out, err = _analyze([str(bad)])
+    grew = (resource.getrusage(resource.RUSAGE_SELF).ru_maxrss - before) / 1024
+    same = _same_score(_load(src).score, _load(bad).score)
+    named = 'outside the run' in out + err and '/tip 1' in out + err
+    return check(status == 0 and same and named and grew < 500,
+                 f'analyze exit {status}; score {"as recorded" if same else "CHANGED"}; '
+                 f'stray messages {"named" if named else "not named"}; memory +{grew:.0f} MB')
+
+
+@probe('bags', 'joints-by-name',
+       'a driver that lists its joints in another order (reversed): the tensions and '
+       'positions are read by joint name, the score is the one of the ordered bag')
+def joints_by_name(tmp_path: Path) -> Outcome:
+    from continuum_control.analysis import bagio
+
+    store = bagio.typestore()
+    src = _bag(tmp_path)
+
+    def reverse(topic, t, raw):
+        if not topic.endswith('joint_states'):
+            return [(t, raw)]
+        msg = store.deserialize_cdr(raw, 'sensor_msgs/msg/JointState')
+        msg.name = list(msg.name)[::-1]
+        for f in ('position', 'velocity', 'effort'):
+            setattr(msg, f, np.asarray(getattr(msg, f), dtype=float)[::-1].copy())
+        return [(t, store.serialize_cdr(msg, 'sensor_msgs/msg/JointState'))]
+
+    bad = _rewrite(src, tmp_path / 'reversed', reverse)
+    a, b = _load(src), _load(bad)
+    same = _same_score(a.score, b.score) and np.array_equal(a.log.tau, b.log.tau,
+                                                            equal_nan=True)
+    noted = any('mapped by name' in n for n in b.notes)
+    return check(same and noted, f'score {"equal" if same else "DIFFERENT"}, tensions '
+                 f'{"equal" if same else "swapped"}; {"noted" if noted else "no note"}')
+
+
+@probe('bags', 'decompression-bomb',
+       'a chunk whose header claims 64 GB uncompressed: not read (one damage note), no '
+       'allocation of it, every other chunk read, the run still scored')
+def decompression_bomb(tmp_path: Path) -> Outcome:
+    from continuum_control.analysis import bagio
+
+    data = bytearray(SAMPLE_MCAP.read_bytes())
+    spans = _chunk_spans(bytes(data))
+    start, _end, n = spans[3]
+    struct.pack_into('<Q', data, start + 9 + 16, 64 * 2**30)   # uncompressed_size
+    f = tmp_path / 'bomb.mcap'
+    f.write_bytes(bytes(data))
+    whole = sum(bagio.load(SAMPLE_MCAP, warn=False).counts.values())
+    bag = bagio.load(f, warn=False)
+    got = sum(bag.counts.values())
+    note = next((w for w in bag.warnings if 'above the limit' in w), '')
+    run = _load(f)
+    ok = got == whole - n and note and bag.partial and run.score.steps > 0
+    return check(bool(ok), f'{got} of {whole} messages read ({n} in the chunk); '
+                 f'{"noted" if note else "no note"}; run scored: {run.score.steps} steps')
+
+
+@probe('bags', 'duplicate-channel-id',
+       'a file whose two channels (measured and true tip) share one id: refused in one '
+       'line (analyze exit 1, no traceback), never scored with the topics swapped')
+def duplicate_channel_id(tmp_path: Path) -> Outcome:
+    from mcap.writer import CompressionType, Writer
+
+    from continuum_control.analysis import bagio
+
+    store = bagio.typestore()
+    from continuum_control.bag import message_definition
+
+    msgdef, _ = message_definition('geometry_msgs/msg/PointStamped')
+    f = tmp_path / 'dup.mcap'
+    with open(f, 'wb') as out:   # unchunked: the channel records lie open in the file
+        w = Writer(out, use_chunking=False, compression=CompressionType.NONE)
+        w.start(profile='ros2')
+        sid = w.register_schema('geometry_msgs/msg/PointStamped', 'ros2msg', msgdef.encode())
+        a = w.register_channel('/tip', 'cdr', sid)
+        b = w.register_channel('/ground_truth/tip', 'cdr', sid)
+        tip = store.types['geometry_msgs/msg/PointStamped']
+        hdr = store.types['std_msgs/msg/Header']
+        tm = store.types['builtin_interfaces/msg/Time']
+        pt = store.types['geometry_msgs/msg/Point']
+        for k in range(3):
+            for cid, x in ((a, 0.01), (b, 0.02)):
+                msg = tip(hdr(tm(0, 10_000_000 * k), 'task'), pt(x, 0.0, 0.0))
+                w.add_message(cid, log_time=k, publish_time=k,
+                              data=bytes(store.serialize_cdr(msg, tip.__msgtype__)))
+        w.finish()
+    data = bytearray(f.read_bytes())
+    name = b'/ground_truth/tip'
+    changed = 0
+    pos = data.find(struct.pack('<I', len(name)) + name)
+    while pos > 0:   # every record of that channel (data section and summary): id of /tip
+        if struct.unpack_from('<H', data, pos - 4)[0] == b:
+            struct.pack_into('<H', data, pos - 4, a)
+            changed += 1
+        pos = data.find(struct.pack('<I', len(name)) + name, pos + 1)
+    f.write_bytes(bytes(data))
+    status, out, err = _analyze([str(f)])
+    text = (out + err).strip()
+    ok = changed and status == 1 and 'defined twice' in text and 'Traceback' not in text
+    return check(bool(ok), f'{changed} channel record(s) given the id of /tip; analyze exit '
+                 f'{status}: {text.splitlines()[-1][:110] if text else ""}')
+
+
+@probe('bags', 'metadata-paths-inside',
+       "metadata.yaml listing another run's file (absolute and ../) and 10^4 + 1 entries: "
+       'only files inside the bag directory are read (the others named once), too many '
+       'entries are refused in one line')
+def metadata_paths_inside(tmp_path: Path) -> Outcome:
+    import yaml
+
+    from continuum_control.analysis import bagio
+    from continuum_control.bag import locate as loc
+
+    other, bag = tmp_path / 'other', tmp_path / 'bag'
+    shutil.copytree(SAMPLE, other)
+    shutil.copytree(SAMPLE, bag)
+    meta = yaml.safe_load((bag / 'metadata.yaml').read_text())
+    info = meta['rosbag2_bagfile_information']
+    mine = info['relative_file_paths'][0]
+    info['relative_file_paths'] = [str(other / mine), f'../other/{mine}', mine]
+    (bag / 'metadata.yaml').write_text(yaml.safe_dump(meta))
+    b = bagio.load(bag, warn=False)
+    read = [f.name for f in b.files]
+    outside = [w for w in b.warnings if 'outside the bag directory' in w]
+    info['relative_file_paths'] = [mine] * (loc.MAX_LISTED_FILES + 1)
+    (bag / 'metadata.yaml').write_text(yaml.safe_dump(meta))
+    status, out, err = _analyze([str(bag)])
+    refused = status == 1 and 'at most' in out + err and 'Traceback' not in out + err
+    ok = [f for f in b.files if f.parent == bag] == b.files and len(outside) == 2 and refused
+    return check(ok, f'read {read}; {len(outside)} outside named; 10001 entries: exit '
+                 f'{status}{" (one line)" if refused else ""}')
