@@ -106,3 +106,26 @@ def test_loop_prints_degraded_and_exits_0_unless_strict(capsys):
     assert ('DEGRADED: square:' in err and code == 0) or ('FAILED: square:' in err and code == 1)
     if code == 0:
         assert loop_main(argv + ['--strict']) == 1
+
+
+def test_a_run_that_stopped_before_its_end_fails_and_says_where():
+    """Issue 22: a run cut short (a plant failure, a killed graph, a time limit) is failed
+    with the tracking steps it had, whatever its deviation; a complete one is not."""
+    import dataclasses
+
+    from continuum_control.core.loop import run_closed_loop
+    from continuum_control.core.scoring import score_log
+
+    log = run_closed_loop({'path': 'square', 'laps': 0.3})
+    assert score_log(log).verdict == 'ok'
+    n = len(log.k) - 50
+    rows = {f.name: getattr(log, f.name)[:n] for f in dataclasses.fields(log)
+            if isinstance(getattr(log, f.name), np.ndarray)
+            and len(getattr(log, f.name)) == len(log.k)}
+    cut = dataclasses.replace(log, reason='plant failed: MuJoCo reports an unstable '
+                              'simulation', **rows)
+    s = score_log(cut)
+    assert s.verdict == 'failed', s.fail_reasons
+    want = int(log.tracking.sum())
+    assert any(f'the run ended after {want - 50} of its {want} tracking steps (plant failed'
+               in r for r in s.fail_reasons), s.fail_reasons

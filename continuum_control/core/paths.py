@@ -276,3 +276,8 @@ def path_for(cfg: Mapping) -> ReferencePath:
                      rotation=cfg.get('path_rotation', (0.0, 0.0, 0.0)),
                      tilt=float(cfg.get('path_tilt', 30.0)),
                      pitch=float(cfg.get('helix_pitch', 0.02)))
+
+
+def tracking_steps(cfg: Mapping, path: ReferencePath) -> int:
+    """Tracking steps of a run: one per reference point, or ``max_steps``."""
+    return len(path.points) if int(cfg['max_steps']) <= 0 else int(cfg['max_steps'])

@@ -46,7 +46,7 @@ from typing import Mapping
 
 import numpy as np
 
-from .paths import ReferencePath
+from .paths import ReferencePath, tracking_steps
 from .status import StepCode
 
 CONVERGED_BELOW = 0.002   # [m] convergence: d_k < 2 mm ...
@@ -359,8 +359,10 @@ def score_run(x: np.ndarray, x_d: np.ndarray, path: ReferencePath, tau: np.ndarr
               probe_reason: str = '', limits: Limits = DEFAULT_LIMITS,
               tau_pred: np.ndarray | None = None, y: np.ndarray | None = None,
               y_min: np.ndarray | None = None, y_max: np.ndarray | None = None,
-              names: tuple[str, ...] | None = None) -> Score:
+              names: tuple[str, ...] | None = None, ended_early: str = '') -> Score:
     """Score the tracking rows of a run (spec section 7; see the module docstring).
+    ``ended_early``: why the run stopped before its last tracking step ('' when it did
+    not): a failure reason of its own.
 
     x, x_d (N, m) [m]: measured tip and reference; tau (N, n) [N] measured tensions with
     the tendons in columns 1..; tau_min, tau_max [N]: the tension bounds, numbers or (N,)
@@ -444,6 +446,8 @@ def score_run(x: np.ndarray, x_d: np.ndarray, path: ReferencePath, tau: np.ndarr
         reasons.append(f'controller fault from tracking step {first}: every measurement was '
                        'refused (FAULT_REFUSED: a plausibility gate or bad input for '
                        'measurement_timeout); it held for good')
+    if ended_early:
+        reasons.append(ended_early)
     if N and held > HELD_FAIL_FRACTION * N:
         reasons.append(f'held for {held} of {N} tracking steps ({100.0 * held / N:.1f} %, more '
                        f'than {100 * HELD_FAIL_FRACTION:g} %); longest frozen stretch '
@@ -503,6 +507,28 @@ def probe_failure(log) -> tuple[bool, str]:
                     else '')
 
 
+def ended_early(log, failed: bool) -> str:
+    """Why a RunLog stopped before its last tracking step (fewer tracking rows than the
+    path and ``max_steps`` ask for: a plant failure, a killed or stopped graph, a time
+    limit), '' when it did not or when another failure says it (the probe failed, a
+    controller fault)."""
+    if failed:
+        return ''
+    codes = np.asarray(log.qp_code)
+    if np.any(codes == StepCode.FAULT_REFUSED):
+        return ''
+    try:
+        want = tracking_steps(log.cfg, log.path)
+    except (KeyError, TypeError, ValueError, AttributeError):
+        return ''
+    got = int(np.count_nonzero(log.tracking))
+    if got >= want:
+        return ''
+    reason = str(getattr(log, 'reason', '') or '')
+    why = '' if not reason or reason.startswith('path complete') else f' ({reason})'
+    return f'the run ended after {got} of its {want} tracking steps{why}'
+
+
 def score_log(log, rate: float | None = None, bounds: tuple | None = None,
               limits: Limits = DEFAULT_LIMITS) -> Score:
     """Score a :class:`~continuum_control.core.loop.RunLog` (its tracking rows): the true
@@ -525,7 +551,7 @@ def score_log(log, rate: float | None = None, bounds: tuple | None = None,
                      tau_true=None if tau_true is None else np.asarray(tau_true)[m],
                      dy=None if log.dy is None else log.dy[m],
                      probe_failed=failed, probe_reason=why, limits=limits,
-                     **_travel_of(log, m))
+                     ended_early=ended_early(log, failed), **_travel_of(log, m))
 
 
 def _travel_of(log, m: np.ndarray) -> dict:

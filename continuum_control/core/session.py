@@ -52,7 +52,7 @@ import numpy as np
 from . import gates
 from .controller import ControllerCore
 from .params import Config
-from .paths import ReferencePath, path_for
+from .paths import ReferencePath, path_for, tracking_steps  # noqa: F401 - re-exported
 from .probe import Probe, probe_step_count, surrogate_jacobian
 from .status import Phase, StepCode, StepStatus
 
@@ -67,11 +67,6 @@ REPORT_WAIT = 2.0
 #: joining mid-run: give up on learning the tracking start after this long [s]
 JOIN_WAIT = 5.0
 PROBE, TRACK, DONE, HOLD = (p.text for p in (Phase.PROBE, Phase.TRACK, Phase.DONE, Phase.HOLD))
-
-
-def tracking_steps(cfg: Mapping, path: ReferencePath) -> int:
-    """Tracking steps: one per reference point, or ``max_steps``."""
-    return len(path.points) if int(cfg['max_steps']) <= 0 else int(cfg['max_steps'])
 
 
 def total_steps(cfg: Mapping, path: ReferencePath, track_start: int | None = None) -> int:
