@@ -7,6 +7,7 @@ the console-script path).
 """
 from __future__ import annotations
 
+import os
 import subprocess
 import sys
 from pathlib import Path
@@ -323,3 +324,32 @@ def test_a_node_refuses_a_bad_params_file_in_one_line(tmp_path):
     res, err = node_refusal(tmp_path, bomb_text())
     assert res.ok, res.observed
     assert 'YAML nodes' in err
+
+
+@pytest.mark.processes
+@pytest.mark.parametrize('sig, code, word', [(2, 130, 'interrupted'), (15, 143, 'terminated')])
+@pytest.mark.parametrize('module', ['continuum_control.analysis.cli',
+                                    'continuum_control.analysis.report'])
+def test_analysis_commands_stop_on_a_signal_with_one_line(tmp_path, module, sig, code, word):
+    """Issue 22: Ctrl-C (or SIGTERM) from the first import on: one line, exit 130 (143),
+    no traceback; SIGINT inherited as ignored (a background job) too."""
+    import signal
+
+    from test_node_signals import _wait_mapped
+
+    name = 'analyze' if module.endswith('cli') else 'report'
+    args = [sys.executable, '-m', module, str(ROOT / 'bags' / 'sample')]
+    if name == 'report':
+        args += ['--out', str(tmp_path / 'rep')]
+    proc = subprocess.Popen(args, cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                            text=True, env=dict(os.environ, PYTHONPATH=str(ROOT)),
+                            preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_IGN))
+    try:
+        assert _wait_mapped(proc.pid, '/numpy/')
+        proc.send_signal(sig)
+        out, err = proc.communicate(timeout=60)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+    assert proc.returncode == code, (out, err)
+    assert err.strip().splitlines()[-1] == f'{name}: {word}' and 'Traceback' not in err, err
