@@ -265,6 +265,8 @@ class _Rows:
         self.n = len(stamps)
         self.last = set(last)                 # recorded names: last message wins
         self.pick: dict[str, np.ndarray] = {}  # recorded name -> index per row
+        #: (N,) bool: rows of measured steps the controller did not answer
+        self.silent = np.zeros(self.n, dtype=bool)
 
     def idx(self, s: bagio.TopicSeries | None) -> np.ndarray:
         """For each row, the index of the message of ``s`` it uses (-1: none)."""
@@ -286,11 +288,27 @@ def _has(s: bagio.TopicSeries | None) -> bool:
 
 
 def _rows_of(bag: bagio.Bag, notes: list[str]) -> _Rows:
-    """The answered stamps (``controller/status``), else the measurement stamps."""
+    """The answered stamps (``controller/status``) and the measured steps between the
+    first and the last answered one that have no status (a controller stopped or
+    stalled: no answer is a step that commanded nothing, :data:`NO_STATUS`), else the
+    measurement stamps."""
     ctrl = bag.get('controller/status')
     last = [n for n in (bag.resolve(t) for t in LAST_WINS) if n is not None]
     if _has(ctrl):
-        return _Rows(np.unique(ctrl.stamp), last)
+        answered = np.unique(ctrl.stamp)
+        meas = [s.stamp for s in (bag.get('joint_states'), bag.get('tip')) if _has(s)]
+        silent = np.zeros(0, dtype=answered.dtype)
+        if meas:
+            m = np.unique(np.concatenate(meas))
+            m = m[(m > answered[0]) & (m < answered[-1])]
+            silent = np.setdiff1d(m, answered, assume_unique=True)
+        if len(silent):
+            notes.append(f'{len(silent)} measured step(s) without a controller status '
+                         '(the controller did not answer them): counted as held')
+            rows = _Rows(np.union1d(answered, silent), last)
+            rows.silent = np.isin(rows.stamps, silent)
+            return rows
+        return _Rows(answered, last)
     cands = [s.stamp for s in (bag.get('joint_states'), bag.get('tip')) if _has(s)]
     if not cands:
         raise RunError(f'{bag.path}: no controller/status, joint_states or tip message: '
@@ -378,6 +396,11 @@ def _status_scalar(s: bagio.TopicSeries | None, key: str, rows: _Rows) -> np.nda
     return rows.nan() if v is None else rows.take(s, v)
 
 
+#: the code of a measured step the controller did not answer: it commanded nothing, as
+#: a step held for want of a fresh input (:func:`_rows_of`)
+NO_STATUS = StepCode.HELD_STALE
+
+
 def _status_codes(s: bagio.TopicSeries | None, rows: _Rows) -> np.ndarray:
     """The ``code`` key of a status topic on the rows (N,) int16, -1 where absent."""
     v = None if s is None else s.value_float('code')
@@ -385,6 +408,14 @@ def _status_codes(s: bagio.TopicSeries | None, rows: _Rows) -> np.ndarray:
         return np.full(rows.n, -1, dtype=np.int16)
     v = np.where(np.isfinite(v), v, -1)
     return rows.take(s, v.astype(np.int16), fill=-1).astype(np.int16)
+
+
+def _controller_codes(ctrl: bagio.TopicSeries | None, rows: _Rows) -> np.ndarray:
+    """The controller's codes on the rows, :data:`NO_STATUS` on the steps it did not
+    answer."""
+    codes = _status_codes(ctrl, rows)
+    codes[rows.silent] = int(NO_STATUS)
+    return codes
 
 
 def _matrices(ctrl: bagio.TopicSeries | None, est: bagio.TopicSeries | None, rows: _Rows,
@@ -426,16 +457,22 @@ def _phases(ctrl: bagio.TopicSeries | None, rows: _Rows, qp_code: np.ndarray, k:
         ptxt = rows.take(ctrl, ptxt, fill=None)
         for p in Phase:
             phase[ptxt == p.text] = p
-        phase[(phase == HOLD) & has_ref] = TRACK
+        # a step held after tracking began is a tracking step that commanded nothing,
+        # with or without its reference (a bad reference is held, and counts as held)
+        start = _track_start(ctrl)
+        after = (k >= start) if start is not None else np.zeros(rows.n, dtype=bool)
+        phase[(phase == HOLD) & (has_ref | after)] = TRACK
     unset = phase < 0
     if unset.any():
         if ctrl is None:
             by_code = np.where(k < probe_step_count(cfg), PROBE,
                                np.where(has_ref, TRACK, HOLD))
         else:
+            start = _track_start(ctrl)
+            after = (k >= start) if start is not None else np.zeros(rows.n, dtype=bool)
             by_code = np.where(np.isin(qp_code, [StepCode.PROBING, StepCode.PROBE_FAILED]),
                                PROBE, np.where(qp_code == StepCode.DONE, DONE,
-                                               np.where(has_ref, TRACK, HOLD)))
+                                               np.where(has_ref | after, TRACK, HOLD)))
         phase[unset] = by_code[unset]
     return phase
 
@@ -472,20 +509,27 @@ def _reference_path(bag: bagio.Bag, cfg: Config, has_config: bool, notes: list[s
 
 
 def _unscorable_to_hold(phase: np.ndarray, x: np.ndarray, x_d: np.ndarray,
-                        notes: list[str]) -> None:
-    """Tracking rows without a reference or a tip are not scored: phase HOLD (in place)."""
+                        notes: list[str], qp_code: np.ndarray | None = None) -> None:
+    """Tracking rows without a reference or a tip are not scored: phase HOLD (in place).
+    A row the controller held (a held code: a bad reference or tip, no answer) stays a
+    tracking row: it counts as held and in the frozen stretch; its deviation, unknown, is
+    left out of the statistics."""
     tracking = phase == TRACK
+    held = np.zeros(len(phase), dtype=bool) if qp_code is None else \
+        np.isin(qp_code, [int(c) for c in StepCode if c.held])
     has_ref = np.isfinite(x_d).all(axis=1)
     if not has_ref[tracking].all():
         notes.append(f'{int(np.sum(~has_ref[tracking]))} tracking rows have no reference: '
-                     'not scored')
-        phase[tracking & ~has_ref] = HOLD
-        tracking = tracking & has_ref
+                     'not scored' + (f' ({int(np.sum(~has_ref & tracking & held))} held: '
+                                     'counted as held)' if (~has_ref & tracking & held).any()
+                                     else ''))
+        phase[tracking & ~has_ref & ~held] = HOLD
+        tracking = tracking & (has_ref | held)
     has_x = np.isfinite(x).all(axis=1)
     if not has_x[tracking].all():
         notes.append(f'{int(np.sum(~has_x[tracking]))} tracking rows have no tip measurement: '
                      'not scored')
-        phase[tracking & ~has_x] = HOLD
+        phase[tracking & ~has_x & ~held] = HOLD
 
 
 def _backbone(bb: bagio.TopicSeries | None, rows: _Rows) -> np.ndarray | None:
@@ -671,7 +715,7 @@ def run_from_bag(bag: bagio.Bag, name: str | None = None) -> Run:
     y, tau = _joints(js, rows, n_act, notes, cfg.actuator_names)
     t_bb = _backbone_load(bag.get('backbone_load'), js, rows, tau, notes)
     J, K = _matrices(ctrl, est, rows, m, n_act, notes)
-    qp_code = _status_codes(ctrl, rows)
+    qp_code = _controller_codes(ctrl, rows)
     k = _steps(ctrl, rows, rate)
     phase = _phases(ctrl, rows, qp_code, k, np.isfinite(x_d).all(axis=1), cfg)
     track_start = _track_start(ctrl)
@@ -686,7 +730,7 @@ def run_from_bag(bag: bagio.Bag, name: str | None = None) -> Run:
                               cfg.actuator_names)
     x, x_d, x_true, tau, tau_true = _drop_unscorable(
         bag, rows, rate, notes, x=x, x_d=x_d, x_true=x_true, tau=tau, tau_true=tau_true)
-    _unscorable_to_hold(phase, x, x_d, notes)
+    _unscorable_to_hold(phase, x, x_d, notes, qp_code)
     dx_cmd, tau_pred = (_status_vector(ctrl, key, w, rows) for key, w in
                         (('dx_cmd', m), ('tau_pred', n_act)))
     wall, step_rate = _timing(bag)

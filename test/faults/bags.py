@@ -833,3 +833,43 @@ def metadata_paths_inside(tmp_path: Path) -> Outcome:
     ok = [f for f in b.files if f.parent == bag] == b.files and len(outside) == 2 and refused
     return check(ok, f'read {read}; {len(outside)} outside named; 10001 entries: exit '
                  f'{status}{" (one line)" if refused else ""}')
+
+
+@probe('bags', 'unanswered-steps-held',
+       'a controller that answered nothing for 100 steps (stopped, SIGSTOP) and steps held '
+       'on a bad reference (no reference, phase hold): every such step counts as held, in '
+       'the frozen stretch, and the run fails on it')
+def unanswered_steps_held(tmp_path: Path) -> Outcome:
+    from continuum_control.analysis import bagio
+
+    store = bagio.typestore()
+    src = _bag(tmp_path)
+    base = _load(src).score
+    quiet = range(150, 250)
+    bad_ref = range(260, 290)
+
+    def silence(topic, t, raw):
+        k = _step(t)
+        if topic in ('/controller/status', '/command') and k in quiet:
+            return []
+        if topic == '/reference' and k in bad_ref:
+            return []
+        if topic == '/controller/status' and k in bad_ref:
+            msg = store.deserialize_cdr(raw, 'diagnostic_msgs/msg/DiagnosticArray')
+            for kv in msg.status[0].values:
+                if kv.key == 'code':
+                    kv.value = str(int(3))   # HELD_BAD_INPUT
+                elif kv.key == 'phase':
+                    kv.value = 'hold'
+            return [(t, store.serialize_cdr(msg, 'diagnostic_msgs/msg/DiagnosticArray'))]
+        return [(t, raw)]
+
+    run = _load(_rewrite(src, tmp_path / 'silent', silence))
+    s = run.score
+    want = len(quiet) + len(bad_ref)
+    noted = any('without a controller status' in n for n in run.notes)
+    ok = (s.held_steps >= base.held_steps + want and s.longest_frozen >= len(quiet)
+          and s.verdict == 'failed' and noted)
+    return check(ok, f'held {s.held_steps} (clean run {base.held_steps}; {len(quiet)} '
+                 f'unanswered + {len(bad_ref)} held on a bad reference), longest frozen '
+                 f'{s.longest_frozen}, verdict {s.verdict}; {"noted" if noted else "no note"}')
