@@ -234,6 +234,41 @@ def test_endpoint_table_matches_the_topic_table():
             assert topic_table.BY_NAME[t].publisher == node, (node, t)
 
 
+def test_orders_and_endpoints_derived_from_the_topic_table_are_the_hand_written_ones():
+    """bringup.graph derives them from topics.py; these literals are what they were when
+    written by hand (a change shows in the params files, the progress line, the errors)."""
+    from continuum_control.bringup import graph
+
+    assert graph.START_ORDER == ('recorder', 'trajectory', 'jacobian_estimator',
+                                 'controller', 'plant')
+    assert graph.STOP_ORDER == ('plant', 'controller', 'jacobian_estimator', 'trajectory',
+                                'recorder')
+    assert graph.ENDPOINTS == {
+        'recorder': (topic_table.SUBSCRIPTIONS['recorder'], ('run_config',)),
+        'trajectory': (topic_table.SUBSCRIPTIONS['trajectory'],
+                       ('reference', 'reference_path')),
+        'jacobian_estimator': (topic_table.SUBSCRIPTIONS['jacobian_estimator'],
+                               ('jacobian_estimator/status', 'jacobian', 'stiffness')),
+        'controller': (topic_table.SUBSCRIPTIONS['controller'],
+                       ('command', 'controller/status', 'controller/phase')),
+        'plant': (topic_table.SUBSCRIPTIONS['plant'],
+                  ('joint_states', 'tip', 'ground_truth/tip', 'ground_truth/joint_states',
+                   'backbone_load', 'backbone_shape', '/clock')),
+    }
+    assert list(graph.ENDPOINTS) == list(graph.START_ORDER)
+    # every publisher of the table is a node of the graph, and every table topic is
+    # published by one: the endpoints cover the whole table
+    table = topic_table.TOPICS + topic_table.RUN_STATE
+    assert {t.publisher for t in table} == set(graph.START_ORDER)
+    assert sorted(t for _, pubs in graph.ENDPOINTS.values() for t in pubs) == sorted(
+        t.name for t in table)
+    # the rule's ends: the recorder publishes no pair of the start gate, the plant the most
+    pairs = topic_table.matched_pairs()
+    count = {n: sum(p == n for p, _, _ in pairs) for n in graph.START_ORDER}
+    assert [count[n] for n in graph.START_ORDER] == sorted(count.values())
+    assert count['recorder'] == 0 and count['plant'] == max(count.values())
+
+
 @pytest.mark.processes
 def test_bringup_fails_a_run_locked_out_by_a_gate_instead_of_waiting(tmp_path):
     """The surrogate driven below tension_sensor_min (measurements 10 steps late, the
