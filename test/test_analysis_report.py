@@ -133,15 +133,16 @@ def test_analyze_into_a_closed_pipe_ends_quietly():
     assert 'Traceback' not in err and 'BrokenPipeError' not in err
 
 
-def test_analyze_shows_a_failed_run_and_still_exits_0(tmp_path, capsys):
-    """A run that fails its score is a result of the analysis, not an error of it."""
+def test_analyze_shows_a_failed_run_and_exits_1(tmp_path, capsys):
+    """A run that fails its score says so and exits 1 (issue 22: whoever opens the bag
+    later must not be told a failed run was fine); the table is printed all the same."""
     log = run_closed_loop({'path': 'square', 'max_steps': 15})
     bag = runs.write_run_bag(tmp_path / 'short', log)
-    assert cli.main([str(bag)]) == 0
+    assert cli.main([str(bag)]) == 1
     out = capsys.readouterr().out
     assert re.search(r'result\s+FAILED', out)
     assert 'FAILED: short: never converged' in out
-    assert cli.main([str(bag), '--json']) == 0
+    assert cli.main([str(bag), '--json']) == 1
     doc = json.loads(capsys.readouterr().out)
     assert doc[0]['score']['failed'] is True
     assert doc[0]['score']['fail_reasons'][0].startswith('never converged')

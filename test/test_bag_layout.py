@@ -40,7 +40,7 @@ def test_the_sink_writes_into_a_run_directory_and_the_reader_ignores_the_rest(tm
 
 
 def _scored_bag(tmp_path):
-    log = run_closed_loop({'path': 'square', 'laps': 0.1})
+    log = run_closed_loop({'path': 'square', 'laps': 0.3})   # converges: analyze exits 0
     return runs.write_run_bag(tmp_path / 'run2', log)
 
 

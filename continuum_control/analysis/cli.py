@@ -26,13 +26,15 @@ topics of the topic table it lacks, without decoding the messages.
 A run that fails the scoring rule (spec section 7: never converged, held for more than
 5 % of its tracking steps, or its probe failed) says so: ``result FAILED`` in its table
 and a ``FAILED: <run>: <reason>`` line under it; in ``--json``, ``score.failed`` and
-``score.fail_reasons``. That is a result of the analysis, not an error of it: the exit
-status stays 0.
+``score.fail_reasons``. A run the bringup itself ended failed (its result, kept in the
+bag's ``metadata.yaml``, see :mod:`continuum_control.bag.supervisor`) is failed here
+too, with the bringup's reason.
 
-Exit status: 0 (also for a run that failed its score); 1 when a path is not a readable bag
-(the one-line reason goes to stderr); 2 for a usage error, or a path that is not a file a
-bag can be read from (a FIFO, a device, a directory named ``.mcap``, an empty or a huge
-file: refused before it is opened).
+Exit status: 0 when every run is ok or degraded (``--strict``: ok); 1 when a run failed
+(so that whoever reads a bag later is not told a failed run was fine) or a path is not a
+readable bag (the one-line reason goes to stderr); 2 for a usage error, or a path that is
+not a file a bag can be read from (a FIFO, a device, a directory named ``.mcap``, an empty
+or a huge file: refused before it is opened).
 """
 from __future__ import annotations
 
@@ -100,6 +102,8 @@ def _parser() -> argparse.ArgumentParser:
     ap.add_argument('--formats', default='png,svg',
                     help='figure formats, comma-separated (default: png,svg)')
     ap.add_argument('--json', action='store_true', help='print the scores as JSON')
+    ap.add_argument('--strict', action='store_true',
+                    help='exit 1 on a degraded run too (converged, past a verdict limit)')
     return ap
 
 
@@ -153,7 +157,7 @@ def _main(argv: Sequence[str] | None = None) -> int:
             return 2
 
     # start-up cost: only when a run is scored
-    from ..core.scoring import degraded_lines, failure_lines, format_table
+    from ..core.scoring import degraded_lines, failure_lines, format_table, verdict_exit
     from . import runs  # start-up cost: the bag analysis only when a run is read
 
     status = 0
@@ -201,7 +205,9 @@ def _main(argv: Sequence[str] | None = None) -> int:
         print('== all runs')
         print(format_table({_unique(r.name, i, loaded): r.score
                             for i, r in enumerate(loaded)}))
-    return status
+    verdicts = verdict_exit({_unique(r.name, i, loaded): r.score
+                             for i, r in enumerate(loaded)}, strict=args.strict)
+    return max(status, verdicts)
 
 
 def _unique(name: str, i: int, runs_: list) -> str:

@@ -62,6 +62,7 @@ from ..bag.export import point_keys
 # the exporter moved to bag.export; its names stay importable here for existing callers
 from ..bag.export import encode_status, run_statuses, write_run_bag  # noqa: F401
 from ..bag.runconfig import config_yaml, parse_run_config  # noqa: F401 - re-exported
+from ..bag.supervisor import read_result
 
 PROBE, TRACK, DONE, HOLD = (int(p) for p in Phase)   # RunLog.phase codes (core.status)
 _NS = 1_000_000_000
@@ -758,6 +759,13 @@ def run_from_bag(bag: bagio.Bag, name: str | None = None) -> Run:
             notes.append(extra)
     dropped = rejections.node_rejections(bag)   # what the nodes dropped (issue #9)
     notes.extend(rejections.rejection_notes(dropped))
+    if bag.partial:
+        log.meta['partial_recording'] = True
+    said = read_result(bag.metadata)
+    if said is not None and not said['ok']:
+        log.meta['supervisor_failure'] = f'the bringup ended the run FAILED: {said["reason"]}'
+        notes.append(f'{log.meta["supervisor_failure"]} (after {said["steps"]} of '
+                     f'{said["total"]} steps)')
     score = score_log(log, step_rate)
     return Run(name=name, log=log, score=score, source=bag.path, missing=missing,
                notes=notes, meta=meta, stamps=rows.stamps, recorded_path=recorded, info=bag,

@@ -204,8 +204,24 @@ def run_one(cfg: Config, observer: Observer, out: Path, run_name: str, *, record
                     time.monotonic() - t0, observer_failed=observer_failed)
     res.notes.extend(notes)
     if record:
+        _keep_result(res)
         _score(res)
     return res
+
+
+def _keep_result(res: RunResult) -> None:
+    """The bringup's word on the run into its closed bag (``bag.supervisor``): a run it
+    ended failed is failed for whoever reads the bag later."""
+    if res.bag is None or not (res.bag / 'metadata.yaml').exists():
+        return
+    # start-up cost: the bag package only when a run was recorded
+    from continuum_control.bag.supervisor import record_result
+
+    try:
+        record_result(res.bag, res.ok, res.reason.splitlines()[0] if res.reason else '',
+                      res.steps, res.total)
+    except Exception as e:  # noqa: BLE001 - the bag stays as the recorder closed it
+        res.notes.append(f'could not add the bringup result to the bag: {e}')
 
 
 def _no_restart(p: NodeProcess, done: int, limit: int) -> str:

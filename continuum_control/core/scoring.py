@@ -47,7 +47,7 @@ from typing import Mapping
 import numpy as np
 
 from .paths import ReferencePath, tracking_steps
-from .status import StepCode
+from .status import Phase, StepCode
 
 CONVERGED_BELOW = 0.002   # [m] convergence: d_k < 2 mm ...
 CONVERGED_FOR = 20        # [steps] ... at step k and the next 20 steps
@@ -359,10 +359,12 @@ def score_run(x: np.ndarray, x_d: np.ndarray, path: ReferencePath, tau: np.ndarr
               probe_reason: str = '', limits: Limits = DEFAULT_LIMITS,
               tau_pred: np.ndarray | None = None, y: np.ndarray | None = None,
               y_min: np.ndarray | None = None, y_max: np.ndarray | None = None,
-              names: tuple[str, ...] | None = None, ended_early: str = '') -> Score:
+              names: tuple[str, ...] | None = None, ended_early: str = '',
+              degraded_by: str = '') -> Score:
     """Score the tracking rows of a run (spec section 7; see the module docstring).
     ``ended_early``: why the run stopped before its last tracking step ('' when it did
-    not): a failure reason of its own.
+    not): a failure reason of its own. ``degraded_by``: a reason the run is at best
+    degraded (a recording that ends before the run did).
 
     x, x_d (N, m) [m]: measured tip and reference; tau (N, n) [N] measured tensions with
     the tendons in columns 1..; tau_min, tau_max [N]: the tension bounds, numbers or (N,)
@@ -492,6 +494,8 @@ def score_run(x: np.ndarray, x_d: np.ndarray, path: ReferencePath, tau: np.ndarr
     hi_max = float(np.nanmax(_per_row(tau_max, max(N, 1)))) if N else float(
         np.max(np.asarray(tau_max, dtype=float)))
     more_fail, degraded = judge(score, hi_max, limits)
+    if degraded_by:
+        degraded = degraded + [degraded_by]
     reasons = reasons + more_fail
     return replace(score, failed=bool(reasons), fail_reasons=reasons,
                    degraded=bool(degraded) and not reasons,
@@ -521,11 +525,18 @@ def ended_early(log, failed: bool) -> str:
         want = tracking_steps(log.cfg, log.path)
     except (KeyError, TypeError, ValueError, AttributeError):
         return ''
-    got = int(np.count_nonzero(log.tracking))
+    # every step from the tracking start on counts (a held or unscorable one too), the
+    # closing DONE step not
+    k = np.asarray(log.k)
+    start = int(getattr(log, 'probe_steps', 0) or 0)
+    got = int(np.count_nonzero((k >= start) & (np.asarray(log.phase) != int(Phase.DONE))))
     if got >= want:
         return ''
     reason = str(getattr(log, 'reason', '') or '')
     why = '' if not reason or reason.startswith('path complete') else f' ({reason})'
+    if (getattr(log, 'meta', None) or {}).get('partial_recording'):
+        return (f'the recording ends after {got} of the run\'s {want} tracking steps (a '
+                'partial bag: the scores are of what was recorded)')
     return f'the run ended after {got} of its {want} tracking steps{why}'
 
 
@@ -551,7 +562,19 @@ def score_log(log, rate: float | None = None, bounds: tuple | None = None,
                      tau_true=None if tau_true is None else np.asarray(tau_true)[m],
                      dy=None if log.dy is None else log.dy[m],
                      probe_failed=failed, probe_reason=why, limits=limits,
-                     ended_early=ended_early(log, failed), **_travel_of(log, m))
+                     **_end_of(log, failed), **_travel_of(log, m))
+
+
+def _end_of(log, failed: bool) -> dict:
+    """score_run's ``ended_early`` / ``degraded_by`` of a RunLog: the supervisor's failure
+    (``meta['supervisor_failure']``, from the bag) and :func:`ended_early` (of a partial
+    recording, ``meta['partial_recording']``: degraded, not failed)."""
+    meta = getattr(log, 'meta', None) or {}
+    early = ended_early(log, failed)
+    partial = bool(early) and bool(meta.get('partial_recording'))
+    fail = [str(meta.get('supervisor_failure') or ''), '' if partial else early]
+    return {'ended_early': '; '.join(filter(None, fail)),
+            'degraded_by': early if partial else ''}
 
 
 def _travel_of(log, m: np.ndarray) -> dict:

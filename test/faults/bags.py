@@ -873,3 +873,28 @@ def unanswered_steps_held(tmp_path: Path) -> Outcome:
     return check(ok, f'held {s.held_steps} (clean run {base.held_steps}; {len(quiet)} '
                  f'unanswered + {len(bad_ref)} held on a bad reference), longest frozen '
                  f'{s.longest_frozen}, verdict {s.verdict}; {"noted" if noted else "no note"}')
+
+
+@probe('bags', 'bringup-verdict-kept',
+       "a run the bringup ended FAILED (a controller fault at step 275 of 1096) whose data "
+       "look fine: analyze reads the bringup's result from the bag, says FAILED with its "
+       'reason and exits 1; a bag the bringup passed stays as it scores')
+def bringup_verdict_kept(tmp_path: Path) -> Outcome:
+    from continuum_control.bag.supervisor import read_result, record_result
+
+    good = _bag(tmp_path, 'good')
+    record_result(good, True, 'path complete after 300 tracking steps', 390, 390)
+    bad = _bag(tmp_path, 'bad')
+    record_result(bad, False, 'controller fault: every measurement refused', 275, 1096)
+    s_good, out_good, _ = _analyze([str(good)])
+    s_bad, out_bad, err_bad = _analyze([str(bad)])
+    import yaml
+
+    meta = yaml.safe_load((bad / 'metadata.yaml').read_text())['rosbag2_bagfile_information']
+    kept = read_result(meta) == {'ok': False, 'reason': 'controller fault: every measurement '
+                                 'refused', 'steps': 275, 'total': 1096}
+    said = 'the bringup ended the run FAILED: controller fault' in out_bad + err_bad
+    ok = s_good == 0 and s_bad == 1 and said and kept
+    return check(ok, f'passed run: analyze exit {s_good}; failed run: exit {s_bad}, '
+                 f'{"reason shown" if said else "reason NOT shown"}; metadata '
+                 f'{"kept" if kept else "not kept"}')
