@@ -5,7 +5,8 @@ messages), the bag exporter and reader (``analysis/runs.py``), the graph monitor
 (``nodes/graph.py``) and the bringup's observer. No rclpy, no ROS message types.
 
 - **Stamps.** Step k is stamped ``t_k = round(k * 1e9 / rate)`` integer ns
-  (:func:`step_ns`); :func:`step_of` is the inverse, refusing stamps off the grid.
+  (:func:`step_ns`); :func:`nearest_step` is the inverse (the one stamp -> step rule,
+  scalar and array) and :func:`step_of` the checked one, refusing stamps off the grid.
 - **QoS kinds** (``state``, ``latched``, ``clock``) and their depth and durability: the
   topic table (:mod:`continuum_control.topics`), re-exported here.
 - **Phases**: :class:`Phase` (``core/status.py``, the one definition): integer codes in
@@ -53,6 +54,7 @@ inputs dropped by a gate and its own updates refused by one), and the identity k
 from __future__ import annotations
 
 import math
+import numbers
 from dataclasses import dataclass
 from typing import Any, Mapping, Sequence
 
@@ -66,7 +68,7 @@ from .topics import CLOCK, LATCHED, QOS_DEPTH, QOS_DURABILITY, STATE, entry
 __all__ = [
     'BadInput', 'ProtocolError', 'encode_value', 'decode_floats', 'decode_float',
     'decode_int', 'level_int', 'NS_PER_S', 'MAX_AHEAD', 'StampAhead', 'step_ns', 'steps_ns',
-    'steps_of', 'step_of',
+    'stamp_ns', 'nearest_step', 'steps_of', 'step_of',
     'STATE', 'LATCHED', 'CLOCK', 'QOS_DEPTH', 'QOS_DURABILITY', 'qos_kind',
     'Phase', 'PHASE_PROBE', 'PHASE_TRACK', 'PHASE_DONE', 'PHASE_HOLD', 'PHASES',
     'StepCode', 'EstimatorCode', 'LEVEL_OK', 'LEVEL_WARN', 'LEVEL_ERROR',
@@ -167,11 +169,16 @@ NS_PER_S = 1_000_000_000
 MAX_AHEAD = 1000
 
 
+def _rate(rate: Any) -> float:
+    """``rate`` [Hz] as a float; ValueError unless a positive finite number."""
+    if not (isinstance(rate, numbers.Real) and math.isfinite(rate) and rate > 0):
+        raise ValueError(f'rate = {rate!r} Hz: must be a positive finite number')
+    return float(rate)
+
+
 def step_ns(k: int, rate: float) -> int:
     """Integer nanoseconds of step ``k`` at ``rate`` [Hz]: ``round(k * 1e9 / rate)``."""
-    if not (isinstance(rate, (int, float)) and math.isfinite(rate) and rate > 0):
-        raise ValueError(f'rate = {rate!r} Hz: must be a positive finite number')
-    return int(round(int(k) * 1e9 / float(rate)))
+    return int(round(int(k) * 1e9 / _rate(rate)))
 
 
 def steps_ns(k: Any, rate: float) -> np.ndarray:
@@ -179,19 +186,42 @@ def steps_ns(k: Any, rate: float) -> np.ndarray:
     return np.rint(np.asarray(k, dtype=np.int64) * 1e9 / float(rate)).astype(np.int64)
 
 
+def stamp_ns(stamp: Any) -> int:
+    """Integer nanoseconds of a stamp (anything with ``sec`` and ``nanosec``, as a
+    ``builtin_interfaces/Time``), or of an integer (returned as is)."""
+    if isinstance(stamp, (int, np.integer)):
+        return int(stamp)
+    return int(stamp.sec) * NS_PER_S + int(stamp.nanosec)
+
+
+def nearest_step(ns: Any, rate: float) -> Any:
+    """The step nearest to a stamp ``ns`` [ns] at ``rate`` [Hz], no grid check: the one
+    rule ``round(ns * rate / 1e9)`` (half to even) of every stamp -> step conversion.
+
+    A scalar (int, numpy integer) gives an ``int``; an array (or a list) an int64 array of
+    its shape. ValueError unless ``rate`` is a positive finite number. The inverse of
+    :func:`step_ns` / :func:`steps_ns` on the grid; :func:`step_of` checks the grid.
+    """
+    r = _rate(rate)
+    if isinstance(ns, (np.ndarray, list, tuple)):
+        return np.rint(np.asarray(ns) * r / 1e9).astype(np.int64)
+    return int(round(ns * r / 1e9))
+
+
 def steps_of(ns: Any, rate: float) -> np.ndarray:
-    """The nearest step of each stamp of an array (N,) [ns] (no grid check): (N,) int64."""
-    return np.rint(np.asarray(ns) * float(rate) / 1e9).astype(np.int64)
+    """:func:`nearest_step` of an array of stamps (N,) [ns] (no grid check): (N,) int64."""
+    return nearest_step(np.asarray(ns), rate)
 
 
 def step_of(ns: int, rate: float, last_k: int = -1) -> int:
-    """The step index of a stamp ``ns`` [ns] at ``rate`` [Hz].
+    """The step index of a stamp ``ns`` [ns] at ``rate`` [Hz] (:func:`nearest_step`,
+    checked).
 
     Raises :class:`BadInput` when the stamp is not on the step grid or lies more than
     ``MAX_AHEAD`` steps ahead of ``last_k`` (the last step seen; -1 for none): then
     :class:`StampAhead` (a ``BadInput``) with the step.
     """
-    k = int(round(ns * rate / 1e9))
+    k = nearest_step(ns, rate)
     if k < 0 or step_ns(k, rate) != ns:
         raise BadInput(f'stamp {ns} ns is not a step of the {rate:g} Hz grid')
     if last_k >= 0 and k > last_k + MAX_AHEAD:

@@ -43,6 +43,58 @@ def test_stamp_rule_and_step_of():
     assert issubclass(wire.ProtocolError, wire.BadInput)
 
 
+#: awkward rates: 1e9 / rate is not an integer number of ns for most of them
+RATES = (3.0, 7.0, 30.0, 100.0, 333.3, 1000.0, 29.97, 2000.0)
+#: steps up to ~100 days at 1 kHz (ns below 2**53: exact as floats)
+STEPS = (0, 1, 2, 3, 999, 12345, 10**6 + 7, 10**8 + 3, 3 * 10**9 + 1)
+
+
+def _old_step_of(ns, rate):   # the copies nearest_step replaced, as they were written
+    return int(round(ns * rate / 1e9))
+
+
+def test_nearest_step_is_the_inverse_of_step_ns_scalar_and_array():
+    rng = np.random.default_rng(0)
+    for rate in (*RATES, 100, 1000):   # ints too
+        ks = np.array(sorted({*STEPS, *rng.integers(0, 10**9, 200).tolist()}),
+                      dtype=np.int64)
+        ns = wire.steps_ns(ks, rate)
+        assert [wire.step_ns(int(k), rate) for k in ks] == ns.tolist()
+        back = wire.nearest_step(ns, rate)
+        assert back.dtype == np.int64 and back.shape == ks.shape
+        assert np.array_equal(back, ks)
+        assert np.array_equal(wire.steps_of(ns, rate), ks)
+        for k, t in zip(ks.tolist(), ns.tolist()):
+            k1 = wire.nearest_step(t, rate)
+            assert type(k1) is int and k1 == k == wire.step_of(t, rate)
+            assert wire.nearest_step(np.int64(t), rate) == k
+
+
+def test_nearest_step_off_the_grid_rounds_half_to_even_like_the_old_copies():
+    rng = np.random.default_rng(1)
+    for rate in RATES:
+        ns = np.concatenate([rng.integers(-10**12, 10**15, 500),
+                             # exact half steps (where 1e9 / rate is a whole even number)
+                             np.arange(-5, 6) * 5_000_000 if rate == 100.0 else []]
+                            ).astype(np.int64)
+        scalar = [wire.nearest_step(int(t), rate) for t in ns]
+        assert scalar == [_old_step_of(int(t), rate) for t in ns]
+        assert scalar == wire.nearest_step(ns, rate).tolist()
+        assert scalar == np.rint(ns.astype(np.float64) * rate / 1e9).astype(np.int64).tolist()
+    assert wire.nearest_step([5_000_000, 15_000_000, 25_000_000], 100.0).tolist() == [0, 2, 2]
+    assert wire.nearest_step(-5_000_000, 100.0) == 0
+    for bad in (0, -100.0, float('nan'), float('inf'), None, '100'):
+        with pytest.raises(ValueError, match='rate'):
+            wire.nearest_step(10, bad)
+
+
+def test_stamp_ns():
+    class T:
+        sec, nanosec = 3, 250
+    assert wire.stamp_ns(T()) == 3_000_000_250
+    assert wire.stamp_ns(7) == 7 and wire.stamp_ns(np.int64(8)) == 8
+
+
 def test_phases_have_one_definition():
     assert [p.text for p in Phase] == list(wire.PHASES) == ['probe', 'track', 'done', 'hold']
     assert (loop.PROBE, loop.TRACK) == (Phase.PROBE, Phase.TRACK) == (0, 1)

@@ -511,7 +511,7 @@ def coverage_gaps(bag: bagio.Bag, rate: float, track_start: int | None,
             if track_start is None:
                 continue
             first = int(track_start)
-        steps = np.unique(np.rint(s.stamp.astype(np.float64) * rate / 1e9).astype(np.int64))
+        steps = np.unique(wire.nearest_step(s.stamp.astype(np.float64), rate))
         steps = steps[steps >= first]
         if not len(steps):
             continue
