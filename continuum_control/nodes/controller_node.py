@@ -30,11 +30,12 @@ from continuum_control.core.identity import NEW_RUN
 from continuum_control.core.join import StepJoin
 from continuum_control.core.session import ESTIMATE, MEASUREMENT, ControllerSession, Inputs
 from continuum_control.core.status import StepCode
-from continuum_control.nodes import protocol
+from continuum_control.nodes import inputs, protocol
 from continuum_control.nodes.common import (
     BadInput, BadInputGuard, declare_table_params, run_node, stamp_from_step)
 from continuum_control.nodes.config import ConfigReporter
 from continuum_control.nodes.identity import NodeIdentity
+from continuum_control.nodes.inputs import Input, InputPort
 from continuum_control.nodes.run import FAST_EXIT, FatalNodeError
 
 from rcl_interfaces.msg import ParameterDescriptor, ParameterType
@@ -43,6 +44,8 @@ from rclpy.node import Node
 
 #: the inputs of a step: measurement parts (required), reference and estimator status
 INPUTS = {'tip': 0, 'joint_states': 0, 'reference': 0, ESTIMATE: 0}
+#: the latched inputs, only until the first estimator status (joining a run in progress)
+LATCHED_INPUTS = ('jacobian', 'stiffness')
 #: wall time [s] between the end of the run and the exit (``exit_when_done``)
 EXIT_GRACE = 1.0
 #: the exit code of a run that failed (``exit_when_done``: PROBE_FAILED, FAULT_REFUSED)
@@ -80,12 +83,13 @@ class ControllerNode(Node):
         self.reporter = ConfigReporter(self, params.CONTROLLER, self.cfg,
                                        self.ident.report_keys)
         self._reset_run()
-        self.subs = [protocol.subscription(self, t, cb) for t, cb in (
-            ('tip', self._on_tip), ('joint_states', self._on_joints),
-            ('reference', self._on_reference), (ESTIMATE, self._on_est_status))]
+        self.port = InputPort(self.guard, self.ident, self.rate, self._inputs(),
+                              last=lambda: self.last_k, join=lambda: self.join,
+                              advance=self._try)
+        subs = self.port.subscribe(lambda t, cb: protocol.subscription(self, t, cb))
         # latched J / K: only for joining a run in progress; dropped at the first status
-        self.latched_subs = [protocol.subscription(self, t, lambda msg, t=t: self._on_latched(
-            msg, t)) for t in ('jacobian', 'stiffness')]
+        self.latched_subs = [subs.pop(t) for t in LATCHED_INPUTS]
+        self.subs = list(subs.values())
         self.timer = self.create_timer(min(0.05, self.session.timeout / 10.0),
                                        self._on_timer, clock=self.steady)
         s = self.session
@@ -133,48 +137,41 @@ class ControllerNode(Node):
                 log.info(text)
 
     # ------------------------------------------------------------------ input
-    def _mark_bad(self, msg, topic: str, reason: str) -> None:
-        self.guard.drop(topic, reason)
-        try:
-            k = int(round(protocol.ns_of(msg) * self.rate / 1e9))
-        except (AttributeError, TypeError, ValueError):
-            return
-        if self.join.mark_bad(topic, k, reason):
-            self._try()
+    def _inputs(self) -> tuple[Input, ...]:
+        """The inputs (``nodes/inputs.py``): a message that does not parse or that a gate
+        refuses marks its step's input bad (``mark_bad``), unless a good value is there."""
+        m, n, b = self.m, self.n, lambda: self.session.bounds
+        return (
+            Input('tip', lambda msg: protocol.parse_point(msg, 'tip', m),
+                  gates=lambda k, x: (gates.check_tip(x, b()), self.tip_gate.check(k, x)),
+                  order=inputs.MEASUREMENT, take=self._take_tip, join='tip',
+                  joined=lambda k, x: self.tip_gate.accept(k, x), mark_bad=True),
+            Input('joint_states', lambda msg: protocol.parse_joint_states(msg, n),
+                  gates=lambda k, jm: (gates.check_tensions(jm.tau, b()),
+                                       gates.check_positions(jm.y, self.cfg.y0, b())),
+                  order=inputs.MEASUREMENT, take=self._measured, join='joint_states',
+                  mark_bad=True, skip_answered=True),
+            Input('reference', lambda msg: protocol.parse_point(msg, 'reference', m),
+                  gates=lambda k, x_d: gates.check_reference(x_d, b()),
+                  order=inputs.PER_STEP, join='reference', mark_bad=True),
+            Input(ESTIMATE, lambda msg: protocol.parse_estimator_status(msg, m, n),
+                  order=inputs.STATUS, owner=params.ESTIMATOR, take=self._take_estimate,
+                  join=ESTIMATE, mark_bad=True),
+            *(Input(t, lambda msg, t=t, shape=shape: protocol.parse_matrix(msg, shape, t),
+                    step=inputs.NO_STEP, gates=lambda k, M, check=check: check(M, b()),
+                    order=inputs.LATCHED, take=lambda k, M, t=t: self._take_latched(t, M))
+              for t, shape, check in (('jacobian', (m, n), gates.check_jacobian),
+                                      ('stiffness', (n, n), gates.check_stiffness))),
+        )
 
-    def _gate(self, topic: str, k: int, check) -> bool:
-        """``check()`` (a gate); True when passed, else the message is dropped (counted per
-        gate) and step ``k``'s input marked bad unless a good value is there already."""
-        try:
-            check()
-            return True
-        except gates.Implausible as e:
-            self.guard.reject(topic, e)
-            if not self.join.has(topic, k) and self.join.mark_bad(
-                    topic, k, f'implausible {e}'):
-                self._try()
-            return False
-
-    def _parsed(self, msg, topic: str, parse, *args):
-        """(step, value) of a message on ``topic``, or None (dropped: marked bad when it
-        does not parse, its stamp as it is; an implausible stamp is named)."""
-        try:
-            value = parse(msg, *args)
-        except BadInput as e:
-            self._mark_bad(msg, topic, str(e))
-            return None
-        k = self.ident.step_of(topic, msg, self.rate, self.last_k)
-        return None if k is None else (k, value)
-
-    def _on_tip(self, msg) -> None:
-        got = self._parsed(msg, 'tip', protocol.parse_point, 'tip', self.m)
-        if got is None:
-            return
-        (k, x), b = got, self.session.bounds
-        if not (self._gate('tip', k, lambda: (gates.check_tip(x, b), self.tip_gate.check(k, x)))
-                and self.ident.measurement_ok('tip', k, x)):
-            return
+    def _measured(self, k: int, value):
+        """A measurement part in order: the measurements are not stale."""
         self.last_meas_time = time.monotonic()
+        return value
+
+    def _take_tip(self, k: int, x):
+        """A tip in order; a re-published one is answered again from the cache."""
+        self._measured(k, x)
         if self.stale:
             self.stale = False
             self.get_logger().info(f'measurements are back (step {k}): resuming')
@@ -183,40 +180,13 @@ class ControllerNode(Node):
             self.pub_status.publish(status)
             if cmd is not None:
                 self.pub_cmd.publish(cmd)
-            return
-        if self.join.put('tip', k, x):   # (a good value replaces a dropped one)
-            self.tip_gate.accept(k, x)
-            self._try()
+            return None
+        return x   # joined (a good value replaces a dropped one)
 
-    def _on_joints(self, msg) -> None:
-        got = self._parsed(msg, 'joint_states', protocol.parse_joint_states, self.n)
-        if got is None or not self.join.accepts('joint_states', got[0]):
-            return
-        (k, jm), b = got, self.session.bounds
-        if not self._gate('joint_states', k, lambda: (
-                gates.check_tensions(jm.tau, b), gates.check_positions(jm.y, self.cfg.y0, b))):
-            return
-        if self.ident.measurement_ok('joint_states', k, jm):
-            self.last_meas_time = time.monotonic()
-            self.join.put('joint_states', k, jm)
-            self._try()
-
-    def _on_reference(self, msg) -> None:
-        got = self._parsed(msg, 'reference', protocol.parse_point, 'reference', self.m)
-        if got is None:
-            return
-        k, x_d = got
-        if (self._gate('reference', k, lambda: gates.check_reference(x_d, self.session.bounds))
-                and self.ident.per_step_ok('reference', k, x_d)
-                and self.join.put('reference', k, x_d)):
-            self._try()
-
-    def _on_est_status(self, msg) -> None:
-        got = self._parsed(msg, ESTIMATE, protocol.parse_estimator_status, self.m, self.n)
-        if got is None or not self.ident.status_ok(ESTIMATE, params.ESTIMATOR, got[1],
-                                                   self.last_k):
-            return
-        k, st = got
+    def _take_estimate(self, k: int, st) -> None:
+        """An estimator status of this run: gated by the session (a refused J / K is
+        counted; a good status of the step stands), the latched inputs dropped; lockstep
+        joined, realtime taken at once."""
         gated, refused, log = self.session.gate_estimate(k, st)
         self._say(log)
         for s in self.latched_subs:
@@ -225,20 +195,18 @@ class ControllerNode(Node):
         if refused is not None:
             self.guard.reject(ESTIMATE, refused)
             if self.join.has(ESTIMATE, k):
-                return   # a good status of this step stands
+                return None   # a good status of this step stands
         if self.realtime:
             self.session.take_estimate(k, gated, time.monotonic())
         else:
             self.join.put(ESTIMATE, k, gated)
         self._try()
+        return None
 
-    def _on_latched(self, msg, topic: str) -> None:
+    def _take_latched(self, topic: str, M) -> None:
         """A latched J (``jacobian``) or K (``stiffness``), gated, for the session."""
-        is_J = topic == 'jacobian'
-        check = gates.check_jacobian if is_J else gates.check_stiffness
-        M = self.guard.parse(topic, lambda: check(protocol.parse_matrix(
-            msg, (self.m if is_J else self.n, self.n), topic), self.session.bounds))
-        self.session.take_latched(*((M, None) if is_J else (None, M)), time.monotonic())
+        self.session.take_latched(*((M, None) if topic == 'jacobian' else (None, M)),
+                                  time.monotonic())
 
     def _probe_report(self) -> tuple | None:
         """(sigma_tau, deadband) of the estimator's latched report (None: no report; None
