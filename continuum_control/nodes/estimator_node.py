@@ -84,11 +84,12 @@ import numpy as np
 from continuum_control.core import gates, params
 from continuum_control.core.estimator_session import EstimatorAnswer, EstimatorSession
 from continuum_control.core.join import StepJoin
-from continuum_control.nodes import protocol
+from continuum_control.nodes import inputs, protocol
 from continuum_control import topics as topic_table, wire
 from continuum_control.core.identity import NEW_RUN
 from continuum_control.nodes.config import ConfigReporter
 from continuum_control.nodes.identity import NodeIdentity, same_values
+from continuum_control.nodes.inputs import Input, InputPort
 from continuum_control.nodes.common import (
     BadInputGuard, declare_table_params, run_node, stamp_from_step)
 from continuum_control.nodes.run import FAST_EXIT
@@ -133,12 +134,11 @@ class EstimatorNode(Node):
         self.probe_keys: dict[str, str] = {}   # the probe report (wire.PROBE_REPORT_KEYS)
         self.reporter = ConfigReporter(self, params.ESTIMATOR, self.cfg, self._report_keys)
         self._reset_state()
-        self.subs = [
-            protocol.subscription(self, 'tip', self._on_tip),
-            protocol.subscription(self, 'joint_states', self._on_joints),
-            protocol.subscription(self, 'command', self._on_command),
-            protocol.subscription(self, 'controller/status', self._on_ctrl_status),
-        ]
+        self.port = InputPort(self.guard, self.ident, self.rate, self._inputs(),
+                              last=lambda: self.last_k, join=lambda: self.join,
+                              advance=self._process)
+        self.subs = list(self.port.subscribe(
+            lambda t, cb: protocol.subscription(self, t, cb)).values())
         self.get_logger().info(
             f'estimator ({self.cfg["jacobian_init"]} init, '
             f'{"J and K" if self.cfg["estimate_stiffness"] else "J"}), {self.cfg["timing"]}')
@@ -198,69 +198,40 @@ class EstimatorNode(Node):
         self.session.configure(cfg)
 
     # ------------------------------------------------------------------ input
-    def _step_of(self, msg, topic: str) -> int | None:
-        return self.ident.step_of(topic, msg, self.rate, self.last_k)
+    def _inputs(self) -> tuple[Input, ...]:
+        """The inputs (``nodes/inputs.py``): dropped when they do not parse or a gate
+        refuses them (counted; a step waits for its inputs, it is not answered held);
+        lockstep, the ones only too far ahead of the stamp order are held (:meth:`_hold`)
+        and fed again by :meth:`_catch_up`."""
+        m, n, b = self.m, self.n, lambda: self.bounds
+        return (
+            Input('tip', lambda msg: protocol.parse_point(msg, 'tip', m),
+                  gates=lambda k, x: (gates.check_tip(x, b()), self.tip_gate.check(k, x)),
+                  order=inputs.MEASUREMENT, hold=self._hold, take=self._take_tip,
+                  join='tip', joined=lambda k, x: self.tip_gate.accept(k, x),
+                  then=self._catch_up),
+            Input('joint_states', lambda msg: protocol.parse_joint_states(msg, n),
+                  gates=lambda k, jm: (gates.check_tensions(jm.tau, b()),
+                                       gates.check_positions(jm.y, self.cfg.y0, b())),
+                  order=inputs.MEASUREMENT, hold=self._hold, join='joint_states',
+                  then=self._catch_up),
+            Input('command', lambda msg: protocol.parse_command(msg, n),
+                  order=inputs.PER_STEP, hold=self._hold, join='command',
+                  late=lambda k, dy: self._too_late('command', k), then=self._catch_up),
+            Input('controller/status',
+                  lambda msg: protocol.parse_controller_status(msg, m, n),
+                  order=inputs.STATUS, owner=params.CONTROLLER,
+                  extra=lambda k, st: self.session.status_problem(st),
+                  track_start=lambda: self.track_start, take=self._take_status,
+                  join='controller/status', late=self._late_status),
+        )
 
-    def _on_tip(self, msg) -> None:
-        x = self.guard.parse('tip', protocol.parse_point, msg, 'tip', self.m)
-        if x is None:
-            return
-        k = self._step_of(msg, 'tip')
-        if k is None:
-            return
-        if self.guard.parse('tip', lambda: (gates.check_tip(x, self.bounds),
-                                            self.tip_gate.check(k, x))) is None:
-            return   # implausible (counted)
-        self._tip_in(k, x)
-        self._catch_up()
-
-    def _tip_in(self, k: int, x: np.ndarray) -> None:
-        """A tip that passed the value gates: in stamp order (or held), joined."""
-        if not self.ident.measurement_ok('tip', k, x, self._hold):
-            return
+    def _take_tip(self, k: int, x: np.ndarray) -> np.ndarray | None:
+        """A tip in order; a re-published measurement re-publishes the cached status."""
         if k == self.last_k and self.cached is not None:
             self.pub_status.publish(self.cached)  # a re-published measurement
-            return
-        if self.join.put('tip', k, x):
-            self.tip_gate.accept(k, x)
-            self._process()
-
-    def _on_joints(self, msg) -> None:
-        jm = self.guard.parse('joint_states', protocol.parse_joint_states, msg, self.n)
-        if jm is None:
-            return
-        k = self._step_of(msg, 'joint_states')
-        if k is None:
-            return
-        if self.guard.parse('joint_states', lambda: (
-                gates.check_tensions(jm.tau, self.bounds),
-                gates.check_positions(jm.y, self.cfg.y0, self.bounds))) is None:
-            return
-        self._joints_in(k, jm)
-        self._catch_up()
-
-    def _joints_in(self, k: int, jm: protocol.JointMeasurement) -> None:
-        if not self.ident.measurement_ok('joint_states', k, jm, self._hold):
-            return
-        if self.join.put('joint_states', k, jm):
-            self._process()
-
-    def _on_command(self, msg) -> None:
-        dy = self.guard.parse('command', protocol.parse_command, msg, self.n)
-        if dy is None:
-            return
-        k = self._step_of(msg, 'command')
-        if k is not None:
-            self._command_in(k, dy)
-            self._catch_up()
-
-    def _command_in(self, k: int, dy: np.ndarray) -> None:
-        if not self.ident.per_step_ok('command', k, dy, self._hold):
-            return
-        if self.join.put('command', k, dy):
-            self._process()
-        else:
-            self._too_late('command', k)
+            return None
+        return x
 
     def _too_late(self, topic: str, k: int) -> None:
         """Input ``k`` of the pair (k, k+1) came after step k+1 was answered without it (a
@@ -274,30 +245,21 @@ class EstimatorNode(Node):
             return
         self.guard.drop(topic, why)
 
-    def _on_ctrl_status(self, msg) -> None:
-        st = self.guard.parse('controller/status', protocol.parse_controller_status, msg,
-                              self.m, self.n)
-        if st is None:
-            return
-        k = self._step_of(msg, 'controller/status')
-        if k is None or not self.ident.status_ok('controller/status', params.CONTROLLER, st,
-                                                 self.last_k, self.session.status_problem(st),
-                                                 self.track_start):
-            return
+    def _take_status(self, k: int, st):
+        """A controller status of this run: gated (:meth:`_gate_model`), taken by the
+        session; lockstep joined (realtime: only taken)."""
         st = self._gate_model(st)
         if st is None:
-            return
+            return None
         self.session.take_status(st)
         self._report_probe(*self.session.probe_report)
-        if self.realtime:
-            return
-        if self.join.put('controller/status', k, st):
-            self._process()
-        else:
-            if st.J0 is not None:   # the probe's result counts, late or not
-                self.session.init_note = (self.session.init_from_status(st)
-                                          or self.session.init_note)
-            self._too_late('controller/status', k)
+        return None if self.realtime else st
+
+    def _late_status(self, k: int, st) -> None:
+        if st.J0 is not None:   # the probe's result counts, late or not
+            self.session.init_note = (self.session.init_from_status(st)
+                                      or self.session.init_note)
+        self._too_late('controller/status', k)
 
     def _gate_model(self, st):
         """``st`` without its J0 / K0 (and J / K) when they fail the gates (counted); None
@@ -345,8 +307,6 @@ class EstimatorNode(Node):
         """Lockstep: feed the held inputs the stamp order takes now (the oldest step first),
         then resynchronise on the newest held step with both measurements, if any."""
         order = ('tip', 'joint_states', 'command')
-        feed = {'tip': self._tip_in, 'joint_states': self._joints_in,
-                'command': self._command_in}
         while self.held:
             newest = self.ident.order.step
             s = min(self.held)
@@ -354,7 +314,7 @@ class EstimatorNode(Node):
                 got = self.held.pop(s)
                 for topic in order:
                     if topic in got:
-                        feed[topic](s, got[topic][0])
+                        self.port.take(topic, s, got[topic][0])
                 continue
             full = [k for k, got in self.held.items() if all(t in got for t in MEASUREMENT)]
             if not full:
@@ -391,7 +351,7 @@ class EstimatorNode(Node):
                                          note))
         self.reporter.publish_if_changed()
         if 'command' in got:
-            self._command_in(s, got['command'][0])
+            self.port.take('command', s, got['command'][0])
 
     # ------------------------------------------------------------------ steps
     def _process(self) -> None:
