@@ -92,13 +92,14 @@ def layout_problem(ours: Mapping[str, Any], theirs: Mapping[str, Any]) -> str | 
 
 
 def same_values(a: Any, b: Any) -> bool:
-    """Whether two parsed measurements (arrays, or objects of arrays) are identical."""
+    """Whether two parsed measurements (arrays, or objects of arrays) are identical (their
+    stamps, an object's ``ns`` or ``stamp``, are not part of the value)."""
     if isinstance(a, np.ndarray) or isinstance(b, np.ndarray):
         return np.array_equal(np.asarray(a), np.asarray(b))
     fa, fb = getattr(a, '__dict__', None), getattr(b, '__dict__', None)
     if fa is None or fb is None:
         return a == b
-    return all(same_values(fa[k], fb.get(k)) for k in fa if k != 'ns')
+    return all(same_values(fa[k], fb.get(k)) for k in fa if k not in ('ns', 'stamp'))
 
 
 class NodeIdentity:

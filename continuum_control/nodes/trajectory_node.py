@@ -42,14 +42,14 @@ from collections import OrderedDict
 from continuum_control.core import params
 from continuum_control.core.loop import reference_at
 from continuum_control.core.paths import path_for
-from continuum_control.nodes import protocol
+from continuum_control.nodes import inputs, protocol
 from continuum_control import topics as topic_table
 from continuum_control.core.identity import NEW_RUN, track_start_problem
 from continuum_control.nodes.config import ConfigReporter
 from continuum_control.nodes.identity import NodeIdentity
+from continuum_control.nodes.inputs import Input, InputPort
 from continuum_control.nodes.common import (
-    BadInput, BadInputGuard, declare_table_params, run_node, stamp_from_step,
-    step_from_stamp)
+    BadInputGuard, declare_table_params, run_node, stamp_from_step)
 from continuum_control.nodes.run import FAST_EXIT
 
 from rclpy.node import Node
@@ -63,6 +63,13 @@ class _Sender:
 
     def __init__(self, step: int, run_id: str, instance: str):
         self.step, self.run_id, self.instance = step, run_id, instance
+
+
+class _Tip:
+    """A parsed tip: x (m,) [m] and its stamp as it came (a reference answers with it)."""
+
+    def __init__(self, x, stamp):
+        self.x, self.stamp = x, stamp
 
 
 class TrajectoryNode(Node):
@@ -90,8 +97,21 @@ class TrajectoryNode(Node):
         self.reporter = ConfigReporter(
             self, params.TRAJECTORY, self.cfg,
             lambda: {**self.ident.report_keys(), **self.guard.report_keys()})
-        self.sub_tip = protocol.subscription(self, 'tip', self._on_tip)
-        self.sub_status = protocol.subscription(self, 'controller/phase', self._on_status)
+        self.port = InputPort(self.guard, self.ident, self.rate, (
+            # a tip of any step (the nearest one; a stray future tip is the controller's)
+            Input('tip', lambda msg: _Tip(protocol.parse_point(msg, 'tip', self.cfg.m),
+                                          msg.header.stamp),
+                  step=inputs.NEAREST, order=inputs.MEASUREMENT, take=self._on_tip),
+            # the controller's run state: its owner's, of this run (not far behind: last -1)
+            Input('controller/phase', lambda msg: (protocol.status_values(msg),
+                                                   protocol.track_start_of(msg)),
+                  step=inputs.GRID, order=inputs.STATUS, owner=params.CONTROLLER,
+                  sender=lambda k, v: _Sender(k, v[0].get('run_id', ''),
+                                              v[0].get('instance', '')),
+                  extra=lambda k, v: track_start_problem(self.track_start, v[1]),
+                  take=self._on_status)))
+        subs = self.port.subscribe(lambda t, cb: protocol.subscription(self, t, cb))
+        self.sub_tip, self.sub_status = subs['tip'], subs['controller/phase']
         lap = path_for({**self.cfg, 'laps': 1.0})   # one lap, where the path is
         self.pub_path.publish(protocol.path_msg(
             stamp_from_step(0, self.rate),
@@ -110,20 +130,9 @@ class TrajectoryNode(Node):
             self.last_tip = -1
             self.ahead = -1
 
-    def _on_status(self, msg) -> None:
+    def _on_status(self, k: int, got) -> None:
         """The controller's run state (``controller/phase``): ``track_start``."""
-        topic, owner = 'controller/phase', params.CONTROLLER
-        try:
-            vals = protocol.status_values(msg)
-            ts = protocol.track_start_of(msg)
-            k = protocol.step_of(msg, self.rate, -1)
-        except BadInput as e:
-            self.guard.drop(topic, str(e))
-            return
-        who = _Sender(k, vals.get('run_id', ''), vals.get('instance', ''))
-        if not self.ident.status_ok(topic, owner, who, -1,
-                                    track_start_problem(self.track_start, ts)):
-            return
+        ts = got[1]
         if ts is None or ts == self.track_start:
             return
         if self.track_start is not None:
@@ -136,18 +145,9 @@ class TrajectoryNode(Node):
         for k, stamp in pending.items():
             self._answer(k, stamp)
 
-    def _on_tip(self, msg) -> None:
-        x = self.guard.parse('tip', protocol.parse_point, msg, 'tip', self.cfg.m)
-        if x is None:
-            return
-        k = step_from_stamp(msg.header.stamp, self.rate)
-        if k < 0:
-            self.guard.drop('tip', f'negative stamp {msg.header.stamp}')
-            return
-        if not self.ident.measurement_ok('tip', k, x):
-            return
+    def _on_tip(self, k: int, tip: _Tip) -> None:
         self.last_tip = k
-        stamp = protocol.copy_stamp(msg.header.stamp)
+        stamp = protocol.copy_stamp(tip.stamp)
         if self.track_start is None:
             self.pending[k] = stamp
             while len(self.pending) > TIP_BUFFER:
