@@ -73,11 +73,12 @@ from continuum_control.core import gates, params
 from continuum_control.core.plants import PlantFailure, make_plant
 from continuum_control.core.resume import StateFile
 from continuum_control.core.status import StepCode
-from continuum_control.nodes import protocol
+from continuum_control.nodes import inputs, protocol
 from continuum_control.nodes.common import (
     BadInputGuard, declare_table_params, run_node, stamp_from_step, stamp_to_ns)
 from continuum_control.nodes.config import ConfigReporter, parse_report
 from continuum_control.nodes.identity import NodeIdentity
+from continuum_control.nodes.inputs import Input, InputPort
 from continuum_control.nodes.run import FAST_EXIT, FatalNodeError
 
 from rcl_interfaces.msg import ParameterDescriptor, ParameterType
@@ -146,7 +147,12 @@ class PlantNode(Node):
         self.pubs = {name: protocol.publisher(self, name) for name in (
             'joint_states', 'tip', 'ground_truth/tip', 'ground_truth/joint_states',
             'backbone_load', 'backbone_shape', '/clock')}
-        self.sub_cmd = protocol.subscription(self, 'command', self._on_command)
+        # the command: matched by its stamp (ns) with the measurement it answers
+        self.port = InputPort(self.guard, None, self.rate, (
+            Input('command', lambda msg: protocol.parse_command(msg, self.n),
+                  step=inputs.STAMP, order=inputs.COMMAND, take=self._on_command),))
+        self.sub_cmd = self.port.subscribe(
+            lambda t, cb: protocol.subscription(self, t, cb))['command']
         self.sub_status = protocol.subscription(self, 'controller/phase', self._on_status)
         # the other nodes' reports: what their publishers have matched (the start gate)
         self.reports: dict[str, dict] = {}
@@ -161,6 +167,7 @@ class PlantNode(Node):
                                   lockstep=not self.realtime,
                                   reports=[n for n in ('controller',) if n not in self.wait_for],
                                   layout=self.cfg)
+        self.port.ident = self.ident
         self.reporter = ConfigReporter(
             self, params.PLANT, self.cfg,
             lambda: {**self.ident.report_keys(start_step=self.start_step),
@@ -348,12 +355,7 @@ class PlantNode(Node):
         self.publish_measurement()
 
     # ------------------------------------------------------------------ input
-    def _on_command(self, msg) -> None:
-        dy = self.guard.parse('command', protocol.parse_command, msg, self.n)
-        if dy is None:
-            return
-        self.ident.tick()
-        ns = protocol.ns_of(msg)
+    def _on_command(self, ns: int, dy: np.ndarray) -> None:
         if not self.started:
             return
         if self.realtime:
