@@ -105,10 +105,13 @@ def _inside(fp: Path, root: Path) -> bool:
 
 
 def locate(path: str | Path) -> Source:
+    """The bag at ``path``: a rosbag2 directory (its ``metadata.yaml`` and the files it
+    lists, or its ``.mcap`` files), a directory of ``.mcap`` files, or one ``.mcap`` file
+    (``metadata.yaml`` itself: its directory). Raises :class:`BagError` (one line) for a
+    path that holds no bag, :class:`BagFileError` for one that is no file to read."""
     p = Path(path)
     if not p.exists():
         raise BagError(f'{p}: no such file or directory')
-    notes: list[str] = []
     if not p.is_dir() or p.suffix == '.mcap':
         if p.name == 'metadata.yaml' and p.is_file():
             return locate(p.parent)
@@ -118,53 +121,10 @@ def locate(path: str | Path) -> Source:
     if p.is_file():
         if not is_mcap(p):
             raise BagError(f'{p}: not an MCAP file (expected a rosbag2 directory or a .mcap)')
-        return Source(p, [p], None, notes)
-    meta_path = p / 'metadata.yaml'
-    metadata = None
-    partial = False
-    files: list[Path] = []
-    if meta_path.exists():
-        try:
-            size = meta_path.stat().st_size
-            if size > METADATA_MAX_BYTES:
-                raise ValueError(f'{size} bytes, above the {METADATA_MAX_BYTES} a '
-                                 'metadata.yaml is read up to')
-            doc = yaml.safe_load(meta_path.read_text(encoding='utf-8')) or {}
-            metadata = doc.get('rosbag2_bagfile_information', doc)
-            if not isinstance(metadata, dict):
-                raise ValueError('not a mapping')
-        except Exception as exc:  # noqa: BLE001 - fall back to the files themselves
-            first = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
-            notes.append(f'metadata.yaml is unreadable ({first}); reading the .mcap files')
-            metadata = None
-        if metadata is not None:
-            storage = metadata.get('storage_identifier', 'mcap')
-            if storage not in ('mcap', '', None):
-                raise BagError(f'{p}: storage {storage!r} is not supported (MCAP only)')
-            listed = metadata.get('relative_file_paths') or []
-            if not isinstance(listed, list) or len(listed) > MAX_LISTED_FILES:
-                raise BagError(f'{p}: metadata.yaml lists '
-                               f'{len(listed) if isinstance(listed, list) else "no list of"} '
-                               f'files (at most {MAX_LISTED_FILES}): not a bag this reader '
-                               'opens')
-            inside = p.resolve()
-            skipped: list[str] = []
-            for rel in listed:
-                fp = p / str(rel)
-                if not _inside(fp, inside):
-                    why = 'outside the bag directory'
-                else:
-                    why = file_problem(fp) if fp.exists() else 'missing'
-                if why is None and fp not in files:
-                    files.append(fp)
-                elif why is not None:
-                    skipped.append(f'{rel} is listed in metadata.yaml but {why}: not read '
-                                   '(partial)')
-                    partial = True
-            notes.extend(skipped[:NOTES_MAX])
-            if len(skipped) > NOTES_MAX:
-                notes.append(f'... and {len(skipped) - NOTES_MAX} more listed file(s) not '
-                             'read')
+        return Source(p, [p], None, [])
+    notes: list[str] = []
+    metadata = _read_metadata(p, notes)
+    files, partial = _listed_files(p, metadata, notes) if metadata is not None else ([], False)
     if files:   # a next file the metadata does not list yet (a recorder killed early)
         extra = sorted((f for f in p.glob('*.mcap') if f not in files
                         and file_problem(f) is None and is_mcap(f)), key=_split_order)
@@ -173,15 +133,7 @@ def locate(path: str | Path) -> Source:
                          'read after the listed files')
             files += extra
     if not files:
-        files = sorted((f for f in p.glob('*.mcap') if file_problem(f) is None),
-                       key=_split_order)
-        if not files and partial:
-            raise BagFileError(f'{p}: nothing to read: {notes[-1]}')
-        if not files:
-            raise BagError(f'{p}: not a bag (no metadata.yaml and no .mcap file in it)')
-        if not meta_path.exists():
-            notes.append('no metadata.yaml (the recording did not finish?): '
-                         'reading the .mcap files directly')
+        files = _files_without_metadata(p, partial, notes)
     bad = [f for f in files if not is_mcap(f)]
     if bad and len(bad) == len(files):
         raise BagError(f'{p}: not a bag ({bad[0].name} is not an MCAP file)')
@@ -189,6 +141,75 @@ def locate(path: str | Path) -> Source:
         notes.append(f'{f.name} is not an MCAP file: skipped')
     return Source(p, [f for f in files if f not in bad], metadata, notes,
                   partial or bool(bad))
+
+
+def _read_metadata(p: Path, notes: list[str]) -> dict | None:
+    """The bag directory ``p``'s ``metadata.yaml`` (its ``rosbag2_bagfile_information``),
+    None when there is none or it is unreadable or too large (noted): the ``.mcap`` files
+    are read then. A storage other than MCAP is refused (:class:`BagError`)."""
+    meta_path = p / 'metadata.yaml'
+    if not meta_path.exists():
+        return None
+    try:
+        size = meta_path.stat().st_size
+        if size > METADATA_MAX_BYTES:
+            raise ValueError(f'{size} bytes, above the {METADATA_MAX_BYTES} a '
+                             'metadata.yaml is read up to')
+        doc = yaml.safe_load(meta_path.read_text(encoding='utf-8')) or {}
+        metadata = doc.get('rosbag2_bagfile_information', doc)
+        if not isinstance(metadata, dict):
+            raise ValueError('not a mapping')
+    except Exception as exc:  # noqa: BLE001 - fall back to the files themselves
+        first = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
+        notes.append(f'metadata.yaml is unreadable ({first}); reading the .mcap files')
+        return None
+    storage = metadata.get('storage_identifier', 'mcap')
+    if storage not in ('mcap', '', None):
+        raise BagError(f'{p}: storage {storage!r} is not supported (MCAP only)')
+    return metadata
+
+
+def _listed_files(p: Path, metadata: dict, notes: list[str]) -> tuple[list[Path], bool]:
+    """The files ``metadata.yaml`` lists that can be read, and whether one could not
+    (partial): only files inside the bag directory (links followed), at most
+    :data:`MAX_LISTED_FILES` listed (more: :class:`BagError`), :data:`NOTES_MAX` notes."""
+    listed = metadata.get('relative_file_paths') or []
+    if not isinstance(listed, list) or len(listed) > MAX_LISTED_FILES:
+        raise BagError(f'{p}: metadata.yaml lists '
+                       f'{len(listed) if isinstance(listed, list) else "no list of"} '
+                       f'files (at most {MAX_LISTED_FILES}): not a bag this reader opens')
+    inside = p.resolve()
+    files: list[Path] = []
+    skipped: list[str] = []
+    for rel in listed:
+        fp = p / str(rel)
+        if not _inside(fp, inside):
+            why = 'outside the bag directory'
+        else:
+            why = file_problem(fp) if fp.exists() else 'missing'
+        if why is None and fp not in files:
+            files.append(fp)
+        elif why is not None:
+            skipped.append(f'{rel} is listed in metadata.yaml but {why}: not read (partial)')
+    notes.extend(skipped[:NOTES_MAX])
+    if len(skipped) > NOTES_MAX:
+        notes.append(f'... and {len(skipped) - NOTES_MAX} more listed file(s) not read')
+    return files, bool(skipped)
+
+
+def _files_without_metadata(p: Path, partial: bool, notes: list[str]) -> list[Path]:
+    """The ``.mcap`` files of ``p`` in split order, when the metadata lists none that can
+    be read (or there is none); :class:`BagError` when there are none either."""
+    files = sorted((f for f in p.glob('*.mcap') if file_problem(f) is None),
+                   key=_split_order)
+    if not files and partial:
+        raise BagFileError(f'{p}: nothing to read: {notes[-1]}')
+    if not files:
+        raise BagError(f'{p}: not a bag (no metadata.yaml and no .mcap file in it)')
+    if not (p / 'metadata.yaml').exists():
+        notes.append('no metadata.yaml (the recording did not finish?): '
+                     'reading the .mcap files directly')
+    return files
 
 
 def _split_order(f: Path) -> tuple:
