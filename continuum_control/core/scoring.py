@@ -350,6 +350,59 @@ def judge(s: Score, tau_max: float, limits: Limits = DEFAULT_LIMITS
     return fail, deg
 
 
+def _code_stats(codes: np.ndarray | None, dy: np.ndarray | None, N: int
+                ) -> tuple[dict, int, int, int]:
+    """(steps per code name, held steps, recovering steps, longest frozen stretch) of N
+    tracking rows: codes (N,) or None, dy (N, n) [m] or None (frozen: no motion)."""
+    counts: dict = {}
+    held = recovering = 0
+    frozen = np.zeros(N, dtype=bool)
+    if codes is not None:
+        for c, k in sorted(Counter(int(v) for v in codes).items()):
+            counts[StepCode(c).name if c in StepCode._value2member_map_ else str(c)] = k
+        is_held = _is_held(codes)
+        held = int(is_held.sum())
+        recovering = int(np.sum(codes == StepCode.RECOVERING))
+        frozen |= is_held
+    if dy is not None and N:
+        dyf = dy.reshape(N, -1)
+        known = np.isfinite(dyf).all(axis=1)
+        still = known & (np.abs(np.nan_to_num(dyf)) <= FROZEN_DY).all(axis=1)
+        frozen = np.where(known, still, frozen)
+    return counts, held, recovering, longest_true_run(frozen)
+
+
+def _run_failures(N: int, conv: int, d: np.ndarray, tip_source: str,
+                  codes: np.ndarray | None, held: int, longest: int, probe_failed: bool,
+                  probe_reason: str, ended_early: str) -> list[str]:
+    """The failures a run's course shows, in order (the probe, no tracking step, never
+    converged, a controller fault, an early end, held too long); the statistics'
+    failures are :func:`judge`'s."""
+    reasons: list[str] = []
+    if probe_failed:
+        reasons.append('the probe failed' + (f': {probe_reason}' if probe_reason else ''))
+    if N == 0:
+        if not probe_failed:
+            reasons.append('no tracking step: the run never reached the path')
+    elif conv < 0:
+        best = float(np.nanmin(d)) * 1e3 if np.isfinite(d).any() else float('nan')
+        reasons.append(f'never converged: the {tip_source} path deviation never stayed below '
+                       f'{CONVERGED_BELOW * 1e3:g} mm for {CONVERGED_FOR + 1} consecutive '
+                       f'steps (smallest {best:.3f} mm, {N} tracking steps)')
+    if codes is not None and N and np.any(codes == StepCode.FAULT_REFUSED):
+        first = int(np.flatnonzero(codes == StepCode.FAULT_REFUSED)[0])
+        reasons.append(f'controller fault from tracking step {first}: every measurement was '
+                       'refused (FAULT_REFUSED: a plausibility gate or bad input for '
+                       'measurement_timeout); it held for good')
+    if ended_early:
+        reasons.append(ended_early)
+    if N and held > HELD_FAIL_FRACTION * N:
+        reasons.append(f'held for {held} of {N} tracking steps ({100.0 * held / N:.1f} %, more '
+                       f'than {100 * HELD_FAIL_FRACTION:g} %); longest frozen stretch '
+                       f'{longest} steps')
+    return reasons
+
+
 def score_run(x: np.ndarray, x_d: np.ndarray, path: ReferencePath, tau: np.ndarray,
               tau_min: float | np.ndarray, tau_max: float | np.ndarray,
               qp_code: np.ndarray | None = None,
@@ -415,45 +468,9 @@ def score_run(x: np.ndarray, x_d: np.ndarray, path: ReferencePath, tau: np.ndarr
     _, viol_m, m_lo, m_hi = _tension_stats(_tendons(tau, N), tau_min, tau_max)
     t_bb = tt.mean(axis=1)   # the mean tendon tension (eq. 6 for two)
 
-    counts: dict = {}
-    held = recovering = 0
-    frozen = np.zeros(N, dtype=bool)
-    if codes is not None:
-        for c, k in sorted(Counter(int(v) for v in codes).items()):
-            counts[StepCode(c).name if c in StepCode._value2member_map_ else str(c)] = k
-        is_held = _is_held(codes)
-        held = int(is_held.sum())
-        recovering = int(np.sum(codes == StepCode.RECOVERING))
-        frozen |= is_held
-    if dy is not None and N:
-        dyf = dy.reshape(N, -1)
-        known = np.isfinite(dyf).all(axis=1)
-        still = known & (np.abs(np.nan_to_num(dyf)) <= FROZEN_DY).all(axis=1)
-        frozen = np.where(known, still, frozen)
-    longest = longest_true_run(frozen)
-
-    reasons: list[str] = []
-    if probe_failed:
-        reasons.append('the probe failed' + (f': {probe_reason}' if probe_reason else ''))
-    if N == 0:
-        if not probe_failed:
-            reasons.append('no tracking step: the run never reached the path')
-    elif conv < 0:
-        best = float(np.nanmin(d)) * 1e3 if np.isfinite(d).any() else float('nan')
-        reasons.append(f'never converged: the {tip_source} path deviation never stayed below '
-                       f'{CONVERGED_BELOW * 1e3:g} mm for {CONVERGED_FOR + 1} consecutive '
-                       f'steps (smallest {best:.3f} mm, {N} tracking steps)')
-    if codes is not None and N and np.any(codes == StepCode.FAULT_REFUSED):
-        first = int(np.flatnonzero(codes == StepCode.FAULT_REFUSED)[0])
-        reasons.append(f'controller fault from tracking step {first}: every measurement was '
-                       'refused (FAULT_REFUSED: a plausibility gate or bad input for '
-                       'measurement_timeout); it held for good')
-    if ended_early:
-        reasons.append(ended_early)
-    if N and held > HELD_FAIL_FRACTION * N:
-        reasons.append(f'held for {held} of {N} tracking steps ({100.0 * held / N:.1f} %, more '
-                       f'than {100 * HELD_FAIL_FRACTION:g} %); longest frozen stretch '
-                       f'{longest} steps')
+    counts, held, recovering, longest = _code_stats(codes, dy, N)
+    reasons = _run_failures(N, conv, d, tip_source, codes, held, longest, probe_failed,
+                            probe_reason, ended_early)
 
     # the largest distance of a scored tension beyond a bound [N], and the off-path steps'
     # physical limit
