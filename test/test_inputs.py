@@ -219,3 +219,45 @@ def test_bad_declarations():
         InputPort(guard, None, RATE, [Input('t', parse, join='t')])
     with pytest.raises(ValueError, match='twice'):
         InputPort(guard, None, RATE, [Input('t', parse, step=inputs.NEAREST)] * 2)
+
+
+def test_a_status_from_a_stranger_is_dropped_before_its_content_is_parsed():
+    """Issue 22, owner before content: a status of another run (or another instance of
+    its owner) carrying a NaN J is dropped as a stranger's: its step is not marked bad
+    (the run is not held on it), the parser never sees it; the owner's own NaN J is a bad
+    step of this run."""
+    from continuum_control.core.identity import RunIdentity
+
+    def status(run_id, instance, j):
+        kv = [SimpleNamespace(key='run_id', value=run_id),
+              SimpleNamespace(key='instance', value=instance),
+              SimpleNamespace(key='J', value=j)]
+        m = msg(6)
+        m.status = [SimpleNamespace(values=kv)]
+        return m
+
+    parsed = []
+
+    def parse_status(m):
+        parsed.append(m)
+        j = m.status[0].values[2].value
+        if 'nan' in j:
+            raise wire.BadInput('J is not finite')
+        return SimpleNamespace(step=6)
+
+    guard = BadInputGuard(Log(), period=0.0)
+    ident = FakeIdentity(guard)
+    ident.ids = RunIdentity('controller', run_id='run-a')
+    ident.ids.owners['jacobian_estimator'] = 'est-1'
+    join = StepJoin({'est': 0, 'x': 0}, required=('x',))
+    port = InputPort(guard, ident, RATE, [Input('est', parse_status, order=inputs.STATUS,
+                                                owner='jacobian_estimator', join='est',
+                                                mark_bad=True)],
+                     last=lambda: join.last, join=lambda: join, advance=lambda: None)
+    port.receive('est', status('run-b', 'est-1', 'nan,nan'))      # another run
+    port.receive('est', status('run-a', 'est-2', 'nan,nan'))      # not this run's owner
+    assert parsed == [] and join.bad == {} and guard.counts == {'est': 2}
+    assert 'not this run' in guard.last_reason['est'] or 'not from' in \
+        guard.last_reason['est']
+    port.receive('est', status('run-a', 'est-1', 'nan,nan'))      # the owner's own
+    assert len(parsed) == 1 and join.bad_at(6) == {'est': 'J is not finite'}

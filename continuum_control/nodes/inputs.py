@@ -158,6 +158,8 @@ class InputPort:
         """A message on ``inp``'s topic: parse, step, gates, then :meth:`take`."""
         if isinstance(inp, str):
             inp = self.inputs[inp]
+        if inp.order == STATUS and not self._owner_first(inp, msg):
+            return
         try:
             value = inp.parse(msg)
         except Implausible as e:
@@ -209,6 +211,30 @@ class InputPort:
             inp.late(k, value)
 
     # ------------------------------------------------------------------ the rules
+    def _owner_first(self, inp: Input, msg: Any) -> bool:
+        """A status's sender before its content: the ``run_id`` and ``instance`` keys read
+        from the message as it is, and one that is not this run's owner dropped before
+        anything else is parsed (a stray status with a NaN J is a stranger's, not a bad
+        step of this run). A message without them goes on to the parser (which names
+        what is wrong with it)."""
+        ids = getattr(self.ident, 'ids', None)
+        if ids is None:
+            return True
+        try:
+            st = msg.status[0]
+            vals = {kv.key: kv.value for kv in st.values
+                    if kv.key in ('run_id', 'instance')}
+        except (AttributeError, IndexError, TypeError):
+            return True
+        if 'instance' not in vals:
+            return True
+        why = ids.status_problem(inp.owner, str(vals.get('run_id', '')),
+                                 str(vals['instance']))
+        if why is None:
+            return True
+        self.guard.drop(inp.topic, f'status {why}')
+        return False
+
     def _dropped(self, inp: Input, msg: Any, reason: str) -> None:
         """A message that does not parse: dropped; ``mark_bad``: its stamp's nearest step
         (as it is, if it has one) marked bad."""

@@ -369,6 +369,33 @@ def stale_status(tmp_path):
                  f'controller: {why}; {how}')
 
 
+@probe(AREA, 'stray-status-nan-j', 'a jacobian_estimator/status of another run (its own '
+       'run id and instance) carrying a NaN J at the current step: dropped as a '
+       "stranger's before it is parsed, the step not held; the run equals the loop",
+       ros=True)
+def stray_status_nan_j(tmp_path):
+    from diagnostic_msgs.msg import KeyValue
+
+    from continuum_control.core.status import EstimatorCode
+    from continuum_control.nodes import protocol
+
+    def act(s, g, o):
+        k = g.monitor.last_step + 1
+        msg = protocol.estimator_status_msg(_stamp(k), k, EstimatorCode.UPDATED, 'stray', 9,
+                                            np.full((2, 3), np.nan), np.eye(3), 1.0)
+        msg.status[0].values += [KeyValue(key='run_id', value='0123456789abcdef'),
+                                 KeyValue(key='instance', value='fedcba9876543210')]
+        s.send('jacobian_estimator/status', msg)
+
+    facts, mon, log = _stray_run(_cfg(jacobian_init='surrogate', max_steps=300),
+                                 ['jacobian_estimator/status'], 200, act)
+    same, how = _same_as_loop(mon, log)
+    c = facts['nodes']['controller']
+    why = c['reasons'].get('jacobian_estimator/status', 'not dropped')
+    return check(facts['finished'] and same and 'not this run' in why,
+                 f'controller: {why}; {how}')
+
+
 @probe(AREA, 'second-trajectory', 'a second node publishing references (each real one '
        'echoed 5 mm off) is named once in the controller\'s log and status (intruders); '
        'its duplicates are dropped and the run equals the loop', ros=True)
