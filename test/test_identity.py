@@ -36,6 +36,26 @@ def test_stamp_order_drops_out_of_order_changed_duplicates_and_jumps():
     assert realtime.problem('tip', 7, 0, lambda a, b: a == b) is None   # ticks skipped
 
 
+def test_realtime_a_far_jump_is_taken_only_when_the_next_measurement_follows_it():
+    """Issue 22: realtime, one stray tip 500 steps ahead is dropped and the real steps go
+    on (it used to become the newest and every real tip was then out of order); a real
+    gap (a stall of the plant: 60 steps) is taken at its second measurement."""
+    eq = lambda a, b: a == b   # noqa: E731
+    order = ident.StampOrder(lockstep=False, jump=ident.REALTIME_JUMP)
+    for k in range(100):
+        assert order.problem('tip', k, k, eq) is None
+    why = order.problem('tip', 600, 600, eq)
+    assert isinstance(why, ident.AheadStamp) and 'taken once the next tip follows' in why
+    for k in range(100, 110):                                  # the real ones go on
+        assert order.problem('tip', k, k, eq) is None
+    assert order.step == 109
+    assert order.problem('tip', 170, 170, eq) is not None      # a stall: the first after it
+    assert order.problem('tip', 171, 171, eq) is None          # continues: taken
+    assert order.step == 171
+    assert order.problem('tip', 150, 150, eq) is not None      # and the old ones are old
+    assert order.problem('tip', 175, 175, eq) is None          # ticks skipped, as before
+
+
 def test_stamp_order_ahead_is_marked_and_a_resync_moves_the_order_on():
     order = ident.StampOrder(lockstep=True)
     for k in range(3):

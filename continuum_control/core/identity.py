@@ -56,6 +56,11 @@ NEW_RUN, RESUMED = 'new_run', 'resumed'
 STATUS_SLACK = 200
 #: realtime: a measurement more than this many steps ahead of the newest is implausible
 REALTIME_AHEAD = 1000
+#: realtime: a measurement more than this many steps (but at most REALTIME_AHEAD) ahead
+#: of the newest is taken once the next one on its topic continues from it: a gap that
+#: long (the plant or the node stalled) is real when the measurements go on from there;
+#: one stray far-ahead stamp is dropped and the node stays on the real steps
+REALTIME_JUMP = 25
 
 
 def new_token() -> str:
@@ -224,9 +229,13 @@ class StampOrder:
     ``lockstep``: the next measurement is at most one step ahead of the newest.
     """
 
-    def __init__(self, lockstep: bool, ahead: int | None = None):
+    def __init__(self, lockstep: bool, ahead: int | None = None, jump: int | None = None):
         self.lockstep = bool(lockstep)
         self.ahead = (1 if lockstep else REALTIME_AHEAD) if ahead is None else int(ahead)
+        #: a larger step ahead needs the next measurement of its topic to follow it
+        #: (None: no such rule); per topic, the far step waiting for that
+        self.jump = None if jump is None else int(jump)
+        self.far_step: dict[str, int] = {}
         self.newest: dict[str, tuple[int, Any]] = {}
         #: after a restart is announced: the step the next measurement must have
         self.expected: int | None = None
@@ -265,6 +274,14 @@ class StampOrder:
             return ahead_stamp(f'stamp of step {k}, {k - newest} steps ahead of step {newest}'
                                + (' (lockstep: one step at a time)' if self.lockstep else ''),
                                k - newest)
+        if self.jump is not None and newest >= 0 and k > newest + self.jump:
+            far = self.far_step.get(topic)
+            if far is None or not 0 < k - far <= self.jump:
+                self.far_step[topic] = k
+                return ahead_stamp(f'stamp of step {k}, {k - newest} steps ahead of step '
+                                   f'{newest}: taken once the next {topic} follows it',
+                                   k - newest)
+        self.far_step.pop(topic, None)
         self.newest[topic] = (k, value)
         return None
 

@@ -135,7 +135,7 @@ class NodeIdentity:
         self.ids = core.RunIdentity(section, declare_run_id(node) if run_id is None
                                     else run_id)
         self.lockstep = bool(lockstep)
-        self.order = core.StampOrder(lockstep)
+        self.order = core.StampOrder(lockstep, jump=None if lockstep else core.REALTIME_JUMP)
         self.loose = core.StampOrder(False)   # references, commands: any step ahead
         self.far = core.FarAhead()   # stamps too far ahead: rejoin on the plant's pair
         #: node -> its latest report taken (of this run's instance of that node)
