@@ -327,20 +327,25 @@ def test_a_node_refuses_a_bad_params_file_in_one_line(tmp_path):
 
 
 @pytest.mark.processes
-@pytest.mark.parametrize('sig, code, word', [(2, 130, 'interrupted'), (15, 143, 'terminated')])
-@pytest.mark.parametrize('module', ['continuum_control.analysis.cli',
-                                    'continuum_control.analysis.report'])
-def test_analysis_commands_stop_on_a_signal_with_one_line(tmp_path, module, sig, code, word):
-    """Issue 22: Ctrl-C (or SIGTERM) from the first import on: one line, exit 130 (143),
-    no traceback; SIGINT inherited as ignored (a background job) too."""
+@pytest.mark.parametrize('sig, word', [(2, 'interrupted'), (15, 'terminated')])
+@pytest.mark.parametrize('name', ['analyze', 'report', 'bringup'])
+def test_commands_stop_on_a_signal_in_their_imports_with_one_line(tmp_path, name, sig, word):
+    """Issue 22: Ctrl-C (or SIGTERM) from the first import on: one line, exit 130 (143 for
+    SIGTERM to analyze / report, which have nothing to finalise; the bringup's is 130
+    always), no traceback; SIGINT inherited as ignored (a background job) too."""
     import signal
+
+    from continuum_control.quiet import COMMANDS
 
     from test_node_signals import _wait_mapped
 
-    name = 'analyze' if module.endswith('cli') else 'report'
-    args = [sys.executable, '-m', module, str(ROOT / 'bags' / 'sample')]
-    if name == 'report':
-        args += ['--out', str(tmp_path / 'rep')]
+    module, term_code = COMMANDS[name]
+    code = 130 if sig == 2 else term_code
+    args = [sys.executable, '-m', module]
+    if name != 'bringup':
+        args.append(str(ROOT / 'bags' / 'sample'))
+    if name != 'analyze':
+        args += ['--out', str(tmp_path / 'out')]
     proc = subprocess.Popen(args, cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
                             text=True, env=dict(os.environ, PYTHONPATH=str(ROOT)),
                             preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_IGN))
@@ -353,3 +358,15 @@ def test_analysis_commands_stop_on_a_signal_with_one_line(tmp_path, module, sig,
             proc.kill()
     assert proc.returncode == code, (out, err)
     assert err.strip().splitlines()[-1] == f'{name}: {word}' and 'Traceback' not in err, err
+
+
+def test_an_output_directory_that_is_a_dangling_link_is_refused_in_one_line(tmp_path):
+    """Issue 22: ``--out`` as a symbolic link to nothing was a FileExistsError from deep in
+    the bringup; now one line naming the link and its target, exit 2 before anything."""
+    link = tmp_path / 'out'
+    link.symlink_to(tmp_path / 'gone')
+    with pytest.raises(cli_config.ConfigError, match='a symbolic link to .*gone, which does '
+                       'not exist'):
+        cli_config.check_out_dir(link)
+    (tmp_path / 'gone').mkdir()
+    assert cli_config.check_out_dir(link) == link       # a link to a directory is fine

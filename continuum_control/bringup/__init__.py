@@ -58,6 +58,10 @@ options and :func:`main`); ``__main__`` runs :func:`main`.
 """
 from __future__ import annotations
 
+# first of all: a Ctrl-C during the imports (nothing started yet) is one line and exit
+# 130, no traceback (continuum_control.quiet); main() takes the signals over before it
+# starts anything, and gives them back to it after
+from continuum_control import quiet  # noqa: F401
 import sys  # noqa: F401  (bringup.sys, as when the bringup was one module)
 
 from continuum_control.bringup.cli import (EPILOG, EXIT_CONFIG, EXIT_FAILED,

@@ -11,6 +11,7 @@ import sys
 import time
 from typing import Sequence
 
+from continuum_control import quiet
 from continuum_control.bringup.config import (build_configs, normalise_namespace,
                                               unique_run_name)
 from continuum_control.bringup.observer import Observer
@@ -251,4 +252,11 @@ def main(argv: Sequence[str] | None = None) -> int:
             print(line, file=sys.stderr, flush=True)
         if (failed or (degraded and args.strict)) and code == EXIT_OK:
             code = EXIT_FAILED
+    sys.stdout.flush()
+    # the work is done and its exit code decided: in the bringup's own process a late
+    # Ctrl-C / SIGTERM must not turn it into a signal death while the interpreter exits
+    # (it resets the handlers then); a program that called main() keeps its handlers
+    if quiet.started_as_command() == 'bringup':
+        for s in (signal.SIGINT, signal.SIGTERM):
+            signal.signal(s, signal.SIG_IGN)
     return code

@@ -99,6 +99,9 @@ def check_out_dir(path: str | Path, what: str = '--out') -> Path:
     it, or in its nearest existing parent when it does not exist yet). Creates nothing."""
     p = Path(path)
     shown = cut_path(path)
+    if p.is_symlink() and not p.exists():
+        raise ConfigError(f'{what} {shown}: a symbolic link to {cut_path(os.readlink(p))}, '
+                          'which does not exist')
     if p.exists() and not p.is_dir():
         raise ConfigError(f'{what} {shown}: exists and is not a directory')
     probe = p
