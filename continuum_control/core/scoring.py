@@ -542,11 +542,12 @@ def ended_early(log, failed: bool) -> str:
         want = tracking_steps(log.cfg, log.path)
     except (KeyError, TypeError, ValueError, AttributeError):
         return ''
-    # every step from the tracking start on counts (a held or unscorable one too), the
-    # closing DONE step not
+    # how far the run got: its last step from the tracking start on (the closing DONE
+    # step not); a recording with gaps (a restarted recorder) still got to its end
     k = np.asarray(log.k)
     start = int(getattr(log, 'probe_steps', 0) or 0)
-    got = int(np.count_nonzero((k >= start) & (np.asarray(log.phase) != int(Phase.DONE))))
+    reached = k[(k >= start) & (np.asarray(log.phase) != int(Phase.DONE))]
+    got = int(reached.max()) - start + 1 if len(reached) else 0
     if got >= want:
         return ''
     reason = str(getattr(log, 'reason', '') or '')

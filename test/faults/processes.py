@@ -389,10 +389,13 @@ def _restart_outcome(tmp_path: Path, name: str) -> Outcome:
         logged = logged and resumed != 'from home'
     ok = bool(line) and 'restarted (1 of' in line and code == 0 and done and logged \
         and noted and scored
+    verdict = next((ln for ln in text.splitlines()
+                    if ln.startswith(('FAILED: ', 'DEGRADED: '))), '')
     return check(ok, f'killed {name}: "{line.strip()[:90]}"; {resumed + ", " if resumed else ""}'
                  f'in its log: {logged}, in the '
                  f'notes: {noted}; run ended with code {code}, '
-                 + ('done' if done else 'not done') + (', scored' if scored else ''))
+                 + ('done' if done else 'not done') + (', scored' if scored else '')
+                 + (f'; {verdict[:160]}' if verdict and code != 0 else ''))
 
 
 def _restart_probe(name: str):
