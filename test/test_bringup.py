@@ -284,3 +284,24 @@ def test_bringup_fails_a_run_locked_out_by_a_gate_instead_of_waiting(tmp_path):
     assert 'tension_range: tension 1 = -1.93 N outside the sensor range' in out
     assert 'time limit' not in out
     assert not _processes_using(str(tmp_path)), 'processes left behind'
+
+
+def test_a_config_file_setting_what_the_bringup_sets_per_run_is_told(tmp_path):
+    """Issue 22: ``output_dir`` / ``run_name`` / ``run_id`` in ``--config`` were replaced
+    silently; they are still not taken (the bringup sets them for every run), and a note
+    says so."""
+    from continuum_control import bringup
+    from continuum_control.bringup.config import build_configs
+
+    f = tmp_path / 'mine.yaml'
+    f.write_text('recorder:\n  ros__parameters:\n    output_dir: /elsewhere\n'
+                 '    run_name: fixed\nplant:\n  ros__parameters:\n    run_id: abc\n'
+                 '    tau_max: 2.5\n')
+    args = bringup.make_parser().parse_args(['--config', str(f), '--path', 'square'])
+    cfgs, notes = build_configs(args)
+    assert cfgs[0]['tau_max'] == 2.5
+    note = [n for n in notes if 'not taken' in n]
+    assert note and 'output_dir (--out)' in note[0] and 'run_id' in note[0] \
+        and 'run_name' in note[0], notes
+    args = bringup.make_parser().parse_args(['--path', 'square'])
+    assert not [n for n in build_configs(args)[1] if 'not taken' in n]

@@ -93,7 +93,31 @@ def build_configs(args: argparse.Namespace) -> tuple[list[Config], list[str]]:
         notes.append(f'--duration {args.duration:g} s at {base["rate"]:g} Hz: '
                      f'{steps} tracking steps')
     paths = list(SHAPES) if args.path == 'all' else [args.path]
+    notes.extend(own_settings_note(getattr(args, 'config', None)))
     return [base.with_(path=p) for p in paths], notes
+
+
+#: parameters of a params file the bringup sets itself for every run
+BRINGUP_SETS = {'output_dir': '--out', 'run_name': 'one per run',
+                'run_id': 'one per run'}
+
+
+def own_settings_note(config: str | Path | None) -> list[str]:
+    """A note when the ``--config`` file sets what the bringup sets itself for every run
+    (``output_dir``, ``run_name``, ``run_id``): they are not taken, and the user is told
+    (they used to be replaced silently)."""
+    if not config:
+        return []
+    try:
+        sections = paramsfile.read_sections(config)
+    except ConfigError:
+        return []
+    found = sorted({k for sec in sections for k in sec.values if k in BRINGUP_SETS})
+    if not found:
+        return []
+    return [f'--config {cli_config.cut_path(config)} sets {", ".join(found)}: not taken, '
+            'the bringup sets ' + ', '.join(f'{k} ({BRINGUP_SETS[k]})' for k in found)
+            + ' for every run']
 
 
 def params_document(cfg: Mapping[str, Any], output_dir: str | Path, run_name: str,
