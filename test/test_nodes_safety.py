@@ -272,7 +272,8 @@ def test_trajectory_drops_bad_tips_and_answers_good_ones(ros_context):
     refs = h.got['reference']
     try:
         h.send('tip', protocol.point_msg(stamp_from_step(P + 3, RATE), [math.nan, 0.0]))
-        h.send('tip', protocol.point_msg(stamp_from_step(2, RATE), [0.0, 0.0]))   # probing
+        # probing (within REALTIME_JUMP of the next: a larger jump waits for a second tip)
+        h.send('tip', protocol.point_msg(stamp_from_step(P - 7, RATE), [0.0, 0.0]))
         h.send('tip', protocol.point_msg(stamp_from_step(P + 4, RATE), [0.0, 0.0]))
         assert spin_until(ex, lambda: traj.guard.counts == {'tip': 1} and len(traj.pending)
                           == 2, 5.0)
@@ -289,6 +290,14 @@ def test_trajectory_drops_bad_tips_and_answers_good_ones(ros_context):
         h.send('tip', protocol.point_msg(stamp_from_step(P + 5, RATE), [0.0, 0.0]))
         assert spin_until(ex, lambda: len(refs) >= 2, 5.0)
         assert np.array_equal(refs[1][1], path_for(cfg).points[5])
+        # issue 22: one stray tip 500 steps ahead is dropped; the real ones go on answered
+        h.send('tip', protocol.point_msg(stamp_from_step(P + 505, RATE), [0.0, 0.0]))
+        for j in (6, 7):
+            h.send('tip', protocol.point_msg(stamp_from_step(P + j, RATE), [0.0, 0.0]))
+        assert spin_until(ex, lambda: len(refs) >= 4, 5.0)
+        assert [np.array_equal(r[1], path_for(cfg).points[j]) for r, j in
+                zip(refs[2:], (6, 7))] == [True, True]
+        assert 'taken once the next tip follows' in traj.guard.last_reason['tip']
     finally:
         _close(ex, traj, h)
 
