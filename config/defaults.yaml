@@ -45,6 +45,7 @@
     shape_period: 10
     travel_min: [-0.1, -0.02, -0.02]
     travel_max: [0.1, 0.02, 0.02]
+    task_frame: task
 /**/trajectory:
   ros__parameters:
     rate: 100.0
@@ -60,6 +61,7 @@
     helix_pitch: 0.02
     ref_spacing: 0.0005
     laps: 1.0
+    task_frame: task
     jacobian_init: probe
     probe_delta: [0.0005, 2.0e-05, 2.0e-05]
     probe_samples: 5
@@ -96,6 +98,7 @@
     travel_max: [0.1, 0.02, 0.02]
     stiffness: [90.0, 400.0, 400.0]
     estimate_stiffness: false
+    task_frame: task
     jacobian_init: probe
     probe_delta: [0.0005, 2.0e-05, 2.0e-05]
     probe_samples: 5
@@ -130,6 +133,7 @@
     surrogate_ky: 25.0
     stiffness: [90.0, 400.0, 400.0]
     estimate_stiffness: false
+    task_frame: task
     jacobian_init: probe
     probe_delta: [0.0005, 2.0e-05, 2.0e-05]
     measurement_delay: -1
@@ -211,6 +215,7 @@
     travel_max: [0.1, 0.02, 0.02]
     stiffness: [90.0, 400.0, 400.0]
     estimate_stiffness: false
+    task_frame: task
     jacobian_init: probe
     probe_delta: [0.0005, 2.0e-05, 2.0e-05]
     probe_samples: 5

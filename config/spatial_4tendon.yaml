@@ -46,6 +46,7 @@
     shape_period: 10
     travel_min: [-0.1, -0.02, -0.02, -0.02, -0.02]
     travel_max: [0.1, 0.02, 0.02, 0.02, 0.02]
+    task_frame: task
 /**/trajectory:
   ros__parameters:
     rate: 100.0
@@ -61,6 +62,7 @@
     helix_pitch: 0.02
     ref_spacing: 0.0005
     laps: 1.0
+    task_frame: task
     jacobian_init: probe
     probe_delta: [0.0005, 2.0e-05, 2.0e-05, 2.0e-05, 2.0e-05]
     probe_samples: 5
@@ -97,6 +99,7 @@
     travel_max: [0.1, 0.02, 0.02, 0.02, 0.02]
     stiffness: [90.0, 400.0, 400.0, 400.0, 400.0]
     estimate_stiffness: true
+    task_frame: task
     jacobian_init: probe
     probe_delta: [0.0005, 2.0e-05, 2.0e-05, 2.0e-05, 2.0e-05]
     probe_samples: 5
@@ -131,6 +134,7 @@
     surrogate_ky: 25.0
     stiffness: [90.0, 400.0, 400.0, 400.0, 400.0]
     estimate_stiffness: true
+    task_frame: task
     jacobian_init: probe
     probe_delta: [0.0005, 2.0e-05, 2.0e-05, 2.0e-05, 2.0e-05]
     measurement_delay: -1
@@ -212,6 +216,7 @@
     travel_max: [0.1, 0.02, 0.02, 0.02, 0.02]
     stiffness: [90.0, 400.0, 400.0, 400.0, 400.0]
     estimate_stiffness: true
+    task_frame: task
     jacobian_init: probe
     probe_delta: [0.0005, 2.0e-05, 2.0e-05, 2.0e-05, 2.0e-05]
     probe_samples: 5

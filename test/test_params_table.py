@@ -54,7 +54,8 @@ def test_every_param_is_documented_and_its_default_is_valid():
             assert p.low is not None and p.high is not None and p.low <= p.high, (
                 f'{p.name}: a number needs a range')
         if p.kind == 'str':
-            assert p.choices and p.default in p.choices, f'{p.name}: a string needs choices'
+            assert (p.choices and p.default in p.choices) or p.pattern, \
+                f'{p.name}: a string needs choices or a pattern'
     # every default passes its own rule (validate() checks all of them)
     params.validate({p.name: p.default for p in params.TABLE})
 

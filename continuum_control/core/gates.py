@@ -35,7 +35,7 @@ import numpy as np
 GATES = ('tip_workspace', 'tip_jump', 'reference_workspace', 'position_range',
          'tension_range', 'jacobian_gain', 'jacobian_condition', 'jacobian_scale',
          'stiffness_gain', 'stiffness_diagonal', 'stiffness_scale', 'command_step',
-         'command_travel')
+         'command_travel', 'frame')
 #: a command may end this far [m] outside the travel (rounding of y + (y_max - y))
 TRAVEL_TOL = 1e-9
 

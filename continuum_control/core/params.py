@@ -18,6 +18,7 @@ per control step; the step ``rate`` turns them into speeds.
 from __future__ import annotations
 
 import difflib
+import re
 from dataclasses import dataclass
 from typing import Any, Iterable, Mapping
 
@@ -65,6 +66,8 @@ class Param:
     nodes: tuple[str, ...] = ALL
     length: int | None = None  # fixed array length; None with a tuple default: see per
     per: str = 'actuator'      # actuator | tendon | task: what the array has one value of
+    #: a string without choices: the regular expression it must match whole
+    pattern: str | None = None
 
     @property
     def kind(self) -> str:
@@ -230,6 +233,10 @@ TABLE: tuple[Param, ...] = (
           0.0, 1e7, nodes=(CONTROLLER, ESTIMATOR)),
     Param('estimate_stiffness', False, '', 'measure K by the probe and update it online',
           nodes=(CONTROLLER, ESTIMATOR)),
+    Param('task_frame', 'task', '', 'frame_id of the tip and reference points '
+          '(PointStamped): a point in another frame is refused and counted (a tracker in its '
+          'own frame, a stray publisher); empty: any frame is taken',
+          nodes=(PLANT, TRAJECTORY, CONTROLLER, ESTIMATOR), pattern=r'[A-Za-z0-9_./-]{0,64}'),
     Param('jacobian_init', 'probe', '', 'initial Jacobian: probe (model-less, measured) or '
           'surrogate (finite differences of the surrogate map)',
           choices=('probe', 'surrogate'), nodes=(CONTROLLER, TRAJECTORY, ESTIMATOR)),
@@ -411,6 +418,8 @@ def _check_range(p: Param, value: Any) -> list[str]:
     errs: list[str] = []
     if p.choices is not None and value not in p.choices:
         errs.append(f'{p.name} = {short(value)}: must be one of {", ".join(p.choices)}')
+    if p.pattern is not None and isinstance(value, str) and not re.fullmatch(p.pattern, value):
+        errs.append(f'{p.name} = {short(value)}: must match {p.pattern}')
     if p.low is None and p.high is None:
         return errs
     vals = value if isinstance(value, tuple) else (value,)

@@ -141,8 +141,9 @@ class ControllerNode(Node):
         """The inputs (``nodes/inputs.py``): a message that does not parse or that a gate
         refuses marks its step's input bad (``mark_bad``), unless a good value is there."""
         m, n, b = self.m, self.n, lambda: self.session.bounds
+        frame = self.cfg['task_frame']   # read-only: a point in another frame is refused
         return (
-            Input('tip', lambda msg: protocol.parse_point(msg, 'tip', m),
+            Input('tip', lambda msg: protocol.parse_point(msg, 'tip', m, frame),
                   gates=lambda k, x: (gates.check_tip(x, b()), self.tip_gate.check(k, x)),
                   order=inputs.MEASUREMENT, take=self._take_tip, join='tip',
                   joined=lambda k, x: self.tip_gate.accept(k, x), mark_bad=True),
@@ -151,7 +152,7 @@ class ControllerNode(Node):
                                        gates.check_positions(jm.y, self.cfg.y0, b())),
                   order=inputs.MEASUREMENT, take=self._measured, join='joint_states',
                   mark_bad=True, skip_answered=True),
-            Input('reference', lambda msg: protocol.parse_point(msg, 'reference', m),
+            Input('reference', lambda msg: protocol.parse_point(msg, 'reference', m, frame),
                   gates=lambda k, x_d: gates.check_reference(x_d, b()),
                   order=inputs.PER_STEP, join='reference', mark_bad=True),
             Input(ESTIMATE, lambda msg: protocol.parse_estimator_status(msg, m, n),

@@ -205,7 +205,7 @@ class EstimatorNode(Node):
         and fed again by :meth:`_catch_up`."""
         m, n, b = self.m, self.n, lambda: self.bounds
         return (
-            Input('tip', lambda msg: protocol.parse_point(msg, 'tip', m),
+            Input('tip', lambda msg: protocol.parse_point(msg, 'tip', m, self.cfg['task_frame']),
                   gates=lambda k, x: (gates.check_tip(x, b()), self.tip_gate.check(k, x)),
                   order=inputs.MEASUREMENT, hold=self._hold, take=self._take_tip,
                   join='tip', joined=lambda k, x: self.tip_gate.accept(k, x),

@@ -16,6 +16,7 @@ import numpy as np
 
 from continuum_control import wire
 from continuum_control.core import params
+from continuum_control.core.gates import Implausible
 from continuum_control.core.params import Config
 from continuum_control.core.status import StepCode
 from continuum_control.executables import EXECUTABLES
@@ -65,10 +66,11 @@ class Monitor(Node):
     robot (default the planar robot's 2 and 3; ``cfg.m``, ``cfg.n_act``)."""
 
     def __init__(self, rate: float, context=None, name: str = 'graph_monitor', *,
-                 m: int = 2, n: int = 3):
+                 m: int = 2, n: int = 3, frame: str = protocol.TASK_FRAME):
         super().__init__(name, context=context)
         self.rate = float(rate)
         self.m, self.n = int(m), int(n)
+        self.frame = frame   # a point in another frame is not the graph's (task_frame)
         self.tips: dict[int, np.ndarray] = {}
         self.joints: dict[int, protocol.JointMeasurement] = {}
         self.refs: dict[int, np.ndarray] = {}
@@ -96,8 +98,8 @@ class Monitor(Node):
     def _on_tip(self, msg):
         self.tip_count += 1
         try:
-            self.tips[self._k(msg)] = protocol.parse_point(msg, 'tip', self.m)
-        except BadInput:
+            self.tips[self._k(msg)] = protocol.parse_point(msg, 'tip', self.m, self.frame)
+        except (BadInput, Implausible):
             pass
 
     def _on_joints(self, msg):
@@ -108,8 +110,9 @@ class Monitor(Node):
 
     def _on_ref(self, msg):
         try:
-            self.refs[self._k(msg)] = protocol.parse_point(msg, 'reference', self.m)
-        except BadInput:
+            self.refs[self._k(msg)] = protocol.parse_point(msg, 'reference', self.m,
+                                                           self.frame)
+        except (BadInput, Implausible):
             pass
 
     def _on_cmd(self, msg):
@@ -173,7 +176,8 @@ class InProcessGraph:
         self.cfg = cfg
         self.context = context
         self.executor = SingleThreadedExecutor(context=context)
-        self.monitor = Monitor(cfg['rate'], context=context, m=cfg.m, n=cfg.n_act)
+        self.monitor = Monitor(cfg['rate'], context=context, m=cfg.m, n=cfg.n_act,
+                               frame=cfg['task_frame'])
         self.executor.add_node(self.monitor)
         self.nodes: dict[str, Node] = {}
         # the plant last: it starts stepping once the others are connected

@@ -319,7 +319,8 @@ class PlantNode(Node):
         js.position = m.y.tolist()
         js.velocity = (m.dy_applied * self.rate).tolist()
         js.effort = m.tau.tolist()
-        tip = protocol.point_msg(stamp, m.x)
+        frame = self.cfg['task_frame'] or protocol.TASK_FRAME
+        tip = protocol.point_msg(stamp, m.x, frame)
         pubs = self.pubs
         pubs['joint_states'].publish(js)
         pubs['tip'].publish(tip)
@@ -327,7 +328,7 @@ class PlantNode(Node):
         if pubs['/clock'].get_subscription_count():
             pubs['/clock'].publish(ClockMsg(clock=stamp))
         if pubs['ground_truth/tip'].get_subscription_count():
-            pubs['ground_truth/tip'].publish(protocol.point_msg(stamp, m.x_true))
+            pubs['ground_truth/tip'].publish(protocol.point_msg(stamp, m.x_true, frame))
         if pubs['ground_truth/joint_states'].get_subscription_count():
             pubs['ground_truth/joint_states'].publish(protocol.joint_state_msg(
                 stamp, m.y, m.dy_applied * self.rate, m.tau_true, self.names))

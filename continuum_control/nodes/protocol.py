@@ -38,6 +38,7 @@ import numpy as np
 
 from continuum_control import wire
 from continuum_control.core import robot
+from continuum_control.core.gates import Implausible
 from continuum_control.core.params import ACTUATOR_NAMES, TASK_NAMES
 from continuum_control.core.status import EstimatorCode, StepCode
 from continuum_control.nodes.common import (
@@ -249,10 +250,15 @@ def point_msg(stamp: Time, x: Sequence[float], frame: str = TASK_FRAME) -> Point
     return msg
 
 
-def parse_point(msg: Any, topic: str, m: int = 2) -> np.ndarray:
+def parse_point(msg: Any, topic: str, m: int = 2, frame: str | None = None) -> np.ndarray:
     """The task coordinates of a task ``PointStamped``: m = 2 (planar) ``[x_lat, x_ax]``
     = (x, z) [m], its y checked finite and dropped (as ``robot.from_xyz``); m = 3
-    (spatial) ``[x, y, z]`` [m]. :class:`BadInput` naming ``topic`` when not finite."""
+    (spatial) ``[x, y, z]`` [m]. :class:`BadInput` naming ``topic`` when not finite;
+    ``frame`` given (not empty) and its ``frame_id`` another: ``gates.Implausible``
+    (gate ``frame``: refused and counted as a stranger's point, its step not marked bad)."""
+    if frame and msg.header.frame_id != frame:
+        raise Implausible('frame', f'{topic} in frame {str(msg.header.frame_id)[:40]!r}, not '
+                          f'the task frame {frame!r} (task_frame)')
     p = msg.point
     vals = np.array([p.x, p.y, p.z] if m == 3 else [p.x, p.z], dtype=float)
     if not (math.isfinite(p.x) and math.isfinite(p.y) and math.isfinite(p.z)):

@@ -99,8 +99,8 @@ class TrajectoryNode(Node):
             lambda: {**self.ident.report_keys(), **self.guard.report_keys()})
         self.port = InputPort(self.guard, self.ident, self.rate, (
             # a tip of any step (the nearest one; a stray future tip is the controller's)
-            Input('tip', lambda msg: _Tip(protocol.parse_point(msg, 'tip', self.cfg.m),
-                                          msg.header.stamp),
+            Input('tip', lambda msg: _Tip(protocol.parse_point(
+                msg, 'tip', self.cfg.m, self.cfg['task_frame']), msg.header.stamp),
                   step=inputs.NEAREST, order=inputs.MEASUREMENT, take=self._on_tip),
             # the controller's run state: its owner's, of this run (not far behind: last -1)
             Input('controller/phase', lambda msg: (protocol.status_values(msg),
@@ -115,7 +115,8 @@ class TrajectoryNode(Node):
         lap = path_for({**self.cfg, 'laps': 1.0})   # one lap, where the path is
         self.pub_path.publish(protocol.path_msg(
             stamp_from_step(0, self.rate),
-            protocol.task_points_3d(lap.points, self.cfg['task_space']), protocol.TASK_FRAME))
+            protocol.task_points_3d(lap.points, self.cfg['task_space']),
+            self.cfg['task_frame'] or protocol.TASK_FRAME))
         self.get_logger().info(
             f'path {self.path.shape} ({len(self.path.points)} references, '
             f'{self.path.length * 1e3:.1f} mm per lap)')
@@ -166,7 +167,8 @@ class TrajectoryNode(Node):
         x_d = reference_at(self.path, self.track_start, k)
         if x_d is None:
             return  # probing: no reference
-        self.pub_ref.publish(protocol.point_msg(stamp, x_d))
+        self.pub_ref.publish(protocol.point_msg(stamp, x_d,
+                                                self.cfg['task_frame'] or protocol.TASK_FRAME))
         self.published += 1
 
 

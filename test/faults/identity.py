@@ -396,6 +396,27 @@ def stray_status_nan_j(tmp_path):
                  f'controller: {why}; {how}')
 
 
+@probe(AREA, 'tip-other-frame', 'tips in another frame_id (a tracker in its own frame, '
+       "'world'), at the step being measured: refused and counted by the controller, the "
+       'estimator and the trajectory (task_frame); the run equals the loop', ros=True)
+def tip_other_frame(tmp_path):
+    from continuum_control.nodes import protocol
+
+    def act(s, g, o):
+        for j in (1, 2, 3):
+            k = g.monitor.last_step + j
+            s.send('tip', protocol.point_msg(_stamp(k), [0.05, -0.02], frame='world'))
+
+    facts, mon, log = _stray_run(_cfg(jacobian_init='surrogate', max_steps=300), ['tip'],
+                                 150, act)
+    same, how = _same_as_loop(mon, log)
+    why = {n: facts['nodes'][n]['reasons'].get('tip', '') for n in
+           ('controller', 'jacobian_estimator', 'trajectory')}
+    ok = facts['finished'] and same and all("frame 'world'" in w for w in why.values())
+    return check(ok, f'controller: {why["controller"][:70] or "not dropped"}; estimator, '
+                 f'trajectory: {"dropped" if all(why.values()) else "NOT dropped"}; {how}')
+
+
 @probe(AREA, 'second-trajectory', 'a second node publishing references (each real one '
        'echoed 5 mm off) is named once in the controller\'s log and status (intruders); '
        'its duplicates are dropped and the run equals the loop', ros=True)
