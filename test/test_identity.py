@@ -280,3 +280,12 @@ def test_a_plant_that_resumes_is_the_same_run_one_from_home_a_new_one(ros_contex
             ex.remove_node(n)
             n.destroy_node()
         ex.shutdown()
+
+
+def test_short_tells_two_runs_of_one_day_apart():
+    """Issue 22: log lines cut two bringup run ids (``<date>-<time>_..._<token>``) to the
+    same date; a long id is shown by its random tail."""
+    a = '20261224-030316_surrogate_lockstep_circle-1a2b3c4d'
+    b = '20261224-031502_surrogate_lockstep_circle-9f8e7d6c'
+    assert ident.short(a) != ident.short(b) and ident.short(a).endswith('1a2b3c4d')
+    assert ident.short('af6f1af94e702760') == 'af6f1af9' and ident.short('') == '(none)'

@@ -69,7 +69,12 @@ def new_token() -> str:
 
 
 def short(token: str) -> str:
-    return token[:8] if token else '(none)'
+    """A token as log lines show it: a bare token (16 hex digits) its first 8; a run id
+    that begins with its run's name and date (``20261224-030316_..._<8 hex>``) its last
+    8, the random part, so that two runs of one day are told apart."""
+    if not token:
+        return '(none)'
+    return token[:8] if len(token) <= 16 else '...' + token[-8:]
 
 
 @dataclass
