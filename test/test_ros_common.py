@@ -82,8 +82,10 @@ def test_declare_gives_descriptors_from_the_table(ros_context, table_node):
             elif p.kind == 'float_array':
                 assert d.type == ParameterType.PARAMETER_DOUBLE_ARRAY
                 assert f'[{p.low:g}, {p.high:g}]' in d.additional_constraints
-            elif p.kind == 'str':
+            elif p.kind == 'str' and p.choices:
                 assert d.additional_constraints == 'one of: ' + ', '.join(p.choices)
+            elif p.kind == 'str':
+                assert d.additional_constraints == f'matches {p.pattern}'
         declared = {n for n in node.get_parameters_by_prefix('')}
         assert {p.name for p in params.node_params(table_node)} <= declared
     finally:

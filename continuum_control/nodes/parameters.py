@@ -76,6 +76,8 @@ def descriptor_for(p: Param, read_only: bool | None = None) -> ParameterDescript
         d.additional_constraints = count + rng
     elif p.kind == 'str' and p.choices:
         d.additional_constraints = 'one of: ' + ', '.join(p.choices)
+    elif p.kind == 'str' and p.pattern:
+        d.additional_constraints = f'matches {p.pattern}'
     return d
 
 
