@@ -288,6 +288,38 @@ def _has(s: bagio.TopicSeries | None) -> bool:
     return s is not None and len(s) > 0
 
 
+def _file_windows(bag: bagio.Bag) -> list[tuple[int, int]]:
+    """[first, last] log times [ns] of each file of the bag that was read (one recorder
+    each); one open window when the bag does not say."""
+    spans = [(int(s[1]), int(s[2])) for s in getattr(bag, 'spans', ())
+             if len(s) > 2 and s[1] is not None and s[2] is not None]
+    return spans or [(np.iinfo(np.int64).min, np.iinfo(np.int64).max)]
+
+
+def _silent_steps(bag: bagio.Bag, ctrl: bagio.TopicSeries, answered: np.ndarray
+                  ) -> np.ndarray:
+    """The measured stamps without a controller status, each file of the bag (one
+    recorder) on its own: only between the first and the last status that file
+    recorded. A restarted recorder subscribes topic by topic, so the measurements it
+    records before its first status (or after its last) say nothing of the controller."""
+    meas = [s for s in (bag.get('joint_states'), bag.get('tip')) if _has(s)]
+    if not meas:
+        return np.zeros(0, dtype=answered.dtype)
+    out = []
+    for t0, t1 in _file_windows(bag):
+        inside = (ctrl.log_time >= t0) & (ctrl.log_time <= t1)
+        if not inside.any():
+            continue
+        a = ctrl.stamp[inside]
+        lo, hi = a.min(), a.max()
+        for s in meas:
+            st = s.stamp[(s.log_time >= t0) & (s.log_time <= t1)]
+            out.append(st[(st > lo) & (st < hi)])
+    if not out:
+        return np.zeros(0, dtype=answered.dtype)
+    return np.setdiff1d(np.unique(np.concatenate(out)), answered, assume_unique=True)
+
+
 def _rows_of(bag: bagio.Bag, notes: list[str]) -> _Rows:
     """The answered stamps (``controller/status``) and the measured steps between the
     first and the last answered one that have no status (a controller stopped or
@@ -298,11 +330,7 @@ def _rows_of(bag: bagio.Bag, notes: list[str]) -> _Rows:
     if _has(ctrl):
         answered = np.unique(ctrl.stamp)
         meas = [s.stamp for s in (bag.get('joint_states'), bag.get('tip')) if _has(s)]
-        silent = np.zeros(0, dtype=answered.dtype)
-        if meas:
-            m = np.unique(np.concatenate(meas))
-            m = m[(m > answered[0]) & (m < answered[-1])]
-            silent = np.setdiff1d(m, answered, assume_unique=True)
+        silent = _silent_steps(bag, ctrl, answered)
         if len(silent):
             notes.append(f'{len(silent)} measured step(s) without a controller status '
                          '(the controller did not answer them): counted as held')

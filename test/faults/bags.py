@@ -875,6 +875,49 @@ def unanswered_steps_held(tmp_path: Path) -> Outcome:
                  f'{s.longest_frozen}, verdict {s.verdict}; {"noted" if noted else "no note"}')
 
 
+@probe('bags', 'restarted-recorder-late-status',
+       'a recorder restarted into a second file that records the tips 40 steps before its '
+       'first controller status (it subscribes topic by topic): those steps are not counted '
+       'held (the controller did answer them); 40 steps unanswered inside that file are')
+def restarted_recorder_late_status(tmp_path: Path) -> Outcome:
+    import yaml
+
+    src = _bag(tmp_path)
+    base = _load(src).score
+    cut, late, quiet = 120, range(120, 160), range(200, 240)
+    gap = range(cut - 10, cut)   # the recorder was down: nothing of these steps
+    ctrl = ('/controller/status', '/command')
+
+    def first(topic, t, raw):
+        return [(t, raw)] if _step(t) < gap[0] else []
+
+    def second(topic, t, raw):
+        k = _step(t)
+        if k < cut or (topic in ctrl and (k in late or k in quiet)):
+            return []
+        return [(t, raw)]
+
+    a = _rewrite(src, tmp_path / 'a', first)
+    b = _rewrite(src, tmp_path / 'b', second)
+    name = 'run'
+    bag = tmp_path / name
+    bag.mkdir()
+    (next(a.glob('*.mcap'))).rename(bag / f'{name}_0.mcap')
+    (next(b.glob('*.mcap'))).rename(bag / f'{name}_1.mcap')
+    meta = yaml.safe_load((a / 'metadata.yaml').read_text())
+    info = meta['rosbag2_bagfile_information']
+    info['relative_file_paths'] = [f'{name}_0.mcap', f'{name}_1.mcap']
+    info['files'] = []
+    (bag / 'metadata.yaml').write_text(yaml.safe_dump(meta))
+    run = _load(bag)
+    s = run.score
+    extra = s.held_steps - base.held_steps
+    ok = extra == len(quiet) and s.verdict == 'failed'
+    return check(ok, f'held {s.held_steps} (the one-file run {base.held_steps}: '
+                 f'{extra} more; {len(quiet)} unanswered inside the second file, '
+                 f'{len(late)} tips before its first status), verdict {s.verdict}')
+
+
 @probe('bags', 'bringup-verdict-kept',
        "a run the bringup ended FAILED (a controller fault at step 275 of 1096) whose data "
        "look fine: analyze reads the bringup's result from the bag, says FAILED with its "

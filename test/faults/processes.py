@@ -296,6 +296,10 @@ KILL_ORDER = ('controller', 'trajectory', 'plant', 'jacobian_estimator', 'record
 _SHARED: dict[str, object] = {}
 
 
+#: tracking steps of the kill-each run: long enough for six restarts on a busy machine
+KILL_EACH_STEPS = 5000
+
+
 def _kill_each_node_run(tmp_path: Path) -> dict:
     """One bringup run (circle, lockstep) in which each node in turn is SIGKILLed once
     tracking is under way, after the previous one rejoined (the run made 40 steps more).
@@ -305,7 +309,8 @@ def _kill_each_node_run(tmp_path: Path) -> dict:
     out = tmp_path / 'out'
     # the graph does not wait for a restarting recorder: the run goes on meanwhile, so the
     # recorder is killed last and the run is long enough for its restart on a busy machine
-    b = Bringup(out, ['--path', 'circle', '--max-steps', '3000'])
+    # (the estimator and the recorder each cost about 1000 steps of restart at a load of 9)
+    b = Bringup(out, ['--path', 'circle', '--max-steps', str(KILL_EACH_STEPS)])
     res: dict = {'killed': {}, 'error': None}
     try:
         if not b.wait_for('running', 120):
@@ -313,7 +318,8 @@ def _kill_each_node_run(tmp_path: Path) -> dict:
             return res
         from continuum_control.core import params
         from continuum_control.core.probe import probe_step_count
-        probe = probe_step_count(params.validate({'path': 'circle', 'max_steps': 3000}))
+        probe = probe_step_count(params.validate({'path': 'circle',
+                                                  'max_steps': KILL_EACH_STEPS}))
         mark = probe + 20
         #: then the trajectory once more, asked to stop (SIGINT): a node that exits 0 early
         order = [*((n, signal.SIGKILL) for n in KILL_ORDER if n != 'recorder'),
@@ -325,7 +331,7 @@ def _kill_each_node_run(tmp_path: Path) -> dict:
                 return res
             pids = b.node_pids()
             if name not in pids:
-                res['error'] = f'{name} not found running'
+                res['error'] = f'{name} not found running: ' + b.text[-600:]
                 return res
             seen = b.text.count(f'{name} exited with code')
             os.kill(pids[name], sig)
