@@ -268,6 +268,50 @@ def _wait_for(proc: subprocess.Popen, lines: list[str], needle: str, timeout: fl
     return False
 
 
+def _descendants(pid: int) -> list[int]:
+    """The processes below ``pid`` (from /proc)."""
+    children: dict[int, list[int]] = {}
+    for d in Path('/proc').iterdir():
+        if not d.name.isdigit():
+            continue
+        try:
+            stat = (d / 'stat').read_bytes()
+        except OSError:
+            continue
+        ppid = int(stat[stat.rfind(b')') + 2:].split()[1])
+        children.setdefault(ppid, []).append(int(d.name))
+    out, todo = [], [pid]
+    while todo:
+        kids = children.get(todo.pop(), [])
+        out += kids
+        todo += kids
+    return out
+
+
+def _nodes_importing(pid: int) -> bool:
+    """Every node process of the launch ``pid`` is past the interpreter's own start-up:
+    numpy is mapped (imported after the package's quiet start-up is in place), so a
+    signal now lands in code of ours."""
+    nodes = []
+    for p in _descendants(pid):
+        try:
+            cmd = Path(f'/proc/{p}/cmdline').read_bytes()
+            if b'lib/continuum_control/' in cmd:
+                nodes.append(Path(f'/proc/{p}/maps').read_text())
+        except OSError:
+            return False
+    return len(nodes) == len(launch_plan.NODES) and all('_multiarray_umath' in m for m in nodes)
+
+
+def _wait_until(cond, timeout: float, poll: float = 0.02) -> bool:
+    end = time.monotonic() + timeout
+    while time.monotonic() < end:
+        if cond():
+            return True
+        time.sleep(poll)
+    return False
+
+
 @pytest.mark.processes
 @pytest.mark.parametrize('phase, needle, sigints', [
     ('start-up', '[plant-5]: process started with pid', 1),
@@ -283,8 +327,9 @@ def test_ctrl_c_at_any_phase_ends_every_node_cleanly(launch_env, tmp_path, phase
     lines: list[str] = []
     try:
         assert _wait_for(proc, lines, needle, HANG), ''.join(lines)[-3000:]
-        if phase == 'start-up':   # the nodes' imports (the interpreter's own first 0.1 s
-            _wait_for(proc, lines, 'never shows', 0.4)   # is before any code of ours)
+        if phase == 'start-up':   # the nodes' imports, not the interpreter's own start-up
+            _wait_for(proc, lines, 'never shows', 0.2)   # (site, .pth files: no code of ours)
+            assert _wait_until(lambda: _nodes_importing(proc.pid), HANG), ''.join(lines)
         if phase == 'tracking':   # well inside tracking
             _wait_for(proc, lines, 'never shows', 1.0)
         for i in range(sigints):
