@@ -71,6 +71,7 @@
     rate: 100.0
     timing: lockstep
     measurement_timeout: 0.5
+    lockstep_wait: true
     max_steps: 0
     backbone_length: 0.28
     task_space: planar
@@ -157,6 +158,7 @@
     rate: 100.0
     timing: lockstep
     measurement_timeout: 0.5
+    lockstep_wait: true
     max_steps: 0
     backbone_length: 0.28
     task_space: planar

@@ -72,6 +72,7 @@
     rate: 100.0
     timing: lockstep
     measurement_timeout: 0.5
+    lockstep_wait: true
     max_steps: 0
     backbone_length: 0.28
     task_space: spatial
@@ -158,6 +159,7 @@
     rate: 100.0
     timing: lockstep
     measurement_timeout: 0.5
+    lockstep_wait: true
     max_steps: 0
     backbone_length: 0.28
     task_space: spatial

@@ -168,29 +168,44 @@ def test_a_tension_out_of_bounds_fails_the_probe_then_nothing_is_commanded():
 # tracking: waits, timeouts, the estimate
 # --------------------------------------------------------------------------------------
 
-def test_lockstep_waits_for_the_estimate_then_goes_on_without_it_and_says_how_old():
+def test_lockstep_waits_for_the_estimate_however_long_and_says_so_once():
+    """Issue 22 item 14: no wall-clock timeout changes what a lockstep run computes."""
     cfg, s = _session(jacobian_init='surrogate', path='circle', measurement_timeout=0.25,
                       jacobian_max_age=0.3)
     assert _answered(_step(s, cfg, 0, now=10.0)).jacobian_age_steps == 0
     assert _step(s, cfg, 1, est=False, waited=0.1).waiting
     d = _step(s, cfg, 1, est=False, waited=0.25, now=10.26)
-    assert d.status.code == StepCode.SOLVED and d.log[0][0] == 'warning'
-    assert 'no estimator status for step 1' in d.log[0][1]
-    assert d.status.jacobian_age_steps == 1 and '(Jacobian 1 steps' in d.status.reason
-    d = _step(s, cfg, 2, est=False, now=10.4)      # it waits no more
-    assert d.status.jacobian_age_steps == 2 and d.status.jacobian_stale   # WARN level
-    est, refused, log = s.gate_estimate(3, Estimate(*surrogate_jacobian(cfg)))
-    assert refused is None and log == [('info', 'estimator status is back (step 3)')]
-    assert _step(s, cfg, 3, est=False).waiting      # and waits again
-    assert _answered(_step(s, cfg, 3, now=10.5)).jacobian_age_steps == 0
+    assert d.waiting and d.remind and d.log[0][0] == 'warning'
+    assert 'no estimator status for step 1 within 0.25 s: lockstep waits' in d.log[0][1]
+    d = _step(s, cfg, 1, est=False, waited=60.0, now=70.0)   # a minute later: still
+    assert d.waiting and d.remind and d.log == []               # said once
+    est, refused, log = s.gate_estimate(1, Estimate(*surrogate_jacobian(cfg)))
+    assert refused is None and log == []         # it was waited for, never given up
+    assert _answered(_step(s, cfg, 1, now=70.1)).jacobian_age_steps == 0
 
 
-def test_no_reference_within_the_timeout_holds_stale():
-    cfg, s = _session(jacobian_init='surrogate', path='circle', measurement_timeout=0.25)
+def test_realtime_does_not_wait_for_the_estimate():
+    cfg, s = _session(jacobian_init='surrogate', path='circle', measurement_timeout=0.25,
+                      timing='realtime')
+    assert _answered(_step(s, cfg, 0, now=10.0)).jacobian_age_steps == 0
+    st = _answered(_step(s, cfg, 1, est=False, now=10.01))
+    assert st.code == StepCode.SOLVED and st.jacobian_age_steps == 1
+
+
+def test_no_reference_within_the_timeout_holds_stale_in_realtime_and_waits_in_lockstep():
+    cfg, s = _session(jacobian_init='surrogate', path='circle', measurement_timeout=0.25,
+                      timing='realtime')
     assert _step(s, cfg, 0, ref=False).waiting
     st = _answered(d := _step(s, cfg, 0, ref=False, waited=0.3))
     assert st.code == StepCode.HELD_STALE and 'no reference for step 0' in st.reason
     assert np.array_equal(d.dy, np.zeros(3)) and st.phase == 'track'
+    cfg, s = _session(jacobian_init='surrogate', path='circle', measurement_timeout=0.25)
+    _answered(_step(s, cfg, 0))
+    d = _step(s, cfg, 1, ref=False, waited=0.3)
+    assert d.waiting and d.remind and \
+        'no reference for step 1 within 0.25 s: lockstep waits' in d.log[0][1]
+    assert _step(s, cfg, 1, ref=False, waited=30.0).waiting
+    assert _answered(_step(s, cfg, 1, waited=30.1)).code == StepCode.SOLVED
 
 
 def test_an_implausible_estimate_is_used_without_its_j_and_k():
@@ -229,14 +244,19 @@ def test_late_cycles_count_answers_the_plant_did_not_apply_and_skipped_steps():
     assert _step(s, cfg, 3, joints=Joints(jm.y, jm.tau, d2.dy * RATE)).status.late_cycles == 2
 
 
-def test_stale_measurements_hold_with_the_step_waited_for():
-    cfg, s = _session(jacobian_init='surrogate', measurement_timeout=0.25)
-    _step(s, cfg, 0)
+@pytest.mark.parametrize('timing', ['lockstep', 'realtime'])
+def test_stale_measurements_hold_with_the_step_waited_for(timing):
+    """Realtime holds (the increment in flight forgotten); lockstep only says so: the
+    step still comes and is answered as on a fast machine (issue 22 item 14)."""
+    cfg, s = _session(jacobian_init='surrogate', measurement_timeout=0.25, timing=timing)
+    dy0 = _step(s, cfg, 0).dy
     st = s.stale(1, 0.31, now=5.0)
     assert st.code == StepCode.HELD_STALE and st.phase == 'hold' and st.step == 1
     assert st.reason.startswith('no measurement for 0.31 s (> measurement_timeout 0.25 s) '
                                 'after step 0')
-    assert st.track_start == 0 and np.array_equal(s.core.dy_prev, np.zeros(3))
+    kept = dy0 if timing == 'lockstep' else np.zeros(3)
+    assert st.track_start == 0 and np.array_equal(s.core.dy_prev, kept)
+    assert np.any(dy0 != 0)
 
 
 def test_live_parameter_changes_reach_the_core_and_the_timeouts():
@@ -284,14 +304,15 @@ def test_joined_on_a_reference_it_tracks_with_the_latched_model():
     P = probe_step_count(cfg)
     k = P + 5
     x0, jm = _home(cfg)
-    d = s.decide(Inputs(k, x0, jm, reference_at(path_for(cfg), P, k), None, now=3.1,
-                        waited=0.5))
+    x_d = reference_at(path_for(cfg), P, k)
+    # joined, nothing commanded yet: past the timeout it goes on with the latched J
+    w = d = s.decide(Inputs(k, x0, jm, x_d, None, now=3.1, waited=0.5))
     st = d.status
     assert st.code == StepCode.SOLVED and st.phase == 'track'
     assert np.array_equal(st.J, J) and np.array_equal(st.K, K)
     assert st.jacobian_age_steps == 0                # a latched J ages from here
     assert s.joined_tracking and s.track_start is None and s.N == P + s.n_track
-    assert d.log[0][0] == 'warning' and 'a reference says it is a tracking step' in d.log[0][1]
+    assert w.log[0][0] == 'warning' and 'a reference says it is a tracking step' in w.log[0][1]
     # the first estimator status tells the start: the run's end follows it
     s.gate_estimate(k + 1, Estimate(J, K, track_start=P + 2, delay=0))
     assert s.wants_report

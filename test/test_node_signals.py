@@ -574,3 +574,32 @@ def test_a_node_started_with_sigint_ignored_still_stops_on_ctrl_c_in_its_imports
     finally:
         if proc.poll() is None:
             proc.kill()
+
+
+def test_a_stop_signal_inside_a_finaliser_is_sent_again_not_lost():
+    """A KeyboardInterrupt raised in a ``__del__`` is printed ("Exception ignored", a
+    traceback in launch's output) and lost: the handler sends the signal again instead."""
+    import signal as _signal
+    import sys as _sys
+    import time as _time
+
+    from continuum_control.nodes import run
+
+    got = []
+
+    class Finalised:
+        def __del__(self):
+            run._raise_interrupt(_signal.SIGUSR1, _sys._getframe())   # must not raise
+
+    old = _signal.signal(_signal.SIGUSR1, lambda s, f: got.append(s))
+    try:
+        obj = Finalised()
+        del obj
+        end = _time.monotonic() + 5.0
+        while not got and _time.monotonic() < end:
+            _time.sleep(0.01)
+    finally:
+        _signal.signal(_signal.SIGUSR1, old)
+    assert got == [_signal.SIGUSR1]
+    with __import__('pytest').raises(KeyboardInterrupt):
+        run._raise_interrupt(_signal.SIGUSR1, _sys._getframe())

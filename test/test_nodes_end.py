@@ -66,6 +66,7 @@ def test_lockstep_plant_stops_republishing_after_done(ros_context, capfd):
         assert g.run(60)
         plant = g.nodes[params.PLANT]
         assert g.spin_until(lambda: plant.run_done, 5.0)
+        last = plant.k   # the step the run ended on (never re-published)
         n_tips = g.monitor.tip_count
         before = plant.republished
         g.spin_until(lambda: False, 10 * cfg['measurement_timeout'])   # 1 s of silence
@@ -73,4 +74,5 @@ def test_lockstep_plant_stops_republishing_after_done(ros_context, capfd):
         assert g.monitor.tip_count == n_tips
     err = capfd.readouterr().err
     assert err.count('the controller says the path is done') == 1, err
-    assert 'no command for step' not in err
+    # (a step before it may have been re-published: a busy machine delays a command)
+    assert f'no command for step {last} ' not in err

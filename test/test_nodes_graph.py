@@ -42,6 +42,29 @@ def test_lockstep_graph_equals_in_process_loop(ros_context, values):
     _assert_same_run(log, mon)
 
 
+def test_lockstep_graph_beside_busy_processes_with_every_timeout_passed(ros_context):
+    """Issue 22 item 14: two processes burning both cores beside the graph, and a
+    measurement timeout of 10 ms (every wait of a step passes it, as on a machine at a
+    load of 20): the plant re-publishes, the controller says it waits and reminds, and
+    the run is still the in-process loop's, step for step (a slow machine only makes
+    lockstep slower)."""
+    import subprocess
+    import sys
+
+    cfg = params.validate(dict(path='circle', max_steps=200, plant='mechanics',
+                               estimate_stiffness=True, measurement_timeout=0.01))
+    log = run_closed_loop(cfg)
+    burn = [subprocess.Popen([sys.executable, '-c', 'while True: pass'])
+            for _ in range(2)]
+    try:
+        mon = _run_graph(cfg, ros_context, timeout=600.0)
+    finally:
+        for p in burn:
+            p.kill()
+            p.wait()
+    _assert_same_run(log, mon)
+
+
 def _assert_same_run(log, mon):
     N = len(log)
     x, dy = mon.series(N)

@@ -102,7 +102,8 @@ def test_estimator_rejoins_far_ahead_on_the_plants_pair_and_drops_a_single_stray
 def test_estimator_withheld_for_more_than_max_ahead_steps_rejoins_the_graph(
         ros_context, capfd):
     # the estimator stops reading for longer than MAX_AHEAD steps (removed from the
-    # executor, its queues overflow while the controller goes on without it), then reads
+    # executor, its queues overflow while the controller goes on without it:
+    # lockstep_wait off), then reads
     # again: everything it gets is far ahead of its last step. It rejoins on the plant's
     # pair, resyncs, and the controller takes its J at every step again.
     pytest.importorskip('rclpy')
@@ -113,7 +114,8 @@ def test_estimator_withheld_for_more_than_max_ahead_steps_rejoins_the_graph(
     from continuum_control.nodes.graph import InProcessGraph
     from test_nodes_resync import assert_estimator_followed
 
-    cfg = params.validate(dict(path='circle', max_steps=1400, measurement_timeout=0.25))
+    cfg = params.validate(dict(path='circle', max_steps=1400, measurement_timeout=0.25,
+                               lockstep_wait=False))
     P = probe_step_count(cfg)
     N = total_steps(cfg, path_for(cfg))
     with InProcessGraph(cfg, ros_context) as g:
@@ -132,6 +134,38 @@ def test_estimator_withheld_for_more_than_max_ahead_steps_rejoins_the_graph(
     err = capfd.readouterr().err
     assert err.count('rejoining the run there') == 1
     assert err.count('resynchronised at step') == est.resyncs
+
+
+@pytest.mark.ros
+def test_a_stopped_estimator_only_makes_lockstep_slower(ros_context, capfd):
+    """Issue 22 item 14: the estimator stops reading for 3 s (ten measurement timeouts;
+    its node is there: a stopped or starved process): the lockstep graph waits for it,
+    says so once, re-publishes its last answer, and the run equals the in-process loop
+    to 1e-9 m, every step."""
+    pytest.importorskip('rclpy')
+    from continuum_control.core import params
+    from continuum_control.core.loop import run_closed_loop
+    from continuum_control.nodes.graph import InProcessGraph
+
+    cfg = params.validate(dict(path='circle', max_steps=300, measurement_timeout=0.25))
+    log = run_closed_loop(cfg)
+    P, N = log.probe_steps, len(log)
+    with InProcessGraph(cfg, ros_context) as g:
+        mon = g.monitor
+        assert g.spin_until(lambda: mon.last_step >= P + 20, 60.0)
+        est = g.nodes[params.ESTIMATOR]
+        g.executor.remove_node(est)
+        k_stop = mon.last_step
+        g.spin_until(lambda: False, 3.0)
+        assert mon.last_step <= k_stop + 1, 'lockstep went on without the estimator'
+        g.executor.add_node(est)
+        assert g.run(90)
+    assert sorted(k for k in mon.status if k < N) == list(range(N))
+    x, _ = mon.series(N)
+    assert np.max(np.abs(x - log.x)) <= 1e-9
+    err = capfd.readouterr().err
+    assert err.count('lockstep waits for it') == 1
+    assert 'proceeding with the Jacobian' not in err
 
 
 @pytest.mark.ros

@@ -111,7 +111,8 @@ def test_estimator_resyncs_after_losing_every_input_of_a_step(ros_context, capfd
 def test_estimator_that_lost_its_queue_resyncs_and_the_controller_follows_it_again(
         ros_context, capfd, during):
     # the estimator stops reading (not destroyed: its DDS queues, ``state`` depth 100,
-    # overflow while the controller goes on without it), then reads again: what it gets
+    # overflow while the controller goes on without it: lockstep_wait off), then reads
+    # again: what it gets
     # first is many steps ahead of the last step it answered. During the probe (the
     # controller does not wait for the estimator then) it also loses the J0 of the probe:
     # it joins from the J the controller tracks with.
@@ -121,7 +122,8 @@ def test_estimator_that_lost_its_queue_resyncs_and_the_controller_follows_it_aga
     from continuum_control.nodes.graph import InProcessGraph
     from continuum_control.topics import QOS_DEPTH, STATE
 
-    cfg = params.validate(dict(path='circle', max_steps=700, measurement_timeout=0.25))
+    cfg = params.validate(dict(path='circle', max_steps=700, measurement_timeout=0.25,
+                               lockstep_wait=False))
     P = probe_step_count(cfg)
     N = total_steps(cfg, path_for(cfg))
     with InProcessGraph(cfg, ros_context) as g:
@@ -195,12 +197,12 @@ def test_a_measurement_ahead_is_held_until_the_late_one_before_it_comes(ros_cont
 
 @pytest.mark.ros
 @pytest.mark.parametrize('phase', ['probe', 'track'])
-def test_a_pair_that_comes_after_its_step_was_answered(ros_context, capfd, phase):
+def test_a_pair_later_than_the_next_measurements_is_waited_for(ros_context, capfd, phase):
     """Measurements 3 and 4 come before the pairs of steps 2 and 3 (different DDS writers:
-    any order): step 3 is answered without its pair, which is dropped when it comes. While tracking
-    that is a lost update: counted and warned. In the probe (no model yet) it loses
-    nothing: neither counted nor warned (the "dropped a message on command ... answered
-    without it" of good runs)."""
+    any order; the free-running probe outruns a slow estimator): lockstep waits for the
+    pair (each topic comes in order, so it can still come), and every step is answered
+    with its pair: nothing dropped, nothing counted, the same answers as in order (issue
+    22 item 14: a slow machine changes nothing)."""
     track = phase == 'track'
     cfg = params.validate(dict(jacobian_init='surrogate' if track else 'probe',
                                estimate_stiffness=True))
@@ -226,18 +228,51 @@ def test_a_pair_that_comes_after_its_step_was_answered(ros_context, capfd, phase
                 pair(k - 1)
             measurement(k)
         measurement(3, wait=False)       # the pairs of steps 2 and 3 are late ...
-        measurement(4, wait=False)       # ... step 3 is answered without its pair
+        measurement(4, wait=False)
+        spin_until(ex, lambda: False, 0.5)
+        assert not any(s.step == 3 for s in out)   # ... step 3 waits for its pair
+        pair(2)
         assert spin_until(ex, lambda: any(s.step == 3 for s in out), 5.0)
-        pair(2)                          # ... which comes now (too late), then pair 3
         pair(3)
         assert spin_until(ex, lambda: any(s.step == 4 for s in out), 5.0)
     finally:
         _close(ex, est, h)
     err = capfd.readouterr().err
+    assert est.guard.counts == {}, (est.guard.counts, est.guard.last_reason)
+    assert 'answered without it' not in err and 'dropped a message' not in err
+    assert est.late_in_probe == 0
+    st3 = next(s for s in out if s.step == 3)
     if track:
-        assert est.guard.counts.get('command') == 1, est.guard.counts
-        assert 'step 3 was answered without it' in err and est.late_in_probe == 0
-    else:
-        assert est.guard.counts == {}, (est.guard.counts, est.guard.last_reason)
-        assert 'answered without it' not in err and 'dropped a message' not in err
-        assert est.late_in_probe == 2     # its command and its controller status
+        assert st3.code == EstimatorCode.UPDATED, st3.reason
+
+
+@pytest.mark.ros
+def test_a_pair_lost_for_good_is_not_waited_for(ros_context, capfd):
+    """The pair of step 2 never comes and that of step 3 does (each topic in order: 2
+    cannot come any more): step 3 is answered without an update, step 4 with its pair."""
+    cfg = params.validate(dict(jacobian_init='surrogate', estimate_stiffness=True))
+    est, h, ex = _rig(ros_context, params.ESTIMATOR, cfg, ('jacobian_estimator/status',),
+                      EST_INPUTS)
+    out = h.got['jacobian_estimator/status']
+    x, y, tau, dy = _script(cfg, 8)
+
+    def pair(k):
+        s = stamp_from_step(k, RATE)
+        h.send('command', protocol.command_msg(s, dy[k]))
+        h.send('controller/status', protocol.ControllerStatus(
+            k, StepCode.SOLVED, 'solved', 'track', dy[k]).to_msg(s))
+
+    try:
+        for k in range(3):
+            if k:
+                pair(k - 1)
+            _measurement(h, k, x[k], y[k], tau[k], np.zeros(cfg.n_act))
+            assert spin_until(ex, lambda: any(s.step == k for s in out), 5.0), k
+        for k in (3, 4):
+            _measurement(h, k, x[k], y[k], tau[k], np.zeros(cfg.n_act))
+        pair(3)                          # the pair of step 2 is lost
+        assert spin_until(ex, lambda: any(s.step == 4 for s in out), 5.0)
+    finally:
+        _close(ex, est, h)
+    st = {s.step: s for s in out}
+    assert st[3].code != EstimatorCode.UPDATED and st[4].code == EstimatorCode.UPDATED

@@ -370,9 +370,11 @@ def test_stale_measurements_stop_the_controller_until_they_return(ros_context):
         plant = g.nodes[params.PLANT]
         g.executor.remove_node(plant)           # the plant stops talking (not destroyed)
         n_cmd = len(mon.cmds)
+        # a run state (lockstep: not a step's answer on controller/status)
         assert g.spin_until(lambda: any(s.code == StepCode.HELD_STALE
-                                        for s in mon.status_log), 5.0)
-        stale = next(s for s in mon.status_log if s.code == StepCode.HELD_STALE)
+                                        for s in mon.phase_log), 5.0)
+        assert not any(s.code == StepCode.HELD_STALE for s in mon.status_log)
+        stale = next(s for s in mon.phase_log if s.code == StepCode.HELD_STALE)
         assert stale.phase == 'hold' and 'no measurement' in stale.reason
         assert len(mon.cmds) <= n_cmd + 1       # stopped commanding
         g.executor.add_node(plant)              # data returns: the plant publishes again

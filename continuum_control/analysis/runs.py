@@ -329,7 +329,6 @@ def _rows_of(bag: bagio.Bag, notes: list[str]) -> _Rows:
     last = [n for n in (bag.resolve(t) for t in LAST_WINS) if n is not None]
     if _has(ctrl):
         answered = np.unique(ctrl.stamp)
-        meas = [s.stamp for s in (bag.get('joint_states'), bag.get('tip')) if _has(s)]
         silent = _silent_steps(bag, ctrl, answered)
         if len(silent):
             notes.append(f'{len(silent)} measured step(s) without a controller status '

@@ -93,6 +93,11 @@ TABLE: tuple[Param, ...] = (
     Param('measurement_timeout', 0.5, 's', 'wall time without a new measurement after '
           'which the controller stops commanding (lockstep: also the plant re-publish period)',
           0.01, 60.0, read_only=False, nodes=(PLANT, CONTROLLER)),
+    Param('lockstep_wait', True, '', 'lockstep: the controller waits for the reference and '
+          'the estimator status of each step however long while their nodes are there '
+          '(no wall-clock timeout changes what a run computes); false: past '
+          'measurement_timeout it goes on without them (the last Jacobian; HELD_STALE '
+          'for want of a reference)', read_only=False, nodes=(CONTROLLER,)),
     Param('max_steps', 0, 'steps', 'stop after this many tracking steps (0: one pass '
           'of the path times laps)', 0, 10_000_000, nodes=(TRAJECTORY, CONTROLLER)),
     # --- robot geometry and plant ---------------------------------------------------

@@ -26,9 +26,12 @@ more input" (no status); plus the lines to log and whether the run ended with th
   K0 (which must pass the gates the estimates will be held to) and the probe report on
   the status, ``ControllerCore.set_probe`` / ``set_tip_noise``, ``track_start = k + 1``;
 - **track** (:meth:`_track_step`): a dropped reference or estimator status holds the step;
-  lockstep waits for the estimator status of step k (after ``measurement_timeout`` it goes
-  on with the last J and stops waiting until statuses come back) and for the reference
-  (none within the timeout: HELD_STALE); no J yet: HELD_NO_JACOBIAN; else
+  lockstep waits for the estimator status and the reference of step k, however long
+  (past ``measurement_timeout`` it says so, once; no wall-clock timeout changes what a
+  lockstep run computes), except for a node that is gone (nobody publishes the input:
+  ``Inputs.gone``) and in a restarted controller that has commanded nothing yet (past
+  the timeout: the last J, or HELD_STALE for want of a reference, as realtime);
+  no J yet: HELD_NO_JACOBIAN; else
   ``ControllerCore.step(x, x_d, tau, y, J, K)`` with K the estimator's (with
   ``estimate_stiffness``) or diag(stiffness).
 
@@ -118,7 +121,10 @@ class Inputs:
     ``REFERENCE``, ``ESTIMATE``), ``waited`` [s] since step k was first looked at, ``now``
     the time [s] (monotonic), ``report`` the estimator's probe report (sigma_tau (n,),
     deadband (n,), either None) or None when there is none (read only when
-    :attr:`ControllerSession.wants_report`)."""
+    :attr:`ControllerSession.wants_report`); ``gone``: the inputs (``REFERENCE``,
+    ``ESTIMATE``) nobody publishes any more (their node is gone: lockstep does not wait
+    for them past the timeout), filled by the caller once the step has waited
+    ``measurement_timeout``."""
 
     k: int
     x: np.ndarray | None
@@ -129,6 +135,7 @@ class Inputs:
     waited: float = 0.0
     now: float = 0.0
     report: tuple | None = None
+    gone: frozenset = frozenset()
 
 
 @dataclass(frozen=True)
@@ -147,13 +154,16 @@ class Decision:
     answered: publish ``status``, then ``dy`` (n,) [m] unless None (no command);
     ``resend``: a re-published measurement of the step gets the same answer again;
     ``log`` [(level, text)] with level ``info`` / ``warning`` / ``error``; ``end``: the run
-    ended with this step (once a run)."""
+    ended with this step (once a run); ``remind`` (waiting only): lockstep has waited
+    ``measurement_timeout`` or longer for another node: the caller re-publishes its last
+    answer once per timeout (a restarted node that missed it answers on it)."""
 
     status: StepStatus | None = None
     dy: np.ndarray | None = None
     resend: bool = True
     log: list = field(default_factory=list)
     end: RunEnd | None = None
+    remind: bool = False
 
     @property
     def waiting(self) -> bool:
@@ -190,6 +200,7 @@ class ControllerSession:
         self.configure(cfg)
         self.started = False
         self.sent: dict[int, np.ndarray] = {}   # dy commanded per step (recent)
+        self.commanded = False                  # a step of this session was commanded
         self.counted: set[int] = set()          # steps already checked for lateness
         self.late_cycles = 0
         self.J: np.ndarray | None = None
@@ -199,6 +210,7 @@ class ControllerSession:
         self.J0: np.ndarray | None = None   # the gates' reference: probed (or first) J, K
         self.K0: np.ndarray | None = None
         self.est_alive = True
+        self._waiting_said: tuple[str, int] | None = None   # (input, step) said waiting
         self.finished = False          # done or failed: no more commands
         self.faulted = False           # FAULT_REFUSED: holding for good
         self.ended = False             # the run's end said (RunEnd, once)
@@ -219,6 +231,7 @@ class ControllerSession:
         self.bounds = gates.Bounds.from_cfg(cfg)
         self.core.configure(cfg)
         self.timeout = float(cfg['measurement_timeout'])
+        self.wait_forever = bool(cfg['lockstep_wait'])
         self.streak.limit = gates.lockout_steps(cfg)
         self.max_age = float(cfg['jacobian_max_age'])
 
@@ -377,6 +390,7 @@ class ControllerSession:
         self._complete(st, inp)
         if dy is not None:
             self.sent[k] = np.asarray(dy, dtype=float)
+            self.commanded = True
         if len(self.sent) > 1:
             for s in [s for s in self.sent if s < k]:
                 del self.sent[s]
@@ -550,9 +564,14 @@ class ControllerSession:
         if other_bad:
             return self._hold_bad(inp, other_bad, TRACK)
         if not self.realtime and self._wait_estimate(inp):
-            return Decision()
+            return (self._still_waiting(inp, 'estimator status') if self.timed_out(inp)
+                    else Decision())
         if inp.reference is None:
-            return self._no_reference(inp) if self.timed_out(inp) else Decision()
+            if not self.timed_out(inp):
+                return Decision()
+            if self._waits_on(inp, REFERENCE):   # lockstep waits for a live trajectory
+                return self._still_waiting(inp, 'reference')
+            return self._no_reference(inp)
         age = self._age(inp.k, inp.now)
         if self.J is None:
             res = self.core.hold(StepCode.HELD_NO_JACOBIAN, 'no Jacobian yet: holding',
@@ -564,8 +583,9 @@ class ControllerSession:
 
     def _wait_estimate(self, inp: Inputs) -> bool:
         """Lockstep: take the J (and K) of the estimator status of step k; True: wait for
-        it. Past the timeout it goes on with the last J and waits no more until the
-        estimator's statuses are back."""
+        it, however long (:meth:`_waits_on`). A controller that has commanded nothing yet
+        goes on past the timeout with the last J, and waits no more until the estimator's
+        statuses are back."""
         est = inp.estimate
         if est is not None:
             if est.J is not None:
@@ -573,14 +593,39 @@ class ControllerSession:
             return False
         if not self.est_alive:
             return False
-        if not self.timed_out(inp):
+        if not self.timed_out(inp) or self._waits_on(inp, ESTIMATE):
             return True
         self.est_alive = False
+        why = ('nobody publishes its status any more' if ESTIMATE in inp.gone else
+               'lockstep_wait is off' if not self.wait_forever else
+               'this controller joined the run and has commanded nothing yet')
         self._say('warning', (
-            f'no estimator status for step {inp.k} within {self.timeout:g} s: proceeding '
-            f'with the Jacobian of step {self.J_step} and not waiting for the estimator '
-            'until it is back'))
+            f'no estimator status for step {inp.k} within {self.timeout:g} s ({why}): '
+            f'proceeding with the Jacobian of step {self.J_step} and not waiting for the '
+            'estimator until it is back'))
         return False
+
+    def _waits_on(self, inp: Inputs, what: str) -> bool:
+        """Lockstep past ``measurement_timeout``: go on waiting for input ``what`` while
+        its node is there (slow, stopped or restarting: a lockstep run's numbers do not
+        depend on the machine's speed). Not for a node that is gone (``Inputs.gone``),
+        nor while this session has commanded nothing yet (a restarted controller joining
+        the run: nobody else holds the answer a node restarted with it would need); then
+        it goes on as realtime does."""
+        return (not self.realtime and self.wait_forever and self.commanded
+                and what not in inp.gone)
+
+    def _still_waiting(self, inp: Inputs, what: str) -> Decision:
+        """Lockstep, step ``inp.k`` waited ``measurement_timeout`` for ``what``: it goes on
+        waiting (a lockstep run computes the same numbers on any machine, only slower;
+        no wall-clock timeout decides anything); said once per step and input."""
+        if self._waiting_said != (what, inp.k):
+            self._waiting_said = (what, inp.k)
+            self._say('warning', (
+                f'no {what} for step {inp.k} within {self.timeout:g} s: lockstep waits for '
+                'it (a slow or restarting node only makes the run slower; timing realtime '
+                'goes on without it)'))
+        return Decision(remind=True)
 
     def _solve(self, inp: Inputs, age: dict) -> Decision:
         """The tracking step proper: ``ControllerCore.step`` with the J and K in use."""
@@ -620,10 +665,12 @@ class ControllerSession:
         """No measurement for ``silent`` [s] > ``measurement_timeout``: stop commanding
         (HELD_STALE, phase hold). The status is of step ``k``, the one waited for: the
         answer to step k-1 stays the last word on its stamp (a bag reader keeps the last
-        status of a stamp)."""
+        status of a stamp). Lockstep leaves the controller's state as it is (the step is
+        answered when it comes, as on a fast machine); realtime holds (``dy_prev`` = 0)."""
         reason = (f'no measurement for {silent:.2f} s (> measurement_timeout '
                   f'{self.timeout:g} s) after step {k - 1}: not commanding until '
                   'measurements return')
-        self.core.hold(StepCode.HELD_STALE, 'stale')
+        if self.realtime:   # lockstep: the step is still to come, its answer unchanged
+            self.core.hold(StepCode.HELD_STALE, 'stale')
         return self._status(k, StepCode.HELD_STALE, reason, HOLD, J=self.J, K=self._K(),
                             track_start=self.track_start, **self._age(k, now))

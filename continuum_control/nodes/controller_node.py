@@ -13,7 +13,11 @@ stamped t_k, status first; ``controller/phase`` (latched) repeats it when the ru
 (phase, or DONE / PROBE_FAILED / FAULT_REFUSED, and ``track_start``) changes, and at most
 once per :data:`PHASE_PERIOD` while steps are answered. A measurement received twice gets
 the cached answer again; no measurement for ``measurement_timeout`` [s] (steady clock):
-HELD_STALE once, stamped with the step waited for. A restarted plant at step 0 starts a
+HELD_STALE once, stamped with the step waited for, on ``controller/phase`` (realtime also
+on ``controller/status``: the core held). Lockstep waits for the inputs of a step
+however long (the session decides nothing on a wall-clock timeout); past
+``measurement_timeout`` it re-publishes its last answer once per timeout, for a restarted
+node that missed it. A restarted plant at step 0 starts a
 new session. Joining mid-run it takes the latched ``jacobian`` / ``stiffness`` until the
 first estimator status and the probe's noise and dead band from the estimator's latched
 report. ``exit_when_done`` (start-up only; the launch file sets it): the node ends
@@ -22,13 +26,15 @@ report. ``exit_when_done`` (start-up only; the launch file sets it): the node en
 """
 from __future__ import annotations
 
+import math
 import time
 
 from continuum_control import topics as topic_table, wire
 from continuum_control.core import gates, params
 from continuum_control.core.identity import NEW_RUN
 from continuum_control.core.join import StepJoin
-from continuum_control.core.session import ESTIMATE, MEASUREMENT, ControllerSession, Inputs
+from continuum_control.core.session import (
+    ESTIMATE, MEASUREMENT, REFERENCE, ControllerSession, Inputs)
 from continuum_control.core.status import StepCode
 from continuum_control.nodes import inputs, protocol
 from continuum_control.nodes.common import (
@@ -105,6 +111,7 @@ class ControllerNode(Node):
         # inputs by step until answered (tip, joint_states, reference, estimator status)
         self.join = StepJoin(INPUTS, required=MEASUREMENT)
         self.cache: tuple | None = None   # (status msg, command msg or None) of last_k
+        self.remind_time = -math.inf      # (monotonic) the last answer re-published
         self.stale = False
         self.last_meas_time = time.monotonic()
         self.phase_key: tuple | None = None   # the run state last on controller/phase
@@ -177,12 +184,20 @@ class ControllerNode(Node):
             self.stale = False
             self.get_logger().info(f'measurements are back (step {k}): resuming')
         if k == self.last_k and self.cache is not None:
-            status, cmd = self.cache  # a re-published measurement: answer again
-            self.pub_status.publish(status)
-            if cmd is not None:
-                self.pub_cmd.publish(cmd)
+            self._answer_again()   # a re-published measurement: answer again
             return None
         return x   # joined (a good value replaces a dropped one)
+
+    def _gone(self) -> frozenset:
+        """The waited-for inputs (reference, estimator status) nobody publishes now."""
+        return frozenset(t for t in (REFERENCE, ESTIMATE) if self.count_publishers(t) == 0)
+
+    def _answer_again(self) -> None:
+        """Re-publish the last answer (status, then its command)."""
+        status, cmd = self.cache
+        self.pub_status.publish(status)
+        if cmd is not None:
+            self.pub_cmd.publish(cmd)
 
     def _take_estimate(self, k: int, st) -> None:
         """An estimator status of this run: gated by the session (a refused J / K is
@@ -231,13 +246,21 @@ class ControllerNode(Node):
             self.session.skipped()
             self.join.drop(s)
         now, j = time.monotonic(), self.join
+        waited = now - j.first_seen(k, now)
         d = self.session.decide(Inputs(
             k, j.get('tip', k), j.get('joint_states', k), j.get('reference', k),
-            j.get(ESTIMATE, k), j.bad_at(k), now - j.first_seen(k, now), now,
-            self._probe_report() if self.session.wants_report else None))
+            j.get(ESTIMATE, k), j.bad_at(k), waited, now,
+            self._probe_report() if self.session.wants_report else None,
+            self._gone() if waited >= self.session.timeout else frozenset()))
         self._say(d.log)
         if not d.waiting:
             self._answer(k, d)
+        elif d.remind and self.cache is not None and \
+                now - self.remind_time >= self.session.timeout:
+            # lockstep waits for a node past the timeout: a restarted one (the estimator)
+            # missed the answer it needs (the status and command of step k-1)
+            self.remind_time = now
+            self._answer_again()
 
     def _answer(self, k: int, d) -> None:
         """Publish the session's answer to step k: status (also on ``controller/phase``
@@ -306,7 +329,14 @@ class ControllerNode(Node):
             st = s.stale(k, now - self.last_meas_time, now)
             self.get_logger().warning(st.reason)
             self._sign(st)
-            self.pub_status.publish(st.to_msg(stamp_from_step(k, self.rate), self.m, self.n))
+            msg = st.to_msg(stamp_from_step(k, self.rate), self.m, self.n)
+            # a run state (controller/phase); realtime also a step's answer (the core held).
+            # Lockstep: not on controller/status, where the estimator would pair it with
+            # step k+1 as the controller's answer to step k, which is still to come
+            if self.realtime:
+                self.pub_status.publish(msg)
+            self.phase_key, self.phase_time = None, time.monotonic()
+            self.pub_phase.publish(msg)
 
 
 def main(args=None):

@@ -78,6 +78,7 @@ stamp order.
 """
 from __future__ import annotations
 
+import collections
 
 import numpy as np
 
@@ -100,6 +101,9 @@ from rclpy.node import Node
 INPUTS = {'tip': 0, 'joint_states': 0, 'command': 1, 'controller/status': 1}
 MEASUREMENT = ('tip', 'joint_states')
 PAIR = ('command', 'controller/status')
+#: lockstep: complete measurements waiting for their pair before the estimator moves on
+#: without it (the ``state`` reader queue's depth: older ones may have been lost)
+PAIR_BACKLOG = topic_table.QOS_DEPTH[topic_table.STATE]
 #: lockstep: the newest steps of inputs held while too far ahead of the stamp order
 HOLD_STEPS = 4
 
@@ -149,6 +153,9 @@ class EstimatorNode(Node):
         self.session = EstimatorSession(self.cfg, self.guard.rejections)
         # inputs by step until step k (k-1 for command / controller status) is published
         self.join = StepJoin(INPUTS, required=MEASUREMENT)
+        #: lockstep: the last steps whose command / controller status a step was paired
+        #: with (the controller re-sends its last answer while it waits)
+        self.paired: collections.deque = collections.deque(maxlen=4)
         self.cached = None
         self.processed = 0
         self._sent_J: tuple[int, np.ndarray] | None = None   # (step, J) last published
@@ -238,6 +245,8 @@ class EstimatorNode(Node):
         newer measurement came first, or a resync): dropped. In the probe (no model, or
         not tracking: step k+1 would have made no update with it) it is harmless: one
         debug line, not counted (module docstring, "Late inputs")."""
+        if k in self.paired:   # the controller re-sent the answer this step used
+            return
         why = f'stamp of step {k}: step {k + 1} was answered without it (last {self.last_k})'
         if not self.session.model.ready or self.session.latest_phase != protocol.PHASE_TRACK:
             self.late_in_probe += 1
@@ -364,12 +373,25 @@ class EstimatorNode(Node):
                 self._step_realtime(k)
                 continue
             has_inputs = k == 0 or not self.join.missing(k - 1, PAIR)
-            if not has_inputs and len(ready) == 1:
+            if not has_inputs and not self._pair_lost(k, len(ready)):
                 return  # wait for command / controller status k-1
             self._step_lockstep(k, has_inputs)
 
+    def _pair_lost(self, k: int, backlog: int) -> bool:
+        """Lockstep: the command / controller status of step k-1 cannot come any more: one
+        of a later step came (each topic is delivered in order), or ``backlog`` complete
+        measurements wait (a reader queue's depth: what is older may have overflowed).
+        Not merely a newer measurement: the plant's and the controller's writers arrive in
+        either order, and moving on then would make the run depend on the machine's
+        speed (the free-running probe outruns a slow estimator)."""
+        if backlog >= PAIR_BACKLOG:
+            return True
+        return any(s >= k for t in PAIR for s in self.join.values[t])
+
     def _step_lockstep(self, k: int, has_inputs: bool) -> None:
         j = self.join
+        if has_inputs:   # a re-sent copy of the pair k-1 is no late input (_too_late)
+            self.paired.append(k - 1)
         self._finish(self.session.step(k, j.get('tip', k), j.get('joint_states', k),
                                        j.get('controller/status', k - 1),
                                        j.get('command', k - 1), has_inputs))

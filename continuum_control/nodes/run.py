@@ -133,12 +133,34 @@ def _raise_interrupt(signum: int, _frame: Any) -> None:
     Noted in :data:`STOP_SIGNALS`: raised inside a pybind11 call (rclpy's ``take_message``
     converting its arguments), the KeyboardInterrupt reaches us as a RuntimeError
     ("Unable to convert call argument"), which is then a shutdown, not a crash. Inside an
-    :func:`uninterrupted` block it is raised when the block ends."""
+    :func:`uninterrupted` block it is raised when the block ends. Inside a finaliser
+    (``__del__``, run by the garbage collector anywhere) an exception is printed as
+    "Exception ignored" and lost: the signal is sent again a moment later instead."""
     STOP_SIGNALS.append(signum)
     if _Uninterrupted.depth:
         _Uninterrupted.pending = signum
         return
+    if _in_finaliser(_frame):
+        STOP_SIGNALS.pop()
+        again = threading.Timer(REDELIVER_AFTER, os.kill, (os.getpid(), signum))
+        again.daemon = True
+        again.start()
+        return
     raise KeyboardInterrupt(f'signal {signum}')
+
+
+#: [s] after which a stop signal that came during a finaliser is sent again
+REDELIVER_AFTER = 0.02
+
+
+def _in_finaliser(frame: Any) -> bool:
+    """``frame`` (or one it was called from) is a ``__del__``."""
+    depth = 0
+    while frame is not None and depth < 64:
+        if frame.f_code.co_name == '__del__':
+            return True
+        frame, depth = frame.f_back, depth + 1
+    return False
 
 
 class ExitGuard:

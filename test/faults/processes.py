@@ -706,9 +706,13 @@ def flood_tip(tmp_path: Path) -> Outcome:
         'rosbag2_bagfile_information']
     noted = yaml.safe_load((info.get('custom_data') or {}).get(LOST_KEY) or '{}') or {}
     missing_tip = n_real + n_flood - real - flooded
-    exact = missing_tip == int(noted.get('/tip', 0)) == int(lost.get('/tip', 0))
-    ok = n_js == n_real and (real == n_real or exact) and \
-        n_real - real + n_flood - flooded == missing_tip and exact
+    counted = int(noted.get('/tip', 0))
+    exact = missing_tip == counted == int(lost.get('/tip', 0))
+    # every real message kept: the count of what was lost may fall short of the flood's
+    # missing ones (under load the flooding writer drops some itself, which no reader
+    # can see), never above it, and the bag's metadata says what the recorder counted
+    kept = real == n_real and counted == int(lost.get('/tip', 0)) and counted <= missing_tip
+    ok = n_js == n_real and (kept or exact)
     return check(ok, f'{n_flood} flood + {n_real} real on tip: bag has {real} real, '
                  f'{flooded} flood, {n_js}/{n_real} joint_states; recorder counts '
                  f'{noted.get("/tip", 0)} lost on tip (missing {missing_tip})')
