@@ -127,3 +127,19 @@ def test_spatial_backlash_no_jump_no_slack(n, path, seed):
     assert s.converged
     assert s.slack_steps == 0 and s.tension_violations == 0
     assert s.deviation.max < 2.0 and s.deviation.mean < 0.1
+
+
+def test_spatial_band_errors_do_not_sound_the_filter_alarm():
+    """The 4-tendon square, 0.1 mm backlash, 0.02 N tension noise (the tension filter
+    runs; bench_robustness.py, issue 21), seed 0: the band's errors (a few um of output at
+    18 N/mm) raised the filter's normalised innovations to its change alarm (step 404 of
+    the tracking); the stiffness's covariance, widened about home with the stage 16 mm
+    away, put 180-300 N of uncertainty in the tension margin, the window collapsed and the
+    recovery left the path by 25 mm. The alarm now weighs the innovations against the
+    band's uncertainty too: no alarm, the steady state within 2 mm."""
+    log = run_closed_loop(_spatial(4, tip_noise=0.0, backlash=1e-4, tension_noise=0.02,
+                                   seed=0, max_steps=450))
+    s = score_log(log)
+    assert s.converged
+    assert s.tension_violations == 0 and s.slack_steps == 0
+    assert s.deviation.max < 2.0

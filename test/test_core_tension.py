@@ -95,3 +95,28 @@ def test_change_detection_sounds_on_a_gain_step_not_on_noise():
         assert not det.check(rng.normal(0.0, 1e-4 * np.sqrt(2.0), 2), pred)
     alarms = [det.check(pred * 1.0, pred) for _ in range(10)]   # the tip moves twice as far
     assert any(alarms) and det.changes == 1
+
+
+def test_a_known_model_error_does_not_sound_the_alarm():
+    """Readings whose model carries a known error beyond the filter's (the dead band's: a
+    few um of output at 18 N/mm, here an offset of 2.5 sigma that persists for 20 steps at
+    a time) sound the alarm unless the error's variance is given (``extra_var``); a real
+    change still sounds it then."""
+    rng = np.random.default_rng(2)
+    sigma, bias = 0.02, 0.05
+    Y = _walk(rng, 1500, 5e-5)
+    off = np.repeat(rng.choice([-bias, bias], size=(len(Y) // 20 + 1, 3)), 20, axis=0)
+    runs = {}
+    for extra in (None, np.full(3, bias ** 2)):
+        f = TensionFilter(np.full(3, sigma), SCALE, Y0, K_TRUE, tau0=np.full(3, 1.65))
+        for k, y in enumerate(Y):
+            f.update(y, 1.65 + K_TRUE @ (y - Y0) + off[k] + rng.normal(0.0, sigma, 3), extra)
+        runs['none' if extra is None else 'given'] = f.changes
+    assert runs['none'] >= 1 and runs['given'] == 0
+    f = TensionFilter(np.full(3, sigma), SCALE, Y0, K_TRUE, tau0=np.full(3, 1.65))
+    K2 = K_TRUE.copy()
+    K2[1:, 1:] += np.array([[100.0, -100.0], [-100.0, 100.0]])   # differential x2
+    for k, y in enumerate(Y):
+        K = K_TRUE if k < 750 else K2
+        f.update(y, 1.65 + K @ (y - Y0) + rng.normal(0.0, sigma, 3), np.full(3, bias ** 2))
+    assert f.changes >= 1

@@ -565,7 +565,9 @@ class ControllerCore:
         d = self.delay
         e_meas = h[-(d + 1)] if len(h) > d else h[0]
         f = self.tfilter
-        f.update(e_meas, tau)
+        # with a compensated dead band its uncertainty (the margin's band_var, as of the
+        # step this reading answers) is a known error of the reading's model: not a change
+        f.update(e_meas, tau, self._band_var if self._band else None)
         self._tau_hat, var = f.predict(h[-1])
         self._tf_var = var + f.step_variance(self.dy_prev)
         return f.K

@@ -20,7 +20,11 @@ the QP's tension margin.
 - A change of the robot (a gain or stiffness step) shows as innovations larger than their
   predicted spread: the mean normalised innovation square (``nis``) above ``NIS_ALARM``
   widens the parameter covariance again (``changes`` counts it), so K is re-learnt in a
-  few dozen steps, and the excess enters the uncertainty meanwhile.
+  few dozen steps, and the excess enters the uncertainty meanwhile. A reading whose model
+  has a known error beyond the filter's (``update(..., extra_var=...)``: the dead band's
+  uncertainty, a few um of output at tens of N/mm) is judged against it too: the alarm
+  follows the innovations normalised by ``R s + extra_var`` (its own running mean), so the
+  band's errors do not pass for a change of the robot.
 
 All rows share one regressor, so one normalised covariance ``Pn`` (n+1, n+1) serves every
 row (the row's covariance is ``R_i Pn``). Positions are scaled by ``scale`` (n,) [m] (the
@@ -93,6 +97,9 @@ class TensionFilter:
         self.updates = 0
         self._hold = 0
         self.misfit = np.zeros(n)
+        #: the alarm's mean normalised innovation square when the readings carry a known
+        #: extra variance (None until one is given: the alarm then follows ``nis``)
+        self.nis_alarm: float | None = None
 
     def _phi(self, e: np.ndarray) -> np.ndarray:
         return np.concatenate([[1.0], (np.asarray(e, dtype=float) - self.e_ref) / self.scale])
@@ -102,9 +109,13 @@ class TensionFilter:
         """The stiffness the filter has measured (n, n) [N/m]."""
         return self.theta[:, 1:] / self.scale
 
-    def update(self, e: np.ndarray, tau: np.ndarray) -> None:
+    def update(self, e: np.ndarray, tau: np.ndarray,
+               extra_var: np.ndarray | None = None) -> None:
         """One reading ``tau`` (n,) [N] of the tensions at (effective) positions ``e`` (n,)
-        [m]. A non-finite reading is skipped."""
+        [m]. A non-finite reading is skipped. ``extra_var`` (n,) [N^2]: a known error of
+        the model of this reading beyond the filter's own (the dead band's uncertainty);
+        the change alarm normalises the innovations by it too (the fit, ``nis`` and the
+        misfit do not use it)."""
         tau = np.asarray(tau, dtype=float)
         e = np.asarray(e, dtype=float)
         if tau.shape != (self.n,) or e.shape != (self.n,):
@@ -128,13 +139,19 @@ class TensionFilter:
         self.nis = (1.0 - NIS_GAIN) * self.nis + NIS_GAIN * nis
         # the model error beyond the noise and the estimate's spread (a change of the robot)
         self.misfit = np.maximum(0.0, self.nis - MISFIT_FROM) * self.R * s
+        alarm = self.nis
+        if extra_var is not None:
+            xv = np.asarray(extra_var, dtype=float)
+            nis_x = float(np.mean(nu * nu / (self.R * s + xv)))
+            prev = self.nis if self.nis_alarm is None else self.nis_alarm
+            self.nis_alarm = alarm = (1.0 - NIS_GAIN) * prev + NIS_GAIN * nis_x
         g = Pphi / s
         self.theta += np.outer(nu, g)
         self.Pn -= np.outer(g, Pphi)
         self.Pn = 0.5 * (self.Pn + self.Pn.T)
         self.updates += 1
         self._hold = max(0, self._hold - 1)
-        if self.nis > NIS_ALARM and self._hold == 0:
+        if alarm > NIS_ALARM and self._hold == 0:
             # the robot changed: forget the stiffness (widen its covariance) and re-learn
             self.Pn[1:, 1:] += RELEARN * np.diag(self._P_k0)
             self.Pn[0, 0] += 1.0
