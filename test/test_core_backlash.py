@@ -143,3 +143,18 @@ def test_spatial_band_errors_do_not_sound_the_filter_alarm():
     assert s.converged
     assert s.tension_violations == 0 and s.slack_steps == 0
     assert s.deviation.max < 2.0
+
+
+def test_spatial_recovery_makes_a_small_reversal_rather_than_leave_the_path():
+    """The 4-tendon square, 0.2 mm backlash, 0.01 N tension noise, seed 2 (issue 21): a
+    tendon just reversed sits below its (margined) tension window, and the reversal that
+    would lift it is under REVERSE_MIN of the band. Not made, the recovery reached for
+    the directions that barely load that tendon (the stage, the opposite pair: 146-266 um
+    steps) and left the path by 2.4 mm at tracking step 160 (21 mm later). The reversal
+    is now made when not making it costs more than half an s_max of tracking."""
+    log = run_closed_loop(_spatial(4, tip_noise=0.0, backlash=2e-4, tension_noise=0.01,
+                                   seed=2, max_steps=250))
+    s = score_log(log)
+    assert s.converged
+    assert s.tension_violations == 0 and s.slack_steps == 0
+    assert s.deviation.max < 2.0

@@ -144,6 +144,11 @@ FILTER_INSIDE_TOL = 0.25
 #: the step is solved again when its own stiffness uncertainty raises a tension's variance
 #: by more than this fraction over the one the margin assumed
 RESOLVE_VAR = 0.1
+#: a small reversal not made (REVERSE_MIN) is made after all when the step is a recovery
+#: and not making it would cost more than this many ``s_max`` of tracking (the QP, that
+#: side closed, reaches for the directions that barely load the tendon in question: full
+#: steps of the stage or of the opposite pair)
+REVERSE_KEEP_TRACK = 0.5
 
 
 class ControllerCore:
@@ -605,8 +610,14 @@ class ControllerCore:
         if up.any() or dn.any():
             bounds = replace(bounds, y_min=np.where(dn, e, bounds.y_min),
                              y_max=np.where(up, e, bounds.y_max))
+            first = res
             res = self.qp.solve(J, K, dx, tau, e, self.dy_prev, bounds, self.weights)
             u = res.dy
+            # ... unless that leaves a recovery only far-off ways (full steps of the
+            # stage, of the opposite pair) that leave the path: then make the reversal
+            if res.code == StepCode.RECOVERING and first.solved and _norm(J @ u - dx) > \
+                    _norm(J @ first.dy - dx) + REVERSE_KEEP_TRACK * self.weights.s_max:
+                res, u = first, first.dy
         res = self._mismatch(res)
         cmd = u + np.where(u > 0.0, t_up, np.where(u < 0.0, -t_dn, 0.0))
         cmd = np.clip(cmd, b.dy_min, b.dy_max)
