@@ -158,3 +158,15 @@ def test_spatial_recovery_makes_a_small_reversal_rather_than_leave_the_path():
     assert s.converged
     assert s.tension_violations == 0 and s.slack_steps == 0
     assert s.deviation.max < 2.0
+
+
+def test_spatial_probe_band_after_a_short_reverse_take_up():
+    """The 4-tendon robot, 0.2 mm backlash, 0.01 N tension noise, seed 0: the reverse
+    take-up of the last tendon ends on a tension's noise before the band is crossed (the
+    tip has not moved); the band is then measured through the measuring push (before: 133
+    um instead of 200, the learning at the reversals capped at 25 % of that, and steps
+    out of the tension bounds at the first tracking steps)."""
+    log = run_closed_loop(_spatial(4, tip_noise=0.0, backlash=2e-4, tension_noise=0.01,
+                                   seed=0, max_steps=5))
+    band = log.meta['deadband'][1:]
+    assert np.allclose(band, 2e-4, rtol=0.02, atol=0.0), band

@@ -23,6 +23,10 @@
    - ``J[:, i]`` is the mean of the two measured changes over their pushes (the dead band,
      taken up beforehand, is in neither), ``K[:, i]`` likewise from the tensions; the dead
      band ``deadband[i]`` [m] is the reverse take-up push minus the motion it produced.
+     A reverse take-up that ended "clear" on a tension's noise with the tip not moved
+     (under its noise) stopped inside the band: the measuring push crossed the rest, so
+     the band is both pushes minus what the measuring one produced (along the + column),
+     and the (-) column is its change over that motion.
 
    A push is never grown past ``probe_delta_max[i]`` (cumulative) nor when the tensions
    it would give (predicted from the answers so far, at least the configured stiffness)
@@ -99,6 +103,13 @@ def surrogate_jacobian(cfg: Mapping) -> tuple[np.ndarray, np.ndarray]:
         e[i] = d
         J[:, i] = (f(y0 + e) - f(y0 - e)) / (2.0 * d)
     return J, np.diag(c.arr('stiffness'))
+
+
+def _along(dx: np.ndarray, col: np.ndarray) -> float:
+    """The push [m] that moves the tip by ``dx`` (m,) [m] along the column ``col`` (m,)
+    [m/m] (least squares; 0 for a zero column)."""
+    cn = float(col @ col)
+    return float(dx @ col) / cn if cn > 0.0 else 0.0
 
 
 def _line_slope(pts) -> tuple[np.ndarray, np.ndarray]:
@@ -291,6 +302,17 @@ class Probe:
             noise = CLEAR_Z * float(np.max(self.sigma_x)) * np.sqrt(2.0 / self.samples) / max(
                 jn, 1e-300)
             b = max(0.0, rev - moved)
+            if b > 0.0 and moved <= noise:
+                # the reverse take-up stopped short: its answer was "clear" (a tension's
+                # noise) while the tip did not move, so the measuring push crossed the
+                # rest of the band. What it produced, along the + column, measures both
+                eff = _along(start[0] - last[0], col_p[0])
+                if noise < eff < push_m:
+                    b = rev + push_m - eff
+                    col_m = ((start[0] - last[0]) / eff, (start[1] - last[1]) / eff)
+                    J[:, i] = 0.5 * (col_p[0] + col_m[0])
+                    K[:, i] = 0.5 * (col_p[1] + col_m[1])
+                    used[i] = 0.5 * (push_p + eff)
             band[i] = b if b > max(DEADBAND_FRACTION * self.delta[i], noise) else 0.0
             if band[i] == 0.0:  # no dead band: every sample lies on one line; fit it
                 J[:, i], K[:, i] = _line_slope(pts)
