@@ -134,7 +134,7 @@ def test_spatial_band_errors_do_not_sound_the_filter_alarm():
     runs; bench_robustness.py, issue 21), seed 0: the band's errors (a few um of output at
     18 N/mm) raised the filter's normalised innovations to its change alarm (step 404 of
     the tracking); the stiffness's covariance, widened about home with the stage 16 mm
-    away, put 180-300 N of uncertainty in the tension margin, the window collapsed and the
+    away, put about 300 N of uncertainty in the tension margin, the window collapsed and the
     recovery left the path by 25 mm. The alarm now weighs the innovations against the
     band's uncertainty too: no alarm, the steady state within 2 mm."""
     log = run_closed_loop(_spatial(4, tip_noise=0.0, backlash=1e-4, tension_noise=0.02,

@@ -43,8 +43,10 @@ Robustness (docs/METHOD.md, "Robust control"):
   the tension change the model did not predict corrects the band (``_correct_band``);
   the band's remaining uncertainty widens the tension margin and is kept out of the
   model error and the trust factor; a reversal for a move under ``REVERSE_MIN`` of the
-  band is not made. A band of 0 (the default: the probe reports none without backlash)
-  changes nothing, bit for bit. docs/METHOD.md section 8, "Dead band during tracking".
+  band is not made, unless the step is a recovery that would track worse without it by
+  more than ``REVERSE_KEEP_TRACK`` s_max. A band of 0 (the default: the probe reports
+  none without backlash) changes nothing, bit for bit. docs/METHOD.md section 8, "Dead
+  band during tracking".
 """
 from __future__ import annotations
 
