@@ -127,3 +127,46 @@ def test_spatial_backlash_no_jump_no_slack(n, path, seed):
     assert s.converged
     assert s.slack_steps == 0 and s.tension_violations == 0
     assert s.deviation.max < 2.0 and s.deviation.mean < 0.1
+
+
+def test_spatial_band_errors_do_not_sound_the_filter_alarm():
+    """The 4-tendon square, 0.1 mm backlash, 0.02 N tension noise (the tension filter
+    runs; bench_robustness.py, issue 21), seed 0: the band's errors (a few um of output at
+    18 N/mm) raised the filter's normalised innovations to its change alarm (step 404 of
+    the tracking); the stiffness's covariance, widened about home with the stage 16 mm
+    away, put about 300 N of uncertainty in the tension margin, the window collapsed and the
+    recovery left the path by 25 mm. The alarm now weighs the innovations against the
+    band's uncertainty too: no alarm, the steady state within 2 mm."""
+    log = run_closed_loop(_spatial(4, tip_noise=0.0, backlash=1e-4, tension_noise=0.02,
+                                   seed=0, max_steps=450))
+    s = score_log(log)
+    assert s.converged
+    assert s.tension_violations == 0 and s.slack_steps == 0
+    assert s.deviation.max < 2.0
+
+
+def test_spatial_recovery_makes_a_small_reversal_rather_than_leave_the_path():
+    """The 4-tendon square, 0.2 mm backlash, 0.01 N tension noise, seed 2 (issue 21): a
+    tendon just reversed sits below its (margined) tension window, and the reversal that
+    would lift it is under REVERSE_MIN of the band. Not made, the recovery reached for
+    the directions that barely load that tendon (the stage, the opposite pair: 146-266 um
+    steps) and left the path by 2.4 mm at tracking step 160 (21 mm later). The reversal
+    is now made when not making it costs more than half an s_max of tracking."""
+    log = run_closed_loop(_spatial(4, tip_noise=0.0, backlash=2e-4, tension_noise=0.01,
+                                   seed=2, max_steps=250))
+    s = score_log(log)
+    assert s.converged
+    assert s.tension_violations == 0 and s.slack_steps == 0
+    assert s.deviation.max < 2.0
+
+
+def test_spatial_probe_band_after_a_short_reverse_take_up():
+    """The 4-tendon robot, 0.2 mm backlash, 0.01 N tension noise, seed 0: the reverse
+    take-up of the last tendon ends on a tension's noise before the band is crossed (the
+    tip has not moved); the band is then measured through the measuring push (before: 133
+    um instead of 200, the learning at the reversals capped at 25 % of that, and steps
+    out of the tension bounds at the first tracking steps)."""
+    log = run_closed_loop(_spatial(4, tip_noise=0.0, backlash=2e-4, tension_noise=0.01,
+                                   seed=0, max_steps=5))
+    band = log.meta['deadband'][1:]
+    assert np.allclose(band, 2e-4, rtol=0.02, atol=0.0), band

@@ -43,8 +43,10 @@ Robustness (docs/METHOD.md, "Robust control"):
   the tension change the model did not predict corrects the band (``_correct_band``);
   the band's remaining uncertainty widens the tension margin and is kept out of the
   model error and the trust factor; a reversal for a move under ``REVERSE_MIN`` of the
-  band is not made. A band of 0 (the default: the probe reports none without backlash)
-  changes nothing, bit for bit. docs/METHOD.md section 8, "Dead band during tracking".
+  band is not made, unless the step is a recovery that would track worse without it by
+  more than ``REVERSE_KEEP_TRACK`` s_max. A band of 0 (the default: the probe reports
+  none without backlash) changes nothing, bit for bit. docs/METHOD.md section 8, "Dead
+  band during tracking".
 """
 from __future__ import annotations
 
@@ -144,6 +146,11 @@ FILTER_INSIDE_TOL = 0.25
 #: the step is solved again when its own stiffness uncertainty raises a tension's variance
 #: by more than this fraction over the one the margin assumed
 RESOLVE_VAR = 0.1
+#: a small reversal not made (REVERSE_MIN) is made after all when the step is a recovery
+#: and not making it would cost more than this many ``s_max`` of tracking (the QP, that
+#: side closed, reaches for the directions that barely load the tendon in question: full
+#: steps of the stage or of the opposite pair)
+REVERSE_KEEP_TRACK = 0.5
 
 
 class ControllerCore:
@@ -565,7 +572,9 @@ class ControllerCore:
         d = self.delay
         e_meas = h[-(d + 1)] if len(h) > d else h[0]
         f = self.tfilter
-        f.update(e_meas, tau)
+        # with a compensated dead band its uncertainty (the margin's band_var, as of the
+        # step this reading answers) is a known error of the reading's model: not a change
+        f.update(e_meas, tau, self._band_var if self._band else None)
         self._tau_hat, var = f.predict(h[-1])
         self._tf_var = var + f.step_variance(self.dy_prev)
         return f.K
@@ -603,8 +612,14 @@ class ControllerCore:
         if up.any() or dn.any():
             bounds = replace(bounds, y_min=np.where(dn, e, bounds.y_min),
                              y_max=np.where(up, e, bounds.y_max))
+            first = res
             res = self.qp.solve(J, K, dx, tau, e, self.dy_prev, bounds, self.weights)
             u = res.dy
+            # ... unless that leaves a recovery only far-off ways (full steps of the
+            # stage, of the opposite pair) that leave the path: then make the reversal
+            if res.code == StepCode.RECOVERING and first.solved and _norm(J @ u - dx) > \
+                    _norm(J @ first.dy - dx) + REVERSE_KEEP_TRACK * self.weights.s_max:
+                res, u = first, first.dy
         res = self._mismatch(res)
         cmd = u + np.where(u > 0.0, t_up, np.where(u < 0.0, -t_dn, 0.0))
         cmd = np.clip(cmd, b.dy_min, b.dy_max)
