@@ -22,7 +22,9 @@ def bag(tmp_path_factory):
     return runs.write_run_bag(tmp_path_factory.mktemp('bags') / 'replay_me', log)
 
 
-def _subscriber(ctx, topics):
+def _subscriber(ctx, topics, prefix='/replay'):
+    """A node taking ``topics`` (recorded name -> type) under ``prefix`` as raw bytes,
+    by recorded name."""
     from rclpy.node import Node
 
     from continuum_control.nodes.common import message_class, qos_for_topic
@@ -30,7 +32,7 @@ def _subscriber(ctx, topics):
     node = Node('replay_test_sub', context=ctx)
     got = {t: [] for t in topics}
     for topic, msgtype in topics.items():
-        node.create_subscription(message_class(msgtype), topic,
+        node.create_subscription(message_class(msgtype), prefix + topic,
                                  lambda m, t=topic: got[t].append(m), qos_for_topic(topic),
                                  raw=True)
     return node, got
@@ -114,3 +116,50 @@ def test_replay_of_a_non_bag_exits_1_with_one_line(tmp_path):
     assert res.returncode == 1
     lines = [ln for ln in res.stderr.strip().splitlines() if ln]
     assert lines == [f'replay: {tmp_path}: not a bag (no metadata.yaml and no .mcap file in it)']
+
+
+def test_a_replay_never_drives_a_live_graph(ros_context, spin, bag):
+    """Issue 22 item 4: by default nothing is published on the live names (a graph's
+    plant would take the commands, its recorder the data); ``--live`` onto topics someone
+    else publishes on is refused; ``--force`` replays anyway."""
+    from geometry_msgs.msg import PointStamped
+    from rclpy.executors import SingleThreadedExecutor
+    from rclpy.node import Node
+
+    from continuum_control.nodes.replay_node import ReplayNode
+
+    topics = {'/tip': 'geometry_msgs/msg/PointStamped', '/command':
+              'sensor_msgs/msg/JointState'}
+    live_sub, live = _subscriber(ros_context, topics, prefix='')
+    ex = SingleThreadedExecutor(context=ros_context)
+    ex.add_node(live_sub)
+    node = ReplayNode(bag, rate=0.0, delay=0.5, context=ros_context)
+    ex.add_node(node)
+    try:
+        assert spin(ex, lambda: node.finished, timeout=30.0)
+        spin(ex, lambda: False, timeout=0.5)
+        assert node.published['/tip'] > 0 and live == {'/tip': [], '/command': []}
+        assert node.get_publishers_info_by_topic('/replay/tip')
+    finally:
+        ex.remove_node(node)
+        node.destroy_node()
+    graph = Node('a_live_plant', context=ros_context)   # someone publishes tips
+    graph.create_publisher(PointStamped, '/tip', 10)
+    ex.add_node(graph)
+    try:
+        node = ReplayNode(bag, rate=0.0, delay=0.5, prefix='', context=ros_context)
+        ex.add_node(node)
+        assert spin(ex, lambda: node.finished, timeout=30.0)
+        assert node.refused and '/tip' in node.refused and sum(node.published.values()) == 0
+        ex.remove_node(node)
+        node.destroy_node()
+        node = ReplayNode(bag, rate=0.0, delay=0.5, prefix='', force=True,
+                          context=ros_context)
+        ex.add_node(node)
+        assert spin(ex, lambda: node.finished and live['/tip'], timeout=30.0)
+        assert node.refused is None
+        ex.remove_node(node)
+        node.destroy_node()
+    finally:
+        graph.destroy_node()
+        live_sub.destroy_node()

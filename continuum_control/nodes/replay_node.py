@@ -23,6 +23,13 @@ Timing:
 ``/clock`` comes from the bag. A bag recorded without ``/clock`` gets a synthesised one:
 the recording time since the first message, published before each new recording time.
 
+Where (issue 22 item 4: a replay never drives a live graph): every topic under
+``--prefix`` (default ``/replay``: ``/replay/tip``, ``/replay/clock``, ...), where no node
+of a run listens; ``--live`` publishes on the recorded names themselves (for a viewer or a
+tool that expects them) and refuses (exit 2, one line naming them) when someone else
+already publishes on any of them after the ``--delay`` (a live graph: its plant would take
+the replayed commands, its recorder the replayed data); ``--force`` replays anyway.
+
 Ends after the last message (``--loop``: starts again; ``--hold``: keeps the publishers,
 so the latched topics stay available, until Ctrl-C). Jazzy-style main: Ctrl-C and
 external shutdown end it cleanly (``destroy_node`` then ``rclpy.try_shutdown``); a path
@@ -49,6 +56,8 @@ from continuum_control.cli import config as cli_config
 from continuum_control.nodes.qos import UnknownTopicError, message_class, qos_for, table_topic
 
 CLOCK_TOPIC = '/clock'
+#: the namespace a replay publishes under by default (``--prefix``)
+REPLAY_PREFIX = '/replay'
 _NS = 1_000_000_000
 
 
@@ -78,8 +87,13 @@ class ReplayNode(Node):
 
     def __init__(self, bag: str | Path, *, rate: float = 1.0, step: bool = False,
                  topics: Iterable[str] | None = None, delay: float = 0.5, loop: bool = False,
-                 stdin: bool | None = None, **kwargs) -> None:
+                 stdin: bool | None = None, prefix: str = REPLAY_PREFIX, force: bool = False,
+                 **kwargs) -> None:
         super().__init__('replay', **kwargs)
+        self.prefix = '/' + prefix.strip('/') if prefix.strip('/') else ''
+        self.check_live = not self.prefix and not force
+        #: why the replay was refused (``--live`` onto a live graph), None when it was not
+        self.refused: str | None = None
         if not (rate >= 0.0):
             raise ValueError(f'rate = {rate!r}: must be >= 0 (0: as fast as possible)')
         self.bag = Path(bag)
@@ -118,7 +132,7 @@ class ReplayNode(Node):
         if not self.has_clock:
             from rosgraph_msgs.msg import Clock  # start-up cost: only when the bag has no /clock
 
-            self._clock_pub = self.create_publisher(Clock, CLOCK_TOPIC,
+            self._clock_pub = self.create_publisher(Clock, self.name_of(CLOCK_TOPIC),
                                                     _qos_for_recorded(CLOCK_TOPIC, ''))
             log.warning('the bag has no /clock: publishing the recording time since the '
                         'first message instead')
@@ -145,10 +159,20 @@ class ReplayNode(Node):
         self._t0_bag = None if self._next is None else self._next.log_time
         self._t0_wall = None
 
+    def name_of(self, topic: str) -> str:
+        """The name a recorded topic is published on (under :attr:`prefix`)."""
+        return self.prefix + topic if self.prefix else topic
+
+    def live_publishers(self) -> list[str]:
+        """The recorded topics someone else publishes on now (``--live``: a live graph)."""
+        mine = {CLOCK_TOPIC} if self._clock_pub is not None else set()
+        return sorted(t for t in self.info.types
+                      if self.count_publishers(t) > (1 if t in mine or t in self._pubs else 0))
+
     def _publisher(self, msg: bagio.RawMessage):
         pub = self._pubs.get(msg.topic)
         if pub is None:
-            pub = self.create_publisher(message_class(msg.msgtype), msg.topic,
+            pub = self.create_publisher(message_class(msg.msgtype), self.name_of(msg.topic),
                                         _qos_for_recorded(msg.topic, msg.qos))
             self._pubs[msg.topic] = pub
         return pub
@@ -191,6 +215,16 @@ class ReplayNode(Node):
         now = time.monotonic()
         if now < self._start_at or self.finished:
             return
+        if self.check_live:   # once, after the delay (discovery): not onto a live graph
+            self.check_live = False
+            busy = self.live_publishers()
+            if busy:
+                self.refused = (
+                    f'{", ".join(busy)} already published by another node (a live graph?): '
+                    'a replay on those names would drive it and mix into its bag; replay '
+                    f'without --live (under {REPLAY_PREFIX}) or add --force')
+                self.finished = True
+                return
         if self.step_mode:
             self._publish_preamble()
             with self._lock:
@@ -271,6 +305,14 @@ def _parse(argv: Sequence[str]) -> argparse.Namespace:
     ap.add_argument('--delay', type=cli_config.number(0.0, 3600.0), default=0.5,
                     help='seconds to wait before the first message (default 0.5)')
     ap.add_argument('--loop', action='store_true', help='start again at the end')
+    ap.add_argument('--prefix', default=REPLAY_PREFIX, metavar='NS',
+                    help=f'publish every topic under this namespace (default {REPLAY_PREFIX}: '
+                    'no live graph listens there)')
+    ap.add_argument('--live', action='store_true',
+                    help='publish on the recorded names themselves (refused when another '
+                    'node publishes on them: a live graph)')
+    ap.add_argument('--force', action='store_true',
+                    help='with --live: replay even onto topics others publish on')
     ap.add_argument('--hold', action='store_true',
                     help='after the last message keep running (latched topics stay) until '
                     'Ctrl-C')
@@ -294,11 +336,15 @@ def main(args: list[str] | None = None) -> None:
     code = 0
     try:
         node = ReplayNode(opts.bag, rate=opts.rate, step=opts.step, topics=opts.topics,
-                          delay=opts.delay, loop=opts.loop)
+                          delay=opts.delay, loop=opts.loop,
+                          prefix='' if opts.live else opts.prefix, force=opts.force)
         executor = SingleThreadedExecutor()
         executor.add_node(node)
-        while rclpy.ok() and (opts.hold or not node.finished):
+        while rclpy.ok() and (opts.hold or not node.finished) and node.refused is None:
             executor.spin_once(timeout_sec=0.05)
+        if node.refused is not None:
+            print(f'replay: refused: {node.refused}', file=sys.stderr, flush=True)
+            code = 2
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     except bagio.BagError as e:

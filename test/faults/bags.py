@@ -323,6 +323,50 @@ def killed_recorder(tmp_path: Path) -> Outcome:
                  f'{"says partial" if r_ok else "no partial note"}')
 
 
+@probe('bags', 'replay-beside-a-live-run',
+       'the sample bag replayed (default options, twice its speed) while a lockstep run '
+       'goes on in the same domain: the run equals the in-process loop to 1e-9 m, none '
+       'of the replayed messages reaches it, and replay --live is refused while it runs',
+       ros=True)
+def replay_beside_a_live_run(tmp_path: Path) -> Outcome:
+    import numpy as np
+    import rclpy
+
+    from continuum_control.core import params
+    from continuum_control.core.loop import run_closed_loop
+    from continuum_control.nodes.graph import InProcessGraph
+    from continuum_control.nodes.replay_node import ReplayNode
+
+    cfg = params.validate(dict(path='square', max_steps=150, jacobian_init='surrogate'))
+    log = run_closed_loop(cfg)
+    ctx = rclpy.Context()
+    rclpy.init(context=ctx)
+    replays = []
+    try:
+        with InProcessGraph(cfg, ctx) as g:
+            replays = [ReplayNode(SAMPLE, rate=2.0, delay=0.2, context=ctx),
+                       ReplayNode(SAMPLE, rate=0.0, delay=0.5, prefix='', context=ctx)]
+            for r in replays:
+                g.executor.add_node(r)
+            done = g.run(120)
+            mon = g.monitor
+        N = len(log)
+        x, _ = mon.series(N)
+        diff = float(np.nanmax(np.abs(x - log.x))) if done else float('nan')
+        quiet, live = replays
+        refused = live.refused or ''
+        sent = sum(quiet.published.values())
+    finally:
+        for r in replays:
+            r.destroy_node()
+        rclpy.try_shutdown(context=ctx)
+    ok = done and diff <= 1e-9 and sent > 0 and '/tip' in refused and \
+        sum(live.published.values()) == 0
+    return check(ok, f'run {"done" if done else "not done"}, largest difference from the '
+                 f'loop {diff:.1e} m with {sent} replayed messages under /replay; --live: '
+                 f'{("refused: " + refused[:60]) if refused else "not refused"}')
+
+
 @probe('bags', 'killed-recorder-replay',
        'replay of a bag whose recorder was killed says it is partial (file, messages '
        'recovered) and replays what was recovered', ros=True)
