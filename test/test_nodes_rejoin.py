@@ -208,3 +208,49 @@ def test_controller_restarted_mid_run_takes_the_probes_dead_band_and_noise(
     resumed = [s for s in mon.status_log if k_stop < s.step < N]
     assert resumed and all(s.code in (StepCode.SOLVED, StepCode.RECOVERING) for s in resumed)
     assert 'dead band [' in capfd.readouterr().err
+
+
+@pytest.mark.ros
+def test_controller_and_estimator_killed_together_rejoin_with_the_saved_model(
+        ros_context, capfd, tmp_path):
+    """Issue 22 item 8: the controller and the estimator gone at once (kill -9 of both):
+    the latched J went with its writer, the new controller has none. The estimator saved
+    its model after every step (``state_file``, as the bringup runs it): restarted, it
+    takes it back and latches J and K at once, so the new controller tracks with them;
+    no step waits for a Jacobian and the run ends on the path."""
+    pytest.importorskip('rclpy')
+    from rclpy.parameter import Parameter
+
+    from continuum_control.core import params
+    from continuum_control.core.loop import total_steps
+    from continuum_control.core.paths import path_for
+    from continuum_control.core.probe import probe_step_count
+    from continuum_control.core.status import StepCode
+    from continuum_control.nodes.graph import InProcessGraph
+
+    cfg = params.validate(dict(path='circle', max_steps=500, measurement_timeout=0.25,
+                               estimate_stiffness=True, plant='mechanics'))
+    P = probe_step_count(cfg)
+    N = total_steps(cfg, path_for(cfg))
+    state = [Parameter('state_file', value=str(tmp_path / 'jacobian_estimator.state'))]
+    others = [n for n in params.NODES if n != params.ESTIMATOR]
+    with InProcessGraph(cfg, ros_context, sections=others) as g:
+        g.start(params.ESTIMATOR, extra=state)
+        mon = g.monitor
+        assert g.spin_until(lambda: mon.last_step >= P + 60, 60.0)
+        g.stop(params.CONTROLLER)
+        g.stop(params.ESTIMATOR)
+        k_gone = mon.last_step
+        g.spin_until(lambda: False, 1.0)
+        est = g.start(params.ESTIMATOR, extra=state)
+        g.start(params.CONTROLLER)
+        assert g.run(120)
+    assert est.session.model.J is not None and est.track_start == P
+    after = [mon.status[k] for k in sorted(mon.status) if k_gone < k < N]
+    assert after and not any(s.code == StepCode.HELD_NO_JACOBIAN for s in after)
+    assert mon.status[N].code == StepCode.DONE
+    x, _ = mon.series(N)
+    ref = np.array([mon.refs[k] for k in range(N - 30, N)])
+    assert np.linalg.norm(x[N - 30:N] - ref, axis=1).max() < 2e-3
+    err = capfd.readouterr().err
+    assert err.count('resuming with the model of step') == 1

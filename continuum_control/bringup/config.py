@@ -21,6 +21,8 @@ from continuum_control.core.plants import PLANTS
 
 #: the plant's state file in the run directory (removed when the run ends)
 PLANT_STATE = 'plant.state'
+#: the estimator's, beside it (a restarted estimator takes its J and K back from it)
+ESTIMATOR_STATE = 'jacobian_estimator.state'
 
 
 def normalise_namespace(ns: str | None) -> str:

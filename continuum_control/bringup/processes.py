@@ -13,7 +13,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Mapping, Sequence
 
-from continuum_control.bringup.config import write_run_dir
+from continuum_control.bringup.config import ESTIMATOR_STATE, write_run_dir
 from continuum_control.bringup.graph import MODULES, PACKAGE, START_ORDER, STOP_ORDER
 from continuum_control.core import identity
 from continuum_control.core.params import Config
@@ -257,7 +257,9 @@ def prepare_run(cfg: Config, out: Path, run_name: str, *, record: bool, launcher
     run_id = f'{run_name}-{identity.new_token()[:8]}'
     run_dir, params_file, log_dir, state_file = write_run_dir(cfg, out, run_name, run_id,
                                                               record=record)
-    extra = {'plant': ['-p', f'state_file:={state_file}']}
+    extra = {'plant': ['-p', f'state_file:={state_file}'],
+             'jacobian_estimator': ['-p', 'state_file:='
+                                    f'{state_file.with_name(ESTIMATOR_STATE)}']}
     prep = PreparedRun(run_name, run_id, run_dir, params_file, log_dir, state_file, extra, {})
     try:
         # every process at once: the plant's start gate holds measurement 0 until every

@@ -10,6 +10,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Mapping
 
+from continuum_control.bringup.config import ESTIMATOR_STATE
 from continuum_control.bringup.graph import ENDPOINTS, START_ORDER
 from continuum_control.bringup.observer import Observer
 from continuum_control.bringup.processes import (BringupError, NodeProcess, PreparedRun,
@@ -196,10 +197,11 @@ def run_one(cfg: Config, observer: Observer, out: Path, run_name: str, *, record
     finally:
         progress.end()
         stop_all(procs)
-        try:
-            state_file.unlink()
-        except OSError:
-            pass
+        for f in (state_file, state_file.with_name(ESTIMATOR_STATE)):
+            try:
+                f.unlink()
+            except OSError:
+                pass
     res = RunResult(run_name, path, bag, ok, reason, observer.step + 1, observer.total,
                     time.monotonic() - t0, observer_failed=observer_failed)
     res.notes.extend(notes)

@@ -140,6 +140,34 @@ class EstimatorSession:
             return f'joined mid-run: Jacobian from the controller status of step {st.step}'
         return None
 
+    # ------------------------------------------------------------------ saved state
+    #: what a restarted estimator takes back (:meth:`save_state`): the model (J, K and
+    #: their covariances, the probe's noise, delay and dead band) and the run's facts
+    SAVED = ('model', 'prev', 'latest_phase', 'track_start', 'j0_step', 'answered',
+             'probe_report')
+
+    def save_state(self) -> dict:
+        """The session's state for :class:`core.resume.StateFile` (picklable): the model
+        without its rejection counter (the node's) and its configuration (the new
+        process's)."""
+        model = dict(vars(self.model))
+        model.pop('rejections', None)
+        model.pop('cfg', None)
+        out = {k: getattr(self, k) for k in self.SAVED if k != 'model'}
+        out['model'] = model
+        return out
+
+    def load_state(self, state: dict) -> None:
+        """Continue from :meth:`save_state` (the same configuration: the state file's
+        fingerprint says so). The model's first update pairs only with the measurement
+        saved just before (``prev``): none across the restart's gap."""
+        model = dict(state['model'])
+        for k, v in model.items():
+            setattr(self.model, k, v)
+        for k in self.SAVED:
+            if k != 'model' and k in state:
+                setattr(self, k, state[k])
+
     # ------------------------------------------------------------------ steps
     def step(self, k: int, x: np.ndarray, jm: Any, st_prev: Any = None,
              dy_prev: np.ndarray | None = None, has_inputs: bool = True) -> EstimatorAnswer:

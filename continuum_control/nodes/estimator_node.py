@@ -85,6 +85,7 @@ import numpy as np
 from continuum_control.core import gates, params
 from continuum_control.core.estimator_session import EstimatorAnswer, EstimatorSession
 from continuum_control.core.join import StepJoin
+from continuum_control.core.resume import StateFile
 from continuum_control.nodes import inputs, protocol
 from continuum_control import topics as topic_table, wire
 from continuum_control.core.identity import NEW_RUN
@@ -95,6 +96,7 @@ from continuum_control.nodes.common import (
     BadInputGuard, declare_table_params, run_node, stamp_from_step)
 from continuum_control.nodes.run import FAST_EXIT
 
+from rcl_interfaces.msg import ParameterDescriptor, ParameterType
 from rclpy.node import Node
 
 #: the inputs of step k: measurement k (required), command and controller status k-1
@@ -138,6 +140,7 @@ class EstimatorNode(Node):
         self.probe_keys: dict[str, str] = {}   # the probe report (wire.PROBE_REPORT_KEYS)
         self.reporter = ConfigReporter(self, params.ESTIMATOR, self.cfg, self._report_keys)
         self._reset_state()
+        self._resume()
         self.port = InputPort(self.guard, self.ident, self.rate, self._inputs(),
                               last=lambda: self.last_k, join=lambda: self.join,
                               advance=self._process)
@@ -163,6 +166,62 @@ class EstimatorNode(Node):
         self.tip_gate = gates.TipJumpGate(self.bounds.tip_jump)
         #: lockstep: inputs too far ahead, step -> topic -> (value, why), until a resync
         self.held: dict[int, dict[str, tuple]] = {}
+
+    def _resume(self) -> None:
+        """``state_file`` (start-up only, outside the table; the bringup sets it): save
+        the session after every step answered; a restarted estimator continues from the
+        state there (J, K, their covariances, the probe's noise, delay and band, the
+        tracking start) and publishes its latched J and K at once, so that a controller
+        restarted with it finds them (issue 22 item 8)."""
+        self.declare_parameter('state_file', '', ParameterDescriptor(
+            type=ParameterType.PARAMETER_STRING, read_only=True,
+            description='start-up only: save the estimator state after every step to this '
+                        'file and resume from it when it holds a state of this '
+                        "configuration (a restarted estimator keeps its J and K); '' = off"))
+        path = str(self.get_parameter('state_file').value or '')
+        self.state: StateFile | None = None
+        self.state_errors = 0
+        if not path:
+            return
+        self.state = StateFile(path, self.cfg)
+        got, why = self.state.load(
+            lambda: EstimatorSession(self.cfg, self.guard.rejections))
+        if got is None:
+            self.get_logger().info(f'state_file: a new model ({why})')
+            return
+        k, self.session, _ = got
+        J, K = self.session.model.J, self.session.model.K
+        self.get_logger().warning(
+            f'resuming with the model of step {k} from {path} (J revision '
+            f'{self.session.model.revision}, tracking from step {self.session.track_start})')
+        self._report_probe(*self.session.probe_report)
+        if J is not None:
+            self.pub_J.publish(protocol.matrix_msg(J, self.row_label, self.col_label))
+            self._sent_J = (k, J)
+            if K is not None:
+                self.pub_K.publish(protocol.matrix_msg(K, self.col_label, self.col_label))
+                self._sent_K = (k, K)
+
+    def _save_state(self, k: int) -> None:
+        if self.state is None:
+            return
+        try:
+            self.state.save(k, self.session, None)
+        except OSError as e:  # the run goes on; only a restart could not resume
+            self.state_errors += 1
+            if self.state_errors == 1 or self.state_errors % 1000 == 0:
+                self.get_logger().error(f'state_file: saving failed ({e}); '
+                                        f'{self.state_errors} times so far')
+
+    def finalise(self) -> None:
+        """The node's own work made final before the DDS teardown (``run_node``); once."""
+        if getattr(self, 'state', None) is not None:
+            self.state.close()
+            self.state = None
+
+    def destroy_node(self):
+        self.finalise()
+        return super().destroy_node()
 
     @property
     def model(self):
@@ -421,6 +480,7 @@ class EstimatorNode(Node):
         self.cached = msg
         self.join.done(k)
         self.processed += 1
+        self._save_state(k)
 
     def _matrix_due(self, sent: tuple[int, np.ndarray] | None, M: np.ndarray, k: int
                     ) -> bool:

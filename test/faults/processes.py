@@ -13,6 +13,7 @@ import subprocess
 import sys
 import threading
 import time
+import warnings
 from pathlib import Path
 
 import yaml
@@ -416,6 +417,47 @@ for _name in KILL_ORDER:
           f'{_name} SIGKILLed mid-run under the bringup is restarted (printed, in its log '
           'and the notes) and the run completes with exit code 0', processes=True)(
               _restart_probe(_name))
+
+
+@probe('processes', 'sigkill-controller-and-estimator-together',
+       'the controller and the estimator SIGKILLed at once mid-run under the bringup '
+       '(the latched J goes with its writer): both restarted, the estimator takes its '
+       'saved model back, no step holds for want of a Jacobian, the run completes with 0',
+       processes=True)
+def kill_controller_and_estimator(tmp_path: Path) -> Outcome:
+    from continuum_control.analysis import runs
+
+    out = tmp_path / 'out'
+    b = Bringup(out, ['--path', 'circle', '--max-steps', '1500'])
+    try:
+        if not b.wait_for('running', 120):
+            return check(False, 'the graph did not come up: ' + b.text[-300:])
+        if not _wait_step(out, 300, 120):
+            return check(False, 'no progress to step 300: ' + b.text[-300:])
+        pids = b.node_pids()
+        both = ('controller', 'jacobian_estimator')
+        if not all(n in pids for n in both):
+            return check(False, f'not found running: {sorted(pids)}')
+        for n in both:
+            os.kill(pids[n], signal.SIGKILL)
+        code = b.finish(400)
+        text = b.text
+    finally:
+        b.kill()
+    bag = _run_dir(out)
+    logs = bag / 'logs' / 'jacobian_estimator.log' if bag else None
+    resumed = bool(logs and logs.exists() and 'resuming with the model of step'
+                   in logs.read_text(errors='replace'))
+    counts: dict = {}
+    if bag is not None:
+        with warnings.catch_warnings():
+            warnings.simplefilter('ignore')
+            counts = runs.load_run(bag, warn=False).score.status_counts
+    no_j = int(counts.get('HELD_NO_JACOBIAN', 0))
+    restarted = all(f'{n} exited with code -9' in text for n in both)
+    ok = code == 0 and restarted and resumed and no_j == 0 and 'circle: done' in text
+    return check(ok, f'both restarted: {restarted}; estimator resumed its model: {resumed}; '
+                 f'HELD_NO_JACOBIAN steps {no_j}; run ended with code {code}')
 
 
 def _check_continued_bag(bag: Path) -> str:
