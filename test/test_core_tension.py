@@ -95,3 +95,16 @@ def test_change_detection_sounds_on_a_gain_step_not_on_noise():
         assert not det.check(rng.normal(0.0, 1e-4 * np.sqrt(2.0), 2), pred)
     alarms = [det.check(pred * 1.0, pred) for _ in range(10)]   # the tip moves twice as far
     assert any(alarms) and det.changes == 1
+
+
+def test_with_the_filter_the_probe_k_does_not_start_the_trust_factor():
+    """The QP's K is the filter's own (from the probe's K): a probe K mostly of noise (5x
+    the configured norm at 0.1 N) must not scale it (measured: a factor 5.7, never
+    relaxed, held the surrogate circle 3.3 mm off on average). Quiet load cells: as before."""
+    K = np.diag([90.0, 400.0, 400.0])
+    c = ControllerCore(validate({}))
+    c.set_probe(0, np.full(3, 0.1), 5.0 * K, K)
+    assert c.tfilter is not None and c.trust == 1.0
+    d = ControllerCore(validate({}))
+    d.set_probe(0, np.full(3, 1e-5), 5.0 * K, K)
+    assert d.tfilter is None and d.trust == pytest.approx(5.0)

@@ -28,7 +28,8 @@ Robustness (docs/METHOD.md, "Robust control"):
 - **Tension mismatch.** Each step compares the measured tension change with the one K
   predicted for the increment that caused it; when the tensions answer ``c > 1`` times
   more strongly than K says, the QP's tension rows use ``c K`` (a trust factor, raised at
-  once, relaxed slowly) and the status names the mismatch.
+  once, relaxed slowly) and the status names the mismatch. With the tension filter the
+  probe's K does not start the factor (the QP's K is then the filter's own).
 - **Recovery.** See ``qp``: out-of-bounds tensions or travel give a RECOVERING step.
 - **Dead band (backlash inverse).** With a dead band ``b_i`` per actuator (the probe's,
   ``set_probe(..., deadband=b)``), the core keeps a model of where each actuator's output
@@ -225,37 +226,45 @@ class ControllerCore:
         ``K_probe`` (n, n) [N/m], the stiffness the probe measured, beside ``K_used``, the
         one the QP will be given (the configured diag(stiffness) when K is not estimated):
         a measured stiffness larger than the one used starts the trust factor at their
-        ratio (spectral norms), so the first tracking steps already respect it."""
+        ratio (spectral norms), so the first tracking steps already respect it; not when the
+        tension filter runs (its own K is the one used)."""
         self.delay = max(0, int(delay))
-        if K_probe is not None and K_used is not None:
-            kp = float(np.linalg.norm(np.asarray(K_probe, float), 2))
-            ku = float(np.linalg.norm(np.asarray(K_used, float), 2))
-            if ku > 0 and np.isfinite(kp) and kp / ku > TRUST_REPORT:
-                self.trust = float(min(kp / ku, TRUST_MAX))
         self._y = deque(list(self._y)[-(self.delay + 2):], maxlen=self.delay + 2)
         self._ye = deque(list(self._ye)[-(self.delay + 2):], maxlen=self.delay + 2)
         if sigma_tau is not None:
             self.sigma_tau = np.asarray(sigma_tau, dtype=float).copy()
         if deadband is not None:
             self.set_deadband(deadband)
-        self._start_filter(K_probe if K_probe is not None else K_used)
+        filtering = self._start_filter(K_probe if K_probe is not None else K_used)
+        # with the tension filter the QP's K is the filter's own (fitted from the probe's
+        # K, corrected by every reading), not K_used: nothing to start the factor at, and
+        # under that noise the probe's K is mostly noise (measured, surrogate at 0.1 N:
+        # 2.1x and 5.7x the configured norm, a factor never relaxed after: 3.3 mm mean
+        # deviation on the circle, seed 1)
+        if K_probe is not None and K_used is not None and not filtering:
+            kp = float(np.linalg.norm(np.asarray(K_probe, float), 2))
+            ku = float(np.linalg.norm(np.asarray(K_used, float), 2))
+            if ku > 0 and np.isfinite(kp) and kp / ku > TRUST_REPORT:
+                self.trust = float(min(kp / ku, TRUST_MAX))
         self.configure(self.cfg)
 
-    def _start_filter(self, K0: np.ndarray | None) -> None:
+    def _start_filter(self, K0: np.ndarray | None) -> bool:
         """Start the tension filter when the tension noise is significant: its prior the
         stiffness ``K0`` (n, n) [N/m] (None: the one of the first step), its first data
         the probe's measurements observed so far (replayed through the dead-band model,
-        each reading paired with the positions ``delay`` steps before it)."""
+        each reading paired with the positions ``delay`` steps before it). True when the
+        filter runs (or will, from the first step's K)."""
         self.tfilter = None
         if not np.any(self.sigma_tau > NOISY_TAU):
-            return
+            return False
         if self._band and not np.any(self.sigma_tau > FILTER_BAND_MIN):
-            return  # a compensated dead band and quiet load cells: the band's own margin
+            return False  # a compensated dead band and quiet load cells: the band's margin
         self._tf_K0 = None if K0 is None else np.asarray(K0, dtype=float).copy()
         if self._tf_K0 is None or not np.isfinite(self._tf_K0).all():
             self._tf_K0 = None
-            return  # started by the first step
+            return True  # started by the first step
         self._new_filter(self._tf_K0)
+        return True
 
     def _new_filter(self, K0: np.ndarray) -> None:
         y0 = self.cfg.y0
