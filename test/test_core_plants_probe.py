@@ -161,3 +161,19 @@ def test_polyline_deviation():
     poly = np.array([[0.0, 0.0], [1.0, 0.0], [1.0, 1.0], [0.0, 0.0]])
     d = deviation(np.array([[0.5, -0.2], [2.0, 0.5], [0.5, 0.5]]), poly)
     np.testing.assert_allclose(d, [0.2, 1.0, 0.0], atol=1e-12)
+
+
+def test_the_probe_reports_the_noise_of_all_its_samples():
+    """With noisy sensors the report's noise is the scatter of every sample the probe
+    took (about 700 readings), not the noise phase's 20 alone (here 36 % low on the lateral
+    tip axis, 10 % and 21 % off for the tensions in seeds 0 and 1)."""
+    for seed in (0, 1):
+        cfg = validate({'tip_noise': 5e-4, 'tension_noise': 0.1, 'seed': seed})
+        probe, _, _ = run_probe(cfg, make_plant(cfg))
+        assert probe.report.sigma_x == pytest.approx([5e-4, 5e-4], rel=0.06)
+        assert probe.report.sigma_tau == pytest.approx([0.1, 0.1, 0.1], rel=0.06)
+    # noise-free: the noise phase's (floors), as before
+    cfg = validate()
+    probe, _, _ = run_probe(cfg, make_plant(cfg))
+    np.testing.assert_array_equal(probe.report.sigma_x, probe.sigma_x)
+    np.testing.assert_array_equal(probe.report.sigma_tau, probe.sigma_tau)

@@ -182,6 +182,12 @@ class Probe:
         self.settle_seen = 0
         self._tau_now = None
         self._stiffest = 0.0
+        # the scatter of every sample about its own mean (squared deviations of the tip
+        # axes and the tensions, and their degrees of freedom): the noise, re-measured
+        # from all the probe's readings at rest for the report
+        self._ss_x: np.ndarray | float = 0.0
+        self._ss_t: np.ndarray | float = 0.0
+        self._dof = 0
         self._gen = self._run()
         next(self._gen)
 
@@ -233,6 +239,7 @@ class Probe:
             rest.append((x, tau))
         X = np.array([r[0] for r in rest])
         T = np.array([r[1] for r in rest])
+        self._scatter(X, T)
         self.sigma_x = np.maximum(X.std(axis=0, ddof=1), SIGMA_X_FLOOR)
         # the tendon sensors are alike: their noise is pooled (a short sample of one
         # sensor alone under-estimates it too often); the stage's sensor stands alone
@@ -326,8 +333,9 @@ class Probe:
             K[i, i] = float(self.cfg.arr('stiffness')[i])
         self.J, self.K = J, K
         self.done = True
-        self.report = ProbeReport(J, K, int(self.delay), delay_measured, self.sigma_x,
-                                  self.sigma_tau, band, used, self.steps_taken,
+        sigma_x, sigma_tau = self._noise_of_all()
+        self.report = ProbeReport(J, K, int(self.delay), delay_measured, sigma_x,
+                                  sigma_tau, band, used, self.steps_taken,
                                   int(self.settle_seen))
         parts = [f'probe complete: delay {self.delay} steps'
                  + (' (measured)' if delay_measured else ' (given)')]
@@ -372,7 +380,30 @@ class Probe:
             waited += 1
         if waited > self.settle_seen and waited > settle:
             self.settle_seen = waited
+        self._scatter(np.array(xs), np.array(ts))
         return np.mean(xs, axis=0), np.mean(ts, axis=0), len(xs)
+
+    def _scatter(self, X: np.ndarray, T: np.ndarray) -> None:
+        """Add one sample's readings (at rest) to the scatter of the noise."""
+        if len(X) < 2:
+            return
+        self._ss_x = self._ss_x + ((X - X.mean(axis=0)) ** 2).sum(axis=0)
+        self._ss_t = self._ss_t + ((T - T.mean(axis=0)) ** 2).sum(axis=0)
+        self._dof += len(X) - 1
+
+    def _noise_of_all(self) -> tuple[np.ndarray, np.ndarray]:
+        """(sigma_x, sigma_tau) for the report: with noisy sensors, the per-sample noise
+        from the scatter of every sample the probe took (hundreds of readings; the noise
+        phase's ``probe_noise_samples`` alone are a few dozen: measured, its tip noise
+        came out 36 % low, its tension noise 23 % low), the tendons pooled as there;
+        without, the noise phase's (nothing changes)."""
+        if not self.noisy or self._dof < 2:
+            return self.sigma_x, self.sigma_tau
+        sx = np.maximum(np.sqrt(self._ss_x / self._dof), SIGMA_X_FLOOR)
+        vt = np.asarray(self._ss_t / self._dof, dtype=float)
+        if len(vt) > 2:
+            vt[1:] = np.mean(vt[1:])
+        return sx, np.maximum(np.sqrt(vt), SIGMA_TAU_FLOOR)
 
     def _drifting(self, xs, ts) -> bool:
         """The first and the last measurement of a sample differ by more than
