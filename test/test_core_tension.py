@@ -97,6 +97,22 @@ def test_change_detection_sounds_on_a_gain_step_not_on_noise():
     assert any(alarms) and det.changes == 1
 
 
+def test_the_sensor_noise_is_learnt_from_the_innovations():
+    """A probe that under-estimated the load cells' noise (0.07 N for 0.1 N: 20 readings
+    at rest) would hold the normalised innovations near 2 for good, and their misfit would
+    widen the margin in jumps; R is learnt (R_GAIN) and the innovations come back to 1."""
+    rng = np.random.default_rng(3)
+    sigma = 0.1
+    f = TensionFilter(np.full(3, 0.07), SCALE, Y0, K_TRUE, tau0=np.full(3, 1.65))
+    nis = []
+    for y in _walk(rng, 1500, 5e-5):
+        f.update(y, 1.65 + K_TRUE @ (y - Y0) + rng.normal(0.0, sigma, 3))
+        nis.append(f.nis)
+    np.testing.assert_allclose(np.sqrt(f.R), sigma, rtol=0.15)
+    assert 0.8 < np.mean(nis[500:]) < 1.2
+    assert not np.any(f.misfit > 0.0) and f.changes == 0
+
+
 def test_with_the_filter_the_probe_k_does_not_start_the_trust_factor():
     """The QP's K is the filter's own (from the probe's K): a probe K mostly of noise (5x
     the configured norm at 0.1 N) must not scale it (measured: a factor 5.7, never

@@ -17,6 +17,8 @@ the QP's tension margin.
 
 - The probe's measurements are the filter's first data (a least-squares fit of K over the
   whole probe, from a wide prior around the probe's own K): "K kept honest".
+- The sensor noise ``R`` itself is learned from the innovations (``R_GAIN``), from the
+  probe's value.
 - A change of the robot (a gain or stiffness step) shows as innovations larger than their
   predicted spread: the mean normalised innovation square (``nis``) above ``NIS_ALARM``
   widens the parameter covariance again (``changes`` counts it), so K is re-learnt in a
@@ -45,6 +47,13 @@ NIS_GAIN, NIS_ALARM, RELEARN = 0.1, 3.0, 1.0
 MISFIT_FROM = 1.8
 #: steps after an alarm before another one can sound
 ALARM_HOLD = 10
+#: smoothing gain of the sensor noise variance R learned from the innovations
+#: (``nu^2 / S``, per tension; the probe's noise is its start): a noise the probe
+#: under-estimated (measured: 23 % low from its 20 readings at rest at 0.1 N) otherwise
+#: holds the normalised innovations near MISFIT_FROM, and the misfit they add to the
+#: estimate's variance widens the margin in jumps, each a recovery step. R stays within
+#: R_RANGE times the probe's (either way)
+R_GAIN, R_RANGE = 0.01, 4.0
 
 
 class TensionFilterError(ValueError):
@@ -75,6 +84,7 @@ class TensionFilter:
                 f'{K0.shape}')
         self.n = n
         self.R = sigma ** 2
+        self._R0 = self.R.copy()
         self.scale = scale
         self.e_ref = e_ref.copy()
         self.theta = np.zeros((n, n + 1))          # rows [a_i, K_i * scale] [N]
@@ -125,6 +135,8 @@ class TensionFilter:
         s = float(phi @ Pphi) + 1.0                  # innovation variance / R
         nu = tau - self.theta @ phi                   # (n,) [N]
         nis = float(np.mean(nu * nu / (self.R * s)))
+        self.R = np.clip((1.0 - R_GAIN) * self.R + R_GAIN * (nu * nu / s),
+                         self._R0 / R_RANGE, self._R0 * R_RANGE)
         self.nis = (1.0 - NIS_GAIN) * self.nis + NIS_GAIN * nis
         # the model error beyond the noise and the estimate's spread (a change of the robot)
         self.misfit = np.maximum(0.0, self.nis - MISFIT_FROM) * self.R * s
