@@ -104,3 +104,40 @@ def test_model_estimator_fixed_and_measured_stiffness():
         dy = rng.normal(size=3) * 1e-3
         me2.update(dy, J @ dy, K_true @ dy)
     assert np.linalg.norm(me2.K - K_true) < 0.05 * np.linalg.norm(K_true)
+
+
+def _noisy_tip_run(seed, sigma_x):
+    """ModelEstimator on a linear robot whose tip is read with 0.2 mm of noise, moving
+    about 0.5 mm per step: the mean relative error of J over the last 500 updates."""
+    J = np.array([[0.0, -20.0, 20.0], [1.0, -12.5, -12.5]])
+    rng = np.random.default_rng(seed)
+    est = ModelEstimator(validate())
+    est.set_probe(0, sigma_x=sigma_x)
+    est.initialise(J, None)
+    y, x_prev, errs = np.zeros(3), rng.normal(0.0, 2e-4, 2), []
+    for k in range(600):
+        t = 2.0 * np.pi * k / 300.0
+        dy = 2.5e-5 * np.array([np.cos(t), np.sin(t), np.cos(2.0 * t)])
+        y = y + dy
+        x = J @ y + rng.normal(0.0, 2e-4, 2)
+        est.update(dy, x - x_prev, np.zeros(3))
+        x_prev = x
+        errs.append(np.linalg.norm(est.J - J) / np.linalg.norm(J))
+    return float(np.mean(errs[100:]))
+
+
+def test_a_noisy_tip_is_paired_over_a_window_of_increments():
+    """With the probe's tip noise above NOISY_TIP the J update pairs the last TIP_WINDOW
+    increments with the tip motion over them: the noise of one difference against five
+    steps of motion (measured here: 1.4 % mean error of J, 3.2 % step by step)."""
+    assert _noisy_tip_run(0, np.full(2, 2e-4)) < 0.022
+    # without a noisy tip the update is the single step's, as before
+    J = np.array([[1.0, 2.0, 1.0], [1.0, 1.0, 2.0]])
+    a, b = ModelEstimator(validate()), SecantEstimator(J, 0.15, 0.035, 1e-5)
+    a.set_probe(0, sigma_x=np.full(2, 1e-7))
+    a.initialise(J, None)
+    for dy in (np.array([1e-3, 0.0, 2e-4]), np.array([0.0, 5e-4, -1e-4])):
+        dx = 1.1 * J @ dy
+        a.update(dy, dx, np.zeros(3))
+        b.update(dy, dx)
+    np.testing.assert_array_equal(a.J, b.J)

@@ -151,6 +151,12 @@ K_NOISE_Z = 3.0
 #: first residual after a step change carries the jump itself
 CHANGE_REL, CHANGE_GAIN, CHANGE_ALARM = 0.25, 0.3, 4.0
 RELEARN_STEPS, RELEARN_ALPHA, RELEARN_CLIP = 0, 0.5, 0.1
+#: a noisy tip (the probe's sigma_x above this [m], the controller's NOISY_TIP): the J
+#: update pairs the sum of the last N increments with the tip motion over them (``x_k -
+#: x_{k-N}``: the noise of one difference, N times the motion), N the fewest steps of
+#: ``s_max`` whose motion makes the noise of a difference (sqrt(2) sigma_x) at most
+#: ``TIP_NOISE_SHARE`` of it, at most ``TIP_WINDOW`` (0.05 mm: 1, 0.2 mm: 4, 0.5 mm: 5)
+NOISY_TIP, TIP_NOISE_SHARE, TIP_WINDOW = 1e-6, 0.08, 5
 
 
 class ChangeDetector:
@@ -199,6 +205,9 @@ class ModelEstimator:
       reached the tip.
     - Noisy tensions: the K update is skipped while ``||W_K dy||`` is below
       ``K_NOISE_Z * sqrt(2) * max(sigma_tau)`` (besides its configured noise floor).
+    - Noisy tip (the probe's ``sigma_x`` above ``NOISY_TIP``): the J update pairs the sum
+      of the last ``tip_window`` paired increments with the tip motion over them (a
+      skipped or refused pair empties the window); K's stays the single step's.
 
     Without ``estimate_stiffness``, ``K`` is the configured diag(stiffness).
     """
@@ -221,6 +230,8 @@ class ModelEstimator:
         self.rejections = gates.Rejections()
         self.j_change = ChangeDetector()
         self.k_change = ChangeDetector()
+        self.sigma_x = 0.0
+        self._win: list[tuple[np.ndarray, np.ndarray]] = []
 
     @property
     def changes(self) -> int:
@@ -233,12 +244,21 @@ class ModelEstimator:
         self.delay = max(0, int(delay))
         if sigma_x is not None:
             self.j_change.sigma = float(np.max(np.asarray(sigma_x, dtype=float)))
+            self.sigma_x = self.j_change.sigma
         if sigma_tau is not None:
             self.sigma_tau = float(np.max(np.asarray(sigma_tau, dtype=float)))
             self.k_change.sigma = self.sigma_tau
         if deadband is not None:
             self.deadband = np.asarray(deadband, dtype=float).copy()
         self.configure(self.cfg)
+
+    @property
+    def tip_window(self) -> int:
+        """Increments the J update is paired over (1: each alone; see ``TIP_WINDOW``)."""
+        if not self.sigma_x > NOISY_TIP:
+            return 1
+        n = np.sqrt(2.0) * self.sigma_x / (TIP_NOISE_SHARE * float(self.cfg['s_max']))
+        return int(min(TIP_WINDOW, max(1, np.ceil(n))))
 
     def _k_floor(self, cfg) -> float:
         return max(float(cfg['stiffness_noise_floor']),
@@ -302,6 +322,7 @@ class ModelEstimator:
                                          float(c['alpha_k']), float(c['dk_max']),
                                          self._k_floor(c))
         self._hist = []
+        self._win = []
         self._dir = np.zeros(len(self.deadband))
         self._since = np.full(len(self.deadband), np.inf)
         return EstimatorResult(EstimatorCode.INITIALISED, 'initial Jacobian taken')
@@ -339,15 +360,28 @@ class ModelEstimator:
                 gates.check_increment(dy, self.gate_bounds.workspace)
             except gates.Implausible as e:
                 self.rejections.add(e.gate, str(e))
+                self._win = []
                 return EstimatorResult(EstimatorCode.REJECTED,
                                        f'update refused by the gate {e}')
             i = self._in_band(dy)
             if i is not None:
+                self._win = []
                 return EstimatorResult(
                     EstimatorCode.SKIPPED,
                     f'actuator {i} reversed {self._since[i] * 1e3:.3f} mm ago, inside its '
                     f'dead band of {self.deadband[i] * 1e3:.3f} mm: no update')
-        res = self.j_est.update(dy, dx, self._check_J, self.j_change)
+        dy_j, dx_j = dy, dx
+        if self.tip_window > 1:
+            dx_a = np.asarray(dx, dtype=float)
+            if dy.shape == (len(self.deadband),) and np.isfinite(dy).all() \
+                    and np.isfinite(dx_a).all():
+                self._win.append((dy.copy(), dx_a.copy()))
+                del self._win[:-self.tip_window]
+                dy_j = np.sum([w[0] for w in self._win], axis=0)
+                dx_j = np.sum([w[1] for w in self._win], axis=0)
+            else:
+                self._win = []
+        res = self.j_est.update(dy_j, dx_j, self._check_J, self.j_change)
         self._count(res)
         if self.k_est is not None and res.code != EstimatorCode.REJECTED:
             kres = self.k_est.update(dy, dtau, self._check_K)
