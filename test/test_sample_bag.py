@@ -8,7 +8,13 @@ from continuum_control.analysis import bagio
 from continuum_control.analysis.runs import load_run
 from continuum_control.core.loop import run_closed_loop
 from continuum_control.core.params import validate
-from continuum_control.topics import TOPICS
+from continuum_control.topics import ALL_TOPICS, RECORDED, TOPICS
+
+
+def bag_name(name: str) -> str:
+    """The absolute name a table topic has in a bag."""
+    return name if name.startswith('/') else '/' + name
+
 
 SAMPLE = Path(__file__).resolve().parents[1] / 'bags' / 'sample'
 
@@ -36,4 +42,10 @@ def test_sample_bag_is_complete_and_scores():
     cfg = validate({k: run.cfg[k] for k in run.cfg})
     log = run_closed_loop(cfg)
     np.testing.assert_allclose(run.log.x[run.log.tracking], log.x[log.tracking], atol=1e-12)
-    assert len(TOPICS) == len(bag.topics) + older
+    # every topic a node publishes (the table, the run state, the nodes' reports) and the
+    # ones the recorder adds; an older sample (before the run state and the reports were
+    # recorded) has the table's only
+    names = {bag_name(t.name) for t in ALL_TOPICS + RECORDED}
+    table = {bag_name(t.name) for t in TOPICS}
+    assert set(bag.topics) in (names, table - ({'/ground_truth/joint_states'} if older
+                                               else set())), sorted(set(bag.topics) ^ names)
