@@ -19,6 +19,18 @@ ROOT = Path(__file__).resolve().parents[1]
 SAMPLE_MCAP = next((ROOT / 'bags' / 'sample').glob('*.mcap'))
 
 
+def _summary_chunks(path: Path) -> int:
+    """The chunks the file's summary lists, as the mcap library reads it."""
+    from mcap.reader import make_reader
+
+    with open(path, 'rb') as f:
+        return len(make_reader(f).get_summary().chunk_indexes)
+
+
+#: the sample's chunks (bags/sample is regenerated when the method changes)
+SAMPLE_CHUNKS = _summary_chunks(SAMPLE_MCAP)
+
+
 def test_file_problem_names_what_a_path_is(tmp_path):
     fifo = tmp_path / 'f.mcap'
     os.mkfifo(fifo)
@@ -49,7 +61,7 @@ def test_a_damaged_summary_is_read_around(tmp_path):
     f.write_bytes(bytes(data))
     scan = FileScan(f)
     chunks = [ev for ev in scan.events() if ev[0] == 'chunk']
-    assert len(chunks) == 14 and scan.partial
+    assert len(chunks) == SAMPLE_CHUNKS and scan.partial
     assert 'summary (CRC mismatch)' in scan.notes[0] and '0 message(s) lost' in scan.notes[0]
     whole = bagio.load(SAMPLE_MCAP, warn=False)
     bag = bagio.load(f, warn=False)
@@ -58,7 +70,7 @@ def test_a_damaged_summary_is_read_around(tmp_path):
 
 def test_the_sample_reads_clean():
     scan = FileScan(SAMPLE_MCAP)
-    assert sum(1 for ev in scan.events() if ev[0] == 'chunk') == 14
+    assert sum(1 for ev in scan.events() if ev[0] == 'chunk') == SAMPLE_CHUNKS
     assert scan.summary and not scan.partial and not scan.notes and scan.lost == 0
 
 
@@ -87,7 +99,7 @@ def test_a_large_file_is_memory_mapped_and_reads_the_same(monkeypatch):
     read = [ev[1] for ev in FileScan(SAMPLE_MCAP).events() if ev[0] == 'chunk']
     monkeypatch.setattr(mcapscan, 'MMAP_ABOVE', 0)
     mapped = [ev[1] for ev in FileScan(SAMPLE_MCAP).events() if ev[0] == 'chunk']
-    assert mapped == read and len(read) == 14
+    assert mapped == read and len(read) == SAMPLE_CHUNKS
 
 
 def test_metadata_counting_more_than_was_read_is_noted(tmp_path):

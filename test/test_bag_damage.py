@@ -17,6 +17,18 @@ from continuum_control.bag.mcapscan import FileScan
 
 ROOT = Path(__file__).resolve().parents[1]
 SAMPLE_MCAP = next((ROOT / 'bags' / 'sample').glob('*.mcap'))
+
+
+def _summary_chunks(path: Path) -> int:
+    """The chunks the file's summary lists, as the mcap library reads it."""
+    from mcap.reader import make_reader
+
+    with open(path, 'rb') as f:
+        return len(make_reader(f).get_summary().chunk_indexes)
+
+
+#: the sample's chunks (bags/sample is regenerated when the method changes)
+SAMPLE_CHUNKS = _summary_chunks(SAMPLE_MCAP)
 COPIES = 200
 SEED = 20261216
 MEASURED = ('/tip', '/joint_states', '/controller/status')
@@ -31,7 +43,7 @@ def _chunks(path: Path) -> tuple[list[tuple[bytes, bool]], FileScan]:
 @pytest.fixture(scope='module')
 def pristine():
     chunks, scan = _chunks(SAMPLE_MCAP)
-    assert not scan.notes and not scan.partial and len(chunks) == 14
+    assert not scan.notes and not scan.partial and len(chunks) == SAMPLE_CHUNKS
     return [c for c, _ in chunks]
 
 
