@@ -325,6 +325,11 @@ def test_joined_without_a_jacobian_it_holds():
     cfg, s = _session(path='circle')
     P = probe_step_count(cfg)
     x0, jm = _home(cfg)
+    # lockstep waits for one (the latched J, the restarted estimator's), saying so
+    d = s.decide(Inputs(P + 5, x0, jm, reference_at(path_for(cfg), P, P + 5), None,
+                        waited=0.6))
+    assert d.waiting and any('no Jacobian for step' in t for _, t in d.log)
+    cfg, s = _session(path='circle', timing='realtime')   # realtime holds
     st = s.decide(Inputs(P + 5, x0, jm, reference_at(path_for(cfg), P, P + 5), None,
                          waited=0.6)).status
     assert st.code == StepCode.HELD_NO_JACOBIAN and st.jacobian_age_steps == -1

@@ -31,7 +31,8 @@ more input" (no status); plus the lines to log and whether the run ended with th
   lockstep run computes), except for a node that is gone (nobody publishes the input:
   ``Inputs.gone``) and in a restarted controller that has commanded nothing yet (past
   the timeout: the last J, or HELD_STALE for want of a reference, as realtime);
-  no J yet: HELD_NO_JACOBIAN; else
+  no J yet: lockstep waits for one (latched, or an estimator status), realtime holds
+  (HELD_NO_JACOBIAN); else
   ``ControllerCore.step(x, x_d, tau, y, J, K)`` with K the estimator's (with
   ``estimate_stiffness``) or diag(stiffness).
 
@@ -573,6 +574,11 @@ class ControllerSession:
                 return self._still_waiting(inp, 'reference')
             return self._no_reference(inp)
         age = self._age(inp.k, inp.now)
+        if self.J is None and not self.realtime:
+            # lockstep (a restarted controller before the latched J came, or before the
+            # restarted estimator latched its saved one): wait for it, however long
+            return self._still_waiting(inp, 'Jacobian') if self.timed_out(inp) \
+                else Decision()
         if self.J is None:
             res = self.core.hold(StepCode.HELD_NO_JACOBIAN, 'no Jacobian yet: holding',
                                  inp.joints.y)
