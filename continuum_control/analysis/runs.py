@@ -320,7 +320,26 @@ def _silent_steps(bag: bagio.Bag, ctrl: bagio.TopicSeries, answered: np.ndarray
     return np.setdiff1d(np.unique(np.concatenate(out)), answered, assume_unique=True)
 
 
-def _rows_of(bag: bagio.Bag, notes: list[str]) -> _Rows:
+def _answered_unrecorded(bag: bagio.Bag, silent: np.ndarray, lockstep: bool,
+                         rate: float) -> np.ndarray:
+    """Of the ``silent`` stamps (measured, no controller status recorded) those the
+    controller did answer, its answer only not recorded (a restarted controller's writers
+    match the recorder a moment after the plant's; the graph went on): a command of that
+    step was recorded, or, lockstep, the plant measured the next step (it only advances on
+    a command)."""
+    cmd = bag.get('command')
+    done = np.isin(silent, cmd.stamp) if _has(cmd) else np.zeros(len(silent), dtype=bool)
+    if lockstep:
+        meas = [s.stamp for s in (bag.get('joint_states'), bag.get('tip')) if _has(s)]
+        if meas:
+            k = wire.steps_of(silent, rate)
+            measured = np.unique(wire.steps_of(np.unique(np.concatenate(meas)), rate))
+            done |= np.isin(k + 1, measured)
+    return done
+
+
+def _rows_of(bag: bagio.Bag, notes: list[str], lockstep: bool = False,
+             rate: float = 100.0) -> _Rows:
     """The answered stamps (``controller/status``) and the measured steps between the
     first and the last answered one that have no status (a controller stopped or
     stalled: no answer is a step that commanded nothing, :data:`NO_STATUS`), else the
@@ -330,6 +349,13 @@ def _rows_of(bag: bagio.Bag, notes: list[str]) -> _Rows:
     if _has(ctrl):
         answered = np.unique(ctrl.stamp)
         silent = _silent_steps(bag, ctrl, answered)
+        if len(silent):
+            told = _answered_unrecorded(bag, silent, lockstep, rate)
+            if told.any():
+                notes.append(f'{int(told.sum())} measured step(s) without a recorded '
+                             'controller status were answered (a recorded command, or '
+                             'lockstep: the plant went on): not counted as held')
+                silent = silent[~told]
         if len(silent):
             notes.append(f'{len(silent)} measured step(s) without a controller status '
                          '(the controller did not answer them): counted as held')
@@ -736,7 +762,8 @@ def run_from_bag(bag: bagio.Bag, name: str | None = None) -> Run:
     keys = point_keys(cfg)
     ctrl, est = bag.get('controller/status'), bag.get('jacobian_estimator/status')
 
-    rows = _rows_of(bag, notes)          # (the notes keep the order of these lines)
+    rows = _rows_of(bag, notes, lockstep=cfg['timing'] != 'realtime', rate=rate)
+    # (the notes keep the order of these lines)
     _pick_used(bag, ctrl, rows, m, n_act, rate, notes, keys)
     x = _points(bag.get('tip'), rows, keys)
     x_d = _points(bag.get('reference'), rows, keys)

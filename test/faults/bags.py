@@ -30,14 +30,16 @@ SAMPLE_MCAP = next(SAMPLE.glob('*.mcap'))
 # helpers
 # --------------------------------------------------------------------------------------
 
-@functools.lru_cache(maxsize=1)
-def _log():
-    """One short in-process run (square, surrogate J, 300 steps), shared by the probes."""
+@functools.lru_cache(maxsize=2)
+def _log(timing: str = 'lockstep'):
+    """One short in-process run (square, surrogate J, 300 steps), shared by the probes;
+    ``timing``: what its bag says (realtime: the plant steps whether answered or not, so
+    a measured step without a status is one the controller did not answer)."""
     from continuum_control.core import params
     from continuum_control.core.loop import run_closed_loop
 
     return run_closed_loop(params.validate(dict(path='square', max_steps=300,
-                                                jacobian_init='surrogate')))
+                                                jacobian_init='surrogate', timing=timing)))
 
 
 def _bag(tmp: Path, name: str = 'src', log=None) -> Path:
@@ -880,14 +882,15 @@ def metadata_paths_inside(tmp_path: Path) -> Outcome:
 
 
 @probe('bags', 'unanswered-steps-held',
-       'a controller that answered nothing for 100 steps (stopped, SIGSTOP) and steps held '
+       'a realtime controller that answered nothing for 100 steps (stopped, SIGSTOP) and '
+       'steps held '
        'on a bad reference (no reference, phase hold): every such step counts as held, in '
        'the frozen stretch, and the run fails on it')
 def unanswered_steps_held(tmp_path: Path) -> Outcome:
     from continuum_control.analysis import bagio
 
     store = bagio.typestore()
-    src = _bag(tmp_path)
+    src = _bag(tmp_path, log=_log('realtime'))
     base = _load(src).score
     quiet = range(150, 250)
     bad_ref = range(260, 290)
@@ -919,6 +922,28 @@ def unanswered_steps_held(tmp_path: Path) -> Outcome:
                  f'{s.longest_frozen}, verdict {s.verdict}; {"noted" if noted else "no note"}')
 
 
+@probe('bags', 'answered-but-not-recorded-lockstep',
+       'a lockstep run whose recorder missed 60 steps of controller statuses and commands '
+       '(a restarted controller matched the plant before the recorder): the plant went on, '
+       'so they were answered: not counted held, noted, the verdict as without the gap')
+def answered_not_recorded(tmp_path: Path) -> Outcome:
+    src = _bag(tmp_path)
+    base = _load(src).score
+    gap = range(150, 210)
+
+    def drop(topic, t, raw):
+        if topic in ('/controller/status', '/command') and _step(t) in gap:
+            return []
+        return [(t, raw)]
+
+    run = _load(_rewrite(src, tmp_path / 'gap', drop))
+    s = run.score
+    noted = any('were answered' in n for n in run.notes)
+    ok = s.held_steps == base.held_steps and s.verdict == base.verdict and noted
+    return check(ok, f'held {s.held_steps} (without the gap {base.held_steps}), verdict '
+                 f'{s.verdict} ({base.verdict}); {"noted" if noted else "no note"}')
+
+
 @probe('bags', 'restarted-recorder-late-status',
        'a recorder restarted into a second file that records the tips 40 steps before its '
        'first controller status (it subscribes topic by topic): those steps are not counted '
@@ -926,7 +951,7 @@ def unanswered_steps_held(tmp_path: Path) -> Outcome:
 def restarted_recorder_late_status(tmp_path: Path) -> Outcome:
     import yaml
 
-    src = _bag(tmp_path)
+    src = _bag(tmp_path, log=_log('realtime'))
     base = _load(src).score
     cut, late, quiet = 120, range(120, 160), range(200, 240)
     gap = range(cut - 10, cut)   # the recorder was down: nothing of these steps
