@@ -195,6 +195,14 @@ def test_a_measurement_ahead_is_held_until_the_late_one_before_it_comes(ros_cont
     assert est.resyncs == 0 and not est.held and est.guard.total == 0
 
 
+def _send_pair(h, k: int, dy, phase: str) -> None:
+    """The controller's answer to step k: its command dy [m] and a SOLVED status."""
+    s = stamp_from_step(k, RATE)
+    h.send('command', protocol.command_msg(s, dy))
+    h.send('controller/status', protocol.ControllerStatus(
+        k, StepCode.SOLVED, 'solved', phase, dy).to_msg(s))
+
+
 @pytest.mark.ros
 @pytest.mark.parametrize('phase', ['probe', 'track'])
 def test_a_pair_later_than_the_next_measurements_is_waited_for(ros_context, capfd, phase):
@@ -212,10 +220,7 @@ def test_a_pair_later_than_the_next_measurements_is_waited_for(ros_context, capf
     x, y, tau, dy = _script(cfg, 8)
 
     def pair(k):
-        s = stamp_from_step(k, RATE)
-        h.send('command', protocol.command_msg(s, dy[k]))
-        h.send('controller/status', protocol.ControllerStatus(
-            k, StepCode.SOLVED, 'solved', phase, dy[k]).to_msg(s))
+        _send_pair(h, k, dy[k], phase)
 
     def measurement(k, wait=True):
         _measurement(h, k, x[k], y[k], tau[k], np.zeros(cfg.n_act))
@@ -257,10 +262,7 @@ def test_a_pair_lost_for_good_is_not_waited_for(ros_context, capfd):
     x, y, tau, dy = _script(cfg, 8)
 
     def pair(k):
-        s = stamp_from_step(k, RATE)
-        h.send('command', protocol.command_msg(s, dy[k]))
-        h.send('controller/status', protocol.ControllerStatus(
-            k, StepCode.SOLVED, 'solved', 'track', dy[k]).to_msg(s))
+        _send_pair(h, k, dy[k], 'track')
 
     try:
         for k in range(3):
