@@ -85,18 +85,17 @@ import numpy as np
 from continuum_control.core import gates, params
 from continuum_control.core.estimator_session import EstimatorAnswer, EstimatorSession
 from continuum_control.core.join import StepJoin
-from continuum_control.core.resume import StateFile
 from continuum_control.nodes import inputs, protocol
 from continuum_control import topics as topic_table, wire
 from continuum_control.core.identity import NEW_RUN
 from continuum_control.nodes.config import ConfigReporter
 from continuum_control.nodes.identity import NodeIdentity, same_values
+from continuum_control.nodes.statefile import NodeStateFile
 from continuum_control.nodes.inputs import Input, InputPort
 from continuum_control.nodes.common import (
     BadInputGuard, declare_table_params, run_node, stamp_from_step)
 from continuum_control.nodes.run import FAST_EXIT
 
-from rcl_interfaces.msg import ParameterDescriptor, ParameterType
 from rclpy.node import Node
 
 #: the inputs of step k: measurement k (required), command and controller status k-1
@@ -173,17 +172,10 @@ class EstimatorNode(Node):
         state there (J, K, their covariances, the probe's noise, delay and band, the
         tracking start) and publishes its latched J and K at once, so that a controller
         restarted with it finds them (issue 22 item 8)."""
-        self.declare_parameter('state_file', '', ParameterDescriptor(
-            type=ParameterType.PARAMETER_STRING, read_only=True,
-            description='start-up only: save the estimator state after every step to this '
-                        'file and resume from it when it holds a state of this '
-                        "configuration (a restarted estimator keeps its J and K); '' = off"))
-        path = str(self.get_parameter('state_file').value or '')
-        self.state: StateFile | None = None
-        self.state_errors = 0
-        if not path:
+        self.state = NodeStateFile(self, self.cfg, 'the estimator state',
+                                   'a restarted estimator keeps its J and K')
+        if self.state.file is None:
             return
-        self.state = StateFile(path, self.cfg)
         got, why = self.state.load(
             lambda: EstimatorSession(self.cfg, self.guard.rejections))
         if got is None:
@@ -192,7 +184,7 @@ class EstimatorNode(Node):
         k, self.session, _ = got
         J, K = self.session.model.J, self.session.model.K
         self.get_logger().warning(
-            f'resuming with the model of step {k} from {path} (J revision '
+            f'resuming with the model of step {k} from {self.state.path} (J revision '
             f'{self.session.model.revision}, tracking from step {self.session.track_start})')
         self._report_probe(*self.session.probe_report)
         if J is not None:
@@ -203,21 +195,13 @@ class EstimatorNode(Node):
                 self._sent_K = (k, K)
 
     def _save_state(self, k: int) -> None:
-        if self.state is None:
-            return
-        try:
-            self.state.save(k, self.session, None)
-        except OSError as e:  # the run goes on; only a restart could not resume
-            self.state_errors += 1
-            if self.state_errors == 1 or self.state_errors % 1000 == 0:
-                self.get_logger().error(f'state_file: saving failed ({e}); '
-                                        f'{self.state_errors} times so far')
+        self.state.save(k, self.session, None)
 
     def finalise(self) -> None:
         """The node's own work made final before the DDS teardown (``run_node``); once."""
-        if getattr(self, 'state', None) is not None:
-            self.state.close()
-            self.state = None
+        state = getattr(self, 'state', None)
+        if state is not None:
+            state.close()
 
     def destroy_node(self):
         self.finalise()

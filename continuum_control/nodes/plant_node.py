@@ -71,13 +71,13 @@ import numpy as np
 from continuum_control import topics as topic_table
 from continuum_control.core import gates, params
 from continuum_control.core.plants import PlantFailure, make_plant
-from continuum_control.core.resume import StateFile
 from continuum_control.core.status import StepCode
 from continuum_control.nodes import inputs, protocol
 from continuum_control.nodes.common import (
     BadInputGuard, declare_table_params, run_node, stamp_from_step, stamp_to_ns)
 from continuum_control.nodes.config import ConfigReporter, parse_report
 from continuum_control.nodes.identity import NodeIdentity
+from continuum_control.nodes.statefile import NodeStateFile
 from continuum_control.nodes.inputs import Input, InputPort
 from continuum_control.nodes.run import FAST_EXIT, FatalNodeError
 
@@ -188,37 +188,22 @@ class PlantNode(Node):
     def _resume(self) -> None:
         """``state_file``: continue from the saved state when there is one (sets
         ``self.k``, ``self.plant``, ``self.meas`` and ``self.start_step``)."""
-        self.declare_parameter('state_file', '', ParameterDescriptor(
-            type=ParameterType.PARAMETER_STRING, read_only=True,
-            description='start-up only: save the state after every step to this file and '
-                        'resume from it when it holds a state of this configuration '
-                        "(a restarted plant continues the run); '' = off"))
-        path = str(self.get_parameter('state_file').value or '')
-        self.state: StateFile | None = None
+        self.state = NodeStateFile(self, self.cfg, 'the state', 'a restarted plant continues '
+                                   'the run')
         #: the step of the first measurement this process publishes (0: from home)
         self.start_step = 0
-        self.state_errors = 0
-        if not path:
+        if self.state.file is None:
             return
-        self.state = StateFile(path, self.cfg)
         got, why = self.state.load(lambda: make_plant(self.cfg))
         if got is None:
             self.get_logger().info(f'state_file: starting from home ({why})')
             return
         self.k, self.plant, self.meas = got
         self.start_step = self.k
-        self.get_logger().warning(f'resuming the run at step {self.k} from {path}')
+        self.get_logger().warning(f'resuming the run at step {self.k} from {self.state.path}')
 
     def _save_state(self) -> None:
-        if self.state is None:
-            return
-        try:
-            self.state.save(self.k, self.plant, self.meas)
-        except OSError as e:  # the run goes on; only a restart could not resume
-            self.state_errors += 1
-            if self.state_errors == 1 or self.state_errors % 1000 == 0:
-                self.get_logger().error(f'state_file: saving failed ({e}); '
-                                        f'{self.state_errors} times so far')
+        self.state.save(self.k, self.plant, self.meas)
 
     def _on_report(self, node: str, msg) -> None:
         doc = parse_report(msg.data)
@@ -452,8 +437,9 @@ class PlantNode(Node):
         if getattr(self, '_finalised', False):
             return
         self._finalised = True
-        if self.state is not None:
-            self.state.close()
+        state = getattr(self, 'state', None)
+        if state is not None:
+            state.close()
         if self.realtime and self.ticks:
             self.get_logger().info(f'{self.late_ticks} of {self.ticks} ticks were late')
 
