@@ -8,6 +8,8 @@ refused measurements later, the controller reports FAULT_REFUSED (naming the gat
 value), commands nothing more, and says so on ``controller/phase``."""
 from __future__ import annotations
 
+import re
+
 import pytest
 
 pytest.importorskip('rclpy')
@@ -36,7 +38,11 @@ def test_a_plant_out_of_the_gates_range_ends_the_run_with_a_fault(ros_context, t
         g.spin_until(lambda: False, 0.5)
         held = [s for s in m.status_log if s.code == StepCode.HELD_BAD_INPUT]
     assert fault.phase == 'hold'
-    assert 'tension_range: tension 1 =' in fault.reason and 'sensor range [-0.5' in fault.reason
+    # lockstep: tendon 1 every time; realtime (late cycles under load) may drive another one
+    # out first
+    tendon = '1' if timing == 'lockstep' else r'\d+'
+    assert re.search(rf'tension_range: tension {tendon} =', fault.reason), fault.reason
+    assert 'sensor range [-0.5' in fault.reason
     assert f'limit {limit}' in fault.reason
     # the refusals before it: consecutive, from the first one, spanning `limit` steps
     first = min(s.step for s in held)
