@@ -554,3 +554,65 @@ def test_dds_lost_on_a_latched_topic_is_a_superseded_sample_not_a_loss():
     rec._on_lost('/tip', SimpleNamespace(total_count_change=2))
     assert rec.lost == {'/tip': 2} and yaml.safe_load(custom[LOST_KEY]) == {'/tip': 2}
     assert len(warnings) == 1 and 'DDS lost 2 messages' in warnings[0]
+
+
+def test_recorder_keeps_only_the_runs_own_clock(ros_context, tmp_path):
+    """Issue #22, item 2: another process's ``/clock`` (a replay from 0, a clock at 2e9 s,
+    a jump of 1e6 s) beside a run at 100 s is not recorded; it is counted, with its
+    publisher named, in ``custom_data``; the run's own ticks are all there."""
+    from rclpy.executors import SingleThreadedExecutor
+    from rclpy.node import Node
+    from rclpy.parameter import Parameter
+    from rosgraph_msgs.msg import Clock
+    from builtin_interfaces.msg import Time
+
+    from conftest import spin_until
+    from continuum_control.bag.clockgate import FOREIGN_CLOCK_KEY
+    from continuum_control.nodes import protocol
+    from continuum_control.nodes.common import stamp_from_step, table_publisher
+    from continuum_control.nodes.recorder_node import RecorderNode
+
+    plant = Node('plant', context=ros_context)
+    tip = table_publisher(plant, 'tip')
+    clock = table_publisher(plant, '/clock')
+    other = Node('simulator', namespace='/lab', context=ros_context)
+    foreign = table_publisher(other, '/clock')
+    rec = RecorderNode(context=ros_context, parameter_overrides=[
+        Parameter('output_dir', value=str(tmp_path)), Parameter('run_name', value='clk'),
+        Parameter('flush_period', value=0.1), Parameter('topics', value=['tip', '/clock'])])
+    ex = SingleThreadedExecutor(context=ros_context)
+    for n in (plant, other, rec):
+        ex.add_node(n)
+    n, k0 = 60, 10_000
+    try:
+        assert spin_until(ex, lambda: tip.get_subscription_count() > 0
+                          and clock.get_subscription_count() > 0
+                          and foreign.get_subscription_count() > 0, timeout=10)
+        for k in range(k0, k0 + n):
+            stamp = stamp_from_step(k, 100.0)
+            tip.publish(protocol.point_msg(stamp, (1e-3 * k, 0.0), 'task'))
+            clock.publish(Clock(clock=stamp))
+            for sec in (0, 2_000_000_000, 100 + 1_000_000):
+                foreign.publish(Clock(clock=Time(sec=sec)))
+        assert spin_until(ex, lambda: rec.stats.get('/tip', 0) == n
+                          and rec.stats.get('/clock', 0) == n
+                          and rec._clock_publishers, timeout=10), rec.stats
+    finally:
+        ex.shutdown(timeout_sec=1.0)
+        rec.destroy_node()      # the foreign ticks still waiting are refused at the close
+        other.destroy_node()
+        plant.destroy_node()
+    assert rec._clock_gate.refused == 3 * n
+    bag = tmp_path / 'clk'
+    with AnyReader([bag]) as reader:
+        conns = [c for c in reader.connections if c.topic == '/clock']
+        ticks = [reader.deserialize(d, c.msgtype).clock
+                 for c, _, d in reader.messages(connections=conns)]
+    assert [t.sec * 10**9 + t.nanosec for t in ticks] == [
+        round(k * 1e9 / 100.0) for k in range(k0, k0 + n)]
+    custom = yaml.safe_load((bag / 'metadata.yaml').read_text())[
+        'rosbag2_bagfile_information']['custom_data']
+    said = yaml.safe_load(custom[FOREIGN_CLOCK_KEY])
+    assert said['count'] == 3 * n and said['publishers'] == ['/lab/simulator']
+    assert said['first_ns'] == 0            # the first refused: the replay from 0
+    assert round(k0 * 1e9 / 100.0) <= said['run_ns'] < round((k0 + n) * 1e9 / 100.0)

@@ -16,7 +16,10 @@ import warnings
 from pathlib import Path
 from typing import Iterable, Mapping, Sequence
 
+import yaml
+
 from .. import topics as topic_table
+from .clockgate import FOREIGN_CLOCK_KEY
 from .collect import BATCH, Collector
 from .errors import BagError, BagWarning
 from .locate import Source, locate
@@ -75,6 +78,44 @@ def count_deficit(metadata: dict | None, counts: Mapping[str, int]) -> str | Non
             (', ...' if len(top) > 5 else '') + '): partial')
 
 
+#: ``custom_data`` keys the recorder writes, and what each count means
+RECORDER_COUNTS = {
+    'recorder_lost': 'messages DDS reported lost before the recorder took them',
+    'recorder_dropped': 'messages received but refused by the bag (e.g. a second type)',
+}
+
+
+def recorder_notes(metadata: dict | None) -> list[str]:
+    """The recorder's own counts in ``metadata.yaml`` ``custom_data``, one note each:
+    lost and refused messages per topic, and the ``/clock`` ticks of another process it
+    did not record (:mod:`.clockgate`, with the publishers it saw). Unparsable entries
+    are skipped."""
+    custom = (metadata or {}).get('custom_data') or {}
+    if not isinstance(custom, Mapping):
+        return []
+    notes = []
+    for key, what in RECORDER_COUNTS.items():
+        try:
+            counts = yaml.safe_load(custom.get(key) or '') or {}
+            counts = {str(k): int(v) for k, v in counts.items() if int(v) > 0}
+        except (yaml.YAMLError, AttributeError, TypeError, ValueError):
+            continue
+        if counts:
+            notes.append(f'the recorder counted {sum(counts.values())} {what}: '
+                         + ', '.join(f'{t} {n}' for t, n in sorted(counts.items())))
+    try:
+        clock = yaml.safe_load(custom.get(FOREIGN_CLOCK_KEY) or '') or {}
+        n = int(clock.get('count') or 0)
+        pubs = [str(p) for p in clock.get('publishers') or []][:10]
+    except (yaml.YAMLError, AttributeError, TypeError, ValueError):
+        n, pubs = 0, []
+    if n > 0 or pubs:
+        notes.append(f'/clock: {n} tick(s) of another process were not recorded (not this '
+                     'run\'s time); publishers on /clock other than the run\'s plant: '
+                     + (', '.join(pubs) or 'none seen'))
+    return notes
+
+
 def file_gaps(spans) -> list[str]:
     """One note per pair of consecutive files of a bag: the recording time between them
     (a recorder restarted into a next file)."""
@@ -110,6 +151,7 @@ def load(path: str | Path, topics: Iterable[str] | None = None, *, batch: int = 
     deficit = count_deficit(src.metadata, col.counts)
     if deficit:
         notes.append(deficit)
+    notes.extend(recorder_notes(src.metadata))
     bag = Bag(path=src.path, files=src.files, reader=used, topics=series,
               types=dict(col.types), counts=dict(col.counts), metadata=src.metadata,
               truncated=truncated, warnings=notes,

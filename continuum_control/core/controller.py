@@ -196,6 +196,8 @@ class ControllerCore:
         self.tfilter: TensionFilter | None = None
         self._probe_meas: deque = deque(maxlen=PLAY_HISTORY)
         self._tf_var = np.zeros(self.n)
+        #: realtime: the target of the last command (n,) [m] (None: none yet)
+        self._target: np.ndarray | None = None
         self.configure(self.cfg)
 
     def set_tip_noise(self, sigma_x: np.ndarray | None) -> None:
@@ -448,6 +450,9 @@ class ControllerCore:
     def configure(self, cfg: Config) -> None:
         """Take new (validated) live parameters: bounds and weights."""
         self.cfg = cfg
+        #: realtime: a command may come late, to a plant that takes it as its target
+        #: (``core/actuation.py``): plan from where the last one goes (:meth:`pending`)
+        self.realtime = cfg['timing'] == 'realtime'
         y0 = cfg.y0
         self.bounds = QPBounds(float(cfg['tau_min']), float(cfg['tau_max']),
                                cfg.arr('dy_min'), cfg.arr('dy_max'),
@@ -530,6 +535,36 @@ class ControllerCore:
         x, x_d = np.asarray(x, float), np.asarray(x_d, float)
         tau, J, K = np.asarray(tau, float), np.asarray(J, float), np.asarray(K, float)
         self.observe(y)
+        pend = self.pending(y)
+        if not pend.any():
+            return self._step(x, x_d, tau, np.asarray(y, float), J, K, pend)
+        res = self._step(x, x_d, tau, np.asarray(y, float) + pend, J, K, pend)
+        if res.qp is None:
+            return res
+        # the increment from the positions measured: to the target planned from
+        return replace(res, dy=pend + res.dy)
+
+    def pending(self, y: np.ndarray) -> np.ndarray:
+        """realtime: what the last command still has to move (n,) [m]: its target minus
+        the positions ``y`` (n,) [m] measured now (zero once it arrived; at most one step,
+        ``dy_min``..``dy_max``: a target the robot did not take is not chased). Lockstep:
+        zero (every command is applied before the next measurement)."""
+        if self._target is None:
+            return np.zeros(self.n)
+        return np.clip(self._target - np.asarray(y, float), self.bounds.dy_min,
+                       self.bounds.dy_max)
+
+    def _step(self, x: np.ndarray, x_d: np.ndarray, tau: np.ndarray, y: np.ndarray,
+              J: np.ndarray, K: np.ndarray, pend: np.ndarray) -> StepResult:
+        """:meth:`step` from the positions ``y`` (n,) [m] the last command goes to, the
+        tip and tensions predicted there (``pend`` (n,) [m] still to move)."""
+        res = self._step_at(x, x_d, tau, y, J, K, pend)
+        if self.realtime and res.qp is not None:
+            self._target = y + res.dy
+        return res
+
+    def _step_at(self, x: np.ndarray, x_d: np.ndarray, tau: np.ndarray, y: np.ndarray,
+                 J: np.ndarray, K: np.ndarray, pend: np.ndarray) -> StepResult:
         if self.tfilter is None and getattr(self, '_tf_K0', 1) is None:
             self._new_filter(K)   # a noisy start without the probe's K: from this K
         if self.tfilter is not None:
@@ -538,10 +573,12 @@ class ControllerCore:
         if self.tfilter is not None:
             self._set_margin()
         K_eff = K * self.trust
-        s = self.in_flight()
+        s = self.in_flight() + pend
         x_now = self._filter_tip(x, J) + J @ s
         if self.tfilter is not None:
             tau_now = self._tau_hat + self.tfilter.K @ s * (self.trust - 1.0)
+            if pend.any():
+                tau_now = tau_now + self.tfilter.K @ pend
         else:
             tau_now = tau + K_eff @ s
         dx = clip_step(x_d - x_now, self.weights.s_max)

@@ -24,7 +24,12 @@ run; a later command still steps it).
 
 ``timing = realtime``: a steady timer at ``rate`` applies the newest command received
 since the previous tick once (zero when none came) and publishes; ticks that start more
-than half a period late are counted (``late_ticks``) and reported in the log.
+than half a period late are counted (``late_ticks``) and reported in the log. A command
+that answers an older measurement than the newest one (it came late) moves the actuators
+to the target it meant, the positions of the measurement it answers plus its increment
+(``core/actuation.py``), never on top of a move its controller did not see; each move is
+at most ``actuator_step_max`` (a servo's speed); a command older than the kept steps is
+dropped (counted).
 
 Start (the start gate). Measurement 0 goes out once every (publisher node, topic,
 subscriber node) of ``topics.SUBSCRIPTIONS`` among the plant and the nodes named in
@@ -70,6 +75,7 @@ import numpy as np
 
 from continuum_control import topics as topic_table
 from continuum_control.core import gates, params
+from continuum_control.core.actuation import TargetCommands
 from continuum_control.core.plants import PlantFailure, make_plant
 from continuum_control.core.status import StepCode
 from continuum_control.nodes import inputs, protocol
@@ -136,6 +142,7 @@ class PlantNode(Node):
         self.started = False
         self.last_publish = time.monotonic()
         self.pending: tuple[int, np.ndarray] | None = None  # realtime: newest command
+        self.targets = TargetCommands()   # realtime: a late command goes to its target
         self.late_ticks = 0
         self.refused = 0          # commands refused by the command gate (held instead)
         self._limits(self.cfg)
@@ -298,6 +305,8 @@ class PlantNode(Node):
     def publish_measurement(self) -> None:
         """Publish the current measurement (step ``self.k``) on every plant topic."""
         m = self.meas
+        if self.realtime:
+            self.targets.measured(self.ns, self.plant.y)
         stamp = self.stamp
         js = self._js
         js.header.stamp = stamp
@@ -346,7 +355,7 @@ class PlantNode(Node):
             return
         if self.realtime:
             if self.pending is None or ns >= self.pending[0]:
-                self.pending = (ns, self._checked(dy))
+                self.pending = (ns, np.asarray(dy, dtype=float))
             return
         if ns != self.ns:
             return  # older, duplicate or not ours: ignored
@@ -424,9 +433,31 @@ class PlantNode(Node):
             # re-anchor so one stall counts once, not for every tick after it
             self._next_tick = now
         self._next_tick += period
-        dy = np.zeros(self.n) if self.pending is None else self.pending[1]
+        self._advance(self._realtime_increment())
+
+    def _realtime_increment(self) -> np.ndarray:
+        """realtime: the newest command as the increment of this tick (zero when none
+        came or it was refused): to its target when it came late (``core/actuation.py``),
+        checked by the command gate at the positions it answered."""
+        if self.pending is None:
+            return np.zeros(self.n)
+        ns, dy = self.pending
         self.pending = None
-        self._advance(dy)
+        base = self.targets.base(ns)
+        if base is None or base.shape != dy.shape:
+            act = self.targets.increment(ns, dy, self.plant.y)
+            self.guard.drop('command', f'not applied: {act.why}')
+            return np.zeros(self.n)
+        try:
+            gates.check_command(dy, base, self.step_max, self.y_min, self.y_max)
+        except gates.Implausible as e:
+            self.refused += 1
+            self.guard.reject('command', e)
+            return np.zeros(self.n)
+        act = self.targets.increment(ns, dy, self.plant.y)
+        if not act.late:
+            return act.dy
+        return np.clip(act.dy, -self.step_max, self.step_max)
 
     def _on_params(self, cfg) -> None:
         self.timeout = float(cfg['measurement_timeout'])
@@ -441,7 +472,10 @@ class PlantNode(Node):
         if state is not None:
             state.close()
         if self.realtime and self.ticks:
-            self.get_logger().info(f'{self.late_ticks} of {self.ticks} ticks were late')
+            self.get_logger().info(
+                f'{self.late_ticks} of {self.ticks} ticks were late; {self.targets.late} '
+                f'commands came late (applied to their target), {self.targets.dropped} too '
+                'late to apply')
 
     def destroy_node(self):
         self.finalise()

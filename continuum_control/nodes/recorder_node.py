@@ -42,6 +42,7 @@ stderr; what was committed before stays readable.
 from __future__ import annotations
 
 import os
+import struct
 import sys
 import time
 from pathlib import Path
@@ -54,6 +55,7 @@ from continuum_control.bag import (
     BagError, BagSink, make_run_config, message_definition, qos_dict_from_profile,
     table_qos_dict,
 )
+from continuum_control.bag.clockgate import FOREIGN_CLOCK_KEY, ClockGate, foreign_publishers
 from continuum_control.bag.runconfig import RUN_CONFIG_TOPIC, assemble_config
 from continuum_control.bag.writer import BagWriteError
 from continuum_control.core.params import ConfigError
@@ -89,6 +91,19 @@ DRAIN_MAX = 500
 DROPPED_KEY = 'recorder_dropped'
 #: a write error met while closing the bag (main exits with EXIT_WRITE_ERROR)
 _WRITE_FAILED: list[str] = []
+
+
+#: wall period [s] of the check of the publishers on ``/clock``
+CLOCK_WATCH_PERIOD = 1.0
+
+
+def _stamp_ns(data: bytes) -> int | None:
+    """The first ``builtin_interfaces/Time`` of a CDR message [ns] (``/clock``'s time, a
+    ``header.stamp``: right after the 4-byte encapsulation header), None if too short."""
+    if len(data) < 12:
+        return None
+    sec, nsec = struct.unpack_from('<iI' if data[1] & 1 else '>iI', data, 4)
+    return sec * 1_000_000_000 + nsec
 
 
 def _default_run_name() -> str:
@@ -256,8 +271,61 @@ class RecorderNode(Node):
         if self._pending:
             self._discover_timer = self.create_timer(0.5, self._discover, clock=steady)
             self._discover()
+        self._setup_clock_gate(steady)
         log.info(f'recording {len(self._subs)} topics to {bag}'
                  + (f' (waiting for {", ".join(self._pending)})' if self._pending else ''))
+
+    def _setup_clock_gate(self, steady: 'Clock') -> None:
+        """``/clock`` and ``tip`` both recorded: keep only the run's own ticks
+        (:class:`continuum_control.bag.clockgate.ClockGate`) and name every other
+        publisher on ``/clock`` (checked every :data:`CLOCK_WATCH_PERIOD` s)."""
+        self._clock_topic = self.resolve_topic_name('/clock')
+        self._tip_topic = self.resolve_topic_name('tip')
+        self._clock_gate: ClockGate | None = None
+        self._clock_publishers: list[str] = []
+        self._clock_watch = None
+        if self._clock_topic not in self._subs or self._tip_topic not in self._subs:
+            return
+        self._clock_gate = ClockGate.for_rate(lambda item: self._write(*item),
+                                              float(self.cfg['rate']))
+        self._clock_watch = self.create_timer(CLOCK_WATCH_PERIOD, self._watch_clock,
+                                              clock=steady)
+
+    def _watch_clock(self) -> None:
+        """Name, once each, the publishers on ``/clock`` that are not this run's plant."""
+        try:
+            infos = self.get_publishers_info_by_topic(self._clock_topic)
+        except Exception:  # noqa: BLE001 - the graph is going away
+            return
+        found = foreign_publishers([(i.node_name, i.node_namespace) for i in infos],
+                                   self.get_namespace())
+        new = [n for n in found if n not in self._clock_publishers]
+        if new:
+            self._clock_publishers.extend(new)
+            self.get_logger().warning(
+                f'{self._clock_topic} has a publisher that is not this run\'s plant: '
+                f'{", ".join(new)}; its ticks outside this run\'s time are not recorded '
+                '(within it they cannot be told apart: rclpy names no publisher per message)')
+            self._note_foreign_clock()
+
+    def _note_foreign_clock(self) -> None:
+        gate = self._clock_gate
+        if gate is None:
+            return
+        self.sink.set_custom_data(FOREIGN_CLOCK_KEY, yaml.safe_dump(
+            gate.summary(self._clock_publishers), default_flow_style=True,
+            width=1 << 16).strip())
+
+    def _on_foreign_tick(self) -> None:
+        gate = self._clock_gate
+        self._note_foreign_clock()
+        self._warn('foreign-clock',
+                   f'{self._clock_topic}: {gate.refused} tick(s) not of this run ignored (no '
+                   f'measurement of the run has their time; the first at '
+                   f'{(gate.first_refused_ns or 0) / 1e9:.3f} s while the run was at '
+                   f'{(gate.run_ns_at_first or 0) / 1e9:.3f} s; publishers other than the '
+                   f'plant: {", ".join(self._clock_publishers) or "none seen yet"}; counted '
+                   f'in metadata.yaml custom_data {FOREIGN_CLOCK_KEY})')
 
     # -- helpers ---------------------------------------------------------------------------
 
@@ -366,6 +434,38 @@ class RecorderNode(Node):
 
     def _record(self, topic: str, msgtype: str, data: bytes, info: Any) -> None:
         now = time.time_ns()
+        pub_t = now
+        seq = 0
+        if isinstance(info, dict):
+            pub_t = int(info.get('source_timestamp') or now)
+            seq = int(info.get('publication_sequence_number') or 0)
+        try:
+            gate = self._clock_gate
+            if gate is not None:
+                before = gate.refused
+                if topic == self._clock_topic:   # the run's own ticks only
+                    t = _stamp_ns(data)
+                    gate.offer(t if t is not None else -1,
+                               (topic, msgtype, data, now, pub_t, seq))
+                    if gate.refused > before:
+                        self._on_foreign_tick()
+                    return
+                if topic == self._tip_topic:
+                    t = _stamp_ns(data)
+                    if t is not None:
+                        gate.measured(t)
+                        if gate.refused > before:
+                            self._on_foreign_tick()
+            self._write(topic, msgtype, data, now, pub_t, seq)
+            node = self._config_topics.get(topic)
+            if node is not None:
+                self._on_report(node, data)
+        except BagWriteError as e:
+            self._fatal(e)
+
+    def _write(self, topic: str, msgtype: str, data: bytes, now: int, pub_t: int,
+               seq: int) -> None:
+        """One message into the bag (log time ``now`` [ns]); refused ones counted."""
         try:
             if not self.sink.has_topic(topic):
                 try:
@@ -373,17 +473,9 @@ class RecorderNode(Node):
                 except UnknownTopicError:
                     kind = None
                 self.sink.add_topic(topic, msgtype, self._offered_qos(topic, kind))
-            pub_t = now
-            seq = 0
-            if isinstance(info, dict):
-                pub_t = int(info.get('source_timestamp') or now)
-                seq = int(info.get('publication_sequence_number') or 0)
             self.sink.write(topic, data, now, pub_t, seq)
-            node = self._config_topics.get(topic)
-            if node is not None:
-                self._on_report(node, data)
-        except BagWriteError as e:
-            self._fatal(e)
+        except BagWriteError:
+            raise
         except BagError as e:
             self.dropped += 1
             self.dropped_by_topic[topic] = self.dropped_by_topic.get(topic, 0) + 1
@@ -516,6 +608,11 @@ class RecorderNode(Node):
             try:
                 with deferred_signals():
                     self._drain()
+                    gate = getattr(self, '_clock_gate', None)
+                    if gate is not None:
+                        gate.close()
+                        if gate.refused:
+                            self._note_foreign_clock()
                     sink.close()
             except BagError as e:
                 if isinstance(e, BagWriteError):

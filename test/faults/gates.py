@@ -463,3 +463,86 @@ def _probe_j0(tmp_path):
                          f'home {home}; {tracked} tracking steps')
     finally:
         rclpy.try_shutdown(context=ctx)
+
+
+# --------------------------------------------------------------------------------------
+# realtime: every command late (issue #22, item 15)
+# --------------------------------------------------------------------------------------
+
+def late_command_run(lag: int = 1, rate: float = 50.0, steps: int = 300,
+                     path: str = 'circle') -> dict:
+    """A realtime graph in one process whose every command reaches the plant ``lag``
+    ticks late: the controller publishes on ``command_late`` (remapped), a relay holds
+    each command until the plant has published the measurement ``lag`` steps after the
+    one it answers, then sends it on ``command``. Returns the run's facts: done, the
+    measured tensions' range [N], the steps with a tension more than 0.05 N outside
+    [tau_min, tau_max], the mean tracking error [mm] of the second half (the tip against
+    the reference it was commanded towards), the commands the plant took late."""
+    import rclpy
+    from rclpy.node import Node
+    from rclpy.parameter import Parameter
+    from sensor_msgs.msg import JointState
+
+    from continuum_control.core import params
+    from continuum_control.nodes import protocol
+    from continuum_control.nodes.graph import InProcessGraph, make_node
+
+    cfg = params.validate(dict(path=path, timing='realtime', rate=rate, max_steps=steps,
+                               jacobian_init='surrogate'))
+
+    def step_of(stamp) -> int:
+        return round((stamp.sec * 1_000_000_000 + stamp.nanosec) * rate / 1e9)
+
+    ctx = rclpy.context.Context()
+    rclpy.init(context=ctx)
+    try:
+        others = [s for s in params.NODES if s not in (params.CONTROLLER, params.PLANT)]
+        with InProcessGraph(cfg, ctx, sections=others) as g:
+            ctrl = make_node(params.CONTROLLER, cfg, context=ctx,
+                             cli_args=['--ros-args', '-r', 'command:=command_late'])
+            g.nodes[params.CONTROLLER] = ctrl
+            g.executor.add_node(ctrl)
+            relay = Node('relay', context=ctx)
+            out = protocol.publisher(relay, 'command')
+            held: list = []
+
+            def on_tip(msg):
+                k = step_of(msg.header.stamp)
+                keep = []
+                for c in held:
+                    (out.publish(c) if k >= step_of(c.header.stamp) + lag else keep.append(c))
+                held[:] = keep
+
+            relay.create_subscription(JointState, 'command_late', held.append, 100)
+            protocol.subscription(relay, 'tip', on_tip)
+            g.executor.add_node(relay)
+            # the relay's command is not the controller's: the start gate waits for nobody
+            g.start(params.PLANT, extra=[Parameter('wait_for_nodes', value=[''])])
+            done = g.run(180)
+            m = g.monitor
+            tau = np.array([m.joints[k].tau for k in sorted(m.joints)])
+            ks = [k for k in sorted(m.tips) if k - 1 in m.refs and k > steps // 2]
+            err = float(np.mean([np.linalg.norm(m.tips[k] - m.refs[k - 1]) for k in ks])) \
+                if ks else float('nan')
+            late = g.nodes[params.PLANT].targets.late
+            g.executor.remove_node(relay)
+            relay.destroy_node()
+    finally:
+        rclpy.try_shutdown(context=ctx)
+    lo, hi = float(cfg['tau_min']), float(cfg['tau_max'])
+    return dict(done=bool(done), tau_min=float(tau.min()), tau_max=float(tau.max()),
+                outside=int(np.sum((tau < lo - 0.05) | (tau > hi + 0.05))), bounds=(lo, hi),
+                error_mm=1e3 * err, late=int(late), steps=len(tau))
+
+
+@probe(AREA, 'realtime-every-command-late', 'realtime, every command one tick late (a '
+       'relay): the plant takes each as the target it meant and the controller plans from '
+       'where its last command goes: no tendon leaves [tau_min, tau_max] (0.05 N), the run '
+       'completes', ros=True)
+def realtime_every_command_late(tmp_path):
+    r = late_command_run(lag=1)
+    ok = r['done'] and r['outside'] == 0 and r['late'] > 0
+    return check(ok, f'{r["late"]} commands late; tensions {r["tau_min"]:.2f}-'
+                 f'{r["tau_max"]:.2f} N (bounds {r["bounds"][0]:g}-{r["bounds"][1]:g}), '
+                 f'{r["outside"]} steps outside; mean error {r["error_mm"]:.2f} mm; '
+                 + ('done' if r['done'] else 'not done'))

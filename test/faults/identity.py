@@ -11,6 +11,7 @@ at once in two namespaces and a third in the namespace of a running one.
 from __future__ import annotations
 
 import os
+import struct
 import subprocess
 import sys
 import threading
@@ -445,6 +446,73 @@ def second_trajectory(tmp_path):
                  and c['counts'].get('reference', 0) >= 1,
                  f'named {named}, in {len(in_status)} statuses; reference drops '
                  f'{c["counts"].get("reference", 0)}; {how}')
+
+
+@probe(AREA, 'foreign-clock-not-recorded', 'another process publishing /clock beside a '
+       'recorded lockstep run (ticks at 0, 2e9 s and a 1e6 s jump, 3 per step): the bag '
+       'holds only the run\'s own ticks, metadata counts the others and names their '
+       'publisher, the analysis says so, and the run equals the loop', ros=True)
+def foreign_clock_not_recorded(tmp_path):
+    import rclpy
+    from builtin_interfaces.msg import Time
+    from rclpy.node import Node
+    from rclpy.parameter import Parameter
+    from rosgraph_msgs.msg import Clock
+
+    from continuum_control.analysis.runs import load_run
+    from continuum_control.bag import iter_raw
+    from continuum_control.core import params
+    from continuum_control.core.loop import run_closed_loop
+    from continuum_control.nodes.common import table_publisher
+    from continuum_control.nodes.graph import InProcessGraph, overrides
+    from continuum_control.nodes.recorder_node import RecorderNode
+
+    cfg = _cfg(jacobian_init='surrogate', max_steps=150)
+    log = run_closed_loop(cfg)
+    ctx = rclpy.context.Context()
+    rclpy.init(context=ctx)
+    sent = [0]
+    try:
+        others = [n for n in params.NODES if n != params.PLANT]
+        with InProcessGraph(cfg, ctx, sections=others) as g:
+            rec = RecorderNode(context=ctx, parameter_overrides=[
+                *(p for sec in params.NODES for p in overrides(sec, cfg)),
+                Parameter('output_dir', value=str(tmp_path)),
+                Parameter('run_name', value='run'), Parameter('flush_period', value=0.1)])
+            sim = Node('simulator', namespace='/lab', context=ctx)
+            pub = table_publisher(sim, '/clock')
+
+            def tick():
+                for sec in (0, 2_000_000_000, 1_000_000 + sent[0] // 100):
+                    pub.publish(Clock(clock=Time(sec=sec)))
+                sent[0] += 3
+            sim.create_timer(0.005, tick)
+            for n in (rec, sim):
+                g.executor.add_node(n)
+            g.start(params.PLANT, extra=[Parameter('wait_for_nodes', value=[
+                *g.nodes, 'recorder'])])
+            done = g.run(120)
+            mon = g.monitor
+            g.executor.remove_node(rec)
+            g.executor.remove_node(sim)
+            rec.destroy_node()
+            refused = rec._clock_gate.refused if rec._clock_gate else 0
+            sim.destroy_node()
+    finally:
+        rclpy.try_shutdown(context=ctx)
+    same, how = _same_as_loop(mon, log)
+    run = load_run(tmp_path / 'run', warn=False)
+    stamps = [sec * 10**9 + nsec for sec, nsec in (
+        struct.unpack_from('<iI', m.data, 4) for m in iter_raw(tmp_path / 'run', ['/clock']))]
+    # exactly the plant's ticks: one per step it measured, at its stamps
+    own = sorted(round(k * 1e9 / 100) for k in mon.tips)
+    within = sorted(stamps) == own
+    note = next((n for n in run.notes if n.startswith('/clock: ')), '')
+    ok = done and same and within and refused > 0 and '/lab/simulator' in note
+    return check(ok, f'{sent[0]} foreign ticks sent, {refused} refused by the recorder; '
+                 f'the bag holds {len(stamps)} ticks, '
+                 + ('one per plant step, at its stamps' if within else 'NOT the plant\'s')
+                 + f'; analysis: "{note[:90]}"; {how}')
 
 
 # --------------------------------------------------------------------------------------
