@@ -30,6 +30,56 @@ MIN_STALL = 2.5
 EXIT_PLANT_FAILED = 4
 
 
+#: wall time [s] a recorder may write nothing while the graph goes on (at least 4 flush
+#: periods) before the bringup restarts it
+RECORDER_SILENT = 15.0
+#: steps the graph must make meanwhile (a stalled graph gives the recorder nothing to do)
+RECORDER_SILENT_STEPS = 50
+
+
+class RecorderWatch:
+    """A recorder that writes nothing while the graph goes on: its newest bag file stops
+    growing (every flush commits what came) while the controller's steps advance. Seen
+    once in CI (1 of 7 clean-clone runs): a recorder restarted after a SIGKILL subscribed
+    to every topic and then received nothing but its own run_config for 27 s. Restarting
+    it again is what a person watching would do; the bag says so in its notes.
+
+    ``bag``: the run's bag directory; ``silent``: [s] (see :data:`RECORDER_SILENT`).
+    :meth:`check` with the wall time [s] and the controller's step returns the reason to
+    restart it, or None."""
+
+    def __init__(self, bag: Path, silent: float = RECORDER_SILENT,
+                 steps: int = RECORDER_SILENT_STEPS):
+        self.bag = Path(bag)
+        self.silent = float(silent)
+        self.steps = int(steps)
+        self.reset(None, -1)
+
+    def reset(self, now: float | None, step: int) -> None:
+        """Start watching again (a recorder (re)started at ``now`` [s], step ``step``)."""
+        self.size: tuple | None = None
+        self.since = now
+        self.step0 = int(step)
+
+    def _newest(self) -> tuple:
+        try:
+            files = sorted(self.bag.glob('*.mcap'), key=lambda f: f.stat().st_mtime_ns)
+            return (files[-1].name, files[-1].stat().st_size) if files else ('', 0)
+        except OSError:
+            return ('', 0)
+
+    def check(self, now: float, step: int) -> str | None:
+        cur = self._newest()
+        if self.since is None or cur != self.size:
+            self.size, self.since, self.step0 = cur, now, int(step)
+            return None
+        if now - self.since >= self.silent and step - self.step0 >= self.steps:
+            return (f'the recorder wrote nothing to {cur[0] or "its bag"} for '
+                    f'{now - self.since:.0f} s while the graph made {step - self.step0} '
+                    'steps')
+        return None
+
+
 @dataclass
 class RunResult:
     """What happened to one run."""
@@ -124,6 +174,8 @@ def run_one(cfg: Config, observer: Observer, out: Path, run_name: str, *, record
     observer.reset(total, tracking_steps(cfg, path_for(cfg)), run_id, m=cfg.m, n=cfg.n_act)
     limit = timeout if timeout is not None else auto_timeout(cfg, total)
     ok, reason = False, ''
+    watch = RecorderWatch(bag, max(RECORDER_SILENT, 4.0 * _flush_period(params_file))) \
+        if record else None
     try:
         prepared.release()
         # every node's endpoints, and our own run-state subscription matched (or we would
@@ -169,6 +221,17 @@ def run_one(cfg: Config, observer: Observer, out: Path, run_name: str, *, record
                                               more, restart=n, namespace=namespace)
                 _wait_started(procs[p.name], observer, start_timeout, progress, path)
                 observer.last_status_time = time.monotonic()
+                if p.name == 'recorder' and watch is not None:
+                    watch.reset(None, observer.step)
+                continue
+            deaf = watch.check(now, observer.step) if watch is not None else None
+            rec = procs.get('recorder')
+            if deaf and rec is not None and rec.alive:
+                note = f'{deaf}: stopped, to be restarted'
+                notes.append(note)
+                progress.show(f'[{path}] {note}', True)
+                rec.stop()
+                watch.reset(None, observer.step)
                 continue
             if now - observer.last_status_time > max(stall, MIN_STALL):
                 reason = (f'no controller run state for {max(stall, MIN_STALL):g} s (graph '
@@ -224,6 +287,20 @@ def _keep_result(res: RunResult) -> None:
                       res.steps, res.total)
     except Exception as e:  # noqa: BLE001 - the bag stays as the recorder closed it
         res.notes.append(f'could not add the bringup result to the bag: {e}')
+
+
+def _flush_period(params_file: Path) -> float:
+    """The recorder's ``flush_period`` [s] in the run's parameters file (0.5 if unset)."""
+    import yaml
+
+    try:
+        doc = yaml.safe_load(Path(params_file).read_text(encoding='utf-8')) or {}
+        for key, sec in doc.items():
+            if str(key).rstrip('/').endswith('recorder') and isinstance(sec, dict):
+                return float((sec.get('ros__parameters') or {}).get('flush_period', 0.5))
+    except (OSError, yaml.YAMLError, AttributeError, TypeError, ValueError):
+        pass
+    return 0.5
 
 
 def _no_restart(p: NodeProcess, done: int, limit: int) -> str:

@@ -508,6 +508,58 @@ def recorder_restart_bag(tmp_path: Path) -> Outcome:
                  'summed, the reader loads every message')
 
 
+@probe('processes', 'no-traceback-through-kills-and-restarts',
+       'the kill-each run (every node SIGKILLed once, one SIGINTed, all restarted, then the '
+       'end): no traceback and no "Exception ignored" in the bringup\'s output or any '
+       'node\'s log (a take interrupted at shutdown is a shutdown, not a crash)',
+       processes=True)
+def no_traceback_through_kills(tmp_path: Path) -> Outcome:
+    res = _kill_each_node_run(tmp_path)
+    if res['error']:
+        return check(False, res['error'])
+    found = []
+    for name, text in [('bringup', res.get('text', '')), *sorted(res.get('logs', {}).items())]:
+        lines = text.splitlines()
+        for i, line in enumerate(lines):
+            if 'Traceback (most recent call last)' in line or 'Exception ignored' in line:
+                tail = next((ln for ln in lines[i + 1:i + 40]
+                             if ln and not ln.startswith((' ', '\t'))), '')
+                found.append(f'{name}: {line.strip()[:40]} ... {tail.strip()[:120]}')
+    return check(not found and bool(res.get('logs')),
+                 f'{len(found)} in {len(res.get("logs", {}))} logs and the bringup\'s output'
+                 + (': ' + '; '.join(found[:3]) if found else ''))
+
+
+@probe('processes', 'deaf-recorder-restarted',
+       'a recorder that records nothing while the graph goes on (here: SIGSTOPped '
+       'mid-run) is noticed by the bringup (its newest file stops growing for 15 s while '
+       'the steps advance), stopped and restarted into its next file; the run completes '
+       'with 0 and the new file holds the steps after it', processes=True)
+def deaf_recorder_restarted(tmp_path: Path) -> Outcome:
+    out = tmp_path / 'out'
+    b = Bringup(out, ['--path', 'circle', '--max-steps', '6000'])
+    try:
+        if not b.wait_for('running', 120) or not _wait_step(out, 200, 90):
+            return check(False, 'the graph did not come up: ' + b.text[-300:])
+        pid = b.node_pids().get('recorder')
+        if pid is None:
+            return check(False, 'no recorder found running')
+        at = _last_step(out)
+        os.kill(pid, signal.SIGSTOP)
+        noticed = _wait(lambda: 'wrote nothing' in b.text, 120)
+        code = b.finish(300)
+    finally:
+        b.kill()
+    text = b.text
+    line = next((ln for ln in text.splitlines() if 'wrote nothing' in ln), '')
+    restarted = 'recorder exited with code' in text and 'restarted (1 of' in text
+    bag = _run_dir(out)
+    rejoined = bag is not None and _rejoined(out, 'recorder', at)
+    ok = noticed and restarted and code == 0 and rejoined and 'circle: done' in text
+    return check(ok, f'"{line.strip()[:110] or "not noticed"}"; restarted: {restarted}; '
+                 f'its next file has the later steps: {rejoined}; run ended with code {code}')
+
+
 # --------------------------------------------------------------------------------------
 # a bag that cannot be written: a full disk (simulated: no small file system here)
 # --------------------------------------------------------------------------------------
