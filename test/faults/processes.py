@@ -193,10 +193,12 @@ def _rejoined(out: Path, name: str, after: int, more: int = 40) -> bool:
     target = after + more
     try:
         if name == 'recorder':
-            files = sorted(d.glob('*_1.mcap'))
+            # its next file (or a later one: a recorder that heard nothing is restarted
+            # again by the bringup, into the file after)
+            files = [f for f in d.glob('*.mcap') if not f.stem.endswith('_0')]
             if not files:
                 return False
-            msgs = iter_raw(files[0], ['command'])
+            msgs = (m for f in sorted(files) for m in iter_raw(f, ['command']))
         else:
             msgs = iter_raw(d, [OUTPUT[name]])
         for m in msgs:
@@ -462,13 +464,17 @@ def kill_controller_and_estimator(tmp_path: Path) -> Outcome:
 
 def _check_continued_bag(bag: Path) -> str:
     """'' when the bag of a run whose recorder was restarted once is one bag of two valid
-    MCAP files that its metadata lists with their counts; else what is wrong."""
+    MCAP files (three when the bringup restarted a silent recorder again) that its
+    metadata lists with their counts; else what is wrong."""
     from mcap.reader import make_reader
 
     from continuum_control.bag import reader
 
-    files = sorted(f.name for f in bag.glob('*.mcap'))
-    want = [f'{bag.name}_0.mcap', f'{bag.name}_1.mcap']
+    files = sorted((f.name for f in bag.glob('*.mcap')),
+                   key=lambda n: int(n.rsplit('_', 1)[-1].split('.')[0]) if
+                   n.rsplit('_', 1)[-1].split('.')[0].isdigit() else -1)
+    # two files; a third when the bringup restarted a recorder that heard nothing again
+    want = [f'{bag.name}_{i}.mcap' for i in range(max(2, min(len(files), 3)))]
     if files != want:
         return f'files {files}, expected {want}'
     counts = []
