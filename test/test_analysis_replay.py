@@ -163,3 +163,35 @@ def test_a_replay_never_drives_a_live_graph(ros_context, spin, bag):
     finally:
         graph.destroy_node()
         live_sub.destroy_node()
+
+
+def test_a_live_replay_stops_when_a_graph_starts_beside_it(ros_context, spin, bag):
+    """``--live`` checks again every second while it replays: a graph started after the
+    replay began is not driven either (it stops, refused, naming the topic)."""
+    import time
+
+    from geometry_msgs.msg import PointStamped
+    from rclpy.executors import SingleThreadedExecutor
+    from rclpy.node import Node
+
+    from continuum_control.nodes.replay_node import ReplayNode
+
+    ex = SingleThreadedExecutor(context=ros_context)
+    node = ReplayNode(bag, rate=0.05, delay=0.2, prefix='', context=ros_context)
+    ex.add_node(node)
+    graph = None
+    try:
+        assert spin(ex, lambda: sum(node.published.values()) > 0, timeout=30.0)
+        assert node.refused is None
+        graph = Node('a_late_plant', context=ros_context)
+        graph.create_publisher(PointStamped, '/tip', 10)
+        ex.add_node(graph)
+        t0 = time.monotonic()
+        assert spin(ex, lambda: node.refused is not None, timeout=30.0)
+        assert 'published meanwhile (replay stopped)' in node.refused and '/tip' in node.refused
+        assert node.finished and time.monotonic() - t0 < 30.0
+    finally:
+        ex.remove_node(node)
+        node.destroy_node()
+        if graph is not None:
+            graph.destroy_node()

@@ -27,8 +27,10 @@ Where (issue 22 item 4: a replay never drives a live graph): every topic under
 ``--prefix`` (default ``/replay``: ``/replay/tip``, ``/replay/clock``, ...), where no node
 of a run listens; ``--live`` publishes on the recorded names themselves (for a viewer or a
 tool that expects them) and refuses (exit 2, one line naming them) when someone else
-already publishes on any of them after the ``--delay`` (a live graph: its plant would take
-the replayed commands, its recorder the replayed data); ``--force`` replays anyway.
+already publishes on any of them after the ``--delay``, and stops (exit 2, the same line)
+when someone starts to while it replays (checked every second; a live graph: its plant
+would take the replayed commands, its recorder the replayed data); ``--force`` replays
+anyway.
 
 Ends after the last message (``--loop``: starts again; ``--hold``: keeps the publishers,
 so the latched topics stay available, until Ctrl-C). Jazzy-style main: Ctrl-C and
@@ -56,6 +58,8 @@ from continuum_control.cli import config as cli_config
 from continuum_control.nodes.qos import UnknownTopicError, message_class, qos_for, table_topic
 
 CLOCK_TOPIC = '/clock'
+#: wall period [s] of ``--live``'s check for other publishers on the replayed names
+LIVE_CHECK_PERIOD = 1.0
 #: the namespace a replay publishes under by default (``--prefix``)
 REPLAY_PREFIX = '/replay'
 _NS = 1_000_000_000
@@ -92,6 +96,7 @@ class ReplayNode(Node):
         super().__init__('replay', **kwargs)
         self.prefix = '/' + prefix.strip('/') if prefix.strip('/') else ''
         self.check_live = not self.prefix and not force
+        self._next_live_check = 0.0
         #: why the replay was refused (``--live`` onto a live graph), None when it was not
         self.refused: str | None = None
         if not (rate >= 0.0):
@@ -215,14 +220,19 @@ class ReplayNode(Node):
         now = time.monotonic()
         if now < self._start_at or self.finished:
             return
-        if self.check_live:   # once, after the delay (discovery): not onto a live graph
-            self.check_live = False
+        if self.check_live and now >= self._next_live_check:
+            # after the delay (discovery), then every LIVE_CHECK_PERIOD while it replays:
+            # never onto a live graph, also not one started after the replay began
+            first = self._next_live_check == 0.0
+            self._next_live_check = now + LIVE_CHECK_PERIOD
             busy = self.live_publishers()
             if busy:
                 self.refused = (
-                    f'{", ".join(busy)} already published by another node (a live graph?): '
-                    'a replay on those names would drive it and mix into its bag; replay '
-                    f'without --live (under {REPLAY_PREFIX}) or add --force')
+                    f'{", ".join(busy)} ' + ('already published' if first else
+                                             'published meanwhile (replay stopped)')
+                    + ' by another node (a live graph?): a replay on those names would '
+                    'drive it and mix into its bag; replay without --live (under '
+                    f'{REPLAY_PREFIX}) or add --force')
                 self.finished = True
                 return
         if self.step_mode:
