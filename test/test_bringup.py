@@ -16,22 +16,14 @@ from continuum_control import topics as topic_table
 from continuum_control.core import params
 from continuum_control.core.probe import probe_step_count
 
+import procs  # noqa: E402 - test/procs.py
+
 ROOT = Path(__file__).resolve().parent.parent
 
 
 def _processes_using(text: str) -> list[int]:
     """PIDs whose command line mentions ``text`` (the run's params file)."""
-    out = []
-    for d in Path('/proc').iterdir():
-        if not d.name.isdigit():
-            continue
-        try:
-            cmd = (d / 'cmdline').read_bytes().replace(b'\0', b' ').decode(errors='replace')
-        except OSError:
-            continue
-        if text in cmd:
-            out.append(int(d.name))
-    return out
+    return list(procs.processes_using(text))
 
 
 def _wait_for_messages(out: Path, topic: str, count: int, timeout: float) -> bool:

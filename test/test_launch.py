@@ -30,6 +30,8 @@ from continuum_control import launch_plan
 from continuum_control.core import params, paramsfile
 from continuum_control.executables import NODES
 
+import procs  # test/procs.py
+
 ROOT = Path(__file__).resolve().parents[1]
 LAUNCH = ROOT / 'launch' / 'bringup.launch.py'
 #: a launch that has not ended by then is a hang (a slow machine is far faster)
@@ -268,24 +270,7 @@ def _wait_for(proc: subprocess.Popen, lines: list[str], needle: str, timeout: fl
     return False
 
 
-def _descendants(pid: int) -> list[int]:
-    """The processes below ``pid`` (from /proc)."""
-    children: dict[int, list[int]] = {}
-    for d in Path('/proc').iterdir():
-        if not d.name.isdigit():
-            continue
-        try:
-            stat = (d / 'stat').read_bytes()
-        except OSError:
-            continue
-        ppid = int(stat[stat.rfind(b')') + 2:].split()[1])
-        children.setdefault(ppid, []).append(int(d.name))
-    out, todo = [], [pid]
-    while todo:
-        kids = children.get(todo.pop(), [])
-        out += kids
-        todo += kids
-    return out
+_descendants = procs.descendants
 
 
 def _nodes_importing(pid: int) -> bool:
@@ -294,12 +279,14 @@ def _nodes_importing(pid: int) -> bool:
     signal now lands in code of ours."""
     nodes = []
     for p in _descendants(pid):
-        try:
-            cmd = Path(f'/proc/{p}/cmdline').read_bytes()
-            if b'lib/continuum_control/' in cmd:
-                nodes.append(Path(f'/proc/{p}/maps').read_text())
-        except OSError:
+        words = procs.cmdline(p)
+        if words is None:
             return False
+        if any('lib/continuum_control/' in w for w in words):
+            m = procs.maps(p)
+            if m is None:
+                return False
+            nodes.append(m)
     return len(nodes) == len(launch_plan.NODES) and all('_multiarray_umath' in m for m in nodes)
 
 

@@ -14,6 +14,8 @@ from pathlib import Path
 
 import pytest
 
+import procs  # test/procs.py
+
 ROOT = Path(__file__).resolve().parent.parent
 #: the promise is 1 s; the test allows 3 s for a busy machine and reports what it saw
 #: a hang guard (a process that has not exited by then is killed and the test fails):
@@ -253,11 +255,11 @@ def _wait_mapped(pid: int, what: str, timeout: float = 60.0) -> bool:
     """Wait until process ``pid`` has a shared object whose path holds ``what`` mapped."""
     deadline = time.monotonic() + timeout
     while time.monotonic() < deadline:
-        try:
-            if what in Path(f'/proc/{pid}/maps').read_text():
-                return True
-        except OSError:
+        m = procs.maps(pid)
+        if m is None:
             return False
+        if what in m:
+            return True
         time.sleep(0.005)
     return False
 

@@ -20,6 +20,7 @@ import yaml
 
 from continuum_control.executables import EXECUTABLES
 from faults import Outcome, check, probe
+import procs  # test/procs.py
 
 ROOT = Path(__file__).resolve().parent.parent.parent
 NODES = ('recorder', 'trajectory', 'jacobian_estimator', 'controller', 'plant')
@@ -37,37 +38,9 @@ def _env(**extra: str) -> dict[str, str]:
     return env
 
 
-def _start_time(pid: int) -> str | None:
-    try:
-        data = Path(f'/proc/{pid}/stat').read_bytes()
-    except OSError:
-        return None
-    rest = data[data.rfind(b')') + 2:].split()
-    if rest[0] == b'Z':
-        return None
-    return rest[19].decode()
-
-
-def _processes_using(text: str) -> dict[int, str]:
-    """Live processes whose command line mentions ``text``: PID -> start time."""
-    out = {}
-    for d in Path('/proc').iterdir():
-        if not d.name.isdigit() or int(d.name) == os.getpid():
-            continue
-        try:
-            cmd = (d / 'cmdline').read_bytes().replace(b'\0', b' ').decode(errors='replace')
-        except OSError:
-            continue
-        if text in cmd:
-            start = _start_time(int(d.name))
-            if start is not None:
-                out[int(d.name)] = start
-    return out
-
-
-def _alive(pids: dict[int, str]) -> dict[int, str]:
-    """The processes of ``pids`` (PID -> start time) still running (same start time)."""
-    return {p: s for p, s in pids.items() if _start_time(p) == s}
+_start_time = procs.start_time
+_processes_using = procs.processes_using
+_alive = procs.alive
 
 
 def _wait(cond, timeout: float, step: float = 0.1) -> bool:
@@ -125,11 +98,9 @@ class Bringup:
         line names the run's params file and ends the node's command)."""
         out: dict[str, int] = {}
         for pid in _processes_using(str(self.out)):
-            try:
-                argv = Path(f'/proc/{pid}/cmdline').read_bytes().split(b'\0')
-            except OSError:
+            words = procs.cmdline(pid)
+            if words is None:
                 continue
-            words = [a.decode(errors='replace') for a in argv if a]
             for n in NODES:
                 # the installed executable (any prefix), ``ros2 run ... n`` or python -m
                 if any(w.endswith('/' + n) or w == n or w == EXECUTABLES[n].module
