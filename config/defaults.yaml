@@ -41,6 +41,18 @@
     gain_step_time: -1.0
     gain_step_factor: 1.0
     seed: 0
+    hw_command_topic: /forward_position_controller/commands
+    hw_joint_states_topic: /joint_states
+    hw_tracker_topic: /tracker/pose
+    hw_tension_topic: ''
+    hw_joint_names: ''
+    hw_position_scale: 1.0
+    hw_effort_scale: 1.0
+    tracker_translation: [0.0, 0.0, 0.0]
+    tracker_rotation: [0.0, 0.0, 0.0, 1.0]
+    tip_offset: [0.0, 0.0, 0.0]
+    tracker_frame: ''
+    max_age: 0.05
     actuator_step_max: [0.01, 0.002, 0.002]
     shape_period: 10
     travel_min: [-0.1, -0.02, -0.02]
@@ -195,6 +207,18 @@
     gain_step_time: -1.0
     gain_step_factor: 1.0
     seed: 0
+    hw_command_topic: /forward_position_controller/commands
+    hw_joint_states_topic: /joint_states
+    hw_tracker_topic: /tracker/pose
+    hw_tension_topic: ''
+    hw_joint_names: ''
+    hw_position_scale: 1.0
+    hw_effort_scale: 1.0
+    tracker_translation: [0.0, 0.0, 0.0]
+    tracker_rotation: [0.0, 0.0, 0.0, 1.0]
+    tip_offset: [0.0, 0.0, 0.0]
+    tracker_frame: ''
+    max_age: 0.05
     actuator_step_max: [0.01, 0.002, 0.002]
     shape_period: 10
     path: circle

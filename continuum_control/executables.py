@@ -39,6 +39,8 @@ EXECUTABLES: dict[str, Executable] = {e.name: e for e in (
     Executable('jacobian_estimator', 'continuum_control.nodes.estimator_node', 'EstimatorNode'),
     Executable('recorder', 'continuum_control.nodes.recorder_node', 'RecorderNode'),
     Executable('replay', 'continuum_control.nodes.replay_node', 'ReplayNode'),
+    # a simulated lab robot behind the standard interfaces (plant = hardware drives it)
+    Executable('robot_sim', 'continuum_control.nodes.robot_sim_node', 'RobotSimNode'),
     # commands
     Executable('bringup', 'continuum_control.bringup'),
     Executable('loop', 'continuum_control.cli.loop'),

@@ -31,6 +31,14 @@ def test_each_config_file_validates_with_only_table_params_per_node(path):
     # one section per node of the graph: the table's four and the recorder (which
     # validates and records the whole table: without its section it checked the table's
     # defaults and refused a spatial file's path)
+    # (the hardware example has one more: the simulated lab robot's, the plant's values
+    # and its own)
+    sim = sections.pop('robot_sim', None)
+    if sim is not None:
+        assert cfg['plant'] == 'hardware', 'a robot_sim section is for plant = hardware'
+        own = set(update_docs_tool().ROBOT_SIM_VALUES)
+        assert {k: v for k, v in sim.items() if k not in own} == sections['plant']
+        assert own <= set(sim)
     assert set(sections) == {*params.NODES, 'recorder'}, 'one section per node of the graph'
     for node, got in sections.items():
         want = {p.name for p in (params.TABLE if node == 'recorder'

@@ -61,13 +61,15 @@ def test_plant_registry_feeds_the_table_make_plant_and_every_command_line():
     from continuum_control.analysis import paper
     from continuum_control.cli import loop
 
-    names = tuple(plants.PLANTS)
-    assert params.PARAMS['plant'].choices == names
+    from continuum_control.core.plant_rules import HARDWARE
+
+    names = tuple(plants.PLANTS)      # the simulated ones; then a real robot's
+    assert params.PARAMS['plant'].choices == (*names, HARDWARE)
     for name, cls in plants.PLANTS.items():
         assert issubclass(cls, plants.Plant)
         assert type(plants.make_plant({'plant': name})) is cls
-    assert tuple(_choices(bringup.make_parser(), 'plant')) == names
-    assert tuple(_choices(loop.build_parser(), 'plant')) == names
+    assert tuple(_choices(bringup.make_parser(), 'plant')) == (*names, HARDWARE)
+    assert tuple(_choices(loop.build_parser(), 'plant')) == names   # the loop simulates
     with pytest.raises(SystemExit):
         paper.main(['--plant', 'no_such_plant'])
 

@@ -21,7 +21,7 @@ from continuum_control.bringup.supervision import (DEFAULT_MAX_RESTARTS, MIN_STA
 from continuum_control.cli import config as cli_config
 from continuum_control.core.params import Config, ConfigError
 from continuum_control.core.paths import PATHS
-from continuum_control.core.plants import PLANTS
+from continuum_control.core.plant_rules import PLANT_NAMES
 
 EXIT_OK, EXIT_FAILED, EXIT_CONFIG, EXIT_INTERRUPTED = 0, 1, 2, 130
 
@@ -65,7 +65,7 @@ def make_parser() -> argparse.ArgumentParser:
                     'all reference paths; record each run to a bag and score it.',
         epilog=EPILOG, formatter_class=argparse.RawDescriptionHelpFormatter)
     g = p.add_argument_group('what to run')
-    g.add_argument('--plant', choices=tuple(PLANTS),
+    g.add_argument('--plant', choices=PLANT_NAMES,
                    help='simulated robot: surrogate (the paper\'s linear model) or mechanics '
                         '(tendon-driven rod); default from the config (surrogate)')
     g.add_argument('--path', choices=(*PATHS, 'all'), default='all',

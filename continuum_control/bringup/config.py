@@ -168,6 +168,7 @@ def write_run_dir(cfg: Config, out: Path, run_name: str, run_id: str, *, record:
                        sort_keys=False)
     # what the plant keeps of itself (the MuJoCo plant: its generated model, to open in
     # MuJoCo's viewer)
-    for fname, text in PLANTS[cfg['plant']].run_files(cfg).items():
+    plant = PLANTS.get(cfg['plant'])   # (a real robot has no model files)
+    for fname, text in (plant.run_files(cfg) if plant is not None else {}).items():
         (run_dir / fname).write_text(text, encoding='utf-8')
     return run_dir, params_file, log_dir, run_dir / PLANT_STATE

@@ -291,7 +291,7 @@ def _keep_result(res: RunResult) -> None:
 
 def _flush_period(params_file: Path) -> float:
     """The recorder's ``flush_period`` [s] in the run's parameters file (0.5 if unset)."""
-    import yaml
+    import yaml  # start-up cost: read once per run
 
     try:
         doc = yaml.safe_load(Path(params_file).read_text(encoding='utf-8')) or {}

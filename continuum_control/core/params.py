@@ -112,7 +112,8 @@ TABLE: tuple[Param, ...] = (
           per='tendon'),
     Param('plant', 'surrogate', '', 'simulated plant: surrogate (the paper, linear), '
           'mechanics (tendon-driven rod on an insertion stage) or mujoco (a rod of disks '
-          'with inertia, slack tendons and contact, simulated by MuJoCo)',
+          'with inertia, slack tendons and contact, simulated by MuJoCo); hardware: a real '
+          'robot behind its standard topics (the hw_* and tracker_* parameters; realtime)',
           choices=PLANT_NAMES, nodes=(PLANT,)),
     Param('tau0', (1.65, 1.65, 1.65), 'N', 'tensions at home (pre-tension), '
           '[insertion, left, right]', 0.0, 100.0, nodes=(PLANT, CONTROLLER, ESTIMATOR)),
@@ -182,6 +183,42 @@ TABLE: tuple[Param, ...] = (
     Param('gain_step_factor', 1.0, '', 'factor applied to the plant tip gains at '
           'gain_step_time (mechanics: bending compliance)', 0.1, 10.0, nodes=(PLANT,)),
     Param('seed', 0, '', 'random seed of the noise', 0, 2**31 - 1, nodes=(PLANT,)),
+    # --- a robot we did not write (plant = hardware, issue #23) -------------------------
+    Param('hw_command_topic', '/forward_position_controller/commands', '',
+          'plant = hardware: where the absolute actuator positions go '
+          '(std_msgs/Float64MultiArray, hw_joint_names order: a forward_command_controller)',
+          nodes=(PLANT,), pattern=r'[A-Za-z0-9_/~{}]{1,200}'),
+    Param('hw_joint_states_topic', '/joint_states', '', 'plant = hardware: the driver\'s '
+          'sensor_msgs/JointState (position, and effort as tensions unless hw_tension_topic), '
+          'mapped by joint name', nodes=(PLANT,), pattern=r'[A-Za-z0-9_/~{}]{1,200}'),
+    Param('hw_tracker_topic', '/tracker/pose', '', 'plant = hardware: the tracker\'s '
+          'geometry_msgs/PoseStamped of the tracked body', nodes=(PLANT,),
+          pattern=r'[A-Za-z0-9_/~{}]{1,200}'),
+    Param('hw_tension_topic', '', '', 'plant = hardware: the load cells\' own '
+          'std_msgs/Float64MultiArray (one tension per actuator [N]); empty: the effort of '
+          'hw_joint_states_topic', nodes=(PLANT,), pattern=r'[A-Za-z0-9_/~{}]{0,200}'),
+    Param('hw_joint_names', '', '', 'plant = hardware: the driver\'s joint names, one per '
+          'actuator in the actuators\' order, comma separated (the ros2_control joints); '
+          'empty: the actuator names', nodes=(PLANT,), pattern=r'[A-Za-z0-9_/ ,.-]{0,1000}'),
+    Param('hw_position_scale', 1.0, 'm/unit', 'plant = hardware: actuator displacement per '
+          'joint position unit (a motor in rad: the drum radius)', 1e-9, 1e6, nodes=(PLANT,)),
+    Param('hw_effort_scale', 1.0, 'N/unit', 'plant = hardware: tension per effort unit of '
+          'the joint states', 1e-9, 1e9, nodes=(PLANT,)),
+    Param('tracker_translation', (0.0, 0.0, 0.0), 'm', 'plant = hardware: the tracker '
+          'frame\'s origin in the task frame (x = R p + t)', -100.0, 100.0, nodes=(PLANT,),
+          length=3),
+    Param('tracker_rotation', (0.0, 0.0, 0.0, 1.0), '', 'plant = hardware: the tracker '
+          'frame\'s orientation in the task frame, quaternion (x, y, z, w)', -1.0, 1.0,
+          nodes=(PLANT,), length=4),
+    Param('tip_offset', (0.0, 0.0, 0.0), 'm', 'plant = hardware: the tip from the tracked '
+          'body, in the body\'s frame', -10.0, 10.0, nodes=(PLANT,), length=3),
+    Param('tracker_frame', '', '', 'plant = hardware: the frame_id the tracker\'s poses '
+          'must carry (another is refused and counted); empty: any', nodes=(PLANT,),
+          pattern=r'[A-Za-z0-9_./-]{0,64}'),
+    Param('max_age', 0.05, 's', 'plant = hardware: a sensor sample older than this at a '
+          'tick is stale: no measurement goes out for that step (the controller holds, its '
+          'status naming what is missing) until it is fresh again', 1e-3, 10.0,
+          nodes=(PLANT,)),
     Param('actuator_step_max', (0.01, 0.002, 0.002), 'm/step', 'plant: largest |increment| '
           'an actuator takes in one step; a command beyond it (or one that leaves the travel) '
           'is refused and the plant holds (at least dy_max and the probe\'s largest push)',
@@ -502,6 +539,12 @@ def _check_relations(c: Mapping[str, Any], only: frozenset | None = None) -> lis
                                 f'rule |{name}| <= actuator_step_max (the plant refuses more)')
     if has('wall_normal') and float(np.linalg.norm(c['wall_normal'])) < 1e-9:
         errs.append(f'wall_normal = {c["wall_normal"]}: rule ||wall_normal|| > 0')
+    if has('plant', 'timing') and c['plant'] == 'hardware' and c['timing'] != 'realtime':
+        errs.append('plant = hardware: a real robot does not wait for the controller; rule '
+                    'timing = realtime')
+    if has('tracker_rotation') and float(np.linalg.norm(c['tracker_rotation'])) < 1e-6:
+        errs.append(f'tracker_rotation = {c["tracker_rotation"]}: not a rotation (a unit '
+                    'quaternion x, y, z, w)')
     if has('plant', *MUJOCO_RULE_NAMES) and c['plant'] == 'mujoco':
         errs.extend(config_problems(Config(c)))
     return errs

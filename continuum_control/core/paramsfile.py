@@ -288,13 +288,20 @@ def fqn(node: str, namespace: str | None = None) -> str:
     return f'/{ns}/{node}' if ns else f'/{node}'
 
 
+#: nodes that run beside the graph and may have a section in its params file (their
+#: values are not the graph's): the simulated lab robot (``nodes/robot_sim_node.py``)
+BESIDE_NODES = ('robot_sim',)
+
+
 def _node_table(path: str | Path, namespace: str | None, nodes: Iterable[str], what: str
                 ) -> tuple[str, dict[str, tuple[dict[str, Any], dict[str, str]]]]:
     where = f'{what} {cut_path(path)}'
     sections = read_sections(path, what)
     names = {n: fqn(n, namespace) for n in nodes}
+    # a section of a node beside the graph (the simulated lab robot) is not a misspelt one
+    beside = [fqn(n, namespace) for n in BESIDE_NODES] + [fqn(n, None) for n in BESIDE_NODES]
     for s in sections:
-        if not any(s.applies_to(f) for f in names.values()):
+        if not any(s.applies_to(f) for f in [*names.values(), *beside]):
             raise ConfigError(f'{where}: section {short(s.name)} applies to no node of the '
                               f'graph ({", ".join(names.values())})')
     return where, {n: node_values(sections, f, where) for n, f in names.items()

@@ -12,7 +12,12 @@ from typing import Mapping
 import numpy as np
 
 #: every simulated plant's name, in the order of :data:`.plants.PLANTS`
-PLANT_NAMES = ('surrogate', 'mechanics', 'mujoco')
+SIMULATED_PLANTS = ('surrogate', 'mechanics', 'mujoco')
+#: a real robot behind its standard topics (``core/hardware.py``: only the plant node
+#: drives it)
+HARDWARE = 'hardware'
+#: the ``plant`` parameter's choices
+PLANT_NAMES = (*SIMULATED_PLANTS, HARDWARE)
 
 #: the stage servo: stiffness [N/m] (the stage is far stiffer than the tendons)
 STAGE_SERVO_STIFFNESS = 1.0e5

@@ -14,6 +14,7 @@ from typing import Mapping
 
 from .mujoco_plant import MujocoPlant
 from .params import Config
+from .plant_rules import HARDWARE
 from .quasistatic import (Measurement, MechanicsPlant, Plant, PlantFailure,  # noqa: F401
                           PlantInputError, SurrogatePlant, _config, arc_points, arc_tip_3d,
                           backbone_load, surrogate_jacobian_of, surrogate_map, tendon_solve)
@@ -32,4 +33,8 @@ PLANTS: dict[str, type[Plant]] = {
 def make_plant(cfg: Config | Mapping | None = None) -> Plant:
     """The plant the config asks for (``plant``: a name of :data:`PLANTS`)."""
     c = _config(cfg)
+    if c['plant'] == HARDWARE:
+        raise PlantFailure('plant = hardware is a robot behind its topics: only the plant '
+                           'node drives it (ros2 run continuum_control plant, the bringup, '
+                           'the launch file), not the in-process loop')
     return PLANTS[c['plant']](c)

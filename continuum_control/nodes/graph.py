@@ -66,8 +66,9 @@ class Monitor(Node):
     robot (default the planar robot's 2 and 3; ``cfg.m``, ``cfg.n_act``)."""
 
     def __init__(self, rate: float, context=None, name: str = 'graph_monitor', *,
-                 m: int = 2, n: int = 3, frame: str = protocol.TASK_FRAME):
-        super().__init__(name, context=context)
+                 m: int = 2, n: int = 3, frame: str = protocol.TASK_FRAME,
+                 namespace: str | None = None):
+        super().__init__(name, context=context, namespace=namespace)
         self.rate = float(rate)
         self.m, self.n = int(m), int(n)
         self.frame = frame   # a point in another frame is not the graph's (task_frame)
@@ -169,15 +170,18 @@ class InProcessGraph:
     """plant + trajectory + jacobian_estimator + controller + a monitor, one executor.
 
     ``cfg``: a validated :class:`Config`. ``context``: an initialised rclpy Context (a
-    test's own); ``sections`` picks the nodes to start (default all four).
+    test's own); ``sections`` picks the nodes to start (default all four); ``namespace``:
+    every node's (and the monitor's; None: the root).
     """
 
-    def __init__(self, cfg: Config, context=None, sections: Iterable[str] = params.NODES):
+    def __init__(self, cfg: Config, context=None, sections: Iterable[str] = params.NODES,
+                 namespace: str | None = None):
         self.cfg = cfg
         self.context = context
+        self.namespace = namespace
         self.executor = SingleThreadedExecutor(context=context)
         self.monitor = Monitor(cfg['rate'], context=context, m=cfg.m, n=cfg.n_act,
-                               frame=cfg['task_frame'])
+                               frame=cfg['task_frame'], namespace=namespace)
         self.executor.add_node(self.monitor)
         self.nodes: dict[str, Node] = {}
         # the plant last: it starts stepping once the others are connected
@@ -195,7 +199,8 @@ class InProcessGraph:
         more = list(extra)
         if section == params.PLANT and not any(p.name == 'wait_for_nodes' for p in more):
             more.append(Parameter('wait_for_nodes', value=[n for n in self.nodes] or ['']))
-        node = make_node(section, cfg or self.cfg, context=self.context, extra=more)
+        kw = {'namespace': self.namespace} if self.namespace else {}
+        node = make_node(section, cfg or self.cfg, context=self.context, extra=more, **kw)
         self.nodes[section] = node
         self.executor.add_node(node)
         return node

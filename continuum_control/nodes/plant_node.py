@@ -76,11 +76,13 @@ import numpy as np
 from continuum_control import topics as topic_table
 from continuum_control.core import gates, params
 from continuum_control.core.actuation import TargetCommands
+from continuum_control.core.hardware import HardwareError
 from continuum_control.core.plants import PlantFailure, make_plant
 from continuum_control.core.status import StepCode
 from continuum_control.nodes import inputs, protocol
 from continuum_control.nodes.common import (
-    BadInputGuard, declare_table_params, run_node, stamp_from_step, stamp_to_ns)
+    BadInputGuard, NodeConfigError, declare_table_params, run_node, stamp_from_step,
+    stamp_to_ns)
 from continuum_control.nodes.config import ConfigReporter, parse_report
 from continuum_control.nodes.identity import NodeIdentity
 from continuum_control.nodes.statefile import NodeStateFile
@@ -129,10 +131,20 @@ class PlantNode(Node):
         self.rate = float(self.cfg['rate'])
         self.realtime = self.cfg['timing'] == 'realtime'
         self.timeout = float(self.cfg['measurement_timeout'])
+        #: plant = hardware: the robot's topics (nodes/hardware_io.py), else None
+        self.hw = None
         try:
-            self.plant = make_plant(self.cfg)
+            if self.cfg['plant'] == 'hardware':
+                # start-up cost: the robot's message types only for a real robot
+                from continuum_control.nodes.hardware_io import HardwareIO
+                self.hw = HardwareIO(self, self.cfg, self.guard)
+                self.plant = self.hw.plant
+            else:
+                self.plant = make_plant(self.cfg)
         except PlantFailure as e:
             raise FatalNodeError(f'plant failed: {e}', EXIT_PLANT_FAILED) from None
+        except HardwareError as e:
+            raise NodeConfigError(f'node {self.get_name()!r}: {e}') from None
         self.n = self.plant.n_act
         self.meas = self.plant.reset()
         self.k = 0
@@ -201,6 +213,10 @@ class PlantNode(Node):
         self.start_step = 0
         if self.state.file is None:
             return
+        if self.hw is not None:   # the robot is where it is: nothing to resume
+            self.get_logger().info('state_file: not used by a real robot (plant = hardware)')
+            self.state.file = None
+            return
         got, why = self.state.load(lambda: make_plant(self.cfg))
         if got is None:
             self.get_logger().info(f'state_file: starting from home ({why})')
@@ -210,7 +226,8 @@ class PlantNode(Node):
         self.get_logger().warning(f'resuming the run at step {self.k} from {self.state.path}')
 
     def _save_state(self) -> None:
-        self.state.save(self.k, self.plant, self.meas)
+        if self.hw is None:
+            self.state.save(self.k, self.plant, self.meas)
 
     def _on_report(self, node: str, msg) -> None:
         doc = parse_report(msg.data)
@@ -269,6 +286,8 @@ class PlantNode(Node):
         for name, pub in self.pubs.items():
             if pub.get_subscription_count() < self.count_subscribers(pub.topic_name):
                 return False
+        if self.hw is not None and self.hw.missing():
+            return False
         return not self.ident.mismatched and not self.missing()
 
     def _missing_text(self) -> str:
@@ -277,6 +296,8 @@ class PlantNode(Node):
         parts = [f'{n} (not in the graph)' for n in absent]
         parts += [f'{topic} {pub} -> {sub}' for pub, topic, sub in pairs if sub not in absent]
         parts += [text for _, text in sorted(self.ident.mismatched.items())]
+        if self.hw is not None:
+            parts += self.hw.missing()
         return ', '.join(parts) or 'every subscriber matched'
 
     def _try_start(self) -> None:
@@ -285,12 +306,22 @@ class PlantNode(Node):
         if not self._connected():
             if time.monotonic() - self.t_created < self.start_timeout:
                 return
+            if self.hw is not None and self.hw.missing():
+                # a real robot never starts blind or unheard: it waits, saying for what
+                now = time.monotonic()
+                if now - getattr(self, '_hw_said', -1e9) >= self.start_timeout:
+                    self._hw_said = now
+                    self.get_logger().error('not starting: waiting for '
+                                            + ', '.join(self.hw.missing()))
+                return
             self.get_logger().warning(
                 f'starting after {self.start_timeout:g} s without '
                 + self._missing_text())
         self.started = True
         self._start_timer.cancel()
         self.destroy_timer(self._start_timer)
+        if self.hw is not None:   # measurement 0: the robot as its sensors say now
+            self.meas = self.plant.reset()
         self._save_state()
         self.publish_measurement()
         if self.realtime:
@@ -305,6 +336,8 @@ class PlantNode(Node):
     def publish_measurement(self) -> None:
         """Publish the current measurement (step ``self.k``) on every plant topic."""
         m = self.meas
+        if self.hw is not None and self.hw.stale(self.k):
+            return   # a sensor too old: no measurement for this step (the controller holds)
         if self.realtime:
             self.targets.measured(self.ns, self.plant.y)
         stamp = self.stamp
@@ -318,6 +351,9 @@ class PlantNode(Node):
         pubs = self.pubs
         pubs['joint_states'].publish(js)
         pubs['tip'].publish(tip)
+        if self.hw is not None:   # a real robot: no truth, no shape sensor, the lab's clock
+            self.last_publish = time.monotonic()
+            return
         # the rest is for recorders and viewers: not built when nobody listens
         if pubs['/clock'].get_subscription_count():
             pubs['/clock'].publish(ClockMsg(clock=stamp))

@@ -1,0 +1,100 @@
+"""``plant: hardware`` against the simulated lab robot (issue #23): the graph drives a
+robot that speaks only its standard topics (Float64MultiArray position commands, a
+driver's /joint_states in its own joint order, a PoseStamped tracker in a rotated and
+shifted frame, 5 ms late), tracks, and holds while the tracker is gone."""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+pytest.importorskip('rclpy')
+pytestmark = pytest.mark.ros
+
+from continuum_control.core import params  # noqa: E402
+
+NS = '/continuum'
+QZ = (0.0, 0.0, math.sin(math.pi / 4), math.cos(math.pi / 4))
+
+
+def _cfg(**kw):
+    return params.validate(dict(dict(
+        plant='hardware', timing='realtime', rate=50.0, path='circle', max_steps=300,
+        jacobian_init='surrogate', tracker_rotation=QZ, tracker_translation=(0.1, 0.2, 0.0),
+        tracker_frame='mocap', hw_joint_names='stage_joint,left_joint,right_joint',
+        max_age=0.1), **kw))
+
+
+def _run(ros_context, cfg, during=None, timeout=120.0):
+    from rclpy.parameter import Parameter
+
+    from continuum_control.nodes.graph import InProcessGraph, overrides
+    from continuum_control.nodes.robot_sim_node import RobotSimNode
+
+    sim = RobotSimNode(context=ros_context, parameter_overrides=overrides(params.PLANT, cfg)
+                       + [Parameter('sim_plant', value='surrogate')])
+    others = [s for s in params.NODES if s != params.PLANT]
+    try:
+        with InProcessGraph(cfg, ros_context, sections=others, namespace=NS) as g:
+            g.executor.add_node(sim)
+            g.start(params.PLANT)
+            if during is not None:
+                during(g, sim)
+            done = g.run(timeout)
+            m = g.monitor
+            hw = g.nodes[params.PLANT].hw
+            facts = dict(done=done, tips=dict(m.tips), refs=dict(m.refs),
+                         joints=dict(m.joints), sent=hw.sent, stale=hw.stale_ticks,
+                         commands=sim.commands, statuses=list(m.status_log))
+            g.executor.remove_node(sim)
+    finally:
+        sim.destroy_node()
+    return facts
+
+
+def test_the_graph_drives_a_robot_behind_its_standard_topics(ros_context):
+    """What this test holds on any machine: the run completes on the robot's own topics,
+    the commands reached its servo, measurement 0 is the robot at home seen through the
+    tracker's transform (the task frame) with the tensions by joint name. How well it
+    tracks in realtime depends on the machine's load: benchmarks/bench_hardware.py."""
+    from continuum_control.core.quasistatic import SurrogatePlant
+
+    cfg = _cfg()
+    f = _run(ros_context, cfg)
+    assert f['done'], 'the run did not complete'
+    assert f['sent'] > 250 and f['commands'] >= f['sent'] - 5   # the servo took them
+    home = SurrogatePlant(cfg).reset()
+    np.testing.assert_allclose(f['tips'][0], home.x, atol=1e-9)
+    np.testing.assert_allclose(f['joints'][0].tau, cfg.arr('tau0'), atol=1e-9)
+    np.testing.assert_allclose(f['joints'][0].y, cfg.y0, atol=1e-12)
+    # it moved along the path: the tip left home towards the reference
+    last = max(f['tips'])
+    assert np.linalg.norm(f['tips'][last] - home.x) > 0.01
+
+
+def test_a_lost_tracker_holds_the_robot_and_it_goes_on_when_it_is_back(ros_context):
+    import time
+
+    def blind(g, sim):   # the tracker gone for 1 s once tracking is under way
+        g.spin_until(lambda: g.monitor.last_step >= 60, 60.0)
+        sim.occluded = True
+        t0 = time.monotonic()
+        g.spin_until(lambda: time.monotonic() - t0 > 1.0, 5.0)
+        sim.occluded = False
+
+    f = _run(ros_context, _cfg(), during=blind)
+    assert f['done'] and f['stale'] >= 20, f['stale']      # about 45 ticks at 50 Hz
+    missing = sorted(set(range(60, max(f['tips']))) - set(f['tips']))
+    assert len(missing) >= 20                                # no measurement meanwhile
+    # and none was commanded for them: the robot held
+    assert not any(s.step in missing and s.code.name == 'SOLVED' for s in f['statuses'])
+
+
+def test_the_graph_in_the_drivers_namespace_is_refused(ros_context):
+    from continuum_control.nodes.common import NodeConfigError
+    from continuum_control.nodes.plant_node import PlantNode
+    from continuum_control.nodes.graph import overrides
+
+    with pytest.raises(NodeConfigError, match='namespace of its own'):
+        PlantNode(context=ros_context, parameter_overrides=overrides(params.PLANT, _cfg()))
