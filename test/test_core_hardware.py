@@ -56,16 +56,23 @@ def test_joints_by_name_in_any_order_with_units_and_the_planar_tip():
         hw.joints(100.0, ['stage', 'right'], [0.0, 0.0], [0.0, 0.0])
 
 
-def test_commands_are_absolute_positions_from_the_positions_measured():
+def test_commands_are_absolute_positions_from_where_the_robot_started():
     hw, sent, clock = _plant(_cfg(hw_position_scale=0.5))
     hw.joints(100.0, list(hw.joint_names), [0.2, 0.4, 0.6], [1.0, 1.0, 1.0])
     hw.tracker(100.0, (0.0, 0.0, 0.2), (0, 0, 0, 1))
-    hw.reset()
+    m0 = hw.reset()
+    np.testing.assert_allclose(m0.y, [0.1, 0.2, 0.3])
     m = hw.step(np.zeros(3))
-    assert sent == [] and m.k == 1                   # nothing sent before a command
-    hw.step(np.array([0.001, 0.0, -0.002]))
+    np.testing.assert_allclose(sent[-1], [0.2, 0.4, 0.6])   # hold where it is
+    assert m.k == 1
+    # the servo has not moved yet: the next target still adds to the commanded one
+    m = hw.step(np.array([0.001, 0.0, -0.002]))
+    m = hw.step(np.array([0.001, 0.0, 0.0]))
     np.testing.assert_allclose(sent[-1], (np.array([0.1, 0.2, 0.3]) +
-                                          [0.001, 0.0, -0.002]) / 0.5)
+                                          [0.002, 0.0, -0.002]) / 0.5)
+    np.testing.assert_allclose(m.y, [0.102, 0.2, 0.298])     # commanded, as sent
+    np.testing.assert_allclose(m.dy_applied, [0.001, 0.0, 0.0])
+    np.testing.assert_allclose(hw.measured_y, [0.1, 0.2, 0.3])
 
 
 def test_a_stale_or_missing_sensor_is_named():

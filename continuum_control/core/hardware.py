@@ -124,7 +124,8 @@ class HardwarePlant:
         self._tip: Sample | None = None
         self._joints: Sample | None = None
         self._tau: Sample | None = None
-        self._target: np.ndarray | None = None
+        #: the commanded actuator positions (n,) [m] (None before the start)
+        self._cmd: np.ndarray | None = None
         self.k = 0
         self.stale = ''
         self.ages: dict[str, float] = {}
@@ -177,26 +178,32 @@ class HardwarePlant:
 
     # -- the plant interface ---------------------------------------------------------------
     @property
-    def y(self) -> np.ndarray:
-        """The actuator positions measured last (n,) [m] (home before any)."""
+    def measured_y(self) -> np.ndarray:
+        """The actuator positions the driver measured last (n,) [m] (home before any)."""
         return (self._joints.value.copy() if self._joints is not None
                 else np.asarray(self.cfg.y0, dtype=float))
 
+    @property
+    def y(self) -> np.ndarray:
+        """The commanded actuator positions (n,) [m]: what the graph's measurements carry,
+        as the simulated plants' (the positions the commands took the actuators to). The
+        servo's lag behind them shows in the tip and the tensions, which the probe
+        measures as the delay; the driver's own positions are :attr:`measured_y`."""
+        return self._cmd.copy() if self._cmd is not None else self.measured_y
+
     def reset(self) -> Measurement:
-        """The measurement of step 0 (the robot where it is)."""
+        """The measurement of step 0: the robot where its driver says it is."""
         self.k = 0
-        self._target = None
+        self._cmd = self.measured_y
         self._prev_y = None
         return self._measure()
 
     def step(self, dy: np.ndarray) -> Measurement:
-        """One tick: command the actuators to the positions measured + ``dy`` (n,) [m]
-        (nothing is sent for a zero increment before any command), then measure."""
+        """One tick: command the actuators to the commanded positions + ``dy`` (n,) [m]
+        (sent every tick: a forward command controller holds the last), then measure."""
         dy = np.asarray(dy, dtype=float)
-        if dy.any() or self._target is not None:
-            base = self.y
-            self._target = base + dy
-            self.send(self._target / self.pos_scale)
+        self._cmd = self.y + dy
+        self.send(self._cmd / self.pos_scale)
         self.k += 1
         return self._measure()
 

@@ -697,13 +697,15 @@ def run_node(node_factory: Callable[[], Node], args: list[str] | None = None,
     ``events``, see :func:`spin_node`).
     """
     guard = ExitGuard(exit_within)
-    guard.install()
-    _quiet_interrupted_tasks()
-    SupervisorWatch().start()
     stopper = _Stopper(guard)
     code = 0
     try:
         try:
+            # inside the try: a Ctrl-C of the launch while the handlers and the guard's
+            # thread are being set up is a stop like any other (it was a traceback)
+            guard.install()
+            _quiet_interrupted_tasks()
+            SupervisorWatch().start()
             if not wait_for_go():   # held by the bringup, then not wanted
                 raise KeyboardInterrupt('not started')
             kind = executor_kind()
