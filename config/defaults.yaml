@@ -111,6 +111,7 @@
     travel_max: [0.1, 0.02, 0.02]
     stiffness: [90.0, 400.0, 400.0]
     estimate_stiffness: false
+    require_enable: false
     task_frame: task
     jacobian_init: probe
     probe_delta: [0.0005, 2.0e-05, 2.0e-05]
@@ -241,6 +242,7 @@
     travel_max: [0.1, 0.02, 0.02]
     stiffness: [90.0, 400.0, 400.0]
     estimate_stiffness: false
+    require_enable: false
     task_frame: task
     jacobian_init: probe
     probe_delta: [0.0005, 2.0e-05, 2.0e-05]

@@ -112,6 +112,7 @@
     travel_max: [0.1, 0.02, 0.02, 0.02]
     stiffness: [90.0, 400.0, 400.0, 400.0]
     estimate_stiffness: true
+    require_enable: false
     task_frame: task
     jacobian_init: probe
     probe_delta: [0.0005, 2.0e-05, 2.0e-05, 2.0e-05]
@@ -242,6 +243,7 @@
     travel_max: [0.1, 0.02, 0.02, 0.02]
     stiffness: [90.0, 400.0, 400.0, 400.0]
     estimate_stiffness: true
+    require_enable: false
     task_frame: task
     jacobian_init: probe
     probe_delta: [0.0005, 2.0e-05, 2.0e-05, 2.0e-05]

@@ -297,3 +297,15 @@ def test_a_config_file_setting_what_the_bringup_sets_per_run_is_told(tmp_path):
         and 'run_name' in note[0], notes
     args = bringup.make_parser().parse_args(['--path', 'square'])
     assert not [n for n in build_configs(args)[1] if 'not taken' in n]
+
+
+def test_a_run_that_requires_enable_moves_once_the_bringup_enables_it(tmp_path):
+    """Issue #23 item 4: ``require_enable`` holds every step until ``~/enable``; the
+    bringup's ``--enable`` calls it once the graph is up and says so; the run completes."""
+    pytest.importorskip('rclpy')
+    code, out = _bringup_run(['--path', 'square', '--max-steps', '150', '--set',
+                              'jacobian_init=surrogate', '--set', 'require_enable=true',
+                              '--enable', '--out', str(tmp_path)])
+    assert code == 0, out
+    assert '/controller/enable: enabled: the robot moves from the next step' in out
+    assert not _processes_using(str(tmp_path)), 'processes left behind'

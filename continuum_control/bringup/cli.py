@@ -119,6 +119,9 @@ def make_parser() -> argparse.ArgumentParser:
     c.add_argument('--max-restarts', type=int, default=DEFAULT_MAX_RESTARTS, metavar='N',
                    help='start a node that dies mid-run again, at most N times per node and '
                         f'run (0: never; the run then fails) (default {DEFAULT_MAX_RESTARTS})')
+    c.add_argument('--enable', action='store_true',
+                   help='call the controller\'s ~/enable once the graph is up (a run with '
+                        'require_enable, a real robot: it moves only after that call)')
     c.add_argument('--namespace', default='', metavar='NS',
                    help='run the graph in this ROS namespace (two runs at once on one domain '
                         'need two namespaces; the bringup refuses to start where another '
@@ -194,7 +197,8 @@ def main(argv: Sequence[str] | None = None) -> int:
                               start_timeout=args.start_timeout, stall=args.stall,
                               progress=progress, env=env,
                               max_restarts=max(0, args.max_restarts), namespace=namespace,
-                              prepared=prep, before_stop=before_stop)
+                              prepared=prep, before_stop=before_stop,
+                              enable=bool(getattr(args, 'enable', False)))
             except BringupError as e:
                 res = RunResult(name, cfg['path'], None, False, str(e), 0, 0, 0.0)
             results.append(res)

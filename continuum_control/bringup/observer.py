@@ -201,6 +201,29 @@ class Observer:
             return 0.0
         return (self.step - self.first_step) / max(1e-9, time.monotonic() - self.first_time)
 
+    def trigger(self, name: str, timeout: float) -> tuple[bool, str]:
+        """Call the ``std_srvs/srv/Trigger`` service ``name`` (relative to the run's
+        namespace): (success, message), or (False, why) when it did not answer within
+        ``timeout`` [s]."""
+        from std_srvs.srv import Trigger  # start-up cost: only for a run that needs it
+
+        client = self.node.create_client(Trigger, name)
+        try:
+            deadline = time.monotonic() + timeout
+            while not client.service_is_ready():
+                if time.monotonic() > deadline:
+                    return False, f'no {client.srv_name} service within {timeout:g} s'
+                self.spin(0.05)
+            fut = client.call_async(Trigger.Request())
+            while not fut.done():
+                if time.monotonic() > deadline:
+                    return False, f'{client.srv_name} did not answer within {timeout:g} s'
+                self.spin(0.05)
+            res = fut.result()
+            return bool(res.success), str(res.message)
+        finally:
+            self.node.destroy_client(client)
+
     def close(self) -> None:
         import rclpy  # start-up cost: rclpy only for the observer
 

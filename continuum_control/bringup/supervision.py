@@ -145,7 +145,8 @@ def run_one(cfg: Config, observer: Observer, out: Path, run_name: str, *, record
             launcher: str, timeout: float | None, start_timeout: float, stall: float,
             progress: Progress, env: Mapping[str, str],
             max_restarts: int = DEFAULT_MAX_RESTARTS, namespace: str = '',
-            prepared: PreparedRun | None = None, before_stop=None) -> RunResult:
+            prepared: PreparedRun | None = None, before_stop=None,
+            enable: bool = False) -> RunResult:
     """Start the graph for one configuration, wait for the end, stop it, score the bag.
 
     A node that dies mid-run is started again (at most ``max_restarts`` times per node):
@@ -182,6 +183,15 @@ def run_one(cfg: Config, observer: Observer, out: Path, run_name: str, *, record
         # miss "done"), within --start-timeout
         _wait_graph(procs, observer, start_timeout)
         progress.show(f'[{path}] graph up ({time.monotonic() - t0:.1f} s), running', True)
+        if cfg['require_enable']:
+            service = observer.node.resolve_service_name('controller/enable')
+            if enable:
+                ok, text = observer.trigger('controller/enable', start_timeout)
+                progress.show(f'[{path}] {service}: {text}', True)
+                notes.append(f'enabled by the bringup (--enable): {text}')
+            else:
+                progress.show(f'[{path}] the controller holds until {service} is called '
+                              '(std_srvs/srv/Trigger; or run with --enable)', True)
         while True:
             observer.spin(0.1)
             now = time.monotonic()

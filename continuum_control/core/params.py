@@ -275,6 +275,9 @@ TABLE: tuple[Param, ...] = (
           0.0, 1e7, nodes=(CONTROLLER, ESTIMATOR)),
     Param('estimate_stiffness', False, '', 'measure K by the probe and update it online',
           nodes=(CONTROLLER, ESTIMATOR)),
+    Param('require_enable', False, '', 'the controller commands nothing until its ~/enable '
+          'service is called (a real robot: it must not move before the operator says so); '
+          'false: enabled at start (the simulation)', nodes=(CONTROLLER,)),
     Param('task_frame', 'task', '', 'frame_id of the tip and reference points '
           '(PointStamped): a point in another frame is refused and counted (a tracker in its '
           'own frame, a stray publisher); empty: any frame is taken',

@@ -214,6 +214,9 @@ class ControllerSession:
         self._waiting_said: tuple[str, int] | None = None   # (input, step) said waiting
         self.finished = False          # done or failed: no more commands
         self.faulted = False           # FAULT_REFUSED: holding for good
+        #: the operator: enabled (require_enable: not before ~/enable), held (why) or not
+        self.enabled = not bool(cfg['require_enable'])
+        self.operator_hold: str | None = None
         self.ended = False             # the run's end said (RunEnd, once)
         self.fail_reason = ''
         # first tracking step: 0 with the surrogate, announced by the probe otherwise
@@ -339,6 +342,9 @@ class ControllerSession:
         first = self._start(inp.k)
         if self.faulted:
             return self._faulted(inp.k)
+        why = self.operator_held
+        if why and not self.finished:
+            return self._hold_operator(inp, why)
         meas_bad = {t: r for t, r in inp.bad.items() if t in MEASUREMENT}
         if meas_bad:
             return self._refused(inp, meas_bad)
@@ -446,6 +452,57 @@ class ControllerSession:
             self.core.hold(StepCode.HELD_BAD_INPUT, why)
         st = self._status(k, StepCode.HELD_BAD_INPUT, f'bad input dropped, holding: {why}',
                           phase, J=self.J, K=self._K(), **self._age(k, inp.now))
+        return self._answer(st, np.zeros(self.n), inp)
+
+    # -- the operator (the controller's enable / hold / resume services) ------------------
+    @property
+    def operator_held(self) -> str:
+        """Why the operator holds the robot now ('' when it may move)."""
+        if not self.enabled:
+            return 'not enabled yet (require_enable): call the controller\'s ~/enable service'
+        if self.operator_hold is not None:
+            return f'held by the operator ({self.operator_hold}): call ~/resume to go on'
+        return ''
+
+    def enable(self) -> tuple[bool, str]:
+        """The operator enables the robot: (done, what happened or why refused)."""
+        if self.faulted or self.finished:
+            return False, f'refused: the run is over ({self.fail_reason or "done"})'
+        if self.enabled:
+            return False, 'refused: already enabled'
+        self.enabled = True
+        self._say('warning', 'enabled by the operator: the robot moves')
+        return True, 'enabled: the robot moves from the next step'
+
+    def hold(self, why: str = 'the hold service') -> tuple[bool, str]:
+        """The operator holds the robot where it is (no motion until :meth:`resume`)."""
+        if not self.enabled:
+            return False, 'refused: not enabled (nothing moves yet)'
+        if self.operator_hold is not None:
+            return False, f'refused: already held ({self.operator_hold})'
+        if self.faulted or self.finished:
+            return False, f'refused: the run is over ({self.fail_reason or "done"})'
+        self.operator_hold = str(why) or 'the hold service'
+        self._say('warning', f'held by the operator ({self.operator_hold})')
+        return True, 'held: nothing moves until ~/resume'
+
+    def resume(self) -> tuple[bool, str]:
+        """The operator lets a held robot go on."""
+        if self.operator_hold is None:
+            return False, ('refused: not held' if self.enabled else
+                           'refused: not enabled (call ~/enable)')
+        self.operator_hold = None
+        self._say('warning', 'resumed by the operator')
+        return True, 'resumed: the robot moves from the next step'
+
+    def _hold_operator(self, inp: Inputs, why: str) -> Decision:
+        """Not enabled, or held: no motion (a zero command: lockstep goes on in time)."""
+        k = inp.k
+        phase = self._phase_now(k)
+        if phase == TRACK:
+            self.core.hold(StepCode.HELD_OPERATOR, why)
+        st = self._status(k, StepCode.HELD_OPERATOR, why, phase, J=self.J, K=self._K(),
+                          **self._age(k, inp.now))
         return self._answer(st, np.zeros(self.n), inp)
 
     def _phase_now(self, k: int) -> str:

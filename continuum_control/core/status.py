@@ -29,6 +29,9 @@ class StepCode(IntEnum):
     # every measurement refused (a plausibility gate, NaN) for measurement_timeout x rate
     # steps: the controller holds for good (nothing commanded) and the run fails
     FAULT_REFUSED = 10
+    # the operator: not enabled yet (require_enable) or held (the hold service): nothing
+    # moves until enable / resume; the reason says which and why
+    HELD_OPERATOR = 11
 
     @property
     def held(self) -> bool:

@@ -47,6 +47,7 @@ from continuum_control.nodes.run import FAST_EXIT, FatalNodeError
 from rcl_interfaces.msg import ParameterDescriptor, ParameterType
 from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
+from std_srvs.srv import Trigger
 
 #: the inputs of a step: measurement parts (required), reference and estimator status
 INPUTS = {'tip': 0, 'joint_states': 0, 'reference': 0, ESTIMATE: 0}
@@ -98,6 +99,11 @@ class ControllerNode(Node):
         self.subs = list(subs.values())
         self.timer = self.create_timer(min(0.05, self.session.timeout / 10.0),
                                        self._on_timer, clock=self.steady)
+        # the operator: ~/enable, ~/hold, ~/resume (std_srvs/Trigger; the session decides)
+        self.operator_services = [
+            self.create_service(Trigger, f'~/{name}',
+                                lambda req, resp, name=name: self._on_operator(name, resp))
+            for name in ('enable', 'hold', 'resume')]
         s = self.session
         self.get_logger().info(
             f'controller {self.cfg["timing"]} at {self.rate:g} Hz: '
@@ -105,9 +111,24 @@ class ControllerNode(Node):
             f'then {s.n_track} tracking steps on the {s.path.shape}')
 
     # ------------------------------------------------------------------ state
+    def _on_operator(self, name: str, resp):
+        """A call of ``~/enable`` / ``~/hold`` / ``~/resume``: the session's answer (done,
+        or refused with the reason), logged; every step's status says it from then on."""
+        ok, text = getattr(self.session, name)()
+        if ok:
+            self.get_logger().warning(f'~/{name}: {text}')
+        else:
+            self.get_logger().info(f'~/{name}: {text}')
+        resp.success, resp.message = bool(ok), text
+        return resp
+
     def _reset_run(self) -> None:
+        before = getattr(self, 'session', None)
         self.session = ControllerSession(self.cfg, self.m, self.guard.rejections,
                                          protocol.ControllerStatus, time.monotonic())
+        if before is not None:   # a new run of the plant: the operator's word stands
+            self.session.enabled = before.enabled
+            self.session.operator_hold = before.operator_hold
         # inputs by step until answered (tip, joint_states, reference, estimator status)
         self.join = StepJoin(INPUTS, required=MEASUREMENT)
         self.cache: tuple | None = None   # (status msg, command msg or None) of last_k

@@ -17,6 +17,7 @@ ros_packages:
   ros2launch: launch_ros
   sensor_msgs: common_interfaces
   std_msgs: common_interfaces
+  std_srvs: common_interfaces
   visualization_msgs: common_interfaces
 # rules: keys of rosdep/base.yaml or rosdep/python.yaml (the file named beside each key;
 # the Ubuntu entry shown)
