@@ -98,3 +98,58 @@ def test_the_graph_in_the_drivers_namespace_is_refused(ros_context):
 
     with pytest.raises(NodeConfigError, match='namespace of its own'):
         PlantNode(context=ros_context, parameter_overrides=overrides(params.PLANT, _cfg()))
+
+
+def test_bad_robot_input_is_dropped_named_and_the_node_stays_alive(ros_context):
+    """Item 7: a pose in the wrong frame, a joint state without one of the joints, a
+    non-finite pose: each dropped and counted on its topic with the reason; a robot whose
+    command topic nobody takes does not start, saying so; the plant node stays alive."""
+    from geometry_msgs.msg import PoseStamped
+    from rclpy.executors import SingleThreadedExecutor
+    from rclpy.node import Node
+    from sensor_msgs.msg import JointState
+
+    from conftest import spin_until
+    from continuum_control.nodes.graph import overrides
+    from continuum_control.nodes.plant_node import PlantNode
+
+    cfg = _cfg()
+    plant = PlantNode(context=ros_context, namespace=NS,
+                      parameter_overrides=overrides(params.PLANT, cfg))
+    other = Node('a_driver', context=ros_context)
+    pose = other.create_publisher(PoseStamped, cfg['hw_tracker_topic'], 10)
+    js = other.create_publisher(JointState, cfg['hw_joint_states_topic'], 10)
+    ex = SingleThreadedExecutor(context=ros_context)
+    ex.add_node(plant)
+    ex.add_node(other)
+    try:
+        assert spin_until(ex, lambda: pose.get_subscription_count() > 0
+                          and js.get_subscription_count() > 0, timeout=10)
+        g = plant.guard
+        tracker = plant.hw.topics['tracker']
+        joints = plant.hw.topics['joint_states']
+        m = PoseStamped()
+        m.header.frame_id = 'world'
+        pose.publish(m)                                       # the wrong frame
+        assert spin_until(ex, lambda: g.counts.get(tracker, 0) >= 1, timeout=10), g.counts
+        assert "frame 'world', not the tracker frame 'mocap'" in g.last_reason[tracker]
+        m2 = PoseStamped()
+        m2.header.frame_id = 'mocap'
+        m2.pose.position.x = float('nan')
+        pose.publish(m2)                                      # not finite
+        assert spin_until(ex, lambda: g.counts.get(tracker, 0) >= 2, timeout=10), g.counts
+        assert 'not finite' in g.last_reason[tracker]
+        j = JointState()
+        j.name, j.position, j.effort = ['stage_joint', 'left_joint'], [0.0, 0.0], [1.0, 1.0]
+        js.publish(j)                                         # right_joint missing
+        assert spin_until(ex, lambda: g.counts.get(joints, 0) >= 1, timeout=10), g.counts
+        assert 'lacks right_joint' in g.last_reason[joints]
+        # nothing came that can be used, and nobody takes the commands: it waits, saying so
+        missing = ', '.join(plant.hw.missing())
+        assert 'tracker on' in missing and 'never came' in missing
+        assert 'a subscriber of /forward_position_controller/commands' in missing
+        assert not plant.started
+    finally:
+        ex.shutdown(timeout_sec=1.0)
+        plant.destroy_node()
+        other.destroy_node()
