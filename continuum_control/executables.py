@@ -41,6 +41,8 @@ EXECUTABLES: dict[str, Executable] = {e.name: e for e in (
     Executable('replay', 'continuum_control.nodes.replay_node', 'ReplayNode'),
     # a simulated lab robot behind the standard interfaces (plant = hardware drives it)
     Executable('robot_sim', 'continuum_control.nodes.robot_sim_node', 'RobotSimNode'),
+    # the run in RViz / Foxglove: markers of the backbone, tip, path, target, tensions
+    Executable('viewer', 'continuum_control.nodes.viewer_node', 'ViewerNode'),
     # commands
     Executable('bringup', 'continuum_control.bringup'),
     Executable('loop', 'continuum_control.cli.loop'),

@@ -40,6 +40,7 @@ from continuum_control.nodes import inputs, protocol
 from continuum_control.nodes.common import (
     BadInput, BadInputGuard, declare_table_params, run_node, stamp_from_step)
 from continuum_control.nodes.config import ConfigReporter
+from continuum_control.nodes.diagnostics import Diagnostics, Level
 from continuum_control.nodes.identity import NodeIdentity
 from continuum_control.nodes.inputs import Input, InputPort
 from continuum_control.nodes.run import FAST_EXIT, FatalNodeError
@@ -104,6 +105,8 @@ class ControllerNode(Node):
             self.create_service(Trigger, f'~/{name}',
                                 lambda req, resp, name=name: self._on_operator(name, resp))
             for name in ('enable', 'hold', 'resume')]
+        self.last_status = None
+        self.diagnostics = Diagnostics(self, self._diagnose)
         s = self.session
         self.get_logger().info(
             f'controller {self.cfg["timing"]} at {self.rate:g} Hz: '
@@ -111,6 +114,24 @@ class ControllerNode(Node):
             f'then {s.n_track} tracking steps on the {s.path.shape}')
 
     # ------------------------------------------------------------------ state
+    def _diagnose(self) -> tuple[Level, str, dict]:
+        """``/diagnostics``: OK while it tracks or probes, WARN while it holds or recovers,
+        ERROR after a fault or a failed probe, STALE without a measurement for
+        ``measurement_timeout`` (the last status's reason as the message)."""
+        st = self.last_status
+        if st is None:
+            return Level.STALE, 'no measurement answered yet', {}
+        values = {'step': st.step, 'code': st.code.name, 'phase': st.phase,
+                  'late cycles': self.session.late_cycles}
+        silent = time.monotonic() - self.last_meas_time
+        if silent > self.session.timeout and st.code != StepCode.DONE:
+            return Level.STALE, f'no measurement for {silent:.1f} s', values
+        if st.code in (StepCode.FAULT_REFUSED, StepCode.PROBE_FAILED):
+            return Level.ERROR, st.reason, values
+        if st.code.held and st.code != StepCode.DONE or st.code == StepCode.RECOVERING:
+            return Level.WARN, st.reason, values
+        return Level.OK, st.reason, values
+
     def _on_operator(self, name: str, resp):
         """A call of ``~/enable`` / ``~/hold`` / ``~/resume``: the session's answer (done,
         or refused with the reason), logged; every step's status says it from then on."""
@@ -287,6 +308,7 @@ class ControllerNode(Node):
         """Publish the session's answer to step k: status (also on ``controller/phase``
         when due), then the command if any; forget the inputs up to k."""
         st = d.status
+        self.last_status = st
         stamp = stamp_from_step(k, self.rate)
         self._sign(st)
         status = st.to_msg(stamp, self.m, self.n)

@@ -84,6 +84,7 @@ from continuum_control.nodes.common import (
     BadInputGuard, NodeConfigError, declare_table_params, run_node, stamp_from_step,
     stamp_to_ns)
 from continuum_control.nodes.config import ConfigReporter, parse_report
+from continuum_control.nodes.diagnostics import Diagnostics, Level
 from continuum_control.nodes.identity import NodeIdentity
 from continuum_control.nodes.statefile import NodeStateFile
 from continuum_control.nodes.inputs import Input, InputPort
@@ -197,11 +198,27 @@ class PlantNode(Node):
         self._shape = protocol.path_msg(self.stamp, np.zeros((BACKBONE_POINTS, 3)),
                                         protocol.BASE_FRAME)
         self._start_timer = self.create_timer(START_POLL, self._try_start, clock=self.steady)
+        self.diagnostics = Diagnostics(self, self._diagnose)
         self._watch = None
         self._tick_timer = None
         self.get_logger().info(
             f'plant {self.cfg["plant"]}, {self.cfg["timing"]} at {self.rate:g} Hz; waiting '
             'for the graph before publishing measurement 0')
+
+    def _diagnose(self) -> tuple[Level, str, dict]:
+        """``/diagnostics``: STALE before measurement 0 (what it waits for), WARN while a
+        real robot's sensor is stale, OK otherwise."""
+        values = {'step': self.k, 'plant': self.cfg['plant'], 'timing': self.cfg['timing']}
+        if self.realtime:
+            values['late ticks'] = f'{self.late_ticks} of {self.ticks}'
+        if self.hw is not None:
+            values['stale ticks'] = self.hw.stale_ticks
+            values['commands sent'] = self.hw.sent
+        if not self.started:
+            return Level.STALE, 'waiting for ' + self._missing_text(), values
+        if self.hw is not None and self.plant.stale:
+            return Level.WARN, f'no measurement: {self.plant.stale}', values
+        return Level.OK, f'at step {self.k}', values
 
     # ------------------------------------------------------------------ start
     def _resume(self) -> None:

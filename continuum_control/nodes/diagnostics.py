@@ -1,0 +1,67 @@
+"""``/diagnostics`` as ``diagnostic_updater`` users expect it (issue #23, item 5): each node
+publishes a ``diagnostic_msgs/DiagnosticArray`` with one ``DiagnosticStatus`` of itself
+about once a second (wall clock), at a real level (OK / WARN / ERROR / STALE), a message
+and key/values; ``rqt_robot_monitor``, Foxglove's diagnostics panel and a
+``diagnostic_aggregator`` read it.
+
+The node gives a function returning ``(level, message, values)``; what the level means is
+the node's (the controller: held, recovering, a fault; the plant: a stale sensor).
+``/diagnostics`` is at the root (as the aggregator expects); the status's ``name`` is the
+node's full name (``/ns/controller``), so two graphs in two namespaces stay apart.
+"""
+from __future__ import annotations
+
+from enum import IntEnum
+from typing import Any, Callable, Mapping
+
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+from rclpy.clock import Clock, ClockType
+
+#: the topic (root: diagnostic_aggregator's)
+TOPIC = '/diagnostics'
+#: wall period [s]
+PERIOD = 1.0
+#: the hardware_id of every status
+HARDWARE_ID = 'continuum_control'
+
+
+class Level(IntEnum):
+    """``diagnostic_msgs/DiagnosticStatus`` levels."""
+
+    OK = 0
+    WARN = 1
+    ERROR = 2
+    STALE = 3
+
+
+class Diagnostics:
+    """Publishes ``report()`` -> ``(Level, message, {key: value})`` of ``node`` on
+    :data:`TOPIC` every :data:`PERIOD` s. A ``report`` that raises is sent as ERROR with
+    the exception (the diagnostics never take the node down)."""
+
+    def __init__(self, node: Any, report: Callable[[], tuple[Level, str, Mapping]],
+                 period: float = PERIOD):
+        self.node = node
+        self.report = report
+        self.pub = node.create_publisher(DiagnosticArray, TOPIC, 10)
+        self.name = node.get_fully_qualified_name()
+        self.sent = 0
+        self.timer = node.create_timer(period, self.publish,
+                                       clock=Clock(clock_type=ClockType.STEADY_TIME))
+
+    def status(self) -> DiagnosticStatus:
+        try:
+            level, message, values = self.report()
+        except Exception as e:  # noqa: BLE001 - a diagnostics bug must not stop the node
+            level, message, values = Level.ERROR, f'diagnostics failed: {e!r}'[:200], {}
+        return DiagnosticStatus(
+            level=bytes([int(level)]), name=self.name, message=str(message)[:500],
+            hardware_id=HARDWARE_ID,
+            values=[KeyValue(key=str(k), value=str(v)) for k, v in dict(values).items()])
+
+    def publish(self) -> None:
+        msg = DiagnosticArray()
+        msg.header.stamp = self.node.get_clock().now().to_msg()
+        msg.status = [self.status()]
+        self.pub.publish(msg)
+        self.sent += 1
