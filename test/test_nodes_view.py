@@ -36,7 +36,8 @@ def test_the_markers_are_the_plants_shape_tip_and_the_reference_path(ros_context
         assert g.run(120), 'the run did not end'
         # the plant stands still now: what the viewer drew last is its final shape
         assert g.spin_until(lambda: got['markers']
-                            and {'/controller', '/plant', '/viewer'} <= set(got['diag']),
+                            and {'/controller', '/plant', '/viewer', '/trajectory',
+                                 '/jacobian_estimator'} <= set(got['diag']),
                             30.0)
         g.spin_until(lambda: False, 0.5)
         plant = g.nodes['plant']
@@ -63,3 +64,4 @@ def test_the_markers_are_the_plants_shape_tip_and_the_reference_path(ros_context
     assert d['/controller'].level in (b'\x00', b'\x01') and d['/controller'].message
     assert d['/plant'].level == b'\x00' and d['/plant'].hardware_id == 'continuum_control'
     assert {kv.key for kv in d['/controller'].values} >= {'step', 'code', 'phase'}
+    assert d['/trajectory'].level == b'\x00' and d['/jacobian_estimator'].message

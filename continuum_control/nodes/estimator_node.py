@@ -79,16 +79,19 @@ stamp order.
 from __future__ import annotations
 
 import collections
+import time
 
 import numpy as np
 
 from continuum_control.core import gates, params
 from continuum_control.core.estimator_session import EstimatorAnswer, EstimatorSession
 from continuum_control.core.join import StepJoin
+from continuum_control.core.status import EstimatorCode
 from continuum_control.nodes import inputs, protocol
 from continuum_control import topics as topic_table, wire
 from continuum_control.core.identity import NEW_RUN
 from continuum_control.nodes.config import ConfigReporter
+from continuum_control.nodes.diagnostics import Diagnostics, Level
 from continuum_control.nodes.identity import NodeIdentity, same_values
 from continuum_control.nodes.statefile import NodeStateFile
 from continuum_control.nodes.inputs import Input, InputPort
@@ -126,6 +129,8 @@ class EstimatorNode(Node):
         self.col_label = protocol.label(self.cfg.actuator_names)
         self._set_matrix_period(self.cfg)
         self.pub_status = protocol.publisher(self, 'jacobian_estimator/status')
+        self.last_answer: tuple | None = None   # (monotonic time, step, code, reason)
+        self.diagnostics = Diagnostics(self, self._diagnose)
         self.pub_J = protocol.publisher(self, 'jacobian')
         self.pub_K = protocol.publisher(self, 'stiffness')
         self.ident = NodeIdentity(self, params.ESTIMATOR, None, self.guard,
@@ -439,6 +444,19 @@ class EstimatorNode(Node):
                                        j.get('controller/status', k - 1),
                                        j.get('command', k - 1), has_inputs))
 
+    def _diagnose(self) -> tuple[Level, str, dict]:
+        """``/diagnostics``: OK while it updates or skips, WARN while it waits for a J or
+        rejects pairs, STALE without a step for ``measurement_timeout``."""
+        if self.last_answer is None:
+            return Level.STALE, 'no step answered yet', {}
+        t, k, code, reason = self.last_answer
+        values = {'step': k, 'code': getattr(code, 'name', code)}
+        if time.monotonic() - t > float(self.cfg['measurement_timeout']):
+            return Level.STALE, f'no step for {time.monotonic() - t:.1f} s', values
+        if int(code) in (EstimatorCode.UPDATED, EstimatorCode.SKIPPED):
+            return Level.OK, reason, values
+        return Level.WARN, reason, values
+
     def _step_realtime(self, k: int) -> None:
         self._finish(self.session.step(k, self.join.get('tip', k),
                                        self.join.get('joint_states', k)))
@@ -446,6 +464,7 @@ class EstimatorNode(Node):
     def _finish(self, a: EstimatorAnswer) -> None:
         """Publish the session's status of step k (and J, K when due); drop older inputs."""
         k = a.k
+        self.last_answer = (time.monotonic(), k, a.code, a.reason)
         self._report_probe(*self.session.probe_report)
         stamp = stamp_from_step(k, self.rate)
         J, K = a.J, a.K

@@ -50,6 +50,7 @@ from continuum_control.nodes.identity import NodeIdentity
 from continuum_control.nodes.inputs import Input, InputPort
 from continuum_control.nodes.common import (
     BadInputGuard, declare_table_params, run_node, stamp_from_step)
+from continuum_control.nodes.diagnostics import Diagnostics, Level
 from continuum_control.nodes.run import FAST_EXIT
 
 from rclpy.node import Node
@@ -88,6 +89,7 @@ class TrajectoryNode(Node):
         self.pending: OrderedDict[int, object] = OrderedDict()   # step -> stamp, unanswered
         self._reset_run()
         self.pub_ref = protocol.publisher(self, 'reference')
+        self.diagnostics = Diagnostics(self, self._diagnose)
         self.pub_path = protocol.publisher(self, 'reference_path')
         self.ident = NodeIdentity(self, params.TRAJECTORY, None, self.guard,
                                   topic_table.SUBSCRIPTIONS['trajectory'],
@@ -162,6 +164,13 @@ class TrajectoryNode(Node):
         if k + 1 > self.ahead:
             self.ahead = k + 1
             self._answer(k + 1, stamp_from_step(k + 1, self.rate))
+
+    def _diagnose(self) -> tuple[Level, str, dict]:
+        """``/diagnostics``: STALE before the tracking start is known, OK after."""
+        values = {'references sent': self.published, 'last tip step': self.last_tip}
+        if self.track_start is None:
+            return Level.STALE, 'waiting for the tracking start (the probe)', values
+        return Level.OK, f'references from step {self.track_start}', values
 
     def _answer(self, k: int, stamp) -> None:
         x_d = reference_at(self.path, self.track_start, k)
