@@ -9,6 +9,7 @@
 # Realtime only; a sensor older than max_age [s] at a tick: no measurement that step.
 # require_enable: nothing moves before the controller's ~/enable (bringup --enable calls
 # it once the graph is up); ~/hold and ~/resume hold the robot and let it go on.
+# occlusion_max [s]: the tracker lost, the controller tracks on its prediction that long.
 # Run the graph in a namespace of its own: the driver owns /joint_states, e.g.
 #   python3 dev.py exec bringup --config config/hardware_example.yaml --namespace /continuum #     --enable
 # Without a robot, first start the simulated one (its section is the last of this file):
@@ -125,6 +126,7 @@
     travel_max: [0.1, 0.02, 0.02]
     stiffness: [90.0, 400.0, 400.0]
     estimate_stiffness: false
+    occlusion_max: 0.5
     require_enable: true
     task_frame: task
     jacobian_init: probe
@@ -256,6 +258,7 @@
     travel_max: [0.1, 0.02, 0.02]
     stiffness: [90.0, 400.0, 400.0]
     estimate_stiffness: false
+    occlusion_max: 0.5
     require_enable: true
     task_frame: task
     jacobian_init: probe

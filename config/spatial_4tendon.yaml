@@ -112,6 +112,7 @@
     travel_max: [0.1, 0.02, 0.02, 0.02, 0.02]
     stiffness: [90.0, 400.0, 400.0, 400.0, 400.0]
     estimate_stiffness: true
+    occlusion_max: 0.0
     require_enable: false
     task_frame: task
     jacobian_init: probe
@@ -243,6 +244,7 @@
     travel_max: [0.1, 0.02, 0.02, 0.02, 0.02]
     stiffness: [90.0, 400.0, 400.0, 400.0, 400.0]
     estimate_stiffness: true
+    occlusion_max: 0.0
     require_enable: false
     task_frame: task
     jacobian_init: probe

@@ -288,8 +288,8 @@ CONTROLLER_KEYS = ('code', 'reason', 'phase', 'solve_time', 'wall_time', 'iterat
                    'delay', 'sigma_x',
                    'sigma_tau', 'deadband', 'track_start', 'violation', 'stiffness_factor',
                    'tension_margin', 'jacobian_age_steps', 'jacobian_age_s', 'late_cycles',
-                   'rejected', 'rejected_last', 'qp_resets', 'step', 'run_id', 'instance',
-                   'intruders')
+                   'predicted', 'rejected', 'rejected_last', 'qp_resets', 'step', 'run_id',
+                   'instance', 'intruders')
 """Every key of ``controller/status``, in wire order (some only on some steps)."""
 ESTIMATOR_KEYS = ('code', 'reason', 'revision', 'J', 'K', 'norm_v', 'step', 'track_start',
                   'delay', 'rejected', 'rejected_last', 'run_id', 'instance', 'intruders')
@@ -362,6 +362,8 @@ class ControllerStatus(StepStatus):
         out.update({'jacobian_age_steps': int(self.jacobian_age_steps),
                     'jacobian_age_s': float(self.jacobian_age_s),
                     'late_cycles': int(self.late_cycles)})
+        if getattr(self, 'predicted', 0):
+            out['predicted'] = int(self.predicted)
         if self.rejected:
             out['rejected'] = self.rejected
             out['rejected_last'] = self.rejected_last

@@ -153,3 +153,28 @@ def test_bad_robot_input_is_dropped_named_and_the_node_stays_alive(ros_context):
         ex.shutdown(timeout_sec=1.0)
         plant.destroy_node()
         other.destroy_node()
+
+
+def test_a_short_loss_of_the_tracker_is_tracked_on_the_prediction(ros_context):
+    """Item 3 on the graph: with occlusion_max the joint states come alone while the
+    tracker is lost; the controller tracks on its prediction, marks the steps predicted,
+    holds after occlusion_max and goes on when the tracker is back."""
+    import time
+
+    def blind(g, sim, seconds):
+        g.spin_until(lambda: g.monitor.last_step >= 80, 60.0)
+        sim.occluded = True
+        t0 = time.monotonic()
+        g.spin_until(lambda: time.monotonic() - t0 > seconds, seconds + 5.0)
+        sim.occluded = False
+
+    f = _run(ros_context, _cfg(occlusion_max=0.3), during=lambda g, s: blind(g, s, 1.2))
+    assert f['done']
+    pred = [s for s in f['statuses'] if s.values.get('predicted', '0') not in ('', '0')]
+    held = [s for s in f['statuses'] if 'more than occlusion_max' in s.reason]
+    assert pred and all(s.reason.startswith('predicted tip') for s in pred)
+    assert max(int(s.values['predicted']) for s in pred) <= 0.3 * 50 + 1
+    assert held and all(s.code.name == 'HELD_STALE' for s in held)
+    last_held = max(s.step for s in held)
+    assert any(s.code.name == 'SOLVED' and s.step > last_held + 5 and
+               s.values.get('predicted', '0') in ('', '0') for s in f['statuses'])

@@ -109,6 +109,7 @@ HARDWARE_VALUES = {
     'tip_offset': [0.0, 0.0, 0.005],
     'max_age': 0.05,
     'require_enable': True,
+    'occlusion_max': 0.5,
 }
 HARDWARE_HEADER = '''\
 # A lab's tendon robot behind its standard topics (plant = hardware; README "On a real
@@ -122,6 +123,7 @@ HARDWARE_HEADER = '''\
 # Realtime only; a sensor older than max_age [s] at a tick: no measurement that step.
 # require_enable: nothing moves before the controller's ~/enable (bringup --enable calls
 # it once the graph is up); ~/hold and ~/resume hold the robot and let it go on.
+# occlusion_max [s]: the tracker lost, the controller tracks on its prediction that long.
 # Run the graph in a namespace of its own: the driver owns /joint_states, e.g.
 #   python3 dev.py exec bringup --config config/hardware_example.yaml --namespace /continuum \
 #     --enable

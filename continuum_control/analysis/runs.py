@@ -815,6 +815,12 @@ def run_from_bag(bag: bagio.Bag, name: str | None = None) -> Run:
     notes.extend(rejections.rejection_notes(dropped))
     if bag.partial:
         log.meta['partial_recording'] = True
+    pred = None if ctrl is None else ctrl.value_float('predicted')
+    n_pred = 0 if pred is None else int(np.sum(np.nan_to_num(pred) > 0))
+    if n_pred:   # the tracker lost: counted apart (their tips are the controller's guess)
+        log.meta['predicted_steps'] = n_pred
+        notes.append(f'{n_pred} steps were tracked on a predicted tip (the tracker lost, '
+                     'occlusion_max): no tip of theirs is in the bag, they are not scored')
     said = read_result(bag.metadata)
     if said is not None and not said['ok']:
         log.meta['supervisor_failure'] = f'the bringup ended the run FAILED: {said["reason"]}'

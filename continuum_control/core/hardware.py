@@ -221,6 +221,10 @@ class HardwarePlant:
         self.ages = ages
         self.stale = ', '.join(f'{n} {a:.3f} s old' if np.isfinite(a) else f'{n} never came'
                                for n, a in ages.items() if a > self.max_age)
+        #: only the tracker is stale: the joint states can go out without the tip
+        self.tracker_only = bool(self.stale) and ages['tracker'] > self.max_age and \
+            ages['joint_states'] <= self.max_age and ages['tensions'] <= self.max_age and \
+            self._tip is not None
         x3 = self._tip.value if self._tip is not None else np.full(3, np.nan)
         x = x3 if self.dim == 3 else x3[[0, 2]]
         y = self.y

@@ -275,6 +275,11 @@ TABLE: tuple[Param, ...] = (
           0.0, 1e7, nodes=(CONTROLLER, ESTIMATOR)),
     Param('estimate_stiffness', False, '', 'measure K by the probe and update it online',
           nodes=(CONTROLLER, ESTIMATOR)),
+    Param('occlusion_max', 0.0, 's', 'realtime: the tracker lost (joint states without a '
+          'tip): track on the tip predicted from the last one seen (moved by J times the '
+          'actuators\' motion since) for up to this long, the steps marked predicted in the '
+          'status; then hold (HELD_STALE) until it is back; 0: hold at once', 0.0, 10.0,
+          nodes=(CONTROLLER,)),
     Param('require_enable', False, '', 'the controller commands nothing until its ~/enable '
           'service is called (a real robot: it must not move before the operator says so); '
           'false: enabled at start (the simulation)', nodes=(CONTROLLER,)),

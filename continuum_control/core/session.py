@@ -62,6 +62,18 @@ from .status import Phase, StepCode, StepStatus
 
 #: the measurement parts of a step (the other inputs: ``reference``, ``estimate``)
 MEASUREMENT = ('tip', 'joint_states')
+
+
+class _Occluded:
+    """The tip of a step the tracker did not see (``Inputs.x`` is :data:`OCCLUDED`): the
+    joint states came, the tip did not (realtime, ``occlusion_max``)."""
+
+    def __repr__(self) -> str:
+        return 'OCCLUDED'
+
+
+#: the tip of a step whose tracker saw nothing (the node's join puts it)
+OCCLUDED = _Occluded()
 #: the inputs of a step besides the measurement, as ``Inputs.bad`` names them
 REFERENCE, ESTIMATE = 'reference', 'jacobian_estimator/status'
 #: tolerance [m] when comparing the increment the plant applied with the one commanded
@@ -217,6 +229,10 @@ class ControllerSession:
         #: the operator: enabled (require_enable: not before ~/enable), held (why) or not
         self.enabled = not bool(cfg['require_enable'])
         self.operator_hold: str | None = None
+        #: the tracker lost: the last tip seen and the positions then, steps predicted
+        self._x_seen: np.ndarray | None = None
+        self._y_seen: np.ndarray | None = None
+        self.predicted = 0
         self.ended = False             # the run's end said (RunEnd, once)
         self.fail_reason = ''
         # first tracking step: 0 with the surrogate, announced by the probe otherwise
@@ -345,11 +361,15 @@ class ControllerSession:
         why = self.operator_held
         if why and not self.finished:
             return self._hold_operator(inp, why)
+        if inp.x is OCCLUDED:
+            return self._occluded(inp, first)
         meas_bad = {t: r for t, r in inp.bad.items() if t in MEASUREMENT}
         if meas_bad:
             return self._refused(inp, meas_bad)
         self.streak.accepted()
         self._measured(inp, first)
+        self._x_seen, self._y_seen = np.array(inp.x, dtype=float), np.array(inp.joints.y)
+        self.predicted = 0
         if self.track_start is None and self.probe is None and not self.finished:
             d = self._join(inp)
             if d is not None:
@@ -453,6 +473,41 @@ class ControllerSession:
         st = self._status(k, StepCode.HELD_BAD_INPUT, f'bad input dropped, holding: {why}',
                           phase, J=self.J, K=self._K(), **self._age(k, inp.now))
         return self._answer(st, np.zeros(self.n), inp)
+
+    # -- the tracker lost (occlusion_max) ----------------------------------------------------
+    def _occluded(self, inp: Inputs, first: bool) -> Decision:
+        """A step without a tip: while tracking, for up to ``occlusion_max`` [s], the tip
+        is predicted from the last one seen, moved by J times the actuators' motion since
+        (the tensions are measured), and the step is tracked on it, marked ``predicted``;
+        otherwise, or longer, the robot holds (HELD_STALE, saying since when)."""
+        k = inp.k
+        self.predicted += 1
+        self._measured(inp, first)
+        limit = int(round(float(self.cfg['occlusion_max']) * self.rate))
+        tracking = (self.track_start is not None and k >= self.track_start
+                    and (self.probe is None or self.probe.done))
+        if tracking and self.J is not None and self._x_seen is not None and \
+                self.predicted <= limit and not self.finished:
+            x = self._x_seen + self.J @ (np.asarray(inp.joints.y, float) - self._y_seen)
+            ref = inp.reference
+            if ref is None:   # the trajectory answers tips: none came, the path says it
+                ref = reference_at(self.path, self.track_start, k)
+            d = self._measured_step(replace(inp, x=x, reference=ref))
+            if d.status is not None and d.status.code != StepCode.DONE:
+                d.status.predicted = self.predicted
+                d.status.x_used = None      # no tip of this step was used: none came
+                d.status.reason = (f'predicted tip (the tracker lost for {self.predicted} '
+                                   f'steps): {d.status.reason}')
+            return d
+        why = (f'the tracker lost for {self.predicted} steps'
+               + (f' (more than occlusion_max = {float(self.cfg["occlusion_max"]):g} s)'
+                  if tracking and limit else '') + ': holding until it is back')
+        phase = self._phase_now(k)
+        if phase == TRACK:
+            self.core.hold(StepCode.HELD_STALE, why)
+        st = self._status(k, StepCode.HELD_STALE, why, phase, J=self.J, K=self._K(),
+                          **self._age(k, inp.now))
+        return self._answer(st, np.zeros(self.n), replace(inp, x=None))
 
     # -- the operator (the controller's enable / hold / resume services) ------------------
     @property

@@ -116,6 +116,8 @@ class StepStatus:
     jacobian_age_steps: int = -1
     jacobian_age_s: float = float('nan')
     late_cycles: int = 0
+    #: steps in a row whose tip was predicted (the tracker lost, ``occlusion_max``); 0: seen
+    predicted: int = 0
     jacobian_stale: bool = False
     level: int = field(default=-1)
     rejected: str = ''

@@ -34,7 +34,7 @@ from continuum_control.core import gates, params
 from continuum_control.core.identity import NEW_RUN
 from continuum_control.core.join import StepJoin
 from continuum_control.core.session import (
-    ESTIMATE, MEASUREMENT, REFERENCE, ControllerSession, Inputs)
+    ESTIMATE, MEASUREMENT, OCCLUDED, REFERENCE, ControllerSession, Inputs)
 from continuum_control.core.status import StepCode
 from continuum_control.nodes import inputs, protocol
 from continuum_control.nodes.common import (
@@ -54,6 +54,9 @@ from std_srvs.srv import Trigger
 INPUTS = {'tip': 0, 'joint_states': 0, 'reference': 0, ESTIMATE: 0}
 #: the latched inputs, only until the first estimator status (joining a run in progress)
 LATCHED_INPUTS = ('jacobian', 'stiffness')
+#: realtime, occlusion_max: joint states without their tip while the last tip is this many
+#: periods old: the tracker lost (not a tip a moment behind its joint states)
+OCCLUDED_AFTER = 2.5
 #: wall time [s] between the end of the run and the exit (``exit_when_done``)
 EXIT_GRACE = 1.0
 #: the exit code of a run that failed (``exit_when_done``: PROBE_FAILED, FAULT_REFUSED)
@@ -155,6 +158,7 @@ class ControllerNode(Node):
         self.cache: tuple | None = None   # (status msg, command msg or None) of last_k
         self.remind_time = -math.inf      # (monotonic) the last answer re-published
         self.stale = False
+        self.last_tip_time = time.monotonic()
         self.last_meas_time = time.monotonic()
         self.phase_key: tuple | None = None   # the run state last on controller/phase
         self.phase_time = -PHASE_PERIOD       # (monotonic) when
@@ -219,8 +223,20 @@ class ControllerNode(Node):
         self.last_meas_time = time.monotonic()
         return value
 
+    def _mark_occluded(self, now: float) -> None:
+        """realtime, ``occlusion_max``: the steps whose joint states came but whose tip has
+        not while the last tip is more than :data:`OCCLUDED_AFTER` periods old get the tip
+        ``OCCLUDED`` (the session predicts it, or holds)."""
+        if now - self.last_tip_time < OCCLUDED_AFTER / self.rate:
+            return
+        j = self.join
+        for k in [k for k in j.values['joint_states'] if k > j.last and not j.has('tip', k)
+                  and k not in j.bad]:
+            j.put('tip', k, OCCLUDED)
+
     def _take_tip(self, k: int, x):
         """A tip in order; a re-published one is answered again from the cache."""
+        self.last_tip_time = time.monotonic()
         self._measured(k, x)
         if self.stale:
             self.stale = False
@@ -280,6 +296,8 @@ class ControllerNode(Node):
     def _try(self) -> None:
         """Hand the step to answer (lockstep: the oldest complete one; realtime: the
         newest) to the session, and answer it unless it waits."""
+        if self.realtime and self.cfg['occlusion_max'] > 0.0:
+            self._mark_occluded(time.monotonic())
         pending = self.join.complete()
         if not pending:
             return

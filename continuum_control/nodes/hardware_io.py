@@ -134,7 +134,8 @@ class HardwareIO:
 
     def stale(self, k: int) -> bool:
         """The measurement of step ``k`` cannot go out (a sensor older than ``max_age``):
-        counted and said (rate-limited) by the guard."""
+        counted and said (rate-limited) by the guard. (Only the tracker stale: see
+        :attr:`HardwarePlant.tracker_only`, the joint states go out alone.)"""
         if not self.plant.stale:
             return False
         self.stale_ticks += 1

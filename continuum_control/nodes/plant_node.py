@@ -353,8 +353,11 @@ class PlantNode(Node):
     def publish_measurement(self) -> None:
         """Publish the current measurement (step ``self.k``) on every plant topic."""
         m = self.meas
+        tip_too = True
         if self.hw is not None and self.hw.stale(self.k):
-            return   # a sensor too old: no measurement for this step (the controller holds)
+            if not self.plant.tracker_only:
+                return   # a sensor too old: no measurement this step (the controller holds)
+            tip_too = False   # the tracker lost: the joint states alone (occlusion_max)
         if self.realtime:
             self.targets.measured(self.ns, self.plant.y)
         stamp = self.stamp
@@ -367,7 +370,8 @@ class PlantNode(Node):
         tip = protocol.point_msg(stamp, m.x, frame)
         pubs = self.pubs
         pubs['joint_states'].publish(js)
-        pubs['tip'].publish(tip)
+        if tip_too:
+            pubs['tip'].publish(tip)
         if self.hw is not None:   # a real robot: no truth, no shape sensor, the lab's clock
             self.last_publish = time.monotonic()
             return
