@@ -23,7 +23,8 @@ from .paths import ReferencePath, path_for
 from .plants import Plant, PlantFailure, make_plant
 from .probe import probe_step_count, surrogate_jacobian
 from .session import (  # noqa: F401  (tracking_steps, total_steps: re-exported)
-    ControllerSession, Estimate, Inputs, Joints, reference_at, total_steps, tracking_steps)
+    OCCLUDED, ControllerSession, Estimate, Inputs, Joints, reference_at, total_steps,
+    tracking_steps)
 from .status import EstimatorCode, Phase
 
 #: ``RunLog.phase`` codes (aliases of :class:`.status.Phase`, the one definition)
@@ -80,11 +81,15 @@ class RunLog:
 
 def run_closed_loop(cfg: Config | Mapping | None = None, *, plant: Plant | None = None,
                     progress: Callable[[int, int], None] | None = None,
-                    record_backbone: bool = False) -> RunLog:
+                    record_backbone: bool = False,
+                    occluded: Callable[[int], bool] | None = None) -> RunLog:
     """Run probe + tracking in one process and return the time series.
 
     The probe's length depends on what it measures (delay, dead band); tracking starts at
     the step after the one that brought the robot home, and lasts ``tracking_steps``.
+    ``occluded(k)``: the tracking steps whose tip the tracker does not see (the session
+    gets ``OCCLUDED``, the estimator no pair); ``meta['x_predicted']`` then holds the
+    tip predicted on each of them, ``{k: (m,)}``.
     """
     cfg = cfg if isinstance(cfg, Config) else validate(cfg or {})
     path = path_for(cfg)
@@ -124,14 +129,22 @@ def run_closed_loop(cfg: Config | Mapping | None = None, *, plant: Plant | None 
     prev = None
     prev_dy = None
     prev_tracking = False
+    predicted: dict[int, np.ndarray] = {}
+    hidden = set()
     t_start = time.perf_counter()
     k = 0
     while session.track_start is None or k < session.track_start + n_track:
         grow(k)
         # --- estimator: pair the increment of step k-1 with the motion it caused
-        if prev_tracking:
+        lost = occluded is not None and session.track_start is not None and \
+            k >= session.track_start and bool(occluded(k))
+        if lost:
+            hidden.add(k)
+        if prev_tracking and not lost and k - 1 not in hidden:
             res = model.update(prev_dy, meas.x - prev.x, meas.tau - prev.tau)
             ints['est_code'][k] = res.code
+        elif prev_tracking:
+            ints['est_code'][k] = EstimatorCode.NO_PAIR   # no tip: nothing to pair
         elif k == 0 and not probe_init:
             J_init, K_init = surrogate_jacobian(cfg)
             ints['est_code'][k] = model.initialise(J_init, K_init).code
@@ -141,8 +154,11 @@ def run_closed_loop(cfg: Config | Mapping | None = None, *, plant: Plant | None 
         t0 = time.perf_counter()
         x_d = reference_at(path, session.track_start, k)
         est, _, _ = session.gate_estimate(k, Estimate(model.J, model.K))
-        d = session.decide(Inputs(k, meas.x, Joints(meas.y, meas.tau), x_d, est, now=t0))
+        d = session.decide(Inputs(k, OCCLUDED if lost else meas.x, Joints(meas.y, meas.tau),
+                                  x_d, est, now=t0))
         st = d.status
+        if lost and session.x_predicted is not None and st is not None and st.predicted:
+            predicted[k] = session.x_predicted.copy()
         if st is None:
             raise RuntimeError(f'step {k}: the controller waits for an input the loop gave')
         tracking = st.phase == Phase.TRACK.text
@@ -188,6 +204,8 @@ def run_closed_loop(cfg: Config | Mapping | None = None, *, plant: Plant | None 
     rows = k
     sl = slice(0, rows)
     meta = {'J0': J_init, 'K0': K_init, 'plant': cfg['plant']}
+    if occluded is not None:
+        meta['x_predicted'] = predicted
     if report is not None:
         meta.update(delay=report.delay, delay_measured=report.delay_measured,
                     sigma_x=report.sigma_x, sigma_tau=report.sigma_tau,

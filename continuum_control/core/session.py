@@ -231,8 +231,13 @@ class ControllerSession:
         self.operator_hold: str | None = None
         #: the tracker lost: the last tip seen and the positions then, steps predicted
         self._x_seen: np.ndarray | None = None
-        self._y_seen: np.ndarray | None = None
+        self._seen_step = -1
+        #: the actuator positions of the recent steps, {k: (n,)} (the tip of step k answers
+        #: the positions of step k - delay)
+        self._y_of: dict[int, np.ndarray] = {}
         self.predicted = 0
+        #: the tip predicted last (m,) [m] (None: none yet)
+        self.x_predicted: np.ndarray | None = None
         self.ended = False             # the run's end said (RunEnd, once)
         self.fail_reason = ''
         # first tracking step: 0 with the surrogate, announced by the probe otherwise
@@ -368,7 +373,8 @@ class ControllerSession:
             return self._refused(inp, meas_bad)
         self.streak.accepted()
         self._measured(inp, first)
-        self._x_seen, self._y_seen = np.array(inp.x, dtype=float), np.array(inp.joints.y)
+        self._remember_y(inp)
+        self._x_seen, self._seen_step = np.array(inp.x, dtype=float), inp.k
         self.predicted = 0
         if self.track_start is None and self.probe is None and not self.finished:
             d = self._join(inp)
@@ -483,12 +489,19 @@ class ControllerSession:
         k = inp.k
         self.predicted += 1
         self._measured(inp, first)
+        self._remember_y(inp)
         limit = int(round(float(self.cfg['occlusion_max']) * self.rate))
         tracking = (self.track_start is not None and k >= self.track_start
                     and (self.probe is None or self.probe.done))
+        # what the tracker would have measured: the tip answers the positions of ``delay``
+        # steps back (the core predicts on from there, as for a seen tip)
+        d = self.core.delay
+        y_now, y_then = self._y_of.get(k - d), self._y_of.get(self._seen_step - d)
         if tracking and self.J is not None and self._x_seen is not None and \
+                y_now is not None and y_then is not None and \
                 self.predicted <= limit and not self.finished:
-            x = self._x_seen + self.J @ (np.asarray(inp.joints.y, float) - self._y_seen)
+            x = self._x_seen + self.J @ (y_now - y_then)
+            self.x_predicted = x
             ref = inp.reference
             if ref is None:   # the trajectory answers tips: none came, the path says it
                 ref = reference_at(self.path, self.track_start, k)
@@ -508,6 +521,13 @@ class ControllerSession:
         st = self._status(k, StepCode.HELD_STALE, why, phase, J=self.J, K=self._K(),
                           **self._age(k, inp.now))
         return self._answer(st, np.zeros(self.n), replace(inp, x=None))
+
+    def _remember_y(self, inp: Inputs) -> None:
+        """The positions of step ``inp.k`` (the last ``delay`` + a margin kept)."""
+        self._y_of[inp.k] = np.array(inp.joints.y, dtype=float)
+        keep = inp.k - self.core.delay - 2 - max(0, inp.k - self._seen_step)
+        for s in [s for s in self._y_of if s < keep]:
+            del self._y_of[s]
 
     # -- the operator (the controller's enable / hold / resume services) ------------------
     @property
