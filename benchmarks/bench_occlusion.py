@@ -57,6 +57,8 @@ def main(argv=None) -> int:
     ap.add_argument('--plants', default='mechanics,mujoco')
     ap.add_argument('--seconds', default='0.5,2')
     ap.add_argument('--seed', type=int, default=0)
+    ap.add_argument('--start', type=int, default=300,
+                    help='tracking steps before the tip is lost (default 300)')
     args = ap.parse_args(argv)
     t = time.time()
     print('| plant | tip lost [s] | predicted steps | drift at the end [mm] | largest drift '
@@ -64,11 +66,12 @@ def main(argv=None) -> int:
     print('|---|---|---|---|---|---|')
     for plant in args.plants.split(','):
         for s in (float(v) for v in args.seconds.split(',')):
-            r = one(plant, s, args.seed)
+            r = one(plant, s, args.seed, args.start)
             print(f'| {plant} | {s:g} | {r["predicted"]} of {r["steps"]} | '
                   f'{r["drift_end"]:.3f} | {r["drift_max"]:.3f} | {r["dev_lost"]:.3f} / '
                   f'{r["dev_seen"]:.3f} |', flush=True)
-    print(f'({time.time() - t:.0f} s, seed {args.seed})')
+    print(f'({time.time() - t:.0f} s, seed {args.seed}, lost after {args.start} tracking '
+          'steps)')
     return 0
 
 

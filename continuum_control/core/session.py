@@ -74,6 +74,8 @@ class _Occluded:
 
 #: the tip of a step whose tracker saw nothing (the node's join puts it)
 OCCLUDED = _Occluded()
+#: seen steps whose J gives the trend the tip is predicted on while the tracker is lost
+J_TREND = 50
 #: the inputs of a step besides the measurement, as ``Inputs.bad`` names them
 REFERENCE, ESTIMATE = 'reference', 'jacobian_estimator/status'
 #: tolerance [m] when comparing the increment the plant applied with the one commanded
@@ -235,6 +237,7 @@ class ControllerSession:
         #: the actuator positions of the recent steps, {k: (n,)} (the tip of step k answers
         #: the positions of step k - delay)
         self._y_of: dict[int, np.ndarray] = {}
+        self._J_of: dict[int, np.ndarray] = {}
         self.predicted = 0
         #: the tip predicted last (m,) [m] (None: none yet)
         self.x_predicted: np.ndarray | None = None
@@ -376,6 +379,10 @@ class ControllerSession:
         self._remember_y(inp)
         self._x_seen, self._seen_step = np.array(inp.x, dtype=float), inp.k
         self.predicted = 0
+        if self.J is not None:   # the J in use at each seen step (its trend: _occluded)
+            self._J_of[inp.k] = np.array(self.J, dtype=float)
+            for s in [s for s in self._J_of if s < inp.k - J_TREND]:
+                del self._J_of[s]
         if self.track_start is None and self.probe is None and not self.finished:
             d = self._join(inp)
             if d is not None:
@@ -496,11 +503,17 @@ class ControllerSession:
         # what the tracker would have measured: the tip answers the positions of ``delay``
         # steps back (the core predicts on from there, as for a seen tip)
         d = self.core.delay
-        y_now, y_then = self._y_of.get(k - d), self._y_of.get(self._seen_step - d)
+        y_now, y_prev = self._y_of.get(k - d), self._y_of.get(k - d - 1)
+        if self.predicted == 1:
+            self._x_pred = self._x_seen
+            y_prev = self._y_of.get(self._seen_step - d)
         if tracking and self.J is not None and self._x_seen is not None and \
-                y_now is not None and y_then is not None and \
+                y_now is not None and y_prev is not None and \
                 self.predicted <= limit and not self.finished:
-            x = self._x_seen + self.J @ (y_now - y_then)
+            # the tip moved by J times the motion, step by step, J on its trend of the
+            # seen steps before (J changes along the path: a fixed one drifts further)
+            x = self._x_pred + self._J_trend(k) @ (y_now - y_prev)
+            self._x_pred = x
             self.x_predicted = x
             ref = inp.reference
             if ref is None:   # the trajectory answers tips: none came, the path says it
@@ -521,6 +534,19 @@ class ControllerSession:
         st = self._status(k, StepCode.HELD_STALE, why, phase, J=self.J, K=self._K(),
                           **self._age(k, inp.now))
         return self._answer(st, np.zeros(self.n), replace(inp, x=None))
+
+    def _J_trend(self, k: int) -> np.ndarray:
+        """The J (m, n) of step ``k`` extrapolated from the J in use over the last
+        :data:`J_TREND` seen steps (a straight line in the step; the J in use when
+        there are fewer than half of them)."""
+        steps = sorted(self._J_of)
+        if len(steps) < J_TREND // 2:
+            return np.asarray(self.J, dtype=float)
+        t = np.array(steps, dtype=float)
+        Js = np.stack([self._J_of[s] for s in steps])
+        tc = t - t.mean()
+        slope = np.tensordot(tc, Js - Js.mean(axis=0), axes=(0, 0)) / float(tc @ tc)
+        return Js.mean(axis=0) + slope * (k - t.mean())
 
     def _remember_y(self, inp: Inputs) -> None:
         """The positions of step ``inp.k`` (the last ``delay`` + a margin kept)."""
