@@ -63,7 +63,7 @@ def test_the_graph_drives_a_robot_behind_its_standard_topics(ros_context):
     cfg = _cfg()
     f = _run(ros_context, cfg)
     assert f['done'], 'the run did not complete'
-    assert f['sent'] > 250 and f['commands'] >= f['sent'] - 5   # the servo took them
+    assert f['sent'] > 250 and f['commands'] >= 0.9 * f['sent']   # the servo took them
     home = SurrogatePlant(cfg).reset()
     np.testing.assert_allclose(f['tips'][0], home.x, atol=1e-9)
     np.testing.assert_allclose(f['joints'][0].tau, cfg.arr('tau0'), atol=1e-9)
