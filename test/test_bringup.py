@@ -309,3 +309,20 @@ def test_a_run_that_requires_enable_moves_once_the_bringup_enables_it(tmp_path):
     assert code == 0, out
     assert '/controller/enable: enabled: the robot moves from the next step' in out
     assert not _processes_using(str(tmp_path)), 'processes left behind'
+
+
+def test_the_hardware_example_runs_against_the_simulated_robot_in_one_command(tmp_path):
+    """Issue #23: ``--robot-sim`` starts the simulated lab robot beside a hardware run (the
+    example's topics, enable, a namespace of its own): the graph drives it to the end of
+    the path, and no process is left (the robot stopped last). How well it tracks in
+    realtime depends on the load (README "On a real robot")."""
+    pytest.importorskip('rclpy')
+    code, out = _bringup_run(['--config', str(ROOT / 'config' / 'hardware_example.yaml'),
+                              '--namespace', '/hw_test', '--enable', '--robot-sim',
+                              '--path', 'square', '--max-steps', '150',
+                              '--out', str(tmp_path)])
+    assert 'done (path complete)' in out, out[-3000:]
+    assert code in (0, 1), out[-2000:]          # 1: the scores (realtime, load)
+    logs = next(tmp_path.glob('*/logs'))
+    assert 'robot_sim: surrogate plant' in (logs / 'robot_sim.log').read_text()
+    assert not _processes_using(str(tmp_path)), 'processes left behind'

@@ -34,29 +34,37 @@ def test_enable_hold_resume_on_a_live_graph(ros_context):
             return fut.result()
 
         m = g.monitor
-        assert g.spin_until(lambda: m.last_step >= 20, 60.0)
-        before = [s for s in m.status_log if s.step <= 20]
-        assert before and all(s.code == StepCode.HELD_OPERATOR for s in before)
-        assert 'not enabled yet' in before[-1].reason
-        assert not any(np.any(m.cmds[k]) for k in m.cmds if k <= 20)   # nothing moved
+        # lockstep: not enabled, the run pauses at step 0 (no command: the plant waits),
+        # the run state saying why about once a second
+        assert g.spin_until(lambda: any(s.code == StepCode.HELD_OPERATOR
+                                        for s in m.phase_log), 60.0)
+        g.spin_until(lambda: False, 1.5)
+        assert m.last_step <= 0 and not m.cmds
+        said = [s for s in m.phase_log if s.code == StepCode.HELD_OPERATOR]
+        assert said and 'not enabled yet' in said[-1].reason and said[-1].step == 0
         r = call('resume')
         assert not r.success and 'not enabled' in r.message
         r = call('enable')
         assert r.success, r.message
         assert not call('enable').success                               # already enabled
-        at = m.last_step
-        assert g.spin_until(lambda: m.last_step >= at + 30, 60.0)
+        assert g.spin_until(lambda: m.last_step >= 60, 60.0)
         assert call('hold').success
-        held_from = m.last_step + 1
-        assert g.spin_until(lambda: m.last_step >= held_from + 20, 60.0)
+        g.spin_until(lambda: False, 0.3)
+        at = m.last_step
+        g.spin_until(lambda: False, 1.5)
+        assert m.last_step <= at + 1                                     # paused
         r = call('hold')
         assert not r.success and 'already held' in r.message
-        held = [s for s in m.status_log if held_from + 2 <= s.step <= held_from + 18]
-        assert held and all(s.code == StepCode.HELD_OPERATOR for s in held)
-        assert all('held by the operator' in s.reason for s in held)
+        assert any(s.code == StepCode.HELD_OPERATOR and 'held by the operator' in s.reason
+                   for s in m.phase_log)
         assert call('resume').success
         assert g.run(120), 'the run did not end after the resume'
         g.executor.remove_node(client)
         client.destroy_node()
-    moving = [s for s in m.status_log if s.code == StepCode.SOLVED]
-    assert moving and min(s.step for s in moving) > 20
+    # the same run as one never held: lockstep pauses change nothing of its numbers
+    from continuum_control.core.loop import run_closed_loop
+
+    log = run_closed_loop(params.validate(dict(jacobian_init='surrogate', path='circle',
+                                               max_steps=200)))
+    x, _ = m.series(len(log))
+    assert float(np.nanmax(np.abs(x - log.x))) <= 1e-9

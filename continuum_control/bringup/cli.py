@@ -22,6 +22,7 @@ from continuum_control.cli import config as cli_config
 from continuum_control.core.params import Config, ConfigError
 from continuum_control.core.paths import PATHS
 from continuum_control.core.plant_rules import PLANT_NAMES
+from continuum_control.core.plants import PLANTS
 
 EXIT_OK, EXIT_FAILED, EXIT_CONFIG, EXIT_INTERRUPTED = 0, 1, 2, 130
 
@@ -119,6 +120,11 @@ def make_parser() -> argparse.ArgumentParser:
     c.add_argument('--max-restarts', type=int, default=DEFAULT_MAX_RESTARTS, metavar='N',
                    help='start a node that dies mid-run again, at most N times per node and '
                         f'run (0: never; the run then fails) (default {DEFAULT_MAX_RESTARTS})')
+    c.add_argument('--robot-sim', nargs='?', const='surrogate', default=None,
+                   choices=tuple(PLANTS), metavar='PLANT',
+                   help='plant = hardware without a robot: also start robot_sim (a simulated '
+                        'robot behind the hardware topics, PLANT behind its servo, default '
+                        'surrogate) in the root namespace, with the plant\'s parameters')
     c.add_argument('--enable', action='store_true',
                    help='call the controller\'s ~/enable once the graph is up (a run with '
                         'require_enable, a real robot: it moves only after that call)')
@@ -198,7 +204,8 @@ def main(argv: Sequence[str] | None = None) -> int:
                               progress=progress, env=env,
                               max_restarts=max(0, args.max_restarts), namespace=namespace,
                               prepared=prep, before_stop=before_stop,
-                              enable=bool(getattr(args, 'enable', False)))
+                              enable=bool(getattr(args, 'enable', False)),
+                              robot_sim=getattr(args, 'robot_sim', None))
             except BringupError as e:
                 res = RunResult(name, cfg['path'], None, False, str(e), 0, 0, 0.0)
             results.append(res)

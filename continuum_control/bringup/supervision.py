@@ -16,6 +16,7 @@ from continuum_control.bringup.observer import Observer
 from continuum_control.bringup.processes import (BringupError, NodeProcess, PreparedRun,
                                                  prepare_run, start_process, stop_all)
 from continuum_control.core.loop import total_steps, tracking_steps
+from continuum_control.core import params
 from continuum_control.core.params import Config
 from continuum_control.core.paths import path_for
 
@@ -146,7 +147,7 @@ def run_one(cfg: Config, observer: Observer, out: Path, run_name: str, *, record
             progress: Progress, env: Mapping[str, str],
             max_restarts: int = DEFAULT_MAX_RESTARTS, namespace: str = '',
             prepared: PreparedRun | None = None, before_stop=None,
-            enable: bool = False) -> RunResult:
+            enable: bool = False, robot_sim: str | None = None) -> RunResult:
     """Start the graph for one configuration, wait for the end, stop it, score the bag.
 
     A node that dies mid-run is started again (at most ``max_restarts`` times per node):
@@ -168,6 +169,7 @@ def run_one(cfg: Config, observer: Observer, out: Path, run_name: str, *, record
                                env=env, namespace=namespace)
     run_id, log_dir = prepared.run_id, prepared.log_dir
     params_file, state_file, extra = prepared.params_file, prepared.state_file, prepared.extra
+    sim = None
     bag = out / run_name if record else None
     procs = prepared.procs
     restarts: dict[str, int] = {}
@@ -178,6 +180,8 @@ def run_one(cfg: Config, observer: Observer, out: Path, run_name: str, *, record
     watch = RecorderWatch(bag, max(RECORDER_SILENT, 4.0 * _flush_period(params_file))) \
         if record else None
     try:
+        if robot_sim:   # before the graph: the plant waits for the robot's sensors
+            sim = _start_robot_sim(cfg, robot_sim, prepared, launcher, env)
         prepared.release()
         # every node's endpoints, and our own run-state subscription matched (or we would
         # miss "done"), within --start-timeout
@@ -270,6 +274,8 @@ def run_one(cfg: Config, observer: Observer, out: Path, run_name: str, *, record
     finally:
         progress.end()
         stop_all(procs)
+        if sim is not None:   # the robot last: the graph no longer commands it
+            sim.stop(grace=5.0)
         for f in (state_file, state_file.with_name(ESTIMATOR_STATE)):
             try:
                 f.unlink()
@@ -297,6 +303,26 @@ def _keep_result(res: RunResult) -> None:
                       res.steps, res.total)
     except Exception as e:  # noqa: BLE001 - the bag stays as the recorder closed it
         res.notes.append(f'could not add the bringup result to the bag: {e}')
+
+
+def _start_robot_sim(cfg: Config, plant: str, prepared: PreparedRun, launcher: str,
+                     env: Mapping[str, str]) -> NodeProcess:
+    """``--robot-sim``: the simulated lab robot (``nodes/robot_sim_node.py``) for a run
+    of ``plant = hardware``, in the root namespace (the driver's place), with the plant's
+    parameters and ``sim_plant`` in ``robot_sim.yaml`` of the run directory; its log is
+    ``logs/robot_sim.log``."""
+    import yaml  # start-up cost: only with --robot-sim
+
+    if cfg['plant'] != 'hardware':
+        raise BringupError(f'--robot-sim drives plant = hardware; this run\'s plant is '
+                           f'{cfg["plant"]} (give --plant hardware or a hardware --config)')
+    values = {p.name: (list(cfg[p.name]) if isinstance(cfg[p.name], tuple) else cfg[p.name])
+              for p in params.node_params(params.PLANT)}
+    values['sim_plant'] = plant
+    path = prepared.run_dir / 'robot_sim.yaml'
+    path.write_text(yaml.safe_dump({'/**/robot_sim': {'ros__parameters': values}},
+                                   sort_keys=False), encoding='utf-8')
+    return start_process('robot_sim', path, prepared.log_dir, launcher, env, namespace='')
 
 
 def _flush_period(params_file: Path) -> float:

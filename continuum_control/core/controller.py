@@ -548,8 +548,12 @@ class ControllerCore:
         """realtime: what the last command still has to move (n,) [m]: its target minus
         the positions ``y`` (n,) [m] measured now (zero once it arrived; at most one step,
         ``dy_min``..``dy_max``: a target the robot did not take is not chased). Lockstep:
-        zero (every command is applied before the next measurement)."""
-        if self._target is None:
+        zero (every command is applied before the next measurement). Zero too when the
+        probe measured a delay: it measured it from a command to its answer, so the
+        lateness of the commands is in it already and ``in_flight`` covers it (both
+        together predicted the motion twice: 62-86 mm instead of 1.2-38 mm on the circle
+        with a one-step measurement delay under a load of 8)."""
+        if self._target is None or self.delay > 0:
             return np.zeros(self.n)
         return np.clip(self._target - np.asarray(y, float), self.bounds.dy_min,
                        self.bounds.dy_max)

@@ -76,6 +76,8 @@ class _Occluded:
 OCCLUDED = _Occluded()
 #: seen steps whose J gives the trend the tip is predicted on while the tracker is lost
 J_TREND = 50
+#: lockstep, the operator holds: the paused step's status again after this long [s]
+PAUSE_SAY = 1.0
 #: the inputs of a step besides the measurement, as ``Inputs.bad`` names them
 REFERENCE, ESTIMATE = 'reference', 'jacobian_estimator/status'
 #: tolerance [m] when comparing the increment the plant applied with the one commanded
@@ -179,6 +181,9 @@ class Decision:
     log: list = field(default_factory=list)
     end: RunEnd | None = None
     remind: bool = False
+    #: lockstep, the operator holds: the step is not answered (the plant waits); a
+    #: ``status`` (about once a second) says why, published without answering
+    pause: bool = False
 
     @property
     def waiting(self) -> bool:
@@ -231,6 +236,7 @@ class ControllerSession:
         #: the operator: enabled (require_enable: not before ~/enable), held (why) or not
         self.enabled = not bool(cfg['require_enable'])
         self.operator_hold: str | None = None
+        self._paused_said: tuple | None = None   # ((step, why), when) said last
         #: the tracker lost: the last tip seen and the positions then, steps predicted
         self._x_seen: np.ndarray | None = None
         self._seen_step = -1
@@ -597,14 +603,24 @@ class ControllerSession:
         return True, 'resumed: the robot moves from the next step'
 
     def _hold_operator(self, inp: Inputs, why: str) -> Decision:
-        """Not enabled, or held: no motion (a zero command: lockstep goes on in time)."""
+        """Not enabled, or held: no motion. Realtime: a zero command (the robot's clock
+        goes on); lockstep: no command, so the plant does not advance either (the run
+        pauses at this step: its numbers do not depend on when the operator acts)."""
         k = inp.k
         phase = self._phase_now(k)
-        if phase == TRACK:
-            self.core.hold(StepCode.HELD_OPERATOR, why)
         st = self._status(k, StepCode.HELD_OPERATOR, why, phase, J=self.J, K=self._K(),
                           **self._age(k, inp.now))
-        return self._answer(st, np.zeros(self.n), inp)
+        if self.realtime:
+            if phase == TRACK:
+                self.core.hold(StepCode.HELD_OPERATOR, why)
+            return self._answer(st, np.zeros(self.n), inp)
+        # (lockstep: the step is decided again once allowed, the controller as it was)
+        said = self._paused_said
+        if said is not None and said[0] == (k, why) and inp.now - said[1] < PAUSE_SAY:
+            return Decision(pause=True)
+        self._paused_said = ((k, why), inp.now)
+        self._complete(st, inp)
+        return Decision(st, None, pause=True)
 
     def _phase_now(self, k: int) -> str:
         if self.probe is not None and not self.probe.done:

@@ -313,6 +313,17 @@ class ControllerNode(Node):
             self._probe_report() if self.session.wants_report else None,
             self._gone() if waited >= self.session.timeout else frozenset()))
         self._say(d.log)
+        if d.pause:   # lockstep, the operator holds: say why, do not answer (plant waits)
+            if d.status is not None:
+                # on the run state only: controller/status is the step's answer (the
+                # estimator pairs it), which comes once the operator lets it go on
+                st = d.status
+                self.last_status = st
+                self._sign(st)
+                self.pub_phase.publish(st.to_msg(stamp_from_step(k, self.rate), self.m,
+                                                 self.n))
+                self.phase_key, self.phase_time = None, time.monotonic()
+            return
         if not d.waiting:
             self._answer(k, d)
         elif d.remind and self.cache is not None and \
