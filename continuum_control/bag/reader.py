@@ -78,10 +78,13 @@ def count_deficit(metadata: dict | None, counts: Mapping[str, int]) -> str | Non
             (', ...' if len(top) > 5 else '') + '): partial')
 
 
-#: ``custom_data`` keys the recorder writes, and what each count means
+#: ``custom_data`` keys of the recorder's per-topic counts (``nodes/recorder_node.py``)
+LOST_KEY = 'recorder_lost'
+DROPPED_KEY = 'recorder_dropped'
+#: what each count means
 RECORDER_COUNTS = {
-    'recorder_lost': 'messages DDS reported lost before the recorder took them',
-    'recorder_dropped': 'messages received but refused by the bag (e.g. a second type)',
+    LOST_KEY: 'messages DDS reported lost before the recorder took them',
+    DROPPED_KEY: 'messages received but refused by the bag (e.g. a second type)',
 }
 
 

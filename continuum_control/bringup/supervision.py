@@ -192,7 +192,8 @@ def run_one(cfg: Config, observer: Observer, out: Path, run_name: str, *, record
             if enable:
                 ok, text = observer.trigger('controller/enable', start_timeout)
                 progress.show(f'[{path}] {service}: {text}', True)
-                notes.append(f'enabled by the bringup (--enable): {text}')
+                notes.append(f'enabled by the bringup (--enable): {text}' if ok else
+                             f'--enable: {service} did not enable the robot: {text}')
             else:
                 progress.show(f'[{path}] the controller holds until {service} is called '
                               '(std_srvs/srv/Trigger; or run with --enable)', True)

@@ -212,15 +212,19 @@ class HardwarePlant:
         tip = self._tip.value if self._tip is not None else np.zeros(3)
         return np.linspace(np.zeros(3), tip, n)
 
-    def _measure(self) -> Measurement:
+    def staleness(self) -> tuple[dict[str, float], str]:
+        """Now: each sensor's sample age [s] (inf: none came) and the text naming the
+        ones older than ``max_age`` ('' when all are fresh)."""
         now = self.clock()
-        ages = {}
-        for name, s in (('tracker', self._tip), ('joint_states', self._joints),
-                        ('tensions', self._tau)):
-            ages[name] = float('inf') if s is None else now - s.t
-        self.ages = ages
-        self.stale = ', '.join(f'{n} {a:.3f} s old' if np.isfinite(a) else f'{n} never came'
+        ages = {name: float('inf') if s is None else now - s.t
+                for name, s in (('tracker', self._tip), ('joint_states', self._joints),
+                                ('tensions', self._tau))}
+        return ages, ', '.join(f'{n} {a:.3f} s old' if np.isfinite(a) else f'{n} never came'
                                for n, a in ages.items() if a > self.max_age)
+
+    def _measure(self) -> Measurement:
+        ages, self.stale = self.staleness()
+        self.ages = ages
         #: only the tracker is stale: the joint states can go out without the tip
         self.tracker_only = bool(self.stale) and ages['tracker'] > self.max_age and \
             ages['joint_states'] <= self.max_age and ages['tensions'] <= self.max_age and \

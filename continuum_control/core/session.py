@@ -382,13 +382,14 @@ class ControllerSession:
             return self._refused(inp, meas_bad)
         self.streak.accepted()
         self._measured(inp, first)
-        self._remember_y(inp)
-        self._x_seen, self._seen_step = np.array(inp.x, dtype=float), inp.k
         self.predicted = 0
-        if self.J is not None:   # the J in use at each seen step (its trend: _occluded)
-            self._J_of[inp.k] = np.array(self.J, dtype=float)
-            for s in [s for s in self._J_of if s < inp.k - J_TREND]:
-                del self._J_of[s]
+        if self.cfg['occlusion_max'] > 0.0:   # what a prediction starts from (_occluded)
+            self._remember_y(inp)
+            self._x_seen, self._seen_step = np.array(inp.x, dtype=float), inp.k
+            if self.J is not None:   # the J in use at each seen step (its trend)
+                self._J_of[inp.k] = np.array(self.J, dtype=float)
+                while next(iter(self._J_of)) < inp.k - J_TREND:   # (steps in order)
+                    del self._J_of[next(iter(self._J_of))]
         if self.track_start is None and self.probe is None and not self.finished:
             d = self._join(inp)
             if d is not None:
@@ -485,12 +486,19 @@ class ControllerSession:
         return self._answer(st, None, inp, resend=False, end=self._end(True, reason))
 
     def _hold_bad(self, inp: Inputs, bad: dict[str, str], phase: str) -> Decision:
-        k = inp.k
         why = '; '.join(f'{t}: {r}' for t, r in bad.items())
+        return self._hold(inp, StepCode.HELD_BAD_INPUT, why, phase,
+                          f'bad input dropped, holding: {why}')
+
+    def _hold(self, inp: Inputs, code: StepCode, why: str, phase: str,
+              reason: str | None = None) -> Decision:
+        """Answer step ``inp.k`` with no motion (a zero command), ``code`` and ``reason``
+        (default ``why``); while tracking the core holds too (``why``)."""
+        k = inp.k
         if phase == TRACK:
-            self.core.hold(StepCode.HELD_BAD_INPUT, why)
-        st = self._status(k, StepCode.HELD_BAD_INPUT, f'bad input dropped, holding: {why}',
-                          phase, J=self.J, K=self._K(), **self._age(k, inp.now))
+            self.core.hold(code, why)
+        st = self._status(k, code, why if reason is None else reason, phase, J=self.J,
+                          K=self._K(), **self._age(k, inp.now))
         return self._answer(st, np.zeros(self.n), inp)
 
     # -- the tracker lost (occlusion_max) ----------------------------------------------------
@@ -502,8 +510,9 @@ class ControllerSession:
         k = inp.k
         self.predicted += 1
         self._measured(inp, first)
-        self._remember_y(inp)
         limit = int(round(float(self.cfg['occlusion_max']) * self.rate))
+        if limit:
+            self._remember_y(inp)
         tracking = (self.track_start is not None and k >= self.track_start
                     and (self.probe is None or self.probe.done))
         # what the tracker would have measured: the tip answers the positions of ``delay``
@@ -511,15 +520,14 @@ class ControllerSession:
         d = self.core.delay
         y_now, y_prev = self._y_of.get(k - d), self._y_of.get(k - d - 1)
         if self.predicted == 1:
-            self._x_pred = self._x_seen
+            self.x_predicted = self._x_seen
             y_prev = self._y_of.get(self._seen_step - d)
         if tracking and self.J is not None and self._x_seen is not None and \
                 y_now is not None and y_prev is not None and \
                 self.predicted <= limit and not self.finished:
             # the tip moved by J times the motion, step by step, J on its trend of the
             # seen steps before (J changes along the path: a fixed one drifts further)
-            x = self._x_pred + self._J_trend(k) @ (y_now - y_prev)
-            self._x_pred = x
+            x = self.x_predicted + self._J_trend(k) @ (y_now - y_prev)
             self.x_predicted = x
             ref = inp.reference
             if ref is None:   # the trajectory answers tips: none came, the path says it
@@ -534,12 +542,8 @@ class ControllerSession:
         why = (f'the tracker lost for {self.predicted} steps'
                + (f' (more than occlusion_max = {float(self.cfg["occlusion_max"]):g} s)'
                   if tracking and limit else '') + ': holding until it is back')
-        phase = self._phase_now(k)
-        if phase == TRACK:
-            self.core.hold(StepCode.HELD_STALE, why)
-        st = self._status(k, StepCode.HELD_STALE, why, phase, J=self.J, K=self._K(),
-                          **self._age(k, inp.now))
-        return self._answer(st, np.zeros(self.n), replace(inp, x=None))
+        return self._hold(replace(inp, x=None), StepCode.HELD_STALE, why,
+                          self._phase_now(k))
 
     def _J_trend(self, k: int) -> np.ndarray:
         """The J (m, n) of step ``k`` extrapolated from the J in use over the last
@@ -608,13 +612,11 @@ class ControllerSession:
         pauses at this step: its numbers do not depend on when the operator acts)."""
         k = inp.k
         phase = self._phase_now(k)
+        if self.realtime:
+            return self._hold(inp, StepCode.HELD_OPERATOR, why, phase)
+        # (lockstep: the step is decided again once allowed, the controller as it was)
         st = self._status(k, StepCode.HELD_OPERATOR, why, phase, J=self.J, K=self._K(),
                           **self._age(k, inp.now))
-        if self.realtime:
-            if phase == TRACK:
-                self.core.hold(StepCode.HELD_OPERATOR, why)
-            return self._answer(st, np.zeros(self.n), inp)
-        # (lockstep: the step is decided again once allowed, the controller as it was)
         said = self._paused_said
         if said is not None and said[0] == (k, why) and inp.now - said[1] < PAUSE_SAY:
             return Decision(pause=True)

@@ -124,9 +124,9 @@ class HardwareIO:
         out = [f'{name} on {self.topics.get(name, name)} (never came)'
                for name, ok in self.plant.ready().items() if not ok]
         if not out:   # measurement 0 only of fresh samples
-            self.plant.reset()
-            if self.plant.stale:
-                out.append(f'fresh samples ({self.plant.stale})')
+            stale = self.plant.staleness()[1]
+            if stale:
+                out.append(f'fresh samples ({stale})')
         if self.pub.get_subscription_count() < 1:
             out.append(f'a subscriber of {self.pub.topic_name} (the robot\'s command '
                        'controller)')

@@ -427,13 +427,18 @@ class PlantNode(Node):
 
     def _checked(self, dy: np.ndarray) -> np.ndarray:
         """``dy`` when the command gate passes it, else zero (refused: counted, warned)."""
+        ok = self._gate(dy, self.plant.y)
+        return np.zeros(self.n) if ok is None else ok
+
+    def _gate(self, dy: np.ndarray, y: np.ndarray) -> np.ndarray | None:
+        """The command gate for ``dy`` (n,) [m] from the positions ``y`` (n,) [m]: ``dy``
+        when it passes, None when refused (counted, warned)."""
         try:
-            return gates.check_command(dy, self.plant.y, self.step_max, self.y_min,
-                                       self.y_max)
+            return gates.check_command(dy, y, self.step_max, self.y_min, self.y_max)
         except gates.Implausible as e:
             self.refused += 1
             self.guard.reject('command', e)
-            return np.zeros(self.n)
+            return None
 
     def _on_status(self, msg) -> None:
         """The controller's run state (``controller/phase``) says the path is done (for
@@ -505,11 +510,7 @@ class PlantNode(Node):
             act = self.targets.increment(ns, dy, self.plant.y)
             self.guard.drop('command', f'not applied: {act.why}')
             return np.zeros(self.n)
-        try:
-            gates.check_command(dy, base, self.step_max, self.y_min, self.y_max)
-        except gates.Implausible as e:
-            self.refused += 1
-            self.guard.reject('command', e)
+        if self._gate(dy, base) is None:
             return np.zeros(self.n)
         act = self.targets.increment(ns, dy, self.plant.y)
         if not act.late:

@@ -56,6 +56,9 @@ from continuum_control.bag import (
     table_qos_dict,
 )
 from continuum_control.bag.clockgate import FOREIGN_CLOCK_KEY, ClockGate, foreign_publishers
+# the custom_data keys of the per-topic counts of messages DDS reported lost, and of those
+# received but not recorded (the analysis reads them by the same names)
+from continuum_control.bag.reader import DROPPED_KEY, LOST_KEY
 from continuum_control.bag.runconfig import RUN_CONFIG_TOPIC, assemble_config
 from continuum_control.bag.writer import BagWriteError
 from continuum_control.core.params import ConfigError
@@ -83,12 +86,8 @@ __all__ = ['EXIT_WRITE_ERROR', 'LOST_KEY', 'RecorderNode', 'main']
 
 #: exit code of a recorder whose bag could not be written (the bringup does not restart it)
 EXIT_WRITE_ERROR = 3
-#: ``custom_data`` key of the per-topic counts of messages DDS reported lost
-LOST_KEY = 'recorder_lost'
 #: messages taken from one subscription in one callback (:meth:`RecorderNode._on_batch`)
 DRAIN_MAX = 500
-#: ``custom_data`` key of the per-topic counts of messages received but not recorded
-DROPPED_KEY = 'recorder_dropped'
 #: a write error met while closing the bag (main exits with EXIT_WRITE_ERROR)
 _WRITE_FAILED: list[str] = []
 
