@@ -78,3 +78,18 @@ def test_a_lagged_slot_holds_the_step_before():
 def test_required_slots_must_be_slots():
     with pytest.raises(ValueError, match='required'):
         StepJoin({'tip': 0}, required=('tip', 'joint_states'))
+
+
+def test_fill_gives_the_open_steps_without_an_input_that_value_only():
+    """The tip of steps the tracker did not see: open steps with joint states and no tip,
+    not a step already answered, already having a tip or marked bad."""
+    j = controller_join()
+    for k in (1, 2, 3, 4, 5):
+        j.put('joint_states', k, f'js{k}')
+    j.put('tip', 1, 'x1')
+    j.done(1)
+    j.put('tip', 3, 'x3')
+    j.mark_bad('tip', 4, 'not finite')
+    j.fill('tip', 'lost', where='joint_states')
+    assert [j.get('tip', k) for k in (2, 3, 5)] == ['lost', 'x3', 'lost']
+    assert not j.has('tip', 4) and not j.has('tip', 6)

@@ -8,8 +8,8 @@ import numpy as np
 from continuum_control.core import params
 from continuum_control.core.paths import path_for
 from continuum_control.core.plants import make_plant
-from continuum_control.core.session import (OCCLUDED, ControllerSession, Inputs, Joints,
-                                            reference_at)
+from continuum_control.core.session import (OCCLUDED, OCCLUDED_AFTER, ControllerSession,
+                                            Inputs, Joints, reference_at)
 from continuum_control.core.status import StepCode
 
 
@@ -58,3 +58,14 @@ def test_without_occlusion_max_a_lost_tip_holds_at_once():
     cfg, out = _run(occlusion_max=0.0)
     assert all(out[k][0].code == StepCode.HELD_STALE for k in range(100, 160))
     assert 'the tracker lost for 1 steps: holding until it is back' in out[100][0].reason
+
+
+def test_the_tracker_is_lost_after_occluded_after_periods_only_in_realtime_with_occlusion():
+    cfg = params.validate(dict(timing='realtime', occlusion_max=0.5))
+    s = ControllerSession(cfg)
+    period = 1.0 / float(cfg['rate'])
+    assert not s.tracker_lost(0.9 * OCCLUDED_AFTER * period)
+    assert s.tracker_lost(OCCLUDED_AFTER * period)
+    for other in (dict(timing='lockstep', occlusion_max=0.5),
+                  dict(timing='realtime', occlusion_max=0.0)):
+        assert not ControllerSession(params.validate(other)).tracker_lost(1e3)

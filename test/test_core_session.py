@@ -15,7 +15,7 @@ from continuum_control.core.plants import make_plant
 from continuum_control.core.probe import probe_step_count, surrogate_jacobian
 from continuum_control.core.session import (
     ESTIMATE, JOIN_WAIT, REPORT_WAIT, ControllerSession, Decision, Estimate, Inputs, Joints)
-from continuum_control.core.status import StepCode, StepStatus
+from continuum_control.core.status import Health, StepCode, StepStatus, controller_health
 
 RATE = 100.0
 
@@ -299,8 +299,8 @@ def test_joined_on_a_reference_it_tracks_with_the_latched_model():
     cfg, s = _session(path='circle', estimate_stiffness=True, measurement_timeout=0.2)
     J = np.array([[0.01, -19.0, 21.0], [1.0, -12.0, -13.0]])
     K = np.diag([80.0, 420.0, 380.0])
-    s.take_latched(J, None, now=3.0)
-    s.take_latched(None, K, now=3.0)
+    s.take_latched(jacobian=J, now=3.0)
+    s.take_latched(stiffness=K, now=3.0)
     P = probe_step_count(cfg)
     k = P + 5
     x0, jm = _home(cfg)
@@ -356,3 +356,21 @@ def test_joining_past_step_0_restores_the_increment_applied_last():
     assert s.decide(Inputs(7, x0, Joints(jm.y, jm.tau, vel), None, None)).waiting
     assert s.probe is None and s.started
     assert np.array_equal(s.core.dy_prev, vel / RATE)
+
+
+def test_the_health_on_diagnostics_follows_the_last_status_and_its_age():
+    """OK tracking, WARN held or recovering, ERROR after a fault, STALE when silent past
+    the timeout (not after DONE), the status's reason as the message."""
+    def st(code, reason='why'):
+        return StepStatus(step=7, code=code, reason=reason, phase='track', dy=np.zeros(2))
+    assert controller_health(None, 0.0, 1.0)[0] == Health.STALE
+    level, text, values = controller_health(st(StepCode.SOLVED, 'tracking'), 0.1, 1.0, 3)
+    assert (level, text) == (Health.OK, 'tracking')
+    assert values == {'step': 7, 'code': 'SOLVED', 'phase': 'track', 'late cycles': 3}
+    assert controller_health(st(StepCode.HELD_STALE), 0.1, 1.0)[0] == Health.WARN
+    assert controller_health(st(StepCode.RECOVERING), 0.1, 1.0)[0] == Health.WARN
+    assert controller_health(st(StepCode.FAULT_REFUSED), 0.1, 1.0)[0] == Health.ERROR
+    assert controller_health(st(StepCode.PROBE_FAILED), 0.1, 1.0)[0] == Health.ERROR
+    assert controller_health(st(StepCode.SOLVED), 2.0, 1.0)[:2] == (
+        Health.STALE, 'no measurement for 2.0 s')
+    assert controller_health(st(StepCode.DONE), 2.0, 1.0)[0] == Health.OK

@@ -36,7 +36,7 @@ def test_controller_with_exit_when_done_ends_its_spin_after_done_and_logs_once(
         while ros_context.ok() and time.monotonic() < deadline:
             g.executor.spin_once(timeout_sec=0.01)
         assert not ros_context.ok(), 'the controller did not end the spin'
-        assert ctrl.exit_requested and ctrl.session.finished
+        assert ctrl.end.requested and ctrl.session.finished
         assert g.monitor.done
         # realtime: the plant kept ticking for EXIT_GRACE, so several DONE statuses ...
         assert sum(1 for s in g.monitor.status_log if s.code == StepCode.DONE) > 1
@@ -54,7 +54,7 @@ def test_controller_without_exit_when_done_keeps_running(ros_context):
     try:
         assert g.run(60)
         assert not g.spin_until(lambda: not ros_context.ok(), EXIT_GRACE + 0.5)
-        assert not ctrl.exit_requested
+        assert not ctrl.end.requested
     finally:
         g.close()
 

@@ -394,8 +394,10 @@ def test_estimator_gone_then_restarted_rejoins(ros_context):
         g.stop(params.ESTIMATOR)
         k_gone = mon.last_step
         # the controller goes on with the last J and says how old it is
+        # (step k_gone + 1 may still have the estimator's last status: wait past it)
         assert g.spin_until(lambda: any(s.level == 1 and s.phase == 'track'
-                                        and s.step > k_gone for s in mon.status.values()), 10.0)
+                                        and s.step > k_gone + 1
+                                        for s in mon.status.values()), 10.0)
         old = [s for s in mon.status.values() if s.step > k_gone + 1]
         assert old and all(int(s.values['jacobian_age_steps']) >= 1 for s in old)
         assert any(float(s.values['jacobian_age_s']) > 0.3 for s in old)

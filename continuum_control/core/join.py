@@ -91,6 +91,14 @@ class StepJoin:
         return [n for n in (self.required if names is None else names)
                 if k not in self.values[n] and n not in marks]
 
+    def fill(self, name: str, value: Any, where: str) -> None:
+        """Put ``value`` as input ``name`` of every open step (after :attr:`last`, not
+        marked bad) that has ``where`` but not ``name`` (the tip of a step the tracker did
+        not see)."""
+        for k in [k for k in self.values[where] if k > self.last and not self.has(name, k)
+                  and k not in self.bad]:
+            self.put(name, k, value)
+
     def complete(self) -> list[int]:
         """Steps not answered yet whose required inputs are all there (good or bad),
         oldest first."""

@@ -74,6 +74,9 @@ class _Occluded:
 
 #: the tip of a step whose tracker saw nothing (the node's join puts it)
 OCCLUDED = _Occluded()
+#: realtime, ``occlusion_max``: joint states without their tip while the last tip is this many
+#: periods old: the tracker lost (not a tip a moment behind its joint states)
+OCCLUDED_AFTER = 2.5
 #: seen steps whose J gives the trend the tip is predicted on while the tracker is lost
 J_TREND = 50
 #: lockstep, the operator holds: the paused step's status again after this long [s]
@@ -332,12 +335,14 @@ class ControllerSession:
         if est.J is not None and (self.J_step is None or k >= self.J_step):
             self._take_J(est.J, est.K, k, now)
 
-    def take_latched(self, J: np.ndarray | None, K: np.ndarray | None, now: float) -> None:
-        """A restarted controller: the latched J / K (gated), used while it has none."""
-        if J is not None and self.J is None:
-            self._take_J(J, None, None, now)
-        if K is not None and self.K is None:
-            self.K = K
+    def take_latched(self, *, now: float, jacobian: np.ndarray | None = None,
+                     stiffness: np.ndarray | None = None) -> None:
+        """A restarted controller: the latched J (m, n) / K (n, n) (gated; named as their
+        topics), used while it has none; ``now`` [s]."""
+        if jacobian is not None and self.J is None:
+            self._take_J(jacobian, None, None, now)
+        if stiffness is not None and self.K is None:
+            self.K = stiffness
 
     def _age(self, k: int, now: float) -> dict:
         if self.J is None:
@@ -502,6 +507,12 @@ class ControllerSession:
         return self._answer(st, np.zeros(self.n), inp)
 
     # -- the tracker lost (occlusion_max) ----------------------------------------------------
+    def tracker_lost(self, tip_age: float) -> bool:
+        """realtime, ``occlusion_max``: the last tip is ``tip_age`` [s] old, more than
+        :data:`OCCLUDED_AFTER` periods: a step with joint states and no tip is occluded."""
+        return (self.realtime and float(self.cfg['occlusion_max']) > 0.0
+                and tip_age >= OCCLUDED_AFTER / self.rate)
+
     def _occluded(self, inp: Inputs, first: bool) -> Decision:
         """A step without a tip: while tracking, for up to ``occlusion_max`` [s], the tip
         is predicted from the last one seen, moved by J times the actuators' motion since

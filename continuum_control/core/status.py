@@ -126,3 +126,32 @@ class StepStatus:
     run_id: str = ''
     instance: str = ''
     intruders: str = ''
+
+
+class Health(IntEnum):
+    """A node's health, as ``diagnostic_msgs/DiagnosticStatus`` levels (``/diagnostics``)."""
+
+    OK = 0
+    WARN = 1
+    ERROR = 2
+    STALE = 3
+
+
+def controller_health(st: 'StepStatus | None', silent: float, timeout: float,
+                      late_cycles: int = 0) -> tuple[Health, str, dict]:
+    """The controller's health from its last status ``st`` and the time ``silent`` [s]
+    since its last measurement (``timeout`` [s]: ``measurement_timeout``): OK while it
+    tracks or probes, WARN while it holds or recovers, ERROR after a fault or a failed
+    probe, STALE without a measurement for ``timeout``; the status's reason as the message.
+    """
+    if st is None:
+        return Health.STALE, 'no measurement answered yet', {}
+    values = {'step': st.step, 'code': st.code.name, 'phase': st.phase,
+              'late cycles': late_cycles}
+    if silent > timeout and st.code != StepCode.DONE:
+        return Health.STALE, f'no measurement for {silent:.1f} s', values
+    if st.code in (StepCode.FAULT_REFUSED, StepCode.PROBE_FAILED):
+        return Health.ERROR, st.reason, values
+    if st.code.held and st.code != StepCode.DONE or st.code == StepCode.RECOVERING:
+        return Health.WARN, st.reason, values
+    return Health.OK, st.reason, values

@@ -2,11 +2,9 @@
 
 Every decision of a step (probe, tracking start, tracking, holds, lock-out, end, mid-run
 join) is :class:`core.session.ControllerSession`'s (docs/DESIGN.md, "One controller
-step"). This node parses and gates the inputs (a message with NaN / inf / a wrong size or
-refused by a gate of ``core/gates.py`` is dropped with a throttled warning and marks its
-step's input bad, unless a good value is there), takes them only from this run in stamp
-order (``nodes/identity.py``), joins them by step (``core.join.StepJoin``: lockstep the
-oldest complete step, realtime the newest), hands each to
+step"). This node parses and gates the inputs (``nodes/inputs.py``: a bad message is
+dropped, named, and marks its step's input bad), joins them by step (``core.join``:
+lockstep the oldest complete step, realtime the newest), hands each to
 :meth:`ControllerSession.decide` and publishes the answer: per measurement k one
 ``controller/status`` and, unless nothing is commanded, one ``command`` (dy [m]), both
 stamped t_k, status first; ``controller/phase`` (latched) repeats it when the run state
@@ -14,15 +12,12 @@ stamped t_k, status first; ``controller/phase`` (latched) repeats it when the ru
 once per :data:`PHASE_PERIOD` while steps are answered. A measurement received twice gets
 the cached answer again; no measurement for ``measurement_timeout`` [s] (steady clock):
 HELD_STALE once, stamped with the step waited for, on ``controller/phase`` (realtime also
-on ``controller/status``: the core held). Lockstep waits for the inputs of a step
-however long (the session decides nothing on a wall-clock timeout); past
-``measurement_timeout`` it re-publishes its last answer once per timeout, for a restarted
-node that missed it. A restarted plant at step 0 starts a
-new session. Joining mid-run it takes the latched ``jacobian`` / ``stiffness`` until the
-first estimator status and the probe's noise and dead band from the estimator's latched
-report. ``exit_when_done`` (start-up only; the launch file sets it): the node ends
-:data:`EXIT_GRACE` s after the run's end, exit 0 after DONE, :data:`EXIT_RUN_FAILED` and
-``fatal: <reason>`` after PROBE_FAILED / FAULT_REFUSED.
+on ``controller/status``). Lockstep waits for a step's inputs however long, re-publishing
+its last answer once per timeout for a restarted node that missed it. A restarted plant
+at step 0 starts a new session; joining mid-run it takes the latched ``jacobian`` /
+``stiffness`` until the first estimator status. ``exit_when_done``
+(:class:`nodes.run.EndOfRun`): exit 0 after DONE, :data:`EXIT_RUN_FAILED` after
+PROBE_FAILED / FAULT_REFUSED.
 """
 from __future__ import annotations
 
@@ -35,17 +30,17 @@ from continuum_control.core.identity import NEW_RUN
 from continuum_control.core.join import StepJoin
 from continuum_control.core.session import (
     ESTIMATE, MEASUREMENT, OCCLUDED, REFERENCE, ControllerSession, Inputs)
-from continuum_control.core.status import StepCode
+from continuum_control.core.status import StepCode, controller_health
 from continuum_control.nodes import inputs, protocol
 from continuum_control.nodes.common import (
     BadInput, BadInputGuard, declare_table_params, run_node, stamp_from_step)
 from continuum_control.nodes.config import ConfigReporter
-from continuum_control.nodes.diagnostics import Diagnostics, Level
+from continuum_control.nodes.diagnostics import Diagnostics
+from continuum_control.nodes.guard import log_lines
 from continuum_control.nodes.identity import NodeIdentity
 from continuum_control.nodes.inputs import Input, InputPort
-from continuum_control.nodes.run import FAST_EXIT, FatalNodeError
+from continuum_control.nodes.run import FAST_EXIT, EndOfRun
 
-from rcl_interfaces.msg import ParameterDescriptor, ParameterType
 from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
 from std_srvs.srv import Trigger
@@ -54,9 +49,6 @@ from std_srvs.srv import Trigger
 INPUTS = {'tip': 0, 'joint_states': 0, 'reference': 0, ESTIMATE: 0}
 #: the latched inputs, only until the first estimator status (joining a run in progress)
 LATCHED_INPUTS = ('jacobian', 'stiffness')
-#: realtime, occlusion_max: joint states without their tip while the last tip is this many
-#: periods old: the tracker lost (not a tip a moment behind its joint states)
-OCCLUDED_AFTER = 2.5
 #: wall time [s] between the end of the run and the exit (``exit_when_done``)
 EXIT_GRACE = 1.0
 #: the exit code of a run that failed (``exit_when_done``: PROBE_FAILED, FAULT_REFUSED)
@@ -73,12 +65,7 @@ class ControllerNode(Node):
     def __init__(self, **kwargs):
         super().__init__('controller', **kwargs)
         self.cfg = declare_table_params(self, params.CONTROLLER, on_change=self._on_params)
-        self.declare_parameter('exit_when_done', False, ParameterDescriptor(
-            type=ParameterType.PARAMETER_BOOL, read_only=True,
-            description='start-up only: end the node (exit code 0) once the path is done'))
-        self.exit_when_done = bool(self.get_parameter('exit_when_done').value)
-        self._exit_timer, self.exit_requested = None, False
-        self._exit_failure: str | None = None   # the reason a failed run ends the node
+        self.end = EndOfRun(self, EXIT_GRACE, EXIT_RUN_FAILED)
         self.guard = BadInputGuard(self.get_logger())
         self.steady = Clock(clock_type=ClockType.STEADY_TIME)
         self.rate = float(self.cfg['rate'])
@@ -109,40 +96,20 @@ class ControllerNode(Node):
                                 lambda req, resp, name=name: self._on_operator(name, resp))
             for name in ('enable', 'hold', 'resume')]
         self.last_status = None
-        self.diagnostics = Diagnostics(self, self._diagnose)
-        s = self.session
+        self.diagnostics = Diagnostics(self, lambda: controller_health(
+            self.last_status, time.monotonic() - self.last_meas_time, self.session.timeout,
+            self.session.late_cycles))
         self.get_logger().info(
             f'controller {self.cfg["timing"]} at {self.rate:g} Hz: '
             f'{"probe" if self.cfg["jacobian_init"] == "probe" else "surrogate Jacobian"}, '
-            f'then {s.n_track} tracking steps on the {s.path.shape}')
+            f'then {self.session.n_track} tracking steps on the {self.session.path.shape}')
 
     # ------------------------------------------------------------------ state
-    def _diagnose(self) -> tuple[Level, str, dict]:
-        """``/diagnostics``: OK while it tracks or probes, WARN while it holds or recovers,
-        ERROR after a fault or a failed probe, STALE without a measurement for
-        ``measurement_timeout`` (the last status's reason as the message)."""
-        st = self.last_status
-        if st is None:
-            return Level.STALE, 'no measurement answered yet', {}
-        values = {'step': st.step, 'code': st.code.name, 'phase': st.phase,
-                  'late cycles': self.session.late_cycles}
-        silent = time.monotonic() - self.last_meas_time
-        if silent > self.session.timeout and st.code != StepCode.DONE:
-            return Level.STALE, f'no measurement for {silent:.1f} s', values
-        if st.code in (StepCode.FAULT_REFUSED, StepCode.PROBE_FAILED):
-            return Level.ERROR, st.reason, values
-        if st.code.held and st.code != StepCode.DONE or st.code == StepCode.RECOVERING:
-            return Level.WARN, st.reason, values
-        return Level.OK, st.reason, values
-
     def _on_operator(self, name: str, resp):
         """A call of ``~/enable`` / ``~/hold`` / ``~/resume``: the session's answer (done,
         or refused with the reason), logged; every step's status says it from then on."""
         ok, text = getattr(self.session, name)()
-        if ok:
-            self.get_logger().warning(f'~/{name}: {text}')
-        else:
-            self.get_logger().info(f'~/{name}: {text}')
+        log_lines(self.get_logger(), [('warning' if ok else 'info', f'~/{name}: {text}')])
         resp.success, resp.message = bool(ok), text
         return resp
 
@@ -179,16 +146,6 @@ class ControllerNode(Node):
         self.session.configure(cfg)
         self.tip_gate.jump = self.session.bounds.tip_jump
 
-    def _say(self, lines) -> None:
-        log = self.get_logger()   # one call site per severity (rclpy requires it)
-        for level, text in lines:
-            if level == 'error':
-                log.error(text)
-            elif level == 'warning':
-                log.warning(text)
-            else:
-                log.info(text)
-
     # ------------------------------------------------------------------ input
     def _inputs(self) -> tuple[Input, ...]:
         """The inputs (``nodes/inputs.py``): a message that does not parse or that a gate
@@ -213,7 +170,8 @@ class ControllerNode(Node):
                   join=ESTIMATE, mark_bad=True),
             *(Input(t, lambda msg, t=t, shape=shape: protocol.parse_matrix(msg, shape, t),
                     step=inputs.NO_STEP, gates=lambda k, M, check=check: check(M, b()),
-                    order=inputs.LATCHED, take=lambda k, M, t=t: self._take_latched(t, M))
+                    order=inputs.LATCHED, take=lambda k, M, t=t: self.session.take_latched(
+                        **{t: M}, now=time.monotonic()))
               for t, shape, check in (('jacobian', (m, n), gates.check_jacobian),
                                       ('stiffness', (n, n), gates.check_stiffness))),
         )
@@ -222,17 +180,6 @@ class ControllerNode(Node):
         """A measurement part in order: the measurements are not stale."""
         self.last_meas_time = time.monotonic()
         return value
-
-    def _mark_occluded(self, now: float) -> None:
-        """realtime, ``occlusion_max``: the steps whose joint states came but whose tip has
-        not while the last tip is more than :data:`OCCLUDED_AFTER` periods old get the tip
-        ``OCCLUDED`` (the session predicts it, or holds)."""
-        if now - self.last_tip_time < OCCLUDED_AFTER / self.rate:
-            return
-        j = self.join
-        for k in [k for k in j.values['joint_states'] if k > j.last and not j.has('tip', k)
-                  and k not in j.bad]:
-            j.put('tip', k, OCCLUDED)
 
     def _take_tip(self, k: int, x):
         """A tip in order; a re-published one is answered again from the cache."""
@@ -262,7 +209,7 @@ class ControllerNode(Node):
         counted; a good status of the step stands), the latched inputs dropped; lockstep
         joined, realtime taken at once."""
         gated, refused, log = self.session.gate_estimate(k, st)
-        self._say(log)
+        log_lines(self.get_logger(), log)
         for s in self.latched_subs:
             self.destroy_subscription(s)
         self.latched_subs = []
@@ -277,11 +224,6 @@ class ControllerNode(Node):
         self._try()
         return None
 
-    def _take_latched(self, topic: str, M) -> None:
-        """A latched J (``jacobian``) or K (``stiffness``), gated, for the session."""
-        self.session.take_latched(*((M, None) if topic == 'jacobian' else (None, M)),
-                                  time.monotonic())
-
     def _probe_report(self) -> tuple | None:
         """(sigma_tau, deadband) of the estimator's latched report (None: no report; None
         each when not in it, or malformed: dropped, named)."""
@@ -294,17 +236,10 @@ class ControllerNode(Node):
 
     # ------------------------------------------------------------------ stepping
     def _try(self) -> None:
-        """Hand the step to answer (lockstep: the oldest complete one; realtime: the
-        newest) to the session, and answer it unless it waits."""
-        if self.realtime and self.cfg['occlusion_max'] > 0.0:
-            self._mark_occluded(time.monotonic())
-        pending = self.join.complete()
-        if not pending:
+        """Hand the step to answer to the session, and answer it unless it waits."""
+        k = self._next_step()
+        if k is None:
             return
-        k = pending[-1] if self.realtime else pending[0]
-        for s in (pending[:-1] if self.realtime else ()):  # a newer measurement came first
-            self.session.skipped()
-            self.join.drop(s)
         now, j = time.monotonic(), self.join
         waited = now - j.first_seen(k, now)
         d = self.session.decide(Inputs(
@@ -312,19 +247,10 @@ class ControllerNode(Node):
             j.get(ESTIMATE, k), j.bad_at(k), waited, now,
             self._probe_report() if self.session.wants_report else None,
             self._gone() if waited >= self.session.timeout else frozenset()))
-        self._say(d.log)
+        log_lines(self.get_logger(), d.log)
         if d.pause:   # lockstep, the operator holds: say why, do not answer (plant waits)
-            if d.status is not None:
-                # on the run state only: controller/status is the step's answer (the
-                # estimator pairs it), which comes once the operator lets it go on
-                st = d.status
-                self.last_status = st
-                self._sign(st)
-                self.pub_phase.publish(st.to_msg(stamp_from_step(k, self.rate), self.m,
-                                                 self.n))
-                self.phase_key, self.phase_time = None, time.monotonic()
-            return
-        if not d.waiting:
+            self._pause(k, d.status)
+        elif not d.waiting:
             self._answer(k, d)
         elif d.remind and self.cache is not None and \
                 now - self.remind_time >= self.session.timeout:
@@ -332,6 +258,30 @@ class ControllerNode(Node):
             # missed the answer it needs (the status and command of step k-1)
             self.remind_time = now
             self._answer_again()
+
+    def _next_step(self) -> int | None:
+        """The step to answer: lockstep the oldest complete one, realtime the newest (the
+        older ones skipped); steps the tracker did not see get their tip OCCLUDED first."""
+        if self.session.tracker_lost(time.monotonic() - self.last_tip_time):
+            self.join.fill('tip', OCCLUDED, where='joint_states')
+        pending = self.join.complete()
+        if not pending or not self.realtime:
+            return pending[0] if pending else None
+        for s in pending[:-1]:   # a newer measurement came first
+            self.session.skipped()
+            self.join.drop(s)
+        return pending[-1]
+
+    def _pause(self, k: int, st) -> None:
+        """Lockstep, the operator holds step k: its status (if any) on the run state only
+        (``controller/phase``); ``controller/status`` is the step's answer, which the
+        estimator pairs, and comes once the operator lets the run go on."""
+        if st is None:
+            return
+        self.last_status = st
+        self._sign(st)
+        self.pub_phase.publish(st.to_msg(stamp_from_step(k, self.rate), self.m, self.n))
+        self.phase_key, self.phase_time = None, time.monotonic()
 
     def _answer(self, k: int, d) -> None:
         """Publish the session's answer to step k: status (also on ``controller/phase``
@@ -352,8 +302,8 @@ class ControllerNode(Node):
         if d.end is not None:
             if not d.end.failed:
                 self.get_logger().info(f'done at step {k}' + (
-                    f': exiting in {EXIT_GRACE:g} s' if self.exit_when_done else ''))
-            self._schedule_exit(d.end.reason if d.end.failed else None)
+                    f': exiting in {EXIT_GRACE:g} s' if self.end.enabled else ''))
+            self.end.schedule(d.end.reason if d.end.failed else None)
 
     def _phase(self, st: protocol.ControllerStatus, status) -> None:
         """Publish the status message ``status`` (of ``st``) on ``controller/phase`` when
@@ -368,26 +318,6 @@ class ControllerNode(Node):
         """The identity keys of a status: this run, this process, the intruders seen."""
         st.run_id, st.instance = self.ident.run_id, self.ident.instance
         st.intruders = self.ident.intruder_text
-
-    def _schedule_exit(self, failure: str | None = None) -> None:
-        """``exit_when_done``: end the node :data:`EXIT_GRACE` s from now (the last status
-        reaches the recorder first); ``failure``: the run failed for this reason."""
-        if not self.exit_when_done or self._exit_timer is not None:
-            return
-        self._exit_failure = failure
-        self._exit_timer = self.create_timer(EXIT_GRACE, self._exit, clock=self.steady)
-
-    def _exit(self) -> None:
-        """``exit_when_done``: end the spin (the context's shutdown), once; a failed run
-        ends with :data:`EXIT_RUN_FAILED` and its reason (``FatalNodeError``)."""
-        if self.exit_requested:
-            return
-        self.exit_requested = True
-        self._exit_timer.cancel()
-        if self._exit_failure is not None:
-            raise FatalNodeError(f'the run failed: {self._exit_failure}', EXIT_RUN_FAILED)
-        self.get_logger().info('path done: exiting (exit_when_done)')
-        self.context.try_shutdown()
 
     def _on_timer(self) -> None:
         if self.join.complete():

@@ -11,8 +11,9 @@ node's full name (``/ns/controller``), so two graphs in two namespaces stay apar
 """
 from __future__ import annotations
 
-from enum import IntEnum
 from typing import Any, Callable, Mapping
+
+from continuum_control.core.status import Health as Level
 
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from rclpy.clock import Clock, ClockType
@@ -24,14 +25,7 @@ PERIOD = 1.0
 #: the hardware_id of every status
 HARDWARE_ID = 'continuum_control'
 
-
-class Level(IntEnum):
-    """``diagnostic_msgs/DiagnosticStatus`` levels."""
-
-    OK = 0
-    WARN = 1
-    ERROR = 2
-    STALE = 3
+__all__ = ['Diagnostics', 'Level']
 
 
 class Diagnostics:

@@ -122,3 +122,15 @@ class BadInputGuard:
     def scalar(self, topic: str, value: Any, what: str) -> float | None:
         """:func:`finite_scalar`, or ``None`` after recording a drop on ``topic``."""
         return self.parse(topic, finite_scalar, value, what)
+
+
+def log_lines(logger: Any, lines) -> None:
+    """Log ``(level, text)`` pairs (``'error'``, ``'warning'``, else info) of the core on
+    an rclpy ``logger`` (one call site per severity, as rclpy requires)."""
+    for level, text in lines:
+        if level == 'error':
+            logger.error(text)
+        elif level == 'warning':
+            logger.warning(text)
+        else:
+            logger.info(text)

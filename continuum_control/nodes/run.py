@@ -22,7 +22,9 @@ from typing import Any, Callable, Sequence
 from continuum_control.cli import config as cli_config
 from continuum_control.core.params import ConfigError
 
+from rcl_interfaces.msg import ParameterDescriptor, ParameterType
 import rclpy
+from rclpy.clock import Clock, ClockType
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.task import Future
@@ -593,6 +595,42 @@ class FatalNodeError(Exception):
     def __init__(self, message: str, code: int = 3) -> None:
         super().__init__(message)
         self.code = int(code)
+
+
+class EndOfRun:
+    """``exit_when_done`` (a read-only parameter of ``node``; the launch file sets it): the
+    node ends :attr:`grace` s after the run's end (the last status reaches the recorder
+    first), by the context's shutdown (exit 0) or, for a failed run, a
+    :class:`FatalNodeError` with the reason and ``failed_code``."""
+
+    def __init__(self, node: Node, grace: float, failed_code: int) -> None:
+        node.declare_parameter('exit_when_done', False, ParameterDescriptor(
+            type=ParameterType.PARAMETER_BOOL, read_only=True,
+            description='start-up only: end the node (exit code 0) once the path is done'))
+        self.node, self.grace, self.failed_code = node, float(grace), int(failed_code)
+        self.enabled = bool(node.get_parameter('exit_when_done').value)
+        self.clock = Clock(clock_type=ClockType.STEADY_TIME)
+        self.timer = None
+        self.requested = False
+        self.failure: str | None = None
+
+    def schedule(self, failure: str | None = None) -> None:
+        """The run ended (``failure``: it failed for this reason): end the node in
+        :attr:`grace` s, once (nothing without ``exit_when_done``)."""
+        if not self.enabled or self.timer is not None:
+            return
+        self.failure = failure
+        self.timer = self.node.create_timer(self.grace, self._exit, clock=self.clock)
+
+    def _exit(self) -> None:
+        if self.requested:
+            return
+        self.requested = True
+        self.timer.cancel()
+        if self.failure is not None:
+            raise FatalNodeError(f'the run failed: {self.failure}', self.failed_code)
+        self.node.get_logger().info('path done: exiting (exit_when_done)')
+        self.node.context.try_shutdown()
 
 
 def _forget_caught_interrupt() -> None:
