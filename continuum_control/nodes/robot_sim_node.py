@@ -1,25 +1,22 @@
 """Node ``robot_sim``: a simulated robot that speaks only a lab robot's standard interfaces,
 to drive ``plant: hardware`` without a robot (issue #23, item 6).
 
-It runs one of the simulated plants (``sim_plant``: surrogate, mechanics or mujoco) at its
-own rate (``joint_rate``, wall clock) behind:
+The robot is :class:`core.labrobot.LabRobot` (one of the simulated plants, ``sim_plant``,
+behind a position servo, joint states and a tracker; its module docstring says how each
+behaves); this node ticks it on wall-clock timers and speaks for it:
 
-- a position servo: ``std_msgs/Float64MultiArray`` of absolute joint positions on
-  ``hw_command_topic`` (a ros2_control forward_command_controller's ``commands``), in the
-  order of ``hw_joint_names``; each tick the actuators move toward the newest target by
-  at most ``actuator_step_max`` x (control rate / joint rate) (the servo's speed);
-- ``sensor_msgs/JointState`` on ``hw_joint_states_topic`` every tick: position [joint
-  units, / ``hw_position_scale``] and effort [/ ``hw_effort_scale``] by joint name, in the
-  reverse of the actuators' order plus an unrelated joint (a driver lists joints its own
-  way), stamped with the wall clock;
-- a tracker: ``geometry_msgs/PoseStamped`` on ``hw_tracker_topic`` at ``tracker_rate``,
-  in ``tracker_frame`` (default ``tracker``), the pose of a body whose tip (``tip_offset``)
-  is the plant's measured tip, seen through the inverse of the configured tracker
-  transform, each stamped when it was taken and sent ``tracker_latency`` +- up to
-  ``tracker_jitter`` [s] later.
+- ``std_msgs/Float64MultiArray`` of absolute joint positions on ``hw_command_topic`` (a
+  ros2_control forward_command_controller's ``commands``), in the order of
+  ``hw_joint_names``: the servo's target;
+- ``sensor_msgs/JointState`` on ``hw_joint_states_topic`` every servo tick
+  (``joint_rate``), by joint name in the driver's own order, stamped with the wall clock;
+- ``geometry_msgs/PoseStamped`` on ``hw_tracker_topic`` at ``tracker_rate``, in
+  ``tracker_frame`` (default ``tracker``), each stamped when it was taken and sent
+  ``tracker_latency`` +- up to ``tracker_jitter`` [s] later.
 
 The simulated plant's own noise, delay and disturbances apply. Nothing of the graph's
-protocol is used: no step stamps, no ``/clock``.
+protocol is used: no step stamps, no ``/clock``. ``core.labrobot.SimulatedHardware`` is
+the same chain in one process on a virtual clock (``benchmarks/bench_hardware.py``).
 """
 from __future__ import annotations
 
@@ -27,11 +24,8 @@ import heapq
 import time
 from typing import Any
 
-import numpy as np
-
 from continuum_control.core import params
-from continuum_control.core.hardware import TrackerTransform
-from continuum_control.core.plants import make_plant
+from continuum_control.core.labrobot import LabRobot, LabRobotRates
 from continuum_control.nodes.common import declare_table_params, run_node
 
 from builtin_interfaces.msg import Time
@@ -42,9 +36,6 @@ from rclpy.node import Node
 from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray
-
-#: the unrelated joint the simulated driver lists too
-OTHER_JOINT = 'gripper_joint'
 
 
 def _stamp(t: float) -> Time:
@@ -76,26 +67,9 @@ class RobotSimNode(Node):
         self.latency = num('tracker_latency', 0.005, 0.0, 1.0, 'tracker latency [s]')
         self.jitter = num('tracker_jitter', 0.001, 0.0, 1.0,
                           'tracker latency jitter, uniform +- [s]')
-        # the simulated plant steps once per servo tick: its time step is the tick's
-        values = dict(self.cfg)
-        values.update(plant=sim_plant, rate=self.joint_rate, timing='realtime')
-        self.sim_cfg = params.validate(values)
-        self.plant = make_plant(self.sim_cfg)
-        self.meas = self.plant.reset()
-        self.n = self.plant.n_act
-        names = [n.strip() for n in str(self.cfg['hw_joint_names']).split(',') if n.strip()]
-        self.names = names or list(self.cfg.actuator_names)
-        self.pos_scale = float(self.cfg['hw_position_scale'])
-        self.eff_scale = float(self.cfg['hw_effort_scale'])
-        self.step_max = self.cfg.arr('actuator_step_max') * (float(self.cfg['rate'])
-                                                             / self.joint_rate)
-        self.transform = TrackerTransform.from_cfg(self.cfg)
+        self.robot = LabRobot(self.cfg, sim_plant, LabRobotRates(
+            self.joint_rate, self.tracker_rate, self.latency, self.jitter))
         self.frame = str(self.cfg['tracker_frame']) or 'tracker'
-        self.rng = np.random.default_rng(int(self.cfg['seed']) + 1)
-        self.target: np.ndarray | None = None
-        self.commands = 0
-        #: True: the tracker sees nothing (occluded: no pose goes out)
-        self.occluded = False
         sensor = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10,
                             reliability=ReliabilityPolicy.RELIABLE)
         self.pub_js = self.create_publisher(JointState, self.cfg['hw_joint_states_topic'],
@@ -111,49 +85,48 @@ class RobotSimNode(Node):
         self.create_timer(1.0 / self.tracker_rate, self._track, clock=steady)
         self.create_timer(0.002, self._send_due, clock=steady)
         self.get_logger().info(
-            f'robot_sim: {sim_plant} plant, joints {", ".join(self.names)} at '
+            f'robot_sim: {sim_plant} plant, joints {", ".join(self.robot.names)} at '
             f'{self.joint_rate:g} Hz, tracker at {self.tracker_rate:g} Hz '
             f'({1e3 * self.latency:g} +- {1e3 * self.jitter:g} ms late) in frame '
             f'{self.frame!r}; commands on {self.cfg["hw_command_topic"]}')
 
+    @property
+    def occluded(self) -> bool:
+        """True: the tracker sees nothing (no pose goes out)."""
+        return self.robot.occluded
+
+    @occluded.setter
+    def occluded(self, value: bool) -> None:
+        self.robot.occluded = bool(value)
+
+    @property
+    def commands(self) -> int:
+        """Commands taken by the servo."""
+        return self.robot.commands
+
     def _on_command(self, msg: Float64MultiArray) -> None:
-        q = np.asarray(msg.data, dtype=float)
-        if q.shape != (self.n,) or not np.isfinite(q).all():
-            self.get_logger().warning(f'command of {len(q)} values ignored: needs {self.n} '
-                                      'finite joint positions')
-            return
-        self.target = q * self.pos_scale
-        self.commands += 1
+        why = self.robot.command(msg.data)
+        if why is not None:
+            self.get_logger().warning(why)
 
     def _tick(self) -> None:
-        dy = np.zeros(self.n)
-        if self.target is not None:
-            dy = np.clip(self.target - self.plant.y, -self.step_max, self.step_max)
-        self.meas = self.plant.step(dy)
-        now = time.time()
+        names, position, effort = self.robot.tick()
         msg = JointState()
-        msg.header.stamp = _stamp(now)
-        msg.name = [*reversed(self.names), OTHER_JOINT]
-        msg.position = [*(float(v) / self.pos_scale for v in self.meas.y[::-1]), 0.0]
-        msg.effort = [*(float(v) / self.eff_scale for v in self.meas.tau[::-1]), 0.0]
+        msg.header.stamp = _stamp(time.time())
+        msg.name, msg.position, msg.effort = names, position, effort
         self.pub_js.publish(msg)
 
     def _track(self) -> None:
-        if self.occluded:
+        body = self.robot.pose()
+        if body is None:
             return
-        now = time.time()
-        x = np.asarray(self.meas.x, dtype=float)
-        x3 = x if len(x) == 3 else np.array([x[0], 0.0, x[1]])
-        body = self.transform.inverse(x3)
         msg = PoseStamped()
-        msg.header.stamp = _stamp(now)
+        msg.header.stamp = _stamp(time.time())
         msg.header.frame_id = self.frame
         msg.pose.position.x, msg.pose.position.y, msg.pose.position.z = map(float, body)
         msg.pose.orientation.w = 1.0
-        late = self.latency + (self.rng.uniform(-self.jitter, self.jitter)
-                               if self.jitter else 0.0)
         self._seq += 1
-        heapq.heappush(self._queue, (time.monotonic() + max(0.0, late), self._seq, msg))
+        heapq.heappush(self._queue, (time.monotonic() + self.robot.late(), self._seq, msg))
 
     def _send_due(self) -> None:
         now = time.monotonic()
