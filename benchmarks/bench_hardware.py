@@ -5,7 +5,7 @@ robot behind a position servo, ``/joint_states`` with effort at 200 Hz and a 120
 
     python3 dev.py exec python benchmarks/bench_hardware.py [--plants surrogate,mechanics,mujoco]
         [--rates 50,100,200] [--path circle] [--joint-rate 200] [--tracker-rate 120]
-        [--latency 0.005] [--jitter 0.001]
+        [--latency 0.005] [--jitter 0.001] [--sample-age 0]
 
 The chain runs in one process on a virtual clock (``core.labrobot.SimulatedHardware``:
 the ``robot_sim`` node's robot, the plant node's ``HardwarePlant``, the in-process loop's
@@ -37,9 +37,10 @@ TRACKER = dict(tracker_rotation=(0.0, 0.0, 0.7071067811865476, 0.707106781186547
                tracker_translation=(0.1, -0.2, 0.05))
 
 
-def one(plant: str, rate: float, path: str, rates: LabRobotRates, seed: int = 0) -> dict:
+def one(plant: str, rate: float, path: str, rates: LabRobotRates, seed: int = 0,
+        sample_age: float = 0.0) -> dict:
     values = dict(plant='hardware', timing='realtime', rate=rate, path=path, seed=seed,
-                  **TRACKER)
+                  hw_sample_age=sample_age, **TRACKER)
     if plant != 'surrogate':
         values['estimate_stiffness'] = True   # measured K (as bench_mujoco)
     cfg = validate(values)
@@ -67,17 +68,20 @@ def main(argv=None) -> int:
     ap.add_argument('--latency', type=float, default=0.005)
     ap.add_argument('--jitter', type=float, default=0.001)
     ap.add_argument('--seed', type=int, default=0)
+    ap.add_argument('--sample-age', type=float, default=0.0,
+                    help='hw_sample_age [s]: tip and tensions both of this long ago')
     a = ap.parse_args(argv)
     rates = LabRobotRates(a.joint_rate, a.tracker_rate, a.latency, a.jitter)
     print(f'robot: joints {rates.joint_rate:g} Hz, tracker {rates.tracker_rate:g} Hz, '
-          f'{1e3 * rates.latency:g} +- {1e3 * rates.jitter:g} ms late; path {a.path}')
+          f'{1e3 * rates.latency:g} +- {1e3 * rates.jitter:g} ms late; path {a.path}; '
+          f'hw_sample_age {a.sample_age:g} s')
     head = (f'{"plant":<10} {"rate":>5} {"dev mean":>9} {"dev max":>8} {"held":>5} '
             f'{"oob":>5} {"delay":>5} {"s":>5}  verdict')
     print(head)
     print('-' * len(head))
     for plant in a.plants.split(','):
         for rate in (float(r) for r in a.rates.split(',')):
-            r = one(plant, rate, a.path, rates, a.seed)
+            r = one(plant, rate, a.path, rates, a.seed, a.sample_age)
             if 'dev_mean' not in r:
                 print(f'{plant:<10} {rate:>5g} {"-":>9} {"-":>8} {"-":>5} {"-":>5} {"-":>5} '
                       f'{r["seconds"]:>5.1f}  {r["failed"]}')

@@ -67,6 +67,7 @@
     tracker_rotation: [0.0, 0.0, 0.7071067811865476, 0.7071067811865476]
     tip_offset: [0.0, 0.0, 0.005]
     tracker_frame: mocap
+    hw_sample_age: 0.0
     max_age: 0.05
     actuator_step_max: [0.01, 0.002, 0.002]
     shape_period: 10
@@ -235,6 +236,7 @@
     tracker_rotation: [0.0, 0.0, 0.7071067811865476, 0.7071067811865476]
     tip_offset: [0.0, 0.0, 0.005]
     tracker_frame: mocap
+    hw_sample_age: 0.0
     max_age: 0.05
     actuator_step_max: [0.01, 0.002, 0.002]
     shape_period: 10
@@ -341,6 +343,7 @@
     tracker_rotation: [0.0, 0.0, 0.7071067811865476, 0.7071067811865476]
     tip_offset: [0.0, 0.0, 0.005]
     tracker_frame: mocap
+    hw_sample_age: 0.0
     max_age: 0.05
     actuator_step_max: [0.01, 0.002, 0.002]
     shape_period: 10

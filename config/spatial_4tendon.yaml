@@ -53,6 +53,7 @@
     tracker_rotation: [0.0, 0.0, 0.0, 1.0]
     tip_offset: [0.0, 0.0, 0.0]
     tracker_frame: ''
+    hw_sample_age: 0.0
     max_age: 0.05
     actuator_step_max: [0.01, 0.002, 0.002, 0.002, 0.002]
     shape_period: 10
@@ -221,6 +222,7 @@
     tracker_rotation: [0.0, 0.0, 0.0, 1.0]
     tip_offset: [0.0, 0.0, 0.0]
     tracker_frame: ''
+    hw_sample_age: 0.0
     max_age: 0.05
     actuator_step_max: [0.01, 0.002, 0.002, 0.002, 0.002]
     shape_period: 10

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from continuum_control.core import params
-from continuum_control.core.hardware import quat_matrix
+from continuum_control.core.hardware import Sample, quat_matrix, value_at
 from continuum_control.core.labrobot import (OTHER_JOINT, LabRobot, LabRobotRates,
                                              SimulatedHardware)
 from continuum_control.core.loop import run_closed_loop
@@ -89,3 +89,29 @@ def test_the_hardware_chain_tracks_the_circle_on_the_surrogate():
     assert not s.failed, s.fail_reasons
     assert log.meta['delay'] >= 1
     assert s.deviation.mean < 0.05 and s.tension_violations == 0
+
+
+def test_value_at_interpolates_between_the_samples_around_and_holds_outside():
+    samples = [Sample(1.0, np.array([0.0, 10.0])), Sample(2.0, np.array([1.0, 20.0])),
+               Sample(4.0, np.array([3.0, 0.0]))]
+    assert value_at(samples, 1.5) == pytest.approx([0.5, 15.0])
+    assert value_at(samples, 3.0) == pytest.approx([2.0, 10.0])
+    assert value_at(samples, 2.0) == pytest.approx([1.0, 20.0])
+    assert value_at(samples, 0.0) == pytest.approx([0.0, 10.0])
+    assert value_at(samples, 9.0) == pytest.approx([3.0, 0.0])
+
+
+def test_a_sample_age_measures_the_tip_and_the_tensions_of_one_instant():
+    """Stiff tendons (mechanics, K about 15 800 N/m) behind a tracker 10 ms late: the
+    newest tip is two control periods old, the newest tensions one; with hw_sample_age
+    both are of the instant 20 ms back, one constant delay, and the run tracks as the
+    plant with a pure delay of 3 steps does (0.177 mm measured; newest samples: 23 mm,
+    held 211 steps, bench_hardware.py)."""
+    rates = LabRobotRates(joint_rate=200.0, tracker_rate=200.0, latency=0.01, jitter=0.0)
+    cfg = _cfg(rate=100.0, estimate_stiffness=True, hw_sample_age=0.02)
+    sim = SimulatedHardware(cfg, 'mechanics', rates)
+    log = run_closed_loop(cfg, plant=sim)
+    s = score_log(log, 100.0)
+    assert not s.failed, s.fail_reasons
+    assert log.meta['delay'] == 3
+    assert s.deviation.mean < 0.5 and s.tension_violations == 0 and s.held_steps == 0

@@ -25,12 +25,34 @@ Pure numpy, no ROS: the plant node feeds the samples in and publishes what it se
 """
 from __future__ import annotations
 
+from collections import deque
 from dataclasses import dataclass
 from typing import Callable, Mapping, Sequence
 
 import numpy as np
 
 from .quasistatic import Measurement, backbone_load
+
+
+#: samples kept per sensor (``hw_sample_age``: an instant this many samples back is found)
+HISTORY = 64
+
+
+def value_at(samples, t: float) -> np.ndarray:
+    """The value at time ``t`` [s] of ``samples`` (:class:`Sample`, oldest first, not
+    empty): interpolated between the two around ``t``; the oldest before them, the newest
+    after them."""
+    if t >= samples[-1].t:
+        return samples[-1].value.copy()
+    if t <= samples[0].t:
+        return samples[0].value.copy()
+    later = samples[-1]
+    for s in reversed(samples):
+        if s.t <= t:
+            w = (t - s.t) / (later.t - s.t) if later.t > s.t else 1.0
+            return (1.0 - w) * s.value + w * later.value
+        later = s
+    return samples[0].value.copy()
 
 
 class HardwareError(ValueError):
@@ -124,6 +146,10 @@ class HardwarePlant:
         self._tip: Sample | None = None
         self._joints: Sample | None = None
         self._tau: Sample | None = None
+        #: ``hw_sample_age`` [s] > 0: every measurement is of the instant this long before
+        #: the tick (tip and tensions interpolated in their recent samples)
+        self.sample_age = float(cfg['hw_sample_age'])
+        self._recent = {'tip': deque(maxlen=HISTORY), 'tau': deque(maxlen=HISTORY)}
         #: the commanded actuator positions (n,) [m] (None before the start)
         self._cmd: np.ndarray | None = None
         self.k = 0
@@ -138,6 +164,7 @@ class HardwarePlant:
         if not np.isfinite(x).all():
             raise HardwareError('tracker pose not finite')
         self._tip = Sample(float(t), x)
+        self._recent['tip'].append(self._tip)
 
     def joints(self, t: float, names: Sequence[str], position: Sequence[float],
                effort: Sequence[float]) -> None:
@@ -163,6 +190,7 @@ class HardwarePlant:
                 raise HardwareError('joint_states has no effort (tensions): give '
                                     'hw_tension_topic')
             self._tau = Sample(float(t), tau)
+            self._recent['tau'].append(self._tau)
 
     def tensions(self, t: float, values: Sequence[float]) -> None:
         """The load cells' own message at ``t`` [s]: one tension per actuator [N]."""
@@ -170,6 +198,7 @@ class HardwarePlant:
         if tau.shape != (self.n_act,) or not np.isfinite(tau).all():
             raise HardwareError(f'tensions: {self.n_act} finite values needed')
         self._tau = Sample(float(t), tau)
+        self._recent['tau'].append(self._tau)
 
     def ready(self) -> dict[str, bool]:
         """Which sensors have sent at least once (the start waits for all)."""
@@ -222,6 +251,24 @@ class HardwarePlant:
         return ages, ', '.join(f'{n} {a:.3f} s old' if np.isfinite(a) else f'{n} never came'
                                for n, a in ages.items() if a > self.max_age)
 
+    def _sampled(self) -> tuple[np.ndarray, np.ndarray]:
+        """The tip (3,) [m] and the tensions (n,) [N] this tick measures: the newest
+        samples, or with ``hw_sample_age`` both at that long before now (NaN: none came).
+
+        The newest tip is a tracker latency and up to a tracker period older than the
+        newest tensions (they come with the joint states), by an amount that changes from
+        tick to tick; the controller's one measurement delay cannot answer both (a stiff
+        tendon turns a step's error into newtons: benchmarks/bench_hardware.py). At one
+        fixed age, at least the tracker's latency, jitter and period, both are late by the
+        same, constant time."""
+        if self.sample_age > 0.0 and self._tip is not None and self._tau is not None:
+            t = self.clock() - self.sample_age
+            return value_at(self._recent['tip'], t), value_at(self._recent['tau'], t)
+        tip = self._tip.value.copy() if self._tip is not None else np.full(3, np.nan)
+        tau = (self._tau.value.copy() if self._tau is not None
+               else np.full(self.n_act, np.nan))
+        return tip, tau
+
     def _measure(self) -> Measurement:
         ages, self.stale = self.staleness()
         self.ages = ages
@@ -229,10 +276,9 @@ class HardwarePlant:
         self.tracker_only = bool(self.stale) and ages['tracker'] > self.max_age and \
             ages['joint_states'] <= self.max_age and ages['tensions'] <= self.max_age and \
             self._tip is not None
-        x3 = self._tip.value if self._tip is not None else np.full(3, np.nan)
+        x3, tau = self._sampled()
         x = x3 if self.dim == 3 else x3[[0, 2]]
         y = self.y
-        tau = self._tau.value.copy() if self._tau is not None else np.full(self.n_act, np.nan)
         moved = np.zeros(self.n_act) if self._prev_y is None else y - self._prev_y
         self._prev_y = y
         t_bb = backbone_load(tau)
@@ -240,4 +286,5 @@ class HardwarePlant:
                            tau.copy(), moved)
 
 
-__all__ = ['HardwareError', 'HardwarePlant', 'Sample', 'TrackerTransform', 'quat_matrix']
+__all__ = ['HardwareError', 'HardwarePlant', 'Sample', 'TrackerTransform', 'quat_matrix',
+           'value_at']

@@ -215,6 +215,11 @@ TABLE: tuple[Param, ...] = (
     Param('tracker_frame', '', '', 'plant = hardware: the frame_id the tracker\'s poses '
           'must carry (another is refused and counted); empty: any', nodes=(PLANT,),
           pattern=r'[A-Za-z0-9_./-]{0,64}'),
+    Param('hw_sample_age', 0.0, 's', 'plant = hardware: 0: each tick measures the newest '
+          'samples (the tip later than the tensions by the tracker\'s latency and up to its '
+          'period); > 0: the tip and the tensions both interpolated at this long before the '
+          'tick, one constant delay for both (at least the tracker\'s latency + jitter + '
+          'period; benchmarks/bench_hardware.py)', 0.0, 1.0, nodes=(PLANT,)),
     Param('max_age', 0.05, 's', 'plant = hardware: a sensor sample older than this at a '
           'tick is stale: no measurement goes out for that step (the controller holds, its '
           'status naming what is missing) until it is fresh again', 1e-3, 10.0,
