@@ -86,9 +86,15 @@ def test_a_lost_tracker_holds_the_robot_and_it_goes_on_when_it_is_back(ros_conte
         t0, n0 = time.monotonic(), hw.stale_ticks
         g.spin_until(lambda: hw.stale_ticks >= n0 + 40 and time.monotonic() - t0 > 0.5,
                      120.0)
+        # the controller's hold names the sensor the plant says is stale
+        named.append(g.spin_until(lambda: any(
+            st.code.name == 'HELD_STALE' and 'the plant: tracker older than max_age' in
+            st.reason for st in g.monitor.status_log), 120.0))
         sim.occluded = False
 
-    f = _run(ros_context, _cfg(), during=blind)
+    named = []
+    f = _run(ros_context, _cfg(measurement_timeout=0.3), during=blind)
+    assert named == [True]
     assert f['done'] and f['stale'] >= 40, f['stale']
     missing = sorted(set(range(60, max(f['tips']))) - set(f['tips']))
     assert len(missing) >= 20                                # no measurement meanwhile

@@ -34,6 +34,9 @@ import numpy as np
 from .quasistatic import Measurement, backbone_load
 
 
+#: the plant's report key naming the stale sensors (``<plant>/config``; the controller's
+#: HELD_STALE status names them)
+STALE_KEY = 'sensors_stale'
 #: samples kept per sensor (``hw_sample_age``: an instant this many samples back is found)
 HISTORY = 64
 
@@ -251,6 +254,13 @@ class HardwarePlant:
         return ages, ', '.join(f'{n} {a:.3f} s old' if np.isfinite(a) else f'{n} never came'
                                for n, a in ages.items() if a > self.max_age)
 
+    def stale_names(self) -> str:
+        """The sensors older than ``max_age`` [s] now, named for a status ('' when all
+        are fresh): e.g. ``tracker older than max_age 0.05 s``."""
+        ages, _ = self.staleness()
+        old = [n for n, a in ages.items() if a > self.max_age]
+        return (f'{", ".join(old)} older than max_age {self.max_age:g} s' if old else '')
+
     def _sampled(self) -> tuple[np.ndarray, np.ndarray]:
         """The tip (3,) [m] and the tensions (n,) [N] this tick measures: the newest
         samples, or with ``hw_sample_age`` both at that long before now (NaN: none came).
@@ -286,5 +296,5 @@ class HardwarePlant:
                            tau.copy(), moved)
 
 
-__all__ = ['HardwareError', 'HardwarePlant', 'Sample', 'TrackerTransform', 'quat_matrix',
-           'value_at']
+__all__ = ['HISTORY', 'STALE_KEY', 'HardwareError', 'HardwarePlant', 'Sample',
+           'TrackerTransform', 'quat_matrix', 'value_at']

@@ -150,6 +150,11 @@ class ProbeReport:
     steps: int
     settle: int = 0
 
+    def delay_s(self, rate: float) -> float:
+        """The delay in seconds at the controller's ``rate`` [Hz]: how long after a
+        command its answer is in the measurement, the step's own period included."""
+        return float(self.delay) / float(rate)
+
 
 class Probe:
     """Probe state machine: feed each measurement, get the next increment.
@@ -360,7 +365,8 @@ class Probe:
                                   sigma_tau, band, used, self.steps_taken,
                                   int(self.settle_seen))
         parts = [f'probe complete: delay {self.delay} steps'
-                 + (' (measured)' if delay_measured else ' (given)')]
+                 f' ({1e3 * self.report.delay_s(self.cfg["rate"]):.4g} ms, '
+                 + ('measured)' if delay_measured else 'given)')]
         if self.settle_seen:
             parts.append(f'settling {self.settle_seen} steps')
         if hidden:

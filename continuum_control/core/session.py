@@ -854,15 +854,17 @@ class ControllerSession:
             TRACK, J=self.J, K=self._K(), **self._age(k, inp.now))
         return self._answer(st, np.zeros(self.n), inp)
 
-    def stale(self, k: int, silent: float, now: float) -> StepStatus:
+    def stale(self, k: int, silent: float, now: float, why: str = '') -> StepStatus:
         """No measurement for ``silent`` [s] > ``measurement_timeout``: stop commanding
         (HELD_STALE, phase hold). The status is of step ``k``, the one waited for: the
         answer to step k-1 stays the last word on its stamp (a bag reader keeps the last
         status of a stamp). Lockstep leaves the controller's state as it is (the step is
-        answered when it comes, as on a fast machine); realtime holds (``dy_prev`` = 0)."""
+        answered when it comes, as on a fast machine); realtime holds (``dy_prev`` = 0).
+        ``why``: what the plant says is missing (a real robot's stale sensors), named."""
         reason = (f'no measurement for {silent:.2f} s (> measurement_timeout '
-                  f'{self.timeout:g} s) after step {k - 1}: not commanding until '
-                  'measurements return')
+                  f'{self.timeout:g} s) after step {k - 1}'
+                  + (f' (the plant: {why})' if why else '')
+                  + ': not commanding until measurements return')
         if self.realtime:   # lockstep: the step is still to come, its answer unchanged
             self.core.hold(StepCode.HELD_STALE, 'stale')
         return self._status(k, StepCode.HELD_STALE, reason, HOLD, J=self.J, K=self._K(),

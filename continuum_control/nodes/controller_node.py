@@ -16,8 +16,7 @@ on ``controller/status``). Lockstep waits for a step's inputs however long, re-p
 its last answer once per timeout for a restarted node that missed it. A restarted plant
 at step 0 starts a new session; joining mid-run it takes the latched ``jacobian`` /
 ``stiffness`` until the first estimator status. ``exit_when_done``
-(:class:`nodes.run.EndOfRun`): exit 0 after DONE, :data:`EXIT_RUN_FAILED` after
-PROBE_FAILED / FAULT_REFUSED.
+(:class:`nodes.run.EndOfRun`): exit 0 after DONE, else :data:`EXIT_RUN_FAILED`.
 """
 from __future__ import annotations
 
@@ -26,6 +25,7 @@ import time
 
 from continuum_control import topics as topic_table, wire
 from continuum_control.core import gates, params
+from continuum_control.core.hardware import STALE_KEY
 from continuum_control.core.identity import NEW_RUN
 from continuum_control.core.join import StepJoin
 from continuum_control.core.session import (
@@ -124,7 +124,7 @@ class ControllerNode(Node):
         self.join = StepJoin(INPUTS, required=MEASUREMENT)
         self.cache: tuple | None = None   # (status msg, command msg or None) of last_k
         self.remind_time = -math.inf      # (monotonic) the last answer re-published
-        self.stale = False
+        self.stale, self.stale_why = False, ''
         self.last_tip_time = time.monotonic()
         self.last_meas_time = time.monotonic()
         self.phase_key: tuple | None = None   # the run state last on controller/phase
@@ -132,8 +132,7 @@ class ControllerNode(Node):
         self.tip_gate = gates.TipJumpGate(self.session.bounds.tip_jump)
 
     @property
-    def last_k(self) -> int:
-        """The last measurement answered (-1: none)."""
+    def last_k(self) -> int:   # the last measurement answered (-1: none)
         return self.join.last
 
     def _on_plant(self, event: str, start: int) -> None:
@@ -324,17 +323,18 @@ class ControllerNode(Node):
             self._try()
             return
         now, s = time.monotonic(), self.session
-        if (s.started and not s.finished and not self.stale
+        # what the plant says is missing (a robot's stale sensors): said when it changes
+        why = str(self.ident.reports.get(params.PLANT, {}).get(STALE_KEY, ''))
+        if (s.started and not s.finished and (not self.stale or why != self.stale_why)
                 and now - self.last_meas_time > s.timeout):
-            self.stale = True
+            self.stale, self.stale_why = True, why
             k = self.last_k + 1   # stamped with the step it waits for
-            st = s.stale(k, now - self.last_meas_time, now)
+            st = s.stale(k, now - self.last_meas_time, now, why)
             self.get_logger().warning(st.reason)
             self._sign(st)
             msg = st.to_msg(stamp_from_step(k, self.rate), self.m, self.n)
-            # a run state (controller/phase); realtime also a step's answer (the core held).
-            # Lockstep: not on controller/status, where the estimator would pair it with
-            # step k+1 as the controller's answer to step k, which is still to come
+            # a run state; realtime also a step's answer (the core held). Lockstep not: the
+            # estimator would take it as the answer to step k, still to come
             if self.realtime:
                 self.pub_status.publish(msg)
             self.phase_key, self.phase_time = None, time.monotonic()

@@ -76,7 +76,7 @@ import numpy as np
 from continuum_control import topics as topic_table
 from continuum_control.core import gates, params
 from continuum_control.core.actuation import TargetCommands
-from continuum_control.core.hardware import HardwareError
+from continuum_control.core.hardware import STALE_KEY, HardwareError
 from continuum_control.core.plants import PlantFailure, make_plant
 from continuum_control.core.status import StepCode
 from continuum_control.nodes import inputs, protocol
@@ -191,7 +191,7 @@ class PlantNode(Node):
         self.reporter = ConfigReporter(
             self, params.PLANT, self.cfg,
             lambda: {**self.ident.report_keys(start_step=self.start_step),
-                     **self.guard.report_keys()})
+                     **self.guard.report_keys(), **self._sensor_keys()})
         self.names = self.cfg.actuator_names
         self._js = protocol.joint_state_msg(self.stamp, np.zeros(self.n), np.zeros(self.n),
                                             np.zeros(self.n), self.names)
@@ -204,6 +204,12 @@ class PlantNode(Node):
         self.get_logger().info(
             f'plant {self.cfg["plant"]}, {self.cfg["timing"]} at {self.rate:g} Hz; waiting '
             'for the graph before publishing measurement 0')
+
+    def _sensor_keys(self) -> dict[str, str]:
+        """A real robot's stale sensors, named on the report (the controller's HELD_STALE
+        says them); nothing while all are fresh."""
+        names = self.plant.stale_names() if self.hw is not None else ''
+        return {STALE_KEY: names} if names else {}
 
     def _diagnose(self) -> tuple[Level, str, dict]:
         """``/diagnostics``: STALE before measurement 0 (what it waits for), WARN while a
