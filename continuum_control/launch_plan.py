@@ -20,7 +20,11 @@ Rules:
   which a new launch must not reuse);
 - the controller ends itself when the path is done (``exit_when_done``); the plant waits
   for the four others before its first measurement (``wait_for_nodes``); every control node
-  carries the launch's ``run_id``.
+  carries the launch's ``run_id``;
+- ``robot_sim`` (a simulated plant's name, ``plant = hardware`` only): the simulated lab
+  robot is started too (:data:`ROBOT_SIM`, in the root namespace, as a driver's topics
+  are), with the params file and ``sim_plant``; ``enable`` (``true``): the operator
+  enables the robot at start (the controller's ``require_enable`` off).
 """
 from __future__ import annotations
 
@@ -34,6 +38,10 @@ from continuum_control.core.params import PARAMS, ConfigError
 NODES = ('recorder', 'trajectory', 'jacobian_estimator', 'controller', 'plant')
 #: the launch arguments that are table parameters (given: they override the file)
 TABLE_ARGUMENTS = ('plant', 'path', 'timing')
+#: the simulated lab robot's node (``robot_sim``: started beside the graph when given)
+ROBOT_SIM = 'robot_sim'
+#: the launch's truth values
+_TRUE, _FALSE = ('true', '1', 'yes', 'on'), ('false', '0', 'no', 'off', '')
 #: printed when the run ends (the controller exited 0: the path is done)
 DONE_MESSAGE = ('run done: score it with ros2 run continuum_control analyze <bag> '
                 '(the newest directory under output_dir)')
@@ -47,14 +55,16 @@ def _plain(value: Any) -> Any:
 
 
 def plan(params_file: str, *, namespace: str = '', run_id: str = '',
-         output_dir: str = '', run_name: str = '',
+         output_dir: str = '', run_name: str = '', robot_sim: str = '', enable: str = '',
          **arguments: str) -> dict[str, dict[str, Any]]:
     """The parameter overrides of each node of :data:`NODES` (``{node: {name: value}}``),
     given after ``params_file`` on its command line.
 
     params_file: the ``node: ros__parameters:`` file every node is given;
     namespace: the nodes' namespace ('' for the root);
-    arguments: the launch arguments of :data:`TABLE_ARGUMENTS` as strings ('' = not given).
+    arguments: the launch arguments of :data:`TABLE_ARGUMENTS` as strings ('' = not given);
+    robot_sim: '' or the plant simulated behind a lab robot's interfaces (then the plan
+    has a :data:`ROBOT_SIM` entry); enable: 'true' to start enabled.
     Raises :class:`ConfigError` (one message) for an unknown argument, a value outside a
     parameter's choices, or a params file that, with the given arguments, breaks a rule.
     """
@@ -68,8 +78,21 @@ def plan(params_file: str, *, namespace: str = '', run_id: str = '',
         if choices and value not in choices:
             raise ConfigError(f'launch argument {name}:={value}: not one of '
                               f'{", ".join(choices)}')
+    if enable.strip().lower() not in _TRUE + _FALSE:
+        raise ConfigError(f'launch argument enable:={enable}: not true or false')
+    enabled = enable.strip().lower() in _TRUE
+    if enabled:
+        given['require_enable'] = False
     merged = paramsfile.file_values(params_file, namespace or None, what='params_file')
     merged.update(given)
+    sims = [p for p in PARAMS['plant'].choices if p != 'hardware']
+    if robot_sim and robot_sim not in sims:
+        raise ConfigError(f'launch argument robot_sim:={robot_sim}: not one of '
+                          f'{", ".join(sims)}')
+    if robot_sim and merged.get('plant') != 'hardware':
+        raise ConfigError(f'launch argument robot_sim:={robot_sim}: a simulated lab robot '
+                          'is for plant = hardware (e.g. params_file:=.../hardware_example.yaml'
+                          ', or hardware.launch.py)')
     try:
         cfg = params.validate(merged)
     except ConfigError as e:
@@ -88,6 +111,8 @@ def plan(params_file: str, *, namespace: str = '', run_id: str = '',
             if run_id:
                 values['run_id'] = run_id
         out[node] = values
+    if robot_sim:
+        out[ROBOT_SIM] = {'sim_plant': robot_sim}
     out['controller']['exit_when_done'] = True
     out['plant']['wait_for_nodes'] = [n for n in NODES if n != 'plant']
     return out

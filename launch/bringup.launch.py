@@ -11,11 +11,13 @@ Arguments: ``params_file`` (``node: ros__parameters:`` file; default the package
 ``config/`` work too), ``plant`` (surrogate | mechanics ...), ``path`` (any path of the
 table; helix and tilted_circle need a spatial params file) and ``timing`` (lockstep |
 realtime): each overrides the params file only when it is given, else the file's value
-(else the table's default) holds; ``output_dir`` (the recorder's bag directory; default
-the file's, else ``bags``), ``namespace`` (every node's; two runs at once on one domain
-need two; the params files key their sections ``/**/node``, so they apply in any
-namespace) and ``run_id`` (the run's identity on every status; default made up here, one
-per launch). The file and the arguments are checked together before any node starts: a
+(else the table's default) holds; ``robot_sim`` (``plant = hardware`` without a robot:
+also start ``robot_sim``, a lab robot simulated by that plant, in the root namespace) and
+``enable`` (``true``: the robot enabled at start); ``output_dir`` (the recorder's bag
+directory; default the file's, else ``bags``), ``namespace`` (every node's; two runs at
+once on one domain need two; the params files key their sections ``/**/node``, so they
+apply in any namespace) and ``run_id`` (the run's identity on every status; default made
+up here, one per launch). The file and the arguments are checked together before any node starts: a
 bad value ends the launch with one line and exit code 1.
 
 The plant waits for the other four nodes to be in the graph before its first measurement
@@ -72,6 +74,12 @@ def generate_launch_description():
         DeclareLaunchArgument('run_id', default_value=f'launch-{new_token()[:12]}',
                               description='identity of the run (statuses of another run '
                               'are dropped)'),
+        DeclareLaunchArgument('robot_sim', default_value='', description=(
+            'plant = hardware without a robot: also start robot_sim, a lab robot simulated '
+            'by this plant behind its standard topics (surrogate, mechanics or mujoco)')),
+        DeclareLaunchArgument('enable', default_value='false', description=(
+            'true: the robot is enabled at start (the controller\'s require_enable off); '
+            'else, with require_enable, nothing moves before ~/enable')),
     ]
     return LaunchDescription(args + [OpaqueFunction(function=_graph)])
 
@@ -85,13 +93,16 @@ def _graph(context):
     params_file, namespace = value('params_file'), value('namespace')
     overrides = launch_plan.plan(
         params_file, namespace=namespace, run_id=value('run_id'),
-        output_dir=value('output_dir'),
+        output_dir=value('output_dir'), robot_sim=value('robot_sim'),
+        enable=value('enable'),
         **{name: value(name) for name in launch_plan.TABLE_ARGUMENTS})
     ending = {}   # set once the run ends (done or failed): later exits are the shutdown
     actions = []
-    for name in launch_plan.NODES:
+    # the simulated lab robot first, in the root namespace (a driver's topics are there)
+    sim = [launch_plan.ROBOT_SIM] if launch_plan.ROBOT_SIM in overrides else []
+    for name in sim + list(launch_plan.NODES):
         node = Node(package=PACKAGE, executable=name, name=name, output='screen',
-                    emulate_tty=True, namespace=namespace,
+                    emulate_tty=True, namespace='' if name in sim else namespace,
                     parameters=[params_file, overrides[name]])
         last = deque(maxlen=KEPT_LINES)
         actions += [

@@ -23,6 +23,7 @@ import textwrap
 import time
 from pathlib import Path
 
+import numpy as np
 import pytest
 import yaml
 
@@ -34,6 +35,7 @@ import procs  # test/procs.py
 
 ROOT = Path(__file__).resolve().parents[1]
 LAUNCH = ROOT / 'launch' / 'bringup.launch.py'
+HARDWARE_LAUNCH = ROOT / 'launch' / 'hardware.launch.py'
 #: a launch that has not ended by then is a hang (a slow machine is far faster)
 HANG = 600.0
 
@@ -101,10 +103,10 @@ def launch_env(tmp_path_factory):
     return env
 
 
-def _start(env, out: Path, *args: str) -> subprocess.Popen:
+def _start(env, out: Path, *args: str, launch: Path = LAUNCH) -> subprocess.Popen:
     out.mkdir(parents=True, exist_ok=True)
     return subprocess.Popen(
-        [sys.executable, '-c', RUNNER, str(LAUNCH), *args], cwd=out, env=env,
+        [sys.executable, '-c', RUNNER, str(launch), *args], cwd=out, env=env,
         stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, start_new_session=True)
 
 
@@ -207,6 +209,34 @@ def test_launch_spatial_files_record_the_spatial_run(launch_env, tmp_path, confi
     assert cfg.n_tendons == (4 if '4' in config else 3)
     s = run.score
     assert s.converged and s.tension_violations == 0 and s.deviation.mean < 0.2, s.deviation
+
+
+@pytest.mark.processes
+def test_hardware_launch_runs_the_graph_against_a_simulated_lab_robot(launch_env, tmp_path):
+    """hardware.launch.py with the shipped hardware example, robot_sim:=surrogate and
+    enable:=true: the simulated robot in the root namespace behind its standard topics,
+    the graph in /continuum (plant = hardware, realtime), the run done, recorded and the
+    robot moved; every process ends cleanly. (How well it tracks depends on the machine's
+    load in realtime: benchmarks/bench_hardware.py measures the chain.)"""
+    code, text = _finish(_start(launch_env, tmp_path, f'output_dir:={tmp_path / "bags"}',
+                                'robot_sim:=surrogate', 'enable:=true',
+                                launch=HARDWARE_LAUNCH))
+    assert code == 0, text[-4000:]
+    assert launch_plan.DONE_MESSAGE in text and 'Traceback' not in text, text[-4000:]
+    assert 'robot_sim: surrogate plant' in text, text[-3000:]
+    assert text.count('process has finished cleanly') == len(launch_plan.NODES) + 1, \
+        text[-3000:]
+    from continuum_control.analysis import runs
+
+    bag = _bag(tmp_path)
+    run = runs.load_run(bag, warn=False)
+    assert (run.cfg['plant'], run.cfg['timing']) == ('hardware', 'realtime')
+    assert run.cfg['require_enable'] is False
+    info = yaml.safe_load((bag / 'metadata.yaml').read_text())['rosbag2_bagfile_information']
+    names = {t['topic_metadata']['name'] for t in info['topics_with_message_count']}
+    assert {'/continuum/tip', '/continuum/command'} <= names and '/tip' not in names, names
+    x = run.log.x[run.log.tracking]
+    assert len(x) > 100 and float(np.ptp(x[:, 0])) > 0.01   # it followed the circle
 
 
 @pytest.mark.processes

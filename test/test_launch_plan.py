@@ -77,3 +77,25 @@ def test_exit_rules():
     assert why == 'plant ended (exit code 2) before the run was done: --params-file x: bad'
     assert launch_plan.exit_reason('recorder', -9, []) == (
         'recorder ended (killed by signal 9) before the run was done')
+
+
+HARDWARE = str(ROOT / 'config' / 'hardware_example.yaml')
+
+
+def test_robot_sim_is_planned_beside_the_graph_for_a_hardware_file_only():
+    plan = launch_plan.plan(HARDWARE, robot_sim='mujoco')
+    assert plan[launch_plan.ROBOT_SIM] == {'sim_plant': 'mujoco'}
+    assert launch_plan.ROBOT_SIM not in launch_plan.plan(HARDWARE)
+    with pytest.raises(ConfigError, match='robot_sim:=surrogate: a simulated lab robot is '
+                                          'for plant = hardware'):
+        launch_plan.plan(DEFAULTS, robot_sim='surrogate')
+    with pytest.raises(ConfigError, match='robot_sim:=hardware: not one of surrogate'):
+        launch_plan.plan(HARDWARE, robot_sim='hardware')
+
+
+def test_enable_true_starts_the_robot_enabled_and_anything_else_is_refused():
+    assert launch_plan.plan(HARDWARE, enable='true')['controller']['require_enable'] is False
+    for off in ('', 'false'):
+        assert 'require_enable' not in launch_plan.plan(HARDWARE, enable=off)['controller']
+    with pytest.raises(ConfigError, match='enable:=maybe: not true or false'):
+        launch_plan.plan(HARDWARE, enable='maybe')
