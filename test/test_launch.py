@@ -236,7 +236,8 @@ def test_hardware_launch_runs_the_graph_against_a_simulated_lab_robot(launch_env
     names = {t['topic_metadata']['name'] for t in info['topics_with_message_count']}
     assert {'/continuum/tip', '/continuum/command'} <= names and '/tip' not in names, names
     x = run.log.x[run.log.tracking]
-    assert len(x) > 100 and float(np.ptp(x[:, 0])) > 0.01   # it followed the circle
+    lateral = x[np.isfinite(x[:, 0]), 0]   # (a realtime bag may miss a step under load)
+    assert len(lateral) > 100 and float(np.ptp(lateral)) > 0.01   # it followed the circle
 
 
 @pytest.mark.processes

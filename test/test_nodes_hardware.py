@@ -102,6 +102,52 @@ def test_a_lost_tracker_holds_the_robot_and_it_goes_on_when_it_is_back(ros_conte
     assert not any(s.step in missing and s.code.name == 'SOLVED' for s in f['statuses'])
 
 
+def test_a_jumping_tracker_is_refused_by_the_tip_gate_and_the_run_goes_on(ros_context):
+    """Item 7: the tracker jumps 50 mm (another marker taken for the tip) for a while: its
+    tips are refused by the controller's tip-jump gate (counted per gate, the steps held,
+    nothing commanded from them; a jump that stays is taken once tip_jump_max times the
+    steps since covers it, here after 5) and the run goes on to its end."""
+    import time
+
+    from geometry_msgs.msg import PoseStamped
+    from rclpy.node import Node
+
+    cfg = _cfg(tip_jump_max=0.01)
+    seen = {}
+
+    def jump(g, sim):
+        g.spin_until(lambda: g.monitor.last_step >= 60, 60.0)
+        gate = g.nodes[params.CONTROLLER].guard.rejections
+        other = Node('another_tracker', context=g.monitor.context)
+        pub = other.create_publisher(PoseStamped, cfg['hw_tracker_topic'], 10)
+        g.executor.add_node(other)
+        try:
+            body = sim.robot.pose()
+            sim.occluded = True          # only the jumped poses now
+            t0 = time.monotonic()
+            while gate.counts.get('tip_jump', 0) < 3 and time.monotonic() - t0 < 120.0:
+                m = PoseStamped()
+                m.header.frame_id = cfg['tracker_frame']
+                now = time.time()
+                m.header.stamp.sec, m.header.stamp.nanosec = int(now), int(now % 1 * 1e9)
+                m.pose.position.x, m.pose.position.y, m.pose.position.z = map(
+                    float, body + np.array([0.0, 0.0, 0.05]))   # along z: axial in the task
+                m.pose.orientation.w = 1.0
+                pub.publish(m)
+                g.spin_until(lambda: False, 0.01)
+            seen['refused'] = gate.counts.get('tip_jump', 0)
+            sim.occluded = False
+        finally:
+            g.executor.remove_node(other)
+            other.destroy_node()
+
+    f = _run(ros_context, cfg, during=jump)
+    assert seen['refused'] >= 3, seen
+    assert f['done'], 'the run did not go on to its end'
+    held = [s for s in f['statuses'] if s.code.name == 'HELD_BAD_INPUT']
+    assert held and not any(s.code.name == 'FAULT_REFUSED' for s in f['statuses'])
+
+
 def test_the_graph_in_the_drivers_namespace_is_refused(ros_context):
     from continuum_control.nodes.common import NodeConfigError
     from continuum_control.nodes.plant_node import PlantNode
