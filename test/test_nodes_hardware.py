@@ -46,7 +46,8 @@ def _run(ros_context, cfg, during=None, timeout=120.0):
             hw = g.nodes[params.PLANT].hw
             facts = dict(done=done, tips=dict(m.tips), refs=dict(m.refs),
                          joints=dict(m.joints), sent=hw.sent, stale=hw.stale_ticks,
-                         commands=sim.commands, statuses=list(m.status_log))
+                         commands=sim.commands, statuses=list(m.status_log),
+                         diagnosis=g.nodes[params.PLANT]._diagnose())
             g.executor.remove_node(sim)
     finally:
         sim.destroy_node()
@@ -73,6 +74,10 @@ def test_the_graph_drives_a_robot_behind_its_standard_topics(ros_context):
     # it moved along the path: the tip left home towards the reference
     last = max(f['tips'])
     assert np.linalg.norm(f['tips'][last] - home.x) > 0.01
+    # /diagnostics says how old each sensor's newest sample is
+    values = f['diagnosis'][2]
+    for sensor in ('tracker', 'joint_states', 'tensions'):
+        assert 0.0 <= float(values[f'{sensor} age [s]']) < 10.0, values
 
 
 def test_a_lost_tracker_holds_the_robot_and_it_goes_on_when_it_is_back(ros_context):

@@ -220,6 +220,9 @@ class PlantNode(Node):
         if self.hw is not None:
             values['stale ticks'] = self.hw.stale_ticks
             values['commands sent'] = self.hw.sent
+            # each sensor's newest sample, how old now [s] (the tick measures these)
+            values.update({f'{name} age [s]': f'{age:.4f}' for name, age in
+                           self.plant.staleness()[0].items()})
         if not self.started:
             return Level.STALE, 'waiting for ' + self._missing_text(), values
         if self.hw is not None and self.plant.stale:
