@@ -65,3 +65,83 @@ def test_the_markers_are_the_plants_shape_tip_and_the_reference_path(ros_context
     assert d['/plant'].level == b'\x00' and d['/plant'].hardware_id == 'continuum_control'
     assert {kv.key for kv in d['/controller'].values} >= {'step', 'code', 'phase'}
     assert d['/trajectory'].level == b'\x00' and d['/jacobian_estimator'].message
+
+
+def _ws_frames(sock, want: int, timeout: float = 30.0) -> list[tuple[int, bytes]]:
+    """Read ``want`` WebSocket frames (opcode, payload) from a connected socket (server
+    frames are not masked); fewer when the time is up."""
+    import time as _time
+
+    out, buf, end = [], b'', _time.monotonic() + timeout
+    sock.settimeout(0.5)
+    while len(out) < want and _time.monotonic() < end:
+        try:
+            chunk = sock.recv(65536)
+        except OSError:
+            continue
+        if not chunk:
+            break
+        buf += chunk
+        while len(buf) >= 2:
+            op, n, head = buf[0] & 0x0F, buf[1] & 0x7F, 2
+            if n == 126:
+                if len(buf) < 4:
+                    break
+                n, head = int.from_bytes(buf[2:4], 'big'), 4
+            elif n == 127:
+                if len(buf) < 10:
+                    break
+                n, head = int.from_bytes(buf[2:10], 'big'), 10
+            if len(buf) < head + n:
+                break
+            out.append((op, buf[head:head + n]))
+            buf = buf[head + n:]
+    return out
+
+
+def test_the_foxglove_server_serves_the_scene_and_the_tensions(ros_context):
+    """foxglove_port: a Foxglove client (the WebSocket protocol, spoken here by hand)
+    connects and is offered the scene (foxglove.SceneUpdate) and the tensions (JSON)."""
+    pytest.importorskip('foxglove')
+    import base64
+    import json
+    import os
+    import socket
+
+    from rclpy.parameter import Parameter
+
+    from continuum_control.nodes.graph import overrides
+    from continuum_control.nodes.viewer_node import (FOXGLOVE_SCENE, FOXGLOVE_TENSIONS,
+                                                     ViewerNode)
+
+    with socket.socket() as s:   # a free port
+        s.bind(('127.0.0.1', 0))
+        port = s.getsockname()[1]
+    cfg = params.validate(dict(path='circle'))
+    viewer = ViewerNode(context=ros_context, parameter_overrides=overrides(
+        params.CONTROLLER, cfg) + [Parameter('foxglove_port', value=port)])
+    try:
+        assert viewer.foxglove is not None and viewer.foxglove.port == port
+        viewer.tip, viewer.target = np.array([0.01, 0.0]), np.array([0.02, 0.001])
+        viewer.shape = np.linspace([0.0, 0.0, 0.0], [0.01, 0.0, 0.28], 21)
+        viewer.tau = np.array([1.65, 1.0, 2.0])
+        viewer._publish()
+        with socket.create_connection(('127.0.0.1', port), timeout=10) as sock:
+            key = base64.b64encode(os.urandom(16)).decode()
+            sock.sendall((f'GET / HTTP/1.1\r\nHost: 127.0.0.1:{port}\r\nUpgrade: websocket\r\n'
+                          f'Connection: Upgrade\r\nSec-WebSocket-Key: {key}\r\n'
+                          'Sec-WebSocket-Version: 13\r\n'
+                          'Sec-WebSocket-Protocol: foxglove.sdk.v1, foxglove.websocket.v1\r\n'
+                          '\r\n').encode())
+            head = b''
+            while b'\r\n\r\n' not in head:
+                head += sock.recv(1)
+            assert b' 101 ' in head.split(b'\r\n')[0], head
+            text = [json.loads(p) for op, p in _ws_frames(sock, 2) if op == 1]
+    finally:
+        viewer.destroy_node()
+    ops = {m.get('op'): m for m in text}
+    assert 'serverInfo' in ops and 'advertise' in ops, text
+    channels = {c['topic']: c for c in ops['advertise']['channels']}
+    assert channels[FOXGLOVE_SCENE]['schemaName'] == 'foxglove.SceneUpdate', channels
+    assert channels[FOXGLOVE_TENSIONS]['encoding'] == 'json', channels

@@ -15,6 +15,14 @@ frame base, a spatial ``(x, y, z)`` is ``(x, y, L + z)``. The frames ``base`` ->
 (static) go out on ``/tf_static`` where ``tf2_msgs`` is installed (a ROS 2 install; there is
 no wheel of it here: then it says so once and sends markers only).
 
+Optional, off by default: ``foxglove_port`` > 0 also serves the same scene over a Foxglove
+WebSocket server (the ``foxglove-sdk`` package, pinned in requirements.lock; not a ROS
+package) on ``foxglove_host:foxglove_port``: Foxglove's "Open connection" to
+``ws://host:port`` shows :data:`FOXGLOVE_SCENE` (``foxglove.SceneUpdate``: backbone, path,
+tip, target, in frame base) and :data:`FOXGLOVE_TENSIONS` (JSON: the tensions and their
+bounds) at ``view_rate``, without a ROS bridge. Without the package it says so once and
+sends the markers only.
+
 It reads the graph's topics and changes nothing; its own ``/diagnostics`` (about 1 Hz)
 say whether it sees the plant.
 """
@@ -31,7 +39,8 @@ from continuum_control.nodes.common import declare_table_params, run_node
 from continuum_control.nodes.diagnostics import Diagnostics, Level
 
 from geometry_msgs.msg import Point, TransformStamped
-from rcl_interfaces.msg import FloatingPointRange, ParameterDescriptor, ParameterType
+from rcl_interfaces.msg import (FloatingPointRange, IntegerRange, ParameterDescriptor,
+                                ParameterType)
 from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, QoSProfile
@@ -42,6 +51,9 @@ from visualization_msgs.msg import Marker, MarkerArray
 MARKER_TOPIC = 'visualization_marker_array'
 #: the tendons' anchor radius on the base for the tension texts [m]
 TEXT_RADIUS = 0.02
+#: the Foxglove server's channels (``foxglove_port``)
+FOXGLOVE_SCENE = '/continuum/scene'
+FOXGLOVE_TENSIONS = '/continuum/tensions'
 
 
 def task_to_base(x: np.ndarray, L: float) -> np.ndarray:
@@ -66,6 +78,14 @@ class ViewerNode(Node):
             type=ParameterType.PARAMETER_DOUBLE, read_only=True,
             description='markers per second [Hz] (wall clock)',
             floating_point_range=[FloatingPointRange(from_value=0.1, to_value=100.0)]))
+        self.declare_parameter('foxglove_port', 0, ParameterDescriptor(
+            type=ParameterType.PARAMETER_INTEGER, read_only=True,
+            description='> 0: also serve the scene on a Foxglove WebSocket server at this '
+            'port (foxglove-sdk); 0: off',
+            integer_range=[IntegerRange(from_value=0, to_value=65535)]))
+        self.declare_parameter('foxglove_host', '127.0.0.1', ParameterDescriptor(
+            type=ParameterType.PARAMETER_STRING, read_only=True,
+            description='the Foxglove server\'s address (0.0.0.0: every interface)'))
         rate = float(self.get_parameter('view_rate').value)
         self.L = float(self.cfg['backbone_length'])
         self.m, self.n = self.cfg.m, self.cfg.n_act
@@ -84,6 +104,7 @@ class ViewerNode(Node):
             protocol.subscription(self, 'joint_states', self._on_joints)]
         self.pub = self.create_publisher(MarkerArray, MARKER_TOPIC, 10)
         self._static_tf()
+        self.foxglove = self._foxglove_server()
         steady = Clock(clock_type=ClockType.STEADY_TIME)
         self.create_timer(1.0 / rate, self._publish, clock=steady)
         self.diagnostics = Diagnostics(self, self._diagnose)
@@ -141,6 +162,62 @@ class ViewerNode(Node):
         t.transform.rotation.w = 1.0
         self.tf_pub.publish(TFMessage(transforms=[t]))
 
+    def _foxglove_server(self):
+        """The Foxglove WebSocket server of ``foxglove_port`` (None: off, or no package)."""
+        port = int(self.get_parameter('foxglove_port').value)
+        if port <= 0:
+            return None
+        try:
+            import foxglove  # optional: foxglove-sdk (requirements.lock), not a ROS package
+        except ImportError:
+            self.get_logger().warning(f'foxglove_port {port}: the foxglove-sdk package is not '
+                                      'installed (pip install foxglove-sdk): no server')
+            return None
+        host = str(self.get_parameter('foxglove_host').value)
+        try:
+            server = foxglove.start_server(name='continuum_control', host=host, port=port)
+        except Exception as e:  # noqa: BLE001 - a taken port must not stop the markers
+            self.get_logger().error(f'Foxglove server on {host}:{port} not started: {e}')
+            return None
+        self.get_logger().info(f'Foxglove server on ws://{host}:{server.port}')
+        return server
+
+    def _foxglove_log(self) -> None:
+        """The scene and the tensions on the Foxglove server's channels."""
+        # optional: foxglove-sdk, only with a server (_foxglove_server imported it)
+        import foxglove
+        # optional: as above
+        from foxglove.messages import (Color, LinePrimitive, LinePrimitiveLineType, Point3,
+                                       Pose, SceneEntity, SceneUpdate, SpherePrimitive,
+                                       Vector3)
+
+        def pts(a):
+            return [Point3(x=float(p[0]), y=float(p[1]), z=float(p[2])) for p in a]
+
+        lines = [LinePrimitive(type=LinePrimitiveLineType.LineStrip, thickness=t,
+                               points=pts(a), color=Color(r=c, g=c, b=c, a=1.0))
+                 for a, t, c in ((self.shape, 0.004, 0.1), (self.path, 0.001, 0.6))
+                 if a is not None and len(a)]
+        spheres = []
+        for x, (r, g, b) in ((self.tip, (0.1, 0.3, 0.9)), (self.target, (1.0, 0.5, 0.0))):
+            if x is not None:
+                p = task_to_base(x, self.L)
+                spheres.append(SpherePrimitive(
+                    pose=Pose(position=Vector3(x=float(p[0]), y=float(p[1]), z=float(p[2]))),
+                    size=Vector3(x=0.006, y=0.006, z=0.006), color=Color(r=r, g=g, b=b, a=1.0)))
+        foxglove.log(FOXGLOVE_SCENE, SceneUpdate(entities=[SceneEntity(
+            frame_id=protocol.BASE_FRAME, id='continuum', lines=lines, spheres=spheres)]))
+        if self.tau is not None:
+            foxglove.log(FOXGLOVE_TENSIONS, {
+                'tau': [float(t) for t in self.tau[1:]],
+                'tau_min': float(self.cfg['tau_min']), 'tau_max': float(self.cfg['tau_max'])})
+
+    def destroy_node(self) -> None:
+        if self.foxglove is not None:
+            self.foxglove.stop()
+            self.foxglove = None
+        super().destroy_node()
+
     def markers(self) -> MarkerArray:
         """The MarkerArray of what was received last (see the module docstring)."""
         out = MarkerArray()
@@ -197,6 +274,8 @@ class ViewerNode(Node):
         if arr.markers:
             self.pub.publish(arr)
             self.sent += 1
+            if self.foxglove is not None:
+                self._foxglove_log()
 
     def _diagnose(self) -> tuple[Level, str, dict]:
         age = time.monotonic() - self.last_seen
