@@ -145,3 +145,31 @@ def test_the_foxglove_server_serves_the_scene_and_the_tensions(ros_context):
     channels = {c['topic']: c for c in ops['advertise']['channels']}
     assert channels[FOXGLOVE_SCENE]['schemaName'] == 'foxglove.SceneUpdate', channels
     assert channels[FOXGLOVE_TENSIONS]['encoding'] == 'json', channels
+
+
+def test_the_frames_go_on_tf_where_tf2_msgs_is_installed(ros_context):
+    """A ROS 2 install (tf2_msgs; no wheel of it here): base -> task on /tf_static, base ->
+    tip at the measured tip on /tf; without it the viewer says so and draws markers only."""
+    from continuum_control.nodes.graph import overrides
+    from continuum_control.nodes.viewer_node import TIP_FRAME, ViewerNode, task_to_base
+
+    cfg = params.validate(dict(path='circle'))
+    viewer = ViewerNode(context=ros_context,
+                        parameter_overrides=overrides(params.CONTROLLER, cfg))
+    try:
+        try:
+            import tf2_msgs  # noqa: F401  optional: a ROS 2 install
+        except ImportError:
+            assert viewer.tf_pub is None
+            pytest.skip('tf2_msgs is not installed (no wheel): markers only, checked above')
+        assert viewer.tf_pub.topic_name == '/tf_static'
+        assert viewer.tf_tip_pub.topic_name == '/tf'
+        assert viewer.tip_transform() is None
+        viewer.tip = np.array([0.01, -0.02])
+        t = viewer.tip_transform()
+        assert (t.header.frame_id, t.child_frame_id) == ('base', TIP_FRAME)
+        v = t.transform.translation
+        np.testing.assert_allclose([v.x, v.y, v.z],
+                                   task_to_base(viewer.tip, cfg['backbone_length']))
+    finally:
+        viewer.destroy_node()

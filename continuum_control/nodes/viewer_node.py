@@ -12,8 +12,9 @@ frame ``base`` (RViz: fixed frame ``base``), at ``view_rate`` [Hz] (wall clock):
 The task frame's origin is the home tip, ``backbone_length`` along z from the base
 (``topics.py``): a task point ``(x_lat, x_ax)`` (planar) is ``(x_lat, 0, L + x_ax)`` in
 frame base, a spatial ``(x, y, z)`` is ``(x, y, L + z)``. The frames ``base`` -> ``task``
-(static) go out on ``/tf_static`` where ``tf2_msgs`` is installed (a ROS 2 install; there is
-no wheel of it here: then it says so once and sends markers only).
+(static) go out on ``/tf_static`` and ``base`` -> ``tip`` (the measured tip) on ``/tf`` at
+``view_rate`` where ``tf2_msgs`` is installed (a ROS 2 install; there is no wheel of it
+here: then it says so once and sends markers only).
 
 Optional, off by default: ``foxglove_port`` > 0 also serves the same scene over a Foxglove
 WebSocket server (the ``foxglove-sdk`` package, pinned in requirements.lock; not a ROS
@@ -51,6 +52,8 @@ from visualization_msgs.msg import Marker, MarkerArray
 MARKER_TOPIC = 'visualization_marker_array'
 #: the tendons' anchor radius on the base for the tension texts [m]
 TEXT_RADIUS = 0.02
+#: the measured tip's frame on ``/tf`` (where tf2_msgs is installed)
+TIP_FRAME = 'tip'
 #: the Foxglove server's channels (``foxglove_port``)
 FOXGLOVE_SCENE = '/continuum/scene'
 FOXGLOVE_TENSIONS = '/continuum/tensions'
@@ -153,14 +156,29 @@ class ViewerNode(Node):
                                    'are in frame base)')
             self.tf_pub = None
             return
+        self.TFMessage = TFMessage
         qos = QoSProfile(depth=1, durability=DurabilityPolicy.TRANSIENT_LOCAL)
         self.tf_pub = self.create_publisher(TFMessage, '/tf_static', qos)
+        self.tf_tip_pub = self.create_publisher(TFMessage, '/tf', 10)
         t = TransformStamped()
         t.header.stamp = self.get_clock().now().to_msg()
         t.header.frame_id, t.child_frame_id = protocol.BASE_FRAME, protocol.TASK_FRAME
         t.transform.translation.z = self.L
         t.transform.rotation.w = 1.0
         self.tf_pub.publish(TFMessage(transforms=[t]))
+
+    def tip_transform(self) -> TransformStamped | None:
+        """``base`` -> :data:`TIP_FRAME` at the measured tip (None: no tip yet)."""
+        if self.tip is None:
+            return None
+        t = TransformStamped()
+        t.header.stamp = self.get_clock().now().to_msg()
+        t.header.frame_id, t.child_frame_id = protocol.BASE_FRAME, TIP_FRAME
+        p = task_to_base(self.tip, self.L)
+        t.transform.translation.x, t.transform.translation.y, t.transform.translation.z = (
+            float(p[0]), float(p[1]), float(p[2]))
+        t.transform.rotation.w = 1.0
+        return t
 
     def _foxglove_server(self):
         """The Foxglove WebSocket server of ``foxglove_port`` (None: off, or no package)."""
@@ -276,6 +294,8 @@ class ViewerNode(Node):
             self.sent += 1
             if self.foxglove is not None:
                 self._foxglove_log()
+        if self.tf_pub is not None and self.tip is not None:
+            self.tf_tip_pub.publish(self.TFMessage(transforms=[self.tip_transform()]))
 
     def _diagnose(self) -> tuple[Level, str, dict]:
         age = time.monotonic() - self.last_seen
