@@ -21,6 +21,8 @@
   <exec_depend>visualization_msgs</exec_depend>
   <exec_depend>rcl_interfaces</exec_depend>
   <exec_depend>std_srvs</exec_depend>
+  <exec_depend>builtin_interfaces</exec_depend>
+  <exec_depend>tf2_msgs</exec_depend>
   <exec_depend>ament_index_python</exec_depend>
   <exec_depend>python3-numpy</exec_depend>
   <exec_depend>python3-scipy</exec_depend>
@@ -28,7 +30,10 @@
   <exec_depend>python3-matplotlib</exec_depend>
   <exec_depend>python3-rosbags-pip</exec_depend>
   <!-- pip-only (no rosdep rule in rosdistro): osqp mcap mujoco (mujoco: only the mujoco plant).
-       Install them with: pip install osqp mcap mujoco (see README, "On a ROS 2 Jazzy install"). -->
+       Install them with: pip install osqp mcap mujoco (see README, "On a ROS 2 Jazzy install").
+       Optional, pip-only too: foxglove-sdk (the viewer's foxglove_port server). -->
+  <exec_depend>launch</exec_depend>
+  <exec_depend>launch_ros</exec_depend>
   <exec_depend>ros2launch</exec_depend>
 
   <test_depend>python3-pytest</test_depend>

@@ -55,3 +55,24 @@ def test_the_install_section_runs_rosdep_from_the_workspace():
     section = _install_section()
     assert 'rosdep install --from-paths src -y --ignore-src' in section
     assert section.index('pip install') < section.index('rosdep install')
+
+
+#: the ROS packages the code may import (a module of these is a ROS package's)
+ROS_IMPORTS = re.compile(r'^(rclpy|launch|launch_ros|ros2launch|ament_index_python|'
+                         r'\w+_msgs|\w+_srvs|\w+_interfaces)$')
+
+
+def test_every_imported_ros_package_is_in_package_xml():
+    """Every ROS package imported anywhere in the package and the launch files (also the
+    optional ones inside functions, as tf2_msgs) is a dependency of package.xml."""
+    import ast
+
+    imported = set()
+    for path in [*(ROOT / 'continuum_control').rglob('*.py'), *(ROOT / 'launch').glob('*.py')]:
+        for node in ast.walk(ast.parse(path.read_text())):
+            names = ([a.name for a in node.names] if isinstance(node, ast.Import) else
+                     [node.module] if isinstance(node, ast.ImportFrom) and node.module
+                     and not node.level else [])
+            imported |= {n.split('.')[0] for n in names if ROS_IMPORTS.match(n.split('.')[0])}
+    assert {'rclpy', 'std_srvs', 'launch_ros', 'tf2_msgs'} <= imported, imported
+    assert sorted(imported - set(_keys())) == []

@@ -8,8 +8,11 @@
 ros_packages:
   ament_copyright: ament_lint
   ament_index_python: ament_index
+  builtin_interfaces: rcl_interfaces
   diagnostic_msgs: common_interfaces
   geometry_msgs: common_interfaces
+  launch: launch
+  launch_ros: launch_ros
   nav_msgs: common_interfaces
   rcl_interfaces: rcl_interfaces
   rclpy: rclpy
@@ -18,6 +21,7 @@ ros_packages:
   sensor_msgs: common_interfaces
   std_msgs: common_interfaces
   std_srvs: common_interfaces
+  tf2_msgs: geometry2
   visualization_msgs: common_interfaces
 # rules: keys of rosdep/base.yaml or rosdep/python.yaml (the file named beside each key;
 # the Ubuntu entry shown)
