@@ -9,12 +9,20 @@ of the lock file, ``setup.py`` and the executables table) and do nothing extra w
                                            three paths, recorded to bags/, scored
     python3 dev.py test [pytest options]   the test suite
     python3 dev.py loop [options]          the closed loop in one process (quick look)
-    python3 dev.py exec CMD [ARGS]         any command of the venv (bench scripts, ...)
+    python3 dev.py exec CMD [ARGS]         any command of the venv: the package's
+                                           executables (bringup, analyze, report, replay,
+                                           topic, viewer, robot_sim, the nodes), python
+                                           (e.g. python benchmarks/bench_qp.py), pytest
+
+A signal to dev.py (SIGTERM, SIGHUP; Ctrl-C reaches the command by the terminal) is passed
+to the command it runs, and dev.py exits with the command's code.
 """
 from __future__ import annotations
 
 import hashlib
 import os
+import shutil
+import signal
 import subprocess
 import sys
 import venv
@@ -65,7 +73,25 @@ def _run(argv: list[str]) -> int:
     # started from here, the nodes included, imports the code beside this file
     env['PYTHONPATH'] = os.pathsep.join([str(ROOT), *filter(None, [env.get('PYTHONPATH')])])
     env.setdefault('PYTHONUNBUFFERED', '1')
-    return subprocess.call(argv, cwd=ROOT, env=env)
+    if shutil.which(argv[0], path=env['PATH']) is None and not Path(argv[0]).is_file():
+        print(f'dev.py exec: no command {argv[0]!r} in the venv or on PATH (see python3 '
+              'dev.py --help)', file=sys.stderr)
+        return 127
+    child = subprocess.Popen(argv, cwd=ROOT, env=env)
+
+    def forward(signum, _frame):   # the command ends as it would on its own signal
+        if child.poll() is None:
+            child.send_signal(signum)
+
+    for sig in (signal.SIGTERM, signal.SIGHUP):
+        signal.signal(sig, forward)
+    while True:
+        try:
+            code = child.wait()
+            break
+        except KeyboardInterrupt:   # the terminal's Ctrl-C went to the command too
+            continue
+    return 128 - code if code < 0 else code
 
 
 def main(argv: list[str]) -> int:
@@ -81,8 +107,12 @@ def main(argv: list[str]) -> int:
     if cmd == 'loop':
         return _run([str(PY), '-m', 'continuum_control.cli.loop', *rest])
     if cmd == 'exec':
+        if not rest or rest[0] in ('-h', '--help'):
+            print(__doc__)
+            return 0 if rest else 2
         return _run(rest)
-    print(f'unknown command {cmd!r}; see python3 dev.py --help', file=sys.stderr)
+    print(f'unknown command {cmd!r}: one of run, test, loop, exec (python3 dev.py --help)',
+          file=sys.stderr)
     return 2
 
 
