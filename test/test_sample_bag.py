@@ -49,3 +49,13 @@ def test_sample_bag_is_complete_and_scores():
     table = {bag_name(t.name) for t in TOPICS}
     assert set(bag.topics) in (names, table - ({'/ground_truth/joint_states'} if older
                                                else set())), sorted(set(bag.topics) ^ names)
+
+
+def test_sample_bag_loads_without_a_note():
+    """``analyze bags/sample`` opens with no warning: the sample records every parameter
+    of the table and every step (regenerate it with tools/make_sample_bag.py when the
+    table grows: this test says so)."""
+    run = load_run(SAMPLE, warn=False)
+    assert run.notes == [], ('bags/sample is stale, regenerate it: python3 dev.py exec '
+                             f'python tools/make_sample_bag.py ({run.notes})')
+    assert run.missing == []

@@ -3,7 +3,8 @@
 
 It runs the node graph (bringup: every node its own process, lockstep) on the square, on
 the mechanics plant with measured stiffness and 0.05 mm tip noise, and replaces
-``bags/sample/`` with the new bag (MCAP + metadata.yaml, about 0.7 MB).
+``bags/sample/`` with the new run directory (MCAP, metadata.yaml, params.yaml, logs/; about
+0.9 MB). test_sample_bag fails while the sample lacks a parameter of the table: run this.
 
     python3 dev.py exec python tools/make_sample_bag.py
 """

@@ -1,4 +1,4 @@
-# run 20261224-054055_mechanics_lockstep_square: written by continuum_control.bringup; start a node with
+# run 20261224-110945_mechanics_lockstep_square: written by continuum_control.bringup; start a node with
 #   ros2 run continuum_control NAME --ros-args --params-file params.yaml
 /**/plant:
   ros__parameters:
@@ -55,6 +55,29 @@
     gain_step_time: -1.0
     gain_step_factor: 1.0
     seed: 0
+    hw_command_topic: /forward_position_controller/commands
+    hw_joint_states_topic: /joint_states
+    hw_tracker_topic: /tracker/pose
+    hw_tension_topic: ''
+    hw_joint_names: ''
+    hw_position_scale: 1.0
+    hw_effort_scale: 1.0
+    tracker_translation:
+    - 0.0
+    - 0.0
+    - 0.0
+    tracker_rotation:
+    - 0.0
+    - 0.0
+    - 0.0
+    - 1.0
+    tip_offset:
+    - 0.0
+    - 0.0
+    - 0.0
+    tracker_frame: ''
+    hw_sample_age: 0.0
+    max_age: 0.05
     actuator_step_max:
     - 0.01
     - 0.002
@@ -75,7 +98,7 @@
     - jacobian_estimator
     - controller
     - bringup
-    run_id: 20261224-054055_mechanics_lockstep_square-cd43537d
+    run_id: 20261224-110945_mechanics_lockstep_square-11dda6bb
 /**/trajectory:
   ros__parameters:
     rate: 100.0
@@ -104,7 +127,7 @@
     - 2.0e-05
     probe_samples: 5
     probe_settle: 0
-    run_id: 20261224-054055_mechanics_lockstep_square-cd43537d
+    run_id: 20261224-110945_mechanics_lockstep_square-11dda6bb
 /**/controller:
   ros__parameters:
     rate: 100.0
@@ -163,6 +186,8 @@
     - 400.0
     - 400.0
     estimate_stiffness: true
+    occlusion_max: 0.0
+    require_enable: false
     task_frame: task
     jacobian_init: probe
     probe_delta:
@@ -192,7 +217,7 @@
     jacobian_cond_max: 1000000.0
     stiffness_gain_max: 100000000.0
     model_scale_factor: 10.0
-    run_id: 20261224-054055_mechanics_lockstep_square-cd43537d
+    run_id: 20261224-110945_mechanics_lockstep_square-11dda6bb
 /**/jacobian_estimator:
   ros__parameters:
     rate: 100.0
@@ -235,7 +260,7 @@
     dk_max: 0.035
     stiffness_noise_floor: 0.001
     matrix_period: 1.0
-    run_id: 20261224-054055_mechanics_lockstep_square-cd43537d
+    run_id: 20261224-110945_mechanics_lockstep_square-11dda6bb
 /**/recorder:
   ros__parameters:
     rate: 100.0
@@ -293,6 +318,29 @@
     gain_step_time: -1.0
     gain_step_factor: 1.0
     seed: 0
+    hw_command_topic: /forward_position_controller/commands
+    hw_joint_states_topic: /joint_states
+    hw_tracker_topic: /tracker/pose
+    hw_tension_topic: ''
+    hw_joint_names: ''
+    hw_position_scale: 1.0
+    hw_effort_scale: 1.0
+    tracker_translation:
+    - 0.0
+    - 0.0
+    - 0.0
+    tracker_rotation:
+    - 0.0
+    - 0.0
+    - 0.0
+    - 1.0
+    tip_offset:
+    - 0.0
+    - 0.0
+    - 0.0
+    tracker_frame: ''
+    hw_sample_age: 0.0
+    max_age: 0.05
     actuator_step_max:
     - 0.01
     - 0.002
@@ -338,6 +386,8 @@
     - 400.0
     - 400.0
     estimate_stiffness: true
+    occlusion_max: 0.0
+    require_enable: false
     task_frame: task
     jacobian_init: probe
     probe_delta:
@@ -374,5 +424,5 @@
     dk_max: 0.035
     stiffness_noise_floor: 0.001
     matrix_period: 1.0
-    output_dir: /tmp/tmpsf03238v
-    run_name: 20261224-054055_mechanics_lockstep_square
+    output_dir: /tmp/tmp8ovsk21m
+    run_name: 20261224-110945_mechanics_lockstep_square

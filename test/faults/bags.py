@@ -480,7 +480,9 @@ def damaged_chunk(tmp_path: Path) -> Outcome:
     data = SAMPLE_MCAP.read_bytes()
     spans = _chunk_spans(data)
     whole = sum(bagio.load(SAMPLE_MCAP, warn=False).counts.values())
-    start, end, n = spans[5]
+    # a chunk in the middle: without the summary, a chunk that holds channel records (the
+    # first messages of a topic) takes those channels' later messages with it
+    start, end, n = spans[len(spans) // 2]
     seen = []
     ok = True
     for variant in ('summary', 'no summary'):
