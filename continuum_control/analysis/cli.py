@@ -101,6 +101,9 @@ def _parser() -> argparse.ArgumentParser:
                     help='write every figure of each run into DIR')
     ap.add_argument('--formats', default='png,svg',
                     help='figure formats, comma-separated (default: png,svg)')
+    ap.add_argument('--csv', type=Path, metavar='DIR',
+                    help='write each run\'s signals as CSV, one file per signal, into '
+                    'DIR/<run>/ (tip.csv, tensions.csv, ...: analysis/tables.py)')
     ap.add_argument('--json', action='store_true', help='print the scores as JSON')
     ap.add_argument('--strict', action='store_true',
                     help='exit 1 on a degraded run too (converged, past a verdict limit)')
@@ -149,12 +152,13 @@ def _main(argv: Sequence[str] | None = None) -> int:
     if bad:
         print(f'analyze: --formats {",".join(bad)}: choose png, svg or pdf', file=sys.stderr)
         return 2
-    if args.figures is not None:
-        try:
-            cli_config.check_out_dir(args.figures, '--figures')
-        except cli_config.ConfigError as e:
-            print(cli_config.error_line('analyze', e), file=sys.stderr)
-            return 2
+    for out, flag in ((args.figures, '--figures'), (args.csv, '--csv')):
+        if out is not None:
+            try:
+                cli_config.check_out_dir(out, flag)
+            except cli_config.ConfigError as e:
+                print(cli_config.error_line('analyze', e), file=sys.stderr)
+                return 2
 
     # start-up cost: only when a run is scored
     from ..core.scoring import degraded_lines, failure_lines, format_table, verdict_exit
@@ -174,6 +178,11 @@ def _main(argv: Sequence[str] | None = None) -> int:
             status = max(status, getattr(exc, 'exit_status', 1))
             continue
         loaded.append(run)
+        if args.csv is not None:
+            from .tables import write_csv  # start-up cost: only with --csv
+            files = write_csv(run, args.csv / run.name)
+            if not args.json:
+                print(f'{run.name}: {len(files)} CSV files in {args.csv / run.name}')
         if args.figures is not None:
             files = _figures(run, args.figures, formats)
             if not args.json:

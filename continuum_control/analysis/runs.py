@@ -56,7 +56,7 @@ from ..core.probe import probe_step_count
 from ..core.session import tracking_steps
 from ..core.scoring import Score, score_log
 from ..core.status import Phase, StepCode
-from . import bagio, rejections, rowcheck
+from . import bagio, rejections, rowcheck, tables
 from . import paramevents as pe
 from ..bag.export import point_keys
 # the exporter moved to bag.export; its names stay importable here for existing callers
@@ -107,6 +107,18 @@ class Run:
     param_changes: list = field(default_factory=list)
     tension_bounds: tuple[np.ndarray, np.ndarray] | None = None
     rejections: dict = field(default_factory=dict)
+
+    def signals(self) -> dict:
+        """Every per-step signal, name -> {column: (N,)} (:mod:`.tables`)."""
+        return tables.signals(self)
+
+    def to_dataframe(self):
+        """Every signal in one pandas DataFrame indexed by the step (pandas optional)."""
+        return tables.to_dataframe(self)
+
+    def to_csv(self, directory) -> list:
+        """One CSV per signal into ``directory``; the files written."""
+        return tables.write_csv(self, directory)
 
     @property
     def cfg(self) -> Config:
