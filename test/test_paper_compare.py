@@ -53,3 +53,30 @@ def test_a_failed_run_is_judged_failed_not_on_its_deviation(tmp_path, capsys):
     assert paper.main(['--bags', str(bag)]) == 1
     cap = capsys.readouterr()
     assert 'FAILED: square: held for 100 of 300 tracking steps' in cap.err
+
+
+def test_better_only_on_a_set_up_at_least_as_hard_as_the_papers():
+    """The paper simulated the affine map and does not state its noise: a noiseless
+    surrogate run below the paper's range is 'lower (easier set-up)', not 'better'; a
+    nonlinear plant or any noise may be called better. Both set-ups are printed."""
+    easy = validate({'path': 'square', 'max_steps': 300})
+    hard = validate({'path': 'square', 'max_steps': 300, 'tip_noise': 5e-5})
+    assert not paper.at_least_as_hard(easy) and paper.at_least_as_hard(hard)
+    assert paper.at_least_as_hard(validate({'plant': 'mechanics'}))
+    assert not paper.at_least_as_hard(None)
+    s = score_log(run_closed_loop(easy))
+    row = {r[1]: r for r in paper.comparison_rows({'square': s}, setups={'square': easy})}
+    assert row['edge deviation [mm]'][4] == paper.LOWER
+    row = {r[1]: r for r in paper.comparison_rows({'square': s}, setups={'square': hard})}
+    assert row['edge deviation [mm]'][4] == 'better'
+    text = paper.format_comparison({'square': s}, setups={'square': hard})
+    assert 'set-up, the paper: simulation of the affine surrogate map' in text
+    assert 'set-up, this run (square): surrogate plant, 0.05 mm tip noise' in text
+
+
+def test_sub_mm_is_said_of_the_mean_and_p95_and_a_larger_max_is_named():
+    s = score_log(run_closed_loop(validate({'path': 'circle', 'max_steps': 400})))
+    assert s.error.mean < 1.0 and s.error.p95 < 1.0 and s.error.max > 1.0
+    row = next(r for r in paper.comparison_rows({'circle': s})
+               if r[1] == 'steady-state error e [mm]')
+    assert row[4] == paper.SUB_MM_P95 and f'max {s.error.max:.3f}' in row[3]

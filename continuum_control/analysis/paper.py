@@ -66,6 +66,46 @@ CLAIMS: tuple[Claim, ...] = (
 )
 SUB_MM = '"sub-millimeter steady-state accuracy"'
 TAU_FLOOR = 0.3  # [N] "all tendons satisfy the non-slack constraint tau >= 0.3 N"
+#: the paper's set-up (its section 4: simulations of the affine map, eq. 3)
+PAPER_SETUP = ('simulation of the affine surrogate map (eq. 3); sensor noise, delay and '
+               'disturbances not stated')
+#: a lower figure on a set-up that is not at least as hard as the paper's
+LOWER = 'lower (easier set-up)'
+#: sub-mm in mean and p95, not in every step (the max is 1 mm or more)
+SUB_MM_P95 = 'as the paper in mean and p95 (not its max)'
+
+
+def setup_of(cfg: Config) -> str:
+    """The set-up of a run in words: its plant and each disturbance it had."""
+    parts = [f'{cfg["plant"]} plant']
+    for name, unit, scale in (('tip_noise', 'mm tip noise', 1e3),
+                              ('tension_noise', 'N tension noise', 1.0),
+                              ('backlash', 'mm backlash', 1e3)):
+        if float(cfg[name]) > 0.0:
+            parts.append(f'{float(cfg[name]) * scale:g} {unit}')
+    if int(cfg['delay_steps']) > 0:
+        parts.append(f'{int(cfg["delay_steps"])} steps delay')
+    if float(cfg['gain_step_time']) >= 0.0:
+        parts.append(f'gains x{float(cfg["gain_step_factor"]):g} at '
+                     f'{float(cfg["gain_step_time"]):g} s')
+    if cfg['wall_enabled']:
+        parts.append('a wall')
+    if len(parts) == 1:
+        parts.append('no noise, no delay, no disturbance')
+    return ', '.join(parts)
+
+
+def at_least_as_hard(cfg: Config | None) -> bool:
+    """Whether a run's set-up is at least as hard as the paper's (:data:`PAPER_SETUP`):
+    a plant that is not the affine surrogate, or any sensor noise or disturbance. A
+    noiseless surrogate run is the paper's map without whatever made its figures; unknown
+    (None): not claimed."""
+    if cfg is None:
+        return False
+    return (cfg['plant'] != 'surrogate' or float(cfg['tip_noise']) > 0.0
+            or float(cfg['tension_noise']) > 0.0 or int(cfg['delay_steps']) > 0
+            or float(cfg['backlash']) > 0.0 or float(cfg['gain_step_time']) >= 0.0
+            or bool(cfg['wall_enabled']))
 
 
 def _ours(score: Score, what: str) -> tuple[float, float]:
@@ -75,11 +115,14 @@ def _ours(score: Score, what: str) -> tuple[float, float]:
     return st.mean, st.p95
 
 
-def _verdict(value: float, low: float, high: float) -> str:
+def _verdict(value: float, low: float, high: float, harder: bool = True) -> str:
+    """The verdict of ``value`` against the paper's range [low, high]: below it is
+    'better' only on a set-up at least as hard as the paper's (``harder``), else
+    :data:`LOWER`."""
     if not math.isfinite(value):
         return 'not converged'
     if value < low:
-        return 'better'
+        return 'better' if harder else LOWER
     if value <= high:
         return 'as the paper'
     return 'worse'
@@ -101,13 +144,17 @@ def spatial_name(path: str) -> str:
     return f'{path} (spatial)'
 
 
-def comparison_rows(scores: Mapping[str, Score], spatial: Collection[str] = ()
-                    ) -> list[tuple[str, ...]]:
+def comparison_rows(scores: Mapping[str, Score], spatial: Collection[str] = (),
+                    setups: Mapping[str, Config] | None = None) -> list[tuple[str, ...]]:
     """(path, quantity, paper, ours, verdict) rows; every row of a failed run
     (``Score.failed``) has the verdict FAILED. ``spatial``: the names of spatial runs
     in ``scores``: one row each saying the paper's figures are planar (verdict
-    :data:`NOT_COMPARED`, FAILED for a failed run), no comparison."""
+    :data:`NOT_COMPARED`, FAILED for a failed run), no comparison. ``setups``: each run's
+    configuration; a figure below the paper's is 'better' only where
+    :func:`at_least_as_hard` (a run without one: :data:`LOWER`). The steady-state error
+    is sub-mm as the paper's when its p95 is below 1 mm (its max is shown beside)."""
     spatial = set(spatial)
+    setups = setups or {}
     rows = []
     for c in CLAIMS:
         s = scores.get(c.path)
@@ -116,15 +163,19 @@ def comparison_rows(scores: Mapping[str, Score], spatial: Collection[str] = ()
         mean, p95 = _ours(s, c.what)
         rows.append((c.path, f'{c.what} [mm]', f'{c.low:g}-{c.high:g}',
                      f'mean {mean:.3f}, p95 {p95:.3f}',
-                     _judged(s, _verdict(mean, c.low, c.high))))
+                     _judged(s, _verdict(mean, c.low, c.high,
+                                         at_least_as_hard(setups.get(c.path))))))
     for path, s in scores.items():
         if path in spatial:
             rows.append((path, "the paper's figures", 'planar (x_lat, x_ax)',
                          'spatial run (x, y, z)', _judged(s, NOT_COMPARED)))
             continue
+        sub_mm = s.error.mean < 1.0 and s.error.p95 < 1.0
+        verdict = ('worse' if not sub_mm else 'as the paper' if s.error.max < 1.0
+                   else SUB_MM_P95)
         rows.append((path, 'steady-state error e [mm]', 'sub-mm (' + SUB_MM + ')',
-                     f'mean {s.error.mean:.3f}, max {s.error.max:.3f}',
-                     _judged(s, 'as the paper' if s.error.mean < 1.0 else 'worse')))
+                     f'mean {s.error.mean:.3f}, p95 {s.error.p95:.3f}, max '
+                     f'{s.error.max:.3f}', _judged(s, verdict)))
         tmin = min(s.tension_min)
         rows.append((path, 'lowest tendon tension [N]', f'>= {TAU_FLOOR:g}',
                      f'{tmin:.3f} ({s.tension_violations} steps outside bounds)',
@@ -132,22 +183,32 @@ def comparison_rows(scores: Mapping[str, Score], spatial: Collection[str] = ()
     return rows
 
 
-def format_comparison(scores: Mapping[str, Score], spatial: Collection[str] = ()) -> str:
-    """The comparison table (:func:`comparison_rows`); with spatial runs, a last line
-    saying why they are not compared."""
+def format_comparison(scores: Mapping[str, Score], spatial: Collection[str] = (),
+                      setups: Mapping[str, Config] | None = None) -> str:
+    """The set-ups of both sides, then the comparison table (:func:`comparison_rows`);
+    with spatial runs, a last line saying why they are not compared."""
+    setups = setups or {}
     rows = [('path', 'quantity', 'paper', 'this run', 'verdict')] + comparison_rows(
-        scores, spatial)
+        scores, spatial, setups)
     widths = [max(len(r[i]) for r in rows) for i in range(5)]
     lines = ['  '.join(v.ljust(w) for v, w in zip(r, widths)).rstrip() for r in rows]
     lines.insert(1, '  '.join('-' * w for w in widths))
+    head = [f'set-up, the paper: {PAPER_SETUP}']
+    for name in scores:
+        head.append(f'set-up, this run ({name}): '
+                    + (setup_of(setups[name]) if name in setups else 'not known'))
+    if any(r[4] == LOWER for r in rows):
+        head.append(f'"{LOWER}": below the paper\'s figure, on a set-up that is not at least '
+                    'as hard as the paper\'s (its noise is not stated): not a claim of better')
+    lines = head + [''] + lines
     names = [n for n in scores if n in set(spatial)]
     if names:
         lines.append(f'{", ".join(names)}: {PLANAR_ONLY}')
     return '\n'.join(lines)
 
 
-def _in_process(cfg: Config) -> tuple[dict[str, Score], set[str]]:
-    scores, spatial = {}, set()
+def _in_process(cfg: Config) -> tuple[dict[str, Score], set[str], dict[str, Config]]:
+    scores, spatial, setups = {}, set(), {}
     for path in SHAPES:
         t0 = time.perf_counter()
         log = run_closed_loop(cfg.with_(path=path))
@@ -155,7 +216,8 @@ def _in_process(cfg: Config) -> tuple[dict[str, Score], set[str]]:
         if cfg.spatial:
             spatial.add(name)
         scores[name] = score_log(log, rate=len(log) / (time.perf_counter() - t0))
-    return scores, spatial
+        setups[name] = log.cfg
+    return scores, spatial, setups
 
 
 def _run_bringup(argv: list[str]) -> int:
@@ -171,7 +233,7 @@ def _run_bringup(argv: list[str]) -> int:
             continue
 
 
-def _graph(a) -> tuple[dict[str, Score], set[str]]:
+def _graph(a) -> tuple[dict[str, Score], set[str], dict[str, Config]]:
     """Run the three paths through the node graph (bringup) and score the new bags."""
     out = Path(a.out)
     before = set(out.iterdir()) if out.is_dir() else set()
@@ -196,10 +258,10 @@ def _graph(a) -> tuple[dict[str, Score], set[str]]:
     return _from_bags([str(p) for p in new])
 
 
-def _from_bags(bags: list[str]) -> tuple[dict[str, Score], set[str]]:
-    """The score of each bag by its path (a spatial run: :func:`spatial_name`), and the
-    names of the spatial runs."""
-    scores, spatial = {}, set()
+def _from_bags(bags: list[str]) -> tuple[dict[str, Score], set[str], dict[str, Config]]:
+    """The score of each bag by its path (a spatial run: :func:`spatial_name`), the
+    names of the spatial runs and each run's configuration."""
+    scores, spatial, setups = {}, set(), {}
     for b in bags:
         run = load_run(b)
         name = str(run.cfg['path'])
@@ -207,7 +269,8 @@ def _from_bags(bags: list[str]) -> tuple[dict[str, Score], set[str]]:
             name = spatial_name(name)
             spatial.add(name)
         scores[name] = run.score
-    return scores, spatial
+        setups[name] = run.cfg
+    return scores, spatial, setups
 
 
 def main(argv=None) -> int:
@@ -240,17 +303,17 @@ def main(argv=None) -> int:
         return 2
     try:
         if a.bags:
-            scores, spatial = _from_bags(a.bags)
+            scores, spatial, setups = _from_bags(a.bags)
         elif a.in_process:
-            scores, spatial = _in_process(cfg)
+            scores, spatial, setups = _in_process(cfg)
         else:
-            scores, spatial = _graph(a)
+            scores, spatial, setups = _graph(a)
     except Exception as e:  # noqa: BLE001 - one clear line for the user
         print(f'paper_compare: {e}', file=sys.stderr)
         return 1
     print(format_table(scores))
     print()
-    print(format_comparison(scores, spatial))
+    print(format_comparison(scores, spatial, setups))
     sys.stdout.flush()
     for line in failure_lines(scores) + degraded_lines(scores):
         print(line, file=sys.stderr)
