@@ -43,6 +43,19 @@ def test_report_has_every_table_and_figure(bags, tmp_path):
             assert label in cells and value in cells, (label, value)
         assert f'id="run-{b.name.replace("_", "-")}"' in page
     assert page.count('src="data:image/png;base64,') == len(bags) * len(figures.FIGURES)
+    # the summary first (one row per run), the scoring's convergence rule in the header,
+    # the figures in a grid
+    assert page.index('class="scores summary"') < page.index('<table class="scores">')
+    summary = re.search(r'<table class="scores summary">(.*?)</table>', page, re.S).group(1)
+    assert summary.count('<tr>') == 1 + len(bags)
+    assert 'stays below 2 mm for it and the next 20 steps' in page and 'e &lt; 2' not in page
+    assert page.count('<div class="figures">') == len(bags)
+
+
+def test_report_says_what_it_reads_and_draws(bags, tmp_path, capsys):
+    assert report.main([str(bags[0]), '-o', str(tmp_path / 'p.html'), '--dpi', '30']) == 0
+    err = capsys.readouterr().err
+    assert f'report: reading {bags[0]}' in err and 'drawing the figures of' in err
 
 
 def test_report_with_assets_links_png_and_svg(bags, tmp_path):

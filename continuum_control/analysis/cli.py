@@ -169,6 +169,8 @@ def _main(argv: Sequence[str] | None = None) -> int:
     for p in args.bags:
         if beside_a_bag(p):  # an older run's params file or logs (``analyze bags/*``)
             continue
+        if len(args.bags) > 1 or args.figures is not None:   # (a long job: say where it is)
+            print(f'analyze: reading {p}', file=sys.stderr, flush=True)
         try:
             with warnings.catch_warnings():
                 warnings.simplefilter('ignore', bagio.BagWarning)
@@ -184,6 +186,7 @@ def _main(argv: Sequence[str] | None = None) -> int:
             if not args.json:
                 print(f'{run.name}: {len(files)} CSV files in {args.csv / run.name}')
         if args.figures is not None:
+            print(f'analyze: drawing the figures of {run.name}', file=sys.stderr, flush=True)
             files = _figures(run, args.figures, formats)
             if not args.json:
                 print(f'{run.name}: {len(files)} figure files in {args.figures}')

@@ -2,12 +2,14 @@
 
     report BAG... [-o report.html] [--assets] [--dpi 110] [--title TEXT]
 
-The page has the score table of every run side by side (``core.scoring.score_rows``),
-then one section per run: where it came from, its run metadata, what was missing or
-degraded, and every figure of :mod:`.figures`. A spatial run's section also names its
-task space and tendons (:func:`spatial_facts`); its score table has one tension row per
-tendon and 3-D errors and deviations. By default the page is self-contained:
-the figures are PNG images embedded as data URIs. With ``--assets`` the figures are
+The page opens with a summary (one row per run: its result, when it converged, the
+deviation, the tension bounds, held steps), then the full score table of every run side
+by side (``core.scoring.score_rows``), then one section per run: where it came from, its
+run metadata, what was missing or degraded, and every figure of :mod:`.figures` in a
+grid. The command says on stderr what it reads and draws, run by run. A spatial run's
+section also names its task space and tendons (:func:`spatial_facts`); its score table
+has one tension row per tendon and 3-D errors and deviations. By default the page is
+self-contained: the figures are PNG images embedded as data URIs. With ``--assets`` the figures are
 written as PNG and SVG files into ``<report stem>_files/`` next to the page, which
 links to them (the page shows the PNG, the SVG is one click away).
 
@@ -38,8 +40,12 @@ table.scores th { background: #f0f0f0; }
 table.scores td.metric { color: #555; }
 .notes { font-size: 0.9em; color: #8a4b00; }
 .meta { font-size: 0.85em; color: #555; }
-figure { display: inline-block; margin: 0.5em; vertical-align: top; }
-figure img { max-width: 680px; border: 1px solid #ddd; }
+.figures { display: grid; grid-template-columns: repeat(auto-fill, minmax(420px, 1fr));
+           gap: 0.8em; }
+figure { margin: 0; }
+figure img { width: 100%; border: 1px solid #ddd; }
+table.summary td.ok { color: #1a7f37; } table.summary td.bad { color: #b42318; }
+details summary { cursor: pointer; color: #555; margin: 0.8em 0; }
 figcaption { font-size: 0.85em; color: #555; }
 """
 
@@ -62,6 +68,35 @@ def score_table_html(runs_: Sequence) -> str:
         out.append(f'<tr><td class="metric">{html.escape(lab)}</td>' +
                    ''.join(f'<td>{html.escape(c.get(lab, "-"))}</td>' for c in cols) +
                    '</tr>')
+    out.append('</table>')
+    return '\n'.join(out)
+
+
+def convergence_text() -> str:
+    """The scoring's convergence rule in words (``core.scoring``: the one definition)."""
+    from ..core.scoring import CONVERGED_BELOW, CONVERGED_FOR  # start-up cost: scoring
+
+    return (f'converged: the first tracking step whose path deviation d stays below '
+            f'{CONVERGED_BELOW * 1e3:g} mm for it and the next {CONVERGED_FOR} steps')
+
+
+def summary_table_html(runs_: Sequence) -> str:
+    """One row per run: result, convergence step, deviation mean / p95 / max [mm], steps
+    outside the tension bounds, held steps (the first thing a reader looks for)."""
+    head = ('run', 'result', 'converged at step', 'deviation mean / p95 / max [mm]',
+            'steps outside tension bounds', 'held steps')
+    out = ['<table class="scores summary">',
+           '<tr>' + ''.join(f'<th>{h}</th>' for h in head) + '</tr>']
+    for name, r in zip(_unique_names(runs_), runs_):
+        s = r.score
+        result = 'FAILED' if s.failed else ('degraded' if s.degraded else 'ok')
+        d = s.deviation
+        cells = (name, result, str(s.convergence_step) if s.converged else 'never',
+                 f'{d.mean:.3f} / {d.p95:.3f} / {d.max:.3f}', str(s.tension_violations),
+                 str(s.held_steps))
+        cls = ['', 'ok' if result == 'ok' else 'bad', '', '', '', '']
+        out.append('<tr>' + ''.join(f'<td class="{c}">{html.escape(v)}</td>'
+                                    for c, v in zip(cls, cells)) + '</tr>')
     out.append('</table>')
     return '\n'.join(out)
 
@@ -103,6 +138,7 @@ def run_section_html(run, label: str, *, assets: Path | None = None,
     if notes:
         parts.append('<ul class="notes">' + ''.join(f'<li>{html.escape(n)}</li>'
                                                     for n in notes) + '</ul>')
+    parts.append('<div class="figures">')
     for name, fn in figures.FIGURES.items():
         plot = fn(run)
         caption = html.escape(plot.caption or name)
@@ -116,6 +152,7 @@ def run_section_html(run, label: str, *, assets: Path | None = None,
                    f'src="{html.escape(base)}.png"></a>')
         parts.append(f'<figure>{img}<figcaption>{caption}</figcaption></figure>')
         plot.fig.clear()
+    parts.append('</div>')
     return '\n'.join(parts)
 
 
@@ -137,13 +174,13 @@ def _anchor(label: str) -> str:
 
 def render(runs_: Sequence, *, title: str = 'continuum_control runs',
            assets: Path | None = None, rel: str = '', dpi: int = 110,
-           failures: Iterable[str] = ()) -> str:
+           failures: Iterable[str] = (), progress=None) -> str:
     """The whole HTML page for some :class:`~.runs.Run` objects (see the module doc)."""
     labels = _unique_names(runs_)
     body = [f'<h1>{html.escape(title)}</h1>',
             f'<p class="meta">generated {time.strftime("%Y-%m-%d %H:%M:%S")} &middot; '
-            f'{len(runs_)} run(s). Scores: spec section 7 (tracking phase; distances in mm, '
-            'convergence = first step with e &lt; 2 mm).</p>']
+            f'{len(runs_)} run(s). Scores: docs/METHOD.md section 7 (tracking phase; '
+            f'distances in mm; {html.escape(convergence_text())}).</p>']
     fails = list(failures)
     if fails:
         body.append('<ul class="notes">' + ''.join(f'<li>not loaded: {html.escape(f)}</li>'
@@ -152,8 +189,12 @@ def render(runs_: Sequence, *, title: str = 'continuum_control runs',
         body.append('<p>' + ' &middot; '.join(
             f'<a href="#{html.escape(_anchor(lab))}">{html.escape(lab)}</a>' for lab in labels)
             + '</p>')
-        body.append(score_table_html(runs_))
-    for run, lab in zip(runs_, labels):
+        body.append(summary_table_html(runs_))
+        body.append('<details><summary>every score of every run</summary>'
+                    + score_table_html(runs_) + '</details>')
+    for i, (run, lab) in enumerate(zip(runs_, labels)):
+        if progress is not None:
+            progress(f'drawing the figures of {lab} ({i + 1}/{len(runs_)})')
         body.append(run_section_html(run, lab, assets=assets, rel=rel, dpi=dpi))
     return ('<!DOCTYPE html>\n<html lang="en"><head><meta charset="utf-8">'
             f'<title>{html.escape(title)}</title><style>{_CSS}</style></head>\n<body>\n'
@@ -161,9 +202,10 @@ def render(runs_: Sequence, *, title: str = 'continuum_control runs',
 
 
 def write_report(bags: Sequence[str | Path], out: str | Path = 'report.html', *,
-                 assets: bool = False, dpi: int = 110, title: str | None = None
-                 ) -> tuple[Path, list[str]]:
-    """Load each bag, write the report; returns (page path, one-line failures)."""
+                 assets: bool = False, dpi: int = 110, title: str | None = None,
+                 progress=None) -> tuple[Path, list[str]]:
+    """Load each bag, write the report; returns (page path, one-line failures).
+    ``progress(text)``: told what it does, run by run (the command prints it)."""
     from . import runs  # start-up cost: the bag analysis only when a run is read
 
     out = Path(out)
@@ -171,6 +213,8 @@ def write_report(bags: Sequence[str | Path], out: str | Path = 'report.html', *,
     for b in bags:
         if beside_a_bag(b):  # an older run's params file or logs (``report bags/*``)
             continue
+        if progress is not None:
+            progress(f'reading {b}')
         try:
             with warnings.catch_warnings():
                 warnings.simplefilter('ignore', bagio.BagWarning)
@@ -185,9 +229,14 @@ def write_report(bags: Sequence[str | Path], out: str | Path = 'report.html', *,
         rel = asset_dir.name
     out.parent.mkdir(parents=True, exist_ok=True)
     page = render(loaded, title=title or 'continuum_control runs', assets=asset_dir, rel=rel,
-                  dpi=dpi, failures=failures)
+                  dpi=dpi, failures=failures, progress=progress)
     out.write_text(page, encoding='utf-8')
     return out, failures
+
+
+def _say(text: str) -> None:
+    """Progress on the terminal (stderr: the page's path stays the one line on stdout)."""
+    print(f'report: {text}', file=sys.stderr, flush=True)
 
 
 def main(argv: Sequence[str] | None = None) -> int:
@@ -209,7 +258,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         print(cli_config.error_line('report', e), file=sys.stderr)
         return 2
     out, failures = write_report(args.bags, args.output, assets=args.assets, dpi=args.dpi,
-                                 title=args.title)
+                                 title=args.title, progress=_say)
     for f in failures:
         print(f'report: {f}', file=sys.stderr)
     n = len(args.bags) - len(failures)
