@@ -40,6 +40,7 @@ from typing import Callable, Iterable
 
 import numpy as np
 from matplotlib.figure import Figure
+from matplotlib.ticker import FuncFormatter, NullFormatter
 
 from ..core.status import EstimatorCode, StepCode
 
@@ -146,23 +147,52 @@ def _title(run, what: str) -> str:
     return f'{what} - {name} ({shape})' if name else f'{what} ({shape})'
 
 
-def _line(ax, lines: dict, label: str, x: np.ndarray, y: np.ndarray, **kw):
+def _line(ax, lines: dict, label: str, x: np.ndarray, y: np.ndarray, legend: str = '',
+          **kw):
+    """Plot ``y`` over ``x`` as series ``label`` (its key in ``lines``); ``legend``: the
+    text the legend shows, if not the label."""
     x = np.asarray(x, dtype=float)
     y = np.asarray(y, dtype=float)
-    ax.plot(x, y, label=label, **kw)
+    (ln,) = ax.plot(x, y, label=label, **kw)   # the line's label is the series' name
+    if legend:
+        ln._cc_legend = legend                 # what the legend says of it
     lines[label] = (x, y)
+
+
+def _plain_log_ticks(ax) -> None:
+    """A log y axis read as numbers (0.05, 0.1, 1), not as "6x10^-1"; no minor labels."""
+    ax.yaxis.set_major_formatter(FuncFormatter(lambda v, _pos: f'{v:g}'))
+    ax.yaxis.set_minor_formatter(NullFormatter())
+
+
+def _legend_entries(ax) -> tuple[list, list]:
+    handles, labels = ax.get_legend_handles_labels()
+    return handles, [getattr(h, '_cc_legend', lab) for h, lab in zip(handles, labels)]
+
+
+def _legend_below(ax, fontsize: int = 8, **kw) -> None:
+    """The legend under the axes (long entries): never over the data."""
+    ax.legend(*_legend_entries(ax), loc='upper center', bbox_to_anchor=(0.5, -0.14),
+              borderaxespad=0.0, fontsize=fontsize, frameon=False, **kw)
+
+
+def _legend_outside(ax, fontsize: int = 8, **kw) -> None:
+    """The legend to the right of the axes: never over the data."""
+    ax.legend(*_legend_entries(ax), loc='upper left', bbox_to_anchor=(1.01, 1.0),
+              borderaxespad=0.0, fontsize=fontsize, frameon=False, **kw)
 
 
 def _tracking(log) -> np.ndarray:
     return np.asarray(log.phase) == 1
 
 
-def _shade_probe(ax, log) -> None:
+def _shade_probe(ax, log, labelled: bool = True) -> None:
+    """The probe's time, shaded grey (in the legend as the probe when ``labelled``)."""
     probe = np.asarray(log.phase) == 0
     if probe.any():
         t = np.asarray(log.t)
         ax.axvspan(float(t[probe][0]), float(t[probe][-1]), color='0.9', zorder=0,
-                   label='_probe')
+                   label='probe (J, K measured)' if labelled else '_probe')
 
 
 # --------------------------------------------------------------------------------------
@@ -193,16 +223,16 @@ def tip_path(run) -> Plot:
               lw=0.6, alpha=0.8)
     if len(log.path.vertices):
         v = np.asarray(log.path.vertices) * MM
-        ax.plot(v[:, 0], v[:, 1], 'k^', ms=5, label='_vertices')
+        ax.plot(v[:, 0], v[:, 1], 'k^', ms=5, label='vertices')
     good = np.isfinite(x).all(axis=1)
     if good.any():
         s = x[good][0] * MM
-        ax.plot([s[0]], [s[1]], 'o', color='tab:green', ms=6, label='_start')
+        ax.plot([s[0]], [s[1]], 'o', color='tab:green', ms=6, label='start (home)')
     ax.set_aspect('equal', adjustable='datalim')
     ax.set_xlabel('x_lat [mm]')
     ax.set_ylabel('x_ax [mm]')
     ax.grid(True, lw=0.3)
-    ax.legend(loc='upper right', fontsize=8)
+    _legend_below(ax, ncols=3)
     ax.set_title(_title(run, 'Tip path'), fontsize=10)
     return Plot('tip_path', fig, lines, 'tracked vs reference tip path (paper fig. 2)')
 
@@ -325,7 +355,7 @@ def tensions(run) -> Plot:
     """
     log = _log(run)
     cfg = log.cfg
-    fig = Figure(figsize=(8.0, 4.0), layout='constrained')
+    fig = Figure(figsize=(9.0, 4.0), layout='constrained')
     ax = fig.add_subplot()
     lines: dict = {}
     t = np.asarray(log.t, dtype=float)
@@ -346,7 +376,7 @@ def tensions(run) -> Plot:
     ax.set_xlabel('time [s]')
     ax.set_ylabel('tension [N]')
     ax.grid(True, lw=0.3)
-    ax.legend(loc='upper right', fontsize=8, ncols=3)
+    _legend_outside(ax)
     ax.set_title(_title(run, 'Tendon tensions and backbone load'), fontsize=10)
     return Plot('tensions', fig, lines, 'tendon tensions and T_bb over time (paper fig. 3)')
 
@@ -363,7 +393,11 @@ def distance_travelled(log) -> np.ndarray:
 
 def error_vs_distance(run) -> Plot:
     """Fig. 4: tracking error e_k = ||x_k - x_d(k)|| and path deviation d_k [mm] against
-    the distance travelled along the reference [mm] (tracking rows, log scale).
+    the distance travelled along the reference [mm] (tracking rows), on a linear axis
+    that shows the steady state (the approach from home above it is clipped, its largest
+    value said), with the score's steady-state means in the legend and the convergence
+    step marked. The caption says why e is about one step of the reference: the
+    controller answers measurement k with the reference of step k (the one-step lag).
 
     Lines: ``tracking error``, ``path deviation``, ``2 mm``.
     """
@@ -374,30 +408,52 @@ def error_vs_distance(run) -> Plot:
     s = distance_travelled(log) * MM
     e = np.linalg.norm(x - xd, axis=1) * MM
     d = np.asarray(log.path.deviation(x)) * MM if len(x) else np.zeros(0)
-    fig = Figure(figsize=(8.0, 4.0), layout='constrained')
+    score = getattr(run, 'score', None)
+    conv = int(score.convergence_step) if score is not None and score.converged else -1
+    fig = Figure(figsize=(8.0, 4.6), layout='constrained')
     ax = fig.add_subplot()
     lines: dict = {}
-    _line(ax, lines, 'tracking error', s, e, color='tab:blue', lw=0.9)
-    _line(ax, lines, 'path deviation', s, d, color='tab:orange', lw=0.8, alpha=0.9)
+
+    def stat(st):
+        return f' (steady state: mean {st.mean:.3f}, p95 {st.p95:.3f})' if st else ''
+
+    _line(ax, lines, 'tracking error', s, e, color='tab:blue', lw=0.9,
+          legend='tracking error e' + stat(score.error if score else None))
+    _line(ax, lines, 'path deviation', s, d, color='tab:orange', lw=0.8, alpha=0.9,
+          legend='path deviation d' + stat(score.deviation if score else None))
     if len(s):
         _line(ax, lines, '2 mm', np.array([s[0], s[-1]]), np.array([2.0, 2.0]), color='0.3',
-              ls=':', lw=1.0)
+              ls=':', lw=1.0, legend='2 mm (convergence: d below it for 21 steps)')
+    if 0 <= conv < len(s):
+        ax.axvline(s[conv], color='tab:green', lw=0.8, ls='--',
+                   label=f'converged (step {conv})')
     lap = float(getattr(log.path, 'length', 0.0)) * MM
     if lap > 0 and len(s) and s[-1] > lap:
         for j in range(1, int(s[-1] // lap) + 1):
             ax.axvline(j * lap, color='0.8', lw=0.6, zorder=0)
-    positive = np.concatenate([e[e > 0], d[d > 0]])
-    if len(positive):
-        ax.set_yscale('log')
-        ax.set_ylim(max(float(np.nanmin(positive)) * 0.5, 1e-4),
-                    float(np.nanmax(positive)) * 2.0)
+    steady = slice(max(conv, 0), None)
+    finite = np.concatenate([e[steady], d[steady]])
+    finite = finite[np.isfinite(finite)]
+    top = max(2.5, 1.25 * float(np.percentile(finite, 99))) if len(finite) else 2.5
+    allv = np.concatenate([e, d])
+    allv = allv[np.isfinite(allv)]
+    ax.set_ylim(0.0, top)
+    if len(allv) and float(allv.max()) > top:
+        ax.text(0.99, 0.97, f'approach from home off the axis (up to {allv.max():.1f} mm)',
+                transform=ax.transAxes, va='top', ha='right', fontsize=8, color='0.3')
     ax.set_xlabel('distance along the reference [mm]')
     ax.set_ylabel('error [mm]')
-    ax.grid(True, which='both', lw=0.3)
-    ax.legend(loc='upper right', fontsize=8)
+    ax.grid(True, lw=0.3)
+    _legend_below(ax, ncols=2)
     ax.set_title(_title(run, 'Tracking error vs distance'), fontsize=10)
+    adv = np.linalg.norm(np.diff(xd, axis=0), axis=1) * MM if len(xd) > 1 else np.zeros(0)
+    adv = float(np.nanmedian(adv)) if len(adv) and np.isfinite(adv).any() else float('nan')
+    lag = (f'; e is about {adv:.2f} mm, one step of the reference: the controller answers '
+           'measurement k with the reference of step k (the one-step lag), while d is the '
+           'distance to the path itself') if np.isfinite(adv) else ''
     return Plot('error_vs_distance', fig, lines,
-                'tracking error and path deviation vs distance travelled (paper fig. 4)')
+                'tracking error and path deviation vs distance travelled (paper fig. 4)'
+                + lag)
 
 
 def snapshot_rows(log, n: int = 6) -> np.ndarray:
@@ -539,12 +595,14 @@ def jacobian(run) -> Plot:
         ax = axes[r, 0]
         for c in range(J.shape[2]):
             name = names[c]
+            # one legend for all panels (the actuators): the first panel's, beside it
             _line(ax, lines, f'J[{r},{c}] {name}', t, J[:, r, c],
-                  color=_color(name, c), lw=0.9)
-        _shade_probe(ax, log)
+                  legend=name, color=_color(name, c), lw=0.9)
+        _shade_probe(ax, log, labelled=r == 0)
         ax.set_ylabel(f'd {task[r] if r < len(task) else r} / dy [m/m]')
         ax.grid(True, lw=0.3)
-        ax.legend(loc='upper right', fontsize=7, ncols=3)
+        if r == 0:
+            _legend_outside(ax, fontsize=7)
     axes[-1, 0].set_xlabel('time [s]')
     axes[0, 0].set_title(_title(run, 'Jacobian used by the controller'), fontsize=10)
     return Plot('jacobian', fig, lines, 'Jacobian entries over time')
@@ -571,6 +629,7 @@ def solver(run) -> Plot:
     a0.set_ylabel('QP solve [ms]')
     if np.isfinite(qt).any() and (qt[np.isfinite(qt)] > 0).any():
         a0.set_yscale('log')
+        _plain_log_ticks(a0)
     a0.grid(True, which='both', lw=0.3)
     _line(a1, lines, 'step code', t, np.asarray(log.qp_code, dtype=float),
           color='tab:red', lw=0.8, drawstyle='steps-post')
