@@ -42,7 +42,9 @@ def test_report_has_every_table_and_figure(bags, tmp_path):
         for label, value in score_rows(run.score):
             assert label in cells and value in cells, (label, value)
         assert f'id="run-{b.name.replace("_", "-")}"' in page
-    assert page.count('src="data:image/png;base64,') == len(bags) * len(figures.FIGURES)
+    want = len(bags) * len(figures.FIGURES) + len(figures.PANEL_FIGURES)
+    assert page.count('src="data:image/png;base64,') == want
+    assert 'every run side by side' in page
     # the summary first (one row per run), the scoring's convergence rule in the header,
     # the figures in a grid
     assert page.index('class="scores summary"') < page.index('<table class="scores">')
@@ -160,3 +162,29 @@ def test_analyze_shows_a_failed_run_and_exits_1(tmp_path, capsys):
     assert doc[0]['score']['failed'] is True
     assert doc[0]['score']['fail_reasons'][0].startswith('never converged')
     assert doc[0]['score']['tip_source'] == 'true'
+
+
+def test_the_paper_figures_as_a_b_c_panels_of_several_runs(bags, tmp_path, capsys):
+    """Figs. 2-4 of the paper for a set of runs: one figure each, one panel per run in
+    order, (a), (b), (c), every series of each panel drawn, one legend for the figure;
+    analyze --figures over several bags writes them (PNG and SVG)."""
+    loaded = [runs.load_run(b, warn=False) for b in bags]
+    plots = figures.paper_panels(loaded)
+    assert [p.name for p in plots] == [f'panels_{n}' for n in figures.PANEL_FIGURES]
+    for p in plots:
+        titles = [ax.get_title(loc='left') for ax in p.fig.axes]
+        assert titles == [f'({c}) {r.log.path.shape} - {r.name}'
+                          for c, r in zip('abc', loaded)], titles
+        assert all(ax.get_title() == '' for ax in p.fig.axes)   # no second title
+    tip = plots[0]
+    for c, r in zip('abc', loaded):
+        x, z = tip.lines[f'({c}) tracked tip']
+        assert len(x) == len(r.log.t)
+    assert tip.fig.legends and 'vertices' in [t.get_text() for t in tip.fig.legends[0].texts]
+    assert figures.paper_panels(loaded[:1]) == []
+    out = tmp_path / 'figs'
+    assert cli.main([str(b) for b in bags] + ['--figures', str(out)]) == 0
+    names = {p.name for p in out.iterdir()}
+    for n in figures.PANEL_FIGURES:
+        assert {f'panels_{n}.png', f'panels_{n}.svg'} <= names, names
+    assert 'panel figure files (a), (b)' in capsys.readouterr().out

@@ -211,6 +211,16 @@ def _main(argv: Sequence[str] | None = None) -> int:
                 for c in run.param_changes:
                     print(f'  {c.format(run.cfg["rate"])}')
             print()
+    if args.figures is not None and len(loaded) > 1:
+        from . import figures  # start-up cost: matplotlib only when figures are drawn
+        print('analyze: drawing the paper\'s figures of every run as panels', file=sys.stderr,
+              flush=True)
+        files = []
+        for plot in figures.paper_panels(loaded):
+            files += plot.save(args.figures / plot.name, formats)
+        if files and not args.json:
+            print(f'all runs: {len(files)} panel figure files (a), (b), ... in '
+                  f'{args.figures} (panels_*)')
     if args.json:
         print(json.dumps([run_summary(r) for r in loaded], indent=2))
     elif len(loaded) > 1:

@@ -36,7 +36,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Callable, Iterable
+from typing import Callable, Iterable, Sequence
 
 import numpy as np
 from matplotlib.figure import Figure
@@ -199,18 +199,26 @@ def _shade_probe(ax, log, labelled: bool = True) -> None:
 # paper figures
 # --------------------------------------------------------------------------------------
 
-def tip_path(run) -> Plot:
+def _fig_ax(ax, figsize: tuple[float, float]):
+    """A new figure and its axes, or (``ax``'s figure, ``ax``): a panel of a larger one."""
+    if ax is not None:
+        return ax.figure, ax
+    fig = Figure(figsize=figsize, layout='constrained')
+    return fig, fig.add_subplot()
+
+
+def tip_path(run, ax=None) -> Plot:
     """Fig. 2: tracked tip (every row, probe included) and the reference path [mm].
 
     Lines: ``reference`` (the closed polyline), ``tracked tip`` (measured x),
     ``true tip`` (ground truth, when recorded and different from the measurement). A
-    spatial run: :func:`tip_path_3d`.
+    spatial run: :func:`tip_path_3d`. ``ax``: draw into it (a panel, no legend of its own).
     """
     log = _log(run)
     if _spatial(log):
         return tip_path_3d(run)
-    fig = Figure(figsize=(6.0, 6.0), layout='constrained')
-    ax = fig.add_subplot()
+    fig, ax = _fig_ax(ax, (6.0, 6.0))
+    panel = len(fig.axes) > 1
     lines: dict = {}
     poly = np.asarray(log.path.polyline)
     _line(ax, lines, 'reference', poly[:, 0] * MM, poly[:, 1] * MM, color='0.4', ls='--',
@@ -232,7 +240,8 @@ def tip_path(run) -> Plot:
     ax.set_xlabel('x_lat [mm]')
     ax.set_ylabel('x_ax [mm]')
     ax.grid(True, lw=0.3)
-    _legend_below(ax, ncols=3)
+    if not panel:
+        _legend_below(ax, ncols=3)
     ax.set_title(_title(run, 'Tip path'), fontsize=10)
     return Plot('tip_path', fig, lines, 'tracked vs reference tip path (paper fig. 2)')
 
@@ -346,7 +355,7 @@ def tip_path_3d(run) -> Plot:
                 'tracked vs reference tip path in 3-D, and the path deviation over time')
 
 
-def tensions(run) -> Plot:
+def tensions(run, ax=None) -> Plot:
     """Fig. 3: tendon tensions tau_l, tau_r and the backbone load T_bb [N] against time
     [s], with tau_min and tau_max (the probe is shaded).
 
@@ -355,8 +364,8 @@ def tensions(run) -> Plot:
     """
     log = _log(run)
     cfg = log.cfg
-    fig = Figure(figsize=(9.0, 4.0), layout='constrained')
-    ax = fig.add_subplot()
+    fig, ax = _fig_ax(ax, (9.0, 4.0))
+    panel = len(fig.axes) > 1
     lines: dict = {}
     t = np.asarray(log.t, dtype=float)
     tau = np.asarray(log.tau, dtype=float)
@@ -376,7 +385,8 @@ def tensions(run) -> Plot:
     ax.set_xlabel('time [s]')
     ax.set_ylabel('tension [N]')
     ax.grid(True, lw=0.3)
-    _legend_outside(ax)
+    if not panel:
+        _legend_outside(ax)
     ax.set_title(_title(run, 'Tendon tensions and backbone load'), fontsize=10)
     return Plot('tensions', fig, lines, 'tendon tensions and T_bb over time (paper fig. 3)')
 
@@ -391,7 +401,7 @@ def distance_travelled(log) -> np.ndarray:
     return np.concatenate([[0.0], np.cumsum(np.nan_to_num(step))])
 
 
-def error_vs_distance(run) -> Plot:
+def error_vs_distance(run, ax=None) -> Plot:
     """Fig. 4: tracking error e_k = ||x_k - x_d(k)|| and path deviation d_k [mm] against
     the distance travelled along the reference [mm] (tracking rows), on a linear axis
     that shows the steady state (the approach from home above it is clipped, its largest
@@ -410,8 +420,8 @@ def error_vs_distance(run) -> Plot:
     d = np.asarray(log.path.deviation(x)) * MM if len(x) else np.zeros(0)
     score = getattr(run, 'score', None)
     conv = int(score.convergence_step) if score is not None and score.converged else -1
-    fig = Figure(figsize=(8.0, 4.6), layout='constrained')
-    ax = fig.add_subplot()
+    fig, ax = _fig_ax(ax, (8.0, 4.6))
+    panel = len(fig.axes) > 1
     lines: dict = {}
 
     def stat(st):
@@ -439,12 +449,18 @@ def error_vs_distance(run) -> Plot:
     allv = allv[np.isfinite(allv)]
     ax.set_ylim(0.0, top)
     if len(allv) and float(allv.max()) > top:
-        ax.text(0.99, 0.97, f'approach from home off the axis (up to {allv.max():.1f} mm)',
-                transform=ax.transAxes, va='top', ha='right', fontsize=8, color='0.3')
+        ax.text(0.45 if panel else 0.99, 0.97,
+                f'approach from home off the axis (up to {allv.max():.1f} mm)',
+                transform=ax.transAxes, va='top', ha='center' if panel else 'right',
+                fontsize=7 if panel else 8, color='0.3')
     ax.set_xlabel('distance along the reference [mm]')
     ax.set_ylabel('error [mm]')
     ax.grid(True, lw=0.3)
-    _legend_below(ax, ncols=2)
+    if panel:   # each panel's own numbers: its legend inside, small
+        ax.legend(*_legend_entries(ax), loc='upper right', fontsize=6, frameon=True,
+                  framealpha=0.85)
+    else:
+        _legend_below(ax, ncols=2)
     ax.set_title(_title(run, 'Tracking error vs distance'), fontsize=10)
     adv = np.linalg.norm(np.diff(xd, axis=0), axis=1) * MM if len(xd) > 1 else np.zeros(0)
     adv = float(np.nanmedian(adv)) if len(adv) and np.isfinite(adv).any() else float('nan')
@@ -676,6 +692,56 @@ def commands(run) -> Plot:
     axes[-1, 0].set_xlabel('time [s]')
     axes[0, 0].set_title(_title(run, 'Commanded increments dy'), fontsize=10)
     return Plot('commands', fig, lines, 'commanded actuator increments')
+
+
+#: the paper's figures drawn as (a), (b), (c) panels of a set of runs (Figs. 2-4)
+PANEL_FIGURES = ('tip_path', 'tensions', 'error_vs_distance')
+
+
+def paper_panels(runs: Sequence) -> list[Plot]:
+    """Each paper figure of :data:`PANEL_FIGURES` for a set of planar runs, one panel
+    per run, (a), (b), (c) ... in the order given (the paper's three paths side by side);
+    one legend for the figure. Spatial runs have no panel (the paper's figures are
+    planar). Lines: ``(a) <label>`` for each run's series."""
+    runs = [r for r in runs if not _spatial(_log(r))]
+    if len(runs) < 2:
+        return []
+    out = []
+    for name in PANEL_FIGURES:
+        n = len(runs)
+        if name == 'tip_path':
+            fig = Figure(figsize=(4.2 * n, 5.0), layout='constrained')
+            axes = list(fig.subplots(1, n, squeeze=False)[0])
+        else:
+            fig = Figure(figsize=(9.0, 2.9 * n), layout='constrained')
+            axes = list(fig.subplots(n, 1, squeeze=False)[:, 0])
+        lines: dict = {}
+        for i, (run, ax) in enumerate(zip(runs, axes)):
+            letter = f'({chr(ord("a") + i)})'
+            p = FIGURES[name](run, ax=ax)
+            lines.update({f'{letter} {k}': v for k, v in p.lines.items()})
+            path = getattr(_log(run).path, 'shape', '')
+            ax.set_title('')
+            ax.set_title(f'{letter} {path} - {getattr(run, "name", "")}', fontsize=9,
+                         loc='left')
+            if i < n - 1 and name != 'tip_path':
+                ax.set_xlabel('')
+        handles, labels = [], []
+        for ax in axes:   # every series any panel has (the vertices: polygons only)
+            for h, lab in zip(*_legend_entries(ax)):
+                if lab not in labels:
+                    handles.append(h)
+                    labels.append(lab)
+        if name != 'error_vs_distance':
+            fig.legend(handles, labels, loc='outside lower center', ncols=min(6, len(labels)),
+                       fontsize=8, frameon=False)
+        title = {'tip_path': 'Tip path (paper Fig. 2)',
+                 'tensions': 'Tendon tensions and backbone load (paper Fig. 3)',
+                 'error_vs_distance': 'Tracking error and path deviation vs distance '
+                                      '(paper Fig. 4)'}[name]
+        fig.suptitle(title, fontsize=11)
+        out.append(Plot(f'panels_{name}', fig, lines, title))
+    return out
 
 
 FIGURES: dict[str, Callable] = {

@@ -46,6 +46,7 @@ figure { margin: 0; }
 figure img { width: 100%; border: 1px solid #ddd; }
 table.summary td.ok { color: #1a7f37; } table.summary td.bad { color: #b42318; }
 details summary { cursor: pointer; color: #555; margin: 0.8em 0; }
+.panels figure img { max-width: 100%; width: auto; }
 figcaption { font-size: 0.85em; color: #555; }
 """
 
@@ -142,14 +143,38 @@ def run_section_html(run, label: str, *, assets: Path | None = None,
     for name, fn in figures.FIGURES.items():
         plot = fn(run)
         caption = html.escape(plot.caption or name)
-        if assets is None:
-            img = f'<img alt="{caption}" src="{_png_data_uri(plot, dpi)}">'
-        else:
-            stem = assets / f'{figures._safe(label)}_{plot.name}'
-            plot.save(stem, ('png', 'svg'), dpi)
-            base = f'{rel}/{stem.name}'
-            img = (f'<a href="{html.escape(base)}.svg"><img alt="{caption}" '
-                   f'src="{html.escape(base)}.png"></a>')
+        img = _img(plot, caption, assets, rel, f'{figures._safe(label)}_{plot.name}', dpi)
+        parts.append(f'<figure>{img}<figcaption>{caption}</figcaption></figure>')
+        plot.fig.clear()
+    parts.append('</div>')
+    return '\n'.join(parts)
+
+
+def _img(plot, caption: str, assets: Path | None, rel: str, stem: str, dpi: int) -> str:
+    """A figure as an embedded PNG, or PNG + SVG files in ``assets`` (linked)."""
+    if assets is None:
+        return f'<img alt="{caption}" src="{_png_data_uri(plot, dpi)}">'
+    path = assets / stem
+    plot.save(path, ('png', 'svg'), dpi)
+    base = f'{rel}/{path.name}'
+    return (f'<a href="{html.escape(base)}.svg"><img alt="{caption}" '
+            f'src="{html.escape(base)}.png"></a>')
+
+
+def panels_html(runs_: Sequence, *, assets: Path | None = None, rel: str = '',
+                dpi: int = 110) -> str:
+    """The paper's figures with one panel per run, (a), (b), (c) (:func:`.figures.
+    paper_panels`), as one section; empty with fewer than two planar runs."""
+    from . import figures  # start-up cost: matplotlib only when figures are drawn
+
+    plots = figures.paper_panels(runs_)
+    if not plots:
+        return ''
+    parts = ['<h2 id="panels">The paper\'s figures, every run side by side</h2>',
+             '<div class="panels">']
+    for plot in plots:
+        caption = html.escape(plot.caption)
+        img = _img(plot, caption, assets, rel, plot.name, dpi)
         parts.append(f'<figure>{img}<figcaption>{caption}</figcaption></figure>')
         plot.fig.clear()
     parts.append('</div>')
@@ -192,6 +217,10 @@ def render(runs_: Sequence, *, title: str = 'continuum_control runs',
         body.append(summary_table_html(runs_))
         body.append('<details><summary>every score of every run</summary>'
                     + score_table_html(runs_) + '</details>')
+    if len(runs_) > 1:
+        if progress is not None:
+            progress('drawing the paper\'s figures of every run as panels')
+        body.append(panels_html(runs_, assets=assets, rel=rel, dpi=dpi))
     for i, (run, lab) in enumerate(zip(runs_, labels)):
         if progress is not None:
             progress(f'drawing the figures of {lab} ({i + 1}/{len(runs_)})')
