@@ -30,7 +30,7 @@
   <exec_depend>python3-matplotlib</exec_depend>
   <exec_depend>python3-rosbags-pip</exec_depend>
   <!-- pip-only (no rosdep rule in rosdistro): osqp mcap mujoco (mujoco: only the mujoco plant).
-       Install them with: pip install osqp mcap mujoco (see README, "On a ROS 2 Jazzy install").
+       Install them with: pip install osqp mcap mujoco (see docs/ROS2.md).
        Optional, pip-only too: foxglove-sdk (the viewer's foxglove_port server). -->
   <exec_depend>launch</exec_depend>
   <exec_depend>launch_ros</exec_depend>

@@ -2,7 +2,7 @@
 
 Names are relative (they follow the node namespace and remap), except ``/clock``, which
 ROS time needs at the root. Every quantity is SI. This table is the source of truth for
-the nodes, the recorder, the live ``topic`` command, the analysis and the README.
+the nodes, the recorder, the live ``topic`` command, the analysis and docs/GRAPH.md.
 
 QoS kinds:
 - ``state``   reliable, volatile, keep last 100: per-step data and commands;

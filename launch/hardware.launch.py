@@ -5,7 +5,7 @@
 
 ``bringup.launch.py`` with the hardware defaults: ``params_file`` the package's
 ``config/hardware_example.yaml`` (edit a copy for your robot: topics, joint names,
-scales, the tracker's frame and transform; README "On a real robot"), ``namespace``
+scales, the tracker's frame and transform; docs/HARDWARE.md), ``namespace``
 ``/continuum`` (the driver owns ``/joint_states``: the graph's own topics go in a
 namespace of their own). ``robot_sim``: no robot, a simulated one behind the same topics
 (the plant it simulates: surrogate, mechanics or mujoco). ``enable``: ``true`` starts the

@@ -315,7 +315,7 @@ def test_the_hardware_example_runs_against_the_simulated_robot_in_one_command(tm
     """Issue #23: ``--robot-sim`` starts the simulated lab robot beside a hardware run (the
     example's topics, enable, a namespace of its own): the graph drives it to the end of
     the path, and no process is left (the robot stopped last). How well it tracks in
-    realtime depends on the load (README "On a real robot")."""
+    realtime depends on the load (docs/HARDWARE.md)."""
     pytest.importorskip('rclpy')
     code, out = _bringup_run(['--config', str(ROOT / 'config' / 'hardware_example.yaml'),
                               '--namespace', '/hw_test', '--enable', '--robot-sim',

@@ -6,11 +6,26 @@ from conftest import update_docs_tool
 ROOT = Path(__file__).resolve().parents[1]
 
 
-def test_readme_parameter_table_is_current():
-    text = (ROOT / 'README.md').read_text()
+def test_the_generated_tables_are_current():
     hint = 'run: python3 dev.py exec python tools/update_docs.py'
-    assert update_docs_tool().readme_text(text) == text, hint
-    assert '`tau_max` | 3 | N |' in text
+    for name in update_docs_tool().TABLE_DOCS:
+        text = (ROOT / name).read_text()
+        assert update_docs_tool().readme_text(text) == text, (name, hint)
+    assert '`tau_max` | 3 | N |' in (ROOT / 'docs' / 'PARAMETERS.md').read_text()
+    assert '| `controller/status` |' in (ROOT / 'docs' / 'GRAPH.md').read_text()
+
+
+def test_the_readme_is_a_quick_start_and_its_links_exist():
+    """Under 200 lines; every docs/ file it links to exists (and links back)."""
+    import re
+
+    text = (ROOT / 'README.md').read_text()
+    assert len(text.splitlines()) < 200, len(text.splitlines())
+    links = re.findall(r'\]\((docs/[A-Za-z0-9_]+\.md)\)', text)
+    assert {'docs/GRAPH.md', 'docs/HARDWARE.md', 'docs/ROS2.md', 'docs/PARAMETERS.md',
+            'docs/ROBUSTNESS.md', 'docs/PERFORMANCE.md', 'docs/METHOD.md'} <= set(links)
+    for link in links:
+        assert (ROOT / link).exists(), link
 
 
 def test_readme_commands_are_the_ci_ones():

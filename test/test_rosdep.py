@@ -1,5 +1,5 @@
 """package.xml's rosdep keys resolve (against a vendored excerpt of rosdistro's rules), and
-what has no key is installed by the README's install section."""
+what has no key is installed by the install section (docs/ROS2.md)."""
 import re
 import xml.etree.ElementTree as ET
 from pathlib import Path
@@ -18,8 +18,8 @@ def _keys() -> list[str]:
 
 
 def _install_section() -> str:
-    text = (ROOT / 'README.md').read_text()
-    return text.split('## On a ROS 2 Jazzy install', 1)[1].split('\n## ', 1)[0]
+    """docs/ROS2.md, where the README sends a ROS 2 user."""
+    return (ROOT / 'docs' / 'ROS2.md').read_text()
 
 
 def test_every_package_xml_key_has_a_rosdistro_rule():

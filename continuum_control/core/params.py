@@ -631,7 +631,7 @@ def node_params(node: str) -> tuple[Param, ...]:
 
 
 def markdown_table() -> str:
-    """The parameter table as Markdown (the README embeds it; a test keeps it current)."""
+    """The parameter table as Markdown (docs/PARAMETERS.md embeds it; a test keeps it current)."""
     lines = ['| name | default | unit | range | nodes | live | description |',
              '|---|---|---|---|---|---|---|']
     for p in TABLE:

@@ -1,7 +1,7 @@
 # The rosdep keys package.xml uses, as ros/rosdistro defines them (a vendored excerpt;
 # rosdep resolves a key from these and nothing else). test/test_rosdep.py checks that
 # every <*depend> of package.xml is here and that every pip-only dependency is in the
-# README's install section.
+# install section (docs/ROS2.md).
 #
 # ros_packages: packages of rosdistro's jazzy/distribution.yaml (rosdep resolves them
 # to ros-jazzy-<name>, with dashes).
@@ -43,5 +43,5 @@ rules:
   python3-yaml:        # rosdep/python.yaml
     ubuntu: [python3-yaml]
 # no rule in rosdistro (python3-osqp-pip and python3-mcap-pip do not exist): not in
-# package.xml as keys; installed with pip, as the README's install section says
+# package.xml as keys; installed with pip, as the install section (docs/ROS2.md) says
 pip_only: [osqp, mcap, mujoco]
