@@ -1,3 +1,17 @@
+# Copyright 2026 continuum_control maintainers
+#
+# Licensed under the Apache License, Version 2.0 (the "License");
+# you may not use this file except in compliance with the License.
+# You may obtain a copy of the License at
+#
+#     http://www.apache.org/licenses/LICENSE-2.0
+#
+# Unless required by applicable law or agreed to in writing, software
+# distributed under the License is distributed on an "AS IS" BASIS,
+# WITHOUT WARRANTIES OR CONDITIONS OF ANY KIND, either express or implied.
+# See the License for the specific language governing permissions and
+# limitations under the License.
+
 """Issue 11 on the ROS side: the nodes take n actuators and m task coordinates from the
 configuration. A spatial robot (4 tendons at 90 degrees, 3 at 120) runs through the real
 nodes in lockstep and computes what ``core.loop.run_closed_loop`` computes; its bag holds
