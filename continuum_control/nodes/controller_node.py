@@ -29,8 +29,7 @@ HELD_STALE once, stamped with the step waited for, on ``controller/phase`` (real
 on ``controller/status``). Lockstep waits for a step's inputs however long, re-publishing
 its last answer once per timeout for a restarted node that missed it. A restarted plant
 at step 0 starts a new session; joining mid-run it takes the latched ``jacobian`` /
-``stiffness`` until the first estimator status. ``exit_when_done``
-(:class:`nodes.run.EndOfRun`): exit 0 after DONE, else :data:`EXIT_RUN_FAILED`.
+``stiffness`` until the first estimator status. ``exit_when_done``: ``nodes.run.EndOfRun``.
 """
 from __future__ import annotations
 
@@ -53,11 +52,11 @@ from continuum_control.nodes.diagnostics import Diagnostics
 from continuum_control.nodes.guard import log_lines
 from continuum_control.nodes.identity import NodeIdentity
 from continuum_control.nodes.inputs import Input, InputPort
+from continuum_control.nodes.operator import OperatorServices
 from continuum_control.nodes.run import FAST_EXIT, EndOfRun
 
 from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
-from std_srvs.srv import Trigger
 
 #: the inputs of a step: measurement parts (required), reference and estimator status
 INPUTS = {'tip': 0, 'joint_states': 0, 'reference': 0, ESTIMATE: 0}
@@ -105,10 +104,7 @@ class ControllerNode(Node):
         self.timer = self.create_timer(min(0.05, self.session.timeout / 10.0),
                                        self._on_timer, clock=self.steady)
         # the operator: ~/enable, ~/hold, ~/resume (std_srvs/Trigger; the session decides)
-        self.operator_services = [
-            self.create_service(Trigger, f'~/{name}',
-                                lambda req, resp, name=name: self._on_operator(name, resp))
-            for name in ('enable', 'hold', 'resume')]
+        self.operator = OperatorServices(self, lambda: self.session)
         self.last_status = None
         self.diagnostics = Diagnostics(self, lambda: controller_health(
             self.last_status, time.monotonic() - self.last_meas_time, self.session.timeout,
@@ -117,15 +113,6 @@ class ControllerNode(Node):
             f'controller {self.cfg["timing"]} at {self.rate:g} Hz: '
             f'{"probe" if self.cfg["jacobian_init"] == "probe" else "surrogate Jacobian"}, '
             f'then {self.session.n_track} tracking steps on the {self.session.path.shape}')
-
-    # ------------------------------------------------------------------ state
-    def _on_operator(self, name: str, resp):
-        """A call of ``~/enable`` / ``~/hold`` / ``~/resume``: the session's answer (done,
-        or refused with the reason), logged; every step's status says it from then on."""
-        ok, text = getattr(self.session, name)()
-        log_lines(self.get_logger(), [('warning' if ok else 'info', f'~/{name}: {text}')])
-        resp.success, resp.message = bool(ok), text
-        return resp
 
     def _reset_run(self) -> None:
         before = getattr(self, 'session', None)
@@ -159,7 +146,6 @@ class ControllerNode(Node):
         self.session.configure(cfg)
         self.tip_gate.jump = self.session.bounds.tip_jump
 
-    # ------------------------------------------------------------------ input
     def _inputs(self) -> tuple[Input, ...]:
         """The inputs (``nodes/inputs.py``): a message that does not parse or that a gate
         refuses marks its step's input bad (``mark_bad``), unless a good value is there."""
@@ -247,7 +233,6 @@ class ControllerNode(Node):
             self.guard.drop('jacobian_estimator/config', str(e))
             return None, None
 
-    # ------------------------------------------------------------------ stepping
     def _try(self) -> None:
         """Hand the step to answer to the session, and answer it unless it waits."""
         k = self._next_step()
