@@ -108,7 +108,11 @@ def test_backbone_snapshots_are_recorded_shapes(run_and_log):
         np.testing.assert_array_equal(z, log.backbone[r, :, 2] * MM)
         assert lab == f'backbone t={log.t[r]:.2f}s'
     L = log.cfg['backbone_length']
-    np.testing.assert_array_equal(p.lines['reference'][1], (L + log.path.polyline[:, 1]) * MM)
+    # the reference as the paper draws it: laid flat at the tip's height (x_lat, x_ax, L)
+    np.testing.assert_array_equal(p.lines['reference'][0], log.path.polyline[:, 0] * MM)
+    np.testing.assert_array_equal(p.lines['reference'][1], log.path.polyline[:, 1] * MM)
+    ref = next(ln for ln in p.fig.axes[0].get_lines() if ln.get_label().startswith('ref'))
+    assert set(np.asarray(ref.get_data_3d()[2])) == {L * MM}
 
 
 def test_internal_figures_show_the_recorded_series(run_and_log):

@@ -521,9 +521,11 @@ def backbone_snapshots(run, n: int = 6) -> Plot:
     """Fig. 5: backbone centre lines [mm] at ``n`` moments, in 3-D (frame base: x lateral,
     y out of the bending plane, z along the straight backbone), the base at the origin.
 
-    The reference is drawn in the bending plane where the tip must follow it: (x_lat, 0,
-    L + x_ax) (the paper projects it at 150 mm; here it sits at its true height about the
-    home tip z = L). Each moment of :func:`snapshot_rows` draws the recorded shape nearest
+    The reference is drawn as the paper draws it (Fig. 5: "the reference trajectory
+    projected at height of 150 mm", its robot's tip height): the planar path (x_lat,
+    x_ax) laid flat at the home tip's height, (x_lat, x_ax, L), and the tip's path with
+    it, so the two are compared in one view while the backbones stand in the bending
+    plane (y = 0). Each moment of :func:`snapshot_rows` draws the recorded shape nearest
     it (:func:`shape_rows`; the plant publishes one every ``shape_period`` steps).
     Lines: ``backbone t=<t>s`` per snapshot, ``reference``, ``tip`` (x, z) [mm]. A
     spatial run: :func:`backbone_snapshots_3d`.
@@ -540,27 +542,28 @@ def backbone_snapshots(run, n: int = 6) -> Plot:
     lines: dict = {}
     bb = getattr(log, 'backbone', None)
     poly = np.asarray(log.path.polyline)
-    ref = np.column_stack([poly[:, 0], np.zeros(len(poly)), L + poly[:, 1]]) * MM
-    ax.plot(ref[:, 0], ref[:, 1], ref[:, 2], color='0.4', ls='--', lw=1.0, label='reference')
-    lines['reference'] = (ref[:, 0], ref[:, 2])
+    ref = np.column_stack([poly[:, 0], poly[:, 1], np.full(len(poly), L)]) * MM
+    ax.plot(ref[:, 0], ref[:, 1], ref[:, 2], color='0.4', ls='--', lw=1.0,
+            label='reference (laid flat at the tip height, as the paper)')
+    lines['reference'] = (ref[:, 0], ref[:, 1])
     x = np.asarray(log.x, dtype=float)
     good = np.isfinite(x).all(axis=1)
-    tip = np.column_stack([x[good, 0], np.zeros(good.sum()), L + x[good, 1]]) * MM
+    tip = np.column_stack([x[good, 0], x[good, 1], np.full(good.sum(), L)]) * MM
     ax.plot(tip[:, 0], tip[:, 1], tip[:, 2], color='tab:blue', lw=0.5, alpha=0.6,
-            label='tip')
-    lines['tip'] = (tip[:, 0], tip[:, 2])
+            label='tip path (the same way)')
+    lines['tip'] = (tip[:, 0], tip[:, 1])
     for label, p in _draw_snapshots(ax, log, bb, n):
         lines[label] = (p[:, 0], p[:, 2])
     ax.plot([0.0], [0.0], [0.0], 'ks', ms=6, label='_base')
     ax.set_xlabel('x (lateral) [mm]')
-    ax.set_ylabel('y [mm]')
+    ax.set_ylabel('y [mm] (the path: x_ax)')
     ax.set_zlabel('z (axial) [mm]')
-    span = max(float(np.nanmax(np.abs(ref[:, 0]))) if len(ref) else 0.0, 50.0)
+    span = max(float(np.nanmax(np.abs(ref[:, :2]))) if len(ref) else 0.0, 50.0)
     ax.set_ylim(-span, span)
-    ax.view_init(elev=18, azim=-60)
-    ax.legend(loc='upper left', fontsize=7)
+    ax.view_init(elev=22, azim=-60)
+    _legend_below(ax, fontsize=7, ncols=2)
     ax.set_title(_title(run, 'Backbone snapshots') +
-                 f'\nreference in the bending plane at z = L + x_ax (L = {L * MM:.0f} mm)',
+                 f'\nthe path laid flat at the tip height z = L = {L * MM:.0f} mm',
                  fontsize=9)
     return Plot('backbone', fig, lines, 'backbone snapshots in 3-D (paper fig. 5)')
 
