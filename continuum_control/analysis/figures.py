@@ -361,10 +361,11 @@ def tip_path_3d(run) -> Plot:
     if len(positive):   # log scale: the probe's offset and the sub-mm tracking both show
         ax_d.set_yscale('log')
         ax_d.set_ylim(max(float(positive.min()) * 0.5, 1e-4), float(positive.max()) * 2.0)
+        _plain_log_ticks(ax_d)
     ax_d.set_xlabel('time [s]')
     ax_d.set_ylabel('deviation [mm]')
-    ax_d.grid(True, which='both', lw=0.3)
-    ax_d.legend(loc='upper right', fontsize=8)
+    ax_d.grid(True, which='major', lw=0.3)
+    _legend_outside(ax_d)
     return Plot('tip_path', fig, lines,
                 'tracked vs reference tip path in 3-D, and the path deviation over time')
 
