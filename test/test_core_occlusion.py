@@ -83,3 +83,22 @@ def test_the_tracker_is_lost_after_occluded_after_periods_only_in_realtime_with_
     for other in (dict(timing='lockstep', occlusion_max=0.5),
                   dict(timing='realtime', occlusion_max=0.0)):
         assert not ControllerSession(params.validate(other)).tracker_lost(1e3)
+
+
+def test_a_lost_tracker_before_the_operator_enables_holds_and_its_status_encodes():
+    """Under load the tracker's first poses may come late: a step marked OCCLUDED while
+    the robot waits for ~/enable (require_enable) is held like any other step, and its
+    status goes on the wire (it crashed the controller: the occluded tip as x_used)."""
+    from continuum_control.core.plants import make_plant
+    from continuum_control.wire import ControllerStatus
+
+    cfg = params.validate(dict(timing='realtime', occlusion_max=0.5, require_enable=True))
+    s = ControllerSession(cfg, status=ControllerStatus)
+    meas = make_plant(cfg).reset()
+    joints = Joints(meas.y, meas.tau, np.zeros(cfg.n_act))
+    for k, x in enumerate((meas.x, OCCLUDED, meas.x)):
+        d = s.decide(Inputs(k, x, joints, now=float(k)))
+        assert d.status.code == StepCode.HELD_OPERATOR
+        assert d.status.values(cfg.m, cfg.n_act)   # encodes
+    d = s.decide(Inputs(1, OCCLUDED, joints, now=1.0))
+    assert d.status.x_used is None

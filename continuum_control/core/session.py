@@ -469,8 +469,10 @@ class ControllerSession:
         if self.rejections.total:
             st.rejected, st.rejected_last = self.rejections.text(), self.rejections.last
         st.qp_resets = self.core.qp.resets
-        if inp is not None and inp.x is not None and inp.joints is not None:
-            st.x_used, st.tau_used = inp.x, inp.joints.tau   # what this step used
+        # what this step used (an occluded tip is none: the tracker saw nothing)
+        if inp is not None and inp.x is not None and inp.x is not OCCLUDED \
+                and inp.joints is not None:
+            st.x_used, st.tau_used = inp.x, inp.joints.tau
 
     def _status(self, k: int, code: StepCode, reason: str, phase: str, **kw) -> StepStatus:
         dy = kw.pop('dy', None)
