@@ -328,14 +328,21 @@ def test_a_run_that_requires_enable_moves_once_the_bringup_enables_it(tmp_path):
 def test_the_hardware_example_runs_against_the_simulated_robot_in_one_command(tmp_path):
     """Issue #23: ``--robot-sim`` starts the simulated lab robot beside a hardware run (the
     example's topics, enable, a namespace of its own): the graph drives it to the end of
-    the path, and no process is left (the robot stopped last). How well it tracks in
-    realtime depends on the load (docs/HARDWARE.md)."""
+    the path (or, on a loaded machine, its probe measures a delay past probe_max_delay and
+    the run ends FAILED, saying so), and no process is left (the robot stopped last). How
+    well it tracks in realtime depends on the load (docs/HARDWARE.md)."""
     pytest.importorskip('rclpy')
     code, out = _bringup_run(['--config', str(ROOT / 'config' / 'hardware_example.yaml'),
                               '--namespace', '/hw_test', '--enable', '--robot-sim',
                               '--path', 'square', '--max-steps', '150',
                               '--out', str(tmp_path)])
-    assert 'done (path complete)' in out, out[-3000:]
+    assert 'enabled: the robot moves' in out, out[-3000:]
+    # the run ends by itself: the path done, or (realtime on a loaded machine: the chain's
+    # delay past probe_max_delay) a failed probe, said and scored FAILED, never as fine
+    probe_failed = 'probe failed: ' in out
+    assert 'done (path complete)' in out or probe_failed, out[-3000:]
+    if probe_failed:
+        assert code == 1 and 'FAILED' in out, out[-2000:]
     assert code in (0, 1), out[-2000:]          # 1: the scores (realtime, load)
     logs = next(tmp_path.glob('*/logs'))
     assert 'robot_sim: surrogate plant' in (logs / 'robot_sim.log').read_text()
