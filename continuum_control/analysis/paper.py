@@ -89,9 +89,9 @@ LOWER = 'lower (easier set-up)'
 SUB_MM_P95 = 'as the paper in mean and p95 (not its max)'
 
 
-def setup_of(cfg: Config) -> str:
-    """The set-up of a run in words: its plant and each disturbance it had."""
-    parts = [f'{cfg["plant"]} plant']
+def _disturbances(cfg: Config) -> list[str]:
+    """Each sensor noise and disturbance a run had, in words (none: [])."""
+    parts = []
     for name, unit, scale in (('tip_noise', 'mm tip noise', 1e3),
                               ('tension_noise', 'N tension noise', 1.0),
                               ('backlash', 'mm backlash', 1e3)):
@@ -104,22 +104,21 @@ def setup_of(cfg: Config) -> str:
                      f'{float(cfg["gain_step_time"]):g} s')
     if cfg['wall_enabled']:
         parts.append('a wall')
-    if len(parts) == 1:
-        parts.append('no noise, no delay, no disturbance')
-    return ', '.join(parts)
+    return parts
+
+
+def setup_of(cfg: Config) -> str:
+    """The set-up of a run in words: its plant and each disturbance it had."""
+    return ', '.join([f'{cfg["plant"]} plant']
+                     + (_disturbances(cfg) or ['no noise, no delay, no disturbance']))
 
 
 def at_least_as_hard(cfg: Config | None) -> bool:
     """Whether a run's set-up is at least as hard as the paper's (:data:`PAPER_SETUP`):
-    a plant that is not the affine surrogate, or any sensor noise or disturbance. A
-    noiseless surrogate run is the paper's map without whatever made its figures; unknown
-    (None): not claimed."""
-    if cfg is None:
-        return False
-    return (cfg['plant'] != 'surrogate' or float(cfg['tip_noise']) > 0.0
-            or float(cfg['tension_noise']) > 0.0 or int(cfg['delay_steps']) > 0
-            or float(cfg['backlash']) > 0.0 or float(cfg['gain_step_time']) >= 0.0
-            or bool(cfg['wall_enabled']))
+    a plant that is not the affine surrogate, or any sensor noise or disturbance
+    (:func:`_disturbances`). A noiseless surrogate run is the paper's map without
+    whatever made its figures; unknown (None): not claimed."""
+    return cfg is not None and (cfg['plant'] != 'surrogate' or bool(_disturbances(cfg)))
 
 
 def _ours(score: Score, what: str) -> tuple[float, float]:

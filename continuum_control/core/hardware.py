@@ -72,6 +72,13 @@ def value_at(samples, t: float) -> np.ndarray:
     return samples[0].value.copy()
 
 
+def joint_names(cfg) -> list[str]:
+    """The driver's joint names, one per actuator in the actuators' order
+    (``hw_joint_names``, comma separated; empty: the actuator names)."""
+    names = [n.strip() for n in str(cfg['hw_joint_names']).split(',') if n.strip()]
+    return names or list(cfg.actuator_names)
+
+
 class HardwareError(ValueError):
     """A hardware profile that cannot work (one line, for the user)."""
 
@@ -151,8 +158,7 @@ class HardwarePlant:
         self.send = send
         self.clock = clock
         self.transform = TrackerTransform.from_cfg(cfg)
-        names = [n.strip() for n in str(cfg['hw_joint_names']).split(',') if n.strip()]
-        self.joint_names = names or list(cfg.actuator_names)
+        self.joint_names = joint_names(cfg)
         if len(self.joint_names) != self.n_act:
             raise HardwareError(f'hw_joint_names has {len(self.joint_names)} names, the robot '
                                 f'{self.n_act} actuators')
@@ -311,4 +317,4 @@ class HardwarePlant:
 
 
 __all__ = ['HISTORY', 'STALE_KEY', 'HardwareError', 'HardwarePlant', 'Sample',
-           'TrackerTransform', 'quat_matrix', 'value_at']
+           'TrackerTransform', 'joint_names', 'quat_matrix', 'value_at']

@@ -47,7 +47,7 @@ from typing import Mapping
 import numpy as np
 
 from . import params
-from .hardware import HardwarePlant, TrackerTransform
+from .hardware import HardwarePlant, TrackerTransform, joint_names
 from .plants import make_plant
 from .quasistatic import Measurement
 
@@ -84,8 +84,7 @@ class LabRobot:
         self.plant = make_plant(self.sim_cfg)
         self.meas = self.plant.reset()
         self.n = self.plant.n_act
-        names = [n.strip() for n in str(cfg['hw_joint_names']).split(',') if n.strip()]
-        self.names = names or list(cfg.actuator_names)
+        self.names = joint_names(cfg)
         self.pos_scale = np.asarray(cfg['hw_position_scale'], dtype=float)
         self.eff_scale = np.asarray(cfg['hw_effort_scale'], dtype=float)
         self.step_max = cfg.arr('actuator_step_max') * (float(cfg['rate']) / rates.joint_rate)
@@ -149,15 +148,12 @@ class SimulatedHardware:
         self.cfg = cfg
         self.robot = LabRobot(cfg, sim_plant, rates)
         self.t = 0.0
-        self.hw = HardwarePlant(cfg, send=self._send, clock=lambda: self.t)
+        self.hw = HardwarePlant(cfg, send=self.robot.command, clock=lambda: self.t)
         self.n_act, self.dim, self.dt = cfg.n_act, cfg.m, cfg.dt
         self._next_joint = 0.0
         self._next_track = 0.0
         self._poses: list[tuple[float, int, float, np.ndarray]] = []
         self._seq = 0
-
-    def _send(self, q: np.ndarray) -> None:
-        self.robot.command(q)
 
     def _run_until(self, t_end: float) -> None:
         """The robot's events up to ``t_end`` [s], in time order."""
