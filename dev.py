@@ -35,12 +35,12 @@ from __future__ import annotations
 
 import hashlib
 import os
+from pathlib import Path
 import shutil
 import signal
 import subprocess
 import sys
 import venv
-from pathlib import Path
 
 ROOT = Path(__file__).resolve().parent
 VENV = Path(os.environ.get('CC_VENV', ROOT / '.venv'))

@@ -13,9 +13,9 @@
 # limitations under the License.
 
 """ament_python package: builds with colcon on a ROS 2 Jazzy install and with pip in a venv."""
+from glob import glob
 import os
 import runpy
-from glob import glob
 
 from setuptools import find_packages, setup
 

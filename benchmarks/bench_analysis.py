@@ -45,18 +45,18 @@ from __future__ import annotations
 
 import argparse
 import os
+from pathlib import Path
 import resource
 import shutil
 import sys
 import tempfile
 import time
-from pathlib import Path
 
 import numpy as np
 
 os.environ.setdefault('MPLBACKEND', 'Agg')
 
-from continuum_control.core.loop import PROBE, TRACK, RunLog  # noqa: E402
+from continuum_control.core.loop import PROBE, RunLog, TRACK  # noqa: E402, I100
 from continuum_control.core.params import validate  # noqa: E402
 from continuum_control.core.paths import make_path  # noqa: E402
 from continuum_control.core.probe import probe_step_count, surrogate_jacobian  # noqa: E402

@@ -51,23 +51,22 @@ from __future__ import annotations
 
 import argparse
 import os
+from pathlib import Path
 import re
 import sys
 import tempfile
 import time
-from pathlib import Path
 
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 os.environ.setdefault('ROS_DOMAIN_ID', '97')
 os.environ.setdefault('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
 
-import yaml  # noqa: E402
-
 from continuum_control import bringup  # noqa: E402
 from continuum_control.core import params  # noqa: E402
 from continuum_control.core.loop import total_steps, tracking_steps  # noqa: E402
 from continuum_control.core.paths import path_for  # noqa: E402
+import yaml  # noqa: E402
 
 
 def _start(name, pfile, logs, events: bool):
@@ -228,11 +227,10 @@ def reception_floor(rate: float = 500.0, seconds: float = 3.0) -> float:
     (rclpy.spin, the table's state QoS): what every message of the graph costs here."""
     import subprocess
 
+    from continuum_control.nodes.common import qos_for
     import rclpy
     from rclpy.node import Node
     from std_msgs.msg import Float64
-
-    from continuum_control.nodes.common import qos_for
 
     child = subprocess.Popen([sys.executable, '-c', _FLOOR_SUB], stdout=subprocess.PIPE,
                              text=True, cwd=ROOT)
@@ -262,9 +260,8 @@ def reception_floor(rate: float = 500.0, seconds: float = 3.0) -> float:
 
 
 def lockstep_in_process(steps: int) -> float:
-    import rclpy
-
     from continuum_control.nodes.graph import InProcessGraph
+    import rclpy
 
     cfg = params.validate(dict(path='circle', jacobian_init='surrogate', max_steps=steps))
     ctx = rclpy.context.Context()

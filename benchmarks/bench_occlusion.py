@@ -27,15 +27,15 @@ most 1 mm after 0.5 s on the MuJoCo plant.
 from __future__ import annotations
 
 import argparse
+from pathlib import Path
 import sys
 import time
-from pathlib import Path
 
 import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
-from continuum_control.core.loop import run_closed_loop  # noqa: E402
+from continuum_control.core.loop import run_closed_loop  # noqa: E402, I100
 from continuum_control.core.params import validate  # noqa: E402
 
 

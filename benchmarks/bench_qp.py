@@ -37,12 +37,11 @@ from __future__ import annotations
 import argparse
 import time
 
-import numpy as np
-
-from continuum_control.core.controller import ControllerCore, clip_step
+from continuum_control.core.controller import clip_step, ControllerCore
 from continuum_control.core.estimator import ModelEstimator
 from continuum_control.core.loop import run_closed_loop
 from continuum_control.core.params import validate
+import numpy as np
 
 
 def stats(ts):

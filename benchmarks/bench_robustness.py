@@ -41,19 +41,21 @@ from __future__ import annotations
 
 import argparse
 import json
+from pathlib import Path
 import sys
 import time
-
-import numpy as np
-
-from pathlib import Path
 
 from continuum_control.core.loop import run_closed_loop
 from continuum_control.core.params import validate
 from continuum_control.core.paramsfile import config_from_yaml
 from continuum_control.core.paths import SHAPES as PATHS
 from continuum_control.core.scoring import (
-    TENSION_TOL, convergence_step, longest_true_run, score_log)
+    convergence_step,
+    longest_true_run,
+    score_log,
+    TENSION_TOL,
+)
+import numpy as np
 
 ROOT = Path(__file__).resolve().parents[1]
 #: the quasi-static plants of this grid (the MuJoCo robot has its own benchmark,

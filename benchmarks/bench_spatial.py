@@ -33,17 +33,16 @@ from __future__ import annotations
 
 import argparse
 import json
+from pathlib import Path
 import sys
 import time
-from pathlib import Path
-
-import numpy as np
-import yaml
 
 from continuum_control.core.loop import run_closed_loop
 from continuum_control.core.params import validate
 from continuum_control.core.paramsfile import config_from_yaml
 from continuum_control.core.scoring import score_log
+import numpy as np
+import yaml
 
 ROOT = Path(__file__).resolve().parents[1]
 #: the robots: name -> params file

@@ -46,7 +46,7 @@ import re
 from typing import Any
 
 from continuum_control.core import params, paramsfile
-from continuum_control.core.params import PARAMS, ConfigError
+from continuum_control.core.params import ConfigError, PARAMS
 
 #: the nodes of the graph, in the order the launch starts them (the plant last: it waits)
 NODES = ('recorder', 'trajectory', 'jacobian_estimator', 'controller', 'plant')

@@ -21,7 +21,6 @@ from __future__ import annotations
 import importlib
 
 from continuum_control import topics as topic_table
-
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
 

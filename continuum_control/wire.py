@@ -67,9 +67,9 @@ inputs dropped by a gate and its own updates refused by one), and the identity k
 """
 from __future__ import annotations
 
+from dataclasses import dataclass
 import math
 import numbers
-from dataclasses import dataclass
 from typing import Any, Mapping, Sequence
 
 import numpy as np
@@ -77,7 +77,7 @@ import numpy as np
 from .core.gates import decode_counts
 from .core.params import ACTUATOR_NAMES, TASK_NAMES
 from .core.status import EstimatorCode, Phase, StepCode, StepStatus
-from .topics import CLOCK, LATCHED, QOS_DEPTH, QOS_DURABILITY, STATE, entry
+from .topics import CLOCK, entry, LATCHED, QOS_DEPTH, QOS_DURABILITY, STATE
 
 __all__ = [
     'BadInput', 'ProtocolError', 'encode_value', 'decode_floats', 'decode_float',

@@ -47,18 +47,22 @@ continuum_control bringup`` runs, records and scores in one command).
 from collections import deque
 from functools import partial
 
+from continuum_control import launch_plan
+from continuum_control.core.identity import new_token
+from continuum_control.core.params import PARAMS
 from launch import LaunchDescription
-from launch.actions import (DeclareLaunchArgument, EmitEvent, LogInfo, OpaqueFunction,
-                            RegisterEventHandler)
+from launch.actions import (
+    DeclareLaunchArgument,
+    EmitEvent,
+    LogInfo,
+    OpaqueFunction,
+    RegisterEventHandler,
+)
 from launch.event_handlers import OnProcessExit, OnProcessIO
 from launch.events import Shutdown
 from launch.substitutions import LaunchConfiguration, PathJoinSubstitution
 from launch_ros.actions import Node
 from launch_ros.substitutions import FindPackageShare
-
-from continuum_control import launch_plan
-from continuum_control.core.identity import new_token
-from continuum_control.core.params import PARAMS
 
 PACKAGE = 'continuum_control'
 DONE_MESSAGE = launch_plan.DONE_MESSAGE

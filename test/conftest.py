@@ -22,8 +22,8 @@ from __future__ import annotations
 
 import importlib.util
 import os
-import time
 from pathlib import Path
+import time
 
 import pytest
 

@@ -15,17 +15,16 @@
 """The bag loader: exact round trips, every reader, cut files, the recorder's format."""
 from __future__ import annotations
 
+from pathlib import Path
 import shutil
 import subprocess
 import sys
 import warnings
-from pathlib import Path
-
-import numpy as np
-import pytest
 
 from continuum_control.analysis import bagio
 from continuum_control.analysis.bagio import BagError, BagWarning
+import numpy as np
+import pytest
 
 rosbags = pytest.importorskip('rosbags')
 from rosbags.rosbag2 import Reader, StoragePlugin, Writer  # noqa: E402
@@ -352,12 +351,11 @@ def test_recorder_bag_before_close_and_cut(tmp_path, store):
 def test_rclpy_serialized_messages_decode(tmp_path):
     """Real Fast-CDR bytes (rclpy), not rosbags': padding bytes are not trusted."""
     pytest.importorskip('rclpy')
-    from rclpy.serialization import serialize_message
+    from continuum_control.bag import BagSink
     from geometry_msgs.msg import PointStamped, PoseStamped
     from nav_msgs.msg import Path as PathMsg
+    from rclpy.serialization import serialize_message
     from sensor_msgs.msg import JointState
-
-    from continuum_control.bag import BagSink
 
     sink = BagSink(tmp_path / 'r', fsync=False)
     sink.add_topic('/tip', 'geometry_msgs/msg/PointStamped')
@@ -394,7 +392,7 @@ def test_rclpy_serialized_messages_decode(tmp_path):
 
 
 def test_unknown_type_is_registered_from_the_bag(tmp_path):
-    from rosbags.typesys import Stores, get_types_from_msg, get_typestore
+    from rosbags.typesys import get_types_from_msg, get_typestore, Stores
 
     custom = get_typestore(Stores.ROS2_JAZZY)
     text = 'string label\nint32 count\nfloat64[] data\n'

@@ -15,11 +15,10 @@
 """Figures: every figure for every path, and the drawn lines are the recorded series."""
 from __future__ import annotations
 
-import numpy as np
-import pytest
-
 from continuum_control.analysis import figures, runs
 from continuum_control.core.loop import run_closed_loop
+import numpy as np
+import pytest
 
 pytest.importorskip('rosbags')
 MM = 1e3

@@ -18,11 +18,10 @@ scores, the same figures; the backbone figure draws the recorded shape nearest e
 its moments, which is the moment itself when every step has a shape."""
 from __future__ import annotations
 
-import numpy as np
-import pytest
-
 from continuum_control.analysis import figures, runs
 from continuum_control.core.loop import run_closed_loop
+import numpy as np
+import pytest
 
 pytest.importorskip('rosbags')
 MM = 1e3

@@ -15,15 +15,14 @@
 """The replay node: recorded bytes back on their topics, latched topics, step mode."""
 from __future__ import annotations
 
+from pathlib import Path
 import subprocess
 import sys
 import time
-from pathlib import Path
-
-import pytest
 
 from continuum_control.analysis import bagio, runs
 from continuum_control.core.loop import run_closed_loop
+import pytest
 
 pytestmark = pytest.mark.ros
 rclpy = pytest.importorskip('rclpy')
@@ -39,9 +38,8 @@ def bag(tmp_path_factory):
 def _subscriber(ctx, topics, prefix='/replay'):
     """A node taking ``topics`` (recorded name -> type) under ``prefix`` as raw bytes,
     by recorded name."""
-    from rclpy.node import Node
-
     from continuum_control.nodes.common import message_class, qos_for_topic
+    from rclpy.node import Node
 
     node = Node('replay_test_sub', context=ctx)
     got = {t: [] for t in topics}
@@ -53,9 +51,8 @@ def _subscriber(ctx, topics, prefix='/replay'):
 
 
 def test_replay_publishes_the_recorded_bytes(ros_context, spin, bag):
-    from rclpy.executors import SingleThreadedExecutor
-
     from continuum_control.nodes.replay_node import ReplayNode
+    from rclpy.executors import SingleThreadedExecutor
 
     recorded = {}
     for m in bagio.iter_raw(bag):
@@ -88,11 +85,10 @@ def test_replay_publishes_the_recorded_bytes(ros_context, spin, bag):
 
 
 def test_step_mode_publishes_one_step_per_service_call(ros_context, spin, bag):
+    from continuum_control.nodes.replay_node import ReplayNode
     from rclpy.executors import SingleThreadedExecutor
     from rclpy.node import Node
     from std_srvs.srv import Trigger
-
-    from continuum_control.nodes.replay_node import ReplayNode
 
     sub, got = _subscriber(ros_context, {'/tip': 'geometry_msgs/msg/PointStamped',
                                          '/clock': 'rosgraph_msgs/msg/Clock'})
@@ -136,11 +132,10 @@ def test_a_replay_never_drives_a_live_graph(ros_context, spin, bag):
     """Issue 22 item 4: by default nothing is published on the live names (a graph's
     plant would take the commands, its recorder the data); ``--live`` onto topics someone
     else publishes on is refused; ``--force`` replays anyway."""
+    from continuum_control.nodes.replay_node import ReplayNode
     from geometry_msgs.msg import PointStamped
     from rclpy.executors import SingleThreadedExecutor
     from rclpy.node import Node
-
-    from continuum_control.nodes.replay_node import ReplayNode
 
     topics = {'/tip': 'geometry_msgs/msg/PointStamped', '/command':
               'sensor_msgs/msg/JointState'}
@@ -184,11 +179,10 @@ def test_a_live_replay_stops_when_a_graph_starts_beside_it(ros_context, spin, ba
     replay began is not driven either (it stops, refused, naming the topic)."""
     import time
 
+    from continuum_control.nodes.replay_node import ReplayNode
     from geometry_msgs.msg import PointStamped
     from rclpy.executors import SingleThreadedExecutor
     from rclpy.node import Node
-
-    from continuum_control.nodes.replay_node import ReplayNode
 
     ex = SingleThreadedExecutor(context=ros_context)
     node = ReplayNode(bag, rate=0.05, delay=0.2, prefix='', context=ros_context)

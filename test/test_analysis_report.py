@@ -20,11 +20,10 @@ import json
 import math
 import re
 
-import pytest
-
 from continuum_control.analysis import cli, figures, report, runs
 from continuum_control.core.loop import run_closed_loop
 from continuum_control.core.scoring import format_table, score_rows
+import pytest
 
 pytest.importorskip('rosbags')
 
@@ -148,9 +147,9 @@ def test_analyze_info_lists_topics_and_what_is_missing(bags, tmp_path, capsys):
 
 
 def test_analyze_into_a_closed_pipe_ends_quietly():
+    from pathlib import Path
     import subprocess
     import sys
-    from pathlib import Path
 
     sample = Path(__file__).resolve().parents[1] / 'bags' / 'sample'
     p = subprocess.Popen([sys.executable, '-m', 'continuum_control.analysis.cli', str(sample)],

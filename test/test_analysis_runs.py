@@ -19,19 +19,18 @@ import dataclasses
 import math
 import warnings
 
-import numpy as np
-import pytest
-import yaml
-
 from continuum_control.analysis import bagio, runs
 from continuum_control.analysis.bagio import BagWarning
 from continuum_control.core import params, scoring
 from continuum_control.core.loop import run_closed_loop
 from continuum_control.core.paths import path_for
 from continuum_control.core.probe import probe_step_count
+import numpy as np
+import pytest
+import yaml
 
 pytest.importorskip('rosbags')
-from rosbags.rosbag2 import Reader, StoragePlugin, Writer  # noqa: E402
+from rosbags.rosbag2 import Reader, StoragePlugin, Writer  # noqa: E402, I100
 
 FIELDS = ('k', 'phase', 'x', 'x_true', 'x_d', 'y', 'tau', 't_bb', 'dy', 'dx_cmd', 'qp_code',
           'qp_time', 'step_time', 'tau_pred', 'J', 'K', 'est_code', 'tau_true', 'backbone')

@@ -24,13 +24,12 @@ from __future__ import annotations
 import json
 import math
 
-import numpy as np
-import pytest
-
 from continuum_control.analysis import cli, figures, paper, report, runs
 from continuum_control.core import scoring
 from continuum_control.core.loop import run_closed_loop
 from continuum_control.core.params import validate
+import numpy as np
+import pytest
 
 pytest.importorskip('rosbags')
 from rosbags.rosbag2 import Reader  # noqa: E402

@@ -24,7 +24,7 @@ import pytest
 
 pytest.importorskip('rosbags')
 
-from continuum_control.analysis import load_run, read_csv, signal_columns  # noqa: E402
+from continuum_control.analysis import load_run, read_csv, signal_columns  # noqa: E402, I100
 from continuum_control.analysis.cli import main as analyze  # noqa: E402
 
 SAMPLE = Path(__file__).resolve().parents[1] / 'bags' / 'sample'

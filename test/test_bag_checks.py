@@ -17,17 +17,16 @@ CRC, numbers for people, rows that cannot be scored."""
 from __future__ import annotations
 
 import os
-import struct
 from pathlib import Path
-
-import numpy as np
-import pytest
+import struct
 
 from continuum_control.analysis import bagio, rowcheck
 from continuum_control.bag import locate
 from continuum_control.bag.errors import BagFileError
 from continuum_control.bag.mcapscan import FileScan
 from continuum_control.core.scoring import _fmt
+import numpy as np
+import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
 SAMPLE_MCAP = next((ROOT / 'bags' / 'sample').glob('*.mcap'))

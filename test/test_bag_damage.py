@@ -19,15 +19,14 @@ from the recording without a note, never "nothing to analyse" while intact chunk
 measurements remain."""
 from __future__ import annotations
 
+from pathlib import Path
 import random
 import struct
 import warnings
-from pathlib import Path
-
-import pytest
 
 from continuum_control.analysis import bagio, runs
 from continuum_control.bag.mcapscan import FileScan
+import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
 SAMPLE_MCAP = next((ROOT / 'bags' / 'sample').glob('*.mcap'))

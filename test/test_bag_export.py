@@ -17,14 +17,13 @@ RunLog exported and read back by ``analysis.runs.load_run`` gives the same array
 and the same score."""
 import dataclasses
 
-import numpy as np
-import pytest
-import yaml
-
 from continuum_control.analysis import runs
 from continuum_control.bag import export
 from continuum_control.core.loop import run_closed_loop
 from continuum_control.core.scoring import score_log
+import numpy as np
+import pytest
+import yaml
 
 ARRAYS = ('k', 'y', 'dy', 'x', 'x_true', 'x_d', 'tau', 't_bb', 'qp_code', 'est_code', 'J',
           'K', 'phase')

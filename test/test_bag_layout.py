@@ -19,12 +19,11 @@ The writer accepts a run directory that holds the params and logs already; the r
 bag) still load, and analyze / report skip those two paths."""
 from __future__ import annotations
 
-import pytest
-
 from continuum_control import bag as bagpkg
 from continuum_control.analysis import cli, report, runs
 from continuum_control.bag.locate import beside_a_bag
 from continuum_control.core.loop import run_closed_loop
+import pytest
 
 STRING = bytes([0, 1, 0, 0, 2, 0, 0, 0, 120, 0])  # std_msgs/String 'x'
 

@@ -17,20 +17,18 @@ a bad configuration; Ctrl-C; the launch file."""
 from __future__ import annotations
 
 import os
+from pathlib import Path
 import signal
 import subprocess
 import sys
 import time
-from pathlib import Path
-
-import pytest
-import yaml
 
 from continuum_control import topics as topic_table
 from continuum_control.core import params
 from continuum_control.core.probe import probe_step_count
-
 import procs  # noqa: E402 - test/procs.py
+import pytest
+import yaml
 
 ROOT = Path(__file__).resolve().parent.parent
 

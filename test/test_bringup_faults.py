@@ -16,9 +16,8 @@
 stopped, the bag finalised and the score of what was recorded; the help's examples."""
 from __future__ import annotations
 
-import pytest
-
 from continuum_control import bringup
+import pytest
 
 
 @pytest.mark.processes

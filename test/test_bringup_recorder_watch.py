@@ -16,7 +16,7 @@
 in CI: a restarted recorder subscribed to every topic and then heard nothing)."""
 from __future__ import annotations
 
-from continuum_control.bringup.supervision import RecorderWatch, _flush_period
+from continuum_control.bringup.supervision import _flush_period, RecorderWatch
 
 
 def test_a_silent_recorder_is_named_once_the_graph_went_on_long_enough(tmp_path):

@@ -22,17 +22,15 @@ the console-script path).
 from __future__ import annotations
 
 import os
+from pathlib import Path
 import subprocess
 import sys
-from pathlib import Path
-
-import pytest
-
-from faults.cli import FILES, MENTION, bomb_text, refusal, run_main, section
 
 from continuum_control.cli import config as cli_config
 from continuum_control.core import params, paramsfile
 from continuum_control.core.params import ConfigError
+from faults.cli import bomb_text, FILES, MENTION, refusal, run_main, section
+import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -350,7 +348,6 @@ def test_commands_stop_on_a_signal_in_their_imports_with_one_line(tmp_path, name
     import signal
 
     from continuum_control.quiet import COMMANDS
-
     from test_node_signals import _wait_mapped
 
     module, term_code = COMMANDS[name]

@@ -30,9 +30,8 @@ def test_loop_refuses_a_broken_rule(capsys):
 
 
 def _spatial_file(tmp_path):
-    import yaml
-
     from continuum_control.core import params, paramsfile
+    import yaml
 
     n, na = 4, 5
     cfg = params.validate({
@@ -48,9 +47,8 @@ def _spatial_file(tmp_path):
 
 
 def test_loop_path_takes_every_path_of_the_table(capsys, tmp_path):
-    from continuum_control.core.paths import PATHS, SPATIAL_PATHS
-
     from continuum_control.cli.loop import build_parser
+    from continuum_control.core.paths import PATHS, SPATIAL_PATHS
     for name in (*PATHS, 'all'):
         assert build_parser().parse_args(['--path', name]).path == name
     # a 3-D path on the planar default: one line, exit 2, nothing run

@@ -17,7 +17,7 @@ plant's simulated time, the stamps of its tips) are kept; another process's cloc
 ``ros2 bag play --clock``, a second run) is refused and counted, whatever its values."""
 from __future__ import annotations
 
-from continuum_control.bag.clockgate import PENDING_MAX, ClockGate, foreign_publishers
+from continuum_control.bag.clockgate import ClockGate, foreign_publishers, PENDING_MAX
 
 S = 1_000_000_000
 STEP = S // 100

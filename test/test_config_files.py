@@ -20,13 +20,12 @@ from __future__ import annotations
 
 from pathlib import Path
 
-import numpy as np
-import pytest
-
 from conftest import update_docs_tool
 from continuum_control.core import params, paramsfile
 from continuum_control.core.loop import run_closed_loop
-from continuum_control.core.scoring import TENSION_TOL, score_log
+from continuum_control.core.scoring import score_log, TENSION_TOL
+import numpy as np
+import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
 CONFIGS = sorted((ROOT / 'config').glob('*.yaml'))

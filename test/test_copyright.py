@@ -18,10 +18,10 @@ installed (a ROS 2 install), else checked here against the same header; the LICE
 is the licence package.xml names."""
 from __future__ import annotations
 
+from pathlib import Path
 import re
 import shutil
 import subprocess
-from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
 #: the notice and licence header every Python file starts with (after a shebang)

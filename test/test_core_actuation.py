@@ -17,9 +17,8 @@ top of a move its controller did not see, it stacked two increments where the te
 rows of its quadratic program allowed one."""
 from __future__ import annotations
 
-import numpy as np
-
 from continuum_control.core.actuation import TargetCommands
+import numpy as np
 
 
 def _targets(*ys):

@@ -20,9 +20,6 @@ from __future__ import annotations
 
 from pathlib import Path
 
-import numpy as np
-import pytest
-
 from continuum_control.core.controller import ControllerCore, DeadbandError
 from continuum_control.core.loop import run_closed_loop
 from continuum_control.core.params import validate
@@ -30,6 +27,8 @@ from continuum_control.core.paramsfile import config_from_yaml
 from continuum_control.core.plants import SurrogatePlant
 from continuum_control.core.probe import surrogate_jacobian
 from continuum_control.core.scoring import score_log
+import numpy as np
+import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
 

@@ -13,13 +13,18 @@
 # limitations under the License.
 
 """The secant Jacobian update (eq. 11-13) against its definition."""
-import numpy as np
-import pytest
-
-from continuum_control.core.estimator import (EstimatorError, ModelEstimator, SecantEstimator,
-                                              clip_update, column_norms, min_norm_update)
+from continuum_control.core.estimator import (
+    clip_update,
+    column_norms,
+    EstimatorError,
+    min_norm_update,
+    ModelEstimator,
+    SecantEstimator,
+)
 from continuum_control.core.params import validate
 from continuum_control.core.status import EstimatorCode
+import numpy as np
+import pytest
 
 
 @pytest.mark.parametrize('m,n', [(2, 3), (3, 3), (3, 5), (1, 4)])

@@ -20,14 +20,13 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-import numpy as np
-
 from continuum_control.core import gates, params
 from continuum_control.core.estimator import ModelEstimator
 from continuum_control.core.estimator_session import EstimatorSession
 from continuum_control.core.probe import surrogate_jacobian
 from continuum_control.core.session import Joints
 from continuum_control.core.status import EstimatorCode
+import numpy as np
 
 
 @dataclass(frozen=True)

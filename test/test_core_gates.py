@@ -16,15 +16,15 @@
 estimator's refusal of its own implausible updates."""
 from types import SimpleNamespace
 
-import numpy as np
-import pytest
-
-from continuum_control.core import gates, qp as qp_mod
+from continuum_control.core import gates
+from continuum_control.core import qp as qp_mod
 from continuum_control.core.estimator import ModelEstimator
 from continuum_control.core.params import ConfigError, validate
 from continuum_control.core.probe import surrogate_jacobian
-from continuum_control.core.qp import ActuationQP, QPBounds, QPDataError, QPWeights, check_data
+from continuum_control.core.qp import ActuationQP, check_data, QPBounds, QPDataError, QPWeights
 from continuum_control.core.status import EstimatorCode, StepCode
+import numpy as np
+import pytest
 
 CFG = validate()
 B = gates.Bounds.from_cfg(CFG)

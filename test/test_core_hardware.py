@@ -18,13 +18,16 @@ from __future__ import annotations
 
 import math
 
+from continuum_control.core import params
+from continuum_control.core.hardware import (
+    HardwareError,
+    HardwarePlant,
+    quat_matrix,
+    TrackerTransform,
+)
+from continuum_control.core.plants import make_plant, PlantFailure
 import numpy as np
 import pytest
-
-from continuum_control.core import params
-from continuum_control.core.hardware import (HardwareError, HardwarePlant, TrackerTransform,
-                                             quat_matrix)
-from continuum_control.core.plants import PlantFailure, make_plant
 
 
 def _cfg(**kw):

@@ -15,9 +15,8 @@
 """core/join.StepJoin: inputs by step, completeness, bad marks, forgetting (no ROS)."""
 from __future__ import annotations
 
-import pytest
-
 from continuum_control.core.join import StepJoin
+import pytest
 
 
 def controller_join() -> StepJoin:

@@ -16,15 +16,13 @@
 hardware chain (HardwarePlant sampling it) in one process on a virtual clock (no ROS)."""
 from __future__ import annotations
 
-import numpy as np
-import pytest
-
 from continuum_control.core import params
-from continuum_control.core.hardware import Sample, quat_matrix, value_at
-from continuum_control.core.labrobot import (OTHER_JOINT, LabRobot, LabRobotRates,
-                                             SimulatedHardware)
+from continuum_control.core.hardware import quat_matrix, Sample, value_at
+from continuum_control.core.labrobot import LabRobot, LabRobotRates, OTHER_JOINT, SimulatedHardware
 from continuum_control.core.loop import run_closed_loop
 from continuum_control.core.scoring import score_log
+import numpy as np
+import pytest
 
 #: a tracker frame rotated 90 degrees about z and shifted, a tip offset from the body
 TRACKER = dict(tracker_rotation=(0.0, 0.0, float(np.sin(np.pi / 4)), float(np.cos(np.pi / 4))),

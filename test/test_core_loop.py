@@ -16,15 +16,14 @@
 import subprocess
 import sys
 
-import numpy as np
-import pytest
-
 from continuum_control.core.controller import ControllerCore
 from continuum_control.core.estimator import ModelEstimator
 from continuum_control.core.loop import run_closed_loop
 from continuum_control.core.params import validate
 from continuum_control.core.scoring import format_table, score_log
 from continuum_control.core.status import StepCode
+import numpy as np
+import pytest
 
 PATHS = ('circle', 'pentagon', 'square')
 NOISE = 5e-5  # [m] tip noise sigma 0.05 mm

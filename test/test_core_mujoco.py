@@ -23,9 +23,9 @@ import pytest
 
 pytest.importorskip('mujoco')
 
-from continuum_control.core import mujoco_plant  # noqa: E402
+from continuum_control.core import mujoco_plant  # noqa: E402, I100
 from continuum_control.core.params import ConfigError, validate  # noqa: E402
-from continuum_control.core.plants import PlantFailure, make_plant  # noqa: E402
+from continuum_control.core.plants import make_plant, PlantFailure  # noqa: E402
 from continuum_control.core.resume import StateFile  # noqa: E402
 
 L, R_OFF, EI, KS = 0.28, 0.005, 2.945e-3, 5.0e4

@@ -17,14 +17,19 @@ tip predicted from the last one seen (moved by J times the actuators' motion sin
 ``predicted``, for up to ``occlusion_max``; then the robot holds until the tip is back."""
 from __future__ import annotations
 
-import numpy as np
-
 from continuum_control.core import params
 from continuum_control.core.paths import path_for
 from continuum_control.core.plants import make_plant
-from continuum_control.core.session import (OCCLUDED, OCCLUDED_AFTER, ControllerSession,
-                                            Inputs, Joints, reference_at)
+from continuum_control.core.session import (
+    ControllerSession,
+    Inputs,
+    Joints,
+    OCCLUDED,
+    OCCLUDED_AFTER,
+    reference_at,
+)
 from continuum_control.core.status import StepCode
+import numpy as np
 
 
 def _run(occlusion_max, lost=range(100, 160), steps=220):

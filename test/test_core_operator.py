@@ -17,11 +17,10 @@ not move before it is enabled, held where it is and let go on, each refused in t
 state with the reason; every held step says why in its status."""
 from __future__ import annotations
 
-import numpy as np
-
 from continuum_control.core import params
 from continuum_control.core.loop import run_closed_loop
 from continuum_control.core.status import StepCode
+import numpy as np
 
 
 def _session(**kw):
@@ -55,8 +54,8 @@ def test_a_robot_not_enabled_or_held_does_not_move_and_goes_on_after():
     cfg = s.cfg
     plant = make_plant(cfg)
     meas = plant.reset()
-    from continuum_control.core.session import reference_at
     from continuum_control.core.paths import path_for
+    from continuum_control.core.session import reference_at
 
     path = path_for(cfg)
     codes = {}

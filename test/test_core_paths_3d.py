@@ -13,12 +13,11 @@
 # limitations under the License.
 
 """The 3-D reference paths and their deviation measures (docs/METHOD.md section 9)."""
-import numpy as np
-import pytest
-
 from continuum_control.core import robot
 from continuum_control.core.params import validate
-from continuum_control.core.paths import PathError, make_path, path_for, rotation_rpy
+from continuum_control.core.paths import make_path, path_for, PathError, rotation_rpy
+import numpy as np
+import pytest
 
 R, SP = 0.08, 0.0005
 

@@ -13,13 +13,12 @@
 # limitations under the License.
 
 """Plants, the probe and the reference paths."""
+from continuum_control.core.params import validate
+from continuum_control.core.paths import deviation, make_path, PathError
+from continuum_control.core.plants import make_plant, MechanicsPlant, PlantInputError
+from continuum_control.core.probe import Probe, probe_step_count, surrogate_jacobian
 import numpy as np
 import pytest
-
-from continuum_control.core.params import validate
-from continuum_control.core.paths import PathError, deviation, make_path
-from continuum_control.core.plants import MechanicsPlant, PlantInputError, make_plant
-from continuum_control.core.probe import Probe, probe_step_count, surrogate_jacobian
 
 
 def run_probe(cfg, plant):

@@ -13,13 +13,12 @@
 # limitations under the License.
 
 """The actuation QP (eq. 10) against its constraints and against a fresh solve."""
-import numpy as np
-import pytest
-
-from continuum_control.core.controller import ControllerCore, clip_step
+from continuum_control.core.controller import clip_step, ControllerCore
 from continuum_control.core.params import validate
 from continuum_control.core.qp import ActuationQP, QPBounds, QPWeights
 from continuum_control.core.status import StepCode
+import numpy as np
+import pytest
 
 TOL_N = 1e-4   # [N] tension bound tolerance (OSQP eps on tension / tau_max rows)
 

@@ -15,9 +15,6 @@
 """Robust control mechanisms (issue 7), each pinned on its own: the delay the probe
 measures, the dead-band probe, the tightened bounds, the controller's prediction across
 the delay, the estimator's pairing across it and its dead-band skip, the trust factor."""
-import numpy as np
-import pytest
-
 from continuum_control.core.controller import ControllerCore
 from continuum_control.core.estimator import ModelEstimator
 from continuum_control.core.loop import run_closed_loop
@@ -26,6 +23,8 @@ from continuum_control.core.plants import make_plant
 from continuum_control.core.probe import Probe
 from continuum_control.core.qp import QPBounds
 from continuum_control.core.status import EstimatorCode, StepCode
+import numpy as np
+import pytest
 
 
 def run_probe(cfg):

@@ -19,17 +19,22 @@ from __future__ import annotations
 
 import dataclasses
 
-import numpy as np
-import pytest
-
 from continuum_control.cli.loop import main as loop_main
 from continuum_control.core import scoring
 from continuum_control.core.loop import run_closed_loop
 from continuum_control.core.params import validate
 from continuum_control.core.paths import make_path
 from continuum_control.core.scoring import (
-    ScoringError, convergence_step, format_table, longest_true_run, score_log, score_run)
+    convergence_step,
+    format_table,
+    longest_true_run,
+    score_log,
+    score_run,
+    ScoringError,
+)
 from continuum_control.core.status import StepCode
+import numpy as np
+import pytest
 
 
 def test_noisy_tip_measured_deviation_is_larger_than_the_true_one():

@@ -19,17 +19,24 @@ exit) stays tested through rclpy (test_nodes_safety.py, test_nodes_lockout.py,
 test_nodes_end.py)."""
 from __future__ import annotations
 
-import numpy as np
-import pytest
-
 from continuum_control.core import gates, params
 from continuum_control.core.loop import reference_at, run_closed_loop
 from continuum_control.core.paths import path_for
 from continuum_control.core.plants import make_plant
 from continuum_control.core.probe import probe_step_count, surrogate_jacobian
 from continuum_control.core.session import (
-    ESTIMATE, JOIN_WAIT, REPORT_WAIT, ControllerSession, Decision, Estimate, Inputs, Joints)
-from continuum_control.core.status import Health, StepCode, StepStatus, controller_health
+    ControllerSession,
+    Decision,
+    ESTIMATE,
+    Estimate,
+    Inputs,
+    JOIN_WAIT,
+    Joints,
+    REPORT_WAIT,
+)
+from continuum_control.core.status import controller_health, Health, StepCode, StepStatus
+import numpy as np
+import pytest
 
 RATE = 100.0
 

@@ -17,13 +17,17 @@ against the planar plant and closed forms, the generalised surrogate, the distur
 3-D and the layouts refused. Plain pytest, no ROS."""
 from __future__ import annotations
 
-import numpy as np
-import pytest
-
 from continuum_control.core import robot
 from continuum_control.core.params import ConfigError, validate
-from continuum_control.core.plants import (MechanicsPlant, SurrogatePlant, arc_tip_3d,
-                                           surrogate_map, tendon_solve)
+from continuum_control.core.plants import (
+    arc_tip_3d,
+    MechanicsPlant,
+    surrogate_map,
+    SurrogatePlant,
+    tendon_solve,
+)
+import numpy as np
+import pytest
 
 FOUR = (0.0, 90.0, 180.0, 270.0)
 THREE = (90.0, 210.0, 330.0)

@@ -16,13 +16,12 @@
 the estimator's change detection: decisions on synthetic data, milliseconds, no rclpy."""
 from __future__ import annotations
 
-import numpy as np
-import pytest
-
 from continuum_control.core.controller import ControllerCore
 from continuum_control.core.estimator import ChangeDetector
 from continuum_control.core.params import validate
 from continuum_control.core.tension import NOISY_TAU, TensionFilter, TensionFilterError
+import numpy as np
+import pytest
 
 K_TRUE = np.array([[15.0, 0.0, 0.0], [0.0, 15771.0, 15562.0], [0.0, 15562.0, 15771.0]])
 Y0 = np.array([0.0, 0.28, 0.28])

@@ -17,14 +17,22 @@ scored series against ``scoring.Limits``; the physical limit named; ``loop`` pri
 ``DEGRADED:`` and exits 0 unless ``--strict``. Synthetic series: milliseconds, no rclpy."""
 from __future__ import annotations
 
-import numpy as np
-import pytest
-
 from continuum_control.cli.loop import main as loop_main
 from continuum_control.core.paths import make_path
 from continuum_control.core.scoring import (
-    DEGRADED, FAILED, OK, Limits, ScoringError, degraded_lines, failure_lines, format_table,
-    score_run, verdict_exit)
+    DEGRADED,
+    degraded_lines,
+    FAILED,
+    failure_lines,
+    format_table,
+    Limits,
+    OK,
+    score_run,
+    ScoringError,
+    verdict_exit,
+)
+import numpy as np
+import pytest
 
 PATH = make_path('square', 0.08, 0.0005)
 N = len(PATH.points)

@@ -18,9 +18,9 @@ quotes is defined where it says. Read with ``ast``, nothing imported: millisecon
 from __future__ import annotations
 
 import ast
-import re
 from functools import lru_cache
 from pathlib import Path
+import re
 
 import pytest
 

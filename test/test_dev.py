@@ -17,11 +17,11 @@ traceback), every command in its --help, a signal passed to the command it runs.
 from __future__ import annotations
 
 import os
+from pathlib import Path
 import signal
 import subprocess
 import sys
 import time
-from pathlib import Path
 
 import pytest
 

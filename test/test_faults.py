@@ -15,9 +15,8 @@
 """Every probe of the fault suite (``test/faults/``) must observe its safe outcome."""
 from __future__ import annotations
 
-import pytest
-
 from faults import load_all
+import pytest
 
 PROBES = load_all()
 

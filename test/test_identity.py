@@ -16,14 +16,13 @@
 restart (new run from home / resumed run), and params files that apply in a namespace."""
 from __future__ import annotations
 
-import numpy as np
-import pytest
-import yaml
-
 from continuum_control.core import identity as ident
 from continuum_control.core import params
 from continuum_control.core.status import StepCode
 from continuum_control.wire import ControllerStatus, parse_controller_values
+import numpy as np
+import pytest
+import yaml
 
 
 def _same(a, b):
@@ -239,16 +238,14 @@ def test_the_bringup_params_file_applies_under_a_namespace(tmp_path):
 def test_a_plant_that_resumes_is_the_same_run_one_from_home_a_new_one(ros_context):
     """The contract with the plant's supervisor: a new plant instance with start_step k > 0
     carries the run on (no reset), with start_step 0 starts a new run (reset)."""
-    from rclpy.executors import SingleThreadedExecutor
-    from rclpy.node import Node
-    from std_msgs.msg import String
-
+    from conftest import spin_until
     from continuum_control import topics as topic_table
     from continuum_control.nodes.common import qos_for_topic
     from continuum_control.nodes.config import report_text
     from continuum_control.nodes.graph import make_node
-
-    from conftest import spin_until
+    from rclpy.executors import SingleThreadedExecutor
+    from rclpy.node import Node
+    from std_msgs.msg import String
 
     cfg = params.validate(dict(jacobian_init='surrogate'))
     ctrl = make_node(params.CONTROLLER, cfg, context=ros_context)

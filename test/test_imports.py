@@ -27,11 +27,11 @@ never a reason: break it by moving the shared piece to the lower module.
 from __future__ import annotations
 
 import ast
+from dataclasses import dataclass
 import io
+from pathlib import Path
 import sys
 import tokenize
-from dataclasses import dataclass
-from pathlib import Path
 
 import pytest
 

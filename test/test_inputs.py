@@ -17,15 +17,14 @@ from __future__ import annotations
 
 from types import SimpleNamespace
 
-import numpy as np
-import pytest
-
 from continuum_control import wire
 from continuum_control.core.gates import Implausible
 from continuum_control.core.join import StepJoin
 from continuum_control.nodes import inputs
 from continuum_control.nodes.guard import BadInputGuard, finite_array
 from continuum_control.nodes.inputs import Input, InputPort
+import numpy as np
+import pytest
 
 RATE = 100.0
 

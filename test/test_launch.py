@@ -30,23 +30,21 @@ tested in milliseconds in ``test_launch_plan.py``.
 from __future__ import annotations
 
 import os
+from pathlib import Path
 import re
 import signal
 import subprocess
 import sys
 import textwrap
 import time
-from pathlib import Path
-
-import numpy as np
-import pytest
-import yaml
 
 from continuum_control import launch_plan
 from continuum_control.core import params, paramsfile
 from continuum_control.executables import NODES
-
+import numpy as np
 import procs  # test/procs.py
+import pytest
+import yaml
 
 ROOT = Path(__file__).resolve().parents[1]
 LAUNCH = ROOT / 'launch' / 'bringup.launch.py'

@@ -19,12 +19,11 @@ from __future__ import annotations
 
 from pathlib import Path
 
-import pytest
-import yaml
-
 from continuum_control import launch_plan
 from continuum_control.core import params
 from continuum_control.core.params import ConfigError
+import pytest
+import yaml
 
 ROOT = Path(__file__).resolve().parents[1]
 DEFAULTS = str(ROOT / 'config' / 'defaults.yaml')

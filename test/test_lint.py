@@ -13,9 +13,9 @@
 # limitations under the License.
 
 """The tree passes flake8 (as the ROS 2 Python package templates lint with ament_flake8)."""
+from pathlib import Path
 import subprocess
 import sys
-from pathlib import Path
 
 import pytest
 

@@ -18,17 +18,16 @@ life, every control node, and a callback that swallows the interrupt (the exit g
 from __future__ import annotations
 
 import os
+from pathlib import Path
 import re
 import signal
 import subprocess
 import sys
 import textwrap
 import time
-from pathlib import Path
-
-import pytest
 
 import procs  # test/procs.py
+import pytest
 
 ROOT = Path(__file__).resolve().parent.parent
 #: the promise is 1 s; the test allows 3 s for a busy machine and reports what it saw
@@ -350,12 +349,10 @@ def test_the_graph_exits_0_on_ctrl_c_in_the_probe_and_tracking(
     controller said the probe is complete): every one exits 0 without a traceback, the
     exit guard does not fire, and the recorder's bag is complete (closed)."""
     pytest.importorskip('rclpy')
+    from conftest import spin_until
+    from continuum_control.nodes.common import table_subscription
     from rclpy.executors import SingleThreadedExecutor
     from rclpy.node import Node as RosNode
-
-    from continuum_control.nodes.common import table_subscription
-
-    from conftest import spin_until
 
     watcher = RosNode('signals_watch', context=ros_context)
     tips = []
@@ -443,9 +440,8 @@ def test_a_task_half_built_by_a_ctrl_c_is_collected_quietly(monkeypatch):
     import gc
 
     pytest.importorskip('rclpy')
-    from rclpy.task import Task
-
     from continuum_control.nodes import run
+    from rclpy.task import Task
 
     seen = []
     monkeypatch.setattr(sys, 'unraisablehook', seen.append)

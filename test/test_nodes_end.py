@@ -23,12 +23,11 @@ import pytest
 pytest.importorskip('rclpy')
 pytestmark = pytest.mark.ros
 
-from rclpy.parameter import Parameter  # noqa: E402
-
-from continuum_control.core import params  # noqa: E402
+from continuum_control.core import params  # noqa: E402, I100
 from continuum_control.core.status import StepCode  # noqa: E402
-from continuum_control.nodes.controller_node import EXIT_GRACE, ControllerNode  # noqa: E402
+from continuum_control.nodes.controller_node import ControllerNode, EXIT_GRACE  # noqa: E402
 from continuum_control.nodes.graph import InProcessGraph, overrides  # noqa: E402
+from rclpy.parameter import Parameter  # noqa: E402
 
 
 def _graph_with_controller(cfg, ctx, **extra):

@@ -24,8 +24,8 @@ import pytest
 pytest.importorskip('rclpy')
 pytestmark = pytest.mark.ros
 
-from continuum_control.core import params  # noqa: E402
-from continuum_control.core.loop import TRACK, run_closed_loop, total_steps  # noqa: E402
+from continuum_control.core import params  # noqa: E402, I100
+from continuum_control.core.loop import run_closed_loop, total_steps, TRACK  # noqa: E402
 from continuum_control.core.paths import path_for  # noqa: E402
 from continuum_control.core.probe import probe_step_count  # noqa: E402
 from continuum_control.core.status import EstimatorCode, StepCode  # noqa: E402

@@ -26,7 +26,7 @@ import pytest
 pytest.importorskip('rclpy')
 pytestmark = pytest.mark.ros
 
-from continuum_control.core import params  # noqa: E402
+from continuum_control.core import params  # noqa: E402, I100
 
 NS = '/continuum'
 QZ = (0.0, 0.0, math.sin(math.pi / 4), math.cos(math.pi / 4))
@@ -41,10 +41,9 @@ def _cfg(**kw):
 
 
 def _run(ros_context, cfg, during=None, timeout=120.0):
-    from rclpy.parameter import Parameter
-
     from continuum_control.nodes.graph import InProcessGraph, overrides
     from continuum_control.nodes.robot_sim_node import RobotSimNode
+    from rclpy.parameter import Parameter
 
     sim = RobotSimNode(context=ros_context, parameter_overrides=overrides(params.PLANT, cfg)
                        + [Parameter('sim_plant', value='surrogate')])
@@ -169,8 +168,8 @@ def test_a_jumping_tracker_is_refused_by_the_tip_gate_and_the_run_goes_on(ros_co
 
 def test_the_graph_in_the_drivers_namespace_is_refused(ros_context):
     from continuum_control.nodes.common import NodeConfigError
-    from continuum_control.nodes.plant_node import PlantNode
     from continuum_control.nodes.graph import overrides
+    from continuum_control.nodes.plant_node import PlantNode
 
     with pytest.raises(NodeConfigError, match='namespace of its own'):
         PlantNode(context=ros_context, parameter_overrides=overrides(params.PLANT, _cfg()))
@@ -180,14 +179,13 @@ def test_bad_robot_input_is_dropped_named_and_the_node_stays_alive(ros_context):
     """Item 7: a pose in the wrong frame, a joint state without one of the joints, a
     non-finite pose: each dropped and counted on its topic with the reason; a robot whose
     command topic nobody takes does not start, saying so; the plant node stays alive."""
+    from conftest import spin_until
+    from continuum_control.nodes.graph import overrides
+    from continuum_control.nodes.plant_node import PlantNode
     from geometry_msgs.msg import PoseStamped
     from rclpy.executors import SingleThreadedExecutor
     from rclpy.node import Node
     from sensor_msgs.msg import JointState
-
-    from conftest import spin_until
-    from continuum_control.nodes.graph import overrides
-    from continuum_control.nodes.plant_node import PlantNode
 
     cfg = _cfg()
     plant = PlantNode(context=ros_context, namespace=NS,

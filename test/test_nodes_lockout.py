@@ -29,7 +29,7 @@ import pytest
 pytest.importorskip('rclpy')
 pytestmark = pytest.mark.ros
 
-from continuum_control.core import gates, params  # noqa: E402
+from continuum_control.core import gates, params  # noqa: E402, I100
 from continuum_control.core.status import StepCode  # noqa: E402
 from continuum_control.nodes.graph import InProcessGraph  # noqa: E402
 

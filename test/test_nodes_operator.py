@@ -23,15 +23,14 @@ import pytest
 pytest.importorskip('rclpy')
 pytestmark = pytest.mark.ros
 
-from continuum_control.core import params  # noqa: E402
+from continuum_control.core import params  # noqa: E402, I100
 from continuum_control.core.status import StepCode  # noqa: E402
 
 
 def test_enable_hold_resume_on_a_live_graph(ros_context):
+    from continuum_control.nodes.graph import InProcessGraph
     from rclpy.node import Node
     from std_srvs.srv import Trigger
-
-    from continuum_control.nodes.graph import InProcessGraph
 
     cfg = params.validate(dict(jacobian_init='surrogate', path='circle', max_steps=200,
                                require_enable=True))

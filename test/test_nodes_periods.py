@@ -25,7 +25,7 @@ import pytest
 pytest.importorskip('rclpy')
 pytestmark = pytest.mark.ros
 
-from continuum_control.core import params  # noqa: E402
+from continuum_control.core import params  # noqa: E402, I100
 from continuum_control.core.loop import run_closed_loop  # noqa: E402
 from continuum_control.nodes import protocol  # noqa: E402
 from continuum_control.nodes.common import stamp_from_step  # noqa: E402
@@ -122,11 +122,10 @@ def test_shape_and_matrices_at_their_periods(ros_context, shape_period, matrix_p
 def test_plant_sends_the_shape_on_its_first_step_and_the_multiples(ros_context, spin):
     """A plant that starts at step k (resumed) sends the shape of k, then on the
     multiples of shape_period only (a re-published step as its step)."""
+    from continuum_control.nodes.plant_node import PlantNode
     from rclpy.executors import SingleThreadedExecutor
     from rclpy.node import Node
     from rclpy.parameter import Parameter
-
-    from continuum_control.nodes.plant_node import PlantNode
 
     plant = PlantNode(context=ros_context, parameter_overrides=[
         Parameter('shape_period', value=4), Parameter('wait_for_nodes', value=[''])])

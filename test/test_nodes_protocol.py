@@ -22,7 +22,7 @@ import pytest
 
 pytest.importorskip('rclpy')
 
-from continuum_control.core.status import EstimatorCode, StepCode  # noqa: E402
+from continuum_control.core.status import EstimatorCode, StepCode  # noqa: E402, I100
 from continuum_control.nodes import protocol as P  # noqa: E402
 from continuum_control.nodes.common import BadInput, stamp_from_step  # noqa: E402
 

@@ -22,11 +22,10 @@ base (``core/identity.py`` ``FarAhead``); a single far stamp is still dropped an
 """
 from __future__ import annotations
 
-import numpy as np
-import pytest
-
 from continuum_control import wire
 from continuum_control.core.identity import FarAhead
+import numpy as np
+import pytest
 
 
 def test_a_far_step_is_taken_only_when_both_parts_of_the_plants_pair_come_with_it():
@@ -58,16 +57,15 @@ def test_a_far_stamp_says_its_step():
 def test_estimator_rejoins_far_ahead_on_the_plants_pair_and_drops_a_single_stray(
         ros_context, capfd):
     pytest.importorskip('rclpy')
+    from conftest import spin_until
     from continuum_control.core import params
     from continuum_control.core.estimator import ModelEstimator
     from continuum_control.core.probe import surrogate_jacobian
     from continuum_control.core.status import EstimatorCode
     from continuum_control.nodes import protocol
     from continuum_control.nodes.common import stamp_from_step
-
-    from conftest import spin_until
-    from test_nodes_resync import EST_INPUTS, _pair, _script
-    from test_nodes_safety import RATE, _close, _measurement, _rig
+    from test_nodes_resync import _pair, _script, EST_INPUTS
+    from test_nodes_safety import _close, _measurement, _rig, RATE
 
     cfg = params.validate(dict(jacobian_init='surrogate', estimate_stiffness=True))
     est, h, ex = _rig(ros_context, params.ESTIMATOR, cfg, ('jacobian_estimator/status',),
@@ -192,7 +190,6 @@ def test_controller_restarted_mid_run_takes_the_probes_dead_band_and_noise(
     from continuum_control.core import params
     from continuum_control.core.status import StepCode
     from continuum_control.nodes.graph import InProcessGraph
-
     from test_nodes_safety import _tracking_from
 
     cfg = params.validate(dict(path='square', max_steps=250, measurement_timeout=0.25,
@@ -233,14 +230,13 @@ def test_controller_and_estimator_killed_together_rejoin_with_the_saved_model(
     takes it back and latches J and K at once, so the new controller tracks with them;
     no step waits for a Jacobian and the run ends on the path."""
     pytest.importorskip('rclpy')
-    from rclpy.parameter import Parameter
-
     from continuum_control.core import params
     from continuum_control.core.loop import total_steps
     from continuum_control.core.paths import path_for
     from continuum_control.core.probe import probe_step_count
     from continuum_control.core.status import StepCode
     from continuum_control.nodes.graph import InProcessGraph
+    from rclpy.parameter import Parameter
 
     cfg = params.validate(dict(path='circle', max_steps=500, measurement_timeout=0.25,
                                estimate_stiffness=True, plant='mechanics'))

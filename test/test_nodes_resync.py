@@ -30,15 +30,14 @@ import pytest
 pytest.importorskip('rclpy')
 pytestmark = pytest.mark.ros
 
+from conftest import spin_until  # noqa: E402, I100
 from continuum_control.core import params  # noqa: E402
 from continuum_control.core.estimator import ModelEstimator  # noqa: E402
 from continuum_control.core.probe import surrogate_jacobian  # noqa: E402
 from continuum_control.core.status import EstimatorCode, StepCode  # noqa: E402
 from continuum_control.nodes import protocol  # noqa: E402
 from continuum_control.nodes.common import stamp_from_step  # noqa: E402
-
-from conftest import spin_until  # noqa: E402
-from test_nodes_safety import RATE, _close, _measurement, _rig  # noqa: E402
+from test_nodes_safety import _close, _measurement, _rig, RATE  # noqa: E402
 
 EST_INPUTS = ('tip', 'joint_states', 'command', 'controller/status')
 

@@ -32,10 +32,7 @@ import pytest
 pytest.importorskip('rclpy')
 pytestmark = pytest.mark.ros
 
-from rclpy.executors import SingleThreadedExecutor  # noqa: E402
-from rclpy.node import Node  # noqa: E402
-from rclpy.parameter import Parameter  # noqa: E402
-
+from conftest import spin_until  # noqa: E402, I100
 from continuum_control.core import params  # noqa: E402
 from continuum_control.core.estimator import ModelEstimator  # noqa: E402
 from continuum_control.core.loop import reference_at, run_closed_loop, total_steps  # noqa: E402
@@ -45,8 +42,9 @@ from continuum_control.core.status import EstimatorCode, StepCode  # noqa: E402
 from continuum_control.nodes import protocol  # noqa: E402
 from continuum_control.nodes.common import stamp_from_step  # noqa: E402
 from continuum_control.nodes.graph import InProcessGraph, make_node  # noqa: E402
-
-from conftest import spin_until  # noqa: E402
+from rclpy.executors import SingleThreadedExecutor  # noqa: E402
+from rclpy.node import Node  # noqa: E402
+from rclpy.parameter import Parameter  # noqa: E402
 
 RATE = 100.0
 PARSERS = {

@@ -27,10 +27,7 @@ import pytest
 pytest.importorskip('rclpy')
 pytestmark = pytest.mark.ros
 
-from rclpy.node import Node  # noqa: E402
-from rclpy.parameter import Parameter  # noqa: E402
-
-from conftest import spin_until  # noqa: E402
+from conftest import spin_until  # noqa: E402, I100
 from continuum_control.bag import load  # noqa: E402
 from continuum_control.core import params, paramsfile  # noqa: E402
 from continuum_control.core.loop import run_closed_loop  # noqa: E402
@@ -39,6 +36,8 @@ from continuum_control.nodes import common, protocol  # noqa: E402
 from continuum_control.nodes.graph import InProcessGraph  # noqa: E402
 from continuum_control.nodes.identity import layout_problem  # noqa: E402
 from continuum_control.nodes.recorder_node import RecorderNode  # noqa: E402
+from rclpy.node import Node  # noqa: E402
+from rclpy.parameter import Parameter  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -335,9 +334,9 @@ def test_bringup_runs_a_spatial_config_file_as_processes(tmp_path):
     """``bringup --config <spatial params file> --path square``: five processes, one bag
     with the 5 joint names and the 3-D tips of the in-process loop (to 1e-9 m)."""
     import os
+    from pathlib import Path
     import subprocess
     import sys
-    from pathlib import Path
 
     import yaml
 

@@ -22,16 +22,15 @@ import pytest
 pytest.importorskip('rclpy')
 pytestmark = pytest.mark.ros
 
-from continuum_control.core import params  # noqa: E402
+from continuum_control.core import params  # noqa: E402, I100
 
 
 def test_the_markers_are_the_plants_shape_tip_and_the_reference_path(ros_context):
+    from continuum_control.nodes.graph import InProcessGraph, overrides
+    from continuum_control.nodes.viewer_node import MARKER_TOPIC, task_to_base, ViewerNode
     from diagnostic_msgs.msg import DiagnosticArray
     from rclpy.node import Node
     from visualization_msgs.msg import MarkerArray
-
-    from continuum_control.nodes.graph import InProcessGraph, overrides
-    from continuum_control.nodes.viewer_node import MARKER_TOPIC, ViewerNode, task_to_base
 
     cfg = params.validate(dict(jacobian_init='surrogate', path='circle', max_steps=300,
                                shape_period=1))
@@ -122,11 +121,9 @@ def test_the_foxglove_server_serves_the_scene_and_the_tensions(ros_context):
     import os
     import socket
 
-    from rclpy.parameter import Parameter
-
     from continuum_control.nodes.graph import overrides
-    from continuum_control.nodes.viewer_node import (FOXGLOVE_SCENE, FOXGLOVE_TENSIONS,
-                                                     ViewerNode)
+    from continuum_control.nodes.viewer_node import FOXGLOVE_SCENE, FOXGLOVE_TENSIONS, ViewerNode
+    from rclpy.parameter import Parameter
 
     with socket.socket() as s:   # a free port
         s.bind(('127.0.0.1', 0))
@@ -165,7 +162,7 @@ def test_the_frames_go_on_tf_where_tf2_msgs_is_installed(ros_context):
     """A ROS 2 install (tf2_msgs; no wheel of it here): base -> task on /tf_static, base ->
     tip at the measured tip on /tf; without it the viewer says so and draws markers only."""
     from continuum_control.nodes.graph import overrides
-    from continuum_control.nodes.viewer_node import TIP_FRAME, ViewerNode, task_to_base
+    from continuum_control.nodes.viewer_node import task_to_base, TIP_FRAME, ViewerNode
 
     cfg = params.validate(dict(path='circle'))
     viewer = ViewerNode(context=ros_context,

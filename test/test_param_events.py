@@ -16,12 +16,11 @@
 counts tension violations against the bounds in force at each step."""
 from __future__ import annotations
 
-import numpy as np
-import pytest
-
 from continuum_control.analysis import paramevents as pe
 from continuum_control.core import params
 from continuum_control.core.scoring import score_log
+import numpy as np
+import pytest
 
 
 def test_score_uses_per_step_bounds():
@@ -65,13 +64,12 @@ def test_changes_from_events_track_the_old_value():
 @pytest.mark.ros
 def test_live_tau_max_change_is_recorded_and_shows_in_analyze(ros_context, tmp_path, capsys):
     pytest.importorskip('rclpy')
-    from rclpy.parameter import Parameter
-
     from conftest import spin_until
     from continuum_control.analysis import cli
     from continuum_control.analysis.runs import load_run
     from continuum_control.nodes.graph import InProcessGraph
     from continuum_control.nodes.recorder_node import RecorderNode
+    from rclpy.parameter import Parameter
 
     cfg = params.validate(dict(path='square', max_steps=200, jacobian_init='surrogate'))
     overrides = [Parameter('output_dir', value=str(tmp_path)),

@@ -20,9 +20,7 @@ import yaml
 
 pytest.importorskip('rclpy')
 
-from rclpy.parameter import Parameter  # noqa: E402
-
-from continuum_control import topics as topic_table  # noqa: E402
+from continuum_control import topics as topic_table  # noqa: E402, I100
 from continuum_control.analysis.runs import load_run  # noqa: E402
 from continuum_control.bag import load  # noqa: E402
 from continuum_control.core import params  # noqa: E402
@@ -31,6 +29,7 @@ from continuum_control.core.scoring import score_log  # noqa: E402
 from continuum_control.nodes.config import parse_report  # noqa: E402
 from continuum_control.nodes.graph import InProcessGraph  # noqa: E402
 from continuum_control.nodes.recorder_node import RecorderNode  # noqa: E402
+from rclpy.parameter import Parameter  # noqa: E402
 
 
 def test_matched_pairs_cover_the_table():
@@ -206,15 +205,13 @@ def test_start_gate_names_a_subscription_with_incompatible_qos(ros_context):
     incompatible QoS), so the start gate is what says it: a subscriber of ``tip`` asking
     for transient local (the plant's ``tip`` is volatile) is in the graph but not
     matched, and the gate names that pair; its compatible ``joint_states`` is matched."""
-    from rclpy.executors import SingleThreadedExecutor
-    from rclpy.node import Node
-    from rclpy.qos import DurabilityPolicy
-
+    from conftest import spin_until
     from continuum_control.nodes.common import qos_for_topic
     from continuum_control.nodes.graph import make_node
     from continuum_control.nodes.protocol import JointState, PointStamped
-
-    from conftest import spin_until
+    from rclpy.executors import SingleThreadedExecutor
+    from rclpy.node import Node
+    from rclpy.qos import DurabilityPolicy
 
     cfg = params.validate(dict(path='square', max_steps=10))
     ex = SingleThreadedExecutor(context=ros_context)

@@ -17,10 +17,9 @@ from __future__ import annotations
 
 from pathlib import Path
 
-import pytest
-
 from continuum_control.core import params, paramsfile
 from continuum_control.core.params import ConfigError
+import pytest
 
 DEFAULTS_YAML = Path(__file__).resolve().parents[1] / 'config' / 'defaults.yaml'
 

@@ -18,17 +18,16 @@ from __future__ import annotations
 
 import errno
 import os
+from pathlib import Path
 import subprocess
 import sys
-from pathlib import Path
-
-import numpy as np
-import pytest
-import yaml
 
 from continuum_control.core import params
 from continuum_control.core.plants import make_plant
 from continuum_control.core.resume import StateFile
+import numpy as np
+import pytest
+import yaml
 
 ROOT = Path(__file__).resolve().parents[1]
 

@@ -17,21 +17,25 @@ from __future__ import annotations
 
 import gc
 import os
+from pathlib import Path
 import signal
 import subprocess
 import sys
 import textwrap
 import time
-from pathlib import Path
 
+from continuum_control.bag import (
+    BagError,
+    BagSink,
+    make_run_config,
+    qos_dict,
+    read_bag_stats,
+    repair_bag,
+    runconfig,
+)
+from continuum_control.core import params
 import pytest
 import yaml
-
-from continuum_control.core import params
-from continuum_control.bag import (
-    BagError, BagSink, make_run_config, qos_dict, read_bag_stats, repair_bag,
-)
-from continuum_control.bag import runconfig
 
 
 def parse_run_config(text):
@@ -41,7 +45,7 @@ def parse_run_config(text):
 
 
 rosbags = pytest.importorskip('rosbags')
-from rosbags.highlevel import AnyReader  # noqa: E402
+from rosbags.highlevel import AnyReader  # noqa: E402, I100
 
 ROOT = Path(__file__).resolve().parents[1]
 STRING_RIHS01 = 'RIHS01_df668c740482bbd48fb39d76a70dfd4bd59db1288021743503259e948f6b1a18'
@@ -49,14 +53,13 @@ STRING_RIHS01 = 'RIHS01_df668c740482bbd48fb39d76a70dfd4bd59db1288021743503259e94
 
 def _messages():
     """(topic, type, rclpy message) of several kinds, serialized by rclpy (real CDR)."""
+    from continuum_control.nodes.common import stamp_from_step
     from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
     from geometry_msgs.msg import PointStamped, PoseStamped
     from nav_msgs.msg import Path as PathMsg
     from rosgraph_msgs.msg import Clock
     from sensor_msgs.msg import JointState
     from std_msgs.msg import Float64MultiArray, String
-
-    from continuum_control.nodes.common import stamp_from_step
 
     out = []
     for k in range(20):
@@ -344,16 +347,15 @@ def test_run_config_round_trip():
 # --- the node in a live graph ------------------------------------------------------------
 
 def test_recorder_node_records_a_live_graph(ros_context, tmp_path):
+    from conftest import spin_until
+    from continuum_control.nodes.common import stamp_from_step, table_publisher
+    from continuum_control.nodes.recorder_node import RecorderNode
     from geometry_msgs.msg import PointStamped
     from nav_msgs.msg import Path as PathMsg
     from rclpy.executors import SingleThreadedExecutor
     from rclpy.node import Node
     from rclpy.parameter import Parameter
     from std_msgs.msg import Float64
-
-    from conftest import spin_until
-    from continuum_control.nodes.common import stamp_from_step, table_publisher
-    from continuum_control.nodes.recorder_node import RecorderNode
 
     pub_node = Node('plant', context=ros_context)
     tip = table_publisher(pub_node, 'tip')
@@ -412,12 +414,11 @@ def test_recorder_node_records_a_live_graph(ros_context, tmp_path):
 
 def test_recorder_process_killed_loses_at_most_the_flush_period(ros_context, tmp_path):
     """A recorder process under SIGKILL keeps every message older than its last flush."""
+    from conftest import spin_until
+    from continuum_control.nodes.common import stamp_from_step, table_publisher
     from geometry_msgs.msg import PointStamped
     from rclpy.executors import SingleThreadedExecutor
     from rclpy.node import Node
-
-    from conftest import spin_until
-    from continuum_control.nodes.common import stamp_from_step, table_publisher
 
     flush_period = 0.25
     proc = subprocess.Popen(
@@ -463,13 +464,12 @@ def test_recorder_process_killed_loses_at_most_the_flush_period(ros_context, tmp
 
 @pytest.mark.parametrize('sig', [signal.SIGINT, signal.SIGTERM], ids=['SIGINT', 'SIGTERM'])
 def test_recorder_process_finalises_the_bag_on_sigint_and_sigterm(ros_context, tmp_path, sig):
+    from conftest import spin_until
+    from continuum_control.nodes.common import stamp_from_step, table_publisher
     from geometry_msgs.msg import PointStamped
     from mcap.reader import make_reader
     from rclpy.executors import SingleThreadedExecutor
     from rclpy.node import Node
-
-    from conftest import spin_until
-    from continuum_control.nodes.common import stamp_from_step, table_publisher
 
     proc = subprocess.Popen(
         [sys.executable, '-m', 'continuum_control.nodes.recorder_node', '--ros-args',
@@ -546,9 +546,8 @@ def test_dds_lost_on_a_latched_topic_is_a_superseded_sample_not_a_loss():
     pytest.importorskip('rclpy')
     from types import SimpleNamespace
 
-    from rclpy.qos import DurabilityPolicy, QoSProfile
-
     from continuum_control.nodes.recorder_node import LOST_KEY, RecorderNode
+    from rclpy.qos import DurabilityPolicy, QoSProfile
 
     infos, warnings, custom = [], [], {}
     rec = RecorderNode.__new__(RecorderNode)
@@ -574,17 +573,16 @@ def test_recorder_keeps_only_the_runs_own_clock(ros_context, tmp_path):
     """Issue #22, item 2: another process's ``/clock`` (a replay from 0, a clock at 2e9 s,
     a jump of 1e6 s) beside a run at 100 s is not recorded; it is counted, with its
     publisher named, in ``custom_data``; the run's own ticks are all there."""
-    from rclpy.executors import SingleThreadedExecutor
-    from rclpy.node import Node
-    from rclpy.parameter import Parameter
-    from rosgraph_msgs.msg import Clock
     from builtin_interfaces.msg import Time
-
     from conftest import spin_until
     from continuum_control.bag.clockgate import FOREIGN_CLOCK_KEY
     from continuum_control.nodes import protocol
     from continuum_control.nodes.common import stamp_from_step, table_publisher
     from continuum_control.nodes.recorder_node import RecorderNode
+    from rclpy.executors import SingleThreadedExecutor
+    from rclpy.node import Node
+    from rclpy.parameter import Parameter
+    from rosgraph_msgs.msg import Clock
 
     plant = Node('plant', context=ros_context)
     tip = table_publisher(plant, 'tip')

@@ -17,14 +17,13 @@ from __future__ import annotations
 
 import argparse
 import importlib
-import runpy
 from pathlib import Path
-
-import pytest
-import setuptools
+import runpy
 
 from continuum_control import executables
 from continuum_control.core import params, paths, plants
+import pytest
+import setuptools
 
 ROOT = Path(__file__).resolve().parent.parent
 
@@ -53,10 +52,9 @@ def test_setup_py_console_scripts_are_the_executables_table(monkeypatch):
 
 
 def test_bringup_modules_and_graph_node_classes_follow_the_table():
-    from rclpy.node import Node
-
     from continuum_control import bringup
     from continuum_control.nodes import graph
+    from rclpy.node import Node
 
     for name in (*bringup.START_ORDER, *bringup.STOP_ORDER, *bringup.ENDPOINTS):
         assert name in executables.NODES, name
@@ -74,7 +72,6 @@ def test_plant_registry_feeds_the_table_make_plant_and_every_command_line():
     from continuum_control import bringup
     from continuum_control.analysis import paper
     from continuum_control.cli import loop
-
     from continuum_control.core.plant_rules import HARDWARE
 
     names = tuple(plants.PLANTS)      # the simulated ones; then a real robot's

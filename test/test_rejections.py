@@ -17,16 +17,15 @@
 last statuses and reports of a bag say (gate counts, drops, OSQP resets, intruders)."""
 import json
 
-import numpy as np
-import pytest
-import yaml
-
 from continuum_control.analysis import bagio, cli, runs
 from continuum_control.analysis.rejections import node_rejections, rejection_notes
 from continuum_control.core import params
 from continuum_control.core.gates import Implausible
 from continuum_control.core.loop import run_closed_loop
 from continuum_control.nodes.guard import BadInputGuard
+import numpy as np
+import pytest
+import yaml
 
 
 class _Log:
@@ -177,15 +176,14 @@ def test_the_plant_and_trajectory_reports_count_what_a_stray_sent(ros_context, t
     1e300; the plant's latched report counts the refusal, the run recorded by the recorder
     names it in the analysis."""
     pytest.importorskip('rclpy')
-    from rclpy.node import Node
-    from rclpy.parameter import Parameter
-    from std_msgs.msg import String
-
     from conftest import spin_until
     from continuum_control.nodes import protocol
     from continuum_control.nodes.common import qos_for_topic, stamp_from_step, step_from_stamp
     from continuum_control.nodes.graph import InProcessGraph
     from continuum_control.nodes.recorder_node import RecorderNode
+    from rclpy.node import Node
+    from rclpy.parameter import Parameter
+    from std_msgs.msg import String
 
     cfg = params.validate(dict(path='square', max_steps=120, jacobian_init='surrogate',
                                measurement_timeout=2.0))

@@ -17,26 +17,24 @@ with descriptors, re-validated on every live change), run_node, stamps, input ch
 from __future__ import annotations
 
 import os
+from pathlib import Path
 import subprocess
 import sys
-from pathlib import Path
 
 import numpy as np
 import pytest
 
 rclpy = pytest.importorskip('rclpy')
 
+from conftest import spin_until  # noqa: E402, I100
+from continuum_control import topics as topic_table  # noqa: E402
+from continuum_control.core import params  # noqa: E402
+from continuum_control.nodes import common  # noqa: E402
 from rcl_interfaces.msg import ParameterType  # noqa: E402
 from rclpy.executors import SingleThreadedExecutor  # noqa: E402
 from rclpy.node import Node  # noqa: E402
 from rclpy.parameter import Parameter  # noqa: E402
 from rclpy.qos import DurabilityPolicy, ReliabilityPolicy  # noqa: E402
-
-from continuum_control import topics as topic_table  # noqa: E402
-from continuum_control.core import params  # noqa: E402
-from continuum_control.nodes import common  # noqa: E402
-
-from conftest import spin_until  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]
 

@@ -14,9 +14,9 @@
 
 """package.xml's rosdep keys resolve (against a vendored excerpt of rosdistro's rules), and
 what has no key is installed by the install section (docs/ROS2.md)."""
+from pathlib import Path
 import re
 import xml.etree.ElementTree as ET
-from pathlib import Path
 
 import yaml
 

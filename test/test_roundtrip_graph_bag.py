@@ -22,15 +22,14 @@ import pytest
 
 pytest.importorskip('rclpy')
 
-from rclpy.parameter import Parameter  # noqa: E402
-
-from conftest import spin_until  # noqa: E402
+from conftest import spin_until  # noqa: E402, I100
 from continuum_control.analysis.runs import load_run  # noqa: E402
 from continuum_control.core import params  # noqa: E402
 from continuum_control.core.loop import run_closed_loop  # noqa: E402
 from continuum_control.core.scoring import score_log  # noqa: E402
 from continuum_control.nodes.graph import InProcessGraph  # noqa: E402
 from continuum_control.nodes.recorder_node import RecorderNode  # noqa: E402
+from rclpy.parameter import Parameter  # noqa: E402
 
 
 @pytest.mark.parametrize('values', [

@@ -15,14 +15,13 @@
 """The recorded run shipped in bags/sample loads, scores and reproduces in process."""
 from pathlib import Path
 
-import numpy as np
-import pytest
-
 from continuum_control.analysis import bagio
 from continuum_control.analysis.runs import load_run
 from continuum_control.core.loop import run_closed_loop
 from continuum_control.core.params import validate
 from continuum_control.topics import ALL_TOPICS, RECORDED, TOPICS
+import numpy as np
+import pytest
 
 
 def bag_name(name: str) -> str:

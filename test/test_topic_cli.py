@@ -24,19 +24,18 @@ import yaml
 
 rclpy = pytest.importorskip('rclpy')
 
-from continuum_control.cli import topic  # noqa: E402
+from continuum_control.cli import topic  # noqa: E402, I100
 
 
 @pytest.fixture
 def live_graph(ros_context):
     """A ``plant`` node publishing ``tip`` at about 100 Hz (spun in a thread) and a latched
     ``run_config`` published once before anything else starts."""
+    from continuum_control.nodes.common import stamp_from_step, table_publisher
     from geometry_msgs.msg import PointStamped
     from rclpy.executors import SingleThreadedExecutor
     from rclpy.node import Node
     from std_msgs.msg import String
-
-    from continuum_control.nodes.common import stamp_from_step, table_publisher
 
     node = Node('plant', context=ros_context)
     tip = table_publisher(node, 'tip')
@@ -125,9 +124,9 @@ def test_message_to_yaml_converts_arrays_and_cuts_long_ones():
 def test_echo_from_another_process(live_graph):
     """As from another terminal: a separate process on the same domain sees the run."""
     import os
+    from pathlib import Path
     import subprocess
     import sys
-    from pathlib import Path
 
     proc = subprocess.run(
         [sys.executable, '-m', 'continuum_control.cli.topic', 'echo', 'tip', '--once',

@@ -18,12 +18,11 @@ from __future__ import annotations
 import subprocess
 import sys
 
-import numpy as np
-import pytest
-
 from continuum_control import wire
 from continuum_control.core import loop
 from continuum_control.core.status import EstimatorCode, Phase, StepCode
+import numpy as np
+import pytest
 
 
 def test_wire_imports_no_ros():

@@ -25,15 +25,14 @@ import pytest
 pytest.importorskip('rclpy')
 pytest.importorskip('rosbags')
 
-from rclpy.serialization import serialize_message  # noqa: E402
-from rosbags.rosbag2 import StoragePlugin, Writer  # noqa: E402
-
-from continuum_control import wire  # noqa: E402
+from continuum_control import wire  # noqa: E402, I100
 from continuum_control.analysis import bagio, runs  # noqa: E402
 from continuum_control.core.loop import run_closed_loop  # noqa: E402
 from continuum_control.core.status import EstimatorCode, Phase, StepCode  # noqa: E402
 from continuum_control.nodes import protocol  # noqa: E402
 from continuum_control.nodes.common import stamp_from_step  # noqa: E402
+from rclpy.serialization import serialize_message  # noqa: E402
+from rosbags.rosbag2 import StoragePlugin, Writer  # noqa: E402
 
 RATE = 100.0
 TOPICS = ('controller/status', 'jacobian_estimator/status')

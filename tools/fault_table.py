@@ -24,10 +24,10 @@ from __future__ import annotations
 
 import argparse
 import os
+from pathlib import Path
 import sys
 import tempfile
 import time
-from pathlib import Path
 
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT / 'test'))
@@ -42,7 +42,7 @@ def main(argv=None) -> int:
     ap.add_argument('--area', action='append', help='only this area (repeatable)')
     ap.add_argument('--markdown', action='store_true', help='print a Markdown table')
     args = ap.parse_args(argv)
-    from faults import Outcome, load_all
+    from faults import load_all, Outcome
     rows, failed = [], 0
     for p in load_all():
         if args.fast and p.processes or args.area and p.area not in args.area:

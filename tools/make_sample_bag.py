@@ -24,11 +24,11 @@ the mechanics plant with measured stiffness and 0.05 mm tip noise, and replaces
 """
 from __future__ import annotations
 
+from pathlib import Path
 import shutil
 import subprocess
 import sys
 import tempfile
-from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
 DEST = ROOT / 'bags' / 'sample'

@@ -23,13 +23,12 @@ config/defaults.yaml, the hardware example and the spatial robots' config files
 from __future__ import annotations
 
 import copy
-import re
 from pathlib import Path
-
-import yaml
+import re
 
 from continuum_control import topics
 from continuum_control.core import params, paramsfile
+import yaml
 
 ROOT = Path(__file__).resolve().parents[1]
 START, END = '<!-- params-table:start -->', '<!-- params-table:end -->'

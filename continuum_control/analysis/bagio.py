@@ -18,8 +18,20 @@ Re-exports the public names (``load``, ``inspect``, ``iter_raw``, the results, t
 encoders, ``typestore``, ``BagError`` / ``BagWarning``) so existing imports keep working.
 """
 from ..bag import (
-    READERS, Bag, BagError, BagInfo, BagWarning, RawMessage, TopicSeries, encode_diagnostics,
-    encode_fixed, inspect, iter_raw, load, serialize, typestore,
+    Bag,
+    BagError,
+    BagInfo,
+    BagWarning,
+    encode_diagnostics,
+    encode_fixed,
+    inspect,
+    iter_raw,
+    load,
+    RawMessage,
+    READERS,
+    serialize,
+    TopicSeries,
+    typestore,
 )
 from ..bag.collect import BATCH
 from ..bag.locate import MCAP_MAGIC

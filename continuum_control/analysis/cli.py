@@ -55,10 +55,10 @@ from __future__ import annotations
 import argparse
 import json
 import math
-import sys
-import warnings
 from pathlib import Path
+import sys
 from typing import Any, Sequence
+import warnings
 
 from . import bagio
 from ..bag.locate import beside_a_bag
@@ -175,8 +175,8 @@ def _main(argv: Sequence[str] | None = None) -> int:
                 return 2
 
     # start-up cost: only when a run is scored
-    from ..core.scoring import degraded_lines, failure_lines, format_table, verdict_exit
     from . import runs  # start-up cost: the bag analysis only when a run is read
+    from ..core.scoring import degraded_lines, failure_lines, format_table, verdict_exit
 
     status = 0
     loaded = []

@@ -41,22 +41,28 @@ run (converged, but past a verdict limit, docs/METHOD.md section 7) prints
 from __future__ import annotations
 
 import argparse
+from dataclasses import dataclass
 import math
+from pathlib import Path
 import subprocess
 import sys
 import time
-from dataclasses import dataclass
-from pathlib import Path
 from typing import Collection, Mapping
 
+from .runs import load_run
 from ..cli import config as cli_config
 from ..core.loop import run_closed_loop
 from ..core.params import Config, ConfigError
 from ..core.paths import SHAPES
 from ..core.plants import PLANTS
-from ..core.scoring import (Score, degraded_lines, failure_lines, format_table, score_log,
-                            verdict_exit)
-from .runs import load_run
+from ..core.scoring import (
+    degraded_lines,
+    failure_lines,
+    format_table,
+    Score,
+    score_log,
+    verdict_exit,
+)
 
 
 @dataclass(frozen=True)

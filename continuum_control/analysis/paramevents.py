@@ -115,6 +115,7 @@ def changes_from_events(events: Iterable[tuple[int, Any]],
 def read_events(path: str | Path) -> list[tuple[int, Any]]:
     """``(log_time, ParameterEvent)`` of a bag's ``/parameter_events`` (none: [])."""
     from ..bag import iter_raw  # start-up cost: the bag reader only when a bag is read
+
     # start-up cost: rosbags typestore only when a bag is read
     from ..bag.types import ensure_type, typestore
 

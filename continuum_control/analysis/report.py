@@ -35,11 +35,11 @@ from __future__ import annotations
 import base64
 import html
 import io
+from pathlib import Path
 import sys
 import time
-import warnings
-from pathlib import Path
 from typing import Iterable, Sequence
+import warnings
 
 from . import bagio
 from ..bag.locate import beside_a_bag

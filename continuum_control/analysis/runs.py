@@ -51,32 +51,32 @@ bag through the recorder's writer and encoder; re-exported here, with
 """
 from __future__ import annotations
 
-import warnings
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Iterable, Mapping
+import warnings
 
 import numpy as np
 import yaml
 
-from .. import topics as topic_table
-from .. import wire
-from ..core import params as params_mod
-from ..core.loop import RunLog
-from ..core import robot
-from ..core.params import Config
-from ..core.paths import PathError, ReferencePath, path_for
-from ..core.probe import probe_step_count
-from ..core.session import tracking_steps
-from ..core.scoring import Score, score_log
-from ..core.status import Phase, StepCode
 from . import bagio, rejections, rowcheck, tables
 from . import paramevents as pe
-from ..bag.export import point_keys
+from .. import topics as topic_table
+from .. import wire
+
 # the exporter moved to bag.export; its names stay importable here for existing callers
-from ..bag.export import encode_status, run_statuses, write_run_bag  # noqa: F401
+from ..bag.export import encode_status, point_keys, run_statuses, write_run_bag  # noqa: F401
 from ..bag.runconfig import config_yaml, parse_run_config  # noqa: F401 - re-exported
 from ..bag.supervisor import read_result
+from ..core import params as params_mod
+from ..core import robot
+from ..core.loop import RunLog
+from ..core.params import Config
+from ..core.paths import path_for, PathError, ReferencePath
+from ..core.probe import probe_step_count
+from ..core.scoring import Score, score_log
+from ..core.session import tracking_steps
+from ..core.status import Phase, StepCode
 
 PROBE, TRACK, DONE, HOLD = (int(p) for p in Phase)   # RunLog.phase codes (core.status)
 _NS = 1_000_000_000

@@ -30,7 +30,7 @@
 from .encode import encode_diagnostics, encode_fixed
 from .errors import BagError, BagWarning
 from .qos import qos_dict, qos_dict_from_profile, table_qos_dict
-from .reader import READERS, inspect, iter_raw, load
+from .reader import inspect, iter_raw, load, READERS
 from .repair import read_bag_stats, repair_bag
 from .runconfig import config_yaml, make_run_config, parse_run_config
 from .series import Bag, BagInfo, RawMessage, TopicSeries

@@ -26,7 +26,7 @@ from typing import Callable, Mapping, Sequence
 
 import numpy as np
 
-from .decode import DECODERS, decode_generic
+from .decode import decode_generic, DECODERS
 from .errors import BagError
 from .names import field_filter
 from .series import TopicSeries

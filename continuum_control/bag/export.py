@@ -27,19 +27,19 @@ reads such a bag back to the same arrays and score.
 from __future__ import annotations
 
 from pathlib import Path
-from typing import TYPE_CHECKING, Any, Iterable, Iterator, Mapping
+from typing import Any, Iterable, Iterator, Mapping, TYPE_CHECKING
 
 import numpy as np
 
-from .. import topics as topic_table
-from .. import wire
-from ..core import robot
-from ..core.status import EstimatorCode, Phase, StepCode
 from .encode import encode_diagnostics, encode_fixed
 from .qos import table_qos_dict
 from .runconfig import config_yaml
 from .types import serialize, typestore
 from .writer import BagSink
+from .. import topics as topic_table
+from .. import wire
+from ..core import robot
+from ..core.status import EstimatorCode, Phase, StepCode
 
 if TYPE_CHECKING:   # annotations only (the loop is not needed to write its log)
     from ..core.loop import RunLog

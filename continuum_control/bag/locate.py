@@ -23,9 +23,8 @@ opened (:func:`file_problem`: a FIFO or a device would block or never end).
 from __future__ import annotations
 
 from dataclasses import dataclass
-from pathlib import Path
-
 import os
+from pathlib import Path
 import stat
 
 import yaml

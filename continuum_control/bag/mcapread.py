@@ -36,15 +36,15 @@ Each returns ``(truncated, notes)``. :func:`iter_raw` yields the messages one by
 from __future__ import annotations
 
 import io
-import struct
 from pathlib import Path
+import struct
 from typing import Iterable, Iterator
 
 import numpy as np
 
 from .collect import Collector, TopicAccumulator
 from .errors import BagError
-from .locate import Source, locate
+from .locate import locate, Source
 from .mcapscan import FileScan
 from .names import wanted
 from .series import RawMessage
@@ -150,6 +150,7 @@ class _Channels:
         """A schema or channel record inside a chunk (parsed by the mcap library)."""
         # start-up cost: mcap only when a bag is read or written
         from mcap.data_stream import ReadDataStream
+
         # start-up cost: mcap only when a bag is read or written
         from mcap.records import Channel, Schema
 
@@ -306,6 +307,7 @@ def _read_mcap_stream(src: Source, col: Collector) -> tuple[bool, list[str]]:
     """Every message record by record with the ``mcap`` library's ``StreamReader``, up to
     the last record it reads whole."""
     from mcap import records as R  # start-up cost: mcap only when a bag is read or written
+
     # start-up cost: mcap only when a bag is read or written
     from mcap.stream_reader import StreamReader
 

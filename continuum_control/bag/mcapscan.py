@@ -38,10 +38,10 @@ from __future__ import annotations
 
 import io
 import mmap
-import struct
-import zlib
 from pathlib import Path
+import struct
 from typing import Iterator
+import zlib
 
 MAGIC = b'\x89MCAP0\r\n'
 _HDR = struct.Struct('<BQ')

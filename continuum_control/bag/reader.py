@@ -26,21 +26,21 @@ The pieces: :mod:`.locate` (which files), :mod:`.mcapread` (the MCAP records, th
 """
 from __future__ import annotations
 
-import warnings
 from pathlib import Path
 from typing import Iterable, Mapping, Sequence
+import warnings
 
 import yaml
 
-from .. import topics as topic_table
 from .clockgate import FOREIGN_CLOCK_KEY
 from .collect import BATCH, Collector
 from .errors import BagError, BagWarning
-from .locate import Source, locate
-from .mcapread import READ, iter_raw
+from .locate import locate, Source
+from .mcapread import iter_raw, READ
 from .names import namespace, resolve, wanted
 from .series import Bag, BagInfo
 from .types import typestore
+from .. import topics as topic_table
 
 READERS = ('auto', 'fast', 'rosbags', 'mcap')
 __all__ = ['READERS', 'inspect', 'iter_raw', 'load']

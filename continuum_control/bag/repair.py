@@ -16,10 +16,10 @@
 from __future__ import annotations
 
 import os
-import struct
-import zlib
 from pathlib import Path
+import struct
 from typing import Any
+import zlib
 
 import yaml
 
@@ -47,8 +47,10 @@ def repair_bag(path: str | os.PathLike) -> int:
     A bag that is already readable is left alone.
     """
     from mcap.exceptions import McapError  # start-up cost: mcap only when a bag is read or written
+
     # start-up cost: mcap only when a bag is read or written
     from mcap.records import Channel, Message, Schema
+
     # start-up cost: mcap only when a bag is read or written
     from mcap.stream_reader import StreamReader
 

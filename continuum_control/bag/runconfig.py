@@ -35,9 +35,9 @@ from typing import Any, Mapping
 
 import yaml
 
+from .errors import BagError
 from ..core import params as params_mod
 from ..core.params import Config, ConfigError
-from .errors import BagError
 
 RUN_CONFIG_TOPIC = 'run_config'
 ROS_DISTRO = os.environ.get('ROS_DISTRO') or 'jazzy'

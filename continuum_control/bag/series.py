@@ -32,8 +32,9 @@ from typing import Iterable, Sequence
 
 import numpy as np
 
+from .names import namespace as _namespace
+from .names import resolve as _resolve
 from .. import topics as topic_table
-from .names import namespace as _namespace, resolve as _resolve
 
 _NS = 1_000_000_000
 

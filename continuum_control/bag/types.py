@@ -23,10 +23,10 @@ none is given, from the installed ``share/<pkg>/msg/<Type>.msg``.
 from __future__ import annotations
 
 import os
+from pathlib import Path
 import re
 import sys
 import threading
-from pathlib import Path
 
 from .errors import BagError
 
@@ -37,7 +37,7 @@ _LOCK = threading.Lock()
 def typestore():
     """A new rosbags typestore of ROS 2 Jazzy."""
     # start-up cost: rosbags only when a bag is read
-    from rosbags.typesys import Stores, get_typestore
+    from rosbags.typesys import get_typestore, Stores
 
     return get_typestore(Stores.ROS2_JAZZY)
 

@@ -46,13 +46,13 @@ further write raises the same error and :meth:`close` only closes the file.
 from __future__ import annotations
 
 import contextlib
+from dataclasses import dataclass
 import errno
 import os
+from pathlib import Path
 import re
 import threading
 import time
-from dataclasses import dataclass
-from pathlib import Path
 from typing import Any, Callable, Mapping, Sequence
 
 import yaml
@@ -519,6 +519,7 @@ def _count_file(fpath: Path) -> dict[str, Any]:
     import zlib
 
     from mcap.exceptions import McapError  # start-up cost: mcap only when a bag is written
+
     # start-up cost: mcap only when a bag is written
     from mcap.records import Channel, Message, Schema
     from mcap.stream_reader import StreamReader  # start-up cost: mcap only when a bag is written

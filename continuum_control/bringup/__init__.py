@@ -72,34 +72,29 @@ options and :func:`main`); ``__main__`` runs :func:`main`.
 """
 from __future__ import annotations
 
+import sys  # noqa: F401  (bringup.sys, as when the bringup was one module)
+
 # first of all: a Ctrl-C during the imports (nothing started yet) is one line and exit
 # 130, no traceback (continuum_control.quiet); main() takes the signals over before it
 # starts anything, and gives them back to it after
 from continuum_control import quiet  # noqa: F401
-import sys  # noqa: F401  (bringup.sys, as when the bringup was one module)
-
-from continuum_control.bringup.cli import (EPILOG, EXIT_CONFIG, EXIT_FAILED,
-                                           EXIT_INTERRUPTED, EXIT_OK, IN_USE_WAIT,
-                                           Interrupted, main, make_parser)
-from continuum_control.bringup.config import (PLANT_STATE, build_configs,
-                                              default_config_file, normalise_namespace,
-                                              option_values, params_document,
-                                              unique_run_name, write_run_dir)
-from continuum_control.bringup.graph import (ENDPOINTS, MODULES, PACKAGE, START_ORDER,
-                                             STOP_ORDER)
+# the private helpers the tests and benchmarks reach as bringup._name are imported with
+# the public names (_on_signal, _die_with_parent, _no_restart, ...)
+from continuum_control.bringup.cli import (  # noqa: F401
+    _on_signal, EPILOG, EXIT_CONFIG, EXIT_FAILED, EXIT_INTERRUPTED, EXIT_OK, IN_USE_WAIT,
+    Interrupted, main, make_parser)
+from continuum_control.bringup.config import (
+    build_configs, default_config_file, normalise_namespace, option_values, params_document,
+    PLANT_STATE, unique_run_name, write_run_dir)
+from continuum_control.bringup.graph import ENDPOINTS, MODULES, PACKAGE, START_ORDER, STOP_ORDER
 from continuum_control.bringup.observer import Observer
-from continuum_control.bringup.processes import (PR_SET_PDEATHSIG, BringupError,
-                                                 NodeProcess, PreparedRun, node_command,
-                                                 prepare_run, start_process, stop_all)
-from continuum_control.bringup.supervision import (DEFAULT_MAX_RESTARTS, EXIT_PLANT_FAILED,
-                                                   EXIT_WRITE_ERROR, MIN_STALL, Progress,
-                                                   RunResult, auto_timeout, observer_error,
-                                                   run_one)
-# the private helpers the tests and benchmarks reach as bringup._name
-from continuum_control.bringup.cli import _on_signal  # noqa: F401
-from continuum_control.bringup.processes import _die_with_parent  # noqa: F401
+from continuum_control.bringup.processes import (  # noqa: F401
+    _die_with_parent, BringupError, node_command, NodeProcess, PR_SET_PDEATHSIG, prepare_run,
+    PreparedRun, start_process, stop_all)
 from continuum_control.bringup.supervision import (  # noqa: F401
-    _no_restart, _score, _wait_graph, _wait_started)
+    _no_restart, _score, _wait_graph, _wait_started, auto_timeout, DEFAULT_MAX_RESTARTS,
+    EXIT_PLANT_FAILED, EXIT_WRITE_ERROR, MIN_STALL, observer_error, Progress, run_one,
+    RunResult)
 
 __all__ = [
     # graph

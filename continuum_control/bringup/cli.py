@@ -26,12 +26,17 @@ import time
 from typing import Sequence
 
 from continuum_control import quiet
-from continuum_control.bringup.config import (build_configs, normalise_namespace,
-                                              unique_run_name)
+from continuum_control.bringup.config import build_configs, normalise_namespace, unique_run_name
 from continuum_control.bringup.observer import Observer
-from continuum_control.bringup.processes import BringupError, PreparedRun, prepare_run
-from continuum_control.bringup.supervision import (DEFAULT_MAX_RESTARTS, MIN_STALL, Progress,
-                                                   RunResult, observer_error, run_one)
+from continuum_control.bringup.processes import BringupError, prepare_run, PreparedRun
+from continuum_control.bringup.supervision import (
+    DEFAULT_MAX_RESTARTS,
+    MIN_STALL,
+    observer_error,
+    Progress,
+    run_one,
+    RunResult,
+)
 from continuum_control.cli import config as cli_config
 from continuum_control.core.params import Config, ConfigError
 from continuum_control.core.paths import PATHS

@@ -19,11 +19,9 @@ from __future__ import annotations
 
 import argparse
 import math
-import sys
 from pathlib import Path
+import sys
 from typing import Any, Mapping, Sequence
-
-import yaml
 
 from continuum_control.bag.locate import RUN_LOGS, RUN_PARAMS
 from continuum_control.bringup.graph import PACKAGE, START_ORDER
@@ -32,6 +30,7 @@ from continuum_control.core import params, paramsfile
 from continuum_control.core.params import Config, ConfigError
 from continuum_control.core.paths import SHAPES
 from continuum_control.core.plants import PLANTS
+import yaml
 
 #: the plant's state file in the run directory (removed when the run ends)
 PLANT_STATE = 'plant.state'

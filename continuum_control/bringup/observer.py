@@ -49,18 +49,21 @@ class Observer:
     """
 
     def __init__(self, namespace: str = ''):
+        from continuum_control.nodes import protocol  # start-up cost: rclpy only for the observer
+
+        # start-up cost: rclpy only for the observer
+        from continuum_control.nodes.config import parse_report
+
+        # start-up cost: rclpy only for the observer
+        from continuum_control.nodes.qos import drop_default_event_handlers
         import rclpy  # start-up cost: rclpy only for the observer
+
         # start-up cost: rclpy only for the observer
         from rclpy.executors import SingleThreadedExecutor
         from rclpy.node import Node  # start-up cost: rclpy only for the observer
+
         # start-up cost: rclpy only for the observer
         from rclpy.signals import SignalHandlerOptions
-
-        from continuum_control.nodes import protocol  # start-up cost: rclpy only for the observer
-        # start-up cost: rclpy only for the observer
-        from continuum_control.nodes.config import parse_report
-        # start-up cost: rclpy only for the observer
-        from continuum_control.nodes.qos import drop_default_event_handlers
 
         self._protocol = protocol
         self._parse_report = parse_report

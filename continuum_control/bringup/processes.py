@@ -17,14 +17,14 @@ process (its own process group and log; held, released, stopped), starting and s
 every node of a run, and a run's processes started before it runs (:func:`prepare_run`)."""
 from __future__ import annotations
 
+from dataclasses import dataclass
 import os
+from pathlib import Path
 import shutil
 import signal
 import subprocess
 import sys
 import time
-from dataclasses import dataclass
-from pathlib import Path
 from typing import Any, Mapping, Sequence
 
 from continuum_control.bringup.config import ESTIMATOR_STATE, write_run_dir

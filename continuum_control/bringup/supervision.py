@@ -18,19 +18,25 @@ run with the reason), end the run (done, a failed probe, a fault, a stall, the t
 limit), stop every node and score the bag."""
 from __future__ import annotations
 
-import sys
-import time
 from dataclasses import dataclass, field
 from pathlib import Path
+import sys
+import time
 from typing import Any, Mapping
 
 from continuum_control.bringup.config import ESTIMATOR_STATE
 from continuum_control.bringup.graph import ENDPOINTS, START_ORDER
 from continuum_control.bringup.observer import Observer
-from continuum_control.bringup.processes import (BringupError, NodeProcess, PreparedRun,
-                                                 prepare_run, start_process, stop_all)
-from continuum_control.core.loop import total_steps, tracking_steps
+from continuum_control.bringup.processes import (
+    BringupError,
+    NodeProcess,
+    prepare_run,
+    PreparedRun,
+    start_process,
+    stop_all,
+)
 from continuum_control.core import params
+from continuum_control.core.loop import total_steps, tracking_steps
 from continuum_control.core.params import Config
 from continuum_control.core.paths import path_for
 

@@ -34,12 +34,12 @@ import argparse
 import sys
 import time
 
+from . import config as cli_config
 from ..core.loop import run_closed_loop
 from ..core.params import ConfigError
 from ..core.paths import PATHS, SHAPES
 from ..core.plants import PLANTS
 from ..core.scoring import degraded_lines, failure_lines, format_table, score_log, verdict_exit
-from . import config as cli_config
 
 
 def build_parser(prog='loop'):

@@ -34,17 +34,16 @@ from __future__ import annotations
 
 import argparse
 import array
+from collections import deque, OrderedDict
 import math
 import os
 import sys
 import time
-from collections import OrderedDict, deque
 from typing import Any, Callable, Sequence
 
-import yaml
-
 from continuum_control import topics as topic_table
-from continuum_control.cli.config import Parser, number
+from continuum_control.cli.config import number, Parser
+import yaml
 
 NODE_NAME = 'topic_cli'
 
@@ -158,6 +157,7 @@ class _Session:
 
     def __init__(self) -> None:
         import rclpy  # start-up cost: rclpy only when the graph is used
+
         # start-up cost: rclpy only when the graph is used
         from rclpy.executors import SingleThreadedExecutor
         from rclpy.node import Node  # start-up cost: rclpy only when the graph is used

@@ -65,9 +65,9 @@ Robustness (docs/METHOD.md, "Robust control"):
 """
 from __future__ import annotations
 
-import math
 from collections import deque
 from dataclasses import dataclass, replace
+import math
 from typing import Mapping
 
 import numpy as np

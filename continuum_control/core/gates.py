@@ -39,8 +39,8 @@ Bounds (parameters in ``core/params.py``; docs/METHOD.md section 8, "Plausibilit
 """
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
+import math
 from typing import Mapping
 
 import numpy as np

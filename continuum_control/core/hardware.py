@@ -45,8 +45,7 @@ from typing import Callable, Mapping, Sequence
 
 import numpy as np
 
-from .quasistatic import Measurement, backbone_load
-
+from .quasistatic import backbone_load, Measurement
 
 #: the plant's report key naming the stale sensors (``<plant>/config``; the controller's
 #: HELD_STALE status names them)

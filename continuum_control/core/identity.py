@@ -54,8 +54,8 @@ and period, the count in total).
 """
 from __future__ import annotations
 
-import secrets
 from dataclasses import dataclass, field
+import secrets
 from typing import Any, Callable, Mapping
 
 from .paths import path_for

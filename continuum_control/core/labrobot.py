@@ -40,14 +40,14 @@ and tensions as ``x_true`` / ``tau_true`` (a real robot has none), for scoring.
 """
 from __future__ import annotations
 
-import heapq
 from dataclasses import dataclass
+import heapq
 from typing import Mapping
 
 import numpy as np
 
 from . import params
-from .hardware import HardwarePlant, TrackerTransform, joint_names
+from .hardware import HardwarePlant, joint_names, TrackerTransform
 from .plants import make_plant
 from .quasistatic import Measurement
 

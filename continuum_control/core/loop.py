@@ -25,20 +25,27 @@ what the estimator node does with it. The result is a
 """
 from __future__ import annotations
 
-import time
 from dataclasses import dataclass, field
+import time
 from typing import Callable, Mapping
 
 import numpy as np
 
 from .estimator import ModelEstimator
 from .params import Config, validate
-from .paths import ReferencePath, path_for
-from .plants import Plant, PlantFailure, make_plant
+from .paths import path_for, ReferencePath
+from .plants import make_plant, Plant, PlantFailure
 from .probe import probe_step_count, surrogate_jacobian
 from .session import (  # noqa: F401  (tracking_steps, total_steps: re-exported)
-    OCCLUDED, ControllerSession, Estimate, Inputs, Joints, reference_at, total_steps,
-    tracking_steps)
+    ControllerSession,
+    Estimate,
+    Inputs,
+    Joints,
+    OCCLUDED,
+    reference_at,
+    total_steps,
+    tracking_steps,
+)
 from .status import EstimatorCode, Phase
 
 #: ``RunLog.phase`` codes (aliases of :class:`.status.Phase`, the one definition)

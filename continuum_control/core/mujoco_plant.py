@@ -63,9 +63,14 @@ from typing import Mapping
 import numpy as np
 
 from .params import ConfigError
-from .plant_rules import (STABLE_RATIO, STAGE_SERVO_STIFFNESS, Rod,  # noqa: F401
-                          config_problems, stability_margins)
-from .quasistatic import Plant, PlantFailure, _config
+from .plant_rules import (  # noqa: F401
+    config_problems,
+    Rod,
+    stability_margins,
+    STABLE_RATIO,
+    STAGE_SERVO_STIFFNESS,
+)
+from .quasistatic import _config, Plant, PlantFailure
 from .robot import SPATIAL, to_xyz
 
 #: the generated model's file name in a run directory

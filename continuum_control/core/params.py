@@ -31,16 +31,16 @@ per control step; the step ``rate`` turns them into speeds.
 """
 from __future__ import annotations
 
+from dataclasses import dataclass
 import difflib
 import re
-from dataclasses import dataclass
 from typing import Any, Iterable, Mapping
 
 import numpy as np
 
 from . import robot
 from .paths import PATHS, SPATIAL_PATHS
-from .plant_rules import PLANT_NAMES, config_problems
+from .plant_rules import config_problems, PLANT_NAMES
 
 #: the planar robot's names (the default configuration); a configuration's own are
 #: ``Config.actuator_names`` / ``Config.task_names``

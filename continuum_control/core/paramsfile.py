@@ -25,13 +25,23 @@ This module imports the table; the table imports nothing of it.
 """
 from __future__ import annotations
 
-import re
 from dataclasses import dataclass
 from pathlib import Path
+import re
 from typing import Any, Iterable, Mapping
 
-from .params import (NODES, PARAMS, TABLE, Config, ConfigError, cut, cut_path, node_params,
-                     short, validate)
+from .params import (
+    Config,
+    ConfigError,
+    cut,
+    cut_path,
+    node_params,
+    NODES,
+    PARAMS,
+    short,
+    TABLE,
+    validate,
+)
 
 #: a params file larger than this is refused before it is parsed [bytes]
 MAX_FILE_BYTES = 1_000_000

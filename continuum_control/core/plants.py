@@ -29,9 +29,21 @@ from typing import Mapping
 from .mujoco_plant import MujocoPlant
 from .params import Config
 from .plant_rules import HARDWARE
-from .quasistatic import (Measurement, MechanicsPlant, Plant, PlantFailure,  # noqa: F401
-                          PlantInputError, SurrogatePlant, _config, arc_points, arc_tip_3d,
-                          backbone_load, surrogate_jacobian_of, surrogate_map, tendon_solve)
+from .quasistatic import (  # noqa: F401
+    _config,
+    arc_points,
+    arc_tip_3d,
+    backbone_load,
+    Measurement,
+    MechanicsPlant,
+    Plant,
+    PlantFailure,
+    PlantInputError,
+    surrogate_jacobian_of,
+    surrogate_map,
+    SurrogatePlant,
+    tendon_solve,
+)
 
 #: every simulated plant, by its ``plant`` parameter value: the parameter table's choices
 #: (:data:`.plant_rules.PLANT_NAMES`), the command lines' ``--plant`` and

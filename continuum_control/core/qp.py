@@ -63,8 +63,8 @@ recovery stage.
 """
 from __future__ import annotations
 
-import time
 from dataclasses import dataclass, field
+import time
 from types import SimpleNamespace
 
 import numpy as np

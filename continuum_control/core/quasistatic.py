@@ -26,10 +26,10 @@ plane in 3-D), a step change of the gains.
 """
 from __future__ import annotations
 
-import functools
-import itertools
 from collections import deque
 from dataclasses import dataclass
+import functools
+import itertools
 from typing import Mapping
 
 import numpy as np

@@ -27,11 +27,11 @@ from __future__ import annotations
 
 import hashlib
 import os
+from pathlib import Path
 import pickle
 import struct
-import zlib
-from pathlib import Path
 from typing import Any, Callable, Mapping
+import zlib
 
 #: format of the saved state (a different one is not resumed)
 VERSION = 1

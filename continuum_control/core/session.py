@@ -61,8 +61,8 @@ how long step k has waited (``Inputs.waited`` [s]).
 """
 from __future__ import annotations
 
-import time
 from dataclasses import dataclass, field, replace
+import time
 from typing import Any, Mapping
 
 import numpy as np
@@ -70,7 +70,7 @@ import numpy as np
 from . import gates
 from .controller import ControllerCore
 from .params import Config
-from .paths import ReferencePath, path_for, tracking_steps  # noqa: F401 - re-exported
+from .paths import path_for, ReferencePath, tracking_steps  # noqa: F401 - re-exported
 from .probe import Probe, probe_step_count, surrogate_jacobian
 from .status import Phase, StepCode, StepStatus
 

@@ -47,19 +47,19 @@ from __future__ import annotations
 
 from continuum_control.nodes.guard import BadInput, BadInputGuard, finite_array, finite_scalar
 from continuum_control.nodes.parameters import (
-    NodeConfigError,
     declare_table_params,
     descriptor_for,
+    NodeConfigError,
 )
 from continuum_control.nodes.qos import (
-    QOS_DEPTH,
-    UnknownTopicError,
     message_class,
+    QOS_DEPTH,
     qos_for,
     qos_for_topic,
     table_publisher,
     table_subscription,
     table_topic,
+    UnknownTopicError,
 )
 from continuum_control.nodes.run import deferred_signals, run_node
 from continuum_control.nodes.stamps import (

@@ -47,14 +47,12 @@ from __future__ import annotations
 
 from typing import Any, Callable, Mapping
 
-import yaml
-
 from continuum_control import topics as topic_table
 from continuum_control.core.params import node_params
 from continuum_control.nodes import protocol
-
 from rclpy.clock import Clock, ClockType
 from std_msgs.msg import String
+import yaml
 
 #: wall period [s] of the check for a changed parameter or matched count
 POLL = 0.1

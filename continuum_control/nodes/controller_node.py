@@ -36,25 +36,36 @@ from __future__ import annotations
 import math
 import time
 
-from continuum_control import topics as topic_table, wire
+from continuum_control import topics as topic_table
+from continuum_control import wire
 from continuum_control.core import gates, params
 from continuum_control.core.hardware import STALE_KEY
 from continuum_control.core.identity import NEW_RUN
 from continuum_control.core.join import StepJoin
 from continuum_control.core.session import (
-    ESTIMATE, MEASUREMENT, OCCLUDED, REFERENCE, ControllerSession, Inputs)
-from continuum_control.core.status import StepCode, controller_health
+    ControllerSession,
+    ESTIMATE,
+    Inputs,
+    MEASUREMENT,
+    OCCLUDED,
+    REFERENCE,
+)
+from continuum_control.core.status import controller_health, StepCode
 from continuum_control.nodes import inputs, protocol
 from continuum_control.nodes.common import (
-    BadInput, BadInputGuard, declare_table_params, run_node, stamp_from_step)
+    BadInput,
+    BadInputGuard,
+    declare_table_params,
+    run_node,
+    stamp_from_step,
+)
 from continuum_control.nodes.config import ConfigReporter
 from continuum_control.nodes.diagnostics import Diagnostics
 from continuum_control.nodes.guard import log_lines
 from continuum_control.nodes.identity import NodeIdentity
 from continuum_control.nodes.inputs import Input, InputPort
 from continuum_control.nodes.operator import OperatorServices
-from continuum_control.nodes.run import FAST_EXIT, EndOfRun
-
+from continuum_control.nodes.run import EndOfRun, FAST_EXIT
 from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
 

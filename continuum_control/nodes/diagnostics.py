@@ -28,7 +28,6 @@ from __future__ import annotations
 from typing import Any, Callable, Mapping
 
 from continuum_control.core.status import Health as Level
-
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from rclpy.clock import Clock, ClockType
 

@@ -95,24 +95,27 @@ from __future__ import annotations
 import collections
 import time
 
-import numpy as np
-
+from continuum_control import topics as topic_table
+from continuum_control import wire
 from continuum_control.core import gates, params
 from continuum_control.core.estimator_session import EstimatorAnswer, EstimatorSession
+from continuum_control.core.identity import NEW_RUN
 from continuum_control.core.join import StepJoin
 from continuum_control.core.status import EstimatorCode
 from continuum_control.nodes import inputs, protocol
-from continuum_control import topics as topic_table, wire
-from continuum_control.core.identity import NEW_RUN
+from continuum_control.nodes.common import (
+    BadInputGuard,
+    declare_table_params,
+    run_node,
+    stamp_from_step,
+)
 from continuum_control.nodes.config import ConfigReporter
 from continuum_control.nodes.diagnostics import Diagnostics, Level
 from continuum_control.nodes.identity import NodeIdentity, same_values
-from continuum_control.nodes.statefile import NodeStateFile
 from continuum_control.nodes.inputs import Input, InputPort
-from continuum_control.nodes.common import (
-    BadInputGuard, declare_table_params, run_node, stamp_from_step)
 from continuum_control.nodes.run import FAST_EXIT
-
+from continuum_control.nodes.statefile import NodeStateFile
+import numpy as np
 from rclpy.node import Node
 
 #: the inputs of step k: measurement k (required), command and controller status k-1

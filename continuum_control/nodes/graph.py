@@ -26,8 +26,6 @@ from __future__ import annotations
 import time
 from typing import Any, Callable, Iterable, Mapping
 
-import numpy as np
-
 from continuum_control import wire
 from continuum_control.core import params
 from continuum_control.core.gates import Implausible
@@ -36,7 +34,7 @@ from continuum_control.core.status import StepCode
 from continuum_control.executables import EXECUTABLES
 from continuum_control.nodes import protocol
 from continuum_control.nodes.common import BadInput, step_from_stamp
-
+import numpy as np
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.parameter import Parameter

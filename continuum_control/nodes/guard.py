@@ -21,10 +21,9 @@ import math
 import time
 from typing import Any, Callable
 
-import numpy as np
-
-from continuum_control.core.gates import Implausible, Rejections, encode_counts
+from continuum_control.core.gates import encode_counts, Implausible, Rejections
 from continuum_control.wire import BadInput  # the one definition (wire.ProtocolError is one)
+import numpy as np
 
 
 def finite_array(values: Any, n: int | None, what: str) -> np.ndarray:

@@ -36,11 +36,9 @@ from __future__ import annotations
 import time
 from typing import Any
 
-import numpy as np
-
 from continuum_control.core.hardware import HardwareError, HardwarePlant
-
 from geometry_msgs.msg import PoseStamped
+import numpy as np
 from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray

@@ -33,15 +33,13 @@ from __future__ import annotations
 import time
 from typing import Any, Callable, Iterable, Mapping
 
-import numpy as np
-
 from continuum_control import topics as topic_table
 from continuum_control.core import identity as core
-from continuum_control.core.params import NODES, node_params
+from continuum_control.core.params import node_params, NODES
 from continuum_control.nodes import protocol
 from continuum_control.nodes.config import parse_report
 from continuum_control.wire import BadInput, StampAhead
-
+import numpy as np
 from rcl_interfaces.msg import ParameterDescriptor, ParameterType
 
 #: the start-up parameter naming the run (outside the table: a free string)

@@ -23,7 +23,6 @@ from __future__ import annotations
 from typing import Any, Callable
 
 from continuum_control.nodes.guard import log_lines
-
 from std_srvs.srv import Trigger
 
 #: the services, by the session's method each calls

@@ -22,7 +22,6 @@ from typing import Any, Callable, Sequence
 from continuum_control.core import params, robot
 from continuum_control.core.params import Config, ConfigError, Param
 from continuum_control.nodes.qos import drop_default_event_handlers
-
 from rcl_interfaces.msg import (
     FloatingPointRange,
     IntegerRange,

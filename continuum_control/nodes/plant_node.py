@@ -85,25 +85,28 @@ from __future__ import annotations
 
 import time
 
-import numpy as np
-
 from continuum_control import topics as topic_table
 from continuum_control.core import gates, params
 from continuum_control.core.actuation import TargetCommands
-from continuum_control.core.hardware import STALE_KEY, HardwareError
-from continuum_control.core.plants import PlantFailure, make_plant
+from continuum_control.core.hardware import HardwareError, STALE_KEY
+from continuum_control.core.plants import make_plant, PlantFailure
 from continuum_control.core.status import StepCode
 from continuum_control.nodes import inputs, protocol
 from continuum_control.nodes.common import (
-    BadInputGuard, NodeConfigError, declare_table_params, run_node, stamp_from_step,
-    stamp_to_ns)
+    BadInputGuard,
+    declare_table_params,
+    NodeConfigError,
+    run_node,
+    stamp_from_step,
+    stamp_to_ns,
+)
 from continuum_control.nodes.config import ConfigReporter, parse_report
 from continuum_control.nodes.diagnostics import Diagnostics, Level
 from continuum_control.nodes.identity import NodeIdentity
-from continuum_control.nodes.statefile import NodeStateFile
 from continuum_control.nodes.inputs import Input, InputPort
 from continuum_control.nodes.run import FAST_EXIT, FatalNodeError
-
+from continuum_control.nodes.statefile import NodeStateFile
+import numpy as np
 from rcl_interfaces.msg import ParameterDescriptor, ParameterType
 from rclpy.clock import Clock, ClockType
 from rclpy.node import Node

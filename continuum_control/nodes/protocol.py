@@ -44,29 +44,45 @@ messages), so the analysis can use them too.
 """
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
+import math
 from typing import Any, Mapping, Sequence
 
-import numpy as np
-
+from builtin_interfaces.msg import Time
 from continuum_control import wire
 from continuum_control.core import robot
 from continuum_control.core.gates import Implausible
 from continuum_control.core.params import ACTUATOR_NAMES, TASK_NAMES
 from continuum_control.core.status import EstimatorCode, StepCode
 from continuum_control.nodes.common import (
-    finite_array, stamp_to_ns, table_publisher, table_subscription)
+    finite_array,
+    stamp_to_ns,
+    table_publisher,
+    table_subscription,
+)
 from continuum_control.wire import (  # noqa: F401  (the protocol's names, re-exported)
-    CONTROLLER_STATUS_NAME, ESTIMATOR_STATUS_NAME, HARDWARE_ID, MAX_AHEAD, PHASE_DONE,
-    PHASE_HOLD, PHASE_PROBE, PHASE_TRACK, PHASES, ParsedControllerStatus,
-    ParsedEstimatorStatus, ProtocolError, decode_float, decode_floats, decode_int,
-    encode_value, matrix_from_text)
-
-from builtin_interfaces.msg import Time
+    CONTROLLER_STATUS_NAME,
+    decode_float,
+    decode_floats,
+    decode_int,
+    encode_value,
+    ESTIMATOR_STATUS_NAME,
+    HARDWARE_ID,
+    matrix_from_text,
+    MAX_AHEAD,
+    ParsedControllerStatus,
+    ParsedEstimatorStatus,
+    PHASE_DONE,
+    PHASE_HOLD,
+    PHASE_PROBE,
+    PHASE_TRACK,
+    PHASES,
+    ProtocolError,
+)
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from geometry_msgs.msg import PointStamped, PoseStamped
 from nav_msgs.msg import Path
+import numpy as np
 from rclpy.event_handler import PublisherEventCallbacks, SubscriptionEventCallbacks
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray, MultiArrayDimension

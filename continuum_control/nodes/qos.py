@@ -21,7 +21,6 @@ from typing import Any, Callable
 
 from continuum_control import topics as topic_table
 from continuum_control.rosmsg import message_class, qos_for
-
 from rclpy.node import Node
 from rclpy.qos import QoSProfile
 

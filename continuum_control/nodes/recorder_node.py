@@ -56,41 +56,50 @@ stderr; what was committed before stays readable.
 from __future__ import annotations
 
 import os
+from pathlib import Path
 import struct
 import sys
 import time
-from pathlib import Path
 from typing import Any
-
-import yaml
 
 from continuum_control import topics as topic_table
 from continuum_control.bag import (
-    BagError, BagSink, make_run_config, message_definition, qos_dict_from_profile,
+    BagError,
+    BagSink,
+    make_run_config,
+    message_definition,
+    qos_dict_from_profile,
     table_qos_dict,
 )
-from continuum_control.bag.clockgate import FOREIGN_CLOCK_KEY, ClockGate, foreign_publishers
+from continuum_control.bag.clockgate import ClockGate, FOREIGN_CLOCK_KEY, foreign_publishers
+
 # the custom_data keys of the per-topic counts of messages DDS reported lost, and of those
 # received but not recorded (the analysis reads them by the same names)
 from continuum_control.bag.reader import DROPPED_KEY, LOST_KEY
-from continuum_control.bag.runconfig import RUN_CONFIG_TOPIC, assemble_config
+from continuum_control.bag.runconfig import assemble_config, RUN_CONFIG_TOPIC
 from continuum_control.bag.writer import BagWriteError
 from continuum_control.core.params import ConfigError
+import yaml
 
 try:  # the node needs ROS
+    from continuum_control.nodes.common import (
+        declare_table_params,
+        deferred_signals,
+        message_class,
+        NodeConfigError,
+        qos_for,
+        run_node,
+        table_topic,
+        UnknownTopicError,
+    )
+    from continuum_control.nodes.run import executor_kind, FatalNodeError, uninterrupted
+    from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor
     from rclpy.clock import Clock, ClockType
     from rclpy.event_handler import SubscriptionEventCallbacks
     from rclpy.node import Node
     from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
     from rclpy.serialization import deserialize_message, serialize_message
-    from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor
     from std_msgs.msg import String
-
-    from continuum_control.nodes.common import (
-        NodeConfigError, UnknownTopicError, declare_table_params, deferred_signals,
-        message_class, qos_for, run_node, table_topic,
-    )
-    from continuum_control.nodes.run import FatalNodeError, executor_kind, uninterrupted
     HAVE_RCLPY = True
 except ImportError:  # pragma: no cover - exercised only where rclpy is missing
     Node = object  # type: ignore[assignment,misc]

@@ -54,22 +54,21 @@ that is not a bag prints one line and exits 1.
 from __future__ import annotations
 
 import argparse
+from collections import Counter
+from pathlib import Path
 import sys
 import threading
 import time
-from collections import Counter
-from pathlib import Path
 from typing import Iterable, Iterator, Sequence
 
+from continuum_control import bag as bagio
+from continuum_control.cli import config as cli_config
+from continuum_control.nodes.qos import message_class, qos_for, table_topic, UnknownTopicError
 import rclpy
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rclpy.utilities import remove_ros_args
-
-from continuum_control import bag as bagio
-from continuum_control.cli import config as cli_config
-from continuum_control.nodes.qos import UnknownTopicError, message_class, qos_for, table_topic
 
 CLOCK_TOPIC = '/clock'
 #: wall period [s] of ``--live``'s check for other publishers on the replayed names

@@ -38,11 +38,10 @@ import heapq
 import time
 from typing import Any
 
+from builtin_interfaces.msg import Time
 from continuum_control.core import params
 from continuum_control.core.labrobot import LabRobot, LabRobotRates
 from continuum_control.nodes.common import declare_table_params, run_node
-
-from builtin_interfaces.msg import Time
 from geometry_msgs.msg import PoseStamped
 from rcl_interfaces.msg import FloatingPointRange, ParameterDescriptor, ParameterType
 from rclpy.clock import Clock, ClockType

@@ -35,7 +35,6 @@ from typing import Any, Callable, Sequence
 
 from continuum_control.cli import config as cli_config
 from continuum_control.core.params import ConfigError
-
 from rcl_interfaces.msg import ParameterDescriptor, ParameterType
 import rclpy
 from rclpy.clock import Clock, ClockType

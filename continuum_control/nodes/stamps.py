@@ -19,9 +19,12 @@ from __future__ import annotations
 from typing import Any
 
 from builtin_interfaces.msg import Time
-
 from continuum_control.wire import (  # the stamp rule, one definition
-    NS_PER_S, nearest_step, stamp_ns, step_ns)
+    nearest_step,
+    NS_PER_S,
+    stamp_ns,
+    step_ns,
+)
 
 __all__ = ['NS_PER_S', 'step_ns', 'stamp_from_step', 'stamp_to_ns', 'step_from_stamp']
 

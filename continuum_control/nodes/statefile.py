@@ -20,7 +20,6 @@ from __future__ import annotations
 from typing import Any, Callable
 
 from continuum_control.core.resume import StateFile
-
 from rcl_interfaces.msg import ParameterDescriptor, ParameterType
 
 

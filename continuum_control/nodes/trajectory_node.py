@@ -53,20 +53,23 @@ from __future__ import annotations
 
 from collections import OrderedDict
 
+from continuum_control import topics as topic_table
 from continuum_control.core import params
+from continuum_control.core.identity import NEW_RUN, track_start_problem
 from continuum_control.core.loop import reference_at
 from continuum_control.core.paths import path_for
 from continuum_control.nodes import inputs, protocol
-from continuum_control import topics as topic_table
-from continuum_control.core.identity import NEW_RUN, track_start_problem
+from continuum_control.nodes.common import (
+    BadInputGuard,
+    declare_table_params,
+    run_node,
+    stamp_from_step,
+)
 from continuum_control.nodes.config import ConfigReporter
+from continuum_control.nodes.diagnostics import Diagnostics, Level
 from continuum_control.nodes.identity import NodeIdentity
 from continuum_control.nodes.inputs import Input, InputPort
-from continuum_control.nodes.common import (
-    BadInputGuard, declare_table_params, run_node, stamp_from_step)
-from continuum_control.nodes.diagnostics import Diagnostics, Level
 from continuum_control.nodes.run import FAST_EXIT
-
 from rclpy.node import Node
 
 #: tips (step -> stamp) kept while ``track_start`` is not known

@@ -46,16 +46,13 @@ from __future__ import annotations
 import time
 from typing import Any
 
-import numpy as np
-
 from continuum_control.core import params
 from continuum_control.nodes import protocol
 from continuum_control.nodes.common import declare_table_params, run_node
 from continuum_control.nodes.diagnostics import Diagnostics, Level
-
 from geometry_msgs.msg import Point, TransformStamped
-from rcl_interfaces.msg import (FloatingPointRange, IntegerRange, ParameterDescriptor,
-                                ParameterType)
+import numpy as np
+from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor, ParameterType
 from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, QoSProfile
@@ -218,10 +215,19 @@ class ViewerNode(Node):
         """The scene and the tensions on the Foxglove server's channels."""
         # optional: foxglove-sdk, only with a server (_foxglove_server imported it)
         import foxglove
+
         # optional: as above
-        from foxglove.messages import (Color, LinePrimitive, LinePrimitiveLineType, Point3,
-                                       Pose, SceneEntity, SceneUpdate, SpherePrimitive,
-                                       Vector3)
+        from foxglove.messages import (
+            Color,
+            LinePrimitive,
+            LinePrimitiveLineType,
+            Point3,
+            Pose,
+            SceneEntity,
+            SceneUpdate,
+            SpherePrimitive,
+            Vector3,
+        )
 
         def pts(a):
             return [Point3(x=float(p[0]), y=float(p[1]), z=float(p[2])) for p in a]

@@ -28,10 +28,10 @@ marker of the same name, and ``fault_table.py --fast`` skips it).
 """
 from __future__ import annotations
 
-import importlib
-import pkgutil
 from dataclasses import dataclass
+import importlib
 from pathlib import Path
+import pkgutil
 from typing import Callable
 
 

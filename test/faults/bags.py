@@ -25,15 +25,14 @@ import functools
 import io
 import json
 import os
+from pathlib import Path
 import shutil
 import struct
 import threading
 import warnings
-from pathlib import Path
 
+from faults import check, Outcome, probe
 import numpy as np
-
-from faults import Outcome, check, probe
 
 ROOT = Path(__file__).resolve().parent.parent.parent
 SAMPLE = ROOT / 'bags' / 'sample'
@@ -64,9 +63,8 @@ def _bag(tmp: Path, name: str = 'src', log=None) -> Path:
 
 def _rewrite(src: Path, dst: Path, mutate) -> Path:
     """Copy a bag message by message; ``mutate(topic, t, raw)`` -> [(t, raw), ...]."""
-    from rosbags.rosbag2 import Reader, StoragePlugin, Writer
-
     from continuum_control.analysis import bagio
+    from rosbags.rosbag2 import Reader, StoragePlugin, Writer
 
     store = bagio.typestore()
     with Reader(src) as r, Writer(dst, version=9, storage_plugin=StoragePlugin.MCAP) as w:
@@ -303,9 +301,8 @@ def live_tau_max(tmp_path: Path) -> Outcome:
 def _killed_recorder_bag(tmp_path: Path):
     """A bag as a killed recorder leaves it: flushed (provisional end: footer, no summary)
     and never closed. Returns (bag dir, sink) (close the sink when done)."""
-    from rosbags.rosbag2 import Reader
-
     from continuum_control.bag import BagSink
+    from rosbags.rosbag2 import Reader
 
     src = _bag(tmp_path)
     dst = tmp_path / 'killed'
@@ -345,13 +342,12 @@ def killed_recorder(tmp_path: Path) -> Outcome:
        'of the replayed messages reaches it, and replay --live is refused while it runs',
        ros=True)
 def replay_beside_a_live_run(tmp_path: Path) -> Outcome:
-    import numpy as np
-    import rclpy
-
     from continuum_control.core import params
     from continuum_control.core.loop import run_closed_loop
     from continuum_control.nodes.graph import InProcessGraph
     from continuum_control.nodes.replay_node import ReplayNode
+    import numpy as np
+    import rclpy
 
     cfg = params.validate(dict(path='square', max_steps=150, jacobian_init='surrogate'))
     log = run_closed_loop(cfg)
@@ -387,9 +383,8 @@ def replay_beside_a_live_run(tmp_path: Path) -> Outcome:
        'replay of a bag whose recorder was killed says it is partial (file, messages '
        'recovered) and replays what was recovered', ros=True)
 def killed_recorder_replay(tmp_path: Path) -> Outcome:
-    import rclpy
-
     from continuum_control.nodes.replay_node import ReplayNode
+    import rclpy
 
     dst, sink = _killed_recorder_bag(tmp_path)
     ctx = rclpy.Context()
@@ -623,17 +618,16 @@ def inf_figures(tmp_path: Path) -> Outcome:
        'the last one, and the duplicates are reported',
        ros=True)
 def stray_tip_live(tmp_path: Path) -> Outcome:
-    import rclpy
-    from geometry_msgs.msg import PointStamped
-    from rclpy.node import Node
-    from sensor_msgs.msg import JointState
-    from rclpy.parameter import Parameter
-
     from continuum_control.analysis import runs
     from continuum_control.core import params
     from continuum_control.nodes import protocol
     from continuum_control.nodes.graph import InProcessGraph
     from continuum_control.nodes.recorder_node import RecorderNode
+    from geometry_msgs.msg import PointStamped
+    import rclpy
+    from rclpy.node import Node
+    from rclpy.parameter import Parameter
+    from sensor_msgs.msg import JointState
 
     cfg = params.validate(dict(path='square', max_steps=160, jacobian_init='surrogate'))
     overrides = [Parameter('output_dir', value=str(tmp_path)),
@@ -825,9 +819,8 @@ def decompression_bomb(tmp_path: Path) -> Outcome:
        'a file whose two channels (measured and true tip) share one id: refused in one '
        'line (analyze exit 1, no traceback), never scored with the topics swapped')
 def duplicate_channel_id(tmp_path: Path) -> Outcome:
-    from mcap.writer import CompressionType, Writer
-
     from continuum_control.analysis import bagio
+    from mcap.writer import CompressionType, Writer
 
     store = bagio.typestore()
     from continuum_control.bag import message_definition
@@ -872,10 +865,9 @@ def duplicate_channel_id(tmp_path: Path) -> Outcome:
        'only files inside the bag directory are read (the others named once), too many '
        'entries are refused in one line')
 def metadata_paths_inside(tmp_path: Path) -> Outcome:
-    import yaml
-
     from continuum_control.analysis import bagio
     from continuum_control.bag import locate as loc
+    import yaml
 
     other, bag = tmp_path / 'other', tmp_path / 'bag'
     shutil.copytree(SAMPLE, other)

@@ -24,14 +24,14 @@ from __future__ import annotations
 
 import contextlib
 import io
+from pathlib import Path
 import subprocess
 import sys
 import time
 import traceback
-from pathlib import Path
 from typing import Callable, Sequence
 
-from . import Outcome, check, probe
+from . import check, Outcome, probe
 
 AREA = 'cli'
 ROOT = Path(__file__).resolve().parents[2]

@@ -31,9 +31,8 @@ from __future__ import annotations
 import functools
 import time
 
-import numpy as np
-
 from faults import check, probe
+import numpy as np
 
 AREA = 'gates'
 #: the shared run: tracking steps at which each case is injected (after track_start)
@@ -62,15 +61,14 @@ def _counts(values: dict) -> dict:
 @functools.lru_cache(maxsize=1)
 def _shared_run():
     """The shared run: what each probe reads (a dict; 'error' when it could not run)."""
-    import rclpy
-    from rclpy.node import Node
-
     from continuum_control.core import params
     from continuum_control.core.paths import path_for
     from continuum_control.core.status import StepCode
     from continuum_control.nodes import protocol
     from continuum_control.nodes.common import qos_for_topic, stamp_from_step, step_from_stamp
     from continuum_control.nodes.graph import InProcessGraph
+    import rclpy
+    from rclpy.node import Node
     from std_msgs.msg import String
 
     cfg = params.validate(dict(path='circle', max_steps=STEPS, estimate_stiffness=True,
@@ -334,10 +332,9 @@ _register('jacobian-rank-deficient', 'J-rank', 'the controller drops a rank-defi
        'its plant/config report (rejected, dropped) and named by analyze from a bag that '
        'records that report', ros=True)
 def _refused_in_report(tmp_path):
-    import yaml
-
     from continuum_control.analysis import bagio, runs
     from faults.bags import _bag, _rewrite
+    import yaml
 
     r = _shared_run()
     if 'error' in r:
@@ -450,11 +447,10 @@ def _est_update(tmp_path):
        '= 1, so none passes) fails the probe, named, with the robot home; no tracking on it',
        ros=True)
 def _probe_j0(tmp_path):
-    import rclpy
-
     from continuum_control.core import params
     from continuum_control.core.status import StepCode
     from continuum_control.nodes.graph import InProcessGraph
+    import rclpy
 
     try:
         cfg = params.validate(dict(path='circle', max_steps=50, jacobian_cond_max=1.0))
@@ -492,14 +488,13 @@ def late_command_run(lag: int = 1, rate: float = 50.0, steps: int = 300,
     measured tensions' range [N], the steps with a tension more than 0.05 N outside
     [tau_min, tau_max], the mean tracking error [mm] of the second half (the tip against
     the reference it was commanded towards), the commands the plant took late."""
+    from continuum_control.core import params
+    from continuum_control.nodes import protocol
+    from continuum_control.nodes.graph import InProcessGraph, make_node
     import rclpy
     from rclpy.node import Node
     from rclpy.parameter import Parameter
     from sensor_msgs.msg import JointState
-
-    from continuum_control.core import params
-    from continuum_control.nodes import protocol
-    from continuum_control.nodes.graph import InProcessGraph, make_node
 
     cfg = params.validate(dict(path=path, timing='realtime', rate=rate, max_steps=steps,
                                jacobian_init='surrogate'))

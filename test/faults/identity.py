@@ -25,16 +25,15 @@ at once in two namespaces and a third in the namespace of a running one.
 from __future__ import annotations
 
 import os
+from pathlib import Path
 import struct
 import subprocess
 import sys
 import threading
 import time
-from pathlib import Path
-
-import numpy as np
 
 from faults import check, probe
+import numpy as np
 
 AREA = 'identity'
 RATE = 100.0
@@ -55,9 +54,8 @@ class _Stray:
     """A node of its own (``name``, ``namespace``) publishing on table topics."""
 
     def __init__(self, ctx, topics, name='stray', namespace=None):
-        from rclpy.node import Node
-
         from continuum_control.nodes import protocol
+        from rclpy.node import Node
 
         self.node = Node(name, namespace=namespace, context=ctx)
         self.pubs = {t: protocol.publisher(self.node, t) for t in topics}
@@ -70,10 +68,9 @@ def _stray_run(cfg, topics, at_step, act, *, observer=False, name='stray', timeo
     """Run ``cfg`` in a lockstep graph; when the controller has answered ``at_step``,
     ``act(stray, graph, observer)`` once. Returns (graph nodes' state, monitor, the
     closed-loop log, observer facts) after the run; the graph is closed."""
-    import rclpy
-
     from continuum_control.core.loop import run_closed_loop
     from continuum_control.nodes.graph import InProcessGraph
+    import rclpy
 
     log = run_closed_loop(cfg)
     ctx = rclpy.context.Context()
@@ -321,9 +318,8 @@ def stray_probe_failed(tmp_path):
        'real status with J0 added, then one with the controller\'s copied identity) does '
        'not re-initialise the estimator', ros=True)
 def stray_j0(tmp_path):
-    from diagnostic_msgs.msg import KeyValue
-
     from continuum_control.nodes import protocol
+    from diagnostic_msgs.msg import KeyValue
 
     state = {'sent': False}
 
@@ -360,10 +356,9 @@ def stray_j0(tmp_path):
        'identity but a stamp 250 steps old is dropped as stale; the run equals the loop',
        ros=True)
 def stale_status(tmp_path):
-    from diagnostic_msgs.msg import KeyValue
-
     from continuum_control.core.status import EstimatorCode
     from continuum_control.nodes import protocol
+    from diagnostic_msgs.msg import KeyValue
 
     def act(s, g, o):
         ident = getattr(g.nodes['jacobian_estimator'], 'ident', None)
@@ -389,10 +384,9 @@ def stale_status(tmp_path):
        "stranger's before it is parsed, the step not held; the run equals the loop",
        ros=True)
 def stray_status_nan_j(tmp_path):
-    from diagnostic_msgs.msg import KeyValue
-
     from continuum_control.core.status import EstimatorCode
     from continuum_control.nodes import protocol
+    from diagnostic_msgs.msg import KeyValue
 
     def act(s, g, o):
         k = g.monitor.last_step + 1
@@ -436,9 +430,8 @@ def tip_other_frame(tmp_path):
        'echoed 5 mm off) is named once in the controller\'s log and status (intruders); '
        'its duplicates are dropped and the run equals the loop', ros=True)
 def second_trajectory(tmp_path):
-    import rclpy
-
     from continuum_control.nodes import protocol
+    import rclpy
 
     state = {}
 
@@ -467,12 +460,7 @@ def second_trajectory(tmp_path):
        'holds only the run\'s own ticks, metadata counts the others and names their '
        'publisher, the analysis says so, and the run equals the loop', ros=True)
 def foreign_clock_not_recorded(tmp_path):
-    import rclpy
     from builtin_interfaces.msg import Time
-    from rclpy.node import Node
-    from rclpy.parameter import Parameter
-    from rosgraph_msgs.msg import Clock
-
     from continuum_control.analysis.runs import load_run
     from continuum_control.bag import iter_raw
     from continuum_control.core import params
@@ -480,6 +468,10 @@ def foreign_clock_not_recorded(tmp_path):
     from continuum_control.nodes.common import table_publisher
     from continuum_control.nodes.graph import InProcessGraph, overrides
     from continuum_control.nodes.recorder_node import RecorderNode
+    import rclpy
+    from rclpy.node import Node
+    from rclpy.parameter import Parameter
+    from rosgraph_msgs.msg import Clock
 
     cfg = _cfg(jacobian_init='surrogate', max_steps=150)
     log = run_closed_loop(cfg)

@@ -21,6 +21,7 @@ from __future__ import annotations
 
 import errno
 import os
+from pathlib import Path
 import signal
 import stat
 import subprocess
@@ -28,13 +29,11 @@ import sys
 import threading
 import time
 import warnings
-from pathlib import Path
-
-import yaml
 
 from continuum_control.executables import EXECUTABLES
-from faults import Outcome, check, probe
+from faults import check, Outcome, probe
 import procs  # test/procs.py
+import yaml
 
 ROOT = Path(__file__).resolve().parent.parent.parent
 NODES = ('recorder', 'trajectory', 'jacobian_estimator', 'controller', 'plant')
@@ -451,9 +450,8 @@ def _check_continued_bag(bag: Path) -> str:
     """'' when the bag of a run whose recorder was restarted once is one bag of two valid
     MCAP files (three when the bringup restarted a silent recorder again) that its
     metadata lists with their counts; else what is wrong."""
-    from mcap.reader import make_reader
-
     from continuum_control.bag import reader
+    from mcap.reader import make_reader
 
     files = sorted((f.name for f in bag.glob('*.mcap')),
                    key=lambda n: int(n.rsplit('_', 1)[-1].split('.')[0]) if
@@ -716,17 +714,16 @@ print('sent', sent, flush=True)
        'messages: the bag has every real message of both, or the recorder counts exactly '
        'what it lost (metadata custom_data recorder_lost)', processes=True, ros=True)
 def flood_tip(tmp_path: Path) -> Outcome:
-    import rclpy
-    from geometry_msgs.msg import PointStamped
-    from rclpy.executors import SingleThreadedExecutor
-    from rclpy.node import Node
-    from rclpy.parameter import Parameter
-    from rclpy.serialization import deserialize_message
-
     from continuum_control.bag import iter_raw
     from continuum_control.nodes.common import stamp_from_step, table_publisher
     from continuum_control.nodes.protocol import joint_state_msg
     from continuum_control.nodes.recorder_node import RecorderNode
+    from geometry_msgs.msg import PointStamped
+    import rclpy
+    from rclpy.executors import SingleThreadedExecutor
+    from rclpy.node import Node
+    from rclpy.parameter import Parameter
+    from rclpy.serialization import deserialize_message
 
     LOST_KEY = 'recorder_lost'  # noqa: N806 - the key of nodes/recorder_node.py
 
