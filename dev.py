@@ -13,7 +13,8 @@
 # See the License for the specific language governing permissions and
 # limitations under the License.
 
-"""One entry point that sets itself up: ``python3 dev.py run`` and ``python3 dev.py test``.
+"""
+One entry point that sets itself up: ``python3 dev.py run`` and ``python3 dev.py test``.
 
 On first use it creates ``.venv`` next to this file, installs the pinned dependencies
 from ``requirements.lock`` and this package (editable). Later calls check a stamp (a hash
@@ -110,7 +111,7 @@ def _run(argv: list[str]) -> int:
 
 def main(argv: list[str]) -> int:
     if not argv or argv[0] in ('-h', '--help', 'help'):
-        print(__doc__)
+        print(__doc__.strip())
         return 0
     cmd, rest = argv[0], argv[1:]
     ensure_env()
@@ -122,7 +123,7 @@ def main(argv: list[str]) -> int:
         return _run([str(PY), '-m', 'continuum_control.cli.loop', *rest])
     if cmd == 'exec':
         if not rest or rest[0] in ('-h', '--help'):
-            print(__doc__)
+            print(__doc__.strip())
             return 0 if rest else 2
         return _run(rest)
     print(f'unknown command {cmd!r}: one of run, test, loop, exec (python3 dev.py --help)',

@@ -13,7 +13,8 @@
 # See the License for the specific language governing permissions and
 # limitations under the License.
 
-"""Benchmark: analysis of a 10-minute realtime run (100 Hz, ~60 000 steps, every topic).
+"""
+Benchmark: analysis of a 10-minute realtime run (100 Hz, ~60 000 steps, every topic).
 
 1. Builds a synthetic RunLog with numpy (no controller is run): probe, then laps of the
    circle with a converging, noisy tip, tensions from the surrogate map, a drifting
@@ -64,7 +65,7 @@ from continuum_control.core.status import EstimatorCode, StepCode  # noqa: E402
 
 
 def synthetic_log(steps: int = 60_000, shape: str = 'circle', seed: int = 1) -> RunLog:
-    """A plausible RunLog of ``steps`` rows at 100 Hz (SI units), made with numpy."""
+    """Return a plausible RunLog of ``steps`` rows at 100 Hz (SI units), made with numpy."""
     rng = np.random.default_rng(seed)
     cfg0 = validate({'path': shape, 'timing': 'realtime'})
     P = probe_step_count(cfg0)
@@ -130,8 +131,11 @@ def synthetic_log(steps: int = 60_000, shape: str = 'circle', seed: int = 1) -> 
 
 
 def spatial_log(steps: int = 60_000, n: int = 4) -> RunLog:
-    """An in-process closed-loop run of the ``n``-tendon spatial surrogate with ``steps``
-    rows (probe included), a backbone per step."""
+    """
+    Return an in-process closed-loop run of the ``n``-tendon spatial surrogate with ``steps`` rows.
+
+    (probe included), a backbone per step.
+    """
     from continuum_control.core.loop import run_closed_loop
 
     na = n + 1
@@ -189,7 +193,7 @@ READERS = (('fast', 'mcap StreamReader records + numpy chunk split (load default
 
 
 def main(argv: list[str] | None = None) -> int:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap = argparse.ArgumentParser(description=__doc__.strip().splitlines()[0])
     ap.add_argument('--steps', type=int, default=60_000)
     ap.add_argument('--keep', type=Path, help='keep the bag and figures in this directory')
     ap.add_argument('--no-svg', action='store_true', help='PNG only')

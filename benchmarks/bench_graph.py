@@ -13,7 +13,8 @@
 # See the License for the specific language governing permissions and
 # limitations under the License.
 
-"""Benchmark of the node graph: lockstep steps per second, realtime late cycles.
+"""
+Benchmark of the node graph: lockstep steps per second, realtime late cycles.
 
     .venv/bin/python benchmarks/bench_graph.py            (about 1.5 min on 2 cores)
     .venv/bin/python benchmarks/bench_graph.py --steps 5000 --rates 100 250 500 1000
@@ -70,8 +71,11 @@ import yaml  # noqa: E402
 
 
 def _start(name, pfile, logs, events: bool):
-    """One node as the bringup starts it, under the executor ``events`` chooses
-    (``CONTINUUM_EXECUTOR``, read by the nodes' common main ``run_node``)."""
+    """
+    One node as the bringup starts it, under the executor ``events`` chooses.
+
+    ``CONTINUUM_EXECUTOR``, read by the nodes' common main ``run_node``.
+    """
     env = dict(os.environ, CONTINUUM_EXECUTOR='events' if events else 'single')
     return bringup.start_process(name, pfile, logs, 'auto', env)
 
@@ -80,9 +84,13 @@ RING = Path(__file__).resolve().parent / 'ring.py'
 
 
 def ring(steps: int, record: bool, events: bool) -> tuple[float, float]:
-    """The ceiling: ``ring.py`` (plant -> estimator -> controller -> plant, one JointState
-    per hop; ``record``: a fourth process subscribing raw to all three topics), each role
-    under the executor ``events`` chooses. Returns (steps/s, plant CPU [us] per step)."""
+    """
+    Return the ceiling: ``ring.py``.
+
+    (plant -> estimator -> controller -> plant, one JointState per hop; ``record``: a fourth
+    process subscribing raw to all three topics), each role under the executor ``events`` chooses.
+    Returns (steps/s, plant CPU [us] per step).
+    """
     import subprocess
 
     kind = 'events' if events else 'single'
@@ -130,9 +138,12 @@ def _graph_processes(cfg, out: Path, record: bool, events: bool = False):
 
 
 class StatusClock:
-    """Times the controller's run state (the observer's ``controller/phase``): steps/s
-    between the first trusted message and the first DONE, from the steps they carry (the
-    step each answers) and their receive times."""
+    """
+    Times the controller's run state (the observer's ``controller/phase``).
+
+    Steps/s between the first trusted message and the first DONE, from the steps they carry (the
+    step each answers) and their receive times.
+    """
 
     def __init__(self, obs):
         from continuum_control.nodes import protocol
@@ -172,9 +183,12 @@ def _cpu_seconds(pid: int) -> float:
 
 def lockstep_processes(steps: int, record: bool, out: Path, events: bool = False,
                        cpu: dict | None = None) -> float:
-    """Steps/s of the multi-process lockstep graph; ``cpu`` gets CPU [us] per step and
-    process over the run (start-up excluded)."""
-    cfg = params.validate(dict(path='circle', jacobian_init='surrogate', max_steps=steps))
+    """
+    Steps/s of the multi-process lockstep graph.
+
+    ``cpu`` gets CPU [us] per step and process over the run (start-up excluded).
+    """
+    cfg = params.validate({'path': 'circle', 'jacobian_init': 'surrogate', 'max_steps': steps})
     procs, obs, _ = _graph_processes(cfg, out, record, events)
     clock = StatusClock(obs)
     try:
@@ -197,7 +211,7 @@ def lockstep_processes(steps: int, record: bool, out: Path, events: bool = False
         obs.close()
 
 
-_FLOOR_SUB = r'''
+_FLOOR_SUB = r"""
 import os, sys, rclpy
 from rclpy.node import Node
 from std_msgs.msg import Float64
@@ -219,12 +233,15 @@ try:
     rclpy.spin(node)
 except SystemExit:
     pass
-'''
+"""
 
 
 def reception_floor(rate: float = 500.0, seconds: float = 3.0) -> float:
-    """CPU [us] a subscriber process spends per received message with a trivial callback
-    (rclpy.spin, the table's state QoS): what every message of the graph costs here."""
+    """
+    CPU [us] a subscriber process spends per received message with a trivial callback.
+
+    (rclpy.spin, the table's state QoS): what every message of the graph costs here.
+    """
     import subprocess
 
     from continuum_control.nodes.common import qos_for
@@ -263,7 +280,7 @@ def lockstep_in_process(steps: int) -> float:
     from continuum_control.nodes.graph import InProcessGraph
     import rclpy
 
-    cfg = params.validate(dict(path='circle', jacobian_init='surrogate', max_steps=steps))
+    cfg = params.validate({'path': 'circle', 'jacobian_init': 'surrogate', 'max_steps': steps})
     ctx = rclpy.context.Context()
     rclpy.init(context=ctx)
     try:
@@ -282,8 +299,8 @@ def lockstep_in_process(steps: int) -> float:
 def realtime(rate: float, seconds: float, out: Path, events: bool = False
              ) -> tuple[float, int, int, str]:
     steps = max(10, int(round(rate * seconds)))
-    cfg = params.validate(dict(path='circle', jacobian_init='surrogate', timing='realtime',
-                               rate=float(rate), max_steps=steps))
+    cfg = params.validate({'path': 'circle', 'jacobian_init': 'surrogate', 'timing': 'realtime',
+                           'rate': float(rate), 'max_steps': steps})
     procs, obs, logs = _graph_processes(cfg, out, True, events)
     try:
         deadline = time.monotonic() + seconds + 30.0
@@ -302,8 +319,11 @@ def realtime(rate: float, seconds: float, out: Path, events: bool = False
 
 def figure_of_merit(steps: int, ring_steps: int, executors: list[str], out: Path,
                     rows: list) -> list[tuple]:
-    """Ring and real lockstep graph under each executor, in the same run; returns the
-    table rows (executor, configuration, steps/s, ratio to the ceiling)."""
+    """
+    Ring and real lockstep graph under each executor, in the same run.
+
+    Returns the table rows (executor, configuration, steps/s, ratio to the ceiling).
+    """
     table = []
     for kind in executors:
         events = kind == 'events'
@@ -324,7 +344,7 @@ def figure_of_merit(steps: int, ring_steps: int, executors: list[str], out: Path
 
 
 def main(argv=None) -> int:
-    ap = argparse.ArgumentParser(description=__doc__.split('\n\n')[0])
+    ap = argparse.ArgumentParser(description=__doc__.strip().split('\n\n')[0])
     ap.add_argument('--steps', type=int, default=3000, help='lockstep tracking steps')
     ap.add_argument('--ring-steps', type=int, default=3000, help='steps of each ring run')
     ap.add_argument('--rates', type=float, nargs='+', default=[100.0, 250.0, 500.0],
@@ -338,7 +358,7 @@ def main(argv=None) -> int:
                     help='only the ceiling table, short runs (under about a minute)')
     ap.add_argument('--skip-in-process', action='store_true')
     ap.add_argument('--events-executor', action='store_true',
-                    help='also run the realtime rates with the nodes under rclpy\'s '
+                    help="also run the realtime rates with the nodes under rclpy's "
                          'experimental EventsExecutor (CONTINUUM_EXECUTOR=events)')
     args = ap.parse_args(argv)
     if args.quick:

@@ -13,9 +13,12 @@
 # See the License for the specific language governing permissions and
 # limitations under the License.
 
-"""The simulated plants as a lab's robot (issue #23, item 6): ``plant: hardware`` sampling a
-robot behind a position servo, ``/joint_states`` with effort at 200 Hz and a 120 Hz tracker
-5 +- 1 ms late in a rotated, shifted frame, at controller rates 50, 100 and 200 Hz.
+"""
+The simulated plants as a lab's robot (issue #23, item 6).
+
+``plant: hardware`` sampling a robot behind a position servo, ``/joint_states`` with effort at 200
+Hz and a 120 Hz tracker 5 +- 1 ms late in a rotated, shifted frame, at controller rates 50, 100 and
+200 Hz.
 
     python3 dev.py exec python benchmarks/bench_hardware.py [--plants surrogate,mechanics,mujoco]
         [--rates 50,100,200] [--path circle] [--joint-rate 200] [--tracker-rate 120]
@@ -47,8 +50,8 @@ from continuum_control.core.scoring import score_log  # noqa: E402
 
 #: the tracker frame of the rows: 90 degrees about z, shifted (any frame: the transform
 #: is the configured one; a frame equal to the task frame would hide a mistake in it)
-TRACKER = dict(tracker_rotation=(0.0, 0.0, 0.7071067811865476, 0.7071067811865476),
-               tracker_translation=(0.1, -0.2, 0.05))
+TRACKER = {'tracker_rotation': (0.0, 0.0, 0.7071067811865476, 0.7071067811865476),
+           'tracker_translation': (0.1, -0.2, 0.05)}
 
 
 def one(plant: str, rate: float, path: str, rates: LabRobotRates, seed: int = 0,
@@ -62,18 +65,18 @@ def one(plant: str, rate: float, path: str, rates: LabRobotRates, seed: int = 0,
     try:
         log = run_closed_loop(cfg, plant=SimulatedHardware(cfg, plant, rates))
     except PlantFailure as e:
-        return dict(plant=plant, rate=rate, failed=f'plant failed: {e}'[:60],
-                    seconds=time.perf_counter() - t0)
+        return {'plant': plant, 'rate': rate, 'failed': f'plant failed: {e}'[:60],
+                'seconds': time.perf_counter() - t0}
     s = score_log(log, rate)
-    return dict(plant=plant, rate=rate, dev_mean=s.deviation.mean, dev_max=s.deviation.max,
-                held=s.held_steps, oob=s.tension_violations, steps=s.steps,
-                delay=log.meta.get('delay'),
-                failed='; '.join(s.fail_reasons)[:60] if s.failed else '',
-                seconds=time.perf_counter() - t0)
+    return {'plant': plant, 'rate': rate, 'dev_mean': s.deviation.mean, 'dev_max': s.deviation.max,
+            'held': s.held_steps, 'oob': s.tension_violations, 'steps': s.steps,
+            'delay': log.meta.get('delay'),
+            'failed': '; '.join(s.fail_reasons)[:60] if s.failed else '',
+            'seconds': time.perf_counter() - t0}
 
 
 def main(argv=None) -> int:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap = argparse.ArgumentParser(description=__doc__.strip().splitlines()[0])
     ap.add_argument('--plants', default='surrogate,mechanics,mujoco')
     ap.add_argument('--rates', default='50,100,200')
     ap.add_argument('--path', default='circle')

@@ -12,8 +12,11 @@
 # See the License for the specific language governing permissions and
 # limitations under the License.
 
-"""The MuJoCo robot's targets (issue 19), in process: the planar pair and the 3- and
-4-tendon spatial robots on the ``mujoco`` plant, every path, then the disturbances.
+"""
+The MuJoCo robot's targets (issue 19), in process.
+
+The planar pair and the 3- and 4-tendon spatial robots on the ``mujoco`` plant, every path, then
+the disturbances.
 
     python benchmarks/bench_mujoco.py                       # nominal, then every set
     python benchmarks/bench_mujoco.py --sets nominal        # one set
@@ -109,7 +112,7 @@ def _f(v, nd=3) -> str:
 
 
 def main(argv=None) -> int:
-    ap = argparse.ArgumentParser(description=__doc__.split('\n\n')[0])
+    ap = argparse.ArgumentParser(description=__doc__.strip().split('\n\n')[0])
     ap.add_argument('--sets', default=','.join(SETS), help='comma-separated sets to run')
     ap.add_argument('--only', help='cases whose robot or path name contains this text')
     ap.add_argument('--seeds', default='0,1,2,3', help='comma-separated noise seeds')

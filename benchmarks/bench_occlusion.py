@@ -13,9 +13,12 @@
 # See the License for the specific language governing permissions and
 # limitations under the License.
 
-"""The tracker lost (issue #23, item 3): how far the controller's predicted tip drifts from
-the true one after 0.5 s and 2 s without a tip, on the simulated plants (the in-process
-loop: probe, estimator, controller; the tip hidden from a tracking step on).
+"""
+The tracker lost (issue #23, item 3).
+
+How far the controller's predicted tip drifts from the true one after 0.5 s and 2 s without a tip,
+on the simulated plants (the in-process loop: probe, estimator, controller; the tip hidden from a
+tracking step on).
 
     python3 dev.py exec python benchmarks/bench_occlusion.py [--plants mechanics,mujoco]
 
@@ -60,14 +63,14 @@ def one(plant: str, seconds: float, seed: int, start_after: int = 300) -> dict:
     ks = np.array(sorted(lost))
     dev_lost = float(np.mean(np.linalg.norm(log.x_true[ks] - log.x_d[ks], axis=1)))
     dev_seen = float(np.mean(np.linalg.norm(seen.x_true[ks] - seen.x_d[ks], axis=1)))
-    return dict(plant=plant, seconds=seconds, steps=n, predicted=len(pred),
-                drift_end=1e3 * drift[last] if last is not None else float('nan'),
-                drift_max=1e3 * max(drift.values()) if drift else float('nan'),
-                dev_lost=1e3 * dev_lost, dev_seen=1e3 * dev_seen)
+    return {'plant': plant, 'seconds': seconds, 'steps': n, 'predicted': len(pred),
+            'drift_end': 1e3 * drift[last] if last is not None else float('nan'),
+            'drift_max': 1e3 * max(drift.values()) if drift else float('nan'),
+            'dev_lost': 1e3 * dev_lost, 'dev_seen': 1e3 * dev_seen}
 
 
 def main(argv=None) -> int:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap = argparse.ArgumentParser(description=__doc__.strip().splitlines()[0])
     ap.add_argument('--plants', default='mechanics,mujoco')
     ap.add_argument('--seconds', default='0.5,2')
     ap.add_argument('--seed', type=int, default=0)

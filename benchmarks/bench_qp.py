@@ -13,7 +13,8 @@
 # See the License for the specific language governing permissions and
 # limitations under the License.
 
-"""Benchmark: one QP solve and one controller step, beside a CVXPY rebuild per step.
+"""
+Benchmark: one QP solve and one controller step, beside a CVXPY rebuild per step.
 
 Two cases, side by side: the planar robot (n = 3 actuators, m = 2; the circle, defaults)
 and a spatial one (n = 5: insertion + 4 tendons, m = 3; the square at a height). The
@@ -85,9 +86,12 @@ SPATIAL_4 = {'task_space': 'spatial', 'tendon_angles': [0.0, 90.0, 180.0, 270.0]
 
 
 def measure(cfg, repeat: int, cvxpy_steps: int) -> dict:
-    """Replay the tracking steps of one closed-loop run of ``cfg`` through the QP, the
-    controller step, the step plus the estimator update, and CVXPY; returns
-    {row name: (median, p99) [ms]} and the largest CVXPY/OSQP difference."""
+    """
+    Replay the tracking steps of one closed-loop run of ``cfg`` through the QP.
+
+    The controller step, the step plus the estimator update, and CVXPY; returns {row name: (median,
+    p99) [ms]} and the largest CVXPY/OSQP difference.
+    """
     log = run_closed_loop(cfg)
     m = log.tracking
     J, K, x, xd = log.J[m], log.K[m], log.x[m], log.x_d[m]
@@ -151,7 +155,7 @@ CVX = 'CVXPY rebuild + solve per step (paper)'
 
 
 def main(argv=None):
-    ap = argparse.ArgumentParser(description=__doc__.split('\n')[1])
+    ap = argparse.ArgumentParser(description=__doc__.strip().split('\n')[0])
     ap.add_argument('--steps', type=int, default=1000, help='tracking steps replayed')
     ap.add_argument('--repeat', type=int, default=3, help='passes over the steps')
     ap.add_argument('--cvxpy-steps', type=int, default=300, help='steps for the CVXPY rebuild')

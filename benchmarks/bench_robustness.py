@@ -12,7 +12,8 @@
 # See the License for the specific language governing permissions and
 # limitations under the License.
 
-"""Robustness suite: a grid of disturbances on both plants and all three paths, in process.
+"""
+Robustness suite: a grid of disturbances on both plants and all three paths, in process.
 
     python benchmarks/bench_robustness.py              # the whole grid (a few minutes)
     python benchmarks/bench_robustness.py --only delay --plant mechanics --path circle
@@ -135,10 +136,13 @@ def _case_cfg(plant: str, path: str, over: dict) -> dict:
 
 
 def measure(plant: str, path: str, over: dict, config: Path | None = None) -> dict:
-    """One case: the in-process run scored by ``core.scoring.score_log`` (true tip and
-    tensions), plus the longest stretch of steps in a row outside the tension bounds and,
-    with a gain step, its settling. ``config``: a params file under the overrides (the
-    spatial robots; ``plant`` and ``path`` then as the file and ``over`` say)."""
+    """
+    One case: the in-process run scored by ``core.scoring.score_log`` (true tip and tensions).
+
+    Plus the longest stretch of steps in a row outside the tension bounds and, with a gain step,
+    its settling. ``config``: a params file under the overrides (the spatial robots; ``plant`` and
+    ``path`` then as the file and ``over`` say).
+    """
     if config is None:
         cfg = validate(_case_cfg(plant, path, over))
     else:
@@ -205,9 +209,12 @@ def meets(row: dict, targets: dict) -> str:
 
 
 def meets21(row: dict, targets: dict | None) -> str:
-    """Issue 21's targets: 'yes', 'NO', 'limit' (missed, and the verdict names a physical
-    limit: the path is out of reach of this robot, the target does not apply), '-'
-    (none)."""
+    """
+    Issue 21's targets: 'yes', 'NO', 'limit'.
+
+    (missed, and the verdict names a physical limit: the path is out of reach of this robot, the
+    target does not apply), '-' (none).
+    """
     if not targets:
         return '-'
     ok = row['converged'] and not row['probe_failed']
@@ -262,7 +269,7 @@ def cases(a) -> list[tuple[str, str, str, dict, dict, dict | None, Path | None]]
 
 
 def main(argv=None) -> int:
-    ap = argparse.ArgumentParser(description=__doc__.split('\n\n')[0])
+    ap = argparse.ArgumentParser(description=__doc__.strip().split('\n\n')[0])
     ap.add_argument('--only', help='cases whose name contains this text')
     ap.add_argument('--plant', choices=PLANTS)
     ap.add_argument('--path', choices=PATHS + tuple(SPATIAL_PATHS))

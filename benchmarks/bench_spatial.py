@@ -12,9 +12,11 @@
 # See the License for the specific language governing permissions and
 # limitations under the License.
 
-"""The spatial robot's targets (issue 11), in process: the mechanics plant with 3 and with 4
-tendons, the measured K, 0.05 mm tip noise, on the helix, the tilted circle and the square
-at a height.
+"""
+The spatial robot's targets (issue 11), in process.
+
+The mechanics plant with 3 and with 4 tendons, the measured K, 0.05 mm tip noise, on the helix, the
+tilted circle and the square at a height.
 
     python benchmarks/bench_spatial.py                 # the 2 x 3 cases and the planar one
     python benchmarks/bench_spatial.py --seed 3        # another noise realisation
@@ -59,7 +61,7 @@ DEV_MEAN_MAX = 0.1        # [mm]
 
 
 def planar_reference() -> dict:
-    """The planar default on the mechanics plant, as test_core_loop runs it."""
+    """Return the planar default on the mechanics plant, as test_core_loop runs it."""
     return {'plant': 'mechanics', 'estimate_stiffness': True, 'path': 'circle'}
 
 
@@ -89,7 +91,7 @@ def _f(v, nd=3) -> str:
 
 
 def main(argv=None) -> int:
-    ap = argparse.ArgumentParser(description=__doc__.split('\n\n')[0])
+    ap = argparse.ArgumentParser(description=__doc__.strip().split('\n\n')[0])
     ap.add_argument('--only', help='cases whose robot or path name contains this text')
     ap.add_argument('--seed', type=int, default=0, help='noise seed of every case')
     ap.add_argument('--set', action='append', default=[], metavar='NAME=VALUE',

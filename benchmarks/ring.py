@@ -13,7 +13,8 @@
 # See the License for the specific language governing permissions and
 # limitations under the License.
 
-"""The transport's ceiling for bench_graph.py: a minimal ring of processes.
+"""
+The transport's ceiling for bench_graph.py: a minimal ring of processes.
 
     python benchmarks/ring.py ROLE [--executor single|events] [--prefix P] [--steps N]
                               [--record]

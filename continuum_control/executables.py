@@ -12,7 +12,8 @@
 # See the License for the specific language governing permissions and
 # limitations under the License.
 
-"""Every executable of the package (``ros2 run continuum_control NAME``), in one table.
+"""
+Every executable of the package (``ros2 run continuum_control NAME``), in one table.
 
 ``setup.py`` makes the console scripts from it, ``bringup`` starts nodes with ``python -m``
 of their module, ``nodes/graph`` builds the control nodes in one process from their node
@@ -31,8 +32,11 @@ PACKAGE = 'continuum_control'
 
 
 class Executable(NamedTuple):
-    """One console script: ``name = module:function``; ``node_class``, the rclpy ``Node``
-    subclass of ``module``, for a node (``None`` for a command)."""
+    """
+    One console script: ``name = module:function``.
+
+    ``node_class``, the rclpy ``Node`` subclass of ``module``, for a node (``None`` for a command).
+    """
 
     name: str
     module: str
@@ -76,10 +80,13 @@ def console_scripts() -> list[str]:
 
 
 def package_prefix(env: dict | None = None) -> str | None:
-    """The install prefix ``ros2 run`` takes the package from (ament_index's
-    ``get_package_prefix``): the first entry of ``AMENT_PREFIX_PATH`` that holds the
-    package's marker ``share/ament_index/resource_index/packages/continuum_control``
-    (a colcon install, a sourced workspace); None when no entry does (a pip venv)."""
+    """
+    Return the install prefix ``ros2 run`` takes the package from.
+
+    (ament_index's ``get_package_prefix``): the first entry of ``AMENT_PREFIX_PATH`` that holds the
+    package's marker ``share/ament_index/resource_index/packages/continuum_control`` (a colcon
+    install, a sourced workspace); None when no entry does (a pip venv).
+    """
     env = os.environ if env is None else env
     for prefix in (env.get('AMENT_PREFIX_PATH') or '').split(os.pathsep):
         if prefix and os.path.isfile(os.path.join(
@@ -89,11 +96,14 @@ def package_prefix(env: dict | None = None) -> str | None:
 
 
 def find_executable(name: str, env: dict | None = None) -> str | None:
-    """The file ``ros2 run continuum_control NAME`` runs, whatever the install layout:
-    ``<prefix>/lib/continuum_control/NAME`` of :func:`package_prefix` (colcon, where
-    ``setup.cfg`` puts the scripts), else of the running interpreter's prefix (a pip venv:
-    ``sys.prefix``, the same ``setup.cfg`` rule); None when neither has an executable
-    file of that name (then ``python -m`` of :attr:`Executable.module` starts it)."""
+    """
+    Return the file ``ros2 run continuum_control NAME`` runs, whatever the install layout.
+
+    ``<prefix>/lib/continuum_control/NAME`` of :func:`package_prefix` (colcon, where ``setup.cfg``
+    puts the scripts), else of the running interpreter's prefix (a pip venv: ``sys.prefix``, the
+    same ``setup.cfg`` rule); None when neither has an executable file of that name (then ``python
+    -m`` of :attr:`Executable.module` starts it).
+    """
     prefixes = [package_prefix(env), sys.prefix]
     for prefix in prefixes:
         if not prefix:
@@ -106,9 +116,12 @@ def find_executable(name: str, env: dict | None = None) -> str | None:
 
 def command(name: str, args: list[str] | tuple[str, ...] = (), env: dict | None = None,
             python: str | None = None) -> list[str]:
-    """The command line that starts executable ``name`` with ``args`` as ``ros2 run``
-    would: the installed file (:func:`find_executable`), else ``PYTHON -m MODULE`` of the
-    table (``python``: default the running interpreter). KeyError for an unknown name."""
+    """
+    Return the command line that starts executable ``name`` with ``args`` as ``ros2 run`` would.
+
+    The installed file (:func:`find_executable`), else ``PYTHON -m MODULE`` of the table
+    (``python``: default the running interpreter). KeyError for an unknown name.
+    """
     entry = EXECUTABLES[name]
     exe = find_executable(name, env)
     if exe:

@@ -12,7 +12,8 @@
 # See the License for the specific language governing permissions and
 # limitations under the License.
 
-"""What ``launch/bringup.launch.py`` gives each node, decided here without ``launch``.
+"""
+What ``launch/bringup.launch.py`` gives each node, decided here without ``launch``.
 
 The launch file only turns the launch arguments into strings and hands them to
 :func:`plan`; everything it decides (which node gets which override, what a bad argument
@@ -64,15 +65,17 @@ _ANSI = re.compile(r'\x1b\[[0-9;]*[A-Za-z]')
 
 
 def _plain(value: Any) -> Any:
-    """A value as launch_ros takes it (a list for a tuple)."""
+    """Return a value as launch_ros takes it (a list for a tuple)."""
     return list(value) if isinstance(value, tuple) else value
 
 
 def plan(params_file: str, *, namespace: str = '', run_id: str = '',
          output_dir: str = '', run_name: str = '', robot_sim: str = '', enable: str = '',
          **arguments: str) -> dict[str, dict[str, Any]]:
-    """The parameter overrides of each node of :data:`NODES` (``{node: {name: value}}``),
-    given after ``params_file`` on its command line.
+    """
+    Return the parameter overrides of each node of :data:`NODES` (``{node: {name: value}}``).
+
+    Given after ``params_file`` on its command line.
 
     params_file: the ``node: ros__parameters:`` file every node is given;
     namespace: the nodes' namespace ('' for the root);
@@ -133,8 +136,11 @@ def plan(params_file: str, *, namespace: str = '', run_id: str = '',
 
 
 def exit_reason(node: str, returncode: int | None, last_lines: list[str]) -> str:
-    """The one line that ends a launch whose ``node`` exited before the run was done:
-    its exit code and the last thing it printed (colour codes removed)."""
+    """
+    Return the one line that ends a launch whose ``node`` exited before the run was done.
+
+    Its exit code and the last thing it printed (colour codes removed).
+    """
     said = next((_ANSI.sub('', line).strip() for line in reversed(last_lines)
                  if _ANSI.sub('', line).strip()), '')
     code = 'killed by signal %d' % -returncode if returncode is not None and returncode < 0 \
@@ -144,11 +150,18 @@ def exit_reason(node: str, returncode: int | None, last_lines: list[str]) -> str
 
 
 def exit_ends_run_ok(node: str, returncode: int | None) -> bool:
-    """Whether ``node`` exiting with ``returncode`` (the launch not yet shutting down) is
-    the run's normal end: only the controller, exit code 0 (the path done)."""
+    """
+    Whether ``node`` exiting with ``returncode``.
+
+    (the launch not yet shutting down) is the run's normal end: only the controller, exit code 0
+    (the path done).
+    """
     return node == 'controller' and returncode == 0
 
 
 class LaunchFailed(RuntimeError):
-    """Raised from the launch file's exit handler: ``launch`` logs it, shuts every node
-    down and ``ros2 launch`` exits 1."""
+    """
+    Raised from the launch file's exit handler.
+
+    ``launch`` logs it, shuts every node down and ``ros2 launch`` exits 1.
+    """

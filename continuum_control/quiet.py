@@ -12,9 +12,11 @@
 # See the License for the specific language governing permissions and
 # limitations under the License.
 
-"""A command's process stops quietly on a signal that comes before its main takes the
-signals over, or after it let them go: one line on stderr (``analyze: interrupted``),
-the exit code, no traceback.
+"""
+A command's process stops quietly on a signal that comes before its main takes the signals over.
+
+Or after it let them go: one line on stderr (``analyze: interrupted``), the exit code, no
+traceback.
 
 :func:`quiet_stop`, run when this module is first imported (``analysis`` and
 ``bringup`` import it first of all), installs it in the process of one of
@@ -43,9 +45,12 @@ COMMANDS = {'analyze': ('continuum_control.analysis.cli', 143),
 
 def started_as_command(argv0: str | None = None, orig_argv: list[str] | None = None
                        ) -> str | None:
-    """The command of :data:`COMMANDS` this process runs: its console script (``argv0``,
-    default ``sys.argv[0]``) or ``python -m MODULE`` (``orig_argv``, default
-    ``sys.orig_argv``); None for any other process."""
+    """
+    Return the command of :data:`COMMANDS` this process runs.
+
+    Its console script (``argv0``, default ``sys.argv[0]``) or ``python -m MODULE`` (``orig_argv``,
+    default ``sys.orig_argv``); None for any other process.
+    """
     argv0 = sys.argv[0] if argv0 is None else argv0
     orig = list(getattr(sys, 'orig_argv', []) if orig_argv is None else orig_argv)
     name = os.path.basename(argv0 or '')
@@ -71,10 +76,13 @@ def _stop(signum, _frame):
 
 
 def quiet_stop() -> bool:
-    """In the process of one of :data:`COMMANDS`: SIGINT / SIGTERM end it at once with one
-    line and its exit code (see the module docstring). Returns whether it did so. Run
-    once, when this module is first imported (the packages of those commands import it
-    first of all)."""
+    """
+    In the process of one of :data:`COMMANDS`.
+
+    SIGINT / SIGTERM end it at once with one line and its exit code (see the module docstring).
+    Returns whether it did so. Run once, when this module is first imported (the packages of those
+    commands import it first of all).
+    """
     if threading.current_thread() is not threading.main_thread() or \
             started_as_command() is None:
         return False

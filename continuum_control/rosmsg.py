@@ -12,10 +12,13 @@
 # See the License for the specific language governing permissions and
 # limitations under the License.
 
-"""The rclpy side of the topic table that both the nodes and the ``topic`` command need:
-the QoS profile of a QoS kind and the Python class of a message type. It sits below
-``nodes`` and ``cli`` (it imports only ``topics`` of the package), so ``cli.topic`` uses it
-without importing the nodes; :mod:`continuum_control.nodes.qos` re-exports both."""
+"""
+The rclpy side of the topic table that both the nodes and the ``topic`` command need.
+
+The QoS profile of a QoS kind and the Python class of a message type. It sits below ``nodes`` and
+``cli`` (it imports only ``topics`` of the package), so ``cli.topic`` uses it without importing the
+nodes; :mod:`continuum_control.nodes.qos` re-exports both.
+"""
 from __future__ import annotations
 
 import importlib
@@ -25,7 +28,8 @@ from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPo
 
 
 def qos_for(kind: str) -> QoSProfile:
-    """The QoS profile of a topic-table QoS kind.
+    """
+    Return the QoS profile of a topic-table QoS kind.
 
     - ``state``: reliable, volatile, keep last 100 (per-step data and commands);
     - ``latched``: reliable, transient local, keep last 1 (late joiners get the last one);
@@ -45,7 +49,7 @@ def qos_for(kind: str) -> QoSProfile:
 
 
 def message_class(type_name: str) -> type:
-    """The Python message class of a ROS type name ``pkg/msg/Type`` (or ``pkg/Type``)."""
+    """Return the Python message class of a ROS type name ``pkg/msg/Type`` (or ``pkg/Type``)."""
     parts = type_name.split('/')
     if len(parts) == 2:
         parts = [parts[0], 'msg', parts[1]]

@@ -12,7 +12,8 @@
 # See the License for the specific language governing permissions and
 # limitations under the License.
 
-"""The topic table of the node graph: names, types, QoS and meaning (no rclpy import).
+"""
+The topic table of the node graph: names, types, QoS and meaning (no rclpy import).
 
 Names are relative (they follow the node namespace and remap), except ``/clock``, which
 ROS time needs at the root. Every quantity is SI. This table is the source of truth for
@@ -38,7 +39,7 @@ CLOCK = 'clock'
 @dataclass(frozen=True)
 class Topic:
     name: str
-    type: str          # ROS 2 type name, pkg/msg/Type
+    type: str  # noqa: A003 (ROS 2 type name, pkg/msg/Type, as ros2 topic type)
     qos: str           # STATE, LATCHED or CLOCK
     publisher: str     # node that publishes it
     description: str
@@ -93,8 +94,8 @@ TOPICS: tuple[Topic, ...] = (
           'jacobian_estimator', 'one status per measurement (header.stamp = its stamp): '
           'updated / skipped below the noise floor / rejected, revision, J and K exact'),
     Topic('run_config', 'std_msgs/msg/String', LATCHED, 'recorder',
-          'the run\'s full validated configuration as YAML (recorded first, then again '
-          'as assembled from the nodes\' <node>/config reports: the last one is what ran)'),
+          "the run's full validated configuration as YAML (recorded first, then again "
+          "as assembled from the nodes' <node>/config reports: the last one is what ran)"),
 )
 
 #: the controller's run state (latched): published only when it changes, plus a heartbeat;
@@ -158,7 +159,7 @@ OBSERVERS: dict[str, tuple[str, ...]] = {
 
 
 def config_topic(node: str) -> str:
-    """The name of ``node``'s parameter report (``controller/config``)."""
+    """Return the name of ``node``'s parameter report (``controller/config``)."""
     return f'{node}/{CONFIG_SUFFIX}'
 
 
@@ -184,10 +185,13 @@ QOS_DURABILITY: dict[str, str] = {STATE: 'volatile', LATCHED: 'transient_local',
 
 
 def entry(name: str) -> Topic | None:
-    """The table entry a topic name stands for: a table name (``tip``), or a resolved or
-    recorded one (``/tip``, ``/ns/ground_truth/tip``: the longest table name it ends
-    with, so ``/ground_truth/tip`` is ``ground_truth/tip``, not ``tip``). None when it
-    stands for none."""
+    """
+    Return the table entry a topic name stands for.
+
+    A table name (``tip``), or a resolved or recorded one (``/tip``, ``/ns/ground_truth/tip``: the
+    longest table name it ends with, so ``/ground_truth/tip`` is ``ground_truth/tip``, not
+    ``tip``). None when it stands for none.
+    """
     t = BY_NAME.get(name)
     if t is not None:
         return t

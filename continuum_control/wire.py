@@ -12,7 +12,8 @@
 # See the License for the specific language governing permissions and
 # limitations under the License.
 
-"""The wire protocol of the node graph, without ROS: what every status says and how.
+"""
+The wire protocol of the node graph, without ROS: what every status says and how.
 
 One definition, used by the live nodes (``nodes/protocol.py`` wraps it in rclpy
 messages), the bag exporter and reader (``analysis/runs.py``), the graph monitor
@@ -96,8 +97,11 @@ __all__ = [
 
 
 class BadInput(ValueError):
-    """An incoming value is unusable (NaN / inf / wrong size / wrong type); the message says
-    what and why."""
+    """
+    An incoming value is unusable (NaN / inf / wrong size / wrong type).
+
+    The message says what and why.
+    """
 
 
 class ProtocolError(BadInput):
@@ -109,9 +113,12 @@ class ProtocolError(BadInput):
 # --------------------------------------------------------------------------------------
 
 def encode_value(value: Any) -> str:
-    """One status value as text: str as is, bool ``true``/``false``, int decimal, float
-    ``repr`` (exact), array the comma-separated ``repr`` of its row-major elements,
-    ``None`` the empty string."""
+    """
+    One status value as text.
+
+    Str as is, bool ``true``/``false``, int decimal, float ``repr`` (exact), array the
+    comma-separated ``repr`` of its row-major elements, ``None`` the empty string.
+    """
     t = type(value)   # the common types first (same text as the general cases below)
     if t is float:
         return repr(value)
@@ -133,7 +140,8 @@ def encode_value(value: Any) -> str:
 
 
 def decode_floats(text: str) -> np.ndarray:
-    """Comma-separated floats (the inverse of :func:`encode_value` for arrays) -> (N,).
+    """
+    Comma-separated floats (the inverse of :func:`encode_value` for arrays) -> (N,).
 
     Raises :class:`ProtocolError` when a part is not a number.
     """
@@ -168,7 +176,7 @@ def decode_int(text: str) -> int:
 
 
 def level_int(level: Any) -> int:
-    """A diagnostic level as an int (rclpy gives ``bytes`` of one byte, a bag an int)."""
+    """Return a diagnostic level as an int (rclpy gives ``bytes`` of one byte, a bag an int)."""
     if isinstance(level, (bytes, bytearray)):
         return level[0] if level else 0
     return int(level)
@@ -201,16 +209,22 @@ def steps_ns(k: Any, rate: float) -> np.ndarray:
 
 
 def stamp_ns(stamp: Any) -> int:
-    """Integer nanoseconds of a stamp (anything with ``sec`` and ``nanosec``, as a
-    ``builtin_interfaces/Time``), or of an integer (returned as is)."""
+    """
+    Integer nanoseconds of a stamp.
+
+    (anything with ``sec`` and ``nanosec``, as a ``builtin_interfaces/Time``), or of an integer
+    (returned as is).
+    """
     if isinstance(stamp, (int, np.integer)):
         return int(stamp)
     return int(stamp.sec) * NS_PER_S + int(stamp.nanosec)
 
 
 def nearest_step(ns: Any, rate: float) -> Any:
-    """The step nearest to a stamp ``ns`` [ns] at ``rate`` [Hz], no grid check: the one
-    rule ``round(ns * rate / 1e9)`` (half to even) of every stamp -> step conversion.
+    """
+    Return the step nearest to a stamp ``ns`` [ns] at ``rate`` [Hz], no grid check.
+
+    The one rule ``round(ns * rate / 1e9)`` (half to even) of every stamp -> step conversion.
 
     A scalar (int, numpy integer) gives an ``int``; an array (or a list) an int64 array of
     its shape. ValueError unless ``rate`` is a positive finite number. The inverse of
@@ -228,8 +242,8 @@ def steps_of(ns: Any, rate: float) -> np.ndarray:
 
 
 def step_of(ns: int, rate: float, last_k: int = -1) -> int:
-    """The step index of a stamp ``ns`` [ns] at ``rate`` [Hz] (:func:`nearest_step`,
-    checked).
+    """
+    Return the step index of a stamp ``ns`` [ns] at ``rate`` [Hz] (:func:`nearest_step`, checked).
 
     Raises :class:`BadInput` when the stamp is not on the step grid or lies more than
     ``MAX_AHEAD`` steps ahead of ``last_k`` (the last step seen; -1 for none): then
@@ -244,8 +258,11 @@ def step_of(ns: int, rate: float, last_k: int = -1) -> int:
 
 
 class StampAhead(BadInput):
-    """A stamp on the grid but more than ``MAX_AHEAD`` steps ahead: ``step`` (its step)
-    and ``last`` (the last step it was compared with)."""
+    """
+    A stamp on the grid but more than ``MAX_AHEAD`` steps ahead.
+
+    ``step`` (its step) and ``last`` (the last step it was compared with).
+    """
 
     def __init__(self, step: int, last: int):
         super().__init__(f'step {step} is more than {MAX_AHEAD} ahead of {last}')
@@ -253,8 +270,11 @@ class StampAhead(BadInput):
 
 
 def qos_kind(topic: str) -> tuple[str, int, str]:
-    """(kind, depth, durability) of a topic of the table (any spelling ``topics.entry``
-    resolves); KeyError for another name. Every kind is reliable, keep last ``depth``."""
+    """
+    (kind, depth, durability) of a topic of the table (any spelling ``topics.entry`` resolves).
+
+    KeyError for another name. Every kind is reliable, keep last ``depth``.
+    """
     t = entry(topic)
     if t is None:
         raise KeyError(f'{topic!r} is not a topic of the table')
@@ -276,9 +296,12 @@ ESTIMATOR_STATUS_NAME = 'jacobian_estimator'
 
 
 def controller_level(code: StepCode, jacobian_stale: bool = False) -> int:
-    """OK for solved / probing / done, ERROR for a failed probe or a refusal fault, WARN
-    for any other hold or for a solved step that used a Jacobian older than
-    ``jacobian_max_age``."""
+    """
+    OK for solved / probing / done, ERROR for a failed probe or a refusal fault.
+
+    WARN for any other hold or for a solved step that used a Jacobian older than
+    ``jacobian_max_age``.
+    """
     if code in (StepCode.PROBE_FAILED, StepCode.FAULT_REFUSED):
         return LEVEL_ERROR
     if code in (StepCode.SOLVED, StepCode.PROBING, StepCode.DONE):
@@ -319,8 +342,11 @@ def _texts(values: Mapping[str, Any]) -> list[tuple[str, str]]:
 
 
 def _identity(out: dict, obj: Any) -> dict:
-    """Add the identity keys of ``obj`` (``run_id``, ``instance``, ``intruders``) that are
-    not empty to ``out``; returns it."""
+    """
+    Add the identity keys of ``obj``.
+
+    (``run_id``, ``instance``, ``intruders``) that are not empty to ``out``; returns it.
+    """
     for key in IDENTITY_KEYS:
         v = getattr(obj, key)
         if v:
@@ -329,9 +355,12 @@ def _identity(out: dict, obj: Any) -> dict:
 
 
 class ControllerStatus(StepStatus):
-    """What the controller did with measurement ``step`` (the ``controller/status`` keys):
-    the fields of :class:`core.status.StepStatus` (the one definition, what the controller
-    session decides), with their wire level and texts."""
+    """
+    What the controller did with measurement ``step`` (the ``controller/status`` keys).
+
+    The fields of :class:`core.status.StepStatus` (the one definition, what the controller session
+    decides), with their wire level and texts.
+    """
 
     @property
     def wire_level(self) -> int:
@@ -393,10 +422,13 @@ class ControllerStatus(StepStatus):
 
 @dataclass
 class EstimatorStatus:
-    """What the estimator did at measurement ``step`` (the ``jacobian_estimator/status``
+    """
+    What the estimator did at measurement ``step`` (the ``jacobian_estimator/status``.
+
     keys): J (m, n) and K (n, n) exact (None: no J yet, written NaN), ``norm_v`` =
     ||W dy|| of the pair used (0 when none), ``revision`` of J; ``track_start`` and
-    ``delay`` echoed once known."""
+    ``delay`` echoed once known.
+    """
 
     step: int
     code: EstimatorCode
@@ -444,8 +476,11 @@ class EstimatorStatus:
 # --------------------------------------------------------------------------------------
 
 def rejected_counts(values: Mapping[str, str]) -> dict[str, int]:
-    """``{gate: count}`` from a status's ``{key: text}`` (``rejected``; {} when absent).
-    :class:`ProtocolError` when the text is malformed."""
+    """
+    ``{gate: count}`` from a status's ``{key: text}`` (``rejected``; {} when absent).
+
+    :class:`ProtocolError` when the text is malformed.
+    """
     try:
         return decode_counts(values.get('rejected', ''))
     except ValueError as e:
@@ -453,7 +488,8 @@ def rejected_counts(values: Mapping[str, str]) -> dict[str, int]:
 
 
 def matrix_from_text(text: str | None, shape: tuple[int, int], what: str) -> np.ndarray:
-    """A matrix from its status text (row-major, comma-separated, finite).
+    """
+    Return a matrix from its status text (row-major, comma-separated, finite).
 
     :class:`ProtocolError` naming ``what`` when absent, of another size or not finite.
     """
@@ -469,7 +505,7 @@ def matrix_from_text(text: str | None, shape: tuple[int, int], what: str) -> np.
 
 def _optional_matrix(vals: Mapping[str, str], key: str, shape: tuple[int, int], topic: str
                      ) -> np.ndarray | None:
-    """A finite matrix under ``key``; None when absent, empty or all NaN."""
+    """Return a finite matrix under ``key``; None when absent, empty or all NaN."""
     text = vals.get(key)
     if text is None or text == '':
         return None
@@ -485,7 +521,7 @@ def _optional_matrix(vals: Mapping[str, str], key: str, shape: tuple[int, int], 
 
 def _optional_vector(vals: Mapping[str, str], key: str, size: int, topic: str
                      ) -> np.ndarray | None:
-    """A finite vector of ``size`` under ``key``, or None when the key is absent/empty."""
+    """Return a finite vector of ``size`` under ``key``, or None when the key is absent/empty."""
     text = vals.get(key)
     if text is None or text == '':
         return None
@@ -498,7 +534,7 @@ def _optional_vector(vals: Mapping[str, str], key: str, size: int, topic: str
 
 
 def optional_step(vals: Mapping[str, str], key: str, topic: str) -> int | None:
-    """A non-negative step under ``key``, or None when absent/empty."""
+    """Return a non-negative step under ``key``, or None when absent/empty."""
     text = vals.get(key)
     if text is None or text == '':
         return None
@@ -521,12 +557,14 @@ def _required_code(vals: Mapping[str, str], keys: Sequence[str], enum: Any, topi
 
 @dataclass(frozen=True)
 class ParsedControllerStatus:
-    """``controller/status`` read back: what the estimator and the bringup need.
+    """
+    ``controller/status`` read back: what the estimator and the bringup need.
 
     ``J0``/``K0`` (and the probe report ``delay``, ``sigma_x``, ``sigma_tau``,
     ``deadband``; each None when absent) are present only on the step the probe
     completed; ``J``/``K`` are None when not finite (probe steps); ``track_start`` None
-    until the controller knows it."""
+    until the controller knows it.
+    """
 
     ns: int
     step: int
@@ -552,8 +590,12 @@ class ParsedControllerStatus:
 def parse_controller_values(vals: Mapping[str, str], *, ns: int = -1, level: int = -1,
                             m: int = _M, n: int = _N, topic: str = 'controller/status'
                             ) -> ParsedControllerStatus:
-    """A ``controller/status`` from its ``{key: text}``; :class:`ProtocolError` naming
-    ``topic`` when a key is missing or malformed (J0 must be finite when present)."""
+    """
+    Return a ``controller/status`` from its ``{key: text}``.
+
+    :class:`ProtocolError` naming ``topic`` when a key is missing or malformed (J0 must be finite
+    when present).
+    """
     code = _required_code(vals, ('code', 'phase', 'step'), StepCode, topic)
     phase = vals['phase']
     if phase not in PHASES:
@@ -580,8 +622,11 @@ def parse_controller_values(vals: Mapping[str, str], *, ns: int = -1, level: int
 
 @dataclass(frozen=True)
 class ParsedEstimatorStatus:
-    """``jacobian_estimator/status`` read back. ``J`` is None while the estimator waits
-    for its initial Jacobian; ``K`` likewise."""
+    """
+    ``jacobian_estimator/status`` read back.
+
+    ``J`` is None while the estimator waits for its initial Jacobian; ``K`` likewise.
+    """
 
     ns: int
     step: int
@@ -600,9 +645,12 @@ class ParsedEstimatorStatus:
 def parse_estimator_values(vals: Mapping[str, str], *, ns: int = -1, m: int = _M,
                            n: int = _N, topic: str = 'jacobian_estimator/status'
                            ) -> ParsedEstimatorStatus:
-    """A ``jacobian_estimator/status`` from its ``{key: text}``; :class:`ProtocolError`
-    naming ``topic`` when a key is missing, or J / K is of the wrong size or partly
-    non-finite."""
+    """
+    Return a ``jacobian_estimator/status`` from its ``{key: text}``.
+
+    :class:`ProtocolError` naming ``topic`` when a key is missing, or J / K is of the wrong size or
+    partly non-finite.
+    """
     code = _required_code(vals, ('code', 'J', 'K'), EstimatorCode, topic)
     J = _optional_matrix(vals, 'J', (m, n), topic)
     K = _optional_matrix(vals, 'K', (n, n), topic)
@@ -629,8 +677,11 @@ PROBE_REPORT_KEYS = ('probe_sigma_tau', 'probe_deadband')
 
 
 def probe_report_values(sigma_tau: Any, deadband: Any) -> dict[str, str]:
-    """``{key: text}`` of the probe's tension noise (n,) [N] and dead band (n,) [m]
-    (:data:`PROBE_REPORT_KEYS`, exact text as on a status; a None one is left out)."""
+    """
+    ``{key: text}`` of the probe's tension noise (n,) [N] and dead band (n,) [m].
+
+    :data:`PROBE_REPORT_KEYS`, exact text as on a status; a None one is left out.
+    """
     out = {}
     for key, v in zip(PROBE_REPORT_KEYS, (sigma_tau, deadband)):
         if v is not None:
@@ -640,8 +691,11 @@ def probe_report_values(sigma_tau: Any, deadband: Any) -> dict[str, str]:
 
 def parse_probe_report(doc: Mapping[str, Any], n: int, topic: str = 'jacobian_estimator/config'
                        ) -> tuple[np.ndarray | None, np.ndarray | None]:
-    """(sigma_tau (n,) [N], deadband (n,) [m]) of a report (None: not in it);
-    :class:`ProtocolError` naming ``topic`` when one is not n finite values >= 0."""
+    """
+    (sigma_tau (n,) [N], deadband (n,) [m]) of a report (None: not in it).
+
+    :class:`ProtocolError` naming ``topic`` when one is not n finite values >= 0.
+    """
     out = []
     for key in PROBE_REPORT_KEYS:
         text = doc.get(key)

@@ -80,13 +80,13 @@ def generate_launch_description():
             [FindPackageShare(PACKAGE), 'config', 'defaults.yaml']),
             description='params file (node: ros__parameters:) for every node'),
         DeclareLaunchArgument('plant', default_value='', description=(
-            'simulated plant (default: the params file\'s)' + _choices('plant'))),
+            "simulated plant (default: the params file's)" + _choices('plant'))),
         DeclareLaunchArgument('path', default_value='', description=(
-            'reference path (default: the params file\'s)' + _choices('path'))),
+            "reference path (default: the params file's)" + _choices('path'))),
         DeclareLaunchArgument('timing', default_value='', description=(
-            'lockstep (deterministic) or realtime (default: the params file\'s)')),
+            "lockstep (deterministic) or realtime (default: the params file's)")),
         DeclareLaunchArgument('output_dir', default_value='', description=(
-            'directory of the recorder\'s bags (default: the params file\'s, else bags)')),
+            "directory of the recorder's bags (default: the params file's, else bags)")),
         DeclareLaunchArgument('namespace', default_value='',
                               description='namespace of every node (default the root)'),
         DeclareLaunchArgument('run_id', default_value=f'launch-{new_token()[:12]}',
@@ -96,15 +96,18 @@ def generate_launch_description():
             'plant = hardware without a robot: also start robot_sim, a lab robot simulated '
             'by this plant behind its standard topics (surrogate, mechanics or mujoco)')),
         DeclareLaunchArgument('enable', default_value='false', description=(
-            'true: the robot is enabled at start (the controller\'s require_enable off); '
+            "true: the robot is enabled at start (the controller's require_enable off); "
             'else, with require_enable, nothing moves before ~/enable')),
     ]
     return LaunchDescription(args + [OpaqueFunction(function=_graph)])
 
 
 def _graph(context):
-    """The five nodes with their overrides (launch_plan.plan) and, per node, the handlers
-    that end the launch when it exits."""
+    """
+    Return the five nodes with their overrides (launch_plan.plan) and, per node.
+
+    The handlers that end the launch when it exits.
+    """
     def value(name):
         return LaunchConfiguration(name).perform(context)
 
@@ -139,8 +142,11 @@ def _keep(last, event):
 
 
 def _on_exit(name, last, ending, event, context):
-    """A node ended: the controller's exit 0 is the run done (shut down); any other end
-    before the launch shuts down fails the launch with the node's reason."""
+    """
+    Return a node ended: the controller's exit 0 is the run done (shut down).
+
+    Any other end before the launch shuts down fails the launch with the node's reason.
+    """
     if context.is_shutdown or ending:
         return None
     ending['by'] = name

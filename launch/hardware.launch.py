@@ -12,7 +12,8 @@
 # See the License for the specific language governing permissions and
 # limitations under the License.
 
-"""Launch the graph on a lab's robot behind its standard topics (``plant: hardware``).
+"""
+Launch the graph on a lab's robot behind its standard topics (``plant: hardware``).
 
     ros2 launch continuum_control hardware.launch.py [params_file:=my_robot.yaml]
     ros2 launch continuum_control hardware.launch.py robot_sim:=surrogate enable:=true
@@ -46,18 +47,18 @@ def generate_launch_description():
     args = [
         DeclareLaunchArgument('params_file', default_value=PathJoinSubstitution(
             [FindPackageShare(PACKAGE), 'config', 'hardware_example.yaml']),
-            description='the robot\'s params file (plant = hardware)'),
+            description="the robot's params file (plant = hardware)"),
         DeclareLaunchArgument('namespace', default_value='/continuum',
-                              description='namespace of the graph (not the driver\'s)'),
+                              description="namespace of the graph (not the driver's)"),
         DeclareLaunchArgument('robot_sim', default_value='', description=(
             'no robot: a simulated one behind the same topics (surrogate, mechanics, '
             'mujoco)')),
         DeclareLaunchArgument('enable', default_value='false',
                               description='true: the robot enabled at start'),
         DeclareLaunchArgument('path', default_value='',
-                              description='reference path (default: the params file\'s)'),
+                              description="reference path (default: the params file's)"),
         DeclareLaunchArgument('output_dir', default_value='',
-                              description='directory of the bags (default: the file\'s)'),
+                              description="directory of the bags (default: the file's)"),
     ]
     graph = IncludeLaunchDescription(
         PythonLaunchDescriptionSource(

@@ -12,7 +12,8 @@
 # See the License for the specific language governing permissions and
 # limitations under the License.
 
-"""Shared test set-up.
+"""
+Shared test set-up.
 
 Every test process gets its own ROS domain and localhost-only discovery, so parallel
 runs (and a developer's live graph) never cross. ROS tests use their own ``Context``
@@ -35,7 +36,7 @@ os.environ.setdefault('MPLBACKEND', 'Agg')
 
 @pytest.fixture
 def ros_context():
-    """A fresh, initialised rclpy Context, shut down after the test."""
+    """Yield a fresh, initialised rclpy Context, shut down after the test."""
     rclpy = pytest.importorskip('rclpy')
     ctx = rclpy.context.Context()
     rclpy.init(context=ctx)

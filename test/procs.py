@@ -12,9 +12,12 @@
 # See the License for the specific language governing permissions and
 # limitations under the License.
 
-"""The test suite's one look at /proc (Linux): which processes a run started, whether they
-are still the same processes, what is below a PID, what a process has mapped. Used by the
-bringup, launch and signal tests and the process fault probes."""
+"""
+The test suite's one look at /proc (Linux).
+
+Which processes a run started, whether they are still the same processes, what is below a PID, what
+a process has mapped. Used by the bringup, launch and signal tests and the process fault probes.
+"""
 from __future__ import annotations
 
 import os
@@ -22,8 +25,11 @@ from pathlib import Path
 
 
 def start_time(pid: int) -> str | None:
-    """The start time of ``pid`` (clock ticks since boot, as /proc says it), None when it
-    is gone or a zombie: with the PID it names one process, never a recycled PID."""
+    """
+    Return the start time of ``pid`` (clock ticks since boot, as /proc says it).
+
+    None when it is gone or a zombie: with the PID it names one process, never a recycled PID.
+    """
     try:
         data = Path(f'/proc/{pid}/stat').read_bytes()
     except OSError:
@@ -35,8 +41,11 @@ def start_time(pid: int) -> str | None:
 
 
 def processes_using(text: str) -> dict[int, str]:
-    """Live processes (not this one) whose command line mentions ``text`` (e.g. the run's
-    params file): PID -> start time."""
+    """
+    Live processes (not this one) whose command line mentions ``text``.
+
+    (e.g. the run's params file): PID -> start time.
+    """
     out = {}
     for d in Path('/proc').iterdir():
         if not d.name.isdigit() or int(d.name) == os.getpid():
@@ -53,12 +62,12 @@ def processes_using(text: str) -> dict[int, str]:
 
 
 def alive(pids: dict[int, str]) -> dict[int, str]:
-    """The processes of ``pids`` (PID -> start time) still running (same start time)."""
+    """Return the processes of ``pids`` (PID -> start time) still running (same start time)."""
     return {p: s for p, s in pids.items() if start_time(p) == s}
 
 
 def descendants(pid: int) -> list[int]:
-    """The processes below ``pid``."""
+    """Return the processes below ``pid``."""
     children: dict[int, list[int]] = {}
     for d in Path('/proc').iterdir():
         if not d.name.isdigit():
@@ -78,7 +87,7 @@ def descendants(pid: int) -> list[int]:
 
 
 def maps(pid: int) -> str | None:
-    """The memory map of ``pid`` (/proc/PID/maps), None when it is gone."""
+    """Return the memory map of ``pid`` (/proc/PID/maps), None when it is gone."""
     try:
         return Path(f'/proc/{pid}/maps').read_text()
     except OSError:
@@ -86,7 +95,7 @@ def maps(pid: int) -> str | None:
 
 
 def cmdline(pid: int) -> list[str] | None:
-    """The command line of ``pid`` (its words), None when it is gone."""
+    """Return the command line of ``pid`` (its words), None when it is gone."""
     try:
         argv = Path(f'/proc/{pid}/cmdline').read_bytes().split(b'\0')
     except OSError:

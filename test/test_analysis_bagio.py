@@ -47,8 +47,11 @@ def _header(store, ns, frame):
 
 
 def build_messages(store, n=40, seed=0):
-    """(topic, msgtype, log_time, message) of every kind the graph records, random values,
-    plus the expected arrays."""
+    """
+    (topic, msgtype, log_time, message) of every kind the graph records, random values.
+
+    Plus the expected arrays.
+    """
     T = store.types
     rng = np.random.default_rng(seed)
     msgs, exp = [], {}
@@ -318,8 +321,11 @@ def _recorder_copy(src: Path, dst: Path, compression: str, close: bool = True):
 
 @pytest.mark.parametrize('compression', ['zstd', 'lz4', 'none'])
 def test_recorder_format_loads_the_same(tmp_path, store, compression):
-    """The recorder writes with the mcap library: schemas and channels inside chunks,
-    compressed chunks, CRCs, message indexes."""
+    """
+    The recorder writes with the mcap library.
+
+    Schemas and channels inside chunks, compressed chunks, CRCs, message indexes.
+    """
     pytest.importorskip('continuum_control.nodes.recorder_node')
     full_dir, exp = _big_bag(tmp_path, store, n=400)
     dst, _ = _recorder_copy(full_dir, tmp_path / 'rec', compression)
@@ -330,8 +336,12 @@ def test_recorder_format_loads_the_same(tmp_path, store, compression):
 
 
 def test_recorder_bag_before_close_and_cut(tmp_path, store):
-    """A recorder killed after a flush (provisional end: footer, no summary) and a file cut
-    mid-write (zstd chunk cut short: its decompressible part is salvaged)."""
+    """
+    A recorder killed after a flush.
+
+    (provisional end: footer, no summary) and a file cut mid-write (zstd chunk cut short: its
+    decompressible part is salvaged).
+    """
     pytest.importorskip('continuum_control.nodes.recorder_node')
     full_dir, exp = _big_bag(tmp_path, store, n=1200)
     full = bagio.load(full_dir)
@@ -499,7 +509,7 @@ def test_the_analysis_needs_no_ros(tmp_path, store):
     """bagio, runs, figures, report and cli load and score a bag with rclpy blocked."""
     msgs, _ = build_messages(store, n=5)
     bag_dir = write_bag(tmp_path / 'bag', store, msgs)
-    code = f'''
+    code = f"""
 import sys
 for name in ('rclpy', 'rosidl_runtime_py', 'builtin_interfaces', 'std_msgs'):
     sys.modules[name] = None  # importing any of them now fails
@@ -508,15 +518,18 @@ b = bagio.load({str(bag_dir)!r}, warn=False)
 assert len(b.topics['/tip']) == 5
 assert cli.main(['info', {str(bag_dir)!r}]) == 0
 print('ok')
-'''
+"""
     res = subprocess.run([sys.executable, '-c', code], capture_output=True, text=True, cwd=ROOT)
     assert res.returncode == 0, res.stderr
     assert res.stdout.strip().endswith('ok')
 
 
 def test_iter_raw_reads_up_to_a_cut(tmp_path, store):
-    """iter_raw (the replay's source) on a file cut mid-chunk: a prefix of the messages,
-    the complete records of the cut chunk included."""
+    """
+    iter_raw (the replay's source) on a file cut mid-chunk.
+
+    A prefix of the messages, the complete records of the cut chunk included.
+    """
     full_dir, _ = _big_bag(tmp_path, store, n=1500)
     full = [(m.topic, m.log_time, m.data) for m in bagio.iter_raw(full_dir)]
     cut = _cut(full_dir, tmp_path / 'cut', 0.6, keep_metadata=False)

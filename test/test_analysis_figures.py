@@ -32,7 +32,7 @@ def run_and_log(request, tmp_path_factory):
 
 
 def _line(plot, label):
-    """The Line2D with this label, from the figure itself (not the returned dict)."""
+    """Return the Line2D with this label, from the figure itself (not the returned dict)."""
     found = [ln for ax in plot.fig.axes for ln in ax.get_lines() if ln.get_label() == label]
     assert len(found) == 1, (label, [ln.get_label() for ax in plot.fig.axes
                                      for ln in ax.get_lines()])

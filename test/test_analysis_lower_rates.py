@@ -12,10 +12,13 @@
 # See the License for the specific language governing permissions and
 # limitations under the License.
 
-"""A bag recorded with the lower rates (``backbone_shape`` every ``shape_period`` steps,
-``jacobian`` / ``stiffness`` thinned or absent) is analysed as the full one: the same
-scores, the same figures; the backbone figure draws the recorded shape nearest each of
-its moments, which is the moment itself when every step has a shape."""
+"""
+A bag recorded with the lower rates.
+
+(``backbone_shape`` every ``shape_period`` steps, ``jacobian`` / ``stiffness`` thinned or absent)
+is analysed as the full one: the same scores, the same figures; the backbone figure draws the
+recorded shape nearest each of its moments, which is the moment itself when every step has a shape.
+"""
 from __future__ import annotations
 
 from continuum_control.analysis import figures, runs
@@ -106,8 +109,11 @@ def test_shape_rows():
 
 
 def test_the_shape_period_is_no_gap(bags):
-    """The analysis expects the shape on the multiples of shape_period only: no note for
-    the sparse bag; a shape lost on one of them is a gap."""
+    """
+    The analysis expects the shape on the multiples of shape_period only.
+
+    No note for the sparse bag; a shape lost on one of them is a gap.
+    """
     from continuum_control.analysis import bagio
 
     _, full, sparse = bags

@@ -36,8 +36,11 @@ def bag(tmp_path_factory):
 
 
 def _subscriber(ctx, topics, prefix='/replay'):
-    """A node taking ``topics`` (recorded name -> type) under ``prefix`` as raw bytes,
-    by recorded name."""
+    """
+    Return a node taking ``topics`` (recorded name -> type) under ``prefix`` as raw bytes.
+
+    By recorded name.
+    """
     from continuum_control.nodes.common import message_class, qos_for_topic
     from rclpy.node import Node
 
@@ -129,9 +132,12 @@ def test_replay_of_a_non_bag_exits_1_with_one_line(tmp_path):
 
 
 def test_a_replay_never_drives_a_live_graph(ros_context, spin, bag):
-    """Issue 22 item 4: by default nothing is published on the live names (a graph's
-    plant would take the commands, its recorder the data); ``--live`` onto topics someone
-    else publishes on is refused; ``--force`` replays anyway."""
+    """
+    Issue 22 item 4: by default nothing is published on the live names.
+
+    (a graph's plant would take the commands, its recorder the data); ``--live`` onto topics
+    someone else publishes on is refused; ``--force`` replays anyway.
+    """
     from continuum_control.nodes.replay_node import ReplayNode
     from geometry_msgs.msg import PointStamped
     from rclpy.executors import SingleThreadedExecutor
@@ -175,8 +181,12 @@ def test_a_replay_never_drives_a_live_graph(ros_context, spin, bag):
 
 
 def test_a_live_replay_stops_when_a_graph_starts_beside_it(ros_context, spin, bag):
-    """``--live`` checks again every second while it replays: a graph started after the
-    replay began is not driven either (it stops, refused, naming the topic)."""
+    """
+    ``--live`` checks again every second while it replays.
+
+    A graph started after the replay began is not driven either (it stops, refused, naming the
+    topic).
+    """
     import time
 
     from continuum_control.nodes.replay_node import ReplayNode

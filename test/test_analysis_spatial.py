@@ -12,7 +12,8 @@
 # See the License for the specific language governing permissions and
 # limitations under the License.
 
-"""The analysis of a spatial run (issue #11): n and m from the recorded configuration.
+"""
+The analysis of a spatial run (issue #11): n and m from the recorded configuration.
 
 A 4-tendon and a 3-tendon spatial surrogate run in process, written as bags
 (``runs.write_run_bag``) and read back (``runs.load_run``): the tip is (x, y, z), the
@@ -41,7 +42,7 @@ ANGLES = {4: [0.0, 90.0, 180.0, 270.0], 3: [90.0, 210.0, 330.0]}
 
 
 def spatial_config(n: int, **over) -> dict:
-    """A spatial surrogate configuration with ``n`` tendons (the brief's 4-tendon one)."""
+    """Return a spatial surrogate configuration with ``n`` tendons (the brief's 4-tendon one)."""
     na = n + 1
     cfg = {'task_space': 'spatial', 'tendon_angles': ANGLES[n], 'tau0': [1.65] * na,
            'plant_stiffness': [90.0] + [400.0] * n, 'stiffness': [90.0] + [400.0] * n,

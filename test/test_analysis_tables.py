@@ -12,9 +12,12 @@
 # See the License for the specific language governing permissions and
 # limitations under the License.
 
-"""A run's data in one call (analysis/tables.py): the signals of the sample bag by name,
-their CSV files read back equal to the run (a round trip), a DataFrame where pandas is,
-``analyze --csv``."""
+"""
+A run's data in one call (analysis/tables.py).
+
+The signals of the sample bag by name, their CSV files read back equal to the run (a round trip), a
+DataFrame where pandas is, ``analyze --csv``.
+"""
 from __future__ import annotations
 
 from pathlib import Path

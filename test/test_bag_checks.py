@@ -12,8 +12,12 @@
 # See the License for the specific language governing permissions and
 # limitations under the License.
 
-"""The reader's checks, piece by piece: file types refused before opening, the summary's
-CRC, numbers for people, rows that cannot be scored."""
+"""
+The reader's checks, piece by piece.
+
+File types refused before opening, the summary's CRC, numbers for people, rows that cannot be
+scored.
+"""
 from __future__ import annotations
 
 import os
@@ -33,7 +37,7 @@ SAMPLE_MCAP = next((ROOT / 'bags' / 'sample').glob('*.mcap'))
 
 
 def _summary_chunks(path: Path) -> int:
-    """The chunks the file's summary lists, as the mcap library reads it."""
+    """Return the chunks the file's summary lists, as the mcap library reads it."""
     from mcap.reader import make_reader
 
     with open(path, 'rb') as f:

@@ -12,11 +12,13 @@
 # See the License for the specific language governing permissions and
 # limitations under the License.
 
-"""Damaged copies of the sample bag (a property test with a fixed seed): bit flips and
-truncations. Every copy either loads with the damage reported (chunks / messages lost,
-partial) or is refused with one clear line; never a traceback, never data that differ
-from the recording without a note, never "nothing to analyse" while intact chunks with
-measurements remain."""
+"""
+Damaged copies of the sample bag (a property test with a fixed seed): bit flips and truncations.
+
+Every copy either loads with the damage reported (chunks / messages lost, partial) or is refused
+with one clear line; never a traceback, never data that differ from the recording without a note,
+never "nothing to analyse" while intact chunks with measurements remain.
+"""
 from __future__ import annotations
 
 from pathlib import Path
@@ -33,7 +35,7 @@ SAMPLE_MCAP = next((ROOT / 'bags' / 'sample').glob('*.mcap'))
 
 
 def _summary_chunks(path: Path) -> int:
-    """The chunks the file's summary lists, as the mcap library reads it."""
+    """Return the chunks the file's summary lists, as the mcap library reads it."""
     from mcap.reader import make_reader
 
     with open(path, 'rb') as f:
@@ -128,8 +130,11 @@ def test_damaged_copies_are_reported_or_refused(tmp_path, pristine):
 
 
 def _without_summary(data: bytes) -> bytes:
-    """The sample as a killed recorder leaves a file: the data section, then a DataEnd and
-    a footer without summary."""
+    """
+    Return the sample as a killed recorder leaves a file.
+
+    The data section, then a DataEnd and a footer without summary.
+    """
     sstart = struct.unpack_from('<Q', data, len(data) - 37 + 9)[0]
     pos = 8
     while True:   # the DataEnd record before the summary
@@ -173,8 +178,11 @@ def test_damaged_copies_without_summary_resynchronise(tmp_path, pristine):
 
 
 def test_a_damaged_chunk_header_costs_that_chunk_only(tmp_path, pristine):
-    """A flipped bit in a chunk's length (no summary to say where the next one starts):
-    the scan finds the next chunk and loses only the damaged one."""
+    """
+    A flipped bit in a chunk's length (no summary to say where the next one starts).
+
+    The scan finds the next chunk and loses only the damaged one.
+    """
     data = _without_summary(SAMPLE_MCAP.read_bytes())
     starts, pos = [], 8
     while True:
@@ -196,8 +204,11 @@ def test_a_damaged_chunk_header_costs_that_chunk_only(tmp_path, pristine):
 
 @pytest.mark.parametrize('comp', ['zstd', 'lz4'])
 def test_decompression_is_bounded_by_the_chunk_it_claims(comp):
-    """Compressed data that expand beyond what the chunk claims (or the limit) stop at
-    the limit: ChunkTooLarge, with at most limit + 1 bytes produced."""
+    """
+    Compressed data that expand beyond what the chunk claims.
+
+    (or the limit) stop at the limit: ChunkTooLarge, with at most limit + 1 bytes produced.
+    """
     from continuum_control.bag.mcapscan import ChunkTooLarge, decompress
 
     zeros = bytes(8 * 2**20)
@@ -219,8 +230,11 @@ def test_decompression_is_bounded_by_the_chunk_it_claims(comp):
 
 
 def test_an_oversized_metadata_yaml_is_not_parsed(tmp_path, monkeypatch):
-    """Issue 22: a metadata.yaml beyond METADATA_MAX_BYTES is not parsed (minutes of YAML):
-    the .mcap files are read directly, with a note."""
+    """
+    Issue 22: a metadata.yaml beyond METADATA_MAX_BYTES is not parsed (minutes of YAML).
+
+    The .mcap files are read directly, with a note.
+    """
     import shutil
 
     from continuum_control.bag import locate as loc

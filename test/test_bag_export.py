@@ -12,9 +12,12 @@
 # See the License for the specific language governing permissions and
 # limitations under the License.
 
-"""The RunLog exporter (bag.export) writes through the recorder's BagSink and encoder: a
-RunLog exported and read back by ``analysis.runs.load_run`` gives the same arrays, exactly,
-and the same score."""
+"""
+The RunLog exporter (bag.export) writes through the recorder's BagSink and encoder.
+
+A RunLog exported and read back by ``analysis.runs.load_run`` gives the same arrays, exactly, and
+the same score.
+"""
 import dataclasses
 
 from continuum_control.analysis import runs

@@ -12,11 +12,13 @@
 # See the License for the specific language governing permissions and
 # limitations under the License.
 
-"""A run is one directory: the bag's files, the run's params.yaml and the nodes' logs/.
+"""
+A run is one directory: the bag's files, the run's params.yaml and the nodes' logs/.
 
 The writer accepts a run directory that holds the params and logs already; the reader
 (load, inspect, iter_raw) ignores the extra files; older runs (params and logs beside the
-bag) still load, and analyze / report skip those two paths."""
+bag) still load, and analyze / report skip those two paths.
+"""
 from __future__ import annotations
 
 from continuum_control import bag as bagpkg

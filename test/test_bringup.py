@@ -12,8 +12,11 @@
 # See the License for the specific language governing permissions and
 # limitations under the License.
 
-"""The bringup: real processes on the test's isolated domain, a bag read back and scored;
-a bad configuration; Ctrl-C; the launch file."""
+"""
+The bringup: real processes on the test's isolated domain, a bag read back and scored.
+
+A bad configuration; Ctrl-C; the launch file.
+"""
 from __future__ import annotations
 
 import os
@@ -116,8 +119,12 @@ def test_bringup_runs_the_graph_as_processes_and_scores_the_bag(tmp_path):
 
 @pytest.mark.processes
 def test_bringup_exits_1_when_the_score_from_the_bag_fails(tmp_path):
-    """15 tracking steps cannot converge (21 steps below 2 mm): the run completes, the
-    bag scores FAILED, one FAILED line names the run and the reason, exit code 1."""
+    """
+    15 tracking steps cannot converge (21 steps below 2 mm).
+
+    The run completes, the bag scores FAILED, one FAILED line names the run and the reason, exit
+    code 1.
+    """
     pytest.importorskip('rclpy')
     code, out = _bringup_run(['--path', 'square', '--max-steps', '15', '--out', str(tmp_path)])
     assert code == 1, out
@@ -142,7 +149,7 @@ def test_bringup_refuses_a_bad_configuration_with_one_message(tmp_path):
 def test_configuration_merges_file_options_and_set(tmp_path):
     from continuum_control import bringup
 
-    base = params.validate(dict(path='circle', tau_max=2.8, laps=2.0))
+    base = params.validate({'path': 'circle', 'tau_max': 2.8, 'laps': 2.0})
     run_file = tmp_path / 'old.params.yaml'      # a run's own params file as --config
     run_file.write_text(yaml.safe_dump(bringup.params_document(
         base, tmp_path, 'old', ['recorder', 'controller'])))
@@ -239,8 +246,12 @@ def test_endpoint_table_matches_the_topic_table():
 
 
 def test_orders_and_endpoints_derived_from_the_topic_table_are_the_hand_written_ones():
-    """bringup.graph derives them from topics.py; these literals are what they were when
-    written by hand (a change shows in the params files, the progress line, the errors)."""
+    """
+    bringup.graph derives them from topics.py.
+
+    These literals are what they were when written by hand (a change shows in the params files, the
+    progress line, the errors).
+    """
     from continuum_control.bringup import graph
 
     assert graph.START_ORDER == ('recorder', 'trajectory', 'jacobian_estimator',
@@ -275,10 +286,13 @@ def test_orders_and_endpoints_derived_from_the_topic_table_are_the_hand_written_
 
 @pytest.mark.processes
 def test_bringup_fails_a_run_locked_out_by_a_gate_instead_of_waiting(tmp_path):
-    """The surrogate driven below tension_sensor_min (measurements 10 steps late, the
-    controller assumes none): before, every later measurement was refused, the graph held
-    and the bringup waited for its time limit (90 s, step 27868 of 600). Now the
-    controller's FAULT_REFUSED ends the run at step 213: exit 1, the reason names the gate."""
+    """
+    The surrogate driven below tension_sensor_min.
+
+    (measurements 10 steps late, the controller assumes none): before, every later measurement was
+    refused, the graph held and the bringup waited for its time limit (90 s, step 27868 of 600).
+    Now the controller's FAULT_REFUSED ends the run at step 213: exit 1, the reason names the gate.
+    """
     pytest.importorskip('rclpy')
     code, out = _bringup_run(['--path', 'circle', '--max-steps', '600',
                               '--set', 'delay_steps=10', '--set', 'jacobian_init=surrogate',
@@ -312,8 +326,11 @@ def test_a_config_file_setting_what_the_bringup_sets_per_run_is_told(tmp_path):
 
 
 def test_a_run_that_requires_enable_moves_once_the_bringup_enables_it(tmp_path):
-    """Issue #23 item 4: ``require_enable`` holds every step until ``~/enable``; the
-    bringup's ``--enable`` calls it once the graph is up and says so; the run completes."""
+    """
+    Issue #23 item 4: ``require_enable`` holds every step until ``~/enable``.
+
+    The bringup's ``--enable`` calls it once the graph is up and says so; the run completes.
+    """
     pytest.importorskip('rclpy')
     code, out = _bringup_run(['--path', 'square', '--max-steps', '150', '--set',
                               'jacobian_init=surrogate', '--set', 'require_enable=true',
@@ -324,11 +341,14 @@ def test_a_run_that_requires_enable_moves_once_the_bringup_enables_it(tmp_path):
 
 
 def test_the_hardware_example_runs_against_the_simulated_robot_in_one_command(tmp_path):
-    """Issue #23: ``--robot-sim`` starts the simulated lab robot beside a hardware run (the
-    example's topics, enable, a namespace of its own): the graph drives it to the end of
-    the path (or, on a loaded machine, its probe measures a delay past probe_max_delay and
-    the run ends FAILED, saying so), and no process is left (the robot stopped last). How
-    well it tracks in realtime depends on the load (docs/HARDWARE.md)."""
+    """
+    Issue #23: ``--robot-sim`` starts the simulated lab robot beside a hardware run.
+
+    (the example's topics, enable, a namespace of its own): the graph drives it to the end of the
+    path (or, on a loaded machine, its probe measures a delay past probe_max_delay and the run ends
+    FAILED, saying so), and no process is left (the robot stopped last). How well it tracks in
+    realtime depends on the load (docs/HARDWARE.md).
+    """
     pytest.importorskip('rclpy')
     code, out = _bringup_run(['--config', str(ROOT / 'config' / 'hardware_example.yaml'),
                               '--namespace', '/hw_test', '--enable', '--robot-sim',

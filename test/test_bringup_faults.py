@@ -12,8 +12,11 @@
 # See the License for the specific language governing permissions and
 # limitations under the License.
 
-"""An exception inside the bringup's observer ends the run with a FAILED line, the nodes
-stopped, the bag finalised and the score of what was recorded; the help's examples."""
+"""
+An exception inside the bringup's observer ends the run with a FAILED line.
+
+The nodes stopped, the bag finalised and the score of what was recorded; the help's examples.
+"""
 from __future__ import annotations
 
 from continuum_control import bringup
@@ -37,7 +40,7 @@ def test_an_observer_exception_fails_the_run_and_scores_the_bag(
     code = bringup.main(['--path', 'circle', '--max-steps', '2000', '--out', str(tmp_path)])
     out, err = capsys.readouterr()
     assert code == 1, out + err
-    assert ("FAILED: circle: observer error: RuntimeError: Unable to convert call argument "
+    assert ('FAILED: circle: observer error: RuntimeError: Unable to convert call argument '
             "'0' to Python object") in err, err
     assert 'scores (read back from the bags):' in out, out
     bag = next(d for d in tmp_path.iterdir() if d.is_dir())

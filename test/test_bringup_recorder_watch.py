@@ -12,8 +12,11 @@
 # See the License for the specific language governing permissions and
 # limitations under the License.
 
-"""The bringup restarts a recorder that writes nothing while the graph goes on (seen once
-in CI: a restarted recorder subscribed to every topic and then heard nothing)."""
+"""
+The bringup restarts a recorder that writes nothing while the graph goes on.
+
+Seen once in CI: a restarted recorder subscribed to every topic and then heard nothing.
+"""
 from __future__ import annotations
 
 from continuum_control.bringup.supervision import _flush_period, RecorderWatch

@@ -12,8 +12,11 @@
 # See the License for the specific language governing permissions and
 # limitations under the License.
 
-"""Bad command lines and config files: one line on stderr, exit code 2, no traceback, for
-every command; params-file sections apply as rcl applies them; conflicts are refused.
+"""
+Bad command lines and config files.
+
+One line on stderr, exit code 2, no traceback, for every command; params-file sections apply as rcl
+applies them; conflicts are refused.
 
 The cases are those of the fault suite (``test/faults/cli.py``), run here against every
 command that reads them, through the real entry points (``main(argv)``; a subprocess for
@@ -265,7 +268,7 @@ def test_conflicting_sections_are_refused_naming_both(tmp_path, text, names):
 def test_a_run_params_file_reads_back_as_its_config(tmp_path):
     from continuum_control import bringup
 
-    cfg = params.validate(dict(tau_max=2.7, laps=2.0))
+    cfg = params.validate({'tau_max': 2.7, 'laps': 2.0})
     f = tmp_path / 'params.yaml'
     import yaml
     f.write_text(yaml.safe_dump(bringup.params_document(cfg, tmp_path, 'r', ['recorder'])))
@@ -342,9 +345,12 @@ def test_a_node_refuses_a_bad_params_file_in_one_line(tmp_path):
 @pytest.mark.parametrize('sig, word', [(2, 'interrupted'), (15, 'terminated')])
 @pytest.mark.parametrize('name', ['analyze', 'report', 'bringup'])
 def test_commands_stop_on_a_signal_in_their_imports_with_one_line(tmp_path, name, sig, word):
-    """Issue 22: Ctrl-C (or SIGTERM) from the first import on: one line, exit 130 (143 for
-    SIGTERM to analyze / report, which have nothing to finalise; the bringup's is 130
-    always), no traceback; SIGINT inherited as ignored (a background job) too."""
+    """
+    Issue 22: Ctrl-C (or SIGTERM) from the first import on.
+
+    One line, exit 130 (143 for SIGTERM to analyze / report, which have nothing to finalise; the
+    bringup's is 130 always), no traceback; SIGINT inherited as ignored (a background job) too.
+    """
     import signal
 
     from continuum_control.quiet import COMMANDS

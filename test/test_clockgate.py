@@ -12,9 +12,13 @@
 # See the License for the specific language governing permissions and
 # limitations under the License.
 
-"""The recorder's gate on ``/clock`` (issue #22, item 2): only the run's own ticks (the
-plant's simulated time, the stamps of its tips) are kept; another process's clock (a
-``ros2 bag play --clock``, a second run) is refused and counted, whatever its values."""
+"""
+The recorder's gate on ``/clock`` (issue #22, item 2).
+
+Only the run's own ticks (the plant's simulated time, the stamps of its tips) are kept; another
+process's clock (a ``ros2 bag play --clock``, a second run) is refused and counted, whatever its
+values.
+"""
 from __future__ import annotations
 
 from continuum_control.bag.clockgate import ClockGate, foreign_publishers, PENDING_MAX
@@ -44,8 +48,11 @@ def test_own_ticks_kept_foreign_ones_refused_in_order():
 
 
 def test_a_replay_from_0_beside_a_run_at_0_is_refused():
-    """The run's own tick pairs with its tip; the replay's tick of the same time finds
-    no unpaired tip."""
+    """
+    The run's own tick pairs with its tip.
+
+    The replay's tick of the same time finds no unpaired tip.
+    """
     g, kept = _gate()
     for k in range(300):
         g.measured(k * STEP)
@@ -108,8 +115,8 @@ def test_the_analysis_names_what_the_recorder_counted():
     from continuum_control.bag.reader import recorder_notes
 
     meta = {'custom_data': {
-        'recorder_foreign_clock': "{count: 180, first_ns: 0, run_ns: 100000000000, "
-                                  "publishers: [/lab/simulator]}",
+        'recorder_foreign_clock': '{count: 180, first_ns: 0, run_ns: 100000000000, '
+                                  'publishers: [/lab/simulator]}',
         'recorder_lost': '{/clock: 1, /tip: 2}', 'recorder_dropped': 'not: [yaml',
         'run_config': '...'}}
     notes = recorder_notes(meta)

@@ -12,10 +12,13 @@
 # See the License for the specific language governing permissions and
 # limitations under the License.
 
-"""Every params file in config/: it validates, each node's section holds exactly the
-table's parameters of that node (the recorder's: the whole table), the sections agree on
-the parameters they share; the spatial robots' files are current (tools/update_docs.py)
-and run the mechanics plant in 3-D."""
+"""
+Every params file in config/.
+
+It validates, each node's section holds exactly the table's parameters of that node (the
+recorder's: the whole table), the sections agree on the parameters they share; the spatial robots'
+files are current (tools/update_docs.py) and run the mechanics plant in 3-D.
+"""
 from __future__ import annotations
 
 from pathlib import Path
@@ -84,8 +87,12 @@ def test_the_spatial_config_files_are_current_and_spatial(name):
 
 @pytest.mark.parametrize('name', sorted(SPATIAL))
 def test_a_short_spatial_mechanics_run_converges_inside_the_tension_bounds(name):
-    """One spatial mechanics case per tendon count, short (200 tracking steps of the
-    square, 0.05 mm tip noise): converged, every tendon taut and under tau_max."""
+    """
+    One spatial mechanics case per tendon count.
+
+    Short (200 tracking steps of the square, 0.05 mm tip noise): converged, every tendon taut and
+    under tau_max.
+    """
     cfg = paramsfile.config_from_yaml(ROOT / 'config' / name,
                                       {'tip_noise': 5e-5, 'max_steps': 200})
     log = run_closed_loop(cfg)

@@ -12,10 +12,12 @@
 # See the License for the specific language governing permissions and
 # limitations under the License.
 
-"""The controller with a dead band (docs/METHOD.md, "Dead band during tracking" and section
-9): the model of each output behind its band, the backlash inverse, the band learned at
-the reversals, and closed loops with backlash that must not jump off the path. Plain
-pytest, in process, no ROS."""
+"""
+The controller with a dead band (docs/METHOD.md, "Dead band during tracking" and section 9).
+
+The model of each output behind its band, the backlash inverse, the band learned at the reversals,
+and closed loops with backlash that must not jump off the path. Plain pytest, in process, no ROS.
+"""
 from __future__ import annotations
 
 from pathlib import Path
@@ -39,8 +41,11 @@ def _spatial(n: int, **over):
 
 
 def test_the_output_model_is_the_plants_dead_band():
-    """Observed positions through the model give the plant's outputs (its y_eff) once
-    every tendon has crossed its band, whatever the moves."""
+    """
+    Observed positions through the model give the plant's outputs.
+
+    (its y_eff) once every tendon has crossed its band, whatever the moves.
+    """
     b = 1e-4
     cfg = validate({'backlash': b})
     plant = SurrogatePlant(cfg)
@@ -59,8 +64,12 @@ def test_the_output_model_is_the_plants_dead_band():
 
 
 def test_a_zero_or_too_large_band_changes_nothing():
-    """A band of 0 (the probe's answer without backlash), or one too large to take up in
-    one step, leaves every step bit-identical to a core that was never given one."""
+    """
+    A band of 0 (the probe's answer without backlash).
+
+    Or one too large to take up in one step, leaves every step bit-identical to a core that was
+    never given one.
+    """
     cfg = validate({})
     J, K = surrogate_jacobian(cfg)
     big = 0.6 * float(cfg.arr('dy_max').min())   # above BAND_STEP_FRACTION of a step
@@ -86,8 +95,12 @@ def test_an_unusable_band_is_refused(band):
 
 
 def test_a_reversal_adds_the_take_up_and_predicts_the_effective_move():
-    """Driven down (the outputs dragged at y + b/2), a step whose answer goes up commands
-    the whole band first; the predicted tensions are those of the effective move only."""
+    """
+    Driven down (the outputs dragged at y + b/2).
+
+    A step whose answer goes up commands the whole band first; the predicted tensions are those of
+    the effective move only.
+    """
     b = 1e-4
     cfg = validate({'backlash': b})
     J, K = surrogate_jacobian(cfg)
@@ -110,8 +123,12 @@ def test_a_reversal_adds_the_take_up_and_predicts_the_effective_move():
 
 
 def test_planar_backlash_tensions_predicted_through_the_band():
-    """The planar surrogate with 0.1 mm backlash: every one-step tension prediction is
-    right within 2 mN (without the dead-band model a reversal is K b = 40 mN off)."""
+    """
+    The planar surrogate with 0.1 mm backlash.
+
+    Every one-step tension prediction is right within 2 mN (without the dead-band model a reversal
+    is K b = 40 mN off).
+    """
     log = run_closed_loop(validate({'backlash': 1e-4, 'max_steps': 300}))
     tr = np.flatnonzero(log.tracking)[5:]
     err = np.abs(log.tau_pred[tr[:-1]] - log.tau_true[tr[1:]])[:, 1:]
@@ -119,8 +136,11 @@ def test_planar_backlash_tensions_predicted_through_the_band():
 
 
 def test_planar_mechanics_backlash_with_delay_stays_in_bounds():
-    """Delay 2 steps and 0.1 mm backlash on the mechanics plant with the measured K: no
-    tension out of bounds (without the dead-band model: 141 of the 400 steps)."""
+    """
+    Delay 2 steps and 0.1 mm backlash on the mechanics plant with the measured K.
+
+    No tension out of bounds (without the dead-band model: 141 of the 400 steps).
+    """
     log = run_closed_loop(validate({'backlash': 1e-4, 'delay_steps': 2, 'plant': 'mechanics',
                                     'estimate_stiffness': True, 'max_steps': 400}))
     s = score_log(log)
@@ -130,11 +150,13 @@ def test_planar_mechanics_backlash_with_delay_stays_in_bounds():
 
 @pytest.mark.parametrize('n, path, seed', [(4, 'helix', 0), (3, 'square', 1)])
 def test_spatial_backlash_no_jump_no_slack(n, path, seed):
-    """The spatial robot with 0.1 mm tendon backlash stays on its path: the 4-tendon helix
-    (without the model: a slack tendon at step 266 and a 73 mm jump) and the 3-tendon
-    square at seed 1 (whose probe measures one band 10 % short: learned at the
-    reversals). No tension out of bounds, no slack step, the steady-state deviation
-    never above 2 mm."""
+    """
+    The spatial robot with 0.1 mm tendon backlash stays on its path.
+
+    The 4-tendon helix (without the model: a slack tendon at step 266 and a 73 mm jump) and the
+    3-tendon square at seed 1 (whose probe measures one band 10 % short: learned at the reversals).
+    No tension out of bounds, no slack step, the steady-state deviation never above 2 mm.
+    """
     log = run_closed_loop(_spatial(n, path=path, seed=seed, max_steps=400))
     s = score_log(log)
     assert s.converged
@@ -143,13 +165,16 @@ def test_spatial_backlash_no_jump_no_slack(n, path, seed):
 
 
 def test_spatial_band_errors_do_not_sound_the_filter_alarm():
-    """The 4-tendon square, 0.1 mm backlash, 0.02 N tension noise (the tension filter
-    runs; bench_robustness.py, issue 21), seed 0: the band's errors (a few um of output at
-    18 N/mm) raised the filter's normalised innovations to its change alarm (step 404 of
-    the tracking); the stiffness's covariance, widened about home with the stage 16 mm
-    away, put about 300 N of uncertainty in the tension margin, the window collapsed and the
-    recovery left the path by 25 mm. The alarm now weighs the innovations against the
-    band's uncertainty too: no alarm, the steady state within 2 mm."""
+    """
+    The 4-tendon square, 0.1 mm backlash, 0.02 N tension noise.
+
+    (the tension filter runs; bench_robustness.py, issue 21), seed 0: the band's errors (a few um
+    of output at 18 N/mm) raised the filter's normalised innovations to its change alarm (step 404
+    of the tracking); the stiffness's covariance, widened about home with the stage 16 mm away, put
+    about 300 N of uncertainty in the tension margin, the window collapsed and the recovery left
+    the path by 25 mm. The alarm now weighs the innovations against the band's uncertainty too: no
+    alarm, the steady state within 2 mm.
+    """
     log = run_closed_loop(_spatial(4, tip_noise=0.0, backlash=1e-4, tension_noise=0.02,
                                    seed=0, max_steps=450))
     s = score_log(log)
@@ -159,12 +184,15 @@ def test_spatial_band_errors_do_not_sound_the_filter_alarm():
 
 
 def test_spatial_recovery_makes_a_small_reversal_rather_than_leave_the_path():
-    """The 4-tendon square, 0.2 mm backlash, 0.01 N tension noise, seed 2 (issue 21): a
-    tendon just reversed sits below its (margined) tension window, and the reversal that
-    would lift it is under REVERSE_MIN of the band. Not made, the recovery reached for
-    the directions that barely load that tendon (the stage, the opposite pair: 146-266 um
-    steps) and left the path by 2.4 mm at tracking step 160 (21 mm later). The reversal
-    is now made when not making it costs more than half an s_max of tracking."""
+    """
+    The 4-tendon square, 0.2 mm backlash, 0.01 N tension noise, seed 2 (issue 21).
+
+    A tendon just reversed sits below its (margined) tension window, and the reversal that would
+    lift it is under REVERSE_MIN of the band. Not made, the recovery reached for the directions
+    that barely load that tendon (the stage, the opposite pair: 146-266 um steps) and left the path
+    by 2.4 mm at tracking step 160 (21 mm later). The reversal is now made when not making it costs
+    more than half an s_max of tracking.
+    """
     log = run_closed_loop(_spatial(4, tip_noise=0.0, backlash=2e-4, tension_noise=0.01,
                                    seed=2, max_steps=250))
     s = score_log(log)
@@ -174,11 +202,14 @@ def test_spatial_recovery_makes_a_small_reversal_rather_than_leave_the_path():
 
 
 def test_spatial_probe_band_after_a_short_reverse_take_up():
-    """The 4-tendon robot, 0.2 mm backlash, 0.01 N tension noise, seed 0: the reverse
-    take-up of the last tendon ends on a tension's noise before the band is crossed (the
-    tip has not moved); the band is then measured through the measuring push (before: 133
-    um instead of 200, the learning at the reversals capped at 25 % of that, and steps
-    out of the tension bounds at the first tracking steps)."""
+    """
+    The 4-tendon robot, 0.2 mm backlash, 0.01 N tension noise, seed 0.
+
+    The reverse take-up of the last tendon ends on a tension's noise before the band is crossed
+    (the tip has not moved); the band is then measured through the measuring push (before: 133 um
+    instead of 200, the learning at the reversals capped at 25 % of that, and steps out of the
+    tension bounds at the first tracking steps).
+    """
     log = run_closed_loop(_spatial(4, tip_noise=0.0, backlash=2e-4, tension_noise=0.01,
                                    seed=0, max_steps=5))
     band = log.meta['deadband'][1:]

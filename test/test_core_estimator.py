@@ -126,8 +126,11 @@ def test_model_estimator_fixed_and_measured_stiffness():
 
 
 def _noisy_tip_run(seed, sigma_x):
-    """ModelEstimator on a linear robot whose tip is read with 0.2 mm of noise, moving
-    about 0.5 mm per step: the mean relative error of J over the last 500 updates."""
+    """
+    ModelEstimator on a linear robot whose tip is read with 0.2 mm of noise.
+
+    Moving about 0.5 mm per step: the mean relative error of J over the last 500 updates.
+    """
     J = np.array([[0.0, -20.0, 20.0], [1.0, -12.5, -12.5]])
     rng = np.random.default_rng(seed)
     est = ModelEstimator(validate())

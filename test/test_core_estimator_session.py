@@ -12,10 +12,13 @@
 # See the License for the specific language governing permissions and
 # limitations under the License.
 
-"""The estimator's decisions without ROS (``core/estimator_session.py``): the initial J,
-which controller statuses it takes, each step's update and the status it says. The
-node's part (gates on the measurements, the join, lost steps, publishing) stays tested
-through rclpy (test_nodes_safety.py, test_nodes_resync.py, test_nodes_rejoin.py)."""
+"""
+The estimator's decisions without ROS (``core/estimator_session.py``).
+
+The initial J, which controller statuses it takes, each step's update and the status it says. The
+node's part (gates on the measurements, the join, lost steps, publishing) stays tested through
+rclpy (test_nodes_safety.py, test_nodes_resync.py, test_nodes_rejoin.py).
+"""
 from __future__ import annotations
 
 from dataclasses import dataclass
@@ -51,7 +54,7 @@ def _m(cfg, x=(0.0, 0.0), dy=None, tau=None):
 
 
 def test_surrogate_start_then_each_tracking_pair_updates_as_the_model_does():
-    cfg = params.validate(dict(jacobian_init='surrogate', estimate_stiffness=True))
+    cfg = params.validate({'jacobian_init': 'surrogate', 'estimate_stiffness': True})
     s = EstimatorSession(cfg)
     a0 = s.step(0, *_m(cfg))
     assert a0.code == EstimatorCode.INITIALISED and 'surrogate' in a0.reason
@@ -69,7 +72,7 @@ def test_surrogate_start_then_each_tracking_pair_updates_as_the_model_does():
 
 
 def test_the_probes_j0_initialises_the_model_with_its_report():
-    cfg = params.validate(dict(path='circle'))
+    cfg = params.validate({'path': 'circle'})
     s = EstimatorSession(cfg)
     assert s.step(0, *_m(cfg)).code == EstimatorCode.WAITING
     J0, K0 = surrogate_jacobian(cfg)
@@ -89,17 +92,17 @@ def test_the_probes_j0_initialises_the_model_with_its_report():
 
 
 def test_a_j0_with_the_surrogate_or_outside_the_gates_is_not_taken():
-    cfg = params.validate(dict(jacobian_init='surrogate'))
+    cfg = params.validate({'jacobian_init': 'surrogate'})
     J0, K0 = surrogate_jacobian(cfg)
     s = EstimatorSession(cfg)
     assert 'starts from the surrogate' in s.status_problem(Status(3, 'probe', J0=J0))
-    s = EstimatorSession(params.validate(dict(path='circle')))
+    s = EstimatorSession(params.validate({'path': 'circle'}))
     got, refused = s.gate_status(Status(3, 'probe', J0=J0 * 1e6, K0=K0))
     assert isinstance(refused, gates.Implausible) and got.J0 is None and got.J is None
 
 
 def test_joining_mid_run_it_starts_from_the_controllers_model():
-    cfg = params.validate(dict(path='circle'))
+    cfg = params.validate({'path': 'circle'})
     s = EstimatorSession(cfg)
     J, K = surrogate_jacobian(cfg)
     a = s.step(50, *_m(cfg), Status(49, 'track', J=J, K=K, track_start=20), np.zeros(3))
@@ -108,7 +111,7 @@ def test_joining_mid_run_it_starts_from_the_controllers_model():
 
 
 def test_realtime_pairs_the_increment_the_plant_applied():
-    cfg = params.validate(dict(jacobian_init='surrogate', timing='realtime'))
+    cfg = params.validate({'jacobian_init': 'surrogate', 'timing': 'realtime'})
     s = EstimatorSession(cfg)
     s.step(0, *_m(cfg))
     s.take_status(Status(0, 'track'))

@@ -12,8 +12,11 @@
 # See the License for the specific language governing permissions and
 # limitations under the License.
 
-"""The plausibility gates (core/gates.py), the QP's data gate and reset, and the
-estimator's refusal of its own implausible updates."""
+"""
+The plausibility gates (core/gates.py), the QP's data gate and reset.
+
+And the estimator's refusal of its own implausible updates.
+"""
 from types import SimpleNamespace
 
 from continuum_control.core import gates
@@ -122,9 +125,12 @@ def test_command_step_limit_is_exact_and_travel_allows_a_way_back():
 
 
 def test_command_gate_fast_path_decides_as_the_numpy_check(monkeypatch):
-    """The Python-float pass of check_command (the plant's every step) says "passes" only
-    where the numpy check passes: commands around the step and travel limits, one ulp
-    either side, actuators outside their travel, non-finite values."""
+    """
+    The Python-float pass of check_command.
+
+    (the plant's every step) says "passes" only where the numpy check passes: commands around the
+    step and travel limits, one ulp either side, actuators outside their travel, non-finite values.
+    """
     rng = np.random.default_rng(3)
     lim = CFG.arr('actuator_step_max')
     lo, hi = CFG.y0 + CFG.arr('travel_min'), CFG.y0 + CFG.arr('travel_max')
@@ -299,7 +305,7 @@ def test_estimator_refuses_an_increment_beyond_the_workspace_and_never_goes_non_
 def test_lockout_steps_are_measurement_timeout_times_rate():
     assert gates.lockout_steps(CFG) == 50                        # 0.5 s at 100 Hz
     assert gates.lockout_steps(CFG.with_(rate=500.0)) == 250
-    assert gates.lockout_steps({"measurement_timeout": 0.01, "rate": 1.0}) == 1
+    assert gates.lockout_steps({'measurement_timeout': 0.01, 'rate': 1.0}) == 1
 
 
 def test_refusal_streak_trips_only_on_consecutive_refusals_and_names_the_gate():
@@ -318,10 +324,13 @@ def test_refusal_streak_trips_only_on_consecutive_refusals_and_names_the_gate():
 
 
 def test_a_plant_driven_below_the_sensor_range_is_refused_for_good_while_held():
-    """The lock-out in process: the surrogate's tension is linear (it can go negative);
-    a tendon released past its pre-tension reads below tension_sensor_min, and holding
-    (dy = 0, what the controller does with a refused measurement) leaves it there: every
-    later measurement is refused, and the streak trips after exactly lockout_steps."""
+    """
+    The lock-out in process: the surrogate's tension is linear (it can go negative).
+
+    A tendon released past its pre-tension reads below tension_sensor_min, and holding (dy = 0,
+    what the controller does with a refused measurement) leaves it there: every later measurement
+    is refused, and the streak trips after exactly lockout_steps.
+    """
     from continuum_control.core.plants import SurrogatePlant
 
     cfg = CFG.with_(tau0=(1.65, 0.4, 1.65), tau_min=0.0)

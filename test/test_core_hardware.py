@@ -12,8 +12,12 @@
 # See the License for the specific language governing permissions and
 # limitations under the License.
 
-"""The hardware plant (issue #23): a robot behind its standard interfaces, sampled on the
-plant node's ticks. Frames, joint names, units, stale sensors and absolute commands."""
+"""
+The hardware plant (issue #23).
+
+A robot behind its standard interfaces, sampled on the plant node's ticks. Frames, joint names,
+units, stale sensors and absolute commands.
+"""
 from __future__ import annotations
 
 import math
@@ -31,7 +35,7 @@ import pytest
 
 
 def _cfg(**kw):
-    return params.validate(dict(dict(plant='hardware', timing='realtime'), **kw))
+    return params.validate(dict({'plant': 'hardware', 'timing': 'realtime'}, **kw))
 
 
 def _plant(cfg=None, now=None):
@@ -108,4 +112,4 @@ def test_the_loop_cannot_run_a_real_robot_and_lockstep_is_refused():
     with pytest.raises(PlantFailure, match='only the plant node'):
         make_plant(_cfg())
     with pytest.raises(params.ConfigError, match='timing = realtime'):
-        params.validate(dict(plant='hardware'))
+        params.validate({'plant': 'hardware'})

@@ -94,8 +94,12 @@ def test_required_slots_must_be_slots():
 
 
 def test_fill_gives_the_open_steps_without_an_input_that_value_only():
-    """The tip of steps the tracker did not see: open steps with joint states and no tip,
-    not a step already answered, already having a tip or marked bad."""
+    """
+    The tip of steps the tracker did not see.
+
+    Open steps with joint states and no tip, not a step already answered, already having a tip or
+    marked bad.
+    """
     j = controller_join()
     for k in (1, 2, 3, 4, 5):
         j.put('joint_states', k, f'js{k}')

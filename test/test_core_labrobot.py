@@ -12,8 +12,12 @@
 # See the License for the specific language governing permissions and
 # limitations under the License.
 
-"""core/labrobot.py: the simulated lab robot behind its standard interfaces, and the whole
-hardware chain (HardwarePlant sampling it) in one process on a virtual clock (no ROS)."""
+"""
+core/labrobot.py: the simulated lab robot behind its standard interfaces.
+
+And the whole hardware chain (HardwarePlant sampling it) in one process on a virtual clock (no
+ROS).
+"""
 from __future__ import annotations
 
 from continuum_control.core import params
@@ -25,8 +29,8 @@ import numpy as np
 import pytest
 
 #: a tracker frame rotated 90 degrees about z and shifted, a tip offset from the body
-TRACKER = dict(tracker_rotation=(0.0, 0.0, float(np.sin(np.pi / 4)), float(np.cos(np.pi / 4))),
-               tracker_translation=(0.1, -0.2, 0.05), tip_offset=(0.0, 0.0, 0.01))
+TRACKER = {'tracker_rotation': (0.0, 0.0, float(np.sin(np.pi / 4)), float(np.cos(np.pi / 4))),
+           'tracker_translation': (0.1, -0.2, 0.05), 'tip_offset': (0.0, 0.0, 0.01)}
 
 
 def _cfg(**kw):
@@ -92,9 +96,12 @@ def test_the_tracker_is_late_and_an_occluded_one_goes_stale_by_name():
 
 
 def test_the_hardware_chain_tracks_the_circle_on_the_surrogate():
-    """Servo, joint states at 200 Hz, a 120 Hz tracker 5 +- 1 ms late in a rotated,
-    shifted frame, the controller at 100 Hz: the probe measures the chain's delay and the
-    run tracks (0.008 mm measured; the bound leaves room for a changed numeric path)."""
+    """
+    Servo, joint states at 200 Hz, a 120 Hz tracker 5 +- 1 ms late in a rotated.
+
+    Shifted frame, the controller at 100 Hz: the probe measures the chain's delay and the run
+    tracks (0.008 mm measured; the bound leaves room for a changed numeric path).
+    """
     cfg = _cfg(rate=100.0)
     log = run_closed_loop(cfg, plant=SimulatedHardware(cfg, 'surrogate', LabRobotRates()))
     s = score_log(log, 100.0)
@@ -114,11 +121,14 @@ def test_value_at_interpolates_between_the_samples_around_and_holds_outside():
 
 
 def test_a_sample_age_measures_the_tip_and_the_tensions_of_one_instant():
-    """Stiff tendons (mechanics, K about 15 800 N/m) behind a tracker 10 ms late: the
-    newest tip is two control periods old, the newest tensions one; with hw_sample_age
-    both are of the instant 20 ms back, one constant delay, and the run tracks as the
-    plant with a pure delay of 3 steps does (0.177 mm measured; newest samples: 23 mm,
-    held 211 steps, bench_hardware.py)."""
+    """
+    Stiff tendons (mechanics, K about 15 800 N/m) behind a tracker 10 ms late.
+
+    The newest tip is two control periods old, the newest tensions one; with hw_sample_age both are
+    of the instant 20 ms back, one constant delay, and the run tracks as the plant with a pure
+    delay of 3 steps does (0.177 mm measured; newest samples: 23 mm, held 211 steps,
+    bench_hardware.py).
+    """
     rates = LabRobotRates(joint_rate=200.0, tracker_rate=200.0, latency=0.01, jitter=0.0)
     cfg = _cfg(rate=100.0, estimate_stiffness=True, hw_sample_age=0.02)
     sim = SimulatedHardware(cfg, 'mechanics', rates)

@@ -150,18 +150,18 @@ def test_other_dimensions_four_actuators_three_d_task():
 
 def test_core_imports_no_rclpy():
     code = (
-        "import sys\n"
-        "class Block:\n"
-        "    def find_spec(self, name, path=None, target=None):\n"
+        'import sys\n'
+        'class Block:\n'
+        '    def find_spec(self, name, path=None, target=None):\n'
         "        if name == 'rclpy' or name.startswith('rclpy.'):\n"
         "            raise ImportError('rclpy is blocked in this test')\n"
-        "sys.meta_path.insert(0, Block())\n"
-        "import continuum_control.core as c\n"
-        "import pkgutil, importlib\n"
-        "for m in pkgutil.iter_modules(c.__path__):\n"
+        'sys.meta_path.insert(0, Block())\n'
+        'import continuum_control.core as c\n'
+        'import pkgutil, importlib\n'
+        'for m in pkgutil.iter_modules(c.__path__):\n'
         "    importlib.import_module('continuum_control.core.' + m.name)\n"
-        "from continuum_control.core.loop import run_closed_loop\n"
-        "from continuum_control.core.params import validate\n"
+        'from continuum_control.core.loop import run_closed_loop\n'
+        'from continuum_control.core.params import validate\n'
         "run_closed_loop(validate({'max_steps': 20}))\n"
         "assert not any(k.startswith('rclpy') for k in sys.modules)\n"
         "print('ok')\n")

@@ -12,10 +12,13 @@
 # See the License for the specific language governing permissions and
 # limitations under the License.
 
-"""The MuJoCo plant (issue 19) against closed forms, not against our other plants: static
-bends against the constant-curvature arc, the moment balance of the tendons, slack, the
-first bending mode from the parameters, pull-only tensions, the wall; planar and spatial.
-Then its refusals, its instability stop and its restart from a state file."""
+"""
+The MuJoCo plant (issue 19) against closed forms, not against our other plants.
+
+Static bends against the constant-curvature arc, the moment balance of the tendons, slack, the
+first bending mode from the parameters, pull-only tensions, the wall; planar and spatial. Then its
+refusals, its instability stop and its restart from a state file.
+"""
 from __future__ import annotations
 
 import numpy as np
@@ -65,15 +68,17 @@ def arc(kappa, length=L):
 
 
 def kappa_pair(dp, ks=KS):
-    """Curvature of a rod of EI with a pair of opposite tendons at offset r, both taut,
-    servo stiffness ks, pulled differentially by dp = p_pull - p_other: the moment
-    balance ``EI kappa = r (tau_pull - tau_other)`` with ``tau = tau0 + ks (p -+ r L
-    kappa)``."""
+    """
+    Curvature of a rod of EI with a pair of opposite tendons at offset r, both taut.
+
+    Servo stiffness ks, pulled differentially by dp = p_pull - p_other: the moment balance ``EI
+    kappa = r (tau_pull - tau_other)`` with ``tau = tau0 + ks (p -+ r L kappa)``.
+    """
     return R_OFF * ks * dp / (EI + 2.0 * R_OFF ** 2 * ks * L)
 
 
 def tip_angle(p):
-    """The tip disk's bending angle [rad] (its axis against z)."""
+    """Return the tip disk's bending angle [rad] (its axis against z)."""
     zaxis = p.data.xmat[p._bodies[-1]].reshape(3, 3)[:, 2]
     return float(np.arccos(np.clip(zaxis[2], -1.0, 1.0)))
 
@@ -82,10 +87,13 @@ def tip_angle(p):
 
 @pytest.mark.parametrize('pull', [2e-4, 5e-3], ids=['small', 'large'])
 def test_planar_static_bend_is_the_constant_curvature_arc(pull):
-    """Tolerance 0.2 % of the deflection (+ 1 um): the disks lie on the arc to second order
-    in ds (joints halfway between disks), the tendons' length is L - r (sum of angles)
-    exactly in the plane of the joints; what is left is the chord-versus-arc of the
-    tendons between guides (third order) and the settling residue."""
+    """
+    Tolerance 0.2 % of the deflection (+ 1 um).
+
+    The disks lie on the arc to second order in ds (joints halfway between disks), the tendons'
+    length is L - r (sum of angles) exactly in the plane of the joints; what is left is the
+    chord-versus-arc of the tendons between guides (third order) and the settling residue.
+    """
     p = make_plant(planar())
     p.reset()
     m = hold(p, [0.0, 0.0, pull])
@@ -102,8 +110,11 @@ def test_planar_static_bend_is_the_constant_curvature_arc(pull):
 
 @pytest.mark.parametrize('pull', [2e-4, 3e-3], ids=['small', 'large'])
 def test_spatial_static_bend_in_any_tendon_plane(pull):
-    """Four tendons: pulling the one at 90 degrees bends the rod toward +y by the pair's
-    arc (the 0/180 pair lies on that bend's neutral axis and keeps its tension)."""
+    """
+    Four tendons: pulling the one at 90 degrees bends the rod toward +y by the pair's arc.
+
+    The 0/180 pair lies on that bend's neutral axis and keeps its tension.
+    """
     p = make_plant(spatial4())
     p.reset()
     m = hold(p, [0.0, 0.0, pull, 0.0, 0.0])
@@ -161,10 +172,13 @@ def test_tensions_are_never_negative(cfg):
 # --- dynamics -------------------------------------------------------------------------
 
 def first_mode_lumped(cfg) -> float:
-    """The first bending mode [rad/s] of the rod alone (tendons slack) from the
-    parameters: the chain of ``disks`` point masses m (rotary inertia m R^2 / 4) at
-    s_j = j ds, joints of stiffness EI / ds at (i - 1/2) ds; small angles phi_i:
-    lateral u_j = sum_{i<=j} phi_i (s_j - z_i), rotation theta_j = sum_{i<=j} phi_i."""
+    """
+    Return the first bending mode [rad/s] of the rod alone (tendons slack) from the parameters.
+
+    The chain of ``disks`` point masses m (rotary inertia m R^2 / 4) at s_j = j ds, joints of
+    stiffness EI / ds at (i - 1/2) ds; small angles phi_i: lateral u_j = sum_{i<=j} phi_i (s_j -
+    z_i), rotation theta_j = sum_{i<=j} phi_i.
+    """
     n = int(cfg['disks'])
     ds = L / n
     m, Rd = float(cfg['disk_mass']), float(cfg['disk_radius'])
@@ -180,10 +194,12 @@ def first_mode_lumped(cfg) -> float:
 
 @pytest.mark.parametrize('cfg', [planar, spatial4], ids=['planar', 'spatial'])
 def test_a_released_bend_rings_down_at_the_first_bending_mode(cfg):
-    """Bend the rod with one tendon (the other released), then release it too (a step):
-    the tip rings at the first mode of the rod alone, computed from the parameters
-    (within 2 %; the continuum cantilever, 1.875^2 sqrt(EI / (mu L^4)), within 5 %), and
-    its amplitude decays."""
+    """
+    Bend the rod with one tendon (the other released), then release it too (a step).
+
+    The tip rings at the first mode of the rod alone, computed from the parameters (within 2 %; the
+    continuum cantilever, 1.875^2 sqrt(EI / (mu L^4)), within 5 %), and its amplitude decays.
+    """
     c = cfg(bending_damping=2e-5, servo_damping=0.0)
     p = make_plant(c)
     p.reset()
@@ -243,9 +259,12 @@ def test_a_step_settles_with_the_default_damping():
     (spatial4, {'wall_point': [0.0, 0.02, 0.0], 'wall_normal': [0.0, -1.0, 0.0]}, 1)],
     ids=['planar', 'spatial'])
 def test_the_wall_stops_the_tip(cfg, wall, lat):
-    """Pulling toward a wall 20 mm away (free: the tip would go about 68 mm): the disks
-    hit it and the tip (a disk's centre) never reaches it (the tendon, far stiffer than
-    the rod, keeps the total bend: the rod takes an S shape under the wall)."""
+    """
+    Pulling toward a wall 20 mm away (free: the tip would go about 68 mm).
+
+    The disks hit it and the tip (a disk's centre) never reaches it (the tendon, far stiffer than
+    the rod, keeps the total bend: the rod takes an S shape under the wall).
+    """
     c = cfg(wall_enabled=True, **wall)
     p = make_plant(c)
     p.reset()
@@ -264,8 +283,11 @@ def test_the_wall_stops_the_tip(cfg, wall, lat):
 # --- gravity --------------------------------------------------------------------------
 
 def test_gravity_sags_the_rod_and_home_is_at_rest():
-    """Gravity along -x: at home the rod hangs toward -x, at rest (the plant settles it
-    before step 0), and the time starts at 0."""
+    """
+    Gravity along -x: at home the rod hangs toward -x.
+
+    At rest (the plant settles it before step 0), and the time starts at 0.
+    """
     c = planar(gravity=True, gravity_direction=[-1.0, 0.0, 0.0])
     p = make_plant(c)
     m0 = p.reset()

@@ -12,9 +12,13 @@
 # See the License for the specific language governing permissions and
 # limitations under the License.
 
-"""The tracker lost (issue #23, item 3), in the core: steps without a tip are tracked on the
-tip predicted from the last one seen (moved by J times the actuators' motion since), marked
-``predicted``, for up to ``occlusion_max``; then the robot holds until the tip is back."""
+"""
+The tracker lost (issue #23, item 3), in the core.
+
+Steps without a tip are tracked on the tip predicted from the last one seen (moved by J times the
+actuators' motion since), marked ``predicted``, for up to ``occlusion_max``; then the robot holds
+until the tip is back.
+"""
 from __future__ import annotations
 
 from continuum_control.core import params
@@ -33,8 +37,8 @@ import numpy as np
 
 
 def _run(occlusion_max, lost=range(100, 160), steps=220):
-    cfg = params.validate(dict(jacobian_init='surrogate', path='circle', max_steps=400,
-                               timing='realtime', occlusion_max=occlusion_max))
+    cfg = params.validate({'jacobian_init': 'surrogate', 'path': 'circle', 'max_steps': 400,
+                           'timing': 'realtime', 'occlusion_max': occlusion_max})
     s = ControllerSession(cfg)
     plant = make_plant(cfg)
     meas = plant.reset()
@@ -80,24 +84,28 @@ def test_without_occlusion_max_a_lost_tip_holds_at_once():
 
 
 def test_the_tracker_is_lost_after_occluded_after_periods_only_in_realtime_with_occlusion():
-    cfg = params.validate(dict(timing='realtime', occlusion_max=0.5))
+    cfg = params.validate({'timing': 'realtime', 'occlusion_max': 0.5})
     s = ControllerSession(cfg)
     period = 1.0 / float(cfg['rate'])
     assert not s.tracker_lost(0.9 * OCCLUDED_AFTER * period)
     assert s.tracker_lost(OCCLUDED_AFTER * period)
-    for other in (dict(timing='lockstep', occlusion_max=0.5),
-                  dict(timing='realtime', occlusion_max=0.0)):
+    for other in ({'timing': 'lockstep', 'occlusion_max': 0.5},
+                  {'timing': 'realtime', 'occlusion_max': 0.0}):
         assert not ControllerSession(params.validate(other)).tracker_lost(1e3)
 
 
 def test_a_lost_tracker_before_the_operator_enables_holds_and_its_status_encodes():
-    """Under load the tracker's first poses may come late: a step marked OCCLUDED while
-    the robot waits for ~/enable (require_enable) is held like any other step, and its
-    status goes on the wire (it crashed the controller: the occluded tip as x_used)."""
+    """
+    Under load the tracker's first poses may come late.
+
+    A step marked OCCLUDED while the robot waits for ~/enable (require_enable) is held like any
+    other step, and its status goes on the wire (it crashed the controller: the occluded tip as
+    x_used).
+    """
     from continuum_control.core.plants import make_plant
     from continuum_control.wire import ControllerStatus
 
-    cfg = params.validate(dict(timing='realtime', occlusion_max=0.5, require_enable=True))
+    cfg = params.validate({'timing': 'realtime', 'occlusion_max': 0.5, 'require_enable': True})
     s = ControllerSession(cfg, status=ControllerStatus)
     meas = make_plant(cfg).reset()
     joints = Joints(meas.y, meas.tau, np.zeros(cfg.n_act))

@@ -12,9 +12,12 @@
 # See the License for the specific language governing permissions and
 # limitations under the License.
 
-"""The operator's enable / hold / resume (issue #23, item 4), in the core: a robot that must
-not move before it is enabled, held where it is and let go on, each refused in the wrong
-state with the reason; every held step says why in its status."""
+"""
+The operator's enable / hold / resume (issue #23, item 4), in the core.
+
+A robot that must not move before it is enabled, held where it is and let go on, each refused in
+the wrong state with the reason; every held step says why in its status.
+"""
 from __future__ import annotations
 
 from continuum_control.core import params
@@ -26,8 +29,8 @@ import numpy as np
 def _session(**kw):
     from continuum_control.core.session import ControllerSession
 
-    return ControllerSession(params.validate(dict(dict(jacobian_init='surrogate',
-                                                       path='circle', max_steps=200), **kw)))
+    return ControllerSession(params.validate(dict({'jacobian_init': 'surrogate',
+                                                   'path': 'circle', 'max_steps': 200}, **kw)))
 
 
 def test_the_services_refuse_what_the_state_does_not_allow():
@@ -45,8 +48,12 @@ def test_the_services_refuse_what_the_state_does_not_allow():
 
 
 def test_a_robot_not_enabled_or_held_does_not_move_and_goes_on_after():
-    """Driven like the loop's controller half: the plant stays where it is while held
-    (zero commands, HELD_OPERATOR with the reason), tracks after enable and resume."""
+    """
+    Driven like the loop's controller half.
+
+    The plant stays where it is while held (zero commands, HELD_OPERATOR with the reason), tracks
+    after enable and resume.
+    """
     from continuum_control.core.plants import make_plant
     from continuum_control.core.session import Inputs, Joints
 
@@ -87,6 +94,6 @@ def test_a_robot_not_enabled_or_held_does_not_move_and_goes_on_after():
 
 
 def test_enabled_at_start_by_default_the_loop_unchanged():
-    log = run_closed_loop(params.validate(dict(jacobian_init='surrogate', path='circle',
-                                               max_steps=50)))
-    assert StepCode.HELD_OPERATOR not in set(int(c) for c in log.qp_code)
+    log = run_closed_loop(params.validate({'jacobian_init': 'surrogate', 'path': 'circle',
+                                           'max_steps': 50}))
+    assert StepCode.HELD_OPERATOR not in {int(c) for c in log.qp_code}

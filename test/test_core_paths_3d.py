@@ -103,11 +103,11 @@ def test_a_planar_center_moves_the_path_in_the_bending_plane():
 
 
 @pytest.mark.parametrize('kw, part', [
-    (dict(shape='helix'), 'needs task_space = spatial'),
-    (dict(shape='circle', rotation=(10.0, 0.0, 0.0)), 'rotation must be 0'),
-    (dict(shape='helix', task_space='spatial', pitch=0.0), 'nonzero pitch'),
-    (dict(shape='circle', task_space='spatial', center=[0.0, 0.0]), 'must be 3 finite'),
-    (dict(shape='circle', center=[np.nan, 0.0]), 'must be 2 finite'),
+    ({'shape': 'helix'}, 'needs task_space = spatial'),
+    ({'shape': 'circle', 'rotation': (10.0, 0.0, 0.0)}, 'rotation must be 0'),
+    ({'shape': 'helix', 'task_space': 'spatial', 'pitch': 0.0}, 'nonzero pitch'),
+    ({'shape': 'circle', 'task_space': 'spatial', 'center': [0.0, 0.0]}, 'must be 3 finite'),
+    ({'shape': 'circle', 'center': [np.nan, 0.0]}, 'must be 2 finite'),
 ])
 def test_a_path_that_cannot_be_built_says_why(kw, part):
     shape = kw.pop('shape')

@@ -177,9 +177,12 @@ def test_polyline_deviation():
 
 
 def test_the_probe_reports_the_noise_of_all_its_samples():
-    """With noisy sensors the report's noise is the scatter of every sample the probe
-    took (about 700 readings), not the noise phase's 20 alone (here 36 % low on the lateral
-    tip axis, 10 % and 21 % off for the tensions in seeds 0 and 1)."""
+    """
+    With noisy sensors the report's noise is the scatter of every sample the probe took.
+
+    (about 700 readings), not the noise phase's 20 alone (here 36 % low on the lateral tip axis, 10
+    % and 21 % off for the tensions in seeds 0 and 1).
+    """
     for seed in (0, 1):
         cfg = validate({'tip_noise': 5e-4, 'tension_noise': 0.1, 'seed': seed})
         probe, _, _ = run_probe(cfg, make_plant(cfg))

@@ -73,8 +73,11 @@ def test_every_result_respects_every_bound(n, m):
 
 
 def test_matches_a_fresh_tight_solve_when_entries_cross_zero():
-    """In-place updates (fixed sparsity) give what a from-scratch solve gives, also when
-    an entry of J or K passes through zero."""
+    """
+    In-place updates (fixed sparsity) give what a from-scratch solve gives.
+
+    Also when an entry of J or K passes through zero.
+    """
     n, m = 3, 2
     qp = ActuationQP(n, m, eps=1e-9, max_iter=200000)
     b = _bounds(n, y0=np.array([0.0, 0.28, 0.28]))
@@ -113,8 +116,12 @@ def test_unconstrained_optimum_matches_closed_form():
 
 
 def test_infeasible_bounds_recover_at_the_step_limit_and_say_why():
-    """Where tension, step and travel limits cannot all hold, the step is the one that
-    brings the tensions back fastest (no deadlock), reported RECOVERING with the size."""
+    """
+    Where tension, step and travel limits cannot all hold.
+
+    The step is the one that brings the tensions back fastest (no deadlock), reported RECOVERING
+    with the size.
+    """
     n = 3
     qp = ActuationQP(n, 2)
     b = _bounds(n)
@@ -164,9 +171,9 @@ def test_controller_step_clips_and_holds_on_bad_input():
     assert r.code == StepCode.SOLVED
     np.testing.assert_allclose(r.dx_cmd, [1e-3, 0.0])
     np.testing.assert_allclose(J @ r.dy, r.dx_cmd, atol=2e-6)
-    for bad in (dict(x=np.array([np.nan, 0.0])), dict(J=np.ones((3, 3))),
-                dict(tau=np.ones(2)), dict(K=np.full((3, 3), np.inf))):
-        args = dict(x=x, x_d=np.array([0.08, 0.0]), tau=tau, y=y, J=J, K=K) | bad
+    for bad in ({'x': np.array([np.nan, 0.0])}, {'J': np.ones((3, 3))},
+                {'tau': np.ones(2)}, {'K': np.full((3, 3), np.inf)}):
+        args = {'x': x, 'x_d': np.array([0.08, 0.0]), 'tau': tau, 'y': y, 'J': J, 'K': K} | bad
         r = c.step(**args)
         assert r.code == StepCode.HELD_BAD_INPUT and r.code.held
         np.testing.assert_array_equal(r.dy, 0.0)

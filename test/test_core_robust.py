@@ -12,9 +12,13 @@
 # See the License for the specific language governing permissions and
 # limitations under the License.
 
-"""Robust control mechanisms (issue 7), each pinned on its own: the delay the probe
-measures, the dead-band probe, the tightened bounds, the controller's prediction across
-the delay, the estimator's pairing across it and its dead-band skip, the trust factor."""
+"""
+Robust control mechanisms (issue 7), each pinned on its own.
+
+The delay the probe measures, the dead-band probe, the tightened bounds, the controller's
+prediction across the delay, the estimator's pairing across it and its dead-band skip, the trust
+factor.
+"""
 from continuum_control.core.controller import ControllerCore
 from continuum_control.core.estimator import ModelEstimator
 from continuum_control.core.loop import run_closed_loop

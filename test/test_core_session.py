@@ -12,11 +12,13 @@
 # See the License for the specific language governing permissions and
 # limitations under the License.
 
-"""The controller's decisions without ROS (``core/session.py``): what the node graph's
-safety, lock-out and end tests check of the controller, one step at a time, in
-milliseconds. The node's own part (parsing, gating, the join, publishing, timers, the
-exit) stays tested through rclpy (test_nodes_safety.py, test_nodes_lockout.py,
-test_nodes_end.py)."""
+"""
+The controller's decisions without ROS (``core/session.py``).
+
+What the node graph's safety, lock-out and end tests check of the controller, one step at a time,
+in milliseconds. The node's own part (parsing, gating, the join, publishing, timers, the exit)
+stays tested through rclpy (test_nodes_safety.py, test_nodes_lockout.py, test_nodes_end.py).
+"""
 from __future__ import annotations
 
 from continuum_control.core import gates, params
@@ -51,8 +53,11 @@ def _home(cfg):
 
 
 def _step(s, cfg, k, *, ref=True, est=True, J=None, K=None, x=None, joints=None, **kw):
-    """Step k at home: the reference of the path (``ref``), the estimate (J, K: the
-    surrogate's unless given; ``est`` False: none)."""
+    """
+    Step k at home: the reference of the path (``ref``).
+
+    The estimate (J, K: the surrogate's unless given; ``est`` False: none).
+    """
     x0, jm0 = _home(cfg)
     if J is None:
         J, K = surrogate_jacobian(cfg)
@@ -267,8 +272,12 @@ def test_late_cycles_count_answers_the_plant_did_not_apply_and_skipped_steps():
 
 @pytest.mark.parametrize('timing', ['lockstep', 'realtime'])
 def test_stale_measurements_hold_with_the_step_waited_for(timing):
-    """Realtime holds (the increment in flight forgotten); lockstep only says so: the
-    step still comes and is answered as on a fast machine (issue 22 item 14)."""
+    """
+    Realtime holds (the increment in flight forgotten).
+
+    Lockstep only says so: the step still comes and is answered as on a fast machine (issue 22 item
+    14).
+    """
     cfg, s = _session(jacobian_init='surrogate', measurement_timeout=0.25, timing=timing)
     dy0 = _step(s, cfg, 0).dy
     st = s.stale(1, 0.31, now=5.0)
@@ -282,8 +291,8 @@ def test_stale_measurements_hold_with_the_step_waited_for(timing):
 
 def test_live_parameter_changes_reach_the_core_and_the_timeouts():
     cfg, s = _session(jacobian_init='surrogate')
-    s.configure(params.validate(dict(jacobian_init='surrogate', tau_max=2.5, lambda_t=0.05,
-                                     measurement_timeout=0.8)))
+    s.configure(params.validate({'jacobian_init': 'surrogate', 'tau_max': 2.5, 'lambda_t': 0.05,
+                                 'measurement_timeout': 0.8}))
     assert s.core.bounds.tau_max == 2.5 and s.core.weights.l_t == 0.05
     assert s.timeout == 0.8 and s.streak.limit == 80
 
@@ -380,8 +389,11 @@ def test_joining_past_step_0_restores_the_increment_applied_last():
 
 
 def test_the_health_on_diagnostics_follows_the_last_status_and_its_age():
-    """OK tracking, WARN held or recovering, ERROR after a fault, STALE when silent past
-    the timeout (not after DONE), the status's reason as the message."""
+    """
+    OK tracking, WARN held or recovering, ERROR after a fault.
+
+    STALE when silent past the timeout (not after DONE), the status's reason as the message.
+    """
     def st(code, reason='why'):
         return StepStatus(step=7, code=code, reason=reason, phase='track', dy=np.zeros(2))
     assert controller_health(None, 0.0, 1.0)[0] == Health.STALE

@@ -12,9 +12,12 @@
 # See the License for the specific language governing permissions and
 # limitations under the License.
 
-"""The spatial robot's plants (docs/METHOD.md section 9): the mechanics plant for n tendons
-against the planar plant and closed forms, the generalised surrogate, the disturbances in
-3-D and the layouts refused. Plain pytest, no ROS."""
+"""
+The spatial robot's plants (docs/METHOD.md section 9).
+
+The mechanics plant for n tendons against the planar plant and closed forms, the generalised
+surrogate, the disturbances in 3-D and the layouts refused. Plain pytest, no ROS.
+"""
 from __future__ import annotations
 
 from continuum_control.core import robot
@@ -34,7 +37,7 @@ THREE = (90.0, 210.0, 330.0)
 
 
 def spatial(angles=FOUR, **over) -> dict:
-    """A valid spatial configuration with the tendons at ``angles`` [deg]."""
+    """Return a valid spatial configuration with the tendons at ``angles`` [deg]."""
     nt = len(angles)
     na = nt + 1
     cfg = {'task_space': 'spatial', 'tendon_angles': list(angles), 'tau0': [1.65] * na,
@@ -57,15 +60,18 @@ def planar_mech(**over) -> MechanicsPlant:
 
 
 def at(plant, y) -> tuple[np.ndarray, np.ndarray]:
-    """The plant's true tip and tensions with the actuators at ``y`` (from home)."""
+    """Return the plant's true tip and tensions with the actuators at ``y`` (from home)."""
     plant.reset()
     m = plant.step(np.asarray(y, dtype=float) - plant.y)
     return m.x_true, m.tau_true
 
 
 def arc_by_quadrature(kappa, length, n=20001) -> np.ndarray:
-    """The arc's tip by integrating its unit tangent (Simpson), independent of the closed
-    form: tangent(s) = (sin(|k| s) cos psi, sin(|k| s) sin psi, cos(|k| s))."""
+    """
+    Return the arc's tip by integrating its unit tangent (Simpson), independent of the closed form.
+
+    tangent(s) = (sin(|k| s) cos psi, sin(|k| s) sin psi, cos(|k| s)).
+    """
     kn = float(np.hypot(*kappa))
     u = np.array(kappa, float) / kn if kn > 0 else np.array([1.0, 0.0])
     s = np.linspace(0.0, length, n)
@@ -78,8 +84,12 @@ def arc_by_quadrature(kappa, length, n=20001) -> np.ndarray:
 
 # ---------------------------------------------------------------- the mechanics plant
 def test_pure_bending_in_one_pairs_plane_equals_the_planar_plant():
-    """Check 1: four tendons, an antisymmetric pull of one opposite pair: eps = 0, no
-    curvature out of the pair's plane, tip and the pair's tensions as the planar plant's."""
+    """
+    Check 1: four tendons, an antisymmetric pull of one opposite pair.
+
+    Eps = 0, no curvature out of the pair's plane, tip and the pair's tensions as the planar
+    plant's.
+    """
     flat = planar_mech()
     for pair, axis in (((2, 0), 0), ((3, 1), 1)):   # (180, 0) bends in x; (270, 90) in y
         plant = MechanicsPlant(spatial(plant='mechanics'))
@@ -105,8 +115,11 @@ def test_pure_bending_in_one_pairs_plane_equals_the_planar_plant():
                                     tuple(float(a) for a in range(0, 360, 60))],
                          ids=['4', '3', '3b', '6'])
 def test_a_symmetric_pull_of_all_tendons_only_shortens(angles):
-    """Check 2: equally spaced tendons all pulled by p: kappa = 0, the tip moves along z
-    by L eps with eps = -nt k_t p / (EA + nt k_t L)."""
+    """
+    Check 2: equally spaced tendons all pulled by p.
+
+    Kappa = 0, the tip moves along z by L eps with eps = -nt k_t p / (EA + nt k_t L).
+    """
     plant = MechanicsPlant(spatial(angles, plant='mechanics'))
     nt, L, kt, EA = len(angles), plant.L, plant.kt, plant.EA
     for p in (1e-5, -1e-5, 2e-5):
@@ -121,8 +134,11 @@ def test_a_symmetric_pull_of_all_tendons_only_shortens(angles):
 
 @pytest.mark.parametrize('psi', [0.0, 0.4, np.pi / 2, 2.5, -np.pi / 3, np.pi])
 def test_the_tip_of_a_constant_curvature_arc_matches_its_closed_form(psi):
-    """Check 3: the arc's tip, for several bending planes psi and |kappa| -> 0, against
-    the closed form and against integrating the arc's tangent."""
+    """
+    Check 3: the arc's tip, for several bending planes psi and |kappa| -> 0.
+
+    Against the closed form and against integrating the arc's tangent.
+    """
     length = 0.27
     for kn in (5.0, 1.0, 1e-3, 1e-6, 1e-9, 0.0):
         k = kn * np.array([np.cos(psi), np.sin(psi)])
@@ -149,9 +165,12 @@ def test_the_tip_of_a_constant_curvature_arc_matches_its_closed_form(psi):
 
 
 def test_two_opposite_tendons_in_the_general_code_equal_the_planar_plant():
-    """Check 4: the general form with the planar pair equals section 5's code to 1e-12,
-    over random pulls (both taut, one slack, both slack), pre-tensions and gains (the
-    tensions relative to their size: a 1 cm pull of both tendons loads them to 200 N)."""
+    """
+    Check 4: the general form with the planar pair equals section 5's code to 1e-12.
+
+    Over random pulls (both taut, one slack, both slack), pre-tensions and gains (the tensions
+    relative to their size: a 1 cm pull of both tendons loads them to 200 N).
+    """
     rng = np.random.default_rng(11)
     dirs = robot.tendon_directions(robot.PLANAR_PAIR)
     seen = set()

@@ -12,8 +12,12 @@
 # See the License for the specific language governing permissions and
 # limitations under the License.
 
-"""The tension filter for noisy load cells (core/tension.py, docs/METHOD.md section 8) and
-the estimator's change detection: decisions on synthetic data, milliseconds, no rclpy."""
+"""
+The tension filter for noisy load cells.
+
+(core/tension.py, docs/METHOD.md section 8) and the estimator's change detection: decisions on
+synthetic data, milliseconds, no rclpy.
+"""
 from __future__ import annotations
 
 from continuum_control.core.controller import ControllerCore
@@ -111,10 +115,13 @@ def test_change_detection_sounds_on_a_gain_step_not_on_noise():
 
 
 def test_a_known_model_error_does_not_sound_the_alarm():
-    """Readings whose model carries a known error beyond the filter's (the dead band's: a
-    few um of output at 18 N/mm, here an offset of 2.5 sigma that persists for 20 steps at
-    a time) sound the alarm unless the error's variance is given (``extra_var``); a real
-    change still sounds it then."""
+    """
+    Readings whose model carries a known error beyond the filter's.
+
+    (the dead band's: a few um of output at 18 N/mm, here an offset of 2.5 sigma that persists for
+    20 steps at a time) sound the alarm unless the error's variance is given (``extra_var``); a
+    real change still sounds it then.
+    """
     rng = np.random.default_rng(2)
     sigma, bias = 0.02, 0.05
     Y = _walk(rng, 1500, 5e-5)
@@ -136,9 +143,13 @@ def test_a_known_model_error_does_not_sound_the_alarm():
 
 
 def test_the_sensor_noise_is_learnt_from_the_innovations():
-    """A probe that under-estimated the load cells' noise (0.07 N for 0.1 N: 20 readings
-    at rest) would hold the normalised innovations near 2 for good, and their misfit would
-    widen the margin in jumps; R is learnt (R_GAIN) and the innovations come back to 1."""
+    """
+    A probe that under-estimated the load cells' noise.
+
+    (0.07 N for 0.1 N: 20 readings at rest) would hold the normalised innovations near 2 for good,
+    and their misfit would widen the margin in jumps; R is learnt (R_GAIN) and the innovations come
+    back to 1.
+    """
     rng = np.random.default_rng(3)
     sigma = 0.1
     f = TensionFilter(np.full(3, 0.07), SCALE, Y0, K_TRUE, tau0=np.full(3, 1.65))
@@ -152,9 +163,13 @@ def test_the_sensor_noise_is_learnt_from_the_innovations():
 
 
 def test_with_the_filter_the_probe_k_does_not_start_the_trust_factor():
-    """The QP's K is the filter's own (from the probe's K): a probe K mostly of noise (5x
-    the configured norm at 0.1 N) must not scale it (measured: a factor 5.7, never
-    relaxed, held the surrogate circle 3.3 mm off on average). Quiet load cells: as before."""
+    """
+    The QP's K is the filter's own (from the probe's K).
+
+    A probe K mostly of noise (5x the configured norm at 0.1 N) must not scale it (measured: a
+    factor 5.7, never relaxed, held the surrogate circle 3.3 mm off on average). Quiet load cells:
+    as before.
+    """
     K = np.diag([90.0, 400.0, 400.0])
     c = ControllerCore(validate({}))
     c.set_probe(0, np.full(3, 0.1), 5.0 * K, K)

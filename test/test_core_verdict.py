@@ -12,9 +12,13 @@
 # See the License for the specific language governing permissions and
 # limitations under the License.
 
-"""The verdict in three levels (docs/METHOD.md section 7): ok, degraded, failed, from the
-scored series against ``scoring.Limits``; the physical limit named; ``loop`` prints
-``DEGRADED:`` and exits 0 unless ``--strict``. Synthetic series: milliseconds, no rclpy."""
+"""
+The verdict in three levels (docs/METHOD.md section 7).
+
+Ok, degraded, failed, from the scored series against ``scoring.Limits``; the physical limit named;
+``loop`` prints ``DEGRADED:`` and exits 0 unless ``--strict``. Synthetic series: milliseconds, no
+rclpy.
+"""
 from __future__ import annotations
 
 from continuum_control.cli.loop import main as loop_main
@@ -39,8 +43,12 @@ N = len(PATH.points)
 
 
 def _run(offset=0.0, tau=None, noise_at=None, y=None, **kw):
-    """The reference itself as the tip, pushed ``offset`` [m] off the path (outward, along
-    x_lat: the square's lateral edges) from step 100 on; tensions ``tau`` (N, 3) [N]."""
+    """
+    Return the reference itself as the tip, pushed ``offset`` [m] off the path.
+
+    (outward, along x_lat: the square's lateral edges) from step 100 on; tensions ``tau`` (N, 3)
+    [N].
+    """
     x = PATH.points.copy()
     if offset:
         x[100:, 0] += np.sign(x[100:, 0]) * offset
@@ -131,8 +139,12 @@ def test_loop_prints_degraded_and_exits_0_unless_strict(capsys):
 
 
 def test_a_run_that_stopped_before_its_end_fails_and_says_where():
-    """Issue 22: a run cut short (a plant failure, a killed graph, a time limit) is failed
-    with the tracking steps it had, whatever its deviation; a complete one is not."""
+    """
+    Issue 22: a run cut short.
+
+    (a plant failure, a killed graph, a time limit) is failed with the tracking steps it had,
+    whatever its deviation; a complete one is not.
+    """
     import dataclasses
 
     from continuum_control.core.loop import run_closed_loop

@@ -12,9 +12,13 @@
 # See the License for the specific language governing permissions and
 # limitations under the License.
 
-"""docs/DESIGN.md stays true to the code (issue 20, item 7): every file it names exists,
-every module of the package is in its layout, and every ``module.name`` and class name it
-quotes is defined where it says. Read with ``ast``, nothing imported: milliseconds."""
+"""
+docs/DESIGN.md stays true to the code (issue 20, item 7).
+
+Every file it names exists, every module of the package is in its layout, and every ``module.name``
+and class name it quotes is defined where it says. Read with ``ast``, nothing imported:
+milliseconds.
+"""
 from __future__ import annotations
 
 import ast
@@ -47,14 +51,17 @@ THIRD_PARTY = {'OnProcessExit', 'OnProcessIO', 'OnProcessStart', 'OpaqueFunction
 
 
 def _layout_block(text: str) -> list[str]:
-    """The lines of the code block under ``## Layers``."""
+    """Return the lines of the code block under ``## Layers``."""
     part = text.split('## Layers', 1)[1]
     return part.split('```', 2)[1].splitlines()
 
 
 def _modules() -> dict[str, list[Path]]:
-    """Every module file of the package by its dotted name below ``continuum_control``
-    (``core.session``) and by its last component (``session``)."""
+    """
+    Every module file of the package by its dotted name below ``continuum_control``.
+
+    (``core.session``) and by its last component (``session``).
+    """
     out: dict[str, list[Path]] = {}
     for f in PKG.rglob('*.py'):
         rel = f.relative_to(PKG).with_suffix('')
@@ -70,8 +77,11 @@ def _modules() -> dict[str, list[Path]]:
 
 @lru_cache(maxsize=None)
 def _defined(path: Path) -> dict[str, set[str]]:
-    """Top-level names a module defines or re-exports -> their class attributes (methods,
-    class-level names; empty for a function or a variable)."""
+    """
+    Top-level names a module defines or re-exports -> their class attributes.
+
+    Methods, class-level names; empty for a function or a variable.
+    """
     tree = ast.parse(path.read_text(encoding='utf-8'))
     names: dict[str, set[str]] = {}
     for node in tree.body:
@@ -101,8 +111,11 @@ def _defined(path: Path) -> dict[str, set[str]]:
 
 
 def _all_classes() -> dict[str, set[str]]:
-    """Every class of the package -> its attributes (several classes of one name: all
-    their attributes)."""
+    """
+    Every class of the package -> its attributes.
+
+    Several classes of one name: all their attributes.
+    """
     out: dict[str, set[str]] = {}
     for f in PKG.rglob('*.py'):
         for n, attrs in _defined(f).items():

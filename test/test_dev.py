@@ -12,8 +12,12 @@
 # See the License for the specific language governing permissions and
 # limitations under the License.
 
-"""dev.py, the README's entry point: one line and a code for a wrong argument (never a
-traceback), every command in its --help, a signal passed to the command it runs."""
+"""
+dev.py, the README's entry point.
+
+One line and a code for a wrong argument (never a traceback), every command in its --help, a signal
+passed to the command it runs.
+"""
 from __future__ import annotations
 
 import os
@@ -54,8 +58,11 @@ def test_a_wrong_argument_is_one_line_and_a_code(args, code, says):
 
 
 def test_sigterm_to_dev_py_ends_the_command_it_runs():
-    """SIGTERM to ``dev.py exec CMD`` reaches CMD (it left a replay running before): CMD
-    ends, dev.py exits with CMD's code (128 + 15)."""
+    """
+    SIGTERM to ``dev.py exec CMD`` reaches CMD (it left a replay running before).
+
+    CMD ends, dev.py exits with CMD's code (128 + 15).
+    """
     script = ('import os, signal, sys, time\n'
               'print(os.getpid(), flush=True)\n'
               'time.sleep(120)\n')
@@ -80,8 +87,11 @@ def test_sigterm_to_dev_py_ends_the_command_it_runs():
 
 
 def _readme_commands() -> list[list[str]]:
-    """The commands of the README's entry-point table, each cut to the command itself
-    (before its first placeholder or option) with ``--help``."""
+    """
+    Return the commands of the README's entry-point table.
+
+    Each cut to the command itself (before its first placeholder or option) with ``--help``.
+    """
     text = (ROOT / 'README.md').read_text()
     table = text.split('Other entry points', 1)[1].split('\n\n', 2)[1]
     out = []

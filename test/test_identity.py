@@ -12,8 +12,12 @@
 # See the License for the specific language governing permissions and
 # limitations under the License.
 
-"""One run, one graph: the identity checks (core/identity.py, no ROS), the announced plant
-restart (new run from home / resumed run), and params files that apply in a namespace."""
+"""
+One run, one graph: the identity checks (core/identity.py, no ROS).
+
+The announced plant restart (new run from home / resumed run), and params files that apply in a
+namespace.
+"""
 from __future__ import annotations
 
 from continuum_control.core import identity as ident
@@ -50,9 +54,12 @@ def test_stamp_order_drops_out_of_order_changed_duplicates_and_jumps():
 
 
 def test_realtime_a_far_jump_is_taken_only_when_the_next_measurement_follows_it():
-    """Issue 22: realtime, one stray tip 500 steps ahead is dropped and the real steps go
-    on (it used to become the newest and every real tip was then out of order); a real
-    gap (a stall of the plant: 60 steps) is taken at its second measurement."""
+    """
+    Issue 22: realtime, one stray tip 500 steps ahead is dropped and the real steps go on.
+
+    (it used to become the newest and every real tip was then out of order); a real gap (a stall of
+    the plant: 60 steps) is taken at its second measurement.
+    """
     eq = lambda a, b: a == b   # noqa: E731
     order = ident.StampOrder(lockstep=False, jump=ident.REALTIME_JUMP)
     for k in range(100):
@@ -167,9 +174,13 @@ def test_a_publisher_whose_node_is_not_discovered_yet_is_no_intruder():
 
 
 def test_the_watch_names_an_undiscovered_publisher_only_once_its_node_is_known(caplog):
-    """nodes/identity.py's watch: no warning and no ``intruders`` entry for a publisher
-    of ``_NODE_NAMESPACE_UNKNOWN_/_NODE_NAME_UNKNOWN_`` (discovery not done); the same
-    publisher, once its node is known as a stray, is warned about once and listed."""
+    """
+    nodes/identity.py's watch.
+
+    No warning and no ``intruders`` entry for a publisher of
+    ``_NODE_NAMESPACE_UNKNOWN_/_NODE_NAME_UNKNOWN_`` (discovery not done); the same publisher, once
+    its node is known as a stray, is warned about once and listed.
+    """
     from types import SimpleNamespace
 
     from continuum_control.nodes.identity import NodeIdentity
@@ -206,14 +217,18 @@ def test_topic_cli_resolves_relative_names_in_a_namespace():
 
 @pytest.mark.ros
 def test_the_bringup_params_file_applies_under_a_namespace(tmp_path):
-    """``-r __ns:=/a --params-file F``: the node gets F's values and the run id (the
-    sections are keyed ``/**/node``); the same file read back as ``--config`` works."""
+    """
+    ``-r __ns:=/a --params-file F``.
+
+    The node gets F's values and the run id (the sections are keyed ``/**/node``); the same file
+    read back as ``--config`` works.
+    """
     rclpy = pytest.importorskip('rclpy')
     from continuum_control import bringup
     from continuum_control.cli import config as cli_config
     from continuum_control.nodes.controller_node import ControllerNode
 
-    cfg = params.validate(dict(path='pentagon', max_steps=77, tau_max=2.7))
+    cfg = params.validate({'path': 'pentagon', 'max_steps': 77, 'tau_max': 2.7})
     f = tmp_path / 'params.yaml'
     f.write_text(yaml.safe_dump(bringup.params_document(cfg, tmp_path, 'r', ['recorder'],
                                                         run_id='run-42')))
@@ -236,8 +251,12 @@ def test_the_bringup_params_file_applies_under_a_namespace(tmp_path):
 
 @pytest.mark.ros
 def test_a_plant_that_resumes_is_the_same_run_one_from_home_a_new_one(ros_context):
-    """The contract with the plant's supervisor: a new plant instance with start_step k > 0
-    carries the run on (no reset), with start_step 0 starts a new run (reset)."""
+    """
+    The contract with the plant's supervisor.
+
+    A new plant instance with start_step k > 0 carries the run on (no reset), with start_step 0
+    starts a new run (reset).
+    """
     from conftest import spin_until
     from continuum_control import topics as topic_table
     from continuum_control.nodes.common import qos_for_topic
@@ -247,7 +266,7 @@ def test_a_plant_that_resumes_is_the_same_run_one_from_home_a_new_one(ros_contex
     from rclpy.node import Node
     from std_msgs.msg import String
 
-    cfg = params.validate(dict(jacobian_init='surrogate'))
+    cfg = params.validate({'jacobian_init': 'surrogate'})
     ctrl = make_node(params.CONTROLLER, cfg, context=ros_context)
     est = make_node(params.ESTIMATOR, cfg, context=ros_context)
     fake = Node('plant', context=ros_context)
@@ -294,8 +313,11 @@ def test_a_plant_that_resumes_is_the_same_run_one_from_home_a_new_one(ros_contex
 
 
 def test_short_tells_two_runs_of_one_day_apart():
-    """Issue 22: log lines cut two bringup run ids (``<date>-<time>_..._<token>``) to the
-    same date; a long id is shown by its random tail."""
+    """
+    Issue 22: log lines cut two bringup run ids.
+
+    (``<date>-<time>_..._<token>``) to the same date; a long id is shown by its random tail.
+    """
     a = '20261224-030316_surrogate_lockstep_circle-1a2b3c4d'
     b = '20261224-031502_surrogate_lockstep_circle-9f8e7d6c'
     assert ident.short(a) != ident.short(b) and ident.short(a).endswith('1a2b3c4d')

@@ -12,7 +12,8 @@
 # See the License for the specific language governing permissions and
 # limitations under the License.
 
-"""The package's import graph: the layer rules hold, it has no cycle, no import hides.
+"""
+The package's import graph: the layer rules hold, it has no cycle, no import hides.
 
 The graph is built with ``ast`` from the source (nothing is imported): every ``import`` and
 ``from ... import`` of every module, at module level and inside functions alike, is an edge.
@@ -176,7 +177,7 @@ def strongly_connected(graph: dict[str, set[str]]) -> list[list[str]]:
 
 
 def cycle_path(graph: dict[str, set[str]], comp: list[str]) -> list[str]:
-    """A shortest cycle through the component's first module (breadth-first)."""
+    """Return a shortest cycle through the component's first module (breadth-first)."""
     start, members = comp[0], set(comp)
     parent: dict[str, str] = {}
     frontier = [start]
@@ -254,7 +255,11 @@ def test_no_import_cycle(imports):
 
 
 def unit(name: str) -> str:
-    """The layer a module belongs to: its first level below the package (core, nodes, ...)."""
+    """
+    Return the layer a module belongs to.
+
+    Its first level below the package (core, nodes, ...).
+    """
     return '.'.join(name.split('.')[:2])
 
 

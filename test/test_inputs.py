@@ -235,10 +235,13 @@ def test_bad_declarations():
 
 
 def test_a_status_from_a_stranger_is_dropped_before_its_content_is_parsed():
-    """Issue 22, owner before content: a status of another run (or another instance of
-    its owner) carrying a NaN J is dropped as a stranger's: its step is not marked bad
-    (the run is not held on it), the parser never sees it; the owner's own NaN J is a bad
-    step of this run."""
+    """
+    Issue 22, owner before content.
+
+    A status of another run (or another instance of its owner) carrying a NaN J is dropped as a
+    stranger's: its step is not marked bad (the run is not held on it), the parser never sees it;
+    the owner's own NaN J is a bad step of this run.
+    """
     from continuum_control.core.identity import RunIdentity
 
     def status(run_id, instance, j):

@@ -12,7 +12,8 @@
 # See the License for the specific language governing permissions and
 # limitations under the License.
 
-"""``launch/bringup.launch.py`` through the real launch stack, end to end.
+"""
+``launch/bringup.launch.py`` through the real launch stack, end to end.
 
 On a ROS 2 install ``launch`` and ``launch_ros`` are there; in the pip venv they come from
 ``../shared/launchkit`` (ROS 2 Jazzy's own launch, launch_ros, built for these wheels;
@@ -52,7 +53,7 @@ HARDWARE_LAUNCH = ROOT / 'launch' / 'hardware.launch.py'
 #: a launch that has not ended by then is a hang (a slow machine is far faster)
 HANG = 600.0
 
-RUNNER = textwrap.dedent('''
+RUNNER = textwrap.dedent("""
     import sys
     import rclpy  # noqa: F401  (the message libraries of launch_ros find rclpy's)
     from launch import LaunchService
@@ -63,11 +64,11 @@ RUNNER = textwrap.dedent('''
     ls.include_launch_description(IncludeLaunchDescription(
         PythonLaunchDescriptionSource(sys.argv[1]), launch_arguments=args))
     sys.exit(ls.run())
-''')
+""")
 
 
 def _kit() -> Path | None:
-    """The launchkit, or None where launch_ros is installed (a ROS 2 install)."""
+    """Return the launchkit, or None where launch_ros is installed (a ROS 2 install)."""
     try:
         import launch_ros  # noqa: F401
         return None
@@ -84,8 +85,11 @@ def _kit() -> Path | None:
 
 @pytest.fixture(scope='module')
 def launch_env(tmp_path_factory):
-    """The environment of a launch: the prefix (ament index, share/, lib/) and the paths
-    of the launch stack."""
+    """
+    Return the environment of a launch.
+
+    The prefix (ament index, share/, lib/) and the paths of the launch stack.
+    """
     pytest.importorskip('rclpy')
     kit = _kit()
     prefix = tmp_path_factory.mktemp('prefix')
@@ -144,16 +148,19 @@ def _bag(out: Path) -> Path:
 
 
 def _lost_by_asyncio(text: str) -> set[str]:
-    """The pids whose exit status launch's asyncio child watcher lost ("Unknown child
-    process pid P, will report returncode 255": another waitpid reaped it first, a race
-    inside launch / asyncio seen under heavy load, about 1 in 30 launches at a load of 5):
-    launch then says the process died with 255, which is no exit of the node's."""
+    """
+    Return the pids whose exit status launch's asyncio child watcher lost.
+
+    ("Unknown child process pid P, will report returncode 255": another waitpid reaped it first, a
+    race inside launch / asyncio seen under heavy load, about 1 in 30 launches at a load of 5):
+    launch then says the process died with 255, which is no exit of the node's.
+    """
     return set(re.findall(r'Unknown child process pid (\d+), will report returncode 255',
                           text))
 
 
 def _deaths(text: str) -> list[str]:
-    """The 'process has died' lines of ``text``, but those of :func:`_lost_by_asyncio`."""
+    """Return the 'process has died' lines of ``text``, but those of :func:`_lost_by_asyncio`."""
     lost = _lost_by_asyncio(text)
     return [ln for ln in text.splitlines() if 'process has died' in ln
             and not any(f'[pid {p}, exit code 255' in ln for p in lost)]
@@ -178,8 +185,12 @@ def _score(bag: Path):
 
 @pytest.mark.processes
 def test_launch_defaults_runs_records_and_scores_the_circle(launch_env, tmp_path):
-    """The launch with no argument: the package's defaults.yaml, the surrogate on the
-    circle, the README's scores (deviation mean 0.004 mm), every node's end clean."""
+    """
+    The launch with no argument.
+
+    The package's defaults.yaml, the surrogate on the circle, the README's scores (deviation mean
+    0.004 mm), every node's end clean.
+    """
     code, text = _launch(launch_env, tmp_path)
     _clean_end(code, text)
     run = _score(_bag(tmp_path))
@@ -227,8 +238,12 @@ def test_launch_custom_params_file_holds_where_no_argument_is_given(launch_env, 
     ('spatial_3tendon.yaml', (), 'square'),
 ])
 def test_launch_spatial_files_record_the_spatial_run(launch_env, tmp_path, config, args, path):
-    """Both shipped spatial files: the file's robot (4 or 3 tendons, mechanics plant)
-    without plant:=, the recorder configured (it records the spatial run)."""
+    """
+    Both shipped spatial files.
+
+    The file's robot (4 or 3 tendons, mechanics plant) without plant:=, the recorder configured (it
+    records the spatial run).
+    """
     f = ROOT / 'config' / config
     code, text = _launch(launch_env, tmp_path, f'params_file:={f}', *args)
     _clean_end(code, text)
@@ -242,11 +257,14 @@ def test_launch_spatial_files_record_the_spatial_run(launch_env, tmp_path, confi
 
 @pytest.mark.processes
 def test_hardware_launch_runs_the_graph_against_a_simulated_lab_robot(launch_env, tmp_path):
-    """hardware.launch.py with the shipped hardware example, robot_sim:=surrogate and
-    enable:=true: the simulated robot in the root namespace behind its standard topics,
-    the graph in /continuum (plant = hardware, realtime), the run done, recorded and the
-    robot moved; every process ends cleanly. (How well it tracks depends on the machine's
-    load in realtime: benchmarks/bench_hardware.py measures the chain.)"""
+    """
+    hardware.launch.py with the shipped hardware example, robot_sim:=surrogate and enable:=true.
+
+    The simulated robot in the root namespace behind its standard topics, the graph in /continuum
+    (plant = hardware, realtime), the run done, recorded and the robot moved; every process ends
+    cleanly. (How well it tracks depends on the machine's load in realtime:
+    benchmarks/bench_hardware.py measures the chain.)
+    """
     code, text = _finish(_start(launch_env, tmp_path, f'output_dir:={tmp_path / "bags"}',
                                 'robot_sim:=surrogate', 'enable:=true',
                                 launch=HARDWARE_LAUNCH))
@@ -287,8 +305,11 @@ def test_launch_refuses_a_bad_argument_before_any_node_starts(launch_env, tmp_pa
 
 @pytest.mark.processes
 def test_a_node_that_ends_early_ends_the_launch_with_its_reason(launch_env, tmp_path):
-    """The recorder cannot write its bag (output_dir is a file): it exits, the launch ends
-    at once with exit 1 and the recorder's reason, and no node is left."""
+    """
+    The recorder cannot write its bag (output_dir is a file).
+
+    It exits, the launch ends at once with exit 1 and the recorder's reason, and no node is left.
+    """
     blocker = tmp_path / 'not_a_dir'
     blocker.write_text('')
     t0 = time.monotonic()
@@ -301,9 +322,13 @@ def test_a_node_that_ends_early_ends_the_launch_with_its_reason(launch_env, tmp_
 
 @pytest.mark.processes
 def test_a_controller_fault_ends_the_launch_with_exit_1_and_the_reason(launch_env, tmp_path):
-    """The surrogate read below tension_sensor_min (measurements 10 steps late, the
-    controller assumes none): the controller's FAULT_REFUSED at step 213 held the launch
-    for ever; now the controller ends (exit_when_done: exit 1) and the launch with it."""
+    """
+    The surrogate read below tension_sensor_min.
+
+    (measurements 10 steps late, the controller assumes none): the controller's FAULT_REFUSED at
+    step 213 held the launch for ever; now the controller ends (exit_when_done: exit 1) and the
+    launch with it.
+    """
     cfg = params.validate({'delay_steps': 10, 'jacobian_init': 'surrogate', 'max_steps': 600})
     f = tmp_path / 'late.yaml'
     f.write_text(yaml.safe_dump({f'/**/{n}': s for n, s in
@@ -317,8 +342,11 @@ def test_a_controller_fault_ends_the_launch_with_exit_1_and_the_reason(launch_en
 
 
 def _wait_for(proc: subprocess.Popen, lines: list[str], needle: str, timeout: float) -> bool:
-    """Read the launch's output into ``lines`` until ``needle`` shows (True) or the
-    launch ends or ``timeout`` passes (False)."""
+    """
+    Read the launch's output into ``lines`` until ``needle`` shows.
+
+    (True) or the launch ends or ``timeout`` passes (False).
+    """
     import selectors
 
     sel = selectors.DefaultSelector()
@@ -340,9 +368,12 @@ _descendants = procs.descendants
 
 
 def _nodes_importing(pid: int) -> bool:
-    """Every node process of the launch ``pid`` is past the interpreter's own start-up:
-    numpy is mapped (imported after the package's quiet start-up is in place), so a
-    signal now lands in code of ours."""
+    """
+    Every node process of the launch ``pid`` is past the interpreter's own start-up.
+
+    Numpy is mapped (imported after the package's quiet start-up is in place), so a signal now
+    lands in code of ours.
+    """
     nodes = []
     for p in _descendants(pid):
         words = procs.cmdline(p)
@@ -374,8 +405,11 @@ def _wait_until(cond, timeout: float, poll: float = 0.02) -> bool:
 ])
 def test_ctrl_c_at_any_phase_ends_every_node_cleanly(launch_env, tmp_path, phase, needle,
                                                      sigints):
-    """A terminal's Ctrl-C: SIGINT to the whole process group (launch and every node), once
-    or twice; every node exits 0 (no 'process has died'), no traceback, the bag closed."""
+    """
+    A terminal's Ctrl-C: SIGINT to the whole process group (launch and every node).
+
+    Once or twice; every node exits 0 (no 'process has died'), no traceback, the bag closed.
+    """
     proc = _start(launch_env, tmp_path, f'output_dir:={tmp_path / "bags"}')
     lines: list[str] = []
     try:

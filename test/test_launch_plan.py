@@ -12,9 +12,12 @@
 # See the License for the specific language governing permissions and
 # limitations under the License.
 
-"""What the launch file gives each node (``continuum_control.launch_plan``), without launch:
-overrides only when given, the file and the arguments checked together before start, the
-recorder given the run's table, and the exit rules. The real launch: ``test_launch.py``."""
+"""
+What the launch file gives each node (``continuum_control.launch_plan``), without launch.
+
+Overrides only when given, the file and the arguments checked together before start, the recorder
+given the run's table, and the exit rules. The real launch: ``test_launch.py``.
+"""
 from __future__ import annotations
 
 from pathlib import Path
@@ -75,8 +78,11 @@ def test_bad_arguments_and_files_are_one_message_before_start(tmp_path):
 
 
 def test_a_run_params_file_gets_a_new_bag_directory():
-    """A run's own params.yaml names its bag (run_name); a new launch writes a new one,
-    and its output_dir holds unless output_dir:= is given."""
+    """
+    A run's own params.yaml names its bag (run_name).
+
+    A new launch writes a new one, and its output_dir holds unless output_dir:= is given.
+    """
     plan = launch_plan.plan(DEFAULTS, output_dir='/tmp/x', run_name='')
     assert plan['recorder']['output_dir'] == '/tmp/x' and plan['recorder']['run_name'] == ''
 

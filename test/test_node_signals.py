@@ -12,9 +12,12 @@
 # See the License for the specific language governing permissions and
 # limitations under the License.
 
-"""SIGINT / SIGTERM end a node within a second, whatever it is doing: real processes on
-the test's isolated domain (conftest), the signal sent at several moments of the plant's
-life, every control node, and a callback that swallows the interrupt (the exit guard)."""
+"""
+SIGINT / SIGTERM end a node within a second, whatever it is doing.
+
+Real processes on the test's isolated domain (conftest), the signal sent at several moments of the
+plant's life, every control node, and a callback that swallows the interrupt (the exit guard).
+"""
 from __future__ import annotations
 
 import os
@@ -94,8 +97,8 @@ MOMENTS = [
 
 
 _TASK_GC_NOISE = re.compile(
-    r"Exception ignored in: <function Future.__del__ at 0x[0-9a-f]+>\n"
-    r"Traceback \(most recent call last\):\n(?:  .*\n)+?"
+    r'Exception ignored in: <function Future.__del__ at 0x[0-9a-f]+>\n'
+    r'Traceback \(most recent call last\):\n(?:  .*\n)+?'
     r"AttributeError: 'Task' object has no attribute '_exception'\n?")
 
 
@@ -147,7 +150,7 @@ def test_every_control_node_honours_sigint_and_sigterm():
                 p.kill()
 
 
-HUNG = textwrap.dedent('''
+HUNG = textwrap.dedent("""
     import time
     from rclpy.node import Node
     from continuum_control.nodes.run import FAST_EXIT, run_node
@@ -169,7 +172,7 @@ HUNG = textwrap.dedent('''
                     pass
 
     run_node(Hung, exit_within=FAST_EXIT)
-''')
+""")
 
 
 @pytest.mark.processes
@@ -278,8 +281,11 @@ def _wait_mapped(pid: int, what: str, timeout: float = 60.0) -> bool:
 
 
 def _interrupt(nodes, twice: bool) -> None:
-    """SIGINT to every node at once (a terminal's Ctrl-C), and with ``twice`` once more
-    ``SECOND_AFTER`` later (launch's)."""
+    """
+    SIGINT to every node at once (a terminal's Ctrl-C).
+
+    And with ``twice`` once more ``SECOND_AFTER`` later (launch's).
+    """
     for n in nodes:
         n.sigint()
     if twice:
@@ -306,10 +312,13 @@ def _check_stopped(nodes, label: str, guard_may_fire: bool = True) -> None:
 @pytest.mark.parametrize('twice', [False, True], ids=['SIGINT', 'SIGINT twice'])
 @pytest.mark.parametrize('phase', ['importing', 'waiting for peers'])
 def test_every_node_exits_0_on_ctrl_c_while_starting(tmp_path, phase, twice):
-    """Each node alone: SIGINT during its imports (0-0.5 s after the package's code began
-    to import numpy; an earlier signal lands in the interpreter's own start-up, the
-    ``site`` module, before any code of the package runs), or once it is built and waits
-    for the rest of the graph."""
+    """
+    Each node alone: SIGINT during its imports.
+
+    (0-0.5 s after the package's code began to import numpy; an earlier signal lands in the
+    interpreter's own start-up, the ``site`` module, before any code of the package runs), or once
+    it is built and waits for the rest of the graph.
+    """
     pytest.importorskip('rclpy')
     nodes = []
     try:
@@ -344,10 +353,13 @@ def test_every_node_exits_0_on_ctrl_c_while_starting(tmp_path, phase, twice):
 @pytest.mark.parametrize('phase', ['probe', 'tracking'])
 def test_the_graph_exits_0_on_ctrl_c_in_the_probe_and_tracking(
         tmp_path, ros_context, phase, twice):
-    """The five nodes started by hand (a graph of its own on the test's domain), Ctrl-C
-    to all of them in the probe (the first measurements came) or while tracking (the
-    controller said the probe is complete): every one exits 0 without a traceback, the
-    exit guard does not fire, and the recorder's bag is complete (closed)."""
+    """
+    The five nodes started by hand (a graph of its own on the test's domain).
+
+    Ctrl-C to all of them in the probe (the first measurements came) or while tracking (the
+    controller said the probe is complete): every one exits 0 without a traceback, the exit guard
+    does not fire, and the recorder's bag is complete (closed).
+    """
     pytest.importorskip('rclpy')
     from conftest import spin_until
     from continuum_control.nodes.common import table_subscription
@@ -393,8 +405,12 @@ def test_the_graph_exits_0_on_ctrl_c_in_the_probe_and_tracking(
 
 
 def test_the_exit_guard_does_not_count_time_spent_waiting_for_a_cpu():
-    """``ExitGuard.wait_effective``: a main thread that waits for a CPU (a loaded machine)
-    is slow, not stuck; only the time it could have run counts toward the limit."""
+    """
+    ``ExitGuard.wait_effective``.
+
+    A main thread that waits for a CPU (a loaded machine) is slow, not stuck; only the time it
+    could have run counts toward the limit.
+    """
     import threading
 
     from continuum_control.nodes.run import ExitGuard, runqueue_wait
@@ -434,9 +450,12 @@ def test_only_a_node_executable_quiets_start_up_signals():
 
 
 def test_a_task_half_built_by_a_ctrl_c_is_collected_quietly(monkeypatch):
-    """A KeyboardInterrupt inside rclpy's Task.__init__ leaves a task whose __del__ fails
+    """
+    A KeyboardInterrupt inside rclpy's Task.__init__ leaves a task whose __del__ fails.
+
     (seen at a launch's Ctrl-C: 'Exception ignored in Future.__del__ ... AttributeError');
-    run_node's hook drops exactly that message and passes any other on."""
+    run_node's hook drops exactly that message and passes any other on.
+    """
     import gc
 
     pytest.importorskip('rclpy')
@@ -463,13 +482,16 @@ def test_a_task_half_built_by_a_ctrl_c_is_collected_quietly(monkeypatch):
 
 @pytest.mark.ros
 def test_a_ctrl_c_inside_an_rclpy_call_is_a_shutdown_not_a_crash(tmp_path):
-    """A SIGINT whose KeyboardInterrupt lands inside a pybind11 call of rclpy (the executor's
-    take_message converting its arguments) comes out as RuntimeError('Unable to convert
-    call argument ...'): seen at a graph's Ctrl-C (exit 1, a traceback). run_node takes it
-    as the shutdown it is: exit 0, no traceback."""
+    """
+    A SIGINT whose KeyboardInterrupt lands inside a pybind11 call of rclpy.
+
+    (the executor's take_message converting its arguments) comes out as RuntimeError('Unable to
+    convert call argument ...'): seen at a graph's Ctrl-C (exit 1, a traceback). run_node takes it
+    as the shutdown it is: exit 0, no traceback.
+    """
     pytest.importorskip('rclpy')
     script = tmp_path / 'node.py'
-    script.write_text(textwrap.dedent('''
+    script.write_text(textwrap.dedent("""
         import os, signal, time
         from rclpy.node import Node
         from continuum_control.nodes.run import run_node
@@ -487,7 +509,7 @@ def test_a_ctrl_c_inside_an_rclpy_call_is_a_shutdown_not_a_crash(tmp_path):
                     raise RuntimeError("Unable to convert call argument '0' to Python object")
 
         run_node(Busy, [])
-    '''))
+    """))
     env = dict(os.environ, PYTHONPATH=os.pathsep.join(
         [str(Path(__file__).resolve().parents[1]), os.environ.get('PYTHONPATH', '')]))
     proc = subprocess.run([sys.executable, str(script)], capture_output=True, text=True,
@@ -501,7 +523,7 @@ def test_a_hung_clean_up_writes_where_each_thread_is(tmp_path):
     stack written to stderr once (faulthandler: it needs no GIL), so a hang says where it
     is; a clean-up that ends in time writes nothing."""
     script = tmp_path / 'guard.py'
-    script.write_text(textwrap.dedent('''
+    script.write_text(textwrap.dedent("""
         import os, signal, sys, time
         from continuum_control.nodes.run import ExitGuard
         hang = float(sys.argv[1])
@@ -515,7 +537,7 @@ def test_a_hung_clean_up_writes_where_each_thread_is(tmp_path):
             time.sleep(hang)        # the clean-up
             guard.finished()
         time.sleep(1.0)
-    '''))
+    """))
     env = dict(os.environ, PYTHONPATH=os.pathsep.join(
         [str(Path(__file__).resolve().parents[1]), os.environ.get('PYTHONPATH', '')]))
     slow = subprocess.run([sys.executable, str(script), '2.0'], capture_output=True,
@@ -527,7 +549,7 @@ def test_a_hung_clean_up_writes_where_each_thread_is(tmp_path):
     assert quick.returncode == 0 and quick.stderr == '', quick.stderr
 
 
-_TEARDOWN_SCRIPT = '''
+_TEARDOWN_SCRIPT = """
 import sys, time
 from continuum_control.nodes.run import TeardownExit
 t = TeardownExit(float(sys.argv[1]), '[test] teardown hung')
@@ -539,15 +561,18 @@ if sys.argv[2] == 'cancel':
 import ctypes
 ctypes.PyDLL(None).sleep(60)   # C, GIL held all along (PyDLL): as Fast DDS' hang
 sys.exit(4)
-'''
+"""
 
 
 @pytest.mark.processes
 @pytest.mark.parametrize('how', ['expires', 'cancel'])
 def test_the_teardown_exit_ends_a_gil_holding_hang_with_0_and_a_line(how):
-    """``TeardownExit``: a C-library timer ends the process with exit code 0, after a
-    line on stderr, while the main thread never lets go of the GIL; cancelled, it does
-    nothing (the program's own exit code stands)."""
+    """
+    ``TeardownExit``: a C-library timer ends the process with exit code 0.
+
+    After a line on stderr, while the main thread never lets go of the GIL; cancelled, it does
+    nothing (the program's own exit code stands).
+    """
     pytest.importorskip('rclpy')
     t0 = time.monotonic()
     proc = subprocess.run([sys.executable, '-c', _TEARDOWN_SCRIPT, '1.2', how],
@@ -565,9 +590,13 @@ def test_the_teardown_exit_ends_a_gil_holding_hang_with_0_and_a_line(how):
 
 @pytest.mark.processes
 def test_a_node_started_with_sigint_ignored_still_stops_on_ctrl_c_in_its_imports():
-    """A background job of a non-interactive shell (``cmd &`` in a script, a CI runner)
-    inherits SIGINT ignored; the node's main takes it over anyway, so a Ctrl-C in the
-    imports must not be the one that is lost (the node ran its whole run: seen in CI)."""
+    """
+    A background job of a non-interactive shell.
+
+    (``cmd &`` in a script, a CI runner) inherits SIGINT ignored; the node's main takes it over
+    anyway, so a Ctrl-C in the imports must not be the one that is lost (the node ran its whole
+    run: seen in CI).
+    """
     from continuum_control.executables import command
 
     env = dict(os.environ, PYTHONUNBUFFERED='1',
@@ -589,8 +618,12 @@ def test_a_node_started_with_sigint_ignored_still_stops_on_ctrl_c_in_its_imports
 
 
 def test_a_stop_signal_inside_a_finaliser_is_sent_again_not_lost():
-    """A KeyboardInterrupt raised in a ``__del__`` is printed ("Exception ignored", a
-    traceback in launch's output) and lost: the handler sends the signal again instead."""
+    """
+    A KeyboardInterrupt raised in a ``__del__`` is printed.
+
+    ("Exception ignored", a traceback in launch's output) and lost: the handler sends the signal
+    again instead.
+    """
     import signal as _signal
     import sys as _sys
     import time as _time

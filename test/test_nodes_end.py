@@ -12,8 +12,12 @@
 # See the License for the specific language governing permissions and
 # limitations under the License.
 
-"""The end of a run: a finished controller says so once (and with exit_when_done ends its
-spin), and the lockstep plant stops re-publishing once the controller says DONE."""
+"""
+The end of a run: a finished controller says so once.
+
+(and with exit_when_done ends its spin), and the lockstep plant stops re-publishing once the
+controller says DONE.
+"""
 from __future__ import annotations
 
 import time
@@ -41,8 +45,8 @@ def _graph_with_controller(cfg, ctx, **extra):
 
 def test_controller_with_exit_when_done_ends_its_spin_after_done_and_logs_once(
         ros_context, capfd):
-    cfg = params.validate(dict(jacobian_init='surrogate', path='square', max_steps=40,
-                               timing='realtime'))
+    cfg = params.validate({'jacobian_init': 'surrogate', 'path': 'square', 'max_steps': 40,
+                           'timing': 'realtime'})
     g, ctrl = _graph_with_controller(cfg, ros_context, exit_when_done=True)
     try:
         deadline = time.monotonic() + 60.0
@@ -62,7 +66,7 @@ def test_controller_with_exit_when_done_ends_its_spin_after_done_and_logs_once(
 
 
 def test_controller_without_exit_when_done_keeps_running(ros_context):
-    cfg = params.validate(dict(jacobian_init='surrogate', path='square', max_steps=30))
+    cfg = params.validate({'jacobian_init': 'surrogate', 'path': 'square', 'max_steps': 30})
     g, ctrl = _graph_with_controller(cfg, ros_context)
     try:
         assert g.run(60)
@@ -73,8 +77,8 @@ def test_controller_without_exit_when_done_keeps_running(ros_context):
 
 
 def test_lockstep_plant_stops_republishing_after_done(ros_context, capfd):
-    cfg = params.validate(dict(jacobian_init='surrogate', path='square', max_steps=30,
-                               measurement_timeout=0.1))
+    cfg = params.validate({'jacobian_init': 'surrogate', 'path': 'square', 'max_steps': 30,
+                           'measurement_timeout': 0.1})
     with InProcessGraph(cfg, ros_context) as g:
         assert g.run(60)
         plant = g.nodes[params.PLANT]

@@ -12,8 +12,12 @@
 # See the License for the specific language governing permissions and
 # limitations under the License.
 
-"""The four nodes in one process (own Context, one SingleThreadedExecutor): the lockstep
-graph computes exactly what core.loop.run_closed_loop computes, and says so on every topic."""
+"""
+The four nodes in one process (own Context, one SingleThreadedExecutor).
+
+The lockstep graph computes exactly what core.loop.run_closed_loop computes, and says so on every
+topic.
+"""
 from __future__ import annotations
 
 import importlib.util
@@ -41,11 +45,12 @@ def _run_graph(cfg, ctx, timeout=60.0) -> Monitor:
 
 
 @pytest.mark.parametrize('values', [
-    dict(path='square', max_steps=250),                                    # probe, surrogate
-    dict(path='circle', max_steps=250, plant='mechanics', estimate_stiffness=True),
-    dict(path='pentagon', max_steps=200, jacobian_init='surrogate', tip_noise=2e-5,
-         tension_noise=1e-3),
-    pytest.param(dict(path='circle', max_steps=160, plant='mujoco', estimate_stiffness=True),
+    {'path': 'square', 'max_steps': 250},                                    # probe, surrogate
+    {'path': 'circle', 'max_steps': 250, 'plant': 'mechanics', 'estimate_stiffness': True},
+    {'path': 'pentagon', 'max_steps': 200, 'jacobian_init': 'surrogate', 'tip_noise': 2e-5,
+     'tension_noise': 1e-3},
+    pytest.param({'path': 'circle', 'max_steps': 160, 'plant': 'mujoco',
+                  'estimate_stiffness': True},
                  marks=pytest.mark.skipif(importlib.util.find_spec('mujoco') is None,
                                           reason='mujoco not installed')),
 ], ids=['surrogate-probe', 'mechanics-estimate-K', 'surrogate-init-noise', 'mujoco'])
@@ -57,16 +62,18 @@ def test_lockstep_graph_equals_in_process_loop(ros_context, values):
 
 
 def test_lockstep_graph_beside_busy_processes_with_every_timeout_passed(ros_context):
-    """Issue 22 item 14: two processes burning both cores beside the graph, and a
-    measurement timeout of 10 ms (every wait of a step passes it, as on a machine at a
-    load of 20): the plant re-publishes, the controller says it waits and reminds, and
-    the run is still the in-process loop's, step for step (a slow machine only makes
-    lockstep slower)."""
+    """
+    Issue 22 item 14: two processes burning both cores beside the graph.
+
+    And a measurement timeout of 10 ms (every wait of a step passes it, as on a machine at a load
+    of 20): the plant re-publishes, the controller says it waits and reminds, and the run is still
+    the in-process loop's, step for step (a slow machine only makes lockstep slower).
+    """
     import subprocess
     import sys
 
-    cfg = params.validate(dict(path='circle', max_steps=200, plant='mechanics',
-                               estimate_stiffness=True, measurement_timeout=0.01))
+    cfg = params.validate({'path': 'circle', 'max_steps': 200, 'plant': 'mechanics',
+                           'estimate_stiffness': True, 'measurement_timeout': 0.01})
     log = run_closed_loop(cfg)
     burn = [subprocess.Popen([sys.executable, '-c', 'while True: pass'])
             for _ in range(2)]
@@ -103,14 +110,17 @@ def _assert_same_run(log, mon):
 
 
 @pytest.mark.parametrize('values', [
-    dict(path='square', max_steps=250, delay_steps=2),
-    dict(path='circle', max_steps=250, plant='mechanics', estimate_stiffness=True,
-         backlash=1e-4),
+    {'path': 'square', 'max_steps': 250, 'delay_steps': 2},
+    {'path': 'circle', 'max_steps': 250, 'plant': 'mechanics', 'estimate_stiffness': True,
+     'backlash': 1e-4},
 ], ids=['delay-2', 'backlash'])
 def test_lockstep_graph_with_delay_or_dead_band_equals_in_process_loop(ros_context, values):
-    """The probe's length depends on what it measures (the delay, the dead band): the
-    graph learns the tracking start from the controller's status and still computes what
-    the loop computes."""
+    """
+    The probe's length depends on what it measures (the delay, the dead band).
+
+    The graph learns the tracking start from the controller's status and still computes what the
+    loop computes.
+    """
     cfg = params.validate(values)
     log = run_closed_loop(cfg)
     assert log.probe_steps > probe_step_count(cfg)       # longer than the nominal probe
@@ -132,7 +142,7 @@ def test_lockstep_graph_with_delay_or_dead_band_equals_in_process_loop(ros_conte
 
 
 def test_lockstep_protocol_on_every_topic(ros_context):
-    cfg = params.validate(dict(path='square', max_steps=60))
+    cfg = params.validate({'path': 'square', 'max_steps': 60})
     P = probe_step_count(cfg)
     N = total_steps(cfg, path_for(cfg))
     with InProcessGraph(cfg, ros_context) as g:
@@ -187,16 +197,19 @@ def test_lockstep_protocol_on_every_topic(ros_context):
 
 
 def test_run_state_on_its_own_latched_topic_when_it_changes(ros_context):
-    """controller/phase: the status of each change of the run state (the first answer,
-    the probe complete, tracking, done) and at most one more per PHASE_PERIOD of wall
-    time; every one equals the controller/status of its step; a node that joins after the
-    run gets the last one, with the whole state. Only the estimator (and the monitor)
-    follow controller/status; the plant and the trajectory take the run state."""
+    """
+    controller/phase: the status of each change of the run state.
+
+    (the first answer, the probe complete, tracking, done) and at most one more per PHASE_PERIOD of
+    wall time; every one equals the controller/status of its step; a node that joins after the run
+    gets the last one, with the whole state. Only the estimator (and the monitor) follow
+    controller/status; the plant and the trajectory take the run state.
+    """
     import time
 
     from continuum_control.nodes.controller_node import PHASE_PERIOD
 
-    cfg = params.validate(dict(path='square', max_steps=60))
+    cfg = params.validate({'path': 'square', 'max_steps': 60})
     P = probe_step_count(cfg)
     N = total_steps(cfg, path_for(cfg))
     with InProcessGraph(cfg, ros_context) as g:
@@ -243,8 +256,8 @@ def test_run_state_on_its_own_latched_topic_when_it_changes(ros_context):
 
 
 def test_realtime_graph_runs_and_counts_late_cycles(ros_context):
-    cfg = params.validate(dict(path='circle', timing='realtime', rate=100.0, max_steps=120,
-                               jacobian_init='surrogate'))
+    cfg = params.validate({'path': 'circle', 'timing': 'realtime', 'rate': 100.0, 'max_steps': 120,
+                           'jacobian_init': 'surrogate'})
     N = total_steps(cfg, path_for(cfg))
     with InProcessGraph(cfg, ros_context) as g:
         assert g.run(30)
@@ -269,10 +282,14 @@ def test_realtime_graph_runs_and_counts_late_cycles(ros_context):
 
 
 def test_realtime_graph_with_a_delay_probes_it_and_tracks(ros_context):
-    """Realtime, measurements one step late: the probe measures the delay (at least 1: a
-    late answer adds to it), announces the start, and the loop tracks the path to the end."""
-    cfg = params.validate(dict(path='circle', timing='realtime', rate=100.0, max_steps=200,
-                               delay_steps=1))
+    """
+    Realtime, measurements one step late.
+
+    The probe measures the delay (at least 1: a late answer adds to it), announces the start, and
+    the loop tracks the path to the end.
+    """
+    cfg = params.validate({'path': 'circle', 'timing': 'realtime', 'rate': 100.0, 'max_steps': 200,
+                           'delay_steps': 1})
     with InProcessGraph(cfg, ros_context) as g:
         assert g.run(60), f'graph did not finish: last step {g.monitor.last_step}'
         mon = g.monitor

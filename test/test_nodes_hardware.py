@@ -12,10 +12,13 @@
 # See the License for the specific language governing permissions and
 # limitations under the License.
 
-"""``plant: hardware`` against the simulated lab robot (issue #23): the graph drives a
-robot that speaks only its standard topics (Float64MultiArray position commands, a
-driver's /joint_states in its own joint order, a PoseStamped tracker in a rotated and
-shifted frame, 5 ms late), tracks, and holds while the tracker is gone."""
+"""
+``plant: hardware`` against the simulated lab robot (issue #23).
+
+The graph drives a robot that speaks only its standard topics (Float64MultiArray position commands,
+a driver's /joint_states in its own joint order, a PoseStamped tracker in a rotated and shifted
+frame, 5 ms late), tracks, and holds while the tracker is gone.
+"""
 from __future__ import annotations
 
 import math
@@ -33,11 +36,12 @@ QZ = (0.0, 0.0, math.sin(math.pi / 4), math.cos(math.pi / 4))
 
 
 def _cfg(**kw):
-    return params.validate(dict(dict(
-        plant='hardware', timing='realtime', rate=50.0, path='circle', max_steps=300,
-        jacobian_init='surrogate', tracker_rotation=QZ, tracker_translation=(0.1, 0.2, 0.0),
-        tracker_frame='mocap', hw_joint_names='stage_joint,left_joint,right_joint',
-        max_age=0.1), **kw))
+    return params.validate(dict({
+        'plant': 'hardware', 'timing': 'realtime', 'rate': 50.0, 'path': 'circle',
+        'max_steps': 300, 'jacobian_init': 'surrogate', 'tracker_rotation': QZ,
+        'tracker_translation': (0.1, 0.2, 0.0),
+        'tracker_frame': 'mocap', 'hw_joint_names': 'stage_joint,left_joint,right_joint',
+        'max_age': 0.1}, **kw))
 
 
 def _run(ros_context, cfg, during=None, timeout=120.0):
@@ -57,10 +61,10 @@ def _run(ros_context, cfg, during=None, timeout=120.0):
             done = g.run(timeout)
             m = g.monitor
             hw = g.nodes[params.PLANT].hw
-            facts = dict(done=done, tips=dict(m.tips), refs=dict(m.refs),
-                         joints=dict(m.joints), sent=hw.sent, stale=hw.stale_ticks,
-                         commands=sim.commands, statuses=list(m.status_log),
-                         diagnosis=g.nodes[params.PLANT]._diagnose())
+            facts = {'done': done, 'tips': dict(m.tips), 'refs': dict(m.refs),
+                     'joints': dict(m.joints), 'sent': hw.sent, 'stale': hw.stale_ticks,
+                     'commands': sim.commands, 'statuses': list(m.status_log),
+                     'diagnosis': g.nodes[params.PLANT]._diagnose()}
             g.executor.remove_node(sim)
     finally:
         sim.destroy_node()
@@ -68,10 +72,14 @@ def _run(ros_context, cfg, during=None, timeout=120.0):
 
 
 def test_the_graph_drives_a_robot_behind_its_standard_topics(ros_context):
-    """What this test holds on any machine: the run completes on the robot's own topics,
-    the commands reached its servo, measurement 0 is the robot at home seen through the
-    tracker's transform (the task frame) with the tensions by joint name. How well it
-    tracks in realtime depends on the machine's load: benchmarks/bench_hardware.py."""
+    """
+    What this test holds on any machine.
+
+    The run completes on the robot's own topics, the commands reached its servo, measurement 0 is
+    the robot at home seen through the tracker's transform (the task frame) with the tensions by
+    joint name. How well it tracks in realtime depends on the machine's load:
+    benchmarks/bench_hardware.py.
+    """
     from continuum_control.core.quasistatic import SurrogatePlant
 
     cfg = _cfg()
@@ -121,10 +129,13 @@ def test_a_lost_tracker_holds_the_robot_and_it_goes_on_when_it_is_back(ros_conte
 
 
 def test_a_jumping_tracker_is_refused_by_the_tip_gate_and_the_run_goes_on(ros_context):
-    """Item 7: the tracker jumps 50 mm (another marker taken for the tip) for a while: its
-    tips are refused by the controller's tip-jump gate (counted per gate, the steps held,
-    nothing commanded from them; a jump that stays is taken once tip_jump_max times the
-    steps since covers it, here after 5) and the run goes on to its end."""
+    """
+    Item 7: the tracker jumps 50 mm (another marker taken for the tip) for a while.
+
+    Its tips are refused by the controller's tip-jump gate (counted per gate, the steps held,
+    nothing commanded from them; a jump that stays is taken once tip_jump_max times the steps since
+    covers it, here after 5) and the run goes on to its end.
+    """
     import time
 
     from geometry_msgs.msg import PoseStamped
@@ -176,9 +187,12 @@ def test_the_graph_in_the_drivers_namespace_is_refused(ros_context):
 
 
 def test_bad_robot_input_is_dropped_named_and_the_node_stays_alive(ros_context):
-    """Item 7: a pose in the wrong frame, a joint state without one of the joints, a
-    non-finite pose: each dropped and counted on its topic with the reason; a robot whose
-    command topic nobody takes does not start, saying so; the plant node stays alive."""
+    """
+    Item 7: a pose in the wrong frame, a joint state without one of the joints.
+
+    A non-finite pose: each dropped and counted on its topic with the reason; a robot whose command
+    topic nobody takes does not start, saying so; the plant node stays alive.
+    """
     from conftest import spin_until
     from continuum_control.nodes.graph import overrides
     from continuum_control.nodes.plant_node import PlantNode

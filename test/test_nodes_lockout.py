@@ -33,7 +33,7 @@ from continuum_control.core import gates, params  # noqa: E402, I100
 from continuum_control.core.status import StepCode  # noqa: E402
 from continuum_control.nodes.graph import InProcessGraph  # noqa: E402
 
-LOCKED = dict(jacobian_init='surrogate', path='circle', max_steps=600, delay_steps=10)
+LOCKED = {'jacobian_init': 'surrogate', 'path': 'circle', 'max_steps': 600, 'delay_steps': 10}
 
 
 def _faulted(m):

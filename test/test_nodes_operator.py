@@ -12,9 +12,13 @@
 # See the License for the specific language governing permissions and
 # limitations under the License.
 
-"""The controller's ~/enable, ~/hold, ~/resume services (std_srvs/Trigger, issue #23 item 4)
-on a running graph: with require_enable nothing moves until enable; hold keeps the robot
-where it is; a call in the wrong state is refused with the reason; the node stays alive."""
+"""
+The controller's ~/enable, ~/hold, ~/resume services.
+
+(std_srvs/Trigger, issue #23 item 4) on a running graph: with require_enable nothing moves until
+enable; hold keeps the robot where it is; a call in the wrong state is refused with the reason; the
+node stays alive.
+"""
 from __future__ import annotations
 
 import numpy as np
@@ -32,8 +36,8 @@ def test_enable_hold_resume_on_a_live_graph(ros_context):
     from rclpy.node import Node
     from std_srvs.srv import Trigger
 
-    cfg = params.validate(dict(jacobian_init='surrogate', path='circle', max_steps=200,
-                               require_enable=True))
+    cfg = params.validate({'jacobian_init': 'surrogate', 'path': 'circle', 'max_steps': 200,
+                           'require_enable': True})
     with InProcessGraph(cfg, ros_context) as g:
         client = Node('operator', context=ros_context)
         g.executor.add_node(client)
@@ -77,7 +81,7 @@ def test_enable_hold_resume_on_a_live_graph(ros_context):
     # the same run as one never held: lockstep pauses change nothing of its numbers
     from continuum_control.core.loop import run_closed_loop
 
-    log = run_closed_loop(params.validate(dict(jacobian_init='surrogate', path='circle',
-                                               max_steps=200)))
+    log = run_closed_loop(params.validate({'jacobian_init': 'surrogate', 'path': 'circle',
+                                           'max_steps': 200}))
     x, _ = m.series(len(log))
     assert float(np.nanmax(np.abs(x - log.x))) <= 1e-9

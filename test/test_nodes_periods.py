@@ -12,11 +12,14 @@
 # See the License for the specific language governing permissions and
 # limitations under the License.
 
-"""The lower rates of the derivable topics, in the lockstep graph (one process): the
-plant's ``backbone_shape`` on the steps that are a multiple of ``shape_period`` (each the
-shape of its step, exact), the estimator's latched ``jacobian`` / ``stiffness`` at most once
-per ``matrix_period`` of simulated time, each one a revision its status carried; the run
-itself is the in-process loop's either way."""
+"""
+The lower rates of the derivable topics, in the lockstep graph (one process).
+
+The plant's ``backbone_shape`` on the steps that are a multiple of ``shape_period`` (each the shape
+of its step, exact), the estimator's latched ``jacobian`` / ``stiffness`` at most once per
+``matrix_period`` of simulated time, each one a revision its status carried; the run itself is the
+in-process loop's either way.
+"""
 from __future__ import annotations
 
 import numpy as np
@@ -33,8 +36,11 @@ from continuum_control.nodes.graph import InProcessGraph  # noqa: E402
 
 
 def _listen(cfg, ctx):
-    """Run the graph with a listener on the three topics; (monitor, shapes {step: (P, 3)},
-    [J], [K] in arrival order)."""
+    """
+    Run the graph with a listener on the three topics.
+
+    (monitor, shapes {step: (P, 3)}, [J], [K] in arrival order).
+    """
     from rclpy.node import Node
     from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
     from std_msgs.msg import Float64MultiArray
@@ -83,9 +89,9 @@ def _first_step(est: dict, M: np.ndarray, key: str) -> int:
 @pytest.mark.parametrize('shape_period, matrix_period', [(7, 0.1), (1, 0.0)],
                          ids=['lower-rates', 'every-step'])
 def test_shape_and_matrices_at_their_periods(ros_context, shape_period, matrix_period):
-    cfg = params.validate(dict(path='circle', max_steps=150, plant='mechanics',
-                               estimate_stiffness=True, shape_period=shape_period,
-                               matrix_period=matrix_period, measurement_timeout=5.0))
+    cfg = params.validate({'path': 'circle', 'max_steps': 150, 'plant': 'mechanics',
+                           'estimate_stiffness': True, 'shape_period': shape_period,
+                           'matrix_period': matrix_period, 'measurement_timeout': 5.0})
     # (a long measurement_timeout: a stall of the loaded machine re-publishes nothing)
     log = run_closed_loop(cfg, record_backbone=True)
     mon, shapes, Js, Ks = _listen(cfg, ros_context)
@@ -120,8 +126,11 @@ def test_shape_and_matrices_at_their_periods(ros_context, shape_period, matrix_p
 
 
 def test_plant_sends_the_shape_on_its_first_step_and_the_multiples(ros_context, spin):
-    """A plant that starts at step k (resumed) sends the shape of k, then on the
-    multiples of shape_period only (a re-published step as its step)."""
+    """
+    A plant that starts at step k (resumed) sends the shape of k.
+
+    Then on the multiples of shape_period only (a re-published step as its step).
+    """
     from continuum_control.nodes.plant_node import PlantNode
     from rclpy.executors import SingleThreadedExecutor
     from rclpy.node import Node

@@ -137,8 +137,11 @@ def test_controller_status_round_trip_and_keys():
 
 
 def test_tracking_start_and_probe_report_round_trip():
-    """The probe-complete status carries the probe report and track_start exactly; later
-    statuses track_start only; the estimator echoes track_start and the delay."""
+    """
+    The probe-complete status carries the probe report and track_start exactly.
+
+    Later statuses track_start only; the estimator echoes track_start and the delay.
+    """
     J = np.random.default_rng(2).normal(size=(2, 3))
     K = np.diag([90.0, 400.0, 400.0])
     sx, stau, band = np.array([1e-7, 2.5e-6]), np.array([1e-5, 3e-3, 2e-3]), np.array(

@@ -12,7 +12,8 @@
 # See the License for the specific language governing permissions and
 # limitations under the License.
 
-"""A node that stalled for longer than ``wire.MAX_AHEAD`` steps rejoins the run.
+"""
+A node that stalled for longer than ``wire.MAX_AHEAD`` steps rejoins the run.
 
 A stamp more than ``MAX_AHEAD`` steps ahead of a node's last step is refused (a stray or
 hostile far-future stamp). A node that stalled (or was withheld) for longer used to be
@@ -67,7 +68,7 @@ def test_estimator_rejoins_far_ahead_on_the_plants_pair_and_drops_a_single_stray
     from test_nodes_resync import _pair, _script, EST_INPUTS
     from test_nodes_safety import _close, _measurement, _rig, RATE
 
-    cfg = params.validate(dict(jacobian_init='surrogate', estimate_stiffness=True))
+    cfg = params.validate({'jacobian_init': 'surrogate', 'estimate_stiffness': True})
     est, h, ex = _rig(ros_context, params.ESTIMATOR, cfg, ('jacobian_estimator/status',),
                       EST_INPUTS)
     out = h.got['jacobian_estimator/status']
@@ -90,7 +91,7 @@ def test_estimator_rejoins_far_ahead_on_the_plants_pair_and_drops_a_single_stray
                 assert est.last_k == 4
             _measurement(h, k, x[i], y[i], tau[i], np.zeros(cfg.n_act))
             if i != 5:   # the first far tip is refused (only its joint_states confirm it)
-                assert answered(k), f"no estimator status for step {k} (last {est.last_k})"
+                assert answered(k), f'no estimator status for step {k} (last {est.last_k})'
     finally:
         _close(ex, est, h)
     got = {s.step: s for s in out}
@@ -126,8 +127,8 @@ def test_estimator_withheld_for_more_than_max_ahead_steps_rejoins_the_graph(
     from continuum_control.nodes.graph import InProcessGraph
     from test_nodes_resync import assert_estimator_followed
 
-    cfg = params.validate(dict(path='circle', max_steps=1400, measurement_timeout=0.25,
-                               lockstep_wait=False))
+    cfg = params.validate({'path': 'circle', 'max_steps': 1400, 'measurement_timeout': 0.25,
+                           'lockstep_wait': False})
     P = probe_step_count(cfg)
     N = total_steps(cfg, path_for(cfg))
     with InProcessGraph(cfg, ros_context) as g:
@@ -150,16 +151,19 @@ def test_estimator_withheld_for_more_than_max_ahead_steps_rejoins_the_graph(
 
 @pytest.mark.ros
 def test_a_stopped_estimator_only_makes_lockstep_slower(ros_context, capfd):
-    """Issue 22 item 14: the estimator stops reading for 3 s (ten measurement timeouts;
-    its node is there: a stopped or starved process): the lockstep graph waits for it,
-    says so once, re-publishes its last answer, and the run equals the in-process loop
-    to 1e-9 m, every step."""
+    """
+    Issue 22 item 14: the estimator stops reading for 3 s.
+
+    (ten measurement timeouts; its node is there: a stopped or starved process): the lockstep graph
+    waits for it, says so once, re-publishes its last answer, and the run equals the in-process
+    loop to 1e-9 m, every step.
+    """
     pytest.importorskip('rclpy')
     from continuum_control.core import params
     from continuum_control.core.loop import run_closed_loop
     from continuum_control.nodes.graph import InProcessGraph
 
-    cfg = params.validate(dict(path='circle', max_steps=300, measurement_timeout=0.25))
+    cfg = params.validate({'path': 'circle', 'max_steps': 300, 'measurement_timeout': 0.25})
     log = run_closed_loop(cfg)
     P, N = log.probe_steps, len(log)
     with InProcessGraph(cfg, ros_context) as g:
@@ -192,8 +196,8 @@ def test_controller_restarted_mid_run_takes_the_probes_dead_band_and_noise(
     from continuum_control.nodes.graph import InProcessGraph
     from test_nodes_safety import _tracking_from
 
-    cfg = params.validate(dict(path='square', max_steps=250, measurement_timeout=0.25,
-                               backlash=1e-4))
+    cfg = params.validate({'path': 'square', 'max_steps': 250, 'measurement_timeout': 0.25,
+                           'backlash': 1e-4})
     with InProcessGraph(cfg, ros_context) as g:
         mon = g.monitor
         first = g.nodes[params.CONTROLLER]
@@ -224,11 +228,14 @@ def test_controller_restarted_mid_run_takes_the_probes_dead_band_and_noise(
 @pytest.mark.ros
 def test_controller_and_estimator_killed_together_rejoin_with_the_saved_model(
         ros_context, capfd, tmp_path):
-    """Issue 22 item 8: the controller and the estimator gone at once (kill -9 of both):
-    the latched J went with its writer, the new controller has none. The estimator saved
-    its model after every step (``state_file``, as the bringup runs it): restarted, it
-    takes it back and latches J and K at once, so the new controller tracks with them;
-    no step waits for a Jacobian and the run ends on the path."""
+    """
+    Issue 22 item 8: the controller and the estimator gone at once (kill -9 of both).
+
+    The latched J went with its writer, the new controller has none. The estimator saved its model
+    after every step (``state_file``, as the bringup runs it): restarted, it takes it back and
+    latches J and K at once, so the new controller tracks with them; no step waits for a Jacobian
+    and the run ends on the path.
+    """
     pytest.importorskip('rclpy')
     from continuum_control.core import params
     from continuum_control.core.loop import total_steps
@@ -238,8 +245,8 @@ def test_controller_and_estimator_killed_together_rejoin_with_the_saved_model(
     from continuum_control.nodes.graph import InProcessGraph
     from rclpy.parameter import Parameter
 
-    cfg = params.validate(dict(path='circle', max_steps=500, measurement_timeout=0.25,
-                               estimate_stiffness=True, plant='mechanics'))
+    cfg = params.validate({'path': 'circle', 'max_steps': 500, 'measurement_timeout': 0.25,
+                           'estimate_stiffness': True, 'plant': 'mechanics'})
     P = probe_step_count(cfg)
     N = total_steps(cfg, path_for(cfg))
     state = [Parameter('state_file', value=str(tmp_path / 'jacobian_estimator.state'))]

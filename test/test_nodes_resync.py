@@ -12,7 +12,8 @@
 # See the License for the specific language governing permissions and
 # limitations under the License.
 
-"""A lockstep estimator that lost the inputs of some steps re-synchronises.
+"""
+A lockstep estimator that lost the inputs of some steps re-synchronises.
 
 In lockstep the estimator takes measurements one step at a time (``core/identity.py``
 ``StampOrder``). When every input of a step never reaches it (a DDS reader queue that
@@ -62,9 +63,12 @@ def _pair(h, k, dy):
 
 
 def assert_estimator_followed(mon, later, N: int) -> None:
-    """After its return the estimator updates again on every step of ``later``, the
-    controller takes its J at every one of them (age 0, the same J), and every step of the
-    N-step run was answered."""
+    """
+    After its return the estimator updates again on every step of ``later``.
+
+    The controller takes its J at every one of them (age 0, the same J), and every step of the
+    N-step run was answered.
+    """
     assert all(k in mon.est and mon.est[k].code in (EstimatorCode.UPDATED,
                                                     EstimatorCode.SKIPPED) for k in later)
     assert all(mon.status[k].values['jacobian_age_steps'] == '0' for k in later)
@@ -73,7 +77,7 @@ def assert_estimator_followed(mon, later, N: int) -> None:
 
 
 def test_estimator_resyncs_after_losing_every_input_of_a_step(ros_context, capfd):
-    cfg = params.validate(dict(jacobian_init='surrogate', estimate_stiffness=True))
+    cfg = params.validate({'jacobian_init': 'surrogate', 'estimate_stiffness': True})
     est, h, ex = _rig(ros_context, params.ESTIMATOR, cfg, ('jacobian_estimator/status',),
                       EST_INPUTS)
     out = h.got['jacobian_estimator/status']
@@ -135,8 +139,8 @@ def test_estimator_that_lost_its_queue_resyncs_and_the_controller_follows_it_aga
     from continuum_control.nodes.graph import InProcessGraph
     from continuum_control.topics import QOS_DEPTH, STATE
 
-    cfg = params.validate(dict(path='circle', max_steps=700, measurement_timeout=0.25,
-                               lockstep_wait=False))
+    cfg = params.validate({'path': 'circle', 'max_steps': 700, 'measurement_timeout': 0.25,
+                           'lockstep_wait': False})
     P = probe_step_count(cfg)
     N = total_steps(cfg, path_for(cfg))
     with InProcessGraph(cfg, ros_context) as g:
@@ -170,7 +174,7 @@ def test_a_measurement_ahead_is_held_until_the_late_one_before_it_comes(ros_cont
     # tip 6 is lost, joint_states 6 comes late (after tip 7): tip 7 is held, not dropped,
     # and taken once joint_states 6 moved the order on; no resync (step 7 is not ahead
     # any more), step 7 has no pair (no tip 6), step 8 updates again
-    cfg = params.validate(dict(jacobian_init='surrogate', estimate_stiffness=True))
+    cfg = params.validate({'jacobian_init': 'surrogate', 'estimate_stiffness': True})
     est, h, ex = _rig(ros_context, params.ESTIMATOR, cfg, ('jacobian_estimator/status',),
                       EST_INPUTS)
     out = h.got['jacobian_estimator/status']
@@ -219,14 +223,17 @@ def _send_pair(h, k: int, dy, phase: str) -> None:
 @pytest.mark.ros
 @pytest.mark.parametrize('phase', ['probe', 'track'])
 def test_a_pair_later_than_the_next_measurements_is_waited_for(ros_context, capfd, phase):
-    """Measurements 3 and 4 come before the pairs of steps 2 and 3 (different DDS writers:
-    any order; the free-running probe outruns a slow estimator): lockstep waits for the
-    pair (each topic comes in order, so it can still come), and every step is answered
-    with its pair: nothing dropped, nothing counted, the same answers as in order (issue
-    22 item 14: a slow machine changes nothing)."""
+    """
+    Measurements 3 and 4 come before the pairs of steps 2 and 3.
+
+    (different DDS writers: any order; the free-running probe outruns a slow estimator): lockstep
+    waits for the pair (each topic comes in order, so it can still come), and every step is
+    answered with its pair: nothing dropped, nothing counted, the same answers as in order (issue
+    22 item 14: a slow machine changes nothing).
+    """
     track = phase == 'track'
-    cfg = params.validate(dict(jacobian_init='surrogate' if track else 'probe',
-                               estimate_stiffness=True))
+    cfg = params.validate({'jacobian_init': 'surrogate' if track else 'probe',
+                           'estimate_stiffness': True})
     est, h, ex = _rig(ros_context, params.ESTIMATOR, cfg, ('jacobian_estimator/status',),
                       EST_INPUTS)
     out = h.got['jacobian_estimator/status']
@@ -266,9 +273,13 @@ def test_a_pair_later_than_the_next_measurements_is_waited_for(ros_context, capf
 
 @pytest.mark.ros
 def test_a_pair_lost_for_good_is_not_waited_for(ros_context, capfd):
-    """The pair of step 2 never comes and that of step 3 does (each topic in order: 2
-    cannot come any more): step 3 is answered without an update, step 4 with its pair."""
-    cfg = params.validate(dict(jacobian_init='surrogate', estimate_stiffness=True))
+    """
+    The pair of step 2 never comes and that of step 3 does.
+
+    (each topic in order: 2 cannot come any more): step 3 is answered without an update, step 4
+    with its pair.
+    """
+    cfg = params.validate({'jacobian_init': 'surrogate', 'estimate_stiffness': True})
     est, h, ex = _rig(ros_context, params.ESTIMATOR, cfg, ('jacobian_estimator/status',),
                       EST_INPUTS)
     out = h.got['jacobian_estimator/status']

@@ -12,7 +12,8 @@
 # See the License for the specific language governing permissions and
 # limitations under the License.
 
-"""Bad input, stale data, a missing estimator, restarted nodes and live parameters.
+"""
+Bad input, stale data, a missing estimator, restarted nodes and live parameters.
 
 The controller's decisions themselves are tested without ROS in test_core_session.py
 (a controller joining during the probe, the lock-out, every hold and wait); these tests
@@ -101,7 +102,7 @@ def _close(ex, *nodes):
 # --------------------------------------------------------------------------------------
 
 def test_plant_drops_bad_commands_ignores_old_ones_and_republishes(ros_context, capfd):
-    cfg = params.validate(dict(measurement_timeout=0.3))
+    cfg = params.validate({'measurement_timeout': 0.3})
     plant, h, ex = _rig(ros_context, params.PLANT, cfg, ('tip', 'joint_states'), ('command',))
     try:
         tips = h.got['tip']
@@ -147,7 +148,7 @@ def _est_status(k, J, K, code=EstimatorCode.UPDATED):
 
 
 def test_controller_holds_on_each_bad_input_and_recovers(ros_context, capfd):
-    cfg = params.validate(dict(jacobian_init='surrogate', path='circle'))
+    cfg = params.validate({'jacobian_init': 'surrogate', 'path': 'circle'})
     ctrl, h, ex = _rig(ros_context, params.CONTROLLER, cfg, ('command', 'controller/status'),
                        ('tip', 'joint_states', 'reference', 'jacobian_estimator/status'))
     J, K = surrogate_jacobian(cfg)
@@ -170,12 +171,12 @@ def test_controller_holds_on_each_bad_input_and_recovers(ros_context, capfd):
 
     try:
         cases = [
-            ('tip', dict(tip=protocol.point_msg(stamp_from_step(0, RATE), [math.nan, 0.0]))),
-            ('joint_states', dict(joints=protocol.joint_state_msg(
-                stamp_from_step(1, RATE), y[:2], [0.0] * 2, tau[:2]))),
-            ('reference', dict(ref=protocol.point_msg(stamp_from_step(2, RATE),
-                                                      [math.inf, 0.0]))),
-            ('jacobian_estimator/status', dict(est=_est_status(3, np.ones((1, 5)), K))),
+            ('tip', {'tip': protocol.point_msg(stamp_from_step(0, RATE), [math.nan, 0.0])}),
+            ('joint_states', {'joints': protocol.joint_state_msg(
+                stamp_from_step(1, RATE), y[:2], [0.0] * 2, tau[:2])}),
+            ('reference', {'ref': protocol.point_msg(stamp_from_step(2, RATE),
+                                                     [math.inf, 0.0])}),
+            ('jacobian_estimator/status', {'est': _est_status(3, np.ones((1, 5)), K)}),
         ]
         for k, (topic, bad) in enumerate(cases):
             send_step(k, **bad)
@@ -199,7 +200,7 @@ def test_controller_holds_on_each_bad_input_and_recovers(ros_context, capfd):
 
 
 def test_estimator_drops_bad_inputs_and_pairs_the_good_ones(ros_context):
-    cfg = params.validate(dict(jacobian_init='surrogate', estimate_stiffness=True))
+    cfg = params.validate({'jacobian_init': 'surrogate', 'estimate_stiffness': True})
     est, h, ex = _rig(ros_context, params.ESTIMATOR, cfg,
                       ('jacobian_estimator/status',),
                       ('tip', 'joint_states', 'command', 'controller/status'))
@@ -241,8 +242,8 @@ def test_estimator_drops_bad_inputs_and_pairs_the_good_ones(ros_context):
 
 def test_restarted_controller_takes_the_latched_jacobian(ros_context):
     """A controller that joins mid-run with no estimator status takes the latched J/K."""
-    cfg = params.validate(dict(path='circle', measurement_timeout=0.2,
-                               estimate_stiffness=True))
+    cfg = params.validate({'path': 'circle', 'measurement_timeout': 0.2,
+                           'estimate_stiffness': True})
     P = probe_step_count(cfg)
     k = P + 5
     h = Harness(ros_context, ('command', 'controller/status'),
@@ -274,10 +275,12 @@ def test_restarted_controller_takes_the_latched_jacobian(ros_context):
 
 
 def test_trajectory_drops_bad_tips_and_answers_good_ones(ros_context):
-    """It answers nothing until the controller's run state announces the tracking start,
-    then the buffered tips from that start on (not the probe's, not the bad one), then each
-    tip."""
-    cfg = params.validate(dict(path='pentagon'))
+    """
+    It answers nothing until the controller's run state announces the tracking start.
+
+    Then the buffered tips from that start on (not the probe's, not the bad one), then each tip.
+    """
+    cfg = params.validate({'path': 'pentagon'})
     traj, h, ex = _rig(ros_context, params.TRAJECTORY, cfg, ('reference',),
                        ('tip', 'controller/phase'))
     P = 37   # announced, whatever the nominal probe length
@@ -315,9 +318,13 @@ def test_trajectory_drops_bad_tips_and_answers_good_ones(ros_context):
 
 
 def test_trajectory_realtime_sends_each_reference_one_step_ahead(ros_context):
-    """Realtime: tip k brings the reference of step k+1 (and k's only when it was not sent
-    ahead): each step's reference once, in step order, each the path's point for its step."""
-    cfg = params.validate(dict(path='square', timing='realtime', jacobian_init='surrogate'))
+    """
+    Realtime: tip k brings the reference of step k+1.
+
+    (and k's only when it was not sent ahead): each step's reference once, in step order, each the
+    path's point for its step.
+    """
+    cfg = params.validate({'path': 'square', 'timing': 'realtime', 'jacobian_init': 'surrogate'})
     traj, h, ex = _rig(ros_context, params.TRAJECTORY, cfg, ('reference',),
                        ('tip', 'controller/phase'))
     refs = h.got['reference']
@@ -341,7 +348,7 @@ def test_trajectory_realtime_sends_each_reference_one_step_ahead(ros_context):
 
 
 def test_live_parameter_changes_reach_the_core(ros_context):
-    cfg = params.validate(dict(jacobian_init='surrogate'))
+    cfg = params.validate({'jacobian_init': 'surrogate'})
     ctrl = make_node(params.CONTROLLER, cfg, context=ros_context)
     est = make_node(params.ESTIMATOR, cfg, context=ros_context)
     try:
@@ -373,7 +380,7 @@ def _tracking_from(g, step, timeout=30.0):
 
 
 def test_stale_measurements_stop_the_controller_until_they_return(ros_context):
-    cfg = params.validate(dict(path='square', max_steps=120, measurement_timeout=0.25))
+    cfg = params.validate({'path': 'square', 'max_steps': 120, 'measurement_timeout': 0.25})
     P = probe_step_count(cfg)
     N = total_steps(cfg, path_for(cfg))
     with InProcessGraph(cfg, ros_context) as g:
@@ -396,8 +403,8 @@ def test_stale_measurements_stop_the_controller_until_they_return(ros_context):
 
 
 def test_estimator_gone_then_restarted_rejoins(ros_context):
-    cfg = params.validate(dict(path='circle', max_steps=400, measurement_timeout=0.25,
-                               jacobian_max_age=0.3))
+    cfg = params.validate({'path': 'circle', 'max_steps': 400, 'measurement_timeout': 0.25,
+                           'jacobian_max_age': 0.3})
     P = probe_step_count(cfg)
     N = total_steps(cfg, path_for(cfg))
     with InProcessGraph(cfg, ros_context) as g:
@@ -435,7 +442,7 @@ def test_estimator_gone_then_restarted_rejoins(ros_context):
 
 
 def test_controller_restarted_mid_run_carries_on(ros_context):
-    cfg = params.validate(dict(path='square', max_steps=250, measurement_timeout=0.25))
+    cfg = params.validate({'path': 'square', 'max_steps': 250, 'measurement_timeout': 0.25})
     P = probe_step_count(cfg)
     N = total_steps(cfg, path_for(cfg))
     log = run_closed_loop(cfg)
@@ -461,10 +468,14 @@ def test_controller_restarted_mid_run_carries_on(ros_context):
 
 
 def test_controller_restarted_after_a_measured_delay_learns_start_and_delay(ros_context):
-    """With a delay the probe is longer than nominal: a restarted controller takes the
-    tracking start and the delay from the estimator's echo, not from the nominal length."""
-    cfg = params.validate(dict(path='square', max_steps=200, measurement_timeout=0.25,
-                               delay_steps=2))
+    """
+    With a delay the probe is longer than nominal.
+
+    A restarted controller takes the tracking start and the delay from the estimator's echo, not
+    from the nominal length.
+    """
+    cfg = params.validate({'path': 'square', 'max_steps': 200, 'measurement_timeout': 0.25,
+                           'delay_steps': 2})
     log = run_closed_loop(cfg)
     start = log.probe_steps
     assert start > probe_step_count(cfg)
@@ -490,11 +501,14 @@ def test_controller_restarted_after_a_measured_delay_learns_start_and_delay(ros_
 
 
 def test_trajectory_restarted_mid_run_learns_the_start_from_the_statuses(ros_context):
-    """A restarted trajectory does not know where tracking started: it learns it from the
-    controller's latched run state (controller/phase) as it subscribes (at most one step
-    held for want of a reference) and the run goes on."""
-    cfg = params.validate(dict(path='square', max_steps=200, measurement_timeout=0.25,
-                               delay_steps=1))
+    """
+    A restarted trajectory does not know where tracking started.
+
+    It learns it from the controller's latched run state (controller/phase) as it subscribes (at
+    most one step held for want of a reference) and the run goes on.
+    """
+    cfg = params.validate({'path': 'square', 'max_steps': 200, 'measurement_timeout': 0.25,
+                           'delay_steps': 1})
     log = run_closed_loop(cfg)
     start, N = log.probe_steps, len(log)
     with InProcessGraph(cfg, ros_context) as g:
@@ -511,11 +525,11 @@ def test_trajectory_restarted_mid_run_learns_the_start_from_the_statuses(ros_con
     held = [s for s in mon.status_log if s.step > k_stop and s.code == StepCode.HELD_STALE]
     assert len(held) <= 1 and all('no reference' in s.reason for s in held)
     assert all(np.array_equal(mon.refs[k], log.x_d[k]) for k in range(start, N) if k in mon.refs)
-    assert {k for k in range(k_stop + 3, N)} <= set(mon.refs)
+    assert set(range(k_stop + 3, N)) <= set(mon.refs)
 
 
 def test_plant_restart_starts_a_new_run_from_home(ros_context):
-    cfg = params.validate(dict(path='pentagon', max_steps=80, jacobian_init='surrogate'))
+    cfg = params.validate({'path': 'pentagon', 'max_steps': 80, 'jacobian_init': 'surrogate'})
     N = total_steps(cfg, path_for(cfg))
     log = run_closed_loop(cfg)
     with InProcessGraph(cfg, ros_context) as g:

@@ -12,11 +12,13 @@
 # See the License for the specific language governing permissions and
 # limitations under the License.
 
-"""Issue 11 on the ROS side: the nodes take n actuators and m task coordinates from the
-configuration. A spatial robot (4 tendons at 90 degrees, 3 at 120) runs through the real
-nodes in lockstep and computes what ``core.loop.run_closed_loop`` computes; its bag holds
-the configuration's joint names and 3-D tips. The planar messages are unchanged; a peer of
-another layout is named."""
+"""
+Issue 11 on the ROS side: the nodes take n actuators and m task coordinates from the configuration.
+
+A spatial robot (4 tendons at 90 degrees, 3 at 120) runs through the real nodes in lockstep and
+computes what ``core.loop.run_closed_loop`` computes; its bag holds the configuration's joint names
+and 3-D tips. The planar messages are unchanged; a peer of another layout is named.
+"""
 from __future__ import annotations
 
 from pathlib import Path
@@ -43,8 +45,11 @@ ROOT = Path(__file__).resolve().parents[1]
 
 
 def spatial(angles=(0.0, 90.0, 180.0, 270.0), **values) -> dict:
-    """A spatial surrogate robot with a tendon at each of ``angles`` [deg] (the brief's
-    4-tendon configuration for four)."""
+    """
+    Return a spatial surrogate robot with a tendon at each of ``angles`` [deg].
+
+    The brief's 4-tendon configuration for four.
+    """
     n = len(angles)
     na = n + 1
     out = {'task_space': 'spatial', 'tendon_angles': [float(a) for a in angles],
@@ -127,8 +132,12 @@ def test_a_command_with_the_wrong_joints_is_refused():
 
 
 def test_a_planar_reader_drops_the_tips_y_as_before():
-    """The planar robot never leaves its bending plane: a planar reader takes (x, z) and
-    drops y (checked finite), as it always did; a spatial reader keeps it."""
+    """
+    The planar robot never leaves its bending plane.
+
+    A planar reader takes (x, z) and drops y (checked finite), as it always did; a spatial reader
+    keeps it.
+    """
     msg = protocol.point_msg(_stamp(), np.array([0.01, 0.005, -0.002]))
     assert np.array_equal(protocol.parse_point(msg, 'tip'), [0.01, -0.002])
     assert np.array_equal(protocol.parse_point(msg, 'tip', 3), [0.01, 0.005, -0.002])
@@ -158,8 +167,11 @@ def test_statuses_of_a_spatial_robot_round_trip():
 # --- parameters ----------------------------------------------------------------------
 
 def test_a_spatial_start_declares_the_3d_defaults_it_uses(ros_context):
-    """A per-task array left at its planar default is declared with its 3-D lift, so
-    ``ros2 param get`` shows what the node uses."""
+    """
+    A per-task array left at its planar default is declared with its 3-D lift.
+
+    So ``ros2 param get`` shows what the node uses.
+    """
     given = [Parameter(k, value=v) for k, v in spatial().items()
              if k in ('task_space', 'tendon_angles', 'tau0', 'plant_stiffness',
                       'actuator_step_max', 'travel_min', 'travel_max')]
@@ -213,10 +225,13 @@ def test_layout_problem_names_what_differs():
 
 
 def test_a_spatial_plant_does_not_start_with_a_planar_graph(ros_context):
-    """Planar trajectory, estimator and controller; a spatial plant waiting for them: the
-    plant names the mismatch and holds measurement 0 (its messages would be dropped by
-    every peer); the controller names the plant."""
-    planar = params.validate(dict(path='square', max_steps=20))
+    """
+    Planar trajectory, estimator and controller.
+
+    A spatial plant waiting for them: the plant names the mismatch and holds measurement 0 (its
+    messages would be dropped by every peer); the controller names the plant.
+    """
+    planar = params.validate({'path': 'square', 'max_steps': 20})
     g = InProcessGraph(planar, ros_context,
                        sections=(params.TRAJECTORY, params.ESTIMATOR, params.CONTROLLER))
     try:
@@ -241,8 +256,11 @@ def test_a_spatial_plant_does_not_start_with_a_planar_graph(ros_context):
 # --- the graph -------------------------------------------------------------------------
 
 def _last_by_stamp(series, values):
-    """{step: value of the last message of that stamp} (a re-published measurement
-    repeats its stamp)."""
+    """
+    {step: value of the last message of that stamp}.
+
+    A re-published measurement repeats its stamp.
+    """
     ks = np.round(series.stamp / 1e7).astype(int)   # 100 Hz: 1e7 ns a step
     return {int(k): v for k, v in zip(ks, values)}
 
@@ -331,8 +349,12 @@ def test_spatial_graph_recorded_equals_the_in_process_loop(ros_context, tmp_path
 
 @pytest.mark.processes
 def test_bringup_runs_a_spatial_config_file_as_processes(tmp_path):
-    """``bringup --config <spatial params file> --path square``: five processes, one bag
-    with the 5 joint names and the 3-D tips of the in-process loop (to 1e-9 m)."""
+    """
+    ``bringup --config <spatial params file> --path square``.
+
+    Five processes, one bag with the 5 joint names and the 3-D tips of the in-process loop (to 1e-9
+    m).
+    """
     import os
     from pathlib import Path
     import subprocess

@@ -12,8 +12,12 @@
 # See the License for the specific language governing permissions and
 # limitations under the License.
 
-"""The live view and the diagnostics (issue #23, item 5): the viewer's markers against the
-plant's own shape, tip and path; every node's /diagnostics at a real level."""
+"""
+The live view and the diagnostics (issue #23, item 5).
+
+The viewer's markers against the plant's own shape, tip and path; every node's /diagnostics at a
+real level.
+"""
 from __future__ import annotations
 
 import numpy as np
@@ -32,8 +36,8 @@ def test_the_markers_are_the_plants_shape_tip_and_the_reference_path(ros_context
     from rclpy.node import Node
     from visualization_msgs.msg import MarkerArray
 
-    cfg = params.validate(dict(jacobian_init='surrogate', path='circle', max_steps=300,
-                               shape_period=1))
+    cfg = params.validate({'jacobian_init': 'surrogate', 'path': 'circle', 'max_steps': 300,
+                           'shape_period': 1})
     got: dict = {'markers': [], 'diag': {}}
     with InProcessGraph(cfg, ros_context) as g:
         viewer = ViewerNode(context=ros_context, parameter_overrides=overrides(
@@ -81,8 +85,11 @@ def test_the_markers_are_the_plants_shape_tip_and_the_reference_path(ros_context
 
 
 def _ws_frames(sock, want: int, timeout: float = 30.0) -> list[tuple[int, bytes]]:
-    """Read ``want`` WebSocket frames (opcode, payload) from a connected socket (server
-    frames are not masked); fewer when the time is up."""
+    """
+    Read ``want`` WebSocket frames (opcode, payload) from a connected socket.
+
+    (server frames are not masked); fewer when the time is up.
+    """
     import time as _time
 
     out, buf, end = [], b'', _time.monotonic() + timeout
@@ -113,8 +120,12 @@ def _ws_frames(sock, want: int, timeout: float = 30.0) -> list[tuple[int, bytes]
 
 
 def test_the_foxglove_server_serves_the_scene_and_the_tensions(ros_context):
-    """foxglove_port: a Foxglove client (the WebSocket protocol, spoken here by hand)
-    connects and is offered the scene (foxglove.SceneUpdate) and the tensions (JSON)."""
+    """
+    foxglove_port: a Foxglove client.
+
+    (the WebSocket protocol, spoken here by hand) connects and is offered the scene
+    (foxglove.SceneUpdate) and the tensions (JSON).
+    """
     pytest.importorskip('foxglove')
     import base64
     import json
@@ -128,7 +139,7 @@ def test_the_foxglove_server_serves_the_scene_and_the_tensions(ros_context):
     with socket.socket() as s:   # a free port
         s.bind(('127.0.0.1', 0))
         port = s.getsockname()[1]
-    cfg = params.validate(dict(path='circle'))
+    cfg = params.validate({'path': 'circle'})
     viewer = ViewerNode(context=ros_context, parameter_overrides=overrides(
         params.CONTROLLER, cfg) + [Parameter('foxglove_port', value=port)])
     try:
@@ -159,12 +170,16 @@ def test_the_foxglove_server_serves_the_scene_and_the_tensions(ros_context):
 
 
 def test_the_frames_go_on_tf_where_tf2_msgs_is_installed(ros_context):
-    """A ROS 2 install (tf2_msgs; no wheel of it here): base -> task on /tf_static, base ->
-    tip at the measured tip on /tf; without it the viewer says so and draws markers only."""
+    """
+    A ROS 2 install (tf2_msgs; no wheel of it here).
+
+    Base -> task on /tf_static, base -> tip at the measured tip on /tf; without it the viewer says
+    so and draws markers only.
+    """
     from continuum_control.nodes.graph import overrides
     from continuum_control.nodes.viewer_node import task_to_base, TIP_FRAME, ViewerNode
 
-    cfg = params.validate(dict(path='circle'))
+    cfg = params.validate({'path': 'circle'})
     viewer = ViewerNode(context=ros_context,
                         parameter_overrides=overrides(params.CONTROLLER, cfg))
     try:

@@ -70,9 +70,12 @@ def test_a_failed_run_is_judged_failed_not_on_its_deviation(tmp_path, capsys):
 
 
 def test_better_only_on_a_set_up_at_least_as_hard_as_the_papers():
-    """The paper simulated the affine map and does not state its noise: a noiseless
-    surrogate run below the paper's range is 'lower (easier set-up)', not 'better'; a
-    nonlinear plant or any noise may be called better. Both set-ups are printed."""
+    """
+    The paper simulated the affine map and does not state its noise.
+
+    A noiseless surrogate run below the paper's range is 'lower (easier set-up)', not 'better'; a
+    nonlinear plant or any noise may be called better. Both set-ups are printed.
+    """
     easy = validate({'path': 'square', 'max_steps': 300})
     hard = validate({'path': 'square', 'max_steps': 300, 'tip_noise': 5e-5})
     assert not paper.at_least_as_hard(easy) and paper.at_least_as_hard(hard)

@@ -12,8 +12,12 @@
 # See the License for the specific language governing permissions and
 # limitations under the License.
 
-"""Live parameter changes: recorded on /parameter_events, listed by analyze, and the score
-counts tension violations against the bounds in force at each step."""
+"""
+Live parameter changes.
+
+Recorded on /parameter_events, listed by analyze, and the score counts tension violations against
+the bounds in force at each step.
+"""
 from __future__ import annotations
 
 from continuum_control.analysis import paramevents as pe
@@ -26,7 +30,7 @@ import pytest
 def test_score_uses_per_step_bounds():
     from continuum_control.core.loop import run_closed_loop
 
-    log = run_closed_loop(params.validate(dict(path='square', max_steps=80)))
+    log = run_closed_loop(params.validate({'path': 'square', 'max_steps': 80}))
     tau_max = float(log.tau[log.tracking][:, 1:].max())
     base = score_log(log)
     assert base.tension_violations == 0
@@ -71,7 +75,7 @@ def test_live_tau_max_change_is_recorded_and_shows_in_analyze(ros_context, tmp_p
     from continuum_control.nodes.recorder_node import RecorderNode
     from rclpy.parameter import Parameter
 
-    cfg = params.validate(dict(path='square', max_steps=200, jacobian_init='surrogate'))
+    cfg = params.validate({'path': 'square', 'max_steps': 200, 'jacobian_init': 'surrogate'})
     overrides = [Parameter('output_dir', value=str(tmp_path)),
                  Parameter('run_name', value='pe'), Parameter('flush_period', value=0.2)]
     for name, v in cfg.items():

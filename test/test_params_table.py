@@ -74,7 +74,7 @@ def test_every_param_is_documented_and_its_default_is_valid():
 
 
 def _outside(p: params.Param) -> float:
-    """A value below the range of ``p``."""
+    """Return a value below the range of ``p``."""
     step = max(1.0, abs(p.low)) if p.kind != 'int' else 1
     return p.low - step
 

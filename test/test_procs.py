@@ -12,8 +12,11 @@
 # See the License for the specific language governing permissions and
 # limitations under the License.
 
-"""Process supervision pieces without processes: the supervisor token, the plant's state
-file, a continued bag, write errors of the bag writer."""
+"""
+Process supervision pieces without processes.
+
+The supervisor token, the plant's state file, a continued bag, write errors of the bag writer.
+"""
 from __future__ import annotations
 
 import errno

@@ -213,9 +213,13 @@ def test_a_sink_dropped_without_close_keeps_what_was_flushed(tmp_path):
 
 
 def test_a_write_cut_in_the_middle_of_a_record_keeps_the_last_commit(tmp_path, monkeypatch):
-    """A KeyboardInterrupt inside the MCAP writer's record (a Ctrl-C landing there) leaves
-    the chunk in progress inconsistent: the sink says so, refuses more, and its close
-    keeps the file as the last commit left it (readable, every committed message)."""
+    """
+    A KeyboardInterrupt inside the MCAP writer's record.
+
+    (a Ctrl-C landing there) leaves the chunk in progress inconsistent: the sink says so, refuses
+    more, and its close keeps the file as the last commit left it (readable, every committed
+    message).
+    """
     msgs = _messages()
     bag = tmp_path / 'cut'
     sink = BagSink(bag, clock=lambda: 0.0)
@@ -243,8 +247,12 @@ def test_a_write_cut_in_the_middle_of_a_record_keeps_the_last_commit(tmp_path, m
 
 
 def test_a_stop_signal_inside_an_uninterrupted_block_is_raised_after_it():
-    """``run.uninterrupted``: the KeyboardInterrupt of a SIGINT that arrives inside the
-    block (one message into the bag) comes when the block ends, not in its middle."""
+    """
+    ``run.uninterrupted``.
+
+    The KeyboardInterrupt of a SIGINT that arrives inside the block (one message into the bag)
+    comes when the block ends, not in its middle.
+    """
     pytest.importorskip('rclpy')
     from continuum_control.nodes import run
 
@@ -274,7 +282,7 @@ def test_a_stop_signal_inside_an_uninterrupted_block_is_raised_after_it():
         run.STOP_SIGNALS.clear()
 
 
-CRASH_SCRIPT = textwrap.dedent('''
+CRASH_SCRIPT = textwrap.dedent("""
     import sys, time
     from continuum_control.bag import BagSink, qos_dict
     sink = BagSink(sys.argv[1], clock=lambda: 0.0)
@@ -287,7 +295,7 @@ CRASH_SCRIPT = textwrap.dedent('''
         sink.write('/a', data, 1000 + i)
     print('READY', flush=True)
     time.sleep(60)
-''')
+""")
 
 
 def test_sigkill_keeps_everything_up_to_the_last_flush(tmp_path):
@@ -513,7 +521,7 @@ def test_recorder_process_finalises_the_bag_on_sigint_and_sigterm(ros_context, t
     assert read_bag_stats(bag) == {'/run_config': 1, '/tip': n}
 
 
-NO_ROS_SCRIPT = textwrap.dedent('''
+NO_ROS_SCRIPT = textwrap.dedent("""
     import sys, importlib.abc
     class Block(importlib.abc.MetaPathFinder):
         def find_spec(self, name, path, target=None):
@@ -528,7 +536,7 @@ NO_ROS_SCRIPT = textwrap.dedent('''
         s.add_topic('/a', 'std_msgs/msg/String', [r.qos_dict()])
         s.write('/a', bytes([0, 1, 0, 0, 2, 0, 0, 0, 120, 0]), 5)
     print(r.read_bag_stats(sys.argv[1]))
-''')
+""")
 
 
 def test_bagsink_works_without_rclpy(tmp_path):
@@ -539,10 +547,13 @@ def test_bagsink_works_without_rclpy(tmp_path):
 
 
 def test_dds_lost_on_a_latched_topic_is_a_superseded_sample_not_a_loss():
-    """DDS's message_lost on a latched (transient local, keep last 1) subscription is a
-    sample its publisher replaced before it came (a late join, two reports in quick
-    succession): logged once as harmless, not counted in recorder_lost; on any other
-    topic a loss is counted and warned about as before."""
+    """
+    DDS's message_lost on a latched.
+
+    (transient local, keep last 1) subscription is a sample its publisher replaced before it came
+    (a late join, two reports in quick succession): logged once as harmless, not counted in
+    recorder_lost; on any other topic a loss is counted and warned about as before.
+    """
     pytest.importorskip('rclpy')
     from types import SimpleNamespace
 
@@ -570,9 +581,12 @@ def test_dds_lost_on_a_latched_topic_is_a_superseded_sample_not_a_loss():
 
 
 def test_recorder_keeps_only_the_runs_own_clock(ros_context, tmp_path):
-    """Issue #22, item 2: another process's ``/clock`` (a replay from 0, a clock at 2e9 s,
-    a jump of 1e6 s) beside a run at 100 s is not recorded; it is counted, with its
-    publisher named, in ``custom_data``; the run's own ticks are all there."""
+    """
+    Issue #22, item 2: another process's ``/clock``.
+
+    (a replay from 0, a clock at 2e9 s, a jump of 1e6 s) beside a run at 100 s is not recorded; it
+    is counted, with its publisher named, in ``custom_data``; the run's own ticks are all there.
+    """
     from builtin_interfaces.msg import Time
     from conftest import spin_until
     from continuum_control.bag.clockgate import FOREIGN_CLOCK_KEY

@@ -33,7 +33,7 @@ def _choices(parser, dest):
 
 
 def _setup_kwargs(monkeypatch) -> dict:
-    """What setup.py hands to ``setuptools.setup`` (run as colcon and pip run it)."""
+    """Return what setup.py hands to ``setuptools.setup`` (run as colcon and pip run it)."""
     got = {}
     monkeypatch.setattr(setuptools, 'setup', lambda **kw: got.update(kw))
     monkeypatch.chdir(ROOT)
@@ -139,8 +139,12 @@ def test_nodes_common_re_exports_each_concern_module():
 
 
 def _install(prefix: Path, names, marker: bool = True) -> Path:
-    """A fake install prefix: ``lib/continuum_control/NAME`` scripts, and the ament index
-    marker (a colcon install) when ``marker``."""
+    """
+    Return a fake install prefix.
+
+    ``lib/continuum_control/NAME`` scripts, and the ament index marker (a colcon install) when
+    ``marker``.
+    """
     lib = prefix / 'lib' / executables.PACKAGE
     lib.mkdir(parents=True)
     for n in names:
@@ -154,8 +158,11 @@ def _install(prefix: Path, names, marker: bool = True) -> Path:
 
 
 def test_executables_are_found_as_ros2_run_finds_them_in_any_layout(tmp_path, monkeypatch):
-    """colcon install (AMENT_PREFIX_PATH, the prefix with the package's marker), pip venv
-    (sys.prefix/lib/continuum_control), neither (python -m of the table's module)."""
+    """
+    colcon install (AMENT_PREFIX_PATH, the prefix with the package's marker).
+
+    Pip venv (sys.prefix/lib/continuum_control), neither (python -m of the table's module).
+    """
     colcon = _install(tmp_path / 'ws' / 'install' / 'continuum_control', ['plant'])
     venv = _install(tmp_path / 'venv', ['plant', 'recorder'], marker=False)
     other = tmp_path / 'opt' / 'ros'        # a prefix without the package

@@ -12,9 +12,13 @@
 # See the License for the specific language governing permissions and
 # limitations under the License.
 
-"""What the nodes drop is visible and recorded (issue #9): the plant's and the trajectory's
-``<node>/config`` report carries their counts, and ``analyze`` names, per node, what the
-last statuses and reports of a bag say (gate counts, drops, OSQP resets, intruders)."""
+"""
+What the nodes drop is visible and recorded (issue #9).
+
+The plant's and the trajectory's ``<node>/config`` report carries their counts, and ``analyze``
+names, per node, what the last statuses and reports of a bag say (gate counts, drops, OSQP resets,
+intruders).
+"""
 import json
 
 from continuum_control.analysis import bagio, cli, runs
@@ -52,8 +56,8 @@ def test_guard_report_keys_only_when_something_was_dropped():
 # ------------------------------------------------------------------ a bag that says so
 
 def _log():
-    return run_closed_loop(params.validate(dict(path='square', max_steps=60,
-                                                jacobian_init='surrogate')))
+    return run_closed_loop(params.validate({'path': 'square', 'max_steps': 60,
+                                            'jacobian_init': 'surrogate'}))
 
 
 def _report(node, **keys):
@@ -103,11 +107,11 @@ def test_analyze_names_what_each_node_rejected(tmp_path):
     log = _log()
     bag = _bag_with(
         tmp_path, log,
-        ctrl=dict(rejected='tip_jump=2,tip_workspace=1',
-                  rejected_last='tip: tip_workspace: x = 1e+300 m outside the workspace',
-                  qp_resets=1, intruders='/stray@tip'),
-        est=dict(rejected='jacobian_gain=1', rejected_last='controller/status: '
-                 'jacobian_gain: |J0| 1e+300', intruders='/stray@tip,/stray@command'),
+        ctrl={'rejected': 'tip_jump=2,tip_workspace=1',
+              'rejected_last': 'tip: tip_workspace: x = 1e+300 m outside the workspace',
+              'qp_resets': 1, 'intruders': '/stray@tip'},
+        est={'rejected': 'jacobian_gain=1', 'rejected_last': 'controller/status: '
+             'jacobian_gain: |J0| 1e+300', 'intruders': '/stray@tip,/stray@command'},
         reports={'plant': [_report('plant'),   # an older report: superseded
                            _report('plant', rejected='command_step=1',
                                    rejected_last='command: command_step: dy[0] = 1e+300 m',
@@ -152,14 +156,14 @@ def test_a_clean_bag_has_no_rejection_note(tmp_path):
 def test_a_stray_status_does_not_speak_for_the_owner_and_garbage_is_named(tmp_path):
     log = _log()
     # the last status has another instance than the controller announces: not read
-    bag = _bag_with(tmp_path, log, ctrl=dict(rejected='tip_jump=5', instance='other'),
+    bag = _bag_with(tmp_path, log, ctrl={'rejected': 'tip_jump=5', 'instance': 'other'},
                     reports={'controller': [_report('controller')],
                              'plant': [_report('plant', rejected='command_step=x',
                                                dropped='command=1')]})
     run = runs.load_run(bag, warn=False)
     assert 'controller' not in run.rejections
     note = [n for n in run.notes if n.startswith('plant ')]
-    assert note == ["plant dropped 1 message(s) in all: command=1; rejected unreadable "
+    assert note == ['plant dropped 1 message(s) in all: command=1; rejected unreadable '
                     "('command_step=x')"]
 
 
@@ -172,9 +176,12 @@ def test_notes_of_nothing_are_none():
 # ------------------------------------------------------------------ round trip (ROS)
 
 def test_the_plant_and_trajectory_reports_count_what_a_stray_sent(ros_context, tmp_path):
-    """A stray node sends one command of 1e300 (the plant refuses it) and one tip of
-    1e300; the plant's latched report counts the refusal, the run recorded by the recorder
-    names it in the analysis."""
+    """
+    A stray node sends one command of 1e300 (the plant refuses it) and one tip of 1e300.
+
+    The plant's latched report counts the refusal, the run recorded by the recorder names it in the
+    analysis.
+    """
     pytest.importorskip('rclpy')
     from conftest import spin_until
     from continuum_control.nodes import protocol
@@ -185,8 +192,8 @@ def test_the_plant_and_trajectory_reports_count_what_a_stray_sent(ros_context, t
     from rclpy.parameter import Parameter
     from std_msgs.msg import String
 
-    cfg = params.validate(dict(path='square', max_steps=120, jacobian_init='surrogate',
-                               measurement_timeout=2.0))
+    cfg = params.validate({'path': 'square', 'max_steps': 120, 'jacobian_init': 'surrogate',
+                           'measurement_timeout': 2.0})
     rate = cfg['rate']
 
     class Stray(Node):

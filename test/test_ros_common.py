@@ -12,8 +12,12 @@
 # See the License for the specific language governing permissions and
 # limitations under the License.
 
-"""nodes/common.py: QoS from the topic table, parameters from the parameter table (declared
-with descriptors, re-validated on every live change), run_node, stamps, input checks."""
+"""
+nodes/common.py: QoS from the topic table.
+
+Parameters from the parameter table (declared with descriptors, re-validated on every live change),
+run_node, stamps, input checks.
+"""
 from __future__ import annotations
 
 import os
@@ -98,7 +102,7 @@ def test_declare_gives_descriptors_from_the_table(ros_context, table_node):
                 assert d.additional_constraints == 'one of: ' + ', '.join(p.choices)
             elif p.kind == 'str':
                 assert d.additional_constraints == f'matches {p.pattern}'
-        declared = {n for n in node.get_parameters_by_prefix('')}
+        declared = set(node.get_parameters_by_prefix(''))
         assert {p.name for p in params.node_params(table_node)} <= declared
     finally:
         node.destroy_node()
@@ -134,8 +138,12 @@ def test_bad_start_values_raise_a_clear_error(ros_context, overrides, parts):
 
 
 def test_a_node_checks_the_rules_over_what_it_declares(ros_context):
-    """tau0 within [tau_min, tau_max] is the controller's rule: the plant (which has no
-    tension bounds) accepts tau0 = 3.5 N, the controller refuses it against tau_max."""
+    """
+    tau0 within [tau_min, tau_max] is the controller's rule.
+
+    The plant (which has no tension bounds) accepts tau0 = 3.5 N, the controller refuses it against
+    tau_max.
+    """
     given = [Parameter('tau0', value=[1.65, 3.5, 1.65])]
     plant = _node(ros_context, 'plant', given)
     ctrl = _node(ros_context, 'controller', given)
@@ -307,8 +315,11 @@ def test_executor_choice_from_the_environment():
 
 @pytest.mark.parametrize('kind', ['single', 'events'])
 def test_run_node_under_either_executor_runs_callbacks_and_stops(tmp_path, kind):
-    """A node under run_node with CONTINUUM_EXECUTOR=kind runs its timer and stops on
-    SIGTERM (the EventsExecutor's own spin() would neither run it nor return)."""
+    """
+    A node under run_node with CONTINUUM_EXECUTOR=kind runs its timer and stops on SIGTERM.
+
+    (the EventsExecutor's own spin() would neither run it nor return).
+    """
     import signal
     import time
 

@@ -12,7 +12,8 @@
 # See the License for the specific language governing permissions and
 # limitations under the License.
 
-"""Round trip: a run recorded from the node graph, read back from the bag alone, scored.
+"""
+Round trip: a run recorded from the node graph, read back from the bag alone, scored.
 
 The scores from the bag equal the in-process loop's for the same configuration (lockstep
 makes the graph compute exactly what the loop computes); only the timings differ.
@@ -33,9 +34,9 @@ from rclpy.parameter import Parameter  # noqa: E402
 
 
 @pytest.mark.parametrize('values', [
-    dict(path='square', max_steps=220, tip_noise=5e-5, seed=3),
-    dict(path='pentagon', max_steps=200, plant='mechanics', estimate_stiffness=True),
-    dict(path='square', max_steps=200, delay_steps=2, backlash=5e-5),
+    {'path': 'square', 'max_steps': 220, 'tip_noise': 5e-5, 'seed': 3},
+    {'path': 'pentagon', 'max_steps': 200, 'plant': 'mechanics', 'estimate_stiffness': True},
+    {'path': 'square', 'max_steps': 200, 'delay_steps': 2, 'backlash': 5e-5},
 ])
 def test_recorded_graph_run_scores_like_the_in_process_run(ros_context, tmp_path, values):
     cfg = params.validate(values)

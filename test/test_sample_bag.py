@@ -25,7 +25,7 @@ import pytest
 
 
 def bag_name(name: str) -> str:
-    """The absolute name a table topic has in a bag."""
+    """Return the absolute name a table topic has in a bag."""
     return name if name.startswith('/') else '/' + name
 
 
@@ -65,9 +65,12 @@ def test_sample_bag_is_complete_and_scores():
 
 
 def test_sample_bag_loads_without_a_note():
-    """``analyze bags/sample`` opens with no warning: the sample records every parameter
-    of the table and every step (regenerate it with tools/make_sample_bag.py when the
-    table grows: this test says so)."""
+    """
+    ``analyze bags/sample`` opens with no warning.
+
+    The sample records every parameter of the table and every step (regenerate it with
+    tools/make_sample_bag.py when the table grows: this test says so).
+    """
     run = load_run(SAMPLE, warn=False)
     assert run.notes == [], ('bags/sample is stale, regenerate it: python3 dev.py exec '
                              f'python tools/make_sample_bag.py ({run.notes})')

@@ -29,8 +29,11 @@ from continuum_control.cli import topic  # noqa: E402, I100
 
 @pytest.fixture
 def live_graph(ros_context):
-    """A ``plant`` node publishing ``tip`` at about 100 Hz (spun in a thread) and a latched
-    ``run_config`` published once before anything else starts."""
+    """
+    Yield a ``plant`` node publishing ``tip`` at about 100 Hz.
+
+    (spun in a thread) and a latched ``run_config`` published once before anything else starts.
+    """
     from continuum_control.nodes.common import stamp_from_step, table_publisher
     from geometry_msgs.msg import PointStamped
     from rclpy.executors import SingleThreadedExecutor

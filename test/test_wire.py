@@ -27,15 +27,15 @@ import pytest
 
 def test_wire_imports_no_ros():
     code = (
-        "import sys\n"
-        "class Block:\n"
-        "    def find_spec(self, name, path=None, target=None):\n"
+        'import sys\n'
+        'class Block:\n'
+        '    def find_spec(self, name, path=None, target=None):\n'
         "        root = name.split('.')[0]\n"
         "        if root in ('rclpy', 'diagnostic_msgs', 'std_msgs', 'builtin_interfaces',\n"
         "                    'geometry_msgs', 'sensor_msgs', 'nav_msgs', 'rosidl_runtime_py'):\n"
         "            raise ImportError('ROS is blocked in this test: ' + name)\n"
-        "sys.meta_path.insert(0, Block())\n"
-        "import continuum_control.wire as w\n"
+        'sys.meta_path.insert(0, Block())\n'
+        'import continuum_control.wire as w\n'
         "w.ControllerStatus(0, w.StepCode.SOLVED, 'x', w.PHASE_TRACK, [0, 0, 0]).texts()\n"
         "print('ok')\n")
     out = subprocess.run([sys.executable, '-c', code], capture_output=True, text=True, timeout=60)

@@ -12,9 +12,13 @@
 # See the License for the specific language governing permissions and
 # limitations under the License.
 
-"""Every status, encoded live (nodes/protocol -> DiagnosticArray -> rclpy serialize) and by
-the bag exporter (analysis/runs), read back by the bag reader: the same keys, levels,
-codes and values (continuum_control.wire is the one definition both use)."""
+"""
+Every status, encoded live.
+
+(nodes/protocol -> DiagnosticArray -> rclpy serialize) and by the bag exporter (analysis/runs),
+read back by the bag reader: the same keys, levels, codes and values (continuum_control.wire is the
+one definition both use).
+"""
 from __future__ import annotations
 
 import dataclasses
@@ -39,7 +43,7 @@ TOPICS = ('controller/status', 'jacobian_estimator/status')
 
 
 def _exported_log():
-    """A short in-process run whose rows take every StepCode, EstimatorCode and phase."""
+    """Return a short in-process run whose rows take every StepCode, EstimatorCode and phase."""
     log = run_closed_loop({'path': 'square', 'laps': 0.1})
     qp, ec, ph = log.qp_code.copy(), log.est_code.copy(), log.phase.copy()
     n0 = log.probe_steps + 2
@@ -53,7 +57,7 @@ def _exported_log():
 
 
 def _live_bag(path, log):
-    """The statuses of ``log`` as the live nodes publish them, serialized by rclpy."""
+    """Return the statuses of ``log`` as the live nodes publish them, serialized by rclpy."""
     store = bagio.typestore()
     with Writer(path, version=9, storage_plugin=StoragePlugin.MCAP) as w:
         conns = {t: w.add_connection('/' + t, 'diagnostic_msgs/msg/DiagnosticArray',

@@ -13,7 +13,8 @@
 # See the License for the specific language governing permissions and
 # limitations under the License.
 
-"""Run the fault suite and print its table: probe, expected, observed, ok.
+"""
+Run the fault suite and print its table: probe, expected, observed, ok.
 
     python3 dev.py exec python tools/fault_table.py [--fast] [--area AREA ...] [--markdown]
 
@@ -37,7 +38,7 @@ os.environ.setdefault('MPLBACKEND', 'Agg')
 
 
 def main(argv=None) -> int:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap = argparse.ArgumentParser(description=__doc__.strip().splitlines()[0])
     ap.add_argument('--fast', action='store_true', help='skip probes that start processes')
     ap.add_argument('--area', action='append', help='only this area (repeatable)')
     ap.add_argument('--markdown', action='store_true', help='print a Markdown table')

@@ -13,7 +13,8 @@
 # See the License for the specific language governing permissions and
 # limitations under the License.
 
-"""Realtime with every command late: tensions and tracking per lag (issue #22, item 15).
+"""
+Realtime with every command late: tensions and tracking per lag (issue #22, item 15).
 
     python3 dev.py exec python tools/late_commands.py [--lags 1,2,3] [--rate 50]
 
@@ -36,7 +37,7 @@ os.environ.setdefault('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
 
 
 def main(argv=None) -> int:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap = argparse.ArgumentParser(description=__doc__.strip().splitlines()[0])
     ap.add_argument('--lags', default='1,2,3', help='ticks late, comma separated')
     ap.add_argument('--rate', type=float, default=50.0, help='control rate [Hz]')
     ap.add_argument('--steps', type=int, default=300, help='tracking steps')

@@ -13,7 +13,8 @@
 # See the License for the specific language governing permissions and
 # limitations under the License.
 
-"""Regenerate the small recorded run kept in ``bags/sample/``.
+"""
+Regenerate the small recorded run kept in ``bags/sample/``.
 
 It runs the node graph (bringup: every node its own process, lockstep) on the square, on
 the mechanics plant with measured stiffness and 0.05 mm tip noise, and replaces

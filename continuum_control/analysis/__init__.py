@@ -12,7 +12,8 @@
 # See the License for the specific language governing permissions and
 # limitations under the License.
 
-"""Recorded runs: bags to scores, figures, reports, the paper's comparison.
+"""
+Recorded runs: bags to scores, figures, reports, the paper's comparison.
 
 The commands ``analyze`` and ``report`` have nothing to finalise: in their own process a
 Ctrl-C (SIGINT) or SIGTERM, from the first import on, ends them with one line on stderr

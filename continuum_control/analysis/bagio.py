@@ -12,7 +12,8 @@
 # See the License for the specific language governing permissions and
 # limitations under the License.
 
-"""Compatibility module: the bag reader now lives in :mod:`continuum_control.bag`.
+"""
+Compatibility module: the bag reader now lives in :mod:`continuum_control.bag`.
 
 Re-exports the public names (``load``, ``inspect``, ``iter_raw``, the results, the
 encoders, ``typestore``, ``BagError`` / ``BagWarning``) so existing imports keep working.

@@ -12,7 +12,8 @@
 # See the License for the specific language governing permissions and
 # limitations under the License.
 
-"""Command ``analyze``: score recorded runs from their bags (no ROS install needed).
+"""
+Command ``analyze``: score recorded runs from their bags (no ROS install needed).
 
     analyze BAG... [--figures DIR] [--formats png,svg] [--json]
     analyze info BAG...
@@ -78,11 +79,14 @@ def _jsonable(v: Any) -> Any:
 
 
 def run_summary(run) -> dict:
-    """One run as plain data: name, source, path, task_space, task_names and
-    actuator_names (the columns of the tip and of the tensions, from the run's
-    configuration), rows, score (``Score.as_dict``), missing topics, notes, truncated,
-    partial (the bag was not read whole: the notes say why), rejections (per node: what it
-    dropped, :func:`.rejections.node_rejections`)."""
+    """
+    One run as plain data.
+
+    Name, source, path, task_space, task_names and actuator_names (the columns of the tip and of
+    the tensions, from the run's configuration), rows, score (``Score.as_dict``), missing topics,
+    notes, truncated, partial (the bag was not read whole: the notes say why), rejections (per
+    node: what it dropped, :func:`.rejections.node_rejections`).
+    """
     info = getattr(run, 'info', None)
     cfg = run.cfg
     return _jsonable({
@@ -100,8 +104,8 @@ def run_summary(run) -> dict:
         'partial': bool(getattr(info, 'partial', False)),
         'run': run.meta.get('run', {}) if isinstance(run.meta.get('run'), dict) else {},
         'rejections': dict(getattr(run, 'rejections', None) or {}),
-        'param_changes': [dict(log_time=c.log_time, step=c.step, node=c.node, name=c.name,
-                               old=c.old, new=c.new)
+        'param_changes': [{'log_time': c.log_time, 'step': c.step, 'node': c.node, 'name': c.name,
+                           'old': c.old, 'new': c.new}
                           for c in getattr(run, 'param_changes', None) or []],
     })
 
@@ -116,7 +120,7 @@ def _parser() -> argparse.ArgumentParser:
     ap.add_argument('--formats', default='png,svg',
                     help='figure formats, comma-separated (default: png,svg)')
     ap.add_argument('--csv', type=Path, metavar='DIR',
-                    help='write each run\'s signals as CSV, one file per signal, into '
+                    help="write each run's signals as CSV, one file per signal, into "
                     'DIR/<run>/ (tip.csv, tensions.csv, ...: analysis/tables.py)')
     ap.add_argument('--json', action='store_true', help='print the scores as JSON')
     ap.add_argument('--strict', action='store_true',
@@ -144,8 +148,11 @@ def _info_main(paths: Sequence[str]) -> int:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    """Entry point of ``analyze``; returns the exit status (the console script exits with
-    it). A reader that goes away (``analyze BAG | head``) ends it quietly."""
+    """
+    Entry point of ``analyze``; returns the exit status (the console script exits with it).
+
+    A reader that goes away (``analyze BAG | head``) ends it quietly.
+    """
     try:
         return _main(argv)
     except BrokenPipeError:
@@ -227,7 +234,7 @@ def _main(argv: Sequence[str] | None = None) -> int:
             print()
     if args.figures is not None and len(loaded) > 1:
         from . import figures  # start-up cost: matplotlib only when figures are drawn
-        print('analyze: drawing the paper\'s figures of every run as panels', file=sys.stderr,
+        print("analyze: drawing the paper's figures of every run as panels", file=sys.stderr,
               flush=True)
         files = []
         for plot in figures.paper_panels(loaded):

@@ -12,7 +12,8 @@
 # See the License for the specific language governing permissions and
 # limitations under the License.
 
-"""Figures of one run (the paper's figures 2-5 and the loop's internals), PNG and SVG.
+"""
+Figures of one run (the paper's figures 2-5 and the loop's internals), PNG and SVG.
 
 Every function takes a :class:`~continuum_control.analysis.runs.Run` or a bare
 :class:`~continuum_control.core.loop.RunLog` (in-process or from a bag: the same
@@ -67,15 +68,18 @@ _TENDON_COLORS = ('tab:blue', 'tab:red', 'tab:orange', 'tab:cyan', 'tab:brown', 
 
 
 def _color(name: str, i: int) -> str | None:
-    """The colour of actuator ``i`` named ``name`` (the planar names keep theirs)."""
+    """Return the colour of actuator ``i`` named ``name`` (the planar names keep theirs)."""
     if name in _COLORS:
         return _COLORS[name]
     return _TENDON_COLORS[(i - 1) % len(_TENDON_COLORS)] if i >= 1 else None
 
 
 def _names(log, n: int) -> list[str]:
-    """The actuators' names of the run (``cfg.actuator_names``) for ``n`` columns (a
-    column beyond them: its index)."""
+    """
+    Return the actuators' names of the run (``cfg.actuator_names``) for ``n`` columns.
+
+    A column beyond them: its index.
+    """
     names = tuple(log.cfg.actuator_names)
     return [names[i] if i < len(names) else str(i) for i in range(n)]
 
@@ -86,8 +90,11 @@ def _spatial(log) -> bool:
 
 @dataclass
 class Plot:
-    """One figure: ``name`` (file stem suffix), the ``Figure`` and the plotted series
-    (label -> (x, y), in the plotted units)."""
+    """
+    One figure: ``name`` (file stem suffix), the ``Figure`` and the plotted series.
+
+    (label -> (x, y), in the plotted units).
+    """
 
     name: str
     fig: Figure
@@ -112,9 +119,12 @@ DRAW_LIMIT = 1e12
 
 
 def finite_log(log):
-    """``log`` with every value that is not finite or beyond :data:`DRAW_LIMIT` set NaN
-    (matplotlib leaves NaN out; inf or an overflow breaks the axis limits), and how many
-    values that was. The log itself is not changed."""
+    """
+    ``log`` with every value that is not finite or beyond :data:`DRAW_LIMIT` set NaN.
+
+    (matplotlib leaves NaN out; inf or an overflow breaks the axis limits), and how many values
+    that was. The log itself is not changed.
+    """
     import dataclasses
 
     if not dataclasses.is_dataclass(log):
@@ -148,8 +158,11 @@ def _log(run):
 
 
 def not_drawn(run) -> int:
-    """How many values of a run the figures leave out (not finite, or beyond
-    :data:`DRAW_LIMIT`)."""
+    """
+    How many values of a run the figures leave out.
+
+    Not finite, or beyond :data:`DRAW_LIMIT`.
+    """
     _log(run)
     return _FINITE[id(getattr(run, 'log', run))][2]
 
@@ -163,8 +176,11 @@ def _title(run, what: str) -> str:
 
 def _line(ax, lines: dict, label: str, x: np.ndarray, y: np.ndarray, legend: str = '',
           **kw):
-    """Plot ``y`` over ``x`` as series ``label`` (its key in ``lines``); ``legend``: the
-    text the legend shows, if not the label."""
+    """
+    Plot ``y`` over ``x`` as series ``label`` (its key in ``lines``).
+
+    ``legend``: the text the legend shows, if not the label.
+    """
     x = np.asarray(x, dtype=float)
     y = np.asarray(y, dtype=float)
     (ln,) = ax.plot(x, y, label=label, **kw)   # the line's label is the series' name
@@ -214,7 +230,7 @@ def _shade_probe(ax, log, labelled: bool = True) -> None:
 # --------------------------------------------------------------------------------------
 
 def _fig_ax(ax, figsize: tuple[float, float]):
-    """A new figure and its axes, or (``ax``'s figure, ``ax``): a panel of a larger one."""
+    """Return a new figure and its axes, or (``ax``'s figure, ``ax``): a panel of a larger one."""
     if ax is not None:
         return ax.figure, ax
     fig = Figure(figsize=figsize, layout='constrained')
@@ -222,7 +238,8 @@ def _fig_ax(ax, figsize: tuple[float, float]):
 
 
 def tip_path(run, ax=None) -> Plot:
-    """Fig. 2: tracked tip (every row, probe included) and the reference path [mm].
+    """
+    Fig. 2: tracked tip (every row, probe included) and the reference path [mm].
 
     Lines: ``reference`` (the closed polyline), ``tracked tip`` (measured x),
     ``true tip`` (ground truth, when recorded and different from the measurement). A
@@ -268,10 +285,13 @@ def _line3(ax, lines: dict, label: str, p: np.ndarray, **kw) -> None:
 
 
 def _draw_snapshots(ax, log, bb, n: int) -> list[tuple[str, np.ndarray]]:
-    """Draw the recorded backbone centre lines ``bb`` (N, P, 3) [m] of ``n`` moments
-    (:func:`snapshot_rows`, :func:`shape_rows`) on the 3-D axes, coloured by time, each
-    with its tip; or a note when none was recorded. Returns ``[(label, points (P, 3)
-    [mm])]`` as drawn (label ``backbone t=<t>s``)."""
+    """
+    Draw the recorded backbone centre lines ``bb`` (N, P, 3) [m] of ``n`` moments.
+
+    (:func:`snapshot_rows`, :func:`shape_rows`) on the 3-D axes, coloured by time, each with its
+    tip; or a note when none was recorded. Returns ``[(label, points (P, 3) [mm])]`` as drawn
+    (label ``backbone t=<t>s``).
+    """
     if bb is None or not np.isfinite(bb).any():
         ax.text2D(0.05, 0.92, 'no backbone_shape recorded', transform=ax.transAxes)
         return []
@@ -290,8 +310,11 @@ def _draw_snapshots(ax, log, bb, n: int) -> list[tuple[str, np.ndarray]]:
 
 
 def _equal_3d(ax, pts: np.ndarray, floor: float = 1.0) -> None:
-    """Equal scales on the three axes around the finite points ``pts`` (K, 3) [mm] (at
-    least ``floor`` mm wide)."""
+    """
+    Equal scales on the three axes around the finite points ``pts`` (K, 3) [mm].
+
+    At least ``floor`` mm wide.
+    """
     pts = np.asarray(pts, dtype=float).reshape(-1, 3)
     pts = pts[np.isfinite(pts).all(axis=1)]
     if not len(pts):
@@ -305,10 +328,12 @@ def _equal_3d(ax, pts: np.ndarray, floor: float = 1.0) -> None:
 
 
 def tip_path_3d(run) -> Plot:
-    """Fig. 2 of a spatial run: the tracked tip (every row) and the reference in 3-D [mm]
-    (task frame: the home tip at the origin, z along the straight backbone), and below it
-    the path deviation d_k [mm] (the distance to the 3-D reference) over time [s], on a
-    log scale.
+    """
+    Fig. 2 of a spatial run.
+
+    The tracked tip (every row) and the reference in 3-D [mm] (task frame: the home tip at the
+    origin, z along the straight backbone), and below it the path deviation d_k [mm] (the distance
+    to the 3-D reference) over time [s], on a log scale.
 
     Lines: ``reference``, ``tracked tip``, ``true tip`` (when recorded and different from
     the measurement): (x, y, z) [mm]; ``path deviation``, ``true path deviation`` (when
@@ -347,8 +372,8 @@ def tip_path_3d(run) -> Plot:
     ax.legend(loc='upper left', fontsize=8)
     ax.set_title(_title(run, 'Tip path (3-D)'), fontsize=10)
     t = np.asarray(log.t, dtype=float)
-    for label, p, kw in (('path deviation', x, dict(color='tab:blue', lw=0.8)),
-                         ('true path deviation', xt, dict(color='tab:orange', lw=0.6))):
+    for label, p, kw in (('path deviation', x, {'color': 'tab:blue', 'lw': 0.8}),
+                         ('true path deviation', xt, {'color': 'tab:orange', 'lw': 0.6})):
         if label.startswith('true') and not truth:
             continue
         ok = np.isfinite(p).all(axis=1)
@@ -371,8 +396,10 @@ def tip_path_3d(run) -> Plot:
 
 
 def tensions(run, ax=None) -> Plot:
-    """Fig. 3: tendon tensions tau_l, tau_r and the backbone load T_bb [N] against time
-    [s], with tau_min and tau_max (the probe is shaded).
+    """
+    Fig. 3: tendon tensions tau_l, tau_r and the backbone load T_bb [N] against time [s].
+
+    With tau_min and tau_max (the probe is shaded).
 
     Lines: ``tendon_left``, ``tendon_right`` (n tendons: ``tendon_1`` .., the
     configuration's names), ``T_bb``, ``tau_min``, ``tau_max``.
@@ -407,8 +434,11 @@ def tensions(run, ax=None) -> Plot:
 
 
 def distance_travelled(log) -> np.ndarray:
-    """(T,) distance [m] travelled along the reference at each tracking row: cumulative
-    length of the recorded reference x_d (0 at the first tracking row)."""
+    """
+    (T,) distance [m] travelled along the reference at each tracking row.
+
+    Cumulative length of the recorded reference x_d (0 at the first tracking row).
+    """
     xd = np.asarray(log.x_d, dtype=float)[_tracking(log)]
     if len(xd) == 0:
         return np.zeros(0)
@@ -500,10 +530,13 @@ def snapshot_rows(log, n: int = 6) -> np.ndarray:
 
 
 def shape_rows(bb: np.ndarray, want: np.ndarray) -> list[int]:
-    """For each row of ``want``, the nearest row with a recorded shape in ``bb`` (N, P, 3)
+    """
+    For each row of ``want``, the nearest row with a recorded shape in ``bb`` (N, P, 3).
+
     (the earlier one on a tie), in order, each once. The plant publishes the shape every
-    ``shape_period`` steps only: a recording with a shape on every row draws exactly the
-    rows of ``want``."""
+    ``shape_period`` steps only: a recording with a shape on every row draws exactly the rows of
+    ``want``.
+    """
     have = np.flatnonzero(np.isfinite(np.asarray(bb, dtype=float)).reshape(len(bb), -1)
                           .all(axis=1))
     if not len(have):
@@ -519,8 +552,11 @@ def shape_rows(bb: np.ndarray, want: np.ndarray) -> list[int]:
 
 
 def backbone_snapshots(run, n: int = 6) -> Plot:
-    """Fig. 5: backbone centre lines [mm] at ``n`` moments, in 3-D (frame base: x lateral,
-    y out of the bending plane, z along the straight backbone), the base at the origin.
+    """
+    Fig. 5: backbone centre lines [mm] at ``n`` moments.
+
+    In 3-D (frame base: x lateral, y out of the bending plane, z along the straight backbone), the
+    base at the origin.
 
     The reference is drawn as the paper draws it (Fig. 5: "the reference trajectory
     projected at height of 150 mm", its robot's tip height): the planar path (x_lat,
@@ -570,10 +606,12 @@ def backbone_snapshots(run, n: int = 6) -> Plot:
 
 
 def backbone_snapshots_3d(run, n: int = 6) -> Plot:
-    """Fig. 5 of a spatial run: the recorded backbone centre lines [mm] (frame base, the
-    base at the origin) at ``n`` moments (:func:`snapshot_rows`, :func:`shape_rows`), the
-    3-D reference and the tip where they are in frame base: the task point (x, y, z) at
-    (x, y, L + z), L = ``backbone_length``.
+    """
+    Fig. 5 of a spatial run.
+
+    The recorded backbone centre lines [mm] (frame base, the base at the origin) at ``n`` moments
+    (:func:`snapshot_rows`, :func:`shape_rows`), the 3-D reference and the tip where they are in
+    frame base: the task point (x, y, z) at (x, y, L + z), L = ``backbone_length``.
 
     Lines (x, y, z) [mm]: ``backbone t=<t>s`` per snapshot, ``reference``, ``tip``.
     """
@@ -615,8 +653,12 @@ def backbone_snapshots_3d(run, n: int = 6) -> Plot:
 # --------------------------------------------------------------------------------------
 
 def jacobian(run) -> Plot:
-    """Entries of the Jacobian the controller used [m/m] over time [s]: one panel per task
-    row (x_lat, x_ax; spatial x, y, z), one line per actuator (label ``J[r,c] <actuator>``)."""
+    """
+    Entries of the Jacobian the controller used [m/m] over time [s].
+
+    One panel per task row (x_lat, x_ax; spatial x, y, z), one line per actuator (label ``J[r,c]
+    <actuator>``).
+    """
     log = _log(run)
     J = np.asarray(log.J, dtype=float)
     t = np.asarray(log.t, dtype=float)
@@ -649,8 +691,12 @@ def _code_axis(ax, enum) -> None:
 
 
 def solver(run) -> Plot:
-    """QP solve time [ms] and the status codes over time [s]: controller StepCode and
-    estimator EstimatorCode. Lines: ``solve time``, ``step code``, ``estimator code``."""
+    """
+    QP solve time [ms] and the status codes over time [s].
+
+    Controller StepCode and estimator EstimatorCode. Lines: ``solve time``, ``step code``,
+    ``estimator code``.
+    """
     log = _log(run)
     t = np.asarray(log.t, dtype=float)
     fig = Figure(figsize=(8.0, 6.5), layout='constrained')
@@ -681,8 +727,12 @@ def solver(run) -> Plot:
 
 
 def commands(run) -> Plot:
-    """Commanded increments dy [mm/step] per actuator over time [s], with dy_min/dy_max
-    (per actuator, dotted). Lines: the actuator names, ``dy_max <name>``, ``dy_min <name>``."""
+    """
+    Commanded increments dy [mm/step] per actuator over time [s].
+
+    With dy_min/dy_max (per actuator, dotted). Lines: the actuator names, ``dy_max <name>``,
+    ``dy_min <name>``.
+    """
     log = _log(run)
     cfg = log.cfg
     t = np.asarray(log.t, dtype=float)
@@ -717,10 +767,13 @@ PANEL_FIGURES = ('tip_path', 'tensions', 'error_vs_distance')
 
 
 def paper_panels(runs: Sequence) -> list[Plot]:
-    """Each paper figure of :data:`PANEL_FIGURES` for a set of planar runs, one panel
-    per run, (a), (b), (c) ... in the order given (the paper's three paths side by side);
-    one legend for the figure. Spatial runs have no panel (the paper's figures are
-    planar). Lines: ``(a) <label>`` for each run's series."""
+    """
+    Each paper figure of :data:`PANEL_FIGURES` for a set of planar runs, one panel per run, (a).
+
+    (b), (c) ... in the order given (the paper's three paths side by side); one legend for the
+    figure. Spatial runs have no panel (the paper's figures are planar). Lines: ``(a) <label>`` for
+    each run's series.
+    """
     runs = [r for r in runs if not _spatial(_log(r))]
     if len(runs) < 2:
         return []
@@ -787,7 +840,8 @@ def make_all(run, names: Iterable[str] | None = None) -> list[Plot]:
 def save_all(run, out_dir: str | Path, formats: Iterable[str] = ('png', 'svg'),
              names: Iterable[str] | None = None, dpi: int = 110,
              prefix: str | None = None) -> list[Path]:
-    """Write every figure of a run as ``<out_dir>/<prefix>_<figure>.<fmt>``.
+    """
+    Write every figure of a run as ``<out_dir>/<prefix>_<figure>.<fmt>``.
 
     prefix defaults to the run's name. Each figure is released after it is written.
     Returns the files written.

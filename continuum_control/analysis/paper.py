@@ -12,7 +12,8 @@
 # See the License for the specific language governing permissions and
 # limitations under the License.
 
-"""``paper_compare``: the paper's three paths with the paper's parameters, beside its claims.
+"""
+``paper_compare``: the paper's three paths with the paper's parameters, beside its claims.
 
 Runs circle, pentagon and square with the defaults of spec section 3 (the paper's
 table 1 plus the stated choices) and prints, per path, what the paper reports
@@ -114,16 +115,19 @@ def _disturbances(cfg: Config) -> list[str]:
 
 
 def setup_of(cfg: Config) -> str:
-    """The set-up of a run in words: its plant and each disturbance it had."""
+    """Return the set-up of a run in words: its plant and each disturbance it had."""
     return ', '.join([f'{cfg["plant"]} plant']
                      + (_disturbances(cfg) or ['no noise, no delay, no disturbance']))
 
 
 def at_least_as_hard(cfg: Config | None) -> bool:
-    """Whether a run's set-up is at least as hard as the paper's (:data:`PAPER_SETUP`):
-    a plant that is not the affine surrogate, or any sensor noise or disturbance
-    (:func:`_disturbances`). A noiseless surrogate run is the paper's map without
-    whatever made its figures; unknown (None): not claimed."""
+    """
+    Whether a run's set-up is at least as hard as the paper's (:data:`PAPER_SETUP`).
+
+    A plant that is not the affine surrogate, or any sensor noise or disturbance
+    (:func:`_disturbances`). A noiseless surrogate run is the paper's map without whatever made its
+    figures; unknown (None): not claimed.
+    """
     return cfg is not None and (cfg['plant'] != 'surrogate' or bool(_disturbances(cfg)))
 
 
@@ -135,9 +139,12 @@ def _ours(score: Score, what: str) -> tuple[float, float]:
 
 
 def _verdict(value: float, low: float, high: float, harder: bool = True) -> str:
-    """The verdict of ``value`` against the paper's range [low, high]: below it is
-    'better' only on a set-up at least as hard as the paper's (``harder``), else
-    :data:`LOWER`."""
+    """
+    Return the verdict of ``value`` against the paper's range [low, high].
+
+    Below it is 'better' only on a set-up at least as hard as the paper's (``harder``), else
+    :data:`LOWER`.
+    """
     if not math.isfinite(value):
         return 'not converged'
     if value < low:
@@ -154,24 +161,27 @@ PLANAR_ONLY = ("the paper's figures are planar (2-D tip in the bending plane): "
 
 
 def _judged(s: Score, verdict: str) -> str:
-    """The verdict of a row, or FAILED when the run fails the scoring rule."""
+    """Return the verdict of a row, or FAILED when the run fails the scoring rule."""
     return FAILED if s.failed else verdict
 
 
 def spatial_name(path: str) -> str:
-    """The label of a spatial run of ``path`` (kept apart from a planar run of it)."""
+    """Return the label of a spatial run of ``path`` (kept apart from a planar run of it)."""
     return f'{path} (spatial)'
 
 
 def comparison_rows(scores: Mapping[str, Score], spatial: Collection[str] = (),
                     setups: Mapping[str, Config] | None = None) -> list[tuple[str, ...]]:
-    """(path, quantity, paper, ours, verdict) rows; every row of a failed run
-    (``Score.failed``) has the verdict FAILED. ``spatial``: the names of spatial runs
-    in ``scores``: one row each saying the paper's figures are planar (verdict
+    """
+    (path, quantity, paper, ours, verdict) rows.
+
+    Every row of a failed run (``Score.failed``) has the verdict FAILED. ``spatial``: the names of
+    spatial runs in ``scores``: one row each saying the paper's figures are planar (verdict
     :data:`NOT_COMPARED`, FAILED for a failed run), no comparison. ``setups``: each run's
-    configuration; a figure below the paper's is 'better' only where
-    :func:`at_least_as_hard` (a run without one: :data:`LOWER`). The steady-state error
-    is sub-mm as the paper's when its p95 is below 1 mm (its max is shown beside)."""
+    configuration; a figure below the paper's is 'better' only where :func:`at_least_as_hard` (a
+    run without one: :data:`LOWER`). The steady-state error is sub-mm as the paper's when its p95
+    is below 1 mm (its max is shown beside).
+    """
     spatial = set(spatial)
     setups = setups or {}
     rows = []
@@ -204,8 +214,11 @@ def comparison_rows(scores: Mapping[str, Score], spatial: Collection[str] = (),
 
 def format_comparison(scores: Mapping[str, Score], spatial: Collection[str] = (),
                       setups: Mapping[str, Config] | None = None) -> str:
-    """The set-ups of both sides, then the comparison table (:func:`comparison_rows`);
-    with spatial runs, a last line saying why they are not compared."""
+    """
+    Return the set-ups of both sides, then the comparison table (:func:`comparison_rows`).
+
+    With spatial runs, a last line saying why they are not compared.
+    """
     setups = setups or {}
     rows = [('path', 'quantity', 'paper', 'this run', 'verdict')] + comparison_rows(
         scores, spatial, setups)
@@ -218,7 +231,7 @@ def format_comparison(scores: Mapping[str, Score], spatial: Collection[str] = ()
                     + (setup_of(setups[name]) if name in setups else 'not known'))
     if any(r[4] == LOWER for r in rows):
         head.append(f'"{LOWER}": below the paper\'s figure, on a set-up that is not at least '
-                    'as hard as the paper\'s (its noise is not stated): not a claim of better')
+                    "as hard as the paper's (its noise is not stated): not a claim of better")
     lines = head + [''] + lines
     names = [n for n in scores if n in set(spatial)]
     if names:
@@ -240,10 +253,13 @@ def _in_process(cfg: Config) -> tuple[dict[str, Score], set[str], dict[str, Conf
 
 
 def _run_bringup(argv: list[str]) -> int:
-    """``bringup.main(argv)`` in a process of its own (the same interpreter and
-    environment, this process's terminal): the bringup is the top of the package, which
-    nothing imports but its command line. A Ctrl-C reaches the bringup too, which stops
-    its graph and exits 130; this waits for it."""
+    """
+    ``bringup.main(argv)`` in a process of its own.
+
+    (the same interpreter and environment, this process's terminal): the bringup is the top of the
+    package, which nothing imports but its command line. A Ctrl-C reaches the bringup too, which
+    stops its graph and exits 130; this waits for it.
+    """
     proc = subprocess.Popen([sys.executable, '-m', 'continuum_control.bringup', *argv])
     while True:
         try:
@@ -278,8 +294,11 @@ def _graph(a) -> tuple[dict[str, Score], set[str], dict[str, Config]]:
 
 
 def _from_bags(bags: list[str]) -> tuple[dict[str, Score], set[str], dict[str, Config]]:
-    """The score of each bag by its path (a spatial run: :func:`spatial_name`), the
-    names of the spatial runs and each run's configuration."""
+    """
+    Return the score of each bag by its path (a spatial run: :func:`spatial_name`).
+
+    The names of the spatial runs and each run's configuration.
+    """
     scores, spatial, setups = {}, set(), {}
     for b in bags:
         run = load_run(b)
@@ -293,9 +312,9 @@ def _from_bags(bags: list[str]) -> tuple[dict[str, Score], set[str], dict[str, C
 
 
 def main(argv=None) -> int:
-    ap = cli_config.Parser(prog='paper_compare', description=__doc__.split('\n\n')[0],
+    ap = cli_config.Parser(prog='paper_compare', description=__doc__.strip().split('\n\n')[0],
                            formatter_class=argparse.RawDescriptionHelpFormatter,
-                           epilog=__doc__.split('\n\n', 2)[-1])
+                           epilog=__doc__.strip().split('\n\n', 2)[-1])
     ap.add_argument('--in-process', action='store_true', help='closed loop in one process')
     ap.add_argument('--bags', nargs='+', help='score these recorded runs instead of running')
     ap.add_argument('--plant', choices=tuple(PLANTS), help='simulated plant (surrogate)')

@@ -12,8 +12,10 @@
 # See the License for the specific language governing permissions and
 # limitations under the License.
 
-"""Live parameter changes of a recorded run (``/parameter_events``) and the tension bounds
-in force at each step.
+"""
+Live parameter changes of a recorded run.
+
+(``/parameter_events``) and the tension bounds in force at each step.
 
 Every rclpy node publishes ``/parameter_events`` (``rcl_interfaces/msg/ParameterEvent``):
 its declarations (``new_parameters``, at start), every accepted change
@@ -44,9 +46,12 @@ BOUNDS_NODE = 'controller'
 
 @dataclass(frozen=True)
 class ParamChange:
-    """One live change: recording time [ns], the node (name without namespace), the
-    parameter, the value before (None: not known) and after; ``step``: the first step
-    answered after it (-1 until :func:`step_of_changes`; None: after the last one)."""
+    """
+    One live change: recording time [ns], the node (name without namespace), the parameter.
+
+    The value before (None: not known) and after; ``step``: the first step answered after it (-1
+    until :func:`step_of_changes`; None: after the last one).
+    """
 
     log_time: int
     node: str
@@ -55,7 +60,7 @@ class ParamChange:
     new: Any
     step: int | None = -1
 
-    def format(self, rate: float | None = None) -> str:
+    def format(self, rate: float | None = None) -> str:  # noqa: A003 (as str.format)
         """``from step N (t_N = ... s): node name old -> new`` (``rate`` [Hz] for t_N)."""
         if self.step is None:
             at = 'after the last step'
@@ -75,7 +80,7 @@ def _text(v: Any) -> str:
 
 
 def value_of(pv: Any) -> Any:
-    """The Python value of a ``ParameterValue`` (None when not set)."""
+    """Return the Python value of a ``ParameterValue`` (None when not set)."""
     fieldname = _VALUE_FIELDS.get(int(pv.type))
     if fieldname is None:
         return None
@@ -91,8 +96,12 @@ def _short(node: str) -> str:
 
 def changes_from_events(events: Iterable[tuple[int, Any]],
                         initial: Mapping[str, Any] | None = None) -> list[ParamChange]:
-    """The changes in ``(log_time, ParameterEvent)`` pairs (recording order). ``initial``:
-    the run's configuration (the old value of a change whose declaration was not seen)."""
+    """
+    Return the changes in ``(log_time, ParameterEvent)`` pairs (recording order).
+
+    ``initial``: the run's configuration (the old value of a change whose declaration was not
+    seen).
+    """
     known: dict[tuple[str, str], Any] = {}
     out = []
     for t, ev in events:
@@ -117,7 +126,7 @@ def read_events(path: str | Path) -> list[tuple[int, Any]]:
     from ..bag import iter_raw  # start-up cost: the bag reader only when a bag is read
 
     # start-up cost: rosbags typestore only when a bag is read
-    from ..bag.types import ensure_type, typestore
+    from ..bag.msgtypes import ensure_type, typestore
 
     store = typestore()
     out = []
@@ -129,8 +138,12 @@ def read_events(path: str | Path) -> list[tuple[int, Any]]:
 
 def step_of_changes(changes: Iterable[ParamChange], row_steps: np.ndarray,
                     row_times: np.ndarray) -> list[ParamChange]:
-    """Each change with ``step``: the first row step whose answer was recorded after it
-    (``row_times`` [ns], NaN/negative where unknown)."""
+    """
+    Each change with ``step``.
+
+    The first row step whose answer was recorded after it (``row_times`` [ns], NaN/negative where
+    unknown).
+    """
     steps = np.asarray(row_steps)
     times = np.asarray(row_times, dtype=float)
     ok = np.isfinite(times)
@@ -144,8 +157,11 @@ def step_of_changes(changes: Iterable[ParamChange], row_steps: np.ndarray,
 
 def tension_bounds(changes: Iterable[ParamChange], row_steps: np.ndarray, tau_min: float,
                    tau_max: float, node: str = BOUNDS_NODE) -> tuple[np.ndarray, np.ndarray]:
-    """``(tau_min, tau_max)`` per row [N]: the configured values, then each change of
-    ``node`` from its step on."""
+    """
+    ``(tau_min, tau_max)`` per row [N].
+
+    The configured values, then each change of ``node`` from its step on.
+    """
     steps = np.asarray(row_steps)
     lo = np.full(len(steps), float(tau_min))
     hi = np.full(len(steps), float(tau_max))

@@ -12,7 +12,8 @@
 # See the License for the specific language governing permissions and
 # limitations under the License.
 
-"""What the nodes of a recorded run dropped (issue #9): per node, from the bag.
+"""
+What the nodes of a recorded run dropped (issue #9): per node, from the bag.
 
 The controller and the estimator say it on their statuses (``rejected`` /
 ``rejected_last``, the controller also ``qp_resets``, both ``intruders``: keys of
@@ -59,8 +60,12 @@ def _cut(text: str) -> str:
 
 
 def parse_report(text: str) -> dict | None:
-    """The mapping of a ``<node>/config`` report (None when the text is not one; the
-    analysis reads it without rclpy, hence not ``nodes.config.parse_report``)."""
+    """
+    Return the mapping of a ``<node>/config`` report.
+
+    None when the text is not one; the analysis reads it without rclpy, hence not
+    ``nodes.config.parse_report``.
+    """
     try:
         doc = yaml.safe_load(text)
     except yaml.YAMLError:
@@ -69,7 +74,7 @@ def parse_report(text: str) -> dict | None:
 
 
 def last_report(bag: Any, node: str) -> dict | None:
-    """The last readable ``<node>/config`` report of ``bag`` (None: none recorded)."""
+    """Return the last readable ``<node>/config`` report of ``bag`` (None: none recorded)."""
     s = bag.get(topic_table.config_topic(node))
     col = None if s is None else s.strings.get('data')
     if col is None:
@@ -82,9 +87,12 @@ def last_report(bag: Any, node: str) -> dict | None:
 
 
 def last_status(bag: Any, topic: str, instance: str = '') -> dict[str, str] | None:
-    """``{key: text}`` of the last status on ``topic`` of ``instance`` (the one the owner
-    announces; '' or statuses without instances: the last status); None when there is
-    none (no status recorded, or none of that instance)."""
+    """
+    ``{key: text}`` of the last status on ``topic`` of ``instance``.
+
+    (the one the owner announces; '' or statuses without instances: the last status); None when
+    there is none (no status recorded, or none of that instance).
+    """
     s = bag.get(topic)
     if s is None or not len(s) or s.values is None:
         return None
@@ -118,10 +126,13 @@ def _intruders(*texts: Any) -> list[str]:
 
 
 def node_rejections(bag: Any) -> dict[str, dict]:
-    """Per node with something to say: ``rejected`` ({gate: count}), ``rejected_last``,
-    ``dropped`` ({topic: count}: every message dropped, plant and trajectory), ``qp_resets``
-    (controller), ``intruders`` (sorted ``node@topic``) and ``unreadable`` (values that are
-    no counts); see the module docstring."""
+    """
+    Per node with something to say.
+
+    ``rejected`` ({gate: count}), ``rejected_last``, ``dropped`` ({topic: count}: every message
+    dropped, plant and trajectory), ``qp_resets`` (controller), ``intruders`` (sorted
+    ``node@topic``) and ``unreadable`` (values that are no counts); see the module docstring.
+    """
     out: dict[str, dict] = {}
     for node in NODES:
         report = last_report(bag, node) or {}

@@ -12,7 +12,8 @@
 # See the License for the specific language governing permissions and
 # limitations under the License.
 
-"""Command ``report``: one HTML page for one or more recorded runs.
+"""
+Command ``report``: one HTML page for one or more recorded runs.
 
     report BAG... [-o report.html] [--assets] [--dpi 110] [--title TEXT]
 
@@ -66,8 +67,11 @@ figcaption { font-size: 0.85em; color: #555; }
 
 
 def score_table_html(runs_: Sequence) -> str:
-    """The score table of the runs side by side, as an HTML ``<table class="scores">``
-    (one column per run, one row per metric of ``core.scoring.score_rows``)."""
+    """
+    Return the score table of the runs side by side, as an HTML ``<table class="scores">``.
+
+    One column per run, one row per metric of ``core.scoring.score_rows``.
+    """
     from ..core.scoring import score_rows  # start-up cost: only when a run is scored
 
     names = _unique_names(runs_)
@@ -88,7 +92,7 @@ def score_table_html(runs_: Sequence) -> str:
 
 
 def convergence_text() -> str:
-    """The scoring's convergence rule in words (``core.scoring``: the one definition)."""
+    """Return the scoring's convergence rule in words (``core.scoring``: the one definition)."""
     from ..core.scoring import CONVERGED_BELOW, CONVERGED_FOR  # start-up cost: scoring
 
     return (f'converged: the first tracking step whose path deviation d stays below '
@@ -96,8 +100,11 @@ def convergence_text() -> str:
 
 
 def summary_table_html(runs_: Sequence) -> str:
-    """One row per run: result, convergence step, deviation mean / p95 / max [mm], steps
-    outside the tension bounds, held steps (the first thing a reader looks for)."""
+    """
+    One row per run: result, convergence step, deviation mean / p95 / max [mm].
+
+    Steps outside the tension bounds, held steps (the first thing a reader looks for).
+    """
     head = ('run', 'result', 'converged at step', 'deviation mean / p95 / max [mm]',
             'steps outside tension bounds', 'held steps')
     out = ['<table class="scores summary">',
@@ -129,8 +136,11 @@ def _png_data_uri(plot, dpi: int) -> str:
 
 def run_section_html(run, label: str, *, assets: Path | None = None,
                      rel: str = '', dpi: int = 110) -> str:
-    """One run's section: source, metadata, notes, and its figures (embedded PNGs, or
-    PNG + SVG files in ``assets`` referenced as ``rel/<file>``)."""
+    """
+    One run's section: source, metadata, notes.
+
+    And its figures (embedded PNGs, or PNG + SVG files in ``assets`` referenced as ``rel/<file>``).
+    """
     from . import figures  # start-up cost: matplotlib only when figures are drawn
 
     parts = [f'<h2 id="{html.escape(_anchor(label))}">{html.escape(label)}</h2>']
@@ -165,7 +175,7 @@ def run_section_html(run, label: str, *, assets: Path | None = None,
 
 
 def _img(plot, caption: str, assets: Path | None, rel: str, stem: str, dpi: int) -> str:
-    """A figure as an embedded PNG, or PNG + SVG files in ``assets`` (linked)."""
+    """Return a figure as an embedded PNG, or PNG + SVG files in ``assets`` (linked)."""
     if assets is None:
         return f'<img alt="{caption}" src="{_png_data_uri(plot, dpi)}">'
     path = assets / stem
@@ -177,8 +187,11 @@ def _img(plot, caption: str, assets: Path | None, rel: str, stem: str, dpi: int)
 
 def panels_html(runs_: Sequence, *, assets: Path | None = None, rel: str = '',
                 dpi: int = 110) -> str:
-    """The paper's figures with one panel per run, (a), (b), (c) (:func:`.figures.
-    paper_panels`), as one section; empty with fewer than two planar runs."""
+    """
+    Return the paper's figures with one panel per run, (a), (b).
+
+    (c) (:func:`.figures. paper_panels`), as one section; empty with fewer than two planar runs.
+    """
     from . import figures  # start-up cost: matplotlib only when figures are drawn
 
     plots = figures.paper_panels(runs_)
@@ -196,8 +209,11 @@ def panels_html(runs_: Sequence, *, assets: Path | None = None, rel: str = '',
 
 
 def spatial_facts(cfg) -> list[str]:
-    """What a reader of a spatial run's section must know (none for a planar run): the
-    task space, that the errors are 3-D distances, the tendons and their angles."""
+    """
+    Return what a reader of a spatial run's section must know (none for a planar run).
+
+    The task space, that the errors are 3-D distances, the tendons and their angles.
+    """
     if not getattr(cfg, 'spatial', False):
         return []
     tendons = ', '.join(f'{name} at {float(a):g} deg' for name, a in
@@ -214,7 +230,7 @@ def _anchor(label: str) -> str:
 def render(runs_: Sequence, *, title: str = 'continuum_control runs',
            assets: Path | None = None, rel: str = '', dpi: int = 110,
            failures: Iterable[str] = (), progress=None) -> str:
-    """The whole HTML page for some :class:`~.runs.Run` objects (see the module doc)."""
+    """Return the whole HTML page for some :class:`~.runs.Run` objects (see the module doc)."""
     labels = _unique_names(runs_)
     body = [f'<h1>{html.escape(title)}</h1>',
             f'<p class="meta">generated {time.strftime("%Y-%m-%d %H:%M:%S")} &middot; '
@@ -233,7 +249,7 @@ def render(runs_: Sequence, *, title: str = 'continuum_control runs',
                     + score_table_html(runs_) + '</details>')
     if len(runs_) > 1:
         if progress is not None:
-            progress('drawing the paper\'s figures of every run as panels')
+            progress("drawing the paper's figures of every run as panels")
         body.append(panels_html(runs_, assets=assets, rel=rel, dpi=dpi))
     for i, (run, lab) in enumerate(zip(runs_, labels)):
         if progress is not None:
@@ -247,8 +263,11 @@ def render(runs_: Sequence, *, title: str = 'continuum_control runs',
 def write_report(bags: Sequence[str | Path], out: str | Path = 'report.html', *,
                  assets: bool = False, dpi: int = 110, title: str | None = None,
                  progress=None) -> tuple[Path, list[str]]:
-    """Load each bag, write the report; returns (page path, one-line failures).
-    ``progress(text)``: told what it does, run by run (the command prints it)."""
+    """
+    Load each bag, write the report; returns (page path, one-line failures).
+
+    ``progress(text)``: told what it does, run by run (the command prints it).
+    """
     from . import runs  # start-up cost: the bag analysis only when a run is read
 
     out = Path(out)

@@ -12,8 +12,11 @@
 # See the License for the specific language governing permissions and
 # limitations under the License.
 
-"""What the scores may trust of a bag's rows (issue #9): the measurement the nodes used,
-the duplicates, the values that cannot be scored, a bag read in part.
+"""
+What the scores may trust of a bag's rows (issue #9).
+
+The measurement the nodes used, the duplicates, the values that cannot be scored, a bag read in
+part.
 
 - :func:`pick_used`: of several ``tip`` / ``joint_states`` messages with one stamp, the
   one the controller used (its status keys ``x_used`` / ``tau_used``, exact), else the
@@ -50,8 +53,11 @@ def _steps(stamps: np.ndarray, rate: float) -> str:
 
 
 def _groups(stamp: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """(order, starts, counts) of the messages grouped by stamp (recording order kept
-    within a group)."""
+    """
+    (order, starts, counts) of the messages grouped by stamp.
+
+    Recording order kept within a group.
+    """
     order = np.argsort(stamp, kind='stable')
     s = stamp[order]
     starts = np.flatnonzero(np.concatenate([[True], s[1:] != s[:-1]])) if len(s) else \
@@ -67,9 +73,13 @@ def _matrix(series, keys: Iterable[str]) -> np.ndarray:
 
 
 def pick_used(rows, series, used: np.ndarray | None, keys: Iterable[str]) -> int:
-    """Set ``rows.pick[series.name]``: per row, the message of ``series`` whose ``keys``
-    equal ``used`` (N, w) exactly among those with the row's stamp, else the first one.
-    Returns the rows whose used measurement is not among the recorded ones."""
+    """
+    Set ``rows.pick[series.name]``.
+
+    Per row, the message of ``series`` whose ``keys`` equal ``used`` (N, w) exactly among those
+    with the row's stamp, else the first one. Returns the rows whose used measurement is not among
+    the recorded ones.
+    """
     if series is None or series.stamp is None or not len(series):
         return 0
     idx = rows.idx(series)   # (first received)
@@ -103,8 +113,11 @@ def pick_used(rows, series, used: np.ndarray | None, keys: Iterable[str]) -> int
 
 def duplicate_note(bag, names: Iterable[str], rate: float, used: Iterable[str] = ()
                    ) -> str | None:
-    """One note on the stamps with several messages of the per-step topics ``names``
-    (table names): per topic the stamps, how many of them differ, the first steps."""
+    """
+    One note on the stamps with several messages of the per-step topics ``names``.
+
+    (table names): per topic the stamps, how many of them differ, the first steps.
+    """
     parts = []
     for name in names:
         s = bag.get(name)
@@ -134,10 +147,13 @@ def duplicate_note(bag, names: Iterable[str], rate: float, used: Iterable[str] =
 def unscorable(a: np.ndarray, limit: float, what: str, rows_stamps: np.ndarray,
                rate: float, present: np.ndarray | None = None
                ) -> tuple[np.ndarray, str | None]:
-    """``a`` (N, w) with the rows that cannot be scored set NaN (a value not finite, or
-    beyond ``limit`` in magnitude: no physical measurement), and one note counting them
-    (None: none). ``present`` (N,): rows that have a message (default: any finite or
-    infinite value; rows of NaN without a message are not counted)."""
+    """
+    Return ``a`` (N, w) with the rows that cannot be scored set NaN.
+
+    (a value not finite, or beyond ``limit`` in magnitude: no physical measurement), and one note
+    counting them (None: none). ``present`` (N,): rows that have a message (default: any finite or
+    infinite value; rows of NaN without a message are not counted).
+    """
     a = np.array(a, dtype=float)
     if a.ndim == 1:
         flat = a.reshape(-1, 1)
@@ -161,7 +177,7 @@ def unscorable(a: np.ndarray, limit: float, what: str, rows_stamps: np.ndarray,
 
 
 def fmt_value(v: float, nd: int = 3) -> str:
-    """A number for people: ``inf`` / ``nan`` as such, no 300-digit floats."""
+    """Return a number for people: ``inf`` / ``nan`` as such, no 300-digit floats."""
     try:
         v = float(v)
     except (TypeError, ValueError):
@@ -174,7 +190,7 @@ def fmt_value(v: float, nd: int = 3) -> str:
 
 
 def partial_note(bag, rows_stamps: np.ndarray, rate: float) -> str | None:
-    """What was recovered of a bag not read whole (None for a whole one)."""
+    """Return what was recovered of a bag not read whole (None for a whole one)."""
     if not getattr(bag, 'partial', False):
         return None
     files = ', '.join(f.name for f in bag.files) or str(bag.path)
@@ -189,8 +205,11 @@ def partial_note(bag, rows_stamps: np.ndarray, rate: float) -> str | None:
 
 
 def file_gap_note(bag, ctrl, rate: float) -> str | None:
-    """The steps and recording time missing between consecutive files of a bag (a
-    recorder restarted into ``<run>_1.mcap``); None for one file."""
+    """
+    Return the steps and recording time missing between consecutive files of a bag.
+
+    (a recorder restarted into ``<run>_1.mcap``); None for one file.
+    """
     spans = [s for s in getattr(bag, 'spans', []) if s[1] is not None]
     if len(spans) < 2:
         return None

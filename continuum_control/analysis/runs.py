@@ -12,7 +12,8 @@
 # See the License for the specific language governing permissions and
 # limitations under the License.
 
-"""A recorded run as the in-process loop sees it: bag -> RunLog + config + score.
+"""
+A recorded run as the in-process loop sees it: bag -> RunLog + config + score.
 
 :func:`load_run` reads a bag (:mod:`.bagio`), takes the run's parameters from its
 ``run_config`` message (validated with ``core.params.validate``), aligns every per-step
@@ -92,7 +93,8 @@ class RunError(Exception):
 
 @dataclass
 class Run:
-    """One run, from a bag or from the in-process loop.
+    """
+    One run, from a bag or from the in-process loop.
 
     name: label for tables (the bag directory name); log: the RunLog (SI units);
     score: ``core.scoring`` of its tracking rows; source: the bag path (None in-process);
@@ -149,8 +151,11 @@ class Run:
 
 def _index_by_stamp(stamps: np.ndarray | None, rows: np.ndarray, last: bool = True
                     ) -> np.ndarray:
-    """For each row stamp, the index of the last (``last``; else the first) message with
-    that stamp in recording order (-1: none)."""
+    """
+    For each row stamp, the index of the last.
+
+    (``last``; else the first) message with that stamp in recording order (-1: none).
+    """
     if stamps is None or len(stamps) == 0:
         return np.full(len(rows), -1, dtype=np.int64)
     order = np.argsort(stamps, kind='stable')
@@ -179,11 +184,14 @@ def _take(values: np.ndarray, idx: np.ndarray, fill=np.nan) -> np.ndarray:
 
 def _named(s: bagio.TopicSeries, key: str, expected: tuple[str, ...], n_act: int,
            notes: list[str] | None = None) -> np.ndarray:
-    """(N, n_act) float: a ``JointState`` column (``position``, ``effort``) with its
-    columns in the order of ``expected`` (the configuration's actuator names), mapped by
-    each message's ``name`` (a driver may list its joints in any order, as the live nodes
-    read them); a message without names, or one that lacks an expected name, by position
-    (noted once)."""
+    """
+    (N, n_act) float: a ``JointState`` column.
+
+    (``position``, ``effort``) with its columns in the order of ``expected`` (the configuration's
+    actuator names), mapped by each message's ``name`` (a driver may list its joints in any order,
+    as the live nodes read them); a message without names, or one that lacks an expected name, by
+    position (noted once).
+    """
     a = np.asarray(s.column(key), dtype=float)
     if a.ndim == 1:
         a = a[:, None]
@@ -232,7 +240,7 @@ def _fit(a: np.ndarray, width: int) -> np.ndarray:
 # --------------------------------------------------------------------------------------
 
 def _recorded_path(bag: bagio.Bag, cfg: Config) -> np.ndarray | None:
-    """The last recorded ``reference_path`` as task points (M, m) [m]; None without it."""
+    """Return the last recorded ``reference_path`` as task points (M, m) [m]; None without it."""
     s = bag.get('reference_path')
     if s is None or len(s) == 0 or 'poses[].pose.position.x' not in s.fields:
         return None
@@ -243,8 +251,12 @@ def _recorded_path(bag: bagio.Bag, cfg: Config) -> np.ndarray | None:
 
 
 def _path_from_polyline(poly: np.ndarray, spacing: float) -> ReferencePath:
-    """A ReferencePath for a recorded outline (no run_config: the planar default, so
-    ``poly`` is (M, 2)): corners where the heading turns by more than 10 degrees."""
+    """
+    Return a ReferencePath for a recorded outline.
+
+    (no run_config: the planar default, so ``poly`` is (M, 2)): corners where the heading turns by
+    more than 10 degrees.
+    """
     closed = poly if np.allclose(poly[0], poly[-1]) else np.vstack([poly, poly[:1]])
     d = np.diff(closed, axis=0)
     seg = np.linalg.norm(d, axis=1)
@@ -258,7 +270,8 @@ def _path_from_polyline(poly: np.ndarray, spacing: float) -> ReferencePath:
 
 
 def load_run(path: str | Path, name: str | None = None, *, warn: bool = True) -> Run:
-    """A bag as a :class:`Run` (RunLog, config, score); see the module docstring.
+    """
+    Return a bag as a :class:`Run` (RunLog, config, score); see the module docstring.
 
     Raises :class:`bagio.BagError` (not a bag) or :class:`RunError` (no measurement).
     """
@@ -282,10 +295,13 @@ LAST_WINS = ('controller/status', 'jacobian_estimator/status')
 
 
 class _Rows:
-    """The row stamps of a run (N,) [ns] and the look-up of any series on them: of several
-    messages with one stamp, the one the nodes used (:attr:`pick`, set from the
-    controller's ``x_used`` / ``tau_used``), else the first received (the last for the
-    statuses, :data:`LAST_WINS`)."""
+    """
+    The row stamps of a run (N,) [ns] and the look-up of any series on them.
+
+    Of several messages with one stamp, the one the nodes used (:attr:`pick`, set from the
+    controller's ``x_used`` / ``tau_used``), else the first received (the last for the statuses,
+    :data:`LAST_WINS`).
+    """
 
     def __init__(self, stamps: np.ndarray, last: Iterable[str] = ()):
         self.stamps = stamps
@@ -315,8 +331,11 @@ def _has(s: bagio.TopicSeries | None) -> bool:
 
 
 def _file_windows(bag: bagio.Bag) -> list[tuple[int, int]]:
-    """[first, last] log times [ns] of each file of the bag that was read (one recorder
-    each); one open window when the bag does not say."""
+    """
+    [first, last] log times [ns] of each file of the bag that was read (one recorder each).
+
+    One open window when the bag does not say.
+    """
     spans = [(int(s[1]), int(s[2])) for s in getattr(bag, 'spans', ())
              if len(s) > 2 and s[1] is not None and s[2] is not None]
     return spans or [(np.iinfo(np.int64).min, np.iinfo(np.int64).max)]
@@ -324,10 +343,13 @@ def _file_windows(bag: bagio.Bag) -> list[tuple[int, int]]:
 
 def _silent_steps(bag: bagio.Bag, ctrl: bagio.TopicSeries, answered: np.ndarray
                   ) -> np.ndarray:
-    """The measured stamps without a controller status, each file of the bag (one
-    recorder) on its own: only between the first and the last status that file
-    recorded. A restarted recorder subscribes topic by topic, so the measurements it
-    records before its first status (or after its last) say nothing of the controller."""
+    """
+    Return the measured stamps without a controller status.
+
+    Each file of the bag (one recorder) on its own: only between the first and the last status that
+    file recorded. A restarted recorder subscribes topic by topic, so the measurements it records
+    before its first status (or after its last) say nothing of the controller.
+    """
     meas = [s for s in (bag.get('joint_states'), bag.get('tip')) if _has(s)]
     if not meas:
         return np.zeros(0, dtype=answered.dtype)
@@ -348,11 +370,14 @@ def _silent_steps(bag: bagio.Bag, ctrl: bagio.TopicSeries, answered: np.ndarray
 
 def _answered_unrecorded(bag: bagio.Bag, silent: np.ndarray, lockstep: bool,
                          rate: float) -> np.ndarray:
-    """Of the ``silent`` stamps (measured, no controller status recorded) those the
-    controller did answer, its answer only not recorded (a restarted controller's writers
-    match the recorder a moment after the plant's; the graph went on): a command of that
-    step was recorded, or, lockstep, the plant measured the next step (it only advances on
-    a command)."""
+    """
+    Of the ``silent`` stamps.
+
+    (measured, no controller status recorded) those the controller did answer, its answer only not
+    recorded (a restarted controller's writers match the recorder a moment after the plant's; the
+    graph went on): a command of that step was recorded, or, lockstep, the plant measured the next
+    step (it only advances on a command).
+    """
     cmd = bag.get('command')
     done = np.isin(silent, cmd.stamp) if _has(cmd) else np.zeros(len(silent), dtype=bool)
     if lockstep:
@@ -366,10 +391,13 @@ def _answered_unrecorded(bag: bagio.Bag, silent: np.ndarray, lockstep: bool,
 
 def _rows_of(bag: bagio.Bag, notes: list[str], lockstep: bool = False,
              rate: float = 100.0) -> _Rows:
-    """The answered stamps (``controller/status``) and the measured steps between the
-    first and the last answered one that have no status (a controller stopped or
-    stalled: no answer is a step that commanded nothing, :data:`NO_STATUS`), else the
-    measurement stamps."""
+    """
+    Return the answered stamps.
+
+    (``controller/status``) and the measured steps between the first and the last answered one that
+    have no status (a controller stopped or stalled: no answer is a step that commanded nothing,
+    :data:`NO_STATUS`), else the measurement stamps.
+    """
     ctrl = bag.get('controller/status')
     last = [n for n in (bag.resolve(t) for t in LAST_WINS) if n is not None]
     if _has(ctrl):
@@ -399,8 +427,11 @@ def _rows_of(bag: bagio.Bag, notes: list[str], lockstep: bool = False,
 
 def _points(s: bagio.TopicSeries | None, rows: _Rows, keys: tuple[str, ...] = ('x', 'z')
             ) -> np.ndarray:
-    """A task-space point topic (``tip``, ``reference``, ...) on the rows: (N, m) [m], m =
-    len(keys) (:func:`point_keys`)."""
+    """
+    Return a task-space point topic (``tip``, ``reference``, ...) on the rows.
+
+    (N, m) [m], m = len(keys) (:func:`point_keys`).
+    """
     if not _has(s):
         return rows.nan(len(keys))
     return rows.take(s, s.vec('point', keys))
@@ -409,8 +440,12 @@ def _points(s: bagio.TopicSeries | None, rows: _Rows, keys: tuple[str, ...] = ('
 def _joints(js: bagio.TopicSeries | None, rows: _Rows, n_act: int, notes: list[str],
             expected: tuple[str, ...] = robot.PLANAR_ACTUATOR_NAMES
             ) -> tuple[np.ndarray, np.ndarray]:
-    """y (N, n) [m] and tau (N, n) [N] from ``joint_states``; ``expected``: the joint
-    names of the configuration (``Config.actuator_names``; others are noted)."""
+    """
+    y (N, n) [m] and tau (N, n) [N] from ``joint_states``.
+
+    ``expected``: the joint names of the configuration (``Config.actuator_names``; others are
+    noted).
+    """
     if not _has(js):
         return rows.nan(n_act), rows.nan(n_act)
     return (rows.take(js, _named(js, 'position', expected, n_act, notes)),
@@ -420,8 +455,11 @@ def _joints(js: bagio.TopicSeries | None, rows: _Rows, n_act: int, notes: list[s
 def _true_tensions(gjs: bagio.TopicSeries | None, rows: _Rows, n_act: int,
                    expected: tuple[str, ...] = robot.PLANAR_ACTUATOR_NAMES
                    ) -> np.ndarray | None:
-    """tau_true (N, n) [N] from ``ground_truth/joint_states`` (by joint name); None
-    without it (a real robot, an older bag)."""
+    """
+    tau_true (N, n) [N] from ``ground_truth/joint_states`` (by joint name).
+
+    None without it (a real robot, an older bag).
+    """
     if not _has(gjs):
         return None
     return rows.take(gjs, _named(gjs, 'effort', expected, n_act))
@@ -429,10 +467,13 @@ def _true_tensions(gjs: bagio.TopicSeries | None, rows: _Rows, n_act: int,
 
 def _backbone_load(bl: bagio.TopicSeries | None, js: bagio.TopicSeries | None, rows: _Rows,
                    tau: np.ndarray, notes: list[str]) -> np.ndarray:
-    """T_bb (N,) [N]. ``Float64`` has no header: the plant publishes it with the
-    measurement, so it pairs with the ``joint_states`` of the same step by recording order
-    (by recording time when the counts differ). Without it: the mean tendon tension,
-    (tau_l + tau_r) / 2 for the planar pair."""
+    """
+    T_bb (N,) [N].
+
+    ``Float64`` has no header: the plant publishes it with the measurement, so it pairs with the
+    ``joint_states`` of the same step by recording order (by recording time when the counts
+    differ). Without it: the mean tendon tension, (tau_l + tau_r) / 2 for the planar pair.
+    """
     if not _has(bl) or bl.stamp is not None:
         if not _has(bl):
             notes.append('no backbone_load: T_bb computed as the mean tendon tension'
@@ -465,13 +506,13 @@ def _commands(cmd: bagio.TopicSeries | None, ctrl: bagio.TopicSeries | None, row
 
 def _status_vector(s: bagio.TopicSeries | None, key: str, width: int, rows: _Rows
                    ) -> np.ndarray | None:
-    """A vector key of a status topic on the rows (N, width); None if no message has it."""
+    """Return a vector key of a status topic on the rows (N, width); None if no message has it."""
     v = None if s is None else s.value_vector(key, width)
     return None if v is None else rows.take(s, v)
 
 
 def _status_scalar(s: bagio.TopicSeries | None, key: str, rows: _Rows) -> np.ndarray:
-    """A numeric key of a status topic on the rows (N,), NaN where absent."""
+    """Return a numeric key of a status topic on the rows (N,), NaN where absent."""
     v = None if s is None else s.value_float(key)
     return rows.nan() if v is None else rows.take(s, v)
 
@@ -482,7 +523,7 @@ NO_STATUS = StepCode.HELD_STALE
 
 
 def _status_codes(s: bagio.TopicSeries | None, rows: _Rows) -> np.ndarray:
-    """The ``code`` key of a status topic on the rows (N,) int16, -1 where absent."""
+    """Return the ``code`` key of a status topic on the rows (N,) int16, -1 where absent."""
     v = None if s is None else s.value_float('code')
     if v is None:
         return np.full(rows.n, -1, dtype=np.int16)
@@ -491,8 +532,11 @@ def _status_codes(s: bagio.TopicSeries | None, rows: _Rows) -> np.ndarray:
 
 
 def _controller_codes(ctrl: bagio.TopicSeries | None, rows: _Rows) -> np.ndarray:
-    """The controller's codes on the rows, :data:`NO_STATUS` on the steps it did not
-    answer."""
+    """
+    Return the controller's codes on the rows.
+
+    :data:`NO_STATUS` on the steps it did not answer.
+    """
     codes = _status_codes(ctrl, rows)
     codes[rows.silent] = int(NO_STATUS)
     return codes
@@ -528,9 +572,12 @@ def _steps(ctrl: bagio.TopicSeries | None, rows: _Rows, rate: float) -> np.ndarr
 
 def _phases(ctrl: bagio.TopicSeries | None, rows: _Rows, qp_code: np.ndarray, k: np.ndarray,
             has_ref: np.ndarray, cfg: Config) -> np.ndarray:
-    """``RunLog.phase`` (N,) int8: the status ``phase`` text decides; a ``hold`` row with a
-    reference is tracking; without the text, the StepCode (without any status, the
-    nominal probe length)."""
+    """
+    ``RunLog.phase`` (N,) int8: the status ``phase`` text decides.
+
+    A ``hold`` row with a reference is tracking; without the text, the StepCode (without any
+    status, the nominal probe length).
+    """
     phase = np.full(rows.n, -1, dtype=np.int8)
     ptxt = None if ctrl is None else ctrl.value_text('phase')
     if ptxt is not None:
@@ -558,7 +605,7 @@ def _phases(ctrl: bagio.TopicSeries | None, rows: _Rows, qp_code: np.ndarray, k:
 
 
 def _track_start(ctrl: bagio.TopicSeries | None) -> int | None:
-    """The first tracking step as the controller announced it (older bags: None)."""
+    """Return the first tracking step as the controller announced it (older bags: None)."""
     ts = None if ctrl is None else ctrl.value_float('track_start')
     if ts is not None and np.isfinite(ts).any():
         return int(np.nanmax(ts))
@@ -567,8 +614,12 @@ def _track_start(ctrl: bagio.TopicSeries | None) -> int | None:
 
 def _reference_path(bag: bagio.Bag, cfg: Config, has_config: bool, notes: list[str]
                     ) -> tuple[ReferencePath, np.ndarray | None]:
-    """The path to score against (run_config's; the recorded outline without one) and the
-    recorded ``reference_path`` polyline (None if not recorded)."""
+    """
+    Return the path to score against.
+
+    (run_config's; the recorded outline without one) and the recorded ``reference_path`` polyline
+    (None if not recorded).
+    """
     recorded = _recorded_path(bag, cfg)
     try:
         path = path_for(cfg)
@@ -590,10 +641,13 @@ def _reference_path(bag: bagio.Bag, cfg: Config, has_config: bool, notes: list[s
 
 def _unscorable_to_hold(phase: np.ndarray, x: np.ndarray, x_d: np.ndarray,
                         notes: list[str], qp_code: np.ndarray | None = None) -> None:
-    """Tracking rows without a reference or a tip are not scored: phase HOLD (in place).
-    A row the controller held (a held code: a bad reference or tip, no answer) stays a
-    tracking row: it counts as held and in the frozen stretch; its deviation, unknown, is
-    left out of the statistics."""
+    """
+    Tracking rows without a reference or a tip are not scored: phase HOLD (in place).
+
+    A row the controller held (a held code: a bad reference or tip, no answer) stays a tracking
+    row: it counts as held and in the frozen stretch; its deviation, unknown, is left out of the
+    statistics.
+    """
     tracking = phase == TRACK
     held = np.zeros(len(phase), dtype=bool) if qp_code is None else \
         np.isin(qp_code, [int(c) for c in StepCode if c.held])
@@ -613,7 +667,7 @@ def _unscorable_to_hold(phase: np.ndarray, x: np.ndarray, x_d: np.ndarray,
 
 
 def _backbone(bb: bagio.TopicSeries | None, rows: _Rows) -> np.ndarray | None:
-    """The backbone shape (N, P, 3) [m], None if not recorded."""
+    """Return the backbone shape (N, P, 3) [m], None if not recorded."""
     if _has(bb) and 'poses[].pose.position.x' in bb.fields:
         return rows.take(bb, bb.vec('poses[].pose.position'))
     return None
@@ -653,11 +707,14 @@ def _ranges(steps: np.ndarray) -> str:
 
 def coverage_gaps(bag: bagio.Bag, rate: float, track_start: int | None,
                   every: Mapping[str, int] | None = None) -> dict[str, np.ndarray]:
-    """Per-step topic of the table (stamped, state or clock kind) -> the steps missing from
-    its first expected step (0; ``reference``: ``track_start``) to the last one it
-    recorded: a recording that starts late or has gaps. Topics with none left out.
-    ``every``: topic -> period [steps] of a topic published only on the multiples of it
-    (``backbone_shape``: ``shape_period``); only those are expected."""
+    """
+    Per-step topic of the table.
+
+    (stamped, state or clock kind) -> the steps missing from its first expected step (0;
+    ``reference``: ``track_start``) to the last one it recorded: a recording that starts late or
+    has gaps. Topics with none left out. ``every``: topic -> period [steps] of a topic published
+    only on the multiples of it (``backbone_shape``: ``shape_period``); only those are expected.
+    """
     out: dict[str, np.ndarray] = {}
     for t in topic_table.TOPICS:
         if t.qos not in (topic_table.STATE, topic_table.CLOCK):
@@ -693,14 +750,16 @@ def coverage_note(gaps: Mapping[str, np.ndarray]) -> str | None:
 
 
 def _start_config_index(rc: bagio.TopicSeries, js: bagio.TopicSeries | None) -> int:
-    """Which ``run_config`` message is the configuration the run started with.
+    """
+    Which ``run_config`` message is the configuration the run started with.
 
     The recorder writes one at its start (the bringup's hint) and again whenever the
     nodes' reports change the assembly: first while the reports come in, later after a
     live change. The start configuration is the first one that names every node any
     message names as a source (the assembly complete), if it was recorded before the
     first measurement; otherwise the last one before the first measurement (and the last
-    of all for a bag without measurements)."""
+    of all for a bag without measurements).
+    """
     n = len(rc.log_time)
     if n <= 1:
         return -1
@@ -735,7 +794,7 @@ HORIZON_EXTRA = 10 * wire.MAX_AHEAD
 
 
 def run_horizon(cfg: Config) -> int:
-    """The last step a run of ``cfg`` can have (see :data:`HORIZON_FACTOR`)."""
+    """Return the last step a run of ``cfg`` can have (see :data:`HORIZON_FACTOR`)."""
     try:
         nominal = probe_step_count(cfg) + tracking_steps(cfg, path_for(cfg))
     except (PathError, ValueError, KeyError):
@@ -744,10 +803,13 @@ def run_horizon(cfg: Config) -> int:
 
 
 def drop_stray_stamps(bag: bagio.Bag, rate: float, horizon: int) -> str | None:
-    """Drop, from every stamped topic of ``bag`` (in place), the messages stamped before
-    step 0 or after step ``horizon`` of the run at ``rate`` [Hz]: one stray message (the
-    end of time, another process's ``/clock``) must not make a run unreadable (a step
-    grid to its stamp) or falsify it. Returns the note naming what was dropped, or None."""
+    """
+    Drop, from every stamped topic of ``bag`` (in place).
+
+    The messages stamped before step 0 or after step ``horizon`` of the run at ``rate`` [Hz]: one
+    stray message (the end of time, another process's ``/clock``) must not make a run unreadable (a
+    step grid to its stamp) or falsify it. Returns the note naming what was dropped, or None.
+    """
     last_ns = wire.step_ns(int(horizon), rate)
     dropped = {}
     for name, s in list(bag.topics.items()):
@@ -761,8 +823,8 @@ def drop_stray_stamps(bag: bagio.Bag, rate: float, horizon: int) -> str | None:
         bag.topics[name] = s.select(keep)
     if not dropped:
         return None
-    return (f'messages stamped outside the run\'s steps 0-{horizon} ignored (not this '
-            'run\'s: a stray or foreign sender, e.g. another /clock): ' + '; '.join(
+    return (f"messages stamped outside the run's steps 0-{horizon} ignored (not this "
+            "run's: a stray or foreign sender, e.g. another /clock): " + '; '.join(
                 f'{name} {n} (first stamp {ns} ns)' for name, (n, ns) in dropped.items()))
 
 
@@ -866,10 +928,13 @@ _DUP_TOPICS = ('tip', 'joint_states', 'ground_truth/tip', 'ground_truth/joint_st
 def _pick_used(bag: bagio.Bag, ctrl: bagio.TopicSeries | None, rows: _Rows, m: int,
                n_act: int, rate: float, notes: list[str],
                keys: tuple[str, ...] = ('x', 'z')) -> bool:
-    """Of several ``tip`` / ``joint_states`` messages with one stamp, the one the
-    controller used (``x_used`` / ``tau_used``); the duplicates in a note. True when the
-    status says which measurement it used. ``keys``: the point fields of a task point
-    (:func:`point_keys`)."""
+    """
+    Of several ``tip`` / ``joint_states`` messages with one stamp.
+
+    The one the controller used (``x_used`` / ``tau_used``); the duplicates in a note. True when
+    the status says which measurement it used. ``keys``: the point fields of a task point
+    (:func:`point_keys`).
+    """
     xu = _status_vector(ctrl, 'x_used', m, rows)
     tu = _status_vector(ctrl, 'tau_used', n_act, rows)
     absent = rowcheck.pick_used(rows, bag.get('tip'), xu, tuple(f'point.{k}' for k in keys))
@@ -889,8 +954,11 @@ def _pick_used(bag: bagio.Bag, ctrl: bagio.TopicSeries | None, rows: _Rows, m: i
 
 def _drop_unscorable(bag: bagio.Bag, rows: _Rows, rate: float, notes: list[str],
                      **series: np.ndarray | None) -> list:
-    """The tip / tension series with the rows that cannot be scored set NaN (counted in
-    a note per series: not finite, or beyond any physical range)."""
+    """
+    Return the tip / tension series with the rows that cannot be scored set NaN.
+
+    Counted in a note per series: not finite, or beyond any physical range.
+    """
     limits = {'x': (rowcheck.TIP_RANGE_M, 'tip'), 'x_d': (rowcheck.TIP_RANGE_M, 'reference'),
               'x_true': (rowcheck.TIP_RANGE_M, 'ground_truth/tip'),
               'tau': (rowcheck.TENSION_RANGE_N, 'joint_states'),
@@ -910,9 +978,12 @@ def _drop_unscorable(bag: bagio.Bag, rows: _Rows, rate: float, notes: list[str],
 
 
 def _live_changes(run: Run, bag: bagio.Bag, path: str | Path) -> None:
-    """The run's live parameter changes (``/parameter_events``), the steps they took
-    effect and, when the controller's tension bounds changed, the score against the
-    bounds in force at each step (a note says so)."""
+    """
+    The run's live parameter changes (``/parameter_events``).
+
+    The steps they took effect and, when the controller's tension bounds changed, the score against
+    the bounds in force at each step (a note says so).
+    """
     ev = bag.topics.get(pe.PARAMETER_EVENTS)
     names = None if ev is None else ev.strings.get('changed_parameters[].name')
     if names is None or not any(n for n in names):
@@ -938,8 +1009,11 @@ def _live_changes(run: Run, bag: bagio.Bag, path: str | Path) -> None:
 
 
 def run_from_log(log: RunLog, name: str = 'in-process', rate: float | None = None) -> Run:
-    """An in-process RunLog as a :class:`Run` (``rate``: achieved step rate [Hz]; default:
-    steps / wall time when the log has one)."""
+    """
+    Return an in-process RunLog as a :class:`Run`.
+
+    ``rate``: achieved step rate [Hz]; default: steps / wall time when the log has one.
+    """
     if rate is None and getattr(log, 'wall_time', 0) and len(log) > 1:
         rate = len(log) / float(log.wall_time)
     stamps = wire.steps_ns(log.k, float(log.cfg['rate']))

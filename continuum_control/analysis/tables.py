@@ -12,8 +12,11 @@
 # See the License for the specific language governing permissions and
 # limitations under the License.
 
-"""A run's data in one call: every per-step signal as named columns, a pandas DataFrame,
-one CSV file per signal (``analyze --csv DIR``).
+"""
+A run's data in one call.
+
+Every per-step signal as named columns, a pandas DataFrame, one CSV file per signal (``analyze
+--csv DIR``).
 
     from continuum_control.analysis import load_run
     run = load_run('bags/sample')
@@ -57,8 +60,11 @@ STATUS = {'phase': 'phase', 'step_code': 'qp_code', 'estimator_code': 'est_code'
 
 
 def signals(run) -> dict[str, dict[str, np.ndarray]]:
-    """Every signal of ``run`` (an ``analysis.runs.Run`` or a ``core.loop.RunLog``): name
-    -> {column: (N,)}, each starting with ``k`` and ``t`` [s]."""
+    """
+    Every signal of ``run`` (an ``analysis.runs.Run`` or a ``core.loop.RunLog``).
+
+    Name -> {column: (N,)}, each starting with ``k`` and ``t`` [s].
+    """
     log = getattr(run, 'log', run)
     cfg = log.cfg
     names = {'task': list(cfg.task_names), 'actuator': list(cfg.actuator_names)}
@@ -97,8 +103,12 @@ def to_dataframe(run):
 
 
 def write_csv(run, directory: str | Path) -> list[Path]:
-    """One CSV per signal in ``directory`` (made if needed): ``<signal>.csv``, a header
-    row of column names, one row per step (NaN as empty). Returns the files written."""
+    """
+    One CSV per signal in ``directory`` (made if needed).
+
+    ``<signal>.csv``, a header row of column names, one row per step (NaN as empty). Returns the
+    files written.
+    """
     d = Path(directory)
     d.mkdir(parents=True, exist_ok=True)
     files = []
@@ -117,7 +127,7 @@ def write_csv(run, directory: str | Path) -> list[Path]:
 
 
 def read_csv(path: str | Path) -> dict[str, np.ndarray]:
-    """A file of :func:`write_csv` back: column -> (N,) float (empty: NaN)."""
+    """Return a file of :func:`write_csv` back: column -> (N,) float (empty: NaN)."""
     with Path(path).open(newline='') as fh:
         rows = list(csv.reader(fh))
     head, body = rows[0], rows[1:]

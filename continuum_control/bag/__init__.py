@@ -12,7 +12,8 @@
 # See the License for the specific language governing permissions and
 # limitations under the License.
 
-"""Recording and reading bags (rosbag2, MCAP storage), with no ROS: one concern a file.
+"""
+Recording and reading bags (rosbag2, MCAP storage), with no ROS: one concern a file.
 
 - :mod:`.writer`: :class:`BagSink`, the kill-safe bag writer (the recorder node feeds it);
 - :mod:`.qos`: offered QoS profiles in rosbag2's metadata form;
@@ -29,12 +30,12 @@
 """
 from .encode import encode_diagnostics, encode_fixed
 from .errors import BagError, BagWarning
+from .msgtypes import message_definition, serialize, typestore
 from .qos import qos_dict, qos_dict_from_profile, table_qos_dict
 from .reader import inspect, iter_raw, load, READERS
 from .repair import read_bag_stats, repair_bag
 from .runconfig import config_yaml, make_run_config, parse_run_config
 from .series import Bag, BagInfo, RawMessage, TopicSeries
-from .types import message_definition, serialize, typestore
 from .writer import BagSink
 
 __all__ = [

@@ -12,7 +12,8 @@
 # See the License for the specific language governing permissions and
 # limitations under the License.
 
-"""Which ``/clock`` messages are the run's own: the recorder keeps those and names the rest.
+"""
+Which ``/clock`` messages are the run's own: the recorder keeps those and names the rest.
 
 ``/clock`` is at the root of the graph (ROS's convention: ``use_sim_time`` listens there),
 so any process on the domain can publish on it: ``ros2 bag play --clock``, a simulator,
@@ -46,12 +47,14 @@ PENDING_MAX = 1000
 
 
 class ClockGate:
-    """Pairs ``/clock`` ticks with the run's tip stamps (see the module doc).
+    """
+    Pairs ``/clock`` ticks with the run's tip stamps (see the module doc).
 
     ``write(item)``: called for every tick kept, once its tip is known. ``wait_ns``: how
     far [ns] the newest tip may be past a waiting tick's time before the tick is refused
     (the tips and ticks are taken by two subscriptions: one may be behind the other by
-    a backlog)."""
+    a backlog).
+    """
 
     def __init__(self, write: Callable[[Any], None], *, wait_ns: int):
         self.write = write
@@ -69,8 +72,11 @@ class ClockGate:
 
     @classmethod
     def for_rate(cls, write: Callable[[Any], None], rate: float) -> 'ClockGate':
-        """The recorder's gate at ``rate`` [Hz]: a tick waits for its tip until the tips
-        are 1 s or 100 steps past it, whichever is longer."""
+        """
+        Return the recorder's gate at ``rate`` [Hz].
+
+        A tick waits for its tip until the tips are 1 s or 100 steps past it, whichever is longer.
+        """
         return cls(write, wait_ns=int(max(1e9, 100 * 1e9 / max(float(rate), 1e-9))))
 
     @property
@@ -79,8 +85,12 @@ class ClockGate:
         return self._n_pending
 
     def measured(self, stamp_ns: int) -> None:
-        """A tip of the run (its stamp [ns]): pairs a waiting tick of that time, or is
-        remembered for the tick to come; refuses the ticks it leaves too far behind."""
+        """
+        A tip of the run (its stamp [ns]).
+
+        Pairs a waiting tick of that time, or is remembered for the tick to come; refuses the ticks
+        it leaves too far behind.
+        """
         t = int(stamp_ns)
         self.newest = t if self.newest is None else max(self.newest, t)
         waiting = self._pending.get(t)
@@ -98,8 +108,12 @@ class ClockGate:
         self._expire()
 
     def offer(self, t_ns: int, item: Any) -> bool | None:
-        """One ``/clock`` tick at ``t_ns``: True kept (written now), None waiting for its
-        tip (or for the tips to pass it: refused then)."""
+        """
+        One ``/clock`` tick at ``t_ns``.
+
+        True kept (written now), None waiting for its tip (or for the tips to pass it: refused
+        then).
+        """
         t = int(t_ns)
         if self._tips.get(t, 0) > 0:
             self._tips[t] -= 1
@@ -149,8 +163,12 @@ class ClockGate:
                 self._refuse(t)
 
     def close(self) -> None:
-        """The end of the recording: ticks still waiting are refused when the run had
-        tips (theirs never came), written unjudged when it had none."""
+        """
+        The end of the recording.
+
+        Ticks still waiting are refused when the run had tips (theirs never came), written unjudged
+        when it had none.
+        """
         for t in list(self._pending):
             while t in self._pending:
                 item = self._take_one(t)
@@ -160,14 +178,17 @@ class ClockGate:
                     self._refuse(t)
 
     def summary(self, publishers: list[str]) -> dict[str, Any]:
-        """What :data:`FOREIGN_CLOCK_KEY` records."""
+        """Return what :data:`FOREIGN_CLOCK_KEY` records."""
         return {'count': self.refused, 'first_ns': self.first_refused_ns,
                 'run_ns': self.run_ns_at_first, 'publishers': list(publishers)}
 
 
 def foreign_publishers(infos: list[tuple[str, str]], namespace: str) -> list[str]:
-    """Of ``(node_name, node_namespace)`` pairs publishing on ``/clock``, the full names
-    of those that are not the run's plant (``plant`` in ``namespace``), sorted."""
+    """
+    Of ``(node_name, node_namespace)`` pairs publishing on ``/clock``.
+
+    The full names of those that are not the run's plant (``plant`` in ``namespace``), sorted.
+    """
     ns = namespace.rstrip('/') or ''
     out = set()
     for name, node_ns in infos:

@@ -12,7 +12,8 @@
 # See the License for the specific language governing permissions and
 # limitations under the License.
 
-"""The collector: receives the messages of any reader and decodes them in batches.
+"""
+The collector: receives the messages of any reader and decodes them in batches.
 
 Each recorded topic gathers its raw bytes in segments (whole blocks from a chunk, or
 single messages) and decodes them ``batch`` at a time with :data:`.decode.DECODERS`, so
@@ -28,9 +29,9 @@ import numpy as np
 
 from .decode import decode_generic, DECODERS
 from .errors import BagError
+from .msgtypes import ensure_type
 from .names import field_filter
 from .series import TopicSeries
-from .types import ensure_type
 
 BATCH = 8192
 """Messages per topic decoded together (bounds the raw bytes held in memory)."""

@@ -12,7 +12,8 @@
 # See the License for the specific language governing permissions and
 # limitations under the License.
 
-"""Batch decoders: many CDR messages of one type into numpy columns at once.
+"""
+Batch decoders: many CDR messages of one type into numpy columns at once.
 
 Signature: ``(store, msgtype, buf (B,) uint8, offsets (n,), lengths (n,), problems,
 keep=None) -> (fields, strings, values | None, present | None, kept (n,) bool)``.
@@ -37,8 +38,11 @@ from .layout import Layout, Unsupported, walk
 
 
 class _Pieces:
-    """Values of one batch, piece by piece: (rows, idx, values) per key (``keep``: which
-    numeric field paths to keep; None: all)."""
+    """
+    Values of one batch, piece by piece.
+
+    (rows, idx, values) per key (``keep``: which numeric field paths to keep; None: all).
+    """
 
     def __init__(self, keep: Callable[[str], bool] | None = None) -> None:
         self.keep = keep
@@ -168,8 +172,12 @@ def decode_generic(store, msgtype, buf, offsets, lengths, problems, keep=None):
 
 
 class _Cursor:
-    """Vectorised CDR reading of n messages at once: base (n,) offsets into buf, pos (n,)
-    positions inside each message, end (n,) message lengths, ok (n,) still parseable."""
+    """
+    Vectorised CDR reading of n messages at once.
+
+    Base (n,) offsets into buf, pos (n,) positions inside each message, end (n,) message lengths,
+    ok (n,) still parseable.
+    """
 
     def __init__(self, buf: np.ndarray, base: np.ndarray, end: np.ndarray) -> None:
         self.buf = buf

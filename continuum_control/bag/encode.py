@@ -12,7 +12,8 @@
 # See the License for the specific language governing permissions and
 # limitations under the License.
 
-"""Writer-side CDR encoders (tests, the benchmark, the RunLog exporter).
+"""
+Writer-side CDR encoders (tests, the benchmark, the RunLog exporter).
 
 :func:`encode_fixed` writes many messages of one layout by field offset (the layout
 walker of :mod:`.layout`); :func:`encode_diagnostics` writes a ``DiagnosticArray``.
@@ -25,14 +26,15 @@ from typing import Mapping, Sequence
 import numpy as np
 
 from .layout import U32, walk
-from .types import serialize
+from .msgtypes import serialize
 
 _NS = 1_000_000_000
 
 
 def encode_fixed(store, msgtype: str, template, columns: Mapping[str, np.ndarray], n: int
                  ) -> list[bytes]:
-    """``n`` CDR messages that differ from ``template`` only in numeric fields.
+    """
+    ``n`` CDR messages that differ from ``template`` only in numeric fields.
 
     template: a typestore message fixing every string and sequence length; columns: field
     path (as in :attr:`TopicSeries.fields`) -> (n,) or (n, count) values; a field inside
@@ -75,7 +77,8 @@ StatusRow = tuple[int, str, str, str, Sequence[tuple[str, str]]]
 
 def encode_diagnostics(stamp_ns: int, statuses: Sequence[StatusRow],
                        frame_id: str = '') -> bytes:
-    """CDR bytes of a ``diagnostic_msgs/msg/DiagnosticArray``.
+    """
+    CDR bytes of a ``diagnostic_msgs/msg/DiagnosticArray``.
 
     stamp_ns: header stamp [ns]; statuses: (level, name, message, hardware_id,
     [(key, value), ...]) each. Byte-identical to rosbags' ``serialize_cdr`` (a test checks).

@@ -12,7 +12,8 @@
 # See the License for the specific language governing permissions and
 # limitations under the License.
 
-"""The RunLog exporter: the in-process loop's result written as the recorder writes a run.
+"""
+The RunLog exporter: the in-process loop's result written as the recorder writes a run.
 
 :func:`write_run_bag` writes a :class:`~continuum_control.core.loop.RunLog` into a rosbag2
 bag through the recorder's writer (:class:`.writer.BagSink`: MCAP storage, metadata version
@@ -32,9 +33,9 @@ from typing import Any, Iterable, Iterator, Mapping, TYPE_CHECKING
 import numpy as np
 
 from .encode import encode_diagnostics, encode_fixed
+from .msgtypes import serialize, typestore
 from .qos import table_qos_dict
 from .runconfig import config_yaml
-from .types import serialize, typestore
 from .writer import BagSink
 from .. import topics as topic_table
 from .. import wire
@@ -50,9 +51,12 @@ _NS = 1_000_000_000
 
 
 def point_keys(cfg: Config) -> tuple[str, ...]:
-    """The ``geometry_msgs/Point`` fields that hold a task point of ``cfg``: planar
-    ``(x, z)`` (the tip is published as ``(x_lat, 0, x_ax)``), spatial ``(x, y, z)``
-    (docs/METHOD.md section 9)."""
+    """
+    Return the ``geometry_msgs/Point`` fields that hold a task point of ``cfg``.
+
+    Planar ``(x, z)`` (the tip is published as ``(x_lat, 0, x_ax)``), spatial ``(x, y, z)``
+    (docs/METHOD.md section 9).
+    """
     return ('x', 'y', 'z') if cfg.spatial else ('x', 'z')
 
 
@@ -64,15 +68,17 @@ def _code_name(enum, code: int) -> str:
 
 
 def run_statuses(log: RunLog) -> Iterator[tuple[wire.EstimatorStatus, wire.ControllerStatus]]:
-    """The statuses a RunLog stands for, row by row, as the live nodes would say them
-    (:mod:`continuum_control.wire`): the estimator's (code, revision, the J and K of the
-    row, ``track_start`` and the delay echoed from the first tracking step) and the
-    controller's (code, phase, times, dy, dx_cmd, tau_pred, J, K, the measurement of the
-    row as ``x_used`` / ``tau_used``; J0, K0 and the probe
-    report on the step the probe completed; ``track_start`` from that step). What the log
-    does not hold is written as the live node writes "none": ``norm_v`` and the times NaN,
-    ``iterations`` and ``late_cycles`` 0, ``jacobian_age_steps`` 0 where a J was used,
-    else -1. The reason is the code's name."""
+    """
+    Yield the statuses a RunLog stands for, row by row.
+
+    As the live nodes would say them (:mod:`continuum_control.wire`): the estimator's (code,
+    revision, the J and K of the row, ``track_start`` and the delay echoed from the first tracking
+    step) and the controller's (code, phase, times, dy, dx_cmd, tau_pred, J, K, the measurement of
+    the row as ``x_used`` / ``tau_used``; J0, K0 and the probe report on the step the probe
+    completed; ``track_start`` from that step). What the log does not hold is written as the live
+    node writes "none": ``norm_v`` and the times NaN, ``iterations`` and ``late_cycles`` 0,
+    ``jacobian_age_steps`` 0 where a J was used, else -1. The reason is the code's name.
+    """
     cfg, N = log.cfg, len(log)
     n_act, m = cfg.n_act, cfg.m
     tracked = bool(np.any(log.phase == TRACK))
@@ -122,9 +128,12 @@ def run_statuses(log: RunLog) -> Iterator[tuple[wire.EstimatorStatus, wire.Contr
 
 def encode_status(stamp_ns: int, st: wire.ControllerStatus | wire.EstimatorStatus,
                   m: int | None = None, n: int | None = None) -> bytes:
-    """CDR bytes of the ``DiagnosticArray`` of one status (stamp [ns]): the same name,
-    level, message, keys and texts as the live node's message. ``m`` x ``n``: the task
-    and actuator dimensions (default: the planar robot's 2 x 3)."""
+    """
+    CDR bytes of the ``DiagnosticArray`` of one status (stamp [ns]).
+
+    The same name, level, message, keys and texts as the live node's message. ``m`` x ``n``: the
+    task and actuator dimensions (default: the planar robot's 2 x 3).
+    """
     name = (wire.CONTROLLER_STATUS_NAME if isinstance(st, wire.ControllerStatus)
             else wire.ESTIMATOR_STATUS_NAME)
     dims = {} if m is None and n is None else {
@@ -135,9 +144,11 @@ def encode_status(stamp_ns: int, st: wire.ControllerStatus | wire.EstimatorStatu
 
 
 def _new_rows(flat: np.ndarray) -> np.ndarray:
-    """(N,) bool: rows whose matrix (N, r*c) is finite and differs from the row before, or
-    comes back after NaN rows (the latched ``jacobian`` / ``stiffness`` are published
-    then)."""
+    """
+    (N,) bool: rows whose matrix (N, r*c) is finite and differs from the row before.
+
+    Or comes back after NaN rows (the latched ``jacobian`` / ``stiffness`` are published then).
+    """
     ok = np.isfinite(flat).all(axis=1)
     if not len(flat):
         return ok
@@ -148,7 +159,7 @@ def _new_rows(flat: np.ndarray) -> np.ndarray:
 
 def _columns(log: RunLog, s0: int, s1: int, sec: np.ndarray, nsec: np.ndarray
              ) -> dict[str, dict[str, np.ndarray]]:
-    """The per-step topics of rows s0..s1-1 as ``encode_fixed`` columns."""
+    """Return the per-step topics of rows s0..s1-1 as ``encode_fixed`` columns."""
     N, n_act = len(log), log.cfg.n_act
     st = {'header.stamp.sec': sec[s0:s1], 'header.stamp.nanosec': nsec[s0:s1]}
     prev_dy = np.asarray(log.dy[max(s0 - 1, 0):s1 - 1], float)
@@ -190,8 +201,12 @@ _MEASURED = ('/clock', 'joint_states', 'ground_truth/joint_states', 'tip', 'grou
 
 
 class _Messages:
-    """Typestore messages of the recorder's types (the exporter's templates and one-offs,
-    serialized by :func:`.types.serialize`, the encoder :func:`.encode.encode_fixed` uses)."""
+    """
+    Typestore messages of the recorder's types.
+
+    The exporter's templates and one-offs, serialized by :func:`.types.serialize`, the encoder
+    :func:`.encode.encode_fixed` uses.
+    """
 
     def __init__(self, store):
         self.T = store.types
@@ -202,7 +217,7 @@ class _Messages:
             sec=int(ns // _NS), nanosec=int(ns % _NS)), frame_id=frame)
 
     def point(self, ns: int, v, frame: str = 'task'):
-        """A task point: 2 values (planar: ``(x_lat, 0, x_ax)``) or 3 (spatial)."""
+        """Return a task point: 2 values (planar: ``(x_lat, 0, x_ax)``) or 3 (spatial)."""
         T = self.T
         p = (float(v[0]), 0.0, float(v[1])) if len(v) == 2 else tuple(float(c) for c in v)
         return T['geometry_msgs/msg/PointStamped'](
@@ -232,9 +247,12 @@ class _Messages:
 
     def templates(self, n_act: int, m_bb: int, task: tuple[str, ...] = robot.PLANAR_TASK_NAMES
                   ) -> dict:
-        """One message per per-step topic, the shape ``encode_fixed`` fills in
-        (``n_act`` joints named as ``robot.actuator_names``, ``task`` the task coordinates'
-        names, ``m_bb`` backbone points)."""
+        """
+        One message per per-step topic, the shape ``encode_fixed`` fills in.
+
+        ``n_act`` joints named as ``robot.actuator_names``, ``task`` the task coordinates' names,
+        ``m_bb`` backbone points.
+        """
         T = self.T
         JointState = T['sensor_msgs/msg/JointState']
         names, zeros = list(robot.actuator_names(n_act)), np.zeros(n_act)
@@ -259,8 +277,8 @@ class _Messages:
 
 
 def _topics_of(log: RunLog, topics: Iterable[str] | None) -> list:
-    """The table topics to write: ``topics`` (default all) less those the log lacks."""
-    want = set(t.name for t in topic_table.TOPICS) if topics is None else set(topics)
+    """Return the table topics to write: ``topics`` (default all) less those the log lacks."""
+    want = {t.name for t in topic_table.TOPICS} if topics is None else set(topics)
     lacks = {'backbone_shape': log.backbone is None,
              'ground_truth/joint_states': getattr(log, 'tau_true', None) is None}
     return [t for t in topic_table.TOPICS if t.name in want and not lacks.get(t.name)]
@@ -269,8 +287,10 @@ def _topics_of(log: RunLog, topics: Iterable[str] | None) -> list:
 def write_run_bag(path: str | Path, log: RunLog, *, meta: Mapping[str, Any] | None = None,
                   log_time_ns: np.ndarray | None = None, topics: Iterable[str] | None = None,
                   namespace: str = '', compression: str = 'zstd') -> Path:
-    """Write a RunLog as a rosbag2 MCAP directory with the recorder's topics and types,
-    through the recorder's :class:`.writer.BagSink`.
+    """
+    Write a RunLog as a rosbag2 MCAP directory with the recorder's topics and types.
+
+    Through the recorder's :class:`.writer.BagSink`.
 
     Per row k (stamp ``round(k * 1e9 / rate)`` ns): ``/clock``, ``joint_states``,
     ``tip``, ``ground_truth/tip``, ``ground_truth/joint_states`` (when the log has

@@ -12,7 +12,8 @@
 # See the License for the specific language governing permissions and
 # limitations under the License.
 
-"""The CDR layout walker: where the fields of one serialized message are.
+"""
+The CDR layout walker: where the fields of one serialized message are.
 
 Walks one plain little-endian CDR message (as ROS 2 writes it) with the field definitions
 of a rosbags typestore and records, per numeric field, its byte offset, dtype and count
@@ -42,7 +43,8 @@ class Unsupported(Exception):
 
 
 class Layout:
-    """Where the fields of one serialized message are.
+    """
+    Where the fields of one serialized message are.
 
     leaves: (key, idx, offset, dtype, count, scalar) per numeric field; idx is the element
     index inside the innermost sequence of messages (None outside one); offset from the

@@ -12,7 +12,8 @@
 # See the License for the specific language governing permissions and
 # limitations under the License.
 
-"""Where a bag's files are: a rosbag2 directory, a directory of .mcap files, one .mcap.
+"""
+Where a bag's files are: a rosbag2 directory, a directory of .mcap files, one .mcap.
 
 The files ``metadata.yaml`` lists are read in its order, then any other ``*.mcap`` file of
 the directory (a next file a killed recorder had not listed yet, with a note); without
@@ -40,8 +41,12 @@ _BESIDE = ('.params.yaml', '.logs')  # older runs: <run>.params.yaml, <run>.logs
 
 
 def beside_a_bag(path: str | Path) -> bool:
-    """Is ``path`` an older run's params file or log directory (``<run>.params.yaml``,
-    ``<run>.logs/``) lying beside its bag ``<run>/``? (``analyze bags/*`` skips them.)"""
+    """
+    Is ``path`` an older run's params file or log directory.
+
+    (``<run>.params.yaml``, ``<run>.logs/``) lying beside its bag ``<run>/``? (``analyze bags/*``
+    skips them.)
+    """
     p = Path(path)
     for suffix in _BESIDE:
         if p.name.endswith(suffix) and len(p.name) > len(suffix):
@@ -69,9 +74,12 @@ _KINDS = ((stat.S_ISFIFO, 'a FIFO'), (stat.S_ISCHR, 'a character device'),
 
 
 def file_problem(p: Path) -> str | None:
-    """Why ``p`` is not a file a bag can be read from (checked before opening it: a FIFO
-    or a device would block or never end), None if it is a regular, non-empty file
-    within :data:`MAX_FILE_BYTES`."""
+    """
+    Why ``p`` is not a file a bag can be read from.
+
+    (checked before opening it: a FIFO or a device would block or never end), None if it is a
+    regular, non-empty file within :data:`MAX_FILE_BYTES`.
+    """
     try:
         st = os.stat(p)
     except OSError as exc:
@@ -82,7 +90,7 @@ def file_problem(p: Path) -> str | None:
     if st.st_size == 0:
         return 'an empty file, not an MCAP file'
     if st.st_size > MAX_FILE_BYTES:
-        return (f'{st.st_size / (1 << 30):.1f} GiB: larger than the reader\'s limit of '
+        return (f"{st.st_size / (1 << 30):.1f} GiB: larger than the reader's limit of "
                 f'{MAX_FILE_BYTES / (1 << 30):.0f} GiB (CONTINUUM_BAG_MAX_BYTES)')
     return None
 
@@ -118,10 +126,14 @@ def _inside(fp: Path, root: Path) -> bool:
 
 
 def locate(path: str | Path) -> Source:
-    """The bag at ``path``: a rosbag2 directory (its ``metadata.yaml`` and the files it
-    lists, or its ``.mcap`` files), a directory of ``.mcap`` files, or one ``.mcap`` file
-    (``metadata.yaml`` itself: its directory). Raises :class:`BagError` (one line) for a
-    path that holds no bag, :class:`BagFileError` for one that is no file to read."""
+    """
+    Return the bag at ``path``: a rosbag2 directory.
+
+    (its ``metadata.yaml`` and the files it lists, or its ``.mcap`` files), a directory of
+    ``.mcap`` files, or one ``.mcap`` file (``metadata.yaml`` itself: its directory). Raises
+    :class:`BagError` (one line) for a path that holds no bag, :class:`BagFileError` for one that
+    is no file to read.
+    """
     p = Path(path)
     if not p.exists():
         raise BagError(f'{p}: no such file or directory')
@@ -157,9 +169,12 @@ def locate(path: str | Path) -> Source:
 
 
 def _read_metadata(p: Path, notes: list[str]) -> dict | None:
-    """The bag directory ``p``'s ``metadata.yaml`` (its ``rosbag2_bagfile_information``),
-    None when there is none or it is unreadable or too large (noted): the ``.mcap`` files
-    are read then. A storage other than MCAP is refused (:class:`BagError`)."""
+    """
+    Return the bag directory ``p``'s ``metadata.yaml`` (its ``rosbag2_bagfile_information``).
+
+    None when there is none or it is unreadable or too large (noted): the ``.mcap`` files are read
+    then. A storage other than MCAP is refused (:class:`BagError`).
+    """
     meta_path = p / 'metadata.yaml'
     if not meta_path.exists():
         return None
@@ -183,9 +198,12 @@ def _read_metadata(p: Path, notes: list[str]) -> dict | None:
 
 
 def _listed_files(p: Path, metadata: dict, notes: list[str]) -> tuple[list[Path], bool]:
-    """The files ``metadata.yaml`` lists that can be read, and whether one could not
-    (partial): only files inside the bag directory (links followed), at most
-    :data:`MAX_LISTED_FILES` listed (more: :class:`BagError`), :data:`NOTES_MAX` notes."""
+    """
+    Return the files ``metadata.yaml`` lists that can be read, and whether one could not (partial).
+
+    Only files inside the bag directory (links followed), at most :data:`MAX_LISTED_FILES` listed
+    (more: :class:`BagError`), :data:`NOTES_MAX` notes.
+    """
     listed = metadata.get('relative_file_paths') or []
     if not isinstance(listed, list) or len(listed) > MAX_LISTED_FILES:
         raise BagError(f'{p}: metadata.yaml lists '
@@ -211,8 +229,12 @@ def _listed_files(p: Path, metadata: dict, notes: list[str]) -> tuple[list[Path]
 
 
 def _files_without_metadata(p: Path, partial: bool, notes: list[str]) -> list[Path]:
-    """The ``.mcap`` files of ``p`` in split order, when the metadata lists none that can
-    be read (or there is none); :class:`BagError` when there are none either."""
+    """
+    Return the ``.mcap`` files of ``p`` in split order.
+
+    When the metadata lists none that can be read (or there is none); :class:`BagError` when there
+    are none either.
+    """
     files = sorted((f for f in p.glob('*.mcap') if file_problem(f) is None),
                    key=_split_order)
     if not files and partial:

@@ -12,7 +12,8 @@
 # See the License for the specific language governing permissions and
 # limitations under the License.
 
-"""The MCAP record layer: the messages of a bag's files, handed to a collector.
+"""
+The MCAP record layer: the messages of a bag's files, handed to a collector.
 
 The records of a file come from the ``mcap`` library's ``StreamReader`` (top level; chunks
 whole). Two pieces are our own, and ``benchmarks/bench_analysis.py`` prints what they buy:
@@ -54,16 +55,19 @@ _MSG = struct.Struct('<HIQ')  # message: channel id, sequence, log time (publish
 
 
 def _events(fpath: Path, scan: FileScan | None = None) -> Iterator[tuple]:
-    """Top-level events of one MCAP file, in file order, checked (:class:`.mcapscan.
-    FileScan`): ('chunk', content, partial), ('schema', Schema), ('channel', Channel),
-    ('message', Message), then exactly one of ('footer',) or ('cut', where)."""
+    """
+    Top-level events of one MCAP file, in file order.
+
+    Checked (:class:`.mcapscan. FileScan`): ('chunk', content, partial), ('schema', Schema),
+    ('channel', Channel), ('message', Message), then exactly one of ('footer',) or ('cut', where).
+    """
     scan = FileScan(fpath) if scan is None else scan
     yield from scan.events()
     yield ('cut', scan.cut) if scan.truncated else ('footer',)
 
 
 def _chunk_records(content: bytes) -> Iterator:
-    """The records of a chunk's content (mcap library), up to an incomplete one."""
+    """Yield the records of a chunk's content (mcap library), up to an incomplete one."""
     # start-up cost: mcap only when a bag is read or written
     from mcap.stream_reader import StreamReader
 
@@ -79,10 +83,13 @@ def _chunk_records(content: bytes) -> Iterator:
 # --------------------------------------------------------------------------------------
 
 class DefinitionCheck:
-    """A schema or channel id defined twice with other contents (a crafted or merged file:
-    the messages of one topic would be read as another's, measured as true data) is
-    refused: :class:`.errors.BagError`. The same record repeated (in the chunks and the
-    summary, as every writer does) is fine."""
+    """
+    A schema or channel id defined twice with other contents.
+
+    (a crafted or merged file: the messages of one topic would be read as another's, measured as
+    true data) is refused: :class:`.errors.BagError`. The same record repeated (in the chunks and
+    the summary, as every writer does) is fine.
+    """
 
     def __init__(self) -> None:
         self._schemas: dict[int, tuple] = {}
@@ -162,8 +169,11 @@ class _Channels:
 
 
 def _scan_chunk(content: bytes, ch: _Channels) -> bool:
-    """Feed the records of a chunk's content, the messages grouped by channel with numpy;
-    False if it ends inside a record."""
+    """
+    Feed the records of a chunk's content, the messages grouped by channel with numpy.
+
+    False if it ends inside a record.
+    """
     cids: list[int] = []
     starts: list[int] = []
     ends: list[int] = []
@@ -246,8 +256,11 @@ def _file_notes(fpath: Path, ch: _Channels, footer: bool, cut: str | None,
 # --------------------------------------------------------------------------------------
 
 def _read_fast(src: Source, col: Collector) -> tuple[bool, list[str]]:
-    """Every message of every file, in one pass per file; reads up to a cut, skips a
-    damaged chunk (:class:`.mcapscan.FileScan`)."""
+    """
+    Every message of every file, in one pass per file.
+
+    Reads up to a cut, skips a damaged chunk (:class:`.mcapscan.FileScan`).
+    """
     truncated = False
     notes: list[str] = []
     for fpath in src.files:
@@ -304,8 +317,11 @@ def _read_rosbags(src: Source, col: Collector) -> tuple[bool, list[str]]:
 
 
 def _read_mcap_stream(src: Source, col: Collector) -> tuple[bool, list[str]]:
-    """Every message record by record with the ``mcap`` library's ``StreamReader``, up to
-    the last record it reads whole."""
+    """
+    Every message record by record with the ``mcap`` library's ``StreamReader``.
+
+    Up to the last record it reads whole.
+    """
     from mcap import records as R  # start-up cost: mcap only when a bag is read or written
 
     # start-up cost: mcap only when a bag is read or written
@@ -341,9 +357,12 @@ READ = {'fast': _read_fast, 'rosbags': _read_rosbags, 'mcap': _read_mcap_stream}
 
 
 def iter_raw(path: str | Path, topics: Iterable[str] | None = None) -> Iterator[RawMessage]:
-    """The recorded messages one by one, serialized, in file (recording) order, up to any
-    cut (the replay node's source). ``topics``: table or absolute names (default: all).
-    Raises :class:`.errors.BagError` for a path that is not a bag."""
+    """
+    Yield the recorded messages one by one, serialized, in file (recording) order.
+
+    Up to any cut (the replay node's source). ``topics``: table or absolute names (default: all).
+    Raises :class:`.errors.BagError` for a path that is not a bag.
+    """
     from mcap import records as R  # start-up cost: mcap only when a bag is read or written
 
     src = locate(path)

@@ -12,7 +12,8 @@
 # See the License for the specific language governing permissions and
 # limitations under the License.
 
-"""The records of one MCAP file, checked: nothing from a damaged record is handed out.
+"""
+The records of one MCAP file, checked: nothing from a damaged record is handed out.
 
 :class:`FileScan` reads a file (memory-mapped) and yields its top-level events in file
 order (:meth:`FileScan.events`): ``('schema', Schema)``, ``('channel', Channel)``,
@@ -132,9 +133,12 @@ class ChunkTooLarge(ValueError):
 
 def decompress(compression: str, data: bytes, partial: bool,
                limit: int | None = None) -> bytes:
-    """A chunk's records; ``partial``: the data is cut short, return what decompresses.
+    """
+    Return a chunk's records; ``partial``: the data is cut short, return what decompresses.
+
     Never more than ``limit`` bytes (default :data:`CHUNK_LIMIT`) are produced: more is
-    :class:`ChunkTooLarge`, raised before the memory is taken."""
+    :class:`ChunkTooLarge`, raised before the memory is taken.
+    """
     limit = CHUNK_LIMIT if limit is None else int(limit)
     if compression in ('', 'none'):
         if len(data) > limit:
@@ -389,7 +393,7 @@ class FileScan:
             self._damage('the data section (no DataEnd record)')
 
     def _chunk(self, b, pos: int, s: int, e: int) -> bytes | None:
-        """The content of the chunk record at ``pos``, None if damaged (noted)."""
+        """Return the content of the chunk record at ``pos``, None if damaged (noted)."""
         usize, crc, comp, rs, re_ = _chunk_fields(b, s, e)
         if usize > CHUNK_LIMIT:
             self._damage(f'a chunk at byte {pos} (claims {usize} bytes uncompressed, above '
@@ -434,8 +438,11 @@ class FileScan:
             self.lost_by_channel[cid] = self.lost_by_channel.get(cid, 0) + n
 
     def _resync(self, b, start: int, end: int, known: list[int]) -> int | None:
-        """The next position from ``start`` where a chunk record parses (the summary's
-        next chunk when there is an index)."""
+        """
+        Return the next position from ``start`` where a chunk record parses.
+
+        The summary's next chunk when there is an index.
+        """
         for k in known:
             if k >= start:
                 return k
@@ -448,8 +455,11 @@ class FileScan:
 
     @staticmethod
     def _find(raw, b, start: int, end: int, op: int) -> int | None:
-        """The first position from ``start`` holding a well-formed record ``op`` (a message
-        index must also be followed by a record header or the end)."""
+        """
+        Return the first position from ``start`` holding a well-formed record ``op``.
+
+        A message index must also be followed by a record header or the end.
+        """
         pos = start
         tag = bytes([op])
         while True:
@@ -470,7 +480,7 @@ class FileScan:
             pos += 1
 
     def _salvage(self, b, pos: int, size: int) -> Iterator[tuple]:
-        """A chunk cut by the end of the file: its decompressible part."""
+        """Yield a chunk cut by the end of the file: its decompressible part."""
         body = b[pos + 9:size]
         try:
             _t0, _t1, _us, _crc, clen = _CHUNK_HEAD.unpack_from(body, 0)

@@ -46,7 +46,7 @@ def resolve(name: str, recorded: Iterable[str], ns: str) -> str | None:
 
 
 def table_name(rec: str) -> str | None:
-    """The topic-table name a recorded name stands for (``topics.entry``)."""
+    """Return the topic-table name a recorded name stands for (``topics.entry``)."""
     t = topic_table.entry(rec)
     return None if t is None else t.name.lstrip('/')
 

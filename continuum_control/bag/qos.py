@@ -32,7 +32,8 @@ def qos_dict(*, reliability: str = 'reliable', durability: str = 'volatile',
              deadline_ns: int = INFINITE_NS, lifespan_ns: int = INFINITE_NS,
              liveliness_lease_ns: int = INFINITE_NS,
              avoid_ros_namespace_conventions: bool = False) -> dict[str, Any]:
-    """One offered QoS profile as rosbag2 (metadata version 9) writes it.
+    """
+    One offered QoS profile as rosbag2 (metadata version 9) writes it.
 
     Policies are lower-case names (``reliable``, ``best_effort``, ``transient_local``,
     ``volatile``, ``keep_last``, ``unknown`` ...); durations in ns (default: infinite).

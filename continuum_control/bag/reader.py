@@ -12,7 +12,8 @@
 # See the License for the specific language governing permissions and
 # limitations under the License.
 
-"""Read a recorded run (rosbag2 MCAP) into numpy arrays, with no ROS install.
+"""
+Read a recorded run (rosbag2 MCAP) into numpy arrays, with no ROS install.
 
 ``load(path)`` takes a rosbag2 directory (``metadata.yaml`` + ``*.mcap``), a directory
 holding ``*.mcap`` files without ``metadata.yaml`` (a recorder that crashed) or a bare
@@ -37,9 +38,9 @@ from .collect import BATCH, Collector
 from .errors import BagError, BagWarning
 from .locate import locate, Source
 from .mcapread import iter_raw, READ
+from .msgtypes import typestore
 from .names import namespace, resolve, wanted
 from .series import Bag, BagInfo
-from .types import typestore
 from .. import topics as topic_table
 
 READERS = ('auto', 'fast', 'rosbags', 'mcap')
@@ -75,8 +76,11 @@ def _read(path: str | Path, topics: Iterable[str] | None, decode: bool, batch: i
 
 
 def count_deficit(metadata: dict | None, counts: Mapping[str, int]) -> str | None:
-    """A note when ``metadata.yaml`` counts more messages of some topic than were read
-    (None when it counts none more)."""
+    """
+    Return a note when ``metadata.yaml`` counts more messages of some topic than were read.
+
+    None when it counts none more.
+    """
     try:
         listed = {t['topic_metadata']['name']: int(t['message_count'])
                   for t in (metadata or {}).get('topics_with_message_count') or []}
@@ -103,10 +107,12 @@ RECORDER_COUNTS = {
 
 
 def recorder_notes(metadata: dict | None) -> list[str]:
-    """The recorder's own counts in ``metadata.yaml`` ``custom_data``, one note each:
-    lost and refused messages per topic, and the ``/clock`` ticks of another process it
-    did not record (:mod:`.clockgate`, with the publishers it saw). Unparsable entries
-    are skipped."""
+    """
+    Return the recorder's own counts in ``metadata.yaml`` ``custom_data``, one note each.
+
+    Lost and refused messages per topic, and the ``/clock`` ticks of another process it did not
+    record (:mod:`.clockgate`, with the publishers it saw). Unparsable entries are skipped.
+    """
     custom = (metadata or {}).get('custom_data') or {}
     if not isinstance(custom, Mapping):
         return []
@@ -128,14 +134,17 @@ def recorder_notes(metadata: dict | None) -> list[str]:
         n, pubs = 0, []
     if n > 0 or pubs:
         notes.append(f'/clock: {n} tick(s) of another process were not recorded (not this '
-                     'run\'s time); publishers on /clock other than the run\'s plant: '
+                     "run's time); publishers on /clock other than the run's plant: "
                      + (', '.join(pubs) or 'none seen'))
     return notes
 
 
 def file_gaps(spans) -> list[str]:
-    """One note per pair of consecutive files of a bag: the recording time between them
-    (a recorder restarted into a next file)."""
+    """
+    One note per pair of consecutive files of a bag.
+
+    The recording time between them (a recorder restarted into a next file).
+    """
     out = []
     for a, b in zip(spans, spans[1:]):
         if a[2] is None or b[1] is None:
@@ -149,7 +158,8 @@ def file_gaps(spans) -> list[str]:
 def load(path: str | Path, topics: Iterable[str] | None = None, *, batch: int = BATCH,
          reader: str = 'auto', fields: Mapping[str, Sequence[str]] | None = None,
          warn: bool = True) -> Bag:
-    """Load a bag into numpy columns (see the module docstring).
+    """
+    Load a bag into numpy columns (see the module docstring).
 
     path: a rosbag2 directory, a directory of .mcap files, or one .mcap file.
     topics: topic-table names (``'tip'``) or absolute names to decode (default: all); the
@@ -181,8 +191,12 @@ def load(path: str | Path, topics: Iterable[str] | None = None, *, batch: int = 
 
 
 def inspect(path: str | Path, *, warn: bool = False) -> BagInfo:
-    """Topics, types and message counts of a bag, and the table topics it lacks (the
-    messages are scanned, not decoded). Raises :class:`BagError` for a non-bag."""
+    """
+    Topics, types and message counts of a bag.
+
+    And the table topics it lacks (the messages are scanned, not decoded). Raises :class:`BagError`
+    for a non-bag.
+    """
     src, col, used, truncated, notes = _read(path, None, False, BATCH, 'auto')
     notes.extend(file_gaps(col.spans))
     types, counts = dict(col.types), dict(col.counts)

@@ -39,7 +39,8 @@ def read_bag_stats(path: str | os.PathLike) -> dict[str, int]:
 
 
 def repair_bag(path: str | os.PathLike) -> int:
-    """Make a bag whose MCAP file was cut short readable again; returns the messages kept.
+    """
+    Make a bag whose MCAP file was cut short readable again; returns the messages kept.
 
     A bag written by :class:`BagSink` is valid after every flush, so this is only needed
     when a kill hit a flush write (or for a file truncated elsewhere). Every complete record

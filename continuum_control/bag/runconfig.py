@@ -12,7 +12,8 @@
 # See the License for the specific language governing permissions and
 # limitations under the License.
 
-"""The run configuration (``run_config``): one layout, one writer, one parser.
+"""
+The run configuration (``run_config``): one layout, one writer, one parser.
 
 Layout (YAML; the first message of a bag, latched on ``run_config``, and
 ``metadata.yaml`` ``custom_data['run_config']``)::
@@ -54,8 +55,11 @@ def package_version() -> str:
 
 
 def dump_run_config(cfg: Mapping[str, Any], run: Mapping[str, Any] | None = None) -> str:
-    """The ``run_config`` YAML: ``run:`` (metadata, if any), then ``config:`` (every
-    parameter, arrays as lists)."""
+    """
+    Return the ``run_config`` YAML.
+
+    ``run:`` (metadata, if any), then ``config:`` (every parameter, arrays as lists).
+    """
     config = {k: (list(v) if isinstance(v, tuple) else v) for k, v in cfg.items()}
     doc: dict[str, Any] = {}
     if run:
@@ -66,8 +70,11 @@ def dump_run_config(cfg: Mapping[str, Any], run: Mapping[str, Any] | None = None
 
 def run_metadata(run_name: str, start_ns: int | None = None,
                  extra: Mapping[str, Any] | None = None) -> dict[str, Any]:
-    """The ``run:`` mapping of a live run: name, start wall time, package version, ROS
-    distro, host, domain (plus ``extra``)."""
+    """
+    Return the ``run:`` mapping of a live run.
+
+    Name, start wall time, package version, ROS distro, host, domain (plus ``extra``).
+    """
     start_ns = time.time_ns() if start_ns is None else int(start_ns)
     run = {
         'name': run_name,
@@ -85,20 +92,23 @@ def run_metadata(run_name: str, start_ns: int | None = None,
 
 def make_run_config(cfg: Mapping[str, Any], run_name: str, start_ns: int | None = None,
                     extra: Mapping[str, Any] | None = None) -> str:
-    """The recorder's ``run_config``: :func:`dump_run_config` with :func:`run_metadata`."""
+    """Return the recorder's ``run_config``: :func:`dump_run_config` with :func:`run_metadata`."""
     return dump_run_config(cfg, run_metadata(run_name, start_ns, extra))
 
 
 def assemble_config(reports: Mapping[str, Mapping[str, Any]], fallback: Mapping[str, Any]
                     ) -> tuple[Config, dict[str, Any]]:
-    """The run's configuration from the nodes' reports (``{node: {name: value}}``, the
-    ``params`` of each ``<node>/config``): each parameter from the nodes that declare it
-    (the first of the table's ``nodes`` that reported it; nodes that disagree are listed),
-    ``fallback`` (the recorder's own values: the table defaults unless it was given
-    parameters) only for names no node reported. Returns (config, provenance) with
-    provenance ``{'config_sources': {node: [names]}, 'not_reported': [names],
-    'config_conflicts': {name: {node: value}}}`` (empty entries left out). Raises
-    :class:`ConfigError` when the merged values break a rule."""
+    """
+    Return the run's configuration from the nodes' reports.
+
+    (``{node: {name: value}}``, the ``params`` of each ``<node>/config``): each parameter from the
+    nodes that declare it (the first of the table's ``nodes`` that reported it; nodes that disagree
+    are listed), ``fallback`` (the recorder's own values: the table defaults unless it was given
+    parameters) only for names no node reported. Returns (config, provenance) with provenance
+    ``{'config_sources': {node: [names]}, 'not_reported': [names], 'config_conflicts': {name:
+    {node: value}}}`` (empty entries left out). Raises :class:`ConfigError` when the merged values
+    break a rule.
+    """
     values: dict[str, Any] = {}
     sources: dict[str, list[str]] = {}
     absent: list[str] = []
@@ -127,13 +137,14 @@ def assemble_config(reports: Mapping[str, Mapping[str, Any]], fallback: Mapping[
 
 
 def config_yaml(cfg: Mapping[str, Any], meta: Mapping[str, Any] | None = None) -> str:
-    """The exporter's ``run_config`` (``meta``: the ``run:`` mapping)."""
+    """Return the exporter's ``run_config`` (``meta``: the ``run:`` mapping)."""
     return dump_run_config(cfg, meta)
 
 
 def parse_run_config(text: str | None, *, strict: bool = False
                      ) -> tuple[Config, dict, list[str]]:
-    """The validated parameters and the metadata in a ``run_config`` YAML text.
+    """
+    Return the validated parameters and the metadata in a ``run_config`` YAML text.
 
     Parameters are the keys of the parameter table under ``config`` (or ``params`` /
     ``parameters``, or at the top level: older bags); everything else is metadata

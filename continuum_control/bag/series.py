@@ -12,8 +12,10 @@
 # See the License for the specific language governing permissions and
 # limitations under the License.
 
-"""The results of reading a bag: :class:`TopicSeries`, :class:`Bag`, :class:`BagInfo`,
-:class:`RawMessage`.
+"""
+The results of reading a bag.
+
+:class:`TopicSeries`, :class:`Bag`, :class:`BagInfo`, :class:`RawMessage`.
 
 Columns are keyed by field path: ``'point.x'`` (N,), ``'position'`` (N, n) for a float64
 sequence, ``'poses[].pose.position.x'`` (N, M) for a field inside a sequence of messages.
@@ -41,7 +43,8 @@ _NS = 1_000_000_000
 
 @dataclass
 class TopicSeries:
-    """Every message of one topic, decoded into columns (row i = i-th message in time).
+    """
+    Every message of one topic, decoded into columns (row i = i-th message in time).
 
     name: recorded topic name (absolute); msgtype: ``pkg/msg/Type``;
     log_time: (N,) int64 [ns] recording time; fields: numeric columns by field path,
@@ -65,7 +68,7 @@ class TopicSeries:
         return int(len(self.log_time))
 
     def select(self, keep: np.ndarray) -> 'TopicSeries':
-        """The messages where ``keep`` (N,) bool is true, every column alike."""
+        """Return the messages where ``keep`` (N,) bool is true, every column alike."""
         keep = np.asarray(keep, dtype=bool)
 
         def cut(d):
@@ -80,8 +83,11 @@ class TopicSeries:
 
     @property
     def stamp(self) -> np.ndarray | None:
-        """(N,) int64 [ns]: ``header.stamp`` (``clock`` for a Clock), None if the type has
-        neither."""
+        """
+        (N,) int64 [ns]: ``header.stamp`` (``clock`` for a Clock).
+
+        None if the type has neither.
+        """
         for prefix in ('header.stamp', 'clock'):
             sec = self.fields.get(prefix + '.sec')
             nsec = self.fields.get(prefix + '.nanosec')
@@ -104,13 +110,16 @@ class TopicSeries:
                            ) from None
 
     def vec(self, prefix: str, names: Sequence[str] = ('x', 'y', 'z')) -> np.ndarray:
-        """(N, len(names)) float: ``prefix.x``, ``prefix.y``, ... side by side (a
-        ``(N, M)`` field inside a message sequence gives (N, M, len(names)))."""
+        """
+        (N, len(names)) float: ``prefix.x``, ``prefix.y``, ...
+
+        side by side (a ``(N, M)`` field inside a message sequence gives (N, M, len(names))).
+        """
         return np.stack([np.asarray(self.column(f'{prefix}.{n}'), dtype=float)
                          for n in names], axis=-1)
 
     def text(self, key: str, row: int = -1) -> str | tuple | None:
-        """A string field of one message (default: the last one)."""
+        """Return a string field of one message (default: the last one)."""
         col = self.strings.get(key)
         if col is None or len(col) == 0:
             return None
@@ -118,8 +127,11 @@ class TopicSeries:
 
     # --- DiagnosticArray key/values ---------------------------------------------------
     def value_text(self, key: str) -> np.ndarray | None:
-        """(N,) object array of the value strings of ``key`` (None where a message lacks
-        it), or None when no message has the key."""
+        """
+        (N,) object array of the value strings of ``key`` (None where a message lacks it).
+
+        Or None when no message has the key.
+        """
         if self.values is None or key not in self.values:
             return None
         out = np.empty(len(self), dtype=object)
@@ -132,16 +144,22 @@ class TopicSeries:
         return out
 
     def value_float(self, key: str) -> np.ndarray | None:
-        """(N,) float: a numeric status value, NaN where absent or not a number; None if no
-        message has the key."""
+        """
+        (N,) float: a numeric status value, NaN where absent or not a number.
+
+        None if no message has the key.
+        """
         if self.values is None or key not in self.values:
             return None
         return _parse_floats(self.values[key], self.present[key])
 
     def value_vector(self, key: str, width: int | None = None) -> np.ndarray | None:
-        """(N, width) float from comma-separated values (``'1.0,2.0,3.0'``); rows that are
-        absent, empty or of another width are NaN. ``width`` defaults to the most common
-        one. None if no message has the key."""
+        """
+        (N, width) float from comma-separated values (``'1.0,2.0,3.0'``).
+
+        Rows that are absent, empty or of another width are NaN. ``width`` defaults to the most
+        common one. None if no message has the key.
+        """
         if self.values is None or key not in self.values:
             return None
         return _parse_vectors(self.values[key], self.present[key], width)
@@ -149,7 +167,8 @@ class TopicSeries:
 
 @dataclass
 class Bag:
-    """A loaded bag.
+    """
+    A loaded bag.
 
     path: what was opened; files: the MCAP files read; reader: the reader that read it
     (``'fast'``, ``'rosbags'`` or ``'mcap'``); topics: recorded name -> :class:`TopicSeries`;
@@ -178,13 +197,19 @@ class Bag:
         return _namespace(self.types)
 
     def resolve(self, name: str) -> str | None:
-        """Recorded name of a topic-table name (``'tip'`` -> ``'/tip'`` or ``'/ns/tip'``),
-        or None if the bag has no such topic. Absolute names are taken as they are."""
+        """
+        Return recorded name of a topic-table name (``'tip'`` -> ``'/tip'`` or ``'/ns/tip'``).
+
+        Or None if the bag has no such topic. Absolute names are taken as they are.
+        """
         return _resolve(name, self.types, self.namespace)
 
     def get(self, name: str) -> TopicSeries | None:
-        """The series of a topic-table name (or an absolute name); None if not recorded
-        (or recorded but not decoded)."""
+        """
+        Return the series of a topic-table name (or an absolute name).
+
+        None if not recorded (or recorded but not decoded).
+        """
         rec = self.resolve(name)
         return None if rec is None else self.topics.get(rec)
 
@@ -210,7 +235,8 @@ class Bag:
 
 @dataclass
 class BagInfo:
-    """What a bag holds, without decoding it (:func:`inspect`).
+    """
+    What a bag holds, without decoding it (:func:`inspect`).
 
     types / counts: recorded name -> msgtype / message count; start_ns, end_ns: first and
     last recording time [ns]; missing: topic-table names not recorded.
@@ -230,8 +256,8 @@ class BagInfo:
     namespace: str
     partial: bool = False   # not read whole (see :attr:`Bag.partial`)
 
-    def format(self) -> str:
-        """A table for people: topic, type, count, then what is missing."""
+    def format(self) -> str:  # noqa: A003 (as str.format)
+        """Return a table for people: topic, type, count, then what is missing."""
         lines = [f'bag: {self.path}',
                  f'files: {", ".join(p.name for p in self.files)}  (read with {self.reader})']
         if self.start_ns is not None and self.end_ns is not None:
@@ -255,8 +281,12 @@ class BagInfo:
 
 @dataclass(frozen=True)
 class RawMessage:
-    """One recorded message as it is in the bag: topic (absolute name), msgtype,
-    log_time [ns], data (serialized CDR bytes), qos (offered QoS profiles, as recorded)."""
+    """
+    One recorded message as it is in the bag.
+
+    Topic (absolute name), msgtype, log_time [ns], data (serialized CDR bytes), qos (offered QoS
+    profiles, as recorded).
+    """
 
     topic: str
     msgtype: str
@@ -322,8 +352,12 @@ def _parse_vectors(col: np.ndarray, present: np.ndarray, width: int | None) -> n
 
 
 def _parse_csv(col: np.ndarray) -> np.ndarray:
-    """All numbers of an ``S`` array of comma-separated texts, in order (no Python
-    objects per value: the fixed-width bytes are joined with commas, NULs dropped)."""
+    """
+    All numbers of an ``S`` array of comma-separated texts.
+
+    In order (no Python objects per value: the fixed-width bytes are joined with commas, NULs
+    dropped).
+    """
     n = len(col)
     if n == 0:
         return np.zeros(0)

@@ -12,8 +12,11 @@
 # See the License for the specific language governing permissions and
 # limitations under the License.
 
-"""The supervisor's word on a run, kept in its bag: whoever opens the bag later reads
-whether the bringup ran the run to its end or ended it failed, and why.
+"""
+The supervisor's word on a run, kept in its bag.
+
+Whoever opens the bag later reads whether the bringup ran the run to its end or ended it failed,
+and why.
 
 After the recorder has closed the bag, the bringup writes ``metadata.yaml``
 ``custom_data['bringup_result']`` (a YAML string, as rosbag2's custom data are:
@@ -38,8 +41,11 @@ RESULT_KEY = 'bringup_result'
 
 def record_result(bag_dir: str | Path, ok: bool, reason: str, steps: int, total: int
                   ) -> None:
-    """Add the supervisor's result to the closed bag ``bag_dir``'s ``metadata.yaml``.
-    Raises :class:`BagError` (one line) when the file is missing or cannot be written."""
+    """
+    Add the supervisor's result to the closed bag ``bag_dir``'s ``metadata.yaml``.
+
+    Raises :class:`BagError` (one line) when the file is missing or cannot be written.
+    """
     meta_path = Path(bag_dir) / 'metadata.yaml'
     try:
         doc = yaml.safe_load(meta_path.read_text(encoding='utf-8')) or {}
@@ -72,9 +78,12 @@ def _unlink(path: Path) -> None:
 
 
 def read_result(metadata: Mapping[str, Any] | None) -> dict | None:
-    """The supervisor's result of a bag's ``metadata.yaml`` (its ``rosbag2_bagfile_
-    information`` mapping): ``{ok, reason, steps, total}``, or None when the bag has none
-    (a recorder run alone, an older bag, another recorder) or it does not parse."""
+    """
+    Return the supervisor's result of a bag's ``metadata.yaml``.
+
+    (its ``rosbag2_bagfile_ information`` mapping): ``{ok, reason, steps, total}``, or None when
+    the bag has none (a recorder run alone, an older bag, another recorder) or it does not parse.
+    """
     custom = (metadata or {}).get('custom_data') or {}
     text = custom.get(RESULT_KEY) if isinstance(custom, Mapping) else None
     if not isinstance(text, str):

@@ -12,8 +12,10 @@
 # See the License for the specific language governing permissions and
 # limitations under the License.
 
-"""The bag writer :class:`BagSink`: a rosbag2 bag (MCAP storage, version 9) that survives
-a kill. Pure Python (no rclpy).
+"""
+The bag writer :class:`BagSink`: a rosbag2 bag (MCAP storage, version 9) that survives a kill.
+
+Pure Python (no rclpy).
 
 It writes serialized CDR messages with their message definitions into
 ``<bag>/<bag name>_0.mcap`` plus ``<bag>/metadata.yaml``, the layout ``ros2 bag record -s
@@ -58,7 +60,7 @@ from typing import Any, Callable, Mapping, Sequence
 import yaml
 
 from .errors import BagError
-from .types import message_definition
+from .msgtypes import message_definition
 
 _DUMPER = getattr(yaml, 'CSafeDumper', yaml.SafeDumper)  # libyaml: ~10x faster
 
@@ -72,20 +74,30 @@ ROS_DISTRO = os.environ.get('ROS_DISTRO') or 'jazzy'
 
 
 class BagWriteError(BagError):
-    """Writing the bag's files failed (a full disk, an I/O error, a read-only file
-    system): the recording cannot go on; what was committed before stays readable."""
+    """
+    Writing the bag's files failed (a full disk, an I/O error, a read-only file system).
+
+    The recording cannot go on; what was committed before stays readable.
+    """
 
 
 def _holds_a_bag(path: Path) -> bool:
-    """A directory with a bag's files in it (other files, e.g. the run's ``params.yaml``
-    and ``logs/`` that the bringup puts there first, are allowed)."""
+    """
+    Return a directory with a bag's files in it.
+
+    Other files, e.g. the run's ``params.yaml`` and ``logs/`` that the bringup puts there first,
+    are allowed.
+    """
     return (path / 'metadata.yaml').exists() or any(path.glob('*.mcap'))
 
 
 class _CommitStream:
-    """The output stream the mcap ``Writer`` sees: it keeps what the writer produces in
-    memory until :meth:`commit` writes it (plus a provisional end of file) at the right file
-    offset in one ``pwrite``. ``tell()`` is the logical file offset."""
+    """
+    The output stream the mcap ``Writer`` sees.
+
+    It keeps what the writer produces in memory until :meth:`commit` writes it (plus a provisional
+    end of file) at the right file offset in one ``pwrite``. ``tell()`` is the logical file offset.
+    """
 
     def __init__(self, fd: int):
         self.fd = fd
@@ -129,8 +141,12 @@ class _CommitStream:
             off += n
 
     def restore(self) -> None:
-        """After a failed commit: the file as the last good commit left it (cut back, its
-        provisional end written again: it fits where it was). Best effort."""
+        """
+        After a failed commit.
+
+        The file as the last good commit left it (cut back, its provisional end written again: it
+        fits where it was). Best effort.
+        """
         with contextlib.suppress(OSError):
             os.ftruncate(self.fd, self.committed)
             self._pwrite_all(self.good_tail, self.committed)
@@ -165,7 +181,8 @@ class _Times:
 
 
 class BagSink:
-    """Writes a rosbag2 bag (MCAP storage, metadata version 9) that survives a kill.
+    """
+    Writes a rosbag2 bag (MCAP storage, metadata version 9) that survives a kill.
 
     ``path`` is the bag directory (created; it must not exist, or be empty). The MCAP file is
     ``<path>/<path.name>_0.mcap``. Messages are serialized CDR bytes; times are integer ns.
@@ -252,9 +269,13 @@ class BagSink:
 
     def add_topic(self, name: str, msgtype: str, qos: Sequence[Mapping[str, Any]] | None = None,
                   *, msgdef: str | None = None, rihs01: str | None = None) -> int:
-        """Declare topic ``name`` of type ``msgtype`` (``pkg/msg/Type``) with the offered QoS
-        profiles ``qos`` (:func:`qos_dict` form). Returns the MCAP channel id. Declaring the
-        same topic and type again returns the same id; another type is refused."""
+        """
+        Declare topic ``name`` of type ``msgtype``.
+
+        (``pkg/msg/Type``) with the offered QoS profiles ``qos`` (:func:`qos_dict` form). Returns
+        the MCAP channel id. Declaring the same topic and type again returns the same id; another
+        type is refused.
+        """
         with self._lock:
             self._check_open()
             known = self._topics.get(name)
@@ -287,8 +308,11 @@ class BagSink:
 
     def write(self, topic: str, data: bytes | bytearray | memoryview, log_time: int | None = None,
               publish_time: int | None = None, sequence: int = 0) -> None:
-        """Append one serialized message. ``log_time`` [ns since the epoch] defaults to now;
-        ``publish_time`` [ns] to ``log_time``."""
+        """
+        Append one serialized message.
+
+        ``log_time`` [ns since the epoch] defaults to now; ``publish_time`` [ns] to ``log_time``.
+        """
         with self._lock:
             self._check_open()
             t = self._topics.get(topic)
@@ -484,16 +508,19 @@ _FILE_INDEX = re.compile(r'_(\d+)\.mcap$')
 
 
 def _next_index(path: Path) -> int:
-    """The index of the next file of the bag in ``path`` (0 for a new bag)."""
+    """Return the index of the next file of the bag in ``path`` (0 for a new bag)."""
     used = [int(m.group(1)) for f in path.glob(f'{path.name}_*.mcap')
             if (m := _FILE_INDEX.search(f.name)) and f.name == f'{path.name}_{m.group(1)}.mcap']
     return max(used) + 1 if used else 0
 
 
 def _previous_files(path: Path) -> tuple[list[dict[str, Any]], dict[str, str]]:
-    """The files of the bag in ``path`` (listed in its ``metadata.yaml``, then any other
-    ``<name>_<i>.mcap``), each counted from its own records up to any cut, and the
-    bag's ``custom_data``."""
+    """
+    Return the files of the bag in ``path``.
+
+    (listed in its ``metadata.yaml``, then any other ``<name>_<i>.mcap``), each counted from its
+    own records up to any cut, and the bag's ``custom_data``.
+    """
     custom: dict[str, str] = {}
     listed: list[str] = []
     try:

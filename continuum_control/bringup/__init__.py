@@ -12,7 +12,8 @@
 # See the License for the specific language governing permissions and
 # limitations under the License.
 
-"""Run the node graph: every node its own process, recorded to a bag, scored from the bag.
+"""
+Run the node graph: every node its own process, recorded to a bag, scored from the bag.
 
 ``python -m continuum_control.bringup`` (console script ``bringup``; ``python3 dev.py run``
 runs it on the paper's three paths). For each path:

@@ -12,8 +12,12 @@
 # See the License for the specific language governing permissions and
 # limitations under the License.
 
-"""``python -m continuum_control.bringup``: runs :func:`continuum_control.bringup.cli.main`
-(the console script ``bringup`` is ``continuum_control.bringup:main``, the same function)."""
+"""
+``python -m continuum_control.bringup``.
+
+Runs :func:`continuum_control.bringup.cli.main` (the console script ``bringup`` is
+``continuum_control.bringup:main``, the same function).
+"""
 import sys
 
 from continuum_control.bringup.cli import main

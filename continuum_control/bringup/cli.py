@@ -12,9 +12,12 @@
 # See the License for the specific language governing permissions and
 # limitations under the License.
 
-"""The bringup's command line: its options, and :func:`main`, which runs every path one
-after the other (the next run's processes started while the previous one stops), prints
-the score table and returns the exit code."""
+"""
+The bringup's command line.
+
+Its options, and :func:`main`, which runs every path one after the other (the next run's processes
+started while the previous one stops), prints the score table and returns the exit code.
+"""
 from __future__ import annotations
 
 import argparse
@@ -86,11 +89,11 @@ def make_parser() -> argparse.ArgumentParser:
         epilog=EPILOG, formatter_class=argparse.RawDescriptionHelpFormatter)
     g = p.add_argument_group('what to run')
     g.add_argument('--plant', choices=PLANT_NAMES,
-                   help='simulated robot: surrogate (the paper\'s linear model) or mechanics '
+                   help="simulated robot: surrogate (the paper's linear model) or mechanics "
                         '(tendon-driven rod); default from the config (surrogate)')
     g.add_argument('--path', choices=(*PATHS, 'all'), default='all',
                    help='reference path (helix and tilted_circle need a spatial --config); '
-                        'all = the paper\'s circle, pentagon and square one after the other '
+                        "all = the paper's circle, pentagon and square one after the other "
                         '(default)')
     g.add_argument('--timing', choices=('lockstep', 'realtime'),
                    help='lockstep: one plant step per command, deterministic (default); '
@@ -118,7 +121,7 @@ def make_parser() -> argparse.ArgumentParser:
                    help='at TIME [s] multiply the plant gains by FACTOR')
     c = p.add_argument_group('configuration and output')
     cli_config.add_arguments(c, config_help='params file (node: ros__parameters: ...); '
-                                            'default the package\'s config/defaults.yaml')
+                                            "default the package's config/defaults.yaml")
     c.add_argument('--out', default='bags', metavar='DIR',
                    help='directory of the bags, params files and logs (default bags)')
     c.add_argument('--no-record', action='store_true',
@@ -143,9 +146,9 @@ def make_parser() -> argparse.ArgumentParser:
                    choices=tuple(PLANTS), metavar='PLANT',
                    help='plant = hardware without a robot: also start robot_sim (a simulated '
                         'robot behind the hardware topics, PLANT behind its servo, default '
-                        'surrogate) in the root namespace, with the plant\'s parameters')
+                        "surrogate) in the root namespace, with the plant's parameters")
     c.add_argument('--enable', action='store_true',
-                   help='call the controller\'s ~/enable once the graph is up (a run with '
+                   help="call the controller's ~/enable once the graph is up (a run with "
                         'require_enable, a real robot: it moves only after that call)')
     c.add_argument('--namespace', default='', metavar='NS',
                    help='run the graph in this ROS namespace (two runs at once on one domain '
@@ -187,7 +190,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     pending: list[PreparedRun] = []   # the next run's processes, held (at most one)
 
     def prepare(cfg: Config) -> PreparedRun:
-        """The run of ``cfg``: its processes started held (they import meanwhile)."""
+        """Return the run of ``cfg``: its processes started held (they import meanwhile)."""
         name = unique_run_name(out, f'{stamp}_{cfg["plant"]}_{cfg["timing"]}_{cfg["path"]}')
         return prepare_run(cfg, out, name, record=not args.no_record, launcher=args.launcher,
                            env=env, namespace=namespace, hold=True)

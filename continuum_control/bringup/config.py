@@ -12,9 +12,13 @@
 # See the License for the specific language governing permissions and
 # limitations under the License.
 
-"""A run's configuration and its directory: the validated configuration of each path (the
-``--config`` file, the options, ``--set``), the namespace, the params file every node starts
-with, and the run directory (its name, the params file, the plant's files)."""
+"""
+A run's configuration and its directory.
+
+The validated configuration of each path (the ``--config`` file, the options, ``--set``), the
+namespace, the params file every node starts with, and the run directory (its name, the params
+file, the plant's files).
+"""
 from __future__ import annotations
 
 import argparse
@@ -39,8 +43,11 @@ ESTIMATOR_STATE = 'jacobian_estimator.state'
 
 
 def normalise_namespace(ns: str | None) -> str:
-    """``''`` (the root) or ``/a/b`` (leading slash, no trailing one). ValueError when
-    it is not a valid ROS namespace."""
+    """
+    ``''`` (the root) or ``/a/b`` (leading slash, no trailing one).
+
+    ValueError when it is not a valid ROS namespace.
+    """
     ns = (ns or '').strip()
     if ns in ('', '/'):
         return ''
@@ -54,8 +61,11 @@ def normalise_namespace(ns: str | None) -> str:
 
 
 def default_config_file() -> Path:
-    """The package's ``config/defaults.yaml``: the installed share directory when there
-    is one, else the source tree that holds this package."""
+    """
+    Return the package's ``config/defaults.yaml``.
+
+    The installed share directory when there is one, else the source tree that holds this package.
+    """
     candidates = []
     try:
         # optional: ament_index_python, only when installed
@@ -75,7 +85,7 @@ def default_config_file() -> Path:
 
 
 def option_values(args: argparse.Namespace) -> tuple[dict[str, Any], list[str]]:
-    """The table values the command-line options ask for, and notes for the user."""
+    """Return the table values the command-line options ask for, and notes for the user."""
     v: dict[str, Any] = {}
     notes: list[str] = []
     for opt, name in (('plant', 'plant'), ('timing', 'timing'), ('rate', 'rate'),
@@ -96,7 +106,11 @@ def option_values(args: argparse.Namespace) -> tuple[dict[str, Any], list[str]]:
 
 
 def build_configs(args: argparse.Namespace) -> tuple[list[Config], list[str]]:
-    """One validated :class:`Config` per path, and notes. Raises :class:`ConfigError`."""
+    """
+    One validated :class:`Config` per path, and notes.
+
+    Raises :class:`ConfigError`.
+    """
     opts, notes = option_values(args)
     # the file, the options, --set; every rule, before anything starts
     base = cli_config.build_config(args, opts, default_file=default_config_file)
@@ -118,9 +132,12 @@ BRINGUP_SETS = {'output_dir': '--out', 'run_name': 'one per run',
 
 
 def own_settings_note(config: str | Path | None) -> list[str]:
-    """A note when the ``--config`` file sets what the bringup sets itself for every run
-    (``output_dir``, ``run_name``, ``run_id``): they are not taken, and the user is told
-    (they used to be replaced silently)."""
+    """
+    Return a note when the ``--config`` file sets what the bringup sets itself for every run.
+
+    (``output_dir``, ``run_name``, ``run_id``): they are not taken, and the user is told (they used
+    to be replaced silently).
+    """
     if not config:
         return []
     try:
@@ -137,11 +154,15 @@ def own_settings_note(config: str | Path | None) -> list[str]:
 
 def params_document(cfg: Mapping[str, Any], output_dir: str | Path, run_name: str,
                     wait_for: Sequence[str] = (), run_id: str = '') -> dict:
-    """The params file of one run: every node's section of the table, plus ``recorder``
-    (the whole table, ``output_dir``, ``run_name``); ``wait_for``: the plant's
-    ``wait_for_nodes`` (the nodes it waits for before measurement 0); ``run_id``: the
-    run's identity, on every control node. Each section is keyed ``/**/<node>`` (the node
-    in any namespace: the file applies under ``-r __ns:=/NS`` too; rcl's wildcard)."""
+    """
+    Return the params file of one run.
+
+    Every node's section of the table, plus ``recorder`` (the whole table, ``output_dir``,
+    ``run_name``); ``wait_for``: the plant's ``wait_for_nodes`` (the nodes it waits for before
+    measurement 0); ``run_id``: the run's identity, on every control node. Each section is keyed
+    ``/**/<node>`` (the node in any namespace: the file applies under ``-r __ns:=/NS`` too; rcl's
+    wildcard).
+    """
     doc = paramsfile.to_yaml_sections(cfg, recorder=True)
     doc['recorder']['ros__parameters'].update(output_dir=str(output_dir), run_name=run_name)
     if wait_for:
@@ -162,10 +183,13 @@ def unique_run_name(out: Path, base: str) -> str:
 
 def write_run_dir(cfg: Config, out: Path, run_name: str, run_id: str, *, record: bool
                   ) -> tuple[Path, Path, Path, Path]:
-    """Make the run's directory ``<out>/<run_name>/`` and write its params file (the
-    nodes started together and this process's observer in the plant's
-    ``wait_for_nodes``) and the plant's files; returns the run directory, the params file,
-    the log directory (not made yet) and the plant's state file (not written yet)."""
+    """
+    Make the run's directory ``<out>/<run_name>/`` and write its params file.
+
+    (the nodes started together and this process's observer in the plant's ``wait_for_nodes``) and
+    the plant's files; returns the run directory, the params file, the log directory (not made yet)
+    and the plant's state file (not written yet).
+    """
     run_dir = out / run_name          # one directory: params, logs and the bag's files
     params_file = run_dir / RUN_PARAMS
     log_dir = run_dir / RUN_LOGS

@@ -12,8 +12,11 @@
 # See the License for the specific language governing permissions and
 # limitations under the License.
 
-"""The node graph the bringup runs: each node's module, the order the nodes start and stop
-in, and the endpoints each must show in the graph before the run starts.
+"""
+The node graph the bringup runs.
+
+Each node's module, the order the nodes start and stop in, and the endpoints each must show in the
+graph before the run starts.
 
 The orders and the endpoints are derived from the topic table (``topics.py``), which says
 who publishes and who subscribes to each topic; ``test/test_bringup.py`` holds them equal
@@ -47,8 +50,12 @@ PUBLICATION_KINDS = (topic_table.STATE, topic_table.LATCHED, topic_table.CLOCK)
 
 
 def start_order() -> tuple[str, ...]:
-    """The graph's nodes (those of ``topics.SUBSCRIPTIONS``), fewest published start-gate
-    pairs first (a stable sort: a tie keeps the order of ``topics.SUBSCRIPTIONS``)."""
+    """
+    Return the graph's nodes (those of ``topics.SUBSCRIPTIONS``).
+
+    Fewest published start-gate pairs first (a stable sort: a tie keeps the order of
+    ``topics.SUBSCRIPTIONS``).
+    """
     pairs = topic_table.matched_pairs()
     published = {node: sum(pub == node for pub, _, _ in pairs)
                  for node in topic_table.SUBSCRIPTIONS}
@@ -56,8 +63,11 @@ def start_order() -> tuple[str, ...]:
 
 
 def publications(node: str) -> tuple[str, ...]:
-    """The table topics (``TOPICS``, ``RUN_STATE``) ``node`` publishes, per QoS kind in the
-    order of :data:`PUBLICATION_KINDS`, each kind in the table's order."""
+    """
+    Return the table topics (``TOPICS``, ``RUN_STATE``) ``node`` publishes.
+
+    Per QoS kind in the order of :data:`PUBLICATION_KINDS`, each kind in the table's order.
+    """
     mine = [t for t in topic_table.TOPICS + topic_table.RUN_STATE if t.publisher == node]
     return tuple(t.name for kind in PUBLICATION_KINDS for t in mine if t.qos == kind)
 

@@ -12,9 +12,13 @@
 # See the License for the specific language governing permissions and
 # limitations under the License.
 
-"""The bringup's observer: a small rclpy node in the bringup's process (own context) that
-checks which nodes and endpoints are in the graph, whether another graph already uses the
-namespace, and follows the controller's run state (``controller/phase``) of one run."""
+"""
+The bringup's observer.
+
+A small rclpy node in the bringup's process (own context) that checks which nodes and endpoints are
+in the graph, whether another graph already uses the namespace, and follows the controller's run
+state (``controller/phase``) of one run.
+"""
 from __future__ import annotations
 
 import os
@@ -31,11 +35,13 @@ from continuum_control.core.status import StepCode
 
 
 class Observer:
-    """A small rclpy node in this process (own context, no signal handlers): checks that
-    nodes are in the graph and follows the controller's run state ``controller/phase``
-    (latched, published when it changes and about once a second while steps are
-    answered: progress, done, failure, late cycles; not ``controller/status``, which
-    would cost a reception every step).
+    """
+    A small rclpy node in this process (own context, no signal handlers).
+
+    Checks that nodes are in the graph and follows the controller's run state ``controller/phase``
+    (latched, published when it changes and about once a second while steps are answered: progress,
+    done, failure, late cycles; not ``controller/status``, which would cost a reception every
+    step).
 
     ``namespace``: the graph's namespace (its node is ``<namespace>/bringup``). A run
     state counts only when it is of this run (``run_id`` of :meth:`reset`) and from the
@@ -87,11 +93,14 @@ class Observer:
 
     def reset(self, total: int, n_track: int | None = None, run_id: str = '', *,
               m: int = 2, n: int = 3) -> None:
-        """Forget the previous run; ``total`` = steps the controller will answer (the
-        nominal count); ``n_track``: tracking steps, with which ``total`` becomes
-        ``track_start + n_track`` once the controller announces ``track_start`` (the
-        probe's length depends on what it measures); ``m``, ``n``: the run's task
-        coordinates and actuators (``cfg.m``, ``cfg.n_act``: the sizes of its statuses)."""
+        """
+        Forget the previous run.
+
+        ``total`` = steps the controller will answer (the nominal count); ``n_track``: tracking
+        steps, with which ``total`` becomes ``track_start + n_track`` once the controller announces
+        ``track_start`` (the probe's length depends on what it measures); ``m``, ``n``: the run's
+        task coordinates and actuators (``cfg.m``, ``cfg.n_act``: the sizes of its statuses).
+        """
         self.total = total
         self.m, self.n = int(m), int(n)
         self.n_track = n_track
@@ -161,7 +170,7 @@ class Observer:
 
     def has_endpoints(self, node_name: str, subs: Sequence[str], pubs: Sequence[str]
                       ) -> list[str]:
-        """The endpoints of ``node_name`` not in the graph yet (empty: all there)."""
+        """Return the endpoints of ``node_name`` not in the graph yet (empty: all there)."""
         missing = []
         ns = self.namespace or '/'
         for kind, names, query in (('subscription', subs,
@@ -175,9 +184,12 @@ class Observer:
         return missing
 
     def graph_in_use(self, wait: float) -> str | None:
-        """What of another graph already uses this namespace on this domain (one line:
-        our nodes, or table topics with publishers), looking for ``wait`` [s] (discovery
-        takes a moment); None when nothing does."""
+        """
+        Return what of another graph already uses this namespace on this domain.
+
+        (one line: our nodes, or table topics with publishers), looking for ``wait`` [s] (discovery
+        takes a moment); None when nothing does.
+        """
         deadline = time.monotonic() + wait
         while True:
             found = self._in_use()
@@ -219,9 +231,12 @@ class Observer:
         return (self.step - self.first_step) / max(1e-9, time.monotonic() - self.first_time)
 
     def trigger(self, name: str, timeout: float) -> tuple[bool, str]:
-        """Call the ``std_srvs/srv/Trigger`` service ``name`` (relative to the run's
-        namespace): (success, message), or (False, why) when it did not answer within
-        ``timeout`` [s]."""
+        """
+        Call the ``std_srvs/srv/Trigger`` service ``name``.
+
+        (relative to the run's namespace): (success, message), or (False, why) when it did not
+        answer within ``timeout`` [s].
+        """
         from std_srvs.srv import Trigger  # start-up cost: only for a run that needs it
 
         client = self.node.create_client(Trigger, name)

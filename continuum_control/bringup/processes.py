@@ -12,9 +12,12 @@
 # See the License for the specific language governing permissions and
 # limitations under the License.
 
-"""The node processes: the command that starts a node as ``ros2 run`` would, one node's
-process (its own process group and log; held, released, stopped), starting and stopping
-every node of a run, and a run's processes started before it runs (:func:`prepare_run`)."""
+"""
+The node processes: the command that starts a node as ``ros2 run`` would.
+
+One node's process (its own process group and log; held, released, stopped), starting and stopping
+every node of a run, and a run's processes started before it runs (:func:`prepare_run`).
+"""
 from __future__ import annotations
 
 from dataclasses import dataclass
@@ -40,7 +43,8 @@ class BringupError(RuntimeError):
 
 def node_command(name: str, params_file: Path, launcher: str = 'auto', namespace: str = ''
                  ) -> list[str]:
-    """The command that starts executable ``name`` as ``ros2 run`` would.
+    """
+    Return the command that starts executable ``name`` as ``ros2 run`` would.
 
     ``launcher``: auto (ros2 if on PATH, else the installed executable, else python -m),
     ros2, exe or module; ``namespace``: the node's namespace (``-r __ns:=NS``).
@@ -107,9 +111,12 @@ class NodeProcess:
             pass
 
     def stop(self, grace: float = 10.0, term_grace: float = 3.0) -> int | None:
-        """SIGINT, wait ``grace`` [s]; SIGTERM, wait ``term_grace``; SIGKILL. Returns the
-        exit code. The whole process group is signalled (``ros2 run`` and its child). A
-        node still held (never released: not in the graph, nothing to finalise) is killed."""
+        """
+        SIGINT, wait ``grace`` [s]; SIGTERM, wait ``term_grace``; SIGKILL.
+
+        Returns the exit code. The whole process group is signalled (``ros2 run`` and its child). A
+        node still held (never released: not in the graph, nothing to finalise) is killed.
+        """
         if self.held and self.alive:
             self._signal(signal.SIGKILL)
             try:
@@ -154,9 +161,12 @@ PR_SET_PDEATHSIG = 1
 
 
 def _die_with_parent(parent: int):
-    """A ``preexec_fn``: the child gets SIGTERM when this (the parent) process dies, even
-    by SIGKILL (Linux ``PR_SET_PDEATHSIG``; elsewhere nothing: the node's own supervisor
-    watch still stops it). A parent already gone before the call ends the child."""
+    """
+    Return a ``preexec_fn``: the child gets SIGTERM when this (the parent) process dies.
+
+    Even by SIGKILL (Linux ``PR_SET_PDEATHSIG``; elsewhere nothing: the node's own supervisor watch
+    still stops it). A parent already gone before the call ends the child.
+    """
     try:
         import ctypes
 
@@ -176,7 +186,8 @@ def start_process(name: str, params_file: Path, log_dir: Path, launcher: str,
                   env: Mapping[str, str], extra_args: Sequence[str] = (),
                   restart: int = 0, namespace: str = '', hold: bool = False
                   ) -> NodeProcess:
-    """Start one node in its own session (process group), output to its log file.
+    """
+    Start one node in its own session (process group), output to its log file.
 
     The node does not outlive this process: the kernel signals it when we die
     (``PR_SET_PDEATHSIG``), and the node itself watches us (``SUPERVISOR_ENV`` in its
@@ -185,7 +196,8 @@ def start_process(name: str, params_file: Path, log_dir: Path, launcher: str,
     (e.g. ``-p name:=value``); ``restart`` > 0: a restart, appended to the same log;
     ``namespace``: the node's ROS namespace ('' = the root); ``hold``: the process
     imports its modules, then waits for :meth:`NodeProcess.release` before it joins the
-    graph (``nodes.run.HOLD_ENV``)."""
+    graph (``nodes.run.HOLD_ENV``).
+    """
     # start-up cost: rclpy (nodes.run) only when nodes start
     from continuum_control.nodes.run import HOLD_ENV, SUPERVISOR_ENV, supervisor_token
 
@@ -211,9 +223,11 @@ def start_process(name: str, params_file: Path, log_dir: Path, launcher: str,
 
 
 def stop_all(procs: Mapping[str, NodeProcess]) -> None:
-    """Stop every process, the plant first (the others with it), the recorder last; never
-    raises. Ctrl-C /
-    SIGTERM are held back meanwhile (a second Ctrl-C must not leave processes behind)."""
+    """
+    Stop every process, the plant first (the others with it), the recorder last; never raises.
+
+    Ctrl-C / SIGTERM are held back meanwhile (a second Ctrl-C must not leave processes behind).
+    """
     held = {}
     for s in (signal.SIGINT, signal.SIGTERM):
         try:
@@ -241,8 +255,11 @@ def stop_all(procs: Mapping[str, NodeProcess]) -> None:
 
 @dataclass
 class PreparedRun:
-    """A run's directory, params file and processes, started (held or not) but not yet
-    in the graph (:func:`prepare_run`)."""
+    """
+    A run's directory, params file and processes.
+
+    Started (held or not) but not yet in the graph (:func:`prepare_run`).
+    """
 
     name: str
     run_id: str
@@ -265,9 +282,12 @@ class PreparedRun:
 def prepare_run(cfg: Config, out: Path, run_name: str, *, record: bool, launcher: str,
                 env: Mapping[str, str], namespace: str = '', hold: bool = False
                 ) -> PreparedRun:
-    """Write the run's params file and start every process of the run at once;
-    ``hold``: each imports its modules, then waits for :meth:`PreparedRun.release`
-    (the bringup starts the next run this way while the previous one ends)."""
+    """
+    Write the run's params file and start every process of the run at once.
+
+    ``hold``: each imports its modules, then waits for :meth:`PreparedRun.release` (the bringup
+    starts the next run this way while the previous one ends).
+    """
     run_id = f'{run_name}-{identity.new_token()[:8]}'
     run_dir, params_file, log_dir, state_file = write_run_dir(cfg, out, run_name, run_id,
                                                               record=record)

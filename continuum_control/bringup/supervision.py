@@ -12,10 +12,13 @@
 # See the License for the specific language governing permissions and
 # limitations under the License.
 
-"""Run supervision: one run from its start to its score. Wait until the graph is up, follow
-the controller's run state with a progress line, start a node that died again (or end the
-run with the reason), end the run (done, a failed probe, a fault, a stall, the time
-limit), stop every node and score the bag."""
+"""
+Run supervision: one run from its start to its score.
+
+Wait until the graph is up, follow the controller's run state with a progress line, start a node
+that died again (or end the run with the reason), end the run (done, a failed probe, a fault, a
+stall, the time limit), stop every node and score the bag.
+"""
 from __future__ import annotations
 
 from dataclasses import dataclass, field
@@ -59,15 +62,18 @@ RECORDER_SILENT_STEPS = 50
 
 
 class RecorderWatch:
-    """A recorder that writes nothing while the graph goes on: its newest bag file stops
-    growing (every flush commits what came) while the controller's steps advance. Seen
-    once in CI (1 of 7 clean-clone runs): a recorder restarted after a SIGKILL subscribed
-    to every topic and then received nothing but its own run_config for 27 s. Restarting
+    """
+    A recorder that writes nothing while the graph goes on.
+
+    Its newest bag file stops growing (every flush commits what came) while the controller's steps
+    advance. Seen once in CI (1 of 7 clean-clone runs): a recorder restarted after a SIGKILL
+    subscribed to every topic and then received nothing but its own run_config for 27 s. Restarting
     it again is what a person watching would do; the bag says so in its notes.
 
     ``bag``: the run's bag directory; ``silent``: [s] (see :data:`RECORDER_SILENT`).
     :meth:`check` with the wall time [s] and the controller's step returns the reason to
-    restart it, or None."""
+    restart it, or None.
+    """
 
     def __init__(self, bag: Path, silent: float = RECORDER_SILENT,
                  steps: int = RECORDER_SILENT_STEPS):
@@ -120,7 +126,7 @@ class RunResult:
 
 
 def observer_error(e: BaseException) -> str:
-    """The reason of a run the observer's exception ended."""
+    """Return the reason of a run the observer's exception ended."""
     return f'observer error: {type(e).__name__}: {e}'
 
 
@@ -155,8 +161,11 @@ class Progress:
 
 
 def auto_timeout(cfg: Config, steps: int) -> float:
-    """Wall-clock limit of a run [s]: realtime the simulated time plus 60 s; lockstep at
-    least 20 steps/s plus 60 s."""
+    """
+    Wall-clock limit of a run [s]: realtime the simulated time plus 60 s.
+
+    Lockstep at least 20 steps/s plus 60 s.
+    """
     if cfg['timing'] == 'realtime':
         return steps / float(cfg['rate']) + 60.0
     return steps / 20.0 + 60.0
@@ -168,7 +177,8 @@ def run_one(cfg: Config, observer: Observer, out: Path, run_name: str, *, record
             max_restarts: int = DEFAULT_MAX_RESTARTS, namespace: str = '',
             prepared: PreparedRun | None = None, before_stop=None,
             enable: bool = False, robot_sim: str | None = None) -> RunResult:
-    """Start the graph for one configuration, wait for the end, stop it, score the bag.
+    """
+    Start the graph for one configuration, wait for the end, stop it, score the bag.
 
     A node that dies mid-run is started again (at most ``max_restarts`` times per node):
     the plant resumes from its state file, the recorder continues the bag in its next
@@ -178,7 +188,8 @@ def run_one(cfg: Config, observer: Observer, out: Path, run_name: str, *, record
     node's (and the observer's); the run gets a new ``run_id``. ``prepared``: the run's
     processes, started (held) by :func:`prepare_run` with the same arguments (released
     here); ``before_stop()``: called once the run is over, before its nodes stop (the
-    bringup prepares the next run there)."""
+    bringup prepares the next run there).
+    """
     path = cfg['path']
     total = total_steps(cfg, path_for(cfg))   # nominal: the probe announces its end
     t0 = time.monotonic()
@@ -312,8 +323,11 @@ def run_one(cfg: Config, observer: Observer, out: Path, run_name: str, *, record
 
 
 def _keep_result(res: RunResult) -> None:
-    """The bringup's word on the run into its closed bag (``bag.supervisor``): a run it
-    ended failed is failed for whoever reads the bag later."""
+    """
+    The bringup's word on the run into its closed bag (``bag.supervisor``).
+
+    A run it ended failed is failed for whoever reads the bag later.
+    """
     if res.bag is None or not (res.bag / 'metadata.yaml').exists():
         return
     # start-up cost: the bag package only when a run was recorded
@@ -328,14 +342,17 @@ def _keep_result(res: RunResult) -> None:
 
 def _start_robot_sim(cfg: Config, plant: str, prepared: PreparedRun, launcher: str,
                      env: Mapping[str, str]) -> NodeProcess:
-    """``--robot-sim``: the simulated lab robot (``nodes/robot_sim_node.py``) for a run
-    of ``plant = hardware``, in the root namespace (the driver's place), with the plant's
-    parameters and ``sim_plant`` in ``robot_sim.yaml`` of the run directory; its log is
-    ``logs/robot_sim.log``."""
+    """
+    ``--robot-sim``: the simulated lab robot.
+
+    (``nodes/robot_sim_node.py``) for a run of ``plant = hardware``, in the root namespace (the
+    driver's place), with the plant's parameters and ``sim_plant`` in ``robot_sim.yaml`` of the run
+    directory; its log is ``logs/robot_sim.log``.
+    """
     import yaml  # start-up cost: only with --robot-sim
 
     if cfg['plant'] != 'hardware':
-        raise BringupError(f'--robot-sim drives plant = hardware; this run\'s plant is '
+        raise BringupError(f"--robot-sim drives plant = hardware; this run's plant is "
                            f'{cfg["plant"]} (give --plant hardware or a hardware --config)')
     values = {p.name: (list(cfg[p.name]) if isinstance(cfg[p.name], tuple) else cfg[p.name])
               for p in params.node_params(params.PLANT)}
@@ -347,7 +364,7 @@ def _start_robot_sim(cfg: Config, plant: str, prepared: PreparedRun, launcher: s
 
 
 def _flush_period(params_file: Path) -> float:
-    """The recorder's ``flush_period`` [s] in the run's parameters file (0.5 if unset)."""
+    """Return the recorder's ``flush_period`` [s] in the run's parameters file (0.5 if unset)."""
     import yaml  # start-up cost: read once per run
 
     try:
@@ -376,10 +393,14 @@ def _no_restart(p: NodeProcess, done: int, limit: int) -> str:
 
 def _wait_graph(procs: Mapping[str, NodeProcess], observer: Observer, timeout: float
                 ) -> None:
-    """Wait until every node of ``procs`` (started together) shows every endpoint of
-    :data:`ENDPOINTS` in the graph and the observer's ``controller/phase`` subscription
-    is matched. :class:`BringupError` naming the node when one exits meanwhile, or, after
-    ``timeout`` [s], naming each node (and what of it) that is not there yet."""
+    """
+    Wait until every node of ``procs``.
+
+    (started together) shows every endpoint of :data:`ENDPOINTS` in the graph and the observer's
+    ``controller/phase`` subscription is matched. :class:`BringupError` naming the node when one
+    exits meanwhile, or, after ``timeout`` [s], naming each node (and what of it) that is not there
+    yet.
+    """
     deadline = time.monotonic() + timeout
     waiting = dict(procs)
     status_matched = False

@@ -12,9 +12,11 @@
 # See the License for the specific language governing permissions and
 # limitations under the License.
 
-"""The configuration of every command that takes parameters (``bringup``, ``loop``,
-``paper_compare``): ``--config FILE``, the command's own options, ``--set NAME=VALUE``;
-and what every command line shares: a parser whose errors are one line (exit code 2),
+"""
+The configuration of every command that takes parameters.
+
+(``bringup``, ``loop``, ``paper_compare``): ``--config FILE``, the command's own options, ``--set
+NAME=VALUE``; and what every command line shares: a parser whose errors are one line (exit code 2),
 the numeric option type (finite, in range), the check of an output directory.
 
 They merge in that order (a later one wins) over the parameter table's defaults and are
@@ -55,8 +57,12 @@ EXIT_USAGE = 2
 # --------------------------------------------------------------------------------------
 
 def one_line(message: Any, limit: int = 300) -> str:
-    """``message`` as one line: the lines of a multi-problem :class:`ConfigError` joined
-    with ``; `` (``invalid configuration: a; b``), cut to ``limit`` characters."""
+    """
+    ``message`` as one line.
+
+    The lines of a multi-problem :class:`ConfigError` joined with ``; `` (``invalid configuration:
+    a; b``), cut to ``limit`` characters.
+    """
     lines = [ln.strip() for ln in str(message).splitlines() if ln.strip()]
     if len(lines) > 1 and lines[0].endswith(':'):
         text = lines[0] + ' ' + '; '.join(lines[1:])
@@ -66,13 +72,17 @@ def one_line(message: Any, limit: int = 300) -> str:
 
 
 def error_line(prog: str, e: BaseException | str) -> str:
-    """The one line a command prints for a bad configuration or option."""
+    """Return the one line a command prints for a bad configuration or option."""
     return f'{prog}: {one_line(e)}'
 
 
 class Parser(argparse.ArgumentParser):
-    """An ``ArgumentParser`` whose usage errors are one line on stderr (``prog: error:
-    ...; see prog --help``) and exit code 2; subcommand parsers are of this class too."""
+    """
+    An ``ArgumentParser`` whose usage errors are one line on stderr.
+
+    (``prog: error: ...; see prog --help``) and exit code 2; subcommand parsers are of this class
+    too.
+    """
 
     def error(self, message: str) -> NoReturn:
         self.exit(EXIT_USAGE, f'{self.prog}: error: {one_line(message, 240)} '
@@ -81,9 +91,13 @@ class Parser(argparse.ArgumentParser):
 
 def number(low: float | None = None, high: float | None = None, *, integer: bool = False,
            low_open: bool = False, what: str = '') -> Callable[[str], float | int]:
-    """The argparse ``type`` of a numeric option: a finite number (an integer with
-    ``integer``) in ``[low, high]`` (``low_open``: ``(low, high]``). NaN, inf, a number
-    out of range or not a number is refused with the rule; the value is cut to 80 chars."""
+    """
+    Return the argparse ``type`` of a numeric option.
+
+    A finite number (an integer with ``integer``) in ``[low, high]`` (``low_open``: ``(low,
+    high]``). NaN, inf, a number out of range or not a number is refused with the rule; the value
+    is cut to 80 chars.
+    """
     lo = '(-inf' if low is None else ('(' if low_open else '[') + f'{low:g}'
     hi = 'inf)' if high is None else f'{high:g}]'
     rng = f'{lo}, {hi}'
@@ -108,9 +122,12 @@ def number(low: float | None = None, high: float | None = None, *, integer: bool
 
 
 def check_out_dir(path: str | Path, what: str = '--out') -> Path:
-    """Refuse (:class:`ConfigError`) an output directory that is a regular file, under a
-    regular file, or cannot be written (tried: a temporary file is made and removed in
-    it, or in its nearest existing parent when it does not exist yet). Creates nothing."""
+    """
+    Refuse (:class:`ConfigError`) an output directory that is a regular file.
+
+    Under a regular file, or cannot be written (tried: a temporary file is made and removed in it,
+    or in its nearest existing parent when it does not exist yet). Creates nothing.
+    """
     p = Path(path)
     shown = cut_path(path)
     if p.is_symlink() and not p.exists():
@@ -150,8 +167,11 @@ def check_out_file(path: str | Path, what: str = '--output') -> Path:
 # --------------------------------------------------------------------------------------
 
 def parse_set(items: Iterable[str] | None) -> dict[str, Any]:
-    """``NAME=VALUE`` pairs; VALUE is read as YAML (``2.5``, ``true``, ``[0.1, 0.2]``),
-    bounded as a params file is (depth, alias expansion, size)."""
+    """
+    ``NAME=VALUE`` pairs; VALUE is read as YAML (``2.5``, ``true``, ``[0.1, 0.2]``).
+
+    Bounded as a params file is (depth, alias expansion, size).
+    """
     out: dict[str, Any] = {}
     for item in items or ():
         name, sep, text = item.partition('=')
@@ -171,9 +191,11 @@ def parse_set(items: Iterable[str] | None) -> dict[str, Any]:
 
 
 def file_values(path: str | Path, namespace: str | None = None) -> dict[str, Any]:
-    """The values of a ``node: ros__parameters:`` file as one configuration
-    (``paramsfile.file_values``: every section applied as rcl applies it to the graph's
-    nodes in ``namespace``, conflicts refused).
+    """
+    Return the values of a ``node: ros__parameters:`` file as one configuration.
+
+    ``paramsfile.file_values``: every section applied as rcl applies it to the graph's nodes in
+    ``namespace``, conflicts refused.
 
     The recorder's own parameters (``output_dir``, ``run_name``, ...) and the plant's
     start-up ones (:data:`NODE_EXTRAS`) are left out; any other unknown name is refused by
@@ -190,12 +212,13 @@ def add_arguments(parser: argparse.ArgumentParser | argparse._ArgumentGroup, *,
                                          '(repeatable; wins over everything else)')
     parser.add_argument('--config', metavar='FILE',
                         help=config_help or 'params file (node: ros__parameters: ...); '
-                                            'default the parameter table\'s defaults')
+                                            "default the parameter table's defaults")
 
 
 def build_config(args: argparse.Namespace, options: Mapping[str, Any] | None = None, *,
                  default_file: str | Path | Callable[[], str | Path] | None = None) -> Config:
-    """The validated configuration of a command line.
+    """
+    Return the validated configuration of a command line.
 
     ``args.config`` (else ``default_file``, a path or a function returning one; else the
     table's defaults), then ``options`` (the values the command's own options ask for),
@@ -226,8 +249,11 @@ def build_config(args: argparse.Namespace, options: Mapping[str, Any] | None = N
 # --------------------------------------------------------------------------------------
 
 def _ros_args(args: Sequence[str] | None) -> list[tuple[str, str]]:
-    """``(option, value)`` pairs inside ``--ros-args`` (``--params-file F``,
-    ``-r/--remap A:=B``) of a command line (``None``: ``sys.argv``)."""
+    """
+    ``(option, value)`` pairs inside ``--ros-args``.
+
+    (``--params-file F``, ``-r/--remap A:=B``) of a command line (``None``: ``sys.argv``).
+    """
     argv = list(sys.argv if args is None else args)
     out, in_ros = [], False
     i = 0
@@ -245,23 +271,29 @@ def _ros_args(args: Sequence[str] | None) -> list[tuple[str, str]]:
 
 
 def params_files(args: Sequence[str] | None) -> list[str]:
-    """The ``--params-file FILE`` arguments inside ``--ros-args`` of a command line."""
+    """Return the ``--params-file FILE`` arguments inside ``--ros-args`` of a command line."""
     return [v for o, v in _ros_args(args) if o == '--params-file']
 
 
 def node_of(factory: Any) -> str | None:
-    """The node name of a node class of the executable table (the nodes are named as
-    their executable), else None."""
+    """
+    Return the node name of a node class of the executable table.
+
+    (the nodes are named as their executable), else None.
+    """
     name = getattr(factory, '__name__', None)
     return next((e.name for e in EXECUTABLES.values()
                  if e.node_class is not None and e.node_class == name), None)
 
 
 def check_params_files(args: Sequence[str] | None, node: str | None = None) -> None:
-    """Check every ``--params-file`` of a node's command line before rcl reads it: the
-    file's limits and shape (``paramsfile.read_sections``), and, for the node ``node`` (its
-    default name; ``__node:=`` / ``__ns:=`` remaps applied), sections that give one
-    parameter different values. Raises :class:`ConfigError` (exit 2, one line)."""
+    """
+    Check every ``--params-file`` of a node's command line before rcl reads it.
+
+    The file's limits and shape (``paramsfile.read_sections``), and, for the node ``node`` (its
+    default name; ``__node:=`` / ``__ns:=`` remaps applied), sections that give one parameter
+    different values. Raises :class:`ConfigError` (exit 2, one line).
+    """
     pairs = _ros_args(args)
     remaps = dict(v.split(':=', 1) for o, v in pairs if o == '--remap' and ':=' in v)
     name = remaps.get('__node', remaps.get('__name', node))

@@ -12,7 +12,8 @@
 # See the License for the specific language governing permissions and
 # limitations under the License.
 
-"""``loop``: the closed loop in one process, on one path or all three; prints the scores.
+"""
+``loop``: the closed loop in one process, on one path or all three; prints the scores.
 
 The quick way to see the method work (no ROS needed). The node graph (``bringup``) is
 the main job and runs the same sequence of steps over DDS.
@@ -43,13 +44,13 @@ from ..core.scoring import degraded_lines, failure_lines, format_table, score_lo
 
 
 def build_parser(prog='loop'):
-    ap = cli_config.Parser(prog=prog, description=__doc__.split('\n\n')[0],
+    ap = cli_config.Parser(prog=prog, description=__doc__.strip().split('\n\n')[0],
                            formatter_class=argparse.RawDescriptionHelpFormatter,
-                           epilog=__doc__.split('\n\n', 2)[-1])
+                           epilog=__doc__.strip().split('\n\n', 2)[-1])
     ap.add_argument('--plant', choices=tuple(PLANTS), help='simulated plant')
     ap.add_argument('--path', choices=PATHS + ('all',), default='all',
                     help='reference path (helix and tilted_circle need a spatial --config); '
-                         'all = the paper\'s circle, pentagon and square (default)')
+                         "all = the paper's circle, pentagon and square (default)")
     ap.add_argument('--estimate-stiffness', action='store_true', help='measure K as well as J')
     ap.add_argument('--tip-noise', type=cli_config.number(0.0), help='tip noise sigma [m]')
     cli_config.add_arguments(ap)

@@ -12,7 +12,8 @@
 # See the License for the specific language governing permissions and
 # limitations under the License.
 
-"""Command ``topic``: look at a live run without ros2cli (``list``, ``echo``, ``hz``).
+"""
+Command ``topic``: look at a live run without ros2cli (``list``, ``echo``, ``hz``).
 
 Works from another terminal while a run is live on the same ``ROS_DOMAIN_ID`` (and the
 same ``ROS_AUTOMATIC_DISCOVERY_RANGE``): it starts its own node, in its own rclpy context,
@@ -93,7 +94,7 @@ def _convert(value: Any, truncate: int | None, no_arr: bool, no_str: bool) -> An
 
 def message_to_ordereddict(msg: Any, *, truncate_length: int | None = None,
                            no_arr: bool = False, no_str: bool = False) -> OrderedDict:
-    """A ROS message as nested ordered dicts (fields in definition order)."""
+    """Return a ROS message as nested ordered dicts (fields in definition order)."""
     out: OrderedDict = OrderedDict()
     for name in msg.get_fields_and_field_types():
         out[name] = _convert(getattr(msg, name), truncate_length, no_arr, no_str)
@@ -131,7 +132,7 @@ _Dumper.add_representer(float, _represent_float)
 
 def message_to_yaml(msg: Any, *, truncate_length: int | None = 128, no_arr: bool = False,
                     no_str: bool = False, flow_style: bool = False) -> str:
-    """A ROS message as YAML text, like ``ros2 topic echo`` prints it (without ``---``)."""
+    """Return a ROS message as YAML text, like ``ros2 topic echo`` prints it (without ``---``)."""
     data = message_to_ordereddict(msg, truncate_length=truncate_length, no_arr=no_arr,
                                   no_str=no_str) if _is_message(msg) else msg
     return yaml.dump(data, Dumper=_Dumper, allow_unicode=True, width=sys.maxsize,
@@ -193,12 +194,12 @@ class _Session:
 
 
 def _table_entry(name: str) -> topic_table.Topic | None:
-    """The table topic a resolved graph name stands for (``topics.entry``)."""
+    """Return the table topic a resolved graph name stands for (``topics.entry``)."""
     return topic_table.entry(name)
 
 
 def _resolve(name: str, namespace: str = '') -> str:
-    """An absolute name as is; a relative one under ``namespace`` (default the root)."""
+    """Return an absolute name as is; a relative one under ``namespace`` (default the root)."""
     if name.startswith('/'):
         return name
     ns = '/' + namespace.strip('/') if namespace.strip('/') else ''
@@ -206,8 +207,11 @@ def _resolve(name: str, namespace: str = '') -> str:
 
 
 def _in_namespace(name: str, namespace: str) -> bool:
-    """Whether a graph name belongs to a run in ``namespace`` (its names, or a root
-    name of the table such as ``/clock``)."""
+    """
+    Whether a graph name belongs to a run in ``namespace``.
+
+    Its names, or a root name of the table such as ``/clock``.
+    """
     ns = namespace.strip('/')
     if not ns:
         return True
@@ -216,8 +220,11 @@ def _in_namespace(name: str, namespace: str) -> bool:
 
 
 def _discover(session: _Session, spin_time: float) -> dict[str, list[str]]:
-    """Poll the graph up to ``spin_time`` [s]; stop early once table topics showed up and
-    the list has not changed for 0.3 s."""
+    """
+    Poll the graph up to ``spin_time`` [s].
+
+    Stop early once table topics showed up and the list has not changed for 0.3 s.
+    """
     start = time.monotonic()
     seen = session.topics()
     stable_since = time.monotonic()
@@ -423,7 +430,7 @@ def cmd_hz(ns: argparse.Namespace, out=None, err=None) -> int:
 
 
 def build_parser() -> argparse.ArgumentParser:
-    p = Parser(prog='topic', description=__doc__.split('\n\n')[0],
+    p = Parser(prog='topic', description=__doc__.strip().split('\n\n')[0],
                formatter_class=argparse.RawDescriptionHelpFormatter)
     sub = p.add_subparsers(dest='command', required=True)
 

@@ -12,8 +12,10 @@
 # See the License for the specific language governing permissions and
 # limitations under the License.
 
-"""Realtime actuation: a late command moves the actuators to the position it meant, never
-on top of a move the controller did not see.
+"""
+Realtime actuation: a late command moves the actuators to the position it meant.
+
+Never on top of a move the controller did not see.
 
 In realtime the plant steps on its own timer and applies the newest command received since
 the last tick. A command answers one measurement: it is the increment ``dy`` (n,) [m] from
@@ -41,9 +43,13 @@ KEEP = 1000
 
 @dataclass(frozen=True)
 class Actuation:
-    """What one tick applies. ``dy``: the increment (n,) [m] (None: nothing, hold);
-    ``late``: the command answered an older measurement than the newest one (applied as
-    its target); ``why``: why it was dropped ('' when applied)."""
+    """
+    What one tick applies.
+
+    ``dy``: the increment (n,) [m] (None: nothing, hold); ``late``: the command answered an older
+    measurement than the newest one (applied as its target); ``why``: why it was dropped ('' when
+    applied).
+    """
 
     dy: np.ndarray | None
     late: bool = False
@@ -51,8 +57,11 @@ class Actuation:
 
 
 class TargetCommands:
-    """The actuator positions of the last :data:`KEEP` measurements, by stamp, and the
-    increment that takes the actuators to a command's target."""
+    """
+    The actuator positions of the last :data:`KEEP` measurements, by stamp.
+
+    And the increment that takes the actuators to a command's target.
+    """
 
     def __init__(self, keep: int = KEEP):
         self.keep = max(1, int(keep))
@@ -72,14 +81,17 @@ class TargetCommands:
             self._y.popitem(last=False)
 
     def base(self, ns: int) -> np.ndarray | None:
-        """The actuator positions (n,) [m] of measurement ``ns``, None if not kept."""
+        """Return the actuator positions (n,) [m] of measurement ``ns``, None if not kept."""
         return self._y.get(int(ns))
 
     def increment(self, ns: int, dy: np.ndarray, y_now: np.ndarray) -> Actuation:
-        """The increment that applies the command ``dy`` (n,) [m] answering measurement
-        ``ns`` with the actuators now at ``y_now`` (n,) [m]: ``dy`` when ``ns`` is the
-        newest measurement, else ``y_ns + dy - y_now``; dropped when ``ns`` is not kept (a
-        step before a restart, or older than :data:`KEEP` steps)."""
+        """
+        Return the increment that applies the command ``dy``.
+
+        (n,) [m] answering measurement ``ns`` with the actuators now at ``y_now`` (n,) [m]: ``dy``
+        when ``ns`` is the newest measurement, else ``y_ns + dy - y_now``; dropped when ``ns`` is
+        not kept (a step before a restart, or older than :data:`KEEP` steps).
+        """
         ns = int(ns)
         dy = np.asarray(dy, dtype=float)
         if ns == self.newest:

@@ -12,7 +12,8 @@
 # See the License for the specific language governing permissions and
 # limitations under the License.
 
-"""One controller step (eq. 8-10 and the tension bookkeeping of eq. 6-7).
+"""
+One controller step (eq. 8-10 and the tension bookkeeping of eq. 6-7).
 
 ``ControllerCore.step`` turns a measurement, a reference and the current J and K into
 an increment: clip the tip error to ``s_max`` (eq. 9), solve the QP, predict the
@@ -84,8 +85,12 @@ class DeadbandError(ValueError):
 
 @dataclass(frozen=True)
 class StepResult:
-    """What one step decided: code, reason, increment dy (n,) [m], the clipped tip motion
-    dx_cmd (m,) [m] it asked for, and the QP result (None when the QP did not run)."""
+    """
+    What one step decided.
+
+    Code, reason, increment dy (n,) [m], the clipped tip motion dx_cmd (m,) [m] it asked for, and
+    the QP result (None when the QP did not run).
+    """
 
     code: StepCode
     reason: str
@@ -96,14 +101,21 @@ class StepResult:
 
 
 def _norm(x: np.ndarray) -> float:
-    """``float(np.linalg.norm(x))`` of a 1-D float array (the same computation, the square
-    root of ``x.dot(x)``, without numpy's dispatch)."""
+    """
+    ``float(np.linalg.norm(x))`` of a 1-D float array.
+
+    (the same computation, the square root of ``x.dot(x)``, without numpy's dispatch).
+    """
     return math.sqrt(x.dot(x))
 
 
 def _median(values) -> float:
-    """``float(np.median(values))`` of a few floats, in Python: the middle one, or the mean
-    of the two middle ones (``(a + b) / 2``, as numpy computes it); NaN if one is NaN."""
+    """
+    ``float(np.median(values))`` of a few floats, in Python.
+
+    The middle one, or the mean of the two middle ones (``(a + b) / 2``, as numpy computes it); NaN
+    if one is NaN.
+    """
     v = sorted(values)
     if any(e != e for e in v):
         return float('nan')
@@ -169,8 +181,11 @@ REVERSE_KEEP_TRACK = 0.5
 
 
 class ControllerCore:
-    """The controller without ROS: holds the QP, the previous increment, the increments
-    not yet seen (delay) and the tension trust factor.
+    """
+    The controller without ROS.
+
+    Holds the QP, the previous increment, the increments not yet seen (delay) and the tension trust
+    factor.
 
     ``set_probe(delay, sigma_tau)`` takes what the probe measured (or the configured
     delay). The actuator positions of every measurement go through ``observe(y)`` (``step``
@@ -215,16 +230,24 @@ class ControllerCore:
         self.configure(self.cfg)
 
     def set_tip_noise(self, sigma_x: np.ndarray | None) -> None:
-        """Per-axis tip noise (m,) [m] (the probe's): above ``NOISY_TIP`` the tip is
-        filtered (see :meth:`_filter_tip`); below, it is used as measured."""
+        """
+        Per-axis tip noise (m,) [m] (the probe's).
+
+        Above ``NOISY_TIP`` the tip is filtered (see :meth:`_filter_tip`); below, it is used as
+        measured.
+        """
         self.sigma_x = None if sigma_x is None else np.asarray(sigma_x, dtype=float).copy()
 
     def _filter_tip(self, x: np.ndarray, J: np.ndarray) -> np.ndarray:
-        """A tip estimate from the noisy measurement: the last estimate moved by J times
-        the increment that arrived, corrected by a gain ``g = 1 - r / E[nu^2]`` per axis
-        (the steady-state Kalman gain of a random walk, with the innovation variance
-        ``E[nu^2]`` measured online and ``r = sigma_x^2``; at least ``TIP_GAIN_MIN``): the
-        noisier the sensor next to the model error, the more the prediction is trusted."""
+        """
+        Return a tip estimate from the noisy measurement.
+
+        The last estimate moved by J times the increment that arrived, corrected by a gain ``g = 1
+        - r / E[nu^2]`` per axis (the steady-state Kalman gain of a random walk, with the
+        innovation variance ``E[nu^2]`` measured online and ``r = sigma_x^2``; at least
+        ``TIP_GAIN_MIN``): the noisier the sensor next to the model error, the more the prediction
+        is trusted.
+        """
         if self.sigma_x is None or not np.any(self.sigma_x > NOISY_TIP):
             return x
         r = self.sigma_x ** 2
@@ -241,7 +264,8 @@ class ControllerCore:
     def set_probe(self, delay: int, sigma_tau: np.ndarray | None = None,
                   K_probe: np.ndarray | None = None, K_used: np.ndarray | None = None,
                   deadband: np.ndarray | None = None) -> None:
-        """Measurement delay [steps] and tension noise (n,) [N] (per-sample sigma).
+        """
+        Measurement delay [steps] and tension noise (n,) [N] (per-sample sigma).
 
         ``deadband`` (n,) [m], the dead band the probe measured per actuator: see
         :meth:`set_deadband` (None: keep the present one).
@@ -250,7 +274,8 @@ class ControllerCore:
         one the QP will be given (the configured diag(stiffness) when K is not estimated):
         a measured stiffness larger than the one used starts the trust factor at their
         ratio (spectral norms), so the first tracking steps already respect it; not when the
-        tension filter runs (its own K is the one used)."""
+        tension filter runs (its own K is the one used).
+        """
         self.delay = max(0, int(delay))
         self._y = deque(list(self._y)[-(self.delay + 2):], maxlen=self.delay + 2)
         self._ye = deque(list(self._ye)[-(self.delay + 2):], maxlen=self.delay + 2)
@@ -272,11 +297,14 @@ class ControllerCore:
         self.configure(self.cfg)
 
     def _start_filter(self, K0: np.ndarray | None) -> bool:
-        """Start the tension filter when the tension noise is significant: its prior the
-        stiffness ``K0`` (n, n) [N/m] (None: the one of the first step), its first data
-        the probe's measurements observed so far (replayed through the dead-band model,
-        each reading paired with the positions ``delay`` steps before it). True when the
-        filter runs (or will, from the first step's K)."""
+        """
+        Start the tension filter when the tension noise is significant.
+
+        Its prior the stiffness ``K0`` (n, n) [N/m] (None: the one of the first step), its first
+        data the probe's measurements observed so far (replayed through the dead-band model, each
+        reading paired with the positions ``delay`` steps before it). True when the filter runs (or
+        will, from the first step's K).
+        """
         self.tfilter = None
         if not np.any(self.sigma_tau > NOISY_TAU):
             return False
@@ -306,10 +334,13 @@ class ControllerCore:
         self._probe_meas.clear()
 
     def set_deadband(self, deadband: np.ndarray) -> None:
-        """The dead band (n,) [m] of each actuator (0: none). The model of the output
-        positions is rebuilt by replaying every position observed so far (the probe
-        crosses each band both ways, so its end state is known). A band above
-        ``BAND_STEP_FRACTION`` of the actuator's smaller step limit is not compensated."""
+        """
+        The dead band (n,) [m] of each actuator (0: none).
+
+        The model of the output positions is rebuilt by replaying every position observed so far
+        (the probe crosses each band both ways, so its end state is known). A band above
+        ``BAND_STEP_FRACTION`` of the actuator's smaller step limit is not compensated.
+        """
         b = np.asarray(deadband, dtype=float)
         if b.shape != (self.n,) or not np.isfinite(b).all() or (b < 0.0).any():
             raise DeadbandError(f'deadband must be {self.n} finite values >= 0 [m], got {b!r}')
@@ -327,8 +358,11 @@ class ControllerCore:
                 self._ye.append(self._e.copy())  # the recent past: as the model ends
 
     def _correct_band(self, meas: np.ndarray, K: np.ndarray) -> bool:
-        """Correct the dead-band model from the tensions: ``meas`` (n,) [N] the measured
-        tension change of the newest measurement, ``K`` (n, n) [N/m] the stiffness used.
+        """
+        Correct the dead-band model from the tensions.
+
+        ``meas`` (n,) [N] the measured tension change of the newest measurement, ``K`` (n, n) [N/m]
+        the stiffness used.
 
         In the increment that caused it, the actuators whose band the model took up
         (``R``, the observed minus the modelled motion non-zero) moved their outputs by
@@ -338,7 +372,8 @@ class ControllerCore:
         (``2 h``, from one side to the other), the band was ``2 h - s d`` (``s`` the
         direction): the half band becomes that (within ``BAND_LEARN_RANGE`` of the
         probe's), and the output is put where the new band drags it, ``y - s h``.
-        True when the model took up any band in that increment (whole or in part)."""
+        True when the model took up any band in that increment (whole or in part).
+        """
         d = self.delay
         ye, yy = self._ye, self._y
         du = ye[-(d + 1)] - ye[-(d + 2)]
@@ -387,14 +422,20 @@ class ControllerCore:
 
     @property
     def deadband(self) -> np.ndarray:
-        """The dead band compensated per actuator (n,) [m]: the probe's, as learned at
-        the reversals since (0 where none, or too large to compensate)."""
+        """
+        The dead band compensated per actuator (n,) [m].
+
+        The probe's, as learned at the reversals since (0 where none, or too large to compensate).
+        """
         return 2.0 * self._half
 
     @property
     def outputs(self) -> np.ndarray | None:
-        """The modelled output positions (n,) [m] behind the dead bands (None without a
-        dead band, or before a position was observed)."""
+        """
+        The modelled output positions (n,) [m] behind the dead bands.
+
+        None without a dead band, or before a position was observed.
+        """
         return None if not self._band or self._e is None else self._e.copy()
 
     def _play(self, y: np.ndarray) -> np.ndarray:
@@ -406,9 +447,12 @@ class ControllerCore:
         return self._e
 
     def observe(self, y: np.ndarray, tau: np.ndarray | None = None) -> None:
-        """The actuator positions (n,) [m] of a measurement (every step, probe included);
-        ``tau`` (n,) [N], the measured tensions of a probe step (the tension filter's
-        first data; ``step`` passes its own to the filter)."""
+        """
+        The actuator positions (n,) [m] of a measurement (every step, probe included).
+
+        ``tau`` (n,) [N], the measured tensions of a probe step (the tension filter's first data;
+        ``step`` passes its own to the filter).
+        """
         y = np.asarray(y, dtype=float).copy()
         if tau is not None and self.tfilter is None:
             tau = np.asarray(tau, dtype=float)
@@ -421,13 +465,19 @@ class ControllerCore:
             self._seen.append(y)
 
     def _hist(self) -> deque:
-        """The positions the delay bookkeeping uses: the modelled outputs with a dead
-        band, the observed positions without."""
+        """
+        Return the positions the delay bookkeeping uses.
+
+        The modelled outputs with a dead band, the observed positions without.
+        """
         return self._ye if self._band else self._y
 
     def in_flight(self) -> np.ndarray:
-        """What the actuators moved since the positions the delayed tip and tensions
-        answer: ``y_k - y_{k-d}`` (n,) [m]."""
+        """
+        Return what the actuators moved since the positions the delayed tip and tensions answer.
+
+        ``y_k - y_{k-d}`` (n,) [m].
+        """
         h = self._hist()
         if self.delay == 0 or not h:
             return np.zeros(self.n)
@@ -435,8 +485,11 @@ class ControllerCore:
         return h[-1] - ref
 
     def cause(self) -> np.ndarray:
-        """The increment whose effect the newest measurement shows for the first time:
-        ``y_{k-d} - y_{k-d-1}`` (n,) [m] (zeros until known)."""
+        """
+        Return the increment whose effect the newest measurement shows for the first time.
+
+        ``y_{k-d} - y_{k-d-1}`` (n,) [m] (zeros until known).
+        """
         d = self.delay
         h = self._hist()
         if len(h) < d + 2:
@@ -444,8 +497,11 @@ class ControllerCore:
         return h[-(d + 1)] - h[-(d + 2)]
 
     def tension_sigma(self) -> np.ndarray:
-        """Uncertainty of a predicted tension (n,) [N]: sensor noise and model error; with
-        the tension filter, the estimate's own (and the stiffness's for the last step)."""
+        """
+        Uncertainty of a predicted tension (n,) [N]: sensor noise and model error.
+
+        With the tension filter, the estimate's own (and the stiffness's for the last step).
+        """
         if self.tfilter is not None:
             return np.sqrt(self._tf_var + (self._band_var if self._band else 0.0))
         if self._band:
@@ -476,8 +532,11 @@ class ControllerCore:
                                  float(cfg['lambda_y']), float(cfg['s_max']))
 
     def hold(self, code: StepCode, reason: str, y: np.ndarray | None = None) -> StepResult:
-        """Command nothing this step; ``y`` (n,) [m]: the step's actuator positions, when
-        the measurement had them."""
+        """
+        Command nothing this step.
+
+        ``y`` (n,) [m]: the step's actuator positions, when the measurement had them.
+        """
         self.dy_prev = np.zeros(self.n)
         if y is not None:
             self.observe(y)
@@ -495,12 +554,14 @@ class ControllerCore:
         return None
 
     def _update_trust(self, tau: np.ndarray, K: np.ndarray) -> None:
-        """Compare the measured tension change with K times the increment that caused it.
+        """
+        Compare the measured tension change with K times the increment that caused it.
 
         Only steps whose predicted change is itself above the noise count; the factor
         follows the median of the last ``TRUST_WINDOW`` such ratios, so one disturbance
         (a tension jump with nothing commanded) does not move it, a consistent mismatch
-        does."""
+        does.
+        """
         prev, self._prev_tau = self._prev_tau, tau.copy()
         ready = prev is not None and len(self._hist()) >= self.delay + 2
         if self._band:
@@ -536,7 +597,8 @@ class ControllerCore:
 
     def step(self, x: np.ndarray, x_d: np.ndarray, tau: np.ndarray, y: np.ndarray,
              J: np.ndarray, K: np.ndarray) -> StepResult:
-        """One control step.
+        """
+        One control step.
 
         x, x_d (m,) measured and reference tip [m]; tau (n,) measured tensions [N];
         y (n,) actuator positions [m] (the present ones); J (m, n) [m/m]; K (n, n) [N/m].
@@ -559,14 +621,17 @@ class ControllerCore:
         return replace(res, dy=pend + res.dy)
 
     def pending(self, y: np.ndarray) -> np.ndarray:
-        """realtime: what the last command still has to move (n,) [m]: its target minus
-        the positions ``y`` (n,) [m] measured now (zero once it arrived; at most one step,
-        ``dy_min``..``dy_max``: a target the robot did not take is not chased). Lockstep:
-        zero (every command is applied before the next measurement). Zero too when the
-        probe measured a delay: it measured it from a command to its answer, so the
-        lateness of the commands is in it already and ``in_flight`` covers it (both
-        together predicted the motion twice: 62-86 mm instead of 1.2-38 mm on the circle
-        with a one-step measurement delay under a load of 8)."""
+        """
+        realtime: what the last command still has to move (n,) [m].
+
+        Its target minus the positions ``y`` (n,) [m] measured now (zero once it arrived; at most
+        one step, ``dy_min``..``dy_max``: a target the robot did not take is not chased). Lockstep:
+        zero (every command is applied before the next measurement). Zero too when the probe
+        measured a delay: it measured it from a command to its answer, so the lateness of the
+        commands is in it already and ``in_flight`` covers it (both together predicted the motion
+        twice: 62-86 mm instead of 1.2-38 mm on the circle with a one-step measurement delay under
+        a load of 8).
+        """
         if self._target is None or self.delay > 0:
             return np.zeros(self.n)
         return np.clip(self._target - np.asarray(y, float), self.bounds.dy_min,
@@ -574,8 +639,11 @@ class ControllerCore:
 
     def _step(self, x: np.ndarray, x_d: np.ndarray, tau: np.ndarray, y: np.ndarray,
               J: np.ndarray, K: np.ndarray, pend: np.ndarray) -> StepResult:
-        """:meth:`step` from the positions ``y`` (n,) [m] the last command goes to, the
-        tip and tensions predicted there (``pend`` (n,) [m] still to move)."""
+        """
+        :meth:`step` from the positions ``y`` (n,) [m] the last command goes to.
+
+        The tip and tensions predicted there (``pend`` (n,) [m] still to move).
+        """
         res = self._step_at(x, x_d, tau, y, J, K, pend)
         if self.realtime and res.qp is not None:
             self._target = y + res.dy
@@ -619,7 +687,7 @@ class ControllerCore:
 
     def _solve(self, J: np.ndarray, K: np.ndarray, dx: np.ndarray, tau: np.ndarray,
                y: np.ndarray) -> StepResult:
-        """The QP of this step (with the dead-band inverse when there is a band)."""
+        """Return the QP of this step (with the dead-band inverse when there is a band)."""
         if self._band:
             return self._step_band(J, K, dx, tau, y)
         res = self.qp.solve(J, K, dx, tau, y, self.dy_prev, self.bounds, self.weights)
@@ -628,10 +696,13 @@ class ControllerCore:
         return StepResult(res.code, res.reason, res.dy, dx, res, self.trust)
 
     def _filter_tensions(self, tau: np.ndarray) -> np.ndarray:
-        """Correct the tension filter with the reading ``tau`` (n,) [N] (it answers the
-        positions ``delay`` steps back) and estimate the present tensions at the present
-        positions (``_tau_hat`` (n,) [N], variance ``_tf_var``, the last step's stiffness
-        uncertainty included); returns the filter's stiffness (n, n) [N/m]."""
+        """
+        Correct the tension filter with the reading ``tau`` (n,) [N].
+
+        (it answers the positions ``delay`` steps back) and estimate the present tensions at the
+        present positions (``_tau_hat`` (n,) [N], variance ``_tf_var``, the last step's stiffness
+        uncertainty included); returns the filter's stiffness (n, n) [N/m].
+        """
         h = self._hist()
         d = self.delay
         e_meas = h[-(d + 1)] if len(h) > d else h[0]
@@ -652,14 +723,17 @@ class ControllerCore:
 
     def _step_band(self, J: np.ndarray, K: np.ndarray, dx: np.ndarray, tau: np.ndarray,
                    y: np.ndarray) -> StepResult:
-        """The QP in effective increments ``u`` (n,) [m] and the backlash inverse: the
-        command adds the take-up of the band in the direction of ``u``.
+        """
+        Return the QP in effective increments ``u`` (n,) [m] and the backlash inverse.
+
+        The command adds the take-up of the band in the direction of ``u``.
 
         The present gap ``g = y - e`` (n,) [m] of the modelled output ``e``: moving up
         first takes up ``t_up = h - g``, moving down ``t_dn = h + g`` (``h`` the half
         band). The QP runs at ``e`` with the box ``[dy_min + t_dn, dy_max - t_up]`` and
         the travel of the output ``[y_min + h, y_max - h]``, both given as its travel
-        bounds (its step limits stay the scale of its variables)."""
+        bounds (its step limits stay the scale of its variables).
+        """
         h, e = self._half, self._e
         g = y - e
         t_up, t_dn = h - g, h + g

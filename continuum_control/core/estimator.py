@@ -12,7 +12,8 @@
 # See the License for the specific language governing permissions and
 # limitations under the License.
 
-"""Online secant estimation of the Jacobian J and the tension stiffness K (eq. 11-13).
+"""
+Online secant estimation of the Jacobian J and the tension stiffness K (eq. 11-13).
 
 The estimator keeps the normalised matrix ``Jh = J W^-1`` with the column norms ``W``
 fixed at initialisation (eq. 5). For an increment ``dy`` (n,) [m] and the motion it
@@ -58,7 +59,8 @@ class EstimatorResult:
 
 
 def min_norm_update(Jh: np.ndarray, v: np.ndarray, d_meas: np.ndarray) -> np.ndarray:
-    """The minimum-Frobenius-norm dJ with ``d_meas = (Jh + dJ) v`` (eq. 11, closed form).
+    """
+    Return the minimum-Frobenius-norm dJ with ``d_meas = (Jh + dJ) v`` (eq. 11, closed form).
 
     Jh (m, n), v (n,), d_meas (m,) -> dJ (m, n). ``v`` must be non-zero.
     """
@@ -78,7 +80,8 @@ def column_norms(J: np.ndarray) -> np.ndarray:
 
 
 class SecantEstimator:
-    """Secant (Broyden-like) estimator of a matrix mapping increments to measured changes.
+    """
+    Secant (Broyden-like) estimator of a matrix mapping increments to measured changes.
 
     J0 (m, n): initial matrix; alpha: smoothing gain; d_max: clip of the normalised
     increment; noise_floor: skip when ||W dy|| is below it (units of the measurement).
@@ -106,13 +109,15 @@ class SecantEstimator:
 
     def update(self, dy: np.ndarray, d_meas: np.ndarray, accept=None,
                detector: 'ChangeDetector | None' = None) -> EstimatorResult:
-        """One update from an increment ``dy`` (n,) and the change it caused (m,).
+        """
+        One update from an increment ``dy`` (n,) and the change it caused (m,).
 
         ``accept(M)``, when given, sees the updated matrix (m, n) before it is taken and
         may raise :class:`gates.Implausible`: the update is then refused (REJECTED, the
         reason names the gate) and the matrix stays as it was. ``detector``: checks the
         residual for a change of the robot; while it re-learns, the update is the full
-        secant step (``RELEARN_ALPHA``, clip ``RELEARN_CLIP``)."""
+        secant step (``RELEARN_ALPHA``, clip ``RELEARN_CLIP``).
+        """
         m, n = self.Jh.shape
         dy = np.asarray(dy, dtype=float)
         d_meas = np.asarray(d_meas, dtype=float)
@@ -174,12 +179,14 @@ NOISY_TIP, TIP_NOISE_SHARE, TIP_WINDOW = 1e-6, 0.08, 5
 
 
 class ChangeDetector:
-    """A persistent secant residual well above its expected size: the robot changed.
+    """
+    A persistent secant residual well above its expected size: the robot changed.
 
     ``sigma`` [units of the measurement] per-coordinate noise (per sample).
     ``check(resid, pred)`` with the residual (m,) and the predicted change (m,) of one
     update returns True when the smoothed ratio crosses ``CHANGE_ALARM`` (then it is reset,
-    so one change sounds once); ``relearn`` counts the re-learning updates left."""
+    so one change sounds once); ``relearn`` counts the re-learning updates left.
+    """
 
     def __init__(self, sigma: float = 0.0):
         self.sigma = float(sigma)
@@ -203,7 +210,8 @@ class ChangeDetector:
 
 
 class ModelEstimator:
-    """J (and, with ``estimate_stiffness``, K) estimated online, as the estimator node runs it.
+    """
+    J (and, with ``estimate_stiffness``, K) estimated online, as the estimator node runs it.
 
     ``initialise(J0, K0)`` takes the probe's (or the surrogate's) matrices;
     ``set_probe(delay, sigma_tau, deadband)`` what the probe measured. ``update(dy, dx,
@@ -253,8 +261,12 @@ class ModelEstimator:
         return self.j_change.changes + self.k_change.changes
 
     def set_probe(self, delay: int, sigma_tau=None, deadband=None, sigma_x=None) -> None:
-        """What the probe measured: delay [steps], tension noise [N], dead band (n,) [m],
-        tip noise (m,) [m] (the change detection's noise floor)."""
+        """
+        What the probe measured.
+
+        Delay [steps], tension noise [N], dead band (n,) [m], tip noise (m,) [m] (the change
+        detection's noise floor).
+        """
         self.delay = max(0, int(delay))
         if sigma_x is not None:
             self.j_change.sigma = float(np.max(np.asarray(sigma_x, dtype=float)))
@@ -306,9 +318,13 @@ class ModelEstimator:
         return self.k_est.J if self.k_est is not None else self.K_fixed
 
     def check_initial(self, J0: np.ndarray, K0: np.ndarray | None = None) -> None:
-        """Raise :class:`gates.Implausible` for a J0 (and, with ``estimate_stiffness``, a
-        K0) outside the gates; once initialised, also one outside ``model_scale_factor``
-        of the J0 / K0 in use (a stray mid-run J0 does not re-initialise the model)."""
+        """
+        Raise :class:`gates.Implausible` for a J0.
+
+        (and, with ``estimate_stiffness``, a K0) outside the gates; once initialised, also one
+        outside ``model_scale_factor`` of the J0 / K0 in use (a stray mid-run J0 does not
+        re-initialise the model).
+        """
         b = self.gate_bounds
         gates.check_jacobian(J0, b, self.J0, 'J0')
         if self.estimate_stiffness and K0 is not None:
@@ -321,8 +337,12 @@ class ModelEstimator:
         gates.check_stiffness(K, self.gate_bounds, self.K0, 'updated K')
 
     def initialise(self, J0: np.ndarray, K0: np.ndarray | None = None) -> EstimatorResult:
-        """Take the initial J0 (and K0); :class:`gates.Implausible` when it fails
-        :meth:`check_initial` against the gates alone (not a previous J0: a new run)."""
+        """
+        Take the initial J0 (and K0).
+
+        :class:`gates.Implausible` when it fails :meth:`check_initial` against the gates alone (not
+        a previous J0: a new run).
+        """
         c = self.cfg
         self.J0 = self.K0 = None
         self.check_initial(J0, K0)
@@ -342,8 +362,11 @@ class ModelEstimator:
         return EstimatorResult(EstimatorCode.INITIALISED, 'initial Jacobian taken')
 
     def _in_band(self, dy: np.ndarray) -> int | None:
-        """Track reversals of the paired increments; the actuator whose increment went
-        (partly) into its dead band, or None."""
+        """
+        Track reversals of the paired increments.
+
+        The actuator whose increment went (partly) into its dead band, or None.
+        """
         hit = None
         for i in np.flatnonzero(self.deadband > 0):
             v = float(dy[i])

@@ -12,7 +12,8 @@
 # See the License for the specific language governing permissions and
 # limitations under the License.
 
-"""The estimator's decisions, one step at a time: the session of a run (no ROS).
+"""
+The estimator's decisions, one step at a time: the session of a run (no ROS).
 
 :class:`EstimatorSession` holds the ``ModelEstimator`` of a run and decides what the
 estimator node only plumbs (``nodes/estimator_node.py``: subscriptions, gates on the
@@ -49,9 +50,13 @@ TRACK = Phase.TRACK.text
 
 @dataclass(frozen=True)
 class EstimatorAnswer:
-    """The status of step ``k``: code, reason, ``revision`` of J, J (m, n) and K (n, n)
-    (J None: no model yet), ``norm_v`` = ||W dy|| of the pair used (0: none),
-    ``track_start`` and ``delay`` (None until the tracking start is known)."""
+    """
+    The status of step ``k``.
+
+    Code, reason, ``revision`` of J, J (m, n) and K (n, n) (J None: no model yet), ``norm_v`` = ||W
+    dy|| of the pair used (0: none), ``track_start`` and ``delay`` (None until the tracking start
+    is known).
+    """
 
     k: int
     code: EstimatorCode
@@ -65,8 +70,11 @@ class EstimatorAnswer:
 
 
 class EstimatorSession:
-    """The decisions of one estimator run (see the module docstring). ``rejections``:
-    where the model counts its refused updates (the node's guard's)."""
+    """
+    The decisions of one estimator run (see the module docstring).
+
+    ``rejections``: where the model counts its refused updates (the node's guard's).
+    """
 
     def __init__(self, cfg, rejections: gates.Rejections | None = None):
         self.cfg = cfg
@@ -95,8 +103,11 @@ class EstimatorSession:
 
     # ------------------------------------------------------------------ statuses
     def j0_problem(self, st: Any) -> str | None:
-        """Why a J0 on a controller status is not taken: the surrogate needs none, and a
-        run has one probe (a second J0 is not of this run's probe)."""
+        """
+        Why a J0 on a controller status is not taken.
+
+        The surrogate needs none, and a run has one probe (a second J0 is not of this run's probe).
+        """
         if st.J0 is None:
             return None
         if self.cfg['jacobian_init'] == 'surrogate':
@@ -113,7 +124,7 @@ class EstimatorSession:
         return self.j0_problem(st) or track_start_problem(self.track_start, st.track_start)
 
     def gate_status(self, st: Any) -> tuple[Any, gates.Implausible | None]:
-        """(the status, without J0 / K0 / J / K when the ones it would initialise from
+        """Return (the status, without J0 / K0 / J / K when the ones it would initialise from
         fail the gates; the refusal or None)."""
         try:
             if st.J0 is not None:
@@ -125,8 +136,11 @@ class EstimatorSession:
             return replace(st, J0=None, K0=None, J=None, K=None), e
 
     def take_status(self, st: Any) -> None:
-        """A (gated) controller status of this run: its phase and ``track_start``;
-        realtime: initialise from it at once."""
+        """
+        A (gated) controller status of this run: its phase and ``track_start``.
+
+        Realtime: initialise from it at once.
+        """
         self.latest_phase = st.phase
         if st.track_start is not None:
             self.track_start = st.track_start
@@ -136,9 +150,12 @@ class EstimatorSession:
                 self.init_note = note
 
     def init_from_status(self, st: Any) -> str | None:
-        """Initialise from J0 (probe completed) or, when joining a run in progress (no
-        model yet, or nothing processed yet), from the J and K the controller used.
-        Returns a note, or None."""
+        """
+        Initialise from J0 (probe completed) or, when joining a run in progress.
+
+        (no model yet, or nothing processed yet), from the J and K the controller used. Returns a
+        note, or None.
+        """
         if st.J0 is not None:
             delay = st.delay if st.delay is not None else max(
                 0, int(self.cfg['measurement_delay']))
@@ -161,9 +178,12 @@ class EstimatorSession:
              'probe_report')
 
     def save_state(self) -> dict:
-        """The session's state for :class:`core.resume.StateFile` (picklable): the model
-        without its rejection counter (the node's) and its configuration (the new
-        process's)."""
+        """
+        Return the session's state for :class:`core.resume.StateFile` (picklable).
+
+        The model without its rejection counter (the node's) and its configuration (the new
+        process's).
+        """
         model = dict(vars(self.model))
         model.pop('rejections', None)
         model.pop('cfg', None)
@@ -172,9 +192,13 @@ class EstimatorSession:
         return out
 
     def load_state(self, state: dict) -> None:
-        """Continue from :meth:`save_state` (the same configuration: the state file's
-        fingerprint says so). The model's first update pairs only with the measurement
-        saved just before (``prev``): none across the restart's gap."""
+        """
+        Continue from :meth:`save_state`.
+
+        The same configuration: the state file's fingerprint says so. The model's first update
+        pairs only with the measurement saved just before (``prev``): none across the restart's
+        gap.
+        """
         model = dict(state['model'])
         for k, v in model.items():
             setattr(self.model, k, v)
@@ -185,8 +209,11 @@ class EstimatorSession:
     # ------------------------------------------------------------------ steps
     def step(self, k: int, x: np.ndarray, jm: Any, st_prev: Any = None,
              dy_prev: np.ndarray | None = None, has_inputs: bool = True) -> EstimatorAnswer:
-        """Step k: measurement (``x``, ``jm``: y, tau, velocity) and, lockstep, the
-        controller status and command of step k-1 (``has_inputs`` False: missing)."""
+        """
+        Step k: measurement (``x``, ``jm``: y, tau, velocity) and, lockstep.
+
+        The controller status and command of step k-1 (``has_inputs`` False: missing).
+        """
         if self.realtime:
             return self._step_realtime(k, x, jm)
         res: EstimatorResult | None = None
@@ -215,8 +242,11 @@ class EstimatorSession:
 
     def resync(self, s: int, x: np.ndarray, jm: Any, st_prev: Any, note: str
                ) -> EstimatorAnswer:
-        """Step ``s`` after lost steps: no update across the gap (``note`` says why); the
-        controller status s-1, when there, may still initialise the model."""
+        """
+        Step ``s`` after lost steps: no update across the gap (``note`` says why).
+
+        The controller status s-1, when there, may still initialise the model.
+        """
         self.answered = True   # the steps before s are passed
         init_note, self.init_note = self.init_note, None
         if st_prev is not None:
@@ -225,7 +255,7 @@ class EstimatorSession:
 
     def answer(self, k: int, x: np.ndarray, jm: Any, res: EstimatorResult | None,
                init_note: str | None, note: str | None) -> EstimatorAnswer:
-        """The status of step k (and measurement k remembered for the next pair)."""
+        """Return the status of step k (and measurement k remembered for the next pair)."""
         code, reason, norm_v = self._said(res, init_note, note)
         self.prev = (k, x, jm.tau)
         self.answered = True
@@ -236,8 +266,11 @@ class EstimatorSession:
 
     def _said(self, res: EstimatorResult | None, init_note: str | None, note: str | None
               ) -> tuple[EstimatorCode, str, float]:
-        """(code, reason, norm_v) of a step: the update's, else INITIALISED, NO_PAIR or
-        WAITING, with the notes."""
+        """
+        (code, reason, norm_v) of a step.
+
+        The update's, else INITIALISED, NO_PAIR or WAITING, with the notes.
+        """
         if res is not None:
             code, reason, norm_v = res.code, res.reason, res.norm_v
             extra = '; '.join(t for t in (init_note, note) if t)

@@ -12,8 +12,10 @@
 # See the License for the specific language governing permissions and
 # limitations under the License.
 
-"""Plausibility gates on every input (issue #9): physical bounds beside the finiteness and
-shape checks. No ROS; plain functions on numpy arrays.
+"""
+Plausibility gates on every input (issue #9).
+
+Physical bounds beside the finiteness and shape checks. No ROS; plain functions on numpy arrays.
 
 A value that is finite but cannot be physical (a tip a kilometre away, a tendon that
 pushes, a Jacobian 1e300 times the probed one, a command beyond the actuator's step) is
@@ -55,8 +57,12 @@ TRAVEL_TOL = 1e-9
 
 
 class Implausible(ValueError):
-    """A finite value outside its physical bounds. ``gate`` is its name (:data:`GATES`),
-    ``reason`` the human text (``str(e)`` is ``'<gate>: <reason>'``)."""
+    """
+    A finite value outside its physical bounds.
+
+    ``gate`` is its name (:data:`GATES`), ``reason`` the human text (``str(e)`` is ``'<gate>:
+    <reason>'``).
+    """
 
     def __init__(self, gate: str, reason: str):
         super().__init__(f'{gate}: {reason}')
@@ -66,11 +72,13 @@ class Implausible(ValueError):
 
 @dataclass(frozen=True)
 class Bounds:
-    """The input bounds of one node (from its configuration, :meth:`from_cfg`).
+    """
+    The input bounds of one node (from its configuration, :meth:`from_cfg`).
 
     workspace [m]: radius around the home tip (and home positions); tip_jump [m/step];
     tau_lo, tau_hi [N]: tension sensor range; j_gain [m/m], j_cond, k_gain [N/m], scale
-    (a factor >= 1)."""
+    (a factor >= 1).
+    """
 
     workspace: float
     tip_jump: float
@@ -90,9 +98,12 @@ class Bounds:
 
 
 def workspace_radius(cfg: Mapping) -> float:
-    """The workspace bound [m]: ``workspace_factor * backbone_length``. A rod of length L
-    on a stage reaches about 2 L plus the insertion travel from its home tip; the linear
-    surrogate of the paper farther (its tendon travel of +-20 mm moves the tip 0.8 m)."""
+    """
+    Return the workspace bound [m]: ``workspace_factor * backbone_length``.
+
+    A rod of length L on a stage reaches about 2 L plus the insertion travel from its home tip; the
+    linear surrogate of the paper farther (its tendon travel of +-20 mm moves the tip 0.8 m).
+    """
     return float(cfg['workspace_factor']) * float(cfg['backbone_length'])
 
 
@@ -112,12 +123,12 @@ def check_point(x, radius: float, gate: str, what: str) -> np.ndarray:
 
 
 def check_tip(x, b: Bounds) -> np.ndarray:
-    """A measured tip (m,) [m] within the workspace."""
+    """Return a measured tip (m,) [m] within the workspace."""
     return check_point(x, b.workspace, 'tip_workspace', 'tip')
 
 
 def check_reference(x_d, b: Bounds) -> np.ndarray:
-    """A reference (m,) [m] within the workspace (the controller cannot reach past it)."""
+    """Return a reference (m,) [m] within the workspace (the controller cannot reach past it)."""
     return check_point(x_d, b.workspace, 'reference_workspace', 'reference')
 
 
@@ -133,9 +144,12 @@ def check_positions(y, y0, b: Bounds) -> np.ndarray:
 
 
 def check_tensions(tau, b: Bounds) -> np.ndarray:
-    """Measured tensions (n,) [N] within the sensor range ``[tau_lo, tau_hi]``: a tendon
-    cannot push (below 0 by more than the sensor's noise), nor carry far above
-    ``tau_max`` without breaking."""
+    """
+    Measured tensions (n,) [N] within the sensor range ``[tau_lo, tau_hi]``.
+
+    A tendon cannot push (below 0 by more than the sensor's noise), nor carry far above ``tau_max``
+    without breaking.
+    """
     tau = _arr(tau)
     ok = (tau >= b.tau_lo) & (tau <= b.tau_hi)
     if not ok.all():
@@ -198,16 +212,23 @@ def _ref_norm(M) -> float:
 
 
 def _norm(x: np.ndarray) -> float:
-    """``float(np.linalg.norm(x))`` of a float array, without its dispatch (the same
-    computation: the square root of ``x.dot(x)`` over the flattened elements)."""
+    """
+    ``float(np.linalg.norm(x))`` of a float array.
+
+    Without its dispatch (the same computation: the square root of ``x.dot(x)`` over the flattened
+    elements).
+    """
     v = x.ravel()
     return math.sqrt(v.dot(v))
 
 
 def check_jacobian(J, b: Bounds, J0=None, what: str = 'J') -> np.ndarray:
-    """J (m, n) [m/m]: spectral norm <= ``j_gain``, condition number <= ``j_cond`` (QP data
-    OSQP can always take), and, with the probed ``J0``, spectral norm within a factor
-    ``scale`` of J0's."""
+    """
+    J (m, n) [m/m]: spectral norm <= ``j_gain``.
+
+    Condition number <= ``j_cond`` (QP data OSQP can always take), and, with the probed ``J0``,
+    spectral norm within a factor ``scale`` of J0's.
+    """
     J = _arr(J)
     if not np.isfinite(J).all():
         raise Implausible('jacobian_gain', f'{what} has a non-finite entry')
@@ -228,8 +249,11 @@ def check_jacobian(J, b: Bounds, J0=None, what: str = 'J') -> np.ndarray:
 
 
 def check_stiffness(K, b: Bounds, K0=None, what: str = 'K') -> np.ndarray:
-    """K (n, n) [N/m]: positive diagonal (pulling a tendon raises its tension), spectral
-    norm <= ``k_gain``, and within a factor ``scale`` of the probed ``K0``."""
+    """
+    K (n, n) [N/m]: positive diagonal (pulling a tendon raises its tension).
+
+    Spectral norm <= ``k_gain``, and within a factor ``scale`` of the probed ``K0``.
+    """
     K = _arr(K)
     if not np.isfinite(K).all():
         raise Implausible('stiffness_gain', f'{what} has a non-finite entry')
@@ -255,8 +279,11 @@ def _check_scale(s: float, s0: float, f: float, gate: str, what: str, ref: str,
 
 
 def check_increment(dy, limit: float) -> np.ndarray:
-    """An increment ``dy`` (n,) [m] that an estimator pairs with a motion: no element
-    beyond ``limit`` [m] (the workspace bound: no actuator moves that far in one step)."""
+    """
+    Return an increment ``dy`` (n,) [m] that an estimator pairs with a motion.
+
+    No element beyond ``limit`` [m] (the workspace bound: no actuator moves that far in one step).
+    """
     dy = _arr(dy)
     over = np.flatnonzero(~(np.abs(dy) <= limit))
     if len(over):
@@ -267,10 +294,13 @@ def check_increment(dy, limit: float) -> np.ndarray:
 
 
 def check_command(dy, y, step_max, y_min, y_max) -> np.ndarray:
-    """A commanded increment ``dy`` (n,) [m] at positions ``y`` (n,) [m]: each
-    ``|dy_i| <= step_max_i`` [m] exactly, and ``y + dy`` inside ``[y_min, y_max]`` (within
-    :data:`TRAVEL_TOL`) or, for an actuator already outside, no further outside than now
-    (a step back toward the travel is allowed)."""
+    """
+    Return a commanded increment ``dy`` (n,) [m] at positions ``y`` (n,) [m].
+
+    Each ``|dy_i| <= step_max_i`` [m] exactly, and ``y + dy`` inside ``[y_min, y_max]`` (within
+    :data:`TRAVEL_TOL`) or, for an actuator already outside, no further outside than now (a step
+    back toward the travel is allowed).
+    """
     dy, y = _arr(dy), _arr(y)
     step_max, y_min, y_max = _arr(step_max), _arr(y_min), _arr(y_max)
     if _command_passes(dy, y, step_max, y_min, y_max):
@@ -292,10 +322,13 @@ def check_command(dy, y, step_max, y_min, y_max) -> np.ndarray:
 
 
 def _command_passes(dy, y, step_max, y_min, y_max) -> bool:
-    """True when :func:`check_command` passes ``dy``, decided with the same float operations
-    on Python floats (cheaper than numpy for a few actuators); False: not decided here
-    (not all finite 1-D arrays of one length, or a limit broken), the numpy check decides
-    and says why."""
+    """
+    Return True when :func:`check_command` passes ``dy``.
+
+    Decided with the same float operations on Python floats (cheaper than numpy for a few
+    actuators); False: not decided here (not all finite 1-D arrays of one length, or a limit
+    broken), the numpy check decides and says why.
+    """
     arrays = (dy, y, step_max, y_min, y_max)
     if any(a.ndim != 1 for a in arrays) or any(len(a) != len(dy) for a in arrays):
         return False
@@ -337,7 +370,7 @@ def encode_counts(counts: Mapping[str, int]) -> str:
 
 
 def decode_counts(text: str) -> dict[str, int]:
-    """The inverse of :func:`encode_counts` (ValueError on a malformed part)."""
+    """Return the inverse of :func:`encode_counts` (ValueError on a malformed part)."""
     out: dict[str, int] = {}
     for part in (text or '').split(','):
         if not part.strip():
@@ -350,21 +383,27 @@ def decode_counts(text: str) -> dict[str, int]:
 
 
 def lockout_steps(cfg: Mapping) -> int:
-    """Consecutive refused measurements [steps] that make a lock-out: those of
-    ``measurement_timeout`` [s] at ``rate`` [Hz] (at least 1). Counted in steps, not wall
-    time, so a lockstep run trips at the same step every time."""
+    """
+    Consecutive refused measurements [steps] that make a lock-out.
+
+    Those of ``measurement_timeout`` [s] at ``rate`` [Hz] (at least 1). Counted in steps, not wall
+    time, so a lockstep run trips at the same step every time.
+    """
     return max(1, math.ceil(float(cfg['measurement_timeout']) * float(cfg['rate']) - 1e-9))
 
 
 class RefusalStreak:
-    """Consecutive measurements refused (by a plausibility gate, or as NaN / wrong size):
-    a gate that refuses every measurement because the plant itself is out of its range (a
-    tendon the surrogate drove to -2 N) would otherwise hold the loop for ever, silently.
+    """
+    Consecutive measurements refused (by a plausibility gate, or as NaN / wrong size).
+
+    A gate that refuses every measurement because the plant itself is out of its range (a tendon
+    the surrogate drove to -2 N) would otherwise hold the loop for ever, silently.
 
     :meth:`refused` for each measurement step answered without a usable measurement,
     :meth:`accepted` for each one used; :attr:`tripped` once the refused steps span
     ``limit`` steps (:func:`lockout_steps`) with no accepted one between. ``first``,
-    ``last``: the steps of the streak; ``why``: the last refusal (``topic: gate: reason``)."""
+    ``last``: the steps of the streak; ``why``: the last refusal (``topic: gate: reason``).
+    """
 
     def __init__(self, limit: int):
         self.limit = max(1, int(limit))
@@ -395,7 +434,7 @@ class RefusalStreak:
         return self.span >= self.limit
 
     def reason(self) -> str:
-        """The fault sentence: which measurement, which gate and value, since when."""
+        """Return the fault sentence: which measurement, which gate and value, since when."""
         return (f'every measurement refused for {self.span} steps (steps {self.first}..'
                 f'{self.last}, {self.count} answered; limit {self.limit} = '
                 f'measurement_timeout x rate): {self.why}; the plant is outside what the '

@@ -12,8 +12,10 @@
 # See the License for the specific language governing permissions and
 # limitations under the License.
 
-"""A robot we did not write, behind its standard interfaces: the sampler the plant node runs
-as ``plant: hardware`` (issue #23).
+"""
+A robot we did not write, behind its standard interfaces.
+
+The sampler the plant node runs as ``plant: hardware`` (issue #23).
 
 A lab's tendon robot has its motors behind ros2_control (a forward command controller takes
 absolute positions; a joint state broadcaster publishes ``/joint_states``, position and
@@ -55,9 +57,11 @@ HISTORY = 64
 
 
 def value_at(samples, t: float) -> np.ndarray:
-    """The value at time ``t`` [s] of ``samples`` (:class:`Sample`, oldest first, not
-    empty): interpolated between the two around ``t``; the oldest before them, the newest
-    after them."""
+    """
+    Return the value at time ``t`` [s] of ``samples`` (:class:`Sample`, oldest first, not empty).
+
+    Interpolated between the two around ``t``; the oldest before them, the newest after them.
+    """
     if t >= samples[-1].t:
         return samples[-1].value.copy()
     if t <= samples[0].t:
@@ -72,8 +76,11 @@ def value_at(samples, t: float) -> np.ndarray:
 
 
 def joint_names(cfg) -> list[str]:
-    """The driver's joint names, one per actuator in the actuators' order
-    (``hw_joint_names``, comma separated; empty: the actuator names)."""
+    """
+    Return the driver's joint names, one per actuator in the actuators' order.
+
+    ``hw_joint_names``, comma separated; empty: the actuator names.
+    """
     names = [n.strip() for n in str(cfg['hw_joint_names']).split(',') if n.strip()]
     return names or list(cfg.actuator_names)
 
@@ -83,8 +90,11 @@ class HardwareError(ValueError):
 
 
 def quat_matrix(q: Sequence[float]) -> np.ndarray:
-    """The rotation (3, 3) of a quaternion ``q`` = (x, y, z, w) (normalised here; a zero
-    or non-finite one is a :class:`HardwareError`)."""
+    """
+    Return the rotation (3, 3) of a quaternion ``q`` = (x, y, z, w).
+
+    Normalised here; a zero or non-finite one is a :class:`HardwareError`.
+    """
     q = np.asarray(q, dtype=float)
     n = float(np.linalg.norm(q)) if q.shape == (4,) else 0.0
     if not np.isfinite(n) or n < 1e-9:
@@ -111,7 +121,7 @@ class TrackerTransform:
                    np.asarray(cfg['tip_offset'], dtype=float))
 
     def tip(self, p: Sequence[float], q: Sequence[float]) -> np.ndarray:
-        """The tip (3,) [m] in the task frame of the tracked pose ``p`` (3,), ``q`` (4,)."""
+        """Return the tip (3,) [m] in the task frame of the tracked pose ``p`` (3,), ``q`` (4,)."""
         body = np.asarray(p, dtype=float)
         if self.offset.any():
             body = body + quat_matrix(q) @ self.offset
@@ -119,8 +129,11 @@ class TrackerTransform:
 
     def inverse(self, x: Sequence[float], q: Sequence[float] = (0.0, 0.0, 0.0, 1.0)
                 ) -> np.ndarray:
-        """The tracked body's position (3,) [m] in the tracker frame whose tip is ``x``
-        (3,) [m] in the task frame (a simulated tracker's)."""
+        """
+        Return the tracked body's position (3,) [m] in the tracker frame whose tip is ``x``.
+
+        (3,) [m] in the task frame (a simulated tracker's).
+        """
         body = self.rotation.T @ (np.asarray(x, dtype=float) - self.translation)
         if self.offset.any():
             body = body - quat_matrix(q) @ self.offset
@@ -129,15 +142,19 @@ class TrackerTransform:
 
 @dataclass(frozen=True)
 class Sample:
-    """One sensor reading: ``t`` [s] when it was taken (the sender's stamp, or the time it
-    came when that is not usable), ``value``."""
+    """
+    One sensor reading: ``t`` [s] when it was taken.
+
+    (the sender's stamp, or the time it came when that is not usable), ``value``.
+    """
 
     t: float
     value: np.ndarray
 
 
 class HardwarePlant:
-    """The plant interface of ``core.plants`` over a real robot's sensors and motors.
+    """
+    The plant interface of ``core.plants`` over a real robot's sensors and motors.
 
     ``cfg``: the configuration (``n_act``, ``m``, the ``tracker_*``, ``tip_offset``,
     ``hw_*`` parameters, ``max_age``); ``send(positions)``: sends the joints' absolute
@@ -147,7 +164,8 @@ class HardwarePlant:
     Feed :meth:`tracker` and :meth:`joints` (and :meth:`tensions` when the load cells have
     a topic of their own) with every message; :meth:`step` is one tick: it sends the
     targets, then measures. ``stale`` names the sensors older than ``max_age`` [s] at the
-    last measurement ('' when all are fresh); :meth:`ready` says whether each has come."""
+    last measurement ('' when all are fresh); :meth:`ready` says whether each has come.
+    """
 
     def __init__(self, cfg, send: Callable[[np.ndarray], None],
                  clock: Callable[[], float]):
@@ -190,8 +208,12 @@ class HardwarePlant:
 
     def joints(self, t: float, names: Sequence[str], position: Sequence[float],
                effort: Sequence[float]) -> None:
-        """A ``/joint_states`` of the driver at ``t`` [s], mapped by joint name (joints of
-        other names are ignored; a missing one is a :class:`HardwareError`)."""
+        """
+        A ``/joint_states`` of the driver at ``t`` [s].
+
+        Mapped by joint name (joints of other names are ignored; a missing one is a
+        :class:`HardwareError`).
+        """
         index = {n: i for i, n in enumerate(names)}
         missing = [n for n in self.joint_names if n not in index]
         if missing:
@@ -236,22 +258,28 @@ class HardwarePlant:
 
     @property
     def y(self) -> np.ndarray:
-        """The commanded actuator positions (n,) [m]: what the graph's measurements carry,
-        as the simulated plants' (the positions the commands took the actuators to). The
-        servo's lag behind them shows in the tip and the tensions, which the probe
-        measures as the delay; the driver's own positions are :attr:`measured_y`."""
+        """
+        The commanded actuator positions (n,) [m].
+
+        What the graph's measurements carry, as the simulated plants' (the positions the commands
+        took the actuators to). The servo's lag behind them shows in the tip and the tensions,
+        which the probe measures as the delay; the driver's own positions are :attr:`measured_y`.
+        """
         return self._cmd.copy() if self._cmd is not None else self.measured_y
 
     def reset(self) -> Measurement:
-        """The measurement of step 0: the robot where its driver says it is."""
+        """Return the measurement of step 0: the robot where its driver says it is."""
         self.k = 0
         self._cmd = self.measured_y
         self._prev_y = None
         return self._measure()
 
     def step(self, dy: np.ndarray) -> Measurement:
-        """One tick: command the actuators to the commanded positions + ``dy`` (n,) [m]
-        (sent every tick: a forward command controller holds the last), then measure."""
+        """
+        One tick: command the actuators to the commanded positions + ``dy`` (n,) [m].
+
+        (sent every tick: a forward command controller holds the last), then measure.
+        """
         dy = np.asarray(dy, dtype=float)
         self._cmd = self.y + dy
         self.send(self._cmd / self.pos_scale)
@@ -264,8 +292,12 @@ class HardwarePlant:
         return np.linspace(np.zeros(3), tip, n)
 
     def staleness(self) -> tuple[dict[str, float], str]:
-        """Now: each sensor's sample age [s] (inf: none came) and the text naming the
-        ones older than ``max_age`` ('' when all are fresh)."""
+        """
+        Now: each sensor's sample age [s].
+
+        (inf: none came) and the text naming the ones older than ``max_age`` ('' when all are
+        fresh).
+        """
         now = self.clock()
         ages = {name: float('inf') if s is None else now - s.t
                 for name, s in (('tracker', self._tip), ('joint_states', self._joints),
@@ -274,22 +306,29 @@ class HardwarePlant:
                                for n, a in ages.items() if a > self.max_age)
 
     def stale_names(self) -> str:
-        """The sensors older than ``max_age`` [s] now, named for a status ('' when all
-        are fresh): e.g. ``tracker older than max_age 0.05 s``."""
+        """
+        Return the sensors older than ``max_age`` [s] now.
+
+        Named for a status ('' when all are fresh): e.g. ``tracker older than max_age 0.05 s``.
+        """
         ages, _ = self.staleness()
         old = [n for n, a in ages.items() if a > self.max_age]
         return (f'{", ".join(old)} older than max_age {self.max_age:g} s' if old else '')
 
     def _sampled(self) -> tuple[np.ndarray, np.ndarray]:
-        """The tip (3,) [m] and the tensions (n,) [N] this tick measures: the newest
-        samples, or with ``hw_sample_age`` both at that long before now (NaN: none came).
+        """
+        Return the tip (3,) [m] and the tensions (n,) [N] this tick measures.
+
+        The newest samples, or with ``hw_sample_age`` both at that long before now (NaN: none
+        came).
 
         The newest tip is a tracker latency and up to a tracker period older than the
         newest tensions (they come with the joint states), by an amount that changes from
         tick to tick; the controller's one measurement delay cannot answer both (a stiff
         tendon turns a step's error into newtons: benchmarks/bench_hardware.py). At one
         fixed age, at least the tracker's latency, jitter and period, both are late by the
-        same, constant time."""
+        same, constant time.
+        """
         if self.sample_age > 0.0 and self._tip is not None and self._tau is not None:
             t = self.clock() - self.sample_age
             return value_at(self._recent['tip'], t), value_at(self._recent['tau'], t)

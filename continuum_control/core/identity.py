@@ -12,7 +12,8 @@
 # See the License for the specific language governing permissions and
 # limitations under the License.
 
-"""One run, one graph: the identity checks every node makes on what it receives (no ROS).
+"""
+One run, one graph: the identity checks every node makes on what it receives (no ROS).
 
 Who is who:
 
@@ -78,14 +79,17 @@ REALTIME_JUMP = 25
 
 
 def new_token() -> str:
-    """A fresh random token (16 hex digits): a process instance or a run id."""
+    """Return a fresh random token (16 hex digits): a process instance or a run id."""
     return secrets.token_hex(8)
 
 
 def short(token: str) -> str:
-    """A token as log lines show it: a bare token (16 hex digits) its first 8; a run id
-    that begins with its run's name and date (``20261224-030316_..._<8 hex>``) its last
-    8, the random part, so that two runs of one day are told apart."""
+    """
+    Return a token as log lines show it: a bare token (16 hex digits) its first 8.
+
+    A run id that begins with its run's name and date (``20261224-030316_..._<8 hex>``) its last 8,
+    the random part, so that two runs of one day are told apart.
+    """
     if not token:
         return '(none)'
     return token[:8] if len(token) <= 16 else '...' + token[-8:]
@@ -93,7 +97,8 @@ def short(token: str) -> str:
 
 @dataclass
 class RunIdentity:
-    """The identity state of one node (see the module docstring).
+    """
+    The identity state of one node (see the module docstring).
 
     ``node``: this node's name (table section); ``run_id``: the configured run id ('' =
     take the plant's; the plant makes one up).
@@ -119,16 +124,20 @@ class RunIdentity:
 
     # ------------------------------------------------------------------ reports
     def report_keys(self, start_step: int | None = None) -> dict[str, Any]:
-        """The identity keys of this node's own report."""
+        """Return the identity keys of this node's own report."""
         out: dict[str, Any] = {REPORT_INSTANCE: self.instance, REPORT_RUN_ID: self.run_id}
         if start_step is not None:
             out[REPORT_START_STEP] = int(start_step)
         return out
 
     def on_report(self, node: str, doc: Mapping[str, Any]) -> str | None:
-        """Take ``node``'s report. Returns :data:`NEW_RUN` / :data:`RESUMED` when it
-        announces a new plant instance after an earlier one (start_step 0 / k > 0), else
-        None. A report without an instance (an older node) or of another run is ignored."""
+        """
+        Take ``node``'s report.
+
+        Returns :data:`NEW_RUN` / :data:`RESUMED` when it announces a new plant instance after an
+        earlier one (start_step 0 / k > 0), else None. A report without an instance (an older node)
+        or of another run is ignored.
+        """
         inst = doc.get(REPORT_INSTANCE)
         rid = doc.get(REPORT_RUN_ID) or ''
         if not isinstance(inst, str) or not inst:
@@ -168,8 +177,11 @@ class RunIdentity:
 
 
 def tracking_steps_of(values: Mapping[str, Any]) -> int | None:
-    """The tracking steps of a run from the controller's reported parameters (path,
-    path_size, ref_spacing, laps, max_steps); None when they are not all there."""
+    """
+    Return the tracking steps of a run from the controller's reported parameters.
+
+    (path, path_size, ref_spacing, laps, max_steps); None when they are not all there.
+    """
     # start-up cost: core.loop brings the controller, estimator and QP solver into every node
     from .loop import tracking_steps
 
@@ -181,10 +193,12 @@ def tracking_steps_of(values: Mapping[str, Any]) -> int | None:
 
 def controller_status_problem(st: Any, track_start: int | None, n_track: int | None
                               ) -> str | None:
-    """Why a parsed ``controller/status`` (owner and run already checked) makes no
-    sense: a DONE before the path can be complete, a J0 whose ``track_start`` is not the
-    next step, a PROBE_FAILED after tracking started (``track_start``: what this node
-    knows)."""
+    """
+    Why a parsed ``controller/status`` (owner and run already checked) makes no sense.
+
+    A DONE before the path can be complete, a J0 whose ``track_start`` is not the next step, a
+    PROBE_FAILED after tracking started (``track_start``: what this node knows).
+    """
     start = st.track_start if st.track_start is not None else track_start
     if st.code == StepCode.DONE or st.phase == 'done':
         return done_problem(st.step, start, n_track)
@@ -208,8 +222,12 @@ def status_step_problem(step: int, newest: int, last: int, slack: int = STATUS_S
 
 
 def done_problem(step: int, track_start: int | None, n_track: int | None) -> str | None:
-    """Why a DONE for ``step`` cannot be true: the path cannot be complete before
-    ``track_start + n_track`` (None: unknown: DONE needs a track_start)."""
+    """
+    Why a DONE for ``step`` cannot be true.
+
+    The path cannot be complete before ``track_start + n_track`` (None: unknown: DONE needs a
+    track_start).
+    """
     if track_start is None:
         return f'DONE for step {step} without a tracking start'
     if n_track is not None and step < track_start + n_track:
@@ -221,9 +239,12 @@ def done_problem(step: int, track_start: int | None, n_track: int | None) -> str
 
 
 def track_start_problem(known: int | None, said: int | None) -> str | None:
-    """Why a status saying ``track_start = said`` is not of this run, which started
-    tracking at ``known`` (None: not known yet): a run has one tracking start (a new run
-    is announced by the plant, not by a status)."""
+    """
+    Why a status saying ``track_start = said`` is not of this run.
+
+    Which started tracking at ``known`` (None: not known yet): a run has one tracking start (a new
+    run is announced by the plant, not by a status).
+    """
     if known is None or said is None or said == known:
         return None
     return f'with track_start {said}: this run tracks from step {known}'
@@ -243,7 +264,8 @@ def ahead_stamp(text: str, gap: int) -> AheadStamp:
 
 
 class StampOrder:
-    """The newest step (and its value) seen per measurement topic (module docstring).
+    """
+    The newest step (and its value) seen per measurement topic (module docstring).
 
     ``lockstep``: the next measurement is at most one step ahead of the newest.
     """
@@ -260,8 +282,12 @@ class StampOrder:
         self.expected: int | None = None
 
     def clear(self, start: int | None = None) -> None:
-        """Forget every topic; ``start``: a new plant instance announced its first step
-        (what the old instance still had in flight is dropped until that step comes)."""
+        """
+        Forget every topic; ``start``.
+
+        A new plant instance announced its first step (what the old instance still had in flight is
+        dropped until that step comes).
+        """
         self.newest.clear()
         self.expected = start
 
@@ -272,8 +298,11 @@ class StampOrder:
 
     def problem(self, topic: str, k: int, value: Any,
                 same: Callable[[Any, Any], bool]) -> str | None:
-        """Why measurement ``k`` (``value``) on ``topic`` is dropped, or None (then it is
-        the newest). ``same(a, b)``: whether two values are the same measurement."""
+        """
+        Why measurement ``k`` (``value``) on ``topic`` is dropped, or None (then it is the newest).
+
+        ``same(a, b)``: whether two values are the same measurement.
+        """
         if self.expected is not None:
             if k != self.expected:
                 return (f'stamp of step {k}: the restarted plant announced its first step '
@@ -305,9 +334,12 @@ class StampOrder:
         return None
 
     def resync(self, k: int, values: Mapping[str, Any]) -> None:
-        """Take step ``k`` as the newest of each topic of ``values`` (topic -> value): the
-        steps between the newest and ``k`` are lost (their inputs never came), the node
-        goes on from ``k``. ``k`` must not be older than the newest step."""
+        """
+        Take step ``k`` as the newest of each topic of ``values`` (topic -> value).
+
+        The steps between the newest and ``k`` are lost (their inputs never came), the node goes on
+        from ``k``. ``k`` must not be older than the newest step.
+        """
         if k < self.step:
             raise ValueError(f'resync to step {k}: older than the newest step {self.step}')
         if self.expected is not None and k != self.expected:
@@ -319,12 +351,14 @@ class StampOrder:
 
 
 class FarAhead:
-    """Rejoining after a long stall: stamps more than ``wire.MAX_AHEAD`` steps ahead of a
-    node's last step are refused one by one (a stray or hostile far-future stamp), but a
-    step that both parts of the plant's pair (``tip`` and ``joint_states``) came stamped
-    with is the plant's own: the node takes it as its new base (:meth:`floor`), and every
-    later stamp is checked against that base. A single far stamp, or far stamps of other
-    topics, never move it.
+    """
+    Rejoining after a long stall.
+
+    Stamps more than ``wire.MAX_AHEAD`` steps ahead of a node's last step are refused one by one (a
+    stray or hostile far-future stamp), but a step that both parts of the plant's pair (``tip`` and
+    ``joint_states``) came stamped with is the plant's own: the node takes it as its new base
+    (:meth:`floor`), and every later stamp is checked against that base. A single far stamp, or far
+    stamps of other topics, never move it.
 
     ``keep``: how many refused far steps are remembered per pair topic (more than a
     reader queue holds, ``topics.QOS_DEPTH``, so the pair matches whatever the order the
@@ -346,14 +380,20 @@ class FarAhead:
         self.base = -1
 
     def floor(self, last: int) -> int:
-        """The step a stamp is compared with: the node's ``last`` step, or the step it
-        rejoined at when that is newer."""
+        """
+        Return the step a stamp is compared with.
+
+        The node's ``last`` step, or the step it rejoined at when that is newer.
+        """
         return max(int(last), self.base)
 
     def offer(self, topic: str, k: int) -> bool:
-        """A stamp of step ``k`` on ``topic`` was refused as too far ahead. True: the other
-        topic of the plant's pair came with step ``k`` too, ``k`` is the new base (the
-        caller takes the stamp); False: refused, remembered (pair topics only)."""
+        """
+        Return a stamp of step ``k`` on ``topic`` was refused as too far ahead.
+
+        True: the other topic of the plant's pair came with step ``k`` too, ``k`` is the new base
+        (the caller takes the stamp); False: refused, remembered (pair topics only).
+        """
         if topic not in self.seen:
             return False
         other = self.seen[self.PAIR[1 - self.PAIR.index(topic)]]
@@ -376,17 +416,22 @@ UNKNOWN_NODE_NAMESPACE = '_NODE_NAMESPACE_UNKNOWN_'
 
 
 def node_known(name: str, namespace: str) -> bool:
-    """False for a publisher whose node discovery has not reported yet."""
+    """Return False for a publisher whose node discovery has not reported yet."""
     return name != UNKNOWN_NODE_NAME and \
         (namespace or '').strip('/') != UNKNOWN_NODE_NAMESPACE
 
 
 def intruders(topic: str, publishers: list[tuple[str, str]], owner: str, namespace: str
               ) -> list[str]:
-    """The publishers of ``topic`` (``(node name, node namespace)`` each) that are not
-    its owner: another node, the owner's name in another namespace, or a second node of
-    the owner's name. Named ``ns/name@topic``. A publisher whose node is not discovered
-    yet (:func:`node_known`) is left out until it is."""
+    """
+    Return the publishers of ``topic``.
+
+    (``(node name, node namespace)`` each) that are not its owner.
+
+    Another node, the owner's name in another namespace, or a second node of the owner's name.
+    Named ``ns/name@topic``. A publisher whose node is not discovered yet (:func:`node_known`) is
+    left out until it is.
+    """
     ns = namespace.rstrip('/') or ''
     out = []
     owned = 0

@@ -12,7 +12,8 @@
 # See the License for the specific language governing permissions and
 # limitations under the License.
 
-"""The per-step input join of a node: inputs buffered by step, until the step is answered.
+"""
+The per-step input join of a node: inputs buffered by step, until the step is answered.
 
 A node of the graph answers step k once the inputs of step k have come, in whatever
 order they arrive: the controller needs ``tip`` and ``joint_states`` k (and, while
@@ -41,7 +42,8 @@ from typing import Any, Iterable, Mapping
 
 
 class StepJoin:
-    """Inputs by step (see the module docstring).
+    """
+    Inputs by step (see the module docstring).
 
     ``slots``: name -> lag (0 or 1) of every input; ``required``: the slots a step needs
     (a value or a bad mark each) to be complete.
@@ -64,8 +66,11 @@ class StepJoin:
         return k > self.last - self.lags[name]
 
     def put(self, name: str, k: int, value: Any) -> bool:
-        """Store ``value`` for step ``k``; a bad mark of the same slot and step goes.
-        False (nothing stored) when the slot does not take ``k`` any more."""
+        """
+        Store ``value`` for step ``k``; a bad mark of the same slot and step goes.
+
+        False (nothing stored) when the slot does not take ``k`` any more.
+        """
         if not self.accepts(name, k):
             return False
         self.values[name][k] = value
@@ -77,8 +82,11 @@ class StepJoin:
         return True
 
     def mark_bad(self, name: str, k: int, reason: str) -> bool:
-        """Input ``name`` of step ``k`` was dropped because of ``reason``. False when the
-        step is answered already (nothing marked)."""
+        """
+        Input ``name`` of step ``k`` was dropped because of ``reason``.
+
+        False when the step is answered already (nothing marked).
+        """
         if k <= self.last:
             return False
         self.bad.setdefault(k, {})[name] = reason
@@ -99,23 +107,29 @@ class StepJoin:
         return {n: r for n, r in marks.items() if n in names}
 
     def missing(self, k: int, names: Iterable[str] | None = None) -> list[str]:
-        """The slots (``names``, default the required ones) with neither a value nor a bad
+        """Return the slots (``names``, default the required ones) with neither a value nor a bad
         mark for step ``k``."""
         marks = self.bad.get(k, {})
         return [n for n in (self.required if names is None else names)
                 if k not in self.values[n] and n not in marks]
 
     def fill(self, name: str, value: Any, where: str) -> None:
-        """Put ``value`` as input ``name`` of every open step (after :attr:`last`, not
-        marked bad) that has ``where`` but not ``name`` (the tip of a step the tracker did
-        not see)."""
+        """
+        Put ``value`` as input ``name`` of every open step.
+
+        (after :attr:`last`, not marked bad) that has ``where`` but not ``name`` (the tip of a step
+        the tracker did not see).
+        """
         for k in [k for k in self.values[where] if k > self.last and not self.has(name, k)
                   and k not in self.bad]:
             self.put(name, k, value)
 
     def complete(self) -> list[int]:
-        """Steps not answered yet whose required inputs are all there (good or bad),
-        oldest first."""
+        """
+        Return steps not answered yet whose required inputs are all there (good or bad).
+
+        Oldest first.
+        """
         steps = set(self.bad)
         for name in self.required:
             steps |= set(self.values[name])
@@ -134,8 +148,11 @@ class StepJoin:
         self.seen.pop(k, None)
 
     def done(self, k: int) -> None:
-        """Step ``k`` is answered: ``last = k``; a slot of lag L keeps only steps > k - L;
-        bad marks and first-seen times of steps <= k go."""
+        """
+        Step ``k`` is answered: ``last = k``; a slot of lag L keeps only steps > k - L.
+
+        Bad marks and first-seen times of steps <= k go.
+        """
         self.last = k
         for name, buf in self.values.items():
             keep_from = k + 1 - self.lags[name]

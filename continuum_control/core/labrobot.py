@@ -12,8 +12,10 @@
 # See the License for the specific language governing permissions and
 # limitations under the License.
 
-"""A simulated lab robot behind a lab robot's standard interfaces (issue #23, item 6), and
-the whole hardware chain in one process on a clock of its own.
+"""
+A simulated lab robot behind a lab robot's standard interfaces (issue #23, item 6).
+
+And the whole hardware chain in one process on a clock of its own.
 
 :class:`LabRobot` is what the ``robot_sim`` node runs: one of the simulated plants
 (``sim_plant``: surrogate, mechanics or mujoco) stepped once per servo tick at
@@ -59,8 +61,12 @@ IDENTITY = (0.0, 0.0, 0.0, 1.0)
 
 @dataclass(frozen=True)
 class LabRobotRates:
-    """The simulated robot's own timing: servo / joint state ``joint_rate`` [Hz], tracker
-    ``tracker_rate`` [Hz], tracker ``latency`` [s] +- ``jitter`` [s] (uniform)."""
+    """
+    The simulated robot's own timing.
+
+    Servo / joint state ``joint_rate`` [Hz], tracker ``tracker_rate`` [Hz], tracker ``latency`` [s]
+    +- ``jitter`` [s] (uniform).
+    """
 
     joint_rate: float = 200.0
     tracker_rate: float = 120.0
@@ -69,9 +75,12 @@ class LabRobotRates:
 
 
 class LabRobot:
-    """The simulated lab robot (see the module docstring). ``cfg``: the plant's
-    configuration (the ``hw_*`` and tracker parameters, ``rate`` the controller's);
-    ``sim_plant``: the plant simulated behind the interfaces."""
+    """
+    The simulated lab robot (see the module docstring).
+
+    ``cfg``: the plant's configuration (the ``hw_*`` and tracker parameters, ``rate`` the
+    controller's); ``sim_plant``: the plant simulated behind the interfaces.
+    """
 
     def __init__(self, cfg: params.Config | Mapping, sim_plant: str = 'surrogate',
                  rates: LabRobotRates = LabRobotRates()):
@@ -96,8 +105,11 @@ class LabRobot:
         self.occluded = False
 
     def command(self, q) -> str | None:
-        """A forward command controller's absolute joint positions ``q`` (n,) [joint
-        units]: the servo's new target; the reason when refused (kept the old one)."""
+        """
+        Return a forward command controller's absolute joint positions ``q`` (n,) [joint units].
+
+        The servo's new target; the reason when refused (kept the old one).
+        """
         q = np.asarray(q, dtype=float)
         if q.shape != (self.n,) or not np.isfinite(q).all():
             return f'command of {q.size} values ignored: needs {self.n} finite joint positions'
@@ -106,9 +118,12 @@ class LabRobot:
         return None
 
     def tick(self) -> tuple[list[str], list[float], list[float]]:
-        """One servo tick: the actuators toward the target, the plant one step; its joint
-        states (names, positions [joint units], efforts [effort units]) as the driver
-        lists them."""
+        """
+        One servo tick: the actuators toward the target, the plant one step.
+
+        Its joint states (names, positions [joint units], efforts [effort units]) as the driver
+        lists them.
+        """
         dy = np.zeros(self.n)
         if self.target is not None:
             dy = np.clip(self.target - self.plant.y, -self.step_max, self.step_max)
@@ -118,7 +133,11 @@ class LabRobot:
                 [*(float(v) for v in (self.meas.tau / self.eff_scale)[::-1]), 0.0])
 
     def pose(self) -> np.ndarray | None:
-        """The tracked body's position (3,) [m] in the tracker frame now (None: occluded)."""
+        """
+        Return the tracked body's position (3,) [m] in the tracker frame now.
+
+        None: occluded.
+        """
         if self.occluded:
             return None
         x = np.asarray(self.meas.x, dtype=float)
@@ -132,8 +151,10 @@ class LabRobot:
 
 
 class SimulatedHardware:
-    """``plant: hardware`` over a :class:`LabRobot` on a virtual clock: the plant
-    interface (``reset``, ``step``, ``n_act``, ``dim``, ``y``) for ``run_closed_loop``.
+    """
+    ``plant: hardware`` over a :class:`LabRobot` on a virtual clock.
+
+    The plant interface (``reset``, ``step``, ``n_act``, ``dim``, ``y``) for ``run_closed_loop``.
 
     ``step(dy)`` is one control tick: the robot's events of the last 1 / ``rate`` s in
     time order (servo ticks, each feeding its joint states to the sampler; tracker
@@ -199,7 +220,7 @@ class SimulatedHardware:
         return self._truth(self.hw.step(dy))
 
     def backbone(self, n: int) -> np.ndarray:
-        """The simulated plant's backbone (n, 3) [m] (a real robot's is not known)."""
+        """Return the simulated plant's backbone (n, 3) [m] (a real robot's is not known)."""
         return self.robot.plant.backbone(n)
 
     def _truth(self, m: Measurement) -> Measurement:

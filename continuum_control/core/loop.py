@@ -12,7 +12,8 @@
 # See the License for the specific language governing permissions and
 # limitations under the License.
 
-"""The closed loop in one process: probe, then track, on any plant and path.
+"""
+The closed loop in one process: probe, then track, on any plant and path.
 
 It runs the same sequence of steps that the node graph runs in lockstep (see
 docs/DESIGN.md): at measurement k the estimator pairs the increment of step k-1 with the
@@ -54,7 +55,8 @@ PROBE, TRACK = int(Phase.PROBE), int(Phase.TRACK)
 
 @dataclass
 class RunLog:
-    """Time series of one run, row k = measurement k and the answer to it.
+    """
+    Time series of one run, row k = measurement k and the answer to it.
 
     t (N,) [s]; k (N,); phase (N,) 0 probe / 1 track; x, x_true, x_d (N, m) [m] (x_d NaN
     while probing); y, tau (N, n) [m], [N]; t_bb (N,) [N]; dy (N, n) [m]; dx_cmd (N, m) [m];
@@ -104,7 +106,8 @@ def run_closed_loop(cfg: Config | Mapping | None = None, *, plant: Plant | None 
                     progress: Callable[[int, int], None] | None = None,
                     record_backbone: bool = False,
                     occluded: Callable[[int], bool] | None = None) -> RunLog:
-    """Run probe + tracking in one process and return the time series.
+    """
+    Run probe + tracking in one process and return the time series.
 
     The probe's length depends on what it measures (delay, dead band); tracking starts at
     the step after the one that brought the robot home, and lasts ``tracking_steps``.

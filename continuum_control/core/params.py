@@ -12,7 +12,8 @@
 # See the License for the specific language governing permissions and
 # limitations under the License.
 
-"""The parameter table: the single source of truth for every tunable.
+"""
+The parameter table: the single source of truth for every tunable.
 
 Each entry has a default, a unit, a description, a valid range (or a set of choices) and
 the nodes that declare it. The table feeds three things:
@@ -61,7 +62,8 @@ class ConfigError(ValueError):
 
 @dataclass(frozen=True)
 class Param:
-    """One tunable.
+    """
+    One tunable.
 
     ``default`` is a float, int, bool, str or a tuple of floats (an array: ``length``
     values, or one per ``per``: ``actuator`` (as ``tau0``), ``tendon`` (as
@@ -160,17 +162,17 @@ TABLE: tuple[Param, ...] = (
     Param('bending_damping', 4e-4, 'N m^2 s', 'mujoco: Kelvin-Voigt damping of the '
           'backbone, moment per curvature rate (each hinge: this / ds; torsion: times '
           'GJ / EI)', 0.0, 100.0, nodes=(PLANT,)),
-    Param('servo_stiffness', 5.0e4, 'N/m', 'mujoco: stiffness of each tendon\'s position '
-          'servo on the tendon length (the tendon\'s elasticity with it)', 1.0, 1e8,
+    Param('servo_stiffness', 5.0e4, 'N/m', "mujoco: stiffness of each tendon's position "
+          "servo on the tendon length (the tendon's elasticity with it)", 1.0, 1e8,
           nodes=(PLANT,)),
     Param('servo_damping', 0.0, 'N s/m', 'mujoco: damping of each tendon servo on the '
-          'tendon\'s speed', 0.0, 1e6, nodes=(PLANT,)),
+          "tendon's speed", 0.0, 1e6, nodes=(PLANT,)),
     Param('servo_time_constant', 0.002, 's', 'mujoco: first-order lag of every servo '
           '(stage and tendons) behind its commanded position', 1e-5, 1.0, nodes=(PLANT,)),
     Param('stage_mass', 0.05, 'kg', 'mujoco: moving mass of the insertion stage', 1e-4,
           100.0, nodes=(PLANT,)),
     Param('gravity', False, '', 'mujoco: gravity on (9.81 m/s^2 along gravity_direction); '
-          'off: the paper\'s robot is for space', nodes=(PLANT,)),
+          "off: the paper's robot is for space", nodes=(PLANT,)),
     Param('gravity_direction', (0.0, 0.0, -1.0), '', 'mujoco: direction of gravity in frame '
           'base (z along the straight backbone; normalised)', -1.0, 1.0, nodes=(PLANT,),
           length=3),
@@ -202,37 +204,37 @@ TABLE: tuple[Param, ...] = (
           'plant = hardware: where the absolute actuator positions go '
           '(std_msgs/Float64MultiArray, hw_joint_names order: a forward_command_controller)',
           nodes=(PLANT,), pattern=r'[A-Za-z0-9_/~{}]{1,200}'),
-    Param('hw_joint_states_topic', '/joint_states', '', 'plant = hardware: the driver\'s '
+    Param('hw_joint_states_topic', '/joint_states', '', "plant = hardware: the driver's "
           'sensor_msgs/JointState (position, and effort as tensions unless hw_tension_topic), '
           'mapped by joint name', nodes=(PLANT,), pattern=r'[A-Za-z0-9_/~{}]{1,200}'),
-    Param('hw_tracker_topic', '/tracker/pose', '', 'plant = hardware: the tracker\'s '
+    Param('hw_tracker_topic', '/tracker/pose', '', "plant = hardware: the tracker's "
           'geometry_msgs/PoseStamped of the tracked body', nodes=(PLANT,),
           pattern=r'[A-Za-z0-9_/~{}]{1,200}'),
-    Param('hw_tension_topic', '', '', 'plant = hardware: the load cells\' own '
+    Param('hw_tension_topic', '', '', "plant = hardware: the load cells' own "
           'std_msgs/Float64MultiArray (one tension per actuator [N]); empty: the effort of '
           'hw_joint_states_topic', nodes=(PLANT,), pattern=r'[A-Za-z0-9_/~{}]{0,200}'),
-    Param('hw_joint_names', '', '', 'plant = hardware: the driver\'s joint names, one per '
-          'actuator in the actuators\' order, comma separated (the ros2_control joints); '
+    Param('hw_joint_names', '', '', "plant = hardware: the driver's joint names, one per "
+          "actuator in the actuators' order, comma separated (the ros2_control joints); "
           'empty: the actuator names', nodes=(PLANT,), pattern=r'[A-Za-z0-9_/ ,.-]{0,1000}'),
     Param('hw_position_scale', 1.0, 'm/unit', 'plant = hardware: actuator displacement per '
           'joint position unit (a motor in rad: the drum radius)', 1e-9, 1e6, nodes=(PLANT,)),
     Param('hw_effort_scale', 1.0, 'N/unit', 'plant = hardware: tension per effort unit of '
           'the joint states', 1e-9, 1e9, nodes=(PLANT,)),
     Param('tracker_translation', (0.0, 0.0, 0.0), 'm', 'plant = hardware: the tracker '
-          'frame\'s origin in the task frame (x = R p + t)', -100.0, 100.0, nodes=(PLANT,),
+          "frame's origin in the task frame (x = R p + t)", -100.0, 100.0, nodes=(PLANT,),
           length=3),
     Param('tracker_rotation', (0.0, 0.0, 0.0, 1.0), '', 'plant = hardware: the tracker '
-          'frame\'s orientation in the task frame, quaternion (x, y, z, w)', -1.0, 1.0,
+          "frame's orientation in the task frame, quaternion (x, y, z, w)", -1.0, 1.0,
           nodes=(PLANT,), length=4),
     Param('tip_offset', (0.0, 0.0, 0.0), 'm', 'plant = hardware: the tip from the tracked '
-          'body, in the body\'s frame', -10.0, 10.0, nodes=(PLANT,), length=3),
-    Param('tracker_frame', '', '', 'plant = hardware: the frame_id the tracker\'s poses '
+          "body, in the body's frame", -10.0, 10.0, nodes=(PLANT,), length=3),
+    Param('tracker_frame', '', '', "plant = hardware: the frame_id the tracker's poses "
           'must carry (another is refused and counted); empty: any', nodes=(PLANT,),
           pattern=r'[A-Za-z0-9_./-]{0,64}'),
     Param('hw_sample_age', 0.0, 's', 'plant = hardware: 0: each tick measures the newest '
-          'samples (the tip later than the tensions by the tracker\'s latency and up to its '
+          "samples (the tip later than the tensions by the tracker's latency and up to its "
           'period); > 0: the tip and the tensions both interpolated at this long before the '
-          'tick, one constant delay for both (at least the tracker\'s latency + jitter + '
+          "tick, one constant delay for both (at least the tracker's latency + jitter + "
           'period; benchmarks/bench_hardware.py)', 0.0, 1.0, nodes=(PLANT,)),
     Param('max_age', 0.05, 's', 'plant = hardware: a sensor sample older than this at a '
           'tick is stale: no measurement goes out for that step (the controller holds, its '
@@ -240,7 +242,7 @@ TABLE: tuple[Param, ...] = (
           nodes=(PLANT,)),
     Param('actuator_step_max', (0.01, 0.002, 0.002), 'm/step', 'plant: largest |increment| '
           'an actuator takes in one step; a command beyond it (or one that leaves the travel) '
-          'is refused and the plant holds (at least dy_max and the probe\'s largest push)',
+          "is refused and the plant holds (at least dy_max and the probe's largest push)",
           1e-9, 1.0, nodes=(PLANT,)),
     Param('shape_period', 10, 'steps', 'publish backbone_shape on every step k with k a '
           'multiple of this (and on the first step the plant publishes); 1: every step. '
@@ -260,9 +262,9 @@ TABLE: tuple[Param, ...] = (
           'pitch, yaw (about x, then y, then z) from the cross-section plane x-y; '
           '[90, 0, 0] is the bending plane x-z of the planar robot. planar: must be 0',
           -360.0, 360.0, nodes=(TRAJECTORY, CONTROLLER), length=3),
-    Param('path_tilt', 30.0, 'deg', 'tilted_circle: the circle turned about its plane\'s '
+    Param('path_tilt', 30.0, 'deg', "tilted_circle: the circle turned about its plane's "
           'first axis by this much', -89.0, 89.0, nodes=(TRAJECTORY, CONTROLLER)),
-    Param('helix_pitch', 0.02, 'm', 'helix: rise per turn along the path plane\'s normal '
+    Param('helix_pitch', 0.02, 'm', "helix: rise per turn along the path plane's normal "
           '(negative: descends)', -0.5, 0.5, nodes=(TRAJECTORY, CONTROLLER)),
     Param('ref_spacing', 0.0005, 'm/step', 'reference spacing along the path per step',
           1e-6, 0.01, nodes=(TRAJECTORY, CONTROLLER)),
@@ -296,7 +298,7 @@ TABLE: tuple[Param, ...] = (
           nodes=(CONTROLLER, ESTIMATOR)),
     Param('occlusion_max', 0.0, 's', 'realtime: the tracker lost (joint states without a '
           'tip): track on the tip predicted from the last one seen (moved by J times the '
-          'actuators\' motion since) for up to this long, the steps marked predicted in the '
+          "actuators' motion since) for up to this long, the steps marked predicted in the "
           'status; then hold (HELD_STALE) until it is back; 0: hold at once', 0.0, 10.0,
           nodes=(CONTROLLER,)),
     Param('require_enable', False, '', 'the controller commands nothing until its ~/enable '
@@ -385,7 +387,8 @@ PARAMS: dict[str, Param] = {p.name: p for p in TABLE}
 
 
 class Config(dict):
-    """Validated parameter values with attribute access (``cfg.tau_min``).
+    """
+    Validated parameter values with attribute access (``cfg.tau_min``).
 
     Arrays are tuples here; :meth:`arr` returns one as a float numpy array.
     """
@@ -443,7 +446,7 @@ class Config(dict):
         return y
 
     def with_(self, **changes: Any) -> 'Config':
-        """A validated copy with some values changed."""
+        """Return a validated copy with some values changed."""
         return validate({**self, **changes})
 
 
@@ -503,8 +506,12 @@ def _check_range(p: Param, value: Any) -> list[str]:
 
 
 def _check_relations(c: Mapping[str, Any], only: frozenset | None = None) -> list[str]:
-    """The rules between values. With ``only``, a rule is checked only when every value
-    it involves is in ``only`` (a node checks the rules over what it declares)."""
+    """
+    Return the rules between values.
+
+    With ``only``, a rule is checked only when every value it involves is in ``only`` (a node
+    checks the rules over what it declares).
+    """
 
     def has(*names: str) -> bool:
         return only is None or all(nm in only for nm in names)
@@ -590,9 +597,12 @@ TASK_ARRAYS = tuple(p.name for p in TABLE if p.kind == 'float_array' and p.lengt
 
 
 def _lift_task_defaults(merged: dict) -> None:
-    """In a spatial configuration, a per-task array still at its (planar, 2-value) table
-    default becomes the same point of the task frame, ``(x_lat, x_ax) -> (x, 0, z)``: a
-    spatial file need not repeat the wall and the path centre it does not use."""
+    """
+    In a spatial configuration, a per-task array still at its.
+
+    (planar, 2-value) table default becomes the same point of the task frame, ``(x_lat, x_ax) ->
+    (x, 0, z)``: a spatial file need not repeat the wall and the path centre it does not use.
+    """
     for name in TASK_ARRAYS:
         v = merged[name]
         if isinstance(v, tuple) and v == PARAMS[name].default:
@@ -600,15 +610,19 @@ def _lift_task_defaults(merged: dict) -> None:
 
 
 def spatial_default(name: str) -> tuple[float, ...]:
-    """The 3-D value of the per-task array ``name`` (:data:`TASK_ARRAYS`) left at its
-    planar table default: ``(x_lat, x_ax) -> (x, 0, z)``."""
+    """
+    Return the 3-D value of the per-task array ``name``.
+
+    (:data:`TASK_ARRAYS`) left at its planar table default: ``(x_lat, x_ax) -> (x, 0, z)``.
+    """
     return tuple(float(a) for a in robot.to_xyz(np.array(PARAMS[name].default),
                                                 robot.PLANAR))
 
 
 def validate(values: Mapping[str, Any] | None = None, *, base: Mapping[str, Any] | None = None,
              only: Iterable[str] | None = None) -> Config:
-    """Merge ``values`` over ``base`` (default: the table's defaults) and check every rule.
+    """
+    Merge ``values`` over ``base`` (default: the table's defaults) and check every rule.
 
     Unknown names, wrong types, values out of range and broken relations are all refused
     with one :class:`ConfigError` listing each problem. ``only``: check the relations
@@ -640,12 +654,16 @@ def validate(values: Mapping[str, Any] | None = None, *, base: Mapping[str, Any]
 
 
 def node_params(node: str) -> tuple[Param, ...]:
-    """The parameters one node declares."""
+    """Return the parameters one node declares."""
     return tuple(p for p in TABLE if node in p.nodes)
 
 
 def markdown_table() -> str:
-    """The parameter table as Markdown (docs/PARAMETERS.md embeds it; a test keeps it current)."""
+    """
+    Return the parameter table as Markdown.
+
+    Docs/PARAMETERS.md embeds it; a test keeps it current.
+    """
     lines = ['| name | default | unit | range | nodes | live | description |',
              '|---|---|---|---|---|---|---|']
     for p in TABLE:
@@ -676,8 +694,12 @@ MAX_SHOWN = 80
 
 
 def short(value: Any, limit: int = MAX_SHOWN) -> str:
-    """``repr(value)`` cut to ``limit`` characters (error messages stay short whatever
-    the input; a value nested past any sense shows as ``<deeply nested>``)."""
+    """
+    ``repr(value)`` cut to ``limit`` characters.
+
+    Error messages stay short whatever the input; a value nested past any sense shows as ``<deeply
+    nested>``.
+    """
     try:
         text = reprlib_repr(value)
     except (RecursionError, ValueError):
@@ -691,7 +713,7 @@ def cut(text: str, limit: int = MAX_SHOWN) -> str:
 
 
 def cut_path(path: Any, limit: int = MAX_SHOWN) -> str:
-    """A path cut to ``limit`` characters at its start (the file name stays)."""
+    """Return a path cut to ``limit`` characters at its start (the file name stays)."""
     text = str(path)
     return text if len(text) <= limit else '...' + text[-(limit - 3):]
 

@@ -12,7 +12,8 @@
 # See the License for the specific language governing permissions and
 # limitations under the License.
 
-"""The rcl params-file engine: a ``node: ros__parameters:`` file read as rcl reads it.
+"""
+The rcl params-file engine: a ``node: ros__parameters:`` file read as rcl reads it.
 
 The file is read with limits (:data:`MAX_FILE_BYTES`, :data:`MAX_DEPTH`, :data:`MAX_NODES`)
 and a bounded safe YAML loader; its sections apply to a node as rcl applies them (``/**``,
@@ -119,8 +120,11 @@ def _loader_class():
 
 
 def parse_yaml(text: str, where: str) -> Any:
-    """``text`` as YAML with the safe loader, bounded (:data:`MAX_DEPTH`,
-    :data:`MAX_NODES`); any problem is one short :class:`ConfigError` naming ``where``."""
+    """
+    ``text`` as YAML with the safe loader, bounded (:data:`MAX_DEPTH`, :data:`MAX_NODES`).
+
+    Any problem is one short :class:`ConfigError` naming ``where``.
+    """
     import yaml  # start-up cost: yaml only when a params file is read
 
     loader = _loader_class()(text)
@@ -142,8 +146,11 @@ def parse_yaml(text: str, where: str) -> Any:
 
 
 def read_text(path: str | Path, what: str = '--config') -> str:
-    """The text of a params file, refused (one :class:`ConfigError`) when it is missing,
-    not a regular file, larger than :data:`MAX_FILE_BYTES`, empty, binary or not UTF-8."""
+    """
+    Return the text of a params file, refused (one :class:`ConfigError`) when it is missing.
+
+    Not a regular file, larger than :data:`MAX_FILE_BYTES`, empty, binary or not UTF-8.
+    """
     import stat
 
     where = f'{what} {cut_path(path)}'
@@ -187,10 +194,13 @@ def read_text(path: str | Path, what: str = '--config') -> str:
 
 @dataclass(frozen=True)
 class Section:
-    """One ``ros__parameters`` block of a params file: ``name`` as written (nested
-    namespaces joined with ``/``), ``pattern`` the fully qualified node name it applies
-    to as rcl reads it (``/controller``, ``/**``, ``/**/controller``, ``/ns/plant``),
-    ``values`` its parameters (nested names joined with ``.``, as rcl does)."""
+    """
+    One ``ros__parameters`` block of a params file.
+
+    ``name`` as written (nested namespaces joined with ``/``), ``pattern`` the fully qualified node
+    name it applies to as rcl reads it (``/controller``, ``/**``, ``/**/controller``,
+    ``/ns/plant``), ``values`` its parameters (nested names joined with ``.``, as rcl does).
+    """
 
     name: str
     pattern: str
@@ -260,11 +270,13 @@ def _sections(node: Any, path: list[str], where: str, out: list[Section]) -> Non
 
 
 def read_sections(path: str | Path, what: str = '--config') -> list[Section]:
-    """Every ``ros__parameters`` section of a params file, in file order, checked: the
-    file (:func:`read_text`), the YAML (:func:`parse_yaml`), and the shape (a mapping of
-    node names, each a mapping holding ``ros__parameters`` or nested namespaces, each
-    ``ros__parameters`` a mapping); a problem is one :class:`ConfigError` with the path of
-    the key."""
+    """
+    Every ``ros__parameters`` section of a params file, in file order, checked.
+
+    The file (:func:`read_text`), the YAML (:func:`parse_yaml`), and the shape (a mapping of node
+    names, each a mapping holding ``ros__parameters`` or nested namespaces, each
+    ``ros__parameters`` a mapping); a problem is one :class:`ConfigError` with the path of the key.
+    """
     where = f'{what} {cut_path(path)}'
     data = parse_yaml(read_text(path, what), where)
     out: list[Section] = []
@@ -274,10 +286,13 @@ def read_sections(path: str | Path, what: str = '--config') -> list[Section]:
 
 def node_values(sections: Iterable[Section], fqn: str, where: str = 'params file'
                 ) -> tuple[dict[str, Any], dict[str, str]]:
-    """The values rcl gives the node ``fqn`` from ``sections`` (every section that applies
-    to it) and, per name, the section it comes from. Two sections that apply to the same
-    node and give one parameter different values are refused (rcl would keep the later one
-    in file order, whichever is more specific)."""
+    """
+    Return the values rcl gives the node ``fqn`` from ``sections``.
+
+    (every section that applies to it) and, per name, the section it comes from. Two sections that
+    apply to the same node and give one parameter different values are refused (rcl would keep the
+    later one in file order, whichever is more specific).
+    """
     values: dict[str, Any] = {}
     source: dict[str, str] = {}
     for s in sections:
@@ -295,8 +310,11 @@ def node_values(sections: Iterable[Section], fqn: str, where: str = 'params file
 
 
 def same_value(a: Any, b: Any) -> bool:
-    """Whether two values of a parameter are the same as rcl would give them (``1`` and
-    ``1.0`` are; ``True`` and ``1`` are not)."""
+    """
+    Whether two values of a parameter are the same as rcl would give them.
+
+    ``1`` and ``1.0`` are; ``True`` and ``1`` are not.
+    """
     if isinstance(a, bool) or isinstance(b, bool):
         return a is b
     if isinstance(a, (int, float)) and isinstance(b, (int, float)):
@@ -335,22 +353,28 @@ def _node_table(path: str | Path, namespace: str | None, nodes: Iterable[str], w
 def load_yaml(path: str | Path, namespace: str | None = None,
               nodes: Iterable[str] = RUN_NODES, what: str = 'params file'
               ) -> dict[str, dict[str, Any]]:
-    """Read a ``node: ros__parameters:`` file into ``{node: {name: value}}``: for each of
-    ``nodes`` (in ``namespace``) that a section applies to, the values rcl would give it
-    (``/**``, ``/**/node``, ``/ns/node`` ... apply as rcl applies them; conflicting
-    sections refused, see :func:`node_values`). A section that applies to none of
-    ``nodes`` is refused (a misspelt node name must not pass silently)."""
+    """
+    Read a ``node: ros__parameters:`` file into ``{node: {name: value}}``.
+
+    For each of ``nodes`` (in ``namespace``) that a section applies to, the values rcl would give
+    it (``/**``, ``/**/node``, ``/ns/node`` ... apply as rcl applies them; conflicting sections
+    refused, see :func:`node_values`). A section that applies to none of ``nodes`` is refused (a
+    misspelt node name must not pass silently).
+    """
     return {n: v for n, (v, _) in _node_table(path, namespace, nodes, what)[1].items()}
 
 
 def file_values(path: str | Path, namespace: str | None = None, what: str = '--config',
                 skip: Mapping[str, Iterable[str]] | None = None) -> dict[str, Any]:
-    """One set of values from every node's section of a params file (a graph runs with
-    one configuration): what :func:`load_yaml` gives each node, merged. A parameter that
-    two nodes would get with different values is refused, naming both sections and
-    values (the measured trap: ``controller: tau_max: 2.0`` beside ``recorder: tau_max:
-    3.5`` ran the controller with 3.5). ``skip``: per node, names outside the table that
-    are left out (the recorder's own ``output_dir`` ... are always left out)."""
+    """
+    One set of values from every node's section of a params file.
+
+    (a graph runs with one configuration): what :func:`load_yaml` gives each node, merged. A
+    parameter that two nodes would get with different values is refused, naming both sections and
+    values (the measured trap: ``controller: tau_max: 2.0`` beside ``recorder: tau_max: 3.5`` ran
+    the controller with 3.5). ``skip``: per node, names outside the table that are left out (the
+    recorder's own ``output_dir`` ... are always left out).
+    """
     where, table = _node_table(path, namespace, RUN_NODES, what)
     merged: dict[str, Any] = {}
     origin: dict[str, str] = {}
@@ -378,10 +402,13 @@ def config_from_yaml(path: str | Path, overrides: Mapping[str, Any] | None = Non
 
 def to_yaml_sections(cfg: Mapping[str, Any], recorder: bool = False
                      ) -> dict[str, dict[str, Any]]:
-    """``{node: {'ros__parameters': {...}}}`` for writing a params file from a config:
-    each node of the table with the parameters it declares; ``recorder``: also the
-    recorder's section, the whole table (the recorder validates and records the run's
-    configuration; without its section it would check the table's defaults)."""
+    """
+    ``{node: {'ros__parameters': {...}}}`` for writing a params file from a config.
+
+    Each node of the table with the parameters it declares; ``recorder``: also the recorder's
+    section, the whole table (the recorder validates and records the run's configuration; without
+    its section it would check the table's defaults).
+    """
     def plain(v: Any) -> Any:
         return list(v) if isinstance(v, tuple) else v
 

@@ -12,9 +12,10 @@
 # See the License for the specific language governing permissions and
 # limitations under the License.
 
-"""Reference paths: the paper's (table 2) circle, regular pentagon and square, a
-figure-eight, and two 3-D paths, a helix and a tilted circle (docs/METHOD.md, sections 4
-and 9).
+"""
+Reference paths: the paper's (table 2) circle, regular pentagon and square, a figure-eight.
+
+And two 3-D paths, a helix and a tilted circle (docs/METHOD.md, sections 4 and 9).
 
 Planar task: every path lies in the task plane ``[x_lat, x_ax]`` [m], centred on the home
 tip plus ``path_center``. Spatial task: the same shapes are drawn in a plane of the task
@@ -42,7 +43,8 @@ class PathError(ValueError):
 
 @dataclass(frozen=True)
 class ReferencePath:
-    """A reference path in m task coordinates (m = 2 planar, 3 spatial).
+    """
+    A reference path in m task coordinates (m = 2 planar, 3 spatial).
 
     points:   (N, m) reference tip per tracking step [m]
     polyline: (M, m) outline, closed (first point repeated at the end) except the helix [m]
@@ -72,9 +74,12 @@ class ReferencePath:
         return float(np.sum(np.linalg.norm(np.diff(self.polyline, axis=0), axis=1)))
 
     def deviation(self, x: np.ndarray) -> np.ndarray:
-        """Distance [m] from each point of ``x`` (N, m) to the path: exact for the circle
-        (in 3-D, ``sqrt((rho - R)^2 + h^2)`` with rho the in-plane radius, h the height off
-        its plane), the distance to the polyline (the edges of a polygon) otherwise."""
+        """
+        Distance [m] from each point of ``x`` (N, m) to the path.
+
+        Exact for the circle (in 3-D, ``sqrt((rho - R)^2 + h^2)`` with rho the in-plane radius, h
+        the height off its plane), the distance to the polyline (the edges of a polygon) otherwise.
+        """
         x = np.atleast_2d(np.asarray(x, dtype=float))
         if self.shape in ('circle', 'tilted_circle'):
             if self.rotation is None:
@@ -140,7 +145,7 @@ def _resample_closed(outline: np.ndarray, spacing: float, length: float) -> np.n
 
 
 def circle_path(size: float, spacing: float, laps: float) -> ReferencePath:
-    """A circle of radius ``size`` [m] from (size, 0), counter-clockwise."""
+    """Return a circle of radius ``size`` [m] from (size, 0), counter-clockwise."""
     lap = 2.0 * np.pi * size
     n = max(1, int(round(laps * lap / spacing)))
     ang = np.arange(n) * spacing / size
@@ -153,7 +158,7 @@ def circle_path(size: float, spacing: float, laps: float) -> ReferencePath:
 
 
 def polygon_path(shape: str, size: float, spacing: float, laps: float) -> ReferencePath:
-    """A polygon of :func:`polygon_vertices`, resampled along its edges."""
+    """Return a polygon of :func:`polygon_vertices`, resampled along its edges."""
     vertices = polygon_vertices(shape, size)
     polyline = np.vstack([vertices, vertices[:1]])
     lap = float(np.sum(np.linalg.norm(np.diff(polyline, axis=0), axis=1)))
@@ -162,8 +167,11 @@ def polygon_path(shape: str, size: float, spacing: float, laps: float) -> Refere
 
 
 def figure_eight_path(size: float, spacing: float, laps: float) -> ReferencePath:
-    """A figure-eight (Gerono's lemniscate) ``(a sin t, (a/2) sin 2t)``, half width
-    ``a = size`` [m], from its centre (the crossing), resampled at ``spacing``."""
+    """
+    Return a figure-eight (Gerono's lemniscate) ``(a sin t, (a/2) sin 2t)``.
+
+    Half width ``a = size`` [m], from its centre (the crossing), resampled at ``spacing``.
+    """
     t = np.linspace(0.0, 2.0 * np.pi, 4096 + 1)
     polyline = size * np.column_stack([np.sin(t), 0.5 * np.sin(2.0 * t)])
     polyline[-1] = polyline[0]
@@ -179,9 +187,12 @@ def helix_points(size: float, pitch: float, ang: np.ndarray) -> np.ndarray:
 
 
 def helix_path(size: float, spacing: float, laps: float, pitch: float) -> ReferencePath:
-    """A helix of radius ``size`` [m] rising ``pitch`` [m] per turn along the local w axis,
-    from (size, 0, 0), ``laps`` turns, counter-clockwise seen from +w; ``spacing`` [m] is
-    along the 3-D curve. Its polyline is open: 2048 segments per turn."""
+    """
+    Return a helix of radius ``size`` [m] rising ``pitch`` [m] per turn along the local w axis.
+
+    From (size, 0, 0), ``laps`` turns, counter-clockwise seen from +w; ``spacing`` [m] is along the
+    3-D curve. Its polyline is open: 2048 segments per turn.
+    """
     turn = np.hypot(2.0 * np.pi * size, pitch)          # length of one turn [m]
     n = max(1, int(round(laps * turn / spacing)))
     ang = np.arange(n) * spacing * 2.0 * np.pi / turn
@@ -192,7 +203,7 @@ def helix_path(size: float, spacing: float, laps: float, pitch: float) -> Refere
 
 
 def _flat(path: ReferencePath) -> ReferencePath:
-    """A planar path (u, v) as local 3-D coordinates (u, v, 0)."""
+    """Return a planar path (u, v) as local 3-D coordinates (u, v, 0)."""
     def lift(a):
         return np.column_stack([a, np.zeros(len(a))])
 
@@ -241,7 +252,8 @@ SHAPES: tuple[str, ...] = ('circle', 'pentagon', 'square')
 def make_path(shape: str, size: float, spacing: float, laps: float = 1.0, *,
               task_space: str = 'planar', center=None, rotation=(0.0, 0.0, 0.0),
               tilt: float = 30.0, pitch: float = 0.02) -> ReferencePath:
-    """Build a reference path.
+    """
+    Build a reference path.
 
     shape: a name of :data:`PATHS`; size: radius, circumradius, side or half width [m];
     spacing: distance between consecutive references [m]; laps: passes (may be
@@ -283,7 +295,7 @@ def make_path(shape: str, size: float, spacing: float, laps: float = 1.0, *,
 
 
 def path_for(cfg: Mapping) -> ReferencePath:
-    """The reference path a validated config asks for."""
+    """Return the reference path a validated config asks for."""
     return make_path(cfg['path'], float(cfg['path_size']), float(cfg['ref_spacing']),
                      float(cfg['laps']), task_space=cfg.get('task_space', 'planar'),
                      center=cfg.get('path_center'),

@@ -12,10 +12,12 @@
 # See the License for the specific language governing permissions and
 # limitations under the License.
 
-"""What the parameter table knows of the plants, below them: the plants' names (the
-``plant`` parameter's choices; :data:`.plants.PLANTS` maps each to its class) and the
-rules of a MuJoCo configuration that the parameter ranges cannot say (the MuJoCo robot,
-:mod:`.mujoco_plant`, reads the same stability margins). Pure Python and numpy: no
+"""
+What the parameter table knows of the plants, below them.
+
+The plants' names (the ``plant`` parameter's choices; :data:`.plants.PLANTS` maps each to its
+class) and the rules of a MuJoCo configuration that the parameter ranges cannot say (the MuJoCo
+robot, :mod:`.mujoco_plant`, reads the same stability margins). Pure Python and numpy: no
 ``mujoco`` here.
 """
 from __future__ import annotations
@@ -39,11 +41,14 @@ STAGE_SERVO_STIFFNESS = 1.0e5
 
 @dataclass(frozen=True)
 class Rod:
-    """The MuJoCo robot's rod, read once from a configuration (:meth:`from_cfg`): ``disks``
-    bodies of ``m`` [kg] and radius ``R`` [m] spaced ``ds`` = ``L`` / ``disks`` [m], tendons
-    at ``r`` [m] (``tendons`` of them), bending and torsional stiffness ``EI``, ``GJ``
-    [N m^2], damping ``eta`` [N m^2 s], tendon servos ``ks`` [N/m], ``kv`` [N s/m] and time
-    constant ``tc`` [s], the stage's mass ``m_stage`` [kg], the time step ``h`` [s]."""
+    """
+    The MuJoCo robot's rod, read once from a configuration (:meth:`from_cfg`).
+
+    ``disks`` bodies of ``m`` [kg] and radius ``R`` [m] spaced ``ds`` = ``L`` / ``disks`` [m],
+    tendons at ``r`` [m] (``tendons`` of them), bending and torsional stiffness ``EI``, ``GJ`` [N
+    m^2], damping ``eta`` [N m^2 s], tendon servos ``ks`` [N/m], ``kv`` [N s/m] and time constant
+    ``tc`` [s], the stage's mass ``m_stage`` [kg], the time step ``h`` [s].
+    """
 
     disks: int
     L: float
@@ -82,14 +87,16 @@ class Rod:
 
 
 def stability_margins(cfg: Mapping) -> dict[str, float]:
-    """For each stiff element, ``h^2 k / I`` over its limit ``4 + 2 h c / I`` (stable below
-    1): the semi-implicit Euler of MuJoCo with the damping implicit (implicitfast) and the
-    springs explicit is stable for a mode of stiffness k, damping c and inertia I while
-    ``h^2 k / I < 4 + 2 h c / I``. The elements, each its stiffest mode (neighbouring
-    joints in opposition: 4 times one joint's spring) and smallest inertia: a tip disk
-    bending about its joint (``m (ds^2 + R^2) / 4``) with every tendon servo's ``k_s r^2``;
-    a disk twisting (``m R^2 / 2``, spatial); the stage on its servo (the whole robot's
-    mass)."""
+    """
+    For each stiff element, ``h^2 k / I`` over its limit ``4 + 2 h c / I`` (stable below 1).
+
+    The semi-implicit Euler of MuJoCo with the damping implicit (implicitfast) and the springs
+    explicit is stable for a mode of stiffness k, damping c and inertia I while ``h^2 k / I < 4 + 2
+    h c / I``. The elements, each its stiffest mode (neighbouring joints in opposition: 4 times one
+    joint's spring) and smallest inertia: a tip disk bending about its joint (``m (ds^2 + R^2) /
+    4``) with every tendon servo's ``k_s r^2``; a disk twisting (``m R^2 / 2``, spatial); the stage
+    on its servo (the whole robot's mass).
+    """
     rod = Rod.from_cfg(cfg)
     ds, m, R, r, nt = rod.ds, rod.m, rod.R, rod.r, rod.tendons
     EI, GJ, eta, ks, kv, m_all = rod.EI, rod.GJ, rod.eta, rod.ks, rod.kv, rod.m_all
@@ -108,8 +115,11 @@ STABLE_RATIO = 0.5
 
 
 def config_problems(c: Mapping) -> list[str]:
-    """The rules of a MuJoCo configuration that the parameter ranges cannot say (one line
-    each; :func:`~.params.validate` adds them)."""
+    """
+    Return the rules of a MuJoCo configuration that the parameter ranges cannot say.
+
+    One line each; :func:`~.params.validate` adds them.
+    """
     errs = []
     dt = 1.0 / float(c['rate'])
     h = float(c['sim_timestep'])

@@ -12,10 +12,11 @@
 # See the License for the specific language governing permissions and
 # limitations under the License.
 
-"""Every simulated plant, by its ``plant`` parameter value (:data:`PLANTS`), and
-:func:`make_plant`: the quasi-static surrogate and mechanics model (:mod:`.quasistatic`)
-and the MuJoCo robot (:mod:`.mujoco_plant`; ``mujoco`` itself is imported only when one
-is built).
+"""
+Every simulated plant, by its ``plant`` parameter value (:data:`PLANTS`), and :func:`make_plant`.
+
+The quasi-static surrogate and mechanics model (:mod:`.quasistatic`) and the MuJoCo robot
+(:mod:`.mujoco_plant`; ``mujoco`` itself is imported only when one is built).
 
 The plant interface is re-exported here (:class:`Plant`, :class:`Measurement`, the
 errors and the quasi-static models' functions), where the package has always imported it.
@@ -57,7 +58,7 @@ PLANTS: dict[str, type[Plant]] = {
 
 
 def make_plant(cfg: Config | Mapping | None = None) -> Plant:
-    """The plant the config asks for (``plant``: a name of :data:`PLANTS`)."""
+    """Return the plant the config asks for (``plant``: a name of :data:`PLANTS`)."""
     c = _config(cfg)
     if c['plant'] == HARDWARE:
         raise PlantFailure('plant = hardware is a robot behind its topics: only the plant '

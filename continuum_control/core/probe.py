@@ -12,7 +12,8 @@
 # See the License for the specific language governing permissions and
 # limitations under the License.
 
-"""The initial Jacobian (eq. 4, 5): a measured probe, or the surrogate map.
+"""
+The initial Jacobian (eq. 4, 5): a measured probe, or the surrogate map.
 
 ``probe`` measures, in this order, with the robot at home unless it says otherwise:
 
@@ -84,9 +85,12 @@ MAX_SETTLE = 200
 
 
 def probe_step_count(cfg: Mapping) -> int:
-    """Steps the probe takes on a plant that answers at once, without noise, delay or
-    dead band and with the delay given or measured 0 (0 when the Jacobian comes from the
-    surrogate). A real probe may take more: its end is announced, not computed."""
+    """
+    Return steps the probe takes on a plant that answers at once, without noise.
+
+    Delay or dead band and with the delay given or measured 0 (0 when the Jacobian comes from the
+    surrogate). A real probe may take more: its end is announced, not computed.
+    """
     c = cfg if isinstance(cfg, Config) else validate(cfg)
     if c['jacobian_init'] != 'probe':
         return 0
@@ -100,8 +104,12 @@ def probe_step_count(cfg: Mapping) -> int:
 
 
 def surrogate_jacobian(cfg: Mapping) -> tuple[np.ndarray, np.ndarray]:
-    """J (m, n) by central differences of the surrogate map (eq. 3, for n tendons:
-    :func:`quasistatic.surrogate_map`) with its nominal gains, and K = diag(stiffness) [N/m]."""
+    """
+    J (m, n) by central differences of the surrogate map.
+
+    (eq. 3, for n tendons: :func:`quasistatic.surrogate_map`) with its nominal gains, and K =
+    diag(stiffness) [N/m].
+    """
     c = cfg if isinstance(cfg, Config) else validate(cfg)
     kx, ky, L = float(c['surrogate_kx']), float(c['surrogate_ky']), float(c['backbone_length'])
     dirs, spatial = c.tendon_dirs, c.spatial
@@ -120,15 +128,21 @@ def surrogate_jacobian(cfg: Mapping) -> tuple[np.ndarray, np.ndarray]:
 
 
 def _along(dx: np.ndarray, col: np.ndarray) -> float:
-    """The push [m] that moves the tip by ``dx`` (m,) [m] along the column ``col`` (m,)
-    [m/m] (least squares; 0 for a zero column)."""
+    """
+    Return the push [m] that moves the tip by ``dx`` (m,) [m] along the column ``col`` (m,) [m/m].
+
+    Least squares; 0 for a zero column.
+    """
     cn = float(col @ col)
     return float(dx @ col) / cn if cn > 0.0 else 0.0
 
 
 def _line_slope(pts) -> tuple[np.ndarray, np.ndarray]:
-    """Least-squares slope of sample means against push position, weighted by sample
-    counts: (tip slope (m,), tension slope (n,)). ``pts``: [(position [m], (x, tau, count))]."""
+    """
+    Least-squares slope of sample means against push position, weighted by sample counts.
+
+    (tip slope (m,), tension slope (n,)). ``pts``: [(position [m], (x, tau, count))].
+    """
     p = np.array([q for q, _ in pts])
     w = np.array([s[2] for _, s in pts], dtype=float)
     X = np.array([s[0] for _, s in pts])
@@ -145,7 +159,8 @@ class ProbeFailed(Exception):
 
 @dataclass(frozen=True)
 class ProbeReport:
-    """What the probe measured.
+    """
+    What the probe measured.
 
     J (m, n) [m/m]; K (n, n) [N/m]; delay [steps]; delay_measured (False: given by
     ``measurement_delay``); sigma_x (m,) [m] and sigma_tau (n,) [N] per-sample noise;
@@ -165,13 +180,17 @@ class ProbeReport:
     settle: int = 0
 
     def delay_s(self, rate: float) -> float:
-        """The delay in seconds at the controller's ``rate`` [Hz]: how long after a
-        command its answer is in the measurement, the step's own period included."""
+        """
+        Return the delay in seconds at the controller's ``rate`` [Hz].
+
+        How long after a command its answer is in the measurement, the step's own period included.
+        """
         return float(self.delay) / float(rate)
 
 
 class Probe:
-    """Probe state machine: feed each measurement, get the next increment.
+    """
+    Probe state machine: feed each measurement, get the next increment.
 
     ``command(x, tau)`` is called with the measurement of every step (the first one at
     home) and returns the increment to apply (n,) [m]. After the call that returns the
@@ -252,7 +271,7 @@ class Probe:
         return self._home_step()
 
     def _home_step(self) -> np.ndarray:
-        """The next step toward home within the step limits (zeros once there)."""
+        """Return the next step toward home within the step limits (zeros once there)."""
         dy = np.clip(-self.offset, self.dy_min, self.dy_max)
         self.offset = self.offset + dy
         if np.all(np.abs(self.offset) < 1e-15):
@@ -400,12 +419,15 @@ class Probe:
         return zx, zt
 
     def _sample(self, dy: np.ndarray, settle: int):
-        """Send ``dy``, wait ``settle`` measurements (at least the settling time measured
-        so far), return the mean of the next samples. A robot still moving then (its
-        answer drifting across the sample by more than ``SETTLE_Z`` sigma of the noise:
-        inertia, a slow mode) is waited for, one sample at a time, up to ``MAX_SETTLE``
-        steps; the wait it took becomes the settling time of every later sample
-        (``settle`` in the report). A quasi-static robot never drifts: nothing changes."""
+        """
+        Send ``dy``, wait ``settle`` measurements (at least the settling time measured so far).
+
+        Return the mean of the next samples. A robot still moving then (its answer drifting across
+        the sample by more than ``SETTLE_Z`` sigma of the noise: inertia, a slow mode) is waited
+        for, one sample at a time, up to ``MAX_SETTLE`` steps; the wait it took becomes the
+        settling time of every later sample (``settle`` in the report). A quasi-static robot never
+        drifts: nothing changes.
+        """
         settle = max(settle, self.settle_seen)
         xs, ts = [], []
         for j in range(settle + self.samples):
@@ -434,11 +456,14 @@ class Probe:
         self._dof += len(X) - 1
 
     def _noise_of_all(self) -> tuple[np.ndarray, np.ndarray]:
-        """(sigma_x, sigma_tau) for the report: with noisy sensors, the per-sample noise
-        from the scatter of every sample the probe took (hundreds of readings; the noise
-        phase's ``probe_noise_samples`` alone are a few dozen: measured, its tip noise
-        came out 36 % low, its tension noise 23 % low), the tendons pooled as there;
-        without, the noise phase's (nothing changes)."""
+        """
+        (sigma_x, sigma_tau) for the report.
+
+        With noisy sensors, the per-sample noise from the scatter of every sample the probe took
+        (hundreds of readings; the noise phase's ``probe_noise_samples`` alone are a few dozen:
+        measured, its tip noise came out 36 % low, its tension noise 23 % low), the tendons pooled
+        as there; without, the noise phase's (nothing changes).
+        """
         if not self.noisy or self._dof < 2:
             return self.sigma_x, self.sigma_tau
         sx = np.maximum(np.sqrt(self._ss_x / self._dof), SIGMA_X_FLOOR)
@@ -448,7 +473,7 @@ class Probe:
         return sx, np.maximum(np.sqrt(vt), SIGMA_TAU_FLOOR)
 
     def _drifting(self, xs, ts) -> bool:
-        """The first and the last measurement of a sample differ by more than
+        """Return the first and the last measurement of a sample differ by more than
         ``SETTLE_Z`` sigma (tip or tensions): the robot has not come to rest."""
         if len(xs) < 2:
             return False
@@ -458,10 +483,14 @@ class Probe:
         return bool(max(zx, zt) > SETTLE_Z)
 
     def _allowed(self, i: int, sign: int, cum: float, push: float, last) -> float:
-        """The push actually made: at most ``push``, within ``probe_delta_max`` and small
-        enough that the tensions stay inside [tau_min, tau_max] even if all of it takes
-        effect (predicted with the largest tension answer seen, at least the configured
-        stiffness, and a safety factor). Raises :class:`ProbeFailed` when nothing is left."""
+        """
+        Return the push actually made.
+
+        At most ``push``, within ``probe_delta_max`` and small enough that the tensions stay inside
+        [tau_min, tau_max] even if all of it takes effect (predicted with the largest tension
+        answer seen, at least the configured stiffness, and a safety factor). Raises
+        :class:`ProbeFailed` when nothing is left.
+        """
         if cum + push > self.delta_max[i] * (1 + 1e-9):
             push = self.delta_max[i] - cum
             if push <= 0.05 * self.delta[i]:
@@ -490,10 +519,13 @@ class Probe:
         return push
 
     def _push_until_clear(self, i: int, sign: int, last, settle: int, grow_total: bool):
-        """Push actuator i in ``sign`` until the answer (tip or tensions, against ``last``)
-        is clear; returns (sample, total push). Each further push grows: the push itself
-        by ``probe_growth`` (a take-up, crossing a dead band) or the total
-        (``grow_total``: a measurement, the band already taken up)."""
+        """
+        Push actuator i in ``sign`` until the answer (tip or tensions, against ``last``) is clear.
+
+        Returns (sample, total push). Each further push grows: the push itself by ``probe_growth``
+        (a take-up, crossing a dead band) or the total (``grow_total``: a measurement, the band
+        already taken up).
+        """
         push, cum = float(self.delta[i]), 0.0
         while True:
             push = self._allowed(i, sign, cum, push, last)
@@ -511,8 +543,11 @@ class Probe:
         return (yield from self._push_until_clear(i, sign, last, settle, False))
 
     def _measure(self, i: int, sign: int, last, settle: int):
-        """A measuring push (the band taken up): (sample, total push). A clear tension
-        answer counts (the actuator moved; a noisy tip column is refined online)."""
+        """
+        Yield a measuring push (the band taken up): (sample, total push).
+
+        A clear tension answer counts (the actuator moved; a noisy tip column is refined online).
+        """
         return (yield from self._push_until_clear(i, sign, last, settle, True))
 
     def _slope_seen(self, i, s, last, push) -> None:

@@ -12,7 +12,8 @@
 # See the License for the specific language governing permissions and
 # limitations under the License.
 
-"""The actuation QP (eq. 10), solved with OSQP set up once and updated in place.
+"""
+The actuation QP (eq. 10), solved with OSQP set up once and updated in place.
 
     minimise   l_x ||(J dy - dx) / s_max||^2 + l_t ||(tau + K dy) / tau_max||^2
              + l_y ||(dy - dy_prev) / dy_max||^2
@@ -106,7 +107,8 @@ class QPSetupError(RuntimeError):
 
 @dataclass(frozen=True)
 class QPResult:
-    """One solve.
+    """
+    One solve.
 
     solved: an increment was found and is returned in ``dy`` (n,) [m] (code SOLVED, or
     RECOVERING when the tension bounds could not hold this step); otherwise ``dy`` is zero
@@ -132,7 +134,8 @@ class QPResult:
 
 @dataclass(frozen=True)
 class QPBounds:
-    """Constraint data: tensions [N], per-step increments [m], absolute travel [m].
+    """
+    Constraint data: tensions [N], per-step increments [m], absolute travel [m].
 
     ``margin`` [N] tightens the tension bounds to [tau_min + margin, tau_max - margin]
     (a multiple of the measured tension noise; see ``controller``); scalar or (n,).
@@ -171,7 +174,8 @@ class QPWeights:
 
 
 def step_box(y: np.ndarray, bounds: QPBounds) -> tuple[np.ndarray, np.ndarray, list[int]]:
-    """Per-actuator increment box [lo, hi] (n,) [m] from the step and travel limits.
+    """
+    Per-actuator increment box [lo, hi] (n,) [m] from the step and travel limits.
 
     An actuator outside its travel by more than one step gets a box of one point: the
     largest step back toward its travel. Returns (lo, hi, indices of those actuators).
@@ -193,7 +197,8 @@ class QPDataError(ValueError):
 
 def check_data(P: np.ndarray, q: np.ndarray, A_vals: np.ndarray, lo: np.ndarray,
                hi: np.ndarray) -> tuple[np.ndarray, np.ndarray, float]:
-    """Check the scaled QP data before OSQP sees them; returns (P, q, factor).
+    """
+    Check the scaled QP data before OSQP sees them; returns (P, q, factor).
 
     P (n, n) symmetric, q (n,), A_vals (the constraint matrix entries), lo/hi the
     constraint bounds. Raises :class:`QPDataError` naming the offending part when an entry
@@ -201,7 +206,8 @@ def check_data(P: np.ndarray, q: np.ndarray, A_vals: np.ndarray, lo: np.ndarray,
     magnitude, or the bounds crossed. An objective whose largest eigenvalue is above
     :data:`P_NORM` is divided by ``1 / factor`` (P and q alike: the same minimiser); P
     with its smallest eigenvalue below :data:`PD_MARGIN` times its largest gets the
-    difference added to its diagonal (positive definite with a margin)."""
+    difference added to its diagonal (positive definite with a margin).
+    """
     for name, a in (('P', P), ('q', q), ('A', A_vals)):
         if not np.isfinite(a).all():
             raise QPDataError(f'{name} has a non-finite entry')
@@ -288,7 +294,8 @@ class _Problem:
 
 
 class ActuationQP:
-    """OSQP problems for ``n`` actuators and an ``m``-dimensional task.
+    """
+    OSQP problems for ``n`` actuators and an ``m``-dimensional task.
 
     The tracking problem has variables ``u`` (n,) and rows ``[K u; u]`` (tensions, box);
     the recovery problem ``z = [u, s]`` and rows ``[K u + s; K u - s; u; s]``. ``solve``
@@ -327,16 +334,22 @@ class ActuationQP:
                               2 * n, 4 * n, eps, max(max_iter, RECOVERY_MAX_ITER), True)
 
     def reset(self, why: str) -> None:
-        """Set the solver up again from scratch (counted in ``resets``; ``why`` kept in
-        ``last_reset``)."""
+        """
+        Set the solver up again from scratch.
+
+        Counted in ``resets``; ``why`` kept in ``last_reset``.
+        """
         self._build()
         self.resets += 1
         self.last_reset = why
         self._unsolved = 0
 
     def _failed(self, why: str, now: bool = False) -> str:
-        """One more unsolved step; set up again when ``now`` or after RESET_AFTER in a
-        row. Returns the text to add to the reason."""
+        """
+        One more unsolved step; set up again when ``now`` or after RESET_AFTER in a row.
+
+        Returns the text to add to the reason.
+        """
         self._unsolved += 1
         if now or self._unsolved >= RESET_AFTER:
             self.reset(why)
@@ -353,7 +366,8 @@ class ActuationQP:
     def solve(self, J: np.ndarray, K: np.ndarray, dx: np.ndarray, tau: np.ndarray,
               y: np.ndarray, dy_prev: np.ndarray, bounds: QPBounds,
               weights: QPWeights) -> QPResult:
-        """Solve for the increment.
+        """
+        Solve for the increment.
 
         J (m, n) [m/m]; K (n, n) [N/m]; dx (m,) commanded tip motion [m]; tau (n,) tensions
         [N] (measured, or predicted for the present); y (n,) actuator positions [m];

@@ -12,9 +12,11 @@
 # See the License for the specific language governing permissions and
 # limitations under the License.
 
-"""The plant interface and the two quasi-static simulated plants (spec section 5, and 9
-for n tendons in 3-D): the paper's surrogate and a mechanics model (:mod:`.plants` is the
-registry of every plant, the MuJoCo robot included).
+"""
+The plant interface and the two quasi-static simulated plants.
+
+(spec section 5, and 9 for n tendons in 3-D): the paper's surrogate and a mechanics model
+(:mod:`.plants` is the registry of every plant, the MuJoCo robot included).
 
 Both take actuator increments ``dy`` (n,) [m] (the insertion stage, then the tendons in
 the order of ``tendon_angles``) and report a :class:`Measurement`: the tip ``x`` (m,) [m]
@@ -47,13 +49,17 @@ class PlantInputError(ValueError):
 
 
 class PlantFailure(RuntimeError):
-    """The plant cannot go on (a simulation that became unstable): the run stops, with
-    this message as its reason; no measurement of it is reported."""
+    """
+    The plant cannot go on (a simulation that became unstable).
+
+    The run stops, with this message as its reason; no measurement of it is reported.
+    """
 
 
 @dataclass(frozen=True)
 class Measurement:
-    """What the plant reports after step ``k`` (time ``t`` [s]).
+    """
+    What the plant reports after step ``k`` (time ``t`` [s]).
 
     x (m,) measured tip [m]; tau (n,) measured tensions [N]; y (n,) actuator positions [m];
     t_bb measured backbone load [N]; x_true / tau_true without noise and delay;
@@ -80,8 +86,10 @@ def backbone_load(tau: np.ndarray) -> float:
 
 def arc_points(base_z: float, tip_lat: float, tip_z: float, n: int = 21,
                tip_y: float = 0.0) -> np.ndarray:
-    """Constant-curvature arc from the base (0, 0, base_z), tangent to z, to the tip
-    (tip_lat, tip_y, tip_z) [m] (the arc lies in the plane of z and the tip's lateral
+    """
+    Constant-curvature arc from the base (0, 0, base_z), tangent to z.
+
+    To the tip (tip_lat, tip_y, tip_z) [m] (the arc lies in the plane of z and the tip's lateral
     direction).
 
     Returns (n, 3) points [x, y, z] in frame base [m].
@@ -104,8 +112,10 @@ def arc_points(base_z: float, tip_lat: float, tip_z: float, n: int = 21,
 
 def surrogate_map(y: np.ndarray, kx: float, ky: float, L: float, dirs: np.ndarray,
                   spatial: bool, gain: float = 1.0) -> np.ndarray:
-    """The surrogate tip (eq. 3, for n tendons) [m]: lateral
-    ``k_x (2/nt) sum_j (y_j - L) d_j``, axial ``-k_y (mean_j y_j - L) + y_i``.
+    """
+    Return the surrogate tip (eq. 3, for n tendons) [m].
+
+    Lateral ``k_x (2/nt) sum_j (y_j - L) d_j``, axial ``-k_y (mean_j y_j - L) + y_i``.
 
     y (n,) actuators [m]; dirs (nt, 2) tendon directions; returns (3,) ``[x, y, z]``
     (spatial) or (2,) ``[x_lat, x_ax]``. With the planar pair it is eq. 3 to the bit.
@@ -125,7 +135,7 @@ def surrogate_map(y: np.ndarray, kx: float, ky: float, L: float, dirs: np.ndarra
 
 def surrogate_jacobian_of(kx: float, ky: float, dirs: np.ndarray, spatial: bool,
                           gain: float = 1.0) -> np.ndarray:
-    """The surrogate's analytic J (m, n) [m/m]."""
+    """Return the surrogate's analytic J (m, n) [m/m]."""
     nt = len(dirs)
     lat = (2.0 * gain * kx / nt) * dirs          # (nt, 2)
     rows = [np.concatenate([[0.0], lat[:, 0]])]
@@ -144,7 +154,10 @@ def _arc_tip(kappa: float, length: float) -> tuple[float, float]:
 
 
 class Plant:
-    """Common machinery: state, disturbances, delay, noise. Subclasses give ``_model``.
+    """
+    Common machinery: state, disturbances, delay, noise.
+
+    Subclasses give ``_model``.
 
     ``n_act`` actuators and ``dim`` task coordinates, both from the configuration.
     """
@@ -215,13 +228,19 @@ class Plant:
         return self._last
 
     def save_state(self) -> dict:
-        """Everything a restarted plant needs to continue (``core.resume``), but its
-        configuration: its attributes."""
+        """
+        Everything a restarted plant needs to continue (``core.resume``).
+
+        But its configuration: its attributes.
+        """
         return {n: v for n, v in vars(self).items() if n != 'cfg'}
 
     def load_state(self, state: dict) -> None:
-        """Continue from :meth:`save_state`'s ``state`` (a plant built from the same
-        configuration)."""
+        """
+        Continue from :meth:`save_state`'s ``state``.
+
+        A plant built from the same configuration.
+        """
         self.__dict__.update(state)
 
     @staticmethod
@@ -252,8 +271,11 @@ class Plant:
 
     # ---------------------------------------------------------------- drawing
     def backbone(self, n: int = 21) -> np.ndarray:
-        """Backbone centre line (n, 3) in frame base [m]: x (and y) lateral, z along the
-        backbone."""
+        """
+        Backbone centre line (n, 3) in frame base [m].
+
+        X (and y) lateral, z along the backbone.
+        """
         x = self._last.x_true
         if self.spatial:
             return arc_points(float(self.y[0]), float(x[0]), self.L + float(x[2]), n,
@@ -262,7 +284,8 @@ class Plant:
 
 
 class SurrogatePlant(Plant):
-    """The paper's plant (eq. 3): linear, so its Jacobian never changes.
+    """
+    The paper's plant (eq. 3): linear, so its Jacobian never changes.
 
     x_lat = k_x (y_r - y_l); x_ax = -k_y ((y_l + y_r)/2 - L) + y_i; tau = tau0 + K (y - y0).
     For n tendons (:func:`surrogate_map`): lateral ``k_x (2/nt) sum_j (y_j - L) d_j``.
@@ -281,15 +304,18 @@ class SurrogatePlant(Plant):
         return x, tau
 
     def jacobian(self) -> np.ndarray:
-        """The analytic J (m, n) [m/m] (at the current gain)."""
+        """Return the analytic J (m, n) [m/m] (at the current gain)."""
         return surrogate_jacobian_of(self.kx, self.ky, self.dirs, self.spatial, self.gain)
 
 
 @functools.lru_cache(maxsize=None)
 def _taut_sets(nt: int) -> tuple[tuple[bool, ...], ...]:
-    """The active sets of the tendon equations, in the order the plant tries them: fewest
-    slack tendons first, then ``itertools.product`` order (True: taut). For two tendons:
-    (T, T), (T, F), (F, T), (F, F), the planar plant's order."""
+    """
+    Return the active sets of the tendon equations, in the order the plant tries them.
+
+    Fewest slack tendons first, then ``itertools.product`` order (True: taut). For two tendons: (T,
+    T), (T, F), (F, T), (F, F), the planar plant's order.
+    """
     sets = list(itertools.product((True, False), repeat=nt))
     return tuple(sorted(sets, key=lambda s: s.count(False)))
 
@@ -297,7 +323,8 @@ def _taut_sets(nt: int) -> tuple[tuple[bool, ...], ...]:
 def tendon_solve(p: np.ndarray, tau0: np.ndarray, dirs: np.ndarray, kt: float, L: float,
                  r: float, EI: float, EA: float
                  ) -> tuple[np.ndarray, np.ndarray, float, tuple[bool, ...]]:
-    """The tendon equations of the mechanics plant for ``nt`` tendons (METHOD.md section 9).
+    """
+    Return the tendon equations of the mechanics plant for ``nt`` tendons (METHOD.md section 9).
 
     p (nt,) tendon pulls ``y_j - L`` [m]; tau0 (nt,) pre-tensions [N]; dirs (nt, 2) the
     tendons' directions ``d_j`` in the cross-section; kt [N/m], L [m], r [m], EI [N m^2],
@@ -336,11 +363,13 @@ def tendon_solve(p: np.ndarray, tau0: np.ndarray, dirs: np.ndarray, kt: float, L
 
 
 def arc_tip_3d(kappa: np.ndarray, length: float) -> np.ndarray:
-    """Tip (3,) [m] of a constant-curvature arc from the origin, tangent to z, of curvature
-    vector ``kappa`` (2,) [1/m] (bending toward ``kappa / |kappa|``, the plane at azimuth
-    ``psi``) and ``length`` [m]: ``(rho cos psi, rho sin psi, a)`` with
-    ``rho = (1 - cos(|kappa| l)) / |kappa|``, ``a = sin(|kappa| l) / |kappa|``
-    (``kappa -> 0``: ``(0, 0, l)``)."""
+    """
+    Tip (3,) [m] of a constant-curvature arc from the origin, tangent to z.
+
+    Of curvature vector ``kappa`` (2,) [1/m] (bending toward ``kappa / |kappa|``, the plane at
+    azimuth ``psi``) and ``length`` [m]: ``(rho cos psi, rho sin psi, a)`` with ``rho = (1 -
+    cos(|kappa| l)) / |kappa|``, ``a = sin(|kappa| l) / |kappa|`` (``kappa -> 0``: ``(0, 0, l)``).
+    """
     kx, ky = float(kappa[0]), float(kappa[1])
     kn = float(np.hypot(kx, ky))
     rho, a = _arc_tip(kn, length)
@@ -350,7 +379,8 @@ def arc_tip_3d(kappa: np.ndarray, length: float) -> np.ndarray:
 
 
 class MechanicsPlant(Plant):
-    """Tendon-driven rod on an insertion stage (spec section 5; section 9 for n tendons).
+    """
+    Tendon-driven rod on an insertion stage (spec section 5; section 9 for n tendons).
 
     Tendons at offset r in the directions of ``tendon_angles``, stiffness k_t,
     pre-tensioned to tau0; backbone EI, EA. The tensions' moment gives a curvature vector,
@@ -383,10 +413,13 @@ class MechanicsPlant(Plant):
         super().__init__(c)
 
     def tendon_state(self, y: np.ndarray) -> tuple[np.ndarray, float, float, tuple[bool, bool]]:
-        """Solve the planar pair's tendon equations: (tau_lr (2,), kappa [1/m], eps, slack
-        flags). Planar pair only (see :func:`tendon_solve` for any layout)."""
+        """
+        Solve the planar pair's tendon equations: (tau_lr (2,), kappa [1/m], eps, slack flags).
+
+        Planar pair only (see :func:`tendon_solve` for any layout).
+        """
         if not self.planar_pair:
-            raise ValueError('tendon_state is the planar pair\'s; this plant has '
+            raise ValueError("tendon_state is the planar pair's; this plant has "
                              f'{len(self.dirs)} tendons in the {self.cfg["task_space"]} task '
                              '(use tendon_solve)')
         L, r, kt, EA = self.L, self.r, self.kt, self.EA
@@ -424,8 +457,12 @@ class MechanicsPlant(Plant):
         return best
 
     def solve(self, y: np.ndarray) -> tuple[np.ndarray, np.ndarray, float, tuple[bool, ...]]:
-        """The general tendon equations at actuators ``y`` (n,) [m] (any layout, the gain
-        step applied): (tendon tensions (nt,) [N], kappa (2,) [1/m], eps, slack (nt,))."""
+        """
+        Return the general tendon equations at actuators ``y`` (n,) [m].
+
+        (any layout, the gain step applied): (tendon tensions (nt,) [N], kappa (2,) [1/m], eps,
+        slack (nt,)).
+        """
         return tendon_solve(np.asarray(y[1:], dtype=float) - self.L, self.tau0[1:],
                             self.dirs, self.kt, self.L, self.r, self.EI / self.gain, self.EA)
 

@@ -12,7 +12,8 @@
 # See the License for the specific language governing permissions and
 # limitations under the License.
 
-"""A plant's state on disk, so a restarted plant process continues the run (ROS-free).
+"""
+A plant's state on disk, so a restarted plant process continues the run (ROS-free).
 
 :class:`StateFile` saves ``(step k, plant, measurement k)`` after every step, atomically
 and cheaply: the file has two slots, each written whole with one ``pwrite`` (a header with
@@ -40,14 +41,17 @@ _HEAD = struct.Struct('<4sIQII')   # magic, version, save counter, length, crc32
 
 
 def fingerprint(cfg: Mapping[str, Any]) -> str:
-    """A short hash of a configuration (every value, by name)."""
+    """Return a short hash of a configuration (every value, by name)."""
     text = repr(sorted((str(k), repr(v)) for k, v in dict(cfg).items()))
     return hashlib.sha256(text.encode()).hexdigest()[:16]
 
 
 class StateFile:
-    """The plant's state file ``path`` for the configuration ``cfg``; ``slot`` [bytes]
-    is the room of one state (a larger state grows the slots on the next save)."""
+    """
+    The plant's state file ``path`` for the configuration ``cfg``.
+
+    ``slot`` [bytes] is the room of one state (a larger state grows the slots on the next save).
+    """
 
     def __init__(self, path: str | os.PathLike, cfg: Mapping[str, Any], slot: int = 1 << 16):
         self.path = Path(path)
@@ -64,7 +68,11 @@ class StateFile:
         return self._fd
 
     def save(self, k: int, plant: Any, meas: Any) -> None:
-        """Save the state after step ``k`` (``meas`` is measurement k). Raises OSError."""
+        """
+        Save the state after step ``k`` (``meas`` is measurement k).
+
+        Raises OSError.
+        """
         state = plant.save_state()
         data = pickle.dumps((self.key, int(k), state, meas), protocol=pickle.HIGHEST_PROTOCOL)
         need = _HEAD.size + len(data)

@@ -12,7 +12,8 @@
 # See the License for the specific language governing permissions and
 # limitations under the License.
 
-"""The robot's layout: how many actuators, which task space, the tendons' directions.
+"""
+The robot's layout: how many actuators, which task space, the tendons' directions.
 
 Pure functions on plain values (no parameter table, no ROS): :class:`~.params.Config`
 exposes them as properties (``cfg.task_names``, ``cfg.tendon_dirs`` ...), the plants,
@@ -48,7 +49,7 @@ PLANAR_ACTUATOR_NAMES = ('insertion', 'tendon_left', 'tendon_right')
 
 
 def task_names(task_space: str) -> tuple[str, ...]:
-    """The task coordinates' names: (x_lat, x_ax) or (x, y, z)."""
+    """Return the task coordinates' names: (x_lat, x_ax) or (x, y, z)."""
     return SPATIAL_TASK_NAMES if task_space == SPATIAL else PLANAR_TASK_NAMES
 
 
@@ -58,16 +59,24 @@ def task_dim(task_space: str) -> int:
 
 
 def actuator_names(n_act: int) -> tuple[str, ...]:
-    """``insertion`` and the tendons: ``tendon_left, tendon_right`` for two, else
-    ``tendon_1`` .. ``tendon_{n_act - 1}``."""
+    """
+    Return ``insertion`` and the tendons.
+
+    ``tendon_left, tendon_right`` for two, else ``tendon_1`` ..
+
+    ``tendon_{n_act - 1}``.
+    """
     if n_act == 3:
         return PLANAR_ACTUATOR_NAMES
     return ('insertion', *(f'tendon_{j + 1}' for j in range(n_act - 1)))
 
 
 def _cos_sin(deg: float) -> tuple[float, float]:
-    """cos and sin of ``deg`` degrees, exact at multiples of 90 (so the planar pair's
-    directions are exactly (-1, 0) and (1, 0))."""
+    """
+    cos and sin of ``deg`` degrees, exact at multiples of 90.
+
+    (so the planar pair's directions are exactly (-1, 0) and (1, 0)).
+    """
     q, rem = divmod(float(deg), 90.0)
     if rem == 0.0:
         return ((1.0, 0.0), (0.0, 1.0), (-1.0, 0.0), (0.0, -1.0))[int(q) % 4]
@@ -81,8 +90,11 @@ def tendon_directions(angles_deg: Sequence[float]) -> np.ndarray:
 
 
 def to_xyz(x: np.ndarray, task_space: str) -> np.ndarray:
-    """Task coordinates (..., m) as points (..., 3) of the task frame (planar:
-    ``[x_lat, 0, x_ax]``)."""
+    """
+    Task coordinates (..., m) as points (..., 3) of the task frame.
+
+    Planar: ``[x_lat, 0, x_ax]``.
+    """
     x = np.asarray(x, dtype=float)
     if task_space == SPATIAL:
         return x.copy()
@@ -93,8 +105,11 @@ def to_xyz(x: np.ndarray, task_space: str) -> np.ndarray:
 
 
 def from_xyz(p: np.ndarray, task_space: str) -> np.ndarray:
-    """Points (..., 3) of the task frame as task coordinates (..., m) (planar: x and z;
-    the y a planar robot never leaves is dropped)."""
+    """
+    Points (..., 3) of the task frame as task coordinates (..., m).
+
+    Planar: x and z; the y a planar robot never leaves is dropped.
+    """
     p = np.asarray(p, dtype=float)
     if task_space == SPATIAL:
         return p.copy()
@@ -102,13 +117,15 @@ def from_xyz(p: np.ndarray, task_space: str) -> np.ndarray:
 
 
 def layout_problems(angles_deg: Sequence[float], task_space: str) -> list[str]:
-    """Why these tendons cannot steer the tip in ``task_space`` ([] when they can).
+    """
+    Why these tendons cannot steer the tip in ``task_space`` ([] when they can).
 
     A tendon only pulls, so the bending directions the tendons reach are the cone of
     their ``d_j``: planar needs a tendon on each side of x (some ``d_x > 0`` and some
     ``d_x < 0``), every one in the bending plane (``d_y = 0``); spatial needs three or
     more tendons whose directions leave no gap of 180 degrees or more around the backbone
-    (else a half-plane of bending is out of reach)."""
+    (else a half-plane of bending is out of reach).
+    """
     d = tendon_directions(angles_deg)
     if task_space == SPATIAL:
         if len(d) < 3:
@@ -123,7 +140,7 @@ def layout_problems(angles_deg: Sequence[float], task_space: str) -> list[str]:
         return []
     if not (np.any(d[:, 0] > 1e-9) and np.any(d[:, 0] < -1e-9)):
         return [f'tendon_angles = {tuple(float(a) for a in angles_deg)}: task_space = planar '
-                'needs a tendon on each side of the bending plane\'s x axis (cos phi > 0 and '
+                "needs a tendon on each side of the bending plane's x axis (cos phi > 0 and "
                 'cos phi < 0)']
     off = [j + 1 for j in range(len(d)) if abs(d[j, 1]) > 1e-9]
     if off:

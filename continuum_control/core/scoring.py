@@ -12,7 +12,8 @@
 # See the License for the specific language governing permissions and
 # limitations under the License.
 
-"""Scoring of a run, exactly as spec section 7 defines it.
+"""
+Scoring of a run, exactly as spec section 7 defines it.
 
 What is scored. A simulated run has the truth: the true tip ``x_true`` (no noise, no
 delay; ``ground_truth/tip`` in bags) and the true tensions ``tau_true``
@@ -81,7 +82,8 @@ LIMIT_SHARE = 0.5
 
 @dataclass(frozen=True)
 class Limits:
-    """The verdict's limits (docs/METHOD.md section 7).
+    """
+    The verdict's limits (docs/METHOD.md section 7).
 
     deviation_mean, deviation_p95 [mm]: steady-state path deviation, its mean and 95th
     percentile; violation_pct [% of tracking steps]: steps with a tendon outside
@@ -123,7 +125,7 @@ class Stats:
     mean: float
     rms: float
     p95: float
-    max: float
+    max: float  # noqa: A003 (the score column's name)
     n: int
 
     @classmethod
@@ -138,7 +140,8 @@ class Stats:
 
 @dataclass(frozen=True)
 class Score:
-    """The score of one run (tracking phase).
+    """
+    The score of one run (tracking phase).
 
     ``error``, ``deviation``, ``edge_deviation`` and the tension fields are of the scored
     series: the truth where the run has it (``tip_source`` / ``tension_source``), the
@@ -197,7 +200,7 @@ class Score:
 
 
 def _rows(a, N: int, name: str, width: int | None = None) -> np.ndarray | None:
-    """``a`` as a float (N, ...) array, None when absent; ScoringError on a wrong length."""
+    """Return ``a`` as a float (N, ...) array, None when absent; ScoringError on a wrong length."""
     if a is None:
         return None
     a = np.asarray(a, dtype=float)
@@ -211,8 +214,11 @@ def _rows(a, N: int, name: str, width: int | None = None) -> np.ndarray | None:
 
 
 def _with_truth(meas: np.ndarray, truth: np.ndarray | None) -> tuple[np.ndarray, str]:
-    """The scored series: the truth in rows that have it (all finite), the measurement
-    elsewhere; and its source."""
+    """
+    Return the scored series: the truth in rows that have it (all finite).
+
+    The measurement elsewhere; and its source.
+    """
     if truth is None or len(meas) == 0:
         return meas, MEASURED if truth is None else TRUE
     has = np.isfinite(truth.reshape(len(truth), -1)).all(axis=1)
@@ -247,7 +253,7 @@ def _is_held(codes: np.ndarray) -> np.ndarray:
 
 
 def _per_row(bound, n: int) -> np.ndarray:
-    """A tension bound as one value per row: a number (the same for every row) or (n,)."""
+    """Return a tension bound as one value per row: a number (the same for every row) or (n,)."""
     b = np.asarray(bound, dtype=float)
     if b.ndim == 0:
         return np.full(n, float(b))
@@ -277,11 +283,13 @@ def _tendons(tau: np.ndarray, N: int) -> np.ndarray:
 def _limit_diagnosis(off: np.ndarray, tendons: np.ndarray, tau_pred: np.ndarray | None,
                      tau_min, tau_max, y: np.ndarray | None, y_min, y_max,
                      names: tuple[str, ...] | None) -> str:
-    """The physical limit active on most steps off the path (``off`` (N,) mask), or ''.
+    """
+    Return the physical limit active on most steps off the path (``off`` (N,) mask), or ''.
 
     tendons (N, nt) the scored tendon tensions [N]; tau_pred (N, n) the QP's predicted
     tensions (tendons in 1..) or None; y (N, n) actuator positions [m] with their travel
-    ``y_min``, ``y_max`` (n,) [m] (None: unknown); names (n,) actuator names."""
+    ``y_min``, ``y_max`` (n,) [m] (None: unknown); names (n,) actuator names.
+    """
     n_off = int(off.sum())
     if n_off == 0:
         return ''
@@ -327,12 +335,15 @@ def _limit_diagnosis(off: np.ndarray, tendons: np.ndarray, tau_pred: np.ndarray 
 
 def judge(s: Score, tau_max: float, limits: Limits = DEFAULT_LIMITS
           ) -> tuple[list[str], list[str]]:
-    """The verdict's reasons from a score's statistics: (failed, degraded) sentences from
-    the slack steps, the tension excess beyond a bound (``tau_max`` [N], the largest upper
-    bound in force, scales ``limits.tension_excess``), the steady-state deviation and the
-    share of steps outside the tension bounds, against ``limits``; with the physical
-    limit named where there is one. (Never converging, held, probe failure and a fault
-    are :func:`score_run`'s own reasons.)"""
+    """
+    Return the verdict's reasons from a score's statistics.
+
+    (failed, degraded) sentences from the slack steps, the tension excess beyond a bound
+    (``tau_max`` [N], the largest upper bound in force, scales ``limits.tension_excess``), the
+    steady-state deviation and the share of steps outside the tension bounds, against ``limits``;
+    with the physical limit named where there is one. (Never converging, held, probe failure and a
+    fault are :func:`score_run`'s own reasons.)
+    """
     fail, deg = [], []
     L, f = limits, limits.fail_factor
     src = s.tip_source
@@ -366,7 +377,7 @@ def judge(s: Score, tau_max: float, limits: Limits = DEFAULT_LIMITS
 
 def _code_stats(codes: np.ndarray | None, dy: np.ndarray | None, N: int
                 ) -> tuple[dict, int, int, int]:
-    """(steps per code name, held steps, recovering steps, longest frozen stretch) of N
+    """Return (steps per code name, held steps, recovering steps, longest frozen stretch) of N
     tracking rows: codes (N,) or None, dy (N, n) [m] or None (frozen: no motion)."""
     counts: dict = {}
     held = recovering = 0
@@ -389,9 +400,12 @@ def _code_stats(codes: np.ndarray | None, dy: np.ndarray | None, N: int
 def _run_failures(N: int, conv: int, d: np.ndarray, tip_source: str,
                   codes: np.ndarray | None, held: int, longest: int, probe_failed: bool,
                   probe_reason: str, ended_early: str) -> list[str]:
-    """The failures a run's course shows, in order (the probe, no tracking step, never
-    converged, a controller fault, an early end, held too long); the statistics'
-    failures are :func:`judge`'s."""
+    """
+    Return the failures a run's course shows, in order.
+
+    (the probe, no tracking step, never converged, a controller fault, an early end, held too
+    long); the statistics' failures are :func:`judge`'s.
+    """
     reasons: list[str] = []
     if probe_failed:
         reasons.append('the probe failed' + (f': {probe_reason}' if probe_reason else ''))
@@ -428,10 +442,12 @@ def score_run(x: np.ndarray, x_d: np.ndarray, path: ReferencePath, tau: np.ndarr
               y_min: np.ndarray | None = None, y_max: np.ndarray | None = None,
               names: tuple[str, ...] | None = None, ended_early: str = '',
               degraded_by: str = '') -> Score:
-    """Score the tracking rows of a run (spec section 7; see the module docstring).
-    ``ended_early``: why the run stopped before its last tracking step ('' when it did
-    not): a failure reason of its own. ``degraded_by``: a reason the run is at best
-    degraded (a recording that ends before the run did).
+    """
+    Score the tracking rows of a run (spec section 7; see the module docstring).
+
+    ``ended_early``: why the run stopped before its last tracking step ('' when it did not): a
+    failure reason of its own. ``degraded_by``: a reason the run is at best degraded (a recording
+    that ends before the run did).
 
     x, x_d (N, m) [m]: measured tip and reference; tau (N, n) [N] measured tensions with
     the tendons in columns 1..; tau_min, tau_max [N]: the tension bounds, numbers or (N,)
@@ -543,10 +559,13 @@ def probe_failure(log) -> tuple[bool, str]:
 
 
 def ended_early(log, failed: bool) -> str:
-    """Why a RunLog stopped before its last tracking step (fewer tracking rows than the
-    path and ``max_steps`` ask for: a plant failure, a killed or stopped graph, a time
-    limit), '' when it did not or when another failure says it (the probe failed, a
-    controller fault)."""
+    """
+    Why a RunLog stopped before its last tracking step.
+
+    (fewer tracking rows than the path and ``max_steps`` ask for: a plant failure, a killed or
+    stopped graph, a time limit), '' when it did not or when another failure says it (the probe
+    failed, a controller fault).
+    """
     if failed:
         return ''
     codes = np.asarray(log.qp_code)
@@ -567,20 +586,23 @@ def ended_early(log, failed: bool) -> str:
     reason = str(getattr(log, 'reason', '') or '')
     why = '' if not reason or reason.startswith('path complete') else f' ({reason})'
     if (getattr(log, 'meta', None) or {}).get('partial_recording'):
-        return (f'the recording ends after {got} of the run\'s {want} tracking steps (a '
+        return (f"the recording ends after {got} of the run's {want} tracking steps (a "
                 'partial bag: the scores are of what was recorded)')
     return f'the run ended after {got} of its {want} tracking steps{why}'
 
 
 def score_log(log, rate: float | None = None, bounds: tuple | None = None,
               limits: Limits = DEFAULT_LIMITS) -> Score:
-    """Score a :class:`~continuum_control.core.loop.RunLog` (its tracking rows): the true
-    tip and tensions where the log has them (``x_true``, ``tau_true``), the measured ones
-    otherwise, with the measured statistics beside. ``bounds``: ``(tau_min, tau_max)``,
-    each (len(log),) [N], the tension bounds in force at each row (a run whose bounds
-    changed live); default the configured ``tau_min`` / ``tau_max``. ``limits``: the
-    verdict's (:class:`Limits`). The physical-limit diagnosis reads the log's predicted
-    tensions ``tau_pred``, positions ``y`` and the configured travel."""
+    """
+    Score a :class:`~continuum_control.core.loop.RunLog` (its tracking rows).
+
+    The true tip and tensions where the log has them (``x_true``, ``tau_true``), the measured ones
+    otherwise, with the measured statistics beside. ``bounds``: ``(tau_min, tau_max)``, each
+    (len(log),) [N], the tension bounds in force at each row (a run whose bounds changed live);
+    default the configured ``tau_min`` / ``tau_max``. ``limits``: the verdict's (:class:`Limits`).
+    The physical-limit diagnosis reads the log's predicted tensions ``tau_pred``, positions ``y``
+    and the configured travel.
+    """
     m = log.tracking
     tau_true = getattr(log, 'tau_true', None)
     failed, why = probe_failure(log)
@@ -598,9 +620,12 @@ def score_log(log, rate: float | None = None, bounds: tuple | None = None,
 
 
 def _end_of(log, failed: bool) -> dict:
-    """score_run's ``ended_early`` / ``degraded_by`` of a RunLog: the supervisor's failure
-    (``meta['supervisor_failure']``, from the bag) and :func:`ended_early` (of a partial
-    recording, ``meta['partial_recording']``: degraded, not failed)."""
+    """
+    score_run's ``ended_early`` / ``degraded_by`` of a RunLog.
+
+    The supervisor's failure (``meta['supervisor_failure']``, from the bag) and :func:`ended_early`
+    (of a partial recording, ``meta['partial_recording']``: degraded, not failed).
+    """
     meta = getattr(log, 'meta', None) or {}
     early = ended_early(log, failed)
     partial = bool(early) and bool(meta.get('partial_recording'))
@@ -610,7 +635,7 @@ def _end_of(log, failed: bool) -> dict:
 
 
 def _travel_of(log, m: np.ndarray) -> dict:
-    """The diagnosis inputs of a log (what it has of them): tau_pred, y, travel, names."""
+    """Return the diagnosis inputs of a log (what it has of them): tau_pred, y, travel, names."""
     out: dict = {}
     tp = getattr(log, 'tau_pred', None)
     if tp is not None:
@@ -631,8 +656,11 @@ def _travel_of(log, m: np.ndarray) -> dict:
 
 
 def _fmt(v: float, nd: int = 3) -> str:
-    """A table value: ``-`` for none (NaN), ``inf`` / ``-inf`` as such, a huge or tiny
-    magnitude in ``g`` form (no 300-digit floats), else ``nd`` decimals."""
+    """
+    Return a table value: ``-`` for none (NaN), ``inf`` / ``-inf`` as such.
+
+    A huge or tiny magnitude in ``g`` form (no 300-digit floats), else ``nd`` decimals.
+    """
     if v is None or np.isnan(v):
         return '-'
     if not np.isfinite(v):
@@ -656,8 +684,12 @@ def _mean_rms(st: Stats | None) -> str:
 
 
 def score_rows(s: Score) -> list[tuple[str, str]]:
-    """(label, value) rows of one score, for tables. The unprefixed rows are the scored
-    series (``scored tip / tensions`` says which); ``measured ...`` rows the measurement."""
+    """
+    (label, value) rows of one score, for tables.
+
+    The unprefixed rows are the scored series (``scored tip / tensions`` says which); ``measured
+    ...`` rows the measurement.
+    """
     rows = [
         ('result', {FAILED: 'FAILED', DEGRADED: 'DEGRADED'}.get(s.verdict, 'ok')),
         ('limits dev mean / p95 [mm], oob', s.limits.text()),
@@ -730,14 +762,17 @@ def degraded_lines(scores: Mapping[str, Score]) -> list[str]:
 
 
 def verdict_exit(scores: Mapping[str, Score], strict: bool = False) -> int:
-    """The exit status of a set of scored runs: 1 when one failed (or, ``strict``, one is
-    degraded), else 0."""
+    """
+    Return the exit status of a set of scored runs.
+
+    1 when one failed (or, ``strict``, one is degraded), else 0.
+    """
     bad = any(s.failed or (strict and s.degraded) for s in scores.values())
     return 1 if bad else 0
 
 
 def format_table(scores: Mapping[str, Score]) -> str:
-    """Runs side by side: one column per run, one row per metric."""
+    """Return runs side by side: one column per run, one row per metric."""
     names = list(scores)
     cols = [score_rows(scores[n]) for n in names]
     if not cols:

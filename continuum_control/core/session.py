@@ -12,7 +12,8 @@
 # See the License for the specific language governing permissions and
 # limitations under the License.
 
-"""The controller's decisions, one joined measurement at a time: the session of a run.
+"""
+The controller's decisions, one joined measurement at a time: the session of a run.
 
 :class:`ControllerSession` is the controller without ROS and without its inputs' plumbing.
 The node (``nodes/controller_node.py``) parses, gates and joins the inputs of step k and
@@ -79,8 +80,11 @@ MEASUREMENT = ('tip', 'joint_states')
 
 
 class _Occluded:
-    """The tip of a step the tracker did not see (``Inputs.x`` is :data:`OCCLUDED`): the
-    joint states came, the tip did not (realtime, ``occlusion_max``)."""
+    """
+    The tip of a step the tracker did not see (``Inputs.x`` is :data:`OCCLUDED`).
+
+    The joint states came, the tip did not (realtime, ``occlusion_max``).
+    """
 
     def __repr__(self) -> str:
         return 'OCCLUDED'
@@ -107,15 +111,22 @@ PROBE, TRACK, DONE, HOLD = (p.text for p in (Phase.PROBE, Phase.TRACK, Phase.DON
 
 
 def total_steps(cfg: Mapping, path: ReferencePath, track_start: int | None = None) -> int:
-    """Probe steps plus tracking steps. ``track_start``: the first tracking step (the
-    probe's length, known when it is done); None: the nominal probe length."""
+    """
+    Probe steps plus tracking steps.
+
+    ``track_start``: the first tracking step (the probe's length, known when it is done); None: the
+    nominal probe length.
+    """
     start = probe_step_count(cfg) if track_start is None else int(track_start)
     return start + tracking_steps(cfg, path)
 
 
 def reference_at(path: ReferencePath, track_start: int | None, k: int) -> np.ndarray | None:
-    """The reference for step k, or None while probing (``track_start`` None: not known
-    yet); past the end: the last point."""
+    """
+    Return the reference for step k, or None while probing (``track_start`` None: not known yet).
+
+    Past the end: the last point.
+    """
     if track_start is None:
         return None
     j = k - int(track_start)
@@ -126,9 +137,12 @@ def reference_at(path: ReferencePath, track_start: int | None, k: int) -> np.nda
 
 @dataclass(frozen=True)
 class Estimate:
-    """The estimator's output for a step (what ``jacobian_estimator/status`` carries):
-    J (m, n) and K (n, n) (None: none yet); ``track_start`` and ``delay`` echoed once
-    known. The node passes the parsed status itself (the same attributes)."""
+    """
+    The estimator's output for a step (what ``jacobian_estimator/status`` carries).
+
+    J (m, n) and K (n, n) (None: none yet); ``track_start`` and ``delay`` echoed once known. The
+    node passes the parsed status itself (the same attributes).
+    """
 
     J: np.ndarray | None
     K: np.ndarray | None = None
@@ -138,9 +152,12 @@ class Estimate:
 
 @dataclass(frozen=True)
 class Joints:
-    """The actuator part of a measurement: y (n,) [m], tau (n,) [N], velocity (n,) [m/s]
-    (the increment applied in the step that led here / dt; None: not known). The node
-    passes its parsed ``JointMeasurement`` (the same attributes)."""
+    """
+    The actuator part of a measurement.
+
+    Y (n,) [m], tau (n,) [N], velocity (n,) [m/s] (the increment applied in the step that led here
+    / dt; None: not known). The node passes its parsed ``JointMeasurement`` (the same attributes).
+    """
 
     y: np.ndarray
     tau: np.ndarray
@@ -149,16 +166,18 @@ class Joints:
 
 @dataclass(frozen=True)
 class Inputs:
-    """One joined measurement: step ``k``, the tip x (m,) [m] and ``joints`` (either None
-    when dropped), the ``reference`` x_d (m,) [m] and the ``estimate`` of step k (None:
-    not there), ``bad`` {input: why} of the inputs of step k dropped (``MEASUREMENT``,
-    ``REFERENCE``, ``ESTIMATE``), ``waited`` [s] since step k was first looked at, ``now``
-    the time [s] (monotonic), ``report`` the estimator's probe report (sigma_tau (n,),
-    deadband (n,), either None) or None when there is none (read only when
-    :attr:`ControllerSession.wants_report`); ``gone``: the inputs (``REFERENCE``,
-    ``ESTIMATE``) nobody publishes any more (their node is gone: lockstep does not wait
-    for them past the timeout), filled by the caller once the step has waited
-    ``measurement_timeout``."""
+    """
+    One joined measurement.
+
+    Step ``k``, the tip x (m,) [m] and ``joints`` (either None when dropped), the ``reference`` x_d
+    (m,) [m] and the ``estimate`` of step k (None: not there), ``bad`` {input: why} of the inputs
+    of step k dropped (``MEASUREMENT``, ``REFERENCE``, ``ESTIMATE``), ``waited`` [s] since step k
+    was first looked at, ``now`` the time [s] (monotonic), ``report`` the estimator's probe report
+    (sigma_tau (n,), deadband (n,), either None) or None when there is none (read only when
+    :attr:`ControllerSession.wants_report`); ``gone``: the inputs (``REFERENCE``, ``ESTIMATE``)
+    nobody publishes any more (their node is gone: lockstep does not wait for them past the
+    timeout), filled by the caller once the step has waited ``measurement_timeout``.
+    """
 
     k: int
     x: np.ndarray | None
@@ -182,7 +201,8 @@ class RunEnd:
 
 @dataclass
 class Decision:
-    """What the session decided for one step.
+    """
+    What the session decided for one step.
 
     ``status`` None: wait for more input (nothing else is set). Otherwise the step is
     answered: publish ``status``, then ``dy`` (n,) [m] unless None (no command);
@@ -190,7 +210,8 @@ class Decision:
     ``log`` [(level, text)] with level ``info`` / ``warning`` / ``error``; ``end``: the run
     ended with this step (once a run); ``remind`` (waiting only): lockstep has waited
     ``measurement_timeout`` or longer for another node: the caller re-publishes its last
-    answer once per timeout (a restarted node that missed it answers on it)."""
+    answer once per timeout (a restarted node that missed it answers on it).
+    """
 
     status: StepStatus | None = None
     dy: np.ndarray | None = None
@@ -208,7 +229,8 @@ class Decision:
 
 
 class ControllerSession:
-    """The decisions of one controller run (see the module docstring).
+    """
+    The decisions of one controller run (see the module docstring).
 
     ``cfg`` the controller's (validated) configuration, ``m`` the task dimension,
     ``rejections`` where the gates' refusals are counted (the node's guard's, so the
@@ -304,8 +326,12 @@ class ControllerSession:
     # ------------------------------------------------------------------ J and K
     def _take_J(self, J: np.ndarray, K: np.ndarray | None, step: int | None,
                 now: float) -> None:
-        """Use J (and K) from now on; ``step``: the step of the status it came with (None:
-        unknown, a latched message: its age counts from the next step answered)."""
+        """
+        Use J (and K) from now on.
+
+        ``step``: the step of the status it came with (None: unknown, a latched message: its age
+        counts from the next step answered).
+        """
         self.J = J
         if K is not None:
             self.K = K
@@ -322,9 +348,13 @@ class ControllerSession:
         return self.K_fixed
 
     def gate_estimate(self, k: int, est: Any) -> tuple[Any, gates.Implausible | None, list]:
-        """An estimator status of step ``k`` as it comes: (the status, without its J and K
-        when they fail the gates; the refusal or None; lines to log). It also learns the
-        ``track_start`` and delay it echoes (a restarted controller needs them)."""
+        """
+        Return an estimator status of step ``k`` as it comes.
+
+        The status, without its J and K when they fail the gates; the refusal or None; lines to
+        log. It also learns the ``track_start`` and delay it echoes (a restarted controller needs
+        them).
+        """
         log = []
         if not self.est_alive:
             self.est_alive = True
@@ -344,15 +374,22 @@ class ControllerSession:
         return est, None, log
 
     def take_estimate(self, k: int, est: Any, now: float) -> None:
-        """Realtime: use the J (and K) of the (gated) estimator status of step ``k`` unless
-        a newer one is in use."""
+        """
+        Realtime: use the J (and K) of the.
+
+        (gated) estimator status of step ``k`` unless a newer one is in use.
+        """
         if est.J is not None and (self.J_step is None or k >= self.J_step):
             self._take_J(est.J, est.K, k, now)
 
     def take_latched(self, *, now: float, jacobian: np.ndarray | None = None,
                      stiffness: np.ndarray | None = None) -> None:
-        """A restarted controller: the latched J (m, n) / K (n, n) (gated; named as their
-        topics), used while it has none; ``now`` [s]."""
+        """
+        A restarted controller.
+
+        The latched J (m, n) / K (n, n) (gated; named as their topics), used while it has none;
+        ``now`` [s].
+        """
         if jacobian is not None and self.J is None:
             self._take_J(jacobian, None, None, now)
         if stiffness is not None and self.K is None:
@@ -369,8 +406,11 @@ class ControllerSession:
 
     # ------------------------------------------------------------------ steps
     def decide(self, inp: Inputs) -> Decision:
-        """The answer to step ``inp.k`` (see the module docstring), or wait; with the
-        lines said on the way (``Decision.log``, a waiting one's too)."""
+        """
+        Return the answer to step ``inp.k`` (see the module docstring), or wait.
+
+        With the lines said on the way (``Decision.log``, a waiting one's too).
+        """
         d = self._decide(inp)
         d.log, self._log = self._log, []
         return d
@@ -379,7 +419,7 @@ class ControllerSession:
         self._log.append((level, text))
 
     def _start(self, k: int) -> bool:
-        """True for the first step answered: a run probes only from its step 0."""
+        """Return True for the first step answered: a run probes only from its step 0."""
         if self.started:
             return False
         self.started = True
@@ -416,7 +456,7 @@ class ControllerSession:
         return self._measured_step(inp)
 
     def _measured_step(self, inp: Inputs) -> Decision:
-        """A step with a usable measurement, its place in the run known."""
+        """Return a step with a usable measurement, its place in the run known."""
         N = self.N
         if N is not None and inp.k >= N:
             return self._done(inp.k)
@@ -449,9 +489,12 @@ class ControllerSession:
 
     def _answer(self, st: StepStatus, dy: np.ndarray | None, inp: Inputs | None = None,
                 resend: bool = True, end: RunEnd | None = None) -> Decision:
-        """The decision answering step ``st.step``: the status completed with what every
-        status carries (``track_start``, the gates' counts, OSQP's resets, the measurement
-        used), the command remembered (lateness)."""
+        """
+        Return the decision answering step ``st.step``.
+
+        The status completed with what every status carries (``track_start``, the gates' counts,
+        OSQP's resets, the measurement used), the command remembered (lateness).
+        """
         k = st.step
         self._complete(st, inp)
         if dy is not None:
@@ -491,8 +534,11 @@ class ControllerSession:
                             None, resend=False)
 
     def _refused(self, inp: Inputs, meas_bad: dict[str, str]) -> Decision:
-        """A measurement part dropped: hold, or, the streak tripped, FAULT_REFUSED: hold
-        for good (moving blind on refused readings is not safe) and fail the run."""
+        """
+        Return a measurement part dropped: hold, or, the streak tripped, FAULT_REFUSED.
+
+        Hold for good (moving blind on refused readings is not safe) and fail the run.
+        """
         k = inp.k
         if self.finished or not self.streak.refused(
                 k, '; '.join(f'{t}: {r}' for t, r in meas_bad.items())):
@@ -513,8 +559,11 @@ class ControllerSession:
 
     def _hold(self, inp: Inputs, code: StepCode, why: str, phase: str,
               reason: str | None = None) -> Decision:
-        """Answer step ``inp.k`` with no motion (a zero command), ``code`` and ``reason``
-        (default ``why``); while tracking the core holds too (``why``)."""
+        """
+        Answer step ``inp.k`` with no motion (a zero command).
+
+        ``code`` and ``reason`` (default ``why``); while tracking the core holds too (``why``).
+        """
         k = inp.k
         if phase == TRACK:
             self.core.hold(code, why)
@@ -524,16 +573,23 @@ class ControllerSession:
 
     # -- the tracker lost (occlusion_max) ----------------------------------------------------
     def tracker_lost(self, tip_age: float) -> bool:
-        """realtime, ``occlusion_max``: the last tip is ``tip_age`` [s] old, more than
-        :data:`OCCLUDED_AFTER` periods: a step with joint states and no tip is occluded."""
+        """
+        realtime, ``occlusion_max``.
+
+        The last tip is ``tip_age`` [s] old, more than :data:`OCCLUDED_AFTER` periods: a step with
+        joint states and no tip is occluded.
+        """
         return (self.realtime and float(self.cfg['occlusion_max']) > 0.0
                 and tip_age >= OCCLUDED_AFTER / self.rate)
 
     def _occluded(self, inp: Inputs, first: bool) -> Decision:
-        """A step without a tip: while tracking, for up to ``occlusion_max`` [s], the tip
-        is predicted from the last one seen, moved by J times the actuators' motion since
+        """
+        Return a step without a tip: while tracking, for up to ``occlusion_max`` [s].
+
+        The tip is predicted from the last one seen, moved by J times the actuators' motion since
         (the tensions are measured), and the step is tracked on it, marked ``predicted``;
-        otherwise, or longer, the robot holds (HELD_STALE, saying since when)."""
+        otherwise, or longer, the robot holds (HELD_STALE, saying since when).
+        """
         k = inp.k
         self.predicted += 1
         self._measured(inp, first)
@@ -573,7 +629,7 @@ class ControllerSession:
                           self._phase_now(k))
 
     def _J_trend(self, k: int) -> np.ndarray:
-        """The J (m, n) of step ``k`` extrapolated from the J in use over the last
+        """Return the J (m, n) of step ``k`` extrapolated from the J in use over the last
         :data:`J_TREND` seen steps (a straight line in the step; the J in use when
         there are fewer than half of them)."""
         steps = sorted(self._J_of)
@@ -597,13 +653,13 @@ class ControllerSession:
     def operator_held(self) -> str:
         """Why the operator holds the robot now ('' when it may move)."""
         if not self.enabled:
-            return 'not enabled yet (require_enable): call the controller\'s ~/enable service'
+            return "not enabled yet (require_enable): call the controller's ~/enable service"
         if self.operator_hold is not None:
             return f'held by the operator ({self.operator_hold}): call ~/resume to go on'
         return ''
 
     def enable(self) -> tuple[bool, str]:
-        """The operator enables the robot: (done, what happened or why refused)."""
+        """Return the operator enables the robot: (done, what happened or why refused)."""
         if self.faulted or self.finished:
             return False, f'refused: the run is over ({self.fail_reason or "done"})'
         if self.enabled:
@@ -613,7 +669,7 @@ class ControllerSession:
         return True, 'enabled: the robot moves from the next step'
 
     def hold(self, why: str = 'the hold service') -> tuple[bool, str]:
-        """The operator holds the robot where it is (no motion until :meth:`resume`)."""
+        """Return the operator holds the robot where it is (no motion until :meth:`resume`)."""
         if not self.enabled:
             return False, 'refused: not enabled (nothing moves yet)'
         if self.operator_hold is not None:
@@ -625,7 +681,7 @@ class ControllerSession:
         return True, 'held: nothing moves until ~/resume'
 
     def resume(self) -> tuple[bool, str]:
-        """The operator lets a held robot go on."""
+        """Return the operator lets a held robot go on."""
         if self.operator_hold is None:
             return False, ('refused: not held' if self.enabled else
                            'refused: not enabled (call ~/enable)')
@@ -634,9 +690,13 @@ class ControllerSession:
         return True, 'resumed: the robot moves from the next step'
 
     def _hold_operator(self, inp: Inputs, why: str) -> Decision:
-        """Not enabled, or held: no motion. Realtime: a zero command (the robot's clock
-        goes on); lockstep: no command, so the plant does not advance either (the run
-        pauses at this step: its numbers do not depend on when the operator acts)."""
+        """
+        Not enabled, or held: no motion.
+
+        Realtime: a zero command (the robot's clock goes on); lockstep: no command, so the plant
+        does not advance either (the run pauses at this step: its numbers do not depend on when the
+        operator acts).
+        """
         k = inp.k
         phase = self._phase_now(k)
         if self.realtime:
@@ -681,9 +741,12 @@ class ControllerSession:
         return self._answer(st, dy, inp, resend=resend, end=self._end(True, reason))
 
     def _join(self, inp: Inputs) -> Decision | None:
-        """Joined mid-run without its probe: find out whether step k is a tracking step.
-        None: go on (``track_start`` or ``joined_tracking`` set); else the decision (wait,
-        or PROBE_FAILED: it joined during the probe)."""
+        """
+        Return joined mid-run without its probe: find out whether step k is a tracking step.
+
+        None: go on (``track_start`` or ``joined_tracking`` set); else the decision (wait, or
+        PROBE_FAILED: it joined during the probe).
+        """
         k = inp.k
         if self.est_track_start is not None:
             return self._join_estimator(inp)
@@ -705,8 +768,11 @@ class ControllerSession:
         return Decision()
 
     def _join_estimator(self, inp: Inputs) -> Decision | None:
-        """Joining: the tracking start and the delay the estimator echoes, the probe's
-        noise and dead band from its latched report (waited for up to REPORT_WAIT)."""
+        """
+        Return joining: the tracking start and the delay the estimator echoes.
+
+        The probe's noise and dead band from its latched report (waited for up to REPORT_WAIT).
+        """
         if inp.report is None and inp.waited < REPORT_WAIT:
             return Decision()
         sigma_tau, deadband = inp.report or (None, None)
@@ -720,7 +786,7 @@ class ControllerSession:
             f'(from the estimator), delay {delay} steps'
             + ('' if deadband is None else f', dead band {deadband.tolist()} m')
             + ('' if sigma_tau is None else f', tension noise {sigma_tau.tolist()} N')
-            + (' (no estimator report: without the probe\'s noise and dead band)'
+            + (" (no estimator report: without the probe's noise and dead band)"
                if inp.report is None else '')))
         return None
 
@@ -791,10 +857,13 @@ class ControllerSession:
         return self._solve(inp, age)
 
     def _wait_estimate(self, inp: Inputs) -> bool:
-        """Lockstep: take the J (and K) of the estimator status of step k; True: wait for
-        it, however long (:meth:`_waits_on`). A controller that has commanded nothing yet
-        goes on past the timeout with the last J, and waits no more until the estimator's
-        statuses are back."""
+        """
+        Lockstep: take the J (and K) of the estimator status of step k.
+
+        True: wait for it, however long (:meth:`_waits_on`). A controller that has commanded
+        nothing yet goes on past the timeout with the last J, and waits no more until the
+        estimator's statuses are back.
+        """
         est = inp.estimate
         if est is not None:
             if est.J is not None:
@@ -815,19 +884,25 @@ class ControllerSession:
         return False
 
     def _waits_on(self, inp: Inputs, what: str) -> bool:
-        """Lockstep past ``measurement_timeout``: go on waiting for input ``what`` while
-        its node is there (slow, stopped or restarting: a lockstep run's numbers do not
-        depend on the machine's speed). Not for a node that is gone (``Inputs.gone``),
-        nor while this session has commanded nothing yet (a restarted controller joining
-        the run: nobody else holds the answer a node restarted with it would need); then
-        it goes on as realtime does."""
+        """
+        Lockstep past ``measurement_timeout``.
+
+        Go on waiting for input ``what`` while its node is there (slow, stopped or restarting: a
+        lockstep run's numbers do not depend on the machine's speed). Not for a node that is gone
+        (``Inputs.gone``), nor while this session has commanded nothing yet (a restarted controller
+        joining the run: nobody else holds the answer a node restarted with it would need); then it
+        goes on as realtime does.
+        """
         return (not self.realtime and self.wait_forever and self.commanded
                 and what not in inp.gone)
 
     def _still_waiting(self, inp: Inputs, what: str) -> Decision:
-        """Lockstep, step ``inp.k`` waited ``measurement_timeout`` for ``what``: it goes on
-        waiting (a lockstep run computes the same numbers on any machine, only slower;
-        no wall-clock timeout decides anything); said once per step and input."""
+        """
+        Lockstep, step ``inp.k`` waited ``measurement_timeout`` for ``what``.
+
+        It goes on waiting (a lockstep run computes the same numbers on any machine, only slower;
+        no wall-clock timeout decides anything); said once per step and input.
+        """
         if self._waiting_said != (what, inp.k):
             self._waiting_said = (what, inp.k)
             self._say('warning', (
@@ -837,7 +912,7 @@ class ControllerSession:
         return Decision(remind=True)
 
     def _solve(self, inp: Inputs, age: dict) -> Decision:
-        """The tracking step proper: ``ControllerCore.step`` with the J and K in use."""
+        """Return the tracking step proper: ``ControllerCore.step`` with the J and K in use."""
         k, jm = inp.k, inp.joints
         K = self._K()
         t0 = time.perf_counter()
@@ -871,12 +946,15 @@ class ControllerSession:
         return self._answer(st, np.zeros(self.n), inp)
 
     def stale(self, k: int, silent: float, now: float, why: str = '') -> StepStatus:
-        """No measurement for ``silent`` [s] > ``measurement_timeout``: stop commanding
-        (HELD_STALE, phase hold). The status is of step ``k``, the one waited for: the
-        answer to step k-1 stays the last word on its stamp (a bag reader keeps the last
-        status of a stamp). Lockstep leaves the controller's state as it is (the step is
-        answered when it comes, as on a fast machine); realtime holds (``dy_prev`` = 0).
-        ``why``: what the plant says is missing (a real robot's stale sensors), named."""
+        """
+        No measurement for ``silent`` [s] > ``measurement_timeout``.
+
+        Stop commanding (HELD_STALE, phase hold). The status is of step ``k``, the one waited for:
+        the answer to step k-1 stays the last word on its stamp (a bag reader keeps the last status
+        of a stamp). Lockstep leaves the controller's state as it is (the step is answered when it
+        comes, as on a fast machine); realtime holds (``dy_prev`` = 0). ``why``: what the plant
+        says is missing (a real robot's stale sensors), named.
+        """
         reason = (f'no measurement for {silent:.2f} s (> measurement_timeout '
                   f'{self.timeout:g} s) after step {k - 1}'
                   + (f' (the plant: {why})' if why else '')

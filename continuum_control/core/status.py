@@ -12,7 +12,8 @@
 # See the License for the specific language governing permissions and
 # limitations under the License.
 
-"""Status codes shared by the core, the nodes, the recorder and the analysis.
+"""
+Status codes shared by the core, the nodes, the recorder and the analysis.
 
 Every controller step and every estimator step ends with one of these codes plus a
 human-readable reason (moveit_servo style). The integer values are recorded in bags:
@@ -65,8 +66,12 @@ class EstimatorCode(IntEnum):
 
 
 class Phase(IntEnum):
-    """Where a step lies in the run: the integer in ``RunLog.phase`` and, as ``text``, the
-    ``phase`` key of ``controller/status`` (recorded: never renumber, never rename)."""
+    """
+    Where a step lies in the run.
+
+    The integer in ``RunLog.phase`` and, as ``text``, the ``phase`` key of ``controller/status``
+    (recorded: never renumber, never rename).
+    """
 
     PROBE = 0   # the initial probe
     TRACK = 1   # tracking the path
@@ -80,7 +85,7 @@ class Phase(IntEnum):
 
     @classmethod
     def of_text(cls, text: str) -> 'Phase':
-        """The phase of a wire name; ValueError for any other text."""
+        """Return the phase of a wire name; ValueError for any other text."""
         try:
             return cls[str(text).upper()]
         except KeyError:
@@ -89,8 +94,11 @@ class Phase(IntEnum):
 
 @dataclass
 class StepStatus:
-    """What the controller did with measurement ``step``: the decision of a step
-    (``core/session.py``) and the keys of ``controller/status`` (``wire.ControllerStatus``).
+    """
+    What the controller did with measurement ``step``.
+
+    The decision of a step (``core/session.py``) and the keys of ``controller/status``
+    (``wire.ControllerStatus``).
 
     Arrays: dy (n,) [m], dx_cmd (m,) [m], tau_pred (n,) [N], J (m, n) [m/m], K (n, n)
     [N/m]; J0/K0 only on the step the probe completes, with the probe report ``delay``
@@ -153,7 +161,7 @@ class Health(IntEnum):
 
 def controller_health(st: 'StepStatus | None', silent: float, timeout: float,
                       late_cycles: int = 0) -> tuple[Health, str, dict]:
-    """The controller's health from its last status ``st`` and the time ``silent`` [s]
+    """Return the controller's health from its last status ``st`` and the time ``silent`` [s]
     since its last measurement (``timeout`` [s]: ``measurement_timeout``): OK while it
     tracks or probes, WARN while it holds or recovers, ERROR after a fault or a failed
     probe, STALE without a measurement for ``timeout``; the status's reason as the message.

@@ -12,7 +12,8 @@
 # See the License for the specific language governing permissions and
 # limitations under the License.
 
-"""A tension estimate for noisy load cells (docs/METHOD.md section 8, "Noisy tensions").
+"""
+A tension estimate for noisy load cells (docs/METHOD.md section 8, "Noisy tensions").
 
 Each tension is modelled as an affine function of the actuators' (effective) positions,
 
@@ -79,12 +80,14 @@ class TensionFilterError(ValueError):
 
 
 class TensionFilter:
-    """The tension estimate of ``n`` tensions (see the module docstring).
+    """
+    The tension estimate of ``n`` tensions (see the module docstring).
 
     ``sigma`` (n,) [N] per-sample sensor noise; ``scale`` (n,) [m] position scale;
     ``e_ref`` (n,) [m] the reference position (home); ``K0`` (n, n) [N/m] the prior
     stiffness, ``tau0`` (n,) [N] the prior tension at ``e_ref`` (or None: the first
-    reading)."""
+    reading).
+    """
 
     def __init__(self, sigma: np.ndarray, scale: np.ndarray, e_ref: np.ndarray,
                  K0: np.ndarray, tau0: np.ndarray | None = None):
@@ -135,11 +138,13 @@ class TensionFilter:
 
     def update(self, e: np.ndarray, tau: np.ndarray,
                extra_var: np.ndarray | None = None) -> None:
-        """One reading ``tau`` (n,) [N] of the tensions at (effective) positions ``e`` (n,)
-        [m]. A non-finite reading is skipped. ``extra_var`` (n,) [N^2]: a known error of
-        the model of this reading beyond the filter's own (the dead band's uncertainty);
-        the change alarm normalises the innovations by it too (the fit, ``nis`` and the
-        misfit do not use it)."""
+        """
+        One reading ``tau`` (n,) [N] of the tensions at (effective) positions ``e`` (n,) [m].
+
+        A non-finite reading is skipped. ``extra_var`` (n,) [N^2]: a known error of the model of
+        this reading beyond the filter's own (the dead band's uncertainty); the change alarm
+        normalises the innovations by it too (the fit, ``nis`` and the misfit do not use it).
+        """
         tau = np.asarray(tau, dtype=float)
         e = np.asarray(e, dtype=float)
         if tau.shape != (self.n,) or e.shape != (self.n,):
@@ -185,13 +190,19 @@ class TensionFilter:
             self._hold = ALARM_HOLD
 
     def predict(self, e: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """The present tensions at positions ``e`` (n,) [m]: (estimate (n,) [N], its
-        variance (n,) [N^2], the model misfit included)."""
+        """
+        Return the present tensions at positions ``e`` (n,) [m].
+
+        (estimate (n,) [N], its variance (n,) [N^2], the model misfit included).
+        """
         phi = self._phi(e)
         return self.theta @ phi, self.R * float(phi @ self.Pn @ phi) + self.misfit
 
     def step_variance(self, du: np.ndarray) -> np.ndarray:
-        """Variance (n,) [N^2] of the predicted change ``K du`` for an increment ``du`` (n,)
-        [m] (the stiffness's uncertainty)."""
+        """
+        Variance (n,) [N^2] of the predicted change ``K du`` for an increment ``du``.
+
+        (n,) [m] (the stiffness's uncertainty).
+        """
         v = np.asarray(du, dtype=float) / self.scale
         return self.R * float(v @ self.Pn[1:, 1:] @ v)

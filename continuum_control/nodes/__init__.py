@@ -12,7 +12,8 @@
 # See the License for the specific language governing permissions and
 # limitations under the License.
 
-"""The rclpy nodes of the package (one module per executable, see ``executables.py``).
+"""
+The rclpy nodes of the package (one module per executable, see ``executables.py``).
 
 A node executable imports this package first (the console script ``lib/continuum_control/
 NAME`` or ``python -m continuum_control.nodes.X_node``). Until the node's main
@@ -45,10 +46,13 @@ def _stop_quietly(signum, _frame):
 
 
 def started_as_node(argv0: str | None = None, orig_argv: list[str] | None = None) -> bool:
-    """True when this process is one of the package's node executables: ``argv0`` (default
-    ``sys.argv[0]``) is ``.../continuum_control/NAME`` of a node (the installed script, as
-    ``ros2 run`` starts it), or the command line (default ``sys.orig_argv``) is
-    ``python ... -m MODULE`` of a node's module."""
+    """
+    Return True when this process is one of the package's node executables.
+
+    ``argv0`` (default ``sys.argv[0]``) is ``.../continuum_control/NAME`` of a node (the installed
+    script, as ``ros2 run`` starts it), or the command line (default ``sys.orig_argv``) is ``python
+    ... -m MODULE`` of a node's module.
+    """
     argv0 = sys.argv[0] if argv0 is None else argv0
     orig = list(getattr(sys, 'orig_argv', []) if orig_argv is None else orig_argv)
     if argv0:
@@ -60,10 +64,12 @@ def started_as_node(argv0: str | None = None, orig_argv: list[str] | None = None
 
 
 def quiet_start_up() -> bool:
-    """In a node executable's main thread, whose SIGINT/SIGTERM are still Python's
-    defaults: a stop signal now ends the process with exit code 0 (``os._exit``;
-    ``run_node`` replaces this with its own handlers before ``rclpy.init``). Returns
-    whether it did so."""
+    """
+    In a node executable's main thread, whose SIGINT/SIGTERM are still Python's defaults.
+
+    A stop signal now ends the process with exit code 0 (``os._exit``; ``run_node`` replaces this
+    with its own handlers before ``rclpy.init``). Returns whether it did so.
+    """
     if threading.current_thread() is not threading.main_thread() or not started_as_node():
         return False
     # Python's defaults, or ignored from the start (a background job of a non-interactive

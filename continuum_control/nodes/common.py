@@ -12,7 +12,8 @@
 # See the License for the specific language governing permissions and
 # limitations under the License.
 
-"""The ROS side shared by every node: QoS, parameters from the table, main, stamps, input checks.
+"""
+The ROS side shared by every node: QoS, parameters from the table, main, stamps, input checks.
 
 One module per concern, all re-exported here (``from continuum_control.nodes.common import
 X`` keeps working): :mod:`.qos` (QoS profiles, table publishers and subscriptions),

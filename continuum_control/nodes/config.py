@@ -12,7 +12,8 @@
 # See the License for the specific language governing permissions and
 # limitations under the License.
 
-"""Each node's report of the parameters it runs with, on its latched ``<node>/config``.
+"""
+Each node's report of the parameters it runs with, on its latched ``<node>/config``.
 
 The message (``std_msgs/String``) is YAML::
 
@@ -64,8 +65,11 @@ def _plain(v: Any) -> Any:
 
 def report_text(node: str, section: str, values: Mapping[str, Any],
                 matched: Mapping[str, int], extra: Mapping[str, Any] | None = None) -> str:
-    """The YAML of one report (see the module docstring); ``extra``: the identity keys
-    (and the plant's and the trajectory's drop keys)."""
+    """
+    Return the YAML of one report (see the module docstring).
+
+    ``extra``: the identity keys (and the plant's and the trajectory's drop keys).
+    """
     doc = {'node': node, 'section': section,
            'params': {k: _plain(v) for k, v in values.items()},
            'matched': {k: int(v) for k, v in matched.items()}}
@@ -74,7 +78,7 @@ def report_text(node: str, section: str, values: Mapping[str, Any],
 
 
 def parse_report(text: str) -> dict[str, Any] | None:
-    """The mapping of a report (None when the text is not one)."""
+    """Return the mapping of a report (None when the text is not one)."""
     try:
         doc = yaml.safe_load(text)
     except yaml.YAMLError:
@@ -88,7 +92,8 @@ def parse_report(text: str) -> dict[str, Any] | None:
 
 
 class ConfigReporter:
-    """Publishes ``node``'s report on ``<section>/config`` and keeps it current.
+    """
+    Publishes ``node``'s report on ``<section>/config`` and keeps it current.
 
     ``cfg``: the node's :class:`Config` (updated in place on a live change, see
     ``declare_table_params``). Create it after the node's table publishers. ``extra``:
@@ -115,7 +120,7 @@ class ConfigReporter:
                                         clock=Clock(clock_type=ClockType.STEADY_TIME))
 
     def matched(self) -> dict[str, int]:
-        """Matched subscriptions per table topic this node publishes (table names)."""
+        """Return matched subscriptions per table topic this node publishes (table names)."""
         out: dict[str, int] = {}
         for pub in list(self.node.publishers):
             name = pub.topic_name
@@ -141,8 +146,11 @@ class ConfigReporter:
                            self.extra())
 
     def publish_if_changed(self) -> None:
-        """Publish the report when a parameter or a matched count changed (cheap when
-        nothing did: no YAML is written)."""
+        """
+        Publish the report when a parameter or a matched count changed.
+
+        Cheap when nothing did: no YAML is written.
+        """
         matched = self.matched()
         extra = dict(self.extra())
         key = (tuple(self.cfg[n] for n in self.names), tuple(sorted(matched.items())),

@@ -12,7 +12,8 @@
 # See the License for the specific language governing permissions and
 # limitations under the License.
 
-"""The controller as a node: inputs joined by step, decided by the core's session.
+"""
+The controller as a node: inputs joined by step, decided by the core's session.
 
 Every decision of a step (probe, tracking start, tracking, holds, lock-out, end, mid-run
 join) is :class:`core.session.ControllerSession`'s (docs/DESIGN.md, "One controller
@@ -64,7 +65,7 @@ from continuum_control.nodes.diagnostics import Diagnostics
 from continuum_control.nodes.guard import log_lines
 from continuum_control.nodes.identity import NodeIdentity
 from continuum_control.nodes.inputs import Input, InputPort
-from continuum_control.nodes.operator import OperatorServices
+from continuum_control.nodes.operator_services import OperatorServices
 from continuum_control.nodes.run import EndOfRun, FAST_EXIT
 from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
@@ -158,8 +159,12 @@ class ControllerNode(Node):
         self.tip_gate.jump = self.session.bounds.tip_jump
 
     def _inputs(self) -> tuple[Input, ...]:
-        """The inputs (``nodes/inputs.py``): a message that does not parse or that a gate
-        refuses marks its step's input bad (``mark_bad``), unless a good value is there."""
+        """
+        Return the inputs (``nodes/inputs.py``).
+
+        A message that does not parse or that a gate refuses marks its step's input bad
+        (``mark_bad``), unless a good value is there.
+        """
         m, n, b = self.m, self.n, lambda: self.session.bounds
         frame = self.cfg['task_frame']   # read-only: a point in another frame is refused
         return (
@@ -187,12 +192,12 @@ class ControllerNode(Node):
         )
 
     def _measured(self, k: int, value):
-        """A measurement part in order: the measurements are not stale."""
+        """Return a measurement part in order: the measurements are not stale."""
         self.last_meas_time = time.monotonic()
         return value
 
     def _take_tip(self, k: int, x):
-        """A tip in order; a re-published one is answered again from the cache."""
+        """Return a tip in order; a re-published one is answered again from the cache."""
         self.last_tip_time = time.monotonic()
         self._measured(k, x)
         if self.stale:
@@ -204,7 +209,7 @@ class ControllerNode(Node):
         return x   # joined (a good value replaces a dropped one)
 
     def _gone(self) -> frozenset:
-        """The waited-for inputs (reference, estimator status) nobody publishes now."""
+        """Return the waited-for inputs (reference, estimator status) nobody publishes now."""
         return frozenset(t for t in (REFERENCE, ESTIMATE) if self.count_publishers(t) == 0)
 
     def _answer_again(self) -> None:
@@ -215,9 +220,12 @@ class ControllerNode(Node):
             self.pub_cmd.publish(cmd)
 
     def _take_estimate(self, k: int, st) -> None:
-        """An estimator status of this run: gated by the session (a refused J / K is
-        counted; a good status of the step stands), the latched inputs dropped; lockstep
-        joined, realtime taken at once."""
+        """
+        Return an estimator status of this run.
+
+        Gated by the session (a refused J / K is counted; a good status of the step stands), the
+        latched inputs dropped; lockstep joined, realtime taken at once.
+        """
         gated, refused, log = self.session.gate_estimate(k, st)
         log_lines(self.get_logger(), log)
         for s in self.latched_subs:
@@ -235,8 +243,11 @@ class ControllerNode(Node):
         return None
 
     def _probe_report(self) -> tuple | None:
-        """(sigma_tau, deadband) of the estimator's latched report (None: no report; None
-        each when not in it, or malformed: dropped, named)."""
+        """
+        (sigma_tau, deadband) of the estimator's latched report.
+
+        None: no report; None each when not in it, or malformed: dropped, named.
+        """
         report = self.ident.reports.get(params.ESTIMATOR)
         try:
             return None if report is None else wire.parse_probe_report(report, self.n)
@@ -269,8 +280,12 @@ class ControllerNode(Node):
             self._answer_again()
 
     def _next_step(self) -> int | None:
-        """The step to answer: lockstep the oldest complete one, realtime the newest (the
-        older ones skipped); steps the tracker did not see get their tip OCCLUDED first."""
+        """
+        Return the step to answer: lockstep the oldest complete one.
+
+        Realtime the newest (the older ones skipped); steps the tracker did not see get their tip
+        OCCLUDED first.
+        """
         if self.session.tracker_lost(time.monotonic() - self.last_tip_time):
             self.join.fill('tip', OCCLUDED, where='joint_states')
         pending = self.join.complete()
@@ -282,9 +297,13 @@ class ControllerNode(Node):
         return pending[-1]
 
     def _pause(self, k: int, st) -> None:
-        """Lockstep, the operator holds step k: its status (if any) on the run state only
-        (``controller/phase``); ``controller/status`` is the step's answer, which the
-        estimator pairs, and comes once the operator lets the run go on."""
+        """
+        Lockstep, the operator holds step k.
+
+        Its status (if any) on the run state only (``controller/phase``); ``controller/status`` is
+        the step's answer, which the estimator pairs, and comes once the operator lets the run go
+        on.
+        """
         if st is None:
             return
         self.last_status = st
@@ -293,8 +312,12 @@ class ControllerNode(Node):
         self.phase_key, self.phase_time = None, time.monotonic()
 
     def _answer(self, k: int, d) -> None:
-        """Publish the session's answer to step k: status (also on ``controller/phase``
-        when due), then the command if any; forget the inputs up to k."""
+        """
+        Publish the session's answer to step k.
+
+        Status (also on ``controller/phase`` when due), then the command if any; forget the inputs
+        up to k.
+        """
         st = d.status
         self.last_status = st
         stamp = stamp_from_step(k, self.rate)
@@ -315,8 +338,12 @@ class ControllerNode(Node):
             self.end.schedule(d.end.reason if d.end.failed else None)
 
     def _phase(self, st: protocol.ControllerStatus, status) -> None:
-        """Publish the status message ``status`` (of ``st``) on ``controller/phase`` when
-        the run state changed, or :data:`PHASE_PERIOD` after the last one."""
+        """
+        Publish the status message ``status``.
+
+        (of ``st``) on ``controller/phase`` when the run state changed, or :data:`PHASE_PERIOD`
+        after the last one.
+        """
         key = (st.code if st.code in _RUN_CODES else st.phase, st.track_start)
         now = time.monotonic()
         if key != self.phase_key or now - self.phase_time >= PHASE_PERIOD:

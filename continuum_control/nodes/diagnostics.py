@@ -12,11 +12,13 @@
 # See the License for the specific language governing permissions and
 # limitations under the License.
 
-"""``/diagnostics`` as ``diagnostic_updater`` users expect it (issue #23, item 5): each node
-publishes a ``diagnostic_msgs/DiagnosticArray`` with one ``DiagnosticStatus`` of itself
-about once a second (wall clock), at a real level (OK / WARN / ERROR / STALE), a message
-and key/values; ``rqt_robot_monitor``, Foxglove's diagnostics panel and a
-``diagnostic_aggregator`` read it.
+"""
+``/diagnostics`` as ``diagnostic_updater`` users expect it (issue #23, item 5).
+
+Each node publishes a ``diagnostic_msgs/DiagnosticArray`` with one ``DiagnosticStatus`` of itself
+about once a second (wall clock), at a real level (OK / WARN / ERROR / STALE), a message and
+key/values; ``rqt_robot_monitor``, Foxglove's diagnostics panel and a ``diagnostic_aggregator``
+read it.
 
 The node gives a function returning ``(level, message, values)``; what the level means is
 the node's (the controller: held, recovering, a fault; the plant: a stale sensor).

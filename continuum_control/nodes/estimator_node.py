@@ -12,7 +12,8 @@
 # See the License for the specific language governing permissions and
 # limitations under the License.
 
-"""The Jacobian estimator as a node: a core ``ModelEstimator`` fed by the graph.
+"""
+The Jacobian estimator as a node: a core ``ModelEstimator`` fed by the graph.
 
 The decisions below (the initial J, the statuses taken, each step's update and the status
 it says) are :class:`core.estimator_session.EstimatorSession`'s; this node gates the
@@ -189,11 +190,14 @@ class EstimatorNode(Node):
         self.held: dict[int, dict[str, tuple]] = {}
 
     def _resume(self) -> None:
-        """``state_file`` (start-up only, outside the table; the bringup sets it): save
-        the session after every step answered; a restarted estimator continues from the
-        state there (J, K, their covariances, the probe's noise, delay and band, the
-        tracking start) and publishes its latched J and K at once, so that a controller
-        restarted with it finds them (issue 22 item 8)."""
+        """
+        ``state_file`` (start-up only, outside the table; the bringup sets it).
+
+        Save the session after every step answered; a restarted estimator continues from the state
+        there (J, K, their covariances, the probe's noise, delay and band, the tracking start) and
+        publishes its latched J and K at once, so that a controller restarted with it finds them
+        (issue 22 item 8).
+        """
         self.state = NodeStateFile(self, self.cfg, 'the estimator state',
                                    'a restarted estimator keeps its J and K')
         if self.state.file is None:
@@ -251,9 +255,12 @@ class EstimatorNode(Node):
         return out
 
     def _report_probe(self, sigma_tau, deadband) -> None:
-        """Put the probe's tension noise (n,) [N] and dead band (n,) [m] (those known) in
-        this node's latched report (``wire.PROBE_REPORT_KEYS``): a controller that
-        joins the run later takes them from it (its statuses stay as they were)."""
+        """
+        Put the probe's tension noise (n,) [N] and dead band (n,) [m].
+
+        (those known) in this node's latched report (``wire.PROBE_REPORT_KEYS``): a controller that
+        joins the run later takes them from it (its statuses stay as they were).
+        """
         keys = wire.probe_report_values(sigma_tau, deadband)
         if keys != self.probe_keys:
             self.probe_keys = keys
@@ -271,10 +278,13 @@ class EstimatorNode(Node):
 
     # ------------------------------------------------------------------ input
     def _inputs(self) -> tuple[Input, ...]:
-        """The inputs (``nodes/inputs.py``): dropped when they do not parse or a gate
-        refuses them (counted; a step waits for its inputs, it is not answered held);
-        lockstep, the ones only too far ahead of the stamp order are held (:meth:`_hold`)
-        and fed again by :meth:`_catch_up`."""
+        """
+        Return the inputs (``nodes/inputs.py``).
+
+        Dropped when they do not parse or a gate refuses them (counted; a step waits for its
+        inputs, it is not answered held); lockstep, the ones only too far ahead of the stamp order
+        are held (:meth:`_hold`) and fed again by :meth:`_catch_up`.
+        """
         m, n, b = self.m, self.n, lambda: self.bounds
         return (
             Input('tip', lambda msg: protocol.parse_point(msg, 'tip', m, self.cfg['task_frame']),
@@ -299,17 +309,20 @@ class EstimatorNode(Node):
         )
 
     def _take_tip(self, k: int, x: np.ndarray) -> np.ndarray | None:
-        """A tip in order; a re-published measurement re-publishes the cached status."""
+        """Return a tip in order; a re-published measurement re-publishes the cached status."""
         if k == self.last_k and self.cached is not None:
             self.pub_status.publish(self.cached)  # a re-published measurement
             return None
         return x
 
     def _too_late(self, topic: str, k: int) -> None:
-        """Input ``k`` of the pair (k, k+1) came after step k+1 was answered without it (a
-        newer measurement came first, or a resync): dropped. In the probe (no model, or
-        not tracking: step k+1 would have made no update with it) it is harmless: one
-        debug line, not counted (module docstring, "Late inputs")."""
+        """
+        Input ``k`` of the pair (k, k+1) came after step k+1 was answered without it.
+
+        (a newer measurement came first, or a resync): dropped. In the probe (no model, or not
+        tracking: step k+1 would have made no update with it) it is harmless: one debug line, not
+        counted (module docstring, "Late inputs").
+        """
         if k in self.paired:   # the controller re-sent the answer this step used
             return
         why = f'stamp of step {k}: step {k + 1} was answered without it (last {self.last_k})'
@@ -320,8 +333,11 @@ class EstimatorNode(Node):
         self.guard.drop(topic, why)
 
     def _take_status(self, k: int, st):
-        """A controller status of this run: gated (:meth:`_gate_model`), taken by the
-        session; lockstep joined (realtime: only taken)."""
+        """
+        Return a controller status of this run: gated (:meth:`_gate_model`), taken by the session.
+
+        Lockstep joined (realtime: only taken).
+        """
         st = self._gate_model(st)
         if st is None:
             return None
@@ -336,8 +352,11 @@ class EstimatorNode(Node):
         self._too_late('controller/status', k)
 
     def _gate_model(self, st):
-        """``st`` without its J0 / K0 (and J / K) when they fail the gates (counted); None
-        when a good status of this step is there already (it stands)."""
+        """
+        ``st`` without its J0 / K0 (and J / K) when they fail the gates (counted).
+
+        None when a good status of this step is there already (it stands).
+        """
         topic = 'controller/status'
         gated, refused = self.session.gate_status(st)
         if refused is None:
@@ -355,10 +374,13 @@ class EstimatorNode(Node):
 
     # ------------------------------------------------------------------ lost steps
     def _hold(self, topic: str, k: int, value, why: str) -> bool:
-        """Lockstep: keep input ``k`` that is too far ahead of the stamp order (``why``)
-        for :meth:`_catch_up`, the newest :data:`HOLD_STEPS` steps (older ones are dropped,
-        counted). A second one of a held step and topic is a re-published measurement (the
-        first stands) or, with other values, dropped like any such one."""
+        """
+        Lockstep: keep input ``k`` that is too far ahead of the stamp order.
+
+        (``why``) for :meth:`_catch_up`, the newest :data:`HOLD_STEPS` steps (older ones are
+        dropped, counted). A second one of a held step and topic is a re-published measurement (the
+        first stands) or, with other values, dropped like any such one.
+        """
         if self.realtime:
             return False
         got = self.held.setdefault(k, {})
@@ -378,8 +400,11 @@ class EstimatorNode(Node):
                 self.guard.drop(topic, f'{first}; {why}')
 
     def _catch_up(self) -> None:
-        """Lockstep: feed the held inputs the stamp order takes now (the oldest step first),
-        then resynchronise on the newest held step with both measurements, if any."""
+        """
+        Lockstep: feed the held inputs the stamp order takes now (the oldest step first).
+
+        Then resynchronise on the newest held step with both measurements, if any.
+        """
         order = ('tip', 'joint_states', 'command')
         while self.held:
             newest = self.ident.order.step
@@ -396,9 +421,12 @@ class EstimatorNode(Node):
             self._resync(max(full))
 
     def _resync(self, s: int) -> None:
-        """Go on from held step ``s`` (both measurements held): the steps waiting before
-        it are published as the graph moved on, held inputs older than it are dropped, and
-        step ``s`` is published without an update (module docstring)."""
+        """
+        Go on from held step ``s`` (both measurements held).
+
+        The steps waiting before it are published as the graph moved on, held inputs older than it
+        are dropped, and step ``s`` is published without an update (module docstring).
+        """
         for k in self.join.complete():
             if k >= s:
                 break
@@ -443,12 +471,15 @@ class EstimatorNode(Node):
             self._step_lockstep(k, has_inputs)
 
     def _pair_lost(self, k: int, backlog: int) -> bool:
-        """Lockstep: the command / controller status of step k-1 cannot come any more: one
-        of a later step came (each topic is delivered in order), or ``backlog`` complete
-        measurements wait (a reader queue's depth: what is older may have overflowed).
-        Not merely a newer measurement: the plant's and the controller's writers arrive in
-        either order, and moving on then would make the run depend on the machine's
-        speed (the free-running probe outruns a slow estimator)."""
+        """
+        Lockstep: the command / controller status of step k-1 cannot come any more.
+
+        One of a later step came (each topic is delivered in order), or ``backlog`` complete
+        measurements wait (a reader queue's depth: what is older may have overflowed). Not merely a
+        newer measurement: the plant's and the controller's writers arrive in either order, and
+        moving on then would make the run depend on the machine's speed (the free-running probe
+        outruns a slow estimator).
+        """
         if backlog >= PAIR_BACKLOG:
             return True
         return any(s >= k for t in PAIR for s in self.join.values[t])
@@ -462,8 +493,12 @@ class EstimatorNode(Node):
                                        j.get('command', k - 1), has_inputs))
 
     def _diagnose(self) -> tuple[Level, str, dict]:
-        """``/diagnostics``: OK while it updates or skips, WARN while it waits for a J or
-        rejects pairs, STALE without a step for ``measurement_timeout``."""
+        """
+        ``/diagnostics``: OK while it updates or skips.
+
+        WARN while it waits for a J or rejects pairs, STALE without a step for
+        ``measurement_timeout``.
+        """
         if self.last_answer is None:
             return Level.STALE, 'no step answered yet', {}
         t, k, code, reason = self.last_answer
@@ -504,10 +539,14 @@ class EstimatorNode(Node):
 
     def _matrix_due(self, sent: tuple[int, np.ndarray] | None, M: np.ndarray, k: int
                     ) -> bool:
-        """Publish ``M`` on its latched topic at step ``k``? When it differs from the one
-        ``sent`` (step, matrix) last and that was at least ``matrix_period`` of simulated
-        time ago (or at a later step: a new run). So the latched topic is at most that
-        stale, and a J that stops changing is published once the period is over."""
+        """
+        Publish ``M`` on its latched topic at step ``k``?
+
+        When it differs from the one ``sent`` (step, matrix) last and that was at least
+        ``matrix_period`` of simulated time ago (or at a later step: a new run). So the latched
+        topic is at most that stale, and a J that stops changing is published once the period is
+        over.
+        """
         if sent is None:
             return True
         age = k - sent[0]
@@ -516,8 +555,11 @@ class EstimatorNode(Node):
         return not np.array_equal(M, sent[1])
 
     def _rejected(self) -> dict:
-        """``rejected`` / ``rejected_last`` of the status: the inputs the gates dropped and
-        the model's own refused updates."""
+        """
+        ``rejected`` / ``rejected_last`` of the status.
+
+        The inputs the gates dropped and the model's own refused updates.
+        """
         rej = self.guard.rejections   # the model counts into the same (_reset_state)
         if not rej.total:
             return {}

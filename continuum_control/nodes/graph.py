@@ -12,7 +12,8 @@
 # See the License for the specific language governing permissions and
 # limitations under the License.
 
-"""The four control nodes in one process, one executor: for tests and the graph benchmark.
+"""
+The four control nodes in one process, one executor: for tests and the graph benchmark.
 
 ``InProcessGraph(cfg)`` builds plant, trajectory, jacobian_estimator and controller with
 the parameters of ``cfg`` (each node gets its table section as parameter overrides) plus a
@@ -46,7 +47,7 @@ NODE_CLASSES = {section: (EXECUTABLES[section].module, EXECUTABLES[section].node
 
 
 def overrides(section: str, cfg: Mapping[str, Any]) -> list[Parameter]:
-    """The ROS parameter overrides of one table section (arrays as lists of float)."""
+    """Return the ROS parameter overrides of one table section (arrays as lists of float)."""
     out = []
     for p in params.node_params(section):
         v = cfg[p.name]
@@ -58,9 +59,12 @@ def overrides(section: str, cfg: Mapping[str, Any]) -> list[Parameter]:
 
 def make_node(section: str, cfg: Mapping[str, Any], context=None,
               extra: Iterable[Parameter] = (), **kwargs) -> Node:
-    """One control node of the table ``section``, configured from ``cfg`` (``extra``:
-    more parameter overrides). The plant waits for no other node unless ``extra`` names
-    them in ``wait_for_nodes``."""
+    """
+    One control node of the table ``section``.
+
+    Configured from ``cfg`` (``extra``: more parameter overrides). The plant waits for no other
+    node unless ``extra`` names them in ``wait_for_nodes``.
+    """
     import importlib
 
     mod, cls = NODE_CLASSES[section]
@@ -73,9 +77,12 @@ def make_node(section: str, cfg: Mapping[str, Any], context=None,
 
 
 class Monitor(Node):
-    """Records tips, references, commands and controller statuses by step (in memory), and
-    every run state (``phase_log``). ``m``, ``n``: task coordinates and actuators of the
-    robot (default the planar robot's 2 and 3; ``cfg.m``, ``cfg.n_act``)."""
+    """
+    Records tips, references, commands and controller statuses by step (in memory).
+
+    And every run state (``phase_log``). ``m``, ``n``: task coordinates and actuators of the robot
+    (default the planar robot's 2 and 3; ``cfg.m``, ``cfg.n_act``).
+    """
 
     def __init__(self, rate: float, context=None, name: str = 'graph_monitor', *,
                  m: int = 2, n: int = 3, frame: str = protocol.TASK_FRAME,
@@ -166,8 +173,7 @@ class Monitor(Node):
         return max(self.status) if self.status else -1
 
     def series(self, n: int) -> tuple[np.ndarray, np.ndarray]:
-        """Tips (n, m) [m] and commands (n, n_act) [m] of steps 0..n-1 (NaN where
-        missing)."""
+        """Tips (n, m) [m] and commands (n, n_act) [m] of steps 0..n-1 (NaN where missing)."""
         x = np.full((n, self.m), np.nan)
         dy = np.full((n, self.n), np.nan)
         for k in range(n):
@@ -179,7 +185,8 @@ class Monitor(Node):
 
 
 class InProcessGraph:
-    """plant + trajectory + jacobian_estimator + controller + a monitor, one executor.
+    """
+    plant + trajectory + jacobian_estimator + controller + a monitor, one executor.
 
     ``cfg``: a validated :class:`Config`. ``context``: an initialised rclpy Context (a
     test's own); ``sections`` picks the nodes to start (default all four); ``namespace``:
@@ -203,14 +210,17 @@ class InProcessGraph:
 
     def start(self, section: str, cfg: Config | None = None,
               extra: Iterable[Parameter] = ()) -> Node:
-        """Create (or re-create, after :meth:`stop`) one node and add it to the executor.
+        """
+        Create (or re-create, after :meth:`stop`) one node and add it to the executor.
+
         The plant's start gate waits for the nodes already running (unless ``extra`` sets
-        ``wait_for_nodes``)."""
+        ``wait_for_nodes``).
+        """
         if section in self.nodes:
             raise RuntimeError(f'{section} is already running')
         more = list(extra)
         if section == params.PLANT and not any(p.name == 'wait_for_nodes' for p in more):
-            more.append(Parameter('wait_for_nodes', value=[n for n in self.nodes] or ['']))
+            more.append(Parameter('wait_for_nodes', value=list(self.nodes) or ['']))
         kw = {'namespace': self.namespace} if self.namespace else {}
         node = make_node(section, cfg or self.cfg, context=self.context, extra=more, **kw)
         self.nodes[section] = node

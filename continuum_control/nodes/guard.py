@@ -12,9 +12,13 @@
 # See the License for the specific language governing permissions and
 # limitations under the License.
 
-"""Checks on incoming data: a message with NaN / inf / a wrong size, or one that fails a
-plausibility gate (``core/gates.py``), is dropped, counted (per topic, and per gate) and
-warned about at most once per period per topic (no rclpy needed)."""
+"""
+Checks on incoming data.
+
+A message with NaN / inf / a wrong size, or one that fails a plausibility gate (``core/gates.py``),
+is dropped, counted (per topic, and per gate) and warned about at most once per period per topic
+(no rclpy needed).
+"""
 from __future__ import annotations
 
 import math
@@ -27,7 +31,8 @@ import numpy as np
 
 
 def finite_array(values: Any, n: int | None, what: str) -> np.ndarray:
-    """``values`` as a float array of ``n`` finite elements (``n=None``: any length).
+    """
+    ``values`` as a float array of ``n`` finite elements (``n=None``: any length).
 
     Raises :class:`BadInput` naming ``what`` (e.g. ``'command.position [m]'``) otherwise.
     """
@@ -56,7 +61,8 @@ def finite_scalar(value: Any, what: str) -> float:
 
 
 class BadInputGuard:
-    """Counts dropped messages per topic and warns at most once per ``period`` [s] per topic.
+    """
+    Counts dropped messages per topic and warns at most once per ``period`` [s] per topic.
 
     The warning names the topic, the problem and how many were dropped since the last one.
     ``logger`` is an rclpy logger (or anything with ``.warning(str)``); ``clock`` returns
@@ -83,10 +89,13 @@ class BadInputGuard:
         return sum(self.counts.values())
 
     def report_keys(self) -> dict[str, str]:
-        """The drop keys of this node's ``<node>/config`` report (``nodes/config.py``):
+        """
+        Return the drop keys of this node's ``<node>/config`` report (``nodes/config.py``).
+
         ``rejected`` / ``rejected_last`` (as on the statuses) and ``dropped`` (every message
-        dropped, ``topic=count`` per topic, comma-joined and sorted), each only when there
-        is one (an empty dict for a clean node)."""
+        dropped, ``topic=count`` per topic, comma-joined and sorted), each only when there is one
+        (an empty dict for a clean node).
+        """
         out: dict[str, str] = {}
         if self.rejections.total:
             out['rejected'] = self.rejections.text()
@@ -111,8 +120,11 @@ class BadInputGuard:
             self._since_warn[topic] = 0
 
     def reject(self, topic: str, e: Implausible) -> None:
-        """Record one message on ``topic`` dropped by the gate of ``e`` (counted per gate in
-        :attr:`rejections`, and as a drop on ``topic``)."""
+        """
+        Record one message on ``topic`` dropped by the gate of ``e``.
+
+        Counted per gate in :attr:`rejections`, and as a drop on ``topic``.
+        """
         self.rejections.add(e.gate, str(e), topic)
         self.drop(topic, f'implausible {e}')
 
@@ -138,8 +150,12 @@ class BadInputGuard:
 
 
 def log_lines(logger: Any, lines) -> None:
-    """Log ``(level, text)`` pairs (``'error'``, ``'warning'``, else info) of the core on
-    an rclpy ``logger`` (one call site per severity, as rclpy requires)."""
+    """
+    Log ``(level, text)`` pairs.
+
+    (``'error'``, ``'warning'``, else info) of the core on an rclpy ``logger`` (one call site per
+    severity, as rclpy requires).
+    """
     for level, text in lines:
         if level == 'error':
             logger.error(text)

@@ -12,8 +12,10 @@
 # See the License for the specific language governing permissions and
 # limitations under the License.
 
-"""The rclpy side of ``plant: hardware`` (:mod:`continuum_control.core.hardware`): the
-robot's standard topics into the :class:`HardwarePlant`, its commands out.
+"""
+The rclpy side of ``plant: hardware`` (:mod:`continuum_control.core.hardware`).
+
+The robot's standard topics into the :class:`HardwarePlant`, its commands out.
 
 In: the tracker's ``geometry_msgs/PoseStamped`` (``hw_tracker_topic``; its ``frame_id``
 checked against ``tracker_frame`` when that is set), the driver's ``sensor_msgs/JointState``
@@ -50,8 +52,11 @@ DEPTH = 10
 
 
 class HardwareIO:
-    """The hardware plant of ``node`` (a plant node), its subscriptions and its command
-    publisher. ``guard``: the node's ``BadInputGuard`` (drops counted per topic)."""
+    """
+    The hardware plant of ``node`` (a plant node), its subscriptions and its command publisher.
+
+    ``guard``: the node's ``BadInputGuard`` (drops counted per topic).
+    """
 
     def __init__(self, node: Any, cfg, guard: Any):
         self.node = node
@@ -68,10 +73,10 @@ class HardwareIO:
             name = node.resolve_topic_name(cfg[key]) if cfg[key] else ''
             if name in ours:
                 raise HardwareError(
-                    f'{key} = {cfg[key]} is the graph\'s own {ours[name]} ({name}): run the '
+                    f"{key} = {cfg[key]} is the graph's own {ours[name]} ({name}): run the "
                     'graph in a namespace of its own (bringup --namespace, ros2 launch ... '
                     'namespace:=, ros2 run ... --ros-args -r __ns:=/continuum) or give the '
-                    'robot\'s topic another name')
+                    "robot's topic another name")
         self.pub = node.create_publisher(Float64MultiArray, cfg['hw_command_topic'], command)
         self.plant = HardwarePlant(cfg, self._send, time.time)
         self.topics = {'tracker': node.resolve_topic_name(cfg['hw_tracker_topic']),
@@ -131,8 +136,11 @@ class HardwareIO:
 
     # -- the start and each tick -----------------------------------------------------------
     def missing(self) -> list[str]:
-        """What the start still waits for: sensors that never sent, a command topic
-        nobody takes."""
+        """
+        Return what the start still waits for.
+
+        Sensors that never sent, a command topic nobody takes.
+        """
         out = [f'{name} on {self.topics.get(name, name)} (never came)'
                for name, ok in self.plant.ready().items() if not ok]
         if not out:   # measurement 0 only of fresh samples
@@ -140,14 +148,17 @@ class HardwareIO:
             if stale:
                 out.append(f'fresh samples ({stale})')
         if self.pub.get_subscription_count() < 1:
-            out.append(f'a subscriber of {self.pub.topic_name} (the robot\'s command '
+            out.append(f"a subscriber of {self.pub.topic_name} (the robot's command "
                        'controller)')
         return out
 
     def stale(self, k: int) -> bool:
-        """The measurement of step ``k`` cannot go out (a sensor older than ``max_age``):
-        counted and said (rate-limited) by the guard. (Only the tracker stale: see
-        :attr:`HardwarePlant.tracker_only`, the joint states go out alone.)"""
+        """
+        Return the measurement of step ``k`` cannot go out (a sensor older than ``max_age``).
+
+        Counted and said (rate-limited) by the guard. (Only the tracker stale: see
+        :attr:`HardwarePlant.tracker_only`, the joint states go out alone.)
+        """
         if not self.plant.stale:
             return False
         self.stale_ticks += 1

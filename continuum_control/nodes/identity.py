@@ -12,7 +12,8 @@
 # See the License for the specific language governing permissions and
 # limitations under the License.
 
-"""The rclpy side of :mod:`continuum_control.core.identity`: one helper per node.
+"""
+The rclpy side of :mod:`continuum_control.core.identity`: one helper per node.
 
 :class:`NodeIdentity` follows the other nodes' latched ``<node>/config`` reports (their
 instance tokens, the run id, the plant's announced restarts), checks the statuses and
@@ -67,8 +68,11 @@ LAYOUT_PARAMS = ('task_space', 'tendon_angles', 'tau0')
 
 
 def layout_text(values: Mapping[str, Any]) -> str:
-    """The layout of a report's (or a config's) values, for a message: ``task_space =
-    spatial, 5 actuators, tendon_angles (0, 90, 180, 270)`` (what it has of them)."""
+    """
+    Return the layout of a report's (or a config's) values, for a message.
+
+    ``task_space = spatial, 5 actuators, tendon_angles (0, 90, 180, 270)`` (what it has of them).
+    """
     parts = []
     if 'task_space' in values:
         parts.append(f'task_space = {values["task_space"]}')
@@ -81,9 +85,12 @@ def layout_text(values: Mapping[str, Any]) -> str:
 
 
 def layout_problem(ours: Mapping[str, Any], theirs: Mapping[str, Any]) -> str | None:
-    """Why a peer's reported values ``theirs`` describe another robot than ``ours``
-    (None: the same, as far as both have the layout parameters): another ``task_space``,
-    another number of actuators (``tau0``'s length) or other ``tendon_angles``."""
+    """
+    Why a peer's reported values ``theirs`` describe another robot than ``ours``.
+
+    (None: the same, as far as both have the layout parameters): another ``task_space``, another
+    number of actuators (``tau0``'s length) or other ``tendon_angles``.
+    """
     def get(values, name):
         v = values.get(name)
         if v is None:
@@ -104,8 +111,11 @@ def layout_problem(ours: Mapping[str, Any], theirs: Mapping[str, Any]) -> str | 
 
 
 def same_values(a: Any, b: Any) -> bool:
-    """Whether two parsed measurements (arrays, or objects of arrays) are identical (their
-    stamps, an object's ``ns`` or ``stamp``, are not part of the value)."""
+    """
+    Whether two parsed measurements (arrays, or objects of arrays) are identical.
+
+    Their stamps, an object's ``ns`` or ``stamp``, are not part of the value.
+    """
     if isinstance(a, np.ndarray) or isinstance(b, np.ndarray):
         return np.array_equal(np.asarray(a), np.asarray(b))
     fa, fb = getattr(a, '__dict__', None), getattr(b, '__dict__', None)
@@ -115,7 +125,8 @@ def same_values(a: Any, b: Any) -> bool:
 
 
 class NodeIdentity:
-    """Identity checks of one node (see the module docstring).
+    """
+    Identity checks of one node (see the module docstring).
 
     ``node``: the rclpy node; ``section``: its table section; ``run_id``: its configured
     run id (None: declare the ``run_id`` parameter and take it); ``guard``: its
@@ -180,15 +191,19 @@ class NodeIdentity:
         return ','.join(self.current_intruders)
 
     def report_keys(self, start_step: int | None = None) -> dict[str, Any]:
-        """The identity keys of this node's ``<node>/config`` report (with the intruders
-        seen, when there are any: the report is published again when they change)."""
+        """
+        Return the identity keys of this node's ``<node>/config`` report.
+
+        With the intruders seen, when there are any: the report is published again when they
+        change.
+        """
         out = self.ids.report_keys(start_step)
         if self.current_intruders:
             out['intruders'] = ','.join(self.current_intruders)
         return out
 
     def stamp_values(self) -> dict[str, str]:
-        """The identity keys of this node's statuses."""
+        """Return the identity keys of this node's statuses."""
         return {'run_id': self.run_id, 'instance': self.instance,
                 'intruders': self.intruder_text}
 
@@ -223,8 +238,11 @@ class NodeIdentity:
             self.on_plant(event, start)
 
     def _check_layout(self, node: str, doc: Mapping[str, Any]) -> None:
-        """Name a peer that runs another robot layout (an error, once per layout it
-        reports); forget it when its report agrees again."""
+        """
+        Name a peer that runs another robot layout (an error, once per layout it reports).
+
+        Forget it when its report agrees again.
+        """
         if self.layout is None:
             return
         theirs = doc.get('params') or {}
@@ -249,13 +267,16 @@ class NodeIdentity:
             self.watch()
 
     def step_of(self, topic: str, msg: Any, rate: float, last: int) -> int | None:
-        """The step of ``msg``'s stamp at ``rate`` [Hz] (``protocol.step_of``), checked
-        against ``last`` (the node's last step) or the step it rejoined at; None after a
-        drop on ``topic`` (named, counted) when it is off the grid or too far ahead. A far
-        step that both parts of the plant's pair came with is taken (:class:`core.FarAhead`):
-        the node rejoins there, logged; the order of the per-step topics (and, realtime,
-        of the measurements) starts again from it (lockstep: the measurements resync on
-        it, ``StampOrder.resync``)."""
+        """
+        Return the step of ``msg``'s stamp at ``rate`` [Hz] (``protocol.step_of``).
+
+        Checked against ``last`` (the node's last step) or the step it rejoined at; None after a
+        drop on ``topic`` (named, counted) when it is off the grid or too far ahead. A far step
+        that both parts of the plant's pair came with is taken (:class:`core.FarAhead`): the node
+        rejoins there, logged; the order of the per-step topics (and, realtime, of the
+        measurements) starts again from it (lockstep: the measurements resync on it,
+        ``StampOrder.resync``).
+        """
         try:
             return protocol.step_of(msg, rate, self.far.floor(last))
         except StampAhead as e:
@@ -264,7 +285,7 @@ class NodeIdentity:
                                 'tip and joint_states both come with a far step)')
                 return None
             self.node.get_logger().warning(
-                f'{topic} and the other of the plant\'s pair both at step {e.step}, '
+                f"{topic} and the other of the plant's pair both at step {e.step}, "
                 f'{e.step - e.last} steps after step {e.last}: rejoining the run there')
             self.loose.clear()   # commands, references: ahead of what it saw before
             if not self.lockstep:
@@ -280,10 +301,13 @@ class NodeIdentity:
 
     def measurement_ok(self, topic: str, k: int, value: Any,
                        hold: Callable[[str, int, Any, str], bool] | None = None) -> bool:
-        """Whether measurement ``k`` on ``topic`` is plausible (else dropped, counted).
+        """
+        Whether measurement ``k`` on ``topic`` is plausible (else dropped, counted).
+
         ``hold(topic, k, value, why)``: offered a measurement that is only too far ahead
-        (:class:`core.AheadStamp`); True when it keeps it (then not a drop: it drops or
-        uses it later, see :meth:`resync`)."""
+        (:class:`core.AheadStamp`); True when it keeps it (then not a drop: it drops or uses it
+        later, see :meth:`resync`).
+        """
         self.tick()
         why = self.order.problem(topic, k, value, same_values)
         if why is None:
@@ -295,16 +319,22 @@ class NodeIdentity:
         return False
 
     def resync(self, k: int, values: Mapping[str, Any]) -> None:
-        """Lockstep: go on from measurement ``k`` (``values``: topic -> its value), the
-        steps before it since the newest being lost (``core.StampOrder.resync``)."""
+        """
+        Lockstep: go on from measurement ``k`` (``values``: topic -> its value).
+
+        The steps before it since the newest being lost (``core.StampOrder.resync``).
+        """
         self.order.resync(k, values)
 
     def per_step_ok(self, topic: str, k: int, value: Any,
                     hold: Callable[[str, int, Any, str], bool] | None = None) -> bool:
-        """Whether ``value`` for step ``k`` on a per-step topic that is not a measurement
-        (reference, command) is plausible: not out of order, not the same step with other
-        values, and (lockstep) not for a step after the next one measured (``hold``: as
-        for :meth:`measurement_ok`, offered such a one)."""
+        """
+        Whether ``value`` for step ``k`` on a per-step topic that is not a measurement.
+
+        (reference, command) is plausible: not out of order, not the same step with other values,
+        and (lockstep) not for a step after the next one measured (``hold``: as for
+        :meth:`measurement_ok`, offered such a one).
+        """
         newest = self.order.step
         if self.order.expected is not None:
             self.drop(topic, f'stamp of step {k}: no measurement of the restarted plant yet')
@@ -322,12 +352,14 @@ class NodeIdentity:
 
     def status_ok(self, topic: str, owner: str, st: Any, last: int,
                   extra: str | None = None, track_start: int | None = None) -> bool:
-        """Whether the parsed status ``st`` (``run_id``, ``instance``, ``step``) of
-        ``owner`` on ``topic`` is trusted: this run, the owner's instance, a step near
-        what was measured (``last`` -1: not behind anything); ``extra``: a further reason
-        of the caller; a ``controller/status`` or ``controller/phase`` also
-        :func:`core.controller_status_problem` (``track_start``: the node's). Else
-        dropped."""
+        """
+        Whether the parsed status ``st``.
+
+        (``run_id``, ``instance``, ``step``) of ``owner`` on ``topic`` is trusted: this run, the
+        owner's instance, a step near what was measured (``last`` -1: not behind anything);
+        ``extra``: a further reason of the caller; a ``controller/status`` or ``controller/phase``
+        also :func:`core.controller_status_problem` (``track_start``: the node's). Else dropped.
+        """
         self.tick()
         why = (self.ids.status_problem(owner, st.run_id, st.instance)
                or core.status_step_problem(st.step, self.order.step, last) or extra)
@@ -340,8 +372,11 @@ class NodeIdentity:
 
     # ------------------------------------------------------------------ publishers
     def watch(self) -> None:
-        """Name the publishers of the input topics that are not their owners (a warning
-        once per new one; ``intruders`` is the current list)."""
+        """
+        Name the publishers of the input topics that are not their owners.
+
+        A warning once per new one; ``intruders`` is the current list.
+        """
         node = self.node
         found: list[str] = []
         ns = node.get_namespace()

@@ -12,7 +12,8 @@
 # See the License for the specific language governing permissions and
 # limitations under the License.
 
-"""One way in per input: each node declares its inputs, one :class:`InputPort` runs them.
+"""
+One way in per input: each node declares its inputs, one :class:`InputPort` runs them.
 
 An input is a table row (:class:`Input`): its topic, how a message parses, how its stamp
 becomes a step (:data:`STEP_RULES`), its value gates, the order rule it must pass
@@ -77,7 +78,8 @@ ORDER_RULES = (MEASUREMENT, PER_STEP, STATUS, COMMAND, LATCHED)
 
 @dataclass(frozen=True)
 class Input:
-    """One input of a node (see the module docstring).
+    """
+    One input of a node (see the module docstring).
 
     ``parse(msg) -> value`` raises :class:`BadInput`; ``gates(k, value)`` raises
     :class:`gates.Implausible`; ``take(k, value)`` is the node's own part after the order
@@ -132,7 +134,8 @@ class Input:
 
 
 class InputPort:
-    """Runs a node's inputs (see the module docstring).
+    """
+    Runs a node's inputs (see the module docstring).
 
     ``guard``: the node's ``BadInputGuard``; ``ident``: its ``NodeIdentity`` (the stamp
     check, the order rules); ``rate`` [Hz]; ``last()``: the node's last step (-1: none);
@@ -161,8 +164,11 @@ class InputPort:
 
     def subscribe(self, subscribe: Callable[[str, Callable], Any],
                   topics: Iterable[str] | None = None) -> dict[str, Any]:
-        """``subscribe(topic, callback)`` for each input (of ``topics``, default all, in
-        table order): {topic: its subscription}."""
+        """
+        ``subscribe(topic, callback)`` for each input.
+
+        (of ``topics``, default all, in table order): {topic: its subscription}.
+        """
         want = list(self.inputs) if topics is None else list(topics)
         return {t: subscribe(t, lambda msg, inp=self.inputs[t]: self.receive(inp, msg))
                 for t in want}
@@ -205,8 +211,11 @@ class InputPort:
             inp.then()
 
     def take(self, inp: Input | str, k: Any, value: Any) -> None:
-        """A parsed, gated value of step ``k`` (a held one, too): order check, the node's
-        ``take``, the join."""
+        """
+        A parsed, gated value of step ``k`` (a held one, too).
+
+        Order check, the node's ``take``, the join.
+        """
         if isinstance(inp, str):
             inp = self.inputs[inp]
         if not self._in_order(inp, k, value):
@@ -226,11 +235,14 @@ class InputPort:
 
     # ------------------------------------------------------------------ the rules
     def _owner_first(self, inp: Input, msg: Any) -> bool:
-        """A status's sender before its content: the ``run_id`` and ``instance`` keys read
-        from the message as it is, and one that is not this run's owner dropped before
-        anything else is parsed (a stray status with a NaN J is a stranger's, not a bad
-        step of this run). A message without them goes on to the parser (which names
-        what is wrong with it)."""
+        """
+        Return a status's sender before its content.
+
+        The ``run_id`` and ``instance`` keys read from the message as it is, and one that is not
+        this run's owner dropped before anything else is parsed (a stray status with a NaN J is a
+        stranger's, not a bad step of this run). A message without them goes on to the parser
+        (which names what is wrong with it).
+        """
         ids = getattr(self.ident, 'ids', None)
         if ids is None:
             return True
@@ -250,8 +262,11 @@ class InputPort:
         return False
 
     def _dropped(self, inp: Input, msg: Any, reason: str) -> None:
-        """A message that does not parse: dropped; ``mark_bad``: its stamp's nearest step
-        (as it is, if it has one) marked bad."""
+        """
+        A message that does not parse: dropped.
+
+        ``mark_bad``: its stamp's nearest step (as it is, if it has one) marked bad.
+        """
         self.guard.drop(inp.topic, reason)
         if not inp.mark_bad:
             return
@@ -263,7 +278,7 @@ class InputPort:
             self.advance()
 
     def _step(self, inp: Input, msg: Any) -> tuple[bool, Any]:
-        """(False, None) when the stamp is refused (dropped, counted), else (True, k)."""
+        """Return (False, None) when the stamp is refused (dropped, counted), else (True, k)."""
         rule, topic = inp.step, inp.topic
         if rule == CHECKED:
             k = self.ident.step_of(topic, msg, self.rate, self.last())

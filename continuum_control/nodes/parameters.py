@@ -12,9 +12,12 @@
 # See the License for the specific language governing permissions and
 # limitations under the License.
 
-"""ROS parameters from the parameter table (:mod:`continuum_control.core.params`): the
-descriptors, the declaration of a node's section with its start values checked against the
-table's rules, and the live re-validation of every change."""
+"""
+ROS parameters from the parameter table (:mod:`continuum_control.core.params`).
+
+The descriptors, the declaration of a node's section with its start values checked against the
+table's rules, and the live re-validation of every change.
+"""
 from __future__ import annotations
 
 from typing import Any, Callable, Sequence
@@ -35,7 +38,8 @@ from rclpy.parameter import Parameter
 
 
 class NodeConfigError(ConfigError):
-    """A node's configuration breaks a rule of the table; the message says which.
+    """
+    A node's configuration breaks a rule of the table; the message says which.
 
     ``logged`` is true when the node already logged the message (``run_node`` then does not
     print it a second time).
@@ -62,7 +66,8 @@ def _unit_text(p: Param) -> str:
 
 
 def descriptor_for(p: Param, read_only: bool | None = None) -> ParameterDescriptor:
-    """The ROS parameter descriptor of a table entry.
+    """
+    Return the ROS parameter descriptor of a table entry.
 
     The description ends with the unit in brackets; scalar numbers carry a
     ``FloatingPointRange``/``IntegerRange`` (inclusive, no step); arrays and strings state
@@ -100,11 +105,14 @@ _PER_TEXT = {'actuator': 'one value per actuator (as many as tau0)',
 
 
 def start_default(p: Param, given: dict[str, Any]) -> Any:
-    """The default ``p`` is declared with, given the start values ``given``: the table's,
-    except for a per-task array (``params.TASK_ARRAYS``) of a spatial start (``task_space
-    = spatial`` given), which is declared with its lifted 3-D default (``(x_lat, x_ax) ->
-    (x, 0, z)``, what ``params.validate`` makes of it), so that ``ros2 param get`` shows
-    the value the node uses."""
+    """
+    Return the default ``p`` is declared with, given the start values ``given``.
+
+    The table's, except for a per-task array (``params.TASK_ARRAYS``) of a spatial start
+    (``task_space = spatial`` given), which is declared with its lifted 3-D default (``(x_lat,
+    x_ax) -> (x, 0, z)``, what ``params.validate`` makes of it), so that ``ros2 param get`` shows
+    the value the node uses.
+    """
     if p.name in params.TASK_ARRAYS and given.get('task_space') == robot.SPATIAL:
         return params.spatial_default(p.name)
     return p.default
@@ -143,8 +151,11 @@ def _kind_hint(p: Param, value: Any) -> str:
 
 
 def _start_values(node: Node, table: Sequence[Param]) -> dict[str, Any]:
-    """The values given to the node at start (``--params-file``, ``-p``, the constructor's
-    ``parameter_overrides``) for the table's parameters, before any is declared.
+    """
+    Return the values given to the node at start.
+
+    (``--params-file``, ``-p``, the constructor's ``parameter_overrides``) for the table's
+    parameters, before any is declared.
 
     rclpy has no public way to read these: ``Node`` keeps them in the private
     ``_parameter_overrides`` and applies them inside ``declare_parameter`` only, after the
@@ -168,7 +179,8 @@ def _start_values(node: Node, table: Sequence[Param]) -> dict[str, Any]:
 def declare_table_params(node: Node, table_node: str | None, *,
                          on_change: Callable[[Config], None] | None = None,
                          read_only: bool | None = None) -> Config:
-    """Declare the parameters of ``table_node`` (``None``: the whole table) on ``node``.
+    """
+    Declare the parameters of ``table_node`` (``None``: the whole table) on ``node``.
 
     Each parameter gets the table default (a per-task array of a spatial start: its 3-D
     lift, :func:`start_default`) and a descriptor (:func:`descriptor_for`); the values

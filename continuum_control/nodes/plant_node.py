@@ -12,7 +12,8 @@
 # See the License for the specific language governing permissions and
 # limitations under the License.
 
-"""The simulated robot as a node: ``core.plants`` behind the graph's lockstep/realtime protocol.
+"""
+The simulated robot as a node: ``core.plants`` behind the graph's lockstep/realtime protocol.
 
 Publishes, per step k (stamp t_k = round(k * 1e9 / rate) ns): ``joint_states`` (y [m],
 velocity = applied increment / dt [m/s], tension [N]), ``tip`` (measured, frame task),
@@ -126,7 +127,11 @@ BACKBONE_POINTS = 21
 
 
 class PlantNode(Node):
-    """The plant node (see the module docstring). ``kwargs`` go to ``rclpy.node.Node``."""
+    """
+    The plant node (see the module docstring).
+
+    ``kwargs`` go to ``rclpy.node.Node``.
+    """
 
     def __init__(self, **kwargs):
         super().__init__('plant', **kwargs)
@@ -223,14 +228,20 @@ class PlantNode(Node):
             'for the graph before publishing measurement 0')
 
     def _sensor_keys(self) -> dict[str, str]:
-        """A real robot's stale sensors, named on the report (the controller's HELD_STALE
-        says them); nothing while all are fresh."""
+        """
+        Return a real robot's stale sensors, named on the report.
+
+        (the controller's HELD_STALE says them); nothing while all are fresh.
+        """
         names = self.plant.stale_names() if self.hw is not None else ''
         return {STALE_KEY: names} if names else {}
 
     def _diagnose(self) -> tuple[Level, str, dict]:
-        """``/diagnostics``: STALE before measurement 0 (what it waits for), WARN while a
-        real robot's sensor is stale, OK otherwise."""
+        """
+        ``/diagnostics``: STALE before measurement 0 (what it waits for).
+
+        WARN while a real robot's sensor is stale, OK otherwise.
+        """
         values = {'step': self.k, 'plant': self.cfg['plant'], 'timing': self.cfg['timing']}
         if self.realtime:
             values['late ticks'] = f'{self.late_ticks} of {self.ticks}'
@@ -248,8 +259,11 @@ class PlantNode(Node):
 
     # ------------------------------------------------------------------ start
     def _resume(self) -> None:
-        """``state_file``: continue from the saved state when there is one (sets
-        ``self.k``, ``self.plant``, ``self.meas`` and ``self.start_step``)."""
+        """
+        ``state_file``: continue from the saved state when there is one.
+
+        Sets ``self.k``, ``self.plant``, ``self.meas`` and ``self.start_step``.
+        """
         self.state = NodeStateFile(self, self.cfg, 'the state', 'a restarted plant continues '
                                    'the run')
         #: the step of the first measurement this process publishes (0: from home)
@@ -291,7 +305,7 @@ class PlantNode(Node):
             self.resolve_topic_name(topic))]
 
     def missing(self) -> list[tuple[str, str, str]]:
-        """The (publisher, topic, subscriber) pairs of the start gate not matched yet."""
+        """Return the (publisher, topic, subscriber) pairs of the start gate not matched yet."""
         nodes = {'plant', *self.wait_for}
         # an observer (the bringup's) counts when it is waited for
         ours = set(topic_table.SUBSCRIPTIONS) | (set(topic_table.OBSERVERS) & nodes)
@@ -320,7 +334,7 @@ class PlantNode(Node):
         return out
 
     def _connected(self) -> bool:
-        """The controller side is there and every pair of the start gate is matched."""
+        """Return the controller side is there and every pair of the start gate is matched."""
         if self.sub_cmd.get_publisher_count() < 1:
             return False
         for name in REQUIRED:
@@ -457,8 +471,11 @@ class PlantNode(Node):
         return np.zeros(self.n) if ok is None else ok
 
     def _gate(self, dy: np.ndarray, y: np.ndarray) -> np.ndarray | None:
-        """The command gate for ``dy`` (n,) [m] from the positions ``y`` (n,) [m]: ``dy``
-        when it passes, None when refused (counted, warned)."""
+        """
+        Return the command gate for ``dy`` (n,) [m] from the positions ``y`` (n,) [m].
+
+        ``dy`` when it passes, None when refused (counted, warned).
+        """
         try:
             return gates.check_command(dy, y, self.step_max, self.y_min, self.y_max)
         except gates.Implausible as e:
@@ -467,9 +484,12 @@ class PlantNode(Node):
             return None
 
     def _on_status(self, msg) -> None:
-        """The controller's run state (``controller/phase``) says the path is done (for
-        this step or a later one): stop re-publishing. Only the code is read; anything
-        unreadable is ignored."""
+        """
+        The controller's run state (``controller/phase``) says the path is done.
+
+        (for this step or a later one): stop re-publishing. Only the code is read; anything
+        unreadable is ignored.
+        """
         if self.run_done or not self.started:
             return
         try:
@@ -495,8 +515,11 @@ class PlantNode(Node):
                 'it again')
 
     def _on_watch(self) -> None:
-        """lockstep: re-publish the measurement nobody answered for measurement_timeout
-        (not once the run is done)."""
+        """
+        lockstep: re-publish the measurement nobody answered for measurement_timeout.
+
+        Not once the run is done.
+        """
         if self.run_done:
             return
         if time.monotonic() - self.last_publish >= self.timeout:
@@ -524,9 +547,12 @@ class PlantNode(Node):
         self._advance(self._realtime_increment())
 
     def _realtime_increment(self) -> np.ndarray:
-        """realtime: the newest command as the increment of this tick (zero when none
-        came or it was refused): to its target when it came late (``core/actuation.py``),
-        checked by the command gate at the positions it answered."""
+        """
+        realtime: the newest command as the increment of this tick.
+
+        (zero when none came or it was refused): to its target when it came late
+        (``core/actuation.py``), checked by the command gate at the positions it answered.
+        """
         if self.pending is None:
             return np.zeros(self.n)
         ns, dy = self.pending

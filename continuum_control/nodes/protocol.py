@@ -12,7 +12,8 @@
 # See the License for the specific language governing permissions and
 # limitations under the License.
 
-"""Messages <-> numpy arrays for the node graph: the rclpy side of :mod:`continuum_control.wire`.
+"""
+Messages <-> numpy arrays for the node graph: the rclpy side of :mod:`continuum_control.wire`.
 
 The wire protocol itself (status keys and their text encoding, codes, levels, phases, the
 stamp rule, QoS kinds) is :mod:`continuum_control.wire`, which imports no ROS; this
@@ -100,8 +101,12 @@ COL_LABEL = ','.join(ACTUATOR_NAMES)
 
 
 def label(names: Sequence[str]) -> str:
-    """A matrix dimension's label: the comma-joined names (``cfg.task_names`` for the rows
-    of J, ``cfg.actuator_names`` for its columns and for K)."""
+    """
+    Return a matrix dimension's label.
+
+    The comma-joined names (``cfg.task_names`` for the rows of J, ``cfg.actuator_names`` for its
+    columns and for K).
+    """
     return ','.join(names)
 
 
@@ -110,16 +115,23 @@ def label(names: Sequence[str]) -> str:
 # --------------------------------------------------------------------------------------
 
 def publisher(node: Any, name: str):
-    """A publisher on a table topic (type and QoS from the table) without the default QoS
-    event handlers: each handler is one more waitable that the Python executor walks on
-    every wake-up, and every endpoint of the graph takes its QoS from the same table."""
+    """
+    Return a publisher on a table topic.
+
+    (type and QoS from the table) without the default QoS event handlers: each handler is one more
+    waitable that the Python executor walks on every wake-up, and every endpoint of the graph takes
+    its QoS from the same table.
+    """
     return table_publisher(node, name,
                            event_callbacks=PublisherEventCallbacks(use_default_callbacks=False))
 
 
 def subscription(node: Any, name: str, callback):
-    """A subscription to a table topic, like :func:`publisher` (no default event
-    handlers)."""
+    """
+    Return a subscription to a table topic, like :func:`publisher`.
+
+    No default event handlers.
+    """
     return table_subscription(
         node, name, callback,
         event_callbacks=SubscriptionEventCallbacks(use_default_callbacks=False))
@@ -130,8 +142,11 @@ def subscription(node: Any, name: str, callback):
 # --------------------------------------------------------------------------------------
 
 def status_values(msg: Any, name: str | None = None) -> dict[str, str]:
-    """The key/values of the first status of a ``DiagnosticArray`` (or the one called
-    ``name``) as a dict of strings. :class:`ProtocolError` when there is none."""
+    """
+    Return the key/values of the first status of a ``DiagnosticArray``.
+
+    (or the one called ``name``) as a dict of strings. :class:`ProtocolError` when there is none.
+    """
     statuses = list(getattr(msg, 'status', None) or [])
     if not statuses:
         raise ProtocolError('DiagnosticArray without a status')
@@ -152,18 +167,22 @@ def status_values(msg: Any, name: str | None = None) -> dict[str, str]:
 # --------------------------------------------------------------------------------------
 
 def copy_stamp(stamp: Any) -> Time:
-    """A fresh ``builtin_interfaces/Time`` equal to ``stamp``."""
+    """Return a fresh ``builtin_interfaces/Time`` equal to ``stamp``."""
     return Time(sec=int(stamp.sec), nanosec=int(stamp.nanosec))
 
 
 def ns_of(msg: Any) -> int:
-    """The header stamp of a message, in integer nanoseconds."""
+    """Return the header stamp of a message, in integer nanoseconds."""
     return stamp_to_ns(msg.header.stamp)
 
 
 def step_of(msg: Any, rate: float, last_k: int) -> int:
-    """The step index of a message's stamp at ``rate`` [Hz] (:func:`wire.step_of`: off the
-    grid or more than ``MAX_AHEAD`` steps ahead of ``last_k`` is :class:`BadInput`)."""
+    """
+    Return the step index of a message's stamp at ``rate`` [Hz].
+
+    :func:`wire.step_of`: off the grid or more than ``MAX_AHEAD`` steps ahead of ``last_k`` is
+    :class:`BadInput`.
+    """
     return wire.step_of(ns_of(msg), rate, last_k)
 
 
@@ -174,9 +193,12 @@ def step_of(msg: Any, rate: float, last_k: int) -> int:
 def joint_state_msg(stamp: Time, position: Sequence[float], velocity: Sequence[float] = (),
                     effort: Sequence[float] = (), names: Sequence[str] | None = None
                     ) -> JointState:
-    """A ``JointState``: position [m], velocity [m/s], effort [N], one per actuator;
-    ``names`` default: :func:`robot.actuator_names` of as many as ``position`` has (the
-    planar robot's three for three)."""
+    """
+    Return a ``JointState``: position [m], velocity [m/s], effort [N], one per actuator.
+
+    ``names`` default: :func:`robot.actuator_names` of as many as ``position`` has (the planar
+    robot's three for three).
+    """
     msg = JointState()
     msg.header.stamp = stamp
     msg.name = list(robot.actuator_names(len(position)) if names is None else names)
@@ -188,8 +210,12 @@ def joint_state_msg(stamp: Time, position: Sequence[float], velocity: Sequence[f
 
 def command_msg(stamp: Time, dy: Sequence[float], names: Sequence[str] | None = None
                 ) -> JointState:
-    """The controller's command: increment dy (n,) [m] in ``position`` (named as
-    :func:`joint_state_msg`), stamped with the measurement it answers."""
+    """
+    Return the controller's command.
+
+    Increment dy (n,) [m] in ``position`` (named as :func:`joint_state_msg`), stamped with the
+    measurement it answers.
+    """
     return joint_state_msg(stamp, dy, names=names)
 
 
@@ -216,7 +242,7 @@ def _field(values: Any, order: list[int] | None, n: int, what: str) -> np.ndarra
 
 
 def _names(n: int) -> tuple[str, ...]:
-    """The n actuators' names (:func:`robot.actuator_names`, cached)."""
+    """Return the n actuators' names (:func:`robot.actuator_names`, cached)."""
     names = _NAMES.get(n)
     if names is None:
         names = _NAMES[n] = robot.actuator_names(n)
@@ -228,8 +254,10 @@ _NAMES: dict[int, tuple[str, ...]] = {}
 
 def parse_command(msg: Any, n: int = len(ACTUATOR_NAMES), topic: str = 'command'
                   ) -> np.ndarray:
-    """dy (n,) [m] from a command ``JointState`` (the n actuators' names,
-    :func:`robot.actuator_names`, in any order, or none: positional).
+    """
+    dy (n,) [m] from a command ``JointState``.
+
+    The n actuators' names, :func:`robot.actuator_names`, in any order, or none: positional.
 
     Raises :class:`BadInput` (NaN / inf / wrong size / wrong names) naming ``topic``.
     """
@@ -239,8 +267,12 @@ def parse_command(msg: Any, n: int = len(ACTUATOR_NAMES), topic: str = 'command'
 
 @dataclass(frozen=True)
 class JointMeasurement:
-    """The actuator part of measurement k: y (n,) [m], velocity (n,) [m/s] (increment
-    applied in the step that led here / dt), tau (n,) [N]."""
+    """
+    The actuator part of measurement k.
+
+    Y (n,) [m], velocity (n,) [m/s] (increment applied in the step that led here / dt), tau (n,)
+    [N].
+    """
 
     ns: int
     y: np.ndarray
@@ -250,9 +282,12 @@ class JointMeasurement:
 
 def parse_joint_states(msg: Any, n: int = len(ACTUATOR_NAMES), topic: str = 'joint_states'
                        ) -> JointMeasurement:
-    """The actuator measurement from a plant ``JointState`` (position, velocity, effort all
-    n finite values; names as :func:`parse_command`). Raises :class:`BadInput` naming
-    ``topic``."""
+    """
+    Return the actuator measurement from a plant ``JointState``.
+
+    Position, velocity, effort all n finite values; names as :func:`parse_command`. Raises
+    :class:`BadInput` naming ``topic``.
+    """
     order = _order(msg.name, _names(n), topic)
     return JointMeasurement(
         ns_of(msg),
@@ -266,8 +301,11 @@ def parse_joint_states(msg: Any, n: int = len(ACTUATOR_NAMES), topic: str = 'joi
 # --------------------------------------------------------------------------------------
 
 def point_msg(stamp: Time, x: Sequence[float], frame: str = TASK_FRAME) -> PointStamped:
-    """A task-space point as ``PointStamped``: planar ``[x_lat, x_ax]`` (2,) [m] as
-    (x_lat, 0, x_ax); spatial ``[x, y, z]`` (3,) [m] as it is."""
+    """
+    Return a task-space point as ``PointStamped``.
+
+    Planar ``[x_lat, x_ax]`` (2,) [m] as (x_lat, 0, x_ax); spatial ``[x, y, z]`` (3,) [m] as it is.
+    """
     msg = PointStamped()
     msg.header.stamp = stamp
     msg.header.frame_id = frame
@@ -281,11 +319,14 @@ def point_msg(stamp: Time, x: Sequence[float], frame: str = TASK_FRAME) -> Point
 
 
 def parse_point(msg: Any, topic: str, m: int = 2, frame: str | None = None) -> np.ndarray:
-    """The task coordinates of a task ``PointStamped``: m = 2 (planar) ``[x_lat, x_ax]``
-    = (x, z) [m], its y checked finite and dropped (as ``robot.from_xyz``); m = 3
-    (spatial) ``[x, y, z]`` [m]. :class:`BadInput` naming ``topic`` when not finite;
-    ``frame`` given (not empty) and its ``frame_id`` another: ``gates.Implausible``
-    (gate ``frame``: refused and counted as a stranger's point, its step not marked bad)."""
+    """
+    Return the task coordinates of a task ``PointStamped``.
+
+    M = 2 (planar) ``[x_lat, x_ax]`` = (x, z) [m], its y checked finite and dropped (as
+    ``robot.from_xyz``); m = 3 (spatial) ``[x, y, z]`` [m]. :class:`BadInput` naming ``topic`` when
+    not finite; ``frame`` given (not empty) and its ``frame_id`` another: ``gates.Implausible``
+    (gate ``frame``: refused and counted as a stranger's point, its step not marked bad).
+    """
     if frame and msg.header.frame_id != frame:
         raise Implausible('frame', f'{topic} in frame {str(msg.header.frame_id)[:40]!r}, not '
                           f'the task frame {frame!r} (task_frame)')
@@ -301,7 +342,7 @@ def parse_point(msg: Any, topic: str, m: int = 2, frame: str | None = None) -> n
 # --------------------------------------------------------------------------------------
 
 def path_msg(stamp: Time, points: np.ndarray, frame: str) -> Path:
-    """A ``nav_msgs/Path`` through ``points`` (N, 3) [m] (orientation identity)."""
+    """Return a ``nav_msgs/Path`` through ``points`` (N, 3) [m] (orientation identity)."""
     msg = Path()
     msg.header.stamp = stamp
     msg.header.frame_id = frame
@@ -310,8 +351,11 @@ def path_msg(stamp: Time, points: np.ndarray, frame: str) -> Path:
 
 
 def fill_path(msg: Path, stamp: Time, points: np.ndarray) -> Path:
-    """Update ``msg`` in place (re-using its poses when the count matches): every pose at
-    ``points`` (N, 3) [m], every stamp ``stamp``. Returns ``msg``."""
+    """
+    Update ``msg`` in place (re-using its poses when the count matches).
+
+    Every pose at ``points`` (N, 3) [m], every stamp ``stamp``. Returns ``msg``.
+    """
     pts = np.asarray(points, dtype=float).tolist()
     frame = msg.header.frame_id
     msg.header.stamp = stamp
@@ -331,8 +375,11 @@ def fill_path(msg: Path, stamp: Time, points: np.ndarray) -> Path:
 
 
 def task_points_3d(points: np.ndarray, task_space: str = robot.PLANAR) -> np.ndarray:
-    """Task points (N, m) -> (N, 3) as the topics draw them: planar [x_lat, x_ax] ->
-    [x, 0, z]; spatial (N, 3) as they are."""
+    """
+    Task points (N, m) -> (N, 3) as the topics draw them: planar [x_lat, x_ax] -> [x, 0, z].
+
+    Spatial (N, 3) as they are.
+    """
     if task_space == robot.SPATIAL:
         return np.asarray(points, dtype=float).reshape(-1, 3).copy()
     p = np.asarray(points, dtype=float).reshape(-1, 2)
@@ -354,7 +401,7 @@ def parse_path(msg: Any, topic: str) -> np.ndarray:
 
 def matrix_msg(M: np.ndarray, row_label: str = ROW_LABEL, col_label: str = COL_LABEL
                ) -> Float64MultiArray:
-    """A matrix (rows, cols) as a row-major ``Float64MultiArray`` with labelled dims."""
+    """Return a matrix (rows, cols) as a row-major ``Float64MultiArray`` with labelled dims."""
     M = np.asarray(M, dtype=float)
     if M.ndim != 2:
         raise ProtocolError(f'matrix_msg needs a 2-D array, got shape {M.shape}')
@@ -367,8 +414,11 @@ def matrix_msg(M: np.ndarray, row_label: str = ROW_LABEL, col_label: str = COL_L
 
 
 def parse_matrix(msg: Any, shape: tuple[int, int], topic: str) -> np.ndarray:
-    """The matrix of a ``Float64MultiArray`` with the wanted ``shape``; :class:`BadInput`
-    naming ``topic`` when the layout, size or values are wrong."""
+    """
+    Return the matrix of a ``Float64MultiArray`` with the wanted ``shape``.
+
+    :class:`BadInput` naming ``topic`` when the layout, size or values are wrong.
+    """
     dims = list(msg.layout.dim)
     if len(dims) == 2 and (int(dims[0].size), int(dims[1].size)) != tuple(shape):
         raise ProtocolError(f'{topic}: layout {dims[0].size}x{dims[1].size}, needs '
@@ -397,7 +447,7 @@ def _key_value(key: str, text: str) -> KeyValue:
 
 def diagnostic_msg(stamp: Time, name: str, level: bytes | int, message: str,
                    values: Mapping[str, Any]) -> DiagnosticArray:
-    """A ``DiagnosticArray`` with one status ``name`` and the encoded key/values."""
+    """Return a ``DiagnosticArray`` with one status ``name`` and the encoded key/values."""
     st = DiagnosticStatus()
     st.level = bytes([level]) if isinstance(level, int) else level
     st.name = name
@@ -425,16 +475,22 @@ class ControllerStatus(wire.ControllerStatus):
 
     def to_msg(self, stamp: Time, m: int = len(TASK_NAMES), n: int = len(ACTUATOR_NAMES)
                ) -> DiagnosticArray:
-        """The status message (m task coordinates, n actuators: the sizes of its
-        placeholders)."""
+        """
+        Return the status message.
+
+        M task coordinates, n actuators: the sizes of its placeholders.
+        """
         return diagnostic_msg(stamp, CONTROLLER_STATUS_NAME, self.wire_level, self.reason,
                               self.values(m, n))
 
 
 def parse_controller_status(msg: Any, m: int = len(TASK_NAMES), n: int = len(ACTUATOR_NAMES),
                             topic: str = 'controller/status') -> ParsedControllerStatus:
-    """Read a ``controller/status`` (:func:`wire.parse_controller_values`);
-    :class:`ProtocolError` naming ``topic`` when a key is missing or malformed."""
+    """
+    Read a ``controller/status`` (:func:`wire.parse_controller_values`).
+
+    :class:`ProtocolError` naming ``topic`` when a key is missing or malformed.
+    """
     vals = status_values(msg, CONTROLLER_STATUS_NAME)
     return wire.parse_controller_values(vals, ns=ns_of(msg),
                                         level=wire.level_int(msg.status[0].level),
@@ -442,8 +498,11 @@ def parse_controller_status(msg: Any, m: int = len(TASK_NAMES), n: int = len(ACT
 
 
 def track_start_of(msg: Any, topic: str = 'status') -> int | None:
-    """The ``track_start`` key of a ``controller/status`` or ``jacobian_estimator/status``
-    (None when absent: not known yet); :class:`ProtocolError` when malformed."""
+    """
+    Return the ``track_start`` key of a ``controller/status`` or ``jacobian_estimator/status``.
+
+    (None when absent: not known yet); :class:`ProtocolError` when malformed.
+    """
     return wire.optional_step(status_values(msg), 'track_start', topic)
 
 
@@ -454,9 +513,12 @@ def estimator_status_msg(stamp: Time, step: int, code: EstimatorCode, reason: st
                          delay: int | None = None, rejected: str = '',
                          rejected_last: str = '', run_id: str = '', instance: str = '',
                          intruders: str = '') -> DiagnosticArray:
-    """The ``jacobian_estimator/status`` of one step (:class:`wire.EstimatorStatus`): J
-    (m, n) and K (n, n) exact (NaN when there is no J yet), ``norm_v`` = ||W dy|| of the
-    pair used (0 when none); ``rejected``/``rejected_last`` the gate counts (wire.py)."""
+    """
+    Return the ``jacobian_estimator/status`` of one step (:class:`wire.EstimatorStatus`).
+
+    J (m, n) and K (n, n) exact (NaN when there is no J yet), ``norm_v`` = ||W dy|| of the pair
+    used (0 when none); ``rejected``/``rejected_last`` the gate counts (wire.py).
+    """
     st = wire.EstimatorStatus(step, code, reason, revision, J, K, norm_v,
                               track_start=track_start, delay=delay, rejected=rejected,
                               rejected_last=rejected_last, run_id=run_id,

@@ -12,9 +12,12 @@
 # See the License for the specific language governing permissions and
 # limitations under the License.
 
-"""QoS profiles, publishers and subscriptions of the topic table
+"""
+QoS profiles, publishers and subscriptions of the topic table.
+
 (:mod:`continuum_control.topics`: names, message types, QoS kinds); ``qos_for`` and
-``message_class`` live in :mod:`continuum_control.rosmsg` (re-exported here)."""
+``message_class`` live in :mod:`continuum_control.rosmsg` (re-exported here).
+"""
 from __future__ import annotations
 
 from typing import Any, Callable
@@ -42,8 +45,11 @@ class UnknownTopicError(KeyError):
 
 
 def table_topic(name: str) -> topic_table.Topic:
-    """The table entry of a topic, by its table name (``tip``) or a resolved name (``/tip``,
-    ``/ns/tip``: the longest table name that is a suffix of it); see ``topics.entry``."""
+    """
+    Return the table entry of a topic, by its table name (``tip``) or a resolved name.
+
+    (``/tip``, ``/ns/tip``: the longest table name that is a suffix of it); see ``topics.entry``.
+    """
     t = topic_table.entry(name)
     if t is None:
         raise UnknownTopicError(f'topic {name!r} is not in the topic table '
@@ -53,29 +59,35 @@ def table_topic(name: str) -> topic_table.Topic:
 
 
 def qos_for_topic(name: str) -> QoSProfile:
-    """The QoS profile of a topic of the table (see :func:`table_topic` for the name)."""
+    """Return the QoS profile of a topic of the table (see :func:`table_topic` for the name)."""
     return qos_for(table_topic(name).qos)
 
 
 def table_publisher(node: Node, name: str, **kwargs: Any):
-    """A publisher on a table topic, with the table's type and QoS."""
+    """Return a publisher on a table topic, with the table's type and QoS."""
     t = table_topic(name)
     return node.create_publisher(message_class(t.type), name, qos_for(t.qos), **kwargs)
 
 
 def table_subscription(node: Node, name: str, callback: Callable, **kwargs: Any):
-    """A subscription to a table topic, with the table's type and QoS (``raw=True`` passes
-    serialized CDR bytes to ``callback``)."""
+    """
+    Return a subscription to a table topic, with the table's type and QoS.
+
+    ``raw=True`` passes serialized CDR bytes to ``callback``.
+    """
     t = table_topic(name)
     return node.create_subscription(message_class(t.type), name, callback, qos_for(t.qos),
                                     **kwargs)
 
 
 def drop_default_event_handlers(node: Node, publisher: Any) -> None:
-    """Remove the default QoS event handlers rclpy gave a publisher it created itself (the
-    node's ``/parameter_events``): like the table endpoints (``protocol.publisher``), no
-    endpoint of the nodes has them, each being one more waitable the executor walks on
-    every wake-up."""
+    """
+    Remove the default QoS event handlers rclpy gave a publisher it created itself.
+
+    (the node's ``/parameter_events``): like the table endpoints (``protocol.publisher``), no
+    endpoint of the nodes has them, each being one more waitable the executor walks on every
+    wake-up.
+    """
     handlers = list(getattr(publisher, 'event_handlers', None) or [])
     for h in handlers:
         node.remove_waitable(h)

@@ -120,8 +120,12 @@ CLOCK_WATCH_PERIOD = 1.0
 
 
 def _stamp_ns(data: bytes) -> int | None:
-    """The first ``builtin_interfaces/Time`` of a CDR message [ns] (``/clock``'s time, a
-    ``header.stamp``: right after the 4-byte encapsulation header), None if too short."""
+    """
+    Return the first ``builtin_interfaces/Time`` of a CDR message [ns].
+
+    (``/clock``'s time, a ``header.stamp``: right after the 4-byte encapsulation header), None if
+    too short.
+    """
     if len(data) < 12:
         return None
     sec, nsec = struct.unpack_from('<iI' if data[1] & 1 else '>iI', data, 4)
@@ -133,7 +137,8 @@ def _default_run_name() -> str:
 
 
 class RecorderNode(Node):
-    """Node ``recorder``: records the graph into ``<output_dir>/<run_name>/`` (see module doc).
+    """
+    Node ``recorder``: records the graph into ``<output_dir>/<run_name>/`` (see module doc).
 
     Parameters (read-only): ``output_dir`` (default ``bags``), ``run_name`` (default
     ``run_<local date>_<time>``), ``topics`` (default: every topic of the table),
@@ -298,9 +303,12 @@ class RecorderNode(Node):
                  + (f' (waiting for {", ".join(self._pending)})' if self._pending else ''))
 
     def _setup_clock_gate(self, steady: 'Clock') -> None:
-        """``/clock`` and ``tip`` both recorded: keep only the run's own ticks
-        (:class:`continuum_control.bag.clockgate.ClockGate`) and name every other
-        publisher on ``/clock`` (checked every :data:`CLOCK_WATCH_PERIOD` s)."""
+        """
+        ``/clock`` and ``tip`` both recorded.
+
+        Keep only the run's own ticks (:class:`continuum_control.bag.clockgate.ClockGate`) and name
+        every other publisher on ``/clock`` (checked every :data:`CLOCK_WATCH_PERIOD` s).
+        """
         self._clock_topic = self.resolve_topic_name('/clock')
         self._tip_topic = self.resolve_topic_name('tip')
         self._clock_gate: ClockGate | None = None
@@ -325,7 +333,7 @@ class RecorderNode(Node):
         if new:
             self._clock_publishers.extend(new)
             self.get_logger().warning(
-                f'{self._clock_topic} has a publisher that is not this run\'s plant: '
+                f"{self._clock_topic} has a publisher that is not this run's plant: "
                 f'{", ".join(new)}; its ticks outside this run\'s time are not recorded '
                 '(within it they cannot be told apart: rclpy names no publisher per message)')
             self._note_foreign_clock()
@@ -407,8 +415,11 @@ class RecorderNode(Node):
             return
 
     def _on_lost(self, topic: str, info: Any) -> None:
-        """DDS says messages on ``topic`` were lost before we took them: count them, into
-        ``custom_data[LOST_KEY]`` (written at the next commit)."""
+        """
+        DDS says messages on ``topic`` were lost before we took them.
+
+        Count them, into ``custom_data[LOST_KEY]`` (written at the next commit).
+        """
         n = int(getattr(info, 'total_count_change', 0) or 0)
         if n <= 0:
             return
@@ -449,8 +460,12 @@ class RecorderNode(Node):
     # -- callbacks -------------------------------------------------------------------------
 
     def _on_message(self, topic: str, msgtype: str, data: bytes, info: Any) -> None:
-        """One message into the bag; a Ctrl-C meanwhile is raised once it is in
-        (:func:`uninterrupted`: an MCAP record cut in the middle would corrupt the chunk)."""
+        """
+        One message into the bag.
+
+        A Ctrl-C meanwhile is raised once it is in (:func:`uninterrupted`: an MCAP record cut in
+        the middle would corrupt the chunk).
+        """
         with uninterrupted():
             self._record(topic, msgtype, data, info)
 
@@ -506,8 +521,11 @@ class RecorderNode(Node):
             self._warn(topic, f'not recorded on {topic}: {e} ({self.dropped} dropped)')
 
     def _on_report(self, node: str, data: bytes) -> None:
-        """A node's ``<node>/config``: assemble the run configuration again; record and
-        publish it when it changed."""
+        """
+        A node's ``<node>/config``: assemble the run configuration again.
+
+        Record and publish it when it changed.
+        """
         # start-up cost: node messages only when a report comes
         from continuum_control.nodes.config import parse_report
 
@@ -602,8 +620,12 @@ class RecorderNode(Node):
         return '\n'.join(lines)
 
     def _drain(self) -> None:
-        """Before the bag closes: what DDS delivered but the executor did not hand over
-        yet (a Ctrl-C mid-run stops the spin with messages waiting), into the bag."""
+        """
+        Before the bag closes.
+
+        What DDS delivered but the executor did not hand over yet (a Ctrl-C mid-run stops the spin
+        with messages waiting), into the bag.
+        """
         for topic, sub in list(self._subs.items()):
             msgtype, cls = self._sub_types.get(topic, (None, None))
             if cls is None:

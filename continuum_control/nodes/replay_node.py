@@ -12,7 +12,8 @@
 # See the License for the specific language governing permissions and
 # limitations under the License.
 
-"""Node ``replay``: publish a recorded bag back onto its topics.
+"""
+Node ``replay``: publish a recorded bag back onto its topics.
 
     ros2 run continuum_control replay BAG [--rate X] [--step] [--topics T ...]
                                           [--delay S] [--loop] [--hold]
@@ -93,7 +94,8 @@ def _qos_for_recorded(name: str, recorded_qos: str) -> QoSProfile:
 
 
 class ReplayNode(Node):
-    """Publishes the messages of ``bag`` (see the module docstring).
+    """
+    Publishes the messages of ``bag`` (see the module docstring).
 
     rate: speed factor (1 recorded speed, 0 as fast as possible); step: publish one
     recorded step per request (:meth:`request_steps`, stdin, service ``~/step``);
@@ -178,11 +180,11 @@ class ReplayNode(Node):
         self._t0_wall = None
 
     def name_of(self, topic: str) -> str:
-        """The name a recorded topic is published on (under :attr:`prefix`)."""
+        """Return the name a recorded topic is published on (under :attr:`prefix`)."""
         return self.prefix + topic if self.prefix else topic
 
     def live_publishers(self) -> list[str]:
-        """The recorded topics someone else publishes on now (``--live``: a live graph)."""
+        """Return the recorded topics someone else publishes on now (``--live``: a live graph)."""
         mine = {CLOCK_TOPIC} if self._clock_pub is not None else set()
         return sorted(t for t in self.info.types
                       if self.count_publishers(t) > (1 if t in mine or t in self._pubs else 0))

@@ -12,8 +12,10 @@
 # See the License for the specific language governing permissions and
 # limitations under the License.
 
-"""Node ``robot_sim``: a simulated robot that speaks only a lab robot's standard interfaces,
-to drive ``plant: hardware`` without a robot (issue #23, item 6).
+"""
+Node ``robot_sim``: a simulated robot that speaks only a lab robot's standard interfaces.
+
+To drive ``plant: hardware`` without a robot (issue #23, item 6).
 
 The robot is :class:`core.labrobot.LabRobot` (one of the simulated plants, ``sim_plant``,
 behind a position servo, joint states and a tracker; its module docstring says how each

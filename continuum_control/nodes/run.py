@@ -12,15 +12,18 @@
 # See the License for the specific language governing permissions and
 # limitations under the License.
 
-"""A node's main: init, build, spin until Ctrl-C / SIGTERM / shutdown, clean up once,
-exit code 2 for a bad configuration, :class:`FatalNodeError`'s code for a fatal error.
+"""
+A node's main: init, build, spin until Ctrl-C / SIGTERM / shutdown, clean up once.
+
+Exit code 2 for a bad configuration, :class:`FatalNodeError`'s code for a fatal error.
 
 A node started by a supervisor (the bringup) does not outlive it: the supervisor names
 itself in the environment (:data:`SUPERVISOR_ENV` = its PID, ``PID:START`` with its start
 time from ``/proc``, so a reused PID is not taken for it), and :class:`SupervisorWatch`
 stops the node (SIGTERM to itself, the normal clean-up) once that process is gone, also
 when the node runs under a wrapper (``ros2 run``) that the supervisor's death left
-behind. A node started alone (``ros2 run``, no variable) behaves as before."""
+behind. A node started alone (``ros2 run``, no variable) behaves as before.
+"""
 from __future__ import annotations
 
 import contextlib
@@ -45,10 +48,13 @@ from rclpy.task import Future
 
 @contextlib.contextmanager
 def deferred_signals(signals: Sequence[int] = (signal.SIGINT, signal.SIGTERM)):
-    """Hold SIGINT/SIGTERM back while the block runs (closing a bag, destroying a node):
-    a second Ctrl-C then cannot cut it in the middle. Signals that arrived are noted in the
-    yielded list and otherwise dropped (the program is stopping anyway). Outside the main
-    thread this does nothing (Python only sets handlers there)."""
+    """
+    Hold SIGINT/SIGTERM back while the block runs (closing a bag, destroying a node).
+
+    A second Ctrl-C then cannot cut it in the middle. Signals that arrived are noted in the yielded
+    list and otherwise dropped (the program is stopping anyway). Outside the main thread this does
+    nothing (Python only sets handlers there).
+    """
     got: list[int] = []
     if threading.current_thread() is not threading.main_thread():
         yield got
@@ -64,10 +70,13 @@ def deferred_signals(signals: Sequence[int] = (signal.SIGINT, signal.SIGTERM)):
 
 
 def _hold_signals_for_exit() -> None:
-    """From here on the program stops. rclpy hands the signal that stopped the node on to
-    Python late (from its signal thread), so a KeyboardInterrupt could otherwise land in the
-    middle of the clean-up or after it: ignore SIGINT/SIGTERM now, but exit at once on the
-    third one (someone insisting on a hung clean-up)."""
+    """
+    From here on the program stops.
+
+    rclpy hands the signal that stopped the node on to Python late (from its signal thread), so a
+    KeyboardInterrupt could otherwise land in the middle of the clean-up or after it: ignore
+    SIGINT/SIGTERM now, but exit at once on the third one (someone insisting on a hung clean-up).
+    """
     if threading.current_thread() is not threading.main_thread():
         return
     seen = [0]
@@ -101,8 +110,12 @@ HANG_DUMP_AFTER = 25.0
 
 
 def runqueue_wait(tid: int | None = None) -> float | None:
-    """Seconds thread ``tid`` (default the main thread) has spent runnable but waiting for
-    a CPU (``/proc/self/task/TID/schedstat``, field 2), None where there is no such file."""
+    """
+    Seconds thread ``tid``.
+
+    (default the main thread) has spent runnable but waiting for a CPU
+    (``/proc/self/task/TID/schedstat``, field 2), None where there is no such file.
+    """
     tid = threading.main_thread().native_id if tid is None else tid
     try:
         with open(f'/proc/self/task/{tid}/schedstat', 'rb') as f:
@@ -116,19 +129,25 @@ STOP_SIGNALS: list[int] = []
 
 
 class _Uninterrupted:
-    """State of :func:`uninterrupted` (main thread only): nesting depth, and the stop
-    signal that arrived inside (raised when the outermost block ends)."""
+    """
+    State of :func:`uninterrupted` (main thread only).
+
+    Nesting depth, and the stop signal that arrived inside (raised when the outermost block ends).
+    """
     depth = 0
     pending: int | None = None
 
 
 @contextlib.contextmanager
 def uninterrupted():
-    """A block that a stop signal must not cut in the middle (one message into the bag:
-    an interrupted MCAP record leaves a chunk whose record lengths no longer match its
-    bytes): the KeyboardInterrupt of a SIGINT/SIGTERM that arrives inside is raised when
-    the block ends. No system call: a counter the handler reads (cheap per message).
-    Outside the main thread it only runs the block (signals are handled there)."""
+    """
+    Yield a block that a stop signal must not cut in the middle.
+
+    (one message into the bag: an interrupted MCAP record leaves a chunk whose record lengths no
+    longer match its bytes): the KeyboardInterrupt of a SIGINT/SIGTERM that arrives inside is
+    raised when the block ends. No system call: a counter the handler reads (cheap per message).
+    Outside the main thread it only runs the block (signals are handled there).
+    """
     if threading.current_thread() is not threading.main_thread():
         yield
         return
@@ -143,14 +162,17 @@ def uninterrupted():
 
 
 def _raise_interrupt(signum: int, _frame: Any) -> None:
-    """SIGINT and SIGTERM alike: the Python side of a stop request (a SIGTERM would
-    otherwise only wake rclpy, or kill the process outright before ``rclpy.init``).
-    Noted in :data:`STOP_SIGNALS`: raised inside a pybind11 call (rclpy's ``take_message``
-    converting its arguments), the KeyboardInterrupt reaches us as a RuntimeError
-    ("Unable to convert call argument"), which is then a shutdown, not a crash. Inside an
-    :func:`uninterrupted` block it is raised when the block ends. Inside a finaliser
-    (``__del__``, run by the garbage collector anywhere) an exception is printed as
-    "Exception ignored" and lost: the signal is sent again a moment later instead."""
+    """
+    SIGINT and SIGTERM alike.
+
+    The Python side of a stop request (a SIGTERM would otherwise only wake rclpy, or kill the
+    process outright before ``rclpy.init``). Noted in :data:`STOP_SIGNALS`: raised inside a
+    pybind11 call (rclpy's ``take_message`` converting its arguments), the KeyboardInterrupt
+    reaches us as a RuntimeError ("Unable to convert call argument"), which is then a shutdown, not
+    a crash. Inside an :func:`uninterrupted` block it is raised when the block ends. Inside a
+    finaliser (``__del__``, run by the garbage collector anywhere) an exception is printed as
+    "Exception ignored" and lost: the signal is sent again a moment later instead.
+    """
     STOP_SIGNALS.append(signum)
     if _Uninterrupted.depth:
         _Uninterrupted.pending = signum
@@ -179,8 +201,10 @@ def _in_finaliser(frame: Any) -> bool:
 
 
 class ExitGuard:
-    """Honour SIGINT/SIGTERM, whatever the main thread does, without ever cutting a
-    normal shutdown, whatever the load.
+    """
+    Honour SIGINT/SIGTERM, whatever the main thread does, without ever cutting a normal shutdown.
+
+    Whatever the load.
 
     ``install()`` (main thread, before ``rclpy.init``: rclpy chains to these handlers)
     makes both signals raise KeyboardInterrupt in the main thread. With ``exit_within``
@@ -268,8 +292,11 @@ class ExitGuard:
 
     def wait_effective(self, event: threading.Event, limit: float, start: float,
                        wait0: float | None) -> bool:
-        """Wait until ``event`` is set (True) or ``limit`` s have passed since ``start``
-        (monotonic) not counting the main thread's wait for a CPU since then (False)."""
+        """
+        Wait until ``event`` is set (True) or ``limit`` s have passed since ``start``.
+
+        (monotonic) not counting the main thread's wait for a CPU since then (False).
+        """
         while not event.wait(self.poll):
             elapsed = time.monotonic() - start
             w = self.runqueue_wait()
@@ -400,8 +427,12 @@ ORPHAN_EXIT = 15.0
 
 
 def process_start_time(pid: int) -> str | None:
-    """The start time of process ``pid`` (clock ticks since boot, field 22 of
-    ``/proc/PID/stat``), None when there is no such process (or no ``/proc``)."""
+    """
+    Return the start time of process ``pid``.
+
+    (clock ticks since boot, field 22 of ``/proc/PID/stat``), None when there is no such process
+    (or no ``/proc``).
+    """
     try:
         with open(f'/proc/{int(pid)}/stat', 'rb') as f:
             data = f.read()
@@ -415,14 +446,14 @@ def process_start_time(pid: int) -> str | None:
 
 
 def supervisor_token(pid: int | None = None) -> str:
-    """The value of :data:`SUPERVISOR_ENV` naming process ``pid`` (default: this one)."""
+    """Return the value of :data:`SUPERVISOR_ENV` naming process ``pid`` (default: this one)."""
     pid = os.getpid() if pid is None else int(pid)
     start = process_start_time(pid)
     return f'{pid}:{start}' if start else str(pid)
 
 
 def supervisor_alive(token: str) -> bool:
-    """True while the process ``token`` names (see :func:`supervisor_token`) runs."""
+    """Return True while the process ``token`` names (see :func:`supervisor_token`) runs."""
     pid_text, _, start = token.partition(':')
     try:
         pid = int(pid_text)
@@ -445,7 +476,8 @@ def supervisor_alive(token: str) -> bool:
 
 
 class SupervisorWatch:
-    """Stops this process when its supervisor (:data:`SUPERVISOR_ENV`) is gone.
+    """
+    Stops this process when its supervisor (:data:`SUPERVISOR_ENV`) is gone.
 
     A daemon thread checks every :data:`SUPERVISOR_POLL` s; when the supervisor is gone it
     says so on stderr and sends SIGTERM to this process (the node's normal stop: the
@@ -490,8 +522,11 @@ EXECUTORS = ('single', 'events')
 
 
 def executor_kind(env: dict | None = None) -> str:
-    """The executor :data:`EXECUTOR_ENV` names (``single`` when unset or empty); a
-    ConfigError for anything else."""
+    """
+    Return the executor :data:`EXECUTOR_ENV` names (``single`` when unset or empty).
+
+    A ConfigError for anything else.
+    """
     kind = (os.environ if env is None else env).get(EXECUTOR_ENV, '').strip().lower()
     if not kind:
         return 'single'
@@ -501,13 +536,16 @@ def executor_kind(env: dict | None = None) -> str:
 
 
 def make_executor(context, kind: str = 'single'):
-    """The executor :func:`run_node` spins: ``single`` (a SingleThreadedExecutor, what
-    ``rclpy.spin`` uses) or ``events`` (``rclpy.experimental.EventsExecutor``), of a
-    subclass whose ``__del__`` is quiet: a Ctrl-C inside rclpy's ``Executor.__init__``
-    (or a context that a signal shut down meanwhile) leaves an object without
-    ``_sigint_gc``, and rclpy's ``__del__`` would print ``Exception ignored in ...
-    no attribute '_sigint_gc'`` at exit. (No signal handler is touched here: after
-    ``rclpy.init`` that would unhook rclpy's own, which wakes the wait set.)"""
+    """
+    Return the executor :func:`run_node` spins.
+
+    ``single`` (a SingleThreadedExecutor, what ``rclpy.spin`` uses) or ``events``
+    (``rclpy.experimental.EventsExecutor``), of a subclass whose ``__del__`` is quiet: a Ctrl-C
+    inside rclpy's ``Executor.__init__`` (or a context that a signal shut down meanwhile) leaves an
+    object without ``_sigint_gc``, and rclpy's ``__del__`` would print ``Exception ignored in ...
+    no attribute '_sigint_gc'`` at exit. (No signal handler is touched here: after ``rclpy.init``
+    that would unhook rclpy's own, which wakes the wait set.)
+    """
     if kind == 'events':   # a C++ class (no Python __del__ of rclpy's, no subclass)
         # optional: rclpy.experimental (the events executor) only when it is chosen
         from rclpy.experimental import EventsExecutor
@@ -534,13 +572,16 @@ def _quiet_del(self) -> None:
 
 
 def _quiet_interrupted_tasks() -> None:
-    """A Ctrl-C's KeyboardInterrupt that lands inside rclpy's ``Task.__init__`` (the
-    executor building a task for a callback) leaves a task without ``_exception``; when the
-    collector takes it, ``Future.__del__`` fails and Python prints "Exception ignored in
-    ... AttributeError: 'Task' object has no attribute '_exception'" with a traceback.
-    That half-built task is debris of the interrupted call, nothing was lost: this drops
-    exactly that message (an AttributeError out of ``rclpy.task.Future.__del__``) and
-    passes every other unraisable exception on to the previous hook."""
+    """
+    A Ctrl-C's KeyboardInterrupt that lands inside rclpy's ``Task.__init__``.
+
+    (the executor building a task for a callback) leaves a task without ``_exception``; when the
+    collector takes it, ``Future.__del__`` fails and Python prints "Exception ignored in ...
+    AttributeError: 'Task' object has no attribute '_exception'" with a traceback. That half-built
+    task is debris of the interrupted call, nothing was lost: this drops exactly that message (an
+    AttributeError out of ``rclpy.task.Future.__del__``) and passes every other unraisable
+    exception on to the previous hook.
+    """
     previous = sys.unraisablehook
 
     def hook(unraisable) -> None:
@@ -553,8 +594,11 @@ def _quiet_interrupted_tasks() -> None:
 
 
 def _shutdown_executor(ex) -> None:
-    """Stop ``ex`` and release what it holds (its guard conditions), quietly: after this
-    the garbage collector has nothing left to do with it at exit."""
+    """
+    Stop ``ex`` and release what it holds (its guard conditions), quietly.
+
+    After this the garbage collector has nothing left to do with it at exit.
+    """
     with contextlib.suppress(Exception):
         ex.shutdown(timeout_sec=0)
     with contextlib.suppress(Exception):
@@ -565,10 +609,13 @@ def _shutdown_executor(ex) -> None:
 
 
 def spin_node(node: Node, kind: str = 'single', executor=None) -> None:
-    """Spin ``node`` until shutdown, on ``executor`` (default one of :func:`make_executor`,
-    shut down on return). ``events``: ``spin_once`` in a loop, as the EventsExecutor's
-    ``spin()`` in this rclpy build busy-loops without running callbacks, and does not
-    return after shutdown (nor on SIGTERM)."""
+    """
+    Spin ``node`` until shutdown, on ``executor``.
+
+    Default one of :func:`make_executor`, shut down on return. ``events``: ``spin_once`` in a loop,
+    as the EventsExecutor's ``spin()`` in this rclpy build busy-loops without running callbacks,
+    and does not return after shutdown (nor on SIGTERM).
+    """
     own = executor is None
     ex = make_executor(node.context, kind) if own else executor
     try:
@@ -589,8 +636,11 @@ HOLD_ENV = 'CONTINUUM_HOLD'
 
 
 def wait_for_go() -> bool:
-    """With :data:`HOLD_ENV` set: block until stdin says ``go`` (True) or closes (False).
-    Without it: True at once."""
+    """
+    With :data:`HOLD_ENV` set: block until stdin says ``go`` (True) or closes (False).
+
+    Without it: True at once.
+    """
     if os.environ.get(HOLD_ENV) != '1':
         return True
     try:
@@ -601,9 +651,11 @@ def wait_for_go() -> bool:
 
 
 class FatalNodeError(Exception):
-    """Raised from a callback when the node cannot go on (e.g. its bag cannot be
-    written): :func:`run_node` prints ``message`` on stderr, cleans up and exits with
-    ``code`` (default 3)."""
+    """
+    Raised from a callback when the node cannot go on (e.g. its bag cannot be written).
+
+    :func:`run_node` prints ``message`` on stderr, cleans up and exits with ``code`` (default 3).
+    """
 
     def __init__(self, message: str, code: int = 3) -> None:
         super().__init__(message)
@@ -611,10 +663,13 @@ class FatalNodeError(Exception):
 
 
 class EndOfRun:
-    """``exit_when_done`` (a read-only parameter of ``node``; the launch file sets it): the
-    node ends :attr:`grace` s after the run's end (the last status reaches the recorder
-    first), by the context's shutdown (exit 0) or, for a failed run, a
-    :class:`FatalNodeError` with the reason and ``failed_code``."""
+    """
+    ``exit_when_done`` (a read-only parameter of ``node``; the launch file sets it).
+
+    The node ends :attr:`grace` s after the run's end (the last status reaches the recorder first),
+    by the context's shutdown (exit 0) or, for a failed run, a :class:`FatalNodeError` with the
+    reason and ``failed_code``.
+    """
 
     def __init__(self, node: Node, grace: float, failed_code: int) -> None:
         node.declare_parameter('exit_when_done', False, ParameterDescriptor(
@@ -628,8 +683,11 @@ class EndOfRun:
         self.failure: str | None = None
 
     def schedule(self, failure: str | None = None) -> None:
-        """The run ended (``failure``: it failed for this reason): end the node in
-        :attr:`grace` s, once (nothing without ``exit_when_done``)."""
+        """
+        The run ended (``failure``: it failed for this reason).
+
+        End the node in :attr:`grace` s, once (nothing without ``exit_when_done``).
+        """
         if not self.enabled or self.timer is not None:
             return
         self.failure = failure
@@ -647,19 +705,25 @@ class EndOfRun:
 
 
 def _forget_caught_interrupt() -> None:
-    """CPython (3.11, 3.12) notes a KeyboardInterrupt that leaves any ``exec()`` of a
-    string (dataclasses, namedtuples, rosbags' generated classes, ...) even when it is
-    caught further up, and at exit then kills its own process with SIGINT (exit -2,
-    launch's "process has died") after a clean shutdown. Every ``exec()`` of a string
-    resets that note first: one of an empty string clears it."""
+    """
+    CPython (3.11, 3.12) notes a KeyboardInterrupt that leaves any ``exec()`` of a string.
+
+    (dataclasses, namedtuples, rosbags' generated classes, ...) even when it is caught further up,
+    and at exit then kills its own process with SIGINT (exit -2, launch's "process has died") after
+    a clean shutdown. Every ``exec()`` of a string resets that note first: one of an empty string
+    clears it.
+    """
     exec('')  # noqa: S102 - a constant, see the docstring
 
 
 def _ignore_stop_signals() -> None:
-    """The work is done and the interpreter exits: further SIGINT/SIGTERM (the second
-    of a terminal Ctrl-C and launch's own SIGINT) are ignored. A Python handler would not
-    do: the interpreter resets it to the default action late in its exit, and a signal
-    then would kill the process (exit -2, "process has died") after a clean shutdown."""
+    """
+    The work is done and the interpreter exits.
+
+    Further SIGINT/SIGTERM (the second of a terminal Ctrl-C and launch's own SIGINT) are ignored. A
+    Python handler would not do: the interpreter resets it to the default action late in its exit,
+    and a signal then would kill the process (exit -2, "process has died") after a clean shutdown.
+    """
     if threading.current_thread() is not threading.main_thread():
         return
     for sig in (signal.SIGINT, signal.SIGTERM):
@@ -668,10 +732,13 @@ def _ignore_stop_signals() -> None:
 
 
 class _Stopper:
-    """The clean-up, once, in Jazzy's order, whatever interrupts it: the executor shut
-    down (its guard conditions released), the node destroyed (the recorder closes its bag
-    there), ``rclpy.try_shutdown()``; then the exit guard is disarmed and later stop
-    signals are ignored."""
+    """
+    The clean-up, once, in Jazzy's order, whatever interrupts it.
+
+    The executor shut down (its guard conditions released), the node destroyed (the recorder closes
+    its bag there), ``rclpy.try_shutdown()``; then the exit guard is disarmed and later stop
+    signals are ignored.
+    """
 
     def __init__(self, guard: ExitGuard | None = None) -> None:
         self.guard = guard or ExitGuard()
@@ -717,13 +784,14 @@ class _Stopper:
         sys.stderr.flush()
         return TeardownExit(TEARDOWN_EXIT, (
             f'[{name}] the DDS teardown is still running {TEARDOWN_EXIT - 1:g} s after it '
-            'began (a middleware shutdown hang; the node\'s own work was finished): it ends '
+            "began (a middleware shutdown hang; the node's own work was finished): it ends "
             'with exit code 0 in 1 s. Last C error'))
 
 
 def run_node(node_factory: Callable[[], Node], args: list[str] | None = None,
              exit_within: float | None = None) -> None:
-    """Jazzy-style main: init, create the node, spin until Ctrl-C / SIGTERM / shutdown.
+    """
+    Jazzy-style main: init, create the node, spin until Ctrl-C / SIGTERM / shutdown.
 
     ``node_factory()`` builds the node (a Node subclass is fine); it spins on its own
     executor (:func:`make_executor`). On every exit path the executor is shut down, then

@@ -30,7 +30,7 @@ __all__ = ['NS_PER_S', 'step_ns', 'stamp_from_step', 'stamp_to_ns', 'step_from_s
 
 
 def stamp_from_step(k: int, rate: float) -> Time:
-    """The stamp of step ``k`` (simulated time ``t_k = k / rate`` [s], ``rate`` in Hz)."""
+    """Return the stamp of step ``k`` (simulated time ``t_k = k / rate`` [s], ``rate`` in Hz)."""
     ns = step_ns(k, rate)
     return Time(sec=ns // NS_PER_S, nanosec=ns % NS_PER_S)
 
@@ -40,6 +40,9 @@ stamp_to_ns = stamp_ns
 
 
 def step_from_stamp(stamp: Any, rate: float) -> int:
-    """The step ``k`` nearest to ``stamp`` (inverse of :func:`stamp_from_step`, no grid
-    check: :func:`wire.nearest_step`)."""
+    """
+    Return the step ``k`` nearest to ``stamp``.
+
+    Inverse of :func:`stamp_from_step`, no grid check: :func:`wire.nearest_step`.
+    """
     return nearest_step(stamp_ns(stamp), rate)

@@ -12,9 +12,12 @@
 # See the License for the specific language governing permissions and
 # limitations under the License.
 
-"""A node's ``state_file`` (start-up only, outside the table; the bringup sets it): its
-state saved after every step (:class:`continuum_control.core.resume.StateFile`), so that
-a restarted process continues the run. The plant and the estimator use it."""
+"""
+A node's ``state_file`` (start-up only, outside the table; the bringup sets it).
+
+Its state saved after every step (:class:`continuum_control.core.resume.StateFile`), so that a
+restarted process continues the run. The plant and the estimator use it.
+"""
 from __future__ import annotations
 
 from typing import Any, Callable
@@ -24,10 +27,13 @@ from rcl_interfaces.msg import ParameterDescriptor, ParameterType
 
 
 class NodeStateFile:
-    """``node``'s ``state_file`` parameter, declared here (``what``: what is saved;
-    ``why``: what a restart gains, for its description) and the file for ``cfg``;
-    :attr:`file` None when it is '' (off). A failed save is logged (the first and every
-    1000th) and counted in :attr:`errors`; the run goes on."""
+    """
+    ``node``'s ``state_file`` parameter, declared here.
+
+    (``what``: what is saved; ``why``: what a restart gains, for its description) and the file for
+    ``cfg``; :attr:`file` None when it is '' (off). A failed save is logged (the first and every
+    1000th) and counted in :attr:`errors`; the run goes on.
+    """
 
     def __init__(self, node: Any, cfg: Any, what: str, why: str) -> None:
         node.declare_parameter('state_file', '', ParameterDescriptor(

@@ -12,7 +12,8 @@
 # See the License for the specific language governing permissions and
 # limitations under the License.
 
-"""The reference generator: ``reference`` x_d [m] for every measurement, and the whole path.
+"""
+The reference generator: ``reference`` x_d [m] for every measurement, and the whole path.
 
 At start it publishes ``reference_path`` (latched, one lap, frame task). For each ``tip``
 with stamp t_k it publishes ``reference`` stamped t_k with

@@ -12,9 +12,11 @@
 # See the License for the specific language governing permissions and
 # limitations under the License.
 
-"""Node ``viewer``: the run as RViz and Foxglove show it (issue #23, item 5), with nothing
-else running: ``visualization_msgs/MarkerArray`` on ``visualization_marker_array``, in
-frame ``base`` (RViz: fixed frame ``base``), at ``view_rate`` [Hz] (wall clock):
+"""
+Node ``viewer``: the run as RViz and Foxglove show it (issue #23, item 5).
+
+With nothing else running: ``visualization_msgs/MarkerArray`` on ``visualization_marker_array``, in
+frame ``base`` (RViz: fixed frame ``base``), at ``view_rate`` [Hz] (wall clock).
 
 - ``backbone``: the backbone centre line (LINE_STRIP) of the newest ``backbone_shape``;
 - ``tip``: the measured tip (SPHERE, blue);
@@ -71,7 +73,7 @@ FOXGLOVE_TENSIONS = '/continuum/tensions'
 
 
 def task_to_base(x: np.ndarray, L: float) -> np.ndarray:
-    """A task point (2,) planar ``[x_lat, x_ax]`` or (3,) spatial [m] in frame base (3,)."""
+    """Return a task point (2,) planar ``[x_lat, x_ax]`` or (3,) spatial [m] in frame base (3,)."""
     x = np.asarray(x, dtype=float)
     if len(x) == 2:
         return np.array([x[0], 0.0, L + x[1]])
@@ -99,7 +101,7 @@ class ViewerNode(Node):
             integer_range=[IntegerRange(from_value=0, to_value=65535)]))
         self.declare_parameter('foxglove_host', '127.0.0.1', ParameterDescriptor(
             type=ParameterType.PARAMETER_STRING, read_only=True,
-            description='the Foxglove server\'s address (0.0.0.0: every interface)'))
+            description="the Foxglove server's address (0.0.0.0: every interface)"))
         rate = float(self.get_parameter('view_rate').value)
         self.L = float(self.cfg['backbone_length'])
         self.m, self.n = self.cfg.m, self.cfg.n_act
@@ -179,7 +181,7 @@ class ViewerNode(Node):
         self.tf_pub.publish(TFMessage(transforms=[t]))
 
     def tip_transform(self) -> TransformStamped | None:
-        """``base`` -> :data:`TIP_FRAME` at the measured tip (None: no tip yet)."""
+        """Return ``base`` -> :data:`TIP_FRAME` at the measured tip (None: no tip yet)."""
         if self.tip is None:
             return None
         t = TransformStamped()
@@ -192,7 +194,7 @@ class ViewerNode(Node):
         return t
 
     def _foxglove_server(self):
-        """The Foxglove WebSocket server of ``foxglove_port`` (None: off, or no package)."""
+        """Return the Foxglove WebSocket server of ``foxglove_port`` (None: off, or no package)."""
         port = int(self.get_parameter('foxglove_port').value)
         if port <= 0:
             return None
@@ -212,7 +214,7 @@ class ViewerNode(Node):
         return server
 
     def _foxglove_log(self) -> None:
-        """The scene and the tensions on the Foxglove server's channels."""
+        """Return the scene and the tensions on the Foxglove server's channels."""
         # optional: foxglove-sdk, only with a server (_foxglove_server imported it)
         import foxglove
 
@@ -257,7 +259,7 @@ class ViewerNode(Node):
         super().destroy_node()
 
     def markers(self) -> MarkerArray:
-        """The MarkerArray of what was received last (see the module docstring)."""
+        """Return the MarkerArray of what was received last (see the module docstring)."""
         out = MarkerArray()
         stamp = self.get_clock().now().to_msg()
 

@@ -12,8 +12,10 @@
 # See the License for the specific language governing permissions and
 # limitations under the License.
 
-"""The fault suite: hostile-but-realistic probes of the package, each with the safe
-outcome it must have (issue #9).
+"""
+The fault suite: hostile-but-realistic probes of the package.
+
+Each with the safe outcome it must have (issue #9).
 
 A probe is a function registered with :func:`probe`. It gets a fresh temporary
 directory and returns an :class:`Outcome`: whether the safe outcome was observed, and a
@@ -37,8 +39,11 @@ from typing import Callable
 
 @dataclass(frozen=True)
 class Outcome:
-    """What a probe saw: ``ok`` is True when the safe outcome was observed;
-    ``observed`` says what happened in one short line (shown in the table)."""
+    """
+    What a probe saw: ``ok`` is True when the safe outcome was observed.
+
+    ``observed`` says what happened in one short line (shown in the table).
+    """
     ok: bool
     observed: str
 
@@ -53,7 +58,7 @@ class Probe:
     ros: bool = False            # starts rclpy nodes in this process
 
     @property
-    def id(self) -> str:
+    def id(self) -> str:  # noqa: A003 (the probe's id, as pytest's ids)
         return f'{self.area}/{self.name}'
 
 

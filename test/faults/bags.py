@@ -12,12 +12,14 @@
 # See the License for the specific language governing permissions and
 # limitations under the License.
 
-"""Fault probes of the ``bags`` area (issue #9 item 4, the reader side): honest bags and
-scores. A stray message on a stamp is not scored in place of the one the nodes used, and
-the duplicates are reported; a value that cannot be scored is counted, not dropped; the
-bounds are those in force at each step; a bag cut short, damaged or split over files
-says what was recovered; a file that is no bag is refused in one line, without hanging;
-figures are drawn from the finite data."""
+"""
+Fault probes of the ``bags`` area (issue #9 item 4, the reader side): honest bags and scores.
+
+A stray message on a stamp is not scored in place of the one the nodes used, and the duplicates are
+reported; a value that cannot be scored is counted, not dropped; the bounds are those in force at
+each step; a bag cut short, damaged or split over files says what was recovered; a file that is no
+bag is refused in one line, without hanging; figures are drawn from the finite data.
+"""
 from __future__ import annotations
 
 import contextlib
@@ -45,14 +47,17 @@ SAMPLE_MCAP = next(SAMPLE.glob('*.mcap'))
 
 @functools.lru_cache(maxsize=2)
 def _log(timing: str = 'lockstep'):
-    """One short in-process run (square, surrogate J, 300 steps), shared by the probes;
-    ``timing``: what its bag says (realtime: the plant steps whether answered or not, so
-    a measured step without a status is one the controller did not answer)."""
+    """
+    One short in-process run (square, surrogate J, 300 steps), shared by the probes.
+
+    ``timing``: what its bag says (realtime: the plant steps whether answered or not, so a measured
+    step without a status is one the controller did not answer).
+    """
     from continuum_control.core import params
     from continuum_control.core.loop import run_closed_loop
 
-    return run_closed_loop(params.validate(dict(path='square', max_steps=300,
-                                                jacobian_init='surrogate', timing=timing)))
+    return run_closed_loop(params.validate({'path': 'square', 'max_steps': 300,
+                                            'jacobian_init': 'surrogate', 'timing': timing}))
 
 
 def _bag(tmp: Path, name: str = 'src', log=None) -> Path:
@@ -299,8 +304,12 @@ def live_tau_max(tmp_path: Path) -> Outcome:
 # --------------------------------------------------------------------------------------
 
 def _killed_recorder_bag(tmp_path: Path):
-    """A bag as a killed recorder leaves it: flushed (provisional end: footer, no summary)
-    and never closed. Returns (bag dir, sink) (close the sink when done)."""
+    """
+    Return a bag as a killed recorder leaves it.
+
+    Flushed (provisional end: footer, no summary) and never closed. Returns (bag dir, sink) (close
+    the sink when done).
+    """
     from continuum_control.bag import BagSink
     from rosbags.rosbag2 import Reader
 
@@ -349,7 +358,7 @@ def replay_beside_a_live_run(tmp_path: Path) -> Outcome:
     import numpy as np
     import rclpy
 
-    cfg = params.validate(dict(path='square', max_steps=150, jacobian_init='surrogate'))
+    cfg = params.validate({'path': 'square', 'max_steps': 150, 'jacobian_init': 'surrogate'})
     log = run_closed_loop(cfg)
     ctx = rclpy.Context()
     rclpy.init(context=ctx)
@@ -629,7 +638,7 @@ def stray_tip_live(tmp_path: Path) -> Outcome:
     from rclpy.parameter import Parameter
     from sensor_msgs.msg import JointState
 
-    cfg = params.validate(dict(path='square', max_steps=160, jacobian_init='surrogate'))
+    cfg = params.validate({'path': 'square', 'max_steps': 160, 'jacobian_init': 'surrogate'})
     overrides = [Parameter('output_dir', value=str(tmp_path)),
                  Parameter('run_name', value='stray'), Parameter('flush_period', value=0.2)]
     for name, v in cfg.items():
@@ -996,7 +1005,7 @@ def restarted_recorder_late_status(tmp_path: Path) -> Outcome:
 
 
 @probe('bags', 'bringup-verdict-kept',
-       "a run the bringup ended FAILED (a controller fault at step 275 of 1096) whose data "
+       'a run the bringup ended FAILED (a controller fault at step 275 of 1096) whose data '
        "look fine: analyze reads the bringup's result from the bag, says FAILED with its "
        'reason and exits 1; a bag the bringup passed stays as it scores')
 def bringup_verdict_kept(tmp_path: Path) -> Outcome:

@@ -12,10 +12,12 @@
 # See the License for the specific language governing permissions and
 # limitations under the License.
 
-"""Fault probes of the command line and the config handling (issue #9 item 5): no
-traceback, no silent misread. Every refusal must be one short line on stderr with exit
-code 2, before anything starts; every ``--config`` section that rcl would apply to a node
-applies, and two sections that give one parameter different values are refused.
+"""
+Fault probes of the command line and the config handling (issue #9 item 5).
+
+No traceback, no silent misread. Every refusal must be one short line on stderr with exit code 2,
+before anything starts; every ``--config`` section that rcl would apply to a node applies, and two
+sections that give one parameter different values are refused.
 
 The probes call the real entry points (``main(argv)``) in this process, except the
 node's own ``--ros-args --params-file`` (one process probe, two short node starts).
@@ -45,8 +47,11 @@ MAX_ERR = 400
 # --------------------------------------------------------------------------------------
 
 def run_main(main: Callable, argv: Sequence[str]) -> tuple[object, str, str | None]:
-    """``main(argv)`` with stdout/stderr captured: (exit code, stderr, the exception's
-    last line when it raised instead of returning)."""
+    """
+    ``main(argv)`` with stdout/stderr captured.
+
+    Exit code, stderr, the exception's last line when it raised instead of returning.
+    """
     err, out = io.StringIO(), io.StringIO()
     code: object = None
     raised = None
@@ -63,8 +68,11 @@ def run_main(main: Callable, argv: Sequence[str]) -> tuple[object, str, str | No
 
 def refusal(code: object, err: str, raised: str | None, mention: Sequence[str] = ()
             ) -> Outcome:
-    """The safe outcome of a bad input: exit 2, one line on stderr (short, no
-    traceback) that names each of ``mention``."""
+    """
+    Return the safe outcome of a bad input.
+
+    Exit 2, one line on stderr (short, no traceback) that names each of ``mention``.
+    """
     lines = [ln for ln in err.splitlines() if ln.strip()]
     first = lines[0] if lines else ''
     if raised:
@@ -81,9 +89,12 @@ def refused(main: Callable, argv: Sequence[str], mention: Sequence[str] = ()) ->
 
 
 def bomb_text(levels: int = 9, width: int = 9, flow: bool = False) -> str:
-    """A billion-laughs document (``width ** levels`` nodes once expanded). ``flow``:
-    one flow sequence (a ``--set`` value); else a params file whose controller section
-    holds the anchors as parameters and ``tau_max`` as the last alias."""
+    """
+    Return a billion-laughs document (``width ** levels`` nodes once expanded).
+
+    ``flow``: one flow sequence (a ``--set`` value); else a params file whose controller section
+    holds the anchors as parameters and ``tau_max`` as the last alias.
+    """
     if flow:
         parts = ['&a0 [' + ', '.join(['lol'] * width) + ']']
         for i in range(1, levels):
@@ -380,8 +391,11 @@ def _report_dir(tmp: Path) -> Outcome:
 # --------------------------------------------------------------------------------------
 
 def node_refusal(tmp: Path, text: str, node: str = 'controller') -> tuple[Outcome, str]:
-    """Start ``node`` as ``ros2 run`` does (``python -m``) with a params file holding
-    ``text``; the outcome of its refusal (exit 2, one line of ours, no traceback)."""
+    """
+    Start ``node`` as ``ros2 run`` does (``python -m``) with a params file holding ``text``.
+
+    The outcome of its refusal (exit 2, one line of ours, no traceback).
+    """
     from continuum_control.executables import EXECUTABLES
 
     f = tmp / f'{node}-{abs(hash(text)) % 10_000}.yaml'

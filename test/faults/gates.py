@@ -12,7 +12,8 @@
 # See the License for the specific language governing permissions and
 # limitations under the License.
 
-"""Fault probes of the plausibility gates (issue #9 item 1).
+"""
+Fault probes of the plausibility gates (issue #9 item 1).
 
 Most probes share one lockstep run of the four nodes in one process
 (:class:`InProcessGraph`, surrogate plant, probe, measured K) into which a stray node
@@ -60,7 +61,7 @@ def _counts(values: dict) -> dict:
 
 @functools.lru_cache(maxsize=1)
 def _shared_run():
-    """The shared run: what each probe reads (a dict; 'error' when it could not run)."""
+    """Return the shared run: what each probe reads (a dict; 'error' when it could not run)."""
     from continuum_control.core import params
     from continuum_control.core.paths import path_for
     from continuum_control.core.status import StepCode
@@ -71,8 +72,8 @@ def _shared_run():
     from rclpy.node import Node
     from std_msgs.msg import String
 
-    cfg = params.validate(dict(path='circle', max_steps=STEPS, estimate_stiffness=True,
-                               measurement_timeout=2.0))
+    cfg = params.validate({'path': 'circle', 'max_steps': STEPS, 'estimate_stiffness': True,
+                           'measurement_timeout': 2.0})
     lim = cfg.arr('actuator_step_max') if 'actuator_step_max' in cfg else cfg.arr('dy_max')
 
     class Stray(Node):
@@ -229,21 +230,21 @@ def _shared_run():
             plant_counts = dict(getattr(getattr(plant.guard, 'rejections', None),
                                         'counts', {}))
             est_J = [s for k, s in sorted(m.est.items()) if s.J is not None]
-            out = dict(
-                done=done, failed=m.failed, last_step=m.last_step, track_start=ts,
-                not_solved=sum(1 for c in codes if c == StepCode.HELD_NOT_SOLVED),
-                held_bad=sum(1 for c in codes if c == StepCode.HELD_BAD_INPUT),
-                dev_max=float(dev.max()) if len(dev) else float('nan'),
-                dev_mean=float(dev.mean()) if len(dev) else float('nan'),
-                inside=inside, y_max=float(np.abs(ys - y0).max()) if len(ys) else 0.0,
-                ctrl=_counts(last.values) if last is not None else {},
-                ctrl_last=(last.values.get('rejected_last', '') if last else ''),
-                est=_counts(stray.est_values), plant=plant_counts,
-                plant_refused=int(getattr(plant, 'refused', 0)),
-                est_inits=sum(1 for s in m.est.values() if s.code == 4),
-                est_J_max=max(float(np.abs(s.J).max()) for s in est_J) if est_J else 0.0,
-                plant_report=stray.plant_report,
-                sent=dict(stray.sent), wall=time.monotonic() - t0)
+            out = {
+                'done': done, 'failed': m.failed, 'last_step': m.last_step, 'track_start': ts,
+                'not_solved': sum(1 for c in codes if c == StepCode.HELD_NOT_SOLVED),
+                'held_bad': sum(1 for c in codes if c == StepCode.HELD_BAD_INPUT),
+                'dev_max': float(dev.max()) if len(dev) else float('nan'),
+                'dev_mean': float(dev.mean()) if len(dev) else float('nan'),
+                'inside': inside, 'y_max': float(np.abs(ys - y0).max()) if len(ys) else 0.0,
+                'ctrl': _counts(last.values) if last is not None else {},
+                'ctrl_last': (last.values.get('rejected_last', '') if last else ''),
+                'est': _counts(stray.est_values), 'plant': plant_counts,
+                'plant_refused': int(getattr(plant, 'refused', 0)),
+                'est_inits': sum(1 for s in m.est.values() if s.code == 4),
+                'est_J_max': max(float(np.abs(s.J).max()) for s in est_J) if est_J else 0.0,
+                'plant_report': stray.plant_report,
+                'sent': dict(stray.sent), 'wall': time.monotonic() - t0}
             # what each case added: counts from its injection to the next case's
             order = sorted(stray.snaps, key=lambda c: CASES[c])
             ends = [stray.snaps[c] for c in order[1:]] + [stray.snap()]
@@ -262,7 +263,11 @@ def _shared_run():
 
 
 def _run_ok(r: dict) -> tuple[bool, str]:
-    """The common outcome: completed, nothing unsolved, deviation small, inside the travel."""
+    """
+    Return the common outcome.
+
+    Completed, nothing unsolved, deviation small, inside the travel.
+    """
     if 'error' in r:
         return False, 'run raised ' + r['error']
     ok = (r['done'] and not r['failed'] and r['not_solved'] == 0 and r['inside']
@@ -274,8 +279,11 @@ def _run_ok(r: dict) -> tuple[bool, str]:
 
 
 def _graph_probe(case: str, where: str, gate: str):
-    """The shared run seen from ``case``: the common outcome and ``gate`` counted in the
-    status of ``where`` (ctrl, est, plant)."""
+    """
+    Return the shared run seen from ``case``.
+
+    The common outcome and ``gate`` counted in the status of ``where`` (ctrl, est, plant).
+    """
     r = _shared_run()
     ok, text = _run_ok(r)
     if 'error' in r:
@@ -428,8 +436,8 @@ def _est_update(tmp_path):
     from continuum_control.core.estimator import ModelEstimator
     from continuum_control.core.params import validate
     from continuum_control.core.probe import surrogate_jacobian
-    cfg = validate(dict(estimate_stiffness=True, alpha_j=1.0, dj_max=10.0, alpha_k=1.0,
-                        dk_max=10.0))
+    cfg = validate({'estimate_stiffness': True, 'alpha_j': 1.0, 'dj_max': 10.0, 'alpha_k': 1.0,
+                    'dk_max': 10.0})
     J0, K0 = surrogate_jacobian(cfg)
     me = ModelEstimator(cfg)
     me.initialise(J0, K0)
@@ -453,7 +461,7 @@ def _probe_j0(tmp_path):
     import rclpy
 
     try:
-        cfg = params.validate(dict(path='circle', max_steps=50, jacobian_cond_max=1.0))
+        cfg = params.validate({'path': 'circle', 'max_steps': 50, 'jacobian_cond_max': 1.0})
     except params.ConfigError as e:
         return check(False, f'no such gate: {e}'[:200])
     ctx = rclpy.context.Context()
@@ -481,13 +489,16 @@ def _probe_j0(tmp_path):
 
 def late_command_run(lag: int = 1, rate: float = 50.0, steps: int = 300,
                      path: str = 'circle') -> dict:
-    """A realtime graph in one process whose every command reaches the plant ``lag``
-    ticks late: the controller publishes on ``command_late`` (remapped), a relay holds
-    each command until the plant has published the measurement ``lag`` steps after the
-    one it answers, then sends it on ``command``. Returns the run's facts: done, the
-    measured tensions' range [N], the steps with a tension more than 0.05 N outside
-    [tau_min, tau_max], the mean tracking error [mm] of the second half (the tip against
-    the reference it was commanded towards), the commands the plant took late."""
+    """
+    Return a realtime graph in one process: every command reaches the plant ``lag`` ticks late.
+
+    The controller publishes on ``command_late`` (remapped), a relay holds each command until the
+    plant has published the measurement ``lag`` steps after the one it answers, then sends it on
+    ``command``. Returns the run's facts: done, the measured tensions' range [N], the steps with a
+    tension more than 0.05 N outside [tau_min, tau_max], the mean tracking error [mm] of the second
+    half (the tip against the reference it was commanded towards), the commands the plant took
+    late.
+    """
     from continuum_control.core import params
     from continuum_control.nodes import protocol
     from continuum_control.nodes.graph import InProcessGraph, make_node
@@ -496,8 +507,8 @@ def late_command_run(lag: int = 1, rate: float = 50.0, steps: int = 300,
     from rclpy.parameter import Parameter
     from sensor_msgs.msg import JointState
 
-    cfg = params.validate(dict(path=path, timing='realtime', rate=rate, max_steps=steps,
-                               jacobian_init='surrogate'))
+    cfg = params.validate({'path': path, 'timing': 'realtime', 'rate': rate, 'max_steps': steps,
+                           'jacobian_init': 'surrogate'})
 
     def step_of(stamp) -> int:
         return round((stamp.sec * 1_000_000_000 + stamp.nanosec) * rate / 1e9)
@@ -539,9 +550,9 @@ def late_command_run(lag: int = 1, rate: float = 50.0, steps: int = 300,
     finally:
         rclpy.try_shutdown(context=ctx)
     lo, hi = float(cfg['tau_min']), float(cfg['tau_max'])
-    return dict(done=bool(done), tau_min=float(tau.min()), tau_max=float(tau.max()),
-                outside=int(np.sum((tau < lo - 0.05) | (tau > hi + 0.05))), bounds=(lo, hi),
-                error_mm=1e3 * err, late=int(late), steps=len(tau))
+    return {'done': bool(done), 'tau_min': float(tau.min()), 'tau_max': float(tau.max()),
+            'outside': int(np.sum((tau < lo - 0.05) | (tau > hi + 0.05))), 'bounds': (lo, hi),
+            'error_mm': 1e3 * err, 'late': int(late), 'steps': len(tau)}
 
 
 @probe(AREA, 'realtime-every-command-late', 'realtime, every command one tick late (a '

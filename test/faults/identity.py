@@ -12,7 +12,8 @@
 # See the License for the specific language governing permissions and
 # limitations under the License.
 
-"""Fault probes, area ``identity`` (issue #9 item 2): one run, one graph.
+"""
+Fault probes, area ``identity`` (issue #9 item 2): one run, one graph.
 
 A stray node (its own name, or the owner's name copied with its announced run id and
 instance token) publishes into a lockstep :class:`InProcessGraph` at one step of the
@@ -47,7 +48,7 @@ ROOT = Path(__file__).resolve().parent.parent.parent
 def _cfg(**values):
     from continuum_control.core import params
 
-    return params.validate(dict(dict(path='square', max_steps=60), **values))
+    return params.validate(dict({'path': 'square', 'max_steps': 60}, **values))
 
 
 class _Stray:
@@ -65,9 +66,13 @@ class _Stray:
 
 
 def _stray_run(cfg, topics, at_step, act, *, observer=False, name='stray', timeout=60.0):
-    """Run ``cfg`` in a lockstep graph; when the controller has answered ``at_step``,
-    ``act(stray, graph, observer)`` once. Returns (graph nodes' state, monitor, the
-    closed-loop log, observer facts) after the run; the graph is closed."""
+    """
+    Run ``cfg`` in a lockstep graph.
+
+    When the controller has answered ``at_step``, ``act(stray, graph, observer)`` once. Returns
+    (graph nodes' state, monitor, the closed-loop log, observer facts) after the run; the graph is
+    closed.
+    """
     from continuum_control.core.loop import run_closed_loop
     from continuum_control.nodes.graph import InProcessGraph
     import rclpy
@@ -129,17 +134,17 @@ def _stray_run(cfg, topics, at_step, act, *, observer=False, name='stray', timeo
             facts['finished'] = finished
             facts['sent'] = sent['done']
             facts['nodes'] = {
-                n: dict(counts=dict(node.guard.counts), reasons=dict(node.guard.last_reason),
-                        seen=sorted(getattr(getattr(node, 'ident', None), 'seen_intruders',
-                                            ())))
+                n: {'counts': dict(node.guard.counts), 'reasons': dict(node.guard.last_reason),
+                    'seen': sorted(getattr(getattr(node, 'ident', None), 'seen_intruders',
+                                           ()))}
                 for n, node in g.nodes.items()}
             facts['plant_done'] = g.nodes['plant'].run_done
             facts['plant_k'] = g.nodes['plant'].k
             facts['ctrl_status'] = [st for st in mon.status_log if _real(st, ctrl)]
             if obs is not None:
                 obs.spin(0.5)
-                facts['obs'] = dict(done=obs.done, failed=obs.failed, step=obs.step,
-                                    dropped=dict(getattr(obs, 'dropped', {})))
+                facts['obs'] = {'done': obs.done, 'failed': obs.failed, 'step': obs.step,
+                                'dropped': dict(getattr(obs, 'dropped', {}))}
             g.executor.remove_node(stray.node)
             stray.node.destroy_node()
     finally:
@@ -150,8 +155,11 @@ def _stray_run(cfg, topics, at_step, act, *, observer=False, name='stray', timeo
 
 
 def _real(st, ctrl) -> bool:
-    """A status of the graph's controller (not the stray's): its instance token; before
-    there were tokens, any status not saying 'stray'."""
+    """
+    Return a status of the graph's controller (not the stray's): its instance token.
+
+    Before there were tokens, any status not saying 'stray'.
+    """
     ident = getattr(ctrl, 'ident', None)
     if ident is None:
         return st.reason != 'stray'
@@ -159,7 +167,7 @@ def _real(st, ctrl) -> bool:
 
 
 def _same_as_loop(mon, log) -> tuple[bool, str]:
-    """The graph's tips and commands are the in-process loop's (1e-9 m, 1e-12 m)."""
+    """Return the graph's tips and commands are the in-process loop's (1e-9 m, 1e-12 m)."""
     N = len(log)
     x, dy = mon.series(N)
     if np.isnan(x).any() or np.isnan(dy).any():
@@ -182,7 +190,7 @@ def _stamp(k):
 
 
 def _copy_identity(g, values: dict) -> dict:
-    """The controller's run id and instance token copied (they are announced)."""
+    """Return the controller's run id and instance token copied (they are announced)."""
     ident = getattr(g.nodes['controller'], 'ident', None)
     if ident is None:
         return dict(values)
@@ -259,7 +267,7 @@ def stray_done(tmp_path):
                      f'{facts["nodes"]["plant"]["counts"]}; {how}')
 
 
-@probe(AREA, 'done-before-complete', 'a DONE carrying the controller\'s own run id and '
+@probe(AREA, 'done-before-complete', "a DONE carrying the controller's own run id and "
        'instance, before the path can be complete, is dropped by the observer and the '
        'plant', ros=True)
 def done_before_complete(tmp_path):
@@ -315,7 +323,7 @@ def stray_probe_failed(tmp_path):
 
 
 @probe(AREA, 'stray-j0', 'a controller/status carrying J0 mid-run (a stray echo of the '
-       'real status with J0 added, then one with the controller\'s copied identity) does '
+       "real status with J0 added, then one with the controller's copied identity) does "
        'not re-initialise the estimator', ros=True)
 def stray_j0(tmp_path):
     from continuum_control.nodes import protocol
@@ -352,7 +360,7 @@ def stray_j0(tmp_path):
                  f'{how}')
 
 
-@probe(AREA, 'stale-status', 'a jacobian_estimator/status with the owner\'s copied '
+@probe(AREA, 'stale-status', "a jacobian_estimator/status with the owner's copied "
        'identity but a stamp 250 steps old is dropped as stale; the run equals the loop',
        ros=True)
 def stale_status(tmp_path):
@@ -427,7 +435,7 @@ def tip_other_frame(tmp_path):
 
 
 @probe(AREA, 'second-trajectory', 'a second node publishing references (each real one '
-       'echoed 5 mm off) is named once in the controller\'s log and status (intruders); '
+       "echoed 5 mm off) is named once in the controller's log and status (intruders); "
        'its duplicates are dropped and the run equals the loop', ros=True)
 def second_trajectory(tmp_path):
     from continuum_control.nodes import protocol
@@ -457,7 +465,7 @@ def second_trajectory(tmp_path):
 
 @probe(AREA, 'foreign-clock-not-recorded', 'another process publishing /clock beside a '
        'recorded lockstep run (ticks at 0, 2e9 s and a 1e6 s jump, 3 per step): the bag '
-       'holds only the run\'s own ticks, metadata counts the others and names their '
+       "holds only the run's own ticks, metadata counts the others and names their "
        'publisher, the analysis says so, and the run equals the loop', ros=True)
 def foreign_clock_not_recorded(tmp_path):
     from builtin_interfaces.msg import Time
@@ -517,7 +525,7 @@ def foreign_clock_not_recorded(tmp_path):
     ok = done and same and within and refused > 0 and '/lab/simulator' in note
     return check(ok, f'{sent[0]} foreign ticks sent, {refused} refused by the recorder; '
                  f'the bag holds {len(stamps)} ticks, '
-                 + ('one per plant step, at its stamps' if within else 'NOT the plant\'s')
+                 + ('one per plant step, at its stamps' if within else "NOT the plant's")
                  + f'; analysis: "{note[:90]}"; {how}')
 
 

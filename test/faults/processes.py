@@ -12,11 +12,14 @@
 # See the License for the specific language governing permissions and
 # limitations under the License.
 
-"""Fault probes of the ``processes`` area (issue #9 item 3, and the recorder's share of
-item 4): a bringup killed outright leaves no node behind; a node killed under the bringup
-is restarted and rejoins; a restarted recorder continues the same bag; a flood on one
-topic costs the bag no other message (or the recorder counts what it lost); a bag that
-cannot be written fails the run, and what was written stays readable."""
+"""
+Fault probes of the ``processes`` area.
+
+(issue #9 item 3, and the recorder's share of item 4): a bringup killed outright leaves no node
+behind; a node killed under the bringup is restarted and rejoins; a restarted recorder continues
+the same bag; a flood on one topic costs the bag no other message (or the recorder counts what it
+lost); a bag that cannot be written fails the run, and what was written stays readable.
+"""
 from __future__ import annotations
 
 import errno
@@ -107,8 +110,12 @@ class Bringup:
         self.finish(10)
 
     def node_pids(self) -> dict[str, int]:
-        """Node name -> PID of the process running it (the deepest process whose command
-        line names the run's params file and ends the node's command)."""
+        """
+        Node name -> PID of the process running it.
+
+        The deepest process whose command line names the run's params file and ends the node's
+        command.
+        """
         out: dict[str, int] = {}
         for pid in _processes_using(str(self.out)):
             words = procs.cmdline(pid)
@@ -138,9 +145,11 @@ def _run_dir(out: Path) -> Path | None:
 
 
 def _last_step(out: Path, rate: float = 100.0) -> int:
-    """The highest step the controller commanded, as far as the run's bag has it (-1:
-    none); a stalled graph re-publishes measurements, so counts alone do not show
-    progress."""
+    """
+    Return the highest step the controller commanded, as far as the run's bag has it (-1: none).
+
+    A stalled graph re-publishes measurements, so counts alone do not show progress.
+    """
     import struct
 
     from continuum_control.bag import BagError, iter_raw
@@ -164,9 +173,12 @@ OUTPUT = {'trajectory': 'reference', 'jacobian_estimator': 'jacobian_estimator/s
 
 
 def _rejoined(out: Path, name: str, after: int, more: int = 40) -> bool:
-    """``name``, restarted at step ``after``, does its work again: its per-step output
-    reaches step ``after + more`` (the estimator's status with a Jacobian update, not
-    'waiting'; the recorder's new file holds the commands)."""
+    """
+    ``name``, restarted at step ``after``, does its work again.
+
+    Its per-step output reaches step ``after + more`` (the estimator's status with a Jacobian
+    update, not 'waiting'; the recorder's new file holds the commands).
+    """
     import struct
 
     from continuum_control.bag import BagError, iter_raw
@@ -225,7 +237,7 @@ def _wait_tip(out: Path, count: int, timeout: float) -> bool:
 #: executable as ``ros2 run`` does, whatever the install (``executables.command``: the
 #: package's prefix on AMENT_PREFIX_PATH, a colcon install; the venv's
 #: lib/continuum_control; else ``python -m`` of the executables table).
-FAKE_ROS2 = '''#!{python}
+FAKE_ROS2 = """#!{python}
 import os, subprocess, sys
 from continuum_control.executables import command
 pkg, name, args = sys.argv[2], sys.argv[3], sys.argv[4:]
@@ -234,7 +246,7 @@ cmd = command(name, args)
 if name in ('plant', 'recorder'):
     os.execv(cmd[0], cmd)
 sys.exit(subprocess.call(cmd))
-'''
+"""
 
 
 @probe('processes', 'sigkill-bringup-leaves-no-node',
@@ -500,7 +512,7 @@ def recorder_restart_bag(tmp_path: Path) -> Outcome:
 @probe('processes', 'no-traceback-through-kills-and-restarts',
        'the kill-each run (every node SIGKILLed once, one SIGINTed, all restarted, then the '
        'end): no traceback and no "Exception ignored" in the bringup\'s output or any '
-       'node\'s log (a take interrupted at shutdown is a shutdown, not a crash)',
+       "node's log (a take interrupted at shutdown is a shutdown, not a crash)",
        processes=True)
 def no_traceback_through_kills(tmp_path: Path) -> Outcome:
     res = _kill_each_node_run(tmp_path)
@@ -554,9 +566,12 @@ def deaf_recorder_restarted(tmp_path: Path) -> Outcome:
 # --------------------------------------------------------------------------------------
 
 class FakeDisk:
-    """``os.pwrite`` of a disk with ``capacity`` bytes per file: a write past it writes
-    what fits and raises ENOSPC (as a full file system does). Patch it in with
-    :meth:`install`; :meth:`remove` puts the real one back."""
+    """
+    ``os.pwrite`` of a disk with ``capacity`` bytes per file.
+
+    A write past it writes what fits and raises ENOSPC (as a full file system does). Patch it in
+    with :meth:`install`; :meth:`remove` puts the real one back.
+    """
 
     def __init__(self, capacity: int):
         self.capacity = int(capacity)
@@ -629,7 +644,7 @@ def enospc_sink(tmp_path: Path) -> Outcome:
                  f'{refused}; bag reads {got} messages, {committed} were committed')
 
 
-SITECUSTOMIZE = '''
+SITECUSTOMIZE = """
 import os, sys
 cap = int(os.environ.get('CC_FAKE_DISK_BYTES') or 0)
 if cap and os.path.basename(sys.argv[0] or '') == 'recorder':
@@ -643,11 +658,11 @@ if cap and os.path.basename(sys.argv[0] or '') == 'recorder':
             raise OSError(errno.ENOSPC, os.strerror(errno.ENOSPC))
         return _real(fd, data, offset)
     os.pwrite = pwrite
-'''
+"""
 
 
 @probe('processes', 'enospc-fails-the-run',
-       'the recorder\'s disk fills up mid-run: the recorder exits 3 with the reason, the '
+       "the recorder's disk fills up mid-run: the recorder exits 3 with the reason, the "
        'bringup stops the run, prints it and exits 1; the bag reads back up to the '
        'failure', processes=True)
 def enospc_run(tmp_path: Path) -> Outcome:
@@ -681,7 +696,7 @@ def enospc_run(tmp_path: Path) -> Outcome:
 # a flood on one topic from another process
 # --------------------------------------------------------------------------------------
 
-FLOODER = '''
+FLOODER = """
 import sys, time
 import rclpy
 from geometry_msgs.msg import PointStamped
@@ -706,7 +721,7 @@ while time.monotonic() - t0 < seconds:
     time.sleep(0.0005)
 time.sleep(0.5)
 print('sent', sent, flush=True)
-'''
+"""
 
 
 @probe('processes', 'flood-on-tip-loses-no-other-message',

@@ -12,7 +12,8 @@
 # See the License for the specific language governing permissions and
 # limitations under the License.
 
-"""Message types: the rosbags typestore of ROS 2 Jazzy and the definitions it lacks.
+"""
+Message types: the rosbags typestore of ROS 2 Jazzy and the definitions it lacks.
 
 :func:`typestore` builds a fresh store (a reader registers the definitions a bag carries
 into its own store, so two bags with different definitions of one type do not meet);
@@ -35,7 +36,7 @@ _LOCK = threading.Lock()
 
 
 def typestore():
-    """A new rosbags typestore of ROS 2 Jazzy."""
+    """Return a new rosbags typestore of ROS 2 Jazzy."""
     # start-up cost: rosbags only when a bag is read
     from rosbags.typesys import get_typestore, Stores
 
@@ -43,8 +44,11 @@ def typestore():
 
 
 def shared_typestore():
-    """The process's typestore for writing (types found in ``share/*/msg`` are added to it
-    on demand)."""
+    """
+    Return the process's typestore for writing.
+
+    Types found in ``share/*/msg`` are added to it on demand.
+    """
     global _SHARED
     with _LOCK:
         if _SHARED is None:
@@ -68,9 +72,13 @@ def _msg_file(msgtype: str) -> Path | None:
 
 def ensure_type(store, msgtype: str, msgdef: str | None = None, fmt: str = 'msg',
                 depth: int = 0) -> None:
-    """Register ``msgtype`` in ``store`` if it lacks it: from ``msgdef`` (``.msg`` text with
-    its dependencies, or IDL when ``fmt == 'idl'``), else from the installed ``.msg`` file
-    (and, recursively, what it uses). Raises :class:`BagError` (one line) if it cannot."""
+    """
+    Register ``msgtype`` in ``store`` if it lacks it.
+
+    From ``msgdef`` (``.msg`` text with its dependencies, or IDL when ``fmt == 'idl'``), else from
+    the installed ``.msg`` file (and, recursively, what it uses). Raises :class:`BagError` (one
+    line) if it cannot.
+    """
     if msgtype in store.fielddefs:
         return
     # start-up cost: rosbags only when a bag is read

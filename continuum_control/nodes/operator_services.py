@@ -13,11 +13,14 @@
 # limitations under the License.
 
 
-"""The operator's services on a node (issue #23, item 4): ``~/enable``, ``~/hold`` and
-``~/resume`` (``std_srvs/srv/Trigger``). Each call is the session's to decide
-(``core.session.ControllerSession.enable`` / ``hold`` / ``resume``: done, or refused with
-the reason); the answer goes back in the response and in the node's log (a warning when
-it changed what the robot does)."""
+"""
+The operator's services on a node (issue #23, item 4).
+
+``~/enable``, ``~/hold`` and ``~/resume`` (``std_srvs/srv/Trigger``). Each call is the session's to
+decide (``core.session.ControllerSession.enable`` / ``hold`` / ``resume``: done, or refused with
+the reason); the answer goes back in the response and in the node's log (a warning when it changed
+what the robot does).
+"""
 from __future__ import annotations
 
 from typing import Any, Callable
@@ -30,8 +33,11 @@ NAMES = ('enable', 'hold', 'resume')
 
 
 class OperatorServices:
-    """The services of :data:`NAMES` on ``node``; ``session()``: the session now (a new
-    run makes a new one)."""
+    """
+    The services of :data:`NAMES` on ``node``.
+
+    ``session()``: the session now (a new run makes a new one).
+    """
 
     def __init__(self, node: Any, session: Callable[[], Any]):
         self.node, self.session = node, session
