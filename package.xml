@@ -37,7 +37,8 @@
   <exec_depend>ros2launch</exec_depend>
 
   <test_depend>python3-pytest</test_depend>
-  <test_depend>python3-flake8</test_depend>
+  <test_depend>ament_flake8</test_depend>
+  <test_depend>ament_pep257</test_depend>
   <test_depend>ament_copyright</test_depend>
 
   <export>

@@ -12,8 +12,10 @@
 # See the License for the specific language governing permissions and
 # limitations under the License.
 
-"""Launch the continuum_control graph: recorder, trajectory, jacobian_estimator, controller
-and plant, with one params file.
+"""
+Launch the continuum_control graph with one params file.
+
+The graph: recorder, trajectory, jacobian_estimator, controller and plant.
 
     ros2 launch continuum_control bringup.launch.py path:=square plant:=mechanics
     ros2 launch continuum_control bringup.launch.py params_file:=bags/<run>/params.yaml

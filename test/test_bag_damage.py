@@ -147,8 +147,12 @@ def _without_summary(data: bytes) -> bytes:
 
 
 def test_damaged_copies_without_summary_resynchronise(tmp_path, pristine):
-    """Without a summary (no chunk index) the scan resynchronises on the next chunk after
-    a damaged record: the chunks it hands out are the recording's, a loss is noted."""
+    """
+    Check that the scan of a damaged copy without a summary resynchronises.
+
+    Without a summary (no chunk index) the scan resynchronises on the next chunk after a
+    damaged record: the chunks it hands out are the recording's, a loss is noted.
+    """
     data = _without_summary(SAMPLE_MCAP.read_bytes())
     whole = set(pristine)
     f = tmp_path / 'copy.mcap'

@@ -37,7 +37,7 @@ ROOT = Path(__file__).resolve().parent.parent
 
 
 def _processes_using(text: str) -> list[int]:
-    """PIDs whose command line mentions ``text`` (the run's params file)."""
+    """Return the PIDs whose command line mentions ``text`` (the run's params file)."""
     return list(procs.processes_using(text))
 
 
@@ -305,9 +305,13 @@ def test_bringup_fails_a_run_locked_out_by_a_gate_instead_of_waiting(tmp_path):
 
 
 def test_a_config_file_setting_what_the_bringup_sets_per_run_is_told(tmp_path):
-    """Issue 22: ``output_dir`` / ``run_name`` / ``run_id`` in ``--config`` were replaced
+    """
+    Check that ``--config`` settings the bringup sets per run are not taken, with a note.
+
+    Issue 22: ``output_dir`` / ``run_name`` / ``run_id`` in ``--config`` were replaced
     silently; they are still not taken (the bringup sets them for every run), and a note
-    says so."""
+    says so.
+    """
     from continuum_control import bringup
     from continuum_control.bringup.config import build_configs
 

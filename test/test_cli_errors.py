@@ -378,8 +378,12 @@ def test_commands_stop_on_a_signal_in_their_imports_with_one_line(tmp_path, name
 
 
 def test_an_output_directory_that_is_a_dangling_link_is_refused_in_one_line(tmp_path):
-    """Issue 22: ``--out`` as a symbolic link to nothing was a FileExistsError from deep in
-    the bringup; now one line naming the link and its target, exit 2 before anything."""
+    """
+    Check that an ``--out`` that is a dangling symbolic link is refused in one line.
+
+    Issue 22: ``--out`` as a symbolic link to nothing was a FileExistsError from deep in the
+    bringup; now one line naming the link and its target, exit 2 before anything.
+    """
     link = tmp_path / 'out'
     link.symlink_to(tmp_path / 'gone')
     with pytest.raises(cli_config.ConfigError, match='a symbolic link to .*gone, which does '

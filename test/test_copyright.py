@@ -12,10 +12,14 @@
 # See the License for the specific language governing permissions and
 # limitations under the License.
 
-"""Every source file carries the copyright notice and the Apache-2.0 header that
+"""
+The copyright notice and the Apache-2.0 header of every source file.
+
+Every source file carries the copyright notice and the Apache-2.0 header that
 ``ament_copyright`` (a test dependency in package.xml) checks: run by it where it is
 installed (a ROS 2 install), else checked here against the same header; the LICENSE file
-is the licence package.xml names."""
+is the licence package.xml names.
+"""
 from __future__ import annotations
 
 from pathlib import Path

@@ -127,9 +127,10 @@ def test_model_estimator_fixed_and_measured_stiffness():
 
 def _noisy_tip_run(seed, sigma_x):
     """
-    ModelEstimator on a linear robot whose tip is read with 0.2 mm of noise.
+    Return the mean relative error of J of a ModelEstimator whose tip is read with noise.
 
-    Moving about 0.5 mm per step: the mean relative error of J over the last 500 updates.
+    ModelEstimator on a linear robot whose tip is read with 0.2 mm of noise, moving about
+    0.5 mm per step: the mean relative error of J over the last 500 updates.
     """
     J = np.array([[0.0, -20.0, 20.0], [1.0, -12.5, -12.5]])
     rng = np.random.default_rng(seed)
@@ -149,9 +150,13 @@ def _noisy_tip_run(seed, sigma_x):
 
 
 def test_a_noisy_tip_is_paired_over_a_window_of_increments():
-    """With the probe's tip noise above NOISY_TIP the J update pairs the last TIP_WINDOW
+    """
+    Check that with a noisy tip the J update pairs a window of increments with the motion.
+
+    With the probe's tip noise above NOISY_TIP the J update pairs the last TIP_WINDOW
     increments with the tip motion over them: the noise of one difference against five
-    steps of motion (measured here: 1.4 % mean error of J, 3.2 % step by step)."""
+    steps of motion (measured here: 1.4 % mean error of J, 3.2 % step by step).
+    """
     assert _noisy_tip_run(0, np.full(2, 2e-4)) < 0.022
     # without a noisy tip the update is the single step's, as before
     J = np.array([[1.0, 2.0, 1.0], [1.0, 1.0, 2.0]])

@@ -70,8 +70,12 @@ def test_done_moves_on_and_forgets_the_old_steps():
 
 
 def test_a_lagged_slot_holds_the_step_before():
-    """The estimator's command / controller status k-1 come after measurement k-1 was
-    answered and are needed for step k."""
+    """
+    Check that a lagged slot holds the step before.
+
+    The estimator's command / controller status k-1 come after measurement k-1 was
+    answered and are needed for step k.
+    """
     j = StepJoin({'tip': 0, 'joint_states': 0, 'command': 1, 'status': 1},
                  required=('tip', 'joint_states'))
     j.put('tip', 0, 'x0')

@@ -238,9 +238,13 @@ def test_a_released_bend_rings_down_at_the_first_bending_mode(cfg):
 
 
 def test_a_step_settles_with_the_default_damping():
-    """The default damping (bending_damping 4e-4 N m^2 s: about critical for the first
+    """
+    Check that a tendon step settles with the default damping.
+
+    The default damping (bending_damping 4e-4 N m^2 s: about critical for the first
     mode with the tendons held) leaves a tendon step 10 % of overshoot and within 1 % of
-    its final value after 0.5 s."""
+    its final value after 0.5 s.
+    """
     p = make_plant(planar())
     p.reset()
     xs = [p.step([0.0, 0.0, 2e-5]).x_true[0]]

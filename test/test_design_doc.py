@@ -125,8 +125,12 @@ def _all_classes() -> dict[str, set[str]]:
 
 
 def _resolves(ref: str, modules: dict[str, list[Path]]) -> bool:
-    """``a.b.c``: some split ``module . name [. attr]`` with the module a package module
-    that defines ``name`` (and, for a class, ``attr``)."""
+    """
+    Tell whether the dotted name ``ref`` names something a package module defines.
+
+    ``a.b.c``: some split ``module . name [. attr]`` with the module a package module
+    that defines ``name`` (and, for a class, ``attr``).
+    """
     parts = ref.split('.')
     for cut in range(len(parts) - 1, 0, -1):
         mod, rest = '.'.join(parts[:cut]), parts[cut:]

@@ -79,6 +79,7 @@ def _within(name: str, prefix: str) -> bool:
 
 
 class _Collector(ast.NodeVisitor):
+
     def __init__(self, name: str, is_package: bool, modules: dict[str, Path]):
         self.name, self.is_package, self.modules = name, is_package, modules
         self.depth = 0

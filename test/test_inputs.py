@@ -30,6 +30,7 @@ RATE = 100.0
 
 
 class Log:
+
     def __init__(self):
         self.lines = []
 

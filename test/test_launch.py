@@ -213,8 +213,12 @@ def test_launch_path_argument_overrides_the_file(launch_env, tmp_path):
 
 @pytest.mark.processes
 def test_launch_custom_params_file_holds_where_no_argument_is_given(launch_env, tmp_path):
-    """A user's file (mechanics plant with measured K, square, a lower tau_max, 200 steps) with no
-    plant/path argument: the file's values run, on every node, in a namespace."""
+    """
+    Check that a custom params file holds where no argument is given.
+
+    A user's file (mechanics plant with measured K, square, a lower tau_max, 200 steps) with
+    no plant/path argument: the file's values run, on every node, in a namespace.
+    """
     cfg = params.validate({'plant': 'mechanics', 'estimate_stiffness': True,
                            'path': 'square', 'tau_max': 2.8, 'max_steps': 200})
     f = tmp_path / 'mine.yaml'

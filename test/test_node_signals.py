@@ -103,9 +103,13 @@ _TASK_GC_NOISE = re.compile(
 
 
 def _without_rclpy_task_gc_noise(text: str) -> str:
-    """``text`` without rclpy's own garbage-collector message for a Task whose
+    """
+    Remove rclpy's own garbage-collector message for a cut-short Task from ``text``.
+
+    ``text`` without rclpy's own garbage-collector message for a Task whose
     ``__init__`` a Ctrl-C cut short (``Future.__del__`` reads ``_exception`` before it is
-    set; rclpy's bug, printed at exit, nothing of ours). Any other traceback stays."""
+    set; rclpy's bug, printed at exit, nothing of ours). Any other traceback stays.
+    """
     return _TASK_GC_NOISE.sub('', text)
 
 
@@ -210,8 +214,11 @@ _SIGINT_GC = "no attribute '_sigint_gc'"
 
 
 class _Node:
-    """A node's process (as ``ros2 run`` starts it: the installed executable, else
-    ``python -m``) with its output collected by a thread."""
+    """
+    A node's process, with its output collected by a thread.
+
+    Started as ``ros2 run`` starts it: the installed executable, else ``python -m``.
+    """
 
     def __init__(self, name: str, tmp_path: Path):
         import threading
@@ -471,6 +478,7 @@ def test_a_task_half_built_by_a_ctrl_c_is_collected_quietly(monkeypatch):
     assert seen == []
 
     class Other:
+
         def __del__(self):
             raise AttributeError('a real bug')
 
@@ -519,9 +527,13 @@ def test_a_ctrl_c_inside_an_rclpy_call_is_a_shutdown_not_a_crash(tmp_path):
 
 
 def test_a_hung_clean_up_writes_where_each_thread_is(tmp_path):
-    """A clean-up still running HANG_DUMP_AFTER after the stop signal has every thread's
+    """
+    Check that a hung clean-up writes where each thread is.
+
+    A clean-up still running HANG_DUMP_AFTER after the stop signal has every thread's
     stack written to stderr once (faulthandler: it needs no GIL), so a hang says where it
-    is; a clean-up that ends in time writes nothing."""
+    is; a clean-up that ends in time writes nothing.
+    """
     script = tmp_path / 'guard.py'
     script.write_text(textwrap.dedent("""
         import os, signal, sys, time
@@ -633,6 +645,7 @@ def test_a_stop_signal_inside_a_finaliser_is_sent_again_not_lost():
     got = []
 
     class Finalised:
+
         def __del__(self):
             run._raise_interrupt(_signal.SIGUSR1, _sys._getframe())   # must not raise
 

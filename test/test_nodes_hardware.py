@@ -244,9 +244,13 @@ def test_bad_robot_input_is_dropped_named_and_the_node_stays_alive(ros_context):
 
 
 def test_a_short_loss_of_the_tracker_is_tracked_on_the_prediction(ros_context):
-    """Item 3 on the graph: with occlusion_max the joint states come alone while the
+    """
+    Check that the controller tracks on its prediction through a short loss of the tracker.
+
+    Item 3 on the graph: with occlusion_max the joint states come alone while the
     tracker is lost; the controller tracks on its prediction, marks the steps predicted,
-    holds after occlusion_max and goes on when the tracker is back."""
+    holds after occlusion_max and goes on when the tracker is back.
+    """
 
     def blind(g, sim, ticks):   # counted in plant ticks: a busy machine only takes longer
         g.spin_until(lambda: g.monitor.last_step >= 80, 60.0)

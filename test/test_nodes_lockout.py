@@ -12,14 +12,18 @@
 # See the License for the specific language governing permissions and
 # limitations under the License.
 
-"""A gate that refuses every measurement because the plant itself is out of range must
-not lock the loop out for ever (issue #10 notes): the surrogate, whose measurements lag
-10 steps behind (``delay_steps``) while the controller assumes none, overshoots and
-drives tendon 1 to about -1.9 N, below ``tension_sensor_min``. Before, the controller
-answered HELD_BAD_INPUT for every later step, past the end of the path, the plant held
-where it was and no node ever ended the run. Now, ``measurement_timeout x rate`` steps of
-refused measurements later, the controller reports FAULT_REFUSED (naming the gate and the
-value), commands nothing more, and says so on ``controller/phase``."""
+"""
+A gate that refuses every measurement must not lock the loop out for ever.
+
+Here it refuses them because the plant itself is out of range (issue #10 notes): the
+surrogate, whose measurements lag 10 steps behind (``delay_steps``) while the controller
+assumes none, overshoots and drives tendon 1 to about -1.9 N, below ``tension_sensor_min``.
+Before, the controller answered HELD_BAD_INPUT for every later step, past the end of the
+path, the plant held where it was and no node ever ended the run. Now,
+``measurement_timeout x rate`` steps of refused measurements later, the controller reports
+FAULT_REFUSED (naming the gate and the value), commands nothing more, and says so on
+``controller/phase``.
+"""
 from __future__ import annotations
 
 import re

@@ -213,7 +213,7 @@ def test_a_measurement_ahead_is_held_until_the_late_one_before_it_comes(ros_cont
 
 
 def _send_pair(h, k: int, dy, phase: str) -> None:
-    """The controller's answer to step k: its command dy [m] and a SOLVED status."""
+    """Send the controller's answer to step k: its command dy [m] and a SOLVED status."""
     s = stamp_from_step(k, RATE)
     h.send('command', protocol.command_msg(s, dy))
     h.send('controller/status', protocol.ControllerStatus(

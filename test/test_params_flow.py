@@ -109,6 +109,7 @@ def test_recorded_config_is_what_the_nodes_run_with(ros_context, tmp_path):
 
 
 class _Series:
+
     def __init__(self, steps, rate=100.0):
         self.stamp = np.rint(np.asarray(steps, dtype=np.float64) * 1e9 / rate).astype(np.int64)
 
@@ -117,6 +118,7 @@ class _Series:
 
 
 class _Bag:
+
     def __init__(self, series):
         self.series = series
 

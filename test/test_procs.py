@@ -174,6 +174,7 @@ def test_bringup_fails_a_dead_node_past_its_restarts_or_with_a_bad_configuration
     from continuum_control import bringup
 
     class Dead:
+
         def __init__(self, name, code):
             self.name = name
             self.popen = type('P', (), {'returncode': code})()

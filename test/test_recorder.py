@@ -548,11 +548,12 @@ def test_bagsink_works_without_rclpy(tmp_path):
 
 def test_dds_lost_on_a_latched_topic_is_a_superseded_sample_not_a_loss():
     """
-    DDS's message_lost on a latched.
+    Check that a message_lost on a latched topic is a superseded sample, not a loss.
 
-    (transient local, keep last 1) subscription is a sample its publisher replaced before it came
-    (a late join, two reports in quick succession): logged once as harmless, not counted in
-    recorder_lost; on any other topic a loss is counted and warned about as before.
+    DDS's message_lost on a latched (transient local, keep last 1) subscription is a
+    sample its publisher replaced before it came (a late join, two reports in quick
+    succession): logged once as harmless, not counted in recorder_lost; on any other
+    topic a loss is counted and warned about as before.
     """
     pytest.importorskip('rclpy')
     from types import SimpleNamespace

@@ -159,9 +159,10 @@ def _install(prefix: Path, names, marker: bool = True) -> Path:
 
 def test_executables_are_found_as_ros2_run_finds_them_in_any_layout(tmp_path, monkeypatch):
     """
-    colcon install (AMENT_PREFIX_PATH, the prefix with the package's marker).
+    Check that executables are found as ``ros2 run`` finds them, in any layout.
 
-    Pip venv (sys.prefix/lib/continuum_control), neither (python -m of the table's module).
+    The layouts: colcon install (AMENT_PREFIX_PATH, the prefix with the package's marker),
+    pip venv (sys.prefix/lib/continuum_control), neither (python -m of the table's module).
     """
     colcon = _install(tmp_path / 'ws' / 'install' / 'continuum_control', ['plant'])
     venv = _install(tmp_path / 'venv', ['plant', 'recorder'], marker=False)

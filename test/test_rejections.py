@@ -33,6 +33,7 @@ import yaml
 
 
 class _Log:
+
     def __init__(self):
         self.lines = []
 
@@ -67,8 +68,12 @@ def _report(node, **keys):
 
 
 def _bag_with(tmp_path, log, ctrl=None, est=None, reports=None):
-    """``write_run_bag`` of ``log`` with extra keys on the last controller / estimator
-    status and ``<node>/config`` reports (``{node: [text, ...]}``) recorded at the end."""
+    """
+    Write the run bag of ``log`` with extra status keys and config reports.
+
+    ``write_run_bag`` of ``log`` with extra keys on the last controller / estimator
+    status and ``<node>/config`` reports (``{node: [text, ...]}``) recorded at the end.
+    """
     from rosbags.rosbag2 import Reader, StoragePlugin, Writer
 
     src = runs.write_run_bag(tmp_path / 'src', log)
@@ -197,6 +202,7 @@ def test_the_plant_and_trajectory_reports_count_what_a_stray_sent(ros_context, t
     rate = cfg['rate']
 
     class Stray(Node):
+
         def __init__(self, context, plant):
             super().__init__('stray', context=context)
             self.plant = plant

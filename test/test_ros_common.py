@@ -261,6 +261,7 @@ def test_stamps():
 # --- input checks ----------------------------------------------------------------------
 
 class _Log:
+
     def __init__(self):
         self.lines = []
 

@@ -190,7 +190,7 @@ def _line(ax, lines: dict, label: str, x: np.ndarray, y: np.ndarray, legend: str
 
 
 def _plain_log_ticks(ax) -> None:
-    """A log y axis read as numbers (0.05, 0.1, 1), not as "6x10^-1"; no minor labels."""
+    """Make a log y axis read as numbers (0.05, 0.1, 1), not as "6x10^-1"; no minor labels."""
     ax.yaxis.set_major_formatter(FuncFormatter(lambda v, _pos: f'{v:g}'))
     ax.yaxis.set_minor_formatter(NullFormatter())
 
@@ -201,13 +201,13 @@ def _legend_entries(ax) -> tuple[list, list]:
 
 
 def _legend_below(ax, fontsize: int = 8, **kw) -> None:
-    """The legend under the axes (long entries): never over the data."""
+    """Put the legend under the axes (long entries): never over the data."""
     ax.legend(*_legend_entries(ax), loc='upper center', bbox_to_anchor=(0.5, -0.14),
               borderaxespad=0.0, fontsize=fontsize, frameon=False, **kw)
 
 
 def _legend_outside(ax, fontsize: int = 8, **kw) -> None:
-    """The legend to the right of the axes: never over the data."""
+    """Put the legend to the right of the axes: never over the data."""
     ax.legend(*_legend_entries(ax), loc='upper left', bbox_to_anchor=(1.01, 1.0),
               borderaxespad=0.0, fontsize=fontsize, frameon=False, **kw)
 
@@ -217,7 +217,7 @@ def _tracking(log) -> np.ndarray:
 
 
 def _shade_probe(ax, log, labelled: bool = True) -> None:
-    """The probe's time, shaded grey (in the legend as the probe when ``labelled``)."""
+    """Shade the probe's time grey (in the legend as the probe when ``labelled``)."""
     probe = np.asarray(log.phase) == 0
     if probe.any():
         t = np.asarray(log.t)
@@ -278,7 +278,7 @@ def tip_path(run, ax=None) -> Plot:
 
 
 def _line3(ax, lines: dict, label: str, p: np.ndarray, **kw) -> None:
-    """A 3-D line of the points ``p`` (N, 3), recorded in ``lines`` as (x, y, z)."""
+    """Draw a 3-D line of the points ``p`` (N, 3), recorded in ``lines`` as (x, y, z)."""
     p = np.asarray(p, dtype=float).reshape(-1, 3)
     ax.plot(p[:, 0], p[:, 1], p[:, 2], label=label, **kw)
     lines[label] = (p[:, 0], p[:, 1], p[:, 2])
@@ -447,12 +447,14 @@ def distance_travelled(log) -> np.ndarray:
 
 
 def error_vs_distance(run, ax=None) -> Plot:
-    """Fig. 4: tracking error e_k = ||x_k - x_d(k)|| and path deviation d_k [mm] against
-    the distance travelled along the reference [mm] (tracking rows), on a linear axis
-    that shows the steady state (the approach from home above it is clipped, its largest
-    value said), with the score's steady-state means in the legend and the convergence
-    step marked. The caption says why e is about one step of the reference: the
-    controller answers measurement k with the reference of step k (the one-step lag).
+    """
+    Fig. 4: tracking error e_k and path deviation d_k [mm] against the distance travelled [mm].
+
+    e_k = ||x_k - x_d(k)||; the distance is the one travelled along the reference (tracking rows).
+    A linear axis shows the steady state (the approach from home above it is clipped, its largest
+    value said), with the score's steady-state means in the legend and the convergence step marked.
+    The caption says why e is about one step of the reference: the controller answers measurement k
+    with the reference of step k (the one-step lag).
 
     Lines: ``tracking error``, ``path deviation``, ``2 mm``.
     """

@@ -441,7 +441,7 @@ def _joints(js: bagio.TopicSeries | None, rows: _Rows, n_act: int, notes: list[s
             expected: tuple[str, ...] = robot.PLANAR_ACTUATOR_NAMES
             ) -> tuple[np.ndarray, np.ndarray]:
     """
-    y (N, n) [m] and tau (N, n) [N] from ``joint_states``.
+    Return y (N, n) [m] and tau (N, n) [N] from ``joint_states``.
 
     ``expected``: the joint names of the configuration (``Config.actuator_names``; others are
     noted).
@@ -497,7 +497,7 @@ def _backbone_load(bl: bagio.TopicSeries | None, js: bagio.TopicSeries | None, r
 
 def _commands(cmd: bagio.TopicSeries | None, ctrl: bagio.TopicSeries | None, rows: _Rows,
               n_act: int) -> np.ndarray:
-    """dy (N, n) [m]: the ``command`` topic, else the ``dy`` key of the status."""
+    """Return dy (N, n) [m]: the ``command`` topic, else the ``dy`` key of the status."""
     if _has(cmd):
         return rows.take(cmd, _fit(cmd.column('position'), n_act))
     v = None if ctrl is None else ctrl.value_vector('dy', n_act)
@@ -561,7 +561,7 @@ def _matrices(ctrl: bagio.TopicSeries | None, est: bagio.TopicSeries | None, row
 
 
 def _steps(ctrl: bagio.TopicSeries | None, rows: _Rows, rate: float) -> np.ndarray:
-    """k (N,): the ``step`` key, else the stamp rule inverted."""
+    """Return k (N,): the ``step`` key, else the stamp rule inverted."""
     fallback = wire.steps_of(rows.stamps, rate)
     kf = None if ctrl is None else ctrl.value_float('step')
     if kf is None:
@@ -979,7 +979,7 @@ def _drop_unscorable(bag: bagio.Bag, rows: _Rows, rate: float, notes: list[str],
 
 def _live_changes(run: Run, bag: bagio.Bag, path: str | Path) -> None:
     """
-    The run's live parameter changes (``/parameter_events``).
+    Take the run's live parameter changes (``/parameter_events``) into ``run``.
 
     The steps they took effect and, when the controller's tension bounds changed, the score against
     the bounds in force at each step (a note says so).

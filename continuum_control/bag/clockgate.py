@@ -86,7 +86,7 @@ class ClockGate:
 
     def measured(self, stamp_ns: int) -> None:
         """
-        A tip of the run (its stamp [ns]).
+        Take a tip of the run (its stamp [ns]).
 
         Pairs a waiting tick of that time, or is remembered for the tick to come; refuses the ticks
         it leaves too far behind.
@@ -164,10 +164,10 @@ class ClockGate:
 
     def close(self) -> None:
         """
-        The end of the recording.
+        Settle the ticks still waiting at the end of the recording.
 
-        Ticks still waiting are refused when the run had tips (theirs never came), written unjudged
-        when it had none.
+        They are refused when the run had tips (theirs never came), written unjudged when it had
+        none.
         """
         for t in list(self._pending):
             while t in self._pending:

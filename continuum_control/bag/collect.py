@@ -186,7 +186,7 @@ class Collector:
         return acc, key
 
     def begin_file(self, name: str) -> None:
-        """The messages from now on are of the file ``name`` (:attr:`spans`)."""
+        """Attribute the messages from now on to the file ``name`` (:attr:`spans`)."""
         self.spans.append([name, None, None, 0])
 
     def _times(self, lo: int, hi: int, n: int = 1) -> None:

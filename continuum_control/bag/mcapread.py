@@ -154,7 +154,7 @@ class _Channels:
         self.map[cid] = self.col.topic(topic, name, data, fmt, qos)
 
     def record(self, body: memoryview, op: int) -> None:
-        """A schema or channel record inside a chunk (parsed by the mcap library)."""
+        """Read a schema or channel record inside a chunk (parsed by the mcap library)."""
         # start-up cost: mcap only when a bag is read or written
         from mcap.data_stream import ReadDataStream
 

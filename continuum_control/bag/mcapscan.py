@@ -417,7 +417,7 @@ class FileScan:
         return content
 
     def _lost_indexed(self, b, size: int, ci, why: str) -> None:
-        """A chunk of the summary's index that was not read: count its messages."""
+        """Count the messages of a chunk of the summary's index that was not read."""
         if why == 'skipped':
             self._damage(f'a chunk at byte {ci.chunk_start_offset} (behind damaged bytes)')
         elif not any(d.startswith(f'a chunk at byte {ci.chunk_start_offset}')

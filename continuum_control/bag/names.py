@@ -52,7 +52,7 @@ def table_name(rec: str) -> str | None:
 
 
 def matches(rec: str, spec: str) -> bool:
-    """Does a recorded topic name match a requested one (absolute, or a table name)?"""
+    """Return whether a recorded topic name matches a requested one (absolute, or a table name)."""
     if spec.startswith('/'):
         return rec == spec
     table = table_name(rec)

@@ -153,7 +153,7 @@ class _CommitStream:
 
 
 def _provisional_end() -> bytes:
-    """DataEnd + Footer (no summary) + magic: what makes the data so far a valid MCAP."""
+    """Return DataEnd + Footer (no summary) + magic: what makes the data so far a valid MCAP."""
     from mcap.data_stream import RecordBuilder  # start-up cost: mcap only when a bag is written
     from mcap.records import DataEnd, Footer  # start-up cost: mcap only when a bag is written
     from mcap.writer import MCAP0_MAGIC  # start-up cost: mcap only when a bag is written
@@ -339,7 +339,7 @@ class BagSink:
             self.flush_if_due()
 
     def set_custom_data(self, key: str, value: str) -> None:
-        """A ``custom_data`` entry of ``metadata.yaml`` (strings only, as in rosbag2)."""
+        """Set a ``custom_data`` entry of ``metadata.yaml`` (strings only, as in rosbag2)."""
         if not isinstance(key, str) or not isinstance(value, str):
             raise BagError(f'custom_data {key!r}: key and value must be strings')
         with self._lock:
@@ -540,8 +540,12 @@ def _previous_files(path: Path) -> tuple[list[dict[str, Any]], dict[str, str]]:
 
 
 def _count_file(fpath: Path) -> dict[str, Any]:
-    """Topics (type, offered QoS, hash, count), first and last log time and count of one
-    MCAP file, from its records up to any cut."""
+    """
+    Return the topics, log times and message count of one MCAP file.
+
+    Topics (type, offered QoS, hash, count), first and last log time and count, from its records up
+    to any cut.
+    """
     import struct
     import zlib
 

@@ -87,7 +87,7 @@ class NodeProcess:
         return self.popen.poll() is None
 
     def release(self) -> None:
-        """A held node goes on (``go`` on its stdin): ``rclpy.init``, its node."""
+        """Let a held node go on (``go`` on its stdin): ``rclpy.init``, its node."""
         if not self.held:
             return
         self.held = False

@@ -324,7 +324,7 @@ def run_one(cfg: Config, observer: Observer, out: Path, run_name: str, *, record
 
 def _keep_result(res: RunResult) -> None:
     """
-    The bringup's word on the run into its closed bag (``bag.supervisor``).
+    Record the bringup's word on the run into its closed bag (``bag.supervisor``).
 
     A run it ended failed is failed for whoever reads the bag later.
     """

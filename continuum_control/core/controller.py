@@ -335,7 +335,7 @@ class ControllerCore:
 
     def set_deadband(self, deadband: np.ndarray) -> None:
         """
-        The dead band (n,) [m] of each actuator (0: none).
+        Set the dead band (n,) [m] of each actuator (0: none).
 
         The model of the output positions is rebuilt by replaying every position observed so far
         (the probe crosses each band both ways, so its end state is known). A band above
@@ -448,7 +448,7 @@ class ControllerCore:
 
     def observe(self, y: np.ndarray, tau: np.ndarray | None = None) -> None:
         """
-        The actuator positions (n,) [m] of a measurement (every step, probe included).
+        Take the actuator positions (n,) [m] of a measurement (every step, probe included).
 
         ``tau`` (n,) [N], the measured tensions of a probe step (the tension filter's first data;
         ``step`` passes its own to the filter).

@@ -262,7 +262,7 @@ class ModelEstimator:
 
     def set_probe(self, delay: int, sigma_tau=None, deadband=None, sigma_x=None) -> None:
         """
-        What the probe measured.
+        Take what the probe measured.
 
         Delay [steps], tension noise [N], dead band (n,) [m], tip noise (m,) [m] (the change
         detection's noise floor).

@@ -124,8 +124,12 @@ class EstimatorSession:
         return self.j0_problem(st) or track_start_problem(self.track_start, st.track_start)
 
     def gate_status(self, st: Any) -> tuple[Any, gates.Implausible | None]:
-        """Return (the status, without J0 / K0 / J / K when the ones it would initialise from
-        fail the gates; the refusal or None)."""
+        """
+        Return (the status, the refusal or None) after the gates.
+
+        The status is without J0 / K0 / J / K when the ones it would initialise from fail the
+        gates.
+        """
         try:
             if st.J0 is not None:
                 self.model.check_initial(st.J0, st.K0)
@@ -137,7 +141,7 @@ class EstimatorSession:
 
     def take_status(self, st: Any) -> None:
         """
-        A (gated) controller status of this run: its phase and ``track_start``.
+        Take a (gated) controller status of this run: its phase and ``track_start``.
 
         Realtime: initialise from it at once.
         """

@@ -161,9 +161,13 @@ def check_tensions(tau, b: Bounds) -> np.ndarray:
 
 
 class TipJumpGate:
-    """Refuses a tip that moved more than ``jump * (k - k_last)`` [m] from the last accepted
-    tip (step ``k_last``): a single outlier is dropped, and a real jump is accepted once
-    enough steps have passed for the bound to cover it (no permanent lock-out)."""
+    """
+    Refuses a tip that moved too far from the last accepted tip.
+
+    Too far: more than ``jump * (k - k_last)`` [m] from the last accepted tip (step ``k_last``). A
+    single outlier is dropped, and a real jump is accepted once enough steps have passed for the
+    bound to cover it (no permanent lock-out).
+    """
 
     def __init__(self, jump: float):
         self.jump = float(jump)

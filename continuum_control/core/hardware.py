@@ -121,7 +121,11 @@ class TrackerTransform:
                    np.asarray(cfg['tip_offset'], dtype=float))
 
     def tip(self, p: Sequence[float], q: Sequence[float]) -> np.ndarray:
-        """Return the tip (3,) [m] in the task frame of the tracked pose ``p`` (3,), ``q`` (4,)."""
+        """
+        Return the tip position (3,) [m] in the task frame of a tracked pose.
+
+        The tracked pose: ``p`` (3,), ``q`` (4,).
+        """
         body = np.asarray(p, dtype=float)
         if self.offset.any():
             body = body + quat_matrix(q) @ self.offset
@@ -199,7 +203,7 @@ class HardwarePlant:
 
     # -- samples ---------------------------------------------------------------------------
     def tracker(self, t: float, p: Sequence[float], q: Sequence[float]) -> None:
-        """A tracker pose taken at ``t`` [s]: position ``p`` (3,) [m], quaternion ``q``."""
+        """Store a tracker pose taken at ``t`` [s]: position ``p`` (3,) [m], quaternion ``q``."""
         x = self.transform.tip(p, q)
         if not np.isfinite(x).all():
             raise HardwareError('tracker pose not finite')
@@ -209,7 +213,7 @@ class HardwarePlant:
     def joints(self, t: float, names: Sequence[str], position: Sequence[float],
                effort: Sequence[float]) -> None:
         """
-        A ``/joint_states`` of the driver at ``t`` [s].
+        Take a ``/joint_states`` of the driver at ``t`` [s].
 
         Mapped by joint name (joints of other names are ignored; a missing one is a
         :class:`HardwareError`).
@@ -237,7 +241,7 @@ class HardwarePlant:
             self._recent['tau'].append(self._tau)
 
     def tensions(self, t: float, values: Sequence[float]) -> None:
-        """The load cells' own message at ``t`` [s]: one tension per actuator [N]."""
+        """Take the load cells' own message at ``t`` [s]: one tension per actuator [N]."""
         tau = np.asarray(values, dtype=float)
         if tau.shape != (self.n_act,) or not np.isfinite(tau).all():
             raise HardwareError(f'tensions: {self.n_act} finite values needed')

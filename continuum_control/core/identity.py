@@ -212,8 +212,12 @@ def controller_status_problem(st: Any, track_start: int | None, n_track: int | N
 
 def status_step_problem(step: int, newest: int, last: int, slack: int = STATUS_SLACK
                         ) -> str | None:
-    """Why a status for ``step`` makes no sense to a node whose newest measurement is
-    ``newest`` and whose last answered step is ``last`` (-1: none yet)."""
+    """
+    Return why a status for ``step`` makes no sense to the node, else None.
+
+    The node's newest measurement is ``newest`` and its last answered step is ``last`` (-1: none
+    yet).
+    """
     if newest >= 0 and step > newest + slack:
         return f'for step {step}, far ahead of the newest measurement ({newest})'
     if last >= 0 and step < last - slack:
@@ -251,8 +255,11 @@ def track_start_problem(known: int | None, said: int | None) -> str | None:
 
 
 class AheadStamp(str):
-    """The problem text of a measurement more than ``StampOrder.ahead`` steps ahead of the
-    newest one (a ``str``; ``gap``: how many steps ahead)."""
+    """
+    The problem text of a measurement too far ahead of the newest one.
+
+    More than ``StampOrder.ahead`` steps ahead (a ``str``; ``gap``: how many steps ahead).
+    """
 
     gap: int = 0
 

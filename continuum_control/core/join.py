@@ -107,8 +107,11 @@ class StepJoin:
         return {n: r for n, r in marks.items() if n in names}
 
     def missing(self, k: int, names: Iterable[str] | None = None) -> list[str]:
-        """Return the slots (``names``, default the required ones) with neither a value nor a bad
-        mark for step ``k``."""
+        """
+        Return the slots with neither a value nor a bad mark for step ``k``.
+
+        ``names``: the slots to look at, default the required ones.
+        """
         marks = self.bad.get(k, {})
         return [n for n in (self.required if names is None else names)
                 if k not in self.values[n] and n not in marks]

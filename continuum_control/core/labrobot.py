@@ -177,7 +177,7 @@ class SimulatedHardware:
         self._seq = 0
 
     def _run_until(self, t_end: float) -> None:
-        """The robot's events up to ``t_end`` [s], in time order."""
+        """Run the robot's events up to ``t_end`` [s], in time order."""
         rates = self.robot.rates
         while True:
             t_pose = self._poses[0][0] if self._poses else np.inf
@@ -220,7 +220,7 @@ class SimulatedHardware:
         return self._truth(self.hw.step(dy))
 
     def backbone(self, n: int) -> np.ndarray:
-        """Return the simulated plant's backbone (n, 3) [m] (a real robot's is not known)."""
+        """Return the simulated plant's backbone points (n, 3) [m]; a real robot's are unknown."""
         return self.robot.plant.backbone(n)
 
     def _truth(self, m: Measurement) -> Measurement:

@@ -121,7 +121,7 @@ def bending_planar(cfg: Mapping) -> bool:
 
 
 def substeps(cfg: Mapping) -> int:
-    """MuJoCo steps per control step: ``1 / (rate * sim_timestep)`` rounded."""
+    """Return the MuJoCo steps per control step: ``1 / (rate * sim_timestep)`` rounded."""
     return max(1, int(round(1.0 / (float(cfg['rate']) * float(cfg['sim_timestep'])))))
 
 
@@ -338,7 +338,7 @@ class MujocoPlant(Plant):
         ctrl[1:] = self.len0 - self.tau0[1:] / self.ks - (np.asarray(y[1:]) - self.L)
 
     def _set_gain(self, gain: float) -> None:
-        """The gain step: the bending compliance times ``gain`` (as the mechanics plant)."""
+        """Apply the gain step: the bending compliance times ``gain`` (as the mechanics plant)."""
         if gain == self._gain_now and gain == 1.0 and self._sim_k:
             return
         ds = self.L / int(self.cfg['disks'])

@@ -473,8 +473,12 @@ class Probe:
         return sx, np.maximum(np.sqrt(vt), SIGMA_TAU_FLOOR)
 
     def _drifting(self, xs, ts) -> bool:
-        """Return the first and the last measurement of a sample differ by more than
-        ``SETTLE_Z`` sigma (tip or tensions): the robot has not come to rest."""
+        """
+        Return whether a sample shows the robot not yet at rest.
+
+        True when the first and the last measurement of the sample differ by more than ``SETTLE_Z``
+        sigma (tip or tensions): the robot has not come to rest.
+        """
         if len(xs) < 2:
             return False
         f = np.sqrt(2.0)

@@ -286,7 +286,7 @@ class _Problem:
             **{k: getattr(info, k) for k in _INFO_KEYS}))
 
     def cold(self) -> None:
-        """Start the next solve cold (a bad iterate must not persist)."""
+        """Make the next solve start cold: a bad iterate must not persist."""
         try:
             self.osqp.warm_start(x=np.zeros(self.n_var), y=np.zeros(self.n_con))
         except Exception:  # pragma: no cover

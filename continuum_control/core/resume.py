@@ -111,9 +111,12 @@ class StateFile:
         return out
 
     def load(self, make: Callable[[], Any]) -> tuple[tuple[int, Any, Any] | None, str]:
-        """``((k, plant, meas), '')`` from the file, ``make()`` building the plant the
-        state goes into; or ``(None, why not)``: no file, no intact state, another format
-        or another configuration."""
+        """
+        Return the state from the file as ``((k, plant, meas), '')``, or ``(None, why not)``.
+
+        ``make()`` builds the plant the state goes into. Why not: no file, no intact state, another
+        format or another configuration.
+        """
         try:
             raw = self.path.read_bytes()
         except FileNotFoundError:

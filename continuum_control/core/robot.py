@@ -73,9 +73,9 @@ def actuator_names(n_act: int) -> tuple[str, ...]:
 
 def _cos_sin(deg: float) -> tuple[float, float]:
     """
-    cos and sin of ``deg`` degrees, exact at multiples of 90.
+    Return cos and sin of ``deg`` degrees, exact at multiples of 90.
 
-    (so the planar pair's directions are exactly (-1, 0) and (1, 0)).
+    So the planar pair's directions are exactly (-1, 0) and (1, 0).
     """
     q, rem = divmod(float(deg), 90.0)
     if rem == 0.0:

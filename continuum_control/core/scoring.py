@@ -377,8 +377,12 @@ def judge(s: Score, tau_max: float, limits: Limits = DEFAULT_LIMITS
 
 def _code_stats(codes: np.ndarray | None, dy: np.ndarray | None, N: int
                 ) -> tuple[dict, int, int, int]:
-    """Return (steps per code name, held steps, recovering steps, longest frozen stretch) of N
-    tracking rows: codes (N,) or None, dy (N, n) [m] or None (frozen: no motion)."""
+    """
+    Return the step counts and the longest frozen stretch of N tracking rows.
+
+    Returned as (steps per code name, held steps, recovering steps, longest frozen stretch), from
+    codes (N,) or None and dy (N, n) [m] or None (frozen: no motion).
+    """
     counts: dict = {}
     held = recovering = 0
     frozen = np.zeros(N, dtype=bool)

@@ -385,9 +385,9 @@ class ControllerSession:
     def take_latched(self, *, now: float, jacobian: np.ndarray | None = None,
                      stiffness: np.ndarray | None = None) -> None:
         """
-        A restarted controller.
+        Take the latched J (m, n) / K (n, n) for a restarted controller.
 
-        The latched J (m, n) / K (n, n) (gated; named as their topics), used while it has none;
+        They are gated and named as their topics; each is used while the controller has none.
         ``now`` [s].
         """
         if jacobian is not None and self.J is None:
@@ -467,9 +467,13 @@ class ControllerSession:
         return self._track_step(inp)
 
     def _measured(self, inp: Inputs, first: bool) -> None:
-        """A usable measurement: one more late cycle when the plant reports applying
-        something other than the answer to step k-1 (once per step); a controller joining
-        mid-run takes the increment applied last as its previous one."""
+        """
+        Take the increment that a usable measurement reports as applied.
+
+        One more late cycle when the plant reports applying something other than the answer to step
+        k-1 (once per step); a controller joining mid-run takes the increment applied last as its
+        previous one.
+        """
         k, jm = inp.k, inp.joints
         if jm.velocity is None:
             return
@@ -629,9 +633,12 @@ class ControllerSession:
                           self._phase_now(k))
 
     def _J_trend(self, k: int) -> np.ndarray:
-        """Return the J (m, n) of step ``k`` extrapolated from the J in use over the last
-        :data:`J_TREND` seen steps (a straight line in the step; the J in use when
-        there are fewer than half of them)."""
+        """
+        Return the J (m, n) of step ``k``, extrapolated from the recent J in use.
+
+        From the J in use over the last :data:`J_TREND` seen steps (a straight line in the step;
+        the J in use when there are fewer than half of them).
+        """
         steps = sorted(self._J_of)
         if len(steps) < J_TREND // 2:
             return np.asarray(self.J, dtype=float)
@@ -642,7 +649,7 @@ class ControllerSession:
         return Js.mean(axis=0) + slope * (k - t.mean())
 
     def _remember_y(self, inp: Inputs) -> None:
-        """The positions of step ``inp.k`` (the last ``delay`` + a margin kept)."""
+        """Remember the positions of step ``inp.k`` (the last ``delay`` + a margin kept)."""
         self._y_of[inp.k] = np.array(inp.joints.y, dtype=float)
         keep = inp.k - self.core.delay - 2 - max(0, inp.k - self._seen_step)
         for s in [s for s in self._y_of if s < keep]:

@@ -161,9 +161,11 @@ class Health(IntEnum):
 
 def controller_health(st: 'StepStatus | None', silent: float, timeout: float,
                       late_cycles: int = 0) -> tuple[Health, str, dict]:
-    """Return the controller's health from its last status ``st`` and the time ``silent`` [s]
-    since its last measurement (``timeout`` [s]: ``measurement_timeout``): OK while it
-    tracks or probes, WARN while it holds or recovers, ERROR after a fault or a failed
+    """
+    Return the controller's health from its last status ``st`` and its silence ``silent``.
+
+    ``silent`` [s]: the time since its last measurement (``timeout`` [s]: ``measurement_timeout``).
+    OK while it tracks or probes, WARN while it holds or recovers, ERROR after a fault or a failed
     probe, STALE without a measurement for ``timeout``; the status's reason as the message.
     """
     if st is None:

@@ -351,7 +351,7 @@ class ControllerNode(Node):
             self.pub_phase.publish(status)
 
     def _sign(self, st: protocol.ControllerStatus) -> None:
-        """The identity keys of a status: this run, this process, the intruders seen."""
+        """Set the identity keys of a status: this run, this process, the intruders seen."""
         st.run_id, st.instance = self.ident.run_id, self.ident.instance
         st.intruders = self.ident.intruder_text
 

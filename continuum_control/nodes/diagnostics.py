@@ -44,9 +44,12 @@ __all__ = ['Diagnostics', 'Level']
 
 
 class Diagnostics:
-    """Publishes ``report()`` -> ``(Level, message, {key: value})`` of ``node`` on
-    :data:`TOPIC` every :data:`PERIOD` s. A ``report`` that raises is sent as ERROR with
-    the exception (the diagnostics never take the node down)."""
+    """
+    Publishes the ``report()`` of ``node`` on :data:`TOPIC` every :data:`PERIOD` s.
+
+    ``report()`` -> ``(Level, message, {key: value})``. A ``report`` that raises is sent as ERROR
+    with the exception (the diagnostics never take the node down).
+    """
 
     def __init__(self, node: Any, report: Callable[[], tuple[Level, str, Mapping]],
                  period: float = PERIOD):

@@ -224,7 +224,7 @@ class EstimatorNode(Node):
         self.state.save(k, self.session, None)
 
     def finalise(self) -> None:
-        """The node's own work made final before the DDS teardown (``run_node``); once."""
+        """Make the node's own work final before the DDS teardown (``run_node``); once."""
         state = getattr(self, 'state', None)
         if state is not None:
             state.close()
@@ -540,7 +540,7 @@ class EstimatorNode(Node):
     def _matrix_due(self, sent: tuple[int, np.ndarray] | None, M: np.ndarray, k: int
                     ) -> bool:
         """
-        Publish ``M`` on its latched topic at step ``k``?
+        Return whether to publish ``M`` on its latched topic at step ``k``.
 
         When it differs from the one ``sent`` (step, matrix) last and that was at least
         ``matrix_period`` of simulated time ago (or at a later step: a new run). So the latched

@@ -129,8 +129,12 @@ class BadInputGuard:
         self.drop(topic, f'implausible {e}')
 
     def parse(self, topic: str, parse: Callable[..., Any], *args: Any) -> Any | None:
-        """``parse(*args)``, or ``None`` after recording a drop on ``topic`` when it raises
-        :class:`BadInput` (or :class:`Implausible`: a gate)."""
+        """
+        Return the parsed value, or ``None`` after recording a drop on ``topic``.
+
+        ``parse`` is called with ``args``; the drop is recorded when it raises :class:`BadInput`
+        (or :class:`Implausible`: a gate).
+        """
         try:
             return parse(*args)
         except Implausible as e:

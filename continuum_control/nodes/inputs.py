@@ -165,9 +165,9 @@ class InputPort:
     def subscribe(self, subscribe: Callable[[str, Callable], Any],
                   topics: Iterable[str] | None = None) -> dict[str, Any]:
         """
-        ``subscribe(topic, callback)`` for each input.
+        Subscribe to the topic of each input: {topic: its subscription}.
 
-        (of ``topics``, default all, in table order): {topic: its subscription}.
+        ``subscribe(topic, callback)`` for each input of ``topics`` (default all, in table order).
         """
         want = list(self.inputs) if topics is None else list(topics)
         return {t: subscribe(t, lambda msg, inp=self.inputs[t]: self.receive(inp, msg))
@@ -175,7 +175,7 @@ class InputPort:
 
     # ------------------------------------------------------------------ the path
     def receive(self, inp: Input | str, msg: Any) -> None:
-        """A message on ``inp``'s topic: parse, step, gates, then :meth:`take`."""
+        """Take a message on ``inp``'s topic: parse, step, gates, then :meth:`take`."""
         if isinstance(inp, str):
             inp = self.inputs[inp]
         if inp.order == STATUS and not self._owner_first(inp, msg):
@@ -212,9 +212,9 @@ class InputPort:
 
     def take(self, inp: Input | str, k: Any, value: Any) -> None:
         """
-        A parsed, gated value of step ``k`` (a held one, too).
+        Take a parsed, gated value of step ``k`` (a held one, too).
 
-        Order check, the node's ``take``, the join.
+        In turn: the order check, the node's ``take``, the join.
         """
         if isinstance(inp, str):
             inp = self.inputs[inp]
@@ -263,7 +263,7 @@ class InputPort:
 
     def _dropped(self, inp: Input, msg: Any, reason: str) -> None:
         """
-        A message that does not parse: dropped.
+        Record a message that does not parse as dropped.
 
         ``mark_bad``: its stamp's nearest step (as it is, if it has one) marked bad.
         """

@@ -485,10 +485,10 @@ class PlantNode(Node):
 
     def _on_status(self, msg) -> None:
         """
-        The controller's run state (``controller/phase``) says the path is done.
+        Handle the controller's run state (``controller/phase``).
 
-        (for this step or a later one): stop re-publishing. Only the code is read; anything
-        unreadable is ignored.
+        When it says the path is done (for this step or a later one): stop re-publishing. Only the
+        code is read; anything unreadable is ignored.
         """
         if self.run_done or not self.started:
             return
@@ -574,7 +574,7 @@ class PlantNode(Node):
         self._limits(cfg)
 
     def finalise(self) -> None:
-        """The node's own work made final before the DDS teardown (``run_node``); once."""
+        """Make the node's own work final before the DDS teardown (``run_node``); once."""
         if getattr(self, '_finalised', False):
             return
         self._finalised = True

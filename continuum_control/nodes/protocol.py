@@ -255,7 +255,7 @@ _NAMES: dict[int, tuple[str, ...]] = {}
 def parse_command(msg: Any, n: int = len(ACTUATOR_NAMES), topic: str = 'command'
                   ) -> np.ndarray:
     """
-    dy (n,) [m] from a command ``JointState``.
+    Return dy (n,) [m] from a command ``JointState``.
 
     The n actuators' names, :func:`robot.actuator_names`, in any order, or none: positional.
 
@@ -436,8 +436,12 @@ _KEY_VALUE_CHECK = KeyValue()._check_fields   # ROS_PYTHON_CHECK_FIELDS, as the 
 
 
 def _key_value(key: str, text: str) -> KeyValue:
-    """``KeyValue(key=key, value=text)`` without the generated constructor's keyword and
-    setter work (a tenth of its time; a status has some 30 of them): the same message."""
+    """
+    Return ``KeyValue(key=key, value=text)``, built without the generated constructor.
+
+    It skips the constructor's keyword and setter work (a tenth of its time; a status has some 30
+    of them): the same message.
+    """
     kv = _new_key_value(KeyValue)
     kv._check_fields = _KEY_VALUE_CHECK
     kv._key = key

@@ -12,9 +12,11 @@
 # See the License for the specific language governing permissions and
 # limitations under the License.
 
-"""Node ``recorder``: subscribes to every topic of the graph and hands the bytes to a
-:class:`continuum_control.bag.BagSink` (rosbag2, MCAP storage; the writer, its durability
-and the bag layout are in :mod:`continuum_control.bag.writer`).
+"""
+Node ``recorder``: subscribes to every topic of the graph and hands the bytes to a bag sink.
+
+The sink is a :class:`continuum_control.bag.BagSink` (rosbag2, MCAP storage; the writer, its
+durability and the bag layout are in :mod:`continuum_control.bag.writer`).
 
 It subscribes (``raw=True``) to every topic of the topic table and to
 ``topics.RECORDED`` (``/parameter_events``: live parameter changes) (or the ``topics``
@@ -395,9 +397,12 @@ class RecorderNode(Node):
             cls, resolved, callback, qos, raw=True, event_callbacks=events)
 
     def _on_batch(self, topic: str, msgtype: str, cls: type, data: bytes, info: Any) -> None:
-        """One message from the executor, then every one already waiting on the same
-        subscription (up to :data:`DRAIN_MAX`): one executor round per burst, not per
-        message, so the recorder keeps up with a flood."""
+        """
+        Take one message from the executor, then every one already waiting on its subscription.
+
+        Those waiting on the same subscription, up to :data:`DRAIN_MAX`: one executor round per
+        burst, not per message, so the recorder keeps up with a flood.
+        """
         self._on_message(topic, msgtype, data, info)
         sub = self._subs.get(topic)
         if sub is None:
@@ -522,7 +527,7 @@ class RecorderNode(Node):
 
     def _on_report(self, node: str, data: bytes) -> None:
         """
-        A node's ``<node>/config``: assemble the run configuration again.
+        Handle a node's ``<node>/config``: assemble the run configuration again.
 
         Record and publish it when it changed.
         """
@@ -567,7 +572,7 @@ class RecorderNode(Node):
             self._warn('flush', str(e))
 
     def _fatal(self, e: BagWriteError) -> None:
-        """The bag cannot be written: stop recording, exit with EXIT_WRITE_ERROR."""
+        """Stop recording and exit with EXIT_WRITE_ERROR: the bag cannot be written."""
         self.get_logger().error(f'cannot write the bag, stopping: {e}')
         raise FatalNodeError(f'the bag cannot be written: {e}', EXIT_WRITE_ERROR) from None
 
@@ -669,7 +674,7 @@ class RecorderNode(Node):
                 print(f'[recorder] {self.summary()}', file=sys.stderr, flush=True)
 
     def finalise(self) -> None:
-        """The node's own work made final before the DDS teardown (``run_node``)."""
+        """Make the node's own work final before the DDS teardown (``run_node``)."""
         self.close_bag()
 
     def destroy_node(self) -> None:
@@ -678,7 +683,7 @@ class RecorderNode(Node):
 
 
 def main(args: list[str] | None = None) -> None:
-    """Executable ``recorder``."""
+    """Run the executable ``recorder``."""
     # Build the typestore (and the definitions of the table's types) before ROS starts:
     # rosbags generates classes with exec(), and a Ctrl-C landing inside an exec() of a
     # string makes CPython 3.11 exit with SIGINT (-2) even when the KeyboardInterrupt is

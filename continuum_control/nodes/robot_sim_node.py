@@ -150,7 +150,7 @@ class RobotSimNode(Node):
 
 
 def main(args: list[str] | None = None) -> None:
-    """Executable ``robot_sim``."""
+    """Run the executable ``robot_sim``."""
     run_node(RobotSimNode, args)
 
 

@@ -134,6 +134,7 @@ class _Uninterrupted:
 
     Nesting depth, and the stop signal that arrived inside (raised when the outermost block ends).
     """
+
     depth = 0
     pending: int | None = None
 
@@ -267,11 +268,11 @@ class ExitGuard:
         threading.Thread(target=self._watch, name='exit-guard', daemon=True).start()
 
     def cleaning(self) -> None:
-        """The main thread begins its clean-up (it is not stuck)."""
+        """Mark the main thread's clean-up begun (it is not stuck)."""
         self._cleaning.set()
 
     def finished(self) -> None:
-        """The clean-up is done: no exit timer from now on (main thread)."""
+        """Mark the clean-up done: no exit timer from now on (main thread)."""
         self._cleaning.set()
         self._finished.set()
         if self._armed:
@@ -350,6 +351,7 @@ TEARDOWN_EXIT = 15.0
 
 class _SigEvent(ctypes.Structure):
     """glibc's ``struct sigevent`` (64 bytes) for ``SIGEV_THREAD``."""
+
     _fields_ = [('sigev_value', ctypes.c_void_p), ('sigev_signo', ctypes.c_int),
                 ('sigev_notify', ctypes.c_int), ('sigev_notify_function', ctypes.c_void_p),
                 ('sigev_notify_attributes', ctypes.c_void_p),
@@ -365,12 +367,15 @@ class _ITimerSpec(ctypes.Structure):
 
 
 class TeardownExit:
-    """A wall-clock timer whose expiry ends the process with exit code 0 from a thread of
-    the C library, without the GIL (POSIX ``timer_create`` with ``SIGEV_THREAD`` calling
-    ``_exit(0)``; one second before, ``perror`` writes ``message`` to stderr the same way):
-    for a clean-up stuck in a C call that holds the GIL, where neither the exit guard's
-    thread nor a Python signal handler can run. :meth:`cancel` disarms it. Where the C
-    library has no such timers it does nothing (:attr:`armed` stays False)."""
+    """
+    A wall-clock timer whose expiry ends the process with exit code 0, without the GIL.
+
+    The expiry ends it from a thread of the C library (POSIX ``timer_create`` with ``SIGEV_THREAD``
+    calling ``_exit(0)``; one second before, ``perror`` writes ``message`` to stderr the same way):
+    for a clean-up stuck in a C call that holds the GIL, where neither the exit guard's thread nor
+    a Python signal handler can run. :meth:`cancel` disarms it. Where the C library has no such
+    timers it does nothing (:attr:`armed` stays False).
+    """
 
     SIGEV_THREAD = 2
     CLOCK_MONOTONIC = 1
@@ -573,14 +578,15 @@ def _quiet_del(self) -> None:
 
 def _quiet_interrupted_tasks() -> None:
     """
-    A Ctrl-C's KeyboardInterrupt that lands inside rclpy's ``Task.__init__``.
+    Quiet the traceback of a task half-built by a Ctrl-C (an unraisable hook).
 
-    (the executor building a task for a callback) leaves a task without ``_exception``; when the
-    collector takes it, ``Future.__del__`` fails and Python prints "Exception ignored in ...
-    AttributeError: 'Task' object has no attribute '_exception'" with a traceback. That half-built
-    task is debris of the interrupted call, nothing was lost: this drops exactly that message (an
-    AttributeError out of ``rclpy.task.Future.__del__``) and passes every other unraisable
-    exception on to the previous hook.
+    A Ctrl-C's KeyboardInterrupt that lands inside rclpy's ``Task.__init__`` (the executor building
+    a task for a callback) leaves a task without ``_exception``; when the collector takes it,
+    ``Future.__del__`` fails and Python prints "Exception ignored in ... AttributeError: 'Task'
+    object has no attribute '_exception'" with a traceback. That half-built task is debris of the
+    interrupted call, nothing was lost: this drops exactly that message (an AttributeError out of
+    ``rclpy.task.Future.__del__``) and passes every other unraisable exception on to the previous
+    hook.
     """
     previous = sys.unraisablehook
 
@@ -684,7 +690,7 @@ class EndOfRun:
 
     def schedule(self, failure: str | None = None) -> None:
         """
-        The run ended (``failure``: it failed for this reason).
+        Note that the run ended (``failure``: it failed for this reason).
 
         End the node in :attr:`grace` s, once (nothing without ``exit_when_done``).
         """
@@ -706,8 +712,9 @@ class EndOfRun:
 
 def _forget_caught_interrupt() -> None:
     """
-    CPython (3.11, 3.12) notes a KeyboardInterrupt that leaves any ``exec()`` of a string.
+    Forget a caught KeyboardInterrupt that CPython noted in an ``exec()``.
 
+    CPython (3.11, 3.12) notes a KeyboardInterrupt that leaves any ``exec()`` of a string
     (dataclasses, namedtuples, rosbags' generated classes, ...) even when it is caught further up,
     and at exit then kills its own process with SIGINT (exit -2, launch's "process has died") after
     a clean shutdown. Every ``exec()`` of a string resets that note first: one of an empty string
@@ -718,11 +725,11 @@ def _forget_caught_interrupt() -> None:
 
 def _ignore_stop_signals() -> None:
     """
-    The work is done and the interpreter exits.
+    Ignore further SIGINT/SIGTERM: the work is done and the interpreter exits.
 
-    Further SIGINT/SIGTERM (the second of a terminal Ctrl-C and launch's own SIGINT) are ignored. A
-    Python handler would not do: the interpreter resets it to the default action late in its exit,
-    and a signal then would kill the process (exit -2, "process has died") after a clean shutdown.
+    Those are the second of a terminal Ctrl-C and launch's own SIGINT. A Python handler would not
+    do: the interpreter resets it to the default action late in its exit, and a signal then would
+    kill the process (exit -2, "process has died") after a clean shutdown.
     """
     if threading.current_thread() is not threading.main_thread():
         return

@@ -12,8 +12,12 @@
 # See the License for the specific language governing permissions and
 # limitations under the License.
 
-"""Stamps: step ``k`` has simulated time ``t_k = k / rate`` and is stamped with the integer
-nanoseconds ``round(k * 1e9 / rate)`` (:func:`stamp_from_step`), everywhere."""
+"""
+Stamps: every step ``k`` stamped with integer nanoseconds, the same rule everywhere.
+
+Step ``k`` has simulated time ``t_k = k / rate`` and is stamped with the integer nanoseconds
+``round(k * 1e9 / rate)`` (:func:`stamp_from_step`), everywhere.
+"""
 from __future__ import annotations
 
 from typing import Any

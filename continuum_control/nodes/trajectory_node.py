@@ -152,7 +152,7 @@ class TrajectoryNode(Node):
             self.ahead = -1
 
     def _on_status(self, k: int, got) -> None:
-        """The controller's run state (``controller/phase``): ``track_start``."""
+        """Take the controller's run state (``controller/phase``): ``track_start``."""
         ts = got[1]
         if ts is None or ts == self.track_start:
             return

@@ -327,7 +327,7 @@ class ViewerNode(Node):
 
 
 def main(args: list[str] | None = None) -> None:
-    """Executable ``viewer``."""
+    """Run the executable ``viewer``."""
     run_node(ViewerNode, args)
 
 

@@ -44,6 +44,7 @@ class Outcome:
 
     ``observed`` says what happened in one short line (shown in the table).
     """
+
     ok: bool
     observed: str
 

@@ -738,8 +738,12 @@ def _stamped(raw: bytes, msgtype: str, sec: int) -> bytes:
 
 
 def _with_extra(src: Path, dst: Path, extra: list[tuple[str, int]]) -> Path:
-    """``src`` copied, with after its 200th message one copy of its first message of each
-    ``(topic, sec)`` of ``extra`` stamped at ``sec`` [s]."""
+    """
+    Copy ``src`` to ``dst`` with re-stamped messages added; return the copy.
+
+    ``src`` copied, with after its 200th message one copy of its first message of each
+    ``(topic, sec)`` of ``extra`` stamped at ``sec`` [s].
+    """
     types = {'/tip': 'geometry_msgs/msg/PointStamped', '/clock': 'rosgraph_msgs/msg/Clock'}
     first: dict[str, bytes] = {}
     count = [0]

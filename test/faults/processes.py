@@ -300,9 +300,13 @@ KILL_EACH_STEPS = 5000
 
 
 def _kill_each_node_run(tmp_path: Path) -> dict:
-    """One bringup run (circle, lockstep) in which each node in turn is SIGKILLed once
-    tracking is under way, after the previous one rejoined (the run made 40 steps more).
-    Returns what happened; computed once per test session and shared by the probes."""
+    """
+    Kill each node of one bringup run in turn; return what happened.
+
+    One bringup run (circle, lockstep) in which each node in turn is SIGKILLed once tracking
+    is under way, after the previous one rejoined (the run made 40 steps more). Returns what
+    happened; computed once per test session and shared by the probes.
+    """
     if 'kill-each' in _SHARED:
         return _SHARED['kill-each']
     out = tmp_path / 'out'
@@ -459,9 +463,12 @@ def kill_controller_and_estimator(tmp_path: Path) -> Outcome:
 
 
 def _check_continued_bag(bag: Path) -> str:
-    """'' when the bag of a run whose recorder was restarted once is one bag of two valid
-    MCAP files (three when the bringup restarted a silent recorder again) that its
-    metadata lists with their counts; else what is wrong."""
+    """
+    Check the bag of a run whose recorder was restarted once.
+
+    Return '' when it is one bag of two valid MCAP files (three when the bringup restarted a
+    silent recorder again) that its metadata lists with their counts; else what is wrong.
+    """
     from continuum_control.bag import reader
     from mcap.reader import make_reader
 
