@@ -41,6 +41,7 @@ import shutil
 import signal
 import subprocess
 import sys
+import time
 import venv
 
 ROOT = Path(__file__).resolve().parent
@@ -116,7 +117,11 @@ def main(argv: list[str]) -> int:
     cmd, rest = argv[0], argv[1:]
     ensure_env()
     if cmd == 'run':
-        return _run([str(PY), '-m', 'continuum_control.bringup', *rest])
+        t0 = time.monotonic()
+        code = _run([str(PY), '-m', 'continuum_control.bringup', *rest])
+        if not any(a in ('-h', '--help') for a in rest):
+            print(f'[dev] run took {time.monotonic() - t0:.1f} s (exit {code})', flush=True)
+        return code
     if cmd == 'test':
         return _run([str(PY), '-m', 'pytest', *rest])
     if cmd == 'loop':

@@ -132,9 +132,9 @@ def synthetic_log(steps: int = 60_000, shape: str = 'circle', seed: int = 1) -> 
 
 def spatial_log(steps: int = 60_000, n: int = 4) -> RunLog:
     """
-    Return an in-process closed-loop run of the ``n``-tendon spatial surrogate with ``steps`` rows.
+    Return an in-process closed-loop run of the ``n``-tendon spatial surrogate.
 
-    (probe included), a backbone per step.
+    The run has ``steps`` rows (probe included) and a backbone per step.
     """
     from continuum_control.core.loop import run_closed_loop
 

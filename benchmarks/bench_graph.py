@@ -16,17 +16,18 @@
 """
 Benchmark of the node graph: lockstep steps per second, realtime late cycles.
 
-    .venv/bin/python benchmarks/bench_graph.py            (about 1.5 min on 2 cores)
-    .venv/bin/python benchmarks/bench_graph.py --steps 5000 --rates 100 250 500 1000
-    .venv/bin/python benchmarks/bench_graph.py --quick    (the ceiling table only, < 1 min)
+    python3 dev.py exec python benchmarks/bench_graph.py        (about 2 min on 2 cores)
+    python3 dev.py exec python benchmarks/bench_graph.py --rates 250 500 1000
+    python3 dev.py exec python benchmarks/bench_graph.py --quick  (the ceiling table only)
 
-The figure of merit, first: under each ``--executors`` (SingleThreadedExecutor,
-rclpy.experimental.EventsExecutor; the nodes take it from ``CONTINUUM_EXECUTOR``), the
-minimal ring (``ring.py``: plant -> estimator -> controller -> plant, one
-``sensor_msgs/JointState`` per hop, three processes) alone and with a fourth process
-subscribing raw to its three topics, and the real graph in lockstep with and without the
+The figure of merit, first: under each ``--executors`` (rclpy.experimental.EventsExecutor,
+the nodes' default, and the SingleThreadedExecutor; the nodes take it from
+``CONTINUUM_EXECUTOR``), the minimal ring (``ring.py``: plant -> estimator -> controller
+-> plant, one ``sensor_msgs/JointState`` per hop, three processes) alone and with a fourth
+process subscribing raw to its three topics, and the real graph in lockstep with and without the
 recorder, all in the same run; the table prints steps/s and the ratio to the ceiling, the
-ring with the raw recorder under the same executor. Absolute rates drift with the machine
+ring with the raw recorder under the same executor, and the graph's start-up (``up``: the
+first process started to the first step answered). Absolute rates drift with the machine
 and its load; the ratio is what to compare.
 
 Lockstep: the surrogate plant on the circle with the surrogate Jacobian (no probe), the
@@ -40,11 +41,11 @@ First, what one received message costs a subscriber process here (a trivial call
 every node pays it for every message it takes, and in lockstep the graph takes about two
 dozen messages per step (the recorder alone 13), which bounds steps/s on 2 cores.
 
-Realtime: the same graph (with the recorder) at each ``--rates`` for ``--seconds`` of
-simulated time each. ``late`` is the controller's ``late_cycles`` (cycles in which the plant
-did not apply the answer to the previous measurement, plus measurements skipped) over the
-steps; ``plant late ticks`` are the plant's timer ticks that started more than half a
-period late (from its log).
+Realtime: the same graph (with the recorder, the default executor; ``--single-executor``:
+both) at each ``--rates`` for ``--seconds`` of simulated time each. ``late`` is the
+controller's ``late_cycles`` (cycles in which the plant did not apply the answer to the
+previous measurement, plus measurements skipped) over the steps; ``plant late ticks`` are
+the plant's timer ticks that started more than half a period late (from its log).
 
 The domain is ``ROS_DOMAIN_ID`` if set, else 97; discovery is localhost only.
 """
@@ -72,9 +73,10 @@ import yaml  # noqa: E402
 
 def _start(name, pfile, logs, events: bool):
     """
-    One node as the bringup starts it, under the executor ``events`` chooses.
+    Start one node as the bringup starts it, under the executor ``events`` chooses.
 
-    ``CONTINUUM_EXECUTOR``, read by the nodes' common main ``run_node``.
+    The executor is chosen by ``CONTINUUM_EXECUTOR``, read by the nodes' common main
+    ``run_node``.
     """
     env = dict(os.environ, CONTINUUM_EXECUTOR='events' if events else 'single')
     return bringup.start_process(name, pfile, logs, 'auto', env)
@@ -85,11 +87,11 @@ RING = Path(__file__).resolve().parent / 'ring.py'
 
 def ring(steps: int, record: bool, events: bool) -> tuple[float, float]:
     """
-    Return the ceiling: ``ring.py``.
+    Run the ceiling, ``ring.py``, and return (steps/s, plant CPU [us] per step).
 
-    (plant -> estimator -> controller -> plant, one JointState per hop; ``record``: a fourth
-    process subscribing raw to all three topics), each role under the executor ``events`` chooses.
-    Returns (steps/s, plant CPU [us] per step).
+    The ring is plant -> estimator -> controller -> plant, one JointState per hop; with
+    ``record``, a fourth process subscribes raw to all three topics. Each role runs under the
+    executor ``events`` chooses.
     """
     import subprocess
 
@@ -116,10 +118,16 @@ def ring(steps: int, record: bool, events: bool) -> tuple[float, float]:
                 p.wait()
 
 
-def _graph_processes(cfg, out: Path, record: bool, events: bool = False):
-    """Start the graph as the bringup does; returns (processes, observer, log dir)."""
+def _graph_processes(cfg, out: Path, record: bool, events: bool = True):
+    """
+    Start the graph as the bringup does.
+
+    Returns (processes, observer, log dir, :class:`StatusClock`); the clock is on before the
+    first process starts, so it sees the run's first answer whenever it comes.
+    """
     obs = bringup.Observer()
     obs.reset(total_steps(cfg, path_for(cfg)), tracking_steps(cfg, path_for(cfg)))
+    clock = StatusClock(obs)
     name = (f'bench_{cfg["timing"]}_{int(cfg["rate"])}_{"rec" if record else "norec"}'
             f'{"_events" if events else ""}')
     others = [n for n in bringup.START_ORDER if n != 'plant' and (record or n != 'recorder')]
@@ -129,20 +137,21 @@ def _graph_processes(cfg, out: Path, record: bool, events: bool = False):
     pfile.write_text(yaml.safe_dump(bringup.params_document(cfg, out, name, others)))
     procs = {}
     prog = bringup.Progress(stream=open(os.devnull, 'w'))
+    clock.t_launch = time.perf_counter()
     for n in bringup.START_ORDER:
         if n == 'recorder' and not record:
             continue
         procs[n] = _start(n, pfile, run_dir / 'logs', events)
         bringup._wait_started(procs[n], obs, 60.0, prog, cfg['path'])
-    return procs, obs, run_dir / 'logs'
+    return procs, obs, run_dir / 'logs', clock
 
 
 class StatusClock:
     """
     Times the controller's run state (the observer's ``controller/phase``).
 
-    Steps/s between the first trusted message and the first DONE, from the steps they carry (the
-    step each answers) and their receive times.
+    Its rate is the steps/s between the first trusted message and the first DONE, from the steps
+    they carry (the step each answers) and their receive times.
     """
 
     def __init__(self, obs):
@@ -170,9 +179,19 @@ class StatusClock:
 
     @property
     def rate(self) -> float:
-        if self.t_first is None or self.t_last <= self.t_first:
-            return float('nan')
+        """Return the steps/s between the first answer and DONE (an error before both came)."""
+        if self.t_first is None or self.t_last <= self.t_first or self.k_last <= self.k_first:
+            raise RuntimeError(
+                'the run state was not seen from the first answer to DONE (first: '
+                f'step {self.k_first}, last: step {self.k_last}): no rate to measure')
         return (self.k_last - self.k_first) / (self.t_last - self.t_first)
+
+    @property
+    def up(self) -> float:
+        """Return the time [s] from the first process started to the run's first answer."""
+        if self.t_launch is None or self.t_first is None:
+            raise RuntimeError('the graph never answered: no start-up time')
+        return self.t_first - self.t_launch
 
 
 def _cpu_seconds(pid: int) -> float:
@@ -181,16 +200,15 @@ def _cpu_seconds(pid: int) -> float:
     return sum(int(v) for v in fields[11:15]) / os.sysconf('SC_CLK_TCK')
 
 
-def lockstep_processes(steps: int, record: bool, out: Path, events: bool = False,
-                       cpu: dict | None = None) -> float:
+def lockstep_processes(steps: int, record: bool, out: Path, events: bool = True,
+                       cpu: dict | None = None, up: list | None = None) -> float:
     """
     Steps/s of the multi-process lockstep graph.
 
     ``cpu`` gets CPU [us] per step and process over the run (start-up excluded).
     """
     cfg = params.validate({'path': 'circle', 'jacobian_init': 'surrogate', 'max_steps': steps})
-    procs, obs, _ = _graph_processes(cfg, out, record, events)
-    clock = StatusClock(obs)
+    procs, obs, _, clock = _graph_processes(cfg, out, record, events)
     try:
         c0 = {n: _cpu_seconds(p.popen.pid) for n, p in procs.items()}
         t0 = os.times()
@@ -205,6 +223,8 @@ def lockstep_processes(steps: int, record: bool, out: Path, events: bool = False
             t1 = os.times()
             cpu['bringup (status observer)'] = ((t1.user + t1.system) -
                                                 (t0.user + t0.system)) / steps * 1e6
+        if up is not None:
+            up.append(clock.up)
         return clock.rate
     finally:
         bringup.stop_all(procs)
@@ -238,9 +258,10 @@ except SystemExit:
 
 def reception_floor(rate: float = 500.0, seconds: float = 3.0) -> float:
     """
-    CPU [us] a subscriber process spends per received message with a trivial callback.
+    Measure the CPU [us] a subscriber process spends per received message.
 
-    (rclpy.spin, the table's state QoS): what every message of the graph costs here.
+    The subscriber has a trivial callback (rclpy.spin, the table's state QoS): this is what every
+    message of the graph costs here.
     """
     import subprocess
 
@@ -296,12 +317,12 @@ def lockstep_in_process(steps: int) -> float:
         rclpy.try_shutdown(context=ctx)
 
 
-def realtime(rate: float, seconds: float, out: Path, events: bool = False
+def realtime(rate: float, seconds: float, out: Path, events: bool = True
              ) -> tuple[float, int, int, str]:
     steps = max(10, int(round(rate * seconds)))
     cfg = params.validate({'path': 'circle', 'jacobian_init': 'surrogate', 'timing': 'realtime',
                            'rate': float(rate), 'max_steps': steps})
-    procs, obs, logs = _graph_processes(cfg, out, True, events)
+    procs, obs, logs, _ = _graph_processes(cfg, out, True, events)
     try:
         deadline = time.monotonic() + seconds + 30.0
         while not obs.done and time.monotonic() < deadline:
@@ -320,9 +341,10 @@ def realtime(rate: float, seconds: float, out: Path, events: bool = False
 def figure_of_merit(steps: int, ring_steps: int, executors: list[str], out: Path,
                     rows: list) -> list[tuple]:
     """
-    Ring and real lockstep graph under each executor, in the same run.
+    Run the ring and the real lockstep graph under each executor, in the same run.
 
-    Returns the table rows (executor, configuration, steps/s, ratio to the ceiling).
+    Returns the table rows (executor, configuration, steps/s, ratio to the ceiling, start-up
+    time [s] or None): the ceiling is the ring with the raw recorder under the same executor.
     """
     table = []
     for kind in executors:
@@ -332,14 +354,17 @@ def figure_of_merit(steps: int, ring_steps: int, executors: list[str], out: Path
         ceiling, _ = ring(ring_steps, True, events)
         print(f'  ring [{name}]: alone {alone:.0f}, with raw recorder {ceiling:.0f} steps/s',
               flush=True)
-        g_rec = lockstep_processes(steps, True, out, events=events)
-        g_norec = lockstep_processes(steps, False, out, events=events)
-        for conf, r in (('ring alone', alone), ('ring + raw recorder (ceiling)', ceiling),
-                        ('graph lockstep, no recorder', g_norec),
-                        ('graph lockstep, with recorder', g_rec)):
-            table.append((name, conf, r, r / ceiling))
-            print(f'  {name:22s} {conf:32s} {r:7.0f} steps/s  {r / ceiling:5.2f} of ceiling',
-                  flush=True)
+        up_rec: list = []
+        up_norec: list = []
+        g_rec = lockstep_processes(steps, True, out, events=events, up=up_rec)
+        g_norec = lockstep_processes(steps, False, out, events=events, up=up_norec)
+        for conf, r, up in (('ring alone', alone, None),
+                            ('ring + raw recorder (ceiling)', ceiling, None),
+                            ('graph lockstep, no recorder', g_norec, up_norec[0]),
+                            ('graph lockstep, with recorder', g_rec, up_rec[0])):
+            table.append((name, conf, r, r / ceiling, up))
+            print(f'  {name:22s} {conf:32s} {r:7.0f} steps/s  {r / ceiling:5.2f} of ceiling'
+                  + ('' if up is None else f'  up in {up:.1f} s'), flush=True)
     return table
 
 
@@ -351,15 +376,16 @@ def main(argv=None) -> int:
                     help='realtime rates [Hz]')
     ap.add_argument('--seconds', type=float, default=4.0,
                     help='simulated seconds per realtime rate')
-    ap.add_argument('--executors', nargs='+', choices=['single', 'events'],
-                    default=['single', 'events'],
+    ap.add_argument('--executors', nargs='+', choices=['events', 'single'],
+                    default=['events', 'single'],
                     help='executors of the ceiling table (CONTINUUM_EXECUTOR of the nodes)')
     ap.add_argument('--quick', action='store_true',
                     help='only the ceiling table, short runs (under about a minute)')
     ap.add_argument('--skip-in-process', action='store_true')
-    ap.add_argument('--events-executor', action='store_true',
-                    help="also run the realtime rates with the nodes under rclpy's "
-                         'experimental EventsExecutor (CONTINUUM_EXECUTOR=events)')
+    ap.add_argument('--single-executor', action='store_true',
+                    help='also run the realtime rates with the nodes under the '
+                         'SingleThreadedExecutor (CONTINUUM_EXECUTOR=single; the default is '
+                         'the EventsExecutor)')
     args = ap.parse_args(argv)
     if args.quick:
         args.steps, args.ring_steps = min(args.steps, 300), min(args.ring_steps, 600)
@@ -384,8 +410,8 @@ def main(argv=None) -> int:
             r = lockstep_in_process(args.steps)
             rows.append(('lockstep, 4 nodes in one process / executor', f'{r:.0f} steps/s'))
             print(rows[-1], flush=True)
-        for events in ([False, True] if args.events_executor else [False]):
-            tag = ' [EventsExecutor]' if events else ''
+        for events in ([True, False] if args.single_executor else [True]):
+            tag = '' if events else ' [SingleThreadedExecutor]'
             for rate in args.rates:
                 frac, late, n, plant = realtime(rate, args.seconds, out, events=events)
                 rows.append((f'realtime {rate:g} Hz, 5 processes' + tag,
@@ -394,10 +420,12 @@ def main(argv=None) -> int:
                 print(rows[-1], flush=True)
     print('\nfigure of merit: graph / ceiling (ceiling = ring + raw recorder, same executor, '
           'same run)')
-    print(f'{"executor":22s}  {"configuration":32s}  {"steps/s":>8s}  {"/ ceiling":>9s}')
-    print('-' * 22 + '  ' + '-' * 32 + '  ' + '-' * 8 + '  ' + '-' * 9)
-    for name, conf, r, ratio in table:
-        print(f'{name:22s}  {conf:32s}  {r:8.0f}  {ratio:9.2f}')
+    print(f'{"executor":22s}  {"configuration":32s}  {"steps/s":>8s}  {"/ ceiling":>9s}  '
+          f'{"up [s]":>6s}')
+    print('-' * 22 + '  ' + '-' * 32 + '  ' + '-' * 8 + '  ' + '-' * 9 + '  ' + '-' * 6)
+    for name, conf, r, ratio, up in table:
+        print(f'{name:22s}  {conf:32s}  {r:8.0f}  {ratio:9.2f}  '
+              + ('     -' if up is None else f'{up:6.1f}'))
     if rows:
         w = max(len(a) for a, _ in rows)
         print('\n' + 'configuration'.ljust(w) + '  result')

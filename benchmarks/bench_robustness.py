@@ -137,11 +137,12 @@ def _case_cfg(plant: str, path: str, over: dict) -> dict:
 
 def measure(plant: str, path: str, over: dict, config: Path | None = None) -> dict:
     """
-    One case: the in-process run scored by ``core.scoring.score_log`` (true tip and tensions).
+    Measure one case: the in-process run scored by ``core.scoring.score_log``.
 
-    Plus the longest stretch of steps in a row outside the tension bounds and, with a gain step,
-    its settling. ``config``: a params file under the overrides (the spatial robots; ``plant`` and
-    ``path`` then as the file and ``over`` say).
+    The run is scored on the true tip and tensions; the case adds the longest stretch of steps in
+    a row outside the tension bounds and, with a gain step, its settling. ``config``: a params
+    file under the overrides (the spatial robots; ``plant`` and ``path`` then as the file and
+    ``over`` say).
     """
     if config is None:
         cfg = validate(_case_cfg(plant, path, over))
@@ -210,10 +211,10 @@ def meets(row: dict, targets: dict) -> str:
 
 def meets21(row: dict, targets: dict | None) -> str:
     """
-    Issue 21's targets: 'yes', 'NO', 'limit'.
+    Return whether ``row`` meets issue 21's targets: 'yes', 'NO', 'limit' or '-'.
 
-    (missed, and the verdict names a physical limit: the path is out of reach of this robot, the
-    target does not apply), '-' (none).
+    'limit': missed, and the verdict names a physical limit (the path is out of reach of this
+    robot, the target does not apply); '-': no targets.
     """
     if not targets:
         return '-'

@@ -35,7 +35,8 @@ class Executable(NamedTuple):
     """
     One console script: ``name = module:function``.
 
-    ``node_class``, the rclpy ``Node`` subclass of ``module``, for a node (``None`` for a command).
+    ``node_class`` is the rclpy ``Node`` subclass of ``module``, for a node (``None`` for a
+    command).
     """
 
     name: str
@@ -83,9 +84,10 @@ def package_prefix(env: dict | None = None) -> str | None:
     """
     Return the install prefix ``ros2 run`` takes the package from.
 
-    (ament_index's ``get_package_prefix``): the first entry of ``AMENT_PREFIX_PATH`` that holds the
-    package's marker ``share/ament_index/resource_index/packages/continuum_control`` (a colcon
-    install, a sourced workspace); None when no entry does (a pip venv).
+    It is found as ament_index's ``get_package_prefix`` finds it: the first entry of
+    ``AMENT_PREFIX_PATH`` that holds the package's marker
+    ``share/ament_index/resource_index/packages/continuum_control`` (a colcon install, a sourced
+    workspace); None when no entry does (a pip venv).
     """
     env = os.environ if env is None else env
     for prefix in (env.get('AMENT_PREFIX_PATH') or '').split(os.pathsep):
@@ -99,10 +101,10 @@ def find_executable(name: str, env: dict | None = None) -> str | None:
     """
     Return the file ``ros2 run continuum_control NAME`` runs, whatever the install layout.
 
-    ``<prefix>/lib/continuum_control/NAME`` of :func:`package_prefix` (colcon, where ``setup.cfg``
-    puts the scripts), else of the running interpreter's prefix (a pip venv: ``sys.prefix``, the
-    same ``setup.cfg`` rule); None when neither has an executable file of that name (then ``python
-    -m`` of :attr:`Executable.module` starts it).
+    That is ``<prefix>/lib/continuum_control/NAME`` of :func:`package_prefix` (colcon, where
+    ``setup.cfg`` puts the scripts), else of the running interpreter's prefix (a pip venv:
+    ``sys.prefix``, the same ``setup.cfg`` rule); None when neither has an executable file of that
+    name (then ``python -m`` of :attr:`Executable.module` starts it).
     """
     prefixes = [package_prefix(env), sys.prefix]
     for prefix in prefixes:
@@ -119,7 +121,7 @@ def command(name: str, args: list[str] | tuple[str, ...] = (), env: dict | None 
     """
     Return the command line that starts executable ``name`` with ``args`` as ``ros2 run`` would.
 
-    The installed file (:func:`find_executable`), else ``PYTHON -m MODULE`` of the table
+    It starts the installed file (:func:`find_executable`), else ``PYTHON -m MODULE`` of the table
     (``python``: default the running interpreter). KeyError for an unknown name.
     """
     entry = EXECUTABLES[name]

@@ -75,15 +75,15 @@ def plan(params_file: str, *, namespace: str = '', run_id: str = '',
     """
     Return the parameter overrides of each node of :data:`NODES` (``{node: {name: value}}``).
 
-    Given after ``params_file`` on its command line.
+    They are given after ``params_file`` on its command line.
 
-    params_file: the ``node: ros__parameters:`` file every node is given;
-    namespace: the nodes' namespace ('' for the root);
-    arguments: the launch arguments of :data:`TABLE_ARGUMENTS` as strings ('' = not given);
-    robot_sim: '' or the plant simulated behind a lab robot's interfaces (then the plan
-    has a :data:`ROBOT_SIM` entry); enable: 'true' to start enabled.
-    Raises :class:`ConfigError` (one message) for an unknown argument, a value outside a
-    parameter's choices, or a params file that, with the given arguments, breaks a rule.
+    ``params_file``: the ``node: ros__parameters:`` file every node is given; ``namespace``: the
+    nodes' namespace ('' for the root); ``arguments``: the launch arguments of
+    :data:`TABLE_ARGUMENTS` as strings ('' = not given); ``robot_sim``: '' or the plant simulated
+    behind a lab robot's interfaces (then the plan has a :data:`ROBOT_SIM` entry); ``enable``:
+    'true' to start enabled. Raises :class:`ConfigError` (one message) for an unknown argument, a
+    value outside a parameter's choices, or a params file that, with the given arguments, breaks a
+    rule.
     """
     unknown = sorted(set(arguments) - set(TABLE_ARGUMENTS))
     if unknown:
@@ -139,7 +139,7 @@ def exit_reason(node: str, returncode: int | None, last_lines: list[str]) -> str
     """
     Return the one line that ends a launch whose ``node`` exited before the run was done.
 
-    Its exit code and the last thing it printed (colour codes removed).
+    The line gives its exit code and the last thing it printed (colour codes removed).
     """
     said = next((_ANSI.sub('', line).strip() for line in reversed(last_lines)
                  if _ANSI.sub('', line).strip()), '')
@@ -151,10 +151,10 @@ def exit_reason(node: str, returncode: int | None, last_lines: list[str]) -> str
 
 def exit_ends_run_ok(node: str, returncode: int | None) -> bool:
     """
-    Whether ``node`` exiting with ``returncode``.
+    Return whether ``node`` exiting with ``returncode`` is the run's normal end.
 
-    (the launch not yet shutting down) is the run's normal end: only the controller, exit code 0
-    (the path done).
+    It is asked while the launch is not yet shutting down. Only the controller's exit with code 0
+    (the path done) is one.
     """
     return node == 'controller' and returncode == 0
 

@@ -33,7 +33,7 @@ def qos_for(kind: str) -> QoSProfile:
 
     - ``state``: reliable, volatile, keep last 100 (per-step data and commands);
     - ``latched``: reliable, transient local, keep last 1 (late joiners get the last one);
-    - ``clock``: reliable, volatile, keep last 10.
+    - ``clock``: reliable, volatile, keep last 100.
     """
     if kind == topic_table.STATE:
         durability = DurabilityPolicy.VOLATILE

@@ -24,8 +24,9 @@ QoS kinds:
 - ``latched`` reliable, transient local, keep last 1: the path, the run's configuration,
   the latest Jacobian/stiffness, the controller's run state (late joiners get the last
   one);
-- ``clock``   reliable, volatile, keep last 10 (ROS time subscribers are best effort,
-  which matches).
+- ``clock``   reliable, volatile, keep last 100, as deep as ``state``: the recorder takes
+  it beside a dozen per-step topics, and a shallower queue lost ticks whenever the recorder
+  fell a few steps behind (ROS time subscribers are best effort, which matches).
 """
 from __future__ import annotations
 
@@ -178,7 +179,7 @@ def observer_pairs() -> list[tuple[str, str, str]]:
 BY_NAME: dict[str, Topic] = {t.name: t for t in ALL_TOPICS}
 
 #: history depth of each QoS kind (messages kept per topic)
-QOS_DEPTH: dict[str, int] = {STATE: 100, LATCHED: 1, CLOCK: 10}
+QOS_DEPTH: dict[str, int] = {STATE: 100, LATCHED: 1, CLOCK: 100}
 #: durability of each QoS kind ('volatile' or 'transient_local'); every kind is reliable
 QOS_DURABILITY: dict[str, str] = {STATE: 'volatile', LATCHED: 'transient_local',
                                   CLOCK: 'volatile'}
@@ -188,9 +189,9 @@ def entry(name: str) -> Topic | None:
     """
     Return the table entry a topic name stands for.
 
-    A table name (``tip``), or a resolved or recorded one (``/tip``, ``/ns/ground_truth/tip``: the
-    longest table name it ends with, so ``/ground_truth/tip`` is ``ground_truth/tip``, not
-    ``tip``). None when it stands for none.
+    The name is a table name (``tip``), or a resolved or recorded one (``/tip``,
+    ``/ns/ground_truth/tip``: the longest table name it ends with, so ``/ground_truth/tip`` is
+    ``ground_truth/tip``, not ``tip``). None when it stands for none.
     """
     t = BY_NAME.get(name)
     if t is not None:

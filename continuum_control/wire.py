@@ -114,10 +114,11 @@ class ProtocolError(BadInput):
 
 def encode_value(value: Any) -> str:
     """
-    One status value as text.
+    Return one status value as text.
 
-    Str as is, bool ``true``/``false``, int decimal, float ``repr`` (exact), array the
-    comma-separated ``repr`` of its row-major elements, ``None`` the empty string.
+    A ``str`` is taken as is, a ``bool`` is ``true``/``false``, an ``int`` decimal, a ``float`` its
+    ``repr`` (exact), an array the comma-separated ``repr`` of its row-major elements, ``None`` the
+    empty string.
     """
     t = type(value)   # the common types first (same text as the general cases below)
     if t is float:
@@ -210,10 +211,9 @@ def steps_ns(k: Any, rate: float) -> np.ndarray:
 
 def stamp_ns(stamp: Any) -> int:
     """
-    Integer nanoseconds of a stamp.
+    Return the integer nanoseconds of a stamp, or of an integer (returned as is).
 
-    (anything with ``sec`` and ``nanosec``, as a ``builtin_interfaces/Time``), or of an integer
-    (returned as is).
+    A stamp is anything with ``sec`` and ``nanosec``, as a ``builtin_interfaces/Time``.
     """
     if isinstance(stamp, (int, np.integer)):
         return int(stamp)
@@ -261,7 +261,7 @@ class StampAhead(BadInput):
     """
     A stamp on the grid but more than ``MAX_AHEAD`` steps ahead.
 
-    ``step`` (its step) and ``last`` (the last step it was compared with).
+    It carries ``step`` (its step) and ``last`` (the last step it was compared with).
     """
 
     def __init__(self, step: int, last: int):
@@ -271,9 +271,10 @@ class StampAhead(BadInput):
 
 def qos_kind(topic: str) -> tuple[str, int, str]:
     """
-    (kind, depth, durability) of a topic of the table (any spelling ``topics.entry`` resolves).
+    Return (kind, depth, durability) of a topic of the table.
 
-    KeyError for another name. Every kind is reliable, keep last ``depth``.
+    Any spelling ``topics.entry`` resolves is taken; KeyError for another name. Every kind is
+    reliable, keep last ``depth``.
     """
     t = entry(topic)
     if t is None:
@@ -297,10 +298,10 @@ ESTIMATOR_STATUS_NAME = 'jacobian_estimator'
 
 def controller_level(code: StepCode, jacobian_stale: bool = False) -> int:
     """
-    OK for solved / probing / done, ERROR for a failed probe or a refusal fault.
+    Return the diagnostic level of a controller step's ``code``.
 
-    WARN for any other hold or for a solved step that used a Jacobian older than
-    ``jacobian_max_age``.
+    OK for solved / probing / done, ERROR for a failed probe or a refusal fault, WARN for any other
+    hold or for a solved step that used a Jacobian older than ``jacobian_max_age``.
     """
     if code in (StepCode.PROBE_FAILED, StepCode.FAULT_REFUSED):
         return LEVEL_ERROR
@@ -343,9 +344,9 @@ def _texts(values: Mapping[str, Any]) -> list[tuple[str, str]]:
 
 def _identity(out: dict, obj: Any) -> dict:
     """
-    Add the identity keys of ``obj``.
+    Add the identity keys of ``obj`` that are not empty to ``out``; return ``out``.
 
-    (``run_id``, ``instance``, ``intruders``) that are not empty to ``out``; returns it.
+    The identity keys are ``run_id``, ``instance`` and ``intruders``.
     """
     for key in IDENTITY_KEYS:
         v = getattr(obj, key)
@@ -358,8 +359,8 @@ class ControllerStatus(StepStatus):
     """
     What the controller did with measurement ``step`` (the ``controller/status`` keys).
 
-    The fields of :class:`core.status.StepStatus` (the one definition, what the controller session
-    decides), with their wire level and texts.
+    It holds the fields of :class:`core.status.StepStatus` (the one definition, what the controller
+    session decides), with their wire level and texts.
     """
 
     @property
@@ -423,11 +424,10 @@ class ControllerStatus(StepStatus):
 @dataclass
 class EstimatorStatus:
     """
-    What the estimator did at measurement ``step`` (the ``jacobian_estimator/status``.
+    What the estimator did at measurement ``step`` (the ``jacobian_estimator/status`` keys).
 
-    keys): J (m, n) and K (n, n) exact (None: no J yet, written NaN), ``norm_v`` =
-    ||W dy|| of the pair used (0 when none), ``revision`` of J; ``track_start`` and
-    ``delay`` echoed once known.
+    ``J`` (m, n) and ``K`` (n, n) exact (None: no J yet, written NaN), ``norm_v`` = ||W dy|| of the
+    pair used (0 when none), ``revision`` of J; ``track_start`` and ``delay`` echoed once known.
     """
 
     step: int
@@ -678,9 +678,9 @@ PROBE_REPORT_KEYS = ('probe_sigma_tau', 'probe_deadband')
 
 def probe_report_values(sigma_tau: Any, deadband: Any) -> dict[str, str]:
     """
-    ``{key: text}`` of the probe's tension noise (n,) [N] and dead band (n,) [m].
+    Return ``{key: text}`` of the probe's tension noise (n,) [N] and dead band (n,) [m].
 
-    :data:`PROBE_REPORT_KEYS`, exact text as on a status; a None one is left out.
+    The keys are :data:`PROBE_REPORT_KEYS`, the text exact as on a status; a None one is left out.
     """
     out = {}
     for key, v in zip(PROBE_REPORT_KEYS, (sigma_tau, deadband)):
@@ -692,7 +692,7 @@ def probe_report_values(sigma_tau: Any, deadband: Any) -> dict[str, str]:
 def parse_probe_report(doc: Mapping[str, Any], n: int, topic: str = 'jacobian_estimator/config'
                        ) -> tuple[np.ndarray | None, np.ndarray | None]:
     """
-    (sigma_tau (n,) [N], deadband (n,) [m]) of a report (None: not in it).
+    Return (sigma_tau (n,) [N], deadband (n,) [m]) of a report (None: not in it).
 
     :class:`ProtocolError` naming ``topic`` when one is not n finite values >= 0.
     """

@@ -15,8 +15,9 @@
 """
 The test suite's one look at /proc (Linux).
 
-Which processes a run started, whether they are still the same processes, what is below a PID, what
-a process has mapped. Used by the bringup, launch and signal tests and the process fault probes.
+It tells which processes a run started, whether they are still the same processes, what is below
+a PID and what a process has mapped. Used by the bringup, launch and signal tests and the process
+fault probes.
 """
 from __future__ import annotations
 
@@ -28,7 +29,8 @@ def start_time(pid: int) -> str | None:
     """
     Return the start time of ``pid`` (clock ticks since boot, as /proc says it).
 
-    None when it is gone or a zombie: with the PID it names one process, never a recycled PID.
+    Return None when it is gone or a zombie. With the PID it names one process, never a recycled
+    PID.
     """
     try:
         data = Path(f'/proc/{pid}/stat').read_bytes()
@@ -42,9 +44,9 @@ def start_time(pid: int) -> str | None:
 
 def processes_using(text: str) -> dict[int, str]:
     """
-    Live processes (not this one) whose command line mentions ``text``.
+    Return the live processes (not this one) whose command line mentions ``text``.
 
-    (e.g. the run's params file): PID -> start time.
+    ``text`` is e.g. the run's params file; the result maps PID -> start time.
     """
     out = {}
     for d in Path('/proc').iterdir():

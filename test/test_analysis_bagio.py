@@ -48,9 +48,9 @@ def _header(store, ns, frame):
 
 def build_messages(store, n=40, seed=0):
     """
-    (topic, msgtype, log_time, message) of every kind the graph records, random values.
+    Build messages of every kind the graph records, with random values, and the expected arrays.
 
-    Plus the expected arrays.
+    Each message is (topic, msgtype, log_time, message).
     """
     T = store.types
     rng = np.random.default_rng(seed)
@@ -322,9 +322,10 @@ def _recorder_copy(src: Path, dst: Path, compression: str, close: bool = True):
 @pytest.mark.parametrize('compression', ['zstd', 'lz4', 'none'])
 def test_recorder_format_loads_the_same(tmp_path, store, compression):
     """
-    The recorder writes with the mcap library.
+    Check that a bag the recorder wrote loads the same with either reader.
 
-    Schemas and channels inside chunks, compressed chunks, CRCs, message indexes.
+    The recorder writes with the mcap library: schemas and channels inside chunks, compressed
+    chunks, CRCs, message indexes.
     """
     pytest.importorskip('continuum_control.nodes.recorder_node')
     full_dir, exp = _big_bag(tmp_path, store, n=400)
@@ -337,10 +338,10 @@ def test_recorder_format_loads_the_same(tmp_path, store, compression):
 
 def test_recorder_bag_before_close_and_cut(tmp_path, store):
     """
-    A recorder killed after a flush.
+    Check that a recorder's bag loads before its close and when cut mid-write.
 
-    (provisional end: footer, no summary) and a file cut mid-write (zstd chunk cut short: its
-    decompressible part is salvaged).
+    A recorder killed after a flush (provisional end: footer, no summary) and a file cut
+    mid-write (zstd chunk cut short: its decompressible part is salvaged).
     """
     pytest.importorskip('continuum_control.nodes.recorder_node')
     full_dir, exp = _big_bag(tmp_path, store, n=1200)
@@ -526,9 +527,10 @@ print('ok')
 
 def test_iter_raw_reads_up_to_a_cut(tmp_path, store):
     """
-    iter_raw (the replay's source) on a file cut mid-chunk.
+    Check that iter_raw reads a file cut mid-chunk up to the cut.
 
-    A prefix of the messages, the complete records of the cut chunk included.
+    The replay's source, iter_raw, on a file cut mid-chunk gives a prefix of the messages, the
+    complete records of the cut chunk included.
     """
     full_dir, _ = _big_bag(tmp_path, store, n=1500)
     full = [(m.topic, m.log_time, m.data) for m in bagio.iter_raw(full_dir)]

@@ -13,11 +13,11 @@
 # limitations under the License.
 
 """
-A bag recorded with the lower rates.
+A bag recorded with the lower rates is analysed as the full one.
 
-(``backbone_shape`` every ``shape_period`` steps, ``jacobian`` / ``stiffness`` thinned or absent)
-is analysed as the full one: the same scores, the same figures; the backbone figure draws the
-recorded shape nearest each of its moments, which is the moment itself when every step has a shape.
+A bag with ``backbone_shape`` every ``shape_period`` steps and ``jacobian`` / ``stiffness``
+thinned or absent gives the same scores, the same figures; the backbone figure draws the recorded
+shape nearest each of its moments, which is the moment itself when every step has a shape.
 """
 from __future__ import annotations
 
@@ -110,9 +110,9 @@ def test_shape_rows():
 
 def test_the_shape_period_is_no_gap(bags):
     """
-    The analysis expects the shape on the multiples of shape_period only.
+    Check that the analysis expects the shape on the multiples of shape_period only.
 
-    No note for the sparse bag; a shape lost on one of them is a gap.
+    The sparse bag gets no note; a shape lost on one of them is a gap.
     """
     from continuum_control.analysis import bagio
 

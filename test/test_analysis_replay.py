@@ -39,7 +39,7 @@ def _subscriber(ctx, topics, prefix='/replay'):
     """
     Return a node taking ``topics`` (recorded name -> type) under ``prefix`` as raw bytes.
 
-    By recorded name.
+    Also return what it takes, by recorded name.
     """
     from continuum_control.nodes.common import message_class, qos_for_topic
     from rclpy.node import Node
@@ -133,10 +133,11 @@ def test_replay_of_a_non_bag_exits_1_with_one_line(tmp_path):
 
 def test_a_replay_never_drives_a_live_graph(ros_context, spin, bag):
     """
-    Issue 22 item 4: by default nothing is published on the live names.
+    Check that a replay never drives a live graph.
 
-    (a graph's plant would take the commands, its recorder the data); ``--live`` onto topics
-    someone else publishes on is refused; ``--force`` replays anyway.
+    Issue 22 item 4: by default nothing is published on the live names (a graph's plant would
+    take the commands, its recorder the data); ``--live`` onto topics someone else publishes on
+    is refused; ``--force`` replays anyway.
     """
     from continuum_control.nodes.replay_node import ReplayNode
     from geometry_msgs.msg import PointStamped

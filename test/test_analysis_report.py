@@ -163,9 +163,9 @@ def test_analyze_into_a_closed_pipe_ends_quietly():
 
 def test_analyze_shows_a_failed_run_and_exits_1(tmp_path, capsys):
     """
-    A run that fails its score says so and exits 1.
+    Check that a run that fails its score says so and exits 1.
 
-    (issue 22: whoever opens the bag later must not be told a failed run was fine); the table is
+    Issue 22: whoever opens the bag later must not be told a failed run was fine. The table is
     printed all the same.
     """
     log = run_closed_loop({'path': 'square', 'max_steps': 15})
@@ -183,7 +183,7 @@ def test_analyze_shows_a_failed_run_and_exits_1(tmp_path, capsys):
 
 def test_the_paper_figures_as_a_b_c_panels_of_several_runs(bags, tmp_path, capsys):
     """
-    Figs. 2-4 of the paper for a set of runs.
+    Check Figs. 2-4 of the paper for a set of runs, as (a), (b), (c) panels.
 
     One figure each, one panel per run in order, (a), (b), (c), every series of each panel drawn,
     one legend for the figure; analyze --figures over several bags writes them (PNG and SVG).

@@ -121,9 +121,10 @@ def _rewrite(src, dst, mutate):
 
 def test_republished_messages_count_once(tmp_path):
     """
-    The plant re-publishes a measurement and the controller answers it again from cache.
+    Check that re-published messages count once.
 
-    (same stamp): one row, no shifted series.
+    The plant re-publishes a measurement and the controller answers it again from cache (same
+    stamp): one row, no shifted series.
     """
     log = run_closed_loop({'path': 'pentagon', 'laps': 0.2})
     src = runs.write_run_bag(tmp_path / 'src', log)

@@ -133,7 +133,7 @@ def _without_summary(data: bytes) -> bytes:
     """
     Return the sample as a killed recorder leaves a file.
 
-    The data section, then a DataEnd and a footer without summary.
+    That is the data section, then a DataEnd and a footer without summary.
     """
     sstart = struct.unpack_from('<Q', data, len(data) - 37 + 9)[0]
     pos = 8
@@ -209,9 +209,10 @@ def test_a_damaged_chunk_header_costs_that_chunk_only(tmp_path, pristine):
 @pytest.mark.parametrize('comp', ['zstd', 'lz4'])
 def test_decompression_is_bounded_by_the_chunk_it_claims(comp):
     """
-    Compressed data that expand beyond what the chunk claims.
+    Check that decompression is bounded by the size the chunk claims.
 
-    (or the limit) stop at the limit: ChunkTooLarge, with at most limit + 1 bytes produced.
+    Compressed data that expand beyond what the chunk claims (or the limit) stop at the limit:
+    ChunkTooLarge, with at most limit + 1 bytes produced.
     """
     from continuum_control.bag.mcapscan import ChunkTooLarge, decompress
 

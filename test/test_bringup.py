@@ -15,7 +15,7 @@
 """
 The bringup: real processes on the test's isolated domain, a bag read back and scored.
 
-A bad configuration; Ctrl-C; the launch file.
+Also covered: a bad configuration; Ctrl-C; the launch file.
 """
 from __future__ import annotations
 
@@ -247,10 +247,10 @@ def test_endpoint_table_matches_the_topic_table():
 
 def test_orders_and_endpoints_derived_from_the_topic_table_are_the_hand_written_ones():
     """
-    bringup.graph derives them from topics.py.
+    Check that the orders and endpoints derived from the topic table are the hand-written ones.
 
-    These literals are what they were when written by hand (a change shows in the params files, the
-    progress line, the errors).
+    bringup.graph derives them from topics.py; these literals are what they were when written by
+    hand (a change shows in the params files, the progress line, the errors).
     """
     from continuum_control.bringup import graph
 
@@ -287,11 +287,12 @@ def test_orders_and_endpoints_derived_from_the_topic_table_are_the_hand_written_
 @pytest.mark.processes
 def test_bringup_fails_a_run_locked_out_by_a_gate_instead_of_waiting(tmp_path):
     """
-    The surrogate driven below tension_sensor_min.
+    Check that the bringup fails a run a gate locked out instead of waiting.
 
-    (measurements 10 steps late, the controller assumes none): before, every later measurement was
-    refused, the graph held and the bringup waited for its time limit (90 s, step 27868 of 600).
-    Now the controller's FAULT_REFUSED ends the run at step 213: exit 1, the reason names the gate.
+    The surrogate driven below tension_sensor_min (measurements 10 steps late, the controller
+    assumes none): before, every later measurement was refused, the graph held and the bringup
+    waited for its time limit (90 s, step 27868 of 600). Now the controller's FAULT_REFUSED ends
+    the run at step 213: exit 1, the reason names the gate.
     """
     pytest.importorskip('rclpy')
     code, out = _bringup_run(['--path', 'circle', '--max-steps', '600',
@@ -346,12 +347,13 @@ def test_a_run_that_requires_enable_moves_once_the_bringup_enables_it(tmp_path):
 
 def test_the_hardware_example_runs_against_the_simulated_robot_in_one_command(tmp_path):
     """
-    Issue #23: ``--robot-sim`` starts the simulated lab robot beside a hardware run.
+    Check that the hardware example runs against the simulated robot in one command.
 
-    (the example's topics, enable, a namespace of its own): the graph drives it to the end of the
-    path (or, on a loaded machine, its probe measures a delay past probe_max_delay and the run ends
-    FAILED, saying so), and no process is left (the robot stopped last). How well it tracks in
-    realtime depends on the load (docs/HARDWARE.md).
+    Issue #23: ``--robot-sim`` starts the simulated lab robot beside a hardware run (the example's
+    topics, enable, a namespace of its own): the graph drives it to the end of the path (or, on a
+    loaded machine, its probe measures a delay past probe_max_delay and the run ends FAILED,
+    saying so), and no process is left (the robot stopped last). How well it tracks in realtime
+    depends on the load (docs/HARDWARE.md).
     """
     pytest.importorskip('rclpy')
     code, out = _bringup_run(['--config', str(ROOT / 'config' / 'hardware_example.yaml'),

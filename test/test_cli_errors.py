@@ -13,10 +13,10 @@
 # limitations under the License.
 
 """
-Bad command lines and config files.
+Bad command lines and config files: one line on stderr, exit code 2, no traceback.
 
-One line on stderr, exit code 2, no traceback, for every command; params-file sections apply as rcl
-applies them; conflicts are refused.
+This holds for every command; params-file sections apply as rcl applies them; conflicts are
+refused.
 
 The cases are those of the fault suite (``test/faults/cli.py``), run here against every
 command that reads them, through the real entry points (``main(argv)``; a subprocess for
@@ -346,10 +346,11 @@ def test_a_node_refuses_a_bad_params_file_in_one_line(tmp_path):
 @pytest.mark.parametrize('name', ['analyze', 'report', 'bringup'])
 def test_commands_stop_on_a_signal_in_their_imports_with_one_line(tmp_path, name, sig, word):
     """
-    Issue 22: Ctrl-C (or SIGTERM) from the first import on.
+    Check that a signal in a command's imports stops it with one line.
 
-    One line, exit 130 (143 for SIGTERM to analyze / report, which have nothing to finalise; the
-    bringup's is 130 always), no traceback; SIGINT inherited as ignored (a background job) too.
+    Issue 22: Ctrl-C (or SIGTERM) from the first import on gives one line, exit 130 (143 for
+    SIGTERM to analyze / report, which have nothing to finalise; the bringup's is 130 always), no
+    traceback; SIGINT inherited as ignored (a background job) too.
     """
     import signal
 

@@ -40,10 +40,11 @@ def test_on_time_the_increment_is_the_command_bit_for_bit():
 
 def test_two_late_commands_never_stack():
     """
-    Measurement 0 at y0; command 0 (d1) comes after tick 1 published measurement 1.
+    Check that two late commands never stack.
 
-    (nothing applied: y1 = y0); command 1 (d2), planned from y1, comes after tick 2 applied d1.
-    Applied as targets, the actuators end at y1 + d2, where command 1 planned: not at y1 + d1 + d2.
+    Measurement 0 at y0; command 0 (d1) comes after tick 1 published measurement 1 (nothing
+    applied: y1 = y0); command 1 (d2), planned from y1, comes after tick 2 applied d1. Applied as
+    targets, the actuators end at y1 + d2, where command 1 planned: not at y1 + d1 + d2.
     """
     y0 = np.array([0.0, 0.0, 0.0])
     d1, d2 = np.array([1e-3, -1e-3, 0.0]), np.array([1e-3, 0.0, -1e-3])

@@ -15,8 +15,9 @@
 """
 The controller with a dead band (docs/METHOD.md, "Dead band during tracking" and section 9).
 
-The model of each output behind its band, the backlash inverse, the band learned at the reversals,
-and closed loops with backlash that must not jump off the path. Plain pytest, in process, no ROS.
+The tests cover the model of each output behind its band, the backlash inverse, the band learned
+at the reversals, and closed loops with backlash that must not jump off the path. Plain pytest,
+in process, no ROS.
 """
 from __future__ import annotations
 
@@ -42,9 +43,10 @@ def _spatial(n: int, **over):
 
 def test_the_output_model_is_the_plants_dead_band():
     """
-    Observed positions through the model give the plant's outputs.
+    Check that the output model is the plant's dead band.
 
-    (its y_eff) once every tendon has crossed its band, whatever the moves.
+    Observed positions through the model give the plant's outputs (its y_eff) once every tendon
+    has crossed its band, whatever the moves.
     """
     b = 1e-4
     cfg = validate({'backlash': b})
@@ -65,10 +67,10 @@ def test_the_output_model_is_the_plants_dead_band():
 
 def test_a_zero_or_too_large_band_changes_nothing():
     """
-    A band of 0 (the probe's answer without backlash).
+    Check that a band of 0 or one too large changes nothing.
 
-    Or one too large to take up in one step, leaves every step bit-identical to a core that was
-    never given one.
+    A band of 0 (the probe's answer without backlash), or one too large to take up in one step,
+    leaves every step bit-identical to a core that was never given one.
     """
     cfg = validate({})
     J, K = surrogate_jacobian(cfg)
@@ -96,10 +98,10 @@ def test_an_unusable_band_is_refused(band):
 
 def test_a_reversal_adds_the_take_up_and_predicts_the_effective_move():
     """
-    Driven down (the outputs dragged at y + b/2).
+    Check that a reversal adds the take-up and predicts the effective move.
 
-    A step whose answer goes up commands the whole band first; the predicted tensions are those of
-    the effective move only.
+    Driven down (the outputs dragged at y + b/2), a step whose answer goes up commands the whole
+    band first; the predicted tensions are those of the effective move only.
     """
     b = 1e-4
     cfg = validate({'backlash': b})
@@ -137,9 +139,10 @@ def test_planar_backlash_tensions_predicted_through_the_band():
 
 def test_planar_mechanics_backlash_with_delay_stays_in_bounds():
     """
-    Delay 2 steps and 0.1 mm backlash on the mechanics plant with the measured K.
+    Check that the planar mechanics plant with backlash and a delay stays in bounds.
 
-    No tension out of bounds (without the dead-band model: 141 of the 400 steps).
+    Delay 2 steps and 0.1 mm backlash on the mechanics plant with the measured K: no tension out
+    of bounds (without the dead-band model: 141 of the 400 steps).
     """
     log = run_closed_loop(validate({'backlash': 1e-4, 'delay_steps': 2, 'plant': 'mechanics',
                                     'estimate_stiffness': True, 'max_steps': 400}))
@@ -151,11 +154,12 @@ def test_planar_mechanics_backlash_with_delay_stays_in_bounds():
 @pytest.mark.parametrize('n, path, seed', [(4, 'helix', 0), (3, 'square', 1)])
 def test_spatial_backlash_no_jump_no_slack(n, path, seed):
     """
-    The spatial robot with 0.1 mm tendon backlash stays on its path.
+    Check that the spatial robot with 0.1 mm tendon backlash stays on its path.
 
-    The 4-tendon helix (without the model: a slack tendon at step 266 and a 73 mm jump) and the
-    3-tendon square at seed 1 (whose probe measures one band 10 % short: learned at the reversals).
-    No tension out of bounds, no slack step, the steady-state deviation never above 2 mm.
+    The cases are the 4-tendon helix (without the model: a slack tendon at step 266 and a 73 mm
+    jump) and the 3-tendon square at seed 1 (whose probe measures one band 10 % short: learned at
+    the reversals). No tension out of bounds, no slack step, the steady-state deviation never
+    above 2 mm.
     """
     log = run_closed_loop(_spatial(n, path=path, seed=seed, max_steps=400))
     s = score_log(log)
@@ -166,14 +170,15 @@ def test_spatial_backlash_no_jump_no_slack(n, path, seed):
 
 def test_spatial_band_errors_do_not_sound_the_filter_alarm():
     """
-    The 4-tendon square, 0.1 mm backlash, 0.02 N tension noise.
+    Check that the dead band's errors do not sound the tension filter's alarm.
 
-    (the tension filter runs; bench_robustness.py, issue 21), seed 0: the band's errors (a few um
-    of output at 18 N/mm) raised the filter's normalised innovations to its change alarm (step 404
-    of the tracking); the stiffness's covariance, widened about home with the stage 16 mm away, put
-    about 300 N of uncertainty in the tension margin, the window collapsed and the recovery left
-    the path by 25 mm. The alarm now weighs the innovations against the band's uncertainty too: no
-    alarm, the steady state within 2 mm.
+    The 4-tendon square, 0.1 mm backlash, 0.02 N tension noise (the tension filter runs;
+    bench_robustness.py, issue 21), seed 0: the band's errors (a few um of output at 18 N/mm)
+    raised the filter's normalised innovations to its change alarm (step 404 of the tracking);
+    the stiffness's covariance, widened about home with the stage 16 mm away, put about 300 N of
+    uncertainty in the tension margin, the window collapsed and the recovery left the path by
+    25 mm. The alarm now weighs the innovations against the band's uncertainty too: no alarm, the
+    steady state within 2 mm.
     """
     log = run_closed_loop(_spatial(4, tip_noise=0.0, backlash=1e-4, tension_noise=0.02,
                                    seed=0, max_steps=450))

@@ -15,7 +15,7 @@
 """
 The plausibility gates (core/gates.py), the QP's data gate and reset.
 
-And the estimator's refusal of its own implausible updates.
+Also the estimator's refusal of its own implausible updates.
 """
 from types import SimpleNamespace
 
@@ -126,10 +126,11 @@ def test_command_step_limit_is_exact_and_travel_allows_a_way_back():
 
 def test_command_gate_fast_path_decides_as_the_numpy_check(monkeypatch):
     """
-    The Python-float pass of check_command.
+    Check that the command gate's fast path decides as the numpy check does.
 
-    (the plant's every step) says "passes" only where the numpy check passes: commands around the
-    step and travel limits, one ulp either side, actuators outside their travel, non-finite values.
+    The Python-float pass of check_command (the plant's every step) says "passes" only where the
+    numpy check passes: commands around the step and travel limits, one ulp either side,
+    actuators outside their travel, non-finite values.
     """
     rng = np.random.default_rng(3)
     lim = CFG.arr('actuator_step_max')

@@ -178,10 +178,11 @@ def test_polyline_deviation():
 
 def test_the_probe_reports_the_noise_of_all_its_samples():
     """
-    With noisy sensors the report's noise is the scatter of every sample the probe took.
+    Check that the probe reports the noise of all its samples.
 
-    (about 700 readings), not the noise phase's 20 alone (here 36 % low on the lateral tip axis, 10
-    % and 21 % off for the tensions in seeds 0 and 1).
+    With noisy sensors the report's noise is the scatter of every sample the probe took (about
+    700 readings), not the noise phase's 20 alone (here 36 % low on the lateral tip axis, 10 %
+    and 21 % off for the tensions in seeds 0 and 1).
     """
     for seed in (0, 1):
         cfg = validate({'tip_noise': 5e-4, 'tension_noise': 0.1, 'seed': seed})

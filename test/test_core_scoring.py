@@ -15,8 +15,9 @@
 """
 Scores that tell the truth (spec section 7).
 
-The true tip and tensions scored, the measured ones beside; convergence on the path deviation; held
-/ recovering / frozen counts; the failure rule; ``loop`` exits 1 on a failed run. No rclpy.
+The true tip and tensions are scored, the measured ones beside; convergence on the path
+deviation; held / recovering / frozen counts; the failure rule; ``loop`` exits 1 on a failed
+run. No rclpy.
 """
 from __future__ import annotations
 
@@ -114,7 +115,7 @@ def _frozen_log():
     """
     Return a converged square run whose tracking steps 60..259 are HELD (dy = 0).
 
-    With a RECOVERING stretch and a SOLVED step without motion.
+    The run also has a RECOVERING stretch and a SOLVED step without motion.
     """
     log = run_closed_loop(validate({'path': 'square', 'max_steps': 400}))
     codes, dy = log.qp_code.copy(), log.dy.copy()
@@ -190,10 +191,11 @@ def test_loop_exits_1_on_a_failed_run(capsys):
 
 def test_a_controller_fault_fails_the_run_and_names_itself():
     """
-    FAULT_REFUSED on a tracking row.
+    Check that a controller fault fails the run and names itself.
 
-    (the controller held for good on refused measurements) fails the run with that reason, even
-    when the tip had converged and the fault came too late to make the held share large.
+    FAULT_REFUSED on a tracking row (the controller held for good on refused measurements) fails
+    the run with that reason, even when the tip had converged and the fault came too late to make
+    the held share large.
     """
     log = run_closed_loop(validate({'path': 'square', 'max_steps': 400}))
     assert not score_log(log).failed

@@ -15,8 +15,9 @@
 """
 The spatial robot's plants (docs/METHOD.md section 9).
 
-The mechanics plant for n tendons against the planar plant and closed forms, the generalised
-surrogate, the disturbances in 3-D and the layouts refused. Plain pytest, no ROS.
+The tests hold the mechanics plant for n tendons against the planar plant and closed forms, and
+cover the generalised surrogate, the disturbances in 3-D and the layouts refused. Plain pytest,
+no ROS.
 """
 from __future__ import annotations
 
@@ -68,8 +69,9 @@ def at(plant, y) -> tuple[np.ndarray, np.ndarray]:
 
 def arc_by_quadrature(kappa, length, n=20001) -> np.ndarray:
     """
-    Return the arc's tip by integrating its unit tangent (Simpson), independent of the closed form.
+    Return the arc's tip by integrating its unit tangent (Simpson).
 
+    This is independent of the closed form: the tangent is
     tangent(s) = (sin(|k| s) cos psi, sin(|k| s) sin psi, cos(|k| s)).
     """
     kn = float(np.hypot(*kappa))
@@ -87,8 +89,8 @@ def test_pure_bending_in_one_pairs_plane_equals_the_planar_plant():
     """
     Check 1: four tendons, an antisymmetric pull of one opposite pair.
 
-    Eps = 0, no curvature out of the pair's plane, tip and the pair's tensions as the planar
-    plant's.
+    It gives eps = 0, no curvature out of the pair's plane, and the tip and the pair's tensions
+    of the planar plant.
     """
     flat = planar_mech()
     for pair, axis in (((2, 0), 0), ((3, 1), 1)):   # (180, 0) bends in x; (270, 90) in y
@@ -118,7 +120,7 @@ def test_a_symmetric_pull_of_all_tendons_only_shortens(angles):
     """
     Check 2: equally spaced tendons all pulled by p.
 
-    Kappa = 0, the tip moves along z by L eps with eps = -nt k_t p / (EA + nt k_t L).
+    It gives kappa = 0; the tip moves along z by L eps with eps = -nt k_t p / (EA + nt k_t L).
     """
     plant = MechanicsPlant(spatial(angles, plant='mechanics'))
     nt, L, kt, EA = len(angles), plant.L, plant.kt, plant.EA
@@ -137,7 +139,7 @@ def test_the_tip_of_a_constant_curvature_arc_matches_its_closed_form(psi):
     """
     Check 3: the arc's tip, for several bending planes psi and |kappa| -> 0.
 
-    Against the closed form and against integrating the arc's tangent.
+    The tip is checked against the closed form and against integrating the arc's tangent.
     """
     length = 0.27
     for kn in (5.0, 1.0, 1e-3, 1e-6, 1e-9, 0.0):
@@ -168,8 +170,8 @@ def test_two_opposite_tendons_in_the_general_code_equal_the_planar_plant():
     """
     Check 4: the general form with the planar pair equals section 5's code to 1e-12.
 
-    Over random pulls (both taut, one slack, both slack), pre-tensions and gains (the tensions
-    relative to their size: a 1 cm pull of both tendons loads them to 200 N).
+    This holds over random pulls (both taut, one slack, both slack), pre-tensions and gains (the
+    tensions relative to their size: a 1 cm pull of both tendons loads them to 200 N).
     """
     rng = np.random.default_rng(11)
     dirs = robot.tendon_directions(robot.PLANAR_PAIR)

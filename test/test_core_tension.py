@@ -13,10 +13,10 @@
 # limitations under the License.
 
 """
-The tension filter for noisy load cells.
+The tension filter for noisy load cells and the estimator's change detection.
 
-(core/tension.py, docs/METHOD.md section 8) and the estimator's change detection: decisions on
-synthetic data, milliseconds, no rclpy.
+The filter is core/tension.py (docs/METHOD.md section 8). The tests are decisions on synthetic
+data: milliseconds, no rclpy.
 """
 from __future__ import annotations
 
@@ -116,11 +116,12 @@ def test_change_detection_sounds_on_a_gain_step_not_on_noise():
 
 def test_a_known_model_error_does_not_sound_the_alarm():
     """
-    Readings whose model carries a known error beyond the filter's.
+    Check that a known model error does not sound the alarm once its variance is given.
 
-    (the dead band's: a few um of output at 18 N/mm, here an offset of 2.5 sigma that persists for
-    20 steps at a time) sound the alarm unless the error's variance is given (``extra_var``); a
-    real change still sounds it then.
+    Readings whose model carries a known error beyond the filter's (the dead band's: a few um of
+    output at 18 N/mm, here an offset of 2.5 sigma that persists for 20 steps at a time) sound
+    the alarm unless the error's variance is given (``extra_var``); a real change still sounds it
+    then.
     """
     rng = np.random.default_rng(2)
     sigma, bias = 0.02, 0.05
@@ -144,11 +145,11 @@ def test_a_known_model_error_does_not_sound_the_alarm():
 
 def test_the_sensor_noise_is_learnt_from_the_innovations():
     """
-    A probe that under-estimated the load cells' noise.
+    Check that the sensor noise is learnt from the innovations.
 
-    (0.07 N for 0.1 N: 20 readings at rest) would hold the normalised innovations near 2 for good,
-    and their misfit would widen the margin in jumps; R is learnt (R_GAIN) and the innovations come
-    back to 1.
+    A probe that under-estimated the load cells' noise (0.07 N for 0.1 N: 20 readings at rest)
+    would hold the normalised innovations near 2 for good, and their misfit would widen the
+    margin in jumps; R is learnt (R_GAIN) and the innovations come back to 1.
     """
     rng = np.random.default_rng(3)
     sigma = 0.1

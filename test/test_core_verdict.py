@@ -15,9 +15,9 @@
 """
 The verdict in three levels (docs/METHOD.md section 7).
 
-Ok, degraded, failed, from the scored series against ``scoring.Limits``; the physical limit named;
-``loop`` prints ``DEGRADED:`` and exits 0 unless ``--strict``. Synthetic series: milliseconds, no
-rclpy.
+The levels are ok, degraded and failed, from the scored series against ``scoring.Limits``; the
+physical limit named; ``loop`` prints ``DEGRADED:`` and exits 0 unless ``--strict``. Synthetic
+series: milliseconds, no rclpy.
 """
 from __future__ import annotations
 
@@ -44,10 +44,10 @@ N = len(PATH.points)
 
 def _run(offset=0.0, tau=None, noise_at=None, y=None, **kw):
     """
-    Return the reference itself as the tip, pushed ``offset`` [m] off the path.
+    Score the reference itself as the tip, pushed ``offset`` [m] off the path from step 100 on.
 
-    (outward, along x_lat: the square's lateral edges) from step 100 on; tensions ``tau`` (N, 3)
-    [N].
+    The push is outward, along x_lat (the square's lateral edges); the tensions are ``tau``
+    (N, 3) [N].
     """
     x = PATH.points.copy()
     if offset:
@@ -140,10 +140,10 @@ def test_loop_prints_degraded_and_exits_0_unless_strict(capsys):
 
 def test_a_run_that_stopped_before_its_end_fails_and_says_where():
     """
-    Issue 22: a run cut short.
+    Check that a run that stopped before its end fails and says where.
 
-    (a plant failure, a killed graph, a time limit) is failed with the tracking steps it had,
-    whatever its deviation; a complete one is not.
+    Issue 22: a run cut short (a plant failure, a killed graph, a time limit) is failed with the
+    tracking steps it had, whatever its deviation; a complete one is not.
     """
     import dataclasses
 

@@ -58,9 +58,10 @@ def _layout_block(text: str) -> list[str]:
 
 def _modules() -> dict[str, list[Path]]:
     """
-    Every module file of the package by its dotted name below ``continuum_control``.
+    Return every module file of the package by its dotted name and by its last component.
 
-    (``core.session``) and by its last component (``session``).
+    The dotted name is the one below ``continuum_control`` (``core.session``), the last
+    component e.g. ``session``.
     """
     out: dict[str, list[Path]] = {}
     for f in PKG.rglob('*.py'):
@@ -78,9 +79,10 @@ def _modules() -> dict[str, list[Path]]:
 @lru_cache(maxsize=None)
 def _defined(path: Path) -> dict[str, set[str]]:
     """
-    Top-level names a module defines or re-exports -> their class attributes.
+    Return the top-level names a module defines or re-exports -> their class attributes.
 
-    Methods, class-level names; empty for a function or a variable.
+    The attributes are the methods and class-level names; they are empty for a function or a
+    variable.
     """
     tree = ast.parse(path.read_text(encoding='utf-8'))
     names: dict[str, set[str]] = {}
@@ -112,9 +114,9 @@ def _defined(path: Path) -> dict[str, set[str]]:
 
 def _all_classes() -> dict[str, set[str]]:
     """
-    Every class of the package -> its attributes.
+    Return every class of the package -> its attributes.
 
-    Several classes of one name: all their attributes.
+    Several classes of one name get all their attributes.
     """
     out: dict[str, set[str]] = {}
     for f in PKG.rglob('*.py'):

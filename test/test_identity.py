@@ -15,8 +15,8 @@
 """
 One run, one graph: the identity checks (core/identity.py, no ROS).
 
-The announced plant restart (new run from home / resumed run), and params files that apply in a
-namespace.
+Also the announced plant restart (new run from home / resumed run), and params files that apply
+in a namespace.
 """
 from __future__ import annotations
 
@@ -55,10 +55,11 @@ def test_stamp_order_drops_out_of_order_changed_duplicates_and_jumps():
 
 def test_realtime_a_far_jump_is_taken_only_when_the_next_measurement_follows_it():
     """
-    Issue 22: realtime, one stray tip 500 steps ahead is dropped and the real steps go on.
+    Check that in realtime a far jump is taken only when the next measurement follows it.
 
-    (it used to become the newest and every real tip was then out of order); a real gap (a stall of
-    the plant: 60 steps) is taken at its second measurement.
+    Issue 22: realtime, one stray tip 500 steps ahead is dropped and the real steps go on (it used
+    to become the newest and every real tip was then out of order); a real gap (a stall of the
+    plant: 60 steps) is taken at its second measurement.
     """
     eq = lambda a, b: a == b   # noqa: E731
     order = ident.StampOrder(lockstep=False, jump=ident.REALTIME_JUMP)
@@ -175,7 +176,7 @@ def test_a_publisher_whose_node_is_not_discovered_yet_is_no_intruder():
 
 def test_the_watch_names_an_undiscovered_publisher_only_once_its_node_is_known(caplog):
     """
-    nodes/identity.py's watch.
+    Check that nodes/identity.py's watch names an undiscovered publisher once its node is known.
 
     No warning and no ``intruders`` entry for a publisher of
     ``_NODE_NAMESPACE_UNKNOWN_/_NODE_NAME_UNKNOWN_`` (discovery not done); the same publisher, once
@@ -218,10 +219,10 @@ def test_topic_cli_resolves_relative_names_in_a_namespace():
 @pytest.mark.ros
 def test_the_bringup_params_file_applies_under_a_namespace(tmp_path):
     """
-    ``-r __ns:=/a --params-file F``.
+    Check that the bringup's params file applies under a namespace.
 
-    The node gets F's values and the run id (the sections are keyed ``/**/node``); the same file
-    read back as ``--config`` works.
+    With ``-r __ns:=/a --params-file F`` the node gets F's values and the run id (the sections are
+    keyed ``/**/node``); the same file read back as ``--config`` works.
     """
     rclpy = pytest.importorskip('rclpy')
     from continuum_control import bringup
@@ -252,7 +253,7 @@ def test_the_bringup_params_file_applies_under_a_namespace(tmp_path):
 @pytest.mark.ros
 def test_a_plant_that_resumes_is_the_same_run_one_from_home_a_new_one(ros_context):
     """
-    The contract with the plant's supervisor.
+    Check the contract with the plant's supervisor.
 
     A new plant instance with start_step k > 0 carries the run on (no reset), with start_step 0
     starts a new run (reset).
@@ -314,9 +315,10 @@ def test_a_plant_that_resumes_is_the_same_run_one_from_home_a_new_one(ros_contex
 
 def test_short_tells_two_runs_of_one_day_apart():
     """
-    Issue 22: log lines cut two bringup run ids.
+    Check that ``short`` tells two runs of one day apart.
 
-    (``<date>-<time>_..._<token>``) to the same date; a long id is shown by its random tail.
+    Issue 22: log lines cut two bringup run ids (``<date>-<time>_..._<token>``) to the same date;
+    a long id is shown by its random tail.
     """
     a = '20261224-030316_surrogate_lockstep_circle-1a2b3c4d'
     b = '20261224-031502_surrogate_lockstep_circle-9f8e7d6c'

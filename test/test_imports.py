@@ -256,11 +256,7 @@ def test_no_import_cycle(imports):
 
 
 def unit(name: str) -> str:
-    """
-    Return the layer a module belongs to.
-
-    Its first level below the package (core, nodes, ...).
-    """
+    """Return a module's layer: its first level below the package (core, nodes, ...)."""
     return '.'.join(name.split('.')[:2])
 
 

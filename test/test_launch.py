@@ -88,7 +88,7 @@ def launch_env(tmp_path_factory):
     """
     Return the environment of a launch.
 
-    The prefix (ament index, share/, lib/) and the paths of the launch stack.
+    It holds the prefix (ament index, share/, lib/) and the paths of the launch stack.
     """
     pytest.importorskip('rclpy')
     kit = _kit()
@@ -151,9 +151,10 @@ def _lost_by_asyncio(text: str) -> set[str]:
     """
     Return the pids whose exit status launch's asyncio child watcher lost.
 
-    ("Unknown child process pid P, will report returncode 255": another waitpid reaped it first, a
-    race inside launch / asyncio seen under heavy load, about 1 in 30 launches at a load of 5):
-    launch then says the process died with 255, which is no exit of the node's.
+    Launch names such a pid in "Unknown child process pid P, will report returncode 255": another
+    waitpid reaped it first, a race inside launch / asyncio seen under heavy load, about 1 in 30
+    launches at a load of 5. Launch then says the process died with 255, which is no exit of the
+    node's.
     """
     return set(re.findall(r'Unknown child process pid (\d+), will report returncode 255',
                           text))
@@ -186,10 +187,10 @@ def _score(bag: Path):
 @pytest.mark.processes
 def test_launch_defaults_runs_records_and_scores_the_circle(launch_env, tmp_path):
     """
-    The launch with no argument.
+    Check that the launch with no argument runs, records and scores the circle.
 
-    The package's defaults.yaml, the surrogate on the circle, the README's scores (deviation mean
-    0.004 mm), every node's end clean.
+    It runs the package's defaults.yaml, the surrogate on the circle: the README's scores
+    (deviation mean 0.004 mm), every node's end clean.
     """
     code, text = _launch(launch_env, tmp_path)
     _clean_end(code, text)
@@ -243,10 +244,10 @@ def test_launch_custom_params_file_holds_where_no_argument_is_given(launch_env, 
 ])
 def test_launch_spatial_files_record_the_spatial_run(launch_env, tmp_path, config, args, path):
     """
-    Both shipped spatial files.
+    Check that both shipped spatial files run and record the spatial run.
 
-    The file's robot (4 or 3 tendons, mechanics plant) without plant:=, the recorder configured (it
-    records the spatial run).
+    Each runs the file's robot (4 or 3 tendons, mechanics plant) without plant:=, the recorder
+    configured (it records the spatial run).
     """
     f = ROOT / 'config' / config
     code, text = _launch(launch_env, tmp_path, f'params_file:={f}', *args)
@@ -262,11 +263,12 @@ def test_launch_spatial_files_record_the_spatial_run(launch_env, tmp_path, confi
 @pytest.mark.processes
 def test_hardware_launch_runs_the_graph_against_a_simulated_lab_robot(launch_env, tmp_path):
     """
-    hardware.launch.py with the shipped hardware example, robot_sim:=surrogate and enable:=true.
+    Check that the hardware launch runs the graph against a simulated lab robot.
 
-    The simulated robot in the root namespace behind its standard topics, the graph in /continuum
-    (plant = hardware, realtime), the run done, recorded and the robot moved; every process ends
-    cleanly. (How well it tracks depends on the machine's load in realtime:
+    The launch is hardware.launch.py with the shipped hardware example, robot_sim:=surrogate and
+    enable:=true: the simulated robot in the root namespace behind its standard topics, the graph
+    in /continuum (plant = hardware, realtime), the run done, recorded and the robot moved; every
+    process ends cleanly. (How well it tracks depends on the machine's load in realtime:
     benchmarks/bench_hardware.py measures the chain.)
     """
     code, text = _finish(_start(launch_env, tmp_path, f'output_dir:={tmp_path / "bags"}',
@@ -327,11 +329,11 @@ def test_a_node_that_ends_early_ends_the_launch_with_its_reason(launch_env, tmp_
 @pytest.mark.processes
 def test_a_controller_fault_ends_the_launch_with_exit_1_and_the_reason(launch_env, tmp_path):
     """
-    The surrogate read below tension_sensor_min.
+    Check that a controller fault ends the launch with exit 1 and the reason.
 
-    (measurements 10 steps late, the controller assumes none): the controller's FAULT_REFUSED at
-    step 213 held the launch for ever; now the controller ends (exit_when_done: exit 1) and the
-    launch with it.
+    The surrogate read below tension_sensor_min (measurements 10 steps late, the controller
+    assumes none): the controller's FAULT_REFUSED at step 213 held the launch for ever; now the
+    controller ends (exit_when_done: exit 1) and the launch with it.
     """
     cfg = params.validate({'delay_steps': 10, 'jacobian_init': 'surrogate', 'max_steps': 600})
     f = tmp_path / 'late.yaml'
@@ -347,9 +349,9 @@ def test_a_controller_fault_ends_the_launch_with_exit_1_and_the_reason(launch_en
 
 def _wait_for(proc: subprocess.Popen, lines: list[str], needle: str, timeout: float) -> bool:
     """
-    Read the launch's output into ``lines`` until ``needle`` shows.
+    Read the launch's output into ``lines`` until ``needle`` shows or the launch ends.
 
-    (True) or the launch ends or ``timeout`` passes (False).
+    Return True when ``needle`` showed, False when the launch ended or ``timeout`` passed.
     """
     import selectors
 
@@ -373,10 +375,10 @@ _descendants = procs.descendants
 
 def _nodes_importing(pid: int) -> bool:
     """
-    Every node process of the launch ``pid`` is past the interpreter's own start-up.
+    Tell whether every node process of the launch ``pid`` is past the interpreter's start-up.
 
-    Numpy is mapped (imported after the package's quiet start-up is in place), so a signal now
-    lands in code of ours.
+    Past it, numpy is mapped (imported after the package's quiet start-up is in place), so a
+    signal now lands in code of ours.
     """
     nodes = []
     for p in _descendants(pid):
@@ -410,9 +412,10 @@ def _wait_until(cond, timeout: float, poll: float = 0.02) -> bool:
 def test_ctrl_c_at_any_phase_ends_every_node_cleanly(launch_env, tmp_path, phase, needle,
                                                      sigints):
     """
-    A terminal's Ctrl-C: SIGINT to the whole process group (launch and every node).
+    Check that a terminal's Ctrl-C at any phase ends every node cleanly.
 
-    Once or twice; every node exits 0 (no 'process has died'), no traceback, the bag closed.
+    A terminal's Ctrl-C is SIGINT to the whole process group (launch and every node), once or
+    twice; every node exits 0 (no 'process has died'), no traceback, the bag closed.
     """
     proc = _start(launch_env, tmp_path, f'output_dir:={tmp_path / "bags"}')
     lines: list[str] = []

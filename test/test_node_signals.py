@@ -15,8 +15,9 @@
 """
 SIGINT / SIGTERM end a node within a second, whatever it is doing.
 
-Real processes on the test's isolated domain (conftest), the signal sent at several moments of the
-plant's life, every control node, and a callback that swallows the interrupt (the exit guard).
+The tests use real processes on the test's isolated domain (conftest), the signal sent at
+several moments of the plant's life, every control node, and a callback that swallows the
+interrupt (the exit guard).
 """
 from __future__ import annotations
 
@@ -289,9 +290,9 @@ def _wait_mapped(pid: int, what: str, timeout: float = 60.0) -> bool:
 
 def _interrupt(nodes, twice: bool) -> None:
     """
-    SIGINT to every node at once (a terminal's Ctrl-C).
+    Send SIGINT to every node at once (a terminal's Ctrl-C).
 
-    And with ``twice`` once more ``SECOND_AFTER`` later (launch's).
+    With ``twice``, send it once more ``SECOND_AFTER`` later (launch's).
     """
     for n in nodes:
         n.sigint()
@@ -320,11 +321,11 @@ def _check_stopped(nodes, label: str, guard_may_fire: bool = True) -> None:
 @pytest.mark.parametrize('phase', ['importing', 'waiting for peers'])
 def test_every_node_exits_0_on_ctrl_c_while_starting(tmp_path, phase, twice):
     """
-    Each node alone: SIGINT during its imports.
+    Check that every node exits 0 on a Ctrl-C while it starts.
 
-    (0-0.5 s after the package's code began to import numpy; an earlier signal lands in the
-    interpreter's own start-up, the ``site`` module, before any code of the package runs), or once
-    it is built and waits for the rest of the graph.
+    Each node alone: SIGINT during its imports (0-0.5 s after the package's code began to import
+    numpy; an earlier signal lands in the interpreter's own start-up, the ``site`` module, before
+    any code of the package runs), or once it is built and waits for the rest of the graph.
     """
     pytest.importorskip('rclpy')
     nodes = []
@@ -361,11 +362,12 @@ def test_every_node_exits_0_on_ctrl_c_while_starting(tmp_path, phase, twice):
 def test_the_graph_exits_0_on_ctrl_c_in_the_probe_and_tracking(
         tmp_path, ros_context, phase, twice):
     """
-    The five nodes started by hand (a graph of its own on the test's domain).
+    Check that the graph exits 0 on a Ctrl-C in the probe and while tracking.
 
-    Ctrl-C to all of them in the probe (the first measurements came) or while tracking (the
-    controller said the probe is complete): every one exits 0 without a traceback, the exit guard
-    does not fire, and the recorder's bag is complete (closed).
+    The five nodes are started by hand (a graph of its own on the test's domain) and all of them
+    get a Ctrl-C in the probe (the first measurements came) or while tracking (the controller said
+    the probe is complete): every one exits 0 without a traceback, the exit guard does not fire,
+    and the recorder's bag is complete (closed).
     """
     pytest.importorskip('rclpy')
     from conftest import spin_until
@@ -413,10 +415,10 @@ def test_the_graph_exits_0_on_ctrl_c_in_the_probe_and_tracking(
 
 def test_the_exit_guard_does_not_count_time_spent_waiting_for_a_cpu():
     """
-    ``ExitGuard.wait_effective``.
+    Check that the exit guard does not count time spent waiting for a CPU.
 
-    A main thread that waits for a CPU (a loaded machine) is slow, not stuck; only the time it
-    could have run counts toward the limit.
+    ``ExitGuard.wait_effective``: a main thread that waits for a CPU (a loaded machine) is slow,
+    not stuck; only the time it could have run counts toward the limit.
     """
     import threading
 
@@ -458,10 +460,11 @@ def test_only_a_node_executable_quiets_start_up_signals():
 
 def test_a_task_half_built_by_a_ctrl_c_is_collected_quietly(monkeypatch):
     """
-    A KeyboardInterrupt inside rclpy's Task.__init__ leaves a task whose __del__ fails.
+    Check that a task half built by a Ctrl-C is collected quietly.
 
-    (seen at a launch's Ctrl-C: 'Exception ignored in Future.__del__ ... AttributeError');
-    run_node's hook drops exactly that message and passes any other on.
+    A KeyboardInterrupt inside rclpy's Task.__init__ leaves a task whose __del__ fails (seen at a
+    launch's Ctrl-C: 'Exception ignored in Future.__del__ ... AttributeError'); run_node's hook
+    drops exactly that message and passes any other on.
     """
     import gc
 
@@ -491,11 +494,12 @@ def test_a_task_half_built_by_a_ctrl_c_is_collected_quietly(monkeypatch):
 @pytest.mark.ros
 def test_a_ctrl_c_inside_an_rclpy_call_is_a_shutdown_not_a_crash(tmp_path):
     """
-    A SIGINT whose KeyboardInterrupt lands inside a pybind11 call of rclpy.
+    Check that a Ctrl-C inside an rclpy call is a shutdown, not a crash.
 
-    (the executor's take_message converting its arguments) comes out as RuntimeError('Unable to
-    convert call argument ...'): seen at a graph's Ctrl-C (exit 1, a traceback). run_node takes it
-    as the shutdown it is: exit 0, no traceback.
+    A SIGINT whose KeyboardInterrupt lands inside a pybind11 call of rclpy (the executor's
+    take_message converting its arguments) comes out as RuntimeError('Unable to convert call
+    argument ...'): seen at a graph's Ctrl-C (exit 1, a traceback). run_node takes it as the
+    shutdown it is: exit 0, no traceback.
     """
     pytest.importorskip('rclpy')
     script = tmp_path / 'node.py'
@@ -580,10 +584,11 @@ sys.exit(4)
 @pytest.mark.parametrize('how', ['expires', 'cancel'])
 def test_the_teardown_exit_ends_a_gil_holding_hang_with_0_and_a_line(how):
     """
-    ``TeardownExit``: a C-library timer ends the process with exit code 0.
+    Check that ``TeardownExit`` ends a hang that holds the GIL with exit code 0 and a line.
 
-    After a line on stderr, while the main thread never lets go of the GIL; cancelled, it does
-    nothing (the program's own exit code stands).
+    ``TeardownExit``: a C-library timer ends the process with exit code 0, after a line on
+    stderr, while the main thread never lets go of the GIL; cancelled, it does nothing (the
+    program's own exit code stands).
     """
     pytest.importorskip('rclpy')
     t0 = time.monotonic()
@@ -603,11 +608,11 @@ def test_the_teardown_exit_ends_a_gil_holding_hang_with_0_and_a_line(how):
 @pytest.mark.processes
 def test_a_node_started_with_sigint_ignored_still_stops_on_ctrl_c_in_its_imports():
     """
-    A background job of a non-interactive shell.
+    Check that a node started with SIGINT ignored still stops on a Ctrl-C in its imports.
 
-    (``cmd &`` in a script, a CI runner) inherits SIGINT ignored; the node's main takes it over
-    anyway, so a Ctrl-C in the imports must not be the one that is lost (the node ran its whole
-    run: seen in CI).
+    A background job of a non-interactive shell (``cmd &`` in a script, a CI runner) inherits
+    SIGINT ignored; the node's main takes it over anyway, so a Ctrl-C in the imports must not be
+    the one that is lost (the node ran its whole run: seen in CI).
     """
     from continuum_control.executables import command
 
@@ -631,10 +636,10 @@ def test_a_node_started_with_sigint_ignored_still_stops_on_ctrl_c_in_its_imports
 
 def test_a_stop_signal_inside_a_finaliser_is_sent_again_not_lost():
     """
-    A KeyboardInterrupt raised in a ``__del__`` is printed.
+    Check that a stop signal inside a finaliser is sent again, not lost.
 
-    ("Exception ignored", a traceback in launch's output) and lost: the handler sends the signal
-    again instead.
+    A KeyboardInterrupt raised in a ``__del__`` is printed ("Exception ignored", a traceback in
+    launch's output) and lost: the handler sends the signal again instead.
     """
     import signal as _signal
     import sys as _sys

@@ -13,9 +13,9 @@
 # limitations under the License.
 
 """
-The end of a run: a finished controller says so once.
+The end of a run: a finished controller says so once, and the lockstep plant stops re-publishing.
 
-(and with exit_when_done ends its spin), and the lockstep plant stops re-publishing once the
+With exit_when_done the controller also ends its spin; the plant stops re-publishing once the
 controller says DONE.
 """
 from __future__ import annotations

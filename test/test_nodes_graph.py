@@ -63,11 +63,12 @@ def test_lockstep_graph_equals_in_process_loop(ros_context, values):
 
 def test_lockstep_graph_beside_busy_processes_with_every_timeout_passed(ros_context):
     """
-    Issue 22 item 14: two processes burning both cores beside the graph.
+    Check the lockstep graph beside busy processes, with every timeout passed.
 
-    And a measurement timeout of 10 ms (every wait of a step passes it, as on a machine at a load
-    of 20): the plant re-publishes, the controller says it waits and reminds, and the run is still
-    the in-process loop's, step for step (a slow machine only makes lockstep slower).
+    Issue 22 item 14: two processes burning both cores beside the graph, and a measurement timeout
+    of 10 ms (every wait of a step passes it, as on a machine at a load of 20): the plant
+    re-publishes, the controller says it waits and reminds, and the run is still the in-process
+    loop's, step for step (a slow machine only makes lockstep slower).
     """
     import subprocess
     import sys
@@ -198,10 +199,11 @@ def test_lockstep_protocol_on_every_topic(ros_context):
 
 def test_run_state_on_its_own_latched_topic_when_it_changes(ros_context):
     """
-    controller/phase: the status of each change of the run state.
+    Check that the run state is on its own latched topic whenever it changes.
 
-    (the first answer, the probe complete, tracking, done) and at most one more per PHASE_PERIOD of
-    wall time; every one equals the controller/status of its step; a node that joins after the run
+    The topic controller/phase carries the status of each change of the run state (the first
+    answer, the probe complete, tracking, done) and at most one more per PHASE_PERIOD of wall
+    time; every one equals the controller/status of its step; a node that joins after the run
     gets the last one, with the whole state. Only the estimator (and the monitor) follow
     controller/status; the plant and the trajectory take the run state.
     """

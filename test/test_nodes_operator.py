@@ -13,11 +13,10 @@
 # limitations under the License.
 
 """
-The controller's ~/enable, ~/hold, ~/resume services.
+The controller's ~/enable, ~/hold, ~/resume services (std_srvs/Trigger, issue #23 item 4).
 
-(std_srvs/Trigger, issue #23 item 4) on a running graph: with require_enable nothing moves until
-enable; hold keeps the robot where it is; a call in the wrong state is refused with the reason; the
-node stays alive.
+Tested on a running graph: with require_enable nothing moves until enable; hold keeps the robot
+where it is; a call in the wrong state is refused with the reason; the node stays alive.
 """
 from __future__ import annotations
 

@@ -15,10 +15,10 @@
 """
 The lower rates of the derivable topics, in the lockstep graph (one process).
 
-The plant's ``backbone_shape`` on the steps that are a multiple of ``shape_period`` (each the shape
-of its step, exact), the estimator's latched ``jacobian`` / ``stiffness`` at most once per
-``matrix_period`` of simulated time, each one a revision its status carried; the run itself is the
-in-process loop's either way.
+The plant sends ``backbone_shape`` on the steps that are a multiple of ``shape_period`` (each the
+shape of its step, exact), the estimator its latched ``jacobian`` / ``stiffness`` at most once per
+``matrix_period`` of simulated time, each one a revision its status carried; the run itself is
+the in-process loop's either way.
 """
 from __future__ import annotations
 
@@ -39,7 +39,7 @@ def _listen(cfg, ctx):
     """
     Run the graph with a listener on the three topics.
 
-    (monitor, shapes {step: (P, 3)}, [J], [K] in arrival order).
+    Return (monitor, shapes {step: (P, 3)}, [J], [K] in arrival order).
     """
     from rclpy.node import Node
     from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
@@ -127,9 +127,10 @@ def test_shape_and_matrices_at_their_periods(ros_context, shape_period, matrix_p
 
 def test_plant_sends_the_shape_on_its_first_step_and_the_multiples(ros_context, spin):
     """
-    A plant that starts at step k (resumed) sends the shape of k.
+    Check that the plant sends the shape on its first step and on the multiples.
 
-    Then on the multiples of shape_period only (a re-published step as its step).
+    A plant that starts at step k (resumed) sends the shape of k, then on the multiples of
+    shape_period only (a re-published step as its step).
     """
     from continuum_control.nodes.plant_node import PlantNode
     from rclpy.executors import SingleThreadedExecutor

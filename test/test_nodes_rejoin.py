@@ -152,11 +152,11 @@ def test_estimator_withheld_for_more_than_max_ahead_steps_rejoins_the_graph(
 @pytest.mark.ros
 def test_a_stopped_estimator_only_makes_lockstep_slower(ros_context, capfd):
     """
-    Issue 22 item 14: the estimator stops reading for 3 s.
+    Check that a stopped estimator only makes lockstep slower.
 
-    (ten measurement timeouts; its node is there: a stopped or starved process): the lockstep graph
-    waits for it, says so once, re-publishes its last answer, and the run equals the in-process
-    loop to 1e-9 m, every step.
+    Issue 22 item 14: the estimator stops reading for 3 s (ten measurement timeouts; its node is
+    there: a stopped or starved process): the lockstep graph waits for it, says so once,
+    re-publishes its last answer, and the run equals the in-process loop to 1e-9 m, every step.
     """
     pytest.importorskip('rclpy')
     from continuum_control.core import params

@@ -64,10 +64,10 @@ def _pair(h, k, dy):
 
 def assert_estimator_followed(mon, later, N: int) -> None:
     """
-    After its return the estimator updates again on every step of ``later``.
+    Assert that after its return the estimator updates again on every step of ``later``.
 
-    The controller takes its J at every one of them (age 0, the same J), and every step of the
-    N-step run was answered.
+    Also that the controller takes its J at every one of them (age 0, the same J), and that every
+    step of the N-step run was answered.
     """
     assert all(k in mon.est and mon.est[k].code in (EstimatorCode.UPDATED,
                                                     EstimatorCode.SKIPPED) for k in later)
@@ -224,12 +224,13 @@ def _send_pair(h, k: int, dy, phase: str) -> None:
 @pytest.mark.parametrize('phase', ['probe', 'track'])
 def test_a_pair_later_than_the_next_measurements_is_waited_for(ros_context, capfd, phase):
     """
-    Measurements 3 and 4 come before the pairs of steps 2 and 3.
+    Check that a pair later than the next measurements is waited for.
 
-    (different DDS writers: any order; the free-running probe outruns a slow estimator): lockstep
-    waits for the pair (each topic comes in order, so it can still come), and every step is
-    answered with its pair: nothing dropped, nothing counted, the same answers as in order (issue
-    22 item 14: a slow machine changes nothing).
+    Measurements 3 and 4 come before the pairs of steps 2 and 3 (different DDS writers: any order;
+    the free-running probe outruns a slow estimator): lockstep waits for the pair (each topic
+    comes in order, so it can still come), and every step is answered with its pair: nothing
+    dropped, nothing counted, the same answers as in order (issue 22 item 14: a slow machine
+    changes nothing).
     """
     track = phase == 'track'
     cfg = params.validate({'jacobian_init': 'surrogate' if track else 'probe',
@@ -274,10 +275,10 @@ def test_a_pair_later_than_the_next_measurements_is_waited_for(ros_context, capf
 @pytest.mark.ros
 def test_a_pair_lost_for_good_is_not_waited_for(ros_context, capfd):
     """
-    The pair of step 2 never comes and that of step 3 does.
+    Check that a pair lost for good is not waited for.
 
-    (each topic in order: 2 cannot come any more): step 3 is answered without an update, step 4
-    with its pair.
+    The pair of step 2 never comes and that of step 3 does (each topic in order: 2 cannot come any
+    more): step 3 is answered without an update, step 4 with its pair.
     """
     cfg = params.validate({'jacobian_init': 'surrogate', 'estimate_stiffness': True})
     est, h, ex = _rig(ros_context, params.ESTIMATOR, cfg, ('jacobian_estimator/status',),

@@ -59,7 +59,7 @@ PARSERS = {
 
 
 class Harness(Node):
-    """Plays the rest of the graph: publishes on any table topic, records what comes in."""
+    """Stand-in for the rest of the graph: publishes on any table topic, records what comes in."""
 
     def __init__(self, context, listen=(), publish=()):
         super().__init__('harness', context=context)
@@ -276,9 +276,10 @@ def test_restarted_controller_takes_the_latched_jacobian(ros_context):
 
 def test_trajectory_drops_bad_tips_and_answers_good_ones(ros_context):
     """
-    It answers nothing until the controller's run state announces the tracking start.
+    Check that the trajectory drops bad tips and answers good ones.
 
-    Then the buffered tips from that start on (not the probe's, not the bad one), then each tip.
+    It answers nothing until the controller's run state announces the tracking start, then the
+    buffered tips from that start on (not the probe's, not the bad one), then each tip.
     """
     cfg = params.validate({'path': 'pentagon'})
     traj, h, ex = _rig(ros_context, params.TRAJECTORY, cfg, ('reference',),
@@ -319,10 +320,10 @@ def test_trajectory_drops_bad_tips_and_answers_good_ones(ros_context):
 
 def test_trajectory_realtime_sends_each_reference_one_step_ahead(ros_context):
     """
-    Realtime: tip k brings the reference of step k+1.
+    Check that the realtime trajectory sends each reference one step ahead.
 
-    (and k's only when it was not sent ahead): each step's reference once, in step order, each the
-    path's point for its step.
+    Realtime: tip k brings the reference of step k+1 (and k's only when it was not sent ahead):
+    each step's reference once, in step order, each the path's point for its step.
     """
     cfg = params.validate({'path': 'square', 'timing': 'realtime', 'jacobian_init': 'surrogate'})
     traj, h, ex = _rig(ros_context, params.TRAJECTORY, cfg, ('reference',),

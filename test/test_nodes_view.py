@@ -15,8 +15,8 @@
 """
 The live view and the diagnostics (issue #23, item 5).
 
-The viewer's markers against the plant's own shape, tip and path; every node's /diagnostics at a
-real level.
+The viewer's markers are checked against the plant's own shape, tip and path, and every node's
+/diagnostics at a real level.
 """
 from __future__ import annotations
 
@@ -88,7 +88,7 @@ def _ws_frames(sock, want: int, timeout: float = 30.0) -> list[tuple[int, bytes]
     """
     Read ``want`` WebSocket frames (opcode, payload) from a connected socket.
 
-    (server frames are not masked); fewer when the time is up.
+    Server frames are not masked. Fewer frames are returned when the time is up.
     """
     import time as _time
 
@@ -121,10 +121,10 @@ def _ws_frames(sock, want: int, timeout: float = 30.0) -> list[tuple[int, bytes]
 
 def test_the_foxglove_server_serves_the_scene_and_the_tensions(ros_context):
     """
-    foxglove_port: a Foxglove client.
+    Check that the Foxglove server serves the scene and the tensions.
 
-    (the WebSocket protocol, spoken here by hand) connects and is offered the scene
-    (foxglove.SceneUpdate) and the tensions (JSON).
+    With foxglove_port, a Foxglove client (the WebSocket protocol, spoken here by hand) connects
+    and is offered the scene (foxglove.SceneUpdate) and the tensions (JSON).
     """
     pytest.importorskip('foxglove')
     import base64
@@ -171,10 +171,10 @@ def test_the_foxglove_server_serves_the_scene_and_the_tensions(ros_context):
 
 def test_the_frames_go_on_tf_where_tf2_msgs_is_installed(ros_context):
     """
-    A ROS 2 install (tf2_msgs; no wheel of it here).
+    Check that the frames go on tf where tf2_msgs is installed.
 
-    Base -> task on /tf_static, base -> tip at the measured tip on /tf; without it the viewer says
-    so and draws markers only.
+    With a ROS 2 install (tf2_msgs; no wheel of it here): base -> task on /tf_static, base -> tip
+    at the measured tip on /tf; without it the viewer says so and draws markers only.
     """
     from continuum_control.nodes.graph import overrides
     from continuum_control.nodes.viewer_node import task_to_base, TIP_FRAME, ViewerNode

@@ -15,7 +15,7 @@
 """
 Issue 12: the recorded configuration is what the nodes report they run with.
 
-And the plant's start gate holds step 0 until every subscription of the table is matched.
+Also, the plant's start gate holds step 0 until every subscription of the table is matched.
 """
 import numpy as np
 import pytest
@@ -51,11 +51,12 @@ def test_matched_pairs_cover_the_table():
 
 def test_recorded_config_is_what_the_nodes_run_with(ros_context, tmp_path):
     """
-    path_size 0.05 and tau_max 2.5 go to the nodes only.
+    Check that the recorded configuration is what the nodes run with.
 
-    (the recorder gets none of the table); the plant is started with the recorder in its gate and
-    nothing else waits: the bag has step 0 on every per-step topic, run_config says 0.05 / 2.5 and
-    names the nodes that gave them, and the run is scored against them.
+    The parameters path_size 0.05 and tau_max 2.5 go to the nodes only (the recorder gets none of
+    the table); the plant is started with the recorder in its gate and nothing else waits: the bag
+    has step 0 on every per-step topic, run_config says 0.05 / 2.5 and names the nodes that gave
+    them, and the run is scored against them.
     """
     cfg = params.validate({'path': 'circle', 'path_size': 0.05, 'tau_max': 2.5, 'max_steps': 120})
     g = InProcessGraph(cfg, ros_context,
@@ -147,10 +148,11 @@ def test_analysis_notes_late_starts_and_gaps():
 
 def test_start_gate_waits_for_the_recorder_then_records_step_0(ros_context, tmp_path):
     """
-    The plant holds measurement 0 while the recorder (in wait_for_nodes) is absent.
+    Check that the start gate waits for the recorder, then records step 0.
 
-    Names it, and starts once the recorder's subscriptions are matched; a live parameter change
-    reaches run_config.
+    The plant holds measurement 0 while the recorder (in wait_for_nodes) is absent, names it, and
+    starts once the recorder's subscriptions are matched; a live parameter change reaches
+    run_config.
     """
     cfg = params.validate({'path': 'square', 'max_steps': 30})
     g = InProcessGraph(cfg, ros_context,
@@ -213,11 +215,12 @@ def test_start_gate_starts_after_start_timeout_without_the_recorder(ros_context)
 
 def test_start_gate_names_a_subscription_with_incompatible_qos(ros_context):
     """
-    No endpoint of ours installs rclpy's default QoS event handlers.
+    Check that the start gate names a subscription with an incompatible QoS.
 
-    (they would log an incompatible QoS), so the start gate is what says it: a subscriber of
-    ``tip`` asking for transient local (the plant's ``tip`` is volatile) is in the graph but not
-    matched, and the gate names that pair; its compatible ``joint_states`` is matched.
+    No endpoint of ours installs rclpy's default QoS event handlers (they would log an
+    incompatible QoS), so the start gate is what says it: a subscriber of ``tip`` asking for
+    transient local (the plant's ``tip`` is volatile) is in the graph but not matched, and the
+    gate names that pair; its compatible ``joint_states`` is matched.
     """
     from conftest import spin_until
     from continuum_control.nodes.common import qos_for_topic

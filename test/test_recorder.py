@@ -214,11 +214,11 @@ def test_a_sink_dropped_without_close_keeps_what_was_flushed(tmp_path):
 
 def test_a_write_cut_in_the_middle_of_a_record_keeps_the_last_commit(tmp_path, monkeypatch):
     """
-    A KeyboardInterrupt inside the MCAP writer's record.
+    Check that a write cut in the middle of a record keeps the last commit.
 
-    (a Ctrl-C landing there) leaves the chunk in progress inconsistent: the sink says so, refuses
-    more, and its close keeps the file as the last commit left it (readable, every committed
-    message).
+    A KeyboardInterrupt inside the MCAP writer's record (a Ctrl-C landing there) leaves the chunk
+    in progress inconsistent: the sink says so, refuses more, and its close keeps the file as the
+    last commit left it (readable, every committed message).
     """
     msgs = _messages()
     bag = tmp_path / 'cut'
@@ -248,7 +248,7 @@ def test_a_write_cut_in_the_middle_of_a_record_keeps_the_last_commit(tmp_path, m
 
 def test_a_stop_signal_inside_an_uninterrupted_block_is_raised_after_it():
     """
-    ``run.uninterrupted``.
+    Check that a stop signal inside a ``run.uninterrupted`` block is raised after it.
 
     The KeyboardInterrupt of a SIGINT that arrives inside the block (one message into the bag)
     comes when the block ends, not in its middle.
@@ -583,10 +583,11 @@ def test_dds_lost_on_a_latched_topic_is_a_superseded_sample_not_a_loss():
 
 def test_recorder_keeps_only_the_runs_own_clock(ros_context, tmp_path):
     """
-    Issue #22, item 2: another process's ``/clock``.
+    Check that the recorder keeps only the run's own clock.
 
-    (a replay from 0, a clock at 2e9 s, a jump of 1e6 s) beside a run at 100 s is not recorded; it
-    is counted, with its publisher named, in ``custom_data``; the run's own ticks are all there.
+    Issue #22, item 2: another process's ``/clock`` (a replay from 0, a clock at 2e9 s, a jump of
+    1e6 s) beside a run at 100 s is not recorded; it is counted, with its publisher named, in
+    ``custom_data``; the run's own ticks are all there.
     """
     from builtin_interfaces.msg import Time
     from conftest import spin_until

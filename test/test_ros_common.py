@@ -13,10 +13,10 @@
 # limitations under the License.
 
 """
-nodes/common.py: QoS from the topic table.
+nodes/common.py: QoS from the topic table, parameters from the parameter table.
 
-Parameters from the parameter table (declared with descriptors, re-validated on every live change),
-run_node, stamps, input checks.
+The parameters are declared with descriptors and re-validated on every live change. The tests
+also cover run_node, stamps and input checks.
 """
 from __future__ import annotations
 
@@ -306,8 +306,8 @@ def test_executor_choice_from_the_environment():
     from continuum_control.core.params import ConfigError
     from continuum_control.nodes.run import EXECUTOR_ENV, executor_kind
 
-    assert executor_kind({}) == 'single'
-    assert executor_kind({EXECUTOR_ENV: ''}) == 'single'
+    assert executor_kind({}) == 'events'
+    assert executor_kind({EXECUTOR_ENV: ''}) == 'events'
     assert executor_kind({EXECUTOR_ENV: 'Events'}) == 'events'
     assert executor_kind({EXECUTOR_ENV: 'single'}) == 'single'
     with pytest.raises(ConfigError, match=EXECUTOR_ENV):
@@ -317,9 +317,10 @@ def test_executor_choice_from_the_environment():
 @pytest.mark.parametrize('kind', ['single', 'events'])
 def test_run_node_under_either_executor_runs_callbacks_and_stops(tmp_path, kind):
     """
-    A node under run_node with CONTINUUM_EXECUTOR=kind runs its timer and stops on SIGTERM.
+    Check that run_node under either executor runs callbacks and stops.
 
-    (the EventsExecutor's own spin() would neither run it nor return).
+    A node under run_node with CONTINUUM_EXECUTOR=kind runs its timer and stops on SIGTERM (the
+    EventsExecutor's own spin() would neither run it nor return).
     """
     import signal
     import time

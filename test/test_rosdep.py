@@ -15,7 +15,7 @@
 """
 package.xml's rosdep keys resolve (against a vendored excerpt of rosdistro's rules).
 
-And what has no key is installed by the install section (docs/ROS2.md).
+What has no key is installed by the install section (docs/ROS2.md).
 """
 from pathlib import Path
 import re
@@ -81,9 +81,10 @@ ROS_IMPORTS = re.compile(r'^(rclpy|launch|launch_ros|ros2launch|ament_index_pyth
 
 def test_every_imported_ros_package_is_in_package_xml():
     """
-    Every ROS package imported anywhere in the package and the launch files.
+    Check that every imported ROS package is a dependency in package.xml.
 
-    (also the optional ones inside functions, as tf2_msgs) is a dependency of package.xml.
+    Every ROS package imported anywhere in the package and the launch files (also the optional
+    ones inside functions, as tf2_msgs) is a dependency of package.xml.
     """
     import ast
 

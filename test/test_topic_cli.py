@@ -30,9 +30,9 @@ from continuum_control.cli import topic  # noqa: E402, I100
 @pytest.fixture
 def live_graph(ros_context):
     """
-    Yield a ``plant`` node publishing ``tip`` at about 100 Hz.
+    Yield a ``plant`` node publishing ``tip`` at about 100 Hz, spun in a thread.
 
-    (spun in a thread) and a latched ``run_config`` published once before anything else starts.
+    It also publishes a latched ``run_config``, once, before anything else starts.
     """
     from continuum_control.nodes.common import stamp_from_step, table_publisher
     from geometry_msgs.msg import PointStamped

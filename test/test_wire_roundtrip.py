@@ -13,11 +13,11 @@
 # limitations under the License.
 
 """
-Every status, encoded live.
+Every status, encoded live and by the bag exporter, reads back the same.
 
-(nodes/protocol -> DiagnosticArray -> rclpy serialize) and by the bag exporter (analysis/runs),
-read back by the bag reader: the same keys, levels, codes and values (continuum_control.wire is the
-one definition both use).
+Each status is encoded live (nodes/protocol -> DiagnosticArray -> rclpy serialize) and by the bag
+exporter (analysis/runs), and read back by the bag reader: the same keys, levels, codes and
+values (continuum_control.wire is the one definition both use).
 """
 from __future__ import annotations
 

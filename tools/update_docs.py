@@ -35,9 +35,10 @@ import yaml
 ROOT = Path(__file__).resolve().parents[1]
 START, END = '<!-- params-table:start -->', '<!-- params-table:end -->'
 T_START, T_END = '<!-- topics-table:start -->', '<!-- topics-table:end -->'
-QOS = {topics.STATE: 'reliable, volatile, keep last 100',
-       topics.LATCHED: 'reliable, transient local, keep last 1',
-       topics.CLOCK: 'reliable, volatile, keep last 10'}
+QOS = {
+    kind: (f'reliable, {topics.QOS_DURABILITY[kind].replace("_", " ")}, '
+           f'keep last {topics.QOS_DEPTH[kind]}')
+    for kind in (topics.STATE, topics.LATCHED, topics.CLOCK)}
 
 
 def topics_table() -> str:

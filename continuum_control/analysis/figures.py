@@ -78,7 +78,7 @@ def _names(log, n: int) -> list[str]:
     """
     Return the actuators' names of the run (``cfg.actuator_names``) for ``n`` columns.
 
-    A column beyond them: its index.
+    A column beyond them is named by its index.
     """
     names = tuple(log.cfg.actuator_names)
     return [names[i] if i < len(names) else str(i) for i in range(n)]
@@ -91,9 +91,9 @@ def _spatial(log) -> bool:
 @dataclass
 class Plot:
     """
-    One figure: ``name`` (file stem suffix), the ``Figure`` and the plotted series.
+    One figure: its ``name`` (file stem suffix), the ``Figure`` and the plotted series.
 
-    (label -> (x, y), in the plotted units).
+    ``lines`` maps each series' label to its (x, y), in the plotted units.
     """
 
     name: str
@@ -120,10 +120,10 @@ DRAW_LIMIT = 1e12
 
 def finite_log(log):
     """
-    ``log`` with every value that is not finite or beyond :data:`DRAW_LIMIT` set NaN.
+    Return ``log`` with every value that is not finite or beyond :data:`DRAW_LIMIT` set NaN.
 
-    (matplotlib leaves NaN out; inf or an overflow breaks the axis limits), and how many values
-    that was. The log itself is not changed.
+    Matplotlib leaves NaN out, while inf or an overflow breaks the axis limits. Also returns how
+    many values that was. The log itself is not changed.
     """
     import dataclasses
 
@@ -159,9 +159,9 @@ def _log(run):
 
 def not_drawn(run) -> int:
     """
-    How many values of a run the figures leave out.
+    Return how many values of a run the figures leave out.
 
-    Not finite, or beyond :data:`DRAW_LIMIT`.
+    Those are the values that are not finite, or beyond :data:`DRAW_LIMIT`.
     """
     _log(run)
     return _FINITE[id(getattr(run, 'log', run))][2]
@@ -286,11 +286,11 @@ def _line3(ax, lines: dict, label: str, p: np.ndarray, **kw) -> None:
 
 def _draw_snapshots(ax, log, bb, n: int) -> list[tuple[str, np.ndarray]]:
     """
-    Draw the recorded backbone centre lines ``bb`` (N, P, 3) [m] of ``n`` moments.
+    Draw the recorded backbone centre lines ``bb`` (N, P, 3) [m] of ``n`` moments on 3-D axes.
 
-    (:func:`snapshot_rows`, :func:`shape_rows`) on the 3-D axes, coloured by time, each with its
-    tip; or a note when none was recorded. Returns ``[(label, points (P, 3) [mm])]`` as drawn
-    (label ``backbone t=<t>s``).
+    The moments are chosen by :func:`snapshot_rows` and :func:`shape_rows`; the lines are coloured
+    by time, each with its tip, or a note says that none was recorded. Returns
+    ``[(label, points (P, 3) [mm])]`` as drawn (label ``backbone t=<t>s``).
     """
     if bb is None or not np.isfinite(bb).any():
         ax.text2D(0.05, 0.92, 'no backbone_shape recorded', transform=ax.transAxes)
@@ -311,9 +311,9 @@ def _draw_snapshots(ax, log, bb, n: int) -> list[tuple[str, np.ndarray]]:
 
 def _equal_3d(ax, pts: np.ndarray, floor: float = 1.0) -> None:
     """
-    Equal scales on the three axes around the finite points ``pts`` (K, 3) [mm].
+    Set equal scales on the three axes around the finite points ``pts`` (K, 3) [mm].
 
-    At least ``floor`` mm wide.
+    The axes are at least ``floor`` mm wide.
     """
     pts = np.asarray(pts, dtype=float).reshape(-1, 3)
     pts = pts[np.isfinite(pts).all(axis=1)]
@@ -399,10 +399,10 @@ def tensions(run, ax=None) -> Plot:
     """
     Fig. 3: tendon tensions tau_l, tau_r and the backbone load T_bb [N] against time [s].
 
-    With tau_min and tau_max (the probe is shaded).
+    The bounds tau_min and tau_max are drawn with them; the probe is shaded.
 
-    Lines: ``tendon_left``, ``tendon_right`` (n tendons: ``tendon_1`` .., the
-    configuration's names), ``T_bb``, ``tau_min``, ``tau_max``.
+    Lines: ``tendon_left``, ``tendon_right`` (n tendons: ``tendon_1`` .., the configuration's
+    names), ``T_bb``, ``tau_min``, ``tau_max``.
     """
     log = _log(run)
     cfg = log.cfg
@@ -435,9 +435,9 @@ def tensions(run, ax=None) -> Plot:
 
 def distance_travelled(log) -> np.ndarray:
     """
-    (T,) distance [m] travelled along the reference at each tracking row.
+    Return the (T,) distance [m] travelled along the reference at each tracking row.
 
-    Cumulative length of the recorded reference x_d (0 at the first tracking row).
+    It is the cumulative length of the recorded reference x_d (0 at the first tracking row).
     """
     xd = np.asarray(log.x_d, dtype=float)[_tracking(log)]
     if len(xd) == 0:
@@ -450,11 +450,11 @@ def error_vs_distance(run, ax=None) -> Plot:
     """
     Fig. 4: tracking error e_k and path deviation d_k [mm] against the distance travelled [mm].
 
-    e_k = ||x_k - x_d(k)||; the distance is the one travelled along the reference (tracking rows).
-    A linear axis shows the steady state (the approach from home above it is clipped, its largest
-    value said), with the score's steady-state means in the legend and the convergence step marked.
-    The caption says why e is about one step of the reference: the controller answers measurement k
-    with the reference of step k (the one-step lag).
+    The error is e_k = ||x_k - x_d(k)||; the distance is the one travelled along the reference
+    (tracking rows). A linear axis shows the steady state (the approach from home above it is
+    clipped, its largest value said), with the score's steady-state means in the legend and the
+    convergence step marked. The caption says why e is about one step of the reference: the
+    controller answers measurement k with the reference of step k (the one-step lag).
 
     Lines: ``tracking error``, ``path deviation``, ``2 mm``.
     """
@@ -533,11 +533,11 @@ def snapshot_rows(log, n: int = 6) -> np.ndarray:
 
 def shape_rows(bb: np.ndarray, want: np.ndarray) -> list[int]:
     """
-    For each row of ``want``, the nearest row with a recorded shape in ``bb`` (N, P, 3).
+    Return, for each row of ``want``, the nearest row with a recorded shape in ``bb`` (N, P, 3).
 
-    (the earlier one on a tie), in order, each once. The plant publishes the shape every
-    ``shape_period`` steps only: a recording with a shape on every row draws exactly the rows of
-    ``want``.
+    On a tie the earlier row is taken; the rows come in order, each once. The plant publishes the
+    shape every ``shape_period`` steps only: a recording with a shape on every row draws exactly
+    the rows of ``want``.
     """
     have = np.flatnonzero(np.isfinite(np.asarray(bb, dtype=float)).reshape(len(bb), -1)
                           .all(axis=1))
@@ -555,19 +555,18 @@ def shape_rows(bb: np.ndarray, want: np.ndarray) -> list[int]:
 
 def backbone_snapshots(run, n: int = 6) -> Plot:
     """
-    Fig. 5: backbone centre lines [mm] at ``n`` moments.
+    Fig. 5: backbone centre lines [mm] at ``n`` moments, in 3-D.
 
-    In 3-D (frame base: x lateral, y out of the bending plane, z along the straight backbone), the
-    base at the origin.
+    The frame is the base's (x lateral, y out of the bending plane, z along the straight backbone),
+    with the base at the origin.
 
-    The reference is drawn as the paper draws it (Fig. 5: "the reference trajectory
-    projected at height of 150 mm", its robot's tip height): the planar path (x_lat,
-    x_ax) laid flat at the home tip's height, (x_lat, x_ax, L), and the tip's path with
-    it, so the two are compared in one view while the backbones stand in the bending
-    plane (y = 0). Each moment of :func:`snapshot_rows` draws the recorded shape nearest
-    it (:func:`shape_rows`; the plant publishes one every ``shape_period`` steps).
-    Lines: ``backbone t=<t>s`` per snapshot, ``reference``, ``tip`` (x, z) [mm]. A
-    spatial run: :func:`backbone_snapshots_3d`.
+    The reference is drawn as the paper draws it (Fig. 5: "the reference trajectory projected at
+    height of 150 mm", its robot's tip height): the planar path (x_lat, x_ax) laid flat at the home
+    tip's height, (x_lat, x_ax, L), and the tip's path with it, so the two are compared in one view
+    while the backbones stand in the bending plane (y = 0). Each moment of :func:`snapshot_rows`
+    draws the recorded shape nearest it (:func:`shape_rows`; the plant publishes one every
+    ``shape_period`` steps). Lines: ``backbone t=<t>s`` per snapshot, ``reference``, ``tip`` (x, z)
+    [mm]. A spatial run: :func:`backbone_snapshots_3d`.
     """
     # start-up cost: mplot3d only for a 3-D figure
     from mpl_toolkits.mplot3d import Axes3D  # noqa: F401 - registers the 3-D projection
@@ -696,8 +695,8 @@ def solver(run) -> Plot:
     """
     QP solve time [ms] and the status codes over time [s].
 
-    Controller StepCode and estimator EstimatorCode. Lines: ``solve time``, ``step code``,
-    ``estimator code``.
+    The codes are the controller's StepCode and the estimator's EstimatorCode. Lines:
+    ``solve time``, ``step code``, ``estimator code``.
     """
     log = _log(run)
     t = np.asarray(log.t, dtype=float)
@@ -732,8 +731,8 @@ def commands(run) -> Plot:
     """
     Commanded increments dy [mm/step] per actuator over time [s].
 
-    With dy_min/dy_max (per actuator, dotted). Lines: the actuator names, ``dy_max <name>``,
-    ``dy_min <name>``.
+    The bounds dy_min/dy_max are drawn with them (per actuator, dotted). Lines: the actuator names,
+    ``dy_max <name>``, ``dy_min <name>``.
     """
     log = _log(run)
     cfg = log.cfg
@@ -770,11 +769,11 @@ PANEL_FIGURES = ('tip_path', 'tensions', 'error_vs_distance')
 
 def paper_panels(runs: Sequence) -> list[Plot]:
     """
-    Each paper figure of :data:`PANEL_FIGURES` for a set of planar runs, one panel per run, (a).
+    Return each paper figure of :data:`PANEL_FIGURES` for planar runs, one panel per run.
 
-    (b), (c) ... in the order given (the paper's three paths side by side); one legend for the
-    figure. Spatial runs have no panel (the paper's figures are planar). Lines: ``(a) <label>`` for
-    each run's series.
+    The panels are (a), (b), (c) ... in the order given (the paper's three paths side by side),
+    with one legend for the figure. Spatial runs have no panel (the paper's figures are planar).
+    Lines: ``(a) <label>`` for each run's series.
     """
     runs = [r for r in runs if not _spatial(_log(r))]
     if len(runs) < 2:
@@ -845,8 +844,8 @@ def save_all(run, out_dir: str | Path, formats: Iterable[str] = ('png', 'svg'),
     """
     Write every figure of a run as ``<out_dir>/<prefix>_<figure>.<fmt>``.
 
-    prefix defaults to the run's name. Each figure is released after it is written.
-    Returns the files written.
+    ``prefix`` defaults to the run's name. Each figure is released after it is written. Returns the
+    files written.
     """
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)

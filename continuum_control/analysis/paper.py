@@ -122,11 +122,11 @@ def setup_of(cfg: Config) -> str:
 
 def at_least_as_hard(cfg: Config | None) -> bool:
     """
-    Whether a run's set-up is at least as hard as the paper's (:data:`PAPER_SETUP`).
+    Return whether a run's set-up is at least as hard as the paper's (:data:`PAPER_SETUP`).
 
-    A plant that is not the affine surrogate, or any sensor noise or disturbance
-    (:func:`_disturbances`). A noiseless surrogate run is the paper's map without whatever made its
-    figures; unknown (None): not claimed.
+    It is when the plant is not the affine surrogate, or when there is any sensor noise or
+    disturbance (:func:`_disturbances`). A noiseless surrogate run is the paper's map without
+    whatever made its figures; unknown (None): not claimed.
     """
     return cfg is not None and (cfg['plant'] != 'surrogate' or bool(_disturbances(cfg)))
 
@@ -173,7 +173,7 @@ def spatial_name(path: str) -> str:
 def comparison_rows(scores: Mapping[str, Score], spatial: Collection[str] = (),
                     setups: Mapping[str, Config] | None = None) -> list[tuple[str, ...]]:
     """
-    (path, quantity, paper, ours, verdict) rows.
+    Return the (path, quantity, paper, ours, verdict) rows of the comparison.
 
     Every row of a failed run (``Score.failed``) has the verdict FAILED. ``spatial``: the names of
     spatial runs in ``scores``: one row each saying the paper's figures are planar (verdict
@@ -217,7 +217,7 @@ def format_comparison(scores: Mapping[str, Score], spatial: Collection[str] = ()
     """
     Return the set-ups of both sides, then the comparison table (:func:`comparison_rows`).
 
-    With spatial runs, a last line saying why they are not compared.
+    With spatial runs, a last line says why they are not compared.
     """
     setups = setups or {}
     rows = [('path', 'quantity', 'paper', 'this run', 'verdict')] + comparison_rows(
@@ -254,11 +254,11 @@ def _in_process(cfg: Config) -> tuple[dict[str, Score], set[str], dict[str, Conf
 
 def _run_bringup(argv: list[str]) -> int:
     """
-    ``bringup.main(argv)`` in a process of its own.
+    Run ``bringup.main(argv)`` in a process of its own and return its exit status.
 
-    (the same interpreter and environment, this process's terminal): the bringup is the top of the
-    package, which nothing imports but its command line. A Ctrl-C reaches the bringup too, which
-    stops its graph and exits 130; this waits for it.
+    The process has the same interpreter and environment, and this process's terminal: the bringup
+    is the top of the package, which nothing imports but its command line. A Ctrl-C reaches the
+    bringup too, which stops its graph and exits 130; this waits for it.
     """
     proc = subprocess.Popen([sys.executable, '-m', 'continuum_control.bringup', *argv])
     while True:
@@ -295,9 +295,9 @@ def _graph(a) -> tuple[dict[str, Score], set[str], dict[str, Config]]:
 
 def _from_bags(bags: list[str]) -> tuple[dict[str, Score], set[str], dict[str, Config]]:
     """
-    Return the score of each bag by its path (a spatial run: :func:`spatial_name`).
+    Return the score of each bag, the names of the spatial runs and each run's configuration.
 
-    The names of the spatial runs and each run's configuration.
+    The scores are keyed by the run's path (a spatial run: :func:`spatial_name`).
     """
     scores, spatial, setups = {}, set(), {}
     for b in bags:

@@ -13,18 +13,15 @@
 # limitations under the License.
 
 """
-Live parameter changes of a recorded run.
+Live parameter changes of a recorded run and the tension bounds in force at each step.
 
-(``/parameter_events``) and the tension bounds in force at each step.
-
-Every rclpy node publishes ``/parameter_events`` (``rcl_interfaces/msg/ParameterEvent``):
-its declarations (``new_parameters``, at start), every accepted change
-(``changed_parameters``, e.g. ``ros2 param set``) and deletions. The recorder records the
-topic; :func:`param_changes` reads it back (messages decoded with the bag's typestore) and
-keeps the changes, each with the value it replaced (the node's declaration, an earlier
-change, or the run's configuration). A change takes effect at the first step the
-controller answered after it arrived (:func:`step_of_changes`, by recording time); the
-controller's ``tau_min`` / ``tau_max`` are the bounds it works to, so
+Every rclpy node publishes ``/parameter_events`` (``rcl_interfaces/msg/ParameterEvent``): its
+declarations (``new_parameters``, at start), every accepted change (``changed_parameters``, e.g.
+``ros2 param set``) and deletions. The recorder records the topic; :func:`param_changes` reads it
+back (messages decoded with the bag's typestore) and keeps the changes, each with the value it
+replaced (the node's declaration, an earlier change, or the run's configuration). A change takes
+effect at the first step the controller answered after it arrived (:func:`step_of_changes`, by
+recording time); the controller's ``tau_min`` / ``tau_max`` are the bounds it works to, so
 :func:`tension_bounds` gives them per row for :func:`core.scoring.score_log`.
 """
 from __future__ import annotations
@@ -47,10 +44,11 @@ BOUNDS_NODE = 'controller'
 @dataclass(frozen=True)
 class ParamChange:
     """
-    One live change: recording time [ns], the node (name without namespace), the parameter.
+    One live change of a parameter.
 
-    The value before (None: not known) and after; ``step``: the first step answered after it (-1
-    until :func:`step_of_changes`; None: after the last one).
+    Its recording time [ns], the node (name without namespace), the parameter, the value before
+    (None: not known) and after; ``step``: the first step answered after it (-1 until
+    :func:`step_of_changes`; None: after the last one).
     """
 
     log_time: int
@@ -139,10 +137,10 @@ def read_events(path: str | Path) -> list[tuple[int, Any]]:
 def step_of_changes(changes: Iterable[ParamChange], row_steps: np.ndarray,
                     row_times: np.ndarray) -> list[ParamChange]:
     """
-    Each change with ``step``.
+    Return each change with its ``step`` set.
 
-    The first row step whose answer was recorded after it (``row_times`` [ns], NaN/negative where
-    unknown).
+    ``step`` is the first row step whose answer was recorded after the change (``row_times`` [ns],
+    NaN/negative where unknown).
     """
     steps = np.asarray(row_steps)
     times = np.asarray(row_times, dtype=float)
@@ -158,9 +156,9 @@ def step_of_changes(changes: Iterable[ParamChange], row_steps: np.ndarray,
 def tension_bounds(changes: Iterable[ParamChange], row_steps: np.ndarray, tau_min: float,
                    tau_max: float, node: str = BOUNDS_NODE) -> tuple[np.ndarray, np.ndarray]:
     """
-    ``(tau_min, tau_max)`` per row [N].
+    Return ``(tau_min, tau_max)`` per row [N].
 
-    The configured values, then each change of ``node`` from its step on.
+    They are the configured values, then each change of ``node`` from its step on.
     """
     steps = np.asarray(row_steps)
     lo = np.full(len(steps), float(tau_min))

@@ -88,10 +88,11 @@ def last_report(bag: Any, node: str) -> dict | None:
 
 def last_status(bag: Any, topic: str, instance: str = '') -> dict[str, str] | None:
     """
-    ``{key: text}`` of the last status on ``topic`` of ``instance``.
+    Return ``{key: text}`` of the last status on ``topic`` of ``instance``.
 
-    (the one the owner announces; '' or statuses without instances: the last status); None when
-    there is none (no status recorded, or none of that instance).
+    The instance is the one the owner announces; with '' or for statuses without instances, the
+    last status is taken. Returns None when there is none (no status recorded, or none of that
+    instance).
     """
     s = bag.get(topic)
     if s is None or not len(s) or s.values is None:
@@ -127,11 +128,12 @@ def _intruders(*texts: Any) -> list[str]:
 
 def node_rejections(bag: Any) -> dict[str, dict]:
     """
-    Per node with something to say.
+    Return, per node with something to say, what it rejected and dropped.
 
-    ``rejected`` ({gate: count}), ``rejected_last``, ``dropped`` ({topic: count}: every message
-    dropped, plant and trajectory), ``qp_resets`` (controller), ``intruders`` (sorted
-    ``node@topic``) and ``unreadable`` (values that are no counts); see the module docstring.
+    Each node's entry holds ``rejected`` ({gate: count}), ``rejected_last``, ``dropped`` ({topic:
+    count}: every message dropped, plant and trajectory), ``qp_resets`` (controller), ``intruders``
+    (sorted ``node@topic``) and ``unreadable`` (values that are no counts); see the module
+    docstring.
     """
     out: dict[str, dict] = {}
     for node in NODES:

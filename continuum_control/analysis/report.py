@@ -101,9 +101,10 @@ def convergence_text() -> str:
 
 def summary_table_html(runs_: Sequence) -> str:
     """
-    One row per run: result, convergence step, deviation mean / p95 / max [mm].
+    Return the summary table, one row per run.
 
-    Steps outside the tension bounds, held steps (the first thing a reader looks for).
+    Each row gives the result, the convergence step, the deviation mean / p95 / max [mm], the steps
+    outside the tension bounds and the held steps (the first thing a reader looks for).
     """
     head = ('run', 'result', 'converged at step', 'deviation mean / p95 / max [mm]',
             'steps outside tension bounds', 'held steps')
@@ -137,9 +138,9 @@ def _png_data_uri(plot, dpi: int) -> str:
 def run_section_html(run, label: str, *, assets: Path | None = None,
                      rel: str = '', dpi: int = 110) -> str:
     """
-    One run's section: source, metadata, notes.
+    Return one run's section: source, metadata, notes and its figures.
 
-    And its figures (embedded PNGs, or PNG + SVG files in ``assets`` referenced as ``rel/<file>``).
+    The figures are embedded PNGs, or PNG + SVG files in ``assets`` referenced as ``rel/<file>``.
     """
     from . import figures  # start-up cost: matplotlib only when figures are drawn
 
@@ -188,9 +189,10 @@ def _img(plot, caption: str, assets: Path | None, rel: str, stem: str, dpi: int)
 def panels_html(runs_: Sequence, *, assets: Path | None = None, rel: str = '',
                 dpi: int = 110) -> str:
     """
-    Return the paper's figures with one panel per run, (a), (b).
+    Return the paper's figures with one panel per run, as one section.
 
-    (c) (:func:`.figures. paper_panels`), as one section; empty with fewer than two planar runs.
+    The panels are (a), (b), (c) (:func:`.figures.paper_panels`); the section is empty with fewer
+    than two planar runs.
     """
     from . import figures  # start-up cost: matplotlib only when figures are drawn
 
@@ -212,7 +214,7 @@ def spatial_facts(cfg) -> list[str]:
     """
     Return what a reader of a spatial run's section must know (none for a planar run).
 
-    The task space, that the errors are 3-D distances, the tendons and their angles.
+    That is the task space, that the errors are 3-D distances, the tendons and their angles.
     """
     if not getattr(cfg, 'spatial', False):
         return []

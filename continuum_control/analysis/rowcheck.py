@@ -15,8 +15,8 @@
 """
 What the scores may trust of a bag's rows (issue #9).
 
-The measurement the nodes used, the duplicates, the values that cannot be scored, a bag read in
-part.
+That is the measurement the nodes used, the duplicates, the values that cannot be scored and a bag
+read in part:
 
 - :func:`pick_used`: of several ``tip`` / ``joint_states`` messages with one stamp, the
   one the controller used (its status keys ``x_used`` / ``tau_used``, exact), else the
@@ -54,9 +54,9 @@ def _steps(stamps: np.ndarray, rate: float) -> str:
 
 def _groups(stamp: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """
-    (order, starts, counts) of the messages grouped by stamp.
+    Return (order, starts, counts) of the messages grouped by stamp.
 
-    Recording order kept within a group.
+    The recording order is kept within a group.
     """
     order = np.argsort(stamp, kind='stable')
     s = stamp[order]
@@ -74,11 +74,11 @@ def _matrix(series, keys: Iterable[str]) -> np.ndarray:
 
 def pick_used(rows, series, used: np.ndarray | None, keys: Iterable[str]) -> int:
     """
-    Set ``rows.pick[series.name]``.
+    Set ``rows.pick[series.name]`` to the message of ``series`` each row uses.
 
-    Per row, the message of ``series`` whose ``keys`` equal ``used`` (N, w) exactly among those
-    with the row's stamp, else the first one. Returns the rows whose used measurement is not among
-    the recorded ones.
+    Per row, that is the message whose ``keys`` equal ``used`` (N, w) exactly among those with the
+    row's stamp, else the first one. Returns the rows whose used measurement is not among the
+    recorded ones.
     """
     if series is None or series.stamp is None or not len(series):
         return 0
@@ -114,9 +114,10 @@ def pick_used(rows, series, used: np.ndarray | None, keys: Iterable[str]) -> int
 def duplicate_note(bag, names: Iterable[str], rate: float, used: Iterable[str] = ()
                    ) -> str | None:
     """
-    One note on the stamps with several messages of the per-step topics ``names``.
+    Return one note on the stamps with several messages of the per-step topics ``names``.
 
-    (table names): per topic the stamps, how many of them differ, the first steps.
+    ``names`` are table names. Per topic the note gives the stamps, how many of them differ and the
+    first steps.
     """
     parts = []
     for name in names:
@@ -148,11 +149,11 @@ def unscorable(a: np.ndarray, limit: float, what: str, rows_stamps: np.ndarray,
                rate: float, present: np.ndarray | None = None
                ) -> tuple[np.ndarray, str | None]:
     """
-    Return ``a`` (N, w) with the rows that cannot be scored set NaN.
+    Return ``a`` (N, w) with the rows that cannot be scored set NaN, and one note counting them.
 
-    (a value not finite, or beyond ``limit`` in magnitude: no physical measurement), and one note
-    counting them (None: none). ``present`` (N,): rows that have a message (default: any finite or
-    infinite value; rows of NaN without a message are not counted).
+    A row cannot be scored when a value is not finite, or beyond ``limit`` in magnitude (no
+    physical measurement); the note is None when there is none. ``present`` (N,): rows that have a
+    message (default: any finite or infinite value; rows of NaN without a message are not counted).
     """
     a = np.array(a, dtype=float)
     if a.ndim == 1:
@@ -206,9 +207,9 @@ def partial_note(bag, rows_stamps: np.ndarray, rate: float) -> str | None:
 
 def file_gap_note(bag, ctrl, rate: float) -> str | None:
     """
-    Return the steps and recording time missing between consecutive files of a bag.
+    Return a note of the steps and recording time missing between consecutive files of a bag.
 
-    (a recorder restarted into ``<run>_1.mcap``); None for one file.
+    Such files come from a recorder restarted into ``<run>_1.mcap``. None for one file.
     """
     spans = [s for s in getattr(bag, 'spans', []) if s[1] is not None]
     if len(spans) < 2:

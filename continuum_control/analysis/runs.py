@@ -67,6 +67,7 @@ from .. import wire
 
 # the exporter moved to bag.export; its names stay importable here for existing callers
 from ..bag.export import encode_status, point_keys, run_statuses, write_run_bag  # noqa: F401
+from ..bag.reader import LOST_KEY
 from ..bag.runconfig import config_yaml, parse_run_config  # noqa: F401 - re-exported
 from ..bag.supervisor import read_result
 from ..core import params as params_mod
@@ -96,18 +97,18 @@ class Run:
     """
     One run, from a bag or from the in-process loop.
 
-    name: label for tables (the bag directory name); log: the RunLog (SI units);
-    score: ``core.scoring`` of its tracking rows; source: the bag path (None in-process);
-    missing: topic-table names the bag lacks; notes: what was degraded and why;
-    meta: run metadata from ``run_config`` (everything that is not a parameter);
-    stamps: (N,) int64 [ns] row stamps; recorded_path: (M, m) reference polyline from the
-    ``reference_path`` topic [m] (None if not recorded); info: the :class:`bagio.Bag`
-    (types, counts, warnings, truncated; :func:`load_run` empties its ``topics``);
-    param_changes: the live parameter changes recorded on ``/parameter_events``
-    (:class:`.paramevents.ParamChange`, each with the step it took effect); tension_bounds:
-    ``(tau_min, tau_max)`` per row [N] when a change moved them (the score uses them);
-    rejections: per node, what it dropped (:func:`.rejections.node_rejections`: gate
-    counts, drops, OSQP resets, intruders; only nodes with something; a note each).
+    ``name``: label for tables (the bag directory name); ``log``: the RunLog (SI units); ``score``:
+    ``core.scoring`` of its tracking rows; ``source``: the bag path (None in-process); ``missing``:
+    topic-table names the bag lacks; ``notes``: what was degraded and why; ``meta``: run metadata
+    from ``run_config`` (everything that is not a parameter); ``stamps``: (N,) int64 [ns] row
+    stamps; ``recorded_path``: (M, m) reference polyline from the ``reference_path`` topic [m]
+    (None if not recorded); ``info``: the :class:`bagio.Bag` (types, counts, warnings, truncated;
+    :func:`load_run` empties its ``topics``); ``param_changes``: the live parameter changes
+    recorded on ``/parameter_events`` (:class:`.paramevents.ParamChange`, each with the step it
+    took effect); ``tension_bounds``: ``(tau_min, tau_max)`` per row [N] when a change moved them
+    (the score uses them); ``rejections``: per node, what it dropped
+    (:func:`.rejections.node_rejections`: gate counts, drops, OSQP resets, intruders; only nodes
+    with something; a note each).
     """
 
     name: str
@@ -152,9 +153,10 @@ class Run:
 def _index_by_stamp(stamps: np.ndarray | None, rows: np.ndarray, last: bool = True
                     ) -> np.ndarray:
     """
-    For each row stamp, the index of the last.
+    Return, for each row stamp, the index of a message with that stamp (-1: none).
 
-    (``last``; else the first) message with that stamp in recording order (-1: none).
+    Of several messages with one stamp, the index is the last one's in recording order with
+    ``last``, else the first one's.
     """
     if stamps is None or len(stamps) == 0:
         return np.full(len(rows), -1, dtype=np.int64)
@@ -185,12 +187,12 @@ def _take(values: np.ndarray, idx: np.ndarray, fill=np.nan) -> np.ndarray:
 def _named(s: bagio.TopicSeries, key: str, expected: tuple[str, ...], n_act: int,
            notes: list[str] | None = None) -> np.ndarray:
     """
-    (N, n_act) float: a ``JointState`` column.
+    Return a ``JointState`` column (``position``, ``effort``) as (N, n_act) float.
 
-    (``position``, ``effort``) with its columns in the order of ``expected`` (the configuration's
-    actuator names), mapped by each message's ``name`` (a driver may list its joints in any order,
-    as the live nodes read them); a message without names, or one that lacks an expected name, by
-    position (noted once).
+    Its columns are in the order of ``expected`` (the configuration's actuator names), mapped by
+    each message's ``name``: a driver may list its joints in any order, as the live nodes read
+    them. A message without names, or one that lacks an expected name, is mapped by position (noted
+    once).
     """
     a = np.asarray(s.column(key), dtype=float)
     if a.ndim == 1:
@@ -254,8 +256,8 @@ def _path_from_polyline(poly: np.ndarray, spacing: float) -> ReferencePath:
     """
     Return a ReferencePath for a recorded outline.
 
-    (no run_config: the planar default, so ``poly`` is (M, 2)): corners where the heading turns by
-    more than 10 degrees.
+    Without a run_config the planar default holds, so ``poly`` is (M, 2). The corners are where the
+    heading turns by more than 10 degrees.
     """
     closed = poly if np.allclose(poly[0], poly[-1]) else np.vstack([poly, poly[:1]])
     d = np.diff(closed, axis=0)
@@ -298,9 +300,9 @@ class _Rows:
     """
     The row stamps of a run (N,) [ns] and the look-up of any series on them.
 
-    Of several messages with one stamp, the one the nodes used (:attr:`pick`, set from the
-    controller's ``x_used`` / ``tau_used``), else the first received (the last for the statuses,
-    :data:`LAST_WINS`).
+    Of several messages with one stamp, the one the nodes used is looked up (:attr:`pick`, set from
+    the controller's ``x_used`` / ``tau_used``), else the first received (the last for the
+    statuses, :data:`LAST_WINS`).
     """
 
     def __init__(self, stamps: np.ndarray, last: Iterable[str] = ()):
@@ -332,9 +334,9 @@ def _has(s: bagio.TopicSeries | None) -> bool:
 
 def _file_windows(bag: bagio.Bag) -> list[tuple[int, int]]:
     """
-    [first, last] log times [ns] of each file of the bag that was read (one recorder each).
+    Return the [first, last] log times [ns] of each file of the bag that was read.
 
-    One open window when the bag does not say.
+    Each file is one recorder's. The bag gives one open window when it does not say.
     """
     spans = [(int(s[1]), int(s[2])) for s in getattr(bag, 'spans', ())
              if len(s) > 2 and s[1] is not None and s[2] is not None]
@@ -346,9 +348,10 @@ def _silent_steps(bag: bagio.Bag, ctrl: bagio.TopicSeries, answered: np.ndarray
     """
     Return the measured stamps without a controller status.
 
-    Each file of the bag (one recorder) on its own: only between the first and the last status that
-    file recorded. A restarted recorder subscribes topic by topic, so the measurements it records
-    before its first status (or after its last) say nothing of the controller.
+    Each file of the bag (one recorder) is taken on its own: only the stamps between the first and
+    the last status that file recorded count. A restarted recorder subscribes topic by topic, so
+    the measurements it records before its first status (or after its last) say nothing of the
+    controller.
     """
     meas = [s for s in (bag.get('joint_states'), bag.get('tip')) if _has(s)]
     if not meas:
@@ -371,12 +374,12 @@ def _silent_steps(bag: bagio.Bag, ctrl: bagio.TopicSeries, answered: np.ndarray
 def _answered_unrecorded(bag: bagio.Bag, silent: np.ndarray, lockstep: bool,
                          rate: float) -> np.ndarray:
     """
-    Of the ``silent`` stamps.
+    Return the ``silent`` stamps that the controller did answer, its answer only not recorded.
 
-    (measured, no controller status recorded) those the controller did answer, its answer only not
-    recorded (a restarted controller's writers match the recorder a moment after the plant's; the
-    graph went on): a command of that step was recorded, or, lockstep, the plant measured the next
-    step (it only advances on a command).
+    The ``silent`` stamps are measured, with no controller status recorded. A restarted
+    controller's writers match the recorder a moment after the plant's, and the graph went on. A
+    stamp was answered when a command of that step was recorded or, lockstep, when the plant
+    measured the next step (it only advances on a command).
     """
     cmd = bag.get('command')
     done = np.isin(silent, cmd.stamp) if _has(cmd) else np.zeros(len(silent), dtype=bool)
@@ -392,11 +395,12 @@ def _answered_unrecorded(bag: bagio.Bag, silent: np.ndarray, lockstep: bool,
 def _rows_of(bag: bagio.Bag, notes: list[str], lockstep: bool = False,
              rate: float = 100.0) -> _Rows:
     """
-    Return the answered stamps.
+    Return the row stamps of a run.
 
-    (``controller/status``) and the measured steps between the first and the last answered one that
-    have no status (a controller stopped or stalled: no answer is a step that commanded nothing,
-    :data:`NO_STATUS`), else the measurement stamps.
+    They are the answered stamps (``controller/status``) and the measured steps between the first
+    and the last answered one that have no status (a controller stopped or stalled: no answer is a
+    step that commanded nothing, :data:`NO_STATUS`); without a controller status, the measurement
+    stamps.
     """
     ctrl = bag.get('controller/status')
     last = [n for n in (bag.resolve(t) for t in LAST_WINS) if n is not None]
@@ -428,9 +432,9 @@ def _rows_of(bag: bagio.Bag, notes: list[str], lockstep: bool = False,
 def _points(s: bagio.TopicSeries | None, rows: _Rows, keys: tuple[str, ...] = ('x', 'z')
             ) -> np.ndarray:
     """
-    Return a task-space point topic (``tip``, ``reference``, ...) on the rows.
+    Return a task-space point topic (``tip``, ``reference``, ...) on the rows as (N, m) [m].
 
-    (N, m) [m], m = len(keys) (:func:`point_keys`).
+    ``m`` is ``len(keys)`` (:func:`point_keys`).
     """
     if not _has(s):
         return rows.nan(len(keys))
@@ -456,7 +460,7 @@ def _true_tensions(gjs: bagio.TopicSeries | None, rows: _Rows, n_act: int,
                    expected: tuple[str, ...] = robot.PLANAR_ACTUATOR_NAMES
                    ) -> np.ndarray | None:
     """
-    tau_true (N, n) [N] from ``ground_truth/joint_states`` (by joint name).
+    Return tau_true (N, n) [N] from ``ground_truth/joint_states`` (by joint name).
 
     None without it (a real robot, an older bag).
     """
@@ -532,11 +536,7 @@ def _status_codes(s: bagio.TopicSeries | None, rows: _Rows) -> np.ndarray:
 
 
 def _controller_codes(ctrl: bagio.TopicSeries | None, rows: _Rows) -> np.ndarray:
-    """
-    Return the controller's codes on the rows.
-
-    :data:`NO_STATUS` on the steps it did not answer.
-    """
+    """Return the controller's codes on the rows, :data:`NO_STATUS` on steps it did not answer."""
     codes = _status_codes(ctrl, rows)
     codes[rows.silent] = int(NO_STATUS)
     return codes
@@ -573,9 +573,9 @@ def _steps(ctrl: bagio.TopicSeries | None, rows: _Rows, rate: float) -> np.ndarr
 def _phases(ctrl: bagio.TopicSeries | None, rows: _Rows, qp_code: np.ndarray, k: np.ndarray,
             has_ref: np.ndarray, cfg: Config) -> np.ndarray:
     """
-    ``RunLog.phase`` (N,) int8: the status ``phase`` text decides.
+    Return ``RunLog.phase`` (N,) int8, as the status ``phase`` text decides.
 
-    A ``hold`` row with a reference is tracking; without the text, the StepCode (without any
+    A ``hold`` row with a reference is tracking. Without the text the StepCode decides (without any
     status, the nominal probe length).
     """
     phase = np.full(rows.n, -1, dtype=np.int8)
@@ -615,10 +615,10 @@ def _track_start(ctrl: bagio.TopicSeries | None) -> int | None:
 def _reference_path(bag: bagio.Bag, cfg: Config, has_config: bool, notes: list[str]
                     ) -> tuple[ReferencePath, np.ndarray | None]:
     """
-    Return the path to score against.
+    Return the path to score against and the recorded ``reference_path`` polyline.
 
-    (run_config's; the recorded outline without one) and the recorded ``reference_path`` polyline
-    (None if not recorded).
+    The path is run_config's, or the recorded outline without one; the polyline is None if not
+    recorded.
     """
     recorded = _recorded_path(bag, cfg)
     try:
@@ -708,12 +708,13 @@ def _ranges(steps: np.ndarray) -> str:
 def coverage_gaps(bag: bagio.Bag, rate: float, track_start: int | None,
                   every: Mapping[str, int] | None = None) -> dict[str, np.ndarray]:
     """
-    Per-step topic of the table.
+    Return the steps each per-step topic of the table misses in the recording.
 
-    (stamped, state or clock kind) -> the steps missing from its first expected step (0;
-    ``reference``: ``track_start``) to the last one it recorded: a recording that starts late or
-    has gaps. Topics with none left out. ``every``: topic -> period [steps] of a topic published
-    only on the multiples of it (``backbone_shape``: ``shape_period``); only those are expected.
+    The per-step topics are those of the stamped, state or clock kind. A topic's missing steps run
+    from its first expected step (0; ``reference``: ``track_start``) to the last one it recorded: a
+    recording that starts late or has gaps. Topics with none are left out. ``every``: topic ->
+    period [steps] of a topic published only on the multiples of it (``backbone_shape``:
+    ``shape_period``); only those steps are expected.
     """
     out: dict[str, np.ndarray] = {}
     for t in topic_table.TOPICS:
@@ -741,6 +742,55 @@ def coverage_gaps(bag: bagio.Bag, rate: float, track_start: int | None,
     return out
 
 
+#: the topics a simulated plant publishes on every step, whatever happens to the run: steps
+#: missing from them between their first and last recorded one were lost on the way to the bag
+#: (a hardware plant publishes nothing while a sensor is stale, and no tip while the tracker is
+#: lost, so only what the recorder counted lost tells there)
+EVERY_STEP = ('/clock', 'joint_states', 'tip')
+
+
+def lost_messages(run: 'Run') -> list[str]:
+    """
+    Return what the run's bag lost, one line each (none: the recording is complete).
+
+    A bag lost messages when the recorder counted messages DDS reported lost before it took
+    them (``metadata.yaml`` ``custom_data`` ``recorder_lost``, on a topic of the table), or when
+    a topic a simulated plant publishes on every step (:data:`EVERY_STEP`) misses steps between
+    its first and its last recorded one (a recorder that fell behind its publisher's queue, or
+    one that was down). Either is a defect of the recording: the bringup fails such a run.
+    """
+    out = []
+    custom = ((run.info.metadata if run.info is not None else None) or {}).get('custom_data')
+    try:
+        lost = yaml.safe_load((custom or {}).get(LOST_KEY) or '') or {}
+        lost = {str(t): int(n) for t, n in lost.items() if int(n) > 0}
+    except (yaml.YAMLError, AttributeError, TypeError, ValueError):
+        lost = {}
+    table = {t.name for t in topic_table.TOPICS}
+    lost = {t: n for t, n in lost.items() if _table_name(t) in table}
+    if lost:
+        out.append(f'the recorder lost {sum(lost.values())} message(s) DDS reported lost: '
+                   + ', '.join(f'{t} {n}' for t, n in sorted(lost.items())))
+    if run.log.cfg['plant'] != 'hardware':
+        missing = run.log.meta.get('missing_steps') or {}
+        gaps = {t: m for t, m in missing.items() if t in EVERY_STEP and len(m)}
+        if gaps:
+            out.append('the bag is missing steps the plant published: '
+                       + '; '.join(f'{t} {_ranges(np.asarray(m))}' for t, m in gaps.items()))
+    return out
+
+
+def _table_name(recorded: str) -> str:
+    """Return the table name of a recorded topic name (``/ns/tip`` -> ``tip``)."""
+    for t in topic_table.TOPICS:
+        if t.name.startswith('/'):
+            if recorded == t.name:
+                return t.name
+        elif recorded == t.name or recorded.endswith('/' + t.name):
+            return t.name
+    return recorded
+
+
 def coverage_note(gaps: Mapping[str, np.ndarray]) -> str | None:
     """One note line for :func:`coverage_gaps` (None when there is none)."""
     if not gaps:
@@ -751,14 +801,13 @@ def coverage_note(gaps: Mapping[str, np.ndarray]) -> str | None:
 
 def _start_config_index(rc: bagio.TopicSeries, js: bagio.TopicSeries | None) -> int:
     """
-    Which ``run_config`` message is the configuration the run started with.
+    Return which ``run_config`` message is the configuration the run started with.
 
-    The recorder writes one at its start (the bringup's hint) and again whenever the
-    nodes' reports change the assembly: first while the reports come in, later after a
-    live change. The start configuration is the first one that names every node any
-    message names as a source (the assembly complete), if it was recorded before the
-    first measurement; otherwise the last one before the first measurement (and the last
-    of all for a bag without measurements).
+    The recorder writes one at its start (the bringup's hint) and again whenever the nodes' reports
+    change the assembly: first while the reports come in, later after a live change. The start
+    configuration is the first one that names every node any message names as a source (the
+    assembly complete), if it was recorded before the first measurement; otherwise the last one
+    before the first measurement (and the last of all for a bag without measurements).
     """
     n = len(rc.log_time)
     if n <= 1:
@@ -804,11 +853,12 @@ def run_horizon(cfg: Config) -> int:
 
 def drop_stray_stamps(bag: bagio.Bag, rate: float, horizon: int) -> str | None:
     """
-    Drop, from every stamped topic of ``bag`` (in place).
+    Drop the stray messages from every stamped topic of ``bag`` (in place).
 
-    The messages stamped before step 0 or after step ``horizon`` of the run at ``rate`` [Hz]: one
-    stray message (the end of time, another process's ``/clock``) must not make a run unreadable (a
-    step grid to its stamp) or falsify it. Returns the note naming what was dropped, or None.
+    Stray are the messages stamped before step 0 or after step ``horizon`` of the run at ``rate``
+    [Hz]: one stray message (the end of time, another process's ``/clock``) must not make a run
+    unreadable (a step grid to its stamp) or falsify it. Returns the note naming what was dropped,
+    or None.
     """
     last_ns = wire.step_ns(int(horizon), rate)
     dropped = {}
@@ -929,11 +979,11 @@ def _pick_used(bag: bagio.Bag, ctrl: bagio.TopicSeries | None, rows: _Rows, m: i
                n_act: int, rate: float, notes: list[str],
                keys: tuple[str, ...] = ('x', 'z')) -> bool:
     """
-    Of several ``tip`` / ``joint_states`` messages with one stamp.
+    Pick the one the controller used of several ``tip`` / ``joint_states`` messages with one stamp.
 
-    The one the controller used (``x_used`` / ``tau_used``); the duplicates in a note. True when
-    the status says which measurement it used. ``keys``: the point fields of a task point
-    (:func:`point_keys`).
+    The controller's status says which (``x_used`` / ``tau_used``); the duplicates go in a note.
+    Returns True when the status says which measurement it used. ``keys``: the point fields of a
+    task point (:func:`point_keys`).
     """
     xu = _status_vector(ctrl, 'x_used', m, rows)
     tu = _status_vector(ctrl, 'tau_used', n_act, rows)
@@ -957,7 +1007,7 @@ def _drop_unscorable(bag: bagio.Bag, rows: _Rows, rate: float, notes: list[str],
     """
     Return the tip / tension series with the rows that cannot be scored set NaN.
 
-    Counted in a note per series: not finite, or beyond any physical range.
+    Those rows (not finite, or beyond any physical range) are counted in a note per series.
     """
     limits = {'x': (rowcheck.TIP_RANGE_M, 'tip'), 'x_d': (rowcheck.TIP_RANGE_M, 'reference'),
               'x_true': (rowcheck.TIP_RANGE_M, 'ground_truth/tip'),
@@ -981,8 +1031,8 @@ def _live_changes(run: Run, bag: bagio.Bag, path: str | Path) -> None:
     """
     Take the run's live parameter changes (``/parameter_events``) into ``run``.
 
-    The steps they took effect and, when the controller's tension bounds changed, the score against
-    the bounds in force at each step (a note says so).
+    With them go the steps they took effect and, when the controller's tension bounds changed, the
+    score against the bounds in force at each step (a note says so).
     """
     ev = bag.topics.get(pe.PARAMETER_EVENTS)
     names = None if ev is None else ev.strings.get('changed_parameters[].name')

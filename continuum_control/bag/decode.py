@@ -41,7 +41,8 @@ class _Pieces:
     """
     Values of one batch, piece by piece.
 
-    (rows, idx, values) per key (``keep``: which numeric field paths to keep; None: all).
+    Per key, the pieces are (rows, idx, values). ``keep``: which numeric field paths to keep (None:
+    all).
     """
 
     def __init__(self, keep: Callable[[str], bool] | None = None) -> None:
@@ -175,8 +176,8 @@ class _Cursor:
     """
     Vectorised CDR reading of n messages at once.
 
-    Base (n,) offsets into buf, pos (n,) positions inside each message, end (n,) message lengths,
-    ok (n,) still parseable.
+    ``base``: (n,) offsets into ``buf``; ``pos``: (n,) positions inside each message; ``end``: (n,)
+    message lengths; ``ok``: (n,) still parseable.
     """
 
     def __init__(self, buf: np.ndarray, base: np.ndarray, end: np.ndarray) -> None:

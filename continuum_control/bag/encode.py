@@ -34,13 +34,13 @@ _NS = 1_000_000_000
 def encode_fixed(store, msgtype: str, template, columns: Mapping[str, np.ndarray], n: int
                  ) -> list[bytes]:
     """
-    ``n`` CDR messages that differ from ``template`` only in numeric fields.
+    Return ``n`` CDR messages that differ from ``template`` only in numeric fields.
 
-    template: a typestore message fixing every string and sequence length; columns: field
-    path (as in :attr:`TopicSeries.fields`) -> (n,) or (n, count) values; a field inside
-    a sequence of messages (``'poses[].pose.position.x'``) takes (n, M) or (n,) (the same
-    value for every element). Fields not given keep the template's value. Raises
-    ValueError for a key that is not a numeric field of the type.
+    ``template``: a typestore message fixing every string and sequence length; ``columns``: field
+    path (as in :attr:`TopicSeries.fields`) -> (n,) or (n, count) values; a field inside a sequence
+    of messages (``'poses[].pose.position.x'``) takes (n, M) or (n,) (the same value for every
+    element). Fields not given keep the template's value. Raises ValueError for a key that is not a
+    numeric field of the type.
     """
     raw = serialize(store, template, msgtype)
     lay = walk(store, msgtype, raw)
@@ -78,10 +78,10 @@ StatusRow = tuple[int, str, str, str, Sequence[tuple[str, str]]]
 def encode_diagnostics(stamp_ns: int, statuses: Sequence[StatusRow],
                        frame_id: str = '') -> bytes:
     """
-    CDR bytes of a ``diagnostic_msgs/msg/DiagnosticArray``.
+    Return the CDR bytes of a ``diagnostic_msgs/msg/DiagnosticArray``.
 
-    stamp_ns: header stamp [ns]; statuses: (level, name, message, hardware_id,
-    [(key, value), ...]) each. Byte-identical to rosbags' ``serialize_cdr`` (a test checks).
+    ``stamp_ns``: header stamp [ns]; ``statuses``: (level, name, message, hardware_id, [(key,
+    value), ...]) each. Byte-identical to rosbags' ``serialize_cdr`` (a test checks).
     """
     out = bytearray(b'\x00\x01\x00\x00')
     out += struct.pack('<iI', int(stamp_ns // _NS), int(stamp_ns % _NS))

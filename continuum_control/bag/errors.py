@@ -20,8 +20,8 @@ class BagError(RuntimeError):
     """
     A bag that cannot be created, written or read as asked.
 
-    A path that is not a readable bag, a closed sink, a type without a definition. ``str()`` is one
-    line.
+    For example a path that is not a readable bag, a closed sink, or a type without a definition.
+    ``str()`` is one line.
     """
 
 
@@ -31,10 +31,9 @@ class BagWarning(UserWarning):
 
 class BagFileError(BagError):
     """
-    A path that is not a file a bag can be read from.
+    A path that is not a file a bag can be read from, refused before opening it (exit status 2).
 
-    (a FIFO, a device, a directory named ``.mcap``, an empty or huge file): refused before opening
-    it (exit status 2).
+    Such a path is a FIFO, a device, a directory named ``.mcap``, or an empty or huge file.
     """
 
     exit_status = 2

@@ -69,14 +69,14 @@ def _code_name(enum, code: int) -> str:
 
 def run_statuses(log: RunLog) -> Iterator[tuple[wire.EstimatorStatus, wire.ControllerStatus]]:
     """
-    Yield the statuses a RunLog stands for, row by row.
+    Yield the statuses a RunLog stands for, row by row, as the live nodes would say them.
 
-    As the live nodes would say them (:mod:`continuum_control.wire`): the estimator's (code,
-    revision, the J and K of the row, ``track_start`` and the delay echoed from the first tracking
-    step) and the controller's (code, phase, times, dy, dx_cmd, tau_pred, J, K, the measurement of
-    the row as ``x_used`` / ``tau_used``; J0, K0 and the probe report on the step the probe
-    completed; ``track_start`` from that step). What the log does not hold is written as the live
-    node writes "none": ``norm_v`` and the times NaN, ``iterations`` and ``late_cycles`` 0,
+    They are said as in :mod:`continuum_control.wire`: the estimator's (code, revision, the J and K
+    of the row, ``track_start`` and the delay echoed from the first tracking step) and the
+    controller's (code, phase, times, dy, dx_cmd, tau_pred, J, K, the measurement of the row as
+    ``x_used`` / ``tau_used``; J0, K0 and the probe report on the step the probe completed;
+    ``track_start`` from that step). What the log does not hold is written as the live node writes
+    "none": ``norm_v`` and the times NaN, ``iterations`` and ``late_cycles`` 0,
     ``jacobian_age_steps`` 0 where a J was used, else -1. The reason is the code's name.
     """
     cfg, N = log.cfg, len(log)
@@ -129,10 +129,10 @@ def run_statuses(log: RunLog) -> Iterator[tuple[wire.EstimatorStatus, wire.Contr
 def encode_status(stamp_ns: int, st: wire.ControllerStatus | wire.EstimatorStatus,
                   m: int | None = None, n: int | None = None) -> bytes:
     """
-    CDR bytes of the ``DiagnosticArray`` of one status (stamp [ns]).
+    Return the CDR bytes of the ``DiagnosticArray`` of one status (stamp [ns]).
 
-    The same name, level, message, keys and texts as the live node's message. ``m`` x ``n``: the
-    task and actuator dimensions (default: the planar robot's 2 x 3).
+    The message has the same name, level, message, keys and texts as the live node's. ``m`` x
+    ``n``: the task and actuator dimensions (default: the planar robot's 2 x 3).
     """
     name = (wire.CONTROLLER_STATUS_NAME if isinstance(st, wire.ControllerStatus)
             else wire.ESTIMATOR_STATUS_NAME)
@@ -145,9 +145,10 @@ def encode_status(stamp_ns: int, st: wire.ControllerStatus | wire.EstimatorStatu
 
 def _new_rows(flat: np.ndarray) -> np.ndarray:
     """
-    (N,) bool: rows whose matrix (N, r*c) is finite and differs from the row before.
+    Return (N,) bool: the rows whose matrix (N, r*c) is new.
 
-    Or comes back after NaN rows (the latched ``jacobian`` / ``stiffness`` are published then).
+    A matrix is new when it is finite and differs from the row before, or comes back after NaN rows
+    (the latched ``jacobian`` / ``stiffness`` are published then).
     """
     ok = np.isfinite(flat).all(axis=1)
     if not len(flat):
@@ -204,8 +205,8 @@ class _Messages:
     """
     Typestore messages of the recorder's types.
 
-    The exporter's templates and one-offs, serialized by :func:`.types.serialize`, the encoder
-    :func:`.encode.encode_fixed` uses.
+    They are the exporter's templates and one-offs, serialized by :func:`.types.serialize`, the
+    encoder :func:`.encode.encode_fixed` uses.
     """
 
     def __init__(self, store):
@@ -248,10 +249,10 @@ class _Messages:
     def templates(self, n_act: int, m_bb: int, task: tuple[str, ...] = robot.PLANAR_TASK_NAMES
                   ) -> dict:
         """
-        One message per per-step topic, the shape ``encode_fixed`` fills in.
+        Return one message per per-step topic, the shape ``encode_fixed`` fills in.
 
-        ``n_act`` joints named as ``robot.actuator_names``, ``task`` the task coordinates' names,
-        ``m_bb`` backbone points.
+        The messages have ``n_act`` joints named as ``robot.actuator_names``, the task coordinates
+        named by ``task`` and ``m_bb`` backbone points.
         """
         T = self.T
         JointState = T['sensor_msgs/msg/JointState']
@@ -290,21 +291,19 @@ def write_run_bag(path: str | Path, log: RunLog, *, meta: Mapping[str, Any] | No
     """
     Write a RunLog as a rosbag2 MCAP directory with the recorder's topics and types.
 
-    Through the recorder's :class:`.writer.BagSink`.
+    It writes through the recorder's :class:`.writer.BagSink`.
 
-    Per row k (stamp ``round(k * 1e9 / rate)`` ns): ``/clock``, ``joint_states``,
-    ``tip``, ``ground_truth/tip``, ``ground_truth/joint_states`` (when the log has
-    ``tau_true``), ``backbone_load``, ``backbone_shape`` (when the log has a backbone: on
-    the rows where it is finite, as the plant publishes it every ``shape_period`` steps),
-    ``reference`` (tracking rows), ``command``, ``controller/status``,
-    ``jacobian_estimator/status``, ``jacobian`` / ``stiffness`` (when they change); once
-    at the start: ``run_config`` and ``reference_path``. ``log_time_ns`` (N,) sets the
-    recording times (default: the stamps); ``topics`` restricts to some table names;
-    ``namespace`` prefixes the relative names; ``compression``: the MCAP chunks' (the
-    recorder's default, zstd; ``lz4``, ``none``). The statuses are :func:`run_statuses`
-    encoded as the live nodes encode them (:mod:`continuum_control.wire`: the same keys,
-    texts and levels; floats and arrays exact, ``nan`` where the log has none). Returns
-    the bag directory.
+    Per row k (stamp ``round(k * 1e9 / rate)`` ns): ``/clock``, ``joint_states``, ``tip``,
+    ``ground_truth/tip``, ``ground_truth/joint_states`` (when the log has ``tau_true``),
+    ``backbone_load``, ``backbone_shape`` (when the log has a backbone: on the rows where it is
+    finite, as the plant publishes it every ``shape_period`` steps), ``reference`` (tracking rows),
+    ``command``, ``controller/status``, ``jacobian_estimator/status``, ``jacobian`` / ``stiffness``
+    (when they change); once at the start: ``run_config`` and ``reference_path``. ``log_time_ns``
+    (N,) sets the recording times (default: the stamps); ``topics`` restricts to some table names;
+    ``namespace`` prefixes the relative names; ``compression``: the MCAP chunks' (the recorder's
+    default, zstd; ``lz4``, ``none``). The statuses are :func:`run_statuses` encoded as the live
+    nodes encode them (:mod:`continuum_control.wire`: the same keys, texts and levels; floats and
+    arrays exact, ``nan`` where the log has none). Returns the bag directory.
     """
     store = typestore()
     msgs = _Messages(store)

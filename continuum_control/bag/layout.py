@@ -46,11 +46,11 @@ class Layout:
     """
     Where the fields of one serialized message are.
 
-    leaves: (key, idx, offset, dtype, count, scalar) per numeric field; idx is the element
-    index inside the innermost sequence of messages (None outside one); offset from the
-    start of the raw bytes (the 4-byte encapsulation header included).
-    strings: (key, idx, value). spans: byte ranges of string lengths, string bytes and
-    sequence lengths: two messages with equal bytes there share the layout.
+    ``leaves``: (key, idx, offset, dtype, count, scalar) per numeric field; ``idx`` is the element
+    index inside the innermost sequence of messages (None outside one); ``offset`` is counted from
+    the start of the raw bytes (the 4-byte encapsulation header included). ``strings``: (key, idx,
+    value). ``spans``: byte ranges of string lengths, string bytes and sequence lengths: two
+    messages with equal bytes there share the layout.
     """
 
     __slots__ = ('leaves', 'strings', 'spans', '_sidx')

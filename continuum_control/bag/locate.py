@@ -42,10 +42,10 @@ _BESIDE = ('.params.yaml', '.logs')  # older runs: <run>.params.yaml, <run>.logs
 
 def beside_a_bag(path: str | Path) -> bool:
     """
-    Is ``path`` an older run's params file or log directory.
+    Return whether ``path`` is an older run's params file or log directory beside its bag.
 
-    (``<run>.params.yaml``, ``<run>.logs/``) lying beside its bag ``<run>/``? (``analyze bags/*``
-    skips them.)
+    Those are ``<run>.params.yaml`` and ``<run>.logs/`` lying beside the bag ``<run>/``;
+    ``analyze bags/*`` skips them.
     """
     p = Path(path)
     for suffix in _BESIDE:
@@ -75,9 +75,9 @@ _KINDS = ((stat.S_ISFIFO, 'a FIFO'), (stat.S_ISCHR, 'a character device'),
 
 def file_problem(p: Path) -> str | None:
     """
-    Why ``p`` is not a file a bag can be read from.
+    Return why ``p`` is not a file a bag can be read from, or None.
 
-    (checked before opening it: a FIFO or a device would block or never end), None if it is a
+    It is checked before opening it (a FIFO or a device would block or never end). None: ``p`` is a
     regular, non-empty file within :data:`MAX_FILE_BYTES`.
     """
     try:
@@ -127,12 +127,12 @@ def _inside(fp: Path, root: Path) -> bool:
 
 def locate(path: str | Path) -> Source:
     """
-    Return the bag at ``path``: a rosbag2 directory.
+    Return the bag at ``path``.
 
-    (its ``metadata.yaml`` and the files it lists, or its ``.mcap`` files), a directory of
-    ``.mcap`` files, or one ``.mcap`` file (``metadata.yaml`` itself: its directory). Raises
-    :class:`BagError` (one line) for a path that holds no bag, :class:`BagFileError` for one that
-    is no file to read.
+    The path is a rosbag2 directory (its ``metadata.yaml`` and the files it lists, or its ``.mcap``
+    files), a directory of ``.mcap`` files, or one ``.mcap`` file (``metadata.yaml`` itself: its
+    directory). Raises :class:`BagError` (one line) for a path that holds no bag,
+    :class:`BagFileError` for one that is no file to read.
     """
     p = Path(path)
     if not p.exists():
@@ -201,8 +201,9 @@ def _listed_files(p: Path, metadata: dict, notes: list[str]) -> tuple[list[Path]
     """
     Return the files ``metadata.yaml`` lists that can be read, and whether one could not (partial).
 
-    Only files inside the bag directory (links followed), at most :data:`MAX_LISTED_FILES` listed
-    (more: :class:`BagError`), :data:`NOTES_MAX` notes.
+    Only files inside the bag directory are taken (links followed), at most
+    :data:`MAX_LISTED_FILES` listed (more: :class:`BagError`), with at most :data:`NOTES_MAX`
+    notes.
     """
     listed = metadata.get('relative_file_paths') or []
     if not isinstance(listed, list) or len(listed) > MAX_LISTED_FILES:
@@ -232,8 +233,8 @@ def _files_without_metadata(p: Path, partial: bool, notes: list[str]) -> list[Pa
     """
     Return the ``.mcap`` files of ``p`` in split order.
 
-    When the metadata lists none that can be read (or there is none); :class:`BagError` when there
-    are none either.
+    They are read when the metadata lists none that can be read (or there is none);
+    :class:`BagError` when there are none either.
     """
     files = sorted((f for f in p.glob('*.mcap') if file_problem(f) is None),
                    key=_split_order)

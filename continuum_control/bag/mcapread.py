@@ -56,10 +56,11 @@ _MSG = struct.Struct('<HIQ')  # message: channel id, sequence, log time (publish
 
 def _events(fpath: Path, scan: FileScan | None = None) -> Iterator[tuple]:
     """
-    Top-level events of one MCAP file, in file order.
+    Yield the top-level events of one MCAP file, in file order.
 
-    Checked (:class:`.mcapscan. FileScan`): ('chunk', content, partial), ('schema', Schema),
-    ('channel', Channel), ('message', Message), then exactly one of ('footer',) or ('cut', where).
+    They are checked (:class:`.mcapscan.FileScan`): ('chunk', content, partial), ('schema',
+    Schema), ('channel', Channel), ('message', Message), then exactly one of ('footer',) or ('cut',
+    where).
     """
     scan = FileScan(fpath) if scan is None else scan
     yield from scan.events()
@@ -84,11 +85,11 @@ def _chunk_records(content: bytes) -> Iterator:
 
 class DefinitionCheck:
     """
-    A schema or channel id defined twice with other contents.
+    The check that refuses a schema or channel id defined twice with other contents.
 
-    (a crafted or merged file: the messages of one topic would be read as another's, measured as
-    true data) is refused: :class:`.errors.BagError`. The same record repeated (in the chunks and
-    the summary, as every writer does) is fine.
+    Such a file (crafted or merged) would have the messages of one topic read as another's,
+    measured as true data; it is refused with :class:`.errors.BagError`. The same record repeated
+    (in the chunks and the summary, as every writer does) is fine.
     """
 
     def __init__(self) -> None:
@@ -257,9 +258,9 @@ def _file_notes(fpath: Path, ch: _Channels, footer: bool, cut: str | None,
 
 def _read_fast(src: Source, col: Collector) -> tuple[bool, list[str]]:
     """
-    Every message of every file, in one pass per file.
+    Read every message of every file, in one pass per file.
 
-    Reads up to a cut, skips a damaged chunk (:class:`.mcapscan.FileScan`).
+    It reads up to a cut and skips a damaged chunk (:class:`.mcapscan.FileScan`).
     """
     truncated = False
     notes: list[str] = []
@@ -318,9 +319,9 @@ def _read_rosbags(src: Source, col: Collector) -> tuple[bool, list[str]]:
 
 def _read_mcap_stream(src: Source, col: Collector) -> tuple[bool, list[str]]:
     """
-    Every message record by record with the ``mcap`` library's ``StreamReader``.
+    Read every message, record by record, with the ``mcap`` library's ``StreamReader``.
 
-    Up to the last record it reads whole.
+    It stops after the last record it reads whole.
     """
     from mcap import records as R  # start-up cost: mcap only when a bag is read or written
 
@@ -360,8 +361,8 @@ def iter_raw(path: str | Path, topics: Iterable[str] | None = None) -> Iterator[
     """
     Yield the recorded messages one by one, serialized, in file (recording) order.
 
-    Up to any cut (the replay node's source). ``topics``: table or absolute names (default: all).
-    Raises :class:`.errors.BagError` for a path that is not a bag.
+    They come up to any cut (the replay node's source). ``topics``: table or absolute names
+    (default: all). Raises :class:`.errors.BagError` for a path that is not a bag.
     """
     from mcap import records as R  # start-up cost: mcap only when a bag is read or written
 

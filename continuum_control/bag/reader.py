@@ -110,8 +110,9 @@ def recorder_notes(metadata: dict | None) -> list[str]:
     """
     Return the recorder's own counts in ``metadata.yaml`` ``custom_data``, one note each.
 
-    Lost and refused messages per topic, and the ``/clock`` ticks of another process it did not
-    record (:mod:`.clockgate`, with the publishers it saw). Unparsable entries are skipped.
+    They are the lost and refused messages per topic, and the ``/clock`` ticks of another process
+    it did not record (:mod:`.clockgate`, with the publishers it saw). Unparsable entries are
+    skipped.
     """
     custom = (metadata or {}).get('custom_data') or {}
     if not isinstance(custom, Mapping):
@@ -141,9 +142,9 @@ def recorder_notes(metadata: dict | None) -> list[str]:
 
 def file_gaps(spans) -> list[str]:
     """
-    One note per pair of consecutive files of a bag.
+    Return one note per pair of consecutive files of a bag.
 
-    The recording time between them (a recorder restarted into a next file).
+    Each note gives the recording time between them (a recorder restarted into a next file).
     """
     out = []
     for a, b in zip(spans, spans[1:]):
@@ -161,13 +162,13 @@ def load(path: str | Path, topics: Iterable[str] | None = None, *, batch: int = 
     """
     Load a bag into numpy columns (see the module docstring).
 
-    path: a rosbag2 directory, a directory of .mcap files, or one .mcap file.
-    topics: topic-table names (``'tip'``) or absolute names to decode (default: all); the
-    others are still counted. reader: ``'auto'``, ``'fast'``, ``'rosbags'`` or ``'mcap'``.
-    fields: topic -> glob patterns of the numeric field paths to keep (e.g.
-    ``{'backbone_shape': ['header.*', 'poses[].pose.position.*']}``); default: all.
-    warn: also issue each note as a :class:`BagWarning`.
-    Raises :class:`BagError` (one line) for a path that is not a readable bag.
+    ``path``: a rosbag2 directory, a directory of .mcap files, or one .mcap file. ``topics``:
+    topic-table names (``'tip'``) or absolute names to decode (default: all); the others are still
+    counted. ``reader``: ``'auto'``, ``'fast'``, ``'rosbags'`` or ``'mcap'``. ``fields``: topic ->
+    glob patterns of the numeric field paths to keep (e.g.
+    ``{'backbone_shape': ['header.*', 'poses[].pose.position.*']}``); default: all. ``warn``: also
+    issue each note as a :class:`BagWarning`. Raises :class:`BagError` (one line) for a path that
+    is not a readable bag.
     """
     src, col, used, truncated, notes = _read(path, topics, True, batch, reader, fields)
     series, more = col.finish()
@@ -192,10 +193,9 @@ def load(path: str | Path, topics: Iterable[str] | None = None, *, batch: int = 
 
 def inspect(path: str | Path, *, warn: bool = False) -> BagInfo:
     """
-    Topics, types and message counts of a bag.
+    Return the topics, types and message counts of a bag, and the table topics it lacks.
 
-    And the table topics it lacks (the messages are scanned, not decoded). Raises :class:`BagError`
-    for a non-bag.
+    The messages are scanned, not decoded. Raises :class:`BagError` for a non-bag.
     """
     src, col, used, truncated, notes = _read(path, None, False, BATCH, 'auto')
     notes.extend(file_gaps(col.spans))

@@ -58,7 +58,7 @@ def dump_run_config(cfg: Mapping[str, Any], run: Mapping[str, Any] | None = None
     """
     Return the ``run_config`` YAML.
 
-    ``run:`` (metadata, if any), then ``config:`` (every parameter, arrays as lists).
+    It holds ``run:`` (metadata, if any), then ``config:`` (every parameter, arrays as lists).
     """
     config = {k: (list(v) if isinstance(v, tuple) else v) for k, v in cfg.items()}
     doc: dict[str, Any] = {}
@@ -73,7 +73,8 @@ def run_metadata(run_name: str, start_ns: int | None = None,
     """
     Return the ``run:`` mapping of a live run.
 
-    Name, start wall time, package version, ROS distro, host, domain (plus ``extra``).
+    It holds the name, start wall time, package version, ROS distro, host and domain (plus
+    ``extra``).
     """
     start_ns = time.time_ns() if start_ns is None else int(start_ns)
     run = {
@@ -101,13 +102,13 @@ def assemble_config(reports: Mapping[str, Mapping[str, Any]], fallback: Mapping[
     """
     Return the run's configuration from the nodes' reports.
 
-    (``{node: {name: value}}``, the ``params`` of each ``<node>/config``): each parameter from the
-    nodes that declare it (the first of the table's ``nodes`` that reported it; nodes that disagree
-    are listed), ``fallback`` (the recorder's own values: the table defaults unless it was given
-    parameters) only for names no node reported. Returns (config, provenance) with provenance
-    ``{'config_sources': {node: [names]}, 'not_reported': [names], 'config_conflicts': {name:
-    {node: value}}}`` (empty entries left out). Raises :class:`ConfigError` when the merged values
-    break a rule.
+    ``reports``: ``{node: {name: value}}``, the ``params`` of each ``<node>/config``. Each
+    parameter comes from the nodes that declare it (the first of the table's ``nodes`` that
+    reported it; nodes that disagree are listed); ``fallback`` (the recorder's own values: the
+    table defaults unless it was given parameters) serves only for names no node reported. Returns
+    (config, provenance) with provenance ``{'config_sources': {node: [names]}, 'not_reported':
+    [names], 'config_conflicts': {name: {node: value}}}`` (empty entries left out). Raises
+    :class:`ConfigError` when the merged values break a rule.
     """
     values: dict[str, Any] = {}
     sources: dict[str, list[str]] = {}

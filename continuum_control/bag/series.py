@@ -15,16 +15,16 @@
 """
 The results of reading a bag.
 
-:class:`TopicSeries`, :class:`Bag`, :class:`BagInfo`, :class:`RawMessage`.
+They are :class:`TopicSeries`, :class:`Bag`, :class:`BagInfo` and :class:`RawMessage`.
 
-Columns are keyed by field path: ``'point.x'`` (N,), ``'position'`` (N, n) for a float64
-sequence, ``'poses[].pose.position.x'`` (N, M) for a field inside a sequence of messages.
-Strings go to ``TopicSeries.strings`` (object arrays: one str, or tuple of str, per row).
-Rows whose sequences are shorter than others are NaN-padded. Times are integer
-nanoseconds: ``log_time`` when the recorder wrote it, ``stamp`` the ``header.stamp``.
+Columns are keyed by field path: ``'point.x'`` (N,), ``'position'`` (N, n) for a float64 sequence,
+``'poses[].pose.position.x'`` (N, M) for a field inside a sequence of messages. Strings go to
+``TopicSeries.strings`` (object arrays: one str, or tuple of str, per row). Rows whose sequences
+are shorter than others are NaN-padded. Times are integer nanoseconds: ``log_time`` when the
+recorder wrote it, ``stamp`` the ``header.stamp``.
 
-Topic names in the bag are absolute (``/joint_states``, or ``/ns/joint_states`` under a
-namespace); :meth:`Bag.get` takes the names of the topic table (``topics.TOPICS``).
+Topic names in the bag are absolute (``/joint_states``, or ``/ns/joint_states`` under a namespace);
+:meth:`Bag.get` takes the names of the topic table (``topics.TOPICS``).
 """
 from __future__ import annotations
 
@@ -46,13 +46,13 @@ class TopicSeries:
     """
     Every message of one topic, decoded into columns (row i = i-th message in time).
 
-    name: recorded topic name (absolute); msgtype: ``pkg/msg/Type``;
-    log_time: (N,) int64 [ns] recording time; fields: numeric columns by field path,
-    (N,) or (N, ...) arrays; strings: string fields by path, (N,) object arrays (str, or a
-    tuple of str for a string sequence or a string inside a sequence of messages);
-    values / present: ``DiagnosticArray`` only: status key -> (N,) UTF-8 bytes array
-    (numpy ``S``) and (N,) bool (the message has the key); keys of the second and later
-    statuses of a message are prefixed ``'<status name>/'``; qos: offered QoS as recorded.
+    ``name``: recorded topic name (absolute); ``msgtype``: ``pkg/msg/Type``; ``log_time``: (N,)
+    int64 [ns] recording time; ``fields``: numeric columns by field path, (N,) or (N, ...) arrays;
+    ``strings``: string fields by path, (N,) object arrays (str, or a tuple of str for a string
+    sequence or a string inside a sequence of messages); ``values`` / ``present``:
+    ``DiagnosticArray`` only: status key -> (N,) UTF-8 bytes array (numpy ``S``) and (N,) bool (the
+    message has the key); keys of the second and later statuses of a message are prefixed
+    ``'<status name>/'``; ``qos``: offered QoS as recorded.
     """
 
     name: str
@@ -84,7 +84,7 @@ class TopicSeries:
     @property
     def stamp(self) -> np.ndarray | None:
         """
-        (N,) int64 [ns]: ``header.stamp`` (``clock`` for a Clock).
+        The (N,) int64 [ns] stamps: ``header.stamp`` (``clock`` for a Clock).
 
         None if the type has neither.
         """
@@ -111,9 +111,9 @@ class TopicSeries:
 
     def vec(self, prefix: str, names: Sequence[str] = ('x', 'y', 'z')) -> np.ndarray:
         """
-        (N, len(names)) float: ``prefix.x``, ``prefix.y``, ...
+        Return ``prefix.x``, ``prefix.y``, ... side by side as (N, len(names)) float.
 
-        side by side (a ``(N, M)`` field inside a message sequence gives (N, M, len(names))).
+        A ``(N, M)`` field inside a message sequence gives (N, M, len(names)).
         """
         return np.stack([np.asarray(self.column(f'{prefix}.{n}'), dtype=float)
                          for n in names], axis=-1)
@@ -128,9 +128,9 @@ class TopicSeries:
     # --- DiagnosticArray key/values ---------------------------------------------------
     def value_text(self, key: str) -> np.ndarray | None:
         """
-        (N,) object array of the value strings of ``key`` (None where a message lacks it).
+        Return the value strings of ``key``, (N,) object array (None where a message lacks it).
 
-        Or None when no message has the key.
+        None when no message has the key.
         """
         if self.values is None or key not in self.values:
             return None
@@ -145,7 +145,7 @@ class TopicSeries:
 
     def value_float(self, key: str) -> np.ndarray | None:
         """
-        (N,) float: a numeric status value, NaN where absent or not a number.
+        Return a numeric status value as (N,) float, NaN where absent or not a number.
 
         None if no message has the key.
         """
@@ -155,7 +155,7 @@ class TopicSeries:
 
     def value_vector(self, key: str, width: int | None = None) -> np.ndarray | None:
         """
-        (N, width) float from comma-separated values (``'1.0,2.0,3.0'``).
+        Return (N, width) float from comma-separated values (``'1.0,2.0,3.0'``).
 
         Rows that are absent, empty or of another width are NaN. ``width`` defaults to the most
         common one. None if no message has the key.
@@ -170,13 +170,13 @@ class Bag:
     """
     A loaded bag.
 
-    path: what was opened; files: the MCAP files read; reader: the reader that read it
-    (``'fast'``, ``'rosbags'`` or ``'mcap'``); topics: recorded name -> :class:`TopicSeries`;
-    types: recorded name -> msgtype (also for topics not decoded); counts: recorded name ->
-    messages read; metadata: ``metadata.yaml`` as a dict (None if absent); truncated: a
-    file ended before its footer; warnings: what did not load and why; partial: the bag
-    was not read whole (a file cut, damaged or without a summary, a listed file missing:
-    the warnings say which).
+    ``path``: what was opened; ``files``: the MCAP files read; ``reader``: the reader that read it
+    (``'fast'``, ``'rosbags'`` or ``'mcap'``); ``topics``: recorded name -> :class:`TopicSeries`;
+    ``types``: recorded name -> msgtype (also for topics not decoded); ``counts``: recorded name ->
+    messages read; ``metadata``: ``metadata.yaml`` as a dict (None if absent); ``truncated``: a
+    file ended before its footer; ``warnings``: what did not load and why; ``partial``: the bag was
+    not read whole (a file cut, damaged or without a summary, a listed file missing: the warnings
+    say which).
     """
 
     path: Path
@@ -198,9 +198,9 @@ class Bag:
 
     def resolve(self, name: str) -> str | None:
         """
-        Return recorded name of a topic-table name (``'tip'`` -> ``'/tip'`` or ``'/ns/tip'``).
+        Return the recorded name of a topic-table name (``'tip'`` -> ``'/tip'`` or ``'/ns/tip'``).
 
-        Or None if the bag has no such topic. Absolute names are taken as they are.
+        None if the bag has no such topic. Absolute names are taken as they are.
         """
         return _resolve(name, self.types, self.namespace)
 
@@ -238,8 +238,8 @@ class BagInfo:
     """
     What a bag holds, without decoding it (:func:`inspect`).
 
-    types / counts: recorded name -> msgtype / message count; start_ns, end_ns: first and
-    last recording time [ns]; missing: topic-table names not recorded.
+    ``types`` / ``counts``: recorded name -> msgtype / message count; ``start_ns``, ``end_ns``:
+    first and last recording time [ns]; ``missing``: topic-table names not recorded.
     """
 
     path: Path
@@ -284,8 +284,8 @@ class RawMessage:
     """
     One recorded message as it is in the bag.
 
-    Topic (absolute name), msgtype, log_time [ns], data (serialized CDR bytes), qos (offered QoS
-    profiles, as recorded).
+    ``topic``: absolute name; ``msgtype``; ``log_time`` [ns]; ``data``: serialized CDR bytes;
+    ``qos``: offered QoS profiles, as recorded.
     """
 
     topic: str
@@ -353,10 +353,10 @@ def _parse_vectors(col: np.ndarray, present: np.ndarray, width: int | None) -> n
 
 def _parse_csv(col: np.ndarray) -> np.ndarray:
     """
-    All numbers of an ``S`` array of comma-separated texts.
+    Return all numbers of an ``S`` array of comma-separated texts, in order.
 
-    In order (no Python objects per value: the fixed-width bytes are joined with commas, NULs
-    dropped).
+    No Python objects are made per value: the fixed-width bytes are joined with commas, NULs
+    dropped.
     """
     n = len(col)
     if n == 0:

@@ -79,10 +79,11 @@ def _unlink(path: Path) -> None:
 
 def read_result(metadata: Mapping[str, Any] | None) -> dict | None:
     """
-    Return the supervisor's result of a bag's ``metadata.yaml``.
+    Return the supervisor's result in a bag's ``metadata.yaml``, or None.
 
-    (its ``rosbag2_bagfile_ information`` mapping): ``{ok, reason, steps, total}``, or None when
-    the bag has none (a recorder run alone, an older bag, another recorder) or it does not parse.
+    The result is in its ``rosbag2_bagfile_information`` mapping: ``{ok, reason, steps, total}``.
+    None when the bag has none (a recorder run alone, an older bag, another recorder) or it does
+    not parse.
     """
     custom = (metadata or {}).get('custom_data') or {}
     text = custom.get(RESULT_KEY) if isinstance(custom, Mapping) else None

@@ -83,7 +83,7 @@ class BagWriteError(BagError):
 
 def _holds_a_bag(path: Path) -> bool:
     """
-    Return a directory with a bag's files in it.
+    Return whether a directory has a bag's files in it.
 
     Other files, e.g. the run's ``params.yaml`` and ``logs/`` that the bringup puts there first,
     are allowed.
@@ -142,10 +142,9 @@ class _CommitStream:
 
     def restore(self) -> None:
         """
-        After a failed commit.
+        Restore the file, after a failed commit, as the last good commit left it.
 
-        The file as the last good commit left it (cut back, its provisional end written again: it
-        fits where it was). Best effort.
+        It is cut back and its provisional end written again (it fits where it was). Best effort.
         """
         with contextlib.suppress(OSError):
             os.ftruncate(self.fd, self.committed)
@@ -270,11 +269,10 @@ class BagSink:
     def add_topic(self, name: str, msgtype: str, qos: Sequence[Mapping[str, Any]] | None = None,
                   *, msgdef: str | None = None, rihs01: str | None = None) -> int:
         """
-        Declare topic ``name`` of type ``msgtype``.
+        Declare topic ``name`` of type ``msgtype`` (``pkg/msg/Type``); return its MCAP channel id.
 
-        (``pkg/msg/Type``) with the offered QoS profiles ``qos`` (:func:`qos_dict` form). Returns
-        the MCAP channel id. Declaring the same topic and type again returns the same id; another
-        type is refused.
+        ``qos``: the offered QoS profiles (:func:`qos_dict` form). Declaring the same topic and
+        type again returns the same id; another type is refused.
         """
         with self._lock:
             self._check_open()
@@ -516,10 +514,10 @@ def _next_index(path: Path) -> int:
 
 def _previous_files(path: Path) -> tuple[list[dict[str, Any]], dict[str, str]]:
     """
-    Return the files of the bag in ``path``.
+    Return the files of the bag in ``path`` and the bag's ``custom_data``.
 
-    (listed in its ``metadata.yaml``, then any other ``<name>_<i>.mcap``), each counted from its
-    own records up to any cut, and the bag's ``custom_data``.
+    The files are those listed in its ``metadata.yaml``, then any other ``<name>_<i>.mcap``, each
+    counted from its own records up to any cut.
     """
     custom: dict[str, str] = {}
     listed: list[str] = []

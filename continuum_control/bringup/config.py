@@ -135,8 +135,8 @@ def own_settings_note(config: str | Path | None) -> list[str]:
     """
     Return a note when the ``--config`` file sets what the bringup sets itself for every run.
 
-    (``output_dir``, ``run_name``, ``run_id``): they are not taken, and the user is told (they used
-    to be replaced silently).
+    Those settings (``output_dir``, ``run_name``, ``run_id``) are not taken, and the user is told
+    (they used to be replaced silently).
     """
     if not config:
         return []
@@ -157,7 +157,7 @@ def params_document(cfg: Mapping[str, Any], output_dir: str | Path, run_name: st
     """
     Return the params file of one run.
 
-    Every node's section of the table, plus ``recorder`` (the whole table, ``output_dir``,
+    It holds every node's section of the table, plus ``recorder`` (the whole table, ``output_dir``,
     ``run_name``); ``wait_for``: the plant's ``wait_for_nodes`` (the nodes it waits for before
     measurement 0); ``run_id``: the run's identity, on every control node. Each section is keyed
     ``/**/<node>`` (the node in any namespace: the file applies under ``-r __ns:=/NS`` too; rcl's
@@ -184,11 +184,11 @@ def unique_run_name(out: Path, base: str) -> str:
 def write_run_dir(cfg: Config, out: Path, run_name: str, run_id: str, *, record: bool
                   ) -> tuple[Path, Path, Path, Path]:
     """
-    Make the run's directory ``<out>/<run_name>/`` and write its params file.
+    Make the run's directory ``<out>/<run_name>/`` and write its params file and the plant's files.
 
-    (the nodes started together and this process's observer in the plant's ``wait_for_nodes``) and
-    the plant's files; returns the run directory, the params file, the log directory (not made yet)
-    and the plant's state file (not written yet).
+    The params file names the nodes started together and this process's observer in the plant's
+    ``wait_for_nodes``. Returns the run directory, the params file, the log directory (not made
+    yet) and the plant's state file (not written yet).
     """
     run_dir = out / run_name          # one directory: params, logs and the bag's files
     params_file = run_dir / RUN_PARAMS

@@ -185,10 +185,10 @@ class Observer:
 
     def graph_in_use(self, wait: float) -> str | None:
         """
-        Return what of another graph already uses this namespace on this domain.
+        Return, in one line, what of another graph already uses this namespace on this domain.
 
-        (one line: our nodes, or table topics with publishers), looking for ``wait`` [s] (discovery
-        takes a moment); None when nothing does.
+        That is our nodes, or table topics with publishers, looked for during ``wait`` [s]
+        (discovery takes a moment); None when nothing does.
         """
         deadline = time.monotonic() + wait
         while True:
@@ -232,9 +232,9 @@ class Observer:
 
     def trigger(self, name: str, timeout: float) -> tuple[bool, str]:
         """
-        Call the ``std_srvs/srv/Trigger`` service ``name``.
+        Call the ``std_srvs/srv/Trigger`` service ``name`` and return (success, message).
 
-        (relative to the run's namespace): (success, message), or (False, why) when it did not
+        ``name`` is relative to the run's namespace. Returns (False, why) when the service did not
         answer within ``timeout`` [s].
         """
         from std_srvs.srv import Trigger  # start-up cost: only for a run that needs it

@@ -63,16 +63,15 @@ RECORDER_SILENT_STEPS = 50
 
 class RecorderWatch:
     """
-    A recorder that writes nothing while the graph goes on.
+    The watch for a recorder that writes nothing while the graph goes on.
 
-    Its newest bag file stops growing (every flush commits what came) while the controller's steps
-    advance. Seen once in CI (1 of 7 clean-clone runs): a recorder restarted after a SIGKILL
-    subscribed to every topic and then received nothing but its own run_config for 27 s. Restarting
-    it again is what a person watching would do; the bag says so in its notes.
+    Such a recorder's newest bag file stops growing (every flush commits what came) while the
+    controller's steps advance. Seen once in CI (1 of 7 clean-clone runs): a recorder restarted
+    after a SIGKILL subscribed to every topic and then received nothing but its own run_config for
+    27 s. Restarting it again is what a person watching would do; the bag says so in its notes.
 
-    ``bag``: the run's bag directory; ``silent``: [s] (see :data:`RECORDER_SILENT`).
-    :meth:`check` with the wall time [s] and the controller's step returns the reason to
-    restart it, or None.
+    ``bag``: the run's bag directory; ``silent``: [s] (see :data:`RECORDER_SILENT`). :meth:`check`
+    with the wall time [s] and the controller's step returns the reason to restart it, or None.
     """
 
     def __init__(self, bag: Path, silent: float = RECORDER_SILENT,
@@ -123,6 +122,8 @@ class RunResult:
     notes: list[str] = field(default_factory=list)
     #: the bringup's observer raised (the run was stopped and scored from its bag)
     observer_failed: bool = False
+    #: what the bag lost (``analysis.runs.lost_messages``): a run with any is failed
+    lost: list[str] = field(default_factory=list)
 
 
 def observer_error(e: BaseException) -> str:
@@ -162,9 +163,9 @@ class Progress:
 
 def auto_timeout(cfg: Config, steps: int) -> float:
     """
-    Wall-clock limit of a run [s]: realtime the simulated time plus 60 s.
+    Return the wall-clock limit of a run [s].
 
-    Lockstep at least 20 steps/s plus 60 s.
+    Realtime: the simulated time plus 60 s; lockstep: at least 20 steps/s plus 60 s.
     """
     if cfg['timing'] == 'realtime':
         return steps / float(cfg['rate']) + 60.0
@@ -319,6 +320,12 @@ def run_one(cfg: Config, observer: Observer, out: Path, run_name: str, *, record
     if record:
         _keep_result(res)
         _score(res)
+        if res.ok and res.lost:   # a gap in the recording is a defect, not a note
+            res.ok = False
+            res.reason = 'the bag lost messages: ' + '; '.join(res.lost)
+            res.notes[:] = notes
+            _keep_result(res)
+            _score(res)
     return res
 
 
@@ -343,11 +350,11 @@ def _keep_result(res: RunResult) -> None:
 def _start_robot_sim(cfg: Config, plant: str, prepared: PreparedRun, launcher: str,
                      env: Mapping[str, str]) -> NodeProcess:
     """
-    ``--robot-sim``: the simulated lab robot.
+    Start ``--robot-sim``: the simulated lab robot (``nodes/robot_sim_node.py``).
 
-    (``nodes/robot_sim_node.py``) for a run of ``plant = hardware``, in the root namespace (the
-    driver's place), with the plant's parameters and ``sim_plant`` in ``robot_sim.yaml`` of the run
-    directory; its log is ``logs/robot_sim.log``.
+    It runs for a run of ``plant = hardware``, in the root namespace (the driver's place), with the
+    plant's parameters and ``sim_plant`` in ``robot_sim.yaml`` of the run directory; its log is
+    ``logs/robot_sim.log``.
     """
     import yaml  # start-up cost: only with --robot-sim
 
@@ -394,12 +401,12 @@ def _no_restart(p: NodeProcess, done: int, limit: int) -> str:
 def _wait_graph(procs: Mapping[str, NodeProcess], observer: Observer, timeout: float
                 ) -> None:
     """
-    Wait until every node of ``procs``.
+    Wait until every node of ``procs`` (started together) is in the graph.
 
-    (started together) shows every endpoint of :data:`ENDPOINTS` in the graph and the observer's
-    ``controller/phase`` subscription is matched. :class:`BringupError` naming the node when one
-    exits meanwhile, or, after ``timeout`` [s], naming each node (and what of it) that is not there
-    yet.
+    Each must show every endpoint of :data:`ENDPOINTS` in the graph, and the observer's
+    ``controller/phase`` subscription must be matched. Raises :class:`BringupError` naming the node
+    when one exits meanwhile, or, after ``timeout`` [s], naming each node (and what of it) that is
+    not there yet.
     """
     deadline = time.monotonic() + timeout
     waiting = dict(procs)
@@ -463,3 +470,4 @@ def _score(res: RunResult) -> None:
         return
     res.score = run.score
     res.notes.extend(run.notes)
+    res.lost = runs.lost_messages(run)

@@ -13,18 +13,19 @@
 # limitations under the License.
 
 """
-The configuration of every command that takes parameters.
+The configuration of every command that takes parameters, and what every command line shares.
 
-(``bringup``, ``loop``, ``paper_compare``): ``--config FILE``, the command's own options, ``--set
-NAME=VALUE``; and what every command line shares: a parser whose errors are one line (exit code 2),
-the numeric option type (finite, in range), the check of an output directory.
+The commands are ``bringup``, ``loop`` and ``paper_compare``; their configuration comes from
+``--config FILE``, the command's own options and ``--set NAME=VALUE``. Every command line shares a
+parser whose errors are one line (exit code 2), the numeric option type (finite, in range) and the
+check of an output directory.
 
-They merge in that order (a later one wins) over the parameter table's defaults and are
-checked once with :func:`params.validate`, so a broken rule is one :class:`ConfigError`
-naming the value and the rule, before anything runs. A params file is read with limits
-and its sections apply as rcl applies them (``paramsfile.read_sections`` /
-``paramsfile.file_values``: ``/**``, ``/**/node``, ``/ns/node``; two sections giving one
-parameter different values are refused). ROS-free.
+The three sources merge in that order (a later one wins) over the parameter table's defaults and
+are checked once with :func:`params.validate`, so a broken rule is one :class:`ConfigError` naming
+the value and the rule, before anything runs. A params file is read with limits and its sections
+apply as rcl applies them (``paramsfile.read_sections`` / ``paramsfile.file_values``: ``/**``,
+``/**/node``, ``/ns/node``; two sections giving one parameter different values are refused).
+ROS-free.
 """
 from __future__ import annotations
 
@@ -58,10 +59,10 @@ EXIT_USAGE = 2
 
 def one_line(message: Any, limit: int = 300) -> str:
     """
-    ``message`` as one line.
+    Return ``message`` as one line.
 
-    The lines of a multi-problem :class:`ConfigError` joined with ``; `` (``invalid configuration:
-    a; b``), cut to ``limit`` characters.
+    The lines of a multi-problem :class:`ConfigError` are joined with ``; ``
+    (``invalid configuration: a; b``), and the text is cut to ``limit`` characters.
     """
     lines = [ln.strip() for ln in str(message).splitlines() if ln.strip()]
     if len(lines) > 1 and lines[0].endswith(':'):
@@ -78,10 +79,9 @@ def error_line(prog: str, e: BaseException | str) -> str:
 
 class Parser(argparse.ArgumentParser):
     """
-    An ``ArgumentParser`` whose usage errors are one line on stderr.
+    An ``ArgumentParser`` whose usage errors are one line on stderr, with exit code 2.
 
-    (``prog: error: ...; see prog --help``) and exit code 2; subcommand parsers are of this class
-    too.
+    The line reads ``prog: error: ...; see prog --help``. Subcommand parsers are of this class too.
     """
 
     def error(self, message: str) -> NoReturn:
@@ -94,9 +94,9 @@ def number(low: float | None = None, high: float | None = None, *, integer: bool
     """
     Return the argparse ``type`` of a numeric option.
 
-    A finite number (an integer with ``integer``) in ``[low, high]`` (``low_open``: ``(low,
-    high]``). NaN, inf, a number out of range or not a number is refused with the rule; the value
-    is cut to 80 chars.
+    It takes a finite number (an integer with ``integer``) in ``[low, high]`` (``low_open``:
+    ``(low, high]``). NaN, inf, a number out of range or not a number is refused with the rule; the
+    value is cut to 80 chars.
     """
     lo = '(-inf' if low is None else ('(' if low_open else '[') + f'{low:g}'
     hi = 'inf)' if high is None else f'{high:g}]'
@@ -123,10 +123,11 @@ def number(low: float | None = None, high: float | None = None, *, integer: bool
 
 def check_out_dir(path: str | Path, what: str = '--out') -> Path:
     """
-    Refuse (:class:`ConfigError`) an output directory that is a regular file.
+    Refuse (:class:`ConfigError`) an output directory that cannot be used.
 
-    Under a regular file, or cannot be written (tried: a temporary file is made and removed in it,
-    or in its nearest existing parent when it does not exist yet). Creates nothing.
+    It is refused when it is a regular file, lies under a regular file, or cannot be written
+    (tried: a temporary file is made and removed in it, or in its nearest existing parent when it
+    does not exist yet). Creates nothing.
     """
     p = Path(path)
     shown = cut_path(path)
@@ -168,9 +169,10 @@ def check_out_file(path: str | Path, what: str = '--output') -> Path:
 
 def parse_set(items: Iterable[str] | None) -> dict[str, Any]:
     """
-    ``NAME=VALUE`` pairs; VALUE is read as YAML (``2.5``, ``true``, ``[0.1, 0.2]``).
+    Return the values of ``NAME=VALUE`` pairs, each VALUE read as YAML.
 
-    Bounded as a params file is (depth, alias expansion, size).
+    A VALUE is YAML such as ``2.5``, ``true`` or ``[0.1, 0.2]``, read with the bounds of a params
+    file (depth, alias expansion, size).
     """
     out: dict[str, Any] = {}
     for item in items or ():
@@ -194,12 +196,12 @@ def file_values(path: str | Path, namespace: str | None = None) -> dict[str, Any
     """
     Return the values of a ``node: ros__parameters:`` file as one configuration.
 
-    ``paramsfile.file_values``: every section applied as rcl applies it to the graph's nodes in
-    ``namespace``, conflicts refused.
+    They are read by ``paramsfile.file_values``: every section applied as rcl applies it to the
+    graph's nodes in ``namespace``, conflicts refused.
 
-    The recorder's own parameters (``output_dir``, ``run_name``, ...) and the plant's
-    start-up ones (:data:`NODE_EXTRAS`) are left out; any other unknown name is refused by
-    ``params.validate`` later (a typo must not pass silently).
+    The recorder's own parameters (``output_dir``, ``run_name``, ...) and the plant's start-up ones
+    (:data:`NODE_EXTRAS`) are left out; any other unknown name is refused by ``params.validate``
+    later (a typo must not pass silently).
     """
     return paramsfile.file_values(path, namespace, what='--config', skip=NODE_EXTRAS)
 
@@ -250,9 +252,10 @@ def build_config(args: argparse.Namespace, options: Mapping[str, Any] | None = N
 
 def _ros_args(args: Sequence[str] | None) -> list[tuple[str, str]]:
     """
-    ``(option, value)`` pairs inside ``--ros-args``.
+    Return the ``(option, value)`` pairs inside ``--ros-args`` of a command line.
 
-    (``--params-file F``, ``-r/--remap A:=B``) of a command line (``None``: ``sys.argv``).
+    The options are ``--params-file F`` and ``-r/--remap A:=B``. A command line of ``None`` is
+    ``sys.argv``.
     """
     argv = list(sys.argv if args is None else args)
     out, in_ros = [], False
@@ -277,9 +280,9 @@ def params_files(args: Sequence[str] | None) -> list[str]:
 
 def node_of(factory: Any) -> str | None:
     """
-    Return the node name of a node class of the executable table.
+    Return the node name of a node class of the executable table, else None.
 
-    (the nodes are named as their executable), else None.
+    The nodes are named as their executable.
     """
     name = getattr(factory, '__name__', None)
     return next((e.name for e in EXECUTABLES.values()
@@ -290,9 +293,9 @@ def check_params_files(args: Sequence[str] | None, node: str | None = None) -> N
     """
     Check every ``--params-file`` of a node's command line before rcl reads it.
 
-    The file's limits and shape (``paramsfile.read_sections``), and, for the node ``node`` (its
-    default name; ``__node:=`` / ``__ns:=`` remaps applied), sections that give one parameter
-    different values. Raises :class:`ConfigError` (exit 2, one line).
+    The check covers the file's limits and shape (``paramsfile.read_sections``), and, for the node
+    ``node`` (its default name; ``__node:=`` / ``__ns:=`` remaps applied), sections that give one
+    parameter different values. Raises :class:`ConfigError` (exit 2, one line).
     """
     pairs = _ros_args(args)
     remaps = dict(v.split(':=', 1) for o, v in pairs if o == '--remap' and ':=' in v)

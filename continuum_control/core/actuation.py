@@ -15,7 +15,7 @@
 """
 Realtime actuation: a late command moves the actuators to the position it meant.
 
-Never on top of a move the controller did not see.
+It never moves them on top of a move the controller did not see.
 
 In realtime the plant steps on its own timer and applies the newest command received since
 the last tick. A command answers one measurement: it is the increment ``dy`` (n,) [m] from
@@ -60,7 +60,7 @@ class TargetCommands:
     """
     The actuator positions of the last :data:`KEEP` measurements, by stamp.
 
-    And the increment that takes the actuators to a command's target.
+    From them it gives the increment that takes the actuators to a command's target.
     """
 
     def __init__(self, keep: int = KEEP):
@@ -86,11 +86,11 @@ class TargetCommands:
 
     def increment(self, ns: int, dy: np.ndarray, y_now: np.ndarray) -> Actuation:
         """
-        Return the increment that applies the command ``dy``.
+        Return the increment that applies the command ``dy`` answering measurement ``ns``.
 
-        (n,) [m] answering measurement ``ns`` with the actuators now at ``y_now`` (n,) [m]: ``dy``
-        when ``ns`` is the newest measurement, else ``y_ns + dy - y_now``; dropped when ``ns`` is
-        not kept (a step before a restart, or older than :data:`KEEP` steps).
+        ``dy`` is (n,) [m] and the actuators are now at ``y_now`` (n,) [m]. The increment is ``dy``
+        when ``ns`` is the newest measurement, else ``y_ns + dy - y_now``; the command is dropped
+        when ``ns`` is not kept (a step before a restart, or older than :data:`KEEP` steps).
         """
         ns = int(ns)
         dy = np.asarray(dy, dtype=float)

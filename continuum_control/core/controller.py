@@ -88,8 +88,8 @@ class StepResult:
     """
     What one step decided.
 
-    Code, reason, increment dy (n,) [m], the clipped tip motion dx_cmd (m,) [m] it asked for, and
-    the QP result (None when the QP did not run).
+    Its code, reason, increment dy (n,) [m], the clipped tip motion dx_cmd (m,) [m] it asked for,
+    and the QP result (None when the QP did not run).
     """
 
     code: StepCode
@@ -102,19 +102,19 @@ class StepResult:
 
 def _norm(x: np.ndarray) -> float:
     """
-    ``float(np.linalg.norm(x))`` of a 1-D float array.
+    Return ``float(np.linalg.norm(x))`` of a 1-D float array, without numpy's dispatch.
 
-    (the same computation, the square root of ``x.dot(x)``, without numpy's dispatch).
+    It is the same computation: the square root of ``x.dot(x)``.
     """
     return math.sqrt(x.dot(x))
 
 
 def _median(values) -> float:
     """
-    ``float(np.median(values))`` of a few floats, in Python.
+    Return ``float(np.median(values))`` of a few floats, computed in Python.
 
-    The middle one, or the mean of the two middle ones (``(a + b) / 2``, as numpy computes it); NaN
-    if one is NaN.
+    That is the middle one, or the mean of the two middle ones (``(a + b) / 2``, as numpy computes
+    it); NaN if one is NaN.
     """
     v = sorted(values)
     if any(e != e for e in v):
@@ -184,8 +184,8 @@ class ControllerCore:
     """
     The controller without ROS.
 
-    Holds the QP, the previous increment, the increments not yet seen (delay) and the tension trust
-    factor.
+    It holds the QP, the previous increment, the increments not yet seen (delay) and the tension
+    trust factor.
 
     ``set_probe(delay, sigma_tau)`` takes what the probe measured (or the configured
     delay). The actuator positions of every measurement go through ``observe(y)`` (``step``
@@ -231,7 +231,7 @@ class ControllerCore:
 
     def set_tip_noise(self, sigma_x: np.ndarray | None) -> None:
         """
-        Per-axis tip noise (m,) [m] (the probe's).
+        Set the per-axis tip noise (m,) [m] (the probe's).
 
         Above ``NOISY_TIP`` the tip is filtered (see :meth:`_filter_tip`); below, it is used as
         measured.
@@ -300,7 +300,7 @@ class ControllerCore:
         """
         Start the tension filter when the tension noise is significant.
 
-        Its prior the stiffness ``K0`` (n, n) [N/m] (None: the one of the first step), its first
+        Its prior is the stiffness ``K0`` (n, n) [N/m] (None: the one of the first step), its first
         data the probe's measurements observed so far (replayed through the dead-band model, each
         reading paired with the positions ``delay`` steps before it). True when the filter runs (or
         will, from the first step's K).
@@ -425,7 +425,8 @@ class ControllerCore:
         """
         The dead band compensated per actuator (n,) [m].
 
-        The probe's, as learned at the reversals since (0 where none, or too large to compensate).
+        It is the probe's, as learned at the reversals since (0 where none, or too large to
+        compensate).
         """
         return 2.0 * self._half
 
@@ -598,7 +599,7 @@ class ControllerCore:
     def step(self, x: np.ndarray, x_d: np.ndarray, tau: np.ndarray, y: np.ndarray,
              J: np.ndarray, K: np.ndarray) -> StepResult:
         """
-        One control step.
+        Run one control step.
 
         x, x_d (m,) measured and reference tip [m]; tau (n,) measured tensions [N];
         y (n,) actuator positions [m] (the present ones); J (m, n) [m/m]; K (n, n) [N/m].
@@ -622,12 +623,12 @@ class ControllerCore:
 
     def pending(self, y: np.ndarray) -> np.ndarray:
         """
-        realtime: what the last command still has to move (n,) [m].
+        Return what the last command still has to move (n,) [m] (realtime).
 
-        Its target minus the positions ``y`` (n,) [m] measured now (zero once it arrived; at most
-        one step, ``dy_min``..``dy_max``: a target the robot did not take is not chased). Lockstep:
-        zero (every command is applied before the next measurement). Zero too when the probe
-        measured a delay: it measured it from a command to its answer, so the lateness of the
+        That is its target minus the positions ``y`` (n,) [m] measured now (zero once it arrived;
+        at most one step, ``dy_min``..``dy_max``: a target the robot did not take is not chased).
+        Lockstep: zero (every command is applied before the next measurement). Zero too when the
+        probe measured a delay: it measured it from a command to its answer, so the lateness of the
         commands is in it already and ``in_flight`` covers it (both together predicted the motion
         twice: 62-86 mm instead of 1.2-38 mm on the circle with a one-step measurement delay under
         a load of 8).
@@ -640,9 +641,9 @@ class ControllerCore:
     def _step(self, x: np.ndarray, x_d: np.ndarray, tau: np.ndarray, y: np.ndarray,
               J: np.ndarray, K: np.ndarray, pend: np.ndarray) -> StepResult:
         """
-        :meth:`step` from the positions ``y`` (n,) [m] the last command goes to.
+        Run :meth:`step` from the positions ``y`` (n,) [m] the last command goes to.
 
-        The tip and tensions predicted there (``pend`` (n,) [m] still to move).
+        It uses the tip and tensions predicted there (``pend`` (n,) [m] is still to move).
         """
         res = self._step_at(x, x_d, tau, y, J, K, pend)
         if self.realtime and res.qp is not None:
@@ -697,11 +698,11 @@ class ControllerCore:
 
     def _filter_tensions(self, tau: np.ndarray) -> np.ndarray:
         """
-        Correct the tension filter with the reading ``tau`` (n,) [N].
+        Correct the tension filter with ``tau`` (n,) [N] and estimate the present tensions.
 
-        (it answers the positions ``delay`` steps back) and estimate the present tensions at the
-        present positions (``_tau_hat`` (n,) [N], variance ``_tf_var``, the last step's stiffness
-        uncertainty included); returns the filter's stiffness (n, n) [N/m].
+        The reading ``tau`` answers the positions ``delay`` steps back. The present tensions are
+        estimated at the present positions (``_tau_hat`` (n,) [N], variance ``_tf_var``, the last
+        step's stiffness uncertainty included). Returns the filter's stiffness (n, n) [N/m].
         """
         h = self._hist()
         d = self.delay

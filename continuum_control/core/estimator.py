@@ -319,10 +319,10 @@ class ModelEstimator:
 
     def check_initial(self, J0: np.ndarray, K0: np.ndarray | None = None) -> None:
         """
-        Raise :class:`gates.Implausible` for a J0.
+        Raise :class:`gates.Implausible` for a J0 (or K0) outside the gates.
 
-        (and, with ``estimate_stiffness``, a K0) outside the gates; once initialised, also one
-        outside ``model_scale_factor`` of the J0 / K0 in use (a stray mid-run J0 does not
+        The K0 is checked with ``estimate_stiffness``. Once initialised, a J0 / K0 outside
+        ``model_scale_factor`` of the ones in use is refused too (a stray mid-run J0 does not
         re-initialise the model).
         """
         b = self.gate_bounds
@@ -340,8 +340,8 @@ class ModelEstimator:
         """
         Take the initial J0 (and K0).
 
-        :class:`gates.Implausible` when it fails :meth:`check_initial` against the gates alone (not
-        a previous J0: a new run).
+        Raises :class:`gates.Implausible` when it fails :meth:`check_initial` against the gates
+        alone (not a previous J0: a new run).
         """
         c = self.cfg
         self.J0 = self.K0 = None

@@ -53,9 +53,9 @@ class EstimatorAnswer:
     """
     The status of step ``k``.
 
-    Code, reason, ``revision`` of J, J (m, n) and K (n, n) (J None: no model yet), ``norm_v`` = ||W
-    dy|| of the pair used (0: none), ``track_start`` and ``delay`` (None until the tracking start
-    is known).
+    Its code, reason, ``revision`` of J, J (m, n) and K (n, n) (J None: no model yet), ``norm_v`` =
+    ||W dy|| of the pair used (0: none), ``track_start`` and ``delay`` (None until the tracking
+    start is known).
     """
 
     k: int
@@ -155,10 +155,10 @@ class EstimatorSession:
 
     def init_from_status(self, st: Any) -> str | None:
         """
-        Initialise from J0 (probe completed) or, when joining a run in progress.
+        Initialise the model from J0 (probe completed) or from the J and K the controller used.
 
-        (no model yet, or nothing processed yet), from the J and K the controller used. Returns a
-        note, or None.
+        The controller's J and K are taken when joining a run in progress (no model yet, or nothing
+        processed yet). Returns a note, or None.
         """
         if st.J0 is not None:
             delay = st.delay if st.delay is not None else max(
@@ -199,9 +199,9 @@ class EstimatorSession:
         """
         Continue from :meth:`save_state`.
 
-        The same configuration: the state file's fingerprint says so. The model's first update
-        pairs only with the measurement saved just before (``prev``): none across the restart's
-        gap.
+        The configuration is the same: the state file's fingerprint says so. The model's first
+        update pairs only with the measurement saved just before (``prev``): none across the
+        restart's gap.
         """
         model = dict(state['model'])
         for k, v in model.items():
@@ -214,9 +214,10 @@ class EstimatorSession:
     def step(self, k: int, x: np.ndarray, jm: Any, st_prev: Any = None,
              dy_prev: np.ndarray | None = None, has_inputs: bool = True) -> EstimatorAnswer:
         """
-        Step k: measurement (``x``, ``jm``: y, tau, velocity) and, lockstep.
+        Answer step k from its measurement (``x``, ``jm``: y, tau, velocity).
 
-        The controller status and command of step k-1 (``has_inputs`` False: missing).
+        Lockstep, the controller status and command of step k-1 come with it (``has_inputs`` False:
+        missing).
         """
         if self.realtime:
             return self._step_realtime(k, x, jm)
@@ -247,9 +248,9 @@ class EstimatorSession:
     def resync(self, s: int, x: np.ndarray, jm: Any, st_prev: Any, note: str
                ) -> EstimatorAnswer:
         """
-        Step ``s`` after lost steps: no update across the gap (``note`` says why).
+        Answer step ``s`` after lost steps, with no update across the gap.
 
-        The controller status s-1, when there, may still initialise the model.
+        ``note`` says why. The controller status s-1, when there, may still initialise the model.
         """
         self.answered = True   # the steps before s are passed
         init_note, self.init_note = self.init_note, None
@@ -271,9 +272,9 @@ class EstimatorSession:
     def _said(self, res: EstimatorResult | None, init_note: str | None, note: str | None
               ) -> tuple[EstimatorCode, str, float]:
         """
-        (code, reason, norm_v) of a step.
+        Return (code, reason, norm_v) of a step.
 
-        The update's, else INITIALISED, NO_PAIR or WAITING, with the notes.
+        They are the update's, else INITIALISED, NO_PAIR or WAITING, with the notes.
         """
         if res is not None:
             code, reason, norm_v = res.code, res.reason, res.norm_v

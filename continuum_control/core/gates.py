@@ -217,10 +217,9 @@ def _ref_norm(M) -> float:
 
 def _norm(x: np.ndarray) -> float:
     """
-    ``float(np.linalg.norm(x))`` of a float array.
+    Return ``float(np.linalg.norm(x))`` of a float array, without numpy's dispatch.
 
-    Without its dispatch (the same computation: the square root of ``x.dot(x)`` over the flattened
-    elements).
+    It is the same computation: the square root of ``x.dot(x)`` over the flattened elements.
     """
     v = x.ravel()
     return math.sqrt(v.dot(v))
@@ -228,10 +227,11 @@ def _norm(x: np.ndarray) -> float:
 
 def check_jacobian(J, b: Bounds, J0=None, what: str = 'J') -> np.ndarray:
     """
-    J (m, n) [m/m]: spectral norm <= ``j_gain``.
+    Return J (m, n) [m/m] once checked against the Jacobian gates.
 
-    Condition number <= ``j_cond`` (QP data OSQP can always take), and, with the probed ``J0``,
-    spectral norm within a factor ``scale`` of J0's.
+    Its spectral norm is at most ``j_gain``, its condition number at most ``j_cond`` (QP data OSQP
+    can always take), and, with the probed ``J0``, its spectral norm within a factor ``scale`` of
+    J0's.
     """
     J = _arr(J)
     if not np.isfinite(J).all():
@@ -254,9 +254,10 @@ def check_jacobian(J, b: Bounds, J0=None, what: str = 'J') -> np.ndarray:
 
 def check_stiffness(K, b: Bounds, K0=None, what: str = 'K') -> np.ndarray:
     """
-    K (n, n) [N/m]: positive diagonal (pulling a tendon raises its tension).
+    Return K (n, n) [N/m] once checked against the stiffness gates.
 
-    Spectral norm <= ``k_gain``, and within a factor ``scale`` of the probed ``K0``.
+    Its diagonal is positive (pulling a tendon raises its tension), its spectral norm at most
+    ``k_gain`` and within a factor ``scale`` of the probed ``K0``'s.
     """
     K = _arr(K)
     if not np.isfinite(K).all():
@@ -388,10 +389,10 @@ def decode_counts(text: str) -> dict[str, int]:
 
 def lockout_steps(cfg: Mapping) -> int:
     """
-    Consecutive refused measurements [steps] that make a lock-out.
+    Return the number of consecutive refused measurements [steps] that make a lock-out.
 
-    Those of ``measurement_timeout`` [s] at ``rate`` [Hz] (at least 1). Counted in steps, not wall
-    time, so a lockstep run trips at the same step every time.
+    That is ``measurement_timeout`` [s] at ``rate`` [Hz] in steps (at least 1). Counted in steps,
+    not wall time, so a lockstep run trips at the same step every time.
     """
     return max(1, math.ceil(float(cfg['measurement_timeout']) * float(cfg['rate']) - 1e-9))
 

@@ -122,9 +122,9 @@ class TrackerTransform:
 
     def tip(self, p: Sequence[float], q: Sequence[float]) -> np.ndarray:
         """
-        Return the tip position (3,) [m] in the task frame of a tracked pose.
+        Return the tip's position (3,) [m] in the task frame of a tracked pose.
 
-        The tracked pose: ``p`` (3,), ``q`` (4,).
+        The tracked pose is ``p`` (3,), ``q`` (4,).
         """
         body = np.asarray(p, dtype=float)
         if self.offset.any():
@@ -134,9 +134,9 @@ class TrackerTransform:
     def inverse(self, x: Sequence[float], q: Sequence[float] = (0.0, 0.0, 0.0, 1.0)
                 ) -> np.ndarray:
         """
-        Return the tracked body's position (3,) [m] in the tracker frame whose tip is ``x``.
+        Return the tracked body's position (3,) [m] in the tracker frame for the tip ``x``.
 
-        (3,) [m] in the task frame (a simulated tracker's).
+        ``x`` (3,) [m] is in the task frame (a simulated tracker's).
         """
         body = self.rotation.T @ (np.asarray(x, dtype=float) - self.translation)
         if self.offset.any():
@@ -147,9 +147,9 @@ class TrackerTransform:
 @dataclass(frozen=True)
 class Sample:
     """
-    One sensor reading: ``t`` [s] when it was taken.
+    One sensor reading: its ``value`` and the time ``t`` [s] it was taken.
 
-    (the sender's stamp, or the time it came when that is not usable), ``value``.
+    ``t`` is the sender's stamp, or the time it came when that is not usable.
     """
 
     t: float
@@ -265,14 +265,15 @@ class HardwarePlant:
         """
         The commanded actuator positions (n,) [m].
 
-        What the graph's measurements carry, as the simulated plants' (the positions the commands
-        took the actuators to). The servo's lag behind them shows in the tip and the tensions,
-        which the probe measures as the delay; the driver's own positions are :attr:`measured_y`.
+        They are what the graph's measurements carry, as the simulated plants' (the positions the
+        commands took the actuators to). The servo's lag behind them shows in the tip and the
+        tensions, which the probe measures as the delay; the driver's own positions are
+        :attr:`measured_y`.
         """
         return self._cmd.copy() if self._cmd is not None else self.measured_y
 
     def reset(self) -> Measurement:
-        """Return the measurement of step 0: the robot where its driver says it is."""
+        """Start at step 0; return its measurement: the robot where its driver says it is."""
         self.k = 0
         self._cmd = self.measured_y
         self._prev_y = None
@@ -280,9 +281,10 @@ class HardwarePlant:
 
     def step(self, dy: np.ndarray) -> Measurement:
         """
-        One tick: command the actuators to the commanded positions + ``dy`` (n,) [m].
+        Command the actuators to the commanded positions + ``dy`` (n,) [m], then measure.
 
-        (sent every tick: a forward command controller holds the last), then measure.
+        This is one tick. The command is sent every tick: a forward command controller holds the
+        last.
         """
         dy = np.asarray(dy, dtype=float)
         self._cmd = self.y + dy
@@ -297,10 +299,10 @@ class HardwarePlant:
 
     def staleness(self) -> tuple[dict[str, float], str]:
         """
-        Now: each sensor's sample age [s].
+        Return each sensor's sample age [s] now and the text naming the stale ones.
 
-        (inf: none came) and the text naming the ones older than ``max_age`` ('' when all are
-        fresh).
+        An age is inf when no sample came; the text names the ones older than ``max_age`` ('' when
+        all are fresh).
         """
         now = self.clock()
         ages = {name: float('inf') if s is None else now - s.t

@@ -85,10 +85,11 @@ def new_token() -> str:
 
 def short(token: str) -> str:
     """
-    Return a token as log lines show it: a bare token (16 hex digits) its first 8.
+    Return a token as log lines show it.
 
-    A run id that begins with its run's name and date (``20261224-030316_..._<8 hex>``) its last 8,
-    the random part, so that two runs of one day are told apart.
+    A bare token (16 hex digits) shows as its first 8. A run id that begins with its run's name and
+    date (``20261224-030316_..._<8 hex>``) shows as its last 8, the random part, so that two runs
+    of one day are told apart.
     """
     if not token:
         return '(none)'
@@ -180,7 +181,7 @@ def tracking_steps_of(values: Mapping[str, Any]) -> int | None:
     """
     Return the tracking steps of a run from the controller's reported parameters.
 
-    (path, path_size, ref_spacing, laps, max_steps); None when they are not all there.
+    Those are path, path_size, ref_spacing, laps and max_steps; None when they are not all there.
     """
     # start-up cost: core.loop brings the controller, estimator and QP solver into every node
     from .loop import tracking_steps
@@ -246,8 +247,8 @@ def track_start_problem(known: int | None, said: int | None) -> str | None:
     """
     Why a status saying ``track_start = said`` is not of this run.
 
-    Which started tracking at ``known`` (None: not known yet): a run has one tracking start (a new
-    run is announced by the plant, not by a status).
+    This run started tracking at ``known`` (None: not known yet): a run has one tracking start (a
+    new run is announced by the plant, not by a status).
     """
     if known is None or said is None or said == known:
         return None
@@ -290,10 +291,10 @@ class StampOrder:
 
     def clear(self, start: int | None = None) -> None:
         """
-        Forget every topic; ``start``.
+        Forget every topic (``start``: the first step of a new plant instance).
 
-        A new plant instance announced its first step (what the old instance still had in flight is
-        dropped until that step comes).
+        ``start`` is given when a new plant instance announced its first step: what the old
+        instance still had in flight is dropped until that step comes.
         """
         self.newest.clear()
         self.expected = start
@@ -390,16 +391,16 @@ class FarAhead:
         """
         Return the step a stamp is compared with.
 
-        The node's ``last`` step, or the step it rejoined at when that is newer.
+        That is the node's ``last`` step, or the step it rejoined at when that is newer.
         """
         return max(int(last), self.base)
 
     def offer(self, topic: str, k: int) -> bool:
         """
-        Return a stamp of step ``k`` on ``topic`` was refused as too far ahead.
+        Offer a stamp of step ``k`` on ``topic`` that was refused as too far ahead.
 
-        True: the other topic of the plant's pair came with step ``k`` too, ``k`` is the new base
-        (the caller takes the stamp); False: refused, remembered (pair topics only).
+        True: the other topic of the plant's pair came with step ``k`` too, and ``k`` is the new
+        base (the caller takes the stamp). False: refused, and remembered (pair topics only).
         """
         if topic not in self.seen:
             return False
@@ -431,13 +432,11 @@ def node_known(name: str, namespace: str) -> bool:
 def intruders(topic: str, publishers: list[tuple[str, str]], owner: str, namespace: str
               ) -> list[str]:
     """
-    Return the publishers of ``topic``.
+    Return the publishers of ``topic`` that are not its owner, named ``ns/name@topic``.
 
-    (``(node name, node namespace)`` each) that are not its owner.
-
-    Another node, the owner's name in another namespace, or a second node of the owner's name.
-    Named ``ns/name@topic``. A publisher whose node is not discovered yet (:func:`node_known`) is
-    left out until it is.
+    ``publishers`` holds ``(node name, node namespace)`` pairs. Not the owner: another node, the
+    owner's name in another namespace, or a second node of the owner's name. A publisher whose node
+    is not discovered yet (:func:`node_known`) is left out until it is.
     """
     ns = namespace.rstrip('/') or ''
     out = []

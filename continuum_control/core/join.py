@@ -118,10 +118,10 @@ class StepJoin:
 
     def fill(self, name: str, value: Any, where: str) -> None:
         """
-        Put ``value`` as input ``name`` of every open step.
+        Put ``value`` as input ``name`` of every open step that has ``where`` but not ``name``.
 
-        (after :attr:`last`, not marked bad) that has ``where`` but not ``name`` (the tip of a step
-        the tracker did not see).
+        An open step is one after :attr:`last` that is not marked bad. This fills in, for example,
+        the tip of a step the tracker did not see.
         """
         for k in [k for k in self.values[where] if k > self.last and not self.has(name, k)
                   and k not in self.bad]:

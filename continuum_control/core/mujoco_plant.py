@@ -127,9 +127,10 @@ def substeps(cfg: Mapping) -> int:
 
 def _wall_geom(cfg) -> str:
     """
-    Return the wall as a plane geom through ``wall_point`` with normal ``wall_normal``.
+    Return the wall's MJCF geom: a plane through ``wall_point`` with normal ``wall_normal``.
 
-    (task frame: relative to the home tip) in frame base.
+    ``wall_point`` and ``wall_normal`` are in the task frame (relative to the home tip); the geom
+    is in frame base.
     """
     p = to_xyz(np.asarray(cfg['wall_point'], float), cfg['task_space']) + \
         np.array([0.0, 0.0, float(cfg['backbone_length'])])
@@ -294,10 +295,10 @@ class MujocoPlant(Plant):
 
     def _settle(self, max_time: float = 5.0) -> None:
         """
-        Gravity on: integrate at home until the robot is at rest.
+        Integrate at home, gravity on, until the robot is at rest.
 
-        (every speed below 1e-6 m/s or rad/s), at most ``max_time`` [s] of simulated time; the time
-        then starts again at 0.
+        At rest means every speed below 1e-6 m/s or rad/s; it integrates at most ``max_time`` [s]
+        of simulated time. The time then starts again at 0.
         """
         mj, d = self._mj, self.data
         t = 0.0

@@ -598,10 +598,11 @@ TASK_ARRAYS = tuple(p.name for p in TABLE if p.kind == 'float_array' and p.lengt
 
 def _lift_task_defaults(merged: dict) -> None:
     """
-    In a spatial configuration, a per-task array still at its.
+    Lift the per-task arrays left at their planar table defaults to 3-D.
 
-    (planar, 2-value) table default becomes the same point of the task frame, ``(x_lat, x_ax) ->
-    (x, 0, z)``: a spatial file need not repeat the wall and the path centre it does not use.
+    In a spatial configuration, a per-task array still at its (planar, 2-value) table default
+    becomes the same point of the task frame, ``(x_lat, x_ax) -> (x, 0, z)``: a spatial file need
+    not repeat the wall and the path centre it does not use.
     """
     for name in TASK_ARRAYS:
         v = merged[name]
@@ -611,9 +612,9 @@ def _lift_task_defaults(merged: dict) -> None:
 
 def spatial_default(name: str) -> tuple[float, ...]:
     """
-    Return the 3-D value of the per-task array ``name``.
+    Return the 3-D value of a per-task array ``name`` left at its planar table default.
 
-    (:data:`TASK_ARRAYS`) left at its planar table default: ``(x_lat, x_ax) -> (x, 0, z)``.
+    ``name`` is one of :data:`TASK_ARRAYS`. The default maps as ``(x_lat, x_ax) -> (x, 0, z)``.
     """
     return tuple(float(a) for a in robot.to_xyz(np.array(PARAMS[name].default),
                                                 robot.PLANAR))
@@ -662,7 +663,7 @@ def markdown_table() -> str:
     """
     Return the parameter table as Markdown.
 
-    Docs/PARAMETERS.md embeds it; a test keeps it current.
+    It is embedded in docs/PARAMETERS.md; a test keeps it current.
     """
     lines = ['| name | default | unit | range | nodes | live | description |',
              '|---|---|---|---|---|---|---|']

@@ -287,11 +287,11 @@ def read_sections(path: str | Path, what: str = '--config') -> list[Section]:
 def node_values(sections: Iterable[Section], fqn: str, where: str = 'params file'
                 ) -> tuple[dict[str, Any], dict[str, str]]:
     """
-    Return the values rcl gives the node ``fqn`` from ``sections``.
+    Return the values rcl gives the node ``fqn`` from ``sections``, with each one's section.
 
-    (every section that applies to it) and, per name, the section it comes from. Two sections that
-    apply to the same node and give one parameter different values are refused (rcl would keep the
-    later one in file order, whichever is more specific).
+    Every section that applies to the node counts; per name, the section it comes from is returned
+    too. Two sections that apply to the same node and give one parameter different values are
+    refused (rcl would keep the later one in file order, whichever is more specific).
     """
     values: dict[str, Any] = {}
     source: dict[str, str] = {}
@@ -367,9 +367,9 @@ def load_yaml(path: str | Path, namespace: str | None = None,
 def file_values(path: str | Path, namespace: str | None = None, what: str = '--config',
                 skip: Mapping[str, Iterable[str]] | None = None) -> dict[str, Any]:
     """
-    One set of values from every node's section of a params file.
+    Return one set of values from every node's section of a params file.
 
-    (a graph runs with one configuration): what :func:`load_yaml` gives each node, merged. A
+    A graph runs with one configuration: this is what :func:`load_yaml` gives each node, merged. A
     parameter that two nodes would get with different values is refused, naming both sections and
     values (the measured trap: ``controller: tau_max: 2.0`` beside ``recorder: tau_max: 3.5`` ran
     the controller with 3.5). ``skip``: per node, names outside the table that are left out (the
@@ -403,9 +403,9 @@ def config_from_yaml(path: str | Path, overrides: Mapping[str, Any] | None = Non
 def to_yaml_sections(cfg: Mapping[str, Any], recorder: bool = False
                      ) -> dict[str, dict[str, Any]]:
     """
-    ``{node: {'ros__parameters': {...}}}`` for writing a params file from a config.
+    Return ``{node: {'ros__parameters': {...}}}`` for writing a params file from a config.
 
-    Each node of the table with the parameters it declares; ``recorder``: also the recorder's
+    Each node of the table gets the parameters it declares; ``recorder``: also the recorder's
     section, the whole table (the recorder validates and records the run's configuration; without
     its section it would check the table's defaults).
     """

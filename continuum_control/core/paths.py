@@ -15,7 +15,7 @@
 """
 Reference paths: the paper's (table 2) circle, regular pentagon and square, a figure-eight.
 
-And two 3-D paths, a helix and a tilted circle (docs/METHOD.md, sections 4 and 9).
+Beside them, two 3-D paths: a helix and a tilted circle (docs/METHOD.md, sections 4 and 9).
 
 Planar task: every path lies in the task plane ``[x_lat, x_ax]`` [m], centred on the home
 tip plus ``path_center``. Spatial task: the same shapes are drawn in a plane of the task

@@ -86,10 +86,11 @@ MAX_SETTLE = 200
 
 def probe_step_count(cfg: Mapping) -> int:
     """
-    Return steps the probe takes on a plant that answers at once, without noise.
+    Return the number of steps the probe takes on an ideal plant.
 
-    Delay or dead band and with the delay given or measured 0 (0 when the Jacobian comes from the
-    surrogate). A real probe may take more: its end is announced, not computed.
+    The plant answers at once, without noise, delay or dead band, and the delay is given or
+    measured 0; the count is 0 when the Jacobian comes from the surrogate. A real probe may take
+    more: its end is announced, not computed.
     """
     c = cfg if isinstance(cfg, Config) else validate(cfg)
     if c['jacobian_init'] != 'probe':
@@ -105,10 +106,10 @@ def probe_step_count(cfg: Mapping) -> int:
 
 def surrogate_jacobian(cfg: Mapping) -> tuple[np.ndarray, np.ndarray]:
     """
-    J (m, n) by central differences of the surrogate map.
+    Return J (m, n) by central differences of the surrogate map, and K = diag(stiffness) [N/m].
 
-    (eq. 3, for n tendons: :func:`quasistatic.surrogate_map`) with its nominal gains, and K =
-    diag(stiffness) [N/m].
+    The surrogate map is eq. 3, for n tendons (:func:`quasistatic.surrogate_map`), with its nominal
+    gains.
     """
     c = cfg if isinstance(cfg, Config) else validate(cfg)
     kx, ky, L = float(c['surrogate_kx']), float(c['surrogate_ky']), float(c['backbone_length'])
@@ -139,9 +140,10 @@ def _along(dx: np.ndarray, col: np.ndarray) -> float:
 
 def _line_slope(pts) -> tuple[np.ndarray, np.ndarray]:
     """
-    Least-squares slope of sample means against push position, weighted by sample counts.
+    Return the least-squares slope of sample means against push position.
 
-    (tip slope (m,), tension slope (n,)). ``pts``: [(position [m], (x, tau, count))].
+    The fit is weighted by sample counts and gives (tip slope (m,), tension slope (n,)). ``pts``:
+    [(position [m], (x, tau, count))].
     """
     p = np.array([q for q, _ in pts])
     w = np.array([s[2] for _, s in pts], dtype=float)
@@ -457,12 +459,12 @@ class Probe:
 
     def _noise_of_all(self) -> tuple[np.ndarray, np.ndarray]:
         """
-        (sigma_x, sigma_tau) for the report.
+        Return (sigma_x, sigma_tau) for the report.
 
-        With noisy sensors, the per-sample noise from the scatter of every sample the probe took
-        (hundreds of readings; the noise phase's ``probe_noise_samples`` alone are a few dozen:
-        measured, its tip noise came out 36 % low, its tension noise 23 % low), the tendons pooled
-        as there; without, the noise phase's (nothing changes).
+        With noisy sensors, they are the per-sample noise from the scatter of every sample the
+        probe took (hundreds of readings; the noise phase's ``probe_noise_samples`` alone are a few
+        dozen: measured, its tip noise came out 36 % low, its tension noise 23 % low), the tendons
+        pooled as there; without, the noise phase's (nothing changes).
         """
         if not self.noisy or self._dof < 2:
             return self.sigma_x, self.sigma_tau

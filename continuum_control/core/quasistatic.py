@@ -15,8 +15,8 @@
 """
 The plant interface and the two quasi-static simulated plants.
 
-(spec section 5, and 9 for n tendons in 3-D): the paper's surrogate and a mechanics model
-(:mod:`.plants` is the registry of every plant, the MuJoCo robot included).
+The plants are those of spec section 5 (and 9 for n tendons in 3-D): the paper's surrogate and a
+mechanics model (:mod:`.plants` is the registry of every plant, the MuJoCo robot included).
 
 Both take actuator increments ``dy`` (n,) [m] (the insertion stage, then the tendons in
 the order of ``tendon_angles``) and report a :class:`Measurement`: the tip ``x`` (m,) [m]
@@ -87,10 +87,10 @@ def backbone_load(tau: np.ndarray) -> float:
 def arc_points(base_z: float, tip_lat: float, tip_z: float, n: int = 21,
                tip_y: float = 0.0) -> np.ndarray:
     """
-    Constant-curvature arc from the base (0, 0, base_z), tangent to z.
+    Return a constant-curvature arc from the base (0, 0, base_z) to the tip, tangent to z.
 
-    To the tip (tip_lat, tip_y, tip_z) [m] (the arc lies in the plane of z and the tip's lateral
-    direction).
+    The tip is (tip_lat, tip_y, tip_z) [m]; the arc lies in the plane of z and the tip's lateral
+    direction.
 
     Returns (n, 3) points [x, y, z] in frame base [m].
     """
@@ -229,9 +229,9 @@ class Plant:
 
     def save_state(self) -> dict:
         """
-        Everything a restarted plant needs to continue (``core.resume``).
+        Return everything a restarted plant needs to continue (``core.resume``).
 
-        But its configuration: its attributes.
+        That is its attributes, all but its configuration.
         """
         return {n: v for n, v in vars(self).items() if n != 'cfg'}
 
@@ -239,7 +239,7 @@ class Plant:
         """
         Continue from :meth:`save_state`'s ``state``.
 
-        A plant built from the same configuration.
+        The plant must be built from the same configuration.
         """
         self.__dict__.update(state)
 
@@ -272,9 +272,9 @@ class Plant:
     # ---------------------------------------------------------------- drawing
     def backbone(self, n: int = 21) -> np.ndarray:
         """
-        Backbone centre line (n, 3) in frame base [m].
+        Return the backbone centre line (n, 3) in frame base [m].
 
-        X (and y) lateral, z along the backbone.
+        Its x (and y) are lateral, z along the backbone.
         """
         x = self._last.x_true
         if self.spatial:
@@ -324,7 +324,7 @@ def tendon_solve(p: np.ndarray, tau0: np.ndarray, dirs: np.ndarray, kt: float, L
                  r: float, EI: float, EA: float
                  ) -> tuple[np.ndarray, np.ndarray, float, tuple[bool, ...]]:
     """
-    Return the tendon equations of the mechanics plant for ``nt`` tendons (METHOD.md section 9).
+    Solve the tendon equations of the mechanics plant for ``nt`` tendons (METHOD.md section 9).
 
     p (nt,) tendon pulls ``y_j - L`` [m]; tau0 (nt,) pre-tensions [N]; dirs (nt, 2) the
     tendons' directions ``d_j`` in the cross-section; kt [N/m], L [m], r [m], EI [N m^2],
@@ -364,11 +364,12 @@ def tendon_solve(p: np.ndarray, tau0: np.ndarray, dirs: np.ndarray, kt: float, L
 
 def arc_tip_3d(kappa: np.ndarray, length: float) -> np.ndarray:
     """
-    Tip (3,) [m] of a constant-curvature arc from the origin, tangent to z.
+    Return the tip (3,) [m] of a constant-curvature arc from the origin, tangent to z.
 
-    Of curvature vector ``kappa`` (2,) [1/m] (bending toward ``kappa / |kappa|``, the plane at
-    azimuth ``psi``) and ``length`` [m]: ``(rho cos psi, rho sin psi, a)`` with ``rho = (1 -
-    cos(|kappa| l)) / |kappa|``, ``a = sin(|kappa| l) / |kappa|`` (``kappa -> 0``: ``(0, 0, l)``).
+    The arc has the curvature vector ``kappa`` (2,) [1/m] (bending toward ``kappa / |kappa|``, the
+    plane at azimuth ``psi``) and ``length`` [m]: the tip is ``(rho cos psi, rho sin psi, a)`` with
+    ``rho = (1 - cos(|kappa| l)) / |kappa|``, ``a = sin(|kappa| l) / |kappa|`` (``kappa -> 0``:
+    ``(0, 0, l)``).
     """
     kx, ky = float(kappa[0]), float(kappa[1])
     kn = float(np.hypot(kx, ky))
@@ -458,10 +459,10 @@ class MechanicsPlant(Plant):
 
     def solve(self, y: np.ndarray) -> tuple[np.ndarray, np.ndarray, float, tuple[bool, ...]]:
         """
-        Return the general tendon equations at actuators ``y`` (n,) [m].
+        Solve the general tendon equations at actuators ``y`` (n,) [m].
 
-        (any layout, the gain step applied): (tendon tensions (nt,) [N], kappa (2,) [1/m], eps,
-        slack (nt,)).
+        Any layout, with the gain step applied. Returns (tendon tensions (nt,) [N], kappa (2,)
+        [1/m], eps, slack (nt,)).
         """
         return tendon_solve(np.asarray(y[1:], dtype=float) - self.L, self.tau0[1:],
                             self.dirs, self.kt, self.L, self.r, self.EI / self.gain, self.EA)

@@ -215,9 +215,9 @@ def _rows(a, N: int, name: str, width: int | None = None) -> np.ndarray | None:
 
 def _with_truth(meas: np.ndarray, truth: np.ndarray | None) -> tuple[np.ndarray, str]:
     """
-    Return the scored series: the truth in rows that have it (all finite).
+    Return the scored series and its source.
 
-    The measurement elsewhere; and its source.
+    The series is the truth in rows that have it (all finite), the measurement elsewhere.
     """
     if truth is None or len(meas) == 0:
         return meas, MEASURED if truth is None else TRUE
@@ -336,13 +336,13 @@ def _limit_diagnosis(off: np.ndarray, tendons: np.ndarray, tau_pred: np.ndarray 
 def judge(s: Score, tau_max: float, limits: Limits = DEFAULT_LIMITS
           ) -> tuple[list[str], list[str]]:
     """
-    Return the verdict's reasons from a score's statistics.
+    Return the verdict's reasons, (failed, degraded) sentences, from a score's statistics.
 
-    (failed, degraded) sentences from the slack steps, the tension excess beyond a bound
-    (``tau_max`` [N], the largest upper bound in force, scales ``limits.tension_excess``), the
-    steady-state deviation and the share of steps outside the tension bounds, against ``limits``;
-    with the physical limit named where there is one. (Never converging, held, probe failure and a
-    fault are :func:`score_run`'s own reasons.)
+    They come from the slack steps, the tension excess beyond a bound (``tau_max`` [N], the largest
+    upper bound in force, scales ``limits.tension_excess``), the steady-state deviation and the
+    share of steps outside the tension bounds, against ``limits``; with the physical limit named
+    where there is one. (Never converging, held, probe failure and a fault are :func:`score_run`'s
+    own reasons.)
     """
     fail, deg = [], []
     L, f = limits, limits.fail_factor
@@ -407,8 +407,8 @@ def _run_failures(N: int, conv: int, d: np.ndarray, tip_source: str,
     """
     Return the failures a run's course shows, in order.
 
-    (the probe, no tracking step, never converged, a controller fault, an early end, held too
-    long); the statistics' failures are :func:`judge`'s.
+    Those are the probe, no tracking step, never converged, a controller fault, an early end and
+    held too long; the statistics' failures are :func:`judge`'s.
     """
     reasons: list[str] = []
     if probe_failed:
@@ -564,11 +564,11 @@ def probe_failure(log) -> tuple[bool, str]:
 
 def ended_early(log, failed: bool) -> str:
     """
-    Why a RunLog stopped before its last tracking step.
+    Return why a RunLog stopped before its last tracking step, or ''.
 
-    (fewer tracking rows than the path and ``max_steps`` ask for: a plant failure, a killed or
-    stopped graph, a time limit), '' when it did not or when another failure says it (the probe
-    failed, a controller fault).
+    A log stopped early has fewer tracking rows than the path and ``max_steps`` ask for: a plant
+    failure, a killed or stopped graph, a time limit. The answer is '' when it did not stop early
+    or when another failure says it (the probe failed, a controller fault).
     """
     if failed:
         return ''
@@ -600,12 +600,12 @@ def score_log(log, rate: float | None = None, bounds: tuple | None = None,
     """
     Score a :class:`~continuum_control.core.loop.RunLog` (its tracking rows).
 
-    The true tip and tensions where the log has them (``x_true``, ``tau_true``), the measured ones
-    otherwise, with the measured statistics beside. ``bounds``: ``(tau_min, tau_max)``, each
-    (len(log),) [N], the tension bounds in force at each row (a run whose bounds changed live);
-    default the configured ``tau_min`` / ``tau_max``. ``limits``: the verdict's (:class:`Limits`).
-    The physical-limit diagnosis reads the log's predicted tensions ``tau_pred``, positions ``y``
-    and the configured travel.
+    It scores the true tip and tensions where the log has them (``x_true``, ``tau_true``), the
+    measured ones otherwise, with the measured statistics beside. The tension bounds in force at
+    each row are ``bounds``, ``(tau_min, tau_max)``, each (len(log),) [N] (a run whose bounds
+    changed live); default the configured ``tau_min`` / ``tau_max``. ``limits``: the verdict's
+    (:class:`Limits`). The physical-limit diagnosis reads the log's predicted tensions
+    ``tau_pred``, positions ``y`` and the configured travel.
     """
     m = log.tracking
     tau_true = getattr(log, 'tau_true', None)

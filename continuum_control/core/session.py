@@ -155,8 +155,9 @@ class Joints:
     """
     The actuator part of a measurement.
 
-    Y (n,) [m], tau (n,) [N], velocity (n,) [m/s] (the increment applied in the step that led here
-    / dt; None: not known). The node passes its parsed ``JointMeasurement`` (the same attributes).
+    Its y (n,) [m], tau (n,) [N] and velocity (n,) [m/s] (the increment applied in the step that
+    led here / dt; None: not known). The node passes its parsed ``JointMeasurement`` (the same
+    attributes).
     """
 
     y: np.ndarray
@@ -349,11 +350,11 @@ class ControllerSession:
 
     def gate_estimate(self, k: int, est: Any) -> tuple[Any, gates.Implausible | None, list]:
         """
-        Return an estimator status of step ``k`` as it comes.
+        Gate an estimator status of step ``k`` as it comes.
 
-        The status, without its J and K when they fail the gates; the refusal or None; lines to
-        log. It also learns the ``track_start`` and delay it echoes (a restarted controller needs
-        them).
+        Returns the status (without its J and K when they fail the gates), the refusal or None, and
+        lines to log. It also learns the ``track_start`` and delay it echoes (a restarted
+        controller needs them).
         """
         log = []
         if not self.est_alive:
@@ -375,9 +376,9 @@ class ControllerSession:
 
     def take_estimate(self, k: int, est: Any, now: float) -> None:
         """
-        Realtime: use the J (and K) of the.
+        Realtime: use the J (and K) of the (gated) estimator status of step ``k``.
 
-        (gated) estimator status of step ``k`` unless a newer one is in use.
+        They are not taken when a newer one is in use.
         """
         if est.J is not None and (self.J_step is None or k >= self.J_step):
             self._take_J(est.J, est.K, k, now)
@@ -409,7 +410,7 @@ class ControllerSession:
         """
         Return the answer to step ``inp.k`` (see the module docstring), or wait.
 
-        With the lines said on the way (``Decision.log``, a waiting one's too).
+        The decision carries the lines said on the way (``Decision.log``, a waiting one's too).
         """
         d = self._decide(inp)
         d.log, self._log = self._log, []
@@ -456,7 +457,7 @@ class ControllerSession:
         return self._measured_step(inp)
 
     def _measured_step(self, inp: Inputs) -> Decision:
-        """Return a step with a usable measurement, its place in the run known."""
+        """Answer a step with a usable measurement, its place in the run known."""
         N = self.N
         if N is not None and inp.k >= N:
             return self._done(inp.k)
@@ -539,9 +540,10 @@ class ControllerSession:
 
     def _refused(self, inp: Inputs, meas_bad: dict[str, str]) -> Decision:
         """
-        Return a measurement part dropped: hold, or, the streak tripped, FAULT_REFUSED.
+        Answer a step whose measurement part was dropped: hold, or FAULT_REFUSED.
 
-        Hold for good (moving blind on refused readings is not safe) and fail the run.
+        Once the refusal streak tripped, FAULT_REFUSED: hold for good (moving blind on refused
+        readings is not safe) and fail the run.
         """
         k = inp.k
         if self.finished or not self.streak.refused(
@@ -578,21 +580,22 @@ class ControllerSession:
     # -- the tracker lost (occlusion_max) ----------------------------------------------------
     def tracker_lost(self, tip_age: float) -> bool:
         """
-        realtime, ``occlusion_max``.
+        Return True when a step with joint states and no tip is occluded.
 
-        The last tip is ``tip_age`` [s] old, more than :data:`OCCLUDED_AFTER` periods: a step with
-        joint states and no tip is occluded.
+        Only realtime, with ``occlusion_max``: the last tip is ``tip_age`` [s] old, more than
+        :data:`OCCLUDED_AFTER` periods.
         """
         return (self.realtime and float(self.cfg['occlusion_max']) > 0.0
                 and tip_age >= OCCLUDED_AFTER / self.rate)
 
     def _occluded(self, inp: Inputs, first: bool) -> Decision:
         """
-        Return a step without a tip: while tracking, for up to ``occlusion_max`` [s].
+        Answer a step without a tip.
 
-        The tip is predicted from the last one seen, moved by J times the actuators' motion since
-        (the tensions are measured), and the step is tracked on it, marked ``predicted``;
-        otherwise, or longer, the robot holds (HELD_STALE, saying since when).
+        While tracking, for up to ``occlusion_max`` [s], the tip is predicted from the last one
+        seen, moved by J times the actuators' motion since (the tensions are measured), and the
+        step is tracked on it, marked ``predicted``; otherwise, or longer, the robot holds
+        (HELD_STALE, saying since when).
         """
         k = inp.k
         self.predicted += 1
@@ -666,7 +669,7 @@ class ControllerSession:
         return ''
 
     def enable(self) -> tuple[bool, str]:
-        """Return the operator enables the robot: (done, what happened or why refused)."""
+        """Enable the robot for the operator; return (done, what happened or why refused)."""
         if self.faulted or self.finished:
             return False, f'refused: the run is over ({self.fail_reason or "done"})'
         if self.enabled:
@@ -676,7 +679,7 @@ class ControllerSession:
         return True, 'enabled: the robot moves from the next step'
 
     def hold(self, why: str = 'the hold service') -> tuple[bool, str]:
-        """Return the operator holds the robot where it is (no motion until :meth:`resume`)."""
+        """Hold the robot where it is for the operator (no motion until :meth:`resume`)."""
         if not self.enabled:
             return False, 'refused: not enabled (nothing moves yet)'
         if self.operator_hold is not None:
@@ -688,7 +691,7 @@ class ControllerSession:
         return True, 'held: nothing moves until ~/resume'
 
     def resume(self) -> tuple[bool, str]:
-        """Return the operator lets a held robot go on."""
+        """Let a held robot go on, for the operator."""
         if self.operator_hold is None:
             return False, ('refused: not held' if self.enabled else
                            'refused: not enabled (call ~/enable)')
@@ -749,7 +752,7 @@ class ControllerSession:
 
     def _join(self, inp: Inputs) -> Decision | None:
         """
-        Return joined mid-run without its probe: find out whether step k is a tracking step.
+        Find out, joined mid-run without the probe, whether step k is a tracking step.
 
         None: go on (``track_start`` or ``joined_tracking`` set); else the decision (wait, or
         PROBE_FAILED: it joined during the probe).
@@ -776,9 +779,10 @@ class ControllerSession:
 
     def _join_estimator(self, inp: Inputs) -> Decision | None:
         """
-        Return joining: the tracking start and the delay the estimator echoes.
+        Join the run from what the estimator echoes, or wait for its report.
 
-        The probe's noise and dead band from its latched report (waited for up to REPORT_WAIT).
+        It takes the tracking start and the delay the estimator echoes, and the probe's noise and
+        dead band from its latched report (waited for up to REPORT_WAIT).
         """
         if inp.report is None and inp.waited < REPORT_WAIT:
             return Decision()
@@ -892,10 +896,10 @@ class ControllerSession:
 
     def _waits_on(self, inp: Inputs, what: str) -> bool:
         """
-        Lockstep past ``measurement_timeout``.
+        Return whether lockstep goes on waiting for input ``what`` past ``measurement_timeout``.
 
-        Go on waiting for input ``what`` while its node is there (slow, stopped or restarting: a
-        lockstep run's numbers do not depend on the machine's speed). Not for a node that is gone
+        It waits on while the input's node is there (slow, stopped or restarting: a lockstep run's
+        numbers do not depend on the machine's speed). Not for a node that is gone
         (``Inputs.gone``), nor while this session has commanded nothing yet (a restarted controller
         joining the run: nobody else holds the answer a node restarted with it would need); then it
         goes on as realtime does.
@@ -905,10 +909,10 @@ class ControllerSession:
 
     def _still_waiting(self, inp: Inputs, what: str) -> Decision:
         """
-        Lockstep, step ``inp.k`` waited ``measurement_timeout`` for ``what``.
+        Keep waiting for ``what`` after step ``inp.k`` waited ``measurement_timeout`` (lockstep).
 
-        It goes on waiting (a lockstep run computes the same numbers on any machine, only slower;
-        no wall-clock timeout decides anything); said once per step and input.
+        A lockstep run goes on waiting (it computes the same numbers on any machine, only slower;
+        no wall-clock timeout decides anything); this is said once per step and input.
         """
         if self._waiting_said != (what, inp.k):
             self._waiting_said = (what, inp.k)
@@ -919,7 +923,7 @@ class ControllerSession:
         return Decision(remind=True)
 
     def _solve(self, inp: Inputs, age: dict) -> Decision:
-        """Return the tracking step proper: ``ControllerCore.step`` with the J and K in use."""
+        """Run the tracking step proper: ``ControllerCore.step`` with the J and K in use."""
         k, jm = inp.k, inp.joints
         K = self._K()
         t0 = time.perf_counter()
@@ -954,11 +958,11 @@ class ControllerSession:
 
     def stale(self, k: int, silent: float, now: float, why: str = '') -> StepStatus:
         """
-        No measurement for ``silent`` [s] > ``measurement_timeout``.
+        Stop commanding: no measurement came for ``silent`` [s] > ``measurement_timeout``.
 
-        Stop commanding (HELD_STALE, phase hold). The status is of step ``k``, the one waited for:
-        the answer to step k-1 stays the last word on its stamp (a bag reader keeps the last status
-        of a stamp). Lockstep leaves the controller's state as it is (the step is answered when it
+        Returns the status (HELD_STALE, phase hold) of step ``k``, the one waited for: the answer
+        to step k-1 stays the last word on its stamp (a bag reader keeps the last status of a
+        stamp). Lockstep leaves the controller's state as it is (the step is answered when it
         comes, as on a fast machine); realtime holds (``dy_prev`` = 0). ``why``: what the plant
         says is missing (a real robot's stale sensors), named.
         """

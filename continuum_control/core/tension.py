@@ -191,18 +191,18 @@ class TensionFilter:
 
     def predict(self, e: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """
-        Return the present tensions at positions ``e`` (n,) [m].
+        Return the present tensions at positions ``e`` (n,) [m]: the estimate and its variance.
 
-        (estimate (n,) [N], its variance (n,) [N^2], the model misfit included).
+        The estimate is (n,) [N], its variance (n,) [N^2], the model misfit included.
         """
         phi = self._phi(e)
         return self.theta @ phi, self.R * float(phi @ self.Pn @ phi) + self.misfit
 
     def step_variance(self, du: np.ndarray) -> np.ndarray:
         """
-        Variance (n,) [N^2] of the predicted change ``K du`` for an increment ``du``.
+        Return the variance (n,) [N^2] of the predicted change ``K du`` for an increment ``du``.
 
-        (n,) [m] (the stiffness's uncertainty).
+        ``du`` is (n,) [m]; the variance is the stiffness's uncertainty.
         """
         v = np.asarray(du, dtype=float) / self.scale
         return self.R * float(v @ self.Pn[1:, 1:] @ v)

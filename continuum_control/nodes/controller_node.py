@@ -192,12 +192,12 @@ class ControllerNode(Node):
         )
 
     def _measured(self, k: int, value):
-        """Return a measurement part in order: the measurements are not stale."""
+        """Take a measurement part that came in order: the measurements are not stale."""
         self.last_meas_time = time.monotonic()
         return value
 
     def _take_tip(self, k: int, x):
-        """Return a tip in order; a re-published one is answered again from the cache."""
+        """Take a tip that came in order; a re-published one is answered again from the cache."""
         self.last_tip_time = time.monotonic()
         self._measured(k, x)
         if self.stale:
@@ -221,10 +221,10 @@ class ControllerNode(Node):
 
     def _take_estimate(self, k: int, st) -> None:
         """
-        Return an estimator status of this run.
+        Take an estimator status of this run.
 
-        Gated by the session (a refused J / K is counted; a good status of the step stands), the
-        latched inputs dropped; lockstep joined, realtime taken at once.
+        The session gates it (a refused J / K is counted; a good status of the step stands) and the
+        latched inputs are dropped; lockstep it is joined, realtime taken at once.
         """
         gated, refused, log = self.session.gate_estimate(k, st)
         log_lines(self.get_logger(), log)
@@ -244,7 +244,7 @@ class ControllerNode(Node):
 
     def _probe_report(self) -> tuple | None:
         """
-        (sigma_tau, deadband) of the estimator's latched report.
+        Return (sigma_tau, deadband) of the estimator's latched report.
 
         None: no report; None each when not in it, or malformed: dropped, named.
         """
@@ -281,10 +281,9 @@ class ControllerNode(Node):
 
     def _next_step(self) -> int | None:
         """
-        Return the step to answer: lockstep the oldest complete one.
+        Return the step to answer: lockstep the oldest complete one, realtime the newest.
 
-        Realtime the newest (the older ones skipped); steps the tracker did not see get their tip
-        OCCLUDED first.
+        Realtime skips the older ones; steps the tracker did not see get their tip OCCLUDED first.
         """
         if self.session.tracker_lost(time.monotonic() - self.last_tip_time):
             self.join.fill('tip', OCCLUDED, where='joint_states')
@@ -298,11 +297,10 @@ class ControllerNode(Node):
 
     def _pause(self, k: int, st) -> None:
         """
-        Lockstep, the operator holds step k.
+        Publish the status of step k, which the operator holds (lockstep), on the run state only.
 
-        Its status (if any) on the run state only (``controller/phase``); ``controller/status`` is
-        the step's answer, which the estimator pairs, and comes once the operator lets the run go
-        on.
+        The status (if any) goes on ``controller/phase`` only; ``controller/status`` is the step's
+        answer, which the estimator pairs, and comes once the operator lets the run go on.
         """
         if st is None:
             return
@@ -315,8 +313,8 @@ class ControllerNode(Node):
         """
         Publish the session's answer to step k.
 
-        Status (also on ``controller/phase`` when due), then the command if any; forget the inputs
-        up to k.
+        Its status goes out first (also on ``controller/phase`` when due), then the command if any;
+        the inputs up to k are forgotten.
         """
         st = d.status
         self.last_status = st
@@ -339,10 +337,9 @@ class ControllerNode(Node):
 
     def _phase(self, st: protocol.ControllerStatus, status) -> None:
         """
-        Publish the status message ``status``.
+        Publish ``status`` (the message of ``st``) on ``controller/phase`` when it is due.
 
-        (of ``st``) on ``controller/phase`` when the run state changed, or :data:`PHASE_PERIOD`
-        after the last one.
+        It is due when the run state changed, or :data:`PHASE_PERIOD` after the last one.
         """
         key = (st.code if st.code in _RUN_CODES else st.phase, st.track_start)
         now = time.monotonic()

@@ -191,12 +191,13 @@ class EstimatorNode(Node):
 
     def _resume(self) -> None:
         """
-        ``state_file`` (start-up only, outside the table; the bringup sets it).
+        Declare ``state_file`` and continue from the state saved there, if any.
 
-        Save the session after every step answered; a restarted estimator continues from the state
-        there (J, K, their covariances, the probe's noise, delay and band, the tracking start) and
-        publishes its latched J and K at once, so that a controller restarted with it finds them
-        (issue 22 item 8).
+        ``state_file`` is start-up only, outside the table; the bringup sets it. The session is
+        saved after every step answered; a restarted estimator continues from the state there (J,
+        K, their covariances, the probe's noise, delay and band, the tracking start) and publishes
+        its latched J and K at once, so that a controller restarted with it finds them (issue 22
+        item 8).
         """
         self.state = NodeStateFile(self, self.cfg, 'the estimator state',
                                    'a restarted estimator keeps its J and K')
@@ -256,10 +257,11 @@ class EstimatorNode(Node):
 
     def _report_probe(self, sigma_tau, deadband) -> None:
         """
-        Put the probe's tension noise (n,) [N] and dead band (n,) [m].
+        Put the probe's tension noise and dead band in this node's latched report.
 
-        (those known) in this node's latched report (``wire.PROBE_REPORT_KEYS``): a controller that
-        joins the run later takes them from it (its statuses stay as they were).
+        The tension noise is (n,) [N] and the dead band (n,) [m], those known, under the keys
+        ``wire.PROBE_REPORT_KEYS``. A controller that joins the run later takes them from it (its
+        statuses stay as they were).
         """
         keys = wire.probe_report_values(sigma_tau, deadband)
         if keys != self.probe_keys:
@@ -281,9 +283,9 @@ class EstimatorNode(Node):
         """
         Return the inputs (``nodes/inputs.py``).
 
-        Dropped when they do not parse or a gate refuses them (counted; a step waits for its
-        inputs, it is not answered held); lockstep, the ones only too far ahead of the stamp order
-        are held (:meth:`_hold`) and fed again by :meth:`_catch_up`.
+        They are dropped when they do not parse or a gate refuses them (counted; a step waits for
+        its inputs, it is not answered held); lockstep, the ones only too far ahead of the stamp
+        order are held (:meth:`_hold`) and fed again by :meth:`_catch_up`.
         """
         m, n, b = self.m, self.n, lambda: self.bounds
         return (
@@ -309,7 +311,7 @@ class EstimatorNode(Node):
         )
 
     def _take_tip(self, k: int, x: np.ndarray) -> np.ndarray | None:
-        """Return a tip in order; a re-published measurement re-publishes the cached status."""
+        """Take a tip in order; a re-published measurement re-publishes the cached status."""
         if k == self.last_k and self.cached is not None:
             self.pub_status.publish(self.cached)  # a re-published measurement
             return None
@@ -317,11 +319,11 @@ class EstimatorNode(Node):
 
     def _too_late(self, topic: str, k: int) -> None:
         """
-        Input ``k`` of the pair (k, k+1) came after step k+1 was answered without it.
+        Drop input ``k`` of the pair (k, k+1) that came after step k+1 was answered without it.
 
-        (a newer measurement came first, or a resync): dropped. In the probe (no model, or not
-        tracking: step k+1 would have made no update with it) it is harmless: one debug line, not
-        counted (module docstring, "Late inputs").
+        It came late because a newer measurement came first, or after a resync. In the probe (no
+        model, or not tracking: step k+1 would have made no update with it) it is harmless: one
+        debug line, not counted (module docstring, "Late inputs").
         """
         if k in self.paired:   # the controller re-sent the answer this step used
             return
@@ -334,9 +336,9 @@ class EstimatorNode(Node):
 
     def _take_status(self, k: int, st):
         """
-        Return a controller status of this run: gated (:meth:`_gate_model`), taken by the session.
+        Gate a controller status of this run (:meth:`_gate_model`) and give it to the session.
 
-        Lockstep joined (realtime: only taken).
+        Lockstep, it is also joined (realtime: only taken).
         """
         st = self._gate_model(st)
         if st is None:
@@ -353,7 +355,7 @@ class EstimatorNode(Node):
 
     def _gate_model(self, st):
         """
-        ``st`` without its J0 / K0 (and J / K) when they fail the gates (counted).
+        Return ``st`` without its J0 / K0 (and J / K) when they fail the gates (counted).
 
         None when a good status of this step is there already (it stands).
         """
@@ -375,11 +377,11 @@ class EstimatorNode(Node):
     # ------------------------------------------------------------------ lost steps
     def _hold(self, topic: str, k: int, value, why: str) -> bool:
         """
-        Lockstep: keep input ``k`` that is too far ahead of the stamp order.
+        Lockstep: hold input ``k`` that is too far ahead of the stamp order, for :meth:`_catch_up`.
 
-        (``why``) for :meth:`_catch_up`, the newest :data:`HOLD_STEPS` steps (older ones are
-        dropped, counted). A second one of a held step and topic is a re-published measurement (the
-        first stands) or, with other values, dropped like any such one.
+        ``why``: the reason it is ahead. The newest :data:`HOLD_STEPS` steps are held (older ones
+        are dropped, counted). A second one of a held step and topic is a re-published measurement
+        (the first stands) or, with other values, dropped like any such one.
         """
         if self.realtime:
             return False
@@ -472,13 +474,13 @@ class EstimatorNode(Node):
 
     def _pair_lost(self, k: int, backlog: int) -> bool:
         """
-        Lockstep: the command / controller status of step k-1 cannot come any more.
+        Return True when the command / controller status of step k-1 cannot come any more.
 
-        One of a later step came (each topic is delivered in order), or ``backlog`` complete
-        measurements wait (a reader queue's depth: what is older may have overflowed). Not merely a
-        newer measurement: the plant's and the controller's writers arrive in either order, and
-        moving on then would make the run depend on the machine's speed (the free-running probe
-        outruns a slow estimator).
+        Lockstep, that is when one of a later step came (each topic is delivered in order), or
+        ``backlog`` complete measurements wait (a reader queue's depth: what is older may have
+        overflowed). Not merely a newer measurement: the plant's and the controller's writers
+        arrive in either order, and moving on then would make the run depend on the machine's speed
+        (the free-running probe outruns a slow estimator).
         """
         if backlog >= PAIR_BACKLOG:
             return True
@@ -494,7 +496,7 @@ class EstimatorNode(Node):
 
     def _diagnose(self) -> tuple[Level, str, dict]:
         """
-        ``/diagnostics``: OK while it updates or skips.
+        Return the ``/diagnostics`` status: OK while it updates or skips.
 
         WARN while it waits for a J or rejects pairs, STALE without a step for
         ``measurement_timeout``.
@@ -542,7 +544,7 @@ class EstimatorNode(Node):
         """
         Return whether to publish ``M`` on its latched topic at step ``k``.
 
-        When it differs from the one ``sent`` (step, matrix) last and that was at least
+        It is due when it differs from the one ``sent`` (step, matrix) last and that was at least
         ``matrix_period`` of simulated time ago (or at a later step: a new run). So the latched
         topic is at most that stale, and a J that stops changing is published once the period is
         over.
@@ -556,9 +558,9 @@ class EstimatorNode(Node):
 
     def _rejected(self) -> dict:
         """
-        ``rejected`` / ``rejected_last`` of the status.
+        Return ``rejected`` / ``rejected_last`` of the status.
 
-        The inputs the gates dropped and the model's own refused updates.
+        They count the inputs the gates dropped and the model's own refused updates.
         """
         rej = self.guard.rejections   # the model counts into the same (_reset_state)
         if not rej.total:

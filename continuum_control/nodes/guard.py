@@ -155,10 +155,10 @@ class BadInputGuard:
 
 def log_lines(logger: Any, lines) -> None:
     """
-    Log ``(level, text)`` pairs.
+    Log the core's ``(level, text)`` pairs on an rclpy ``logger``.
 
-    (``'error'``, ``'warning'``, else info) of the core on an rclpy ``logger`` (one call site per
-    severity, as rclpy requires).
+    A level is ``'error'``, ``'warning'``, else info; there is one call site per severity, as rclpy
+    requires.
     """
     for level, text in lines:
         if level == 'error':

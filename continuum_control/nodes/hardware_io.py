@@ -139,7 +139,7 @@ class HardwareIO:
         """
         Return what the start still waits for.
 
-        Sensors that never sent, a command topic nobody takes.
+        Those are sensors that never sent and a command topic nobody takes.
         """
         out = [f'{name} on {self.topics.get(name, name)} (never came)'
                for name, ok in self.plant.ready().items() if not ok]
@@ -154,10 +154,10 @@ class HardwareIO:
 
     def stale(self, k: int) -> bool:
         """
-        Return the measurement of step ``k`` cannot go out (a sensor older than ``max_age``).
+        Return True when the measurement of step ``k`` cannot go out (a sensor is too old).
 
-        Counted and said (rate-limited) by the guard. (Only the tracker stale: see
-        :attr:`HardwarePlant.tracker_only`, the joint states go out alone.)
+        Too old: older than ``max_age``. Counted and said (rate-limited) by the guard. (Only the
+        tracker stale: see :attr:`HardwarePlant.tracker_only`, the joint states go out alone.)
         """
         if not self.plant.stale:
             return False

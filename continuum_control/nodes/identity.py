@@ -71,7 +71,8 @@ def layout_text(values: Mapping[str, Any]) -> str:
     """
     Return the layout of a report's (or a config's) values, for a message.
 
-    ``task_space = spatial, 5 actuators, tendon_angles (0, 90, 180, 270)`` (what it has of them).
+    For example ``task_space = spatial, 5 actuators, tendon_angles (0, 90, 180, 270)`` (what it has
+    of them).
     """
     parts = []
     if 'task_space' in values:
@@ -86,10 +87,10 @@ def layout_text(values: Mapping[str, Any]) -> str:
 
 def layout_problem(ours: Mapping[str, Any], theirs: Mapping[str, Any]) -> str | None:
     """
-    Why a peer's reported values ``theirs`` describe another robot than ``ours``.
+    Return why a peer's reported values ``theirs`` describe another robot than ``ours``.
 
-    (None: the same, as far as both have the layout parameters): another ``task_space``, another
-    number of actuators (``tau0``'s length) or other ``tendon_angles``.
+    None: the same, as far as both have the layout parameters. Another robot has another
+    ``task_space``, another number of actuators (``tau0``'s length) or other ``tendon_angles``.
     """
     def get(values, name):
         v = values.get(name)
@@ -322,18 +323,18 @@ class NodeIdentity:
         """
         Lockstep: go on from measurement ``k`` (``values``: topic -> its value).
 
-        The steps before it since the newest being lost (``core.StampOrder.resync``).
+        The steps before it since the newest are lost (``core.StampOrder.resync``).
         """
         self.order.resync(k, values)
 
     def per_step_ok(self, topic: str, k: int, value: Any,
                     hold: Callable[[str, int, Any, str], bool] | None = None) -> bool:
         """
-        Whether ``value`` for step ``k`` on a per-step topic that is not a measurement.
+        Return whether ``value`` for step ``k`` on a per-step topic is plausible.
 
-        (reference, command) is plausible: not out of order, not the same step with other values,
-        and (lockstep) not for a step after the next one measured (``hold``: as for
-        :meth:`measurement_ok`, offered such a one).
+        The topic is one that is not a measurement (reference, command). Plausible: not out of
+        order, not the same step with other values, and (lockstep) not for a step after the next
+        one measured (``hold``: as for :meth:`measurement_ok`, offered such a one).
         """
         newest = self.order.step
         if self.order.expected is not None:
@@ -353,12 +354,13 @@ class NodeIdentity:
     def status_ok(self, topic: str, owner: str, st: Any, last: int,
                   extra: str | None = None, track_start: int | None = None) -> bool:
         """
-        Whether the parsed status ``st``.
+        Return whether the parsed status ``st`` of ``owner`` on ``topic`` is trusted.
 
-        (``run_id``, ``instance``, ``step``) of ``owner`` on ``topic`` is trusted: this run, the
-        owner's instance, a step near what was measured (``last`` -1: not behind anything);
-        ``extra``: a further reason of the caller; a ``controller/status`` or ``controller/phase``
-        also :func:`core.controller_status_problem` (``track_start``: the node's). Else dropped.
+        ``st`` carries ``run_id``, ``instance`` and ``step``. Trusted: this run, the owner's
+        instance, a step near what was measured (``last`` -1: not behind anything); ``extra``: a
+        further reason of the caller; a ``controller/status`` or ``controller/phase`` is also
+        checked by :func:`core.controller_status_problem` (``track_start``: the node's). Else it is
+        dropped.
         """
         self.tick()
         why = (self.ids.status_problem(owner, st.run_id, st.instance)

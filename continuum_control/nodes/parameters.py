@@ -152,10 +152,10 @@ def _kind_hint(p: Param, value: Any) -> str:
 
 def _start_values(node: Node, table: Sequence[Param]) -> dict[str, Any]:
     """
-    Return the values given to the node at start.
+    Return the values given to the node at start for the table's parameters.
 
-    (``--params-file``, ``-p``, the constructor's ``parameter_overrides``) for the table's
-    parameters, before any is declared.
+    They come from ``--params-file``, ``-p`` and the constructor's ``parameter_overrides``, and are
+    read before any parameter is declared.
 
     rclpy has no public way to read these: ``Node`` keeps them in the private
     ``_parameter_overrides`` and applies them inside ``declare_parameter`` only, after the

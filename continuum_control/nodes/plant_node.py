@@ -229,16 +229,16 @@ class PlantNode(Node):
 
     def _sensor_keys(self) -> dict[str, str]:
         """
-        Return a real robot's stale sensors, named on the report.
+        Return the report keys naming a real robot's stale sensors; none while all are fresh.
 
-        (the controller's HELD_STALE says them); nothing while all are fresh.
+        The controller's HELD_STALE says them.
         """
         names = self.plant.stale_names() if self.hw is not None else ''
         return {STALE_KEY: names} if names else {}
 
     def _diagnose(self) -> tuple[Level, str, dict]:
         """
-        ``/diagnostics``: STALE before measurement 0 (what it waits for).
+        Return the ``/diagnostics`` status: STALE before measurement 0 (what it waits for).
 
         WARN while a real robot's sensor is stale, OK otherwise.
         """
@@ -260,7 +260,7 @@ class PlantNode(Node):
     # ------------------------------------------------------------------ start
     def _resume(self) -> None:
         """
-        ``state_file``: continue from the saved state when there is one.
+        Declare ``state_file`` and continue from the saved state when there is one.
 
         Sets ``self.k``, ``self.plant``, ``self.meas`` and ``self.start_step``.
         """
@@ -334,7 +334,7 @@ class PlantNode(Node):
         return out
 
     def _connected(self) -> bool:
-        """Return the controller side is there and every pair of the start gate is matched."""
+        """Return whether the controller side is there and every start-gate pair is matched."""
         if self.sub_cmd.get_publisher_count() < 1:
             return False
         for name in REQUIRED:
@@ -472,9 +472,9 @@ class PlantNode(Node):
 
     def _gate(self, dy: np.ndarray, y: np.ndarray) -> np.ndarray | None:
         """
-        Return the command gate for ``dy`` (n,) [m] from the positions ``y`` (n,) [m].
+        Pass ``dy`` (n,) [m] from the positions ``y`` (n,) [m] through the command gate.
 
-        ``dy`` when it passes, None when refused (counted, warned).
+        Returns ``dy`` when it passes, None when refused (counted, warned).
         """
         try:
             return gates.check_command(dy, y, self.step_max, self.y_min, self.y_max)
@@ -487,7 +487,7 @@ class PlantNode(Node):
         """
         Handle the controller's run state (``controller/phase``).
 
-        When it says the path is done (for this step or a later one): stop re-publishing. Only the
+        When it says the path is done (for this step or a later one), stop re-publishing. Only the
         code is read; anything unreadable is ignored.
         """
         if self.run_done or not self.started:
@@ -516,7 +516,7 @@ class PlantNode(Node):
 
     def _on_watch(self) -> None:
         """
-        lockstep: re-publish the measurement nobody answered for measurement_timeout.
+        Lockstep: re-publish the measurement nobody answered for ``measurement_timeout``.
 
         Not once the run is done.
         """
@@ -548,9 +548,9 @@ class PlantNode(Node):
 
     def _realtime_increment(self) -> np.ndarray:
         """
-        realtime: the newest command as the increment of this tick.
+        Return the newest command as the increment of this tick (realtime).
 
-        (zero when none came or it was refused): to its target when it came late
+        It is zero when none came or it was refused. A command that came late goes to its target
         (``core/actuation.py``), checked by the command gate at the positions it answered.
         """
         if self.pending is None:

@@ -102,10 +102,10 @@ COL_LABEL = ','.join(ACTUATOR_NAMES)
 
 def label(names: Sequence[str]) -> str:
     """
-    Return a matrix dimension's label.
+    Return a matrix dimension's label: its comma-joined names.
 
-    The comma-joined names (``cfg.task_names`` for the rows of J, ``cfg.actuator_names`` for its
-    columns and for K).
+    The names are ``cfg.task_names`` for the rows of J, ``cfg.actuator_names`` for its columns and
+    for K.
     """
     return ','.join(names)
 
@@ -116,11 +116,11 @@ def label(names: Sequence[str]) -> str:
 
 def publisher(node: Any, name: str):
     """
-    Return a publisher on a table topic.
+    Return a publisher on a table topic without the default QoS event handlers.
 
-    (type and QoS from the table) without the default QoS event handlers: each handler is one more
-    waitable that the Python executor walks on every wake-up, and every endpoint of the graph takes
-    its QoS from the same table.
+    Its type and QoS come from the table. Each handler is one more waitable that the Python
+    executor walks on every wake-up, and every endpoint of the graph takes its QoS from the same
+    table.
     """
     return table_publisher(node, name,
                            event_callbacks=PublisherEventCallbacks(use_default_callbacks=False))
@@ -130,7 +130,7 @@ def subscription(node: Any, name: str, callback):
     """
     Return a subscription to a table topic, like :func:`publisher`.
 
-    No default event handlers.
+    It has no default event handlers.
     """
     return table_subscription(
         node, name, callback,
@@ -143,9 +143,10 @@ def subscription(node: Any, name: str, callback):
 
 def status_values(msg: Any, name: str | None = None) -> dict[str, str]:
     """
-    Return the key/values of the first status of a ``DiagnosticArray``.
+    Return the key/values of a ``DiagnosticArray``'s first status as a dict of strings.
 
-    (or the one called ``name``) as a dict of strings. :class:`ProtocolError` when there is none.
+    With ``name``, those of the status called ``name``. Raises :class:`ProtocolError` when there is
+    none.
     """
     statuses = list(getattr(msg, 'status', None) or [])
     if not statuses:
@@ -213,8 +214,8 @@ def command_msg(stamp: Time, dy: Sequence[float], names: Sequence[str] | None = 
     """
     Return the controller's command.
 
-    Increment dy (n,) [m] in ``position`` (named as :func:`joint_state_msg`), stamped with the
-    measurement it answers.
+    It carries the increment dy (n,) [m] in ``position`` (named as :func:`joint_state_msg`),
+    stamped with the measurement it answers.
     """
     return joint_state_msg(stamp, dy, names=names)
 
@@ -257,7 +258,8 @@ def parse_command(msg: Any, n: int = len(ACTUATOR_NAMES), topic: str = 'command'
     """
     Return dy (n,) [m] from a command ``JointState``.
 
-    The n actuators' names, :func:`robot.actuator_names`, in any order, or none: positional.
+    Its names are the n actuators' names, :func:`robot.actuator_names`, in any order, or none:
+    positional.
 
     Raises :class:`BadInput` (NaN / inf / wrong size / wrong names) naming ``topic``.
     """
@@ -270,8 +272,8 @@ class JointMeasurement:
     """
     The actuator part of measurement k.
 
-    Y (n,) [m], velocity (n,) [m/s] (increment applied in the step that led here / dt), tau (n,)
-    [N].
+    Its y (n,) [m], velocity (n,) [m/s] (increment applied in the step that led here / dt) and tau
+    (n,) [N].
     """
 
     ns: int
@@ -285,7 +287,7 @@ def parse_joint_states(msg: Any, n: int = len(ACTUATOR_NAMES), topic: str = 'joi
     """
     Return the actuator measurement from a plant ``JointState``.
 
-    Position, velocity, effort all n finite values; names as :func:`parse_command`. Raises
+    Position, velocity and effort are each n finite values; names as :func:`parse_command`. Raises
     :class:`BadInput` naming ``topic``.
     """
     order = _order(msg.name, _names(n), topic)
@@ -322,10 +324,11 @@ def parse_point(msg: Any, topic: str, m: int = 2, frame: str | None = None) -> n
     """
     Return the task coordinates of a task ``PointStamped``.
 
-    M = 2 (planar) ``[x_lat, x_ax]`` = (x, z) [m], its y checked finite and dropped (as
-    ``robot.from_xyz``); m = 3 (spatial) ``[x, y, z]`` [m]. :class:`BadInput` naming ``topic`` when
-    not finite; ``frame`` given (not empty) and its ``frame_id`` another: ``gates.Implausible``
-    (gate ``frame``: refused and counted as a stranger's point, its step not marked bad).
+    With m = 2 (planar), ``[x_lat, x_ax]`` = (x, z) [m], its y checked finite and dropped (as
+    ``robot.from_xyz``); with m = 3 (spatial), ``[x, y, z]`` [m]. :class:`BadInput` naming
+    ``topic`` when not finite; ``frame`` given (not empty) and its ``frame_id`` another:
+    ``gates.Implausible`` (gate ``frame``: refused and counted as a stranger's point, its step not
+    marked bad).
     """
     if frame and msg.header.frame_id != frame:
         raise Implausible('frame', f'{topic} in frame {str(msg.header.frame_id)[:40]!r}, not '
@@ -376,9 +379,9 @@ def fill_path(msg: Path, stamp: Time, points: np.ndarray) -> Path:
 
 def task_points_3d(points: np.ndarray, task_space: str = robot.PLANAR) -> np.ndarray:
     """
-    Task points (N, m) -> (N, 3) as the topics draw them: planar [x_lat, x_ax] -> [x, 0, z].
+    Return task points (N, m) as (N, 3), as the topics draw them.
 
-    Spatial (N, 3) as they are.
+    Planar [x_lat, x_ax] -> [x, 0, z]; spatial (N, 3) as they are.
     """
     if task_space == robot.SPATIAL:
         return np.asarray(points, dtype=float).reshape(-1, 3).copy()
@@ -417,7 +420,7 @@ def parse_matrix(msg: Any, shape: tuple[int, int], topic: str) -> np.ndarray:
     """
     Return the matrix of a ``Float64MultiArray`` with the wanted ``shape``.
 
-    :class:`BadInput` naming ``topic`` when the layout, size or values are wrong.
+    Raises :class:`BadInput` naming ``topic`` when the layout, size or values are wrong.
     """
     dims = list(msg.layout.dim)
     if len(dims) == 2 and (int(dims[0].size), int(dims[1].size)) != tuple(shape):
@@ -482,7 +485,7 @@ class ControllerStatus(wire.ControllerStatus):
         """
         Return the status message.
 
-        M task coordinates, n actuators: the sizes of its placeholders.
+        ``m`` task coordinates, ``n`` actuators: the sizes of its placeholders.
         """
         return diagnostic_msg(stamp, CONTROLLER_STATUS_NAME, self.wire_level, self.reason,
                               self.values(m, n))
@@ -493,7 +496,7 @@ def parse_controller_status(msg: Any, m: int = len(TASK_NAMES), n: int = len(ACT
     """
     Read a ``controller/status`` (:func:`wire.parse_controller_values`).
 
-    :class:`ProtocolError` naming ``topic`` when a key is missing or malformed.
+    Raises :class:`ProtocolError` naming ``topic`` when a key is missing or malformed.
     """
     vals = status_values(msg, CONTROLLER_STATUS_NAME)
     return wire.parse_controller_values(vals, ns=ns_of(msg),
@@ -505,7 +508,7 @@ def track_start_of(msg: Any, topic: str = 'status') -> int | None:
     """
     Return the ``track_start`` key of a ``controller/status`` or ``jacobian_estimator/status``.
 
-    (None when absent: not known yet); :class:`ProtocolError` when malformed.
+    None when absent (not known yet); :class:`ProtocolError` when malformed.
     """
     return wire.optional_step(status_values(msg), 'track_start', topic)
 

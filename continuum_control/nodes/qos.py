@@ -15,7 +15,7 @@
 """
 QoS profiles, publishers and subscriptions of the topic table.
 
-(:mod:`continuum_control.topics`: names, message types, QoS kinds); ``qos_for`` and
+The table is :mod:`continuum_control.topics` (names, message types, QoS kinds); ``qos_for`` and
 ``message_class`` live in :mod:`continuum_control.rosmsg` (re-exported here).
 """
 from __future__ import annotations
@@ -48,7 +48,8 @@ def table_topic(name: str) -> topic_table.Topic:
     """
     Return the table entry of a topic, by its table name (``tip``) or a resolved name.
 
-    (``/tip``, ``/ns/tip``: the longest table name that is a suffix of it); see ``topics.entry``.
+    A resolved name (``/tip``, ``/ns/tip``) gives the longest table name that is a suffix of it;
+    see ``topics.entry``.
     """
     t = topic_table.entry(name)
     if t is None:
@@ -84,9 +85,9 @@ def drop_default_event_handlers(node: Node, publisher: Any) -> None:
     """
     Remove the default QoS event handlers rclpy gave a publisher it created itself.
 
-    (the node's ``/parameter_events``): like the table endpoints (``protocol.publisher``), no
-    endpoint of the nodes has them, each being one more waitable the executor walks on every
-    wake-up.
+    That publisher is the node's ``/parameter_events``. Like the table endpoints
+    (``protocol.publisher``), no endpoint of the nodes has them, each being one more waitable the
+    executor walks on every wake-up.
     """
     handlers = list(getattr(publisher, 'event_handlers', None) or [])
     for h in handlers:

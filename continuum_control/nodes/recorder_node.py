@@ -123,10 +123,9 @@ CLOCK_WATCH_PERIOD = 1.0
 
 def _stamp_ns(data: bytes) -> int | None:
     """
-    Return the first ``builtin_interfaces/Time`` of a CDR message [ns].
+    Return the first ``builtin_interfaces/Time`` of a CDR message [ns], None if too short.
 
-    (``/clock``'s time, a ``header.stamp``: right after the 4-byte encapsulation header), None if
-    too short.
+    That is ``/clock``'s time or a ``header.stamp``, right after the 4-byte encapsulation header.
     """
     if len(data) < 12:
         return None
@@ -306,10 +305,10 @@ class RecorderNode(Node):
 
     def _setup_clock_gate(self, steady: 'Clock') -> None:
         """
-        ``/clock`` and ``tip`` both recorded.
+        With ``/clock`` and ``tip`` both recorded, keep only the run's own ticks.
 
-        Keep only the run's own ticks (:class:`continuum_control.bag.clockgate.ClockGate`) and name
-        every other publisher on ``/clock`` (checked every :data:`CLOCK_WATCH_PERIOD` s).
+        The gate is a :class:`continuum_control.bag.clockgate.ClockGate`; every other publisher on
+        ``/clock`` is named (checked every :data:`CLOCK_WATCH_PERIOD` s).
         """
         self._clock_topic = self.resolve_topic_name('/clock')
         self._tip_topic = self.resolve_topic_name('tip')
@@ -421,9 +420,9 @@ class RecorderNode(Node):
 
     def _on_lost(self, topic: str, info: Any) -> None:
         """
-        DDS says messages on ``topic`` were lost before we took them.
+        Count messages on ``topic`` that DDS says were lost before we took them.
 
-        Count them, into ``custom_data[LOST_KEY]`` (written at the next commit).
+        They are counted into ``custom_data[LOST_KEY]`` (written at the next commit).
         """
         n = int(getattr(info, 'total_count_change', 0) or 0)
         if n <= 0:
@@ -466,7 +465,7 @@ class RecorderNode(Node):
 
     def _on_message(self, topic: str, msgtype: str, data: bytes, info: Any) -> None:
         """
-        One message into the bag.
+        Put one message into the bag.
 
         A Ctrl-C meanwhile is raised once it is in (:func:`uninterrupted`: an MCAP record cut in
         the middle would corrupt the chunk).
@@ -626,10 +625,9 @@ class RecorderNode(Node):
 
     def _drain(self) -> None:
         """
-        Before the bag closes.
+        Before the bag closes, put into it what DDS delivered but the executor has not handed over.
 
-        What DDS delivered but the executor did not hand over yet (a Ctrl-C mid-run stops the spin
-        with messages waiting), into the bag.
+        A Ctrl-C mid-run stops the spin with messages waiting.
         """
         for topic, sub in list(self._subs.items()):
             msgtype, cls = self._sub_types.get(topic, (None, None))

@@ -15,7 +15,7 @@
 """
 A node's main: init, build, spin until Ctrl-C / SIGTERM / shutdown, clean up once.
 
-Exit code 2 for a bad configuration, :class:`FatalNodeError`'s code for a fatal error.
+It exits with code 2 for a bad configuration, :class:`FatalNodeError`'s code for a fatal error.
 
 A node started by a supervisor (the bringup) does not outlive it: the supervisor names
 itself in the environment (:data:`SUPERVISOR_ENV` = its PID, ``PID:START`` with its start
@@ -71,11 +71,12 @@ def deferred_signals(signals: Sequence[int] = (signal.SIGINT, signal.SIGTERM)):
 
 def _hold_signals_for_exit() -> None:
     """
-    From here on the program stops.
+    Ignore SIGINT/SIGTERM from here on, as the program stops, but exit at once on the third.
 
-    rclpy hands the signal that stopped the node on to Python late (from its signal thread), so a
-    KeyboardInterrupt could otherwise land in the middle of the clean-up or after it: ignore
-    SIGINT/SIGTERM now, but exit at once on the third one (someone insisting on a hung clean-up).
+    From here on the program stops. rclpy hands the signal that stopped the node on to Python late
+    (from its signal thread), so a KeyboardInterrupt could otherwise land in the middle of the
+    clean-up or after it: SIGINT/SIGTERM are ignored now, but the third one exits at once (someone
+    insisting on a hung clean-up).
     """
     if threading.current_thread() is not threading.main_thread():
         return
@@ -111,10 +112,10 @@ HANG_DUMP_AFTER = 25.0
 
 def runqueue_wait(tid: int | None = None) -> float | None:
     """
-    Seconds thread ``tid``.
+    Return the seconds thread ``tid`` has spent runnable but waiting for a CPU.
 
-    (default the main thread) has spent runnable but waiting for a CPU
-    (``/proc/self/task/TID/schedstat``, field 2), None where there is no such file.
+    ``tid`` defaults to the main thread. The time is field 2 of ``/proc/self/task/TID/schedstat``;
+    None where there is no such file.
     """
     tid = threading.main_thread().native_id if tid is None else tid
     try:
@@ -132,7 +133,8 @@ class _Uninterrupted:
     """
     State of :func:`uninterrupted` (main thread only).
 
-    Nesting depth, and the stop signal that arrived inside (raised when the outermost block ends).
+    It holds the nesting depth and the stop signal that arrived inside (raised when the outermost
+    block ends).
     """
 
     depth = 0
@@ -142,12 +144,13 @@ class _Uninterrupted:
 @contextlib.contextmanager
 def uninterrupted():
     """
-    Yield a block that a stop signal must not cut in the middle.
+    Guard a block that a stop signal must not cut in the middle.
 
-    (one message into the bag: an interrupted MCAP record leaves a chunk whose record lengths no
-    longer match its bytes): the KeyboardInterrupt of a SIGINT/SIGTERM that arrives inside is
-    raised when the block ends. No system call: a counter the handler reads (cheap per message).
-    Outside the main thread it only runs the block (signals are handled there).
+    Such a block is one message into the bag: an interrupted MCAP record leaves a chunk whose
+    record lengths no longer match its bytes. The KeyboardInterrupt of a SIGINT/SIGTERM that
+    arrives inside is raised when the block ends. No system call: a counter the handler reads
+    (cheap per message). Outside the main thread it only runs the block (signals are handled
+    there).
     """
     if threading.current_thread() is not threading.main_thread():
         yield
@@ -164,15 +167,15 @@ def uninterrupted():
 
 def _raise_interrupt(signum: int, _frame: Any) -> None:
     """
-    SIGINT and SIGTERM alike.
+    Handle SIGINT and SIGTERM alike: the Python side of a stop request.
 
-    The Python side of a stop request (a SIGTERM would otherwise only wake rclpy, or kill the
-    process outright before ``rclpy.init``). Noted in :data:`STOP_SIGNALS`: raised inside a
-    pybind11 call (rclpy's ``take_message`` converting its arguments), the KeyboardInterrupt
-    reaches us as a RuntimeError ("Unable to convert call argument"), which is then a shutdown, not
-    a crash. Inside an :func:`uninterrupted` block it is raised when the block ends. Inside a
-    finaliser (``__del__``, run by the garbage collector anywhere) an exception is printed as
-    "Exception ignored" and lost: the signal is sent again a moment later instead.
+    Without it a SIGTERM would only wake rclpy, or kill the process outright before ``rclpy.init``.
+    Noted in :data:`STOP_SIGNALS`: raised inside a pybind11 call (rclpy's ``take_message``
+    converting its arguments), the KeyboardInterrupt reaches us as a RuntimeError ("Unable to
+    convert call argument"), which is then a shutdown, not a crash. Inside an :func:`uninterrupted`
+    block it is raised when the block ends. Inside a finaliser (``__del__``, run by the garbage
+    collector anywhere) an exception is printed as "Exception ignored" and lost: the signal is sent
+    again a moment later instead.
     """
     STOP_SIGNALS.append(signum)
     if _Uninterrupted.depth:
@@ -203,9 +206,9 @@ def _in_finaliser(frame: Any) -> bool:
 
 class ExitGuard:
     """
-    Honour SIGINT/SIGTERM, whatever the main thread does, without ever cutting a normal shutdown.
+    Honour SIGINT/SIGTERM, whatever the main thread does and whatever the load.
 
-    Whatever the load.
+    A normal shutdown is never cut.
 
     ``install()`` (main thread, before ``rclpy.init``: rclpy chains to these handlers)
     makes both signals raise KeyboardInterrupt in the main thread. With ``exit_within``
@@ -294,9 +297,9 @@ class ExitGuard:
     def wait_effective(self, event: threading.Event, limit: float, start: float,
                        wait0: float | None) -> bool:
         """
-        Wait until ``event`` is set (True) or ``limit`` s have passed since ``start``.
+        Wait until ``event`` is set (True) or ``limit`` s have passed since ``start`` (False).
 
-        (monotonic) not counting the main thread's wait for a CPU since then (False).
+        ``start`` is monotonic; the main thread's wait for a CPU since then is not counted.
         """
         while not event.wait(self.poll):
             elapsed = time.monotonic() - start
@@ -433,10 +436,10 @@ ORPHAN_EXIT = 15.0
 
 def process_start_time(pid: int) -> str | None:
     """
-    Return the start time of process ``pid``.
+    Return the start time of process ``pid``, None when there is no such process.
 
-    (clock ticks since boot, field 22 of ``/proc/PID/stat``), None when there is no such process
-    (or no ``/proc``).
+    The time is in clock ticks since boot, field 22 of ``/proc/PID/stat``; None also without
+    ``/proc``.
     """
     try:
         with open(f'/proc/{int(pid)}/stat', 'rb') as f:
@@ -519,28 +522,31 @@ class SupervisorWatch:
         os._exit(1)
 
 
-#: environment variable choosing the executor of :func:`run_node`: ``single`` (default,
-#: ``rclpy.spin``: the SingleThreadedExecutor) or ``events`` (``rclpy.experimental.
-#: EventsExecutor``: the C++ events queue, about a third of the CPU per received message)
+#: environment variable choosing the executor of :func:`run_node`: ``events`` (default,
+#: ``rclpy.experimental.EventsExecutor``: the C++ events queue, about a third of the CPU per
+#: received message of the SingleThreadedExecutor) or ``single`` (``rclpy.spin``'s
+#: SingleThreadedExecutor, the fallback)
 EXECUTOR_ENV = 'CONTINUUM_EXECUTOR'
-EXECUTORS = ('single', 'events')
+EXECUTORS = ('events', 'single')
+#: the executor when :data:`EXECUTOR_ENV` is unset or empty
+DEFAULT_EXECUTOR = 'events'
 
 
 def executor_kind(env: dict | None = None) -> str:
     """
-    Return the executor :data:`EXECUTOR_ENV` names (``single`` when unset or empty).
+    Return the executor :data:`EXECUTOR_ENV` names (:data:`DEFAULT_EXECUTOR` when unset or empty).
 
     A ConfigError for anything else.
     """
     kind = (os.environ if env is None else env).get(EXECUTOR_ENV, '').strip().lower()
     if not kind:
-        return 'single'
+        return DEFAULT_EXECUTOR
     if kind not in EXECUTORS:
         raise ConfigError(f'{EXECUTOR_ENV}={kind!r}: expected one of {", ".join(EXECUTORS)}')
     return kind
 
 
-def make_executor(context, kind: str = 'single'):
+def make_executor(context, kind: str = DEFAULT_EXECUTOR):
     """
     Return the executor :func:`run_node` spins.
 
@@ -614,13 +620,13 @@ def _shutdown_executor(ex) -> None:
             sigint_gc.destroy()
 
 
-def spin_node(node: Node, kind: str = 'single', executor=None) -> None:
+def spin_node(node: Node, kind: str = DEFAULT_EXECUTOR, executor=None) -> None:
     """
     Spin ``node`` until shutdown, on ``executor``.
 
-    Default one of :func:`make_executor`, shut down on return. ``events``: ``spin_once`` in a loop,
-    as the EventsExecutor's ``spin()`` in this rclpy build busy-loops without running callbacks,
-    and does not return after shutdown (nor on SIGTERM).
+    Without ``executor``, on one of :func:`make_executor`, shut down on return. ``events``:
+    ``spin_once`` in a loop, as the EventsExecutor's ``spin()`` in this rclpy build busy-loops
+    without running callbacks, and does not return after shutdown (nor on SIGTERM).
     """
     own = executor is None
     ex = make_executor(node.context, kind) if own else executor

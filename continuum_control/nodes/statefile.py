@@ -15,8 +15,9 @@
 """
 A node's ``state_file`` (start-up only, outside the table; the bringup sets it).
 
-Its state saved after every step (:class:`continuum_control.core.resume.StateFile`), so that a
-restarted process continues the run. The plant and the estimator use it.
+The node's state is saved there after every step
+(:class:`continuum_control.core.resume.StateFile`), so that a restarted process continues the run.
+The plant and the estimator use it.
 """
 from __future__ import annotations
 
@@ -28,11 +29,11 @@ from rcl_interfaces.msg import ParameterDescriptor, ParameterType
 
 class NodeStateFile:
     """
-    ``node``'s ``state_file`` parameter, declared here.
+    ``node``'s ``state_file`` parameter, declared here, and the file it names for ``cfg``.
 
-    (``what``: what is saved; ``why``: what a restart gains, for its description) and the file for
-    ``cfg``; :attr:`file` None when it is '' (off). A failed save is logged (the first and every
-    1000th) and counted in :attr:`errors`; the run goes on.
+    The parameter's description says ``what`` is saved and ``why`` (what a restart gains).
+    :attr:`file` is None when the parameter is '' (off). A failed save is logged (the first and
+    every 1000th) and counted in :attr:`errors`; the run goes on.
     """
 
     def __init__(self, node: Any, cfg: Any, what: str, why: str) -> None:

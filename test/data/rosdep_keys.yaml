@@ -7,6 +7,8 @@
 # to ros-jazzy-<name>, with dashes).
 ros_packages:
   ament_copyright: ament_lint
+  ament_flake8: ament_lint
+  ament_pep257: ament_lint
   ament_index_python: ament_index
   builtin_interfaces: rcl_interfaces
   diagnostic_msgs: common_interfaces

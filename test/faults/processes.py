@@ -13,12 +13,12 @@
 # limitations under the License.
 
 """
-Fault probes of the ``processes`` area.
+Fault probes of the ``processes`` area (issue #9 item 3, and the recorder's share of item 4).
 
-(issue #9 item 3, and the recorder's share of item 4): a bringup killed outright leaves no node
-behind; a node killed under the bringup is restarted and rejoins; a restarted recorder continues
-the same bag; a flood on one topic costs the bag no other message (or the recorder counts what it
-lost); a bag that cannot be written fails the run, and what was written stays readable.
+A bringup killed outright leaves no node behind; a node killed under the bringup is restarted
+and rejoins; a restarted recorder continues the same bag; a flood on one topic costs the bag no
+other message (or the recorder counts what it lost); a bag that cannot be written fails the run,
+and what was written stays readable.
 """
 from __future__ import annotations
 
@@ -111,10 +111,10 @@ class Bringup:
 
     def node_pids(self) -> dict[str, int]:
         """
-        Node name -> PID of the process running it.
+        Return node name -> PID of the process running it.
 
-        The deepest process whose command line names the run's params file and ends the node's
-        command.
+        That process is the deepest one whose command line names the run's params file and ends
+        the node's command.
         """
         out: dict[str, int] = {}
         for pid in _processes_using(str(self.out)):
