@@ -248,3 +248,29 @@ def test_true_tensions_round_trip_and_a_bag_without_them_scores_the_measured(tmp
     assert s.tension_source == 'measured' and s.tip_source == 'true'
     assert s.tension_min == s.measured_tension_min
     assert 'tensions measured (no ground truth)' in scoring.format_table({'older': s})
+
+
+def _lost_of(plant='surrogate', missing=None, custom=None):
+    from types import SimpleNamespace
+
+    info = SimpleNamespace(metadata={'custom_data': custom} if custom is not None else {})
+    log = SimpleNamespace(cfg={'plant': plant}, meta={'missing_steps': missing or {}})
+    return runs.lost_messages(SimpleNamespace(info=info, log=log))
+
+
+def test_lost_messages_names_what_the_bag_lost_and_nothing_else():
+    """Check that a bag's losses are the recorder's DDS count and the plant's every-step gaps."""
+    assert _lost_of() == []
+    # a simulated plant publishes /clock, joint_states and the tip on every step
+    lines = _lost_of(missing={'/clock': [469, 470, 471, 494], 'controller/status': [7]})
+    assert lines == ['the bag is missing steps the plant published: /clock 469-471, 494']
+    # the controller's own gaps (a realtime skip, a restart) are not the bag's loss
+    assert _lost_of(missing={'controller/status': [7], 'command': [7]}) == []
+    # a hardware plant leaves steps out itself (a stale sensor, the tracker lost)
+    assert _lost_of('hardware', missing={'tip': [3, 4], 'joint_states': [3]}) == []
+    # what DDS reported lost is lost, on any table topic, in any namespace
+    lines = _lost_of('hardware', custom={'recorder_lost': '{/ns/tip: 3, /clock: 2}'})
+    assert lines == ['the recorder lost 5 message(s) DDS reported lost: /clock 2, /ns/tip 3']
+    # a foreign topic's losses are not the run's; zero counts and garbage are nothing
+    assert _lost_of(custom={'recorder_lost': '{/other/thing: 4, /tip: 0}'}) == []
+    assert _lost_of(custom={'recorder_lost': '[not, a, mapping'}) == []

@@ -322,7 +322,8 @@ def run_one(cfg: Config, observer: Observer, out: Path, run_name: str, *, record
         _score(res)
         if res.ok and res.lost:   # a gap in the recording is a defect, not a note
             res.ok = False
-            res.reason = 'the bag lost messages: ' + '; '.join(res.lost)
+            res.reason = (f'{res.reason.splitlines()[0] if res.reason else "ended"}, but the '
+                          'bag lost messages: ' + '; '.join(res.lost))
             res.notes[:] = notes
             _keep_result(res)
             _score(res)

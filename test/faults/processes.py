@@ -25,6 +25,7 @@ from __future__ import annotations
 import errno
 import os
 from pathlib import Path
+import re
 import signal
 import stat
 import subprocess
@@ -292,6 +293,8 @@ def sigkill_bringup(tmp_path: Path) -> Outcome:
 
 #: the order the nodes are killed in (one after the other, in one run)
 KILL_ORDER = ('controller', 'trajectory', 'plant', 'jacobian_estimator', 'recorder')
+#: how the bringup ends a run that completed its path but whose bag lost messages
+LOST_DONE = 'circle: FAILED (path complete, but the bag lost messages'
 _SHARED: dict[str, object] = {}
 
 
@@ -351,6 +354,10 @@ def _kill_each_node_run(tmp_path: Path) -> dict:
             mark = _last_step(out) + 20
         res['code'] = b.finish(300)
         res['text'] = b.text
+        # the recorder was down for its restart: the bag lost those steps, and the bringup
+        # fails the run for it (a gap is a defect) once the path is complete
+        res['completed'] = ((res['code'] == 0 and 'circle: done' in b.text)
+                            or (res['code'] == 1 and LOST_DONE in b.text))
         bag = _run_dir(out)
         res['logs'] = {n: (bag / 'logs' / f'{n}.log').read_text(errors='replace')
                        for n in NODES if bag and (bag / 'logs' / f'{n}.log').exists()}
@@ -363,7 +370,8 @@ def _kill_each_node_run(tmp_path: Path) -> dict:
 
 @probe('processes', 'node-exiting-0-early-restarted',
        'a node that exits with code 0 mid-run (the trajectory, stopped by SIGINT after a '
-       'first restart) is restarted too (its 2nd restart) and the run completes with 0',
+       'first restart) is restarted too (its 2nd restart) and the run completes its path (in '
+       'the kill-each run: exit 1 for the steps the bag lost while the recorder restarted)',
        processes=True)
 def exit_0_early(tmp_path: Path) -> Outcome:
     res = _kill_each_node_run(tmp_path)
@@ -374,7 +382,7 @@ def exit_0_early(tmp_path: Path) -> Outcome:
                  if 'trajectory exited with code 0' in ln and 'restarted (2 of' in ln), '')
     code = res.get('code')
     logged = '[bringup] restart 2 of trajectory' in res.get('logs', {}).get('trajectory', '')
-    ok = bool(line) and logged and code == 0 and 'circle: done' in text
+    ok = bool(line) and logged and res.get('completed')
     return check(ok, f'"{line.strip()[:100] or "no restart after exit 0"}"; in its log: '
                  f'{logged}; run ended with code {code}')
 
@@ -386,7 +394,7 @@ def _restart_outcome(tmp_path: Path, name: str) -> Outcome:
     text = res.get('text', '')
     line = next((ln for ln in text.splitlines() if f'{name} exited with code' in ln), '')
     code = res.get('code')
-    done = 'circle: done' in text
+    done = bool(res.get('completed'))
     logged = f'[bringup] restart 1 of {name}' in res.get('logs', {}).get(name, '')
     noted = any(ln.startswith(f'[bringup] circle: {name} exited with code')
                 for ln in text.splitlines())
@@ -396,8 +404,7 @@ def _restart_outcome(tmp_path: Path, name: str) -> Outcome:
         log = res.get('logs', {}).get('plant', '')
         resumed = 'resumed at its step' if 'resuming the run at step' in log else 'from home'
         logged = logged and resumed != 'from home'
-    ok = bool(line) and 'restarted (1 of' in line and code == 0 and done and logged \
-        and noted and scored
+    ok = bool(line) and 'restarted (1 of' in line and done and logged and noted and scored
     verdict = next((ln for ln in text.splitlines()
                     if ln.startswith(('FAILED: ', 'DEGRADED: '))), '')
     return check(ok, f'killed {name}: "{line.strip()[:90]}"; {resumed + ", " if resumed else ""}'
@@ -417,7 +424,8 @@ def _restart_probe(name: str):
 for _name in KILL_ORDER:
     probe('processes', f'sigkill-{_name}-restarted',
           f'{_name} SIGKILLed mid-run under the bringup is restarted (printed, in its log '
-          'and the notes) and the run completes with exit code 0', processes=True)(
+          'and the notes) and the run completes its path (exit 1 only for the steps the bag '
+          'lost while the recorder restarted: a gap fails the run)', processes=True)(
               _restart_probe(_name))
 
 
@@ -541,8 +549,9 @@ def no_traceback_through_kills(tmp_path: Path) -> Outcome:
 @probe('processes', 'deaf-recorder-restarted',
        'a recorder that records nothing while the graph goes on (here: SIGSTOPped '
        'mid-run) is noticed by the bringup (its newest file stops growing for 15 s while '
-       'the steps advance), stopped and restarted into its next file; the run completes '
-       'with 0 and the new file holds the steps after it', processes=True)
+       'the steps advance), stopped and restarted into its next file; the new file holds '
+       'the steps after it, and the run completes its path and fails with exit 1 naming the '
+       'steps the bag lost', processes=True)
 def deaf_recorder_restarted(tmp_path: Path) -> Outcome:
     out = tmp_path / 'out'
     b = Bringup(out, ['--path', 'circle', '--max-steps', '6000'])
@@ -563,7 +572,9 @@ def deaf_recorder_restarted(tmp_path: Path) -> Outcome:
     restarted = 'recorder exited with code' in text and 'restarted (1 of' in text
     bag = _run_dir(out)
     rejoined = bag is not None and _rejoined(out, 'recorder', at)
-    ok = noticed and restarted and code == 0 and rejoined and 'circle: done' in text
+    # the steps it did not record are lost: the run completes, and fails for that
+    lost = code == 1 and LOST_DONE in text
+    ok = noticed and restarted and lost and rejoined
     return check(ok, f'"{line.strip()[:110] or "not noticed"}"; restarted: {restarted}; '
                  f'its next file has the later steps: {rejoined}; run ended with code {code}')
 
@@ -607,6 +618,44 @@ def _string_messages(n: int):
     from std_msgs.msg import String
 
     return [serialize_message(String(data=f'message {i} ' + 'x' * 200)) for i in range(n)]
+
+
+@probe('processes', 'stalled-recorder-fails-the-run',
+       'a recorder stopped for a few seconds mid-run (SIGSTOP, shorter than the deaf-recorder '
+       "watch) falls behind its publishers' queues: the bag lost those steps, and the run "
+       'completes its path and fails with exit 1 naming the steps the bag is missing',
+       processes=True)
+def stalled_recorder_fails_the_run(tmp_path: Path) -> Outcome:
+    out = tmp_path / 'out'
+    b = Bringup(out, ['--path', 'circle', '--max-steps', '3000'])
+    try:
+        if not b.wait_for('running', 120) or not _wait_step(out, 200, 90):
+            return check(False, 'the graph did not come up: ' + b.text[-300:])
+        pid = b.node_pids().get('recorder')
+        if pid is None:
+            return check(False, 'no recorder found running')
+        at = _last_step(out)
+        os.kill(pid, signal.SIGSTOP)
+        # the graph goes on without it: wait (however slow the machine) until it made more
+        # steps than the publishers keep for a late reader (keep last 100), then let it go
+        moved = _wait(lambda: _graph_step(b) > at + 400, 60, 0.2)
+        os.kill(pid, signal.SIGCONT)
+        code = b.finish(300)
+    finally:
+        b.kill()
+    text = b.text
+    line = next((ln for ln in text.splitlines() if LOST_DONE in ln), '')
+    missing = 'missing steps the plant published' in line or 'DDS reported lost' in line
+    ok = moved and code == 1 and bool(line) and missing and 'wrote nothing' not in text
+    return check(ok, f'the graph went on while the recorder was stopped: {moved}; '
+                 f'"{line.strip()[:160] or "not failed for lost messages"}"; '
+                 f'run ended with code {code}')
+
+
+def _graph_step(b: 'Bringup') -> int:
+    """Return the newest step the bringup's progress line shows (-1: none yet)."""
+    steps = re.findall(r'step (\d+)/\d+', b.text)
+    return int(steps[-1]) if steps else -1
 
 
 @probe('processes', 'enospc-fails-the-sink-keeps-the-bag',
