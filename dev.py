@@ -22,7 +22,9 @@ of the lock file, ``setup.py`` and the executables table) and do nothing extra w
 
     python3 dev.py run [bringup options]   the main job: the node graph on the paper's
                                            three paths, recorded to bags/, scored
-    python3 dev.py test [pytest options]   the test suite
+    python3 dev.py test [pytest options]   the test suite, on every core (pytest-xdist:
+                                           -n auto --dist loadgroup; -n 0 or
+                                           CC_TEST_WORKERS=1: in one process)
     python3 dev.py loop [options]          the closed loop in one process (quick look)
     python3 dev.py exec CMD [ARGS]         any command of the venv: the package's
                                            executables (bringup, analyze, report, replay,
@@ -110,6 +112,23 @@ def _run(argv: list[str]) -> int:
     return 128 - code if code < 0 else code
 
 
+def _parallel(args: list[str]) -> list[str]:
+    """
+    Return the pytest-xdist options ``dev.py test`` adds: every core, shared runs kept together.
+
+    None when the arguments choose the workers themselves (``-n``, ``--numprocesses``,
+    ``-p no:xdist``), ask for a debugger, or ``CC_TEST_WORKERS`` says how many (1: none).
+    """
+    joined = ' '.join(args)
+    if any(a in ('-n', '--pdb', '--trace') or a.startswith(('-n', '--numprocesses'))
+           for a in args) or 'no:xdist' in joined:
+        return []
+    workers = os.environ.get('CC_TEST_WORKERS', '').strip() or 'auto'
+    if workers == '1':
+        return []
+    return ['-n', workers, '--dist', 'loadgroup']
+
+
 def main(argv: list[str]) -> int:
     if not argv or argv[0] in ('-h', '--help', 'help'):
         print(__doc__.strip())
@@ -123,7 +142,7 @@ def main(argv: list[str]) -> int:
             print(f'[dev] run took {time.monotonic() - t0:.1f} s (exit {code})', flush=True)
         return code
     if cmd == 'test':
-        return _run([str(PY), '-m', 'pytest', *rest])
+        return _run([str(PY), '-m', 'pytest', *_parallel(rest), *rest])
     if cmd == 'loop':
         return _run([str(PY), '-m', 'continuum_control.cli.loop', *rest])
     if cmd == 'exec':

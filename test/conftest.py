@@ -28,7 +28,23 @@ import time
 
 import pytest
 
-os.environ['ROS_DOMAIN_ID'] = str(os.environ.get('CC_TEST_DOMAIN_ID') or (10 + os.getpid() % 90))
+
+def _test_domain() -> int:
+    """
+    Return this test process's ROS domain.
+
+    ``CC_TEST_DOMAIN_ID`` when set, else 10 + pid % 80. A pytest-xdist worker ``gwN`` takes the
+    run's base (from its controller, the worker's parent) plus N: the workers of one run never
+    share a domain, and two runs at once differ by their controllers' pids.
+    """
+    worker = os.environ.get('PYTEST_XDIST_WORKER', '')
+    pid = os.getppid() if worker else os.getpid()
+    base = int(os.environ.get('CC_TEST_DOMAIN_ID') or (10 + pid % 80))
+    index = int(worker[2:]) if worker[2:].isdigit() else 0
+    return base + index
+
+
+os.environ['ROS_DOMAIN_ID'] = str(_test_domain())
 os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
 os.environ.setdefault('RMW_IMPLEMENTATION', 'rmw_fastrtps_cpp')
 os.environ.setdefault('MPLBACKEND', 'Agg')
@@ -44,6 +60,25 @@ def ros_context():
         yield ctx
     finally:
         rclpy.try_shutdown(context=ctx)
+
+
+def pytest_collection_modifyitems(config, items):
+    """
+    Keep the tests that share a module's fixture in one pytest-xdist worker.
+
+    A module- or session-scoped fixture of a test module (a recorded run, a set of bags) is then
+    computed once, as without xdist; the fault probes that share one run say so themselves
+    (``test_faults``). Without xdist the marks do nothing.
+    """
+    for item in items:
+        if item.get_closest_marker('xdist_group'):
+            continue
+        info = getattr(item, '_fixtureinfo', None)
+        for defs in (info.name2fixturedefs.values() if info is not None else ()):
+            d = defs[-1]
+            if d.scope != 'function' and str(d.baseid).endswith('.py'):
+                item.add_marker(pytest.mark.xdist_group(d.baseid))
+                break
 
 
 def spin_until(executor, condition, timeout: float = 10.0, step: float = 0.02) -> bool:

@@ -23,6 +23,8 @@ PROBES = load_all()
 
 def _marks(p):
     marks = []
+    if p.shares:   # probes reading one shared run: in one worker under pytest-xdist
+        marks.append(pytest.mark.xdist_group(p.shares))
     if p.processes:
         marks.append(pytest.mark.processes)
     if p.ros or p.processes:

@@ -666,3 +666,29 @@ def test_a_stop_signal_inside_a_finaliser_is_sent_again_not_lost():
     assert got == [_signal.SIGUSR1]
     with __import__('pytest').raises(KeyboardInterrupt):
         run._raise_interrupt(_signal.SIGUSR1, _sys._getframe())
+
+
+def test_a_stop_noted_inside_a_guarded_block_is_raised_once_at_its_end():
+    """
+    Check that ``uninterrupted`` raises a stop noted inside at the block's end, and only there.
+
+    A block that ends with an exception of its own (the EventsExecutor's spin_once raising
+    ExternalShutdownException after the same Ctrl-C) drops the noted stop: raised later, it cut
+    the recorder's last writes in its clean-up and the bag was left without its summary.
+    """
+    pytest.importorskip('rclpy')
+    from continuum_control.nodes import run
+
+    with pytest.raises(KeyboardInterrupt):
+        with run.uninterrupted():
+            with run.uninterrupted():
+                run._Uninterrupted.pending = signal.SIGINT   # as the handler notes it
+            assert run._Uninterrupted.pending == signal.SIGINT   # not in the inner block
+    assert run._Uninterrupted.pending is None
+    with pytest.raises(RuntimeError):
+        with run.uninterrupted():
+            run._Uninterrupted.pending = signal.SIGINT
+            raise RuntimeError('the context was shut down')
+    with run.uninterrupted():   # the clean-up's own guarded block: nothing raised here
+        pass
+    assert run._Uninterrupted.pending is None

@@ -51,7 +51,7 @@ def test_qos_kinds():
     clock = common.qos_for(topic_table.CLOCK)
     assert (state.depth, state.durability) == (100, DurabilityPolicy.VOLATILE)
     assert (latched.depth, latched.durability) == (1, DurabilityPolicy.TRANSIENT_LOCAL)
-    assert (clock.depth, clock.durability) == (10, DurabilityPolicy.VOLATILE)
+    assert (clock.depth, clock.durability) == (100, DurabilityPolicy.VOLATILE)
     for q in (state, latched, clock):
         assert q.reliability == ReliabilityPolicy.RELIABLE
     with pytest.raises(ValueError, match='unknown QoS kind'):

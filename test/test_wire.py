@@ -131,7 +131,7 @@ def test_levels_of_every_code():
 def test_qos_kind_from_the_topic_table():
     assert wire.qos_kind('tip') == (wire.STATE, 100, 'volatile')
     assert wire.qos_kind('/ns/jacobian') == (wire.LATCHED, 1, 'transient_local')
-    assert wire.qos_kind('/clock') == (wire.CLOCK, 10, 'volatile')
+    assert wire.qos_kind('/clock') == (wire.CLOCK, 100, 'volatile')
     with pytest.raises(KeyError):
         wire.qos_kind('nothing')
 

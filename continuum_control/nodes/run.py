@@ -158,6 +158,13 @@ def uninterrupted():
     _Uninterrupted.depth += 1
     try:
         yield
+    except BaseException:
+        # the block ends with an exception of its own (a shutdown, an error): that is what
+        # goes on; a stop signal noted inside is not raised later, elsewhere (the clean-up's
+        # own guarded blocks, the recorder's last writes, would end with it)
+        if _Uninterrupted.depth == 1:
+            _Uninterrupted.pending = None
+        raise
     finally:
         _Uninterrupted.depth -= 1
     if _Uninterrupted.depth == 0 and _Uninterrupted.pending is not None:
@@ -632,8 +639,17 @@ def spin_node(node: Node, kind: str = DEFAULT_EXECUTOR, executor=None) -> None:
     ex = make_executor(node.context, kind) if own else executor
     try:
         ex.add_node(node)
-        while node.context.ok():
-            ex.spin_once(timeout_sec=0.1 if kind == 'events' else None)
+        if kind == 'events':
+            while node.context.ok():
+                # a stop signal's KeyboardInterrupt is raised here, after spin_once: raised
+                # inside a callback the C++ executor runs, it crashed the process (a
+                # segmentation fault at the next executor call, or a FATAL log line); a
+                # callback that never returns is the ExitGuard's (exit_within)
+                with uninterrupted():
+                    ex.spin_once(timeout_sec=0.1)
+        else:
+            while node.context.ok():
+                ex.spin_once(timeout_sec=None)
     finally:
         with contextlib.suppress(Exception):
             ex.remove_node(node)
@@ -763,6 +779,7 @@ class _Stopper:
         if self.done:
             return
         _hold_signals_for_exit()
+        _Uninterrupted.pending = None   # the stop is under way: nothing left to raise
         self.guard.cleaning()
         teardown = None
         try:

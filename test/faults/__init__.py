@@ -57,6 +57,7 @@ class Probe:
     run: Callable[[Path], Outcome]
     processes: bool = False      # starts real processes (slow)
     ros: bool = False            # starts rclpy nodes in this process
+    shares: str = ''             # the name of a run it shares with other probes (one worker)
 
     @property
     def id(self) -> str:  # noqa: A003 (the probe's id, as pytest's ids)
@@ -67,10 +68,15 @@ PROBES: list[Probe] = []
 
 
 def probe(area: str, name: str, expected: str, *, processes: bool = False,
-          ros: bool = False):
-    """Register the decorated ``fn(tmp_path) -> Outcome`` as a probe."""
+          ros: bool = False, shares: str = ''):
+    """
+    Register the decorated ``fn(tmp_path) -> Outcome`` as a probe.
+
+    ``shares``: the name of a run computed once per test process and read by every probe that
+    names it (the suite runs those in one worker).
+    """
     def deco(fn: Callable[[Path], Outcome]):
-        p = Probe(area, name, expected, fn, processes=processes, ros=ros)
+        p = Probe(area, name, expected, fn, processes=processes, ros=ros, shares=shares)
         if any(q.id == p.id for q in PROBES):
             raise ValueError(f'probe {p.id} registered twice')
         PROBES.append(p)

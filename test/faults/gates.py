@@ -309,7 +309,8 @@ def _graph_probe(case: str, where: str, gate: str):
 
 
 def _register(name: str, case: str, expected: str, where: str, gate: str):
-    probe(AREA, name, expected, ros=True)(lambda tmp_path: _graph_probe(case, where, gate))
+    probe(AREA, name, expected, ros=True, shares='gates-graph')(
+        lambda tmp_path: _graph_probe(case, where, gate))
 
 
 _register('estimator-status-J-1e300', 'est-J', 'the controller drops J = 1e300 and '
@@ -338,7 +339,7 @@ _register('jacobian-rank-deficient', 'J-rank', 'the controller drops a rank-defi
 
 @probe(AREA, 'command-refused-in-plant-config', 'a command refused by the plant is counted in '
        'its plant/config report (rejected, dropped) and named by analyze from a bag that '
-       'records that report', ros=True)
+       'records that report', ros=True, shares='gates-graph')
 def _refused_in_report(tmp_path):
     from continuum_control.analysis import bagio, runs
     from faults.bags import _bag, _rewrite

@@ -372,7 +372,7 @@ def _kill_each_node_run(tmp_path: Path) -> dict:
        'a node that exits with code 0 mid-run (the trajectory, stopped by SIGINT after a '
        'first restart) is restarted too (its 2nd restart) and the run completes its path (in '
        'the kill-each run: exit 1 for the steps the bag lost while the recorder restarted)',
-       processes=True)
+       processes=True, shares='kill-each')
 def exit_0_early(tmp_path: Path) -> Outcome:
     res = _kill_each_node_run(tmp_path)
     if res['error']:
@@ -425,7 +425,8 @@ for _name in KILL_ORDER:
     probe('processes', f'sigkill-{_name}-restarted',
           f'{_name} SIGKILLed mid-run under the bringup is restarted (printed, in its log '
           'and the notes) and the run completes its path (exit 1 only for the steps the bag '
-          'lost while the recorder restarted: a gap fails the run)', processes=True)(
+          'lost while the recorder restarted: a gap fails the run)', processes=True,
+          shares='kill-each')(
               _restart_probe(_name))
 
 
@@ -514,7 +515,7 @@ def _check_continued_bag(bag: Path) -> str:
 @probe('processes', 'recorder-restart-continues-the-bag',
        'a recorder restarted mid-run writes <run>_1.mcap beside <run>_0.mcap: both valid '
        'MCAP, metadata.yaml lists both with counts summed, read back as one bag',
-       processes=True)
+       processes=True, shares='kill-each')
 def recorder_restart_bag(tmp_path: Path) -> Outcome:
     res = _kill_each_node_run(tmp_path)
     if res['error']:
@@ -528,7 +529,7 @@ def recorder_restart_bag(tmp_path: Path) -> Outcome:
        'the kill-each run (every node SIGKILLed once, one SIGINTed, all restarted, then the '
        'end): no traceback and no "Exception ignored" in the bringup\'s output or any '
        "node's log (a take interrupted at shutdown is a shutdown, not a crash)",
-       processes=True)
+       processes=True, shares='kill-each')
 def no_traceback_through_kills(tmp_path: Path) -> Outcome:
     res = _kill_each_node_run(tmp_path)
     if res['error']:
