@@ -118,6 +118,10 @@ def ring(steps: int, record: bool, events: bool) -> tuple[float, float]:
                 p.wait()
 
 
+#: one entry per graph started in this process (the runs' directory names count them)
+_RUNS: list = []
+
+
 def _graph_processes(cfg, out: Path, record: bool, events: bool = True):
     """
     Start the graph as the bringup does.
@@ -128,8 +132,9 @@ def _graph_processes(cfg, out: Path, record: bool, events: bool = True):
     obs = bringup.Observer()
     obs.reset(total_steps(cfg, path_for(cfg)), tracking_steps(cfg, path_for(cfg)))
     clock = StatusClock(obs)
+    _RUNS.append(None)   # every run its own directory (the recorder refuses an existing bag)
     name = (f'bench_{cfg["timing"]}_{int(cfg["rate"])}_{"rec" if record else "norec"}'
-            f'{"_events" if events else ""}')
+            f'_{"events" if events else "single"}_{len(_RUNS)}')
     others = [n for n in bringup.START_ORDER if n != 'plant' and (record or n != 'recorder')]
     run_dir = out / name  # a run is one directory, as the bringup makes it
     run_dir.mkdir(parents=True, exist_ok=True)
