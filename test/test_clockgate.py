@@ -111,6 +111,13 @@ def test_the_plant_of_the_run_is_not_foreign():
     assert foreign_publishers(infos, '/a') == ['/lab/sim', '/plant', '/rosbag2_player']
 
 
+def test_a_publisher_of_an_undiscovered_node_is_not_named_foreign():
+    """Check that rclpy's placeholder for a node not discovered (yet, or any more) is no one."""
+    infos = [('_NODE_NAME_UNKNOWN_', '_NODE_NAMESPACE_UNKNOWN_'), ('plant', '/')]
+    assert foreign_publishers(infos, '/') == []
+    assert foreign_publishers([*infos, ('sim', '/lab')], '/') == ['/lab/sim']
+
+
 def test_the_analysis_names_what_the_recorder_counted():
     from continuum_control.bag.reader import recorder_notes
 

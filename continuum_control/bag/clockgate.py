@@ -183,16 +183,25 @@ class ClockGate:
                 'run_ns': self.run_ns_at_first, 'publishers': list(publishers)}
 
 
+#: the names rclpy reports for an endpoint whose node is not (or no longer) discovered
+UNKNOWN_NODE = ('_NODE_NAME_UNKNOWN_', '_NODE_NAMESPACE_UNKNOWN_')
+
+
 def foreign_publishers(infos: list[tuple[str, str]], namespace: str) -> list[str]:
     """
     Of ``(node_name, node_namespace)`` pairs publishing on ``/clock``.
 
     The full names of those that are not the run's plant (``plant`` in ``namespace``), sorted.
+    A publisher whose node rclpy does not know (yet, or any more: ``_NODE_NAME_UNKNOWN_``, the
+    plant's own endpoint at start-up or while its node goes away) is not named: the next look
+    names it once its node is known.
     """
     ns = namespace.rstrip('/') or ''
     out = set()
     for name, node_ns in infos:
         if name == 'plant' and (node_ns.rstrip('/') or '') == ns:
+            continue
+        if name in UNKNOWN_NODE or node_ns in UNKNOWN_NODE:
             continue
         out.add((node_ns.rstrip('/') + '/' + name) if node_ns not in ('', '/') else '/' + name)
     return sorted(out)
