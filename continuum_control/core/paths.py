@@ -307,3 +307,17 @@ def path_for(cfg: Mapping) -> ReferencePath:
 def tracking_steps(cfg: Mapping, path: ReferencePath) -> int:
     """Tracking steps of a run: one per reference point, or ``max_steps``."""
     return len(path.points) if int(cfg['max_steps']) <= 0 else int(cfg['max_steps'])
+
+
+def reference_at(path: ReferencePath, track_start: int | None, k: int) -> np.ndarray | None:
+    """
+    Return the reference for step k, or None while probing (``track_start`` None: not known yet).
+
+    Past the end: the last point.
+    """
+    if track_start is None:
+        return None
+    j = k - int(track_start)
+    if j < 0:
+        return None
+    return path.points[min(j, len(path.points) - 1)]

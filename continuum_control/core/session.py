@@ -71,7 +71,8 @@ import numpy as np
 from . import gates
 from .controller import ControllerCore
 from .params import Config
-from .paths import path_for, ReferencePath, tracking_steps  # noqa: F401 - re-exported
+from .paths import (  # noqa: F401 (re-exported)
+    path_for, reference_at, ReferencePath, tracking_steps)
 from .probe import Probe, probe_step_count, surrogate_jacobian
 from .status import Phase, StepCode, StepStatus
 
@@ -119,20 +120,6 @@ def total_steps(cfg: Mapping, path: ReferencePath, track_start: int | None = Non
     """
     start = probe_step_count(cfg) if track_start is None else int(track_start)
     return start + tracking_steps(cfg, path)
-
-
-def reference_at(path: ReferencePath, track_start: int | None, k: int) -> np.ndarray | None:
-    """
-    Return the reference for step k, or None while probing (``track_start`` None: not known yet).
-
-    Past the end: the last point.
-    """
-    if track_start is None:
-        return None
-    j = k - int(track_start)
-    if j < 0:
-        return None
-    return path.points[min(j, len(path.points) - 1)]
 
 
 @dataclass(frozen=True)

@@ -17,7 +17,7 @@ The reference generator: ``reference`` x_d [m] for every measurement, and the wh
 
 At start it publishes ``reference_path`` (latched, one lap, frame task). For each ``tip``
 with stamp t_k it publishes ``reference`` stamped t_k with
-``core.loop.reference_at(path, track_start, k)``: nothing while the probe runs
+``core.paths.reference_at(path, track_start, k)``: nothing while the probe runs
 (k < track_start), the path point k - track_start while tracking, the last point past
 the end.
 
@@ -57,8 +57,7 @@ from collections import OrderedDict
 from continuum_control import topics as topic_table
 from continuum_control.core import params
 from continuum_control.core.identity import NEW_RUN, track_start_problem
-from continuum_control.core.loop import reference_at
-from continuum_control.core.paths import path_for
+from continuum_control.core.paths import path_for, reference_at
 from continuum_control.nodes import inputs, protocol
 from continuum_control.nodes.common import (
     BadInputGuard,
