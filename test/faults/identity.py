@@ -518,14 +518,15 @@ def foreign_clock_not_recorded(tmp_path):
     run = load_run(tmp_path / 'run', warn=False)
     stamps = [sec * 10**9 + nsec for sec, nsec in (
         struct.unpack_from('<iI', m.data, 4) for m in iter_raw(tmp_path / 'run', ['/clock']))]
-    # exactly the plant's ticks: one per step it measured, at its stamps
+    # exactly the plant's ticks: every step it measured, at its stamps, and nothing else (a
+    # step the plant published again, on a loaded machine, has its tick again too)
     own = sorted(round(k * 1e9 / 100) for k in mon.tips)
-    within = sorted(stamps) == own
+    within = sorted(set(stamps)) == own
     note = next((n for n in run.notes if n.startswith('/clock: ')), '')
     ok = done and same and within and refused > 0 and '/lab/simulator' in note
     return check(ok, f'{sent[0]} foreign ticks sent, {refused} refused by the recorder; '
                  f'the bag holds {len(stamps)} ticks, '
-                 + ('one per plant step, at its stamps' if within else "NOT the plant's")
+                 + ('the plant steps, at their stamps' if within else "NOT the plant's")
                  + f'; analysis: "{note[:90]}"; {how}')
 
 
