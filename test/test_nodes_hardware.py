@@ -260,8 +260,10 @@ def test_a_short_loss_of_the_tracker_is_tracked_on_the_prediction(ros_context):
         g.spin_until(lambda: hw.stale_ticks >= n0 + ticks, 120.0)
         sim.occluded = False
 
-    # 0.3 s = 15 steps predicted, then held: 50 ticks without the tracker cover both
-    f = _run(ros_context, _cfg(occlusion_max=0.3), during=lambda g, s: blind(g, s, 50))
+    # 0.3 s = 15 steps predicted, then held: 50 ticks without the tracker cover both; 600
+    # steps leave room after it (a loaded machine's stale samples hold steps of their own)
+    f = _run(ros_context, _cfg(occlusion_max=0.3, max_steps=600),
+             during=lambda g, s: blind(g, s, 50))
     assert f['done']
     pred = [s for s in f['statuses'] if s.values.get('predicted', '0') not in ('', '0')]
     held = [s for s in f['statuses'] if 'more than occlusion_max' in s.reason]
