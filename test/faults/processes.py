@@ -547,6 +547,22 @@ def no_traceback_through_kills(tmp_path: Path) -> Outcome:
                  + (': ' + '; '.join(found[:3]) if found else ''))
 
 
+def _stop_recorder_mid_run(b: 'Bringup', out: Path) -> tuple[int, int] | str:
+    """
+    SIGSTOP the recorder of ``b``'s run once the graph made 200 steps.
+
+    Returns (its pid, the last step the bag had then), or what went wrong.
+    """
+    if not b.wait_for('running', 120) or not _wait_step(out, 200, 90):
+        return 'the graph did not come up: ' + b.text[-300:]
+    pid = b.node_pids().get('recorder')
+    if pid is None:
+        return 'no recorder found running'
+    at = _last_step(out)
+    os.kill(pid, signal.SIGSTOP)
+    return pid, at
+
+
 @probe('processes', 'deaf-recorder-restarted',
        'a recorder that records nothing while the graph goes on (here: SIGSTOPped '
        'mid-run) is noticed by the bringup (its newest file stops growing for 15 s while '
@@ -557,13 +573,10 @@ def deaf_recorder_restarted(tmp_path: Path) -> Outcome:
     out = tmp_path / 'out'
     b = Bringup(out, ['--path', 'circle', '--max-steps', '6000'])
     try:
-        if not b.wait_for('running', 120) or not _wait_step(out, 200, 90):
-            return check(False, 'the graph did not come up: ' + b.text[-300:])
-        pid = b.node_pids().get('recorder')
-        if pid is None:
-            return check(False, 'no recorder found running')
-        at = _last_step(out)
-        os.kill(pid, signal.SIGSTOP)
+        stopped = _stop_recorder_mid_run(b, out)
+        if isinstance(stopped, str):
+            return check(False, stopped)
+        pid, at = stopped
         noticed = _wait(lambda: 'wrote nothing' in b.text, 120)
         code = b.finish(300)
     finally:
@@ -630,13 +643,10 @@ def stalled_recorder_fails_the_run(tmp_path: Path) -> Outcome:
     out = tmp_path / 'out'
     b = Bringup(out, ['--path', 'circle', '--max-steps', '3000'])
     try:
-        if not b.wait_for('running', 120) or not _wait_step(out, 200, 90):
-            return check(False, 'the graph did not come up: ' + b.text[-300:])
-        pid = b.node_pids().get('recorder')
-        if pid is None:
-            return check(False, 'no recorder found running')
-        at = _last_step(out)
-        os.kill(pid, signal.SIGSTOP)
+        stopped = _stop_recorder_mid_run(b, out)
+        if isinstance(stopped, str):
+            return check(False, stopped)
+        pid, at = stopped
         # the graph goes on without it: wait (however slow the machine) until it made more
         # steps than the publishers keep for a late reader (keep last 100), then let it go
         moved = _wait(lambda: _graph_step(b) > at + 400, 60, 0.2)
